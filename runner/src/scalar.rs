@@ -13,6 +13,7 @@ pub trait Scalar:
     fn cos(self) -> Self;
     /// Four-quadrant arctangent of `self / x`.
     fn atan2(self, x: Self) -> Self;
+    fn sqrt(self) -> Self;
     /// The plain value.
     fn value(self) -> f64;
 }
@@ -33,6 +34,10 @@ impl Scalar for f64 {
     #[inline(always)]
     fn atan2(self, x: Self) -> Self {
         f64::atan2(self, x)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
     }
     #[inline(always)]
     fn value(self) -> f64 {
@@ -118,6 +123,10 @@ impl<const N: usize> Scalar for Dual<N> {
         let r2 = x0 * x0 + y0 * y0;
         self.zip(x, y0.atan2(x0), |dy, dx| (x0 * dy - y0 * dx) / r2)
     }
+    fn sqrt(self) -> Self {
+        let r = self.v.sqrt();
+        self.chain(r, 0.5 / r)
+    }
     fn value(self) -> f64 {
         self.v
     }
@@ -129,7 +138,7 @@ mod tests {
 
     #[test]
     fn derivatives_of_a_composite_match_the_closed_form() {
-        // f(a, b) = sin(a) * b / cos(b) + atan2(b, a)
+        // f(a, b) = sin(a) * b / cos(b) + atan2(b, a), and g = sqrt(a² + b²)
         let (a0, b0) = (0.3, -1.1);
         let a = Dual::<2>::var(a0, 0);
         let b = Dual::<2>::var(b0, 1);
@@ -140,5 +149,8 @@ mod tests {
         assert!((f.d[0] - dfa).abs() < 1e-14, "{} vs {dfa}", f.d[0]);
         assert!((f.d[1] - dfb).abs() < 1e-14, "{} vs {dfb}", f.d[1]);
         assert!((f.v - (a0.sin() * b0 / b0.cos() + b0.atan2(a0))).abs() < 1e-15);
+        let g = (a * a + b * b).sqrt();
+        let r = r2.sqrt();
+        assert!((g.d[0] - a0 / r).abs() < 1e-15 && (g.d[1] - b0 / r).abs() < 1e-15);
     }
 }

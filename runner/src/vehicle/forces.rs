@@ -72,14 +72,18 @@ impl Vehicle {
         let c = &self.config;
         let uc = s.u;
         let wc = s.w - s.q * S::c(c.x_cav);
-        let qbar = S::c(0.5 * c.rho * self.area_cav) * (uc * uc + wc * wc);
+        let k = S::c(0.5 * c.rho * self.area_cav);
         let (x, z) = match c.cav_fit {
             None => {
-                let alpha = cav + wc.atan2(uc);
-                let f = qbar * S::c(self.cx) * alpha.cos();
-                (-(f * cav.cos()), f * cav.sin())
+                // F_c = k V² C_x cos α_c with α_c = δc + γ_c; V² cos α_c = V (u_c cos δc − w_c sin δc)
+                // needs no arctangent, since cos γ_c = u_c/V and sin γ_c = w_c/V.
+                let (sd, cd) = (cav.sin(), cav.cos());
+                let v = (uc * uc + wc * wc).sqrt();
+                let f = k * S::c(self.cx) * v * (uc * cd - wc * sd);
+                (-(f * cd), f * sd)
             }
             Some(fit) => {
+                let qbar = k * (uc * uc + wc * wc);
                 let d2 = cav * cav;
                 let cx = S::c(fit.a0) + S::c(fit.a2) * d2;
                 let cz = S::c(fit.a1) * cav + S::c(fit.a3) * d2 * cav;
@@ -95,14 +99,15 @@ impl Vehicle {
         let c = &self.config;
         let uf = s.u;
         let wf = s.w + s.q * S::c(c.x_fin);
-        let qbar = S::c(0.5 * c.rho * self.area_fin) * (uf * uf + wf * wf);
-        let gamma = wf.atan2(uf);
-        let alpha = fin + gamma + gust;
-        let lift = qbar * S::c(c.fin_cl_alpha) * alpha;
-        let drag = qbar * S::c(c.fin_cd_alpha2) * alpha * alpha;
-        let (sg, cg) = (gamma.sin(), gamma.cos());
-        let x = lift * sg - drag * cg;
-        let z = -(lift * cg) - drag * sg;
+        let v = (uf * uf + wf * wf).sqrt();
+        let alpha = fin + wf.atan2(uf) + gust;
+        // L = k V² C_Lα α and D = k V² C_Dα2 α²; with sin γ = w_f/V, cos γ = u_f/V the body
+        // components X_f = L sin γ − D cos γ, Z_f = −L cos γ − D sin γ lose one factor V.
+        let kv = S::c(0.5 * c.rho * self.area_fin) * v;
+        let lift = S::c(c.fin_cl_alpha) * alpha;
+        let drag = S::c(c.fin_cd_alpha2) * alpha * alpha;
+        let x = kv * (lift * wf - drag * uf);
+        let z = -(kv * (lift * uf + drag * wf));
         Loads { x, z, m: S::c(c.x_fin) * z }
     }
 
