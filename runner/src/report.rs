@@ -2,6 +2,8 @@
 //! JSON for tools and as text for a person. Later sections (loop analysis) add keys.
 
 use crate::Result;
+use crate::analysis::{LoopReport, LoopSetup, analyze_loop};
+use crate::controller::Controller;
 use crate::linearize::{LinearModel, linearize};
 use crate::trim::{Trim, TrimMode, trim};
 use crate::vehicle::Vehicle;
@@ -13,6 +15,8 @@ pub struct Analysis {
     pub vehicle: Vehicle,
     pub trim: Trim,
     pub linear: LinearModel,
+    /// The loop analysis of a controller on this linear model (spec §10), when asked for.
+    pub loop_report: Option<LoopReport>,
 }
 
 impl Analysis {
@@ -20,10 +24,17 @@ impl Analysis {
     pub fn new(vehicle: Vehicle, mode: TrimMode) -> Result<Self> {
         let trim = trim(&vehicle, mode)?;
         let linear = linearize(&vehicle, &trim);
-        Ok(Self { vehicle, trim, linear })
+        Ok(Self { vehicle, trim, linear, loop_report: None })
     }
 
-    /// One JSON object with keys `vehicle`, `trim` and `linear` (A, B, eigenvalues as [re, im]).
+    /// Adds the loop analysis of `controller` with `setup` (JSON key `loop`).
+    pub fn with_controller(mut self, controller: &Controller, setup: &LoopSetup) -> Result<Self> {
+        self.loop_report = Some(analyze_loop(&self.linear, controller, setup)?);
+        Ok(self)
+    }
+
+    /// One JSON object with keys `vehicle`, `trim` and `linear` (A, B, eigenvalues as [re, im]),
+    /// and `loop` when a controller was analysed.
     pub fn to_json(&self) -> Value {
         let t = &self.trim;
         let l = &self.linear;
@@ -31,7 +42,7 @@ impl Analysis {
             (0..r).map(|i| (0..c).map(|j| m(i, j)).collect()).collect()
         };
         let modes = l.modes();
-        json!({
+        let mut out = json!({
             "vehicle": self.vehicle.config.name,
             "trim": {
                 "mode": t.mode,
@@ -57,7 +68,11 @@ impl Analysis {
                     "damping": m.damping,
                 })).collect::<Vec<_>>(),
             },
-        })
+        });
+        if let Some(r) = &self.loop_report {
+            out["loop"] = serde_json::to_value(r).unwrap_or(Value::Null);
+        }
+        out
     }
 
     /// The same report laid out for a terminal.
@@ -103,6 +118,9 @@ impl Analysis {
                 m.natural_frequency_rad_s / std::f64::consts::TAU,
                 m.damping
             );
+        }
+        if let Some(r) = &self.loop_report {
+            let _ = write!(s, "\n{}", r.to_text());
         }
         s
     }
