@@ -2,6 +2,8 @@
 //! the sensor's own axes, scaled and rotated to body axes, tared, and split into the
 //! cavitator and fin z-forces.
 
+pub mod sim;
+
 use crate::vehicle::Vehicle;
 use nalgebra::{Matrix3, Vector3};
 
