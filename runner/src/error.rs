@@ -15,6 +15,12 @@ pub enum Error {
     /// A numerical step failed (e.g. a singular matrix); names what and where.
     #[error("numerical failure: {0}")]
     Numeric(String),
+    /// A scenario script is wrong at a known place (1-based line and column).
+    #[error("line {line}, column {column}: {message}")]
+    Scenario { line: usize, column: usize, message: String },
+    /// A recording could not be written or read (other than an I/O error); names the file.
+    #[error("recording: {0}")]
+    Record(String),
     /// Reading a file failed.
     #[error("{path}: {source}")]
     Io {
