@@ -23,12 +23,30 @@ enum Command {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
+        /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (spec §10).
+        #[arg(long)]
+        controller: Option<String>,
+    },
+    /// Compile a scenario script to its plan and validate it; print the plan or the errors.
+    Check {
+        /// The scenario (.rhai) file.
+        file: std::path::PathBuf,
+        /// Print the plan as JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// The scenario library for `import` (default: the nearest `lib/` above the file).
+        #[arg(long)]
+        lib: Option<std::path::PathBuf>,
     },
 }
 
-fn analyze(vehicle: &str, trim: &str, json: bool) -> runner::Result<String> {
+fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> runner::Result<String> {
     let mode = trim.parse()?;
-    let analysis = runner::report::Analysis::new(runner::vehicle::Vehicle::load(vehicle)?, mode)?;
+    let mut analysis = runner::report::Analysis::new(runner::vehicle::Vehicle::load(vehicle)?, mode)?;
+    if let Some(c) = controller {
+        let c = runner::controller::Controller::load(c)?;
+        analysis = analysis.with_controller(&c, &runner::analysis::LoopSetup::default())?;
+    }
     Ok(if json {
         serde_json::to_string_pretty(&analysis.to_json()).expect("a JSON value always serialises")
     } else {
@@ -36,10 +54,25 @@ fn analyze(vehicle: &str, trim: &str, json: bool) -> runner::Result<String> {
     })
 }
 
+fn check(file: &std::path::Path, json: bool, lib: Option<std::path::PathBuf>) -> runner::Result<String> {
+    let options = runner::scenario::ScenarioOptions { lib_dir: lib, ..Default::default() };
+    let in_file = |e: runner::Error| runner::Error::Config(format!("{}: {e}", file.display()));
+    let compiled = runner::scenario::compile_file(file, &options).map_err(in_file)?;
+    for line in &compiled.log {
+        eprintln!("script: {line}");
+    }
+    let plan = compiled.plan;
+    plan.validate(&runner::plan::PlanLimits::default()).map_err(in_file)?;
+    Ok(if json { plan.to_json() } else { plan.summary() })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Analyze { vehicle, trim, json } => analyze(&vehicle, &trim, json),
+        Command::Analyze { vehicle, trim, json, controller } => {
+            analyze(&vehicle, &trim, controller.as_deref(), json)
+        }
+        Command::Check { file, json, lib } => check(&file, json, lib),
     };
     match result {
         Ok(out) => {

@@ -51,7 +51,10 @@ fn reproduces_the_spec_linear_model() {
     for e in &ev {
         let k = want
             .iter()
-            .position(|w| (w[0] - e[0]).abs() <= 1e-5 * w[0].abs().max(1.0) && (w[1] - e[1]).abs() <= 1e-5 * w[1].abs().max(1.0))
+            .position(|w| {
+                (w[0] - e[0]).abs() <= 1e-5 * w[0].abs().max(1.0)
+                    && (w[1] - e[1]).abs() <= 1e-5 * w[1].abs().max(1.0)
+            })
             .unwrap_or_else(|| panic!("unexpected eigenvalue {e:?}"));
         want.remove(k);
     }
@@ -94,8 +97,9 @@ fn a_vehicle_file_at_another_point_linearises_correctly() {
 fn bad_vehicles_exit_2_with_a_clear_message() {
     let dir = std::env::temp_dir().join(format!("hssv-analyze-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/fast-pitched.toml"))
-        .unwrap();
+    let base =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/fast-pitched.toml"))
+            .unwrap();
     let cases = [
         ("mass = 2.0", "mass = 0.0", "mass must be > 0"),
         ("mass = 2.0", "", "missing field `mass`"),

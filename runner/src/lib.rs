@@ -3,12 +3,28 @@
 //! loop, metrics and recording. No HTTP and no SQL live here.
 
 pub mod actuator;
+pub mod analysis;
+pub mod controller;
+pub mod delay;
+pub mod discretize;
+pub mod engine;
 pub mod error;
 pub mod linearize;
+pub mod noise;
+pub mod plan;
+pub mod record;
 pub mod report;
 pub mod scalar;
+pub mod scenario;
 pub mod transducer;
 pub mod trim;
 pub mod vehicle;
+
+pub mod metrics;
+
+pub mod plant;
+
+pub mod run;
+pub mod verdict;
 
 pub use error::{Error, Result};

@@ -1,0 +1,292 @@
+//! The recorder: one MCAP file per run, written as `NAME.part` chunk by chunk and renamed to
+//! `NAME` when finished, so a crash leaves a readable file up to the last flushed chunk.
+
+use std::fs::File;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use super::json::{JsonBuf, key};
+use super::mcap_file::McapFile;
+use super::meta::{self, Results, RunInfo};
+use super::schema::{self, CHANNELS, Level};
+use crate::engine::{Sample, Telemetry};
+use crate::{Error, Result};
+
+/// Run time between chunk flushes, s: what a crash can lose at most.
+pub const FLUSH_PERIOD_S: f64 = 1.0;
+/// zstd level of the chunks: 1 is the fastest positive level and still shrinks JSON ~8×.
+pub const ZSTD_LEVEL: i32 = 1;
+/// A chunk is closed early when its uncompressed records pass this size, bytes.
+const CHUNK_LIMIT: usize = 1 << 20;
+/// Name written into `foxglove.Log` messages.
+const LOG_NAME: &str = "hssv.runner";
+
+// Channel slots: the order of `schema::CHANNELS`, then the event log.
+const STATE: usize = 0;
+const SURFACES: usize = 1;
+const TRANSDUCER: usize = 2;
+const GUST: usize = 3;
+const PREDICTION: usize = 4;
+const EVENTS: usize = 5;
+const SLOTS: usize = 6;
+
+/// Records one run into an MCAP file (implements [`Telemetry`]). Never panics and never
+/// blocks on errors: the first error stops the recording and is returned by [`Recorder::finish`].
+pub struct Recorder {
+    file: Option<McapFile>,
+    path: PathBuf,
+    part: PathBuf,
+    ids: [u16; SLOTS],
+    seq: [u32; SLOTS],
+    json: JsonBuf,
+    prediction: Vec<Sample>,
+    samples: u64,
+    flush_period_s: f64,
+    last_flush_t: f64,
+    durable: bool,
+    error: Option<Error>,
+}
+
+/// Log time of `t` seconds from the run start, ns (negative or non-finite times clamp to 0).
+#[inline]
+pub fn log_time_ns(t: f64) -> u64 {
+    if t > 0.0 { (t * 1e9).round() as u64 } else { 0 }
+}
+
+/// `path` with `.part` appended: where the run is written until it is finished.
+pub fn part_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(".part");
+    PathBuf::from(s)
+}
+
+impl Recorder {
+    /// Creates `PATH.part`, writes the `run` metadata, the schemas and channels, and flushes
+    /// them, so even a run that dies at once leaves a readable file. Fails if it cannot be created.
+    pub fn new(path: impl AsRef<Path>, info: &RunInfo) -> Result<Self> {
+        let path = path.as_ref().to_path_buf();
+        let part = part_path(&path);
+        let (file, ids) = open(&part, info).map_err(|source| io_err(&part, source))?;
+        Ok(Self {
+            file: Some(file),
+            path,
+            part,
+            ids,
+            seq: [0; SLOTS],
+            json: JsonBuf::new(),
+            prediction: Vec::new(),
+            samples: 0,
+            flush_period_s: FLUSH_PERIOD_S,
+            last_flush_t: 0.0,
+            durable: false,
+            error: None,
+        })
+    }
+
+    /// The nonlinear prediction of the run: its sample `i` is recorded with the run's sample `i`.
+    pub fn with_prediction(mut self, prediction: Vec<Sample>) -> Self {
+        self.prediction = prediction;
+        self
+    }
+
+    /// Run time between chunk flushes, s (default [`FLUSH_PERIOD_S`]); 0 flushes every sample.
+    pub fn with_flush_period(mut self, seconds: f64) -> Self {
+        self.flush_period_s = seconds;
+        self
+    }
+
+    /// Also fsync the file before the rename in `finish` (rig runs: survives a power cut).
+    /// Off by default so simulated sweeps are not bound by disk latency.
+    pub fn durable(mut self, yes: bool) -> Self {
+        self.durable = yes;
+        self
+    }
+
+    /// Where the finished recording will be.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Where the recording is written until it is finished.
+    pub fn part_path(&self) -> &Path {
+        &self.part
+    }
+
+    /// Samples received so far (recorded or not).
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// The first error, if recording has stopped.
+    pub fn error(&self) -> Option<&Error> {
+        self.error.as_ref()
+    }
+
+    /// Writes a `foxglove.Log` message at `t` s from the run start.
+    pub fn log(&mut self, t: f64, level: Level, message: &str) {
+        let ns = log_time_ns(t);
+        let j = &mut self.json;
+        j.begin();
+        j.time(key!("timestamp"), ns);
+        j.int(key!("level"), level as u8);
+        j.str(key!("message"), message);
+        j.str(key!("name"), LOG_NAME);
+        j.str(key!("file"), "");
+        j.int(key!("line"), 0u32);
+        self.put(EVENTS, ns);
+    }
+
+    /// Closes the current chunk and hands it to the OS: a crash from here on loses nothing before.
+    pub fn flush(&mut self) {
+        if let Some(f) = self.file.as_mut()
+            && let Err(e) = f.flush()
+        {
+            self.fail(e);
+        }
+    }
+
+    /// Writes the `results` record (if given) and the summary, then renames `PATH.part` to
+    /// `PATH`. Returns the first error of the run instead, leaving the `.part` file in place.
+    pub fn finish(mut self, results: Option<&Results>) -> Result<PathBuf> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        let mut f = self.file.take().ok_or_else(|| Error::Record("recorder already stopped".into()))?;
+        let part = self.part.clone();
+        if let Some(r) = results {
+            f.metadata(meta::RESULTS, &meta::results_map(r, self.samples)).map_err(|e| io_err(&part, e))?;
+        }
+        let file = f.finish().map_err(|e| io_err(&part, e))?;
+        if self.durable {
+            file.sync_all().map_err(|e| io_err(&part, e))?;
+        }
+        drop(file);
+        std::fs::rename(&part, &self.path).map_err(|e| io_err(&self.path, e))?;
+        Ok(std::mem::take(&mut self.path))
+    }
+
+    /// Sends the message in `self.json` to channel `slot`.
+    #[inline]
+    fn put(&mut self, slot: usize, log_time: u64) {
+        let Some(f) = self.file.as_mut() else { return };
+        f.message(self.ids[slot], self.seq[slot], log_time, self.json.end());
+        self.seq[slot] = self.seq[slot].wrapping_add(1);
+    }
+
+    /// Remembers the first error and stops writing (the file stays as it is on disk).
+    #[cold]
+    pub(super) fn fail(&mut self, e: io::Error) {
+        if self.error.is_none() {
+            self.error = Some(io_err(&self.part, e));
+        }
+        self.file = None;
+    }
+
+    fn write_prediction(&mut self, p: &Sample) {
+        let j = &mut self.json;
+        j.begin();
+        j.f64(key!("theta_deg"), p.obs.state.theta.to_degrees());
+        j.f64(key!("q_deg_s"), p.obs.state.q.to_degrees());
+        j.f64(key!("cav_deg"), p.obs.surfaces.cav.to_degrees());
+        j.f64(key!("cav_n"), p.obs.forces.cav);
+        j.f64(key!("fin_n"), p.obs.forces.fin);
+        self.put(PREDICTION, log_time_ns(p.t));
+    }
+}
+
+/// Dropped without [`Recorder::finish`] (e.g. the loop panicked): the file is completed with
+/// its summary but keeps its `.part` name and has no `results` record. Errors are ignored.
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Some(f) = self.file.take() {
+            let _ = f.finish();
+        }
+    }
+}
+
+impl Telemetry for Recorder {
+    fn sample(&mut self, smp: &Sample) {
+        let i = self.samples as usize;
+        self.samples += 1;
+        if self.file.is_none() {
+            return;
+        }
+        let ns = log_time_ns(smp.t);
+        let o = &smp.obs;
+
+        let j = &mut self.json;
+        j.begin();
+        j.f64(key!("u_m_s"), o.state.u);
+        j.f64(key!("w_m_s"), o.state.w);
+        j.f64(key!("q_deg_s"), o.state.q.to_degrees());
+        j.f64(key!("theta_deg"), o.state.theta.to_degrees());
+        j.f64(key!("theta_ref_deg"), smp.theta_ref.to_degrees());
+        j.f64(key!("q_ref_deg_s"), smp.q_ref.to_degrees());
+        self.put(STATE, ns);
+
+        let j = &mut self.json;
+        j.begin();
+        j.f64(key!("cav_cmd_deg"), smp.cmd.cav.to_degrees());
+        j.f64(key!("fin_cmd_deg"), smp.cmd.fin.to_degrees());
+        j.bool(key!("saturated"), smp.saturated);
+        j.f64(key!("cav_deg"), o.surfaces.cav.to_degrees());
+        j.f64(key!("fin_deg"), o.surfaces.fin.to_degrees());
+        j.f64(key!("cav_n"), o.forces.cav);
+        j.f64(key!("fin_n"), o.forces.fin);
+        self.put(SURFACES, ns);
+
+        let j = &mut self.json;
+        let c = &o.counts;
+        j.begin();
+        j.int(key!("fx_counts"), c[0]);
+        j.int(key!("fy_counts"), c[1]);
+        j.int(key!("fz_counts"), c[2]);
+        j.int(key!("tx_counts"), c[3]);
+        j.int(key!("ty_counts"), c[4]);
+        j.int(key!("tz_counts"), c[5]);
+        j.int(key!("status"), o.status);
+        self.put(TRANSDUCER, ns);
+
+        let j = &mut self.json;
+        j.begin();
+        j.bool(key!("on"), smp.gust.on);
+        j.f64(key!("angle_deg"), o.gust_angle.to_degrees());
+        j.f64(key!("amplitude_deg"), smp.gust.amplitude.to_degrees());
+        j.f64(key!("frequency_hz"), smp.gust.frequency_hz);
+        self.put(GUST, ns);
+
+        if let Some(p) = self.prediction.get(i).copied() {
+            self.write_prediction(&p);
+        }
+
+        let full = self.file.as_ref().is_some_and(|f| f.chunk_len() > CHUNK_LIMIT);
+        if full || !(smp.t - self.last_flush_t < self.flush_period_s) {
+            self.last_flush_t = smp.t;
+            self.flush();
+        }
+    }
+
+    fn event(&mut self, t: f64, text: &str) {
+        self.log(t, Level::Info, text);
+    }
+}
+
+/// Creates the file and writes the `run` record, every schema and channel, and flushes them.
+fn open(part: &Path, info: &RunInfo) -> io::Result<(McapFile, [u16; SLOTS])> {
+    let file = File::create(part)?;
+    let library = concat!("hssv-runner/", env!("CARGO_PKG_VERSION"));
+    let mut f = McapFile::new(file, library, ZSTD_LEVEL, CHUNK_LIMIT + (64 << 10))?;
+    let mut ids = [0u16; SLOTS];
+    for (slot, def) in CHANNELS.iter().enumerate() {
+        let schema = f.add_schema(def.schema, "jsonschema", schema::json_schema(def).as_bytes());
+        ids[slot] = f.add_channel(schema, def.topic, "json");
+    }
+    let log = f.add_schema(schema::LOG_SCHEMA, "jsonschema", schema::LOG_JSON_SCHEMA.as_bytes());
+    ids[EVENTS] = f.add_channel(log, schema::EVENTS_TOPIC, "json");
+    f.metadata(meta::RUN, &meta::run_map(info))?;
+    Ok((f, ids))
+}
+
+fn io_err(path: &Path, source: io::Error) -> Error {
+    Error::Io { path: path.display().to_string(), source }
+}

@@ -1,0 +1,149 @@
+//! One run, start to finish: trim and linearise the vehicle, fly the nonlinear
+//! prediction, fly the chosen backend through the same schedule, and compute the
+//! metrics of spec §12 against the prediction.
+
+use crate::controller::Controller;
+use crate::engine::{LoopConfig, LoopStats, Sample, Telemetry, fly, sample_count};
+use crate::linearize::linearize;
+use crate::metrics::{MetricSettings, Metrics, compute};
+use crate::plan::{Backend, Plan, Timeline, apply_overrides};
+use crate::plant::{HybridPlant, NonlinearPlant};
+use crate::transducer::{Mount, sim::SimConfig, sim::SimTransducer};
+use crate::trim::{TrimMode, trim};
+use crate::vehicle::Vehicle;
+use crate::{Error, Result};
+
+/// Everything a run needs, resolved and validated: no names left to look up.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    pub vehicle: Vehicle,
+    pub controller: Controller,
+    pub sim: SimConfig,
+    pub backend: Backend,
+    pub trim_mode: TrimMode,
+    pub seed: u64,
+    pub record_rate_hz: f64,
+    pub timeline: Timeline,
+}
+
+/// What a run produced: the recorded trace, the prediction at the same times, metrics.
+#[derive(Clone, Debug)]
+pub struct RunOutcome {
+    pub trace: Vec<Sample>,
+    pub prediction: Vec<Sample>,
+    pub metrics: Metrics,
+    pub stats: LoopStats,
+}
+
+/// Duplicates every sample into two sinks (e.g. the metrics trace and the recorder).
+pub struct Tee<'a, A, B>(pub &'a mut A, pub &'a mut B);
+
+impl<A: Telemetry, B: Telemetry> Telemetry for Tee<'_, A, B> {
+    fn sample(&mut self, s: &Sample) {
+        self.0.sample(s);
+        self.1.sample(s);
+    }
+    fn event(&mut self, t: f64, text: &str) {
+        self.0.event(t, text);
+        self.1.event(t, text);
+    }
+}
+
+/// A sink that drops everything (no recorder).
+pub struct Discard;
+
+impl Telemetry for Discard {
+    fn sample(&mut self, _: &Sample) {}
+}
+
+impl RunSpec {
+    /// Resolves one point of a plan (no sweep left): loads the vehicle and controller,
+    /// applies the `vehicle.*`, `controller.*` and `backend.*` overrides, validates all.
+    pub fn from_plan(plan: &Plan) -> Result<Self> {
+        let c = &plan.config;
+        let vehicle = c.vehicle_config()?.build()?;
+        let mut controller = Controller::load(&c.controller)?;
+        for (key, value) in c.overrides_for("controller.") {
+            let v = value.as_f64().filter(|v| v.is_finite()).ok_or_else(|| {
+                Error::Config(format!("controller.{key} must be a finite number, got {value}"))
+            })?;
+            match key.as_str() {
+                "outer_kp" => controller.outer_kp = v,
+                _ => {
+                    return Err(Error::Config(format!(
+                        "controller.{key} cannot be overridden (only controller.outer_kp can)"
+                    )));
+                }
+            }
+        }
+        let sim: SimConfig = apply_overrides(&SimConfig::default(), "backend.", &c.overrides)?;
+        sim.validate()?;
+        Ok(Self {
+            vehicle,
+            controller,
+            sim,
+            backend: c.backend,
+            trim_mode: c.trim,
+            seed: c.seed,
+            record_rate_hz: c.record_rate_hz,
+            timeline: plan.timeline.clone(),
+        })
+    }
+
+    fn loop_config(&self) -> LoopConfig {
+        LoopConfig {
+            step_s: self.sim.step_s,
+            record_rate_hz: self.record_rate_hz,
+            gust_amplitude: self.sim.gust_amplitude_deg.to_radians(),
+        }
+    }
+
+    /// Flies the nonlinear prediction of this run (deterministic; no noise).
+    pub fn predict(&self) -> Result<Vec<Sample>> {
+        let t = trim(&self.vehicle, self.trim_mode)?;
+        let cfg = self.loop_config();
+        let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
+        let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
+        let mut cascade = self.controller.cascade();
+        fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut out)?;
+        Ok(out)
+    }
+
+    /// Runs the backend through the schedule, publishing to `telemetry` as it goes;
+    /// `prediction` is what [`RunSpec::predict`] returned.
+    pub fn execute<T: Telemetry>(&self, prediction: Vec<Sample>, telemetry: &mut T) -> Result<RunOutcome> {
+        self.sim.validate()?;
+        let t = trim(&self.vehicle, self.trim_mode)?;
+        let cfg = self.loop_config();
+        let mut trace = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
+        let mut cascade = self.controller.cascade();
+        let mut sink = Tee(&mut trace, telemetry);
+        let stats = match self.backend {
+            Backend::Sim => {
+                let lin = linearize(&self.vehicle, &t);
+                let backend = SimTransducer::new(&self.vehicle, &t, &self.sim, self.seed)?;
+                // Tare over 0.2 s with the surfaces at trim, as the rig does before a run.
+                let tare = (0.2 / cfg.step_s).round() as usize;
+                let mut plant =
+                    HybridPlant::new(backend, Mount::of(&self.vehicle), &lin, &t, cfg.step_s, tare);
+                fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
+            }
+            Backend::Nonlinear => {
+                let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
+                fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
+            }
+            Backend::Rig => {
+                return Err(Error::Config("the rig backend is not available in this build yet".into()));
+            }
+        };
+        let set = MetricSettings::spec(t.state.theta);
+        let metrics = compute(&trace, &prediction, &self.timeline.steps, &set);
+        Ok(RunOutcome { trace, prediction, metrics, stats })
+    }
+
+    /// Prediction, then the run, without a recorder.
+    pub fn run(&self) -> Result<RunOutcome> {
+        let prediction = self.predict()?;
+        self.execute(prediction, &mut Discard)
+    }
+}
