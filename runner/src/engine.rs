@@ -11,8 +11,8 @@ use crate::trim::Trim;
 use crate::vehicle::{Surfaces, Vehicle};
 use crate::{Error, Result};
 
-/// Loop timing: the plant step and how often a sample is published.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Loop timing: the plant step and how often a sample is published; and the stop flag.
+#[derive(Clone, Debug)]
 pub struct LoopConfig {
     /// Plant step h, s (default 1 ms).
     pub step_s: f64,
@@ -20,7 +20,13 @@ pub struct LoopConfig {
     pub record_rate_hz: f64,
     /// Gust amplitude when the timeline switches the gust on without one, rad.
     pub gust_amplitude: f64,
+    /// Raised by another thread to end the run early.
+    pub stop: Option<StopFlag>,
 }
+
+/// A flag another thread raises to stop a run (operator abort, cancel); the loop
+/// reads it once per controller period and never blocks on it.
+pub type StopFlag = std::sync::Arc<std::sync::atomic::AtomicBool>;
 
 /// One published telemetry sample: what a person plots together.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -58,6 +64,8 @@ pub struct LoopStats {
     pub steps: u64,
     pub controller_updates: u64,
     pub samples: u64,
+    /// Stopped early by the stop flag, at this time (s).
+    pub stopped_at: Option<f64>,
 }
 
 /// How many whole plant steps make `period`, or an error naming both.
@@ -127,6 +135,11 @@ pub fn fly<P: Plant, T: Telemetry>(
         let r = cursor.state(t);
         let theta_ref = trim.state.theta + r.theta_ref_rad;
         if k % control_every == 0 {
+            if cfg.stop.as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
+                stats.stopped_at = Some(t);
+                telemetry.event(t, "stopped");
+                break;
+            }
             let s = &obs.state;
             q_ref = cascade.outer_kp() * (theta_ref - s.theta);
             let want = trim.surfaces.cav + cascade.step(theta_ref, s.theta, s.q);

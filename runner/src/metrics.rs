@@ -3,11 +3,11 @@
 
 use crate::engine::Sample;
 use crate::plan::Step;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Per-step results, units in the names as stored.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepMetrics {
     pub index: usize,
     pub t0: f64,

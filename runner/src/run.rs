@@ -3,7 +3,7 @@
 //! metrics of spec §12 against the prediction.
 
 use crate::controller::Controller;
-use crate::engine::{LoopConfig, LoopStats, Sample, Telemetry, fly, sample_count};
+use crate::engine::{LoopConfig, LoopStats, Sample, StopFlag, Telemetry, fly, sample_count};
 use crate::linearize::linearize;
 use crate::metrics::{MetricSettings, Metrics, compute};
 use crate::plan::{Backend, Plan, Timeline, apply_overrides};
@@ -24,6 +24,10 @@ pub struct RunSpec {
     pub seed: u64,
     pub record_rate_hz: f64,
     pub timeline: Timeline,
+    /// Raised by another thread to stop the run early.
+    pub stop: Option<StopFlag>,
+    /// The rig to use when `backend` is `rig` (None: a rig run fails with "no rig configured").
+    pub rig: Option<crate::rig::RigConfig>,
 }
 
 /// What a run produced: the recorded trace, the prediction at the same times, metrics.
@@ -87,6 +91,8 @@ impl RunSpec {
             seed: c.seed,
             record_rate_hz: c.record_rate_hz,
             timeline: plan.timeline.clone(),
+            stop: None,
+            rig: None,
         })
     }
 
@@ -95,13 +101,14 @@ impl RunSpec {
             step_s: self.sim.step_s,
             record_rate_hz: self.record_rate_hz,
             gust_amplitude: self.sim.gust_amplitude_deg.to_radians(),
+            stop: self.stop.clone(),
         }
     }
 
     /// Flies the nonlinear prediction of this run (deterministic; no noise).
     pub fn predict(&self) -> Result<Vec<Sample>> {
         let t = trim(&self.vehicle, self.trim_mode)?;
-        let cfg = self.loop_config();
+        let cfg = LoopConfig { stop: None, ..self.loop_config() };
         let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
         let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
         let mut cascade = self.controller.cascade();
@@ -133,7 +140,15 @@ impl RunSpec {
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
             Backend::Rig => {
-                return Err(Error::Config("the rig backend is not available in this build yet".into()));
+                let rig = self.rig.as_ref().ok_or_else(|| {
+                    Error::Config("no rig configured: a rig run needs a [rig] configuration".into())
+                })?;
+                let lin = linearize(&self.vehicle, &t);
+                let backend = crate::rig::RigBackend::connect(rig, &self.vehicle, t.surfaces)?;
+                let mount = backend.mount();
+                let tare = (0.2 / cfg.step_s).round() as usize;
+                let mut plant = HybridPlant::new(backend, mount, &lin, &t, cfg.step_s, tare);
+                fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
         };
         let set = MetricSettings::spec(t.state.theta);

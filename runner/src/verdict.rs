@@ -4,7 +4,7 @@
 
 use crate::engine::Sample;
 use crate::metrics::{MetricSettings, Metrics, compute};
-use crate::plan::{Assertion, Expectation, Plan, Scope, Signal, metric_info};
+use crate::plan::{Assertion, Expectation, Plan, Scope, Signal, Window, metric_info};
 use serde::{Deserialize, Serialize};
 
 /// Severities, lowest to highest: a check can only raise a run's verdict.
@@ -100,6 +100,19 @@ fn signal(s: &Sample, sig: Signal, theta0: f64) -> f64 {
     }
 }
 
+/// A window as an engineer would say it.
+fn window_text(w: &Window) -> String {
+    match w {
+        Window::Run => "over the whole run".into(),
+        Window::Between { from_s, to_s } => format!("from {from_s} s to {to_s} s"),
+        Window::Segment { label, after_s } => {
+            format!("in segment '{label}' from {after_s} s after its start")
+        }
+        Window::EachStep { after_s, for_s: None } => format!("from {after_s} s after each step to its end"),
+        Window::EachStep { after_s, for_s: Some(d) } => format!("from {after_s} s after each step for {d} s"),
+    }
+}
+
 fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check {
     let unit = if a.signal == Signal::Q { "deg/s" } else { "deg" };
     let (mut worst, mut first_fail, mut seen) = (None::<f64>, None::<f64>, 0usize);
@@ -120,7 +133,7 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
     }
     let deg = |v: f64| v.to_degrees();
     let bound = format!("{} {} {unit}", a.bound.op.name(), deg(a.bound.value));
-    let name = format!("{} {bound} over {:?}", a.signal.name(), a.window);
+    let name = format!("{} {bound} {}", a.signal.name(), window_text(&a.window));
     let (verdict, message) = match (seen, first_fail) {
         (0, _) => (Verdict::Inconclusive, "the window holds no samples".to_string()),
         (_, None) => (Verdict::Pass, format!("worst {:.4} {unit}", deg(worst.unwrap_or(0.0)))),

@@ -35,6 +35,8 @@ fn spec(backend: Backend, noise: bool, seed: u64, step_deg: f64) -> RunSpec {
         seed,
         record_rate_hz: 200.0,
         timeline: paper_timeline(step_deg),
+        stop: None,
+        rig: None,
     }
 }
 

@@ -3,7 +3,7 @@
 
 mod cascade;
 mod file;
-mod hash;
+
 mod number;
 mod state_space;
 
@@ -142,7 +142,7 @@ impl Controller {
             "C": s.c.iter().map(|&x| z(x)).collect::<Vec<_>>(),
             "D": z(s.d),
         });
-        format!("fnv1a64:{:016x}", hash::fnv1a64(canonical.to_string().as_bytes()))
+        format!("fnv1a64:{:016x}", crate::hash::fnv1a64(canonical.to_string().as_bytes()))
     }
 
     /// A fresh runtime instance of this controller, state zero.

@@ -1,4 +1,5 @@
-//! A content hash of a controller (spec §9), so a run records exactly which dynamics ran.
+//! Content hashes (FNV-1a, 64 bits) of controllers (spec §9) and scenario sources, so a
+//! run records exactly what ran.
 
 /// FNV-1a, 64 bits, over `bytes`.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
