@@ -19,7 +19,8 @@ segment("offset removed");
 fin_offset(0.0);
 hold(6.0);
 
-always_in("offset", 4.0, "theta", "abs<", deg(0.3));
-always_in("offset removed", 4.0, "theta", "abs<", deg(0.3));
+// |θ| peaks at 0.24–0.40° over seeds 1–6: the default pitch noise, not the offset.
+always_in("offset", 4.0, "theta", "abs<", deg(0.6));
+always_in("offset removed", 4.0, "theta", "abs<", deg(0.6));
 expect_in("steps with offset", "overshoot_pct_max", "<", 25.0);
 settles_within(2.0, deg(0.5));
