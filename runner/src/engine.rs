@@ -111,6 +111,8 @@ pub fn fly<P: Plant, T: Telemetry>(
     let mut cmd = trim.surfaces;
     let (mut q_ref, mut saturated) = (0.0, false);
     let (cav_lim, fin_lim) = (vehicle.cav_limit, vehicle.fin_limit);
+    // Backend events are formatted into one buffer reserved up front: no allocation in the loop.
+    let mut text = String::with_capacity(256);
 
     for k in 0..=steps {
         let t = k as f64 * h;
@@ -135,6 +137,12 @@ pub fn fly<P: Plant, T: Telemetry>(
         let r = cursor.state(t);
         let theta_ref = trim.state.theta + r.theta_ref_rad;
         if k % control_every == 0 {
+            plant.drain_events(&mut |e| {
+                use std::fmt::Write;
+                text.clear();
+                let _ = write!(text, "{e}");
+                telemetry.event(t, &text);
+            });
             if cfg.stop.as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
                 stats.stopped_at = Some(t);
                 telemetry.event(t, "stopped");

@@ -4,7 +4,7 @@
 use super::{Observation, Plant};
 use crate::discretize::zoh;
 use crate::linearize::LinearModel;
-use crate::transducer::{Gust, Mount, TransducerBackend, Wrench};
+use crate::transducer::{BackendEvent, Gust, Mount, TransducerBackend, Wrench};
 use crate::trim::Trim;
 use crate::vehicle::{State, Surfaces};
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
@@ -64,6 +64,10 @@ impl<B: TransducerBackend> Plant for HybridPlant<B> {
 
     fn set_gust(&mut self, t: f64, gust: Gust) {
         self.backend.set_gust(t, gust);
+    }
+
+    fn drain_events(&mut self, out: &mut dyn FnMut(BackendEvent)) {
+        self.backend.drain_events(out);
     }
 
     #[inline]

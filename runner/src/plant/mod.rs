@@ -9,7 +9,7 @@ mod nonlinear;
 pub use hybrid::HybridPlant;
 pub use nonlinear::NonlinearPlant;
 
-use crate::transducer::{Counts, Gust, SurfaceForces};
+use crate::transducer::{BackendEvent, Counts, Gust, SurfaceForces};
 use crate::vehicle::{State, Surfaces};
 
 /// Everything one step of a plant makes known: the motion and what produced it.
@@ -37,4 +37,6 @@ pub trait Plant {
     fn set_gust(&mut self, t: f64, gust: Gust);
     /// Advances one loop step ending at `t` and returns what it observed.
     fn step(&mut self, t: f64) -> Observation;
+    /// Hands over the faults and state changes the backend saw since the last call.
+    fn drain_events(&mut self, _out: &mut dyn FnMut(BackendEvent)) {}
 }

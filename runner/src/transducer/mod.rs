@@ -3,6 +3,9 @@
 //! cavitator and fin z-forces.
 
 pub mod sim;
+mod event;
+
+pub use event::{BackendEvent, EventSource};
 
 use crate::vehicle::Vehicle;
 use nalgebra::{Matrix3, Vector3};
@@ -126,6 +129,10 @@ pub trait TransducerBackend {
     fn set_gust(&mut self, t: f64, gust: Gust);
     /// Advances the backend to time `t` and returns the newest reading.
     fn read(&mut self, t: f64) -> Reading;
+    /// Hands every fault or state change since the last call to `out` (lost or reordered
+    /// records, bad status, stale stream, checksum errors …). Never allocates; the default
+    /// has none to report.
+    fn drain_events(&mut self, _out: &mut dyn FnMut(BackendEvent)) {}
 }
 
 #[cfg(test)]
