@@ -1,10 +1,10 @@
-//! `hssv rig-emulator` as a real process over loopback: the `rig` backend flies a short
-//! maneuver against it and matches the in-process simulated backend; an independent
+//! `hssv rig-emulator` as a real process over loopback: the `rig` backend flies the
+//! paper's maneuver against it and matches the in-process simulated backend; an independent
 //! Python RDT client (standard library only) and, when installed, the off-the-shelf
 //! `NetFT` package talk to it as to a Net F/T.
 
 use runner::controller::Controller;
-use runner::plan::{Action, Backend, Event, Timeline};
+use runner::plan::{Backend, Timeline};
 use runner::rig::RigConfig;
 use runner::run::RunSpec;
 use runner::transducer::sim::SimConfig;
@@ -45,16 +45,14 @@ fn emulator(extra: &[&str]) -> Emulator {
     Emulator { rdt_port: port("rdt_port="), link_port: port("link_port="), child }
 }
 
-/// Settle 0.5 s, step to 5° for 2 s, back to 0° for 1.5 s.
+/// The paper's Fig. 12 maneuver (spec §11), compiled from the scenario library: 62 s.
 fn maneuver() -> Timeline {
-    let ev = |t_s: f64, action: Action| Event { t_s, action, at: None };
-    let events = vec![
-        ev(0.5, Action::PitchRef { theta_ref_rad: 5f64.to_radians() }),
-        ev(2.5, Action::PitchRef { theta_ref_rad: 0.0 }),
-    ];
-    let mut t = Timeline { duration_s: 4.0, events, steps: vec![], segments: vec![] };
-    t.derive();
-    t
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper/fig12_tracking_and_gust.rhai");
+    let options = runner::scenario::ScenarioOptions::default();
+    runner::scenario::compile_file(std::path::Path::new(path), &options)
+        .expect("the paper scenario compiles")
+        .plan
+        .timeline
 }
 
 fn spec(backend: Backend, rig: Option<RigConfig>) -> RunSpec {
@@ -103,8 +101,8 @@ fn rig_backend_against_the_emulator_matches_the_simulated_backend() {
     assert!(f > 90.0, "fit {f}");
     assert!(rms_deg < 0.3, "RMS difference {rms_deg}°");
     assert!(peak > 4.5 && peak < 6.5, "the step was flown: peak {peak}°");
-    // Real time: 0.2 s of tare plus the 4 s maneuver.
-    assert!(wall >= 4.1, "paced in real time: {wall} s");
+    // Real time: 0.2 s of tare plus the 62 s maneuver.
+    assert!(wall >= 62.0, "paced in real time: {wall} s");
     // The surfaces the loop saw were the emulator's measured servo positions.
     let moved = on_rig.trace.iter().map(|s| s.obs.surfaces.cav.abs()).fold(0.0, f64::max);
     assert!(moved > 1f64.to_radians(), "{moved}");
