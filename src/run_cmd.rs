@@ -41,6 +41,7 @@ pub fn run(args: &RunArgs) -> runner::Result<(String, u8)> {
         scenario_hash: source_hash(&source),
         threads: 0,
         stop: None,
+        realtime: false,
     };
     let total = plan.run_count();
     let bar = (std::io::stderr().is_terminal() && !args.json).then(|| {

@@ -66,6 +66,7 @@ fn spec(backend: Backend, rig: Option<RigConfig>) -> RunSpec {
         record_rate_hz: 200.0,
         timeline: maneuver(),
         stop: None,
+        realtime: false,
         rig,
     }
 }

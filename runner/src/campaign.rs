@@ -28,6 +28,8 @@ pub struct RunOptions {
     pub threads: usize,
     /// Raised to stop the runs early (cancel, abort); they end with verdict `aborted`.
     pub stop: Option<crate::engine::StopFlag>,
+    /// Pace simulated runs to wall-clock time (a live demo; rig runs always are).
+    pub realtime: bool,
 }
 
 /// The result of one run: what was run, what it measured and how it was judged.
@@ -94,6 +96,7 @@ pub fn run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
 fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) -> Result<RunResult> {
     let mut spec = RunSpec::from_plan(point)?;
     spec.stop = opts.stop.clone();
+    spec.realtime = opts.realtime;
     let (index, params) = params_of(point);
     let prediction = spec.predict()?;
     let controller_hash = spec.controller.content_hash();

@@ -4,6 +4,7 @@
 //! never waits on a reader and never runs script code: it walks a plan's `Timeline`.
 
 use crate::controller::{Cascade, limit};
+use crate::pacer::{LoopTiming, Pacer};
 use crate::plan::{Action, Timeline};
 use crate::plant::{Observation, Plant};
 use crate::transducer::Gust;
@@ -22,6 +23,8 @@ pub struct LoopConfig {
     pub gust_amplitude: f64,
     /// Raised by another thread to end the run early.
     pub stop: Option<StopFlag>,
+    /// Keep wall-clock time: each step waits for its absolute deadline (rig runs, live demos).
+    pub realtime: bool,
 }
 
 /// A flag another thread raises to stop a run (operator abort, cancel); the loop
@@ -66,6 +69,8 @@ pub struct LoopStats {
     pub samples: u64,
     /// Stopped early by the stop flag, at this time (s).
     pub stopped_at: Option<f64>,
+    /// Period jitter and overruns, for a real-time run.
+    pub timing: Option<LoopTiming>,
 }
 
 /// How many whole plant steps make `period`, or an error naming both.
@@ -113,8 +118,12 @@ pub fn fly<P: Plant, T: Telemetry>(
     let (cav_lim, fin_lim) = (vehicle.cav_limit, vehicle.fin_limit);
     // Backend events are formatted into one buffer reserved up front: no allocation in the loop.
     let mut text = String::with_capacity(256);
+    let mut pacer = cfg.realtime.then(|| Pacer::new(h));
 
     for k in 0..=steps {
+        if let Some(p) = pacer.as_mut() {
+            p.wait(k);
+        }
         let t = k as f64 * h;
         for e in cursor.advance(t) {
             match &e.action {
@@ -169,5 +178,6 @@ pub fn fly<P: Plant, T: Telemetry>(
         obs = plant.step(t + h);
         stats.steps += 1;
     }
+    stats.timing = pacer.map(|p| p.timing());
     Ok(stats)
 }

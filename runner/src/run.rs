@@ -26,6 +26,8 @@ pub struct RunSpec {
     pub timeline: Timeline,
     /// Raised by another thread to stop the run early.
     pub stop: Option<StopFlag>,
+    /// Pace the loop to wall-clock time (always on for the rig).
+    pub realtime: bool,
     /// The rig to use when `backend` is `rig` (None: a rig run fails with "no rig configured").
     pub rig: Option<crate::rig::RigConfig>,
 }
@@ -92,6 +94,7 @@ impl RunSpec {
             record_rate_hz: c.record_rate_hz,
             timeline: plan.timeline.clone(),
             stop: None,
+            realtime: false,
             rig: None,
         })
     }
@@ -102,13 +105,14 @@ impl RunSpec {
             record_rate_hz: self.record_rate_hz,
             gust_amplitude: self.sim.gust_amplitude_deg.to_radians(),
             stop: self.stop.clone(),
+            realtime: self.realtime || self.backend == Backend::Rig,
         }
     }
 
     /// Flies the nonlinear prediction of this run (deterministic; no noise).
     pub fn predict(&self) -> Result<Vec<Sample>> {
         let t = trim(&self.vehicle, self.trim_mode)?;
-        let cfg = LoopConfig { stop: None, ..self.loop_config() };
+        let cfg = LoopConfig { stop: None, realtime: false, ..self.loop_config() };
         let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
         let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
         let mut cascade = self.controller.cascade();
@@ -152,7 +156,11 @@ impl RunSpec {
             }
         };
         let set = MetricSettings::spec(t.state.theta);
-        let metrics = compute(&trace, &prediction, &self.timeline.steps, &set);
+        let mut metrics = compute(&trace, &prediction, &self.timeline.steps, &set);
+        if let Some(timing) = stats.timing {
+            metrics.values.insert("loop_jitter_p99_us".into(), timing.jitter_p99_us);
+            metrics.values.insert("loop_overruns".into(), timing.overruns as f64);
+        }
         Ok(RunOutcome { trace, prediction, metrics, stats })
     }
 

@@ -36,6 +36,7 @@ fn spec(backend: Backend, noise: bool, seed: u64, step_deg: f64) -> RunSpec {
         record_rate_hz: 200.0,
         timeline: paper_timeline(step_deg),
         stop: None,
+        realtime: false,
         rig: None,
     }
 }

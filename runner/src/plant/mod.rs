@@ -4,9 +4,11 @@
 //! nonlinear plant is the prediction (spec §3, RK4).
 
 mod hybrid;
+mod linear;
 mod nonlinear;
 
 pub use hybrid::HybridPlant;
+pub use linear::LinearPlant;
 pub use nonlinear::NonlinearPlant;
 
 use crate::transducer::{BackendEvent, Counts, Gust, SurfaceForces};
