@@ -1,16 +1,16 @@
-//! Hand-written JSON for the hot path: one reused byte buffer, numbers formatted with
-//! integer arithmetic (no serde_json, no allocation once the buffer has grown).
+//! Hand-written JSON for the hot path: flat objects written straight into the chunk buffer,
+//! numbers formatted with integer arithmetic (no serde_json, no allocation per message).
 
-/// Decimal places kept for every float field (in its recorded unit: deg, deg/s, m/s, N, Hz).
-/// 1e-6 deg is far below any sensor's resolution and keeps messages short and compressible.
-pub const DECIMALS: u32 = 6;
-const SCALE: f64 = 1e6;
-const SCALE_INT: u64 = 1_000_000;
-/// Beyond this |value · SCALE| the integer path would lose exactness: use shortest round-trip.
-const FIXED_LIMIT: f64 = 9.0e15;
+/// Decimal places kept for every float field, in its recorded unit: 1e-4 deg, deg/s, m/s, N,
+/// Hz. Digits are what the compressor pays for; this resolution is below what the rig measures.
+pub const DECIMALS: u32 = 4;
+const SCALE_INT: u64 = 10u64.pow(DECIMALS);
+const SCALE: f64 = SCALE_INT as f64;
+/// Beyond this |value · 10^DECIMALS| the integer path could round wrongly: shortest round-trip.
+const FIXED_LIMIT: f64 = 4.0e15;
 
 /// The key text `,"NAME":` of a field, built at compile time (the leading comma of the first
-/// field becomes the opening brace in [`JsonBuf::end`]).
+/// field becomes the opening brace in [`Json::close`]).
 macro_rules! key {
     ($name:literal) => {
         concat!(",\"", $name, "\":")
@@ -18,66 +18,67 @@ macro_rules! key {
 }
 pub(crate) use key;
 
-/// A flat JSON object under construction in a reused buffer. Keys come from [`key!`].
-#[derive(Debug, Default)]
-pub struct JsonBuf {
-    buf: Vec<u8>,
+/// A flat JSON object being appended to a buffer. Keys come from [`key!`]; call
+/// [`Json::close`] when done.
+pub struct Json<'a> {
+    buf: &'a mut Vec<u8>,
+    start: usize,
 }
 
-impl JsonBuf {
-    /// An empty buffer with room for a typical message.
-    pub fn new() -> Self {
-        Self { buf: Vec::with_capacity(512) }
+impl<'a> Json<'a> {
+    /// Starts an object at the end of `buf`.
+    #[inline]
+    pub fn new(buf: &'a mut Vec<u8>) -> Self {
+        let start = buf.len();
+        Self { buf, start }
     }
 
-    /// Starts a new object, dropping the previous contents (keeps the capacity).
+    /// Closes the object: the first field's comma becomes `{`, and `}` is appended.
     #[inline]
-    pub fn begin(&mut self) {
-        self.buf.clear();
-    }
-
-    /// Closes the object and returns the message bytes.
-    #[inline]
-    pub fn end(&mut self) -> &[u8] {
-        match self.buf.first_mut() {
+    pub fn close(self) {
+        match self.buf.get_mut(self.start) {
             Some(c) => *c = b'{',
             None => self.buf.push(b'{'),
         }
         self.buf.push(b'}');
-        &self.buf
+    }
+
+    #[inline(always)]
+    fn key(&mut self, key: &str) {
+        self.buf.extend_from_slice(key.as_bytes());
     }
 
     /// A float field, rounded to [`DECIMALS`] places; non-finite values are written as null.
-    #[inline]
+    #[inline(always)]
     pub fn f64(&mut self, key: &str, x: f64) {
-        self.buf.extend_from_slice(key.as_bytes());
-        put_f64(&mut self.buf, x);
+        self.key(key);
+        put_f64(self.buf, x);
     }
 
     /// An integer field.
-    #[inline]
+    #[inline(always)]
     pub fn int<I: itoa::Integer>(&mut self, key: &str, x: I) {
-        self.buf.extend_from_slice(key.as_bytes());
+        self.key(key);
         self.buf.extend_from_slice(itoa::Buffer::new().format(x).as_bytes());
     }
 
     /// A boolean field.
-    #[inline]
+    #[inline(always)]
     pub fn bool(&mut self, key: &str, x: bool) {
-        self.buf.extend_from_slice(key.as_bytes());
+        self.key(key);
         self.buf.extend_from_slice(if x { b"true" } else { b"false" });
     }
 
     /// A string field, escaped per RFC 8259.
     pub fn str(&mut self, key: &str, s: &str) {
-        self.buf.extend_from_slice(key.as_bytes());
-        put_str(&mut self.buf, s);
+        self.key(key);
+        put_str(self.buf, s);
     }
 
     /// A Foxglove time field `{"sec":S,"nsec":N}` from nanoseconds.
     pub fn time(&mut self, key: &str, ns: u64) {
         let (sec, nsec) = ((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32);
-        self.buf.extend_from_slice(key.as_bytes());
+        self.key(key);
         self.buf.extend_from_slice(b"{\"sec\":");
         self.buf.extend_from_slice(itoa::Buffer::new().format(sec).as_bytes());
         self.buf.extend_from_slice(b",\"nsec\":");
@@ -86,44 +87,91 @@ impl JsonBuf {
     }
 }
 
-/// Appends `x` rounded to [`DECIMALS`] places without trailing zeros (`1.5`, `-0.000123`,
+/// "00" … "99": two digits per lookup.
+const PAIRS: &[u8; 200] = b"\
+0001020304050607080910111213141516171819\
+2021222324252627282930313233343536373839\
+4041424344454647484950515253545556575859\
+6061626364656667686970717273747576777879\
+8081828384858687888990919293949596979899";
+
+/// Appends `x` rounded to [`DECIMALS`] places without trailing zeros (`1.5`, `-0.0123`,
 /// `0`), `null` if not finite, and the shortest round-trip form if too large for the fixed path.
-#[inline]
+#[inline(always)]
 pub fn put_f64(buf: &mut Vec<u8>, x: f64) {
-    if !x.is_finite() {
-        buf.extend_from_slice(b"null");
+    const D: usize = DECIMALS as usize;
+    let s = (x * SCALE).abs();
+    if s.is_nan() || s >= FIXED_LIMIT {
+        put_f64_slow(buf, x);
         return;
     }
-    let scaled = (x * SCALE).round();
-    if scaled.abs() >= FIXED_LIMIT {
-        buf.extend_from_slice(zmij::Buffer::new().format_finite(x).as_bytes());
-        return;
-    }
-    if scaled == 0.0 {
+    // `s` is finite and below 2^52 here, so the (cheaper) signed conversion is exact.
+    let n = (s + 0.5) as i64 as u64;
+    if n == 0 {
         buf.push(b'0');
         return;
     }
-    if scaled < 0.0 {
-        buf.push(b'-');
+    let mut tmp = [0u8; 32];
+    let mut len = 0;
+    if x < 0.0 {
+        tmp[0] = b'-';
+        len = 1;
     }
-    let n = scaled.abs() as u64;
     let (int, mut frac) = (n / SCALE_INT, n % SCALE_INT);
-    buf.extend_from_slice(itoa::Buffer::new().format(int).as_bytes());
-    if frac == 0 {
-        return;
+    if int < 10 {
+        tmp[len] = b'0' + int as u8;
+        len += 1;
+    } else if int < 100 {
+        tmp[len..len + 2].copy_from_slice(pair(int));
+        len += 2;
+    } else {
+        let mut b = itoa::Buffer::new();
+        let d = b.format(int).as_bytes();
+        tmp[len..len + d.len()].copy_from_slice(d);
+        len += d.len();
     }
-    let mut width = DECIMALS as usize;
-    while frac % 10 == 0 {
-        frac /= 10;
-        width -= 1;
+    if frac != 0 {
+        tmp[len] = b'.';
+        let first = len + 1;
+        let mut at = first + D;
+        if D % 2 == 1 {
+            at -= 1;
+            tmp[at] = b'0' + (frac % 10) as u8;
+            frac /= 10;
+        }
+        while at > first {
+            at -= 2;
+            tmp[at..at + 2].copy_from_slice(pair(frac % 100));
+            frac /= 100;
+        }
+        let mut trailing = 0;
+        let mut f = n % SCALE_INT;
+        while f.is_multiple_of(10) {
+            f /= 10;
+            trailing += 1;
+        }
+        len = first + D - trailing;
     }
-    let mut digits = [b'0'; DECIMALS as usize];
-    for d in digits[..width].iter_mut().rev() {
-        *d = b'0' + (frac % 10) as u8;
-        frac /= 10;
+    // A fixed-size copy and a truncate beat a variable-length memcpy call.
+    let old = buf.len();
+    buf.extend_from_slice(&tmp);
+    buf.truncate(old + len);
+}
+
+/// The two digits of `v` < 100.
+#[inline(always)]
+fn pair(v: u64) -> &'static [u8] {
+    let i = 2 * v as usize;
+    &PAIRS[i..i + 2]
+}
+
+#[cold]
+fn put_f64_slow(buf: &mut Vec<u8>, x: f64) {
+    if x.is_finite() {
+        buf.extend_from_slice(zmij::Buffer::new().format_finite(x).as_bytes());
+    } else {
+        buf.extend_from_slice(b"null");
     }
-    buf.push(b'.');
-    buf.extend_from_slice(&digits[..width]);
 }
 
 /// Appends `s` as a JSON string literal.
@@ -168,17 +216,20 @@ mod tests {
 
     #[test]
     fn floats_are_rounded_to_fixed_decimals_without_trailing_zeros() {
+        assert_eq!(DECIMALS, 4, "the cases below are written for 4 decimals");
         assert_eq!(f(0.0), "0");
         assert_eq!(f(-0.0), "0");
         assert_eq!(f(1.5), "1.5");
         assert_eq!(f(-2.0), "-2");
         assert_eq!(f(4.39), "4.39");
-        assert_eq!(f(0.000123), "0.000123");
-        assert_eq!(f(-0.0001234567), "-0.000123");
-        assert_eq!(f(1e-9), "0");
-        assert_eq!(f(-1e-9), "0");
-        assert_eq!(f(57.29577951308232), "57.29578");
-        assert_eq!(f(123456.0000004), "123456");
+        assert_eq!(f(0.0123), "0.0123");
+        assert_eq!(f(-0.00012345), "-0.0001");
+        assert_eq!(f(0.00004), "0");
+        assert_eq!(f(-0.00004), "0");
+        assert_eq!(f(57.29577951308232), "57.2958");
+        assert_eq!(f(-1234567.89994), "-1234567.8999");
+        assert_eq!(f(99.99996), "100");
+        assert_eq!(f(123456.00000004), "123456");
         assert_eq!(f(f64::NAN), "null");
         assert_eq!(f(f64::INFINITY), "null");
         assert_eq!(f(f64::NEG_INFINITY), "null");
@@ -188,12 +239,17 @@ mod tests {
 
     #[test]
     fn floats_parse_back_within_half_a_unit_of_the_last_place() {
-        let mut x = -1234.56789;
-        while x < 1234.0 {
+        let half = 0.5 / SCALE;
+        let mut x = -12345.6789;
+        while x < 12345.0 {
             let s = f(x);
             let back: f64 = s.parse().unwrap();
-            assert!((back - x).abs() <= 0.5e-6 + 1e-12, "{x} -> {s}");
+            assert!((back - x).abs() <= half * (1.0 + 1e-9), "{x} -> {s}");
             x += 0.987654321;
+        }
+        for x in [1e11, -3.7e11, 4.1e-5, 0.99995, 9.99949999] {
+            let back: f64 = f(x).parse().unwrap();
+            assert!((back - x).abs() <= half * (1.0 + 1e-9), "{x} -> {}", f(x));
         }
     }
 
@@ -209,16 +265,18 @@ mod tests {
 
     #[test]
     fn objects_are_flat_with_a_time_field() {
-        let mut j = JsonBuf::new();
-        j.begin();
-        assert_eq!(j.end(), b"{}");
-        j.begin();
+        let mut buf = b"xyz".to_vec();
+        Json::new(&mut buf).close();
+        assert_eq!(buf, b"xyz{}");
+        buf.clear();
+        let mut j = Json::new(&mut buf);
         j.time(key!("timestamp"), 1_000_000_005);
         j.bool(key!("on"), true);
         j.f64(key!("x_deg"), 0.25);
         j.int(key!("n"), -3i32);
         j.str(key!("s"), "a");
-        let v: serde_json::Value = serde_json::from_slice(j.end()).unwrap();
+        j.close();
+        let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
         let want = serde_json::json!({"timestamp": {"sec": 1, "nsec": 5}, "on": true, "x_deg": 0.25, "n": -3, "s": "a"});
         assert_eq!(v, want);
     }

@@ -1,13 +1,16 @@
-//! A minimal MCAP writer (spec: mcap.dev/spec) built for the hot path: a message is one
-//! memcpy into the open chunk's buffer; a flush compresses the chunk in one zstd call and
-//! writes it with its message indexes in one `write`. The `mcap` crate's writer streams every
-//! record field through zstd and two CRC layers (~0.4 µs a message, 3× our whole budget).
+//! A minimal MCAP writer (spec: mcap.dev/spec) built for the hot path: a message's JSON is
+//! written straight into the open chunk's buffer; a flush compresses the chunk in one zstd call
+//! and writes it with its message indexes in one `write`. (The `mcap` crate's writer streams
+//! every record field through zstd and two CRC layers: ~0.4 µs a message, 3× our budget.)
 //! Records here are checked against the `mcap` crate's strict reader in the tests.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, Write};
 
+use super::json::Json;
+
+/// The 8 bytes that open and close every MCAP file.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 mod op {
@@ -28,8 +31,6 @@ mod op {
 
 /// Opcode + u64 length.
 const RECORD_PREFIX: usize = 9;
-/// A message record's fixed part: channel id, sequence, log time, publish time.
-const MESSAGE_HEADER: usize = 2 + 4 + 8 + 8;
 
 struct Schema {
     id: u16,
@@ -127,22 +128,31 @@ impl McapFile {
         id
     }
 
-    /// Appends a message to the open chunk: no I/O, no allocation once the buffers have grown.
+    /// Appends a message to the open chunk, its JSON body written by `body` straight into the
+    /// chunk buffer: no I/O, no allocation once the buffers have grown.
     #[inline]
-    pub fn message(&mut self, channel: u16, sequence: u32, log_time: u64, data: &[u8]) {
-        let offset = self.chunk.len() as u64;
+    pub fn message(&mut self, channel: u16, sequence: u32, log_time: u64, body: impl FnOnce(&mut Json<'_>)) {
+        let at = self.chunk.len();
         let c = &mut self.chunk;
         c.push(op::MESSAGE);
-        c.extend_from_slice(&((MESSAGE_HEADER + data.len()) as u64).to_le_bytes());
+        c.extend_from_slice(&[0; 8]);
         c.extend_from_slice(&channel.to_le_bytes());
         c.extend_from_slice(&sequence.to_le_bytes());
         c.extend_from_slice(&log_time.to_le_bytes());
         c.extend_from_slice(&log_time.to_le_bytes());
-        c.extend_from_slice(data);
+        let mut j = Json::new(c);
+        body(&mut j);
+        j.close();
+        end(c, at);
         if let Some(list) = self.index.get_mut(channel as usize) {
-            list.push((log_time, offset));
+            list.push((log_time, at as u64));
         }
         self.chunk_times = Some(widen(self.chunk_times, log_time));
+    }
+
+    /// Sets the zstd level of the chunks closed from now on.
+    pub fn set_zstd_level(&mut self, level: i32) -> io::Result<()> {
+        self.zstd.set_compression_level(level)
     }
 
     /// Uncompressed bytes in the open chunk.

@@ -3,24 +3,22 @@
 //! file readable up to its last flushed chunk (at most [`FLUSH_PERIOD_S`] of run lost).
 //!
 //! The file is written as `PATH.part` and renamed to `PATH` by [`Recorder::finish`]. Log
-//! time is ns from the run start (`Sample::t` in s); publish time equals log time. Angles
-//! are radians inside the runner and degrees only in the recorded `_deg` fields. Floats are
-//! rounded to [`DECIMALS`] decimal places in their recorded unit (1e-6 deg, 1e-6 N …);
-//! non-finite values are written as `null`. Chunks are zstd level [`ZSTD_LEVEL`].
+//! time (= publish time) is ns from the run start (`Sample::t` in s). Angles are radians
+//! inside the runner and degrees only in the recorded `_deg` fields. Floats are rounded to
+//! [`DECIMALS`] decimal places in their recorded unit (1e-4 deg, deg/s, m/s, N, Hz); non-finite
+//! values are written as `null`. Chunks (one per second of run) are zstd level [`ZSTD_LEVEL`].
 //!
 //! | topic | schema | fields (unit in the name) |
 //! |---|---|---|
-//! | `/state` | `hssv.State` | `u_m_s`, `w_m_s`, `q_deg_s`, `theta_deg`, `theta_ref_deg`, `q_ref_deg_s` |
-//! | `/surfaces` | `hssv.Surfaces` | `cav_cmd_deg`, `fin_cmd_deg`, `saturated` (bool), `cav_deg`, `fin_deg` (actual), `cav_n`, `fin_n` (decomposed z-forces rel. trim) |
-//! | `/transducer` | `hssv.Transducer` | `fx_counts`, `fy_counts`, `fz_counts`, `tx_counts`, `ty_counts`, `tz_counts` (raw, sensor axes), `status` (0 healthy) |
-//! | `/gust` | `hssv.Gust` | `on` (bool), `angle_deg` (flow angle at the fins), `amplitude_deg`, `frequency_hz` |
-//! | `/prediction` | `hssv.Prediction` | `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, same sample times) |
+//! | `/sample` | `hssv.Sample` | `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections), `saturated`; `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_on`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy) |
+//! | `/prediction` | `hssv.Prediction` | `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
 //! | `/events` | `foxglove.Log` | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
 //!
 //! Metadata records: `run` (scenario, scenario_hash, plan, parameters, seed, backend,
 //! controller_id, controller_hash, vehicle, software_version, plus [`RunInfo::extra`]) when
 //! the file is opened; `results` (verdict, samples, `metric.NAME`…) when it is finished.
-//! See `docs/recording.md`.
+//! The writer is our own (`mcap_file`, checked against the `mcap` crate's strict readers in
+//! the tests); reading uses the `mcap` crate. See `docs/recording.md`.
 
 mod json;
 mod mcap_file;

@@ -40,63 +40,37 @@ const fn flag(name: &'static str, description: &'static str) -> Field {
     Field { name, kind: Kind::Boolean, description }
 }
 
-/// Motion of the vehicle and the pitch references, one message per sample.
-pub const STATE: ChannelDef = ChannelDef {
-    topic: "/state",
-    schema: "hssv.State",
-    description: "Vehicle motion (absolute, body axes) and the pitch references",
+/// Everything the loop publishes at a sample time (one `engine::Sample`), in one wide message:
+/// a person plots these together, and one wide message is far cheaper than several narrow ones.
+pub const SAMPLE: ChannelDef = ChannelDef {
+    topic: "/sample",
+    schema: "hssv.Sample",
+    description: "One telemetry sample of the loop: vehicle motion (absolute, body axes), pitch references, surface commands and actual deflections, decomposed surface forces, gust, and the raw transducer record. Floats are rounded to 4 decimals; null means not finite",
     fields: &[
+        num("theta_deg", "Pitch angle theta, deg"),
+        num("q_deg_s", "Pitch rate q, deg/s"),
         num("u_m_s", "Axial velocity u, m/s"),
         num("w_m_s", "Plunge velocity w, m/s"),
-        num("q_deg_s", "Pitch rate q, deg/s"),
-        num("theta_deg", "Pitch angle theta, deg"),
         num("theta_ref_deg", "Pitch reference theta_ref, deg"),
         num("q_ref_deg_s", "Outer-loop pitch-rate reference q_ref, deg/s"),
-    ],
-};
-
-/// Surface commands, actual deflections and the decomposed surface forces.
-pub const SURFACES: ChannelDef = ChannelDef {
-    topic: "/surfaces",
-    schema: "hssv.Surfaces",
-    description: "Surface commands after limiting, actual deflections, and the z-forces decomposed from the transducer (relative to trim)",
-    fields: &[
         num("cav_cmd_deg", "Cavitator command (absolute, after limiting), deg"),
-        num("fin_cmd_deg", "Fin command (absolute, after limiting), deg"),
-        flag("saturated", "The controller asked for more than the cavitator limit"),
         num("cav_deg", "Actual cavitator deflection, deg"),
+        num("fin_cmd_deg", "Fin command (absolute, after limiting), deg"),
         num("fin_deg", "Actual fin deflection, deg"),
-        num("cav_n", "Cavitator z-force relative to trim, N"),
-        num("fin_n", "Fin z-force relative to trim, N"),
-    ],
-};
-
-/// The raw transducer record and its status word.
-pub const TRANSDUCER: ChannelDef = ChannelDef {
-    topic: "/transducer",
-    schema: "hssv.Transducer",
-    description: "Raw 6-axis transducer counts in sensor axes (not tared) and the device status",
-    fields: &[
-        int("fx_counts", "Force x, counts"),
-        int("fy_counts", "Force y, counts"),
-        int("fz_counts", "Force z, counts"),
-        int("tx_counts", "Torque x, counts"),
-        int("ty_counts", "Torque y, counts"),
-        int("tz_counts", "Torque z, counts"),
-        int("status", "Device status word; 0 is healthy"),
-    ],
-};
-
-/// The gust generator's setting and the flow angle it produces.
-pub const GUST: ChannelDef = ChannelDef {
-    topic: "/gust",
-    schema: "hssv.Gust",
-    description: "Gust generator setting and the gust flow angle at the fins",
-    fields: &[
-        flag("on", "Gust generator switched on"),
-        num("angle_deg", "Gust flow angle at the fins, deg"),
-        num("amplitude_deg", "Gust amplitude A_g, deg"),
-        num("frequency_hz", "Gust frequency f_g, Hz"),
+        flag("saturated", "The controller asked for more than the cavitator limit"),
+        num("cav_n", "Cavitator z-force relative to trim, decomposed from the transducer, N"),
+        num("fin_n", "Fin z-force relative to trim, decomposed from the transducer, N"),
+        num("gust_angle_deg", "Gust flow angle at the fins, deg"),
+        flag("gust_on", "Gust generator switched on"),
+        num("gust_amplitude_deg", "Gust amplitude A_g, deg"),
+        num("gust_frequency_hz", "Gust frequency f_g, Hz"),
+        int("fx_counts", "Raw transducer force x (sensor axes, not tared), counts"),
+        int("fy_counts", "Raw transducer force y (sensor axes, not tared), counts"),
+        int("fz_counts", "Raw transducer force z (sensor axes, not tared), counts"),
+        int("tx_counts", "Raw transducer torque x (sensor axes, not tared), counts"),
+        int("ty_counts", "Raw transducer torque y (sensor axes, not tared), counts"),
+        int("tz_counts", "Raw transducer torque z (sensor axes, not tared), counts"),
+        int("status", "Transducer status word; 0 is healthy"),
     ],
 };
 
@@ -104,7 +78,7 @@ pub const GUST: ChannelDef = ChannelDef {
 pub const PREDICTION: ChannelDef = ChannelDef {
     topic: "/prediction",
     schema: "hssv.Prediction",
-    description: "Nonlinear-model prediction of the same run, at the same sample times",
+    description: "Nonlinear-model prediction of the same run, at the same sample times. Floats are rounded to 4 decimals; null means not finite",
     fields: &[
         num("theta_deg", "Predicted pitch angle theta, deg"),
         num("q_deg_s", "Predicted pitch rate q, deg/s"),
@@ -115,7 +89,7 @@ pub const PREDICTION: ChannelDef = ChannelDef {
 };
 
 /// Every JSON channel with a generated schema, in channel-id order.
-pub const CHANNELS: [ChannelDef; 5] = [STATE, SURFACES, TRANSDUCER, GUST, PREDICTION];
+pub const CHANNELS: [ChannelDef; 2] = [SAMPLE, PREDICTION];
 
 /// Topic of the event log.
 pub const EVENTS_TOPIC: &str = "/events";
@@ -133,13 +107,11 @@ pub fn json_schema(def: &ChannelDef) -> String {
         };
         props.insert(f.name.into(), json!({ "type": ty, "description": f.description }));
     }
-    let required: Vec<&str> = def.fields.iter().map(|f| f.name).collect();
     json!({
         "title": def.schema,
         "description": def.description,
         "type": "object",
         "properties": props,
-        "required": required,
     })
     .to_string()
 }

@@ -11,8 +11,10 @@ use crate::plant::Observation;
 use crate::transducer::{Gust, SurfaceForces};
 use crate::vehicle::{State, Surfaces};
 
-/// Decimal rounding of the recorded floats, plus slack for the deg conversion.
-const TOL: f64 = 0.5e-6 + 1e-9;
+/// Half the last recorded decimal place, plus slack for the deg conversion.
+fn tol() -> f64 {
+    0.5 * 10f64.powi(-(DECIMALS as i32)) + 1e-9
+}
 
 fn temp_path(name: &str) -> PathBuf {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -37,7 +39,7 @@ fn sample(i: usize, k: f64) -> Sample {
         theta_ref: if t > 0.2 { 5f64.to_radians() } else { 0.0 },
         q_ref: 0.1 * x,
         cmd: Surfaces { cav: 0.05 * x, fin: -0.02 },
-        saturated: i % 50 == 0,
+        saturated: i.is_multiple_of(50),
         gust: Gust { on: t > 0.5, amplitude: 1f64.to_radians(), frequency_hz: 0.5 },
     }
 }
@@ -116,35 +118,44 @@ fn a_recorded_run_reads_back_with_every_channel_and_value() {
     let log = &r.channels[EVENTS_TOPIC];
     assert_eq!((log.schema_name.as_str(), log.schema_encoding.as_str()), (LOG_SCHEMA, "jsonschema"));
 
-    for (i, m) in r.topic("/state").iter().enumerate() {
-        let s = sample(i, 0.0);
-        assert!((num(&m.value, "theta_deg") - s.obs.state.theta.to_degrees()).abs() <= TOL);
-        assert!((num(&m.value, "q_deg_s") - s.obs.state.q.to_degrees()).abs() <= TOL);
-        assert!((num(&m.value, "u_m_s") - s.obs.state.u).abs() <= TOL);
-        assert!((num(&m.value, "theta_ref_deg") - s.theta_ref.to_degrees()).abs() <= TOL);
+    for (i, m) in r.topic("/sample").iter().enumerate() {
+        let (s, v) = (sample(i, 0.0), &m.value);
+        let o = &s.obs;
+        let close =
+            |key: &str, want: f64| assert!((num(v, key) - want).abs() <= tol(), "{key} #{i}: {v} vs {want}");
+        close("theta_deg", o.state.theta.to_degrees());
+        close("q_deg_s", o.state.q.to_degrees());
+        close("u_m_s", o.state.u);
+        close("w_m_s", o.state.w);
+        close("theta_ref_deg", s.theta_ref.to_degrees());
+        close("q_ref_deg_s", s.q_ref.to_degrees());
+        close("cav_cmd_deg", s.cmd.cav.to_degrees());
+        close("cav_deg", o.surfaces.cav.to_degrees());
+        close("fin_cmd_deg", s.cmd.fin.to_degrees());
+        close("fin_deg", o.surfaces.fin.to_degrees());
+        close("cav_n", o.forces.cav);
+        close("fin_n", o.forces.fin);
+        close("gust_angle_deg", o.gust_angle.to_degrees());
+        close("gust_amplitude_deg", s.gust.amplitude.to_degrees());
+        close("gust_frequency_hz", s.gust.frequency_hz);
+        assert_eq!(v["saturated"], s.saturated);
+        assert_eq!(v["gust_on"], s.gust.on);
+        let counts: Vec<i64> = ["fx_counts", "fy_counts", "fz_counts", "tx_counts", "ty_counts", "tz_counts"]
+            .iter()
+            .map(|k| v[*k].as_i64().unwrap())
+            .collect();
+        assert_eq!(counts, o.counts.map(i64::from));
+        assert_eq!(v["status"], o.status);
     }
-    for (i, m) in r.topic("/surfaces").iter().enumerate() {
-        let s = sample(i, 0.0);
-        assert!((num(&m.value, "cav_n") - s.obs.forces.cav).abs() <= TOL);
-        assert!((num(&m.value, "cav_cmd_deg") - s.cmd.cav.to_degrees()).abs() <= TOL);
-        assert_eq!(m.value["saturated"], s.saturated);
-    }
-    for (i, m) in r.topic("/transducer").iter().enumerate() {
-        let s = sample(i, 0.0);
-        assert_eq!(m.value["fz_counts"], s.obs.counts[2]);
-        assert_eq!(m.value["tz_counts"], s.obs.counts[5]);
-        assert_eq!(m.value["status"], s.obs.status);
-    }
-    let gust = r.topic("/gust");
-    assert_eq!(gust[0].value["on"], false);
-    assert_eq!(gust[200].value["on"], true);
-    assert!((num(&gust[200].value, "amplitude_deg") - 1.0).abs() <= TOL);
+    assert_eq!(r.topic("/sample")[200].value["gust_on"], true);
     for (m, p) in r.topic("/prediction").iter().zip(&prediction) {
-        assert!((num(&m.value, "theta_deg") - p.obs.state.theta.to_degrees()).abs() <= TOL);
-        assert!((num(&m.value, "q_deg_s") - p.obs.state.q.to_degrees()).abs() <= TOL);
-        assert!((num(&m.value, "cav_deg") - p.obs.surfaces.cav.to_degrees()).abs() <= TOL);
-        assert!((num(&m.value, "cav_n") - p.obs.forces.cav).abs() <= TOL);
-        assert!((num(&m.value, "fin_n") - p.obs.forces.fin).abs() <= TOL);
+        let v = &m.value;
+        assert_eq!(m.log_time_ns, log_time_ns(p.t));
+        assert!((num(v, "theta_deg") - p.obs.state.theta.to_degrees()).abs() <= tol());
+        assert!((num(v, "q_deg_s") - p.obs.state.q.to_degrees()).abs() <= tol());
+        assert!((num(v, "cav_deg") - p.obs.surfaces.cav.to_degrees()).abs() <= tol());
+        assert!((num(v, "cav_n") - p.obs.forces.cav).abs() <= tol());
+        assert!((num(v, "fin_n") - p.obs.forces.fin).abs() <= tol());
     }
 
     let ev = r.topic(EVENTS_TOPIC);
@@ -188,7 +199,7 @@ fn the_file_passes_the_mcap_crates_strict_readers() {
     let prediction: Vec<Sample> = (0..n).map(|i| sample(i, 0.3)).collect();
     let mut rec = Recorder::new(&path, &info()).unwrap().with_prediction(prediction).with_flush_period(0.3);
     for i in 0..n {
-        if i % 100 == 0 {
+        if i.is_multiple_of(100) {
             rec.event(i as f64 * 0.005, "marker");
         }
         rec.sample(&sample(i, 0.0));
@@ -196,7 +207,7 @@ fn the_file_passes_the_mcap_crates_strict_readers() {
     let done = rec.finish(Some(&Results::default())).unwrap();
     let buf = std::fs::read(&done).unwrap();
     std::fs::remove_file(&done).unwrap();
-    let total = 5 * n + 5;
+    let total = 2 * n + 5;
 
     // Linear reading checks the chunk CRCs, the data-section CRC and the summary CRC.
     for r in mcap::read::LinearReader::new(&buf).unwrap() {
@@ -211,11 +222,11 @@ fn the_file_passes_the_mcap_crates_strict_readers() {
     let summary = mcap::Summary::read(&buf).unwrap().expect("a summary");
     let stats = summary.stats.as_ref().unwrap();
     assert_eq!(stats.message_count, total as u64);
-    assert_eq!((stats.schema_count, stats.channel_count, stats.metadata_count), (6, 6, 2));
+    assert_eq!((stats.schema_count, stats.channel_count, stats.metadata_count), (3, 3, 2));
     assert_eq!(stats.chunk_count as usize, summary.chunk_indexes.len());
     assert!(summary.chunk_indexes.len() >= 8, "{} chunks", summary.chunk_indexes.len());
     assert_eq!((stats.message_start_time, stats.message_end_time), (0, log_time_ns((n - 1) as f64 * 0.005)));
-    assert_eq!(summary.channels.len(), 6);
+    assert_eq!(summary.channels.len(), 3);
     let mut seen = 0;
     for ci in &summary.chunk_indexes {
         let in_chunk: Vec<_> = summary.stream_chunk(&buf, ci).unwrap().map(Result::unwrap).collect();
@@ -267,7 +278,7 @@ fn a_crash_after_a_flush_leaves_a_file_readable_up_to_the_flush() {
     drop(rec);
     assert!(!path.exists());
     let r = read(&part).unwrap();
-    assert_eq!(r.topic("/state").len(), 200);
+    assert_eq!(r.topic("/sample").len(), 200);
     assert_eq!(r.topic("/prediction").len(), 200);
     std::fs::remove_file(&part).unwrap();
     std::fs::remove_file(&crashed).unwrap();
@@ -291,9 +302,41 @@ fn a_file_cut_inside_a_chunk_reads_up_to_the_previous_chunk() {
     std::fs::write(&cut, &bytes[..flushed as usize + (bytes.len() - flushed as usize) / 3]).unwrap();
     let r = read(&cut).unwrap();
     assert!(!r.complete);
-    assert_eq!(r.topic("/state").len(), 100);
+    assert_eq!(r.topic("/sample").len(), 100);
     std::fs::remove_file(&done).unwrap();
     std::fs::remove_file(&cut).unwrap();
+}
+
+#[test]
+fn the_prediction_is_recorded_as_far_as_it_goes() {
+    let path = temp_path("shortpred");
+    let mut rec = Recorder::new(&path, &info()).unwrap().with_prediction(vec![sample(0, 0.5)]);
+    rec.sample(&sample(0, 0.0));
+    rec.sample(&sample(1, 0.0));
+    let done = rec.finish(None).unwrap();
+    let r = read(&done).unwrap();
+    assert_eq!((r.topic("/sample").len(), r.topic("/prediction").len()), (2, 1));
+    assert!(!r.metadata.contains_key(RESULTS));
+    std::fs::remove_file(&done).unwrap();
+}
+
+#[test]
+fn a_higher_zstd_level_gives_a_smaller_file_with_the_same_content() {
+    let record = |level: i32| {
+        let path = temp_path("level");
+        let mut rec = Recorder::new(&path, &info()).unwrap().with_zstd_level(level);
+        for i in 0..2000 {
+            rec.sample(&sample(i, 0.0));
+        }
+        let done = rec.finish(None).unwrap();
+        let (size, r) = (std::fs::metadata(&done).unwrap().len(), read(&done).unwrap());
+        std::fs::remove_file(&done).unwrap();
+        (size, r)
+    };
+    let (fast, a) = record(ZSTD_LEVEL);
+    let (small, b) = record(9);
+    assert!(small < fast, "{small} vs {fast}");
+    assert_eq!(a.messages, b.messages);
 }
 
 #[test]
@@ -336,7 +379,7 @@ fn a_full_disk_at_open_is_an_error_not_a_panic() {
         return;
     }
     assert!(Recorder::new(&path, &info()).is_err());
-    std::fs::remove_file(&part).unwrap();
+    assert!(std::fs::symlink_metadata(&part).is_err(), "the failed .part is removed");
 }
 
 #[test]
@@ -358,21 +401,28 @@ fn cost_of_recording_a_62_s_run_at_200_hz() {
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
-    let mut mk = |i: usize, k: f64| {
-        let mut s = sample(i, k);
-        s.obs.state.theta += 1e-4 * noise();
-        s.obs.state.q += 1e-3 * noise();
-        s.obs.forces.cav += 0.01 * noise();
-        s.obs.forces.fin += 0.01 * noise();
-        for c in &mut s.obs.counts {
-            *c = 1_000_000 + (2e4 * noise()) as i32;
+    // Like the simulated transducer (transducer/sim.rs defaults): smooth motion, forces with
+    // ~0.02 N of noise, counts with the sensor noise of 0.01 N and 0.001 N m at 1e6 counts per
+    // unit and a bias; the prediction is smooth (no noise).
+    let mut mk = |i: usize| {
+        let mut s = sample(i, 0.0);
+        s.obs.forces.cav += 0.04 * noise();
+        s.obs.forces.fin += 0.04 * noise();
+        let (f, t) = (s.obs.forces.cav + s.obs.forces.fin, s.obs.forces.cav * 0.3);
+        let counts = [0.8, -0.3, 2.5 - f, 0.01, 0.05 + t, -0.02];
+        for (k, c) in s.obs.counts.iter_mut().enumerate() {
+            let sigma = if k < 3 { 0.01 } else { 0.001 };
+            *c = ((counts[k] + sigma * 3.46 * noise()) * 1e6) as i32;
         }
         s
     };
-    let main: Vec<Sample> = (0..n).map(|i| mk(i, 0.0)).collect();
-    let prediction: Vec<Sample> = (0..n).map(|i| mk(i, 0.2)).collect();
-    let (mut best_cpu, mut best_wall, mut size) = (f64::INFINITY, f64::INFINITY, 0);
-    for round in 0..9 {
+    let main: Vec<Sample> = (0..n).map(&mut mk).collect();
+    let prediction: Vec<Sample> = (0..n).map(|i| sample(i, 0.2)).collect();
+    // CPU time is tick-granular on some kernels: measure it over many runs; wall: best run.
+    let rounds = 30;
+    let (mut best_wall, mut size) = (f64::INFINITY, 0);
+    let mut cpu_total = 0.0;
+    for round in 0..=rounds {
         let path = temp_path("cost");
         let prediction = prediction.clone();
         let (c0, t0) = (cpu_s(), std::time::Instant::now());
@@ -383,15 +433,15 @@ fn cost_of_recording_a_62_s_run_at_200_hz() {
         let done = rec.finish(Some(&Results::default())).unwrap();
         let (cpu, wall) = (cpu_s() - c0, t0.elapsed().as_secs_f64());
         if round > 0 {
-            best_cpu = best_cpu.min(cpu);
+            cpu_total += cpu;
             best_wall = best_wall.min(wall);
         }
         size = std::fs::metadata(&done).unwrap().len();
         std::fs::remove_file(&done).unwrap();
     }
     println!(
-        "recording a 62 s run ({n} samples + prediction): {:.2} ms CPU ({:.2} ms wall), {} KiB",
-        best_cpu * 1e3,
+        "recording a 62 s run ({n} samples + prediction): {:.2} ms CPU mean, {:.2} ms wall best, {} KiB",
+        cpu_total / rounds as f64 * 1e3,
         best_wall * 1e3,
         size / 1024
     );

@@ -5,7 +5,7 @@ use std::fs::File;
 use std::io;
 use std::path::{Path, PathBuf};
 
-use super::json::{JsonBuf, key};
+use super::json::{Json, key};
 use super::mcap_file::McapFile;
 use super::meta::{self, Results, RunInfo};
 use super::schema::{self, CHANNELS, Level};
@@ -14,21 +14,19 @@ use crate::{Error, Result};
 
 /// Run time between chunk flushes, s: what a crash can lose at most.
 pub const FLUSH_PERIOD_S: f64 = 1.0;
-/// zstd level of the chunks: 1 is the fastest positive level and still shrinks JSON ~8×.
-pub const ZSTD_LEVEL: i32 = 1;
+/// Default zstd level of the chunks: fast mode −3 costs ~20% less CPU than level 1 for ~30%
+/// larger files (compression is most of the recording cost). See [`Recorder::with_zstd_level`].
+pub const ZSTD_LEVEL: i32 = -3;
 /// A chunk is closed early when its uncompressed records pass this size, bytes.
 const CHUNK_LIMIT: usize = 1 << 20;
 /// Name written into `foxglove.Log` messages.
 const LOG_NAME: &str = "hssv.runner";
 
 // Channel slots: the order of `schema::CHANNELS`, then the event log.
-const STATE: usize = 0;
-const SURFACES: usize = 1;
-const TRANSDUCER: usize = 2;
-const GUST: usize = 3;
-const PREDICTION: usize = 4;
-const EVENTS: usize = 5;
-const SLOTS: usize = 6;
+const SAMPLE: usize = 0;
+const PREDICTION: usize = 1;
+const EVENTS: usize = 2;
+const SLOTS: usize = 3;
 
 /// Records one run into an MCAP file (implements [`Telemetry`]). Never panics and never
 /// blocks on errors: the first error stops the recording and is returned by [`Recorder::finish`].
@@ -38,7 +36,6 @@ pub struct Recorder {
     part: PathBuf,
     ids: [u16; SLOTS],
     seq: [u32; SLOTS],
-    json: JsonBuf,
     prediction: Vec<Sample>,
     samples: u64,
     flush_period_s: f64,
@@ -47,7 +44,7 @@ pub struct Recorder {
     error: Option<Error>,
 }
 
-/// Log time of `t` seconds from the run start, ns (negative or non-finite times clamp to 0).
+/// Log time of `t` seconds from the run start, ns (negative or NaN times give 0).
 #[inline]
 pub fn log_time_ns(t: f64) -> u64 {
     if t > 0.0 { (t * 1e9).round() as u64 } else { 0 }
@@ -62,18 +59,22 @@ pub fn part_path(path: &Path) -> PathBuf {
 
 impl Recorder {
     /// Creates `PATH.part`, writes the `run` metadata, the schemas and channels, and flushes
-    /// them, so even a run that dies at once leaves a readable file. Fails if it cannot be created.
+    /// them, so even a run that dies at once leaves a readable file. Fails (and removes the
+    /// `.part`) if the file cannot be created or written.
     pub fn new(path: impl AsRef<Path>, info: &RunInfo) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let part = part_path(&path);
-        let (file, ids) = open(&part, info).map_err(|source| io_err(&part, source))?;
+        let (file, ids) = open(&part, info).map_err(|source| {
+            // Nothing useful was written: leave no empty `.part` behind.
+            let _ = std::fs::remove_file(&part);
+            io_err(&part, source)
+        })?;
         Ok(Self {
             file: Some(file),
             path,
             part,
             ids,
             seq: [0; SLOTS],
-            json: JsonBuf::new(),
             prediction: Vec::new(),
             samples: 0,
             flush_period_s: FLUSH_PERIOD_S,
@@ -92,6 +93,17 @@ impl Recorder {
     /// Run time between chunk flushes, s (default [`FLUSH_PERIOD_S`]); 0 flushes every sample.
     pub fn with_flush_period(mut self, seconds: f64) -> Self {
         self.flush_period_s = seconds;
+        self
+    }
+
+    /// zstd level of the chunks from now on (default [`ZSTD_LEVEL`]): e.g. 1 or 3 for smaller
+    /// files where CPU does not matter (a single rig run), negative for less CPU.
+    pub fn with_zstd_level(mut self, level: i32) -> Self {
+        if let Some(f) = self.file.as_mut()
+            && let Err(e) = f.set_zstd_level(level)
+        {
+            self.fail(e);
+        }
         self
     }
 
@@ -125,15 +137,14 @@ impl Recorder {
     /// Writes a `foxglove.Log` message at `t` s from the run start.
     pub fn log(&mut self, t: f64, level: Level, message: &str) {
         let ns = log_time_ns(t);
-        let j = &mut self.json;
-        j.begin();
-        j.time(key!("timestamp"), ns);
-        j.int(key!("level"), level as u8);
-        j.str(key!("message"), message);
-        j.str(key!("name"), LOG_NAME);
-        j.str(key!("file"), "");
-        j.int(key!("line"), 0u32);
-        self.put(EVENTS, ns);
+        self.put(EVENTS, ns, |j| {
+            j.time(key!("timestamp"), ns);
+            j.int(key!("level"), level as u8);
+            j.str(key!("message"), message);
+            j.str(key!("name"), LOG_NAME);
+            j.str(key!("file"), "");
+            j.int(key!("line"), 0u32);
+        });
     }
 
     /// Closes the current chunk and hands it to the OS: a crash from here on loses nothing before.
@@ -165,11 +176,11 @@ impl Recorder {
         Ok(std::mem::take(&mut self.path))
     }
 
-    /// Sends the message in `self.json` to channel `slot`.
+    /// Writes one message on channel `slot`, its fields written by `body`.
     #[inline]
-    fn put(&mut self, slot: usize, log_time: u64) {
+    fn put(&mut self, slot: usize, log_time: u64, body: impl FnOnce(&mut Json<'_>)) {
         let Some(f) = self.file.as_mut() else { return };
-        f.message(self.ids[slot], self.seq[slot], log_time, self.json.end());
+        f.message(self.ids[slot], self.seq[slot], log_time, body);
         self.seq[slot] = self.seq[slot].wrapping_add(1);
     }
 
@@ -183,14 +194,13 @@ impl Recorder {
     }
 
     fn write_prediction(&mut self, p: &Sample) {
-        let j = &mut self.json;
-        j.begin();
-        j.f64(key!("theta_deg"), p.obs.state.theta.to_degrees());
-        j.f64(key!("q_deg_s"), p.obs.state.q.to_degrees());
-        j.f64(key!("cav_deg"), p.obs.surfaces.cav.to_degrees());
-        j.f64(key!("cav_n"), p.obs.forces.cav);
-        j.f64(key!("fin_n"), p.obs.forces.fin);
-        self.put(PREDICTION, log_time_ns(p.t));
+        self.put(PREDICTION, log_time_ns(p.t), |j| {
+            j.f64(key!("theta_deg"), p.obs.state.theta.to_degrees());
+            j.f64(key!("q_deg_s"), p.obs.state.q.to_degrees());
+            j.f64(key!("cav_deg"), p.obs.surfaces.cav.to_degrees());
+            j.f64(key!("cav_n"), p.obs.forces.cav);
+            j.f64(key!("fin_n"), p.obs.forces.fin);
+        });
     }
 }
 
@@ -213,54 +223,41 @@ impl Telemetry for Recorder {
         }
         let ns = log_time_ns(smp.t);
         let o = &smp.obs;
-
-        let j = &mut self.json;
-        j.begin();
-        j.f64(key!("u_m_s"), o.state.u);
-        j.f64(key!("w_m_s"), o.state.w);
-        j.f64(key!("q_deg_s"), o.state.q.to_degrees());
-        j.f64(key!("theta_deg"), o.state.theta.to_degrees());
-        j.f64(key!("theta_ref_deg"), smp.theta_ref.to_degrees());
-        j.f64(key!("q_ref_deg_s"), smp.q_ref.to_degrees());
-        self.put(STATE, ns);
-
-        let j = &mut self.json;
-        j.begin();
-        j.f64(key!("cav_cmd_deg"), smp.cmd.cav.to_degrees());
-        j.f64(key!("fin_cmd_deg"), smp.cmd.fin.to_degrees());
-        j.bool(key!("saturated"), smp.saturated);
-        j.f64(key!("cav_deg"), o.surfaces.cav.to_degrees());
-        j.f64(key!("fin_deg"), o.surfaces.fin.to_degrees());
-        j.f64(key!("cav_n"), o.forces.cav);
-        j.f64(key!("fin_n"), o.forces.fin);
-        self.put(SURFACES, ns);
-
-        let j = &mut self.json;
-        let c = &o.counts;
-        j.begin();
-        j.int(key!("fx_counts"), c[0]);
-        j.int(key!("fy_counts"), c[1]);
-        j.int(key!("fz_counts"), c[2]);
-        j.int(key!("tx_counts"), c[3]);
-        j.int(key!("ty_counts"), c[4]);
-        j.int(key!("tz_counts"), c[5]);
-        j.int(key!("status"), o.status);
-        self.put(TRANSDUCER, ns);
-
-        let j = &mut self.json;
-        j.begin();
-        j.bool(key!("on"), smp.gust.on);
-        j.f64(key!("angle_deg"), o.gust_angle.to_degrees());
-        j.f64(key!("amplitude_deg"), smp.gust.amplitude.to_degrees());
-        j.f64(key!("frequency_hz"), smp.gust.frequency_hz);
-        self.put(GUST, ns);
+        self.put(SAMPLE, ns, |j| {
+            let c = &o.counts;
+            j.f64(key!("theta_deg"), o.state.theta.to_degrees());
+            j.f64(key!("q_deg_s"), o.state.q.to_degrees());
+            j.f64(key!("u_m_s"), o.state.u);
+            j.f64(key!("w_m_s"), o.state.w);
+            j.f64(key!("theta_ref_deg"), smp.theta_ref.to_degrees());
+            j.f64(key!("q_ref_deg_s"), smp.q_ref.to_degrees());
+            j.f64(key!("cav_cmd_deg"), smp.cmd.cav.to_degrees());
+            j.f64(key!("cav_deg"), o.surfaces.cav.to_degrees());
+            j.f64(key!("fin_cmd_deg"), smp.cmd.fin.to_degrees());
+            j.f64(key!("fin_deg"), o.surfaces.fin.to_degrees());
+            j.bool(key!("saturated"), smp.saturated);
+            j.f64(key!("cav_n"), o.forces.cav);
+            j.f64(key!("fin_n"), o.forces.fin);
+            j.f64(key!("gust_angle_deg"), o.gust_angle.to_degrees());
+            j.bool(key!("gust_on"), smp.gust.on);
+            j.f64(key!("gust_amplitude_deg"), smp.gust.amplitude.to_degrees());
+            j.f64(key!("gust_frequency_hz"), smp.gust.frequency_hz);
+            j.int(key!("fx_counts"), c[0]);
+            j.int(key!("fy_counts"), c[1]);
+            j.int(key!("fz_counts"), c[2]);
+            j.int(key!("tx_counts"), c[3]);
+            j.int(key!("ty_counts"), c[4]);
+            j.int(key!("tz_counts"), c[5]);
+            j.int(key!("status"), o.status);
+        });
 
         if let Some(p) = self.prediction.get(i).copied() {
             self.write_prediction(&p);
         }
 
         let full = self.file.as_ref().is_some_and(|f| f.chunk_len() > CHUNK_LIMIT);
-        if full || !(smp.t - self.last_flush_t < self.flush_period_s) {
+        let since = smp.t - self.last_flush_t;
+        if full || since >= self.flush_period_s || since.is_nan() {
             self.last_flush_t = smp.t;
             self.flush();
         }
