@@ -1,3 +1,122 @@
-//! The hssv server: REST and WebSocket API, the run queue and the SQLite store.
+//! The hssv server: REST under `/api/v1`, live telemetry over a WebSocket, the persistent
+//! run queue and its scheduler, and the SQLite store. It calls `runner` with plans and
+//! stores what comes back; it holds no physics (see `ARCHITECTURE.md`).
 //!
-//! Not built yet; see `ARCHITECTURE.md`. It depends on `runner` and holds no physics.
+//! [`start`] opens the store, recovers the queue and binds; [`cli`] holds the `serve`,
+//! `submit` and `runs` commands of the `hssv` binary; [`client`] is the HTTP and
+//! WebSocket client they and the tests use.
+
+pub mod api;
+pub mod cli;
+pub mod client;
+pub mod clock;
+pub mod compile;
+pub mod config;
+pub mod error;
+pub mod live;
+pub mod queue;
+pub mod store;
+pub mod submission;
+
+pub use config::Config;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How long a shutdown waits for running runs to store what they have.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
+
+/// Everything a handler can reach; cheap to clone.
+#[derive(Clone)]
+pub struct App {
+    pub store: store::Store,
+    pub hub: Arc<live::Hub>,
+    pub queue: queue::Queue,
+    pub config: Arc<Config>,
+}
+
+/// A server that is listening: its address, and a way to stop it.
+pub struct Running {
+    /// The bound address (the real port when the configuration asked for port 0).
+    pub addr: SocketAddr,
+    stop: tokio::sync::watch::Sender<bool>,
+    task: tokio::task::JoinHandle<Result<(), String>>,
+}
+
+impl Running {
+    /// Asks the server to stop (as Ctrl-C does) and waits until it has.
+    pub async fn stop(self) -> Result<(), String> {
+        let _ = self.stop.send(true);
+        self.task.await.map_err(|e| format!("the server task failed: {e}"))?
+    }
+
+    /// Waits until the server stops (after a signal or [`Running::stop`]).
+    pub async fn wait(self) -> Result<(), String> {
+        self.task.await.map_err(|e| format!("the server task failed: {e}"))?
+    }
+}
+
+/// Opens the data folder and the store, recovers the queue and starts listening. A stop
+/// (Ctrl-C, SIGTERM or [`Running::stop`]) closes live connections, stops running runs
+/// (stored as `interrupted`) and keeps queued runs for the next start.
+pub async fn start(config: Config) -> Result<Running, String> {
+    let config = config.resolved()?;
+    std::fs::create_dir_all(&config.data)
+        .map_err(|e| format!("data folder {}: {e}", config.data.display()))?;
+    let data =
+        config.data.canonicalize().map_err(|e| format!("data folder {}: {e}", config.data.display()))?;
+    let config = Config { data, ..config };
+    let store = store::Store::open(&config.db_path()).await.map_err(|e| e.to_string())?;
+    let hub = Arc::new(live::Hub::new(config.live_default_rate_hz, config.live_max_rate_hz));
+    let queue = queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots)
+        .await
+        .map_err(|e| e.to_string())?;
+    let addr = config.bind_addr()?;
+    let listener =
+        tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let app = App { store: store.clone(), hub: hub.clone(), queue: queue.clone(), config: Arc::new(config) };
+    let router = api::router(app);
+    let (stop, mut stopped) = tokio::sync::watch::channel(false);
+    let task = tokio::spawn(async move {
+        let signal = async move {
+            tokio::select! {
+                _ = stopped.wait_for(|s| *s) => {}
+                _ = shutdown_signal() => {}
+            }
+            // Runs stop and store themselves while the API still answers; then the live
+            // connections close and the listener drains.
+            queue.shut_down(SHUTDOWN_GRACE).await;
+            hub.shut_down();
+        };
+        let served = axum::serve(listener, router).with_graceful_shutdown(signal).await;
+        store.close().await;
+        served.map_err(|e| format!("the server failed: {e}"))
+    });
+    Ok(Running { addr, stop, task })
+}
+
+/// Ctrl-C, or SIGTERM on Unix.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}

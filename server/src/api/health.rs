@@ -1,0 +1,20 @@
+//! `GET /api/v1/health`: the server is up, which version and schema it runs, and the queue's size.
+
+use crate::App;
+use crate::error::ApiResult;
+use axum::Json;
+use axum::extract::State;
+use serde_json::{Value, json};
+
+pub(super) async fn get(State(app): State<App>) -> ApiResult<Json<Value>> {
+    let schema = app.store.schema_version().await?;
+    let q = app.queue.snapshot();
+    Ok(Json(json!({
+        "status": "ok",
+        "version": env!("CARGO_PKG_VERSION"),
+        "schema_version": schema,
+        "queued": q.queued.len(),
+        "running": q.running.len(),
+        "sim_slots": q.sim_slots,
+    })))
+}

@@ -1,0 +1,218 @@
+//! A small client of the server's API for `hssv submit`, `hssv runs` and the tests: plain
+//! HTTP/1.1 on hyper (one connection per request, no TLS) and the live WebSocket on
+//! tungstenite. Needs a Tokio runtime.
+
+use axum::body::Bytes;
+use futures_util::{SinkExt, StreamExt};
+use http_body_util::{BodyExt, Full};
+use hyper::Request;
+use hyper_util::rt::TokioIo;
+use serde_json::Value;
+use tokio::net::TcpStream;
+use tokio_tungstenite::WebSocketStream;
+use tokio_tungstenite::tungstenite::Message;
+
+/// Where the server is: `http://HOST:PORT` (an optional path prefix is kept).
+#[derive(Clone, Debug)]
+pub struct Client {
+    host: String,
+    port: u16,
+    prefix: String,
+}
+
+/// A response: status, headers (lower-case names) and the whole body.
+#[derive(Clone, Debug)]
+pub struct Reply {
+    pub status: u16,
+    pub headers: Vec<(String, String)>,
+    pub body: Vec<u8>,
+}
+
+impl Reply {
+    /// The body as JSON (an error names the status and shows the start of the body).
+    pub fn json(&self) -> Result<Value, String> {
+        serde_json::from_slice(&self.body).map_err(|e| {
+            let text = String::from_utf8_lossy(&self.body);
+            format!("HTTP {}: the answer is not JSON ({e}): {}", self.status, &text[..text.len().min(200)])
+        })
+    }
+
+    /// The body as text.
+    pub fn text(&self) -> String {
+        String::from_utf8_lossy(&self.body).into_owned()
+    }
+
+    /// A header's value by (lower-case) name.
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
+    }
+
+    /// "code: message" of an error response, with a script's located errors one a line.
+    pub fn problem(&self) -> String {
+        match self.json() {
+            Ok(v) => {
+                let mut s = format!(
+                    "{} ({}): {}",
+                    v["code"].as_str().unwrap_or("error"),
+                    self.status,
+                    v["message"].as_str().unwrap_or("")
+                );
+                for e in v["errors"].as_array().into_iter().flatten() {
+                    match (e["line"].as_u64(), e["column"].as_u64()) {
+                        (Some(l), Some(c)) => s.push_str(&format!(
+                            "\n  line {l}, column {c}: {}",
+                            e["message"].as_str().unwrap_or("")
+                        )),
+                        _ => s.push_str(&format!("\n  {}", e["message"].as_str().unwrap_or(""))),
+                    }
+                }
+                s
+            }
+            Err(_) => format!("HTTP {}: {}", self.status, self.text()),
+        }
+    }
+}
+
+impl Client {
+    /// A client of the server at `url` (`http://127.0.0.1:8080`); `https` is not supported.
+    pub fn new(url: &str) -> Result<Self, String> {
+        let rest = url.strip_prefix("http://").ok_or_else(|| {
+            format!("server URL '{url}' must start with http:// (e.g. http://127.0.0.1:8080)")
+        })?;
+        let (authority, prefix) = match rest.find('/') {
+            Some(i) => (&rest[..i], rest[i..].trim_end_matches('/')),
+            None => (rest, ""),
+        };
+        let (host, port) = match authority.rsplit_once(':') {
+            Some((h, p)) if !h.is_empty() => {
+                (h.to_string(), p.parse::<u16>().map_err(|_| format!("server URL '{url}': bad port '{p}'"))?)
+            }
+            _ if !authority.is_empty() => (authority.to_string(), 80),
+            _ => return Err(format!("server URL '{url}' has no host")),
+        };
+        let host = host.trim_start_matches('[').trim_end_matches(']').to_string();
+        Ok(Self { host, port, prefix: prefix.to_string() })
+    }
+
+    /// The base URL.
+    pub fn url(&self) -> String {
+        let host = if self.host.contains(':') { format!("[{}]", self.host) } else { self.host.clone() };
+        format!("http://{host}:{}{}", self.port, self.prefix)
+    }
+
+    async fn connect(&self) -> Result<TcpStream, String> {
+        let s = TcpStream::connect((self.host.as_str(), self.port)).await.map_err(|e| {
+            format!("cannot reach the server at {}: {e} (is `hssv serve` running?)", self.url())
+        })?;
+        let _ = s.set_nodelay(true);
+        Ok(s)
+    }
+
+    /// Sends one request; `body` is (content type, bytes).
+    pub async fn send(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<(&str, Vec<u8>)>,
+    ) -> Result<Reply, String> {
+        let stream = self.connect().await?;
+        let (mut sender, conn) = hyper::client::conn::http1::handshake(TokioIo::new(stream))
+            .await
+            .map_err(|e| format!("HTTP handshake with {}: {e}", self.url()))?;
+        let conn = tokio::spawn(conn);
+        let mut req = Request::builder()
+            .method(method)
+            .uri(format!("{}{path}", self.prefix))
+            .header(hyper::header::HOST, format!("{}:{}", self.host, self.port));
+        let bytes = match body {
+            Some((ct, b)) => {
+                req = req.header(hyper::header::CONTENT_TYPE, ct);
+                Bytes::from(b)
+            }
+            None => Bytes::new(),
+        };
+        let req = req.body(Full::new(bytes)).map_err(|e| format!("bad request {method} {path}: {e}"))?;
+        let resp = sender.send_request(req).await.map_err(|e| format!("{method} {path}: {e}"))?;
+        let status = resp.status().as_u16();
+        let headers = resp
+            .headers()
+            .iter()
+            .map(|(k, v)| (k.as_str().to_string(), v.to_str().unwrap_or("").to_string()))
+            .collect();
+        let body = resp
+            .into_body()
+            .collect()
+            .await
+            .map_err(|e| format!("{method} {path}: reading the answer: {e}"))?;
+        conn.abort();
+        Ok(Reply { status, headers, body: body.to_bytes().to_vec() })
+    }
+
+    /// `GET path`.
+    pub async fn get(&self, path: &str) -> Result<Reply, String> {
+        self.send("GET", path, None).await
+    }
+
+    /// `POST path` with a JSON body.
+    pub async fn post_json(&self, path: &str, body: &Value) -> Result<Reply, String> {
+        self.send("POST", path, Some(("application/json", body.to_string().into_bytes()))).await
+    }
+
+    /// Opens the live WebSocket; `query` is e.g. `status=true&run=3&rate_hz=10` (or empty).
+    pub async fn live(&self, query: &str) -> Result<Live, String> {
+        let stream = self.connect().await?;
+        let host = if self.host.contains(':') { format!("[{}]", self.host) } else { self.host.clone() };
+        let q = if query.is_empty() { String::new() } else { format!("?{query}") };
+        let url = format!("ws://{host}:{}{}/api/v1/live{q}", self.port, self.prefix);
+        let (ws, _) = tokio_tungstenite::client_async(url.as_str(), stream)
+            .await
+            .map_err(|e| format!("WebSocket {url}: {e}"))?;
+        Ok(Live { ws })
+    }
+}
+
+/// A live connection: send subscription messages, read JSON messages.
+pub struct Live {
+    ws: WebSocketStream<TcpStream>,
+}
+
+impl Live {
+    /// Sends one JSON message.
+    pub async fn send(&mut self, v: &Value) -> Result<(), String> {
+        self.ws.send(Message::text(v.to_string())).await.map_err(|e| format!("live: {e}"))
+    }
+
+    /// Sends one text frame as it is (e.g. something that is not JSON).
+    pub async fn send_text(&mut self, text: &str) -> Result<(), String> {
+        self.ws.send(Message::text(text.to_string())).await.map_err(|e| format!("live: {e}"))
+    }
+
+    /// The next JSON message; `None` when the server closed the connection.
+    pub async fn next(&mut self) -> Result<Option<Value>, String> {
+        loop {
+            match self.ws.next().await {
+                None | Some(Ok(Message::Close(_))) => return Ok(None),
+                Some(Ok(Message::Text(t))) => {
+                    return serde_json::from_str(t.as_str())
+                        .map(Some)
+                        .map_err(|e| format!("live: not JSON: {e}"));
+                }
+                Some(Ok(_)) => {}
+                Some(Err(e)) => return Err(format!("live: {e}")),
+            }
+        }
+    }
+
+    /// The next JSON message, or `Ok(None)` when `deadline` passes or the server closed.
+    pub async fn next_before(&mut self, deadline: tokio::time::Instant) -> Result<Option<Value>, String> {
+        match tokio::time::timeout_at(deadline, self.next()).await {
+            Ok(r) => r,
+            Err(_) => Ok(None),
+        }
+    }
+
+    /// Closes the connection politely.
+    pub async fn close(mut self) {
+        let _ = self.ws.close(None).await;
+    }
+}

@@ -1,0 +1,158 @@
+//! From a submitted script to plans the queue can run, under the server's rules: the
+//! script compiles in the runner's sandbox (imports only from the configured library),
+//! the request's backend and overrides apply, vehicles must be presets and controllers
+//! presets or uploaded ones (the server never reads a path a client names), and the plan
+//! must be within its limits. Errors carry line and column, as `hssv check` prints them.
+
+use crate::error::{ApiError, ApiResult, ScriptError};
+use crate::store::Store;
+use runner::plan::{Backend, Plan, PlanLimits};
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Longest scenario name; names become file names of recordings.
+const NAME_MAX: usize = 100;
+
+/// A compiled, checked plan and what the script printed.
+#[derive(Clone, Debug)]
+pub struct Checked {
+    pub plan: Plan,
+    pub log: Vec<String>,
+    /// The controller as the script named it (the plan may name its stored file instead).
+    pub controller: String,
+}
+
+/// What a request may change on a compiled plan.
+#[derive(Clone, Debug, Default)]
+pub struct Adjust {
+    /// Backend to run on instead of the script's.
+    pub backend: Option<String>,
+    /// Dotted-name overrides (`vehicle.*`, `controller.*`, `backend.*`) and `seed`, `tunnel_speed`.
+    pub overrides: BTreeMap<String, Value>,
+}
+
+/// `sha256:<hex>` of a scenario's source text.
+pub fn content_hash(source: &str) -> String {
+    let digest = Sha256::digest(source.as_bytes());
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    format!("sha256:{hex}")
+}
+
+/// Checks a scenario name: it names recordings on disk, so letters, digits, `-`, `_`, `.` only.
+pub fn check_name(name: &str) -> ApiResult<()> {
+    let ok_chars = name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if name.is_empty() || name.len() > NAME_MAX || !ok_chars || name.starts_with('.') {
+        return Err(ApiError::invalid(format!(
+            "scenario name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_' or '.' (not starting with '.')"
+        )));
+    }
+    Ok(())
+}
+
+fn script_error(e: &runner::Error) -> ScriptError {
+    match e {
+        runner::Error::Scenario { line, column, message } => {
+            ScriptError { line: Some(*line), column: Some(*column), message: message.clone() }
+        }
+        other => ScriptError { line: None, column: None, message: other.to_string() },
+    }
+}
+
+/// Compiles `source` as scenario `name` (blocking: run it off the async workers).
+pub fn compile(source: &str, name: &str, lib: Option<&Path>) -> ApiResult<Checked> {
+    let options =
+        runner::scenario::ScenarioOptions { lib_dir: lib.map(Path::to_path_buf), ..Default::default() };
+    match runner::scenario::compile_str(source, name, &options) {
+        Ok(c) => {
+            let controller = c.plan.config.controller.clone();
+            Ok(Checked { plan: c.plan, log: c.log, controller })
+        }
+        Err(e) => Err(ApiError::script(format!("the script does not compile: {e}"), vec![script_error(&e)])),
+    }
+}
+
+/// Applies a request's backend and overrides to a compiled plan.
+pub fn adjust(plan: &mut Plan, adjust: &Adjust) -> ApiResult<()> {
+    if let Some(b) = &adjust.backend {
+        plan.config.backend = Backend::parse(b).map_err(|e| ApiError::invalid(format!("backend: {e}")))?;
+    }
+    for (name, value) in &adjust.overrides {
+        match name.as_str() {
+            "seed" => {
+                plan.config.seed = value.as_u64().ok_or_else(|| {
+                    ApiError::invalid(format!("seed must be a whole number >= 0, got {value}"))
+                })?;
+            }
+            "tunnel_speed" => {
+                let v = value.as_f64().filter(|v| v.is_finite() && *v > 0.0);
+                plan.config.tunnel_speed_m_s = Some(v.ok_or_else(|| {
+                    ApiError::invalid(format!("tunnel_speed must be > 0 m/s, got {value}"))
+                })?);
+            }
+            _ => {
+                runner::plan::check_override(name, value)
+                    .map_err(|e| ApiError::invalid(format!("override {name}: {e}")))?;
+                plan.config.overrides.insert(name.clone(), value.clone());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Replaces the plan's controller by the stored file of an uploaded one when it names one
+/// (by hash or name), and refuses names that are paths on the server.
+pub async fn resolve(plan: &mut Plan, store: &Store, data: &Path) -> ApiResult<()> {
+    let vehicle = plan.config.vehicle.clone();
+    if !runner::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
+        let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
+        return Err(ApiError::invalid(format!(
+            "vehicle '{vehicle}' is not a preset of this server (known: {}); the server does not read vehicle files",
+            known.join(", ")
+        )));
+    }
+    let controller = plan.config.controller.clone();
+    if runner::controller::Controller::preset_names().any(|n| n == controller) {
+        return Ok(());
+    }
+    match store.controller(&controller).await? {
+        Some(row) => {
+            plan.config.controller = controller_file(data, &row.file).display().to_string();
+            Ok(())
+        }
+        None => {
+            let known: Vec<_> = runner::controller::Controller::preset_names().collect();
+            Err(ApiError::invalid(format!(
+                "controller '{controller}' is neither a preset (known: {}) nor an uploaded controller's name or hash; \
+                 upload it with POST /api/v1/controllers",
+                known.join(", ")
+            )))
+        }
+    }
+}
+
+/// The absolute path of a stored controller file.
+pub fn controller_file(data: &Path, file: &str) -> PathBuf {
+    let p = data.join(file);
+    p.canonicalize().unwrap_or(p)
+}
+
+/// Checks the plan against the limits (blocking: it loads the vehicle and controller);
+/// every violation becomes a located error.
+pub fn validate(plan: &Plan) -> ApiResult<()> {
+    let violations = plan.violations(&PlanLimits::default());
+    if violations.is_empty() {
+        return Ok(());
+    }
+    let errors: Vec<ScriptError> = violations
+        .iter()
+        .map(|v| ScriptError {
+            line: v.at.as_ref().map(|l| l.line),
+            column: v.at.as_ref().map(|l| l.column),
+            message: v.message.clone(),
+        })
+        .collect();
+    let lines: Vec<String> = violations.iter().map(ToString::to_string).collect();
+    Err(ApiError::script(format!("plan '{}' breaks its limits: {}", plan.name, lines.join("; ")), errors))
+}

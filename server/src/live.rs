@@ -1,0 +1,549 @@
+//! The live hub (design decision 3): run status events for everyone, and each run's
+//! telemetry for whoever watches it, over the WebSocket `/api/v1/live`.
+//!
+//! The path of a sample: the loop's [`LiveSink`] `try_send`s it into a bounded channel (a
+//! full channel drops it: the loop never waits); the run's forwarder task turns it into one
+//! JSON frame (paced to wall-clock for real-time runs) and broadcasts it; each subscription
+//! decimates to its client's rate and `try_send`s into that connection's own bounded
+//! queue, which one writer task drains into the socket. A slow client fills only its own
+//! queue and loses frames; the loop and the other clients never notice.
+//!
+//! Client → server, text frames of JSON:
+//! `{"op":"subscribe","channel":"status"}`,
+//! `{"op":"subscribe","channel":"telemetry","run":ID,"rate_hz":50}`, and the same with
+//! `"op":"unsubscribe"`. The same subscriptions can be made on connect with the query
+//! `?status=true&run=ID&rate_hz=R`. Server → client: `subscribed`, `unsubscribed`,
+//! `status`, `telemetry`, `event` (a loop marker), `end` (a run's telemetry ended),
+//! `lagged` (frames were dropped for this client) and `error` messages, each with `type`.
+
+use crate::clock::{now_us, rfc3339};
+use crate::store::RunStatus;
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket};
+use futures_util::{SinkExt, StreamExt};
+use runner::engine::{Sample, StopFlag, Telemetry};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use tokio::sync::{broadcast, mpsc, watch};
+
+/// Frames a run's broadcast keeps for subscribers that fall behind.
+const RUN_BROADCAST: usize = 1024;
+/// Status events kept for subscribers that fall behind.
+const STATUS_BROADCAST: usize = 8192;
+/// Messages queued for one client's socket before its telemetry frames are dropped.
+const CLIENT_QUEUE: usize = 256;
+/// How long a closing connection may take to flush its queue.
+const CLOSE_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+/// Capacity of the loop → forwarder channel of a run that is not paced.
+const FAST_RUN_CHANNEL: usize = 4096;
+
+/// One telemetry or loop-event frame of a run, serialised once for every subscriber.
+#[derive(Debug)]
+pub struct Frame {
+    /// Run time, s.
+    pub t: f64,
+    /// A sample (decimated per subscriber) rather than an event or the end (always sent).
+    pub sample: bool,
+    pub text: Utf8Bytes,
+}
+
+struct RunChannel {
+    tx: broadcast::Sender<Arc<Frame>>,
+    /// Live subscriptions: the loop skips publishing when nobody watches a fast run.
+    watchers: Arc<AtomicUsize>,
+}
+
+/// The hub: status broadcast, per-run telemetry broadcasts, and the shutdown signal.
+pub struct Hub {
+    status: broadcast::Sender<Utf8Bytes>,
+    runs: Mutex<HashMap<i64, RunChannel>>,
+    shutdown: watch::Sender<bool>,
+    /// Rate a subscription gets when it asks for none, Hz.
+    pub default_rate_hz: f64,
+    /// Highest rate a subscription may ask for, Hz.
+    pub max_rate_hz: f64,
+}
+
+/// A run's status change, as broadcast to every status subscriber.
+#[derive(Clone, Debug, Serialize)]
+pub struct StatusEvent {
+    pub run: i64,
+    pub campaign: Option<i64>,
+    pub status: &'static str,
+    pub verdict: Option<String>,
+    pub at_ms: i64,
+}
+
+/// A subscription to one run's frames; counts as a watcher until dropped.
+pub struct RunSubscription {
+    pub rx: broadcast::Receiver<Arc<Frame>>,
+    watchers: Arc<AtomicUsize>,
+}
+
+impl Drop for RunSubscription {
+    fn drop(&mut self) {
+        self.watchers.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+impl Hub {
+    /// A hub with the given default and highest telemetry rates.
+    pub fn new(default_rate_hz: f64, max_rate_hz: f64) -> Self {
+        Self {
+            status: broadcast::channel(STATUS_BROADCAST).0,
+            runs: Mutex::new(HashMap::new()),
+            shutdown: watch::channel(false).0,
+            default_rate_hz,
+            max_rate_hz,
+        }
+    }
+
+    fn runs(&self) -> std::sync::MutexGuard<'_, HashMap<i64, RunChannel>> {
+        self.runs.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn channel(&self, run: i64) -> (broadcast::Sender<Arc<Frame>>, Arc<AtomicUsize>) {
+        let mut runs = self.runs();
+        let c = runs.entry(run).or_insert_with(|| RunChannel {
+            tx: broadcast::channel(RUN_BROADCAST).0,
+            watchers: Arc::new(AtomicUsize::new(0)),
+        });
+        (c.tx.clone(), c.watchers.clone())
+    }
+
+    /// Broadcasts a status change to every status subscriber.
+    pub fn publish_status(&self, e: &StatusEvent) {
+        let text = json!({
+            "type": "status",
+            "run": e.run,
+            "campaign": e.campaign,
+            "status": e.status,
+            "verdict": e.verdict,
+            "at": rfc3339(e.at_ms),
+        })
+        .to_string();
+        let _ = self.status.send(text.into());
+    }
+
+    /// Subscribes to one run's telemetry (before or while it runs).
+    pub fn subscribe_run(&self, run: i64) -> RunSubscription {
+        let (tx, watchers) = self.channel(run);
+        watchers.fetch_add(1, Ordering::Relaxed);
+        RunSubscription { rx: tx.subscribe(), watchers }
+    }
+
+    /// Subscribes to every status change.
+    pub fn subscribe_status(&self) -> broadcast::Receiver<Utf8Bytes> {
+        self.status.subscribe()
+    }
+
+    /// Forgets a run's channel: its subscribers see the end of the stream.
+    pub fn close_run(&self, run: i64) {
+        self.runs().remove(&run);
+    }
+
+    /// Tells every connection to close (server shutdown).
+    pub fn shut_down(&self) {
+        let _ = self.shutdown.send(true);
+    }
+
+    /// Starts the forwarder of a run and returns the sink its loop publishes to. With
+    /// `realtime`, frames leave at wall-clock pace (sample time after the first sample),
+    /// and the returned task ends when the last one has left (or `stop` is raised).
+    pub fn start_run(
+        self: &Arc<Self>,
+        run: i64,
+        realtime: bool,
+        expected_samples: usize,
+        stop: StopFlag,
+    ) -> (LiveSink, tokio::task::JoinHandle<()>) {
+        let capacity = if realtime { expected_samples.saturating_add(1024) } else { FAST_RUN_CHANNEL };
+        let (tx, rx) = mpsc::channel(capacity.max(16));
+        let (btx, watchers) = self.channel(run);
+        let sink = LiveSink { tx, watchers, realtime, dropped: 0, events: Vec::new() };
+        let task = tokio::spawn(forward(run, rx, btx, realtime, stop));
+        (sink, task)
+    }
+}
+
+/// What the loop sends: a sample (by value: no allocation per sample) or a marker.
+enum Item {
+    Sample(Sample, i64),
+    Event(f64, String),
+}
+
+/// The loop's live publisher: `try_send` into the run's bounded channel, dropping when it
+/// is full; never waits. Also keeps the loop's markers for the store.
+pub struct LiveSink {
+    tx: mpsc::Sender<Item>,
+    watchers: Arc<AtomicUsize>,
+    realtime: bool,
+    /// Samples dropped because the channel was full.
+    pub dropped: u64,
+    /// The loop's markers (run time, text), stored as the run's events.
+    pub events: Vec<(f64, String)>,
+}
+
+impl Telemetry for LiveSink {
+    fn sample(&mut self, s: &Sample) {
+        if !self.realtime && self.watchers.load(Ordering::Relaxed) == 0 {
+            return;
+        }
+        if self.tx.try_send(Item::Sample(*s, now_us())).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    fn event(&mut self, t: f64, text: &str) {
+        self.events.push((t, text.to_string()));
+        let _ = self.tx.try_send(Item::Event(t, text.to_string()));
+    }
+}
+
+/// One sample as a client sees it: degrees and SI units in the names.
+#[derive(Serialize)]
+struct TelemetryFrame {
+    r#type: &'static str,
+    run: i64,
+    t: f64,
+    theta_deg: f64,
+    theta_ref_deg: f64,
+    q_deg_s: f64,
+    q_ref_deg_s: f64,
+    u_m_s: f64,
+    w_m_s: f64,
+    cav_deg: f64,
+    cav_cmd_deg: f64,
+    fin_deg: f64,
+    fin_cmd_deg: f64,
+    cav_n: f64,
+    fin_n: f64,
+    saturated: bool,
+    gust_on: bool,
+    /// Wall clock when the loop published it, µs since the epoch.
+    loop_us: i64,
+    /// Wall clock when the server sent it to its subscribers, µs since the epoch.
+    sent_us: i64,
+    /// Real-time runs: the wall clock the sample was due at (run start + `t`), µs since the epoch.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    due_us: Option<i64>,
+}
+
+fn telemetry_frame(run: i64, s: &Sample, loop_us: i64, due_us: Option<i64>) -> Frame {
+    let o = &s.obs;
+    let f = TelemetryFrame {
+        r#type: "telemetry",
+        run,
+        t: s.t,
+        theta_deg: o.state.theta.to_degrees(),
+        theta_ref_deg: s.theta_ref.to_degrees(),
+        q_deg_s: o.state.q.to_degrees(),
+        q_ref_deg_s: s.q_ref.to_degrees(),
+        u_m_s: o.state.u,
+        w_m_s: o.state.w,
+        cav_deg: o.surfaces.cav.to_degrees(),
+        cav_cmd_deg: s.cmd.cav.to_degrees(),
+        fin_deg: o.surfaces.fin.to_degrees(),
+        fin_cmd_deg: s.cmd.fin.to_degrees(),
+        cav_n: o.forces.cav,
+        fin_n: o.forces.fin,
+        saturated: s.saturated,
+        gust_on: s.gust.on,
+        loop_us,
+        sent_us: now_us(),
+        due_us,
+    };
+    let text = serde_json::to_string(&f).unwrap_or_default();
+    Frame { t: s.t, sample: true, text: text.into() }
+}
+
+async fn forward(
+    run: i64,
+    mut rx: mpsc::Receiver<Item>,
+    tx: broadcast::Sender<Arc<Frame>>,
+    realtime: bool,
+    stop: StopFlag,
+) {
+    // Real time: run time t is due at `origin + t` (the first item is due when it arrives).
+    let mut origin: Option<(tokio::time::Instant, i64)> = None;
+    while let Some(item) = rx.recv().await {
+        let t = match &item {
+            Item::Sample(s, _) => s.t,
+            Item::Event(t, _) => *t,
+        };
+        let mut due_us = None;
+        if realtime {
+            let t = t.max(0.0);
+            let (start, start_us) = *origin.get_or_insert_with(|| {
+                let back = std::time::Duration::from_secs_f64(t);
+                (tokio::time::Instant::now() - back, now_us() - back.as_micros() as i64)
+            });
+            tokio::time::sleep_until(start + std::time::Duration::from_secs_f64(t)).await;
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            due_us = Some(start_us + (t * 1e6).round() as i64);
+        }
+        if tx.receiver_count() == 0 {
+            continue;
+        }
+        let frame = match item {
+            Item::Sample(s, loop_us) => telemetry_frame(run, &s, loop_us, due_us),
+            Item::Event(t, message) => {
+                let text = json!({"type": "event", "run": run, "t": t, "message": message}).to_string();
+                Frame { t, sample: false, text: text.into() }
+            }
+        };
+        let _ = tx.send(Arc::new(frame));
+    }
+    let end = json!({"type": "end", "run": run}).to_string();
+    let _ = tx.send(Arc::new(Frame { t: f64::INFINITY, sample: false, text: end.into() }));
+}
+
+/// A client message.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClientMessage {
+    op: String,
+    channel: String,
+    #[serde(default)]
+    run: Option<i64>,
+    #[serde(default)]
+    rate_hz: Option<f64>,
+}
+
+/// A subscription asked for on connect or by message.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Want {
+    Status,
+    Telemetry { run: i64, rate_hz: Option<f64> },
+}
+
+/// What the WebSocket handler needs to know about a run before subscribing to it.
+pub type RunLookup = Arc<
+    dyn Fn(i64) -> std::pin::Pin<Box<dyn std::future::Future<Output = Option<RunStatus>> + Send>>
+        + Send
+        + Sync,
+>;
+
+fn error_text(code: &str, message: &str) -> Message {
+    Message::Text(json!({"type": "error", "code": code, "message": message}).to_string().into())
+}
+
+/// Serves one WebSocket connection until the client leaves or the server shuts down.
+pub async fn connection(socket: WebSocket, hub: Arc<Hub>, lookup: RunLookup, initial: Vec<Want>) {
+    let (mut sink, mut stream) = socket.split();
+    let (out, mut out_rx) = mpsc::channel::<Message>(CLIENT_QUEUE);
+    let writer = tokio::spawn(async move {
+        while let Some(m) = out_rx.recv().await {
+            if sink.send(m).await.is_err() {
+                break;
+            }
+        }
+        let _ = sink.close().await;
+    });
+    let mut conn = Conn { hub: hub.clone(), lookup, out: out.clone(), status: None, runs: HashMap::new() };
+    for w in initial {
+        conn.subscribe(w).await;
+    }
+    let mut shutdown = hub.shutdown.subscribe();
+    let mut closing = *shutdown.borrow_and_update();
+    while !closing {
+        tokio::select! {
+            msg = stream.next() => match msg {
+                Some(Ok(Message::Text(t))) => conn.handle(t.as_str()).await,
+                Some(Ok(Message::Binary(_))) => {
+                    let _ = out.send(error_text("invalid_request", "send text frames of JSON")).await;
+                }
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => {}
+            },
+            _ = shutdown.changed() => closing = true,
+        }
+    }
+    conn.clear();
+    drop(conn);
+    drop(out);
+    // Flush what is queued, but never wait long on a client that does not read.
+    let abort = writer.abort_handle();
+    if tokio::time::timeout(CLOSE_GRACE, writer).await.is_err() {
+        abort.abort();
+    }
+}
+
+struct Conn {
+    hub: Arc<Hub>,
+    lookup: RunLookup,
+    out: mpsc::Sender<Message>,
+    status: Option<tokio::task::JoinHandle<()>>,
+    runs: HashMap<i64, tokio::task::JoinHandle<()>>,
+}
+
+impl Conn {
+    fn clear(&mut self) {
+        if let Some(t) = self.status.take() {
+            t.abort();
+        }
+        for (_, t) in self.runs.drain() {
+            t.abort();
+        }
+    }
+
+    async fn reply(&self, v: serde_json::Value) {
+        let _ = self.out.send(Message::Text(v.to_string().into())).await;
+    }
+
+    async fn handle(&mut self, text: &str) {
+        let msg: ClientMessage = match serde_json::from_str(text) {
+            Ok(m) => m,
+            Err(e) => {
+                let code = if e.is_data() { "invalid_request" } else { "invalid_json" };
+                let hint = "expected {\"op\":\"subscribe\"|\"unsubscribe\",\"channel\":\"status\"|\"telemetry\",\"run\":ID,\"rate_hz\":R}";
+                let _ = self.out.send(error_text(code, &format!("{e}; {hint}"))).await;
+                return;
+            }
+        };
+        let want = match (msg.channel.as_str(), msg.run) {
+            ("status", _) => Want::Status,
+            ("telemetry", Some(run)) => Want::Telemetry { run, rate_hz: msg.rate_hz },
+            ("telemetry", None) => {
+                let _ = self
+                    .out
+                    .send(error_text("invalid_request", "a telemetry subscription needs \"run\": ID"))
+                    .await;
+                return;
+            }
+            (other, _) => {
+                let m = format!("unknown channel '{other}' (use status or telemetry)");
+                let _ = self.out.send(error_text("invalid_request", &m)).await;
+                return;
+            }
+        };
+        match msg.op.as_str() {
+            "subscribe" => self.subscribe(want).await,
+            "unsubscribe" => self.unsubscribe(want).await,
+            other => {
+                let m = format!("unknown op '{other}' (use subscribe or unsubscribe)");
+                let _ = self.out.send(error_text("invalid_request", &m)).await;
+            }
+        }
+    }
+
+    async fn unsubscribe(&mut self, want: Want) {
+        match want {
+            Want::Status => {
+                if let Some(t) = self.status.take() {
+                    t.abort();
+                }
+                self.reply(json!({"type": "unsubscribed", "channel": "status"})).await;
+            }
+            Want::Telemetry { run, .. } => {
+                if let Some(t) = self.runs.remove(&run) {
+                    t.abort();
+                }
+                self.reply(json!({"type": "unsubscribed", "channel": "telemetry", "run": run})).await;
+            }
+        }
+    }
+
+    async fn subscribe(&mut self, want: Want) {
+        match want {
+            Want::Status => {
+                if self.status.is_none() {
+                    let rx = self.hub.subscribe_status();
+                    self.status = Some(tokio::spawn(forward_status(rx, self.out.clone())));
+                }
+                self.reply(json!({"type": "subscribed", "channel": "status"})).await;
+            }
+            Want::Telemetry { run, rate_hz } => {
+                let rate = rate_hz.unwrap_or(self.hub.default_rate_hz);
+                if !(rate.is_finite() && rate > 0.0 && rate <= self.hub.max_rate_hz) {
+                    let m = format!("rate_hz must be > 0 and <= {} Hz, got {rate}", self.hub.max_rate_hz);
+                    let _ = self.out.send(error_text("invalid_request", &m)).await;
+                    return;
+                }
+                let Some(status) = (self.lookup)(run).await else {
+                    let _ =
+                        self.out.send(error_text("not_found", &format!("run {run} does not exist"))).await;
+                    return;
+                };
+                if let Some(t) = self.runs.remove(&run) {
+                    t.abort();
+                }
+                let mut status = status;
+                if !status.is_final() {
+                    let sub = self.hub.subscribe_run(run);
+                    // The run may have ended between the look-up and the subscription.
+                    status = (self.lookup)(run).await.unwrap_or(RunStatus::Interrupted);
+                    if status.is_final() {
+                        drop(sub);
+                        self.hub.close_run(run);
+                    } else {
+                        self.runs.insert(run, tokio::spawn(forward_run(sub, self.out.clone(), rate, run)));
+                    }
+                }
+                self.reply(json!({
+                    "type": "subscribed", "channel": "telemetry", "run": run,
+                    "rate_hz": rate, "status": status.as_str(),
+                }))
+                .await;
+            }
+        }
+    }
+}
+
+async fn forward_status(mut rx: broadcast::Receiver<Utf8Bytes>, out: mpsc::Sender<Message>) {
+    loop {
+        match rx.recv().await {
+            Ok(text) => {
+                // Status changes are few: wait for room (this client's task only) rather than drop.
+                if out.send(Message::Text(text)).await.is_err() {
+                    break;
+                }
+            }
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                let m = json!({"type": "lagged", "channel": "status", "dropped": n}).to_string();
+                let _ = out.try_send(Message::Text(m.into()));
+            }
+            Err(broadcast::error::RecvError::Closed) => break,
+        }
+    }
+}
+
+async fn forward_run(mut sub: RunSubscription, out: mpsc::Sender<Message>, rate_hz: f64, run: i64) {
+    let period = 1.0 / rate_hz;
+    let mut next_t = f64::NEG_INFINITY;
+    let mut dropped: u64 = 0;
+    loop {
+        match sub.rx.recv().await {
+            Ok(frame) => {
+                if frame.sample {
+                    if frame.t + 1e-9 < next_t {
+                        continue;
+                    }
+                    next_t = frame.t + period;
+                }
+                let end = frame.t.is_infinite();
+                match out.try_send(Message::Text(frame.text.clone())) {
+                    Ok(()) => {}
+                    Err(mpsc::error::TrySendError::Full(_)) => dropped += 1,
+                    Err(mpsc::error::TrySendError::Closed(_)) => break,
+                }
+                if end {
+                    break;
+                }
+            }
+            Err(broadcast::error::RecvError::Lagged(n)) => dropped += n,
+            Err(broadcast::error::RecvError::Closed) => break,
+        }
+        if dropped > 0 && out.capacity() > CLIENT_QUEUE / 2 {
+            let m =
+                json!({"type": "lagged", "channel": "telemetry", "run": run, "dropped": dropped}).to_string();
+            if out.try_send(Message::Text(m.into())).is_ok() {
+                dropped = 0;
+            }
+        }
+    }
+}

@@ -1,0 +1,574 @@
+//! The persistent run queue and its scheduler (design decision 5).
+//!
+//! The queue *is* the `runs` table: a run is stored `queued` before it is acknowledged,
+//! so a restart never loses one. In memory the scheduler keeps the queued ids ordered by
+//! priority (high first), then submission (FIFO), and two kinds of slot: `sim_slots`
+//! simulated runs at once (`sim` and `nonlinear` backends) and one rig slot (`rig`: the
+//! tunnel is one exclusive resource). A run that cannot start because its kind of slot
+//! is busy does not hold back the runs of the other kind behind it.
+//!
+//! A run executes on a blocking thread (never on the async workers); its result is stored
+//! in one transaction. At start-up, runs left `running` by a server that died are marked
+//! `interrupted`, keeping the partial recording (`NAME.mcap.part`) they left.
+
+use crate::clock::now_ms;
+use crate::live::{Hub, StatusEvent};
+use crate::store::{
+    ArtifactRow, CheckRow, EventRow, FinishedRun, RunStatus, Store, StoreResult, Submission, Submitted,
+    status_event,
+};
+use runner::campaign::{RunOptions, RunResult, run_point};
+use runner::engine::StopFlag;
+use runner::plan::Plan;
+use runner::verdict::Verdict;
+use serde::Serialize;
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Duration;
+
+/// How a run uses the machine: the exclusive rig, or a core for simulation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Slot {
+    Sim,
+    Rig,
+}
+
+impl Slot {
+    /// The slot a backend needs (`rig` is the rig; everything else simulates).
+    pub fn of_backend(backend: &str) -> Self {
+        if backend == "rig" { Self::Rig } else { Self::Sim }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Waiting {
+    id: i64,
+    priority: i64,
+    slot: Slot,
+}
+
+struct Active {
+    slot: Slot,
+    stop: StopFlag,
+    cancel: bool,
+    started_ms: i64,
+}
+
+#[derive(Default)]
+struct State {
+    /// (−priority, id) → run: iteration order is the order runs are taken.
+    queued: BTreeMap<(Reverse<i64>, i64), Waiting>,
+    priority_of: HashMap<i64, i64>,
+    running: HashMap<i64, Active>,
+    sim_busy: usize,
+    rig_busy: Option<i64>,
+    shutting_down: bool,
+}
+
+struct Inner {
+    store: Store,
+    hub: Arc<Hub>,
+    data: PathBuf,
+    sim_slots: usize,
+    state: Mutex<State>,
+    idle: tokio::sync::Notify,
+}
+
+/// The queue and scheduler; cheap to clone.
+#[derive(Clone)]
+pub struct Queue {
+    inner: Arc<Inner>,
+}
+
+/// What a cancel did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cancelled {
+    /// It was queued and is now cancelled.
+    Queued,
+    /// It is running and has been told to stop; it ends `cancelled` with verdict `aborted`.
+    Stopping,
+    /// It is not queued or running (finished, or unknown to the queue).
+    NotActive,
+}
+
+/// A run in the queue's snapshot.
+#[derive(Clone, Debug, Serialize)]
+pub struct QueuedRun {
+    pub id: i64,
+    pub priority: i64,
+    pub slot: Slot,
+    /// 0 is the next to start (of its kind of slot).
+    pub position: usize,
+}
+
+/// A running run in the queue's snapshot.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunningRun {
+    pub id: i64,
+    pub slot: Slot,
+    pub started_ms: i64,
+    pub stopping: bool,
+}
+
+/// The queue as it stands.
+#[derive(Clone, Debug, Serialize)]
+pub struct Snapshot {
+    pub queued: Vec<QueuedRun>,
+    pub running: Vec<RunningRun>,
+    pub sim_slots: usize,
+    pub sim_busy: usize,
+    pub rig_busy: Option<i64>,
+}
+
+/// Relative path of a run's folder under the data folder.
+pub fn run_dir(id: i64) -> PathBuf {
+    Path::new("runs").join(id.to_string())
+}
+
+/// The recording a run left in its folder: the finished `.mcap`, else the `.mcap.part`.
+pub fn find_recording(data: &Path, id: i64) -> Option<ArtifactRow> {
+    let dir = data.join(run_dir(id));
+    let mut found: Vec<(bool, PathBuf, u64)> = std::fs::read_dir(&dir)
+        .ok()?
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let complete = name.ends_with(".mcap");
+            (complete || name.ends_with(".mcap.part"))
+                .then(|| (complete, e.path(), e.metadata().map_or(0, |m| m.len())))
+        })
+        .collect();
+    found.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    let (complete, path, bytes) = found.into_iter().next()?;
+    let rel = path.strip_prefix(data).map_or(path.clone(), Path::to_path_buf);
+    Some(ArtifactRow {
+        kind: "mcap".into(),
+        path: rel.to_string_lossy().into_owned(),
+        bytes: bytes as i64,
+        complete,
+        created_at: now_ms(),
+    })
+}
+
+impl Queue {
+    /// Recovers the stored queue (interrupted runs marked, queued ones taken up again) and
+    /// starts scheduling. Must be called inside the Tokio runtime.
+    pub async fn start(store: Store, hub: Arc<Hub>, data: PathBuf, sim_slots: usize) -> StoreResult<Self> {
+        let now = now_ms();
+        for id in store.running_ids().await? {
+            let artifact = find_recording(&data, id);
+            store
+                .mark_interrupted(id, now, "the server stopped while it was running", artifact.as_ref())
+                .await?;
+        }
+        let mut state = State::default();
+        for r in store.queued_runs().await? {
+            let w = Waiting { id: r.id, priority: r.priority, slot: Slot::of_backend(&r.backend) };
+            state.priority_of.insert(r.id, r.priority);
+            state.queued.insert((Reverse(r.priority), r.id), w);
+        }
+        let inner = Arc::new(Inner {
+            store,
+            hub,
+            data,
+            sim_slots: sim_slots.max(1),
+            state: Mutex::new(state),
+            idle: tokio::sync::Notify::new(),
+        });
+        let q = Self { inner };
+        q.inner.schedule();
+        Ok(q)
+    }
+
+    /// Stores a submission (all its runs queued) and schedules it.
+    pub async fn submit(&self, s: &Submission) -> StoreResult<Submitted> {
+        let done = self.inner.store.submit(s).await?;
+        {
+            let mut st = self.inner.lock();
+            for (id, r) in done.run_ids.iter().zip(&s.runs) {
+                let w = Waiting { id: *id, priority: r.priority, slot: Slot::of_backend(&r.backend) };
+                st.priority_of.insert(*id, r.priority);
+                st.queued.insert((Reverse(r.priority), *id), w);
+            }
+        }
+        for id in &done.run_ids {
+            self.inner.hub.publish_status(&StatusEvent {
+                run: *id,
+                campaign: done.campaign_id,
+                status: RunStatus::Queued.as_str(),
+                verdict: None,
+                at_ms: s.now,
+            });
+        }
+        self.inner.schedule();
+        Ok(done)
+    }
+
+    /// Cancels a queued run, or tells a running one to stop.
+    pub async fn cancel(&self, id: i64, campaign: Option<i64>) -> StoreResult<Cancelled> {
+        {
+            let mut st = self.inner.lock();
+            if let Some(a) = st.running.get_mut(&id) {
+                a.cancel = true;
+                a.stop.store(true, Ordering::Relaxed);
+                return Ok(Cancelled::Stopping);
+            }
+            if let Some(p) = st.priority_of.remove(&id) {
+                st.queued.remove(&(Reverse(p), id));
+            }
+        }
+        // The store decides: a run stored as queued is cancelled even if the scheduler has
+        // not seen it yet (a job never starts a run that is no longer queued).
+        let now = now_ms();
+        if !self.inner.store.cancel_queued(id, now).await? {
+            return Ok(Cancelled::NotActive);
+        }
+        self.inner.hub.publish_status(&StatusEvent {
+            run: id,
+            campaign,
+            status: RunStatus::Cancelled.as_str(),
+            verdict: None,
+            at_ms: now,
+        });
+        self.inner.hub.close_run(id);
+        Ok(Cancelled::Queued)
+    }
+
+    /// The queue as it stands: queued runs in the order they will start, and running ones.
+    pub fn snapshot(&self) -> Snapshot {
+        let st = self.inner.lock();
+        let (mut sim_pos, mut rig_pos) = (0, 0);
+        let queued = st
+            .queued
+            .values()
+            .map(|w| {
+                let pos = if w.slot == Slot::Rig { &mut rig_pos } else { &mut sim_pos };
+                *pos += 1;
+                QueuedRun { id: w.id, priority: w.priority, slot: w.slot, position: *pos - 1 }
+            })
+            .collect();
+        let mut running: Vec<RunningRun> = st
+            .running
+            .iter()
+            .map(|(id, a)| RunningRun { id: *id, slot: a.slot, started_ms: a.started_ms, stopping: a.cancel })
+            .collect();
+        running.sort_by_key(|r| r.id);
+        Snapshot {
+            queued,
+            running,
+            sim_slots: self.inner.sim_slots,
+            sim_busy: st.sim_busy,
+            rig_busy: st.rig_busy,
+        }
+    }
+
+    /// Stops taking runs, tells running ones to stop (they end `interrupted`), and waits up to
+    /// `grace` for them to store what they have. Queued runs stay queued for the next start.
+    pub async fn shut_down(&self, grace: Duration) {
+        {
+            let mut st = self.inner.lock();
+            st.shutting_down = true;
+            for a in st.running.values() {
+                a.stop.store(true, Ordering::Relaxed);
+            }
+        }
+        let deadline = tokio::time::Instant::now() + grace;
+        loop {
+            let idle = self.inner.idle.notified();
+            if self.inner.lock().running.is_empty() {
+                return;
+            }
+            if tokio::time::timeout_at(deadline, idle).await.is_err() {
+                return;
+            }
+        }
+    }
+}
+
+impl Inner {
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Starts every queued run whose kind of slot is free, in queue order.
+    fn schedule(self: &Arc<Self>) {
+        let mut st = self.lock();
+        if st.shutting_down {
+            return;
+        }
+        let take = pick(&st, self.sim_slots);
+        for key in take {
+            let Some(w) = st.queued.remove(&key) else { continue };
+            st.priority_of.remove(&w.id);
+            let stop: StopFlag = Arc::new(AtomicBool::new(false));
+            match w.slot {
+                Slot::Sim => st.sim_busy += 1,
+                Slot::Rig => st.rig_busy = Some(w.id),
+            }
+            st.running.insert(
+                w.id,
+                Active { slot: w.slot, stop: stop.clone(), cancel: false, started_ms: now_ms() },
+            );
+            tokio::spawn(self.clone().job(w.id, stop));
+        }
+    }
+
+    /// Frees a finished run's slot and starts what can start.
+    fn release(self: &Arc<Self>, id: i64) {
+        {
+            let mut st = self.lock();
+            match st.running.remove(&id).map(|a| a.slot) {
+                Some(Slot::Sim) => st.sim_busy = st.sim_busy.saturating_sub(1),
+                Some(Slot::Rig) => st.rig_busy = None,
+                None => {}
+            }
+        }
+        self.idle.notify_waiters();
+        self.schedule();
+    }
+
+    /// Whether the run was cancelled, and whether the server is shutting down.
+    fn was_cancelled(&self, id: i64) -> (bool, bool) {
+        let st = self.lock();
+        (st.running.get(&id).is_some_and(|a| a.cancel), st.shutting_down)
+    }
+
+    async fn job(self: Arc<Self>, id: i64, stop: StopFlag) {
+        if let Err(e) = self.clone().execute(id, stop).await {
+            eprintln!("hssv serve: run {id}: {e}");
+        }
+        self.release(id);
+    }
+
+    async fn execute(self: Arc<Self>, id: i64, stop: StopFlag) -> StoreResult<()> {
+        let started = now_ms();
+        if !self.store.mark_running(id, started).await? {
+            return Ok(());
+        }
+        let Some(row) = self.store.run(id).await? else { return Ok(()) };
+        let publish = |status: RunStatus, verdict: Option<String>, at_ms: i64| {
+            self.hub.publish_status(&StatusEvent {
+                run: id,
+                campaign: row.campaign_id,
+                status: status.as_str(),
+                verdict,
+                at_ms,
+            });
+        };
+        publish(RunStatus::Running, None, started);
+
+        let plan_json = self.store.run_plan(id).await?.unwrap_or_default();
+        let out_dir = self.data.join(run_dir(id));
+        let prepared = Plan::from_json(&plan_json)
+            .map_err(|e| format!("the stored plan cannot be read: {e}"))
+            .and_then(|p| {
+                std::fs::create_dir_all(&out_dir)
+                    .map(|()| p)
+                    .map_err(|e| format!("{}: {e}", out_dir.display()))
+            });
+        let mut events = Vec::new();
+        let outcome = match prepared {
+            Err(message) => Err(message),
+            Ok(plan) => {
+                let opts = RunOptions {
+                    out_dir: Some(out_dir),
+                    scenario: row.scenario_name.clone(),
+                    scenario_hash: row.scenario_hash.clone(),
+                    threads: 1,
+                    stop: Some(stop.clone()),
+                    // The loop keeps wall-clock time itself and reports jitter and overruns.
+                    realtime: row.realtime,
+                };
+                let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
+                let (sink, forwarder) = self.hub.start_run(id, row.realtime, expected, stop.clone());
+                let ran = tokio::task::spawn_blocking(move || {
+                    let mut sink = sink;
+                    let r = run_point(&plan, &opts, &mut sink);
+                    let mut events = sink.events;
+                    if sink.dropped > 0 {
+                        let m = format!(
+                            "{} telemetry samples dropped for live viewers (channel full)",
+                            sink.dropped
+                        );
+                        events.push((f64::NAN, m));
+                    }
+                    (r, events)
+                })
+                .await;
+                // A real-time run is over when its last frame has been published.
+                let _ = forwarder.await;
+                match ran {
+                    Ok((r, ev)) => {
+                        events = ev;
+                        Ok(r)
+                    }
+                    Err(e) => Err(format!("the run failed unexpectedly (this is a bug): {e}")),
+                }
+            }
+        };
+        let finished_at = now_ms();
+        let (cancelled, shutting_down) = self.was_cancelled(id);
+        let mut f = finished(outcome, &events, finished_at, cancelled, shutting_down, &self.data);
+        if f.artifact.is_none() {
+            f.artifact = find_recording(&self.data, id);
+        }
+        self.store.finish_run(id, &f).await?;
+        publish(f.status, f.verdict.clone(), finished_at);
+        self.hub.close_run(id);
+        Ok(())
+    }
+}
+
+/// The queued runs to start now, in queue order: each takes a free slot of its kind (one
+/// rig slot, `sim_slots` simulation slots); a run whose kind is busy is passed over, so a
+/// waiting rig run never holds back simulations behind it, nor the other way round.
+fn pick(st: &State, sim_slots: usize) -> Vec<(Reverse<i64>, i64)> {
+    let mut sim_free = sim_slots.saturating_sub(st.sim_busy);
+    let mut rig_free = st.rig_busy.is_none();
+    let mut take = Vec::new();
+    for (key, w) in &st.queued {
+        if sim_free == 0 && !rig_free {
+            break;
+        }
+        match w.slot {
+            Slot::Sim if sim_free > 0 => sim_free -= 1,
+            Slot::Rig if rig_free => rig_free = false,
+            _ => continue,
+        }
+        take.push(*key);
+    }
+    take
+}
+
+/// How a run ended, as stored: status from how it stopped, the result's verdict, metrics,
+/// checks and artifact, the loop's markers and a final status event.
+fn finished(
+    outcome: Result<RunResult, String>,
+    loop_events: &[(f64, String)],
+    at: i64,
+    cancelled: bool,
+    shutting_down: bool,
+    data: &Path,
+) -> FinishedRun {
+    let mut events: Vec<EventRow> = loop_events
+        .iter()
+        .map(|(t, m)| EventRow {
+            at,
+            t_s: t.is_finite().then_some(*t),
+            kind: if t.is_finite() { "loop" } else { "live" }.into(),
+            message: m.clone(),
+        })
+        .collect();
+    let r = match outcome {
+        Ok(r) => r,
+        Err(message) => {
+            events.push(status_event(at, format!("error: {message}")));
+            return FinishedRun {
+                status: if shutting_down { RunStatus::Interrupted } else { RunStatus::Done },
+                verdict: Some(Verdict::Error.name().into()),
+                error: Some(message),
+                vehicle: None,
+                controller: None,
+                controller_hash: None,
+                seed: None,
+                steps_json: None,
+                metrics: Vec::new(),
+                checks: Vec::new(),
+                events,
+                artifact: None,
+                finished_at: at,
+            };
+        }
+    };
+    let (status, verdict, error) = if cancelled {
+        let note = r.error.clone().unwrap_or_else(|| "cancelled during the real-time replay".into());
+        (RunStatus::Cancelled, Verdict::Aborted, Some(format!("cancelled: {note}")))
+    } else if shutting_down && r.verdict == Verdict::Aborted {
+        (
+            RunStatus::Interrupted,
+            r.verdict,
+            Some(format!("the server shut down: {}", r.error.clone().unwrap_or_default())),
+        )
+    } else {
+        (RunStatus::Done, r.verdict, r.error.clone())
+    };
+    events.push(status_event(at, format!("{}: verdict {}", status.as_str(), verdict.name())));
+    let artifact = r.artifact.as_ref().map(|p| {
+        let rel = p.strip_prefix(data).map_or(p.clone(), Path::to_path_buf);
+        ArtifactRow {
+            kind: "mcap".into(),
+            path: rel.to_string_lossy().into_owned(),
+            bytes: std::fs::metadata(p).map_or(0, |m| m.len() as i64),
+            complete: !p.to_string_lossy().ends_with(".part"),
+            created_at: at,
+        }
+    });
+    FinishedRun {
+        status,
+        verdict: Some(verdict.name().into()),
+        error,
+        vehicle: Some(r.vehicle.clone()),
+        controller: Some(r.controller.clone()),
+        controller_hash: (!r.controller_hash.is_empty()).then(|| r.controller_hash.clone()),
+        seed: i64::try_from(r.seed).ok(),
+        steps_json: serde_json::to_string(&r.steps).ok(),
+        metrics: r.metrics.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+        checks: r
+            .checks
+            .iter()
+            .map(|c| CheckRow {
+                name: c.name.clone(),
+                kind: c.kind.clone(),
+                verdict: c.verdict.name().into(),
+                measured: c.measured,
+                bound: c.bound.clone(),
+                first_failure_s: c.first_failure_s,
+                at: c.at.clone(),
+                message: c.message.clone(),
+            })
+            .collect(),
+        events,
+        artifact,
+        finished_at: at,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(queued: &[(i64, i64, Slot)], sim_busy: usize, rig_busy: Option<i64>) -> State {
+        let mut st = State { sim_busy, rig_busy, ..State::default() };
+        for &(id, priority, slot) in queued {
+            st.queued.insert((Reverse(priority), id), Waiting { id, priority, slot });
+        }
+        st
+    }
+
+    fn ids(keys: Vec<(Reverse<i64>, i64)>) -> Vec<i64> {
+        keys.into_iter().map(|k| k.1).collect()
+    }
+
+    #[test]
+    fn runs_start_by_priority_then_fifo_up_to_the_free_slots() {
+        let st =
+            state(&[(1, 0, Slot::Sim), (2, 0, Slot::Sim), (3, 5, Slot::Sim), (4, 0, Slot::Sim)], 0, None);
+        assert_eq!(ids(pick(&st, 2)), [3, 1]);
+        let st = state(&[(1, 0, Slot::Sim), (2, 0, Slot::Sim)], 2, None);
+        assert!(pick(&st, 2).is_empty(), "no free simulation slot");
+    }
+
+    #[test]
+    fn the_rig_runs_one_at_a_time_and_never_blocks_simulation() {
+        let st = state(&[(1, 0, Slot::Rig), (2, 0, Slot::Rig), (3, 0, Slot::Sim)], 0, None);
+        assert_eq!(ids(pick(&st, 4)), [1, 3], "one rig run; the second waits");
+        let st = state(&[(2, 0, Slot::Rig), (3, 0, Slot::Sim)], 0, Some(1));
+        assert_eq!(ids(pick(&st, 1)), [3], "a busy rig passes over its queue");
+        let st = state(&[(2, 0, Slot::Sim), (3, 0, Slot::Rig)], 1, None);
+        assert_eq!(ids(pick(&st, 1)), [3], "busy simulation slots pass over to the rig");
+    }
+}

@@ -1,0 +1,98 @@
+//! Campaigns: the runs of one sweep submission, with their verdicts counted.
+
+use super::{Page, Store, StoreResult};
+use sqlx::sqlite::SqliteRow;
+use sqlx::{FromRow, Row};
+use std::collections::BTreeMap;
+
+/// A campaign to create with its runs (see [`super::Submission`]).
+#[derive(Clone, Debug)]
+pub struct NewCampaign {
+    pub name: String,
+    /// The sweep's axes as JSON (`[{name, values}]`).
+    pub axes_json: String,
+}
+
+/// A stored campaign and how its runs stand.
+#[derive(Clone, Debug)]
+pub struct CampaignRow {
+    pub id: i64,
+    pub name: String,
+    pub scenario_version_id: i64,
+    pub scenario_id: i64,
+    pub scenario_version: i64,
+    pub axes_json: String,
+    pub run_count: i64,
+    pub created_at: i64,
+    /// Runs by status (`queued`, `running`, `done` …).
+    pub by_status: BTreeMap<String, i64>,
+    /// Finished runs by verdict.
+    pub by_verdict: BTreeMap<String, i64>,
+}
+
+impl FromRow<'_, SqliteRow> for CampaignRow {
+    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            id: r.try_get("id")?,
+            name: r.try_get("name")?,
+            scenario_version_id: r.try_get("scenario_version_id")?,
+            scenario_id: r.try_get("scenario_id")?,
+            scenario_version: r.try_get("scenario_version")?,
+            axes_json: r.try_get("axes_json")?,
+            run_count: r.try_get("run_count")?,
+            created_at: r.try_get("created_at")?,
+            by_status: BTreeMap::new(),
+            by_verdict: BTreeMap::new(),
+        })
+    }
+}
+
+const CAMPAIGN_COLUMNS: &str = "SELECT c.id, c.name, c.scenario_version_id, v.scenario_id, \
+     v.version AS scenario_version, c.axes_json, c.run_count, c.created_at \
+     FROM campaigns c JOIN scenario_versions v ON v.id = c.scenario_version_id";
+
+impl Store {
+    /// One page of campaigns, newest first, and how many there are.
+    pub async fn list_campaigns(&self, page: Page) -> StoreResult<(Vec<CampaignRow>, i64)> {
+        let mut rows: Vec<CampaignRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{CAMPAIGN_COLUMNS} ORDER BY c.id DESC LIMIT ? OFFSET ?"
+        )))
+        .bind(page.limit)
+        .bind(page.offset)
+        .fetch_all(&self.reader)
+        .await?;
+        for c in &mut rows {
+            self.count_campaign(c).await?;
+        }
+        let total: i64 = sqlx::query_scalar("SELECT count(*) FROM campaigns").fetch_one(&self.reader).await?;
+        Ok((rows, total))
+    }
+
+    /// A campaign by id, with its counts.
+    pub async fn campaign(&self, id: i64) -> StoreResult<Option<CampaignRow>> {
+        let row: Option<CampaignRow> =
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{CAMPAIGN_COLUMNS} WHERE c.id = ?")))
+                .bind(id)
+                .fetch_optional(&self.reader)
+                .await?;
+        let Some(mut c) = row else { return Ok(None) };
+        self.count_campaign(&mut c).await?;
+        Ok(Some(c))
+    }
+
+    async fn count_campaign(&self, c: &mut CampaignRow) -> StoreResult<()> {
+        let rows: Vec<(String, Option<String>, i64)> = sqlx::query_as(
+            "SELECT status, verdict, count(*) FROM runs WHERE campaign_id = ? GROUP BY status, verdict",
+        )
+        .bind(c.id)
+        .fetch_all(&self.reader)
+        .await?;
+        for (status, verdict, n) in rows {
+            *c.by_status.entry(status).or_default() += n;
+            if let Some(v) = verdict {
+                *c.by_verdict.entry(v).or_default() += n;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,607 @@
+//! Runs and what belongs to one: metrics, checks, events and artifacts; submissions
+//! (with their campaign) and the state changes the queue makes.
+
+use super::{NewCampaign, Page, Store, StoreResult, flag};
+use sqlx::sqlite::SqliteRow;
+use sqlx::{FromRow, Row, Sqlite, Transaction};
+
+/// Where a run is in its life. `Done` runs carry a verdict; `Cancelled` ones may
+/// (`aborted` when stopped while running); `Interrupted` ones were running when the
+/// server stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum RunStatus {
+    Queued,
+    Running,
+    Done,
+    Cancelled,
+    Interrupted,
+}
+
+impl RunStatus {
+    /// Every status, for messages.
+    pub const ALL: [RunStatus; 5] =
+        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted];
+
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Done => "done",
+            Self::Cancelled => "cancelled",
+            Self::Interrupted => "interrupted",
+        }
+    }
+
+    /// Parses a stored name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+
+    /// The run will not change any more.
+    pub fn is_final(self) -> bool {
+        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted)
+    }
+}
+
+/// One run of a submission, before it is stored.
+#[derive(Clone, Debug)]
+pub struct NewRun {
+    pub sweep_index: Option<i64>,
+    pub params_json: String,
+    pub overrides_json: String,
+    pub plan_json: String,
+    pub backend: String,
+    pub priority: i64,
+    pub realtime: bool,
+    pub vehicle: String,
+    pub controller: String,
+}
+
+/// A submission: the scenario version, the campaign of a sweep, and its runs.
+#[derive(Clone, Debug)]
+pub struct Submission {
+    pub scenario_version_id: i64,
+    pub campaign: Option<NewCampaign>,
+    pub runs: Vec<NewRun>,
+    pub now: i64,
+}
+
+/// What a submission created.
+#[derive(Clone, Debug)]
+pub struct Submitted {
+    pub campaign_id: Option<i64>,
+    pub run_ids: Vec<i64>,
+}
+
+/// A run as listed (no plan, metrics or checks).
+#[derive(Clone, Debug)]
+pub struct RunRow {
+    pub id: i64,
+    pub scenario_id: i64,
+    pub scenario_name: String,
+    pub scenario_version: i64,
+    pub scenario_hash: String,
+    pub campaign_id: Option<i64>,
+    pub sweep_index: Option<i64>,
+    pub params_json: String,
+    pub overrides_json: String,
+    pub backend: String,
+    pub priority: i64,
+    pub realtime: bool,
+    pub status: String,
+    pub verdict: Option<String>,
+    pub error: Option<String>,
+    pub vehicle: String,
+    pub controller: String,
+    pub controller_hash: Option<String>,
+    pub seed: Option<i64>,
+    pub submitted_at: i64,
+    pub started_at: Option<i64>,
+    pub finished_at: Option<i64>,
+}
+
+impl RunRow {
+    /// The parsed status (an unknown stored name reads as interrupted).
+    pub fn status(&self) -> RunStatus {
+        RunStatus::parse(&self.status).unwrap_or(RunStatus::Interrupted)
+    }
+}
+
+impl FromRow<'_, SqliteRow> for RunRow {
+    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            id: r.try_get("id")?,
+            scenario_id: r.try_get("scenario_id")?,
+            scenario_name: r.try_get("scenario_name")?,
+            scenario_version: r.try_get("scenario_version")?,
+            scenario_hash: r.try_get("scenario_hash")?,
+            campaign_id: r.try_get("campaign_id")?,
+            sweep_index: r.try_get("sweep_index")?,
+            params_json: r.try_get("params_json")?,
+            overrides_json: r.try_get("overrides_json")?,
+            backend: r.try_get("backend")?,
+            priority: r.try_get("priority")?,
+            realtime: r.try_get::<i64, _>("realtime")? != 0,
+            status: r.try_get("status")?,
+            verdict: r.try_get("verdict")?,
+            error: r.try_get("error")?,
+            vehicle: r.try_get("vehicle")?,
+            controller: r.try_get("controller")?,
+            controller_hash: r.try_get("controller_hash")?,
+            seed: r.try_get("seed")?,
+            submitted_at: r.try_get("submitted_at")?,
+            started_at: r.try_get("started_at")?,
+            finished_at: r.try_get("finished_at")?,
+        })
+    }
+}
+
+const RUN_COLUMNS: &str = "SELECT r.id, v.scenario_id, s.name AS scenario_name, v.version AS scenario_version, v.content_hash AS scenario_hash, \
+     r.campaign_id, r.sweep_index, r.params_json, r.overrides_json, r.backend, r.priority, r.realtime, \
+     r.status, r.verdict, r.error, r.vehicle, r.controller, r.controller_hash, r.seed, \
+     r.submitted_at, r.started_at, r.finished_at \
+     FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id JOIN scenarios s ON s.id = v.scenario_id";
+
+/// Which runs to list; every field that is set must match.
+#[derive(Clone, Debug, Default)]
+pub struct RunFilter {
+    pub status: Option<RunStatus>,
+    pub scenario_id: Option<i64>,
+    pub verdict: Option<String>,
+    pub campaign_id: Option<i64>,
+    /// Submitted at or after, ms.
+    pub since: Option<i64>,
+    /// Submitted before, ms.
+    pub until: Option<i64>,
+    /// Oldest first instead of newest first.
+    pub ascending: bool,
+}
+
+/// One evaluated check of a run.
+#[derive(Clone, Debug)]
+pub struct CheckRow {
+    pub name: String,
+    pub kind: String,
+    pub verdict: String,
+    pub measured: Option<f64>,
+    pub bound: String,
+    pub first_failure_s: Option<f64>,
+    pub at: Option<String>,
+    pub message: String,
+}
+
+impl FromRow<'_, SqliteRow> for CheckRow {
+    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            name: r.try_get("name")?,
+            kind: r.try_get("kind")?,
+            verdict: r.try_get("verdict")?,
+            measured: r.try_get("measured")?,
+            bound: r.try_get("bound")?,
+            first_failure_s: r.try_get("first_failure_s")?,
+            at: r.try_get("at")?,
+            message: r.try_get("message")?,
+        })
+    }
+}
+
+/// Something that happened to a run: `kind` is `status` or `loop` (then `t_s` is run time).
+#[derive(Clone, Debug)]
+pub struct EventRow {
+    pub at: i64,
+    pub t_s: Option<f64>,
+    pub kind: String,
+    pub message: String,
+}
+
+impl FromRow<'_, SqliteRow> for EventRow {
+    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            at: r.try_get("at")?,
+            t_s: r.try_get("t_s")?,
+            kind: r.try_get("kind")?,
+            message: r.try_get("message")?,
+        })
+    }
+}
+
+/// A file a run produced; `path` is relative to the data folder.
+#[derive(Clone, Debug)]
+pub struct ArtifactRow {
+    pub kind: String,
+    pub path: String,
+    pub bytes: i64,
+    pub complete: bool,
+    pub created_at: i64,
+}
+
+impl FromRow<'_, SqliteRow> for ArtifactRow {
+    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            kind: r.try_get("kind")?,
+            path: r.try_get("path")?,
+            bytes: r.try_get("bytes")?,
+            complete: r.try_get::<i64, _>("complete")? != 0,
+            created_at: r.try_get("created_at")?,
+        })
+    }
+}
+
+/// Everything stored about one run beyond its row.
+#[derive(Clone, Debug)]
+pub struct RunDetails {
+    pub plan_json: String,
+    pub steps_json: Option<String>,
+    pub metrics: Vec<(String, Option<f64>)>,
+    pub checks: Vec<CheckRow>,
+    pub events: Vec<EventRow>,
+    pub artifacts: Vec<ArtifactRow>,
+}
+
+/// How a run ended, to store in one transaction.
+#[derive(Clone, Debug)]
+pub struct FinishedRun {
+    pub status: RunStatus,
+    pub verdict: Option<String>,
+    pub error: Option<String>,
+    pub vehicle: Option<String>,
+    pub controller: Option<String>,
+    pub controller_hash: Option<String>,
+    pub seed: Option<i64>,
+    pub steps_json: Option<String>,
+    pub metrics: Vec<(String, f64)>,
+    pub checks: Vec<CheckRow>,
+    pub events: Vec<EventRow>,
+    pub artifact: Option<ArtifactRow>,
+    pub finished_at: i64,
+}
+
+/// A queued run as the scheduler needs it.
+#[derive(Clone, Debug)]
+pub struct Recovered {
+    pub id: i64,
+    pub priority: i64,
+    pub backend: String,
+}
+
+async fn add_event(tx: &mut Transaction<'_, Sqlite>, run_id: i64, e: &EventRow) -> StoreResult<()> {
+    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message) VALUES (?, ?, ?, ?, ?)")
+        .bind(run_id)
+        .bind(e.at)
+        .bind(e.t_s)
+        .bind(&e.kind)
+        .bind(&e.message)
+        .execute(&mut **tx)
+        .await?;
+    Ok(())
+}
+
+async fn add_artifact(tx: &mut Transaction<'_, Sqlite>, run_id: i64, a: &ArtifactRow) -> StoreResult<()> {
+    sqlx::query(
+        "INSERT INTO artifacts (run_id, kind, path, bytes, complete, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+    )
+    .bind(run_id)
+    .bind(&a.kind)
+    .bind(&a.path)
+    .bind(a.bytes)
+    .bind(flag(a.complete))
+    .bind(a.created_at)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// A status event at `at`.
+pub fn status_event(at: i64, message: impl Into<String>) -> EventRow {
+    EventRow { at, t_s: None, kind: "status".into(), message: message.into() }
+}
+
+impl Store {
+    /// Stores a submission in one transaction: the campaign (for a sweep), then one queued
+    /// run per point, each with a `queued` event.
+    pub async fn submit(&self, s: &Submission) -> StoreResult<Submitted> {
+        let mut tx = self.writer.begin().await?;
+        let campaign_id = match &s.campaign {
+            None => None,
+            Some(c) => Some(
+                sqlx::query_scalar(
+                    "INSERT INTO campaigns (name, scenario_version_id, axes_json, run_count, created_at) \
+                     VALUES (?, ?, ?, ?, ?) RETURNING id",
+                )
+                .bind(&c.name)
+                .bind(s.scenario_version_id)
+                .bind(&c.axes_json)
+                .bind(s.runs.len() as i64)
+                .bind(s.now)
+                .fetch_one(&mut *tx)
+                .await?,
+            ),
+        };
+        let mut run_ids = Vec::with_capacity(s.runs.len());
+        let queued = status_event(s.now, "queued");
+        for r in &s.runs {
+            let id: i64 = sqlx::query_scalar(
+                "INSERT INTO runs (scenario_version_id, campaign_id, sweep_index, params_json, overrides_json, \
+                 plan_json, backend, priority, realtime, status, vehicle, controller, submitted_at) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?, ?) RETURNING id",
+            )
+            .bind(s.scenario_version_id)
+            .bind(campaign_id)
+            .bind(r.sweep_index)
+            .bind(&r.params_json)
+            .bind(&r.overrides_json)
+            .bind(&r.plan_json)
+            .bind(&r.backend)
+            .bind(r.priority)
+            .bind(flag(r.realtime))
+            .bind(&r.vehicle)
+            .bind(&r.controller)
+            .bind(s.now)
+            .fetch_one(&mut *tx)
+            .await?;
+            add_event(&mut tx, id, &queued).await?;
+            run_ids.push(id);
+        }
+        tx.commit().await?;
+        Ok(Submitted { campaign_id, run_ids })
+    }
+
+    /// One page of runs matching `f`, and how many match in all.
+    pub async fn list_runs(&self, f: &RunFilter, page: Page) -> StoreResult<(Vec<RunRow>, i64)> {
+        // Every condition is a fixed fragment with a bound value: the SQL text depends only
+        // on which filters are set, never on their values.
+        let mut conds: Vec<&str> = Vec::new();
+        if f.status.is_some() {
+            conds.push("r.status = ?");
+        }
+        if f.scenario_id.is_some() {
+            conds.push("v.scenario_id = ?");
+        }
+        if f.verdict.is_some() {
+            conds.push("r.verdict = ?");
+        }
+        if f.campaign_id.is_some() {
+            conds.push("r.campaign_id = ?");
+        }
+        if f.since.is_some() {
+            conds.push("r.submitted_at >= ?");
+        }
+        if f.until.is_some() {
+            conds.push("r.submitted_at < ?");
+        }
+        let wher = if conds.is_empty() { String::new() } else { format!(" WHERE {}", conds.join(" AND ")) };
+        let order = if f.ascending { "ASC" } else { "DESC" };
+        let list_sql = format!("{RUN_COLUMNS}{wher} ORDER BY r.id {order} LIMIT ? OFFSET ?");
+        let count_sql = format!(
+            "SELECT count(*) FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id{wher}"
+        );
+        macro_rules! bind_filters {
+            ($q:expr) => {{
+                let mut q = $q;
+                if let Some(s) = f.status {
+                    q = q.bind(s.as_str());
+                }
+                if let Some(s) = f.scenario_id {
+                    q = q.bind(s);
+                }
+                if let Some(v) = &f.verdict {
+                    q = q.bind(v.clone());
+                }
+                if let Some(c) = f.campaign_id {
+                    q = q.bind(c);
+                }
+                if let Some(t) = f.since {
+                    q = q.bind(t);
+                }
+                if let Some(t) = f.until {
+                    q = q.bind(t);
+                }
+                q
+            }};
+        }
+        let rows = bind_filters!(sqlx::query_as::<_, RunRow>(sqlx::AssertSqlSafe(list_sql)))
+            .bind(page.limit)
+            .bind(page.offset)
+            .fetch_all(&self.reader)
+            .await?;
+        let total: i64 =
+            bind_filters!(sqlx::query_scalar(sqlx::AssertSqlSafe(count_sql))).fetch_one(&self.reader).await?;
+        Ok((rows, total))
+    }
+
+    /// A run by id.
+    pub async fn run(&self, id: i64) -> StoreResult<Option<RunRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{RUN_COLUMNS} WHERE r.id = ?")))
+            .bind(id)
+            .fetch_optional(&self.reader)
+            .await?)
+    }
+
+    /// A run's plan, metrics, checks, events and artifacts.
+    pub async fn run_details(&self, id: i64) -> StoreResult<Option<RunDetails>> {
+        let head: Option<(String, Option<String>)> =
+            sqlx::query_as("SELECT plan_json, steps_json FROM runs WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.reader)
+                .await?;
+        let Some((plan_json, steps_json)) = head else { return Ok(None) };
+        let metrics = sqlx::query_as("SELECT name, value FROM metrics WHERE run_id = ? ORDER BY name")
+            .bind(id)
+            .fetch_all(&self.reader)
+            .await?;
+        let checks = sqlx::query_as(
+            "SELECT name, kind, verdict, measured, bound, first_failure_s, at, message \
+             FROM checks WHERE run_id = ? ORDER BY position",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        let events = sqlx::query_as("SELECT at, t_s, kind, message FROM events WHERE run_id = ? ORDER BY id")
+            .bind(id)
+            .fetch_all(&self.reader)
+            .await?;
+        let artifacts = self.artifacts(id).await?;
+        Ok(Some(RunDetails { plan_json, steps_json, metrics, checks, events, artifacts }))
+    }
+
+    /// The files of a run, oldest first.
+    pub async fn artifacts(&self, id: i64) -> StoreResult<Vec<ArtifactRow>> {
+        Ok(sqlx::query_as(
+            "SELECT kind, path, bytes, complete, created_at FROM artifacts WHERE run_id = ? ORDER BY id",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
+    /// The plan of a run as stored (JSON).
+    pub async fn run_plan(&self, id: i64) -> StoreResult<Option<String>> {
+        Ok(sqlx::query_scalar("SELECT plan_json FROM runs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.writer)
+            .await?)
+    }
+
+    /// Moves a queued run to running; false when it was not queued any more.
+    pub async fn mark_running(&self, id: i64, now: i64) -> StoreResult<bool> {
+        let mut tx = self.writer.begin().await?;
+        let done = sqlx::query(
+            "UPDATE runs SET status = 'running', started_at = ? WHERE id = ? AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 1 {
+            add_event(&mut tx, id, &status_event(now, "running")).await?;
+        }
+        tx.commit().await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Stores how a run ended: its row, metrics, checks, events and artifact, in one transaction.
+    pub async fn finish_run(&self, id: i64, f: &FinishedRun) -> StoreResult<()> {
+        let mut tx = self.writer.begin().await?;
+        sqlx::query(
+            "UPDATE runs SET status = ?, verdict = ?, error = ?, vehicle = coalesce(?, vehicle), \
+             controller = coalesce(?, controller), controller_hash = ?, seed = ?, steps_json = ?, finished_at = ? \
+             WHERE id = ?",
+        )
+        .bind(f.status.as_str())
+        .bind(&f.verdict)
+        .bind(&f.error)
+        .bind(&f.vehicle)
+        .bind(&f.controller)
+        .bind(&f.controller_hash)
+        .bind(f.seed)
+        .bind(&f.steps_json)
+        .bind(f.finished_at)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        for (name, value) in &f.metrics {
+            sqlx::query("INSERT OR REPLACE INTO metrics (run_id, name, value) VALUES (?, ?, ?)")
+                .bind(id)
+                .bind(name)
+                .bind(value.is_finite().then_some(*value))
+                .execute(&mut *tx)
+                .await?;
+        }
+        for (i, c) in f.checks.iter().enumerate() {
+            sqlx::query(
+                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(i as i64)
+            .bind(&c.name)
+            .bind(&c.kind)
+            .bind(&c.verdict)
+            .bind(c.measured.filter(|m| m.is_finite()))
+            .bind(&c.bound)
+            .bind(c.first_failure_s.filter(|m| m.is_finite()))
+            .bind(&c.at)
+            .bind(&c.message)
+            .execute(&mut *tx)
+            .await?;
+        }
+        for e in &f.events {
+            add_event(&mut tx, id, e).await?;
+        }
+        if let Some(a) = &f.artifact {
+            add_artifact(&mut tx, id, a).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Cancels a run that is still queued; false when it was not queued.
+    pub async fn cancel_queued(&self, id: i64, now: i64) -> StoreResult<bool> {
+        let mut tx = self.writer.begin().await?;
+        let done = sqlx::query(
+            "UPDATE runs SET status = 'cancelled', finished_at = ?, error = 'cancelled before it started' \
+             WHERE id = ? AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 1 {
+            add_event(&mut tx, id, &status_event(now, "cancelled while queued")).await?;
+        }
+        tx.commit().await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Adds one event to a run.
+    pub async fn add_event(&self, id: i64, e: &EventRow) -> StoreResult<()> {
+        let mut tx = self.writer.begin().await?;
+        add_event(&mut tx, id, e).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Runs left `running` by a server that stopped without finishing them.
+    pub async fn running_ids(&self) -> StoreResult<Vec<i64>> {
+        Ok(sqlx::query_scalar("SELECT id FROM runs WHERE status = 'running' ORDER BY id")
+            .fetch_all(&self.writer)
+            .await?)
+    }
+
+    /// Marks a run that was running when the server stopped as interrupted, keeping the
+    /// partial recording it left (if any) as its artifact.
+    pub async fn mark_interrupted(
+        &self,
+        id: i64,
+        now: i64,
+        message: &str,
+        artifact: Option<&ArtifactRow>,
+    ) -> StoreResult<()> {
+        let mut tx = self.writer.begin().await?;
+        sqlx::query(
+            "UPDATE runs SET status = 'interrupted', finished_at = ?, error = ? WHERE id = ? AND status = 'running'",
+        )
+        .bind(now)
+        .bind(message)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        add_event(&mut tx, id, &status_event(now, format!("interrupted: {message}"))).await?;
+        if let Some(a) = artifact {
+            add_artifact(&mut tx, id, a).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// The queued runs in the order they will be taken: priority (high first), then id.
+    pub async fn queued_runs(&self) -> StoreResult<Vec<Recovered>> {
+        let rows: Vec<(i64, i64, String)> = sqlx::query_as(
+            "SELECT id, priority, backend FROM runs WHERE status = 'queued' ORDER BY priority DESC, id",
+        )
+        .fetch_all(&self.writer)
+        .await?;
+        Ok(rows.into_iter().map(|(id, priority, backend)| Recovered { id, priority, backend }).collect())
+    }
+}

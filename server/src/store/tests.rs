@@ -1,0 +1,95 @@
+//! The store on a real SQLite file: migrations apply once, a newer schema is refused,
+//! a submission and its end are stored whole.
+
+use super::*;
+
+fn temp_db(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("hssv-store-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("hssv.db")
+}
+
+#[tokio::test]
+async fn opening_twice_migrates_once_and_a_newer_schema_is_refused() {
+    let path = temp_db("schema");
+    let store = Store::open(&path).await.unwrap();
+    assert_eq!(store.schema_version().await.unwrap(), schema_version_known());
+    store.close().await;
+    let again = Store::open(&path).await.unwrap();
+    assert_eq!(again.schema_version().await.unwrap(), schema_version_known());
+    // A later hssv added migration 99.
+    sqlx::query(
+        "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time) \
+         VALUES (99, 'from the future', CURRENT_TIMESTAMP, 1, x'00', 0)",
+    )
+    .execute(&again.writer)
+    .await
+    .unwrap();
+    again.close().await;
+    let err = Store::open(&path).await.unwrap_err();
+    assert!(matches!(err, StoreError::SchemaTooNew { found: 99, .. }), "{err}");
+    let msg = err.to_string();
+    assert!(msg.contains("schema version 99") && msg.contains("newer hssv"), "{msg}");
+}
+
+#[tokio::test]
+async fn a_submission_and_its_end_are_stored_whole() {
+    let store = Store::open(&temp_db("submit")).await.unwrap();
+    let (v, created) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 1).await.unwrap();
+    assert!(created);
+    let (same, created) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 2).await.unwrap();
+    assert!(!created);
+    assert_eq!(same.id, v.id);
+    let run = NewRun {
+        sweep_index: Some(0),
+        params_json: "{\"seed\":1}".into(),
+        overrides_json: "{}".into(),
+        plan_json: "{}".into(),
+        backend: "sim".into(),
+        priority: 0,
+        realtime: false,
+        vehicle: "v".into(),
+        controller: "c".into(),
+    };
+    let sub = Submission {
+        scenario_version_id: v.id,
+        campaign: Some(NewCampaign { name: "s".into(), axes_json: "[]".into() }),
+        runs: vec![run.clone(), NewRun { sweep_index: Some(1), ..run }],
+        now: 10,
+    };
+    let done = store.submit(&sub).await.unwrap();
+    assert_eq!(done.run_ids.len(), 2);
+    let queued = store.queued_runs().await.unwrap();
+    assert_eq!(queued.iter().map(|r| r.id).collect::<Vec<_>>(), done.run_ids);
+    assert!(store.mark_running(done.run_ids[0], 11).await.unwrap());
+    assert!(!store.mark_running(done.run_ids[0], 12).await.unwrap(), "only a queued run starts");
+    let f = FinishedRun {
+        status: RunStatus::Done,
+        verdict: Some("pass".into()),
+        error: None,
+        vehicle: None,
+        controller: Some("ctrl".into()),
+        controller_hash: Some("fnv1a64:00".into()),
+        seed: Some(1),
+        steps_json: Some("[]".into()),
+        metrics: vec![("a".into(), 1.5), ("nan".into(), f64::NAN)],
+        checks: Vec::new(),
+        events: vec![status_event(13, "done")],
+        artifact: None,
+        finished_at: 13,
+    };
+    store.finish_run(done.run_ids[0], &f).await.unwrap();
+    let r = store.run(done.run_ids[0]).await.unwrap().unwrap();
+    assert_eq!((r.status(), r.verdict.as_deref(), r.vehicle.as_str()), (RunStatus::Done, Some("pass"), "v"));
+    let d = store.run_details(done.run_ids[0]).await.unwrap().unwrap();
+    assert_eq!(d.metrics, vec![("a".to_string(), Some(1.5)), ("nan".to_string(), None)]);
+    assert_eq!(d.events.len(), 3);
+    assert!(store.cancel_queued(done.run_ids[1], 14).await.unwrap());
+    let c = store.campaign(done.campaign_id.unwrap()).await.unwrap().unwrap();
+    assert_eq!(c.by_status.get("done"), Some(&1));
+    assert_eq!(c.by_status.get("cancelled"), Some(&1));
+    let filter = RunFilter { status: Some(RunStatus::Cancelled), ..RunFilter::default() };
+    let (rows, total) = store.list_runs(&filter, Page { limit: 10, offset: 0 }).await.unwrap();
+    assert_eq!((rows.len(), total), (1, 1));
+}
