@@ -1,5 +1,9 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod regress_cmd;
+mod rig_cmd;
+mod run_cmd;
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -27,6 +31,70 @@ enum Command {
         #[arg(long)]
         controller: Option<String>,
     },
+    /// Execute every run of a scenario here: metrics, checks and the verdict (exit 0 pass, 1 fail, 2 error).
+    Run {
+        /// The scenario (.rhai) file.
+        file: std::path::PathBuf,
+        /// Where the forces come from: sim (simulated transducer) or nonlinear (the prediction).
+        #[arg(long)]
+        backend: Option<String>,
+        /// Seed of the run's random generators.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override a parameter, e.g. --set vehicle.fin_cl_alpha=3.6 (repeatable).
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        sets: Vec<String>,
+        /// Folder for one MCAP recording per run.
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Print one JSON object with the verdict and every run.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
+    RigEmulator(rig_cmd::RigEmulatorArgs),
+    /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
+    Regress(regress_cmd::RegressArgs),
+    /// Serve the REST API, the live WebSocket and the run queue (first stdout line: `listening on URL`).
+    Serve {
+        /// A TOML configuration file (bind, data, sim_slots, body_limit_bytes, scenario_lib, …).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Address to listen on (default 127.0.0.1:8080; port 0 picks a free one).
+        #[arg(long)]
+        bind: Option<String>,
+        /// Folder of the database and the recordings (default ./data).
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+    },
+    /// Queue a scenario on a server; with --watch, follow it (exit 0 pass, 1 fail, 2 error).
+    Submit {
+        /// The scenario (.rhai) file; its stem names the scenario on the server.
+        file: std::path::PathBuf,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
+        #[arg(long)]
+        server: Option<String>,
+        /// Backend instead of the script's: sim, nonlinear or rig.
+        #[arg(long)]
+        backend: Option<String>,
+        /// Override a parameter, e.g. --set controller.outer_kp=2.5 (repeatable).
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        sets: Vec<String>,
+        /// Follow the runs and print the verdict.
+        #[arg(long)]
+        watch: bool,
+        /// Higher runs first (FIFO within a priority).
+        #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+        priority: i64,
+        /// Publish live telemetry at wall-clock pace.
+        #[arg(long)]
+        realtime: bool,
+    },
+    /// List or show the runs stored on a server.
+    Runs {
+        #[command(subcommand)]
+        command: RunsCommand,
+    },
     /// Compile a scenario script to its plan and validate it; print the plan or the errors.
     Check {
         /// The scenario (.rhai) file.
@@ -37,6 +105,38 @@ enum Command {
         /// The scenario library for `import` (default: the nearest `lib/` above the file).
         #[arg(long)]
         lib: Option<std::path::PathBuf>,
+    },
+}
+
+/// `hssv runs` subcommands.
+#[derive(Subcommand)]
+enum RunsCommand {
+    /// Runs, newest first.
+    List {
+        #[arg(long)]
+        server: Option<String>,
+        /// queued, running, done, cancelled or interrupted.
+        #[arg(long)]
+        status: Option<String>,
+        /// pass, fail, inconclusive, aborted, error or not_set.
+        #[arg(long)]
+        verdict: Option<String>,
+        #[arg(long)]
+        campaign: Option<i64>,
+        #[arg(long)]
+        scenario: Option<i64>,
+        #[arg(long, default_value_t = 50)]
+        limit: i64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// One run: status, verdict, checks, metrics, recording.
+    Show {
+        id: i64,
+        #[arg(long)]
+        server: Option<String>,
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -66,6 +166,12 @@ fn check(file: &std::path::Path, json: bool, lib: Option<std::path::PathBuf>) ->
     Ok(if json { plan.to_json() } else { plan.summary() })
 }
 
+/// Prints a result; a closed pipe (e.g. `| head`) is not an error worth a panic.
+fn print_out(text: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout(), "{text}");
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -73,10 +179,45 @@ fn main() -> ExitCode {
             analyze(&vehicle, &trim, controller.as_deref(), json)
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
+        Command::RigEmulator(args) => rig_cmd::run(args),
+        Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
+        Command::Serve { config, bind, data } => {
+            return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            };
+        }
+        Command::Submit { file, server, backend, sets, watch, priority, realtime } => {
+            let args =
+                server::cli::SubmitArgs { file, server, backend, set: sets, watch, priority, realtime };
+            return ExitCode::from(server::cli::submit(args));
+        }
+        Command::Runs { command } => {
+            let args = match command {
+                RunsCommand::List { server, status, verdict, campaign, scenario, limit, json } => {
+                    server::cli::RunsArgs::List { server, status, verdict, campaign, scenario, limit, json }
+                }
+                RunsCommand::Show { id, server, json } => server::cli::RunsArgs::Show { server, id, json },
+            };
+            server::cli::runs(args).map_err(runner::Error::Config)
+        }
+        Command::Run { file, backend, seed, sets, out, json } => {
+            let args = run_cmd::RunArgs { file, backend, seed, sets, out, json };
+            match run_cmd::run(&args) {
+                Ok((text, code)) => {
+                    print_out(&text);
+                    return ExitCode::from(code);
+                }
+                Err(e) => Err(e),
+            }
+        }
     };
     match result {
         Ok(out) => {
-            println!("{out}");
+            print_out(&out);
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -4,16 +4,21 @@
 
 pub mod actuator;
 pub mod analysis;
+pub mod campaign;
 pub mod controller;
 pub mod delay;
 pub mod discretize;
 pub mod engine;
 pub mod error;
+pub mod hash;
 pub mod linearize;
 pub mod noise;
+pub mod pacer;
 pub mod plan;
 pub mod record;
+pub mod regress;
 pub mod report;
+pub mod rig;
 pub mod scalar;
 pub mod scenario;
 pub mod transducer;

@@ -1,0 +1,112 @@
+//! `hssv regress`: the nightly regression suite on this machine — every scenario of a
+//! folder (and every sweep point and robust run) in parallel, judged by its own checks
+//! and against the baseline; JUnit XML and an HTML report on request.
+//! Exit 0 all pass, 1 any fails, 2 error.
+
+use runner::regress::{Baseline, Suite, execute, html, jobs, judge, junit};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Options of `hssv regress`.
+#[derive(clap::Args, Debug)]
+pub struct RegressArgs {
+    /// The folder of scenarios (its `*.rhai` files).
+    #[arg(default_value = "scenarios/regression")]
+    dir: PathBuf,
+    /// The baseline file (default DIR/baseline.json).
+    #[arg(long)]
+    baseline: Option<PathBuf>,
+    /// Write the measured values as the new baseline (tolerances, floors and robustness entries are kept).
+    #[arg(long)]
+    update_baseline: bool,
+    /// Write a JUnit XML file.
+    #[arg(long, value_name = "FILE")]
+    junit: Option<PathBuf>,
+    /// Write a self-contained HTML report.
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+    /// Submit the suite through a server instead of running it here (not supported yet).
+    #[arg(long, value_name = "URL")]
+    server: Option<String>,
+    /// Worker threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+fn write(path: &Path, text: &str) -> runner::Result<()> {
+    std::fs::write(path, text).map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
+}
+
+fn regress(args: &RegressArgs) -> runner::Result<(String, u8)> {
+    if let Some(url) = &args.server {
+        return Err(runner::Error::Config(format!(
+            "--server {url}: submitting the suite through a server is not supported yet; run it here without --server"
+        )));
+    }
+    let started = Instant::now();
+    let suite = Suite::load(&args.dir)?;
+    let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
+    let baseline = if path.exists() {
+        Baseline::load(&path)?
+    } else if args.update_baseline {
+        Baseline::default()
+    } else {
+        return Err(runner::Error::Config(format!(
+            "baseline {} not found: create it with hssv regress {} --update-baseline",
+            path.display(),
+            args.dir.display()
+        )));
+    };
+    let jobs = jobs(&suite, &baseline);
+    let total = jobs.jobs.len();
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} runs {elapsed}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let runs = execute(&suite, &jobs.jobs, args.threads, &|done, _| {
+        if let Some(b) = &bar {
+            b.set_position(done as u64);
+        }
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let (baseline, notes) = if args.update_baseline {
+        let (b, notes) = baseline.updated(&suite, &runs);
+        b.save(&path)?;
+        (b, notes)
+    } else {
+        (baseline, Vec::new())
+    };
+    let mut report = judge(&suite, &baseline, &path, &jobs, &runs);
+    report.time_s = started.elapsed().as_secs_f64();
+    report.updated = args.update_baseline;
+    report.notes.extend(notes);
+    if let Some(p) = &args.junit {
+        write(p, &junit::render(&report))?;
+    }
+    if let Some(p) = &args.report {
+        write(p, &html::render(&report))?;
+    }
+    Ok((report.to_text(), report.exit_code()))
+}
+
+/// Runs the suite and prints its summary; returns the exit code.
+pub fn run(args: &RegressArgs) -> u8 {
+    use std::io::Write;
+    match regress(args) {
+        Ok((text, code)) => {
+            let _ = writeln!(std::io::stdout(), "{text}");
+            code
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            2
+        }
+    }
+}
