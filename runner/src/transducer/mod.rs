@@ -2,8 +2,8 @@
 //! the sensor's own axes, scaled and rotated to body axes, tared, and split into the
 //! cavitator and fin z-forces.
 
-pub mod sim;
 mod event;
+pub mod sim;
 
 pub use event::{BackendEvent, EventSource};
 
