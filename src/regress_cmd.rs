@@ -35,7 +35,8 @@ pub struct RegressArgs {
 }
 
 fn write(path: &Path, text: &str) -> runner::Result<()> {
-    std::fs::write(path, text).map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
+    std::fs::write(path, text)
+        .map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
 }
 
 fn regress(args: &RegressArgs) -> runner::Result<(String, u8)> {

@@ -15,7 +15,8 @@ use crate::{Error, Result};
 use std::collections::BTreeMap;
 
 /// The metrics an agreement floor may name.
-pub const AGREEMENT_METRICS: &[&str] = &["fit_theta_pct", "fit_q_pct", "fit_theta_linear_pct", "fit_q_linear_pct"];
+pub const AGREEMENT_METRICS: &[&str] =
+    &["fit_theta_pct", "fit_q_pct", "fit_theta_linear_pct", "fit_q_linear_pct"];
 
 /// Flies the linear prediction of one concrete plan; returns the trim pitch θ0 (rad)
 /// and the samples at the run's recording times.
@@ -47,7 +48,9 @@ pub fn add_linear_fits(metrics: &mut BTreeMap<String, f64>, trace: &Trace, predi
     }
     let th: Vec<f64> = prediction.iter().map(|s| s.obs.state.theta).collect();
     let q: Vec<f64> = prediction.iter().map(|s| s.obs.state.q).collect();
-    for (k, v) in [("fit_theta_linear_pct", fit_pct(&trace.theta, &th)), ("fit_q_linear_pct", fit_pct(&trace.q, &q))] {
+    for (k, v) in
+        [("fit_theta_linear_pct", fit_pct(&trace.theta, &th)), ("fit_q_linear_pct", fit_pct(&trace.q, &q))]
+    {
         if v.is_finite() {
             metrics.insert(k.to_string(), v);
         }

@@ -3,6 +3,27 @@
 //! tolerance, model-agreement floors and a robustness entry. Written by
 //! `hssv regress --update-baseline`; tolerances, floors and robustness are the engineer's
 //! and survive an update.
+//!
+//! ```json
+//! { "format": "hssv-regression-baseline", "version": 1,
+//!   "defaults": {
+//!     "tolerances": { "overshoot_pct_max": {"abs": 3.0, "rel": 0.15}, "*": {"abs": 0.0, "rel": 0.05} },
+//!     "trace": {"abs_deg": 0.5, "rel": 0.1, "lag_s": 0.1, "rate_hz": 20.0},
+//!     "agreement": {"fit_theta_pct": 80.0, "fit_theta_linear_pct": 80.0} },
+//!   "scenarios": {
+//!     "steps": {
+//!       "trace": {"abs_deg": 0.3},                          // optional, over the defaults
+//!       "agreement": {"fit_q_pct": 40.0, "fit_theta_pct": null},   // null drops a default floor
+//!       "robust": {"seeds": 8, "perturb": {"vehicle.fin_cl_alpha": [-0.1, 0.1]}, "judge": "p95"},
+//!       "points": { "0": {
+//!         "params": {}, "seed": 1,
+//!         "metrics": { "overshoot_pct_max": {"value": 16.4855, "abs": 3.0, "rel": 0.15} },
+//!         "robust": { "overshoot_pct_max": {"worst": 25.4, "p50": 18.2, "p95": 24.6, "abs": 3.0, "rel": 0.15} },
+//!         "theta": { "rate_hz": 20.0, "theta_deg": [0.0, 0.0012, ...] } } } } } }
+//! ```
+//!
+//! A metric passes when |measured − value| ≤ max(abs, rel·|value|); θ passes when some
+//! shift within ±lag_s keeps every baseline sample inside max(abs_deg, rel·|θ|).
 
 use super::tolerances::default_tolerances;
 use crate::error::{Error, Result, config_err};
@@ -45,7 +66,7 @@ impl Tolerance {
         format!("±max({}, {}%) = ±{} {unit}", n(self.abs), n(self.rel * 100.0), n(a)).trim_end().to_string()
     }
 
-    fn check(&self, at: &str) -> Result<()> {
+    pub(super) fn check(&self, at: &str) -> Result<()> {
         for (name, v) in [("abs", self.abs), ("rel", self.rel)] {
             if !v.is_finite() || v < 0.0 {
                 return Err(config_err(format!("{at}.{name} must be a number >= 0, got {v}")));
@@ -84,7 +105,7 @@ impl TraceSettings {
         }
     }
 
-    fn check(&self, at: &str) -> Result<()> {
+    pub(super) fn check(&self, at: &str) -> Result<()> {
         let fields = [("abs_deg", self.abs_deg), ("rel", self.rel), ("lag_s", self.lag_s)];
         for (name, v) in fields {
             if !v.is_finite() || v < 0.0 {
@@ -133,7 +154,11 @@ fn default_floors() -> BTreeMap<String, f64> {
 
 impl Default for Defaults {
     fn default() -> Self {
-        Self { tolerances: default_tolerances(), trace: TraceSettings::default(), agreement: default_floors() }
+        Self {
+            tolerances: default_tolerances(),
+            trace: TraceSettings::default(),
+            agreement: default_floors(),
+        }
     }
 }
 
@@ -316,39 +341,17 @@ impl Default for Baseline {
 impl Baseline {
     /// Reads and validates a baseline file; every problem names the file and the field.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: format!("baseline {}", path.display()),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| Error::Io { path: format!("baseline {}", path.display()), source })?;
         Self::parse(&text).map_err(|e| config_err(format!("baseline {}: {e}", path.display())))
     }
 
     /// Parses and validates a baseline's text.
     pub fn parse(text: &str) -> Result<Self> {
-        let b: Self = serde_json::from_str(text).map_err(|e| config_err(format!("not a valid baseline: {e}")))?;
+        let b: Self =
+            serde_json::from_str(text).map_err(|e| config_err(format!("not a valid baseline: {e}")))?;
         b.validate()?;
         Ok(b)
-    }
-
-    /// Checks the format, the version and every number.
-    pub fn validate(&self) -> Result<()> {
-        if self.format != FORMAT {
-            return Err(config_err(format!("format must be \"{FORMAT}\", got \"{}\"", self.format)));
-        }
-        if self.version != VERSION {
-            return Err(config_err(format!("version {} is not supported (this hssv reads {VERSION})", self.version)));
-        }
-        for (k, t) in &self.defaults.tolerances {
-            t.check(&format!("defaults.tolerances.{k}"))?;
-        }
-        self.defaults.trace.check("defaults.trace")?;
-        for (k, f) in &self.defaults.agreement {
-            check_floor(k, *f, "defaults.agreement")?;
-        }
-        for (name, s) in &self.scenarios {
-            validate_scenario(name, s)?;
-        }
-        Ok(())
     }
 
     /// Writes the file: pretty JSON with every list on one line (traces stay compact).
@@ -359,74 +362,4 @@ impl Baseline {
         std::fs::write(&tmp, text + "\n").map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
     }
-}
-
-fn check_floor(name: &str, floor: f64, at: &str) -> Result<()> {
-    if !super::AGREEMENT_METRICS.contains(&name) {
-        return Err(config_err(format!(
-            "{at}: unknown agreement metric '{name}' (known: {})",
-            super::AGREEMENT_METRICS.join(", ")
-        )));
-    }
-    if !floor.is_finite() || floor > 100.0 {
-        return Err(config_err(format!("{at}.{name} must be a fit % of at most 100, got {floor}")));
-    }
-    Ok(())
-}
-
-fn validate_scenario(name: &str, s: &ScenarioBaseline) -> Result<()> {
-    let at = format!("scenarios.{name}");
-    if let Some(t) = &s.trace {
-        TraceSettings::default().with(Some(t)).check(&format!("{at}.trace"))?;
-    }
-    for (k, f) in &s.agreement {
-        if let Some(f) = f {
-            check_floor(k, *f, &format!("{at}.agreement"))?;
-        } else if !super::AGREEMENT_METRICS.contains(&k.as_str()) {
-            check_floor(k, 0.0, &format!("{at}.agreement"))?;
-        }
-    }
-    if let Some(r) = &s.robust {
-        validate_robust(r, &format!("{at}.robust"))?;
-    }
-    for (i, p) in &s.points {
-        let at = format!("{at}.points.{i}");
-        for (m, b) in &p.metrics {
-            if !b.value.is_finite() {
-                return Err(config_err(format!("{at}.metrics.{m}.value must be a finite number")));
-            }
-            b.tolerance().check(&format!("{at}.metrics.{m}"))?;
-        }
-        for (m, b) in &p.robust {
-            let ok = [b.worst, b.p50, b.p95].iter().all(|v| v.is_finite());
-            if !ok {
-                return Err(config_err(format!("{at}.robust.{m}: worst, p50 and p95 must be finite numbers")));
-            }
-            Tolerance { abs: b.abs, rel: b.rel }.check(&format!("{at}.robust.{m}"))?;
-        }
-        if let Some(t) = &p.theta {
-            if !(t.rate_hz > 0.0 && t.rate_hz <= 1000.0) {
-                return Err(config_err(format!("{at}.theta.rate_hz must be in (0, 1000] Hz, got {}", t.rate_hz)));
-            }
-            if let Some(k) = t.theta_deg.iter().position(|v| !v.is_finite()) {
-                return Err(config_err(format!("{at}.theta.theta_deg[{k}] is not a finite number")));
-            }
-        }
-    }
-    Ok(())
-}
-
-fn validate_robust(r: &RobustSpec, at: &str) -> Result<()> {
-    if r.seeds == 0 || r.seeds > MAX_ROBUST_SEEDS {
-        return Err(config_err(format!("{at}.seeds must be 1 to {MAX_ROBUST_SEEDS}, got {}", r.seeds)));
-    }
-    for (name, [lo, hi]) in &r.perturb {
-        super::robust::check_perturb_name(name).map_err(|e| config_err(format!("{at}.perturb: {e}")))?;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi && *lo > -1.0) {
-            return Err(config_err(format!(
-                "{at}.perturb.{name} must be [low, high] relative changes with -1 < low <= high, got [{lo}, {hi}]"
-            )));
-        }
-    }
-    Ok(())
 }

@@ -91,12 +91,24 @@ fn run_job(job: &Job, suite: &Suite) -> Executed {
             Err(e) => linear_error = Some(e.to_string()),
         }
     }
-    Executed { job: job.clone(), result, trace, theta0, linear_error, time_s: started.elapsed().as_secs_f64() }
+    Executed {
+        job: job.clone(),
+        result,
+        trace,
+        theta0,
+        linear_error,
+        time_s: started.elapsed().as_secs_f64(),
+    }
 }
 
 /// Runs every job on `threads` workers (0: one per core), longest first; `progress(done,
 /// total)` after each. Results come back in job order.
-pub fn execute(suite: &Suite, jobs: &[Job], threads: usize, progress: &(dyn Fn(usize, usize) + Sync)) -> Vec<Executed> {
+pub fn execute(
+    suite: &Suite,
+    jobs: &[Job],
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Vec<Executed> {
     let total = jobs.len();
     let threads = match threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),

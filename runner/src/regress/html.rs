@@ -69,7 +69,8 @@ fn summary(s: &mut String, r: &SuiteReport) {
     s.push_str("<h2>Summary</h2>\n<table><tr><th>#</th><th>test case</th><th>verdict</th><th>time (s)</th><th>findings</th></tr>\n");
     for (i, c) in r.cases.iter().enumerate() {
         let first = c.findings.first().map(|f| escape(&f.message)).unwrap_or_default();
-        let more = if c.findings.len() > 1 { format!(" (+{} more)", c.findings.len() - 1) } else { String::new() };
+        let more =
+            if c.findings.len() > 1 { format!(" (+{} more)", c.findings.len() - 1) } else { String::new() };
         let _ = writeln!(
             s,
             "<tr><td class=\"n\">{}</td><td><a href=\"#case-{i}\">{}</a></td><td>{}</td><td class=\"n\">{:.3}</td><td>{first}{more}</td></tr>",
@@ -89,7 +90,9 @@ fn regressions(s: &mut String, r: &SuiteReport) {
     let others: Vec<(&CaseReport, &super::outcome::Finding)> = r
         .cases
         .iter()
-        .flat_map(|c| c.findings.iter().filter(|f| !rows.iter().any(|(_, g)| std::ptr::eq(*g, *f))).map(move |f| (c, f)))
+        .flat_map(|c| {
+            c.findings.iter().filter(|f| !rows.iter().any(|(_, g)| std::ptr::eq(*g, *f))).map(move |f| (c, f))
+        })
         .collect();
     if rows.is_empty() {
         s.push_str("<p>No metric moved beyond its tolerance.</p>\n");
@@ -113,7 +116,13 @@ fn regressions(s: &mut String, r: &SuiteReport) {
     if !others.is_empty() {
         s.push_str("<p>Other failures:</p><ul>\n");
         for (c, f) in others {
-            let _ = writeln!(s, "<li><b>{}</b> — {}: {}</li>", escape(&c.name), f.kind.label(), escape(&f.message));
+            let _ = writeln!(
+                s,
+                "<li><b>{}</b> — {}: {}</li>",
+                escape(&c.name),
+                f.kind.label(),
+                escape(&f.message)
+            );
         }
         s.push_str("</ul>\n");
     }
@@ -154,7 +163,14 @@ fn robustness(s: &mut String, r: &SuiteReport) {
 
 fn theta_plot(name: &str, p: &PlotData) -> String {
     let run = Series { label: "θ run", x: &p.t, y: &p.theta_deg, color: "#1f5fbf", dash: None, width: 1.4 };
-    let reference = Series { label: "θ_ref", x: &p.t, y: &p.theta_ref_deg, color: "#2a9d3a", dash: Some("2 3"), width: 1.0 };
+    let reference = Series {
+        label: "θ_ref",
+        x: &p.t,
+        y: &p.theta_ref_deg,
+        color: "#2a9d3a",
+        dash: Some("2 3"),
+        width: 1.0,
+    };
     let title = format!("θ of {name}: run vs baseline");
     let (x_label, y_label) = ("time t (s)", "pitch θ − θ0 (deg)");
     let Some(b) = &p.baseline else {
@@ -165,7 +181,10 @@ fn theta_plot(name: &str, p: &PlotData) -> String {
         b.theta_deg.iter().map(|v| v + sign * p.settings.abs_deg.max(p.settings.rel * v.abs())).collect()
     };
     let (lo, hi) = (band(-1.0), band(1.0));
-    let base = Series { label: "θ baseline", x: &bt, y: &b.theta_deg, color: "#333", dash: Some("6 4"), width: 1.2 };
+    let base =
+        Series {
+            label: "θ baseline", x: &bt, y: &b.theta_deg, color: "#333", dash: Some("6 4"), width: 1.2
+        };
     let tol = Band { label: "tolerance band", x: &bt, lo: &lo, hi: &hi, color: "#e08a00" };
     plot(&title, x_label, y_label, &[base, run, reference], Some(&tol))
 }

@@ -4,7 +4,9 @@
 use super::baseline::{Baseline, PointBaseline, RobustSpec, ScenarioBaseline, Tolerance, TraceSettings};
 use super::compare::{compare_metrics, metric_unit};
 use super::exec::{Executed, Jobs};
-use super::outcome::{CaseKind, CaseReport, Finding, FindingKind, FloorCheck, PlotData, RobustRow, SuiteReport, num};
+use super::outcome::{
+    CaseKind, CaseReport, Finding, FindingKind, FloorCheck, PlotData, RobustRow, SuiteReport, num,
+};
 use super::robust::stat;
 use super::signal::compare_trace;
 use super::suite::Suite;
@@ -15,7 +17,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 
 /// Most points a plotted θ line keeps.
-const PLOT_POINTS: usize = 2000;
+const PLOT_POINTS: usize = 1000;
 
 /// `k=v` pairs for a case name or a message.
 pub fn params_text(params: &BTreeMap<String, Value>) -> String {
@@ -99,13 +101,16 @@ pub fn judge(suite: &Suite, baseline: &Baseline, path: &Path, jobs: &Jobs, runs:
     }
 }
 
-fn check_findings(c: &mut CaseReport, e: &Executed, prefix: &str) {
+fn check_findings(c: &mut CaseReport, e: &Executed) {
     for ch in e.result.checks.iter().filter(|ch| ch.verdict > Verdict::Pass) {
         let at = ch.at.as_deref().map(|a| format!(" (line {a})")).unwrap_or_default();
         c.push(Finding {
             kind: FindingKind::Check,
             verdict: if ch.verdict >= Verdict::Aborted { Verdict::Error } else { Verdict::Fail },
-            message: format!("{prefix}{} {}{at}: {}", ch.verdict.name(), ch.name, ch.message),
+            message: match ch.verdict {
+                Verdict::Fail => format!("{}{at}: {}", ch.name, ch.message),
+                v => format!("{}: {}{at}: {}", v.name(), ch.name, ch.message),
+            },
             metric: None,
             baseline: None,
             measured: ch.measured,
@@ -114,7 +119,13 @@ fn check_findings(c: &mut CaseReport, e: &Executed, prefix: &str) {
     }
 }
 
-fn nominal(cx: &Ctx, name: String, pi: usize, e: Option<&Executed>, pb: Option<&PointBaseline>) -> CaseReport {
+fn nominal(
+    cx: &Ctx,
+    name: String,
+    pi: usize,
+    e: Option<&Executed>,
+    pb: Option<&PointBaseline>,
+) -> CaseReport {
     let mut c = CaseReport::new(name, cx.scenario, cx.suite, CaseKind::Run);
     let Some(e) = e else {
         c.push(Finding::error("the run did not finish"));
@@ -122,7 +133,7 @@ fn nominal(cx: &Ctx, name: String, pi: usize, e: Option<&Executed>, pb: Option<&
     };
     let r = &e.result;
     (c.time_s, c.params, c.seed, c.checks) = (e.time_s, r.params.clone(), Some(r.seed), r.checks.clone());
-    check_findings(&mut c, e, "");
+    check_findings(&mut c, e);
     if r.verdict == Verdict::Error || r.metrics.is_empty() {
         c.push(Finding::error(r.error.clone().unwrap_or_else(|| "the run measured nothing".into())));
         return c;
@@ -154,10 +165,16 @@ fn compare_point(cx: &Ctx, c: &mut CaseReport, e: &Executed, pb: &PointBaseline,
     let r = &e.result;
     if pb.params != r.params {
         let (was, now) = (params_text(&pb.params), params_text(&r.params));
-        c.push(Finding::fail(FindingKind::Baseline, format!("the sweep point changed: baseline {was}, now {now}")));
+        c.push(Finding::fail(
+            FindingKind::Baseline,
+            format!("the sweep point changed: baseline {was}, now {now}"),
+        ));
     }
     if pb.seed != r.seed {
-        c.push(Finding::fail(FindingKind::Baseline, format!("the seed changed: baseline {}, now {}", pb.seed, r.seed)));
+        c.push(Finding::fail(
+            FindingKind::Baseline,
+            format!("the seed changed: baseline {}, now {}", pb.seed, r.seed),
+        ));
     }
     c.metrics = compare_metrics(&pb.metrics, &r.metrics);
     for m in c.metrics.iter().filter(|m| !m.ok) {
@@ -186,7 +203,12 @@ fn compare_point(cx: &Ctx, c: &mut CaseReport, e: &Executed, pb: &PointBaseline,
     }
 }
 
-fn agreement(c: &mut CaseReport, floors: &BTreeMap<String, f64>, m: &BTreeMap<String, f64>, lin: Option<&str>) {
+fn agreement(
+    c: &mut CaseReport,
+    floors: &BTreeMap<String, f64>,
+    m: &BTreeMap<String, f64>,
+    lin: Option<&str>,
+) {
     for (metric, floor) in floors {
         let measured = m.get(metric).copied();
         let ok = measured.is_some_and(|v| v >= *floor);
@@ -194,15 +216,22 @@ fn agreement(c: &mut CaseReport, floors: &BTreeMap<String, f64>, m: &BTreeMap<St
         if ok {
             continue;
         }
-        let against = if metric.contains("linear") { "the linear prediction" } else { "the nonlinear prediction" };
+        let against =
+            if metric.contains("linear") { "the linear prediction" } else { "the nonlinear prediction" };
         let msg = match measured {
-            Some(v) => format!("{metric} = {} % against {against}, below the floor {} %", num(v), num(*floor)),
+            Some(v) => {
+                format!("{metric} = {} % against {against}, below the floor {} %", num(v), num(*floor))
+            }
             None => format!(
                 "{metric} (against {against}) was not measured{}",
                 lin.map(|e| format!(": {e}")).unwrap_or_default()
             ),
         };
-        c.push(Finding { metric: Some(metric.clone()), measured, ..Finding::fail(FindingKind::Agreement, msg) });
+        c.push(Finding {
+            metric: Some(metric.clone()),
+            measured,
+            ..Finding::fail(FindingKind::Agreement, msg)
+        });
     }
 }
 
@@ -250,7 +279,10 @@ fn robust(
         let Some(st) = stat(&values, higher_is_worse(metric)) else {
             if b.is_some() {
                 let msg = format!("{metric} is in the robustness baseline but no robust run measured it");
-                c.push(Finding { metric: Some(metric.clone()), ..Finding::fail(FindingKind::MissingMetric, msg) });
+                c.push(Finding {
+                    metric: Some(metric.clone()),
+                    ..Finding::fail(FindingKind::MissingMetric, msg)
+                });
             }
             continue;
         };
@@ -283,7 +315,11 @@ fn robust(
                 num(judged),
                 num(*floor)
             );
-            c.push(Finding { metric: Some(metric.clone()), measured: Some(judged), ..Finding::fail(FindingKind::Agreement, msg) });
+            c.push(Finding {
+                metric: Some(metric.clone()),
+                measured: Some(judged),
+                ..Finding::fail(FindingKind::Agreement, msg)
+            });
         }
         c.robust.push(RobustRow { metric: metric.clone(), stat: st, baseline: b, judged, ok });
     }
@@ -298,7 +334,9 @@ fn b_judged(b: &super::baseline::StatBaseline, spec: &RobustSpec) -> f64 {
 fn robust_checks(c: &mut CaseReport, spec: &RobustSpec, runs: &[&Executed]) {
     let mut failed: BTreeMap<&str, Vec<(&Executed, &crate::verdict::Check)>> = BTreeMap::new();
     for e in runs {
-        for ch in e.result.checks.iter().filter(|ch| ch.verdict > Verdict::Pass && ch.verdict < Verdict::Aborted) {
+        for ch in
+            e.result.checks.iter().filter(|ch| ch.verdict > Verdict::Pass && ch.verdict < Verdict::Aborted)
+        {
             failed.entry(ch.name.as_str()).or_default().push((e, ch));
         }
     }
@@ -313,6 +351,10 @@ fn robust_checks(c: &mut CaseReport, spec: &RobustSpec, runs: &[&Executed]) {
             params_text(&e.result.params),
             ch.message
         );
-        c.push(Finding { measured: ch.measured, tolerance: Some(ch.bound.clone()), ..Finding::fail(FindingKind::Robust, msg) });
+        c.push(Finding {
+            measured: ch.measured,
+            tolerance: Some(ch.bound.clone()),
+            ..Finding::fail(FindingKind::Robust, msg)
+        });
     }
 }

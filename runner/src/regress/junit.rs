@@ -6,11 +6,21 @@ use super::outcome::{CaseReport, SuiteReport, num};
 use crate::verdict::Verdict;
 use std::fmt::Write;
 
-/// Escapes text for XML 1.0 content and attributes; characters XML cannot hold become U+FFFD.
+/// Escapes text for XML 1.0 attributes (and content); characters XML cannot hold become U+FFFD.
 pub fn escape(s: &str) -> String {
+    escape_with(s, true)
+}
+
+/// Escapes element content, keeping line breaks as they are.
+pub fn escape_text(s: &str) -> String {
+    escape_with(s, false)
+}
+
+fn escape_with(s: &str, attribute: bool) -> String {
     let mut out = String::with_capacity(s.len());
     for ch in s.chars() {
         match ch {
+            '\n' | '\t' if !attribute => out.push(ch),
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),
             '>' => out.push_str("&gt;"),
@@ -45,18 +55,19 @@ fn case_xml(s: &mut String, c: &CaseReport) {
         let mut detail = f.message.clone();
         if let (Some(m), Some(b), Some(v)) = (&f.metric, f.baseline, f.measured) {
             let tol = f.tolerance.as_deref().unwrap_or("");
-            let _ = write!(detail, "\nmetric: {m}\nbaseline: {}\nmeasured: {}\ntolerance: {tol}", num(b), num(v));
+            let _ =
+                write!(detail, "\nmetric: {m}\nbaseline: {}\nmeasured: {}\ntolerance: {tol}", num(b), num(v));
         }
         let _ = writeln!(
             s,
             "      <{tag} message=\"{}\" type=\"{}\">{}</{tag}>",
             escape(&f.message),
             escape(f.kind.label()),
-            escape(&detail)
+            escape_text(&detail)
         );
     }
     if !body.is_empty() {
-        let _ = writeln!(s, "      <system-out>{}</system-out>", escape(&body));
+        let _ = writeln!(s, "      <system-out>{}</system-out>", escape_text(&body));
     }
     s.push_str("    </testcase>\n");
 }
@@ -89,8 +100,16 @@ pub fn render(r: &SuiteReport) -> String {
     let mut s = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let (n, f, e) = (r.cases.len(), r.failures(), r.errors());
     let name = escape(&r.name);
-    let _ = writeln!(s, "<testsuites name=\"{name}\" tests=\"{n}\" failures=\"{f}\" errors=\"{e}\" time=\"{:.3}\">", r.time_s);
-    let _ = writeln!(s, "  <testsuite name=\"{name}\" tests=\"{n}\" failures=\"{f}\" errors=\"{e}\" skipped=\"0\" time=\"{:.3}\">", r.time_s);
+    let _ = writeln!(
+        s,
+        "<testsuites name=\"{name}\" tests=\"{n}\" failures=\"{f}\" errors=\"{e}\" time=\"{:.3}\">",
+        r.time_s
+    );
+    let _ = writeln!(
+        s,
+        "  <testsuite name=\"{name}\" tests=\"{n}\" failures=\"{f}\" errors=\"{e}\" skipped=\"0\" time=\"{:.3}\">",
+        r.time_s
+    );
     for c in &r.cases {
         case_xml(&mut s, c);
     }

@@ -24,14 +24,15 @@ mod svg;
 mod tolerances;
 mod trace;
 mod update;
+mod validate;
 
 #[cfg(test)]
 mod tests;
 
 pub use agreement::{AGREEMENT_METRICS, linear_prediction};
 pub use baseline::{
-    Baseline, Tolerance, Defaults, Judge, MetricBaseline, PointBaseline, RobustSpec, ScenarioBaseline, StatBaseline,
-    TraceBaseline, TraceOverride, TraceSettings,
+    Baseline, Defaults, Judge, MetricBaseline, PointBaseline, RobustSpec, ScenarioBaseline, StatBaseline,
+    Tolerance, TraceBaseline, TraceOverride, TraceSettings,
 };
 pub use compare::{MetricComparison, compare_metrics};
 pub use exec::{Executed, Job, Jobs, execute, jobs};

@@ -197,7 +197,9 @@ impl CaseReport {
 
     /// The findings that are regressions (a metric moved or went missing).
     pub fn regressions(&self) -> impl Iterator<Item = &Finding> {
-        self.findings.iter().filter(|f| matches!(f.kind, FindingKind::Regression | FindingKind::MissingMetric))
+        self.findings
+            .iter()
+            .filter(|f| matches!(f.kind, FindingKind::Regression | FindingKind::MissingMetric))
     }
 }
 
@@ -273,7 +275,11 @@ impl SuiteReport {
             self.failures(),
             self.errors(),
             self.time_s,
-            if self.updated { format!(" (baseline written: {})", self.baseline.display()) } else { String::new() }
+            if self.updated {
+                format!(" (baseline written: {})", self.baseline.display())
+            } else {
+                String::new()
+            }
         );
         s
     }

@@ -56,7 +56,9 @@ fn base_value(spec: &RunSpec, name: &str) -> Result<f64> {
             v.as_ref().and_then(|v| lookup(v, key)).and_then(Value::as_f64)
         }
     };
-    found.filter(|x| x.is_finite()).ok_or_else(|| config_err(format!("robust: '{name}' is not a number to perturb")))
+    found
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| config_err(format!("robust: '{name}' is not a number to perturb")))
 }
 
 /// N evenly spaced levels from `lo` to `hi` (the middle for N = 1), in an order drawn from `rng`.

@@ -72,7 +72,13 @@ impl TraceComparison {
 }
 
 /// The worst point at one shift: (excess, index, measured, allowed) and the count compared.
-fn at_shift(t: &[f64], y: &[f64], base: &TraceBaseline, s: &TraceSettings, shift: f64) -> Option<(f64, usize, f64, f64, usize)> {
+fn at_shift(
+    t: &[f64],
+    y: &[f64],
+    base: &TraceBaseline,
+    s: &TraceSettings,
+    shift: f64,
+) -> Option<(f64, usize, f64, f64, usize)> {
     let mut worst: Option<(f64, usize, f64, f64)> = None;
     let mut n = 0;
     for (i, b) in base.theta_deg.iter().enumerate() {
@@ -88,7 +94,12 @@ fn at_shift(t: &[f64], y: &[f64], base: &TraceBaseline, s: &TraceSettings, shift
 }
 
 /// Compares the run's θ − θ0 (deg, at times `t`) with the baseline trace.
-pub fn compare_trace(t: &[f64], theta_deg: &[f64], base: &TraceBaseline, s: &TraceSettings) -> TraceComparison {
+pub fn compare_trace(
+    t: &[f64],
+    theta_deg: &[f64],
+    base: &TraceBaseline,
+    s: &TraceSettings,
+) -> TraceComparison {
     let run_end_s = t.last().copied().unwrap_or(0.0);
     let baseline_end_s = base.t(base.theta_deg.len().saturating_sub(1));
     let period = if t.len() > 1 { (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64 } else { 1e-3 };

@@ -47,7 +47,9 @@ pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -59,7 +61,8 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// A plot of `series` over an optional `band`, with `title`, axis labels (with units) and a legend.
 pub fn plot(title: &str, x_label: &str, y_label: &str, series: &[Series], band: Option<&Band>) -> String {
-    let all_x = series.iter().flat_map(|s| s.x.iter().copied()).chain(band.iter().flat_map(|b| b.x.iter().copied()));
+    let all_x =
+        series.iter().flat_map(|s| s.x.iter().copied()).chain(band.iter().flat_map(|b| b.x.iter().copied()));
     let (x0, x1) = range(all_x);
     let all_y = series
         .iter()
@@ -78,20 +81,53 @@ pub fn plot(title: &str, x_label: &str, y_label: &str, series: &[Series], band: 
         escape(title)
     );
     let _ = write!(s, "<rect x=\"0\" y=\"0\" width=\"{W}\" height=\"{H}\" fill=\"#fff\"/>");
-    let _ = write!(s, "<text x=\"{}\" y=\"18\" text-anchor=\"middle\" font-size=\"13\" font-weight=\"bold\">{}</text>", LEFT + pw / 2.0, escape(title));
+    let _ = write!(
+        s,
+        "<text x=\"{}\" y=\"18\" text-anchor=\"middle\" font-size=\"13\" font-weight=\"bold\">{}</text>",
+        LEFT + pw / 2.0,
+        escape(title)
+    );
     // Grid and ticks.
     for t in ticks(x0, x1, 8) {
         let x = px(t);
-        let _ = write!(s, "<line x1=\"{x:.1}\" y1=\"{TOP}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#e4e4e4\"/>", TOP + ph);
-        let _ = write!(s, "<text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"11\">{}</text>", TOP + ph + 15.0, num(t));
+        let _ = write!(
+            s,
+            "<line x1=\"{x:.1}\" y1=\"{TOP}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#e4e4e4\"/>",
+            TOP + ph
+        );
+        let _ = write!(
+            s,
+            "<text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"11\">{}</text>",
+            TOP + ph + 15.0,
+            num(t)
+        );
     }
     for t in ticks(y0, y1, 6) {
         let y = py(t);
-        let _ = write!(s, "<line x1=\"{LEFT}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"#e4e4e4\"/>", LEFT + pw);
-        let _ = write!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" font-size=\"11\">{}</text>", LEFT - 6.0, y + 4.0, num(t));
+        let _ = write!(
+            s,
+            "<line x1=\"{LEFT}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"#e4e4e4\"/>",
+            LEFT + pw
+        );
+        let _ = write!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" font-size=\"11\">{}</text>",
+            LEFT - 6.0,
+            y + 4.0,
+            num(t)
+        );
     }
-    let _ = write!(s, "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"#444\"/>");
-    let _ = write!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"12\">{}</text>", LEFT + pw / 2.0, H - 8.0, escape(x_label));
+    let _ = write!(
+        s,
+        "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"#444\"/>"
+    );
+    let _ = write!(
+        s,
+        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\" font-size=\"12\">{}</text>",
+        LEFT + pw / 2.0,
+        H - 8.0,
+        escape(x_label)
+    );
     let _ = write!(
         s,
         "<text transform=\"translate(16 {:.1}) rotate(-90)\" text-anchor=\"middle\" font-size=\"12\">{}</text>",
@@ -106,7 +142,12 @@ pub fn plot(title: &str, x_label: &str, y_label: &str, series: &[Series], band: 
         for (x, y) in b.x.iter().zip(b.lo).rev() {
             let _ = write!(pts, "{:.1},{:.1} ", px(*x), py(*y));
         }
-        let _ = write!(s, "<polygon class=\"band\" points=\"{}\" fill=\"{}\" fill-opacity=\"0.25\" stroke=\"none\"/>", pts.trim_end(), b.color);
+        let _ = write!(
+            s,
+            "<polygon class=\"band\" points=\"{}\" fill=\"{}\" fill-opacity=\"0.25\" stroke=\"none\"/>",
+            pts.trim_end(),
+            b.color
+        );
     }
     for se in series {
         let mut pts = String::new();
@@ -131,11 +172,21 @@ fn legend(s: &mut String, series: &[Series], band: Option<&Band>, right: f64) {
     let rows = series.len() + usize::from(band.is_some());
     let (w, h) = (150.0, 8.0 + 16.0 * rows as f64);
     let (x, mut y) = (right - w - 8.0, TOP + 8.0);
-    let _ = write!(s, "<g class=\"legend\"><rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{w}\" height=\"{h}\" fill=\"#fff\" fill-opacity=\"0.9\" stroke=\"#999\"/>");
+    let _ = write!(
+        s,
+        "<g class=\"legend\"><rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{w}\" height=\"{h}\" fill=\"#fff\" fill-opacity=\"0.9\" stroke=\"#999\"/>"
+    );
     y += 14.0;
     if let Some(b) = band {
-        let _ = write!(s, "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"22\" height=\"9\" fill=\"{}\" fill-opacity=\"0.25\"/>", x + 8.0, y - 8.0, b.color);
-        let _ = write!(s, "<text x=\"{:.1}\" y=\"{y:.1}\" font-size=\"11\">{}</text>", x + 36.0, escape(b.label));
+        let _ = write!(
+            s,
+            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"22\" height=\"9\" fill=\"{}\" fill-opacity=\"0.25\"/>",
+            x + 8.0,
+            y - 8.0,
+            b.color
+        );
+        let _ =
+            write!(s, "<text x=\"{:.1}\" y=\"{y:.1}\" font-size=\"11\">{}</text>", x + 36.0, escape(b.label));
         y += 16.0;
     }
     for se in series {
@@ -150,7 +201,12 @@ fn legend(s: &mut String, series: &[Series], band: Option<&Band>, right: f64) {
             se.color,
             se.width.max(1.5)
         );
-        let _ = write!(s, "<text x=\"{:.1}\" y=\"{y:.1}\" font-size=\"11\">{}</text>", x + 36.0, escape(se.label));
+        let _ = write!(
+            s,
+            "<text x=\"{:.1}\" y=\"{y:.1}\" font-size=\"11\">{}</text>",
+            x + 36.0,
+            escape(se.label)
+        );
         y += 16.0;
     }
     s.push_str("</g>");

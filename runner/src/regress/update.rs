@@ -38,13 +38,21 @@ impl Baseline {
             let mut new = ScenarioBaseline { points: BTreeMap::new(), ..old.cloned().unwrap_or_default() };
             for pi in 0..s.points().len() {
                 let old_point = old.and_then(|o| o.points.get(&pi));
-                match by_key.get(&(si, pi, None)).filter(|e| e.result.error.is_none() && !e.result.metrics.is_empty()) {
+                match by_key
+                    .get(&(si, pi, None))
+                    .filter(|e| e.result.error.is_none() && !e.result.metrics.is_empty())
+                {
                     Some(e) => {
                         let robust: Vec<&Executed> = new.robust.as_ref().map_or_else(Vec::new, |r| {
                             (0..r.seeds).filter_map(|ri| by_key.get(&(si, pi, Some(ri))).copied()).collect()
                         });
-                        if new.robust.as_ref().is_some_and(|r| robust.len() < r.seeds || robust.iter().any(|e| e.result.error.is_some())) {
-                            notes.push(format!("'{}' point {pi}: some robust runs failed; statistics from the rest", s.name));
+                        if new.robust.as_ref().is_some_and(|r| {
+                            robust.len() < r.seeds || robust.iter().any(|e| e.result.error.is_some())
+                        }) {
+                            notes.push(format!(
+                                "'{}' point {pi}: some robust runs failed; statistics from the rest",
+                                s.name
+                            ));
                         }
                         new.points.insert(pi, self.point(e, old_point, &robust));
                     }
@@ -52,7 +60,10 @@ impl Baseline {
                         if let Some(o) = old_point {
                             new.points.insert(pi, o.clone());
                         }
-                        notes.push(format!("kept the old baseline of '{}' point {pi}: the run failed", s.name));
+                        notes.push(format!(
+                            "kept the old baseline of '{}' point {pi}: the run failed",
+                            s.name
+                        ));
                     }
                 }
             }
@@ -92,19 +103,23 @@ impl Baseline {
             let Some(st) = stat(&values, higher_is_worse(k)) else { continue };
             let old_t = old.and_then(|o| o.robust.get(k)).map(|b| Tolerance { abs: b.abs, rel: b.rel });
             let t = self.tolerance(k, old_t);
-            stats.insert(k.clone(), StatBaseline {
-                worst: stored(st.worst),
-                p50: stored(st.p50),
-                p95: stored(st.p95),
-                abs: t.abs,
-                rel: t.rel,
-            });
+            stats.insert(
+                k.clone(),
+                StatBaseline {
+                    worst: stored(st.worst),
+                    p50: stored(st.p50),
+                    p95: stored(st.p95),
+                    abs: t.abs,
+                    rel: t.rel,
+                },
+            );
         }
         PointBaseline {
             params: e.result.params.clone(),
             seed: e.result.seed,
             metrics,
-            theta: Some(theta),
+            // A diverged run has no trace worth keeping (and JSON has no NaN).
+            theta: Some(theta).filter(|t| t.theta_deg.iter().all(|v| v.is_finite())),
             robust: stats,
         }
     }
