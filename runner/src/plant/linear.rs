@@ -3,10 +3,9 @@
 //! the static vehicle — what the hybrid loop would fly on a perfect, noise-free
 //! transducer. Comparing a hybrid run with it isolates the transducer chain.
 
+use super::actuation::Actuation;
 use super::{Observation, Plant};
 use crate::Result;
-use crate::actuator::Servo;
-use crate::delay::TransportDelay;
 use crate::discretize::zoh;
 use crate::linearize::LinearModel;
 use crate::transducer::{Gust, SurfaceForces, sim::SimConfig};
@@ -21,12 +20,7 @@ pub struct LinearPlant {
     at: State,
     trim: State,
     trim_forces: SurfaceForces,
-    delay: TransportDelay<Surfaces>,
-    cav: Servo,
-    fin: Servo,
-    cmd: Surfaces,
-    gust: Gust,
-    gust_t0: f64,
+    act: Actuation,
     phi: Matrix4<f64>,
     gamma: Matrix4x2<f64>,
     x: Vector4<f64>,
@@ -36,7 +30,6 @@ impl LinearPlant {
     /// Starts at `trim` with the linear model `linear` and the servo, delay and step of `cfg`.
     pub fn new(vehicle: &Vehicle, trim: &Trim, linear: &LinearModel, cfg: &SimConfig) -> Result<Self> {
         let h = cfg.step_s;
-        let rate = vehicle.config.rate_limit_rad_s;
         let at = State { u: trim.state.u, w: 0.0, q: 0.0, theta: trim.state.theta };
         let trim_forces = SurfaceForces {
             cav: vehicle.cavitator(&at, trim.surfaces.cav).z,
@@ -48,45 +41,27 @@ impl LinearPlant {
             at,
             trim: trim.state,
             trim_forces,
-            delay: TransportDelay::new(cfg.delay_s, h, trim.surfaces)?,
-            cav: Servo::new(&cfg.actuator, h, vehicle.cav_limit, rate, trim.surfaces.cav)?,
-            fin: Servo::new(&cfg.actuator, h, vehicle.fin_limit, rate, trim.surfaces.fin)?,
-            cmd: trim.surfaces,
-            gust: Gust::default(),
-            gust_t0: 0.0,
+            act: Actuation::new(vehicle, trim, cfg)?,
             phi,
             gamma,
             x: Vector4::zeros(),
         })
     }
-
-    #[inline]
-    fn gust_angle(&self, t: f64) -> f64 {
-        if self.gust.on {
-            self.gust.amplitude * (std::f64::consts::TAU * self.gust.frequency_hz * (t - self.gust_t0)).sin()
-        } else {
-            0.0
-        }
-    }
 }
 
 impl Plant for LinearPlant {
     fn command(&mut self, _t: f64, cmd: Surfaces) {
-        self.cmd = cmd;
+        self.act.command(cmd);
     }
 
     fn set_gust(&mut self, t: f64, gust: Gust) {
-        if gust.on && !self.gust.on {
-            self.gust_t0 = t;
-        }
-        self.gust = gust;
+        self.act.set_gust(t, gust);
     }
 
     #[inline]
     fn step(&mut self, t: f64) -> Observation {
-        let delayed = self.delay.step(self.cmd);
-        let d = Surfaces { cav: self.cav.step(delayed.cav), fin: self.fin.step(delayed.fin) };
-        let gust_angle = self.gust_angle(t);
+        let d = self.act.step();
+        let gust_angle = self.act.gust_angle(t);
         let forces = SurfaceForces {
             cav: self.vehicle.cavitator(&self.at, d.cav).z - self.trim_forces.cav,
             fin: self.vehicle.fins(&self.at, d.fin, gust_angle).z - self.trim_forces.fin,

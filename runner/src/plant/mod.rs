@@ -3,6 +3,7 @@
 //! model with measured forces from a transducer backend (sim or rig); the
 //! nonlinear plant is the prediction (spec §3, RK4).
 
+mod actuation;
 mod hybrid;
 mod linear;
 mod nonlinear;
