@@ -400,13 +400,17 @@ impl Store {
                 q
             }};
         }
+        // One read transaction: the page and the total come from the same snapshot, so a
+        // run finishing between the two queries cannot make them disagree.
+        let mut tx = self.reader.begin().await?;
         let rows = bind_filters!(sqlx::query_as::<_, RunRow>(sqlx::AssertSqlSafe(list_sql)))
             .bind(page.limit)
             .bind(page.offset)
-            .fetch_all(&self.reader)
+            .fetch_all(&mut *tx)
             .await?;
         let total: i64 =
-            bind_filters!(sqlx::query_scalar(sqlx::AssertSqlSafe(count_sql))).fetch_one(&self.reader).await?;
+            bind_filters!(sqlx::query_scalar(sqlx::AssertSqlSafe(count_sql))).fetch_one(&mut *tx).await?;
+        tx.commit().await?;
         Ok((rows, total))
     }
 

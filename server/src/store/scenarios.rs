@@ -128,14 +128,17 @@ impl Store {
 
     /// One page of scenarios by name, and how many there are.
     pub async fn list_scenarios(&self, page: Page) -> StoreResult<(Vec<ScenarioRow>, i64)> {
+        // Page and total from one snapshot (see `list_runs`).
+        let mut tx = self.reader.begin().await?;
         let rows = sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "{SCENARIO_COLUMNS} ORDER BY s.name LIMIT ? OFFSET ?"
         )))
         .bind(page.limit)
         .bind(page.offset)
-        .fetch_all(&self.reader)
+        .fetch_all(&mut *tx)
         .await?;
-        let total: i64 = sqlx::query_scalar("SELECT count(*) FROM scenarios").fetch_one(&self.reader).await?;
+        let total: i64 = sqlx::query_scalar("SELECT count(*) FROM scenarios").fetch_one(&mut *tx).await?;
+        tx.commit().await?;
         Ok((rows, total))
     }
 
