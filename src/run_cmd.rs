@@ -1,7 +1,8 @@
 //! `hssv run`: compile a scenario, execute every run of its plan on this machine and
 //! print the metrics, checks and verdict. Exit 0 pass, 1 fail, 2 error.
 
-use runner::campaign::{PlanResult, RunOptions, apply_settings, run_plan, source_hash};
+use runner::campaign::{PlanResult, RunOptions, apply_settings, run_plan};
+use runner::hash::source_hash;
 use runner::plan::{PlanLimits, metric_info};
 use runner::scenario::{ScenarioOptions, compile_file};
 use runner::verdict::Verdict;

@@ -200,11 +200,6 @@ pub fn apply_settings(
     Ok(())
 }
 
-/// The stored hash of a scenario's source text.
-pub fn source_hash(source: &str) -> String {
-    format!("fnv1a64:{:016x}", crate::hash::fnv1a64(source.as_bytes()))
-}
-
 /// Runs every point of `plan` on `opts.threads` workers; `progress(done, total)` is
 /// called after each run. Results come back in sweep order.
 pub fn run_plan(plan: &Plan, opts: &RunOptions, progress: &(dyn Fn(usize, usize) + Sync)) -> PlanResult {

@@ -1,5 +1,15 @@
-//! Content hashes (FNV-1a, 64 bits) of controllers (spec §9) and scenario sources, so a
+//! Content hashes of controllers (FNV-1a, spec §9) and scenario sources (SHA-256), so a
 //! run records exactly what ran.
+
+use sha2::{Digest, Sha256};
+
+/// `sha256:<hex>` of a scenario's source text: the one hash the CLI, the nightly suite
+/// and the server store with a run.
+pub fn source_hash(source: &str) -> String {
+    let digest = Sha256::digest(source.as_bytes());
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    format!("sha256:{hex}")
+}
 
 /// FNV-1a, 64 bits, over `bytes`.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {

@@ -8,7 +8,6 @@ use crate::error::{ApiError, ApiResult, ScriptError};
 use crate::store::Store;
 use runner::plan::{Backend, Plan, PlanLimits};
 use serde_json::Value;
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -31,13 +30,6 @@ pub struct Adjust {
     pub backend: Option<String>,
     /// Dotted-name overrides (`vehicle.*`, `controller.*`, `backend.*`) and `seed`, `tunnel_speed`.
     pub overrides: BTreeMap<String, Value>,
-}
-
-/// `sha256:<hex>` of a scenario's source text.
-pub fn content_hash(source: &str) -> String {
-    let digest = Sha256::digest(source.as_bytes());
-    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
-    format!("sha256:{hex}")
 }
 
 /// Checks a scenario name: it names recordings on disk, so letters, digits, `-`, `_`, `.` only.

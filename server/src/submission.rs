@@ -82,7 +82,7 @@ pub fn plan_brief(c: &Checked) -> Value {
 
 /// Stores the script as a scenario version, returning the version and whether it is new.
 pub async fn store_version(app: &App, name: &str, source: &str) -> ApiResult<(VersionRow, bool)> {
-    let hash = compile::content_hash(source);
+    let hash = runner::hash::source_hash(source);
     Ok(app.store.add_scenario_version(name, source, &hash, now_ms()).await?)
 }
 

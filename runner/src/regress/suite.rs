@@ -1,8 +1,8 @@
 //! A suite: the `.rhai` scenarios of one folder (not its subfolders), compiled once.
 //! A scenario that does not compile stays in the suite as an error of its own.
 
-use crate::campaign::source_hash;
 use crate::error::{Error, Result, config_err};
+use crate::hash::source_hash;
 use crate::plan::{Plan, PlanLimits};
 use crate::scenario::{ScenarioOptions, compile_file};
 use std::path::{Path, PathBuf};
