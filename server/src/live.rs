@@ -222,6 +222,8 @@ struct TelemetryFrame {
     fin_n: f64,
     saturated: bool,
     gust_on: bool,
+    /// Gust flow angle at the fins, deg.
+    gust_angle_deg: f64,
     /// Wall clock when the loop published it, µs since the epoch.
     loop_us: i64,
     /// Wall clock when the server sent it to its subscribers, µs since the epoch.
@@ -251,6 +253,7 @@ fn telemetry_frame(run: i64, s: &Sample, loop_us: i64, due_us: Option<i64>) -> F
         fin_n: o.forces.fin,
         saturated: s.saturated,
         gust_on: s.gust.on,
+        gust_angle_deg: o.gust_angle.to_degrees(),
         loop_us,
         sent_us: now_us(),
         due_us,

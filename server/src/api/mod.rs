@@ -6,10 +6,14 @@ mod campaigns;
 mod controllers;
 mod health;
 mod live;
+mod loop_plots;
 mod queue;
 mod runs;
 mod scenarios;
+mod series;
+mod trends;
 mod vehicles;
+mod web;
 
 use crate::App;
 use crate::error::{ApiError, ApiResult};
@@ -22,7 +26,7 @@ use axum::response::{Html, IntoResponse};
 use axum::routing::{get, post};
 use std::collections::HashMap;
 
-/// The landing page: how to submit a first scenario.
+/// The dashboard page (its scripts are under `/ui/`, see `web.rs`), with how to submit a first scenario.
 const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
 
 /// Default and largest page sizes of lists.
@@ -43,12 +47,16 @@ pub fn router(app: App) -> Router {
         .route("/api/v1/runs/{id}/cancel", post(runs::cancel))
         .route("/api/v1/runs/{id}/mcap", get(runs::mcap))
         .route("/api/v1/runs/{id}/csv", get(runs::csv))
+        .route("/api/v1/runs/{id}/series", get(series::get))
         .route("/api/v1/campaigns", get(campaigns::list))
         .route("/api/v1/campaigns/{id}", get(campaigns::get))
         .route("/api/v1/vehicles", get(vehicles::list))
         .route("/api/v1/vehicles/{name}", get(vehicles::get))
         .route("/api/v1/controllers", get(controllers::list).post(controllers::upload))
         .route("/api/v1/controllers/{id}", get(controllers::get))
+        .route("/api/v1/controllers/{id}/analysis", get(loop_plots::get))
+        .route("/api/v1/trends", get(trends::get))
+        .route("/ui/{*path}", get(web::asset))
         .route("/api/v1/queue", get(queue::get))
         .route("/api/v1/live", get(live::upgrade))
         .fallback(not_found)

@@ -72,7 +72,7 @@ pub(super) async fn submit(
     Ok((StatusCode::CREATED, Json(submit_runs(&app, req).await?)))
 }
 
-/// Filters: `status`, `verdict`, `scenario`, `campaign`, `since`, `until` (RFC 3339 or ms),
+/// Filters: `status`, `verdict`, `scenario`, `campaign`, `backend`, `since`, `until` (RFC 3339 or ms),
 /// `order` (`desc`, newest first, or `asc`); pages: `limit`, `offset`.
 pub(super) async fn list(
     State(app): State<App>,
@@ -104,12 +104,13 @@ pub(super) async fn list(
         verdict,
         scenario_id: p.int("scenario")?,
         campaign_id: p.int("campaign")?,
+        backend: p.text("backend"),
         since: p.time("since")?,
         until: p.time("until")?,
         ascending,
     };
     let page = p.page()?;
-    p.done(&["status", "verdict", "scenario", "campaign", "since", "until", "order", "limit", "offset"])?;
+    p.done(&["status", "verdict", "scenario", "campaign", "backend", "since", "until", "order", "limit", "offset"])?;
     let (rows, total) = app.store.list_runs(&filter, page).await?;
     Ok(Json(paged("runs", rows.iter().map(run_json).collect(), total, page)))
 }
@@ -180,7 +181,7 @@ pub(super) async fn cancel(
     }
 }
 
-async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, ArtifactRow)> {
+pub(super) async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, ArtifactRow)> {
     let r = find_run(app, id).await?;
     let a = app.store.artifacts(id).await?.into_iter().rev().find(|a| a.kind == "mcap");
     match a {

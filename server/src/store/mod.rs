@@ -10,6 +10,7 @@ mod campaigns;
 mod controllers;
 mod runs;
 mod scenarios;
+mod trends;
 
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
@@ -18,6 +19,7 @@ pub use runs::{
     RunStatus, Submission, Submitted, status_event,
 };
 pub use scenarios::{ScenarioRow, VersionRow};
+pub use trends::TrendPoint;
 
 use sqlx::SqlSafeStr;
 use sqlx::migrate::{Migration, MigrationType, Migrator};

@@ -150,6 +150,8 @@ pub struct RunFilter {
     pub scenario_id: Option<i64>,
     pub verdict: Option<String>,
     pub campaign_id: Option<i64>,
+    /// `sim`, `nonlinear` or `rig`.
+    pub backend: Option<String>,
     /// Submitted at or after, ms.
     pub since: Option<i64>,
     /// Submitted before, ms.
@@ -364,6 +366,9 @@ impl Store {
         if f.campaign_id.is_some() {
             conds.push("r.campaign_id = ?");
         }
+        if f.backend.is_some() {
+            conds.push("r.backend = ?");
+        }
         if f.since.is_some() {
             conds.push("r.submitted_at >= ?");
         }
@@ -390,6 +395,9 @@ impl Store {
                 }
                 if let Some(c) = f.campaign_id {
                     q = q.bind(c);
+                }
+                if let Some(b) = &f.backend {
+                    q = q.bind(b.clone());
                 }
                 if let Some(t) = f.since {
                     q = q.bind(t);

@@ -1,0 +1,101 @@
+//! `GET /api/v1/runs/{id}/series?rate_hz=R`: a run's recorded samples and its nonlinear
+//! prediction, decimated to R Hz (default 50), as columns of numbers for the dashboard's
+//! plots (paper Figs. 13–15). Read from the run's MCAP with `runner::record::read`.
+
+use super::runs::recording;
+use super::{Params, id_of};
+use crate::App;
+use crate::error::{ApiError, ApiResult};
+use axum::Json;
+use axum::extract::rejection::{PathRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use runner::record::{CHANNELS, ChannelDef, Kind, Logged, Recording};
+use serde_json::{Map, Value, json};
+use std::collections::HashMap;
+
+/// Rate a series is decimated to when none is asked for, Hz.
+const DEFAULT_RATE_HZ: f64 = 50.0;
+/// Highest rate a series may ask for, Hz (the recorder's rate is the real ceiling).
+const MAX_RATE_HZ: f64 = 1000.0;
+
+/// The messages kept at `rate_hz`: the first, then each at least a period after the last kept.
+fn decimate(msgs: &[Logged], rate_hz: f64) -> Vec<&Logged> {
+    let period_ns = 1e9 / rate_hz;
+    let mut next = f64::NEG_INFINITY;
+    let mut out = Vec::new();
+    for m in msgs {
+        let t = m.log_time_ns as f64;
+        if t + 1.0 >= next {
+            out.push(m);
+            next = t + period_ns;
+        }
+    }
+    out
+}
+
+/// Columns `t_s` and every float and flag (as 0/1) field, `null` where not finite.
+fn columns(msgs: &[&Logged], fields: &[runner::record::Field]) -> Value {
+    let mut out = Map::new();
+    out.insert("t_s".into(), msgs.iter().map(|m| json!(m.log_time_ns as f64 / 1e9)).collect());
+    for f in fields.iter().filter(|f| f.kind != Kind::Integer) {
+        let col: Vec<Value> = msgs
+            .iter()
+            .map(|m| match (f.kind, m.value.get(f.name)) {
+                (Kind::Boolean, Some(Value::Bool(b))) => json!(u8::from(*b)),
+                (_, Some(v @ Value::Number(_))) => v.clone(),
+                _ => Value::Null,
+            })
+            .collect();
+        out.insert(f.name.into(), Value::Array(col));
+    }
+    Value::Object(out)
+}
+
+fn series_json(rec: &Recording, rate_hz: f64) -> Value {
+    // CHANNELS is [sample, prediction] in channel-id order.
+    let [sample_def, prediction_def]: &[ChannelDef; 2] = &CHANNELS;
+    let sample = decimate(rec.topic(sample_def.topic), rate_hz);
+    let prediction = decimate(rec.topic(prediction_def.topic), rate_hz);
+    let events: Vec<Value> = rec
+        .topic(runner::record::EVENTS_TOPIC)
+        .iter()
+        .map(|m| json!({"t_s": m.log_time_ns as f64 / 1e9, "message": m.value.get("message")}))
+        .collect();
+    json!({
+        "rate_hz": rate_hz,
+        "complete": rec.complete,
+        "sample": columns(&sample, sample_def.fields),
+        "prediction": columns(&prediction, prediction_def.fields),
+        "events": events,
+    })
+}
+
+pub(super) async fn get(
+    State(app): State<App>,
+    path: Result<Path<String>, PathRejection>,
+    q: Result<Query<HashMap<String, String>>, QueryRejection>,
+) -> ApiResult<Json<Value>> {
+    let id = id_of(path, "run")?;
+    let mut p = Params::from(q)?;
+    let rate_hz = match p.text("rate_hz") {
+        None => DEFAULT_RATE_HZ,
+        Some(v) => v
+            .parse::<f64>()
+            .ok()
+            .filter(|r| r.is_finite() && *r > 0.0 && *r <= MAX_RATE_HZ)
+            .ok_or_else(|| ApiError::invalid(format!("rate_hz must be a number in (0, {MAX_RATE_HZ}], got '{v}'")))?,
+    };
+    p.done(&["rate_hz"])?;
+    let (_, a) = recording(&app, id).await?;
+    let file = app.config.data.join(&a.path);
+    let out = tokio::task::spawn_blocking(move || -> ApiResult<Value> {
+        let rec = runner::record::read(&file)
+            .map_err(|e| ApiError::internal(format!("reading run {id}'s recording: {e}")))?;
+        let mut v = series_json(&rec, rate_hz);
+        v["run"] = json!(id);
+        Ok(v)
+    })
+    .await
+    .map_err(|e| ApiError::internal(format!("reading the series failed: {e}")))??;
+    Ok(Json(out))
+}

@@ -1,0 +1,124 @@
+// Run detail: whole-run plots with the nonlinear prediction overlaid as the paper's
+// Figs. 13–15 (pitch and reference, pitch rate, cavitator deflection with the cavitator
+// force scaled to it, fin force), metrics, checks with measured value and bound, parameters
+// and controller version, MCAP and CSV downloads. With several ids: those runs on one plot.
+
+import { api, download } from '../lib/api.js';
+import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
+import { chart, COLORS, heightFor, matchedRanges } from '../lib/plot.js';
+
+/** Rate the whole-run plots are decimated to, Hz. */
+const PLOT_RATE_HZ = 50;
+const FINAL = ['done', 'cancelled', 'interrupted', 'aborted', 'error'];
+
+function plotEl(parent, testid) {
+  const el = h('div', { class: 'chart', 'data-testid': testid });
+  parent.append(el);
+  return el;
+}
+
+function details(r) {
+  const kv = (k, v) => [h('dt', {}, k), h('dd', {}, v)];
+  return h('dl', { class: 'kv', 'data-testid': 'run-params' },
+    kv('scenario', `${r.scenario.name} (version ${r.scenario.version})`),
+    kv('backend', `${r.backend}${r.realtime ? ', real time' : ''}`),
+    kv('vehicle', r.vehicle),
+    kv('controller', r.controller),
+    kv('controller version', h('code', { 'data-testid': 'controller-hash' }, r.controller_hash || '—')),
+    kv('seed', r.seed ?? '—'),
+    kv('parameters', h('code', {}, JSON.stringify(r.params || {}))),
+    kv('overrides', h('code', {}, JSON.stringify(r.overrides || {}))),
+    kv('campaign', r.campaign_id ?? '—'),
+    kv('submitted / started / finished', `${when(r.submitted_at)} / ${when(r.started_at)} / ${when(r.finished_at)}`),
+    r.error ? kv('error', h('span', { class: 'error' }, r.error)) : null,
+    r.abort_reason ? kv('abort reason', h('span', { class: 'error' }, r.abort_reason)) : null);
+}
+
+function figures(grid, s) {
+  const x = s.sample.t_s, p = s.prediction;
+  // The prediction is recorded at the same sample times; align it by time all the same.
+  const pred = (key) => {
+    const m = new Map(p.t_s.map((t, i) => [t.toFixed(4), p[key] ? p[key][i] : null]));
+    return x.map((t) => (m.has(t.toFixed(4)) ? m.get(t.toFixed(4)) : null));
+  };
+  const height = heightFor(2);
+  chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, series: [
+    { label: 'θ_ref [deg]', color: COLORS.ref, dash: [6, 4] },
+    { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2 },
+    { label: 'θ nonlinear prediction [deg]', color: COLORS.pred }] },
+  [x, s.sample.theta_ref_deg, s.sample.theta_deg, pred('theta_deg')]);
+  chart(plotEl(grid, 'fig-rate'), { title: 'Fig. 14 — pitch rate q', y: { label: 'pitch rate [deg/s]' }, height, series: [
+    { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2 },
+    { label: 'q nonlinear prediction [deg/s]', color: COLORS.pred }] },
+  [x, s.sample.q_deg_s, pred('q_deg_s')]);
+  const [rd, rf] = matchedRanges(s.sample.cav_deg, s.sample.cav_n);
+  chart(plotEl(grid, 'fig-cavitator'), { title: 'Fig. 15 — cavitator deflection δc, with the cavitator force scaled to it',
+    y: { label: 'deflection [deg]', range: rd }, y2: { label: 'cavitator force rel. trim [N]', range: rf }, height, series: [
+      { label: 'cavitator force [N]', color: 'rgba(142, 68, 173, 0.55)', width: 1, scale: 'y2' },
+      { label: 'δc commanded [deg]', color: COLORS.cmd, dash: [6, 4] },
+      { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2 },
+      { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 2 }] },
+  [x, s.sample.cav_n, s.sample.cav_cmd_deg, s.sample.cav_deg, pred('cav_deg')]);
+  chart(plotEl(grid, 'fig-fin'), { title: 'Fig. 15 — fin force', y: { label: 'fin force rel. trim [N]' }, height, series: [
+    { label: 'fin force hybrid run [N]', color: COLORS.fin, width: 2 },
+    { label: 'fin force nonlinear prediction [N]', color: COLORS.pred }] },
+  [x, s.sample.fin_n, pred('fin_n')]);
+}
+
+function resultTables(r) {
+  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => [k, h('span', { class: 'num' }, fmt(v, 4))]);
+  const checks = (r.checks || []).map((c) => h('tr', { class: c.verdict === 'fail' ? 'failed' : '', 'data-testid': 'check-row' },
+    h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, fmt(c.measured, 4)),
+    h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),
+    h('td', { class: 'muted' }, c.at ? `line ${c.at.split(':')[0]}` : '')));
+  return h('div', { class: 'row' },
+    h('div', { class: 'panel grow' }, h('h3', {}, 'Checks'),
+      table(['check', 'verdict', 'measured', 'bound', 'first failure', 'script'], checks, { 'data-testid': 'checks' })),
+    h('div', { class: 'panel side' }, h('h3', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
+}
+
+async function one(main, id) {
+  const r = await api(`/api/v1/runs/${id}`);
+  const mcap = h('button', { 'data-testid': 'download-mcap', onclick: () => download(`/api/v1/runs/${id}/mcap`, `run-${id}.mcap`) }, 'Download MCAP');
+  const csv = h('button', { 'data-testid': 'download-csv', onclick: () => download(`/api/v1/runs/${id}/csv?channels=/sample`, `run-${id}.csv`) }, 'Download CSV');
+  main.append(
+    h('h2', {}, `Run ${r.id}: ${r.scenario.name} `, badge(r)),
+    h('div', { class: 'row' },
+      h('div', { class: 'panel grow' }, details(r)),
+      h('div', { class: 'panel side' }, h('h3', {}, 'Downloads'), r.artifact ? [mcap, ' ', csv] : h('p', { class: 'muted', 'data-testid': 'no-recording' }, 'no recording yet'),
+        FINAL.includes(r.status) ? null : h('p', {}, h('a', { href: `#/live/${id}` }, 'watch live')))));
+  if (r.artifact) {
+    const grid = h('div', { class: 'charts', 'data-testid': 'run-figures' });
+    main.append(grid);
+    try {
+      figures(grid, await api(`/api/v1/runs/${id}/series?rate_hz=${PLOT_RATE_HZ}`));
+      grid.dataset.ready = 'true';
+    } catch (e) { grid.append(problem(e)); }
+  }
+  main.append(resultTables(r));
+}
+
+async function compare(main, ids) {
+  const runs = await Promise.all(ids.map((id) => api(`/api/v1/runs/${id}`)));
+  const series = await Promise.all(ids.map((id) => api(`/api/v1/runs/${id}/series?rate_hz=${PLOT_RATE_HZ}`)));
+  main.append(h('h2', {}, `Comparing runs ${ids.join(', ')}`));
+  main.append(table(['run', 'scenario', 'controller', 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
+    runs.map((r, i) => [h('a', { href: `#/runs/${r.id}`, style: `color:${COLORS.palette[i % 7]}` }, `#${r.id}`), r.scenario.name, r.controller, badge(r),
+      fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' }));
+  const grid = h('div', { class: 'charts', 'data-testid': 'compare-figures' });
+  main.append(grid);
+  const quantities = [
+    ['theta_deg', 'Pitch θ', 'pitch [deg]'], ['q_deg_s', 'Pitch rate q', 'pitch rate [deg/s]'],
+    ['cav_deg', 'Cavitator deflection δc', 'deflection [deg]'], ['fin_n', 'Fin force', 'fin force rel. trim [N]']];
+  for (const [key, title, label] of quantities) {
+    const joined = uPlot.join(series.map((s) => [s.sample.t_s, s.sample[key]]));
+    chart(plotEl(grid, `compare-${key}`), { title, y: { label }, height: heightFor(2),
+      series: ids.map((id, i) => ({ label: `run ${id} [${label.match(/\[(.*)\]/)[1]}]`, color: COLORS.palette[i % 7], width: 1.5 })) }, joined);
+  }
+  grid.dataset.ready = 'true';
+}
+
+export async function render(main, { ids }) {
+  if (ids.length === 1) await one(main, ids[0]);
+  else await compare(main, ids);
+}

@@ -1,0 +1,138 @@
+// Scenarios: a Rhai editor with line numbers, validation on demand with each error marked
+// at its line, a plan preview (timeline of the pitch reference and the gust), and submit.
+
+import { api, can, ApiError } from '../lib/api.js';
+import { h, fmt, table } from '../lib/dom.js';
+import { chart, COLORS } from '../lib/plot.js';
+
+const DEG = 180 / Math.PI;
+const STARTER = `// A short maneuver: settle, one pitch step, a gust.
+describe("one +5° step, then a 1° gust at 0.5 Hz");
+vehicle("tunnel-scale-2015");
+controller("reference");
+tunnel_speed(4.39);
+
+settle(1.0);
+segment("step");
+pitch_to(deg(5.0));  hold(3.0);
+pitch_to(deg(0.0));  hold(3.0);
+segment("gust");
+gust_on(0.5, deg(1.0));  hold(6.0);  gust_off();
+
+expect("overshoot_pct_max", "<", 20.0);
+`;
+
+/** The reference (deg) and gust amplitude (deg) as step functions of run time. */
+function timelineSeries(plan) {
+  const tl = plan.timeline;
+  const xs = [0], ref = [0], gust = [0];
+  let r = 0, g = 0;
+  for (const e of tl.events) {
+    if (e.kind === 'pitch_ref') r = e.theta_ref_rad * DEG;
+    else if (e.kind === 'gust_on') g = (e.amplitude_rad ?? 0) * DEG;
+    else if (e.kind === 'gust_off') g = 0;
+    else continue;
+    if (xs[xs.length - 1] === e.t_s) { ref[ref.length - 1] = r; gust[gust.length - 1] = g; } else { xs.push(e.t_s); ref.push(r); gust.push(g); }
+  }
+  if (xs[xs.length - 1] < tl.duration_s) { xs.push(tl.duration_s); ref.push(r); gust.push(g); }
+  return [xs, ref, gust];
+}
+
+export async function render(main) {
+  const stored = await api('/api/v1/scenarios?limit=1000');
+  const ta = h('textarea', { spellcheck: 'false', 'data-testid': 'editor', 'aria-label': 'scenario script' });
+  ta.value = STARTER;
+  const gutter = h('div', { class: 'gutter mono', 'data-testid': 'gutter' });
+  const errorsAt = new Map();
+  const numbers = () => {
+    const n = ta.value.split('\n').length;
+    gutter.replaceChildren(...Array.from({ length: n }, (_, i) => h('div', {
+      class: errorsAt.has(i + 1) ? 'err' : null, title: errorsAt.get(i + 1), 'data-line': i + 1,
+    }, i + 1)));
+    gutter.scrollTop = ta.scrollTop;
+  };
+  ta.addEventListener('input', () => { errorsAt.clear(); numbers(); });
+  ta.addEventListener('scroll', () => { gutter.scrollTop = ta.scrollTop; });
+  ta.addEventListener('keydown', (ev) => {
+    if (ev.key === 'Tab') { ev.preventDefault(); ta.setRangeText('    ', ta.selectionStart, ta.selectionEnd, 'end'); }
+  });
+
+  const name = h('input', { name: 'name', value: 'dashboard', size: 24, 'data-testid': 'scenario-name', 'aria-label': 'scenario name' });
+  const backend = h('select', { 'aria-label': 'backend', 'data-testid': 'backend' },
+    ['', 'sim', 'nonlinear', 'rig'].map((b) => h('option', { value: b }, b || "script's backend")));
+  const realtime = h('input', { type: 'checkbox', 'data-testid': 'realtime' });
+  const load = h('select', { 'aria-label': 'load a stored scenario' }, h('option', { value: '' }, 'load a stored scenario…'),
+    stored.scenarios.map((s) => h('option', { value: s.id }, `${s.name} (v${s.version})`)));
+  load.addEventListener('change', async () => {
+    if (!load.value) return;
+    const s = await api(`/api/v1/scenarios/${load.value}`);
+    ta.value = s.source; name.value = s.name; errorsAt.clear(); numbers();
+  });
+  const result = h('div', { 'data-testid': 'validation' });
+  const preview = h('div', { class: 'chart', 'data-testid': 'plan-preview' });
+  let previewChart = null;
+
+  const body = () => {
+    const b = { source: ta.value, name: name.value || 'dashboard' };
+    if (backend.value) b.backend = backend.value;
+    return b;
+  };
+  const showErrors = (e) => {
+    const errs = (e instanceof ApiError && e.body.errors) || [];
+    for (const x of errs) errorsAt.set(x.line, x.message);
+    numbers();
+    result.replaceChildren(h('p', { class: 'error' }, e.message),
+      h('ul', { class: 'errors' }, errs.map((x) => h('li', { 'data-testid': 'script-error', 'data-line': x.line, onclick: () => goTo(x.line) },
+        `line ${x.line}, column ${x.column}: ${x.message}`))));
+  };
+  const goTo = (line) => {
+    const lines = ta.value.split('\n');
+    const start = lines.slice(0, line - 1).reduce((a, l) => a + l.length + 1, 0);
+    ta.focus();
+    ta.setSelectionRange(start, start + (lines[line - 1] || '').length);
+  };
+
+  async function validate() {
+    errorsAt.clear();
+    result.replaceChildren(h('p', { class: 'muted' }, 'validating…'));
+    try {
+      const v = await api('/api/v1/validate', { method: 'POST', body: body() });
+      numbers();
+      const p = v.plan;
+      result.replaceChildren(h('p', { 'data-testid': 'valid' }, `Valid: ${p.run_count} run(s) of ${fmt(p.duration_s, 1)} s, vehicle ${p.vehicle}, controller ${p.controller}, backend ${p.backend}.`),
+        table(['t [s]', 'event', 'script line'], v.plan_json.timeline.events.map((e) => [fmt(e.t_s, 2),
+          e.kind === 'pitch_ref' ? `θ_ref → ${fmt(e.theta_ref_rad * DEG, 2)}°` : e.kind === 'gust_on' ? `gust on, ${fmt((e.amplitude_rad ?? 0) * DEG, 2)}° at ${e.freq_hz} Hz` : `${e.kind}${e.label ? ` '${e.label}'` : ''}`,
+          e.at ? e.at.line : '']), { 'data-testid': 'timeline' }));
+      if (previewChart) { previewChart.stopResize(); previewChart.destroy(); }
+      previewChart = chart(preview, { title: 'Plan preview: pitch reference and gust amplitude', y: { label: 'angle [deg]' }, height: 260, series: [
+        { label: 'θ_ref [deg]', color: COLORS.ref, step: true, width: 2 },
+        { label: 'gust amplitude [deg]', color: COLORS.gust, step: true }] }, timelineSeries(v.plan_json));
+      return true;
+    } catch (e) {
+      showErrors(e);
+      return false;
+    }
+  }
+
+  async function submit() {
+    try {
+      const b = body();
+      b.realtime = realtime.checked;
+      const r = await api('/api/v1/runs', { method: 'POST', body: b });
+      const id = r.runs[0].id;
+      location.hash = realtime.checked ? `#/live/${id}` : `#/runs/${id}`;
+    } catch (e) { showErrors(e); }
+  }
+
+  main.append(h('h2', {}, 'Scenarios'),
+    h('div', { class: 'row' },
+      h('div', { class: 'grow' },
+        h('div', { class: 'panel filters' }, load, ' name ', name, ' backend ', backend,
+          can('engineer') ? h('label', {}, realtime, ' real time (watch it live)') : null),
+        h('div', { class: 'editor' }, gutter, ta),
+        h('p', {}, h('button', { 'data-testid': 'validate', onclick: validate }, 'Validate'), ' ',
+          can('engineer') ? h('button', { class: 'primary', 'data-testid': 'submit', onclick: submit }, 'Submit run') : h('span', { class: 'muted' }, 'Your role may validate but not submit.'))),
+      h('div', { class: 'grow' }, h('div', { class: 'panel' }, h('h3', {}, 'Validation and plan'), result), preview)));
+  numbers();
+  return () => { if (previewChart) { previewChart.stopResize(); previewChart.destroy(); } };
+}
