@@ -33,7 +33,9 @@ async function open(tok, name) {
   const page = await ctx.newPage();
   page.setDefaultTimeout(30000);
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error') errors.push(`${name} console: ${m.text()}`); });
+  // HTTP problems the pages handle (404 /me before auth, 422 of an invalid script) log
+  // "Failed to load resource"; anything else logged as an error is a fault.
+  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
   // Any request that leaves loopback would be a CDN or font fetch: the page must not need one.
   page.on('request', (r) => { if (!r.url().startsWith(url) && !r.url().startsWith('ws://127.0.0.1') && !r.url().startsWith('blob:') && !r.url().startsWith('data:')) errors.push(`${name}: request off the server: ${r.url()}`); });
   await page.goto(`${url}/#/help`);
@@ -69,7 +71,7 @@ try {
   step('an invalid script shows its error at its line');
   await page.goto(`${url}/#/scenarios`);
   await page.waitForSelector('[data-testid=editor]');
-  await setScript(page, 'vehicle("tunnel-scale-2015");\nsettle(1.0);\n\npitch_to(deg(5.0));\nhold(1.0)\nno_such_call(3);\n');
+  await setScript(page, 'vehicle("tunnel-scale-2015");\nsettle(1.0);\n\npitch_to(deg(5.0));\nhold(1.0);\nno_such_call(3);\n');
   await page.click('[data-testid=validate]');
   const err = await page.waitForSelector('[data-testid=script-error]');
   const errLine = Number(await err.getAttribute('data-line'));
