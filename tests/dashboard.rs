@@ -23,7 +23,11 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     let s = Server::start("dashboard_api");
     let page = s.get("/").await;
     assert_eq!(page.status, 200);
-    assert!(page.text().contains("/ui/app.js") && page.text().contains("uPlot.iife.min.js"), "{}", page.text());
+    assert!(
+        page.text().contains("/ui/app.js") && page.text().contains("uPlot.iife.min.js"),
+        "{}",
+        page.text()
+    );
     let js = s.get("/ui/pages/live.js").await;
     assert_eq!(js.status, 200);
     assert!(js.text().contains("liveSocket"), "{}", js.text());
@@ -58,7 +62,8 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
 
     // Backend filter of the runs list.
     let listed = s.get("/api/v1/runs?backend=nonlinear").await.json().unwrap();
-    let ids: Vec<i64> = listed["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect();
+    let ids: Vec<i64> =
+        listed["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect();
     assert_eq!(ids, vec![nl]);
 
     // Trends: the metric of each finished run, oldest first, and the names to choose from.
@@ -85,11 +90,13 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     assert!(f.windows(2).all(|w| w[0].as_f64() < w[1].as_f64()), "frequencies increase");
     let nyquist_hz = 1.0 / (2.0 * an["report"]["sample_time_s"].as_f64().unwrap());
     assert!((f.last().unwrap().as_f64().unwrap() - nyquist_hz).abs() < 1e-9);
-    let s_mag: Vec<f64> = an["inner"]["sensitivity"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let s_mag: Vec<f64> =
+        an["inner"]["sensitivity"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     let peak = s_mag.iter().cloned().fold(0.0, f64::max);
     let reported = an["report"]["inner"]["sensitivity_peak"].as_f64().unwrap();
     assert!(peak <= reported + 1e-9 && peak > 0.95 * reported, "plotted peak {peak} vs reported {reported}");
-    let specs: Vec<&str> = an["spec"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap()).collect();
+    let specs: Vec<&str> =
+        an["spec"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap()).collect();
     assert_eq!(specs.len(), 3, "{specs:?}");
     assert!(an["report"]["outer"]["phase_margin_deg"].is_number(), "{}", an["report"]);
     assert_problem(&s.get("/api/v1/controllers/nobody/analysis").await, 404, "not_found");
@@ -99,7 +106,8 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
 
 /// `target/dashboard-artifacts`, beside the build (CARGO_TARGET_DIR when set).
 fn artifacts_dir() -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
     let dir = target.join("dashboard-artifacts");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -109,17 +117,26 @@ fn artifacts_dir() -> PathBuf {
 /// The browser tools, or None (a local machine without them: the test says so and skips;
 /// in CI, `scripts/test-all` installs them and a missing one fails).
 fn browser_tools() -> Option<(PathBuf, PathBuf)> {
-    let chromium = ["/usr/bin/chromium", "/usr/bin/chromium-browser"].iter().map(PathBuf::from).find(|p| p.exists());
+    let chromium =
+        ["/usr/bin/chromium", "/usr/bin/chromium-browser"].iter().map(PathBuf::from).find(|p| p.exists());
     let node = Command::new("node").arg("--version").output().ok().filter(|o| o.status.success());
     let dir = root().join("tests/dashboard");
     if node.is_some() && !dir.join("node_modules/playwright-core").exists() {
         let ok = Command::new("npm").args(["ci", "--no-audit", "--no-fund"]).current_dir(&dir).status();
-        assert!(ok.is_ok_and(|s| s.success()) || std::env::var_os("CI").is_none(), "npm ci in tests/dashboard failed");
+        assert!(
+            ok.is_ok_and(|s| s.success()) || std::env::var_os("CI").is_none(),
+            "npm ci in tests/dashboard failed"
+        );
     }
     let have = chromium.is_some() && node.is_some() && dir.join("node_modules/playwright-core").exists();
     if !have {
-        assert!(std::env::var_os("CI").is_none(), "chromium, node or playwright-core is missing (scripts/test-all installs them)");
-        eprintln!("skipping the dashboard browser test: needs /usr/bin/chromium, node and `npm ci` in tests/dashboard");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "chromium, node or playwright-core is missing (scripts/test-all installs them)"
+        );
+        eprintln!(
+            "skipping the dashboard browser test: needs /usr/bin/chromium, node and `npm ci` in tests/dashboard"
+        );
         return None;
     }
     Some((chromium.unwrap(), dir.join("e2e.mjs")))
@@ -153,7 +170,10 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         if Instant::now() > deadline {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("the browser test took more than {BROWSER_DEADLINE:?}:\n{}", std::fs::read_to_string(&log).unwrap_or_default());
+            panic!(
+                "the browser test took more than {BROWSER_DEADLINE:?}:\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
         }
         std::thread::sleep(Duration::from_millis(100));
     };
@@ -165,8 +185,10 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         std::fs::read_to_string(&err).unwrap_or_default(),
         s.stderr()
     );
-    for page in ["scenarios-invalid", "scenarios", "live", "runs", "run", "compare", "controllers", "trends"] {
-        let png = std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
+    for page in ["scenarios-invalid", "scenarios", "live", "runs", "run", "compare", "controllers", "trends"]
+    {
+        let png =
+            std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
     }
 }

@@ -42,7 +42,9 @@ async fn controller(app: &App, id: &str) -> ApiResult<Controller> {
         return Controller::preset(id).map_err(|e| ApiError::internal(e.to_string()));
     }
     let row = app.store.controller(id).await?.ok_or_else(|| {
-        ApiError::not_found(format!("no controller '{id}': neither a preset nor an uploaded controller's name or hash"))
+        ApiError::not_found(format!(
+            "no controller '{id}': neither a preset nor an uploaded controller's name or hash"
+        ))
     })?;
     Controller::from_json(&row.source, &row.hash).map_err(|e| ApiError::internal(e.to_string()))
 }
@@ -96,7 +98,10 @@ pub(super) async fn get(
     }
     if !runner::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
         let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
-        return Err(ApiError::invalid(format!("vehicle '{vehicle}' is not a preset (known: {})", known.join(", "))));
+        return Err(ApiError::invalid(format!(
+            "vehicle '{vehicle}' is not a preset (known: {})",
+            known.join(", ")
+        )));
     }
     let c = controller(&app, &id).await?;
     tokio::task::spawn_blocking(move || plot_data(&c, &vehicle, points as usize))

@@ -110,7 +110,9 @@ pub(super) async fn list(
         ascending,
     };
     let page = p.page()?;
-    p.done(&["status", "verdict", "scenario", "campaign", "backend", "since", "until", "order", "limit", "offset"])?;
+    p.done(&[
+        "status", "verdict", "scenario", "campaign", "backend", "since", "until", "order", "limit", "offset",
+    ])?;
     let (rows, total) = app.store.list_runs(&filter, page).await?;
     Ok(Json(paged("runs", rows.iter().map(run_json).collect(), total, page)))
 }

@@ -79,11 +79,11 @@ pub(super) async fn get(
     let mut p = Params::from(q)?;
     let rate_hz = match p.text("rate_hz") {
         None => DEFAULT_RATE_HZ,
-        Some(v) => v
-            .parse::<f64>()
-            .ok()
-            .filter(|r| r.is_finite() && *r > 0.0 && *r <= MAX_RATE_HZ)
-            .ok_or_else(|| ApiError::invalid(format!("rate_hz must be a number in (0, {MAX_RATE_HZ}], got '{v}'")))?,
+        Some(v) => {
+            v.parse::<f64>().ok().filter(|r| r.is_finite() && *r > 0.0 && *r <= MAX_RATE_HZ).ok_or_else(
+                || ApiError::invalid(format!("rate_hz must be a number in (0, {MAX_RATE_HZ}], got '{v}'")),
+            )?
+        }
     };
     p.done(&["rate_hz"])?;
     let (_, a) = recording(&app, id).await?;
