@@ -185,8 +185,17 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         std::fs::read_to_string(&err).unwrap_or_default(),
         s.stderr()
     );
-    for page in ["scenarios-invalid", "scenarios", "live", "runs", "run", "compare", "controllers", "trends"]
-    {
+    for page in [
+        "scenarios-invalid",
+        "scenarios",
+        "live",
+        "live-aborted",
+        "runs",
+        "run",
+        "compare",
+        "controllers",
+        "trends",
+    ] {
         let png =
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");

@@ -165,6 +165,22 @@ try {
   assert.match(await page.textContent('[data-testid=compare-theta_deg]'), new RegExp(`run ${runId}.*run ${second}`, 's'));
   await shot(page, 'compare');
 
+  step('the abort button stops a real-time run and the banner says so');
+  const third = await page.evaluate(async (src) => {
+    const tok = localStorage.getItem('hssv.token');
+    const h = { 'content-type': 'application/json', ...(tok ? { authorization: `Bearer ${tok}` } : {}) };
+    const r = await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify({ source: src, name: 'abort-me', realtime: true }) });
+    return (await r.json()).runs[0].id;
+  }, short);
+  await page.goto(`${url}/#/live/${third}`);
+  await page.waitForFunction(() => Number(document.querySelector('[data-testid=live-charts]').dataset.points) > 25, null, { timeout: 30000 });
+  await page.click('[data-testid=abort]');
+  await page.waitForSelector('#banner:not([hidden])', { timeout: 30000 });
+  const bannerText = await page.textContent('[data-testid=banner-text]');
+  assert.match(bannerText, new RegExp(`Run ${third} ABORTED`), bannerText);
+  await shot(page, 'live-aborted');
+  await page.click('#banner button');
+
   step('controllers: loop analysis plots with spec lines, margins');
   await page.goto(`${url}/#/controllers`);
   await page.waitForSelector('[data-testid=loop-plots][data-ready=true]');

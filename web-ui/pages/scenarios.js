@@ -22,19 +22,27 @@ gust_on(0.5, deg(1.0));  hold(6.0);  gust_off();
 expect("overshoot_pct_max", "<", 20.0);
 `;
 
-/** The reference (deg) and gust amplitude (deg) as step functions of run time. */
+/** The plan as the loop will fly it: θ_ref (deg) and the gust flow angle (deg, a sine while
+ *  on) on a time grid fine enough for the fastest gust (20 points a period). */
 function timelineSeries(plan) {
   const tl = plan.timeline;
-  const xs = [0], ref = [0], gust = [0];
-  let r = 0, g = 0;
-  for (const e of tl.events) {
-    if (e.kind === 'pitch_ref') r = e.theta_ref_rad * DEG;
-    else if (e.kind === 'gust_on') g = (e.amplitude_rad ?? 0) * DEG;
-    else if (e.kind === 'gust_off') g = 0;
-    else continue;
-    if (xs[xs.length - 1] === e.t_s) { ref[ref.length - 1] = r; gust[gust.length - 1] = g; } else { xs.push(e.t_s); ref.push(r); gust.push(g); }
+  const fastest = Math.max(1, ...tl.events.filter((e) => e.kind === 'gust_on').map((e) => e.freq_hz));
+  const dt = Math.min(0.05, 1 / (20 * fastest));
+  const n = Math.min(20000, Math.ceil(tl.duration_s / dt) + 1);
+  const xs = [], ref = [], gust = [];
+  let k = 0, r = 0, g = null;
+  for (let i = 0; i < n; i++) {
+    const t = Math.min(tl.duration_s, i * dt);
+    while (k < tl.events.length && tl.events[k].t_s <= t + 1e-9) {
+      const e = tl.events[k++];
+      if (e.kind === 'pitch_ref') r = e.theta_ref_rad * DEG;
+      else if (e.kind === 'gust_on') g = { a: (e.amplitude_rad ?? 0) * DEG, f: e.freq_hz, t0: e.t_s };
+      else if (e.kind === 'gust_off') g = null;
+    }
+    xs.push(t);
+    ref.push(r);
+    gust.push(g ? g.a * Math.sin(2 * Math.PI * g.f * (t - g.t0)) : 0);
   }
-  if (xs[xs.length - 1] < tl.duration_s) { xs.push(tl.duration_s); ref.push(r); gust.push(g); }
   return [xs, ref, gust];
 }
 
@@ -104,9 +112,9 @@ export async function render(main) {
           e.kind === 'pitch_ref' ? `θ_ref → ${fmt(e.theta_ref_rad * DEG, 2)}°` : e.kind === 'gust_on' ? `gust on, ${fmt((e.amplitude_rad ?? 0) * DEG, 2)}° at ${e.freq_hz} Hz` : `${e.kind}${e.label ? ` '${e.label}'` : ''}`,
           e.at ? e.at.line : '']), { 'data-testid': 'timeline' }));
       if (previewChart) { previewChart.stopResize(); previewChart.destroy(); }
-      previewChart = chart(preview, { title: 'Plan preview: pitch reference and gust amplitude', y: { label: 'angle [deg]' }, height: 260, series: [
-        { label: 'θ_ref [deg]', color: COLORS.ref, step: true, width: 2 },
-        { label: 'gust amplitude [deg]', color: COLORS.gust, step: true }] }, timelineSeries(v.plan_json));
+      previewChart = chart(preview, { title: 'Plan preview: pitch reference and gust', y: { label: 'angle [deg]' }, height: 260, series: [
+        { label: 'θ_ref [deg]', color: COLORS.ref, width: 2 },
+        { label: 'gust flow angle [deg]', color: COLORS.gust }] }, timelineSeries(v.plan_json));
       return true;
     } catch (e) {
       showErrors(e);
