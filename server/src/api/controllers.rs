@@ -26,7 +26,7 @@ fn analysis(c: &Controller, vehicle: &str) -> Result<Value, String> {
     Ok(a.to_json().get("loop").cloned().unwrap_or(Value::Null))
 }
 
-fn check_vehicle(name: &str) -> ApiResult<()> {
+pub(super) fn check_vehicle(name: &str) -> ApiResult<()> {
     if runner::vehicle::VehicleConfig::preset_names().any(|n| n == name) {
         return Ok(());
     }

@@ -96,13 +96,7 @@ pub(super) async fn get(
     if !(2..=MAX_POINTS as i64).contains(&points) {
         return Err(ApiError::invalid(format!("points must be 2 to {MAX_POINTS}, got {points}")));
     }
-    if !runner::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
-        let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
-        return Err(ApiError::invalid(format!(
-            "vehicle '{vehicle}' is not a preset (known: {})",
-            known.join(", ")
-        )));
-    }
+    super::controllers::check_vehicle(&vehicle)?;
     let c = controller(&app, &id).await?;
     tokio::task::spawn_blocking(move || plot_data(&c, &vehicle, points as usize))
         .await
