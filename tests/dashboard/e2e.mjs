@@ -135,6 +135,15 @@ try {
   assert.ok(checks >= 3, `check rows ${checks}`);
   assert.match(await page.textContent('[data-testid=controller-hash]'), /:/);
   await shot(page, 'run');
+  for (const [name, size] of [['run-laptop', { width: 1366, height: 768 }], ['run-wall', { width: 3840, height: 2160 }]]) {
+    const canvasWidth = () => document.querySelector('[data-testid=fig-pitch] canvas').getBoundingClientRect().width;
+    const before = await page.evaluate(canvasWidth);
+    await page.setViewportSize(size);
+    // The charts follow the new width (a ResizeObserver redraws them).
+    await page.waitForFunction(([f, w]) => new Function(`return (${f})()`)() !== w, [canvasWidth.toString(), before]);
+    await shot(page, name);
+  }
+  await page.setViewportSize({ width: 1600, height: 1000 });
 
   step('the MCAP downloads');
   const [dl] = await Promise.all([page.waitForEvent('download'), page.click('[data-testid=download-mcap]')]);

@@ -1,5 +1,5 @@
 // uPlot charts with units on every axis (vendored: web-ui/vendor/uplot, a global `uPlot`).
-// `chart(el, spec, data)`: spec = {title, x: {label, log, time}, y: {label}, y2: {label, range},
+// `chart(el, spec, data)`: spec = {title, x: {label, log, time}, y: {label, range, digits}, y2: {label, range},
 // series: [{label, color, dash, width, scale: 'y'|'y2', step, points}], height}.
 
 export const COLORS = {
@@ -18,7 +18,9 @@ export function chart(el, spec, data) {
   const scales = { x: { time: !!(spec.x && spec.x.time) } };
   if (spec.x && spec.x.log) scales.x.distr = 3;
   if (spec.y && spec.y.range) scales.y = { range: spec.y.range };
-  const axes = [axis((spec.x && spec.x.label) || 'time [s]'), axis(spec.y.label, { scale: 'y' })];
+  const yExtra = { scale: 'y' };
+  if (spec.y.digits) yExtra.values = (u, splits) => splits.map((v) => (v === null ? '' : Number(v.toPrecision(spec.y.digits)).toString()));
+  const axes = [axis((spec.x && spec.x.label) || 'time [s]'), axis(spec.y.label, yExtra)];
   if (spec.y2) {
     scales.y2 = spec.y2.range ? { range: spec.y2.range } : {};
     axes.push(axis(spec.y2.label, { scale: 'y2', side: 1, grid: { show: false } }));

@@ -9,6 +9,7 @@ import { chart, COLORS, heightFor } from '../lib/plot.js';
 /** Telemetry rate asked for, Hz, and the strip charts' window, s. */
 const RATE_HZ = 50;
 const WINDOW_S = 20;
+const RECONNECT_MS = 2000;
 const FINAL = ['done', 'cancelled', 'interrupted', 'aborted', 'error'];
 
 // Each strip chart: title, axis label, and the telemetry fields it draws.
@@ -91,7 +92,7 @@ export async function render(main, { run }) {
 
   async function watch(id) {
     if (state.run === id) return;
-    if (state.run !== null) ws.send(JSON.stringify({ op: 'unsubscribe', channel: 'telemetry', run: state.run }));
+    if (state.run !== null && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ op: 'unsubscribe', channel: 'telemetry', run: state.run }));
     state.run = id;
     state.t = 0;
     state.ended = false;
@@ -129,25 +130,40 @@ export async function render(main, { run }) {
     state.dirty = true;
   }
 
-  const ws = liveSocket('status=true');
-  ws.onmessage = async (ev) => {
-    const m = JSON.parse(ev.data);
-    if (m.type === 'telemetry' && m.run === state.run) push(m);
-    else if (m.type === 'event' && m.run === state.run) events.append(h('li', {}, `${fmt(m.t, 2)} s  ${m.message}`));
-    else if (m.type === 'abort') banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
-    else if (m.type === 'end' && m.run === state.run) state.ended = true;
-    else if (m.type === 'status') {
-      refreshQueue();
-      if (m.run === state.run) showRun(await api(`/api/v1/runs/${m.run}`));
-      else if (m.status === 'running' && (state.run === null || state.ended) && run === null) watch(m.run);
-    }
+  // The connection; a lost one (server restart) is reopened after RECONNECT_MS, re-watching the run.
+  let ws = null;
+  const connect = () => {
+    ws = liveSocket('status=true');
+    ws.onmessage = async (ev) => {
+      const m = JSON.parse(ev.data);
+      if (m.type === 'telemetry' && m.run === state.run) push(m);
+      else if (m.type === 'event' && m.run === state.run) events.append(h('li', {}, `${fmt(m.t, 2)} s  ${m.message}`));
+      else if (m.type === 'abort') banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
+      else if (m.type === 'end' && m.run === state.run) state.ended = true;
+      else if (m.type === 'status') {
+        refreshQueue();
+        if (m.run === state.run) showRun(await api(`/api/v1/runs/${m.run}`));
+        else if (m.status === 'running' && (state.run === null || state.ended) && run === null) watch(m.run);
+      }
+    };
+    ws.onopen = async () => {
+      link.textContent = '';
+      const q = await refreshQueue();
+      const again = state.run;
+      state.run = null;
+      if (run !== null) watch(run);
+      else if (again !== null && !state.ended) watch(again);
+      else if (q && q.running.length) watch(q.running[0].id);
+    };
+    ws.onclose = () => {
+      if (state.closed) return;
+      link.textContent = 'live connection lost; reconnecting…';
+      setTimeout(() => { if (!state.closed) connect(); }, RECONNECT_MS);
+    };
   };
-  ws.onopen = async () => {
-    const q = await refreshQueue();
-    if (run !== null) watch(run);
-    else if (q && q.running.length) watch(q.running[0].id);
-  };
-  ws.onclose = () => { if (!state.closed) title.textContent += ' (live connection lost; reload)'; };
+  const link = h('span', { class: 'error', 'data-testid': 'link-state' });
+  title.after(link);
+  connect();
 
   // Redraw at most once per animation frame, whatever the message rate.
   const frame = () => {

@@ -45,7 +45,7 @@ export async function render(main, query) {
     main.append(el);
     const unit = (metric.match(/_(deg_s|deg|pct|s|us|n)(_max)?$/) || [])[1];
     const label = `${metric}${unit ? ` [${{ deg: 'deg', deg_s: 'deg/s', pct: '%', s: 's', us: 'µs', n: 'N' }[unit]}]` : ''}`;
-    chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label }, height: heightFor(2),
+    chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
       series: [{ label, color: COLORS.run, points: true, width: 1 }] },
     [pts.map((p) => Date.parse(p.t) / 1000), pts.map((p) => p.value)]);
     main.append(h('div', { class: 'panel' }, table(['run', 'finished', 'value', 'verdict'],
