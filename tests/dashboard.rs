@@ -195,6 +195,7 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         "compare",
         "controllers",
         "trends",
+        "viewer-live",
     ] {
         let png =
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));

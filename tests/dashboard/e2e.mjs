@@ -28,9 +28,10 @@ const browser = await chromium.launch({
 const errors = [];
 const step = (name) => console.log(`-- ${name}`);
 
-async function open(tok, name) {
+async function open(tok, name, me = null) {
   const ctx = await browser.newContext({ viewport: { width: 1600, height: 1000 }, acceptDownloads: true });
   const page = await ctx.newPage();
+  if (me) await page.route('**/api/v1/me', (r) => r.fulfill({ json: me }));
   page.setDefaultTimeout(30000);
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
   // HTTP problems the pages handle (404 /me before auth, 422 of an invalid script) log
@@ -206,24 +207,21 @@ try {
   assert.equal(trendRows, 2, `trend points ${trendRows}`);
   await shot(page, 'trends');
 
-  if (viewerToken) {
-    step('a viewer sees no submit, abort or upload controls');
-    const v = await open(viewerToken, 'viewer');
-    assert.match(await v.textContent('[data-testid=role]'), /viewer/);
-    await v.goto(`${url}/#/scenarios`);
-    await v.waitForSelector('[data-testid=validate]');
-    assert.equal(await v.$('[data-testid=submit]'), null, 'a viewer has no submit button');
-    await v.goto(`${url}/#/live/${runId}`);
-    await v.waitForSelector('[data-testid=live-title]');
-    await v.waitForFunction(() => /run \d+/.test(document.querySelector('[data-testid=live-title]').textContent));
-    assert.equal(await v.$('[data-testid=abort]'), null, 'a viewer has no abort button');
-    await v.goto(`${url}/#/controllers`);
-    await v.waitForSelector('[data-testid=controllers]');
-    assert.equal(await v.$('[data-testid=upload]'), null, 'a viewer has no upload');
-    await shot(v, 'viewer-live');
-  } else {
-    console.log('viewer checks skipped: no VIEWER_TOKEN (the server runs --no-auth)');
-  }
+  // The viewer checks: with a real viewer token when the server has auth; on a --no-auth
+  // server only the page's gating can be checked, by answering /api/v1/me as a viewer.
+  step(viewerToken ? 'a viewer sees no submit, abort or upload controls' : 'the page hides submit, abort and upload from a viewer role (no auth on this server: /api/v1/me answered as viewer)');
+  const v = await open(viewerToken, 'viewer', viewerToken ? null : { name: 'viewer', role: 'viewer', auth: true });
+  assert.match(await v.textContent('[data-testid=role]'), /viewer/);
+  await v.goto(`${url}/#/scenarios`);
+  await v.waitForSelector('[data-testid=validate]');
+  assert.equal(await v.$('[data-testid=submit]'), null, 'a viewer has no submit button');
+  await v.goto(`${url}/#/live/${runId}`);
+  await v.waitForFunction(() => /run \d+/.test(document.querySelector('[data-testid=live-title]').textContent));
+  assert.equal(await v.$('[data-testid=abort]'), null, 'a viewer has no abort button');
+  await shot(v, 'viewer-live');
+  await v.goto(`${url}/#/controllers`);
+  await v.waitForSelector('[data-testid=controllers]');
+  assert.equal(await v.$('[data-testid=upload]'), null, 'a viewer has no upload');
   assert.deepEqual(errors, [], `page errors:\n${errors.join('\n')}`);
   console.log('dashboard e2e: ok');
 } finally {

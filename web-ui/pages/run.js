@@ -71,9 +71,12 @@ function resultTables(r) {
     h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, fmt(c.measured, 4)),
     h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),
     h('td', { class: 'muted' }, c.at ? `line ${c.at.split(':')[0]}` : '')));
+  const steps = (Array.isArray(r.steps) ? r.steps : []).map((x) => [x.index + 1, fmt(x.rise_time_s, 3), fmt(x.overshoot_pct, 2),
+    fmt(x.settling_time_s, 3), x.settled ? 'yes' : 'no', fmt(x.steady_state_error_deg, 4)]);
   return h('div', { class: 'row' },
     h('div', { class: 'panel grow' }, h('h3', {}, 'Checks'),
-      table(['check', 'verdict', 'measured', 'bound', 'first failure', 'script'], checks, { 'data-testid': 'checks' })),
+      table(['check', 'verdict', 'measured', 'bound', 'first failure', 'script'], checks, { 'data-testid': 'checks' }),
+      steps.length ? [h('h3', {}, 'Pitch steps'), table(['step', 'rise 10–90% [s]', 'overshoot [%]', 'settling [s]', 'settled', 'steady-state error [deg]'], steps, { 'data-testid': 'steps' })] : null),
     h('div', { class: 'panel side' }, h('h3', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
 }
 
