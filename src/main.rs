@@ -142,10 +142,16 @@ enum RunsCommand {
 
 fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> runner::Result<String> {
     let mode = trim.parse()?;
-    let mut analysis = runner::report::Analysis::new(runner::vehicle::Vehicle::load(vehicle)?, mode)?;
+    let vehicle = runner::vehicle::Vehicle::load(vehicle)?;
+    // An identified servo in the vehicle file is the one the loop analysis uses.
+    let setup = runner::analysis::LoopSetup {
+        actuator: vehicle.config.actuator.unwrap_or_default(),
+        ..runner::analysis::LoopSetup::default()
+    };
+    let mut analysis = runner::report::Analysis::new(vehicle, mode)?;
     if let Some(c) = controller {
         let c = runner::controller::Controller::load(c)?;
-        analysis = analysis.with_controller(&c, &runner::analysis::LoopSetup::default())?;
+        analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
         serde_json::to_string_pretty(&analysis.to_json()).expect("a JSON value always serialises")

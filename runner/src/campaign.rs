@@ -115,7 +115,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
                 controller_id: spec.controller.name.clone(),
                 controller_hash: controller_hash.clone(),
                 vehicle: spec.vehicle.config.name.clone(),
-                extra: BTreeMap::from([("sweep_index".to_string(), index.to_string())]),
+                extra: identification_facts(&spec, index)?,
             };
             Some(Recorder::new(dir.join(format!("{stem}.mcap")), &info)?.with_prediction(prediction.clone()))
         }
@@ -172,6 +172,20 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         controller: spec.controller.name.clone(),
         controller_hash,
     })
+}
+
+/// The `run` metadata beyond the standard keys: the sweep index, the vehicle as flown
+/// (TOML, its geometry is what an identification normalises with) and, when the backend
+/// knows it, the no-flow zero of the transducer (JSON array of six counts).
+fn identification_facts(spec: &RunSpec, index: usize) -> Result<BTreeMap<String, String>> {
+    let mut extra = BTreeMap::from([("sweep_index".to_string(), index.to_string())]);
+    if let Ok(text) = toml::to_string(&spec.vehicle.config) {
+        extra.insert("vehicle_toml".into(), text);
+    }
+    if let Some(zero) = spec.no_flow_zero()? {
+        extra.insert("no_flow_zero_counts".into(), serde_json::to_string(&zero).unwrap_or_default());
+    }
+    Ok(extra)
 }
 
 /// Applies command-line style settings to a plan before it runs: the backend, the seed,

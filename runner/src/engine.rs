@@ -93,7 +93,8 @@ pub fn sample_count(timeline: &Timeline, cfg: &LoopConfig) -> Result<usize> {
 
 /// Flies `plant` through `timeline` with `cascade` on the cavitator; returns when the
 /// timeline ends. θ_ref is the trim pitch plus the timeline's reference; the fin follows
-/// its trim plus the timeline's offset.
+/// its trim plus the timeline's offset. An open-loop timeline commands the cavitator
+/// itself (the cascade only sets the command rate).
 pub fn fly<P: Plant, T: Telemetry>(
     plant: &mut P,
     cascade: &mut Cascade,
@@ -158,8 +159,13 @@ pub fn fly<P: Plant, T: Telemetry>(
                 break;
             }
             let s = &obs.state;
-            q_ref = cascade.outer_kp() * (theta_ref - s.theta);
-            let want = trim.surfaces.cav + cascade.step(theta_ref, s.theta, s.q);
+            // Open loop (characterisation): no controller, the timeline commands the cavitator.
+            let want = if timeline.open_loop {
+                trim.surfaces.cav + r.cav_rad
+            } else {
+                q_ref = cascade.outer_kp() * (theta_ref - s.theta);
+                trim.surfaces.cav + cascade.step(theta_ref, s.theta, s.q)
+            };
             saturated = want.is_nan() || want.abs() > cav_lim;
             cmd = Surfaces {
                 cav: limit(want, cav_lim),

@@ -82,7 +82,9 @@ impl RunSpec {
                 }
             }
         }
-        let sim: SimConfig = apply_overrides(&SimConfig::default(), "backend.", &c.overrides)?;
+        // The vehicle file's identified servo and gust amplitude replace the defaults; the
+        // scenario's `backend.*` overrides still win.
+        let sim: SimConfig = apply_overrides(&vehicle.config.sim_defaults(), "backend.", &c.overrides)?;
         sim.validate()?;
         Ok(Self {
             vehicle,
@@ -115,6 +117,9 @@ impl RunSpec {
         let cfg = LoopConfig { stop: None, realtime: false, ..self.loop_config() };
         let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
         let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
+        if self.timeline.open_loop {
+            plant.hold_static();
+        }
         let mut cascade = self.controller.cascade();
         fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut out)?;
         Ok(out)
@@ -137,10 +142,16 @@ impl RunSpec {
                 let tare = (0.2 / cfg.step_s).round() as usize;
                 let mut plant =
                     HybridPlant::new(backend, Mount::of(&self.vehicle), &lin, &t, cfg.step_s, tare);
+                if self.timeline.open_loop {
+                    plant.hold_static();
+                }
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
             Backend::Nonlinear => {
                 let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
+                if self.timeline.open_loop {
+                    plant.hold_static();
+                }
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
             Backend::Rig => {
@@ -152,6 +163,9 @@ impl RunSpec {
                 let mount = backend.mount();
                 let tare = (0.2 / cfg.step_s).round() as usize;
                 let mut plant = HybridPlant::new(backend, mount, &lin, &t, cfg.step_s, tare);
+                if self.timeline.open_loop {
+                    plant.hold_static();
+                }
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
         };
@@ -162,6 +176,16 @@ impl RunSpec {
             metrics.values.insert("loop_overruns".into(), timing.overruns as f64);
         }
         Ok(RunOutcome { trace, prediction, metrics, stats })
+    }
+
+    /// The transducer reading with the tunnel stopped (weight and sensor bias only), when the
+    /// backend knows it: the zero that makes the recorded counts absolute forces (identification).
+    pub fn no_flow_zero(&self) -> Result<Option<crate::transducer::Counts>> {
+        if self.backend != Backend::Sim {
+            return Ok(None);
+        }
+        let t = trim(&self.vehicle, self.trim_mode)?;
+        Ok(Some(SimTransducer::new(&self.vehicle, &t, &self.sim, self.seed)?.no_flow_counts()))
     }
 
     /// Prediction, then the run, without a recorder.

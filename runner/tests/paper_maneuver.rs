@@ -20,7 +20,7 @@ fn paper_timeline(step_deg: f64) -> Timeline {
         t += 8.0;
     }
     events.push(ev(t, Action::GustOn { freq_hz: 0.5, amplitude_rad: Some(1f64.to_radians()) }));
-    let mut timeline = Timeline { duration_s: t + 20.0, events, steps: vec![], segments: vec![] };
+    let mut timeline = Timeline { duration_s: t + 20.0, events, ..Timeline::default() };
     timeline.derive();
     timeline
 }

@@ -2,7 +2,7 @@
 //! configuration with defaults), and against mistakes a script can make.
 
 use crate::plan::expect::{Scope, Window};
-use crate::plan::timeline::{Action, TIME_EPS_S};
+use crate::plan::timeline::{Action, SurfaceName, TIME_EPS_S};
 use crate::plan::{Loc, Plan, at_prefix, metric_info};
 use crate::vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
@@ -106,8 +106,9 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
         bad(&None, format!("controller: {e}"));
     }
     // The vehicle of the plan and of every sweep point must load and build.
-    let fin_limit_deg = vehicle_fin_limit(plan, &mut bad);
-    let fin_max = limits.fin_offset_max_deg.or(fin_limit_deg);
+    let surface_limits = vehicle_limits(plan, &mut bad);
+    let fin_max = limits.fin_offset_max_deg.or(surface_limits.map(|l| l.0));
+    let cav_max = surface_limits.map(|l| l.1);
 
     let mut last_t = 0.0;
     for e in &tl.events {
@@ -161,7 +162,41 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
                     bad(&e.at, format!("fin offset {deg:.3}° {when} is beyond the fin limit ±{max}°"));
                 }
             }
+            Action::CavTo { rad } => {
+                let deg = rad.to_degrees();
+                if let Some(max) = cav_max
+                    && !within(deg, max)
+                {
+                    bad(&e.at, format!("cavitator command {deg:.3}° {when} is beyond the limit ±{max}°"));
+                }
+            }
+            Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles } => {
+                if !(freq_hz.is_finite() && *freq_hz > 0.0 && cycles.is_finite() && *cycles > 0.0) {
+                    bad(&e.at, format!("sine {when}: frequency {freq_hz} Hz and cycles {cycles} must be > 0"));
+                }
+                let state = tl.state_at(e.t_s - TIME_EPS_S);
+                let (level, max) = match surface {
+                    SurfaceName::Cav => (state.cav_rad, cav_max),
+                    SurfaceName::Fin => (state.fin_offset_rad, fin_max),
+                };
+                let peak = (level.abs() + amplitude_rad.abs()).to_degrees();
+                if let Some(max) = max
+                    && !within(peak, max)
+                {
+                    bad(
+                        &e.at,
+                        format!("{} sine {when} reaches {peak:.3}°, beyond the limit ±{max}°", surface.name()),
+                    );
+                }
+            }
             Action::GustOff | Action::Segment { .. } => {}
+        }
+        let open_loop_only = matches!(e.action, Action::CavTo { .. } | Action::SurfaceSine { .. });
+        if open_loop_only && !tl.open_loop {
+            bad(&e.at, format!("a surface command {when} needs an open-loop plan (call open_loop() first)"));
+        }
+        if tl.open_loop && matches!(e.action, Action::PitchRef { .. } | Action::PitchRamp { .. }) {
+            bad(&e.at, format!("a pitch reference {when} in an open-loop plan: no controller follows it"));
         }
     }
 
@@ -234,8 +269,9 @@ fn within(x: f64, max: f64) -> bool {
     x.abs().partial_cmp(&max).is_some_and(|o| o.is_le())
 }
 
-/// Loads the vehicle of the plan and of each sweep point; returns the smallest fin limit.
-fn vehicle_fin_limit(plan: &Plan, bad: &mut impl FnMut(&Option<Loc>, String)) -> Option<f64> {
+/// Loads the vehicle of the plan and of each sweep point; returns the smallest fin and
+/// cavitator limits, degrees.
+fn vehicle_limits(plan: &Plan, bad: &mut impl FnMut(&Option<Loc>, String)) -> Option<(f64, f64)> {
     let base = match VehicleConfig::load(&plan.config.vehicle) {
         Ok(v) => v,
         Err(e) => {
@@ -243,12 +279,13 @@ fn vehicle_fin_limit(plan: &Plan, bad: &mut impl FnMut(&Option<Loc>, String)) ->
             return None;
         }
     };
-    let mut limit: Option<f64> = None;
+    let mut limit: Option<(f64, f64)> = None;
     for p in plan.points() {
         let which = p.point.as_ref().map(|pt| format!("sweep point {}: ", pt.index)).unwrap_or_default();
         match p.config.apply_vehicle(&base).and_then(|v| v.build()) {
             Ok(v) => {
-                limit = Some(limit.map_or(v.config.fin_limit_deg, |l: f64| l.min(v.config.fin_limit_deg)))
+                let (f, c) = (v.config.fin_limit_deg, v.config.cav_limit_deg);
+                limit = Some(limit.map_or((f, c), |(lf, lc)| (lf.min(f), lc.min(c))));
             }
             Err(e) => bad(&None, format!("{which}{e}")),
         }

@@ -28,7 +28,7 @@ pub use overrides::{
     strip_prefix,
 };
 pub use sweep::{SWEEP_CONFIG_KEYS, Sweep, SweepAxis, SweepPoint};
-pub use timeline::{Action, Cursor, Event, Gust, RefState, Segment, Step, TIME_EPS_S, Timeline};
+pub use timeline::{Action, Cursor, Event, Gust, RefState, Segment, Step, SurfaceName, TIME_EPS_S, Timeline};
 
 use crate::error::{Result, config_err};
 use serde::{Deserialize, Serialize};

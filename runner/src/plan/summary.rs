@@ -29,6 +29,10 @@ fn describe(e: &Event) -> String {
         Action::GustOff => "gust_off".to_string(),
         Action::FinOffset { offset_rad } => format!("fin_offset {}", deg(*offset_rad)),
         Action::Segment { label } => format!("segment '{label}'"),
+        Action::CavTo { rad } => format!("cav_to {}", deg(*rad)),
+        Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles } => {
+            format!("{}_sine ±{} at {freq_hz} Hz for {cycles} cycles", surface.name(), deg(*amplitude_rad))
+        }
     }
 }
 
@@ -53,6 +57,9 @@ impl Plan {
             c.controller,
             c.backend.name()
         );
+        if self.timeline.open_loop {
+            let _ = writeln!(s, "  open loop: no controller in the loop, the vehicle held at trim");
+        }
         let speed = c.tunnel_speed_m_s.map_or("from the vehicle".to_string(), |v| format!("{v} m/s"));
         let _ = writeln!(s, "  tunnel speed {speed}, seed {}, record {} Hz", c.seed, c.record_rate_hz);
         for (k, v) in &c.overrides {

@@ -21,6 +21,10 @@ pub struct Timeline {
     /// Named parts of the run, each until the next segment starts or the run ends.
     #[serde(default)]
     pub segments: Vec<Segment>,
+    /// Open loop: no controller in the loop; the surfaces follow the timeline's commands
+    /// (`CavTo`, `FinOffset`, `SurfaceSine`) on the static vehicle (paper §III-D/E).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub open_loop: bool,
 }
 
 /// One thing that happens at time `t_s`.
@@ -56,6 +60,29 @@ pub enum Action {
     FinOffset { offset_rad: f64 },
     /// A named segment starts here (and ends at the next segment or the end of the run).
     Segment { label: String },
+    /// Open loop: the cavitator command relative to trim jumps to `rad` from now on.
+    CavTo { rad: f64 },
+    /// Open loop: `amplitude_rad` · sin(2π f (t − t_s)) added to a surface's command for
+    /// `cycles` whole cycles (then the command is back on its level).
+    SurfaceSine { surface: SurfaceName, amplitude_rad: f64, freq_hz: f64, cycles: f64 },
+}
+
+/// Which control surface an open-loop command moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceName {
+    Cav,
+    Fin,
+}
+
+impl SurfaceName {
+    /// The name as in `cav_deg`/`fin_deg`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cav => "cav",
+            Self::Fin => "fin",
+        }
+    }
 }
 
 /// A jump of the pitch reference, with the time it is held (for per-step metrics).
@@ -103,8 +130,10 @@ pub struct RefState {
     pub theta_ref_rad: f64,
     /// The gust generator, when on.
     pub gust: Option<Gust>,
-    /// Fin deflection offset, rad.
+    /// Fin deflection offset, rad (with an open-loop sine on the fin added).
     pub fin_offset_rad: f64,
+    /// Open loop: cavitator command relative to trim, rad (with its sine added).
+    pub cav_rad: f64,
 }
 
 impl Timeline {
@@ -122,7 +151,7 @@ impl Timeline {
 
     /// A cursor at the start of the run, for an executor walking forward in time.
     pub fn cursor(&self) -> Cursor<'_> {
-        Cursor { events: &self.events, next: 0, state: RefState::default(), ramp: None }
+        Cursor { events: &self.events, next: 0, state: RefState::default(), ramp: None, sines: [None; 2] }
     }
 
     /// Derives `steps` and `segments` from `events` and `duration_s`.
@@ -148,6 +177,8 @@ pub struct Cursor<'a> {
     state: RefState,
     /// Active ramp: start time, from, to, duration.
     ramp: Option<(f64, f64, f64, f64)>,
+    /// Active open-loop sine on the cavitator [0] and the fin [1]: start, amplitude, Hz, end.
+    sines: [Option<(f64, f64, f64, f64)>; 2],
 }
 
 impl<'a> Cursor<'a> {
@@ -171,6 +202,12 @@ impl<'a> Cursor<'a> {
             let x = ((t - t0) / dur).clamp(0.0, 1.0);
             s.theta_ref_rad = from + (to - from) * x;
         }
+        let wave = |w: Option<(f64, f64, f64, f64)>| match w {
+            Some((t0, a, f, end)) if t >= t0 && t < end => a * (std::f64::consts::TAU * f * (t - t0)).sin(),
+            _ => 0.0,
+        };
+        s.cav_rad += wave(self.sines[0]);
+        s.fin_offset_rad += wave(self.sines[1]);
         s
     }
 
@@ -198,6 +235,11 @@ impl<'a> Cursor<'a> {
             }
             Action::GustOff => self.state.gust = None,
             Action::FinOffset { offset_rad } => self.state.fin_offset_rad = *offset_rad,
+            Action::CavTo { rad } => self.state.cav_rad = *rad,
+            Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles } => {
+                let end = e.t_s + cycles / freq_hz;
+                self.sines[*surface as usize] = Some((e.t_s, *amplitude_rad, *freq_hz, end));
+            }
             Action::Segment { .. } => {}
         }
     }
@@ -220,7 +262,11 @@ fn derive_steps(events: &[Event], duration_s: f64) -> Vec<Step> {
             match e.action {
                 Action::PitchRef { theta_ref_rad } => new_ref = Some((theta_ref_rad, true)),
                 Action::PitchRamp { to_rad, .. } => new_ref = Some((to_rad, false)),
-                Action::GustOn { .. } | Action::GustOff | Action::FinOffset { .. } => cut = true,
+                Action::GustOn { .. }
+                | Action::GustOff
+                | Action::FinOffset { .. }
+                | Action::CavTo { .. }
+                | Action::SurfaceSine { .. } => cut = true,
                 Action::Segment { .. } => {}
             }
             i += 1;
@@ -331,6 +377,33 @@ mod tests {
             let mut c = tl.cursor();
             c.at(5.0)
         });
+    }
+
+    #[test]
+    fn open_loop_sines_run_whole_cycles_on_their_level() {
+        let mut tl = Timeline {
+            duration_s: 10.0,
+            open_loop: true,
+            events: vec![
+                ev(1.0, Action::CavTo { rad: 0.1 }),
+                ev(2.0, Action::SurfaceSine { surface: SurfaceName::Cav, amplitude_rad: 0.05, freq_hz: 0.5, cycles: 2.0 }),
+                ev(3.0, Action::SurfaceSine { surface: SurfaceName::Fin, amplitude_rad: 0.02, freq_hz: 1.0, cycles: 1.0 }),
+            ],
+            ..Default::default()
+        };
+        tl.derive();
+        let mut c = tl.cursor();
+        assert_eq!(c.at(0.5).cav_rad, 0.0);
+        assert_eq!(c.at(1.5).cav_rad, 0.1);
+        assert!((c.at(2.5).cav_rad - 0.15).abs() < 1e-12);
+        assert!((c.at(3.25).fin_offset_rad - 0.02).abs() < 1e-12);
+        assert_eq!(c.at(4.5).fin_offset_rad, 0.0);
+        assert!((c.at(5.5).cav_rad - 0.05).abs() < 1e-12);
+        assert_eq!(c.at(6.5).cav_rad, 0.1, "after two cycles the command is back on its level");
+        let j = serde_json::to_value(&tl).unwrap();
+        assert_eq!(j["open_loop"], true);
+        assert_eq!(j["events"][1]["surface"], "cav");
+        assert_eq!(serde_json::from_value::<Timeline>(j).unwrap(), tl);
     }
 
     #[test]

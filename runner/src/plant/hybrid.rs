@@ -46,6 +46,13 @@ impl<B: TransducerBackend> HybridPlant<B> {
         Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros() }
     }
 
+    /// Holds the vehicle on the strut: the measured forces no longer move it (the state
+    /// stays at trim). The open-loop characterisation of the static vehicle (paper §III-D/E).
+    pub fn hold_static(&mut self) {
+        self.gamma = Matrix4x2::zeros();
+        self.x = Vector4::zeros();
+    }
+
     /// The tare the transducer was zeroed with (body axes).
     pub fn tare(&self) -> Wrench {
         self.tare

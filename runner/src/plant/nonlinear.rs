@@ -16,6 +16,8 @@ pub struct NonlinearPlant {
     act: Actuation,
     s: State,
     h: f64,
+    /// The vehicle is held at trim (open-loop characterisation): forces, no motion.
+    fixed: bool,
 }
 
 impl NonlinearPlant {
@@ -34,7 +36,14 @@ impl NonlinearPlant {
             act: Actuation::new(vehicle, trim, cfg)?,
             s,
             h,
+            fixed: false,
         })
+    }
+
+    /// Holds the vehicle at trim on the strut: the surfaces and gust act, the vehicle does
+    /// not move, so the fin's angle of attack is δf + α_gust (the static tunnel test).
+    pub fn hold_static(&mut self) {
+        self.fixed = true;
     }
 
     #[inline]
@@ -56,6 +65,23 @@ impl Plant for NonlinearPlant {
     fn step(&mut self, t: f64) -> Observation {
         let d = self.act.step();
         let (h, t0) = (self.h, t - self.h);
+        if !self.fixed {
+            self.integrate(&d, h, t0, t);
+        }
+        let gust_angle = self.act.gust_angle(t);
+        let forces = SurfaceForces {
+            cav: self.vehicle.cavitator(&self.s, d.cav).z - self.trim_forces.cav,
+            fin: self.vehicle.fins(&self.s, d.fin, gust_angle).z - self.trim_forces.fin,
+        };
+        Observation { state: self.s, surfaces: d, forces, gust_angle, ..Observation::default() }
+    }
+}
+
+impl NonlinearPlant {
+    /// One RK4 step of the state from `t0` to `t` under the deflections `d`.
+    #[inline]
+    fn integrate(&mut self, d: &Surfaces, h: f64, t0: f64, t: f64) {
+        let d = *d;
         let x0 = self.s.to_array();
         let at = |k: &[f64; 4], c: f64| State::from_array(std::array::from_fn(|i| x0[i] + c * k[i]));
         let k1 = self.f(&self.s, &d, t0);
@@ -65,11 +91,5 @@ impl Plant for NonlinearPlant {
         self.s = State::from_array(std::array::from_fn(|i| {
             x0[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         }));
-        let gust_angle = self.act.gust_angle(t);
-        let forces = SurfaceForces {
-            cav: self.vehicle.cavitator(&self.s, d.cav).z - self.trim_forces.cav,
-            fin: self.vehicle.fins(&self.s, d.fin, gust_angle).z - self.trim_forces.fin,
-        };
-        Observation { state: self.s, surfaces: d, forces, gust_angle, ..Observation::default() }
     }
 }

@@ -1,7 +1,7 @@
 //! The functions a scenario script calls, registered on the engine. Each checks its
 //! arguments and records into the shared [`PlanBuilder`]; errors carry the call's place.
 
-use crate::plan::{Comparison, Loc, Window};
+use crate::plan::{Comparison, Loc, SurfaceName, Window};
 use crate::scenario::builder::PlanBuilder;
 use crate::scenario::values::{array, map, num, string, to_json};
 use rhai::{Dynamic, Engine, EvalAltResult, FLOAT, NativeCallContext};
@@ -35,6 +35,21 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("gust_off", "gust_off()", "gust generator off"),
     ("fin_offset", "fin_offset(radians)", "constant fin deflection offset from now on"),
     ("segment", "segment(label)", "start a named segment"),
+    ("open_loop", "open_loop()", "no controller: the surfaces follow the commands below (static vehicle)"),
+    ("cav_to", "cav_to(radians)", "open loop: cavitator command (relative to trim)"),
+    ("fin_to", "fin_to(radians)", "open loop: fin command (relative to trim)"),
+    ("cav_sine", "cav_sine(amplitude_radians, freq_hz, cycles)", "open loop: cavitator sine; advances the clock"),
+    ("fin_sine", "fin_sine(amplitude_radians, freq_hz, cycles)", "open loop: fin sine; advances the clock"),
+    (
+        "cav_staircase",
+        "cav_staircase(from_radians, to_radians, levels, hold_s)",
+        "open loop: equal cavitator steps, each held; advances the clock",
+    ),
+    (
+        "fin_staircase",
+        "fin_staircase(from_radians, to_radians, levels, hold_s)",
+        "open loop: equal fin steps, each held; advances the clock",
+    ),
     ("now", "now()", "the scenario clock, s"),
     ("theta_ref", "theta_ref()", "the current pitch reference, rad"),
     ("expect", "expect(metric, op, bound)", "a metric of the whole run"),
@@ -197,6 +212,7 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
     engine.register_fn("segment", move |ctx: NativeCallContext, l: Dynamic| -> R {
         with(&s, &ctx, |p, at| p.segment(string(&l, "the segment label")?, at))
     });
+    register_open_loop(engine, b);
     let s = b.clone();
     engine
         .register_fn("now", move |ctx: NativeCallContext| -> R<FLOAT> { with(&s, &ctx, |p, _| Ok(p.now())) });
@@ -204,6 +220,38 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
     engine.register_fn("theta_ref", move |ctx: NativeCallContext| -> R<FLOAT> {
         with(&s, &ctx, |p, _| Ok(p.theta_ref()))
     });
+}
+
+fn register_open_loop(engine: &mut Engine, b: &Shared) {
+    let s = b.clone();
+    engine.register_fn("open_loop", move |ctx: NativeCallContext| -> R { with(&s, &ctx, |p, _| p.open_loop()) });
+    for (surface, name) in [(SurfaceName::Cav, "cav"), (SurfaceName::Fin, "fin")] {
+        let s = b.clone();
+        engine.register_fn(format!("{name}_to"), move |ctx: NativeCallContext, x: Dynamic| -> R {
+            with(&s, &ctx, |p, at| p.surface_to(surface, num(&x, "the deflection")?, at))
+        });
+        let s = b.clone();
+        engine.register_fn(
+            format!("{name}_sine"),
+            move |ctx: NativeCallContext, a: Dynamic, f: Dynamic, n: Dynamic| -> R {
+                with(&s, &ctx, |p, at| {
+                    let (a, f) = (num(&a, "the amplitude")?, num(&f, "the frequency")?);
+                    p.surface_sine(surface, a, f, num(&n, "the number of cycles")?, at)
+                })
+            },
+        );
+        let s = b.clone();
+        engine.register_fn(
+            format!("{name}_staircase"),
+            move |ctx: NativeCallContext, from: Dynamic, to: Dynamic, n: Dynamic, h: Dynamic| -> R {
+                with(&s, &ctx, |p, at| {
+                    let (from, to) = (num(&from, "the first level")?, num(&to, "the last level")?);
+                    let (n, h) = (num(&n, "the number of levels")?, num(&h, "the hold time")?);
+                    p.surface_staircase(surface, from, to, n, h, at)
+                })
+            },
+        );
+    }
 }
 
 fn register_expect(engine: &mut Engine, b: &Shared) {

@@ -2,7 +2,7 @@
 //! and checks of every call's arguments. `finish` turns it into a [`Plan`].
 
 use crate::plan::{
-    Action, Assertion, Backend, BoundOp, Comparison, Event, Expectation, Loc, Plan, SWEEP_CONFIG_KEYS, Scope,
+    SurfaceName, Action, Assertion, Backend, BoundOp, Comparison, Event, Expectation, Loc, Plan, SWEEP_CONFIG_KEYS, Scope,
     Signal, SignalBound, Sweep, SweepAxis, Tolerance, Window, check_override, metric_info, metric_name_list,
 };
 use serde_json::Value;
@@ -24,6 +24,9 @@ pub(crate) struct PlanBuilder {
     clock_s: f64,
     theta_ref: f64,
     gust_on: bool,
+    /// Open-loop levels of the cavitator and fin commands relative to trim, rad.
+    cav_level: f64,
+    fin_level: f64,
     axes: Vec<(SweepAxis, Loc)>,
     /// Where `tunnel_speed` and each `set` were called, for conflict messages.
     speed_at: Option<Loc>,
@@ -46,6 +49,8 @@ impl PlanBuilder {
             clock_s: 0.0,
             theta_ref: 0.0,
             gust_on: false,
+            cav_level: 0.0,
+            fin_level: 0.0,
             axes: Vec::new(),
             speed_at: None,
             set_at: Vec::new(),
@@ -134,12 +139,14 @@ impl PlanBuilder {
     }
 
     pub(crate) fn pitch_to(&mut self, rad: f64, at: Loc) -> Result<(), String> {
+        self.closed_loop_only()?;
         self.theta_ref = rad;
         self.push(Action::PitchRef { theta_ref_rad: rad }, at)
     }
 
     /// A ramp from the current reference; the clock advances by its duration.
     pub(crate) fn ramp_to(&mut self, rad: f64, s: f64, at: Loc) -> Result<(), String> {
+        self.closed_loop_only()?;
         positive(s, "the ramp duration (s)")?;
         let from = self.theta_ref;
         self.push(Action::PitchRamp { from_rad: from, to_rad: rad, duration_s: s }, at)?;
@@ -165,7 +172,91 @@ impl PlanBuilder {
     }
 
     pub(crate) fn fin_offset(&mut self, rad: f64, at: Loc) -> Result<(), String> {
+        finite(rad, "the fin deflection (rad)")?;
+        self.fin_level = rad;
         self.push(Action::FinOffset { offset_rad: rad }, at)
+    }
+
+    // ---- open loop (characterisation, paper §III-D/E) ------------------------------
+
+    /// No controller in the loop from here on: the surfaces follow `cav_to`, `fin_to`, ….
+    pub(crate) fn open_loop(&mut self) -> Result<(), String> {
+        if self.plan.timeline.events.iter().any(|e| matches!(e.action, Action::PitchRef { .. } | Action::PitchRamp { .. })) {
+            return Err("open_loop() must come before any pitch reference".into());
+        }
+        self.plan.timeline.open_loop = true;
+        Ok(())
+    }
+
+    fn closed_loop_only(&self) -> Result<(), String> {
+        if self.plan.timeline.open_loop {
+            return Err("the plan is open loop (open_loop()): no controller follows a pitch reference".into());
+        }
+        Ok(())
+    }
+
+    fn open_loop_only(&self) -> Result<(), String> {
+        if !self.plan.timeline.open_loop {
+            return Err("surface commands need an open-loop plan: call open_loop() first".into());
+        }
+        Ok(())
+    }
+
+    /// The open-loop command of one surface jumps to `rad` (relative to trim).
+    pub(crate) fn surface_to(&mut self, surface: SurfaceName, rad: f64, at: Loc) -> Result<(), String> {
+        self.open_loop_only()?;
+        match surface {
+            SurfaceName::Cav => {
+                finite(rad, "the cavitator deflection (rad)")?;
+                self.cav_level = rad;
+                self.push(Action::CavTo { rad }, at)
+            }
+            SurfaceName::Fin => self.fin_offset(rad, at),
+        }
+    }
+
+    /// A sine of `cycles` whole cycles around the surface's level; the clock advances by its length.
+    pub(crate) fn surface_sine(
+        &mut self,
+        surface: SurfaceName,
+        amplitude_rad: f64,
+        freq_hz: f64,
+        cycles: f64,
+        at: Loc,
+    ) -> Result<(), String> {
+        self.open_loop_only()?;
+        non_negative(amplitude_rad, "the amplitude (rad)")?;
+        positive(freq_hz, "the frequency (Hz)")?;
+        positive(cycles, "the number of cycles")?;
+        if cycles.fract() != 0.0 {
+            return Err(format!("the number of cycles must be whole, got {cycles}"));
+        }
+        self.push(Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles }, at)?;
+        self.hold(cycles / freq_hz)
+    }
+
+    /// `levels` equal steps of a surface's command from `from` to `to`, each held `hold_s`.
+    pub(crate) fn surface_staircase(
+        &mut self,
+        surface: SurfaceName,
+        from: f64,
+        to: f64,
+        levels: f64,
+        hold_s: f64,
+        at: Loc,
+    ) -> Result<(), String> {
+        self.open_loop_only()?;
+        positive(hold_s, "the hold time (s)")?;
+        if !(levels.fract() == 0.0 && levels >= 2.0) {
+            return Err(format!("a staircase needs a whole number of levels >= 2, got {levels}"));
+        }
+        let n = levels as usize;
+        for i in 0..n {
+            let x = from + (to - from) * i as f64 / (n - 1) as f64;
+            self.surface_to(surface, x, at.clone())?;
+            self.hold(hold_s)?;
+        }
+        Ok(())
     }
 
     pub(crate) fn segment(&mut self, label: String, at: Loc) -> Result<(), String> {
@@ -364,6 +455,10 @@ fn non_empty(s: String, what: &str) -> Result<String, String> {
 
 fn positive(x: f64, what: &str) -> Result<(), String> {
     if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("{what} must be > 0, got {x}")) }
+}
+
+fn finite(x: f64, what: &str) -> Result<(), String> {
+    if x.is_finite() { Ok(()) } else { Err(format!("{what} must be a finite number, got {x}")) }
 }
 
 fn non_negative(x: f64, what: &str) -> Result<(), String> {

@@ -273,6 +273,12 @@ impl SimTransducer {
         })
     }
 
+    /// The noise-free reading with the tunnel stopped (weight and bias, no flow): the zero
+    /// an identification subtracts to get absolute surface forces.
+    pub fn no_flow_counts(&self) -> Counts {
+        self.mount.to_counts(&self.fixed)
+    }
+
     /// The step h, s.
     pub fn step_s(&self) -> f64 {
         self.step_s

@@ -5,6 +5,7 @@ mod forces;
 
 pub use forces::{Loads, State, SurfaceLoads, Surfaces};
 
+use crate::actuator::ActuatorConfig;
 use crate::error::{Result, config_err};
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
@@ -87,6 +88,14 @@ pub struct VehicleConfig {
     /// Measured cavitator coefficient fits; when absent the cos/sin model of spec §3 is used.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cav_fit: Option<CavitatorFit>,
+    /// Identified servo dynamics of the surfaces (spec §8); when absent the simulated
+    /// transducer's default (or `backend.actuator.*`) is used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator: Option<ActuatorConfig>,
+    /// Measured gust flow-angle amplitude at the fins, degrees (spec §8); when absent the
+    /// simulated transducer's default `gust_amplitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gust_amplitude_deg: Option<f64>,
 }
 
 /// A validated vehicle: the configuration plus the derived quantities in radians
@@ -254,6 +263,17 @@ impl VehicleConfig {
                 )));
             }
         }
+        if let Some(a) = &c.actuator {
+            a.validate().map_err(|e| config_err(format!("vehicle {}: {e}", c.name)))?;
+        }
+        if let Some(a) = c.gust_amplitude_deg
+            && !(a.is_finite() && a >= 0.0)
+        {
+            return Err(config_err(format!(
+                "vehicle {}: gust_amplitude_deg must be a finite number >= 0, got {a}",
+                c.name
+            )));
+        }
         let r = Matrix3::from_fn(|i, j| c.sensor_axes[i][j]);
         if r.iter().any(|v| !v.is_finite()) || (r * r.transpose() - Matrix3::identity()).amax() > 1e-9 {
             return Err(config_err(format!(
@@ -273,6 +293,21 @@ impl VehicleConfig {
             trim_surfaces: Surfaces { cav: c.trim_cav_deg * deg, fin: c.trim_fin_deg * deg },
             sensor_to_body: r,
         })
+    }
+}
+
+impl VehicleConfig {
+    /// The simulated transducer's settings with this vehicle's identified servo and gust
+    /// amplitude in place of the defaults.
+    pub fn sim_defaults(&self) -> crate::transducer::sim::SimConfig {
+        let mut sim = crate::transducer::sim::SimConfig::default();
+        if let Some(a) = self.actuator {
+            sim.actuator = a;
+        }
+        if let Some(g) = self.gust_amplitude_deg {
+            sim.gust_amplitude_deg = g;
+        }
+        sim
     }
 }
 
