@@ -1,5 +1,6 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
@@ -51,6 +52,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fit the vehicle's coefficients, servo and gust from characterisation runs (spec §3, §8).
+    Identify(identify_cmd::IdentifyArgs),
     /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
     RigEmulator(rig_cmd::RigEmulatorArgs),
     /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
@@ -186,6 +189,7 @@ fn main() -> ExitCode {
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::RigEmulator(args) => rig_cmd::run(args),
+        Command::Identify(args) => identify_cmd::run(&args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
         Command::Serve { config, bind, data } => {
             return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {

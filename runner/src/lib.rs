@@ -11,6 +11,7 @@ pub mod discretize;
 pub mod engine;
 pub mod error;
 pub mod hash;
+pub mod identify;
 pub mod linearize;
 pub mod noise;
 pub mod pacer;

@@ -20,7 +20,7 @@ mod outcome;
 mod robust;
 mod signal;
 mod suite;
-mod svg;
+pub(crate) mod svg;
 mod tolerances;
 mod trace;
 mod update;
