@@ -31,7 +31,8 @@ pub struct IdentifyArgs {
 }
 
 fn options(args: &IdentifyArgs) -> runner::Result<Options> {
-    let bad = || runner::Error::Config(format!("--arx {}: expected two whole numbers NA,NB, e.g. 2,3", args.arx));
+    let bad =
+        || runner::Error::Config(format!("--arx {}: expected two whole numbers NA,NB, e.g. 2,3", args.arx));
     let (na, nb) = args.arx.split_once(',').ok_or_else(bad)?;
     let na: usize = na.trim().parse().map_err(|_| bad())?;
     let nb: usize = nb.trim().parse().map_err(|_| bad())?;
@@ -39,7 +40,8 @@ fn options(args: &IdentifyArgs) -> runner::Result<Options> {
 }
 
 fn write(path: &PathBuf, text: &str) -> runner::Result<()> {
-    std::fs::write(path, text).map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
+    std::fs::write(path, text)
+        .map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
 }
 
 fn summary(id: &Identification) -> String {
@@ -56,7 +58,12 @@ fn summary(id: &Identification) -> String {
         );
     }
     if let Some(f) = &id.fin {
-        s += &format!("fin: cl_alpha {} /rad, cd_alpha2 {} /rad² ({} samples)\n", e(&f.cl_alpha), e(&f.cd_alpha2), f.samples);
+        s += &format!(
+            "fin: cl_alpha {} /rad, cd_alpha2 {} /rad² ({} samples)\n",
+            e(&f.cl_alpha),
+            e(&f.cd_alpha2),
+            f.samples
+        );
     }
     if let Some(v) = &id.servo {
         s += &format!(

@@ -101,12 +101,19 @@ fn the_characterisation_runs_recover_the_true_vehicle() {
 
     // The file says where each value came from and carries them.
     let text = std::fs::read_to_string(&fitted).unwrap();
-    for want in ["# Identified by hssv identify", "# C_Z slope =", "ARX(na=2, nb=3", "[actuator]", "gust_amplitude_deg ="]
-    {
+    for want in [
+        "# Identified by hssv identify",
+        "# C_Z slope =",
+        "ARX(na=2, nb=3",
+        "[actuator]",
+        "gust_amplitude_deg =",
+    ] {
         assert!(text.contains(want), "the vehicle file lacks {want:?}:\n{text}");
     }
     let html = std::fs::read_to_string(&report).unwrap();
-    assert!(html.contains("<svg") && html.contains("Cavitator normal coefficient") && !html.contains("<script"));
+    assert!(
+        html.contains("<svg") && html.contains("Cavitator normal coefficient") && !html.contains("<script")
+    );
 
     // Round trip: analyze reads it and analyses the loop with the identified servo.
     let a: Value = serde_json::from_str(&ok(&hssv(&[
@@ -129,7 +136,13 @@ fn the_characterisation_runs_recover_the_true_vehicle() {
 }
 
 fn identify_err(dir: &Path, body: &str) -> String {
-    let mcap = record(dir, "bad", &truth(), &format!("open_loop(); record_rate(200.0); settle(0.5);\n{body}"), &dir.join("runs"));
+    let mcap = record(
+        dir,
+        "bad",
+        &truth(),
+        &format!("open_loop(); record_rate(200.0); settle(0.5);\n{body}"),
+        &dir.join("runs"),
+    );
     let out = hssv(&["identify", mcap.to_str().unwrap(), "--vehicle", "tunnel-scale-2015"]);
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
     String::from_utf8_lossy(&out.stderr).into_owned()

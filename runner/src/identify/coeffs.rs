@@ -85,8 +85,11 @@ fn select<'a>(runs: &'a [RunData], cav: bool) -> Selected<'a> {
     let mut points = Vec::new();
     for r in runs {
         for p in &r.points {
-            let (moving, other) =
-                if cav { (p.cav - r.rest_cav, p.fin - r.rest_fin) } else { (p.fin - r.rest_fin, p.cav - r.rest_cav) };
+            let (moving, other) = if cav {
+                (p.cav - r.rest_cav, p.fin - r.rest_fin)
+            } else {
+                (p.fin - r.rest_fin, p.cav - r.rest_cav)
+            };
             if !p.gust_on && other.abs() < REST_RAD {
                 points.push((p, r, moving));
             }
@@ -171,10 +174,8 @@ pub fn cavitator(runs: &[RunData], area: f64, opts: &Options) -> Result<Cavitato
     let cz: Vec<f64> = sel.points.iter().map(|(p, r, _)| p.z_cav / (r.qbar * area)).collect();
     let rows_x: Vec<Vec<f64>> = d.iter().map(|d| vec![1.0, d * d]).collect();
     let fx = fit(&rows_x, &cx, "cavitator C_X")?;
-    let rows_z: Vec<Vec<f64>> = d
-        .iter()
-        .map(|d| if opts.cav_cubic { vec![1.0, *d, d * d * d] } else { vec![1.0, *d] })
-        .collect();
+    let rows_z: Vec<Vec<f64>> =
+        d.iter().map(|d| if opts.cav_cubic { vec![1.0, *d, d * d * d] } else { vec![1.0, *d] }).collect();
     let fz = fit(&rows_z, &cz, "cavitator C_Z")?;
     let w = opts.bin_deg.to_radians();
     // Without absolute forces C_X is known up to a constant: show it relative to its value at 0.

@@ -103,7 +103,8 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
     let meta = rec.metadata.get(crate::record::RUN);
     let zero: Option<Counts> = match meta.and_then(|m| m.get("no_flow_zero_counts")) {
         Some(t) => Some(
-            serde_json::from_str(t).map_err(|e| Error::Record(format!("{shown}: no_flow_zero_counts: {e}")))?,
+            serde_json::from_str(t)
+                .map_err(|e| Error::Record(format!("{shown}: no_flow_zero_counts: {e}")))?,
         ),
         None => None,
     };
@@ -114,9 +115,10 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         let v = &m.value;
         let t = m.log_time_ns as f64 * 1e-9;
         let f = |k: &str| -> Result<f64> {
-            v.get(k).and_then(Value::as_f64).filter(|x| x.is_finite()).ok_or_else(|| {
-                Error::Record(format!("{shown}: the sample at {t:.3} s has no finite `{k}`"))
-            })
+            v.get(k)
+                .and_then(Value::as_f64)
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| Error::Record(format!("{shown}: the sample at {t:.3} s has no finite `{k}`")))
         };
         let status = f("status")?;
         if status != 0.0 {
@@ -125,7 +127,8 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
             )));
         }
         let mut counts: Counts = [0; 6];
-        for (i, k) in ["fx_counts", "fy_counts", "fz_counts", "tx_counts", "ty_counts", "tz_counts"].iter().enumerate()
+        for (i, k) in
+            ["fx_counts", "fy_counts", "fz_counts", "tx_counts", "ty_counts", "tz_counts"].iter().enumerate()
         {
             let c = f(k)?;
             if c <= i32::MIN as f64 || c >= i32::MAX as f64 {
@@ -156,7 +159,10 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         });
     }
     if points.len() < 2 {
-        return Err(Error::Config(format!("{shown}: too few points: the recording has {} samples", points.len())));
+        return Err(Error::Config(format!(
+            "{shown}: too few points: the recording has {} samples",
+            points.len()
+        )));
     }
     check_saturation(&shown, &points, &vehicle)?;
     let qbar = 0.5 * base.rho * speed * speed;

@@ -56,7 +56,9 @@ pub fn gust(runs: &[RunData], area: f64, cl_alpha: f64, source: &str, opts: &Opt
             let stretch: Vec<_> = pts[i..j]
                 .iter()
                 .filter(|p| {
-                    p.t >= t0 + SETTLE_S && (p.cav - r.rest_cav).abs() < rest && (p.fin - r.rest_fin).abs() < rest
+                    p.t >= t0 + SETTLE_S
+                        && (p.cav - r.rest_cav).abs() < rest
+                        && (p.fin - r.rest_fin).abs() < rest
                 })
                 .collect();
             i = j;

@@ -40,7 +40,7 @@ pub fn fit(rows: &[Vec<f64>], y: &[f64], what: &str) -> Result<Fit> {
         Error::Config(format!("{what}: the data cannot separate the {p} parameters (singular regressors)"))
     })?;
     let cond = xtx.norm() * inv.norm();
-    if !(cond < 1e12) {
+    if !cond.is_finite() || cond >= 1e12 {
         return Err(Error::Config(format!(
             "{what}: the data hardly separate the {p} parameters (condition {cond:.1e})"
         )));
@@ -74,7 +74,7 @@ mod tests {
     fn it_recovers_a_polynomial_with_honest_errors() {
         // y = 0.9 + 0.1 x² with a deterministic ±0.01 "noise".
         let xs: Vec<f64> = (0..400).map(|i| -0.2 + 0.4 * i as f64 / 399.0).collect();
-        let noise = |i: usize| if i % 2 == 0 { 0.01 } else { -0.01 };
+        let noise = |i: usize| if i.is_multiple_of(2) { 0.01 } else { -0.01 };
         let y: Vec<f64> = xs.iter().enumerate().map(|(i, x)| 0.9 + 0.1 * x * x + noise(i)).collect();
         let rows: Vec<Vec<f64>> = xs.iter().map(|x| vec![1.0, x * x]).collect();
         let f = fit(&rows, &y, "test").unwrap();

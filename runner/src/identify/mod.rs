@@ -62,7 +62,10 @@ impl Options {
     /// Checks the choices, naming the one that is wrong.
     pub fn validate(&self) -> Result<()> {
         if !(self.holdout > 0.0 && self.holdout < 0.9) {
-            return Err(Error::Config(format!("the held-out fraction must be in (0, 0.9), got {}", self.holdout)));
+            return Err(Error::Config(format!(
+                "the held-out fraction must be in (0, 0.9), got {}",
+                self.holdout
+            )));
         }
         for (name, v) in [("max_delay_s", self.max_delay_s), ("min_range_deg", self.min_range_deg)] {
             if !(v.is_finite() && v >= 0.0) {
@@ -116,7 +119,9 @@ pub fn identify(inputs: &[PathBuf], base: Option<&str>, opts: &Options) -> Resul
     }
     let (base, base_source) = match base {
         Some(b) => (VehicleConfig::load(b)?, b.to_string()),
-        None => (data::flown_vehicle(&recs[0], &files[0])?, format!("the vehicle {} flew", files[0].display())),
+        None => {
+            (data::flown_vehicle(&recs[0], &files[0])?, format!("the vehicle {} flew", files[0].display()))
+        }
     };
     let vehicle = base.build()?;
     let mut runs = Vec::with_capacity(files.len());
@@ -135,13 +140,18 @@ pub fn identify(inputs: &[PathBuf], base: Option<&str>, opts: &Options) -> Resul
         }
         Some(c)
     } else {
-        notes.push("no cavitator sweep in the runs: the cavitator coefficients are kept from the base vehicle".into());
+        notes.push(
+            "no cavitator sweep in the runs: the cavitator coefficients are kept from the base vehicle"
+                .into(),
+        );
         None
     };
     let fin = if coeffs::fin_moved(&runs) {
         Some(coeffs::fin(&runs, vehicle.area_fin, opts)?)
     } else {
-        notes.push("no fin sweep in the runs: fin_cl_alpha and fin_cd_alpha2 are kept from the base vehicle".into());
+        notes.push(
+            "no fin sweep in the runs: fin_cl_alpha and fin_cd_alpha2 are kept from the base vehicle".into(),
+        );
         None
     };
     let servo = if cavitator.is_some() {
@@ -182,4 +192,3 @@ pub fn identify(inputs: &[PathBuf], base: Option<&str>, opts: &Options) -> Resul
         .collect();
     Ok(Identification { runs, cavitator, fin, servo, gust, notes, base, base_source })
 }
-

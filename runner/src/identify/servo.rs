@@ -48,7 +48,11 @@ struct Signal {
 
 fn signals(runs: &[RunData], cav: bool) -> Vec<Signal> {
     let get = |p: &Point, r: &RunData| {
-        if cav { (p.cav_cmd - r.rest_cav, p.cav - r.rest_cav) } else { (p.fin_cmd - r.rest_fin, p.fin - r.rest_fin) }
+        if cav {
+            (p.cav_cmd - r.rest_cav, p.cav - r.rest_cav)
+        } else {
+            (p.fin_cmd - r.rest_fin, p.fin - r.rest_fin)
+        }
     };
     runs.iter()
         .filter_map(|r| {
@@ -60,7 +64,13 @@ fn signals(runs: &[RunData], cav: bool) -> Vec<Signal> {
 }
 
 /// The regressor rows [−y(k−1) … −y(k−na), u(k−nk) … u(k−nk−nb+1)] for k in `range`.
-fn rows(s: &Signal, na: usize, nb: usize, nk: usize, range: std::ops::Range<usize>) -> (Vec<Vec<f64>>, Vec<f64>) {
+fn rows(
+    s: &Signal,
+    na: usize,
+    nb: usize,
+    nk: usize,
+    range: std::ops::Range<usize>,
+) -> (Vec<Vec<f64>>, Vec<f64>) {
     let start = range.start.max(na).max(nk + nb - 1);
     let mut x = Vec::new();
     let mut y = Vec::new();
@@ -105,7 +115,7 @@ pub fn servo(runs: &[RunData], cav: bool, opts: &Options) -> Result<ServoId> {
     }
     let dt: Vec<f64> = sig.iter().flat_map(|s| s.t.windows(2).map(|w| w[1] - w[0])).collect();
     let ts = median(&dt);
-    if !(ts > 0.0) || dt.iter().any(|d| (d - ts).abs() > 0.01 * ts) {
+    if ts.is_nan() || ts <= 0.0 || dt.iter().any(|d| (d - ts).abs() > 0.01 * ts) {
         return Err(Error::Config("servo fit: the samples are not evenly spaced in time".into()));
     }
     let max_nk = (opts.max_delay_s / ts).round() as usize;
@@ -186,11 +196,22 @@ fn median(v: &[f64]) -> f64 {
 fn continuous_pair(a: &[f64], ts: f64) -> Result<(f64, f64)> {
     let n = a.len();
     // Companion matrix of z^n + a1 z^{n−1} + … + an.
-    let c = DMatrix::from_fn(n, n, |i, j| if i == 0 { -a[j] } else if i == j + 1 { 1.0 } else { 0.0 });
+    let c = DMatrix::from_fn(n, n, |i, j| {
+        if i == 0 {
+            -a[j]
+        } else if i == j + 1 {
+            1.0
+        } else {
+            0.0
+        }
+    });
     let z = c.complex_eigenvalues();
     // Poles on the negative real axis have no continuous counterpart (sampling artefacts).
-    let s: Vec<Complex<f64>> =
-        z.iter().filter(|z| !(z.im.abs() < 1e-12 && z.re <= 0.0) && z.norm() > 0.0).map(|z| z.ln() / ts).collect();
+    let s: Vec<Complex<f64>> = z
+        .iter()
+        .filter(|z| !(z.im.abs() < 1e-12 && z.re <= 0.0) && z.norm() > 0.0)
+        .map(|z| z.ln() / ts)
+        .collect();
     let pair = s
         .iter()
         .filter(|p| p.im > 1e-9)

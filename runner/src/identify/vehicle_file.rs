@@ -22,23 +22,38 @@ pub fn fitted_vehicle(id: &Identification) -> Result<(VehicleConfig, String)> {
     if let Some(c) = &id.cavitator {
         let base_a0 = id.base.cav_fit.map_or(id.base.cx0 * (1.0 + id.base.sigma), |f| f.a0);
         let a0 = c.a0.map_or(base_a0, |e| e.value);
-        v.cav_fit = Some(CavitatorFit { a0, a1: c.a1.value, a2: c.a2.value, a3: c.a3.map_or(0.0, |e| e.value) });
-        let src = runs(&format!("least squares on {} samples over {:.1}°..{:.1}°", c.samples, c.range_deg.0, c.range_deg.1));
-        notes.push((Some("cav_fit"), "a0", match &c.a0 {
-            Some(e) => format!("C_X(0) = {}; {src}", pm(e)),
-            None => format!("kept from the base vehicle: the runs carry no no-flow zero; {src}"),
-        }));
+        v.cav_fit =
+            Some(CavitatorFit { a0, a1: c.a1.value, a2: c.a2.value, a3: c.a3.map_or(0.0, |e| e.value) });
+        let src = runs(&format!(
+            "least squares on {} samples over {:.1}°..{:.1}°",
+            c.samples, c.range_deg.0, c.range_deg.1
+        ));
+        notes.push((
+            Some("cav_fit"),
+            "a0",
+            match &c.a0 {
+                Some(e) => format!("C_X(0) = {}; {src}", pm(e)),
+                None => format!("kept from the base vehicle: the runs carry no no-flow zero; {src}"),
+            },
+        ));
         notes.push((Some("cav_fit"), "a1", format!("C_Z slope = {}; {src}", pm(&c.a1))));
         notes.push((Some("cav_fit"), "a2", format!("C_X curvature = {}; {src}", pm(&c.a2))));
-        notes.push((Some("cav_fit"), "a3", match &c.a3 {
-            Some(e) => format!("C_Z cubic = {}; {src}", pm(e)),
-            None => "not fitted (--no-cubic)".into(),
-        }));
+        notes.push((
+            Some("cav_fit"),
+            "a3",
+            match &c.a3 {
+                Some(e) => format!("C_Z cubic = {}; {src}", pm(e)),
+                None => "not fitted (--no-cubic)".into(),
+            },
+        ));
     }
     if let Some(f) = &id.fin {
         v.fin_cl_alpha = f.cl_alpha.value;
         v.fin_cd_alpha2 = f.cd_alpha2.value;
-        let src = runs(&format!("least squares on {} samples, α = δf over {:.1}°..{:.1}°", f.samples, f.range_deg.0, f.range_deg.1));
+        let src = runs(&format!(
+            "least squares on {} samples, α = δf over {:.1}°..{:.1}°",
+            f.samples, f.range_deg.0, f.range_deg.1
+        ));
         notes.push((None, "fin_cl_alpha", format!("identified: {} /rad; {src}", pm(&f.cl_alpha))));
         notes.push((None, "fin_cd_alpha2", format!("identified: {} /rad²; {src}", pm(&f.cd_alpha2))));
     }
@@ -53,12 +68,17 @@ pub fn fitted_vehicle(id: &Identification) -> Result<(VehicleConfig, String)> {
     }
     if let Some(g) = &id.gust {
         v.gust_amplitude_deg = Some(g.amplitude_deg);
-        let parts: Vec<String> = g.parts.iter().map(|p| format!("{} Hz: {:.4}°", p.freq_hz, p.amplitude_deg)).collect();
-        notes.push((None, "gust_amplitude_deg", format!(
-            "identified: fin-force sine amplitude / (½ρV² A_f C_Lα), C_Lα from {}; {}",
-            g.cl_alpha_source,
-            parts.join(", ")
-        )));
+        let parts: Vec<String> =
+            g.parts.iter().map(|p| format!("{} Hz: {:.4}°", p.freq_hz, p.amplitude_deg)).collect();
+        notes.push((
+            None,
+            "gust_amplitude_deg",
+            format!(
+                "identified: fin-force sine amplitude / (½ρV² A_f C_Lα), C_Lα from {}; {}",
+                g.cl_alpha_source,
+                parts.join(", ")
+            ),
+        ));
     }
     v.build().map_err(|e| Error::Numeric(format!("the identified vehicle is not valid: {e}")))?;
     let body = toml::to_string(&v).map_err(|e| Error::Numeric(format!("vehicle TOML: {e}")))?;

@@ -172,7 +172,10 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
             }
             Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles } => {
                 if !(freq_hz.is_finite() && *freq_hz > 0.0 && cycles.is_finite() && *cycles > 0.0) {
-                    bad(&e.at, format!("sine {when}: frequency {freq_hz} Hz and cycles {cycles} must be > 0"));
+                    bad(
+                        &e.at,
+                        format!("sine {when}: frequency {freq_hz} Hz and cycles {cycles} must be > 0"),
+                    );
                 }
                 let state = tl.state_at(e.t_s - TIME_EPS_S);
                 let (level, max) = match surface {
@@ -185,7 +188,10 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
                 {
                     bad(
                         &e.at,
-                        format!("{} sine {when} reaches {peak:.3}°, beyond the limit ±{max}°", surface.name()),
+                        format!(
+                            "{} sine {when} reaches {peak:.3}°, beyond the limit ±{max}°",
+                            surface.name()
+                        ),
                     );
                 }
             }

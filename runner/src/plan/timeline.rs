@@ -386,8 +386,24 @@ mod tests {
             open_loop: true,
             events: vec![
                 ev(1.0, Action::CavTo { rad: 0.1 }),
-                ev(2.0, Action::SurfaceSine { surface: SurfaceName::Cav, amplitude_rad: 0.05, freq_hz: 0.5, cycles: 2.0 }),
-                ev(3.0, Action::SurfaceSine { surface: SurfaceName::Fin, amplitude_rad: 0.02, freq_hz: 1.0, cycles: 1.0 }),
+                ev(
+                    2.0,
+                    Action::SurfaceSine {
+                        surface: SurfaceName::Cav,
+                        amplitude_rad: 0.05,
+                        freq_hz: 0.5,
+                        cycles: 2.0,
+                    },
+                ),
+                ev(
+                    3.0,
+                    Action::SurfaceSine {
+                        surface: SurfaceName::Fin,
+                        amplitude_rad: 0.02,
+                        freq_hz: 1.0,
+                        cycles: 1.0,
+                    },
+                ),
             ],
             ..Default::default()
         };

@@ -93,3 +93,35 @@ impl NonlinearPlant {
         }));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trim::{TrimMode, trim};
+    use crate::vehicle::VehicleConfig;
+
+    #[test]
+    fn a_static_vehicle_keeps_the_fin_angle_of_attack_at_its_deflection() {
+        let v = VehicleConfig::preset("tunnel-scale-2015").unwrap().build().unwrap();
+        let t = trim(&v, TrimMode::Supported).unwrap();
+        let cfg = SimConfig { delay_s: 0.0, ..SimConfig::default() };
+        let (mut held, mut free) =
+            (NonlinearPlant::new(&v, &t, &cfg).unwrap(), NonlinearPlant::new(&v, &t, &cfg).unwrap());
+        held.hold_static();
+        let cmd = Surfaces { cav: 0.0, fin: 5f64.to_radians() };
+        held.command(0.0, cmd);
+        free.command(0.0, cmd);
+        let (mut a, mut b) = (Observation::default(), Observation::default());
+        for k in 1..=1000 {
+            a = held.step(k as f64 * 1e-3);
+            b = free.step(k as f64 * 1e-3);
+        }
+        assert_eq!(a.state, t.state, "the held vehicle does not move");
+        let want = v.fins(&t.state, a.surfaces.fin, 0.0).z - v.fins(&t.state, 0.0, 0.0).z;
+        assert!((a.forces.fin - want).abs() < 1e-12, "{} vs {want}", a.forces.fin);
+        assert!(
+            b.state.theta.abs() > 1e-3 && (b.forces.fin - want).abs() > 1e-3,
+            "the free one moves: {b:?}"
+        );
+    }
+}

@@ -38,7 +38,11 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("open_loop", "open_loop()", "no controller: the surfaces follow the commands below (static vehicle)"),
     ("cav_to", "cav_to(radians)", "open loop: cavitator command (relative to trim)"),
     ("fin_to", "fin_to(radians)", "open loop: fin command (relative to trim)"),
-    ("cav_sine", "cav_sine(amplitude_radians, freq_hz, cycles)", "open loop: cavitator sine; advances the clock"),
+    (
+        "cav_sine",
+        "cav_sine(amplitude_radians, freq_hz, cycles)",
+        "open loop: cavitator sine; advances the clock",
+    ),
     ("fin_sine", "fin_sine(amplitude_radians, freq_hz, cycles)", "open loop: fin sine; advances the clock"),
     (
         "cav_staircase",
@@ -224,7 +228,9 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
 
 fn register_open_loop(engine: &mut Engine, b: &Shared) {
     let s = b.clone();
-    engine.register_fn("open_loop", move |ctx: NativeCallContext| -> R { with(&s, &ctx, |p, _| p.open_loop()) });
+    engine.register_fn("open_loop", move |ctx: NativeCallContext| -> R {
+        with(&s, &ctx, |p, _| p.open_loop())
+    });
     for (surface, name) in [(SurfaceName::Cav, "cav"), (SurfaceName::Fin, "fin")] {
         let s = b.clone();
         engine.register_fn(format!("{name}_to"), move |ctx: NativeCallContext, x: Dynamic| -> R {

@@ -2,8 +2,9 @@
 //! and checks of every call's arguments. `finish` turns it into a [`Plan`].
 
 use crate::plan::{
-    SurfaceName, Action, Assertion, Backend, BoundOp, Comparison, Event, Expectation, Loc, Plan, SWEEP_CONFIG_KEYS, Scope,
-    Signal, SignalBound, Sweep, SweepAxis, Tolerance, Window, check_override, metric_info, metric_name_list,
+    Action, Assertion, Backend, BoundOp, Comparison, Event, Expectation, Loc, Plan, SWEEP_CONFIG_KEYS, Scope,
+    Signal, SignalBound, SurfaceName, Sweep, SweepAxis, Tolerance, Window, check_override, metric_info,
+    metric_name_list,
 };
 use serde_json::Value;
 
@@ -181,7 +182,13 @@ impl PlanBuilder {
 
     /// No controller in the loop from here on: the surfaces follow `cav_to`, `fin_to`, ….
     pub(crate) fn open_loop(&mut self) -> Result<(), String> {
-        if self.plan.timeline.events.iter().any(|e| matches!(e.action, Action::PitchRef { .. } | Action::PitchRamp { .. })) {
+        if self
+            .plan
+            .timeline
+            .events
+            .iter()
+            .any(|e| matches!(e.action, Action::PitchRef { .. } | Action::PitchRamp { .. }))
+        {
             return Err("open_loop() must come before any pitch reference".into());
         }
         self.plan.timeline.open_loop = true;

@@ -528,3 +528,39 @@ fn every_scenario_compiles_and_validates() {
         assert!(c.plan.description.is_some(), "{} has no describe(...)", f.display());
     }
 }
+
+#[test]
+fn open_loop_functions_build_surface_commands_on_the_clock() {
+    let p = plan(
+        "open_loop(); settle(1.0); cav_sine(deg(5.0), 0.5, 2); cav_staircase(deg(-4.0), deg(4.0), 3, 1.5);
+         fin_to(deg(2.0)); fin_sine(deg(3.0), 2.0, 4); fin_staircase(0.0, deg(6.0), 2, 1.0);",
+    );
+    assert!(p.timeline.open_loop);
+    // 1 + 4 (two cycles at 0.5 Hz) + 3 × 1.5 + 2 (four at 2 Hz) + 2 × 1.0.
+    assert!((p.duration() - 13.5).abs() < 1e-9, "{}", p.duration());
+    let kinds: Vec<&Action> = p.timeline.events.iter().map(|e| &e.action).collect();
+    assert!(
+        matches!(kinds[0], Action::SurfaceSine { surface: crate::plan::SurfaceName::Cav, cycles, .. } if *cycles == 2.0)
+    );
+    assert!(matches!(kinds[1], Action::CavTo { rad } if (rad + 4.0 * DEG).abs() < 1e-12));
+    assert!(matches!(kinds[3], Action::CavTo { rad } if (rad - 4.0 * DEG).abs() < 1e-12));
+    assert!(matches!(kinds[4], Action::FinOffset { offset_rad } if (offset_rad - 2.0 * DEG).abs() < 1e-12));
+    // At 6.5 s the staircase is on its middle level (0°); at 9.6 s the fin sine is on top of 2°.
+    assert!(p.timeline.state_at(6.5).cav_rad.abs() < 1e-12);
+    let s = p.timeline.state_at(9.625);
+    assert!((s.fin_offset_rad - 5.0 * DEG).abs() < 1e-9, "{}", s.fin_offset_rad / DEG);
+    p.validate(&PlanLimits::default()).unwrap();
+}
+
+#[test]
+fn open_loop_mistakes_are_named() {
+    assert!(err("cav_to(deg(2.0)); hold(1.0);").contains("call open_loop() first"));
+    assert!(err("open_loop(); pitch_to(deg(2.0)); hold(1.0);").contains("no controller follows"));
+    assert!(err("pitch_to(deg(2.0)); open_loop(); hold(1.0);").contains("before any pitch reference"));
+    assert!(err("open_loop(); cav_sine(deg(2.0), 1.0, 1.5);").contains("cycles must be whole"));
+    assert!(err("open_loop(); cav_staircase(0.0, deg(2.0), 1, 1.0);").contains("levels >= 2"));
+    let p = plan("open_loop(); cav_to(deg(6.0)); cav_sine(deg(5.0), 1.0, 2); fin_to(deg(12.0)); hold(1.0);");
+    let e = p.validate(&PlanLimits::default()).unwrap_err().to_string();
+    assert!(e.contains("cav sine at 0.000 s reaches 11.000°, beyond the limit ±10°"), "{e}");
+    assert!(e.contains("fin offset 12.000°"), "{e}");
+}
