@@ -84,7 +84,7 @@ fn summary(id: &Identification) -> String {
 pub fn run(args: &IdentifyArgs) -> runner::Result<String> {
     let opts = options(args)?;
     let id = identify(&args.inputs, args.vehicle.as_deref(), &opts)?;
-    let (_, toml) = fitted_vehicle(&id)?;
+    let (_, toml) = fitted_vehicle(&id, None)?;
     if let Some(p) = &args.report {
         write(p, &render_report(&id, &toml))?;
     }

@@ -98,11 +98,18 @@ pub fn adjust(plan: &mut Plan, adjust: &Adjust) -> ApiResult<()> {
 pub async fn resolve(plan: &mut Plan, store: &Store, data: &Path) -> ApiResult<()> {
     let vehicle = plan.config.vehicle.clone();
     if !runner::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
-        let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
-        return Err(ApiError::invalid(format!(
-            "vehicle '{vehicle}' is not a preset of this server (known: {}); the server does not read vehicle files",
-            known.join(", ")
-        )));
+        // A stored vehicle (uploaded or identified), by name or name@version: its stored file.
+        match store.vehicle(&vehicle).await? {
+            Some(row) => plan.config.vehicle = controller_file(data, &row.file).display().to_string(),
+            None => {
+                let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
+                return Err(ApiError::invalid(format!(
+                    "vehicle '{vehicle}' is neither a preset of this server (known: {}) nor a stored vehicle \
+                     (POST /api/v1/vehicles or /api/v1/identify); the server does not read vehicle files",
+                    known.join(", ")
+                )));
+            }
+        }
     }
     let controller = plan.config.controller.clone();
     if runner::controller::Controller::preset_names().any(|n| n == controller) {
@@ -124,7 +131,7 @@ pub async fn resolve(plan: &mut Plan, store: &Store, data: &Path) -> ApiResult<(
     }
 }
 
-/// The absolute path of a stored controller file.
+/// The absolute path of a stored controller (or vehicle) file.
 pub fn controller_file(data: &Path, file: &str) -> PathBuf {
     let p = data.join(file);
     p.canonicalize().unwrap_or(p)

@@ -9,10 +9,11 @@ use crate::vehicle::{CavitatorFit, VehicleConfig};
 /// A value's provenance: the TOML table it sits in (`None`: top level), its key, the note.
 type Note = (Option<&'static str>, &'static str, String);
 
-/// The fitted vehicle and its TOML text with provenance comments; it builds (is valid).
-pub fn fitted_vehicle(id: &Identification) -> Result<(VehicleConfig, String)> {
+/// The fitted vehicle, named `name` (default: the base's name + `-identified`), and its
+/// TOML text with provenance comments; it builds (is valid).
+pub fn fitted_vehicle(id: &Identification, name: Option<&str>) -> Result<(VehicleConfig, String)> {
     let mut v = id.base.clone();
-    v.name = format!("{}-identified", id.base.name);
+    v.name = name.map_or_else(|| format!("{}-identified", id.base.name), str::to_string);
     let mut notes: Vec<Note> = Vec::new();
     let runs = |what: &str| -> String {
         let names: Vec<&str> = id.runs.iter().map(|r| r.scenario.as_str()).collect();
