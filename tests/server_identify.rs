@@ -78,7 +78,10 @@ async fn stored_runs_identify_a_versioned_vehicle_that_scenarios_fly() {
     assert_problem(&s.post("/api/v1/identify", &json!({"runs": [99999]})).await, 404, "not_found");
     let bad = s.post("/api/v1/identify", &json!({"runs": [run_id_of(&run)]})).await;
     let p = assert_problem(&bad, 422, "identification_failed");
-    assert!(p["message"].as_str().unwrap().contains("cavitator fit: too few points"), "a closed-loop 2° step is no sweep: {p}");
+    assert!(
+        p["message"].as_str().unwrap().contains("cavitator fit: too few points"),
+        "a closed-loop 2° step is no sweep: {p}"
+    );
     let preset_name = VehicleToml::preset_named("tunnel-scale-2015");
     let up = s
         .client

@@ -5,7 +5,7 @@
 
 use super::Options;
 use super::data::{Point, RunData};
-use super::lsq::{Fit, fit};
+use super::lsq::{Fit, fit_in_time as fit};
 use crate::error::{Error, Result};
 use serde::Serialize;
 

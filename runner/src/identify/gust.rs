@@ -4,7 +4,7 @@
 
 use super::Options;
 use super::data::RunData;
-use super::lsq::fit;
+use super::lsq::fit_in_time as fit;
 use crate::error::{Error, Result};
 use serde::Serialize;
 

@@ -8,17 +8,25 @@ use nalgebra::{DMatrix, DVector};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fit {
     pub params: Vec<f64>,
-    /// Standard error of each parameter, σ̂ √((XᵀX)⁻¹)ᵢᵢ with σ̂² = RSS / (n − p). It assumes
-    /// independent residuals; band-limited noise makes the true uncertainty somewhat larger.
+    /// Standard error of each parameter, σ̂ √((XᵀX)⁻¹)ᵢᵢ with σ̂² = RSS / (n − p), times
+    /// √`inflation` when the residuals are correlated in time (see [`fit_in_time`]).
     pub std_err: Vec<f64>,
+    /// Variance inflation for correlated residuals, 1 + 2 Σ ρ_k (1 for [`fit`]).
+    pub inflation: f64,
     /// Residual standard deviation σ̂.
     pub residual_std: f64,
     /// Number of rows fitted.
     pub n: usize,
 }
 
-/// Fits `rows` (each the regressors of one observation) to `y`; `what` names the fit in errors.
+/// Fits `rows` (each the regressors of one observation) to `y`; `what` names the fit in
+/// errors. The standard errors assume independent residuals.
 pub fn fit(rows: &[Vec<f64>], y: &[f64], what: &str) -> Result<Fit> {
+    solve(rows, y, what).map(|(f, _)| f)
+}
+
+/// The least-squares solution and its residuals.
+fn solve(rows: &[Vec<f64>], y: &[f64], what: &str) -> Result<(Fit, Vec<f64>)> {
     let n = y.len();
     let p = rows.first().map_or(0, Vec::len);
     if p == 0 || rows.len() != n {
@@ -54,7 +62,33 @@ pub fn fit(rows: &[Vec<f64>], y: &[f64], what: &str) -> Result<Fit> {
     if params.iter().chain(&std_err).any(|v| !v.is_finite()) {
         return Err(Error::Numeric(format!("{what}: the fit is not finite")));
     }
-    Ok(Fit { params, std_err, residual_std: sigma2.sqrt(), n })
+    Ok((Fit { params, std_err, residual_std: sigma2.sqrt(), n, inflation: 1.0 }, resid.as_slice().to_vec()))
+}
+
+/// [`fit`] on rows in time order: the standard errors are widened by the residuals'
+/// autocorrelation (1 + 2 Σ ρ_k summed up to the first lag where ρ ≤ 0, at most 500 lags),
+/// so band-limited noise, whose neighbouring samples are not independent, is not mistaken
+/// for many independent measurements.
+pub fn fit_in_time(rows: &[Vec<f64>], y: &[f64], what: &str) -> Result<Fit> {
+    let (mut f, r) = solve(rows, y, what)?;
+    let n = r.len();
+    let c0 = r.iter().map(|v| v * v).sum::<f64>() / n as f64;
+    let mut inflation = 1.0;
+    if c0 > 0.0 {
+        for lag in 1..n.min(500) {
+            let c = r[lag..].iter().zip(&r[..n - lag]).map(|(a, b)| a * b).sum::<f64>() / n as f64;
+            let rho = c / c0;
+            if rho <= 0.0 {
+                break;
+            }
+            inflation += 2.0 * rho;
+        }
+    }
+    f.inflation = inflation;
+    for e in &mut f.std_err {
+        *e *= inflation.sqrt();
+    }
+    Ok(f)
 }
 
 /// fit% = 100 (1 − ‖y − ŷ‖ / ‖y − mean(y)‖), spec §12's model-agreement measure.
@@ -81,6 +115,13 @@ mod tests {
         assert!((f.params[0] - 0.9).abs() < 3.0 * f.std_err[0], "{f:?}");
         assert!((f.params[1] - 0.1).abs() < 3.0 * f.std_err[1], "{f:?}");
         assert!((f.residual_std - 0.01).abs() < 1e-3, "{f:?}");
+        // Alternating residuals are anti-correlated: no widening.
+        assert_eq!(fit_in_time(&rows, &y, "test").unwrap().inflation, 1.0);
+        // A slow wobble on top is correlated over many samples: the errors widen.
+        let y2: Vec<f64> =
+            xs.iter().enumerate().map(|(i, x)| 0.9 + 0.1 * x * x + 0.01 * (i as f64 / 20.0).sin()).collect();
+        let (plain, wide) = (fit(&rows, &y2, "t").unwrap(), fit_in_time(&rows, &y2, "t").unwrap());
+        assert!(wide.inflation > 5.0 && wide.std_err[0] > 2.0 * plain.std_err[0], "{wide:?}");
     }
 
     #[test]

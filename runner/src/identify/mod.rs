@@ -13,7 +13,7 @@ mod vehicle_file;
 pub use coeffs::{Binned, CavitatorId, Estimate, FinId};
 pub use data::{Point, RunData};
 pub use gust::{GustId, GustPart};
-pub use lsq::{Fit, fit, fit_percent};
+pub use lsq::{Fit, fit, fit_in_time, fit_percent};
 pub use report::render as render_report;
 pub use servo::ServoId;
 pub use vehicle_file::fitted_vehicle;

@@ -140,7 +140,7 @@ pub fn render(id: &Identification, vehicle_toml: &str) -> String {
         let _ = writeln!(s, "<section><h2>Servo (paper §V-A)</h2>");
         let _ = writeln!(
             s,
-            "<p>ARX(na = {}, nb = {}, nk = {}) at T = {} s on the {} command vs its measured deflection; {} samples estimated, {} held out.</p>",
+            "<p>ARX(na = {}, nb = {}, nk = {}) at T = {:.4} s on the {} command vs its measured deflection; {} samples estimated, {} held out.</p>",
             v.na, v.nb, v.nk, v.sample_time_s, v.surface, v.estimation_samples, v.validation_samples
         );
         let _ = writeln!(

@@ -61,7 +61,7 @@ pub fn fitted_vehicle(id: &Identification, name: Option<&str>) -> Result<(Vehicl
     if let Some(s) = &id.servo {
         v.actuator = Some(ActuatorConfig { omega_rad_s: s.omega_rad_s, zeta: s.zeta });
         let src = format!(
-            "ARX(na={}, nb={}, nk={}) at {} s on the {} command, delay {:.3} s, static gain {:.4}, fit {:.2}% on held-out data",
+            "ARX(na={}, nb={}, nk={}) at {:.4} s on the {} command, delay {:.3} s, static gain {:.4}, fit {:.2}% on held-out data",
             s.na, s.nb, s.nk, s.sample_time_s, s.surface, s.delay_s, s.dc_gain, s.fit_pct
         );
         notes.push((Some("actuator"), "omega_rad_s", format!("identified: {src}")));
