@@ -222,3 +222,55 @@ pub fn fin(runs: &[RunData], area: f64, opts: &Options) -> Result<FinId> {
         cd_residual_std: fd.residual_std,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tared run (no no-flow zero): the forces carry unknown constants.
+    fn tared_run(a: [f64; 4], qbar: f64, area: f64) -> RunData {
+        let points = (0..4000)
+            .map(|k| {
+                let t = k as f64 * 0.005;
+                let d = 0.15 * (std::f64::consts::TAU * 0.5 * t).sin();
+                let cx = a[0] + a[2] * d * d;
+                let cz = a[1] * d + a[3] * d * d * d;
+                Point {
+                    t,
+                    cav: d,
+                    cav_cmd: d,
+                    x: -qbar * area * cx + 3.1,
+                    z_cav: qbar * area * cz - 0.7,
+                    ..Point::default()
+                }
+            })
+            .collect();
+        RunData {
+            path: "tared.mcap".into(),
+            scenario: "s".into(),
+            backend: "rig".into(),
+            points,
+            absolute: false,
+            qbar,
+            speed: 4.39,
+            rest_cav: 0.0,
+            rest_fin: 0.0,
+        }
+    }
+
+    #[test]
+    fn tared_forces_fit_everything_but_the_axial_constant() {
+        let (qbar, area) = (9636.05, 1.2566e-3);
+        let runs = [tared_run([0.95, 0.86, -0.7, -0.5], qbar, area)];
+        let c = cavitator(&runs, area, &Options::default()).unwrap();
+        assert!(c.a0.is_none(), "a0 needs absolute forces");
+        assert!((c.a1.value - 0.86).abs() < 1e-9 && (c.a2.value + 0.7).abs() < 1e-9, "{c:?}");
+        assert!((c.a3.unwrap().value + 0.5).abs() < 1e-6, "{c:?}");
+        assert!((c.cz_offset.value + 0.7 / (qbar * area)).abs() < 1e-9);
+        // The binned C_X is shown relative to its value at zero deflection.
+        let zero = c.cx_points.deflection_deg.iter().position(|d| d.abs() < 1e-9).unwrap();
+        assert!(c.cx_points.mean[zero].abs() < 1e-4, "{:?}", c.cx_points);
+        let e = fin(&runs, area, &Options::default()).unwrap_err().to_string();
+        assert!(e.contains("fin fit: too few points: 0 samples"), "{e}");
+    }
+}

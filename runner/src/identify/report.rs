@@ -21,13 +21,8 @@ fn fit_plot(title: &str, y_label: &str, b: &Binned, model: &dyn Fn(f64) -> f64) 
         (b.deflection_deg.first().copied().unwrap_or(-1.0), b.deflection_deg.last().copied().unwrap_or(1.0));
     let xs: Vec<f64> = (0..=100).map(|i| x0 + (x1 - x0) * i as f64 / 100.0).collect();
     let ys: Vec<f64> = xs.iter().map(|x| model(*x)).collect();
-    let band = Band {
-        label: "measured mean ± std per 1° bin",
-        x: &b.deflection_deg,
-        lo: &lo,
-        hi: &hi,
-        color: "#90caf9",
-    };
+    let band =
+        Band { label: "mean ± std per bin", x: &b.deflection_deg, lo: &lo, hi: &hi, color: "#90caf9" };
     plot(
         title,
         "deflection (deg)",

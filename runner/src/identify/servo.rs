@@ -36,6 +36,7 @@ pub struct ServoId {
     pub estimation_samples: usize,
     pub validation_samples: usize,
     /// One held-out stretch for the report: time (s), measured and simulated deflection (deg).
+    #[serde(skip)]
     pub validation_trace: (Vec<f64>, Vec<f64>, Vec<f64>),
 }
 
