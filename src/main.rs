@@ -1,5 +1,6 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
@@ -51,6 +52,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fit the vehicle's coefficients, servo and gust from characterisation runs (spec §3, §8).
+    Identify(identify_cmd::IdentifyArgs),
     /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
     RigEmulator(rig_cmd::RigEmulatorArgs),
     /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
@@ -142,10 +145,16 @@ enum RunsCommand {
 
 fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> runner::Result<String> {
     let mode = trim.parse()?;
-    let mut analysis = runner::report::Analysis::new(runner::vehicle::Vehicle::load(vehicle)?, mode)?;
+    let vehicle = runner::vehicle::Vehicle::load(vehicle)?;
+    // An identified servo in the vehicle file is the one the loop analysis uses.
+    let setup = runner::analysis::LoopSetup {
+        actuator: vehicle.config.actuator.unwrap_or_default(),
+        ..runner::analysis::LoopSetup::default()
+    };
+    let mut analysis = runner::report::Analysis::new(vehicle, mode)?;
     if let Some(c) = controller {
         let c = runner::controller::Controller::load(c)?;
-        analysis = analysis.with_controller(&c, &runner::analysis::LoopSetup::default())?;
+        analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
         serde_json::to_string_pretty(&analysis.to_json()).expect("a JSON value always serialises")
@@ -180,6 +189,7 @@ fn main() -> ExitCode {
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::RigEmulator(args) => rig_cmd::run(args),
+        Command::Identify(args) => identify_cmd::run(&args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
         Command::Serve { config, bind, data } => {
             return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {
