@@ -66,6 +66,14 @@ enum Command {
         /// Folder of the database and the recordings (default ./data).
         #[arg(long)]
         data: Option<std::path::PathBuf>,
+        /// Serve without API tokens, everyone an operator (refused unless --bind is loopback).
+        #[arg(long)]
+        no_auth: bool,
+    },
+    /// Create, list or revoke the server's API tokens (on the data folder; the server may run).
+    Token {
+        #[command(subcommand)]
+        command: TokenCommand,
     },
     /// Queue a scenario on a server; with --watch, follow it (exit 0 pass, 1 fail, 2 error).
     Submit {
@@ -105,6 +113,46 @@ enum Command {
         /// The scenario library for `import` (default: the nearest `lib/` above the file).
         #[arg(long)]
         lib: Option<std::path::PathBuf>,
+    },
+}
+
+/// Where `hssv token` finds the database: the server's config file and data folder.
+#[derive(clap::Args)]
+struct DataArgs {
+    /// The server's TOML configuration file (its `data` folder).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Folder of the database (default ./data, or the config's).
+    #[arg(long)]
+    data: Option<std::path::PathBuf>,
+}
+
+/// `hssv token` subcommands.
+#[derive(Subcommand)]
+enum TokenCommand {
+    /// A new token for a role, printed once on stdout (only its hash is stored).
+    Create {
+        /// viewer (reads), engineer (also queues and cancels its own runs), operator (also the rig, any run, tokens).
+        #[arg(long)]
+        role: String,
+        /// A name for the token (default ROLE-XXXXXX); runs it queues are owned by it.
+        #[arg(long)]
+        name: Option<String>,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+    /// Every token: name, role, created, last used, revoked.
+    List {
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+    /// Revoke a live token by name or id; it is refused from the next request on.
+    Revoke {
+        name: String,
+        #[command(flatten)]
+        at: DataArgs,
     },
 }
 
@@ -181,8 +229,21 @@ fn main() -> ExitCode {
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::RigEmulator(args) => rig_cmd::run(args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
-        Command::Serve { config, bind, data } => {
-            return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {
+        Command::Token { command } => {
+            use server::cli::TokenArgs;
+            let args = match command {
+                TokenCommand::Create { role, name, at } => {
+                    TokenArgs::Create { config: at.config, data: at.data, role, name }
+                }
+                TokenCommand::List { json, at } => TokenArgs::List { config: at.config, data: at.data, json },
+                TokenCommand::Revoke { name, at } => {
+                    TokenArgs::Revoke { config: at.config, data: at.data, name }
+                }
+            };
+            server::cli::token(args).map_err(runner::Error::Config)
+        }
+        Command::Serve { config, bind, data, no_auth } => {
+            return match server::cli::serve(server::cli::ServeArgs { config, bind, data, no_auth }) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e}");

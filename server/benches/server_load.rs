@@ -183,6 +183,7 @@ fn main() {
             sim_slots: slots,
             data: dir.join("data"),
             scenario_lib: Some(root.join("scenarios/lib")),
+            no_auth: true,
             ..server::Config::default()
         };
         let running = server::start(config).await.unwrap();

@@ -24,6 +24,8 @@ pub struct ServeArgs {
     pub config: Option<PathBuf>,
     pub bind: Option<String>,
     pub data: Option<PathBuf>,
+    /// Serve without tokens (loopback only).
+    pub no_auth: bool,
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, String> {
@@ -38,16 +40,12 @@ fn server_url(flag: Option<String>) -> String {
 /// Runs the server until Ctrl-C or SIGTERM. The first line on stdout is
 /// `listening on http://ADDR` (the real port when `--bind` asked for port 0).
 pub fn serve(args: ServeArgs) -> Result<(), String> {
-    let mut cfg = match &args.config {
-        Some(p) => Config::from_file(p)?,
-        None => Config::default(),
-    };
+    let mut cfg = config_of(args.config.as_deref(), args.data)?;
     if let Some(b) = args.bind {
         cfg.bind = b;
     }
-    if let Some(d) = args.data {
-        cfg.data = d;
-    }
+    cfg.no_auth |= args.no_auth;
+    crate::logging::init();
     runtime()?.block_on(async move {
         let running = crate::start(cfg).await?;
         let mut out = std::io::stdout();
@@ -380,4 +378,100 @@ pub fn show_text(r: &Value) -> String {
         ));
     }
     out.trim_end().to_string()
+}
+
+/// The configuration file (or the defaults) with `--data` applied.
+fn config_of(file: Option<&std::path::Path>, data: Option<PathBuf>) -> Result<Config, String> {
+    let mut cfg = match file {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default(),
+    };
+    if let Some(d) = data {
+        cfg.data = d;
+    }
+    Ok(cfg)
+}
+
+/// `hssv token` subcommands; each works on the data folder, whether a server runs on it or not.
+#[derive(Clone, Debug)]
+pub enum TokenArgs {
+    /// A new token for a role; printed once (only its hash is stored).
+    Create { config: Option<PathBuf>, data: Option<PathBuf>, role: String, name: Option<String> },
+    /// Every token (never the tokens themselves).
+    List { config: Option<PathBuf>, data: Option<PathBuf>, json: bool },
+    /// Revokes a live token by name or id; refused from the next request on.
+    Revoke { config: Option<PathBuf>, data: Option<PathBuf>, name: String },
+}
+
+async fn open_store(
+    config: Option<&std::path::Path>,
+    data: Option<PathBuf>,
+) -> Result<crate::store::Store, String> {
+    let cfg = config_of(config, data)?;
+    std::fs::create_dir_all(&cfg.data).map_err(|e| format!("data folder {}: {e}", cfg.data.display()))?;
+    crate::store::Store::open(&cfg.db_path()).await.map_err(|e| e.to_string())
+}
+
+/// Runs `hssv token create|list|revoke`; the text to print, or the error.
+pub fn token(args: TokenArgs) -> Result<String, String> {
+    runtime()?.block_on(async move {
+        let out = match args {
+            TokenArgs::Create { config, data, role, name } => {
+                let role = crate::auth::Role::parse(&role)?;
+                let store = open_store(config.as_deref(), data).await?;
+                let made = crate::auth::create_token(&store, role, name.as_deref()).await;
+                store.close().await;
+                let (row, token) = made.map_err(|e| e.message)?;
+                eprintln!(
+                    "token '{}' ({}) created; it is shown only now: give it as HSSV_TOKEN or \
+                     'Authorization: Bearer <token>'",
+                    row.name, row.role
+                );
+                token
+            }
+            TokenArgs::List { config, data, json } => {
+                let store = open_store(config.as_deref(), data).await?;
+                let rows = store.tokens().await.map_err(|e| e.to_string());
+                store.close().await;
+                let rows = rows?;
+                if json {
+                    let v: Vec<Value> = rows.iter().map(crate::api::token_json).collect();
+                    pretty(&Value::Array(v))
+                } else {
+                    let mut out = format!(
+                        "{:>4}  {:<24}  {:<9}  {:<20}  {:<20}  {}\n",
+                        "ID", "NAME", "ROLE", "CREATED", "LAST USED", "REVOKED"
+                    );
+                    for t in &rows {
+                        let time = |ms: Option<i64>| ms.map_or("-".to_string(), crate::clock::rfc3339);
+                        out.push_str(&format!(
+                            "{:>4}  {:<24}  {:<9}  {:<20}  {:<20}  {}\n",
+                            t.id,
+                            t.name,
+                            t.role,
+                            time(Some(t.created_at)),
+                            time(t.last_used_at),
+                            time(t.revoked_at)
+                        ));
+                    }
+                    out.push_str(&format!(
+                        "{} tokens, {} live",
+                        rows.len(),
+                        rows.iter().filter(|t| t.revoked_at.is_none()).count()
+                    ));
+                    out
+                }
+            }
+            TokenArgs::Revoke { config, data, name } => {
+                let store = open_store(config.as_deref(), data).await?;
+                let row = store.revoke_token(&name, crate::clock::now_ms()).await.map_err(|e| e.to_string());
+                store.close().await;
+                match row? {
+                    Some(t) => format!("token '{}' ({}, id {}) revoked", t.name, t.role, t.id),
+                    None => return Err(format!("no live token named (or with id) '{name}'")),
+                }
+            }
+        };
+        Ok(out)
+    })
 }

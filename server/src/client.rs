@@ -11,6 +11,7 @@ use serde_json::Value;
 use tokio::net::TcpStream;
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
 /// Where the server is: `http://HOST:PORT` (an optional path prefix is kept).
 #[derive(Clone, Debug)]
@@ -18,6 +19,8 @@ pub struct Client {
     host: String,
     port: u16,
     prefix: String,
+    /// Sent as `Authorization: Bearer` on every request and the WebSocket handshake.
+    token: Option<String>,
 }
 
 /// A response: status, headers (lower-case names) and the whole body.
@@ -74,8 +77,24 @@ impl Reply {
 }
 
 impl Client {
-    /// A client of the server at `url` (`http://127.0.0.1:8080`); `https` is not supported.
+    /// A client of the server at `url` (`http://127.0.0.1:8080`) with the API token in
+    /// `HSSV_TOKEN` when set; `https` is not supported.
     pub fn new(url: &str) -> Result<Self, String> {
+        let token = std::env::var("HSSV_TOKEN").ok().filter(|t| !t.trim().is_empty());
+        Ok(Self { token: token.map(|t| t.trim().to_string()), ..Self::parse(url)? })
+    }
+
+    /// A client of the server at `url` sending `token` (and no token for `""`).
+    pub fn with_token(url: &str, token: &str) -> Result<Self, String> {
+        Ok(Self { token: Some(token.to_string()).filter(|t| !t.is_empty()), ..Self::parse(url)? })
+    }
+
+    /// The same server with another token (`None`: none).
+    pub fn token(&self, token: Option<&str>) -> Self {
+        Self { token: token.map(String::from), ..self.clone() }
+    }
+
+    fn parse(url: &str) -> Result<Self, String> {
         let rest = url.strip_prefix("http://").ok_or_else(|| {
             format!("server URL '{url}' must start with http:// (e.g. http://127.0.0.1:8080)")
         })?;
@@ -91,7 +110,7 @@ impl Client {
             _ => return Err(format!("server URL '{url}' has no host")),
         };
         let host = host.trim_start_matches('[').trim_end_matches(']').to_string();
-        Ok(Self { host, port, prefix: prefix.to_string() })
+        Ok(Self { host, port, prefix: prefix.to_string(), token: None })
     }
 
     /// The base URL.
@@ -124,6 +143,9 @@ impl Client {
             .method(method)
             .uri(format!("{}{path}", self.prefix))
             .header(hyper::header::HOST, format!("{}:{}", self.host, self.port));
+        if let Some(t) = &self.token {
+            req = req.header(hyper::header::AUTHORIZATION, format!("Bearer {t}"));
+        }
         let bytes = match body {
             Some((ct, b)) => {
                 req = req.header(hyper::header::CONTENT_TYPE, ct);
@@ -164,11 +186,24 @@ impl Client {
         let host = if self.host.contains(':') { format!("[{}]", self.host) } else { self.host.clone() };
         let q = if query.is_empty() { String::new() } else { format!("?{query}") };
         let url = format!("ws://{host}:{}{}/api/v1/live{q}", self.port, self.prefix);
-        let (ws, _) = tokio_tungstenite::client_async(url.as_str(), stream)
-            .await
-            .map_err(|e| format!("WebSocket {url}: {e}"))?;
+        let mut req = url.as_str().into_client_request().map_err(|e| format!("WebSocket {url}: {e}"))?;
+        if let Some(t) = &self.token {
+            let v =
+                format!("Bearer {t}").parse().map_err(|e| format!("the API token cannot be sent: {e}"))?;
+            req.headers_mut().insert(hyper::header::AUTHORIZATION, v);
+        }
+        let (ws, _) = tokio_tungstenite::client_async(req, stream).await.map_err(|e| live_error(&url, e))?;
         Ok(Live { ws })
     }
+}
+
+/// A refused handshake names the server's problem (e.g. 401 `unauthorized`).
+fn live_error(url: &str, e: tokio_tungstenite::tungstenite::Error) -> String {
+    if let tokio_tungstenite::tungstenite::Error::Http(resp) = &e {
+        let body = resp.body().as_deref().map(String::from_utf8_lossy).unwrap_or_default();
+        return format!("WebSocket {url}: HTTP {}: {body}", resp.status().as_u16());
+    }
+    format!("WebSocket {url}: {e}")
 }
 
 /// A live connection: send subscription messages, read JSON messages.

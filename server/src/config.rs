@@ -33,6 +33,69 @@ pub struct Config {
     pub live_default_rate_hz: f64,
     /// Highest live telemetry rate a client may ask for, Hz.
     pub live_max_rate_hz: f64,
+    /// How long a stop (SIGTERM, Ctrl-C) lets simulated runs finish before it stops them
+    /// (stored `interrupted`), s. Rig runs are stopped at once.
+    pub shutdown_grace_s: f64,
+    /// What one client may ask for (`[limits]`).
+    pub limits: Limits,
+    /// Serve without tokens, everyone an operator (`--no-auth`); refused unless the bind
+    /// address is loopback.
+    pub no_auth: bool,
+}
+
+/// `[limits]`: each answered by a clear 4xx. Per-token limits (rate, queued runs) apply when
+/// auth is on; without auth there is one local user.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest scenario script, bytes (413 `script_too_large`).
+    pub script_bytes: usize,
+    /// Most runs one submission may make (a sweep's points; 422 `sweep_too_large`).
+    pub sweep_points: usize,
+    /// Most runs one token may have queued at once (429 `queue_limit`).
+    pub queued_runs_per_token: usize,
+    /// Most subscriptions one live WebSocket may hold (error `too_many_subscriptions`).
+    pub ws_subscriptions: usize,
+    /// Requests per second one token may make on average (429 `rate_limited`, `Retry-After`).
+    pub rate_per_s: f64,
+    /// Requests one token may make in a burst above the average.
+    pub rate_burst: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            script_bytes: 256 * 1024,
+            sweep_points: 1000,
+            queued_runs_per_token: 5000,
+            ws_subscriptions: 32,
+            rate_per_s: 50.0,
+            rate_burst: 200.0,
+        }
+    }
+}
+
+impl Limits {
+    fn check(&self) -> Result<(), String> {
+        let positive = [
+            ("script_bytes", self.script_bytes),
+            ("sweep_points", self.sweep_points),
+            ("queued_runs_per_token", self.queued_runs_per_token),
+            ("ws_subscriptions", self.ws_subscriptions),
+        ];
+        for (name, v) in positive {
+            if v == 0 {
+                return Err(format!("limits.{name} must be at least 1, got 0"));
+            }
+        }
+        if !(self.rate_per_s.is_finite() && self.rate_per_s > 0.0) {
+            return Err(format!("limits.rate_per_s must be > 0, got {}", self.rate_per_s));
+        }
+        if !(self.rate_burst.is_finite() && self.rate_burst >= 1.0) {
+            return Err(format!("limits.rate_burst must be >= 1, got {}", self.rate_burst));
+        }
+        Ok(())
+    }
 }
 
 impl Default for Config {
@@ -45,6 +108,9 @@ impl Default for Config {
             scenario_lib: None,
             live_default_rate_hz: DEFAULT_LIVE_RATE_HZ,
             live_max_rate_hz: 1000.0,
+            shutdown_grace_s: 10.0,
+            limits: Limits::default(),
+            no_auth: false,
         }
     }
 }
@@ -58,7 +124,13 @@ impl Config {
 
     /// Checks the values and fills the derived defaults (slots from the cores, the library).
     pub fn resolved(mut self) -> Result<Self, String> {
-        self.bind_addr()?;
+        let addr = self.bind_addr()?;
+        if self.no_auth && !addr.ip().is_loopback() {
+            return Err(format!(
+                "--no-auth is refused on {addr}: without tokens anyone who reaches the address may run \
+                 the rig; bind a loopback address (127.0.0.1) or create tokens with `hssv token create`"
+            ));
+        }
         if self.sim_slots == 0 {
             self.sim_slots = std::thread::available_parallelism().map_or(1, |n| n.get());
         }
@@ -72,6 +144,10 @@ impl Config {
                 self.live_default_rate_hz, self.live_max_rate_hz
             ));
         }
+        if !(self.shutdown_grace_s.is_finite() && self.shutdown_grace_s >= 0.0) {
+            return Err(format!("shutdown_grace_s must be >= 0, got {}", self.shutdown_grace_s));
+        }
+        self.limits.check()?;
         if self.scenario_lib.is_none() {
             let lib = PathBuf::from("scenarios/lib");
             if lib.is_dir() {

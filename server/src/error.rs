@@ -66,7 +66,7 @@ impl ApiError {
     /// 500 `internal`: the server's own failure (logged to stderr).
     pub fn internal(message: impl Into<String>) -> Self {
         let message = message.into();
-        eprintln!("hssv serve: internal error: {message}");
+        tracing::error!("internal error: {message}");
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
     }
 }

@@ -7,13 +7,17 @@
 //! WebSocket client they and the tests use.
 
 pub mod api;
+pub mod auth;
 pub mod cli;
 pub mod client;
 pub mod clock;
 pub mod compile;
 pub mod config;
 pub mod error;
+pub mod limits;
 pub mod live;
+pub mod logging;
+pub mod metrics;
 pub mod queue;
 pub mod store;
 pub mod submission;
@@ -24,8 +28,8 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// How long a shutdown waits for running runs to store what they have.
-const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
+/// How long a shutdown waits, after the grace, for stopped runs to store what they have.
+const SHUTDOWN_STORE: Duration = Duration::from_secs(10);
 
 /// Everything a handler can reach; cheap to clone.
 #[derive(Clone)]
@@ -34,6 +38,8 @@ pub struct App {
     pub hub: Arc<live::Hub>,
     pub queue: queue::Queue,
     pub config: Arc<Config>,
+    /// The per-token request rate (`[limits]`).
+    pub rate: Arc<limits::RateLimiter>,
 }
 
 /// A server that is listening: its address, and a way to stop it.
@@ -76,7 +82,18 @@ pub async fn start(config: Config) -> Result<Running, String> {
     let listener =
         tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
-    let app = App { store: store.clone(), hub: hub.clone(), queue: queue.clone(), config: Arc::new(config) };
+    if !config.no_auth && store.live_tokens().await.map_err(|e| e.to_string())? == 0 {
+        eprintln!(
+            "hssv serve: no API token yet; every request will be refused (401) until an operator \
+             creates one:\n  hssv token create --role operator --name admin --data {}",
+            config.data.display()
+        );
+    }
+    let rate = Arc::new(limits::RateLimiter::new(config.limits.rate_per_s, config.limits.rate_burst));
+    let grace = Duration::from_secs_f64(config.shutdown_grace_s);
+    tracing::info!(%addr, auth = !config.no_auth, "listening");
+    let app =
+        App { store: store.clone(), hub: hub.clone(), queue: queue.clone(), config: Arc::new(config), rate };
     let router = api::router(app);
     let (stop, mut stopped) = tokio::sync::watch::channel(false);
     let task = tokio::spawn(async move {
@@ -87,11 +104,13 @@ pub async fn start(config: Config) -> Result<Running, String> {
             }
             // Runs stop and store themselves while the API still answers; then the live
             // connections close and the listener drains.
-            queue.shut_down(SHUTDOWN_GRACE).await;
+            tracing::info!("stopping: no new runs; running ones have {grace:?} to finish");
+            queue.shut_down(grace, SHUTDOWN_STORE).await;
             hub.shut_down();
         };
         let served = axum::serve(listener, router).with_graceful_shutdown(signal).await;
         store.close().await;
+        tracing::info!("stopped; the database is closed");
         served.map_err(|e| format!("the server failed: {e}"))
     });
     Ok(Running { addr, stop, task })

@@ -333,7 +333,15 @@ fn error_text(code: &str, message: &str) -> Message {
 }
 
 /// Serves one WebSocket connection until the client leaves or the server shuts down.
-pub async fn connection(socket: WebSocket, hub: Arc<Hub>, lookup: RunLookup, initial: Vec<Want>) {
+pub async fn connection(
+    socket: WebSocket,
+    hub: Arc<Hub>,
+    lookup: RunLookup,
+    initial: Vec<Want>,
+    max_subscriptions: usize,
+) {
+    crate::metrics::WS_CLIENTS.fetch_add(1, Ordering::Relaxed);
+    let _open = OpenClient;
     let (mut sink, mut stream) = socket.split();
     let (out, mut out_rx) = mpsc::channel::<Message>(CLIENT_QUEUE);
     let writer = tokio::spawn(async move {
@@ -344,7 +352,14 @@ pub async fn connection(socket: WebSocket, hub: Arc<Hub>, lookup: RunLookup, ini
         }
         let _ = sink.close().await;
     });
-    let mut conn = Conn { hub: hub.clone(), lookup, out: out.clone(), status: None, runs: HashMap::new() };
+    let mut conn = Conn {
+        hub: hub.clone(),
+        lookup,
+        out: out.clone(),
+        status: None,
+        runs: HashMap::new(),
+        max_subscriptions,
+    };
     for w in initial {
         conn.subscribe(w).await;
     }
@@ -373,7 +388,18 @@ pub async fn connection(socket: WebSocket, hub: Arc<Hub>, lookup: RunLookup, ini
     }
 }
 
+/// Counts a connection out of `hssv_ws_clients` however it ends.
+struct OpenClient;
+
+impl Drop for OpenClient {
+    fn drop(&mut self) {
+        crate::metrics::WS_CLIENTS.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
 struct Conn {
+    /// Most subscriptions this connection may hold (`limits.ws_subscriptions`).
+    max_subscriptions: usize,
     hub: Arc<Hub>,
     lookup: RunLookup,
     out: mpsc::Sender<Message>,
@@ -448,7 +474,25 @@ impl Conn {
         }
     }
 
+    /// Subscriptions held now.
+    fn held(&self) -> usize {
+        usize::from(self.status.is_some()) + self.runs.len()
+    }
+
     async fn subscribe(&mut self, want: Want) {
+        let new = match &want {
+            Want::Status => self.status.is_none(),
+            Want::Telemetry { run, .. } => !self.runs.contains_key(run),
+        };
+        if new && self.held() >= self.max_subscriptions {
+            let m = format!(
+                "this connection holds {} subscriptions, the most allowed (limits.ws_subscriptions); \
+                 unsubscribe from one first",
+                self.held()
+            );
+            let _ = self.out.send(error_text("too_many_subscriptions", &m)).await;
+            return;
+        }
         match want {
             Want::Status => {
                 if self.status.is_none() {
@@ -528,14 +572,20 @@ async fn forward_run(mut sub: RunSubscription, out: mpsc::Sender<Message>, rate_
                 let end = frame.t.is_infinite();
                 match out.try_send(Message::Text(frame.text.clone())) {
                     Ok(()) => {}
-                    Err(mpsc::error::TrySendError::Full(_)) => dropped += 1,
+                    Err(mpsc::error::TrySendError::Full(_)) => {
+                        dropped += 1;
+                        crate::metrics::DROPPED_FRAMES.fetch_add(1, Ordering::Relaxed);
+                    }
                     Err(mpsc::error::TrySendError::Closed(_)) => break,
                 }
                 if end {
                     break;
                 }
             }
-            Err(broadcast::error::RecvError::Lagged(n)) => dropped += n,
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                dropped += n;
+                crate::metrics::DROPPED_FRAMES.fetch_add(n, Ordering::Relaxed);
+            }
             Err(broadcast::error::RecvError::Closed) => break,
         }
         if dropped > 0 && out.capacity() > CLIENT_QUEUE / 2 {

@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
+use tracing::Instrument;
 
 /// How a run uses the machine: the exclusive rig, or a core for simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -266,24 +267,50 @@ impl Queue {
         }
     }
 
-    /// Stops taking runs, tells running ones to stop (they end `interrupted`), and waits up to
-    /// `grace` for them to store what they have. Queued runs stay queued for the next start.
-    pub async fn shut_down(&self, grace: Duration) {
+    /// Whether a stop has begun (new submissions are refused then).
+    pub fn is_shutting_down(&self) -> bool {
+        self.inner.lock().shutting_down
+    }
+
+    /// Stops taking runs; stops rig runs at once (through their stop flag: the rig's safety
+    /// brings the tunnel to rest); lets simulated runs finish for up to `grace`, then stops
+    /// them too (they end `interrupted`); then waits up to `store_within` for them to store
+    /// what they have. Queued runs stay queued for the next start.
+    pub async fn shut_down(&self, grace: Duration, store_within: Duration) {
         {
             let mut st = self.inner.lock();
             st.shutting_down = true;
-            for a in st.running.values() {
+            for a in st.running.values().filter(|a| a.slot == Slot::Rig) {
                 a.stop.store(true, Ordering::Relaxed);
             }
         }
-        let deadline = tokio::time::Instant::now() + grace;
+        if self.wait_idle(grace).await {
+            return;
+        }
+        {
+            let st = self.inner.lock();
+            for (id, a) in &st.running {
+                tracing::warn!(run = id, "still running after the grace period: stopping it");
+                a.stop.store(true, Ordering::Relaxed);
+            }
+        }
+        if !self.wait_idle(store_within).await {
+            tracing::error!(
+                "runs did not store their results in time; the next start marks them interrupted"
+            );
+        }
+    }
+
+    /// Waits until no run is running, up to `within`; whether none is.
+    async fn wait_idle(&self, within: Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + within;
         loop {
             let idle = self.inner.idle.notified();
             if self.inner.lock().running.is_empty() {
-                return;
+                return true;
             }
             if tokio::time::timeout_at(deadline, idle).await.is_err() {
-                return;
+                return self.inner.lock().running.is_empty();
             }
         }
     }
@@ -338,8 +365,9 @@ impl Inner {
     }
 
     async fn job(self: Arc<Self>, id: i64, stop: StopFlag) {
-        if let Err(e) = self.clone().execute(id, stop).await {
-            eprintln!("hssv serve: run {id}: {e}");
+        let span = tracing::info_span!("run", id);
+        if let Err(e) = self.clone().execute(id, stop).instrument(span.clone()).await {
+            span.in_scope(|| tracing::error!("the run could not be stored: {e}"));
         }
         self.release(id);
     }
@@ -360,6 +388,7 @@ impl Inner {
             });
         };
         publish(RunStatus::Running, None, started);
+        tracing::info!(scenario = %row.scenario_name, backend = %row.backend, "running");
 
         let plan_json = self.store.run_plan(id).await?.unwrap_or_default();
         let out_dir = self.data.join(run_dir(id));
@@ -385,11 +414,16 @@ impl Inner {
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let (sink, forwarder) = self.hub.start_run(id, row.realtime, expected, stop.clone());
+                let span = tracing::Span::current();
                 let ran = tokio::task::spawn_blocking(move || {
+                    // The run's thread logs in the run's span too.
+                    let _in_run = span.enter();
                     let mut sink = sink;
                     let r = run_point(&plan, &opts, &mut sink);
                     let mut events = sink.events;
                     if sink.dropped > 0 {
+                        crate::metrics::DROPPED_FRAMES.fetch_add(sink.dropped, Ordering::Relaxed);
+                        tracing::warn!(dropped = sink.dropped, "live telemetry samples dropped");
                         let m = format!(
                             "{} telemetry samples dropped for live viewers (channel full)",
                             sink.dropped
@@ -417,6 +451,14 @@ impl Inner {
             f.artifact = find_recording(&self.data, id);
         }
         self.store.finish_run(id, &f).await?;
+        let overruns = f.metrics.iter().find(|(k, _)| k == "loop_overruns").map(|(_, v)| *v);
+        crate::metrics::run_finished((finished_at - started) as f64 / 1e3, overruns);
+        tracing::info!(
+            status = f.status.as_str(),
+            verdict = f.verdict.as_deref().unwrap_or("none"),
+            ms = finished_at - started,
+            "finished"
+        );
         publish(f.status, f.verdict.clone(), finished_at);
         self.hub.close_run(id);
         Ok(())

@@ -3,10 +3,12 @@
 //! validation are CPU work and run on blocking threads.
 
 use crate::App;
+use crate::auth::{Caller, Role};
 use crate::clock::now_ms;
 use crate::compile::{self, Adjust, Checked};
 use crate::error::{ApiError, ApiResult};
 use crate::store::{NewCampaign, NewRun, Submission, VersionRow};
+use axum::http::StatusCode;
 use serde::Deserialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -50,6 +52,18 @@ pub struct ScriptRequest {
 
 /// Compiles, adjusts, resolves and validates a script the way a run would be.
 pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> ApiResult<Checked> {
+    let limits = &app.config.limits;
+    if source.len() > limits.script_bytes {
+        return Err(ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "script_too_large",
+            format!(
+                "the script is {} bytes; the most is {} (limits.script_bytes)",
+                source.len(),
+                limits.script_bytes
+            ),
+        ));
+    }
     compile::check_name(&name)?;
     let lib = app.config.scenario_lib.clone();
     let mut checked = tokio::task::spawn_blocking(move || {
@@ -60,6 +74,17 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
     })
     .await
     .map_err(|e| ApiError::internal(format!("the compiler thread failed: {e}")))??;
+    let points = checked.plan.run_count();
+    if points > limits.sweep_points {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "sweep_too_large",
+            format!(
+                "the plan makes {points} runs; the most one submission may make is {} (limits.sweep_points)",
+                limits.sweep_points
+            ),
+        ));
+    }
     compile::resolve(&mut checked.plan, &app.store, &app.config.data).await?;
     tokio::task::spawn_blocking(move || compile::validate(&checked.plan).map(|()| checked))
         .await
@@ -86,9 +111,22 @@ pub async fn store_version(app: &App, name: &str, source: &str) -> ApiResult<(Ve
     Ok(app.store.add_scenario_version(name, source, &hash, now_ms()).await?)
 }
 
-/// Runs a submission: checks it, stores the scenario version, the campaign and the runs,
-/// and queues them. Returns the response body.
+/// Runs a submission for the server itself (no per-token limits; see [`submit_as`]).
 pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
+    submit_as(app, req, &Caller::local()).await
+}
+
+/// Runs a submission: checks it, stores the scenario version, the campaign and the runs
+/// (owned by the caller), and queues them. A rig run needs an operator; a token may hold
+/// `limits.queued_runs_per_token` queued runs. Returns the response body.
+pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult<Value> {
+    if app.queue.is_shutting_down() {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "shutting_down",
+            "the server is stopping and takes no new runs; submit again after it restarts",
+        ));
+    }
     if req.priority.abs() > PRIORITY_MAX {
         return Err(ApiError::invalid(format!(
             "priority must be within ±{PRIORITY_MAX}, got {}",
@@ -124,6 +162,25 @@ pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
         None => store_version(app, &name, &source).await?.0,
     };
     let plan = &checked.plan;
+    if plan.config.backend.name() == "rig" {
+        caller.require(Role::Operator, "a run on the rig")?;
+    }
+    if caller.auth {
+        let limit = app.config.limits.queued_runs_per_token;
+        let queued = app.store.queued_by(&caller.name).await?.max(0) as usize;
+        if queued + plan.run_count() > limit {
+            return Err(ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                "queue_limit",
+                format!(
+                    "token '{}' has {queued} runs queued; {} more would pass the {limit} allowed \
+                     (limits.queued_runs_per_token): wait for some to start",
+                    caller.name,
+                    plan.run_count()
+                ),
+            ));
+        }
+    }
     let campaign = plan.sweep.as_ref().map(|s| NewCampaign {
         name: plan.name.clone(),
         axes_json: serde_json::to_string(&s.axes).unwrap_or_else(|_| "[]".into()),
@@ -147,7 +204,8 @@ pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
             controller: checked.controller.clone(),
         })
         .collect();
-    let sub = Submission { scenario_version_id: version.id, campaign, runs, now: now_ms() };
+    let owner = Some(caller.name.clone());
+    let sub = Submission { scenario_version_id: version.id, campaign, runs, now: now_ms(), owner };
     let done = app.queue.submit(&sub).await?;
     let runs: Vec<Value> = done
         .run_ids

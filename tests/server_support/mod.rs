@@ -43,8 +43,42 @@ impl Server {
         Self::start_in(&dir, &[])
     }
 
-    /// Starts a server on `dir/data`, with `config` lines written to `dir/hssv.toml`.
+    /// Starts a server on `dir/data`, with `config` lines written to `dir/hssv.toml`,
+    /// without auth (`--no-auth`: every request is the local operator).
     pub fn start_in(dir: &Path, config: &[&str]) -> Self {
+        Self::spawn(dir, config, true)
+    }
+
+    /// Starts a server with auth on and a fresh data folder named after the test; its client
+    /// carries the returned operator token (named `admin`).
+    pub fn start_auth(name: &str) -> (Self, String) {
+        let dir = fresh_dir(name);
+        Self::start_auth_in(&dir, &[])
+    }
+
+    /// [`Server::start_in`] with auth on: creates the operator token `admin` first (with
+    /// `hssv token create`, unless `dir/admin.token` holds one from an earlier start).
+    pub fn start_auth_in(dir: &Path, config: &[&str]) -> (Self, String) {
+        let saved = dir.join("admin.token");
+        let token = match std::fs::read_to_string(&saved) {
+            Ok(t) => t,
+            Err(_) => {
+                let t = hssv_token(&dir.join("data"), &["create", "--role", "operator", "--name", "admin"]);
+                std::fs::write(&saved, &t).unwrap();
+                t
+            }
+        };
+        let mut s = Self::spawn(dir, config, false);
+        s.client = Client::with_token(&s.url, &token).unwrap();
+        (s, token)
+    }
+
+    /// A client of this server sending `token` (none for `""`).
+    pub fn client_with(&self, token: &str) -> Client {
+        Client::with_token(&self.url, token).unwrap()
+    }
+
+    fn spawn(dir: &Path, config: &[&str], no_auth: bool) -> Self {
         let data = dir.join("data");
         let cfg = dir.join("hssv.toml");
         std::fs::write(&cfg, config.join("\n")).unwrap();
@@ -55,6 +89,8 @@ impl Server {
             .arg(&cfg)
             .arg("--data")
             .arg(&data)
+            .args(no_auth.then_some("--no-auth"))
+            .env_remove("HSSV_TOKEN")
             .current_dir(root())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(err_file))
@@ -74,7 +110,7 @@ impl Server {
                 sink.clear();
             }
         });
-        let client = Client::new(&url).unwrap();
+        let client = Client::with_token(&url, "").unwrap();
         Self { child, url, client, data, stderr }
     }
 
@@ -152,6 +188,19 @@ impl Drop for Server {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Runs `hssv token ARGS --data DATA` and returns its stdout (trimmed), failing on an error.
+pub fn hssv_token(data: &Path, args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .arg("token")
+        .args(args)
+        .arg("--data")
+        .arg(data)
+        .output()
+        .expect("run hssv token");
+    assert!(out.status.success(), "hssv token {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
 }
 
 /// Asserts a problem response: status, code, and a non-empty message.

@@ -39,7 +39,16 @@ pub(super) async fn upgrade(
     } else if rate_hz.is_some() {
         return Err(ApiError::invalid("rate_hz goes with run=ID"));
     }
-    p.done(&["status", "run", "rate_hz"])?;
+    p.text("token"); // the access token, already checked by the auth middleware
+    p.done(&["status", "run", "rate_hz", "token"])?;
+    let max_subscriptions = app.config.limits.ws_subscriptions;
+    if initial.len() > max_subscriptions {
+        return Err(ApiError::new(
+            axum::http::StatusCode::BAD_REQUEST,
+            "too_many_subscriptions",
+            format!("at most {max_subscriptions} subscriptions per connection (limits.ws_subscriptions)"),
+        ));
+    }
     let ws = ws
         .map_err(|e| ApiError::invalid(format!("{e}: /api/v1/live speaks WebSocket (connect with ws://)")))?;
     let store = app.store.clone();
@@ -50,5 +59,5 @@ pub(super) async fn upgrade(
     let hub = app.hub.clone();
     Ok(ws
         .max_message_size(CLIENT_MESSAGE_MAX)
-        .on_upgrade(move |socket| connection(socket, hub, lookup, initial)))
+        .on_upgrade(move |socket| connection(socket, hub, lookup, initial, max_subscriptions)))
 }

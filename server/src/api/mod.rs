@@ -6,10 +6,14 @@ mod campaigns;
 mod controllers;
 mod health;
 mod live;
+mod metrics;
 mod queue;
 mod runs;
 mod scenarios;
+mod tokens;
 mod vehicles;
+
+pub(crate) use tokens::token_json;
 
 use crate::App;
 use crate::error::{ApiError, ApiResult};
@@ -51,9 +55,16 @@ pub fn router(app: App) -> Router {
         .route("/api/v1/controllers/{id}", get(controllers::get))
         .route("/api/v1/queue", get(queue::get))
         .route("/api/v1/live", get(live::upgrade))
+        .route("/api/v1/me", get(tokens::me))
+        .route("/api/v1/tokens", get(tokens::list).post(tokens::create))
+        .route("/api/v1/tokens/{name}", axum::routing::delete(tokens::revoke))
+        .route("/metrics", get(metrics::get))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
+        // Outermost last: the request span, then access control, then the route.
+        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        .layer(axum::middleware::from_fn(crate::logging::request_span))
         .with_state(app)
 }
 

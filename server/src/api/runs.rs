@@ -4,14 +4,15 @@
 
 use super::{Params, id_of, json_text, paged};
 use crate::App;
+use crate::auth::{Caller, Role};
 use crate::clock::rfc3339;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::queue::Cancelled;
 use crate::store::{ArtifactRow, RunFilter, RunRow, RunStatus};
-use crate::submission::{RunRequest, submit as submit_runs};
+use crate::submission::{RunRequest, submit_as};
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Extension, Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use runner::verdict::Verdict;
@@ -44,6 +45,7 @@ fn run_json(r: &RunRow) -> Value {
         "submitted_at": rfc3339(r.submitted_at),
         "started_at": r.started_at.map(rfc3339),
         "finished_at": r.finished_at.map(rfc3339),
+        "owner": r.owner,
         "url": format!("/api/v1/runs/{}", r.id),
     })
 }
@@ -67,9 +69,10 @@ async fn find_run(app: &App, id: i64) -> ApiResult<RunRow> {
 /// Queues a scenario (stored or inline); 201 with the created runs (one per sweep point).
 pub(super) async fn submit(
     State(app): State<App>,
+    Extension(caller): Extension<Caller>,
     ApiJson(req): ApiJson<RunRequest>,
 ) -> ApiResult<(StatusCode, Json<Value>)> {
-    Ok((StatusCode::CREATED, Json(submit_runs(&app, req).await?)))
+    Ok((StatusCode::CREATED, Json(submit_as(&app, req, &caller).await?)))
 }
 
 /// Filters: `status`, `verdict`, `scenario`, `campaign`, `since`, `until` (RFC 3339 or ms),
@@ -154,10 +157,16 @@ pub(super) async fn get(
 /// `cancelled` with verdict `aborted`); 409 `not_cancellable` for a finished run.
 pub(super) async fn cancel(
     State(app): State<App>,
+    Extension(caller): Extension<Caller>,
     path: Result<Path<String>, PathRejection>,
 ) -> ApiResult<Response> {
     let id = id_of(path, "run")?;
     let r = find_run(&app, id).await?;
+    let owner = app.store.run_owner(id).await?.flatten();
+    if owner.as_deref() != Some(caller.name.as_str()) {
+        let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
+        caller.require(Role::Operator, &format!("cancelling {whose}"))?;
+    }
     match app.queue.cancel(id, r.campaign_id).await? {
         Cancelled::Queued => {
             Ok((StatusCode::OK, Json(json!({"id": id, "status": "cancelled"}))).into_response())

@@ -65,6 +65,8 @@ pub struct Submission {
     pub campaign: Option<NewCampaign>,
     pub runs: Vec<NewRun>,
     pub now: i64,
+    /// Who queued it: the token's name (`local` without auth).
+    pub owner: Option<String>,
 }
 
 /// What a submission created.
@@ -99,6 +101,8 @@ pub struct RunRow {
     pub submitted_at: i64,
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
+    /// Who queued it (a token's name; `local` without auth).
+    pub owner: Option<String>,
 }
 
 impl RunRow {
@@ -133,6 +137,7 @@ impl FromRow<'_, SqliteRow> for RunRow {
             submitted_at: r.try_get("submitted_at")?,
             started_at: r.try_get("started_at")?,
             finished_at: r.try_get("finished_at")?,
+            owner: r.try_get("owner")?,
         })
     }
 }
@@ -140,7 +145,7 @@ impl FromRow<'_, SqliteRow> for RunRow {
 const RUN_COLUMNS: &str = "SELECT r.id, v.scenario_id, s.name AS scenario_name, v.version AS scenario_version, v.content_hash AS scenario_hash, \
      r.campaign_id, r.sweep_index, r.params_json, r.overrides_json, r.backend, r.priority, r.realtime, \
      r.status, r.verdict, r.error, r.vehicle, r.controller, r.controller_hash, r.seed, \
-     r.submitted_at, r.started_at, r.finished_at \
+     r.submitted_at, r.started_at, r.finished_at, r.owner \
      FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id JOIN scenarios s ON s.id = v.scenario_id";
 
 /// Which runs to list; every field that is set must match.
@@ -323,8 +328,8 @@ impl Store {
         for r in &s.runs {
             let id: i64 = sqlx::query_scalar(
                 "INSERT INTO runs (scenario_version_id, campaign_id, sweep_index, params_json, overrides_json, \
-                 plan_json, backend, priority, realtime, status, vehicle, controller, submitted_at) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?, ?) RETURNING id",
+                 plan_json, backend, priority, realtime, status, vehicle, controller, submitted_at, owner) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?, ?, ?) RETURNING id",
             )
             .bind(s.scenario_version_id)
             .bind(campaign_id)
@@ -338,6 +343,7 @@ impl Store {
             .bind(&r.vehicle)
             .bind(&r.controller)
             .bind(s.now)
+            .bind(&s.owner)
             .fetch_one(&mut *tx)
             .await?;
             add_event(&mut tx, id, &queued).await?;

@@ -57,6 +57,7 @@ async fn a_submission_and_its_end_are_stored_whole() {
         campaign: Some(NewCampaign { name: "s".into(), axes_json: "[]".into() }),
         runs: vec![run.clone(), NewRun { sweep_index: Some(1), ..run }],
         now: 10,
+        owner: Some("ana".into()),
     };
     let done = store.submit(&sub).await.unwrap();
     assert_eq!(done.run_ids.len(), 2);

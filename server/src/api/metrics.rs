@@ -1,0 +1,19 @@
+//! `GET /metrics`: the Prometheus text exposition (see `crate::metrics`).
+
+use crate::App;
+use crate::error::ApiResult;
+use axum::extract::State;
+use axum::http::header;
+use axum::response::IntoResponse;
+
+pub(super) async fn get(State(app): State<App>) -> ApiResult<impl IntoResponse> {
+    let q = app.queue.snapshot();
+    let runs = app.store.run_counts().await?;
+    let text = crate::metrics::render(&crate::metrics::Gauges {
+        queued: q.queued.len(),
+        running: q.running.len(),
+        sim_slots: q.sim_slots,
+        runs,
+    });
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text))
+}

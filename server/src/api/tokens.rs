@@ -1,0 +1,61 @@
+//! `GET /api/v1/me` (who the token is) and the operators' `/api/v1/tokens`: list, create
+//! (the token is in the answer, once) and revoke. `hssv token` does the same on the data folder.
+
+use crate::App;
+use crate::auth::{Caller, Role, create_token};
+use crate::clock::now_ms;
+use crate::clock::rfc3339;
+use crate::error::{ApiError, ApiJson, ApiResult};
+use crate::store::TokenRow;
+use axum::Json;
+use axum::extract::{Extension, Path, State};
+use axum::http::StatusCode;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+/// A token as listed (never the token itself).
+pub(crate) fn token_json(t: &TokenRow) -> Value {
+    json!({
+        "id": t.id,
+        "name": t.name,
+        "role": t.role,
+        "created_at": rfc3339(t.created_at),
+        "revoked_at": t.revoked_at.map(rfc3339),
+        "last_used_at": t.last_used_at.map(rfc3339),
+    })
+}
+
+/// `POST /api/v1/tokens`: the role, and a name (default `ROLE-XXXXXX`).
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct NewToken {
+    /// viewer, engineer or operator.
+    role: String,
+    name: Option<String>,
+}
+
+pub(super) async fn me(Extension(caller): Extension<Caller>) -> Json<Caller> {
+    Json(caller)
+}
+
+pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
+    let tokens: Vec<Value> = app.store.tokens().await?.iter().map(token_json).collect();
+    Ok(Json(json!({"tokens": tokens})))
+}
+
+pub(super) async fn create(
+    State(app): State<App>,
+    ApiJson(req): ApiJson<NewToken>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
+    let role = Role::parse(&req.role).map_err(ApiError::invalid)?;
+    let (row, token) = create_token(&app.store, role, req.name.as_deref()).await?;
+    let mut out = token_json(&row);
+    out["token"] = json!(token);
+    Ok((StatusCode::CREATED, Json(out)))
+}
+
+pub(super) async fn revoke(State(app): State<App>, Path(name): Path<String>) -> ApiResult<Json<Value>> {
+    let row = app.store.revoke_token(&name, now_ms()).await?;
+    let row = row.ok_or_else(|| ApiError::not_found(format!("no live token named (or with id) '{name}'")))?;
+    Ok(Json(token_json(&row)))
+}

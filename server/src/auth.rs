@@ -1,0 +1,266 @@
+//! Access control (issue 6): API tokens with a role, one policy deciding the role a request
+//! needs from its method and path, and the middleware applying it to every route (routes
+//! added later are covered without their authors doing anything).
+//!
+//! Roles: viewer < engineer < operator. `GET`/`HEAD` need viewer, other methods engineer,
+//! `/api/v1/tokens*` operator; a few pages are public (the landing page, static assets, the
+//! API page and document, health). Handlers check what needs the request's content: a rig
+//! run and cancelling someone else's run need operator. Tokens travel as
+//! `Authorization: Bearer <token>` (or `?token=` on the live WebSocket, which browsers
+//! cannot give headers); only their SHA-256 is stored, looked up on every request, so a
+//! revocation holds at once, whichever process wrote it.
+
+use crate::App;
+use crate::clock::now_ms;
+use crate::error::ApiError;
+use axum::extract::{Request, State};
+use axum::http::{Method, StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+
+/// What a token may do; ordered, each role may do what the lower ones may.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    Viewer,
+    Engineer,
+    Operator,
+}
+
+impl Role {
+    /// Every role, lowest first.
+    pub const ALL: [Role; 3] = [Self::Viewer, Self::Engineer, Self::Operator];
+
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Viewer => "viewer",
+            Self::Engineer => "engineer",
+            Self::Operator => "operator",
+        }
+    }
+
+    /// Parses a role name, naming the choices when it is not one.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|r| r.as_str() == s)
+            .ok_or_else(|| format!("unknown role '{s}' (use viewer, engineer or operator)"))
+    }
+}
+
+/// Who is asking: the token's name and role (`local`, operator, when auth is off).
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
+pub struct Caller {
+    pub name: String,
+    pub role: Role,
+    /// Whether the server checks tokens at all.
+    pub auth: bool,
+    /// The token's id (per-token limits); `None` without auth.
+    #[serde(skip)]
+    pub token_id: Option<i64>,
+}
+
+impl Caller {
+    /// The caller of a server without auth (and of the server's own work).
+    pub fn local() -> Self {
+        Self { name: "local".into(), role: Role::Operator, auth: false, token_id: None }
+    }
+
+    /// 403 unless the caller has at least `role`; `what` says what was refused.
+    pub fn require(&self, role: Role, what: &str) -> Result<(), ApiError> {
+        if self.role >= role {
+            return Ok(());
+        }
+        Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!(
+                "{what} needs the {} role; token '{}' is {}",
+                role.as_str(),
+                self.name,
+                self.role.as_str()
+            ),
+        ))
+    }
+}
+
+/// The role a request needs, from its method and path alone; `None` for a public page.
+/// This is the one policy of the server (CONTRACT.md, "Auth").
+pub fn required_role(method: &Method, path: &str) -> Option<Role> {
+    let read = method == Method::GET || method == Method::HEAD;
+    let public_api = ["/api/v1/health", "/api/v1/openapi.json", "/api/docs"];
+    if read && (public_api.contains(&path) || !(path.starts_with("/api/") || path == "/metrics")) {
+        return None;
+    }
+    if path == "/api/v1/tokens" || path.starts_with("/api/v1/tokens/") {
+        return Some(Role::Operator);
+    }
+    Some(if read { Role::Viewer } else { Role::Engineer })
+}
+
+/// A new token: `hssv_` and 64 hex digits from the operating system's random source.
+pub fn new_token() -> Result<String, String> {
+    let mut bytes = [0u8; 32];
+    getrandom::fill(&mut bytes).map_err(|e| format!("no random source for a token: {e}"))?;
+    Ok(format!("hssv_{}", hex(&bytes)))
+}
+
+/// The stored form of a token: its SHA-256, hex.
+pub fn token_hash(token: &str) -> String {
+    hex(&Sha256::digest(token.as_bytes()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The token a request carries: the bearer header, else (for the WebSocket) `?token=`.
+fn presented(req: &Request) -> Result<Option<String>, ApiError> {
+    if let Some(h) = req.headers().get(header::AUTHORIZATION) {
+        let text = h.to_str().unwrap_or("");
+        let token = text
+            .strip_prefix("Bearer ")
+            .or_else(|| text.strip_prefix("bearer "))
+            .map(str::trim)
+            .filter(|t| !t.is_empty())
+            .ok_or_else(|| unauthorized("the Authorization header must be 'Bearer <token>'"))?;
+        return Ok(Some(token.to_string()));
+    }
+    let query = req.uri().query().unwrap_or("");
+    Ok(query.split('&').find_map(|kv| kv.strip_prefix("token=")).filter(|t| !t.is_empty()).map(String::from))
+}
+
+fn unauthorized(message: impl Into<String>) -> ApiError {
+    ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", message)
+}
+
+/// Finds the caller of a request from its token (401 when missing, unknown or revoked).
+async fn identify(app: &App, token: Result<Option<String>, ApiError>) -> Result<Caller, ApiError> {
+    let Some(token) = token? else {
+        return Err(unauthorized(
+            "this server needs an API token: send 'Authorization: Bearer <token>' \
+             (an operator creates one with `hssv token create --role viewer|engineer|operator`)",
+        ));
+    };
+    let row = app.store.token_by_hash(&token_hash(&token), now_ms()).await?;
+    let row = row.ok_or_else(|| unauthorized("the API token is unknown or revoked"))?;
+    let role = Role::parse(&row.role).map_err(ApiError::internal)?;
+    Ok(Caller { name: row.name, role, auth: true, token_id: Some(row.id) })
+}
+
+/// The middleware: identifies the caller, applies [`required_role`] and the per-token rate
+/// limit, and leaves the [`Caller`] in the request's extensions for the handlers.
+pub async fn authorize(State(app): State<App>, mut req: Request, next: Next) -> Response {
+    let caller = if app.config.no_auth {
+        Caller::local()
+    } else {
+        match required_role(req.method(), req.uri().path()) {
+            None => Caller { name: "anonymous".into(), role: Role::Viewer, auth: true, token_id: None },
+            Some(role) => {
+                let token = presented(&req);
+                let caller = match identify(&app, token).await {
+                    Ok(c) => c,
+                    Err(e) => return e.into_response(),
+                };
+                let what = format!("{} {}", req.method(), req.uri().path());
+                if let Err(e) = caller.require(role, &what) {
+                    return e.into_response();
+                }
+                if let Some(id) = caller.token_id
+                    && let Err(wait) = app.rate.take(id)
+                {
+                    crate::metrics::RATE_LIMITED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let secs = wait.as_secs_f64().ceil().max(1.0) as u64;
+                    let e = ApiError::new(
+                        StatusCode::TOO_MANY_REQUESTS,
+                        "rate_limited",
+                        format!(
+                            "token '{}' sent more than {} requests a second; retry in {secs} s",
+                            caller.name, app.config.limits.rate_per_s
+                        ),
+                    );
+                    return ([(header::RETRY_AFTER, secs.to_string())], e).into_response();
+                }
+                caller
+            }
+        }
+    };
+    req.extensions_mut().insert(caller);
+    next.run(req).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_policy_covers_every_route_by_method_and_path() {
+        let get = Method::GET;
+        let post = Method::POST;
+        for public in
+            ["/", "/index.html", "/assets/app.js", "/api/v1/health", "/api/v1/openapi.json", "/api/docs"]
+        {
+            assert_eq!(required_role(&get, public), None, "{public}");
+        }
+        assert_eq!(required_role(&get, "/api/v1/runs"), Some(Role::Viewer));
+        assert_eq!(
+            required_role(&Method::HEAD, "/api/v1/suites/3"),
+            Some(Role::Viewer),
+            "routes added later"
+        );
+        assert_eq!(required_role(&get, "/metrics"), Some(Role::Viewer));
+        assert_eq!(required_role(&post, "/api/v1/runs"), Some(Role::Engineer));
+        assert_eq!(required_role(&Method::DELETE, "/api/v1/vehicles/x"), Some(Role::Engineer));
+        assert_eq!(required_role(&post, "/"), Some(Role::Engineer), "only reads are public");
+        assert_eq!(required_role(&post, "/api/v1/health"), Some(Role::Engineer));
+        assert_eq!(required_role(&get, "/api/v1/tokens"), Some(Role::Operator));
+        assert_eq!(required_role(&post, "/api/v1/tokens/3/revoke"), Some(Role::Operator));
+        assert_eq!(required_role(&get, "/api/v1/tokensx"), Some(Role::Viewer));
+    }
+
+    #[test]
+    fn tokens_are_random_and_stored_as_their_sha256() {
+        let a = new_token().unwrap();
+        let b = new_token().unwrap();
+        assert_ne!(a, b);
+        assert!(a.starts_with("hssv_") && a.len() == 69, "{a}");
+        // SHA-256("abc"), the published test vector.
+        assert_eq!(token_hash("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert!(Role::Viewer < Role::Engineer && Role::Engineer < Role::Operator);
+        assert!(Role::parse("admin").unwrap_err().contains("viewer, engineer or operator"));
+    }
+}
+
+/// Longest token name.
+const NAME_MAX: usize = 64;
+
+/// Creates a token for `role` named `name` (default `ROLE-XXXX`); the row and the token,
+/// which is shown this once. Used by `hssv token create` and `POST /api/v1/tokens`.
+pub async fn create_token(
+    store: &crate::store::Store,
+    role: Role,
+    name: Option<&str>,
+) -> Result<(crate::store::TokenRow, String), ApiError> {
+    let token = new_token().map_err(ApiError::internal)?;
+    let name = match name {
+        Some(n) => n.to_string(),
+        None => format!("{}-{}", role.as_str(), &token_hash(&token)[..6]),
+    };
+    let ok = name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c));
+    if name.is_empty() || name.len() > NAME_MAX || !ok || name.parse::<i64>().is_ok() {
+        return Err(ApiError::invalid(format!(
+            "token name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_', '.' or '@' (not a number)"
+        )));
+    }
+    let row = store.create_token(&name, role.as_str(), &token_hash(&token), now_ms()).await?;
+    let row = row.ok_or_else(|| {
+        ApiError::conflict(
+            "name_taken",
+            format!("a live token is already named '{name}'; revoke it first or pick another name"),
+        )
+    })?;
+    Ok((row, token))
+}
