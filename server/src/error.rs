@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// A located script error (1-based line and column when known).
-#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct ScriptError {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub line: Option<usize>,
@@ -27,6 +27,18 @@ pub struct ApiError {
     pub code: &'static str,
     pub message: String,
     pub errors: Vec<ScriptError>,
+}
+
+/// Every error response, as the OpenAPI document shows it (the shape of [`ApiError`]).
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct Problem {
+    /// A stable code to branch on, e.g. `not_found`, `forbidden`, `rate_limited`.
+    code: String,
+    /// What went wrong, for a person.
+    message: String,
+    /// A script's located errors (`invalid_script`).
+    errors: Option<Vec<ScriptError>>,
 }
 
 #[derive(Serialize)]

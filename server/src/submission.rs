@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 pub const PRIORITY_MAX: i64 = 1000;
 
 /// `POST /api/v1/runs`: what to run (a stored scenario or inline source) and how.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RunRequest {
     /// A stored scenario to run (its newest version unless `version` is given).
@@ -40,7 +40,7 @@ pub struct RunRequest {
 }
 
 /// `POST /api/v1/validate` and `POST /api/v1/scenarios`: a script and optional adjustments.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScriptRequest {
     pub source: String,
@@ -127,7 +127,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
             "the server is stopping and takes no new runs; submit again after it restarts",
         ));
     }
-    if req.priority.abs() > PRIORITY_MAX {
+    if !(-PRIORITY_MAX..=PRIORITY_MAX).contains(&req.priority) {
         return Err(ApiError::invalid(format!(
             "priority must be within ±{PRIORITY_MAX}, got {}",
             req.priority

@@ -4,6 +4,8 @@
 use super::{Params, id_of, json_text, paged};
 use crate::App;
 use crate::clock::rfc3339;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::error::{ApiError, ApiResult};
 use crate::store::CampaignRow;
 use axum::Json;
@@ -37,6 +39,7 @@ fn campaign_json(c: &CampaignRow) -> Value {
     })
 }
 
+#[utoipa::path(get, path = "/api/v1/campaigns", operation_id = "campaigns_list", tag = "runs", params(("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of campaigns", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,
@@ -48,6 +51,7 @@ pub(super) async fn list(
     Ok(Json(paged("campaigns", rows.iter().map(campaign_json).collect(), total, page)))
 }
 
+#[utoipa::path(get, path = "/api/v1/campaigns/{id}", operation_id = "campaigns_get", tag = "runs", params(("id" = i64, Path, description = "campaign id")), responses((status = 200, description = "the campaign with its runs counted", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

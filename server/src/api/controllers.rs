@@ -6,6 +6,8 @@
 use super::Params;
 use crate::App;
 use crate::clock::{now_ms, rfc3339};
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::error::{ApiError, ApiResult, body_error};
 use crate::store::ControllerRow;
 use axum::Json;
@@ -63,6 +65,7 @@ fn uploaded_json(r: &ControllerRow) -> Value {
     })
 }
 
+#[utoipa::path(get, path = "/api/v1/controllers", operation_id = "controllers_list", tag = "models", responses((status = 200, description = "presets and uploads", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
     let mut out = Vec::new();
     for name in Controller::preset_names() {
@@ -77,6 +80,7 @@ pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
 }
 
 /// Stores an uploaded controller file; 201 when new, 200 when its hash is already stored.
+#[utoipa::path(post, path = "/api/v1/controllers", operation_id = "controllers_upload", tag = "models", request_body = Object, responses((status = 201, description = "stored", body = Object), (status = 200, description = "already stored", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem)))]
 pub(super) async fn upload(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,
@@ -128,6 +132,7 @@ pub(super) async fn upload(
     Ok((if created { StatusCode::CREATED } else { StatusCode::OK }, Json(out)))
 }
 
+#[utoipa::path(get, path = "/api/v1/controllers/{id}", operation_id = "controllers_get", tag = "models", params(("id" = String, Path, description = "name or content hash"), ("vehicle" = Option<String>, Query, description = "vehicle preset of the loop analysis")), responses((status = 200, description = "the controller and its loop analysis", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     Path(id): Path<String>,

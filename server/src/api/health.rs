@@ -2,10 +2,13 @@
 
 use crate::App;
 use crate::error::ApiResult;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use axum::Json;
 use axum::extract::State;
 use serde_json::{Value, json};
 
+#[utoipa::path(get, path = "/api/v1/health", operation_id = "health_get", tag = "server", responses((status = 200, description = "up: version, schema, queue size", body = Object)), security(()))]
 pub(super) async fn get(State(app): State<App>) -> ApiResult<Json<Value>> {
     let schema = app.store.schema_version().await?;
     let q = app.queue.snapshot();

@@ -2,10 +2,13 @@
 
 use crate::App;
 use crate::error::ApiResult;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 
+#[utoipa::path(get, path = "/metrics", operation_id = "metrics_get", tag = "server", responses((status = 200, description = "Prometheus text format", content_type = "text/plain"), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn get(State(app): State<App>) -> ApiResult<impl IntoResponse> {
     let q = app.queue.snapshot();
     let runs = app.store.run_counts().await?;

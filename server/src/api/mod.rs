@@ -16,49 +16,110 @@ mod vehicles;
 pub(crate) use tokens::token_json;
 
 use crate::App;
-use crate::error::{ApiError, ApiResult};
+use crate::error::{ApiError, ApiResult, Problem};
 use crate::store::Page;
 use axum::Router;
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query};
 use axum::http::StatusCode;
 use axum::response::{Html, IntoResponse};
-use axum::routing::{get, post};
+use axum::routing::get;
 use std::collections::HashMap;
+use std::sync::Arc;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 /// The landing page: how to submit a first scenario.
 const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
+/// The interactive API page (self-contained: no CDN).
+const API_HTML: &str = include_str!("../../../web-ui/api.html");
 
 /// Default and largest page sizes of lists.
 const PAGE_DEFAULT: i64 = 50;
 const PAGE_MAX: i64 = 1000;
 
-/// Every route of the server.
+/// The OpenAPI document's frame; the operations come from the handlers' `#[utoipa::path]`.
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "hssv",
+        description = "Hybrid simulation test system: scenarios, runs on the simulator or the rig, \
+                       recordings, live telemetry. Roles: viewer reads; engineer also queues and \
+                       cancels its own runs; operator also runs the rig, cancels any run, manages tokens."
+    ),
+    modifiers(&BearerAuth),
+    components(schemas(Problem, crate::auth::Role)),
+    tags(
+        (name = "runs", description = "Queue, follow and fetch runs"),
+        (name = "scenarios", description = "Scenario scripts and their versions"),
+        (name = "models", description = "Vehicle presets and controllers"),
+        (name = "live", description = "The live WebSocket"),
+        (name = "access", description = "Who you are; tokens (operators)"),
+        (name = "server", description = "Health and metrics"),
+    )
+)]
+struct ApiDoc;
+
+/// Declares the bearer token and requires it everywhere (public operations say `security(())`).
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
+        let scheme = HttpBuilder::new()
+            .scheme(HttpAuthScheme::Bearer)
+            .description(Some("A token from `hssv token create` or POST /api/v1/tokens"));
+        doc.components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme("bearer", SecurityScheme::Http(scheme.build()));
+        doc.security = Some(vec![SecurityRequirement::new("bearer", Vec::<String>::new())]);
+    }
+}
+
+/// The documented routes: the router and the OpenAPI document come from this one
+/// registration, so every documented operation is routed and every route here documented.
+pub fn documented() -> OpenApiRouter<App> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(health::get))
+        .routes(routes!(scenarios::list, scenarios::create))
+        .routes(routes!(scenarios::get))
+        .routes(routes!(scenarios::validate))
+        .routes(routes!(runs::list, runs::submit))
+        .routes(routes!(runs::get))
+        .routes(routes!(runs::cancel))
+        .routes(routes!(runs::mcap))
+        .routes(routes!(runs::csv))
+        .routes(routes!(campaigns::list))
+        .routes(routes!(campaigns::get))
+        .routes(routes!(vehicles::list))
+        .routes(routes!(vehicles::get))
+        .routes(routes!(controllers::list, controllers::upload))
+        .routes(routes!(controllers::get))
+        .routes(routes!(queue::get))
+        .routes(routes!(live::upgrade))
+        .routes(routes!(tokens::me))
+        .routes(routes!(tokens::list, tokens::create))
+        .routes(routes!(tokens::revoke))
+        .routes(routes!(metrics::get))
+}
+
+/// The OpenAPI document as JSON.
+pub fn openapi_json() -> String {
+    documented().into_openapi().to_pretty_json().unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+}
+
+/// Every route of the server: the documented API, the document and its page, the landing
+/// page; access control and the request span around all of them.
 pub fn router(app: App) -> Router {
     let limit = app.config.body_limit_bytes;
+    let (api, doc) = documented().split_for_parts();
+    let doc: Arc<str> = doc.to_pretty_json().unwrap_or_default().into();
     Router::new()
         .route("/", get(index))
-        .route("/api/v1/health", get(health::get))
-        .route("/api/v1/scenarios", get(scenarios::list).post(scenarios::create))
-        .route("/api/v1/scenarios/{id}", get(scenarios::get))
-        .route("/api/v1/validate", post(scenarios::validate))
-        .route("/api/v1/runs", get(runs::list).post(runs::submit))
-        .route("/api/v1/runs/{id}", get(runs::get))
-        .route("/api/v1/runs/{id}/cancel", post(runs::cancel))
-        .route("/api/v1/runs/{id}/mcap", get(runs::mcap))
-        .route("/api/v1/runs/{id}/csv", get(runs::csv))
-        .route("/api/v1/campaigns", get(campaigns::list))
-        .route("/api/v1/campaigns/{id}", get(campaigns::get))
-        .route("/api/v1/vehicles", get(vehicles::list))
-        .route("/api/v1/vehicles/{name}", get(vehicles::get))
-        .route("/api/v1/controllers", get(controllers::list).post(controllers::upload))
-        .route("/api/v1/controllers/{id}", get(controllers::get))
-        .route("/api/v1/queue", get(queue::get))
-        .route("/api/v1/live", get(live::upgrade))
-        .route("/api/v1/me", get(tokens::me))
-        .route("/api/v1/tokens", get(tokens::list).post(tokens::create))
-        .route("/api/v1/tokens/{name}", axum::routing::delete(tokens::revoke))
-        .route("/metrics", get(metrics::get))
+        .route("/api/v1/openapi.json", get(move || openapi(doc.clone())))
+        .route("/api/docs", get(api_page))
+        .merge(api)
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
@@ -66,6 +127,15 @@ pub fn router(app: App) -> Router {
         .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
         .layer(axum::middleware::from_fn(crate::logging::request_span))
         .with_state(app)
+}
+
+async fn openapi(doc: Arc<str>) -> impl IntoResponse {
+    ([(axum::http::header::CONTENT_TYPE, "application/json")], doc.to_string())
+}
+
+/// The interactive API page: lists the document's operations and tries one with a token.
+async fn api_page() -> Html<&'static str> {
+    Html(API_HTML)
 }
 
 async fn index() -> Html<&'static str> {
@@ -169,4 +239,66 @@ pub(crate) fn paged(key: &str, items: Vec<serde_json::Value>, total: i64, page: 
 /// A stored JSON text as a value (`null` when it does not parse).
 pub(crate) fn json_text(s: &str) -> serde_json::Value {
     serde_json::from_str(s).unwrap_or(serde_json::Value::Null)
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::auth::required_role;
+    use axum::http::Method;
+
+    /// Routes served outside the document: the document itself, its page, the landing page.
+    const UNDOCUMENTED: [&str; 3] = ["/", "/api/v1/openapi.json", "/api/docs"];
+
+    fn doc() -> serde_json::Value {
+        serde_json::from_str(&super::openapi_json()).unwrap()
+    }
+
+    #[test]
+    fn every_route_of_the_server_is_in_the_document() {
+        // A route added with a plain axum `route` call anywhere in the server is not documented:
+        // register them with `routes!` in `documented()` (or list them above with a reason).
+        let doc = doc();
+        let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let mut files = Vec::new();
+        for dir in [src.clone(), src.join("api")] {
+            for e in std::fs::read_dir(dir).unwrap().flatten() {
+                if e.path().extension().is_some_and(|x| x == "rs") {
+                    files.push(e.path());
+                }
+            }
+        }
+        let mut seen = 0;
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            for part in text.split(".route(\"").skip(1) {
+                let path = &part[..part.find('"').unwrap()];
+                seen += 1;
+                assert!(
+                    UNDOCUMENTED.contains(&path) || doc["paths"].get(path).is_some(),
+                    "{} routes {path} outside the OpenAPI document",
+                    f.display()
+                );
+            }
+        }
+        assert!(seen >= UNDOCUMENTED.len(), "the scan found the plain routes");
+    }
+
+    #[test]
+    fn the_document_marks_public_exactly_what_the_policy_leaves_public() {
+        let doc = doc();
+        assert_eq!(doc["components"]["securitySchemes"]["bearer"]["scheme"], "bearer");
+        let mut operations = 0;
+        for (path, item) in doc["paths"].as_object().unwrap() {
+            for (method, op) in item.as_object().unwrap() {
+                let m: Method = method.to_uppercase().parse().unwrap();
+                let public = op["security"]
+                    .as_array()
+                    .is_some_and(|s| s.iter().all(|r| r.as_object().is_some_and(|o| o.is_empty())));
+                assert_eq!(public, required_role(&m, path).is_none(), "{method} {path}: {op}");
+                assert!(op["operationId"].is_string() && op["responses"].is_object(), "{method} {path}");
+                operations += 1;
+            }
+        }
+        assert!(operations >= 25, "{operations} operations");
+    }
 }

@@ -2,10 +2,13 @@
 
 use crate::App;
 use crate::clock::rfc3339;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use axum::Json;
 use axum::extract::State;
 use serde_json::{Value, json};
 
+#[utoipa::path(get, path = "/api/v1/queue", operation_id = "queue_get", tag = "runs", responses((status = 200, description = "queued runs in start order, running runs, slots", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn get(State(app): State<App>) -> Json<Value> {
     let q = app.queue.snapshot();
     let running: Vec<Value> = q

@@ -6,6 +6,8 @@ use super::{Params, id_of, json_text, paged};
 use crate::App;
 use crate::auth::{Caller, Role};
 use crate::clock::rfc3339;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::queue::Cancelled;
 use crate::store::{ArtifactRow, RunFilter, RunRow, RunStatus};
@@ -67,6 +69,7 @@ async fn find_run(app: &App, id: i64) -> ApiResult<RunRow> {
 }
 
 /// Queues a scenario (stored or inline); 201 with the created runs (one per sweep point).
+#[utoipa::path(post, path = "/api/v1/runs", operation_id = "runs_submit", tag = "runs", request_body = RunRequest, responses((status = 201, description = "queued: the runs (one per sweep point)", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low (a rig run needs operator)", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem), (status = 503, description = "the server is stopping", body = Problem)))]
 pub(super) async fn submit(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -77,6 +80,7 @@ pub(super) async fn submit(
 
 /// Filters: `status`, `verdict`, `scenario`, `campaign`, `since`, `until` (RFC 3339 or ms),
 /// `order` (`desc`, newest first, or `asc`); pages: `limit`, `offset`.
+#[utoipa::path(get, path = "/api/v1/runs", operation_id = "runs_list", tag = "runs", params(("status" = Option<String>, Query, description = "queued, running, done, cancelled or interrupted"), ("verdict" = Option<String>, Query, description = "pass, fail, inconclusive, aborted, error or not_set"), ("scenario" = Option<i64>, Query, description = "scenario id"), ("campaign" = Option<i64>, Query, description = "campaign id"), ("since" = Option<String>, Query, description = "RFC 3339 or ms"), ("until" = Option<String>, Query, description = "RFC 3339 or ms"), ("order" = Option<String>, Query, description = "desc (newest first) or asc"), ("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of runs", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,
@@ -118,6 +122,7 @@ pub(super) async fn list(
 }
 
 /// One run with its plan, metrics, per-step metrics, checks, events and recording.
+#[utoipa::path(get, path = "/api/v1/runs/{id}", operation_id = "runs_get", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "the run with plan, metrics, checks, events", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -155,6 +160,7 @@ pub(super) async fn get(
 
 /// Cancels a queued run (200, `cancelled`) or stops a running one (202; it ends
 /// `cancelled` with verdict `aborted`); 409 `not_cancellable` for a finished run.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/cancel", operation_id = "runs_cancel", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "cancelled (it was queued)", body = Object), (status = 202, description = "stopping (it was running)", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "another's run needs operator", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has ended", body = Problem)))]
 pub(super) async fn cancel(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -206,6 +212,7 @@ async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, ArtifactRow)> {
 
 /// The run's MCAP file (a partial `.mcap.part` for an interrupted run; header
 /// `x-hssv-complete: false`).
+#[utoipa::path(get, path = "/api/v1/runs/{id}/mcap", operation_id = "runs_mcap", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "the MCAP recording", content_type = "application/octet-stream"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn mcap(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -233,6 +240,7 @@ pub(super) async fn mcap(
 
 /// Chosen channels as CSV: `channels=/state.theta_deg,/surfaces` (a topic alone means all
 /// its fields; default `/state`, or the main sample topic), one row per log time, first column `t_s`.
+#[utoipa::path(get, path = "/api/v1/runs/{id}/csv", operation_id = "runs_csv", tag = "runs", params(("id" = i64, Path, description = "run id"), ("channels" = Option<String>, Query, description = "e.g. /state.theta_deg,/surfaces")), responses((status = 200, description = "chosen channels as CSV", content_type = "text/csv"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn csv(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

@@ -6,6 +6,8 @@ use super::{Params, id_of, paged};
 use crate::App;
 use crate::clock::rfc3339;
 use crate::compile::Adjust;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::store::ScenarioRow;
 use crate::submission::{ScriptRequest, check, plan_brief, store_version};
@@ -29,6 +31,7 @@ fn scenario_json(s: &ScenarioRow) -> Value {
     })
 }
 
+#[utoipa::path(get, path = "/api/v1/scenarios", operation_id = "scenarios_list", tag = "scenarios", params(("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of scenarios", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,
@@ -42,6 +45,7 @@ pub(super) async fn list(
 
 /// Stores a script as a scenario (a new version when the name exists and the source is
 /// new); it must check as a run would. 201 for a new version, 200 for a known one.
+#[utoipa::path(post, path = "/api/v1/scenarios", operation_id = "scenarios_create", tag = "scenarios", request_body = ScriptRequest, responses((status = 201, description = "a new version", body = Object), (status = 200, description = "a known version", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem)))]
 pub(super) async fn create(
     State(app): State<App>,
     ApiJson(req): ApiJson<ScriptRequest>,
@@ -67,6 +71,7 @@ pub(super) async fn create(
     ))
 }
 
+#[utoipa::path(get, path = "/api/v1/scenarios/{id}", operation_id = "scenarios_get", tag = "scenarios", params(("id" = i64, Path, description = "scenario id"), ("version" = Option<i64>, Query, description = "another version's source")), responses((status = 200, description = "the scenario and its versions", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -102,6 +107,7 @@ pub(super) async fn get(
 
 /// Checks a script (compile, limits, names) as `hssv check` does; 200 with the plan, or
 /// 422 `invalid_script` with every error's line and column.
+#[utoipa::path(post, path = "/api/v1/validate", operation_id = "scenarios_validate", tag = "scenarios", request_body = ScriptRequest, responses((status = 200, description = "the script checks; its plan", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem)))]
 pub(super) async fn validate(
     State(app): State<App>,
     ApiJson(req): ApiJson<ScriptRequest>,
