@@ -8,29 +8,10 @@ mod server_support;
 use serde_json::json;
 use server_support::{SHORT, Server, fresh_dir, run_id};
 use std::time::Duration;
-use tokio::time::Instant;
 
 const WAIT: Duration = Duration::from_secs(60);
 /// About 590 s of simulated time: several seconds of wall-clock in a debug build.
 const LONG: &str = "settle(0.5); pitch_to(deg(2.0)); hold(590.0);";
-
-/// Waits until the run's partial recording has grown past `bytes` on disk.
-async fn wait_part(s: &Server, id: i64, bytes: u64) {
-    let dir = s.data.join("runs").join(id.to_string());
-    let deadline = Instant::now() + WAIT;
-    loop {
-        let size = std::fs::read_dir(&dir)
-            .ok()
-            .and_then(|d| d.flatten().find(|e| e.file_name().to_string_lossy().ends_with(".mcap.part")))
-            .and_then(|e| e.metadata().ok())
-            .map_or(0, |m| m.len());
-        if size > bytes {
-            return;
-        }
-        assert!(Instant::now() < deadline, "no partial recording of run {id} in {dir:?}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted_with_its_partial_recording()
@@ -41,7 +22,7 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     let b = run_id(&s.submit("long_b", LONG, json!({})).await);
     let c = run_id(&s.submit("short_c", SHORT, json!({})).await);
     s.wait_run(a, WAIT, |v| v["status"] == "running").await;
-    wait_part(&s, a, 64 * 1024).await;
+    s.wait_part(a, 64 * 1024, WAIT).await;
     s.kill9();
 
     let s = Server::start_in(&dir, &["sim_slots = 1"]);
@@ -85,7 +66,8 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_clean_stop_interrupts_the_running_run_and_keeps_the_queue() {
     let dir = fresh_dir("restart_term");
-    let mut s = Server::start_in(&dir, &["sim_slots = 1"]);
+    // No grace: the long run is stopped at once rather than allowed to finish.
+    let mut s = Server::start_in(&dir, &["sim_slots = 1", "shutdown_grace_s = 0"]);
     let a = run_id(&s.submit("long_a", LONG, json!({})).await);
     let b = run_id(&s.submit("short_b", SHORT, json!({})).await);
     s.wait_run(a, WAIT, |v| v["status"] == "running").await;

@@ -120,9 +120,19 @@ impl Server {
         let _ = self.child.wait();
     }
 
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Asks the server to stop (SIGTERM) and waits for it, failing after `within`.
     pub fn terminate(&mut self, within: Duration) -> std::process::ExitStatus {
         let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
+        self.wait_exit(within)
+    }
+
+    /// Waits for the server to exit, failing after `within`.
+    pub fn wait_exit(&mut self, within: Duration) -> std::process::ExitStatus {
         let deadline = std::time::Instant::now() + within;
         loop {
             if let Some(s) = self.child.try_wait().unwrap() {
@@ -171,6 +181,24 @@ impl Server {
             }
             assert!(Instant::now() < deadline, "run {id} did not get there within {within:?}: {v}");
             tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+    }
+
+    /// Waits until the run's partial recording has grown past `bytes` on disk.
+    pub async fn wait_part(&self, id: i64, bytes: u64, within: Duration) {
+        let dir = self.data.join("runs").join(id.to_string());
+        let deadline = Instant::now() + within;
+        loop {
+            let size = std::fs::read_dir(&dir)
+                .ok()
+                .and_then(|d| d.flatten().find(|e| e.file_name().to_string_lossy().ends_with(".mcap.part")))
+                .and_then(|e| e.metadata().ok())
+                .map_or(0, |m| m.len());
+            if size > bytes {
+                return;
+            }
+            assert!(Instant::now() < deadline, "no partial recording of run {id} in {dir:?}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
 
