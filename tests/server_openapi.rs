@@ -99,30 +99,24 @@ async fn the_document_validates_and_every_operation_in_it_is_routed() {
     );
 }
 
-/// schemathesis's command, if installed.
-fn schemathesis() -> Option<&'static str> {
-    ["schemathesis", "st"].into_iter().find(|c| {
-        Command::new(c)
-            .arg("--version")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    })
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
-    let Some(st) = schemathesis() else {
-        missing("schemathesis");
+    if !python_has("schemathesis") {
+        missing("python3 with schemathesis");
         return;
-    };
+    }
     let dir = fresh_dir("openapi_fuzz");
     // Fuzzing is many quick requests: the rate limit is not what is tested here.
     let (s, token) =
         Server::start_auth_in(&dir, &["[limits]", "rate_per_s = 100000.0", "rate_burst = 100000.0"]);
-    let mut child = Command::new(st)
-        .arg("run")
+    // Something to find: a stored scenario, a finished run with its recording, a campaign.
+    let done =
+        server_support::run_id(&s.submit("seeded", server_support::SHORT, serde_json::json!({})).await);
+    s.wait_final(done, Duration::from_secs(60)).await;
+    let sweep = format!("sweep(\"seed\", 1..=2); {}", server_support::SHORT);
+    s.submit("seeded_sweep", &sweep, serde_json::json!({})).await;
+    let mut child = Command::new("python3")
+        .args(["-m", "schemathesis.cli", "run"])
         .arg(format!("{}/api/v1/openapi.json", s.url))
         .args(["-H", &format!("Authorization: Bearer {token}")])
         .args(["--checks", "not_a_server_error", "--max-examples", "15", "--seed", "7", "--no-color"])

@@ -134,6 +134,17 @@ impl Client {
         path: &str,
         body: Option<(&str, Vec<u8>)>,
     ) -> Result<Reply, String> {
+        self.send_with(method, path, &[], body).await
+    }
+
+    /// Sends one request with extra headers (e.g. `x-request-id`).
+    pub async fn send_with(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: Option<(&str, Vec<u8>)>,
+    ) -> Result<Reply, String> {
         let stream = self.connect().await?;
         let (mut sender, conn) = hyper::client::conn::http1::handshake(TokioIo::new(stream))
             .await
@@ -145,6 +156,9 @@ impl Client {
             .header(hyper::header::HOST, format!("{}:{}", self.host, self.port));
         if let Some(t) = &self.token {
             req = req.header(hyper::header::AUTHORIZATION, format!("Bearer {t}"));
+        }
+        for (k, v) in headers {
+            req = req.header(*k, *v);
         }
         let bytes = match body {
             Some((ct, b)) => {

@@ -52,9 +52,9 @@ pub async fn request_span(mut req: Request, next: Next) -> Response {
         let status = resp.status().as_u16();
         let ms = started.elapsed().as_secs_f64() * 1e3;
         if status >= 500 {
-            tracing::error!(status, ms, "answered");
+            tracing::error!(status, ms = %format!("{ms:.2}"), "answered");
         } else {
-            tracing::info!(status, ms, "answered");
+            tracing::info!(status, ms = %format!("{ms:.2}"), "answered");
         }
         if let Ok(v) = HeaderValue::from_str(&id) {
             resp.headers_mut().insert(REQUEST_ID, v);

@@ -418,8 +418,10 @@ impl Inner {
                 let ran = tokio::task::spawn_blocking(move || {
                     // The run's thread logs in the run's span too.
                     let _in_run = span.enter();
+                    tracing::info!(duration_s = plan.duration(), "loop starting on its thread");
                     let mut sink = sink;
                     let r = run_point(&plan, &opts, &mut sink);
+                    tracing::info!(verdict = r.verdict.name(), "loop ended");
                     let mut events = sink.events;
                     if sink.dropped > 0 {
                         crate::metrics::DROPPED_FRAMES.fetch_add(sink.dropped, Ordering::Relaxed);
