@@ -216,3 +216,34 @@ async fn a_first_start_without_tokens_says_how_to_make_one() {
     }
     assert_problem(&s.get("/api/v1/runs").await, 401, "unauthorized");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_cli_clients_take_their_token_from_hssv_token() {
+    let dir = fresh_dir("auth_cli_env");
+    let (s, _) = Server::start_auth_in(&dir, &[]);
+    let viewer = hssv_token(&dir.join("data"), &["create", "--role", "viewer", "--name", "cli"]);
+    let runs = |token: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_hssv"));
+        c.args(["runs", "list", "--server", &s.url]).env_remove("HSSV_TOKEN");
+        if let Some(t) = token {
+            c.env("HSSV_TOKEN", t);
+        }
+        c.output().unwrap()
+    };
+    let out = runs(Some(&viewer));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("0 of 0 runs"));
+    let out = runs(None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unauthorized (401)"), "{out:?}");
+    let file = dir.join("s.rhai");
+    std::fs::write(&file, SHORT).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["submit", "--server", &s.url])
+        .arg(&file)
+        .env("HSSV_TOKEN", &viewer)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("forbidden (403)"), "{out:?}");
+}

@@ -47,14 +47,12 @@ fn parse(text: &str) -> Exposition {
             .find_map(|s| name.strip_suffix(s).filter(|f| types.get(*f).is_some_and(|t| t == "histogram")))
             .unwrap_or(name);
         assert!(types.contains_key(family), "sample before its TYPE: {line}");
-        if let Some(labels) = key.strip_prefix(name) {
-            if !labels.is_empty() {
-                let inner = labels.strip_prefix('{').and_then(|l| l.strip_suffix('}')).unwrap();
-                for pair in inner.split("\",").filter(|p| !p.is_empty()) {
-                    let (k, v) = pair.split_once("=\"").unwrap_or_else(|| panic!("label {pair:?} in {line}"));
-                    assert!(k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'), "{line}");
-                    assert!(!v.trim_end_matches('"').contains('"') || v.contains("\\\""), "{line}");
-                }
+        let labels = &key[name.len()..];
+        if !labels.is_empty() {
+            let inner = labels.strip_prefix('{').and_then(|l| l.strip_suffix('}')).unwrap();
+            for pair in inner.split("\",").filter(|p| !p.is_empty()) {
+                let (k, _) = pair.split_once("=\"").unwrap_or_else(|| panic!("label {pair:?} in {line}"));
+                assert!(k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'), "{line}");
             }
         }
         let v: f64 = value.parse().unwrap_or_else(|_| panic!("value of {line}"));

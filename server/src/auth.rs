@@ -192,6 +192,37 @@ pub async fn authorize(State(app): State<App>, mut req: Request, next: Next) -> 
     next.run(req).await
 }
 
+/// Longest token name.
+const NAME_MAX: usize = 64;
+
+/// Creates a token for `role` named `name` (default `ROLE-XXXX`); the row and the token,
+/// which is shown this once. Used by `hssv token create` and `POST /api/v1/tokens`.
+pub async fn create_token(
+    store: &crate::store::Store,
+    role: Role,
+    name: Option<&str>,
+) -> Result<(crate::store::TokenRow, String), ApiError> {
+    let token = new_token().map_err(ApiError::internal)?;
+    let name = match name {
+        Some(n) => n.to_string(),
+        None => format!("{}-{}", role.as_str(), &token_hash(&token)[..6]),
+    };
+    let ok = name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c));
+    if name.is_empty() || name.len() > NAME_MAX || !ok || name.parse::<i64>().is_ok() {
+        return Err(ApiError::invalid(format!(
+            "token name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_', '.' or '@' (not a number)"
+        )));
+    }
+    let row = store.create_token(&name, role.as_str(), &token_hash(&token), now_ms()).await?;
+    let row = row.ok_or_else(|| {
+        ApiError::conflict(
+            "name_taken",
+            format!("a live token is already named '{name}'; revoke it first or pick another name"),
+        )
+    })?;
+    Ok((row, token))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -232,35 +263,4 @@ mod tests {
         assert!(Role::Viewer < Role::Engineer && Role::Engineer < Role::Operator);
         assert!(Role::parse("admin").unwrap_err().contains("viewer, engineer or operator"));
     }
-}
-
-/// Longest token name.
-const NAME_MAX: usize = 64;
-
-/// Creates a token for `role` named `name` (default `ROLE-XXXX`); the row and the token,
-/// which is shown this once. Used by `hssv token create` and `POST /api/v1/tokens`.
-pub async fn create_token(
-    store: &crate::store::Store,
-    role: Role,
-    name: Option<&str>,
-) -> Result<(crate::store::TokenRow, String), ApiError> {
-    let token = new_token().map_err(ApiError::internal)?;
-    let name = match name {
-        Some(n) => n.to_string(),
-        None => format!("{}-{}", role.as_str(), &token_hash(&token)[..6]),
-    };
-    let ok = name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c));
-    if name.is_empty() || name.len() > NAME_MAX || !ok || name.parse::<i64>().is_ok() {
-        return Err(ApiError::invalid(format!(
-            "token name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_', '.' or '@' (not a number)"
-        )));
-    }
-    let row = store.create_token(&name, role.as_str(), &token_hash(&token), now_ms()).await?;
-    let row = row.ok_or_else(|| {
-        ApiError::conflict(
-            "name_taken",
-            format!("a live token is already named '{name}'; revoke it first or pick another name"),
-        )
-    })?;
-    Ok((row, token))
 }
