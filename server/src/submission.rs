@@ -157,10 +157,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
     };
     let adjust = Adjust { backend: req.backend.clone(), overrides: req.overrides.clone() };
     let checked = check(app, source.clone(), name.clone(), adjust).await?;
-    let version = match stored {
-        Some(v) => v,
-        None => store_version(app, &name, &source).await?.0,
-    };
+    // Who may queue this, before anything is stored.
     let plan = &checked.plan;
     if plan.config.backend.name() == "rig" {
         caller.require(Role::Operator, "a run on the rig")?;
@@ -181,6 +178,10 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
             ));
         }
     }
+    let version = match stored {
+        Some(v) => v,
+        None => store_version(app, &name, &source).await?.0,
+    };
     let campaign = plan.sweep.as_ref().map(|s| NewCampaign {
         name: plan.name.clone(),
         axes_json: serde_json::to_string(&s.axes).unwrap_or_else(|_| "[]".into()),

@@ -79,6 +79,9 @@ impl utoipa::Modify for BearerAuth {
 
 /// The documented routes: the router and the OpenAPI document come from this one
 /// registration, so every documented operation is routed and every route here documented.
+/// A new API route: `#[utoipa::path(...)]` on its handler and a `.routes(routes!(handler))`
+/// line here (a plain `route` call makes `every_route_of_the_server_is_in_the_document` fail).
+/// Access control needs nothing: `auth::required_role` covers every path.
 pub fn documented() -> OpenApiRouter<App> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health::get))
