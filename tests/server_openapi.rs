@@ -115,36 +115,75 @@ async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
     s.wait_final(done, Duration::from_secs(60)).await;
     let sweep = format!("sweep(\"seed\", 1..=2); {}", server_support::SHORT);
     s.submit("seeded_sweep", &sweep, serde_json::json!({})).await;
-    let mut child = Command::new("python3")
-        .args(["-m", "schemathesis.cli", "run"])
+    let mut cmd = Command::new("python3");
+    cmd.args(["-m", "schemathesis.cli", "run"])
         .arg(format!("{}/api/v1/openapi.json", s.url))
         .args(["-H", &format!("Authorization: Bearer {token}")])
         .args(["--checks", "not_a_server_error", "--max-examples", "15", "--seed", "7", "--no-color"])
         .args(["--phases", "examples,coverage,fuzzing", "--generation-database", "none", "--workers", "2"])
         // Revoking the token the run uses would only turn the rest into 401s.
         .args(["--exclude-operation-id", "tokens_revoke"])
-        .current_dir(&dir)
-        .stdout(std::fs::File::create(dir.join("schemathesis.txt")).unwrap())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start schemathesis");
-    let deadline = Instant::now() + Duration::from_secs(600);
+        .current_dir(&dir);
+    let (status, report) = run_until(cmd, Duration::from_secs(600), &dir.join("schemathesis.txt"));
+    assert!(status.success(), "schemathesis found problems ({status}):\n{report}\n{}", tail(&s.stderr()));
+    assert!(report.contains("passed"), "{report}");
+    let err = s.stderr();
+    assert!(!err.contains("panicked"), "the server panicked:\n{}", tail(&err));
+    assert_eq!(s.get("/api/v1/health").await.status, 200, "the server still answers");
+}
+
+/// Runs a command with its output in `out` (a pipe could fill and stall it), killing it
+/// after `limit`; its status and output.
+fn run_until(mut cmd: Command, limit: Duration, out: &std::path::Path) -> (std::process::ExitStatus, String) {
+    let file = std::fs::File::create(out).unwrap();
+    let mut child =
+        cmd.stdin(Stdio::null()).stdout(file).stderr(Stdio::inherit()).spawn().expect("the tool starts");
+    let deadline = Instant::now() + limit;
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
             break status;
         }
         if Instant::now() > deadline {
             let _ = child.kill();
-            panic!("schemathesis did not finish in 10 minutes");
+            let _ = child.wait();
+            panic!("{cmd:?} did not finish within {limit:?}");
         }
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        std::thread::sleep(Duration::from_millis(100));
     };
-    let report = std::fs::read_to_string(dir.join("schemathesis.txt")).unwrap_or_default();
-    assert!(status.success(), "schemathesis found problems ({status}):\n{report}\n{}", tail(&s.stderr()));
-    assert!(report.contains("passed"), "{report}");
-    let err = s.stderr();
-    assert!(!err.contains("panicked"), "the server panicked:\n{}", tail(&err));
-    assert_eq!(s.get("/api/v1/health").await.status, 200, "the server still answers");
+    (status, std::fs::read_to_string(out).unwrap_or_default())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_api_page_lists_the_documents_operations_in_a_browser() {
+    let Some(chromium) = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
+        .into_iter()
+        .find(|p| std::path::Path::new(p).exists())
+    else {
+        missing("chromium");
+        return;
+    };
+    let dir = fresh_dir("openapi_page");
+    let (s, _) = Server::start_auth_in(&dir, &[]);
+    let doc = s.client_with("").get("/api/v1/openapi.json").await.unwrap().json().unwrap();
+    let operations: usize =
+        doc["paths"].as_object().unwrap().values().map(|p| p.as_object().unwrap().len()).sum();
+    let mut cmd = Command::new(chromium);
+    cmd.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--no-first-run",
+        "--virtual-time-budget=10000",
+    ])
+    .arg(format!("--user-data-dir={}", dir.join("profile").display()))
+    .arg("--dump-dom")
+    .arg(format!("{}/api/docs", s.url));
+    let (status, dom) = run_until(cmd, Duration::from_secs(120), &dir.join("dom.html"));
+    assert!(status.success(), "chromium: {status}");
+    assert_eq!(dom.matches("<details>").count(), operations, "one entry per operation:\n{dom}");
+    assert!(dom.contains("<code>/api/v1/runs/{id}/cancel</code>"), "{dom}");
+    // No token typed yet: the page says what the server answered.
+    assert!(dom.contains("unauthorized: this server needs an API token"), "{dom}");
 }
 
 fn tail(text: &str) -> &str {

@@ -39,6 +39,7 @@ fn campaign_json(c: &CampaignRow) -> Value {
     })
 }
 
+/// Sweeps, newest first, with their runs counted by status and verdict.
 #[utoipa::path(get, path = "/api/v1/campaigns", operation_id = "campaigns_list", tag = "runs", params(("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of campaigns", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
@@ -51,6 +52,7 @@ pub(super) async fn list(
     Ok(Json(paged("campaigns", rows.iter().map(campaign_json).collect(), total, page)))
 }
 
+/// One sweep with its runs counted by status and verdict.
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}", operation_id = "campaigns_get", tag = "runs", params(("id" = i64, Path, description = "campaign id")), responses((status = 200, description = "the campaign with its runs counted", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,

@@ -65,6 +65,7 @@ fn uploaded_json(r: &ControllerRow) -> Value {
     })
 }
 
+/// Preset and uploaded controllers.
 #[utoipa::path(get, path = "/api/v1/controllers", operation_id = "controllers_list", tag = "models", responses((status = 200, description = "presets and uploads", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
     let mut out = Vec::new();
@@ -132,6 +133,7 @@ pub(super) async fn upload(
     Ok((if created { StatusCode::CREATED } else { StatusCode::OK }, Json(out)))
 }
 
+/// A controller by name or content hash, with its loop analysis.
 #[utoipa::path(get, path = "/api/v1/controllers/{id}", operation_id = "controllers_get", tag = "models", params(("id" = String, Path, description = "name or content hash"), ("vehicle" = Option<String>, Query, description = "vehicle preset of the loop analysis")), responses((status = 200, description = "the controller and its loop analysis", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,

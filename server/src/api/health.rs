@@ -8,6 +8,7 @@ use axum::Json;
 use axum::extract::State;
 use serde_json::{Value, json};
 
+/// The server is up: version, schema version, queue size.
 #[utoipa::path(get, path = "/api/v1/health", operation_id = "health_get", tag = "server", responses((status = 200, description = "up: version, schema, queue size", body = Object)), security(()))]
 pub(super) async fn get(State(app): State<App>) -> ApiResult<Json<Value>> {
     let schema = app.store.schema_version().await?;

@@ -17,6 +17,7 @@ use std::sync::Arc;
 /// Largest message a client may send, bytes (they are small subscription requests).
 const CLIENT_MESSAGE_MAX: usize = 64 * 1024;
 
+/// The live WebSocket: status changes and run telemetry (subscribe on connect or by message).
 #[utoipa::path(get, path = "/api/v1/live", operation_id = "live_upgrade", tag = "live", params(("status" = Option<bool>, Query, description = "subscribe to status changes"), ("run" = Option<i64>, Query, description = "subscribe to a run's telemetry"), ("rate_hz" = Option<f64>, Query, description = "telemetry rate"), ("token" = Option<String>, Query, description = "the API token (browsers cannot send headers)")), responses((status = 101, description = "switching to the WebSocket"), (status = 400, description = "not a WebSocket request, or a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn upgrade(
     State(app): State<App>,

@@ -8,6 +8,7 @@ use axum::Json;
 use axum::extract::State;
 use serde_json::{Value, json};
 
+/// Queued runs in start order, running runs, and the slots.
 #[utoipa::path(get, path = "/api/v1/queue", operation_id = "queue_get", tag = "runs", responses((status = 200, description = "queued runs in start order, running runs, slots", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn get(State(app): State<App>) -> Json<Value> {
     let q = app.queue.snapshot();

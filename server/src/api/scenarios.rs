@@ -31,6 +31,7 @@ fn scenario_json(s: &ScenarioRow) -> Value {
     })
 }
 
+/// Stored scenarios, newest first, paged.
 #[utoipa::path(get, path = "/api/v1/scenarios", operation_id = "scenarios_list", tag = "scenarios", params(("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of scenarios", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
@@ -71,6 +72,7 @@ pub(super) async fn create(
     ))
 }
 
+/// A scenario with its versions and the source of one (the newest by default).
 #[utoipa::path(get, path = "/api/v1/scenarios/{id}", operation_id = "scenarios_get", tag = "scenarios", params(("id" = i64, Path, description = "scenario id"), ("version" = Option<i64>, Query, description = "another version's source")), responses((status = 200, description = "the scenario and its versions", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,

@@ -36,17 +36,20 @@ pub(crate) struct NewToken {
     name: Option<String>,
 }
 
+/// Who the token is: name, role, and whether the server checks tokens.
 #[utoipa::path(get, path = "/api/v1/me", operation_id = "tokens_me", tag = "access", responses((status = 200, description = "the caller's name and role", body = Caller), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn me(Extension(caller): Extension<Caller>) -> Json<Caller> {
     Json(caller)
 }
 
+/// Every token, revoked ones too (never the token itself). Operators.
 #[utoipa::path(get, path = "/api/v1/tokens", operation_id = "tokens_list", tag = "access", responses((status = 200, description = "every token (never the token itself)", body = Object), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem)))]
 pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
     let tokens: Vec<Value> = app.store.tokens().await?.iter().map(token_json).collect();
     Ok(Json(json!({"tokens": tokens})))
 }
 
+/// A new token for a role; the answer holds the token, shown this once. Operators.
 #[utoipa::path(post, path = "/api/v1/tokens", operation_id = "tokens_create", tag = "access", request_body = NewToken, responses((status = 201, description = "the new token, shown this once", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 409, description = "a live token has the name", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem)))]
 pub(super) async fn create(
     State(app): State<App>,
@@ -59,6 +62,7 @@ pub(super) async fn create(
     Ok((StatusCode::CREATED, Json(out)))
 }
 
+/// Revokes a live token by name or id; it is refused from the next request on. Operators.
 #[utoipa::path(delete, path = "/api/v1/tokens/{name}", operation_id = "tokens_revoke", tag = "access", params(("name" = String, Path, description = "token name or id")), responses((status = 200, description = "the revoked token", body = Object), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn revoke(State(app): State<App>, Path(name): Path<String>) -> ApiResult<Json<Value>> {
     let row = app.store.revoke_token(&name, now_ms()).await?;

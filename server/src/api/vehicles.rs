@@ -8,6 +8,7 @@ use axum::extract::Path;
 use runner::vehicle::VehicleConfig;
 use serde_json::{Value, json};
 
+/// The vehicle presets a scenario may name.
 #[utoipa::path(get, path = "/api/v1/vehicles", operation_id = "vehicles_list", tag = "models", responses((status = 200, description = "the vehicle presets", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list() -> ApiResult<Json<Value>> {
     let mut out = Vec::new();
@@ -18,6 +19,7 @@ pub(super) async fn list() -> ApiResult<Json<Value>> {
     Ok(Json(json!({"vehicles": out})))
 }
 
+/// One vehicle preset in full.
 #[utoipa::path(get, path = "/api/v1/vehicles/{name}", operation_id = "vehicles_get", tag = "models", params(("name" = String, Path, description = "preset name")), responses((status = 200, description = "the preset", body = Object), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(Path(name): Path<String>) -> ApiResult<Json<Value>> {
     if !VehicleConfig::preset_names().any(|n| n == name) {
