@@ -3,6 +3,8 @@
 //! (`POST /api/v1/vehicles`, the TOML file as the body) and identification from stored
 //! runs (`POST /api/v1/identify {"runs": [ids], "vehicle"?, "name"?}`, issue 11).
 
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::App;
 use crate::clock::{now_ms, rfc3339};
 use crate::error::{ApiError, ApiResult, body_error};
@@ -27,6 +29,7 @@ fn stored_json(r: &VehicleRow) -> Value {
     })
 }
 
+#[utoipa::path(get, path = "/api/v1/vehicles", operation_id = "vehicles_list", tag = "models", responses((status = 200, description = "presets and stored vehicles", body = Object), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
     let mut out = Vec::new();
     for name in VehicleConfig::preset_names() {
@@ -37,6 +40,7 @@ pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
     Ok(Json(json!({"vehicles": out})))
 }
 
+#[utoipa::path(get, path = "/api/v1/vehicles/{name}", operation_id = "vehicles_get", tag = "models", params(("name" = String, Path, description = "preset name, stored name or name@version")), responses((status = 200, description = "the vehicle", body = Object), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(State(app): State<App>, Path(name): Path<String>) -> ApiResult<Json<Value>> {
     if VehicleConfig::preset_names().any(|n| n == name) {
         let v = VehicleConfig::preset(&name).map_err(|e| ApiError::internal(e.to_string()))?;
@@ -111,6 +115,7 @@ async fn store(
 }
 
 /// Stores an uploaded vehicle file; 201 with a new version, 200 when it equals the newest.
+#[utoipa::path(post, path = "/api/v1/vehicles", operation_id = "vehicles_upload", tag = "models", request_body(content = String, content_type = "application/toml", description = "the vehicle TOML file"), responses((status = 201, description = "stored as a new version", body = Object), (status = 200, description = "same as the newest version", body = Object), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the vehicle is not valid", body = Problem)))]
 pub(super) async fn upload(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,
@@ -127,6 +132,7 @@ pub(super) async fn upload(
 
 /// Identifies a vehicle from stored runs' recordings and stores it as the next version of
 /// its name (default: the base's name + `-identified`).
+#[utoipa::path(post, path = "/api/v1/identify", operation_id = "vehicles_identify", tag = "models", request_body = Object, responses((status = 201, description = "the identified vehicle, stored", body = Object), (status = 200, description = "same as the newest version", body = Object), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such run", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the data cannot be identified", body = Problem)))]
 pub(super) async fn identify(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,

@@ -11,6 +11,7 @@ mod controllers;
 mod runs;
 mod scenarios;
 mod vehicles;
+mod tokens;
 
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
@@ -20,6 +21,7 @@ pub use runs::{
 };
 pub use scenarios::{ScenarioRow, VersionRow};
 pub use vehicles::{NewVehicle, VehicleRow};
+pub use tokens::TokenRow;
 
 use sqlx::SqlSafeStr;
 use sqlx::migrate::{Migration, MigrationType, Migrator};
@@ -33,6 +35,7 @@ use std::time::Duration;
 const MIGRATIONS: &[(i64, &str, &str)] = &[
     (1, "initial", include_str!("../../../migrations/0001_initial.sql")),
     (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
+    (2, "tokens", include_str!("../../../migrations/0002_tokens.sql")),
 ];
 
 /// Read-only connections for queries (writes go through the one writer).
