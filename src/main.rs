@@ -1,5 +1,6 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
@@ -51,6 +52,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fit the vehicle's coefficients, servo and gust from characterisation runs (spec §3, §8).
+    Identify(identify_cmd::IdentifyArgs),
     /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
     RigEmulator(rig_cmd::RigEmulatorArgs),
     /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
@@ -66,6 +69,14 @@ enum Command {
         /// Folder of the database and the recordings (default ./data).
         #[arg(long)]
         data: Option<std::path::PathBuf>,
+        /// Serve without API tokens, everyone an operator (refused unless --bind is loopback).
+        #[arg(long)]
+        no_auth: bool,
+    },
+    /// Create, list or revoke the server's API tokens (on the data folder; the server may run).
+    Token {
+        #[command(subcommand)]
+        command: TokenCommand,
     },
     /// Queue a scenario on a server; with --watch, follow it (exit 0 pass, 1 fail, 2 error).
     Submit {
@@ -108,6 +119,46 @@ enum Command {
     },
 }
 
+/// Where `hssv token` finds the database: the server's config file and data folder.
+#[derive(clap::Args)]
+struct DataArgs {
+    /// The server's TOML configuration file (its `data` folder).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Folder of the database (default ./data, or the config's).
+    #[arg(long)]
+    data: Option<std::path::PathBuf>,
+}
+
+/// `hssv token` subcommands.
+#[derive(Subcommand)]
+enum TokenCommand {
+    /// A new token for a role, printed once on stdout (only its hash is stored).
+    Create {
+        /// viewer (reads), engineer (also queues and cancels its own runs), operator (also the rig, any run, tokens).
+        #[arg(long)]
+        role: String,
+        /// A name for the token (default ROLE-XXXXXX); runs it queues are owned by it.
+        #[arg(long)]
+        name: Option<String>,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+    /// Every token: name, role, created, last used, revoked.
+    List {
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+    /// Revoke a live token by name or id; it is refused from the next request on.
+    Revoke {
+        name: String,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+}
+
 /// `hssv runs` subcommands.
 #[derive(Subcommand)]
 enum RunsCommand {
@@ -142,10 +193,16 @@ enum RunsCommand {
 
 fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> runner::Result<String> {
     let mode = trim.parse()?;
-    let mut analysis = runner::report::Analysis::new(runner::vehicle::Vehicle::load(vehicle)?, mode)?;
+    let vehicle = runner::vehicle::Vehicle::load(vehicle)?;
+    // An identified servo in the vehicle file is the one the loop analysis uses.
+    let setup = runner::analysis::LoopSetup {
+        actuator: vehicle.config.actuator.unwrap_or_default(),
+        ..runner::analysis::LoopSetup::default()
+    };
+    let mut analysis = runner::report::Analysis::new(vehicle, mode)?;
     if let Some(c) = controller {
         let c = runner::controller::Controller::load(c)?;
-        analysis = analysis.with_controller(&c, &runner::analysis::LoopSetup::default())?;
+        analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
         serde_json::to_string_pretty(&analysis.to_json()).expect("a JSON value always serialises")
@@ -180,9 +237,23 @@ fn main() -> ExitCode {
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::RigEmulator(args) => rig_cmd::run(args),
+        Command::Identify(args) => identify_cmd::run(&args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
-        Command::Serve { config, bind, data } => {
-            return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {
+        Command::Token { command } => {
+            use server::cli::TokenArgs;
+            let args = match command {
+                TokenCommand::Create { role, name, at } => {
+                    TokenArgs::Create { config: at.config, data: at.data, role, name }
+                }
+                TokenCommand::List { json, at } => TokenArgs::List { config: at.config, data: at.data, json },
+                TokenCommand::Revoke { name, at } => {
+                    TokenArgs::Revoke { config: at.config, data: at.data, name }
+                }
+            };
+            server::cli::token(args).map_err(runner::Error::Config)
+        }
+        Command::Serve { config, bind, data, no_auth } => {
+            return match server::cli::serve(server::cli::ServeArgs { config, bind, data, no_auth }) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e}");

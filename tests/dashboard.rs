@@ -9,7 +9,7 @@
 mod server_support;
 
 use serde_json::{Value, json};
-use server_support::{SHORT, Server, assert_problem, root, run_id};
+use server_support::{SHORT, Server, assert_problem, hssv_token, root, run_id};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -186,6 +186,7 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         s.stderr()
     );
     for page in [
+        "login",
         "scenarios-invalid",
         "scenarios",
         "live",
@@ -203,8 +204,10 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
     }
 }
 
+/// With auth on: the operator signs in with its token; a viewer's token shows no controls.
 #[test]
 fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
-    let s = Server::start("dashboard_browser");
-    run_browser(&s, "", "");
+    let (s, operator) = Server::start_auth("dashboard_browser");
+    let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
+    run_browser(&s, &operator, &viewer);
 }

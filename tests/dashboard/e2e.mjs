@@ -28,6 +28,12 @@ const browser = await chromium.launch({
 const errors = [];
 const step = (name) => console.log(`-- ${name}`);
 
+const shot = async (page, name) => {
+  const path = join(out, `${name}.png`);
+  await page.screenshot({ path, fullPage: true });
+  console.log(`screenshot ${path}`);
+};
+
 async function open(tok, name, me = null) {
   const ctx = await browser.newContext({ viewport: { width: 1600, height: 1000 }, acceptDownloads: true });
   const page = await ctx.newPage();
@@ -42,6 +48,13 @@ async function open(tok, name, me = null) {
   await page.goto(`${url}/#/help`);
   if (tok) {
     await page.waitForSelector('#login:not([hidden])');
+    if (name === 'operator') {
+      // A wrong token is refused on the sign-in form, not with a broken page.
+      await page.fill('#login-token', 'hssv_not-a-token');
+      await page.click('#login-submit');
+      await page.waitForFunction(() => /refused/.test(document.getElementById('login-error').textContent));
+      await shot(page, 'login');
+    }
     await page.fill('#login-token', tok);
     await page.click('#login-submit');
   }
@@ -49,11 +62,6 @@ async function open(tok, name, me = null) {
   return page;
 }
 
-const shot = async (page, name) => {
-  const path = join(out, `${name}.png`);
-  await page.screenshot({ path, fullPage: true });
-  console.log(`screenshot ${path}`);
-};
 
 async function setScript(page, text) {
   await page.fill('[data-testid=editor]', text);

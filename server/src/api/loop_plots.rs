@@ -5,7 +5,7 @@
 
 use super::Params;
 use crate::App;
-use crate::error::{ApiError, ApiResult};
+use crate::error::{ApiError, ApiResult, Problem};
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
@@ -84,6 +84,7 @@ fn plot_data(c: &Controller, vehicle: &str, points: usize) -> Result<Value, Stri
     }))
 }
 
+#[utoipa::path(get, path = "/api/v1/controllers/{id}/analysis", operation_id = "controllers_analysis", tag = "models", params(("id" = String, Path, description = "name or content hash"), ("vehicle" = Option<String>, Query, description = "vehicle preset of the loop analysis"), ("points" = Option<i64>, Query, description = "plotted frequencies, 2 to 4000 (default 600)")), responses((status = 200, description = "|S|, |T|, the spec lines and the margins", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 422, description = "the analysis failed", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     Path(id): Path<String>,

@@ -4,14 +4,17 @@
 
 use super::{Params, id_of, json_text, paged};
 use crate::App;
+use crate::auth::{Caller, Role};
 use crate::clock::rfc3339;
+#[allow(unused_imports)]
+use crate::error::Problem;
 use crate::error::{ApiError, ApiJson, ApiResult};
 use crate::queue::Cancelled;
 use crate::store::{ArtifactRow, RunFilter, RunRow, RunStatus};
-use crate::submission::{RunRequest, submit as submit_runs};
+use crate::submission::{RunRequest, submit_as};
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Extension, Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use runner::verdict::Verdict;
@@ -44,6 +47,7 @@ fn run_json(r: &RunRow) -> Value {
         "submitted_at": rfc3339(r.submitted_at),
         "started_at": r.started_at.map(rfc3339),
         "finished_at": r.finished_at.map(rfc3339),
+        "owner": r.owner,
         "url": format!("/api/v1/runs/{}", r.id),
     })
 }
@@ -65,15 +69,18 @@ async fn find_run(app: &App, id: i64) -> ApiResult<RunRow> {
 }
 
 /// Queues a scenario (stored or inline); 201 with the created runs (one per sweep point).
+#[utoipa::path(post, path = "/api/v1/runs", operation_id = "runs_submit", tag = "runs", request_body = RunRequest, responses((status = 201, description = "queued: the runs (one per sweep point)", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low (a rig run needs operator)", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem), (status = 503, description = "the server is stopping", body = Problem)))]
 pub(super) async fn submit(
     State(app): State<App>,
+    Extension(caller): Extension<Caller>,
     ApiJson(req): ApiJson<RunRequest>,
 ) -> ApiResult<(StatusCode, Json<Value>)> {
-    Ok((StatusCode::CREATED, Json(submit_runs(&app, req).await?)))
+    Ok((StatusCode::CREATED, Json(submit_as(&app, req, &caller).await?)))
 }
 
 /// Filters: `status`, `verdict`, `scenario`, `campaign`, `backend`, `since`, `until` (RFC 3339 or ms),
 /// `order` (`desc`, newest first, or `asc`); pages: `limit`, `offset`.
+#[utoipa::path(get, path = "/api/v1/runs", operation_id = "runs_list", tag = "runs", params(("status" = Option<String>, Query, description = "queued, running, done, cancelled or interrupted"), ("verdict" = Option<String>, Query, description = "pass, fail, inconclusive, aborted, error or not_set"), ("scenario" = Option<i64>, Query, description = "scenario id"), ("campaign" = Option<i64>, Query, description = "campaign id"), ("backend" = Option<String>, Query, description = "sim, nonlinear or rig"), ("since" = Option<String>, Query, description = "RFC 3339 or ms"), ("until" = Option<String>, Query, description = "RFC 3339 or ms"), ("order" = Option<String>, Query, description = "desc (newest first) or asc"), ("limit" = Option<i64>, Query, description = "page size, 1 to 1000 (default 50)"), ("offset" = Option<i64>, Query, description = "items to skip")), responses((status = 200, description = "a page of runs", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,
@@ -118,6 +125,7 @@ pub(super) async fn list(
 }
 
 /// One run with its plan, metrics, per-step metrics, checks, events and recording.
+#[utoipa::path(get, path = "/api/v1/runs/{id}", operation_id = "runs_get", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "the run with plan, metrics, checks, events", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -155,12 +163,19 @@ pub(super) async fn get(
 
 /// Cancels a queued run (200, `cancelled`) or stops a running one (202; it ends
 /// `cancelled` with verdict `aborted`); 409 `not_cancellable` for a finished run.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/cancel", operation_id = "runs_cancel", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "cancelled (it was queued)", body = Object), (status = 202, description = "stopping (it was running)", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "another's run needs operator", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has ended", body = Problem)))]
 pub(super) async fn cancel(
     State(app): State<App>,
+    Extension(caller): Extension<Caller>,
     path: Result<Path<String>, PathRejection>,
 ) -> ApiResult<Response> {
     let id = id_of(path, "run")?;
     let r = find_run(&app, id).await?;
+    let owner = app.store.run_owner(id).await?.flatten();
+    if owner.as_deref() != Some(caller.name.as_str()) {
+        let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
+        caller.require(Role::Operator, &format!("cancelling {whose}"))?;
+    }
     match app.queue.cancel(id, r.campaign_id).await? {
         Cancelled::Queued => {
             Ok((StatusCode::OK, Json(json!({"id": id, "status": "cancelled"}))).into_response())
@@ -200,6 +215,7 @@ pub(super) async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, Artifact
 
 /// The run's MCAP file (a partial `.mcap.part` for an interrupted run; header
 /// `x-hssv-complete: false`).
+#[utoipa::path(get, path = "/api/v1/runs/{id}/mcap", operation_id = "runs_mcap", tag = "runs", params(("id" = i64, Path, description = "run id")), responses((status = 200, description = "the MCAP recording", content_type = "application/octet-stream"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn mcap(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -227,6 +243,7 @@ pub(super) async fn mcap(
 
 /// Chosen channels as CSV: `channels=/state.theta_deg,/surfaces` (a topic alone means all
 /// its fields; default `/state`, or the main sample topic), one row per log time, first column `t_s`.
+#[utoipa::path(get, path = "/api/v1/runs/{id}/csv", operation_id = "runs_csv", tag = "runs", params(("id" = i64, Path, description = "run id"), ("channels" = Option<String>, Query, description = "e.g. /state.theta_deg,/surfaces")), responses((status = 200, description = "chosen channels as CSV", content_type = "text/csv"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn csv(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

@@ -5,7 +5,7 @@
 use super::runs::recording;
 use super::{Params, id_of};
 use crate::App;
-use crate::error::{ApiError, ApiResult};
+use crate::error::{ApiError, ApiResult, Problem};
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
@@ -70,6 +70,7 @@ fn series_json(rec: &Recording, rate_hz: f64) -> Value {
     })
 }
 
+#[utoipa::path(get, path = "/api/v1/runs/{id}/series", operation_id = "runs_series", tag = "runs", params(("id" = i64, Path, description = "run id"), ("rate_hz" = Option<f64>, Query, description = "decimate to this rate, Hz (default 50, at most 1000)")), responses((status = 200, description = "the samples and the prediction as columns", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

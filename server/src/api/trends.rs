@@ -5,13 +5,14 @@
 use super::Params;
 use crate::App;
 use crate::clock::rfc3339;
-use crate::error::{ApiError, ApiResult};
+use crate::error::{ApiError, ApiResult, Problem};
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 
+#[utoipa::path(get, path = "/api/v1/trends", operation_id = "trends_get", tag = "runs", params(("scenario" = String, Query, description = "scenario name"), ("metric" = Option<String>, Query, description = "metric name")), responses((status = 200, description = "the metric across the scenario's runs", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,

@@ -55,7 +55,8 @@ mod tests {
             for e in std::fs::read_dir(root.join(dir)).unwrap() {
                 let name = e.unwrap().file_name().to_string_lossy().into_owned();
                 let rel = if dir.is_empty() { name.clone() } else { format!("{dir}/{name}") };
-                let skip = name == "index.html" || name == "README.md" || root.join(&rel).is_dir();
+                let skip = ["index.html", "api.html", "README.md"].contains(&name.as_str())
+                    || root.join(&rel).is_dir();
                 if !skip && !ASSETS.iter().any(|(p, _, _)| *p == rel) {
                     missing.push(rel);
                 }
