@@ -115,7 +115,7 @@ async fn store(
 }
 
 /// Stores an uploaded vehicle file; 201 with a new version, 200 when it equals the newest.
-#[utoipa::path(post, path = "/api/v1/vehicles", operation_id = "vehicles_upload", tag = "models", request_body(content = String, content_type = "application/toml", description = "the vehicle TOML file"), responses((status = 201, description = "stored as a new version", body = Object), (status = 200, description = "same as the newest version", body = Object), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the vehicle is not valid", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/vehicles", operation_id = "vehicles_upload", tag = "models", request_body(content = String, content_type = "text/plain", description = "the vehicle TOML file"), responses((status = 201, description = "stored as a new version", body = Object), (status = 200, description = "same as the newest version", body = Object), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the vehicle is not valid", body = Problem)))]
 pub(super) async fn upload(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,
