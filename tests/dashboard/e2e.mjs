@@ -5,7 +5,7 @@
 //   CHROMIUM        the browser (default /usr/bin/chromium)
 //   PAPER_SCENARIO  path of scenarios/paper/fig12_tracking_and_gust.rhai
 //   HSSV_TOKEN      operator token (empty: the server runs --no-auth)
-//   VIEWER_TOKEN    viewer token (empty: the viewer checks are skipped and say so)
+//   VIEWER_TOKEN    viewer token (required: the server runs with auth on)
 // Every wait is on a selector or a condition with a deadline; nothing sleeps and hopes.
 
 import { chromium } from 'playwright-core';
@@ -34,10 +34,9 @@ const shot = async (page, name) => {
   console.log(`screenshot ${path}`);
 };
 
-async function open(tok, name, me = null) {
+async function open(tok, name) {
   const ctx = await browser.newContext({ viewport: { width: 1600, height: 1000 }, acceptDownloads: true });
   const page = await ctx.newPage();
-  if (me) await page.route('**/api/v1/me', (r) => r.fulfill({ json: me }));
   page.setDefaultTimeout(30000);
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
   // HTTP problems the pages handle (404 /me before auth, 422 of an invalid script) log
@@ -215,10 +214,9 @@ try {
   assert.equal(trendRows, 2, `trend points ${trendRows}`);
   await shot(page, 'trends');
 
-  // The viewer checks: with a real viewer token when the server has auth; on a --no-auth
-  // server only the page's gating can be checked, by answering /api/v1/me as a viewer.
-  step(viewerToken ? 'a viewer sees no submit, abort or upload controls' : 'the page hides submit, abort and upload from a viewer role (no auth on this server: /api/v1/me answered as viewer)');
-  const v = await open(viewerToken, 'viewer', viewerToken ? null : { name: 'viewer', role: 'viewer', auth: true });
+  step('a viewer sees no submit, abort or upload controls');
+  assert.ok(viewerToken, 'VIEWER_TOKEN: the viewer checks need a server with auth on');
+  const v = await open(viewerToken, 'viewer');
   assert.match(await v.textContent('[data-testid=role]'), /viewer/);
   await v.goto(`${url}/#/scenarios`);
   await v.waitForSelector('[data-testid=validate]');
