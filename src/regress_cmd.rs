@@ -1,9 +1,10 @@
-//! `hssv regress`: the nightly regression suite on this machine — every scenario of a
-//! folder (and every sweep point and robust run) in parallel, judged by its own checks
-//! and against the baseline; JUnit XML and an HTML report on request.
-//! Exit 0 all pass, 1 any fails, 2 error.
+//! `hssv regress`: the nightly regression suite — every scenario of a folder (and every
+//! sweep point and robust run) in parallel, here or (`--server URL`) as runs on a server,
+//! judged by its own checks and against the baseline; JUnit XML and an HTML report on
+//! request. Exit 0 all pass, 1 any fails, 2 error.
 
 use runner::regress::{Baseline, Suite, execute, html, jobs, judge, junit};
+use server::suite::remote::Remote;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,38 +27,34 @@ pub struct RegressArgs {
     /// Write a self-contained HTML report.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
-    /// Submit the suite through a server instead of running it here (not supported yet).
+    /// Run each case on this server (`http://HOST:PORT`, token from HSSV_TOKEN) instead of
+    /// here; the judged suite is stored there too.
     #[arg(long, value_name = "URL")]
     server: Option<String>,
-    /// Worker threads (default: one per core).
+    /// Worker threads (default: one per core; ignored with --server).
     #[arg(long, default_value_t = 0)]
     threads: usize,
 }
 
-fn write(path: &Path, text: &str) -> runner::Result<()> {
-    std::fs::write(path, text)
-        .map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
+fn write(path: &Path, text: &str) -> Result<(), String> {
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn regress(args: &RegressArgs) -> runner::Result<(String, u8)> {
-    if let Some(url) = &args.server {
-        return Err(runner::Error::Config(format!(
-            "--server {url}: submitting the suite through a server is not supported yet; run it here without --server"
-        )));
-    }
+fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
     let started = Instant::now();
-    let suite = Suite::load(&args.dir)?;
+    let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
+    let suite = Suite::load(&args.dir).map_err(|e| e.to_string())?;
     let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
     let baseline = if path.exists() {
-        Baseline::load(&path)?
+        Baseline::load(&path).map_err(|e| e.to_string())?
     } else if args.update_baseline {
         Baseline::default()
     } else {
-        return Err(runner::Error::Config(format!(
+        return Err(format!(
             "baseline {} not found: create it with hssv regress {} --update-baseline",
             path.display(),
             args.dir.display()
-        )));
+        ));
     };
     let jobs = jobs(&suite, &baseline);
     let total = jobs.jobs.len();
@@ -69,17 +66,22 @@ fn regress(args: &RegressArgs) -> runner::Result<(String, u8)> {
         );
         bar
     });
-    let runs = execute(&suite, &jobs.jobs, args.threads, &|done, _| {
+    let progress = |done: usize, _| {
         if let Some(b) = &bar {
             b.set_position(done as u64);
         }
-    });
+    };
+    // The one place the two paths differ: how each case's run is obtained.
+    let runs = match &mut remote {
+        None => execute(&suite, &jobs.jobs, args.threads, &progress),
+        Some(r) => r.run(&suite, &jobs.jobs, &progress)?,
+    };
     if let Some(b) = bar {
         b.finish_and_clear();
     }
     let (baseline, notes) = if args.update_baseline {
         let (b, notes) = baseline.updated(&suite, &runs);
-        b.save(&path)?;
+        b.save(&path).map_err(|e| e.to_string())?;
         (b, notes)
     } else {
         (baseline, Vec::new())
@@ -88,6 +90,10 @@ fn regress(args: &RegressArgs) -> runner::Result<(String, u8)> {
     report.time_s = started.elapsed().as_secs_f64();
     report.updated = args.update_baseline;
     report.notes.extend(notes);
+    if let Some(r) = &remote {
+        let id = r.store(&report)?;
+        report.notes.push(format!("stored as suite run {id} on {}", r.url()));
+    }
     if let Some(p) = &args.junit {
         write(p, &junit::render(&report))?;
     }

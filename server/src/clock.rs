@@ -1,5 +1,6 @@
 //! Wall-clock times: stored as integer ms since the Unix epoch, shown as RFC 3339 (UTC).
 
+use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// Now, ms since the Unix epoch.
@@ -13,7 +14,7 @@ pub fn now_us() -> i64 {
 }
 
 /// Days since 1970-01-01 of a civil date (Howard Hinnant's algorithm).
-fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
     let y = if m <= 2 { y - 1 } else { y };
     let era = y.div_euclid(400);
     let yoe = y - era * 400;
@@ -24,7 +25,7 @@ fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
 }
 
 /// The civil date of a day count since 1970-01-01.
-fn civil_from_days(z: i64) -> (i64, i64, i64) {
+pub(crate) fn civil_from_days(z: i64) -> (i64, i64, i64) {
     let z = z + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z - era * 146_097;
@@ -103,6 +104,73 @@ pub fn parse_time(s: &str) -> Result<i64, String> {
         _ => return Err(bad()),
     };
     Ok(day_ms + ((h * 60 + mi - offset_min) * 60 + sec) * 1000 + frac_ms)
+}
+
+/// A test clock's reading: the time, and how many times it was set (a jump, not a passage).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Reading {
+    pub now_ms: i64,
+    pub jumps: u64,
+}
+
+/// The time the suite schedule keeps: the system clock, or (with `test_clock = true`) a
+/// clock that stands still until `POST /api/v1/test/clock` sets or advances it, so a test
+/// can pass a scheduled time without waiting for it. Cheap to clone.
+#[derive(Clone, Debug)]
+pub struct Clock {
+    test: Option<Arc<tokio::sync::watch::Sender<Reading>>>,
+}
+
+impl Clock {
+    /// The system clock.
+    pub fn system() -> Self {
+        Self { test: None }
+    }
+
+    /// A test clock standing at `now_ms`.
+    pub fn test(now_ms: i64) -> Self {
+        Self { test: Some(Arc::new(tokio::sync::watch::Sender::new(Reading { now_ms, jumps: 0 }))) }
+    }
+
+    /// Whether this is a test clock.
+    pub fn is_test(&self) -> bool {
+        self.test.is_some()
+    }
+
+    /// The current reading (the system clock never jumps).
+    pub fn read(&self) -> Reading {
+        match &self.test {
+            Some(t) => *t.borrow(),
+            None => Reading { now_ms: now_ms(), jumps: 0 },
+        }
+    }
+
+    /// Now, ms since the epoch.
+    pub fn now_ms(&self) -> i64 {
+        self.read().now_ms
+    }
+
+    /// Changes of a test clock (`None` for the system clock).
+    pub fn watch(&self) -> Option<tokio::sync::watch::Receiver<Reading>> {
+        self.test.as_ref().map(|t| t.subscribe())
+    }
+
+    /// Sets a test clock to `ms` (a jump: scheduled times it skips do not fire).
+    pub fn set(&self, ms: i64) -> Result<Reading, String> {
+        let t = self.test.as_ref().ok_or("the system clock cannot be set")?;
+        t.send_modify(|r| *r = Reading { now_ms: ms, jumps: r.jumps + 1 });
+        Ok(*t.borrow())
+    }
+
+    /// Moves a test clock forward by `ms` >= 0 (time passes: a scheduled time passed fires).
+    pub fn advance(&self, ms: i64) -> Result<Reading, String> {
+        let t = self.test.as_ref().ok_or("the system clock cannot be advanced")?;
+        if ms < 0 {
+            return Err(format!("a clock advances by >= 0 ms, not {ms}; set it to go back"));
+        }
+        t.send_modify(|r| r.now_ms = r.now_ms.saturating_add(ms));
+        Ok(*t.borrow())
+    }
 }
 
 #[cfg(test)]

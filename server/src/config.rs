@@ -33,6 +33,67 @@ pub struct Config {
     pub live_default_rate_hz: f64,
     /// Highest live telemetry rate a client may ask for, Hz.
     pub live_max_rate_hz: f64,
+    /// The nightly suite's schedule (`[schedule]`); none: suites run only when asked.
+    pub schedule: Option<ScheduleConfig>,
+    /// Keep the schedule on a test clock that only `POST /api/v1/test/clock` moves (tests only).
+    pub test_clock: bool,
+}
+
+/// `[schedule]`: when the regression suite runs by itself, and on what.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// Five-field cron expression in UTC, e.g. `0 2 * * *` (02:00 every night).
+    pub cron: String,
+    /// The suite folder (default `scenarios/regression`).
+    #[serde(default = "default_suite")]
+    pub suite: PathBuf,
+    /// The baseline file (default SUITE/baseline.json).
+    pub baseline: Option<PathBuf>,
+    /// Folder for each suite run's JUnit XML and HTML report (none: not written).
+    pub report: Option<PathBuf>,
+}
+
+fn default_suite() -> PathBuf {
+    PathBuf::from("scenarios/regression")
+}
+
+impl ScheduleConfig {
+    /// The parsed cron expression.
+    pub fn cron(&self) -> Result<crate::cron::Cron, String> {
+        crate::cron::Cron::parse(&self.cron).map_err(|e| format!("[schedule] {e}"))
+    }
+
+    /// The baseline file: as given, or SUITE/baseline.json.
+    pub fn baseline_path(&self) -> PathBuf {
+        self.baseline.clone().unwrap_or_else(|| self.suite.join("baseline.json"))
+    }
+
+    /// Checks the expression and the paths, and makes them absolute (the server may change folder).
+    fn resolved(mut self) -> Result<Self, String> {
+        self.cron()?;
+        let abs = |p: &Path, what: &str| {
+            p.canonicalize().map_err(|e| format!("[schedule] {what} {}: {e}", p.display()))
+        };
+        if !self.suite.is_dir() {
+            return Err(format!("[schedule] suite {} is not a folder of scenarios", self.suite.display()));
+        }
+        let baseline = self.baseline_path();
+        if !baseline.is_file() {
+            return Err(format!(
+                "[schedule] baseline {} does not exist (write it with hssv regress {} --update-baseline)",
+                baseline.display(),
+                self.suite.display()
+            ));
+        }
+        self.baseline = Some(abs(&baseline, "baseline")?);
+        self.suite = abs(&self.suite, "suite")?;
+        if let Some(r) = &self.report {
+            std::fs::create_dir_all(r).map_err(|e| format!("[schedule] report {}: {e}", r.display()))?;
+            self.report = Some(abs(r, "report")?);
+        }
+        Ok(self)
+    }
 }
 
 impl Default for Config {
@@ -45,6 +106,8 @@ impl Default for Config {
             scenario_lib: None,
             live_default_rate_hz: DEFAULT_LIVE_RATE_HZ,
             live_max_rate_hz: 1000.0,
+            schedule: None,
+            test_clock: false,
         }
     }
 }
@@ -82,6 +145,7 @@ impl Config {
         {
             return Err(format!("scenario_lib {} is not a folder", lib.display()));
         }
+        self.schedule = self.schedule.take().map(ScheduleConfig::resolved).transpose()?;
         Ok(self)
     }
 

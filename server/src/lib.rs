@@ -12,11 +12,14 @@ pub mod client;
 pub mod clock;
 pub mod compile;
 pub mod config;
+pub mod cron;
 pub mod error;
 pub mod live;
 pub mod queue;
+pub mod schedule;
 pub mod store;
 pub mod submission;
+pub mod suite;
 
 pub use config::Config;
 
@@ -34,6 +37,9 @@ pub struct App {
     pub hub: Arc<live::Hub>,
     pub queue: queue::Queue,
     pub config: Arc<Config>,
+    /// The time the suite schedule keeps (a test clock with `test_clock = true`).
+    pub clock: clock::Clock,
+    pub suites: Arc<suite::Suites>,
 }
 
 /// A server that is listening: its address, and a way to stop it.
@@ -76,7 +82,23 @@ pub async fn start(config: Config) -> Result<Running, String> {
     let listener =
         tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
-    let app = App { store: store.clone(), hub: hub.clone(), queue: queue.clone(), config: Arc::new(config) };
+    let interrupted = store
+        .interrupt_suites(clock::now_ms(), "the server stopped while the suite ran")
+        .await
+        .map_err(|e| e.to_string())?;
+    if interrupted > 0 {
+        eprintln!("hssv serve: {interrupted} suite run(s) left running by the last server marked error");
+    }
+    let clock = if config.test_clock { clock::Clock::test(clock::now_ms()) } else { clock::Clock::system() };
+    let app = App {
+        store: store.clone(),
+        hub: hub.clone(),
+        queue: queue.clone(),
+        config: Arc::new(config),
+        clock,
+        suites: Arc::default(),
+    };
+    let schedule = schedule::spawn(app.clone());
     let router = api::router(app);
     let (stop, mut stopped) = tokio::sync::watch::channel(false);
     let task = tokio::spawn(async move {
@@ -87,6 +109,9 @@ pub async fn start(config: Config) -> Result<Running, String> {
             }
             // Runs stop and store themselves while the API still answers; then the live
             // connections close and the listener drains.
+            if let Some(s) = schedule {
+                s.abort();
+            }
             queue.shut_down(SHUTDOWN_GRACE).await;
             hub.shut_down();
         };

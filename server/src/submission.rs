@@ -35,6 +35,10 @@ pub struct RunRequest {
     /// Publish live telemetry at wall-clock pace (a simulated run watched as if on the rig).
     #[serde(default)]
     pub realtime: bool,
+    /// An already compiled plan (`runner::plan::Plan` as JSON) to run instead of compiling
+    /// `source`, which is then stored for provenance: how `hssv regress --server` and the
+    /// scheduled suite submit each case exactly as the suite expanded it (seed, perturbations).
+    pub plan: Option<Value>,
 }
 
 /// `POST /api/v1/validate` and `POST /api/v1/scenarios`: a script and optional adjustments.
@@ -61,6 +65,21 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
     .await
     .map_err(|e| ApiError::internal(format!("the compiler thread failed: {e}")))??;
     compile::resolve(&mut checked.plan, &app.store, &app.config.data).await?;
+    tokio::task::spawn_blocking(move || compile::validate(&checked.plan).map(|()| checked))
+        .await
+        .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
+}
+
+/// Checks a compiled plan the way [`check`] checks a script's: adjusted, resolved against
+/// the server's presets and uploads (no paths), and within the limits.
+pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) -> ApiResult<Checked> {
+    compile::check_name(&name)?;
+    let mut plan: runner::plan::Plan =
+        serde_json::from_value(plan).map_err(|e| ApiError::invalid(format!("plan: not a compiled plan: {e}")))?;
+    compile::adjust(&mut plan, &adjust)?;
+    let controller = plan.config.controller.clone();
+    compile::resolve(&mut plan, &app.store, &app.config.data).await?;
+    let checked = Checked { plan, log: Vec::new(), controller };
     tokio::task::spawn_blocking(move || compile::validate(&checked.plan).map(|()| checked))
         .await
         .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
@@ -118,7 +137,13 @@ pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
         }
     };
     let adjust = Adjust { backend: req.backend.clone(), overrides: req.overrides.clone() };
-    let checked = check(app, source.clone(), name.clone(), adjust).await?;
+    let checked = match req.plan.clone() {
+        Some(_) if stored.is_some() => {
+            return Err(ApiError::invalid("plan goes with an inline source (its provenance), not with scenario_id"));
+        }
+        Some(plan) => check_plan(app, plan, name.clone(), adjust).await?,
+        None => check(app, source.clone(), name.clone(), adjust).await?,
+    };
     let version = match stored {
         Some(v) => v,
         None => store_version(app, &name, &source).await?.0,

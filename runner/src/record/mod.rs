@@ -33,5 +33,5 @@ mod tests;
 pub use json::DECIMALS;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
 pub use reader::{ChannelInfo, Logged, Recording, read};
-pub use schema::{CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_SCHEMA, Level};
+pub use schema::{CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_SCHEMA, Level, SAMPLE};
 pub use writer::{FLUSH_PERIOD_S, Recorder, ZSTD_LEVEL, log_time_ns, part_path};

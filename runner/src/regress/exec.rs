@@ -14,6 +14,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+/// Which run a job is: (scenario, point, robust run), as [`Job::key`] gives it.
+pub type JobKey = (usize, usize, Option<usize>);
+
 /// One run to make: which scenario and point, and which robust run (None: the nominal one).
 #[derive(Clone, Debug)]
 pub struct Job {
@@ -21,6 +24,13 @@ pub struct Job {
     pub point: usize,
     pub robust: Option<usize>,
     pub plan: Plan,
+}
+
+impl Job {
+    /// Which run this is: (scenario, point, robust run).
+    pub fn key(&self) -> JobKey {
+        (self.scenario, self.point, self.robust)
+    }
 }
 
 /// The jobs of a suite, and the robust entries that could not be expanded (by scenario, point).
@@ -80,7 +90,16 @@ fn run_job(job: &Job, suite: &Suite) -> Executed {
     };
     let rate = job.plan.config.record_rate_hz.clamp(1.0, 1000.0);
     let mut trace = Trace::with_capacity((job.plan.duration() * rate) as usize + 2);
-    let mut result = run_point(&job.plan, &opts, &mut trace);
+    let result = run_point(&job.plan, &opts, &mut trace);
+    let mut e = finish(job, result, trace);
+    e.time_s = started.elapsed().as_secs_f64();
+    e
+}
+
+/// Completes a job's run however it was obtained (here, or on a server and read back):
+/// the trim pitch, and the linear prediction's fits added to the metrics (`time_s` is
+/// left 0 for the caller).
+pub fn finish(job: &Job, mut result: RunResult, trace: Trace) -> Executed {
     let (mut theta0, mut linear_error) = (trace.theta.first().copied().unwrap_or(0.0), None);
     if result.error.is_none() {
         match linear_prediction(&job.plan) {
@@ -97,7 +116,7 @@ fn run_job(job: &Job, suite: &Suite) -> Executed {
         trace,
         theta0,
         linear_error,
-        time_s: started.elapsed().as_secs_f64(),
+        time_s: 0.0,
     }
 }
 

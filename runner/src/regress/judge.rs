@@ -64,12 +64,16 @@ pub fn judge(suite: &Suite, baseline: &Baseline, path: &Path, jobs: &Jobs, runs:
                 None => s.name.clone(),
             };
             let pb = sb.and_then(|b| b.points.get(&pi));
-            cases.push(nominal(&cx, name.clone(), pi, by_key.get(&(si, pi, None)).copied(), pb));
+            let mut c = nominal(&cx, name.clone(), pi, by_key.get(&(si, pi, None)).copied(), pb);
+            c.jobs = vec![(si, pi, None)];
+            cases.push(c);
             if let Some(spec) = sb.and_then(|b| b.robust.as_ref()) {
                 let mine: Vec<&Executed> =
                     (0..spec.seeds).filter_map(|ri| by_key.get(&(si, pi, Some(ri))).copied()).collect();
                 let err = jobs.robust_errors.get(&(si, pi));
-                cases.push(robust(&cx, &name, spec, &mine, pb, err));
+                let mut c = robust(&cx, &name, spec, &mine, pb, err);
+                c.jobs = (0..spec.seeds).map(|ri| (si, pi, Some(ri))).collect();
+                cases.push(c);
             }
         }
     }

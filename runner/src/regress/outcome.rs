@@ -163,6 +163,8 @@ pub struct CaseReport {
     pub robust: Vec<RobustRow>,
     pub findings: Vec<Finding>,
     pub plot: Option<PlotData>,
+    /// The jobs (scenario, point, robust run) whose runs this case judged.
+    pub jobs: Vec<super::exec::JobKey>,
 }
 
 impl CaseReport {
@@ -186,6 +188,7 @@ impl CaseReport {
             robust: Vec::new(),
             findings: Vec::new(),
             plot: None,
+            jobs: Vec::new(),
         }
     }
 

@@ -3,6 +3,10 @@
 
 use super::baseline::TraceBaseline;
 use crate::engine::{Sample, Telemetry};
+use crate::record::Recording;
+
+/// The recording's channel of loop samples.
+const SAMPLE_TOPIC: &str = crate::record::SAMPLE.topic;
 
 /// A run's signals at its recording rate; angles relative to the trim pitch θ0, degrees.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -51,6 +55,33 @@ impl Trace {
     /// θ_ref − θ0 in degrees.
     pub fn theta_ref_deg(&self, theta0: f64) -> Vec<f64> {
         self.theta_ref.iter().map(|x| (x - theta0).to_degrees()).collect()
+    }
+}
+
+impl Trace {
+    /// The trace of a recorded run (its `/sample` channel, angles in degrees rounded to
+    /// 1e-4°): how the suite reads a run made elsewhere, e.g. on a server.
+    pub fn from_recording(rec: &Recording) -> std::result::Result<Self, String> {
+        let samples = rec.topic(SAMPLE_TOPIC);
+        if samples.is_empty() {
+            return Err(format!("the recording has no {SAMPLE_TOPIC} messages"));
+        }
+        let mut tr = Self::with_capacity(samples.len());
+        for m in samples {
+            let rad = |field: &str| m.value[field].as_f64().map(f64::to_radians);
+            let (Some(theta), Some(q), Some(theta_ref)) = (rad("theta_deg"), rad("q_deg_s"), rad("theta_ref_deg"))
+            else {
+                return Err(format!(
+                    "a {SAMPLE_TOPIC} message at {} ns lacks theta_deg, q_deg_s or theta_ref_deg",
+                    m.log_time_ns
+                ));
+            };
+            tr.t.push(m.log_time_ns as f64 * 1e-9);
+            tr.theta.push(theta);
+            tr.q.push(q);
+            tr.theta_ref.push(theta_ref);
+        }
+        Ok(tr)
     }
 }
 

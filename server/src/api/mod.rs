@@ -9,6 +9,7 @@ mod live;
 mod queue;
 mod runs;
 mod scenarios;
+mod suites;
 mod vehicles;
 
 use crate::App;
@@ -21,6 +22,8 @@ use axum::http::StatusCode;
 use axum::response::{Html, IntoResponse};
 use axum::routing::{get, post};
 use std::collections::HashMap;
+
+pub(crate) use runs::details as run_details;
 
 /// The landing page: how to submit a first scenario.
 const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
@@ -51,6 +54,9 @@ pub fn router(app: App) -> Router {
         .route("/api/v1/controllers/{id}", get(controllers::get))
         .route("/api/v1/queue", get(queue::get))
         .route("/api/v1/live", get(live::upgrade))
+        .route("/api/v1/suites", get(suites::list).post(suites::create))
+        .route("/api/v1/suites/{id}", get(suites::get))
+        .route("/api/v1/test/clock", get(suites::clock_get).post(suites::clock_post))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))

@@ -120,7 +120,12 @@ pub(super) async fn get(
     path: Result<Path<String>, PathRejection>,
 ) -> ApiResult<Json<Value>> {
     let id = id_of(path, "run")?;
-    let r = find_run(&app, id).await?;
+    Ok(Json(details(&app, id).await?))
+}
+
+/// A run as `GET /api/v1/runs/{id}` shows it (also what a suite run reads its cases from).
+pub(crate) async fn details(app: &App, id: i64) -> ApiResult<Value> {
+    let r = find_run(app, id).await?;
     let d = app
         .store
         .run_details(id)
@@ -147,7 +152,7 @@ pub(super) async fn get(
         .collect();
     out["artifact"] = d.artifacts.last().map_or(Value::Null, |a| artifact_json(id, a));
     out["plan"] = json_text(&d.plan_json);
-    Ok(Json(out))
+    Ok(out)
 }
 
 /// Cancels a queued run (200, `cancelled`) or stops a running one (202; it ends

@@ -10,6 +10,7 @@ mod campaigns;
 mod controllers;
 mod runs;
 mod scenarios;
+mod suites;
 
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
@@ -18,6 +19,7 @@ pub use runs::{
     RunStatus, Submission, Submitted, status_event,
 };
 pub use scenarios::{ScenarioRow, VersionRow};
+pub use suites::{SuiteCase, SuiteFailure, SuiteResult, SuiteRow};
 
 use sqlx::SqlSafeStr;
 use sqlx::migrate::{Migration, MigrationType, Migrator};
@@ -28,8 +30,10 @@ use std::path::Path;
 use std::time::Duration;
 
 /// The migrations compiled into this binary, oldest first: (version, description, SQL).
-const MIGRATIONS: &[(i64, &str, &str)] =
-    &[(1, "initial", include_str!("../../../migrations/0001_initial.sql"))];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, "initial", include_str!("../../../migrations/0001_initial.sql")),
+    (3, "suites", include_str!("../../../migrations/0003_suites.sql")),
+];
 
 /// Read-only connections for queries (writes go through the one writer).
 const READERS: u32 = 4;

@@ -1,0 +1,193 @@
+//! The regression suite in the server (issue 10): the configured suite (`[schedule]`)
+//! runs when the schedule fires or `POST /api/v1/suites` asks. Each case is submitted to
+//! the queue as an ordinary run of its compiled plan (so it is in the history and the
+//! trends and has a recording), linked to the suite run; when all have ended, their
+//! results and recordings are judged by `runner::regress` against the baseline — the
+//! same code as `hssv regress` — and the suite run is stored with its cases and failures.
+//! One suite runs at a time.
+
+mod cases;
+pub mod remote;
+
+pub use cases::{cases, executed, run_result, status};
+
+use crate::App;
+use crate::config::ScheduleConfig;
+use crate::error::{ApiError, ApiResult};
+use crate::store::SuiteResult;
+use crate::submission::{RunRequest, submit};
+use runner::regress::{Baseline, Executed, Job, JobKey, Suite, html, jobs, judge, junit};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Mutex, PoisonError};
+use std::time::{Duration, Instant};
+
+/// How often a suite looks at its runs while they run.
+const POLL: Duration = Duration::from_millis(50);
+
+/// The suite run in progress, if any.
+#[derive(Debug, Default)]
+pub struct Suites {
+    running: Mutex<Option<i64>>,
+}
+
+impl Suites {
+    /// The id of the suite run in progress.
+    pub fn running(&self) -> Option<i64> {
+        *self.running.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn set(&self, id: Option<i64>) {
+        *self.running.lock().unwrap_or_else(PoisonError::into_inner) = id;
+    }
+}
+
+/// Starts the configured suite in the background (`trigger`: `schedule` or `manual`);
+/// returns the new suite run's id. 409 when none is configured or one is running.
+pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiResult<i64> {
+    let sched = app.config.schedule.clone().ok_or_else(|| {
+        ApiError::conflict("no_suite", "no suite is configured: add a [schedule] section to the server's config file")
+    })?;
+    let name = sched.suite.file_name().map_or_else(|| "suite".into(), |n| n.to_string_lossy().into_owned());
+    {
+        let mut running = app.suites.running.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Some(other) = *running {
+            return Err(ApiError::conflict("suite_running", format!("suite run {other} is still running")));
+        }
+        // Claimed before the await so two triggers cannot both start; the id follows.
+        *running = Some(0);
+    }
+    let id = match app.store.create_suite(&name, trigger, scheduled_at, app.clock.now_ms()).await {
+        Ok(id) => id,
+        Err(e) => {
+            app.suites.set(None);
+            return Err(e.into());
+        }
+    };
+    app.suites.set(Some(id));
+    let app = app.clone();
+    tokio::spawn(async move {
+        let result = run(&app, id, &sched).await;
+        if let Err(e) = app.store.finish_suite(id, &result).await {
+            eprintln!("hssv serve: suite run {id}: {e}");
+        }
+        app.suites.set(None);
+    });
+    Ok(id)
+}
+
+/// A suite run that could not run at all.
+fn failed(app: &App, message: String) -> SuiteResult {
+    SuiteResult { status: "error".into(), cases: Vec::new(), error: Some(message), finished_at: app.clock.now_ms() }
+}
+
+async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
+    let started = Instant::now();
+    let (dir, path) = (sched.suite.clone(), sched.baseline_path());
+    let loaded = tokio::task::spawn_blocking(move || -> Result<_, String> {
+        let suite = Suite::load(&dir).map_err(|e| e.to_string())?;
+        let baseline = Baseline::load(&path).map_err(|e| e.to_string())?;
+        let jobs = jobs(&suite, &baseline);
+        Ok((suite, baseline, path, jobs))
+    })
+    .await;
+    let (suite, baseline, path, jobs) = match loaded {
+        Ok(Ok(x)) => x,
+        Ok(Err(e)) => return failed(app, e),
+        Err(e) => return failed(app, format!("loading the suite failed: {e}")),
+    };
+    let (runs, run_of) = match obtain(app, id, &suite, &jobs.jobs).await {
+        Ok(x) => x,
+        Err(e) => return failed(app, e),
+    };
+    let report_dir = sched.report.clone();
+    let judged = tokio::task::spawn_blocking(move || {
+        let mut report = judge(&suite, &baseline, &path, &jobs, &runs);
+        report.time_s = started.elapsed().as_secs_f64();
+        if let Some(dir) = report_dir {
+            write_reports(&dir, id, &report);
+        }
+        report
+    })
+    .await;
+    match judged {
+        Ok(report) => SuiteResult {
+            status: status(&report).into(),
+            cases: cases(&report, &run_of),
+            error: None,
+            finished_at: app.clock.now_ms(),
+        },
+        Err(e) => failed(app, format!("judging the suite failed: {e}")),
+    }
+}
+
+fn write_reports(dir: &Path, id: i64, report: &runner::regress::SuiteReport) {
+    for (file, text) in
+        [(format!("suite-{id}.junit.xml"), junit::render(report)), (format!("suite-{id}.html"), html::render(report))]
+    {
+        if let Err(e) = std::fs::write(dir.join(&file), text) {
+            eprintln!("hssv serve: suite run {id}: writing {}: {e}", dir.join(file).display());
+        }
+    }
+}
+
+/// The source a case's run is stored with (provenance), read again from the suite folder.
+pub fn case_request(suite: &Suite, job: &Job) -> Result<RunRequest, String> {
+    let s = &suite.scenarios[job.scenario];
+    let source = std::fs::read_to_string(&s.path).map_err(|e| format!("{}: {e}", s.path.display()))?;
+    let plan = serde_json::to_value(&job.plan).map_err(|e| format!("{}: the plan: {e}", s.name))?;
+    Ok(RunRequest { source: Some(source), name: Some(s.name.clone()), plan: Some(plan), ..RunRequest::default() })
+}
+
+/// Submits every job to the queue, waits for all, and reads each back for judging.
+async fn obtain(
+    app: &App,
+    id: i64,
+    suite: &Suite,
+    jobs: &[Job],
+) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), String> {
+    let mut run_of = HashMap::new();
+    let mut out = Vec::new();
+    for job in jobs {
+        let submitted = match case_request(suite, job) {
+            Ok(req) => submit(app, req).await.map_err(|e| e.message),
+            Err(e) => Err(e),
+        };
+        match submitted.map(|v| v["runs"][0]["id"].as_i64()) {
+            Ok(Some(run)) => {
+                run_of.insert(job.key(), run);
+            }
+            Ok(None) => out.push(remote::refused(job, "the server created no run".into())),
+            Err(e) => out.push(remote::refused(job, e)),
+        }
+    }
+    let ids: Vec<i64> = run_of.values().copied().collect();
+    app.store.link_suite_runs(id, &ids).await.map_err(|e| e.to_string())?;
+    for run in &ids {
+        loop {
+            let row = app.store.run(*run).await.map_err(|e| e.to_string())?;
+            if row.is_none_or(|r| r.status().is_final()) {
+                break;
+            }
+            tokio::time::sleep(POLL).await;
+        }
+    }
+    for job in jobs {
+        let Some(&run) = run_of.get(&job.key()) else { continue };
+        let v = crate::api::run_details(app, run).await.map_err(|e| e.message)?;
+        let file = app.store.artifacts(run).await.map_err(|e| e.to_string())?.into_iter().rev().find(|a| a.kind == "mcap");
+        let data = app.config.data.clone();
+        let job = job.clone();
+        let e = tokio::task::spawn_blocking(move || {
+            let rec = match file {
+                Some(a) => runner::record::read(data.join(&a.path)).map_err(|e| e.to_string()),
+                None => Err("the run left no recording".into()),
+            };
+            executed(&job, &v, rec)
+        })
+        .await
+        .map_err(|e| format!("reading run {run} failed: {e}"))?;
+        out.push(e);
+    }
+    Ok((out, run_of))
+}
