@@ -163,7 +163,10 @@ fn bad_input_exits_2_with_a_clear_message() {
     std::fs::write(d.join("baseline.json"), r#"{"format": "hssv-regression-baseline", "version": 7}"#)
         .unwrap();
     case(&["regress", s(&d)], "version 7 is not supported");
-    case(&["regress", s(&d), "--server", "http://127.0.0.1:9"], "not supported yet");
+    case(&["regress", s(&d), "--server", "ftp://127.0.0.1:9"], "must start with http://");
+    std::fs::write(d.join("baseline.json"), r#"{"format": "hssv-regression-baseline", "version": 1}"#)
+        .unwrap();
+    case(&["regress", s(&d), "--server", "http://127.0.0.1:9"], "cannot reach the server");
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -119,17 +119,30 @@ pub struct Reading {
 #[derive(Clone, Debug)]
 pub struct Clock {
     test: Option<Arc<tokio::sync::watch::Sender<Reading>>>,
+    /// The last reading the schedule has acted on (so a test knows it has looked).
+    seen: Arc<std::sync::Mutex<Option<Reading>>>,
 }
 
 impl Clock {
     /// The system clock.
     pub fn system() -> Self {
-        Self { test: None }
+        Self { test: None, seen: Arc::default() }
     }
 
     /// A test clock standing at `now_ms`.
     pub fn test(now_ms: i64) -> Self {
-        Self { test: Some(Arc::new(tokio::sync::watch::Sender::new(Reading { now_ms, jumps: 0 }))) }
+        let tx = tokio::sync::watch::Sender::new(Reading { now_ms, jumps: 0 });
+        Self { test: Some(Arc::new(tx)), seen: Arc::default() }
+    }
+
+    /// Records that the schedule has acted on `r` (fired or not).
+    pub fn mark_seen(&self, r: Reading) {
+        *self.seen.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(r);
+    }
+
+    /// The last reading the schedule has acted on.
+    pub fn seen(&self) -> Option<Reading> {
+        *self.seen.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Whether this is a test clock.

@@ -19,7 +19,8 @@ pub struct Cron {
     dow_any: bool,
 }
 
-const MONTHS: [&str; 12] = ["jan", "feb", "mar", "apr", "may", "jun", "jul", "aug", "sep", "oct", "nov", "dec"];
+const MONTHS: [&str; 12] =
+    ["jan", "feb", "mar", "apr", "may", "jun", "jul", "aug", "sep", "oct", "nov", "dec"];
 const DAYS: [&str; 7] = ["sun", "mon", "tue", "wed", "thu", "fri", "sat"];
 const MINUTE_MS: i64 = 60_000;
 /// How far ahead a next time is looked for (a 29 February on a Monday is 28 years away at most).
@@ -76,7 +77,8 @@ impl Cron {
     /// Parses five fields; the error names the field and what is wrong with it.
     pub fn parse(text: &str) -> Result<Self, String> {
         let fields: Vec<&str> = text.split_whitespace().collect();
-        let bad = |e: String| format!("cron '{text}': {e} (fields: minute hour day-of-month month day-of-week)");
+        let bad =
+            |e: String| format!("cron '{text}': {e} (fields: minute hour day-of-month month day-of-week)");
         if fields.len() != 5 {
             return Err(bad(format!("has {} fields, not 5", fields.len())));
         }

@@ -32,7 +32,11 @@ pub fn spawn(app: App) -> Option<tokio::task::JoinHandle<()>> {
     Some(tokio::spawn(run(app, cron)))
 }
 
-async fn wait(clock: &Clock, rx: &mut Option<tokio::sync::watch::Receiver<crate::clock::Reading>>, next: Option<i64>) -> bool {
+async fn wait(
+    clock: &Clock,
+    rx: &mut Option<tokio::sync::watch::Receiver<crate::clock::Reading>>,
+    next: Option<i64>,
+) -> bool {
     match rx {
         Some(rx) => rx.changed().await.is_ok(),
         None => {
@@ -58,6 +62,7 @@ async fn run(app: App, cron: Cron) {
                 Err(e) => eprintln!("hssv serve: schedule '{}': not started: {}", cron.text(), e.message),
             }
         }
+        clock.mark_seen(now);
         if !wait(&clock, &mut rx, cron.next_after(last.now_ms)).await {
             return;
         }

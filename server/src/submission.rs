@@ -74,8 +74,8 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
 /// the server's presets and uploads (no paths), and within the limits.
 pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) -> ApiResult<Checked> {
     compile::check_name(&name)?;
-    let mut plan: runner::plan::Plan =
-        serde_json::from_value(plan).map_err(|e| ApiError::invalid(format!("plan: not a compiled plan: {e}")))?;
+    let mut plan: runner::plan::Plan = serde_json::from_value(plan)
+        .map_err(|e| ApiError::invalid(format!("plan: not a compiled plan: {e}")))?;
     compile::adjust(&mut plan, &adjust)?;
     let controller = plan.config.controller.clone();
     compile::resolve(&mut plan, &app.store, &app.config.data).await?;
@@ -139,7 +139,9 @@ pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
     let adjust = Adjust { backend: req.backend.clone(), overrides: req.overrides.clone() };
     let checked = match req.plan.clone() {
         Some(_) if stored.is_some() => {
-            return Err(ApiError::invalid("plan goes with an inline source (its provenance), not with scenario_id"));
+            return Err(ApiError::invalid(
+                "plan goes with an inline source (its provenance), not with scenario_id",
+            ));
         }
         Some(plan) => check_plan(app, plan, name.clone(), adjust).await?,
         None => check(app, source.clone(), name.clone(), adjust).await?,

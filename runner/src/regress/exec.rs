@@ -110,14 +110,7 @@ pub fn finish(job: &Job, mut result: RunResult, trace: Trace) -> Executed {
             Err(e) => linear_error = Some(e.to_string()),
         }
     }
-    Executed {
-        job: job.clone(),
-        result,
-        trace,
-        theta0,
-        linear_error,
-        time_s: 0.0,
-    }
+    Executed { job: job.clone(), result, trace, theta0, linear_error, time_s: 0.0 }
 }
 
 /// Runs every job on `threads` workers (0: one per core), longest first; `progress(done,

@@ -69,7 +69,8 @@ impl Trace {
         let mut tr = Self::with_capacity(samples.len());
         for m in samples {
             let rad = |field: &str| m.value[field].as_f64().map(f64::to_radians);
-            let (Some(theta), Some(q), Some(theta_ref)) = (rad("theta_deg"), rad("q_deg_s"), rad("theta_ref_deg"))
+            let (Some(theta), Some(q), Some(theta_ref)) =
+                (rad("theta_deg"), rad("q_deg_s"), rad("theta_ref_deg"))
             else {
                 return Err(format!(
                     "a {SAMPLE_TOPIC} message at {} ns lacks theta_deg, q_deg_s or theta_ref_deg",

@@ -66,7 +66,11 @@ pub(super) async fn get(
     path: Result<Path<String>, PathRejection>,
 ) -> ApiResult<Json<Value>> {
     let id = id_of(path, "suite")?;
-    let s = app.store.suite(id).await?.ok_or_else(|| ApiError::not_found(format!("suite run {id} does not exist")))?;
+    let s = app
+        .store
+        .suite(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("suite run {id} does not exist")))?;
     let cases = app.store.suite_cases(id).await?;
     let failures: Vec<SuiteFailure> = cases.iter().flat_map(|c| c.failures.clone()).collect();
     let mut out = suite_json(&s, &failures);
@@ -105,7 +109,9 @@ pub(super) async fn create(
     match trigger {
         "manual" => {
             if value.as_object().is_some_and(|o| o.keys().any(|k| k != "trigger")) {
-                return Err(ApiError::invalid("a manual trigger takes no fields but trigger; the suite is the configured one"));
+                return Err(ApiError::invalid(
+                    "a manual trigger takes no fields but trigger; the suite is the configured one",
+                ));
             }
             let id = crate::suite::start(&app, "manual", None).await?;
             let url = format!("/api/v1/suites/{id}");
@@ -121,7 +127,11 @@ pub(super) async fn create(
 async fn store_judged(app: &App, j: Judged) -> ApiResult<(StatusCode, Json<Value>)> {
     debug_assert_eq!(j.trigger, "cli");
     if !STATUSES.contains(&j.status.as_str()) {
-        return Err(ApiError::invalid(format!("status must be one of {}, got '{}'", STATUSES.join(", "), j.status)));
+        return Err(ApiError::invalid(format!(
+            "status must be one of {}, got '{}'",
+            STATUSES.join(", "),
+            j.status
+        )));
     }
     if j.name.trim().is_empty() {
         return Err(ApiError::invalid("name (the suite's) must not be empty"));
@@ -150,8 +160,11 @@ async fn store_judged(app: &App, j: Judged) -> ApiResult<(StatusCode, Json<Value
     Ok((StatusCode::CREATED, Json(json!({"id": id, "url": format!("/api/v1/suites/{id}")}))))
 }
 
-fn clock_json(r: Reading) -> Value {
-    json!({"now": rfc3339(r.now_ms), "now_ms": r.now_ms})
+/// The clock, and the last time the schedule looked at it (it has acted on every reading
+/// up to `schedule_seen`: a suite it started is stored by then).
+fn clock_json(app: &App, r: Reading) -> Value {
+    let seen = app.clock.seen().filter(|s| s.jumps == r.jumps).map(|s| s.now_ms);
+    json!({"now": rfc3339(r.now_ms), "now_ms": r.now_ms, "schedule_seen_ms": seen})
 }
 
 fn test_clock(app: &App) -> ApiResult<()> {
@@ -168,7 +181,7 @@ fn test_clock(app: &App) -> ApiResult<()> {
 
 pub(super) async fn clock_get(State(app): State<App>) -> ApiResult<Json<Value>> {
     test_clock(&app)?;
-    Ok(Json(clock_json(app.clock.read())))
+    Ok(Json(clock_json(&app, app.clock.read())))
 }
 
 /// `{"set": TIME}` (RFC 3339 or ms: a jump) or `{"advance_s": S}` (time passes).
@@ -191,8 +204,10 @@ pub(super) async fn clock_post(
             app.clock.set(parse_time(&text).map_err(|e| ApiError::invalid(format!("set: {e}")))?)
         }
         (None, Some(s)) if s.is_finite() && s >= 0.0 => app.clock.advance((s * 1000.0).round() as i64),
-        (None, Some(s)) => return Err(ApiError::invalid(format!("advance_s must be a number >= 0, got {s}"))),
+        (None, Some(s)) => {
+            return Err(ApiError::invalid(format!("advance_s must be a number >= 0, got {s}")));
+        }
         _ => return Err(ApiError::invalid("give either set (a time) or advance_s (seconds)")),
     };
-    Ok(Json(clock_json(r.map_err(ApiError::invalid)?)))
+    Ok(Json(clock_json(&app, r.map_err(ApiError::invalid)?)))
 }

@@ -141,7 +141,8 @@ impl Store {
     /// Stores how a suite run ended: status, totals, cases and failures, in one transaction.
     pub async fn finish_suite(&self, id: i64, r: &SuiteResult) -> StoreResult<()> {
         let failed = r.cases.iter().filter(|c| c.verdict == "fail").count() as i64;
-        let errors = r.cases.iter().filter(|c| matches!(c.verdict.as_str(), "error" | "aborted")).count() as i64;
+        let errors =
+            r.cases.iter().filter(|c| matches!(c.verdict.as_str(), "error" | "aborted")).count() as i64;
         let mut tx = self.writer.begin().await?;
         sqlx::query(
             "UPDATE suites SET status = ?, finished_at = ?, total = ?, failed = ?, errors = ?, error = ? WHERE id = ?",
@@ -195,22 +196,25 @@ impl Store {
 
     /// Suite runs left `running` by a server that stopped: marked `error` with `message`.
     pub async fn interrupt_suites(&self, now: i64, message: &str) -> StoreResult<u64> {
-        let done = sqlx::query("UPDATE suites SET status = 'error', finished_at = ?, error = ? WHERE status = 'running'")
-            .bind(now)
-            .bind(message)
-            .execute(&self.writer)
-            .await?;
+        let done = sqlx::query(
+            "UPDATE suites SET status = 'error', finished_at = ?, error = ? WHERE status = 'running'",
+        )
+        .bind(now)
+        .bind(message)
+        .execute(&self.writer)
+        .await?;
         Ok(done.rows_affected())
     }
 
     /// One page of suite runs, newest first, and how many there are.
     pub async fn list_suites(&self, page: Page) -> StoreResult<(Vec<SuiteRow>, i64)> {
         let mut tx = self.reader.begin().await?;
-        let rows = sqlx::query_as(sqlx::AssertSqlSafe(format!("{SUITE_COLUMNS} ORDER BY id DESC LIMIT ? OFFSET ?")))
-            .bind(page.limit)
-            .bind(page.offset)
-            .fetch_all(&mut *tx)
-            .await?;
+        let rows =
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{SUITE_COLUMNS} ORDER BY id DESC LIMIT ? OFFSET ?")))
+                .bind(page.limit)
+                .bind(page.offset)
+                .fetch_all(&mut *tx)
+                .await?;
         let total: i64 = sqlx::query_scalar("SELECT count(*) FROM suites").fetch_one(&mut *tx).await?;
         tx.commit().await?;
         Ok((rows, total))
@@ -237,7 +241,7 @@ impl Store {
 
     /// The test cases of a suite run, each with its failures.
     pub async fn suite_cases(&self, id: i64) -> StoreResult<Vec<SuiteCase>> {
-        let rows: Vec<(i64, String, String, String, String, f64, String, String)> = sqlx::query_as(
+        let rows = sqlx::query(
             "SELECT position, name, scenario, kind, verdict, time_s, metrics_json, run_ids_json FROM suite_cases \
              WHERE suite_id = ? ORDER BY position",
         )
@@ -254,19 +258,21 @@ impl Store {
         .iter()
         .map(|r| Ok((r.try_get("case_position")?, SuiteFailure::from_row(r)?)))
         .collect::<sqlx::Result<_>>()?;
-        Ok(rows
-            .into_iter()
-            .map(|(pos, name, scenario, kind, verdict, time_s, metrics, runs)| SuiteCase {
-                name,
-                scenario,
-                kind,
-                verdict,
-                time_s,
+        let case = |r: &SqliteRow| -> sqlx::Result<SuiteCase> {
+            let pos: i64 = r.try_get("position")?;
+            let (metrics, runs): (String, String) = (r.try_get("metrics_json")?, r.try_get("run_ids_json")?);
+            Ok(SuiteCase {
+                name: r.try_get("name")?,
+                scenario: r.try_get("scenario")?,
+                kind: r.try_get("kind")?,
+                verdict: r.try_get("verdict")?,
+                time_s: r.try_get("time_s")?,
                 metrics: serde_json::from_str(&metrics).unwrap_or_default(),
                 run_ids: serde_json::from_str(&runs).unwrap_or_default(),
                 failures: failures.iter().filter(|(p, _)| *p == pos).map(|(_, f)| f.clone()).collect(),
             })
-            .collect())
+        };
+        Ok(rows.iter().map(case).collect::<sqlx::Result<_>>()?)
     }
 
     /// The runs a suite run submitted, by id.

@@ -46,7 +46,10 @@ impl Suites {
 /// returns the new suite run's id. 409 when none is configured or one is running.
 pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiResult<i64> {
     let sched = app.config.schedule.clone().ok_or_else(|| {
-        ApiError::conflict("no_suite", "no suite is configured: add a [schedule] section to the server's config file")
+        ApiError::conflict(
+            "no_suite",
+            "no suite is configured: add a [schedule] section to the server's config file",
+        )
     })?;
     let name = sched.suite.file_name().map_or_else(|| "suite".into(), |n| n.to_string_lossy().into_owned());
     {
@@ -78,7 +81,12 @@ pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiRe
 
 /// A suite run that could not run at all.
 fn failed(app: &App, message: String) -> SuiteResult {
-    SuiteResult { status: "error".into(), cases: Vec::new(), error: Some(message), finished_at: app.clock.now_ms() }
+    SuiteResult {
+        status: "error".into(),
+        cases: Vec::new(),
+        error: Some(message),
+        finished_at: app.clock.now_ms(),
+    }
 }
 
 async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
@@ -122,9 +130,10 @@ async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
 }
 
 fn write_reports(dir: &Path, id: i64, report: &runner::regress::SuiteReport) {
-    for (file, text) in
-        [(format!("suite-{id}.junit.xml"), junit::render(report)), (format!("suite-{id}.html"), html::render(report))]
-    {
+    for (file, text) in [
+        (format!("suite-{id}.junit.xml"), junit::render(report)),
+        (format!("suite-{id}.html"), html::render(report)),
+    ] {
         if let Err(e) = std::fs::write(dir.join(&file), text) {
             eprintln!("hssv serve: suite run {id}: writing {}: {e}", dir.join(file).display());
         }
@@ -136,7 +145,12 @@ pub fn case_request(suite: &Suite, job: &Job) -> Result<RunRequest, String> {
     let s = &suite.scenarios[job.scenario];
     let source = std::fs::read_to_string(&s.path).map_err(|e| format!("{}: {e}", s.path.display()))?;
     let plan = serde_json::to_value(&job.plan).map_err(|e| format!("{}: the plan: {e}", s.name))?;
-    Ok(RunRequest { source: Some(source), name: Some(s.name.clone()), plan: Some(plan), ..RunRequest::default() })
+    Ok(RunRequest {
+        source: Some(source),
+        name: Some(s.name.clone()),
+        plan: Some(plan),
+        ..RunRequest::default()
+    })
 }
 
 /// Submits every job to the queue, waits for all, and reads each back for judging.
@@ -175,7 +189,14 @@ async fn obtain(
     for job in jobs {
         let Some(&run) = run_of.get(&job.key()) else { continue };
         let v = crate::api::run_details(app, run).await.map_err(|e| e.message)?;
-        let file = app.store.artifacts(run).await.map_err(|e| e.to_string())?.into_iter().rev().find(|a| a.kind == "mcap");
+        let file = app
+            .store
+            .artifacts(run)
+            .await
+            .map_err(|e| e.to_string())?
+            .into_iter()
+            .rev()
+            .find(|a| a.kind == "mcap");
         let data = app.config.data.clone();
         let job = job.clone();
         let e = tokio::task::spawn_blocking(move || {
