@@ -55,7 +55,8 @@ pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiRe
     {
         let mut running = app.suites.running.lock().unwrap_or_else(PoisonError::into_inner);
         if let Some(other) = *running {
-            return Err(ApiError::conflict("suite_running", format!("suite run {other} is still running")));
+            let which = if other > 0 { format!("suite run {other} is") } else { "a suite run is".into() };
+            return Err(ApiError::conflict("suite_running", format!("{which} still running; one runs at a time")));
         }
         // Claimed before the await so two triggers cannot both start; the id follows.
         *running = Some(0);
@@ -140,14 +141,17 @@ fn write_reports(dir: &Path, id: i64, report: &runner::regress::SuiteReport) {
     }
 }
 
-/// The source a case's run is stored with (provenance), read again from the suite folder.
+/// The run a job becomes: its compiled plan, stored with the scenario's source (read again
+/// from the suite folder) as provenance, under the scenario's name — `NAME.robust` for a
+/// robust run, so the perturbed runs do not mix into the scenario's trend.
 pub fn case_request(suite: &Suite, job: &Job) -> Result<RunRequest, String> {
     let s = &suite.scenarios[job.scenario];
     let source = std::fs::read_to_string(&s.path).map_err(|e| format!("{}: {e}", s.path.display()))?;
     let plan = serde_json::to_value(&job.plan).map_err(|e| format!("{}: the plan: {e}", s.name))?;
+    let name = if job.robust.is_some() { format!("{}.robust", s.name) } else { s.name.clone() };
     Ok(RunRequest {
         source: Some(source),
-        name: Some(s.name.clone()),
+        name: Some(name),
         plan: Some(plan),
         ..RunRequest::default()
     })
