@@ -133,6 +133,14 @@ impl Params {
         Ok(Page { limit, offset })
     }
 
+    /// A query string of `limit` and `offset` only.
+    pub(crate) fn page_only(q: Result<Query<HashMap<String, String>>, QueryRejection>) -> ApiResult<Page> {
+        let mut p = Self::from(q)?;
+        let page = p.page()?;
+        p.done(&["limit", "offset"])?;
+        Ok(page)
+    }
+
     /// Rejects parameters nobody took.
     pub(crate) fn done(self, known: &[&str]) -> ApiResult<()> {
         let mut left: Vec<&String> = self.0.keys().collect();

@@ -50,9 +50,7 @@ pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<HashMap<String, String>>, QueryRejection>,
 ) -> ApiResult<Json<Value>> {
-    let mut p = Params::from(q)?;
-    let page = p.page()?;
-    p.done(&["limit", "offset"])?;
+    let page = Params::page_only(q)?;
     let (rows, total) = app.store.list_suites(page).await?;
     let mut items = Vec::with_capacity(rows.len());
     for s in &rows {

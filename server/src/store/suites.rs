@@ -283,3 +283,63 @@ impl Store {
             .await?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_suite_run_is_stored_with_its_cases_failures_and_runs_and_an_interrupted_one_errs() {
+        let dir = std::env::temp_dir().join(format!("hssv-store-suites-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir.join("hssv.db")).await.unwrap();
+        let id = store.create_suite("regression", "schedule", Some(100), 130).await.unwrap();
+        let (rows, total) = store.list_suites(Page { limit: 10, offset: 0 }).await.unwrap();
+        assert_eq!((total, rows[0].status.as_str(), rows[0].scheduled_at), (1, "running", Some(100)));
+        let failure = SuiteFailure {
+            scenario: "steps".into(),
+            kind: "regression".into(),
+            metric: Some("overshoot_pct_max".into()),
+            measured: Some(41.0),
+            baseline: Some(12.5),
+            bound: Some("±max(3, 15%) = ±3 %".into()),
+            message: "overshoot_pct_max moved".into(),
+        };
+        let case = |name: &str, verdict: &str, failures: Vec<SuiteFailure>| SuiteCase {
+            name: name.into(),
+            scenario: name.into(),
+            kind: "run".into(),
+            verdict: verdict.into(),
+            time_s: 0.1,
+            metrics: BTreeMap::from([("overshoot_pct_max".to_string(), 41.0)]),
+            run_ids: Vec::new(),
+            failures,
+        };
+        let result = SuiteResult {
+            status: "failed".into(),
+            cases: vec![case("gust", "pass", vec![]), case("steps", "fail", vec![failure.clone()])],
+            error: None,
+            finished_at: 200,
+        };
+        store.finish_suite(id, &result).await.unwrap();
+        let row = store.suite(id).await.unwrap().unwrap();
+        assert_eq!((row.status.as_str(), row.total, row.failed, row.errors), ("failed", 2, 1, 0));
+        assert_eq!(store.suite_failures(id).await.unwrap(), vec![failure]);
+        assert_eq!(store.suite_cases(id).await.unwrap(), result.cases);
+        assert!(
+            store.link_suite_runs(id, &[42]).await.is_err(),
+            "a run that does not exist cannot be linked"
+        );
+
+        let other = store.create_suite("regression", "manual", None, 300).await.unwrap();
+        assert_eq!(store.interrupt_suites(400, "stopped").await.unwrap(), 1);
+        let row = store.suite(other).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.error.as_deref(), row.finished_at),
+            ("error", Some("stopped"), Some(400))
+        );
+        store.close().await;
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

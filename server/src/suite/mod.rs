@@ -56,7 +56,10 @@ pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiRe
         let mut running = app.suites.running.lock().unwrap_or_else(PoisonError::into_inner);
         if let Some(other) = *running {
             let which = if other > 0 { format!("suite run {other} is") } else { "a suite run is".into() };
-            return Err(ApiError::conflict("suite_running", format!("{which} still running; one runs at a time")));
+            return Err(ApiError::conflict(
+                "suite_running",
+                format!("{which} still running; one runs at a time"),
+            ));
         }
         // Claimed before the await so two triggers cannot both start; the id follows.
         *running = Some(0);
@@ -149,12 +152,7 @@ pub fn case_request(suite: &Suite, job: &Job) -> Result<RunRequest, String> {
     let source = std::fs::read_to_string(&s.path).map_err(|e| format!("{}: {e}", s.path.display()))?;
     let plan = serde_json::to_value(&job.plan).map_err(|e| format!("{}: the plan: {e}", s.name))?;
     let name = if job.robust.is_some() { format!("{}.robust", s.name) } else { s.name.clone() };
-    Ok(RunRequest {
-        source: Some(source),
-        name: Some(name),
-        plan: Some(plan),
-        ..RunRequest::default()
-    })
+    Ok(RunRequest { source: Some(source), name: Some(name), plan: Some(plan), ..RunRequest::default() })
 }
 
 /// Submits every job to the queue, waits for all, and reads each back for judging.

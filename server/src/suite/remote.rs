@@ -79,8 +79,14 @@ pub async fn obtain(
     let mut pending: Vec<i64> = run_of.values().copied().collect();
     pending.sort_unstable();
     while !pending.is_empty() {
+        // Runs start in submission order: once one is still going, the later ones wait for
+        // the next round (a round asks about the finished ones and one more).
         let mut still = Vec::new();
         for id in pending {
+            if !still.is_empty() {
+                still.push(id);
+                continue;
+            }
             let v = ok(client.get(&format!("/api/v1/runs/{id}")).await?, &format!("run {id}"))?.json()?;
             if matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted")) {
                 runs.insert(id, v);
