@@ -191,6 +191,12 @@ async fn without_a_schedule_or_test_clock_the_endpoints_refuse_clearly() {
     assert_problem(&s.get("/api/v1/test/clock").await, 403, "test_clock_off");
     assert_problem(&s.post("/api/v1/suites", &json!({})).await, 409, "no_suite");
     assert_problem(&s.post("/api/v1/suites", &json!({"trigger": "weekly"})).await, 400, "invalid_request");
+    assert_problem(&s.post("/api/v1/suites", &json!([1])).await, 400, "invalid_request");
+    assert_problem(
+        &s.post("/api/v1/suites", &json!({"trigger": "manual", "dir": "/etc"})).await,
+        400,
+        "invalid_request",
+    );
     let bad = json!({"trigger": "cli", "name": "x", "status": "great", "cases": []});
     assert_problem(&s.post("/api/v1/suites", &bad).await, 400, "invalid_request");
     let bad = json!({"trigger": "cli", "name": "x", "status": "passed", "cases": [{"name": "a", "scenario": "a",

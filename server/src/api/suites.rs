@@ -103,6 +103,9 @@ pub(super) async fn create(
 ) -> ApiResult<(StatusCode, Json<Value>)> {
     let body = body.map_err(body_error)?;
     let value: Value = if body.iter().all(u8::is_ascii_whitespace) { json!({}) } else { parse_json(&body)? };
+    if !value.is_object() {
+        return Err(ApiError::invalid(format!("the body must be a JSON object, got {value}")));
+    }
     let trigger = value.get("trigger").and_then(Value::as_str).unwrap_or("manual");
     match trigger {
         "manual" => {
