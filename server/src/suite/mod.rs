@@ -179,38 +179,32 @@ async fn obtain(
     }
     let ids: Vec<i64> = run_of.values().copied().collect();
     app.store.link_suite_runs(id, &ids).await.map_err(|e| e.to_string())?;
-    for run in &ids {
-        loop {
-            let row = app.store.run(*run).await.map_err(|e| e.to_string())?;
-            if row.is_none_or(|r| r.status().is_final()) {
-                break;
-            }
-            tokio::time::sleep(POLL).await;
-        }
-    }
+    // Each run is read back as soon as it has ended, on a blocking thread, while the
+    // later ones still run (the recordings' JSON is most of the cost).
+    let mut reading = Vec::new();
     for job in jobs {
         let Some(&run) = run_of.get(&job.key()) else { continue };
+        while !app.store.run(run).await.map_err(|e| e.to_string())?.is_none_or(|r| r.status().is_final()) {
+            tokio::time::sleep(POLL).await;
+        }
         let v = crate::api::run_details(app, run).await.map_err(|e| e.message)?;
-        let file = app
-            .store
-            .artifacts(run)
-            .await
-            .map_err(|e| e.to_string())?
-            .into_iter()
-            .rev()
-            .find(|a| a.kind == "mcap");
-        let data = app.config.data.clone();
+        let artifacts = app.store.artifacts(run).await.map_err(|e| e.to_string())?;
+        let file =
+            artifacts.into_iter().rev().find(|a| a.kind == "mcap").map(|a| app.config.data.join(a.path));
         let job = job.clone();
-        let e = tokio::task::spawn_blocking(move || {
-            let rec = match file {
-                Some(a) => runner::record::read(data.join(&a.path)).map_err(|e| e.to_string()),
-                None => Err("the run left no recording".into()),
-            };
-            executed(&job, &v, rec)
-        })
-        .await
-        .map_err(|e| format!("reading run {run} failed: {e}"))?;
-        out.push(e);
+        reading.push((
+            run,
+            tokio::task::spawn_blocking(move || {
+                let rec = match file {
+                    Some(path) => runner::record::read(path).map_err(|e| e.to_string()),
+                    None => Err("the run left no recording".into()),
+                };
+                executed(&job, &v, rec)
+            }),
+        ));
+    }
+    for (run, task) in reading {
+        out.push(task.await.map_err(|e| format!("reading run {run} failed: {e}"))?);
     }
     Ok((out, run_of))
 }

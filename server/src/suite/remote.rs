@@ -10,7 +10,7 @@ use crate::store::SuiteCase;
 use runner::campaign::RunResult;
 use runner::regress::{Executed, Job, JobKey, Suite, Trace, finish};
 use runner::verdict::Verdict;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::collections::HashMap;
 use std::time::Duration;
 
@@ -74,51 +74,43 @@ pub async fn obtain(
             None => out.push(refused(job, "the server created no run".into())),
         }
     }
+    // Each run is read back as soon as it has ended (downloaded here, parsed on a blocking
+    // thread while the later ones still run); the runs start in submission order.
     let total = run_of.len();
-    let mut runs: HashMap<i64, Value> = HashMap::new();
-    let mut pending: Vec<i64> = run_of.values().copied().collect();
-    pending.sort_unstable();
-    while !pending.is_empty() {
-        // Runs start in submission order: once one is still going, the later ones wait for
-        // the next round (a round asks about the finished ones and one more).
-        let mut still = Vec::new();
-        for id in pending {
-            if !still.is_empty() {
-                still.push(id);
-                continue;
-            }
+    let tmp = std::env::temp_dir().join(format!("hssv-regress-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    let mut reading = Vec::new();
+    for job in jobs {
+        let Some(&id) = run_of.get(&job.key()) else { continue };
+        let v = loop {
             let v = ok(client.get(&format!("/api/v1/runs/{id}")).await?, &format!("run {id}"))?.json()?;
             if matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted")) {
-                runs.insert(id, v);
-                progress(runs.len(), total);
-            } else {
-                still.push(id);
+                break v;
             }
-        }
-        pending = still;
-        if !pending.is_empty() {
             tokio::time::sleep(POLL).await;
-        }
-    }
-    let tmp = std::env::temp_dir().join(format!("hssv-regress-{}.mcap", std::process::id()));
-    for job in jobs {
-        let Some(id) = run_of.get(&job.key()) else { continue };
-        let v = &runs[id];
-        let rec = match client.get(&format!("/api/v1/runs/{id}/mcap")).await? {
-            r if r.status == 200 => std::fs::write(&tmp, &r.body)
-                .map_err(|e| format!("{}: {e}", tmp.display()))
-                .and_then(|()| runner::record::read(&tmp).map_err(|e| e.to_string())),
+        };
+        let file = tmp.join(format!("run-{id}.mcap"));
+        let saved = match client.get(&format!("/api/v1/runs/{id}/mcap")).await? {
+            r if r.status == 200 => {
+                std::fs::write(&file, &r.body).map_err(|e| format!("{}: {e}", file.display()))
+            }
             r => Err(r.problem()),
         };
         let job = job.clone();
-        let v = v.clone();
-        out.push(
-            tokio::task::spawn_blocking(move || executed(&job, &v, rec))
-                .await
-                .map_err(|e| format!("reading run {id} failed: {e}"))?,
-        );
+        reading.push((
+            id,
+            tokio::task::spawn_blocking(move || {
+                let rec = saved.and_then(|()| runner::record::read(&file).map_err(|e| e.to_string()));
+                let _ = std::fs::remove_file(&file);
+                executed(&job, &v, rec)
+            }),
+        ));
+        progress(reading.len(), total);
     }
-    let _ = std::fs::remove_file(&tmp);
+    for (id, task) in reading {
+        out.push(task.await.map_err(|e| format!("reading run {id} failed: {e}"))?);
+    }
+    let _ = std::fs::remove_dir(&tmp);
     Ok((out, run_of))
 }
 
