@@ -11,6 +11,7 @@ mod queue;
 mod runs;
 mod scenarios;
 mod tokens;
+mod suites;
 mod vehicles;
 
 pub(crate) use tokens::token_json;
@@ -29,6 +30,8 @@ use std::sync::Arc;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
+
+pub(crate) use runs::details as run_details;
 
 /// The landing page: how to submit a first scenario.
 const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
@@ -106,6 +109,9 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(tokens::list, tokens::create))
         .routes(routes!(tokens::revoke))
         .routes(routes!(metrics::get))
+        .routes(routes!(suites::list, suites::create))
+        .routes(routes!(suites::get))
+        .routes(routes!(suites::clock_get, suites::clock_post))
 }
 
 /// The OpenAPI document as JSON.
@@ -210,6 +216,14 @@ impl Params {
             return Err(ApiError::invalid(format!("offset must be >= 0, got {offset}")));
         }
         Ok(Page { limit, offset })
+    }
+
+    /// A query string of `limit` and `offset` only.
+    pub(crate) fn page_only(q: Result<Query<HashMap<String, String>>, QueryRejection>) -> ApiResult<Page> {
+        let mut p = Self::from(q)?;
+        let page = p.page()?;
+        p.done(&["limit", "offset"])?;
+        Ok(page)
     }
 
     /// Rejects parameters nobody took.

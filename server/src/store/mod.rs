@@ -12,6 +12,7 @@ mod runs;
 mod scenarios;
 mod vehicles;
 mod tokens;
+mod suites;
 
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
@@ -22,6 +23,7 @@ pub use runs::{
 pub use scenarios::{ScenarioRow, VersionRow};
 pub use vehicles::{NewVehicle, VehicleRow};
 pub use tokens::TokenRow;
+pub use suites::{SuiteCase, SuiteFailure, SuiteResult, SuiteRow};
 
 use sqlx::SqlSafeStr;
 use sqlx::migrate::{Migration, MigrationType, Migrator};
@@ -34,8 +36,9 @@ use std::time::Duration;
 /// The migrations compiled into this binary, oldest first: (version, description, SQL).
 const MIGRATIONS: &[(i64, &str, &str)] = &[
     (1, "initial", include_str!("../../../migrations/0001_initial.sql")),
-    (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
     (2, "tokens", include_str!("../../../migrations/0002_tokens.sql")),
+    (3, "suites", include_str!("../../../migrations/0003_suites.sql")),
+    (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
 ];
 
 /// Read-only connections for queries (writes go through the one writer).
