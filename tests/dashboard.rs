@@ -204,10 +204,41 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
     }
 }
 
+/// `hssv` with `args` and the token in `HSSV_TOKEN`; its exit code and output.
+fn hssv(args: &[&str], token: &str) -> (Option<i32>, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_hssv")).args(args).env("HSSV_TOKEN", token).output().unwrap();
+    (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+}
+
+/// Two nightly suites stored through `hssv regress --server`: one passing, then one where a
+/// tripled outer gain moves `overshoot_pct_max` past its baseline (for the Trends page).
+fn store_suites(s: &Server, token: &str) {
+    let dir = s.data.parent().unwrap().join("suite");
+    std::fs::create_dir_all(&dir).unwrap();
+    let step = "describe(\"one 5° step and back\");\nsettle(1.0);\npitch_to(deg(5.0));  hold(2.0);\n\
+                pitch_to(deg(0.0));  hold(1.0);\nexpect(\"overshoot_pct_max\", \"<\", 200.0);\n";
+    std::fs::write(dir.join("step.rhai"), step).unwrap();
+    std::fs::write(
+        dir.join("baseline.json"),
+        r#"{"format": "hssv-regression-baseline", "version": 1, "scenarios": {}}"#,
+    )
+    .unwrap();
+    let d = dir.to_str().unwrap();
+    let (code, out) = hssv(&["regress", d, "--update-baseline"], token);
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
+    assert_eq!(code, Some(0), "{out}");
+    let worse = step.replace("settle(1.0);", "set(\"controller.outer_kp\", 6.0);\nsettle(1.0);");
+    std::fs::write(dir.join("step.rhai"), worse).unwrap();
+    let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
+    assert_eq!(code, Some(1), "{out}");
+}
+
 /// With auth on: the operator signs in with its token; a viewer's token shows no controls.
 #[test]
 fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
     let (s, operator) = Server::start_auth("dashboard_browser");
     let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
+    store_suites(&s, &operator);
     run_browser(&s, &operator, &viewer);
 }

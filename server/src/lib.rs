@@ -13,14 +13,17 @@ pub mod client;
 pub mod clock;
 pub mod compile;
 pub mod config;
+pub mod cron;
 pub mod error;
 pub mod limits;
 pub mod live;
 pub mod logging;
 pub mod metrics;
 pub mod queue;
+pub mod schedule;
 pub mod store;
 pub mod submission;
+pub mod suite;
 
 pub use config::Config;
 
@@ -40,6 +43,9 @@ pub struct App {
     pub config: Arc<Config>,
     /// The per-token request rate (`[limits]`).
     pub rate: Arc<limits::RateLimiter>,
+    /// The time the suite schedule keeps (a test clock with `test_clock = true`).
+    pub clock: clock::Clock,
+    pub suites: Arc<suite::Suites>,
 }
 
 /// A server that is listening: its address, and a way to stop it.
@@ -92,8 +98,24 @@ pub async fn start(config: Config) -> Result<Running, String> {
     let rate = Arc::new(limits::RateLimiter::new(config.limits.rate_per_s, config.limits.rate_burst));
     let grace = Duration::from_secs_f64(config.shutdown_grace_s);
     tracing::info!(%addr, auth = !config.no_auth, "listening");
-    let app =
-        App { store: store.clone(), hub: hub.clone(), queue: queue.clone(), config: Arc::new(config), rate };
+    let interrupted = store
+        .interrupt_suites(clock::now_ms(), "the server stopped while the suite ran")
+        .await
+        .map_err(|e| e.to_string())?;
+    if interrupted > 0 {
+        eprintln!("hssv serve: {interrupted} suite run(s) left running by the last server marked error");
+    }
+    let clock = if config.test_clock { clock::Clock::test(clock::now_ms()) } else { clock::Clock::system() };
+    let app = App {
+        store: store.clone(),
+        hub: hub.clone(),
+        queue: queue.clone(),
+        config: Arc::new(config),
+        rate,
+        clock,
+        suites: Arc::default(),
+    };
+    let schedule = schedule::spawn(app.clone());
     let router = api::router(app);
     let (stop, mut stopped) = tokio::sync::watch::channel(false);
     let task = tokio::spawn(async move {
@@ -104,6 +126,9 @@ pub async fn start(config: Config) -> Result<Running, String> {
             }
             // Runs stop and store themselves while the API still answers; then the live
             // connections close and the listener drains.
+            if let Some(s) = schedule {
+                s.abort();
+            }
             tracing::info!("stopping: no new runs; running ones have {grace:?} to finish");
             queue.shut_down(grace, SHUTDOWN_STORE).await;
             hub.shut_down();

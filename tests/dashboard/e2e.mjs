@@ -212,6 +212,12 @@ try {
   await page.waitForSelector('[data-testid=trend-plot] canvas');
   const trendRows = await page.$$eval('[data-testid=trend-points] tbody tr', (r) => r.length);
   assert.equal(trendRows, 2, `trend points ${trendRows}`);
+  // The nightly suites: the newest night failed (red, with the metric that moved), the one before passed.
+  await page.waitForSelector('[data-testid=suites]');
+  const nights = await page.$$eval('[data-testid=suite-row]', (rows) => rows.map((r) => ({ failed: r.classList.contains('failed'), text: r.textContent })));
+  assert.equal(nights.length, 2, JSON.stringify(nights));
+  assert.ok(nights[0].failed && /step: overshoot_pct_max = /.test(nights[0].text), JSON.stringify(nights[0]));
+  assert.ok(!nights[1].failed && /pass/.test(nights[1].text), JSON.stringify(nights[1]));
   await shot(page, 'trends');
 
   step('a viewer sees no submit, abort or upload controls');

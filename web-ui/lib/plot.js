@@ -19,7 +19,10 @@ export function chart(el, spec, data) {
   if (spec.x && spec.x.log) scales.x.distr = 3;
   if (spec.y && spec.y.range) scales.y = { range: spec.y.range };
   const yExtra = { scale: 'y' };
-  if (spec.y.digits) yExtra.values = (u, splits) => splits.map((v) => (v === null ? '' : Number(v.toPrecision(spec.y.digits)).toString()));
+  if (spec.y.digits) {
+    yExtra.values = (u, splits) => splits.map((v) => (v === null ? '' : Number(v.toPrecision(spec.y.digits)).toString()));
+    yExtra.size = 30 + 9 * spec.y.digits;
+  }
   const axes = [axis((spec.x && spec.x.label) || 'time [s]'), axis(spec.y.label, yExtra)];
   if (spec.y2) {
     scales.y2 = spec.y2.range ? { range: spec.y2.range } : {};

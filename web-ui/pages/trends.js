@@ -17,7 +17,8 @@ async function suites(box) {
     h('td', {}, `#${x.id}`), h('td', {}, when(x.started_at)), h('td', {}, x.trigger), h('td', {}, badge({ verdict: x.status === 'passed' ? 'pass' : x.status === 'failed' ? 'fail' : x.status })),
     h('td', { class: 'num' }, `${x.failed ?? 0} / ${x.total ?? 0}`),
     h('td', {}, (x.failures || []).map((f) => h('div', { class: 'error' },
-      `${f.scenario}: ${f.metric} = ${fmt(f.measured, 4)} (baseline ${fmt(f.baseline, 4)}, bound ${f.bound ?? '—'})`)))));
+      f.metric ? `${f.scenario}: ${f.metric} = ${fmt(f.measured, 4)} (baseline ${fmt(f.baseline, 4)}, bound ${f.bound ?? '—'})`
+        : `${f.scenario}: ${f.message || f.kind}`)))));
   box.append(table(['suite', 'started', 'trigger', 'status', 'failed / total', 'what moved'], rows, { 'data-testid': 'suites' }));
 }
 

@@ -10,6 +10,7 @@ mod campaigns;
 mod controllers;
 mod runs;
 mod scenarios;
+mod suites;
 mod tokens;
 mod trends;
 mod vehicles;
@@ -21,6 +22,7 @@ pub use runs::{
     RunStatus, Submission, Submitted, status_event,
 };
 pub use scenarios::{ScenarioRow, VersionRow};
+pub use suites::{SuiteCase, SuiteFailure, SuiteResult, SuiteRow};
 pub use tokens::TokenRow;
 pub use trends::TrendPoint;
 pub use vehicles::{NewVehicle, VehicleRow};
@@ -36,8 +38,9 @@ use std::time::Duration;
 /// The migrations compiled into this binary, oldest first: (version, description, SQL).
 const MIGRATIONS: &[(i64, &str, &str)] = &[
     (1, "initial", include_str!("../../../migrations/0001_initial.sql")),
-    (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
     (2, "tokens", include_str!("../../../migrations/0002_tokens.sql")),
+    (3, "suites", include_str!("../../../migrations/0003_suites.sql")),
+    (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
 ];
 
 /// Read-only connections for queries (writes go through the one writer).
