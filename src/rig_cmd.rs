@@ -56,6 +56,27 @@ pub struct RigEmulatorArgs {
     /// Send this % of RDT datagrams after the next one.
     #[arg(long)]
     reorder_pct: Option<f64>,
+    /// Drop every RDT datagram for `--loss-burst-ms` from this many seconds of streaming on.
+    #[arg(long)]
+    loss_burst_after_s: Option<f64>,
+    /// Length of the loss burst, ms (default 200).
+    #[arg(long)]
+    loss_burst_ms: Option<f64>,
+    /// Stop sending link STATUS after this many seconds of streaming.
+    #[arg(long)]
+    link_loss_after_s: Option<f64>,
+    /// Damage every link STATUS (bad CRC-32) after this many seconds of streaming.
+    #[arg(long)]
+    corrupt_after_s: Option<f64>,
+    /// Tunnel speed reported in STATUS, m/s (default the vehicle's).
+    #[arg(long)]
+    tunnel_speed_m_s: Option<f64>,
+    /// Print each change of servo and gust command (and the watchdog) on stdout.
+    #[arg(long)]
+    log_commands: bool,
+    /// Run the emulator's thread with SCHED_FIFO where allowed.
+    #[arg(long)]
+    realtime: bool,
 }
 
 /// Runs the emulator until `--exit-after-s` or until killed; returns its figures as text.
@@ -74,6 +95,11 @@ pub fn run(a: RigEmulatorArgs) -> runner::Result<String> {
         (&mut f.stall_after_s, a.stall_after_s),
         (&mut f.saturate_after_s, a.saturate_after_s),
         (&mut f.bad_status_after_s, a.bad_status_after_s),
+        (&mut f.loss_burst_after_s, a.loss_burst_after_s),
+        (&mut f.loss_burst_ms, a.loss_burst_ms),
+        (&mut f.link_loss_after_s, a.link_loss_after_s),
+        (&mut f.corrupt_after_s, a.corrupt_after_s),
+        (&mut c.tunnel_speed_m_s, a.tunnel_speed_m_s),
     ] {
         if src.is_some() {
             *dst = src;
@@ -81,6 +107,8 @@ pub fn run(a: RigEmulatorArgs) -> runner::Result<String> {
     }
     set!(c.rdt_port => a.rdt_port, c.link_port => a.link_port, c.rate_hz => a.rate_hz,
          c.seed => a.seed, c.records_per_packet => a.records_per_packet);
+    c.log_commands |= a.log_commands;
+    c.realtime |= a.realtime;
     if let Some(h) = a.host {
         c.host = h;
     }

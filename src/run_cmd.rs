@@ -43,6 +43,7 @@ pub fn run(args: &RunArgs) -> runner::Result<(String, u8)> {
         threads: 0,
         stop: None,
         realtime: false,
+        rig: None,
     };
     let total = plan.run_count();
     let bar = (std::io::stderr().is_terminal() && !args.json).then(|| {

@@ -30,6 +30,8 @@ pub struct RunOptions {
     pub stop: Option<crate::engine::StopFlag>,
     /// Pace simulated runs to wall-clock time (a live demo; rig runs always are).
     pub realtime: bool,
+    /// The rig a `rig` run flies (the server's `[rig]`); None: rig runs end in error.
+    pub rig: Option<crate::rig::RigConfig>,
 }
 
 /// The result of one run: what was run, what it measured and how it was judged.
@@ -47,6 +49,9 @@ pub struct RunResult {
     pub artifact: Option<PathBuf>,
     /// Why the run could not be completed (verdict `error`).
     pub error: Option<String>,
+    /// A rig run aborted by the safety layer or the operator (verdict `aborted`): why, and when.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub abort_reason: Option<String>,
     pub seed: u64,
     pub backend: String,
     pub vehicle: String,
@@ -76,6 +81,7 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
         checks: Vec::new(),
         artifact: None,
         error: Some(e.to_string()),
+        abort_reason: None,
         seed: point.config.seed,
         backend: point.config.backend.name().into(),
         vehicle: point.config.vehicle.clone(),
@@ -97,6 +103,12 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     let mut spec = RunSpec::from_plan(point)?;
     spec.stop = opts.stop.clone();
     spec.realtime = opts.realtime;
+    spec.rig = opts.rig.clone();
+    let on_rig = point.config.backend == crate::plan::Backend::Rig;
+    if on_rig && let Some(rig) = &spec.rig {
+        // The first part of the pre-run gate: before a recording exists or anything connects.
+        crate::safety::gate::check_plan(point, &rig.gate)?;
+    }
     let (index, params) = params_of(point);
     let prediction = spec.predict()?;
     let controller_hash = spec.controller.content_hash();
@@ -140,15 +152,26 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     let (mut checks, mut verdict) =
         evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
     let error = outcome.stats.stopped_at.map(|t| format!("stopped at {t:.3} s before the end of the run"));
+    let abort_reason = match (outcome.stats.tripped, outcome.stats.stopped_at) {
+        (Some((t, trip)), _) => {
+            Some(format!("{trip} (at {t:.3} s; surfaces commanded to neutral, gust off)"))
+        }
+        (None, Some(t)) if on_rig => {
+            Some(format!("operator abort at {t:.3} s (surfaces commanded to neutral, gust off)"))
+        }
+        _ => None,
+    };
+    let error = error.or_else(|| abort_reason.clone());
+    let ended_at = outcome.stats.stopped_at.or(outcome.stats.tripped.map(|(t, _)| t));
     if let Some(msg) = &error {
         verdict = Verdict::Aborted;
         checks.push(Check {
             name: "run completed".into(),
             kind: "run".into(),
             verdict,
-            measured: outcome.stats.stopped_at,
+            measured: ended_at,
             bound: format!(">= {} s", point.timeline.duration_s),
-            first_failure_s: outcome.stats.stopped_at,
+            first_failure_s: ended_at,
             at: None,
             message: msg.clone(),
         });
@@ -166,6 +189,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         checks,
         artifact,
         error,
+        abort_reason,
         seed: spec.seed,
         backend: point.config.backend.name().into(),
         vehicle: spec.vehicle.config.name.clone(),

@@ -48,11 +48,23 @@ pub struct Sample {
     pub gust: Gust,
 }
 
+pub use crate::record::Level;
+
 /// Where the loop publishes. Implementations must return at once (drop, never wait).
 pub trait Telemetry {
     fn sample(&mut self, s: &Sample);
     /// A marker or state change, e.g. "gust on"; `t` in s.
     fn event(&mut self, _t: f64, _text: &str) {}
+    /// An event with its severity (faults are warnings, trips errors); default: `event`.
+    fn log(&mut self, t: f64, _level: Level, text: &str) {
+        self.event(t, text);
+    }
+    /// The safety layer aborted the run at `t` for `reason` (issue 8); default: an error event.
+    fn abort(&mut self, t: f64, reason: &str) {
+        self.log(t, Level::Error, reason);
+    }
+    /// Loop timing so far of a real-time run (about once a second); default: ignored.
+    fn timing(&mut self, _t: f64, _timing: &LoopTiming) {}
 }
 
 impl Telemetry for Vec<Sample> {
@@ -71,6 +83,8 @@ pub struct LoopStats {
     pub stopped_at: Option<f64>,
     /// Period jitter and overruns, for a real-time run.
     pub timing: Option<LoopTiming>,
+    /// The safety monitor aborted the run at this time (s) for this reason (rig runs).
+    pub tripped: Option<(f64, crate::safety::Trip)>,
 }
 
 /// How many whole plant steps make `period`, or an error naming both.
@@ -123,8 +137,18 @@ pub fn fly<P: Plant, T: Telemetry>(
     for k in 0..=steps {
         if let Some(p) = pacer.as_mut() {
             p.wait(k);
+            if k % 1000 == 999 {
+                telemetry.timing(k as f64 * h, &p.timing());
+            }
         }
         let t = k as f64 * h;
+        // Read every step, so an operator abort takes effect within one step.
+        if cfg.stop.as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
+            stats.stopped_at = Some(t);
+            plant.safe_stop(t);
+            telemetry.log(t, Level::Warning, "stopped");
+            break;
+        }
         for e in cursor.advance(t) {
             match &e.action {
                 Action::GustOn { .. } | Action::GustOff => {
@@ -150,13 +174,8 @@ pub fn fly<P: Plant, T: Telemetry>(
                 use std::fmt::Write;
                 text.clear();
                 let _ = write!(text, "{e}");
-                telemetry.event(t, &text);
+                telemetry.log(t, e.level(), &text);
             });
-            if cfg.stop.as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) {
-                stats.stopped_at = Some(t);
-                telemetry.event(t, "stopped");
-                break;
-            }
             let s = &obs.state;
             q_ref = cascade.outer_kp() * (theta_ref - s.theta);
             let want = trim.surfaces.cav + cascade.step(theta_ref, s.theta, s.q);
@@ -177,6 +196,16 @@ pub fn fly<P: Plant, T: Telemetry>(
         }
         obs = plant.step(t + h);
         stats.steps += 1;
+        // The safety hook (rig runs): any trip ends the run with the surfaces to neutral.
+        if let Some(trip) = plant.check(t + h) {
+            plant.safe_stop(t + h);
+            use std::fmt::Write;
+            text.clear();
+            let _ = write!(text, "abort: {trip}");
+            telemetry.abort(t + h, &text);
+            stats.tripped = Some((t + h, trip));
+            break;
+        }
     }
     stats.timing = pacer.map(|p| p.timing());
     Ok(stats)

@@ -19,6 +19,7 @@ pub mod record;
 pub mod regress;
 pub mod report;
 pub mod rig;
+pub mod safety;
 pub mod scalar;
 pub mod scenario;
 pub mod transducer;

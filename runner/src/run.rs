@@ -53,6 +53,18 @@ impl<A: Telemetry, B: Telemetry> Telemetry for Tee<'_, A, B> {
         self.0.event(t, text);
         self.1.event(t, text);
     }
+    fn log(&mut self, t: f64, level: crate::engine::Level, text: &str) {
+        self.0.log(t, level, text);
+        self.1.log(t, level, text);
+    }
+    fn abort(&mut self, t: f64, reason: &str) {
+        self.0.abort(t, reason);
+        self.1.abort(t, reason);
+    }
+    fn timing(&mut self, t: f64, timing: &crate::pacer::LoopTiming) {
+        self.0.timing(t, timing);
+        self.1.timing(t, timing);
+    }
 }
 
 /// A sink that drops everything (no recorder).
@@ -147,18 +159,24 @@ impl RunSpec {
                 let rig = self.rig.as_ref().ok_or_else(|| {
                     Error::Config("no rig configured: a rig run needs a [rig] configuration".into())
                 })?;
-                let lin = linearize(&self.vehicle, &t);
-                let backend = crate::rig::RigBackend::connect(rig, &self.vehicle, t.surfaces)?;
-                let mount = backend.mount();
-                let tare = (0.2 / cfg.step_s).round() as usize;
-                let mut plant = HybridPlant::new(backend, mount, &lin, &t, cfg.step_s, tare);
-                fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
+                let run = crate::rig::realtime::RigRun {
+                    rig,
+                    vehicle: &self.vehicle,
+                    controller: &self.controller,
+                    trim: &t,
+                    timeline: &self.timeline,
+                    cfg: &cfg,
+                    expected_samples: sample_count(&self.timeline, &cfg)?,
+                };
+                crate::rig::realtime::fly_rig(&run, &mut cascade, &mut sink)?
             }
         };
         let set = MetricSettings::spec(t.state.theta);
         let mut metrics = compute(&trace, &prediction, &self.timeline.steps, &set);
         if let Some(timing) = stats.timing {
+            metrics.values.insert("loop_jitter_p50_us".into(), timing.jitter_p50_us);
             metrics.values.insert("loop_jitter_p99_us".into(), timing.jitter_p99_us);
+            metrics.values.insert("loop_jitter_max_us".into(), timing.jitter_max_us);
             metrics.values.insert("loop_overruns".into(), timing.overruns as f64);
         }
         Ok(RunOutcome { trace, prediction, metrics, stats })

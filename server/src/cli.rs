@@ -146,7 +146,7 @@ async fn run_state(client: &Client, id: i64) -> Result<Value, String> {
 }
 
 fn final_status(s: &str) -> bool {
-    matches!(s, "done" | "cancelled" | "interrupted")
+    matches!(s, "done" | "cancelled" | "interrupted" | "aborted")
 }
 
 /// Follows runs until all have ended, printing progress; returns the worst exit code.

@@ -33,6 +33,9 @@ pub struct Config {
     pub live_default_rate_hz: f64,
     /// Highest live telemetry rate a client may ask for, Hz.
     pub live_max_rate_hz: f64,
+    /// The rig (`[rig]`, the `RigConfig` TOML of docs/rig-protocol.md): transducer and link
+    /// addresses, limits, watchdogs, gate floors. Without it rig runs end in error.
+    pub rig: Option<runner::rig::RigConfig>,
 }
 
 impl Default for Config {
@@ -45,6 +48,7 @@ impl Default for Config {
             scenario_lib: None,
             live_default_rate_hz: DEFAULT_LIVE_RATE_HZ,
             live_max_rate_hz: 1000.0,
+            rig: None,
         }
     }
 }
@@ -71,6 +75,9 @@ impl Config {
                 "live_default_rate_hz and live_max_rate_hz must be > 0, got {} and {}",
                 self.live_default_rate_hz, self.live_max_rate_hz
             ));
+        }
+        if let Some(rig) = &self.rig {
+            rig.validate().map_err(|e| format!("[rig]: {e}"))?;
         }
         if self.scenario_lib.is_none() {
             let lib = PathBuf::from("scenarios/lib");

@@ -69,7 +69,8 @@ pub async fn start(config: Config) -> Result<Running, String> {
     let config = Config { data, ..config };
     let store = store::Store::open(&config.db_path()).await.map_err(|e| e.to_string())?;
     let hub = Arc::new(live::Hub::new(config.live_default_rate_hz, config.live_max_rate_hz));
-    let queue = queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots)
+    let rig = config.rig.clone();
+    let queue = queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots, rig)
         .await
         .map_err(|e| e.to_string())?;
     let addr = config.bind_addr()?;

@@ -20,7 +20,8 @@ use crate::clock::{now_us, rfc3339};
 use crate::store::RunStatus;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket};
 use futures_util::{SinkExt, StreamExt};
-use runner::engine::{Sample, StopFlag, Telemetry};
+use runner::engine::{Level, Sample, StopFlag, Telemetry};
+use runner::pacer::LoopTiming;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::HashMap;
@@ -162,7 +163,8 @@ impl Hub {
         let capacity = if realtime { expected_samples.saturating_add(1024) } else { FAST_RUN_CHANNEL };
         let (tx, rx) = mpsc::channel(capacity.max(16));
         let (btx, watchers) = self.channel(run);
-        let sink = LiveSink { tx, watchers, realtime, dropped: 0, events: Vec::new() };
+        let status = self.status.clone();
+        let sink = LiveSink { tx, watchers, realtime, dropped: 0, events: Vec::new(), run, status };
         let task = tokio::spawn(forward(run, rx, btx, realtime, stop));
         (sink, task)
     }
@@ -172,6 +174,8 @@ impl Hub {
 enum Item {
     Sample(Sample, i64),
     Event(f64, String),
+    /// A ready frame (an abort, loop timing).
+    Json(f64, String),
 }
 
 /// The loop's live publisher: `try_send` into the run's bounded channel, dropping when it
@@ -182,8 +186,11 @@ pub struct LiveSink {
     realtime: bool,
     /// Samples dropped because the channel was full.
     pub dropped: u64,
-    /// The loop's markers (run time, text), stored as the run's events.
-    pub events: Vec<(f64, String)>,
+    /// The loop's markers (run time, severity, text), stored as the run's events.
+    pub events: Vec<(f64, Level, String)>,
+    run: i64,
+    /// The status broadcast: a safety trip is announced to every status subscriber at once.
+    status: broadcast::Sender<Utf8Bytes>,
 }
 
 impl Telemetry for LiveSink {
@@ -197,8 +204,30 @@ impl Telemetry for LiveSink {
     }
 
     fn event(&mut self, t: f64, text: &str) {
-        self.events.push((t, text.to_string()));
+        self.log(t, Level::Info, text);
+    }
+
+    fn log(&mut self, t: f64, level: Level, text: &str) {
+        self.events.push((t, level, text.to_string()));
         let _ = self.tx.try_send(Item::Event(t, text.to_string()));
+    }
+
+    /// Stored as an error event, and sent at once as `{"type":"abort",…}` to the run's
+    /// subscribers and on the status channel (CONTRACT.md).
+    fn abort(&mut self, t: f64, reason: &str) {
+        self.events.push((t, Level::Error, reason.to_string()));
+        let frame = json!({"type": "abort", "run": self.run, "reason": reason, "t": t}).to_string();
+        let _ = self.status.send(frame.clone().into());
+        let _ = self.tx.try_send(Item::Json(t, frame));
+    }
+
+    fn timing(&mut self, t: f64, timing: &LoopTiming) {
+        let frame = json!({
+            "type": "loop_timing", "run": self.run, "t": t,
+            "jitter_p50_us": timing.jitter_p50_us, "jitter_p99_us": timing.jitter_p99_us,
+            "jitter_max_us": timing.jitter_max_us, "overruns": timing.overruns, "steps": timing.steps,
+        });
+        let _ = self.tx.try_send(Item::Json(t, frame.to_string()));
     }
 }
 
@@ -271,7 +300,7 @@ async fn forward(
     while let Some(item) = rx.recv().await {
         let t = match &item {
             Item::Sample(s, _) => s.t,
-            Item::Event(t, _) => *t,
+            Item::Event(t, _) | Item::Json(t, _) => *t,
         };
         let mut due_us = None;
         if realtime {
@@ -295,6 +324,7 @@ async fn forward(
                 let text = json!({"type": "event", "run": run, "t": t, "message": message}).to_string();
                 Frame { t, sample: false, text: text.into() }
             }
+            Item::Json(t, text) => Frame { t, sample: false, text: text.into() },
         };
         let _ = tx.send(Arc::new(frame));
     }

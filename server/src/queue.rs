@@ -74,6 +74,8 @@ struct Inner {
     hub: Arc<Hub>,
     data: PathBuf,
     sim_slots: usize,
+    /// The server's `[rig]`, handed to every rig run.
+    rig: Option<runner::rig::RigConfig>,
     state: Mutex<State>,
     idle: tokio::sync::Notify,
 }
@@ -157,7 +159,13 @@ pub fn find_recording(data: &Path, id: i64) -> Option<ArtifactRow> {
 impl Queue {
     /// Recovers the stored queue (interrupted runs marked, queued ones taken up again) and
     /// starts scheduling. Must be called inside the Tokio runtime.
-    pub async fn start(store: Store, hub: Arc<Hub>, data: PathBuf, sim_slots: usize) -> StoreResult<Self> {
+    pub async fn start(
+        store: Store,
+        hub: Arc<Hub>,
+        data: PathBuf,
+        sim_slots: usize,
+        rig: Option<runner::rig::RigConfig>,
+    ) -> StoreResult<Self> {
         let now = now_ms();
         for id in store.running_ids().await? {
             let artifact = find_recording(&data, id);
@@ -176,6 +184,7 @@ impl Queue {
             hub,
             data,
             sim_slots: sim_slots.max(1),
+            rig,
             state: Mutex::new(state),
             idle: tokio::sync::Notify::new(),
         });
@@ -382,6 +391,7 @@ impl Inner {
                     stop: Some(stop.clone()),
                     // The loop keeps wall-clock time itself and reports jitter and overruns.
                     realtime: row.realtime,
+                    rig: self.rig.clone(),
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let (sink, forwarder) = self.hub.start_run(id, row.realtime, expected, stop.clone());
@@ -394,7 +404,7 @@ impl Inner {
                             "{} telemetry samples dropped for live viewers (channel full)",
                             sink.dropped
                         );
-                        events.push((f64::NAN, m));
+                        events.push((f64::NAN, runner::engine::Level::Warning, m));
                     }
                     (r, events)
                 })
@@ -448,7 +458,7 @@ fn pick(st: &State, sim_slots: usize) -> Vec<(Reverse<i64>, i64)> {
 /// checks and artifact, the loop's markers and a final status event.
 fn finished(
     outcome: Result<RunResult, String>,
-    loop_events: &[(f64, String)],
+    loop_events: &[(f64, runner::engine::Level, String)],
     at: i64,
     cancelled: bool,
     shutting_down: bool,
@@ -456,11 +466,12 @@ fn finished(
 ) -> FinishedRun {
     let mut events: Vec<EventRow> = loop_events
         .iter()
-        .map(|(t, m)| EventRow {
+        .map(|(t, level, m)| EventRow {
             at,
             t_s: t.is_finite().then_some(*t),
             kind: if t.is_finite() { "loop" } else { "live" }.into(),
             message: m.clone(),
+            level: level.name().into(),
         })
         .collect();
     let r = match outcome {
@@ -484,7 +495,15 @@ fn finished(
             };
         }
     };
-    let (status, verdict, error) = if cancelled {
+    let (status, verdict, error) = if let Some(reason) = &r.abort_reason {
+        // A rig run stopped by a trip, the operator (cancel) or the server's shutdown: the
+        // surfaces went to neutral either way; the run is `aborted` with its reason.
+        let reason = match reason.strip_prefix("operator abort") {
+            Some(rest) if shutting_down && !cancelled => format!("the server shut down: stopped{rest}"),
+            _ => reason.clone(),
+        };
+        (RunStatus::Aborted, Verdict::Aborted, Some(reason))
+    } else if cancelled {
         let note = r.error.clone().unwrap_or_else(|| "cancelled during the real-time replay".into());
         (RunStatus::Cancelled, Verdict::Aborted, Some(format!("cancelled: {note}")))
     } else if shutting_down && r.verdict == Verdict::Aborted {

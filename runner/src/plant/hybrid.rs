@@ -55,6 +55,11 @@ impl<B: TransducerBackend> HybridPlant<B> {
     pub fn backend(&self) -> &B {
         &self.backend
     }
+
+    /// The backend, to adjust it between the tare and the run (e.g. its pacing).
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
 }
 
 impl<B: TransducerBackend> Plant for HybridPlant<B> {
@@ -68,6 +73,15 @@ impl<B: TransducerBackend> Plant for HybridPlant<B> {
 
     fn drain_events(&mut self, out: &mut dyn FnMut(BackendEvent)) {
         self.backend.drain_events(out);
+    }
+
+    #[inline]
+    fn check(&mut self, t: f64) -> Option<crate::safety::Trip> {
+        self.backend.check(t)
+    }
+
+    fn safe_stop(&mut self, t: f64) {
+        self.backend.safe_stop(t);
     }
 
     #[inline]

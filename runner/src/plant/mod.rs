@@ -42,4 +42,10 @@ pub trait Plant {
     fn step(&mut self, t: f64) -> Observation;
     /// Hands over the faults and state changes the backend saw since the last call.
     fn drain_events(&mut self, _out: &mut dyn FnMut(BackendEvent)) {}
+    /// The safety monitor's first trip, checked after every step (rig only; issue 8).
+    fn check(&mut self, _t: f64) -> Option<crate::safety::Trip> {
+        None
+    }
+    /// Surfaces to neutral and the gust generator off at once (a trip, an abort or a stop).
+    fn safe_stop(&mut self, _t: f64) {}
 }

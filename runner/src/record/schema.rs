@@ -126,3 +126,14 @@ pub enum Level {
     Warning = 3,
     Error = 4,
 }
+
+impl Level {
+    /// The stored name: info, warning or error.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Info => "info",
+            Self::Warning => "warning",
+            Self::Error => "error",
+        }
+    }
+}

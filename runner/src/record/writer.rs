@@ -264,7 +264,11 @@ impl Telemetry for Recorder {
     }
 
     fn event(&mut self, t: f64, text: &str) {
-        self.log(t, Level::Info, text);
+        Recorder::log(self, t, Level::Info, text);
+    }
+
+    fn log(&mut self, t: f64, level: Level, text: &str) {
+        Recorder::log(self, t, level, text);
     }
 }
 

@@ -5,7 +5,8 @@ use super::baseline::Tolerance;
 use std::collections::BTreeMap;
 
 /// Metrics that depend on the machine's timing, not on the controller: never baselined.
-pub const UNSTABLE_METRICS: &[&str] = &["loop_jitter_p99_us", "loop_overruns"];
+pub const UNSTABLE_METRICS: &[&str] =
+    &["loop_jitter_p50_us", "loop_jitter_p99_us", "loop_jitter_max_us", "loop_overruns"];
 
 /// The tolerance table a new baseline starts with; `"*"` is the fallback.
 pub fn default_tolerances() -> BTreeMap<String, Tolerance> {

@@ -8,9 +8,11 @@
 
 use crate::error::Result;
 use crate::rig::config::{LinkMode, RigConfig, RigLimits};
+use crate::rig::exclusive::RigClaim;
 use crate::rig::link::{GustCommand, Heartbeat, Message, ServoCommand, StateMsg};
 use crate::rig::link_client::{LinkClient, LinkStats};
 use crate::rig::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
+use crate::safety::{Inputs, Monitor, Trip};
 use crate::transducer::{BackendEvent, EventSource, Gust, Mount, Reading, TransducerBackend};
 use crate::vehicle::{State, Surfaces, Vehicle};
 use std::time::{Duration, Instant};
@@ -64,6 +66,16 @@ pub struct RigBackend {
     pending: [Option<BackendEvent>; PENDING],
     n_pending: usize,
     pacing: PacingStats,
+    /// The in-run safety monitor (watchdogs, overload, deflection and rate limits).
+    monitor: Monitor,
+    /// The deflections a trip or the end of a run returns the surfaces to (trim).
+    neutral: Surfaces,
+    /// When the newest valid link status arrived.
+    link_at: Option<Instant>,
+    /// Surfaces commanded to neutral and the gust off already (after a trip or abort).
+    safed: bool,
+    /// Dropped last: the rig stays claimed until the sockets are closed.
+    _claim: RigClaim,
 }
 
 impl RigBackend {
@@ -72,6 +84,7 @@ impl RigBackend {
     pub fn connect(cfg: &RigConfig, vehicle: &Vehicle, neutral: Surfaces) -> Result<Self> {
         cfg.validate()?;
         let mount = cfg.mount(vehicle)?;
+        let claim = RigClaim::take(cfg.transducer_addr()?, cfg.link_addr()?)?;
         let (rdt_bind, link_bind) = cfg.bind_addrs()?;
         let t = &cfg.transducer;
         let rdt = RdtClient::start(RdtClientConfig {
@@ -110,12 +123,53 @@ impl RigBackend {
             pending: [None; PENDING],
             n_pending: 0,
             pacing: PacingStats::default(),
+            monitor: Monitor::new(cfg.monitor_limits(vehicle)),
+            neutral,
+            link_at: None,
+            safed: false,
+            _claim: claim,
         };
         me.reported = Reported { rdt: me.rdt.stats(), link: me.link.stats() };
         if let Some(s) = me.link.latest() {
             me.fc_status = s.status.status;
+            me.link_at = Some(s.received);
         }
         Ok(me)
+    }
+
+    /// Turns `read(t)`'s own wall-clock pacing on or off (off when the loop paces itself).
+    pub fn set_pacing(&mut self, on: bool) {
+        self.pace = on;
+    }
+
+    /// The tunnel speed the flight computer reports, m/s (None before a status or when not sent).
+    pub fn tunnel_speed(&self) -> Option<f64> {
+        self.link.latest().map(|s| s.status.tunnel_speed_m_s).filter(|v| v.is_finite())
+    }
+
+    /// The monitor's first trip, if any.
+    pub fn tripped(&self) -> Option<Trip> {
+        self.monitor.tripped()
+    }
+
+    /// Commands the surfaces to neutral and the gust generator off, bypassing the monitor;
+    /// each message sent three times (UDP). Idempotent.
+    pub fn safe_stop_now(&mut self, t: f64) {
+        if self.safed {
+            return;
+        }
+        self.safed = true;
+        let n = self.neutral;
+        self.gust = Gust::default();
+        for _ in 0..3 {
+            self.link.send(Message::ServoCommand(ServoCommand { t_s: t, cav: n.cav, fin: n.fin }));
+            self.link.send(Message::GustCommand(GustCommand {
+                t_s: t,
+                on: false,
+                amplitude: 0.0,
+                frequency_hz: 0.0,
+            }));
+        }
     }
 
     /// The mount (with the rig's overrides) the counts are to be decoded with.
@@ -207,6 +261,14 @@ impl TransducerBackend for RigBackend {
     /// Servo mode: sends the command to the servo controller. Flight-computer mode: the
     /// flight computer commands the surfaces itself; a heartbeat is sent instead.
     fn command(&mut self, t: f64, cmd: Surfaces) {
+        if self.safed {
+            return;
+        }
+        // A command beyond the rig's limits is never sent: the monitor trips instead.
+        if self.monitor.command(t, cmd).is_err() {
+            self.safe_stop_now(t);
+            return;
+        }
         match self.mode {
             LinkMode::Servo => {
                 self.link.send(Message::ServoCommand(ServoCommand { t_s: t, cav: cmd.cav, fin: cmd.fin }))
@@ -217,6 +279,9 @@ impl TransducerBackend for RigBackend {
 
     /// Sends the gust setting; resent from `read` while the status does not confirm it.
     fn set_gust(&mut self, t: f64, gust: Gust) {
+        if self.safed {
+            return;
+        }
         self.gust = gust;
         self.send_gust(t, Instant::now());
     }
@@ -253,6 +318,7 @@ impl TransducerBackend for RigBackend {
         }
         if let Some(l) = self.link.latest() {
             let st = l.status;
+            self.link_at = Some(l.received);
             self.reading.surfaces = Surfaces { cav: st.pos_cav, fin: st.pos_fin };
             self.reading.gust_angle = st.gust_angle;
             if st.status != self.fc_status {
@@ -275,7 +341,7 @@ impl TransducerBackend for RigBackend {
             }
             let g = self.gust;
             let differs = st.gust_on != g.on || (g.on && st.gust_frequency_hz != g.frequency_hz);
-            if differs && self.gust_sent_at.is_some_and(|at| now - at >= self.gust_retry) {
+            if differs && !self.safed && self.gust_sent_at.is_some_and(|at| now - at >= self.gust_retry) {
                 self.send_gust(t, now);
             }
         }
@@ -290,6 +356,28 @@ impl TransducerBackend for RigBackend {
             self.overload = over;
         }
         self.reading
+    }
+
+    /// The safety monitor on the newest reading: record and status ages, saturation,
+    /// status words, overload (untared); a command refused earlier is reported here too.
+    #[inline]
+    fn check(&mut self, _t: f64) -> Option<Trip> {
+        let now = Instant::now();
+        let age = |at: Option<Instant>| at.map_or(Duration::MAX, |a| now.saturating_duration_since(a));
+        let inputs = Inputs {
+            record_age: age(self.rdt.last_record_at()),
+            link_age: age(self.link_at),
+            counts: self.reading.counts,
+            transducer_status: self.reading.status,
+            link_status: self.fc_status,
+            wrench: self.mount.to_body(&self.reading.counts),
+            checksum_errors: self.link.stats().checksum_errors,
+        };
+        self.monitor.check(&inputs)
+    }
+
+    fn safe_stop(&mut self, t: f64) {
+        self.safe_stop_now(t);
     }
 
     fn drain_events(&mut self, out: &mut dyn FnMut(BackendEvent)) {
@@ -342,5 +430,12 @@ impl TransducerBackend for RigBackend {
             }
         }
         self.reported = Reported { rdt: r, link: l };
+    }
+}
+
+/// However a rig run ends (finished, refused, error, panic): surfaces to neutral, gust off.
+impl Drop for RigBackend {
+    fn drop(&mut self) {
+        self.safe_stop_now(f64::NAN);
     }
 }

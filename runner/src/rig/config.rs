@@ -114,6 +114,18 @@ pub struct RigLimits {
     /// Overload when the untared torque magnitude exceeds this, N m (default: not watched).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_torque_nm: Option<f64>,
+    /// Safety watchdog: a run aborts after this long without a transducer record, ms (default 50).
+    pub watchdog_ms: u64,
+    /// Safety watchdog: a run aborts after this long without a valid link status, ms (default 50).
+    pub link_watchdog_ms: u64,
+    /// Largest commanded |cavitator deflection|, degrees (default the vehicle's limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_cav_deg: Option<f64>,
+    /// Largest commanded |fin deflection|, degrees (default the vehicle's limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_fin_deg: Option<f64>,
+    /// Largest commanded deflection rate between commands, degrees/s (default 1000).
+    pub max_rate_deg_s: f64,
 }
 
 impl Default for RigLimits {
@@ -124,6 +136,11 @@ impl Default for RigLimits {
             saturation_counts: i32::MAX,
             max_force_n: None,
             max_torque_nm: None,
+            watchdog_ms: 50,
+            link_watchdog_ms: 50,
+            max_cav_deg: None,
+            max_fin_deg: None,
+            max_rate_deg_s: 1000.0,
         }
     }
 }
@@ -139,6 +156,12 @@ pub struct RigConfig {
     /// `read(t)` waits for the wall clock to reach t (default true: the rig runs in real time).
     #[serde(default = "yes")]
     pub pace_real_time: bool,
+    /// The pre-run gate's floors and thresholds.
+    #[serde(default)]
+    pub gate: crate::safety::GateConfig,
+    /// What the loop's real-time thread asks the OS for.
+    #[serde(default)]
+    pub realtime: crate::safety::RealtimeConfig,
 }
 
 fn default_rdt_port() -> u16 {
@@ -213,6 +236,8 @@ impl RigConfig {
             },
             limits: RigLimits::default(),
             pace_real_time: true,
+            gate: crate::safety::GateConfig::default(),
+            realtime: crate::safety::RealtimeConfig::default(),
         }
     }
 
@@ -260,6 +285,8 @@ impl RigConfig {
             ("link.gust_retry_ms", self.link.gust_retry_ms, 1, 10_000),
             ("limits.stale_ms", self.limits.stale_ms, 1, 10_000),
             ("limits.link_stale_ms", self.limits.link_stale_ms, 1, 10_000),
+            ("limits.watchdog_ms", self.limits.watchdog_ms, 1, 10_000),
+            ("limits.link_watchdog_ms", self.limits.link_watchdog_ms, 1, 10_000),
         ] {
             if !(lo..=hi).contains(&v) {
                 return Err(config_err(format!("rig: {name} must be {lo} to {hi} ms, got {v}")));
@@ -276,6 +303,9 @@ impl RigConfig {
             ("transducer.counts_per_torque", t.counts_per_torque),
             ("limits.max_force_n", self.limits.max_force_n),
             ("limits.max_torque_nm", self.limits.max_torque_nm),
+            ("limits.max_cav_deg", self.limits.max_cav_deg),
+            ("limits.max_fin_deg", self.limits.max_fin_deg),
+            ("limits.max_rate_deg_s", Some(self.limits.max_rate_deg_s)),
         ];
         for (name, v) in positive {
             if let Some(v) = v
@@ -291,6 +321,8 @@ impl RigConfig {
                 return Err(config_err(format!("rig: {name} must be a finite number, got {v}")));
             }
         }
+        self.gate.validate()?;
+        self.realtime.validate()?;
         if let Some(a) = t.sensor_axes {
             let r = Matrix3::from_fn(|i, j| a[i][j]);
             if r.iter().any(|v| !v.is_finite()) || (r * r.transpose() - Matrix3::identity()).amax() > 1e-9 {
@@ -300,6 +332,24 @@ impl RigConfig {
             }
         }
         Ok(())
+    }
+
+    /// The safety monitor's limits for `vehicle` (deflection limits default to the vehicle's).
+    pub fn monitor_limits(&self, vehicle: &Vehicle) -> crate::safety::MonitorLimits {
+        let l = &self.limits;
+        let ms = std::time::Duration::from_millis;
+        crate::safety::MonitorLimits {
+            watchdog: ms(l.watchdog_ms),
+            link_watchdog: ms(l.link_watchdog_ms),
+            saturation_counts: l.saturation_counts,
+            max_force_n: l.max_force_n,
+            max_torque_nm: l.max_torque_nm,
+            max_deflection: crate::vehicle::Surfaces {
+                cav: l.max_cav_deg.map_or(vehicle.cav_limit, f64::to_radians),
+                fin: l.max_fin_deg.map_or(vehicle.fin_limit, f64::to_radians),
+            },
+            max_rate: l.max_rate_deg_s.to_radians(),
+        }
     }
 
     /// The vehicle's mount with this rig's overrides (counts per unit, axes, distances).

@@ -100,6 +100,8 @@ pub struct Status {
     pub gust_frequency_hz: f64,
     /// The gust generator's flow angle at the fins now.
     pub gust_angle: f64,
+    /// The tunnel's flow speed, m/s (NaN when the sender's payload has no such field).
+    pub tunnel_speed_m_s: f64,
 }
 
 /// A heartbeat: run time, s.
@@ -143,9 +145,14 @@ pub fn payload_len(kind: u8) -> Option<usize> {
         kind::SERVO_COMMAND => Some(24),
         kind::GUST_COMMAND => Some(28),
         kind::HEARTBEAT => Some(8),
-        kind::STATUS => Some(84),
+        kind::STATUS => Some(92),
         _ => None,
     }
+}
+
+/// The shortest payload a receiver accepts: STATUS before the tunnel speed was added (84).
+fn min_payload_len(kind: u8) -> Option<usize> {
+    if kind == kind::STATUS { Some(84) } else { payload_len(kind) }
 }
 
 /// A message with its header fields.
@@ -308,6 +315,7 @@ impl Packet {
                     s.gust_amplitude,
                     s.gust_frequency_hz,
                     s.gust_angle,
+                    s.tunnel_speed_m_s,
                 ] {
                     w.f64(v);
                 }
@@ -347,7 +355,7 @@ impl Packet {
         }
         let sequence = r.u32();
         let timestamp_ns = r.u64();
-        let need = payload_len(kind).ok_or(LinkError::UnknownType(kind))?;
+        let need = min_payload_len(kind).ok_or(LinkError::UnknownType(kind))?;
         if actual < need {
             return Err(LinkError::ShortPayload { kind, len: actual });
         }
@@ -387,6 +395,7 @@ impl Packet {
                     gust_amplitude: r.f64(),
                     gust_frequency_hz: r.f64(),
                     gust_angle: r.f64(),
+                    tunnel_speed_m_s: if actual >= 92 { r.f64() } else { f64::NAN },
                 })
             }
         };
@@ -440,6 +449,7 @@ mod tests {
                     gust_amplitude: 0.0175,
                     gust_frequency_hz: 0.5,
                     gust_angle: -0.003,
+                    tunnel_speed_m_s: 4.39,
                 }),
             ),
         ]
@@ -506,6 +516,15 @@ mod tests {
         let crc = crc32(&u[..n - 4]);
         u[n - 4..n].copy_from_slice(&crc.to_be_bytes());
         assert_eq!(Packet::decode(&u[..n]), Err(LinkError::UnknownType(0x7f)));
+        // A version-1 STATUS from before the tunnel speed (84 bytes) reads with the speed unknown.
+        let st = examples()[4];
+        let n = st.encode(&mut buf);
+        let mut old = buf;
+        old[7] = 84;
+        let crc = crc32(&old[..n - 12]);
+        old[n - 12..n - 8].copy_from_slice(&crc.to_be_bytes());
+        let Ok(Packet { message: Message::Status(s), .. }) = Packet::decode(&old[..n - 8]) else { panic!() };
+        assert!(s.tunnel_speed_m_s.is_nan() && s.gust_angle == -0.003);
         let e = LinkError::Checksum { expected: 1, computed: 2 }.to_string();
         assert!(e.contains("CRC-32"), "{e}");
     }

@@ -55,7 +55,7 @@ struct Counters {
 }
 
 struct Shared {
-    newest: SeqSlot<12>,
+    newest: SeqSlot<13>,
     stop: AtomicBool,
     epoch: Instant,
     counters: Counters,
@@ -166,6 +166,7 @@ impl LinkClient {
                 gust_amplitude: f(w[8]),
                 gust_frequency_hz: f(w[9]),
                 gust_angle: f(w[10]),
+                tunnel_speed_m_s: f(w[12]),
             },
             sequence,
             received: self.shared.epoch + Duration::from_nanos(w[11]),
@@ -265,6 +266,7 @@ fn receive(socket: UdpSocket, sh: &Shared) {
             b(s.gust_frequency_hz),
             b(s.gust_angle),
             now_ns,
+            b(s.tunnel_speed_m_s),
         ]);
     }
 }

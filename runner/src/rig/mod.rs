@@ -6,10 +6,12 @@
 pub mod backend;
 pub mod config;
 pub mod emulator;
+pub mod exclusive;
 pub mod link;
 pub mod link_client;
 pub mod rdt;
 pub mod rdt_client;
+pub mod realtime;
 pub mod sequence;
 pub mod slot;
 

@@ -77,6 +77,16 @@ pub enum BackendEvent {
     },
 }
 
+impl BackendEvent {
+    /// Severity in the run's events: data resumed is information, every fault a warning.
+    pub fn level(&self) -> crate::record::Level {
+        match self {
+            Self::Resumed { .. } => crate::record::Level::Info,
+            _ => crate::record::Level::Warning,
+        }
+    }
+}
+
 impl std::fmt::Display for BackendEvent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match *self {

@@ -133,6 +133,13 @@ pub trait TransducerBackend {
     /// records, bad status, stale stream, checksum errors …). Never allocates; the default
     /// has none to report.
     fn drain_events(&mut self, _out: &mut dyn FnMut(BackendEvent)) {}
+    /// The rig's safety monitor on the newest reading (issue 8): the first trip, if any.
+    /// Backends without one never trip.
+    fn check(&mut self, _t: f64) -> Option<crate::safety::Trip> {
+        None
+    }
+    /// Surfaces to neutral and the gust generator off at once (a trip or an abort).
+    fn safe_stop(&mut self, _t: f64) {}
 }
 
 #[cfg(test)]

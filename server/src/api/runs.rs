@@ -37,6 +37,7 @@ fn run_json(r: &RunRow) -> Value {
         "status": r.status,
         "verdict": r.verdict,
         "error": r.error,
+        "abort_reason": if r.status == "aborted" { r.error.clone() } else { None },
         "vehicle": r.vehicle,
         "controller": r.controller,
         "controller_hash": r.controller_hash,
@@ -143,7 +144,7 @@ pub(super) async fn get(
     out["events"] = d
         .events
         .iter()
-        .map(|e| json!({"at": rfc3339(e.at), "t_s": e.t_s, "kind": e.kind, "message": e.message}))
+        .map(|e| json!({"at": rfc3339(e.at), "t_s": e.t_s, "kind": e.kind, "level": e.level, "message": e.message}))
         .collect();
     out["artifact"] = d.artifacts.last().map_or(Value::Null, |a| artifact_json(id, a));
     out["plan"] = json_text(&d.plan_json);

@@ -28,8 +28,10 @@ use std::path::Path;
 use std::time::Duration;
 
 /// The migrations compiled into this binary, oldest first: (version, description, SQL).
-const MIGRATIONS: &[(i64, &str, &str)] =
-    &[(1, "initial", include_str!("../../../migrations/0001_initial.sql"))];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, "initial", include_str!("../../../migrations/0001_initial.sql")),
+    (5, "rig", include_str!("../../../migrations/0005_rig.sql")),
+];
 
 /// Read-only connections for queries (writes go through the one writer).
 const READERS: u32 = 4;

@@ -15,12 +15,14 @@ pub enum RunStatus {
     Done,
     Cancelled,
     Interrupted,
+    /// A rig run stopped by a safety trip or an operator abort (reason in `error`).
+    Aborted,
 }
 
 impl RunStatus {
     /// Every status, for messages.
-    pub const ALL: [RunStatus; 5] =
-        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted];
+    pub const ALL: [RunStatus; 6] =
+        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted, Self::Aborted];
 
     /// The stored name.
     pub fn as_str(self) -> &'static str {
@@ -30,6 +32,7 @@ impl RunStatus {
             Self::Done => "done",
             Self::Cancelled => "cancelled",
             Self::Interrupted => "interrupted",
+            Self::Aborted => "aborted",
         }
     }
 
@@ -40,7 +43,7 @@ impl RunStatus {
 
     /// The run will not change any more.
     pub fn is_final(self) -> bool {
-        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted)
+        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted | Self::Aborted)
     }
 }
 
@@ -193,6 +196,8 @@ pub struct EventRow {
     pub t_s: Option<f64>,
     pub kind: String,
     pub message: String,
+    /// `info`, `warning` (a fault the run survived) or `error` (a safety trip).
+    pub level: String,
 }
 
 impl FromRow<'_, SqliteRow> for EventRow {
@@ -202,6 +207,7 @@ impl FromRow<'_, SqliteRow> for EventRow {
             t_s: r.try_get("t_s")?,
             kind: r.try_get("kind")?,
             message: r.try_get("message")?,
+            level: r.try_get("level")?,
         })
     }
 }
@@ -266,12 +272,13 @@ pub struct Recovered {
 }
 
 async fn add_event(tx: &mut Transaction<'_, Sqlite>, run_id: i64, e: &EventRow) -> StoreResult<()> {
-    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message) VALUES (?, ?, ?, ?, ?)")
+    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message, level) VALUES (?, ?, ?, ?, ?, ?)")
         .bind(run_id)
         .bind(e.at)
         .bind(e.t_s)
         .bind(&e.kind)
         .bind(&e.message)
+        .bind(&e.level)
         .execute(&mut **tx)
         .await?;
     Ok(())
@@ -294,7 +301,7 @@ async fn add_artifact(tx: &mut Transaction<'_, Sqlite>, run_id: i64, a: &Artifac
 
 /// A status event at `at`.
 pub fn status_event(at: i64, message: impl Into<String>) -> EventRow {
-    EventRow { at, t_s: None, kind: "status".into(), message: message.into() }
+    EventRow { at, t_s: None, kind: "status".into(), message: message.into(), level: "info".into() }
 }
 
 impl Store {

@@ -31,6 +31,14 @@ pub struct Faults {
     pub corrupt_pct: f64,
     /// RDT datagrams held back and sent after the next one, % (0–100).
     pub reorder_pct: f64,
+    /// A burst of RDT loss (every datagram dropped) starts after this many seconds.
+    pub loss_burst_after_s: Option<f64>,
+    /// How long the loss burst lasts, ms (default 200 when a burst is asked for).
+    pub loss_burst_ms: Option<f64>,
+    /// The link goes silent (no more STATUS) after this many seconds.
+    pub link_loss_after_s: Option<f64>,
+    /// Every STATUS is sent damaged (bad CRC-32) after this many seconds.
+    pub corrupt_after_s: Option<f64>,
 }
 
 impl Faults {
@@ -54,6 +62,10 @@ impl Faults {
             ("stall_after_s", self.stall_after_s),
             ("saturate_after_s", self.saturate_after_s),
             ("bad_status_after_s", self.bad_status_after_s),
+            ("loss_burst_after_s", self.loss_burst_after_s),
+            ("loss_burst_ms", self.loss_burst_ms),
+            ("link_loss_after_s", self.link_loss_after_s),
+            ("corrupt_after_s", self.corrupt_after_s),
         ] {
             if let Some(v) = v
                 && !(v.is_finite() && v >= 0.0)

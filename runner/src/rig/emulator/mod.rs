@@ -57,6 +57,13 @@ pub struct EmulatorConfig {
     pub fc_controller: Option<String>,
     /// Stop by itself after this long, s (default: run until stopped).
     pub exit_after_s: Option<f64>,
+    /// Tunnel speed reported in STATUS, m/s (default the vehicle's speed).
+    pub tunnel_speed_m_s: Option<f64>,
+    /// Print every change of servo command, gust command and the watchdog on stdout
+    /// (`servo …`, `gust …`, `watchdog …` lines): what the rig was told, for tests and benchmarks.
+    pub log_commands: bool,
+    /// Run the emulator thread with SCHED_FIFO where the system allows (default false).
+    pub realtime: bool,
     pub faults: Faults,
 }
 
@@ -75,6 +82,9 @@ impl Default for EmulatorConfig {
             seed: 1,
             fc_controller: None,
             exit_after_s: None,
+            tunnel_speed_m_s: None,
+            log_commands: false,
+            realtime: false,
             faults: Faults::default(),
         }
     }
@@ -121,6 +131,11 @@ impl EmulatorConfig {
             && !(v.is_finite() && v > 0.0)
         {
             return Err(config_err(format!("emulator: exit_after_s must be > 0 s, got {v}")));
+        }
+        if let Some(v) = self.tunnel_speed_m_s
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(config_err(format!("emulator: tunnel_speed_m_s must be > 0 m/s, got {v}")));
         }
         self.host
             .parse::<IpAddr>()
@@ -194,6 +209,8 @@ pub struct Emulator {
     link_sequence: u32,
     watchdog: bool,
     cmd: Surfaces,
+    logged_servo: bool,
+    logged_gust: bool,
     gust: Gust,
     fc: Option<FlightComputer>,
     status_every: u64,
@@ -256,6 +273,8 @@ impl Emulator {
             ack: (0, 0),
             link_sequence: 0,
             watchdog: false,
+            logged_servo: false,
+            logged_gust: false,
             gust: Gust::default(),
             fc,
             status_every,
@@ -296,8 +315,39 @@ impl Emulator {
         matches!((when, self.streamed_s(now)), (Some(w), Some(s)) if s >= w)
     }
 
+    /// Inside the configured RDT loss burst.
+    fn in_loss_burst(&self, now: Instant) -> bool {
+        let f = &self.cfg.faults;
+        match (f.loss_burst_after_s, self.streamed_s(now)) {
+            (Some(at), Some(s)) => s >= at && s < at + f.loss_burst_ms.unwrap_or(200.0) * 1e-3,
+            _ => false,
+        }
+    }
+
+    /// The command is the neutral one (the trim deflections).
+    fn is_neutral(&self, c: Surfaces) -> bool {
+        let n = self.trim.surfaces;
+        (c.cav - n.cav).abs() < 1e-9 && (c.fin - n.fin).abs() < 1e-9
+    }
+
+    /// One `log_commands` line on stdout, with the wall clock (µs since the Unix epoch).
+    fn log(&self, what: std::fmt::Arguments<'_>) {
+        if self.cfg.log_commands {
+            let us = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros());
+            println!("{what} wall_us={us}");
+        }
+    }
+
     /// Plays the tunnel until `stop` is raised (or `exit_after_s` passes); returns its figures.
     pub fn run(&mut self, stop: &AtomicBool) -> EmulatorStats {
+        if self.cfg.realtime {
+            let rt = crate::safety::RealtimeConfig { fifo_priority: 70, lock_memory: false, cpu: Some(-1) };
+            for w in crate::safety::enter_realtime(&rt).warnings {
+                eprintln!("rig-emulator: {w}");
+            }
+        }
         let start = Instant::now();
         let period = Duration::from_secs_f64(self.h);
         let mut last_report = start;
@@ -421,11 +471,30 @@ impl Emulator {
             match p.message {
                 Message::ServoCommand(c) if self.fc.is_none() => {
                     let keep = |x: f64, old: f64| if x.is_finite() { x } else { old };
-                    self.cmd = Surfaces { cav: keep(c.cav, self.cmd.cav), fin: keep(c.fin, self.cmd.fin) };
+                    let new = Surfaces { cav: keep(c.cav, self.cmd.cav), fin: keep(c.fin, self.cmd.fin) };
+                    if new != self.cmd || !self.logged_servo {
+                        self.logged_servo = true;
+                        let n = u8::from(self.is_neutral(new));
+                        self.log(format_args!(
+                            "servo t={} cav={} fin={} neutral={n}",
+                            c.t_s, new.cav, new.fin
+                        ));
+                    }
+                    self.cmd = new;
                     self.sim.command(t_last, self.cmd);
                 }
                 Message::GustCommand(g) => {
-                    self.gust = Gust { on: g.on, amplitude: g.amplitude, frequency_hz: g.frequency_hz };
+                    let new = Gust { on: g.on, amplitude: g.amplitude, frequency_hz: g.frequency_hz };
+                    if new != self.gust || !self.logged_gust {
+                        self.logged_gust = true;
+                        self.log(format_args!(
+                            "gust t={} on={} frequency_hz={}",
+                            g.t_s,
+                            u8::from(g.on),
+                            g.frequency_hz
+                        ));
+                    }
+                    self.gust = new;
                     self.sim.set_gust(t_last + self.h, self.gust);
                 }
                 Message::State(s) => {
@@ -444,6 +513,7 @@ impl Emulator {
         let watchdog = Duration::from_millis(self.cfg.watchdog_ms);
         if !self.watchdog && self.last_link_rx.is_some_and(|at| now - at > watchdog) {
             self.watchdog = true;
+            self.log(format_args!("watchdog neutral=1 gust=0"));
             self.cmd = self.trim.surfaces;
             self.gust = Gust::default();
             self.sim.command(t - self.h, self.cmd);
@@ -477,6 +547,13 @@ impl Emulator {
     fn emit_record(&mut self, now: Instant) {
         let Some(mut s) = self.stream else { return };
         if self.after(self.cfg.faults.stall_after_s, now) {
+            return;
+        }
+        if self.in_loss_burst(now) {
+            // The records are produced (the sequence advances) but never arrive.
+            s.rdt_sequence = s.rdt_sequence.wrapping_add(1);
+            self.stream = Some(s);
+            self.outbox.stats.dropped += 1;
             return;
         }
         let counts = if self.after(self.cfg.faults.saturate_after_s, now) {
@@ -518,6 +595,9 @@ impl Emulator {
     }
 
     fn send_status(&mut self, peer: SocketAddr, t: f64, controller_fault: bool, now: Instant) {
+        if self.after(self.cfg.faults.link_loss_after_s, now) {
+            return;
+        }
         let mut status = 0;
         if self.watchdog {
             status |= fc_status::WATCHDOG;
@@ -545,12 +625,17 @@ impl Emulator {
             gust_amplitude: if self.gust.on { amplitude } else { 0.0 },
             gust_frequency_hz: if self.gust.on { self.gust.frequency_hz } else { 0.0 },
             gust_angle: self.last.gust_angle,
+            tunnel_speed_m_s: self.cfg.tunnel_speed_m_s.unwrap_or(self.vehicle.config.speed),
         };
         self.link_sequence = self.link_sequence.wrapping_add(1);
         let nanos = u64::try_from((t * 1e9) as i128).unwrap_or(0);
         let p = Packet { sequence: self.link_sequence, timestamp_ns: nanos, message: Message::Status(st) };
         let mut buf = [0u8; MAX_PACKET];
         let n = p.encode(&mut buf);
+        if self.after(self.cfg.faults.corrupt_after_s, now) {
+            buf[link::HEADER_LEN + 1] ^= 0x5a;
+            self.outbox.stats.corrupted += 1;
+        }
         let socks = (&self.rdt, &self.link);
         self.outbox.send(socks, Channel::Link, peer, &buf[..n], now);
     }

@@ -1,0 +1,255 @@
+//! The rig's safety layer against the real `hssv rig-emulator` process (issue 8): each
+//! injected fault aborts the run with the right reason, the surfaces are commanded to
+//! neutral and the gust generator off (the emulator logs what it was told), and the MCAP
+//! of the data up to the trip is finished and readable. A controller below the gate's
+//! margin floors is refused before any command reaches the emulator. Each test has its
+//! own emulator on its own ports, so they run in parallel; the plans are a few seconds.
+
+use runner::campaign::{RunOptions, RunResult, run_point};
+use runner::rig::RigConfig;
+use runner::run::Discard;
+use runner::verdict::Verdict;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A short rig plan: the gust comes on at 0.5 s, a pitch step at 1 s; 5 s in all.
+const PLAN: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);
+pitch_to(deg(2.0)); hold(4.0);"#;
+
+/// The emulator process with its stdout lines (`--log-commands`); killed when dropped.
+struct Emulator {
+    child: Child,
+    rdt_port: u16,
+    link_port: u16,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn emulator(faults: &[&str]) -> Emulator {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args([
+            "rig-emulator",
+            "--rdt-port",
+            "0",
+            "--link-port",
+            "0",
+            "--exit-after-s",
+            "60",
+            "--log-commands",
+        ])
+        .args(faults)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("hssv runs");
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    let port = |key: &str| -> u16 {
+        first
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .unwrap_or_else(|| panic!("{first}"))
+            .parse()
+            .unwrap()
+    };
+    let (rdt_port, link_port) = (port("rdt_port="), port("link_port="));
+    let lines = Arc::new(Mutex::new(Vec::new()));
+    let keep = lines.clone();
+    std::thread::spawn(move || {
+        let mut l = String::new();
+        while out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
+            keep.lock().unwrap().push(l.trim().to_string());
+            l.clear();
+        }
+    });
+    Emulator { child, rdt_port, link_port, lines }
+}
+
+impl Emulator {
+    fn rig(&self) -> RigConfig {
+        RigConfig::at("127.0.0.1", self.rdt_port, self.link_port)
+    }
+
+    fn lines(&self) -> Vec<String> {
+        self.lines.lock().unwrap().clone()
+    }
+
+    /// Waits (with a deadline) until the emulator's last servo line is neutral and its last
+    /// gust line is off; returns the lines. Fails with them otherwise.
+    fn wait_safe(&self) -> Vec<String> {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let lines = self.lines();
+            let last = |what: &str| lines.iter().rev().find(|l| l.starts_with(what)).cloned();
+            let servo_neutral = last("servo ").is_some_and(|l| l.contains("neutral=1"));
+            let gust_off = last("gust ").is_none_or(|l| l.contains("on=0"));
+            if servo_neutral && gust_off {
+                return lines;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the surfaces were not commanded to neutral / gust off: {lines:#?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("rig_safety").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn fly(name: &str, rig: RigConfig, source: &str) -> RunResult {
+    let plan =
+        runner::scenario::compile_str(source, name, &Default::default()).expect("the plan compiles").plan;
+    let opts = RunOptions {
+        out_dir: Some(out_dir(name)),
+        scenario: name.into(),
+        rig: Some(rig),
+        ..RunOptions::default()
+    };
+    run_point(&plan, &opts, &mut Discard)
+}
+
+/// Flies the plan against an emulator with `faults`; asserts the abort, its reason, the
+/// safe stop and a readable MCAP with the trip as an error event.
+fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
+    let emu = emulator(faults);
+    let r = fly(name, emu.rig(), PLAN);
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    assert!(reason.contains(want), "abort reason {reason:?} should say {want:?}");
+    let lines = emu.wait_safe();
+    assert!(
+        lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")),
+        "the gust was on: {lines:#?}"
+    );
+    let path = r.artifact.clone().expect("a recording");
+    let rec = runner::record::read(&path).unwrap();
+    assert!(rec.complete, "the MCAP is finished");
+    let events = &rec.messages[runner::record::EVENTS_TOPIC];
+    let abort = events.iter().find(|e| e.value["message"].as_str().is_some_and(|m| m.starts_with("abort:")));
+    let abort = abort.unwrap_or_else(|| panic!("no abort event: {events:#?}"));
+    assert_eq!(abort.value["level"], 4, "an error-level log");
+    let samples = rec.messages.values().map(Vec::len).max().unwrap_or(0);
+    assert!(samples > 50, "the data up to the trip was kept ({samples} messages)");
+    assert!(r.metrics.contains_key("loop_jitter_p99_us"), "{:?}", r.metrics.keys());
+    eprintln!("{name}: {reason}; jitter p99 {} µs", r.metrics["loop_jitter_p99_us"]);
+    r
+}
+
+#[test]
+fn a_stalled_transducer_stream_trips_the_watchdog() {
+    aborts_with("stall", &["--stall-after-s", "1.5"], "transducer watchdog");
+}
+
+#[test]
+fn a_packet_loss_burst_trips_the_watchdog() {
+    aborts_with("burst", &["--loss-burst-after-s", "1.5", "--loss-burst-ms", "300"], "transducer watchdog");
+}
+
+#[test]
+fn saturated_counts_abort() {
+    aborts_with("saturate", &["--saturate-after-s", "1.5"], "transducer saturated");
+}
+
+#[test]
+fn a_bad_transducer_status_aborts() {
+    aborts_with("status", &["--bad-status-after-s", "1.5"], "transducer status 0x80000000");
+}
+
+#[test]
+fn losing_the_link_trips_the_link_watchdog() {
+    aborts_with("link", &["--link-loss-after-s", "1.5"], "link watchdog");
+}
+
+#[test]
+fn corrupt_link_packets_trip_the_link_watchdog_and_are_counted() {
+    let r = aborts_with("corrupt", &["--corrupt-after-s", "1.5"], "link watchdog");
+    let reason = r.abort_reason.unwrap();
+    let n: u64 = reason
+        .split_whitespace()
+        .zip(reason.split_whitespace().skip(1))
+        .find_map(|(a, b)| (b == "checksum").then(|| a.parse().ok()).flatten())
+        .unwrap_or(0);
+    assert!(n > 0, "{reason}");
+}
+
+#[test]
+fn a_controller_below_the_margin_floors_is_refused_before_anything_moves() {
+    let emu = emulator(&[]);
+    let mut rig = emu.rig();
+    rig.gate.min_phase_margin_deg = 89.0;
+    let r = fly("floors", rig, PLAN);
+    assert_eq!(r.verdict, Verdict::Error, "{r:#?}");
+    let e = r.error.unwrap_or_default();
+    eprintln!("{e}");
+    assert!(e.contains("pre-run gate refused") && e.contains("below the floor 89°"), "{e}");
+    assert!(e.contains("phase margin") && e.contains("gain margin"), "the figures are given: {e}");
+    // The gate refused before connecting: the emulator never received a single command.
+    assert!(r.artifact.is_none());
+    assert!(emu.lines().is_empty(), "{:#?}", emu.lines());
+}
+
+#[test]
+fn a_plan_beyond_the_rig_limits_and_a_wrong_tunnel_speed_are_refused() {
+    let emu = emulator(&["--tunnel-speed-m-s", "5.5"]);
+    let mut rig = emu.rig();
+    rig.gate.plan.theta_ref_max_deg = 1.0;
+    let r = fly("limits", rig.clone(), PLAN);
+    let e = r.error.unwrap_or_default();
+    assert!(e.contains("outside the rig's limits") && e.contains("beyond ±1°"), "{e}");
+    assert!(emu.lines().is_empty(), "{:#?}", emu.lines());
+    rig.gate.plan.theta_ref_max_deg = 15.0;
+    let r = fly("speed", rig, PLAN);
+    let e = r.error.unwrap_or_default();
+    assert!(e.contains("tunnel runs at 5.500 m/s"), "{e}");
+    // Connected, but only ever told neutral.
+    let lines = emu.lines();
+    assert!(lines.iter().filter(|l| l.starts_with("servo ")).all(|l| l.contains("neutral=1")), "{lines:#?}");
+}
+
+#[test]
+fn an_operator_stop_aborts_a_rig_run_with_the_surfaces_to_neutral() {
+    let emu = emulator(&[]);
+    let stop: runner::engine::StopFlag = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let raise = stop.clone();
+    let lines = emu.lines.clone();
+    // Raise the stop once the run is under way (the step has been commanded: non-neutral).
+    std::thread::spawn(move || {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if lines.lock().unwrap().iter().any(|l| l.starts_with("servo ") && l.contains("neutral=0")) {
+                std::thread::sleep(Duration::from_millis(300));
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        raise.store(true, std::sync::atomic::Ordering::Relaxed);
+    });
+    let plan = runner::scenario::compile_str(PLAN, "stop", &Default::default()).unwrap().plan;
+    let opts = RunOptions {
+        out_dir: Some(out_dir("stop")),
+        rig: Some(emu.rig()),
+        stop: Some(stop),
+        ..RunOptions::default()
+    };
+    let r = run_point(&plan, &opts, &mut Discard);
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(r.abort_reason.as_deref().is_some_and(|s| s.starts_with("operator abort")), "{r:?}");
+    emu.wait_safe();
+    assert!(runner::record::read(r.artifact.unwrap()).unwrap().complete);
+}
