@@ -5,105 +5,16 @@
 //! margin floors is refused before any command reaches the emulator. Each test has its
 //! own emulator on its own ports, so they run in parallel; the plans are a few seconds.
 
+mod rig_support;
+
+use rig_support::{PLAN, emulator};
 use runner::campaign::{RunOptions, RunResult, run_point};
 use runner::rig::RigConfig;
 use runner::run::Discard;
 use runner::verdict::Verdict;
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-/// A short rig plan: the gust comes on at 0.5 s, a pitch step at 1 s; 5 s in all.
-const PLAN: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);
-pitch_to(deg(2.0)); hold(4.0);"#;
-
-/// The emulator process with its stdout lines (`--log-commands`); killed when dropped.
-struct Emulator {
-    child: Child,
-    rdt_port: u16,
-    link_port: u16,
-    lines: Arc<Mutex<Vec<String>>>,
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn emulator(faults: &[&str]) -> Emulator {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
-        .args([
-            "rig-emulator",
-            "--rdt-port",
-            "0",
-            "--link-port",
-            "0",
-            "--exit-after-s",
-            "60",
-            "--log-commands",
-        ])
-        .args(faults)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("hssv runs");
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    out.read_line(&mut first).unwrap();
-    let port = |key: &str| -> u16 {
-        first
-            .split_whitespace()
-            .find_map(|w| w.strip_prefix(key))
-            .unwrap_or_else(|| panic!("{first}"))
-            .parse()
-            .unwrap()
-    };
-    let (rdt_port, link_port) = (port("rdt_port="), port("link_port="));
-    let lines = Arc::new(Mutex::new(Vec::new()));
-    let keep = lines.clone();
-    std::thread::spawn(move || {
-        let mut l = String::new();
-        while out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
-            keep.lock().unwrap().push(l.trim().to_string());
-            l.clear();
-        }
-    });
-    Emulator { child, rdt_port, link_port, lines }
-}
-
-impl Emulator {
-    fn rig(&self) -> RigConfig {
-        RigConfig::at("127.0.0.1", self.rdt_port, self.link_port)
-    }
-
-    fn lines(&self) -> Vec<String> {
-        self.lines.lock().unwrap().clone()
-    }
-
-    /// Waits (with a deadline) until the emulator's last servo line is neutral and its last
-    /// gust line is off; returns the lines. Fails with them otherwise.
-    fn wait_safe(&self) -> Vec<String> {
-        let deadline = Instant::now() + Duration::from_secs(5);
-        loop {
-            let lines = self.lines();
-            let last = |what: &str| lines.iter().rev().find(|l| l.starts_with(what)).cloned();
-            let servo_neutral = last("servo ").is_some_and(|l| l.contains("neutral=1"));
-            let gust_off = last("gust ").is_none_or(|l| l.contains("on=0"));
-            if servo_neutral && gust_off {
-                return lines;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "the surfaces were not commanded to neutral / gust off: {lines:#?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
 
 fn out_dir(name: &str) -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("rig_safety").join(name);
@@ -131,6 +42,14 @@ fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
     let r = fly(name, emu.rig(), PLAN);
     assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
     let reason = r.abort_reason.clone().unwrap_or_default();
+    if !reason.contains(want) {
+        let rec = runner::record::read(r.artifact.clone().unwrap()).unwrap();
+        let ev: Vec<String> = rec.messages[runner::record::EVENTS_TOPIC]
+            .iter()
+            .map(|e| format!("{} {}", e.log_time_ns, e.value["message"]))
+            .collect();
+        eprintln!("DEBUG {name}: {ev:#?}");
+    }
     assert!(reason.contains(want), "abort reason {reason:?} should say {want:?}");
     let lines = emu.wait_safe();
     assert!(

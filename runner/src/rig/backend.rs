@@ -72,6 +72,9 @@ pub struct RigBackend {
     neutral: Surfaces,
     /// When the newest valid link status arrived.
     link_at: Option<Instant>,
+    /// When the newest transducer record arrived (kept here: a read that races the
+    /// receiver's write gets no record, and must not look like a silent transducer).
+    record_at: Option<Instant>,
     /// Surfaces commanded to neutral and the gust off already (after a trip or abort).
     safed: bool,
     /// Dropped last: the rig stays claimed until the sockets are closed.
@@ -126,6 +129,7 @@ impl RigBackend {
             monitor: Monitor::new(cfg.monitor_limits(vehicle)),
             neutral,
             link_at: None,
+            record_at: None,
             safed: false,
             _claim: claim,
         };
@@ -134,6 +138,7 @@ impl RigBackend {
             me.fc_status = s.status.status;
             me.link_at = Some(s.received);
         }
+        me.record_at = me.rdt.last_record_at();
         Ok(me)
     }
 
@@ -291,6 +296,7 @@ impl TransducerBackend for RigBackend {
     fn read(&mut self, t: f64) -> Reading {
         let now = self.pace_to(t);
         if let Some(s) = self.rdt.latest() {
+            self.record_at = Some(s.received);
             let r = &mut self.reading;
             if s.record.status != r.status {
                 let status = s.record.status;
@@ -365,7 +371,7 @@ impl TransducerBackend for RigBackend {
         let now = Instant::now();
         let age = |at: Option<Instant>| at.map_or(Duration::MAX, |a| now.saturating_duration_since(a));
         let inputs = Inputs {
-            record_age: age(self.rdt.last_record_at()),
+            record_age: age(self.record_at),
             link_age: age(self.link_at),
             counts: self.reading.counts,
             transducer_status: self.reading.status,

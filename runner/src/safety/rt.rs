@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 pub struct RealtimeConfig {
     /// SCHED_FIFO priority 1–99 (default 80); 0 keeps the normal scheduler.
     pub fifo_priority: i32,
-    /// Lock the process's memory (mlockall) for the run (default true): no page faults in the loop.
+    /// Lock the process's current memory (mlockall MCL_CURRENT) for the run (default true).
     pub lock_memory: bool,
     /// Pin the loop to this CPU (default: the last one the process may use); -1: no pinning.
     pub cpu: Option<i64>,
@@ -85,8 +85,11 @@ mod os {
     pub(super) fn apply(cfg: &RealtimeConfig, r: &mut RealtimeReport) {
         if cfg.lock_memory {
             let mut n = LOCKS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            // MCL_CURRENT only: with MCL_FUTURE every later allocation of the process (the
+            // server's other work) would be populated under the address-space lock, which
+            // stalled the rig's receiver threads for tens of ms in tests.
             // SAFETY: mlockall takes flags only; it affects the process's pages.
-            if *n > 0 || unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            if *n > 0 || unsafe { libc::mlockall(libc::MCL_CURRENT) } == 0 {
                 *n += 1;
                 r.memory_locked = true;
             } else {

@@ -448,10 +448,11 @@ impl Store {
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
-        let events = sqlx::query_as("SELECT at, t_s, kind, message FROM events WHERE run_id = ? ORDER BY id")
-            .bind(id)
-            .fetch_all(&self.reader)
-            .await?;
+        let events =
+            sqlx::query_as("SELECT at, t_s, kind, message, level FROM events WHERE run_id = ? ORDER BY id")
+                .bind(id)
+                .fetch_all(&self.reader)
+                .await?;
         let artifacts = self.artifacts(id).await?;
         Ok(Some(RunDetails { plan_json, steps_json, metrics, checks, events, artifacts }))
     }
