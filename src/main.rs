@@ -95,6 +95,11 @@ enum Command {
         #[command(subcommand)]
         command: RunsCommand,
     },
+    /// Benchmarks that need the whole system (not timed tests).
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
     /// Compile a scenario script to its plan and validate it; print the plan or the errors.
     Check {
         /// The scenario (.rhai) file.
@@ -105,6 +110,30 @@ enum Command {
         /// The scenario library for `import` (default: the nearest `lib/` above the file).
         #[arg(long)]
         lib: Option<std::path::PathBuf>,
+    },
+}
+
+/// `hssv bench` subcommands.
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// A rig run against `hssv rig-emulator` through `hssv serve` with live clients:
+    /// period jitter, overruns, and the operator abort latency end to end.
+    Realtime {
+        /// Length of the timed rig run, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration_s: f64,
+        /// WebSocket clients watching the run.
+        #[arg(long, default_value_t = 20)]
+        clients: usize,
+        /// Operator aborts timed after the run.
+        #[arg(long, default_value_t = 5)]
+        aborts: usize,
+        /// Folder for the server's data (default a temporary folder).
+        #[arg(long)]
+        dir: Option<std::path::PathBuf>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -179,6 +208,16 @@ fn main() -> ExitCode {
             analyze(&vehicle, &trim, controller.as_deref(), json)
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
+        Command::Bench { which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json } } => {
+            let exe = std::env::current_exe().map_err(|e| runner::Error::Config(e.to_string()));
+            exe.and_then(|exe| {
+                let dir = dir.unwrap_or_else(|| {
+                    std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id()))
+                });
+                let b = server::bench::RealtimeBench { exe, duration_s, clients, aborts, dir };
+                server::bench::realtime_cli(&b, json).map_err(runner::Error::Config)
+            })
+        }
         Command::RigEmulator(args) => rig_cmd::run(args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
         Command::Serve { config, bind, data } => {

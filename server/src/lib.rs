@@ -7,6 +7,7 @@
 //! WebSocket client they and the tests use.
 
 pub mod api;
+pub mod bench;
 pub mod cli;
 pub mod client;
 pub mod clock;
