@@ -18,7 +18,7 @@ async fn a_submitted_run_gets_a_verdict_metrics_checks_and_a_readable_recording(
     assert!(page.text().contains("hssv submit") && page.text().contains("curl"), "{}", page.text());
     let health = s.get("/api/v1/health").await.json().unwrap();
     assert_eq!(health["status"], "ok");
-    assert_eq!(health["schema_version"], 1);
+    assert_eq!(health["schema_version"], 5, "the newest migration (0005_rig)");
 
     let src = format!("{SHORT}\nexpect(\"overshoot_pct_max\", \"<\", 50.0);");
     let sub = s.submit("first", &src, json!({})).await;
