@@ -52,7 +52,7 @@ enum Command {
         json: bool,
     },
     /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
-    RigEmulator(rig_cmd::RigEmulatorArgs),
+    RigEmulator(Box<rig_cmd::RigEmulatorArgs>),
     /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
     Regress(regress_cmd::RegressArgs),
     /// Serve the REST API, the live WebSocket and the run queue (first stdout line: `listening on URL`).
@@ -218,7 +218,7 @@ fn main() -> ExitCode {
                 server::bench::realtime_cli(&b, json).map_err(runner::Error::Config)
             })
         }
-        Command::RigEmulator(args) => rig_cmd::run(args),
+        Command::RigEmulator(args) => rig_cmd::run(*args),
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
         Command::Serve { config, bind, data } => {
             return match server::cli::serve(server::cli::ServeArgs { config, bind, data }) {

@@ -90,10 +90,17 @@ fn now_us() -> i64 {
 /// The emulator's `servo … neutral=1 … wall_us=N` lines: the wall clock of each.
 type Neutrals = Arc<Mutex<Vec<i64>>>;
 
-fn start_emulator(
-    exe: &PathBuf,
-    exit_after_s: f64,
-) -> Result<(Proc, u16, u16, Neutrals, Arc<Mutex<bool>>), String> {
+/// The emulator process and what its command log tells.
+struct Emu {
+    _proc: Proc,
+    rdt: u16,
+    link: u16,
+    neutrals: Neutrals,
+    /// A non-neutral servo command arrived (since last cleared).
+    moving: Arc<Mutex<bool>>,
+}
+
+fn start_emulator(exe: &PathBuf, exit_after_s: f64) -> Result<Emu, String> {
     let mut child = Command::new(exe)
         .args(["rig-emulator", "--rdt-port", "0", "--link-port", "0", "--log-commands", "--realtime"])
         .args(["--exit-after-s", &format!("{exit_after_s}")])
@@ -134,7 +141,7 @@ fn start_emulator(
             l.clear();
         }
     });
-    Ok((Proc(child), rdt, link, neutrals, moving))
+    Ok(Emu { _proc: Proc(child), rdt, link, neutrals, moving })
 }
 
 fn start_server(b: &RealtimeBench, rdt: u16, link: u16) -> Result<(Proc, String), String> {
@@ -206,9 +213,9 @@ const FINAL: &[&str] = &["done", "cancelled", "interrupted", "aborted"];
 
 /// Runs the benchmark; returns the figures.
 pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
-    let (_emu, rdt, link, neutrals, moving) =
-        start_emulator(&b.exe, b.duration_s + 120.0 + 10.0 * b.aborts as f64)?;
-    let (_srv, url) = start_server(b, rdt, link)?;
+    let emu = start_emulator(&b.exe, b.duration_s + 120.0 + 10.0 * b.aborts as f64)?;
+    let (neutrals, moving) = (&emu.neutrals, &emu.moving);
+    let (_srv, url) = start_server(b, emu.rdt, emu.link)?;
     let c = Client::new(&url)?;
     let id = submit(&c, "bench-realtime", &scenario(b.duration_s)).await?;
     let frames: Vec<Arc<std::sync::atomic::AtomicU64>> = (0..b.clients).map(|_| Arc::default()).collect();

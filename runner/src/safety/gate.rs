@@ -135,13 +135,13 @@ pub fn check_margins(r: &LoopReport, cfg: &GateConfig) -> Result<String> {
         if !stable {
             bad.push(format!("the {name} loop is predicted unstable"));
         }
-        if let Some(g) = gm.filter(|g| !(*g >= cfg.min_gain_margin_db)) {
+        if let Some(g) = gm.filter(|g| g.is_nan() || *g < cfg.min_gain_margin_db) {
             bad.push(format!(
                 "{name} gain margin {g:.2} dB is below the floor {} dB",
                 cfg.min_gain_margin_db
             ));
         }
-        if let Some(p) = pm.filter(|p| !(*p >= cfg.min_phase_margin_deg)) {
+        if let Some(p) = pm.filter(|p| p.is_nan() || *p < cfg.min_phase_margin_deg) {
             bad.push(format!("{name} phase margin {p:.2}° is below the floor {}°", cfg.min_phase_margin_deg));
         }
     }

@@ -189,7 +189,9 @@ impl Monitor {
             return self.set(Trip::LinkStatus { word: i.link_status });
         }
         let (f, tq) = (i.wrench.force.norm(), i.wrench.torque.norm());
-        if l.max_force_n.is_some_and(|m| !(f <= m)) || l.max_torque_nm.is_some_and(|m| !(tq <= m)) {
+        // A NaN load (a broken reading) is an overload too.
+        let over = |v: f64, m: f64| v.is_nan() || v > m;
+        if l.max_force_n.is_some_and(|m| over(f, m)) || l.max_torque_nm.is_some_and(|m| over(tq, m)) {
             return self.set(Trip::Overload {
                 force_n: f,
                 torque_nm: tq,
