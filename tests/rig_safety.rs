@@ -63,6 +63,11 @@ fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
     let abort = events.iter().find(|e| e.value["message"].as_str().is_some_and(|m| m.starts_with("abort:")));
     let abort = abort.unwrap_or_else(|| panic!("no abort event: {events:#?}"));
     assert_eq!(abort.value["level"], 4, "an error-level log");
+    let said = |prefix: &str| {
+        events.iter().any(|e| e.value["message"].as_str().is_some_and(|m| m.starts_with(prefix)))
+    };
+    assert!(said("real-time thread: "), "the loop's thread says what it obtained: {events:#?}");
+    assert!(said("gate: tared reading") && said("gate: tunnel speed"), "the gate's figures: {events:#?}");
     let samples = rec.messages.values().map(Vec::len).max().unwrap_or(0);
     assert!(samples > 50, "the data up to the trip was kept ({samples} messages)");
     assert!(r.metrics.contains_key("loop_jitter_p99_us"), "{:?}", r.metrics.keys());
