@@ -30,7 +30,9 @@ impl Drop for Emulator {
 /// Starts the emulator on free ports and reads the ports it prints first.
 fn emulator(extra: &[&str]) -> Emulator {
     let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
-        .args(["rig-emulator", "--rdt-port", "0", "--link-port", "0", "--exit-after-s", "120"])
+        // SCHED_FIFO: the emulator plays hardware with its own CPU; a loaded machine must not
+        // starve it into a safety trip (the rig run aborts after 50 ms without data).
+        .args(["rig-emulator", "--rdt-port", "0", "--link-port", "0", "--exit-after-s", "120", "--realtime"])
         .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -85,6 +87,7 @@ fn rig_backend_against_the_emulator_matches_the_simulated_backend() {
     let rig = RigConfig::at("127.0.0.1", emu.rdt_port, emu.link_port);
     let started = std::time::Instant::now();
     let on_rig = spec(Backend::Rig, Some(rig)).run().expect("the rig run completes");
+    assert_eq!(on_rig.stats.tripped, None, "no safety trip");
     let wall = started.elapsed().as_secs_f64();
     let in_process = spec(Backend::Sim, None).run().unwrap();
     assert_eq!(on_rig.trace.len(), in_process.trace.len());

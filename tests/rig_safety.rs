@@ -177,3 +177,33 @@ fn an_operator_stop_aborts_a_rig_run_with_the_surfaces_to_neutral() {
     emu.wait_safe();
     assert!(runner::record::read(r.artifact.unwrap()).unwrap().complete);
 }
+
+#[test]
+fn a_command_beyond_the_rate_limit_is_never_sent_and_aborts() {
+    let emu = emulator(&[]);
+    let mut rig = emu.rig();
+    // The controller's answer to the 2° step moves the cavitator faster than 5°/s.
+    rig.limits.max_rate_deg_s = 5.0;
+    let r = fly("rate", rig, PLAN);
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    let reason = r.abort_reason.unwrap_or_default();
+    assert!(reason.contains("cavitator command rate") && reason.contains("limit 5°/s"), "{reason}");
+    let lines = emu.wait_safe();
+    // Every command the loop sent moved less than 5°/s from the one before it (the safe
+    // stop's return to neutral is the only exception, and is left out).
+    let servo: Vec<(f64, f64)> = lines
+        .iter()
+        .filter(|l| l.starts_with("servo ") && l.contains("neutral=0"))
+        .filter_map(|l| {
+            let field =
+                |k: &str| l.split_whitespace().find_map(|w| w.strip_prefix(k)).and_then(|v| v.parse().ok());
+            Some((field("t=")?, field("cav=")?))
+        })
+        .collect();
+    for w in servo.windows(2) {
+        let ((t0, c0), (t1, c1)) = (w[0], w[1]);
+        if t1 > t0 {
+            assert!(((c1 - c0) / (t1 - t0)).abs().to_degrees() <= 5.0 + 1e-6, "{w:?} in {lines:#?}");
+        }
+    }
+}
