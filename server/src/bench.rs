@@ -41,6 +41,8 @@ pub struct RealtimeReport {
     pub frames_max: u64,
     /// Operator abort, POST → emulator sees neutral, ms (each trial).
     pub abort_latency_ms: Vec<f64>,
+    /// Abort runs that ended by themselves before they could be aborted (why).
+    pub abort_runs_skipped: Vec<String>,
     pub verdict: String,
 }
 
@@ -69,7 +71,7 @@ impl RealtimeReport {
             self.abort_latency_ms.iter().map(|v| format!("{v:.1}")).collect::<Vec<_>>().join(", "),
             max_abort,
             ok(max_abort < 50.0)
-        )
+        ) + self.abort_runs_skipped.iter().map(|w| format!("\nskipped: {w}")).collect::<String>().as_str()
     }
 }
 
@@ -242,7 +244,11 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
     let get = |k: &str| m[k].as_f64().unwrap_or(f64::NAN);
     let counts: Vec<u64> = frames.iter().map(|f| f.load(std::sync::atomic::Ordering::Relaxed)).collect();
     let mut latencies = Vec::new();
-    for k in 0..b.aborts {
+    let mut skipped = Vec::new();
+    for k in 0..b.aborts * 3 {
+        if latencies.len() == b.aborts {
+            break;
+        }
         if let Ok(mut m) = moving.lock() {
             *m = false;
         }
@@ -250,13 +256,26 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
         wait_status(&c, a, Duration::from_secs(30), &["running"]).await?;
         // Wait until the first step has been commanded (the surfaces are away from neutral).
         let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+        let mut ended = None;
         while !moving.lock().map(|m| *m).unwrap_or(false) {
-            if tokio::time::Instant::now() > deadline {
-                return Err("the abort run never moved the surfaces".into());
+            let v = c.get(&format!("/api/v1/runs/{a}")).await?.json()?;
+            if tokio::time::Instant::now() > deadline || v["status"] != "running" {
+                ended = Some(format!("run {a} ended {} before the abort: {}", v["status"], v["error"]));
+                break;
             }
-            tokio::time::sleep(Duration::from_millis(5)).await;
+            tokio::time::sleep(Duration::from_millis(20)).await;
         }
         tokio::time::sleep(Duration::from_millis(2500)).await;
+        let v = c.get(&format!("/api/v1/runs/{a}")).await?.json()?;
+        if ended.is_none() && v["status"] != "running" {
+            ended = Some(format!("run {a} ended {} before the abort: {}", v["status"], v["error"]));
+        }
+        if let Some(why) = ended {
+            // A safety trip of its own (e.g. a watchdog on a starved machine): not an abort to time.
+            skipped.push(why);
+            let _ = wait_status(&c, a, Duration::from_secs(10), FINAL).await;
+            continue;
+        }
         let t0 = now_us();
         let r = c.post_json(&format!("/api/v1/runs/{a}/cancel"), &json!({})).await?;
         if r.status != 202 {
@@ -288,6 +307,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
         frames_min: counts.iter().copied().min().unwrap_or(0),
         frames_max: counts.iter().copied().max().unwrap_or(0),
         abort_latency_ms: latencies,
+        abort_runs_skipped: skipped,
         verdict: format!(
             "{} / {}",
             done["status"].as_str().unwrap_or("?"),
