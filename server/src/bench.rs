@@ -308,11 +308,14 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
         frames_max: counts.iter().copied().max().unwrap_or(0),
         abort_latency_ms: latencies,
         abort_runs_skipped: skipped,
-        verdict: format!(
-            "{} / {}",
-            done["status"].as_str().unwrap_or("?"),
-            done["verdict"].as_str().unwrap_or("?")
-        ),
+        verdict: match done["abort_reason"].as_str() {
+            Some(why) => format!("aborted: {why}"),
+            None => format!(
+                "{} / {}",
+                done["status"].as_str().unwrap_or("?"),
+                done["verdict"].as_str().unwrap_or("?")
+            ),
+        },
     })
 }
 
