@@ -9,6 +9,12 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// The watchdogs of the tests, ms. The default 50 ms is what a rig gets; this 2-vCPU VM
+/// sometimes freezes as a whole for 50–60 ms (seen by `hssv bench realtime`), which would
+/// trip a 50 ms watchdog before the injected fault does. Every fault under test is
+/// permanent or longer (the loss burst is 300 ms), so 200 ms still catches each one.
+pub const TEST_WATCHDOG_MS: u64 = 200;
+
 /// A short rig plan: the gust comes on at 0.5 s, a pitch step at 1 s; 5 s in all.
 pub const PLAN: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);
 pitch_to(deg(2.0)); hold(4.0);"#;
@@ -71,7 +77,10 @@ pub fn emulator(faults: &[&str]) -> Emulator {
 
 impl Emulator {
     pub fn rig(&self) -> RigConfig {
-        RigConfig::at("127.0.0.1", self.rdt_port, self.link_port)
+        let mut c = RigConfig::at("127.0.0.1", self.rdt_port, self.link_port);
+        c.limits.watchdog_ms = TEST_WATCHDOG_MS;
+        c.limits.link_watchdog_ms = TEST_WATCHDOG_MS;
+        c
     }
 
     pub fn lines(&self) -> Vec<String> {
@@ -123,6 +132,9 @@ impl Emulator {
             "[rig.link]".into(),
             "host = \"127.0.0.1\"".into(),
             format!("port = {}", self.link_port),
+            "[rig.limits]".into(),
+            format!("watchdog_ms = {TEST_WATCHDOG_MS}"),
+            format!("link_watchdog_ms = {TEST_WATCHDOG_MS}"),
         ]
     }
 }
