@@ -84,7 +84,11 @@ fn fit(y: &[f64], yhat: &[f64]) -> f64 {
 #[test]
 fn rig_backend_against_the_emulator_matches_the_simulated_backend() {
     let emu = emulator(&["--seed", "1"]);
-    let rig = RigConfig::at("127.0.0.1", emu.rdt_port, emu.link_port);
+    let mut rig = RigConfig::at("127.0.0.1", emu.rdt_port, emu.link_port);
+    // This 2-vCPU VM sometimes freezes for 50–60 ms as a whole; over 62 s that would trip the
+    // default 50 ms watchdogs (the safety layer's own tests are tests/rig_safety.rs).
+    rig.limits.watchdog_ms = 200;
+    rig.limits.link_watchdog_ms = 200;
     let started = std::time::Instant::now();
     let on_rig = spec(Backend::Rig, Some(rig)).run().expect("the rig run completes");
     assert_eq!(on_rig.stats.tripped, None, "no safety trip");
