@@ -45,6 +45,9 @@ pub struct Config {
     pub schedule: Option<ScheduleConfig>,
     /// Keep the schedule on a test clock that only `POST /api/v1/test/clock` moves (tests only).
     pub test_clock: bool,
+    /// The rig (`[rig]`, the `RigConfig` TOML of docs/rig-protocol.md): transducer and link
+    /// addresses, limits, watchdogs, gate floors. Without it rig runs end in error.
+    pub rig: Option<runner::rig::RigConfig>,
 }
 
 /// `[limits]`: each answered by a clear 4xx. Per-token limits (rate, queued runs) apply when
@@ -174,6 +177,7 @@ impl Default for Config {
             no_auth: false,
             schedule: None,
             test_clock: false,
+            rig: None,
         }
     }
 }
@@ -211,6 +215,9 @@ impl Config {
             return Err(format!("shutdown_grace_s must be >= 0, got {}", self.shutdown_grace_s));
         }
         self.limits.check()?;
+        if let Some(rig) = &self.rig {
+            rig.validate().map_err(|e| format!("[rig]: {e}"))?;
+        }
         if self.scenario_lib.is_none() {
             let lib = PathBuf::from("scenarios/lib");
             if lib.is_dir() {

@@ -40,6 +40,7 @@ pub fn run_result(job: &Job, run: &Value) -> RunResult {
         steps: parsed(run, "steps").unwrap_or_default(),
         checks: parsed(run, "checks").unwrap_or_default(),
         artifact: None,
+        abort_reason: run["abort_reason"].as_str().map(str::to_string),
         error,
         seed: run["seed"].as_u64().unwrap_or(job.plan.config.seed),
         backend: text("backend"),

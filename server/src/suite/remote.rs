@@ -30,6 +30,7 @@ pub fn refused(job: &Job, message: String) -> Executed {
         checks: Vec::new(),
         artifact: None,
         error: Some(message),
+        abort_reason: None,
         seed: c.seed,
         backend: c.backend.name().into(),
         vehicle: c.vehicle.clone(),
