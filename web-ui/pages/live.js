@@ -38,6 +38,7 @@ export async function render(main, { run }) {
   const verdict = h('span', { 'data-testid': 'live-verdict' });
   const elapsed = h('span', { class: 'big', 'data-testid': 'elapsed' }, '—');
   const remaining = h('span', { class: 'big', 'data-testid': 'remaining' }, '—');
+  const timing = h('span', { class: 'muted', 'data-testid': 'loop-timing' });
   const abort = can('operator')
     ? h('button', { class: 'danger', 'data-testid': 'abort', disabled: true, onclick: () => doAbort() }, 'ABORT RUN')
     : null;
@@ -50,6 +51,7 @@ export async function render(main, { run }) {
         h('div', { class: 'panel stats' }, title, verdict,
           h('span', {}, h('span', { class: 'label' }, 'elapsed [s]'), elapsed),
           h('span', {}, h('span', { class: 'label' }, 'remaining [s]'), remaining),
+          timing,
           abort),
         grid),
       h('div', { class: 'side' },
@@ -99,6 +101,7 @@ export async function render(main, { run }) {
     for (const d of data) for (const col of d) col.length = 0;
     state.dirty = true;
     events.replaceChildren();
+    timing.textContent = '';
     ws.send(JSON.stringify({ op: 'subscribe', channel: 'telemetry', run: id, rate_hz: RATE_HZ }));
     const r = await api(`/api/v1/runs/${id}`);
     state.plan = r.plan;
@@ -140,6 +143,9 @@ export async function render(main, { run }) {
       else if (m.type === 'event' && m.run === state.run) events.append(h('li', {}, `${fmt(m.t, 2)} s  ${m.message}`));
       else if (m.type === 'abort') banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
       else if (m.type === 'end' && m.run === state.run) state.ended = true;
+      else if (m.type === 'loop_timing' && m.run === state.run) {
+        timing.textContent = `loop jitter p50 ${fmt(m.jitter_p50_us, 0)} µs, p99 ${fmt(m.jitter_p99_us, 0)} µs, max ${fmt(m.jitter_max_us, 0)} µs; ${m.overruns} overruns`;
+      }
       else if (m.type === 'status') {
         refreshQueue();
         if (m.run === state.run) showRun(await api(`/api/v1/runs/${m.run}`));

@@ -41,6 +41,7 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
     (2, "tokens", include_str!("../../../migrations/0002_tokens.sql")),
     (3, "suites", include_str!("../../../migrations/0003_suites.sql")),
     (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
+    (5, "rig", include_str!("../../../migrations/0005_rig.sql")),
 ];
 
 /// Read-only connections for queries (writes go through the one writer).

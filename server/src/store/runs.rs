@@ -15,12 +15,14 @@ pub enum RunStatus {
     Done,
     Cancelled,
     Interrupted,
+    /// A rig run stopped by a safety trip or an operator abort (reason in `error`).
+    Aborted,
 }
 
 impl RunStatus {
     /// Every status, for messages.
-    pub const ALL: [RunStatus; 5] =
-        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted];
+    pub const ALL: [RunStatus; 6] =
+        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted, Self::Aborted];
 
     /// The stored name.
     pub fn as_str(self) -> &'static str {
@@ -30,6 +32,7 @@ impl RunStatus {
             Self::Done => "done",
             Self::Cancelled => "cancelled",
             Self::Interrupted => "interrupted",
+            Self::Aborted => "aborted",
         }
     }
 
@@ -40,7 +43,7 @@ impl RunStatus {
 
     /// The run will not change any more.
     pub fn is_final(self) -> bool {
-        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted)
+        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted | Self::Aborted)
     }
 }
 
@@ -200,6 +203,8 @@ pub struct EventRow {
     pub t_s: Option<f64>,
     pub kind: String,
     pub message: String,
+    /// `info`, `warning` (a fault the run survived) or `error` (a safety trip).
+    pub level: String,
 }
 
 impl FromRow<'_, SqliteRow> for EventRow {
@@ -209,6 +214,7 @@ impl FromRow<'_, SqliteRow> for EventRow {
             t_s: r.try_get("t_s")?,
             kind: r.try_get("kind")?,
             message: r.try_get("message")?,
+            level: r.try_get("level")?,
         })
     }
 }
@@ -273,12 +279,13 @@ pub struct Recovered {
 }
 
 async fn add_event(tx: &mut Transaction<'_, Sqlite>, run_id: i64, e: &EventRow) -> StoreResult<()> {
-    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message) VALUES (?, ?, ?, ?, ?)")
+    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message, level) VALUES (?, ?, ?, ?, ?, ?)")
         .bind(run_id)
         .bind(e.at)
         .bind(e.t_s)
         .bind(&e.kind)
         .bind(&e.message)
+        .bind(&e.level)
         .execute(&mut **tx)
         .await?;
     Ok(())
@@ -301,7 +308,7 @@ async fn add_artifact(tx: &mut Transaction<'_, Sqlite>, run_id: i64, a: &Artifac
 
 /// A status event at `at`.
 pub fn status_event(at: i64, message: impl Into<String>) -> EventRow {
-    EventRow { at, t_s: None, kind: "status".into(), message: message.into() }
+    EventRow { at, t_s: None, kind: "status".into(), message: message.into(), level: "info".into() }
 }
 
 impl Store {
@@ -455,10 +462,11 @@ impl Store {
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
-        let events = sqlx::query_as("SELECT at, t_s, kind, message FROM events WHERE run_id = ? ORDER BY id")
-            .bind(id)
-            .fetch_all(&self.reader)
-            .await?;
+        let events =
+            sqlx::query_as("SELECT at, t_s, kind, message, level FROM events WHERE run_id = ? ORDER BY id")
+                .bind(id)
+                .fetch_all(&self.reader)
+                .await?;
         let artifacts = self.artifacts(id).await?;
         Ok(Some(RunDetails { plan_json, steps_json, metrics, checks, events, artifacts }))
     }
