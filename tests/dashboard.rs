@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use server_support::{SHORT, Server, assert_problem, hssv_token, root, run_id};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(60);
 /// The whole browser run: a 14 s real-time run plus page loads on a loaded 2-core machine.
@@ -162,21 +162,12 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         .stderr(file(&err))
         .spawn()
         .expect("node starts");
-    let deadline = Instant::now() + BROWSER_DEADLINE;
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "the browser test took more than {BROWSER_DEADLINE:?}:\n{}",
-                std::fs::read_to_string(&log).unwrap_or_default()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = server_support::wait_child(&mut child, BROWSER_DEADLINE).unwrap_or_else(|| {
+        panic!(
+            "the browser test took more than {BROWSER_DEADLINE:?}:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        )
+    });
     let printed = std::fs::read_to_string(&log).unwrap_or_default();
     println!("{printed}");
     assert!(

@@ -12,7 +12,7 @@ mod server_support;
 use serde_json::Value;
 use server_support::{Server, fresh_dir};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// A tool the test needs is missing: fail under CI, else say so and skip that check.
 fn missing(what: &str) {
@@ -138,18 +138,8 @@ fn run_until(mut cmd: Command, limit: Duration, out: &std::path::Path) -> (std::
     let file = std::fs::File::create(out).unwrap();
     let mut child =
         cmd.stdin(Stdio::null()).stdout(file).stderr(Stdio::inherit()).spawn().expect("the tool starts");
-    let deadline = Instant::now() + limit;
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{cmd:?} did not finish within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = server_support::wait_child(&mut child, limit)
+        .unwrap_or_else(|| panic!("{cmd:?} did not finish within {limit:?}"));
     (status, std::fs::read_to_string(out).unwrap_or_default())
 }
 

@@ -244,3 +244,20 @@ pub fn assert_problem(r: &Reply, status: u16, code: &str) -> Value {
 pub fn run_id(submitted: &Value) -> i64 {
     submitted["runs"][0]["id"].as_i64().unwrap()
 }
+
+/// Waits for `child` up to `limit`, polling; past it the child is killed and `None` returned
+/// (a browser or fuzzer run that hangs fails its test instead of stalling CI).
+pub fn wait_child(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let deadline = std::time::Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some(status);
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
