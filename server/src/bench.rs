@@ -5,12 +5,14 @@
 //! reports figures against the goals (p99 jitter < 200 µs, max < 1 ms, 0 overruns, abort < 50 ms).
 
 use crate::client::Client;
+use crate::store::RunStatus;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use crate::clock::now_us;
+use std::time::Duration;
 
 /// What to measure.
 #[derive(Clone, Debug)]
@@ -83,10 +85,6 @@ impl Drop for Proc {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn now_us() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as i64)
 }
 
 /// The emulator's `servo … neutral=1 … wall_us=N` lines: the wall clock of each.
@@ -197,21 +195,24 @@ async fn submit(c: &Client, name: &str, source: &str) -> Result<i64, String> {
     r.json()?["runs"][0]["id"].as_i64().ok_or_else(|| "submit: no run id".into())
 }
 
-async fn wait_status(c: &Client, id: i64, within: Duration, want: &[&str]) -> Result<Value, String> {
+async fn wait_status(
+    c: &Client,
+    id: i64,
+    within: Duration,
+    want: fn(&str) -> bool,
+) -> Result<Value, String> {
     let deadline = tokio::time::Instant::now() + within;
     loop {
         let v = c.get(&format!("/api/v1/runs/{id}")).await?.json()?;
-        if v["status"].as_str().is_some_and(|s| want.contains(&s)) {
+        if v["status"].as_str().is_some_and(want) {
             return Ok(v);
         }
         if tokio::time::Instant::now() > deadline {
-            return Err(format!("run {id} did not reach {want:?} within {within:?}: {}", v["status"]));
+            return Err(format!("run {id} did not reach the awaited status within {within:?}: {}", v["status"]));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
-
-const FINAL: &[&str] = &["done", "cancelled", "interrupted", "aborted"];
 
 /// Runs the benchmark; returns the figures.
 pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
@@ -236,7 +237,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
             }
         }));
     }
-    let done = wait_status(&c, id, Duration::from_secs_f64(b.duration_s + 60.0), FINAL).await?;
+    let done = wait_status(&c, id, Duration::from_secs_f64(b.duration_s + 60.0), RunStatus::is_final_text).await?;
     for t in tasks {
         let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
     }
@@ -253,7 +254,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
             *m = false;
         }
         let a = submit(&c, &format!("bench-abort-{k}"), &scenario(20.0)).await?;
-        wait_status(&c, a, Duration::from_secs(30), &["running"]).await?;
+        wait_status(&c, a, Duration::from_secs(30), |s| s == "running").await?;
         // Wait until the first step has been commanded (the surfaces are away from neutral).
         let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
         let mut ended = None;
@@ -273,7 +274,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
         if let Some(why) = ended {
             // A safety trip of its own (e.g. a watchdog on a starved machine): not an abort to time.
             skipped.push(why);
-            let _ = wait_status(&c, a, Duration::from_secs(10), FINAL).await;
+            let _ = wait_status(&c, a, Duration::from_secs(10), RunStatus::is_final_text).await;
             continue;
         }
         let t0 = now_us();
@@ -292,7 +293,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
             tokio::time::sleep(Duration::from_millis(1)).await;
         };
         latencies.push((seen - t0) as f64 / 1e3);
-        let v = wait_status(&c, a, Duration::from_secs(10), FINAL).await?;
+        let v = wait_status(&c, a, Duration::from_secs(10), RunStatus::is_final_text).await?;
         if v["status"] != "aborted" {
             return Err(format!("the aborted run ended {}", v["status"]));
         }

@@ -3,6 +3,7 @@
 
 use crate::client::{Client, Reply};
 use crate::config::Config;
+use crate::store::RunStatus;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
@@ -143,10 +144,6 @@ async fn run_state(client: &Client, id: i64) -> Result<Value, String> {
     r.json()
 }
 
-fn final_status(s: &str) -> bool {
-    matches!(s, "done" | "cancelled" | "interrupted" | "aborted")
-}
-
 /// Follows runs until all have ended, printing progress; returns the worst exit code.
 async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String> {
     let single = ids.len() == 1;
@@ -169,7 +166,7 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String
     for &id in ids {
         let r = run_state(client, id).await?;
         let status = r["status"].as_str().unwrap_or("").to_string();
-        if final_status(&status) {
+        if RunStatus::is_final_text(&status) {
             pending.remove(&id);
             results.insert(id, (status, r["verdict"].as_str().map(String::from)));
         }
@@ -189,7 +186,7 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String
                 let Some(id) = m["run"].as_i64().filter(|id| pending.contains(id)) else { continue };
                 let status = m["status"].as_str().unwrap_or("").to_string();
                 let verdict = m["verdict"].as_str().map(String::from);
-                if final_status(&status) {
+                if RunStatus::is_final_text(&status) {
                     pending.remove(&id);
                     if !single {
                         eprintln!(

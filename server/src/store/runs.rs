@@ -45,6 +45,11 @@ impl RunStatus {
     pub fn is_final(self) -> bool {
         matches!(self, Self::Done | Self::Cancelled | Self::Interrupted | Self::Aborted)
     }
+
+    /// A status as the API spells it is final (unknown text is not).
+    pub fn is_final_text(s: &str) -> bool {
+        Self::parse(s).is_some_and(Self::is_final)
+    }
 }
 
 /// One run of a submission, before it is stored.

@@ -6,7 +6,7 @@
 
 use super::{case_request, executed};
 use crate::client::{Client, Reply};
-use crate::store::SuiteCase;
+use crate::store::{RunStatus, SuiteCase};
 use runner::campaign::RunResult;
 use runner::regress::{Executed, Job, JobKey, Suite, Trace, finish};
 use runner::verdict::Verdict;
@@ -85,7 +85,7 @@ pub async fn obtain(
         let Some(&id) = run_of.get(&job.key()) else { continue };
         let v = loop {
             let v = ok(client.get(&format!("/api/v1/runs/{id}")).await?, &format!("run {id}"))?.json()?;
-            if matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted")) {
+            if v["status"].as_str().is_some_and(RunStatus::is_final_text) {
                 break v;
             }
             tokio::time::sleep(POLL).await;
