@@ -177,7 +177,7 @@ pub(super) async fn cancel(
 ) -> ApiResult<Response> {
     let id = id_of(path, "run")?;
     let r = find_run(&app, id).await?;
-    let owner = app.store.run_owner(id).await?.flatten();
+    let owner = r.owner.clone();
     if owner.as_deref() != Some(caller.name.as_str()) {
         let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
         caller.require(Role::Operator, &format!("cancelling {whose}"))?;

@@ -119,15 +119,6 @@ impl Store {
         Ok(row)
     }
 
-    /// Who queued a run (`None` for an unknown run; `Some(None)` for a run without owner).
-    pub async fn run_owner(&self, run: i64) -> StoreResult<Option<Option<String>>> {
-        let row: Option<(Option<String>,)> = sqlx::query_as("SELECT owner FROM runs WHERE id = ?")
-            .bind(run)
-            .fetch_optional(&self.reader)
-            .await?;
-        Ok(row.map(|r| r.0))
-    }
-
     /// How many runs `owner` has queued that have not started.
     pub async fn queued_by(&self, owner: &str) -> StoreResult<i64> {
         Ok(sqlx::query_scalar("SELECT count(*) FROM runs WHERE owner = ? AND status = 'queued'")
