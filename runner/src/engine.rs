@@ -123,6 +123,9 @@ pub fn fly<P: Plant, T: Telemetry>(
     let record_every = whole_steps(1.0 / cfg.record_rate_hz, h, "the recording period")? as u64;
     let steps = (timeline.duration_s / h).round() as u64;
     cascade.reset();
+    if timeline.open_loop {
+        plant.hold_static();
+    }
 
     let mut stats = LoopStats::default();
     let mut obs = Observation { state: trim.state, surfaces: trim.surfaces, ..Observation::default() };
@@ -134,11 +137,13 @@ pub fn fly<P: Plant, T: Telemetry>(
     // Backend events are formatted into one buffer reserved up front: no allocation in the loop.
     let mut text = String::with_capacity(256);
     let mut pacer = cfg.realtime.then(|| Pacer::new(h));
+    // Live loop timing about once a second, whatever the step.
+    let timing_every = ((1.0 / h).round() as u64).max(1);
 
     for k in 0..=steps {
         if let Some(p) = pacer.as_mut() {
             p.wait(k);
-            if k % 1000 == 999 {
+            if k % timing_every == timing_every - 1 {
                 telemetry.timing(k as f64 * h, &p.timing());
             }
         }

@@ -129,9 +129,6 @@ impl RunSpec {
         let cfg = LoopConfig { stop: None, realtime: false, ..self.loop_config() };
         let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
         let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
-        if self.timeline.open_loop {
-            plant.hold_static();
-        }
         let mut cascade = self.controller.cascade();
         fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut out)?;
         Ok(out)
@@ -154,16 +151,10 @@ impl RunSpec {
                 let tare = (0.2 / cfg.step_s).round() as usize;
                 let mut plant =
                     HybridPlant::new(backend, Mount::of(&self.vehicle), &lin, &t, cfg.step_s, tare);
-                if self.timeline.open_loop {
-                    plant.hold_static();
-                }
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
             Backend::Nonlinear => {
                 let mut plant = NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
-                if self.timeline.open_loop {
-                    plant.hold_static();
-                }
                 fly(&mut plant, &mut cascade, &self.vehicle, &t, &self.timeline, &cfg, &mut sink)?
             }
             Backend::Rig => {

@@ -46,13 +46,6 @@ impl<B: TransducerBackend> HybridPlant<B> {
         Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros() }
     }
 
-    /// Holds the vehicle on the strut: the measured forces no longer move it (the state
-    /// stays at trim). The open-loop characterisation of the static vehicle (paper §III-D/E).
-    pub fn hold_static(&mut self) {
-        self.gamma = Matrix4x2::zeros();
-        self.x = Vector4::zeros();
-    }
-
     /// The tare the transducer was zeroed with (body axes).
     pub fn tare(&self) -> Wrench {
         self.tare
@@ -70,6 +63,12 @@ impl<B: TransducerBackend> HybridPlant<B> {
 }
 
 impl<B: TransducerBackend> Plant for HybridPlant<B> {
+    /// The measured forces no longer move the vehicle: the state stays at trim.
+    fn hold_static(&mut self) {
+        self.gamma = Matrix4x2::zeros();
+        self.x = Vector4::zeros();
+    }
+
     fn command(&mut self, t: f64, cmd: Surfaces) {
         self.backend.command(t, cmd);
     }

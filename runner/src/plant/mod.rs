@@ -40,6 +40,9 @@ pub trait Plant {
     fn set_gust(&mut self, t: f64, gust: Gust);
     /// Advances one loop step ending at `t` and returns what it observed.
     fn step(&mut self, t: f64) -> Observation;
+    /// Holds the vehicle on the strut for an open-loop (characterisation) run: the surfaces
+    /// and gust act, the vehicle stays at trim (paper §III-D/E). Default: no hold.
+    fn hold_static(&mut self) {}
     /// Hands over the faults and state changes the backend saw since the last call.
     fn drain_events(&mut self, _out: &mut dyn FnMut(BackendEvent)) {}
     /// The safety monitor's first trip, checked after every step (rig only; issue 8).

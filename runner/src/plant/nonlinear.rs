@@ -40,12 +40,6 @@ impl NonlinearPlant {
         })
     }
 
-    /// Holds the vehicle at trim on the strut: the surfaces and gust act, the vehicle does
-    /// not move, so the fin's angle of attack is δf + α_gust (the static tunnel test).
-    pub fn hold_static(&mut self) {
-        self.fixed = true;
-    }
-
     #[inline]
     fn f(&self, s: &State, d: &Surfaces, t: f64) -> [f64; 4] {
         self.vehicle.derivative(s, d, self.act.gust_angle(t), &self.extra).to_array()
@@ -53,6 +47,11 @@ impl NonlinearPlant {
 }
 
 impl Plant for NonlinearPlant {
+    /// The vehicle does not move, so the fin's angle of attack is δf + α_gust.
+    fn hold_static(&mut self) {
+        self.fixed = true;
+    }
+
     fn command(&mut self, _t: f64, cmd: Surfaces) {
         self.act.command(cmd);
     }

@@ -164,10 +164,6 @@ fn connect_gate_and_fly(run: &RigRun<'_>, cascade: &mut Cascade, fwd: &mut Forwa
     let tare_samples = (0.2 / h).round() as usize;
     // The tare: surfaces neutral (trim), gust off, paced by the backend itself.
     let mut plant = HybridPlant::new(backend, mount, &linearize(v, trim), trim, h, tare_samples);
-    if run.timeline.open_loop {
-        // Characterisation: the static vehicle, the fin at its commanded angle (issue 11).
-        plant.hold_static();
-    }
     let tare = plant.tare();
     let n = ((g.tare_check_s / h).round() as usize).max(1);
     let mut sum = Wrench::default();
