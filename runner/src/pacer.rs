@@ -74,7 +74,8 @@ impl Pacer {
 
     /// The timing so far.
     pub fn timing(&self) -> LoopTiming {
-        let n: u64 = self.hist.iter().map(|&c| c as u64).sum();
+        // Every wait but the first adds one period to the histogram.
+        let n = self.steps.saturating_sub(1);
         let pct = |p: f64| -> f64 {
             if n == 0 {
                 return 0.0;

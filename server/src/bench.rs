@@ -5,13 +5,13 @@
 //! reports figures against the goals (p99 jitter < 200 µs, max < 1 ms, 0 overruns, abort < 50 ms).
 
 use crate::client::Client;
+use crate::clock::now_us;
 use crate::store::RunStatus;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
-use crate::clock::now_us;
 use std::time::Duration;
 
 /// What to measure.
@@ -195,12 +195,7 @@ async fn submit(c: &Client, name: &str, source: &str) -> Result<i64, String> {
     r.json()?["runs"][0]["id"].as_i64().ok_or_else(|| "submit: no run id".into())
 }
 
-async fn wait_status(
-    c: &Client,
-    id: i64,
-    within: Duration,
-    want: fn(&str) -> bool,
-) -> Result<Value, String> {
+async fn wait_status(c: &Client, id: i64, within: Duration, want: fn(&str) -> bool) -> Result<Value, String> {
     let deadline = tokio::time::Instant::now() + within;
     loop {
         let v = c.get(&format!("/api/v1/runs/{id}")).await?.json()?;
@@ -208,7 +203,10 @@ async fn wait_status(
             return Ok(v);
         }
         if tokio::time::Instant::now() > deadline {
-            return Err(format!("run {id} did not reach the awaited status within {within:?}: {}", v["status"]));
+            return Err(format!(
+                "run {id} did not reach the awaited status within {within:?}: {}",
+                v["status"]
+            ));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -237,7 +235,8 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
             }
         }));
     }
-    let done = wait_status(&c, id, Duration::from_secs_f64(b.duration_s + 60.0), RunStatus::is_final_text).await?;
+    let done =
+        wait_status(&c, id, Duration::from_secs_f64(b.duration_s + 60.0), RunStatus::is_final_text).await?;
     for t in tasks {
         let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
     }

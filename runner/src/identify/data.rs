@@ -109,7 +109,7 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         None => None,
     };
     let zero_w = zero.map(|c| mount.to_body(&c)).unwrap_or_default();
-    let msgs = rec.topic("/sample");
+    let msgs = rec.topic(crate::record::SAMPLE.topic);
     let mut points = Vec::with_capacity(msgs.len());
     for m in msgs {
         let v = &m.value;

@@ -25,9 +25,6 @@ pub(crate) struct PlanBuilder {
     clock_s: f64,
     theta_ref: f64,
     gust_on: bool,
-    /// Open-loop levels of the cavitator and fin commands relative to trim, rad.
-    cav_level: f64,
-    fin_level: f64,
     axes: Vec<(SweepAxis, Loc)>,
     /// Where `tunnel_speed` and each `set` were called, for conflict messages.
     speed_at: Option<Loc>,
@@ -50,8 +47,6 @@ impl PlanBuilder {
             clock_s: 0.0,
             theta_ref: 0.0,
             gust_on: false,
-            cav_level: 0.0,
-            fin_level: 0.0,
             axes: Vec::new(),
             speed_at: None,
             set_at: Vec::new(),
@@ -174,7 +169,6 @@ impl PlanBuilder {
 
     pub(crate) fn fin_offset(&mut self, rad: f64, at: Loc) -> Result<(), String> {
         finite(rad, "the fin deflection (rad)")?;
-        self.fin_level = rad;
         self.push(Action::FinOffset { offset_rad: rad }, at)
     }
 
@@ -215,7 +209,6 @@ impl PlanBuilder {
         match surface {
             SurfaceName::Cav => {
                 finite(rad, "the cavitator deflection (rad)")?;
-                self.cav_level = rad;
                 self.push(Action::CavTo { rad }, at)
             }
             SurfaceName::Fin => self.fin_offset(rad, at),
