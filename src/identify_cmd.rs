@@ -1,6 +1,6 @@
 //! `hssv identify`: recorded characterisation runs → a fitted vehicle file and a report.
 
-use runner::identify::{Identification, Options, fitted_vehicle, identify, render_report};
+use identify::{Identification, Options, fitted_vehicle, identify, render_report};
 use std::path::PathBuf;
 
 /// Arguments of `hssv identify`.
@@ -30,23 +30,22 @@ pub struct IdentifyArgs {
     pub json: bool,
 }
 
-fn options(args: &IdentifyArgs) -> runner::Result<Options> {
+fn options(args: &IdentifyArgs) -> model::Result<Options> {
     let bad =
-        || runner::Error::Config(format!("--arx {}: expected two whole numbers NA,NB, e.g. 2,3", args.arx));
+        || model::Error::Config(format!("--arx {}: expected two whole numbers NA,NB, e.g. 2,3", args.arx));
     let (na, nb) = args.arx.split_once(',').ok_or_else(bad)?;
     let na: usize = na.trim().parse().map_err(|_| bad())?;
     let nb: usize = nb.trim().parse().map_err(|_| bad())?;
     Ok(Options { arx_na: na, arx_nb: nb, cav_cubic: !args.no_cubic, ..Options::default() })
 }
 
-fn write(path: &PathBuf, text: &str) -> runner::Result<()> {
-    std::fs::write(path, text)
-        .map_err(|source| runner::Error::Io { path: path.display().to_string(), source })
+fn write(path: &PathBuf, text: &str) -> model::Result<()> {
+    std::fs::write(path, text).map_err(|source| model::Error::Io { path: path.display().to_string(), source })
 }
 
 fn summary(id: &Identification) -> String {
     let mut s = String::new();
-    let e = |x: &runner::identify::Estimate| format!("{:.5} ± {:.5}", x.value, x.std_err);
+    let e = |x: &identify::Estimate| format!("{:.5} ± {:.5}", x.value, x.std_err);
     if let Some(c) = &id.cavitator {
         s += &format!(
             "cavitator: a0 {}, a1 {}, a2 {}, a3 {} ({} samples)\n",
@@ -81,7 +80,7 @@ fn summary(id: &Identification) -> String {
 }
 
 /// Runs the identification; returns what to print.
-pub fn run(args: &IdentifyArgs) -> runner::Result<String> {
+pub fn run(args: &IdentifyArgs) -> model::Result<String> {
     let opts = options(args)?;
     let id = identify(&args.inputs, args.vehicle.as_deref(), &opts)?;
     let (_, toml) = fitted_vehicle(&id, None)?;

@@ -1,5 +1,9 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod bench;
+mod cli;
+mod controller_cmd;
+mod design_cmd;
 mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
@@ -17,7 +21,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Trim, linearise and show the modes of a vehicle (spec §4–§5).
+    /// Trim, linearise and show the modes of a vehicle (docs/model.md §4–§5).
     Analyze {
         /// A preset name (e.g. tunnel-scale-2015) or a vehicle TOML file.
         #[arg(long)]
@@ -28,7 +32,7 @@ enum Command {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
-        /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (spec §10).
+        /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (docs/model.md §10).
         #[arg(long)]
         controller: Option<String>,
     },
@@ -48,11 +52,22 @@ enum Command {
         /// Folder for one MCAP recording per run.
         #[arg(long)]
         out: Option<std::path::PathBuf>,
+        /// Which runs keep their recording in --out: all, failures or none (default: the
+        /// script's record(...); all, or for a sweep of more than 100 points its failures and first point).
+        #[arg(long, value_name = "POLICY")]
+        record: Option<String>,
         /// Print one JSON object with the verdict and every run.
         #[arg(long)]
         json: bool,
     },
-    /// Fit the vehicle's coefficients, servo and gust from characterisation runs (spec §3, §8).
+    /// Controller versions on a server and their promotion: list, show, verify, approve, retire.
+    Controller {
+        #[command(subcommand)]
+        command: controller_cmd::ControllerCommand,
+    },
+    /// Design an H∞ mixed-sensitivity pitch-rate controller for a vehicle from a weights file.
+    Design(design_cmd::DesignArgs),
+    /// Fit the vehicle's coefficients, servo and gust from characterisation runs (docs/model.md §3, §8).
     Identify(identify_cmd::IdentifyArgs),
     /// Play the water tunnel: answer the ATI RDT protocol and the flight-computer link.
     RigEmulator(Box<rig_cmd::RigEmulatorArgs>),
@@ -100,6 +115,10 @@ enum Command {
         /// Publish live telemetry at wall-clock pace.
         #[arg(long)]
         realtime: bool,
+        /// Which runs keep their recording on the server: all, failures or none (default: the
+        /// script's record(...); all, or for a sweep of more than 100 points its failures and first point).
+        #[arg(long, value_name = "POLICY")]
+        record: Option<String>,
     },
     /// List or show the runs stored on a server.
     Runs {
@@ -220,17 +239,17 @@ enum RunsCommand {
     },
 }
 
-fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> runner::Result<String> {
+fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> model::Result<String> {
     let mode = trim.parse()?;
-    let vehicle = runner::vehicle::Vehicle::load(vehicle)?;
+    let vehicle = model::vehicle::Vehicle::load(vehicle)?;
     // An identified servo in the vehicle file is the one the loop analysis uses.
-    let setup = runner::analysis::LoopSetup {
+    let setup = model::analysis::LoopSetup {
         actuator: vehicle.config.actuator.unwrap_or_default(),
-        ..runner::analysis::LoopSetup::default()
+        ..model::analysis::LoopSetup::default()
     };
-    let mut analysis = runner::report::Analysis::new(vehicle, mode)?;
+    let mut analysis = model::report::Analysis::new(vehicle, mode)?;
     if let Some(c) = controller {
-        let c = runner::controller::Controller::load(c)?;
+        let c = model::controller::Controller::load(c)?;
         analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
@@ -240,15 +259,15 @@ fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> r
     })
 }
 
-fn check(file: &std::path::Path, json: bool, lib: Option<std::path::PathBuf>) -> runner::Result<String> {
-    let options = runner::scenario::ScenarioOptions { lib_dir: lib, ..Default::default() };
-    let in_file = |e: runner::Error| runner::Error::Config(format!("{}: {e}", file.display()));
-    let compiled = runner::scenario::compile_file(file, &options).map_err(in_file)?;
+fn check(file: &std::path::Path, json: bool, lib: Option<std::path::PathBuf>) -> model::Result<String> {
+    let options = scenario::ScenarioOptions { lib_dir: lib, ..Default::default() };
+    let in_file = |e: model::Error| model::Error::Config(format!("{}: {e}", file.display()));
+    let compiled = scenario::compile_file(file, &options).map_err(in_file)?;
     for line in &compiled.log {
         eprintln!("script: {line}");
     }
     let plan = compiled.plan;
-    plan.validate(&runner::plan::PlanLimits::default()).map_err(in_file)?;
+    plan.validate(&plan::PlanLimits::default()).map_err(in_file)?;
     Ok(if json { plan.to_json() } else { plan.summary() })
 }
 
@@ -266,20 +285,33 @@ fn main() -> ExitCode {
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::Bench { which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json } } => {
-            let exe = std::env::current_exe().map_err(|e| runner::Error::Config(e.to_string()));
+            let exe = std::env::current_exe().map_err(|e| model::Error::Config(e.to_string()));
             exe.and_then(|exe| {
                 let dir = dir.unwrap_or_else(|| {
                     std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id()))
                 });
-                let b = server::bench::RealtimeBench { exe, duration_s, clients, aborts, dir };
-                server::bench::realtime_cli(&b, json).map_err(runner::Error::Config)
+                let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir };
+                crate::bench::realtime_cli(&b, json).map_err(model::Error::Config)
             })
         }
         Command::RigEmulator(args) => rig_cmd::run(*args),
         Command::Identify(args) => identify_cmd::run(&args),
+        Command::Design(args) => design_cmd::run(&args),
+        Command::Controller { command } => {
+            return match controller_cmd::run(command) {
+                Ok(text) => {
+                    print_out(&text);
+                    ExitCode::SUCCESS
+                }
+                Err((e, code)) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(code)
+                }
+            };
+        }
         Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
         Command::Token { command } => {
-            use server::cli::TokenArgs;
+            use crate::cli::TokenArgs;
             let args = match command {
                 TokenCommand::Create { role, name, at } => {
                     TokenArgs::Create { config: at.config, data: at.data, role, name }
@@ -289,10 +321,10 @@ fn main() -> ExitCode {
                     TokenArgs::Revoke { config: at.config, data: at.data, name }
                 }
             };
-            server::cli::token(args).map_err(runner::Error::Config)
+            crate::cli::token(args).map_err(model::Error::Config)
         }
         Command::Serve { config, bind, data, no_auth } => {
-            return match server::cli::serve(server::cli::ServeArgs { config, bind, data, no_auth }) {
+            return match crate::cli::serve(crate::cli::ServeArgs { config, bind, data, no_auth }) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -300,22 +332,30 @@ fn main() -> ExitCode {
                 }
             };
         }
-        Command::Submit { file, server, backend, sets, watch, priority, realtime } => {
-            let args =
-                server::cli::SubmitArgs { file, server, backend, set: sets, watch, priority, realtime };
-            return ExitCode::from(server::cli::submit(args));
+        Command::Submit { file, server, backend, sets, watch, priority, realtime, record } => {
+            let args = crate::cli::SubmitArgs {
+                file,
+                server,
+                backend,
+                set: sets,
+                watch,
+                priority,
+                realtime,
+                record,
+            };
+            return ExitCode::from(crate::cli::submit(args));
         }
         Command::Runs { command } => {
             let args = match command {
                 RunsCommand::List { server, status, verdict, campaign, scenario, limit, json } => {
-                    server::cli::RunsArgs::List { server, status, verdict, campaign, scenario, limit, json }
+                    crate::cli::RunsArgs::List { server, status, verdict, campaign, scenario, limit, json }
                 }
-                RunsCommand::Show { id, server, json } => server::cli::RunsArgs::Show { server, id, json },
+                RunsCommand::Show { id, server, json } => crate::cli::RunsArgs::Show { server, id, json },
             };
-            server::cli::runs(args).map_err(runner::Error::Config)
+            crate::cli::runs(args).map_err(model::Error::Config)
         }
-        Command::Run { file, backend, seed, sets, out, json } => {
-            let args = run_cmd::RunArgs { file, backend, seed, sets, out, json };
+        Command::Run { file, backend, seed, sets, out, record, json } => {
+            let args = run_cmd::RunArgs { file, backend, seed, sets, out, record, json };
             match run_cmd::run(&args) {
                 Ok((text, code)) => {
                     print_out(&text);

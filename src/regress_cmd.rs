@@ -3,7 +3,8 @@
 //! judged by its own checks and against the baseline; JUnit XML and an HTML report on
 //! request. Exit 0 all pass, 1 any fails, 2 error.
 
-use runner::regress::{Baseline, Suite, execute, html, jobs, judge, junit};
+use plan::RecordPolicy;
+use regress::{Baseline, Suite, execute_into, html, jobs, judge, junit};
 use server::suite::remote::Remote;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -14,26 +15,38 @@ use std::time::Instant;
 pub struct RegressArgs {
     /// The folder of scenarios (its `*.rhai` files).
     #[arg(default_value = "scenarios/regression")]
-    dir: PathBuf,
+    pub dir: PathBuf,
     /// The baseline file (default DIR/baseline.json).
     #[arg(long)]
-    baseline: Option<PathBuf>,
+    pub baseline: Option<PathBuf>,
     /// Write the measured values as the new baseline (tolerances, floors and robustness entries are kept).
     #[arg(long)]
-    update_baseline: bool,
+    pub update_baseline: bool,
     /// Write a JUnit XML file.
     #[arg(long, value_name = "FILE")]
-    junit: Option<PathBuf>,
+    pub junit: Option<PathBuf>,
     /// Write a self-contained HTML report.
     #[arg(long, value_name = "FILE")]
-    report: Option<PathBuf>,
+    pub report: Option<PathBuf>,
     /// Run each case on this server (`http://HOST:PORT`, token from HSSV_TOKEN) instead of
     /// here; the judged suite is stored there too.
     #[arg(long, value_name = "URL")]
-    server: Option<String>,
+    pub server: Option<String>,
+    /// With --server: every case flies this stored controller version (NAME@VERSION, a
+    /// preset or a hash), and the suite run verifies it (a failure revokes its approval).
+    #[arg(long, value_name = "NAME@VERSION", requires = "server")]
+    pub controller: Option<String>,
+    /// Folder for the cases' MCAP recordings (one subfolder per case; without it nothing is
+    /// recorded here).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Which cases keep their recording: all, failures or none (default: each script's
+    /// record(...), else all). With --server only all: the suite reads every case's recording back.
+    #[arg(long, value_name = "POLICY")]
+    pub record: Option<String>,
     /// Worker threads (default: one per core; ignored with --server).
     #[arg(long, default_value_t = 0)]
-    threads: usize,
+    pub threads: usize,
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {
@@ -43,6 +56,9 @@ fn write(path: &Path, text: &str) -> Result<(), String> {
 fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
     let started = Instant::now();
     let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
+    if let Some(c) = &args.controller {
+        remote = remote.map(|r| r.with_controller(c)).transpose()?;
+    }
     let suite = Suite::load(&args.dir).map_err(|e| e.to_string())?;
     let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
     let baseline = if path.exists() {
@@ -56,7 +72,25 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
             args.dir.display()
         ));
     };
-    let jobs = jobs(&suite, &baseline);
+    let mut jobs = jobs(&suite, &baseline);
+    if let Some(r) = &args.record {
+        let policy = RecordPolicy::parse(r).map_err(|e| format!("--record: {e}"))?;
+        if remote.is_some() && policy != RecordPolicy::All {
+            return Err(format!(
+                "--record {r} with --server: the suite judges each case from its recording on the server, \
+                 so every case is recorded there (use --record all or leave it out)"
+            ));
+        }
+        for j in &mut jobs.jobs {
+            j.plan.config.record = Some(policy);
+        }
+    }
+    if remote.is_some() && args.out.is_some() {
+        return Err("--out records the cases run here; with --server they are recorded on the server".into());
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
     let total = jobs.jobs.len();
     let bar = std::io::stderr().is_terminal().then(|| {
         let bar = indicatif::ProgressBar::new(total as u64);
@@ -73,7 +107,7 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
     };
     // The one place the two paths differ: how each case's run is obtained.
     let runs = match &mut remote {
-        None => execute(&suite, &jobs.jobs, args.threads, &progress),
+        None => execute_into(&suite, &jobs.jobs, args.threads, args.out.as_deref(), &progress),
         Some(r) => r.run(&suite, &jobs.jobs, &progress)?,
     };
     if let Some(b) = bar {

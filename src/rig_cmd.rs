@@ -1,6 +1,6 @@
-//! `hssv rig-emulator`: the water tunnel played by one process (runner::rig::emulator).
+//! `hssv rig-emulator`: the water tunnel played by one process (rig::emulator).
 
-use runner::rig::emulator::{EmulatorConfig, serve};
+use rig::emulator::{EmulatorConfig, serve};
 
 /// Options of `hssv rig-emulator`; each flag overrides the config file.
 #[derive(clap::Args, Debug)]
@@ -17,6 +17,15 @@ pub struct RigEmulatorArgs {
     /// Flight-computer link port (0 picks a free one).
     #[arg(long)]
     link_port: Option<u16>,
+    /// HTTP port of the Net F/T configuration page `netftapi2.xml` (default 80; 0 picks a free one).
+    #[arg(long)]
+    http_port: Option<u16>,
+    /// Counts per newton of the emulated box's calibration (default the vehicle's).
+    #[arg(long)]
+    counts_per_force: Option<f64>,
+    /// Counts per newton-metre of the emulated box's calibration (default the vehicle's).
+    #[arg(long)]
+    counts_per_torque: Option<f64>,
     /// Transducer sample rate, Hz (default 1000, up to 7000 like a Net F/T).
     #[arg(long)]
     rate_hz: Option<f64>,
@@ -68,6 +77,31 @@ pub struct RigEmulatorArgs {
     /// Damage every link STATUS (bad CRC-32) after this many seconds of streaming.
     #[arg(long)]
     corrupt_after_s: Option<f64>,
+    /// Loss, delay, jitter, reordering and corruption start after this many seconds of streaming.
+    #[arg(long)]
+    faults_after_s: Option<f64>,
+    /// Add `--overload-n` newtons (sensor z) to the counts after this many seconds of streaming.
+    #[arg(long)]
+    overload_after_s: Option<f64>,
+    /// The overload's force, N (default 1000).
+    #[arg(long)]
+    overload_n: Option<f64>,
+    /// Shift the tare: add `--bias-step-n` newtons (sensor x) after this many seconds of streaming.
+    #[arg(long)]
+    bias_step_after_s: Option<f64>,
+    /// The bias step's force, N (default 2).
+    #[arg(long)]
+    bias_step_n: Option<f64>,
+    /// Report these flight-computer status bits after `--fc-status-after-s`: names joined by
+    /// commas (servo_fault, gust_fault, controller_fault, estop) or a number like 0x02.
+    #[arg(long)]
+    fc_status: Option<String>,
+    /// When the `--fc-status` bits appear, s of streaming.
+    #[arg(long)]
+    fc_status_after_s: Option<f64>,
+    /// The flight computer's watchdog, ms (default 100; reported in STATUS).
+    #[arg(long)]
+    watchdog_ms: Option<u64>,
     /// Tunnel speed reported in STATUS, m/s (default the vehicle's).
     #[arg(long)]
     tunnel_speed_m_s: Option<f64>,
@@ -79,8 +113,34 @@ pub struct RigEmulatorArgs {
     realtime: bool,
 }
 
+/// `--fc-status`: names joined by commas, or a number (decimal or 0x hex).
+fn fc_status_bits(s: &str) -> model::Result<u32> {
+    use rig::link::fc_status::*;
+    let bad = || {
+        model::error::config_err(format!(
+            "--fc-status must be servo_fault, gust_fault, controller_fault, estop (joined by commas) or a number like 0x02, got '{s}'"
+        ))
+    };
+    if let Some(hex) = s.strip_prefix("0x") {
+        return u32::from_str_radix(hex, 16).map_err(|_| bad());
+    }
+    if let Ok(n) = s.parse() {
+        return Ok(n);
+    }
+    s.split(',').try_fold(0, |acc, name| {
+        Ok(acc
+            | match name.trim() {
+                "servo_fault" => SERVO_FAULT,
+                "gust_fault" => GUST_FAULT,
+                "controller_fault" => CONTROLLER_FAULT,
+                "estop" => ESTOP,
+                _ => return Err(bad()),
+            })
+    })
+}
+
 /// Runs the emulator until `--exit-after-s` or until killed; returns its figures as text.
-pub fn run(a: RigEmulatorArgs) -> runner::Result<String> {
+pub fn run(a: RigEmulatorArgs) -> model::Result<String> {
     let mut c = match &a.config {
         Some(path) => EmulatorConfig::load(path)?,
         None => EmulatorConfig::default(),
@@ -99,16 +159,31 @@ pub fn run(a: RigEmulatorArgs) -> runner::Result<String> {
         (&mut f.loss_burst_ms, a.loss_burst_ms),
         (&mut f.link_loss_after_s, a.link_loss_after_s),
         (&mut f.corrupt_after_s, a.corrupt_after_s),
+        (&mut f.faults_after_s, a.faults_after_s),
+        (&mut f.overload_after_s, a.overload_after_s),
+        (&mut f.overload_n, a.overload_n),
+        (&mut f.bias_step_after_s, a.bias_step_after_s),
+        (&mut f.bias_step_n, a.bias_step_n),
+        (&mut f.fc_status_after_s, a.fc_status_after_s),
         (&mut c.tunnel_speed_m_s, a.tunnel_speed_m_s),
+        (&mut c.counts_per_force, a.counts_per_force),
+        (&mut c.counts_per_torque, a.counts_per_torque),
     ] {
         if src.is_some() {
             *dst = src;
         }
     }
+    if let Some(bits) = &a.fc_status {
+        f.fc_status_bits = Some(fc_status_bits(bits)?);
+    }
+    set!(c.watchdog_ms => a.watchdog_ms);
     set!(c.rdt_port => a.rdt_port, c.link_port => a.link_port, c.rate_hz => a.rate_hz,
          c.seed => a.seed, c.records_per_packet => a.records_per_packet);
     c.log_commands |= a.log_commands;
     c.realtime |= a.realtime;
+    if a.http_port.is_some() {
+        c.http_port = a.http_port;
+    }
     if let Some(h) = a.host {
         c.host = h;
     }

@@ -1,51 +1,76 @@
 // The dashboard's shell: sign-in with a token, the role that decides which controls show,
 // the banner for aborts and safety trips, and a hash router over the pages in pages/.
+//
+// Each visit of a page draws into a view of its own: a page still loading when the user
+// moves on keeps drawing into its detached view, never over the page moved to, and is
+// cleaned up (its cleanup function, its charts and their ResizeObservers) as soon as it
+// finishes loading.
 
-import { session, setToken, whoami, ApiError } from './lib/api.js';
+import { session, setToken, whoami, loadMeta, ApiError } from './lib/api.js';
 import { h, problem } from './lib/dom.js';
+import { releaseCharts } from './lib/plot.js';
 import * as live from './pages/live.js';
 import * as runs from './pages/runs.js';
 import * as run from './pages/run.js';
 import * as scenarios from './pages/scenarios.js';
 import * as controllers from './pages/controllers.js';
 import * as trends from './pages/trends.js';
+import * as campaign from './pages/campaign.js';
 
 const main = document.getElementById('main');
-let cleanup = null;
+/** The page shown: its view and its cleanup function (a page may return one). */
+let current = null;
+/** Counts navigations; a page that finishes loading after a newer one started is stale. */
+let visit = 0;
+
+function leave(page) {
+  if (!page) return;
+  if (page.cleanup) { try { page.cleanup(); } catch { /* page already gone */ } }
+  releaseCharts(page.view);
+}
 
 
 const ROUTES = [
-  [/^#\/live(?:\/(\d+))?$/, (m) => live.render(main, { run: m[1] ? Number(m[1]) : null })],
-  [/^#\/runs\/(\d+)$/, (m) => run.render(main, { ids: [Number(m[1])] })],
-  [/^#\/compare\/([\d,]+)$/, (m) => run.render(main, { ids: m[1].split(',').filter(Boolean).map(Number) })],
-  [/^#\/runs(?:\?(.*))?$/, (m) => runs.render(main, new URLSearchParams(m[1] || ''))],
-  [/^#\/scenarios$/, () => scenarios.render(main)],
-  [/^#\/controllers(?:\/(.+))?$/, (m) => controllers.render(main, { id: m[1] ? decodeURIComponent(m[1]) : null })],
-  [/^#\/trends(?:\?(.*))?$/, (m) => trends.render(main, new URLSearchParams(m[1] || ''))],
-  [/^#\/help$/, () => { main.replaceChildren(document.getElementById('help').content.cloneNode(true)); }],
+  [/^#\/live(?:\/(\d+))?$/, (m, view) => live.render(view, { run: m[1] ? Number(m[1]) : null })],
+  [/^#\/runs\/(\d+)$/, (m, view) => run.render(view, { ids: [Number(m[1])] })],
+  [/^#\/compare\/([\d,]+)$/, (m, view) => run.render(view, { ids: m[1].split(',').filter(Boolean).map(Number) })],
+  [/^#\/runs(?:\?(.*))?$/, (m, view) => runs.render(view, new URLSearchParams(m[1] || ''))],
+  [/^#\/campaigns\/(\d+)$/, (m, view) => campaign.render(view, { id: Number(m[1]) })],
+  [/^#\/scenarios$/, (m, view) => scenarios.render(view)],
+  [/^#\/controllers(?:\/(.+))?$/, (m, view) => controllers.render(view, { id: m[1] ? decodeURIComponent(m[1]) : null })],
+  [/^#\/trends(?:\?(.*))?$/, (m, view) => trends.render(view, new URLSearchParams(m[1] || ''))],
+  [/^#\/help$/, (m, view) => { view.replaceChildren(document.getElementById('help').content.cloneNode(true)); }],
 ];
 
 async function route() {
-  if (cleanup) { try { cleanup(); } catch { /* page already gone */ } cleanup = null; }
+  leave(current);
+  current = null;
+  const mine = ++visit;
   const hash = location.hash || '#/live';
   for (const a of document.querySelectorAll('#nav a')) {
     a.classList.toggle('active', hash.startsWith(a.getAttribute('href')));
   }
+  const view = h('div', { class: 'view' });
+  main.replaceChildren(view);
   for (const [re, page] of ROUTES) {
     const m = hash.match(re);
     if (m) {
-      main.replaceChildren();
       document.body.dataset.page = hash.split(/[/?]/)[1] || 'live';
+      const shown = { view, cleanup: null };
       try {
-        cleanup = (await page(m)) || null;
+        shown.cleanup = (await page(m, view)) || null;
       } catch (e) {
+        if (mine !== visit) return leave(shown);
         if (e instanceof ApiError && e.status === 401) return signIn('Your token was refused; sign in again.');
-        main.append(problem(e));
+        view.append(problem(e));
       }
+      // The user moved on while this page loaded: it is not shown, so it goes at once.
+      if (mine !== visit) return leave(shown);
+      current = shown;
       return;
     }
   }
-  main.replaceChildren(problem(`No page ${hash}`));
+  view.replaceChildren(problem(`No page ${hash}`));
 }
 
 function showWho() {
@@ -71,6 +96,7 @@ document.getElementById('login-form').addEventListener('submit', async (ev) => {
 async function start() {
   try {
     session.me = await whoami();
+    await loadMeta();
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) return signIn(session.token ? 'That token was refused.' : '');
     main.replaceChildren(problem(e));

@@ -1,4 +1,4 @@
-// The paper's maneuver (spec hssv-model.md §11) as functions a scenario imports:
+// The paper's maneuver (docs/model.md §11) as functions a scenario imports:
 //
 //     import "paper" as paper;
 //     paper::fig12();

@@ -1,4 +1,4 @@
-// The paper's Fig. 12 maneuver (spec hssv-model.md §11): five pitch steps, then
+// The paper's Fig. 12 maneuver (docs/model.md §11): five pitch steps, then
 // gust rejection. 2 s settle + 5 × (4 s at +5°, 4 s at 0°) + 20 s of gust = 62 s.
 describe("Fig. 12: five +5° pitch steps, then a 1° gust at 0.5 Hz");
 

@@ -1,4 +1,4 @@
-// Robustness to the fin lift slope, an estimate in the spec (§2: 3.0 /rad): the
+// Robustness to the fin lift slope, an estimate in the docs/model.md (§2: 3.0 /rad): the
 // paper's steps with C_Lα 20% low and 20% high, one run each.
 describe("Five 5° steps with fin lift slope ±20% (2.4 and 3.6 /rad)");
 

@@ -1,5 +1,5 @@
 // Pitch steps of several sizes and both signs, each held 4 s: the tracking the
-// nightly suite guards (spec §11: about 11% overshoot, 0.6 s rise for 5° steps).
+// nightly suite guards (docs/model.md §11: about 11% overshoot, 0.6 s rise for 5° steps).
 describe("Staircase of pitch steps: 2°, 5°, −3°, 0°, −5°, 0°");
 
 vehicle("tunnel-scale-2015");

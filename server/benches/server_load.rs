@@ -9,6 +9,7 @@
 //! The server runs in this process on an ephemeral port with a fresh data folder; the
 //! clients share the machine with it. `HSSV_BENCH_POINTS` and `HSSV_BENCH_CLIENTS` change
 //! the sizes.
+#![allow(clippy::unwrap_used)]
 
 use serde_json::{Value, json};
 use server::client::Client;

@@ -1,4 +1,4 @@
-//! Access control (issue 6): API tokens with a role, one policy deciding the role a request
+//! Access control: API tokens with a role, one policy deciding the role a request
 //! needs from its method and path, and the middleware applying it to every route (routes
 //! added later are covered without their authors doing anything).
 //!
@@ -17,53 +17,27 @@ use axum::extract::{Request, State};
 use axum::http::{Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use serde::Serialize;
 use sha2::{Digest, Sha256};
 
-/// What a token may do; ordered, each role may do what the lower ones may.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Role {
-    Viewer,
-    Engineer,
-    Operator,
-}
-
-impl Role {
-    /// Every role, lowest first.
-    pub const ALL: [Role; 3] = [Self::Viewer, Self::Engineer, Self::Operator];
-
-    /// The stored name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Viewer => "viewer",
-            Self::Engineer => "engineer",
-            Self::Operator => "operator",
-        }
-    }
-
-    /// Parses a role name, naming the choices when it is not one.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|r| r.as_str() == s)
-            .ok_or_else(|| format!("unknown role '{s}' (use viewer, engineer or operator)"))
-    }
-}
+pub use api::Role;
 
 /// Who is asking: the token's name and role (`local`, operator, when auth is off).
-#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug)]
 pub struct Caller {
     pub name: String,
     pub role: Role,
     /// Whether the server checks tokens at all.
     pub auth: bool,
     /// The token's id (per-token limits); `None` without auth.
-    #[serde(skip)]
     pub token_id: Option<i64>,
 }
 
 impl Caller {
+    /// Who the caller is, as `GET /api/v1/me` answers.
+    pub fn me(&self) -> api::Me {
+        api::Me { name: self.name.clone(), role: self.role, auth: self.auth }
+    }
+
     /// The caller of a server without auth (and of the server's own work).
     pub fn local() -> Self {
         Self { name: "local".into(), role: Role::Operator, auth: false, token_id: None }
@@ -88,7 +62,7 @@ impl Caller {
 }
 
 /// The role a request needs, from its method and path alone; `None` for a public page.
-/// This is the one policy of the server (CONTRACT.md, "Auth").
+/// This is the one policy of the server (server/README.md, "Auth").
 pub fn required_role(method: &Method, path: &str) -> Option<Role> {
     let read = method == Method::GET || method == Method::HEAD;
     let public_api = ["/api/v1/health", "/api/v1/openapi.json", "/api/docs"];
@@ -98,13 +72,19 @@ pub fn required_role(method: &Method, path: &str) -> Option<Role> {
     if path == "/api/v1/tokens" || path.starts_with("/api/v1/tokens/") {
         return Some(Role::Operator);
     }
+    // Approving a controller for the rig, or retiring one, is an operator's decision.
+    let promotes =
+        path.starts_with("/api/v1/controllers/") && (path.ends_with("/approve") || path.ends_with("/retire"));
+    if !read && promotes {
+        return Some(Role::Operator);
+    }
     Some(if read { Role::Viewer } else { Role::Engineer })
 }
 
 /// A new token: `hssv_` and 64 hex digits from the operating system's random source.
-pub fn new_token() -> Result<String, String> {
+pub fn new_token() -> Result<String, getrandom::Error> {
     let mut bytes = [0u8; 32];
-    getrandom::fill(&mut bytes).map_err(|e| format!("no random source for a token: {e}"))?;
+    getrandom::fill(&mut bytes)?;
     Ok(format!("hssv_{}", hex(&bytes)))
 }
 
@@ -147,7 +127,9 @@ async fn identify(app: &App, token: Result<Option<String>, ApiError>) -> Result<
     };
     let row = app.store.token_by_hash(&token_hash(&token), now_ms()).await?;
     let row = row.ok_or_else(|| unauthorized("the API token is unknown or revoked"))?;
-    let role = Role::parse(&row.role).map_err(ApiError::internal)?;
+    let role = Role::parse(&row.role).ok_or_else(|| {
+        ApiError::internal(format!("token '{}' has the unknown role '{}'", row.name, row.role))
+    })?;
     Ok(Caller { name: row.name, role, auth: true, token_id: Some(row.id) })
 }
 
@@ -202,15 +184,17 @@ pub async fn create_token(
     role: Role,
     name: Option<&str>,
 ) -> Result<(crate::store::TokenRow, String), ApiError> {
-    let token = new_token().map_err(ApiError::internal)?;
+    let token = new_token().map_err(|e| ApiError::internal(format!("no random source for a token: {e}")))?;
     let name = match name {
         Some(n) => n.to_string(),
         None => format!("{}-{}", role.as_str(), &token_hash(&token)[..6]),
     };
     let ok = name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c));
-    if name.is_empty() || name.len() > NAME_MAX || !ok || name.parse::<i64>().is_ok() {
+    let not_a_number = name.chars().any(|c| c.is_ascii_alphabetic() || "_.@".contains(c));
+    if name.is_empty() || name.len() > NAME_MAX || !ok || !not_a_number {
         return Err(ApiError::invalid(format!(
-            "token name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_', '.' or '@' (not a number)"
+            "token name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_', '.' or '@', \
+             with a letter, '_', '.' or '@' (so it never reads as an id)"
         )));
     }
     let row = store.create_token(&name, role.as_str(), &token_hash(&token), now_ms()).await?;
@@ -261,6 +245,7 @@ mod tests {
         // SHA-256("abc"), the published test vector.
         assert_eq!(token_hash("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
         assert!(Role::Viewer < Role::Engineer && Role::Engineer < Role::Operator);
-        assert!(Role::parse("admin").unwrap_err().contains("viewer, engineer or operator"));
+        assert_eq!(Role::parse("admin"), None);
+        assert_eq!(Role::names(), "viewer, engineer, operator");
     }
 }

@@ -24,18 +24,8 @@ pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
     era * 146_097 + doe - 719_468
 }
 
-/// The civil date of a day count since 1970-01-01.
-pub(crate) fn civil_from_days(z: i64) -> (i64, i64, i64) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
-}
+/// The civil date of a day count since 1970-01-01 (one implementation, the runner's).
+pub(crate) use model::provenance::civil_from_days;
 
 /// `2026-01-02T03:04:05.678Z` for a time in ms since the epoch.
 pub fn rfc3339(ms: i64) -> String {
@@ -45,16 +35,31 @@ pub fn rfc3339(ms: i64) -> String {
     format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{milli:03}Z", sod / 3600, sod / 60 % 60, sod % 60)
 }
 
+/// A text that is not a time.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("'{0}' is not a time: use RFC 3339 (2026-01-02T03:04:05Z) or ms since the epoch")]
+pub struct BadTime(pub String);
+
+/// Why a clock cannot move so.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ClockError {
+    #[error("the system clock cannot be set or advanced")]
+    SystemClock,
+    #[error("a clock advances by >= 0 ms, not {0}; set it to go back")]
+    Backwards(i64),
+}
+
 /// Parses a time given as integer ms since the epoch or as RFC 3339
-/// (`YYYY-MM-DDTHH:MM:SS[.fff](Z|±HH:MM)`, or a bare date `YYYY-MM-DD` for midnight UTC).
-pub fn parse_time(s: &str) -> Result<i64, String> {
+/// (`YYYY-MM-DDTHH:MM:SS[.f up to 9 digits](Z|±HH:MM)`, or a bare date `YYYY-MM-DD` for
+/// midnight UTC): exactly what `api::TIME_PATTERN` describes, once trimmed.
+pub fn parse_time(s: &str) -> Result<i64, BadTime> {
     let s = s.trim();
     if let Ok(ms) = s.parse::<i64>() {
         return Ok(ms);
     }
-    let bad = || format!("'{s}' is not a time: use RFC 3339 (2026-01-02T03:04:05Z) or ms since the epoch");
+    let bad = || BadTime(s.to_string());
     let b = s.as_bytes();
-    let num = |from: usize, len: usize| -> Result<i64, String> {
+    let num = |from: usize, len: usize| -> Result<i64, BadTime> {
         let part = s.get(from..from + len).ok_or_else(bad)?;
         if !part.bytes().all(|c| c.is_ascii_digit()) {
             return Err(bad());
@@ -87,7 +92,7 @@ pub fn parse_time(s: &str) -> Result<i64, String> {
         while i < b.len() && b[i].is_ascii_digit() {
             i += 1;
         }
-        if i == start {
+        if i == start || i - start > 9 {
             return Err(bad());
         }
         let digits = &s[start..i.min(start + 3)];
@@ -99,7 +104,11 @@ pub fn parse_time(s: &str) -> Result<i64, String> {
             if rest.len() == 6 && (rest.starts_with('+') || rest.starts_with('-')) && &rest[3..4] == ":" =>
         {
             let sign = if rest.starts_with('-') { -1 } else { 1 };
-            sign * (num(i + 1, 2)? * 60 + num(i + 4, 2)?)
+            let (oh, om) = (num(i + 1, 2)?, num(i + 4, 2)?);
+            if oh > 23 || om > 59 {
+                return Err(bad());
+            }
+            sign * (oh * 60 + om)
         }
         _ => return Err(bad()),
     };
@@ -169,17 +178,17 @@ impl Clock {
     }
 
     /// Sets a test clock to `ms` (a jump: scheduled times it skips do not fire).
-    pub fn set(&self, ms: i64) -> Result<Reading, String> {
-        let t = self.test.as_ref().ok_or("the system clock cannot be set")?;
+    pub fn set(&self, ms: i64) -> Result<Reading, ClockError> {
+        let t = self.test.as_ref().ok_or(ClockError::SystemClock)?;
         t.send_modify(|r| *r = Reading { now_ms: ms, jumps: r.jumps + 1 });
         Ok(*t.borrow())
     }
 
     /// Moves a test clock forward by `ms` >= 0 (time passes: a scheduled time passed fires).
-    pub fn advance(&self, ms: i64) -> Result<Reading, String> {
-        let t = self.test.as_ref().ok_or("the system clock cannot be advanced")?;
+    pub fn advance(&self, ms: i64) -> Result<Reading, ClockError> {
+        let t = self.test.as_ref().ok_or(ClockError::SystemClock)?;
         if ms < 0 {
-            return Err(format!("a clock advances by >= 0 ms, not {ms}; set it to go back"));
+            return Err(ClockError::Backwards(ms));
         }
         t.send_modify(|r| r.now_ms = r.now_ms.saturating_add(ms));
         Ok(*t.borrow())

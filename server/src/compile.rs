@@ -6,7 +6,7 @@
 
 use crate::error::{ApiError, ApiResult, ScriptError};
 use crate::store::Store;
-use runner::plan::{Backend, Plan, PlanLimits};
+use plan::{Backend, Plan, PlanLimits};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -43,9 +43,9 @@ pub fn check_name(name: &str) -> ApiResult<()> {
     Ok(())
 }
 
-fn script_error(e: &runner::Error) -> ScriptError {
+fn script_error(e: &model::Error) -> ScriptError {
     match e {
-        runner::Error::Scenario { line, column, message } => {
+        model::Error::Scenario { line, column, message } => {
             ScriptError { line: Some(*line), column: Some(*column), message: message.clone() }
         }
         other => ScriptError { line: None, column: None, message: other.to_string() },
@@ -54,15 +54,20 @@ fn script_error(e: &runner::Error) -> ScriptError {
 
 /// Compiles `source` as scenario `name` (blocking: run it off the async workers).
 pub fn compile(source: &str, name: &str, lib: Option<&Path>) -> ApiResult<Checked> {
-    let options =
-        runner::scenario::ScenarioOptions { lib_dir: lib.map(Path::to_path_buf), ..Default::default() };
-    match runner::scenario::compile_str(source, name, &options) {
+    let options = scenario::ScenarioOptions { lib_dir: lib.map(Path::to_path_buf), ..Default::default() };
+    match scenario::compile_str(source, name, &options) {
         Ok(c) => {
             let controller = c.plan.config.controller.clone();
             Ok(Checked { plan: c.plan, log: c.log, controller })
         }
         Err(e) => Err(ApiError::script(format!("the script does not compile: {e}"), vec![script_error(&e)])),
     }
+}
+
+/// 422 `invalid_override`: which overrides a plan takes depends on the scenario and its
+/// vehicle, which no schema of the request can say.
+fn invalid_override(message: String) -> ApiError {
+    ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "invalid_override", message)
 }
 
 /// Applies a request's backend and overrides to a compiled plan.
@@ -74,18 +79,19 @@ pub fn adjust(plan: &mut Plan, adjust: &Adjust) -> ApiResult<()> {
         match name.as_str() {
             "seed" => {
                 plan.config.seed = value.as_u64().ok_or_else(|| {
-                    ApiError::invalid(format!("seed must be a whole number >= 0, got {value}"))
+                    invalid_override(format!("seed must be a whole number >= 0, got {value}"))
                 })?;
             }
             "tunnel_speed" => {
                 let v = value.as_f64().filter(|v| v.is_finite() && *v > 0.0);
-                plan.config.tunnel_speed_m_s = Some(v.ok_or_else(|| {
-                    ApiError::invalid(format!("tunnel_speed must be > 0 m/s, got {value}"))
-                })?);
+                plan.config.tunnel_speed_m_s =
+                    Some(v.ok_or_else(|| {
+                        invalid_override(format!("tunnel_speed must be > 0 m/s, got {value}"))
+                    })?);
             }
             _ => {
-                runner::plan::check_override(name, value)
-                    .map_err(|e| ApiError::invalid(format!("override {name}: {e}")))?;
+                plan::check_override(name, value)
+                    .map_err(|e| invalid_override(format!("override {name}: {e}")))?;
                 plan.config.overrides.insert(name.clone(), value.clone());
             }
         }
@@ -97,12 +103,12 @@ pub fn adjust(plan: &mut Plan, adjust: &Adjust) -> ApiResult<()> {
 /// (by hash or name), and refuses names that are paths on the server.
 pub async fn resolve(plan: &mut Plan, store: &Store, data: &Path) -> ApiResult<()> {
     let vehicle = plan.config.vehicle.clone();
-    if !runner::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
+    if !model::vehicle::VehicleConfig::preset_names().any(|n| n == vehicle) {
         // A stored vehicle (uploaded or identified), by name or name@version: its stored file.
         match store.vehicle(&vehicle).await? {
             Some(row) => plan.config.vehicle = controller_file(data, &row.file).display().to_string(),
             None => {
-                let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
+                let known: Vec<_> = model::vehicle::VehicleConfig::preset_names().collect();
                 return Err(ApiError::invalid(format!(
                     "vehicle '{vehicle}' is neither a preset of this server (known: {}) nor a stored vehicle \
                      (POST /api/v1/vehicles or /api/v1/identify); the server does not read vehicle files",
@@ -112,16 +118,24 @@ pub async fn resolve(plan: &mut Plan, store: &Store, data: &Path) -> ApiResult<(
         }
     }
     let controller = plan.config.controller.clone();
-    if runner::controller::Controller::preset_names().any(|n| n == controller) {
+    if model::controller::Controller::preset_names().any(|n| n == controller) {
         return Ok(());
     }
-    match store.controller(&controller).await? {
+    // NAME@VERSION names one stored version by its promotion record.
+    let by_version = match controller.rsplit_once('@') {
+        Some((name, v)) => match v.parse::<i64>() {
+            Ok(v) => store.controller_state_at(name, v).await?.map(|s| s.hash),
+            Err(_) => None,
+        },
+        None => None,
+    };
+    match store.controller(by_version.as_deref().unwrap_or(&controller)).await? {
         Some(row) => {
             plan.config.controller = controller_file(data, &row.file).display().to_string();
             Ok(())
         }
         None => {
-            let known: Vec<_> = runner::controller::Controller::preset_names().collect();
+            let known: Vec<_> = model::controller::Controller::preset_names().collect();
             Err(ApiError::invalid(format!(
                 "controller '{controller}' is neither a preset (known: {}) nor an uploaded controller's name or hash; \
                  upload it with POST /api/v1/controllers",

@@ -47,7 +47,7 @@ pub struct Config {
     pub test_clock: bool,
     /// The rig (`[rig]`, the `RigConfig` TOML of docs/rig-protocol.md): transducer and link
     /// addresses, limits, watchdogs, gate floors. Without it rig runs end in error.
-    pub rig: Option<runner::rig::RigConfig>,
+    pub rig: Option<rig::RigConfig>,
 }
 
 /// `[limits]`: each answered by a clear 4xx. Per-token limits (rate, queued runs) apply when
@@ -82,8 +82,35 @@ impl Default for Limits {
     }
 }
 
+/// A configuration the server cannot run with; each names the key or file and keeps its source.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String, source: Box<toml::de::Error> },
+    #[error("bind address '{bind}': {source} (write e.g. 127.0.0.1:8080)")]
+    Bind { bind: String, source: std::net::AddrParseError },
+    /// A value out of its range or a refused combination: the message names the key and the value.
+    #[error("{0}")]
+    Invalid(String),
+    #[error("[schedule] {0}")]
+    Cron(#[from] crate::cron::CronError),
+    #[error("[schedule] {what} {path}: {source}")]
+    Path { what: &'static str, path: String, source: std::io::Error },
+    #[error("[rig]: {0}")]
+    Rig(#[from] model::Error),
+}
+
+/// The command line reports a configuration error as its message.
+impl From<ConfigError> for String {
+    fn from(e: ConfigError) -> Self {
+        e.to_string()
+    }
+}
+
 impl Limits {
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), ConfigError> {
         let positive = [
             ("script_bytes", self.script_bytes),
             ("sweep_points", self.sweep_points),
@@ -92,14 +119,20 @@ impl Limits {
         ];
         for (name, v) in positive {
             if v == 0 {
-                return Err(format!("limits.{name} must be at least 1, got 0"));
+                return Err(ConfigError::Invalid(format!("limits.{name} must be at least 1, got 0")));
             }
         }
         if !(self.rate_per_s.is_finite() && self.rate_per_s > 0.0) {
-            return Err(format!("limits.rate_per_s must be > 0, got {}", self.rate_per_s));
+            return Err(ConfigError::Invalid(format!(
+                "limits.rate_per_s must be > 0, got {}",
+                self.rate_per_s
+            )));
         }
         if !(self.rate_burst.is_finite() && self.rate_burst >= 1.0) {
-            return Err(format!("limits.rate_burst must be >= 1, got {}", self.rate_burst));
+            return Err(ConfigError::Invalid(format!(
+                "limits.rate_burst must be >= 1, got {}",
+                self.rate_burst
+            )));
         }
         Ok(())
     }
@@ -126,8 +159,8 @@ fn default_suite() -> PathBuf {
 
 impl ScheduleConfig {
     /// The parsed cron expression.
-    pub fn cron(&self) -> Result<crate::cron::Cron, String> {
-        crate::cron::Cron::parse(&self.cron).map_err(|e| format!("[schedule] {e}"))
+    pub fn cron(&self) -> Result<crate::cron::Cron, ConfigError> {
+        Ok(crate::cron::Cron::parse(&self.cron)?)
     }
 
     /// The baseline file: as given, or SUITE/baseline.json.
@@ -136,26 +169,37 @@ impl ScheduleConfig {
     }
 
     /// Checks the expression and the paths, and makes them absolute (the server may change folder).
-    fn resolved(mut self) -> Result<Self, String> {
+    fn resolved(mut self) -> Result<Self, ConfigError> {
         self.cron()?;
-        let abs = |p: &Path, what: &str| {
-            p.canonicalize().map_err(|e| format!("[schedule] {what} {}: {e}", p.display()))
+        let abs = |p: &Path, what: &'static str| {
+            p.canonicalize().map_err(|source| ConfigError::Path {
+                what,
+                path: p.display().to_string(),
+                source,
+            })
         };
         if !self.suite.is_dir() {
-            return Err(format!("[schedule] suite {} is not a folder of scenarios", self.suite.display()));
+            return Err(ConfigError::Invalid(format!(
+                "[schedule] suite {} is not a folder of scenarios",
+                self.suite.display()
+            )));
         }
         let baseline = self.baseline_path();
         if !baseline.is_file() {
-            return Err(format!(
+            return Err(ConfigError::Invalid(format!(
                 "[schedule] baseline {} does not exist (write it with hssv regress {} --update-baseline)",
                 baseline.display(),
                 self.suite.display()
-            ));
+            )));
         }
         self.baseline = Some(abs(&baseline, "baseline")?);
         self.suite = abs(&self.suite, "suite")?;
         if let Some(r) = &self.report {
-            std::fs::create_dir_all(r).map_err(|e| format!("[schedule] report {}: {e}", r.display()))?;
+            std::fs::create_dir_all(r).map_err(|source| ConfigError::Path {
+                what: "report",
+                path: r.display().to_string(),
+                source,
+            })?;
             self.report = Some(abs(r, "report")?);
         }
         Ok(self)
@@ -184,39 +228,51 @@ impl Default for Config {
 
 impl Config {
     /// Reads a TOML file; an unknown key or a bad value is an error naming it.
-    pub fn from_file(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let shown = || path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: shown(), source })?;
+        toml::from_str(&text).map_err(|source| ConfigError::Parse {
+            path: shown(),
+            message: source.message().to_string(),
+            source: Box::new(source),
+        })
     }
 
     /// Checks the values and fills the derived defaults (slots from the cores, the library).
-    pub fn resolved(mut self) -> Result<Self, String> {
+    pub fn resolved(mut self) -> Result<Self, ConfigError> {
         let addr = self.bind_addr()?;
         if self.no_auth && !addr.ip().is_loopback() {
-            return Err(format!(
+            return Err(ConfigError::Invalid(format!(
                 "--no-auth is refused on {addr}: without tokens anyone who reaches the address may run \
                  the rig; bind a loopback address (127.0.0.1) or create tokens with `hssv token create`"
-            ));
+            )));
         }
         if self.sim_slots == 0 {
             self.sim_slots = std::thread::available_parallelism().map_or(1, |n| n.get());
         }
         if self.body_limit_bytes < 1024 {
-            return Err(format!("body_limit_bytes must be at least 1024, got {}", self.body_limit_bytes));
+            return Err(ConfigError::Invalid(format!(
+                "body_limit_bytes must be at least 1024, got {}",
+                self.body_limit_bytes
+            )));
         }
         let rate_ok = |r: f64| r.is_finite() && r > 0.0;
         if !rate_ok(self.live_default_rate_hz) || !rate_ok(self.live_max_rate_hz) {
-            return Err(format!(
+            return Err(ConfigError::Invalid(format!(
                 "live_default_rate_hz and live_max_rate_hz must be > 0, got {} and {}",
                 self.live_default_rate_hz, self.live_max_rate_hz
-            ));
+            )));
         }
         if !(self.shutdown_grace_s.is_finite() && self.shutdown_grace_s >= 0.0) {
-            return Err(format!("shutdown_grace_s must be >= 0, got {}", self.shutdown_grace_s));
+            return Err(ConfigError::Invalid(format!(
+                "shutdown_grace_s must be >= 0, got {}",
+                self.shutdown_grace_s
+            )));
         }
         self.limits.check()?;
         if let Some(rig) = &self.rig {
-            rig.validate().map_err(|e| format!("[rig]: {e}"))?;
+            rig.validate()?;
         }
         if self.scenario_lib.is_none() {
             let lib = PathBuf::from("scenarios/lib");
@@ -226,17 +282,15 @@ impl Config {
         } else if let Some(lib) = &self.scenario_lib
             && !lib.is_dir()
         {
-            return Err(format!("scenario_lib {} is not a folder", lib.display()));
+            return Err(ConfigError::Invalid(format!("scenario_lib {} is not a folder", lib.display())));
         }
         self.schedule = self.schedule.take().map(ScheduleConfig::resolved).transpose()?;
         Ok(self)
     }
 
     /// The bind address, parsed.
-    pub fn bind_addr(&self) -> Result<SocketAddr, String> {
-        self.bind
-            .parse()
-            .map_err(|e| format!("bind address '{}': {e} (write e.g. 127.0.0.1:8080)", self.bind))
+    pub fn bind_addr(&self) -> Result<SocketAddr, ConfigError> {
+        self.bind.parse().map_err(|source| ConfigError::Bind { bind: self.bind.clone(), source })
     }
 
     /// Path of the database file.

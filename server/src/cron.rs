@@ -26,16 +26,48 @@ const MINUTE_MS: i64 = 60_000;
 /// How far ahead a next time is looked for (a 29 February on a Monday is 28 years away at most).
 const HORIZON_DAYS: i64 = 366 * 30;
 
+/// What is wrong with one field of a cron expression.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FieldError {
+    #[error("{field} '{text}' is not a number")]
+    NotANumber { field: &'static str, text: String },
+    #[error("{field} {value} is outside {lo}-{hi}")]
+    Outside { field: &'static str, value: u32, lo: u32, hi: u32 },
+    #[error("{field} step '{text}' is not a number")]
+    StepNotANumber { field: &'static str, text: String },
+    #[error("{field} step must be at least 1")]
+    ZeroStep { field: &'static str },
+    #[error("{field} range {from}-{to} runs backwards")]
+    Backwards { field: &'static str, from: u32, to: u32 },
+    #[error("has {0} fields, not 5")]
+    FieldCount(usize),
+}
+
+/// A cron expression that does not parse, with the reason.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("cron '{text}': {source} (fields: minute hour day-of-month month day-of-week)")]
+pub struct CronError {
+    pub text: String,
+    pub source: FieldError,
+}
+
 /// One field: the allowed values as a bit set, and whether it was `*`.
-fn field(text: &str, name: &str, lo: u32, hi: u32, names: &[&str], base: u32) -> Result<(u64, bool), String> {
-    let value = |s: &str| -> Result<u32, String> {
+fn field(
+    text: &str,
+    name: &'static str,
+    lo: u32,
+    hi: u32,
+    names: &[&str],
+    base: u32,
+) -> Result<(u64, bool), FieldError> {
+    let value = |s: &str| -> Result<u32, FieldError> {
         let lower = s.to_ascii_lowercase();
         if let Some(i) = names.iter().position(|n| *n == lower) {
             return Ok(i as u32 + base);
         }
-        let v: u32 = s.parse().map_err(|_| format!("{name} '{s}' is not a number"))?;
+        let v: u32 = s.parse().map_err(|_| FieldError::NotANumber { field: name, text: s.to_string() })?;
         if v < lo || v > hi {
-            return Err(format!("{name} {v} is outside {lo}-{hi}"));
+            return Err(FieldError::Outside { field: name, value: v, lo, hi });
         }
         Ok(v)
     };
@@ -43,9 +75,10 @@ fn field(text: &str, name: &str, lo: u32, hi: u32, names: &[&str], base: u32) ->
     for part in text.split(',') {
         let (range, step) = match part.split_once('/') {
             Some((r, s)) => {
-                let n: u32 = s.parse().map_err(|_| format!("{name} step '{s}' is not a number"))?;
+                let n: u32 =
+                    s.parse().map_err(|_| FieldError::StepNotANumber { field: name, text: s.to_string() })?;
                 if n == 0 {
-                    return Err(format!("{name} step must be at least 1"));
+                    return Err(FieldError::ZeroStep { field: name });
                 }
                 (r, n)
             }
@@ -64,7 +97,7 @@ fn field(text: &str, name: &str, lo: u32, hi: u32, names: &[&str], base: u32) ->
             },
         };
         if a > b {
-            return Err(format!("{name} range {a}-{b} runs backwards"));
+            return Err(FieldError::Backwards { field: name, from: a, to: b });
         }
         for v in (a..=b).step_by(step as usize) {
             bits |= 1 << v;
@@ -75,12 +108,11 @@ fn field(text: &str, name: &str, lo: u32, hi: u32, names: &[&str], base: u32) ->
 
 impl Cron {
     /// Parses five fields; the error names the field and what is wrong with it.
-    pub fn parse(text: &str) -> Result<Self, String> {
+    pub fn parse(text: &str) -> Result<Self, CronError> {
         let fields: Vec<&str> = text.split_whitespace().collect();
-        let bad =
-            |e: String| format!("cron '{text}': {e} (fields: minute hour day-of-month month day-of-week)");
+        let bad = |source: FieldError| CronError { text: text.to_string(), source };
         if fields.len() != 5 {
-            return Err(bad(format!("has {} fields, not 5", fields.len())));
+            return Err(bad(FieldError::FieldCount(fields.len())));
         }
         let (minute, _) = field(fields[0], "minute", 0, 59, &[], 0).map_err(bad)?;
         let (hour, _) = field(fields[1], "hour", 0, 23, &[], 0).map_err(bad)?;
@@ -190,7 +222,7 @@ mod tests {
             ("0 5-2 * * *", "runs backwards"),
             ("x 2 * * *", "minute 'x' is not a number"),
         ] {
-            let e = Cron::parse(expr).unwrap_err();
+            let e = Cron::parse(expr).unwrap_err().to_string();
             assert!(e.contains(says), "{expr}: {e}");
         }
         assert_eq!(Cron::parse("0 0 31 2 *").unwrap().next_after(0), None, "31 February never comes");

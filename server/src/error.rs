@@ -2,23 +2,14 @@
 //! script's located errors), with a stable code a client can branch on and a message a
 //! person can act on. The client's mistakes are 4xx; only the server's own are 5xx.
 
-use crate::store::StoreError;
+use crate::store::{StoreError, Violation};
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{FromRequest, Request};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-/// A located script error (1-based line and column when known).
-#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
-pub struct ScriptError {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub line: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub column: Option<usize>,
-    pub message: String,
-}
+pub use api::{Problem, ScriptError};
 
 /// An error response: status, stable code, message, and the script's errors when any.
 #[derive(Debug)]
@@ -27,26 +18,6 @@ pub struct ApiError {
     pub code: &'static str,
     pub message: String,
     pub errors: Vec<ScriptError>,
-}
-
-/// Every error response, as the OpenAPI document shows it (the shape of [`ApiError`]).
-#[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
-pub struct Problem {
-    /// A stable code to branch on, e.g. `not_found`, `forbidden`, `rate_limited`.
-    code: String,
-    /// What went wrong, for a person.
-    message: String,
-    /// A script's located errors (`invalid_script`).
-    errors: Option<Vec<ScriptError>>,
-}
-
-#[derive(Serialize)]
-struct Body<'a> {
-    code: &'a str,
-    message: &'a str,
-    #[serde(skip_serializing_if = "<[_]>::is_empty")]
-    errors: &'a [ScriptError],
 }
 
 impl ApiError {
@@ -85,14 +56,34 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let body = Body { code: self.code, message: &self.message, errors: &self.errors };
+        let body = Problem { code: self.code.to_string(), message: self.message, errors: self.errors };
         (self.status, axum::Json(body)).into_response()
     }
 }
 
+/// A unique violation is the request's conflict with what is stored (409), a foreign-key
+/// violation a reference to nothing (422); anything else is the server's (500, logged with
+/// its source chain).
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
-        Self::internal(e.to_string())
+        match e.violation() {
+            Some(Violation::Unique) => Self::conflict("conflict", format!("that already exists: {e}")),
+            Some(Violation::ForeignKey) => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "unknown_reference",
+                format!("the request refers to something that does not exist: {e}"),
+            ),
+            Some(Violation::Other) | None => {
+                let mut chain = String::new();
+                let mut source = std::error::Error::source(&e);
+                while let Some(s) = source {
+                    chain.push_str(&format!(": {s}"));
+                    source = s.source();
+                }
+                tracing::error!(error = %e, source = %chain, "store error");
+                Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())
+            }
+        }
     }
 }
 
@@ -146,4 +137,44 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
     serde_json::from_value(value).map_err(|e| {
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_request", format!("request body: {e}"))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sqlx::sqlite::SqlitePoolOptions;
+
+    /// The real SQLite's constraint errors, through the store's error, become 409 and 422;
+    /// anything else is a 500 (the message keeps the database's own words).
+    #[tokio::test]
+    async fn unique_and_foreign_key_violations_are_409_and_422() {
+        let db = SqlitePoolOptions::new().max_connections(1).connect("sqlite::memory:").await.unwrap();
+        sqlx::query("PRAGMA foreign_keys = ON").execute(&db).await.unwrap();
+        sqlx::query("CREATE TABLE a (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE)")
+            .execute(&db)
+            .await
+            .unwrap();
+        sqlx::query("CREATE TABLE b (a_id INTEGER NOT NULL REFERENCES a(id))").execute(&db).await.unwrap();
+        sqlx::query("INSERT INTO a (id, name) VALUES (1, 'x')").execute(&db).await.unwrap();
+        let fail = |sql: &'static str| {
+            let db = db.clone();
+            async move { StoreError::from(sqlx::query(sql).execute(&db).await.unwrap_err()) }
+        };
+
+        let unique = fail("INSERT INTO a (id, name) VALUES (2, 'x')").await;
+        assert_eq!(unique.violation(), Some(Violation::Unique));
+        let e = ApiError::from(unique);
+        assert_eq!((e.status, e.code), (StatusCode::CONFLICT, "conflict"));
+        assert!(e.message.contains("UNIQUE"), "{}", e.message);
+
+        let fk = fail("INSERT INTO b (a_id) VALUES (99)").await;
+        assert_eq!(fk.violation(), Some(Violation::ForeignKey));
+        let e = ApiError::from(fk);
+        assert_eq!((e.status, e.code), (StatusCode::UNPROCESSABLE_ENTITY, "unknown_reference"));
+
+        let other = fail("SELECT * FROM no_such_table").await;
+        assert_eq!(other.violation(), None);
+        assert!(std::error::Error::source(&other).is_some(), "the sqlx error is kept as the source");
+        assert_eq!(ApiError::from(other).status, StatusCode::INTERNAL_SERVER_ERROR);
+    }
 }

@@ -1,30 +1,30 @@
 //! The hssv server: REST under `/api/v1`, live telemetry over a WebSocket, the persistent
-//! run queue and its scheduler, and the SQLite store. It calls `runner` with plans and
+//! run queue and its scheduler, and the SQLite store. It hands plans to `campaign` and
 //! stores what comes back; it holds no physics (see `ARCHITECTURE.md`).
 //!
-//! [`start`] opens the store, recovers the queue and binds; [`cli`] holds the `serve`,
-//! `submit` and `runs` commands of the `hssv` binary; [`client`] is the HTTP and
-//! WebSocket client they and the tests use.
+//! [`start`] opens the store, recovers the queue and binds; [`client`] is the HTTP and
+//! WebSocket client the `hssv` binary's commands and the tests use.
 
 pub mod api;
 pub mod auth;
-pub mod bench;
-pub mod cli;
 pub mod client;
 pub mod clock;
 pub mod compile;
 pub mod config;
 pub mod cron;
 pub mod error;
+pub mod foxglove;
 pub mod limits;
 pub mod live;
 pub mod logging;
 pub mod metrics;
+pub mod promotion;
 pub mod queue;
 pub mod schedule;
 pub mod store;
 pub mod submission;
 pub mod suite;
+pub mod views;
 
 pub use config::Config;
 
@@ -49,48 +49,70 @@ pub struct App {
     pub suites: Arc<suite::Suites>,
 }
 
+/// Why a server did not start or stopped with a failure; each keeps its source.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    #[error("data folder {path}: {source}")]
+    DataFolder { path: String, source: std::io::Error },
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    #[error("cannot listen on {addr}: {source}")]
+    Listen { addr: SocketAddr, source: std::io::Error },
+    #[error("the server failed: {0}")]
+    Serve(std::io::Error),
+    #[error("the server task failed: {0}")]
+    Task(#[from] tokio::task::JoinError),
+}
+
+/// The command line reports a server error as its message.
+impl From<ServeError> for String {
+    fn from(e: ServeError) -> Self {
+        e.to_string()
+    }
+}
+
 /// A server that is listening: its address, and a way to stop it.
 pub struct Running {
     /// The bound address (the real port when the configuration asked for port 0).
     pub addr: SocketAddr,
     stop: tokio::sync::watch::Sender<bool>,
-    task: tokio::task::JoinHandle<Result<(), String>>,
+    task: tokio::task::JoinHandle<Result<(), ServeError>>,
 }
 
 impl Running {
     /// Asks the server to stop (as Ctrl-C does) and waits until it has.
-    pub async fn stop(self) -> Result<(), String> {
+    pub async fn stop(self) -> Result<(), ServeError> {
         let _ = self.stop.send(true);
-        self.task.await.map_err(|e| format!("the server task failed: {e}"))?
+        self.task.await?
     }
 
     /// Waits until the server stops (after a signal or [`Running::stop`]).
-    pub async fn wait(self) -> Result<(), String> {
-        self.task.await.map_err(|e| format!("the server task failed: {e}"))?
+    pub async fn wait(self) -> Result<(), ServeError> {
+        self.task.await?
     }
 }
 
 /// Opens the data folder and the store, recovers the queue and starts listening. A stop
 /// (Ctrl-C, SIGTERM or [`Running::stop`]) closes live connections, stops running runs
 /// (stored as `interrupted`) and keeps queued runs for the next start.
-pub async fn start(config: Config) -> Result<Running, String> {
+pub async fn start(config: Config) -> Result<Running, ServeError> {
     let config = config.resolved()?;
-    std::fs::create_dir_all(&config.data)
-        .map_err(|e| format!("data folder {}: {e}", config.data.display()))?;
-    let data =
-        config.data.canonicalize().map_err(|e| format!("data folder {}: {e}", config.data.display()))?;
+    let folder = |source| ServeError::DataFolder { path: config.data.display().to_string(), source };
+    std::fs::create_dir_all(&config.data).map_err(folder)?;
+    let data = config.data.canonicalize().map_err(folder)?;
     let config = Config { data, ..config };
-    let store = store::Store::open(&config.db_path()).await.map_err(|e| e.to_string())?;
+    let store = store::Store::open(&config.db_path()).await?;
     let hub = Arc::new(live::Hub::new(config.live_default_rate_hz, config.live_max_rate_hz));
     let rig = config.rig.clone();
-    let queue = queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots, rig)
-        .await
-        .map_err(|e| e.to_string())?;
+    let queue =
+        queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots, rig).await?;
     let addr = config.bind_addr()?;
     let listener =
-        tokio::net::TcpListener::bind(addr).await.map_err(|e| format!("cannot listen on {addr}: {e}"))?;
-    let addr = listener.local_addr().map_err(|e| e.to_string())?;
-    if !config.no_auth && store.live_tokens().await.map_err(|e| e.to_string())? == 0 {
+        tokio::net::TcpListener::bind(addr).await.map_err(|source| ServeError::Listen { addr, source })?;
+    let addr = listener.local_addr().map_err(|source| ServeError::Listen { addr, source })?;
+    if !config.no_auth && store.live_tokens().await? == 0 {
         eprintln!(
             "hssv serve: no API token yet; every request will be refused (401) until an operator \
              creates one:\n  hssv token create --role operator --name admin --data {}",
@@ -100,10 +122,8 @@ pub async fn start(config: Config) -> Result<Running, String> {
     let rate = Arc::new(limits::RateLimiter::new(config.limits.rate_per_s, config.limits.rate_burst));
     let grace = Duration::from_secs_f64(config.shutdown_grace_s);
     tracing::info!(%addr, auth = !config.no_auth, "listening");
-    let interrupted = store
-        .interrupt_suites(clock::now_ms(), "the server stopped while the suite ran")
-        .await
-        .map_err(|e| e.to_string())?;
+    let interrupted =
+        store.interrupt_suites(clock::now_ms(), "the server stopped while the suite ran").await?;
     if interrupted > 0 {
         eprintln!("hssv serve: {interrupted} suite run(s) left running by the last server marked error");
     }
@@ -138,7 +158,7 @@ pub async fn start(config: Config) -> Result<Running, String> {
         let served = axum::serve(listener, router).with_graceful_shutdown(signal).await;
         store.close().await;
         tracing::info!("stopped; the database is closed");
-        served.map_err(|e| format!("the server failed: {e}"))
+        served.map_err(ServeError::Serve)
     });
     Ok(Running { addr, stop, task })
 }

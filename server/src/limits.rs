@@ -1,4 +1,4 @@
-//! Per-token request rate (issue 6): a token bucket per token, refilled at
+//! Per-token request rate: a token bucket per token, refilled at
 //! `limits.rate_per_s` up to `limits.rate_burst`. A request that finds the bucket empty is
 //! answered 429 with how long to wait. The other limits are checked where their input is
 //! read (script and sweep size in `submission`, subscriptions in `live`).

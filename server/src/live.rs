@@ -1,4 +1,4 @@
-//! The live hub (design decision 3): run status events for everyone, and each run's
+//! The live hub (design decision 3 (ARCHITECTURE.md)): run status events for everyone, and each run's
 //! telemetry for whoever watches it, over the WebSocket `/api/v1/live`.
 //!
 //! The path of a sample: the loop's [`LiveSink`] `try_send`s it into a bounded channel (a
@@ -17,13 +17,14 @@
 //! `lagged` (frames were dropped for this client) and `error` messages, each with `type`.
 
 use crate::clock::{now_us, rfc3339};
+use crate::foxglove::{FoxHub, RunPublisher};
 use crate::store::RunStatus;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket};
 use futures_util::{SinkExt, StreamExt};
-use runner::engine::{Level, Sample, StopFlag, Telemetry};
-use runner::pacer::LoopTiming;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
+use sim::engine::{Level, Sample, StopFlag, Telemetry};
+use sim::pacer::LoopTiming;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -61,6 +62,8 @@ pub struct Hub {
     status: broadcast::Sender<Utf8Bytes>,
     runs: Mutex<HashMap<i64, RunChannel>>,
     shutdown: watch::Sender<bool>,
+    /// The same runs for Foxglove clients (`/api/v1/foxglove`).
+    pub fox: Arc<FoxHub>,
     /// Rate a subscription gets when it asks for none, Hz.
     pub default_rate_hz: f64,
     /// Highest rate a subscription may ask for, Hz.
@@ -96,6 +99,7 @@ impl Hub {
             status: broadcast::channel(STATUS_BROADCAST).0,
             runs: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
+            fox: Arc::new(FoxHub::new()),
             default_rate_hz,
             max_rate_hz,
         }
@@ -126,6 +130,7 @@ impl Hub {
         })
         .to_string();
         let _ = self.status.send(text.into());
+        self.fox.publish_status(e.run, e.status, e.verdict.as_deref());
     }
 
     /// Subscribes to one run's telemetry (before or while it runs).
@@ -143,6 +148,12 @@ impl Hub {
     /// Forgets a run's channel: its subscribers see the end of the stream.
     pub fn close_run(&self, run: i64) {
         self.runs().remove(&run);
+        self.fox.run_ended(run);
+    }
+
+    /// The shutdown signal, for other WebSocket protocols served beside this one.
+    pub fn shutdown_signal(&self) -> watch::Receiver<bool> {
+        self.shutdown.subscribe()
     }
 
     /// Tells every connection to close (server shutdown).
@@ -164,8 +175,22 @@ impl Hub {
         let (tx, rx) = mpsc::channel(capacity.max(16));
         let (btx, watchers) = self.channel(run);
         let status = self.status.clone();
-        let sink = LiveSink { tx, watchers, realtime, dropped: 0, events: Vec::new(), run, status };
-        let task = tokio::spawn(forward(run, rx, btx, realtime, stop));
+        self.fox.run_started(run, realtime);
+        let fox = self.fox.clone();
+        let fox_clients = fox.clients();
+        let sink = LiveSink {
+            tx,
+            watchers,
+            fox_clients,
+            fox,
+            realtime,
+            dropped: 0,
+            events: Vec::new(),
+            run,
+            status,
+        };
+        let publisher = RunPublisher::new(self.fox.clone(), run);
+        let task = tokio::spawn(forward(run, rx, btx, publisher, realtime, stop));
         (sink, task)
     }
 }
@@ -173,9 +198,13 @@ impl Hub {
 /// What the loop sends: a sample (by value: no allocation per sample) or a marker.
 enum Item {
     Sample(Sample, i64),
-    Event(f64, String),
-    /// A ready frame (an abort, loop timing).
+    Event(f64, Level, String),
+    /// A safety trip: the reason.
+    Trip(f64, String),
+    /// A ready frame (loop timing).
     Json(f64, String),
+    /// The run's prediction, before its first sample.
+    Prediction(Vec<Sample>),
 }
 
 /// The loop's live publisher: `try_send` into the run's bounded channel, dropping when it
@@ -183,6 +212,9 @@ enum Item {
 pub struct LiveSink {
     tx: mpsc::Sender<Item>,
     watchers: Arc<AtomicUsize>,
+    /// Open Foxglove connections (they may watch any run).
+    fox_clients: Arc<AtomicUsize>,
+    fox: Arc<FoxHub>,
     realtime: bool,
     /// Samples dropped because the channel was full.
     pub dropped: u64,
@@ -195,7 +227,10 @@ pub struct LiveSink {
 
 impl Telemetry for LiveSink {
     fn sample(&mut self, s: &Sample) {
-        if !self.realtime && self.watchers.load(Ordering::Relaxed) == 0 {
+        if !self.realtime
+            && self.watchers.load(Ordering::Relaxed) == 0
+            && self.fox_clients.load(Ordering::Relaxed) == 0
+        {
             return;
         }
         if self.tx.try_send(Item::Sample(*s, now_us())).is_err() {
@@ -209,16 +244,20 @@ impl Telemetry for LiveSink {
 
     fn log(&mut self, t: f64, level: Level, text: &str) {
         self.events.push((t, level, text.to_string()));
-        let _ = self.tx.try_send(Item::Event(t, text.to_string()));
+        let _ = self.tx.try_send(Item::Event(t, level, text.to_string()));
     }
 
     /// Stored as an error event, and sent at once as `{"type":"abort",…}` to the run's
-    /// subscribers and on the status channel (CONTRACT.md).
+    /// subscribers and on the status channel (server/README.md), and as a Foxglove error status.
     fn abort(&mut self, t: f64, reason: &str) {
         self.events.push((t, Level::Error, reason.to_string()));
-        let frame = json!({"type": "abort", "run": self.run, "reason": reason, "t": t}).to_string();
-        let _ = self.status.send(frame.clone().into());
-        let _ = self.tx.try_send(Item::Json(t, frame));
+        let _ = self.status.send(abort_frame(self.run, t, reason).into());
+        self.fox.trip(self.run, t, reason);
+        let _ = self.tx.try_send(Item::Trip(t, reason.to_string()));
+    }
+
+    fn prediction(&mut self, prediction: &[Sample]) {
+        let _ = self.tx.try_send(Item::Prediction(prediction.to_vec()));
     }
 
     fn timing(&mut self, t: f64, timing: &LoopTiming) {
@@ -226,6 +265,8 @@ impl Telemetry for LiveSink {
             "type": "loop_timing", "run": self.run, "t": t,
             "jitter_p50_us": timing.jitter_p50_us, "jitter_p99_us": timing.jitter_p99_us,
             "jitter_max_us": timing.jitter_max_us, "overruns": timing.overruns, "steps": timing.steps,
+            "late_p50_us": timing.late_p50_us, "late_p99_us": timing.late_p99_us,
+            "late_p999_us": timing.late_p999_us, "late_max_us": timing.late_max_us,
         });
         let _ = self.tx.try_send(Item::Json(t, frame.to_string()));
     }
@@ -262,6 +303,10 @@ struct TelemetryFrame {
     due_us: Option<i64>,
 }
 
+fn abort_frame(run: i64, t: f64, reason: &str) -> String {
+    json!({"type": "abort", "run": run, "reason": reason, "t": t}).to_string()
+}
+
 fn telemetry_frame(run: i64, s: &Sample, loop_us: i64, due_us: Option<i64>) -> Frame {
     let o = &s.obs;
     let f = TelemetryFrame {
@@ -295,6 +340,7 @@ async fn forward(
     run: i64,
     mut rx: mpsc::Receiver<Item>,
     tx: broadcast::Sender<Arc<Frame>>,
+    mut fox: RunPublisher,
     realtime: bool,
     stop: StopFlag,
 ) {
@@ -303,8 +349,13 @@ async fn forward(
     while let Some(item) = rx.recv().await {
         let t = match &item {
             Item::Sample(s, _) => s.t,
-            Item::Event(t, _) | Item::Json(t, _) => *t,
+            Item::Event(t, ..) | Item::Trip(t, _) | Item::Json(t, _) => *t,
+            Item::Prediction(_) => f64::NAN,
         };
+        if let Item::Prediction(p) = item {
+            fox.set_prediction(p);
+            continue;
+        }
         let mut due_us = None;
         if realtime {
             let t = t.max(0.0);
@@ -317,17 +368,26 @@ async fn forward(
                 break;
             }
             due_us = Some(start_us + (t * 1e6).round() as i64);
+            fox.set_start_us(start_us);
+        }
+        match &item {
+            Item::Sample(s, _) => fox.sample(s),
+            Item::Event(t, level, message) => fox.log(*t, *level, message),
+            Item::Trip(t, reason) => fox.log(*t, Level::Error, reason),
+            Item::Json(..) | Item::Prediction(_) => {}
         }
         if tx.receiver_count() == 0 {
             continue;
         }
         let frame = match item {
             Item::Sample(s, loop_us) => telemetry_frame(run, &s, loop_us, due_us),
-            Item::Event(t, message) => {
+            Item::Event(t, _, message) => {
                 let text = json!({"type": "event", "run": run, "t": t, "message": message}).to_string();
                 Frame { t, sample: false, text: text.into() }
             }
+            Item::Trip(t, reason) => Frame { t, sample: false, text: abort_frame(run, t, &reason).into() },
             Item::Json(t, text) => Frame { t, sample: false, text: text.into() },
+            Item::Prediction(_) => continue,
         };
         let _ = tx.send(Arc::new(frame));
     }

@@ -1,4 +1,4 @@
-//! Structured logs (issue 6): `tracing` to stderr, filtered by `HSSV_LOG` (else `RUST_LOG`,
+//! Structured logs: `tracing` to stderr, filtered by `HSSV_LOG` (else `RUST_LOG`,
 //! else `info`). Every request runs in a span carrying its request id (the client's
 //! `x-request-id` when sane, else a new one, echoed in the response), so each line it logs
 //! names it; each run's work runs in a span carrying the run id (`queue`).

@@ -1,6 +1,8 @@
-//! `/metrics` in the Prometheus text format (issue 6), written by hand: counters the queue
+//! `/metrics` in the Prometheus text format, written by hand: counters the queue
 //! and the live hub bump as they work, and gauges read when scraped (queue depth, runs by
 //! status and verdict from the store). The counters are process-wide (one server a process).
+//! Also `hssv_build_info` (version and git commit) and the standard process metrics (CPU
+//! seconds, resident memory, open and maximum file descriptors, start time) read from `/proc`.
 
 use std::fmt::Write;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -19,18 +21,38 @@ pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 pub static RATE_LIMITED: AtomicU64 = AtomicU64::new(0);
 
 struct Histogram {
+    /// The run's backend (`sim`, `nonlinear`, `rig`): 0.1 s simulations and 60 s rig runs apart.
+    backend: String,
     counts: [u64; DURATION_BUCKETS_S.len()],
     count: u64,
     sum: f64,
 }
 
-static DURATIONS: Mutex<Histogram> =
-    Mutex::new(Histogram { counts: [0; DURATION_BUCKETS_S.len()], count: 0, sum: 0.0 });
+/// One histogram per backend seen, in the order first seen.
+static DURATIONS: Mutex<Vec<Histogram>> = Mutex::new(Vec::new());
 
-/// Notes a finished run: its wall-clock duration and its loop's overruns.
-pub fn run_finished(duration_s: f64, overruns: Option<f64>) {
+/// The histogram of `backend`, made at zero when new.
+fn histogram<'a>(all: &'a mut Vec<Histogram>, backend: &str) -> &'a mut Histogram {
+    let i = match all.iter().position(|h| h.backend == backend) {
+        Some(i) => i,
+        None => {
+            all.push(Histogram {
+                backend: backend.to_string(),
+                counts: [0; DURATION_BUCKETS_S.len()],
+                count: 0,
+                sum: 0.0,
+            });
+            all.len() - 1
+        }
+    };
+    &mut all[i]
+}
+
+/// Notes a finished run: its backend, its wall-clock duration and its loop's overruns.
+pub fn run_finished(backend: &str, duration_s: f64, overruns: Option<f64>) {
     if duration_s.is_finite() && duration_s >= 0.0 {
-        let mut h = DURATIONS.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut all = DURATIONS.lock().unwrap_or_else(PoisonError::into_inner);
+        let h = histogram(&mut all, backend);
         for (i, le) in DURATION_BUCKETS_S.iter().enumerate() {
             if duration_s <= *le {
                 h.counts[i] += 1;
@@ -51,6 +73,8 @@ pub struct Gauges {
     pub sim_slots: usize,
     /// (status, verdict, count) of every stored run.
     pub runs: Vec<(String, Option<String>, i64)>,
+    /// (state, count) of the stored controller versions.
+    pub controllers: Vec<(String, i64)>,
 }
 
 fn family(out: &mut String, name: &str, kind: &str, help: &str) {
@@ -71,16 +95,37 @@ pub fn render(g: &Gauges) -> String {
         let verdict = verdict.as_deref().unwrap_or("none");
         let _ = writeln!(out, "hssv_runs{{status=\"{}\",verdict=\"{}\"}} {n}", label(status), label(verdict));
     }
-    family(&mut out, "hssv_run_duration_seconds", "histogram", "Wall-clock time of finished runs.");
-    {
-        let h = DURATIONS.lock().unwrap_or_else(PoisonError::into_inner);
-        for (le, n) in DURATION_BUCKETS_S.iter().zip(h.counts) {
-            let _ = writeln!(out, "hssv_run_duration_seconds_bucket{{le=\"{le}\"}} {n}");
-        }
-        let _ = writeln!(out, "hssv_run_duration_seconds_bucket{{le=\"+Inf\"}} {}", h.count);
-        let _ = writeln!(out, "hssv_run_duration_seconds_sum {}", h.sum);
-        let _ = writeln!(out, "hssv_run_duration_seconds_count {}", h.count);
+    family(
+        &mut out,
+        "hssv_controller_versions",
+        "gauge",
+        "Stored controller versions by promotion state (failed_verification: refused on the rig until verified again).",
+    );
+    for state in crate::promotion::STATES {
+        let n = g.controllers.iter().find(|(s, _)| s == state).map_or(0, |(_, n)| *n);
+        let _ = writeln!(out, "hssv_controller_versions{{state=\"{state}\"}} {n}");
     }
+    family(
+        &mut out,
+        "hssv_run_duration_seconds",
+        "histogram",
+        "Wall-clock time of finished runs, by backend.",
+    );
+    let mut all = DURATIONS.lock().unwrap_or_else(PoisonError::into_inner);
+    // Every backend's histogram exists (at zero) before its first run.
+    for b in plan::Backend::NAMES {
+        histogram(&mut all, b);
+    }
+    for h in all.iter() {
+        let b = label(&h.backend);
+        for (le, n) in DURATION_BUCKETS_S.iter().zip(h.counts) {
+            let _ = writeln!(out, "hssv_run_duration_seconds_bucket{{backend=\"{b}\",le=\"{le}\"}} {n}");
+        }
+        let _ = writeln!(out, "hssv_run_duration_seconds_bucket{{backend=\"{b}\",le=\"+Inf\"}} {}", h.count);
+        let _ = writeln!(out, "hssv_run_duration_seconds_sum{{backend=\"{b}\"}} {}", h.sum);
+        let _ = writeln!(out, "hssv_run_duration_seconds_count{{backend=\"{b}\"}} {}", h.count);
+    }
+    drop(all);
     let counters = [
         (
             "hssv_loop_overruns_total",
@@ -100,7 +145,75 @@ pub fn render(g: &Gauges) -> String {
     }
     family(&mut out, "hssv_ws_clients", "gauge", "Live WebSocket connections open.");
     let _ = writeln!(out, "hssv_ws_clients {}", WS_CLIENTS.load(Ordering::Relaxed));
+    family(&mut out, "hssv_build_info", "gauge", "The hssv build: version and git commit (always 1).");
+    let _ = writeln!(
+        out,
+        "hssv_build_info{{version=\"{}\",commit=\"{}\"}} 1",
+        label(model::provenance::VERSION),
+        label(model::provenance::GIT_COMMIT)
+    );
+    process(&mut out);
     out
+}
+
+/// The standard process metrics of this process, from `/proc/self` (omitted where unreadable).
+fn process(out: &mut String) {
+    // Linux reports process times in /proc in USER_HZ: 100 per second, its ABI on every
+    // architecture this server builds for.
+    const TICKS_PER_S: f64 = 100.0;
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name (which may hold spaces) in parentheses; field 3 is index 0.
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or(Vec::new(), |(_, r)| r.split_whitespace().collect());
+    let field = |n: usize| fields.get(n - 3).and_then(|v| v.parse::<f64>().ok());
+    if let (Some(utime), Some(stime)) = (field(14), field(15)) {
+        family(
+            out,
+            "process_cpu_seconds_total",
+            "counter",
+            "Total user and system CPU time spent in seconds.",
+        );
+        let _ = writeln!(out, "process_cpu_seconds_total {}", (utime + stime) / TICKS_PER_S);
+    }
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let rss_kib = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok());
+    if let Some(kib) = rss_kib {
+        family(out, "process_resident_memory_bytes", "gauge", "Resident memory size in bytes.");
+        let _ = writeln!(out, "process_resident_memory_bytes {}", kib * 1024.0);
+    }
+    if let Some(vsize) = field(23) {
+        family(out, "process_virtual_memory_bytes", "gauge", "Virtual memory size in bytes.");
+        let _ = writeln!(out, "process_virtual_memory_bytes {vsize}");
+    }
+    if let Ok(dir) = std::fs::read_dir("/proc/self/fd") {
+        family(out, "process_open_fds", "gauge", "Number of open file descriptors.");
+        let _ = writeln!(out, "process_open_fds {}", dir.count());
+    }
+    let limits = std::fs::read_to_string("/proc/self/limits").unwrap_or_default();
+    let max = limits
+        .lines()
+        .find(|l| l.starts_with("Max open files"))
+        .and_then(|l| l.split_whitespace().nth(3))
+        .and_then(|v| v.parse::<f64>().ok());
+    if let Some(max) = max {
+        family(out, "process_max_fds", "gauge", "Maximum number of open file descriptors.");
+        let _ = writeln!(out, "process_max_fds {max}");
+    }
+    let boot = std::fs::read_to_string("/proc/stat")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("btime ").and_then(|v| v.trim().parse::<f64>().ok()));
+    if let (Some(start), Some(boot)) = (field(22), boot) {
+        family(
+            out,
+            "process_start_time_seconds",
+            "gauge",
+            "Start time of the process since unix epoch in seconds.",
+        );
+        let _ = writeln!(out, "process_start_time_seconds {}", boot + start / TICKS_PER_S);
+    }
 }
 
 /// A label value with `\`, `"` and newlines escaped.
@@ -114,15 +227,38 @@ mod tests {
 
     #[test]
     fn the_histogram_is_cumulative_and_labels_are_escaped() {
-        run_finished(0.3, Some(2.0));
-        let text =
-            render(&Gauges { queued: 1, running: 0, sim_slots: 2, runs: vec![("do\"ne".into(), None, 3)] });
+        run_finished("sim", 0.3, Some(2.0));
+        let text = render(&Gauges {
+            queued: 1,
+            running: 0,
+            sim_slots: 2,
+            runs: vec![("do\"ne".into(), None, 3)],
+            controllers: vec![("failed_verification".into(), 2)],
+        });
+        assert!(text.contains("hssv_controller_versions{state=\"failed_verification\"} 2"), "{text}");
+        assert!(text.contains("hssv_controller_versions{state=\"approved\"} 0"), "{text}");
         assert!(text.contains("hssv_runs{status=\"do\\\"ne\",verdict=\"none\"} 3"), "{text}");
         let bucket = |le: &str| -> u64 {
-            let key = format!("hssv_run_duration_seconds_bucket{{le=\"{le}\"}} ");
+            let key = format!("hssv_run_duration_seconds_bucket{{backend=\"sim\",le=\"{le}\"}} ");
             text.lines().find_map(|l| l.strip_prefix(key.as_str())).unwrap().parse().unwrap()
         };
         assert!(bucket("0.25") < bucket("0.5") && bucket("0.5") <= bucket("+Inf"), "{text}");
         assert!(LOOP_OVERRUNS.load(Ordering::Relaxed) >= 2);
+        assert!(text.contains("hssv_build_info{version=\""), "{text}");
+        // CPU seconds count in clock ticks: a young test process may not have used one yet.
+        for (name, least) in [
+            ("process_cpu_seconds_total ", 0.0),
+            ("process_resident_memory_bytes ", 1e6),
+            ("process_open_fds ", 1.0),
+            ("process_start_time_seconds ", 1e9),
+        ] {
+            let v: f64 = text
+                .lines()
+                .find_map(|l| l.strip_prefix(name))
+                .unwrap_or_else(|| panic!("{name}: {text}"))
+                .parse()
+                .unwrap();
+            assert!(v >= least, "{name}{v}");
+        }
     }
 }

@@ -1,4 +1,4 @@
-//! The persistent run queue and its scheduler (design decision 5).
+//! The persistent run queue and its scheduler (design decision 5 (ARCHITECTURE.md)).
 //!
 //! The queue *is* the `runs` table: a run is stored `queued` before it is acknowledged,
 //! so a restart never loses one. In memory the scheduler keeps the queued ids ordered by
@@ -17,11 +17,11 @@ use crate::store::{
     ArtifactRow, CheckRow, EventRow, FinishedRun, RunStatus, Store, StoreResult, Submission, Submitted,
     status_event,
 };
-use runner::campaign::{RunOptions, RunResult, run_point};
-use runner::engine::StopFlag;
-use runner::plan::Plan;
-use runner::verdict::Verdict;
+use campaign::{RunOptions, RunResult, run_point};
+use plan::Plan;
 use serde::Serialize;
+use sim::engine::StopFlag;
+use sim::verdict::Verdict;
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -70,13 +70,18 @@ struct State {
     shutting_down: bool,
 }
 
+/// Prepared runs (trim, model, prediction; a few MB each) the queue keeps for later runs.
+const SHARED_PREPARED: usize = 16;
+
 struct Inner {
     store: Store,
     hub: Arc<Hub>,
     data: PathBuf,
     sim_slots: usize,
     /// The server's `[rig]`, handed to every rig run.
-    rig: Option<runner::rig::RigConfig>,
+    rig: Option<rig::RigConfig>,
+    /// Predictions and models shared by runs with the same content (a seed sweep flies one).
+    shared: Arc<campaign::Shared>,
     state: Mutex<State>,
     idle: tokio::sync::Notify,
 }
@@ -157,6 +162,10 @@ pub fn find_recording(data: &Path, id: i64) -> Option<ArtifactRow> {
     })
 }
 
+/// The abort reason of a rig run found `running` by the next start of the server.
+pub const RIG_STOPPED: &str =
+    "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
+
 impl Queue {
     /// Recovers the stored queue (interrupted runs marked, queued ones taken up again) and
     /// starts scheduling. Must be called inside the Tokio runtime.
@@ -165,14 +174,19 @@ impl Queue {
         hub: Arc<Hub>,
         data: PathBuf,
         sim_slots: usize,
-        rig: Option<runner::rig::RigConfig>,
+        rig: Option<rig::RigConfig>,
     ) -> StoreResult<Self> {
         let now = now_ms();
-        for id in store.running_ids().await? {
+        for (id, backend) in store.running_backends().await? {
             let artifact = find_recording(&data, id);
-            store
-                .mark_interrupted(id, now, "the server stopped while it was running", artifact.as_ref())
-                .await?;
+            if backend == "rig" {
+                // Nothing commanded neutral: only the flight computer's own watchdog did.
+                store.mark_rig_stopped(id, now, RIG_STOPPED, artifact.as_ref()).await?;
+            } else {
+                store
+                    .mark_interrupted(id, now, "the server stopped while it was running", artifact.as_ref())
+                    .await?;
+            }
         }
         let mut state = State::default();
         for r in store.queued_runs().await? {
@@ -186,6 +200,7 @@ impl Queue {
             data,
             sim_slots: sim_slots.max(1),
             rig,
+            shared: Arc::new(campaign::Shared::long_lived(SHARED_PREPARED)),
             state: Mutex::new(state),
             idle: tokio::sync::Notify::new(),
         });
@@ -409,6 +424,21 @@ impl Inner {
                     .map_err(|e| format!("{}: {e}", out_dir.display()))
             });
         let mut events = Vec::new();
+        // The rig's gate checks the controller's approval again: it may have changed in the queue.
+        let prepared = match prepared {
+            Ok(plan) if plan.config.backend == plan::Backend::Rig => {
+                match crate::promotion::rig_gate(&self.store, &plan, id).await {
+                    Ok(None) => Ok(plan),
+                    Ok(Some(warning)) => {
+                        tracing::warn!("{warning}");
+                        events.push((f64::NAN, sim::engine::Level::Warning, warning));
+                        Ok(plan)
+                    }
+                    Err(refused) => Err(refused),
+                }
+            }
+            other => other,
+        };
         let outcome = match prepared {
             Err(message) => Err(message),
             Ok(plan) => {
@@ -421,8 +451,10 @@ impl Inner {
                     // The loop keeps wall-clock time itself and reports jitter and overruns.
                     realtime: row.realtime,
                     rig: self.rig.clone(),
+                    shared: Some(self.shared.clone()),
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
+                let gate_events = std::mem::take(&mut events);
                 let (sink, forwarder) = self.hub.start_run(id, row.realtime, expected, stop.clone());
                 let span = tracing::Span::current();
                 let ran = tokio::task::spawn_blocking(move || {
@@ -433,6 +465,7 @@ impl Inner {
                     let r = run_point(&plan, &opts, &mut sink);
                     tracing::info!(verdict = r.verdict.name(), "loop ended");
                     let mut events = sink.events;
+                    events.splice(0..0, gate_events);
                     if sink.dropped > 0 {
                         crate::metrics::DROPPED_FRAMES.fetch_add(sink.dropped, Ordering::Relaxed);
                         tracing::warn!(dropped = sink.dropped, "live telemetry samples dropped");
@@ -440,7 +473,7 @@ impl Inner {
                             "{} telemetry samples dropped for live viewers (channel full)",
                             sink.dropped
                         );
-                        events.push((f64::NAN, runner::engine::Level::Warning, m));
+                        events.push((f64::NAN, sim::engine::Level::Warning, m));
                     }
                     (r, events)
                 })
@@ -464,7 +497,7 @@ impl Inner {
         }
         self.store.finish_run(id, &f).await?;
         let overruns = f.metrics.iter().find(|(k, _)| k == "loop_overruns").map(|(_, v)| *v);
-        crate::metrics::run_finished((finished_at - started) as f64 / 1e3, overruns);
+        crate::metrics::run_finished(&row.backend, (finished_at - started) as f64 / 1e3, overruns);
         tracing::info!(
             status = f.status.as_str(),
             verdict = f.verdict.as_deref().unwrap_or("none"),
@@ -473,6 +506,26 @@ impl Inner {
         );
         publish(f.status, f.verdict.clone(), finished_at);
         self.hub.close_run(id);
+        if let Some(campaign) = row.campaign_id
+            && !self.store.campaign_pending(campaign).await?
+        {
+            self.store_campaign_stats(campaign).await?;
+        }
+        Ok(())
+    }
+
+    /// Computes and stores the statistics of a campaign whose last run has ended.
+    async fn store_campaign_stats(&self, campaign: i64) -> StoreResult<()> {
+        let (runs, _) = self.store.campaign_observed(campaign).await?;
+        let stats = campaign::stats::stats_of(&runs);
+        let text = serde_json::to_string(&stats).unwrap_or_else(|_| "null".into());
+        self.store.set_campaign_stats(campaign, &text).await?;
+        tracing::info!(
+            campaign,
+            runs = stats.runs,
+            passed = stats.passed.passed,
+            "campaign statistics stored"
+        );
         Ok(())
     }
 }
@@ -502,7 +555,7 @@ fn pick(st: &State, sim_slots: usize) -> Vec<(Reverse<i64>, i64)> {
 /// checks and artifact, the loop's markers and a final status event.
 fn finished(
     outcome: Result<RunResult, String>,
-    loop_events: &[(f64, runner::engine::Level, String)],
+    loop_events: &[(f64, sim::engine::Level, String)],
     at: i64,
     cancelled: bool,
     shutting_down: bool,

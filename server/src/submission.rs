@@ -8,50 +8,28 @@ use crate::clock::now_ms;
 use crate::compile::{self, Adjust, Checked};
 use crate::error::{ApiError, ApiResult};
 use crate::store::{NewCampaign, NewRun, Submission, VersionRow};
+use api::{InlineRunRequest, PlanBrief, RunRequest, StoredRunRequest, Submitted};
 use axum::http::StatusCode;
-use serde::Deserialize;
-use serde_json::{Value, json};
-use std::collections::BTreeMap;
+use serde_json::Value;
 
-/// Highest |priority| a run may ask for.
-pub const PRIORITY_MAX: i64 = 1000;
+pub use api::PRIORITY_MAX;
 
-/// `POST /api/v1/runs`: what to run (a stored scenario or inline source) and how.
-#[derive(Clone, Debug, Default, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct RunRequest {
-    /// A stored scenario to run (its newest version unless `version` is given).
-    pub scenario_id: Option<i64>,
-    pub version: Option<i64>,
-    /// Inline source; stored as a version of scenario `name` (default `inline`).
-    pub source: Option<String>,
-    pub name: Option<String>,
-    /// Backend instead of the script's: `sim`, `nonlinear` or `rig`.
-    pub backend: Option<String>,
-    /// Overrides by dotted name, plus `seed` and `tunnel_speed`.
-    #[serde(default)]
-    pub overrides: BTreeMap<String, Value>,
-    /// Higher runs first; FIFO within a priority.
-    #[serde(default)]
-    pub priority: i64,
-    /// Publish live telemetry at wall-clock pace (a simulated run watched as if on the rig).
-    #[serde(default)]
-    pub realtime: bool,
-    /// An already compiled plan (`runner::plan::Plan` as JSON) to run instead of compiling
-    /// `source`, which is then stored for provenance: how `hssv regress --server` and the
-    /// scheduled suite submit each case exactly as the suite expanded it (seed, perturbations).
-    pub plan: Option<Value>,
-}
-
-/// `POST /api/v1/validate` and `POST /api/v1/scenarios`: a script and optional adjustments.
-#[derive(Clone, Debug, Default, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ScriptRequest {
-    pub source: String,
-    pub name: Option<String>,
-    pub backend: Option<String>,
-    #[serde(default)]
-    pub overrides: BTreeMap<String, Value>,
+/// A `POST /api/v1/runs` body as its typed request: exactly one of `scenario_id` and
+/// `source` picks the variant, whose fields are then checked by name (400 for neither or
+/// both, 422 for a field of the wrong shape or one the variant does not take).
+pub fn run_request(v: Value) -> ApiResult<RunRequest> {
+    let Some(o) = v.as_object() else {
+        return Err(ApiError::invalid(format!("the body must be a JSON object, got {v}")));
+    };
+    let shape = |e: serde_json::Error| {
+        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_request", format!("request body: {e}"))
+    };
+    match (o.contains_key("scenario_id"), o.contains_key("source")) {
+        (true, true) => Err(ApiError::invalid("give either scenario_id or source, not both")),
+        (false, false) => Err(ApiError::invalid("give scenario_id (a stored scenario) or source (inline)")),
+        (true, false) => serde_json::from_value(v).map(RunRequest::Stored).map_err(shape),
+        (false, true) => serde_json::from_value(v).map(RunRequest::Inline).map_err(shape),
+    }
 }
 
 /// Compiles, adjusts, resolves and validates a script the way a run would be.
@@ -99,8 +77,13 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
 /// the server's presets and uploads (no paths), and within the limits.
 pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) -> ApiResult<Checked> {
     compile::check_name(&name)?;
-    let mut plan: runner::plan::Plan = serde_json::from_value(plan)
-        .map_err(|e| ApiError::invalid(format!("plan: not a compiled plan: {e}")))?;
+    let mut plan: plan::Plan = serde_json::from_value(plan).map_err(|e| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_plan",
+            format!("plan: not a compiled plan: {e}"),
+        )
+    })?;
     compile::adjust(&mut plan, &adjust)?;
     let controller = plan.config.controller.clone();
     compile::resolve(&mut plan, &app.store, &app.config.data).await?;
@@ -110,35 +93,60 @@ pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) ->
         .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
 }
 
+/// The approval check of a rig run at submit: Ok(None) when its controller is approved,
+/// Ok(Some(version, reason)) when an operator overrides, else the 422 naming the state.
+async fn rig_admission(
+    app: &App,
+    plan: &plan::Plan,
+    reason: Option<&str>,
+) -> ApiResult<Option<(crate::promotion::ControllerVersion, String)>> {
+    let plan = plan.clone();
+    let hash = tokio::task::spawn_blocking(move || crate::promotion::plan_hash(&plan))
+        .await
+        .map_err(|e| ApiError::internal(format!("the controller check failed unexpectedly: {e}")))?
+        .map_err(ApiError::invalid)?;
+    let v = crate::promotion::version_of_hash(&app.store, &hash).await?.ok_or_else(|| {
+        ApiError::invalid(format!("controller {hash} is not a preset or a stored controller"))
+    })?;
+    if v.rig_ready {
+        return Ok(None);
+    }
+    match reason.map(str::trim) {
+        Some(r) if !r.is_empty() => Ok(Some((v, r.to_string()))),
+        Some(_) => Err(ApiError::invalid("controller_override_reason must not be empty")),
+        None => Err(crate::promotion::refusal(&v)),
+    }
+}
+
 /// A short description of a checked plan for responses.
-pub fn plan_brief(c: &Checked) -> Value {
-    json!({
-        "name": c.plan.name,
-        "description": c.plan.description,
-        "run_count": c.plan.run_count(),
-        "duration_s": c.plan.duration(),
-        "backend": c.plan.config.backend.name(),
-        "vehicle": c.plan.config.vehicle,
-        "controller": c.controller,
-        "log": c.log,
-    })
+pub fn plan_brief(c: &Checked) -> PlanBrief {
+    PlanBrief {
+        name: c.plan.name.clone(),
+        description: c.plan.description.clone(),
+        run_count: c.plan.run_count() as i64,
+        duration_s: c.plan.duration(),
+        backend: api::Backend::parse(c.plan.config.backend.name()).unwrap_or(api::Backend::Sim),
+        vehicle: c.plan.config.vehicle.clone(),
+        controller: c.controller.clone(),
+        log: c.log.clone(),
+    }
 }
 
 /// Stores the script as a scenario version, returning the version and whether it is new.
 pub async fn store_version(app: &App, name: &str, source: &str) -> ApiResult<(VersionRow, bool)> {
-    let hash = runner::hash::source_hash(source);
+    let hash = model::hash::source_hash(source);
     Ok(app.store.add_scenario_version(name, source, &hash, now_ms()).await?)
 }
 
 /// Runs a submission for the server itself (no per-token limits; see [`submit_as`]).
-pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Value> {
+pub async fn submit(app: &App, req: RunRequest) -> ApiResult<Submitted> {
     submit_as(app, req, &Caller::local()).await
 }
 
 /// Runs a submission: checks it, stores the scenario version, the campaign and the runs
 /// (owned by the caller), and queues them. A rig run needs an operator; a token may hold
 /// `limits.queued_runs_per_token` queued runs. Returns the response body.
-pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult<Value> {
+pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult<Submitted> {
     if app.queue.is_shutting_down() {
         return Err(ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
@@ -146,48 +154,63 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
             "the server is stopping and takes no new runs; submit again after it restarts",
         ));
     }
-    if !(-PRIORITY_MAX..=PRIORITY_MAX).contains(&req.priority) {
-        return Err(ApiError::invalid(format!(
-            "priority must be within ±{PRIORITY_MAX}, got {}",
-            req.priority
-        )));
+    let (backend, overrides, priority, realtime, override_reason, record) = match &req {
+        RunRequest::Stored(r) => (
+            r.backend,
+            r.overrides.clone(),
+            r.priority,
+            r.realtime,
+            r.controller_override_reason.clone(),
+            r.record.clone(),
+        ),
+        RunRequest::Inline(r) => (
+            r.backend,
+            r.overrides.clone(),
+            r.priority,
+            r.realtime,
+            r.controller_override_reason.clone(),
+            r.record.clone(),
+        ),
+    };
+    if !(-PRIORITY_MAX..=PRIORITY_MAX).contains(&priority) {
+        return Err(ApiError::invalid(format!("priority must be within ±{PRIORITY_MAX}, got {priority}")));
     }
-    let (source, name, stored) = match (&req.scenario_id, &req.source) {
-        (Some(_), Some(_)) => return Err(ApiError::invalid("give either scenario_id or source, not both")),
-        (None, None) => {
-            return Err(ApiError::invalid("give scenario_id (a stored scenario) or source (inline)"));
-        }
-        (Some(id), None) => {
-            if req.name.is_some() {
-                return Err(ApiError::invalid("name goes with an inline source, not with scenario_id"));
+    let (source, name, stored, plan) = match req {
+        RunRequest::Stored(StoredRunRequest { scenario_id: id, version, .. }) => {
+            if !(1..=api::ID_MAX).contains(&id) || version.is_some_and(|v| !(1..=api::ID_MAX).contains(&v)) {
+                return Err(ApiError::invalid("scenario_id and version must be positive integers"));
             }
-            let v = app.store.scenario_version(*id, req.version).await?.ok_or_else(|| match req.version {
+            let v = app.store.scenario_version(id, version).await?.ok_or_else(|| match version {
                 Some(n) => ApiError::not_found(format!("scenario {id} has no version {n}")),
                 None => ApiError::not_found(format!("scenario {id} does not exist")),
             })?;
-            (v.source.clone(), v.name.clone(), Some(v))
+            (v.source.clone(), v.name.clone(), Some(v), None)
         }
-        (None, Some(src)) => {
-            if req.version.is_some() {
-                return Err(ApiError::invalid("version goes with scenario_id, not with an inline source"));
-            }
-            (src.clone(), req.name.clone().unwrap_or_else(|| "inline".into()), None)
+        RunRequest::Inline(InlineRunRequest { source, name, plan, .. }) => {
+            (source, name.unwrap_or_else(|| "inline".into()), None, plan)
         }
     };
-    let adjust = Adjust { backend: req.backend.clone(), overrides: req.overrides.clone() };
-    let checked = match req.plan.clone() {
-        Some(_) if stored.is_some() => {
-            return Err(ApiError::invalid(
-                "plan goes with an inline source (its provenance), not with scenario_id",
-            ));
-        }
+    let record = record
+        .as_deref()
+        .map(plan::RecordPolicy::parse)
+        .transpose()
+        .map_err(|e| ApiError::invalid(format!("record: {e}")))?;
+    let adjust = Adjust { backend: backend.map(|b| b.as_str().to_string()), overrides: overrides.clone() };
+    let mut checked = match plan {
         Some(plan) => check_plan(app, plan, name.clone(), adjust).await?,
         None => check(app, source.clone(), name.clone(), adjust).await?,
     };
+    if record.is_some() {
+        checked.plan.config.record = record;
+    }
     // Who may queue this, before anything is stored.
     let plan = &checked.plan;
+    let mut overridden = None;
     if plan.config.backend.name() == "rig" {
         caller.require(Role::Operator, "a run on the rig")?;
+        overridden = rig_admission(app, plan, override_reason.as_deref()).await?;
+    } else if override_reason.is_some() {
+        return Err(ApiError::invalid("controller_override_reason goes with a rig run only"));
     }
     if caller.auth {
         let limit = app.config.limits.queued_runs_per_token;
@@ -213,7 +236,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
         name: plan.name.clone(),
         axes_json: serde_json::to_string(&s.axes).unwrap_or_else(|_| "[]".into()),
     });
-    let overrides_json = serde_json::to_string(&req.overrides).unwrap_or_else(|_| "{}".into());
+    let overrides_json = serde_json::to_string(&overrides).unwrap_or_else(|_| "{}".into());
     let points = plan.points();
     let runs: Vec<NewRun> = points
         .iter()
@@ -226,8 +249,8 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
             overrides_json: overrides_json.clone(),
             plan_json: serde_json::to_string(p).unwrap_or_default(),
             backend: p.config.backend.name().into(),
-            priority: req.priority,
-            realtime: req.realtime,
+            priority,
+            realtime,
             vehicle: p.config.vehicle.clone(),
             controller: checked.controller.clone(),
         })
@@ -235,29 +258,40 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
     let owner = Some(caller.name.clone());
     let sub = Submission { scenario_version_id: version.id, campaign, runs, now: now_ms(), owner };
     let done = app.queue.submit(&sub).await?;
-    let runs: Vec<Value> = done
+    if let Some((v, reason)) = overridden {
+        for id in &done.run_ids {
+            let o = crate::store::RunOverrideRow {
+                run_id: *id,
+                controller_hash: v.hash.clone(),
+                controller_state: v.state.clone(),
+                operator: caller.name.clone(),
+                reason: reason.clone(),
+                created_at: now_ms(),
+            };
+            app.store.put_run_override(&o).await?;
+        }
+    }
+    let runs = done
         .run_ids
         .iter()
         .zip(&points)
-        .map(|(id, p)| {
-            json!({
-                "id": id,
-                "index": p.point.as_ref().map(|x| x.index),
-                "params": p.point.as_ref().map_or_else(|| json!({}), |x| json!(x.values)),
-                "status": "queued",
-                "url": format!("/api/v1/runs/{id}"),
-            })
+        .map(|(id, p)| api::QueuedRunRef {
+            id: *id,
+            index: p.point.as_ref().map(|x| x.index as i64),
+            params: p.point.as_ref().map(|x| x.values.clone().into_iter().collect()).unwrap_or_default(),
+            status: api::RunStatus::Queued,
+            url: format!("/api/v1/runs/{id}"),
         })
         .collect();
-    Ok(json!({
-        "scenario": {
-            "id": version.scenario_id,
-            "name": version.name,
-            "version": version.version,
-            "content_hash": version.content_hash,
+    Ok(Submitted {
+        scenario: api::ScenarioVersionRef {
+            id: version.scenario_id,
+            name: version.name.clone(),
+            version: version.version,
+            content_hash: Some(version.content_hash.clone()),
         },
-        "campaign": done.campaign_id.map(|id| json!({"id": id, "url": format!("/api/v1/campaigns/{id}")})),
-        "plan": plan_brief(&checked),
-        "runs": runs,
-    }))
+        campaign: done.campaign_id.map(|id| api::CampaignRef { id, url: format!("/api/v1/campaigns/{id}") }),
+        plan: plan_brief(&checked),
+        runs,
+    })
 }

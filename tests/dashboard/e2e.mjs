@@ -220,6 +220,34 @@ try {
   assert.ok(!nights[1].failed && /pass/.test(nights[1].text), JSON.stringify(nights[1]));
   await shot(page, 'trends');
 
+  step('a sweep\'s campaign view: pass fractions with their interval, metric histograms');
+  const campaignId = await page.evaluate(async (src) => {
+    const tok = localStorage.getItem('hssv.token');
+    const h = { 'content-type': 'application/json', ...(tok ? { authorization: `Bearer ${tok}` } : {}) };
+    const body = { source: `${src}\nsweep("seed", [1, 2, 3]);\nexpect("overshoot_pct_max", "<", 1000.0);`, name: 'seeds', record: 'none' };
+    const r = await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify(body) });
+    return (await r.json()).campaign.id;
+  }, short);
+  const statsDeadline = Date.now() + 60000;
+  await page.goto(`${url}/#/campaigns/${campaignId}`);
+  await page.waitForSelector('[data-testid=campaign-summary]');
+  while (!/3 of 3 runs ended;/.test(await page.textContent('[data-testid=campaign-summary]'))) {
+    assert.ok(Date.now() < statsDeadline, `campaign ${campaignId} never finished`);
+    await page.reload();
+    await page.waitForSelector('[data-testid=campaign-summary]');
+  }
+  const checkRows = await page.$$eval('[data-testid=check-stat]', (r) => r.map((x) => x.textContent));
+  assert.match(checkRows[0], /^verdict pass3 \/ 3/, checkRows.join(' | '));
+  const loose = checkRows.filter((t) => t.startsWith('overshoot_pct_max < 1000'));
+  assert.equal(loose.length, 1, checkRows.join(' | '));
+  // 3 of 3 pass: the 95% Wilson interval is [43.85%, 100%].
+  assert.match(loose[0], /3 \/ 3100\.00%43\.85% – 100\.00%/, loose[0]);
+  const overshoot = await page.$$eval('[data-testid=metric-stat]', (r) => r.map((x) => x.textContent).filter((t) => t.startsWith('overshoot_pct_max')));
+  assert.equal(overshoot.length, 1, 'one row for overshoot_pct_max');
+  const bars = await page.$$eval('[data-testid=metric-stat] [data-testid=histogram]', (e) => e.map((x) => x.querySelectorAll('rect').length));
+  assert.ok(bars.length > 5 && bars.every((n) => n >= 1 && n <= 2), `histogram bars ${bars}`);
+  await shot(page, 'campaign');
+
   step('a viewer sees no submit, abort or upload controls');
   assert.ok(viewerToken, 'VIEWER_TOKEN: the viewer checks need a server with auth on');
   const v = await open(viewerToken, 'viewer');

@@ -1,9 +1,21 @@
 // The server's API as the pages use it: the token (Authorization: Bearer, or ?token= on the
-// WebSocket, per CONTRACT.md), JSON requests, problems as errors, and authorised downloads.
+// WebSocket, which browsers cannot give headers), JSON requests, problems as errors,
+// authorised downloads, and the API's closed lists (`GET /api/v1/meta`: run statuses,
+// verdicts, backends, roles), read once after sign-in so no page keeps its own copy.
 
 const KEY = 'hssv.token';
-export const ROLES = ['viewer', 'engineer', 'operator'];
-export const session = { token: localStorage.getItem(KEY) || '', me: null };
+export const session = { token: localStorage.getItem(KEY) || '', me: null, meta: null };
+
+/** Reads the API's lists (`session.meta`); the pages take statuses, verdicts, roles and backends from it. */
+export async function loadMeta() {
+  session.meta = await api('/api/v1/meta');
+  return session.meta;
+}
+
+/** The run statuses a run never leaves. */
+export function isFinal(status) {
+  return session.meta.final_run_statuses.includes(status);
+}
 
 export function setToken(token) {
   session.token = token || '';
@@ -55,7 +67,8 @@ export async function whoami() {
 
 /** The signed-in role is at least `role`. */
 export function can(role) {
-  return !!session.me && ROLES.indexOf(session.me.role) >= ROLES.indexOf(role);
+  const roles = session.meta.roles;
+  return !!session.me && roles.indexOf(session.me.role) >= roles.indexOf(role);
 }
 
 /** The live WebSocket with the query `q` (and the token: browsers cannot set WS headers). */

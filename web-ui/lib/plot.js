@@ -12,6 +12,14 @@ export function heightFor(rows = 2) {
   return Math.max(180, Math.min(520, Math.round((window.innerHeight - 220) / rows)));
 }
 
+/** Every chart on the page; the router releases a page's charts when the page is left. */
+const active = new Set();
+
+/** Destroys the charts drawn inside `view` and disconnects their ResizeObservers. */
+export function releaseCharts(view) {
+  for (const u of [...active]) if (view.contains(u.root)) u.release();
+}
+
 export function chart(el, spec, data) {
   const axisFont = `${Math.round(parseFloat(getComputedStyle(document.documentElement).fontSize) * 0.8)}px system-ui, sans-serif`;
   const axis = (label, extra = {}) => ({ label, font: axisFont, labelFont: axisFont, stroke: '#333', grid: { stroke: '#e6e9ef' }, ...extra });
@@ -52,6 +60,12 @@ export function chart(el, spec, data) {
   const ro = new ResizeObserver(() => u.setSize({ width: Math.max(320, el.clientWidth - 8), height: u.height }));
   ro.observe(el);
   u.stopResize = () => ro.disconnect();
+  u.release = () => {
+    if (!active.delete(u)) return;
+    ro.disconnect();
+    u.destroy();
+  };
+  active.add(u);
   return u;
 }
 

@@ -1,6 +1,7 @@
-// Controllers: the presets and uploaded ones, upload (engineers), and the loop analysis of
-// spec §10 as plots — |S| and |T| against frequency with the spec lines (the paper's
-// Fig. 11) — and a margins table.
+// Controllers: the presets and uploaded ones, upload (engineers), the versions with their
+// promotion state (draft → verified → approved; failed_verification refused on the rig), an
+// H∞ design form (engineers) with its |S|, |KS|, |T| against the inverse weights, and the
+// loop analysis of docs/model.md §10 as plots — |S| and |T| with the spec lines (the paper's Fig. 11).
 
 import { api, can } from '../lib/api.js';
 import { h, fmt, table, problem, when } from '../lib/dom.js';
@@ -47,6 +48,67 @@ async function showAnalysis(box, id) {
   grid.dataset.ready = 'true';
 }
 
+// The reference controller's weights (scenarios/design/reference-weights.toml) as JSON.
+const REFERENCE_WEIGHTS = {
+  sample_time_s: 0.025, outer_kp: 2.0, pade_order: 4, delay_s: 0.1, gamma_tolerance: 1e-4, controller_gamma_factor: 1.1,
+  w1: { m: 2.5, omega_rad_s: 4.6, a: 0.01 }, w2: { gain: 0.02 }, w3: { m: 2.0, omega_rad_s: 4.0, a: 0.02 },
+};
+
+function stateBadge(v) {
+  const cls = { approved: 'pass', failed_verification: 'fail', verified: 'running' }[v.state] || '';
+  return h('span', { class: `badge ${cls}`, 'data-testid': `state-${v.id}` }, v.state);
+}
+
+function versionsPanel(list) {
+  const rows = list.controllers.map((v) => [h('code', {}, v.id), stateBadge(v), v.origin,
+    v.verified_suite_id ? h('a', { href: '#/trends' }, `suite ${v.verified_suite_id}`) : '—',
+    v.approved_by ? `${v.approved_by}${v.approved_at ? ` (${when(v.approved_at)})` : ''}` : '—',
+    v.failed_suite_id ? h('span', { class: 'error' }, `suite ${v.failed_suite_id} failed`) : '',
+    v.missing || 'may fly the rig']);
+  return h('div', { class: 'panel', 'data-testid': 'controller-versions' }, h('h3', {}, 'Versions and promotion'),
+    table(['version', 'state', 'origin', 'verified by', 'approved by', 'last failure', 'rig'], rows));
+}
+
+function designPlots(box, d) {
+  const hz = d.curves.freq_rad_s.map((w) => w / (2 * Math.PI));
+  const grid = h('div', { class: 'charts', 'data-testid': 'design-plots' });
+  box.append(grid);
+  for (const [f, inv, name, w] of [['sensitivity', 'inv_w1', '|S|', '1/|W1|'], ['control_sensitivity', 'inv_w2', '|KS|', '1/|W2|'], ['complementary', 'inv_w3', '|T|', '1/|W3|']]) {
+    const el = h('div', { class: 'chart', 'data-testid': `design-${f}` });
+    grid.append(el);
+    const series = [{ label: `${name} [dB]`, color: COLORS.run, width: 2 }];
+    const data = [hz, d.curves[f].map(dB)];
+    if (d.curves[inv]) { series.push({ label: `${w} [dB]`, color: COLORS.spec, dash: [8, 5], width: 2 }); data.push(d.curves[inv].map(dB)); }
+    chart(el, { title: `${name} against ${w}`, x: { label: 'frequency [Hz]', log: true }, y: { label: 'magnitude [dB]' }, height: heightFor(3), series }, data);
+  }
+  grid.dataset.ready = 'true';
+}
+
+function designPanel() {
+  const vehicle = h('input', { value: 'tunnel-scale-2015', 'data-testid': 'design-vehicle', 'aria-label': 'vehicle' });
+  const weights = h('textarea', { rows: 8, cols: 70, class: 'mono', 'data-testid': 'design-weights', 'aria-label': 'weights (JSON)' });
+  weights.value = JSON.stringify(REFERENCE_WEIGHTS, null, 1);
+  const out = h('div', { 'data-testid': 'design-result' });
+  const go = async () => {
+    out.replaceChildren(h('p', { class: 'muted' }, 'designing…'));
+    try {
+      const body = JSON.stringify({ vehicle: vehicle.value.trim(), weights: JSON.parse(weights.value) });
+      const d = await api('/api/v1/controllers/design', { method: 'POST', body });
+      const s = d.summary, m = s.margins, p = s.maneuver || {};
+      out.replaceChildren(
+        h('p', {}, 'Stored ', h('a', { href: `#/controllers/${encodeURIComponent(d.controller.hash)}` }, h('code', {}, d.controller.id)), ' as ', stateBadge(d.controller),
+          ` — γ = ${fmt(s.gamma, 4)} (controller at ${fmt(s.controller_gamma, 4)}), order ${s.controller_order}`),
+        table(['inner GM', 'inner PM [deg]', 'outer GM', 'outer PM [deg]', 'peak |S|', 'overshoot [%]', 'rise [s]', 'gust pitch RMS [deg]'],
+          [[fmt(m.inner_gain_margin, 2), fmt(m.inner_phase_margin_deg, 1), fmt(m.outer_gain_margin, 2), fmt(m.outer_phase_margin_deg, 1),
+            fmt(m.sensitivity_peak, 3), fmt(p.overshoot_pct, 1), fmt(p.rise_time_s, 3), fmt(p.gust_pitch_rms_deg, 3)]], { 'data-testid': 'design-figures' }));
+      designPlots(out, d);
+    } catch (e) { out.replaceChildren(e instanceof SyntaxError ? h('p', { class: 'error' }, `weights: ${e.message}`) : problem(e)); }
+  };
+  return h('div', { class: 'panel', 'data-testid': 'design' }, h('h3', {}, 'Design an H∞ controller'),
+    h('p', {}, 'vehicle (preset or stored name@version) ', vehicle), weights, h('p', {},
+      h('button', { class: 'primary', onclick: go, 'data-testid': 'design-button' }, 'Design')), out);
+}
+
 export async function render(main, { id }) {
   const list = await api('/api/v1/controllers');
   const box = h('div', {});
@@ -66,7 +128,9 @@ export async function render(main, { id }) {
     return h('div', { class: 'panel', 'data-testid': 'upload' }, h('h3', {}, 'Upload a controller'), file, ' ',
       h('button', { class: 'primary', onclick: go, 'data-testid': 'upload-button' }, 'Upload'), ' ', msg);
   })() : null;
-  main.append(h('h2', {}, 'Controllers'), h('div', { class: 'panel' }, table(['name', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' })), upload, box);
+  const versions = await api('/api/v1/controller-versions');
+  main.append(h('h2', {}, 'Controllers'), h('div', { class: 'panel' }, table(['name', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' })),
+    versionsPanel(versions), upload, can('engineer') ? designPanel() : null, box);
   const chosen = id || (list.controllers[0] && list.controllers[0].name);
   if (chosen) await showAnalysis(box, chosen).catch((e) => box.replaceChildren(problem(e)));
 }

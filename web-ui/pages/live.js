@@ -2,7 +2,7 @@
 // and actual cavitator deflection, cavitator and fin forces, gust state), elapsed and remaining
 // time from the plan, the queue, the abort button (operators) and the abort banner.
 
-import { api, can, liveSocket } from '../lib/api.js';
+import { api, can, liveSocket, isFinal } from '../lib/api.js';
 import { h, fmt, badge, banner } from '../lib/dom.js';
 import { chart, COLORS, heightFor } from '../lib/plot.js';
 
@@ -10,7 +10,6 @@ import { chart, COLORS, heightFor } from '../lib/plot.js';
 const RATE_HZ = 50;
 const WINDOW_S = 20;
 const RECONNECT_MS = 2000;
-const FINAL = ['done', 'cancelled', 'interrupted', 'aborted', 'error'];
 
 // Each strip chart: title, axis label, and the telemetry fields it draws.
 const STRIPS = [
@@ -86,7 +85,7 @@ export async function render(main, { run }) {
   function showRun(r) {
     title.textContent = `Live — run ${r.id}: ${r.scenario.name} (${r.backend}${r.realtime ? ', real time' : ''})`;
     verdict.replaceChildren(badge(r));
-    if (abort) abort.disabled = FINAL.includes(r.status);
+    if (abort) abort.disabled = isFinal(r.status);
     if (r.status === 'aborted' || r.verdict === 'aborted') {
       banner(`Run ${r.id} ABORTED${r.abort_reason ? `: ${r.abort_reason}` : ''}`);
     }

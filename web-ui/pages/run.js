@@ -3,13 +3,12 @@
 // force scaled to it, fin force), metrics, checks with measured value and bound, parameters
 // and controller version, MCAP and CSV downloads. With several ids: those runs on one plot.
 
-import { api, download } from '../lib/api.js';
+import { api, download, isFinal } from '../lib/api.js';
 import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
 import { chart, COLORS, heightFor, matchedRanges } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
 const PLOT_RATE_HZ = 50;
-const FINAL = ['done', 'cancelled', 'interrupted', 'aborted', 'error'];
 
 function plotEl(parent, testid) {
   const el = h('div', { class: 'chart', 'data-testid': testid });
@@ -89,7 +88,7 @@ async function one(main, id) {
     h('div', { class: 'row' },
       h('div', { class: 'panel grow' }, details(r)),
       h('div', { class: 'panel side' }, h('h3', {}, 'Downloads'), r.artifact ? [mcap, ' ', csv] : h('p', { class: 'muted', 'data-testid': 'no-recording' }, 'no recording yet'),
-        FINAL.includes(r.status) ? null : h('p', {}, h('a', { href: `#/live/${id}` }, 'watch live')))));
+        isFinal(r.status) ? null : h('p', {}, h('a', { href: `#/live/${id}` }, 'watch live')))));
   if (r.artifact) {
     const grid = h('div', { class: 'charts', 'data-testid': 'run-figures' });
     main.append(grid);

@@ -1,11 +1,9 @@
 // Runs: the history with filters (scenario, verdict, backend, campaign, date), verdict badges,
 // links to each run, and a comparison of the runs ticked.
 
-import { api } from '../lib/api.js';
+import { api, session } from '../lib/api.js';
 import { h, badge, table, when } from '../lib/dom.js';
 
-const VERDICTS = ['', 'pass', 'fail', 'inconclusive', 'aborted', 'error', 'not_set'];
-const BACKENDS = ['', 'sim', 'nonlinear', 'rig'];
 const PAGE = 50;
 
 function select(name, options, value, labels = {}) {
@@ -15,6 +13,8 @@ function select(name, options, value, labels = {}) {
 
 export async function render(main, query) {
   const scenarios = await api('/api/v1/scenarios?limit=1000');
+  const VERDICTS = [''].concat(session.meta.verdicts);
+  const BACKENDS = [''].concat(session.meta.backends);
   const form = h('form', { class: 'filters panel', 'data-testid': 'run-filters' },
     h('label', {}, 'scenario', select('scenario', [['', 'any']].concat(scenarios.scenarios.map((s) => [s.id, s.name])), query.get('scenario'))),
     h('label', {}, 'verdict', select('verdict', VERDICTS.map((v) => [v, v || 'any']), query.get('verdict'))),
@@ -51,7 +51,7 @@ export async function render(main, query) {
     h('td', {}, h('a', { href: `#/runs/${r.id}` }, `#${r.id}`)),
     h('td', {}, r.scenario.name, h('span', { class: 'muted' }, ` v${r.scenario.version}`)),
     h('td', {}, r.backend, r.realtime ? ' (real time)' : ''),
-    h('td', {}, r.campaign_id ? h('a', { href: `#/runs?campaign=${r.campaign_id}` }, `campaign ${r.campaign_id}`) : '—'),
+    h('td', {}, r.campaign_id ? h('a', { href: `#/campaigns/${r.campaign_id}` }, `campaign ${r.campaign_id}`) : '—'),
     h('td', {}, r.status),
     h('td', {}, badge(r)),
     h('td', {}, r.controller),

@@ -1,7 +1,7 @@
 // Scenarios: a Rhai editor with line numbers, validation on demand with each error marked
 // at its line, a plan preview (timeline of the pitch reference and the gust), and submit.
 
-import { api, can, ApiError } from '../lib/api.js';
+import { api, can, session, ApiError } from '../lib/api.js';
 import { h, fmt, table } from '../lib/dom.js';
 import { chart, COLORS } from '../lib/plot.js';
 
@@ -67,7 +67,7 @@ export async function render(main) {
 
   const name = h('input', { name: 'name', value: 'dashboard', size: 24, 'data-testid': 'scenario-name', 'aria-label': 'scenario name' });
   const backend = h('select', { 'aria-label': 'backend', 'data-testid': 'backend' },
-    ['', 'sim', 'nonlinear', 'rig'].map((b) => h('option', { value: b }, b || "script's backend")));
+    [''].concat(session.meta.backends).map((b) => h('option', { value: b }, b || "script's backend")));
   const realtime = h('input', { type: 'checkbox', 'data-testid': 'realtime' });
   const load = h('select', { 'aria-label': 'load a stored scenario' }, h('option', { value: '' }, 'load a stored scenario…'),
     stored.scenarios.map((s) => h('option', { value: s.id }, `${s.name} (v${s.version})`)));

@@ -1,5 +1,5 @@
 // Trends: a chosen metric across the runs of a scenario over time, and the nightly suites
-// (`/api/v1/suites`, CONTRACT.md) with a failing night in red and the metric that moved.
+// (`/api/v1/suites`, server/README.md) with a failing night in red and the metric that moved.
 
 import { api, ApiError } from '../lib/api.js';
 import { h, fmt, badge, table, when, problem } from '../lib/dom.js';

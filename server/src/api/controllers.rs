@@ -1,91 +1,92 @@
 //! Controllers: the presets and the uploaded ones (`GET /api/v1/controllers`), upload
 //! (`POST`, the controller JSON file as the body: validated, stored by the content hash of
-//! its dynamics, answered with its loop analysis, spec §10), and one controller with its
+//! its dynamics, answered with its loop analysis, docs/model.md §10), and one controller with its
 //! analysis (`GET /api/v1/controllers/{name or hash}`, `?vehicle=PRESET`).
 
-use super::Params;
+use super::{query, views};
 use crate::App;
-use crate::clock::{now_ms, rfc3339};
-#[allow(unused_imports)]
-use crate::error::Problem;
-use crate::error::{ApiError, ApiResult, body_error};
+use crate::clock::now_ms;
+use crate::error::{ApiError, ApiResult, Problem, body_error};
 use crate::store::ControllerRow;
+use api::{AnalysisVehicleQuery, ControllerDetails, ControllerItem, ControllerList, Origin};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
-use runner::controller::Controller;
-use serde_json::{Value, json};
-use std::collections::HashMap;
+use model::controller::Controller;
+use serde_json::Value;
 
 /// The loop analysis of `c` on `vehicle` at its supported trim, as `hssv analyze --controller` gives it.
-fn analysis(c: &Controller, vehicle: &str) -> Result<Value, String> {
-    let v = runner::vehicle::Vehicle::load(vehicle).map_err(|e| e.to_string())?;
-    let a = runner::report::Analysis::new(v, runner::trim::TrimMode::Supported)
-        .and_then(|a| a.with_controller(c, &runner::analysis::LoopSetup::default()))
-        .map_err(|e| e.to_string())?;
+fn analysis(c: &Controller, vehicle: &str) -> Result<Value, model::Error> {
+    let v = model::vehicle::Vehicle::load(vehicle)?;
+    let a = model::report::Analysis::new(v, model::trim::TrimMode::Supported)
+        .and_then(|a| a.with_controller(c, &model::analysis::LoopSetup::default()))?;
     Ok(a.to_json().get("loop").cloned().unwrap_or(Value::Null))
 }
 
 pub(super) fn check_vehicle(name: &str) -> ApiResult<()> {
-    if runner::vehicle::VehicleConfig::preset_names().any(|n| n == name) {
+    if model::vehicle::VehicleConfig::preset_names().any(|n| n == name) {
         return Ok(());
     }
-    let known: Vec<_> = runner::vehicle::VehicleConfig::preset_names().collect();
-    Err(ApiError::invalid(format!("vehicle '{name}' is not a preset (known: {})", known.join(", "))))
+    let known: Vec<_> = model::vehicle::VehicleConfig::preset_names().collect();
+    Err(ApiError::not_found(format!("vehicle '{name}' is not a preset (known: {})", known.join(", "))))
 }
 
-async fn analyse(c: Controller, vehicle: String) -> ApiResult<Result<Value, String>> {
+async fn analyse(c: Controller, vehicle: String) -> ApiResult<Result<Value, model::Error>> {
     tokio::task::spawn_blocking(move || analysis(&c, &vehicle))
         .await
         .map_err(|e| ApiError::internal(format!("the analysis failed unexpectedly: {e}")))
 }
 
-fn with_analysis(mut v: Value, a: Result<Value, String>, vehicle: &str) -> Value {
-    v["analysis_vehicle"] = json!(vehicle);
-    match a {
-        Ok(a) => v["analysis"] = a,
-        Err(e) => {
-            v["analysis"] = Value::Null;
-            v["analysis_error"] = json!(e);
-        }
+/// A controller's answer with its analysis on `vehicle`, or why it has none.
+fn with_analysis(item: ControllerItem, a: Result<Value, model::Error>, vehicle: &str) -> ControllerDetails {
+    let (analysis, analysis_error) = match a {
+        Ok(a) => (Some(a), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    ControllerDetails {
+        item,
+        sample_time_s: None,
+        outer_kp: None,
+        source: None,
+        analysis_vehicle: vehicle.to_string(),
+        analysis,
+        analysis_error,
+        created: None,
+        note: None,
     }
-    v
 }
 
-fn uploaded_json(r: &ControllerRow) -> Value {
-    json!({
-        "name": r.name,
-        "hash": r.hash,
-        "description": r.description,
-        "origin": "uploaded",
-        "created_at": rfc3339(r.created_at),
-        "url": format!("/api/v1/controllers/{}", r.hash),
-    })
+fn preset_item(name: &str, c: &Controller) -> ControllerItem {
+    ControllerItem {
+        name: name.to_string(),
+        hash: c.content_hash(),
+        description: c.description.clone(),
+        origin: Origin::Preset,
+        created_at: None,
+        url: format!("/api/v1/controllers/{name}"),
+    }
 }
 
 /// Preset and uploaded controllers.
-#[utoipa::path(get, path = "/api/v1/controllers", operation_id = "controllers_list", tag = "models", responses((status = 200, description = "presets and uploads", body = Object), (status = 401, description = "no valid token", body = Problem)))]
-pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<Value>> {
-    let mut out = Vec::new();
+#[utoipa::path(get, path = "/api/v1/controllers", operation_id = "controllers_list", tag = "models", responses((status = 200, description = "presets and uploads", body = ControllerList), (status = 401, description = "no valid token", body = Problem)))]
+pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<ControllerList>> {
+    let mut controllers = Vec::new();
     for name in Controller::preset_names() {
         let c = Controller::preset(name).map_err(|e| ApiError::internal(e.to_string()))?;
-        out.push(json!({
-            "name": name, "hash": c.content_hash(), "description": c.description,
-            "origin": "preset", "url": format!("/api/v1/controllers/{name}"),
-        }));
+        controllers.push(preset_item(name, &c));
     }
-    out.extend(app.store.list_controllers().await?.iter().map(uploaded_json));
-    Ok(Json(json!({"controllers": out})))
+    controllers.extend(app.store.list_controllers().await?.iter().map(views::uploaded_controller));
+    Ok(Json(ControllerList { controllers }))
 }
 
 /// Stores an uploaded controller file; 201 when new, 200 when its hash is already stored.
-#[utoipa::path(post, path = "/api/v1/controllers", operation_id = "controllers_upload", tag = "models", request_body = Object, responses((status = 201, description = "stored", body = Object), (status = 200, description = "already stored", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/controllers", operation_id = "controllers_upload", tag = "models", request_body = api::ControllerFile, responses((status = 201, description = "stored", body = ControllerDetails), (status = 200, description = "already stored", body = ControllerDetails), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body or script is too large", body = Problem), (status = 422, description = "the body or script is wrong", body = Problem), (status = 429, description = "a per-token limit was reached", body = Problem)))]
 pub(super) async fn upload(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,
-) -> ApiResult<(StatusCode, Json<Value>)> {
+) -> ApiResult<(StatusCode, Json<ControllerDetails>)> {
     let body = body.map_err(body_error)?;
     let _: Value = crate::error::parse_json(&body)?;
     let text = String::from_utf8(body.to_vec())
@@ -98,7 +99,7 @@ pub(super) async fn upload(
         )
     })?;
     let hash = c.content_hash();
-    let vehicle = runner::plan::DEFAULT_VEHICLE.to_string();
+    let vehicle = plan::DEFAULT_VEHICLE.to_string();
     let a = analyse(c.clone(), vehicle.clone()).await?;
     let file = format!("controllers/{}.json", hash.replace(':', "-"));
     let dir = app.config.data.join("controllers");
@@ -122,10 +123,12 @@ pub(super) async fn upload(
         created_at: now_ms(),
     };
     let (stored, created) = app.store.put_controller(&row).await?;
-    let mut out = with_analysis(uploaded_json(&stored), a, &vehicle);
-    out["created"] = json!(created);
-    if runner::controller::Controller::preset_names().any(|n| n == stored.name) {
-        out["note"] = json!(format!(
+    // Every stored version starts as a draft (its state: GET /api/v1/controllers/{hash}/state).
+    app.store.ensure_controller_state(&stored.hash, &stored.name, "draft", now_ms()).await?;
+    let mut out = with_analysis(views::uploaded_controller(&stored), a, &vehicle);
+    out.created = Some(created);
+    if model::controller::Controller::preset_names().any(|n| n == stored.name) {
+        out.note = Some(format!(
             "'{}' is also a preset's name: scenarios naming it get the preset; name this one by its hash",
             stored.name
         ));
@@ -134,49 +137,44 @@ pub(super) async fn upload(
 }
 
 /// A controller by name or content hash, with its loop analysis.
-#[utoipa::path(get, path = "/api/v1/controllers/{id}", operation_id = "controllers_get", tag = "models", params(("id" = String, Path, description = "name or content hash"), ("vehicle" = Option<String>, Query, description = "vehicle preset of the loop analysis")), responses((status = 200, description = "the controller and its loop analysis", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/controllers/{id}", operation_id = "controllers_get", tag = "models", params(("id" = String, Path, description = "name or content hash"), AnalysisVehicleQuery), responses((status = 200, description = "the controller and its loop analysis", body = ControllerDetails), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     Path(id): Path<String>,
-    q: Result<Query<HashMap<String, String>>, QueryRejection>,
-) -> ApiResult<Json<Value>> {
-    let mut p = Params::from(q)?;
-    let vehicle = p.text("vehicle");
-    p.done(&["vehicle"])?;
+    q: Result<Query<AnalysisVehicleQuery>, QueryRejection>,
+) -> ApiResult<Json<ControllerDetails>> {
+    let vehicle = query(q)?.vehicle;
     if let Some(v) = &vehicle {
         check_vehicle(v)?;
     }
-    let default_vehicle = runner::plan::DEFAULT_VEHICLE.to_string();
+    let default_vehicle = plan::DEFAULT_VEHICLE.to_string();
     if Controller::preset_names().any(|n| n == id) {
         let c = Controller::preset(&id).map_err(|e| ApiError::internal(e.to_string()))?;
-        let v = json!({
-            "name": id, "hash": c.content_hash(), "description": c.description, "origin": "preset",
-            "sample_time_s": c.sample_time_s, "outer_kp": c.outer_kp,
-        });
+        let item = preset_item(&id, &c);
+        let (sample_time_s, outer_kp) = (c.sample_time_s, c.outer_kp);
         let vehicle = vehicle.unwrap_or(default_vehicle);
         let a = analyse(c, vehicle.clone()).await?;
-        return Ok(Json(with_analysis(v, a, &vehicle)));
+        let mut out = with_analysis(item, a, &vehicle);
+        out.sample_time_s = Some(sample_time_s);
+        out.outer_kp = Some(outer_kp);
+        return Ok(Json(out));
     }
     let row = app.store.controller(&id).await?.ok_or_else(|| {
         ApiError::not_found(format!(
             "no controller '{id}': neither a preset nor an uploaded controller's name or hash"
         ))
     })?;
-    let mut v = uploaded_json(&row);
-    v["source"] = crate::api::json_text(&row.source);
-    let out = match (vehicle, &row.analysis_json) {
-        (None, Some(stored)) => {
-            v["analysis_vehicle"] = json!(default_vehicle);
-            v["analysis"] = crate::api::json_text(stored);
-            v
-        }
+    let item = views::uploaded_controller(&row);
+    let mut out = match (vehicle, &row.analysis_json) {
+        (None, Some(stored)) => with_analysis(item, Ok(crate::api::json_text(stored)), &default_vehicle),
         (vehicle, _) => {
             let vehicle = vehicle.unwrap_or(default_vehicle);
             let c = Controller::from_json(&row.source, &row.hash)
                 .map_err(|e| ApiError::internal(e.to_string()))?;
             let a = analyse(c, vehicle.clone()).await?;
-            with_analysis(v, a, &vehicle)
+            with_analysis(item, a, &vehicle)
         }
     };
+    out.source = Some(crate::api::json_text(&row.source));
     Ok(Json(out))
 }

@@ -18,6 +18,7 @@ pub(super) async fn get(State(app): State<App>) -> ApiResult<impl IntoResponse> 
         running: q.running.len(),
         sim_slots: q.sim_slots,
         runs,
+        controllers: app.store.controller_state_counts().await?,
     });
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text))
 }

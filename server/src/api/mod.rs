@@ -2,12 +2,15 @@
 //! they parse and check the request, call the store, the queue or the runner, and shape
 //! the JSON. Every problem is an [`ApiError`]; unknown routes and methods too.
 
+mod campaign_stats;
 mod campaigns;
 mod controllers;
+mod foxglove;
 mod health;
 mod live;
 mod loop_plots;
 mod metrics;
+mod promotion;
 mod queue;
 mod runs;
 mod scenarios;
@@ -18,7 +21,8 @@ mod trends;
 mod vehicles;
 mod web;
 
-pub(crate) use tokens::token_json;
+use crate::views;
+pub(crate) use crate::views::json_text;
 
 use crate::App;
 use crate::error::{ApiError, ApiResult, Problem};
@@ -29,22 +33,16 @@ use axum::extract::{DefaultBodyLimit, Path, Query};
 use axum::http::StatusCode;
 use axum::response::{Html, IntoResponse};
 use axum::routing::get;
-use std::collections::HashMap;
+use serde::de::DeserializeOwned;
 use std::sync::Arc;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-pub(crate) use runs::details as run_details;
-
 /// The dashboard page (its scripts are under `/ui/`, see `web.rs`), with how to submit a first scenario.
 const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
 /// The interactive API page (self-contained: no CDN).
 const API_HTML: &str = include_str!("../../../web-ui/api.html");
-
-/// Default and largest page sizes of lists.
-const PAGE_DEFAULT: i64 = 50;
-const PAGE_MAX: i64 = 1000;
 
 /// The OpenAPI document's frame; the operations come from the handlers' `#[utoipa::path]`.
 #[derive(utoipa::OpenApi)]
@@ -92,6 +90,7 @@ impl utoipa::Modify for BearerAuth {
 pub fn documented() -> OpenApiRouter<App> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health::get))
+        .routes(routes!(health::meta))
         .routes(routes!(scenarios::list, scenarios::create))
         .routes(routes!(scenarios::get))
         .routes(routes!(scenarios::validate))
@@ -103,15 +102,22 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(series::get))
         .routes(routes!(campaigns::list))
         .routes(routes!(campaigns::get))
+        .routes(routes!(campaign_stats::get))
         .routes(routes!(vehicles::list, vehicles::upload))
         .routes(routes!(vehicles::identify))
         .routes(routes!(vehicles::get))
         .routes(routes!(controllers::list, controllers::upload))
         .routes(routes!(controllers::get))
+        .routes(routes!(promotion::design))
+        .routes(routes!(promotion::list))
+        .routes(routes!(promotion::state))
+        .routes(routes!(promotion::approve))
+        .routes(routes!(promotion::retire))
         .routes(routes!(loop_plots::get))
         .routes(routes!(trends::get))
         .routes(routes!(queue::get))
         .routes(routes!(live::upgrade))
+        .routes(routes!(foxglove::upgrade))
         .routes(routes!(tokens::me))
         .routes(routes!(tokens::list, tokens::create))
         .routes(routes!(tokens::revoke))
@@ -172,99 +178,53 @@ async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) ->
     )
 }
 
-/// A path segment that must be a run, scenario or campaign id.
+/// A path segment that must be a run, scenario or campaign id (1 to `api::ID_MAX`).
 pub(crate) fn id_of(path: Result<Path<String>, PathRejection>, what: &str) -> ApiResult<i64> {
     let Path(raw) = path.map_err(|e| ApiError::invalid(format!("{what} id: {e}")))?;
     raw.parse::<i64>()
         .ok()
-        .filter(|id| *id > 0)
+        .filter(|id| (1..=api::ID_MAX).contains(id))
         .ok_or_else(|| ApiError::invalid(format!("{what} id must be a positive integer, got '{raw}'")))
 }
 
-/// The query string's parameters; each is taken by name, and any left over is an error
-/// (so a misspelt filter never silently matches everything).
-pub(crate) struct Params(HashMap<String, String>);
+/// The query string as its typed parameters (an unknown or malformed one is a 400).
+pub(crate) fn query<T: DeserializeOwned>(q: Result<Query<T>, QueryRejection>) -> ApiResult<T> {
+    q.map(|Query(t)| t).map_err(|e| ApiError::invalid(format!("query string: {}", e.body_text())))
+}
 
-impl Params {
-    pub(crate) fn from(q: Result<Query<HashMap<String, String>>, QueryRejection>) -> ApiResult<Self> {
-        let Query(map) = q.map_err(|e| ApiError::invalid(format!("query string: {e}")))?;
-        Ok(Self(map))
-    }
-
-    pub(crate) fn text(&mut self, name: &str) -> Option<String> {
-        self.0.remove(name).filter(|v| !v.is_empty())
-    }
-
-    pub(crate) fn int(&mut self, name: &str) -> ApiResult<Option<i64>> {
-        match self.text(name) {
-            None => Ok(None),
-            Some(v) => v.parse::<i64>().map(Some).map_err(|_| {
-                ApiError::invalid(format!("query parameter {name} must be an integer, got '{v}'"))
-            }),
+/// A number within the bounds the document gives it.
+pub(crate) fn within<T: PartialOrd + std::fmt::Display + Copy>(
+    name: &str,
+    value: Option<T>,
+    lo: T,
+    hi: T,
+) -> ApiResult<Option<T>> {
+    match value {
+        Some(v) if !(lo <= v && v <= hi) => {
+            Err(ApiError::invalid(format!("{name} must be {lo} to {hi}, got {v}")))
         }
-    }
-
-    pub(crate) fn time(&mut self, name: &str) -> ApiResult<Option<i64>> {
-        match self.text(name) {
-            None => Ok(None),
-            Some(v) => crate::clock::parse_time(&v)
-                .map(Some)
-                .map_err(|e| ApiError::invalid(format!("query parameter {name}: {e}"))),
-        }
-    }
-
-    /// `limit` (1..=1000, default 50) and `offset` (>= 0).
-    pub(crate) fn page(&mut self) -> ApiResult<Page> {
-        let limit = self.int("limit")?.unwrap_or(PAGE_DEFAULT);
-        let offset = self.int("offset")?.unwrap_or(0);
-        if !(1..=PAGE_MAX).contains(&limit) {
-            return Err(ApiError::invalid(format!("limit must be 1 to {PAGE_MAX}, got {limit}")));
-        }
-        if offset < 0 {
-            return Err(ApiError::invalid(format!("offset must be >= 0, got {offset}")));
-        }
-        Ok(Page { limit, offset })
-    }
-
-    /// A query string of `limit` and `offset` only.
-    pub(crate) fn page_only(q: Result<Query<HashMap<String, String>>, QueryRejection>) -> ApiResult<Page> {
-        let mut p = Self::from(q)?;
-        let page = p.page()?;
-        p.done(&["limit", "offset"])?;
-        Ok(page)
-    }
-
-    /// Rejects parameters nobody took.
-    pub(crate) fn done(self, known: &[&str]) -> ApiResult<()> {
-        let mut left: Vec<&String> = self.0.keys().collect();
-        if left.is_empty() {
-            return Ok(());
-        }
-        left.sort();
-        let left: Vec<&str> = left.iter().map(|s| s.as_str()).collect();
-        Err(ApiError::invalid(format!(
-            "unknown query parameter {} (known: {})",
-            left.join(", "),
-            if known.is_empty() { "none".to_string() } else { known.join(", ") }
-        )))
+        v => Ok(v),
     }
 }
 
-/// A page of a list as JSON: the items, the total and where the next page starts.
-pub(crate) fn paged(key: &str, items: Vec<serde_json::Value>, total: i64, page: Page) -> serde_json::Value {
-    let next = page.offset + items.len() as i64;
-    serde_json::json!({
-        key: items,
-        "total": total,
-        "limit": page.limit,
-        "offset": page.offset,
-        "next_offset": (next < total).then_some(next),
-    })
+/// `limit` (1 to `api::PAGE_MAX`, default 50) and `offset` (0 to `api::OFFSET_MAX`).
+pub(crate) fn page(limit: Option<i64>, offset: Option<i64>) -> ApiResult<Page> {
+    let limit = within("limit", limit, 1, api::PAGE_MAX)?.unwrap_or(api::PAGE_DEFAULT);
+    let offset = within("offset", offset, 0, api::OFFSET_MAX)?.unwrap_or(0);
+    Ok(Page { limit, offset })
 }
 
-/// A stored JSON text as a value (`null` when it does not parse).
-pub(crate) fn json_text(s: &str) -> serde_json::Value {
-    serde_json::from_str(s).unwrap_or(serde_json::Value::Null)
+/// A time parameter as the document's `TIME_PATTERN` has it: ms, a date, or RFC 3339.
+pub(crate) fn time(name: &str, value: Option<&str>) -> ApiResult<Option<i64>> {
+    let Some(v) = value else { return Ok(None) };
+    let ms_digits = v.strip_prefix('-').unwrap_or(v);
+    let plain_ms = !ms_digits.is_empty() && ms_digits.bytes().all(|b| b.is_ascii_digit());
+    if v.trim() != v || (plain_ms && ms_digits.len() > 15) || (!plain_ms && v.starts_with(['+', '-'])) {
+        return Err(ApiError::invalid(format!(
+            "{name}: '{v}' is not a time: use RFC 3339 (2026-01-02T03:04:05Z) or ms since the epoch"
+        )));
+    }
+    crate::clock::parse_time(v).map(Some).map_err(|e| ApiError::invalid(format!("{name}: {e}")))
 }
 
 #[cfg(test)]

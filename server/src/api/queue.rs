@@ -2,27 +2,47 @@
 
 use crate::App;
 use crate::clock::rfc3339;
-#[allow(unused_imports)]
 use crate::error::Problem;
+use crate::queue::Slot;
+use api::{QueueView, QueuedEntry, RunningEntry, SlotKind, SlotUse, Slots};
 use axum::Json;
 use axum::extract::State;
-use serde_json::{Value, json};
+
+fn kind(s: Slot) -> SlotKind {
+    match s {
+        Slot::Sim => SlotKind::Sim,
+        Slot::Rig => SlotKind::Rig,
+    }
+}
 
 /// Queued runs in start order, running runs, and the slots.
-#[utoipa::path(get, path = "/api/v1/queue", operation_id = "queue_get", tag = "runs", responses((status = 200, description = "queued runs in start order, running runs, slots", body = Object), (status = 401, description = "no valid token", body = Problem)))]
-pub(super) async fn get(State(app): State<App>) -> Json<Value> {
+#[utoipa::path(get, path = "/api/v1/queue", operation_id = "queue_get", tag = "runs", responses((status = 200, description = "queued runs in start order, running runs, slots", body = QueueView), (status = 401, description = "no valid token", body = Problem)))]
+pub(super) async fn get(State(app): State<App>) -> Json<QueueView> {
     let q = app.queue.snapshot();
-    let running: Vec<Value> = q
-        .running
-        .iter()
-        .map(|r| json!({"id": r.id, "slot": r.slot, "started_at": rfc3339(r.started_ms), "stopping": r.stopping}))
-        .collect();
-    Json(json!({
-        "queued": q.queued,
-        "running": running,
-        "slots": {
-            "sim": {"limit": q.sim_slots, "busy": q.sim_busy},
-            "rig": {"limit": 1, "busy": usize::from(q.rig_busy.is_some()), "run": q.rig_busy},
+    Json(QueueView {
+        queued: q
+            .queued
+            .iter()
+            .map(|r| QueuedEntry {
+                id: r.id,
+                priority: r.priority,
+                slot: kind(r.slot),
+                position: r.position as i64,
+            })
+            .collect(),
+        running: q
+            .running
+            .iter()
+            .map(|r| RunningEntry {
+                id: r.id,
+                slot: kind(r.slot),
+                started_at: rfc3339(r.started_ms),
+                stopping: r.stopping,
+            })
+            .collect(),
+        slots: Slots {
+            sim: SlotUse { limit: q.sim_slots as i64, busy: q.sim_busy as i64, run: None },
+            rig: SlotUse { limit: 1, busy: i64::from(q.rig_busy.is_some()), run: q.rig_busy },
         },
-    }))
+    })
 }

@@ -1,17 +1,18 @@
 //! `GET /api/v1/runs/{id}/series?rate_hz=R`: a run's recorded samples and its nonlinear
 //! prediction, decimated to R Hz (default 50), as columns of numbers for the dashboard's
-//! plots (paper Figs. 13–15). Read from the run's MCAP with `runner::record::read`.
+//! plots (paper Figs. 13–15). Read from the run's MCAP with `record::read`.
 
 use super::runs::recording;
-use super::{Params, id_of};
+use super::{id_of, query};
 use crate::App;
 use crate::error::{ApiError, ApiResult, Problem};
+use api::{Series, SeriesEvent, SeriesQuery};
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
-use runner::record::{CHANNELS, ChannelDef, Kind, Logged, Recording};
-use serde_json::{Map, Value, json};
-use std::collections::HashMap;
+use record::{CHANNELS, ChannelDef, Kind, Logged, Recording};
+use serde_json::Value;
+use std::collections::BTreeMap;
 
 /// Rate a series is decimated to when none is asked for, Hz.
 const DEFAULT_RATE_HZ: f64 = 50.0;
@@ -34,67 +35,68 @@ fn decimate(msgs: &[Logged], rate_hz: f64) -> Vec<&Logged> {
 }
 
 /// Columns `t_s` and every float and flag (as 0/1) field, `null` where not finite.
-fn columns(msgs: &[&Logged], fields: &[runner::record::Field]) -> Value {
-    let mut out = Map::new();
-    out.insert("t_s".into(), msgs.iter().map(|m| json!(m.log_time_ns as f64 / 1e9)).collect());
+fn columns(msgs: &[&Logged], fields: &[record::Field]) -> BTreeMap<String, Vec<Option<f64>>> {
+    let mut out = BTreeMap::new();
+    out.insert("t_s".into(), msgs.iter().map(|m| Some(m.log_time_ns as f64 / 1e9)).collect());
     for f in fields.iter().filter(|f| f.kind != Kind::Integer) {
-        let col: Vec<Value> = msgs
+        let col: Vec<Option<f64>> = msgs
             .iter()
             .map(|m| match (f.kind, m.value.get(f.name)) {
-                (Kind::Boolean, Some(Value::Bool(b))) => json!(u8::from(*b)),
-                (_, Some(v @ Value::Number(_))) => v.clone(),
-                _ => Value::Null,
+                (Kind::Boolean, Some(Value::Bool(b))) => Some(f64::from(u8::from(*b))),
+                (_, Some(Value::Number(n))) => n.as_f64().filter(|x| x.is_finite()),
+                _ => None,
             })
             .collect();
-        out.insert(f.name.into(), Value::Array(col));
+        out.insert(f.name.into(), col);
     }
-    Value::Object(out)
+    out
 }
 
-fn series_json(rec: &Recording, rate_hz: f64) -> Value {
+fn series(rec: &Recording, rate_hz: f64, run: i64) -> Series {
     // CHANNELS is [sample, prediction] in channel-id order.
     let [sample_def, prediction_def]: &[ChannelDef; 2] = &CHANNELS;
     let sample = decimate(rec.topic(sample_def.topic), rate_hz);
     let prediction = decimate(rec.topic(prediction_def.topic), rate_hz);
-    let events: Vec<Value> = rec
-        .topic(runner::record::EVENTS_TOPIC)
+    let events = rec
+        .topic(record::EVENTS_TOPIC)
         .iter()
-        .map(|m| json!({"t_s": m.log_time_ns as f64 / 1e9, "message": m.value.get("message")}))
+        .map(|m| SeriesEvent {
+            t_s: m.log_time_ns as f64 / 1e9,
+            message: m.value.get("message").cloned().unwrap_or(Value::Null),
+        })
         .collect();
-    json!({
-        "rate_hz": rate_hz,
-        "complete": rec.complete,
-        "sample": columns(&sample, sample_def.fields),
-        "prediction": columns(&prediction, prediction_def.fields),
-        "events": events,
-    })
+    Series {
+        run,
+        rate_hz,
+        complete: rec.complete,
+        sample: columns(&sample, sample_def.fields),
+        prediction: columns(&prediction, prediction_def.fields),
+        events,
+    }
 }
 
-#[utoipa::path(get, path = "/api/v1/runs/{id}/series", operation_id = "runs_series", tag = "runs", params(("id" = i64, Path, description = "run id"), ("rate_hz" = Option<f64>, Query, description = "decimate to this rate, Hz (default 50, at most 1000)")), responses((status = 200, description = "the samples and the prediction as columns", body = Object), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/runs/{id}/series", operation_id = "runs_series", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), SeriesQuery), responses((status = 200, description = "the samples and the prediction as columns", body = Series), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
-    q: Result<Query<HashMap<String, String>>, QueryRejection>,
-) -> ApiResult<Json<Value>> {
+    q: Result<Query<SeriesQuery>, QueryRejection>,
+) -> ApiResult<Json<Series>> {
     let id = id_of(path, "run")?;
-    let mut p = Params::from(q)?;
-    let rate_hz = match p.text("rate_hz") {
+    let rate_hz = match query(q)?.rate_hz {
         None => DEFAULT_RATE_HZ,
-        Some(v) => {
-            v.parse::<f64>().ok().filter(|r| r.is_finite() && *r > 0.0 && *r <= MAX_RATE_HZ).ok_or_else(
-                || ApiError::invalid(format!("rate_hz must be a number in (0, {MAX_RATE_HZ}], got '{v}'")),
-            )?
+        Some(r) if r.is_finite() && r > 0.0 && r <= MAX_RATE_HZ => r,
+        Some(r) => {
+            return Err(ApiError::invalid(format!(
+                "rate_hz must be a number in (0, {MAX_RATE_HZ}], got {r}"
+            )));
         }
     };
-    p.done(&["rate_hz"])?;
     let (_, a) = recording(&app, id).await?;
     let file = app.config.data.join(&a.path);
-    let out = tokio::task::spawn_blocking(move || -> ApiResult<Value> {
-        let rec = runner::record::read(&file)
+    let out = tokio::task::spawn_blocking(move || -> ApiResult<Series> {
+        let rec = record::read(&file)
             .map_err(|e| ApiError::internal(format!("reading run {id}'s recording: {e}")))?;
-        let mut v = series_json(&rec, rate_hz);
-        v["run"] = json!(id);
-        Ok(v)
+        Ok(series(&rec, rate_hz, id))
     })
     .await
     .map_err(|e| ApiError::internal(format!("reading the series failed: {e}")))??;

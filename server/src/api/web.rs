@@ -1,5 +1,5 @@
-//! The dashboard's static files (issue 9), compiled into the binary: `/` is the page and
-//! `/ui/...` its scripts, styles and the vendored uPlot. Public (CONTRACT.md): the page
+//! The dashboard's static files, compiled into the binary: `/` is the page and
+//! `/ui/...` its scripts, styles and the vendored uPlot. Public (the auth policy leaves them open): the page
 //! loads, then asks for a token. No file comes from anywhere else (the tunnel network is closed).
 
 use crate::error::ApiError;
@@ -26,6 +26,7 @@ pub(crate) const ASSETS: &[(&str, &str, &[u8])] = &[
     asset!("pages/scenarios.js", "text/javascript; charset=utf-8"),
     asset!("pages/controllers.js", "text/javascript; charset=utf-8"),
     asset!("pages/trends.js", "text/javascript; charset=utf-8"),
+    asset!("pages/campaign.js", "text/javascript; charset=utf-8"),
     asset!("vendor/uplot/uPlot.iife.min.js", "text/javascript; charset=utf-8"),
     asset!("vendor/uplot/uPlot.min.css", "text/css; charset=utf-8"),
     asset!("vendor/uplot/LICENSE", "text/plain; charset=utf-8"),

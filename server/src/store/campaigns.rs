@@ -1,6 +1,7 @@
 //! Campaigns: the runs of one sweep submission, with their verdicts counted.
 
 use super::{Page, Store, StoreResult};
+use campaign::stats::Observed;
 use sqlx::sqlite::SqliteRow;
 use sqlx::{FromRow, Row};
 use std::collections::BTreeMap;
@@ -52,6 +53,83 @@ const CAMPAIGN_COLUMNS: &str = "SELECT c.id, c.name, c.scenario_version_id, v.sc
      FROM campaigns c JOIN scenario_versions v ON v.id = c.scenario_version_id";
 
 impl Store {
+    /// What the statistics need of each run of campaign `id` that has ended (its verdict,
+    /// metrics and checks), and whether every run of the campaign has ended.
+    pub async fn campaign_observed(&self, id: i64) -> StoreResult<(Vec<Observed>, bool)> {
+        let runs: Vec<(i64, Option<String>, String)> = sqlx::query_as(
+            "SELECT id, verdict, status FROM runs WHERE campaign_id = ? ORDER BY sweep_index, id",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        let complete = runs.iter().all(|(_, _, st)| st != "queued" && st != "running");
+        let metrics: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
+            "SELECT m.run_id, m.name, m.value FROM metrics m JOIN runs r ON r.id = m.run_id \
+             WHERE r.campaign_id = ?",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        let checks: Vec<(i64, String, String)> = sqlx::query_as(
+            "SELECT c.run_id, c.name, c.verdict FROM checks c JOIN runs r ON r.id = c.run_id \
+             WHERE r.campaign_id = ? ORDER BY c.run_id, c.position",
+        )
+        .bind(id)
+        .fetch_all(&self.reader)
+        .await?;
+        let mut by_run: BTreeMap<i64, Observed> = runs
+            .iter()
+            .filter(|(_, _, st)| st != "queued" && st != "running")
+            .map(|(rid, verdict, _)| {
+                let passed = matches!(verdict.as_deref(), Some("pass" | "not_set"));
+                (*rid, Observed { passed, ..Observed::default() })
+            })
+            .collect();
+        for (rid, name, value) in metrics {
+            if let Some(o) = by_run.get_mut(&rid) {
+                // A stored NULL is a value that was not finite.
+                o.metrics.insert(name, value.unwrap_or(f64::NAN));
+            }
+        }
+        for (rid, name, verdict) in checks {
+            if let Some(o) = by_run.get_mut(&rid) {
+                o.checks.push((name, verdict == "pass"));
+            }
+        }
+        Ok((by_run.into_values().collect(), complete))
+    }
+
+    /// Whether campaign `id` still has runs queued or running.
+    pub async fn campaign_pending(&self, id: i64) -> StoreResult<bool> {
+        let n: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM runs WHERE campaign_id = ? AND status IN ('queued', 'running')",
+        )
+        .bind(id)
+        .fetch_one(&self.reader)
+        .await?;
+        Ok(n > 0)
+    }
+
+    /// Stores the statistics of campaign `id` (JSON of `campaign::stats::CampaignStats`).
+    pub async fn set_campaign_stats(&self, id: i64, stats_json: &str) -> StoreResult<()> {
+        sqlx::query("UPDATE campaigns SET stats_json = ? WHERE id = ?")
+            .bind(stats_json)
+            .bind(id)
+            .execute(&self.writer)
+            .await?;
+        Ok(())
+    }
+
+    /// The stored statistics of campaign `id`, if its last run has ended (None: not yet, or
+    /// no such campaign).
+    pub async fn campaign_stats_json(&self, id: i64) -> StoreResult<Option<String>> {
+        let v: Option<Option<String>> = sqlx::query_scalar("SELECT stats_json FROM campaigns WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.reader)
+            .await?;
+        Ok(v.flatten())
+    }
+
     /// One page of campaigns, newest first, and how many there are.
     pub async fn list_campaigns(&self, page: Page) -> StoreResult<(Vec<CampaignRow>, i64)> {
         let mut rows: Vec<CampaignRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(

@@ -1,4 +1,4 @@
-//! The SQLite store (design decision 4): scenarios and their versions, runs, metrics,
+//! The SQLite store (design decision 4 (ARCHITECTURE.md)): scenarios and their versions, runs, metrics,
 //! checks, events, artifacts, campaigns and uploaded controllers. All SQL of the server
 //! lives in this module; callers get typed rows.
 //!
@@ -8,6 +8,7 @@
 
 mod campaigns;
 mod controllers;
+mod promotion;
 mod runs;
 mod scenarios;
 mod suites;
@@ -17,6 +18,7 @@ mod vehicles;
 
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
+pub use promotion::{ControllerStateRow, RunOverrideRow};
 pub use runs::{
     ArtifactRow, CheckRow, EventRow, FinishedRun, NewRun, Recovered, RunDetails, RunFilter, RunRow,
     RunStatus, Submission, Submitted, status_event,
@@ -42,44 +44,53 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
     (3, "suites", include_str!("../../../migrations/0003_suites.sql")),
     (4, "vehicles", include_str!("../../../migrations/0004_vehicles.sql")),
     (5, "rig", include_str!("../../../migrations/0005_rig.sql")),
+    (8, "campaign_stats", include_str!("../../../migrations/0008_campaign_stats.sql")),
+    (10, "controller states", include_str!("../../../migrations/0010_controller_states.sql")),
 ];
 
 /// Read-only connections for queries (writes go through the one writer).
 const READERS: u32 = 4;
 
-/// What can go wrong in the store.
-#[derive(Debug)]
+/// What can go wrong in the store; the database's own error is kept as the source.
+#[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     /// The database was written by a newer hssv: this binary refuses to touch it.
+    #[error(
+        "the database {path} has schema version {found}, newer than this hssv knows ({known}); \
+         run a newer hssv on it (this binary never downgrades a database)"
+    )]
     SchemaTooNew { found: i64, known: i64, path: String },
-    /// SQLite or the migration failed; the message names what.
-    Db(String),
+    /// A statement or the connection failed.
+    #[error("database: {0}")]
+    Db(#[from] sqlx::Error),
+    /// Applying the embedded migrations failed.
+    #[error("database migration: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
 }
 
-impl std::fmt::Display for StoreError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::SchemaTooNew { found, known, path } => write!(
-                f,
-                "the database {path} has schema version {found}, newer than this hssv knows ({known}); \
-                 run a newer hssv on it (this binary never downgrades a database)"
-            ),
-            Self::Db(m) => write!(f, "database: {m}"),
-        }
-    }
+/// A constraint a write broke, told apart by the backend-neutral `DatabaseError::kind()`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Violation {
+    /// A unique key already holds the value (the request conflicts with what is stored).
+    Unique,
+    /// A referenced row does not exist.
+    ForeignKey,
+    /// A NOT NULL or CHECK constraint.
+    Other,
 }
 
-impl std::error::Error for StoreError {}
-
-impl From<sqlx::Error> for StoreError {
-    fn from(e: sqlx::Error) -> Self {
-        Self::Db(e.to_string())
-    }
-}
-
-impl From<sqlx::migrate::MigrateError> for StoreError {
-    fn from(e: sqlx::migrate::MigrateError) -> Self {
-        Self::Db(e.to_string())
+impl StoreError {
+    /// The constraint this error broke, if it is one.
+    pub fn violation(&self) -> Option<Violation> {
+        let Self::Db(sqlx::Error::Database(e)) = self else { return None };
+        Some(match e.kind() {
+            sqlx::error::ErrorKind::UniqueViolation => Violation::Unique,
+            sqlx::error::ErrorKind::ForeignKeyViolation => Violation::ForeignKey,
+            sqlx::error::ErrorKind::NotNullViolation | sqlx::error::ErrorKind::CheckViolation => {
+                Violation::Other
+            }
+            _ => return None,
+        })
     }
 }
 

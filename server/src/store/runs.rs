@@ -5,52 +5,7 @@ use super::{NewCampaign, Page, Store, StoreResult, flag};
 use sqlx::sqlite::SqliteRow;
 use sqlx::{FromRow, Row, Sqlite, Transaction};
 
-/// Where a run is in its life. `Done` runs carry a verdict; `Cancelled` ones may
-/// (`aborted` when stopped while running); `Interrupted` ones were running when the
-/// server stopped.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum RunStatus {
-    Queued,
-    Running,
-    Done,
-    Cancelled,
-    Interrupted,
-    /// A rig run stopped by a safety trip or an operator abort (reason in `error`).
-    Aborted,
-}
-
-impl RunStatus {
-    /// Every status, for messages.
-    pub const ALL: [RunStatus; 6] =
-        [Self::Queued, Self::Running, Self::Done, Self::Cancelled, Self::Interrupted, Self::Aborted];
-
-    /// The stored name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Queued => "queued",
-            Self::Running => "running",
-            Self::Done => "done",
-            Self::Cancelled => "cancelled",
-            Self::Interrupted => "interrupted",
-            Self::Aborted => "aborted",
-        }
-    }
-
-    /// Parses a stored name.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|x| x.as_str() == s)
-    }
-
-    /// The run will not change any more.
-    pub fn is_final(self) -> bool {
-        matches!(self, Self::Done | Self::Cancelled | Self::Interrupted | Self::Aborted)
-    }
-
-    /// A status as the API spells it is final (unknown text is not).
-    pub fn is_final_text(s: &str) -> bool {
-        Self::parse(s).is_some_and(Self::is_final)
-    }
-}
+pub use api::RunStatus;
 
 /// One run of a submission, before it is stored.
 #[derive(Clone, Debug)]
@@ -600,8 +555,16 @@ impl Store {
             .await?)
     }
 
+    /// The backend of each run left `running` by a server that stopped without finishing it.
+    pub async fn running_backends(&self) -> StoreResult<Vec<(i64, String)>> {
+        Ok(sqlx::query_as("SELECT id, backend FROM runs WHERE status = 'running' ORDER BY id")
+            .fetch_all(&self.writer)
+            .await?)
+    }
+
     /// Marks a run that was running when the server stopped as interrupted, keeping the
-    /// partial recording it left (if any) as its artifact.
+    /// partial recording it left (if any) as its artifact. A rig run is stored `aborted`
+    /// instead (verdict `aborted`, `message` its reason): its surfaces were left to the rig.
     pub async fn mark_interrupted(
         &self,
         id: i64,
@@ -609,16 +572,46 @@ impl Store {
         message: &str,
         artifact: Option<&ArtifactRow>,
     ) -> StoreResult<()> {
+        self.mark_stopped(id, now, message, artifact, false).await
+    }
+
+    /// Marks a rig run left `running` by a stopped server as aborted with `reason`.
+    pub async fn mark_rig_stopped(
+        &self,
+        id: i64,
+        now: i64,
+        reason: &str,
+        artifact: Option<&ArtifactRow>,
+    ) -> StoreResult<()> {
+        self.mark_stopped(id, now, reason, artifact, true).await
+    }
+
+    async fn mark_stopped(
+        &self,
+        id: i64,
+        now: i64,
+        message: &str,
+        artifact: Option<&ArtifactRow>,
+        rig: bool,
+    ) -> StoreResult<()> {
+        let (status, verdict) = if rig { ("aborted", Some("aborted")) } else { ("interrupted", None) };
         let mut tx = self.writer.begin().await?;
         sqlx::query(
-            "UPDATE runs SET status = 'interrupted', finished_at = ?, error = ? WHERE id = ? AND status = 'running'",
+            "UPDATE runs SET status = ?, verdict = coalesce(?, verdict), finished_at = ?, error = ? \
+             WHERE id = ? AND status = 'running'",
         )
+        .bind(status)
+        .bind(verdict)
         .bind(now)
         .bind(message)
         .bind(id)
         .execute(&mut *tx)
         .await?;
-        add_event(&mut tx, id, &status_event(now, format!("interrupted: {message}"))).await?;
+        let mut ev = status_event(now, format!("{status}: {message}"));
+        if rig {
+            ev.level = "error".into();
+        }
+        add_event(&mut tx, id, &ev).await?;
         if let Some(a) = artifact {
             add_artifact(&mut tx, id, a).await?;
         }

@@ -1,4 +1,4 @@
-//! Suite runs (issue 10): each run of the regression suite with its trigger, times,
+//! Suite runs: each run of the regression suite with its trigger, times,
 //! status and totals, its test cases with the metrics they measured, what failed (the
 //! metric that moved, measured beside baseline and bound), and links to its ordinary runs.
 

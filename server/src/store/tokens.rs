@@ -1,4 +1,4 @@
-//! API tokens (issue 6): rows by SHA-256 hash, and the owner of each run. The token itself
+//! API tokens: rows by SHA-256 hash, and the owner of each run. The token itself
 //! is never stored. Look-ups read the database on every request through the indexed hash,
 //! so a revocation written by another process (`hssv token revoke`) holds at once.
 

@@ -1,4 +1,4 @@
-//! Stored vehicles, versioned by name (issue 11): each upload or identification of a
+//! Stored vehicles, versioned by name: each upload or identification of a
 //! name adds the next version unless its text is the newest version's already.
 
 use super::{Store, StoreResult};

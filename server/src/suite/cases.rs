@@ -1,72 +1,105 @@
 //! What a suite run keeps of a case, and how a case's run made by a server becomes what
-//! the suite judges: the run's JSON (`GET /api/v1/runs/{id}`) and its recording give the
-//! same `runner::regress::Executed` a local run gives, so judging is the runner's one code.
+//! the suite judges: the run's details (`api::RunDetails`) and its recording give the
+//! same `regress::Executed` a local run gives, so judging is the runner's one code.
 
 use crate::store::{SuiteCase, SuiteFailure};
-use runner::campaign::RunResult;
-use runner::record::Recording;
-use runner::regress::{CaseKind, Executed, Job, JobKey, SuiteReport, Trace, finish};
-use runner::verdict::Verdict;
+use api::RunDetails;
+use campaign::RunResult;
+use record::Recording;
+use regress::{CaseKind, Executed, Job, JobKey, SuiteReport, Trace, finish};
 use serde_json::Value;
+use sim::verdict::Verdict;
 use std::collections::{BTreeMap, HashMap};
 
-fn parsed<T: serde::de::DeserializeOwned>(run: &Value, key: &str) -> Option<T> {
-    serde_json::from_value(run[key].clone()).ok()
+/// The runner's verdict of an API verdict.
+pub fn runner_verdict(v: api::Verdict) -> Verdict {
+    match v {
+        api::Verdict::NotSet => Verdict::NotSet,
+        api::Verdict::Pass => Verdict::Pass,
+        api::Verdict::Inconclusive => Verdict::Inconclusive,
+        api::Verdict::Fail => Verdict::Fail,
+        api::Verdict::Aborted => Verdict::Aborted,
+        api::Verdict::Error => Verdict::Error,
+    }
 }
 
-/// A run's result from its JSON; a run that did not end `done` is an error naming how it ended.
-pub fn run_result(job: &Job, run: &Value) -> RunResult {
-    let text = |k: &str| run[k].as_str().unwrap_or("").to_string();
-    let status = text("status");
-    let mut verdict: Verdict = parsed(run, "verdict").unwrap_or(Verdict::Error);
-    let mut error = run["error"].as_str().map(String::from);
-    if status != "done" {
+/// A stored part of a run as the runner's type; what does not read back is noted in `unreadable`.
+fn read<T: serde::de::DeserializeOwned>(unreadable: &mut Vec<String>, what: &str, v: Value) -> Option<T> {
+    match serde_json::from_value(v) {
+        Ok(x) => Some(x),
+        Err(e) => {
+            unreadable.push(format!("{what}: {e}"));
+            None
+        }
+    }
+}
+
+/// A run's result from its details; a run that did not end `done`, or whose stored
+/// parts do not read back, is an error naming why.
+pub fn run_result(job: &Job, run: &RunDetails) -> RunResult {
+    let r = &run.run;
+    let mut verdict = r.verdict.map_or(Verdict::Error, runner_verdict);
+    let mut error = r.error.clone();
+    if r.status != api::RunStatus::Done {
         verdict = verdict.max(Verdict::Error);
         let why = error.take().map(|e| format!(": {e}")).unwrap_or_default();
-        error = Some(format!("run {} ended {status}{why}", run["id"]));
+        error = Some(format!("run {} ended {}{why}", r.id, r.status));
     }
-    let metrics = run["metrics"]
-        .as_object()
-        .into_iter()
-        .flatten()
-        .filter_map(|(k, v)| v.as_f64().map(|v| (k.clone(), v)))
-        .collect();
+    let metrics = run.metrics.iter().filter_map(|(k, v)| v.map(|v| (k.clone(), v))).collect();
+    let mut unreadable = Vec::new();
+    let params = if r.params.is_null() {
+        Some(Default::default())
+    } else {
+        read(&mut unreadable, "params", r.params.clone())
+    };
+    let steps = if run.steps.is_null() {
+        Some(Vec::new())
+    } else {
+        read(&mut unreadable, "steps", run.steps.clone())
+    };
+    let checks = serde_json::to_value(&run.checks).ok().and_then(|v| read(&mut unreadable, "checks", v));
+    if !unreadable.is_empty() && error.is_none() {
+        verdict = Verdict::Error;
+        error =
+            Some(format!("run {}: its stored result does not read back ({})", r.id, unreadable.join("; ")));
+    }
     let point = job.plan.point.as_ref();
     RunResult {
         index: point.map_or(0, |p| p.index),
-        params: parsed(run, "params").unwrap_or_default(),
+        params: params.unwrap_or_default(),
         verdict,
         metrics,
-        steps: parsed(run, "steps").unwrap_or_default(),
-        checks: parsed(run, "checks").unwrap_or_default(),
+        steps: steps.unwrap_or_default(),
+        checks: checks.unwrap_or_default(),
         artifact: None,
-        abort_reason: run["abort_reason"].as_str().map(str::to_string),
+        abort_reason: r.abort_reason.clone(),
         error,
-        seed: run["seed"].as_u64().unwrap_or(job.plan.config.seed),
-        backend: text("backend"),
-        vehicle: text("vehicle"),
-        controller: text("controller"),
-        controller_hash: text("controller_hash"),
+        seed: r.seed.and_then(|s| u64::try_from(s).ok()).unwrap_or(job.plan.config.seed),
+        backend: r.backend.as_str().to_string(),
+        vehicle: r.vehicle.clone(),
+        controller: r.controller.clone(),
+        controller_hash: r.controller_hash.clone().unwrap_or_default(),
     }
 }
 
-/// A case's run made by a server, ready to judge: its result from the run's JSON, its θ
+/// A case's run made by a server, ready to judge: its result from the run's details, its θ
 /// trace from the recording (`Err`: why there is none), the linear prediction added here.
-pub fn executed(job: &Job, run: &Value, recording: Result<Recording, String>) -> Executed {
+pub fn executed(job: &Job, run: &RunDetails, recording: Result<Recording, String>) -> Executed {
     let mut result = run_result(job, run);
+    let id = run.run.id;
     let trace = match recording.and_then(|r| Trace::from_recording(&r)) {
         Ok(t) => t,
         Err(e) => {
             if result.error.is_none() {
                 result.verdict = Verdict::Error;
-                result.error = Some(format!("run {}: its recording cannot be read: {e}", run["id"]));
+                result.error = Some(format!("run {id}: its recording cannot be read: {e}"));
             }
             Trace::default()
         }
     };
     let mut e = finish(job, result, trace);
-    let ms = |k: &str| run[k].as_str().and_then(|t| crate::clock::parse_time(t).ok());
-    e.time_s = match (ms("started_at"), ms("finished_at")) {
+    let ms = |t: Option<&String>| t.and_then(|t| crate::clock::parse_time(t).ok());
+    e.time_s = match (ms(run.run.started_at.as_ref()), ms(run.run.finished_at.as_ref())) {
         (Some(a), Some(b)) => (b - a).max(0) as f64 / 1000.0,
         _ => 0.0,
     };
@@ -120,10 +153,10 @@ pub fn cases(report: &SuiteReport, run_of: &HashMap<JobKey, i64>) -> Vec<SuiteCa
 }
 
 /// A suite's status from its verdict: `passed`, `failed` or `error`.
-pub fn status(report: &SuiteReport) -> &'static str {
+pub fn status(report: &SuiteReport) -> api::SuiteOutcome {
     match report.exit_code() {
-        0 => "passed",
-        1 => "failed",
-        _ => "error",
+        0 => api::SuiteOutcome::Passed,
+        1 => api::SuiteOutcome::Failed,
+        _ => api::SuiteOutcome::Error,
     }
 }

@@ -1,8 +1,8 @@
-//! The regression suite in the server (issue 10): the configured suite (`[schedule]`)
+//! The regression suite in the server: the configured suite (`[schedule]`)
 //! runs when the schedule fires or `POST /api/v1/suites` asks. Each case is submitted to
 //! the queue as an ordinary run of its compiled plan (so it is in the history and the
 //! trends and has a recording), linked to the suite run; when all have ended, their
-//! results and recordings are judged by `runner::regress` against the baseline — the
+//! results and recordings are judged by `regress` against the baseline — the
 //! same code as `hssv regress` — and the suite run is stored with its cases and failures.
 //! One suite runs at a time.
 
@@ -15,8 +15,9 @@ use crate::App;
 use crate::config::ScheduleConfig;
 use crate::error::{ApiError, ApiResult};
 use crate::store::SuiteResult;
-use crate::submission::{RunRequest, submit};
-use runner::regress::{Baseline, Executed, Job, JobKey, Suite, html, jobs, judge, junit};
+use crate::submission::submit;
+use api::{InlineRunRequest, RunRequest};
+use regress::{Baseline, Executed, Job, JobKey, Suite, html, jobs, judge, junit};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Mutex, PoisonError};
@@ -24,6 +25,38 @@ use std::time::{Duration, Instant};
 
 /// How often a suite looks at its runs while they run.
 const POLL: Duration = Duration::from_millis(50);
+
+/// What stops a suite run (or a run of one through a server); each keeps its source.
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    /// The suite folder or its baseline does not load.
+    #[error(transparent)]
+    Load(#[from] model::Error),
+    #[error("{path}: {source}")]
+    Source { path: String, source: std::io::Error },
+    #[error("{scenario}: the plan: {source}")]
+    Plan { scenario: String, source: serde_json::Error },
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    #[error(transparent)]
+    Client(#[from] crate::client::ClientError),
+    /// The server answered a request with a problem.
+    #[error("{what}: {problem}")]
+    Refused { what: String, problem: String },
+    #[error("{what}: {source}")]
+    Io { what: String, source: std::io::Error },
+    #[error("{what} failed: {source}")]
+    Task { what: String, source: tokio::task::JoinError },
+    #[error("run {0} disappeared")]
+    Gone(i64),
+}
+
+/// The command line reports a suite error as its message.
+impl From<SuiteError> for String {
+    fn from(e: SuiteError) -> Self {
+        e.to_string()
+    }
+}
 
 /// The suite run in progress, if any.
 #[derive(Debug, Default)]
@@ -77,6 +110,8 @@ pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiRe
         let result = run(&app, id, &sched).await;
         if let Err(e) = app.store.finish_suite(id, &result).await {
             eprintln!("hssv serve: suite run {id}: {e}");
+        } else if let Err(e) = crate::promotion::suite_finished(&app, id, &name, &result.status).await {
+            eprintln!("hssv serve: suite run {id}: controller states: {e}");
         }
         app.suites.set(None);
     });
@@ -96,21 +131,21 @@ fn failed(app: &App, message: String) -> SuiteResult {
 async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
     let started = Instant::now();
     let (dir, path) = (sched.suite.clone(), sched.baseline_path());
-    let loaded = tokio::task::spawn_blocking(move || -> Result<_, String> {
-        let suite = Suite::load(&dir).map_err(|e| e.to_string())?;
-        let baseline = Baseline::load(&path).map_err(|e| e.to_string())?;
+    let loaded = tokio::task::spawn_blocking(move || -> Result<_, SuiteError> {
+        let suite = Suite::load(&dir)?;
+        let baseline = Baseline::load(&path)?;
         let jobs = jobs(&suite, &baseline);
         Ok((suite, baseline, path, jobs))
     })
     .await;
     let (suite, baseline, path, jobs) = match loaded {
         Ok(Ok(x)) => x,
-        Ok(Err(e)) => return failed(app, e),
+        Ok(Err(e)) => return failed(app, e.to_string()),
         Err(e) => return failed(app, format!("loading the suite failed: {e}")),
     };
     let (runs, run_of) = match obtain(app, id, &suite, &jobs.jobs).await {
         Ok(x) => x,
-        Err(e) => return failed(app, e),
+        Err(e) => return failed(app, e.to_string()),
     };
     let report_dir = sched.report.clone();
     let judged = tokio::task::spawn_blocking(move || {
@@ -124,7 +159,7 @@ async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
     .await;
     match judged {
         Ok(report) => SuiteResult {
-            status: status(&report).into(),
+            status: status(&report).as_str().into(),
             cases: cases(&report, &run_of),
             error: None,
             finished_at: app.clock.now_ms(),
@@ -133,7 +168,7 @@ async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
     }
 }
 
-fn write_reports(dir: &Path, id: i64, report: &runner::regress::SuiteReport) {
+fn write_reports(dir: &Path, id: i64, report: &regress::SuiteReport) {
     for (file, text) in [
         (format!("suite-{id}.junit.xml"), junit::render(report)),
         (format!("suite-{id}.html"), html::render(report)),
@@ -147,12 +182,14 @@ fn write_reports(dir: &Path, id: i64, report: &runner::regress::SuiteReport) {
 /// The run a job becomes: its compiled plan, stored with the scenario's source (read again
 /// from the suite folder) as provenance, under the scenario's name — `NAME.robust` for a
 /// robust run, so the perturbed runs do not mix into the scenario's trend.
-pub fn case_request(suite: &Suite, job: &Job) -> Result<RunRequest, String> {
+pub fn case_request(suite: &Suite, job: &Job) -> Result<InlineRunRequest, SuiteError> {
     let s = &suite.scenarios[job.scenario];
-    let source = std::fs::read_to_string(&s.path).map_err(|e| format!("{}: {e}", s.path.display()))?;
-    let plan = serde_json::to_value(&job.plan).map_err(|e| format!("{}: the plan: {e}", s.name))?;
+    let source = std::fs::read_to_string(&s.path)
+        .map_err(|source| SuiteError::Source { path: s.path.display().to_string(), source })?;
+    let plan = serde_json::to_value(&job.plan)
+        .map_err(|source| SuiteError::Plan { scenario: s.name.clone(), source })?;
     let name = if job.robust.is_some() { format!("{}.robust", s.name) } else { s.name.clone() };
-    Ok(RunRequest { source: Some(source), name: Some(name), plan: Some(plan), ..RunRequest::default() })
+    Ok(InlineRunRequest { source, name: Some(name), plan: Some(plan), ..InlineRunRequest::default() })
 }
 
 /// Submits every job to the queue, waits for all, and reads each back for judging.
@@ -161,15 +198,15 @@ async fn obtain(
     id: i64,
     suite: &Suite,
     jobs: &[Job],
-) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), String> {
+) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), SuiteError> {
     let mut run_of = HashMap::new();
     let mut out = Vec::new();
     for job in jobs {
         let submitted = match case_request(suite, job) {
-            Ok(req) => submit(app, req).await.map_err(|e| e.message),
-            Err(e) => Err(e),
+            Ok(req) => submit(app, RunRequest::Inline(req)).await.map_err(|e| e.message),
+            Err(e) => Err(e.to_string()),
         };
-        match submitted.map(|v| v["runs"][0]["id"].as_i64()) {
+        match submitted.map(|v| v.runs.first().map(|r| r.id)) {
             Ok(Some(run)) => {
                 run_of.insert(job.key(), run);
             }
@@ -178,17 +215,17 @@ async fn obtain(
         }
     }
     let ids: Vec<i64> = run_of.values().copied().collect();
-    app.store.link_suite_runs(id, &ids).await.map_err(|e| e.to_string())?;
+    app.store.link_suite_runs(id, &ids).await?;
     // Each run is read back as soon as it has ended, on a blocking thread, while the
     // later ones still run (the recordings' JSON is most of the cost).
     let mut reading = Vec::new();
     for job in jobs {
         let Some(&run) = run_of.get(&job.key()) else { continue };
-        while !app.store.run(run).await.map_err(|e| e.to_string())?.is_none_or(|r| r.status().is_final()) {
+        while !app.store.run(run).await?.is_none_or(|r| r.status().is_final()) {
             tokio::time::sleep(POLL).await;
         }
-        let v = crate::api::run_details(app, run).await.map_err(|e| e.message)?;
-        let artifacts = app.store.artifacts(run).await.map_err(|e| e.to_string())?;
+        let v = crate::views::run_details(&app.store, run).await?.ok_or(SuiteError::Gone(run))?;
+        let artifacts = app.store.artifacts(run).await?;
         let file =
             artifacts.into_iter().rev().find(|a| a.kind == "mcap").map(|a| app.config.data.join(a.path));
         let job = job.clone();
@@ -196,7 +233,7 @@ async fn obtain(
             run,
             tokio::task::spawn_blocking(move || {
                 let rec = match file {
-                    Some(path) => runner::record::read(path).map_err(|e| e.to_string()),
+                    Some(path) => record::read(path).map_err(|e| e.to_string()),
                     None => Err("the run left no recording".into()),
                 };
                 executed(&job, &v, rec)
@@ -204,7 +241,9 @@ async fn obtain(
         ));
     }
     for (run, task) in reading {
-        out.push(task.await.map_err(|e| format!("reading run {run} failed: {e}"))?);
+        out.push(
+            task.await.map_err(|source| SuiteError::Task { what: format!("reading run {run}"), source })?,
+        );
     }
     Ok((out, run_of))
 }

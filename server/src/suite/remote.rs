@@ -1,16 +1,16 @@
 //! `hssv regress --server URL`: the suite's cases run on a server instead of here. Each
 //! job is submitted over the REST API as a run of its compiled plan, waited for, and read
 //! back (the run's JSON and its MCAP recording) into the `Executed` a local run gives;
-//! the caller judges them with the same `runner::regress::judge` and, when done, stores
+//! the caller judges them with the same `regress::judge` and, when done, stores
 //! the judged suite on the server (`POST /api/v1/suites` with trigger `cli`).
 
-use super::{case_request, executed};
+use super::{SuiteError, case_request, executed};
 use crate::client::{Client, Reply};
-use crate::store::{RunStatus, SuiteCase};
-use runner::campaign::RunResult;
-use runner::regress::{Executed, Job, JobKey, Suite, Trace, finish};
-use runner::verdict::Verdict;
-use serde_json::json;
+use crate::store::SuiteCase;
+use api::{CliTrigger, JudgedSuite, RunDetails, Submitted, SuiteOutcome, SuiteStored};
+use campaign::RunResult;
+use regress::{Executed, Job, JobKey, Suite, Trace, finish};
+use sim::verdict::Verdict;
 use std::collections::HashMap;
 use std::time::Duration;
 
@@ -40,35 +40,44 @@ pub fn refused(job: &Job, message: String) -> Executed {
     finish(job, result, Trace::default())
 }
 
-fn ok(r: Reply, what: &str) -> Result<Reply, String> {
-    if (200..300).contains(&r.status) { Ok(r) } else { Err(format!("{what}: {}", r.problem())) }
+fn ok(r: Reply, what: &str) -> Result<Reply, SuiteError> {
+    if (200..300).contains(&r.status) {
+        Ok(r)
+    } else {
+        Err(SuiteError::Refused { what: what.to_string(), problem: r.problem() })
+    }
 }
 
 /// Runs every job on the server at `client`; `progress(done, total)` as runs end. Returns
 /// the executed jobs and each job's run id. Fails only when the server cannot be talked to.
+/// With `controller` (NAME@VERSION or a hash) every case flies that controller version.
 pub async fn obtain(
     client: &Client,
     suite: &Suite,
     jobs: &[Job],
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), String> {
+    controller: Option<&str>,
+) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), SuiteError> {
     let mut out = Vec::new();
     let mut run_of = HashMap::new();
     for job in jobs {
         let req = match case_request(suite, job) {
             Ok(r) => r,
             Err(e) => {
-                out.push(refused(job, e));
+                out.push(refused(job, e.to_string()));
                 continue;
             }
         };
-        let body = json!({"source": req.source, "name": req.name, "plan": req.plan});
-        let r = client.post_json("/api/v1/runs", &body).await?;
+        let mut req = req;
+        if let (Some(c), Some(plan)) = (controller, req.plan.as_mut()) {
+            plan["config"]["controller"] = serde_json::Value::String(c.to_string());
+        }
+        let r = client.post("/api/v1/runs", &req).await?;
         if r.status != 201 {
             out.push(refused(job, format!("the server refused the run: {}", r.problem())));
             continue;
         }
-        match r.json()?["runs"][0]["id"].as_i64() {
+        match r.parse::<Submitted>()?.runs.first().map(|r| r.id) {
             Some(id) => {
                 run_of.insert(job.key(), id);
             }
@@ -79,13 +88,15 @@ pub async fn obtain(
     // thread while the later ones still run); the runs start in submission order.
     let total = run_of.len();
     let tmp = std::env::temp_dir().join(format!("hssv-regress-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::create_dir_all(&tmp)
+        .map_err(|source| SuiteError::Io { what: tmp.display().to_string(), source })?;
     let mut reading = Vec::new();
     for job in jobs {
         let Some(&id) = run_of.get(&job.key()) else { continue };
         let v = loop {
-            let v = ok(client.get(&format!("/api/v1/runs/{id}")).await?, &format!("run {id}"))?.json()?;
-            if v["status"].as_str().is_some_and(RunStatus::is_final_text) {
+            let v: RunDetails =
+                ok(client.get(&format!("/api/v1/runs/{id}")).await?, &format!("run {id}"))?.parse()?;
+            if v.run.status.is_final() {
                 break v;
             }
             tokio::time::sleep(POLL).await;
@@ -101,7 +112,7 @@ pub async fn obtain(
         reading.push((
             id,
             tokio::task::spawn_blocking(move || {
-                let rec = saved.and_then(|()| runner::record::read(&file).map_err(|e| e.to_string()));
+                let rec = saved.and_then(|()| record::read(&file).map_err(|e| e.to_string()));
                 let _ = std::fs::remove_file(&file);
                 executed(&job, &v, rec)
             }),
@@ -109,7 +120,9 @@ pub async fn obtain(
         progress(reading.len(), total);
     }
     for (id, task) in reading {
-        out.push(task.await.map_err(|e| format!("reading run {id} failed: {e}"))?);
+        out.push(
+            task.await.map_err(|source| SuiteError::Task { what: format!("reading run {id}"), source })?,
+        );
     }
     let _ = std::fs::remove_dir(&tmp);
     Ok((out, run_of))
@@ -122,17 +135,31 @@ pub struct Remote {
     client: Client,
     run_of: HashMap<JobKey, i64>,
     started_ms: i64,
+    /// The controller version every case flies and the suite verifies, when one is named.
+    controller: Option<String>,
 }
 
 impl Remote {
     /// A client of the server at `url`.
-    pub fn connect(url: &str) -> Result<Self, String> {
+    pub fn connect(url: &str) -> Result<Self, SuiteError> {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()
-            .map_err(|e| format!("cannot start: {e}"))?;
+            .map_err(|source| SuiteError::Io { what: "cannot start".into(), source })?;
         let started_ms = crate::clock::now_ms();
-        Ok(Self { rt, client: Client::new(url)?, run_of: HashMap::new(), started_ms })
+        Ok(Self { rt, client: Client::new(url)?, run_of: HashMap::new(), started_ms, controller: None })
+    }
+
+    /// Every case flies this controller version (NAME@VERSION, a preset or a hash), and the
+    /// stored suite run verifies it (or revokes it when it fails). Checked on the server first.
+    pub fn with_controller(mut self, id: &str) -> Result<Self, String> {
+        let path = format!("/api/v1/controllers/{id}/state");
+        let r = self.rt.block_on(self.client.get(&path))?;
+        let v = ok(r, &format!("controller {id}"))?.json()?;
+        // A preset flies by its name; a stored version by its hash.
+        let key = if v["origin"] == "preset" { "name" } else { "hash" };
+        self.controller = Some(v[key].as_str().map_or_else(|| id.to_string(), str::to_string));
+        Ok(self)
     }
 
     /// The server's URL.
@@ -146,16 +173,19 @@ impl Remote {
         suite: &Suite,
         jobs: &[Job],
         progress: &(dyn Fn(usize, usize) + Sync),
-    ) -> Result<Vec<Executed>, String> {
-        let (runs, run_of) = self.rt.block_on(obtain(&self.client, suite, jobs, progress))?;
+    ) -> Result<Vec<Executed>, SuiteError> {
+        let (runs, run_of) =
+            self.rt.block_on(obtain(&self.client, suite, jobs, progress, self.controller.as_deref()))?;
         self.run_of = run_of;
         Ok(runs)
     }
 
     /// Stores the judged suite on the server (trigger `cli`); returns the suite run's id.
-    pub fn store(&self, report: &runner::regress::SuiteReport) -> Result<i64, String> {
+    pub fn store(&self, report: &regress::SuiteReport) -> Result<i64, SuiteError> {
         let cases = super::cases(report, &self.run_of);
-        self.rt.block_on(store(&self.client, &report.name, self.started_ms, super::status(report), &cases))
+        let status = super::status(report);
+        let controller = self.controller.as_deref();
+        self.rt.block_on(store(&self.client, &report.name, self.started_ms, status, &cases, controller))
     }
 }
 
@@ -164,16 +194,18 @@ pub async fn store(
     client: &Client,
     name: &str,
     started_ms: i64,
-    status: &str,
+    status: SuiteOutcome,
     cases: &[SuiteCase],
-) -> Result<i64, String> {
-    let body = json!({
-        "trigger": "cli",
-        "name": name,
-        "started_at": crate::clock::rfc3339(started_ms),
-        "status": status,
-        "cases": cases,
-    });
-    let r = ok(client.post_json("/api/v1/suites", &body).await?, "storing the suite run")?;
-    r.json()?["id"].as_i64().ok_or_else(|| "the server stored the suite run without an id".into())
+    controller: Option<&str>,
+) -> Result<i64, SuiteError> {
+    let body = JudgedSuite {
+        trigger: CliTrigger::Cli,
+        name: name.to_string(),
+        started_at: Some(crate::clock::rfc3339(started_ms)),
+        status,
+        cases: cases.iter().map(crate::views::suite_case).collect(),
+        controller: controller.map(str::to_string),
+    };
+    let r = ok(client.post("/api/v1/suites", &body).await?, "storing the suite run")?;
+    Ok(r.parse::<SuiteStored>()?.id)
 }

@@ -1,0 +1,351 @@
+//! Campaign statistics: for every metric of a set of runs its mean, standard deviation,
+//! extremes, 5/50/95th percentiles and a histogram; for every check the fraction of runs
+//! that pass it, with a 95% Wilson score interval. Pure functions of the runs' results,
+//! used by `hssv run`, the server's campaigns and anything else that judges a sweep.
+
+use super::RunResult;
+use serde::{Deserialize, Serialize};
+use sim::verdict::Verdict;
+use std::collections::BTreeMap;
+
+/// z of a two-sided 95% normal interval.
+pub const Z95: f64 = 1.959_963_984_540_054;
+/// Most bins a histogram gets (fewer for few values: ⌈√n⌉).
+pub const MAX_BINS: usize = 20;
+
+/// The distribution of one metric over the runs that measured it (finite values only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
+pub struct MetricStats {
+    /// Runs with a finite value.
+    pub count: usize,
+    /// Runs whose value was not finite (left out of every figure).
+    pub non_finite: usize,
+    pub mean: f64,
+    /// Sample standard deviation (n − 1; 0 for one value).
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    /// Percentiles by linear interpolation between order statistics (numpy's default).
+    pub p5: f64,
+    pub p50: f64,
+    pub p95: f64,
+    pub histogram: Histogram,
+}
+
+/// Equal-width bins from `min` to `max`; the last bin includes `max`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
+pub struct Histogram {
+    /// Bin edges, one more than `counts`.
+    pub edges: Vec<f64>,
+    pub counts: Vec<usize>,
+}
+
+/// How many runs pass one check, with its 95% Wilson score interval.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
+pub struct CheckStats {
+    pub name: String,
+    /// Runs whose check passed.
+    pub passed: usize,
+    /// Every run of the campaign (a run without the check, e.g. one that errored, did not pass it).
+    pub runs: usize,
+    /// passed / runs.
+    pub fraction: f64,
+    /// The 95% Wilson score interval of the pass fraction.
+    pub ci95_low: f64,
+    pub ci95_high: f64,
+}
+
+/// The statistics of a campaign: every metric and every check over its runs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
+pub struct CampaignStats {
+    pub runs: usize,
+    /// Runs whose verdict is pass (or not set: nothing to judge), with its interval.
+    pub passed: CheckStats,
+    /// Metric name → its distribution.
+    pub metrics: BTreeMap<String, MetricStats>,
+    /// One entry per check name, in first-seen order.
+    pub checks: Vec<CheckStats>,
+}
+
+/// The 95% Wilson score interval of `passed` successes in `n` trials ((0, 1) for none).
+pub fn wilson(passed: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (passed.min(n) as f64, n as f64);
+    let p = k / n;
+    let z2 = Z95 * Z95;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = Z95 / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The `q`-quantile (0 ≤ q ≤ 1) of sorted values, interpolated linearly between neighbours.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => f64::NAN,
+        n => {
+            let h = (n - 1) as f64 * q.clamp(0.0, 1.0);
+            let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+            sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+        }
+    }
+}
+
+/// The distribution of `values` (non-finite ones counted apart); None when none is finite.
+pub fn describe(values: &[f64]) -> Option<MetricStats> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    let non_finite = values.len() - v.len();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let mean = v.iter().sum::<f64>() / n as f64;
+    let var = if n > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+    let (min, max) = (v[0], v[n - 1]);
+    Some(MetricStats {
+        count: n,
+        non_finite,
+        mean,
+        std: var.sqrt(),
+        min,
+        max,
+        p5: quantile(&v, 0.05),
+        p50: quantile(&v, 0.50),
+        p95: quantile(&v, 0.95),
+        histogram: histogram(&v, min, max),
+    })
+}
+
+fn histogram(v: &[f64], min: f64, max: f64) -> Histogram {
+    let bins = if max > min { ((v.len() as f64).sqrt().ceil() as usize).clamp(1, MAX_BINS) } else { 1 };
+    let width = (max - min) / bins as f64;
+    let edges = (0..=bins).map(|i| if i == bins { max } else { min + width * i as f64 }).collect();
+    let mut counts = vec![0; bins];
+    for &x in v {
+        let i = if width > 0.0 { ((x - min) / width) as usize } else { 0 };
+        counts[i.min(bins - 1)] += 1;
+    }
+    Histogram { edges, counts }
+}
+
+fn pass_stats(name: &str, passed: usize, runs: usize) -> CheckStats {
+    let (ci95_low, ci95_high) = wilson(passed, runs);
+    let fraction = if runs == 0 { 0.0 } else { passed as f64 / runs as f64 };
+    CheckStats { name: name.to_string(), passed, runs, fraction, ci95_low, ci95_high }
+}
+
+/// What the statistics need of one run, however it was obtained (here, or from a store).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observed {
+    /// Its verdict is pass (or not set: nothing to judge).
+    pub passed: bool,
+    pub metrics: BTreeMap<String, f64>,
+    /// Each check's name and whether it passed.
+    pub checks: Vec<(String, bool)>,
+}
+
+impl From<&RunResult> for Observed {
+    fn from(r: &RunResult) -> Self {
+        Self {
+            passed: matches!(r.verdict, Verdict::Pass | Verdict::NotSet),
+            metrics: r.metrics.clone(),
+            checks: r.checks.iter().map(|c| (c.name.clone(), c.verdict == Verdict::Pass)).collect(),
+        }
+    }
+}
+
+/// The statistics of `runs` (e.g. every point of a sweep).
+pub fn campaign_stats(runs: &[RunResult]) -> CampaignStats {
+    stats_of(&runs.iter().map(Observed::from).collect::<Vec<_>>())
+}
+
+/// The statistics of observed runs (see [`campaign_stats`]).
+pub fn stats_of(runs: &[Observed]) -> CampaignStats {
+    let mut values: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut checks: Vec<(&str, usize)> = Vec::new();
+    for r in runs {
+        for (k, v) in &r.metrics {
+            values.entry(k).or_default().push(*v);
+        }
+        for (name, ok) in &r.checks {
+            let i = match checks.iter().position(|(n, _)| n == name) {
+                Some(i) => i,
+                None => {
+                    checks.push((name, 0));
+                    checks.len() - 1
+                }
+            };
+            checks[i].1 += usize::from(*ok);
+        }
+    }
+    let passed = runs.iter().filter(|r| r.passed).count();
+    CampaignStats {
+        runs: runs.len(),
+        passed: pass_stats("verdict pass", passed, runs.len()),
+        metrics: values.into_iter().filter_map(|(k, v)| Some((k.to_string(), describe(&v)?))).collect(),
+        checks: checks.into_iter().map(|(name, ok)| pass_stats(name, ok, runs.len())).collect(),
+    }
+}
+
+/// The statistics as text: one line per metric, one per check (for `hssv run`).
+pub fn to_text(s: &CampaignStats) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(out, "campaign statistics over {} runs", s.runs);
+    let _ = writeln!(
+        out,
+        "  {:<28} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}  histogram",
+        "metric", "mean", "std", "min", "p5", "p50", "p95", "max"
+    );
+    for (name, m) in &s.metrics {
+        let unit = plan::metric_info(name).map_or("", |i| i.unit);
+        let _ = writeln!(
+            out,
+            "  {name:<28} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>10.4}  {} {unit}",
+            m.mean,
+            m.std,
+            m.min,
+            m.p5,
+            m.p50,
+            m.p95,
+            m.max,
+            sparkline(&m.histogram.counts)
+        );
+    }
+    for c in std::iter::once(&s.passed).chain(&s.checks) {
+        let _ = writeln!(
+            out,
+            "  passes {:<40} {:>5}/{:<5} {:>7.2}%  95% CI [{:.2}%, {:.2}%]",
+            c.name,
+            c.passed,
+            c.runs,
+            100.0 * c.fraction,
+            100.0 * c.ci95_low,
+            100.0 * c.ci95_high
+        );
+    }
+    out
+}
+
+/// One block character per bin, height by count.
+fn sparkline(counts: &[usize]) -> String {
+    const BARS: [char; 8] = ['▁', '▂', '▃', '▄', '▅', '▆', '▇', '█'];
+    let top = counts.iter().copied().max().unwrap_or(0).max(1);
+    counts.iter().map(|&c| if c == 0 { ' ' } else { BARS[(c * 7).div_ceil(top).min(7)] }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sim::verdict::Check;
+
+    fn run(metric: f64, pass: bool) -> RunResult {
+        let verdict = if pass { Verdict::Pass } else { Verdict::Fail };
+        let check = Check {
+            name: "settles".into(),
+            kind: "settle".into(),
+            verdict,
+            measured: None,
+            bound: String::new(),
+            first_failure_s: None,
+            at: None,
+            message: String::new(),
+        };
+        RunResult {
+            index: 0,
+            params: BTreeMap::new(),
+            verdict,
+            metrics: BTreeMap::from([("x".to_string(), metric)]),
+            steps: Vec::new(),
+            checks: vec![check],
+            artifact: None,
+            error: None,
+            abort_reason: None,
+            seed: 0,
+            backend: "sim".into(),
+            vehicle: String::new(),
+            controller: String::new(),
+            controller_hash: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_uniform_grid_gives_its_known_figures() {
+        // 0, 1, …, N with N = 100: mean N/2, sample variance (N+1)(N+2)/12 = 858.5.
+        let runs: Vec<RunResult> = (0..=100).map(|i| run(i as f64, i % 20 != 7)).collect();
+        let s = campaign_stats(&runs);
+        let m = &s.metrics["x"];
+        assert_eq!((m.count, m.non_finite), (101, 0));
+        assert!((m.mean - 50.0).abs() < 1e-12);
+        assert!((m.std - 858.5f64.sqrt()).abs() < 1e-9, "{}", m.std);
+        assert_eq!((m.min, m.max), (0.0, 100.0));
+        assert!((m.p5 - 5.0).abs() < 1e-12 && (m.p50 - 50.0).abs() < 1e-12 && (m.p95 - 95.0).abs() < 1e-12);
+        // ⌈√101⌉ = 11 bins of width 100/11; every value in one, the last includes the max.
+        assert_eq!(m.histogram.counts.len(), 11);
+        assert_eq!(m.histogram.edges.len(), 12);
+        assert_eq!(m.histogram.counts.iter().sum::<usize>(), 101);
+        assert_eq!(m.histogram.counts[0], 10, "0..9.09 holds 0–9");
+        assert_eq!(*m.histogram.edges.last().unwrap(), 100.0);
+        // 7, 27, 47, 67, 87 fail: 96 of 101 pass.
+        let c = &s.checks[0];
+        assert_eq!((c.name.as_str(), c.passed, c.runs), ("settles", 96, 101));
+        assert_eq!((s.passed.passed, s.passed.runs), (96, 101));
+    }
+
+    #[test]
+    fn percentiles_interpolate_like_numpy() {
+        let v = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(quantile(&v, 0.5), 2.5);
+        assert!((quantile(&v, 0.05) - 1.15).abs() < 1e-12);
+        assert!((quantile(&v, 0.95) - 3.85).abs() < 1e-12);
+        let one = describe(&[3.0, f64::NAN]).unwrap();
+        assert_eq!((one.count, one.non_finite, one.std, one.p5, one.p95), (1, 1, 0.0, 3.0, 3.0));
+        assert_eq!(one.histogram.counts, vec![1]);
+        assert!(describe(&[f64::INFINITY]).is_none());
+    }
+
+    #[test]
+    fn wilson_intervals_match_worked_values() {
+        // 995 of 1,000 seeds pass (5 fail): [0.98835, 0.99786].
+        let (lo, hi) = wilson(995, 1000);
+        assert!((lo - 0.988_35).abs() < 5e-6 && (hi - 0.997_86).abs() < 5e-6, "{lo} {hi}");
+        // 8 of 10: [0.4902, 0.9433], the usual worked example.
+        let (lo, hi) = wilson(8, 10);
+        assert!((lo - 0.4902).abs() < 5e-5 && (hi - 0.9433).abs() < 5e-5, "{lo} {hi}");
+        let (lo, hi) = wilson(0, 10);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.2775).abs() < 5e-5, "{hi}");
+        assert!((wilson(10, 10).1 - 1.0).abs() < 1e-12);
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn a_normal_sample_recovers_its_parameters() {
+        // 20,000 draws of N(3, 0.5²) from the project's seeded generator.
+        let mut rng = model::noise::Rng::new(7);
+        let v: Vec<f64> = (0..20_000).map(|_| 3.0 + 0.5 * rng.normal()).collect();
+        let m = describe(&v).unwrap();
+        assert!((m.mean - 3.0).abs() < 0.02 && (m.std - 0.5).abs() < 0.02, "{} {}", m.mean, m.std);
+        // Normal quantiles: ±1.6449 σ.
+        assert!((m.p5 - (3.0 - 1.6449 * 0.5)).abs() < 0.03, "{}", m.p5);
+        assert!((m.p95 - (3.0 + 1.6449 * 0.5)).abs() < 0.03, "{}", m.p95);
+        assert!((m.p50 - 3.0).abs() < 0.02);
+        assert_eq!(m.histogram.counts.len(), MAX_BINS);
+        let text = to_text(&CampaignStats {
+            runs: 1,
+            passed: pass_stats("verdict pass", 1, 1),
+            metrics: BTreeMap::from([("x".into(), m)]),
+            checks: Vec::new(),
+        });
+        assert!(
+            text.contains("campaign statistics over 1 runs") && text.contains("passes verdict pass"),
+            "{text}"
+        );
+    }
+}

@@ -1,0 +1,130 @@
+//! Shared work across the points of a plan, and the recording policies.
+
+use super::*;
+use scenario::{ScenarioOptions, compile_str};
+use std::sync::atomic::AtomicU32;
+
+fn plan(src: &str) -> Plan {
+    compile_str(src, "mc", &ScenarioOptions::default()).unwrap_or_else(|e| panic!("{e}\n{src}")).plan
+}
+
+/// A short closed-loop maneuver: settle, a 2° step, hold, the gust on and off (events).
+const STEP: &str = "settle(0.3); pitch_to(deg(2.0)); hold(1.2); gust_on(0.5); hold(0.3); gust_off();";
+
+fn temp_dir(name: &str) -> PathBuf {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    let d = std::env::temp_dir().join(format!("hssv-mc-{name}-{}-{n}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn recordings(dir: &std::path::Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+fn run_shared(p: &Plan, out_dir: Option<PathBuf>) -> (PlanResult, Arc<Shared>) {
+    let shared = Arc::new(Shared::for_plan(8));
+    let opts = RunOptions { out_dir, threads: 2, shared: Some(shared.clone()), ..RunOptions::default() };
+    (run_plan(p, &opts, &|_, _| {}), shared)
+}
+
+#[test]
+fn a_seed_sweep_computes_one_prediction_and_the_same_results_as_alone() {
+    let p = plan(&format!("{STEP} sweep(\"seed\", 1..=6);"));
+    let (r, shared) = run_shared(&p, None);
+    assert_eq!(r.runs.len(), 6);
+    assert_eq!(shared.predictions_computed(), 1, "one prediction for six seeds");
+    // Different seeds fly different noise, and a point run alone gives the same figures.
+    assert_ne!(r.runs[0].metrics, r.runs[1].metrics);
+    let points = p.points();
+    let alone = run_point(&points[3], &RunOptions::default(), &mut Discard);
+    assert_eq!(alone.metrics, r.runs[3].metrics);
+    assert_eq!(alone.verdict, r.runs[3].verdict);
+}
+
+#[test]
+fn points_that_change_the_model_each_get_their_own_prediction() {
+    let p =
+        plan(&format!("{STEP} sweep_grid(#{{\"controller.outer_kp\": [1.5, 2.5], \"seed\": [1, 2, 3]}});"));
+    let (r, shared) = run_shared(&p, None);
+    assert_eq!(r.runs.len(), 6);
+    assert_eq!(shared.predictions_computed(), 2, "one prediction per gain, whatever the seeds");
+}
+
+#[test]
+fn each_recording_policy_keeps_what_it_says() {
+    // Two gains with different overshoots; a bound between them fails exactly one.
+    let probe = plan(&format!("{STEP} sweep(\"controller.outer_kp\", [1.5, 3.0]);"));
+    let (r, _) = run_shared(&probe, None);
+    let os: Vec<f64> = r.runs.iter().map(|x| x.metrics["overshoot_pct_max"]).collect();
+    assert!((os[0] - os[1]).abs() > 0.2, "the gains overshoot differently: {os:?}");
+    let bound = (os[0] + os[1]) / 2.0;
+    let failing = if os[0] > os[1] { 0 } else { 1 };
+    for (policy, want) in [("all", vec![0, 1]), ("failures", vec![failing]), ("none", vec![])] {
+        let src = format!(
+            "{STEP} record(\"{policy}\"); expect(\"overshoot_pct_max\", \"<\", {bound});
+             sweep(\"controller.outer_kp\", [1.5, 3.0]);"
+        );
+        let dir = temp_dir(policy);
+        let (r, _) = run_shared(&plan(&src), Some(dir.clone()));
+        // Named by the swept gain (see `file_stem`).
+        let names: Vec<String> = want.iter().map(|i| format!("mc-outer_kp={}.mcap", ["1.5", "3.0"][*i])).collect();
+        assert_eq!(recordings(&dir), names, "record(\"{policy}\")");
+        for run in &r.runs {
+            // Metrics, checks and the verdict whatever the policy.
+            assert!(run.metrics.contains_key("overshoot_pct_max"), "{policy}");
+            assert_eq!(run.checks.len(), 1, "{policy}");
+            let passed = run.verdict == Verdict::Pass;
+            assert_eq!(passed, run.index != failing, "{policy}: run {}", run.index);
+            assert_eq!(run.artifact.is_some(), want.contains(&run.index), "{policy}: run {}", run.index);
+        }
+        // A failure recorded after the run holds the same samples and events as one recorded live.
+        if policy == "failures" {
+            let rec = record::read(dir.join(&names[0])).unwrap();
+            let all = temp_dir("all-again");
+            let src_all = src.replace("record(\"failures\")", "record(\"all\")");
+            run_shared(&plan(&src_all), Some(all.clone()));
+            let live = record::read(all.join(&names[0])).unwrap();
+            for topic in ["/sample", "/prediction", "/events"] {
+                let a: Vec<_> = rec.topic(topic).iter().map(|m| (m.log_time_ns, &m.value["t_s"])).collect();
+                let b: Vec<_> = live.topic(topic).iter().map(|m| (m.log_time_ns, &m.value["t_s"])).collect();
+                assert_eq!(a.len(), b.len(), "{topic}");
+                assert!(!a.is_empty(), "{topic} has messages");
+                assert_eq!(a, b, "{topic}");
+            }
+            let body = |r: &record::Recording, topic: &str| -> Vec<serde_json::Value> {
+                r.topic(topic).iter().map(|m| m.value.clone()).collect()
+            };
+            for topic in ["/sample", "/prediction"] {
+                assert_eq!(body(&rec, topic), body(&live, topic), "{topic}");
+            }
+            let texts = |r: &record::Recording| -> Vec<serde_json::Value> {
+                r.topic("/events").iter().map(|m| m.value["message"].clone()).collect()
+            };
+            assert_eq!(texts(&rec), texts(&live));
+            assert_eq!(rec.metadata["results"]["verdict"], "fail");
+            std::fs::remove_dir_all(all).unwrap();
+        }
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
+
+#[test]
+fn a_large_sweep_records_its_failures_and_first_point_unless_told() {
+    let big = plan(&format!("{STEP} sweep(\"seed\", 1..=101);"));
+    let points = big.points();
+    assert_eq!(points[0].config.record_policy(), RecordPolicy::All);
+    assert!(points[1..].iter().all(|p| p.config.record_policy() == RecordPolicy::Failures));
+    let told = plan(&format!("{STEP} record(\"all\"); sweep(\"seed\", 1..=101);"));
+    assert!(told.points().iter().all(|p| p.config.record_policy() == RecordPolicy::All));
+    let small = plan(&format!("{STEP} sweep(\"seed\", 1..=100);"));
+    assert!(small.points().iter().all(|p| p.config.record_policy() == RecordPolicy::All));
+    let e = compile_str("record(\"some\");", "x", &ScenarioOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("unknown recording policy 'some'") && e.contains("all, failures, none"), "{e}");
+}

@@ -1,0 +1,6 @@
+//! The campaign crate's integration tests: the paper's maneuver end to end, and runs on the
+//! rig emulator with injected faults.
+#![allow(clippy::unwrap_used)]
+
+mod paper_maneuver;
+mod rig_faults;

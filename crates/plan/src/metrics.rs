@@ -1,0 +1,56 @@
+//! The metric names an expectation may use: docs/model.md §12's stored names, with units.
+
+/// One stored metric: its name (units in the name), unit and meaning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MetricInfo {
+    pub name: &'static str,
+    pub unit: &'static str,
+    /// Computed per pitch step and stored as the worst over the steps in scope.
+    pub per_step: bool,
+    pub description: &'static str,
+}
+
+const fn m(name: &'static str, unit: &'static str, per_step: bool, description: &'static str) -> MetricInfo {
+    MetricInfo { name, unit, per_step, description }
+}
+
+/// The stored metric names of docs/model.md §12. Expectation bounds are in these units (not radians).
+pub const METRIC_NAMES: &[MetricInfo] = &[
+    m("tracking_rms_deg", "deg", false, "RMS of θ_ref − θ"),
+    m("overshoot_pct_max", "%", true, "largest overshoot of a pitch step"),
+    m("rise_time_s_max", "s", true, "longest 10–90% rise time of a pitch step"),
+    m("settling_time_s_max", "s", true, "longest settling time (2% of the step, at least 0.1°)"),
+    m("steady_state_error_deg_max", "deg", true, "largest mean |error| over the last 20% of a step"),
+    m("gust_pitch_rms_deg", "deg", false, "RMS of θ while the gust generator is on"),
+    m("gust_pitch_p2p_deg", "deg", false, "peak-to-peak θ while the gust generator is on"),
+    m("cav_deflection_max_deg", "deg", false, "largest |δc|"),
+    m("saturation_fraction", "1", false, "fraction of the time the cavitator is at its limit"),
+    m("cav_rate_max_deg_s", "deg/s", false, "largest |dδc/dt|"),
+    m("loop_jitter_p50_us", "us", false, "median loop period jitter"),
+    m("loop_jitter_p99_us", "us", false, "99th percentile of the loop period jitter"),
+    m("loop_jitter_max_us", "us", false, "largest loop period jitter"),
+    m("loop_overruns", "count", false, "loop steps that started a whole period or more after their deadline"),
+    m("loop_overruns_in_row_max", "count", false, "longest run of consecutive overruns"),
+    m("loop_late_p50_us", "us", false, "median lateness of a step's start against its absolute deadline"),
+    m("loop_late_p99_us", "us", false, "99th percentile of the step-start lateness"),
+    m("loop_late_p999_us", "us", false, "99.9th percentile of the step-start lateness"),
+    m("loop_late_max_us", "us", false, "largest step-start lateness"),
+    m("rig_sample_age_p50_ms", "ms", false, "median age of the transducer record the loop used"),
+    m("rig_sample_age_p99_ms", "ms", false, "99th percentile of the transducer record age"),
+    m("rig_sample_age_max_ms", "ms", false, "largest transducer record age"),
+    m("rig_link_rtt_p50_ms", "ms", false, "median link round trip (STATUS echoes)"),
+    m("rig_link_rtt_p99_ms", "ms", false, "99th percentile of the link round trip"),
+    m("rig_link_rtt_max_ms", "ms", false, "largest link round trip"),
+    m("fit_theta_pct", "%", false, "fit of θ to the nonlinear prediction"),
+    m("fit_q_pct", "%", false, "fit of q to the nonlinear prediction"),
+];
+
+/// The metric with this stored name.
+pub fn metric_info(name: &str) -> Option<&'static MetricInfo> {
+    METRIC_NAMES.iter().find(|m| m.name == name)
+}
+
+/// All stored names, comma-separated, for error messages.
+pub fn metric_name_list() -> String {
+    METRIC_NAMES.iter().map(|m| m.name).collect::<Vec<_>>().join(", ")
+}

@@ -1,0 +1,151 @@
+//! Reads a recording back for tests and tools: channels with their schemas, every message
+//! parsed as JSON, and the metadata records. A file cut short by a crash reads up to its
+//! last complete chunk.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use mcap::read::{ChunkReader, LinearReader, Options};
+use mcap::records::Record;
+use serde_json::Value;
+
+use model::{Error, Result};
+
+/// One channel of a recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelInfo {
+    pub topic: String,
+    /// Schema name, e.g. `hssv.State` or `foxglove.Log`.
+    pub schema_name: String,
+    /// Schema encoding, `jsonschema` for every channel we write.
+    pub schema_encoding: String,
+    /// The schema itself, parsed (`Null` if it was not JSON).
+    pub schema: Value,
+    pub message_encoding: String,
+}
+
+/// One message: its time from the run's start, ns (the file's log time less the run's start
+/// on the wall clock; older files count log time from zero), and its parsed JSON body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Logged {
+    pub log_time_ns: u64,
+    pub value: Value,
+}
+
+/// Everything readable from one MCAP file.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Recording {
+    /// The file ends with a footer (the run was finished, or its writer was dropped cleanly).
+    pub complete: bool,
+    /// Topic → channel.
+    pub channels: BTreeMap<String, ChannelInfo>,
+    /// Topic → messages in file order.
+    pub messages: BTreeMap<String, Vec<Logged>>,
+    /// Metadata record name → its map (`run`, `results`).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The run's start on the wall clock, ns since the Unix epoch (None: an older file whose
+    /// log times count from zero).
+    pub start_unix_ns: Option<u64>,
+}
+
+impl Recording {
+    /// The messages of `topic` (empty if there are none).
+    pub fn topic(&self, topic: &str) -> &[Logged] {
+        self.messages.get(topic).map(Vec::as_slice).unwrap_or(&[])
+    }
+}
+
+#[derive(Default)]
+struct Acc {
+    rec: Recording,
+    schemas: HashMap<u16, (String, String, Value)>,
+    topics: HashMap<u16, String>,
+}
+
+/// Reads the recording at `path`. A complete file must be valid throughout; an incomplete one
+/// (no footer: the writer died) is read up to the first damaged or missing record.
+pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
+    let path = path.as_ref();
+    let shown = path.display().to_string();
+    let buf = std::fs::read(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
+    let complete = mcap::read::footer(&buf).is_ok();
+    let bad = |what: String| Error::Record(format!("{shown}: {what}"));
+    let reader = LinearReader::new_with_options(&buf, Options::IgnoreEndMagic.into())
+        .map_err(|e| bad(e.to_string()))?;
+    let mut acc = Acc { rec: Recording { complete, ..Recording::default() }, ..Acc::default() };
+    for record in reader {
+        let outcome = match record {
+            Ok(Record::Chunk { header, data }) => read_chunk(&mut acc, header, &data),
+            Ok(r) => acc.add(r),
+            Err(e) => Err(e.to_string()),
+        };
+        match outcome {
+            Ok(()) => {}
+            Err(e) if complete => return Err(bad(e)),
+            Err(_) => break,
+        }
+    }
+    let mut rec = acc.rec;
+    rec.start_unix_ns = rec
+        .metadata
+        .get(super::meta::RUN)
+        .and_then(|m| m.get(super::meta::START_NS))
+        .and_then(|v| v.parse::<u64>().ok())
+        .filter(|&ns| ns > 0);
+    if let Some(start) = rec.start_unix_ns {
+        for m in rec.messages.values_mut().flatten() {
+            m.log_time_ns = m.log_time_ns.saturating_sub(start);
+        }
+    }
+    Ok(rec)
+}
+
+fn read_chunk(
+    acc: &mut Acc,
+    header: mcap::records::ChunkHeader,
+    data: &[u8],
+) -> std::result::Result<(), String> {
+    for r in ChunkReader::new(header, data).map_err(|e| e.to_string())? {
+        acc.add(r.map_err(|e| e.to_string())?)?;
+    }
+    Ok(())
+}
+
+impl Acc {
+    fn add(&mut self, r: Record<'_>) -> std::result::Result<(), String> {
+        match r {
+            Record::Schema { header, data } => {
+                let schema = serde_json::from_slice(&data).unwrap_or(Value::Null);
+                self.schemas.insert(header.id, (header.name, header.encoding, schema));
+            }
+            Record::Channel(c) => {
+                let (name, enc, schema) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                self.topics.insert(c.id, c.topic.clone());
+                let info = ChannelInfo {
+                    topic: c.topic.clone(),
+                    schema_name: name,
+                    schema_encoding: enc,
+                    schema,
+                    message_encoding: c.message_encoding,
+                };
+                self.rec.messages.entry(c.topic.clone()).or_default();
+                self.rec.channels.insert(c.topic, info);
+            }
+            Record::Message { header, data } => {
+                let topic = self
+                    .topics
+                    .get(&header.channel_id)
+                    .ok_or_else(|| format!("message on unknown channel {}", header.channel_id))?;
+                let value = serde_json::from_slice(&data)
+                    .map_err(|e| format!("message {} on {topic} is not JSON: {e}", header.sequence))?;
+                let list = self.rec.messages.entry(topic.clone()).or_default();
+                list.push(Logged { log_time_ns: header.log_time, value });
+            }
+            Record::Metadata(m) => {
+                self.rec.metadata.insert(m.name, m.metadata);
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}

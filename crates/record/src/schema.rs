@@ -1,0 +1,124 @@
+//! The recorded channels: topic, schema name and fields (name with unit, JSON type, meaning).
+//! Each becomes a JSON Schema of `"type": "object"` so Foxglove offers the fields by name.
+
+use serde_json::{Map, json};
+
+/// The JSON type of a recorded field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// A float; non-finite values are recorded as `null`.
+    Number,
+    Integer,
+    Boolean,
+}
+
+/// One field of a channel's messages.
+#[derive(Clone, Copy, Debug)]
+pub struct Field {
+    /// The JSON key, ending in its unit (`theta_deg`, `q_deg_s`, `cav_n`).
+    pub name: &'static str,
+    pub kind: Kind,
+    pub description: &'static str,
+}
+
+/// One channel: where it is published and what its messages hold.
+#[derive(Clone, Copy, Debug)]
+pub struct ChannelDef {
+    pub topic: &'static str,
+    pub schema: &'static str,
+    pub description: &'static str,
+    pub fields: &'static [Field],
+}
+
+const fn num(name: &'static str, description: &'static str) -> Field {
+    Field { name, kind: Kind::Number, description }
+}
+const fn int(name: &'static str, description: &'static str) -> Field {
+    Field { name, kind: Kind::Integer, description }
+}
+const fn flag(name: &'static str, description: &'static str) -> Field {
+    Field { name, kind: Kind::Boolean, description }
+}
+
+/// Everything the loop publishes at a sample time (one `engine::Sample`), in one wide message:
+/// a person plots these together, and one wide message is far cheaper than several narrow ones.
+pub const SAMPLE: ChannelDef = ChannelDef {
+    topic: "/sample",
+    schema: "hssv.Sample",
+    description: "One telemetry sample of the loop: vehicle motion (absolute, body axes), pitch references, surface commands and actual deflections, decomposed surface forces, gust, and the raw transducer record. Floats are rounded to 4 decimals; null means not finite",
+    fields: &[
+        num("t_s", "Time from the run's start, s (the log time is the wall clock)"),
+        num("theta_deg", "Pitch angle theta, deg"),
+        num("q_deg_s", "Pitch rate q, deg/s"),
+        num("u_m_s", "Axial velocity u, m/s"),
+        num("w_m_s", "Plunge velocity w, m/s"),
+        num("theta_ref_deg", "Pitch reference theta_ref, deg"),
+        num("q_ref_deg_s", "Outer-loop pitch-rate reference q_ref, deg/s"),
+        num("cav_cmd_deg", "Cavitator command (absolute, after limiting), deg"),
+        num("cav_deg", "Actual cavitator deflection, deg"),
+        num("fin_cmd_deg", "Fin command (absolute, after limiting), deg"),
+        num("fin_deg", "Actual fin deflection, deg"),
+        flag("saturated", "The controller asked for more than the cavitator limit"),
+        num("cav_n", "Cavitator z-force relative to trim, decomposed from the transducer, N"),
+        num("fin_n", "Fin z-force relative to trim, decomposed from the transducer, N"),
+        num("gust_angle_deg", "Gust flow angle at the fins, deg"),
+        flag("gust_on", "Gust generator switched on"),
+        num("gust_amplitude_deg", "Gust amplitude A_g, deg"),
+        num("gust_frequency_hz", "Gust frequency f_g, Hz"),
+        int("fx_counts", "Raw transducer force x (sensor axes, not tared), counts"),
+        int("fy_counts", "Raw transducer force y (sensor axes, not tared), counts"),
+        int("fz_counts", "Raw transducer force z (sensor axes, not tared), counts"),
+        int("tx_counts", "Raw transducer torque x (sensor axes, not tared), counts"),
+        int("ty_counts", "Raw transducer torque y (sensor axes, not tared), counts"),
+        int("tz_counts", "Raw transducer torque z (sensor axes, not tared), counts"),
+        int("status", "Transducer status word; 0 is healthy"),
+    ],
+};
+
+/// The nonlinear model's prediction at the same sample times.
+pub const PREDICTION: ChannelDef = ChannelDef {
+    topic: "/prediction",
+    schema: "hssv.Prediction",
+    description: "Nonlinear-model prediction of the same run, at the same sample times. Floats are rounded to 4 decimals; null means not finite",
+    fields: &[
+        num("t_s", "Time from the run's start, s (the log time is the wall clock)"),
+        num("theta_deg", "Predicted pitch angle theta, deg"),
+        num("q_deg_s", "Predicted pitch rate q, deg/s"),
+        num("cav_deg", "Predicted cavitator deflection, deg"),
+        num("cav_n", "Modelled cavitator z-force relative to trim, N"),
+        num("fin_n", "Modelled fin z-force relative to trim, N"),
+    ],
+};
+
+/// Every JSON channel with a generated schema, in channel-id order.
+pub const CHANNELS: [ChannelDef; 2] = [SAMPLE, PREDICTION];
+
+/// Topic of the event log.
+pub const EVENTS_TOPIC: &str = "/events";
+/// The well-known Foxglove log schema name (must be exact).
+pub const LOG_SCHEMA: &str = "foxglove.Log";
+
+/// The JSON Schema of `def`'s messages.
+pub fn json_schema(def: &ChannelDef) -> String {
+    let mut props = Map::new();
+    for f in def.fields {
+        let ty = match f.kind {
+            Kind::Number => "number",
+            Kind::Integer => "integer",
+            Kind::Boolean => "boolean",
+        };
+        props.insert(f.name.into(), json!({ "type": ty, "description": f.description }));
+    }
+    json!({
+        "title": def.schema,
+        "description": def.description,
+        "type": "object",
+        "properties": props,
+    })
+    .to_string()
+}
+
+/// The JSON Schema of `foxglove.Log`, as Foxglove publishes it.
+pub const LOG_JSON_SCHEMA: &str = r#"{"title":"foxglove.Log","description":"A log message","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of log message"},"level":{"title":"foxglove.LogLevel","description":"Log level","oneOf":[{"title":"UNKNOWN","const":0},{"title":"DEBUG","const":1},{"title":"INFO","const":2},{"title":"WARNING","const":3},{"title":"ERROR","const":4},{"title":"FATAL","const":5}]},"message":{"type":"string","description":"Log message"},"name":{"type":"string","description":"Process or node name"},"file":{"type":"string","description":"Filename"},"line":{"type":"integer","minimum":0,"description":"Line number in the file"}}}"#;
+
+pub use sim::level::Level;

@@ -1,0 +1,639 @@
+//! `RigBackend`: the real rig as a [`TransducerBackend`]. `command` sends a servo-command
+//! packet on the link, `set_gust` a gust packet, and `read(t)` returns the newest RDT
+//! record with the newest servo positions and gust angle from the link status.
+//!
+//! It never paces and never waits on the network: the loop's one pacer (`sim::pacer`)
+//! keeps the deadlines. While it flies it measures how old its data is (the transducer
+//! record's age at each read, the link's round trip from STATUS echoes), feeds the flight
+//! computer's watchdog with a HEARTBEAT every `link.heartbeat_ms`, and watches the RDT
+//! loss rate and the round trip against their limits.
+
+use crate::config::{LinkMode, RigConfig, RigLimits};
+use crate::exclusive::RigClaim;
+use crate::link::{GustCommand, Heartbeat, Message, Reset, ServoCommand, StateMsg, fc_status};
+use crate::link_client::{LinkClient, LinkStats};
+use crate::lock::RigLock;
+use crate::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
+use model::error::{Result, config_err};
+use model::vehicle::{State, Surfaces, Vehicle};
+use sim::pacer::{Hist, TransportTiming};
+use sim::safety::{Inputs, Monitor, Trip};
+use sim::transducer::{BackendEvent, EventSource, Gust, Mount, Reading, TransducerBackend};
+use std::time::{Duration, Instant};
+
+/// Events raised inside `read` and held until the next drain (beyond that, counted as dropped).
+const PENDING: usize = 16;
+
+/// Buckets of the sliding windows (loss rate, lowest round trip).
+const WINDOW_BUCKETS: usize = 10;
+
+/// A sliding window in `WINDOW_BUCKETS` buckets: counts lost and expected records, and the
+/// lowest round trip seen, per bucket. Fixed size: never allocates.
+#[derive(Clone, Copy, Debug)]
+struct Window {
+    bucket: Duration,
+    origin: Instant,
+    current: u64,
+    lost: [u64; WINDOW_BUCKETS],
+    expected: [u64; WINDOW_BUCKETS],
+}
+
+/// The lowest link round trip over the newest two buckets of [`RTT_BUCKET`]: a whole-VM
+/// freeze raises some round trips, a transport delay raises all of them, the lowest too.
+#[derive(Clone, Copy, Debug)]
+struct RttFloor {
+    origin: Instant,
+    bucket: u64,
+    min_ns: [u64; 2],
+}
+
+/// One bucket of the round-trip floor.
+const RTT_BUCKET: Duration = Duration::from_millis(25);
+
+impl RttFloor {
+    fn add(&mut self, now: Instant, rtt_ns: u64) {
+        let k = (now.saturating_duration_since(self.origin).as_nanos() / RTT_BUCKET.as_nanos()) as u64;
+        if k > self.bucket {
+            self.min_ns = if k == self.bucket + 1 { [self.min_ns[1], u64::MAX] } else { [u64::MAX; 2] };
+            self.bucket = k;
+        }
+        self.min_ns[1] = self.min_ns[1].min(rtt_ns);
+    }
+
+    /// The floor, once both buckets (the newest one current) have a round trip.
+    fn floor_ns(&self, now: Instant) -> Option<u64> {
+        let k = (now.saturating_duration_since(self.origin).as_nanos() / RTT_BUCKET.as_nanos()) as u64;
+        (k == self.bucket && self.min_ns.iter().all(|&m| m != u64::MAX))
+            .then(|| self.min_ns[0].min(self.min_ns[1]))
+    }
+}
+
+impl Window {
+    fn new(span: Duration, now: Instant) -> Self {
+        Self {
+            bucket: span / WINDOW_BUCKETS as u32,
+            origin: now,
+            current: 0,
+            lost: [0; WINDOW_BUCKETS],
+            expected: [0; WINDOW_BUCKETS],
+        }
+    }
+
+    /// Moves to the bucket of `now`, clearing the buckets passed over.
+    fn advance(&mut self, now: Instant) -> usize {
+        let k =
+            (now.saturating_duration_since(self.origin).as_nanos() / self.bucket.as_nanos().max(1)) as u64;
+        let skip = k.saturating_sub(self.current).min(WINDOW_BUCKETS as u64);
+        for j in 1..=skip {
+            let i = ((self.current + j) % WINDOW_BUCKETS as u64) as usize;
+            self.lost[i] = 0;
+            self.expected[i] = 0;
+        }
+        self.current = self.current.max(k);
+        (self.current % WINDOW_BUCKETS as u64) as usize
+    }
+
+    /// Lost and expected records over the whole window (the window is full once it has run that long).
+    fn loss(&self, now: Instant) -> Option<(u64, u64)> {
+        let full = now.saturating_duration_since(self.origin) >= self.bucket * WINDOW_BUCKETS as u32;
+        full.then(|| (self.lost.iter().sum(), self.expected.iter().sum()))
+    }
+}
+
+/// The counters last reported by `drain_events`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Reported {
+    rdt: RdtStats,
+    link: LinkStats,
+}
+
+/// The real rig: Net F/T over RDT plus the flight-computer link.
+pub struct RigBackend {
+    rdt: RdtClient,
+    link: LinkClient,
+    mount: Mount,
+    limits: RigLimits,
+    mode: LinkMode,
+    gust_retry: Duration,
+    heartbeat: Duration,
+    last_sent: Instant,
+    reading: Reading,
+    gust: Gust,
+    gust_sent_at: Option<Instant>,
+    reported: Reported,
+    stale_since: Option<Instant>,
+    link_stale_since: Option<Instant>,
+    overload: bool,
+    fc_status: u32,
+    pending: [Option<BackendEvent>; PENDING],
+    n_pending: usize,
+    /// Events raised in `read` that did not fit the pending buffer before a drain.
+    dropped_events: u64,
+    /// Age of the record each read used, and the link's round trips, µs.
+    age_hist: Hist,
+    rtt_hist: Hist,
+    last_ack: Option<u32>,
+    window: Window,
+    window_base: (u64, u64),
+    rtt_floor: RttFloor,
+    /// The largest round trip the gate's margins allow (None: not watched).
+    delay_limit: Option<Duration>,
+    /// The in-run safety monitor (watchdogs, overload, deflection and rate limits).
+    monitor: Monitor,
+    /// The deflections a trip or the end of a run returns the surfaces to (trim).
+    neutral: Surfaces,
+    /// When the newest valid link status arrived.
+    link_at: Option<Instant>,
+    /// When the newest transducer record arrived (kept here: a read that races the
+    /// receiver's write gets no record, and must not look like a silent transducer).
+    record_at: Option<Instant>,
+    /// Surfaces commanded to neutral and the gust off already (after a trip or abort).
+    safed: bool,
+    /// Dropped last: the rig stays claimed until the sockets are closed.
+    _claim: RigClaim,
+    _lock: RigLock,
+}
+
+impl RigBackend {
+    /// Opens the transducer stream and the link, and waits (up to the configured connect
+    /// timeouts) for the first record and the first status. The surfaces start at `neutral`.
+    pub fn connect(cfg: &RigConfig, vehicle: &Vehicle, neutral: Surfaces) -> Result<Self> {
+        cfg.validate()?;
+        let mount = cfg.mount(vehicle)?;
+        let claim = RigClaim::take(cfg.transducer_addr()?, cfg.link_addr()?)?;
+        // One process per rig on the host, decided before a single packet is sent.
+        let lock = RigLock::acquire(&cfg.lock_dir(), &cfg.lock_name()?)?;
+        let (rdt_bind, link_bind) = cfg.bind_addrs()?;
+        let t = &cfg.transducer;
+        let rdt = RdtClient::start(RdtClientConfig {
+            peer: cfg.transducer_addr()?,
+            bind: rdt_bind,
+            mode: t.mode,
+            start_retry: Duration::from_millis(t.start_retry_ms),
+            saturation_counts: cfg.limits.saturation_counts,
+        })?;
+        let mut link = LinkClient::open(cfg.link_addr()?, link_bind)?;
+        link.wait_for_status(
+            Duration::from_millis(cfg.link.connect_timeout_ms),
+            Message::Heartbeat(Heartbeat { t_s: f64::NAN }),
+        )?;
+        rdt.wait_for_data(Duration::from_millis(t.connect_timeout_ms))?;
+        // Before anything moves: the box must scale counts as the mount decodes them.
+        if t.check_calibration {
+            check_calibration(cfg, &mount)?;
+        }
+        // Last before the run's own packets: a watchdog latched meanwhile is released here.
+        check_watchdog(&mut link, cfg)?;
+        if t.software_bias {
+            rdt.set_software_bias()?;
+        }
+        let mut me = Self {
+            rdt,
+            link,
+            mount,
+            limits: cfg.limits.clone(),
+            mode: cfg.link.mode,
+            gust_retry: Duration::from_millis(cfg.link.gust_retry_ms),
+            heartbeat: Duration::from_millis(cfg.link.heartbeat_ms),
+            last_sent: Instant::now(),
+            reading: Reading { surfaces: neutral, ..Reading::default() },
+            gust: Gust::default(),
+            gust_sent_at: None,
+            reported: Reported::default(),
+            stale_since: None,
+            link_stale_since: None,
+            overload: false,
+            fc_status: 0,
+            pending: [None; PENDING],
+            n_pending: 0,
+            dropped_events: 0,
+            age_hist: Hist::new(),
+            rtt_hist: Hist::new(),
+            last_ack: None,
+            window: Window::new(Duration::from_millis(cfg.limits.loss_window_ms), Instant::now()),
+            window_base: (0, 0),
+            rtt_floor: RttFloor { origin: Instant::now(), bucket: 0, min_ns: [u64::MAX; 2] },
+            delay_limit: None,
+            monitor: Monitor::new(cfg.monitor_limits(vehicle)),
+            neutral,
+            link_at: None,
+            record_at: None,
+            safed: false,
+            _claim: claim,
+            _lock: lock,
+        };
+        me.reported = Reported { rdt: me.rdt.stats(), link: me.link.stats() };
+        if let Some(s) = me.link.latest() {
+            me.fc_status = s.status.status;
+            me.link_at = Some(s.received);
+        }
+        me.record_at = me.rdt.last_record_at();
+        Ok(me)
+    }
+
+    /// Watches the link's round trip against `limit` from now on (the gate's delay budget).
+    pub fn set_delay_limit(&mut self, limit: Duration) {
+        self.delay_limit = Some(limit);
+    }
+
+    /// The transducer sample age and link round trip measured so far.
+    pub fn transport(&self) -> TransportTiming {
+        TransportTiming::of(&self.age_hist, &self.rtt_hist)
+    }
+
+    /// Feeds the watchdog with heartbeats for `span` and returns the lowest link round trip
+    /// seen (before a run: how much delay the transport adds).
+    pub fn measure_round_trip(&mut self, span: Duration) -> Option<Duration> {
+        let end = Instant::now() + span;
+        let mut best: Option<u64> = None;
+        let mut last_ack = None;
+        while Instant::now() < end {
+            self.send(Message::Heartbeat(Heartbeat { t_s: f64::NAN }));
+            std::thread::sleep(self.heartbeat.min(Duration::from_millis(5)));
+            if let Some(l) = self.link.latest()
+                && l.rtt_ns > 0
+                && last_ack != Some(l.status.ack_sequence)
+            {
+                last_ack = Some(l.status.ack_sequence);
+                best = Some(best.map_or(l.rtt_ns, |b| b.min(l.rtt_ns)));
+            }
+        }
+        best.map(Duration::from_nanos)
+    }
+
+    /// Sends a message on the link (every packet also feeds the flight computer's watchdog).
+    #[inline]
+    fn send(&mut self, m: Message) {
+        self.link.send(m);
+        self.last_sent = Instant::now();
+    }
+
+    /// The tunnel speed the flight computer reports, m/s (None before a status or when not sent).
+    pub fn tunnel_speed(&self) -> Option<f64> {
+        self.link.latest().map(|s| s.status.tunnel_speed_m_s).filter(|v| v.is_finite())
+    }
+
+    /// The monitor's first trip, if any.
+    pub fn tripped(&self) -> Option<Trip> {
+        self.monitor.tripped()
+    }
+
+    /// Commands the surfaces to neutral and the gust generator off, bypassing the monitor;
+    /// each message sent three times (UDP). Idempotent.
+    pub fn safe_stop_now(&mut self, t: f64) {
+        if self.safed {
+            return;
+        }
+        self.safed = true;
+        let n = self.neutral;
+        self.gust = Gust::default();
+        for _ in 0..3 {
+            self.send(Message::ServoCommand(ServoCommand { t_s: t, cav: n.cav, fin: n.fin }));
+            self.send(Message::GustCommand(GustCommand {
+                t_s: t,
+                on: false,
+                amplitude: 0.0,
+                frequency_hz: 0.0,
+            }));
+        }
+    }
+
+    /// The mount (with the rig's overrides) the counts are to be decoded with.
+    pub fn mount(&self) -> Mount {
+        self.mount
+    }
+
+    /// When the newest transducer record arrived: the stale-data watch.
+    pub fn last_record_at(&self) -> Option<Instant> {
+        self.rdt.last_record_at()
+    }
+
+    /// The transducer client's totals.
+    pub fn rdt_stats(&self) -> RdtStats {
+        self.rdt.stats()
+    }
+
+    /// The link's totals.
+    pub fn link_stats(&self) -> LinkStats {
+        self.link.stats()
+    }
+
+    /// Sends the vehicle state to the flight computer (flight-computer mode; the loop calls it
+    /// every step). Angles rad.
+    pub fn send_state(&mut self, t: f64, state: &State, theta_ref: f64) {
+        let s = StateMsg { t_s: t, theta: state.theta, q: state.q, u: state.u, w: state.w, theta_ref };
+        self.send(Message::State(s));
+    }
+
+    fn push(&mut self, e: BackendEvent) {
+        if self.n_pending < PENDING {
+            self.pending[self.n_pending] = Some(e);
+            self.n_pending += 1;
+        } else {
+            self.dropped_events += 1;
+        }
+    }
+
+    fn send_gust(&mut self, t: f64, now: Instant) {
+        let g = self.gust;
+        self.send(Message::GustCommand(GustCommand {
+            t_s: t,
+            on: g.on,
+            amplitude: g.amplitude,
+            frequency_hz: g.frequency_hz,
+        }));
+        self.gust_sent_at = Some(now);
+    }
+
+    /// The loss-rate and round-trip watch of one read (fixed-size windows, no allocation).
+    #[inline]
+    fn watch_transport(&mut self, now: Instant) {
+        let i = self.window.advance(now);
+        let r = self.rdt.stats();
+        let (lost, expected) = (r.lost, r.lost + r.records);
+        // A reordered record is lost first and found later: the count may go down.
+        let add = |v: u64, now: u64, base: u64| (v as i64 + now as i64 - base as i64).max(0) as u64;
+        self.window.lost[i] = add(self.window.lost[i], lost, self.window_base.0);
+        self.window.expected[i] = add(self.window.expected[i], expected, self.window_base.1);
+        self.window_base = (lost, expected);
+        if let Some((lost, expected)) = self.window.loss(now)
+            && expected >= 20
+            && lost as f64 * 100.0 > self.limits.max_loss_pct * expected as f64
+        {
+            self.monitor.raise(Trip::LossRate {
+                lost,
+                expected,
+                limit_pct: self.limits.max_loss_pct,
+                window_s: self.limits.loss_window_ms as f64 * 1e-3,
+            });
+        }
+        if let (Some(limit), Some(floor)) = (self.delay_limit, self.rtt_floor.floor_ns(now))
+            && floor > limit.as_nanos() as u64
+        {
+            self.monitor.raise(Trip::Delay {
+                what: "the link round trip (its lowest over the last 50 ms)",
+                delay_ms: floor as f64 * 1e-6,
+                limit_ms: limit.as_secs_f64() * 1e3,
+            });
+        }
+    }
+}
+
+/// The flight computer must protect the rig by itself (docs/rig-protocol.md §2): a watchdog
+/// no slower than `limits.max_fc_watchdog_ms`, reported in STATUS. A watchdog latched by an
+/// earlier run (or a runner that died) is released with RESET, and connecting waits until
+/// STATUS shows it released.
+fn check_watchdog(link: &mut LinkClient, cfg: &RigConfig) -> Result<()> {
+    let max = cfg.limits.max_fc_watchdog_ms as f64;
+    let Some(s) = link.latest() else { return Ok(()) };
+    let wd = s.status.watchdog_ms;
+    if !(wd.is_finite() && wd > 0.0) {
+        return Err(config_err(format!(
+            "the flight computer at {} reports no watchdog time in STATUS: a rig must neutralise its \
+             surfaces and stop the gust by itself within {max} ms (limits.max_fc_watchdog_ms) when hssv goes silent",
+            link.peer()
+        )));
+    }
+    if wd > max {
+        return Err(config_err(format!(
+            "the flight computer's watchdog is {wd} ms, slower than the {max} ms allowed (limits.max_fc_watchdog_ms)"
+        )));
+    }
+    let deadline = Instant::now() + Duration::from_millis(cfg.link.connect_timeout_ms);
+    while link.latest().is_some_and(|s| s.status.status & fc_status::WATCHDOG != 0) {
+        if Instant::now() >= deadline {
+            return Err(config_err(format!(
+                "the flight computer's watchdog stayed latched after RESET for {} ms",
+                cfg.link.connect_timeout_ms
+            )));
+        }
+        link.send(Message::Reset(Reset { t_s: f64::NAN }));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(())
+}
+
+impl TransducerBackend for RigBackend {
+    /// Servo mode: sends the command to the servo controller. Flight-computer mode: the
+    /// flight computer commands the surfaces itself; a heartbeat is sent instead.
+    fn command(&mut self, t: f64, cmd: Surfaces) {
+        if self.safed {
+            return;
+        }
+        // A command beyond the rig's limits is never sent: the monitor trips instead.
+        if self.monitor.command(t, cmd).is_err() {
+            self.safe_stop_now(t);
+            return;
+        }
+        match self.mode {
+            LinkMode::Servo => {
+                self.send(Message::ServoCommand(ServoCommand { t_s: t, cav: cmd.cav, fin: cmd.fin }))
+            }
+            LinkMode::FlightComputer => self.send(Message::Heartbeat(Heartbeat { t_s: t })),
+        }
+    }
+
+    /// Sends the gust setting; resent from `read` while the status does not confirm it.
+    fn set_gust(&mut self, t: f64, gust: Gust) {
+        if self.safed {
+            return;
+        }
+        self.gust = gust;
+        self.send_gust(t, Instant::now());
+    }
+
+    /// The newest record and link status (never waits); a heartbeat when one is due.
+    #[inline]
+    fn read(&mut self, t: f64) -> Reading {
+        let now = Instant::now();
+        if !self.safed && now.saturating_duration_since(self.last_sent) >= self.heartbeat {
+            self.send(Message::Heartbeat(Heartbeat { t_s: t }));
+        }
+        if let Some(s) = self.rdt.latest() {
+            self.record_at = Some(s.received);
+            let r = &mut self.reading;
+            if s.record.status != r.status {
+                let status = s.record.status;
+                r.status = status;
+                self.push(BackendEvent::Status { source: EventSource::Transducer, status });
+            }
+            self.reading.counts = s.record.counts;
+            let age = now.saturating_duration_since(s.received);
+            self.age_hist.add(age.as_secs_f64() * 1e6);
+            let stale = age > Duration::from_millis(self.limits.stale_ms);
+            match (stale, self.stale_since) {
+                (true, None) => {
+                    self.stale_since = Some(s.received);
+                    self.push(BackendEvent::Stale {
+                        source: EventSource::Transducer,
+                        age_s: age.as_secs_f64(),
+                    });
+                }
+                (false, Some(since)) => {
+                    self.stale_since = None;
+                    let gap_s = s.received.saturating_duration_since(since).as_secs_f64();
+                    self.push(BackendEvent::Resumed { source: EventSource::Transducer, gap_s });
+                }
+                _ => {}
+            }
+        }
+        if let Some(l) = self.link.latest() {
+            let st = l.status;
+            self.link_at = Some(l.received);
+            if l.rtt_ns > 0 && self.last_ack != Some(st.ack_sequence) {
+                self.last_ack = Some(st.ack_sequence);
+                self.rtt_hist.add(l.rtt_ns as f64 * 1e-3);
+                self.rtt_floor.add(now, l.rtt_ns);
+            }
+            self.reading.surfaces = Surfaces { cav: st.pos_cav, fin: st.pos_fin };
+            self.reading.gust_angle = st.gust_angle;
+            if st.status != self.fc_status {
+                self.fc_status = st.status;
+                self.push(BackendEvent::Status { source: EventSource::Link, status: st.status });
+            }
+            let age = now.saturating_duration_since(l.received);
+            let stale = age > Duration::from_millis(self.limits.link_stale_ms);
+            match (stale, self.link_stale_since) {
+                (true, None) => {
+                    self.link_stale_since = Some(l.received);
+                    self.push(BackendEvent::Stale { source: EventSource::Link, age_s: age.as_secs_f64() });
+                }
+                (false, Some(since)) => {
+                    self.link_stale_since = None;
+                    let gap_s = l.received.saturating_duration_since(since).as_secs_f64();
+                    self.push(BackendEvent::Resumed { source: EventSource::Link, gap_s });
+                }
+                _ => {}
+            }
+            let g = self.gust;
+            let differs = st.gust_on != g.on || (g.on && st.gust_frequency_hz != g.frequency_hz);
+            if differs && !self.safed && self.gust_sent_at.is_some_and(|at| now - at >= self.gust_retry) {
+                self.send_gust(t, now);
+            }
+        }
+        if self.limits.max_force_n.is_some() || self.limits.max_torque_nm.is_some() {
+            let w = self.mount.to_body(&self.reading.counts);
+            let (f, tq) = (w.force.norm(), w.torque.norm());
+            let over = self.limits.max_force_n.is_some_and(|m| f > m)
+                || self.limits.max_torque_nm.is_some_and(|m| tq > m);
+            if over && !self.overload {
+                self.push(BackendEvent::Overload { force_n: f, torque_nm: tq });
+            }
+            self.overload = over;
+        }
+        self.watch_transport(now);
+        self.reading
+    }
+
+    /// The safety monitor on the newest reading: record and status ages, saturation,
+    /// status words, overload (untared); a command refused earlier is reported here too.
+    #[inline]
+    fn check(&mut self, _t: f64) -> Option<Trip> {
+        let now = Instant::now();
+        let age = |at: Option<Instant>| at.map_or(Duration::MAX, |a| now.saturating_duration_since(a));
+        let inputs = Inputs {
+            record_age: age(self.record_at),
+            link_age: age(self.link_at),
+            counts: self.reading.counts,
+            transducer_status: self.reading.status,
+            link_status: self.fc_status,
+            wrench: self.mount.to_body(&self.reading.counts),
+            checksum_errors: self.link.stats().checksum_errors,
+        };
+        self.monitor.check(&inputs)
+    }
+
+    fn safe_stop(&mut self, t: f64) {
+        self.safe_stop_now(t);
+    }
+
+    fn drain_events(&mut self, out: &mut dyn FnMut(BackendEvent)) {
+        for e in self.pending.iter_mut().take(self.n_pending) {
+            if let Some(e) = e.take() {
+                out(e);
+            }
+        }
+        self.n_pending = 0;
+        let (r, l) = (self.rdt.stats(), self.link.stats());
+        let (pr, pl) = (self.reported.rdt, self.reported.link);
+        let (tr, ln) = (EventSource::Transducer, EventSource::Link);
+        let deltas = [
+            (r.lost.saturating_sub(pr.lost), BackendEvent::Lost { source: tr, count: 0 }),
+            (r.reordered.saturating_sub(pr.reordered), BackendEvent::Reordered { source: tr, count: 0 }),
+            (r.duplicated.saturating_sub(pr.duplicated), BackendEvent::Duplicated { source: tr, count: 0 }),
+            (r.malformed.saturating_sub(pr.malformed), BackendEvent::Malformed { source: tr, count: 0 }),
+            (r.starts_sent.saturating_sub(pr.starts_sent), BackendEvent::StartRetries { count: 0 }),
+            (l.lost.saturating_sub(pl.lost), BackendEvent::Lost { source: ln, count: 0 }),
+            (l.reordered.saturating_sub(pl.reordered), BackendEvent::Reordered { source: ln, count: 0 }),
+            (l.duplicated.saturating_sub(pl.duplicated), BackendEvent::Duplicated { source: ln, count: 0 }),
+            (l.malformed.saturating_sub(pl.malformed), BackendEvent::Malformed { source: ln, count: 0 }),
+            (l.checksum_errors.saturating_sub(pl.checksum_errors), BackendEvent::ChecksumErrors { count: 0 }),
+        ];
+        for (n, e) in deltas {
+            if n == 0 {
+                continue;
+            }
+            out(match e {
+                BackendEvent::Lost { source, .. } => BackendEvent::Lost { source, count: n },
+                BackendEvent::Reordered { source, .. } => BackendEvent::Reordered { source, count: n },
+                BackendEvent::Duplicated { source, .. } => BackendEvent::Duplicated { source, count: n },
+                BackendEvent::Malformed { source, .. } => BackendEvent::Malformed { source, count: n },
+                BackendEvent::StartRetries { .. } => BackendEvent::StartRetries { count: n },
+                _ => BackendEvent::ChecksumErrors { count: n },
+            });
+        }
+        let sat = r.saturated_records.saturating_sub(pr.saturated_records);
+        if sat > 0 {
+            out(BackendEvent::Saturated { count: sat, counts: self.rdt.last_saturated() });
+        }
+        // A stream that stopped altogether: `read` only sees ages of records that arrived.
+        if self.stale_since.is_none()
+            && let Some(at) = self.rdt.last_record_at()
+        {
+            let age = at.elapsed();
+            if age > Duration::from_millis(self.limits.stale_ms) {
+                self.stale_since = Some(at);
+                out(BackendEvent::Stale { source: EventSource::Transducer, age_s: age.as_secs_f64() });
+            }
+        }
+        self.reported = Reported { rdt: r, link: l };
+    }
+}
+
+/// However a rig run ends (finished, refused, error, panic): surfaces to neutral, gust off.
+impl Drop for RigBackend {
+    fn drop(&mut self) {
+        self.safe_stop_now(f64::NAN);
+    }
+}
+
+/// Reads the box's active calibration from its configuration page and refuses, with both
+/// sets of figures, when it does not scale counts as the mount (the vehicle file, or the
+/// rig's overrides) does: forces decoded with the wrong counts per unit would fly the
+/// vehicle on wrong loads without any other check noticing.
+pub fn check_calibration(cfg: &RigConfig, mount: &Mount) -> Result<crate::netft_http::ConfigPage> {
+    let addr = cfg.transducer_http_addr()?;
+    let timeout = Duration::from_millis(cfg.transducer.connect_timeout_ms);
+    let page = crate::netft_http::read_config(addr, timeout)?;
+    let (cpf, cpt) = (page.counts_per_newton()?, page.counts_per_newton_metre()?);
+    let differs = |a: f64, b: f64| (a - b).abs() > 1e-6 * a.abs().max(b.abs());
+    if differs(cpf, mount.counts_per_force) || differs(cpt, mount.counts_per_torque) {
+        let overridden =
+            cfg.transducer.counts_per_force.is_some() || cfg.transducer.counts_per_torque.is_some();
+        let source = if overridden { "the rig's [transducer] overrides" } else { "the vehicle file" };
+        return Err(model::error::config_err(format!(
+            "rig: refused: the Net F/T at {addr} reports calibration #{} ({}) with {} counts/{} = {cpf} counts/N \
+             and {} counts/{} = {cpt} counts/N m, but {source} says counts_per_force = {} and \
+             counts_per_torque = {}; select the matching calibration on the box or correct the file",
+            page.calibration_index,
+            page.calibration_serial,
+            page.counts_per_force,
+            page.force_unit,
+            page.counts_per_torque,
+            page.torque_unit,
+            mount.counts_per_force,
+            mount.counts_per_torque,
+        )));
+    }
+    Ok(page)
+}

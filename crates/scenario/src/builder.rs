@@ -1,0 +1,771 @@
+//! The plan under construction while a script runs: a clock, the current reference,
+//! and checks of every call's arguments. `finish` turns it into a [`Plan`].
+
+use crate::montecarlo::{Dist, sample_table};
+use plan::{
+    Action, Assertion, Backend, BoundOp, Comparison, Event, Expectation, Loc, Plan, SWEEP_CONFIG_KEYS, Scope,
+    Signal, SignalBound, SurfaceName, Sweep, SweepAxis, SweepTable, TableKind, Tolerance, Window,
+    check_override, is_param_name, metric_info, metric_name_list,
+};
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// A failure while building: the message, and where the script asked for it.
+pub(crate) type Failure = (Option<Loc>, String);
+
+/// Hard caps that keep a script's plan finite (hardware limits come later, in validation).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BuildCaps {
+    pub max_events: usize,
+    pub max_sweep_points: usize,
+}
+
+/// A `monte_carlo(n, …)` call: the count, each setting's distribution, where it was called.
+type MonteCarloCall = (usize, Vec<(String, Dist)>, Loc);
+
+/// The mutable state behind the script's functions.
+pub(crate) struct PlanBuilder {
+    plan: Plan,
+    caps: BuildCaps,
+    clock_s: f64,
+    theta_ref: f64,
+    gust_on: bool,
+    axes: Vec<(SweepAxis, Loc)>,
+    /// Paired sweeps (`sweep_zip`), in script order.
+    tables: Vec<(SweepTable, Loc)>,
+    /// `monte_carlo(n, …)`: sampled in `finish`, once the plan's seed is known.
+    monte_carlo: Option<MonteCarloCall>,
+    /// The values `param` returns in this evaluation (a sweep point's), and where each
+    /// parameter was declared.
+    bindings: BTreeMap<String, Value>,
+    params_at: Vec<(String, Loc)>,
+    param_defaults: BTreeMap<String, Value>,
+    /// Where `tunnel_speed` and each `set` were called, for conflict messages.
+    speed_at: Option<Loc>,
+    set_at: Vec<(String, Loc)>,
+    segment_at: Vec<(String, Loc)>,
+    /// Lines the script printed.
+    pub log: Vec<String>,
+}
+
+/// Rounds a time to whole nanoseconds so that sums of holds stay exact.
+fn round_ns(t: f64) -> f64 {
+    (t * 1e9).round() / 1e9
+}
+
+impl PlanBuilder {
+    pub(crate) fn new(name: &str, caps: BuildCaps) -> Self {
+        Self {
+            plan: Plan { name: name.to_string(), ..Plan::default() },
+            caps,
+            clock_s: 0.0,
+            theta_ref: 0.0,
+            gust_on: false,
+            axes: Vec::new(),
+            tables: Vec::new(),
+            monte_carlo: None,
+            bindings: BTreeMap::new(),
+            params_at: Vec::new(),
+            param_defaults: BTreeMap::new(),
+            speed_at: None,
+            set_at: Vec::new(),
+            segment_at: Vec::new(),
+            log: Vec::new(),
+        }
+    }
+
+    /// A builder whose `param` calls return `bindings` (one sweep point's parameters).
+    pub(crate) fn with_bindings(name: &str, caps: BuildCaps, bindings: BTreeMap<String, Value>) -> Self {
+        Self { bindings, ..Self::new(name, caps) }
+    }
+
+    /// The scenario clock, s.
+    pub(crate) fn now(&self) -> f64 {
+        self.clock_s
+    }
+
+    /// The current pitch reference, rad.
+    pub(crate) fn theta_ref(&self) -> f64 {
+        self.theta_ref
+    }
+
+    // ---- configuration ------------------------------------------------------------
+
+    pub(crate) fn vehicle(&mut self, name: String) -> Result<(), String> {
+        self.plan.config.vehicle = non_empty(name, "the vehicle preset or file")?;
+        Ok(())
+    }
+
+    pub(crate) fn controller(&mut self, name: String) -> Result<(), String> {
+        self.plan.config.controller = non_empty(name, "the controller preset or file")?;
+        Ok(())
+    }
+
+    pub(crate) fn backend(&mut self, name: &str) -> Result<(), String> {
+        self.plan.config.backend = Backend::parse(name)?;
+        Ok(())
+    }
+
+    pub(crate) fn record(&mut self, policy: &str) -> Result<(), String> {
+        self.plan.config.record = Some(plan::RecordPolicy::parse(policy)?);
+        Ok(())
+    }
+
+    pub(crate) fn trim(&mut self, mode: &str) -> Result<(), String> {
+        self.plan.config.trim = mode.parse().map_err(|e: model::Error| e.to_string())?;
+        Ok(())
+    }
+
+    pub(crate) fn describe(&mut self, text: String) {
+        self.plan.description = Some(text);
+    }
+
+    pub(crate) fn tunnel_speed(&mut self, v: f64, at: Loc) -> Result<(), String> {
+        positive(v, "the tunnel speed (m/s)")?;
+        self.plan.config.tunnel_speed_m_s = Some(v);
+        self.speed_at = Some(at);
+        Ok(())
+    }
+
+    pub(crate) fn seed(&mut self, v: f64) -> Result<(), String> {
+        self.plan.config.seed = seed_of(v)?;
+        Ok(())
+    }
+
+    pub(crate) fn record_rate(&mut self, hz: f64) -> Result<(), String> {
+        positive(hz, "the recording rate (Hz)")?;
+        self.plan.config.record_rate_hz = hz;
+        Ok(())
+    }
+
+    pub(crate) fn set(&mut self, name: String, value: Value, at: Loc) -> Result<(), String> {
+        check_override(&name, &value)?;
+        self.set_at.retain(|(n, _)| *n != name);
+        self.set_at.push((name.clone(), at));
+        self.plan.config.overrides.insert(name, value);
+        Ok(())
+    }
+
+    /// Declares a script parameter and returns its value in this evaluation: the sweep
+    /// point's, or `default`.
+    pub(crate) fn param(&mut self, name: String, default: Value, at: Loc) -> Result<Value, String> {
+        let ident = name.chars().next().is_some_and(|c| c.is_ascii_lowercase() || c == '_')
+            && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+        if !ident || !is_param_name(&name) {
+            return Err(format!(
+                "a parameter's name is a plain lower-case name like \"gust_hz\" (not {}), got '{name}'",
+                SWEEP_CONFIG_KEYS
+                    .iter()
+                    .chain(["a dotted override"].iter())
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        if matches!(default, Value::Null | Value::Object(_)) {
+            return Err(format!("the default of parameter '{name}' must be a number, bool, string or list"));
+        }
+        if let Some((_, first)) = self.params_at.iter().find(|(n, _)| *n == name) {
+            return Err(format!("parameter '{name}' is already declared at {first}"));
+        }
+        self.params_at.push((name.clone(), at));
+        self.param_defaults.insert(name.clone(), default.clone());
+        let value = self.bindings.get(&name).cloned().unwrap_or(default);
+        self.plan.params.insert(name, value.clone());
+        Ok(value)
+    }
+
+    // ---- timeline -----------------------------------------------------------------
+
+    /// Advances the clock by `s` seconds (hold and settle).
+    pub(crate) fn hold(&mut self, s: f64) -> Result<(), String> {
+        non_negative(s, "the time (s)")?;
+        self.clock_s = round_ns(self.clock_s + s);
+        Ok(())
+    }
+
+    fn push(&mut self, action: Action, at: Loc) -> Result<(), String> {
+        if self.plan.timeline.events.len() >= self.caps.max_events {
+            return Err(format!("the scenario has more than {} events", self.caps.max_events));
+        }
+        self.plan.timeline.events.push(Event { t_s: self.clock_s, action, at: Some(at) });
+        Ok(())
+    }
+
+    /// Warns when an angle reads like degrees given as radians: larger than
+    /// [`LOOKS_LIKE_DEGREES_RAD`] and not a whole tenth of a degree (what `deg(x)` gives).
+    fn check_radians(&mut self, what: &str, rad: f64, at: &Loc) {
+        if looks_like_degrees(rad) {
+            let d = rad.to_degrees();
+            self.warn(
+                at,
+                format!(
+                    "{what} {rad} rad is {d:.2}°: angles are radians; if you meant {rad}°, write deg({rad})"
+                ),
+            );
+        }
+    }
+
+    fn warn(&mut self, at: &Loc, message: String) {
+        if !self.plan.warnings.iter().any(|w| w.message == message) {
+            self.plan.warnings.push(plan::Violation { at: Some(at.clone()), message });
+        }
+    }
+
+    pub(crate) fn pitch_to(&mut self, rad: f64, at: Loc) -> Result<(), String> {
+        self.closed_loop_only()?;
+        self.check_radians("the pitch reference", rad, &at);
+        self.theta_ref = rad;
+        self.push(Action::PitchRef { theta_ref_rad: rad }, at)
+    }
+
+    /// A ramp from the current reference; the clock advances by its duration.
+    pub(crate) fn ramp_to(&mut self, rad: f64, s: f64, at: Loc) -> Result<(), String> {
+        self.closed_loop_only()?;
+        positive(s, "the ramp duration (s)")?;
+        self.check_radians("the ramp's end", rad, &at);
+        let from = self.theta_ref;
+        self.push(Action::PitchRamp { from_rad: from, to_rad: rad, duration_s: s }, at)?;
+        self.theta_ref = rad;
+        self.hold(s)
+    }
+
+    pub(crate) fn gust_on(&mut self, freq_hz: f64, amplitude: Option<f64>, at: Loc) -> Result<(), String> {
+        positive(freq_hz, "the gust frequency (Hz)")?;
+        if let Some(a) = amplitude {
+            non_negative(a, "the gust amplitude (rad)")?;
+        }
+        self.gust_on = true;
+        self.push(Action::GustOn { freq_hz, amplitude_rad: amplitude }, at)
+    }
+
+    pub(crate) fn gust_off(&mut self, at: Loc) -> Result<(), String> {
+        if !self.gust_on {
+            return Err("the gust generator is not on".into());
+        }
+        self.gust_on = false;
+        self.push(Action::GustOff, at)
+    }
+
+    pub(crate) fn fin_offset(&mut self, rad: f64, at: Loc) -> Result<(), String> {
+        finite(rad, "the fin deflection (rad)")?;
+        self.push(Action::FinOffset { offset_rad: rad }, at)
+    }
+
+    // ---- open loop (characterisation, paper §III-D/E) ------------------------------
+
+    /// No controller in the loop from here on: the surfaces follow `cav_to`, `fin_to`, ….
+    pub(crate) fn open_loop(&mut self) -> Result<(), String> {
+        if self
+            .plan
+            .timeline
+            .events
+            .iter()
+            .any(|e| matches!(e.action, Action::PitchRef { .. } | Action::PitchRamp { .. }))
+        {
+            return Err("open_loop() must come before any pitch reference".into());
+        }
+        self.plan.timeline.open_loop = true;
+        Ok(())
+    }
+
+    fn closed_loop_only(&self) -> Result<(), String> {
+        if self.plan.timeline.open_loop {
+            return Err("the plan is open loop (open_loop()): no controller follows a pitch reference".into());
+        }
+        Ok(())
+    }
+
+    fn open_loop_only(&self) -> Result<(), String> {
+        if !self.plan.timeline.open_loop {
+            return Err("surface commands need an open-loop plan: call open_loop() first".into());
+        }
+        Ok(())
+    }
+
+    /// The open-loop command of one surface jumps to `rad` (relative to trim).
+    pub(crate) fn surface_to(&mut self, surface: SurfaceName, rad: f64, at: Loc) -> Result<(), String> {
+        self.open_loop_only()?;
+        match surface {
+            SurfaceName::Cav => {
+                finite(rad, "the cavitator deflection (rad)")?;
+                self.push(Action::CavTo { rad }, at)
+            }
+            SurfaceName::Fin => self.fin_offset(rad, at),
+        }
+    }
+
+    /// A sine of `cycles` whole cycles around the surface's level; the clock advances by its length.
+    pub(crate) fn surface_sine(
+        &mut self,
+        surface: SurfaceName,
+        amplitude_rad: f64,
+        freq_hz: f64,
+        cycles: f64,
+        at: Loc,
+    ) -> Result<(), String> {
+        self.open_loop_only()?;
+        non_negative(amplitude_rad, "the amplitude (rad)")?;
+        positive(freq_hz, "the frequency (Hz)")?;
+        positive(cycles, "the number of cycles")?;
+        if cycles.fract() != 0.0 {
+            return Err(format!("the number of cycles must be whole, got {cycles}"));
+        }
+        self.push(Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles }, at)?;
+        self.hold(cycles / freq_hz)
+    }
+
+    /// `levels` equal steps of a surface's command from `from` to `to`, each held `hold_s`.
+    pub(crate) fn surface_staircase(
+        &mut self,
+        surface: SurfaceName,
+        from: f64,
+        to: f64,
+        levels: f64,
+        hold_s: f64,
+        at: Loc,
+    ) -> Result<(), String> {
+        self.open_loop_only()?;
+        positive(hold_s, "the hold time (s)")?;
+        if !(levels.fract() == 0.0 && levels >= 2.0) {
+            return Err(format!("a staircase needs a whole number of levels >= 2, got {levels}"));
+        }
+        let n = levels as usize;
+        for i in 0..n {
+            let x = from + (to - from) * i as f64 / (n - 1) as f64;
+            self.surface_to(surface, x, at.clone())?;
+            self.hold(hold_s)?;
+        }
+        Ok(())
+    }
+
+    pub(crate) fn segment(&mut self, label: String, at: Loc) -> Result<(), String> {
+        let label = non_empty(label, "the segment label")?;
+        if let Some((_, first)) = self.segment_at.iter().find(|(l, _)| *l == label) {
+            return Err(format!("segment '{label}' was already started at {first}"));
+        }
+        self.segment_at.push((label.clone(), at.clone()));
+        self.push(Action::Segment { label }, at)
+    }
+
+    // ---- expectations -------------------------------------------------------------
+
+    pub(crate) fn expect(
+        &mut self,
+        scope: Option<String>,
+        metric: String,
+        comparison: Comparison,
+        at: Loc,
+    ) -> Result<(), String> {
+        let Some(info) = metric_info(&metric) else {
+            let names: Vec<&str> = plan::METRIC_NAMES.iter().map(|m| m.name).collect();
+            let hint = crate::suggest::did_you_mean(&metric, &names)
+                .map_or(String::new(), |s| format!("did you mean '{s}'? "));
+            return Err(format!("unknown metric '{metric}' ({hint}known: {})", metric_name_list()));
+        };
+        // A bound that is deg(x) of a round x is a degree bound converted twice.
+        let bounds = match comparison {
+            Comparison::Lt { bound }
+            | Comparison::Le { bound }
+            | Comparison::Gt { bound }
+            | Comparison::Ge { bound } => {
+                vec![bound]
+            }
+            Comparison::Near { value, tolerance } => match tolerance {
+                plan::Tolerance::Abs(t) => vec![value, t],
+                plan::Tolerance::Pct(_) => vec![value],
+            },
+        };
+        if info.unit.starts_with("deg") && bounds.iter().any(|b| is_deg_of_round(*b)) {
+            self.warn(
+                &at,
+                format!(
+                    "{metric} is in {} already: the bound looks like deg(…) of a round number; write the degrees",
+                    info.unit
+                ),
+            );
+        }
+        let scope = scope.map_or(Scope::Run, Scope::Segment);
+        self.plan.expectations.push(Expectation { metric, comparison, scope, at: Some(at) });
+        Ok(())
+    }
+
+    /// A `Near` comparison; `unit` is "" (absolute) or "%".
+    pub(crate) fn near(value: f64, tol: f64, unit: &str) -> Result<Comparison, String> {
+        non_negative(tol, "the tolerance")?;
+        let tolerance = match unit {
+            "" | "abs" => Tolerance::Abs(tol),
+            "%" | "pct" => Tolerance::Pct(tol),
+            other => return Err(format!("the tolerance unit must be \"%\" or \"abs\", got \"{other}\"")),
+        };
+        Ok(Comparison::Near { value, tolerance })
+    }
+
+    pub(crate) fn assert(
+        &mut self,
+        signal: &str,
+        op: &str,
+        value: f64,
+        window: Window,
+        at: Loc,
+    ) -> Result<(), String> {
+        let signal = Signal::parse(signal)?;
+        let op = BoundOp::parse(op)?;
+        match &window {
+            Window::Between { from_s, to_s } => {
+                non_negative(*from_s, "the window start (s)")?;
+                if to_s <= from_s {
+                    return Err(format!("the window ends ({to_s} s) before it starts ({from_s} s)"));
+                }
+            }
+            Window::Segment { after_s, .. } => {
+                non_negative(*after_s, "the delay after the segment start (s)")?
+            }
+            Window::EachStep { after_s, for_s } => {
+                non_negative(*after_s, "the delay after each step (s)")?;
+                if let Some(d) = for_s {
+                    positive(*d, "the window length (s)")?;
+                }
+            }
+            Window::Run => {}
+        }
+        self.plan.assertions.push(Assertion {
+            signal,
+            bound: SignalBound { op, value },
+            window,
+            at: Some(at),
+        });
+        Ok(())
+    }
+
+    // ---- sweeps -------------------------------------------------------------------
+
+    pub(crate) fn sweep(&mut self, name: String, values: Vec<Value>, at: Loc) -> Result<(), String> {
+        if values.is_empty() {
+            return Err(format!("the sweep of '{name}' has no values"));
+        }
+        for v in &values {
+            match name.as_str() {
+                "seed" => {
+                    seed_of(v.as_f64().ok_or("seed values must be integers")?)?;
+                    if !v.is_u64() {
+                        return Err(format!("seed values must be integers >= 0, got {v}"));
+                    }
+                }
+                "tunnel_speed" => {
+                    positive(
+                        v.as_f64().ok_or("tunnel_speed values must be numbers")?,
+                        "the tunnel speed (m/s)",
+                    )?;
+                }
+                // A parameter: checked against the declarations in `finish` (a script may
+                // declare it after sweeping it).
+                n if is_param_name(n) => {
+                    if matches!(v, Value::Null | Value::Object(_)) {
+                        return Err(format!(
+                            "values of parameter '{name}' must be numbers, bools, strings or lists"
+                        ));
+                    }
+                }
+                _ => check_override(&name, v)?,
+            }
+        }
+        self.check_not_swept(&name)?;
+        let points = self.point_count().saturating_mul(values.len());
+        if points > self.caps.max_sweep_points {
+            return Err(format!(
+                "the sweep would have {points} points, more than {}",
+                self.caps.max_sweep_points
+            ));
+        }
+        self.axes.push((SweepAxis { name, values }, at));
+        Ok(())
+    }
+
+    /// Warns on `settles_within` tolerances that read like degrees, or that are not
+    /// smaller than a step they judge (such a check always holds).
+    fn tolerance_warnings(&mut self) {
+        let mut found: Vec<(Loc, String)> = Vec::new();
+        let smallest = self
+            .plan
+            .timeline
+            .steps
+            .iter()
+            .map(|s| ((s.to_rad - s.from_rad).abs(), s.t_s))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        for a in &self.plan.assertions {
+            let (Window::EachStep { .. }, Signal::ThetaErr, Some(at)) = (&a.window, a.signal, &a.at) else {
+                continue;
+            };
+            let tol = a.bound.value;
+            if looks_like_degrees(tol) {
+                found.push((
+                    at.clone(),
+                    format!("the tolerance {tol} rad is {:.2}°: tolerances are radians; write deg({tol}) for {tol}°", tol.to_degrees()),
+                ));
+            } else if let Some((step, t)) = smallest.filter(|(s, _)| tol >= *s) {
+                found.push((
+                    at.clone(),
+                    format!(
+                        "the tolerance {:.3}° is not smaller than the {:.3}° step at {t} s: the check always holds there",
+                        tol.to_degrees(),
+                        step.to_degrees()
+                    ),
+                ));
+            }
+        }
+        for (at, m) in found {
+            self.warn(&at, m);
+        }
+    }
+
+    /// Points of the sweep so far.
+    fn point_count(&self) -> usize {
+        let axes = self.axes.iter().fold(1usize, |n, (a, _)| n.saturating_mul(a.values.len()));
+        let tables = self.tables.iter().fold(axes, |n, (t, _)| n.saturating_mul(t.rows.len()));
+        self.monte_carlo.as_ref().map_or(tables, |(k, _, _)| tables.saturating_mul(*k))
+    }
+
+    fn check_not_swept(&self, name: &str) -> Result<(), String> {
+        let axis = self.axes.iter().find(|(a, _)| a.name == name).map(|(_, at)| at);
+        let table = self.tables.iter().find(|(t, _)| t.names.iter().any(|n| n == name)).map(|(_, at)| at);
+        let mc = self
+            .monte_carlo
+            .as_ref()
+            .filter(|(_, d, _)| d.iter().any(|(n, _)| n == name))
+            .map(|(_, _, at)| at);
+        match axis.or(table).or(mc) {
+            Some(first) => Err(format!("'{name}' is already swept at {first}")),
+            None => Ok(()),
+        }
+    }
+
+    /// A paired sweep: the i-th values of every list make point i (the lists are as long
+    /// as each other); it multiplies with the other sweeps like one axis.
+    pub(crate) fn sweep_zip(&mut self, lists: Vec<(String, Vec<Value>)>, at: Loc) -> Result<(), String> {
+        let Some(len) = lists.first().map(|(_, v)| v.len()) else {
+            return Err("the paired sweep is empty".into());
+        };
+        if let Some((n, v)) = lists.iter().find(|(_, v)| v.len() != len) {
+            let first = &lists[0].0;
+            return Err(format!(
+                "'{n}' has {} values but '{first}' has {len}: paired lists are as long as each other",
+                v.len()
+            ));
+        }
+        let points = self.point_count().saturating_mul(len);
+        if points > self.caps.max_sweep_points {
+            return Err(format!(
+                "the sweep would have {points} points, more than {}",
+                self.caps.max_sweep_points
+            ));
+        }
+        // The same checks as one axis each, on a throw-away copy.
+        let mut probe = PlanBuilder::new("probe", self.caps);
+        for (n, v) in &lists {
+            self.check_not_swept(n)?;
+            probe.sweep(n.clone(), v.clone(), at.clone())?;
+        }
+        let names: Vec<String> = lists.iter().map(|(n, _)| n.clone()).collect();
+        let rows = (0..len).map(|i| lists.iter().map(|(_, v)| v[i].clone()).collect()).collect();
+        self.tables.push((SweepTable { kind: TableKind::Zip, names, rows, sources: Vec::new() }, at));
+        Ok(())
+    }
+
+    /// Monte Carlo: `n` samples of the named settings, drawn in `finish` from the plan's
+    /// seed; each sample also gets a seed of its own.
+    pub(crate) fn monte_carlo(&mut self, n: f64, dists: Vec<(String, Dist)>, at: Loc) -> Result<(), String> {
+        if let Some((_, _, first)) = &self.monte_carlo {
+            return Err(format!(
+                "monte_carlo is already called at {first}: give all its settings in one map"
+            ));
+        }
+        if !(n.fract() == 0.0 && n >= 1.0) {
+            return Err(format!("the number of samples must be a whole number >= 1, got {n}"));
+        }
+        let n = n as usize;
+        if dists.is_empty() {
+            return Err(
+                "monte_carlo needs at least one setting to draw, like #{ \"vehicle.iyy\": normal_rel(0.05) }"
+                    .into(),
+            );
+        }
+        let points = self.point_count().saturating_mul(n);
+        if points > self.caps.max_sweep_points {
+            return Err(format!(
+                "the sweep would have {points} points, more than {}",
+                self.caps.max_sweep_points
+            ));
+        }
+        for (name, d) in &dists {
+            self.check_not_swept(name)?;
+            match name.as_str() {
+                "seed" => {
+                    return Err("monte_carlo draws a seed for every sample itself: do not draw 'seed'".into());
+                }
+                "tunnel_speed" if d.is_relative() => {
+                    return Err("tunnel_speed: use an absolute distribution, like uniform(4.2, 4.6)".into());
+                }
+                "tunnel_speed" => {}
+                n if is_param_name(n) => {}
+                _ => check_override(name, &plan::scaled(1.0))?,
+            }
+        }
+        self.check_not_swept("seed")?;
+        self.monte_carlo = Some((n, dists, at));
+        Ok(())
+    }
+
+    // ---- the end ------------------------------------------------------------------
+
+    /// The finished plan, or the first problem found in it (in script order).
+    pub(crate) fn finish(mut self) -> Result<(Plan, Vec<String>), Failure> {
+        if self.clock_s <= 0.0 {
+            return Err((
+                None,
+                "the scenario lasts 0 s: give it a duration with hold(seconds) or settle(seconds)".into(),
+            ));
+        }
+        let tl = &mut self.plan.timeline;
+        tl.duration_s = self.clock_s;
+        tl.derive();
+        let mut problems: Vec<Failure> = Vec::new();
+        for seg in &tl.segments {
+            if seg.end_s - seg.start_s <= plan::TIME_EPS_S {
+                let at = self.segment_at.iter().find(|(l, _)| *l == seg.label).map(|(_, a)| a.clone());
+                problems.push((
+                    at,
+                    format!("segment '{}' has no time in it (hold after starting it)", seg.label),
+                ));
+            }
+        }
+        if self.gust_on {
+            let at =
+                self.plan.timeline.events.iter().rev().find(|e| matches!(e.action, Action::GustOn { .. }));
+            let at = at.and_then(|e| e.at.clone()).unwrap_or(Loc { line: 0, column: 0, module: None });
+            self.warn(&at, "the gust is still on at the end of the run: end it with gust_off()".into());
+        }
+        self.tolerance_warnings();
+        let tl = &self.plan.timeline;
+        let known: Vec<&str> = tl.segments.iter().map(|s| s.label.as_str()).collect();
+        let unknown = |label: &str| {
+            let list = if known.is_empty() { "none".to_string() } else { known.join("', '") };
+            let hint = crate::suggest::did_you_mean(label, &known)
+                .map_or(String::new(), |s| format!(" did you mean '{s}'?"));
+            format!("unknown segment '{label}' (the scenario has: '{list}'){hint}")
+        };
+        for x in &self.plan.expectations {
+            if let Scope::Segment(label) = &x.scope
+                && !known.contains(&label.as_str())
+            {
+                problems.push((x.at.clone(), unknown(label)));
+            }
+        }
+        for a in &self.plan.assertions {
+            if let Window::Segment { label, .. } = &a.window
+                && !known.contains(&label.as_str())
+            {
+                problems.push((a.at.clone(), unknown(label)));
+            }
+        }
+        for (axis, at) in &self.axes {
+            if let Some((_, set_at)) = self.set_at.iter().find(|(n, _)| *n == axis.name) {
+                problems
+                    .push((Some(at.clone()), format!("'{}' is both set (at {set_at}) and swept", axis.name)));
+            }
+        }
+        let speed_set = self.set_at.iter().find(|(n, _)| n == "vehicle.speed").map(|(_, a)| a.clone());
+        let speed_swept = self.axes.iter().find(|(a, _)| a.name == "vehicle.speed").map(|(_, a)| a.clone());
+        let speed_axis = self.axes.iter().find(|(a, _)| a.name == "tunnel_speed").map(|(_, a)| a.clone());
+        let tunnel = self.speed_at.clone().or(speed_axis);
+        if let (Some(t), Some(v)) = (tunnel, speed_set.or(speed_swept)) {
+            problems.push((
+                Some(v),
+                format!("vehicle.speed conflicts with the tunnel speed given at {t}; use one"),
+            ));
+        }
+        let swept = self
+            .axes
+            .iter()
+            .map(|(a, at)| (&a.name, at))
+            .chain(self.tables.iter().flat_map(|(t, at)| t.names.iter().map(move |n| (n, at))));
+        let mc_names = self.monte_carlo.iter().flat_map(|(_, d, at)| d.iter().map(move |(n, _)| (n, at)));
+        for (name, at) in swept.chain(mc_names) {
+            if is_param_name(name) && !self.params_at.iter().any(|(p, _)| p == name) {
+                let declared: Vec<&str> = self.params_at.iter().map(|(p, _)| p.as_str()).collect();
+                let hint = crate::suggest::did_you_mean(name, &declared)
+                    .map_or(String::new(), |s| format!(" (did you mean '{s}'?)"));
+                problems.push((
+                    Some(at.clone()),
+                    format!(
+                        "'{name}' is neither a parameter of the script{hint} nor a setting: declare it with \
+                         param(\"{name}\", default), or sweep a dotted override (vehicle.…, controller.…, \
+                         backend.…) or one of: {}",
+                        SWEEP_CONFIG_KEYS.join(", ")
+                    ),
+                ));
+            }
+        }
+        let mut tables: Vec<SweepTable> = self.tables.iter().map(|(t, _)| t.clone()).collect();
+        if let Some((n, dists, at)) = &self.monte_carlo {
+            match sample_table(*n, dists, self.plan.config.seed, &self.param_defaults) {
+                Ok(t) => tables.push(t),
+                Err(e) => problems.push((Some(at.clone()), e)),
+            }
+        }
+        if !self.axes.is_empty() || !tables.is_empty() {
+            let axes: Vec<SweepAxis> = self.axes.iter().map(|(a, _)| a.clone()).collect();
+            let first = self.axes.first().map(|(_, at)| at).or(self.tables.first().map(|(_, at)| at));
+            let first = first.or(self.monte_carlo.as_ref().map(|(_, _, at)| at)).cloned();
+            match Sweep::product(axes, tables, self.caps.max_sweep_points) {
+                Ok(s) => self.plan.sweep = Some(s),
+                Err(e) => problems.push((first, e.to_string())),
+            }
+        }
+        problems.sort_by_key(|(at, _)| at.as_ref().map(|l| (l.module.is_some(), l.line, l.column)));
+        match problems.into_iter().next() {
+            Some(p) => Err(p),
+            None => Ok((self.plan, self.log)),
+        }
+    }
+}
+
+/// Above this a pitch or tolerance in radians (about 9.7°) is unusual for a tunnel-scale test.
+const LOOKS_LIKE_DEGREES_RAD: f64 = 0.17;
+
+/// Whether `rad` is larger than a tunnel-scale angle and not what `deg(x)` of a whole tenth
+/// of a degree gives.
+fn looks_like_degrees(rad: f64) -> bool {
+    rad.abs() > LOOKS_LIKE_DEGREES_RAD && !is_deg_of_round(rad)
+}
+
+/// Whether `x` is `deg(d)` of a d that is a whole tenth (and `x` itself is not round).
+fn is_deg_of_round(x: f64) -> bool {
+    let d = x.to_degrees() * 10.0;
+    let round = |v: f64| (v - v.round()).abs() < 1e-6;
+    x != 0.0 && round(d) && !round(x * 10.0)
+}
+
+fn non_empty(s: String, what: &str) -> Result<String, String> {
+    if s.trim().is_empty() { Err(format!("{what} must not be empty")) } else { Ok(s) }
+}
+
+fn positive(x: f64, what: &str) -> Result<(), String> {
+    if x.is_finite() && x > 0.0 { Ok(()) } else { Err(format!("{what} must be > 0, got {x}")) }
+}
+
+fn finite(x: f64, what: &str) -> Result<(), String> {
+    if x.is_finite() { Ok(()) } else { Err(format!("{what} must be a finite number, got {x}")) }
+}
+
+fn non_negative(x: f64, what: &str) -> Result<(), String> {
+    if x.is_finite() && x >= 0.0 { Ok(()) } else { Err(format!("{what} must be >= 0, got {x}")) }
+}
+
+fn seed_of(v: f64) -> Result<u64, String> {
+    if v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v < 2f64.powi(63) {
+        Ok(v as u64)
+    } else {
+        Err(format!("the seed must be a whole number >= 0, got {v}"))
+    }
+}

@@ -1,0 +1,200 @@
+//! Monte Carlo in the language: the distributions a script draws settings from, and the
+//! table of samples drawn reproducibly from the plan's seed (scenarios/README.md,
+//! "Monte Carlo").
+
+use model::noise::Rng;
+use plan::{SweepTable, TableKind, is_param_name, scaled};
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// How far a normal draw may stray, in standard deviations, before it is drawn again.
+const NORMAL_TRUNCATION_SD: f64 = 3.0;
+
+/// A distribution of one setting.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum Dist {
+    /// Uniform on [lo, hi].
+    Uniform { lo: f64, hi: f64 },
+    /// Normal, truncated to mean ± 3 sd.
+    Normal { mean: f64, sd: f64 },
+    /// The nominal value times 1 + U(−r, r).
+    UniformRel { r: f64 },
+    /// The nominal value times 1 + N(0, sd), truncated to ± 3 sd.
+    NormalRel { sd: f64 },
+}
+
+impl Dist {
+    /// Reads a distribution map as the script's `uniform(…)`, `normal(…)`, … build it.
+    pub(crate) fn from_map(m: &BTreeMap<String, f64>, kind: &str) -> Result<Self, String> {
+        let get = |k: &str| m.get(k).copied().ok_or_else(|| format!("the {kind} distribution has no '{k}'"));
+        let d = match kind {
+            "uniform" => Dist::Uniform { lo: get("lo")?, hi: get("hi")? },
+            "normal" => Dist::Normal { mean: get("mean")?, sd: get("sd")? },
+            "uniform_rel" => Dist::UniformRel { r: get("r")? },
+            "normal_rel" => Dist::NormalRel { sd: get("sd")? },
+            other => {
+                return Err(format!(
+                    "unknown distribution '{other}' (known: uniform, normal, uniform_rel, normal_rel)"
+                ));
+            }
+        };
+        d.check().map(|()| d)
+    }
+
+    /// Refuses parameters that give no distribution or a non-positive relative factor.
+    pub(crate) fn check(&self) -> Result<(), String> {
+        match *self {
+            Dist::Uniform { lo, hi } if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
+                Err(format!("uniform(lo, hi) needs finite lo < hi, got {lo}, {hi}"))
+            }
+            Dist::Normal { mean, sd } if !(mean.is_finite() && sd.is_finite() && sd > 0.0) => {
+                Err(format!("normal(mean, sd) needs a finite mean and sd > 0, got {mean}, {sd}"))
+            }
+            Dist::UniformRel { r } if !(r > 0.0 && r < 1.0) => {
+                Err(format!("uniform_rel(r) needs 0 < r < 1 (a fraction: 0.1 is ±10%), got {r}"))
+            }
+            Dist::NormalRel { sd } if !(sd > 0.0 && sd * NORMAL_TRUNCATION_SD < 1.0) => Err(format!(
+                "normal_rel(sd) needs 0 < sd < {:.3} (a fraction: 0.05 is 5%; truncated at ±{NORMAL_TRUNCATION_SD} sd, \
+                 the factor stays > 0), got {sd}",
+                1.0 / NORMAL_TRUNCATION_SD
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    pub(crate) fn is_relative(&self) -> bool {
+        matches!(self, Dist::UniformRel { .. } | Dist::NormalRel { .. })
+    }
+
+    /// The distribution as a script writes it.
+    pub(crate) fn describe(&self) -> String {
+        match self {
+            Dist::Uniform { lo, hi } => format!("uniform({lo}, {hi})"),
+            Dist::Normal { mean, sd } => format!("normal({mean}, {sd})"),
+            Dist::UniformRel { r } => format!("uniform_rel({r})"),
+            Dist::NormalRel { sd } => format!("normal_rel({sd})"),
+        }
+    }
+
+    /// One draw: an absolute value, or the factor on the nominal value.
+    fn draw(&self, rng: &mut Rng) -> f64 {
+        match *self {
+            Dist::Uniform { lo, hi } => lo + (hi - lo) * rng.uniform(),
+            Dist::Normal { mean, sd } => mean + sd * truncated_normal(rng),
+            Dist::UniformRel { r } => 1.0 + r * (2.0 * rng.uniform() - 1.0),
+            Dist::NormalRel { sd } => 1.0 + sd * truncated_normal(rng),
+        }
+    }
+}
+
+/// A standard normal draw within ± [`NORMAL_TRUNCATION_SD`] (drawn again outside; the
+/// chance of even one redraw is 0.27%, and 64 in a row cannot happen in practice).
+fn truncated_normal(rng: &mut Rng) -> f64 {
+    for _ in 0..64 {
+        let z = rng.normal();
+        if z.abs() <= NORMAL_TRUNCATION_SD {
+            return z;
+        }
+    }
+    0.0
+}
+
+/// `n` samples of every named setting, and a seed per sample, from the plan's `seed`:
+/// the same script and seed give the same samples. A relative draw on a dotted override
+/// is stored as `{"scale": f}` (applied to the setting's own value when the run resolves
+/// its configuration); on a parameter it is its default times the factor.
+pub(crate) fn sample_table(
+    n: usize,
+    dists: &[(String, Dist)],
+    seed: u64,
+    param_defaults: &BTreeMap<String, Value>,
+) -> Result<SweepTable, String> {
+    let mut names: Vec<String> = vec!["seed".into()];
+    names.extend(dists.iter().map(|(n, _)| n.clone()));
+    let mut sources = vec!["one seed a sample, from the plan's seed".to_string()];
+    sources.extend(dists.iter().map(|(_, d)| d.describe()));
+    let mut rng = Rng::new(seed);
+    let mut rows = Vec::with_capacity(n);
+    for _ in 0..n {
+        let mut row = Vec::with_capacity(names.len());
+        row.push(Value::from(rng.next_u64() >> 1));
+        for (name, d) in dists {
+            let x = d.draw(&mut rng);
+            let v = if !d.is_relative() {
+                number(x)?
+            } else if is_param_name(name) {
+                let nominal = param_defaults.get(name).and_then(Value::as_f64).ok_or_else(|| {
+                    format!("'{name}': a relative distribution needs a parameter whose default is a number")
+                })?;
+                number(nominal * x)?
+            } else {
+                scaled(x)
+            };
+            row.push(v);
+        }
+        rows.push(row);
+    }
+    Ok(SweepTable { kind: TableKind::MonteCarlo, names, rows, sources })
+}
+
+fn number(x: f64) -> Result<Value, String> {
+    serde_json::Number::from_f64(x).map(Value::Number).ok_or_else(|| format!("a draw gave {x}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats(n: usize, d: Dist) -> (f64, f64, f64, f64) {
+        let t = sample_table(n, &[("vehicle.iyy".into(), d)], 7, &BTreeMap::new()).unwrap();
+        let xs: Vec<f64> = t.rows.iter().map(|r| plan::scale_of(&r[1]).or(r[1].as_f64()).unwrap()).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+        let min = xs.iter().cloned().fold(f64::INFINITY, f64::min);
+        let max = xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        (mean, sd, min, max)
+    }
+
+    #[test]
+    fn draws_follow_their_distributions() {
+        // Uniform on [−r, r] around 1: sd = r/√3.
+        let (mean, sd, min, max) = stats(20_000, Dist::UniformRel { r: 0.1 });
+        assert!((mean - 1.0).abs() < 0.002 && (sd - 0.1 / 3f64.sqrt()).abs() < 0.002, "{mean} {sd}");
+        assert!(min >= 0.9 && max <= 1.1);
+        // A normal truncated at 3 sd keeps 98.7% of its variance.
+        let (mean, sd, min, max) = stats(20_000, Dist::Normal { mean: 5.0, sd: 0.5 });
+        assert!((mean - 5.0).abs() < 0.02 && (sd - 0.5 * 0.9865f64.sqrt()).abs() < 0.01, "{mean} {sd}");
+        assert!(min >= 3.5 && max <= 6.5);
+    }
+
+    #[test]
+    fn the_same_seed_draws_the_same_samples_and_each_sample_has_its_own_seed() {
+        let d = [("vehicle.iyy".to_string(), Dist::NormalRel { sd: 0.05 })];
+        let a = sample_table(50, &d, 3, &BTreeMap::new()).unwrap();
+        let b = sample_table(50, &d, 3, &BTreeMap::new()).unwrap();
+        let c = sample_table(50, &d, 4, &BTreeMap::new()).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a.rows, c.rows);
+        let mut seeds: Vec<u64> = a.rows.iter().map(|r| r[0].as_u64().unwrap()).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
+        assert_eq!(seeds.len(), 50);
+    }
+
+    #[test]
+    fn a_relative_draw_on_a_parameter_scales_its_default() {
+        let defaults = BTreeMap::from([("step_deg".to_string(), Value::from(5.0))]);
+        let t = sample_table(10, &[("step_deg".into(), Dist::UniformRel { r: 0.2 })], 1, &defaults).unwrap();
+        assert!(t.rows.iter().all(|r| (4.0..=6.0).contains(&r[1].as_f64().unwrap())));
+        let none = sample_table(1, &[("p".into(), Dist::UniformRel { r: 0.2 })], 1, &BTreeMap::new());
+        assert!(none.unwrap_err().contains("default is a number"));
+    }
+
+    #[test]
+    fn nonsense_parameters_are_refused() {
+        assert!(Dist::UniformRel { r: 1.5 }.check().is_err());
+        assert!(Dist::NormalRel { sd: 0.5 }.check().is_err());
+        assert!(Dist::Uniform { lo: 2.0, hi: 1.0 }.check().is_err());
+        assert!(Dist::Normal { mean: 0.0, sd: 0.0 }.check().is_err());
+    }
+}

@@ -1,0 +1,179 @@
+//! Tests of parameters, paired sweeps and Monte Carlo: the script evaluated once per
+//! parameter set, each point with its own timeline and bounds.
+
+use super::tests_support::*;
+use plan::{Action, Comparison, PlanLimits, TableKind, scale_of};
+use serde_json::json;
+
+const GUST_SWEEP: &str = r#"
+    let f = param("gust_hz", 0.5);
+    let bound = param("rms_bound", 1.5);
+    settle(1.0);
+    segment("gust");
+    gust_on(f, deg(1.0)); hold(4.0 / f); gust_off();
+    hold(1.0);
+    expect_in("gust", "gust_pitch_rms_deg", "<", bound);
+    sweep_zip(#{ gust_hz: [0.25, 0.5, 1.0, 2.0], rms_bound: [2.0, 1.5, 1.2, 1.0] });
+"#;
+
+#[test]
+fn a_parameter_sweep_gives_each_point_its_own_timeline_and_bound() {
+    let p = plan(GUST_SWEEP);
+    assert_eq!(p.params["gust_hz"], json!(0.5), "the plan shows the defaults");
+    let s = p.sweep.as_ref().unwrap();
+    assert_eq!(s.tables[0].kind, TableKind::Zip);
+    assert_eq!(s.variants.len(), 4);
+    let points = p.points();
+    assert_eq!(points.len(), 4);
+    for (pt, (f, bound)) in points.iter().zip([(0.25, 2.0), (0.5, 1.5), (1.0, 1.2), (2.0, 1.0)]) {
+        let gust = pt.timeline.events.iter().find_map(|e| match e.action {
+            Action::GustOn { freq_hz, .. } => Some(freq_hz),
+            _ => None,
+        });
+        assert_eq!(gust, Some(f));
+        // Four periods of gust, a settle before and a second after.
+        assert!((pt.duration() - (2.0 + 4.0 / f)).abs() < 1e-9, "{f}: {}", pt.duration());
+        assert!(matches!(pt.expectations[0].comparison, Comparison::Lt { bound: b } if b == bound));
+        assert_eq!(pt.params["gust_hz"], json!(f));
+        assert!(pt.config.overrides.is_empty(), "parameters are not overrides");
+    }
+    // The variants are validated too: every point is within the default limits.
+    assert!(p.violations(&PlanLimits::default()).is_empty());
+}
+
+#[test]
+fn each_point_is_validated_with_its_own_parameters() {
+    let src = r#"
+        let f = param("gust_hz", 0.5);
+        gust_on(f); hold(2.0); gust_off();
+        sweep("gust_hz", [0.5, 500.0]);
+    "#;
+    let v = plan(src).violations(&PlanLimits::default());
+    assert_eq!(v.len(), 1, "{v:?}");
+    assert!(v[0].message.contains("500") && v[0].message.contains("with gust_hz=500"), "{}", v[0].message);
+}
+
+#[test]
+fn a_point_whose_script_fails_names_its_parameters() {
+    let src = r#"
+        let s = param("step_s", 1.0);
+        hold(s);
+        sweep("step_s", [1.0, -1.0]);
+    "#;
+    let (_, _, m) = err_at(src);
+    assert!(m.contains("must be >= 0") && m.contains("with step_s=-1"), "{m}");
+}
+
+#[test]
+fn parameters_may_not_change_the_sweep_or_the_settings() {
+    let src = r#"
+        let k = param("k", 1.0);
+        if k > 1.0 { set("controller.outer_kp", 3.0); }
+        hold(1.0);
+        sweep("k", [1.0, 2.0]);
+    "#;
+    assert!(err(src).contains("not the sweep or the settings"), "{}", err(src));
+}
+
+#[test]
+fn an_undeclared_sweep_name_says_what_it_may_be_with_a_suggestion() {
+    let m = err(r#"let f = param("gust_hz", 0.5); hold(1.0); sweep("gust_hx", [1.0]);"#);
+    assert!(m.contains("did you mean 'gust_hz'") && m.contains("param(\"gust_hx\""), "{m}");
+    let m = err(r#"hold(1.0); sweep("gust.freq_hz", [1.0]);"#);
+    assert!(m.contains("unknown override"), "{m}");
+}
+
+#[test]
+fn parameter_names_and_defaults_are_checked() {
+    assert!(err(r#"param("Gust Hz", 1.0); hold(1.0);"#).contains("plain lower-case name"));
+    assert!(err(r#"param("seed", 1.0); hold(1.0);"#).contains("plain lower-case name"));
+    assert!(err(r#"param("a", 1.0); param("a", 2.0); hold(1.0);"#).contains("already declared"));
+    // Without a sweep a parameter is just its default.
+    let p = plan(r#"let s = param("step_deg", 4.0); pitch_to(deg(s)); hold(1.0);"#);
+    assert_eq!(p.params["step_deg"], json!(4.0));
+}
+
+#[test]
+fn paired_lists_must_be_as_long_as_each_other() {
+    let m = err(r#"hold(1.0); sweep_zip(#{ "vehicle.iyy": [0.007, 0.008], "vehicle.mass": [2.0] });"#);
+    assert!(m.contains("as long as each other"), "{m}");
+    // A paired sweep of settings multiplies with an axis.
+    let p = plan(
+        r#"hold(1.0); sweep("seed", [1, 2, 3]); sweep_zip(#{ "vehicle.iyy": [0.007, 0.008], "vehicle.mass": [2.0, 2.2] });"#,
+    );
+    let pts = p.points();
+    assert_eq!(pts.len(), 6);
+    assert_eq!(pts[5].config.seed, 3);
+    assert_eq!(pts[5].config.overrides["vehicle.mass"], json!(2.2));
+    assert_eq!(pts[5].config.overrides["vehicle.iyy"], json!(0.008));
+}
+
+const MC: &str = r#"
+    seed(11);
+    hold(1.0);
+    monte_carlo(50, #{ "vehicle.fin_cl_alpha": uniform_rel(0.10), "vehicle.iyy": normal_rel(0.05),
+                       "backend.delay_s": uniform(0.09, 0.11) });
+"#;
+
+#[test]
+fn monte_carlo_draws_reproducible_samples_each_with_its_own_seed() {
+    let a = plan(MC);
+    let b = plan(MC);
+    assert_eq!(a, b, "the same script and seed draw the same samples");
+    let pts = a.points();
+    assert_eq!(pts.len(), 50);
+    let mut seeds: Vec<u64> = pts.iter().map(|p| p.config.seed).collect();
+    seeds.dedup();
+    assert_eq!(seeds.len(), 50, "a seed per sample");
+    for p in &pts {
+        let cl = scale_of(&p.config.overrides["vehicle.fin_cl_alpha"]).unwrap();
+        assert!((0.9..=1.1).contains(&cl), "{cl}");
+        let iyy = scale_of(&p.config.overrides["vehicle.iyy"]).unwrap();
+        assert!((0.85..=1.15).contains(&iyy), "{iyy}");
+        let d = p.config.overrides["backend.delay_s"].as_f64().unwrap();
+        assert!((0.09..=0.11).contains(&d), "{d}");
+        // The sampled values travel with the point, for the stored run.
+        assert!(p.point.as_ref().unwrap().values.contains_key("vehicle.iyy"));
+    }
+    let other = plan(&MC.replace("seed(11)", "seed(12)"));
+    assert_ne!(other.points()[0].config.overrides, pts[0].config.overrides);
+    // Every sample resolves to a vehicle scaled from its nominal value.
+    let v = pts[0].config.vehicle_config().unwrap();
+    let cl = scale_of(&pts[0].config.overrides["vehicle.fin_cl_alpha"]).unwrap();
+    assert!((v.fin_cl_alpha - 3.0 * cl).abs() < 1e-12);
+}
+
+#[test]
+fn monte_carlo_refuses_what_it_cannot_draw() {
+    assert!(
+        err(r#"hold(1.0); monte_carlo(10, #{ "vehicle.iyy": uniform_rel(1.5) });"#).contains("0 < r < 1")
+    );
+    assert!(err(r#"hold(1.0); monte_carlo(10, #{ seed: uniform(1, 2) });"#).contains("draws a seed"));
+    assert!(
+        err(r#"hold(1.0); sweep("seed", [1, 2]); monte_carlo(10, #{ "vehicle.iyy": normal_rel(0.05) });"#)
+            .contains("already swept")
+    );
+    assert!(err(r#"hold(1.0); monte_carlo(10, #{ "vehicle.iyy": 0.5 });"#).contains("must be made by"));
+    assert!(err(r#"hold(1.0); monte_carlo(0, #{ "vehicle.iyy": normal_rel(0.05) });"#).contains(">= 1"));
+    assert!(
+        err(r#"hold(1.0); monte_carlo(20000, #{ "vehicle.iyy": normal_rel(0.05) });"#).contains("more than")
+    );
+}
+
+#[test]
+fn monte_carlo_on_a_parameter_scales_its_default() {
+    let p = plan(
+        r#"let s = param("step_deg", 5.0); pitch_to(deg(s)); hold(1.0); monte_carlo(8, #{ step_deg: uniform_rel(0.2) });"#,
+    );
+    let s = p.sweep.as_ref().unwrap();
+    assert_eq!(s.variants.len(), 8);
+    for pt in p.points() {
+        let step = pt.params["step_deg"].as_f64().unwrap();
+        assert!((4.0..=6.0).contains(&step));
+        let first = pt.timeline.events.iter().find_map(|e| match e.action {
+            Action::PitchRef { theta_ref_rad } => Some(theta_ref_rad),
+            _ => None,
+        });
+        assert!((first.unwrap() - step.to_radians()).abs() < 1e-12);
+    }
+}

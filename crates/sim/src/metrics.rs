@@ -1,0 +1,224 @@
+//! The metrics of docs/model.md §12, computed from a run's telemetry and its nonlinear
+//! prediction: per pitch step, per run, and the model agreement fit%.
+
+use crate::engine::Sample;
+use plan::Step;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Per-step results, units in the names as stored.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepMetrics {
+    pub index: usize,
+    pub t0: f64,
+    pub rise_time_s: f64,
+    pub overshoot_pct: f64,
+    pub settling_time_s: f64,
+    pub steady_state_error_deg: f64,
+    /// False when θ did not stay inside the band before the step ended (settling time is then the hold length).
+    pub settled: bool,
+}
+
+/// All metrics of a run: the flat stored values and the per-step list.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Metrics {
+    pub values: BTreeMap<String, f64>,
+    pub steps: Vec<StepMetrics>,
+}
+
+/// Settings of the metric definitions (docs/model.md §12).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MetricSettings {
+    /// Settling band as a fraction of the step (2%).
+    pub settle_fraction: f64,
+    /// Smallest settling band, rad (0.1°).
+    pub settle_min: f64,
+    /// Share of the hold at its end over which the steady-state error is averaged (20%).
+    pub steady_fraction: f64,
+    /// Trim pitch θ0, rad: step levels are relative to it.
+    pub theta0: f64,
+}
+
+impl MetricSettings {
+    /// docs/model.md §12 definitions about the trim pitch `theta0` (rad).
+    pub fn spec(theta0: f64) -> Self {
+        Self { settle_fraction: 0.02, settle_min: 0.1f64.to_radians(), steady_fraction: 0.2, theta0 }
+    }
+}
+
+fn rms(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (mut s, mut n) = (0.0, 0usize);
+    for x in v {
+        s += x * x;
+        n += 1;
+    }
+    (n > 0).then(|| (s / n as f64).sqrt())
+}
+
+fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<StepMetrics> {
+    let (t0, t1) = (step.t_s, step.end_s);
+    let (from, to) = (set.theta0 + step.from_rad, set.theta0 + step.to_rad);
+    let w: Vec<&Sample> = trace.iter().filter(|s| s.t >= t0 && s.t < t1).collect();
+    if w.len() < 2 {
+        return None;
+    }
+    let span = to - from;
+    // Progress towards the new level: 0 at the old level, 1 at the new one.
+    let p = |s: &Sample| (s.obs.state.theta - from) / span;
+    let first = |f: f64| w.iter().find(|s| p(s) >= f).map(|s| s.t);
+    let rise_time_s = match (first(0.1), first(0.9)) {
+        (Some(a), Some(b)) => b - a,
+        _ => t1 - t0,
+    };
+    let overshoot_pct = w.iter().map(|s| (p(s) - 1.0) * 100.0).fold(0.0f64, f64::max);
+    let band = (set.settle_fraction * span.abs()).max(set.settle_min);
+    let last_out = w.iter().rposition(|s| (s.obs.state.theta - to).abs() > band);
+    let (settling_time_s, settled) = match last_out {
+        None => (0.0, true),
+        Some(i) if i + 1 < w.len() => (w[i + 1].t - t0, true),
+        Some(_) => (t1 - t0, false),
+    };
+    let tail_start = t1 - set.steady_fraction * (t1 - t0);
+    let tail: Vec<f64> = w.iter().filter(|s| s.t >= tail_start).map(|s| to - s.obs.state.theta).collect();
+    let sse = if tail.is_empty() { 0.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
+    Some(StepMetrics {
+        index: step.index,
+        t0,
+        rise_time_s,
+        overshoot_pct,
+        settling_time_s,
+        steady_state_error_deg: sse.abs().to_degrees(),
+        settled,
+    })
+}
+
+/// fit% = 100 (1 − ‖y − ŷ‖ / ‖y − mean(y)‖) of `y` against the prediction `yhat` (docs/model.md §12).
+pub fn fit_pct(y: &[f64], yhat: &[f64]) -> f64 {
+    let n = y.len().min(yhat.len());
+    if n == 0 {
+        return 0.0;
+    }
+    let mean = y[..n].iter().sum::<f64>() / n as f64;
+    let err: f64 = y[..n].iter().zip(&yhat[..n]).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+    let var: f64 = y[..n].iter().map(|a| (a - mean) * (a - mean)).sum::<f64>().sqrt();
+    // A constant signal has no variation to explain: a perfect match is 100, anything else 0.
+    if var == 0.0 {
+        return if err == 0.0 { 100.0 } else { 0.0 };
+    }
+    100.0 * (1.0 - err / var)
+}
+
+/// Computes every metric of docs/model.md §12 that the trace allows. `prediction` is the nonlinear
+/// run of the same schedule at the same sample times (empty: no fit metrics).
+pub fn compute(trace: &[Sample], prediction: &[Sample], steps: &[Step], set: &MetricSettings) -> Metrics {
+    let mut m = Metrics::default();
+    let mut put = |k: &str, v: f64| {
+        if v.is_finite() {
+            m.values.insert(k.to_string(), v);
+        }
+    };
+    if let Some(v) = rms(trace.iter().map(|s| s.theta_ref - s.obs.state.theta)) {
+        put("tracking_rms_deg", v.to_degrees());
+    }
+    let per_step: Vec<StepMetrics> = steps.iter().filter_map(|s| step_metrics(s, trace, set)).collect();
+    if !per_step.is_empty() {
+        let max = |f: fn(&StepMetrics) -> f64| per_step.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+        put("overshoot_pct_max", max(|s| s.overshoot_pct));
+        put("rise_time_s_max", max(|s| s.rise_time_s));
+        put("settling_time_s_max", max(|s| s.settling_time_s));
+        put("steady_state_error_deg_max", max(|s| s.steady_state_error_deg));
+    }
+    let gust: Vec<&Sample> = trace.iter().filter(|s| s.gust.on).collect();
+    if let Some(v) = rms(gust.iter().map(|s| s.obs.state.theta - s.theta_ref)) {
+        put("gust_pitch_rms_deg", v.to_degrees());
+        let (lo, hi) = gust
+            .iter()
+            .map(|s| s.obs.state.theta)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        put("gust_pitch_p2p_deg", (hi - lo).to_degrees());
+    }
+    if !trace.is_empty() {
+        put(
+            "cav_deflection_max_deg",
+            trace.iter().map(|s| s.obs.surfaces.cav.abs()).fold(0.0, f64::max).to_degrees(),
+        );
+        put("saturation_fraction", trace.iter().filter(|s| s.saturated).count() as f64 / trace.len() as f64);
+        let rate = trace
+            .windows(2)
+            .map(|p| ((p[1].obs.surfaces.cav - p[0].obs.surfaces.cav) / (p[1].t - p[0].t)).abs())
+            .fold(0.0, f64::max);
+        put("cav_rate_max_deg_s", rate.to_degrees());
+    }
+    if !prediction.is_empty() {
+        let th: Vec<f64> = trace.iter().map(|s| s.obs.state.theta).collect();
+        let th_p: Vec<f64> = prediction.iter().map(|s| s.obs.state.theta).collect();
+        let q: Vec<f64> = trace.iter().map(|s| s.obs.state.q).collect();
+        let q_p: Vec<f64> = prediction.iter().map(|s| s.obs.state.q).collect();
+        put("fit_theta_pct", fit_pct(&th, &th_p));
+        put("fit_q_pct", fit_pct(&q, &q_p));
+    }
+    m.steps = per_step;
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Observation;
+    use model::vehicle::State;
+
+    fn step(t_s: f64, end_s: f64, to_rad: f64) -> Step {
+        Step { index: 0, t_s, end_s, from_rad: 0.0, to_rad, segment: None }
+    }
+
+    fn trace_of(f: impl Fn(f64) -> f64, dt: f64, t_end: f64) -> Vec<Sample> {
+        (0..=((t_end / dt).round() as usize))
+            .map(|k| {
+                let t = k as f64 * dt;
+                let theta_ref = if t >= 1.0 { 1.0 } else { 0.0 };
+                Sample {
+                    t,
+                    theta_ref,
+                    obs: Observation {
+                        state: State { theta: f(t), ..State::default() },
+                        ..Observation::default()
+                    },
+                    ..Sample::default()
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_first_order_step_has_its_textbook_figures() {
+        // θ = 1 − e^{−(t−1)/τ}: rise 10–90% = τ ln 9, no overshoot, 2% settling at τ ln 50.
+        let tau = 0.2;
+        let tr = trace_of(|t| if t < 1.0 { 0.0 } else { 1.0 - (-(t - 1.0) / tau).exp() }, 1e-4, 5.0);
+        let steps = [step(1.0, 5.0, 1.0)];
+        let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0));
+        let v = &m.values;
+        assert!((v["rise_time_s_max"] - tau * 9f64.ln()).abs() < 1e-3, "{v:?}");
+        assert!((v["settling_time_s_max"] - tau * 50f64.ln()).abs() < 1e-3, "{v:?}");
+        assert_eq!(v["overshoot_pct_max"], 0.0);
+        assert!(v["steady_state_error_deg_max"] < 1e-4, "e^-16 rad of a 1 rad step");
+        assert!(m.steps[0].settled);
+    }
+
+    #[test]
+    fn overshoot_and_unsettled_steps_are_reported() {
+        // Sustained oscillation about the target: 30% overshoot, never settles.
+        let tr = trace_of(|t| if t < 1.0 { 0.0 } else { 1.0 + 0.3 * (6.0 * (t - 1.0)).sin() }, 1e-3, 3.0);
+        let steps = [step(1.0, 3.0, 1.0)];
+        let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0));
+        assert!((m.values["overshoot_pct_max"] - 30.0).abs() < 0.1, "{:?}", m.values);
+        assert!(!m.steps[0].settled);
+        assert!((m.values["settling_time_s_max"] - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fit_is_100_for_a_perfect_prediction_and_0_for_the_mean() {
+        let y = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(fit_pct(&y, &y), 100.0);
+        assert!((fit_pct(&y, &[2.5; 4])).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,64 @@
+//! The command path the modelled plants share with the simulated transducer (docs/model.md §8):
+//! transport delay, one servo per surface, and the gust generator's flow angle.
+
+use crate::transducer::{Gust, sim::SimConfig};
+use model::Result;
+use model::actuator::Servo;
+use model::delay::TransportDelay;
+use model::trim::Trim;
+use model::vehicle::{Surfaces, Vehicle};
+
+/// Delay → servos on the surface command, and the gust state; no allocation per step.
+pub struct Actuation {
+    delay: TransportDelay<Surfaces>,
+    cav: Servo,
+    fin: Servo,
+    cmd: Surfaces,
+    gust: Gust,
+    gust_t0: f64,
+}
+
+impl Actuation {
+    /// At rest on the trim deflections, with the servo, delay and step of `cfg`.
+    pub fn new(vehicle: &Vehicle, trim: &Trim, cfg: &SimConfig) -> Result<Self> {
+        let (h, rate) = (cfg.step_s, vehicle.config.rate_limit_rad_s);
+        Ok(Self {
+            delay: TransportDelay::new(cfg.delay_s, h, trim.surfaces)?,
+            cav: Servo::new(&cfg.actuator, h, vehicle.cav_limit, rate, trim.surfaces.cav)?,
+            fin: Servo::new(&cfg.actuator, h, vehicle.fin_limit, rate, trim.surfaces.fin)?,
+            cmd: trim.surfaces,
+            gust: Gust::default(),
+            gust_t0: 0.0,
+        })
+    }
+
+    /// The newest surface command, held until the next.
+    pub fn command(&mut self, cmd: Surfaces) {
+        self.cmd = cmd;
+    }
+
+    /// Switches the gust generator; its sine starts at phase 0 when it comes on at `t`.
+    pub fn set_gust(&mut self, t: f64, gust: Gust) {
+        if gust.on && !self.gust.on {
+            self.gust_t0 = t;
+        }
+        self.gust = gust;
+    }
+
+    /// Gust flow angle at the fins at time `t`, rad.
+    #[inline]
+    pub fn gust_angle(&self, t: f64) -> f64 {
+        if self.gust.on {
+            self.gust.amplitude * (std::f64::consts::TAU * self.gust.frequency_hz * (t - self.gust_t0)).sin()
+        } else {
+            0.0
+        }
+    }
+
+    /// Advances one step: the delayed command through the servos; returns the actual deflections.
+    #[inline]
+    pub fn step(&mut self) -> Surfaces {
+        let delayed = self.delay.step(self.cmd);
+        Surfaces { cav: self.cav.step(delayed.cav), fin: self.fin.step(delayed.fin) }
+    }
+}

@@ -1,0 +1,242 @@
+//! Stored rows as the API's types (`crates/api`): the one place a row becomes an answer,
+//! for the HTTP handlers and for the server's own readers (the suite).
+
+use crate::clock::rfc3339;
+use crate::store::{
+    ArtifactRow, CampaignRow, CheckRow, ControllerRow, EventRow, RunRow, ScenarioRow, SuiteRow, TokenRow,
+    VehicleRow,
+};
+use crate::store::{Store, StoreResult};
+use api::{Backend, Origin, Role, RunStatus, SuiteStatus, SuiteTrigger, Verdict};
+use serde_json::Value;
+
+/// A stored JSON text as a value (`null` when it does not parse).
+pub(crate) fn json_text(s: &str) -> Value {
+    serde_json::from_str(s).unwrap_or(Value::Null)
+}
+
+fn verdict(v: Option<&str>) -> Option<Verdict> {
+    v.and_then(Verdict::parse)
+}
+
+/// A run as listed.
+pub(crate) fn run(r: &RunRow) -> api::RunSummary {
+    let status = r.status();
+    api::RunSummary {
+        id: r.id,
+        scenario: api::ScenarioVersionRef {
+            id: r.scenario_id,
+            name: r.scenario_name.clone(),
+            version: r.scenario_version,
+            content_hash: None,
+        },
+        campaign_id: r.campaign_id,
+        sweep_index: r.sweep_index,
+        params: json_text(&r.params_json),
+        overrides: json_text(&r.overrides_json),
+        backend: Backend::parse(&r.backend).unwrap_or(Backend::Sim),
+        priority: r.priority,
+        realtime: r.realtime,
+        status,
+        verdict: verdict(r.verdict.as_deref()),
+        error: r.error.clone(),
+        abort_reason: if status == RunStatus::Aborted { r.error.clone() } else { None },
+        vehicle: r.vehicle.clone(),
+        controller: r.controller.clone(),
+        controller_hash: r.controller_hash.clone(),
+        seed: r.seed,
+        submitted_at: rfc3339(r.submitted_at),
+        started_at: r.started_at.map(rfc3339),
+        finished_at: r.finished_at.map(rfc3339),
+        owner: r.owner.clone(),
+        url: format!("/api/v1/runs/{}", r.id),
+    }
+}
+
+pub(crate) fn check(c: &CheckRow) -> api::RunCheck {
+    api::RunCheck {
+        name: c.name.clone(),
+        kind: c.kind.clone(),
+        verdict: Verdict::parse(&c.verdict).unwrap_or(Verdict::NotSet),
+        measured: c.measured,
+        bound: c.bound.clone(),
+        first_failure_s: c.first_failure_s,
+        at: c.at.clone(),
+        message: c.message.clone(),
+    }
+}
+
+pub(crate) fn event(e: &EventRow) -> api::RunEvent {
+    api::RunEvent {
+        at: rfc3339(e.at),
+        t_s: e.t_s,
+        kind: e.kind.clone(),
+        level: e.level.clone(),
+        message: e.message.clone(),
+    }
+}
+
+pub(crate) fn artifact(id: i64, a: &ArtifactRow) -> api::RunArtifact {
+    let file = std::path::Path::new(&a.path).file_name().map(|f| f.to_string_lossy().into_owned());
+    api::RunArtifact {
+        kind: a.kind.clone(),
+        file,
+        bytes: a.bytes,
+        complete: a.complete,
+        url: format!("/api/v1/runs/{id}/mcap"),
+        csv_url: format!("/api/v1/runs/{id}/csv"),
+    }
+}
+
+pub(crate) fn scenario(s: &ScenarioRow) -> api::Scenario {
+    api::Scenario {
+        id: s.id,
+        name: s.name.clone(),
+        version: s.latest_version,
+        content_hash: s.latest_hash.clone(),
+        versions: s.versions,
+        created_at: rfc3339(s.created_at),
+        updated_at: rfc3339(s.updated_at),
+        url: format!("/api/v1/scenarios/{}", s.id),
+    }
+}
+
+/// The worst verdict first: a campaign's verdict once all its runs have ended.
+const WORST_FIRST: [Verdict; 6] =
+    [Verdict::Error, Verdict::Aborted, Verdict::Fail, Verdict::Inconclusive, Verdict::Pass, Verdict::NotSet];
+
+pub(crate) fn campaign(c: &CampaignRow) -> api::Campaign {
+    let done: i64 = c.by_status.iter().filter(|(s, _)| RunStatus::is_final_text(s)).map(|(_, n)| n).sum();
+    let worst = WORST_FIRST.into_iter().find(|v| c.by_verdict.contains_key(v.as_str()));
+    api::Campaign {
+        id: c.id,
+        name: c.name.clone(),
+        scenario: api::CampaignScenario { id: c.scenario_id, version: c.scenario_version },
+        axes: json_text(&c.axes_json),
+        run_count: c.run_count,
+        finished: done,
+        by_status: c.by_status.clone(),
+        by_verdict: c.by_verdict.clone(),
+        verdict: if done == c.run_count { worst } else { None },
+        created_at: rfc3339(c.created_at),
+        runs_url: format!("/api/v1/runs?campaign={}", c.id),
+    }
+}
+
+pub fn token(t: &TokenRow) -> api::TokenInfo {
+    api::TokenInfo {
+        id: t.id,
+        name: t.name.clone(),
+        role: Role::parse(&t.role).unwrap_or(Role::Viewer),
+        created_at: rfc3339(t.created_at),
+        revoked_at: t.revoked_at.map(rfc3339),
+        last_used_at: t.last_used_at.map(rfc3339),
+    }
+}
+
+pub(crate) fn stored_vehicle(r: &VehicleRow) -> api::VehicleItem {
+    api::VehicleItem {
+        name: r.name.clone(),
+        origin: Origin::parse(&r.origin).unwrap_or(Origin::Uploaded),
+        speed_m_s: None,
+        version: Some(r.version),
+        reference: Some(format!("{}@{}", r.name, r.version)),
+        hash: Some(r.hash.clone()),
+        created_at: Some(rfc3339(r.created_at)),
+        url: format!("/api/v1/vehicles/{}@{}", r.name, r.version),
+    }
+}
+
+pub(crate) fn uploaded_controller(r: &ControllerRow) -> api::ControllerItem {
+    api::ControllerItem {
+        name: r.name.clone(),
+        hash: r.hash.clone(),
+        description: r.description.clone(),
+        origin: Origin::Uploaded,
+        created_at: Some(rfc3339(r.created_at)),
+        url: format!("/api/v1/controllers/{}", r.hash),
+    }
+}
+
+pub(crate) fn suite_failure(f: &crate::store::SuiteFailure) -> api::SuiteFailure {
+    api::SuiteFailure {
+        scenario: f.scenario.clone(),
+        kind: f.kind.clone(),
+        metric: f.metric.clone(),
+        measured: f.measured,
+        baseline: f.baseline,
+        bound: f.bound.clone(),
+        message: f.message.clone(),
+    }
+}
+
+pub fn suite_case(c: &crate::store::SuiteCase) -> api::SuiteCase {
+    api::SuiteCase {
+        name: c.name.clone(),
+        scenario: c.scenario.clone(),
+        kind: c.kind.clone(),
+        verdict: Verdict::parse(&c.verdict).unwrap_or(Verdict::Error),
+        time_s: c.time_s,
+        metrics: c.metrics.clone(),
+        run_ids: c.run_ids.iter().copied().map(api::RunId).collect(),
+        failures: c.failures.iter().map(suite_failure).collect(),
+    }
+}
+
+/// An API case as the store keeps it.
+pub fn stored_case(c: &api::SuiteCase) -> crate::store::SuiteCase {
+    crate::store::SuiteCase {
+        name: c.name.clone(),
+        scenario: c.scenario.clone(),
+        kind: c.kind.clone(),
+        verdict: c.verdict.as_str().into(),
+        time_s: c.time_s,
+        metrics: c.metrics.clone(),
+        run_ids: c.run_ids.iter().map(|r| r.0).collect(),
+        failures: c
+            .failures
+            .iter()
+            .map(|f| crate::store::SuiteFailure {
+                scenario: f.scenario.clone(),
+                kind: f.kind.clone(),
+                metric: f.metric.clone(),
+                measured: f.measured,
+                baseline: f.baseline,
+                bound: f.bound.clone(),
+                message: f.message.clone(),
+            })
+            .collect(),
+    }
+}
+
+pub(crate) fn suite(s: &SuiteRow, failures: &[crate::store::SuiteFailure]) -> api::SuiteSummary {
+    api::SuiteSummary {
+        id: s.id,
+        name: s.name.clone(),
+        trigger: SuiteTrigger::parse(&s.trigger).unwrap_or(SuiteTrigger::Manual),
+        status: SuiteStatus::parse(&s.status).unwrap_or(SuiteStatus::Error),
+        scheduled_at: s.scheduled_at.map(rfc3339),
+        started_at: rfc3339(s.started_at),
+        finished_at: s.finished_at.map(rfc3339),
+        total: s.total,
+        failed: s.failed,
+        errors: s.errors,
+        error: s.error.clone(),
+        failures: failures.iter().map(suite_failure).collect(),
+        url: format!("/api/v1/suites/{}", s.id),
+    }
+}
+
+/// A run in full, as `GET /api/v1/runs/{id}` shows it; `None` when there is no such run.
+pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunDetails>> {
+    let (Some(r), Some(d)) = (store.run(id).await?, store.run_details(id).await?) else { return Ok(None) };
+    Ok(Some(api::RunDetails {
+        run: run(&r),
+        metrics: d.metrics.iter().cloned().collect(),
+        steps: d.steps_json.as_deref().map_or(Value::Null, json_text),
+        checks: d.checks.iter().map(check).collect(),
+        events: d.events.iter().map(event).collect(),
+        artifact: d.artifacts.last().map(|a| artifact(id, a)),
+        plan: json_text(&d.plan_json),
+    }))
+}

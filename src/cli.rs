@@ -1,0 +1,484 @@
+//! The `hssv serve`, `hssv submit` and `hssv runs` commands; `src/main.rs` parses the
+//! arguments and calls these. Each builds its own Tokio runtime.
+
+use serde_json::{Value, json};
+use server::client::{Client, Reply};
+use server::config::Config;
+use server::store::RunStatus;
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// The server `submit` and `runs` talk to when neither `--server` nor `HSSV_SERVER` says.
+pub const DEFAULT_SERVER: &str = "http://127.0.0.1:8080";
+
+/// Exit code of a run that passed.
+pub const EXIT_PASS: u8 = 0;
+/// Exit code of a run that failed (or was inconclusive).
+pub const EXIT_FAIL: u8 = 1;
+/// Exit code of an error: bad input, unreachable server, a run that errored or did not finish.
+pub const EXIT_ERROR: u8 = 2;
+
+/// `hssv serve` options; unset ones come from the file or the defaults.
+#[derive(Clone, Debug, Default)]
+pub struct ServeArgs {
+    pub config: Option<PathBuf>,
+    pub bind: Option<String>,
+    pub data: Option<PathBuf>,
+    /// Serve without tokens (loopback only).
+    pub no_auth: bool,
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().map_err(|e| format!("cannot start: {e}"))
+}
+
+/// The server a client command talks to: the flag, else `HSSV_SERVER`, else the default.
+pub fn server_url(flag: Option<String>) -> String {
+    flag.or_else(|| std::env::var("HSSV_SERVER").ok().filter(|s| !s.is_empty()))
+        .unwrap_or_else(|| DEFAULT_SERVER.into())
+}
+
+/// Runs the server until Ctrl-C or SIGTERM. The first line on stdout is
+/// `listening on http://ADDR` (the real port when `--bind` asked for port 0).
+pub fn serve(args: ServeArgs) -> Result<(), String> {
+    let mut cfg = config_of(args.config.as_deref(), args.data)?;
+    if let Some(b) = args.bind {
+        cfg.bind = b;
+    }
+    cfg.no_auth |= args.no_auth;
+    server::logging::init();
+    runtime()?.block_on(async move {
+        let running = server::start(cfg).await?;
+        let mut out = std::io::stdout();
+        let _ = writeln!(out, "listening on http://{}", running.addr);
+        let _ = out.flush();
+        Ok(running.wait().await?)
+    })
+}
+
+/// `hssv submit` options.
+#[derive(Clone, Debug, Default)]
+pub struct SubmitArgs {
+    pub file: PathBuf,
+    pub server: Option<String>,
+    pub backend: Option<String>,
+    /// `name=value` overrides; the value is read as JSON when it parses, else as text.
+    pub set: Vec<String>,
+    pub watch: bool,
+    pub priority: i64,
+    pub realtime: bool,
+    /// Which runs keep their recording: `all`, `failures` or `none` (default: the script's).
+    pub record: Option<String>,
+}
+
+/// The exit code a finished run's status and verdict stand for.
+pub fn exit_code(status: &str, verdict: Option<&str>) -> u8 {
+    match (status, verdict) {
+        ("done", Some("pass")) => EXIT_PASS,
+        ("done", Some("fail" | "inconclusive")) => EXIT_FAIL,
+        _ => EXIT_ERROR,
+    }
+}
+
+fn parse_set(items: &[String]) -> Result<BTreeMap<String, Value>, String> {
+    let mut out = BTreeMap::new();
+    for item in items {
+        let (k, v) = item.split_once('=').ok_or_else(|| format!("--set {item}: write name=value"))?;
+        let k = k.trim();
+        if k.is_empty() {
+            return Err(format!("--set {item}: the name is empty"));
+        }
+        let value = serde_json::from_str(v.trim()).unwrap_or_else(|_| Value::String(v.to_string()));
+        out.insert(k.to_string(), value);
+    }
+    Ok(out)
+}
+
+/// Submits a scenario file; with `watch`, follows its runs and returns the exit code of
+/// the worst verdict (0 pass, 1 fail, 2 error). Messages go to stderr, results to stdout.
+pub fn submit(args: SubmitArgs) -> u8 {
+    match runtime().and_then(|rt| rt.block_on(submit_async(args))) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            EXIT_ERROR
+        }
+    }
+}
+
+async fn submit_async(args: SubmitArgs) -> Result<u8, String> {
+    let source = std::fs::read_to_string(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))?;
+    let name = args.file.file_stem().map_or("inline".into(), |s| s.to_string_lossy().into_owned());
+    let overrides = parse_set(&args.set)?;
+    let client = Client::new(&server_url(args.server.clone()))?;
+    let mut req = json!({"source": source, "name": name, "overrides": overrides, "priority": args.priority});
+    if let Some(b) = &args.backend {
+        req["backend"] = json!(b);
+    }
+    if let Some(r) = &args.record {
+        req["record"] = json!(r);
+    }
+    if args.realtime {
+        req["realtime"] = json!(true);
+    }
+    let reply = client.post_json("/api/v1/runs", &req).await?;
+    if reply.status != 201 {
+        return Err(format!("{}: {}", args.file.display(), reply.problem()));
+    }
+    let v = reply.json()?;
+    let ids: Vec<i64> = v["runs"].as_array().into_iter().flatten().filter_map(|r| r["id"].as_i64()).collect();
+    let scenario = format!("{} v{}", v["scenario"]["name"].as_str().unwrap_or("?"), v["scenario"]["version"]);
+    match v["campaign"]["id"].as_i64() {
+        Some(c) => println!("campaign {c}: {} runs of {scenario} queued on {}", ids.len(), client.url()),
+        None => {
+            println!("run {} of {scenario} queued on {}", ids.first().copied().unwrap_or(0), client.url())
+        }
+    }
+    if !args.watch {
+        return Ok(EXIT_PASS);
+    }
+    let duration = v["plan"]["duration_s"].as_f64().unwrap_or(0.0);
+    watch(&client, &ids, duration).await
+}
+
+async fn run_state(client: &Client, id: i64) -> Result<Value, String> {
+    let r = client.get(&format!("/api/v1/runs/{id}")).await?;
+    if r.status != 200 {
+        return Err(format!("run {id}: {}", r.problem()));
+    }
+    Ok(r.json()?)
+}
+
+/// Follows runs until all have ended, printing progress; returns the worst exit code.
+async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String> {
+    let single = ids.len() == 1;
+    let query = if single { format!("status=true&run={}&rate_hz=1", ids[0]) } else { "status=true".into() };
+    let mut live = client.live(&query).await?;
+    let want_acks = if single { 2 } else { 1 };
+    let mut acks = 0;
+    let mut early = Vec::new();
+    while acks < want_acks {
+        match live.next().await? {
+            Some(m) if m["type"] == "subscribed" => acks += 1,
+            Some(m) if m["type"] == "error" => return Err(format!("live: {}", m["message"])),
+            Some(m) => early.push(m),
+            None => return Err("the server closed the live connection".into()),
+        }
+    }
+    // Subscribed first, then read the state: no status change can fall between the two.
+    let mut pending: BTreeSet<i64> = ids.iter().copied().collect();
+    let mut results: BTreeMap<i64, (String, Option<String>)> = BTreeMap::new();
+    for &id in ids {
+        let r = run_state(client, id).await?;
+        let status = r["status"].as_str().unwrap_or("").to_string();
+        if RunStatus::is_final_text(&status) {
+            pending.remove(&id);
+            results.insert(id, (status, r["verdict"].as_str().map(String::from)));
+        }
+    }
+    let total = ids.len();
+    let mut queue_msgs = early.into_iter();
+    while !pending.is_empty() {
+        let m = match queue_msgs.next() {
+            Some(m) => m,
+            None => match live.next().await? {
+                Some(m) => m,
+                None => return Err("the server closed the live connection before the runs ended".into()),
+            },
+        };
+        match m["type"].as_str() {
+            Some("status") => {
+                let Some(id) = m["run"].as_i64().filter(|id| pending.contains(id)) else { continue };
+                let status = m["status"].as_str().unwrap_or("").to_string();
+                let verdict = m["verdict"].as_str().map(String::from);
+                if RunStatus::is_final_text(&status) {
+                    pending.remove(&id);
+                    if !single {
+                        eprintln!(
+                            "[{}/{total}] run {id}: {status}{}",
+                            total - pending.len(),
+                            verdict.as_deref().map(|v| format!(", verdict {v}")).unwrap_or_default()
+                        );
+                    }
+                    results.insert(id, (status, verdict));
+                } else if single {
+                    eprintln!("run {id}: {status}");
+                }
+            }
+            Some("telemetry") if single => {
+                let t = m["t"].as_f64().unwrap_or(0.0);
+                eprintln!(
+                    "  t = {t:6.1} s / {duration:.1} s   θ = {:+.2}°",
+                    m["theta_deg"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+            _ => {}
+        }
+    }
+    live.close().await;
+    let mut worst = EXIT_PASS;
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    for (status, verdict) in results.values() {
+        worst = worst.max(exit_code(status, verdict.as_deref()));
+        *counts.entry(verdict.clone().unwrap_or_else(|| status.clone())).or_default() += 1;
+    }
+    if single {
+        let r = run_state(client, ids[0]).await?;
+        println!("{}", show_text(&r));
+    } else {
+        let summary: Vec<String> = counts.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        println!("{total} runs: {}", summary.join(", "));
+    }
+    Ok(worst)
+}
+
+/// `hssv runs` subcommands.
+#[derive(Clone, Debug)]
+pub enum RunsArgs {
+    /// List runs, newest first, with optional filters.
+    List {
+        server: Option<String>,
+        status: Option<String>,
+        verdict: Option<String>,
+        campaign: Option<i64>,
+        scenario: Option<i64>,
+        limit: i64,
+        json: bool,
+    },
+    /// One run in full.
+    Show { server: Option<String>, id: i64, json: bool },
+}
+
+/// Runs `hssv runs list|show`; the text (or JSON) to print, or the error.
+pub fn runs(args: RunsArgs) -> Result<String, String> {
+    runtime()?.block_on(async move {
+        match args {
+            RunsArgs::List { server, status, verdict, campaign, scenario, limit, json } => {
+                let client = Client::new(&server_url(server))?;
+                let mut q = vec![format!("limit={limit}")];
+                for (k, v) in [("status", status), ("verdict", verdict)] {
+                    if let Some(v) = v {
+                        q.push(format!("{k}={v}"));
+                    }
+                }
+                for (k, v) in [("campaign", campaign), ("scenario", scenario)] {
+                    if let Some(v) = v {
+                        q.push(format!("{k}={v}"));
+                    }
+                }
+                let r = ok(client.get(&format!("/api/v1/runs?{}", q.join("&"))).await?)?;
+                let v = r.json()?;
+                Ok(if json { pretty(&v) } else { list_text(&v) })
+            }
+            RunsArgs::Show { server, id, json } => {
+                let client = Client::new(&server_url(server))?;
+                let v = ok(client.get(&format!("/api/v1/runs/{id}")).await?)?.json()?;
+                Ok(if json { pretty(&v) } else { show_text(&v) })
+            }
+        }
+    })
+}
+
+fn ok(r: Reply) -> Result<Reply, String> {
+    if (200..300).contains(&r.status) { Ok(r) } else { Err(r.problem()) }
+}
+
+fn pretty(v: &Value) -> String {
+    serde_json::to_string_pretty(v).unwrap_or_default()
+}
+
+fn s(v: &Value) -> String {
+    match v {
+        Value::Null => "-".into(),
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+fn list_text(v: &Value) -> String {
+    let mut out = format!(
+        "{:>6}  {:<11}  {:<12}  {:<28}  {:<9}  {:<10}  {}\n",
+        "ID", "STATUS", "VERDICT", "SCENARIO", "BACKEND", "CAMPAIGN", "SUBMITTED"
+    );
+    for r in v["runs"].as_array().into_iter().flatten() {
+        let scenario = format!("{} v{}", s(&r["scenario"]["name"]), s(&r["scenario"]["version"]));
+        let campaign = match r["campaign_id"].as_i64() {
+            Some(c) => format!("{c}#{}", s(&r["sweep_index"])),
+            None => "-".into(),
+        };
+        out.push_str(&format!(
+            "{:>6}  {:<11}  {:<12}  {:<28}  {:<9}  {:<10}  {}\n",
+            s(&r["id"]),
+            s(&r["status"]),
+            s(&r["verdict"]),
+            scenario,
+            s(&r["backend"]),
+            campaign,
+            s(&r["submitted_at"])
+        ));
+    }
+    out.push_str(&format!("{} of {} runs", v["runs"].as_array().map_or(0, Vec::len), s(&v["total"])));
+    out
+}
+
+/// A run for a person: what ran, how it ended, its checks and metrics.
+pub fn show_text(r: &Value) -> String {
+    let mut out = format!(
+        "run {}  {} v{}  {}  verdict {}\n",
+        s(&r["id"]),
+        s(&r["scenario"]["name"]),
+        s(&r["scenario"]["version"]),
+        s(&r["status"]),
+        s(&r["verdict"])
+    );
+    out.push_str(&format!(
+        "  backend {}  vehicle {}  controller {} ({})  seed {}\n",
+        s(&r["backend"]),
+        s(&r["vehicle"]),
+        s(&r["controller"]),
+        s(&r["controller_hash"]),
+        s(&r["seed"])
+    ));
+    if let Some(c) = r["campaign_id"].as_i64() {
+        out.push_str(&format!("  campaign {c}, point {}  {}\n", s(&r["sweep_index"]), r["params"]));
+    }
+    out.push_str(&format!(
+        "  submitted {}  started {}  finished {}\n",
+        s(&r["submitted_at"]),
+        s(&r["started_at"]),
+        s(&r["finished_at"])
+    ));
+    if let Some(e) = r["error"].as_str() {
+        out.push_str(&format!("  error: {e}\n"));
+    }
+    let checks = r["checks"].as_array().cloned().unwrap_or_default();
+    if !checks.is_empty() {
+        out.push_str("checks\n");
+        for c in &checks {
+            out.push_str(&format!(
+                "  {:<12} {}  (measured {}, bound {}){}\n",
+                s(&c["verdict"]),
+                s(&c["name"]),
+                s(&c["measured"]),
+                s(&c["bound"]),
+                c["at"].as_str().map(|a| format!(" at {a}")).unwrap_or_default()
+            ));
+        }
+    }
+    if let Some(m) = r["metrics"].as_object().filter(|m| !m.is_empty()) {
+        out.push_str("metrics\n");
+        for (k, v) in m {
+            out.push_str(&format!("  {k:<32} {}\n", s(v)));
+        }
+    }
+    if r["artifact"].is_object() {
+        out.push_str(&format!(
+            "recording {} ({} bytes{})\n",
+            s(&r["artifact"]["url"]),
+            s(&r["artifact"]["bytes"]),
+            if r["artifact"]["complete"] == false { ", partial" } else { "" }
+        ));
+    }
+    out.trim_end().to_string()
+}
+
+/// The configuration file (or the defaults) with `--data` applied.
+fn config_of(file: Option<&std::path::Path>, data: Option<PathBuf>) -> Result<Config, String> {
+    let mut cfg = match file {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default(),
+    };
+    if let Some(d) = data {
+        cfg.data = d;
+    }
+    Ok(cfg)
+}
+
+/// `hssv token` subcommands; each works on the data folder, whether a server runs on it or not.
+#[derive(Clone, Debug)]
+pub enum TokenArgs {
+    /// A new token for a role; printed once (only its hash is stored).
+    Create { config: Option<PathBuf>, data: Option<PathBuf>, role: String, name: Option<String> },
+    /// Every token (never the tokens themselves).
+    List { config: Option<PathBuf>, data: Option<PathBuf>, json: bool },
+    /// Revokes a live token by name or id; refused from the next request on.
+    Revoke { config: Option<PathBuf>, data: Option<PathBuf>, name: String },
+}
+
+async fn open_store(
+    config: Option<&std::path::Path>,
+    data: Option<PathBuf>,
+) -> Result<server::store::Store, String> {
+    let cfg = config_of(config, data)?;
+    std::fs::create_dir_all(&cfg.data).map_err(|e| format!("data folder {}: {e}", cfg.data.display()))?;
+    server::store::Store::open(&cfg.db_path()).await.map_err(|e| e.to_string())
+}
+
+/// Runs `hssv token create|list|revoke`; the text to print, or the error.
+pub fn token(args: TokenArgs) -> Result<String, String> {
+    runtime()?.block_on(async move {
+        let out = match args {
+            TokenArgs::Create { config, data, role, name } => {
+                let role = server::auth::Role::parse(&role)
+                    .ok_or_else(|| format!("unknown role '{role}' (use {})", server::auth::Role::names()))?;
+                let store = open_store(config.as_deref(), data).await?;
+                let made = server::auth::create_token(&store, role, name.as_deref()).await;
+                store.close().await;
+                let (row, token) = made.map_err(|e| e.message)?;
+                eprintln!(
+                    "token '{}' ({}) created; it is shown only now: give it as HSSV_TOKEN or \
+                     'Authorization: Bearer <token>'",
+                    row.name, row.role
+                );
+                token
+            }
+            TokenArgs::List { config, data, json } => {
+                let store = open_store(config.as_deref(), data).await?;
+                let rows = store.tokens().await.map_err(|e| e.to_string());
+                store.close().await;
+                let rows = rows?;
+                if json {
+                    let v: Vec<Value> = rows
+                        .iter()
+                        .map(|t| serde_json::to_value(server::views::token(t)).unwrap_or_default())
+                        .collect();
+                    pretty(&Value::Array(v))
+                } else {
+                    let mut out = format!(
+                        "{:>4}  {:<24}  {:<9}  {:<20}  {:<20}  {}\n",
+                        "ID", "NAME", "ROLE", "CREATED", "LAST USED", "REVOKED"
+                    );
+                    for t in &rows {
+                        let time = |ms: Option<i64>| ms.map_or("-".to_string(), server::clock::rfc3339);
+                        out.push_str(&format!(
+                            "{:>4}  {:<24}  {:<9}  {:<20}  {:<20}  {}\n",
+                            t.id,
+                            t.name,
+                            t.role,
+                            time(Some(t.created_at)),
+                            time(t.last_used_at),
+                            time(t.revoked_at)
+                        ));
+                    }
+                    out.push_str(&format!(
+                        "{} tokens, {} live",
+                        rows.len(),
+                        rows.iter().filter(|t| t.revoked_at.is_none()).count()
+                    ));
+                    out
+                }
+            }
+            TokenArgs::Revoke { config, data, name } => {
+                let store = open_store(config.as_deref(), data).await?;
+                let row = store.revoke_token(&name, server::clock::now_ms()).await.map_err(|e| e.to_string());
+                store.close().await;
+                match row? {
+                    Some(t) => format!("token '{}' ({}, id {}) revoked", t.name, t.role, t.id),
+                    None => return Err(format!("no live token named (or with id) '{name}'")),
+                }
+            }
+        };
+        Ok(out)
+    })
+}

@@ -1,0 +1,235 @@
+//! The dashboard against the real `hssv serve`: its JSON endpoints (series,
+//! loop-analysis plots, trends, the backend filter, the static files), then the pages in
+//! Debian's headless Chromium driven by playwright-core (`tests/dashboard/e2e.mjs`): log in,
+//! submit the paper scenario from the editor, watch the live charts move, see the verdict,
+//! open the run detail with the prediction overlay, download the MCAP; an invalid script's
+//! error at its line; a viewer without submit/abort controls. Screenshots are kept under
+//! `target/dashboard-artifacts/`.
+
+use crate::support::server as server_support;
+
+use serde_json::{Value, json};
+use server_support::{SHORT, Server, assert_problem, hssv_token, root, run_id};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const WAIT: Duration = Duration::from_secs(60);
+/// The whole browser run: a 14 s real-time run plus page loads on a loaded 2-core machine.
+const BROWSER_DEADLINE: Duration = Duration::from_secs(240);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
+    let s = Server::start("dashboard_api");
+    let page = s.get("/").await;
+    assert_eq!(page.status, 200);
+    assert!(
+        page.text().contains("/ui/app.js") && page.text().contains("uPlot.iife.min.js"),
+        "{}",
+        page.text()
+    );
+    let js = s.get("/ui/pages/live.js").await;
+    assert_eq!(js.status, 200);
+    assert!(js.text().contains("liveSocket"), "{}", js.text());
+    let uplot = s.get("/ui/vendor/uplot/uPlot.iife.min.js").await;
+    assert!(uplot.status == 200 && uplot.text().len() > 40_000, "{}", uplot.status);
+    assert_problem(&s.get("/ui/nothing.js").await, 404, "not_found");
+
+    let src = format!("{SHORT}\nexpect(\"overshoot_pct_max\", \"<\", 50.0);");
+    let a = run_id(&s.submit("trend-me", &src, json!({})).await);
+    let b = run_id(&s.submit("trend-me", &src, json!({"overrides": {"seed": 7}})).await);
+    let nl = run_id(&s.submit("trend-me", &src, json!({"backend": "nonlinear"})).await);
+    for id in [a, b, nl] {
+        let r = s.wait_final(id, WAIT).await;
+        assert_eq!(r["status"], "done", "{r}");
+    }
+
+    // Series: 1.5 s decimated to 20 Hz is 30 or 31 samples, with the prediction beside them.
+    let series = s.get(&format!("/api/v1/runs/{a}/series?rate_hz=20")).await.json().unwrap();
+    let t = series["sample"]["t_s"].as_array().unwrap();
+    assert!((30..=31).contains(&t.len()), "{} samples", t.len());
+    let dt = t[1].as_f64().unwrap() - t[0].as_f64().unwrap();
+    assert!((dt - 0.05).abs() < 1e-6, "dt {dt}");
+    assert_eq!(series["sample"]["theta_deg"].as_array().unwrap().len(), t.len());
+    let last_ref = series["sample"]["theta_ref_deg"].as_array().unwrap().last().unwrap().as_f64().unwrap();
+    assert!((last_ref - 2.0).abs() < 1e-9, "θ_ref ends at {last_ref}° (the script's 2°)");
+    let pred = series["prediction"]["theta_deg"].as_array().unwrap();
+    assert!(pred.len() >= 30 && pred.iter().all(Value::is_number), "{pred:?}");
+    assert!(series["sample"].get("fx_counts").is_none(), "raw counts are not plot data");
+    assert_problem(&s.get(&format!("/api/v1/runs/{a}/series?rate_hz=0")).await, 400, "invalid_request");
+    assert_problem(&s.get(&format!("/api/v1/runs/{a}/series?rate=5")).await, 400, "invalid_request");
+    assert_problem(&s.get("/api/v1/runs/999/series").await, 404, "not_found");
+
+    // Backend filter of the runs list.
+    let listed = s.get("/api/v1/runs?backend=nonlinear").await.json().unwrap();
+    let ids: Vec<i64> =
+        listed["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect();
+    assert_eq!(ids, vec![nl]);
+
+    // Trends: the metric of each finished run, oldest first, and the names to choose from.
+    let tr = s.get("/api/v1/trends?scenario=trend-me&metric=tracking_rms_deg").await.json().unwrap();
+    let pts = tr["points"].as_array().unwrap();
+    let mut ids: Vec<i64> = pts.iter().map(|p| p["run_id"].as_i64().unwrap()).collect();
+    let times: Vec<&str> = pts.iter().map(|p| p["t"].as_str().unwrap()).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "oldest first: {tr}");
+    ids.sort();
+    assert_eq!(ids, vec![a, b, nl], "{tr}");
+    let run_a = s.get(&format!("/api/v1/runs/{a}")).await.json().unwrap();
+    let pa = pts.iter().find(|p| p["run_id"] == a).unwrap();
+    assert_eq!(pa["value"], run_a["metrics"]["tracking_rms_deg"]);
+    assert_eq!(pa["verdict"], "pass");
+    assert!(tr["metrics"].as_array().unwrap().iter().any(|m| m == "overshoot_pct_max"), "{tr}");
+    let none = s.get("/api/v1/trends?scenario=nobody&metric=tracking_rms_deg").await.json().unwrap();
+    assert_eq!(none["points"], json!([]));
+    assert_problem(&s.get("/api/v1/trends?metric=x").await, 400, "invalid_request");
+
+    // Loop analysis as plot data (Fig. 11): the curves agree with the controller's report.
+    let an = s.get("/api/v1/controllers/reference/analysis?points=200").await.json().unwrap();
+    let f = an["freq_hz"].as_array().unwrap();
+    assert!((200..=202).contains(&f.len()), "{} points", f.len());
+    assert!(f.windows(2).all(|w| w[0].as_f64() < w[1].as_f64()), "frequencies increase");
+    let nyquist_hz = 1.0 / (2.0 * an["report"]["sample_time_s"].as_f64().unwrap());
+    assert!((f.last().unwrap().as_f64().unwrap() - nyquist_hz).abs() < 1e-9);
+    let s_mag: Vec<f64> =
+        an["inner"]["sensitivity"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let peak = s_mag.iter().cloned().fold(0.0, f64::max);
+    let reported = an["report"]["inner"]["sensitivity_peak"].as_f64().unwrap();
+    assert!(peak <= reported + 1e-9 && peak > 0.95 * reported, "plotted peak {peak} vs reported {reported}");
+    let specs: Vec<&str> =
+        an["spec"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap()).collect();
+    assert_eq!(specs.len(), 3, "{specs:?}");
+    assert!(an["report"]["outer"]["phase_margin_deg"].is_number(), "{}", an["report"]);
+    assert_problem(&s.get("/api/v1/controllers/nobody/analysis").await, 404, "not_found");
+    assert_problem(&s.get("/api/v1/controllers/reference/analysis?points=1").await, 400, "invalid_request");
+    assert_problem(&s.get("/api/v1/controllers/reference/analysis?vehicle=x").await, 404, "not_found");
+}
+
+/// `target/dashboard-artifacts`, beside the build (CARGO_TARGET_DIR when set).
+fn artifacts_dir() -> PathBuf {
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let dir = target.join("dashboard-artifacts");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The browser tools, or None (a local machine without them: the test says so and skips;
+/// in CI, `scripts/test-all` installs them and a missing one fails).
+fn browser_tools() -> Option<(PathBuf, PathBuf)> {
+    let chromium =
+        ["/usr/bin/chromium", "/usr/bin/chromium-browser"].iter().map(PathBuf::from).find(|p| p.exists());
+    let node = Command::new("node").arg("--version").output().ok().filter(|o| o.status.success());
+    let dir = root().join("tests/dashboard");
+    if node.is_some() && !dir.join("node_modules/playwright-core").exists() {
+        let ok = Command::new("npm").args(["ci", "--no-audit", "--no-fund"]).current_dir(&dir).status();
+        assert!(
+            ok.is_ok_and(|s| s.success()) || std::env::var_os("CI").is_none(),
+            "npm ci in tests/dashboard failed"
+        );
+    }
+    let have = chromium.is_some() && node.is_some() && dir.join("node_modules/playwright-core").exists();
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "chromium, node or playwright-core is missing (scripts/test-all installs them)"
+        );
+        eprintln!(
+            "skipping the dashboard browser test: needs /usr/bin/chromium, node and `npm ci` in tests/dashboard"
+        );
+        return None;
+    }
+    Some((chromium.unwrap(), dir.join("e2e.mjs")))
+}
+
+/// Runs the browser script against `s` with the given tokens; panics with its output on failure.
+fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
+    let Some((chromium, script)) = browser_tools() else { return };
+    let out = artifacts_dir();
+    println!("dashboard screenshots: {}", out.display());
+    let (log, err) = (out.join("e2e.out"), out.join("e2e.err"));
+    let file = |p: &Path| std::fs::File::create(p).unwrap();
+    let mut child = Command::new("node")
+        .arg(&script)
+        .env("HSSV_URL", &s.url)
+        .env("ARTIFACTS", &out)
+        .env("CHROMIUM", &chromium)
+        .env("PAPER_SCENARIO", root().join("scenarios/paper/fig12_tracking_and_gust.rhai"))
+        .env("HSSV_TOKEN", operator_token)
+        .env("VIEWER_TOKEN", viewer_token)
+        .stdin(Stdio::null())
+        .stdout(file(&log))
+        .stderr(file(&err))
+        .spawn()
+        .expect("node starts");
+    let status = server_support::wait_child(&mut child, BROWSER_DEADLINE).unwrap_or_else(|| {
+        panic!(
+            "the browser test took more than {BROWSER_DEADLINE:?}:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        )
+    });
+    let printed = std::fs::read_to_string(&log).unwrap_or_default();
+    println!("{printed}");
+    assert!(
+        status.success() && printed.contains("dashboard e2e: ok"),
+        "{status}\n{printed}\n{}\nserver stderr:\n{}",
+        std::fs::read_to_string(&err).unwrap_or_default(),
+        s.stderr()
+    );
+    for page in [
+        "login",
+        "scenarios-invalid",
+        "scenarios",
+        "live",
+        "live-aborted",
+        "runs",
+        "run",
+        "compare",
+        "controllers",
+        "trends",
+        "viewer-live",
+    ] {
+        let png =
+            std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
+        assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
+    }
+}
+
+/// `hssv` with `args` and the token in `HSSV_TOKEN`; its exit code and output.
+fn hssv(args: &[&str], token: &str) -> (Option<i32>, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_hssv")).args(args).env("HSSV_TOKEN", token).output().unwrap();
+    (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+}
+
+/// Two nightly suites stored through `hssv regress --server`: one passing, then one where a
+/// tripled outer gain moves `overshoot_pct_max` past its baseline (for the Trends page).
+fn store_suites(s: &Server, token: &str) {
+    let dir = s.data.parent().unwrap().join("suite");
+    std::fs::create_dir_all(&dir).unwrap();
+    let step = "describe(\"one 5° step and back\");\nsettle(1.0);\npitch_to(deg(5.0));  hold(2.0);\n\
+                pitch_to(deg(0.0));  hold(1.0);\nexpect(\"overshoot_pct_max\", \"<\", 200.0);\n";
+    std::fs::write(dir.join("step.rhai"), step).unwrap();
+    std::fs::write(
+        dir.join("baseline.json"),
+        r#"{"format": "hssv-regression-baseline", "version": 1, "scenarios": {}}"#,
+    )
+    .unwrap();
+    let d = dir.to_str().unwrap();
+    let (code, out) = hssv(&["regress", d, "--update-baseline"], token);
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
+    assert_eq!(code, Some(0), "{out}");
+    let worse = step.replace("settle(1.0);", "set(\"controller.outer_kp\", 6.0);\nsettle(1.0);");
+    std::fs::write(dir.join("step.rhai"), worse).unwrap();
+    let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
+    assert_eq!(code, Some(1), "{out}");
+}
+
+/// With auth on: the operator signs in with its token; a viewer's token shows no controls.
+#[test]
+fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
+    let (s, operator) = Server::start_auth("dashboard_browser");
+    let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
+    store_suites(&s, &operator);
+    run_browser(&s, &operator, &viewer);
+}

@@ -1,0 +1,418 @@
+//! The workspace's structure, checked so that a change that breaks it fails CI: every
+//! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
+//! workspace lints, and has no module cycle; and the repository cites nothing a clone
+//! does not contain. A module cycle is a circle of files whose
+//! `crate::…` / `super::…` paths name one another; a parent's `mod` and `pub use` of its own
+//! children are declarations, not edges.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// The workspace crates each crate may depend on (normal and dev dependencies alike).
+/// A new crate must be added here, and to ARCHITECTURE.md, with its place in the layers.
+const ALLOWED: &[(&str, &[&str])] = &[
+    ("api", &[]),
+    ("chart", &[]),
+    ("model", &[]),
+    ("plan", &["model"]),
+    ("scenario", &["model", "plan"]),
+    ("sim", &["model", "plan"]),
+    ("record", &["model", "plan", "sim"]),
+    ("rig", &["model", "plan", "sim"]),
+    // The benchmarks and tests compile their plans from scenario scripts.
+    ("campaign", &["model", "plan", "sim", "record", "rig", "scenario"]),
+    ("regress", &["chart", "model", "plan", "scenario", "sim", "record", "campaign"]),
+    ("identify", &["chart", "model", "plan", "sim", "record"]),
+    // H∞ design: the model, its report's plots, and the maneuver it predicts (a campaign run).
+    ("design", &["chart", "model", "plan", "scenario", "sim", "campaign"]),
+    (
+        "server",
+        &[
+            "api", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress", "identify",
+            "design",
+        ],
+    ),
+    (
+        "hssv",
+        &[
+            "api", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress", "identify",
+            "design", "server",
+        ],
+    ),
+];
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Every package of the workspace: its name and folder (the root package is `hssv`).
+fn packages() -> Vec<(String, PathBuf)> {
+    let mut dirs = vec![root(), root().join("server")];
+    let mut crates: Vec<PathBuf> = std::fs::read_dir(root().join("crates"))
+        .expect("crates/ is readable")
+        .map(|e| e.expect("a crates/ entry").path())
+        .filter(|p| p.join("Cargo.toml").is_file())
+        .collect();
+    crates.sort();
+    dirs.extend(crates);
+    dirs.into_iter()
+        .map(|d| {
+            let manifest = manifest(&d);
+            let name = manifest["package"]["name"].as_str().expect("package.name").to_string();
+            (name, d)
+        })
+        .collect()
+}
+
+fn manifest(dir: &Path) -> toml::Table {
+    let text = std::fs::read_to_string(dir.join("Cargo.toml")).expect("Cargo.toml is readable");
+    text.parse().unwrap_or_else(|e| panic!("{}/Cargo.toml: {e}", dir.display()))
+}
+
+/// The workspace crates (path dependencies) a manifest names, with the table they are in.
+fn path_dependencies(m: &toml::Table) -> Vec<(String, &'static str)> {
+    let mut out = Vec::new();
+    for table in ["dependencies", "dev-dependencies", "build-dependencies"] {
+        if let Some(deps) = m.get(table).and_then(|t| t.as_table()) {
+            for (name, spec) in deps {
+                if spec.get("path").is_some() {
+                    out.push((name.clone(), table));
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn every_crate_depends_only_on_the_layers_below_it() {
+    let allowed: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
+    let mut problems = Vec::new();
+    for (name, dir) in packages() {
+        let Some(may) = allowed.get(name.as_str()) else {
+            problems.push(format!("crate `{name}` is not in the layer table of tests/it/layers.rs"));
+            continue;
+        };
+        for (dep, table) in path_dependencies(&manifest(&dir)) {
+            if !may.contains(&dep.as_str()) {
+                problems.push(format!("`{name}` may not depend on `{dep}` ([{table}])"));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "crate layers broken:\n{}", problems.join("\n"));
+}
+
+#[test]
+fn every_crate_uses_the_workspace_lints() {
+    let missing: Vec<String> = packages()
+        .into_iter()
+        .filter(|(_, dir)| {
+            let m = manifest(dir);
+            m.get("lints").and_then(|l| l.get("workspace")).and_then(|w| w.as_bool()) != Some(true)
+        })
+        .map(|(name, _)| name)
+        .collect();
+    assert!(missing.is_empty(), "crates without `[lints] workspace = true`: {missing:?}");
+}
+
+/// One crate's module files: module path ("" for the crate root, "a::b") → source text.
+fn modules(src: &Path) -> BTreeMap<String, String> {
+    fn walk(dir: &Path, src: &Path, out: &mut BTreeMap<String, String>) {
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+            .expect("source folder is readable")
+            .map(|e| e.expect("entry").path())
+            .collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, src, out);
+            } else if p.extension().is_some_and(|e| e == "rs") {
+                let rel = p.strip_prefix(src).expect("under src").with_extension("");
+                let mut parts: Vec<String> = rel.iter().map(|s| s.to_string_lossy().into_owned()).collect();
+                if matches!(parts.last().map(String::as_str), Some("mod" | "lib" | "main")) {
+                    parts.pop();
+                }
+                let text = std::fs::read_to_string(&p).expect("source is readable");
+                out.insert(parts.join("::"), text);
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(src, src, &mut out);
+    out
+}
+
+/// The code of a file without its comments (line and doc comments), so paths in prose
+/// are not edges.
+fn code_of(text: &str) -> String {
+    text.lines().map(|l| l.split("//").next().unwrap_or("")).collect::<Vec<_>>().join("\n")
+}
+
+/// The paths a file names that start with `crate::` or `super::`, each as segments
+/// relative to the crate root; `use crate::{a::X, b}` yields one path per item.
+fn paths_in(module: &str, code: &str) -> Vec<Vec<String>> {
+    let here: Vec<String> =
+        if module.is_empty() { vec![] } else { module.split("::").map(String::from).collect() };
+    let bytes = code.as_bytes();
+    let mut out = Vec::new();
+    let ident = |c: u8| c.is_ascii_alphanumeric() || c == b'_';
+    let mut i = 0;
+    while i < bytes.len() {
+        let start_ok = i == 0 || !ident(bytes[i - 1]) && bytes[i - 1] != b':';
+        let rest = &bytes[i..];
+        let kw = if rest.starts_with(b"crate::") {
+            Some("crate")
+        } else if rest.starts_with(b"super::") {
+            Some("super")
+        } else {
+            None
+        };
+        let Some(kw) = kw.filter(|_| start_ok) else {
+            i += 1;
+            continue;
+        };
+        // Read `kw::seg::seg…`, stopping at a group `{…}`.
+        let mut j = i + kw.len();
+        let mut segs: Vec<String> = vec![kw.to_string()];
+        while code[j..].starts_with("::") {
+            j += 2;
+            let s = j;
+            while j < bytes.len() && ident(bytes[j]) {
+                j += 1;
+            }
+            if s == j {
+                break;
+            }
+            segs.push(code[s..j].to_string());
+        }
+        let mut base = if kw == "crate" { vec![] } else { here[..here.len().saturating_sub(1)].to_vec() };
+        let mut tail: Vec<String> = Vec::new();
+        for s in &segs[1..] {
+            if s == "super" && tail.is_empty() {
+                base.pop();
+            } else {
+                tail.push(s.clone());
+            }
+        }
+        if code[j..].starts_with('{') {
+            let end = code[j..].find('}').map_or(code.len(), |e| j + e);
+            for item in code[j + 1..end].split(',') {
+                let item: Vec<String> = item
+                    .trim()
+                    .split("::")
+                    .map(str::trim)
+                    .filter(|s| !s.is_empty())
+                    .map(String::from)
+                    .collect();
+                out.push(base.iter().chain(&tail).chain(&item).cloned().collect());
+            }
+            j = end;
+        } else {
+            out.push(base.iter().chain(&tail).cloned().collect());
+        }
+        i = j.max(i + 1);
+    }
+    out
+}
+
+/// The module file a path lands in: the longest prefix of it that is a module.
+fn resolve<'a>(path: &[String], modules: &'a BTreeMap<String, String>) -> Option<&'a str> {
+    (0..=path.len()).rev().find_map(|n| modules.get_key_value(&path[..n].join("::")).map(|(k, _)| k.as_str()))
+}
+
+/// The module cycles of one crate, each as the modules on it.
+fn module_cycles(src: &Path) -> Vec<Vec<String>> {
+    let modules = modules(src);
+    let mut edges: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    for (m, text) in &modules {
+        let code = code_of(text);
+        let to = edges.entry(m.as_str()).or_default();
+        for p in paths_in(m, &code) {
+            if let Some(t) = resolve(&p, &modules)
+                && t != m
+            {
+                to.insert(t);
+            }
+        }
+    }
+    // Tarjan's strongly connected components; every component of two or more is a cycle.
+    struct State<'a> {
+        index: BTreeMap<&'a str, usize>,
+        low: BTreeMap<&'a str, usize>,
+        stack: Vec<&'a str>,
+        on: BTreeSet<&'a str>,
+        cycles: Vec<Vec<String>>,
+    }
+    fn visit<'a>(v: &'a str, edges: &BTreeMap<&'a str, BTreeSet<&'a str>>, s: &mut State<'a>) {
+        let n = s.index.len();
+        s.index.insert(v, n);
+        s.low.insert(v, n);
+        s.stack.push(v);
+        s.on.insert(v);
+        for &w in edges.get(v).into_iter().flatten() {
+            if !s.index.contains_key(w) {
+                visit(w, edges, s);
+                let lw = s.low[w];
+                let lv = s.low.get_mut(v).expect("visited");
+                *lv = (*lv).min(lw);
+            } else if s.on.contains(w) {
+                let iw = s.index[w];
+                let lv = s.low.get_mut(v).expect("visited");
+                *lv = (*lv).min(iw);
+            }
+        }
+        if s.low[v] == s.index[v] {
+            let mut comp = Vec::new();
+            while let Some(w) = s.stack.pop() {
+                s.on.remove(w);
+                comp.push(if w.is_empty() { "<root>".to_string() } else { w.to_string() });
+                if w == v {
+                    break;
+                }
+            }
+            if comp.len() > 1 {
+                comp.sort();
+                s.cycles.push(comp);
+            }
+        }
+    }
+    let mut s = State {
+        index: BTreeMap::new(),
+        low: BTreeMap::new(),
+        stack: Vec::new(),
+        on: BTreeSet::new(),
+        cycles: Vec::new(),
+    };
+    for &v in edges.keys() {
+        if !s.index.contains_key(v) {
+            visit(v, &edges, &mut s);
+        }
+    }
+    s.cycles
+}
+
+#[test]
+fn no_crate_has_a_module_cycle() {
+    let mut found = Vec::new();
+    for (name, dir) in packages() {
+        for cycle in module_cycles(&dir.join("src")) {
+            found.push(format!("{name}: {}", cycle.join(" ↔ ")));
+        }
+    }
+    assert!(found.is_empty(), "module cycles:\n{}", found.join("\n"));
+}
+
+#[test]
+fn the_cycle_finder_sees_a_cycle() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("layers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("a")).unwrap();
+    std::fs::write(dir.join("lib.rs"), "mod a;\nmod b;\nmod c;\n").unwrap();
+    std::fs::write(dir.join("a/mod.rs"), "mod inner;\nuse crate::b::B;\n").unwrap();
+    std::fs::write(dir.join("a/inner.rs"), "// crate::c::C in a comment is no edge\nuse super::super::c;\n")
+        .unwrap();
+    std::fs::write(dir.join("b.rs"), "pub struct B;\nuse crate::{c::C, a};\n").unwrap();
+    std::fs::write(dir.join("c.rs"), "pub struct C;\n").unwrap();
+    assert_eq!(module_cycles(&dir), vec![vec!["a".to_string(), "b".to_string()]]);
+    std::fs::write(dir.join("b.rs"), "pub struct B;\nuse crate::c::C;\n").unwrap();
+    assert!(module_cycles(&dir).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The files a person who clones the repository reads: everything but build output,
+/// dependencies, lock files and vendored code.
+fn repository_files() -> Vec<PathBuf> {
+    const SKIP_DIRS: &[&str] = &["target", ".git", "node_modules", "data", "artifacts", "vendor"];
+    const SKIP_FILES: &[&str] = &["Cargo.lock", "package-lock.json"];
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else { return };
+        for e in entries.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if p.is_dir() {
+                if !SKIP_DIRS.contains(&name.as_str()) && !name.starts_with('.') || name == ".ci" {
+                    walk(&p, out);
+                }
+            } else if !SKIP_FILES.contains(&name.as_str()) {
+                out.push(p);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(&root(), &mut out);
+    out.sort();
+    out
+}
+
+/// Whether `line` cites an issue by number: the word followed by a number anywhere, or a
+/// `#` followed by a number in a comment of a code file (`comment` holds its markers).
+fn cites_an_issue(line: &str, comment: &[&str]) -> bool {
+    let lower = line.to_lowercase();
+    let digit_after = |s: &str, pat: &str| {
+        s.match_indices(pat).any(|(i, _)| {
+            s[i + pat.len()..].trim_start_matches('#').starts_with(|c: char| c.is_ascii_digit())
+        })
+    };
+    if digit_after(&lower, "issue ") || digit_after(&lower, "issues ") {
+        return true;
+    }
+    let t = line.trim_start();
+    comment.iter().any(|m| t.starts_with(m)) && digit_after(line, " #")
+}
+
+/// The comment markers of a file, by extension (none for prose).
+fn comment_markers(p: &Path) -> &'static [&'static str] {
+    match p.extension().and_then(|e| e.to_str()).unwrap_or("") {
+        "rs" | "js" | "mjs" | "css" => &["//", "/*", "* "],
+        "toml" | "sh" | "py" => &["# "],
+        "sql" => &["-- "],
+        "rhai" => &["//"],
+        _ if p.parent().and_then(Path::file_name).is_some_and(|d| d == "scripts" || d == ".ci") => &["# "],
+        _ => &[],
+    }
+}
+
+#[test]
+fn the_repository_cites_nothing_outside_itself() {
+    // Built from parts so that this file does not find itself.
+    let outside = [
+        ["..", "/shared"].concat(),
+        ["CONTRACT", ".md"].concat(),
+        ["hssv-model", ".md"].concat(),
+        ["spec", " §"].concat(),
+    ];
+    let mut found = Vec::new();
+    for p in repository_files() {
+        let Ok(text) = std::fs::read_to_string(&p) else { continue };
+        let rel = p.strip_prefix(root()).unwrap_or(&p).display().to_string();
+        // Applied migrations are immutable (each database stores their checksums), so their
+        // first comments stay as written.
+        if rel == "tests/it/layers.rs" || rel.starts_with("migrations/") {
+            continue;
+        }
+        let markers = comment_markers(&p);
+        for (i, line) in text.lines().enumerate() {
+            if let Some(o) = outside.iter().find(|o| line.contains(o.as_str())) {
+                found.push(format!("{rel}:{}: cites {o}: {}", i + 1, line.trim()));
+            } else if cites_an_issue(line, markers) {
+                found.push(format!("{rel}:{}: cites an issue by number: {}", i + 1, line.trim()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "references a clone cannot follow (name the concept, or cite docs/model.md §N):\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn an_issue_number_is_recognised() {
+    let word = ["iss", "ue"].concat();
+    let rs = comment_markers(Path::new("a.rs"));
+    assert!(cites_an_issue(&format!("//! Access control ({word} 6): tokens"), rs));
+    assert!(cites_an_issue(&format!("see {}s 3, 4", word.to_uppercase()), &[]));
+    assert!(cites_an_issue(&["// fixed in #", "12"].concat(), rs));
+    assert!(!cites_an_issue("    color: #222;", comment_markers(Path::new("a.css"))));
+    assert!(!cites_an_issue(&format!("let {word} = 5; // the {word} of the day"), rs));
+}

@@ -1,0 +1,34 @@
+//! The integration tests, one binary so the support code and every dependency link once.
+//! Tests named `rt_…` run in real time (seconds each); skip them locally with
+//! `cargo test --test it -- --skip rt_`.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+mod analyze;
+mod analyze_loop;
+mod check_cli;
+mod controller_lifecycle;
+mod dashboard;
+mod foxglove;
+mod identify_cli;
+mod layers;
+mod regress_cli;
+mod rig_emulator;
+mod rig_safety;
+mod run_cli;
+mod scenario_library;
+mod scenario_params;
+mod server_api;
+mod server_auth;
+mod server_cli;
+mod server_identify;
+mod server_limits;
+mod server_live;
+mod server_load;
+mod server_observability;
+mod server_openapi;
+mod server_restart;
+mod server_rig;
+mod server_shutdown;
+mod server_suites;
