@@ -25,6 +25,8 @@ pub struct ServeArgs {
     pub config: Option<PathBuf>,
     pub bind: Option<String>,
     pub data: Option<PathBuf>,
+    /// The database URL (`--database`), over the config's `[database] url`.
+    pub database: Option<String>,
     /// Serve without tokens (loopback only).
     pub no_auth: bool,
 }
@@ -42,7 +44,7 @@ pub fn server_url(flag: Option<String>) -> String {
 /// Runs the server until Ctrl-C or SIGTERM. The first line on stdout is
 /// `listening on http://ADDR` (the real port when `--bind` asked for port 0).
 pub fn serve(args: ServeArgs) -> Result<(), String> {
-    let mut cfg = config_of(args.config.as_deref(), args.data)?;
+    let mut cfg = config_of(args.config.as_deref(), args.data, args.database)?;
     if let Some(b) = args.bind {
         cfg.bind = b;
     }
@@ -384,13 +386,20 @@ pub fn show_text(r: &Value) -> String {
 }
 
 /// The configuration file (or the defaults) with `--data` applied.
-fn config_of(file: Option<&std::path::Path>, data: Option<PathBuf>) -> Result<Config, String> {
+fn config_of(
+    file: Option<&std::path::Path>,
+    data: Option<PathBuf>,
+    database: Option<String>,
+) -> Result<Config, String> {
     let mut cfg = match file {
         Some(p) => Config::from_file(p)?,
         None => Config::default(),
     };
     if let Some(d) = data {
         cfg.data = d;
+    }
+    if database.is_some() {
+        cfg.database.url = database;
     }
     Ok(cfg)
 }
@@ -399,30 +408,40 @@ fn config_of(file: Option<&std::path::Path>, data: Option<PathBuf>) -> Result<Co
 #[derive(Clone, Debug)]
 pub enum TokenArgs {
     /// A new token for a role; printed once (only its hash is stored).
-    Create { config: Option<PathBuf>, data: Option<PathBuf>, role: String, name: Option<String> },
+    Create {
+        config: Option<PathBuf>,
+        data: Option<PathBuf>,
+        database: Option<String>,
+        role: String,
+        name: Option<String>,
+    },
     /// Every token (never the tokens themselves).
-    List { config: Option<PathBuf>, data: Option<PathBuf>, json: bool },
+    List { config: Option<PathBuf>, data: Option<PathBuf>, database: Option<String>, json: bool },
     /// Revokes a live token by name or id; refused from the next request on.
-    Revoke { config: Option<PathBuf>, data: Option<PathBuf>, name: String },
+    Revoke { config: Option<PathBuf>, data: Option<PathBuf>, database: Option<String>, name: String },
 }
 
 async fn open_store(
     config: Option<&std::path::Path>,
     data: Option<PathBuf>,
+    database: Option<String>,
 ) -> Result<server::store::Store, String> {
-    let cfg = config_of(config, data)?;
-    std::fs::create_dir_all(&cfg.data).map_err(|e| format!("data folder {}: {e}", cfg.data.display()))?;
-    server::store::Store::open(&cfg.db_path()).await.map_err(|e| e.to_string())
+    let cfg = config_of(config, data, database)?;
+    let location = cfg.db_location().map_err(|e| e.to_string())?;
+    if matches!(location, server::store::Location::Sqlite(_)) {
+        std::fs::create_dir_all(&cfg.data).map_err(|e| format!("data folder {}: {e}", cfg.data.display()))?;
+    }
+    server::store::Store::open_at(&location).await.map_err(|e| e.to_string())
 }
 
 /// Runs `hssv token create|list|revoke`; the text to print, or the error.
 pub fn token(args: TokenArgs) -> Result<String, String> {
     runtime()?.block_on(async move {
         let out = match args {
-            TokenArgs::Create { config, data, role, name } => {
+            TokenArgs::Create { config, data, database, role, name } => {
                 let role = server::auth::Role::parse(&role)
                     .ok_or_else(|| format!("unknown role '{role}' (use {})", server::auth::Role::names()))?;
-                let store = open_store(config.as_deref(), data).await?;
+                let store = open_store(config.as_deref(), data, database).await?;
                 let made = server::auth::create_token(&store, role, name.as_deref()).await;
                 store.close().await;
                 let (row, token) = made.map_err(|e| e.message)?;
@@ -433,8 +452,8 @@ pub fn token(args: TokenArgs) -> Result<String, String> {
                 );
                 token
             }
-            TokenArgs::List { config, data, json } => {
-                let store = open_store(config.as_deref(), data).await?;
+            TokenArgs::List { config, data, database, json } => {
+                let store = open_store(config.as_deref(), data, database).await?;
                 let rows = store.tokens().await.map_err(|e| e.to_string());
                 store.close().await;
                 let rows = rows?;
@@ -469,8 +488,8 @@ pub fn token(args: TokenArgs) -> Result<String, String> {
                     out
                 }
             }
-            TokenArgs::Revoke { config, data, name } => {
-                let store = open_store(config.as_deref(), data).await?;
+            TokenArgs::Revoke { config, data, database, name } => {
+                let store = open_store(config.as_deref(), data, database).await?;
                 let row = store.revoke_token(&name, server::clock::now_ms()).await.map_err(|e| e.to_string());
                 store.close().await;
                 match row? {

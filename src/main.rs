@@ -1,5 +1,6 @@
 //! The `hssv` command line: parses arguments and calls the runner and server.
 
+mod agent_cmd;
 mod bench;
 mod cli;
 mod controller_cmd;
@@ -73,6 +74,8 @@ enum Command {
     RigEmulator(Box<rig_cmd::RigEmulatorArgs>),
     /// Run the regression suite of a folder here, against its baseline (exit 0 pass, 1 fail, 2 error).
     Regress(regress_cmd::RegressArgs),
+    /// Fly runs for a server: claim them with a lease, fly them here, report them (token: HSSV_TOKEN).
+    Agent(agent_cmd::AgentArgs),
     /// Serve the REST API, the live WebSocket and the run queue (first stdout line: `listening on URL`).
     Serve {
         /// A TOML configuration file (bind, data, sim_slots, body_limit_bytes, scenario_lib, …).
@@ -84,6 +87,10 @@ enum Command {
         /// Folder of the database and the recordings (default ./data).
         #[arg(long)]
         data: Option<std::path::PathBuf>,
+        /// The store: postgres://USER@HOST:PORT/DB (a lab's shared database) or sqlite:PATH
+        /// (default: SQLite in the data folder, or the config's `[database] url`).
+        #[arg(long)]
+        database: Option<String>,
         /// Serve without API tokens, everyone an operator (refused unless --bind is loopback).
         #[arg(long)]
         no_auth: bool,
@@ -152,6 +159,9 @@ struct DataArgs {
     /// Folder of the database (default ./data, or the config's).
     #[arg(long)]
     data: Option<std::path::PathBuf>,
+    /// The server's database URL when it is not the data folder's SQLite file (postgres://…).
+    #[arg(long)]
+    database: Option<String>,
 }
 
 /// `hssv token` subcommands.
@@ -295,6 +305,15 @@ fn main() -> ExitCode {
             })
         }
         Command::RigEmulator(args) => rig_cmd::run(*args),
+        Command::Agent(args) => {
+            return match agent_cmd::run(&args) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            };
+        }
         Command::Identify(args) => identify_cmd::run(&args),
         Command::Design(args) => design_cmd::run(&args),
         Command::Controller { command } => {
@@ -314,17 +333,19 @@ fn main() -> ExitCode {
             use crate::cli::TokenArgs;
             let args = match command {
                 TokenCommand::Create { role, name, at } => {
-                    TokenArgs::Create { config: at.config, data: at.data, role, name }
+                    TokenArgs::Create { config: at.config, data: at.data, database: at.database, role, name }
                 }
-                TokenCommand::List { json, at } => TokenArgs::List { config: at.config, data: at.data, json },
+                TokenCommand::List { json, at } => {
+                    TokenArgs::List { config: at.config, data: at.data, database: at.database, json }
+                }
                 TokenCommand::Revoke { name, at } => {
-                    TokenArgs::Revoke { config: at.config, data: at.data, name }
+                    TokenArgs::Revoke { config: at.config, data: at.data, database: at.database, name }
                 }
             };
             crate::cli::token(args).map_err(model::Error::Config)
         }
-        Command::Serve { config, bind, data, no_auth } => {
-            return match crate::cli::serve(crate::cli::ServeArgs { config, bind, data, no_auth }) {
+        Command::Serve { config, bind, data, database, no_auth } => {
+            return match crate::cli::serve(crate::cli::ServeArgs { config, bind, data, database, no_auth }) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e}");

@@ -2,6 +2,8 @@
 //! needs from its method and path, and the middleware applying it to every route (routes
 //! added later are covered without their authors doing anything).
 //!
+//! Roles: viewer < engineer < operator, and `agent` beside them: an `hssv agent` may claim
+//! and report runs (`/api/v1/agents/…`) and nothing else; those routes also admit operators.
 //! Roles: viewer < engineer < operator. `GET`/`HEAD` need viewer, other methods engineer,
 //! `/api/v1/tokens*` operator; a few pages are public (the landing page, static assets, the
 //! API page and document, health). Handlers check what needs the request's content: a rig
@@ -45,7 +47,11 @@ impl Caller {
 
     /// 403 unless the caller has at least `role`; `what` says what was refused.
     pub fn require(&self, role: Role, what: &str) -> Result<(), ApiError> {
-        if self.role >= role {
+        let ok = match role {
+            Role::Agent => matches!(self.role, Role::Agent | Role::Operator),
+            _ => self.role >= role,
+        };
+        if ok {
             return Ok(());
         }
         Err(ApiError::new(
@@ -77,6 +83,12 @@ pub fn required_role(method: &Method, path: &str) -> Option<Role> {
         path.starts_with("/api/v1/controllers/") && (path.ends_with("/approve") || path.ends_with("/retire"));
     if !read && promotes {
         return Some(Role::Operator);
+    }
+    if path == "/api/v1/agents" && read {
+        return Some(Role::Viewer);
+    }
+    if path == "/api/v1/agents" || path.starts_with("/api/v1/agents/") {
+        return Some(Role::Agent);
     }
     Some(if read { Role::Viewer } else { Role::Engineer })
 }
@@ -234,6 +246,26 @@ mod tests {
         assert_eq!(required_role(&get, "/api/v1/tokens"), Some(Role::Operator));
         assert_eq!(required_role(&post, "/api/v1/tokens/3/revoke"), Some(Role::Operator));
         assert_eq!(required_role(&get, "/api/v1/tokensx"), Some(Role::Viewer));
+        assert_eq!(required_role(&get, "/api/v1/agents"), Some(Role::Viewer), "viewers list the agents");
+        assert_eq!(required_role(&post, "/api/v1/agents"), Some(Role::Agent));
+        assert_eq!(required_role(&post, "/api/v1/agents/3/claim"), Some(Role::Agent));
+        assert_eq!(required_role(&get, "/api/v1/agents/3/control"), Some(Role::Agent));
+    }
+
+    #[test]
+    fn the_agent_role_may_use_the_agent_protocol_and_nothing_else() {
+        let who = |role| Caller { name: "x".into(), role, auth: true, token_id: None };
+        let agent = who(Role::Agent);
+        assert!(agent.require(Role::Agent, "claim").is_ok());
+        for other in [Role::Viewer, Role::Engineer, Role::Operator] {
+            assert!(agent.require(other, "anything else").is_err(), "{other:?}");
+        }
+        assert!(who(Role::Operator).require(Role::Agent, "claim").is_ok(), "operators may act as agents");
+        for role in [Role::Viewer, Role::Engineer] {
+            let e = who(role).require(Role::Agent, "POST /api/v1/agents/1/claim").unwrap_err();
+            assert!(e.message.contains("needs the agent role"), "{}", e.message);
+        }
+        assert_eq!(Role::parse("agent"), Some(Role::Agent));
     }
 
     #[test]
@@ -246,6 +278,6 @@ mod tests {
         assert_eq!(token_hash("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
         assert!(Role::Viewer < Role::Engineer && Role::Engineer < Role::Operator);
         assert_eq!(Role::parse("admin"), None);
-        assert_eq!(Role::names(), "viewer, engineer, operator");
+        assert_eq!(Role::names(), "agent, viewer, engineer, operator");
     }
 }

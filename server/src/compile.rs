@@ -152,9 +152,12 @@ pub fn controller_file(data: &Path, file: &str) -> PathBuf {
 }
 
 /// Checks the plan against the limits (blocking: it loads the vehicle and controller);
-/// every violation becomes a located error.
-pub fn validate(plan: &Plan) -> ApiResult<()> {
-    let violations = plan.violations(&PlanLimits::default());
+/// every violation becomes a located error. The sweep may have as many points as the
+/// server's `[limits] sweep_points` allows (a lab's campaigns are large).
+pub fn validate(plan: &Plan, sweep_points: usize) -> ApiResult<()> {
+    let defaults = PlanLimits::default();
+    let limits = PlanLimits { sweep_points_max: sweep_points.max(defaults.sweep_points_max), ..defaults };
+    let violations = plan.violations(&limits);
     if violations.is_empty() {
         return Ok(());
     }

@@ -48,6 +48,64 @@ pub struct Config {
     /// The rig (`[rig]`, the `RigConfig` TOML of docs/rig-protocol.md): transducer and link
     /// addresses, limits, watchdogs, gate floors. Without it rig runs end in error.
     pub rig: Option<rig::RigConfig>,
+    /// The store (`[database]`); without a URL, SQLite in the data folder.
+    pub database: DatabaseConfig,
+    /// Remote agents (`[agents]`): leases, attempts, what the server's own workers fly.
+    pub agents: AgentsConfig,
+}
+
+/// `[agents]`: how the coordinator hands runs to `hssv agent` processes.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AgentsConfig {
+    /// A lease not renewed by a heartbeat for this long is lost, s (at most 60).
+    pub lease_s: f64,
+    /// Attempts a simulated run gets when its agents keep losing their leases.
+    pub max_attempts: i64,
+    /// The server's own workers fly simulated runs too (the embedded agent); `false` leaves
+    /// them all to remote agents.
+    pub embedded_sims: bool,
+    /// Rig runs are flown by a rig agent (`hssv agent --rig`), not by this server's `[rig]`.
+    pub remote_rig: bool,
+    /// Longest a claim waits for work before it answers with none, s (the long poll).
+    pub claim_wait_max_s: f64,
+}
+
+impl Default for AgentsConfig {
+    fn default() -> Self {
+        Self {
+            lease_s: 10.0,
+            max_attempts: 3,
+            embedded_sims: true,
+            remote_rig: false,
+            claim_wait_max_s: 30.0,
+        }
+    }
+}
+
+impl AgentsConfig {
+    fn check(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        if !(self.lease_s.is_finite() && (0.2..=60.0).contains(&self.lease_s)) {
+            return bad(format!("agents.lease_s must be 0.2 to 60, got {}", self.lease_s));
+        }
+        if !(1..=100).contains(&self.max_attempts) {
+            return bad(format!("agents.max_attempts must be 1 to 100, got {}", self.max_attempts));
+        }
+        if !(self.claim_wait_max_s.is_finite() && (0.0..=300.0).contains(&self.claim_wait_max_s)) {
+            return bad(format!("agents.claim_wait_max_s must be 0 to 300, got {}", self.claim_wait_max_s));
+        }
+        Ok(())
+    }
+}
+
+/// `[database]`: where the store lives.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatabaseConfig {
+    /// `postgres://USER[:PASSWORD]@HOST:PORT/DB` (a lab's shared PostgreSQL) or `sqlite:PATH`;
+    /// none: `hssv.db` in the data folder.
+    pub url: Option<String>,
 }
 
 /// `[limits]`: each answered by a clear 4xx. Per-token limits (rate, queued runs) apply when
@@ -222,6 +280,8 @@ impl Default for Config {
             schedule: None,
             test_clock: false,
             rig: None,
+            database: DatabaseConfig::default(),
+            agents: AgentsConfig::default(),
         }
     }
 }
@@ -271,6 +331,7 @@ impl Config {
             )));
         }
         self.limits.check()?;
+        self.agents.check()?;
         if let Some(rig) = &self.rig {
             rig.validate()?;
         }
@@ -293,8 +354,16 @@ impl Config {
         self.bind.parse().map_err(|source| ConfigError::Bind { bind: self.bind.clone(), source })
     }
 
-    /// Path of the database file.
+    /// Path of the SQLite database file in the data folder (the default store).
     pub fn db_path(&self) -> PathBuf {
         self.data.join("hssv.db")
+    }
+
+    /// Where the store lives: `[database] url` (or `--database`) when set, else [`Config::db_path`].
+    pub fn db_location(&self) -> Result<crate::store::Location, crate::store::StoreError> {
+        match &self.database.url {
+            Some(url) => crate::store::Location::parse(url),
+            None => Ok(crate::store::Location::Sqlite(self.db_path())),
+        }
     }
 }

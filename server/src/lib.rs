@@ -5,6 +5,7 @@
 //! [`start`] opens the store, recovers the queue and binds; [`client`] is the HTTP and
 //! WebSocket client the `hssv` binary's commands and the tests use.
 
+pub mod agents;
 pub mod api;
 pub mod auth;
 pub mod client;
@@ -47,6 +48,8 @@ pub struct App {
     /// The time the suite schedule keeps (a test clock with `test_clock = true`).
     pub clock: clock::Clock,
     pub suites: Arc<suite::Suites>,
+    /// The coordinator of remote agents.
+    pub agents: Arc<agents::Coordinator>,
 }
 
 /// Why a server did not start or stopped with a failure; each keeps its source.
@@ -103,11 +106,29 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     std::fs::create_dir_all(&config.data).map_err(folder)?;
     let data = config.data.canonicalize().map_err(folder)?;
     let config = Config { data, ..config };
-    let store = store::Store::open(&config.db_path()).await?;
+    let location = config.db_location()?;
+    let store = store::Store::open_at(&location).await?;
     let hub = Arc::new(live::Hub::new(config.live_default_rate_hz, config.live_max_rate_hz));
     let rig = config.rig.clone();
-    let queue =
-        queue::Queue::start(store.clone(), hub.clone(), config.data.clone(), config.sim_slots, rig).await?;
+    let local_rig = if config.agents.remote_rig { None } else { rig.clone() };
+    let queue = queue::Queue::start(
+        store.clone(),
+        hub.clone(),
+        config.data.clone(),
+        config.sim_slots,
+        local_rig,
+        &config.agents,
+    )
+    .await?;
+    let coordinator = agents::Coordinator::new(
+        store.clone(),
+        hub.clone(),
+        queue.clone(),
+        config.data.clone(),
+        config.agents.clone(),
+        rig,
+    );
+    let reaper = coordinator.spawn_reaper();
     let addr = config.bind_addr()?;
     let listener =
         tokio::net::TcpListener::bind(addr).await.map_err(|source| ServeError::Listen { addr, source })?;
@@ -136,6 +157,7 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
         rate,
         clock,
         suites: Arc::default(),
+        agents: coordinator,
     };
     let schedule = schedule::spawn(app.clone());
     let router = api::router(app);
@@ -151,6 +173,7 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
             if let Some(s) = schedule {
                 s.abort();
             }
+            reaper.abort();
             tracing::info!("stopping: no new runs; running ones have {grace:?} to finish");
             queue.shut_down(grace, SHUTDOWN_STORE).await;
             hub.shut_down();
@@ -163,8 +186,8 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     Ok(Running { addr, stop, task })
 }
 
-/// Ctrl-C, or SIGTERM on Unix.
-async fn shutdown_signal() {
+/// Ctrl-C, or SIGTERM on Unix (the server's stop, and `hssv agent`'s).
+pub async fn shutdown_signal() {
     let ctrl_c = async {
         if tokio::signal::ctrl_c().await.is_err() {
             std::future::pending::<()>().await;

@@ -156,6 +156,19 @@ impl Hub {
         self.shutdown.subscribe()
     }
 
+    /// Relays one frame a remote agent streamed (already JSON) to the run's viewers.
+    pub fn relay(&self, run: i64, t: f64, sample: bool, text: String) {
+        let (tx, _) = self.channel(run);
+        if tx.receiver_count() > 0 {
+            let _ = tx.send(Arc::new(Frame { t, sample, text: text.into() }));
+        }
+    }
+
+    /// One sample as the telemetry frame viewers get (an agent streams these up).
+    pub fn sample_frame(run: i64, s: &Sample, loop_us: i64) -> String {
+        telemetry_frame(run, s, loop_us, None).text.to_string()
+    }
+
     /// Tells every connection to close (server shutdown).
     pub fn shut_down(&self) {
         let _ = self.shutdown.send(true);

@@ -74,6 +74,12 @@ struct State {
 const SHARED_PREPARED: usize = 16;
 
 struct Inner {
+    /// Woken on every submission and requeue: claims of remote agents wait on it.
+    work: Arc<tokio::sync::Notify>,
+    /// The server's own workers fly simulated runs (the embedded agent).
+    embedded_sims: bool,
+    /// Rig runs are left to a rig agent.
+    remote_rig: bool,
     store: Store,
     hub: Arc<Hub>,
     data: PathBuf,
@@ -175,6 +181,7 @@ impl Queue {
         data: PathBuf,
         sim_slots: usize,
         rig: Option<rig::RigConfig>,
+        agents: &crate::config::AgentsConfig,
     ) -> StoreResult<Self> {
         let now = now_ms();
         for (id, backend) in store.running_backends().await? {
@@ -195,6 +202,9 @@ impl Queue {
             state.queued.insert((Reverse(r.priority), r.id), w);
         }
         let inner = Arc::new(Inner {
+            work: Arc::default(),
+            embedded_sims: agents.embedded_sims,
+            remote_rig: agents.remote_rig,
             store,
             hub,
             data,
@@ -230,7 +240,35 @@ impl Queue {
             });
         }
         self.inner.schedule();
+        self.inner.work.notify_waiters();
         Ok(done)
+    }
+
+    /// The wake-up of waiting agent claims (new work is queued).
+    pub fn work(&self) -> Arc<tokio::sync::Notify> {
+        self.inner.work.clone()
+    }
+
+    /// Forgets runs an agent claimed (the store has them `running`).
+    pub fn forget(&self, ids: &[i64]) {
+        let mut st = self.inner.lock();
+        for id in ids {
+            if let Some(p) = st.priority_of.remove(id) {
+                st.queued.remove(&(Reverse(p), *id));
+            }
+        }
+    }
+
+    /// Takes a run whose agent lost its lease back into the queue, in its place.
+    pub fn requeue(&self, id: i64, priority: i64, backend: &str) {
+        {
+            let mut st = self.inner.lock();
+            let w = Waiting { id, priority, slot: Slot::of_backend(backend) };
+            st.priority_of.insert(id, priority);
+            st.queued.insert((Reverse(priority), id), w);
+        }
+        self.inner.schedule();
+        self.inner.work.notify_waiters();
     }
 
     /// Cancels a queued run, or tells a running one to stop.
@@ -351,7 +389,11 @@ impl Inner {
         if st.shutting_down {
             return;
         }
-        let take = pick(&st, self.sim_slots);
+        let sim_slots = if self.embedded_sims { self.sim_slots } else { 0 };
+        let mut take = pick(&st, sim_slots);
+        if self.remote_rig {
+            take.retain(|k| st.queued.get(k).is_some_and(|w| w.slot == Slot::Sim));
+        }
         for key in take {
             let Some(w) = st.queued.remove(&key) else { continue };
             st.priority_of.remove(&w.id);
@@ -553,7 +595,7 @@ fn pick(st: &State, sim_slots: usize) -> Vec<(Reverse<i64>, i64)> {
 
 /// How a run ended, as stored: status from how it stopped, the result's verdict, metrics,
 /// checks and artifact, the loop's markers and a final status event.
-fn finished(
+pub fn finished(
     outcome: Result<RunResult, String>,
     loop_events: &[(f64, sim::engine::Level, String)],
     at: i64,

@@ -68,7 +68,8 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
         ));
     }
     compile::resolve(&mut checked.plan, &app.store, &app.config.data).await?;
-    tokio::task::spawn_blocking(move || compile::validate(&checked.plan).map(|()| checked))
+    let sweep_points = app.config.limits.sweep_points;
+    tokio::task::spawn_blocking(move || compile::validate(&checked.plan, sweep_points).map(|()| checked))
         .await
         .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
 }
@@ -88,7 +89,8 @@ pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) ->
     let controller = plan.config.controller.clone();
     compile::resolve(&mut plan, &app.store, &app.config.data).await?;
     let checked = Checked { plan, log: Vec::new(), controller };
-    tokio::task::spawn_blocking(move || compile::validate(&checked.plan).map(|()| checked))
+    let sweep_points = app.config.limits.sweep_points;
+    tokio::task::spawn_blocking(move || compile::validate(&checked.plan, sweep_points).map(|()| checked))
         .await
         .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
 }

@@ -18,6 +18,7 @@ const WAIT: Duration = Duration::from_secs(60);
 /// The whole browser run: a 14 s real-time run plus page loads on a loaded 2-core machine.
 const BROWSER_DEADLINE: Duration = Duration::from_secs(240);
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     let s = Server::start("dashboard_api");
@@ -102,6 +103,7 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     assert_problem(&s.get("/api/v1/controllers/nobody/analysis").await, 404, "not_found");
     assert_problem(&s.get("/api/v1/controllers/reference/analysis?points=1").await, 400, "invalid_request");
     assert_problem(&s.get("/api/v1/controllers/reference/analysis?vehicle=x").await, 404, "not_found");
+}
 }
 
 /// `target/dashboard-artifacts`, beside the build (CARGO_TARGET_DIR when set).
@@ -225,6 +227,7 @@ fn store_suites(s: &Server, token: &str) {
     assert_eq!(code, Some(1), "{out}");
 }
 
+server_support::both! {
 /// With auth on: the operator signs in with its token; a viewer's token shows no controls.
 #[test]
 fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
@@ -232,4 +235,5 @@ fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
     let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
     store_suites(&s, &operator);
     run_browser(&s, &operator, &viewer);
+}
 }

@@ -5,6 +5,7 @@
 
 mod support;
 
+mod agents;
 mod analyze;
 mod analyze_loop;
 mod check_cli;

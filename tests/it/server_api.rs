@@ -10,6 +10,7 @@ use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(60);
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_submitted_run_gets_a_verdict_metrics_checks_and_a_readable_recording() {
     let s = Server::start("api_submit");
@@ -77,7 +78,9 @@ async fn a_submitted_run_gets_a_verdict_metrics_checks_and_a_readable_recording(
     let sc = sub["scenario"]["id"].as_i64().unwrap();
     assert_eq!(s.get(&format!("/api/v1/runs?scenario={sc}")).await.json().unwrap()["total"], 1);
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn scenarios_keep_versions_by_content_and_run_by_id() {
     let s = Server::start("api_scenarios");
@@ -121,7 +124,9 @@ async fn scenarios_keep_versions_by_content_and_run_by_id() {
     assert_eq!(ok["plan"]["duration_s"], 1.5);
     assert!(ok["summary"].as_str().unwrap().contains("pitch_to"), "{ok}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_sweep_is_a_campaign_with_one_run_per_point() {
     let s = Server::start("api_sweep");
@@ -153,7 +158,9 @@ async fn a_sweep_is_a_campaign_with_one_run_per_point() {
     assert!(c["verdict"].is_string(), "{c}");
     assert_eq!(s.get("/api/v1/campaigns").await.json().unwrap()["total"], 1);
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_uploaded_controller_is_stored_by_hash_analysed_and_run_by_name() {
     let s = Server::start("api_controllers");
@@ -197,7 +204,9 @@ async fn an_uploaded_controller_is_stored_by_hash_analysed_and_run_by_name() {
     let one = s.get("/api/v1/vehicles/tunnel-scale-2015").await.json().unwrap();
     assert!(one["config"].is_object());
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancel_stops_a_running_run_and_removes_a_queued_one() {
     let dir = server_support::fresh_dir("api_cancel");
@@ -238,7 +247,9 @@ async fn cancel_stops_a_running_run_and_removes_a_queued_one() {
     let f0 = s.wait_final(p0, WAIT).await;
     assert!(f5["started_at"].as_str() <= f0["started_at"].as_str(), "{f5} {f0}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_endpoint_answers_bad_input_with_a_json_4xx() {
     let s = Server::start("api_bad_input");
@@ -367,7 +378,9 @@ async fn every_endpoint_answers_bad_input_with_a_json_4xx() {
     assert_problem(&c.send("PUT", "/api/v1/queue", None).await.unwrap(), 405, "method_not_allowed");
     assert!(!s.stderr().contains("internal error"), "{}", s.stderr());
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn recording_policies_store_what_they_say_and_campaigns_keep_their_statistics() {
     let s = Server::start("api_policy");
@@ -415,4 +428,5 @@ async fn recording_policies_store_what_they_say_and_campaigns_keep_their_statist
     let p = assert_problem(&bad, 400, "invalid_request");
     assert!(p["message"].as_str().unwrap_or_default().contains("record: unknown recording policy"), "{p}");
     assert_problem(&s.get("/api/v1/campaigns/999/stats").await, 404, "not_found");
+}
 }

@@ -30,6 +30,7 @@ async fn me(c: &Client) -> Value {
     r.json().unwrap()
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn each_role_may_do_its_own_and_is_refused_the_rest() {
     let dir = fresh_dir("auth_roles");
@@ -124,7 +125,9 @@ async fn each_role_may_do_its_own_and_is_refused_the_rest() {
     assert_problem(&kiosk.get("/api/v1/runs").await.unwrap(), 401, "unauthorized");
     assert_problem(&op.send("DELETE", "/api/v1/tokens/kiosk", None).await.unwrap(), 404, "not_found");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_live_websocket_checks_the_token_at_connect() {
     let dir = fresh_dir("auth_ws");
@@ -153,7 +156,9 @@ async fn the_live_websocket_checks_the_token_at_connect() {
     by_header.close().await;
     by_query.close().await;
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_token_revoked_by_the_cli_is_refused_at_the_next_request() {
     let dir = fresh_dir("auth_revoke");
@@ -185,7 +190,9 @@ async fn a_token_revoked_by_the_cli_is_refused_at_the_next_request() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no live token"), "{out:?}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_auth_everyone_is_the_local_operator_on_loopback_only() {
     let s = Server::start("auth_none");
@@ -203,7 +210,9 @@ async fn without_auth_everyone_is_the_local_operator_on_loopback_only() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--no-auth is refused") && err.contains("loopback"), "{err}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_first_start_without_tokens_says_how_to_make_one() {
     let dir = fresh_dir("auth_first");
@@ -216,7 +225,9 @@ async fn a_first_start_without_tokens_says_how_to_make_one() {
     }
     assert_problem(&s.get("/api/v1/runs").await, 401, "unauthorized");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_cli_clients_take_their_token_from_hssv_token() {
     let dir = fresh_dir("auth_cli_env");
@@ -246,4 +257,5 @@ async fn the_cli_clients_take_their_token_from_hssv_token() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("forbidden (403)"), "{out:?}");
+}
 }

@@ -22,6 +22,7 @@ fn script(dir: &Path, name: &str, body: &str) -> PathBuf {
     p
 }
 
+server_support::both! {
 #[test]
 fn submit_watch_exits_by_verdict_and_runs_lists_and_shows() {
     let dir = fresh_dir("cli");
@@ -94,6 +95,7 @@ fn submit_watch_exits_by_verdict_and_runs_lists_and_shows() {
     let out = hssv(&["runs", "list", "--server", &url]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("cannot reach the server"), "{}", text(&out.stderr));
+}
 }
 
 #[test]

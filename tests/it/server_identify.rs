@@ -15,6 +15,7 @@ fn library(name: &str) -> String {
         .unwrap()
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stored_runs_identify_a_versioned_vehicle_that_scenarios_fly() {
     let s = Server::start("identify");
@@ -92,6 +93,7 @@ async fn stored_runs_identify_a_versioned_vehicle_that_scenarios_fly() {
     let src = "vehicle(\"no-such-vehicle\");\nhold(1.0);";
     let r = s.post("/api/v1/runs", &json!({"name": "x", "source": src})).await;
     assert_eq!(r.status, 400, "{}", r.text());
+}
 }
 
 fn run_id_of(run: &Value) -> i64 {

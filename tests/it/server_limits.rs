@@ -13,6 +13,7 @@ use std::time::Duration;
 const WAIT: Duration = Duration::from_secs(60);
 const LONG: &str = "settle(0.5); pitch_to(deg(2.0)); hold(590.0);";
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn body_script_sweep_and_queue_limits_each_have_their_answer() {
     let dir = fresh_dir("limits_sizes");
@@ -64,7 +65,9 @@ async fn body_script_sweep_and_queue_limits_each_have_their_answer() {
     assert_eq!(r.status, 201, "{}", r.text());
     s.post(&format!("/api/v1/runs/{running}/cancel"), &json!({})).await;
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_live_connection_holds_at_most_its_subscriptions() {
     let dir = fresh_dir("limits_ws");
@@ -103,7 +106,9 @@ async fn a_live_connection_holds_at_most_its_subscriptions() {
     live.close().await;
     s.post(&format!("/api/v1/runs/{id}/cancel"), &json!({})).await;
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_token_past_its_rate_is_told_when_to_retry() {
     let dir = fresh_dir("limits_rate");
@@ -121,6 +126,7 @@ async fn a_token_past_its_rate_is_told_when_to_retry() {
     assert_eq!(s.get("/api/v1/health").await.status, 200);
     let metrics = other.get("/metrics").await.unwrap().text();
     assert!(metrics.lines().any(|l| l == "hssv_rate_limited_requests_total 1"), "{metrics}");
+}
 }
 
 #[test]

@@ -46,6 +46,7 @@ async fn follow(live: &mut Live, id: i64) -> (Vec<Value>, Value, Vec<Instant>) {
     }
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_a_client_gets_status_events_and_paced_telemetry_at_its_rate() {
     let s = Server::start("live_realtime");
@@ -71,7 +72,9 @@ async fn rt_a_client_gets_status_events_and_paced_telemetry_at_its_rate() {
     let run = t.last().unwrap() - t[0];
     assert!((wall - run).abs() < 0.3 * run, "wall {wall:.2} s for {run:.2} s of run");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_subscription_before_the_start_gets_a_fast_runs_telemetry_and_its_end() {
     let dir = server_support::fresh_dir("live_fast");
@@ -98,7 +101,9 @@ async fn a_subscription_before_the_start_gets_a_fast_runs_telemetry_and_its_end(
     // 1.5 s of run at 50 Hz of run time is 76 frames.
     assert!((70..=76).contains(&frames), "{frames} frames");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn protocol_mistakes_come_back_as_error_frames() {
     let s = Server::start("live_errors");
@@ -125,7 +130,9 @@ async fn protocol_mistakes_come_back_as_error_frames() {
     live.send(&json!({"op": "unsubscribe", "channel": "status"})).await.unwrap();
     expect_type(&mut live, "unsubscribed").await;
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_a_client_that_never_reads_holds_back_neither_the_run_nor_other_clients() {
     let s = Server::start("live_slow");
@@ -150,4 +157,5 @@ async fn rt_a_client_that_never_reads_holds_back_neither_the_run_nor_other_clien
     assert!(frames.len() >= 120, "{} frames at 50 Hz over ~3 s", frames.len());
     assert!(started.elapsed() < Duration::from_secs(8), "the run took {:?}", started.elapsed());
     drop(slow);
+}
 }

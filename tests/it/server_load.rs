@@ -11,6 +11,7 @@ use tokio::time::Instant;
 
 const SUBMISSIONS: usize = 200;
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_hundred_concurrent_submissions_all_complete_once() {
     let s = Server::start("load_200");
@@ -57,4 +58,5 @@ async fn two_hundred_concurrent_submissions_all_complete_once() {
     let q = s.get("/api/v1/queue").await.json().unwrap();
     assert_eq!(q["queued"].as_array().unwrap().len(), 0);
     assert_eq!(q["running"].as_array().unwrap().len(), 0);
+}
 }

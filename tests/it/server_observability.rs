@@ -61,6 +61,7 @@ fn parse(text: &str) -> Exposition {
     Exposition { samples, types }
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn metrics_count_queue_runs_durations_and_live_clients() {
     let (s, _) = Server::start_auth("observe_metrics");
@@ -132,7 +133,9 @@ async fn metrics_count_queue_runs_durations_and_live_clients() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn log_lines_carry_the_request_id_and_the_run_id() {
     let s = Server::start("observe_logs");
@@ -167,6 +170,7 @@ async fn log_lines_carry_the_request_id_and_the_run_id() {
             .unwrap_or_else(|| panic!("no '{what}' line with {run_span}:\n{log}"));
         assert!(!l.contains("request{"), "a run's lines are the run's, not the request's: {l}");
     }
+}
 }
 
 /// `promtool check metrics` (Debian's prometheus package) on an exposition: no errors and no

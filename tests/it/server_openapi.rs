@@ -36,6 +36,7 @@ fn stand_in(schema: &Value) -> &'static str {
     if schema["type"] == "integer" { "999999" } else { "no-such-thing" }
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_document_validates_and_every_operation_in_it_is_routed() {
     let dir = fresh_dir("openapi_doc");
@@ -99,7 +100,9 @@ async fn the_document_validates_and_every_operation_in_it_is_routed() {
         "self-contained"
     );
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
     if !python_has("schemathesis") {
@@ -140,6 +143,7 @@ async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
     assert!(!err.contains("panicked"), "the server panicked:\n{}", tail(&err));
     assert_eq!(s.get("/api/v1/health").await.status, 200, "the server still answers");
 }
+}
 
 /// Runs a command with its output in `out` (a pipe could fill and stall it), killing it
 /// after `limit`; its status and output.
@@ -152,6 +156,7 @@ fn run_until(mut cmd: Command, limit: Duration, out: &std::path::Path) -> (std::
     (status, std::fs::read_to_string(out).unwrap_or_default())
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_api_page_lists_the_documents_operations_in_a_browser() {
     let Some(chromium) = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
@@ -183,6 +188,7 @@ async fn the_api_page_lists_the_documents_operations_in_a_browser() {
     assert!(dom.contains("<code>/api/v1/runs/{id}/cancel</code>"), "{dom}");
     // No token typed yet: the page says what the server answered.
     assert!(dom.contains("unauthorized: this server needs an API token"), "{dom}");
+}
 }
 
 /// Follows a `$ref` to its component.

@@ -13,6 +13,7 @@ const WAIT: Duration = Duration::from_secs(60);
 /// About 590 s of simulated time: several seconds of wall-clock in a debug build.
 const LONG: &str = "settle(0.5); pitch_to(deg(2.0)); hold(590.0);";
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted_with_its_partial_recording()
 {
@@ -62,7 +63,9 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
         rc["events"].as_array().unwrap().iter().filter_map(|e| e["message"].as_str()).collect();
     assert_eq!(events.iter().filter(|m| **m == "running").count(), 1, "{events:?}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_clean_stop_interrupts_the_running_run_and_keeps_the_queue() {
     let dir = fresh_dir("restart_term");
@@ -81,4 +84,5 @@ async fn a_clean_stop_interrupts_the_running_run_and_keeps_the_queue() {
     assert!(ra["artifact"]["bytes"].as_i64().unwrap() > 0, "{ra}");
     let rb = s.wait_final(b, WAIT).await;
     assert_eq!(rb["status"], "done", "{rb}");
+}
 }

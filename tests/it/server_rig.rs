@@ -42,6 +42,7 @@ fn recording(s: &Server, run: &Value) -> record::Recording {
     record::read(file.unwrap_or_else(|| panic!("no MCAP in {}", dir.display()))).unwrap()
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_an_operator_abort_over_the_api_ends_the_rig_run_aborted_with_the_surfaces_neutral() {
     let emu = emulator(&[]);
@@ -79,7 +80,9 @@ async fn rt_an_operator_abort_over_the_api_ends_the_rig_run_aborted_with_the_sur
     let b = s.wait_run(second, Duration::from_secs(20), is_final).await;
     assert!(matches!(b["status"].as_str(), Some("cancelled" | "aborted")), "{b}");
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_a_safety_trip_is_announced_live_and_stored_with_its_reason() {
     let emu = emulator(&["--stall-after-s", "1.5"]);
@@ -106,6 +109,7 @@ async fn rt_a_safety_trip_is_announced_live_and_stored_with_its_reason() {
     emu.wait_safe();
     let rec = recording(&s, &a);
     assert!(rec.complete && rec.metadata["results"]["verdict"] == "aborted");
+}
 }
 
 /// µs since the Unix epoch (the emulator's `wall_us` clock).

@@ -36,6 +36,7 @@ fn samples(rec: &record::Recording) -> usize {
     rec.messages.iter().filter(|(t, _)| t.as_str() != "/events").map(|(_, m)| m.len()).max().unwrap_or(0)
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_sigterm_during_a_run_leaves_it_interrupted_in_the_database_with_a_readable_recording() {
     let dir = fresh_dir("shutdown_term");
@@ -75,11 +76,13 @@ async fn rt_sigterm_during_a_run_leaves_it_interrupted_in_the_database_with_a_re
     assert!(samples(&rec) > 10, "{} samples", samples(&rec));
     s.post(&format!("/api/v1/runs/{queued}/cancel"), &json!({})).await;
 }
+}
 
 async fn wait_status(s: &Server, id: i64, want: &str) -> Value {
     s.wait_run(id, WAIT, |v| v["status"] == want).await
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_a_run_that_finishes_within_the_grace_is_stored_done_while_new_work_is_refused() {
     for sig in ["TERM", "INT"] {
@@ -115,4 +118,5 @@ async fn rt_a_run_that_finishes_within_the_grace_is_stored_done_while_new_work_i
             s.post(&format!("/api/v1/runs/{}/cancel", run["id"]), &json!({})).await;
         }
     }
+}
 }

@@ -100,6 +100,7 @@ async fn wait_suite(s: &Server, id: i64) -> Value {
     }
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_schedule_fires_once_at_its_time_and_a_degraded_controller_fails_naming_the_metric() {
     let dir = fresh_dir("suites_schedule");
@@ -183,7 +184,9 @@ async fn the_schedule_fires_once_at_its_time_and_a_degraded_controller_fails_nam
         list["suites"][0]["failures"].as_array().unwrap().iter().any(|f| f["metric"] == "overshoot_pct_max")
     );
 }
+}
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_a_schedule_or_test_clock_the_endpoints_refuse_clearly() {
     let s = Server::start("suites_refuse");
@@ -206,6 +209,7 @@ async fn without_a_schedule_or_test_clock_the_endpoints_refuse_clearly() {
     assert_problem(&s.get("/api/v1/suites/x").await, 400, "invalid_request");
     assert_problem(&s.get("/api/v1/suites?limit=0").await, 400, "invalid_request");
     assert_eq!(suites(&s).await["total"], 0);
+}
 }
 
 #[test]
@@ -269,6 +273,7 @@ fn verdict_lines(out: &Output) -> Vec<String> {
         .collect()
 }
 
+server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn regress_through_a_server_gives_the_local_verdicts_and_junit() {
     let dir = fresh_dir("suites_cli");
@@ -305,4 +310,5 @@ async fn regress_through_a_server_gives_the_local_verdicts_and_junit() {
     );
     let detail = srv.get(&format!("/api/v1/suites/{}", failed["id"])).await.json().unwrap();
     assert_eq!(detail["runs"].as_array().unwrap().len(), 5, "the cases' runs are linked: {detail}");
+}
 }

@@ -81,8 +81,11 @@ named! {
 }
 
 named! {
-    /// What a token may do; ordered, each role may do what the lower ones may.
+    /// What a token may do: viewer < engineer < operator, each may do what the lower ones
+    /// may; `agent` (lowest, so it passes none of their checks) may use the agent protocol
+    /// (`/api/v1/agents/…`) and nothing else.
     Role {
+        Agent = "agent",
         Viewer = "viewer",
         Engineer = "engineer",
         Operator = "operator",

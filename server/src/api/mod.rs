@@ -3,6 +3,7 @@
 //! the JSON. Every problem is an [`ApiError`]; unknown routes and methods too.
 
 mod campaign_stats;
+mod agents;
 mod campaigns;
 mod controllers;
 mod foxglove;
@@ -62,6 +63,7 @@ const API_HTML: &str = include_str!("../../../web-ui/api.html");
         (name = "live", description = "The live WebSocket"),
         (name = "access", description = "Who you are; tokens (operators)"),
         (name = "server", description = "Health and metrics"),
+        (name = "agents", description = "The agent protocol: claims with leases, heartbeats, reports (agent role)"),
     )
 )]
 struct ApiDoc;
@@ -125,6 +127,13 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(suites::list, suites::create))
         .routes(routes!(suites::get))
         .routes(routes!(suites::clock_get, suites::clock_post))
+        .routes(routes!(agents::list, agents::register))
+        .routes(routes!(agents::claim))
+        .routes(routes!(agents::heartbeat))
+        .routes(routes!(agents::control))
+        .routes(routes!(agents::report))
+        .routes(routes!(agents::upload_state, agents::upload_chunk))
+        .routes(routes!(agents::telemetry))
 }
 
 /// The OpenAPI document as JSON.

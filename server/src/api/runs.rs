@@ -90,6 +90,13 @@ pub(super) async fn cancel(
         let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
         caller.require(Role::Operator, &format!("cancelling {whose}"))?;
     }
+    // A run an agent flies: the abort goes to that agent's control long-poll.
+    if app.agents.abort(id).await? {
+        return Ok((
+            StatusCode::ACCEPTED,
+            Json(CancelResult { id, status: RunStatus::Running, stopping: true }),
+        ));
+    }
     match app.queue.cancel(id, r.campaign_id).await? {
         Cancelled::Queued => {
             Ok((StatusCode::OK, Json(CancelResult { id, status: RunStatus::Cancelled, stopping: false })))

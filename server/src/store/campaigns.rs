@@ -2,7 +2,7 @@
 
 use super::{Page, Store, StoreResult};
 use campaign::stats::Observed;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 use std::collections::BTreeMap;
 
@@ -31,8 +31,8 @@ pub struct CampaignRow {
     pub by_verdict: BTreeMap<String, i64>,
 }
 
-impl FromRow<'_, SqliteRow> for CampaignRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for CampaignRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             name: r.try_get("name")?,
@@ -57,7 +57,7 @@ impl Store {
     /// metrics and checks), and whether every run of the campaign has ended.
     pub async fn campaign_observed(&self, id: i64) -> StoreResult<(Vec<Observed>, bool)> {
         let runs: Vec<(i64, Option<String>, String)> = sqlx::query_as(
-            "SELECT id, verdict, status FROM runs WHERE campaign_id = ? ORDER BY sweep_index, id",
+            "SELECT id, verdict, status FROM runs WHERE campaign_id = $1 ORDER BY sweep_index, id",
         )
         .bind(id)
         .fetch_all(&self.reader)
@@ -65,14 +65,14 @@ impl Store {
         let complete = runs.iter().all(|(_, _, st)| st != "queued" && st != "running");
         let metrics: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
             "SELECT m.run_id, m.name, m.value FROM metrics m JOIN runs r ON r.id = m.run_id \
-             WHERE r.campaign_id = ?",
+             WHERE r.campaign_id = $1",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
         let checks: Vec<(i64, String, String)> = sqlx::query_as(
             "SELECT c.run_id, c.name, c.verdict FROM checks c JOIN runs r ON r.id = c.run_id \
-             WHERE r.campaign_id = ? ORDER BY c.run_id, c.position",
+             WHERE r.campaign_id = $1 ORDER BY c.run_id, c.position",
         )
         .bind(id)
         .fetch_all(&self.reader)
@@ -102,7 +102,7 @@ impl Store {
     /// Whether campaign `id` still has runs queued or running.
     pub async fn campaign_pending(&self, id: i64) -> StoreResult<bool> {
         let n: i64 = sqlx::query_scalar(
-            "SELECT count(*) FROM runs WHERE campaign_id = ? AND status IN ('queued', 'running')",
+            "SELECT count(*) FROM runs WHERE campaign_id = $1 AND status IN ('queued', 'running')",
         )
         .bind(id)
         .fetch_one(&self.reader)
@@ -112,7 +112,7 @@ impl Store {
 
     /// Stores the statistics of campaign `id` (JSON of `campaign::stats::CampaignStats`).
     pub async fn set_campaign_stats(&self, id: i64, stats_json: &str) -> StoreResult<()> {
-        sqlx::query("UPDATE campaigns SET stats_json = ? WHERE id = ?")
+        sqlx::query("UPDATE campaigns SET stats_json = $1 WHERE id = $2")
             .bind(stats_json)
             .bind(id)
             .execute(&self.writer)
@@ -123,7 +123,7 @@ impl Store {
     /// The stored statistics of campaign `id`, if its last run has ended (None: not yet, or
     /// no such campaign).
     pub async fn campaign_stats_json(&self, id: i64) -> StoreResult<Option<String>> {
-        let v: Option<Option<String>> = sqlx::query_scalar("SELECT stats_json FROM campaigns WHERE id = ?")
+        let v: Option<Option<String>> = sqlx::query_scalar("SELECT stats_json FROM campaigns WHERE id = $1")
             .bind(id)
             .fetch_optional(&self.reader)
             .await?;
@@ -133,7 +133,7 @@ impl Store {
     /// One page of campaigns, newest first, and how many there are.
     pub async fn list_campaigns(&self, page: Page) -> StoreResult<(Vec<CampaignRow>, i64)> {
         let mut rows: Vec<CampaignRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{CAMPAIGN_COLUMNS} ORDER BY c.id DESC LIMIT ? OFFSET ?"
+            "{CAMPAIGN_COLUMNS} ORDER BY c.id DESC LIMIT $1 OFFSET $2"
         )))
         .bind(page.limit)
         .bind(page.offset)
@@ -149,7 +149,7 @@ impl Store {
     /// A campaign by id, with its counts.
     pub async fn campaign(&self, id: i64) -> StoreResult<Option<CampaignRow>> {
         let row: Option<CampaignRow> =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("{CAMPAIGN_COLUMNS} WHERE c.id = ?")))
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{CAMPAIGN_COLUMNS} WHERE c.id = $1")))
                 .bind(id)
                 .fetch_optional(&self.reader)
                 .await?;
@@ -160,7 +160,7 @@ impl Store {
 
     async fn count_campaign(&self, c: &mut CampaignRow) -> StoreResult<()> {
         let rows: Vec<(String, Option<String>, i64)> = sqlx::query_as(
-            "SELECT status, verdict, count(*) FROM runs WHERE campaign_id = ? GROUP BY status, verdict",
+            "SELECT status, verdict, count(*) FROM runs WHERE campaign_id = $1 GROUP BY status, verdict",
         )
         .bind(c.id)
         .fetch_all(&self.reader)

@@ -1,7 +1,7 @@
 //! Uploaded controllers, keyed by the content hash of their dynamics.
 
 use super::{Store, StoreResult};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 /// A stored controller: its JSON text, the file a run loads, and its loop analysis.
@@ -17,8 +17,8 @@ pub struct ControllerRow {
     pub created_at: i64,
 }
 
-impl FromRow<'_, SqliteRow> for ControllerRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for ControllerRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             hash: r.try_get("hash")?,
             name: r.try_get("name")?,
@@ -39,7 +39,7 @@ impl Store {
     pub async fn put_controller(&self, row: &ControllerRow) -> StoreResult<(ControllerRow, bool)> {
         let done = sqlx::query(
             "INSERT INTO controllers (hash, name, description, source, file, analysis_json, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (hash) DO NOTHING",
+             VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (hash) DO NOTHING",
         )
         .bind(&row.hash)
         .bind(&row.name)
@@ -50,7 +50,7 @@ impl Store {
         .bind(row.created_at)
         .execute(&self.writer)
         .await?;
-        let stored: ControllerRow = sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = ?")))
+        let stored: ControllerRow = sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = $1")))
             .bind(&row.hash)
             .fetch_one(&self.writer)
             .await?;
@@ -67,7 +67,8 @@ impl Store {
     /// An uploaded controller by hash, or else the newest one uploaded under that name.
     pub async fn controller(&self, hash_or_name: &str) -> StoreResult<Option<ControllerRow>> {
         Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{COLUMNS} WHERE hash = ?1 OR name = ?1 ORDER BY hash = ?1 DESC, created_at DESC, rowid DESC LIMIT 1"
+            "{COLUMNS} WHERE hash = $1 OR name = $1 ORDER BY hash = $1 DESC, created_at DESC, {} DESC LIMIT 1",
+            self.backend.insertion_order()
         )))
         .bind(hash_or_name)
         .fetch_optional(&self.reader)

@@ -3,7 +3,7 @@
 //! operators' overrides of the approval check for one rig run.
 
 use super::{Store, StoreResult};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 /// A controller version's promotion record.
@@ -25,8 +25,8 @@ pub struct ControllerStateRow {
     pub updated_at: i64,
 }
 
-impl FromRow<'_, SqliteRow> for ControllerStateRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for ControllerStateRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             hash: r.try_get("hash")?,
             name: r.try_get("name")?,
@@ -72,7 +72,7 @@ impl Store {
     ) -> StoreResult<ControllerStateRow> {
         sqlx::query(
             "INSERT INTO controller_states (hash, name, version, state, updated_at) \
-             SELECT ?1, ?2, COALESCE(MAX(version), 0) + 1, ?3, ?4 FROM controller_states WHERE name = ?2 \
+             SELECT $1, $2, COALESCE(MAX(version), 0) + 1, $3, $4 FROM controller_states WHERE name = $2 \
              ON CONFLICT (hash) DO NOTHING",
         )
         .bind(hash)
@@ -81,7 +81,7 @@ impl Store {
         .bind(now)
         .execute(&self.writer)
         .await?;
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = $1")))
             .bind(hash)
             .fetch_one(&self.writer)
             .await?)
@@ -89,7 +89,7 @@ impl Store {
 
     /// A version by hash.
     pub async fn controller_state(&self, hash: &str) -> StoreResult<Option<ControllerStateRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = $1")))
             .bind(hash)
             .fetch_optional(&self.writer)
             .await?)
@@ -101,7 +101,7 @@ impl Store {
         name: &str,
         version: i64,
     ) -> StoreResult<Option<ControllerStateRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE name = ? AND version = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE name = $1 AND version = $2")))
             .bind(name)
             .bind(version)
             .fetch_optional(&self.writer)
@@ -129,8 +129,8 @@ impl Store {
     pub async fn mark_verified(&self, hash: &str, suite_id: i64, suite: &str, now: i64) -> StoreResult<bool> {
         let done = sqlx::query(
             "UPDATE controller_states SET state = CASE WHEN state = 'approved' THEN 'approved' ELSE 'verified' END, \
-             verified_suite_id = ?, verified_suite = ?, verified_at = ?, updated_at = ? \
-             WHERE hash = ? AND state <> 'retired'",
+             verified_suite_id = $1, verified_suite = $2, verified_at = $3, updated_at = $4 \
+             WHERE hash = $5 AND state <> 'retired'",
         )
         .bind(suite_id)
         .bind(suite)
@@ -145,9 +145,9 @@ impl Store {
     /// A suite failed with this version: a verified or approved one moves to `failed_verification`.
     pub async fn mark_failed_verification(&self, hash: &str, suite_id: i64, now: i64) -> StoreResult<bool> {
         let done = sqlx::query(
-            "UPDATE controller_states SET state = 'failed_verification', failed_suite_id = ?, failed_at = ?, \
-             approved_by = NULL, approved_at = NULL, updated_at = ? \
-             WHERE hash = ? AND state IN ('draft', 'verified', 'approved', 'failed_verification')",
+            "UPDATE controller_states SET state = 'failed_verification', failed_suite_id = $1, failed_at = $2, \
+             approved_by = NULL, approved_at = NULL, updated_at = $3 \
+             WHERE hash = $4 AND state IN ('draft', 'verified', 'approved', 'failed_verification')",
         )
         .bind(suite_id)
         .bind(now)
@@ -161,8 +161,8 @@ impl Store {
     /// An operator approved a verified version for the rig; false unless it was `verified`.
     pub async fn mark_approved(&self, hash: &str, operator: &str, now: i64) -> StoreResult<bool> {
         let done = sqlx::query(
-            "UPDATE controller_states SET state = 'approved', approved_by = ?, approved_at = ?, updated_at = ? \
-             WHERE hash = ? AND state = 'verified'",
+            "UPDATE controller_states SET state = 'approved', approved_by = $1, approved_at = $2, updated_at = $3 \
+             WHERE hash = $4 AND state = 'verified'",
         )
         .bind(operator)
         .bind(now)
@@ -176,8 +176,8 @@ impl Store {
     /// Retires a version (from any state).
     pub async fn mark_retired(&self, hash: &str, who: &str, now: i64) -> StoreResult<bool> {
         let done = sqlx::query(
-            "UPDATE controller_states SET state = 'retired', retired_by = ?, retired_at = ?, updated_at = ? \
-             WHERE hash = ? AND state <> 'retired'",
+            "UPDATE controller_states SET state = 'retired', retired_by = $1, retired_at = $2, updated_at = $3 \
+             WHERE hash = $4 AND state <> 'retired'",
         )
         .bind(who)
         .bind(now)
@@ -191,7 +191,7 @@ impl Store {
     /// Records the controller version a suite run was made with.
     pub async fn set_suite_controller(&self, suite_id: i64, hash: &str) -> StoreResult<()> {
         sqlx::query(
-            "INSERT INTO suite_controllers (suite_id, controller_hash) VALUES (?, ?) \
+            "INSERT INTO suite_controllers (suite_id, controller_hash) VALUES ($1, $2) \
              ON CONFLICT (suite_id) DO UPDATE SET controller_hash = excluded.controller_hash",
         )
         .bind(suite_id)
@@ -203,7 +203,7 @@ impl Store {
 
     /// The controller version a suite run was made with, if it named one.
     pub async fn suite_controller(&self, suite_id: i64) -> StoreResult<Option<String>> {
-        let row = sqlx::query("SELECT controller_hash FROM suite_controllers WHERE suite_id = ?")
+        let row = sqlx::query("SELECT controller_hash FROM suite_controllers WHERE suite_id = $1")
             .bind(suite_id)
             .fetch_optional(&self.writer)
             .await?;
@@ -214,7 +214,7 @@ impl Store {
     pub async fn put_run_override(&self, o: &RunOverrideRow) -> StoreResult<()> {
         sqlx::query(
             "INSERT INTO run_overrides (run_id, controller_hash, controller_state, operator, reason, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(o.run_id)
         .bind(&o.controller_hash)
@@ -231,7 +231,7 @@ impl Store {
     pub async fn run_override(&self, run_id: i64) -> StoreResult<Option<RunOverrideRow>> {
         let row = sqlx::query(
             "SELECT run_id, controller_hash, controller_state, operator, reason, created_at \
-             FROM run_overrides WHERE run_id = ?",
+             FROM run_overrides WHERE run_id = $1",
         )
         .bind(run_id)
         .fetch_optional(&self.writer)

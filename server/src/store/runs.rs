@@ -2,8 +2,8 @@
 //! (with their campaign) and the state changes the queue makes.
 
 use super::{NewCampaign, Page, Store, StoreResult, flag};
-use sqlx::sqlite::SqliteRow;
-use sqlx::{FromRow, Row, Sqlite, Transaction};
+use sqlx::any::AnyRow;
+use sqlx::{Any, FromRow, Row, Transaction};
 
 pub use api::RunStatus;
 
@@ -75,8 +75,8 @@ impl RunRow {
     }
 }
 
-impl FromRow<'_, SqliteRow> for RunRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for RunRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             scenario_id: r.try_get("scenario_id")?,
@@ -141,8 +141,8 @@ pub struct CheckRow {
     pub message: String,
 }
 
-impl FromRow<'_, SqliteRow> for CheckRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for CheckRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             name: r.try_get("name")?,
             kind: r.try_get("kind")?,
@@ -167,8 +167,8 @@ pub struct EventRow {
     pub level: String,
 }
 
-impl FromRow<'_, SqliteRow> for EventRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for EventRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             at: r.try_get("at")?,
             t_s: r.try_get("t_s")?,
@@ -189,8 +189,8 @@ pub struct ArtifactRow {
     pub created_at: i64,
 }
 
-impl FromRow<'_, SqliteRow> for ArtifactRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for ArtifactRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             kind: r.try_get("kind")?,
             path: r.try_get("path")?,
@@ -238,8 +238,8 @@ pub struct Recovered {
     pub backend: String,
 }
 
-async fn add_event(tx: &mut Transaction<'_, Sqlite>, run_id: i64, e: &EventRow) -> StoreResult<()> {
-    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message, level) VALUES (?, ?, ?, ?, ?, ?)")
+pub(super) async fn add_event(tx: &mut Transaction<'_, Any>, run_id: i64, e: &EventRow) -> StoreResult<()> {
+    sqlx::query("INSERT INTO events (run_id, at, t_s, kind, message, level) VALUES ($1, $2, $3, $4, $5, $6)")
         .bind(run_id)
         .bind(e.at)
         .bind(e.t_s)
@@ -251,9 +251,13 @@ async fn add_event(tx: &mut Transaction<'_, Sqlite>, run_id: i64, e: &EventRow) 
     Ok(())
 }
 
-async fn add_artifact(tx: &mut Transaction<'_, Sqlite>, run_id: i64, a: &ArtifactRow) -> StoreResult<()> {
+pub(super) async fn add_artifact(
+    tx: &mut Transaction<'_, Any>,
+    run_id: i64,
+    a: &ArtifactRow,
+) -> StoreResult<()> {
     sqlx::query(
-        "INSERT INTO artifacts (run_id, kind, path, bytes, complete, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+        "INSERT INTO artifacts (run_id, kind, path, bytes, complete, created_at) VALUES ($1, $2, $3, $4, $5, $6)",
     )
     .bind(run_id)
     .bind(&a.kind)
@@ -263,6 +267,90 @@ async fn add_artifact(tx: &mut Transaction<'_, Sqlite>, run_id: i64, a: &Artifac
     .bind(a.created_at)
     .execute(&mut **tx)
     .await?;
+    Ok(())
+}
+
+/// [`Store::finish_run`] inside a transaction (the agents' batched reports use it too).
+/// The run's own row of [`Store::finish_run`]: status, verdict and what actually ran.
+async fn finish_row(tx: &mut Transaction<'_, Any>, id: i64, f: &FinishedRun) -> StoreResult<()> {
+    sqlx::query(
+            "UPDATE runs SET status = $1, verdict = $2, error = $3, vehicle = coalesce($4, vehicle), \
+             controller = coalesce($5, controller), controller_hash = $6, seed = $7, steps_json = $8, finished_at = $9 \
+             WHERE id = $10",
+        )
+        .bind(f.status.as_str())
+        .bind(&f.verdict)
+        .bind(&f.error)
+        .bind(&f.vehicle)
+        .bind(&f.controller)
+        .bind(&f.controller_hash)
+        .bind(f.seed)
+        .bind(&f.steps_json)
+        .bind(f.finished_at)
+        .bind(id)
+        .execute(&mut **tx)
+        .await?;
+    Ok(())
+}
+
+pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &FinishedRun) -> StoreResult<()> {
+    finish_row(tx, id, f).await?;
+    if !f.metrics.is_empty() {
+        // One statement for all metrics (a run has tens; an agent reports many runs at once).
+        let rows: Vec<String> =
+            (0..f.metrics.len()).map(|i| format!("($1, ${}, ${})", 2 + 2 * i, 3 + 2 * i)).collect();
+        let sql = format!(
+            "INSERT INTO metrics (run_id, name, value) VALUES {} \
+                 ON CONFLICT (run_id, name) DO UPDATE SET value = excluded.value",
+            rows.join(", ")
+        );
+        let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(id);
+        let mut seen = std::collections::HashSet::new();
+        for (name, value) in &f.metrics {
+            // A name twice in one statement is an error on PostgreSQL: the last one counts.
+            let _ = seen.insert(name);
+            q = q.bind(name).bind(value.is_finite().then_some(*value));
+        }
+        if seen.len() == f.metrics.len() {
+            q.execute(&mut **tx).await?;
+        } else {
+            for (name, value) in &f.metrics {
+                sqlx::query(
+                    "INSERT INTO metrics (run_id, name, value) VALUES ($1, $2, $3) \
+                         ON CONFLICT (run_id, name) DO UPDATE SET value = excluded.value",
+                )
+                .bind(id)
+                .bind(name)
+                .bind(value.is_finite().then_some(*value))
+                .execute(&mut **tx)
+                .await?;
+            }
+        }
+    }
+    for (i, c) in f.checks.iter().enumerate() {
+        sqlx::query(
+                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
+            )
+            .bind(id)
+            .bind(i as i64)
+            .bind(&c.name)
+            .bind(&c.kind)
+            .bind(&c.verdict)
+            .bind(c.measured.filter(|m| m.is_finite()))
+            .bind(&c.bound)
+            .bind(c.first_failure_s.filter(|m| m.is_finite()))
+            .bind(&c.at)
+            .bind(&c.message)
+            .execute(&mut **tx)
+            .await?;
+    }
+    for e in &f.events {
+        add_event(tx, id, e).await?;
+    }
+    if let Some(a) = &f.artifact {
+        add_artifact(tx, id, a).await?;
+    }
     Ok(())
 }
 
@@ -281,7 +369,7 @@ impl Store {
             Some(c) => Some(
                 sqlx::query_scalar(
                     "INSERT INTO campaigns (name, scenario_version_id, axes_json, run_count, created_at) \
-                     VALUES (?, ?, ?, ?, ?) RETURNING id",
+                     VALUES ($1, $2, $3, $4, $5) RETURNING id",
                 )
                 .bind(&c.name)
                 .bind(s.scenario_version_id)
@@ -298,7 +386,7 @@ impl Store {
             let id: i64 = sqlx::query_scalar(
                 "INSERT INTO runs (scenario_version_id, campaign_id, sweep_index, params_json, overrides_json, \
                  plan_json, backend, priority, realtime, status, vehicle, controller, submitted_at, owner) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?, ?, ?) RETURNING id",
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10, $11, $12, $13) RETURNING id",
             )
             .bind(s.scenario_version_id)
             .bind(campaign_id)
@@ -328,29 +416,34 @@ impl Store {
         // on which filters are set, never on their values.
         let mut conds: Vec<&str> = Vec::new();
         if f.status.is_some() {
-            conds.push("r.status = ?");
+            conds.push("r.status =");
         }
         if f.scenario_id.is_some() {
-            conds.push("v.scenario_id = ?");
+            conds.push("v.scenario_id =");
         }
         if f.verdict.is_some() {
-            conds.push("r.verdict = ?");
+            conds.push("r.verdict =");
         }
         if f.campaign_id.is_some() {
-            conds.push("r.campaign_id = ?");
+            conds.push("r.campaign_id =");
         }
         if f.backend.is_some() {
-            conds.push("r.backend = ?");
+            conds.push("r.backend =");
         }
         if f.since.is_some() {
-            conds.push("r.submitted_at >= ?");
+            conds.push("r.submitted_at >=");
         }
         if f.until.is_some() {
-            conds.push("r.submitted_at < ?");
+            conds.push("r.submitted_at <");
         }
-        let wher = if conds.is_empty() { String::new() } else { format!(" WHERE {}", conds.join(" AND ")) };
+        // Placeholders are numbered in the order the values are bound ($1, $2, …).
+        let numbered: Vec<String> =
+            conds.iter().enumerate().map(|(i, c)| format!("{c} ${}", i + 1)).collect();
+        let wher =
+            if conds.is_empty() { String::new() } else { format!(" WHERE {}", numbered.join(" AND ")) };
         let order = if f.ascending { "ASC" } else { "DESC" };
-        let list_sql = format!("{RUN_COLUMNS}{wher} ORDER BY r.id {order} LIMIT ? OFFSET ?");
+        let (lim, off) = (conds.len() + 1, conds.len() + 2);
+        let list_sql = format!("{RUN_COLUMNS}{wher} ORDER BY r.id {order} LIMIT ${lim} OFFSET ${off}");
         let count_sql = format!(
             "SELECT count(*) FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id{wher}"
         );
@@ -397,7 +490,7 @@ impl Store {
 
     /// A run by id.
     pub async fn run(&self, id: i64) -> StoreResult<Option<RunRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{RUN_COLUMNS} WHERE r.id = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{RUN_COLUMNS} WHERE r.id = $1")))
             .bind(id)
             .fetch_optional(&self.reader)
             .await?)
@@ -406,24 +499,24 @@ impl Store {
     /// A run's plan, metrics, checks, events and artifacts.
     pub async fn run_details(&self, id: i64) -> StoreResult<Option<RunDetails>> {
         let head: Option<(String, Option<String>)> =
-            sqlx::query_as("SELECT plan_json, steps_json FROM runs WHERE id = ?")
+            sqlx::query_as("SELECT plan_json, steps_json FROM runs WHERE id = $1")
                 .bind(id)
                 .fetch_optional(&self.reader)
                 .await?;
         let Some((plan_json, steps_json)) = head else { return Ok(None) };
-        let metrics = sqlx::query_as("SELECT name, value FROM metrics WHERE run_id = ? ORDER BY name")
+        let metrics = sqlx::query_as("SELECT name, value FROM metrics WHERE run_id = $1 ORDER BY name")
             .bind(id)
             .fetch_all(&self.reader)
             .await?;
         let checks = sqlx::query_as(
             "SELECT name, kind, verdict, measured, bound, first_failure_s, at, message \
-             FROM checks WHERE run_id = ? ORDER BY position",
+             FROM checks WHERE run_id = $1 ORDER BY position",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
         let events =
-            sqlx::query_as("SELECT at, t_s, kind, message, level FROM events WHERE run_id = ? ORDER BY id")
+            sqlx::query_as("SELECT at, t_s, kind, message, level FROM events WHERE run_id = $1 ORDER BY id")
                 .bind(id)
                 .fetch_all(&self.reader)
                 .await?;
@@ -434,7 +527,7 @@ impl Store {
     /// The files of a run, oldest first.
     pub async fn artifacts(&self, id: i64) -> StoreResult<Vec<ArtifactRow>> {
         Ok(sqlx::query_as(
-            "SELECT kind, path, bytes, complete, created_at FROM artifacts WHERE run_id = ? ORDER BY id",
+            "SELECT kind, path, bytes, complete, created_at FROM artifacts WHERE run_id = $1 ORDER BY id",
         )
         .bind(id)
         .fetch_all(&self.reader)
@@ -443,7 +536,7 @@ impl Store {
 
     /// The plan of a run as stored (JSON).
     pub async fn run_plan(&self, id: i64) -> StoreResult<Option<String>> {
-        Ok(sqlx::query_scalar("SELECT plan_json FROM runs WHERE id = ?")
+        Ok(sqlx::query_scalar("SELECT plan_json FROM runs WHERE id = $1")
             .bind(id)
             .fetch_optional(&self.writer)
             .await?)
@@ -453,7 +546,7 @@ impl Store {
     pub async fn mark_running(&self, id: i64, now: i64) -> StoreResult<bool> {
         let mut tx = self.writer.begin().await?;
         let done = sqlx::query(
-            "UPDATE runs SET status = 'running', started_at = ? WHERE id = ? AND status = 'queued'",
+            "UPDATE runs SET status = 'running', started_at = $1 WHERE id = $2 AND status = 'queued'",
         )
         .bind(now)
         .bind(id)
@@ -469,55 +562,7 @@ impl Store {
     /// Stores how a run ended: its row, metrics, checks, events and artifact, in one transaction.
     pub async fn finish_run(&self, id: i64, f: &FinishedRun) -> StoreResult<()> {
         let mut tx = self.writer.begin().await?;
-        sqlx::query(
-            "UPDATE runs SET status = ?, verdict = ?, error = ?, vehicle = coalesce(?, vehicle), \
-             controller = coalesce(?, controller), controller_hash = ?, seed = ?, steps_json = ?, finished_at = ? \
-             WHERE id = ?",
-        )
-        .bind(f.status.as_str())
-        .bind(&f.verdict)
-        .bind(&f.error)
-        .bind(&f.vehicle)
-        .bind(&f.controller)
-        .bind(&f.controller_hash)
-        .bind(f.seed)
-        .bind(&f.steps_json)
-        .bind(f.finished_at)
-        .bind(id)
-        .execute(&mut *tx)
-        .await?;
-        for (name, value) in &f.metrics {
-            sqlx::query("INSERT OR REPLACE INTO metrics (run_id, name, value) VALUES (?, ?, ?)")
-                .bind(id)
-                .bind(name)
-                .bind(value.is_finite().then_some(*value))
-                .execute(&mut *tx)
-                .await?;
-        }
-        for (i, c) in f.checks.iter().enumerate() {
-            sqlx::query(
-                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(id)
-            .bind(i as i64)
-            .bind(&c.name)
-            .bind(&c.kind)
-            .bind(&c.verdict)
-            .bind(c.measured.filter(|m| m.is_finite()))
-            .bind(&c.bound)
-            .bind(c.first_failure_s.filter(|m| m.is_finite()))
-            .bind(&c.at)
-            .bind(&c.message)
-            .execute(&mut *tx)
-            .await?;
-        }
-        for e in &f.events {
-            add_event(&mut tx, id, e).await?;
-        }
-        if let Some(a) = &f.artifact {
-            add_artifact(&mut tx, id, a).await?;
-        }
+        finish_tx(&mut tx, id, f).await?;
         tx.commit().await?;
         Ok(())
     }
@@ -526,8 +571,8 @@ impl Store {
     pub async fn cancel_queued(&self, id: i64, now: i64) -> StoreResult<bool> {
         let mut tx = self.writer.begin().await?;
         let done = sqlx::query(
-            "UPDATE runs SET status = 'cancelled', finished_at = ?, error = 'cancelled before it started' \
-             WHERE id = ? AND status = 'queued'",
+            "UPDATE runs SET status = 'cancelled', finished_at = $1, error = 'cancelled before it started' \
+             WHERE id = $2 AND status = 'queued'",
         )
         .bind(now)
         .bind(id)
@@ -548,18 +593,24 @@ impl Store {
         Ok(())
     }
 
-    /// Runs left `running` by a server that stopped without finishing them.
+    /// Runs left `running` by a server that stopped without finishing them (runs held by
+    /// agents keep flying: their leases say whether they still are).
     pub async fn running_ids(&self) -> StoreResult<Vec<i64>> {
-        Ok(sqlx::query_scalar("SELECT id FROM runs WHERE status = 'running' ORDER BY id")
-            .fetch_all(&self.writer)
-            .await?)
+        Ok(sqlx::query_scalar(
+            "SELECT id FROM runs WHERE status = 'running' AND agent_id IS NULL ORDER BY id",
+        )
+        .fetch_all(&self.writer)
+        .await?)
     }
 
-    /// The backend of each run left `running` by a server that stopped without finishing it.
+    /// The backend of each run left `running` by a server that stopped without finishing it
+    /// (runs held by agents keep flying: their leases say whether they still are).
     pub async fn running_backends(&self) -> StoreResult<Vec<(i64, String)>> {
-        Ok(sqlx::query_as("SELECT id, backend FROM runs WHERE status = 'running' ORDER BY id")
-            .fetch_all(&self.writer)
-            .await?)
+        Ok(sqlx::query_as(
+            "SELECT id, backend FROM runs WHERE status = 'running' AND agent_id IS NULL ORDER BY id",
+        )
+        .fetch_all(&self.writer)
+        .await?)
     }
 
     /// Marks a run that was running when the server stopped as interrupted, keeping the
@@ -597,8 +648,8 @@ impl Store {
         let (status, verdict) = if rig { ("aborted", Some("aborted")) } else { ("interrupted", None) };
         let mut tx = self.writer.begin().await?;
         sqlx::query(
-            "UPDATE runs SET status = ?, verdict = coalesce(?, verdict), finished_at = ?, error = ? \
-             WHERE id = ? AND status = 'running'",
+            "UPDATE runs SET status = $1, verdict = coalesce($2, verdict), finished_at = $3, error = $4 \
+             WHERE id = $5 AND status = 'running'",
         )
         .bind(status)
         .bind(verdict)

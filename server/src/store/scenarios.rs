@@ -2,7 +2,7 @@
 //! version; the same source again is the version it already is.
 
 use super::{Page, Store, StoreResult};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 /// A scenario with its newest version.
@@ -17,8 +17,8 @@ pub struct ScenarioRow {
     pub versions: i64,
 }
 
-impl FromRow<'_, SqliteRow> for ScenarioRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for ScenarioRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             name: r.try_get("name")?,
@@ -43,8 +43,8 @@ pub struct VersionRow {
     pub source: String,
 }
 
-impl FromRow<'_, SqliteRow> for VersionRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for VersionRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             scenario_id: r.try_get("scenario_id")?,
@@ -74,19 +74,20 @@ impl Store {
         now: i64,
     ) -> StoreResult<(VersionRow, bool)> {
         let mut tx = self.writer.begin().await?;
-        sqlx::query("INSERT INTO scenarios (name, created_at) VALUES (?, ?) ON CONFLICT (name) DO NOTHING")
+        self.lock_versions(&mut tx, "scenario_versions").await?;
+        sqlx::query("INSERT INTO scenarios (name, created_at) VALUES ($1, $2) ON CONFLICT (name) DO NOTHING")
             .bind(name)
             .bind(now)
             .execute(&mut *tx)
             .await?;
-        let scenario_id: i64 = sqlx::query_scalar("SELECT id FROM scenarios WHERE name = ?")
+        let scenario_id: i64 = sqlx::query_scalar("SELECT id FROM scenarios WHERE name = $1")
             .bind(name)
             .fetch_one(&mut *tx)
             .await?;
         let existing: Option<VersionRow> = sqlx::query_as(
             "SELECT v.id, v.scenario_id, s.name, v.version, v.content_hash, v.created_at, '' AS source \
              FROM scenario_versions v JOIN scenarios s ON s.id = v.scenario_id \
-             WHERE v.scenario_id = ? AND v.content_hash = ?",
+             WHERE v.scenario_id = $1 AND v.content_hash = $2",
         )
         .bind(scenario_id)
         .bind(hash)
@@ -97,14 +98,14 @@ impl Store {
             return Ok((v, false));
         }
         let version: i64 = sqlx::query_scalar(
-            "SELECT coalesce(max(version), 0) + 1 FROM scenario_versions WHERE scenario_id = ?",
+            "SELECT coalesce(max(version), 0) + 1 FROM scenario_versions WHERE scenario_id = $1",
         )
         .bind(scenario_id)
         .fetch_one(&mut *tx)
         .await?;
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO scenario_versions (scenario_id, version, source, content_hash, created_at) \
-             VALUES (?, ?, ?, ?, ?) RETURNING id",
+             VALUES ($1, $2, $3, $4, $5) RETURNING id",
         )
         .bind(scenario_id)
         .bind(version)
@@ -131,7 +132,7 @@ impl Store {
         // Page and total from one snapshot (see `list_runs`).
         let mut tx = self.reader.begin().await?;
         let rows = sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{SCENARIO_COLUMNS} ORDER BY s.name LIMIT ? OFFSET ?"
+            "{SCENARIO_COLUMNS} ORDER BY s.name LIMIT $1 OFFSET $2"
         )))
         .bind(page.limit)
         .bind(page.offset)
@@ -144,7 +145,7 @@ impl Store {
 
     /// A scenario by id.
     pub async fn scenario(&self, id: i64) -> StoreResult<Option<ScenarioRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{SCENARIO_COLUMNS} WHERE s.id = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{SCENARIO_COLUMNS} WHERE s.id = $1")))
             .bind(id)
             .fetch_optional(&self.reader)
             .await?)
@@ -155,7 +156,7 @@ impl Store {
         Ok(sqlx::query_as(
             "SELECT v.id, v.scenario_id, s.name, v.version, v.content_hash, v.created_at, '' AS source \
              FROM scenario_versions v JOIN scenarios s ON s.id = v.scenario_id \
-             WHERE v.scenario_id = ? ORDER BY v.version DESC",
+             WHERE v.scenario_id = $1 ORDER BY v.version DESC",
         )
         .bind(scenario_id)
         .fetch_all(&self.reader)
@@ -171,8 +172,8 @@ impl Store {
         Ok(sqlx::query_as(
             "SELECT v.id, v.scenario_id, s.name, v.version, v.content_hash, v.created_at, v.source \
              FROM scenario_versions v JOIN scenarios s ON s.id = v.scenario_id \
-             WHERE v.scenario_id = ?1 AND v.version = coalesce(?2, \
-               (SELECT max(version) FROM scenario_versions m WHERE m.scenario_id = ?1))",
+             WHERE v.scenario_id = $1 AND v.version = coalesce($2, \
+               (SELECT max(version) FROM scenario_versions m WHERE m.scenario_id = $1))",
         )
         .bind(scenario_id)
         .bind(version)

@@ -4,7 +4,7 @@
 
 use super::{Page, Store, StoreResult};
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 use std::collections::BTreeMap;
 
@@ -28,8 +28,8 @@ pub struct SuiteRow {
     pub error: Option<String>,
 }
 
-impl FromRow<'_, SqliteRow> for SuiteRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for SuiteRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             name: r.try_get("name")?,
@@ -60,8 +60,8 @@ pub struct SuiteFailure {
     pub message: String,
 }
 
-impl FromRow<'_, SqliteRow> for SuiteFailure {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for SuiteFailure {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             scenario: r.try_get("scenario")?,
             kind: r.try_get("kind")?,
@@ -113,7 +113,7 @@ impl Store {
         started_at: i64,
     ) -> StoreResult<i64> {
         Ok(sqlx::query_scalar(
-            "INSERT INTO suites (name, trigger, status, scheduled_at, started_at) VALUES (?, ?, 'running', ?, ?) \
+            "INSERT INTO suites (name, trigger, status, scheduled_at, started_at) VALUES ($1, $2, 'running', $3, $4) \
              RETURNING id",
         )
         .bind(name)
@@ -128,7 +128,7 @@ impl Store {
     pub async fn link_suite_runs(&self, suite: i64, runs: &[i64]) -> StoreResult<()> {
         let mut tx = self.writer.begin().await?;
         for r in runs {
-            sqlx::query("INSERT OR IGNORE INTO suite_runs (suite_id, run_id) VALUES (?, ?)")
+            sqlx::query("INSERT INTO suite_runs (suite_id, run_id) VALUES ($1, $2) ON CONFLICT DO NOTHING")
                 .bind(suite)
                 .bind(r)
                 .execute(&mut *tx)
@@ -145,7 +145,7 @@ impl Store {
             r.cases.iter().filter(|c| matches!(c.verdict.as_str(), "error" | "aborted")).count() as i64;
         let mut tx = self.writer.begin().await?;
         sqlx::query(
-            "UPDATE suites SET status = ?, finished_at = ?, total = ?, failed = ?, errors = ?, error = ? WHERE id = ?",
+            "UPDATE suites SET status = $1, finished_at = $2, total = $3, failed = $4, errors = $5, error = $6 WHERE id = $7",
         )
         .bind(&r.status)
         .bind(r.finished_at)
@@ -159,7 +159,7 @@ impl Store {
         for (i, c) in r.cases.iter().enumerate() {
             sqlx::query(
                 "INSERT INTO suite_cases (suite_id, position, name, scenario, kind, verdict, time_s, metrics_json, run_ids_json) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
             )
             .bind(id)
             .bind(i as i64)
@@ -175,7 +175,7 @@ impl Store {
             for f in &c.failures {
                 sqlx::query(
                     "INSERT INTO suite_failures (suite_id, case_position, scenario, kind, metric, measured, baseline, bound, message) \
-                     VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
                 )
                 .bind(id)
                 .bind(i as i64)
@@ -197,7 +197,7 @@ impl Store {
     /// Suite runs left `running` by a server that stopped: marked `error` with `message`.
     pub async fn interrupt_suites(&self, now: i64, message: &str) -> StoreResult<u64> {
         let done = sqlx::query(
-            "UPDATE suites SET status = 'error', finished_at = ?, error = ? WHERE status = 'running'",
+            "UPDATE suites SET status = 'error', finished_at = $1, error = $2 WHERE status = 'running'",
         )
         .bind(now)
         .bind(message)
@@ -209,12 +209,13 @@ impl Store {
     /// One page of suite runs, newest first, and how many there are.
     pub async fn list_suites(&self, page: Page) -> StoreResult<(Vec<SuiteRow>, i64)> {
         let mut tx = self.reader.begin().await?;
-        let rows =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("{SUITE_COLUMNS} ORDER BY id DESC LIMIT ? OFFSET ?")))
-                .bind(page.limit)
-                .bind(page.offset)
-                .fetch_all(&mut *tx)
-                .await?;
+        let rows = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{SUITE_COLUMNS} ORDER BY id DESC LIMIT $1 OFFSET $2"
+        )))
+        .bind(page.limit)
+        .bind(page.offset)
+        .fetch_all(&mut *tx)
+        .await?;
         let total: i64 = sqlx::query_scalar("SELECT count(*) FROM suites").fetch_one(&mut *tx).await?;
         tx.commit().await?;
         Ok((rows, total))
@@ -222,7 +223,7 @@ impl Store {
 
     /// A suite run by id.
     pub async fn suite(&self, id: i64) -> StoreResult<Option<SuiteRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{SUITE_COLUMNS} WHERE id = ?")))
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{SUITE_COLUMNS} WHERE id = $1")))
             .bind(id)
             .fetch_optional(&self.reader)
             .await?)
@@ -232,7 +233,7 @@ impl Store {
     pub async fn suite_failures(&self, id: i64) -> StoreResult<Vec<SuiteFailure>> {
         Ok(sqlx::query_as(
             "SELECT scenario, kind, metric, measured, baseline, bound, message FROM suite_failures \
-             WHERE suite_id = ? ORDER BY case_position, id",
+             WHERE suite_id = $1 ORDER BY case_position, id",
         )
         .bind(id)
         .fetch_all(&self.reader)
@@ -243,14 +244,14 @@ impl Store {
     pub async fn suite_cases(&self, id: i64) -> StoreResult<Vec<SuiteCase>> {
         let rows = sqlx::query(
             "SELECT position, name, scenario, kind, verdict, time_s, metrics_json, run_ids_json FROM suite_cases \
-             WHERE suite_id = ? ORDER BY position",
+             WHERE suite_id = $1 ORDER BY position",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
         let failures: Vec<(i64, SuiteFailure)> = sqlx::query(
             "SELECT case_position, scenario, kind, metric, measured, baseline, bound, message FROM suite_failures \
-             WHERE suite_id = ? ORDER BY case_position, id",
+             WHERE suite_id = $1 ORDER BY case_position, id",
         )
         .bind(id)
         .fetch_all(&self.reader)
@@ -258,7 +259,7 @@ impl Store {
         .iter()
         .map(|r| Ok((r.try_get("case_position")?, SuiteFailure::from_row(r)?)))
         .collect::<sqlx::Result<_>>()?;
-        let case = |r: &SqliteRow| -> sqlx::Result<SuiteCase> {
+        let case = |r: &AnyRow| -> sqlx::Result<SuiteCase> {
             let pos: i64 = r.try_get("position")?;
             let (metrics, runs): (String, String) = (r.try_get("metrics_json")?, r.try_get("run_ids_json")?);
             Ok(SuiteCase {
@@ -277,7 +278,7 @@ impl Store {
 
     /// The runs a suite run submitted, by id.
     pub async fn suite_run_ids(&self, id: i64) -> StoreResult<Vec<i64>> {
-        Ok(sqlx::query_scalar("SELECT run_id FROM suite_runs WHERE suite_id = ? ORDER BY run_id")
+        Ok(sqlx::query_scalar("SELECT run_id FROM suite_runs WHERE suite_id = $1 ORDER BY run_id")
             .bind(id)
             .fetch_all(&self.reader)
             .await?)

@@ -10,32 +10,86 @@ fn temp_db(name: &str) -> std::path::PathBuf {
     dir.join("hssv.db")
 }
 
+/// Where a test's store lives on `backend`: a fresh SQLite file, or a fresh database in the
+/// cluster of `HSSV_TEST_PG` (None: no cluster here, the PostgreSQL half is skipped; in CI
+/// that is a failure).
+async fn location(backend: Backend, name: &str) -> Option<Location> {
+    match backend {
+        Backend::Sqlite => Some(Location::Sqlite(temp_db(name))),
+        Backend::Postgres => match std::env::var("HSSV_TEST_PG").ok().filter(|u| !u.is_empty()) {
+            Some(admin) => {
+                let db = format!("hssv_unit_{name}_{}", std::process::id());
+                Some(Location::Postgres(create_database(&admin, &db).await.unwrap()))
+            }
+            None => {
+                assert!(std::env::var("CI").map_or(true, |c| c != "true"), "CI needs HSSV_TEST_PG");
+                eprintln!("{name}: skipped on PostgreSQL (no HSSV_TEST_PG)");
+                None
+            }
+        },
+    }
+}
+
 #[tokio::test]
 async fn opening_twice_migrates_once_and_a_newer_schema_is_refused() {
-    let path = temp_db("schema");
-    let store = Store::open(&path).await.unwrap();
-    assert_eq!(store.schema_version().await.unwrap(), schema_version_known());
-    store.close().await;
-    let again = Store::open(&path).await.unwrap();
-    assert_eq!(again.schema_version().await.unwrap(), schema_version_known());
-    // A later hssv added migration 99.
-    sqlx::query(
-        "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time) \
-         VALUES (99, 'from the future', CURRENT_TIMESTAMP, 1, x'00', 0)",
-    )
-    .execute(&again.writer)
-    .await
-    .unwrap();
-    again.close().await;
-    let err = Store::open(&path).await.unwrap_err();
-    assert!(matches!(err, StoreError::SchemaTooNew { found: 99, .. }), "{err}");
+    for backend in [Backend::Sqlite, Backend::Postgres] {
+        let Some(at) = location(backend, "schema").await else { continue };
+        let store = Store::open_at(&at).await.unwrap();
+        assert_eq!(store.backend(), backend);
+        assert_eq!(store.schema_version().await.unwrap(), schema_version_known());
+        store.close().await;
+        let again = Store::open_at(&at).await.unwrap();
+        assert_eq!(again.schema_version().await.unwrap(), schema_version_known());
+        // A later hssv added migration 99.
+        let checksum = if backend == Backend::Sqlite { "x'00'" } else { "'\\x00'::bytea" };
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time) \
+             VALUES (99, 'from the future', CURRENT_TIMESTAMP, true, {checksum}, 0)"
+        )))
+        .execute(&again.writer)
+        .await
+        .unwrap();
+        again.close().await;
+        let err = Store::open_at(&at).await.unwrap_err();
+        assert!(matches!(err, StoreError::SchemaTooNew { found: 99, .. }), "{err}");
+        let msg = err.to_string();
+        assert!(msg.contains("schema version 99") && msg.contains("newer hssv"), "{msg}");
+    }
+}
+
+#[tokio::test]
+async fn a_wrong_or_unreachable_database_url_is_a_clear_error() {
+    let err = Location::parse("mysql://u@h/db").unwrap_err().to_string();
+    assert!(err.contains("mysql://u@h/db") && err.contains("postgres://"), "{err}");
+    let err = Location::parse("postgres://ana:secret@127.0.0.1:1/db?sslmode=bogus").unwrap_err().to_string();
+    assert!(err.contains("ana:***@") && !err.contains("secret"), "the password stays hidden: {err}");
+    // Nothing listens on port 1: refused at once, naming the URL (without its password).
+    let at = Location::parse("postgres://ana:secret@127.0.0.1:1/db").unwrap();
+    let err = Store::open_at(&at).await.unwrap_err();
+    assert!(matches!(err, StoreError::Unreachable { .. }), "{err}");
     let msg = err.to_string();
-    assert!(msg.contains("schema version 99") && msg.contains("newer hssv"), "{msg}");
+    assert!(msg.contains("postgres://ana:***@127.0.0.1:1/db") && msg.contains("refused"), "{msg}");
+    if let Ok(admin) = std::env::var("HSSV_TEST_PG") {
+        let base = admin.rsplit_once('/').unwrap().0;
+        let err = Store::open_at(&Location::Postgres(format!("{base}/no_such_db"))).await.unwrap_err();
+        assert!(err.to_string().contains("\"no_such_db\" does not exist"), "{err}");
+    }
+    // A folder is no SQLite file.
+    let dir = temp_db("notafile");
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = Store::open(&dir).await.unwrap_err();
+    assert!(err.to_string().contains(&dir.display().to_string()), "{err}");
 }
 
 #[tokio::test]
 async fn a_submission_and_its_end_are_stored_whole() {
-    let store = Store::open(&temp_db("submit")).await.unwrap();
+    for backend in [Backend::Sqlite, Backend::Postgres] {
+        let Some(at) = location(backend, "submit").await else { continue };
+        submission_round_trip(Store::open_at(&at).await.unwrap()).await;
+    }
+}
+
+async fn submission_round_trip(store: Store) {
     let (v, created) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 1).await.unwrap();
     assert!(created);
     let (same, created) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 2).await.unwrap();

@@ -3,7 +3,7 @@
 //! so a revocation written by another process (`hssv token revoke`) holds at once.
 
 use super::{Store, StoreResult};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 /// How long a token's `last_used_at` may lag, ms: one write per token per minute at most.
@@ -20,8 +20,8 @@ pub struct TokenRow {
     pub last_used_at: Option<i64>,
 }
 
-impl FromRow<'_, SqliteRow> for TokenRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for TokenRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             name: r.try_get("name")?,
@@ -45,7 +45,7 @@ impl Store {
         now: i64,
     ) -> StoreResult<Option<TokenRow>> {
         let taken: i64 =
-            sqlx::query_scalar("SELECT count(*) FROM tokens WHERE name = ? AND revoked_at IS NULL")
+            sqlx::query_scalar("SELECT count(*) FROM tokens WHERE name = $1 AND revoked_at IS NULL")
                 .bind(name)
                 .fetch_one(&self.writer)
                 .await?;
@@ -53,7 +53,7 @@ impl Store {
             return Ok(None);
         }
         let id: i64 = sqlx::query_scalar(
-            "INSERT INTO tokens (name, role, hash, created_at) VALUES (?, ?, ?, ?) RETURNING id",
+            "INSERT INTO tokens (name, role, hash, created_at) VALUES ($1, $2, $3, $4) RETURNING id",
         )
         .bind(name)
         .bind(role)
@@ -88,14 +88,14 @@ impl Store {
     /// The live token with this hash, noting its use (at most once a minute).
     pub async fn token_by_hash(&self, hash: &str, now: i64) -> StoreResult<Option<TokenRow>> {
         let row: Option<TokenRow> =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = ? AND revoked_at IS NULL")))
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE hash = $1 AND revoked_at IS NULL")))
                 .bind(hash)
                 .fetch_optional(&self.reader)
                 .await?;
         if let Some(t) = &row
             && t.last_used_at.is_none_or(|at| now - at >= LAST_USED_EVERY_MS)
         {
-            sqlx::query("UPDATE tokens SET last_used_at = ? WHERE id = ?")
+            sqlx::query("UPDATE tokens SET last_used_at = $1 WHERE id = $2")
                 .bind(now)
                 .bind(t.id)
                 .execute(&self.writer)
@@ -108,7 +108,7 @@ impl Store {
     pub async fn revoke_token(&self, name: &str, now: i64) -> StoreResult<Option<TokenRow>> {
         let id = name.parse::<i64>().unwrap_or(-1);
         let row: Option<TokenRow> = sqlx::query_as(
-            "UPDATE tokens SET revoked_at = ? WHERE revoked_at IS NULL AND (name = ? OR id = ?) \
+            "UPDATE tokens SET revoked_at = $1 WHERE revoked_at IS NULL AND (name = $2 OR id = $3) \
              RETURNING id, name, role, created_at, revoked_at, last_used_at",
         )
         .bind(now)
@@ -121,7 +121,7 @@ impl Store {
 
     /// How many runs `owner` has queued that have not started.
     pub async fn queued_by(&self, owner: &str) -> StoreResult<i64> {
-        Ok(sqlx::query_scalar("SELECT count(*) FROM runs WHERE owner = ? AND status = 'queued'")
+        Ok(sqlx::query_scalar("SELECT count(*) FROM runs WHERE owner = $1 AND status = 'queued'")
             .bind(owner)
             .fetch_one(&self.reader)
             .await?)

@@ -2,7 +2,7 @@
 
 use super::{Store, StoreResult};
 use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 
 /// One run's value of a metric: when the run finished (ms), its id, value and verdict.
 #[derive(Clone, Debug)]
@@ -13,8 +13,8 @@ pub struct TrendPoint {
     pub verdict: Option<String>,
 }
 
-impl sqlx::FromRow<'_, SqliteRow> for TrendPoint {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl sqlx::FromRow<'_, AnyRow> for TrendPoint {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             finished_at: r.try_get("finished_at")?,
             run_id: r.try_get("run_id")?,
@@ -31,8 +31,8 @@ impl Store {
             "SELECT r.finished_at AS finished_at, r.id AS run_id, m.value AS value, r.verdict AS verdict \
              FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id \
              JOIN scenarios s ON s.id = v.scenario_id \
-             JOIN metrics m ON m.run_id = r.id AND m.name = ? \
-             WHERE s.name = ? AND r.finished_at IS NOT NULL ORDER BY r.finished_at, r.id",
+             JOIN metrics m ON m.run_id = r.id AND m.name = $1 \
+             WHERE s.name = $2 AND r.finished_at IS NOT NULL ORDER BY r.finished_at, r.id",
         )
         .bind(metric)
         .bind(scenario)
@@ -45,7 +45,7 @@ impl Store {
         Ok(sqlx::query_scalar(
             "SELECT DISTINCT m.name FROM metrics m JOIN runs r ON r.id = m.run_id \
              JOIN scenario_versions v ON v.id = r.scenario_version_id \
-             JOIN scenarios s ON s.id = v.scenario_id WHERE s.name = ? ORDER BY m.name",
+             JOIN scenarios s ON s.id = v.scenario_id WHERE s.name = $1 ORDER BY m.name",
         )
         .bind(scenario)
         .fetch_all(&self.reader)

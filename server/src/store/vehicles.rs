@@ -2,7 +2,7 @@
 //! name adds the next version unless its text is the newest version's already.
 
 use super::{Store, StoreResult};
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 /// One stored version of a vehicle.
@@ -35,8 +35,8 @@ pub struct NewVehicle {
     pub created_at: i64,
 }
 
-impl FromRow<'_, SqliteRow> for VehicleRow {
-    fn from_row(r: &SqliteRow) -> sqlx::Result<Self> {
+impl FromRow<'_, AnyRow> for VehicleRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
             id: r.try_get("id")?,
             name: r.try_get("name")?,
@@ -59,8 +59,9 @@ impl Store {
     /// text; the bool says whether a version was added.
     pub async fn put_vehicle(&self, v: &NewVehicle) -> StoreResult<(VehicleRow, bool)> {
         let mut tx = self.writer.begin().await?;
+        self.lock_versions(&mut tx, "vehicles").await?;
         let newest: Option<VehicleRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{COLUMNS} WHERE name = ? ORDER BY version DESC LIMIT 1"
+            "{COLUMNS} WHERE name = $1 ORDER BY version DESC LIMIT 1"
         )))
         .bind(&v.name)
         .fetch_optional(&mut *tx)
@@ -72,7 +73,7 @@ impl Store {
         let file = v.file.clone();
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO vehicles (name, version, hash, source, file, origin, provenance_json, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) RETURNING id",
         )
         .bind(&v.name)
         .bind(version)
@@ -116,7 +117,7 @@ impl Store {
             None => (name, None),
         };
         Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{COLUMNS} WHERE name = ?1 AND (?2 IS NULL OR version = ?2) ORDER BY version DESC LIMIT 1"
+            "{COLUMNS} WHERE name = $1 AND ($2 IS NULL OR version = $2) ORDER BY version DESC LIMIT 1"
         )))
         .bind(base)
         .bind(version)

@@ -17,8 +17,120 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// A fresh folder for one test under the target's temporary folder.
+/// The store a test's servers use: SQLite in the data folder, or a database of its own in
+/// the PostgreSQL cluster at this admin URL (`HSSV_TEST_PG`, see `scripts/pg-test-cluster`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Db {
+    Sqlite,
+    Postgres(String),
+}
+
+tokio::task_local! {
+    /// The backend of the test running in this task (set by [`both!`]).
+    static DB: Db;
+}
+
+/// The backend of the running test (SQLite outside [`both!`]).
+pub fn db() -> Db {
+    DB.try_with(Db::clone).unwrap_or(Db::Sqlite)
+}
+
+/// Runs a test body with its servers on `db`.
+pub async fn on<F: std::future::Future<Output = ()>>(db: Db, body: F) {
+    DB.scope(db, body).await
+}
+
+/// Runs a synchronous test body with its servers on `db`.
+pub fn on_sync(db: Db, body: impl FnOnce()) {
+    DB.sync_scope(db, body)
+}
+
+/// The PostgreSQL backend when `HSSV_TEST_PG` names a cluster. Without one a test is
+/// skipped with a message, except in CI (`CI=true`), where a missing cluster fails it.
+pub fn postgres(test: &str) -> Option<Db> {
+    match std::env::var("HSSV_TEST_PG").ok().filter(|u| !u.is_empty()) {
+        Some(url) => Some(Db::Postgres(url)),
+        None if std::env::var("CI").is_ok_and(|c| c == "true") => {
+            panic!(
+                "{test}: CI runs every server test on PostgreSQL too, but HSSV_TEST_PG is not set (scripts/pg-test-cluster)"
+            )
+        }
+        None => {
+            eprintln!(
+                "{test}: skipped on PostgreSQL (set HSSV_TEST_PG, e.g. with scripts/pg-test-cluster run cargo test)"
+            );
+            None
+        }
+    }
+}
+
+/// Instantiates a test twice, as `NAME::sqlite` and `NAME::postgres`: the same body, its
+/// servers on each backend (see [`Db`]).
+macro_rules! both {
+    ($(#[$meta:meta])* async fn $name:ident() $body:block) => {
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+            $(#[$meta])*
+            async fn sqlite() {
+                crate::support::server::on(crate::support::server::Db::Sqlite, async move $body).await
+            }
+            $(#[$meta])*
+            async fn postgres() {
+                if let Some(db) = crate::support::server::postgres(stringify!($name)) {
+                    crate::support::server::on(db, async move $body).await
+                }
+            }
+        }
+    };
+    ($(#[$meta:meta])* fn $name:ident() $body:block) => {
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+            $(#[$meta])*
+            fn sqlite() {
+                crate::support::server::on_sync(crate::support::server::Db::Sqlite, || $body)
+            }
+            $(#[$meta])*
+            fn postgres() {
+                if let Some(db) = crate::support::server::postgres(stringify!($name)) {
+                    crate::support::server::on_sync(db, || $body)
+                }
+            }
+        }
+    };
+}
+pub(crate) use both;
+
+/// The database URL of a test folder's servers (`None` on SQLite): on PostgreSQL a database
+/// made for this folder on first use (`DIR/database.url` keeps it across restarts).
+pub fn database_url(dir: &Path) -> Option<String> {
+    let Db::Postgres(admin) = db() else { return None };
+    let saved = dir.join("database.url");
+    if let Ok(url) = std::fs::read_to_string(&saved) {
+        return Some(url);
+    }
+    static SEQ: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = format!("hssv_t{}_{n}", std::process::id());
+    // Its own thread and runtime: callers are inside a test's runtime and may not block it.
+    let url = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(server::store::create_database(&admin, &name))
+    })
+    .join()
+    .unwrap()
+    .unwrap_or_else(|e| panic!("create the test database: {e}"));
+    std::fs::write(&saved, &url).unwrap();
+    Some(url)
+}
+
+/// A fresh folder for one test under the target's temporary folder (one per backend).
 pub fn fresh_dir(name: &str) -> PathBuf {
+    let name = match db() {
+        Db::Sqlite => name.to_string(),
+        Db::Postgres(_) => format!("{name}-pg"),
+    };
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("server_tests").join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -76,18 +188,46 @@ impl Server {
         Client::with_token(&self.url, token).unwrap()
     }
 
+    /// Starts a server on `dir` listening on `bind` (e.g. the address a restarted server had,
+    /// or an address agents in a network namespace reach); auth on when `token` is given
+    /// (made as in [`Server::start_auth_in`] when empty).
+    pub fn start_bound(dir: &Path, config: &[&str], bind: &str, auth: bool) -> (Self, String) {
+        let token = if auth {
+            let saved = dir.join("admin.token");
+            match std::fs::read_to_string(&saved) {
+                Ok(t) => t,
+                Err(_) => {
+                    let t =
+                        hssv_token(&dir.join("data"), &["create", "--role", "operator", "--name", "admin"]);
+                    std::fs::write(&saved, &t).unwrap();
+                    t
+                }
+            }
+        } else {
+            String::new()
+        };
+        let mut s = Self::spawn_on(dir, config, !auth, bind);
+        s.client = Client::with_token(&s.url, &token).unwrap();
+        (s, token)
+    }
+
     fn spawn(dir: &Path, config: &[&str], no_auth: bool) -> Self {
+        Self::spawn_on(dir, config, no_auth, "127.0.0.1:0")
+    }
+
+    fn spawn_on(dir: &Path, config: &[&str], no_auth: bool, bind: &str) -> Self {
         let data = dir.join("data");
         let cfg = dir.join("hssv.toml");
         std::fs::write(&cfg, config.join("\n")).unwrap();
         let stderr = dir.join(format!("stderr-{}.txt", std::process::id()));
         let err_file = std::fs::OpenOptions::new().create(true).append(true).open(&stderr).unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
-            .args(["serve", "--bind", "127.0.0.1:0", "--config"])
+            .args(["serve", "--bind", bind, "--config"])
             .arg(&cfg)
             .arg("--data")
             .arg(&data)
             .args(no_auth.then_some("--no-auth"))
+            .args(database_url(dir).map(|u| ["--database".to_string(), u]).into_iter().flatten())
             .env_remove("HSSV_TOKEN")
             .current_dir(root())
             .stdout(Stdio::piped())
@@ -223,6 +363,9 @@ pub fn hssv_token(data: &Path, args: &[&str]) -> String {
         .args(args)
         .arg("--data")
         .arg(data)
+        .args(
+            data.parent().and_then(database_url).map(|u| ["--database".to_string(), u]).into_iter().flatten(),
+        )
         .output()
         .expect("run hssv token");
     assert!(out.status.success(), "hssv token {args:?}: {}", String::from_utf8_lossy(&out.stderr));
