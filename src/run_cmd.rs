@@ -37,7 +37,9 @@ pub fn run(args: &RunArgs) -> model::Result<(String, u8)> {
     for w in &plan.warnings {
         eprintln!("{}: warning: {w}", args.file.display());
     }
-    // Resolve every point before anything runs, so a bad override fails fast and writes nothing.
+    // Every point is resolved and preflighted before anything runs, so a bad override fails
+    // fast and writes nothing.
+    campaign::preflight(&plan).map_err(in_file)?;
     let shared = std::sync::Arc::new(Shared::default());
     for point in plan.points() {
         shared.resolve(&point).map_err(in_file)?;

@@ -109,6 +109,10 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// The WebSocket routes (live telemetry, Foxglove's protocol): the only ones that take their
+/// token in the query.
+const WS_PATHS: &[&str] = &["/api/v1/live", "/api/v1/foxglove"];
+
 /// The token a request carries: the bearer header, else (for the WebSocket) `?token=`.
 fn presented(req: &Request) -> Result<Option<String>, ApiError> {
     if let Some(h) = req.headers().get(header::AUTHORIZATION) {
@@ -122,7 +126,17 @@ fn presented(req: &Request) -> Result<Option<String>, ApiError> {
         return Ok(Some(token.to_string()));
     }
     let query = req.uri().query().unwrap_or("");
-    Ok(query.split('&').find_map(|kv| kv.strip_prefix("token=")).filter(|t| !t.is_empty()).map(String::from))
+    let in_query = query.split('&').find_map(|kv| kv.strip_prefix("token=")).filter(|t| !t.is_empty());
+    // Only the WebSocket upgrade takes `?token=` (browsers cannot send it a header); on other
+    // routes a token in the URL would land in logs and histories.
+    let upgrade = WS_PATHS.contains(&req.uri().path()) && req.headers().contains_key(header::UPGRADE);
+    match in_query {
+        Some(_) if !upgrade => Err(unauthorized(format!(
+            "?token= is accepted only on the WebSocket upgrades ({}); send 'Authorization: Bearer <token>'",
+            WS_PATHS.join(", ")
+        ))),
+        t => Ok(t.map(String::from)),
+    }
 }
 
 fn unauthorized(message: impl Into<String>) -> ApiError {

@@ -49,70 +49,27 @@ pub enum ClockError {
     Backwards(i64),
 }
 
-/// Parses a time given as integer ms since the epoch or as RFC 3339
-/// (`YYYY-MM-DDTHH:MM:SS[.f up to 9 digits](Z|±HH:MM)`, or a bare date `YYYY-MM-DD` for
-/// midnight UTC): exactly what `api::TIME_PATTERN` describes, once trimmed.
+/// Parses a time given as integer ms since the epoch, as RFC 3339 with its offset
+/// (`2026-01-02T03:04:05.678Z`, `…+01:00`) or as a bare date `YYYY-MM-DD` (midnight UTC), by
+/// `jiff`: an impossible date or time (February 31st, second 60) is an error, never a panic.
 pub fn parse_time(s: &str) -> Result<i64, BadTime> {
     let s = s.trim();
     if let Ok(ms) = s.parse::<i64>() {
         return Ok(ms);
     }
     let bad = || BadTime(s.to_string());
-    let b = s.as_bytes();
-    let num = |from: usize, len: usize| -> Result<i64, BadTime> {
-        let part = s.get(from..from + len).ok_or_else(bad)?;
-        if !part.bytes().all(|c| c.is_ascii_digit()) {
+    let is_date = s.len() == 10 && s.bytes().all(|c| c.is_ascii_digit() || c == b'-');
+    let ts = if is_date {
+        let d: jiff::civil::Date = s.parse().map_err(|_| bad())?;
+        d.to_zoned(jiff::tz::TimeZone::UTC).map_err(|_| bad())?.timestamp()
+    } else {
+        // jiff reads a leap second as :59; a stored time cannot hold it, so it is refused.
+        if s.get(16..19) == Some(":60") {
             return Err(bad());
         }
-        part.parse::<i64>().map_err(|_| bad())
+        s.parse::<jiff::Timestamp>().map_err(|_| bad())?
     };
-    if b.len() < 10 || b[4] != b'-' || b[7] != b'-' {
-        return Err(bad());
-    }
-    let (y, mo, d) = (num(0, 4)?, num(5, 2)?, num(8, 2)?);
-    if !(1..=12).contains(&mo) || !(1..=31).contains(&d) {
-        return Err(bad());
-    }
-    let day_ms = days_from_civil(y, mo, d) * 86_400_000;
-    if b.len() == 10 {
-        return Ok(day_ms);
-    }
-    if b.len() < 20 || !matches!(b[10], b'T' | b't' | b' ') || b[13] != b':' || b[16] != b':' {
-        return Err(bad());
-    }
-    let (h, mi, sec) = (num(11, 2)?, num(14, 2)?, num(17, 2)?);
-    if h > 23 || mi > 59 || sec > 60 {
-        return Err(bad());
-    }
-    let mut i = 19;
-    let mut frac_ms = 0;
-    if b[i] == b'.' {
-        let start = i + 1;
-        i = start;
-        while i < b.len() && b[i].is_ascii_digit() {
-            i += 1;
-        }
-        if i == start || i - start > 9 {
-            return Err(bad());
-        }
-        let digits = &s[start..i.min(start + 3)];
-        frac_ms = digits.parse::<i64>().map_err(|_| bad())? * 10_i64.pow(3 - digits.len() as u32);
-    }
-    let offset_min = match s.get(i..) {
-        Some("Z" | "z") => 0,
-        Some(rest)
-            if rest.len() == 6 && (rest.starts_with('+') || rest.starts_with('-')) && &rest[3..4] == ":" =>
-        {
-            let sign = if rest.starts_with('-') { -1 } else { 1 };
-            let (oh, om) = (num(i + 1, 2)?, num(i + 4, 2)?);
-            if oh > 23 || om > 59 {
-                return Err(bad());
-            }
-            sign * (oh * 60 + om)
-        }
-        _ => return Err(bad()),
-    };
-    Ok(day_ms + ((h * 60 + mi - offset_min) * 60 + sec) * 1000 + frac_ms)
+    Ok(ts.as_millisecond())
 }
 
 /// A test clock's reading: the time, and how many times it was set (a jump, not a passage).
@@ -208,6 +165,22 @@ mod tests {
         assert_eq!(parse_time("2024-02-29"), Ok(1_709_164_800_000));
         assert_eq!(parse_time("2024-02-29T01:00:00+01:00"), Ok(1_709_164_800_000));
         assert_eq!(parse_time("12345"), Ok(12345));
+    }
+
+    #[test]
+    fn impossible_or_malformed_times_are_errors_not_panics() {
+        for bad in [
+            "2026-01-01T00:00:00+0\u{e9}00",
+            "2026-02-31",
+            "2026-01-01T00:00:60Z",
+            "2026-13-01",
+            "2026-01-01T24:00:00Z",
+            "2026-01-01T00:00:00",
+            "\u{e9}\u{e9}\u{e9}\u{e9}-\u{e9}\u{e9}-\u{e9}\u{e9}",
+            "",
+        ] {
+            assert!(parse_time(bad).is_err(), "{bad}");
+        }
         assert!(parse_time("yesterday").is_err());
         assert!(parse_time("2024-13-01").is_err());
     }

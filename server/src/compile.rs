@@ -34,10 +34,16 @@ pub struct Adjust {
 
 /// Checks a scenario name: it names recordings on disk, so letters, digits, `-`, `_`, `.` only.
 pub fn check_name(name: &str) -> ApiResult<()> {
+    check_named("scenario", name)
+}
+
+/// The one rule for stored names (scenarios, controllers): 1 to 100 letters, digits, `-`,
+/// `_` or `.`, not starting with `.`; `what` names the kind in the error.
+pub fn check_named(what: &str, name: &str) -> ApiResult<()> {
     let ok_chars = name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
     if name.is_empty() || name.len() > NAME_MAX || !ok_chars || name.starts_with('.') {
         return Err(ApiError::invalid(format!(
-            "scenario name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_' or '.' (not starting with '.')"
+            "{what} name '{name}' must be 1 to {NAME_MAX} letters, digits, '-', '_' or '.' (not starting with '.')"
         )));
     }
     Ok(())
@@ -159,7 +165,17 @@ pub fn validate(plan: &Plan, sweep_points: usize) -> ApiResult<()> {
     let limits = PlanLimits { sweep_points_max: sweep_points.max(defaults.sweep_points_max), ..defaults };
     let violations = plan.violations(&limits);
     if violations.is_empty() {
-        return Ok(());
+        // Within its limits: each point must also pass what its run checks before flying.
+        let errors = campaign::preflight_errors(plan);
+        if errors.is_empty() {
+            return Ok(());
+        }
+        let located =
+            errors.iter().map(|m| ScriptError { line: None, column: None, message: m.clone() }).collect();
+        return Err(ApiError::script(
+            format!("plan '{}' cannot run: {}", plan.name, errors.join("; ")),
+            located,
+        ));
     }
     let errors: Vec<ScriptError> = violations
         .iter()

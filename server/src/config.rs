@@ -41,6 +41,9 @@ pub struct Config {
     /// Serve without tokens, everyone an operator (`--no-auth`); refused unless the bind
     /// address is loopback.
     pub no_auth: bool,
+    /// Host names besides loopback ones (`localhost`, 127.0.0.1, ::1) a `--no-auth` server
+    /// answers to, e.g. the machine's name in a lab's DNS.
+    pub allowed_hosts: Vec<String>,
     /// The nightly suite's schedule (`[schedule]`); none: suites run only when asked.
     pub schedule: Option<ScheduleConfig>,
     /// Keep the schedule on a test clock that only `POST /api/v1/test/clock` moves (tests only).
@@ -121,6 +124,18 @@ pub struct Limits {
     pub queued_runs_per_token: usize,
     /// Most subscriptions one live WebSocket may hold (error `too_many_subscriptions`).
     pub ws_subscriptions: usize,
+    /// Most expectations (`expect`, `settles_within`, …) one plan may hold (422 `plan_too_large`).
+    pub expectations: usize,
+    /// Most assertions (signal bounds over windows) one plan may hold (422 `plan_too_large`).
+    pub assertions: usize,
+    /// Most timeline events (steps, ramps, gust switches, segments, surface commands) of one plan.
+    pub events: usize,
+    /// Most named segments of one plan.
+    pub segments: usize,
+    /// Most dotted-name overrides of one plan (the script's and the request's).
+    pub overrides: usize,
+    /// Most axes of one plan's sweep.
+    pub sweep_axes: usize,
     /// Requests per second one token may make on average (429 `rate_limited`, `Retry-After`).
     pub rate_per_s: f64,
     /// Requests one token may make in a burst above the average.
@@ -134,6 +149,12 @@ impl Default for Limits {
             sweep_points: 1000,
             queued_runs_per_token: 5000,
             ws_subscriptions: 32,
+            expectations: 200,
+            assertions: 200,
+            events: 10_000,
+            segments: 1000,
+            overrides: 200,
+            sweep_axes: 8,
             rate_per_s: 50.0,
             rate_burst: 200.0,
         }
@@ -168,12 +189,31 @@ impl From<ConfigError> for String {
 }
 
 impl Limits {
+    /// The cap of each per-plan collection, by the name [`plan::Plan::collection_sizes`] uses.
+    pub fn plan_cap(&self, name: &str) -> Option<usize> {
+        Some(match name {
+            "expectations" => self.expectations,
+            "assertions" => self.assertions,
+            "events" => self.events,
+            "segments" => self.segments,
+            "overrides" => self.overrides,
+            "sweep_axes" => self.sweep_axes,
+            _ => return None,
+        })
+    }
+
     fn check(&self) -> Result<(), ConfigError> {
         let positive = [
             ("script_bytes", self.script_bytes),
             ("sweep_points", self.sweep_points),
             ("queued_runs_per_token", self.queued_runs_per_token),
             ("ws_subscriptions", self.ws_subscriptions),
+            ("expectations", self.expectations),
+            ("assertions", self.assertions),
+            ("events", self.events),
+            ("segments", self.segments),
+            ("overrides", self.overrides),
+            ("sweep_axes", self.sweep_axes),
         ];
         for (name, v) in positive {
             if v == 0 {
@@ -277,6 +317,7 @@ impl Default for Config {
             shutdown_grace_s: 10.0,
             limits: Limits::default(),
             no_auth: false,
+            allowed_hosts: Vec::new(),
             schedule: None,
             test_clock: false,
             rig: None,
@@ -296,6 +337,15 @@ impl Config {
             path: shown(),
             message: source.message().to_string(),
             source: Box::new(source),
+        })
+    }
+
+    /// Parses TOML text; `origin` names it in the error.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|source| ConfigError::Parse {
+            path: origin.to_string(),
+            message: source.message().to_string(),
+            source,
         })
     }
 

@@ -1,8 +1,9 @@
 //! Cron expressions for the suite schedule: the classic five fields
 //! `minute hour day-of-month month day-of-week`, in UTC. Each field is `*`, a number, a
 //! range `a-b`, a step `*/n` or `a-b/n`, or a comma list of those; months and weekdays
-//! also by name (`jan`, `mon`); weekday 0 and 7 are Sunday. As in Vixie cron, when both
-//! day fields are restricted a day matches if either does.
+//! also by name (`jan`, `mon`); weekday 0 and 7 are Sunday. The two day fields combine as
+//! in Vixie cron and cronie: when either field's text starts with `*` (`*`, `*/2`, `*,5`) a
+//! day must match both; only when neither does (both restricted) may either one match.
 
 use crate::clock::{civil_from_days, days_from_civil};
 
@@ -15,8 +16,10 @@ pub struct Cron {
     dom: u64,
     month: u64,
     dow: u64,
-    dom_any: bool,
-    dow_any: bool,
+    /// The day-of-month field's text starts with `*` (Vixie cron's DOM_STAR).
+    dom_star: bool,
+    /// The day-of-week field's text starts with `*` (DOW_STAR).
+    dow_star: bool,
 }
 
 const MONTHS: [&str; 12] =
@@ -51,7 +54,7 @@ pub struct CronError {
     pub source: FieldError,
 }
 
-/// One field: the allowed values as a bit set, and whether it was `*`.
+/// One field: the allowed values as a bit set, and whether its text starts with `*`.
 fn field(
     text: &str,
     name: &'static str,
@@ -103,7 +106,7 @@ fn field(
             bits |= 1 << v;
         }
     }
-    Ok((bits, text == "*"))
+    Ok((bits, text.starts_with('*')))
 }
 
 impl Cron {
@@ -116,13 +119,13 @@ impl Cron {
         }
         let (minute, _) = field(fields[0], "minute", 0, 59, &[], 0).map_err(bad)?;
         let (hour, _) = field(fields[1], "hour", 0, 23, &[], 0).map_err(bad)?;
-        let (dom, dom_any) = field(fields[2], "day of month", 1, 31, &[], 0).map_err(bad)?;
+        let (dom, dom_star) = field(fields[2], "day of month", 1, 31, &[], 0).map_err(bad)?;
         let (month, _) = field(fields[3], "month", 1, 12, &MONTHS, 1).map_err(bad)?;
-        let (mut dow, dow_any) = field(fields[4], "day of week", 0, 7, &DAYS, 0).map_err(bad)?;
+        let (mut dow, dow_star) = field(fields[4], "day of week", 0, 7, &DAYS, 0).map_err(bad)?;
         if dow & (1 << 7) != 0 {
             dow |= 1;
         }
-        Ok(Self { text: fields.join(" "), minute, hour, dom, month, dow, dom_any, dow_any })
+        Ok(Self { text: fields.join(" "), minute, hour, dom, month, dow, dom_star, dow_star })
     }
 
     /// The expression as written (single spaces).
@@ -133,12 +136,8 @@ impl Cron {
     fn day_matches(&self, dom: i64, weekday: i64) -> bool {
         let d = self.dom & (1 << dom) != 0;
         let w = self.dow & (1 << weekday) != 0;
-        match (self.dom_any, self.dow_any) {
-            (true, true) => true,
-            (false, true) => d,
-            (true, false) => w,
-            (false, false) => d || w,
-        }
+        // Vixie cron's entry.c/cron.c: (DOM_STAR || DOW_STAR) ? dom && dow : dom || dow.
+        if self.dom_star || self.dow_star { d && w } else { d || w }
     }
 
     /// The first scheduled minute strictly after `after_ms` (ms since the epoch, UTC);
@@ -207,6 +206,24 @@ mod tests {
         // The 1st of the month or any Friday: Friday 2026-12-18 comes first.
         assert_eq!(next("0 0 1 * fri", "2026-12-15T00:00:00Z"), "2026-12-18T00:00:00.000Z");
         assert_eq!(next("0 0 1 * fri", "2026-12-26T00:00:00Z"), "2027-01-01T00:00:00.000Z");
+    }
+
+    #[test]
+    fn a_day_field_starting_with_a_star_makes_the_two_combine_with_and() {
+        // Vixie cron / cronie: `*/2` is star-prefixed, so an odd day AND a Monday:
+        // not Tuesday 2026-12-01, but Monday 2026-12-07.
+        assert_eq!(next("0 3 */2 * mon", "2026-11-30T04:00:00Z"), "2026-12-07T03:00:00.000Z");
+        // The star in the day-of-week field: a 1st that is a Sun, Tue, Thu or Sat (0, 2, 4, 6);
+        // 2027-01-01 is a Friday, February and March start on Mondays, 2027-04-01 is a Thursday.
+        assert_eq!(next("0 0 1 * */2", "2026-12-15T00:00:00Z"), "2027-04-01T00:00:00.000Z");
+        // `*,5` starts with a star too (Vixie cron looks at the first character only).
+        assert_eq!(next("0 0 *,5 * fri", "2026-12-15T00:00:00Z"), "2026-12-18T00:00:00.000Z");
+        // Both plain stars: every day; one restricted, the other `*`: that one alone.
+        assert_eq!(next("0 0 * * *", "2026-12-15T00:00:00Z"), "2026-12-16T00:00:00.000Z");
+        assert_eq!(next("0 0 10 * *", "2026-12-15T00:00:00Z"), "2027-01-10T00:00:00.000Z");
+        assert_eq!(next("0 0 * * sat", "2026-12-15T00:00:00Z"), "2026-12-19T00:00:00.000Z");
+        // Both restricted without a star: either (OR), a range too.
+        assert_eq!(next("0 0 1-2 * fri", "2026-12-15T00:00:00Z"), "2026-12-18T00:00:00.000Z");
     }
 
     #[test]

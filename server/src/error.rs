@@ -92,7 +92,7 @@ pub type ApiResult<T> = Result<T, ApiError>;
 
 /// A JSON body whose problems become JSON errors: `payload_too_large` (413) past the body
 /// limit, `invalid_json` (400) when it is not JSON, `invalid_request` (422) when it is JSON
-/// of the wrong shape. Any content type is accepted, so `curl -d` works as typed.
+/// of the wrong shape. Its media type is checked before (`crate::guard`: application/json).
 pub struct ApiJson<T>(pub T);
 
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {

@@ -15,12 +15,14 @@ pub mod config;
 pub mod cron;
 pub mod error;
 pub mod foxglove;
+pub mod guard;
 pub mod limits;
 pub mod live;
 pub mod logging;
 pub mod metrics;
 pub mod promotion;
 pub mod queue;
+pub mod recovery;
 pub mod schedule;
 pub mod store;
 pub mod submission;
@@ -33,8 +35,13 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// How long a shutdown waits, after the grace, for stopped runs to store what they have.
-const SHUTDOWN_STORE: Duration = Duration::from_secs(10);
+/// How long a shutdown waits, after the grace, for stopped runs to store what they have
+/// (a stopped run ends within one loop step; storing takes milliseconds).
+const SHUTDOWN_STORE: Duration = Duration::from_millis(800);
+
+/// After a signal, the process ends at the latest this long after the grace, whatever a
+/// run or a connection is doing (the store is WAL: an exit loses no committed write).
+const SHUTDOWN_HARD: Duration = Duration::from_millis(950);
 
 /// Everything a handler can reach; cheap to clone.
 #[derive(Clone)]
@@ -166,7 +173,15 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
         let signal = async move {
             tokio::select! {
                 _ = stopped.wait_for(|s| *s) => {}
-                _ = shutdown_signal() => {}
+                _ = shutdown_signal() => {
+                    // Only for a signal: an in-process stop (tests, embedding) never exits the process.
+                    let limit = grace + SHUTDOWN_HARD;
+                    std::thread::spawn(move || {
+                        std::thread::sleep(limit);
+                        eprintln!("hssv serve: still stopping {limit:?} after the signal: exiting now");
+                        std::process::exit(1);
+                    });
+                }
             }
             // Runs stop and store themselves while the API still answers; then the live
             // connections close and the listener drains.

@@ -445,6 +445,7 @@ pub async fn connection(
     lookup: RunLookup,
     initial: Vec<Want>,
     max_subscriptions: usize,
+    revoked: Option<Revoked>,
 ) {
     crate::metrics::WS_CLIENTS.fetch_add(1, Ordering::Relaxed);
     let _open = OpenClient;
@@ -471,8 +472,17 @@ pub async fn connection(
     }
     let mut shutdown = hub.shutdown.subscribe();
     let mut closing = *shutdown.borrow_and_update();
+    let mut revoked = revoked.unwrap_or_else(|| Box::pin(std::future::pending()));
     while !closing {
         tokio::select! {
+            _ = &mut revoked => {
+                let frame = axum::extract::ws::CloseFrame {
+                    code: axum::extract::ws::close_code::POLICY,
+                    reason: "the API token was revoked".into(),
+                };
+                let _ = out.try_send(Message::Close(Some(frame)));
+                break;
+            }
             msg = stream.next() => match msg {
                 Some(Ok(Message::Text(t))) => conn.handle(t.as_str()).await,
                 Some(Ok(Message::Binary(_))) => {
@@ -493,6 +503,9 @@ pub async fn connection(
         abort.abort();
     }
 }
+
+/// Resolves when the connection's token is revoked: the connection then closes (1008).
+pub type Revoked = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>;
 
 /// Counts a connection out of `hssv_ws_clients` however it ends.
 struct OpenClient;

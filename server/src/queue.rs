@@ -138,36 +138,6 @@ pub struct Snapshot {
     pub rig_busy: Option<i64>,
 }
 
-/// Relative path of a run's folder under the data folder.
-pub fn run_dir(id: i64) -> PathBuf {
-    Path::new("runs").join(id.to_string())
-}
-
-/// The recording a run left in its folder: the finished `.mcap`, else the `.mcap.part`.
-pub fn find_recording(data: &Path, id: i64) -> Option<ArtifactRow> {
-    let dir = data.join(run_dir(id));
-    let mut found: Vec<(bool, PathBuf, u64)> = std::fs::read_dir(&dir)
-        .ok()?
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let complete = name.ends_with(".mcap");
-            (complete || name.ends_with(".mcap.part"))
-                .then(|| (complete, e.path(), e.metadata().map_or(0, |m| m.len())))
-        })
-        .collect();
-    found.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-    let (complete, path, bytes) = found.into_iter().next()?;
-    let rel = path.strip_prefix(data).map_or(path.clone(), Path::to_path_buf);
-    Some(ArtifactRow {
-        kind: "mcap".into(),
-        path: rel.to_string_lossy().into_owned(),
-        bytes: bytes as i64,
-        complete,
-        created_at: now_ms(),
-    })
-}
-
 /// The abort reason of a rig run found `running` by the next start of the server.
 pub const RIG_STOPPED: &str =
     "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
@@ -185,14 +155,29 @@ impl Queue {
     ) -> StoreResult<Self> {
         let now = now_ms();
         for (id, backend) in store.running_backends().await? {
-            let artifact = find_recording(&data, id);
             if backend == "rig" {
                 // Nothing commanded neutral: only the flight computer's own watchdog did.
+                let artifact = crate::recovery::find_recording(&data, id);
                 store.mark_rig_stopped(id, now, RIG_STOPPED, artifact.as_ref()).await?;
-            } else {
-                store
-                    .mark_interrupted(id, now, "the server stopped while it was running", artifact.as_ref())
-                    .await?;
+                continue;
+            }
+            let dir = data.clone();
+            let recovery = tokio::task::spawn_blocking(move || crate::recovery::recover(&dir, id))
+                .await
+                .unwrap_or(crate::recovery::Recovery::Interrupted { artifact: None, stopped_at: None });
+            match recovery {
+                crate::recovery::Recovery::Results(f) => store.finish_run(id, &f).await?,
+                crate::recovery::Recovery::Interrupted { artifact, stopped_at } => {
+                    let at = stopped_at.unwrap_or(now);
+                    store
+                        .mark_interrupted(
+                            id,
+                            at,
+                            "the server stopped while it was running",
+                            artifact.as_ref(),
+                        )
+                        .await?
+                }
             }
         }
         let mut state = State::default();
@@ -457,7 +442,7 @@ impl Inner {
         tracing::info!(scenario = %row.scenario_name, backend = %row.backend, "running");
 
         let plan_json = self.store.run_plan(id).await?.unwrap_or_default();
-        let out_dir = self.data.join(run_dir(id));
+        let out_dir = self.data.join(crate::recovery::run_dir(id));
         let prepared = Plan::from_json(&plan_json)
             .map_err(|e| format!("the stored plan cannot be read: {e}"))
             .and_then(|p| {
@@ -535,7 +520,7 @@ impl Inner {
         let (cancelled, shutting_down) = self.was_cancelled(id);
         let mut f = finished(outcome, &events, finished_at, cancelled, shutting_down, &self.data);
         if f.artifact.is_none() {
-            f.artifact = find_recording(&self.data, id);
+            f.artifact = crate::recovery::find_recording(&self.data, id);
         }
         self.store.finish_run(id, &f).await?;
         let overruns = f.metrics.iter().find(|(k, _)| k == "loop_overruns").map(|(_, v)| *v);
@@ -661,7 +646,10 @@ pub fn finished(
             kind: "mcap".into(),
             path: rel.to_string_lossy().into_owned(),
             bytes: std::fs::metadata(p).map_or(0, |m| m.len() as i64),
-            complete: !p.to_string_lossy().ends_with(".part"),
+            // Complete: the file is finished and the run flew to its end (not stopped or tripped).
+            complete: !p.to_string_lossy().ends_with(".part")
+                && r.error.is_none()
+                && r.abort_reason.is_none(),
             created_at: at,
         }
     });

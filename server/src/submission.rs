@@ -56,7 +56,18 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
     })
     .await
     .map_err(|e| ApiError::internal(format!("the compiler thread failed: {e}")))??;
-    let points = checked.plan.run_count();
+    check_size(&checked.plan, limits)?;
+    compile::resolve(&mut checked.plan, &app.store, &app.config.data).await?;
+    let sweep_points = limits.sweep_points;
+    tokio::task::spawn_blocking(move || compile::validate(&checked.plan, sweep_points).map(|()| checked))
+        .await
+        .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
+}
+
+/// 422 `sweep_too_large` past `limits.sweep_points` runs, and `plan_too_large` when a
+/// per-plan collection is beyond its `[limits]` cap, naming both.
+fn check_size(plan: &plan::Plan, limits: &crate::config::Limits) -> ApiResult<()> {
+    let points = plan.run_count();
     if points > limits.sweep_points {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -67,11 +78,18 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
             ),
         ));
     }
-    compile::resolve(&mut checked.plan, &app.store, &app.config.data).await?;
-    let sweep_points = app.config.limits.sweep_points;
-    tokio::task::spawn_blocking(move || compile::validate(&checked.plan, sweep_points).map(|()| checked))
-        .await
-        .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
+    for (name, n) in plan.collection_sizes() {
+        if let Some(cap) = limits.plan_cap(name)
+            && n > cap
+        {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "plan_too_large",
+                format!("the plan has {n} {name}; the most one plan may have is {cap} (limits.{name})"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Checks a compiled plan the way [`check`] checks a script's: adjusted, resolved against
@@ -86,6 +104,7 @@ pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) ->
         )
     })?;
     compile::adjust(&mut plan, &adjust)?;
+    check_size(&plan, &app.config.limits)?;
     let controller = plan.config.controller.clone();
     compile::resolve(&mut plan, &app.store, &app.config.data).await?;
     let checked = Checked { plan, log: Vec::new(), controller };

@@ -25,6 +25,8 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     s.wait_run(a, WAIT, |v| v["status"] == "running").await;
     s.wait_part(a, 64 * 1024, WAIT).await;
     s.kill9();
+    let killed_at = server::clock::now_ms();
+    std::thread::sleep(Duration::from_millis(300));
 
     let s = Server::start_in(&dir, &["sim_slots = 1"]);
     let ra = s.get(&format!("/api/v1/runs/{a}")).await.json().unwrap();
@@ -32,7 +34,11 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     assert!(ra["verdict"].is_null(), "{ra}");
     assert!(ra["error"].as_str().unwrap().contains("server stopped"), "{ra}");
     assert_eq!(ra["artifact"]["complete"], false, "{ra}");
-    assert!(ra["artifact"]["file"].as_str().unwrap().ends_with(".mcap.part"), "{ra}");
+    // Repaired on recovery: a complete, indexed file of the readable chunks, marked partial.
+    assert!(ra["artifact"]["file"].as_str().unwrap().ends_with(".partial.mcap"), "{ra}");
+    // It ended when its recording stopped growing, not at the restart.
+    let finished = server::clock::parse_time(ra["finished_at"].as_str().unwrap()).unwrap();
+    assert!(finished <= killed_at + 50, "finished_at {} is after the kill at {killed_at}", ra["finished_at"]);
     // The queue came back in order: b runs again from the start, c waits behind it.
     s.wait_run(b, WAIT, |v| v["status"] == "running").await;
     let q = s.get("/api/v1/queue").await.json().unwrap();
@@ -45,8 +51,11 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     assert_eq!(mcap.header("x-hssv-complete"), Some("false"));
     let path = dir.join("partial.mcap");
     std::fs::write(&path, &mcap.body).unwrap();
+    let summary = mcap::Summary::read(&mcap.body).unwrap().expect("an indexed reader finds the summary");
+    assert!(!summary.chunk_indexes.is_empty());
     let rec = record::read(&path).unwrap();
-    assert!(!rec.complete);
+    assert!(rec.complete, "it has its footer and summary");
+    assert_eq!(rec.metadata["partial"]["reason"], "the server stopped while the run was recording");
     assert_eq!(rec.metadata["run"]["scenario"], "long_a");
     let samples: usize =
         rec.messages.iter().filter(|(t, _)| t.as_str() != "/events").map(|(_, m)| m.len()).max().unwrap();

@@ -64,7 +64,8 @@ async fn rt_an_operator_abort_over_the_api_ends_the_rig_run_aborted_with_the_sur
     emu.wait_safe();
     // The row, its metrics, events and the recording are consistent.
     assert!(a["metrics"]["loop_jitter_p99_us"].is_number(), "{}", a["metrics"]);
-    assert!(a["artifact"]["complete"] == true, "{a}");
+    // The recording is finished but holds only part of the run: it says incomplete.
+    assert!(a["artifact"]["complete"] == false, "{a}");
     let events = a["events"].as_array().unwrap();
     assert!(events.iter().all(|e| e["level"].is_string()), "{events:?}");
     assert!(

@@ -7,7 +7,7 @@ use utoipa::ToSchema;
 /// The server is up: version, schema version, queue size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Health {
-    /// Always `ok`.
+    /// `ok`, or `shutting_down` (with 503) once a stop has begun.
     pub status: String,
     pub version: String,
     pub schema_version: i64,

@@ -326,6 +326,29 @@ pub fn file_stem(point: &Plan) -> String {
     }
 }
 
+/// What each point's run would refuse before flying (`RunSpec::from_plan` and
+/// [`RunSpec::preflight`]: overrides applied, trim, model, discretisation, timing), one
+/// message a point, naming the sweep point.
+pub fn preflight_errors(plan: &Plan) -> Vec<String> {
+    plan.points()
+        .iter()
+        .filter_map(|p| {
+            let e = RunSpec::from_plan(p).and_then(|s| s.preflight()).err()?;
+            let which = p.point.as_ref().map(|pt| format!("sweep point {}: ", pt.index)).unwrap_or_default();
+            Some(format!("{which}{e}"))
+        })
+        .collect()
+}
+
+/// [`preflight_errors`] as one error listing them, one a line.
+pub fn preflight(plan: &Plan) -> Result<()> {
+    let errors = preflight_errors(plan);
+    if errors.is_empty() {
+        return Ok(());
+    }
+    Err(Error::Config(format!("plan '{}' cannot run:\n  {}", plan.name, errors.join("\n  "))))
+}
+
 /// Applies command-line style settings to a plan before it runs: the backend, the seed,
 /// and `name=value` overrides (`value` as JSON, else as a string), each checked by name.
 pub fn apply_settings(
@@ -363,6 +386,14 @@ pub fn apply_settings(
             )));
         }
         let value = serde_json::from_str::<Value>(text).unwrap_or_else(|_| Value::String(text.to_string()));
+        // `tunnel_speed` as the API takes it: it replaces the plan's tunnel speed.
+        if name == "tunnel_speed" {
+            let v = value.as_f64().filter(|v| v.is_finite() && *v > 0.0);
+            plan.config.tunnel_speed_m_s = Some(v.ok_or_else(|| {
+                Error::Config(format!("--set {set}: tunnel_speed must be > 0 m/s, got {value}"))
+            })?);
+            continue;
+        }
         plan::check_override(name, &value).map_err(|e| Error::Config(format!("--set {set}: {e}")))?;
         if let Some(old) = plan.config.overrides.insert(name.to_string(), value)
             && old != plan.config.overrides[name]

@@ -135,6 +135,25 @@ impl RunSpec {
         })
     }
 
+    /// Everything the run checks before and as its loop starts, without flying it: the
+    /// trim, the linear model and its modes, the plant's and the servos' discretisation, the
+    /// backend, and the loop timing. What a submission runs so a run never fails on a value
+    /// it was given.
+    pub fn preflight(&self) -> Result<()> {
+        let t = trim(&self.vehicle, self.trim_mode)?;
+        let lin = linearize(&self.vehicle, &t);
+        lin.modes()?;
+        let cfg = self.loop_config();
+        sample_count(&self.timeline, &cfg)?;
+        sim::engine::whole_steps(self.controller.sample_time_s, cfg.step_s, "the controller sample time")?;
+        NonlinearPlant::new(&self.vehicle, &t, &self.sim)?;
+        if self.backend == Backend::Sim {
+            model::discretize::zoh(&lin.a, &lin.b_force, cfg.step_s)?;
+            SimTransducer::new(&self.vehicle, &t, &self.sim, self.seed)?;
+        }
+        Ok(())
+    }
+
     fn loop_config(&self) -> LoopConfig {
         LoopConfig {
             step_s: self.sim.step_s,
@@ -153,7 +172,8 @@ impl RunSpec {
     }
 
     fn predict_at(&self, t: &Trim) -> Result<Vec<Sample>> {
-        let cfg = LoopConfig { stop: None, realtime: false, ..self.loop_config() };
+        // The stop flag ends a long prediction too (a cancelled run does not wait for it).
+        let cfg = LoopConfig { realtime: false, ..self.loop_config() };
         let mut out = Vec::with_capacity(sample_count(&self.timeline, &cfg)?);
         let mut plant = NonlinearPlant::new(&self.vehicle, t, &self.sim)?;
         let mut cascade = self.controller.cascade();
@@ -187,7 +207,7 @@ impl RunSpec {
     fn prepare_model(&self) -> Result<Prepared> {
         let trim = trim(&self.vehicle, self.trim_mode)?;
         let linear = linearize(&self.vehicle, &trim);
-        let discrete = model::discretize::zoh(&linear.a, &linear.b_force, self.sim.step_s);
+        let discrete = model::discretize::zoh(&linear.a, &linear.b_force, self.sim.step_s)?;
         Ok(Prepared { trim, linear, discrete, prediction: Arc::default() })
     }
 

@@ -206,7 +206,7 @@ fn continuous_pair(a: &[f64], ts: f64) -> Result<(f64, f64)> {
             0.0
         }
     });
-    let z = c.complex_eigenvalues();
+    let z = model::numeric::eigenvalues(c, "the servo model's poles")?;
     // Poles on the negative real axis have no continuous counterpart (sampling artefacts).
     let s: Vec<Complex<f64>> = z
         .iter()

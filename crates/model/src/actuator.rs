@@ -84,6 +84,7 @@ impl Servo {
         }
         let (w, z) = (cfg.omega_rad_s, cfg.zeta);
         let a = Matrix2::new(0.0, 1.0, -w * w, -2.0 * z * w) * step_s;
+        crate::numeric::check_exp_input(a.as_slice(), 2, &format!("servo ω = {w} rad/s at step {step_s} s"))?;
         let e = a.exp();
         if e.iter().any(|v| !v.is_finite()) {
             return Err(config_err(format!("servo: cannot discretise ω = {w} rad/s at step {step_s} s")));

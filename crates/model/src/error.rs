@@ -15,6 +15,12 @@ pub enum Error {
     /// A numerical step failed (e.g. a singular matrix); names what and where.
     #[error("numerical failure: {0}")]
     Numeric(String),
+    /// The flown state stopped being finite (the model diverged): when, and the state then.
+    #[error(
+        "the state is not finite at t = {t_s:.3} s ({state}): the model diverged; check the vehicle's \
+         values and the step"
+    )]
+    NonFinite { t_s: f64, state: String },
     /// A scenario script is wrong at a known place (1-based line and column).
     #[error("line {line}, column {column}: {message}")]
     Scenario { line: usize, column: usize, message: String },

@@ -13,6 +13,7 @@ pub mod hash;
 pub mod linearize;
 pub mod mount;
 pub mod noise;
+pub mod numeric;
 pub mod provenance;
 pub mod report;
 pub mod scalar;

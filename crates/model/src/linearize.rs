@@ -68,11 +68,14 @@ pub fn linearize(vehicle: &Vehicle, trim: &Trim) -> LinearModel {
 }
 
 impl LinearModel {
-    /// Eigenvalues of A with frequency and damping, sorted by real part then imaginary part.
-    pub fn modes(&self) -> Vec<Mode> {
-        let mut ev: Vec<Complex<f64>> = self.a.complex_eigenvalues().iter().copied().collect();
+    /// Eigenvalues of A with frequency and damping, sorted by real part then imaginary part;
+    /// an error when they do not converge (a bounded Schur decomposition).
+    pub fn modes(&self) -> crate::Result<Vec<Mode>> {
+        let a = nalgebra::DMatrix::from_column_slice(4, 4, self.a.as_slice());
+        let mut ev = crate::numeric::eigenvalues(a, "the linear model's modes")?;
         ev.sort_by(|x, y| x.re.total_cmp(&y.re).then(y.im.total_cmp(&x.im)));
-        ev.into_iter()
+        Ok(ev
+            .into_iter()
             .map(|l| {
                 // A pole at the origin (θ is a pure integrator) has no damping to speak of.
                 let wn = l.norm();
@@ -81,7 +84,7 @@ impl LinearModel {
                 let wn = if wn < 1e-9 { 0.0 } else { wn };
                 Mode { eigenvalue: l, natural_frequency_rad_s: wn, damping }
             })
-            .collect()
+            .collect())
     }
 }
 
@@ -145,7 +148,7 @@ mod tests {
                 assert!((g - w).abs() <= 1e-6 * w.abs().max(1e-9), "B[{i}][{j}] {g} vs {w}");
             }
         }
-        let modes = l.modes();
+        let modes = l.modes().unwrap();
         let ev: Vec<_> = modes.iter().map(|m| (m.eigenvalue.re, m.eigenvalue.im)).collect();
         let want = [(-3.034634, 14.113556), (-3.034634, -14.113556), (-2.488003, 0.0), (0.0, 0.0)];
         for (g, w) in ev.iter().zip(want) {

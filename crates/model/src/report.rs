@@ -4,7 +4,7 @@
 use crate::Result;
 use crate::analysis::{LoopReport, LoopSetup, analyze_loop};
 use crate::controller::Controller;
-use crate::linearize::{LinearModel, linearize};
+use crate::linearize::{LinearModel, Mode, linearize};
 use crate::trim::{Trim, TrimMode, trim};
 use crate::vehicle::Vehicle;
 use serde_json::{Value, json};
@@ -15,6 +15,8 @@ pub struct Analysis {
     pub vehicle: Vehicle,
     pub trim: Trim,
     pub linear: LinearModel,
+    /// The eigenvalues of the linear model with frequency and damping.
+    pub modes: Vec<Mode>,
     /// The loop analysis of a controller on this linear model (docs/model.md §10), when asked for.
     pub loop_report: Option<LoopReport>,
 }
@@ -24,7 +26,8 @@ impl Analysis {
     pub fn new(vehicle: Vehicle, mode: TrimMode) -> Result<Self> {
         let trim = trim(&vehicle, mode)?;
         let linear = linearize(&vehicle, &trim);
-        Ok(Self { vehicle, trim, linear, loop_report: None })
+        let modes = linear.modes()?;
+        Ok(Self { vehicle, trim, linear, modes, loop_report: None })
     }
 
     /// Adds the loop analysis of `controller` with `setup` (JSON key `loop`).
@@ -41,7 +44,7 @@ impl Analysis {
         let rows = |m: &dyn Fn(usize, usize) -> f64, r: usize, c: usize| -> Vec<Vec<f64>> {
             (0..r).map(|i| (0..c).map(|j| m(i, j)).collect()).collect()
         };
-        let modes = l.modes();
+        let modes = &self.modes;
         let mut out = json!({
             "vehicle": self.vehicle.config.name,
             "trim": {
@@ -108,7 +111,7 @@ impl Analysis {
             let _ = writeln!(s, "  {}", (0..2).map(|j| format!("{:>12.6}", l.b[(i, j)])).collect::<String>());
         }
         let _ = writeln!(s, "\nmodes          eigenvalue        ωn (rad/s)   f (Hz)   damping");
-        for m in l.modes() {
+        for m in &self.modes {
             let _ = writeln!(
                 s,
                 "  {:>10.6} {:>+11.6}j   {:>10.4}  {:>7.4}   {:>7.4}",

@@ -192,6 +192,15 @@ impl RunConfig {
     pub fn apply_vehicle(&self, base: &VehicleConfig) -> Result<VehicleConfig> {
         let mut v = apply_overrides(base, "vehicle.", &self.overrides)?;
         if let Some(speed) = self.tunnel_speed_m_s {
+            // The tunnel speed replaces the vehicle's: an override of that speed could not apply.
+            if let Some(o) = self.overrides.get("vehicle.speed")
+                && o.as_f64() != Some(speed)
+            {
+                return Err(model::error::config_err(format!(
+                    "override vehicle.speed = {o} cannot apply: the plan sets the tunnel speed to {speed} m/s \
+                     (tunnel_speed), which replaces the vehicle's speed; override tunnel_speed instead"
+                )));
+            }
             v.speed = speed;
         }
         Ok(v)

@@ -78,6 +78,18 @@ impl Plan {
         self.timeline.duration_s
     }
 
+    /// The size of each per-plan collection, by its `[limits]` name: what a server caps.
+    pub fn collection_sizes(&self) -> [(&'static str, usize); 6] {
+        [
+            ("expectations", self.expectations.len()),
+            ("assertions", self.assertions.len()),
+            ("events", self.timeline.events.len()),
+            ("segments", self.timeline.segments.len()),
+            ("overrides", self.config.overrides.len()),
+            ("sweep_axes", self.sweep.as_ref().map_or(0, |s| s.axes.len())),
+        ]
+    }
+
     /// How many runs the plan stands for (1 without a sweep).
     pub fn run_count(&self) -> usize {
         self.sweep.as_ref().map_or(1, |s| s.points.len())

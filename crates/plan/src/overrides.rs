@@ -14,8 +14,8 @@ pub type Overrides = BTreeMap<String, Value>;
 /// The groups an override name may start with.
 pub const OVERRIDE_PREFIXES: &[&str] = &["vehicle.", "controller.", "backend."];
 
-/// Names accepted under `controller.` until the controller configuration exists.
-pub const CONTROLLER_KEYS: &[&str] = &["outer_kp", "sample_time_s"];
+/// Names accepted under `controller.`: the ones a run can apply (`RunSpec::from_plan`).
+pub const CONTROLLER_KEYS: &[&str] = &["outer_kp"];
 
 /// Names accepted under `backend.`; to be replaced by the backend's `SimConfig` fields.
 pub const BACKEND_KEYS: &[&str] = &[

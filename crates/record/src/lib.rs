@@ -28,6 +28,7 @@ mod json;
 mod mcap_file;
 mod meta;
 mod reader;
+mod repair;
 mod schema;
 mod writer;
 
@@ -38,7 +39,8 @@ pub use body::{LOG_NAME, log_json, prediction_json, sample_json};
 pub use json::DECIMALS;
 pub use mcap_file::Compression;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
-pub use reader::{ChannelInfo, Logged, Recording, read};
+pub use reader::{ChannelInfo, Logged, Recording, read, read_bytes};
+pub use repair::{PARTIAL, Repaired, partial_path, repair};
 pub use schema::{
     CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level, PREDICTION, SAMPLE,
     json_schema,

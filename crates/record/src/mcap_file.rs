@@ -159,6 +159,24 @@ impl McapFile {
     /// chunk buffer: no I/O, no allocation once the buffers have grown.
     #[inline]
     pub fn message(&mut self, channel: u16, sequence: u32, log_time: u64, body: impl FnOnce(&mut Json<'_>)) {
+        let at = self.begin_message(channel, sequence, log_time);
+        let mut j = Json::new(&mut self.chunk);
+        body(&mut j);
+        j.close();
+        self.end_message(at, channel, log_time);
+    }
+
+    /// Appends a message whose body is already encoded (a repaired file's copy of a
+    /// readable message), indexed like [`McapFile::message`].
+    pub fn message_bytes(&mut self, channel: u16, sequence: u32, log_time: u64, data: &[u8]) {
+        let at = self.begin_message(channel, sequence, log_time);
+        self.chunk.extend_from_slice(data);
+        self.end_message(at, channel, log_time);
+    }
+
+    /// Writes a message record's header into the open chunk; returns where it starts.
+    #[inline]
+    fn begin_message(&mut self, channel: u16, sequence: u32, log_time: u64) -> usize {
         let at = self.chunk.len();
         let c = &mut self.chunk;
         c.push(op::MESSAGE);
@@ -167,10 +185,13 @@ impl McapFile {
         c.extend_from_slice(&sequence.to_le_bytes());
         c.extend_from_slice(&log_time.to_le_bytes());
         c.extend_from_slice(&log_time.to_le_bytes());
-        let mut j = Json::new(c);
-        body(&mut j);
-        j.close();
-        end(c, at);
+        at
+    }
+
+    /// Closes the message record started at `at`: its length, the index entry, the chunk's times.
+    #[inline]
+    fn end_message(&mut self, at: usize, channel: u16, log_time: u64) {
+        end(&mut self.chunk, at);
         if let Some(list) = self.index.get_mut(channel as usize) {
             list.push((log_time, at as u64));
         }

@@ -68,9 +68,14 @@ pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
     let path = path.as_ref();
     let shown = path.display().to_string();
     let buf = std::fs::read(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
-    let complete = mcap::read::footer(&buf).is_ok();
+    read_bytes(&buf, &shown)
+}
+
+/// [`read`] of a recording already in memory; `shown` names it in errors.
+pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
+    let complete = mcap::read::footer(buf).is_ok();
     let bad = |what: String| Error::Record(format!("{shown}: {what}"));
-    let reader = LinearReader::new_with_options(&buf, Options::IgnoreEndMagic.into())
+    let reader = LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into())
         .map_err(|e| bad(e.to_string()))?;
     let mut acc = Acc { rec: Recording { complete, ..Recording::default() }, ..Acc::default() };
     for record in reader {

@@ -102,10 +102,11 @@ pub const LOG_SCHEMA: &str = "foxglove.Log";
 pub fn json_schema(def: &ChannelDef) -> String {
     let mut props = Map::new();
     for f in def.fields {
+        // Non-finite floats are written as `null` (docs/recording.md): the schema says so.
         let ty = match f.kind {
-            Kind::Number => "number",
-            Kind::Integer => "integer",
-            Kind::Boolean => "boolean",
+            Kind::Number => json!(["number", "null"]),
+            Kind::Integer => json!("integer"),
+            Kind::Boolean => json!("boolean"),
         };
         props.insert(f.name.into(), json!({ "type": ty, "description": f.description }));
     }

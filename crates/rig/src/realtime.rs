@@ -220,7 +220,7 @@ fn connect_gate_and_fly(
             if pace {
                 pacer.wait(k);
             }
-        });
+        })?;
     let tare = plant.tare();
     let n = ((g.tare_check_s / h).round() as usize).max(1);
     let mut sum = Wrench::default();

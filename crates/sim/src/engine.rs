@@ -107,6 +107,35 @@ pub fn whole_steps(period: f64, h: f64, what: &str) -> Result<usize> {
     Ok(n as usize)
 }
 
+/// Whether every simulated quantity of `o` is a finite number (a few compares, no allocation).
+#[inline]
+fn observation_is_finite(o: &Observation) -> bool {
+    let s = &o.state;
+    [s.u, s.w, s.q, s.theta, o.surfaces.cav, o.surfaces.fin, o.forces.cav, o.forces.fin, o.gust_angle]
+        .iter()
+        .all(|v| v.is_finite())
+}
+
+/// The error for a state that is no longer finite at `t`, naming every state value.
+fn non_finite(t: f64, o: &Observation) -> Error {
+    let s = &o.state;
+    let n = model::numeric::short;
+    Error::NonFinite {
+        t_s: t,
+        state: format!(
+            "u = {} m/s, w = {} m/s, q = {} rad/s, θ = {} rad, δc = {} rad, δf = {} rad, Z_c = {} N, Z_f = {} N",
+            n(s.u),
+            n(s.w),
+            n(s.q),
+            n(s.theta),
+            n(o.surfaces.cav),
+            n(o.surfaces.fin),
+            n(o.forces.cav),
+            n(o.forces.fin)
+        ),
+    }
+}
+
 /// Number of telemetry samples a run of `timeline` publishes, to preallocate sinks.
 pub fn sample_count(timeline: &Timeline, cfg: &LoopConfig) -> Result<usize> {
     let every = whole_steps(1.0 / cfg.record_rate_hz, cfg.step_s, "the recording period")?;
@@ -137,7 +166,11 @@ pub fn fly<P: Plant, T: Telemetry>(
     }
 
     let mut stats = LoopStats::default();
-    let mut obs = Observation { state: trim.state, surfaces: trim.surfaces, ..Observation::default() };
+    let mut obs = plant.initial().unwrap_or(Observation {
+        state: trim.state,
+        surfaces: trim.surfaces,
+        ..Observation::default()
+    });
     let mut cursor = timeline.cursor();
     let mut gust = Gust::default();
     let mut cmd = trim.surfaces;
@@ -237,6 +270,11 @@ pub fn fly<P: Plant, T: Telemetry>(
         }
         obs = plant.step(t + h);
         stats.steps += 1;
+        // A diverged model ends the run as an error: no metric or check is computed on NaN.
+        if !observation_is_finite(&obs) {
+            plant.safe_stop(t + h);
+            return Err(non_finite(t + h, &obs));
+        }
         // The safety hook (rig runs): any trip ends the run with the surfaces to neutral.
         if let Some(trip) = plant.check(t + h) {
             plant.safe_stop(t + h);

@@ -165,6 +165,19 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
     }
 }
 
+/// The first sample of `samples` with a non-finite value anyone plots or judges: `which` and its time.
+fn first_non_finite<'a>(samples: &[Sample], which: &'a str) -> Option<(&'a str, f64)> {
+    samples
+        .iter()
+        .find(|s| {
+            let st = &s.obs.state;
+            ![st.u, st.w, st.q, st.theta, s.obs.surfaces.cav, s.obs.surfaces.fin, s.theta_ref, s.cmd.cav, s.t]
+                .iter()
+                .all(|v| v.is_finite())
+        })
+        .map(|s| (which, s.t))
+}
+
 /// Evaluates every expectation and assertion of `plan` on a finished run; returns
 /// the checks and the run's verdict (pass for a plan with no checks at all).
 pub fn evaluate(
@@ -175,6 +188,31 @@ pub fn evaluate(
     set: &MetricSettings,
 ) -> (Vec<Check>, Verdict) {
     let mut checks = Vec::new();
+    // No check passes on non-finite data: a trace that holds NaN or ±inf makes every
+    // check (and the run) an error naming the first such sample.
+    if let Some((which, t)) =
+        first_non_finite(trace, "run").or_else(|| first_non_finite(prediction, "prediction"))
+    {
+        let message = format!("the {which} holds non-finite values from t = {t:.3} s: nothing can be judged");
+        let error = |name: String, kind: &str| Check {
+            name,
+            kind: kind.into(),
+            verdict: Verdict::Error,
+            measured: None,
+            bound: String::new(),
+            first_failure_s: Some(t),
+            at: None,
+            message: message.clone(),
+        };
+        checks.extend(plan.expectations.iter().map(|e| error(e.to_string(), "metric")));
+        checks.extend(
+            plan.assertions.iter().map(|a| error(format!("{} assertion", a.signal.name()), "assertion")),
+        );
+        if checks.is_empty() {
+            checks.push(error("finite data".into(), "run"));
+        }
+        return (checks, Verdict::Error);
+    }
     for e in &plan.expectations {
         let value = match &e.scope {
             Scope::Run => metrics.values.get(&e.metric).copied(),

@@ -98,6 +98,7 @@ pub(super) async fn upload(
             format!("the controller is not valid: {e}"),
         )
     })?;
+    crate::compile::check_named("controller", &c.name)?;
     let hash = c.content_hash();
     let vehicle = plan::DEFAULT_VEHICLE.to_string();
     let a = analyse(c.clone(), vehicle.clone()).await?;

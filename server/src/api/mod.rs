@@ -136,6 +136,14 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(agents::telemetry))
 }
 
+/// Parses `query` (the part after `?`) as `GET /api/v1/runs` does: decoding, filters, times
+/// and paging; the error is the 400's message. For the fuzz targets and their seed tests.
+pub fn check_runs_query(query: &str) -> Result<(), String> {
+    let uri: axum::http::Uri =
+        format!("/api/v1/runs?{query}").parse().map_err(|e| format!("not a URI: {e}"))?;
+    runs::list_query(Query::try_from_uri(&uri)).map(|_| ()).map_err(|e| e.message)
+}
+
 /// The OpenAPI document as JSON.
 pub fn openapi_json() -> String {
     documented().into_openapi().to_pretty_json().unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
@@ -158,6 +166,7 @@ pub fn router(app: App) -> Router {
         .layer(DefaultBodyLimit::max(limit))
         // Outermost last: the request span, then access control, then the route.
         .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::guard::guard))
         .layer(axum::middleware::from_fn(crate::logging::request_span))
         .with_state(app)
 }

@@ -43,6 +43,15 @@ pub(super) async fn list(
     State(app): State<App>,
     q: Result<Query<RunListQuery>, QueryRejection>,
 ) -> ApiResult<Json<RunPage>> {
+    let (filter, page) = list_query(q)?;
+    let (rows, total) = app.store.list_runs(&filter, page).await?;
+    Ok(Json(RunPage::new(rows.iter().map(views::run).collect(), total, page.limit, page.offset)))
+}
+
+/// The runs list's query string: filters and page, each checked (400 naming the parameter).
+pub(super) fn list_query(
+    q: Result<Query<RunListQuery>, QueryRejection>,
+) -> ApiResult<(RunFilter, crate::store::Page)> {
     let q = query(q)?;
     let filter = RunFilter {
         status: q.status,
@@ -55,8 +64,7 @@ pub(super) async fn list(
         ascending: q.order == Some(Order::Asc),
     };
     let page = page(q.limit, q.offset)?;
-    let (rows, total) = app.store.list_runs(&filter, page).await?;
-    Ok(Json(RunPage::new(rows.iter().map(views::run).collect(), total, page.limit, page.offset)))
+    Ok((filter, page))
 }
 
 /// One run with its plan, metrics, per-step metrics, checks, events and recording.
@@ -247,10 +255,15 @@ fn to_csv(rec: &record::Recording, spec: &str) -> ApiResult<String> {
     if columns.is_empty() {
         return Err(ApiError::not_found(format!("channels names no channel (topics: {})", known())));
     }
-    let mut rows: BTreeMap<u64, Vec<Option<&Value>>> = BTreeMap::new();
+    // One row per (time, n-th message of a topic at that time): messages of one topic that
+    // share a timestamp (events) each get their row; different topics at one time share it.
+    let mut rows: BTreeMap<(u64, usize), Vec<Option<&Value>>> = BTreeMap::new();
     for (j, (topic, field)) in columns.iter().enumerate() {
+        let mut seen: std::collections::HashMap<u64, usize> = std::collections::HashMap::new();
         for m in rec.topic(topic) {
-            let row = rows.entry(m.log_time_ns).or_insert_with(|| vec![None; columns.len()]);
+            let n = seen.entry(m.log_time_ns).or_insert(0);
+            let row = rows.entry((m.log_time_ns, *n)).or_insert_with(|| vec![None; columns.len()]);
+            *n += 1;
             row[j] = m.value.get(field);
         }
     }
@@ -259,7 +272,7 @@ fn to_csv(rec: &record::Recording, spec: &str) -> ApiResult<String> {
         let _ = write!(out, ",{t}.{f}");
     }
     out.push('\n');
-    for (ns, row) in rows {
+    for ((ns, _), row) in rows {
         let _ = write!(out, "{}", ns as f64 / 1e9);
         for v in row {
             out.push(',');

@@ -2,5 +2,6 @@
 //! rig emulator with injected faults.
 #![allow(clippy::unwrap_used)]
 
+mod finite_overrides;
 mod paper_maneuver;
 mod rig_faults;

@@ -79,13 +79,13 @@ pub fn sample(linear: &LinearModel, act: &ActuatorConfig, t: f64, delay_s: f64) 
         let ell = ratio.ceil();
         (ell as usize, ell * t - delay_s)
     };
-    let (phi, gamma) = zoh(&ac, &bc, t);
+    let (phi, gamma) = zoh(&ac, &bc, t)?;
     // Over [kT, (k+1)T) the delayed input is δc[k−ℓ] for T − ε, then δc[k−ℓ+1] for ε.
     let inputs = if advance == 0.0 {
         vec![DelayedInput { gamma, lag: ell }]
     } else {
-        let (phi_e, gamma_e) = zoh(&ac, &bc, advance);
-        let (_, gamma_rest) = zoh(&ac, &bc, t - advance);
+        let (phi_e, gamma_e) = zoh(&ac, &bc, advance)?;
+        let (_, gamma_rest) = zoh(&ac, &bc, t - advance)?;
         vec![
             DelayedInput { gamma: phi_e * gamma_rest, lag: ell },
             DelayedInput { gamma: gamma_e, lag: ell - 1 },
@@ -124,10 +124,10 @@ pub fn sample(linear: &LinearModel, act: &ActuatorConfig, t: f64, delay_s: f64) 
 }
 
 /// Φ and Γ of a single-input system, by [`crate::discretize::zoh_dyn`].
-fn zoh(a: &DMatrix<f64>, b: &DVector<f64>, h: f64) -> (DMatrix<f64>, DVector<f64>) {
+fn zoh(a: &DMatrix<f64>, b: &DVector<f64>, h: f64) -> crate::Result<(DMatrix<f64>, DVector<f64>)> {
     let (phi, gamma) =
-        crate::discretize::zoh_dyn(a, &DMatrix::from_column_slice(b.len(), 1, b.as_slice()), h);
-    (phi, gamma.column(0).into_owned())
+        crate::discretize::zoh_dyn(a, &DMatrix::from_column_slice(b.len(), 1, b.as_slice()), h)?;
+    Ok((phi, gamma.column(0).into_owned()))
 }
 
 #[cfg(test)]

@@ -98,6 +98,35 @@ pub struct VehicleConfig {
     pub gust_amplitude_deg: Option<f64>,
 }
 
+/// The sane range of each physical value (inclusive, SI units as in the field names): far
+/// beyond any tunnel or sea vehicle, yet small enough that the model's products (½ρV²A,
+/// the linear model, its matrix exponential) never overflow. A value outside is refused
+/// with its range named.
+pub const RANGES: &[(&str, f64, f64, &str)] = &[
+    ("rho", 1.0, 3000.0, "kg/m³"),
+    ("mass", 1e-3, 1e5, "kg"),
+    ("iyy", 1e-7, 1e5, "kg m²"),
+    ("g", 0.0, 100.0, "m/s²"),
+    ("x_cav", 1e-3, 100.0, "m"),
+    ("cav_radius", 1e-4, 10.0, "m"),
+    ("cx0", 1e-3, 10.0, ""),
+    ("sigma", 0.0, 10.0, ""),
+    ("x_fin", 1e-3, 100.0, "m"),
+    ("fin_span", 1e-4, 10.0, "m"),
+    ("fin_chord", 1e-4, 10.0, "m"),
+    ("fin_cl_alpha", 1e-3, 100.0, "1/rad"),
+    ("fin_cd_alpha2", 0.0, 100.0, "1/rad²"),
+    ("speed", 0.01, 300.0, "m/s"),
+    ("rate_limit_rad_s", 1e-3, 1e4, "rad/s"),
+    ("l_cav", -100.0, 100.0, "m"),
+    ("l_fin", -100.0, 100.0, "m"),
+    ("counts_per_force", 1e-6, 1e9, "counts/N"),
+    ("counts_per_torque", 1e-6, 1e9, "counts/(N m)"),
+];
+
+/// Largest |coefficient| of a cavitator fit (`cav_fit.a0` … `a3`).
+pub const CAV_FIT_MAX: f64 = 1e3;
+
 /// A validated vehicle: the configuration plus the derived quantities in radians
 /// and SI units that the physics uses.
 #[derive(Clone, Debug)]
@@ -218,6 +247,22 @@ impl VehicleConfig {
                 return Err(config_err(format!("vehicle {}: {name} must be >= 0, got {v}", c.name)));
             }
         }
+        let outside: Vec<String> = RANGES
+            .iter()
+            .filter_map(|&(name, lo, hi, unit)| {
+                let v = finite.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)?;
+                let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+                (!(lo..=hi).contains(&v))
+                    .then(|| format!("{name} = {} is outside {lo}..={hi}{unit}", crate::numeric::short(v)))
+            })
+            .collect();
+        if !outside.is_empty() {
+            return Err(config_err(format!(
+                "vehicle {}: {} (the model's valid ranges)",
+                c.name,
+                outside.join("; ")
+            )));
+        }
         // The Logvinovich cavitator model holds for |α_c| < 45° (docs/model.md §3).
         for (name, v) in [("cav_limit_deg", c.cav_limit_deg), ("fin_limit_deg", c.fin_limit_deg)] {
             if v >= 45.0 {
@@ -255,6 +300,12 @@ impl VehicleConfig {
                 if !v.is_finite() {
                     return Err(config_err(format!("vehicle {}: cav_fit.{name} must be finite", c.name)));
                 }
+                if v.abs() > CAV_FIT_MAX {
+                    return Err(config_err(format!(
+                        "vehicle {}: cav_fit.{name} = {v} is outside -{CAV_FIT_MAX}..={CAV_FIT_MAX}",
+                        c.name
+                    )));
+                }
             }
             if fit.a1 == 0.0 {
                 return Err(config_err(format!(
@@ -278,6 +329,14 @@ impl VehicleConfig {
         if r.iter().any(|v| !v.is_finite()) || (r * r.transpose() - Matrix3::identity()).amax() > 1e-9 {
             return Err(config_err(format!(
                 "vehicle {}: sensor_axes must be an orthonormal (signed rotation) matrix",
+                c.name
+            )));
+        }
+        let det = r.determinant();
+        if det < 0.0 {
+            return Err(config_err(format!(
+                "vehicle {}: sensor_axes has determinant {det:.3}: a reflection, not a rotation \
+                 (flip the sign of one row to make it +1)",
                 c.name
             )));
         }
@@ -356,6 +415,14 @@ mod tests {
             ("fin_limit_deg = 10.0", "fin_limit_deg = -5.0", "fin_limit_deg must be > 0"),
             ("fin_limit_deg = 10.0", "fin_limit_deg = 50.0", "below 45 degrees"),
             ("sigma = 0.10", "sigma = -0.1", "sigma must be >= 0"),
+            (
+                "cav_radius = 0.020",
+                "cav_radius = 1.8446744073709552e19",
+                "cav_radius = 1.8446744073709552e19 is outside 0.0001..=10 m",
+            ),
+            ("speed = 4.39", "speed = 1e160", "speed = 1e160 is outside 0.01..=300 m/s"),
+            ("rho = 1000.0", "rho = 1e300", "rho = 1e300 is outside 1..=3000 kg/m³"),
+            ("[0.0, 0.0, 1.0]]", "[0.0, 0.0, -1.0]]", "determinant -1.000: a reflection"),
             ("[0.0, 0.0, 1.0]]", "[0.0, 0.0, 2.0]]", "orthonormal"),
         ];
         for (from, to, want) in cases {

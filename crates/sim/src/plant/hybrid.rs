@@ -18,6 +18,8 @@ pub struct HybridPlant<B> {
     phi: Matrix4<f64>,
     gamma: Matrix4x2<f64>,
     x: Vector4<f64>,
+    /// The last tare reading, shown as the observation at t = 0.
+    initial: Option<Observation>,
 }
 
 impl<B: TransducerBackend> HybridPlant<B> {
@@ -30,7 +32,7 @@ impl<B: TransducerBackend> HybridPlant<B> {
         trim: &Trim,
         h: f64,
         tare_samples: usize,
-    ) -> Self {
+    ) -> model::Result<Self> {
         Self::new_paced(backend, mount, linear, trim, h, tare_samples, &mut |_| {})
     }
 
@@ -44,9 +46,9 @@ impl<B: TransducerBackend> HybridPlant<B> {
         h: f64,
         tare_samples: usize,
         pace: &mut dyn FnMut(u64),
-    ) -> Self {
-        let discrete = zoh(&linear.a, &linear.b_force, h);
-        Self::from_discrete_paced(backend, mount, discrete, trim, h, tare_samples, pace)
+    ) -> model::Result<Self> {
+        let discrete = zoh(&linear.a, &linear.b_force, h)?;
+        Ok(Self::from_discrete_paced(backend, mount, discrete, trim, h, tare_samples, pace))
     }
 
     /// As [`HybridPlant::new`] with the model already discretised at `h` (Φ, Γ of
@@ -74,17 +76,29 @@ impl<B: TransducerBackend> HybridPlant<B> {
     ) -> Self {
         backend.set_gust(-(tare_samples as f64) * h, Gust::default());
         let mut sum = Wrench::default();
+        let mut last = None;
         for k in 0..tare_samples {
             pace(k as u64);
             let t = -((tare_samples - k) as f64) * h;
             backend.command(t, trim.surfaces);
-            let w = mount.to_body(&backend.read(t).counts);
+            let r = backend.read(t);
+            let w = mount.to_body(&r.counts);
             sum.force += w.force;
             sum.torque += w.torque;
+            last = Some(r);
         }
         let n = tare_samples.max(1) as f64;
         let tare = Wrench { force: sum.force / n, torque: sum.torque / n };
-        Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros() }
+        // What the loop shows at t = 0: the last real reading, at trim (not zero counts).
+        let initial = last.map(|r| Observation {
+            state: trim.state,
+            surfaces: r.surfaces,
+            forces: mount.split(&(mount.to_body(&r.counts) - tare)),
+            counts: r.counts,
+            gust_angle: r.gust_angle,
+            status: r.status,
+        });
+        Ok(Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros(), initial })
     }
 
     /// The tare the transducer was zeroed with (body axes).
@@ -104,6 +118,10 @@ impl<B: TransducerBackend> HybridPlant<B> {
 }
 
 impl<B: TransducerBackend> Plant for HybridPlant<B> {
+    fn initial(&self) -> Option<Observation> {
+        self.initial
+    }
+
     /// The measured forces no longer move the vehicle: the state stays at trim.
     fn hold_static(&mut self) {
         self.gamma = Matrix4x2::zeros();

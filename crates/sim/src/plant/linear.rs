@@ -35,7 +35,7 @@ impl LinearPlant {
             cav: vehicle.cavitator(&at, trim.surfaces.cav).z,
             fin: vehicle.fins(&at, trim.surfaces.fin, 0.0).z,
         };
-        let (phi, gamma) = zoh(&linear.a, &linear.b_force, h);
+        let (phi, gamma) = zoh(&linear.a, &linear.b_force, h)?;
         Ok(Self {
             vehicle: vehicle.clone(),
             at,
@@ -90,7 +90,8 @@ mod tests {
         let cfg = SimConfig { noise: false, ..SimConfig::default() };
         let mut linear = LinearPlant::new(&v, &t, &lin, &cfg).unwrap();
         let sim = SimTransducer::new(&v, &t, &cfg, 1).unwrap();
-        let mut hybrid = super::super::HybridPlant::new(sim, Mount::of(&v), &lin, &t, cfg.step_s, 200);
+        let mut hybrid =
+            super::super::HybridPlant::new(sim, Mount::of(&v), &lin, &t, cfg.step_s, 200).unwrap();
         let cmd = Surfaces { cav: t.surfaces.cav + 2f64.to_radians(), fin: t.surfaces.fin };
         linear.command(0.0, cmd);
         hybrid.command(0.0, cmd);

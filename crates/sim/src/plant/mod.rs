@@ -38,6 +38,11 @@ pub trait Plant {
     fn command(&mut self, t: f64, cmd: Surfaces);
     /// Switches the gust generator.
     fn set_gust(&mut self, t: f64, gust: Gust);
+    /// What the plant observes at t = 0, before the first step, when it has read something
+    /// real (the hybrid plant's last tare reading); `None`: the trim with zero counts.
+    fn initial(&self) -> Option<Observation> {
+        None
+    }
     /// Advances one loop step ending at `t` and returns what it observed.
     fn step(&mut self, t: f64) -> Observation;
     /// Holds the vehicle on the strut for an open-loop (characterisation) run: the surfaces
