@@ -104,6 +104,9 @@ struct Shared {
     /// A slot freed or a run ended: the claim loop may ask for more.
     freed: tokio::sync::Notify,
     stopping: AtomicBool,
+    /// The seed-free work of runs (predictions, models, files) shared by content key, as the
+    /// server's own workers share it: a seed sweep flies one prediction per agent.
+    prepared: Arc<campaign::Shared>,
 }
 
 impl Shared {
@@ -224,6 +227,7 @@ async fn agent(args: &AgentArgs) -> Result<(), AgentFailure> {
         rig_queue: (Mutex::default(), Condvar::new()),
         freed: tokio::sync::Notify::new(),
         stopping: AtomicBool::new(false),
+        prepared: Arc::new(campaign::Shared::long_lived(SHARED_PREPARED)),
     });
 
     let (done_tx, done_rx) = tokio::sync::mpsc::unbounded_channel::<Finished>();
@@ -488,7 +492,7 @@ fn worker(
             None => continue,
         };
         let dir = work.join(format!("run-{}-{}", run.id, run.attempt));
-        let f = fly(&run, &dir, stop, &cancelled, rig.clone(), tele);
+        let f = fly(&run, &dir, stop, &cancelled, rig.clone(), tele, &shared.prepared);
         let (report, recording) = f;
         if done.send(Finished { report, recording, lost, dir }).is_err() {
             return;
@@ -496,6 +500,9 @@ fn worker(
         shared.freed.notify_one();
     }
 }
+
+/// Distinct seed-free preparations an agent keeps (as the server's queue does).
+const SHARED_PREPARED: usize = 16;
 
 /// Flies one run as the server's own workers do and shapes its report.
 fn fly(
@@ -505,6 +512,7 @@ fn fly(
     cancelled: &AtomicBool,
     rig: Option<rig::RigConfig>,
     tele: &tokio::sync::mpsc::Sender<(i64, String)>,
+    prepared: &Arc<campaign::Shared>,
 ) -> (RunReport, Option<PathBuf>) {
     let stream = run.realtime || run.backend == "rig";
     let mut sink = Sink { run: run.id, stream, next_t: 0.0, events: Vec::new(), tx: tele.clone() };
@@ -520,6 +528,7 @@ fn fly(
                 stop: Some(stop),
                 realtime: run.realtime,
                 rig,
+                shared: Some(prepared.clone()),
             };
             run_point(&plan, &opts, &mut sink)
         });

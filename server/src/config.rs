@@ -345,7 +345,7 @@ impl Config {
         toml::from_str(text).map_err(|source| ConfigError::Parse {
             path: origin.to_string(),
             message: source.message().to_string(),
-            source,
+            source: Box::new(source),
         })
     }
 

@@ -11,7 +11,7 @@ use mcap::read::{ChunkReader, LinearReader, Options};
 use mcap::records::Record;
 
 use super::mcap_file::McapFile;
-use super::writer::ZSTD_LEVEL;
+use super::writer::COMPRESSION;
 use model::{Error, Result};
 
 /// Name of the metadata record that marks a repaired, partial recording.
@@ -129,7 +129,7 @@ pub fn repair(part: &Path, reason: &str) -> Result<Repaired> {
     let io = |e: std::io::Error| Error::Io { path: tmp.display().to_string(), source: e };
     let file = File::create(&tmp).map_err(io)?;
     let library = concat!("hssv-runner/", env!("CARGO_PKG_VERSION"), " (repaired)");
-    let mut f = McapFile::new(file, library, ZSTD_LEVEL, 1 << 20).map_err(io)?;
+    let mut f = McapFile::new(file, library, COMPRESSION, 1 << 20).map_err(io)?;
     // Ids are given anew in order; the source's ids map onto them.
     let (mut schema_ids, mut channel_ids) = (HashMap::new(), HashMap::new());
     let (mut messages, mut last) = (0u64, 0u64);

@@ -14,7 +14,8 @@ pub mod protocol;
 use crate::clock::now_ms;
 use crate::config::AgentsConfig;
 use crate::live::{Hub, StatusEvent};
-use crate::queue::{Queue, find_recording, run_dir};
+use crate::queue::Queue;
+use crate::recovery::{find_recording, run_dir};
 use crate::store::{
     ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
 };

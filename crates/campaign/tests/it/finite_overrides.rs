@@ -66,7 +66,7 @@ fn finite_overrides_within_the_ranges_never_hang_nor_pass_on_non_finite_data() {
             Err(_) => refused += 1,
             Ok((o, _)) => {
                 ran += 1;
-                for s in o.trace.iter().chain(&o.prediction) {
+                for s in o.trace.iter().chain(o.prediction.iter()) {
                     let st = &s.obs.state;
                     let all =
                         [s.t, st.u, st.w, st.q, st.theta, s.obs.surfaces.cav, s.obs.surfaces.fin, s.cmd.cav];

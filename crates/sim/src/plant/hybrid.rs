@@ -98,7 +98,7 @@ impl<B: TransducerBackend> HybridPlant<B> {
             gust_angle: r.gust_angle,
             status: r.status,
         });
-        Ok(Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros(), initial })
+        Self { backend, mount, tare, trim: trim.state, phi, gamma, x: Vector4::zeros(), initial }
     }
 
     /// The tare the transducer was zeroed with (body axes).
