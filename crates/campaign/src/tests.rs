@@ -74,7 +74,8 @@ fn each_recording_policy_keeps_what_it_says() {
         let dir = temp_dir(policy);
         let (r, _) = run_shared(&plan(&src), Some(dir.clone()));
         // Named by the swept gain (see `file_stem`).
-        let names: Vec<String> = want.iter().map(|i| format!("mc-outer_kp={}.mcap", ["1.5", "3.0"][*i])).collect();
+        let names: Vec<String> =
+            want.iter().map(|i| format!("mc-outer_kp={}.mcap", ["1.5", "3.0"][*i])).collect();
         assert_eq!(recordings(&dir), names, "record(\"{policy}\")");
         for run in &r.runs {
             // Metrics, checks and the verdict whatever the policy.

@@ -2,8 +2,8 @@
 //! they parse and check the request, call the store, the queue or the runner, and shape
 //! the JSON. Every problem is an [`ApiError`]; unknown routes and methods too.
 
-mod campaign_stats;
 mod agents;
+mod campaign_stats;
 mod campaigns;
 mod controllers;
 mod foxglove;
