@@ -73,6 +73,9 @@ impl From<StoreError> for ApiError {
                 "unknown_reference",
                 format!("the request refers to something that does not exist: {e}"),
             ),
+            Some(Violation::NulByte) => {
+                Self::invalid("a text value holds a NUL byte (\\0), which the store cannot keep")
+            }
             Some(Violation::Other) | None => {
                 let mut chain = String::new();
                 let mut source = std::error::Error::source(&e);

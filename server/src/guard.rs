@@ -10,8 +10,26 @@ use axum::http::{Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-/// Routes whose body is not JSON, and the media types each takes.
-const OTHER_BODIES: &[(&str, &[&str])] = &[("/api/v1/vehicles", &["text/plain", "application/toml"])];
+/// Routes whose body is not JSON, and the media types each takes (`*` matches one path
+/// segment): a vehicle file in TOML, an agent's recording chunk and its telemetry frames.
+const OTHER_BODIES: &[(&str, &[&str])] = &[
+    ("/api/v1/vehicles", &["text/plain", "application/toml"]),
+    ("/api/v1/agents/*/runs/*/recording", &["application/octet-stream"]),
+    ("/api/v1/agents/*/runs/*/telemetry", &["application/x-ndjson"]),
+];
+
+/// Whether `path` matches a route `pattern` of [`OTHER_BODIES`].
+fn route_matches(pattern: &str, path: &str) -> bool {
+    let (mut p, mut q) = (pattern.split('/'), path.split('/'));
+    loop {
+        match (p.next(), q.next()) {
+            (None, None) => return true,
+            (Some("*"), Some(seg)) if !seg.is_empty() => {}
+            (Some(a), Some(b)) if a == b => {}
+            _ => return false,
+        }
+    }
+}
 
 /// The media type of a `Content-Type` value, lowercase, without its parameters.
 fn media_type(value: &str) -> String {
@@ -28,12 +46,12 @@ fn has_body(req: &Request) -> bool {
 
 /// 415 unless a request's body is of a type its route reads.
 fn check_content_type(req: &Request) -> Result<(), ApiError> {
-    if matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS) || !has_body(req) {
+    if !matches!(*req.method(), Method::POST | Method::PUT | Method::PATCH) || !has_body(req) {
         return Ok(());
     }
     let path = req.uri().path();
     let accepted: &[&str] =
-        OTHER_BODIES.iter().find(|(p, _)| *p == path).map_or(&["application/json"], |(_, types)| types);
+        OTHER_BODIES.iter().find(|(p, _)| route_matches(p, path)).map_or(&["application/json"], |(_, types)| types);
     let given = req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).map(media_type);
     match given {
         Some(t) if accepted.contains(&t.as_str()) => Ok(()),
@@ -125,5 +143,16 @@ mod tests {
     fn media_types_ignore_parameters_and_case() {
         assert_eq!(media_type("Application/JSON; charset=utf-8"), "application/json");
         assert_eq!(media_type("text/plain"), "text/plain");
+    }
+
+    #[test]
+    fn other_body_routes_match_one_segment_per_star() {
+        let p = "/api/v1/agents/*/runs/*/recording";
+        assert!(route_matches(p, "/api/v1/agents/3/runs/17/recording"));
+        assert!(!route_matches(p, "/api/v1/agents/3/runs/17/recording/x"));
+        assert!(!route_matches(p, "/api/v1/agents//runs/17/recording"));
+        assert!(!route_matches(p, "/api/v1/agents/3/runs/17"));
+        assert!(route_matches("/api/v1/vehicles", "/api/v1/vehicles"));
+        assert!(!route_matches("/api/v1/vehicles", "/api/v1/vehicles/x"));
     }
 }

@@ -231,7 +231,11 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
         caller.require(Role::Operator, "a run on the rig")?;
         overridden = rig_admission(app, plan, override_reason.as_deref()).await?;
     } else if override_reason.is_some() {
-        return Err(ApiError::invalid("controller_override_reason goes with a rig run only"));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_request",
+            "controller_override_reason goes with a rig run only",
+        ));
     }
     if caller.auth {
         let limit = app.config.limits.queued_runs_per_token;

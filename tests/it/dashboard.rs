@@ -110,7 +110,11 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
 fn artifacts_dir() -> PathBuf {
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let dir = target.join("dashboard-artifacts");
+    // The PostgreSQL instance of a test runs beside the SQLite one: its own folder.
+    let dir = match server_support::db() {
+        server_support::Db::Sqlite => target.join("dashboard-artifacts"),
+        server_support::Db::Postgres(_) => target.join("dashboard-artifacts-postgres"),
+    };
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir

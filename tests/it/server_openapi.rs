@@ -135,6 +135,9 @@ async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
         // Foxglove endpoints are WebSocket upgrades (server_live.rs and foxglove.rs drive them).
         .args(["--exclude-operation-id", "tokens_revoke", "--exclude-operation-id", "live_upgrade"])
         .args(["--exclude-operation-id", "foxglove_upgrade"])
+        // Telemetry frames are NDJSON, which schemathesis cannot serialise (tests/it/agents.rs
+        // relays them to viewers).
+        .args(["--exclude-operation-id", "agents_telemetry"])
         .current_dir(&dir);
     let (status, report) = run_until(cmd, Duration::from_secs(600), &dir.join("schemathesis.txt"));
     assert!(status.success(), "schemathesis found problems ({status}):\n{report}\n{}", tail(&s.stderr()));

@@ -56,6 +56,18 @@ pub fn de_opt<'de, D: Deserializer<'de>>(d: D) -> Result<Option<i64>, D::Error> 
     d.deserialize_option(Opt)
 }
 
+/// A whole number in `0..=u32::MAX` (or such an integral float).
+pub fn de_u32<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    let v = de(d)?;
+    u32::try_from(v).map_err(|_| de::Error::custom(format!("{v} is outside 0..={}", u32::MAX)))
+}
+
+/// A whole number ≥ 0 (or such an integral float).
+pub fn de_u64<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    let v = de(d)?;
+    u64::try_from(v).map_err(|_| de::Error::custom(format!("{v} is negative")))
+}
+
 #[cfg(test)]
 mod tests {
     #[derive(serde::Deserialize)]

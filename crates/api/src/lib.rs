@@ -2,6 +2,7 @@
 //! builds its answers from them and documents their schemas; clients read answers into them.
 
 pub mod access;
+pub mod agents;
 pub mod enums;
 pub mod int;
 pub mod models;

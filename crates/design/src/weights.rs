@@ -11,10 +11,13 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields)]
 pub struct SensitivityWeight {
     /// M: the high-frequency bound on |S| is M (the weight tends to 1/M).
+    #[schema(exclusive_minimum = 0.0)]
     pub m: f64,
     /// ω: the desired bandwidth, rad/s.
+    #[schema(exclusive_minimum = 0.0)]
     pub omega_rad_s: f64,
     /// A: the low-frequency bound on |S| (0 puts an integrator in the weight).
+    #[schema(minimum = 0.0)]
     pub a: f64,
 }
 
@@ -33,6 +36,7 @@ pub enum EffortWeight {
 #[serde(deny_unknown_fields)]
 pub struct ConstantWeight {
     /// The gain.
+    #[schema(exclusive_minimum = 0.0)]
     pub gain: f64,
 }
 
@@ -41,10 +45,13 @@ pub struct ConstantWeight {
 #[serde(deny_unknown_fields)]
 pub struct ComplementaryWeight {
     /// M: the low-frequency bound on |T|.
+    #[schema(exclusive_minimum = 0.0)]
     pub m: f64,
     /// ω: the frequency above which |T| must roll off, rad/s.
+    #[schema(exclusive_minimum = 0.0)]
     pub omega_rad_s: f64,
     /// A: the high-frequency bound on |T| (> 0: the weight must be proper).
+    #[schema(exclusive_minimum = 0.0)]
     pub a: f64,
 }
 
@@ -56,21 +63,26 @@ pub struct Weights {
     #[serde(default)]
     pub name: Option<String>,
     /// Controller sample time, s; the continuous controller is discretised with Tustin at it.
+    #[schema(exclusive_minimum = 0.0)]
     pub sample_time_s: f64,
     /// Outer proportional pitch gain K_θ, (rad/s)/rad.
     pub outer_kp: f64,
     /// Order n of the (n, n) Padé approximant of the loop delay in the design plant (0: no delay).
+    #[schema(maximum = 10)]
     pub pade_order: usize,
     /// The loop delay the Padé approximant stands for, s (default 0.1, the paper's).
     #[serde(default = "default_delay")]
+    #[schema(minimum = 0.0)]
     pub delay_s: f64,
     /// Relative width of the final γ bracket (default 1e-4).
     #[serde(default = "default_tolerance")]
+    #[schema(exclusive_minimum = 0.0, maximum = 0.01)]
     pub gamma_tolerance: f64,
     /// The controller is the central one at this multiple of the optimal γ (default 1.1, in
     /// [1, 10]): at γ_opt itself the central controller has poles far beyond the sample rate
     /// and loses the loop once it is sampled.
     #[serde(default = "default_factor")]
+    #[schema(minimum = 1.0, maximum = 10.0)]
     pub controller_gamma_factor: f64,
     /// Weight on S.
     #[serde(default)]

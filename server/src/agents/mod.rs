@@ -9,7 +9,7 @@
 //! agent the aborts not yet collected. Everything else is in the store, so a server restart
 //! loses nothing: agents renew their leases and report again when it is back.
 
-pub mod protocol;
+pub use api::agents as protocol;
 
 use crate::clock::now_ms;
 use crate::config::AgentsConfig;

@@ -70,14 +70,14 @@ fn ids(path: Result<Path<(String, String)>, PathRejection>) -> ApiResult<(i64, i
 
 /// Registers an agent: its simulation slots and, beside a rig, the rig's name and limits
 /// (which must agree with the server's `[rig]` when it has one).
-#[utoipa::path(post, path = "/api/v1/agents", operation_id = "agents_register", tag = "agents", request_body = RegisterRequest, responses((status = 201, description = "registered", body = Registered), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not an agent or operator token", body = Problem), (status = 409, description = "the rig disagrees with the server's", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents", operation_id = "agents_register", tag = "agents", request_body = RegisterRequest, responses((status = 201, description = "registered", body = Registered), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not an agent or operator token", body = Problem), (status = 409, description = "the rig disagrees with the server's", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
 pub(super) async fn register(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
     ApiJson(req): ApiJson<RegisterRequest>,
 ) -> ApiResult<(StatusCode, Json<Registered>)> {
     let name = req.name.trim();
-    if name.is_empty() || name.len() > 128 {
+    if name.is_empty() || req.name.chars().count() > 128 {
         return Err(ApiError::invalid(format!("name must be 1 to 128 characters, got '{}'", req.name)));
     }
     if req.sim_slots > 1024 {
@@ -158,7 +158,7 @@ fn theirs_text(limits: &rig::config::RigLimits) -> String {
 }
 
 /// Every registered agent, with the runs each holds.
-#[utoipa::path(get, path = "/api/v1/agents", operation_id = "agents_list", tag = "agents", responses((status = 200, description = "the agents", body = AgentList), (status = 401, description = "no valid token", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/agents", operation_id = "agents_list", tag = "agents", responses((status = 400, description = "a bad parameter", body = Problem), (status = 200, description = "the agents", body = AgentList), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<AgentList>> {
     let agents = app
         .store
@@ -181,7 +181,7 @@ pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<AgentList>> {
 
 /// Claims runs with a lease: up to `sim` simulated runs and, with `rig`, one rig run for the
 /// agent's rig; waits up to `wait_ms` (capped by the server) for work.
-#[utoipa::path(post, path = "/api/v1/agents/{id}/claim", operation_id = "agents_claim", tag = "agents", params(("id" = i64, Path, description = "agent id")), request_body = ClaimRequest, responses((status = 200, description = "the runs (none when the wait ran out)", body = ClaimResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents/{id}/claim", operation_id = "agents_claim", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = ClaimRequest, responses((status = 200, description = "the runs (none when the wait ran out)", body = ClaimResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
 pub(super) async fn claim(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -207,7 +207,7 @@ pub(super) async fn claim(
 }
 
 /// Renews every lease the agent holds; answers with the runs it holds and aborts for it.
-#[utoipa::path(post, path = "/api/v1/agents/{id}/heartbeat", operation_id = "agents_heartbeat", tag = "agents", params(("id" = i64, Path, description = "agent id")), responses((status = 200, description = "leases renewed", body = HeartbeatResponse), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents/{id}/heartbeat", operation_id = "agents_heartbeat", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 400, description = "a bad parameter", body = Problem), (status = 200, description = "leases renewed", body = HeartbeatResponse), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
 pub(super) async fn heartbeat(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -220,7 +220,7 @@ pub(super) async fn heartbeat(
 
 /// The control long-poll: answers as soon as an operator aborts a run the agent holds (or
 /// with none after `wait_ms`, at most 30 s).
-#[utoipa::path(get, path = "/api/v1/agents/{id}/control", operation_id = "agents_control", tag = "agents", params(("id" = i64, Path, description = "agent id"), ("wait_ms" = Option<u64>, Query, description = "longest wait, ms")), responses((status = 200, description = "runs to stop", body = ControlResponse), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/agents/{id}/control", operation_id = "agents_control", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("wait_ms" = Option<u64>, Query, description = "longest wait, ms", minimum = 0, maximum = 30000)), responses((status = 400, description = "a bad parameter", body = Problem), (status = 200, description = "runs to stop", body = ControlResponse), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
 pub(super) async fn control(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -236,7 +236,7 @@ pub(super) async fn control(
 
 /// Stores a batch of reports; each run must be held by this agent (the others are listed
 /// as refused, and the agent drops them).
-#[utoipa::path(post, path = "/api/v1/agents/{id}/report", operation_id = "agents_report", tag = "agents", params(("id" = i64, Path, description = "agent id")), request_body = ReportRequest, responses((status = 200, description = "which reports were stored", body = ReportResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents/{id}/report", operation_id = "agents_report", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = ReportRequest, responses((status = 200, description = "which reports were stored", body = ReportResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
 pub(super) async fn report(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -249,7 +249,7 @@ pub(super) async fn report(
 }
 
 /// How much of the run's recording the server has (an upload resumes there).
-#[utoipa::path(get, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_state", tag = "agents", params(("id" = i64, Path, description = "agent id"), ("run" = i64, Path, description = "run id")), responses((status = 200, description = "bytes received", body = UploadState), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "the run is not held by this agent", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_state", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("run" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 400, description = "a bad parameter", body = Problem), (status = 200, description = "bytes received", body = UploadState), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "the run is not held by this agent", body = Problem)))]
 pub(super) async fn upload_state(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -262,7 +262,7 @@ pub(super) async fn upload_state(
 
 /// Appends one chunk of the run's recording at `offset` (`file` names it); the header
 /// `x-hssv-sha256` carries the chunk's SHA-256 and a chunk that does not match is refused.
-#[utoipa::path(put, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_chunk", tag = "agents", params(("id" = i64, Path, description = "agent id"), ("run" = i64, Path, description = "run id"), ("file" = String, Query, description = "NAME.mcap"), ("offset" = u64, Query, description = "where the chunk starts")), request_body(content = Vec<u8>, content_type = "application/octet-stream"), responses((status = 200, description = "bytes received", body = UploadState), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "not held, or the wrong offset", body = Problem), (status = 422, description = "the chunk's checksum differs", body = Problem)))]
+#[utoipa::path(put, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_chunk", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("run" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("file" = String, Query, description = "NAME.mcap"), ("offset" = u64, Query, description = "where the chunk starts")), request_body(content = Vec<u8>, content_type = "application/octet-stream"), responses((status = 200, description = "bytes received", body = UploadState), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "not held, or the wrong offset", body = Problem), (status = 422, description = "the chunk's checksum differs", body = Problem)))]
 pub(super) async fn upload_chunk(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -289,7 +289,7 @@ pub(super) async fn upload_chunk(
 
 /// Live telemetry of a run the agent holds, as JSON lines of frames; relayed to the run's
 /// viewers on `/api/v1/live` like a local run's.
-#[utoipa::path(post, path = "/api/v1/agents/{id}/runs/{run}/telemetry", operation_id = "agents_telemetry", tag = "agents", params(("id" = i64, Path, description = "agent id"), ("run" = i64, Path, description = "run id")), request_body(content = String, content_type = "application/x-ndjson"), responses((status = 204, description = "relayed"), (status = 400, description = "a bad frame", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "the run is not held by this agent", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents/{id}/runs/{run}/telemetry", operation_id = "agents_telemetry", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("run" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body(content = String, content_type = "application/x-ndjson"), responses((status = 204, description = "relayed"), (status = 400, description = "a bad frame", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "the run is not held by this agent", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
 pub(super) async fn telemetry(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,

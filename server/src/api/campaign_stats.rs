@@ -26,7 +26,7 @@ pub struct CampaignStatsResponse {
 }
 
 /// A sweep's statistics over its runs.
-#[utoipa::path(get, path = "/api/v1/campaigns/{id}/stats", operation_id = "campaigns_stats", tag = "runs", params(("id" = i64, Path, description = "campaign id", minimum = 1)), responses((status = 200, description = "the campaign's statistics", body = CampaignStatsResponse), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/campaigns/{id}/stats", operation_id = "campaigns_stats", tag = "runs", params(("id" = i64, Path, description = "campaign id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the campaign's statistics", body = CampaignStatsResponse), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn get(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

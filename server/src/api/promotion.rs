@@ -106,7 +106,7 @@ pub struct DesignResponse {
 }
 
 /// Designs an H∞ controller and stores it as a new draft version (201; 200 when its dynamics were stored).
-#[utoipa::path(post, path = "/api/v1/controllers/design", operation_id = "controllers_design", tag = "models", request_body = DesignRequest, responses((status = 201, description = "designed and stored as a draft version", body = DesignResponse), (status = 200, description = "designed; the same dynamics were already stored", body = DesignResponse), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 422, description = "the weights or the vehicle do not admit a design", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/controllers/design", operation_id = "controllers_design", tag = "models", request_body = DesignRequest, responses((status = 201, description = "designed and stored as a draft version", body = DesignResponse), (status = 200, description = "designed; the same dynamics were already stored", body = DesignResponse), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such vehicle", body = Problem), (status = 422, description = "the weights or the vehicle do not admit a design", body = Problem)))]
 pub(super) async fn design(
     State(app): State<App>,
     ApiJson(req): ApiJson<DesignRequest>,
@@ -115,7 +115,7 @@ pub(super) async fn design(
         req.vehicle.clone()
     } else {
         let row = app.store.vehicle(&req.vehicle).await?.ok_or_else(|| {
-            ApiError::invalid(format!("vehicle '{}' is neither a preset nor a stored vehicle", req.vehicle))
+            ApiError::not_found(format!("vehicle '{}' is neither a preset nor a stored vehicle", req.vehicle))
         })?;
         crate::compile::controller_file(&app.config.data, &row.file).display().to_string()
     };

@@ -196,12 +196,17 @@ pub enum Violation {
     ForeignKey,
     /// A NOT NULL or CHECK constraint.
     Other,
+    /// A text value with a NUL byte, which PostgreSQL's text cannot hold (SQLSTATE 22021).
+    NulByte,
 }
 
 impl StoreError {
     /// The constraint this error broke, if it is one.
     pub fn violation(&self) -> Option<Violation> {
         let Self::Db(sqlx::Error::Database(e)) = self else { return None };
+        if e.code().as_deref() == Some("22021") {
+            return Some(Violation::NulByte);
+        }
         Some(match e.kind() {
             sqlx::error::ErrorKind::UniqueViolation => Violation::Unique,
             sqlx::error::ErrorKind::ForeignKeyViolation => Violation::ForeignKey,

@@ -1,5 +1,5 @@
 //! The agent protocol's messages (JSON over HTTP, under `/api/v1/agents`), shared by the
-//! coordinator and `hssv agent`. Kept in one module so they can move to the typed-API crate.
+//! coordinator and `hssv agent`. Integer fields take integral floats too (see [`crate::int`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -8,8 +8,11 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields)]
 pub struct RegisterRequest {
     /// A name for people (host name by default).
+    #[schema(min_length = 1, max_length = 128, pattern = "\\S")]
     pub name: String,
     /// Simulated runs it flies at once.
+    #[serde(deserialize_with = "crate::int::de_u32")]
+    #[schema(minimum = 0, maximum = 1024)]
     pub sim_slots: u32,
     /// The rig it flies, if it sits beside one.
     #[serde(default)]
@@ -43,12 +46,14 @@ pub struct Registered {
 #[serde(deny_unknown_fields)]
 pub struct ClaimRequest {
     /// Simulated runs it takes (free slots times its batch).
+    #[serde(deserialize_with = "crate::int::de_u32")]
     pub sim: u32,
     /// Its rig is free for one rig run.
     #[serde(default)]
     pub rig: bool,
     /// Wait up to this long for work before answering with none, ms (the long poll).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::int::de_u64")]
+    #[schema(maximum = 9_007_199_254_740_991_i64)]
     pub wait_ms: u64,
 }
 
@@ -118,6 +123,7 @@ pub struct CheckReport {
 #[serde(deny_unknown_fields)]
 pub struct EventReport {
     /// Wall clock, ms since the epoch.
+    #[serde(deserialize_with = "crate::int::de")]
     pub at: i64,
     /// Run time, s (loop markers).
     pub t_s: Option<f64>,
@@ -132,6 +138,7 @@ pub struct EventReport {
 pub struct RecordingReport {
     /// File name (`NAME.mcap`).
     pub file: String,
+    #[serde(deserialize_with = "crate::int::de_u64")]
     pub bytes: u64,
     /// SHA-256 of the whole file, hex.
     pub sha256: String,
@@ -141,6 +148,7 @@ pub struct RecordingReport {
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RunReport {
+    #[serde(deserialize_with = "crate::int::de")]
     pub id: i64,
     /// `done`, `cancelled`, `aborted` or `interrupted`.
     pub status: String,
@@ -149,6 +157,7 @@ pub struct RunReport {
     pub vehicle: Option<String>,
     pub controller: Option<String>,
     pub controller_hash: Option<String>,
+    #[serde(default, deserialize_with = "crate::int::de_opt")]
     pub seed: Option<i64>,
     pub steps_json: Option<String>,
     pub metrics: Vec<MetricReport>,
@@ -156,6 +165,7 @@ pub struct RunReport {
     pub events: Vec<EventReport>,
     pub recording: Option<RecordingReport>,
     /// When it ended, ms since the epoch.
+    #[serde(deserialize_with = "crate::int::de")]
     pub finished_at: i64,
 }
 
