@@ -70,7 +70,8 @@ pub struct AgentsConfig {
     pub embedded_sims: bool,
     /// Rig runs are flown by a rig agent (`hssv agent --rig`), not by this server's `[rig]`.
     pub remote_rig: bool,
-    /// Longest a claim waits for work before it answers with none, s (the long poll).
+    /// Longest a long poll waits before it answers with nothing, s: a claim for work, and
+    /// the control poll that carries aborts.
     pub claim_wait_max_s: f64,
 }
 

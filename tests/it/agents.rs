@@ -169,7 +169,7 @@ async fn the_protocol_refuses_other_roles_other_agents_and_bad_chunks_and_keeps_
     assert_problem(&a.get("/api/v1/runs").await.unwrap(), 403, "forbidden");
     assert_problem(&a.post_json("/api/v1/runs", &json!({"source": SHORT})).await.unwrap(), 403, "forbidden");
     let r = a.post_json("/api/v1/agents", &json!({"name": "x", "sim_slots": 0})).await.unwrap();
-    assert!(assert_problem(&r, 400, "invalid_request")["message"].as_str().unwrap().contains("sim_slots"));
+    assert!(assert_problem(&r, 422, "invalid_request")["message"].as_str().unwrap().contains("sim_slots"));
     let ra = a.post_json("/api/v1/agents", &reg).await.unwrap();
     assert_eq!(ra.status, 201, "{}", ra.text());
     let ida = ra.json().unwrap()["agent_id"].as_i64().unwrap();

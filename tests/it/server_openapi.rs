@@ -112,7 +112,7 @@ async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
     let dir = fresh_dir("openapi_fuzz");
     // Fuzzing is many quick requests: the rate limit is not what is tested here.
     let (s, token) =
-        Server::start_auth_in(&dir, &["[limits]", "rate_per_s = 100000.0", "rate_burst = 100000.0"]);
+        Server::start_auth_in(&dir, &["[limits]", "rate_per_s = 100000.0", "rate_burst = 100000.0", "[agents]", "claim_wait_max_s = 0.5"]);
     // Something to find: a stored scenario, a finished run with its recording, a campaign.
     let done =
         server_support::run_id(&s.submit("seeded", server_support::SHORT, serde_json::json!({})).await);

@@ -47,15 +47,20 @@ pub struct Registered {
 pub struct ClaimRequest {
     /// Simulated runs it takes (free slots times its batch).
     #[serde(deserialize_with = "crate::int::de_u32")]
+    #[schema(maximum = 1000)]
     pub sim: u32,
     /// Its rig is free for one rig run.
     #[serde(default)]
     pub rig: bool,
     /// Wait up to this long for work before answering with none, ms (the long poll).
     #[serde(default, deserialize_with = "crate::int::de_u64")]
-    #[schema(maximum = 9_007_199_254_740_991_i64)]
+    #[schema(maximum = 300_000)]
     pub wait_ms: u64,
 }
+
+/// The longest wait a claim may ask for, ms (the server waits at most `[agents]
+/// claim_wait_max_s`, which is at most this).
+pub const CLAIM_WAIT_MAX_MS: u64 = 300_000;
 
 /// A run handed to an agent.
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]

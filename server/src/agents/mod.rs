@@ -230,11 +230,11 @@ impl Coordinator {
         let ok = !file.is_empty()
             && file.len() <= 200
             && file.ends_with(".mcap")
-            && file.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            && file.chars().all(|c| c.is_ascii_alphanumeric() || "-_.+=".contains(c))
             && !file.starts_with('.');
         if !ok {
             return Err(AgentError::Invalid(format!(
-                "recording file name '{file}' must be letters, digits, '-', '_', '.' and end in .mcap"
+                "recording file name '{file}' must be letters, digits, '-', '_', '.', '+', '=' and end in .mcap"
             )));
         }
         Ok(self.data.join(run_dir(run)).join(format!("{file}.part")))

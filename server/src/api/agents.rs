@@ -84,7 +84,11 @@ pub(super) async fn register(
         return Err(ApiError::invalid(format!("sim_slots must be 0 to 1024, got {}", req.sim_slots)));
     }
     if req.sim_slots == 0 && req.rig.is_none() {
-        return Err(ApiError::invalid("an agent needs sim_slots >= 1 or a rig"));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_request",
+            "an agent needs sim_slots >= 1 or a rig",
+        ));
     }
     let c = &app.agents;
     let mut rig_json = None;
@@ -181,7 +185,7 @@ pub(super) async fn list(State(app): State<App>) -> ApiResult<Json<AgentList>> {
 
 /// Claims runs with a lease: up to `sim` simulated runs and, with `rig`, one rig run for the
 /// agent's rig; waits up to `wait_ms` (capped by the server) for work.
-#[utoipa::path(post, path = "/api/v1/agents/{id}/claim", operation_id = "agents_claim", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = ClaimRequest, responses((status = 200, description = "the runs (none when the wait ran out)", body = ClaimResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/agents/{id}/claim", operation_id = "agents_claim", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = ClaimRequest, responses((status = 200, description = "the runs (none when the wait ran out)", body = ClaimResponse), (status = 400, description = "a bad field", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "a rig run asked of an agent without a rig", body = Problem), (status = 422, description = "a body of the right type with wrong values", body = Problem)))]
 pub(super) async fn claim(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
@@ -197,8 +201,18 @@ pub(super) async fn claim(
             req.sim
         )));
     }
+    if req.wait_ms > api::agents::CLAIM_WAIT_MAX_MS {
+        return Err(ApiError::invalid(format!(
+            "wait_ms must be 0 to {}, got {}",
+            api::agents::CLAIM_WAIT_MAX_MS,
+            req.wait_ms
+        )));
+    }
     if req.rig && agent.rig.is_none() {
-        return Err(ApiError::invalid(format!("agent {id} registered no rig; it cannot claim a rig run")));
+        return Err(ApiError::conflict(
+            "no_rig",
+            format!("agent {id} registered no rig; it cannot claim a rig run"),
+        ));
     }
     let wait =
         Duration::from_millis(req.wait_ms).min(Duration::from_secs_f64(app.agents.cfg.claim_wait_max_s));
@@ -230,8 +244,9 @@ pub(super) async fn control(
     let id = id_of(path, "agent")?;
     let q = super::query(q)?;
     let wait = super::within("wait_ms", q.wait_ms, 0, 30_000)?.unwrap_or(25_000) as u64;
+    let wait = Duration::from_millis(wait).min(Duration::from_secs_f64(app.agents.cfg.claim_wait_max_s));
     app.agents.own(id, &caller.name).await?;
-    Ok(Json(app.agents.control(id, Duration::from_millis(wait)).await))
+    Ok(Json(app.agents.control(id, wait).await))
 }
 
 /// Stores a batch of reports; each run must be held by this agent (the others are listed
@@ -262,7 +277,7 @@ pub(super) async fn upload_state(
 
 /// Appends one chunk of the run's recording at `offset` (`file` names it); the header
 /// `x-hssv-sha256` carries the chunk's SHA-256 and a chunk that does not match is refused.
-#[utoipa::path(put, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_chunk", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("run" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("file" = String, Query, description = "NAME.mcap"), ("offset" = u64, Query, description = "where the chunk starts")), request_body(content = Vec<u8>, content_type = "application/octet-stream"), responses((status = 200, description = "bytes received", body = UploadState), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "not held, or the wrong offset", body = Problem), (status = 422, description = "the chunk's checksum differs", body = Problem)))]
+#[utoipa::path(put, path = "/api/v1/agents/{id}/runs/{run}/recording", operation_id = "agents_upload_chunk", tag = "agents", params(("id" = i64, Path, description = "agent id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("run" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), ("file" = String, Query, description = "NAME.mcap", max_length = 200, pattern = "^[A-Za-z0-9_+=-][A-Za-z0-9_.+=-]*\\.mcap$"), ("offset" = u64, Query, description = "where the chunk starts", maximum = 9_007_199_254_740_991_i64), ("x-hssv-sha256" = String, Header, description = "the chunk's SHA-256, hex", pattern = "^[0-9a-fA-F]{64}$")), request_body(content = Vec<u8>, content_type = "application/octet-stream"), responses((status = 200, description = "bytes received", body = UploadState), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "not this token's agent", body = Problem), (status = 404, description = "no such agent", body = Problem), (status = 409, description = "not held, or the wrong offset", body = Problem), (status = 422, description = "the chunk's checksum differs", body = Problem)))]
 pub(super) async fn upload_chunk(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,

@@ -17,6 +17,10 @@ pub(super) async fn get(
     q: Result<Query<TrendsQuery>, QueryRejection>,
 ) -> ApiResult<Json<Trends>> {
     let TrendsQuery { scenario, metric } = query(q)?;
+    // No stored name holds a NUL byte (PostgreSQL's text cannot): nothing matches.
+    if scenario.contains('\0') || metric.as_deref().is_some_and(|m| m.contains('\0')) {
+        return Ok(Json(Trends { scenario, metric, metrics: Vec::new(), points: Vec::new() }));
+    }
     let metrics = app.store.trend_metrics(&scenario).await?;
     let points = match &metric {
         None => Vec::new(),
