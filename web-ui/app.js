@@ -39,8 +39,18 @@ const ROUTES = [
   [/^#\/scenarios$/, (m, view) => scenarios.render(view)],
   [/^#\/controllers(?:\/(.+))?$/, (m, view) => controllers.render(view, { id: m[1] ? decodeURIComponent(m[1]) : null })],
   [/^#\/trends(?:\?(.*))?$/, (m, view) => trends.render(view, new URLSearchParams(m[1] || ''))],
-  [/^#\/help$/, (m, view) => { view.replaceChildren(document.getElementById('help').content.cloneNode(true)); }],
+  [/^#\/help$/, (m, view) => help(view)],
 ];
+
+/** The help text with this server's own address (from `location`) in every example. */
+function help(view) {
+  view.replaceChildren(document.getElementById('help').content.cloneNode(true));
+  const ws = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}`;
+  const walk = document.createTreeWalker(view, NodeFilter.SHOW_TEXT);
+  for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+    n.nodeValue = n.nodeValue.replaceAll('ws://HOST:PORT', ws).replaceAll('http://HOST:PORT', location.origin);
+  }
+}
 
 async function route() {
   leave(current);

@@ -150,6 +150,7 @@ pub(crate) fn stored_vehicle(r: &VehicleRow) -> api::VehicleItem {
 pub(crate) fn uploaded_controller(r: &ControllerRow) -> api::ControllerItem {
     api::ControllerItem {
         name: r.name.clone(),
+        display_name: r.name.clone(),
         hash: r.hash.clone(),
         description: r.description.clone(),
         origin: Origin::Uploaded,
@@ -238,5 +239,34 @@ pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunD
         events: d.events.iter().map(event).collect(),
         artifact: d.artifacts.last().map(|a| artifact(id, a)),
         plan: json_text(&d.plan_json),
+        settings: settings(&d.plan_json, &r.overrides_json),
     }))
+}
+
+/// Every setting a run was built with, read from its stored plan: the dotted overrides, the
+/// script's parameters, the seed and the tunnel speed, each marked with where it came from
+/// (the sweep point, else the submission's overrides, else the script). A plan that no
+/// longer parses gives none rather than a wrong list.
+pub(crate) fn settings(plan_json: &str, overrides_json: &str) -> Vec<api::RunSetting> {
+    let Ok(plan) = serde_json::from_str::<plan::Plan>(plan_json) else { return Vec::new() };
+    let submitted = json_text(overrides_json);
+    let swept = plan.point.map(|p| p.values).unwrap_or_default();
+    let mut all: std::collections::BTreeMap<String, Value> = plan.config.overrides;
+    all.extend(plan.params);
+    all.insert("seed".into(), Value::from(plan.config.seed));
+    if let Some(speed) = plan.config.tunnel_speed_m_s {
+        all.insert("tunnel_speed".into(), Value::from(speed));
+    }
+    all.into_iter()
+        .map(|(name, value)| {
+            let source = if swept.contains_key(&name) {
+                api::SettingSource::Sweep
+            } else if submitted.get(&name).is_some() {
+                api::SettingSource::Override
+            } else {
+                api::SettingSource::Script
+            };
+            api::RunSetting { name, value, source }
+        })
+        .collect()
 }

@@ -1,63 +1,322 @@
 // uPlot charts with units on every axis (vendored: web-ui/vendor/uplot, a global `uPlot`).
-// `chart(el, spec, data)`: spec = {title, x: {label, log, time}, y: {label, range, digits}, y2: {label, range},
-// series: [{label, color, dash, width, scale: 'y'|'y2', step, points}], height}.
+// `chart(el, spec, data)`: spec = {title, x: {label, log, time}, y: {label, range, digits, extra},
+// y2: {label, range}, series: [{label, color, dash, width, scale: 'y'|'y2', step, points, fill}],
+// height, link: 'key', marks: {events: [{t_s, label, kind}], segments: [{from_s, to_s, label}]},
+// levels: [{value, color, dash, label}] (horizontal lines: bounds), bands: [{low, high, color, label}]}.
+//
+// Charts given the same `link` key share their cursor (a hover on one sets the legend of all)
+// and their x range (a zoom on one zooms all; a double click resets all). A legend shows the
+// latest value while the cursor is off the plot. Every chart carries a summary table of its
+// series (first, last, min, max) as its text alternative.
 
 export const COLORS = {
-  run: '#1f5fd1', ref: '#222222', pred: '#e0631a', cmd: '#7a7a7a', cav: '#1f5fd1', fin: '#2e9d4e',
-  gust: '#8e44ad', spec: '#c62828', palette: ['#1f5fd1', '#e0631a', '#2e9d4e', '#8e44ad', '#c62828', '#0b8b8b', '#8a6d00'],
+  run: '#1f5fd1', ref: 'var(--fg)', pred: '#e0631a', cmd: '#6b6b6b', cav: '#1f5fd1', fin: '#2e9d4e',
+  gust: '#8e44ad', spec: '#c62828', fail: '#c62828', bound: '#c62828', baseline: '#0b7a4a',
+  palette: ['#1f5fd1', '#e0631a', '#2e9d4e', '#8e44ad', '#c62828', '#0b8b8b', '#8a6d00'],
 };
 
-/** A chart height that suits the screen: taller on a wall display. */
+/** A chart height that suits the screen: taller on a wall display, never below 180 px. */
 export function heightFor(rows = 2) {
   return Math.max(180, Math.min(520, Math.round((window.innerHeight - 220) / rows)));
 }
 
 /** Every chart on the page; the router releases a page's charts when the page is left. */
 const active = new Set();
+/** Linked charts by key: a zoom on one is applied to the others. */
+const groups = new Map();
 
 /** Destroys the charts drawn inside `view` and disconnects their ResizeObservers. */
 export function releaseCharts(view) {
   for (const u of [...active]) if (view.contains(u.root)) u.release();
 }
 
+/** The page's colours for what the canvas draws itself (axes, grid, marks), from style.css. */
+function theme() {
+  const css = getComputedStyle(document.documentElement);
+  const v = (name, dflt) => (css.getPropertyValue(name) || '').trim() || dflt;
+  return { fg: v('--fg', '#1d2330'), grid: v('--grid', '#e6e9ef'), mark: v('--mark', '#5b6475'), shade: v('--shade', 'rgba(36, 88, 179, 0.06)') };
+}
+
+/** A readable tick: at most 4 significant digits, no exponent for the usual ranges, so a log
+ *  axis that starts at 0.01 Hz reads 0.01, never "0". */
+export function tick(v) {
+  if (v === null || v === undefined || !Number.isFinite(v)) return '';
+  if (v === 0) return '0';
+  const a = Math.abs(v);
+  if (a >= 1e-4 && a < 1e6) return String(Number(v.toPrecision(4)));
+  return v.toExponential(1);
+}
+
+/** A range with room around it that stays sane for one point or a flat series: a time axis
+ *  gets ±1 h around a single instant, a value axis ±10 % (or ±1 at zero). */
+export function saneRange(min, max, { time = false, pad = 0.05 } = {}) {
+  if (!Number.isFinite(min) || !Number.isFinite(max)) return time ? [Date.now() / 1000 - 3600, Date.now() / 1000 + 3600] : [0, 1];
+  if (max - min <= Math.abs(max) * 1e-9) {
+    const d = time ? 3600 : (Math.abs(min) * 0.1 || 1);
+    return [min - d, max + d];
+  }
+  const d = (max - min) * pad;
+  return [min - d, max + d];
+}
+
+function finite(arr) {
+  return (arr || []).filter((v) => v !== null && v !== undefined && Number.isFinite(v));
+}
+
+/** Vertical lines at events and shaded segments, drawn under the series. */
+function marksPlugin(marks) {
+  return {
+    hooks: {
+      drawAxes: [(u) => {
+        const { ctx } = u;
+        const { left, top, width, height } = u.bbox;
+        const t = theme();
+        const px = (x) => u.valToPos(x, 'x', true);
+        const dpr = window.devicePixelRatio || 1;
+        ctx.save();
+        ctx.beginPath();
+        ctx.rect(left, top, width, height);
+        ctx.clip();
+        (marks.segments || []).forEach((s, i) => {
+          const a = Math.max(left, px(s.from_s)), b = Math.min(left + width, px(s.to_s));
+          if (!(b > a)) return;
+          if (i % 2 === 0) { ctx.fillStyle = t.shade; ctx.fillRect(a, top, b - a, height); }
+          ctx.fillStyle = t.mark;
+          ctx.font = `${Math.round(11 * dpr)}px system-ui, sans-serif`;
+          ctx.fillText(s.label, a + 3 * dpr, top + 12 * dpr);
+        });
+        for (const e of marks.events || []) {
+          const x = px(e.t_s);
+          if (!(x >= left && x <= left + width)) continue;
+          ctx.strokeStyle = e.kind === 'trip' ? COLORS.fail : t.mark;
+          ctx.lineWidth = (e.kind === 'trip' ? 2 : 1) * dpr;
+          ctx.setLineDash(e.kind === 'gust_off' ? [3 * dpr, 3 * dpr] : []);
+          ctx.beginPath();
+          ctx.moveTo(x, top);
+          ctx.lineTo(x, top + height);
+          ctx.stroke();
+        }
+        ctx.restore();
+      }],
+    },
+  };
+}
+
+/** Horizontal lines (a check's bound) and bands (a baseline's tolerance) across the plot,
+ *  drawn under the series, with a key of their own under the chart. */
+function levelsPlugin(levels, bands) {
+  return {
+    hooks: {
+      drawAxes: [(u) => {
+        const { ctx } = u;
+        const { left, top, width, height } = u.bbox;
+        const dpr = window.devicePixelRatio || 1;
+        const py = (v) => u.valToPos(v, 'y', true);
+        ctx.save();
+        ctx.beginPath();
+        ctx.rect(left, top, width, height);
+        ctx.clip();
+        for (const b of bands) {
+          const y0 = py(b.high), y1 = py(b.low);
+          ctx.fillStyle = b.color;
+          ctx.fillRect(left, Math.min(y0, y1), width, Math.abs(y1 - y0) || dpr);
+        }
+        for (const l of levels) {
+          const y = py(l.value);
+          ctx.strokeStyle = l.color;
+          ctx.lineWidth = 2 * dpr;
+          ctx.setLineDash((l.dash || []).map((d) => d * dpr));
+          ctx.beginPath();
+          ctx.moveTo(left, y);
+          ctx.lineTo(left + width, y);
+          ctx.stroke();
+        }
+        ctx.restore();
+      }],
+    },
+  };
+}
+
+/** The key of the levels and bands, as text under the chart. */
+function levelsKey(levels, bands) {
+  const key = document.createElement('p');
+  key.className = 'chart-key';
+  key.dataset.testid = 'chart-key';
+  for (const x of [...levels, ...bands]) {
+    const sw = document.createElement('span');
+    sw.className = 'swatch';
+    sw.style.background = x.color;
+    const t = document.createElement('span');
+    t.textContent = x.label;
+    key.append(sw, t, ' ');
+  }
+  return key;
+}
+
+/** Keeps the legend on the latest sample while the cursor is off the plot, and records the
+ *  x range on the element (`data-x-min`, `data-x-max`) for whoever reads the page. */
+function legendPlugin(el) {
+  const latest = (u) => {
+    const xs = u.data[0] || [];
+    return xs.length ? xs.length - 1 : null;
+  };
+  return {
+    hooks: {
+      ready: [(u) => { if (latest(u) !== null) u.setLegend({ idx: latest(u) }, false); }],
+      setData: [(u) => { if (u.cursor.idx === null || u.cursor.idx === undefined) { const i = latest(u); if (i !== null) u.setLegend({ idx: i }, false); } }],
+      setCursor: [(u) => {
+        const off = u.cursor.idx === null || u.cursor.idx === undefined;
+        el.dataset.hover = off ? '' : 'true';
+        if (off && latest(u) !== null) u.setLegend({ idx: latest(u) }, false);
+      }],
+      setScale: [(u, key) => {
+        if (key !== 'x') return;
+        el.dataset.xMin = String(u.scales.x.min);
+        el.dataset.xMax = String(u.scales.x.max);
+      }],
+    },
+  };
+}
+
+/** Links the x range of the charts of `key`: a zoom (a drag over the plot) on one applies
+ *  to all; only the user's zoom is shared, so a chart drawn later never moves the others. */
+function linkPlugin(key) {
+  return {
+    hooks: {
+      init: [(u) => { if (!groups.has(key)) groups.set(key, new Set()); groups.get(key).add(u); }],
+      setSelect: [(u) => {
+        if (u.select.width <= 0) return;
+        const min = u.posToVal(u.select.left, 'x'), max = u.posToVal(u.select.left + u.select.width, 'x');
+        u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
+        if (!(max > min)) return;
+        for (const o of groups.get(key) || []) o.setScale('x', { min, max });
+      }],
+      destroy: [(u) => { const g = groups.get(key); if (g) { g.delete(u); if (!g.size) groups.delete(key); } }],
+    },
+  };
+}
+
+/** The text alternative of a chart: for each series its unit-labelled first, last, min and max. */
+function summaryTable(spec, data) {
+  const cell = (tag, text) => { const c = document.createElement(tag); c.textContent = text; return c; };
+  const t = document.createElement('table');
+  t.className = 'chart-summary';
+  t.dataset.testid = 'chart-summary';
+  const cap = document.createElement('caption');
+  cap.textContent = `${spec.title || 'chart'}: values of each curve`;
+  t.append(cap);
+  const head = document.createElement('tr');
+  for (const x of ['curve', 'points', 'first', 'last', 'min', 'max']) head.append(cell('th', x));
+  t.append(head);
+  const xs = data[0] || [];
+  const xFmt = spec.x && spec.x.time ? (v) => new Date(v * 1000).toLocaleString() : tick;
+  const xr = document.createElement('tr');
+  for (const x of [(spec.x && spec.x.label) || 'time [s]', String(xs.length), xFmt(xs[0]), xFmt(xs[xs.length - 1]), '', '']) xr.append(cell('td', x));
+  t.append(xr);
+  spec.series.forEach((s, i) => {
+    const col = data[i + 1] || [];
+    const v = finite(col);
+    const last = [...col].reverse().find((x) => x !== null && x !== undefined && Number.isFinite(x));
+    const r = document.createElement('tr');
+    for (const x of [s.label, String(v.length), tick(v[0]), tick(last), v.length ? tick(Math.min(...v)) : '', v.length ? tick(Math.max(...v)) : '']) r.append(cell('td', x));
+    t.append(r);
+  });
+  const d = document.createElement('details');
+  d.className = 'chart-text';
+  const sum = document.createElement('summary');
+  sum.textContent = 'table of this chart';
+  d.append(sum, t);
+  return d;
+}
+
+/** The width a chart may take inside `el` (the element's own, never wider than the window). */
+function widthIn(el) {
+  return Math.max(200, Math.min(el.clientWidth, document.documentElement.clientWidth - 16) - 8);
+}
+
+/** A colour for the canvas: `var(--name)` resolved from the stylesheet (it follows the theme). */
+function paint(c) {
+  const m = typeof c === 'string' && c.match(/^var\((--[\w-]+)\)$/);
+  return m ? (getComputedStyle(document.documentElement).getPropertyValue(m[1]).trim() || '#888') : c;
+}
+
 export function chart(el, spec, data) {
+  const th = theme();
   const axisFont = `${Math.round(parseFloat(getComputedStyle(document.documentElement).fontSize) * 0.8)}px system-ui, sans-serif`;
-  const axis = (label, extra = {}) => ({ label, font: axisFont, labelFont: axisFont, stroke: '#333', grid: { stroke: '#e6e9ef' }, ...extra });
-  const scales = { x: { time: !!(spec.x && spec.x.time) } };
-  if (spec.x && spec.x.log) scales.x.distr = 3;
+  const axis = (label, extra = {}) => ({ label, font: axisFont, labelFont: axisFont, stroke: th.fg, grid: { stroke: th.grid }, ticks: { stroke: th.grid }, ...extra });
+  const time = !!(spec.x && spec.x.time);
+  const scales = { x: { time } };
+  if (spec.x && spec.x.log) {
+    scales.x.distr = 3;
+  } else {
+    scales.x.range = (u, min, max) => (min === max || !Number.isFinite(min) ? saneRange(min, max, { time }) : [min, max]);
+  }
   if (spec.y && spec.y.range) scales.y = { range: spec.y.range };
-  const yExtra = { scale: 'y' };
+  else {
+    // The data's own range with room, widened to take in extra values (bounds, baselines).
+    const extra = [...((spec.y && spec.y.extra) || []), ...(spec.levels || []).map((l) => l.value),
+      ...(spec.bands || []).flatMap((b) => [b.low, b.high])];
+    scales.y = { range: (u, min, max) => {
+      const vals = finite([min, max, ...extra]);
+      return saneRange(Math.min(...vals), Math.max(...vals));
+    } };
+  }
+  const yExtra = { scale: 'y', values: (u, splits) => splits.map(tick) };
   if (spec.y.digits) {
     yExtra.values = (u, splits) => splits.map((v) => (v === null ? '' : Number(v.toPrecision(spec.y.digits)).toString()));
     yExtra.size = 30 + 9 * spec.y.digits;
   }
-  const axes = [axis((spec.x && spec.x.label) || 'time [s]'), axis(spec.y.label, yExtra)];
+  const xAxis = axis((spec.x && spec.x.label) || 'time [s]', time ? {} : { values: (u, splits) => splits.map(tick) });
+  const axes = [xAxis, axis(spec.y.label, yExtra)];
   if (spec.y2) {
     scales.y2 = spec.y2.range ? { range: spec.y2.range } : {};
-    axes.push(axis(spec.y2.label, { scale: 'y2', side: 1, grid: { show: false } }));
+    axes.push(axis(spec.y2.label, { scale: 'y2', side: 1, grid: { show: false }, values: (u, splits) => splits.map(tick) }));
   }
-  const series = [{ label: (spec.x && spec.x.label) || 'time [s]' }].concat(spec.series.map((s) => ({
+  const series = [{ label: (spec.x && spec.x.label) || 'time [s]', value: time ? undefined : (u, v) => tick(v) }].concat(spec.series.map((s) => ({
     label: s.label,
-    stroke: s.color,
-    width: s.width || 1.5,
+    stroke: paint(s.color),
+    width: s.width === 0 ? 0 : (s.width || 1.5),
     dash: s.dash,
+    fill: s.fill,
     scale: s.scale || 'y',
-    spanGaps: true,
-    points: { show: !!s.points, size: 6, fill: s.color },
-    paths: s.step ? uPlot.paths.stepped({ align: 1 }) : undefined,
+    spanGaps: !s.gaps,
+    value: (u, v) => tick(v),
+    points: { show: !!s.points, size: s.points === true ? 6 : (s.points || 6), fill: paint(s.color), stroke: paint(s.color) },
+    paths: s.step ? uPlot.paths.stepped({ align: 1 }) : (s.width === 0 ? () => null : undefined),
   })));
+  const plugins = [legendPlugin(el)];
+  if (spec.marks) plugins.push(marksPlugin(spec.marks));
+  const levels = spec.levels || [], bands = spec.bands || [];
+  if (levels.length || bands.length) plugins.push(levelsPlugin(levels, bands));
+  const cursor = { drag: { x: true, y: false, setScale: !spec.link } };
+  if (spec.link) {
+    cursor.sync = { key: spec.link, setSeries: false };
+    plugins.push(linkPlugin(spec.link));
+  }
   const opts = {
     title: spec.title,
-    width: Math.max(320, el.clientWidth - 8),
+    width: widthIn(el),
     height: spec.height || heightFor(3),
     scales,
     axes,
     series,
-    cursor: { drag: { x: true, y: false } },
+    cursor,
+    plugins,
     legend: { live: true },
   };
+  el.setAttribute('role', 'figure');
+  if (spec.title) el.setAttribute('aria-label', spec.title);
   const u = new uPlot(opts, data, el);
-  const ro = new ResizeObserver(() => u.setSize({ width: Math.max(320, el.clientWidth - 8), height: u.height }));
+  if (spec.link) {
+    // A double click resets the zoom of every linked chart to the whole run.
+    u.over.addEventListener('dblclick', () => {
+      const xs = u.data[0];
+      if (xs && xs.length) for (const o of groups.get(spec.link) || []) o.setScale('x', { min: xs[0], max: xs[xs.length - 1] });
+    });
+  }
+  if (levels.length || bands.length) el.append(levelsKey(levels, bands));
+  el.append(summaryTable(spec, data));
+  const ro = new ResizeObserver(() => u.setSize({ width: widthIn(el), height: u.height }));
   ro.observe(el);
   u.stopResize = () => ro.disconnect();
   u.release = () => {
@@ -75,4 +334,27 @@ export function matchedRanges(a, b) {
   const top = (v) => 1.1 * Math.max(1e-9, ...v.filter(Number.isFinite).map(Math.abs));
   const ta = top(a), tb = top(b);
   return [[-ta, ta], [-tb, tb]];
+}
+
+/** The event markers and segments of a run's plan (docs/model.md's timeline: steps, gust on
+ *  and off, segments) and of its event log (trips), for `spec.marks`. */
+export function planMarks(plan, duration, events = []) {
+  const tl = (plan && plan.timeline) || { events: [] };
+  const evs = [], segs = [];
+  let ref = 0;
+  for (const e of tl.events || []) {
+    if (e.kind === 'pitch_ref') {
+      if (e.theta_ref_rad !== ref) evs.push({ t_s: e.t_s, kind: 'step', label: 'step' });
+      ref = e.theta_ref_rad;
+    } else if (e.kind === 'gust_on' || e.kind === 'gust_off') {
+      evs.push({ t_s: e.t_s, kind: e.kind, label: e.kind.replace('_', ' ') });
+    } else if (e.kind === 'segment') {
+      if (segs.length) segs[segs.length - 1].to_s = e.t_s;
+      segs.push({ from_s: e.t_s, to_s: duration, label: e.label });
+    }
+  }
+  for (const e of events) {
+    if ((e.level === 'error' || e.kind === 'trip') && Number.isFinite(e.t_s)) evs.push({ t_s: e.t_s, kind: 'trip', label: e.message });
+  }
+  return { events: evs, segments: segs };
 }

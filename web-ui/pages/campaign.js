@@ -29,18 +29,18 @@ const pct = (x) => `${fmt(100 * x, 2)}%`;
 export async function render(main, { id }) {
   const [c, s] = await Promise.all([api(`/api/v1/campaigns/${id}`), api(`/api/v1/campaigns/${id}/stats`)]);
   const st = s.stats;
-  main.append(h('h2', {}, `Campaign ${id}: ${c.name}`),
+  main.append(h('h1', {}, `Campaign ${id}: ${c.name}`),
     h('p', { class: 'muted', 'data-testid': 'campaign-summary' },
       `${st.runs} of ${c.run_count} runs ${s.complete ? 'ended' : 'ended so far'}; `,
       h('a', { href: `#/runs?campaign=${id}` }, 'the runs')));
   const checks = [st.passed, ...st.checks].map((k) => h('tr', { 'data-testid': 'check-stat' },
     h('td', {}, k.name), h('td', { class: 'num' }, `${k.passed} / ${k.runs}`), h('td', { class: 'num' }, pct(k.fraction)),
     h('td', { class: 'num' }, `${pct(k.ci95_low)} – ${pct(k.ci95_high)}`)));
-  main.append(h('div', { class: 'panel' }, h('h3', {}, 'Checks passed'),
+  main.append(h('div', { class: 'panel' }, h('h2', {}, 'Checks passed'),
     table(['check', 'passed', 'fraction', '95% interval (Wilson)'], checks, { 'data-testid': 'campaign-checks' })));
   const metrics = Object.entries(st.metrics).map(([name, m]) => h('tr', { 'data-testid': 'metric-stat' },
     h('td', {}, name), ...[m.mean, m.std, m.min, m.p5, m.p50, m.p95, m.max].map((x) => h('td', { class: 'num' }, fmt(x, 4))),
     h('td', {}, histogram(m.histogram, name))));
-  main.append(h('div', { class: 'panel' }, h('h3', {}, 'Metrics'),
+  main.append(h('div', { class: 'panel' }, h('h2', {}, 'Metrics'),
     table(['metric', 'mean', 'std', 'min', 'p5', 'p50', 'p95', 'max', 'histogram'], metrics, { 'data-testid': 'campaign-metrics' })));
 }

@@ -9,18 +9,29 @@ import { chart, COLORS, heightFor } from '../lib/plot.js';
 
 const dB = (x) => (x > 0 ? 20 * Math.log10(x) : null);
 
+/** One display name for a controller everywhere on the page: its own name and its version
+ *  (the first 12 characters of its content hash). */
+export function displayName(name, hash) {
+  return hash ? `${name} @ ${hash.replace(/^sha256:/, '').slice(0, 12)}` : name;
+}
+
+const TWO_PI = 2 * Math.PI;
+
+/** A frequency given in rad/s as the plots show it, in Hz, with rad/s in brackets. */
+const hzOf = (radS) => (radS === null || radS === undefined || !Number.isFinite(radS) ? '—' : `${fmt(radS / TWO_PI, 3)} (${fmt(radS, 2)} rad/s)`);
+
 function marginsTable(rep) {
   const row = (name, loop) => [name, loop.stable ? 'yes' : h('span', { class: 'error' }, 'NO'),
     loop.gain_margin ? `${fmt(loop.gain_margin, 2)} (${fmt(dB(loop.gain_margin), 1)} dB)` : '∞',
-    fmt(loop.gain_margin_rad_s, 2), loop.phase_margin_deg !== null ? fmt(loop.phase_margin_deg, 1) : '∞', fmt(loop.phase_margin_rad_s, 2)];
+    hzOf(loop.gain_margin_rad_s), loop.phase_margin_deg !== null ? fmt(loop.phase_margin_deg, 1) : '∞', hzOf(loop.phase_margin_rad_s)];
   const i = rep.inner;
   return [
-    table(['loop', 'stable', 'gain margin', 'at [rad/s]', 'phase margin [deg]', 'at [rad/s]'],
-      [row('pitch rate (inner)', rep.inner), row('pitch (outer, broken at θ)', rep.outer)], { 'data-testid': 'margins' }),
-    table(['figure (inner loop)', 'value'], [
-      ['peak |S|', fmt(i.sensitivity_peak, 3)], ['|S| at 0.01 rad/s', fmt(i.sensitivity_low, 4)],
-      ['|S| first reaches 1 at [Hz]', fmt(i.sensitivity_crossing_hz, 3)], ['max |T| above 6 Hz', fmt(i.complementary_max_above_6hz, 3)],
-      ['sample time [s] / delay [s] (samples)', `${rep.sample_time_s} / ${rep.delay_s} (${rep.delay_samples})`]]),
+    h('div', { class: 'scroll' }, table(['loop', 'stable', 'gain margin', 'at [Hz] (rad/s)', 'phase margin [deg]', 'at [Hz] (rad/s)'],
+      [row('pitch rate (inner)', rep.inner), row('pitch (outer, broken at θ)', rep.outer)], { 'data-testid': 'margins' })),
+    h('div', { class: 'scroll' }, table(['figure (inner loop)', 'value'], [
+      ['peak |S|', `${fmt(i.sensitivity_peak, 3)} (${fmt(dB(i.sensitivity_peak), 2)} dB)`], ['|S| at 0.01 rad/s (0.0016 Hz)', fmt(i.sensitivity_low, 4)],
+      ['|S| first reaches 1 at [Hz] (rad/s)', hzOf(Number.isFinite(i.sensitivity_crossing_hz) ? i.sensitivity_crossing_hz * TWO_PI : null)], ['max |T| above 6 Hz', fmt(i.complementary_max_above_6hz, 3)],
+      ['sample time [s] / delay [s] (samples)', `${rep.sample_time_s} / ${rep.delay_s} (${rep.delay_samples})`]])),
   ];
 }
 
@@ -31,7 +42,7 @@ function specLine(freq, s) {
 async function showAnalysis(box, id) {
   box.replaceChildren(h('p', { class: 'muted' }, `analysing ${id}…`));
   const a = await api(`/api/v1/controllers/${encodeURIComponent(id)}/analysis`);
-  box.replaceChildren(h('h3', {}, `Loop analysis of ${a.controller} on ${a.vehicle}`), h('p', { class: 'muted mono' }, a.controller_hash));
+  box.replaceChildren(h('h2', { 'data-testid': 'analysis-title' }, `Loop analysis of ${displayName(a.controller, a.controller_hash)} on ${a.vehicle}`));
   const grid = h('div', { class: 'charts', 'data-testid': 'loop-plots' });
   box.append(grid);
   for (const [loop, title] of [['inner', 'Pitch-rate loop (Fig. 11): |S| and |T|'], ['outer', 'Pitch loop broken at θ: |S| and |T|']]) {
@@ -41,10 +52,10 @@ async function showAnalysis(box, id) {
     chart(el, { title, x: { label: 'frequency [Hz]', log: true }, y: { label: 'magnitude [dB]' }, height: heightFor(2), series: [
       { label: '|S| [dB]', color: COLORS.run, width: 2 },
       { label: '|T| [dB]', color: COLORS.pred, width: 2 },
-      ...specs.map((s) => ({ label: `spec: ${s.name} ≤ ${s.max} [dB]`, color: COLORS.spec, dash: [8, 5], width: 2 }))] },
+      ...specs.map((s) => ({ label: `spec: ${s.name} ≤ ${fmt(dB(s.max), 2)} [dB]`, color: COLORS.spec, dash: [8, 5], width: 2 }))] },
     [a.freq_hz, a[loop].sensitivity.map(dB), a[loop].complementary.map(dB), ...specs.map((s) => specLine(a.freq_hz, s))]);
   }
-  box.append(h('div', { class: 'panel' }, h('h3', {}, 'Margins'), marginsTable(a.report)));
+  box.append(h('div', { class: 'panel' }, h('h2', {}, 'Margins'), marginsTable(a.report)));
   grid.dataset.ready = 'true';
 }
 
@@ -65,8 +76,8 @@ function versionsPanel(list) {
     v.approved_by ? `${v.approved_by}${v.approved_at ? ` (${when(v.approved_at)})` : ''}` : '—',
     v.failed_suite_id ? h('span', { class: 'error' }, `suite ${v.failed_suite_id} failed`) : '',
     v.missing || 'may fly the rig']);
-  return h('div', { class: 'panel', 'data-testid': 'controller-versions' }, h('h3', {}, 'Versions and promotion'),
-    table(['version', 'state', 'origin', 'verified by', 'approved by', 'last failure', 'rig'], rows));
+  return h('div', { class: 'panel', 'data-testid': 'controller-versions' }, h('h2', {}, 'Versions and promotion'),
+    h('div', { class: 'scroll' }, table(['version', 'state', 'origin', 'verified by', 'approved by', 'last failure', 'rig'], rows)));
 }
 
 function designPlots(box, d) {
@@ -86,7 +97,7 @@ function designPlots(box, d) {
 
 function designPanel() {
   const vehicle = h('input', { value: 'tunnel-scale-2015', 'data-testid': 'design-vehicle', 'aria-label': 'vehicle' });
-  const weights = h('textarea', { rows: 8, cols: 70, class: 'mono', 'data-testid': 'design-weights', 'aria-label': 'weights (JSON)' });
+  const weights = h('textarea', { rows: 8, class: 'mono wide', 'data-testid': 'design-weights', 'aria-label': 'weights (JSON)' });
   weights.value = JSON.stringify(REFERENCE_WEIGHTS, null, 1);
   const out = h('div', { 'data-testid': 'design-result' });
   const go = async () => {
@@ -98,13 +109,13 @@ function designPanel() {
       out.replaceChildren(
         h('p', {}, 'Stored ', h('a', { href: `#/controllers/${encodeURIComponent(d.controller.hash)}` }, h('code', {}, d.controller.id)), ' as ', stateBadge(d.controller),
           ` — γ = ${fmt(s.gamma, 4)} (controller at ${fmt(s.controller_gamma, 4)}), order ${s.controller_order}`),
-        table(['inner GM', 'inner PM [deg]', 'outer GM', 'outer PM [deg]', 'peak |S|', 'overshoot [%]', 'rise [s]', 'gust pitch RMS [deg]'],
+        h('div', { class: 'scroll' }, table(['inner GM', 'inner PM [deg]', 'outer GM', 'outer PM [deg]', 'peak |S|', 'overshoot [%]', 'rise [s]', 'gust pitch RMS [deg]'],
           [[fmt(m.inner_gain_margin, 2), fmt(m.inner_phase_margin_deg, 1), fmt(m.outer_gain_margin, 2), fmt(m.outer_phase_margin_deg, 1),
-            fmt(m.sensitivity_peak, 3), fmt(p.overshoot_pct, 1), fmt(p.rise_time_s, 3), fmt(p.gust_pitch_rms_deg, 3)]], { 'data-testid': 'design-figures' }));
+            fmt(m.sensitivity_peak, 3), fmt(p.overshoot_pct, 1), fmt(p.rise_time_s, 3), fmt(p.gust_pitch_rms_deg, 3)]], { 'data-testid': 'design-figures' })));
       designPlots(out, d);
     } catch (e) { out.replaceChildren(e instanceof SyntaxError ? h('p', { class: 'error' }, `weights: ${e.message}`) : problem(e)); }
   };
-  return h('div', { class: 'panel', 'data-testid': 'design' }, h('h3', {}, 'Design an H∞ controller'),
+  return h('div', { class: 'panel', 'data-testid': 'design' }, h('h2', {}, 'Design an H∞ controller'),
     h('p', {}, 'vehicle (preset or stored name@version) ', vehicle), weights, h('p', {},
       h('button', { class: 'primary', onclick: go, 'data-testid': 'design-button' }, 'Design')), out);
 }
@@ -113,8 +124,9 @@ export async function render(main, { id }) {
   const list = await api('/api/v1/controllers');
   const box = h('div', {});
   const rows = list.controllers.map((c) => [
-    h('a', { href: `#/controllers/${encodeURIComponent(c.origin === 'preset' ? c.name : c.hash)}` }, c.name),
-    c.origin, h('code', {}, c.hash), c.description || '', c.created_at ? when(c.created_at) : '']);
+    h('a', { href: `#/controllers/${encodeURIComponent(c.origin === 'preset' ? c.name : c.hash)}`, 'data-testid': 'controller-name' }, displayName(c.display_name || c.name, c.hash)),
+    c.origin === 'preset' && c.display_name && c.display_name !== c.name ? `preset (ask for it as “${c.name}”)` : c.origin,
+    h('code', { class: 'hash' }, c.hash), c.description || '', c.created_at ? when(c.created_at) : '']);
   const upload = can('engineer') ? (() => {
     const file = h('input', { type: 'file', accept: '.json,application/json', 'data-testid': 'controller-file', 'aria-label': 'controller file' });
     const msg = h('span', { 'data-testid': 'upload-result' });
@@ -125,11 +137,11 @@ export async function render(main, { id }) {
         location.hash = `#/controllers/${encodeURIComponent(r.hash)}`;
       } catch (e) { msg.replaceChildren(problem(e)); }
     };
-    return h('div', { class: 'panel', 'data-testid': 'upload' }, h('h3', {}, 'Upload a controller'), file, ' ',
+    return h('div', { class: 'panel', 'data-testid': 'upload' }, h('h2', {}, 'Upload a controller'), file, ' ',
       h('button', { class: 'primary', onclick: go, 'data-testid': 'upload-button' }, 'Upload'), ' ', msg);
   })() : null;
   const versions = await api('/api/v1/controller-versions');
-  main.append(h('h2', {}, 'Controllers'), h('div', { class: 'panel' }, table(['name', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' })),
+  main.append(h('h1', {}, 'Controllers'), h('div', { class: 'panel' }, h('div', { class: 'scroll' }, table(['name @ version', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' }))),
     versionsPanel(versions), upload, can('engineer') ? designPanel() : null, box);
   const chosen = id || (list.controllers[0] && list.controllers[0].name);
   if (chosen) await showAnalysis(box, chosen).catch((e) => box.replaceChildren(problem(e)));

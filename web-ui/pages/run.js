@@ -1,11 +1,14 @@
 // Run detail: whole-run plots with the nonlinear prediction overlaid as the paper's
 // Figs. 13–15 (pitch and reference, pitch rate, cavitator deflection with the cavitator
-// force scaled to it, fin force), metrics, checks with measured value and bound, parameters
-// and controller version, MCAP and CSV downloads. With several ids: those runs on one plot.
+// force scaled to it, fin force), linked (one cursor, one zoom) and marked with the plan's
+// steps, gusts and segments and the run's trips; metrics, checks with measured value and
+// bound, every setting that made the run and where it came from, controller version, MCAP
+// and CSV (with the prediction) downloads. With several ids: those runs on one plot each,
+// the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
 import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
-import { chart, COLORS, heightFor, matchedRanges } from '../lib/plot.js';
+import { chart, COLORS, heightFor, matchedRanges, planMarks } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
 const PLOT_RATE_HZ = 50;
@@ -25,15 +28,29 @@ function details(r) {
     kv('controller', r.controller),
     kv('controller version', h('code', { 'data-testid': 'controller-hash' }, r.controller_hash || '—')),
     kv('seed', r.seed ?? '—'),
-    kv('parameters', h('code', {}, JSON.stringify(r.params || {}))),
-    kv('overrides', h('code', {}, JSON.stringify(r.overrides || {}))),
+    kv('settings', settingsTable(r)),
     kv('campaign', r.campaign_id ?? '—'),
     kv('submitted / started / finished', `${when(r.submitted_at)} / ${when(r.started_at)} / ${when(r.finished_at)}`),
     r.error ? kv('error', h('span', { class: 'error' }, r.error)) : null,
     r.abort_reason ? kv('abort reason', h('span', { class: 'error' }, r.abort_reason)) : null);
 }
 
-function figures(grid, s) {
+/** A setting's value as text (numbers as they are, anything else as JSON). */
+const valueText = (v) => (typeof v === 'string' ? v : JSON.stringify(v));
+
+/** Every setting of the run (`settings` of GET /runs/{id}) with where it came from. */
+function settingsTable(r) {
+  const rows = (r.settings || []).map((x) => h('tr', { 'data-testid': 'setting', 'data-name': x.name },
+    h('td', {}, h('code', {}, x.name)), h('td', { class: 'num' }, valueText(x.value)),
+    h('td', {}, { script: 'the script', override: 'override at submission', sweep: 'sweep point' }[x.source] || x.source)));
+  if (!rows.length) return h('span', { class: 'muted' }, 'none recorded');
+  return h('div', { class: 'scroll' }, table(['name', 'value', 'set by'], rows, { 'data-testid': 'run-settings' }));
+}
+
+function figures(grid, s, r) {
+  const link = `run-${r.id}`;
+  const duration = (r.plan && r.plan.timeline && r.plan.timeline.duration_s) || s.sample.t_s[s.sample.t_s.length - 1];
+  const marks = planMarks(r.plan, duration, r.events || []);
   const x = s.sample.t_s, p = s.prediction;
   // The prediction is recorded at the same sample times; align it by time all the same.
   const pred = (key) => {
@@ -41,26 +58,28 @@ function figures(grid, s) {
     return x.map((t) => (m.has(t.toFixed(4)) ? m.get(t.toFixed(4)) : null));
   };
   const height = heightFor(2);
-  chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, series: [
+  chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, link, marks, series: [
     { label: 'θ_ref [deg]', color: COLORS.ref, dash: [6, 4] },
     { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2 },
     { label: 'θ nonlinear prediction [deg]', color: COLORS.pred }] },
   [x, s.sample.theta_ref_deg, s.sample.theta_deg, pred('theta_deg')]);
-  chart(plotEl(grid, 'fig-rate'), { title: 'Fig. 14 — pitch rate q', y: { label: 'pitch rate [deg/s]' }, height, series: [
+  chart(plotEl(grid, 'fig-rate'), { title: 'Fig. 14 — pitch rate q', y: { label: 'pitch rate [deg/s]' }, height, link, marks, series: [
     { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2 },
     { label: 'q nonlinear prediction [deg/s]', color: COLORS.pred }] },
   [x, s.sample.q_deg_s, pred('q_deg_s')]);
   const [rd, rf] = matchedRanges(s.sample.cav_deg, s.sample.cav_n);
   chart(plotEl(grid, 'fig-cavitator'), { title: 'Fig. 15 — cavitator deflection δc, with the cavitator force scaled to it',
-    y: { label: 'deflection [deg]', range: rd }, y2: { label: 'cavitator force rel. trim [N]', range: rf }, height, series: [
+    y: { label: 'deflection [deg]', range: rd }, y2: { label: 'cavitator force rel. trim [N]', range: rf }, height, link, marks, series: [
       { label: 'cavitator force [N]', color: 'rgba(142, 68, 173, 0.55)', width: 1, scale: 'y2' },
       { label: 'δc commanded [deg]', color: COLORS.cmd, dash: [6, 4] },
       { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2 },
       { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 2 }] },
   [x, s.sample.cav_n, s.sample.cav_cmd_deg, s.sample.cav_deg, pred('cav_deg')]);
-  chart(plotEl(grid, 'fig-fin'), { title: 'Fig. 15 — fin force', y: { label: 'fin force rel. trim [N]' }, height, series: [
-    { label: 'fin force hybrid run [N]', color: COLORS.fin, width: 2 },
-    { label: 'fin force nonlinear prediction [N]', color: COLORS.pred }] },
+  // The transducer on the static model measures the deflection-and-gust part of the fin
+  // force only; the prediction's is the whole force, motion part included (docs/model.md §6).
+  chart(plotEl(grid, 'fig-fin'), { title: 'Fig. 15 — fin force', y: { label: 'fin force rel. trim [N]' }, height, link, marks, series: [
+    { label: 'fin force measured: deflection and gust part [N]', color: COLORS.fin, width: 2 },
+    { label: 'fin force predicted: whole force, with the motion part [N]', color: COLORS.pred }] },
   [x, s.sample.fin_n, pred('fin_n')]);
 }
 
@@ -73,27 +92,27 @@ function resultTables(r) {
   const steps = (Array.isArray(r.steps) ? r.steps : []).map((x) => [x.index + 1, fmt(x.rise_time_s, 3), fmt(x.overshoot_pct, 2),
     fmt(x.settling_time_s, 3), x.settled ? 'yes' : 'no', fmt(x.steady_state_error_deg, 4)]);
   return h('div', { class: 'row' },
-    h('div', { class: 'panel grow' }, h('h3', {}, 'Checks'),
+    h('div', { class: 'panel grow' }, h('h2', {}, 'Checks'),
       table(['check', 'verdict', 'measured', 'bound', 'first failure', 'script'], checks, { 'data-testid': 'checks' }),
-      steps.length ? [h('h3', {}, 'Pitch steps'), table(['step', 'rise 10–90% [s]', 'overshoot [%]', 'settling [s]', 'settled', 'steady-state error [deg]'], steps, { 'data-testid': 'steps' })] : null),
-    h('div', { class: 'panel side' }, h('h3', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
+      steps.length ? [h('h2', {}, 'Pitch steps'), table(['step', 'rise 10–90% [s]', 'overshoot [%]', 'settling [s]', 'settled', 'steady-state error [deg]'], steps, { 'data-testid': 'steps' })] : null),
+    h('div', { class: 'panel side' }, h('h2', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
 }
 
 async function one(main, id) {
   const r = await api(`/api/v1/runs/${id}`);
   const mcap = h('button', { 'data-testid': 'download-mcap', onclick: () => download(`/api/v1/runs/${id}/mcap`, `run-${id}.mcap`) }, 'Download MCAP');
-  const csv = h('button', { 'data-testid': 'download-csv', onclick: () => download(`/api/v1/runs/${id}/csv?channels=/sample`, `run-${id}.csv`) }, 'Download CSV');
+  const csv = h('button', { 'data-testid': 'download-csv', title: 'the samples with the prediction beside them', onclick: () => download(`/api/v1/runs/${id}/csv`, `run-${id}.csv`) }, 'Download CSV');
   main.append(
-    h('h2', {}, `Run ${r.id}: ${r.scenario.name} `, badge(r)),
+    h('h1', {}, `Run ${r.id}: ${r.scenario.name} `, badge(r)),
     h('div', { class: 'row' },
       h('div', { class: 'panel grow' }, details(r)),
-      h('div', { class: 'panel side' }, h('h3', {}, 'Downloads'), r.artifact ? [mcap, ' ', csv] : h('p', { class: 'muted', 'data-testid': 'no-recording' }, 'no recording yet'),
+      h('div', { class: 'panel side' }, h('h2', {}, 'Downloads'), r.artifact ? [mcap, ' ', csv] : h('p', { class: 'muted', 'data-testid': 'no-recording' }, 'no recording yet'),
         isFinal(r.status) ? null : h('p', {}, h('a', { href: `#/live/${id}` }, 'watch live')))));
   if (r.artifact) {
     const grid = h('div', { class: 'charts', 'data-testid': 'run-figures' });
     main.append(grid);
     try {
-      figures(grid, await api(`/api/v1/runs/${id}/series?rate_hz=${PLOT_RATE_HZ}`));
+      figures(grid, await api(`/api/v1/runs/${id}/series?rate_hz=${PLOT_RATE_HZ}`), r);
       grid.dataset.ready = 'true';
     } catch (e) { grid.append(problem(e)); }
   }
@@ -103,19 +122,30 @@ async function one(main, id) {
 async function compare(main, ids) {
   const runs = await Promise.all(ids.map((id) => api(`/api/v1/runs/${id}`)));
   const series = await Promise.all(ids.map((id) => api(`/api/v1/runs/${id}/series?rate_hz=${PLOT_RATE_HZ}`)));
-  main.append(h('h2', {}, `Comparing runs ${ids.join(', ')}`));
-  main.append(table(['run', 'scenario', 'controller', 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
-    runs.map((r, i) => [h('a', { href: `#/runs/${r.id}`, style: `color:${COLORS.palette[i % 7]}` }, `#${r.id}`), r.scenario.name, r.controller, badge(r),
-      fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' }));
+  // The settings that tell the runs apart (a swept or overridden value): in the legends and the table.
+  const valueOf = (r, name) => { const x = (r.settings || []).find((y) => y.name === name); return x ? valueText(x.value) : '—'; };
+  const names = [...new Set(runs.flatMap((r) => (r.settings || []).map((x) => x.name)))].sort();
+  const differ = names.filter((n) => new Set(runs.map((r) => valueOf(r, n))).size > 1 || runs.some((r) => (r.settings || []).some((x) => x.name === n && x.source === 'sweep')));
+  const tag = (r) => (differ.length ? ` (${differ.map((n) => `${n}=${valueOf(r, n)}`).join(', ')})` : '');
+  main.append(h('h1', {}, `Comparing runs ${ids.join(', ')}`));
+  main.append(h('div', { class: 'scroll' }, table(['run', 'scenario', 'controller', ...differ, 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
+    runs.map((r, i) => [h('a', { href: `#/runs/${r.id}`, style: `color:${COLORS.palette[i % 7]}` }, `#${r.id}`), r.scenario.name, r.controller,
+      ...differ.map((n) => h('code', { 'data-testid': 'compare-setting' }, valueOf(r, n))), badge(r),
+      fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' })));
   const grid = h('div', { class: 'charts', 'data-testid': 'compare-figures' });
   main.append(grid);
   const quantities = [
     ['theta_deg', 'Pitch θ', 'pitch [deg]'], ['q_deg_s', 'Pitch rate q', 'pitch rate [deg/s]'],
-    ['cav_deg', 'Cavitator deflection δc', 'deflection [deg]'], ['fin_n', 'Fin force', 'fin force rel. trim [N]']];
+    ['cav_deg', 'Cavitator deflection δc', 'deflection [deg]'], ['fin_n', 'Fin force (measured part)', 'fin force rel. trim [N]']];
+  const link = `compare-${ids.join('-')}`;
+  const longest = runs.reduce((a, r) => Math.max(a, (r.plan && r.plan.timeline && r.plan.timeline.duration_s) || 0), 0);
+  // The plan's marks only when every run flew the same timeline (else they would mislead).
+  const timeline = (r) => JSON.stringify(((r.plan && r.plan.timeline) || {}).events || []);
+  const marks = runs.every((r) => timeline(r) === timeline(runs[0])) ? planMarks(runs[0].plan, longest) : undefined;
   for (const [key, title, label] of quantities) {
     const joined = uPlot.join(series.map((s) => [s.sample.t_s, s.sample[key]]));
-    chart(plotEl(grid, `compare-${key}`), { title, y: { label }, height: heightFor(2),
-      series: ids.map((id, i) => ({ label: `run ${id} [${label.match(/\[(.*)\]/)[1]}]`, color: COLORS.palette[i % 7], width: 1.5 })) }, joined);
+    chart(plotEl(grid, `compare-${key}`), { title, y: { label }, height: heightFor(2), link, marks,
+      series: ids.map((id, i) => ({ label: `run ${id}${tag(runs[i])} [${label.match(/\[(.*)\]/)[1]}]`, color: COLORS.palette[i % 7], width: 1.5 })) }, joined);
   }
   grid.dataset.ready = 'true';
 }

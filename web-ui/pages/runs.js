@@ -30,7 +30,7 @@ export async function render(main, query) {
     location.hash = `#/runs?${q}`;
   });
   const compare = h('button', { 'data-testid': 'compare', disabled: true }, 'Compare ticked runs');
-  main.append(h('h2', {}, 'Runs'), form, h('p', {}, compare));
+  main.append(h('h1', {}, 'Runs'), form, h('p', {}, compare));
 
   const q = new URLSearchParams({ limit: String(PAGE), offset: query.get('offset') || '0' });
   for (const k of ['scenario', 'verdict', 'backend', 'campaign']) if (query.get(k)) q.set(k, query.get(k));

@@ -1,5 +1,6 @@
-// Scenarios: a Rhai editor with line numbers, validation on demand with each error marked
-// at its line, a plan preview (timeline of the pitch reference and the gust), and submit.
+// Scenarios: a Rhai editor with line numbers (Tab indents; Escape, then Tab, leaves it),
+// validation on demand with each error marked at its line, a plan preview (timeline of the
+// pitch reference and the gust; cleared when a validation fails), and submit.
 
 import { api, can, session, ApiError } from '../lib/api.js';
 import { h, fmt, table } from '../lib/dom.js';
@@ -48,7 +49,7 @@ function timelineSeries(plan) {
 
 export async function render(main) {
   const stored = await api('/api/v1/scenarios?limit=1000');
-  const ta = h('textarea', { spellcheck: 'false', 'data-testid': 'editor', 'aria-label': 'scenario script' });
+  const ta = h('textarea', { spellcheck: 'false', 'data-testid': 'editor', 'aria-label': 'scenario script', 'aria-describedby': 'editor-keys' });
   ta.value = STARTER;
   const gutter = h('div', { class: 'gutter mono', 'data-testid': 'gutter' });
   const errorsAt = new Map();
@@ -61,9 +62,26 @@ export async function render(main) {
   };
   ta.addEventListener('input', () => { errorsAt.clear(); numbers(); });
   ta.addEventListener('scroll', () => { gutter.scrollTop = ta.scrollTop; });
+  // Tab indents (Shift+Tab outdents the line); Escape lets the next Tab or Shift+Tab leave
+  // the editor as anywhere else on the page, so the keyboard is never trapped.
+  let released = false;
   ta.addEventListener('keydown', (ev) => {
-    if (ev.key === 'Tab') { ev.preventDefault(); ta.setRangeText('    ', ta.selectionStart, ta.selectionEnd, 'end'); }
+    if (ev.key === 'Escape') { released = true; ta.dataset.released = 'true'; return; }
+    if (ev.key === 'Tab' && !released) {
+      ev.preventDefault();
+      if (ev.shiftKey) {
+        const start = ta.value.lastIndexOf('\n', ta.selectionStart - 1) + 1;
+        const n = (ta.value.slice(start).match(/^ {1,4}/) || [''])[0].length;
+        if (n) ta.setRangeText('', start, start + n, 'end');
+      } else {
+        ta.setRangeText('    ', ta.selectionStart, ta.selectionEnd, 'end');
+      }
+      ta.dispatchEvent(new Event('input'));
+      return;
+    }
+    if (!['Shift', 'Tab'].includes(ev.key)) { released = false; delete ta.dataset.released; }
   });
+  ta.addEventListener('blur', () => { released = false; delete ta.dataset.released; });
 
   const name = h('input', { name: 'name', value: 'dashboard', size: 24, 'data-testid': 'scenario-name', 'aria-label': 'scenario name' });
   const backend = h('select', { 'aria-label': 'backend', 'data-testid': 'backend' },
@@ -100,8 +118,14 @@ export async function render(main) {
     ta.setSelectionRange(start, start + (lines[line - 1] || '').length);
   };
 
+  const clearPreview = () => {
+    if (previewChart) { previewChart.release(); previewChart = null; }
+    preview.replaceChildren();
+  };
+
   async function validate() {
     errorsAt.clear();
+    clearPreview();
     result.replaceChildren(h('p', { class: 'muted' }, 'validating…'));
     try {
       const v = await api('/api/v1/validate', { method: 'POST', body: body() });
@@ -111,7 +135,6 @@ export async function render(main) {
         table(['t [s]', 'event', 'script line'], v.plan_json.timeline.events.map((e) => [fmt(e.t_s, 2),
           e.kind === 'pitch_ref' ? `θ_ref → ${fmt(e.theta_ref_rad * DEG, 2)}°` : e.kind === 'gust_on' ? `gust on, ${fmt((e.amplitude_rad ?? 0) * DEG, 2)}° at ${e.freq_hz} Hz` : `${e.kind}${e.label ? ` '${e.label}'` : ''}`,
           e.at ? e.at.line : '']), { 'data-testid': 'timeline' }));
-      if (previewChart) { previewChart.stopResize(); previewChart.destroy(); }
       previewChart = chart(preview, { title: 'Plan preview: pitch reference and gust', y: { label: 'angle [deg]' }, height: 260, series: [
         { label: 'θ_ref [deg]', color: COLORS.ref, width: 2 },
         { label: 'gust flow angle [deg]', color: COLORS.gust }] }, timelineSeries(v.plan_json));
@@ -132,15 +155,16 @@ export async function render(main) {
     } catch (e) { showErrors(e); }
   }
 
-  main.append(h('h2', {}, 'Scenarios'),
+  main.append(h('h1', {}, 'Scenarios'),
     h('div', { class: 'row' },
       h('div', { class: 'grow' },
         h('div', { class: 'panel filters' }, load, ' name ', name, ' backend ', backend,
           can('engineer') ? h('label', {}, realtime, ' real time (watch it live)') : null),
         h('div', { class: 'editor' }, gutter, ta),
+        h('p', { class: 'muted small', id: 'editor-keys' }, 'Tab indents, Shift+Tab outdents; press Escape, then Tab, to leave the editor.'),
         h('p', {}, h('button', { 'data-testid': 'validate', onclick: validate }, 'Validate'), ' ',
           can('engineer') ? h('button', { class: 'primary', 'data-testid': 'submit', onclick: submit }, 'Submit run') : h('span', { class: 'muted' }, 'Your role may validate but not submit.'))),
-      h('div', { class: 'grow' }, h('div', { class: 'panel' }, h('h3', {}, 'Validation and plan'), result), preview)));
+      h('div', { class: 'grow' }, h('div', { class: 'panel' }, h('h2', {}, 'Validation and plan'), result), preview)));
   numbers();
-  return () => { if (previewChart) { previewChart.stopResize(); previewChart.destroy(); } };
+  return clearPreview;
 }

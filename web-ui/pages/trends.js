@@ -1,5 +1,7 @@
-// Trends: a chosen metric across the runs of a scenario over time, and the nightly suites
-// (`/api/v1/suites`, server/README.md) with a failing night in red and the metric that moved.
+// Trends: a chosen metric across the runs of a scenario over time — failed runs marked, the
+// runs' own bound on the metric and the nightly suite's baseline with its tolerance band
+// drawn, a sane axis for one point — and the nightly suites (`/api/v1/suites`,
+// server/README.md) with a failing night in red and the metric that moved.
 
 import { api, ApiError } from '../lib/api.js';
 import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
@@ -19,7 +21,7 @@ async function suites(box) {
     h('td', {}, (x.failures || []).map((f) => h('div', { class: 'error' },
       f.metric ? `${f.scenario}: ${f.metric} = ${fmt(f.measured, 4)} (baseline ${fmt(f.baseline, 4)}, bound ${f.bound ?? '—'})`
         : `${f.scenario}: ${f.message || f.kind}`)))));
-  box.append(table(['suite', 'started', 'trigger', 'status', 'failed / total', 'what moved'], rows, { 'data-testid': 'suites' }));
+  box.append(h('div', { class: 'scroll' }, table(['suite', 'started', 'trigger', 'status', 'failed / total', 'what moved'], rows, { 'data-testid': 'suites' })));
 }
 
 export async function render(main, query) {
@@ -39,22 +41,34 @@ export async function render(main, query) {
     for (const [k, v] of new FormData(form)) if (v) q.set(k, v);
     location.hash = `#/trends?${q}`;
   });
-  main.append(h('h2', {}, 'Trends'), form);
+  main.append(h('h1', {}, 'Trends'), form);
   const pts = data.points || [];
   if (metric && pts.length) {
     const el = h('div', { class: 'chart', 'data-testid': 'trend-plot' });
     main.append(el);
     const unit = (metric.match(/_(deg_s|deg|pct|s|us|n)(_max)?$/) || [])[1];
-    const label = `${metric}${unit ? ` [${{ deg: 'deg', deg_s: 'deg/s', pct: '%', s: 's', us: 'µs', n: 'N' }[unit]}]` : ''}`;
+    const u = unit ? { deg: 'deg', deg_s: 'deg/s', pct: '%', s: 's', us: 'µs', n: 'N' }[unit] : '';
+    const label = `${metric}${u ? ` [${u}]` : ''}`;
+    const failed = (p) => p.verdict === 'fail' || p.verdict === 'error';
+    // The newest run's bounds: the check the scenario holds its runs to now.
+    const newest = pts[pts.length - 1].bounds || [];
+    const levels = newest.map((b) => ({ value: b.value, color: COLORS.bound, dash: [8, 5], label: `bound: ${metric} ${b.op} ${b.value}${u ? ` ${u}` : ''}` }));
+    const bl = data.baseline;
+    const bands = bl ? [{ low: bl.low, high: bl.high, color: 'rgba(11, 122, 74, 0.16)', label: `suite baseline ${fmt(bl.value, 4)}${u ? ` ${u}` : ''}, band ${bl.tolerance}` }] : [];
+    if (bl) levels.push({ value: bl.value, color: COLORS.baseline, dash: [2, 3], label: `suite baseline ${fmt(bl.value, 4)}` });
+    el.dataset.points = String(pts.length);
     chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
-      series: [{ label, color: COLORS.run, points: true, width: 1 }] },
-    [pts.map((p) => Date.parse(p.t) / 1000), pts.map((p) => p.value)]);
-    main.append(h('div', { class: 'panel' }, table(['run', 'finished', 'value', 'verdict'],
-      pts.slice().reverse().map((p) => [h('a', { href: `#/runs/${p.run_id}` }, `#${p.run_id}`), when(p.t), fmt(p.value, 4), badge({ verdict: p.verdict })]), { 'data-testid': 'trend-points' })));
+      levels, bands,
+      series: [{ label, color: COLORS.run, points: true, width: 1 },
+        { label: `failed runs [${u || 'value'}]`, color: COLORS.fail, points: 10, width: 0, gaps: true }] },
+    [pts.map((p) => Date.parse(p.t) / 1000), pts.map((p) => p.value), pts.map((p) => (failed(p) ? p.value : null))]);
+    main.append(h('div', { class: 'panel scroll' }, table(['run', 'finished', 'value', 'bound', 'verdict'],
+      pts.slice().reverse().map((p) => h('tr', { class: failed(p) ? 'failed' : '' }, [h('a', { href: `#/runs/${p.run_id}` }, `#${p.run_id}`), when(p.t), fmt(p.value, 4),
+        (p.bounds || []).map((b) => `${b.op} ${b.value}`).join(', ') || '—', badge({ verdict: p.verdict })].map((c) => h('td', {}, c)))), { 'data-testid': 'trend-points' })));
   } else {
     main.append(h('p', { class: 'muted' }, scenario ? 'No finished run of this scenario recorded that metric yet.' : 'No scenarios yet.'));
   }
-  const box = h('div', { class: 'panel' }, h('h3', {}, 'Nightly suites'));
+  const box = h('div', { class: 'panel' }, h('h2', {}, 'Nightly suites'));
   main.append(box);
   await suites(box).catch((e) => box.append(problem(e)));
 }

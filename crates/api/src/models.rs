@@ -98,7 +98,11 @@ impl ToSchema for RunId {}
 /// A controller as listed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ControllerItem {
+    /// The name to ask for it by (a preset's key, or an upload's name).
     pub name: String,
+    /// The controller's own name, as run records and analysis titles show it.
+    #[serde(default)]
+    pub display_name: String,
     /// Content hash of its dynamics.
     pub hash: String,
     pub description: Option<String>,

@@ -263,6 +263,31 @@ pub struct RunDetails {
     pub artifact: Option<RunArtifact>,
     /// The run's compiled plan.
     pub plan: Value,
+    /// Every setting that made this run, each with where it came from (the sweep point,
+    /// the submission's overrides, or the script itself), sorted by name.
+    #[serde(default)]
+    pub settings: Vec<RunSetting>,
+}
+
+/// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,
+/// `seed` or `tunnel_speed`, with its value and its origin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunSetting {
+    pub name: String,
+    pub value: Value,
+    pub source: SettingSource,
+}
+
+/// Where a run's setting came from; a later source wins over an earlier one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SettingSource {
+    /// The script: `set(...)`, `seed(...)`, `tunnel_speed(...)` or a `param(...)` default.
+    Script,
+    /// The submission's `overrides`.
+    Override,
+    /// The sweep point this run is.
+    Sweep,
 }
 
 /// `POST /api/v1/runs/{id}/cancel`: `cancelled` (it was queued), or `running` and stopping.
@@ -388,6 +413,28 @@ pub struct TrendPoint {
     pub run_id: i64,
     pub value: Option<f64>,
     pub verdict: Option<Verdict>,
+    /// The run's own checks on this metric over the whole run (`expect(metric, op, value)`).
+    #[serde(default)]
+    pub bounds: Vec<TrendBound>,
+}
+
+/// A check's limit on a metric: `op` is `<`, `<=`, `>` or `>=`; `value` in the metric's unit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TrendBound {
+    pub op: String,
+    pub value: f64,
+}
+
+/// The nightly suite's baseline of a metric for a scenario (its first point), with the band
+/// its tolerance allows: `low = value - allowed`, `high = value + allowed`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TrendBaseline {
+    pub value: f64,
+    pub allowed: f64,
+    pub low: f64,
+    pub high: f64,
+    /// The tolerance as the suite's report writes it, e.g. `±max(3, 15%) = ±3`.
+    pub tolerance: String,
 }
 
 /// One metric of a scenario across its finished runs, oldest first, and the metric names its runs recorded.
@@ -397,4 +444,8 @@ pub struct Trends {
     pub metric: Option<String>,
     pub metrics: Vec<String>,
     pub points: Vec<TrendPoint>,
+    /// The configured nightly suite's baseline of this metric for this scenario, when the
+    /// server has a suite (`[schedule]`) whose baseline holds one.
+    #[serde(default)]
+    pub baseline: Option<TrendBaseline>,
 }

@@ -61,6 +61,7 @@ fn with_analysis(item: ControllerItem, a: Result<Value, model::Error>, vehicle: 
 fn preset_item(name: &str, c: &Controller) -> ControllerItem {
     ControllerItem {
         name: name.to_string(),
+        display_name: c.name.clone(),
         hash: c.content_hash(),
         description: c.description.clone(),
         origin: Origin::Preset,

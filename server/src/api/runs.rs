@@ -169,8 +169,9 @@ pub(super) async fn mcap(
         .into_response())
 }
 
-/// Chosen channels as CSV: `channels=/state.theta_deg,/surfaces` (a topic alone means all
-/// its fields; default `/state`, or the main sample topic), one row per log time, first column `t_s`.
+/// Chosen channels as CSV: `channels=/sample.theta_deg,/prediction` (a topic alone means all
+/// its fields; default: every sample field with its predicted value beside it), one row per
+/// log time, first column `t_s`.
 #[utoipa::path(get, path = "/api/v1/runs/{id}/csv", operation_id = "runs_csv", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), CsvQuery), responses((status = 200, description = "chosen channels as CSV", content_type = "text/csv"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn csv(
     State(app): State<App>,
@@ -192,8 +193,26 @@ pub(super) async fn csv(
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response())
 }
 
-/// `/state` when recorded, else the first topic that is not the event log or the prediction.
+/// The samples with the prediction beside them (each predicted field right after the
+/// measured one of the same name) when both are recorded; else `/state` when recorded, else
+/// the first topic that is not the event log or the prediction.
 fn default_channel(rec: &record::Recording) -> String {
+    let (sample, prediction) = (&record::SAMPLE, &record::PREDICTION);
+    if rec.channels.contains_key(sample.topic) && rec.channels.contains_key(prediction.topic) {
+        // Only fields the recording has (an older recording may lack a newer field).
+        let has = |topic: &str, name: &str| {
+            rec.topic(topic).first().is_none_or(|m| m.value.get(name).is_some())
+        };
+        let predicted = |name: &str| name != "t_s" && prediction.fields.iter().any(|f| f.name == name);
+        let mut spec = Vec::new();
+        for f in sample.fields.iter().filter(|f| has(sample.topic, f.name)) {
+            spec.push(format!("{}.{}", sample.topic, f.name));
+            if predicted(f.name) && has(prediction.topic, f.name) {
+                spec.push(format!("{}.{}", prediction.topic, f.name));
+            }
+        }
+        return spec.join(",");
+    }
     if rec.channels.contains_key("/state") {
         return "/state".into();
     }

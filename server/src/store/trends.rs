@@ -40,6 +40,26 @@ impl Store {
         .await?)
     }
 
+    /// The whole-run checks on `metric` of the finished runs of scenario `name`: (run id,
+    /// bound text such as `< 20`). A check's name starts with its metric and a space, and a
+    /// check scoped to a segment says ` in segment ` (its bound is not the run's).
+    pub async fn trend_bounds(&self, scenario: &str, metric: &str) -> StoreResult<Vec<(i64, String)>> {
+        let rows = sqlx::query(
+            "SELECT c.run_id AS run_id, c.bound AS bound FROM checks c JOIN runs r ON r.id = c.run_id \
+             JOIN scenario_versions v ON v.id = r.scenario_version_id \
+             JOIN scenarios s ON s.id = v.scenario_id \
+             WHERE s.name = $1 AND r.finished_at IS NOT NULL AND c.kind = 'metric' \
+             AND substr(c.name, 1, length($2) + 1) = $3 AND c.name NOT LIKE '% in segment %' \
+             ORDER BY c.run_id, c.position",
+        )
+        .bind(scenario)
+        .bind(metric)
+        .bind(format!("{metric} "))
+        .fetch_all(&self.reader)
+        .await?;
+        rows.iter().map(|r| Ok((r.try_get("run_id")?, r.try_get("bound")?))).collect()
+    }
+
     /// The metric names recorded by any run of scenario `name`, sorted.
     pub async fn trend_metrics(&self, scenario: &str) -> StoreResult<Vec<String>> {
         Ok(sqlx::query_scalar(
