@@ -7,6 +7,10 @@
 //   HSSV_TOKEN      operator token (empty: the server runs --no-auth)
 //   VIEWER_TOKEN    viewer token (required: the server runs with auth on)
 // Every wait is on a selector or a condition with a deadline; nothing sleeps and hopes.
+// Besides the workflow it checks the pages as a control-room screen: linked cursor and zoom,
+// latest values in the legends, the CSV with the prediction, the editor's keyboard release,
+// a sane trend axis for one point, an h1 and no sideways scroll on every page at 390×844;
+// every page is kept as a screenshot at 1440×900 and 390×844.
 
 import { chromium } from 'playwright-core';
 import { readFileSync, mkdirSync } from 'node:fs';
@@ -34,10 +38,24 @@ const shot = async (page, name) => {
   console.log(`screenshot ${path}`);
 };
 
+/** The pages' headings and sideways overflow, measured in the page. */
+const layout = (page) => page.evaluate(() => ({
+  h1: document.querySelectorAll('main h1, #login:not([hidden]) h1').length,
+  scroll: document.documentElement.scrollWidth, width: document.documentElement.clientWidth,
+}));
+
+/** The x value a chart's legend shows (its first row). */
+const legendX = (page, id) => page.$eval(`[data-testid=${id}] .u-legend .u-series:first-child .u-value`, (e) => e.textContent);
+/** The end of a run's x range (its last sample time). */
+const overlayEnd = (range) => range[1];
+const xRange = (page, id) => page.$eval(`[data-testid=${id}]`, (e) => [Number(e.dataset.xMin), Number(e.dataset.xMax)]);
+
 async function open(tok, name) {
   const ctx = await browser.newContext({ viewport: { width: 1600, height: 1000 }, acceptDownloads: true });
   const page = await ctx.newPage();
   page.setDefaultTimeout(30000);
+  // A confirmation the page asks natively (abort) is answered yes, with a reason.
+  page.on('dialog', (d) => d.accept(d.type() === 'prompt' ? 'browser test' : undefined));
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
   // HTTP problems the pages handle (404 /me before auth, 422 of an invalid script) log
   // "Failed to load resource"; anything else logged as an error is a fault.
@@ -99,6 +117,30 @@ try {
   const events = await page.$$eval('[data-testid=timeline] tbody tr', (r) => r.length);
   assert.ok(events >= 4, `timeline rows ${events}`);
   await shot(page, 'scenarios');
+
+  step('the editor: Tab indents, Escape then Tab leaves it, with a focus ring');
+  const editor = '[data-testid=editor]';
+  await page.focus(editor);
+  await page.$eval(editor, (e) => e.setSelectionRange(0, 0));
+  await page.keyboard.press('Tab');
+  assert.ok((await page.$eval(editor, (e) => e.value)).startsWith('    '), 'Tab indents');
+  assert.equal(await page.evaluate(() => document.activeElement.dataset.testid), 'editor', 'Tab alone stays in the editor');
+  const ring = await page.$eval('.editor', (e) => getComputedStyle(e).outlineStyle + ' ' + getComputedStyle(e).outlineWidth);
+  assert.match(ring, /^solid [1-9]/, `focus ring ${ring}`);
+  await page.keyboard.press('Escape');
+  await page.keyboard.press('Tab');
+  const left = await page.evaluate(() => document.activeElement && (document.activeElement.dataset.testid || document.activeElement.tagName));
+  assert.notEqual(left, 'editor', 'Escape then Tab leaves the editor');
+  console.log(`after Escape, Tab moved to ${left}`);
+
+  step('a failed validation clears the old plan preview');
+  await setScript(page, `${short}\nno_such_call(1);\n`);
+  await page.click('[data-testid=validate]');
+  await page.waitForSelector('[data-testid=script-error]');
+  assert.equal(await page.$('[data-testid=plan-preview] canvas'), null, 'the old preview is gone with the error');
+  await setScript(page, short);
+  await page.click('[data-testid=validate]');
+  await page.waitForSelector('[data-testid=plan-preview] canvas');
   await page.check('[data-testid=realtime]');
   await page.click('[data-testid=submit]');
   await page.waitForURL(/#\/live\/\d+$/);
@@ -143,6 +185,37 @@ try {
   assert.ok(checks >= 3, `check rows ${checks}`);
   assert.match(await page.textContent('[data-testid=controller-hash]'), /:/);
   await shot(page, 'run');
+
+  step('the run detail\'s plots are linked: one cursor, one zoom, latest values off the plot');
+  const runEnd = overlayEnd(await xRange(page, 'fig-pitch'));
+  assert.equal(Number(await legendX(page, 'fig-rate')), runEnd, 'off the plot, the legend shows the latest sample');
+  const over = await (await page.$('[data-testid=fig-pitch] .u-over')).boundingBox();
+  await page.mouse.move(over.x + over.width * 0.3, over.y + over.height / 2);
+  await page.waitForFunction(() => document.querySelector('[data-testid=fig-rate]').dataset.hover === 'true');
+  const hovered = await legendX(page, 'fig-pitch');
+  for (const other of ['fig-rate', 'fig-cavitator', 'fig-fin']) {
+    assert.equal(await legendX(page, other), hovered, `a hover on Fig. 13 sets ${other}'s legend`);
+  }
+  assert.ok(Number(hovered) < runEnd * 0.5, `hovered at ${hovered} s of ${runEnd} s`);
+  await page.mouse.move(over.x + over.width * 0.2, over.y + over.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(over.x + over.width * 0.5, over.y + over.height / 2, { steps: 5 });
+  await page.mouse.up();
+  await page.waitForFunction((end) => {
+    const x = (id) => document.querySelector(`[data-testid=${id}]`).dataset.xMax;
+    return Number(x('fig-pitch')) < end && x('fig-fin') === x('fig-pitch');
+  }, runEnd);
+  const zoomed = await xRange(page, 'fig-pitch');
+  assert.ok(zoomed[0] > 0 && zoomed[1] < runEnd * 0.75, `zoomed to ${zoomed}`);
+  for (const other of ['fig-rate', 'fig-cavitator', 'fig-fin']) {
+    assert.deepEqual(await xRange(page, other), zoomed, `a zoom on Fig. 13 zooms ${other}`);
+  }
+  await shot(page, 'run-zoomed');
+  await page.dblclick('[data-testid=fig-rate] .u-over');
+  await page.waitForFunction((end) => Number(document.querySelector('[data-testid=fig-pitch]').dataset.xMax) === end, runEnd);
+  await page.mouse.move(2, 2);
+  const marks = await page.$$eval('[data-testid=run-figures] [data-testid=chart-summary]', (t) => t.length);
+  assert.equal(marks, 4, 'each chart has its summary table');
   for (const [name, size] of [['run-laptop', { width: 1366, height: 768 }], ['run-wall', { width: 3840, height: 2160 }]]) {
     const canvasWidth = () => document.querySelector('[data-testid=fig-pitch] canvas').getBoundingClientRect().width;
     const before = await page.evaluate(canvasWidth);
@@ -161,11 +234,26 @@ try {
   assert.deepEqual([...magic], [0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a], `magic ${magic.toString('hex')}`);
   console.log(`mcap ${mcapPath} (${readFileSync(mcapPath).length} bytes)`);
 
+  step('the CSV has the prediction beside the measured samples');
+  const [csvDl] = await Promise.all([page.waitForEvent('download'), page.click('[data-testid=download-csv]')]);
+  const csvPath = join(out, `run-${runId}.csv`);
+  await csvDl.saveAs(csvPath);
+  const csvLines = readFileSync(csvPath, 'utf8').trim().split('\n');
+  const header = csvLines[0].split(',');
+  for (const f of ['theta_deg', 'q_deg_s', 'cav_deg', 'cav_n', 'fin_n']) {
+    const i = header.indexOf(`/sample.${f}`);
+    assert.ok(i > 0 && header[i + 1] === `/prediction.${f}`, `prediction of ${f} beside it: ${csvLines[0]}`);
+  }
+  assert.ok(csvLines.length > 1000, `${csvLines.length} CSV lines`);
+  const mid = csvLines[Math.floor(csvLines.length / 2)].split(',');
+  const pTheta = Number(mid[header.indexOf('/prediction.theta_deg')]);
+  assert.ok(Number.isFinite(pTheta) && mid[header.indexOf('/prediction.theta_deg')] !== '', `a predicted θ mid-run: ${mid.join(',')}`);
+
   step('two runs compared on one plot');
   const second = await page.evaluate(async (src) => {
     const tok = localStorage.getItem('hssv.token');
     const h = { 'content-type': 'application/json', ...(tok ? { authorization: `Bearer ${tok}` } : {}) };
-    const r = await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify({ source: src, name: 'paper-fig12-short', overrides: { seed: 2 } }) });
+    const r = await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify({ source: `set("controller.outer_kp", 2.5);\n${src}`, name: 'paper-fig12-short', overrides: { seed: 2 } }) });
     return (await r.json()).runs[0].id;
   }, short);
   await page.goto(`${url}/#/runs/${second}`);
@@ -177,9 +265,23 @@ try {
     await page.reload();
     await page.waitForSelector('[data-testid=run-figures][data-ready=true], [data-testid=no-recording]');
   }
+  step('the run detail shows every setting with where it came from');
+  const settings = await page.$$eval('[data-testid=setting]', (r) => Object.fromEntries(r.map((x) => [x.dataset.name, x.textContent])));
+  assert.match(settings['controller.outer_kp'] || '', /2\.5the script/, JSON.stringify(settings));
+  assert.match(settings.seed || '', /2override/, JSON.stringify(settings));
   await page.goto(`${url}/#/compare/${runId},${second}`);
   await page.waitForSelector('[data-testid=compare-figures][data-ready=true]');
-  assert.match(await page.textContent('[data-testid=compare-theta_deg]'), new RegExp(`run ${runId}.*run ${second}`, 's'));
+  const compareLegend = await page.textContent('[data-testid=compare-theta_deg]');
+  assert.match(compareLegend, new RegExp(`run ${runId}.*run ${second}`, 's'));
+  assert.match(compareLegend, new RegExp(`run ${second} \\(controller\\.outer_kp=2\\.5, seed=2\\)`), compareLegend);
+  const compared = await page.$$eval('[data-testid=compare-setting]', (c) => c.map((x) => x.textContent));
+  assert.deepEqual(compared, ['—', '1', '2.5', '2'], `settings in the compare table: ${compared}`);
+  step('the compare plots are linked too');
+  const cover = await (await page.$('[data-testid=compare-theta_deg] .u-over')).boundingBox();
+  await page.mouse.move(cover.x + cover.width * 0.4, cover.y + cover.height / 2);
+  await page.waitForFunction(() => document.querySelector('[data-testid=compare-fin_n]').dataset.hover === 'true');
+  assert.equal(await legendX(page, 'compare-fin_n'), await legendX(page, 'compare-theta_deg'));
+  await page.mouse.move(2, 2);
   await shot(page, 'compare');
 
   step('the abort button stops a real-time run and the banner says so');
@@ -248,12 +350,94 @@ try {
   assert.ok(bars.length > 5 && bars.every((n) => n >= 1 && n <= 2), `histogram bars ${bars}`);
   await shot(page, 'campaign');
 
+  step('the suite scenario\'s trend: its bound and the suite baseline with its band');
+  await page.goto(`${url}/#/trends?scenario=step&metric=overshoot_pct_max`);
+  await page.waitForSelector('[data-testid=trend-plot] canvas');
+  const key = await page.textContent('[data-testid=trend-plot] [data-testid=chart-key]');
+  assert.match(key, /bound: overshoot_pct_max < 200 %/, key);
+  assert.match(key, /suite baseline [\d.]+ %, band ±/, key);
+  const stepRows = await page.$$eval('[data-testid=trend-points] tbody tr', (r) => r.length);
+  assert.equal(stepRows, 2, 'the two nights ran the step scenario on this server');
+  await shot(page, 'trends-suite');
+
+  step('a trend of one point has a sane axis, and its failed run is marked');
+  const lonely = await page.evaluate(async (src) => {
+    const tok = localStorage.getItem('hssv.token');
+    const h = { 'content-type': 'application/json', ...(tok ? { authorization: `Bearer ${tok}` } : {}) };
+    const body = { source: `${src}\nexpect("overshoot_pct_max", "<", 0.001);`, name: 'one-point', record: 'none' };
+    return (await (await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify(body) })).json()).runs[0].id;
+  }, short);
+  const oneDeadline = Date.now() + 60000;
+  await page.goto(`${url}/#/trends?scenario=one-point&metric=overshoot_pct_max`);
+  // The run may still be flying: reload the page until its point is there.
+  for (;;) {
+    await page.waitForSelector('[data-testid=trend-plot] canvas, main p.muted');
+    if (await page.$('[data-testid=trend-plot] canvas')) break;
+    assert.ok(Date.now() < oneDeadline, `run ${lonely} never finished`);
+    await page.reload();
+  }
+  const axis = await page.$eval('[data-testid=trend-plot]', (e) => ({ ...e.dataset }));
+  const trend = await page.evaluate(async () => {
+    const tok = localStorage.getItem('hssv.token');
+    const r = await fetch('/api/v1/trends?scenario=one-point&metric=overshoot_pct_max', { headers: tok ? { authorization: `Bearer ${tok}` } : {} });
+    return r.json();
+  });
+  assert.equal(trend.points.length, 1, JSON.stringify(trend));
+  const [pt] = trend.points;
+  const span = Number(axis.xMax) - Number(axis.xMin);
+  assert.ok(span > 0 && span <= 2 * 3600, `one point spans ${span} s of time axis, not years: ${JSON.stringify(axis)}`);
+  const t0 = Date.parse(pt.t) / 1000;
+  assert.ok(Number(axis.xMin) < t0 && t0 < Number(axis.xMax), `the point's time inside the axis: ${JSON.stringify(axis)}`);
+  // The value axis holds the value and the bounds drawn, with a margin, and no more.
+  const ys = [pt.value, ...pt.bounds.map((b) => b.value)];
+  const lo = Math.min(...ys), hi = Math.max(...ys);
+  assert.ok(Number(axis.yMin) < pt.value && pt.value < Number(axis.yMax), `the value ${pt.value} inside ${axis.yMin}..${axis.yMax}`);
+  assert.ok(Number(axis.yMax) - Number(axis.yMin) <= 1.2 * (hi - lo) + 0.2 * Math.abs(pt.value) + 1e-6,
+    `a value axis of ${axis.yMin}..${axis.yMax} for ${ys}`);
+  assert.equal(pt.verdict, 'fail', JSON.stringify(pt));
+  assert.ok(await page.$('[data-testid=trend-points] tbody tr.failed'), 'the failed run is red in the table');
+  const failedSeries = await page.$eval('[data-testid=trend-plot] table.chart-summary', (t) => [...t.querySelectorAll('tr')].find((r) => /failed runs/.test(r.textContent)).children[1].textContent);
+  assert.equal(failedSeries, '1', 'the failed run is drawn as a failed-run mark');
+  await shot(page, 'trends-one-point');
+
+  step('every page: an h1, no sideways scroll at 390×844, screenshots at 1440×900 and 390×844');
+  const screens = [
+    ['live', `#/live/${runId}`, '[data-testid=live-title]'],
+    ['runs', '#/runs', '[data-testid=runs-table]'],
+    ['run', `#/runs/${runId}`, '[data-testid=run-figures][data-ready=true]'],
+    ['compare', `#/compare/${runId},${second}`, '[data-testid=compare-figures][data-ready=true]'],
+    ['scenarios', '#/scenarios', '[data-testid=editor]'],
+    ['controllers', '#/controllers', '[data-testid=loop-plots][data-ready=true]'],
+    ['trends', '#/trends?scenario=step&metric=overshoot_pct_max', '[data-testid=suites]'],
+    ['campaign', `#/campaigns/${campaignId}`, '[data-testid=campaign-metrics]'],
+    ['help', '#/help', 'main h1'],
+  ];
+  for (const [w, hgt] of [[1440, 900], [390, 844]]) {
+    await page.setViewportSize({ width: w, height: hgt });
+    for (const [name, hash, ready] of screens) {
+      await page.goto(`${url}/${hash}`);
+      await page.waitForSelector(ready);
+      // The charts take their new width through a ResizeObserver: wait for it, with a deadline.
+      await page.waitForFunction(() => document.documentElement.scrollWidth <= document.documentElement.clientWidth, null, { timeout: 5000 }).catch(() => null);
+      const l = await layout(page);
+      if (w === 390) assert.ok(l.scroll <= l.width, `${name} scrolls sideways at 390 px: ${l.scroll} > ${l.width}`);
+      // The Live page's heading is live.js's own.
+      if (name !== 'live') assert.ok(l.h1 >= 1, `${name} has an h1`);
+      await shot(page, `${name}-${w}`);
+    }
+  }
+  if (process.env.HSSV_URL.startsWith('http://')) {
+    const help = await page.textContent('main');
+    assert.ok(help.includes(`curl -s -X POST ${url}/api/v1/validate`) && !help.includes('HOST:PORT'), 'the help shows this server\'s address');
+  }
+  await page.setViewportSize({ width: 1600, height: 1000 });
+
   step('a viewer sees no submit, abort or upload controls');
   assert.ok(viewerToken, 'VIEWER_TOKEN: the viewer checks need a server with auth on');
   const v = await open(viewerToken, 'viewer');
   assert.match(await v.textContent('[data-testid=role]'), /viewer/);
   await v.goto(`${url}/#/scenarios`);
-  await v.waitForSelector('[data-testid=validate]');
+  await v.waitForSelector('[data-testid=editor]');
   assert.equal(await v.$('[data-testid=submit]'), null, 'a viewer has no submit button');
   await v.goto(`${url}/#/live/${runId}`);
   await v.waitForFunction(() => /run \d+/.test(document.querySelector('[data-testid=live-title]').textContent));

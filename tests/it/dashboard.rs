@@ -40,10 +40,41 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     let a = run_id(&s.submit("trend-me", &src, json!({})).await);
     let b = run_id(&s.submit("trend-me", &src, json!({"overrides": {"seed": 7}})).await);
     let nl = run_id(&s.submit("trend-me", &src, json!({"backend": "nonlinear"})).await);
-    for id in [a, b, nl] {
+    let set_src = format!("set(\"controller.outer_kp\", 3.0);\n{SHORT}");
+    let scripted = run_id(&s.submit("settings", &set_src, json!({})).await);
+    let swept = s.submit("settings", &format!("{SHORT}\nsweep(\"controller.outer_kp\", [1.5, 2.5]);"), json!({})).await;
+    let swept = swept["runs"][1]["id"].as_i64().unwrap();
+    for id in [a, b, nl, scripted, swept] {
         let r = s.wait_final(id, WAIT).await;
         assert_eq!(r["status"], "done", "{r}");
     }
+
+    // Every setting of a run with where it came from: the script, an override, a sweep point.
+    let setting = |r: &Value, name: &str| {
+        r["settings"].as_array().unwrap().iter().find(|x| x["name"] == name).cloned().unwrap_or(Value::Null)
+    };
+    let rb = s.get(&format!("/api/v1/runs/{b}")).await.json().unwrap();
+    assert_eq!(setting(&rb, "seed"), json!({"name": "seed", "value": 7, "source": "override"}), "{rb}");
+    let rs = s.get(&format!("/api/v1/runs/{scripted}")).await.json().unwrap();
+    assert_eq!(setting(&rs, "controller.outer_kp")["value"], 3.0, "{rs}");
+    assert_eq!(setting(&rs, "controller.outer_kp")["source"], "script", "{rs}");
+    assert_eq!(setting(&rs, "seed")["source"], "script", "{rs}");
+    let rw = s.get(&format!("/api/v1/runs/{swept}")).await.json().unwrap();
+    assert_eq!(setting(&rw, "controller.outer_kp"), json!({"name": "controller.outer_kp", "value": 2.5, "source": "sweep"}), "{rw}");
+
+    // The CSV by default: every sample field, each predicted one right beside its measured one.
+    let csv = s.get(&format!("/api/v1/runs/{a}/csv")).await;
+    assert_eq!(csv.status, 200, "{}", csv.text());
+    let text = csv.text();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    for f in ["theta_deg", "q_deg_s", "cav_deg", "cav_n", "fin_n"] {
+        let i = header.iter().position(|h| *h == format!("/sample.{f}")).unwrap_or_else(|| panic!("{header:?}"));
+        assert_eq!(header[i + 1], format!("/prediction.{f}"), "{header:?}");
+    }
+    assert!(!header.contains(&"/prediction.t_s"), "one time column: {header:?}");
+    let row: Vec<&str> = text.lines().nth(150).unwrap().split(',').collect();
+    let p = header.iter().position(|h| *h == "/prediction.theta_deg").unwrap();
+    assert!(row[p].parse::<f64>().is_ok_and(f64::is_finite), "predicted θ in row 150: {row:?}");
 
     // Series: 1.5 s decimated to 20 Hz is 30 or 31 samples, with the prediction beside them.
     let series = s.get(&format!("/api/v1/runs/{a}/series?rate_hz=20")).await.json().unwrap();
@@ -79,6 +110,12 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     let pa = pts.iter().find(|p| p["run_id"] == a).unwrap();
     assert_eq!(pa["value"], run_a["metrics"]["tracking_rms_deg"]);
     assert_eq!(pa["verdict"], "pass");
+    assert_eq!(pa["bounds"], json!([]), "no check on tracking_rms_deg: {pa}");
+    assert_eq!(tr["baseline"], Value::Null, "a server without a suite has no baseline: {tr}");
+    let over = s.get("/api/v1/trends?scenario=trend-me&metric=overshoot_pct_max").await.json().unwrap();
+    for p in over["points"].as_array().unwrap() {
+        assert_eq!(p["bounds"], json!([{"op": "<", "value": 50.0}]), "each run's own bound: {p}");
+    }
     assert!(tr["metrics"].as_array().unwrap().iter().any(|m| m == "overshoot_pct_max"), "{tr}");
     let none = s.get("/api/v1/trends?scenario=nobody&metric=tracking_rms_deg").await.json().unwrap();
     assert_eq!(none["points"], json!([]));
@@ -101,6 +138,10 @@ async fn the_dashboard_endpoints_serve_plot_data_and_the_page_its_files() {
     assert_eq!(specs.len(), 3, "{specs:?}");
     assert!(an["report"]["outer"]["phase_margin_deg"].is_number(), "{}", an["report"]);
     assert_problem(&s.get("/api/v1/controllers/nobody/analysis").await, 404, "not_found");
+    // One display name: the controllers list names a preset as its analysis does.
+    let list = s.get("/api/v1/controllers").await.json().unwrap();
+    let reference = list["controllers"].as_array().unwrap().iter().find(|c| c["name"] == "reference").unwrap();
+    assert_eq!(reference["display_name"], an["controller"], "{reference}");
     assert_problem(&s.get("/api/v1/controllers/reference/analysis?points=1").await, 400, "invalid_request");
     assert_problem(&s.get("/api/v1/controllers/reference/analysis?vehicle=x").await, 404, "not_found");
 }
@@ -178,7 +219,7 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         std::fs::read_to_string(&err).unwrap_or_default(),
         s.stderr()
     );
-    for page in [
+    let mut pages: Vec<String> = [
         "login",
         "scenarios-invalid",
         "scenarios",
@@ -186,15 +227,27 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
         "live-aborted",
         "runs",
         "run",
+        "run-zoomed",
         "compare",
         "controllers",
         "trends",
+        "trends-suite",
+        "trends-one-point",
         "viewer-live",
-    ] {
+    ]
+    .map(String::from)
+    .to_vec();
+    // Every page at the two screen sizes: a control-room display and a phone.
+    for page in ["live", "runs", "run", "compare", "scenarios", "controllers", "trends", "campaign", "help"] {
+        pages.extend(["1440", "390"].map(|w| format!("{page}-{w}")));
+    }
+    for page in pages {
         let png =
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
     }
+    let csv = std::fs::read_dir(&out).unwrap().filter_map(Result::ok).find(|e| e.path().extension() == Some("csv".as_ref()));
+    assert!(csv.is_some(), "the downloaded CSV is kept beside the screenshots");
 }
 
 /// `hssv` with `args` and the token in `HSSV_TOKEN`; its exit code and output.
@@ -203,25 +256,33 @@ fn hssv(args: &[&str], token: &str) -> (Option<i32>, String) {
     (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
 }
 
-/// Two nightly suites stored through `hssv regress --server`: one passing, then one where a
-/// tripled outer gain moves `overshoot_pct_max` past its baseline (for the Trends page).
-fn store_suites(s: &Server, token: &str) {
-    let dir = s.data.parent().unwrap().join("suite");
+/// The suite folder `dir/suite` (one step scenario) with its baseline, written by
+/// `hssv regress --update-baseline` on this machine: the server's `[schedule]` suite, so its
+/// Trends page draws the baseline and its band.
+fn write_suite(dir: &Path, token: &str) -> PathBuf {
+    let dir = dir.join("suite");
     std::fs::create_dir_all(&dir).unwrap();
-    let step = "describe(\"one 5° step and back\");\nsettle(1.0);\npitch_to(deg(5.0));  hold(2.0);\n\
-                pitch_to(deg(0.0));  hold(1.0);\nexpect(\"overshoot_pct_max\", \"<\", 200.0);\n";
-    std::fs::write(dir.join("step.rhai"), step).unwrap();
+    std::fs::write(dir.join("step.rhai"), SUITE_STEP).unwrap();
     std::fs::write(
         dir.join("baseline.json"),
         r#"{"format": "hssv-regression-baseline", "version": 1, "scenarios": {}}"#,
     )
     .unwrap();
-    let d = dir.to_str().unwrap();
-    let (code, out) = hssv(&["regress", d, "--update-baseline"], token);
+    let (code, out) = hssv(&["regress", dir.to_str().unwrap(), "--update-baseline"], token);
     assert_eq!(code, Some(0), "{out}");
+    dir
+}
+
+const SUITE_STEP: &str = "describe(\"one 5° step and back\");\nsettle(1.0);\npitch_to(deg(5.0));  hold(2.0);\n\
+                          pitch_to(deg(0.0));  hold(1.0);\nexpect(\"overshoot_pct_max\", \"<\", 200.0);\n";
+
+/// Two nightly suites stored through `hssv regress --server`: one passing, then one where a
+/// tripled outer gain moves `overshoot_pct_max` past its baseline (for the Trends page).
+fn store_suites(s: &Server, dir: &Path, token: &str) {
+    let d = dir.to_str().unwrap();
     let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
     assert_eq!(code, Some(0), "{out}");
-    let worse = step.replace("settle(1.0);", "set(\"controller.outer_kp\", 6.0);\nsettle(1.0);");
+    let worse = SUITE_STEP.replace("settle(1.0);", "set(\"controller.outer_kp\", 6.0);\nsettle(1.0);");
     std::fs::write(dir.join("step.rhai"), worse).unwrap();
     let (code, out) = hssv(&["regress", d, "--server", &s.url], token);
     assert_eq!(code, Some(1), "{out}");
@@ -229,11 +290,21 @@ fn store_suites(s: &Server, token: &str) {
 
 server_support::both! {
 /// With auth on: the operator signs in with its token; a viewer's token shows no controls.
+/// The server keeps a `[schedule]` suite (on the test clock, so it never fires by itself)
+/// whose baseline the Trends page draws.
 #[test]
 fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
-    let (s, operator) = Server::start_auth("dashboard_browser");
+    let dir = server_support::fresh_dir("dashboard_browser");
+    let suite = write_suite(&dir, "");
+    let cfg = [
+        "test_clock = true".to_string(),
+        "[schedule]".into(),
+        "cron = \"0 2 * * *\"".into(),
+        format!("suite = {:?}", suite.to_str().unwrap()),
+    ];
+    let (s, operator) = Server::start_auth_in(&dir, &cfg.iter().map(String::as_str).collect::<Vec<_>>());
     let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
-    store_suites(&s, &operator);
+    store_suites(&s, &suite, &operator);
     run_browser(&s, &operator, &viewer);
 }
 }

@@ -28,11 +28,12 @@ export function badge(run) {
   return h('span', { class: `badge ${v}`, 'data-testid': 'verdict' }, v);
 }
 
-/** A table from header names and rows of cells (cells are nodes or text). */
+/** A table from header names and rows of cells (cells are nodes or text), in a box that
+ *  scrolls sideways on a narrow screen so the page itself never does. */
 export function table(headers, rows, attrs = {}) {
-  return h('table', attrs,
+  return h('div', { class: 'scroll' }, h('table', attrs,
     h('thead', {}, h('tr', {}, headers.map((x) => h('th', {}, x)))),
-    h('tbody', {}, rows.map((r) => (r instanceof Node ? r : h('tr', {}, r.map((c) => h('td', {}, c)))))));
+    h('tbody', {}, rows.map((r) => (r instanceof Node ? r : h('tr', {}, r.map((c) => h('td', {}, c))))))));
 }
 
 /** An error message in place of a page's content. */

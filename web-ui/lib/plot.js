@@ -154,7 +154,8 @@ function levelsKey(levels, bands) {
 }
 
 /** Keeps the legend on the latest sample while the cursor is off the plot, and records the
- *  x range on the element (`data-x-min`, `data-x-max`) for whoever reads the page. */
+ *  ranges on the element (`data-x-min`, `data-x-max`, `data-y-min`, `data-y-max`) and whether
+ *  the cursor is on it (`data-hover`) for whoever reads the page. */
 function legendPlugin(el) {
   const latest = (u) => {
     const xs = u.data[0] || [];
@@ -170,9 +171,8 @@ function legendPlugin(el) {
         if (off && latest(u) !== null) u.setLegend({ idx: latest(u) }, false);
       }],
       setScale: [(u, key) => {
-        if (key !== 'x') return;
-        el.dataset.xMin = String(u.scales.x.min);
-        el.dataset.xMax = String(u.scales.x.max);
+        if (key === 'x') { el.dataset.xMin = String(u.scales.x.min); el.dataset.xMax = String(u.scales.x.max); }
+        if (key === 'y') { el.dataset.yMin = String(u.scales.y.min); el.dataset.yMax = String(u.scales.y.max); }
       }],
     },
   };
@@ -225,7 +225,10 @@ function summaryTable(spec, data) {
   d.className = 'chart-text';
   const sum = document.createElement('summary');
   sum.textContent = 'table of this chart';
-  d.append(sum, t);
+  const box = document.createElement('div');
+  box.className = 'scroll';
+  box.append(t);
+  d.append(sum, box);
   return d;
 }
 
@@ -249,7 +252,14 @@ export function chart(el, spec, data) {
   if (spec.x && spec.x.log) {
     scales.x.distr = 3;
   } else {
-    scales.x.range = (u, min, max) => (min === max || !Number.isFinite(min) ? saneRange(min, max, { time }) : [min, max]);
+    // One instant (or none) would get uPlot's default span (years of a time axis): give it
+    // a sane one instead; otherwise the data's own range, and any zoom, as asked.
+    const xs = finite(data[0]);
+    const lo = xs.length ? Math.min(...xs) : NaN, hi = xs.length ? Math.max(...xs) : NaN;
+    if (!(hi > lo)) {
+      const fixed = saneRange(lo, hi, { time });
+      scales.x.range = () => fixed;
+    }
   }
   if (spec.y && spec.y.range) scales.y = { range: spec.y.range };
   else {

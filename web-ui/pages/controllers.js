@@ -12,7 +12,7 @@ const dB = (x) => (x > 0 ? 20 * Math.log10(x) : null);
 /** One display name for a controller everywhere on the page: its own name and its version
  *  (the first 12 characters of its content hash). */
 export function displayName(name, hash) {
-  return hash ? `${name} @ ${hash.replace(/^sha256:/, '').slice(0, 12)}` : name;
+  return hash ? `${name} @ ${hash.replace(/^[a-z0-9]+:/, '').slice(0, 12)}` : name;
 }
 
 const TWO_PI = 2 * Math.PI;
@@ -26,12 +26,12 @@ function marginsTable(rep) {
     hzOf(loop.gain_margin_rad_s), loop.phase_margin_deg !== null ? fmt(loop.phase_margin_deg, 1) : '∞', hzOf(loop.phase_margin_rad_s)];
   const i = rep.inner;
   return [
-    h('div', { class: 'scroll' }, table(['loop', 'stable', 'gain margin', 'at [Hz] (rad/s)', 'phase margin [deg]', 'at [Hz] (rad/s)'],
-      [row('pitch rate (inner)', rep.inner), row('pitch (outer, broken at θ)', rep.outer)], { 'data-testid': 'margins' })),
-    h('div', { class: 'scroll' }, table(['figure (inner loop)', 'value'], [
+    table(['loop', 'stable', 'gain margin', 'at [Hz] (rad/s)', 'phase margin [deg]', 'at [Hz] (rad/s)'],
+      [row('pitch rate (inner)', rep.inner), row('pitch (outer, broken at θ)', rep.outer)], { 'data-testid': 'margins' }),
+    table(['figure (inner loop)', 'value'], [
       ['peak |S|', `${fmt(i.sensitivity_peak, 3)} (${fmt(dB(i.sensitivity_peak), 2)} dB)`], ['|S| at 0.01 rad/s (0.0016 Hz)', fmt(i.sensitivity_low, 4)],
       ['|S| first reaches 1 at [Hz] (rad/s)', hzOf(Number.isFinite(i.sensitivity_crossing_hz) ? i.sensitivity_crossing_hz * TWO_PI : null)], ['max |T| above 6 Hz', fmt(i.complementary_max_above_6hz, 3)],
-      ['sample time [s] / delay [s] (samples)', `${rep.sample_time_s} / ${rep.delay_s} (${rep.delay_samples})`]])),
+      ['sample time [s] / delay [s] (samples)', `${rep.sample_time_s} / ${rep.delay_s} (${rep.delay_samples})`]]),
   ];
 }
 
@@ -77,7 +77,7 @@ function versionsPanel(list) {
     v.failed_suite_id ? h('span', { class: 'error' }, `suite ${v.failed_suite_id} failed`) : '',
     v.missing || 'may fly the rig']);
   return h('div', { class: 'panel', 'data-testid': 'controller-versions' }, h('h2', {}, 'Versions and promotion'),
-    h('div', { class: 'scroll' }, table(['version', 'state', 'origin', 'verified by', 'approved by', 'last failure', 'rig'], rows)));
+    table(['version', 'state', 'origin', 'verified by', 'approved by', 'last failure', 'rig'], rows));
 }
 
 function designPlots(box, d) {
@@ -109,9 +109,9 @@ function designPanel() {
       out.replaceChildren(
         h('p', {}, 'Stored ', h('a', { href: `#/controllers/${encodeURIComponent(d.controller.hash)}` }, h('code', {}, d.controller.id)), ' as ', stateBadge(d.controller),
           ` — γ = ${fmt(s.gamma, 4)} (controller at ${fmt(s.controller_gamma, 4)}), order ${s.controller_order}`),
-        h('div', { class: 'scroll' }, table(['inner GM', 'inner PM [deg]', 'outer GM', 'outer PM [deg]', 'peak |S|', 'overshoot [%]', 'rise [s]', 'gust pitch RMS [deg]'],
+        table(['inner GM', 'inner PM [deg]', 'outer GM', 'outer PM [deg]', 'peak |S|', 'overshoot [%]', 'rise [s]', 'gust pitch RMS [deg]'],
           [[fmt(m.inner_gain_margin, 2), fmt(m.inner_phase_margin_deg, 1), fmt(m.outer_gain_margin, 2), fmt(m.outer_phase_margin_deg, 1),
-            fmt(m.sensitivity_peak, 3), fmt(p.overshoot_pct, 1), fmt(p.rise_time_s, 3), fmt(p.gust_pitch_rms_deg, 3)]], { 'data-testid': 'design-figures' })));
+            fmt(m.sensitivity_peak, 3), fmt(p.overshoot_pct, 1), fmt(p.rise_time_s, 3), fmt(p.gust_pitch_rms_deg, 3)]], { 'data-testid': 'design-figures' }));
       designPlots(out, d);
     } catch (e) { out.replaceChildren(e instanceof SyntaxError ? h('p', { class: 'error' }, `weights: ${e.message}`) : problem(e)); }
   };
@@ -141,7 +141,7 @@ export async function render(main, { id }) {
       h('button', { class: 'primary', onclick: go, 'data-testid': 'upload-button' }, 'Upload'), ' ', msg);
   })() : null;
   const versions = await api('/api/v1/controller-versions');
-  main.append(h('h1', {}, 'Controllers'), h('div', { class: 'panel' }, h('div', { class: 'scroll' }, table(['name @ version', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' }))),
+  main.append(h('h1', {}, 'Controllers'), h('div', { class: 'panel' }, table(['name @ version', 'origin', 'content hash (version)', 'description', 'uploaded'], rows, { 'data-testid': 'controllers' })),
     versionsPanel(versions), upload, can('engineer') ? designPanel() : null, box);
   const chosen = id || (list.controllers[0] && list.controllers[0].name);
   if (chosen) await showAnalysis(box, chosen).catch((e) => box.replaceChildren(problem(e)));

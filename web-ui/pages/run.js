@@ -44,7 +44,7 @@ function settingsTable(r) {
     h('td', {}, h('code', {}, x.name)), h('td', { class: 'num' }, valueText(x.value)),
     h('td', {}, { script: 'the script', override: 'override at submission', sweep: 'sweep point' }[x.source] || x.source)));
   if (!rows.length) return h('span', { class: 'muted' }, 'none recorded');
-  return h('div', { class: 'scroll' }, table(['name', 'value', 'set by'], rows, { 'data-testid': 'run-settings' }));
+  return table(['name', 'value', 'set by'], rows, { 'data-testid': 'run-settings' });
 }
 
 function figures(grid, s, r) {
@@ -128,10 +128,10 @@ async function compare(main, ids) {
   const differ = names.filter((n) => new Set(runs.map((r) => valueOf(r, n))).size > 1 || runs.some((r) => (r.settings || []).some((x) => x.name === n && x.source === 'sweep')));
   const tag = (r) => (differ.length ? ` (${differ.map((n) => `${n}=${valueOf(r, n)}`).join(', ')})` : '');
   main.append(h('h1', {}, `Comparing runs ${ids.join(', ')}`));
-  main.append(h('div', { class: 'scroll' }, table(['run', 'scenario', 'controller', ...differ, 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
+  main.append(table(['run', 'scenario', 'controller', ...differ, 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
     runs.map((r, i) => [h('a', { href: `#/runs/${r.id}`, style: `color:${COLORS.palette[i % 7]}` }, `#${r.id}`), r.scenario.name, r.controller,
       ...differ.map((n) => h('code', { 'data-testid': 'compare-setting' }, valueOf(r, n))), badge(r),
-      fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' })));
+      fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' }));
   const grid = h('div', { class: 'charts', 'data-testid': 'compare-figures' });
   main.append(grid);
   const quantities = [

@@ -21,7 +21,7 @@ async function suites(box) {
     h('td', {}, (x.failures || []).map((f) => h('div', { class: 'error' },
       f.metric ? `${f.scenario}: ${f.metric} = ${fmt(f.measured, 4)} (baseline ${fmt(f.baseline, 4)}, bound ${f.bound ?? '—'})`
         : `${f.scenario}: ${f.message || f.kind}`)))));
-  box.append(h('div', { class: 'scroll' }, table(['suite', 'started', 'trigger', 'status', 'failed / total', 'what moved'], rows, { 'data-testid': 'suites' })));
+  box.append(table(['suite', 'started', 'trigger', 'status', 'failed / total', 'what moved'], rows, { 'data-testid': 'suites' }));
 }
 
 export async function render(main, query) {
