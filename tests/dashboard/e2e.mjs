@@ -355,7 +355,7 @@ try {
   await page.waitForSelector('[data-testid=trend-plot] canvas');
   const key = await page.textContent('[data-testid=trend-plot] [data-testid=chart-key]');
   assert.match(key, /bound: overshoot_pct_max < 200 %/, key);
-  assert.match(key, /suite baseline [\d.]+ %, band ±/, key);
+  assert.match(key, /suite baseline [\d.]+ %.*tolerance band ±/, key);
   const stepRows = await page.$$eval('[data-testid=trend-points] tbody tr', (r) => r.length);
   assert.equal(stepRows, 2, 'the two nights ran the step scenario on this server');
   await shot(page, 'trends-suite');

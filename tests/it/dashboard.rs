@@ -246,7 +246,10 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
     }
-    let csv = std::fs::read_dir(&out).unwrap().filter_map(Result::ok).find(|e| e.path().extension() == Some("csv".as_ref()));
+    let csv = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(Result::ok)
+        .find(|e| e.path().extension() == Some("csv".as_ref()));
     assert!(csv.is_some(), "the downloaded CSV is kept beside the screenshots");
 }
 

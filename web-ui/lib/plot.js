@@ -196,31 +196,40 @@ function linkPlugin(key) {
   };
 }
 
-/** The text alternative of a chart: for each series its unit-labelled first, last, min and max. */
-function summaryTable(spec, data) {
+/** The rows of a chart's text alternative: for each curve its point count, first, last, min
+ *  and max (the x row gives the span). */
+function summaryRows(spec, data) {
+  const xs = data[0] || [];
+  const xFmt = spec.x && spec.x.time ? (v) => (Number.isFinite(v) ? new Date(v * 1000).toLocaleString() : '') : tick;
+  const rows = [[(spec.x && spec.x.label) || 'time [s]', String(xs.length), xFmt(xs[0]), xFmt(xs[xs.length - 1]), '', '']];
+  spec.series.forEach((s, i) => {
+    const col = data[i + 1] || [];
+    const v = finite(col);
+    rows.push([s.label, String(v.length), tick(v[0]), tick(v[v.length - 1]),
+      v.length ? tick(v.reduce((a, b) => Math.min(a, b))) : '', v.length ? tick(v.reduce((a, b) => Math.max(a, b))) : '']);
+  });
+  return rows;
+}
+
+/** The text alternative of a chart: a table of its curves in a <details> under it, filled
+ *  when opened and kept current while open (a live chart's data moves). */
+function summaryTable(spec, u) {
   const cell = (tag, text) => { const c = document.createElement(tag); c.textContent = text; return c; };
   const t = document.createElement('table');
   t.className = 'chart-summary';
   t.dataset.testid = 'chart-summary';
-  const cap = document.createElement('caption');
-  cap.textContent = `${spec.title || 'chart'}: values of each curve`;
-  t.append(cap);
-  const head = document.createElement('tr');
-  for (const x of ['curve', 'points', 'first', 'last', 'min', 'max']) head.append(cell('th', x));
-  t.append(head);
-  const xs = data[0] || [];
-  const xFmt = spec.x && spec.x.time ? (v) => new Date(v * 1000).toLocaleString() : tick;
-  const xr = document.createElement('tr');
-  for (const x of [(spec.x && spec.x.label) || 'time [s]', String(xs.length), xFmt(xs[0]), xFmt(xs[xs.length - 1]), '', '']) xr.append(cell('td', x));
-  t.append(xr);
-  spec.series.forEach((s, i) => {
-    const col = data[i + 1] || [];
-    const v = finite(col);
-    const last = [...col].reverse().find((x) => x !== null && x !== undefined && Number.isFinite(x));
-    const r = document.createElement('tr');
-    for (const x of [s.label, String(v.length), tick(v[0]), tick(last), v.length ? tick(Math.min(...v)) : '', v.length ? tick(Math.max(...v)) : '']) r.append(cell('td', x));
-    t.append(r);
-  });
+  const fill = () => {
+    const cap = document.createElement('caption');
+    cap.textContent = `${spec.title || 'chart'}: values of each curve`;
+    const head = document.createElement('tr');
+    for (const x of ['curve', 'points', 'first', 'last', 'min', 'max']) head.append(cell('th', x));
+    t.replaceChildren(cap, head, ...summaryRows(spec, u.data).map((r) => {
+      const tr = document.createElement('tr');
+      for (const x of r) tr.append(cell('td', x));
+      return tr;
+    }));
+  };
+  fill();
   const d = document.createElement('details');
   d.className = 'chart-text';
   const sum = document.createElement('summary');
@@ -229,7 +238,8 @@ function summaryTable(spec, data) {
   box.className = 'scroll';
   box.append(t);
   d.append(sum, box);
-  return d;
+  d.addEventListener('toggle', () => { if (d.open) fill(); });
+  return { el: d, refresh: () => { if (d.open) fill(); } };
 }
 
 /** The width a chart may take inside `el` (the element's own, never wider than the window). */
@@ -290,11 +300,13 @@ export function chart(el, spec, data) {
     fill: s.fill,
     scale: s.scale || 'y',
     spanGaps: !s.gaps,
-    value: (u, v) => tick(v),
+    value: (u, v) => (v === null || v === undefined ? '—' : tick(v)),
     points: { show: !!s.points, size: s.points === true ? 6 : (s.points || 6), fill: paint(s.color), stroke: paint(s.color) },
     paths: s.step ? uPlot.paths.stepped({ align: 1 }) : (s.width === 0 ? () => null : undefined),
   })));
-  const plugins = [legendPlugin(el)];
+  // The text alternative follows the data (made once the chart exists).
+  let summary = null;
+  const plugins = [legendPlugin(el), { hooks: { setData: [() => { if (summary) summary.refresh(); }] } }];
   if (spec.marks) plugins.push(marksPlugin(spec.marks));
   const levels = spec.levels || [], bands = spec.bands || [];
   if (levels.length || bands.length) plugins.push(levelsPlugin(levels, bands));
@@ -325,7 +337,8 @@ export function chart(el, spec, data) {
     });
   }
   if (levels.length || bands.length) el.append(levelsKey(levels, bands));
-  el.append(summaryTable(spec, data));
+  summary = summaryTable(spec, u);
+  el.append(summary.el);
   const ro = new ResizeObserver(() => u.setSize({ width: widthIn(el), height: u.height }));
   ro.observe(el);
   u.stopResize = () => ro.disconnect();

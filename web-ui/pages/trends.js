@@ -54,8 +54,8 @@ export async function render(main, query) {
     const newest = pts[pts.length - 1].bounds || [];
     const levels = newest.map((b) => ({ value: b.value, color: COLORS.bound, dash: [8, 5], label: `bound: ${metric} ${b.op} ${b.value}${u ? ` ${u}` : ''}` }));
     const bl = data.baseline;
-    const bands = bl ? [{ low: bl.low, high: bl.high, color: 'rgba(11, 122, 74, 0.16)', label: `suite baseline ${fmt(bl.value, 4)}${u ? ` ${u}` : ''}, band ${bl.tolerance}` }] : [];
-    if (bl) levels.push({ value: bl.value, color: COLORS.baseline, dash: [2, 3], label: `suite baseline ${fmt(bl.value, 4)}` });
+    const bands = bl ? [{ low: bl.low, high: bl.high, color: 'rgba(11, 122, 74, 0.16)', label: `the suite's tolerance band ${bl.tolerance}` }] : [];
+    if (bl) levels.push({ value: bl.value, color: COLORS.baseline, dash: [2, 3], label: `suite baseline ${fmt(bl.value, 4)}${u ? ` ${u}` : ''}` });
     el.dataset.points = String(pts.length);
     chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
       levels, bands,

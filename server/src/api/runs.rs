@@ -200,9 +200,8 @@ fn default_channel(rec: &record::Recording) -> String {
     let (sample, prediction) = (&record::SAMPLE, &record::PREDICTION);
     if rec.channels.contains_key(sample.topic) && rec.channels.contains_key(prediction.topic) {
         // Only fields the recording has (an older recording may lack a newer field).
-        let has = |topic: &str, name: &str| {
-            rec.topic(topic).first().is_none_or(|m| m.value.get(name).is_some())
-        };
+        let has =
+            |topic: &str, name: &str| rec.topic(topic).first().is_none_or(|m| m.value.get(name).is_some());
         let predicted = |name: &str| name != "t_s" && prediction.fields.iter().any(|f| f.name == name);
         let mut spec = Vec::new();
         for f in sample.fields.iter().filter(|f| has(sample.topic, f.name)) {
