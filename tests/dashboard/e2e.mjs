@@ -44,6 +44,38 @@ const layout = (page) => page.evaluate(() => ({
   scroll: document.documentElement.scrollWidth, width: document.documentElement.clientWidth,
 }));
 
+/** Text whose contrast with its ground is under 4.5:1 (WCAG AA): each visible element with
+ *  text of its own, its colour blended by the opacities above it onto the first opaque
+ *  background found up its ancestors. */
+const lowContrast = (page) => page.evaluate(() => {
+  const rgba = (c) => { const m = /rgba?\(([^)]+)\)/.exec(c); if (!m) return null; const p = m[1].split(',').map(Number); return [p[0], p[1], p[2], p.length > 3 ? p[3] : 1]; };
+  const over = (top, under) => [0, 1, 2].map((i) => top[i] * top[3] + under[i] * (1 - top[3])).concat(1);
+  const lum = (c) => { const f = (v) => { v /= 255; return v <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4; }; return 0.2126 * f(c[0]) + 0.7152 * f(c[1]) + 0.0722 * f(c[2]); };
+  const ground = (el) => {
+    const layers = [];
+    for (let e = el; e; e = e.parentElement) {
+      const c = rgba(getComputedStyle(e).backgroundColor);
+      if (c && c[3] > 0) { layers.push(c); if (c[3] >= 1) break; }
+    }
+    return layers.reverse().reduce((acc, c) => over(c, acc), [255, 255, 255, 1]);
+  };
+  const bad = [];
+  for (const el of document.querySelectorAll('body *')) {
+    if (!el.getClientRects().length || el.closest('[hidden], canvas, noscript, template')) continue;
+    if (![...el.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim())) continue;
+    const cs = getComputedStyle(el);
+    if (cs.visibility === 'hidden') continue;
+    let alpha = 1;
+    for (let e = el; e; e = e.parentElement) alpha *= Number(getComputedStyle(e).opacity);
+    const bg = ground(el), c = rgba(cs.color);
+    const fg = over([c[0], c[1], c[2], c[3] * alpha], bg);
+    const [a, b] = [lum(fg), lum(bg)].sort((x, y) => y - x);
+    const ratio = (a + 0.05) / (b + 0.05);
+    if (ratio < 4.5) bad.push(`${el.tagName.toLowerCase()}.${el.className} "${el.textContent.trim().slice(0, 30)}" ${ratio.toFixed(2)}:1`);
+  }
+  return bad;
+});
+
 /** The x value a chart's legend shows (its first row). */
 const legendX = (page, id) => page.$eval(`[data-testid=${id}] .u-legend .u-series:first-child .u-value`, (e) => e.textContent);
 /** The end of a run's x range (its last sample time). */
@@ -412,8 +444,10 @@ try {
     ['campaign', `#/campaigns/${campaignId}`, '[data-testid=campaign-metrics]'],
     ['help', '#/help', 'main h1'],
   ];
-  for (const [w, hgt] of [[1440, 900], [390, 844]]) {
+  // The wide screen in the light theme, the phone in the dark one (the system's setting).
+  for (const [w, hgt, scheme] of [[1440, 900, 'light'], [390, 844, 'dark']]) {
     await page.setViewportSize({ width: w, height: hgt });
+    await page.emulateMedia({ colorScheme: scheme });
     for (const [name, hash, ready] of screens) {
       await page.goto(`${url}/${hash}`);
       await page.waitForSelector(ready);
@@ -423,6 +457,8 @@ try {
       if (w === 390) assert.ok(l.scroll <= l.width, `${name} scrolls sideways at 390 px: ${l.scroll} > ${l.width}`);
       // The Live page's heading is live.js's own.
       if (name !== 'live') assert.ok(l.h1 >= 1, `${name} has an h1`);
+      const faint = await lowContrast(page);
+      assert.deepEqual(faint, [], `${name} (${scheme}) has text under 4.5:1`);
       await shot(page, `${name}-${w}`);
     }
   }
@@ -431,6 +467,7 @@ try {
     assert.ok(help.includes(`curl -s -X POST ${url}/api/v1/validate`) && !help.includes('HOST:PORT'), 'the help shows this server\'s address');
   }
   await page.setViewportSize({ width: 1600, height: 1000 });
+  await page.emulateMedia({ colorScheme: 'light' });
 
   step('a viewer sees no submit, abort or upload controls');
   assert.ok(viewerToken, 'VIEWER_TOKEN: the viewer checks need a server with auth on');

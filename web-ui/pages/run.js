@@ -129,7 +129,7 @@ async function compare(main, ids) {
   const tag = (r) => (differ.length ? ` (${differ.map((n) => `${n}=${valueOf(r, n)}`).join(', ')})` : '');
   main.append(h('h1', {}, `Comparing runs ${ids.join(', ')}`));
   main.append(table(['run', 'scenario', 'controller', ...differ, 'verdict', 'tracking RMS [deg]', 'overshoot max [%]', 'gust pitch RMS [deg]'],
-    runs.map((r, i) => [h('a', { href: `#/runs/${r.id}`, style: `color:${COLORS.palette[i % 7]}` }, `#${r.id}`), r.scenario.name, r.controller,
+    runs.map((r, i) => [[h('span', { class: 'swatch', style: `background:${COLORS.palette[i % 7]}`, 'aria-hidden': 'true' }), h('a', { href: `#/runs/${r.id}` }, `#${r.id}`)], r.scenario.name, r.controller,
       ...differ.map((n) => h('code', { 'data-testid': 'compare-setting' }, valueOf(r, n))), badge(r),
       fmt(r.metrics.tracking_rms_deg), fmt(r.metrics.overshoot_pct_max, 2), fmt(r.metrics.gust_pitch_rms_deg)]), { 'data-testid': 'compare-table' }));
   const grid = h('div', { class: 'charts', 'data-testid': 'compare-figures' });
