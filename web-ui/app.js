@@ -72,6 +72,7 @@ async function route() {
       } catch (e) {
         if (mine !== visit) return leave(shown);
         if (e instanceof ApiError && e.status === 401) return signIn('Your token was refused; sign in again.');
+        if (!view.querySelector('h1')) view.append(h('h1', {}, 'This page could not be shown'));
         view.append(problem(e));
       }
       // The user moved on while this page loaded: it is not shown, so it goes at once.
@@ -80,7 +81,7 @@ async function route() {
       return;
     }
   }
-  view.replaceChildren(problem(`No page ${hash}`));
+  view.replaceChildren(h('h1', {}, 'No such page'), problem(`No page ${hash}`));
 }
 
 function showWho() {

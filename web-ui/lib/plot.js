@@ -157,18 +157,18 @@ function levelsKey(levels, bands) {
  *  ranges on the element (`data-x-min`, `data-x-max`, `data-y-min`, `data-y-max`) and whether
  *  the cursor is on it (`data-hover`) for whoever reads the page. */
 function legendPlugin(el) {
-  const latest = (u) => {
-    const xs = u.data[0] || [];
-    return xs.length ? xs.length - 1 : null;
+  const off = (u) => u.cursor.idx === null || u.cursor.idx === undefined;
+  const showLatest = (u) => {
+    const n = (u.data[0] || []).length;
+    if (n) u.setLegend({ idx: n - 1 }, false);
   };
   return {
     hooks: {
-      ready: [(u) => { if (latest(u) !== null) u.setLegend({ idx: latest(u) }, false); }],
-      setData: [(u) => { if (u.cursor.idx === null || u.cursor.idx === undefined) { const i = latest(u); if (i !== null) u.setLegend({ idx: i }, false); } }],
+      ready: [showLatest],
+      setData: [(u) => { if (off(u)) showLatest(u); }],
       setCursor: [(u) => {
-        const off = u.cursor.idx === null || u.cursor.idx === undefined;
-        el.dataset.hover = off ? '' : 'true';
-        if (off && latest(u) !== null) u.setLegend({ idx: latest(u) }, false);
+        el.dataset.hover = off(u) ? '' : 'true';
+        if (off(u)) showLatest(u);
       }],
       setScale: [(u, key) => {
         if (key === 'x') { el.dataset.xMin = String(u.scales.x.min); el.dataset.xMax = String(u.scales.x.max); }

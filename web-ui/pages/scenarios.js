@@ -158,7 +158,7 @@ export async function render(main) {
   main.append(h('h1', {}, 'Scenarios'),
     h('div', { class: 'row' },
       h('div', { class: 'grow' },
-        h('div', { class: 'panel filters' }, load, ' name ', name, ' backend ', backend,
+        h('div', { class: 'panel filters' }, load, h('label', {}, 'name ', name), h('label', {}, 'backend ', backend),
           can('engineer') ? h('label', {}, realtime, ' real time (watch it live)') : null),
         h('div', { class: 'editor' }, gutter, ta),
         h('p', { class: 'muted small', id: 'editor-keys' }, 'Tab indents, Shift+Tab outdents; press Escape, then Tab, to leave the editor.'),
