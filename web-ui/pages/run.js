@@ -27,7 +27,6 @@ function details(r) {
     kv('vehicle', r.vehicle),
     kv('controller', r.controller),
     kv('controller version', h('code', { 'data-testid': 'controller-hash' }, r.controller_hash || '—')),
-    kv('seed', r.seed ?? '—'),
     kv('settings', settingsTable(r)),
     kv('campaign', r.campaign_id ?? '—'),
     kv('submitted / started / finished', `${when(r.submitted_at)} / ${when(r.started_at)} / ${when(r.finished_at)}`),

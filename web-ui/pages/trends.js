@@ -56,13 +56,12 @@ export async function render(main, query) {
     const bl = data.baseline;
     const bands = bl ? [{ low: bl.low, high: bl.high, color: 'rgba(11, 122, 74, 0.16)', label: `the suite's tolerance band ${bl.tolerance}` }] : [];
     if (bl) levels.push({ value: bl.value, color: COLORS.baseline, dash: [2, 3], label: `suite baseline ${fmt(bl.value, 4)}${u ? ` ${u}` : ''}` });
-    el.dataset.points = String(pts.length);
     chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
       levels, bands,
       series: [{ label, color: COLORS.run, points: true, width: 1 },
         { label: `failed runs [${u || 'value'}]`, color: COLORS.fail, points: 10, width: 0, gaps: true }] },
     [pts.map((p) => Date.parse(p.t) / 1000), pts.map((p) => p.value), pts.map((p) => (failed(p) ? p.value : null))]);
-    main.append(h('div', { class: 'panel scroll' }, table(['run', 'finished', 'value', 'bound', 'verdict'],
+    main.append(h('div', { class: 'panel' }, table(['run', 'finished', 'value', 'bound', 'verdict'],
       pts.slice().reverse().map((p) => h('tr', { class: failed(p) ? 'failed' : '' }, [h('a', { href: `#/runs/${p.run_id}` }, `#${p.run_id}`), when(p.t), fmt(p.value, 4),
         (p.bounds || []).map((b) => `${b.op} ${b.value}`).join(', ') || '—', badge({ verdict: p.verdict })].map((c) => h('td', {}, c)))), { 'data-testid': 'trend-points' })));
   } else {
