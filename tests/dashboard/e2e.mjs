@@ -187,6 +187,9 @@ try {
   const later = await points();
   const laterElapsed = Number(await page.textContent('[data-testid=elapsed]'));
   assert.ok(later > first && laterElapsed > firstElapsed, `points ${first} → ${later}, elapsed ${firstElapsed} → ${laterElapsed}`);
+  // The time axis follows the data (a chart begun with no data keeps no axis of its own).
+  const liveEnd = await page.$eval('[data-testid=live-charts] .chart', (e) => Number(e.dataset.xMax));
+  assert.ok(liveEnd > 2 && Math.abs(liveEnd - laterElapsed) < 3, `the live axis ends at ${liveEnd} s at ${laterElapsed} s elapsed`);
   const remaining = Number(await page.textContent('[data-testid=remaining]'));
   assert.ok(remaining > 0 && remaining < 14, `remaining ${remaining} s of a 14 s plan`);
   assert.ok(await page.isVisible('[data-testid=abort]'), 'an operator sees the abort button');

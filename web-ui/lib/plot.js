@@ -262,14 +262,15 @@ export function chart(el, spec, data) {
   if (spec.x && spec.x.log) {
     scales.x.distr = 3;
   } else {
-    // One instant (or none) would get uPlot's default span (years of a time axis): give it
-    // a sane one instead; otherwise the data's own range, and any zoom, as asked.
-    const xs = finite(data[0]);
-    const lo = xs.length ? Math.min(...xs) : NaN, hi = xs.length ? Math.max(...xs) : NaN;
-    if (!(hi > lo)) {
-      const fixed = saneRange(lo, hi, { time });
-      scales.x.range = () => fixed;
-    }
+    // uPlot widens one instant (or none) to its default span before asking (years of a
+    // time axis): judge by the data itself and give it a sane span; otherwise the range
+    // asked for (the data's, or a zoom). Checked on every update, so live data is followed.
+    scales.x.range = (u, min, max) => {
+      const xs = u.data[0] || [];
+      const first = xs.length ? xs[0] : NaN, last = xs.length ? xs[xs.length - 1] : NaN;
+      if (!(last > first)) return saneRange(first, last, { time });
+      return [min, max];
+    };
   }
   if (spec.y && spec.y.range) scales.y = { range: spec.y.range };
   else {
