@@ -249,8 +249,11 @@ try {
   await page.dblclick('[data-testid=fig-rate] .u-over');
   await page.waitForFunction((end) => Number(document.querySelector('[data-testid=fig-pitch]').dataset.xMax) === end, runEnd);
   await page.mouse.move(2, 2);
-  const marks = await page.$$eval('[data-testid=run-figures] [data-testid=chart-summary]', (t) => t.length);
-  assert.equal(marks, 4, 'each chart has its summary table');
+  const summaries = await page.$$eval('[data-testid=run-figures] [data-testid=chart-summary]', (t) => t.length);
+  assert.equal(summaries, 4, 'each chart has its summary table');
+  // The plan's step, gust on and off are lines and its two segments bands, on every plot.
+  const marks = await page.$$eval('[data-testid=run-figures] .chart', (c) => c.map((e) => Number(e.dataset.marks)));
+  assert.ok(marks.length === 4 && marks.every((n) => n >= 5), `event marks drawn: ${marks}`);
   for (const [name, size] of [['run-laptop', { width: 1366, height: 768 }], ['run-wall', { width: 3840, height: 2160 }]]) {
     const canvasWidth = () => document.querySelector('[data-testid=fig-pitch] canvas').getBoundingClientRect().width;
     const before = await page.evaluate(canvasWidth);

@@ -63,11 +63,13 @@ function finite(arr) {
   return (arr || []).filter((v) => v !== null && v !== undefined && Number.isFinite(v));
 }
 
-/** Vertical lines at events and shaded segments, drawn under the series. */
-function marksPlugin(marks) {
+/** Vertical lines at events and shaded segments, drawn under the series; `el` records how
+ *  many it drew (`data-marks`, lines and segments in view). */
+function marksPlugin(marks, el) {
   return {
     hooks: {
       drawAxes: [(u) => {
+        let drawn = 0;
         const { ctx } = u;
         const { left, top, width, height } = u.bbox;
         const t = theme();
@@ -80,6 +82,7 @@ function marksPlugin(marks) {
         (marks.segments || []).forEach((s, i) => {
           const a = Math.max(left, px(s.from_s)), b = Math.min(left + width, px(s.to_s));
           if (!(b > a)) return;
+          drawn += 1;
           if (i % 2 === 0) { ctx.fillStyle = t.shade; ctx.fillRect(a, top, b - a, height); }
           ctx.fillStyle = t.mark;
           ctx.font = `${Math.round(11 * dpr)}px system-ui, sans-serif`;
@@ -88,6 +91,7 @@ function marksPlugin(marks) {
         for (const e of marks.events || []) {
           const x = px(e.t_s);
           if (!(x >= left && x <= left + width)) continue;
+          drawn += 1;
           ctx.strokeStyle = e.kind === 'trip' ? COLORS.fail : t.mark;
           ctx.lineWidth = (e.kind === 'trip' ? 2 : 1) * dpr;
           ctx.setLineDash(e.kind === 'gust_off' ? [3 * dpr, 3 * dpr] : []);
@@ -97,6 +101,7 @@ function marksPlugin(marks) {
           ctx.stroke();
         }
         ctx.restore();
+        el.dataset.marks = String(drawn);
       }],
     },
   };
@@ -308,7 +313,7 @@ export function chart(el, spec, data) {
   // The text alternative follows the data (made once the chart exists).
   let summary = null;
   const plugins = [legendPlugin(el), { hooks: { setData: [() => { if (summary) summary.refresh(); }] } }];
-  if (spec.marks) plugins.push(marksPlugin(spec.marks));
+  if (spec.marks) plugins.push(marksPlugin(spec.marks, el));
   const levels = spec.levels || [], bands = spec.bands || [];
   if (levels.length || bands.length) plugins.push(levelsPlugin(levels, bands));
   const cursor = { drag: { x: true, y: false, setScale: !spec.link } };
