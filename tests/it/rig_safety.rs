@@ -350,3 +350,30 @@ fn rt_reordering_and_jitter_from_a_time_are_counted_from_then_on() {
     // Fault times count from the stream's start (before the tare): 2 s is about 1.5 s of run.
     assert!(at.iter().all(|&t| t >= 1.2), "none before the faults started: {at:?}");
 }
+
+/// The emulator process shifts its tare on command (`--bias-step-after-s`): the force the
+/// backend reads along the sensor's x axis steps by the injected newtons, not by noise.
+#[test]
+fn rt_a_tare_bias_step_at_the_emulator_process_shifts_the_measured_force_by_its_size() {
+    use model::vehicle::{Surfaces, Vehicle};
+    use sim::transducer::TransducerBackend;
+    let emu = emulator(&["--bias-step-after-s", "0.3", "--bias-step-n", "5"]);
+    let mut cfg = emu.rig();
+    cfg.transducer.mode = rig::RdtMode::Realtime;
+    let v = Vehicle::load("tunnel-scale-2015").unwrap();
+    let mut b = rig::RigBackend::connect(&cfg, &v, Surfaces::default()).unwrap();
+    let per_n = b.mount().counts_per_force;
+    let mut pacer = sim::pacer::Pacer::new(1e-3);
+    let mut fx = Vec::new();
+    for k in 0..600u64 {
+        pacer.wait(k);
+        let t = k as f64 * 1e-3;
+        if k.is_multiple_of(25) {
+            b.command(t, Surfaces::default());
+        }
+        fx.push(b.read(t).counts[0] as f64 / per_n);
+    }
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (before, after) = (mean(&fx[50..150]), mean(&fx[500..600]));
+    assert!((after - before - 5.0).abs() < 0.5, "Fx {before:.2} N → {after:.2} N");
+}

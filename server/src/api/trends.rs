@@ -21,7 +21,13 @@ pub(super) async fn get(
     let TrendsQuery { scenario, metric } = query(q)?;
     // No stored name holds a NUL byte (PostgreSQL's text cannot): nothing matches.
     if scenario.contains('\0') || metric.as_deref().is_some_and(|m| m.contains('\0')) {
-        return Ok(Json(Trends { scenario, metric, metrics: Vec::new(), points: Vec::new() }));
+        return Ok(Json(Trends {
+            scenario,
+            metric,
+            metrics: Vec::new(),
+            points: Vec::new(),
+            baseline: None,
+        }));
     }
     let metrics = app.store.trend_metrics(&scenario).await?;
     let (points, baseline) = match &metric {
