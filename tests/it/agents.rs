@@ -328,7 +328,9 @@ async fn rt_an_agent_cut_off_in_its_network_namespace_loses_its_lease_and_the_ru
         return;
     };
     let dir = fresh_dir("agents_netns");
-    let config = ["[agents]", "embedded_sims = false", "lease_s = 2"];
+    // A 4 s lease: short enough for the test, long enough that a loaded machine's late
+    // heartbeat does not lose the near agent's lease too.
+    let config = ["[agents]", "embedded_sims = false", "lease_s = 4"];
     // Every address of this host, so the far agent reaches it over the veth and this side
     // over loopback even when the veth is down.
     let (s, _) = Server::start_bound(&dir, &config, "0.0.0.0:0", true);
@@ -341,7 +343,7 @@ async fn rt_an_agent_cut_off_in_its_network_namespace_loses_its_lease_and_the_ru
     let v = s.wait_run(run, WAIT, |v| v["status"] == "running").await;
     assert!(messages(&v).iter().any(|m| m.contains("running on agent far")), "{v}");
     ns.cut();
-    // The lease lapses (1 s); the run goes back and an agent on this side flies it.
+    // The lease lapses; the run goes back and an agent on this side flies it.
     let near_url = s.url.replace("0.0.0.0", "127.0.0.1");
     let _near = Agent::start(&dir, "near", &near_url, &local, &["--slots", "1"], None);
     let r = s.wait_run(run, WAIT, |v| v["status"] == "done").await;
