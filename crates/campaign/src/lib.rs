@@ -2,6 +2,7 @@
 //! each recorded to its own MCAP file and judged by the plan's checks. This is what
 //! `hssv run` and the server's queue call; it knows nothing of HTTP or SQL.
 
+pub mod judge;
 pub mod run;
 mod shared;
 pub mod stats;
@@ -77,6 +78,22 @@ pub struct PlanResult {
     /// Every metric's distribution and every check's pass fraction over the runs (a sweep only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stats: Option<stats::CampaignStats>,
+    /// The script's campaign checks judged on `stats`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub campaign_checks: Vec<Check>,
+}
+
+/// A plan's verdict: the highest of its runs'; with campaign checks those judge instead of
+/// the runs' own checks (a Monte Carlo may allow some failing runs), and a run that could
+/// not complete (aborted, error) still counts.
+pub fn plan_verdict(runs: &[RunResult], campaign_checks: &[Check]) -> Verdict {
+    let worst_run = runs.iter().map(|r| r.verdict).max().unwrap_or(Verdict::Error);
+    if campaign_checks.is_empty() {
+        return worst_run;
+    }
+    let judged = campaign_checks.iter().map(|c| c.verdict).max().unwrap_or(Verdict::Pass);
+    let broken = runs.iter().map(|r| r.verdict).filter(|v| *v >= Verdict::Aborted).max();
+    judged.max(broken.unwrap_or(Verdict::Pass))
 }
 
 fn params_of(point: &Plan) -> (usize, BTreeMap<String, Value>) {
@@ -164,7 +181,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             return Err(e);
         }
     };
-    let set = MetricSettings::spec(spec.vehicle.theta0);
+    let set = MetricSettings::spec(spec.vehicle.theta0).with_band(point.timeline.settling);
     let (mut checks, mut verdict) =
         evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
     let error = outcome.stats.stopped_at.map(|t| format!("stopped at {t:.3} s before the end of the run"));
@@ -188,8 +205,8 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             measured: ended_at,
             bound: format!(">= {} s", point.timeline.duration_s),
             first_failure_s: ended_at,
-            at: None,
             message: msg.clone(),
+            ..Check::default()
         });
     }
     let keep = policy.keeps(matches!(verdict, Verdict::Pass | Verdict::NotSet));
@@ -438,9 +455,12 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions, progress: &(dyn Fn(usize, usize)
         }
     });
     let runs: Vec<RunResult> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
-    let verdict = runs.iter().map(|r| r.verdict).max().unwrap_or(Verdict::Error);
-    let stats = plan.sweep.is_some().then(|| stats::campaign_stats(&runs));
-    PlanResult { verdict, runs, stats }
+    let mut stats = plan.sweep.is_some().then(|| stats::campaign_stats(&runs));
+    let campaign_checks = match &mut stats {
+        Some(s) => judge::add_judged(s, &plan.campaign),
+        None => Vec::new(),
+    };
+    PlanResult { verdict: plan_verdict(&runs, &campaign_checks), runs, stats, campaign_checks }
 }
 
 #[cfg(test)]

@@ -262,7 +262,7 @@ impl RunSpec {
                 rig::realtime::fly_rig(&run, &mut cascade, &mut sink)?
             }
         };
-        let set = MetricSettings::spec(t.state.theta);
+        let set = MetricSettings::spec(t.state.theta).with_band(self.timeline.settling);
         let prediction = prepared.prediction.clone();
         let mut metrics = compute(&trace, &prediction, &self.timeline.steps, &set);
         if let Some(timing) = stats.timing {

@@ -69,6 +69,28 @@ pub struct CampaignStats {
     pub metrics: BTreeMap<String, MetricStats>,
     /// One entry per check name, in first-seen order.
     pub checks: Vec<CheckStats>,
+    /// The script's campaign checks (`expect_campaign`, `expect_pass_fraction`), judged.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub judged: Vec<JudgedCheck>,
+    /// The campaign checks' verdict (pass, fail, inconclusive), when the script has any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict: Option<String>,
+}
+
+/// One campaign check as stored with the statistics.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
+pub struct JudgedCheck {
+    pub name: String,
+    /// pass, fail or inconclusive.
+    pub verdict: String,
+    pub measured: Option<f64>,
+    pub bound: String,
+    /// How far inside the bound (negative: outside).
+    pub margin: Option<f64>,
+    /// Where the script wrote it (`line:column`).
+    pub at: Option<String>,
+    pub message: String,
 }
 
 /// The 95% Wilson score interval of `passed` successes in `n` trials ((0, 1) for none).
@@ -155,7 +177,13 @@ impl From<&RunResult> for Observed {
         Self {
             passed: matches!(r.verdict, Verdict::Pass | Verdict::NotSet),
             metrics: r.metrics.clone(),
-            checks: r.checks.iter().map(|c| (c.name.clone(), c.verdict == Verdict::Pass)).collect(),
+            // A report records a value and judges nothing: not a check to count.
+            checks: r
+                .checks
+                .iter()
+                .filter(|c| c.kind != "report")
+                .map(|c| (c.name.clone(), c.verdict == Verdict::Pass))
+                .collect(),
         }
     }
 }
@@ -190,6 +218,8 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
         passed: pass_stats("verdict pass", passed, runs.len()),
         metrics: values.into_iter().filter_map(|(k, v)| Some((k.to_string(), describe(&v)?))).collect(),
         checks: checks.into_iter().map(|(name, ok)| pass_stats(name, ok, runs.len())).collect(),
+        judged: Vec::new(),
+        verdict: None,
     }
 }
 
@@ -217,6 +247,9 @@ pub fn to_text(s: &CampaignStats) -> String {
             m.max,
             sparkline(&m.histogram.counts)
         );
+    }
+    for c in &s.judged {
+        let _ = writeln!(out, "  campaign check [{}] {}: {}", c.verdict, c.name, c.message);
     }
     for c in std::iter::once(&s.passed).chain(&s.checks) {
         let _ = writeln!(
@@ -247,16 +280,7 @@ mod tests {
 
     fn run(metric: f64, pass: bool) -> RunResult {
         let verdict = if pass { Verdict::Pass } else { Verdict::Fail };
-        let check = Check {
-            name: "settles".into(),
-            kind: "settle".into(),
-            verdict,
-            measured: None,
-            bound: String::new(),
-            first_failure_s: None,
-            at: None,
-            message: String::new(),
-        };
+        let check = Check { name: "settles".into(), kind: "settle".into(), verdict, ..Check::default() };
         RunResult {
             index: 0,
             params: BTreeMap::new(),
@@ -341,7 +365,7 @@ mod tests {
             runs: 1,
             passed: pass_stats("verdict pass", 1, 1),
             metrics: BTreeMap::from([("x".into(), m)]),
-            checks: Vec::new(),
+            ..CampaignStats::default()
         });
         assert!(
             text.contains("campaign statistics over 1 runs") && text.contains("passes verdict pass"),

@@ -34,6 +34,22 @@ pub enum Comparison {
     /// |measured − value| within the tolerance (EQ with a tolerance).
     #[serde(rename = "near")]
     Near { value: f64, tolerance: Tolerance },
+    /// No bound: the value is recorded and shown (`report(metric)`), never judged.
+    #[serde(rename = "report")]
+    Report,
+}
+
+/// A bound as numbers, for JSON: `{"op": "<", "value": 25, "unit": "%"}`; a `near` bound
+/// also has its tolerance (in `tolerance_unit`: the metric's unit or `%` of the value).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Limit {
+    pub op: String,
+    pub value: f64,
+    pub unit: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance_unit: Option<String>,
 }
 
 /// A tolerance in the metric's unit, or in percent of the expected value.
@@ -53,6 +69,8 @@ pub enum Scope {
     Run,
     /// The named segment only (per-step metrics: the steps that start in it).
     Segment(String),
+    /// One pitch step, by its 0-based index (`expect_step(i, …)`; per-step metrics only).
+    Step(usize),
 }
 
 /// The comparison operators a script may write.
@@ -78,7 +96,45 @@ impl Comparison {
             Self::Gt { bound } => measured > bound,
             Self::Ge { bound } => measured >= bound,
             Self::Near { value, tolerance } => (measured - value).abs() <= tolerance.absolute(value),
+            Self::Report => true,
         }
+    }
+
+    /// How far a measured value is inside the bound, in the metric's unit: positive passes
+    /// with room, negative fails by that much (None for a report or a non-finite value).
+    pub fn margin(&self, measured: f64) -> Option<f64> {
+        let m = match *self {
+            Self::Lt { bound } | Self::Le { bound } => bound - measured,
+            Self::Gt { bound } | Self::Ge { bound } => measured - bound,
+            Self::Near { value, tolerance } => tolerance.absolute(value) - (measured - value).abs(),
+            Self::Report => return None,
+        };
+        m.is_finite().then_some(m)
+    }
+
+    /// The bound as numbers in `unit` (None for a report).
+    pub fn limit(&self, unit: &str) -> Option<Limit> {
+        let l = |op: &str, value: f64| Limit {
+            op: op.into(),
+            value,
+            unit: unit.into(),
+            tolerance: None,
+            tolerance_unit: None,
+        };
+        Some(match *self {
+            Self::Lt { bound } => l("<", bound),
+            Self::Le { bound } => l("<=", bound),
+            Self::Gt { bound } => l(">", bound),
+            Self::Ge { bound } => l(">=", bound),
+            Self::Near { value, tolerance } => {
+                let (t, u) = match tolerance {
+                    Tolerance::Abs(t) => (t, unit),
+                    Tolerance::Pct(p) => (p, "%"),
+                };
+                Limit { tolerance: Some(t), tolerance_unit: Some(u.into()), ..l("near", value) }
+            }
+            Self::Report => return None,
+        })
     }
 }
 
@@ -115,6 +171,7 @@ impl fmt::Display for Comparison {
             Self::Ge { bound } => write!(f, ">= {}", n(bound)),
             Self::Near { value, tolerance: Tolerance::Abs(t) } => write!(f, "= {} ± {}", n(value), n(t)),
             Self::Near { value, tolerance: Tolerance::Pct(p) } => write!(f, "= {} ± {}%", n(value), n(p)),
+            Self::Report => write!(f, "(reported)"),
         }
     }
 }
@@ -122,9 +179,14 @@ impl fmt::Display for Comparison {
 impl fmt::Display for Expectation {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let unit = metric_info(&self.metric).map_or("", |m| m.unit);
-        write!(f, "{} {} {unit}", self.metric, self.comparison)?;
-        if let Scope::Segment(s) = &self.scope {
-            write!(f, " in segment '{s}'")?;
+        match self.comparison {
+            Comparison::Report => write!(f, "report {}", self.metric)?,
+            c => write!(f, "{} {c} {unit}", self.metric)?,
+        }
+        match &self.scope {
+            Scope::Run => {}
+            Scope::Segment(s) => write!(f, " in segment '{s}'")?,
+            Scope::Step(i) => write!(f, " at step #{i}")?,
         }
         Ok(())
     }
@@ -357,6 +419,21 @@ mod tests {
         let near = Comparison::Near { value: 0.9, tolerance: Tolerance::Pct(10.0) };
         assert!(near.holds(0.95) && !near.holds(1.0));
         assert!(Comparison::parse("==", 1.0).unwrap_err().to_string().contains("expect_near"));
+    }
+
+    #[test]
+    fn margins_are_positive_inside_the_bound_and_negative_outside() {
+        assert_eq!(Comparison::Lt { bound: 25.0 }.margin(20.0), Some(5.0));
+        assert_eq!(Comparison::Ge { bound: 90.0 }.margin(85.0), Some(-5.0));
+        let near = Comparison::Near { value: 10.0, tolerance: Tolerance::Pct(10.0) };
+        assert_eq!(near.margin(10.5), Some(0.5));
+        assert_eq!(Comparison::Report.margin(3.0), None);
+        assert_eq!(Comparison::Lt { bound: 1.0 }.margin(f64::NAN), None);
+        let l = Comparison::Lt { bound: 25.0 }.limit("%").unwrap();
+        let j = serde_json::to_value(&l).unwrap();
+        assert_eq!(j, serde_json::json!({"op": "<", "value": 25.0, "unit": "%"}));
+        let l = near.limit("deg").unwrap();
+        assert_eq!((l.tolerance, l.tolerance_unit.as_deref()), (Some(10.0), Some("%")));
     }
 
     #[test]

@@ -6,6 +6,7 @@
 mod config;
 mod error;
 mod expect;
+mod judge;
 mod limits;
 mod loc;
 mod metrics;
@@ -20,9 +21,10 @@ pub use config::{
 };
 pub use error::PlanError;
 pub use expect::{
-    Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Scope, Signal, SignalBound,
+    Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Limit, Scope, Signal, SignalBound,
     Tolerance, Window, bound_text,
 };
+pub use judge::{CampaignExpectation, CampaignJudge, CampaignStat};
 pub use limits::{PlanLimits, Violation, violations};
 pub use loc::{Loc, at_prefix};
 pub use metrics::{METRIC_NAMES, MetricInfo, metric_info, metric_name_list};
@@ -33,7 +35,9 @@ pub use overrides::{
 pub use sweep::{
     SWEEP_CONFIG_KEYS, Sweep, SweepAxis, SweepPoint, SweepTable, TableKind, Variant, is_param_name,
 };
-pub use timeline::{Action, Cursor, Event, Gust, RefState, Segment, Step, SurfaceName, TIME_EPS_S, Timeline};
+pub use timeline::{
+    Action, Cursor, Event, Gust, RefState, Segment, SettlingBand, Step, SurfaceName, TIME_EPS_S, Timeline,
+};
 
 use model::error::{Result, config_err};
 use serde::{Deserialize, Serialize};
@@ -56,6 +60,9 @@ pub struct Plan {
     /// Bounds on signals over windows.
     #[serde(default)]
     pub assertions: Vec<Assertion>,
+    /// Checks of the whole campaign, judged on its statistics (a sweep only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub campaign: Vec<CampaignExpectation>,
     /// Present on a plan that has not been expanded into its points yet.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<Sweep>,

@@ -234,6 +234,34 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
                         }),
                 ),
             },
+            Scope::Step(i) => {
+                if !info.per_step {
+                    let per_step: Vec<&str> =
+                        crate::METRIC_NAMES.iter().filter(|m| m.per_step).map(|m| m.name).collect();
+                    bad(
+                        &x.at,
+                        format!(
+                            "{} is not a per-step metric: a step's check takes one of {}",
+                            x.metric,
+                            per_step.join(", ")
+                        ),
+                    );
+                    continue;
+                }
+                if *i >= tl.steps.len() {
+                    bad(
+                        &x.at,
+                        format!(
+                            "step index {i} is out of range: the run has {} pitch step{} (0 to {})",
+                            tl.steps.len(),
+                            if tl.steps.len() == 1 { "" } else { "s" },
+                            tl.steps.len().saturating_sub(1)
+                        ),
+                    );
+                    continue;
+                }
+                (true, false)
+            }
         };
         if info.per_step && !steps {
             bad(&x.at, format!("{} needs a pitch step, and none starts in its scope", x.metric));

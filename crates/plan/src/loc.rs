@@ -23,6 +23,16 @@ impl fmt::Display for Loc {
     }
 }
 
+impl Loc {
+    /// `line:column`, or `module:line:column` inside a library module: the stored form.
+    pub fn short(&self) -> String {
+        match &self.module {
+            Some(m) => format!("{m}:{}:{}", self.line, self.column),
+            None => format!("{}:{}", self.line, self.column),
+        }
+    }
+}
+
 /// "line L, column C: " when the place is known, else nothing; a prefix for messages.
 pub fn at_prefix(at: &Option<Loc>) -> String {
     at.as_ref().map(|l| format!("{l}: ")).unwrap_or_default()

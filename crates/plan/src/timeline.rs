@@ -25,6 +25,48 @@ pub struct Timeline {
     /// (`CavTo`, `FinOffset`, `SurfaceSine`) on the static vehicle (paper §III-D/E).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub open_loop: bool,
+    /// The band a step must stay in to count as settled (`settling_band(…)`); absent: the
+    /// default of docs/model.md §12 (2% of the step, at least 0.1°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settling: Option<SettlingBand>,
+}
+
+/// The settling band of the per-step metrics (docs/model.md §12): θ is settled once it stays
+/// within the larger of `pct` percent of the step and `abs_rad` of the new level. Either may
+/// be 0 (that part is off); not both.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SettlingBand {
+    /// Percent of the step size.
+    #[serde(default)]
+    pub pct: f64,
+    /// Absolute half-width, rad.
+    #[serde(default)]
+    pub abs_rad: f64,
+}
+
+impl Default for SettlingBand {
+    /// docs/model.md §12: 2% of the step, at least 0.1°.
+    fn default() -> Self {
+        Self { pct: 2.0, abs_rad: 0.1f64.to_radians() }
+    }
+}
+
+impl SettlingBand {
+    /// The band's half-width for a step of `span_rad`, rad.
+    pub fn half_width(&self, span_rad: f64) -> f64 {
+        (self.pct / 100.0 * span_rad.abs()).max(self.abs_rad)
+    }
+
+    /// As a person reads it: `±2% of the step, at least 0.1°`.
+    pub fn text(&self) -> String {
+        let deg = crate::bound_text(self.abs_rad.to_degrees());
+        match (self.pct > 0.0, self.abs_rad > 0.0) {
+            (true, true) => format!("±{}% of the step, at least ±{deg}°", crate::bound_text(self.pct)),
+            (true, false) => format!("±{}% of the step", crate::bound_text(self.pct)),
+            _ => format!("±{deg}°"),
+        }
+    }
 }
 
 /// One thing that happens at time `t_s`.

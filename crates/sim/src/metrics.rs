@@ -2,7 +2,7 @@
 //! prediction: per pitch step, per run, and the model agreement fit%.
 
 use crate::engine::Sample;
-use plan::Step;
+use plan::{SettlingBand, Step};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -11,12 +11,19 @@ use std::collections::BTreeMap;
 pub struct StepMetrics {
     pub index: usize,
     pub t0: f64,
+    /// When the step ended (the next change of the reference or disturbance), s.
+    #[serde(default)]
+    pub end_s: f64,
     pub rise_time_s: f64,
     pub overshoot_pct: f64,
-    pub settling_time_s: f64,
+    /// Time from the jump until θ stayed inside the band; None (JSON null) when it never did.
+    pub settling_time_s: Option<f64>,
     pub steady_state_error_deg: f64,
-    /// False when θ did not stay inside the band before the step ended (settling time is then the hold length).
+    /// False when θ did not stay inside the band before the step ended.
     pub settled: bool,
+    /// The settling band's half-width for this step, deg.
+    #[serde(default)]
+    pub band_deg: f64,
 }
 
 /// All metrics of a run: the flat stored values and the per-step list.
@@ -29,10 +36,8 @@ pub struct Metrics {
 /// Settings of the metric definitions (docs/model.md §12).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MetricSettings {
-    /// Settling band as a fraction of the step (2%).
-    pub settle_fraction: f64,
-    /// Smallest settling band, rad (0.1°).
-    pub settle_min: f64,
+    /// The settling band (default 2% of the step, at least 0.1°).
+    pub band: SettlingBand,
     /// Share of the hold at its end over which the steady-state error is averaged (20%).
     pub steady_fraction: f64,
     /// Trim pitch θ0, rad: step levels are relative to it.
@@ -42,7 +47,12 @@ pub struct MetricSettings {
 impl MetricSettings {
     /// docs/model.md §12 definitions about the trim pitch `theta0` (rad).
     pub fn spec(theta0: f64) -> Self {
-        Self { settle_fraction: 0.02, settle_min: 0.1f64.to_radians(), steady_fraction: 0.2, theta0 }
+        Self { band: SettlingBand::default(), steady_fraction: 0.2, theta0 }
+    }
+
+    /// With the plan's settling band, when it names one.
+    pub fn with_band(self, band: Option<SettlingBand>) -> Self {
+        Self { band: band.unwrap_or(self.band), ..self }
     }
 }
 
@@ -71,12 +81,12 @@ fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<S
         _ => t1 - t0,
     };
     let overshoot_pct = w.iter().map(|s| (p(s) - 1.0) * 100.0).fold(0.0f64, f64::max);
-    let band = (set.settle_fraction * span.abs()).max(set.settle_min);
+    let band = set.band.half_width(span);
     let last_out = w.iter().rposition(|s| (s.obs.state.theta - to).abs() > band);
-    let (settling_time_s, settled) = match last_out {
-        None => (0.0, true),
-        Some(i) if i + 1 < w.len() => (w[i + 1].t - t0, true),
-        Some(_) => (t1 - t0, false),
+    let settling_time_s = match last_out {
+        None => Some(0.0),
+        Some(i) if i + 1 < w.len() => Some(w[i + 1].t - t0),
+        Some(_) => None,
     };
     let tail_start = t1 - set.steady_fraction * (t1 - t0);
     let tail: Vec<f64> = w.iter().filter(|s| s.t >= tail_start).map(|s| to - s.obs.state.theta).collect();
@@ -84,11 +94,13 @@ fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<S
     Some(StepMetrics {
         index: step.index,
         t0,
+        end_s: t1,
         rise_time_s,
         overshoot_pct,
         settling_time_s,
         steady_state_error_deg: sse.abs().to_degrees(),
-        settled,
+        settled: settling_time_s.is_some(),
+        band_deg: band.to_degrees(),
     })
 }
 
@@ -125,7 +137,12 @@ pub fn compute(trace: &[Sample], prediction: &[Sample], steps: &[Step], set: &Me
         let max = |f: fn(&StepMetrics) -> f64| per_step.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
         put("overshoot_pct_max", max(|s| s.overshoot_pct));
         put("rise_time_s_max", max(|s| s.rise_time_s));
-        put("settling_time_s_max", max(|s| s.settling_time_s));
+        // An unsettled step has no settling time: the maximum exists only when all settled.
+        let unsettled = per_step.iter().filter(|s| !s.settled).count();
+        if unsettled == 0 {
+            put("settling_time_s_max", max(|s| s.settling_time_s.unwrap_or(0.0)));
+        }
+        put("unsettled_steps", unsettled as f64);
         put("steady_state_error_deg_max", max(|s| s.steady_state_error_deg));
     }
     let gust: Vec<&Sample> = trace.iter().filter(|s| s.gust.on).collect();
@@ -212,7 +229,29 @@ mod tests {
         let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0));
         assert!((m.values["overshoot_pct_max"] - 30.0).abs() < 0.1, "{:?}", m.values);
         assert!(!m.steps[0].settled);
-        assert!((m.values["settling_time_s_max"] - 2.0).abs() < 1e-9);
+        assert_eq!(m.steps[0].settling_time_s, None, "never the step's length");
+        assert!(!m.values.contains_key("settling_time_s_max"));
+        assert_eq!(m.values["unsettled_steps"], 1.0);
+    }
+
+    #[test]
+    fn the_settling_band_is_the_larger_of_its_parts() {
+        // θ = 1 + 0.04 e^{−(t−1)}: outside a 2% band until t = 1 + ln 2, inside a 5% one at once.
+        let tr = trace_of(|t| if t < 1.0 { 0.0 } else { 1.0 + 0.04 * (-(t - 1.0)).exp() }, 1e-3, 4.0);
+        let steps = [step(1.0, 4.0, 1.0)];
+        let at = |band: SettlingBand| {
+            let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0).with_band(Some(band)));
+            (m.steps[0].settling_time_s, m.steps[0].band_deg)
+        };
+        let two = at(SettlingBand { pct: 2.0, abs_rad: 0.0 });
+        assert!((two.0.unwrap() - 2f64.ln()).abs() < 2e-3, "{two:?}");
+        assert!((two.1 - 0.02f64.to_degrees()).abs() < 1e-9);
+        assert_eq!(at(SettlingBand { pct: 5.0, abs_rad: 0.0 }).0, Some(0.0));
+        // An absolute band of 0.03 rad wins over 2% (0.02 rad): inside from 1 + ln(4/3).
+        let abs = at(SettlingBand { pct: 2.0, abs_rad: 0.03 });
+        assert!((abs.0.unwrap() - (4.0f64 / 3.0).ln()).abs() < 2e-3, "{abs:?}");
+        // Too tight to be met before the step ends: not settled.
+        assert_eq!(at(SettlingBand { pct: 0.0, abs_rad: 1e-4 }).0, None);
     }
 
     #[test]

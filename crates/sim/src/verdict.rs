@@ -3,8 +3,8 @@
 //! the highest severity of its checks.
 
 use crate::engine::Sample;
-use crate::metrics::{MetricSettings, Metrics, compute};
-use plan::{Assertion, Expectation, Plan, Scope, Signal, Window, metric_info};
+use crate::metrics::{MetricSettings, Metrics, StepMetrics, compute};
+use plan::{Assertion, Expectation, Limit, Loc, Plan, Scope, Signal, Window, metric_info};
 use serde::{Deserialize, Serialize};
 
 /// Severities, lowest to highest: a check can only raise a run's verdict.
@@ -35,22 +35,50 @@ impl Verdict {
 }
 
 /// One evaluated expectation or assertion.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Check {
     /// What was asked, as the engineer would read it.
     pub name: String,
-    /// `metric` or `assertion`.
+    /// `metric`, `assertion`, `report` (a value recorded with no bound), `campaign` or `run`.
     pub kind: String,
     pub verdict: Verdict,
     /// The measured value (metric unit; assertion signals in degrees or deg/s); absent when not measured.
     pub measured: Option<f64>,
-    /// The bound, in the same unit as `measured`.
+    /// The bound as text, in the same unit as `measured`.
     pub bound: String,
+    /// The bound as numbers (absent for a report).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<Limit>,
+    /// How far `measured` is inside the bound (negative: outside), in its unit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub margin: Option<f64>,
     /// When an assertion first failed, s from run start.
     pub first_failure_s: Option<f64>,
-    /// Where in the script it was written (`line:column`), when known.
-    pub at: Option<String>,
+    /// The pitch step a per-step check is about: the failing one, else the worst.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step: Option<StepRef>,
+    /// Where in the script it was written, when known.
+    pub at: Option<Loc>,
     pub message: String,
+}
+
+/// A pitch step by its 0-based index and the time of its jump.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepRef {
+    pub index: usize,
+    pub t_s: f64,
+}
+
+impl StepRef {
+    fn of(s: &StepMetrics) -> Self {
+        Self { index: s.index, t_s: s.t0 }
+    }
+}
+
+impl std::fmt::Display for StepRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "step #{} at {:.3} s", self.index, self.t_s)
+    }
 }
 
 /// The metrics restricted to one segment: the trace inside it and the steps that start in it.
@@ -70,31 +98,92 @@ fn segment_metrics(
     Some(compute(&tr, &pr, &steps, set))
 }
 
-/// Where a check was written, as `line:column`, or `module:line:column` inside a library module.
-fn at_text(l: &plan::Loc) -> String {
-    match &l.module {
-        Some(m) => format!("{m}:{}:{}", l.line, l.column),
-        None => format!("{}:{}", l.line, l.column),
+/// One step's value of a per-step metric (None for a step that did not settle).
+fn step_value(metric: &str, s: &StepMetrics) -> Option<Option<f64>> {
+    Some(match metric {
+        "overshoot_pct_max" => Some(s.overshoot_pct),
+        "rise_time_s_max" => Some(s.rise_time_s),
+        "settling_time_s_max" => s.settling_time_s,
+        "steady_state_error_deg_max" => Some(s.steady_state_error_deg),
+        _ => return None,
+    })
+}
+
+/// A metric check against the steps in its scope (per-step metrics) or the stored value.
+struct Measured<'a> {
+    value: Option<f64>,
+    /// The per-step values in scope: (step, value; None when it did not settle).
+    steps: Vec<(&'a StepMetrics, Option<f64>)>,
+}
+
+fn expectation(e: &Expectation, m: &Measured) -> Check {
+    let unit = metric_info(&e.metric).map_or("", |m| m.unit);
+    let u = |v: f64| format!("{} {unit}", plan::bound_text(round4(v)));
+    let unsettled: Vec<&StepMetrics> = m.steps.iter().filter(|(_, v)| v.is_none()).map(|(s, _)| *s).collect();
+    // A step that never settled has an unbounded settling time: it fails an upper bound.
+    let judged = |v: Option<f64>| e.comparison.holds(v.unwrap_or(f64::INFINITY));
+    let failing: Vec<&StepMetrics> = m.steps.iter().filter(|(_, v)| !judged(*v)).map(|(s, _)| *s).collect();
+    let worst = m
+        .steps
+        .iter()
+        .max_by(|a, b| a.1.unwrap_or(f64::INFINITY).total_cmp(&b.1.unwrap_or(f64::INFINITY)))
+        .map(|(s, _)| *s);
+    let step = failing.first().or(unsettled.first()).copied().or(worst).map(StepRef::of);
+    let list = |v: &[&StepMetrics]| {
+        let mut names: Vec<String> = v.iter().take(5).map(|s| format!("#{}", s.index)).collect();
+        if v.len() > 5 {
+            names.push(format!("… ({} in all)", v.len()));
+        }
+        names.join(", ")
+    };
+    let report = e.comparison == plan::Comparison::Report;
+    let (verdict, message) = match (m.value, unsettled.first()) {
+        (_, Some(s)) if !m.steps.is_empty() && e.metric == "settling_time_s_max" => {
+            let why = format!(
+                "not settled: step #{} at {:.3} s never stayed within ±{}° before it ended at {:.3} s{}",
+                s.index,
+                s.t0,
+                plan::bound_text(round4(s.band_deg)),
+                s.end_s,
+                if unsettled.len() > 1 { format!(" (unsettled: {})", list(&unsettled)) } else { String::new() }
+            );
+            match (report, failing.is_empty()) {
+                (true, _) => (Verdict::NotSet, why),
+                (false, true) => (Verdict::Pass, why),
+                (false, false) => (Verdict::Fail, format!("{why}; bound {} {unit}", e.comparison)),
+            }
+        }
+        (None, _) => {
+            let v = if report { Verdict::NotSet } else { Verdict::Inconclusive };
+            (v, format!("{} was not measured in this run", e.metric))
+        }
+        (Some(v), _) if report => (Verdict::NotSet, u(v)),
+        (Some(v), _) if e.comparison.holds(v) => (Verdict::Pass, u(v)),
+        (Some(v), _) => {
+            let at = step.map(|s| format!(" at {s}")).unwrap_or_default();
+            let more = if failing.len() > 1 { format!("; failing steps {}", list(&failing)) } else { String::new() };
+            (Verdict::Fail, format!("measured {}{at}, bound {} {unit}{more}", u(v), e.comparison))
+        }
+    };
+    let per_step = !m.steps.is_empty();
+    Check {
+        name: e.to_string(),
+        kind: if report { "report" } else { "metric" }.into(),
+        verdict,
+        measured: m.value,
+        bound: if report { String::new() } else { format!("{} {unit}", e.comparison) },
+        limit: e.comparison.limit(unit),
+        margin: m.value.and_then(|v| e.comparison.margin(v)),
+        first_failure_s: None,
+        step: if per_step { step } else { None },
+        at: e.at.clone(),
+        message,
     }
 }
 
-fn expectation(e: &Expectation, value: Option<f64>) -> Check {
-    let unit = metric_info(&e.metric).map_or("", |m| m.unit);
-    let (verdict, message) = match value {
-        None => (Verdict::Inconclusive, format!("{} was not measured in this run", e.metric)),
-        Some(v) if e.comparison.holds(v) => (Verdict::Pass, format!("{v:.4} {unit}")),
-        Some(v) => (Verdict::Fail, format!("measured {v:.4} {unit}, bound {} {unit}", e.comparison)),
-    };
-    Check {
-        name: e.to_string(),
-        kind: "metric".into(),
-        verdict,
-        measured: value,
-        bound: e.comparison.to_string(),
-        first_failure_s: None,
-        at: e.at.as_ref().map(at_text),
-        message,
-    }
+/// Four decimals, as the text shows measured values.
+fn round4(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
 }
 
 fn signal(s: &Sample, sig: Signal, theta0: f64) -> f64 {
@@ -124,6 +213,7 @@ fn window_text(w: &Window) -> String {
 fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check {
     let unit = if a.signal == Signal::Q { "deg/s" } else { "deg" };
     let (mut worst, mut first_fail, mut seen) = (None::<f64>, None::<f64>, 0usize);
+    let mut fail_step: Option<usize> = None;
     for iv in a.window.intervals(&plan.timeline) {
         for s in trace.iter().filter(|s| s.t >= iv.start_s && s.t < iv.end_s) {
             let x = signal(s, a.signal, theta0);
@@ -136,31 +226,47 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
             });
             if !a.bound.holds(x) && first_fail.is_none_or(|f| s.t < f) {
                 first_fail = Some(s.t);
+                fail_step = iv.step;
             }
         }
     }
     let deg = |v: f64| v.to_degrees();
     let bound = format!("{} {} {unit}", a.bound.op.name(), plan::bound_text(deg(a.bound.value)));
     let name = format!("{} {bound} {}", a.signal.name(), window_text(&a.window));
+    let step = fail_step
+        .and_then(|i| plan.timeline.steps.iter().find(|s| s.index == i))
+        .map(|s| StepRef { index: s.index, t_s: s.t_s });
     let (verdict, message) = match (seen, first_fail) {
         (0, _) => (Verdict::Inconclusive, "the window holds no samples".to_string()),
         (_, None) => (Verdict::Pass, format!("worst {:.4} {unit}", deg(worst.unwrap_or(0.0)))),
         (_, Some(t)) => (
             Verdict::Fail,
             format!(
-                "worst {:.4} {unit} against {bound}; first failed at {t:.3} s",
-                deg(worst.unwrap_or(0.0))
+                "worst {:.4} {unit} against {bound}; first failed at {t:.3} s{}",
+                deg(worst.unwrap_or(0.0)),
+                step.map(|s| format!(" ({s})")).unwrap_or_default()
             ),
         ),
     };
+    let limit_deg = deg(a.bound.value);
+    let margin = worst.map(deg).map(|w| if a.bound.is_upper() { limit_deg - w } else { w - limit_deg });
     Check {
         name,
         kind: "assertion".into(),
         verdict,
         measured: worst.map(deg),
-        bound,
+        bound: bound.clone(),
+        limit: Some(Limit {
+            op: a.bound.op.name().into(),
+            value: limit_deg,
+            unit: unit.into(),
+            tolerance: None,
+            tolerance_unit: None,
+        }),
+        margin: margin.filter(|m| m.is_finite()),
         first_failure_s: first_fail,
-        at: a.at.as_ref().map(at_text),
+        step,
+        at: a.at.clone(),
         message,
     }
 }
@@ -198,11 +304,9 @@ pub fn evaluate(
             name,
             kind: kind.into(),
             verdict: Verdict::Error,
-            measured: None,
-            bound: String::new(),
             first_failure_s: Some(t),
-            at: None,
             message: message.clone(),
+            ..Check::default()
         };
         checks.extend(plan.expectations.iter().map(|e| error(e.to_string(), "metric")));
         checks.extend(
@@ -214,12 +318,23 @@ pub fn evaluate(
         return (checks, Verdict::Error);
     }
     for e in &plan.expectations {
-        let value = match &e.scope {
-            Scope::Run => metrics.values.get(&e.metric).copied(),
-            Scope::Segment(label) => segment_metrics(plan, label, trace, prediction, set)
-                .and_then(|m| m.values.get(&e.metric).copied()),
+        let seg;
+        let (values, steps): (Option<&Metrics>, Vec<&StepMetrics>) = match &e.scope {
+            Scope::Run => (Some(metrics), metrics.steps.iter().collect()),
+            Scope::Segment(label) => {
+                seg = segment_metrics(plan, label, trace, prediction, set);
+                (seg.as_ref(), seg.iter().flat_map(|m| &m.steps).collect())
+            }
+            Scope::Step(i) => (None, metrics.steps.iter().filter(|s| s.index == *i).collect()),
         };
-        checks.push(expectation(e, value));
+        let steps: Vec<(&StepMetrics, Option<f64>)> =
+            steps.into_iter().filter_map(|s| step_value(&e.metric, s).map(|v| (s, v))).collect();
+        let value = match (&e.scope, values) {
+            (Scope::Step(_), _) => steps.first().and_then(|(_, v)| *v),
+            (_, Some(m)) => m.values.get(&e.metric).copied(),
+            (_, None) => None,
+        };
+        checks.push(expectation(e, &Measured { value, steps }));
     }
     for a in &plan.assertions {
         checks.push(assertion(plan, a, trace, set.theta0));
