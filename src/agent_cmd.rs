@@ -522,6 +522,7 @@ fn fly(
         .map(|plan| {
             let opts = RunOptions {
                 out_dir: Some(dir.to_path_buf()),
+                csv_dir: None,
                 scenario: run.scenario.clone(),
                 scenario_hash: run.scenario_hash.clone(),
                 threads: 1,

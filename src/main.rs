@@ -57,6 +57,9 @@ enum Command {
         /// script's record(...); all, or for a sweep of more than 100 points its failures and first point).
         #[arg(long, value_name = "POLICY")]
         record: Option<String>,
+        /// Folder for one CSV per run: the samples and the nonlinear prediction beside them.
+        #[arg(long, value_name = "DIR")]
+        csv: Option<std::path::PathBuf>,
         /// Print one JSON object with the verdict and every run.
         #[arg(long)]
         json: bool,
@@ -375,8 +378,8 @@ fn main() -> ExitCode {
             };
             crate::cli::runs(args).map_err(model::Error::Config)
         }
-        Command::Run { file, backend, seed, sets, out, record, json } => {
-            let args = run_cmd::RunArgs { file, backend, seed, sets, out, record, json };
+        Command::Run { file, backend, seed, sets, out, record, csv, json } => {
+            let args = run_cmd::RunArgs { file, backend, seed, sets, out, csv, record, json };
             match run_cmd::run(&args) {
                 Ok((text, code)) => {
                     print_out(&text);

@@ -1,11 +1,13 @@
 //! `hssv run`: compile a scenario, execute every run of its plan on this machine and
-//! print the metrics, checks and verdict. Exit 0 pass, 1 fail, 2 error.
+//! print the metrics, checks and verdict; for a sweep, a table of the points against the
+//! checks and the campaign statistics. Exit 0 pass, 1 fail, 2 error.
 
-use campaign::{PlanResult, RunOptions, Shared, apply_settings, run_plan, stats};
+use campaign::{PlanResult, RunOptions, RunResult, Shared, apply_settings, run_plan, stats};
 use model::hash::source_hash;
 use plan::{PlanLimits, RecordPolicy, metric_info};
 use scenario::{ScenarioOptions, compile_file};
-use sim::verdict::Verdict;
+use serde::Serialize;
+use sim::verdict::{Check, Verdict};
 use std::fmt::Write;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -17,9 +19,39 @@ pub struct RunArgs {
     pub seed: Option<u64>,
     pub sets: Vec<String>,
     pub out: Option<PathBuf>,
+    /// Folder for one CSV per run (samples and prediction).
+    pub csv: Option<PathBuf>,
     /// Which runs keep their recording (`all`, `failures`, `none`) instead of the script's.
     pub record: Option<String>,
     pub json: bool,
+}
+
+/// `run --json`: notes about the command's settings, then the plan's result.
+#[derive(Serialize)]
+struct Report<'a> {
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    notes: Vec<String>,
+    #[serde(flatten)]
+    result: &'a PlanResult,
+}
+
+/// What the command's own settings did: they apply to every run and win over the script's.
+fn notes(args: &RunArgs) -> Vec<String> {
+    let mut given: Vec<String> = args.sets.iter().map(|s| format!("--set {s}")).collect();
+    if let Some(s) = args.seed {
+        given.push(format!("--seed {s}"));
+    }
+    if let Some(b) = &args.backend {
+        given.push(format!("--backend {b}"));
+    }
+    if given.is_empty() {
+        return Vec::new();
+    }
+    vec![format!(
+        "{} appl{} to every run: settings given to the command win over the script's set(), seed() and backend()",
+        given.join(", "),
+        if given.len() == 1 { "ies" } else { "y" }
+    )]
 }
 
 /// Runs the scenario; returns what to print and the exit code.
@@ -44,12 +76,13 @@ pub fn run(args: &RunArgs) -> model::Result<(String, u8)> {
     for point in plan.points() {
         shared.resolve(&point).map_err(in_file)?;
     }
-    if let Some(dir) = &args.out {
+    for dir in [&args.out, &args.csv].into_iter().flatten() {
         std::fs::create_dir_all(dir)
             .map_err(|source| model::Error::Io { path: dir.display().to_string(), source })?;
     }
     let opts = RunOptions {
         out_dir: args.out.clone(),
+        csv_dir: args.csv.clone(),
         scenario: args.file.display().to_string(),
         scenario_hash: source_hash(&source),
         threads: 0,
@@ -80,25 +113,40 @@ pub fn run(args: &RunArgs) -> model::Result<(String, u8)> {
         Verdict::Fail | Verdict::Inconclusive => 1,
         Verdict::Aborted | Verdict::Error => 2,
     };
-    let out = if args.json { to_json(&result) } else { to_text(&result) };
+    let notes = notes(args);
+    let out = if args.json {
+        serde_json::to_string_pretty(&Report { notes, result: &result })
+            .unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    } else {
+        to_text(&result, &notes)
+    };
     Ok((out, code))
 }
 
-fn to_json(r: &PlanResult) -> String {
-    serde_json::to_string_pretty(r).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+/// A swept value as the text shows it (a relative draw as `×f`).
+fn value_text(v: &serde_json::Value) -> String {
+    match plan::scale_of(v) {
+        Some(f) => format!("×{f:.4}"),
+        None => v.to_string(),
+    }
 }
 
-fn to_text(r: &PlanResult) -> String {
+/// `  (line 5, column 1)`, naming the module when the check came from one.
+fn at_text(c: &Check) -> String {
+    c.at.as_ref().map(|a| format!(" ({a})")).unwrap_or_default()
+}
+
+fn to_text(r: &PlanResult, notes: &[String]) -> String {
     let mut s = String::new();
+    for n in notes {
+        let _ = writeln!(s, "note: {n}");
+    }
     for run in &r.runs {
         let params: Vec<String> = run
             .params
             .iter()
             .filter(|(k, _)| k.as_str() != "seed")
-            .map(|(k, v)| match plan::scale_of(v) {
-                Some(f) => format!("{k}=×{f:.4}"),
-                None => format!("{k}={v}"),
-            })
+            .map(|(k, v)| format!("{k}={}", value_text(v)))
             .collect();
         let _ = writeln!(
             s,
@@ -116,21 +164,108 @@ fn to_text(r: &PlanResult) -> String {
             let unit = metric_info(k).map_or("", |m| m.unit);
             let _ = writeln!(s, "  {k:<28} {v:>12.4} {unit}");
         }
+        let unsettled: Vec<String> =
+            run.steps.iter().filter(|st| !st.settled).map(|st| format!("#{} at {:.3} s", st.index, st.t0)).collect();
+        if !unsettled.is_empty() {
+            let _ = writeln!(s, "  {:<28} {:>12} (step {})", "settling_time_s_max", "not settled", unsettled.join(", "));
+        }
         for c in &run.checks {
-            let at = c.at.as_deref().map(|a| match a.split_once(':') {
-                Some((module, rest)) if rest.contains(':') => format!(" ({module}, line {rest})"),
-                _ => format!(" (line {a})"),
-            });
-            let at = at.unwrap_or_default();
-            let _ = writeln!(s, "  [{:<12}] {}{at}: {}", c.verdict.name(), c.name, c.message);
+            let _ = writeln!(s, "  [{:<12}] {}{}: {}", c.verdict.name(), c.name, at_text(c), c.message);
         }
         if let Some(a) = &run.artifact {
             let _ = writeln!(s, "  recording: {}", a.display());
         }
+        if let Some(a) = &run.csv {
+            let _ = writeln!(s, "  csv: {}", a.display());
+        }
+    }
+    if r.runs.len() > 1 {
+        s.push_str(&points_table(&r.runs));
     }
     if let Some(st) = &r.stats {
         s.push_str(&stats::to_text(st));
     }
     let _ = write!(s, "verdict: {}", r.verdict.name().to_uppercase());
+    s
+}
+
+/// Which column a check belongs to: the script line that wrote it (a bound that depends on a
+/// parameter still has one column), else its name.
+fn column_key(c: &Check) -> String {
+    match &c.at {
+        Some(a) => format!("{}@{}", c.kind, a.short()),
+        None => format!("{}#{}", c.kind, c.name),
+    }
+}
+
+/// One cell: measured value, bound and margin; `✗` marks a failing one.
+fn cell(c: &Check) -> String {
+    let num = |v: f64| plan::bound_text((v * 1e4).round() / 1e4);
+    let value = match c.measured {
+        Some(v) => num(v),
+        None if c.message.starts_with("not settled") => "not settled".into(),
+        None => "—".into(),
+    };
+    let bound = c.limit.as_ref().map(|l| format!(" {}{}", l.op, num(l.value))).unwrap_or_default();
+    let margin = c.margin.map(|m| format!(" ({}{})", if m >= 0.0 { "+" } else { "" }, num(m))).unwrap_or_default();
+    let mark = match c.verdict {
+        Verdict::Pass | Verdict::NotSet => "",
+        Verdict::Inconclusive => "? ",
+        _ => "✗ ",
+    };
+    format!("{mark}{value}{bound}{margin}")
+}
+
+/// The points of a sweep (their parameters) against the checks, one row a point.
+fn points_table(runs: &[RunResult]) -> String {
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for run in runs {
+        for c in &run.checks {
+            let k = column_key(c);
+            if !keys.iter().any(|(have, _)| *have == k) {
+                keys.push((k, format!("{}{}", c.name, at_text(c))));
+            }
+        }
+    }
+    let mut params: Vec<&String> = Vec::new();
+    for run in runs {
+        for k in run.params.keys() {
+            if !params.contains(&k) {
+                params.push(k);
+            }
+        }
+    }
+    let mut header: Vec<String> = vec!["point".into()];
+    header.extend(params.iter().map(|p| p.rsplit('.').next().unwrap_or(p).to_string()));
+    header.push("verdict".into());
+    header.extend((1..=keys.len()).map(|i| format!("C{i}")));
+    let rows: Vec<Vec<String>> = runs
+        .iter()
+        .map(|run| {
+            let mut row = vec![format!("#{}", run.index)];
+            row.extend(params.iter().map(|p| run.params.get(*p).map_or("—".into(), value_text)));
+            row.push(run.verdict.name().into());
+            for (k, _) in &keys {
+                row.push(run.checks.iter().find(|c| column_key(c) == *k).map_or("—".into(), cell));
+            }
+            row
+        })
+        .collect();
+    let widths: Vec<usize> = (0..header.len())
+        .map(|i| rows.iter().map(|r| r[i].chars().count()).chain([header[i].chars().count()]).max().unwrap_or(0))
+        .collect();
+    let line = |cells: &[String]| {
+        let padded: Vec<String> =
+            cells.iter().zip(&widths).map(|(c, w)| format!("{c}{}", " ".repeat(w - c.chars().count()))).collect();
+        format!("  {}", padded.join("  ").trim_end())
+    };
+    let mut s = format!("points against checks ({} points; each cell: measured bound (margin), ✗ fails):\n", runs.len());
+    for (i, (_, name)) in keys.iter().enumerate() {
+        let _ = writeln!(s, "  C{}  {name}", i + 1);
+    }
+    let _ = writeln!(s, "{}", line(&header));
+    for r in &rows {
+        let _ = writeln!(s, "{}", line(r));
+    }
     s
 }

@@ -471,6 +471,7 @@ impl Inner {
             Ok(plan) => {
                 let opts = RunOptions {
                     out_dir: Some(out_dir),
+                    csv_dir: None,
                     scenario: row.scenario_name.clone(),
                     scenario_hash: row.scenario_hash.clone(),
                     threads: 1,
@@ -536,15 +537,18 @@ impl Inner {
         if let Some(campaign) = row.campaign_id
             && !self.store.campaign_pending(campaign).await?
         {
-            self.store_campaign_stats(campaign).await?;
+            self.store_campaign_stats(campaign, id).await?;
         }
         Ok(())
     }
 
-    /// Computes and stores the statistics of a campaign whose last run has ended.
-    async fn store_campaign_stats(&self, campaign: i64) -> StoreResult<()> {
+    /// Computes and stores the statistics of a campaign whose last run (`run`) has ended,
+    /// with the script's campaign checks judged on them (every run's plan holds them).
+    async fn store_campaign_stats(&self, campaign: i64, run: i64) -> StoreResult<()> {
         let (runs, _) = self.store.campaign_observed(campaign).await?;
-        let stats = campaign::stats::stats_of(&runs);
+        let mut stats = campaign::stats::stats_of(&runs);
+        let plan = self.store.run_plan(run).await?.and_then(|j| Plan::from_json(&j).ok());
+        campaign::judge::add_judged(&mut stats, &plan.map(|p| p.campaign).unwrap_or_default());
         let text = serde_json::to_string(&stats).unwrap_or_else(|_| "null".into());
         self.store.set_campaign_stats(campaign, &text).await?;
         tracing::info!(
@@ -673,7 +677,7 @@ pub fn finished(
                 measured: c.measured,
                 bound: c.bound.clone(),
                 first_failure_s: c.first_failure_s,
-                at: c.at.clone(),
+                at: c.at.as_ref().map(plan::Loc::short),
                 message: c.message.clone(),
             })
             .collect(),

@@ -27,6 +27,7 @@ fn fly(name: &str, rig: RigConfig, source: &str) -> RunResult {
     let plan = scenario::compile_str(source, name, &Default::default()).expect("the plan compiles").plan;
     let opts = RunOptions {
         out_dir: Some(out_dir(name)),
+        csv_dir: None,
         scenario: name.into(),
         rig: Some(rig),
         ..RunOptions::default()
@@ -166,6 +167,7 @@ fn rt_an_operator_stop_aborts_a_rig_run_with_the_surfaces_to_neutral() {
     let plan = scenario::compile_str(PLAN, "stop", &Default::default()).unwrap().plan;
     let opts = RunOptions {
         out_dir: Some(out_dir("stop")),
+        csv_dir: None,
         rig: Some(emu.rig()),
         stop: Some(stop),
         ..RunOptions::default()

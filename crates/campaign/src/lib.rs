@@ -2,6 +2,7 @@
 //! each recorded to its own MCAP file and judged by the plan's checks. This is what
 //! `hssv run` and the server's queue call; it knows nothing of HTTP or SQL.
 
+pub mod csv;
 pub mod judge;
 pub mod run;
 mod shared;
@@ -29,6 +30,8 @@ use std::sync::{Arc, Mutex};
 pub struct RunOptions {
     /// Folder for the MCAP files; `None` records nothing.
     pub out_dir: Option<PathBuf>,
+    /// Folder for one CSV per run (samples and prediction, [`csv`]); `None` writes none.
+    pub csv_dir: Option<PathBuf>,
     /// Scenario name and source hash, stored with every run.
     pub scenario: String,
     pub scenario_hash: String,
@@ -58,6 +61,9 @@ pub struct RunResult {
     pub checks: Vec<Check>,
     /// The MCAP file, when recorded.
     pub artifact: Option<PathBuf>,
+    /// The CSV of samples and prediction, when asked for (`csv_dir`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub csv: Option<PathBuf>,
     /// Why the run could not be completed (verdict `error`).
     pub error: Option<String>,
     /// A rig run aborted by the safety layer or the operator (verdict `aborted`): why, and when.
@@ -110,6 +116,7 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
         steps: Vec::new(),
         checks: Vec::new(),
         artifact: None,
+        csv: None,
         error: Some(e.to_string()),
         abort_reason: None,
         seed: point.config.seed,
@@ -181,6 +188,16 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             return Err(e);
         }
     };
+    let csv = match &opts.csv_dir {
+        Some(dir) => Some(csv::write(
+            dir,
+            &file_stem(point),
+            &outcome.trace,
+            &outcome.prediction,
+            point.config.record_rate_hz,
+        )?),
+        None => None,
+    };
     let set = MetricSettings::spec(spec.vehicle.theta0).with_band(point.timeline.settling);
     let (mut checks, mut verdict) =
         evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
@@ -233,6 +250,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         steps: outcome.metrics.steps,
         checks,
         artifact,
+        csv,
         error,
         abort_reason,
         seed: spec.seed,

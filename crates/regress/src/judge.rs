@@ -111,7 +111,7 @@ pub fn judge(suite: &Suite, baseline: &Baseline, path: &Path, jobs: &Jobs, runs:
 
 fn check_findings(c: &mut CaseReport, e: &Executed) {
     for ch in e.result.checks.iter().filter(|ch| ch.verdict > Verdict::Pass) {
-        let at = ch.at.as_deref().map(|a| format!(" (line {a})")).unwrap_or_default();
+        let at = ch.at.as_ref().map(|a| format!(" ({a})")).unwrap_or_default();
         c.push(Finding {
             kind: FindingKind::Check,
             verdict: if ch.verdict >= Verdict::Aborted { Verdict::Error } else { Verdict::Fail },

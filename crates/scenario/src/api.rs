@@ -3,7 +3,7 @@
 
 use crate::builder::PlanBuilder;
 use crate::values::{array, map, num, string, to_json};
-use plan::{Comparison, Loc, SurfaceName, Window};
+use plan::{Comparison, Loc, Scope, SurfaceName, Window};
 use rhai::{Dynamic, Engine, EvalAltResult, FLOAT, NativeCallContext};
 use std::path::Path;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -63,6 +63,25 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("expect_near", "expect_near(metric, value, tolerance, \"%\")", "metric within ± tolerance %"),
     ("expect_near_in", "expect_near_in(segment, metric, value, tolerance)", "the same, in one segment"),
     ("expect_near_in", "expect_near_in(segment, metric, value, tolerance, \"%\")", "the same, in %"),
+    ("expect_step", "expect_step(index, metric, op, bound)", "a per-step metric of one pitch step (0 is the first)"),
+    ("report", "report(metric)", "record a metric of the whole run with no bound: shown and stored"),
+    ("report_in", "report_in(segment, metric)", "the same, of one segment"),
+    ("report_step", "report_step(index, metric)", "the same, of one pitch step"),
+    (
+        "settling_band",
+        "settling_band(#{ pct: percent, abs: radians })",
+        "the band a step settles into: pct of the step, abs, or the larger of both",
+    ),
+    (
+        "expect_campaign",
+        "expect_campaign(metric, stat, op, bound)",
+        "a statistic (worst, max, min, mean, std, p5, p50, p95) of a metric over a campaign's runs",
+    ),
+    (
+        "expect_pass_fraction",
+        "expect_pass_fraction(fraction, confidence)",
+        "at least this fraction of a campaign's runs pass, with this confidence",
+    ),
     (
         "settles_within",
         "settles_within(after_s, tolerance_radians)",
@@ -294,6 +313,76 @@ fn register_expect(engine: &mut Engine, b: &Shared) {
             })
         },
     );
+    let s = b.clone();
+    engine.register_fn(
+        "expect_step",
+        move |ctx: NativeCallContext, i: Dynamic, m: Dynamic, op: Dynamic, x: Dynamic| -> R {
+            with(&s, &ctx, |p, at| {
+                let i = PlanBuilder::step_index(num(&i, "the step index")?)?;
+                let c = Comparison::parse(&string(&op, "the comparison")?, num(&x, "the bound")?)?;
+                p.expect_scoped(Scope::Step(i), string(&m, "the metric")?, c, at)
+            })
+        },
+    );
+    let s = b.clone();
+    engine.register_fn("report", move |ctx: NativeCallContext, m: Dynamic| -> R {
+        with(&s, &ctx, |p, at| p.expect_scoped(Scope::Run, string(&m, "the metric")?, Comparison::Report, at))
+    });
+    let s = b.clone();
+    engine.register_fn("report_in", move |ctx: NativeCallContext, g: Dynamic, m: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let scope = Scope::Segment(string(&g, "the segment")?);
+            p.expect_scoped(scope, string(&m, "the metric")?, Comparison::Report, at)
+        })
+    });
+    let s = b.clone();
+    engine.register_fn("report_step", move |ctx: NativeCallContext, i: Dynamic, m: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let scope = Scope::Step(PlanBuilder::step_index(num(&i, "the step index")?)?);
+            p.expect_scoped(scope, string(&m, "the metric")?, Comparison::Report, at)
+        })
+    });
+    let s = b.clone();
+    engine.register_fn("settling_band", move |ctx: NativeCallContext, m: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let m = map(&m, "the settling band")?;
+            let (mut pct, mut abs) = (None, None);
+            for (k, v) in &m {
+                match k.as_str() {
+                    "pct" => pct = Some(num(v, "the settling band's pct")?),
+                    "abs" => abs = Some(num(v, "the settling band's abs")?),
+                    other => {
+                        let hint = crate::suggest::did_you_mean(other, &["pct", "abs"])
+                            .map_or(String::new(), |s| format!(" (did you mean '{s}'?)"));
+                        return Err(format!(
+                            "the settling band has no '{other}'{hint}: give pct (percent of the step), abs (radians) or both"
+                        ));
+                    }
+                }
+            }
+            p.settling_band(pct, abs, at)
+        })
+    });
+    let s = b.clone();
+    engine.register_fn(
+        "expect_campaign",
+        move |ctx: NativeCallContext, m: Dynamic, st: Dynamic, op: Dynamic, x: Dynamic| -> R {
+            with(&s, &ctx, |p, at| {
+                let stat = plan::CampaignStat::parse(&string(&st, "the statistic")?)?;
+                let comparison = Comparison::parse(&string(&op, "the comparison")?, num(&x, "the bound")?)?;
+                let metric = string(&m, "the metric")?;
+                p.expect_campaign(plan::CampaignJudge::Metric { metric, stat, comparison }, at)
+            })
+        },
+    );
+    let s = b.clone();
+    engine.register_fn("expect_pass_fraction", move |ctx: NativeCallContext, f: Dynamic, c: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let fraction = num(&f, "the pass fraction")?;
+            let confidence = num(&c, "the confidence")?;
+            p.expect_campaign(plan::CampaignJudge::PassFraction { fraction, confidence }, at)
+        })
+    });
     let near = |seg: Option<&Dynamic>, m: &Dynamic, v: &Dynamic, t: &Dynamic, u: Option<&Dynamic>| {
         let seg = seg.map(|d| string(d, "the segment")).transpose()?;
         let unit = u.map(|d| string(d, "the tolerance unit")).transpose()?.unwrap_or_default();

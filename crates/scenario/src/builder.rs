@@ -44,6 +44,9 @@ pub(crate) struct PlanBuilder {
     speed_at: Option<Loc>,
     set_at: Vec<(String, Loc)>,
     segment_at: Vec<(String, Loc)>,
+    /// Where `settling_band` and the campaign checks were called.
+    settling_at: Option<Loc>,
+    campaign_at: Vec<Loc>,
     /// Lines the script printed.
     pub log: Vec<String>,
 }
@@ -70,6 +73,8 @@ impl PlanBuilder {
             speed_at: None,
             set_at: Vec::new(),
             segment_at: Vec::new(),
+            settling_at: None,
+            campaign_at: Vec::new(),
             log: Vec::new(),
         }
     }
@@ -357,6 +362,17 @@ impl PlanBuilder {
         comparison: Comparison,
         at: Loc,
     ) -> Result<(), String> {
+        self.expect_scoped(scope.map_or(Scope::Run, Scope::Segment), metric, comparison, at)
+    }
+
+    /// A check of one metric in `scope` (a report when `comparison` is `Report`).
+    pub(crate) fn expect_scoped(
+        &mut self,
+        scope: Scope,
+        metric: String,
+        comparison: Comparison,
+        at: Loc,
+    ) -> Result<(), String> {
         let Some(info) = metric_info(&metric) else {
             let names: Vec<&str> = plan::METRIC_NAMES.iter().map(|m| m.name).collect();
             let hint = crate::suggest::did_you_mean(&metric, &names)
@@ -375,7 +391,17 @@ impl PlanBuilder {
                 plan::Tolerance::Abs(t) => vec![value, t],
                 plan::Tolerance::Pct(_) => vec![value],
             },
+            Comparison::Report => Vec::new(),
         };
+        if let Scope::Step(_) = scope
+            && !info.per_step
+        {
+            let per_step: Vec<&str> = plan::METRIC_NAMES.iter().filter(|m| m.per_step).map(|m| m.name).collect();
+            return Err(format!(
+                "{metric} is not a per-step metric: a step's check takes one of {}",
+                per_step.join(", ")
+            ));
+        }
         if info.unit.starts_with("deg") && bounds.iter().any(|b| is_deg_of_round(*b)) {
             self.warn(
                 &at,
@@ -385,8 +411,67 @@ impl PlanBuilder {
                 ),
             );
         }
-        let scope = scope.map_or(Scope::Run, Scope::Segment);
         self.plan.expectations.push(Expectation { metric, comparison, scope, at: Some(at) });
+        Ok(())
+    }
+
+    /// The step index a script wrote (`expect_step(i, …)`): a whole number >= 0.
+    pub(crate) fn step_index(i: f64) -> Result<usize, String> {
+        if i.is_finite() && i >= 0.0 && i.fract() == 0.0 && i < 1e9 {
+            Ok(i as usize)
+        } else {
+            Err(format!("the step index must be a whole number >= 0 (the first step is 0), got {i}"))
+        }
+    }
+
+    /// The settling band of every step's settling metrics: `pct` percent of the step and/or
+    /// `abs_rad` (the larger of the two applies; one absent is off).
+    pub(crate) fn settling_band(&mut self, pct: Option<f64>, abs_rad: Option<f64>, at: Loc) -> Result<(), String> {
+        if let Some(first) = &self.settling_at {
+            return Err(format!("the settling band is already set at {first}: give it once"));
+        }
+        if pct.is_none() && abs_rad.is_none() {
+            return Err("the settling band needs pct, abs or both, like #{ pct: 5.0, abs: deg(0.2) }".into());
+        }
+        if let Some(p) = pct
+            && !(p.is_finite() && p > 0.0 && p < 100.0)
+        {
+            return Err(format!("the settling band's pct must be > 0 and < 100 (percent of the step), got {p}"));
+        }
+        if let Some(a) = abs_rad {
+            positive(a, "the settling band's abs (rad)")?;
+            self.check_radians("the settling band's abs", a, &at);
+        }
+        let band = plan::SettlingBand { pct: pct.unwrap_or(0.0), abs_rad: abs_rad.unwrap_or(0.0) };
+        self.plan.timeline.settling = Some(band);
+        self.settling_at = Some(at);
+        Ok(())
+    }
+
+    /// A check of the whole campaign (a sweep or Monte Carlo), judged on its statistics.
+    pub(crate) fn expect_campaign(&mut self, judge: plan::CampaignJudge, at: Loc) -> Result<(), String> {
+        match &judge {
+            plan::CampaignJudge::Metric { metric, .. } => {
+                if metric_info(metric).is_none() {
+                    let names: Vec<&str> = plan::METRIC_NAMES.iter().map(|m| m.name).collect();
+                    let hint = crate::suggest::did_you_mean(metric, &names)
+                        .map_or(String::new(), |s| format!("did you mean '{s}'? "));
+                    return Err(format!("unknown metric '{metric}' ({hint}known: {})", metric_name_list()));
+                }
+            }
+            plan::CampaignJudge::PassFraction { fraction, confidence } => {
+                if !(*fraction > 0.0 && *fraction <= 1.0) {
+                    return Err(format!("the pass fraction must be > 0 and <= 1 (0.9 is 90%), got {fraction}"));
+                }
+                if !(*confidence > 0.5 && *confidence < 1.0) {
+                    return Err(format!(
+                        "the confidence must be > 0.5 and < 1 (0.95 is 95%), got {confidence}"
+                    ));
+                }
+            }
+        }
+        self.campaign_at.push(at.clone());
+        self.plan.campaign.push(plan::CampaignExpectation { judge, at: Some(at) });
         Ok(())
     }
 
@@ -661,6 +746,18 @@ impl PlanBuilder {
                 problems.push((x.at.clone(), unknown(label)));
             }
         }
+        for x in &self.plan.expectations {
+            if let Scope::Step(i) = x.scope
+                && i >= tl.steps.len()
+            {
+                let have = match tl.steps.len() {
+                    0 => "the run has no pitch step".to_string(),
+                    1 => "the run has 1 pitch step (index 0)".to_string(),
+                    n => format!("the run has {n} pitch steps (0 to {})", n - 1),
+                };
+                problems.push((x.at.clone(), format!("step index {i} is out of range: {have}")));
+            }
+        }
         for a in &self.plan.assertions {
             if let Window::Segment { label, .. } = &a.window
                 && !known.contains(&label.as_str())
@@ -711,6 +808,15 @@ impl PlanBuilder {
             match sample_table(*n, dists, self.plan.config.seed, &self.param_defaults) {
                 Ok(t) => tables.push(t),
                 Err(e) => problems.push((Some(at.clone()), e)),
+            }
+        }
+        if self.axes.is_empty() && tables.is_empty() {
+            for at in &self.campaign_at {
+                problems.push((
+                    Some(at.clone()),
+                    "a campaign check needs a campaign: add a sweep or monte_carlo(n, …) (one run has no statistics)"
+                        .into(),
+                ));
             }
         }
         if !self.axes.is_empty() || !tables.is_empty() {

@@ -57,7 +57,8 @@ pub struct Check {
     /// The pitch step a per-step check is about: the failing one, else the worst.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step: Option<StepRef>,
-    /// Where in the script it was written, when known.
+    /// Where in the script it was written, when known (read also from its `line:column` text).
+    #[serde(default, deserialize_with = "plan::deserialize_loc_opt")]
     pub at: Option<Loc>,
     pub message: String,
 }
@@ -171,7 +172,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         kind: if report { "report" } else { "metric" }.into(),
         verdict,
         measured: m.value,
-        bound: if report { String::new() } else { format!("{} {unit}", e.comparison) },
+        bound: if report { String::new() } else { e.comparison.to_string() },
         limit: e.comparison.limit(unit),
         margin: m.value.and_then(|v| e.comparison.margin(v)),
         first_failure_s: None,

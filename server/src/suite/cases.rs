@@ -72,6 +72,7 @@ pub fn run_result(job: &Job, run: &RunDetails) -> RunResult {
         steps: steps.unwrap_or_default(),
         checks: checks.unwrap_or_default(),
         artifact: None,
+        csv: None,
         abort_reason: r.abort_reason.clone(),
         error,
         seed: r.seed.and_then(|s| u64::try_from(s).ok()).unwrap_or(job.plan.config.seed),

@@ -29,6 +29,7 @@ pub fn refused(job: &Job, message: String) -> Executed {
         steps: Vec::new(),
         checks: Vec::new(),
         artifact: None,
+        csv: None,
         error: Some(message),
         abort_reason: None,
         seed: c.seed,
