@@ -170,7 +170,8 @@ fn to_text(r: &PlanResult, notes: &[String]) -> String {
             let _ = writeln!(s, "  {:<28} {:>12} (step {})", "settling_time_s_max", "not settled", unsettled.join(", "));
         }
         for c in &run.checks {
-            let _ = writeln!(s, "  [{:<12}] {}{}: {}", c.verdict.name(), c.name, at_text(c), c.message);
+            let label = if c.kind == "report" { "report" } else { c.verdict.name() };
+            let _ = writeln!(s, "  [{label:<12}] {}{}: {}", c.name, at_text(c), c.message);
         }
         if let Some(a) = &run.artifact {
             let _ = writeln!(s, "  recording: {}", a.display());

@@ -22,6 +22,7 @@ mod rig_safety;
 mod run_cli;
 mod scenario_library;
 mod scenario_params;
+mod scenario_results;
 mod server_api;
 mod server_auth;
 mod server_cli;

@@ -127,7 +127,16 @@ fn a_failing_expectation_exits_1_with_the_measured_value_beside_the_bound() {
     assert_eq!(check["verdict"], "fail");
     assert!(check["measured"].as_f64().unwrap() > 1.0);
     assert_eq!(check["bound"], "< 1");
-    assert_eq!(check["at"], "5:1");
+    // The bound as numbers with a margin, and the place as `check --json` gives it.
+    assert_eq!(check["limit"], serde_json::json!({"op": "<", "value": 1.0, "unit": "%"}));
+    let margin = check["margin"].as_f64().unwrap();
+    assert!((margin - (1.0 - check["measured"].as_f64().unwrap())).abs() < 1e-12, "{check}");
+    assert_eq!(check["at"], serde_json::json!({"line": 5, "column": 1}));
+    // A per-step failure names its step and when it started.
+    assert_eq!(check["step"], serde_json::json!({"index": 0, "t_s": 1.0}));
+    let text = hssv(&["run", &path]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("(line 5, column 1): measured") && text.contains("at step #0 at 1.000 s"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -57,6 +57,9 @@ pub struct Check {
     /// The pitch step a per-step check is about: the failing one, else the worst.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step: Option<StepRef>,
+    /// A settling check: whether every step in its scope settled (false: "not settled").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settled: Option<bool>,
     /// Where in the script it was written, when known (read also from its `line:column` text).
     #[serde(default, deserialize_with = "plan::deserialize_loc_opt")]
     pub at: Option<Loc>,
@@ -177,6 +180,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         margin: m.value.and_then(|v| e.comparison.margin(v)),
         first_failure_s: None,
         step: if per_step { step } else { None },
+        settled: (per_step && e.metric == "settling_time_s_max").then_some(unsettled.is_empty()),
         at: e.at.clone(),
         message,
     }
@@ -267,6 +271,7 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
         margin: margin.filter(|m| m.is_finite()),
         first_failure_s: first_fail,
         step,
+        settled: None,
         at: a.at.clone(),
         message,
     }

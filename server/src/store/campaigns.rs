@@ -71,8 +71,9 @@ impl Store {
         .fetch_all(&self.reader)
         .await?;
         let checks: Vec<(i64, String, String)> = sqlx::query_as(
+            // A report records a value and judges nothing: not a check to count.
             "SELECT c.run_id, c.name, c.verdict FROM checks c JOIN runs r ON r.id = c.run_id \
-             WHERE r.campaign_id = $1 ORDER BY c.run_id, c.position",
+             WHERE r.campaign_id = $1 AND c.kind <> 'report' ORDER BY c.run_id, c.position",
         )
         .bind(id)
         .fetch_all(&self.reader)
