@@ -200,9 +200,9 @@ mod tests {
 
     #[test]
     fn a_pass_fraction_is_judged_on_its_lower_bound() {
-        // 48 of 50 pass: one-sided 95% Wilson lower bound 0.8813 (z = 1.6449).
+        // 48 of 50 pass: one-sided 95% Wilson lower bound 0.8861 (z = 1.6449).
         let lower = wilson_lower(48, 50, 0.95);
-        assert!((lower - 0.8813).abs() < 5e-4, "{lower}");
+        assert!((lower - 0.8861).abs() < 5e-5, "{lower}");
         let runs: Vec<Observed> =
             (0..50).map(|i| Observed { passed: i >= 2, ..Observed::default() }).collect();
         let stats = stats_of(&runs);

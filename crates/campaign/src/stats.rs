@@ -289,6 +289,7 @@ mod tests {
             steps: Vec::new(),
             checks: vec![check],
             artifact: None,
+            csv: None,
             error: None,
             abort_reason: None,
             seed: 0,
