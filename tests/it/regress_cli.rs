@@ -45,7 +45,7 @@ expect("gust_pitch_rms_deg", "<", 3.0);
 /// The engineer's part of the baseline: a robustness entry on `step`.
 const CONFIG: &str = r#"{
   "format": "hssv-regression-baseline", "version": 1,
-  "scenarios": { "step": { "robust": { "seeds": 4, "perturb": { "vehicle.fin_cl_alpha": [-0.1, 0.1] }, "judge": "worst" } } }
+  "scenarios": { "step": { "robust": { "seeds": 4, "perturb": { "vehicle.fin_cl_alpha": "uniform_rel(0.1)" }, "judge": "worst" } } }
 }"#;
 
 /// A small suite (three scenarios, four runs, plus four robust runs) with a fresh baseline.

@@ -94,6 +94,9 @@ impl Plan {
                 );
             }
         }
+        if let Some(b) = &self.timeline.settling {
+            let _ = writeln!(s, "settling band: {}", b.text());
+        }
         if !self.timeline.segments.is_empty() {
             let _ = writeln!(s, "segments:");
             for sg in &self.timeline.segments {
@@ -112,8 +115,19 @@ impl Plan {
                 let _ = writeln!(s, "  {a}{}", line_of(&a.at));
             }
         }
+        if !self.campaign.is_empty() {
+            let _ = writeln!(s, "campaign checks:");
+            for c in &self.campaign {
+                let _ = writeln!(s, "  {c}{}", line_of(&c.at));
+            }
+        }
         if let Some(sw) = &self.sweep {
-            let names: Vec<&str> = sw.axes.iter().map(|a| a.name.as_str()).collect();
+            let names: Vec<&str> = sw
+                .axes
+                .iter()
+                .map(|a| a.name.as_str())
+                .chain(sw.tables.iter().flat_map(|t| t.names.iter().map(String::as_str)))
+                .collect();
             let _ = writeln!(s, "sweep: {} points over {}", sw.points.len(), names.join(", "));
             for p in &sw.points {
                 let vals: Vec<String> = p.values.iter().map(|(k, v)| format!("{k} = {v}")).collect();

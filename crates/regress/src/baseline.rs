@@ -14,7 +14,7 @@
 //!     "steps": {
 //!       "trace": {"abs_deg": 0.3},                          // optional, over the defaults
 //!       "agreement": {"fit_q_pct": 40.0, "fit_theta_pct": null},   // null drops a default floor
-//!       "robust": {"seeds": 8, "perturb": {"vehicle.fin_cl_alpha": [-0.1, 0.1]}, "judge": "p95"},
+//!       "robust": {"seeds": 8, "perturb": {"vehicle.fin_cl_alpha": "uniform_rel(0.1)"}, "judge": "p95"},
 //!       "points": { "0": {
 //!         "params": {}, "seed": 1,
 //!         "metrics": { "overshoot_pct_max": {"value": 16.4855, "abs": 3.0, "rel": 0.15} },
@@ -230,18 +230,45 @@ impl Judge {
     }
 }
 
-/// Repeat a scenario over `seeds` seeds with relative parameter perturbations.
+/// Repeat a scenario as a Monte Carlo: `seeds` samples drawn exactly as the language's
+/// `monte_carlo(seeds, #{ name: distribution, … })` draws them (scenarios/README.md, "Monte
+/// Carlo"): each sample with a seed of its own drawn from the point's seed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobustSpec {
-    /// Number of runs, seeds `seed`, `seed + 1`, … of the scenario.
+    /// Number of samples (runs).
     pub seeds: usize,
-    /// Override name (`vehicle.*`, `backend.*`, `controller.outer_kp`, `tunnel_speed`) →
-    /// [low, high] relative change, e.g. [-0.1, 0.1] for ±10%; spread over the runs.
+    /// Setting (`vehicle.*`, `backend.*`, `controller.outer_kp`, `tunnel_speed`) → its
+    /// distribution as a script writes it: `"uniform_rel(0.1)"`, `"normal_rel(0.05)"`,
+    /// `"uniform(4.2, 4.6)"`, `"normal(2.5, 0.1)"`.
     #[serde(default)]
-    pub perturb: BTreeMap<String, [f64; 2]>,
+    pub perturb: BTreeMap<String, Perturb>,
     #[serde(default)]
     pub judge: Judge,
+}
+
+/// One robust entry's distribution: the language's text, or the older `[-r, r]` relative
+/// range, read as `uniform_rel(r)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Perturb {
+    Dist(String),
+    Range([f64; 2]),
+}
+
+impl Perturb {
+    /// The distribution, or why there is none.
+    pub fn dist(&self) -> std::result::Result<scenario::Dist, String> {
+        match self {
+            Self::Dist(text) => scenario::Dist::parse(text),
+            Self::Range([lo, hi]) if *hi > 0.0 && (lo + hi).abs() < 1e-12 => {
+                scenario::Dist::parse(&format!("uniform_rel({hi})"))
+            }
+            Self::Range([lo, hi]) => Err(format!(
+                "[{lo}, {hi}] is not a symmetric relative range: write a distribution like \"uniform_rel(0.1)\" or \"uniform(lo, hi)\""
+            )),
+        }
+    }
 }
 
 /// Most robust runs one scenario may ask for.

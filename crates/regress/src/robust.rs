@@ -1,14 +1,13 @@
-//! Robustness entries: a scenario point repeated over N seeds with relative parameter
-//! perturbations spread over their ranges (a Latin hypercube: each parameter takes N
-//! evenly spaced levels from low to high, both ends included, in a seeded order), and
-//! the statistics over the runs — worst, median and the 95th percentile towards worse.
+//! Robustness entries: a scenario point repeated as a Monte Carlo — the language's
+//! `monte_carlo` primitive, samples with their own seeds and settings drawn from their
+//! distributions — and the statistics over the runs: worst, median and the 95th percentile
+//! towards worse.
 
 use super::baseline::{Judge, RobustSpec};
 use campaign::run::RunSpec;
 use model::error::{Result, config_err};
-use model::noise::Rng;
 use model::vehicle::VehicleConfig;
-use plan::{CONTROLLER_KEYS, Plan, SweepPoint, check_override};
+use plan::{CONTROLLER_KEYS, Plan, check_override};
 use serde_json::{Value, json};
 use sim::transducer::sim::SimConfig;
 
@@ -65,51 +64,22 @@ fn base_value(spec: &RunSpec, name: &str) -> Result<f64> {
         .ok_or_else(|| config_err(format!("robust: '{name}' is not a number to perturb")))
 }
 
-/// N evenly spaced levels from `lo` to `hi` (the middle for N = 1), in an order drawn from `rng`.
-pub fn levels(n: usize, lo: f64, hi: f64, rng: &mut Rng) -> Vec<f64> {
-    let mut v: Vec<f64> = match n {
-        0 => Vec::new(),
-        1 => vec![0.5 * (lo + hi)],
-        _ => (0..n).map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64).collect(),
-    };
-    for i in (1..v.len()).rev() {
-        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-        v.swap(i, j);
-    }
-    v
-}
-
-/// The robust runs of one concrete plan: seeds `seed`, `seed + 1`, …, each with its
-/// perturbed values as overrides, recorded (with the seed) in the run's `point`.
+/// The robust runs of one concrete plan: a Monte Carlo of `spec.seeds` samples drawn by the
+/// language's own `monte_carlo` ([`scenario::monte_carlo_points`]), each recorded with its
+/// seed and drawn values in the run's `point`.
 pub fn robust_points(point: &Plan, spec: &RobustSpec) -> Result<Vec<Plan>> {
+    let mut dists = Vec::with_capacity(spec.perturb.len());
+    for (name, p) in &spec.perturb {
+        check_perturb_name(name)?;
+        let d = p.dist().map_err(|e| config_err(format!("robust: {name}: {e}")))?;
+        dists.push((name.clone(), d));
+    }
+    // Every name resolves in this point's run before anything is drawn.
     let run = RunSpec::from_plan(point)?;
-    let n = spec.seeds;
-    let mut columns = Vec::new();
-    for (k, (name, [lo, hi])) in spec.perturb.iter().enumerate() {
-        let base = base_value(&run, name)?;
-        let mut rng = Rng::new(0x5eed_0000 + k as u64);
-        columns.push((name, base, levels(n, *lo, *hi, &mut rng)));
+    for (name, _) in &dists {
+        base_value(&run, name)?;
     }
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut p = point.clone();
-        p.config.seed = point.config.seed.wrapping_add(i as u64);
-        let mut values = point.point.as_ref().map(|sp| sp.values.clone()).unwrap_or_default();
-        values.insert("seed".into(), json!(p.config.seed));
-        for (name, base, lv) in &columns {
-            let x = base * (1.0 + lv[i]);
-            match name.as_str() {
-                "tunnel_speed" | "vehicle.speed" => p.config.tunnel_speed_m_s = Some(x),
-                _ => {
-                    p.config.overrides.insert((*name).clone(), json!(x));
-                }
-            }
-            values.insert((*name).clone(), json!(x));
-        }
-        p.point = Some(SweepPoint { index: i, values, variant: None });
-        out.push(p);
-    }
-    Ok(out)
+    scenario::monte_carlo_points(point, spec.seeds, &dists).map_err(|e| config_err(format!("robust: {e}")))
 }
 
 /// Worst, median and 95th percentile towards worse of one metric over the robust runs.

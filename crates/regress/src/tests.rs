@@ -1,12 +1,11 @@
 use super::baseline::{Baseline, Judge, MetricBaseline, Tolerance, TraceBaseline, TraceSettings};
 use super::compare::compare_metrics;
 use super::json_fmt;
-use super::robust::{levels, stat};
+use super::robust::stat;
 use super::signal::compare_trace;
 use super::trace::{decimate, interpolate};
 use chart::svg::ticks;
 use chart::text::escape;
-use model::noise::Rng;
 use std::collections::BTreeMap;
 
 /// A smooth step response sampled at 200 Hz, delayed by `lag` s, in degrees.
@@ -106,16 +105,6 @@ fn statistics_are_taken_towards_worse() {
 }
 
 #[test]
-fn perturbation_levels_cover_the_range_with_both_ends() {
-    let mut rng = Rng::new(3);
-    let mut l = levels(5, -0.2, 0.2, &mut rng);
-    l.sort_by(f64::total_cmp);
-    let want = [-0.2, -0.1, 0.0, 0.1, 0.2];
-    assert!(l.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{l:?}");
-    assert_eq!(levels(1, -0.2, 0.2, &mut rng), vec![0.0]);
-}
-
-#[test]
 fn a_metric_missing_from_the_run_fails_and_a_new_one_is_listed() {
     let base = BTreeMap::from([
         ("overshoot_pct_max".to_string(), MetricBaseline { value: 16.0, abs: 3.0, rel: 0.15 }),
@@ -173,8 +162,11 @@ fn bad_baselines_are_refused_with_the_field_named() {
         err(&robust(r#"{"seeds": 2, "perturb": {"backend.noise": [-0.1, 0.1]}}"#)).contains("not a number")
     );
     assert!(
-        err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": [0.1, -0.1]}}"#)).contains("low <= high")
+        err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": [0.1, -0.1]}}"#)).contains("not a symmetric")
     );
+    let e = err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": "gauss(0.1)"}}"#));
+    assert!(e.contains("scenarios.s.robust.perturb.vehicle.sigma") && e.contains("uniform_rel(r)"), "{e}");
+    assert!(Baseline::parse(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": "normal_rel(0.05)"}}"#)).is_ok());
     assert!(err(&robust(r#"{"seeds": 2, "judge": "p99"}"#)).contains("p99"));
     let floor = format!("{{{head}, \"defaults\": {{\"agreement\": {{\"fit_x\": 50}}}}}}");
     assert!(err(&floor).contains("unknown agreement metric 'fit_x'"));

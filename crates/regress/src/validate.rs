@@ -96,13 +96,9 @@ fn validate_robust(r: &RobustSpec, at: &str) -> Result<()> {
     if r.seeds == 0 || r.seeds > MAX_ROBUST_SEEDS {
         return Err(config_err(format!("{at}.seeds must be 1 to {MAX_ROBUST_SEEDS}, got {}", r.seeds)));
     }
-    for (name, [lo, hi]) in &r.perturb {
+    for (name, p) in &r.perturb {
         super::robust::check_perturb_name(name).map_err(|e| config_err(format!("{at}.perturb: {e}")))?;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi && *lo > -1.0) {
-            return Err(config_err(format!(
-                "{at}.perturb.{name} must be [low, high] relative changes with -1 < low <= high, got [{lo}, {hi}]"
-            )));
-        }
+        p.dist().map_err(|e| config_err(format!("{at}.perturb.{name}: {e}")))?;
     }
     Ok(())
 }

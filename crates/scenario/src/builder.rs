@@ -684,17 +684,7 @@ impl PlanBuilder {
         }
         for (name, d) in &dists {
             self.check_not_swept(name)?;
-            match name.as_str() {
-                "seed" => {
-                    return Err("monte_carlo draws a seed for every sample itself: do not draw 'seed'".into());
-                }
-                "tunnel_speed" if d.is_relative() => {
-                    return Err("tunnel_speed: use an absolute distribution, like uniform(4.2, 4.6)".into());
-                }
-                "tunnel_speed" => {}
-                n if is_param_name(n) => {}
-                _ => check_override(name, &plan::scaled(1.0))?,
-            }
+            crate::montecarlo::check_draw(name, d)?;
         }
         self.check_not_swept("seed")?;
         self.monte_carlo = Some((n, dists, at));

@@ -21,6 +21,7 @@ mod tests_warnings;
 use tests as tests_support;
 
 pub use api::FUNCTIONS;
+pub use montecarlo::{Dist, monte_carlo_points};
 pub use sandbox::ScriptLimits;
 
 use builder::{BuildCaps, PlanBuilder};

@@ -3,16 +3,16 @@
 //! "Monte Carlo").
 
 use model::noise::Rng;
-use plan::{SweepTable, TableKind, is_param_name, scaled};
+use plan::{Plan, Sweep, SweepTable, TableKind, check_override, is_param_name, scaled};
 use serde_json::Value;
 use std::collections::BTreeMap;
 
 /// How far a normal draw may stray, in standard deviations, before it is drawn again.
 const NORMAL_TRUNCATION_SD: f64 = 3.0;
 
-/// A distribution of one setting.
+/// A distribution of one setting, as `monte_carlo` draws it (and `hssv regress` robust entries).
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) enum Dist {
+pub enum Dist {
     /// Uniform on [lo, hi].
     Uniform { lo: f64, hi: f64 },
     /// Normal, truncated to mean ± 3 sd.
@@ -41,6 +41,31 @@ impl Dist {
         d.check().map(|()| d)
     }
 
+    /// A distribution written as in a script: `uniform_rel(0.1)`, `normal(5.0, 0.2)`, ….
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "'{text}' is not a distribution: write uniform(lo, hi), normal(mean, sd), uniform_rel(r) or normal_rel(sd)"
+            )
+        };
+        let (kind, rest) = text.trim().split_once('(').ok_or_else(bad)?;
+        let args = rest.trim_end().strip_suffix(')').ok_or_else(bad)?;
+        let nums: Vec<f64> =
+            args.split(',').map(|a| a.trim().parse::<f64>().map_err(|_| bad())).collect::<Result<_, _>>()?;
+        let keys: &[&str] = match kind.trim() {
+            "uniform" => &["lo", "hi"],
+            "normal" => &["mean", "sd"],
+            "uniform_rel" => &["r"],
+            "normal_rel" => &["sd"],
+            _ => return Err(bad()),
+        };
+        if nums.len() != keys.len() {
+            return Err(format!("{text}: {} takes {} number(s)", kind.trim(), keys.len()));
+        }
+        let m: BTreeMap<String, f64> = keys.iter().map(|k| k.to_string()).zip(nums).collect();
+        Self::from_map(&m, kind.trim())
+    }
+
     /// Refuses parameters that give no distribution or a non-positive relative factor.
     pub(crate) fn check(&self) -> Result<(), String> {
         match *self {
@@ -67,7 +92,7 @@ impl Dist {
     }
 
     /// The distribution as a script writes it.
-    pub(crate) fn describe(&self) -> String {
+    pub fn describe(&self) -> String {
         match self {
             Dist::Uniform { lo, hi } => format!("uniform({lo}, {hi})"),
             Dist::Normal { mean, sd } => format!("normal({mean}, {sd})"),
@@ -85,6 +110,48 @@ impl Dist {
             Dist::NormalRel { sd } => 1.0 + sd * truncated_normal(rng),
         }
     }
+}
+
+/// Whether `name` may be drawn from `d` (what `monte_carlo` refuses otherwise).
+pub(crate) fn check_draw(name: &str, d: &Dist) -> Result<(), String> {
+    match name {
+        "seed" => Err("monte_carlo draws a seed for every sample itself: do not draw 'seed'".into()),
+        "tunnel_speed" if d.is_relative() => {
+            Err("tunnel_speed: use an absolute distribution, like uniform(4.2, 4.6)".into())
+        }
+        "tunnel_speed" => Ok(()),
+        n if is_param_name(n) => Ok(()),
+        _ => check_override(name, &scaled(1.0)).map_err(String::from),
+    }
+}
+
+/// The runs `monte_carlo(n, dists)` would make of the concrete plan `base`: `n` samples drawn
+/// from its seed, each with a seed of its own, as points whose values are `base`'s own sweep
+/// values (if any) and the draws. What the language and `hssv regress` robust entries share.
+pub fn monte_carlo_points(base: &Plan, n: usize, dists: &[(String, Dist)]) -> Result<Vec<Plan>, String> {
+    if n == 0 {
+        return Err("monte_carlo needs at least one sample".into());
+    }
+    for (name, d) in dists {
+        d.check()?;
+        check_draw(name, d).map_err(|e| format!("{name}: {e}"))?;
+    }
+    let table = sample_table(n, dists, base.config.seed, &base.params)?;
+    let sweep = Sweep::product(Vec::new(), vec![table], n).map_err(|e| e.to_string())?;
+    let own = base.point.as_ref().map(|p| p.values.clone()).unwrap_or_default();
+    let plan = Plan { sweep: Some(sweep), point: None, ..base.clone() };
+    Ok(plan
+        .points()
+        .into_iter()
+        .map(|mut p| {
+            if let Some(pt) = &mut p.point {
+                for (k, v) in &own {
+                    pt.values.entry(k.clone()).or_insert_with(|| v.clone());
+                }
+            }
+            p
+        })
+        .collect())
 }
 
 /// A standard normal draw within ± [`NORMAL_TRUNCATION_SD`] (drawn again outside; the
@@ -188,6 +255,33 @@ mod tests {
         assert!(t.rows.iter().all(|r| (4.0..=6.0).contains(&r[1].as_f64().unwrap())));
         let none = sample_table(1, &[("p".into(), Dist::UniformRel { r: 0.2 })], 1, &BTreeMap::new());
         assert!(none.unwrap_err().contains("default is a number"));
+    }
+
+    #[test]
+    fn distributions_read_as_scripts_write_them() {
+        assert_eq!(Dist::parse("uniform_rel(0.1)"), Ok(Dist::UniformRel { r: 0.1 }));
+        assert_eq!(Dist::parse(" normal(5, 0.5) "), Ok(Dist::Normal { mean: 5.0, sd: 0.5 }));
+        assert!(Dist::parse("uniform_rel(1.5)").unwrap_err().contains("0 < r < 1"));
+        assert!(Dist::parse("gauss(1)").unwrap_err().contains("is not a distribution"));
+        assert!(Dist::parse("normal(1)").unwrap_err().contains("takes 2"));
+    }
+
+    #[test]
+    fn monte_carlo_points_are_the_language_s_samples() {
+        let base = crate::compile_str("settle(1.0); seed(9);", "mc", &Default::default()).unwrap().plan;
+        let d = [("vehicle.iyy".to_string(), Dist::NormalRel { sd: 0.05 })];
+        let pts = monte_carlo_points(&base, 5, &d).unwrap();
+        let script = crate::compile_str(
+            "settle(1.0); seed(9); monte_carlo(5, #{ \"vehicle.iyy\": normal_rel(0.05) });",
+            "mc",
+            &Default::default(),
+        )
+        .unwrap()
+        .plan
+        .points();
+        let values = |p: &[Plan]| p.iter().map(|x| x.point.clone().unwrap().values).collect::<Vec<_>>();
+        assert_eq!(values(&pts), values(&script), "the same draws and seeds as the script's");
+        assert!(monte_carlo_points(&base, 2, &[("seed".into(), Dist::UniformRel { r: 0.1 })]).is_err());
     }
 
     #[test]
