@@ -58,6 +58,8 @@ pub fn default_tolerances() -> BTreeMap<String, Tolerance> {
         ("overshoot_pct_max", t(3.0, 0.15)),
         ("rise_time_s_max", t(0.05, 0.1)),
         ("settling_time_s_max", t(0.25, 0.15)),
+        // A step more or less that does not settle is noise, not a regression.
+        ("unsettled_steps", t(1.0, 0.0)),
         ("steady_state_error_deg_max", t(0.02, 0.25)),
         ("gust_pitch_rms_deg", t(0.05, 0.1)),
         ("gust_pitch_p2p_deg", t(0.2, 0.1)),
