@@ -164,10 +164,20 @@ fn to_text(r: &PlanResult, notes: &[String]) -> String {
             let unit = metric_info(k).map_or("", |m| m.unit);
             let _ = writeln!(s, "  {k:<28} {v:>12.4} {unit}");
         }
-        let unsettled: Vec<String> =
-            run.steps.iter().filter(|st| !st.settled).map(|st| format!("#{} at {:.3} s", st.index, st.t0)).collect();
+        let unsettled: Vec<String> = run
+            .steps
+            .iter()
+            .filter(|st| !st.settled)
+            .map(|st| format!("#{} at {:.3} s", st.index, st.t0))
+            .collect();
         if !unsettled.is_empty() {
-            let _ = writeln!(s, "  {:<28} {:>12} (step {})", "settling_time_s_max", "not settled", unsettled.join(", "));
+            let _ = writeln!(
+                s,
+                "  {:<28} {:>12} (step {})",
+                "settling_time_s_max",
+                "not settled",
+                unsettled.join(", ")
+            );
         }
         for c in &run.checks {
             let label = if c.kind == "report" { "report" } else { c.verdict.name() };
@@ -208,7 +218,8 @@ fn cell(c: &Check) -> String {
         None => "—".into(),
     };
     let bound = c.limit.as_ref().map(|l| format!(" {}{}", l.op, num(l.value))).unwrap_or_default();
-    let margin = c.margin.map(|m| format!(" ({}{})", if m >= 0.0 { "+" } else { "" }, num(m))).unwrap_or_default();
+    let margin =
+        c.margin.map(|m| format!(" ({}{})", if m >= 0.0 { "+" } else { "" }, num(m))).unwrap_or_default();
     let mark = match c.verdict {
         Verdict::Pass | Verdict::NotSet => "",
         Verdict::Inconclusive => "? ",
@@ -253,14 +264,22 @@ fn points_table(runs: &[RunResult]) -> String {
         })
         .collect();
     let widths: Vec<usize> = (0..header.len())
-        .map(|i| rows.iter().map(|r| r[i].chars().count()).chain([header[i].chars().count()]).max().unwrap_or(0))
+        .map(|i| {
+            rows.iter().map(|r| r[i].chars().count()).chain([header[i].chars().count()]).max().unwrap_or(0)
+        })
         .collect();
     let line = |cells: &[String]| {
-        let padded: Vec<String> =
-            cells.iter().zip(&widths).map(|(c, w)| format!("{c}{}", " ".repeat(w - c.chars().count()))).collect();
+        let padded: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c}{}", " ".repeat(w - c.chars().count())))
+            .collect();
         format!("  {}", padded.join("  ").trim_end())
     };
-    let mut s = format!("points against checks ({} points; each cell: measured bound (margin), ✗ fails):\n", runs.len());
+    let mut s = format!(
+        "points against checks ({} points; each cell: measured bound (margin), ✗ fails):\n",
+        runs.len()
+    );
     for (i, (_, name)) in keys.iter().enumerate() {
         let _ = writeln!(s, "  C{}  {name}", i + 1);
     }

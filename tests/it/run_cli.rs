@@ -136,7 +136,10 @@ fn a_failing_expectation_exits_1_with_the_measured_value_beside_the_bound() {
     assert_eq!(check["step"], serde_json::json!({"index": 0, "t_s": 1.0}));
     let text = hssv(&["run", &path]);
     let text = String::from_utf8_lossy(&text.stdout);
-    assert!(text.contains("(line 5, column 1): measured") && text.contains("at step #0 at 1.000 s"), "{text}");
+    assert!(
+        text.contains("(line 5, column 1): measured") && text.contains("at step #0 at 1.000 s"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

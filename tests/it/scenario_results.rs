@@ -38,13 +38,16 @@ fn text_of(out: &Output) -> String {
 }
 
 /// Two 5° steps of the nonlinear model: both settle into 5% within about 2 s.
-const STEPS: &str = "backend(\"nonlinear\");\nsettle(1.0);\npitch_to(deg(5.0)); hold(3.0);\npitch_to(deg(0.0)); hold(3.0);\n";
+const STEPS: &str =
+    "backend(\"nonlinear\");\nsettle(1.0);\npitch_to(deg(5.0)); hold(3.0);\npitch_to(deg(0.0)); hold(3.0);\n";
 
 #[test]
 fn an_unsettled_step_is_reported_as_not_settled_and_a_tuned_band_settles() {
     let tight = scenario(
         "tight",
-        &format!("settling_band(#{{ abs: deg(0.005) }});\n{STEPS}expect(\"settling_time_s_max\", \"<\", 2.5);\n"),
+        &format!(
+            "settling_band(#{{ abs: deg(0.005) }});\n{STEPS}expect(\"settling_time_s_max\", \"<\", 2.5);\n"
+        ),
     );
     let out = hssv(&["run", &tight, "--json"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
@@ -56,7 +59,11 @@ fn an_unsettled_step_is_reported_as_not_settled_and_a_tuned_band_settles() {
     assert_eq!((step["settled"].as_bool(), step["settling_time_s"].is_null()), (Some(false), true), "{step}");
     assert!((step["band_deg"].as_f64().unwrap() - 0.005).abs() < 1e-12, "{step}");
     let check = &run["checks"][0];
-    assert_eq!((check["verdict"].as_str(), check["settled"].as_bool()), (Some("fail"), Some(false)), "{check}");
+    assert_eq!(
+        (check["verdict"].as_str(), check["settled"].as_bool()),
+        (Some("fail"), Some(false)),
+        "{check}"
+    );
     assert!(check["measured"].is_null() && check["step"]["index"] == 0, "{check}");
     assert!(check["message"].as_str().unwrap().starts_with("not settled: step #0 at 1.000 s"), "{check}");
     let text = text_of(&hssv(&["run", &tight]));
@@ -106,7 +113,10 @@ fn a_check_of_one_step_and_a_report_are_judged_shown_and_kept_apart() {
 
     // Out of range, or a metric that is not per step: refused before anything runs.
     for (src, want) in [
-        (format!("{STEPS}expect_step(2, \"overshoot_pct_max\", \"<\", 1.0);"), "step index 2 is out of range: the run has 2 pitch steps (0 to 1)"),
+        (
+            format!("{STEPS}expect_step(2, \"overshoot_pct_max\", \"<\", 1.0);"),
+            "step index 2 is out of range: the run has 2 pitch steps (0 to 1)",
+        ),
         (format!("{STEPS}expect_step(0, \"tracking_rms_deg\", \"<\", 1.0);"), "not a per-step metric"),
         (format!("{STEPS}expect_step(-1, \"overshoot_pct_max\", \"<\", 1.0);"), "whole number >= 0"),
         (format!("settling_band(#{{ pc: 5.0 }});\n{STEPS}"), "did you mean 'pct'"),
@@ -122,11 +132,9 @@ fn a_check_of_one_step_and_a_report_are_judged_shown_and_kept_apart() {
 
 #[test]
 fn a_sweep_ends_in_a_table_of_points_against_checks_and_its_runs_write_csv() {
-    let src = format!(
-        "let a = param(\"amp\", 5.0);\nbackend(\"nonlinear\");\nsettle(1.0);\npitch_to(deg(a)); hold(3.0);\n\
-         sweep(\"amp\", [3.0, 8.0]);\nexpect(\"overshoot_pct_max\", \"<\", 12.0);\n"
-    );
-    let file = scenario("table", &src);
+    let src = "let a = param(\"amp\", 5.0);\nbackend(\"nonlinear\");\nsettle(1.0);\npitch_to(deg(a)); hold(3.0);\n\
+               sweep(\"amp\", [3.0, 8.0]);\nexpect(\"overshoot_pct_max\", \"<\", 12.0);\n";
+    let file = scenario("table", src);
     let csv = dir("table-csv");
     let out = hssv(&["run", &file, "--csv", csv.to_str().unwrap(), "--set", "controller.outer_kp=2.0"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
@@ -172,10 +180,18 @@ fn monte_carlo(judge: &str) -> String {
 #[test]
 fn campaign_checks_judge_the_statistics_not_each_run() {
     // Every run fails its own check, yet the campaign's judge is the script's.
-    let pass = scenario("mc-pass", &monte_carlo("expect_campaign(\"overshoot_pct_max\", \"worst\", \"<\", 1000.0);"));
+    let pass = scenario(
+        "mc-pass",
+        &monte_carlo("expect_campaign(\"overshoot_pct_max\", \"worst\", \"<\", 1000.0);"),
+    );
     let out = hssv(&["run", &pass, "--json"]);
     let v = json_of(&out);
-    assert_eq!((out.status.code(), v["verdict"].as_str()), (Some(0), Some("pass")), "{}", v["campaign_checks"]);
+    assert_eq!(
+        (out.status.code(), v["verdict"].as_str()),
+        (Some(0), Some("pass")),
+        "{}",
+        v["campaign_checks"]
+    );
     assert!(v["runs"].as_array().unwrap().iter().all(|r| r["verdict"] == "fail"));
     let c = &v["campaign_checks"][0];
     let max = v["stats"]["metrics"]["overshoot_pct_max"]["max"].as_f64().unwrap();
@@ -187,7 +203,10 @@ fn campaign_checks_judge_the_statistics_not_each_run() {
     let out = hssv(&["run", &fail]);
     assert_eq!(out.status.code(), Some(1));
     let text = text_of(&out);
-    assert!(text.contains("campaign check [fail] pass fraction >= 50% with 90% confidence: 0/6 runs pass"), "{text}");
+    assert!(
+        text.contains("campaign check [fail] pass fraction >= 50% with 90% confidence: 0/6 runs pass"),
+        "{text}"
+    );
 }
 
 server_support::both! {

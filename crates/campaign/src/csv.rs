@@ -52,7 +52,13 @@ pub fn to_csv(trace: &[Sample], prediction: &[Sample], rate_hz: f64) -> String {
 }
 
 /// Writes `stem.csv` in `dir`; returns its path.
-pub fn write(dir: &Path, stem: &str, trace: &[Sample], prediction: &[Sample], rate_hz: f64) -> Result<std::path::PathBuf> {
+pub fn write(
+    dir: &Path,
+    stem: &str,
+    trace: &[Sample],
+    prediction: &[Sample],
+    rate_hz: f64,
+) -> Result<std::path::PathBuf> {
     let path = dir.join(format!("{stem}.csv"));
     std::fs::write(&path, to_csv(trace, prediction, rate_hz))
         .map_err(|source| Error::Io { path: path.display().to_string(), source })?;

@@ -187,7 +187,7 @@ pub fn add_judged(stats: &mut CampaignStats, checks: &[CampaignExpectation]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::{describe, stats_of, Observed};
+    use crate::stats::{Observed, describe, stats_of};
 
     #[test]
     fn the_normal_quantile_has_its_table_values() {

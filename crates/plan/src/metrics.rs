@@ -26,7 +26,12 @@ pub const METRIC_NAMES: &[MetricInfo] = &[
         "longest settling time into the settling band (default 2% of the step, at least 0.1°); absent when a step did not settle",
     ),
     m("steady_state_error_deg_max", "deg", true, "largest mean |error| over the last 20% of a step"),
-    m("unsettled_steps", "count", false, "pitch steps that never stayed inside the settling band before they ended"),
+    m(
+        "unsettled_steps",
+        "count",
+        false,
+        "pitch steps that never stayed inside the settling band before they ended",
+    ),
     m("gust_pitch_rms_deg", "deg", false, "RMS of θ while the gust generator is on"),
     m("gust_pitch_p2p_deg", "deg", false, "peak-to-peak θ while the gust generator is on"),
     m("cav_deflection_max_deg", "deg", false, "largest |δc|"),

@@ -162,11 +162,14 @@ fn bad_baselines_are_refused_with_the_field_named() {
         err(&robust(r#"{"seeds": 2, "perturb": {"backend.noise": [-0.1, 0.1]}}"#)).contains("not a number")
     );
     assert!(
-        err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": [0.1, -0.1]}}"#)).contains("not a symmetric")
+        err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": [0.1, -0.1]}}"#))
+            .contains("not a symmetric")
     );
     let e = err(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": "gauss(0.1)"}}"#));
     assert!(e.contains("scenarios.s.robust.perturb.vehicle.sigma") && e.contains("uniform_rel(r)"), "{e}");
-    assert!(Baseline::parse(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": "normal_rel(0.05)"}}"#)).is_ok());
+    assert!(
+        Baseline::parse(&robust(r#"{"seeds": 2, "perturb": {"vehicle.sigma": "normal_rel(0.05)"}}"#)).is_ok()
+    );
     assert!(err(&robust(r#"{"seeds": 2, "judge": "p99"}"#)).contains("p99"));
     let floor = format!("{{{head}, \"defaults\": {{\"agreement\": {{\"fit_x\": 50}}}}}}");
     assert!(err(&floor).contains("unknown agreement metric 'fit_x'"));

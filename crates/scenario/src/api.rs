@@ -63,7 +63,11 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("expect_near", "expect_near(metric, value, tolerance, \"%\")", "metric within ± tolerance %"),
     ("expect_near_in", "expect_near_in(segment, metric, value, tolerance)", "the same, in one segment"),
     ("expect_near_in", "expect_near_in(segment, metric, value, tolerance, \"%\")", "the same, in %"),
-    ("expect_step", "expect_step(index, metric, op, bound)", "a per-step metric of one pitch step (0 is the first)"),
+    (
+        "expect_step",
+        "expect_step(index, metric, op, bound)",
+        "a per-step metric of one pitch step (0 is the first)",
+    ),
     ("report", "report(metric)", "record a metric of the whole run with no bound: shown and stored"),
     ("report_in", "report_in(segment, metric)", "the same, of one segment"),
     ("report_step", "report_step(index, metric)", "the same, of one pitch step"),

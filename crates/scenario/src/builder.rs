@@ -396,7 +396,8 @@ impl PlanBuilder {
         if let Scope::Step(_) = scope
             && !info.per_step
         {
-            let per_step: Vec<&str> = plan::METRIC_NAMES.iter().filter(|m| m.per_step).map(|m| m.name).collect();
+            let per_step: Vec<&str> =
+                plan::METRIC_NAMES.iter().filter(|m| m.per_step).map(|m| m.name).collect();
             return Err(format!(
                 "{metric} is not a per-step metric: a step's check takes one of {}",
                 per_step.join(", ")
@@ -426,7 +427,12 @@ impl PlanBuilder {
 
     /// The settling band of every step's settling metrics: `pct` percent of the step and/or
     /// `abs_rad` (the larger of the two applies; one absent is off).
-    pub(crate) fn settling_band(&mut self, pct: Option<f64>, abs_rad: Option<f64>, at: Loc) -> Result<(), String> {
+    pub(crate) fn settling_band(
+        &mut self,
+        pct: Option<f64>,
+        abs_rad: Option<f64>,
+        at: Loc,
+    ) -> Result<(), String> {
         if let Some(first) = &self.settling_at {
             return Err(format!("the settling band is already set at {first}: give it once"));
         }
@@ -436,7 +442,9 @@ impl PlanBuilder {
         if let Some(p) = pct
             && !(p.is_finite() && p > 0.0 && p < 100.0)
         {
-            return Err(format!("the settling band's pct must be > 0 and < 100 (percent of the step), got {p}"));
+            return Err(format!(
+                "the settling band's pct must be > 0 and < 100 (percent of the step), got {p}"
+            ));
         }
         if let Some(a) = abs_rad {
             positive(a, "the settling band's abs (rad)")?;
@@ -461,7 +469,9 @@ impl PlanBuilder {
             }
             plan::CampaignJudge::PassFraction { fraction, confidence } => {
                 if !(*fraction > 0.0 && *fraction <= 1.0) {
-                    return Err(format!("the pass fraction must be > 0 and <= 1 (0.9 is 90%), got {fraction}"));
+                    return Err(format!(
+                        "the pass fraction must be > 0 and <= 1 (0.9 is 90%), got {fraction}"
+                    ));
                 }
                 if !(*confidence > 0.5 && *confidence < 1.0) {
                     return Err(format!(

@@ -149,7 +149,11 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
                 s.t0,
                 plan::bound_text(round4(s.band_deg)),
                 s.end_s,
-                if unsettled.len() > 1 { format!(" (unsettled: {})", list(&unsettled)) } else { String::new() }
+                if unsettled.len() > 1 {
+                    format!(" (unsettled: {})", list(&unsettled))
+                } else {
+                    String::new()
+                }
             );
             match (report, failing.is_empty()) {
                 (true, _) => (Verdict::NotSet, why),
@@ -165,7 +169,8 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         (Some(v), _) if e.comparison.holds(v) => (Verdict::Pass, u(v)),
         (Some(v), _) => {
             let at = step.map(|s| format!(" at {s}")).unwrap_or_default();
-            let more = if failing.len() > 1 { format!("; failing steps {}", list(&failing)) } else { String::new() };
+            let more =
+                if failing.len() > 1 { format!("; failing steps {}", list(&failing)) } else { String::new() };
             (Verdict::Fail, format!("measured {}{at}, bound {} {unit}{more}", u(v), e.comparison))
         }
     };
