@@ -177,3 +177,41 @@ fn monte_carlo_on_a_parameter_scales_its_default() {
         assert!((first.unwrap() - step.to_radians()).abs() < 1e-12);
     }
 }
+
+#[test]
+fn settling_bands_step_checks_reports_and_campaign_checks_are_plan_data() {
+    let src = r#"
+        settling_band(#{ pct: 5.0, abs: deg(0.2) });
+        let band = param("band", 1.0);
+        settle(1.0); pitch_to(deg(4.0)); hold(3.0); pitch_to(deg(0.0)); hold(3.0);
+        expect_step(1, "overshoot_pct_max", "<", 20.0 * band);
+        report_in("s", "tracking_rms_deg");
+        segment("s"); hold(1.0);
+        expect_campaign("overshoot_pct_max", "p95", "<", 25.0);
+        expect_pass_fraction(0.9, 0.95);
+        sweep("band", [1.0, 2.0]);
+    "#;
+    let p = plan(src);
+    let band = p.timeline.settling.unwrap();
+    assert_eq!(band.pct, 5.0);
+    assert!((band.abs_rad - 0.2f64.to_radians()).abs() < 1e-15);
+    assert_eq!(band.text(), "±5% of the step, at least ±0.2°");
+    assert_eq!(p.expectations[0].scope, plan::Scope::Step(1));
+    assert_eq!(p.expectations[1].comparison, Comparison::Report);
+    assert_eq!(p.campaign.len(), 2);
+    // Each point keeps the band and its own step bound; the campaign checks are the plan's.
+    let points = p.points();
+    assert_eq!(points[1].expectations[0].comparison, Comparison::Lt { bound: 40.0 });
+    assert_eq!(points[1].timeline.settling, Some(band));
+    assert_eq!(points[1].campaign, p.campaign);
+    let back = plan::Plan::from_json(&p.to_json()).unwrap();
+    assert_eq!(back, p, "round-trips through JSON");
+    assert!(p.violations(&PlanLimits::default()).is_empty());
+    // Called twice, or with neither part: errors at the call.
+    assert!(
+        err("settling_band(#{ pct: 5.0 }); settling_band(#{ pct: 2.0 }); hold(1);").contains("already set")
+    );
+    assert!(err("settling_band(#{}); hold(1);").contains("needs pct, abs or both"));
+    assert!(err("expect_campaign(\"overshoot_pct_max\", \"p99\", \"<\", 1.0); hold(1);").contains("p95"));
+    assert!(err("expect_pass_fraction(0.9, 1.5); hold(1);").contains("confidence must be"));
+}
