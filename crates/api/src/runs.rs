@@ -215,12 +215,13 @@ pub struct RunSummary {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunCheck {
     pub name: String,
-    /// `metric` or `assertion`.
+    /// `metric`, `assertion`, `report` (a value recorded with no bound: verdict `not_set`) or `run`.
     pub kind: String,
     pub verdict: Verdict,
     pub measured: Option<f64>,
     pub bound: String,
     pub first_failure_s: Option<f64>,
+    /// Where the script wrote it: `line:column`, or `module:line:column` in a library module.
     pub at: Option<String>,
     pub message: String,
 }
