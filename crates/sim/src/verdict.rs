@@ -127,12 +127,13 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
     // A step that never settled has an unbounded settling time: it fails an upper bound.
     let judged = |v: Option<f64>| e.comparison.holds(v.unwrap_or(f64::INFINITY));
     let failing: Vec<&StepMetrics> = m.steps.iter().filter(|(_, v)| !judged(*v)).map(|(s, _)| *s).collect();
-    let worst = m
-        .steps
-        .iter()
-        .max_by(|a, b| a.1.unwrap_or(f64::INFINITY).total_cmp(&b.1.unwrap_or(f64::INFINITY)))
-        .map(|(s, _)| *s);
-    let step = failing.first().or(unsettled.first()).copied().or(worst).map(StepRef::of);
+    // The worst step is the one with the least margin (an unsettled one has none at all).
+    let margin_of = |v: Option<f64>| match v {
+        Some(v) => e.comparison.margin(v).unwrap_or(f64::NEG_INFINITY),
+        None => f64::NEG_INFINITY,
+    };
+    let worst = m.steps.iter().min_by(|a, b| margin_of(a.1).total_cmp(&margin_of(b.1))).copied();
+    let step = worst.map(|(s, _)| StepRef::of(s));
     let list = |v: &[&StepMetrics]| {
         let mut names: Vec<String> = v.iter().take(5).map(|s| format!("#{}", s.index)).collect();
         if v.len() > 5 {
@@ -168,7 +169,12 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         (Some(v), _) if report => (Verdict::NotSet, u(v)),
         (Some(v), _) if e.comparison.holds(v) => (Verdict::Pass, u(v)),
         (Some(v), _) => {
-            let at = step.map(|s| format!(" at {s}")).unwrap_or_default();
+            // The step's own value, when it is not the value judged (a lower bound on a maximum).
+            let at = match (step, worst.and_then(|(_, own)| own)) {
+                (Some(s), Some(own)) if own != v => format!(" ({s}: {})", u(own)),
+                (Some(s), _) => format!(" at {s}"),
+                (None, _) => String::new(),
+            };
             let more =
                 if failing.len() > 1 { format!("; failing steps {}", list(&failing)) } else { String::new() };
             (Verdict::Fail, format!("measured {}{at}, bound {} {unit}{more}", u(v), e.comparison))
@@ -184,7 +190,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         limit: e.comparison.limit(unit),
         margin: m.value.and_then(|v| e.comparison.margin(v)),
         first_failure_s: None,
-        step: if per_step { step } else { None },
+        step: if per_step && (!report || matches!(e.scope, Scope::Step(_))) { step } else { None },
         settled: (per_step && e.metric == "settling_time_s_max").then_some(unsettled.is_empty()),
         at: e.at.clone(),
         message,
@@ -357,6 +363,62 @@ pub fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn step(index: usize, t0: f64, overshoot_pct: f64, settling: Option<f64>) -> StepMetrics {
+        StepMetrics {
+            index,
+            t0,
+            end_s: t0 + 4.0,
+            rise_time_s: 0.5,
+            overshoot_pct,
+            settling_time_s: settling,
+            steady_state_error_deg: 0.01,
+            settled: settling.is_some(),
+            band_deg: 0.1,
+        }
+    }
+
+    fn check(metric: &str, comparison: plan::Comparison, steps: &[StepMetrics], value: Option<f64>) -> Check {
+        let e = Expectation { metric: metric.into(), comparison, scope: Scope::Run, at: None };
+        let steps = steps.iter().filter_map(|s| step_value(metric, s).map(|v| (s, v))).collect();
+        expectation(&e, &Measured { value, steps })
+    }
+
+    #[test]
+    fn a_per_step_failure_names_the_worst_step_and_its_time() {
+        let steps =
+            [step(0, 1.0, 12.0, Some(1.0)), step(1, 5.0, 30.0, Some(1.2)), step(2, 9.0, 26.0, Some(1.1))];
+        let c = check("overshoot_pct_max", plan::Comparison::Lt { bound: 25.0 }, &steps, Some(30.0));
+        assert_eq!(c.verdict, Verdict::Fail);
+        assert_eq!(c.step, Some(StepRef { index: 1, t_s: 5.0 }));
+        assert!(
+            c.message.contains("at step #1 at 5.000 s") && c.message.contains("failing steps #1, #2"),
+            "{}",
+            c.message
+        );
+        assert_eq!(c.margin, Some(-5.0));
+        // A lower bound on a maximum: the worst step is the smallest, with its own value.
+        let c = check("overshoot_pct_max", plan::Comparison::Gt { bound: 20.0 }, &steps, Some(30.0));
+        assert_eq!(c.verdict, Verdict::Pass, "the maximum is what is judged");
+        assert_eq!(c.step.map(|s| s.index), Some(0));
+    }
+
+    #[test]
+    fn an_unsettled_step_fails_a_settling_bound_as_not_settled() {
+        let steps = [step(0, 1.0, 5.0, Some(1.0)), step(1, 5.0, 5.0, None)];
+        let c = check("settling_time_s_max", plan::Comparison::Lt { bound: 3.0 }, &steps, None);
+        assert_eq!((c.verdict, c.settled, c.measured), (Verdict::Fail, Some(false), None));
+        assert_eq!(c.step, Some(StepRef { index: 1, t_s: 5.0 }));
+        assert!(
+            c.message.starts_with("not settled: step #1 at 5.000 s never stayed within ±0.1°"),
+            "{}",
+            c.message
+        );
+        let r = check("settling_time_s_max", plan::Comparison::Report, &steps, None);
+        assert_eq!((r.verdict, r.kind.as_str(), r.step), (Verdict::NotSet, "report", None));
+        let ok = check("settling_time_s_max", plan::Comparison::Lt { bound: 3.0 }, &steps[..1], Some(1.0));
+        assert_eq!((ok.verdict, ok.settled), (Verdict::Pass, Some(true)));
+    }
 
     #[test]
     fn severities_are_ordered_as_the_conventions_say() {
