@@ -21,7 +21,12 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use sha2::{Digest, Sha256};
 
-pub use api::Role;
+pub use api::{Permission, Role};
+
+/// The role a run on the rig needs, whatever the route allows.
+pub const RIG_RUN_ROLE: Role = Role::Operator;
+/// The role cancelling someone else's run needs (one's own needs only the route's role).
+pub const CANCEL_OTHERS_ROLE: Role = Role::Operator;
 
 /// Who is asking: the token's name and role (`local`, operator, when auth is off).
 #[derive(Clone, Debug)]
@@ -35,9 +40,56 @@ pub struct Caller {
 }
 
 impl Caller {
-    /// Who the caller is, as `GET /api/v1/me` answers.
+    /// Who the caller is, as `GET /api/v1/me` answers, with what the role may do.
     pub fn me(&self) -> api::Me {
-        api::Me { name: self.name.clone(), role: self.role, auth: self.auth }
+        api::Me { name: self.name.clone(), role: self.role, auth: self.auth, permissions: self.permissions() }
+    }
+
+    /// Whether the caller has `role`: at least it in viewer < engineer < operator, and the
+    /// agent role only for agents and operators.
+    pub fn has(&self, role: Role) -> bool {
+        match role {
+            Role::Agent => matches!(self.role, Role::Agent | Role::Operator),
+            _ => self.role >= role,
+        }
+    }
+
+    /// The actions the caller may take, by asking the same policy the requests meet: the
+    /// route's role ([`required_role`]) and the handlers' own rules (rig runs, others' runs).
+    pub fn permissions(&self) -> Vec<Permission> {
+        Permission::ALL.iter().copied().filter(|p| self.permits(*p)).collect()
+    }
+
+    fn permits(&self, p: Permission) -> bool {
+        let route = |method: Method, path: &str| required_role(&method, path).is_none_or(|r| self.has(r));
+        let cancel = || route(Method::POST, "/api/v1/runs/1/cancel");
+        match p {
+            Permission::Validate => route(Method::POST, "/api/v1/validate"),
+            Permission::Submit => route(Method::POST, "/api/v1/runs"),
+            Permission::SubmitRig => route(Method::POST, "/api/v1/runs") && self.has(RIG_RUN_ROLE),
+            Permission::CancelOwn => cancel() && self.may_cancel(Some(&self.name)).is_ok(),
+            Permission::CancelAny => cancel() && self.may_cancel(None).is_ok(),
+            Permission::UploadScenario => route(Method::POST, "/api/v1/scenarios"),
+            Permission::UploadController => {
+                route(Method::POST, "/api/v1/controllers") && route(Method::POST, "/api/v1/controllers/design")
+            }
+            Permission::ApproveController => {
+                route(Method::POST, "/api/v1/controllers/x@1/approve")
+                    && route(Method::POST, "/api/v1/controllers/x@1/retire")
+            }
+            Permission::UploadVehicle => route(Method::POST, "/api/v1/vehicles"),
+            Permission::ManageTokens => route(Method::POST, "/api/v1/tokens"),
+        }
+    }
+
+    /// 403 unless the caller may cancel a run queued by `owner` (its own, or anyone's with
+    /// [`CANCEL_OTHERS_ROLE`]).
+    pub fn may_cancel(&self, owner: Option<&str>) -> Result<(), ApiError> {
+        if owner == Some(self.name.as_str()) {
+            return Ok(());
+        }
+        let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
+        self.require(CANCEL_OTHERS_ROLE, &format!("cancelling {whose}"))
     }
 
     /// The caller of a server without auth (and of the server's own work).
@@ -47,11 +99,7 @@ impl Caller {
 
     /// 403 unless the caller has at least `role`; `what` says what was refused.
     pub fn require(&self, role: Role, what: &str) -> Result<(), ApiError> {
-        let ok = match role {
-            Role::Agent => matches!(self.role, Role::Agent | Role::Operator),
-            _ => self.role >= role,
-        };
-        if ok {
+        if self.has(role) {
             return Ok(());
         }
         Err(ApiError::new(

@@ -124,6 +124,9 @@ pub struct Limits {
     pub queued_runs_per_token: usize,
     /// Most subscriptions one live WebSocket may hold (error `too_many_subscriptions`).
     pub ws_subscriptions: usize,
+    /// Most samples a live run keeps for clients that join late (at `live_default_rate_hz`;
+    /// a longer run keeps every other one, at half the rate, each time it would pass this).
+    pub live_history_samples: usize,
     /// Most expectations (`expect`, `settles_within`, …) one plan may hold (422 `plan_too_large`).
     pub expectations: usize,
     /// Most assertions (signal bounds over windows) one plan may hold (422 `plan_too_large`).
@@ -149,6 +152,7 @@ impl Default for Limits {
             sweep_points: 1000,
             queued_runs_per_token: 5000,
             ws_subscriptions: 32,
+            live_history_samples: 36_000,
             expectations: 200,
             assertions: 200,
             events: 10_000,
@@ -208,6 +212,7 @@ impl Limits {
             ("sweep_points", self.sweep_points),
             ("queued_runs_per_token", self.queued_runs_per_token),
             ("ws_subscriptions", self.ws_subscriptions),
+            ("live_history_samples", self.live_history_samples),
             ("expectations", self.expectations),
             ("assertions", self.assertions),
             ("events", self.events),

@@ -115,7 +115,11 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     let config = Config { data, ..config };
     let location = config.db_location()?;
     let store = store::Store::open_at(&location).await?;
-    let hub = Arc::new(live::Hub::new(config.live_default_rate_hz, config.live_max_rate_hz));
+    let hub = Arc::new(live::Hub::new(
+        config.live_default_rate_hz,
+        config.live_max_rate_hz,
+        config.limits.live_history_samples,
+    ));
     let rig = config.rig.clone();
     let local_rig = if config.agents.remote_rig { None } else { rig.clone() };
     let queue = queue::Queue::start(

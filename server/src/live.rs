@@ -15,6 +15,14 @@
 //! `?status=true&run=ID&rate_hz=R`. Server → client: `subscribed`, `unsubscribed`,
 //! `status`, `telemetry`, `event` (a loop marker), `end` (a run's telemetry ended),
 //! `lagged` (frames were dropped for this client) and `error` messages, each with `type`.
+//!
+//! History on join: the forwarder also keeps each live run's frames so far ([`History`]:
+//! samples at the hub's default rate, thinned to half the rate whenever they would pass
+//! `limits.live_history_samples`, so the whole run fits in bounded memory; its events; its
+//! latest loop timing). A telemetry subscription to a running run first gets them as
+//! `history` messages (`{"type":"history","run":ID,"frames":[…],"done":bool}`, the frames
+//! as live, oldest first, decimated to the subscription's rate), then the live frames that
+//! follow, with neither a gap nor a repeat between the two.
 
 use crate::clock::{now_us, rfc3339};
 use crate::foxglove::{FoxHub, RunPublisher};
@@ -41,20 +49,142 @@ const CLOSE_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
 /// Capacity of the loop → forwarder channel of a run that is not paced.
 const FAST_RUN_CHANNEL: usize = 4096;
 
+/// What a frame is: a sample (decimated per subscriber), an event or abort (always sent),
+/// the loop's timing (only the latest is kept) or the end of the stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameKind {
+    Sample,
+    Event,
+    Timing,
+    End,
+}
+
+impl FrameKind {
+    /// The kind of a frame by its `type` (an agent streams frames as JSON).
+    pub fn of_type(ty: &str) -> Self {
+        match ty {
+            "telemetry" => Self::Sample,
+            "loop_timing" => Self::Timing,
+            "end" => Self::End,
+            _ => Self::Event,
+        }
+    }
+}
+
 /// One telemetry or loop-event frame of a run, serialised once for every subscriber.
 #[derive(Debug)]
 pub struct Frame {
     /// Run time, s.
     pub t: f64,
-    /// A sample (decimated per subscriber) rather than an event or the end (always sent).
-    pub sample: bool,
+    pub kind: FrameKind,
     pub text: Utf8Bytes,
+}
+
+/// Events a run's history keeps (later ones reach live viewers only).
+const HISTORY_EVENTS: usize = 4096;
+/// Frames per `history` message.
+const HISTORY_CHUNK: usize = 500;
+
+/// A live run's frames so far, for a client that joins late (see the module's doc).
+pub struct History {
+    samples: Vec<Arc<Frame>>,
+    events: Vec<Arc<Frame>>,
+    timing: Option<Arc<Frame>>,
+    /// Spacing of the kept samples, s: doubles at each thinning.
+    period: f64,
+    next_t: f64,
+    max_samples: usize,
+    /// Run time of the newest frame.
+    last_t: Option<f64>,
+}
+
+impl History {
+    fn new(rate_hz: f64, max_samples: usize) -> Self {
+        Self {
+            samples: Vec::new(),
+            events: Vec::new(),
+            timing: None,
+            period: 1.0 / rate_hz,
+            next_t: f64::NEG_INFINITY,
+            max_samples: max_samples.max(2),
+            last_t: None,
+        }
+    }
+
+    /// Whether a sample at run time `t` would be kept (the forwarder serialises it only then,
+    /// or when someone watches).
+    fn wants(&self, t: f64) -> bool {
+        t + 1e-9 >= self.next_t
+    }
+
+    fn push(&mut self, f: &Arc<Frame>) {
+        if f.t.is_finite() {
+            self.last_t = Some(self.last_t.map_or(f.t, |l| l.max(f.t)));
+        }
+        match f.kind {
+            FrameKind::Sample if self.wants(f.t) => {
+                self.samples.push(f.clone());
+                self.next_t = f.t + self.period;
+                if self.samples.len() >= self.max_samples {
+                    // Every other sample goes: the whole run stays, at half the rate.
+                    let mut keep = false;
+                    self.samples.retain(|_| {
+                        keep = !keep;
+                        keep
+                    });
+                    self.period *= 2.0;
+                    self.next_t = self.samples.last().map_or(f64::NEG_INFINITY, |l| l.t + self.period);
+                }
+            }
+            FrameKind::Sample | FrameKind::End => {}
+            FrameKind::Event if self.events.len() < HISTORY_EVENTS => self.events.push(f.clone()),
+            FrameKind::Event => {}
+            FrameKind::Timing => self.timing = Some(f.clone()),
+        }
+    }
+
+    /// Every kept frame, oldest first (samples and events merged by run time; the latest
+    /// loop timing last).
+    fn frames(&self) -> Vec<Arc<Frame>> {
+        let mut out = Vec::with_capacity(self.samples.len() + self.events.len() + 1);
+        let (mut a, mut b) = (self.samples.iter().peekable(), self.events.iter().peekable());
+        loop {
+            let next = match (a.peek(), b.peek()) {
+                (Some(x), Some(y)) => {
+                    if y.t <= x.t || !y.t.is_finite() {
+                        b.next()
+                    } else {
+                        a.next()
+                    }
+                }
+                (Some(_), None) => a.next(),
+                (None, Some(_)) => b.next(),
+                (None, None) => break,
+            };
+            out.extend(next.cloned());
+        }
+        out.extend(self.timing.clone());
+        out
+    }
 }
 
 struct RunChannel {
     tx: broadcast::Sender<Arc<Frame>>,
     /// Live subscriptions: the loop skips publishing when nobody watches a fast run.
     watchers: Arc<AtomicUsize>,
+    /// The run's frames so far; its lock also orders a subscription against the frames
+    /// sent (a joiner gets each frame once: in the history or live).
+    history: Arc<Mutex<History>>,
+}
+
+/// Sends `frame` to a run's subscribers and keeps it in its history, as one step.
+fn publish(tx: &broadcast::Sender<Arc<Frame>>, history: &Mutex<History>, frame: Frame) {
+    let frame = Arc::new(frame);
+    let mut h = history.lock().unwrap_or_else(PoisonError::into_inner);
+    h.push(&frame);
+    if tx.receiver_count() > 0 {
+        let _ = tx.send(frame);
+    }
 }
 
 /// The hub: status broadcast, per-run telemetry broadcasts, and the shutdown signal.
@@ -68,6 +198,8 @@ pub struct Hub {
     pub default_rate_hz: f64,
     /// Highest rate a subscription may ask for, Hz.
     pub max_rate_hz: f64,
+    /// Most samples a run's history keeps before it thins them (`limits.live_history_samples`).
+    pub history_samples: usize,
 }
 
 /// A run's status change, as broadcast to every status subscriber.
@@ -83,6 +215,8 @@ pub struct StatusEvent {
 /// A subscription to one run's frames; counts as a watcher until dropped.
 pub struct RunSubscription {
     pub rx: broadcast::Receiver<Arc<Frame>>,
+    /// The run's frames before the first one `rx` gets, oldest first.
+    pub history: Vec<Arc<Frame>>,
     watchers: Arc<AtomicUsize>,
 }
 
@@ -93,9 +227,11 @@ impl Drop for RunSubscription {
 }
 
 impl Hub {
-    /// A hub with the given default and highest telemetry rates.
-    pub fn new(default_rate_hz: f64, max_rate_hz: f64) -> Self {
+    /// A hub with the given default and highest telemetry rates, and the most samples a
+    /// run's history keeps before thinning them.
+    pub fn new(default_rate_hz: f64, max_rate_hz: f64, history_samples: usize) -> Self {
         Self {
+            history_samples,
             status: broadcast::channel(STATUS_BROADCAST).0,
             runs: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
@@ -109,13 +245,35 @@ impl Hub {
         self.runs.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    fn channel(&self, run: i64) -> (broadcast::Sender<Arc<Frame>>, Arc<AtomicUsize>) {
+    fn channel(&self, run: i64) -> (broadcast::Sender<Arc<Frame>>, Arc<AtomicUsize>, Arc<Mutex<History>>) {
         let mut runs = self.runs();
         let c = runs.entry(run).or_insert_with(|| RunChannel {
             tx: broadcast::channel(RUN_BROADCAST).0,
             watchers: Arc::new(AtomicUsize::new(0)),
+            history: Arc::new(Mutex::new(History::new(self.default_rate_hz, self.history_samples))),
         });
-        (c.tx.clone(), c.watchers.clone())
+        (c.tx.clone(), c.watchers.clone(), c.history.clone())
+    }
+
+    /// Run time of the newest frame of a live run, s (`None` before its first, or when it
+    /// is not live).
+    pub fn last_t(&self, run: i64) -> Option<f64> {
+        let history = self.runs().get(&run).map(|c| c.history.clone())?;
+        let h = history.lock().unwrap_or_else(PoisonError::into_inner);
+        h.last_t
+    }
+
+    /// Tells a live run's viewers (and its history) that someone asked to cancel it:
+    /// an `event` frame with `kind` `cancel`, `by` and `reason`.
+    pub fn cancel_note(&self, run: i64, t: Option<f64>, message: &str, by: &str, reason: Option<&str>) {
+        let (tx, _, history) = self.channel(run);
+        let t = t.unwrap_or(0.0);
+        let text = json!({
+            "type": "event", "run": run, "t": t, "message": message,
+            "kind": "cancel", "by": by, "reason": reason,
+        })
+        .to_string();
+        publish(&tx, &history, Frame { t, kind: FrameKind::Event, text: text.into() });
     }
 
     /// Broadcasts a status change to every status subscriber.
@@ -133,11 +291,12 @@ impl Hub {
         self.fox.publish_status(e.run, e.status, e.verdict.as_deref());
     }
 
-    /// Subscribes to one run's telemetry (before or while it runs).
+    /// Subscribes to one run's telemetry (before or while it runs), with its history so far.
     pub fn subscribe_run(&self, run: i64) -> RunSubscription {
-        let (tx, watchers) = self.channel(run);
+        let (tx, watchers, history) = self.channel(run);
         watchers.fetch_add(1, Ordering::Relaxed);
-        RunSubscription { rx: tx.subscribe(), watchers }
+        let h = history.lock().unwrap_or_else(PoisonError::into_inner);
+        RunSubscription { rx: tx.subscribe(), history: h.frames(), watchers }
     }
 
     /// Subscribes to every status change.
@@ -156,12 +315,10 @@ impl Hub {
         self.shutdown.subscribe()
     }
 
-    /// Relays one frame a remote agent streamed (already JSON) to the run's viewers.
-    pub fn relay(&self, run: i64, t: f64, sample: bool, text: String) {
-        let (tx, _) = self.channel(run);
-        if tx.receiver_count() > 0 {
-            let _ = tx.send(Arc::new(Frame { t, sample, text: text.into() }));
-        }
+    /// Relays one frame a remote agent streamed (already JSON) to the run's viewers and history.
+    pub fn relay(&self, run: i64, t: f64, kind: FrameKind, text: String) {
+        let (tx, _, history) = self.channel(run);
+        publish(&tx, &history, Frame { t, kind, text: text.into() });
     }
 
     /// One sample as the telemetry frame viewers get (an agent streams these up).
@@ -186,7 +343,7 @@ impl Hub {
     ) -> (LiveSink, tokio::task::JoinHandle<()>) {
         let capacity = if realtime { expected_samples.saturating_add(1024) } else { FAST_RUN_CHANNEL };
         let (tx, rx) = mpsc::channel(capacity.max(16));
-        let (btx, watchers) = self.channel(run);
+        let (btx, watchers, history) = self.channel(run);
         let status = self.status.clone();
         self.fox.run_started(run, realtime);
         let fox = self.fox.clone();
@@ -203,7 +360,7 @@ impl Hub {
             status,
         };
         let publisher = RunPublisher::new(self.fox.clone(), run);
-        let task = tokio::spawn(forward(run, rx, btx, publisher, realtime, stop));
+        let task = tokio::spawn(forward(run, rx, btx, history, publisher, realtime, stop));
         (sink, task)
     }
 }
@@ -346,13 +503,14 @@ fn telemetry_frame(run: i64, s: &Sample, loop_us: i64, due_us: Option<i64>) -> F
         due_us,
     };
     let text = serde_json::to_string(&f).unwrap_or_default();
-    Frame { t: s.t, sample: true, text: text.into() }
+    Frame { t: s.t, kind: FrameKind::Sample, text: text.into() }
 }
 
 async fn forward(
     run: i64,
     mut rx: mpsc::Receiver<Item>,
     tx: broadcast::Sender<Arc<Frame>>,
+    history: Arc<Mutex<History>>,
     mut fox: RunPublisher,
     realtime: bool,
     stop: StopFlag,
@@ -389,23 +547,31 @@ async fn forward(
             Item::Trip(t, reason) => fox.log(*t, Level::Error, reason),
             Item::Json(..) | Item::Prediction(_) => {}
         }
-        if tx.receiver_count() == 0 {
+        // Nobody watches and the history skips this sample: no frame to build.
+        if let Item::Sample(s, _) = &item
+            && tx.receiver_count() == 0
+            && !history.lock().unwrap_or_else(PoisonError::into_inner).wants(s.t)
+        {
             continue;
         }
         let frame = match item {
             Item::Sample(s, loop_us) => telemetry_frame(run, &s, loop_us, due_us),
-            Item::Event(t, _, message) => {
-                let text = json!({"type": "event", "run": run, "t": t, "message": message}).to_string();
-                Frame { t, sample: false, text: text.into() }
+            Item::Event(t, level, message) => {
+                let text =
+                    json!({"type": "event", "run": run, "t": t, "message": message, "level": level.name()})
+                        .to_string();
+                Frame { t, kind: FrameKind::Event, text: text.into() }
             }
-            Item::Trip(t, reason) => Frame { t, sample: false, text: abort_frame(run, t, &reason).into() },
-            Item::Json(t, text) => Frame { t, sample: false, text: text.into() },
+            Item::Trip(t, reason) => {
+                Frame { t, kind: FrameKind::Event, text: abort_frame(run, t, &reason).into() }
+            }
+            Item::Json(t, text) => Frame { t, kind: FrameKind::Timing, text: text.into() },
             Item::Prediction(_) => continue,
         };
-        let _ = tx.send(Arc::new(frame));
+        publish(&tx, &history, frame);
     }
     let end = json!({"type": "end", "run": run}).to_string();
-    let _ = tx.send(Arc::new(Frame { t: f64::INFINITY, sample: false, text: end.into() }));
+    let _ = tx.send(Arc::new(Frame { t: f64::INFINITY, kind: FrameKind::End, text: end.into() }));
 }
 
 /// A client message.
@@ -636,22 +802,27 @@ impl Conn {
                     t.abort();
                 }
                 let mut status = status;
+                let mut sub = None;
                 if !status.is_final() {
-                    let sub = self.hub.subscribe_run(run);
+                    let s = self.hub.subscribe_run(run);
                     // The run may have ended between the look-up and the subscription.
                     status = (self.lookup)(run).await.unwrap_or(RunStatus::Interrupted);
                     if status.is_final() {
-                        drop(sub);
+                        drop(s);
                         self.hub.close_run(run);
                     } else {
-                        self.runs.insert(run, tokio::spawn(forward_run(sub, self.out.clone(), rate, run)));
+                        sub = Some(s);
                     }
                 }
+                // The acknowledgement goes first; the history and the live frames follow it.
                 self.reply(json!({
                     "type": "subscribed", "channel": "telemetry", "run": run,
                     "rate_hz": rate, "status": status.as_str(),
                 }))
                 .await;
+                if let Some(sub) = sub {
+                    self.runs.insert(run, tokio::spawn(forward_run(sub, self.out.clone(), rate, run)));
+                }
             }
         }
     }
@@ -675,20 +846,65 @@ async fn forward_status(mut rx: broadcast::Receiver<Utf8Bytes>, out: mpsc::Sende
     }
 }
 
+/// Sends a run's history to one client as `history` messages of at most [`HISTORY_CHUNK`]
+/// frames, decimated like the live samples; waits for room in this client's queue only.
+/// False when the client has gone.
+async fn send_history(
+    history: &[Arc<Frame>],
+    out: &mpsc::Sender<Message>,
+    run: i64,
+    period: f64,
+    next_t: &mut f64,
+) -> bool {
+    let kept: Vec<&Arc<Frame>> = history
+        .iter()
+        .filter(|f| {
+            if f.kind != FrameKind::Sample {
+                return true;
+            }
+            if f.t + 1e-9 < *next_t {
+                return false;
+            }
+            *next_t = f.t + period;
+            true
+        })
+        .collect();
+    let chunks = kept.len().div_ceil(HISTORY_CHUNK).max(1);
+    for (i, chunk) in kept.chunks(HISTORY_CHUNK).chain(kept.is_empty().then_some(&[][..])).enumerate() {
+        let mut text = format!("{{\"type\":\"history\",\"run\":{run},\"frames\":[");
+        for (j, f) in chunk.iter().enumerate() {
+            if j > 0 {
+                text.push(',');
+            }
+            text.push_str(f.text.as_str());
+        }
+        text.push_str(&format!("],\"done\":{}}}", i + 1 == chunks));
+        if out.send(Message::Text(text.into())).await.is_err() {
+            return false;
+        }
+    }
+    true
+}
+
 async fn forward_run(mut sub: RunSubscription, out: mpsc::Sender<Message>, rate_hz: f64, run: i64) {
     let period = 1.0 / rate_hz;
     let mut next_t = f64::NEG_INFINITY;
     let mut dropped: u64 = 0;
+    let history = std::mem::take(&mut sub.history);
+    if !send_history(&history, &out, run, period, &mut next_t).await {
+        return;
+    }
+    drop(history);
     loop {
         match sub.rx.recv().await {
             Ok(frame) => {
-                if frame.sample {
+                if frame.kind == FrameKind::Sample {
                     if frame.t + 1e-9 < next_t {
                         continue;
                     }
                     next_t = frame.t + period;
                 }
-                let end = frame.t.is_infinite();
+                let end = frame.kind == FrameKind::End;
                 match out.try_send(Message::Text(frame.text.clone())) {
                     Ok(()) => {}
                     Err(mpsc::error::TrySendError::Full(_)) => {

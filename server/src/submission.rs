@@ -3,7 +3,7 @@
 //! validation are CPU work and run on blocking threads.
 
 use crate::App;
-use crate::auth::{Caller, Role};
+use crate::auth::Caller;
 use crate::clock::now_ms;
 use crate::compile::{self, Adjust, Checked};
 use crate::error::{ApiError, ApiResult};
@@ -228,7 +228,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
     let plan = &checked.plan;
     let mut overridden = None;
     if plan.config.backend.name() == "rig" {
-        caller.require(Role::Operator, "a run on the rig")?;
+        caller.require(crate::auth::RIG_RUN_ROLE, "a run on the rig")?;
         overridden = rig_admission(app, plan, override_reason.as_deref()).await?;
     } else if override_reason.is_some() {
         return Err(ApiError::invalid("controller_override_reason goes with a rig run only"));

@@ -41,6 +41,8 @@ pub(crate) fn run(r: &RunRow) -> api::RunSummary {
         verdict: verdict(r.verdict.as_deref()),
         error: r.error.clone(),
         abort_reason: if status == RunStatus::Aborted { r.error.clone() } else { None },
+        cancelled_by: r.cancelled_by.clone(),
+        cancel_reason: r.cancel_reason.clone(),
         vehicle: r.vehicle.clone(),
         controller: r.controller.clone(),
         controller_hash: r.controller_hash.clone(),

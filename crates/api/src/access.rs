@@ -1,15 +1,18 @@
 //! Who the caller is, and the operators' tokens.
 
-use crate::Role;
+use crate::{Permission, Role};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-/// Who the token is: name, role, and whether the server checks tokens at all.
+/// Who the token is: name, role, whether the server checks tokens at all, and what the
+/// role may do (from the server's policy: the dashboard shows only these controls).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Me {
     pub name: String,
     pub role: Role,
     pub auth: bool,
+    #[serde(default)]
+    pub permissions: Vec<Permission>,
 }
 
 /// A token as listed (never the token itself).

@@ -170,3 +170,30 @@ mod tests {
         assert_eq!(Order::parse("up"), None);
     }
 }
+
+named! {
+    /// An action the dashboard offers only to callers who may take it. `GET /api/v1/me`
+    /// lists the caller's, derived from the server's one access policy.
+    Permission {
+        /// Check a script (`POST /api/v1/validate`).
+        Validate = "validate",
+        /// Queue simulated runs (`POST /api/v1/runs`).
+        Submit = "submit",
+        /// Queue runs on the rig.
+        SubmitRig = "submit_rig",
+        /// Cancel or abort one's own runs.
+        CancelOwn = "cancel_own",
+        /// Cancel or abort anyone's runs.
+        CancelAny = "cancel_any",
+        /// Store scenarios.
+        UploadScenario = "upload_scenario",
+        /// Upload or design controllers.
+        UploadController = "upload_controller",
+        /// Approve controllers for the rig, or retire them.
+        ApproveController = "approve_controller",
+        /// Upload or identify vehicles.
+        UploadVehicle = "upload_vehicle",
+        /// Create and revoke API tokens.
+        ManageTokens = "manage_tokens",
+    }
+}

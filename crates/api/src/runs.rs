@@ -196,6 +196,12 @@ pub struct RunSummary {
     pub error: Option<String>,
     /// Why an aborted run stopped.
     pub abort_reason: Option<String>,
+    /// Who asked to cancel or abort it (a token's name), when someone did.
+    #[serde(default)]
+    pub cancelled_by: Option<String>,
+    /// The reason they gave.
+    #[serde(default)]
+    pub cancel_reason: Option<String>,
     pub vehicle: String,
     pub controller: String,
     pub controller_hash: Option<String>,
@@ -263,6 +269,20 @@ pub struct RunDetails {
     pub artifact: Option<RunArtifact>,
     /// The run's compiled plan.
     pub plan: Value,
+}
+
+/// Longest reason a cancel request may give, characters.
+pub const CANCEL_REASON_MAX: usize = 500;
+
+/// `POST /api/v1/runs/{id}/cancel`'s optional body: why (stored with the run's events and
+/// shown in the dashboard's banner). An empty body is the same as `{}`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CancelRequest {
+    /// Free text without control characters, at most 500 characters.
+    #[schema(max_length = 500)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// `POST /api/v1/runs/{id}/cancel`: `cancelled` (it was queued), or `running` and stopping.

@@ -480,7 +480,8 @@ impl Coordinator {
                 )));
             }
             let t = v["t"].as_f64().unwrap_or(0.0);
-            self.hub.relay(run, t, v["type"] == "telemetry", line.to_string());
+            let kind = crate::live::FrameKind::of_type(v["type"].as_str().unwrap_or_default());
+            self.hub.relay(run, t, kind, line.to_string());
             n += 1;
         }
         Ok(n)

@@ -4,13 +4,13 @@
 
 use super::{id_of, page, query, time, views, within};
 use crate::App;
-use crate::auth::{Caller, Role};
+use crate::auth::Caller;
 use crate::error::{ApiError, ApiJson, ApiResult, Problem};
 use crate::queue::Cancelled;
 use crate::store::{ArtifactRow, RunFilter, RunRow};
 use crate::submission::submit_as;
 use api::{
-    CancelResult, CsvQuery, Order, RunDetails, RunListQuery, RunPage, RunRequest, RunStatus, Submitted,
+    CancelRequest, CancelResult, CsvQuery, Order, RunDetails, RunListQuery, RunPage, RunRequest, RunStatus, Submitted,
 };
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
@@ -84,19 +84,40 @@ async fn details(app: &App, id: i64) -> ApiResult<RunDetails> {
 }
 
 /// Cancels a queued run (200, `cancelled`) or stops a running one (202; it ends
-/// `cancelled` with verdict `aborted`); 409 `not_cancellable` for a finished run.
-#[utoipa::path(post, path = "/api/v1/runs/{id}/cancel", operation_id = "runs_cancel", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "cancelled (it was queued)", body = CancelResult), (status = 202, description = "stopping (it was running)", body = CancelResult), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "another's run needs operator", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has ended", body = Problem)))]
+/// `cancelled` with verdict `aborted`); 409 `not_cancellable` for a finished run. The
+/// optional body's `reason` is stored with who asked, as one of the run's events, and sent
+/// to its live viewers.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/cancel", operation_id = "runs_cancel", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body(content = Option<CancelRequest>, description = "optional: why (an empty body is `{}`)", content_type = "application/json"), responses((status = 200, description = "cancelled (it was queued)", body = CancelResult), (status = 202, description = "stopping (it was running)", body = CancelResult), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "another's run needs operator", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has ended", body = Problem), (status = 422, description = "the body is wrong", body = Problem)))]
 pub(super) async fn cancel(
     State(app): State<App>,
     Extension(caller): Extension<Caller>,
     path: Result<Path<String>, PathRejection>,
+    body: Result<axum::body::Bytes, axum::extract::rejection::BytesRejection>,
 ) -> ApiResult<(StatusCode, Json<CancelResult>)> {
     let id = id_of(path, "run")?;
+    let reason = cancel_reason(&body.map_err(crate::error::body_error)?)?;
     let r = find_run(&app, id).await?;
-    let owner = r.owner.clone();
-    if owner.as_deref() != Some(caller.name.as_str()) {
-        let whose = owner.map_or("a run without owner".to_string(), |o| format!("a run of '{o}'"));
-        caller.require(Role::Operator, &format!("cancelling {whose}"))?;
+    caller.may_cancel(r.owner.as_deref())?;
+    if r.status().is_final() {
+        return Err(not_cancellable(&r));
+    }
+    // Who asked and why, stored before the run is told to stop (its end then carries them).
+    let running = r.status() == RunStatus::Running;
+    let what = if running { "aborted" } else { "cancelled while queued" };
+    let message = match &reason {
+        Some(why) => format!("{what} by {}: {why}", caller.name),
+        None => format!("{what} by {} (no reason given)", caller.name),
+    };
+    let t = app.hub.last_t(id);
+    let event = crate::store::EventRow {
+        at: crate::clock::now_ms(),
+        t_s: t,
+        kind: "cancel".into(),
+        message: message.clone(),
+        level: "warning".into(),
+    };
+    if app.store.record_cancel(id, &caller.name, reason.as_deref(), &event).await? {
+        app.hub.cancel_note(id, t, &message, &caller.name, reason.as_deref());
     }
     // A run an agent flies: the abort goes to that agent's control long-poll.
     if app.agents.abort(id).await? {
@@ -112,18 +133,46 @@ pub(super) async fn cancel(
         Cancelled::Stopping => {
             Ok((StatusCode::ACCEPTED, Json(CancelResult { id, status: RunStatus::Running, stopping: true })))
         }
-        Cancelled::NotActive => {
-            let now = find_run(&app, id).await?;
-            Err(ApiError::conflict(
-                "not_cancellable",
-                format!(
-                    "run {id} is {}{}; only queued or running runs can be cancelled",
-                    now.status,
-                    now.verdict.map(|v| format!(" (verdict {v})")).unwrap_or_default()
-                ),
-            ))
-        }
+        Cancelled::NotActive => Err(not_cancellable(&find_run(&app, id).await?)),
     }
+}
+
+/// The cancel body's reason: trimmed, `None` when empty; 400 naming `reason` when too long
+/// or holding control characters.
+fn cancel_reason(body: &[u8]) -> ApiResult<Option<String>> {
+    if body.iter().all(u8::is_ascii_whitespace) {
+        return Ok(None);
+    }
+    let req: CancelRequest = crate::error::parse_json(body)?;
+    let Some(reason) = req.reason.map(|r| r.trim().to_string()).filter(|r| !r.is_empty()) else {
+        return Ok(None);
+    };
+    let chars = reason.chars().count();
+    if chars > api::CANCEL_REASON_MAX {
+        return Err(ApiError::invalid(format!(
+            "reason is {chars} characters long; at most {} are kept",
+            api::CANCEL_REASON_MAX
+        )));
+    }
+    if let Some(c) = reason.chars().find(|c| c.is_control()) {
+        return Err(ApiError::invalid(format!(
+            "reason must be one line of text; it holds the control character {:?}",
+            c
+        )));
+    }
+    Ok(Some(reason))
+}
+
+fn not_cancellable(r: &RunRow) -> ApiError {
+    ApiError::conflict(
+        "not_cancellable",
+        format!(
+            "run {} is {}{}; only queued or running runs can be cancelled",
+            r.id,
+            r.status,
+            r.verdict.as_ref().map(|v| format!(" (verdict {v})")).unwrap_or_default()
+        ),
+    )
 }
 
 pub(super) async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, ArtifactRow)> {

@@ -54,6 +54,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (5, "rig", include_str!("../../../migrations/sqlite/0005_rig.sql")),
     (6, "agents", include_str!("../../../migrations/sqlite/0006_agents.sql")),
     (8, "campaign_stats", include_str!("../../../migrations/sqlite/0008_campaign_stats.sql")),
+    (9, "cancel reason", include_str!("../../../migrations/sqlite/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
 ];
 
@@ -66,6 +67,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (5, "rig", include_str!("../../../migrations/postgres/0005_rig.sql")),
     (6, "agents", include_str!("../../../migrations/postgres/0006_agents.sql")),
     (8, "campaign_stats", include_str!("../../../migrations/postgres/0008_campaign_stats.sql")),
+    (9, "cancel reason", include_str!("../../../migrations/postgres/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
 ];
 

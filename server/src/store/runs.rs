@@ -66,6 +66,9 @@ pub struct RunRow {
     pub finished_at: Option<i64>,
     /// Who queued it (a token's name; `local` without auth).
     pub owner: Option<String>,
+    /// Who asked to cancel or abort it, and why.
+    pub cancelled_by: Option<String>,
+    pub cancel_reason: Option<String>,
 }
 
 impl RunRow {
@@ -101,6 +104,8 @@ impl FromRow<'_, AnyRow> for RunRow {
             started_at: r.try_get("started_at")?,
             finished_at: r.try_get("finished_at")?,
             owner: r.try_get("owner")?,
+            cancelled_by: r.try_get("cancelled_by")?,
+            cancel_reason: r.try_get("cancel_reason")?,
         })
     }
 }
@@ -108,7 +113,7 @@ impl FromRow<'_, AnyRow> for RunRow {
 const RUN_COLUMNS: &str = "SELECT r.id, v.scenario_id, s.name AS scenario_name, v.version AS scenario_version, v.content_hash AS scenario_hash, \
      r.campaign_id, r.sweep_index, r.params_json, r.overrides_json, r.backend, r.priority, r.realtime, \
      r.status, r.verdict, r.error, r.vehicle, r.controller, r.controller_hash, r.seed, \
-     r.submitted_at, r.started_at, r.finished_at, r.owner \
+     r.submitted_at, r.started_at, r.finished_at, r.owner, r.cancelled_by, r.cancel_reason \
      FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id JOIN scenarios s ON s.id = v.scenario_id";
 
 /// Which runs to list; every field that is set must match.
@@ -580,6 +585,32 @@ impl Store {
         .await?;
         if done.rows_affected() == 1 {
             add_event(&mut tx, id, &status_event(now, "cancelled while queued")).await?;
+        }
+        tx.commit().await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Records who asked to cancel or abort a run that is still queued or running, and why,
+    /// with the same words as one of its events (`kind` `cancel`); false when it had ended.
+    pub async fn record_cancel(
+        &self,
+        id: i64,
+        by: &str,
+        reason: Option<&str>,
+        event: &EventRow,
+    ) -> StoreResult<bool> {
+        let mut tx = self.writer.begin().await?;
+        let done = sqlx::query(
+            "UPDATE runs SET cancelled_by = $1, cancel_reason = $2 \
+             WHERE id = $3 AND status IN ('queued', 'running')",
+        )
+        .bind(by)
+        .bind(reason)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 1 {
+            add_event(&mut tx, id, event).await?;
         }
         tx.commit().await?;
         Ok(done.rows_affected() == 1)
