@@ -932,3 +932,40 @@ async fn forward_run(mut sub: RunSubscription, out: mpsc::Sender<Message>, rate_
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(t: f64, kind: FrameKind) -> Arc<Frame> {
+        Arc::new(Frame { t, kind, text: format!("{{\"t\":{t}}}").into() })
+    }
+
+    #[test]
+    fn a_history_keeps_the_whole_run_in_bounded_memory_with_its_events_in_order() {
+        let mut h = History::new(50.0, 100);
+        for i in 0..20_000 {
+            let t = f64::from(i) * 1e-3;
+            h.push(&frame(t, FrameKind::Sample));
+            if i % 5000 == 2500 {
+                h.push(&frame(t, FrameKind::Event));
+            }
+            if i % 1000 == 0 {
+                h.push(&frame(t, FrameKind::Timing));
+            }
+        }
+        assert!(h.samples.len() < 100, "{} samples kept", h.samples.len());
+        assert_eq!(h.samples[0].t, 0.0, "from the start");
+        assert!(h.samples.last().unwrap().t > 19.0, "to the end: {}", h.samples.last().unwrap().t);
+        let gaps: Vec<f64> = h.samples.windows(2).map(|w| w[1].t - w[0].t).collect();
+        assert!(gaps.iter().all(|g| *g > 0.15 && *g < 0.45), "evenly thinned: {gaps:?}");
+        assert_eq!(h.last_t, Some(19.999));
+        let frames = h.frames();
+        let events: Vec<f64> = frames.iter().filter(|f| f.kind == FrameKind::Event).map(|f| f.t).collect();
+        assert_eq!(events, [2.5, 7.5, 12.5, 17.5], "every event");
+        let timing: Vec<f64> = frames.iter().filter(|f| f.kind == FrameKind::Timing).map(|f| f.t).collect();
+        assert_eq!(timing, [19.0], "the latest timing only, last");
+        let t: Vec<f64> = frames.iter().filter(|f| f.kind != FrameKind::Timing).map(|f| f.t).collect();
+        assert!(t.windows(2).all(|w| w[0] <= w[1]), "oldest first: {t:?}");
+    }
+}
