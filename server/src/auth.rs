@@ -71,7 +71,8 @@ impl Caller {
             Permission::CancelAny => cancel() && self.may_cancel(None).is_ok(),
             Permission::UploadScenario => route(Method::POST, "/api/v1/scenarios"),
             Permission::UploadController => {
-                route(Method::POST, "/api/v1/controllers") && route(Method::POST, "/api/v1/controllers/design")
+                route(Method::POST, "/api/v1/controllers")
+                    && route(Method::POST, "/api/v1/controllers/design")
             }
             Permission::ApproveController => {
                 route(Method::POST, "/api/v1/controllers/x@1/approve")

@@ -42,9 +42,9 @@ async fn each_role_may_do_its_own_and_is_refused_the_rest() {
     let anon = s.client_with("");
     let op = &s.client;
 
-    assert_eq!(me(op).await, json!({"name": "admin", "role": "operator", "auth": true}));
+    assert_eq!(me(op).await, json!({"name": "admin", "role": "operator", "auth": true, "permissions": api::Permission::ALL}));
     assert_eq!(me(&viewer).await["role"], "viewer");
-    assert_eq!(me(&eng).await, json!({"name": "eve", "role": "engineer", "auth": true}));
+    assert_eq!(me(&eng).await, json!({"name": "eve", "role": "engineer", "auth": true, "permissions": ["validate", "submit", "cancel_own", "upload_scenario", "upload_controller", "upload_vehicle"]}));
 
     // Public pages answer anyone; everything else needs a token.
     for path in ["/", "/api/v1/health", "/api/v1/openapi.json", "/api/docs"] {
@@ -196,7 +196,7 @@ server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_auth_everyone_is_the_local_operator_on_loopback_only() {
     let s = Server::start("auth_none");
-    assert_eq!(me(&s.client).await, json!({"name": "local", "role": "operator", "auth": false}));
+    assert_eq!(me(&s.client).await, json!({"name": "local", "role": "operator", "auth": false, "permissions": api::Permission::ALL}));
     let id = run_id(&s.submit("local", SHORT, json!({})).await);
     assert_eq!(s.get(&format!("/api/v1/runs/{id}")).await.json().unwrap()["owner"], "local");
 

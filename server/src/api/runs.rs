@@ -10,7 +10,8 @@ use crate::queue::Cancelled;
 use crate::store::{ArtifactRow, RunFilter, RunRow};
 use crate::submission::submit_as;
 use api::{
-    CancelRequest, CancelResult, CsvQuery, Order, RunDetails, RunListQuery, RunPage, RunRequest, RunStatus, Submitted,
+    CancelRequest, CancelResult, CsvQuery, Order, RunDetails, RunListQuery, RunPage, RunRequest, RunStatus,
+    Submitted,
 };
 use axum::Json;
 use axum::extract::rejection::{PathRejection, QueryRejection};
@@ -137,14 +138,15 @@ pub(super) async fn cancel(
     }
 }
 
-/// The cancel body's reason: trimmed, `None` when empty; 400 naming `reason` when too long
+/// The cancel body's reason: trimmed, `None` when empty (or the body is empty or `null`); 400 naming `reason` when too long
 /// or holding control characters.
 fn cancel_reason(body: &[u8]) -> ApiResult<Option<String>> {
     if body.iter().all(u8::is_ascii_whitespace) {
         return Ok(None);
     }
-    let req: CancelRequest = crate::error::parse_json(body)?;
-    let Some(reason) = req.reason.map(|r| r.trim().to_string()).filter(|r| !r.is_empty()) else {
+    let req: Option<CancelRequest> = crate::error::parse_json(body)?;
+    let Some(reason) = req.and_then(|r| r.reason).map(|r| r.trim().to_string()).filter(|r| !r.is_empty())
+    else {
         return Ok(None);
     };
     let chars = reason.chars().count();
