@@ -1,5 +1,6 @@
-// The dashboard's shell: sign-in with a token, the role that decides which controls show,
-// the banner for aborts and safety trips, and a hash router over the pages in pages/.
+// The dashboard's shell: sign-in with a token, the caller's role and permissions (from
+// `GET /api/v1/me`: the server's policy decides which controls show), the banner for aborts
+// and safety trips, and a hash router over the pages in pages/.
 //
 // Each visit of a page draws into a view of its own: a page still loading when the user
 // moves on keeps drawing into its detached view, never over the page moved to, and is
@@ -79,6 +80,7 @@ function showWho() {
   who.replaceChildren(h('span', { 'data-testid': 'role' }, `${me.name} · ${me.role}`));
   if (me.auth) who.append(h('button', { id: 'logout', onclick: () => { setToken(''); location.reload(); } }, 'Sign out'));
   document.body.dataset.role = me.role;
+  document.body.dataset.permissions = (me.permissions || []).join(' ');
 }
 
 function signIn(message) {

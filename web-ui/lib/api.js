@@ -55,14 +55,26 @@ export async function api(path, { method = 'GET', body, raw = false } = {}) {
   return raw ? r : r.json();
 }
 
-/** Who the token belongs to; a server without `/api/v1/me` (or `--no-auth`) is local operator. */
+/** Who the token belongs to and what its role may do (`permissions`, from the server's
+ *  policy); a server without `/api/v1/me` is the local operator with no known permissions. */
 export async function whoami() {
   try {
     return await api('/api/v1/me');
   } catch (e) {
-    if (e.status === 404) return { name: 'local', role: 'operator', auth: false };
+    if (e.status === 404) return { name: 'local', role: 'operator', auth: false, permissions: [] };
     throw e;
   }
+}
+
+/** The signed-in caller may take `action` (a name of `GET /api/v1/me`'s `permissions`,
+ *  e.g. `validate`, `submit`, `cancel_own`, `cancel_any`): the server's policy decides. */
+export function allowed(action) {
+  return !!session.me && (session.me.permissions || []).includes(action);
+}
+
+/** The caller may cancel or abort `run` (its own with `cancel_own`, anyone's with `cancel_any`). */
+export function mayCancel(run) {
+  return allowed('cancel_any') || (allowed('cancel_own') && !!run && run.owner === session.me.name);
 }
 
 /** The signed-in role is at least `role`. */

@@ -1,15 +1,25 @@
 // Live: the running run's strip charts at 50 Hz over the WebSocket (θ and θ_ref, q, commanded
 // and actual cavitator deflection, cavitator and fin forces, gust state), elapsed and remaining
-// time from the plan, the queue, the abort button (operators) and the abort banner.
+// time from the plan, the latest values, the queue, the events, and the abort (with a
+// confirmation naming the run and a reason) for callers whose role may cancel the run.
+//
+// The charts keep the whole run: a client that joins late gets the run so far from the server
+// (`history` messages) before the live frames, so a reload mid-run shows the same picture.
+// Following live, the charts show the last `window` seconds; Pause (or a drag-zoom, or the
+// scrub slider) holds the view on any part of the run while data keeps arriving; Resume
+// follows live again. A zoom on one chart zooms them all.
 
-import { api, can, liveSocket, isFinal } from '../lib/api.js';
+import { api, mayCancel, liveSocket, isFinal } from '../lib/api.js';
 import { h, fmt, badge, banner } from '../lib/dom.js';
 import { chart, COLORS, heightFor } from '../lib/plot.js';
 
-/** Telemetry rate asked for, Hz, and the strip charts' window, s. */
+/** Telemetry rate asked for, Hz, and the default window while following live, s. */
 const RATE_HZ = 50;
 const WINDOW_S = 20;
+const WINDOWS = [[10, '10 s'], [20, '20 s'], [60, '60 s'], [Infinity, 'whole run']];
 const RECONNECT_MS = 2000;
+/** Points kept per chart; a longer run keeps every other one (the whole run, half the rate). */
+const MAX_POINTS = 120000;
 
 // Each strip chart: title, axis label, and the telemetry fields it draws.
 const STRIPS = [
@@ -30,32 +40,68 @@ const STRIPS = [
     { key: 'gust_on', label: 'on (1) / off (0)', color: COLORS.ref, step: true, dash: [3, 3] }] },
 ];
 
+// The latest-value readout: label, field, digits.
+const LATEST = [
+  ['θ [deg]', 'theta_deg', 2], ['θ_ref [deg]', 'theta_ref_deg', 2], ['q [deg/s]', 'q_deg_s', 2],
+  ['δc [deg]', 'cav_deg', 2], ['δc cmd [deg]', 'cav_cmd_deg', 2], ['δf [deg]', 'fin_deg', 2],
+  ['cavitator [N]', 'cav_n', 2], ['fin [N]', 'fin_n', 2], ['gust [deg]', 'gust_angle_deg', 2],
+];
+
 export async function render(main, { run }) {
-  const state = { run: null, plan: null, points: 0, t: 0, ended: false, dirty: false, closed: false };
+  const state = {
+    run: null, info: null, plan: null, points: 0, t: 0, ended: false, dirty: false, closed: false,
+    // The view: following live (the last `width` s), or held at [min, max].
+    follow: true, width: WINDOW_S, min: 0, max: WINDOW_S, history: false, latest: null,
+  };
   const data = STRIPS.map((s) => [[], ...s.series.map(() => [])]);
   const title = h('h2', { 'data-testid': 'live-title' }, 'Live — waiting for a run');
   const verdict = h('span', { 'data-testid': 'live-verdict' });
   const elapsed = h('span', { class: 'big', 'data-testid': 'elapsed' }, '—');
   const remaining = h('span', { class: 'big', 'data-testid': 'remaining' }, '—');
+  const remainingBox = h('span', {}, h('span', { class: 'label' }, 'remaining [s]'), remaining);
   const timing = h('span', { class: 'muted', 'data-testid': 'loop-timing' });
-  const abort = can('operator')
-    ? h('button', { class: 'danger', 'data-testid': 'abort', disabled: true, onclick: () => doAbort() }, 'ABORT RUN')
-    : null;
+  const abortSlot = h('span', {});
   const queue = h('div', { 'data-testid': 'queue' });
-  const events = h('ul', { class: 'muted', 'data-testid': 'events' });
-  const grid = h('div', { class: 'charts', 'data-testid': 'live-charts', dataset: { points: '0' } });
+  const events = h('ul', { class: 'muted live-events', 'data-testid': 'events' });
+  const grid = h('div', { class: 'charts', 'data-testid': 'live-charts', dataset: { points: '0', paused: 'false' } });
+  const latestAt = h('span', { class: 'muted', 'data-testid': 'latest-t' }, '');
+  const latestCells = LATEST.map(() => h('td', { class: 'num' }, '—'));
+  const latest = h('table', { class: 'latest', 'data-testid': 'latest' },
+    h('tbody', {}, LATEST.map(([label], i) => h('tr', {}, h('th', {}, label), latestCells[i]))));
+
+  // The view controls: pause/resume, the window while following, the scrub slider over the run.
+  const pause = h('button', { 'data-testid': 'pause', onclick: () => (state.follow ? hold() : resume()) }, 'Pause');
+  const windowSel = h('select', { 'data-testid': 'window', 'aria-label': 'window while following live', onchange: () => {
+    state.width = Number(windowSel.value);
+    if (state.follow) state.dirty = true;
+    else { const end = state.max; setView(Number.isFinite(state.width) ? end - state.width : 0, end); }
+  } }, WINDOWS.map(([w, label]) => h('option', { value: String(w), selected: w === WINDOW_S }, label)));
+  const scrub = h('input', { type: 'range', min: '0', max: '0', step: '0.05', value: '0', 'data-testid': 'scrub',
+    'aria-label': 'scrub back over the run: end of the view [s]', class: 'scrub', oninput: () => {
+      const end = Number(scrub.value);
+      const w = Number.isFinite(state.width) ? state.width : Math.max(end, 1);
+      hold();
+      setView(Math.max(0, end - w), Math.max(end, Math.min(w, state.t)));
+    } });
+  const viewText = h('span', { class: 'muted', 'data-testid': 'view-range' });
+  const controls = h('div', { class: 'panel live-controls' }, pause, ' window ', windowSel, ' ', scrub, ' ', viewText,
+    h('span', { class: 'muted' }, ' · drag on a chart to zoom (all follow), double-click for the whole run'));
+
   main.append(
     h('div', { class: 'row' },
       h('div', { class: 'grow' },
         h('div', { class: 'panel stats' }, title, verdict,
           h('span', {}, h('span', { class: 'label' }, 'elapsed [s]'), elapsed),
-          h('span', {}, h('span', { class: 'label' }, 'remaining [s]'), remaining),
+          remainingBox,
           timing,
-          abort),
+          abortSlot),
+        controls,
         grid),
       h('div', { class: 'side' },
+        h('div', { class: 'panel' }, h('h3', {}, 'Latest values ', latestAt), latest),
         h('div', { class: 'panel' }, h('h3', {}, 'Queue'), queue),
         h('div', { class: 'panel' }, h('h3', {}, 'Events'), events))));
+
   const charts = STRIPS.map((s, i) => {
     const el = h('div', { class: 'chart' });
     grid.append(el);
@@ -64,6 +110,52 @@ export async function render(main, { run }) {
       series: s.series.map((x) => ({ label: x.label, color: x.color, dash: x.dash, width: x.width, step: x.step })),
     }, data[i]);
   });
+
+  // A drag-zoom or double-click on one chart (a new x range right after the user's hand was
+  // on it) holds the view there on every chart.
+  const set = charts.map(() => ({ min: null, max: null }));
+  const near = (a, b) => a !== null && Math.abs(a - b) < 1e-6;
+  charts.forEach((c, i) => {
+    let touched = 0;
+    for (const ev of ['mousedown', 'mouseup', 'dblclick']) c.over.addEventListener(ev, () => { touched = performance.now(); });
+    c.hooks.setScale = (c.hooks.setScale || []).concat([(u, key) => {
+      if (key !== 'x' || state.closed || performance.now() - touched > 1000) return;
+      const { min, max } = u.scales.x;
+      if (min === null || max === null || (near(set[i].min, min) && near(set[i].max, max))) return;
+      touched = 0;
+      hold();
+      setView(min, max);
+    }]);
+  });
+
+  /** Shows [min, max] s on every chart with the data so far. */
+  function setView(min, max) {
+    if (!(max > min)) max = min + 1;
+    state.min = min;
+    state.max = max;
+    charts.forEach((c, i) => {
+      set[i] = { min, max };
+      c.setData(data[i], false);
+      c.setScale('x', { min, max });
+    });
+    grid.dataset.xmin = fmt(min, 3);
+    grid.dataset.xmax = fmt(max, 3);
+    viewText.textContent = `view ${fmt(min, 1)}–${fmt(max, 1)} s of ${fmt(state.t, 1)} s`;
+    if (!state.follow) scrub.value = String(Math.min(max, state.t));
+  }
+
+  function hold() {
+    state.follow = false;
+    pause.textContent = 'Resume live';
+    grid.dataset.paused = 'true';
+  }
+
+  function resume() {
+    state.follow = true;
+    pause.textContent = 'Pause';
+    grid.dataset.paused = 'false';
+    state.dirty = true;
+  }
 
   async function refreshQueue() {
     const q = await api('/api/v1/queue').catch(() => null);
@@ -80,15 +172,79 @@ export async function render(main, { run }) {
     const d = state.plan && state.plan.timeline ? state.plan.timeline.duration_s : null;
     elapsed.textContent = fmt(state.t, 1);
     remaining.textContent = d === null ? '—' : fmt(Math.max(0, d - state.t), 1);
+    // Once the run has ended there is nothing remaining to show.
+    remainingBox.hidden = state.ended || (state.info !== null && isFinal(state.info.status));
+  }
+
+  function showLatest() {
+    const m = state.latest;
+    if (!m) return;
+    latestAt.textContent = `at t = ${fmt(m.t, 2)} s`;
+    LATEST.forEach(([, key, digits], i) => { latestCells[i].textContent = fmt(m[key], digits); });
+  }
+
+  /** Who aborted a run and why, as the banner says it. */
+  function abortText(r, t) {
+    const who = r.cancelled_by ? ` by ${r.cancelled_by}` : '';
+    const at = Number.isFinite(t) ? ` at t = ${fmt(t, 2)} s` : '';
+    const why = r.cancel_reason || r.abort_reason || (r.cancelled_by ? 'no reason given' : '');
+    const name = r.scenario && r.scenario.name ? ` (${r.scenario.name})` : '';
+    return `Run ${r.id}${name} ABORTED${who}${at}${why ? `: ${why}` : ''}`;
   }
 
   function showRun(r) {
+    state.info = r;
     title.textContent = `Live — run ${r.id}: ${r.scenario.name} (${r.backend}${r.realtime ? ', real time' : ''})`;
     verdict.replaceChildren(badge(r));
-    if (abort) abort.disabled = isFinal(r.status);
-    if (r.status === 'aborted' || r.verdict === 'aborted') {
-      banner(`Run ${r.id} ABORTED${r.abort_reason ? `: ${r.abort_reason}` : ''}`);
+    // The abort control exists only for a caller whose role may cancel this run.
+    abortSlot.replaceChildren();
+    if (mayCancel(r)) {
+      abortSlot.append(h('button', { class: 'danger', 'data-testid': 'abort', disabled: isFinal(r.status), onclick: () => confirmAbort() }, 'ABORT RUN'));
     }
+    if (r.status === 'aborted' || r.verdict === 'aborted') {
+      const note = (r.events || []).filter((e) => e.kind === 'cancel').pop();
+      banner(abortText(r, note ? note.t_s : NaN));
+    }
+    showTimes();
+  }
+
+  /** The confirmation: names the run, takes a reason, and only then asks the server to stop it. */
+  function confirmAbort() {
+    const r = state.info;
+    if (!r || isFinal(r.status)) return;
+    const reason = h('input', { type: 'text', maxlength: '500', 'data-testid': 'abort-reason', id: 'abort-reason',
+      placeholder: 'e.g. cavity unstable at the fins' });
+    const error = h('p', { class: 'error', 'data-testid': 'abort-error' });
+    const dialog = h('dialog', { class: 'abort-dialog', 'data-testid': 'abort-dialog', 'aria-labelledby': 'abort-title' });
+    const close = () => { dialog.close(); dialog.remove(); };
+    const go = h('button', { class: 'danger', 'data-testid': 'abort-confirm', onclick: async () => {
+      go.disabled = true;
+      try {
+        const body = reason.value.trim() ? { reason: reason.value.trim() } : {};
+        await api(`/api/v1/runs/${r.id}/cancel`, { method: 'POST', body });
+        close();
+        const b = abortSlot.querySelector('[data-testid=abort]');
+        if (b) b.disabled = true;
+      } catch (e) {
+        error.textContent = `Abort failed: ${e.message}`;
+        go.disabled = false;
+      }
+    } }, `Abort run ${r.id}`);
+    dialog.append(
+      h('h3', { id: 'abort-title', 'data-testid': 'abort-run-name' }, `Abort run ${r.id}: ${r.scenario.name}?`),
+      h('p', {}, `${r.backend === 'rig' ? 'The surfaces go to neutral and the rig run ends aborted.' : 'The run stops now and ends cancelled (verdict aborted).'} Queued by ${r.owner || 'nobody'}.`),
+      h('label', { for: 'abort-reason' }, 'Reason (stored with the run\'s events)'), reason, error,
+      h('p', { class: 'dialog-buttons' }, go, ' ', h('button', { 'data-testid': 'abort-keep', onclick: close }, 'Keep running')));
+    dialog.addEventListener('close', () => dialog.remove());
+    document.body.append(dialog);
+    dialog.showModal();
+    reason.focus();
+  }
+
+  function clear() {
+    for (const d of data) for (const col of d) col.length = 0;
+    state.points = 0;
+    state.latest = null;
   }
 
   async function watch(id) {
@@ -97,7 +253,9 @@ export async function render(main, { run }) {
     state.run = id;
     state.t = 0;
     state.ended = false;
-    for (const d of data) for (const col of d) col.length = 0;
+    state.history = false;
+    grid.dataset.history = 'pending';
+    clear();
     state.dirty = true;
     events.replaceChildren();
     timing.textContent = '';
@@ -105,31 +263,42 @@ export async function render(main, { run }) {
     const r = await api(`/api/v1/runs/${id}`);
     state.plan = r.plan;
     showRun(r);
-    showTimes();
-  }
-
-  async function doAbort() {
-    if (state.run === null) return;
-    abort.disabled = true;
-    await api(`/api/v1/runs/${state.run}/cancel`, { method: 'POST' }).catch((e) => banner(`Abort failed: ${e.message}`));
   }
 
   function push(m) {
-    // A new run time before the last one means the stream restarted: start the window again.
+    // A new run time before the last one means the stream restarted: start again.
     const x = data[0][0];
-    if (x.length && m.t < x[x.length - 1]) for (const d of data) for (const col of d) col.length = 0;
+    if (x.length && m.t < x[x.length - 1]) clear();
     STRIPS.forEach((s, i) => {
       data[i][0].push(m.t);
       s.series.forEach((f, j) => {
         const v = m[f.key];
         data[i][j + 1].push(typeof v === 'boolean' ? Number(v) : v);
       });
-      const cut = data[i][0].findIndex((t) => t >= m.t - WINDOW_S);
-      if (cut > 0) for (const col of data[i]) col.splice(0, cut);
+      if (data[i][0].length > MAX_POINTS) data[i] = data[i].map((col) => col.filter((_, k) => k % 2 === 0));
     });
     state.points += 1;
     state.t = m.t;
+    state.latest = m;
     state.dirty = true;
+  }
+
+  function addEvent(m) {
+    const cancel = m.kind === 'cancel';
+    events.append(h('li', { class: cancel ? 'cancel' : null, 'data-kind': m.kind || 'loop' }, `${fmt(m.t, 2)} s  ${m.message}`));
+    if (cancel) banner(abortText({ ...(state.info || { id: m.run }), cancelled_by: m.by, cancel_reason: m.reason }, m.t));
+  }
+
+  /** One frame of the run watched, live or from its history. */
+  function frame(m) {
+    if (m.type === 'telemetry') push(m);
+    else if (m.type === 'event') addEvent(m);
+    else if (m.type === 'abort') {
+      events.append(h('li', { class: 'cancel', 'data-kind': 'trip' }, `${fmt(m.t, 2)} s  safety trip: ${m.reason}`));
+      banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
+    } else if (m.type === 'loop_timing') {
+      timing.textContent = `loop jitter p50 ${fmt(m.jitter_p50_us, 0)} µs, p99 ${fmt(m.jitter_p99_us, 0)} µs, max ${fmt(m.jitter_max_us, 0)} µs; ${m.overruns} overruns`;
+    }
   }
 
   // The connection; a lost one (server restart) is reopened after RECONNECT_MS, re-watching the run.
@@ -138,13 +307,12 @@ export async function render(main, { run }) {
     ws = liveSocket('status=true');
     ws.onmessage = async (ev) => {
       const m = JSON.parse(ev.data);
-      if (m.type === 'telemetry' && m.run === state.run) push(m);
-      else if (m.type === 'event' && m.run === state.run) events.append(h('li', {}, `${fmt(m.t, 2)} s  ${m.message}`));
-      else if (m.type === 'abort') banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
-      else if (m.type === 'end' && m.run === state.run) state.ended = true;
-      else if (m.type === 'loop_timing' && m.run === state.run) {
-        timing.textContent = `loop jitter p50 ${fmt(m.jitter_p50_us, 0)} µs, p99 ${fmt(m.jitter_p99_us, 0)} µs, max ${fmt(m.jitter_max_us, 0)} µs; ${m.overruns} overruns`;
-      }
+      if (m.type === 'history' && m.run === state.run) {
+        for (const f of m.frames) frame(f);
+        if (m.done) { state.history = true; grid.dataset.history = 'done'; }
+      } else if (m.type === 'abort' && m.run !== state.run) banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
+      else if (m.run === state.run && ['telemetry', 'event', 'abort', 'loop_timing'].includes(m.type)) frame(m);
+      else if (m.type === 'end' && m.run === state.run) { state.ended = true; state.dirty = true; }
       else if (m.type === 'status') {
         refreshQueue();
         if (m.run === state.run) showRun(await api(`/api/v1/runs/${m.run}`));
@@ -170,18 +338,29 @@ export async function render(main, { run }) {
   title.after(link);
   connect();
 
-  // Redraw at most once per animation frame, whatever the message rate.
-  const frame = () => {
+  // Redraw at most once per animation frame, whatever the message rate. Paused, the charts
+  // keep their view (the data still arrives and the readouts still move).
+  const redraw = () => {
     if (state.closed) return;
     if (state.dirty) {
       state.dirty = false;
-      charts.forEach((c, i) => c.setData(data[i]));
+      if (state.follow) {
+        const w = state.width;
+        const max = Number.isFinite(w) ? Math.max(state.t, w) : Math.max(state.t, 1);
+        setView(Number.isFinite(w) ? Math.max(0, state.t - w) : 0, max);
+        scrub.value = String(state.t);
+      } else {
+        viewText.textContent = `view ${fmt(state.min, 1)}–${fmt(state.max, 1)} s of ${fmt(state.t, 1)} s (paused)`;
+      }
+      scrub.max = String(Math.max(state.t, 0));
       grid.dataset.points = String(state.points);
+      grid.dataset.first = data[0][0].length ? String(data[0][0][0]) : '';
       showTimes();
+      showLatest();
     }
-    requestAnimationFrame(frame);
+    requestAnimationFrame(redraw);
   };
-  requestAnimationFrame(frame);
+  requestAnimationFrame(redraw);
   window.hssvLive = state;
 
   return () => {

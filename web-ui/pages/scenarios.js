@@ -1,7 +1,7 @@
 // Scenarios: a Rhai editor with line numbers, validation on demand with each error marked
 // at its line, a plan preview (timeline of the pitch reference and the gust), and submit.
 
-import { api, can, session, ApiError } from '../lib/api.js';
+import { api, allowed, session, ApiError } from '../lib/api.js';
 import { h, fmt, table } from '../lib/dom.js';
 import { chart, COLORS } from '../lib/plot.js';
 
@@ -136,10 +136,12 @@ export async function render(main) {
     h('div', { class: 'row' },
       h('div', { class: 'grow' },
         h('div', { class: 'panel filters' }, load, ' name ', name, ' backend ', backend,
-          can('engineer') ? h('label', {}, realtime, ' real time (watch it live)') : null),
+          allowed('submit') ? h('label', {}, realtime, ' real time (watch it live)') : null),
         h('div', { class: 'editor' }, gutter, ta),
-        h('p', {}, h('button', { 'data-testid': 'validate', onclick: validate }, 'Validate'), ' ',
-          can('engineer') ? h('button', { class: 'primary', 'data-testid': 'submit', onclick: submit }, 'Submit run') : h('span', { class: 'muted' }, 'Your role may validate but not submit.'))),
+        // Only the controls the caller's role may use (GET /api/v1/me's permissions).
+        h('p', {}, allowed('validate') ? h('button', { 'data-testid': 'validate', onclick: validate }, 'Validate') : null, ' ',
+          allowed('submit') ? h('button', { class: 'primary', 'data-testid': 'submit', onclick: submit }, 'Submit run')
+            : h('span', { class: 'muted', 'data-testid': 'read-only' }, allowed('validate') ? 'Your role may validate but not submit.' : 'Your role may read scenarios; validating and submitting need an engineer token.'))),
       h('div', { class: 'grow' }, h('div', { class: 'panel' }, h('h3', {}, 'Validation and plan'), result), preview)));
   numbers();
   return () => { if (previewChart) { previewChart.stopResize(); previewChart.destroy(); } };
