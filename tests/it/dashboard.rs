@@ -237,3 +237,54 @@ fn the_dashboard_drives_a_run_from_the_editor_to_its_recording_in_chromium() {
     run_browser(&s, &operator, &viewer);
 }
 }
+
+server_support::both! {
+/// The Live page of a tunnel session in Chromium (`tests/dashboard/live.mjs`): a late joiner
+/// and a reload get the run from t ≈ 0 with its events; pause, scrub and a linked zoom hold
+/// the view while data arrives; a viewer sees no Validate, submit or abort; an engineer may
+/// abort its own run only; the confirmation names the run and the reason reaches the banner
+/// and the stored events. Screenshots `live-*.png` at 1440×900 and 390×844.
+#[test]
+fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chromium() {
+    let dir = server_support::fresh_dir("dashboard_live");
+    let (s, operator) = Server::start_auth_in(&dir, &["sim_slots = 2"]);
+    let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "wall-display"]);
+    let engineer = hssv_token(&s.data, &["create", "--role", "engineer", "--name", "eng-ann"]);
+    let Some((chromium, e2e)) = browser_tools() else { return };
+    let script = e2e.with_file_name("live.mjs");
+    // Beside e2e.mjs's files (not cleared: the two browser tests may run at once).
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let out = target.join("dashboard-artifacts");
+    std::fs::create_dir_all(&out).unwrap();
+    let (log, err) = (out.join("live.out"), out.join("live.err"));
+    let file = |p: &Path| std::fs::File::create(p).unwrap();
+    let mut child = Command::new("node")
+        .arg(&script)
+        .env("HSSV_URL", &s.url)
+        .env("ARTIFACTS", &out)
+        .env("CHROMIUM", &chromium)
+        .env("HSSV_TOKEN", &operator)
+        .env("VIEWER_TOKEN", &viewer)
+        .env("ENGINEER_TOKEN", &engineer)
+        .stdin(Stdio::null())
+        .stdout(file(&log))
+        .stderr(file(&err))
+        .spawn()
+        .expect("node starts");
+    let status = server_support::wait_child(&mut child, BROWSER_DEADLINE);
+    let printed = std::fs::read_to_string(&log).unwrap_or_default();
+    println!("{printed}");
+    assert!(
+        status.is_some_and(|st| st.success()) && printed.contains("dashboard live: ok"),
+        "{status:?}\n{printed}\n{}\nserver stderr:\n{}",
+        std::fs::read_to_string(&err).unwrap_or_default(),
+        s.stderr()
+    );
+    for page in ["live-1440x900", "live-390x844", "live-viewer-390x844", "live-abort-confirm", "live-aborted-1440x900"] {
+        let png =
+            std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
+        assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
+    }
+}
+}

@@ -78,10 +78,9 @@ export async function render(main, { run }) {
   } }, WINDOWS.map(([w, label]) => h('option', { value: String(w), selected: w === WINDOW_S }, label)));
   const scrub = h('input', { type: 'range', min: '0', max: '0', step: '0.05', value: '0', 'data-testid': 'scrub',
     'aria-label': 'scrub back over the run: end of the view [s]', class: 'scrub', oninput: () => {
-      const end = Number(scrub.value);
-      const w = Number.isFinite(state.width) ? state.width : Math.max(end, 1);
+      const end = Math.max(Number(scrub.value), 0.5);
       hold();
-      setView(Math.max(0, end - w), Math.max(end, Math.min(w, state.t)));
+      setView(Number.isFinite(state.width) ? Math.max(0, end - state.width) : 0, end);
     } });
   const viewText = h('span', { class: 'muted', 'data-testid': 'view-range' });
   const controls = h('div', { class: 'panel live-controls' }, pause, ' window ', windowSel, ' ', scrub, ' ', viewText,
@@ -307,7 +306,10 @@ export async function render(main, { run }) {
     ws = liveSocket('status=true');
     ws.onmessage = async (ev) => {
       const m = JSON.parse(ev.data);
-      if (m.type === 'history' && m.run === state.run) {
+      if (m.type === 'subscribed' && m.channel === 'telemetry' && m.run === state.run && isFinal(m.status)) {
+        // An ended run has no live history to send.
+        grid.dataset.history = 'ended';
+      } else if (m.type === 'history' && m.run === state.run) {
         for (const f of m.frames) frame(f);
         if (m.done) { state.history = true; grid.dataset.history = 'done'; }
       } else if (m.type === 'abort' && m.run !== state.run) banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
@@ -362,6 +364,8 @@ export async function render(main, { run }) {
   };
   requestAnimationFrame(redraw);
   window.hssvLive = state;
+  /** Each chart's x range, for the browser tests (linked zoom). */
+  state.scales = () => charts.map((c) => [c.scales.x.min, c.scales.x.max]);
 
   return () => {
     state.closed = true;
