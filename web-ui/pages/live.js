@@ -195,10 +195,11 @@ export async function render(main, { run }) {
     state.info = r;
     title.textContent = `Live — run ${r.id}: ${r.scenario.name} (${r.backend}${r.realtime ? ', real time' : ''})`;
     verdict.replaceChildren(badge(r));
-    // The abort control exists only for a caller whose role may cancel this run.
+    // The abort control exists only while the run may still be stopped, for a caller whose
+    // role may cancel this run.
     abortSlot.replaceChildren();
-    if (mayCancel(r)) {
-      abortSlot.append(h('button', { class: 'danger', 'data-testid': 'abort', disabled: isFinal(r.status), onclick: () => confirmAbort() }, 'ABORT RUN'));
+    if (mayCancel(r) && !isFinal(r.status)) {
+      abortSlot.append(h('button', { class: 'danger', 'data-testid': 'abort', onclick: () => confirmAbort() }, 'ABORT RUN'));
     }
     if (r.status === 'aborted' || r.verdict === 'aborted') {
       const note = (r.events || []).filter((e) => e.kind === 'cancel').pop();
