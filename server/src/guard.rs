@@ -50,8 +50,10 @@ fn check_content_type(req: &Request) -> Result<(), ApiError> {
         return Ok(());
     }
     let path = req.uri().path();
-    let accepted: &[&str] =
-        OTHER_BODIES.iter().find(|(p, _)| route_matches(p, path)).map_or(&["application/json"], |(_, types)| types);
+    let accepted: &[&str] = OTHER_BODIES
+        .iter()
+        .find(|(p, _)| route_matches(p, path))
+        .map_or(&["application/json"], |(_, types)| types);
     let given = req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).map(media_type);
     match given {
         Some(t) if accepted.contains(&t.as_str()) => Ok(()),

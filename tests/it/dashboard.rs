@@ -259,7 +259,10 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
     // Beside e2e.mjs's files (not cleared: the two browser tests may run at once).
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let out = target.join("dashboard-artifacts");
+    let out = match server_support::db() {
+        server_support::Db::Sqlite => target.join("dashboard-artifacts"),
+        server_support::Db::Postgres(_) => target.join("dashboard-artifacts-postgres"),
+    };
     std::fs::create_dir_all(&out).unwrap();
     let (log, err) = (out.join("live.out"), out.join("live.err"));
     let file = |p: &Path| std::fs::File::create(p).unwrap();

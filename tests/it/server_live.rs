@@ -207,7 +207,7 @@ async fn rt_a_late_joiner_gets_the_runs_history_then_the_live_frames() {
     assert!(last > 1.9, "the history reaches the join (2 s in), not {last}");
     // At the subscription's 20 Hz, from the hub's 50 Hz: spaced at least 0.05 s, none missing.
     for w in samples.windows(2) {
-        assert!(w[1] - w[0] >= 0.05 - 1e-9 && w[1] - w[0] < 0.075, "{w:?}");
+        assert!((0.05 - 1e-9..0.075).contains(&(w[1] - w[0])), "{w:?}");
     }
     let events: Vec<&Value> = history.iter().filter(|f| f["type"] == "event").collect();
     assert!(
@@ -219,7 +219,7 @@ async fn rt_a_late_joiner_gets_the_runs_history_then_the_live_frames() {
     // Then live: the next sample follows the history's last at the subscription's rate.
     let next = expect_type(&mut late, "telemetry").await;
     let gap = next["t"].as_f64().unwrap() - last;
-    assert!(gap >= 0.05 - 1e-9 && gap < 0.1, "live resumes {gap} s after the history");
+    assert!((0.05 - 1e-9..0.1).contains(&gap), "live resumes {gap} s after the history");
     let (frames, done, _) = follow(&mut late, id).await;
     assert_eq!(done["status"], "done", "{done}");
     assert!(frames.last().unwrap()["t"].as_f64().unwrap() > 3.3, "live to the end of the 3.5 s run");
