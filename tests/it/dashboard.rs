@@ -256,13 +256,17 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
     let engineer = hssv_token(&s.data, &["create", "--role", "engineer", "--name", "eng-ann"]);
     let Some((chromium, e2e)) = browser_tools() else { return };
     let script = e2e.with_file_name("live.mjs");
-    // Beside e2e.mjs's files (not cleared: the two browser tests may run at once).
+    // Its own folder (e2e.mjs's test clears `dashboard-artifacts` when it starts, perhaps
+    // while this one runs); the screenshots are copied there at the end.
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let out = match server_support::db() {
-        server_support::Db::Sqlite => target.join("dashboard-artifacts"),
-        server_support::Db::Postgres(_) => target.join("dashboard-artifacts-postgres"),
+    let (out, shots) = match server_support::db() {
+        server_support::Db::Sqlite => (target.join("dashboard-live"), target.join("dashboard-artifacts")),
+        server_support::Db::Postgres(_) => {
+            (target.join("dashboard-live-postgres"), target.join("dashboard-artifacts-postgres"))
+        }
     };
+    let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
     let (log, err) = (out.join("live.out"), out.join("live.err"));
     let file = |p: &Path| std::fs::File::create(p).unwrap();
@@ -292,6 +296,8 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
         let png =
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
+        std::fs::create_dir_all(&shots).unwrap();
+        std::fs::write(shots.join(format!("{page}.png")), png).unwrap();
     }
 }
 }
