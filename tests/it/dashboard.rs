@@ -283,7 +283,8 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
         .stderr(file(&err))
         .spawn()
         .expect("node starts");
-    let status = server_support::wait_child(&mut child, BROWSER_DEADLINE);
+    // About 90 s alone; several minutes on a loaded 2-core machine.
+    let status = server_support::wait_child(&mut child, Duration::from_secs(420));
     let printed = std::fs::read_to_string(&log).unwrap_or_default();
     println!("{printed}");
     assert!(
