@@ -95,7 +95,7 @@ segment("step");
 pitch_to(deg(2.0));  hold(2.0);
 segment("gust");
 gust_on(0.5, deg(1.0));  hold(3.0);  gust_off();
-pitch_to(deg(0.0));  hold(594.0);
+pitch_to(deg(0.0));  hold(590.0);
 `;
 
 try {
@@ -233,7 +233,7 @@ try {
   await shot(late, 'live-aborted-1440x900');
 
   step('an engineer may abort its own run');
-  const own = await submit(eng, 'eng-own', 'settle(0.5); pitch_to(deg(1.0)); hold(600.0);');
+  const own = await submit(eng, 'eng-own', 'settle(0.5); pitch_to(deg(1.0)); hold(590.0);');
   await joined(eng, own);
   await eng.waitForSelector('[data-testid=abort]:not([disabled])');
   await eng.click('[data-testid=abort]');
