@@ -107,8 +107,10 @@ try {
 
   step('a client that joins mid-run gets the run from t ≈ 0 and the events so far');
   const late = await open(operatorToken, 'late joiner');
+  const joinStart = Date.now();
   const j = await joined(late, id);
   const t = await elapsed(late);
+  console.log(`joined at t = ${t} s: ${j.points} points from t = ${j.first} s in ${Date.now() - joinStart} ms (page load and history)`);
   assert.ok(Number(j.first) < 0.05, `the first sample is at ${j.first} s, not ≈ 0`);
   assert.ok(Number(j.points) >= 0.8 * 50 * 6, `${j.points} points for more than 6 s at 50 Hz`);
   const joinedEvents = await eventTexts(late);
