@@ -40,8 +40,18 @@ const ROUTES = [
   [/^#\/scenarios$/, (m, view) => scenarios.render(view)],
   [/^#\/controllers(?:\/(.+))?$/, (m, view) => controllers.render(view, { id: m[1] ? decodeURIComponent(m[1]) : null })],
   [/^#\/trends(?:\?(.*))?$/, (m, view) => trends.render(view, new URLSearchParams(m[1] || ''))],
-  [/^#\/help$/, (m, view) => { view.replaceChildren(document.getElementById('help').content.cloneNode(true)); }],
+  [/^#\/help$/, (m, view) => help(view)],
 ];
+
+/** The help text with this server's own address (from `location`) in every example. */
+function help(view) {
+  view.replaceChildren(document.getElementById('help').content.cloneNode(true));
+  const ws = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}`;
+  const walk = document.createTreeWalker(view, NodeFilter.SHOW_TEXT);
+  for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+    n.nodeValue = n.nodeValue.replaceAll('ws://HOST:PORT', ws).replaceAll('http://HOST:PORT', location.origin);
+  }
+}
 
 async function route() {
   leave(current);
@@ -63,6 +73,7 @@ async function route() {
       } catch (e) {
         if (mine !== visit) return leave(shown);
         if (e instanceof ApiError && e.status === 401) return signIn('Your token was refused; sign in again.');
+        if (!view.querySelector('h1')) view.append(h('h1', {}, 'This page could not be shown'));
         view.append(problem(e));
       }
       // The user moved on while this page loaded: it is not shown, so it goes at once.
@@ -71,7 +82,7 @@ async function route() {
       return;
     }
   }
-  view.replaceChildren(problem(`No page ${hash}`));
+  view.replaceChildren(h('h1', {}, 'No such page'), problem(`No page ${hash}`));
 }
 
 function showWho() {

@@ -42,10 +42,25 @@ const shot = async (page, name) => {
   console.log(`screenshot ${path}`);
 };
 
+/** Each page's answer to the abort prompt (a reason to accept with, or null to dismiss), and
+ *  the prompts it saw with the run's status while each was open (asked from here: the page's
+ *  script waits on the prompt). */
+const answers = new Map();
+const prompts = new Map();
+
 async function open(token, name, viewport = DESKTOP) {
   const ctx = await browser.newContext({ viewport });
   const page = await ctx.newPage();
   page.setDefaultTimeout(30000);
+  prompts.set(page, []);
+  page.on('dialog', async (d) => {
+    const run = (d.message().match(/^Abort run (\d+)/) || [])[1];
+    const status = run ? (await (await fetch(`${url}/api/v1/runs/${run}`, { headers: { authorization: `Bearer ${token}` } })).json()).status : null;
+    prompts.get(page).push({ type: d.type(), message: d.message(), status });
+    const answer = answers.get(page);
+    if (answer === undefined || answer === null) await d.dismiss();
+    else await d.accept(answer);
+  });
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
   page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
   await page.goto(`${url}/#/help`);
@@ -72,6 +87,15 @@ async function getRun(page, id) {
     const tok = localStorage.getItem('hssv.token');
     return (await fetch(`/api/v1/runs/${i}`, { headers: { authorization: `Bearer ${tok}` } })).json();
   }, id);
+}
+
+/** Waits until `cond()` holds, checking every 50 ms, failing after `ms`. */
+async function until(cond, what, ms = 30000) {
+  const deadline = Date.now() + ms;
+  while (!cond()) {
+    assert.ok(Date.now() < deadline, `timed out waiting for ${what}`);
+    await new Promise((r) => setTimeout(r, 50));
+  }
 }
 
 const charts = (page) => page.$eval('[data-testid=live-charts]', (e) => ({ ...e.dataset }));
@@ -212,15 +236,15 @@ try {
   step('the abort confirmation names the run; the reason shows in the banner and the events');
   await late.setViewportSize(DESKTOP);
   await late.click('#banner button').catch(() => null);
-  await late.click('[data-testid=abort]');
-  const dialog = await late.waitForSelector('[data-testid=abort-dialog][open]');
-  const named = await dialog.textContent();
-  assert.match(named, new RegExp(`Abort run ${id}: live-session\\?`), named);
-  assert.equal((await getRun(late, id)).status, 'running', 'nothing stops before the confirmation');
-  await shot(late, 'live-abort-confirm');
   const reason = 'cavity unstable at the fins';
-  await late.fill('[data-testid=abort-reason]', reason);
-  await late.click('[data-testid=abort-confirm]');
+  answers.set(late, reason);
+  await late.click('[data-testid=abort]');
+  await until(() => prompts.get(late).length === 1, 'the abort prompt');
+  const asked = prompts.get(late);
+  assert.equal(asked[0].type, 'prompt');
+  assert.match(asked[0].message, new RegExp(`^Abort run ${id}: live-session\\?`), asked[0].message);
+  assert.match(asked[0].message, /Reason/, asked[0].message);
+  assert.equal(asked[0].status, 'running', 'nothing stops before the confirmation');
   await late.waitForFunction((r) => (document.querySelector('[data-testid=banner-text]')?.textContent || '').includes(r), reason);
   const bannerText = await late.textContent('[data-testid=banner-text]');
   assert.match(bannerText, new RegExp(`^Run ${id} \\(live-session\\) ABORTED by admin at t = \\d+\\.\\d\\d s: ${reason}$`), bannerText);
@@ -238,14 +262,12 @@ try {
   const own = await submit(eng, 'eng-own', 'settle(0.5); pitch_to(deg(1.0)); hold(590.0);');
   await joined(eng, own);
   await eng.waitForSelector('[data-testid=abort]:not([disabled])');
+  answers.set(eng, null);
   await eng.click('[data-testid=abort]');
-  await eng.waitForSelector('[data-testid=abort-dialog][open]');
-  await eng.click('[data-testid=abort-keep]');
-  await eng.waitForFunction(() => !document.querySelector('[data-testid=abort-dialog]'));
-  assert.equal((await getRun(eng, own)).status, 'running', 'Keep running keeps it running');
+  await until(() => prompts.get(eng).length === 1, 'the abort prompt');
+  assert.equal((await getRun(eng, own)).status, 'running', 'a dismissed prompt keeps the run running');
+  answers.set(eng, 'my own test is done');
   await eng.click('[data-testid=abort]');
-  await eng.fill('[data-testid=abort-reason]', 'my own test is done');
-  await eng.click('[data-testid=abort-confirm]');
   await eng.waitForFunction(() => /ABORTED by eng-ann/.test(document.querySelector('[data-testid=banner-text]')?.textContent || ''));
 
   assert.deepEqual(errors, [], `page errors:\n${errors.join('\n')}`);

@@ -208,37 +208,23 @@ export async function render(main, { run }) {
     showTimes();
   }
 
-  /** The confirmation: names the run, takes a reason, and only then asks the server to stop it. */
-  function confirmAbort() {
+  /** The confirmation (the browser's own prompt: modal, keyboard-ready, never styled away):
+   *  names the run and takes a reason; only OK asks the server to stop it. */
+  async function confirmAbort() {
     const r = state.info;
     if (!r || isFinal(r.status)) return;
-    const reason = h('input', { type: 'text', maxlength: '500', 'data-testid': 'abort-reason', id: 'abort-reason',
-      placeholder: 'e.g. cavity unstable at the fins' });
-    const error = h('p', { class: 'error', 'data-testid': 'abort-error' });
-    const dialog = h('dialog', { class: 'abort-dialog', 'data-testid': 'abort-dialog', 'aria-labelledby': 'abort-title' });
-    const close = () => { dialog.close(); dialog.remove(); };
-    const go = h('button', { class: 'danger', 'data-testid': 'abort-confirm', onclick: async () => {
-      go.disabled = true;
-      try {
-        const body = reason.value.trim() ? { reason: reason.value.trim() } : {};
-        await api(`/api/v1/runs/${r.id}/cancel`, { method: 'POST', body });
-        close();
-        const b = abortSlot.querySelector('[data-testid=abort]');
-        if (b) b.disabled = true;
-      } catch (e) {
-        error.textContent = `Abort failed: ${e.message}`;
-        go.disabled = false;
-      }
-    } }, `Abort run ${r.id}`);
-    dialog.append(
-      h('h3', { id: 'abort-title', 'data-testid': 'abort-run-name' }, `Abort run ${r.id}: ${r.scenario.name}?`),
-      h('p', {}, `${r.backend === 'rig' ? 'The surfaces go to neutral and the rig run ends aborted.' : 'The run stops now and ends cancelled (verdict aborted).'} Queued by ${r.owner || 'nobody'}.`),
-      h('label', { for: 'abort-reason' }, 'Reason (stored with the run\'s events)'), reason, error,
-      h('p', { class: 'dialog-buttons' }, go, ' ', h('button', { 'data-testid': 'abort-keep', onclick: close }, 'Keep running')));
-    dialog.addEventListener('close', () => dialog.remove());
-    document.body.append(dialog);
-    dialog.showModal();
-    reason.focus();
+    const what = r.backend === 'rig' ? 'The surfaces go to neutral and the rig run ends aborted.' : 'The run stops now and ends cancelled (verdict aborted).';
+    const reason = window.prompt(`Abort run ${r.id}: ${r.scenario.name}?\n${what} Queued by ${r.owner || 'nobody'}.\n\nReason (stored with the run's events):`, '');
+    if (reason === null) return;
+    const b = abortSlot.querySelector('[data-testid=abort]');
+    if (b) b.disabled = true;
+    try {
+      const body = reason.trim() ? { reason: reason.trim().slice(0, 500) } : {};
+      await api(`/api/v1/runs/${r.id}/cancel`, { method: 'POST', body });
+    } catch (e) {
+      banner(`Abort of run ${r.id} failed: ${e.message}`);
+      if (b) b.disabled = false;
+    }
   }
 
   function clear() {
