@@ -143,6 +143,9 @@ try {
   }
   assert.ok(t > 6, `elapsed ${t}`);
 
+  // The early watcher has done its part: one page fewer to draw on a loaded machine.
+  await op.context().close();
+
   step('a reload in the middle of the run shows the same picture');
   await late.reload();
   await late.waitForFunction(() => document.querySelector('[data-testid=live-charts]')?.dataset.history === 'done');
@@ -272,6 +275,15 @@ try {
 
   assert.deepEqual(errors, [], `page errors:\n${errors.join('\n')}`);
   console.log('dashboard live: ok');
+} catch (e) {
+  if (errors.length) console.log(`page errors:\n${errors.join('\n')}`);
+  for (const ctx of browser.contexts()) {
+    for (const p of ctx.pages()) {
+      const st = await p.evaluate(() => window.hssvLive && { run: window.hssvLive.run, t: window.hssvLive.t, points: window.hssvLive.points, follow: window.hssvLive.follow, dirty: window.hssvLive.dirty, visible: document.visibilityState }).catch(() => null);
+      console.log(`page ${p.url()}: ${JSON.stringify(st)}`);
+    }
+  }
+  throw e;
 } finally {
   await browser.close();
 }

@@ -327,16 +327,19 @@ export async function render(main, { run }) {
   title.after(link);
   connect();
 
-  // Redraw at most once per animation frame, whatever the message rate. Paused, the charts
-  // keep their view (the data still arrives and the readouts still move).
-  const redraw = () => {
+  // Redraw at most 25 times a second, on an animation frame, whatever the message rate (a
+  // loaded control-room PC keeps up). Paused, the charts keep their view (the data still
+  // arrives and the readouts still move).
+  let drawn = 0;
+  const redraw = (now) => {
     if (state.closed) return;
-    if (state.dirty) {
+    if (state.dirty && now - drawn >= 40) {
+      drawn = now;
       state.dirty = false;
       if (state.follow) {
+        // The last `width` seconds, ending at the newest sample.
         const w = state.width;
-        const max = Number.isFinite(w) ? Math.max(state.t, w) : Math.max(state.t, 1);
-        setView(Number.isFinite(w) ? Math.max(0, state.t - w) : 0, max);
+        setView(Number.isFinite(w) ? Math.max(0, state.t - w) : 0, Math.max(state.t, 0.5));
         scrub.value = String(state.t);
       } else {
         viewText.textContent = `view ${fmt(state.min, 1)}–${fmt(state.max, 1)} s of ${fmt(state.t, 1)} s (paused)`;
