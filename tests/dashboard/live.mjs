@@ -250,7 +250,7 @@ try {
   assert.equal(asked[0].status, 'running', 'nothing stops before the confirmation');
   await late.waitForFunction((r) => (document.querySelector('[data-testid=banner-text]')?.textContent || '').includes(r), reason);
   const bannerText = await late.textContent('[data-testid=banner-text]');
-  assert.match(bannerText, new RegExp(`^Run ${id} \\(live-session\\) ABORTED by admin at t = \\d+\\.\\d\\d s: ${reason}$`), bannerText);
+  assert.match(bannerText, new RegExp(`^Run ${id} ABORTED by admin at t = \\d+\\.\\d\\d s: ${reason} \\(live-session\\)$`), bannerText);
   await late.waitForFunction(() => /aborted/.test(document.querySelector('[data-testid=live-verdict]').textContent), null, { timeout: 30000 });
   assert.ok(!(await late.isVisible('[data-testid=remaining]')), '"remaining" goes when the run ends');
   const shown = await eventTexts(late);

@@ -188,7 +188,7 @@ export async function render(main, { run }) {
     const at = Number.isFinite(t) ? ` at t = ${fmt(t, 2)} s` : '';
     const why = r.cancel_reason || r.abort_reason || (r.cancelled_by ? 'no reason given' : '');
     const name = r.scenario && r.scenario.name ? ` (${r.scenario.name})` : '';
-    return `Run ${r.id}${name} ABORTED${who}${at}${why ? `: ${why}` : ''}`;
+    return `Run ${r.id} ABORTED${who}${at}${why ? `: ${why}` : ''}${name}`;
   }
 
   function showRun(r) {
