@@ -161,6 +161,7 @@ try {
   assert.match(latestAt, /^at t = \d+\.\d\d s$/, latestAt);
 
   step('Pause holds the view while data arrives');
+  assert.equal(await late.textContent('[data-testid=pause]'), 'Pause', 'following live until paused');
   await late.click('[data-testid=pause]');
   await late.waitForFunction(() => document.querySelector('[data-testid=live-charts]').dataset.paused === 'true');
   const held = await charts(late);
@@ -279,7 +280,7 @@ try {
   if (errors.length) console.log(`page errors:\n${errors.join('\n')}`);
   for (const ctx of browser.contexts()) {
     for (const p of ctx.pages()) {
-      const st = await p.evaluate(() => window.hssvLive && { run: window.hssvLive.run, t: window.hssvLive.t, points: window.hssvLive.points, follow: window.hssvLive.follow, dirty: window.hssvLive.dirty, visible: document.visibilityState }).catch(() => null);
+      const st = await p.evaluate(() => window.hssvLive && { run: window.hssvLive.run, t: window.hssvLive.t, points: window.hssvLive.points, follow: window.hssvLive.follow, dirty: window.hssvLive.dirty, closed: window.hssvLive.closed, visible: document.visibilityState, grids: [...document.querySelectorAll('[data-testid=live-charts]')].map((g) => ({ ...g.dataset })), pause: [...document.querySelectorAll('[data-testid=pause]')].map((b) => b.textContent) }).catch((e) => String(e));
       console.log(`page ${p.url()}: ${JSON.stringify(st)}`);
     }
   }

@@ -59,7 +59,8 @@ export async function render(main, { run }) {
   const elapsed = h('span', { class: 'big', 'data-testid': 'elapsed' }, '—');
   const remaining = h('span', { class: 'big', 'data-testid': 'remaining' }, '—');
   const remainingBox = h('span', {}, h('span', { class: 'label' }, 'remaining [s]'), remaining);
-  const timing = h('span', { class: 'muted', 'data-testid': 'loop-timing' });
+  // Its own row of fixed height: the text changes every second and must not move the controls.
+  const timing = h('span', { class: 'muted live-timing', 'data-testid': 'loop-timing' });
   const abortSlot = h('span', {});
   const queue = h('div', { 'data-testid': 'queue' });
   const events = h('ul', { class: 'muted live-events', 'data-testid': 'events' });
@@ -115,13 +116,13 @@ export async function render(main, { run }) {
   const set = charts.map(() => ({ min: null, max: null }));
   const near = (a, b) => a !== null && Math.abs(a - b) < 1e-6;
   charts.forEach((c, i) => {
-    let touched = 0;
+    let touched = -Infinity;
     for (const ev of ['mousedown', 'mouseup', 'dblclick']) c.over.addEventListener(ev, () => { touched = performance.now(); });
     c.hooks.setScale = (c.hooks.setScale || []).concat([(u, key) => {
       if (key !== 'x' || state.closed || performance.now() - touched > 1000) return;
       const { min, max } = u.scales.x;
       if (min === null || max === null || (near(set[i].min, min) && near(set[i].max, max))) return;
-      touched = 0;
+      touched = -Infinity;
       hold();
       setView(min, max);
     }]);
