@@ -2,6 +2,8 @@
 //! each recorded to its own MCAP file and judged by the plan's checks. This is what
 //! `hssv run` and the server's queue call; it knows nothing of HTTP or SQL.
 
+pub mod csv;
+pub mod judge;
 pub mod run;
 mod shared;
 pub mod stats;
@@ -28,6 +30,8 @@ use std::sync::{Arc, Mutex};
 pub struct RunOptions {
     /// Folder for the MCAP files; `None` records nothing.
     pub out_dir: Option<PathBuf>,
+    /// Folder for one CSV per run (samples and prediction, [`csv`]); `None` writes none.
+    pub csv_dir: Option<PathBuf>,
     /// Scenario name and source hash, stored with every run.
     pub scenario: String,
     pub scenario_hash: String,
@@ -57,6 +61,9 @@ pub struct RunResult {
     pub checks: Vec<Check>,
     /// The MCAP file, when recorded.
     pub artifact: Option<PathBuf>,
+    /// The CSV of samples and prediction, when asked for (`csv_dir`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub csv: Option<PathBuf>,
     /// Why the run could not be completed (verdict `error`).
     pub error: Option<String>,
     /// A rig run aborted by the safety layer or the operator (verdict `aborted`): why, and when.
@@ -77,6 +84,22 @@ pub struct PlanResult {
     /// Every metric's distribution and every check's pass fraction over the runs (a sweep only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stats: Option<stats::CampaignStats>,
+    /// The script's campaign checks judged on `stats`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub campaign_checks: Vec<Check>,
+}
+
+/// A plan's verdict: the highest of its runs'; with campaign checks those judge instead of
+/// the runs' own checks (a Monte Carlo may allow some failing runs), and a run that could
+/// not complete (aborted, error) still counts.
+pub fn plan_verdict(runs: &[RunResult], campaign_checks: &[Check]) -> Verdict {
+    let worst_run = runs.iter().map(|r| r.verdict).max().unwrap_or(Verdict::Error);
+    if campaign_checks.is_empty() {
+        return worst_run;
+    }
+    let judged = campaign_checks.iter().map(|c| c.verdict).max().unwrap_or(Verdict::Pass);
+    let broken = runs.iter().map(|r| r.verdict).filter(|v| *v >= Verdict::Aborted).max();
+    judged.max(broken.unwrap_or(Verdict::Pass))
 }
 
 fn params_of(point: &Plan) -> (usize, BTreeMap<String, Value>) {
@@ -93,6 +116,7 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
         steps: Vec::new(),
         checks: Vec::new(),
         artifact: None,
+        csv: None,
         error: Some(e.to_string()),
         abort_reason: None,
         seed: point.config.seed,
@@ -164,7 +188,17 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             return Err(e);
         }
     };
-    let set = MetricSettings::spec(spec.vehicle.theta0);
+    let csv = match &opts.csv_dir {
+        Some(dir) => Some(csv::write(
+            dir,
+            &file_stem(point),
+            &outcome.trace,
+            &outcome.prediction,
+            point.config.record_rate_hz,
+        )?),
+        None => None,
+    };
+    let set = MetricSettings::spec(spec.vehicle.theta0).with_band(point.timeline.settling);
     let (mut checks, mut verdict) =
         evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
     let error = outcome.stats.stopped_at.map(|t| format!("stopped at {t:.3} s before the end of the run"));
@@ -188,8 +222,8 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             measured: ended_at,
             bound: format!(">= {} s", point.timeline.duration_s),
             first_failure_s: ended_at,
-            at: None,
             message: msg.clone(),
+            ..Check::default()
         });
     }
     let keep = policy.keeps(matches!(verdict, Verdict::Pass | Verdict::NotSet));
@@ -216,6 +250,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         steps: outcome.metrics.steps,
         checks,
         artifact,
+        csv,
         error,
         abort_reason,
         seed: spec.seed,
@@ -438,9 +473,12 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions, progress: &(dyn Fn(usize, usize)
         }
     });
     let runs: Vec<RunResult> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
-    let verdict = runs.iter().map(|r| r.verdict).max().unwrap_or(Verdict::Error);
-    let stats = plan.sweep.is_some().then(|| stats::campaign_stats(&runs));
-    PlanResult { verdict, runs, stats }
+    let mut stats = plan.sweep.is_some().then(|| stats::campaign_stats(&runs));
+    let campaign_checks = match &mut stats {
+        Some(s) => judge::add_judged(s, &plan.campaign),
+        None => Vec::new(),
+    };
+    PlanResult { verdict: plan_verdict(&runs, &campaign_checks), runs, stats, campaign_checks }
 }
 
 #[cfg(test)]
