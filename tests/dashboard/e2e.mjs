@@ -462,7 +462,7 @@ try {
       const l = await layout(page);
       if (w === 390) assert.ok(l.scroll <= l.width, `${name} scrolls sideways at 390 px: ${l.scroll} > ${l.width}`);
       // The Live page's heading is live.js's own.
-      if (name !== 'live') assert.ok(l.h1 >= 1, `${name} has an h1`);
+      assert.ok(l.h1 >= 1, `${name} has an h1`);
       const faint = await lowContrast(page);
       assert.deepEqual(faint, [], `${name} (${scheme}) has text under 4.5:1`);
       await shot(page, `${name}-${w}`);

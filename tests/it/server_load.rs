@@ -35,7 +35,8 @@ async fn two_hundred_concurrent_submissions_all_complete_once() {
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let list = s.get("/api/v1/runs?status=done&limit=1000").await.json().unwrap();
-        if list["total"] == SUBMISSIONS {
+        // The page and its total are two queries: wait until both show every run.
+        if list["total"] == SUBMISSIONS && list["runs"].as_array().map(Vec::len) == Some(SUBMISSIONS) {
             let done: BTreeSet<i64> =
                 list["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect();
             assert_eq!(done, ids, "exactly the submitted runs, each once");

@@ -54,7 +54,7 @@ export async function render(main, { run }) {
     follow: true, width: WINDOW_S, min: 0, max: WINDOW_S, history: false, latest: null,
   };
   const data = STRIPS.map((s) => [[], ...s.series.map(() => [])]);
-  const title = h('h2', { 'data-testid': 'live-title' }, 'Live — waiting for a run');
+  const title = h('h1', { 'data-testid': 'live-title' }, 'Live — waiting for a run');
   const verdict = h('span', { 'data-testid': 'live-verdict' });
   const elapsed = h('span', { class: 'big', 'data-testid': 'elapsed' }, '—');
   const remaining = h('span', { class: 'big', 'data-testid': 'remaining' }, '—');

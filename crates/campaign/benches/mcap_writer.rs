@@ -72,7 +72,7 @@ fn measure(path: &Path, write: &dyn Fn(&Path), into: &mut Figures) {
 
 fn main() {
     let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper/fig12_tracking_and_gust.rhai");
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper/fig12_tracking_and_gust.rhai");
     let plan = compile_file(&script, &ScenarioOptions::default()).expect("the paper scenario compiles").plan;
     let spec = RunSpec::from_plan(&plan).expect("the paper scenario resolves");
     let out = spec.run().expect("the paper maneuver flies");
