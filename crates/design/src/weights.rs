@@ -207,23 +207,8 @@ impl ComplementaryWeight {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tests::REFERENCE_WEIGHTS as REFERENCE;
     use nalgebra::Complex;
-
-    const REFERENCE: &str = r#"
-        sample_time_s = 0.025
-        outer_kp = 2.0
-        pade_order = 4
-        [w1]
-        m = 2.5
-        omega_rad_s = 4.6
-        a = 0.01
-        [w2]
-        gain = 0.02
-        [w3]
-        m = 2.0
-        omega_rad_s = 4.0
-        a = 0.02
-    "#;
 
     #[test]
     fn parses_the_reference_weights_and_realises_them() {
