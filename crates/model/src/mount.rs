@@ -61,8 +61,7 @@ impl Mount {
     pub fn to_counts(&self, w: &Wrench) -> Counts {
         let f = self.sensor_to_body.transpose() * w.force * self.counts_per_force;
         let t = self.sensor_to_body.transpose() * w.torque * self.counts_per_torque;
-        let q = |x: f64| x.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
-        [q(f.x), q(f.y), q(f.z), q(t.x), q(t.y), q(t.z)]
+        [f.x, f.y, f.z, t.x, t.y, t.z].map(nearest_count)
     }
 
     /// Splits the tared z-force and pitch moment into the surfaces' z-forces (eq. 16).
@@ -101,10 +100,48 @@ pub struct Gust {
     pub frequency_hz: f64,
 }
 
+/// `x` rounded half away from zero and saturated at the i32 range, as `f64::round` then a
+/// clamp, but without the libm call `round` is on baseline x86-64 (six per loop step).
+#[inline]
+fn nearest_count(x: f64) -> i32 {
+    let x = x.clamp(i32::MIN as f64, i32::MAX as f64);
+    // |x| ≤ 2^31: the truncation and the remainder are exact; NaN truncates to 0.
+    let whole = x as i64;
+    let rest = x - whole as f64;
+    let r = if rest >= 0.5 {
+        whole + 1
+    } else if rest <= -0.5 {
+        whole - 1
+    } else {
+        whole
+    };
+    r as i32
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::vehicle::VehicleConfig;
+
+    #[test]
+    fn nearest_count_is_round_then_clamp() {
+        let slow = |x: f64| x.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+        let mut xs = vec![
+            0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994,
+            4503599627370495.5, 2147483646.5, 2147483647.4, 2147483647.5, -2147483648.5, 1e300, -1e300,
+            f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE, 123456.49999999999,
+        ];
+        // A deterministic spread of magnitudes and fractions.
+        let mut v = 0.123_f64;
+        for i in 0..20_000 {
+            v = (v * 997.0 + 0.618).fract();
+            xs.push((v - 0.5) * 10f64.powi(i % 12));
+            xs.push((i as f64 - 10_000.0) / 4.0);
+        }
+        for x in xs {
+            assert_eq!(nearest_count(x), slow(x), "{x:e}");
+        }
+    }
 
     fn rotated_mount() -> Mount {
         let mut c = VehicleConfig::preset("tunnel-scale-2015").unwrap();
