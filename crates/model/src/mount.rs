@@ -61,7 +61,8 @@ impl Mount {
     pub fn to_counts(&self, w: &Wrench) -> Counts {
         let f = self.sensor_to_body.transpose() * w.force * self.counts_per_force;
         let t = self.sensor_to_body.transpose() * w.torque * self.counts_per_torque;
-        [f.x, f.y, f.z, t.x, t.y, t.z].map(nearest_count)
+        let q = nearest_count;
+        [q(f.x), q(f.y), q(f.z), q(t.x), q(t.y), q(t.z)]
     }
 
     /// Splits the tared z-force and pitch moment into the surfaces' z-forces (eq. 16).
