@@ -109,14 +109,8 @@ fn nearest_count(x: f64) -> i32 {
     // |x| ≤ 2^31: the truncation and the remainder are exact; NaN truncates to 0.
     let whole = x as i64;
     let rest = x - whole as f64;
-    let r = if rest >= 0.5 {
-        whole + 1
-    } else if rest <= -0.5 {
-        whole - 1
-    } else {
-        whole
-    };
-    r as i32
+    // Branch-free: the remainder of a noisy reading is a coin toss a branch would mispredict.
+    (whole + i64::from(rest >= 0.5) - i64::from(rest <= -0.5)) as i32
 }
 
 #[cfg(test)]
