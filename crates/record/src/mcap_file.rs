@@ -219,10 +219,12 @@ impl McapFile {
                 z.compress_to_buffer(&self.chunk, &mut self.packed)?;
             }
             _ => {
-                // No block checksums: the chunk's CRC covers the data (as the mcap crate writes it).
+                // No block or content checksums: the chunk's CRC covers the data (as the mcap
+                // crate writes it); the frame's xxHash over it again cost a fifth of the LZ4 time.
                 let mut enc = lz4::EncoderBuilder::new()
                     .level(0)
                     .block_checksum(lz4::liblz4::BlockChecksum::NoBlockChecksum)
+                    .checksum(lz4::liblz4::ContentChecksum::NoChecksum)
                     .build(std::mem::take(&mut self.packed))?;
                 enc.write_all(&self.chunk)?;
                 let (packed, done) = enc.finish();
