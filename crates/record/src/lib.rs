@@ -6,8 +6,8 @@
 //! time (= publish time) is ns from the run start (`Sample::t` in s). Angles are radians
 //! inside the runner and degrees only in the recorded `_deg` fields. Floats are rounded to
 //! [`DECIMALS`] decimal places in their recorded unit (1e-4 deg, deg/s, m/s, N, Hz); non-finite
-//! values are written as `null`. Chunks (one per second of run) are LZ4 frames ([`COMPRESSION`];
-//! zstd on request).
+//! values are written as `null`. Chunks (one per second of run) are zstd −3 ([`COMPRESSION`]; LZ4
+//! frames on request).
 //!
 //! | topic | schema | fields (unit in the name) |
 //! |---|---|---|

@@ -351,16 +351,16 @@ fn a_higher_zstd_level_gives_a_smaller_file_with_the_same_content() {
     let (small, b) = record(9);
     assert!(small < fast, "{small} vs {fast}");
     assert_eq!(a.messages, b.messages);
-    // The default, LZ4, holds the same messages too.
+    // LZ4, on request, holds the same messages too.
     let path = temp_path("lz4");
-    let mut rec = Recorder::new(&path, &info()).unwrap();
+    let mut rec = Recorder::new(&path, &info()).unwrap().with_compression(Compression::Lz4);
     for i in 0..2000 {
         rec.sample(&sample(i, 0.0));
     }
     let done = rec.finish(None).unwrap();
     let buf = std::fs::read(&done).unwrap();
     let summary = mcap::Summary::read(&buf).unwrap().unwrap();
-    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "lz4"), "LZ4 chunks by default");
+    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "lz4"), "LZ4 chunks on request");
     assert_eq!(read(&done).unwrap().messages, a.messages);
     std::fs::remove_file(&done).unwrap();
 }

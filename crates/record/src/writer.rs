@@ -15,10 +15,12 @@ use sim::engine::{Sample, Telemetry};
 
 /// Run time between chunk flushes, s: what a crash can lose at most.
 pub const FLUSH_PERIOD_S: f64 = 1.0;
-/// Default compression of the chunks: LZ4 costs about half the CPU of zstd's fast mode −3 on
-/// these messages for ~20% larger files (compression is most of the recording cost).
-pub const COMPRESSION: Compression = Compression::Lz4;
-/// A zstd level for smaller files where CPU matters less (see [`Recorder::with_zstd_level`]).
+/// Default compression of the chunks: zstd's fast mode [`ZSTD_LEVEL`]. On a run's 7.5 MB of
+/// JSON it took 9.6 ms against the LZ4 frame's 10.2 ms, and its files are a fifth smaller
+/// (ratio 5.2 against 4.3; README, "Monte Carlo"). LZ4 is there on request
+/// ([`Recorder::with_compression`]).
+pub const COMPRESSION: Compression = Compression::Zstd(ZSTD_LEVEL);
+/// zstd's level for the default compression (negative: zstd's fast modes).
 pub const ZSTD_LEVEL: i32 = -3;
 /// A chunk is closed early when its uncompressed records pass this size, bytes.
 const CHUNK_LIMIT: usize = 1 << 20;
@@ -100,8 +102,8 @@ impl Recorder {
         self
     }
 
-    /// zstd at `level` for the chunks from now on instead of LZ4 (default [`COMPRESSION`]):
-    /// e.g. 1 or 3 for smaller files where CPU does not matter (a single rig run).
+    /// zstd at `level` for the chunks from now on (default [`ZSTD_LEVEL`]): e.g. 1 or 3 for
+    /// smaller files where CPU does not matter (a single rig run).
     pub fn with_zstd_level(self, level: i32) -> Self {
         self.with_compression(Compression::Zstd(level))
     }
