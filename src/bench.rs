@@ -7,7 +7,8 @@
 //! a bare SCHED_FIFO absolute-deadline sleep loop (`sim::pacer::probe`), and cyclictest
 //! where installed (Debian `rt-tests`). The loop's step-start lateness goes beside them:
 //! goal p99 ≤ probe p99 + 20 µs and p99.9 ≤ probe p99.9 + 50 µs. The loop flies in the
-//! `hssv serve` process (with the server's threads beside it).
+//! `hssv serve` process (with the server's threads beside it), or with `--agent` in an
+//! `hssv agent --rig` process of its own, as a lab deploys it.
 
 use serde_json::{Value, json};
 use server::client::Client;
@@ -32,6 +33,8 @@ pub struct RealtimeBench {
     pub aborts: usize,
     /// Folder for the server's data.
     pub dir: PathBuf,
+    /// Fly the rig runs on an `hssv agent --rig` process instead of in the server.
+    pub agent: bool,
 }
 
 /// The measured figures.
@@ -57,6 +60,8 @@ pub struct RealtimeReport {
     /// Abort runs that ended by themselves before they could be aborted (why).
     pub abort_runs_skipped: Vec<String>,
     pub verdict: String,
+    /// Which process flew the loop: `hssv serve` or `hssv agent`.
+    pub loop_process: String,
 }
 
 impl RealtimeReport {
@@ -68,7 +73,7 @@ impl RealtimeReport {
         let lateness = format!(
             "lateness against absolute deadlines (same CPU and priority, same run):\n{}\n{}\n{}\
              loop p99 ≤ probe p99 + 20 µs: {} ({:+.0} µs); p99.9 ≤ probe p99.9 + 50 µs: {} ({:+.0} µs)\n\
-             (the loop flies in the `hssv serve` process, with the server's threads beside it)\n",
+             (the loop flies in the `{}` process{})\n",
             l.line("loop"),
             p.line("probe"),
             self.cyclictest
@@ -78,6 +83,12 @@ impl RealtimeReport {
             l.p99_us - p.p99_us,
             ok(l.p999_us <= p.p999_us + 50.0),
             l.p999_us - p.p999_us,
+            self.loop_process,
+            if self.loop_process == "hssv agent" {
+                " of its own, no server threads beside it"
+            } else {
+                ", with the server's threads beside it"
+            },
         );
         lateness
             + format!(
@@ -280,6 +291,16 @@ fn start_server(b: &RealtimeBench, emu: &Emu) -> Result<(Proc, String), String> 
     let text = format!(
         "bind = \"127.0.0.1:0\"\n[rig.transducer]\nhost = \"127.0.0.1\"\nport = {rdt}\nhttp_port = {http}\nbind = \"127.0.0.1:0\"\n[rig.link]\nhost = \"127.0.0.1\"\nport = {link}\nbind = \"127.0.0.1:0\"\n"
     );
+    let text = if b.agent {
+        // The rig agent's own file holds the same rig, its sections at the top level.
+        let rig = b.dir.join("bench-rig.toml");
+        let sections = text.split_once('\n').map_or("", |(_, rest)| rest);
+        std::fs::write(&rig, sections.replace("[rig.", "["))
+            .map_err(|e| format!("{}: {e}", rig.display()))?;
+        text + "[agents]\nremote_rig = true\nembedded_sims = false\n"
+    } else {
+        text
+    };
     std::fs::write(&cfg, text).map_err(|e| format!("{}: {e}", cfg.display()))?;
     let help = Command::new(&b.exe).args(["serve", "--help"]).output().map_err(|e| e.to_string())?;
     let mut cmd = Command::new(&b.exe);
@@ -304,6 +325,35 @@ fn start_server(b: &RealtimeBench, emu: &Emu) -> Result<(Proc, String), String> 
         }
     });
     Ok((Proc(child), url))
+}
+
+/// Starts `hssv agent --rig` for the bench's rig (its output in `agent.log`); it registers
+/// before the first run is submitted, so the run waits for no one else.
+async fn start_agent(b: &RealtimeBench, url: &str, c: &Client) -> Result<Proc, String> {
+    let log = std::fs::File::create(b.dir.join("agent.log")).map_err(|e| e.to_string())?;
+    let child = Command::new(&b.exe)
+        .args(["agent", "--server", url, "--name", "bench-rig", "--slots", "0", "--rig"])
+        .arg(b.dir.join("bench-rig.toml"))
+        .arg("--work-dir")
+        .arg(b.dir.join("agent"))
+        .env_remove("HSSV_TOKEN")
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(log))
+        .spawn()
+        .map_err(|e| e.to_string())?;
+    let agent = Proc(child);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let v = c.get("/api/v1/agents").await?.json()?;
+        if v["agents"].as_array().is_some_and(|a| a.iter().any(|a| a["name"] == "bench-rig")) {
+            return Ok(agent);
+        }
+        if tokio::time::Instant::now() > deadline {
+            let text = std::fs::read_to_string(b.dir.join("agent.log")).unwrap_or_default();
+            return Err(format!("the rig agent did not register within 30 s: {text}"));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 /// The timed scenario: `duration_s` of pitch steps, then the gust.
@@ -348,6 +398,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
     let (neutrals, moving) = (&emu.neutrals, &emu.moving);
     let (_srv, url) = start_server(b, &emu)?;
     let c = Client::new(&url)?;
+    let _agent = if b.agent { Some(start_agent(b, &url, &c).await?) } else { None };
     let id = submit(&c, "bench-realtime", &scenario(b.duration_s)).await?;
     let frames: Vec<Arc<std::sync::atomic::AtomicU64>> = (0..b.clients).map(|_| Arc::default()).collect();
     let mut tasks = Vec::new();
@@ -468,6 +519,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
         frames_max: counts.iter().copied().max().unwrap_or(0),
         abort_latency_ms: latencies,
         abort_runs_skipped: skipped,
+        loop_process: if b.agent { "hssv agent" } else { "hssv serve" }.into(),
         verdict: match done["abort_reason"].as_str() {
             Some(why) => format!("aborted: {why}"),
             None => format!(

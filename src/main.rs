@@ -217,6 +217,10 @@ enum BenchCommand {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Fly the rig runs on an `hssv agent --rig` process of their own, as a lab deploys
+        /// it, instead of in the server.
+        #[arg(long)]
+        agent: bool,
     },
 }
 
@@ -297,13 +301,13 @@ fn main() -> ExitCode {
             analyze(&vehicle, &trim, controller.as_deref(), json)
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
-        Command::Bench { which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json } } => {
+        Command::Bench { which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json, agent } } => {
             let exe = std::env::current_exe().map_err(|e| model::Error::Config(e.to_string()));
             exe.and_then(|exe| {
                 let dir = dir.unwrap_or_else(|| {
                     std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id()))
                 });
-                let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir };
+                let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir, agent };
                 crate::bench::realtime_cli(&b, json).map_err(model::Error::Config)
             })
         }
