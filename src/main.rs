@@ -301,7 +301,9 @@ fn main() -> ExitCode {
             analyze(&vehicle, &trim, controller.as_deref(), json)
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
-        Command::Bench { which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json, agent } } => {
+        Command::Bench {
+            which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json, agent },
+        } => {
             let exe = std::env::current_exe().map_err(|e| model::Error::Config(e.to_string()));
             exe.and_then(|exe| {
                 let dir = dir.unwrap_or_else(|| {

@@ -122,9 +122,28 @@ mod tests {
     fn nearest_count_is_round_then_clamp() {
         let slow = |x: f64| x.round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
         let mut xs = vec![
-            0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994,
-            4503599627370495.5, 2147483646.5, 2147483647.4, 2147483647.5, -2147483648.5, 1e300, -1e300,
-            f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE, 123456.49999999999,
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            2147483646.5,
+            2147483647.4,
+            2147483647.5,
+            -2147483648.5,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+            123456.49999999999,
         ];
         // A deterministic spread of magnitudes and fractions.
         let mut v = 0.123_f64;
