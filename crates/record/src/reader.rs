@@ -105,12 +105,32 @@ pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
     Ok(rec)
 }
 
+/// Largest uncompressed chunk a reader accepts, bytes: the recorder closes its chunks near
+/// 1 MiB; a corrupt header must not make the reader reserve what it claims (e.g. 7 EB).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// A reader of one chunk's records, refusing a chunk whose header claims more uncompressed
+/// bytes than [`MAX_CHUNK_BYTES`] (`mcap`'s chunk reader reserves that size up front).
+pub(crate) fn open_chunk<'a>(
+    header: mcap::records::ChunkHeader,
+    data: &'a [u8],
+) -> std::result::Result<ChunkReader<'a>, String> {
+    if header.uncompressed_size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "a chunk claims {} uncompressed bytes, more than the {} MiB a reader accepts",
+            header.uncompressed_size,
+            MAX_CHUNK_BYTES >> 20
+        ));
+    }
+    ChunkReader::new(header, data).map_err(|e| e.to_string())
+}
+
 fn read_chunk(
     acc: &mut Acc,
     header: mcap::records::ChunkHeader,
     data: &[u8],
 ) -> std::result::Result<(), String> {
-    for r in ChunkReader::new(header, data).map_err(|e| e.to_string())? {
+    for r in open_chunk(header, data)? {
         acc.add(r.map_err(|e| e.to_string())?)?;
     }
     Ok(())

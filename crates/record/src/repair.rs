@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use mcap::read::{ChunkReader, LinearReader, Options};
+use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 
 use super::mcap_file::McapFile;
@@ -95,7 +95,7 @@ fn readable(buf: &[u8]) -> Vec<Item> {
     'records: for record in reader {
         match record {
             Ok(Record::Chunk { header, data }) => {
-                let Ok(chunk) = ChunkReader::new(header, &data) else { break };
+                let Ok(chunk) = crate::reader::open_chunk(header, &data) else { break };
                 // A chunk is copied whole or not at all (its CRC covers it whole).
                 let mut inside = Vec::new();
                 for r in chunk {

@@ -505,3 +505,35 @@ fn an_older_file_with_log_times_from_zero_reads_as_before() {
     std::fs::remove_file(&path).unwrap();
     std::fs::remove_file(&done).unwrap();
 }
+
+#[test]
+fn a_chunk_that_claims_exabytes_is_refused_not_reserved() {
+    let path = temp_path("huge-chunk");
+    let mut rec = Recorder::new(&path, &info()).unwrap();
+    for i in 0..500 {
+        rec.sample(&sample(i, 0.0));
+    }
+    let done = rec.finish(None).unwrap();
+    let mut buf = std::fs::read(&done).unwrap();
+    std::fs::remove_file(&done).unwrap();
+    // The first chunk record: magic (8), then records of opcode (1) and length (8); a chunk's
+    // body starts with its start and end times (8 + 8), then the uncompressed size.
+    let mut at = 8;
+    while buf[at] != 0x06 {
+        at += 9 + u64::from_le_bytes(buf[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    let size = at + 9 + 16;
+    buf[size..size + 8].copy_from_slice(&0x6464_6464_6464_6464u64.to_le_bytes());
+    let e = read_bytes(&buf, "huge.mcap").unwrap_err().to_string();
+    assert!(e.contains("claims") && e.contains("256 MiB"), "{e}");
+    // The same chunk in a file cut short (no footer): read up to it, nothing reserved.
+    let cut = &buf[..buf.len() - 200];
+    let partial = read_bytes(cut, "huge-cut.mcap").unwrap();
+    assert!(!partial.complete);
+    assert!(partial.messages.values().all(|m| m.is_empty()), "the bad chunk's messages are not read");
+    // Repairing it keeps what comes before the bad chunk and stops there.
+    let dir = temp_path("huge-chunk-repair");
+    std::fs::write(&dir, cut).unwrap();
+    let _ = repair(&dir, "a test");
+    let _ = std::fs::remove_file(&dir);
+}
