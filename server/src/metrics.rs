@@ -150,7 +150,7 @@ pub fn render(g: &Gauges) -> String {
         out,
         "hssv_build_info{{version=\"{}\",commit=\"{}\"}} 1",
         label(model::provenance::VERSION),
-        label(model::provenance::GIT_COMMIT)
+        label(chart::GIT_COMMIT)
     );
     process(&mut out);
     out

@@ -28,8 +28,8 @@ const ALLOWED: &[(&str, &[&str])] = &[
     (
         "server",
         &[
-            "api", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress", "identify",
-            "design",
+            "api", "chart", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress",
+            "identify", "design",
         ],
     ),
     (

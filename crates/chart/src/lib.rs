@@ -5,6 +5,10 @@
 pub mod svg;
 pub mod text;
 
+/// The git commit of the build (`-dirty` with uncommitted changes), or "unknown"; embedded
+/// by `build.rs` (reports and `/metrics` print it).
+pub const GIT_COMMIT: &str = env!("HSSV_GIT_COMMIT");
+
 pub const STYLE: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;margin:24px;color:#222;max-width:1100px}\
 table{border-collapse:collapse;margin:8px 0 16px}th,td{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px;vertical-align:top}\
 th{background:#f2f2f2}td.n{text-align:right;font-variant-numeric:tabular-nums}\

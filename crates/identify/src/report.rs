@@ -56,7 +56,7 @@ pub fn render(id: &Identification, vehicle_toml: &str) -> String {
         model::provenance::utc_seconds(model::provenance::now_ms()).replace('T', " "),
         escape(&model::provenance::hostname()),
         model::provenance::VERSION,
-        escape(model::provenance::GIT_COMMIT),
+        escape(chart::GIT_COMMIT),
     );
     let _ = writeln!(s, "<p>Base vehicle (geometry, mount, values kept): {}</p>", escape(&id.base_source));
     let _ = writeln!(

@@ -1,12 +1,10 @@
-//! Where a report came from: the hssv version, the git commit it was built from (embedded by
-//! `build.rs`, "unknown" without git), the host, and UTC times, for JUnit, HTML and `/metrics`.
+//! Where a report came from: the hssv version, the git commit it was built from (given by the
+//! caller: `chart::GIT_COMMIT`), the host, and UTC times, for JUnit, HTML and `/metrics`.
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// The hssv version.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-/// The git commit of the build (`-dirty` with uncommitted changes), or "unknown".
-pub const GIT_COMMIT: &str = env!("HSSV_GIT_COMMIT");
 
 /// Now, ms since the Unix epoch.
 pub fn now_ms() -> i64 {
@@ -56,13 +54,13 @@ pub struct Provenance {
 }
 
 impl Provenance {
-    /// This build on this host, judged now, with the baseline file's hash.
-    pub fn here(baseline_hash: String) -> Self {
+    /// This build (`commit`) on this host, judged now, with the baseline file's hash.
+    pub fn here(commit: &str, baseline_hash: String) -> Self {
         Self {
             judged_ms: now_ms(),
             hostname: hostname(),
             version: VERSION.into(),
-            commit: GIT_COMMIT.into(),
+            commit: commit.into(),
             baseline_hash,
         }
     }
@@ -84,6 +82,6 @@ mod tests {
         assert_eq!(utc_seconds(0), "1970-01-01T00:00:00");
         assert_eq!(utc_seconds(951_782_400_000 + 3_723_456), "2000-02-29T01:02:03");
         assert_eq!(utc_seconds(-1), "1969-12-31T23:59:59");
-        assert!(!GIT_COMMIT.is_empty() && !hostname().is_empty());
+        assert!(!hostname().is_empty());
     }
 }

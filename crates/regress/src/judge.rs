@@ -103,9 +103,10 @@ pub fn judge(suite: &Suite, baseline: &Baseline, path: &Path, jobs: &Jobs, runs:
         time_s: 0.0,
         updated: false,
         notes,
-        provenance: model::provenance::Provenance::here(model::provenance::Provenance::baseline_hash_of(
-            path,
-        )),
+        provenance: model::provenance::Provenance::here(
+            chart::GIT_COMMIT,
+            model::provenance::Provenance::baseline_hash_of(path),
+        ),
     }
 }
 

@@ -1,5 +1,6 @@
 //! Embeds the git commit the binary was built from as `HSSV_GIT_COMMIT` (reports and
-//! `/metrics` carry it): `HSSV_GIT_COMMIT` from the environment if set, else `git rev-parse
+//! `/metrics` carry it). It lives in this report crate, above the physics and the loop, so a
+//! new commit rebuilds only the crates that print it: `HSSV_GIT_COMMIT` from the environment if set, else `git rev-parse
 //! HEAD` (with `-dirty` when the work tree had changes when this crate was built), else
 //! "unknown" (no git, a tarball).
 
