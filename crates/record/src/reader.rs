@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use mcap::read::{ChunkReader, LinearReader, Options};
+use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 use serde_json::Value;
 
@@ -109,12 +109,15 @@ pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
 /// 1 MiB; a corrupt header must not make the reader reserve what it claims (e.g. 7 EB).
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
-/// A reader of one chunk's records, refusing a chunk whose header claims more uncompressed
-/// bytes than [`MAX_CHUNK_BYTES`] (`mcap`'s chunk reader reserves that size up front).
-pub(crate) fn open_chunk<'a>(
-    header: mcap::records::ChunkHeader,
-    data: &'a [u8],
-) -> std::result::Result<ChunkReader<'a>, String> {
+/// A chunk's records, decompressed here rather than by `mcap`'s chunk reader, which reserves
+/// whatever length a corrupt record inside claims (a fuzzed file asked for 7 EB and aborted
+/// the process). The chunk is bounded by [`MAX_CHUNK_BYTES`], must hold exactly the size its
+/// header gives and match its CRC; its records are then read with lengths bounded by it.
+pub(crate) fn chunk_bytes(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
     if header.uncompressed_size > MAX_CHUNK_BYTES {
         return Err(format!(
             "a chunk claims {} uncompressed bytes, more than the {} MiB a reader accepts",
@@ -122,7 +125,26 @@ pub(crate) fn open_chunk<'a>(
             MAX_CHUNK_BYTES >> 20
         ));
     }
-    ChunkReader::new(header, data).map_err(|e| e.to_string())
+    let size = header.uncompressed_size as usize;
+    let raw = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("a zstd chunk: {e}"))?,
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
+                .map_err(|e| format!("an lz4 chunk: {e}"))?;
+            out
+        }
+        other => return Err(format!("a chunk compressed with '{other}', which this reader does not know")),
+    };
+    if raw.len() != size {
+        return Err(format!("a chunk holds {} bytes where its header says {size}", raw.len()));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&raw) != header.uncompressed_crc {
+        return Err("a chunk's CRC does not match its records".into());
+    }
+    Ok(raw)
 }
 
 fn read_chunk(
@@ -130,7 +152,8 @@ fn read_chunk(
     header: mcap::records::ChunkHeader,
     data: &[u8],
 ) -> std::result::Result<(), String> {
-    for r in open_chunk(header, data)? {
+    let raw = chunk_bytes(&header, data)?;
+    for r in LinearReader::sans_magic(&raw) {
         acc.add(r.map_err(|e| e.to_string())?)?;
     }
     Ok(())

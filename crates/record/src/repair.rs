@@ -95,10 +95,10 @@ fn readable(buf: &[u8]) -> Vec<Item> {
     'records: for record in reader {
         match record {
             Ok(Record::Chunk { header, data }) => {
-                let Ok(chunk) = crate::reader::open_chunk(header, &data) else { break };
+                let Ok(raw) = crate::reader::chunk_bytes(&header, &data) else { break };
                 // A chunk is copied whole or not at all (its CRC covers it whole).
                 let mut inside = Vec::new();
-                for r in chunk {
+                for r in LinearReader::sans_magic(&raw) {
                     match r {
                         Ok(r) => add(&mut inside, r),
                         Err(_) => break 'records,
