@@ -12,7 +12,7 @@
 // a sane trend axis for one point, an h1 and no sideways scroll on every page at 390×844;
 // every page is kept as a screenshot at 1440×900 and 390×844.
 
-import { chromium } from 'playwright-core';
+import { launch, screenshots } from './browser.mjs';
 import { readFileSync, mkdirSync } from 'node:fs';
 import { join } from 'node:path';
 import assert from 'node:assert/strict';
@@ -23,20 +23,11 @@ const token = process.env.HSSV_TOKEN || '';
 const viewerToken = process.env.VIEWER_TOKEN || '';
 mkdirSync(out, { recursive: true });
 
-const browser = await chromium.launch({
-  executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
-  // The closed network: no background connections, no component updates, no sync.
-  args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-    '--disable-component-update', '--disable-sync', '--disable-dev-shm-usage'],
-});
+const browser = await launch();
 const errors = [];
 const step = (name) => console.log(`-- ${name}`);
 
-const shot = async (page, name) => {
-  const path = join(out, `${name}.png`);
-  await page.screenshot({ path, fullPage: true });
-  console.log(`screenshot ${path}`);
-};
+const shot = screenshots(out);
 
 /** The pages' headings and sideways overflow, measured in the page. */
 const layout = (page) => page.evaluate(() => ({

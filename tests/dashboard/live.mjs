@@ -13,7 +13,7 @@
 // abort confirmation names the run and its reason shows in the banner and the run's events;
 // "remaining" goes when the run ends. Every wait is on a condition with a deadline.
 
-import { chromium } from 'playwright-core';
+import { launch, screenshots } from './browser.mjs';
 import { mkdirSync } from 'node:fs';
 import { join } from 'node:path';
 import assert from 'node:assert/strict';
@@ -26,21 +26,13 @@ const engineerToken = process.env.ENGINEER_TOKEN;
 assert.ok(url && out && operatorToken && viewerToken && engineerToken, 'HSSV_URL, ARTIFACTS and the three tokens are needed');
 mkdirSync(out, { recursive: true });
 
-const browser = await chromium.launch({
-  executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
-  args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-    '--disable-component-update', '--disable-sync', '--disable-dev-shm-usage'],
-});
+const browser = await launch();
 const errors = [];
 const step = (name) => console.log(`-- ${name}`);
 const DESKTOP = { width: 1440, height: 900 };
 const PHONE = { width: 390, height: 844 };
 
-const shot = async (page, name) => {
-  const path = join(out, `${name}.png`);
-  await page.screenshot({ path, fullPage: true });
-  console.log(`screenshot ${path}`);
-};
+const shot = screenshots(out);
 
 /** Each page's answer to the abort prompt (a reason to accept with, or null to dismiss), and
  *  the prompts it saw with the run's status while each was open (asked from here: the page's

@@ -189,40 +189,55 @@ fn browser_tools() -> Option<(PathBuf, PathBuf)> {
     Some((chromium.unwrap(), dir.join("e2e.mjs")))
 }
 
-/// Runs the browser script against `s` with the given tokens; panics with its output on failure.
-fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
-    let Some((chromium, script)) = browser_tools() else { return };
-    let out = artifacts_dir();
-    println!("dashboard screenshots: {}", out.display());
-    let (log, err) = (out.join("e2e.out"), out.join("e2e.err"));
+/// Runs the browser script `script` (node, `chromium`) against `s` with `env` beside the URL,
+/// the artifacts folder `out` and the browser; its output goes to `out/STEM.out` and `.err`.
+/// Panics with both and the server's stderr unless it exits 0 within `deadline` and prints `ok`.
+fn run_node(
+    s: &Server,
+    script: &Path,
+    chromium: &Path,
+    out: &Path,
+    env: &[(&str, &std::ffi::OsStr)],
+    deadline: Duration,
+    ok: &str,
+) {
+    let stem = script.file_stem().and_then(|n| n.to_str()).unwrap_or("browser");
+    let (log, err) = (out.join(format!("{stem}.out")), out.join(format!("{stem}.err")));
     let file = |p: &Path| std::fs::File::create(p).unwrap();
     let mut child = Command::new("node")
-        .arg(&script)
+        .arg(script)
         .env("HSSV_URL", &s.url)
-        .env("ARTIFACTS", &out)
-        .env("CHROMIUM", &chromium)
-        .env("PAPER_SCENARIO", root().join("scenarios/paper/fig12_tracking_and_gust.rhai"))
-        .env("HSSV_TOKEN", operator_token)
-        .env("VIEWER_TOKEN", viewer_token)
+        .env("ARTIFACTS", out)
+        .env("CHROMIUM", chromium)
+        .envs(env.iter().copied())
         .stdin(Stdio::null())
         .stdout(file(&log))
         .stderr(file(&err))
         .spawn()
         .expect("node starts");
-    let status = server_support::wait_child(&mut child, BROWSER_DEADLINE).unwrap_or_else(|| {
-        panic!(
-            "the browser test took more than {BROWSER_DEADLINE:?}:\n{}",
-            std::fs::read_to_string(&log).unwrap_or_default()
-        )
-    });
+    let status = server_support::wait_child(&mut child, deadline);
     let printed = std::fs::read_to_string(&log).unwrap_or_default();
     println!("{printed}");
     assert!(
-        status.success() && printed.contains("dashboard e2e: ok"),
-        "{status}\n{printed}\n{}\nserver stderr:\n{}",
+        status.is_some_and(|st| st.success()) && printed.contains(ok),
+        "{status:?} (None: still running after {deadline:?})\n{printed}\n{}\nserver stderr:\n{}",
         std::fs::read_to_string(&err).unwrap_or_default(),
         s.stderr()
     );
+}
+
+/// Runs the browser script against `s` with the given tokens; panics with its output on failure.
+fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
+    let Some((chromium, script)) = browser_tools() else { return };
+    let out = artifacts_dir();
+    println!("dashboard screenshots: {}", out.display());
+    let paper = root().join("scenarios/paper/fig12_tracking_and_gust.rhai");
+    let env = [
+        ("PAPER_SCENARIO", paper.as_os_str()),
+        ("HSSV_TOKEN", operator_token.as_ref()),
+        ("VIEWER_TOKEN", viewer_token.as_ref()),
+    ];
+    run_node(s, &script, &chromium, &out, &env, BROWSER_DEADLINE, "dashboard e2e: ok");
     let mut pages: Vec<String> = [
         "login",
         "scenarios-invalid",
@@ -342,31 +357,13 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
     };
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
-    let (log, err) = (out.join("live.out"), out.join("live.err"));
-    let file = |p: &Path| std::fs::File::create(p).unwrap();
-    let mut child = Command::new("node")
-        .arg(&script)
-        .env("HSSV_URL", &s.url)
-        .env("ARTIFACTS", &out)
-        .env("CHROMIUM", &chromium)
-        .env("HSSV_TOKEN", &operator)
-        .env("VIEWER_TOKEN", &viewer)
-        .env("ENGINEER_TOKEN", &engineer)
-        .stdin(Stdio::null())
-        .stdout(file(&log))
-        .stderr(file(&err))
-        .spawn()
-        .expect("node starts");
+    let env = [
+        ("HSSV_TOKEN", operator.as_ref()),
+        ("VIEWER_TOKEN", viewer.as_ref()),
+        ("ENGINEER_TOKEN", engineer.as_ref()),
+    ];
     // About 90 s alone; several minutes on a loaded 2-core machine.
-    let status = server_support::wait_child(&mut child, Duration::from_secs(420));
-    let printed = std::fs::read_to_string(&log).unwrap_or_default();
-    println!("{printed}");
-    assert!(
-        status.is_some_and(|st| st.success()) && printed.contains("dashboard live: ok"),
-        "{status:?}\n{printed}\n{}\nserver stderr:\n{}",
-        std::fs::read_to_string(&err).unwrap_or_default(),
-        s.stderr()
-    );
+    run_node(&s, &script, &chromium, &out, &env, Duration::from_secs(420), "dashboard live: ok");
     for page in ["live-1440x900", "live-390x844", "live-viewer-390x844", "live-aborted-1440x900"] {
         let png =
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
