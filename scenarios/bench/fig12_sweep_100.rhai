@@ -1,5 +1,5 @@
 // Benchmark load: the paper's Fig. 12 maneuver (62 s) swept over 100 seeds, each
-// run recorded. Used by crates/campaign/benches/sweep.rs; not part of the regression suite.
+// run recorded. Used by runner/campaign/benches/sweep.rs; not part of the regression suite.
 import "paper" as paper;
 
 describe("Fig. 12 maneuver over 100 seeds (benchmark)");

@@ -7,7 +7,7 @@ use std::cell::Cell;
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-const REFERENCE: &str = include_str!("../../crates/model/presets/controllers/reference.json");
+const REFERENCE: &str = include_str!("../../runner/model/presets/controllers/reference.json");
 
 fn hssv(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_hssv")).args(args).output().expect("the hssv binary runs")

@@ -67,7 +67,7 @@ fn a_vehicle_value_beyond_its_range_is_refused_at_once_naming_the_range() {
 fn analyze_refuses_an_overflowing_vehicle_instead_of_hanging() {
     let dir = temp_dir("analyze");
     let preset =
-        std::fs::read_to_string(root("crates/model/presets/vehicles/tunnel-scale-2015.toml")).unwrap();
+        std::fs::read_to_string(root("runner/model/presets/vehicles/tunnel-scale-2015.toml")).unwrap();
     let file = dir.join("fast.toml");
     std::fs::write(&file, preset.replace("speed = 4.39", "speed = 1e160")).unwrap();
     let f = file.to_str().unwrap();

@@ -47,14 +47,17 @@ fn root() -> PathBuf {
 
 /// Every package of the workspace: its name and folder (the root package is `hssv`).
 fn packages() -> Vec<(String, PathBuf)> {
-    let mut dirs = vec![root(), root().join("server")];
-    let mut crates: Vec<PathBuf> = std::fs::read_dir(root().join("crates"))
-        .expect("crates/ is readable")
-        .map(|e| e.expect("a crates/ entry").path())
-        .filter(|p| p.join("Cargo.toml").is_file())
-        .collect();
-    crates.sort();
-    dirs.extend(crates);
+    // The workspace's folders of crates (the root package is the binary): the runner's and the server's.
+    let mut dirs = vec![root()];
+    for group in ["runner", "server"] {
+        let mut crates: Vec<PathBuf> = std::fs::read_dir(root().join(group))
+            .unwrap_or_else(|e| panic!("{group}/ is readable: {e}"))
+            .map(|e| e.expect("a folder entry").path())
+            .filter(|p| p.join("Cargo.toml").is_file())
+            .collect();
+        crates.sort();
+        dirs.extend(crates);
+    }
     dirs.into_iter()
         .map(|d| {
             let manifest = manifest(&d);

@@ -165,7 +165,7 @@ server_support::both! {
 async fn an_uploaded_controller_is_stored_by_hash_analysed_and_run_by_name() {
     let s = Server::start("api_controllers");
     let text = std::fs::read_to_string(
-        server_support::root().join("crates/model/presets/controllers/reference.json"),
+        server_support::root().join("runner/model/presets/controllers/reference.json"),
     )
     .unwrap();
     let mut c: Value = serde_json::from_str(&text).unwrap();

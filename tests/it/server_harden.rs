@@ -238,7 +238,7 @@ async fn cli_and_api_agree_bit_for_bit_and_controller_names_are_checked() {
 
     let mut c: Value = serde_json::from_str(
         &std::fs::read_to_string(format!(
-            "{}/crates/model/presets/controllers/reference.json",
+            "{}/runner/model/presets/controllers/reference.json",
             env!("CARGO_MANIFEST_DIR")
         ))
         .unwrap(),

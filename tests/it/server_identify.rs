@@ -105,7 +105,7 @@ struct VehicleToml;
 impl VehicleToml {
     fn preset_named(name: &str) -> String {
         std::fs::read_to_string(format!(
-            "{}/crates/model/presets/vehicles/{name}.toml",
+            "{}/runner/model/presets/vehicles/{name}.toml",
             env!("CARGO_MANIFEST_DIR")
         ))
         .unwrap()

@@ -9,7 +9,7 @@ use axum::response::{IntoResponse, Response};
 
 macro_rules! asset {
     ($path:literal, $mime:literal) => {
-        ($path, $mime, include_bytes!(concat!("../../../web-ui/", $path)) as &[u8])
+        ($path, $mime, include_bytes!(concat!("../../../../web-ui/", $path)) as &[u8])
     };
 }
 
@@ -50,7 +50,7 @@ mod tests {
     /// A file added to web-ui/ but not to ASSETS would be a page that 404s in production.
     #[test]
     fn every_dashboard_file_is_served() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../web-ui");
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web-ui");
         let mut missing = Vec::new();
         for dir in ["", "lib", "pages", "vendor/uplot"] {
             for e in std::fs::read_dir(root.join(dir)).unwrap() {

@@ -728,8 +728,8 @@ mod tests {
     #[test]
     fn the_shipped_layouts_plot_fields_of_the_channels() {
         for (text, prefix) in [
-            (include_str!("../../docs/foxglove-layout.json"), "/current"),
-            (include_str!("../../docs/foxglove-layout-recording.json"), ""),
+            (include_str!("../../../docs/foxglove-layout.json"), "/current"),
+            (include_str!("../../../docs/foxglove-layout-recording.json"), ""),
         ] {
             let v: serde_json::Value = serde_json::from_str(text).unwrap();
             let panels = v["configById"].as_object().unwrap();

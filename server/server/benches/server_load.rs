@@ -173,7 +173,7 @@ fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let points = env_usize("HSSV_BENCH_POINTS", if full { 200 } else { 4 });
     let clients = env_usize("HSSV_BENCH_CLIENTS", if full { 50 } else { 2 });
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let dir = std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();

@@ -1,4 +1,4 @@
-//! Stored rows as the API's types (`crates/api`): the one place a row becomes an answer,
+//! Stored rows as the API's types (`server/api`): the one place a row becomes an answer,
 //! for the HTTP handlers and for the server's own readers (the suite).
 
 use crate::clock::rfc3339;

@@ -202,7 +202,7 @@ pub struct LoopPlot {
 }
 
 /// `POST /api/v1/controllers`: a controller file (the format of
-/// `crates/model/presets/controllers/*.json`); the server checks its dynamics (422
+/// `runner/model/presets/controllers/*.json`); the server checks its dynamics (422
 /// `invalid_controller` when they are not a valid controller) and stores it by content hash.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ControllerFile {

@@ -41,9 +41,9 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 /// The dashboard page (its scripts are under `/ui/`, see `web.rs`), with how to submit a first scenario.
-const INDEX_HTML: &str = include_str!("../../../web-ui/index.html");
+const INDEX_HTML: &str = include_str!("../../../../web-ui/index.html");
 /// The interactive API page (self-contained: no CDN).
-const API_HTML: &str = include_str!("../../../web-ui/api.html");
+const API_HTML: &str = include_str!("../../../../web-ui/api.html");
 
 /// The OpenAPI document's frame; the operations come from the handlers' `#[utoipa::path]`.
 #[derive(utoipa::OpenApi)]
