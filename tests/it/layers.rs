@@ -25,11 +25,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("identify", &["chart", "model", "plan", "sim", "record"]),
     // H∞ design: the model, its report's plots, and the maneuver it predicts (a campaign run).
     ("design", &["chart", "model", "plan", "scenario", "sim", "campaign"]),
+    // The only crate with SQL: typed rows for the server (run status from the API, campaign
+    // statistics of stored runs).
+    ("store", &["api", "campaign"]),
     (
         "server",
         &[
             "api", "chart", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress",
-            "identify", "design",
+            "identify", "design", "store",
         ],
     ),
     (

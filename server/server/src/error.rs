@@ -145,39 +145,38 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sqlx::sqlite::SqlitePoolOptions;
+    use crate::store::{EventRow, Store};
 
     /// The real SQLite's constraint errors, through the store's error, become 409 and 422;
     /// anything else is a 500 (the message keeps the database's own words).
     #[tokio::test]
     async fn unique_and_foreign_key_violations_are_409_and_422() {
-        let db = SqlitePoolOptions::new().max_connections(1).connect("sqlite::memory:").await.unwrap();
-        sqlx::query("PRAGMA foreign_keys = ON").execute(&db).await.unwrap();
-        sqlx::query("CREATE TABLE a (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE)")
-            .execute(&db)
-            .await
-            .unwrap();
-        sqlx::query("CREATE TABLE b (a_id INTEGER NOT NULL REFERENCES a(id))").execute(&db).await.unwrap();
-        sqlx::query("INSERT INTO a (id, name) VALUES (1, 'x')").execute(&db).await.unwrap();
-        let fail = |sql: &'static str| {
-            let db = db.clone();
-            async move { StoreError::from(sqlx::query(sql).execute(&db).await.unwrap_err()) }
-        };
+        let dir = std::env::temp_dir().join(format!("hssv-error-violations-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir.join("hssv.db")).await.unwrap();
 
-        let unique = fail("INSERT INTO a (id, name) VALUES (2, 'x')").await;
+        // Two tokens with one hash: the hash column is unique.
+        store.create_token("a", "viewer", "same-hash", 0).await.unwrap().unwrap();
+        let unique = store.create_token("b", "viewer", "same-hash", 0).await.unwrap_err();
         assert_eq!(unique.violation(), Some(Violation::Unique));
         let e = ApiError::from(unique);
         assert_eq!((e.status, e.code), (StatusCode::CONFLICT, "conflict"));
         assert!(e.message.contains("UNIQUE"), "{}", e.message);
 
-        let fk = fail("INSERT INTO b (a_id) VALUES (99)").await;
+        // An event of a run that does not exist.
+        let event =
+            EventRow { at: 0, t_s: None, kind: "status".into(), message: "x".into(), level: "info".into() };
+        let fk = store.add_event(99, &event).await.unwrap_err();
         assert_eq!(fk.violation(), Some(Violation::ForeignKey));
         let e = ApiError::from(fk);
         assert_eq!((e.status, e.code), (StatusCode::UNPROCESSABLE_ENTITY, "unknown_reference"));
 
-        let other = fail("SELECT * FROM no_such_table").await;
+        store.close().await;
+        let other = store.tokens().await.unwrap_err();
         assert_eq!(other.violation(), None);
         assert!(std::error::Error::source(&other).is_some(), "the sqlx error is kept as the source");
         assert_eq!(ApiError::from(other).status, StatusCode::INTERNAL_SERVER_ERROR);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -24,7 +24,8 @@ pub mod promotion;
 pub mod queue;
 pub mod recovery;
 pub mod schedule;
-pub mod store;
+/// The store is its own crate (the only one with SQL); `crate::store::…` paths stay.
+pub use ::store;
 pub mod submission;
 pub mod suite;
 pub mod views;

@@ -47,28 +47,28 @@ type Embedded = (i64, &'static str, &'static str);
 
 /// The SQLite migrations, oldest first.
 const SQLITE_MIGRATIONS: &[Embedded] = &[
-    (1, "initial", include_str!("../../../../migrations/sqlite/0001_initial.sql")),
-    (2, "tokens", include_str!("../../../../migrations/sqlite/0002_tokens.sql")),
-    (3, "suites", include_str!("../../../../migrations/sqlite/0003_suites.sql")),
-    (4, "vehicles", include_str!("../../../../migrations/sqlite/0004_vehicles.sql")),
-    (5, "rig", include_str!("../../../../migrations/sqlite/0005_rig.sql")),
-    (6, "agents", include_str!("../../../../migrations/sqlite/0006_agents.sql")),
-    (8, "campaign_stats", include_str!("../../../../migrations/sqlite/0008_campaign_stats.sql")),
-    (9, "cancel reason", include_str!("../../../../migrations/sqlite/0009_cancel_reason.sql")),
-    (10, "controller states", include_str!("../../../../migrations/sqlite/0010_controller_states.sql")),
+    (1, "initial", include_str!("../../../migrations/sqlite/0001_initial.sql")),
+    (2, "tokens", include_str!("../../../migrations/sqlite/0002_tokens.sql")),
+    (3, "suites", include_str!("../../../migrations/sqlite/0003_suites.sql")),
+    (4, "vehicles", include_str!("../../../migrations/sqlite/0004_vehicles.sql")),
+    (5, "rig", include_str!("../../../migrations/sqlite/0005_rig.sql")),
+    (6, "agents", include_str!("../../../migrations/sqlite/0006_agents.sql")),
+    (8, "campaign_stats", include_str!("../../../migrations/sqlite/0008_campaign_stats.sql")),
+    (9, "cancel reason", include_str!("../../../migrations/sqlite/0009_cancel_reason.sql")),
+    (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
 const POSTGRES_MIGRATIONS: &[Embedded] = &[
-    (1, "initial", include_str!("../../../../migrations/postgres/0001_initial.sql")),
-    (2, "tokens", include_str!("../../../../migrations/postgres/0002_tokens.sql")),
-    (3, "suites", include_str!("../../../../migrations/postgres/0003_suites.sql")),
-    (4, "vehicles", include_str!("../../../../migrations/postgres/0004_vehicles.sql")),
-    (5, "rig", include_str!("../../../../migrations/postgres/0005_rig.sql")),
-    (6, "agents", include_str!("../../../../migrations/postgres/0006_agents.sql")),
-    (8, "campaign_stats", include_str!("../../../../migrations/postgres/0008_campaign_stats.sql")),
-    (9, "cancel reason", include_str!("../../../../migrations/postgres/0009_cancel_reason.sql")),
-    (10, "controller states", include_str!("../../../../migrations/postgres/0010_controller_states.sql")),
+    (1, "initial", include_str!("../../../migrations/postgres/0001_initial.sql")),
+    (2, "tokens", include_str!("../../../migrations/postgres/0002_tokens.sql")),
+    (3, "suites", include_str!("../../../migrations/postgres/0003_suites.sql")),
+    (4, "vehicles", include_str!("../../../migrations/postgres/0004_vehicles.sql")),
+    (5, "rig", include_str!("../../../migrations/postgres/0005_rig.sql")),
+    (6, "agents", include_str!("../../../migrations/postgres/0006_agents.sql")),
+    (8, "campaign_stats", include_str!("../../../migrations/postgres/0008_campaign_stats.sql")),
+    (9, "cancel reason", include_str!("../../../migrations/postgres/0009_cancel_reason.sql")),
+    (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).
