@@ -10,8 +10,8 @@
 //! `hssv serve` process (with the server's threads beside it), or with `--agent` in an
 //! `hssv agent --rig` process of its own, as a lab deploys it.
 
+use client::Client;
 use serde_json::{Value, json};
-use server::client::Client;
 use server::clock::now_us;
 use server::store::RunStatus;
 use std::io::{BufRead, BufReader};

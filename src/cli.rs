@@ -1,8 +1,8 @@
 //! The `hssv serve`, `hssv submit` and `hssv runs` commands; `src/main.rs` parses the
 //! arguments and calls these. Each builds its own Tokio runtime.
 
+use client::{Client, Reply};
 use serde_json::{Value, json};
-use server::client::{Client, Reply};
 use server::config::Config;
 use server::store::RunStatus;
 use std::collections::{BTreeMap, BTreeSet};

@@ -87,7 +87,7 @@ pub fn run(cmd: ControllerCommand) -> Result<String, (String, u8)> {
     let call =
         |server: Option<String>, method: &str, path: String| -> Result<serde_json::Value, (String, u8)> {
             let url = crate::cli::server_url(server);
-            let client = server::client::Client::new(&url).map_err(err2)?;
+            let client = client::Client::new(&url).map_err(err2)?;
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()

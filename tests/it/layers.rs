@@ -12,6 +12,8 @@ use std::path::{Path, PathBuf};
 /// A new crate must be added here, and to ARCHITECTURE.md, with its place in the layers.
 const ALLOWED: &[(&str, &[&str])] = &[
     ("api", &[]),
+    // The HTTP client and the agent's side of the lease protocol: the API's types only.
+    ("client", &["api"]),
     ("chart", &[]),
     ("model", &[]),
     ("plan", &["model"]),
@@ -32,14 +34,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
         "server",
         &[
             "api", "chart", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress",
-            "identify", "design", "store",
+            "identify", "design", "store", "client",
         ],
     ),
     (
         "hssv",
         &[
             "api", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress", "identify",
-            "design", "server",
+            "design", "server", "client",
         ],
     ),
 ];

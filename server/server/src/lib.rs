@@ -8,7 +8,8 @@
 pub mod agents;
 pub mod api;
 pub mod auth;
-pub mod client;
+/// The HTTP client is its own crate (beside `api`); `crate::client::…` paths stay.
+pub use ::client;
 pub mod clock;
 pub mod compile;
 pub mod config;

@@ -1,11 +1,14 @@
 //! A small client of the server's API for `hssv submit`, `hssv runs` and the tests: plain
 //! HTTP/1.1 on hyper (one connection per request, no TLS) and the live WebSocket on
-//! tungstenite. Needs a Tokio runtime.
+//! tungstenite; [`agent`] is the agent's side of the lease protocol on it. Needs a Tokio
+//! runtime.
 
-use axum::body::Bytes;
+pub mod agent;
+
 use futures_util::{SinkExt, StreamExt};
 use http_body_util::{BodyExt, Full};
 use hyper::Request;
+use hyper::body::Bytes;
 use hyper_util::rt::TokioIo;
 use serde_json::Value;
 use tokio::net::TcpStream;
