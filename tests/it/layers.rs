@@ -1,7 +1,8 @@
 //! The workspace's structure, checked so that a change that breaks it fails CI: every
 //! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
-//! workspace lints, and has no module cycle; and the repository cites nothing a clone
-//! does not contain. A module cycle is a circle of files whose
+//! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL,
+//! Rhai and rig sockets each in one crate, no clock in `model`); ARCHITECTURE.md names only
+//! what exists; and the repository cites nothing a clone does not contain. A module cycle is a circle of files whose
 //! `crate::…` / `super::…` paths name one another; a parent's `mod` and `pub use` of its own
 //! children are declarations, not edges.
 
@@ -423,4 +424,325 @@ fn an_issue_number_is_recognised() {
     assert!(cites_an_issue(&["// fixed in #", "12"].concat(), rs));
     assert!(!cites_an_issue("    color: #222;", comment_markers(Path::new("a.css"))));
     assert!(!cites_an_issue(&format!("let {word} = 5; // the {word} of the day"), rs));
+}
+
+/// A thing only one crate may use: its dependency names and the code that would use it.
+struct Owned {
+    what: &'static str,
+    owner: &'static str,
+    deps: &'static [&'static str],
+    code: &'static [&'static str],
+}
+
+/// ARCHITECTURE.md's "the only crate with …" invariants.
+const OWNED: &[Owned] = &[
+    Owned { what: "SQL (sqlx)", owner: "store", deps: &["sqlx"], code: &["sqlx::"] },
+    Owned { what: "Rhai", owner: "scenario", deps: &["rhai"], code: &["rhai::"] },
+    Owned { what: "sockets to the rig (UdpSocket)", owner: "rig", deps: &[], code: &["UdpSocket"] },
+];
+
+/// What one crate may not use at all, but in the files named: ARCHITECTURE.md's "no …".
+struct Banned {
+    krate: &'static str,
+    what: &'static str,
+    deps: &'static [&'static str],
+    code: &'static [&'static str],
+    except: &'static [&'static str],
+}
+
+const BANNED: &[Banned] = &[Banned {
+    krate: "model",
+    what: "a clock",
+    deps: &["jiff", "chrono", "time"],
+    code: &["SystemTime", "Instant::now", "jiff::"],
+    // The report's stamp: the time and the host it was made on.
+    except: &["provenance.rs"],
+}];
+
+/// Every dependency name of a manifest (normal, dev and build).
+fn dependency_names(m: &toml::Table) -> Vec<String> {
+    ["dependencies", "dev-dependencies", "build-dependencies"]
+        .iter()
+        .filter_map(|t| m.get(*t).and_then(|t| t.as_table()))
+        .flat_map(|t| t.keys().cloned())
+        .collect()
+}
+
+/// Whether `code` names `pat` as a path or word of its own (not the tail of a longer name).
+fn mentions(code: &str, pat: &str) -> bool {
+    code.match_indices(pat)
+        .any(|(i, _)| !code[..i].chars().next_back().is_some_and(|c| c.is_ascii_alphanumeric() || c == '_'))
+}
+
+/// The library code of a crate (its `src/`), file by file: path relative to `src/` → code
+/// without comments.
+fn source_files(dir: &Path) -> Vec<(String, String)> {
+    let src = dir.join("src");
+    let mut out: Vec<(String, String)> = Vec::new();
+    fn walk(d: &Path, src: &Path, out: &mut Vec<(String, String)>) {
+        let Ok(entries) = std::fs::read_dir(d) else { return };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, src, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let text = std::fs::read_to_string(&p).unwrap_or_default();
+                let rel = p.strip_prefix(src).unwrap_or(&p).display().to_string();
+                out.push((rel, code_of(&text)));
+            }
+        }
+    }
+    walk(&src, &src, &mut out);
+    out.sort();
+    out
+}
+
+/// Where the crate-level invariants do not hold, one line each.
+fn invariant_problems(packages: &[(String, PathBuf)]) -> Vec<String> {
+    let mut problems = Vec::new();
+    for (name, dir) in packages {
+        let deps = dependency_names(&manifest(dir));
+        let files = source_files(dir);
+        for o in OWNED.iter().filter(|o| o.owner != name) {
+            for d in o.deps.iter().filter(|d| deps.iter().any(|x| x == *d)) {
+                problems.push(format!("`{name}` depends on {d}: {} belongs to `{}` alone", o.what, o.owner));
+            }
+            for (file, code) in &files {
+                for pat in o.code.iter().filter(|p| mentions(code, p)) {
+                    problems.push(format!(
+                        "{name}/src/{file} uses {pat}: {} belongs to `{}` alone",
+                        o.what, o.owner
+                    ));
+                }
+            }
+        }
+        for b in BANNED.iter().filter(|b| b.krate == name) {
+            for d in b.deps.iter().filter(|d| deps.iter().any(|x| x == *d)) {
+                problems.push(format!("`{name}` depends on {d}: `{name}` has no {}", b.what));
+            }
+            for (file, code) in files.iter().filter(|(f, _)| !b.except.contains(&f.as_str())) {
+                for pat in b.code.iter().filter(|p| mentions(code, p)) {
+                    problems.push(format!("{name}/src/{file} uses {pat}: `{name}` has no {}", b.what));
+                }
+            }
+        }
+    }
+    problems
+}
+
+#[test]
+fn each_crate_keeps_its_stated_invariants() {
+    let problems = invariant_problems(&packages());
+    assert!(problems.is_empty(), "ARCHITECTURE.md's invariants broken:\n{}", problems.join("\n"));
+}
+
+#[test]
+fn the_invariant_checker_sees_sql_rhai_sockets_and_a_clock_where_they_do_not_belong() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("invariants-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let krate = |name: &str, deps: &str, files: &[(&str, &str)]| {
+        let d = dir.join(name);
+        std::fs::create_dir_all(d.join("src")).unwrap();
+        std::fs::write(d.join("Cargo.toml"), format!("[package]\nname = \"{name}\"\n[dependencies]\n{deps}"))
+            .unwrap();
+        for (f, text) in files {
+            std::fs::write(d.join("src").join(f), text).unwrap();
+        }
+        (name.to_string(), d)
+    };
+    let clean = vec![
+        krate("store", "sqlx = \"0.9\"\n", &[("lib.rs", "use sqlx::AnyPool;\n")]),
+        krate("rig", "", &[("lib.rs", "use std::net::UdpSocket;\n")]),
+        krate(
+            "model",
+            "",
+            &[("lib.rs", "// no SystemTime here\n"), ("provenance.rs", "std::time::SystemTime::now();\n")],
+        ),
+        krate("server", "", &[("lib.rs", "// sqlx:: in a comment is no use\nuse mysqlx::X;\n")]),
+    ];
+    assert_eq!(invariant_problems(&clean), Vec::<String>::new());
+
+    let broken = vec![
+        krate("server", "sqlx = \"0.9\"\n", &[("lib.rs", "use sqlx::AnyPool;\n")]),
+        krate("campaign", "rhai = \"1\"\n", &[("lib.rs", "let s = std::net::UdpSocket::bind(a);\n")]),
+        krate("model", "jiff = \"0.2\"\n", &[("lib.rs", "let t = std::time::Instant::now();\n")]),
+    ];
+    let problems = invariant_problems(&broken);
+    let has = |s: &str| problems.iter().any(|p| p.contains(s));
+    assert!(has("`server` depends on sqlx"), "{problems:#?}");
+    assert!(has("server/src/lib.rs uses sqlx::"), "{problems:#?}");
+    assert!(has("`campaign` depends on rhai"), "{problems:#?}");
+    assert!(has("campaign/src/lib.rs uses UdpSocket"), "{problems:#?}");
+    assert!(has("`model` depends on jiff"), "{problems:#?}");
+    assert!(has("model/src/lib.rs uses Instant::now"), "{problems:#?}");
+    assert_eq!(problems.len(), 6, "{problems:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The design decisions ARCHITECTURE.md lists (the numbered items under its heading).
+fn listed_decisions(doc: &str) -> BTreeSet<u32> {
+    let mut listed = BTreeSet::new();
+    let mut inside = false;
+    for line in doc.lines() {
+        if line.starts_with("## ") {
+            inside = line.trim() == "## Design decisions";
+        } else if inside && let Some((n, _)) = line.split_once(". **") {
+            listed.extend(n.trim().parse::<u32>().ok());
+        }
+    }
+    listed
+}
+
+/// The numbers of every "design decision N" in `text` (any case).
+fn cited_decisions(text: &str) -> Vec<u32> {
+    let lower = text.to_lowercase();
+    lower
+        .match_indices("design decision ")
+        .filter_map(|(i, m)| {
+            let rest = &lower[i + m.len()..];
+            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+            digits.parse().ok()
+        })
+        .collect()
+}
+
+/// Whether a backticked word of ARCHITECTURE.md is a path in the repository (rather than an
+/// URL path, a placeholder, a command, a MIME type or a Rust path).
+fn is_repository_path(w: &str) -> bool {
+    const EXTENSIONS: &[&str] =
+        &[".rs", ".md", ".toml", ".sql", ".js", ".mjs", ".json", ".rhai", ".css", ".html"];
+    let looks_like_path = w.contains('/') || EXTENSIONS.iter().any(|e| w.ends_with(e));
+    let placeholder = |seg: &str| {
+        seg.len() > 1 && seg.chars().all(|c| c.is_ascii_uppercase() || c == '_')
+            || !seg.is_empty() && seg.chars().all(|c| c.is_ascii_digit())
+    };
+    looks_like_path
+        && !w.starts_with(['/', '.'])
+        && !w.contains([' ', '*', '{', '$', '?', '='])
+        && !w.contains("::")
+        && !w.starts_with("application/")
+        && !w.starts_with("text/")
+        && !w.split(['/', '.']).any(placeholder)
+}
+
+/// A backticked `Type::function` as (type, function), e.g. `SimConfig::for_vehicle`.
+fn type_function(w: &str) -> Option<(&str, &str)> {
+    let (t, f) = w.split_once("::")?;
+    let ident = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    (t.starts_with(|c: char| c.is_ascii_uppercase())
+        && f.starts_with(|c: char| c.is_ascii_lowercase())
+        && ident(t)
+        && ident(f))
+    .then_some((t, f))
+}
+
+/// What ARCHITECTURE.md (`doc`, of the repository at `root`) names that does not exist:
+/// a backticked path that resolves nowhere, a `Type::function` that no crate defines, a
+/// `-p NAME` that is no package, a design decision it cites but does not list. In a crate's section (`### \`runner/sim\``) a
+/// relative path is that crate's (its folder or its `src/`), elsewhere the repository's,
+/// a crate's `src/`, or one of the folders the map describes.
+fn architecture_problems(root: &Path, doc: &str, packages: &[(String, PathBuf)]) -> Vec<String> {
+    let mut problems = Vec::new();
+    let listed = listed_decisions(doc);
+    let code: String = packages.iter().flat_map(|(_, d)| source_files(d)).map(|(_, c)| c + "\n").collect();
+    let defines = |t: &str, f: &str| {
+        ["struct ", "enum ", "trait ", "type "].iter().any(|k| mentions(&code, &format!("{k}{t}")))
+            && mentions(&code, &format!("fn {f}"))
+    };
+    let mut section: Option<PathBuf> = None;
+    for (i, line) in doc.lines().enumerate() {
+        let at = i + 1;
+        if let Some(h) = line.strip_prefix('#') {
+            let first = h.split('`').nth(1).filter(|_| h.starts_with("## `"));
+            section = first.map(|c| root.join(c)).filter(|d| d.join("Cargo.toml").is_file());
+            if line.starts_with("### `") && section.is_none() && !line.contains("root package") {
+                problems.push(format!("line {at}: the section {line:?} names no crate folder"));
+            }
+        }
+        for n in cited_decisions(line) {
+            if !listed.contains(&n) {
+                problems.push(format!("line {at}: cites design decision {n}, which is not listed"));
+            }
+        }
+        for (j, _) in line.match_indices("-p ") {
+            let name: String = line[j + 3..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == '-')
+                .collect();
+            if !name.is_empty() && !packages.iter().any(|(p, _)| *p == name) {
+                problems.push(format!("line {at}: `-p {name}`: no package has that name"));
+            }
+        }
+        for (t, f) in line.split('`').skip(1).step_by(2).filter_map(type_function) {
+            if !defines(t, f) {
+                problems.push(format!("line {at}: `{t}::{f}`: no crate defines {t} with a fn {f}"));
+            }
+        }
+        for w in line.split('`').skip(1).step_by(2).filter(|w| is_repository_path(w)) {
+            let w = w.trim_end_matches('/');
+            let bases: Vec<PathBuf> = match &section {
+                Some(c) => vec![c.clone(), c.join("src"), root.to_path_buf()],
+                None => std::iter::once(root.to_path_buf())
+                    .chain(packages.iter().map(|(_, d)| d.join("src")))
+                    .chain(["web-ui", "docs", "migrations", "tests/dashboard"].iter().map(|f| root.join(f)))
+                    .collect(),
+            };
+            if !bases.iter().any(|b| b.join(w).exists()) {
+                let place = section.as_ref().map_or("the repository".to_string(), |c| {
+                    c.strip_prefix(root).unwrap_or(c).display().to_string()
+                });
+                problems.push(format!("line {at}: `{w}` is not in {place}"));
+            }
+        }
+    }
+    problems
+}
+
+#[test]
+fn architecture_md_names_only_what_exists() {
+    let doc = std::fs::read_to_string(root().join("ARCHITECTURE.md")).expect("ARCHITECTURE.md is readable");
+    let mut problems = architecture_problems(&root(), &doc, &packages());
+    // The code cites the same decisions by number.
+    let listed = listed_decisions(&doc);
+    for p in repository_files().iter().filter(|p| p.extension().is_some_and(|e| e == "rs" || e == "md")) {
+        let Ok(text) = std::fs::read_to_string(p) else { continue };
+        for n in cited_decisions(&text).into_iter().filter(|n| !listed.contains(n)) {
+            let rel = p.strip_prefix(root()).unwrap_or(p).display();
+            problems.push(format!("{rel}: cites design decision {n}, which ARCHITECTURE.md does not list"));
+        }
+    }
+    assert!(problems.is_empty(), "ARCHITECTURE.md is not true:\n{}", problems.join("\n"));
+}
+
+#[test]
+fn the_architecture_checker_sees_a_moved_file_an_unknown_package_and_an_unlisted_decision() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("architecture-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("runner/sim/src/plant")).unwrap();
+    std::fs::write(dir.join("runner/sim/Cargo.toml"), "[package]\nname = \"sim\"\n").unwrap();
+    std::fs::write(
+        dir.join("runner/sim/src/engine.rs"),
+        "pub struct Engine;\nimpl Engine { pub fn fly() {} }\n",
+    )
+    .unwrap();
+    std::fs::create_dir_all(dir.join("src")).unwrap();
+    std::fs::write(dir.join("src/cli.rs"), "").unwrap();
+    let packages = vec![("sim".to_string(), dir.join("runner/sim"))];
+    let good = "## Design decisions\n1. **One.** text\n2. **Two.** text\n\n## Code map\n\
+                ### `runner/sim` — the loop\n`engine.rs` and `plant/`, `src/cli.rs`; `runs/ID/NAME.mcap` and\n\
+                `/api/v1/live`, `application/json`, `a::b/c`. Design decision 2. `cargo test -p sim`.\n\
+                `Engine::fly` flies.\n";
+    assert_eq!(architecture_problems(&dir, good, &packages), Vec::<String>::new());
+    let bad = good
+        .replace("`engine.rs`", "`cli.rs`")
+        .replace("Design decision 2", "design decision 7")
+        .replace("-p sim", "-p simulator")
+        .replace("Engine::fly", "Engine::sim_defaults");
+    let problems = architecture_problems(&dir, &bad, &packages);
+    assert_eq!(problems.len(), 4, "{problems:#?}");
+    assert!(problems.iter().any(|p| p.contains("`Engine::sim_defaults`")), "{problems:#?}");
+    assert!(problems[0].contains("`cli.rs` is not in runner/sim"), "{problems:#?}");
+    assert!(problems.iter().any(|p| p.contains("design decision 7")), "{problems:#?}");
+    assert!(problems.iter().any(|p| p.contains("-p simulator")), "{problems:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
