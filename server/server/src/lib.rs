@@ -8,7 +8,8 @@
 pub mod agents;
 pub mod api;
 pub mod auth;
-pub mod client;
+/// The HTTP client is its own crate (beside `api`); `crate::client::…` paths stay.
+pub use ::client;
 pub mod clock;
 pub mod compile;
 pub mod config;
@@ -24,7 +25,8 @@ pub mod promotion;
 pub mod queue;
 pub mod recovery;
 pub mod schedule;
-pub mod store;
+/// The store is its own crate (the only one with SQL); `crate::store::…` paths stay.
+pub use ::store;
 pub mod submission;
 pub mod suite;
 pub mod views;
