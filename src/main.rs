@@ -13,6 +13,11 @@ mod run_cmd;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+// Counts what each scenario compilation holds, so a script meets its memory ceiling
+// (`[limits] compile_memory_mb`) instead of taking the process down.
+#[global_allocator]
+static ALLOCATOR: scenario::memory::Budgeted = scenario::memory::Budgeted;
+
 #[derive(Parser)]
 #[command(name = "hssv", version, about = "Hybrid simulation of a supercavitating vehicle's pitch control")]
 struct Cli {

@@ -560,8 +560,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
             let mut lists = Vec::new();
             for (name, vs) in &m {
                 let what = format!("the values of '{name}'");
-                let values =
-                    array(vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<Vec<_>, _>>()?;
+                let values = array(vs, &what, p.max_points())?
+                    .iter()
+                    .map(|v| to_json(v, &what))
+                    .collect::<Result<Vec<_>, _>>()?;
                 lists.push((name.to_string(), values));
             }
             p.sweep_zip(lists, at)
@@ -606,7 +608,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
         with(&s, &ctx, |p, at| {
             let name = string(&n, "the swept name")?;
             let what = format!("the values of {name}");
-            let values = array(&vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<_, _>>()?;
+            let values = array(&vs, &what, p.max_points())?
+                .iter()
+                .map(|v| to_json(v, &what))
+                .collect::<Result<_, _>>()?;
             p.sweep(name, values, at)
         })
     });
@@ -619,7 +624,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
             }
             for (name, vs) in &m {
                 let what = format!("the values of {name}");
-                let values = array(vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<_, _>>()?;
+                let values = array(vs, &what, p.max_points())?
+                    .iter()
+                    .map(|v| to_json(v, &what))
+                    .collect::<Result<_, _>>()?;
                 p.sweep(name.to_string(), values, at.clone())?;
             }
             Ok(())

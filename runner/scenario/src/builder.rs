@@ -84,6 +84,11 @@ impl PlanBuilder {
         Self { bindings, ..Self::new(name, caps) }
     }
 
+    /// The most points a sweep may have: the longest list a range may expand to.
+    pub(crate) fn max_points(&self) -> usize {
+        self.caps.max_sweep_points
+    }
+
     /// The scenario clock, s.
     pub(crate) fn now(&self) -> f64 {
         self.clock_s
@@ -156,6 +161,12 @@ impl PlanBuilder {
     pub(crate) fn param(&mut self, name: String, default: Value, at: Loc) -> Result<Value, String> {
         let ident = name.chars().next().is_some_and(|c| c.is_ascii_lowercase() || c == '_')
             && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+        if name.len() > MAX_NAME_LEN {
+            return Err(format!(
+                "a parameter's name has at most {MAX_NAME_LEN} characters, got {}",
+                name.len()
+            ));
+        }
         if !ident || !is_param_name(&name) {
             return Err(format!(
                 "a parameter's name is a plain lower-case name like \"gust_hz\" (not {}), got '{name}'",
@@ -346,6 +357,12 @@ impl PlanBuilder {
 
     pub(crate) fn segment(&mut self, label: String, at: Loc) -> Result<(), String> {
         let label = non_empty(label, "the segment label")?;
+        if label.chars().count() > MAX_NAME_LEN {
+            return Err(format!(
+                "a segment label has at most {MAX_NAME_LEN} characters, got {}",
+                label.chars().count()
+            ));
+        }
         if let Some((_, first)) = self.segment_at.iter().find(|(l, _)| *l == label) {
             return Err(format!("segment '{label}' was already started at {first}"));
         }
@@ -835,6 +852,9 @@ impl PlanBuilder {
         }
     }
 }
+
+/// Longest segment label or parameter name: names to read in a table, not data.
+const MAX_NAME_LEN: usize = 100;
 
 /// Above this a pitch or tolerance in radians (about 9.7°) is unusual for a tunnel-scale test.
 const LOOKS_LIKE_DEGREES_RAD: f64 = 0.17;

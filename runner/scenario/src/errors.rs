@@ -76,6 +76,10 @@ fn message(err: &EvalAltResult, limits: &ScriptLimits) -> String {
             "the script did too much work (more than {} operations); is there an endless loop?",
             limits.max_operations
         ),
+        E::ErrorTerminated(token, _) if token.to_string() == crate::sandbox::MEMORY_LIMIT => format!(
+            "the script holds more than {} MB of memory (the compile's ceiling); is it building an endless list?",
+            limits.max_memory_bytes / (1024 * 1024)
+        ),
         E::ErrorTerminated(..) => format!(
             "the script ran longer than {} ms; is there an endless loop?",
             limits.max_time.as_millis()

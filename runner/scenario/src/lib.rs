@@ -6,6 +6,7 @@
 mod api;
 mod builder;
 mod errors;
+pub mod memory;
 mod montecarlo;
 mod sandbox;
 mod suggest;
@@ -14,11 +15,18 @@ mod values;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_memory;
+#[cfg(test)]
 mod tests_params;
 #[cfg(test)]
 mod tests_warnings;
 #[cfg(test)]
 use tests as tests_support;
+
+// The tests measure and enforce the compile's memory ceiling, as the `hssv` binary does.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATOR: memory::Budgeted = memory::Budgeted;
 
 pub use api::FUNCTIONS;
 pub use montecarlo::{Dist, monte_carlo_points};
@@ -60,9 +68,17 @@ pub fn compile_str(source: &str, name: &str, options: &ScenarioOptions) -> Resul
     std::thread::Builder::new()
         .name("scenario".into())
         .stack_size(SCRIPT_STACK_BYTES)
-        .spawn(move || compile_here(&source, &name, &options))
+        .spawn(move || {
+            let counted = memory::track();
+            let result = compile_here(&source, &name, &options);
+            (result, counted.then(memory::peak))
+        })
         .map_err(|e| config_err(format!("cannot start the scenario compiler: {e}")))?
         .join()
+        .map(|(result, peak)| {
+            memory::set_last_peak(peak);
+            result
+        })
         .unwrap_or_else(|_| Err(config_err("the scenario compiler failed unexpectedly (this is a bug)")))
 }
 

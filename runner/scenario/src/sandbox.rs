@@ -32,6 +32,9 @@ pub struct ScriptLimits {
     pub max_sweep_points: usize,
     /// Distinct sets of parameter values in a sweep: the script is evaluated once for each.
     pub max_variants: usize,
+    /// Bytes the compiling thread may hold at once (enforced where [`crate::memory::Budgeted`]
+    /// is the global allocator; `[limits] compile_memory_mb` on the server).
+    pub max_memory_bytes: usize,
 }
 
 impl Default for ScriptLimits {
@@ -50,9 +53,13 @@ impl Default for ScriptLimits {
             max_events: 10_000,
             max_sweep_points: 10_000,
             max_variants: 1_000,
+            max_memory_bytes: 256 * 1024 * 1024,
         }
     }
 }
+
+/// The progress hook's token when the compilation holds more than its memory ceiling.
+pub(crate) const MEMORY_LIMIT: &str = "memory limit";
 
 /// A sandboxed engine: standard library only (which has no I/O), print and debug
 /// captured into `log`, `eval` disabled, imports from `lib_dir` only.
@@ -74,8 +81,11 @@ pub(crate) fn engine(
     e.set_max_modules(limits.max_modules);
     e.set_max_variables(limits.max_variables);
     let start = Instant::now();
-    let max_time = limits.max_time;
+    let (max_time, max_memory) = (limits.max_time, limits.max_memory_bytes);
     e.on_progress(move |ops| {
+        if crate::memory::live() > max_memory {
+            return Some(Dynamic::from(MEMORY_LIMIT));
+        }
         (ops % 256 == 0 && start.elapsed() > max_time).then(|| Dynamic::from("wall-clock limit"))
     });
     let out = log.clone();

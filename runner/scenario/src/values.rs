@@ -47,13 +47,25 @@ pub(crate) fn string(d: &Dynamic, what: &str) -> Result<String, String> {
     }
 }
 
-/// An array argument (a range like `0..10` counts as one); `what` names it.
-pub(crate) fn array(d: &Dynamic, what: &str) -> Result<Array, String> {
+/// An array argument (a range like `0..10` counts as one, if it has at most `max_range`
+/// values: its length is checked before it is expanded); `what` names it.
+pub(crate) fn array(d: &Dynamic, what: &str, max_range: usize) -> Result<Array, String> {
+    let range = |shown: String, start: INT, len: i128| -> Result<Array, String> {
+        let len = usize::try_from(len.max(0)).unwrap_or(usize::MAX);
+        if len > max_range {
+            return Err(format!(
+                "{what}: the range {shown} has {len} values, more than the limit of {max_range} points"
+            ));
+        }
+        Ok((0..len).map(|i| Dynamic::from_int(start + i as INT)).collect())
+    };
     if let Some(r) = d.read_lock::<std::ops::Range<INT>>() {
-        return Ok(r.clone().map(Dynamic::from).collect());
+        let (start, end) = (r.start, r.end);
+        return range(format!("{start}..{end}"), start, i128::from(end) - i128::from(start));
     }
     if let Some(r) = d.read_lock::<std::ops::RangeInclusive<INT>>() {
-        return Ok(r.clone().map(Dynamic::from).collect());
+        let (start, end) = (*r.start(), *r.end());
+        return range(format!("{start}..={end}"), start, i128::from(end) - i128::from(start) + 1);
     }
     d.clone()
         .into_array()
@@ -85,7 +97,7 @@ pub(crate) fn to_json(d: &Dynamic, what: &str) -> Result<Value, String> {
         return Ok(Value::String(d.to_string()));
     }
     if d.is_array() {
-        let a = array(d, what)?;
+        let a = array(d, what, 0)?;
         return a.iter().map(|x| to_json(x, what)).collect::<Result<Vec<_>, _>>().map(Value::Array);
     }
     if d.is_map() {

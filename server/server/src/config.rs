@@ -140,6 +140,8 @@ pub struct Limits {
     pub overrides: usize,
     /// Most axes of one plan's sweep.
     pub sweep_axes: usize,
+    /// Most memory one script's compilation may hold, MiB (a located 422 past it).
+    pub compile_memory_mb: usize,
     /// Requests per second one token may make on average (429 `rate_limited`, `Retry-After`).
     pub rate_per_s: f64,
     /// Requests one token may make in a burst above the average.
@@ -160,6 +162,7 @@ impl Default for Limits {
             segments: 1000,
             overrides: 200,
             sweep_axes: 8,
+            compile_memory_mb: 256,
             rate_per_s: 50.0,
             rate_burst: 200.0,
         }
@@ -220,6 +223,7 @@ impl Limits {
             ("segments", self.segments),
             ("overrides", self.overrides),
             ("sweep_axes", self.sweep_axes),
+            ("compile_memory_mb", self.compile_memory_mb),
         ];
         for (name, v) in positive {
             if v == 0 {

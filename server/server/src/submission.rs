@@ -47,9 +47,9 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
         ));
     }
     compile::check_name(&name)?;
-    let lib = app.config.scenario_lib.clone();
+    let (lib, memory_mb) = (app.config.scenario_lib.clone(), limits.compile_memory_mb);
     let mut checked = tokio::task::spawn_blocking(move || {
-        let mut c = compile::compile(&source, &name, lib.as_deref())?;
+        let mut c = compile::compile(&source, &name, lib.as_deref(), memory_mb)?;
         compile::adjust(&mut c.plan, &adjust)?;
         c.controller = c.plan.config.controller.clone();
         Ok::<_, ApiError>(c)
