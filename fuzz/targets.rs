@@ -110,12 +110,14 @@ pub fn mcap_reader(data: &[u8]) {
 }
 
 /// The scenario compiler in its sandbox (no library); the operation budget is smaller than
-/// the default so a looping input ends in milliseconds, through the same limit check.
+/// the default so a looping input ends in milliseconds, through the same limit check, and
+/// the memory ceiling 64 MB (`scripts/fuzz` stops the target past 512 MB resident).
 pub fn scenario(data: &[u8]) {
     if let Some(t) = text(data) {
         let limits = scenario::ScriptLimits {
             max_operations: 20_000,
             max_time: std::time::Duration::from_millis(200),
+            max_memory_bytes: 64 * 1024 * 1024,
             ..scenario::ScriptLimits::default()
         };
         let options = scenario::ScenarioOptions { limits, ..scenario::ScenarioOptions::default() };

@@ -23,6 +23,7 @@ mod run_cli;
 mod scenario_library;
 mod scenario_params;
 mod scenario_results;
+mod script_memory;
 mod server_api;
 mod server_auth;
 mod server_cli;

@@ -61,8 +61,10 @@ fn script_error(e: &model::Error) -> ScriptError {
 /// Compiles `source` as scenario `name` within `memory_mb` MiB (blocking: run it off the
 /// async workers).
 pub fn compile(source: &str, name: &str, lib: Option<&Path>, memory_mb: usize) -> ApiResult<Checked> {
-    let limits =
-        scenario::ScriptLimits { max_memory_bytes: memory_mb.saturating_mul(1024 * 1024), ..Default::default() };
+    let limits = scenario::ScriptLimits {
+        max_memory_bytes: memory_mb.saturating_mul(1024 * 1024),
+        ..Default::default()
+    };
     let options = scenario::ScenarioOptions { lib_dir: lib.map(Path::to_path_buf), limits };
     match scenario::compile_str(source, name, &options) {
         Ok(c) => {
