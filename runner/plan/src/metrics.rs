@@ -10,6 +10,19 @@ pub struct MetricInfo {
     pub description: &'static str,
 }
 
+impl MetricInfo {
+    /// The values the metric can take (docs/model.md §12): magnitudes, times, counts and
+    /// percentages are never negative, a fit is at most 100 %, a fraction within 0 to 1.
+    pub fn range(&self) -> (f64, f64) {
+        match self.unit {
+            "%" if self.name.starts_with("fit_") => (f64::NEG_INFINITY, 100.0),
+            "1" => (0.0, 1.0),
+            "%" | "deg" | "s" | "count" | "deg/s" | "us" | "ms" => (0.0, f64::INFINITY),
+            _ => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+}
+
 const fn m(name: &'static str, unit: &'static str, per_step: bool, description: &'static str) -> MetricInfo {
     MetricInfo { name, unit, per_step, description }
 }

@@ -222,6 +222,40 @@ impl PlanBuilder {
         }
     }
 
+    /// Warns when an angle given in radians is more than a third of the rig's limit for it
+    /// (`limit_deg`) and not `deg(x)` of a round x: 0.1 meant as 0.1° is 5.7°.
+    fn check_angle(&mut self, what: &str, rad: f64, limit_deg: f64, at: &Loc) {
+        if rad.abs() > (limit_deg / 3.0).to_radians() && !is_deg_of_round(rad) {
+            self.warn(
+                at,
+                format!(
+                    "{what} {rad} rad is {:.2}°, more than a third of the rig's ±{limit_deg}° limit: angles are \
+                     radians; if you meant {rad}°, write deg({rad})",
+                    rad.to_degrees()
+                ),
+            );
+        }
+    }
+
+    /// Warns when a signal's bound lies beyond what the rig lets the signal reach (so the
+    /// check can never fail) and reads like degrees or deg/s given as radians.
+    fn check_signal_bound(&mut self, signal: Signal, bound: f64, at: &Loc) {
+        let (limit, unit) = signal_limit(signal);
+        if bound.abs() > limit && !is_deg_of_round(bound) {
+            let (shown, per) = if signal == Signal::Q { ("deg/s", "/s") } else { ("°", "") };
+            self.warn(
+                at,
+                format!(
+                    "the bound {bound} {unit} on {} is {:.1}{shown}, beyond the rig's ±{:.0}{shown} for it: the check \
+                     can never fail; signal bounds are radians{per}, so if you meant {bound}{shown}, write deg({bound})",
+                    signal.name(),
+                    bound.to_degrees(),
+                    limit.to_degrees()
+                ),
+            );
+        }
+    }
+
     fn warn(&mut self, at: &Loc, message: String) {
         if !self.plan.warnings.iter().any(|w| w.message == message) {
             self.plan.warnings.push(plan::Violation { at: Some(at.clone()), message });
@@ -230,7 +264,7 @@ impl PlanBuilder {
 
     pub(crate) fn pitch_to(&mut self, rad: f64, at: Loc) -> Result<(), String> {
         self.closed_loop_only()?;
-        self.check_radians("the pitch reference", rad, &at);
+        self.check_angle("the pitch reference", rad, plan::PlanLimits::default().theta_ref_max_deg, &at);
         self.theta_ref = rad;
         self.push(Action::PitchRef { theta_ref_rad: rad }, at)
     }
@@ -239,7 +273,7 @@ impl PlanBuilder {
     pub(crate) fn ramp_to(&mut self, rad: f64, s: f64, at: Loc) -> Result<(), String> {
         self.closed_loop_only()?;
         positive(s, "the ramp duration (s)")?;
-        self.check_radians("the ramp's end", rad, &at);
+        self.check_angle("the ramp's end", rad, plan::PlanLimits::default().theta_ref_max_deg, &at);
         let from = self.theta_ref;
         self.push(Action::PitchRamp { from_rad: from, to_rad: rad, duration_s: s }, at)?;
         self.theta_ref = rad;
@@ -250,6 +284,8 @@ impl PlanBuilder {
         positive(freq_hz, "the gust frequency (Hz)")?;
         if let Some(a) = amplitude {
             non_negative(a, "the gust amplitude (rad)")?;
+            let limit = plan::PlanLimits::default().gust_amplitude_max_deg;
+            self.check_angle("the gust amplitude", a, limit, &at);
         }
         self.gust_on = true;
         self.push(Action::GustOn { freq_hz, amplitude_rad: amplitude }, at)
@@ -265,6 +301,7 @@ impl PlanBuilder {
 
     pub(crate) fn fin_offset(&mut self, rad: f64, at: Loc) -> Result<(), String> {
         finite(rad, "the fin deflection (rad)")?;
+        self.check_angle("the fin deflection", rad, SURFACE_LIMIT_DEG, &at);
         self.push(Action::FinOffset { offset_rad: rad }, at)
     }
 
@@ -305,6 +342,7 @@ impl PlanBuilder {
         match surface {
             SurfaceName::Cav => {
                 finite(rad, "the cavitator deflection (rad)")?;
+                self.check_angle("the cavitator deflection", rad, SURFACE_LIMIT_DEG, &at);
                 self.push(Action::CavTo { rad }, at)
             }
             SurfaceName::Fin => self.fin_offset(rad, at),
@@ -322,6 +360,7 @@ impl PlanBuilder {
     ) -> Result<(), String> {
         self.open_loop_only()?;
         non_negative(amplitude_rad, "the amplitude (rad)")?;
+        self.check_angle("the sine's amplitude", amplitude_rad, SURFACE_LIMIT_DEG, &at);
         positive(freq_hz, "the frequency (Hz)")?;
         positive(cycles, "the number of cycles")?;
         if cycles.fract() != 0.0 {
@@ -420,6 +459,12 @@ impl PlanBuilder {
                 per_step.join(", ")
             ));
         }
+        if let Some(bound) = bound_of(&comparison) {
+            check_metric_bound(info, &comparison, bound)?;
+            if let Some(message) = fraction_for_percent(info, bound) {
+                self.warn(&at, message);
+            }
+        }
         if info.unit.starts_with("deg") && bounds.iter().any(|b| is_deg_of_round(*b)) {
             self.warn(
                 &at,
@@ -463,6 +508,18 @@ impl PlanBuilder {
                 "the settling band's pct must be > 0 and < 100 (percent of the step), got {p}"
             ));
         }
+        if let Some(p) = pct
+            && p < 1.0
+        {
+            self.warn(
+                &at,
+                format!(
+                    "the settling band's pct is in percent: {p} is {p} % of the step; if you meant {} %, write pct: {}",
+                    p * 100.0,
+                    p * 100.0
+                ),
+            );
+        }
         if let Some(a) = abs_rad {
             positive(a, "the settling band's abs (rad)")?;
             self.check_radians("the settling band's abs", a, &at);
@@ -476,12 +533,21 @@ impl PlanBuilder {
     /// A check of the whole campaign (a sweep or Monte Carlo), judged on its statistics.
     pub(crate) fn expect_campaign(&mut self, judge: plan::CampaignJudge, at: Loc) -> Result<(), String> {
         match &judge {
-            plan::CampaignJudge::Metric { metric, .. } => {
-                if metric_info(metric).is_none() {
+            plan::CampaignJudge::Metric { metric, stat, comparison } => {
+                let Some(info) = metric_info(metric) else {
                     let names: Vec<&str> = plan::METRIC_NAMES.iter().map(|m| m.name).collect();
                     let hint = crate::suggest::did_you_mean(metric, &names)
                         .map_or(String::new(), |s| format!("did you mean '{s}'? "));
                     return Err(format!("unknown metric '{metric}' ({hint}known: {})", metric_name_list()));
+                };
+                // A statistic of the runs' values lies in the metric's range (a spread is >= 0 anyway).
+                if let Some(bound) = bound_of(comparison)
+                    && *stat != plan::CampaignStat::Std
+                {
+                    check_metric_bound(info, comparison, bound)?;
+                    if let Some(message) = fraction_for_percent(info, bound) {
+                        self.warn(&at, message);
+                    }
                 }
             }
             plan::CampaignJudge::PassFraction { fraction, confidence } => {
@@ -540,6 +606,9 @@ impl PlanBuilder {
                 }
             }
             Window::Run => {}
+        }
+        if matches!(op, BoundOp::Lt | BoundOp::Le | BoundOp::AbsLt | BoundOp::AbsLe) {
+            self.check_signal_bound(signal, value, &at);
         }
         self.plan.assertions.push(Assertion {
             signal,
@@ -732,6 +801,26 @@ impl PlanBuilder {
         tl.duration_s = self.clock_s;
         tl.derive();
         let mut problems: Vec<Failure> = Vec::new();
+        for e in &tl.events {
+            let call = match e.action {
+                Action::PitchRef { .. } => "pitch_to",
+                Action::GustOn { .. } => "gust_on",
+                Action::FinOffset { .. } => "fin_offset",
+                Action::CavTo { .. } => "cav_to",
+                // A segment with no time has its own message; gust_off at the end is tidy.
+                _ => continue,
+            };
+            if e.t_s >= tl.duration_s - plan::TIME_EPS_S {
+                problems.push((
+                    e.at.clone(),
+                    format!(
+                        "{call} at {:.3} s comes after the last hold: the run ends there, so it would never act; \
+                         hold after it (like hold(2.0)) or remove it",
+                        e.t_s
+                    ),
+                ));
+            }
+        }
         for seg in &tl.segments {
             if seg.end_s - seg.start_s <= plan::TIME_EPS_S {
                 let at = self.segment_at.iter().find(|(l, _)| *l == seg.label).map(|(_, a)| a.clone());
@@ -853,8 +942,80 @@ impl PlanBuilder {
     }
 }
 
+/// Refuses a bound no value of the metric can meet (or that every value meets): one outside
+/// the metric's range, or at its edge with a strict comparison.
+fn check_metric_bound(info: &plan::MetricInfo, c: &Comparison, bound: f64) -> Result<(), String> {
+    let (lo, hi) = info.range();
+    let unit = format!(" {}", info.unit);
+    let never = match c {
+        Comparison::Lt { .. } => bound <= lo,
+        Comparison::Le { .. } | Comparison::Near { .. } => bound < lo,
+        Comparison::Gt { .. } => bound >= hi,
+        Comparison::Ge { .. } => bound > hi,
+        Comparison::Report => false,
+    };
+    let always = match c {
+        Comparison::Lt { .. } | Comparison::Le { .. } => bound > hi,
+        Comparison::Gt { .. } | Comparison::Ge { .. } => bound < lo,
+        Comparison::Near { .. } => bound > hi,
+        Comparison::Report => false,
+    };
+    if !(never || always) {
+        return Ok(());
+    }
+    let range = match (lo.is_finite(), hi.is_finite()) {
+        (true, false) => format!("at least {lo}{unit}"),
+        (false, true) => format!("at most {hi}{unit}"),
+        _ => format!("between {lo}{unit} and {hi}{unit}"),
+    };
+    let (name, verdict) = (info.name, if never { "can never pass" } else { "always passes" });
+    Err(format!("{name} {c}{unit} {verdict}: {name} is {range}; the bound {bound} is outside what it can be"))
+}
+
+/// The number a comparison compares with (a near bound's expected value).
+fn bound_of(c: &Comparison) -> Option<f64> {
+    match *c {
+        Comparison::Lt { bound }
+        | Comparison::Le { bound }
+        | Comparison::Gt { bound }
+        | Comparison::Ge { bound } => Some(bound),
+        Comparison::Near { value, .. } => Some(value),
+        Comparison::Report => None,
+    }
+}
+
+/// A warning when a percentage bound reads like a fraction (0.2 for 20 %).
+fn fraction_for_percent(info: &plan::MetricInfo, bound: f64) -> Option<String> {
+    (info.unit == "%" && bound > 0.0 && bound < 1.0).then(|| {
+        format!(
+            "{} is in percent: a bound of {bound} is {bound} %, not {} %; if you meant {} %, write {}",
+            info.name,
+            bound * 100.0,
+            bound * 100.0,
+            bound * 100.0
+        )
+    })
+}
+
 /// Longest segment label or parameter name: names to read in a table, not data.
 const MAX_NAME_LEN: usize = 100;
+
+/// The tunnel-scale vehicles' surface deflection limit, degrees.
+const SURFACE_LIMIT_DEG: f64 = 10.0;
+
+/// How far the rig lets a signal go, in its unit (rad or rad/s), and that unit: the pitch
+/// limit for θ (twice for the error), the surface limit for deflections, and for q the
+/// fastest pitch motion the limits allow: the largest gust frequency at the pitch limit.
+fn signal_limit(signal: Signal) -> (f64, &'static str) {
+    let l = plan::PlanLimits::default();
+    let theta = l.theta_ref_max_deg.to_radians();
+    match signal {
+        Signal::Theta => (theta, "rad"),
+        Signal::ThetaErr => (2.0 * theta, "rad"),
+        Signal::Q => (2.0 * std::f64::consts::PI * l.gust_freq_max_hz * theta, "rad/s"),
+        Signal::Cav | Signal::CavCmd | Signal::Fin => (SURFACE_LIMIT_DEG.to_radians(), "rad"),
+    }
+}
 
 /// Above this a pitch or tolerance in radians (about 9.7°) is unusual for a tunnel-scale test.
 const LOOKS_LIKE_DEGREES_RAD: f64 = 0.17;

@@ -12,7 +12,9 @@ fn a_radian_value_that_reads_like_degrees_is_warned_and_deg_is_not() {
     assert!(w.len() == 1 && w[0].contains("11.46°") && w[0].contains("deg(0.2)"), "{w:?}");
     assert!(w[0].starts_with("line 1, column 1"), "{w:?}");
     assert!(warnings("pitch_to(deg(10.0)); hold(1.0); pitch_to(deg(12.5)); hold(1.0);").is_empty());
-    assert!(warnings("pitch_to(0.1); hold(1.0);").is_empty(), "5.7° is a plausible radian value");
+    let w = warnings("pitch_to(0.1); hold(1.0);");
+    assert!(w.len() == 1 && w[0].contains("5.73°, more than a third of the rig's ±15° limit"), "{w:?}");
+    assert!(warnings("pitch_to(0.05); hold(1.0);").is_empty(), "2.9° is a plausible radian value");
 }
 
 #[test]
