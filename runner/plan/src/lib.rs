@@ -118,6 +118,7 @@ impl Plan {
                     plan.timeline = v.timeline.clone();
                     plan.expectations = v.expectations.clone();
                     plan.assertions = v.assertions.clone();
+                    plan.config.overrides.extend(v.overrides.iter().map(|(k, x)| (k.clone(), x.clone())));
                 }
                 if large && plan.config.record.is_none() {
                     // A large sweep keeps its first point (a reference) and its failures.

@@ -69,10 +69,10 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
     let tl = &plan.timeline;
 
     if !(tl.duration_s.is_finite() && tl.duration_s > 0.0) {
-        bad(&None, format!("the run lasts {} s; it must last more than 0 s", tl.duration_s));
+        bad(&tl.end_at, format!("the run lasts {} s; it must last more than 0 s", tl.duration_s));
     } else if tl.duration_s > limits.duration_max_s {
         bad(
-            &None,
+            &tl.end_at,
             format!(
                 "the run lasts {} s, longer than the limit of {} s",
                 tl.duration_s, limits.duration_max_s
@@ -296,7 +296,21 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
             }
             w => {
                 if w.intervals(tl).is_empty() {
-                    bad(&a.at, "the assertion's window is empty".to_string());
+                    let what = match w {
+                        Window::Between { from_s, to_s } => format!("{from_s}–{to_s} s"),
+                        Window::Segment { label, after_s } => {
+                            let end = tl.segment(label).map_or(0.0, |g| g.end_s - g.start_s);
+                            format!("{after_s} s into segment '{label}', which lasts {end} s")
+                        }
+                        _ => "the run".into(),
+                    };
+                    bad(
+                        &a.at,
+                        format!(
+                            "the assertion's window ({what}) is empty: the run ends at {} s",
+                            tl.duration_s
+                        ),
+                    );
                 }
             }
         }

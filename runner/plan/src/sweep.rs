@@ -63,6 +63,10 @@ pub struct Variant {
     pub expectations: Vec<crate::Expectation>,
     #[serde(default)]
     pub assertions: Vec<crate::Assertion>,
+    /// Overrides the script's `set(…)` gave differently with these parameters (a
+    /// parameter-driven setting), applied over the plan's own.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub overrides: BTreeMap<String, Value>,
 }
 
 /// One swept name and its values in order.

@@ -29,6 +29,10 @@ pub struct Timeline {
     /// default of docs/model.md §12 (2% of the step, at least 0.1°).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub settling: Option<SettlingBand>,
+    /// The call that made the run as long as it is (the hold past the rig's duration limit,
+    /// or the last one), for messages about the duration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end_at: Option<crate::Loc>,
 }
 
 /// The settling band of the per-step metrics (docs/model.md §12): θ is settled once it stays

@@ -220,7 +220,7 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
     for name in ["hold", "settle"] {
         let s = b.clone();
         engine.register_fn(name, move |ctx: NativeCallContext, t: Dynamic| -> R {
-            with(&s, &ctx, |p, _| p.hold(num(&t, "the time")?))
+            with(&s, &ctx, |p, at| p.hold_at(num(&t, "the time")?, at))
         });
     }
     for name in ["pitch_to", "step_to"] {

@@ -47,6 +47,8 @@ pub(crate) struct PlanBuilder {
     /// Where `settling_band` and the campaign checks were called.
     settling_at: Option<Loc>,
     campaign_at: Vec<Loc>,
+    /// The clock when `timeline.end_at`'s call ended.
+    end_at_s: f64,
     /// Lines the script printed.
     pub log: Vec<String>,
 }
@@ -75,6 +77,7 @@ impl PlanBuilder {
             segment_at: Vec::new(),
             settling_at: None,
             campaign_at: Vec::new(),
+            end_at_s: 0.0,
             log: Vec::new(),
         }
     }
@@ -200,6 +203,19 @@ impl PlanBuilder {
         Ok(())
     }
 
+    /// [`Self::hold`] from the script's call: remembers the call that made the run longer
+    /// than the rig's limit (or, until one does, the last), for the duration's message.
+    pub(crate) fn hold_at(&mut self, s: f64, at: Loc) -> Result<(), String> {
+        self.hold(s)?;
+        let past_limit = |t: f64| t > plan::PlanLimits::default().duration_max_s;
+        let end_at = &mut self.plan.timeline.end_at;
+        if !(past_limit(self.clock_s) && end_at.is_some() && past_limit(self.end_at_s)) {
+            *end_at = Some(at);
+            self.end_at_s = self.clock_s;
+        }
+        Ok(())
+    }
+
     fn push(&mut self, action: Action, at: Loc) -> Result<(), String> {
         if self.plan.timeline.events.len() >= self.caps.max_events {
             return Err(format!("the scenario has more than {} events", self.caps.max_events));
@@ -275,9 +291,9 @@ impl PlanBuilder {
         positive(s, "the ramp duration (s)")?;
         self.check_angle("the ramp's end", rad, plan::PlanLimits::default().theta_ref_max_deg, &at);
         let from = self.theta_ref;
-        self.push(Action::PitchRamp { from_rad: from, to_rad: rad, duration_s: s }, at)?;
+        self.push(Action::PitchRamp { from_rad: from, to_rad: rad, duration_s: s }, at.clone())?;
         self.theta_ref = rad;
-        self.hold(s)
+        self.hold_at(s, at)
     }
 
     pub(crate) fn gust_on(&mut self, freq_hz: f64, amplitude: Option<f64>, at: Loc) -> Result<(), String> {
@@ -366,8 +382,8 @@ impl PlanBuilder {
         if cycles.fract() != 0.0 {
             return Err(format!("the number of cycles must be whole, got {cycles}"));
         }
-        self.push(Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles }, at)?;
-        self.hold(cycles / freq_hz)
+        self.push(Action::SurfaceSine { surface, amplitude_rad, freq_hz, cycles }, at.clone())?;
+        self.hold_at(cycles / freq_hz, at)
     }
 
     /// `levels` equal steps of a surface's command from `from` to `to`, each held `hold_s`.
@@ -389,7 +405,7 @@ impl PlanBuilder {
         for i in 0..n {
             let x = from + (to - from) * i as f64 / (n - 1) as f64;
             self.surface_to(surface, x, at.clone())?;
-            self.hold(hold_s)?;
+            self.hold_at(hold_s, at.clone())?;
         }
         Ok(())
     }

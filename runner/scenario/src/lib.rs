@@ -139,6 +139,24 @@ fn compile_here(source: &str, name: &str, options: &ScenarioOptions) -> Result<C
     Ok(Compiled { plan, log })
 }
 
+/// The overrides a point's evaluation set differently from the plan's (a `set()` driven by
+/// a parameter), or `None` when it changed anything else of the configuration or dropped
+/// one of the plan's overrides.
+fn variant_overrides(plan: &plan::RunConfig, point: &plan::RunConfig) -> Option<BTreeMap<String, Value>> {
+    let bare = |c: &plan::RunConfig| plan::RunConfig { overrides: Default::default(), ..c.clone() };
+    if bare(plan) != bare(point) || plan.overrides.keys().any(|k| !point.overrides.contains_key(k)) {
+        return None;
+    }
+    Some(
+        point
+            .overrides
+            .iter()
+            .filter(|(k, v)| plan.overrides.get(*k) != Some(*v))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect(),
+    )
+}
+
 /// Evaluates the script once for each distinct set of parameter values of the sweep and
 /// keeps what each built (its timeline and checks) as the points' variants. A point's
 /// evaluation must build the same sweep and configuration: parameters shape the test,
@@ -178,18 +196,21 @@ fn add_variants(
         };
         let p = evaluate(set.clone()).map_err(with)?;
         let same_sweep = p.sweep.as_ref().is_some_and(|s| s.axes == sweep.axes && s.tables == sweep.tables);
-        if !same_sweep || p.config != plan.config {
+        let overrides = variant_overrides(&plan.config, &p.config);
+        let Some(overrides) = overrides.filter(|_| same_sweep) else {
             return Err(with(config_err(format!(
                 "scenario {}: with parameters set, the script built another {}; parameters may shape the \
-                 timeline and the checks, not the sweep or the settings (sweep or set those by name)",
+                 timeline, the checks and the values of set(…), not the sweep or the presets, backend, seed \
+                 or speed (sweep those by name)",
                 plan.name,
                 if same_sweep { "configuration" } else { "sweep" }
             ))));
-        }
+        };
         sweep.variants.push(Variant {
             timeline: p.timeline,
             expectations: p.expectations,
             assertions: p.assertions,
+            overrides,
         });
     }
     plan.sweep = Some(sweep);

@@ -65,14 +65,35 @@ fn a_point_whose_script_fails_names_its_parameters() {
 }
 
 #[test]
-fn parameters_may_not_change_the_sweep_or_the_settings() {
+fn parameters_may_drive_set_but_not_the_sweep_or_the_presets() {
+    // A gain scale: set() takes a value computed from a parameter, per point.
+    let p = plan(
+        r#"
+        let scale = param("scale", 1.0);
+        set("controller.outer_kp", 2.0 * scale);
+        if scale > 1.0 { set("vehicle.iyy", 0.008); }
+        hold(1.0);
+        sweep("scale", [0.8, 1.0, 1.2]);
+    "#,
+    );
+    let kp: Vec<_> = p.points().iter().map(|q| q.config.overrides["controller.outer_kp"].clone()).collect();
+    assert_eq!(kp, [json!(1.6), json!(2.0), json!(2.4)]);
+    let inner: Vec<_> = p.points().iter().map(|q| q.config.overrides.get("vehicle.iyy").cloned()).collect();
+    assert_eq!(inner, [None, None, Some(json!(0.008))]);
     let src = r#"
         let k = param("k", 1.0);
-        if k > 1.0 { set("controller.outer_kp", 3.0); }
+        if k > 1.0 { backend("nonlinear"); }
         hold(1.0);
         sweep("k", [1.0, 2.0]);
     "#;
-    assert!(err(src).contains("not the sweep or the settings"), "{}", err(src));
+    assert!(err(src).contains("not the sweep or the presets, backend"), "{}", err(src));
+    let src = r#"
+        let k = param("k", 1.0);
+        if k < 2.0 { set("controller.outer_kp", 3.0); }
+        hold(1.0);
+        sweep("k", [1.0, 2.0]);
+    "#;
+    assert!(err(src).contains("(with k=2.0)"), "a set() a point drops is refused: {}", err(src));
 }
 
 #[test]
