@@ -17,6 +17,8 @@ mod tests;
 #[cfg(test)]
 mod tests_memory;
 #[cfg(test)]
+mod tests_mistakes;
+#[cfg(test)]
 mod tests_params;
 #[cfg(test)]
 mod tests_warnings;

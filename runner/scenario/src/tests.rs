@@ -207,7 +207,7 @@ fn bad_values_are_reported_at_their_call() {
             "hold(1);\nexpect(\"overshoot\", \"<\", 20);",
             2,
             1,
-            "unknown metric 'overshoot' (known: tracking_rms_deg",
+            "unknown metric 'overshoot' (did you mean 'overshoot_pct_max'? known: tracking_rms_deg",
         ),
         ("hold(1);\nexpect(\"overshoot_pct_max\", \"=<\", 20);", 2, 1, "unknown comparison '=<'"),
         ("hold(1);\nset(\"vehicle.masss\", 2.0);", 2, 1, "unknown field `masss`"),
