@@ -217,9 +217,15 @@ fn cell(c: &Check) -> String {
         None if c.message.starts_with("not settled") => "not settled".into(),
         None => "—".into(),
     };
-    let bound = c.limit.as_ref().map(|l| format!(" {}{}", l.op, num(l.value))).unwrap_or_default();
-    let margin =
-        c.margin.map(|m| format!(" ({}{})", if m >= 0.0 { "+" } else { "" }, num(m))).unwrap_or_default();
+    let bound = c.limit.as_ref().map(|l| format!(" {l}")).unwrap_or_default();
+    let margin = c
+        .margin
+        .map(|m| match num(m) {
+            z if z == "0" => " (at the bound)".to_string(),
+            m if m.starts_with('-') => format!(" ({m})"),
+            m => format!(" (+{m})"),
+        })
+        .unwrap_or_default();
     let mark = match c.verdict {
         Verdict::Pass | Verdict::NotSet => "",
         Verdict::Inconclusive => "? ",
@@ -234,8 +240,19 @@ fn points_table(runs: &[RunResult]) -> String {
     for run in runs {
         for c in &run.checks {
             let k = column_key(c);
-            if !keys.iter().any(|(have, _)| *have == k) {
-                keys.push((k, format!("{}{}", c.name, at_text(c))));
+            match keys.iter_mut().find(|(have, _)| *have == k) {
+                None => keys.push((k, format!("{}{}", c.name, at_text(c)))),
+                // A bound that differs per point: the legend names no point's bound.
+                Some((_, legend)) if !legend.starts_with(&c.name) && !c.bound.is_empty() => {
+                    let per_point =
+                        format!("{}{}", c.name.replace(&c.bound, "(bound per point)"), at_text(c));
+                    if !per_point.contains("(bound per point)") {
+                        *legend = format!("{}{} (bound per point)", c.name, at_text(c));
+                    } else {
+                        *legend = per_point;
+                    }
+                }
+                Some(_) => {}
             }
         }
     }
@@ -288,4 +305,30 @@ fn points_table(runs: &[RunResult]) -> String {
         let _ = writeln!(s, "{}", line(r));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(measured: f64, bound: f64, verdict: Verdict) -> Check {
+        let comparison = plan::Comparison::Lt { bound };
+        Check {
+            name: format!("overshoot_pct_max < {bound} %"),
+            kind: "metric".into(),
+            verdict,
+            measured: Some(measured),
+            bound: format!("< {bound} %"),
+            limit: comparison.limit("%"),
+            margin: comparison.margin(measured),
+            ..Check::default()
+        }
+    }
+
+    #[test]
+    fn a_cell_shows_the_bound_with_its_unit_and_a_zero_margin_as_at_the_bound() {
+        assert_eq!(cell(&check(10.0, 10.0, Verdict::Fail)), "✗ 10 < 10 % (at the bound)");
+        assert_eq!(cell(&check(8.0, 10.0, Verdict::Pass)), "8 < 10 % (+2)");
+        assert_eq!(cell(&check(12.5, 10.0, Verdict::Fail)), "✗ 12.5 < 10 % (-2.5)");
+    }
 }

@@ -161,6 +161,25 @@ pub fn bound_text(x: f64) -> String {
     if s == "-0" { "0".into() } else { s.to_string() }
 }
 
+/// A bound with its unit, the one way `check`, `run` and the reports show it: `< 10 %`,
+/// `near 5 ± 1 deg`, `near 5 ± 10 %`.
+impl fmt::Display for Limit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let unit = |u: &str| if u.is_empty() || u == "1" { String::new() } else { format!(" {u}") };
+        match (self.tolerance, &self.tolerance_unit) {
+            (Some(t), Some(tu)) => write!(
+                f,
+                "= {}{} ± {}{}",
+                bound_text(self.value),
+                if tu == "%" { unit(&self.unit) } else { String::new() },
+                bound_text(t),
+                unit(tu)
+            ),
+            _ => write!(f, "{} {}{}", self.op, bound_text(self.value), unit(&self.unit)),
+        }
+    }
+}
+
 impl fmt::Display for Comparison {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let n = |x: &f64| bound_text(*x);
@@ -381,10 +400,11 @@ impl fmt::Display for Assertion {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (name, unit) = (self.signal.name(), self.signal.unit());
         let b = &self.bound;
+        // Degrees and deg/s first, as `run` shows the measured values; radians after.
         let value = if unit == "rad" {
             format!("{:.3}° ({:.6} rad)", b.value.to_degrees(), b.value)
         } else {
-            format!("{} {unit}", b.value)
+            format!("{:.3}°/s ({:.6} {unit})", b.value.to_degrees(), b.value)
         };
         match b.op {
             BoundOp::AbsLt | BoundOp::AbsLe => write!(f, "|{name}| {} {value}", &b.op.name()[3..])?,
@@ -474,5 +494,24 @@ mod bound_text_tests {
         assert_eq!(bound_text(-20.0), "-20");
         assert_eq!(bound_text(1.23456789012e-5), "0.0000123456789");
         assert_eq!(bound_text(123456.5), "123456.5");
+    }
+
+    #[test]
+    fn a_bound_reads_with_its_unit_and_a_rate_in_degrees_per_second() {
+        use super::{Assertion, BoundOp, Comparison, Signal, SignalBound, Tolerance, Window};
+        let lt = Comparison::Lt { bound: 10.0 }.limit("%").unwrap();
+        assert_eq!(lt.to_string(), "< 10 %");
+        let near = Comparison::Near { value: 5.0, tolerance: Tolerance::Abs(1.0) }.limit("deg").unwrap();
+        assert_eq!(near.to_string(), "= 5 ± 1 deg");
+        let pct = Comparison::Near { value: 5.0, tolerance: Tolerance::Pct(10.0) }.limit("deg").unwrap();
+        assert_eq!(pct.to_string(), "= 5 deg ± 10 %");
+        assert_eq!(Comparison::Lt { bound: 0.5 }.limit("1").unwrap().to_string(), "< 0.5");
+        let q = Assertion {
+            signal: Signal::Q,
+            bound: SignalBound { op: BoundOp::AbsLt, value: 40f64.to_radians() },
+            window: Window::Run,
+            at: None,
+        };
+        assert_eq!(q.to_string(), "|q| < 40.000°/s (0.698132 rad/s) always");
     }
 }
