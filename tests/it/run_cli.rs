@@ -196,7 +196,12 @@ fn record_policies_and_campaign_statistics_of_a_seed_sweep() {
     let src = "settle(0.3); pitch_to(deg(2.0)); hold(1.2); sweep(\"seed\", 1..=4);
                expect(\"overshoot_pct_max\", \"<\", 1000.0);";
     let passing = write_scenario(&dir, "seeds.rhai", src);
-    let failing = write_scenario(&dir, "fails.rhai", &src.replace("1000.0", "-1.0"));
+    let impossible = "expect(\"tracking_rms_deg\", \"<\", 0.000000001)";
+    let failing = write_scenario(
+        &dir,
+        "fails.rhai",
+        &src.replace("expect(\"overshoot_pct_max\", \"<\", 1000.0)", impossible),
+    );
     let run = |file: &str, tag: &str, extra: &[&str]| {
         let out_dir = dir.join(tag);
         let mut args = vec!["run", file, "--json", "--out", out_dir.to_str().unwrap()];

@@ -144,8 +144,16 @@ fn a_sweep_ends_in_a_table_of_points_against_checks_and_its_runs_write_csv() {
     assert!(table.contains("C1  overshoot_pct_max < 12 % (line 6, column 1)"), "{table}");
     let rows: Vec<&str> = table.lines().filter(|l| l.trim_start().starts_with('#')).collect();
     assert_eq!(rows.len(), 2, "{table}");
-    assert!(rows[0].contains("3.0") && rows[0].contains("<12 (+") && !rows[0].contains('✗'), "{}", rows[0]);
-    assert!(rows[1].contains("8.0") && rows[1].contains("✗ ") && rows[1].contains("<12 (-"), "{}", rows[1]);
+    assert!(
+        rows[0].contains("3.0") && rows[0].contains("< 12 % (+") && !rows[0].contains('✗'),
+        "{}",
+        rows[0]
+    );
+    assert!(
+        rows[1].contains("8.0") && rows[1].contains("✗ ") && rows[1].contains("< 12 % (-"),
+        "{}",
+        rows[1]
+    );
     assert!(text.find("points against checks") < text.find("campaign statistics over 2 runs"), "{text}");
 
     // One CSV per run, named by its sweep values: samples at the recording rate, prediction beside.
@@ -173,7 +181,7 @@ fn monte_carlo(judge: &str) -> String {
     format!(
         "settle(0.3); pitch_to(deg(2.0)); hold(1.2);\n\
          monte_carlo(6, #{{ \"vehicle.iyy\": normal_rel(0.05) }});\n\
-         expect(\"overshoot_pct_max\", \"<\", -1.0);\n{judge}\n"
+         expect(\"tracking_rms_deg\", \"<\", 0.000000001);\n{judge}\n"
     )
 }
 
@@ -214,7 +222,7 @@ server_support::both! {
 async fn the_server_stores_reports_and_judges_its_campaigns() {
     let s = Server::start("results_report");
     let src = format!(
-        "{}\nsweep(\"seed\", [1, 2]);\nreport(\"tracking_rms_deg\");\nexpect(\"overshoot_pct_max\", \"<\", -1.0);\n\
+        "{}\nsweep(\"seed\", [1, 2]);\nreport(\"tracking_rms_deg\");\nexpect(\"tracking_rms_deg\", \"<\", 0.000000001);\n\
          expect_pass_fraction(0.5, 0.9);",
         server_support::SHORT
     );
@@ -236,6 +244,6 @@ async fn the_server_stores_reports_and_judges_its_campaigns() {
     assert!(judged["message"].as_str().unwrap().contains("0/2 runs pass"), "{judged}");
     // A report is not a check: the pass fractions count only the bound.
     let names: Vec<&str> = stats["checks"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
-    assert_eq!(names, ["overshoot_pct_max < -1 %"], "{st}");
+    assert_eq!(names, ["tracking_rms_deg < 0.000000001 deg"], "{st}");
 }
 }
