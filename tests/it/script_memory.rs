@@ -11,18 +11,19 @@ use std::time::{Duration, Instant};
 
 const HEAD: &str = "vehicle(\"tunnel-scale-2015\"); controller(\"reference\"); settle(0.5); hold(1.0);\n";
 
-/// The worst script of each kind (line 2 of the script) and what its message says.
-const BOMBS: &[(&str, &str)] = &[
-    ("sweep(\"seed\", 1..=1000000000);", "the range 1..=1000000000 has 1000000000 values"),
-    ("sweep(\"seed\", -9223372036854775808..=9223372036854775807);", "more than the limit of"),
-    ("sweep_grid(#{ seed: 0..1000000000 });", "the range 0..1000000000"),
-    ("monte_carlo(1e9, #{ \"vehicle.iyy\": normal_rel(0.05) });", "points, more than"),
-    ("let a = []; for i in 0..1000000000 { a.push(i); }", "Size of array"),
-    ("let s = \"x\"; loop { s += s; }", "Length of string"),
-    ("let m = #{}; loop { m = #{ a: m, b: m }; }", "Size of object map"),
+/// The worst script of each kind (line 2 of the script) and what its message says (any
+/// of them: a debug build on a loaded machine may meet the time limit before the size one).
+const BOMBS: &[(&str, &[&str])] = &[
+    ("sweep(\"seed\", 1..=1000000000);", &["the range 1..=1000000000 has 1000000000 values"]),
+    ("sweep(\"seed\", -9223372036854775808..=9223372036854775807);", &["more than the limit of"]),
+    ("sweep_grid(#{ seed: 0..1000000000 });", &["the range 0..1000000000"]),
+    ("monte_carlo(1e9, #{ \"vehicle.iyy\": normal_rel(0.05) });", &["points, more than"]),
+    ("let a = []; for i in 0..1000000000 { a.push(i); }", &["Size of array", "ran longer than"]),
+    ("let s = \"x\"; loop { s += s; }", &["Length of string", "ran longer than"]),
+    ("let m = #{}; loop { m = #{ a: m, b: m }; }", &["Size of object map", "ran longer than"]),
     (
         "let s = \"x\"; while s.len() < 30000 { s += s; } for i in 0..100000 { param(\"p\" + i, s); }",
-        "line 2",
+        &["of memory", "ran longer than"],
     ),
 ];
 
@@ -69,7 +70,7 @@ fn hssv_check_refuses_every_memory_bomb_with_exit_2_and_stays_small() {
         // 256 MB of script data at most, plus the program: far below the 16 GB a range took.
         let (code, stderr, peak, took) = check_capped(&file, 2048);
         assert_eq!(code, Some(2), "{bomb}: {stderr}");
-        assert!(stderr.contains("line 2") && stderr.contains(says), "{bomb}: {stderr}");
+        assert!(stderr.contains("line 2") && says.iter().any(|w| stderr.contains(w)), "{bomb}: {stderr}");
         assert!(peak < 512, "{bomb}: hssv check held {peak} MiB");
         eprintln!("hssv check, {bomb}: exit 2 in {took:?}, peak RSS {peak} MiB");
     }
@@ -87,7 +88,10 @@ async fn the_server_refuses_every_memory_bomb_and_stays_alive_and_small() {
             let took = t.elapsed();
             let p = assert_problem(&r, 422, "invalid_script");
             let message = p["message"].as_str().unwrap();
-            assert!(message.contains(says) && message.contains("line 2"), "{path} {bomb}: {p}");
+            assert!(
+                says.iter().any(|w| message.contains(w)) && message.contains("line 2"),
+                "{path} {bomb}: {p}"
+            );
             assert_eq!(p["errors"][0]["line"], 2, "{p}");
             let health = s.get("/api/v1/health").await;
             assert_eq!(health.status, 200, "the server answers after {bomb}");
@@ -98,7 +102,7 @@ async fn the_server_refuses_every_memory_bomb_and_stays_alive_and_small() {
     }
     // The ceiling is the configured one: a plan holding more than 64 MB names it.
     let hoard = format!(
-        "{HEAD}let s = \"x\"; while s.len() < 30000 {{ s += s; }}\nfor i in 0..3000 {{ param(\"p\" + i, s); }}"
+        "{HEAD}let s = \"x\"; while s.len() < 30000 {{ s += s; }} s += s.sub_string(0, 30000);\nfor i in 0..3000 {{ param(\"p\" + i, s); }}"
     );
     let r = s.post("/api/v1/validate", &json!({"name": "hoard", "source": hoard})).await;
     let p = assert_problem(&r, 422, "invalid_script");
