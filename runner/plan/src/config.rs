@@ -136,6 +136,19 @@ pub struct RunConfig {
     /// [`RECORD_ALL_MAX_POINTS`] points, else the failures and the first point.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub record: Option<RecordPolicy>,
+    /// The backend the scenario is for (`requires("rig")`): validation refuses to fly it
+    /// on another.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub requires: Option<Requires>,
+}
+
+/// What a scenario declares it needs, and where it said so.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Requires {
+    pub backend: Backend,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<crate::Loc>,
 }
 
 fn default_vehicle() -> String {
@@ -166,6 +179,7 @@ impl Default for RunConfig {
             trim: TrimMode::Supported,
             overrides: Overrides::new(),
             record: None,
+            requires: None,
         }
     }
 }

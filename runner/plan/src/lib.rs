@@ -17,7 +17,7 @@ mod timeline;
 
 pub use config::{
     Backend, DEFAULT_CONTROLLER, DEFAULT_RECORD_RATE_HZ, DEFAULT_SEED, DEFAULT_VEHICLE,
-    RECORD_ALL_MAX_POINTS, RecordPolicy, RunConfig,
+    RECORD_ALL_MAX_POINTS, RecordPolicy, Requires, RunConfig,
 };
 pub use error::PlanError;
 pub use expect::{

@@ -79,6 +79,19 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
             ),
         );
     }
+    if let Some(r) = &c.requires
+        && r.backend != c.backend
+    {
+        let need = r.backend.name();
+        bad(
+            &r.at,
+            format!(
+                "the scenario requires(\"{need}\") but would fly on {}: give backend(\"{need}\") or run it with \
+                 --backend {need}; a card meant for the {need} is not flown elsewhere",
+                c.backend.name()
+            ),
+        );
+    }
     if !(limits.record_rate_min_hz..=limits.record_rate_max_hz).contains(&c.record_rate_hz) {
         bad(
             &None,

@@ -20,6 +20,7 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("vehicle", "vehicle(name_or_path)", "vehicle preset or TOML file"),
     ("controller", "controller(name_or_path)", "controller preset or JSON file"),
     ("backend", "backend(name)", "\"sim\", \"nonlinear\" or \"rig\""),
+    ("requires", "requires(backend)", "the backend the scenario is for: refused on any other"),
     ("trim_mode", "trim_mode(mode)", "\"supported\" (default) or \"free\""),
     ("tunnel_speed", "tunnel_speed(m_per_s)", "tunnel speed, replaces the vehicle's speed"),
     ("seed", "seed(n)", "seed of the run's random generators"),
@@ -185,6 +186,10 @@ fn register_config(engine: &mut Engine, b: &Shared) {
     let s = b.clone();
     engine.register_fn("backend", move |ctx: NativeCallContext, n: Dynamic| -> R {
         with(&s, &ctx, |p, _| p.backend(&string(&n, "the backend")?))
+    });
+    let s = b.clone();
+    engine.register_fn("requires", move |ctx: NativeCallContext, n: Dynamic| -> R {
+        with(&s, &ctx, |p, at| p.requires(&string(&n, "the backend")?, at))
     });
     let s = b.clone();
     engine.register_fn("trim_mode", move |ctx: NativeCallContext, n: Dynamic| -> R {

@@ -119,6 +119,13 @@ impl PlanBuilder {
         Ok(())
     }
 
+    /// Declares the backend the scenario is for; validation refuses any other.
+    pub(crate) fn requires(&mut self, name: &str, at: Loc) -> Result<(), String> {
+        let backend = Backend::parse(name)?;
+        self.plan.config.requires = Some(plan::Requires { backend, at: Some(at) });
+        Ok(())
+    }
+
     pub(crate) fn record(&mut self, policy: &str) -> Result<(), String> {
         self.plan.config.record = Some(plan::RecordPolicy::parse(policy)?);
         Ok(())

@@ -160,3 +160,18 @@ fn every_mistake_gets_its_message_at_its_line_with_its_figures() {
         wrong.join("\n")
     );
 }
+
+#[test]
+fn a_card_for_the_rig_is_not_flown_elsewhere() {
+    let p = plan("requires(\"rig\");\nsettle(1); pitch_to(deg(2)); hold(2);");
+    let v = p.violations(&PlanLimits::default());
+    let at = v[0].at.clone().expect("a place");
+    assert_eq!((at.line, at.column), (1, 1), "{v:?}");
+    assert!(v[0].message.contains("requires(\"rig\") but would fly on sim"), "{v:?}");
+    // Given the rig, the requirement holds (the rig's own gate then applies when it flies).
+    let mut rig = p.clone();
+    rig.config.backend = plan::Backend::Rig;
+    assert!(!rig.violations(&PlanLimits::default()).iter().any(|v| v.message.contains("requires")));
+    let e = compile("requires(\"hil\"); hold(1);").unwrap_err().to_string();
+    assert!(e.contains("line 1") && e.contains("unknown backend 'hil'"), "{e}");
+}
