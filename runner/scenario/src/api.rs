@@ -27,6 +27,11 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("record_rate", "record_rate(hz)", "telemetry recording rate"),
     ("record", "record(policy)", "which runs keep a recording: \"all\", \"failures\" or \"none\""),
     ("set", "set(name, value)", "override one setting by dotted name"),
+    (
+        "scale",
+        "scale(name, factor)",
+        "override one setting by dotted name relative to its nominal value: × factor",
+    ),
     ("settle", "settle(seconds)", "let the loop settle: advance the clock"),
     ("hold", "hold(seconds)", "keep everything as it is: advance the clock"),
     ("pitch_to", "pitch_to(radians)", "step the pitch reference"),
@@ -210,6 +215,19 @@ fn register_config(engine: &mut Engine, b: &Shared) {
     let s = b.clone();
     engine.register_fn("record", move |ctx: NativeCallContext, n: Dynamic| -> R {
         with(&s, &ctx, |p, _| p.record(&string(&n, "the recording policy")?))
+    });
+    let s = b.clone();
+    engine.register_fn("scale", move |ctx: NativeCallContext, n: Dynamic, f: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let name = string(&n, "the setting's name")?;
+            let factor = num(&f, &format!("the factor of {name}"))?;
+            if factor <= 0.0 {
+                return Err(format!(
+                    "the factor of {name} must be > 0 (1.0 is the nominal value), got {factor}"
+                ));
+            }
+            p.set(name, plan::scaled(factor), at)
+        })
     });
     let s = b.clone();
     engine.register_fn("set", move |ctx: NativeCallContext, n: Dynamic, v: Dynamic| -> R {

@@ -236,3 +236,30 @@ fn settling_bands_step_checks_reports_and_campaign_checks_are_plan_data() {
     assert!(err("expect_campaign(\"overshoot_pct_max\", \"p99\", \"<\", 1.0); hold(1);").contains("p95"));
     assert!(err("expect_pass_fraction(0.9, 1.5); hold(1);").contains("confidence must be"));
 }
+
+#[test]
+fn a_speed_by_gain_scale_grid_scales_the_nominal_gain_per_point() {
+    let p = plan(
+        r#"
+        let k = param("gain_scale", 1.0);
+        scale("controller.outer_kp", k);
+        settle(1.0); pitch_to(deg(2.0)); hold(2.0);
+        sweep("tunnel_speed", [60.0, 75.0]);
+        sweep("gain_scale", [0.8, 1.2]);
+    "#,
+    );
+    let pts = p.points();
+    assert_eq!(pts.len(), 4);
+    let got: Vec<(Option<f64>, Option<f64>)> = pts
+        .iter()
+        .map(|q| (q.config.tunnel_speed_m_s, scale_of(&q.config.overrides["controller.outer_kp"])))
+        .collect();
+    assert_eq!(
+        got,
+        [(Some(60.0), Some(0.8)), (Some(60.0), Some(1.2)), (Some(75.0), Some(0.8)), (Some(75.0), Some(1.2))]
+    );
+    let e = err("hold(1);\nscale(\"controller.outer_kp\", 0);");
+    assert!(e.contains("line 2") && e.contains("must be > 0 (1.0 is the nominal value), got 0"), "{e}");
+    let e = err("hold(1);\nscale(\"controller.inner_kp\", 1.2);");
+    assert!(e.contains("unknown controller setting 'controller.inner_kp'"), "{e}");
+}
