@@ -244,8 +244,10 @@ fn points_table(runs: &[RunResult]) -> String {
                 None => keys.push((k, format!("{}{}", c.name, at_text(c)))),
                 // A bound that differs per point: the legend names no point's bound.
                 Some((_, legend)) if !legend.starts_with(&c.name) && !c.bound.is_empty() => {
-                    let per_point =
-                        format!("{}{}", c.name.replace(&c.bound, "(bound per point)"), at_text(c));
+                    let unit = c.limit.as_ref().map_or(String::new(), |l| format!(" {}", l.unit));
+                    let with_unit = format!("{}{unit}", c.bound);
+                    let bound = if c.name.contains(&with_unit) { with_unit } else { c.bound.clone() };
+                    let per_point = format!("{}{}", c.name.replace(&bound, "(bound per point)"), at_text(c));
                     if !per_point.contains("(bound per point)") {
                         *legend = format!("{}{} (bound per point)", c.name, at_text(c));
                     } else {

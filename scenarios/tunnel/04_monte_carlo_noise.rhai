@@ -1,0 +1,9 @@
+// Card 4: 300 seeds over the hydrodynamic noise, judged with a confidence bound: at least
+// 90% of such runs pass, with 95% confidence.
+describe("300-sample Monte Carlo over noise level, one step each");
+vehicle("tunnel-scale-2015");  controller("reference");  tunnel_speed(4.39);
+seed(34);
+settle(0.5);  pitch_to(deg(2.0));  hold(1.5);
+expect("overshoot_pct_max", "<", 45.0);
+monte_carlo(300, #{ "backend.hydro_noise_n_rms": uniform(0.0, 0.2) });
+expect_pass_fraction(0.9, 0.95);
