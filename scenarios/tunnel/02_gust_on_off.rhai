@@ -5,4 +5,5 @@ settle(2.0);
 segment("gust");      gust_on(0.5, deg(1.0));  hold(16.0);  gust_off();
 segment("recovery");  hold(6.0);
 expect_in("gust", "gust_pitch_rms_deg", "<", 1.5);
+expect_in("gust", "gust_response_amp_deg", "<", 2.0);
 always_in("recovery", 3.0, "theta", "abs<", deg(0.5));

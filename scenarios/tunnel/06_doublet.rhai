@@ -6,5 +6,7 @@ ramp_to(deg(2.0), 1.0);  hold(3.0);
 pitch_to(deg(-2.0));  hold(3.0);
 pitch_to(deg(2.0));  hold(3.0);
 ramp_to(deg(0.0), 1.0);  hold(2.0);
+expect("pitch_rate_max_deg_s", "<", 60.0);
 always("q", "abs<", deg(60.0));
 expect("cav_rate_max_deg_s", "<", 200.0);
+expect("fin_rate_max_deg_s", "<", 200.0);

@@ -120,6 +120,31 @@ pub fn fit_pct(y: &[f64], yhat: &[f64]) -> f64 {
     100.0 * (1.0 - err / var)
 }
 
+/// The amplitude of θ at the gust's frequency while the gust is on (docs/model.md §12): one
+/// DFT bin over the whole cycles from the gust's first sample, θ's mean removed; None for
+/// less than one cycle.
+fn gust_response_amplitude(gust: &[&Sample]) -> Option<f64> {
+    let first = gust.first()?;
+    let f = first.gust.frequency_hz;
+    let cycles = ((gust.last()?.t - first.t) * f).floor();
+    if !(f > 0.0 && cycles >= 1.0) {
+        return None;
+    }
+    let window: Vec<&Sample> = gust
+        .iter()
+        .copied()
+        .take_while(|s| (s.t - first.t) * f < cycles && s.gust.frequency_hz == f)
+        .collect();
+    let n = window.len() as f64;
+    let mean = window.iter().map(|s| s.obs.state.theta).sum::<f64>() / n;
+    let (re, im) = window.iter().fold((0.0, 0.0), |(re, im), s| {
+        let phase = std::f64::consts::TAU * f * (s.t - first.t);
+        let x = s.obs.state.theta - mean;
+        (re + x * phase.cos(), im - x * phase.sin())
+    });
+    Some(2.0 * re.hypot(im) / n)
+}
+
 /// Computes every metric of docs/model.md §12 that the trace allows. `prediction` is the nonlinear
 /// run of the same schedule at the same sample times (empty: no fit metrics).
 pub fn compute(trace: &[Sample], prediction: &[Sample], steps: &[Step], set: &MetricSettings) -> Metrics {
@@ -166,6 +191,20 @@ pub fn compute(trace: &[Sample], prediction: &[Sample], steps: &[Step], set: &Me
             .fold(0.0, f64::max);
         put("cav_rate_max_deg_s", rate.to_degrees());
     }
+    if let Some(a) = gust_response_amplitude(&gust) {
+        put("gust_response_amp_deg", a.to_degrees());
+    }
+    if !trace.is_empty() {
+        put(
+            "pitch_rate_max_deg_s",
+            trace.iter().map(|s| s.obs.state.q.abs()).fold(0.0, f64::max).to_degrees(),
+        );
+        let rate = trace
+            .windows(2)
+            .map(|p| ((p[1].obs.surfaces.fin - p[0].obs.surfaces.fin) / (p[1].t - p[0].t)).abs())
+            .fold(0.0, f64::max);
+        put("fin_rate_max_deg_s", rate.to_degrees());
+    }
     if !prediction.is_empty() {
         let th: Vec<f64> = trace.iter().map(|s| s.obs.state.theta).collect();
         let th_p: Vec<f64> = prediction.iter().map(|s| s.obs.state.theta).collect();
@@ -204,6 +243,47 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    #[test]
+    fn a_gust_response_has_its_amplitude_at_the_gust_frequency_and_its_peak_rates() {
+        // θ = 0.3 + A sin(2π f t) + a 3f harmonic while a 0.5 Hz gust is on from 1 s to 9 s.
+        let (a, f) = (0.02, 0.5);
+        let trace: Vec<Sample> = (0..=1000)
+            .map(|k| {
+                let t = k as f64 * 0.01;
+                let on = (1.0..9.0).contains(&t);
+                let w = std::f64::consts::TAU * f * (t - 1.0);
+                let theta = if on { 0.3 + a * w.sin() + 0.005 * (3.0 * w).sin() } else { 0.3 };
+                Sample {
+                    t,
+                    obs: Observation {
+                        state: State {
+                            theta,
+                            q: if on { a * std::f64::consts::TAU * f * w.cos() } else { 0.0 },
+                            ..State::default()
+                        },
+                        surfaces: model::vehicle::Surfaces { cav: 0.0, fin: 0.01 * t },
+                        ..Observation::default()
+                    },
+                    gust: model::mount::Gust { on, amplitude: 0.01, frequency_hz: f },
+                    ..Sample::default()
+                }
+            })
+            .collect();
+        let m = compute(&trace, &[], &[], &MetricSettings::spec(0.0)).values;
+        let amp = m["gust_response_amp_deg"];
+        assert!((amp - a.to_degrees()).abs() < 0.01 * a.to_degrees(), "{amp}");
+        let q = m["pitch_rate_max_deg_s"];
+        assert!((q - (a * std::f64::consts::TAU * f).to_degrees()).abs() < 1e-6, "{q}");
+        assert!((m["fin_rate_max_deg_s"] - 0.01f64.to_degrees()).abs() < 1e-9);
+        // Less than a cycle of gust: no amplitude.
+        let short: Vec<Sample> = trace.iter().filter(|s| s.t < 2.5).cloned().collect();
+        assert!(
+            !compute(&short, &[], &[], &MetricSettings::spec(0.0))
+                .values
+                .contains_key("gust_response_amp_deg")
+        );
     }
 
     #[test]
