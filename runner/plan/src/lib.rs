@@ -17,7 +17,7 @@ mod timeline;
 
 pub use config::{
     Backend, DEFAULT_CONTROLLER, DEFAULT_RECORD_RATE_HZ, DEFAULT_SEED, DEFAULT_VEHICLE,
-    RECORD_ALL_MAX_POINTS, RecordPolicy, RunConfig,
+    RECORD_ALL_MAX_POINTS, RecordPolicy, Requires, RunConfig,
 };
 pub use error::PlanError;
 pub use expect::{
@@ -118,6 +118,7 @@ impl Plan {
                     plan.timeline = v.timeline.clone();
                     plan.expectations = v.expectations.clone();
                     plan.assertions = v.assertions.clone();
+                    plan.config.overrides.extend(v.overrides.iter().map(|(k, x)| (k.clone(), x.clone())));
                 }
                 if large && plan.config.record.is_none() {
                     // A large sweep keeps its first point (a reference) and its failures.

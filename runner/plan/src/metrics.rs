@@ -10,6 +10,19 @@ pub struct MetricInfo {
     pub description: &'static str,
 }
 
+impl MetricInfo {
+    /// The values the metric can take (docs/model.md §12): magnitudes, times, counts and
+    /// percentages are never negative, a fit is at most 100 %, a fraction within 0 to 1.
+    pub fn range(&self) -> (f64, f64) {
+        match self.unit {
+            "%" if self.name.starts_with("fit_") => (f64::NEG_INFINITY, 100.0),
+            "1" => (0.0, 1.0),
+            "%" | "deg" | "s" | "count" | "deg/s" | "us" | "ms" => (0.0, f64::INFINITY),
+            _ => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+}
+
 const fn m(name: &'static str, unit: &'static str, per_step: bool, description: &'static str) -> MetricInfo {
     MetricInfo { name, unit, per_step, description }
 }
@@ -37,6 +50,14 @@ pub const METRIC_NAMES: &[MetricInfo] = &[
     m("cav_deflection_max_deg", "deg", false, "largest |δc|"),
     m("saturation_fraction", "1", false, "fraction of the time the cavitator is at its limit"),
     m("cav_rate_max_deg_s", "deg/s", false, "largest |dδc/dt|"),
+    m(
+        "gust_response_amp_deg",
+        "deg",
+        false,
+        "amplitude of θ at the gust frequency while the gust is on (whole cycles)",
+    ),
+    m("pitch_rate_max_deg_s", "deg/s", false, "largest |q|"),
+    m("fin_rate_max_deg_s", "deg/s", false, "largest |dδf/dt|"),
     m("loop_jitter_p50_us", "us", false, "median loop period jitter"),
     m("loop_jitter_p99_us", "us", false, "99th percentile of the loop period jitter"),
     m("loop_jitter_max_us", "us", false, "largest loop period jitter"),

@@ -20,12 +20,18 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("vehicle", "vehicle(name_or_path)", "vehicle preset or TOML file"),
     ("controller", "controller(name_or_path)", "controller preset or JSON file"),
     ("backend", "backend(name)", "\"sim\", \"nonlinear\" or \"rig\""),
+    ("requires", "requires(backend)", "the backend the scenario is for: refused on any other"),
     ("trim_mode", "trim_mode(mode)", "\"supported\" (default) or \"free\""),
     ("tunnel_speed", "tunnel_speed(m_per_s)", "tunnel speed, replaces the vehicle's speed"),
     ("seed", "seed(n)", "seed of the run's random generators"),
     ("record_rate", "record_rate(hz)", "telemetry recording rate"),
     ("record", "record(policy)", "which runs keep a recording: \"all\", \"failures\" or \"none\""),
     ("set", "set(name, value)", "override one setting by dotted name"),
+    (
+        "scale",
+        "scale(name, factor)",
+        "override one setting by dotted name relative to its nominal value: × factor",
+    ),
     ("settle", "settle(seconds)", "let the loop settle: advance the clock"),
     ("hold", "hold(seconds)", "keep everything as it is: advance the clock"),
     ("pitch_to", "pitch_to(radians)", "step the pitch reference"),
@@ -187,6 +193,10 @@ fn register_config(engine: &mut Engine, b: &Shared) {
         with(&s, &ctx, |p, _| p.backend(&string(&n, "the backend")?))
     });
     let s = b.clone();
+    engine.register_fn("requires", move |ctx: NativeCallContext, n: Dynamic| -> R {
+        with(&s, &ctx, |p, at| p.requires(&string(&n, "the backend")?, at))
+    });
+    let s = b.clone();
     engine.register_fn("trim_mode", move |ctx: NativeCallContext, n: Dynamic| -> R {
         with(&s, &ctx, |p, _| p.trim(&string(&n, "the trim mode")?))
     });
@@ -207,6 +217,19 @@ fn register_config(engine: &mut Engine, b: &Shared) {
         with(&s, &ctx, |p, _| p.record(&string(&n, "the recording policy")?))
     });
     let s = b.clone();
+    engine.register_fn("scale", move |ctx: NativeCallContext, n: Dynamic, f: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let name = string(&n, "the setting's name")?;
+            let factor = num(&f, &format!("the factor of {name}"))?;
+            if factor <= 0.0 {
+                return Err(format!(
+                    "the factor of {name} must be > 0 (1.0 is the nominal value), got {factor}"
+                ));
+            }
+            p.set(name, plan::scaled(factor), at)
+        })
+    });
+    let s = b.clone();
     engine.register_fn("set", move |ctx: NativeCallContext, n: Dynamic, v: Dynamic| -> R {
         with(&s, &ctx, |p, at| {
             let name = string(&n, "the setting's name")?;
@@ -220,7 +243,7 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
     for name in ["hold", "settle"] {
         let s = b.clone();
         engine.register_fn(name, move |ctx: NativeCallContext, t: Dynamic| -> R {
-            with(&s, &ctx, |p, _| p.hold(num(&t, "the time")?))
+            with(&s, &ctx, |p, at| p.hold_at(num(&t, "the time")?, at))
         });
     }
     for name in ["pitch_to", "step_to"] {
@@ -560,8 +583,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
             let mut lists = Vec::new();
             for (name, vs) in &m {
                 let what = format!("the values of '{name}'");
-                let values =
-                    array(vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<Vec<_>, _>>()?;
+                let values = array(vs, &what, p.max_points())?
+                    .iter()
+                    .map(|v| to_json(v, &what))
+                    .collect::<Result<Vec<_>, _>>()?;
                 lists.push((name.to_string(), values));
             }
             p.sweep_zip(lists, at)
@@ -606,7 +631,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
         with(&s, &ctx, |p, at| {
             let name = string(&n, "the swept name")?;
             let what = format!("the values of {name}");
-            let values = array(&vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<_, _>>()?;
+            let values = array(&vs, &what, p.max_points())?
+                .iter()
+                .map(|v| to_json(v, &what))
+                .collect::<Result<_, _>>()?;
             p.sweep(name, values, at)
         })
     });
@@ -619,7 +647,10 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
             }
             for (name, vs) in &m {
                 let what = format!("the values of {name}");
-                let values = array(vs, &what)?.iter().map(|v| to_json(v, &what)).collect::<Result<_, _>>()?;
+                let values = array(vs, &what, p.max_points())?
+                    .iter()
+                    .map(|v| to_json(v, &what))
+                    .collect::<Result<_, _>>()?;
                 p.sweep(name.to_string(), values, at.clone())?;
             }
             Ok(())
