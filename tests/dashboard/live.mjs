@@ -195,7 +195,7 @@ try {
   await late.click('[data-testid=pause]');
   await late.waitForFunction(() => {
     const g = document.querySelector('[data-testid=live-charts]');
-    return g.dataset.paused === 'false' && Number(g.dataset.xmax) >= Number(document.querySelector('[data-testid=elapsed]').textContent) - 0.5;
+    return g.dataset.paused === 'false' && Number(g.dataset.xmax) >= window.hssvLive.t - 0.5;
   });
   await late.selectOption('[data-testid=window]', '20');
 

@@ -201,10 +201,22 @@ fn run_node(
     deadline: Duration,
     ok: &str,
 ) {
-    let stem = script.file_stem().and_then(|n| n.to_str()).unwrap_or("browser");
-    let (log, err) = (out.join(format!("{stem}.out")), out.join(format!("{stem}.err")));
+    let mut child = spawn_node(s, script, chromium, out, env);
+    let status = server_support::wait_child(&mut child, deadline);
+    node_passed(s, script, out, status, deadline, ok);
+}
+
+/// Starts `node script` against `s` (see [`run_node`]).
+fn spawn_node(
+    s: &Server,
+    script: &Path,
+    chromium: &Path,
+    out: &Path,
+    env: &[(&str, &std::ffi::OsStr)],
+) -> std::process::Child {
+    let (log, err) = node_logs(script, out);
     let file = |p: &Path| std::fs::File::create(p).unwrap();
-    let mut child = Command::new("node")
+    Command::new("node")
         .arg(script)
         .env("HSSV_URL", &s.url)
         .env("ARTIFACTS", out)
@@ -214,8 +226,25 @@ fn run_node(
         .stdout(file(&log))
         .stderr(file(&err))
         .spawn()
-        .expect("node starts");
-    let status = server_support::wait_child(&mut child, deadline);
+        .expect("node starts")
+}
+
+/// Where a browser script's stdout and stderr go: `out/STEM.out` and `out/STEM.err`.
+fn node_logs(script: &Path, out: &Path) -> (PathBuf, PathBuf) {
+    let stem = script.file_stem().and_then(|n| n.to_str()).unwrap_or("browser");
+    (out.join(format!("{stem}.out")), out.join(format!("{stem}.err")))
+}
+
+/// Panics with the script's output and the server's stderr unless it exited 0 and printed `ok`.
+fn node_passed(
+    s: &Server,
+    script: &Path,
+    out: &Path,
+    status: Option<std::process::ExitStatus>,
+    deadline: Duration,
+    ok: &str,
+) {
+    let (log, err) = node_logs(script, out);
     let printed = std::fs::read_to_string(&log).unwrap_or_default();
     println!("{printed}");
     assert!(
@@ -369,6 +398,70 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
             std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
         std::fs::create_dir_all(&shots).unwrap();
+        std::fs::write(shots.join(format!("{page}.png")), png).unwrap();
+    }
+}
+}
+
+server_support::both! {
+/// The Live page tells only what the server says (`tests/dashboard/truth.mjs`): moving to the
+/// next run blanks every readout and legend; a run that ended before the page reached it shows
+/// its data and its run detail's link; a server restart under the page (SIGTERM, then the same
+/// address again: the script asks for it with `restart.request`, this answers with
+/// `restart.done`) shows the run interrupted with its banner and no abort; on a throttled link
+/// the page says how far behind live it is and shows the run's end from the server.
+#[test]
+fn the_live_page_shows_the_servers_truth_through_run_changes_restarts_and_a_slow_link_in_chromium() {
+    let dir = server_support::fresh_dir("dashboard_truth");
+    let cfg = ["sim_slots = 2", "shutdown_grace_s = 0.0"];
+    let (mut s, operator) = Server::start_auth_in(&dir, &cfg);
+    let Some((chromium, e2e)) = browser_tools() else { return };
+    let script = e2e.with_file_name("truth.mjs");
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let (out, shots) = match server_support::db() {
+        server_support::Db::Sqlite => (target.join("dashboard-truth"), target.join("dashboard-artifacts")),
+        server_support::Db::Postgres(_) => {
+            (target.join("dashboard-truth-postgres"), target.join("dashboard-artifacts-postgres"))
+        }
+    };
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let env = [("HSSV_TOKEN", operator.as_ref())];
+    let mut child = spawn_node(&s, &script, &chromium, &out, &env);
+    // About 2 min alone; several minutes on a loaded 2-core machine.
+    let deadline = Duration::from_secs(480);
+    let until = std::time::Instant::now() + deadline;
+    let bind = s.url.trim_start_matches("http://").to_string();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break Some(st);
+        }
+        if std::time::Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        if std::fs::remove_file(out.join("restart.request")).is_ok() {
+            s.terminate(Duration::from_secs(60));
+            s = Server::start_bound(&dir, &cfg, &bind, true).0;
+            std::fs::write(out.join("restart.done"), "").unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    node_passed(&s, &script, &out, status, deadline, "dashboard truth: ok");
+    std::fs::create_dir_all(&shots).unwrap();
+    for page in [
+        "truth-next-run-1440x900",
+        "truth-ended-390x844",
+        "truth-interrupted-1440x900",
+        "truth-interrupted-390x844",
+        "truth-behind-1440x900",
+        "truth-behind-ended-1440x900",
+    ] {
+        let png =
+            std::fs::read(out.join(format!("{page}.png"))).unwrap_or_else(|e| panic!("{page}.png: {e}"));
+        assert!(png.starts_with(b"\x89PNG"), "{page}.png is a PNG");
         std::fs::write(shots.join(format!("{page}.png")), png).unwrap();
     }
 }

@@ -46,10 +46,18 @@ export function when(t) {
   return t ? new Date(t).toLocaleString() : '—';
 }
 
-/** Shows the page-wide red banner (an abort or a safety trip) until dismissed. */
-export function banner(text) {
+/** Shows the page-wide banner until dismissed: red for an abort, a safety trip or an
+ *  interruption; `kind` `end` is a notice (a run done) its page clears when it goes. */
+export function banner(text, kind = 'alarm') {
   const b = document.getElementById('banner');
   b.replaceChildren(h('span', { 'data-testid': 'banner-text' }, text),
     h('button', { onclick: () => { b.hidden = true; } }, 'Dismiss'));
+  b.dataset.kind = kind;
   b.hidden = false;
+}
+
+/** Hides the banner if it is of `kind`. */
+export function clearBanner(kind) {
+  const b = document.getElementById('banner');
+  if (b.dataset.kind === kind) b.hidden = true;
 }

@@ -8,9 +8,16 @@
 // Following live, the charts show the last `window` seconds; Pause (or a drag-zoom, or the
 // scrub slider) holds the view on any part of the run while data keeps arriving; Resume
 // follows live again. A zoom on one chart zooms them all.
+//
+// What the page says about the run is the server's word, never the page's own data: the
+// status, verdict and abort control follow the server's status messages (and a fresh read
+// of the run on every (re)connect); "elapsed" is the server's clock (the run's start on the
+// wall clock, from the frames' `due_us`); how far the charts are behind the server (the
+// frames' `sent_us` against the wall clock) shows whenever it passes a second. Moving to
+// another run blanks every readout and legend first.
 
 import { api, mayCancel, liveSocket, isFinal } from '../lib/api.js';
-import { h, fmt, badge, banner } from '../lib/dom.js';
+import { h, fmt, badge, banner, clearBanner } from '../lib/dom.js';
 import { chart, COLORS, heightFor } from '../lib/plot.js';
 
 /** Telemetry rate asked for, Hz, and the default window while following live, s. */
@@ -18,6 +25,10 @@ const RATE_HZ = 50;
 const WINDOW_S = 20;
 const WINDOWS = [[10, '10 s'], [20, '20 s'], [60, '60 s'], [Infinity, 'whole run']];
 const RECONNECT_MS = 2000;
+/** Behind the server by more than this, s, the page says so; and reads the run's status by
+ *  HTTP every BEHIND_POLL_MS (the status messages queue behind the late frames). */
+const BEHIND_S = 1;
+const BEHIND_POLL_MS = 2000;
 /** Points kept per chart; a longer run keeps every other one (the whole run, half the rate). */
 const MAX_POINTS = 120000;
 
@@ -52,6 +63,9 @@ export async function render(main, { run }) {
     run: null, info: null, plan: null, points: 0, t: 0, ended: false, dirty: false, closed: false,
     // The view: following live (the last `width` s), or held at [min, max].
     follow: true, width: WINDOW_S, min: 0, max: WINDOW_S, history: false, latest: null,
+    // The server's word: the run's status, its start on the wall clock (µs, from `due_us`),
+    // when the newest frame shown left the server (µs), and the run time it ended at.
+    status: null, originUs: null, sentUs: null, endT: null, behind: 0,
   };
   const data = STRIPS.map((s) => [[], ...s.series.map(() => [])]);
   const title = h('h1', { 'data-testid': 'live-title' }, 'Live — waiting for a run');
@@ -62,6 +76,10 @@ export async function render(main, { run }) {
   // Its own row of fixed height: the text changes every second and must not move the controls.
   const timing = h('span', { class: 'muted live-timing', 'data-testid': 'loop-timing' });
   const abortSlot = h('span', {});
+  // How far behind the server the charts are: hidden within BEHIND_S, loud beyond it.
+  const behind = h('div', { class: 'behind', role: 'status', 'data-testid': 'behind', hidden: true });
+  // A run that ended before the page reached it: where its whole record is.
+  const ended = h('p', { class: 'panel', 'data-testid': 'ended', hidden: true });
   const queue = h('div', { 'data-testid': 'queue' });
   const events = h('ul', { class: 'muted live-events', 'data-testid': 'events' });
   const grid = h('div', { class: 'charts', 'data-testid': 'live-charts', dataset: { points: '0', paused: 'false' } });
@@ -95,6 +113,8 @@ export async function render(main, { run }) {
           remainingBox,
           timing,
           abortSlot),
+        behind,
+        ended,
         controls,
         grid),
       h('div', { class: 'side' },
@@ -168,19 +188,40 @@ export async function render(main, { run }) {
     return q;
   }
 
+  /** Run time on the server's clock, s: real time since the run's start while it runs (a
+   *  real-time run's frames give the start), where it ended once it has; otherwise the data's. */
+  function serverT() {
+    if (state.endT !== null) return state.endT;
+    if (state.originUs !== null && state.status === 'running') return Math.max(state.t, (Date.now() * 1000 - state.originUs) / 1e6);
+    return state.t;
+  }
+
   function showTimes() {
     const d = state.plan && state.plan.timeline ? state.plan.timeline.duration_s : null;
-    elapsed.textContent = fmt(state.t, 1);
-    remaining.textContent = d === null ? '—' : fmt(Math.max(0, d - state.t), 1);
-    // Once the run has ended there is nothing remaining to show.
-    remainingBox.hidden = state.ended || (state.info !== null && isFinal(state.info.status));
+    const t = d === null ? serverT() : Math.min(serverT(), d);
+    elapsed.textContent = state.run === null ? '—' : fmt(t, 1);
+    remaining.textContent = d === null ? '—' : fmt(Math.max(0, d - t), 1);
+    // Once the server says the run has ended there is nothing remaining to show.
+    remainingBox.hidden = state.status === null || isFinal(state.status);
+  }
+
+  /** How far the charts are behind the server: the newest frame's send time against the
+   *  wall clock, while the server says the run is running; loud beyond BEHIND_S. */
+  function showBehind() {
+    const live = state.status === 'running' && state.sentUs !== null;
+    state.behind = live ? Math.max(0, (Date.now() * 1000 - state.sentUs) / 1e6) : 0;
+    grid.dataset.behind = fmt(state.behind, 2);
+    const far = live && state.behind > BEHIND_S;
+    behind.hidden = !far;
+    if (!far) return;
+    const why = state.history ? 'the link or this screen is slow' : 'the run so far is still arriving';
+    behind.textContent = `BEHIND LIVE by ${fmt(state.behind, 1)} s: the charts show t = ${fmt(state.t, 1)} s, the run is at ${fmt(serverT(), 1)} s (${why})`;
   }
 
   function showLatest() {
     const m = state.latest;
-    if (!m) return;
-    latestAt.textContent = `at t = ${fmt(m.t, 2)} s`;
-    LATEST.forEach(([, key, digits], i) => { latestCells[i].textContent = fmt(m[key], digits); });
+    latestAt.textContent = m ? `at t = ${fmt(m.t, 2)} s` : '';
+    LATEST.forEach(([, key, digits], i) => { latestCells[i].textContent = m ? fmt(m[key], digits) : '—'; });
   }
 
   /** Who aborted a run and why, as the banner says it. */
@@ -192,28 +233,67 @@ export async function render(main, { run }) {
     return `Run ${r.id} ABORTED${who}${at}${why ? `: ${why}` : ''}${name}`;
   }
 
-  function showRun(r) {
-    state.info = r;
-    title.textContent = `Live — run ${r.id}: ${r.scenario.name} (${r.backend}${r.realtime ? ', real time' : ''})`;
-    verdict.replaceChildren(badge(r));
-    // The abort control exists only while the run may still be stopped, for a caller whose
-    // role may cancel this run.
-    abortSlot.replaceChildren();
-    if (mayCancel(r) && !isFinal(r.status)) {
-      abortSlot.append(h('button', { class: 'danger', 'data-testid': 'abort', onclick: () => confirmAbort() }, 'ABORT RUN'));
-    }
-    if (r.status === 'aborted' || r.verdict === 'aborted') {
+  /** The banner for a run the server says has ended: an alarm for an abort or an
+   *  interruption, a notice (gone with the page) for a run done. */
+  function endBanner(r) {
+    const name = r.scenario && r.scenario.name ? ` (${r.scenario.name})` : '';
+    if (r.status === 'interrupted') {
+      const why = r.error || 'the server stopped while it ran';
+      banner(`Run ${r.id} INTERRUPTED at t ≈ ${fmt(serverT(), 1)} s: ${why}; it will not resume${name}`);
+    } else if (r.status === 'aborted' || r.status === 'cancelled' || r.verdict === 'aborted') {
       const note = (r.events || []).filter((e) => e.kind === 'cancel').pop();
       banner(abortText(r, note ? note.t_s : NaN));
+    } else if (r.status === 'done') {
+      banner(`Run ${r.id} ended: ${r.verdict || 'done'}${name}`, 'end');
+    }
+  }
+
+  /** Shows what the server says of the run watched: `r` is a read of the run, or the
+   *  status and verdict of a status message (merged into what the page knows of it). */
+  function showRun(r) {
+    if (r.id !== undefined && r.id !== state.run) return;
+    state.info = { ...(state.info || { id: state.run }), ...r };
+    const info = state.info;
+    if (info.plan) state.plan = info.plan;
+    state.status = info.status;
+    if (info.scenario) title.textContent = `Live — run ${info.id}: ${info.scenario.name} (${info.backend}${info.realtime ? ', real time' : ''})`;
+    // The status as the server has it, and the verdict beside it when that says otherwise
+    // (an interrupted run's verdict is aborted).
+    const shownStatus = info.status === 'done' || !info.status ? [] : [badge({ status: info.status })];
+    if (info.verdict && info.verdict !== info.status) shownStatus.push(badge({ verdict: info.verdict }));
+    verdict.replaceChildren(...(shownStatus.length ? shownStatus : [badge(info)]));
+    // The abort control exists only while the server says the run is running, for a caller
+    // whose role may cancel this run.
+    const has = abortSlot.querySelector('[data-testid=abort]');
+    if (mayCancel(info) && info.status === 'running') {
+      if (!has) abortSlot.append(h('button', { class: 'danger', 'data-testid': 'abort', onclick: () => confirmAbort() }, 'ABORT RUN'));
+    } else abortSlot.replaceChildren();
+    if (isFinal(info.status)) {
+      if (state.endT === null && state.originUs !== null && info.finished_at) {
+        state.endT = Math.max(state.t, (Date.parse(info.finished_at) * 1000 - state.originUs) / 1e6);
+      }
+      // The banner from a read of the run (a status message alone lacks who and why).
+      if (r.scenario) endBanner(info);
     }
     showTimes();
+    showBehind();
+  }
+
+  /** Reads the run watched again and shows it; a failed read leaves the page as it is (the
+   *  next status message or reconnect reads it again). */
+  async function reread() {
+    const id = state.run;
+    const r = await api(`/api/v1/runs/${id}`).catch(() => null);
+    if (!r || state.closed || state.run !== id) return null;
+    showRun(r);
+    return r;
   }
 
   /** The confirmation (the browser's own prompt: modal, keyboard-ready, never styled away):
    *  names the run and takes a reason; only OK asks the server to stop it. */
   async function confirmAbort() {
     const r = state.info;
-    if (!r || isFinal(r.status)) return;
+    if (!r || state.status !== 'running') return;
     const what = r.backend === 'rig' ? 'The surfaces go to neutral and the rig run ends aborted.' : 'The run stops now and ends cancelled (verdict aborted).';
     const reason = window.prompt(`Abort run ${r.id}: ${r.scenario.name}?\n${what} Queued by ${r.owner || 'nobody'}.\n\nReason (stored with the run's events):`, '');
     if (reason === null) return;
@@ -234,22 +314,54 @@ export async function render(main, { run }) {
     state.latest = null;
   }
 
+  /** Forgets everything shown of the run before: readouts, legends, events, timing, the
+   *  charts' data, so nothing of it stands under the next run's title. */
+  function blank(id) {
+    clear();
+    Object.assign(state, { info: null, plan: null, t: 0, ended: false, history: false, status: null, originUs: null, sentUs: null, endT: null, behind: 0 });
+    title.textContent = `Live — run ${id}`;
+    verdict.replaceChildren();
+    abortSlot.replaceChildren();
+    events.replaceChildren();
+    timing.textContent = '';
+    ended.hidden = true;
+    ended.replaceChildren();
+    charts.forEach((c, i) => { c.setData(data[i]); c.setLegend({ idx: null }); });
+    clearBanner('end');
+    showLatest();
+    showTimes();
+    showBehind();
+  }
+
+  /** A run that ended before the page reached it: its samples from the recording (or, if
+   *  they cannot be read, only the link to its run detail, which is always there). */
+  async function showEnded(id) {
+    ended.replaceChildren(`Run ${id} ended before this page reached it: `, h('a', { href: `#/runs/${id}`, 'data-testid': 'ended-link' }, `its run detail (checks, metrics, recording)`));
+    ended.hidden = false;
+    const s = await api(`/api/v1/runs/${id}/series?rate_hz=${RATE_HZ}`).catch(() => null);
+    if (!s || state.closed || state.run !== id || state.points) return;
+    const cols = s.sample || {};
+    (cols.t_s || []).forEach((t, k) => {
+      const m = { t };
+      for (const st of STRIPS) for (const f of st.series) m[f.key] = cols[f.key] ? cols[f.key][k] : null;
+      for (const [, key] of LATEST) m[key] = cols[key] ? cols[key][k] : null;
+      push(m);
+    });
+    for (const e of s.events || []) if (Number.isFinite(e.t_s)) addEvent({ t: e.t_s, message: e.message, kind: e.kind });
+    state.history = true;
+    grid.dataset.history = 'recorded';
+  }
+
   async function watch(id) {
     if (state.run === id) return;
     if (state.run !== null && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ op: 'unsubscribe', channel: 'telemetry', run: state.run }));
     state.run = id;
-    state.t = 0;
-    state.ended = false;
-    state.history = false;
     grid.dataset.history = 'pending';
-    clear();
+    blank(id);
     state.dirty = true;
-    events.replaceChildren();
-    timing.textContent = '';
     ws.send(JSON.stringify({ op: 'subscribe', channel: 'telemetry', run: id, rate_hz: RATE_HZ }));
-    const r = await api(`/api/v1/runs/${id}`);
-    state.plan = r.plan;
-    showRun(r);
+    const r = await reread();
+    if (r && isFinal(r.status)) showEnded(id);
   }
 
   function push(m) {
@@ -268,6 +380,9 @@ export async function render(main, { run }) {
     state.t = m.t;
     state.latest = m;
     state.dirty = true;
+    // The server's clock: when the frame left, and (real time) when the run started.
+    if (Number.isFinite(m.sent_us)) state.sentUs = m.sent_us;
+    if (Number.isFinite(m.due_us)) state.originUs = m.due_us - m.t * 1e6;
   }
 
   function addEvent(m) {
@@ -288,15 +403,26 @@ export async function render(main, { run }) {
     }
   }
 
-  // The connection; a lost one (server restart) is reopened after RECONNECT_MS, re-watching the run.
+  /** Follows the first running run of the queue (no run given, nothing running watched). */
+  async function followNext() {
+    const q = await refreshQueue();
+    if (run !== null || state.closed || !q || !q.running.length) return;
+    if (state.run === null || isFinal(state.status)) {
+      const next = q.running.map((r) => r.id).find((i) => i !== state.run);
+      if (next !== undefined) watch(next);
+    }
+  }
+
+  // The connection; a lost one (server restart) is reopened after RECONNECT_MS. On every
+  // (re)connect the run shown is read again: it may have ended while the page was cut off.
   let ws = null;
   const connect = () => {
     ws = liveSocket('status=true');
-    ws.onmessage = async (ev) => {
+    ws.onmessage = (ev) => {
       const m = JSON.parse(ev.data);
       if (m.type === 'subscribed' && m.channel === 'telemetry' && m.run === state.run && isFinal(m.status)) {
         // An ended run has no live history to send.
-        grid.dataset.history = 'ended';
+        if (grid.dataset.history === 'pending') grid.dataset.history = 'ended';
       } else if (m.type === 'history' && m.run === state.run) {
         for (const f of m.frames) frame(f);
         if (m.done) { state.history = true; grid.dataset.history = 'done'; }
@@ -305,18 +431,28 @@ export async function render(main, { run }) {
       else if (m.type === 'end' && m.run === state.run) { state.ended = true; state.dirty = true; }
       else if (m.type === 'status') {
         refreshQueue();
-        if (m.run === state.run) showRun(await api(`/api/v1/runs/${m.run}`));
-        else if (m.status === 'running' && (state.run === null || state.ended) && run === null) watch(m.run);
+        if (m.run === state.run) {
+          // The message is the server's word: shown at once, the details read after.
+          showRun({ status: m.status, verdict: m.verdict, finished_at: isFinal(m.status) ? m.at : undefined });
+          reread().then(() => { if (isFinal(state.status)) followNext(); });
+        } else if (m.status === 'running' && run === null && (state.run === null || isFinal(state.status))) watch(m.run);
       }
     };
     ws.onopen = async () => {
       link.textContent = '';
-      const q = await refreshQueue();
       const again = state.run;
+      if (run !== null && again !== run) return watch(run);
+      if (again === null) return followNext();
+      // The same run: a running one is subscribed again (its history refills the charts);
+      // an ended one keeps its data and shows how it ended.
+      const r = await reread();
+      if (!r || state.run !== again) return;
+      if (isFinal(r.status)) {
+        if (!state.points) showEnded(again);
+        return followNext();
+      }
       state.run = null;
-      if (run !== null) watch(run);
-      else if (again !== null && !state.ended) watch(again);
-      else if (q && q.running.length) watch(q.running[0].id);
+      watch(again);
     };
     ws.onclose = () => {
       if (state.closed) return;
@@ -354,12 +490,25 @@ export async function render(main, { run }) {
     requestAnimationFrame(redraw);
   };
   requestAnimationFrame(redraw);
+  // The server's clock moves without data: elapsed and the lag are shown four times a
+  // second; while far behind, the run's status is read by HTTP too.
+  let polled = 0;
+  const tick = setInterval(() => {
+    showTimes();
+    showBehind();
+    if (state.behind > BEHIND_S && state.run !== null && Date.now() - polled > BEHIND_POLL_MS) {
+      polled = Date.now();
+      reread();
+    }
+  }, 250);
   window.hssvLive = state;
   /** Each chart's x range, for the browser tests (linked zoom). */
   state.scales = () => charts.map((c) => [c.scales.x.min, c.scales.x.max]);
 
   return () => {
     state.closed = true;
+    clearInterval(tick);
+    clearBanner('end');
     ws.close();
     charts.forEach((c) => { c.stopResize(); c.destroy(); });
   };
