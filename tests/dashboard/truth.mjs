@@ -13,8 +13,9 @@
 // and a link to its run detail; after a server restart both a following page and one on the
 // run show the run interrupted with the banner, no abort button and a stopped clock, with no
 // page error; on a throttled link (600 ms, 30 kB/s through the DevTools protocol) the page
-// says how far behind live it is, and the run's end shows as soon as the server has it, while
-// the charts are still behind. Every wait is on a condition with a deadline.
+// says how far behind live it is, its first picture of the history spans the whole run so far
+// (coarse first, then refined), it asks for a lower live rate while behind, and the run's end
+// shows as soon as the server has it, while the charts are still behind. Every wait is on a condition with a deadline.
 
 import { launch, screenshots } from './browser.mjs';
 import { existsSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
@@ -200,6 +201,17 @@ try {
   await cdp.send('Network.emulateNetworkConditions', { offline: false, latency: 600, downloadThroughput: 30000, uploadThroughput: 30000 });
   const joinAt = Date.now();
   await slow.goto(`${url}/#/live/${d}`);
+  await slow.waitForSelector('[data-testid=live-charts]');
+  // The first picture drawn, and the history's end when it has all come.
+  await slow.evaluate(() => {
+    const g = document.querySelector('[data-testid=live-charts]');
+    window.firstDrawn = null;
+    window.historyEnd = null;
+    new MutationObserver(() => {
+      if (!window.firstDrawn && Number(g.dataset.points) > 0) window.firstDrawn = { points: Number(g.dataset.points), first: Number(g.dataset.first), t: window.hssvLive.t, at: Date.now() };
+      if (!window.historyEnd && g.dataset.history === 'done') window.historyEnd = { t: window.hssvLive.t, points: Number(g.dataset.points), at: Date.now() };
+    }).observe(g, { attributes: true });
+  });
   await slow.waitForSelector('[data-testid=behind]:not([hidden])', { timeout: 60000 * SLACK });
   const behindText = await text(slow, '[data-testid=behind]');
   console.log(`behind after ${Date.now() - joinAt} ms: ${behindText}`);
@@ -207,6 +219,16 @@ try {
   const lag = Number(behindText.match(/by (\d+\.\d) s/)[1]);
   assert.ok(lag > 1, `behind by ${lag} s`);
   await shot(slow, 'truth-behind-1440x900');
+
+  step('the history comes coarse first: the first picture spans the whole run so far');
+  await slow.waitForFunction(() => window.historyEnd, null, { timeout: 120000 * SLACK });
+  const [firstDrawn, historyEnd] = await slow.evaluate(() => [window.firstDrawn, window.historyEnd]);
+  console.log(`first picture ${JSON.stringify(firstDrawn)}; history done ${JSON.stringify(historyEnd)} (${historyEnd.at - firstDrawn.at} ms later)`);
+  assert.ok(firstDrawn.first < 0.1 && firstDrawn.t >= 0.95 * historyEnd.t, `the first picture spans t = ${firstDrawn.first}–${firstDrawn.t} s of the ${historyEnd.t} s the history had`);
+  assert.ok(historyEnd.points > 2 * firstDrawn.points, `then refined: ${firstDrawn.points} → ${historyEnd.points} points`);
+  step('still behind after the history: the page asks the server for fewer samples');
+  await slow.waitForFunction(() => /^live at \d+\.\d Hz of 50 Hz: the link is slow$/.test(document.querySelector('[data-testid=live-rate]').textContent), null, { timeout: 30000 * SLACK });
+  console.log(`slow page: ${JSON.stringify(await slow.evaluate(() => ({ behind: window.hssvLive.behind, t: window.hssvLive.t, rateHz: window.hssvLive.rateHz })))}`);
 
   step('the run ends on the server: the slow page shows it from the server, not from its data');
   const stop = await fetch(`${url}/api/v1/runs/${d}/cancel`, { method: 'POST', headers: { 'content-type': 'application/json', ...auth }, body: '{"reason":"slow link test"}' });

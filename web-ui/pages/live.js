@@ -29,6 +29,10 @@ const RECONNECT_MS = 2000;
  *  HTTP every BEHIND_POLL_MS (the status messages queue behind the late frames). */
 const BEHIND_S = 1;
 const BEHIND_POLL_MS = 2000;
+/** Falling behind, the page asks for half the rate (down to RATE_HZ / 8) every RATE_STEP_MS
+ *  while the lag does not shrink; caught up (under a second) for RATE_BACK_MS, double again. */
+const RATE_STEP_MS = 3000;
+const RATE_BACK_MS = 10000;
 /** Points kept per chart; a longer run keeps every other one (the whole run, half the rate). */
 const MAX_POINTS = 120000;
 
@@ -66,6 +70,8 @@ export async function render(main, { run }) {
     // The server's word: the run's status, its start on the wall clock (µs, from `due_us`),
     // when the newest frame shown left the server (µs), and the run time it ended at.
     status: null, originUs: null, sentUs: null, endT: null, behind: 0,
+    // The live rate asked for, Hz, and when (and at what lag) it last changed.
+    rateHz: RATE_HZ, rateAt: 0, rateLag: 0,
   };
   const data = STRIPS.map((s) => [[], ...s.series.map(() => [])]);
   const title = h('h1', { 'data-testid': 'live-title' }, 'Live — waiting for a run');
@@ -78,6 +84,8 @@ export async function render(main, { run }) {
   const abortSlot = h('span', {});
   // How far behind the server the charts are: hidden within BEHIND_S, loud beyond it.
   const behind = h('div', { class: 'behind', role: 'status', 'data-testid': 'behind', hidden: true });
+  // The live rate the server sends while this client falls behind.
+  const rateNote = h('span', { class: 'muted', 'data-testid': 'live-rate' });
   // A run that ended before the page reached it: where its whole record is.
   const ended = h('p', { class: 'panel', 'data-testid': 'ended', hidden: true });
   const queue = h('div', { 'data-testid': 'queue' });
@@ -318,12 +326,13 @@ export async function render(main, { run }) {
    *  charts' data, so nothing of it stands under the next run's title. */
   function blank(id) {
     clear();
-    Object.assign(state, { info: null, plan: null, t: 0, ended: false, history: false, status: null, originUs: null, sentUs: null, endT: null, behind: 0 });
+    Object.assign(state, { info: null, plan: null, t: 0, ended: false, history: false, status: null, originUs: null, sentUs: null, endT: null, behind: 0, rateHz: RATE_HZ, rateAt: 0, rateLag: 0 });
     title.textContent = `Live — run ${id}`;
     verdict.replaceChildren();
     abortSlot.replaceChildren();
     events.replaceChildren();
     timing.textContent = '';
+    rateNote.textContent = '';
     ended.hidden = true;
     ended.replaceChildren();
     charts.forEach((c, i) => { c.setData(data[i]); c.setLegend({ idx: null }); });
@@ -359,7 +368,7 @@ export async function render(main, { run }) {
     grid.dataset.history = 'pending';
     blank(id);
     state.dirty = true;
-    ws.send(JSON.stringify({ op: 'subscribe', channel: 'telemetry', run: id, rate_hz: RATE_HZ }));
+    ws.send(JSON.stringify({ op: 'subscribe', channel: 'telemetry', run: id, rate_hz: RATE_HZ, coarse_first: true }));
     const r = await reread();
     if (r && isFinal(r.status)) showEnded(id);
   }
@@ -385,6 +394,31 @@ export async function render(main, { run }) {
     if (Number.isFinite(m.due_us)) state.originUs = m.due_us - m.t * 1e6;
   }
 
+  /** Samples of the history that go between those already shown (a coarse-first history's
+   *  second part), merged in by time. */
+  function refine(frames) {
+    const add = frames.filter((f) => f.type === 'telemetry' && Number.isFinite(f.t));
+    if (!add.length) return;
+    STRIPS.forEach((s, i) => {
+      const old = data[i], xs = old[0];
+      const cols = old.map(() => []);
+      let a = 0, b = 0;
+      while (a < xs.length || b < add.length) {
+        if (b >= add.length || (a < xs.length && xs[a] <= add[b].t)) {
+          old.forEach((c, j) => cols[j].push(c[a]));
+          a += 1;
+        } else {
+          cols[0].push(add[b].t);
+          s.series.forEach((f, j) => { const v = add[b][f.key]; cols[j + 1].push(typeof v === 'boolean' ? Number(v) : v); });
+          b += 1;
+        }
+      }
+      data[i] = cols;
+    });
+    state.points += add.length;
+    state.dirty = true;
+  }
+
   function addEvent(m) {
     const cancel = m.kind === 'cancel';
     events.append(h('li', { class: cancel ? 'cancel' : null, 'data-kind': m.kind || 'loop' }, `${fmt(m.t, 2)} s  ${m.message}`));
@@ -401,6 +435,21 @@ export async function render(main, { run }) {
     } else if (m.type === 'loop_timing') {
       timing.textContent = `loop jitter p50 ${fmt(m.jitter_p50_us, 0)} µs, p99 ${fmt(m.jitter_p99_us, 0)} µs, max ${fmt(m.jitter_max_us, 0)} µs; ${m.overruns} overruns`;
     }
+  }
+
+  /** Asks the server for fewer samples while the page falls further behind (the kernel's
+   *  buffers hide a slow link from the server), and for more once it has caught up. */
+  function adaptRate() {
+    if (!state.history || state.status !== 'running' || ws.readyState !== WebSocket.OPEN) return;
+    const now = Date.now();
+    let next = state.rateHz;
+    if (state.behind > 2 * BEHIND_S && now - state.rateAt > RATE_STEP_MS && state.behind > state.rateLag - 1) next = Math.max(RATE_HZ / 8, state.rateHz / 2);
+    else if (state.behind > BEHIND_S) state.rateAt = Math.max(state.rateAt, now - RATE_BACK_MS + RATE_STEP_MS);
+    else if (now - state.rateAt > RATE_BACK_MS) next = Math.min(RATE_HZ, state.rateHz * 2);
+    if (next === state.rateHz) return;
+    Object.assign(state, { rateHz: next, rateAt: now, rateLag: state.behind });
+    ws.send(JSON.stringify({ op: 'rate', channel: 'telemetry', run: state.run, rate_hz: next }));
+    rateNote.textContent = next < RATE_HZ ? `live at ${fmt(next, 1)} Hz of ${RATE_HZ} Hz: the link is slow` : '';
   }
 
   /** Follows the first running run of the queue (no run given, nothing running watched). */
@@ -424,11 +473,16 @@ export async function render(main, { run }) {
         // An ended run has no live history to send.
         if (grid.dataset.history === 'pending') grid.dataset.history = 'ended';
       } else if (m.type === 'history' && m.run === state.run) {
-        for (const f of m.frames) frame(f);
+        if (m.refine) refine(m.frames);
+        else for (const f of m.frames) frame(f);
         if (m.done) { state.history = true; grid.dataset.history = 'done'; }
       } else if (m.type === 'abort' && m.run !== state.run) banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
       else if (m.run === state.run && ['telemetry', 'event', 'abort', 'loop_timing'].includes(m.type)) frame(m);
       else if (m.type === 'end' && m.run === state.run) { state.ended = true; state.dirty = true; }
+      else if (m.type === 'rate' && m.run === state.run) {
+        // The server sends fewer samples while this client falls behind.
+        rateNote.textContent = m.rate_hz < m.asked_hz ? `live at ${fmt(m.rate_hz, 1)} Hz of ${fmt(m.asked_hz, 0)} Hz: the link is slow` : '';
+      }
       else if (m.type === 'status') {
         refreshQueue();
         if (m.run === state.run) {
@@ -461,7 +515,7 @@ export async function render(main, { run }) {
     };
   };
   const link = h('span', { class: 'error', 'data-testid': 'link-state' });
-  title.after(link);
+  title.after(link, rateNote);
   connect();
 
   // Redraw at most 25 times a second, on an animation frame, whatever the message rate (a
@@ -496,6 +550,7 @@ export async function render(main, { run }) {
   const tick = setInterval(() => {
     showTimes();
     showBehind();
+    adaptRate();
     if (state.behind > BEHIND_S && state.run !== null && Date.now() - polled > BEHIND_POLL_MS) {
       polled = Date.now();
       reread();

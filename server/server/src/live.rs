@@ -22,7 +22,17 @@
 //! latest loop timing). A telemetry subscription to a running run first gets them as
 //! `history` messages (`{"type":"history","run":ID,"frames":[…],"done":bool}`, the frames
 //! as live, oldest first, decimated to the subscription's rate), then the live frames that
-//! follow, with neither a gap nor a repeat between the two.
+//! follow, with neither a gap nor a repeat between the two. A subscription by message with
+//! `"coarse_first": true` gets the history's samples at a coarse spacing first (at most
+//! [`COARSE_SAMPLES`], so a slow link draws the whole run at once) and then the ones between
+//! them (`"refine": true` on those messages: they go between the samples already sent).
+//!
+//! A client that falls behind (its socket queue full) keeps the newest live samples: the
+//! oldest waiting ones are dropped, never events or the end; and its live rate halves (down
+//! to an eighth of the one asked) until its queue has drained, told by `rate` messages
+//! (`{"type":"rate","run":ID,"rate_hz":R,"asked_hz":A}`). A client that sees itself fall
+//! behind (the kernel's buffers hide a slow link from the server) may ask for a lower rate
+//! without its history again: `{"op":"rate","channel":"telemetry","run":ID,"rate_hz":R}`.
 
 use crate::clock::{now_us, rfc3339};
 use crate::foxglove::{FoxHub, RunPublisher};
@@ -84,6 +94,8 @@ pub struct Frame {
 const HISTORY_EVENTS: usize = 4096;
 /// Frames per `history` message.
 const HISTORY_CHUNK: usize = 500;
+/// Samples of a coarse-first history's first part.
+const COARSE_SAMPLES: usize = 200;
 
 /// A live run's frames so far, for a client that joins late (see the module's doc).
 pub struct History {
@@ -584,6 +596,9 @@ struct ClientMessage {
     run: Option<i64>,
     #[serde(default)]
     rate_hz: Option<f64>,
+    /// The history's samples coarse first, then the ones between (see the module's doc).
+    #[serde(default)]
+    coarse_first: bool,
 }
 
 /// A subscription asked for on connect or by message.
@@ -689,7 +704,8 @@ struct Conn {
     lookup: RunLookup,
     out: mpsc::Sender<Message>,
     status: Option<tokio::task::JoinHandle<()>>,
-    runs: HashMap<i64, tokio::task::JoinHandle<()>>,
+    /// Each telemetry subscription's task and the rate its client asks for, Hz.
+    runs: HashMap<i64, (tokio::task::JoinHandle<()>, watch::Sender<f64>)>,
 }
 
 impl Conn {
@@ -697,7 +713,7 @@ impl Conn {
         if let Some(t) = self.status.take() {
             t.abort();
         }
-        for (_, t) in self.runs.drain() {
+        for (_, (t, _)) in self.runs.drain() {
             t.abort();
         }
     }
@@ -733,10 +749,11 @@ impl Conn {
             }
         };
         match msg.op.as_str() {
-            "subscribe" => self.subscribe(want).await,
+            "subscribe" => self.subscribe_with(want, msg.coarse_first).await,
             "unsubscribe" => self.unsubscribe(want).await,
+            "rate" => self.set_rate(want).await,
             other => {
-                let m = format!("unknown op '{other}' (use subscribe or unsubscribe)");
+                let m = format!("unknown op '{other}' (use subscribe, unsubscribe or rate)");
                 let _ = self.out.send(error_text("invalid_request", &m)).await;
             }
         }
@@ -751,12 +768,34 @@ impl Conn {
                 self.reply(json!({"type": "unsubscribed", "channel": "status"})).await;
             }
             Want::Telemetry { run, .. } => {
-                if let Some(t) = self.runs.remove(&run) {
+                if let Some((t, _)) = self.runs.remove(&run) {
                     t.abort();
                 }
                 self.reply(json!({"type": "unsubscribed", "channel": "telemetry", "run": run})).await;
             }
         }
+    }
+
+    /// Changes the rate of a telemetry subscription held (a client that falls behind asks
+    /// for fewer samples), without sending its history again.
+    async fn set_rate(&mut self, want: Want) {
+        let Want::Telemetry { run, rate_hz: Some(rate) } = want else {
+            let m = "a rate change needs \"channel\": \"telemetry\", \"run\": ID and \"rate_hz\": R";
+            let _ = self.out.send(error_text("invalid_request", m)).await;
+            return;
+        };
+        if !(rate.is_finite() && rate > 0.0 && rate <= self.hub.max_rate_hz) {
+            let m = format!("rate_hz must be > 0 and <= {} Hz, got {rate}", self.hub.max_rate_hz);
+            let _ = self.out.send(error_text("invalid_request", &m)).await;
+            return;
+        }
+        let Some((_, asked)) = self.runs.get(&run) else {
+            let m = format!("no telemetry subscription to run {run} on this connection");
+            let _ = self.out.send(error_text("not_found", &m)).await;
+            return;
+        };
+        asked.send_replace(rate);
+        self.reply(json!({"type": "rate", "run": run, "rate_hz": rate, "asked_hz": rate})).await;
     }
 
     /// Subscriptions held now.
@@ -765,6 +804,10 @@ impl Conn {
     }
 
     async fn subscribe(&mut self, want: Want) {
+        self.subscribe_with(want, false).await;
+    }
+
+    async fn subscribe_with(&mut self, want: Want, coarse_first: bool) {
         let new = match &want {
             Want::Status => self.status.is_none(),
             Want::Telemetry { run, .. } => !self.runs.contains_key(run),
@@ -798,7 +841,7 @@ impl Conn {
                         self.out.send(error_text("not_found", &format!("run {run} does not exist"))).await;
                     return;
                 };
-                if let Some(t) = self.runs.remove(&run) {
+                if let Some((t, _)) = self.runs.remove(&run) {
                     t.abort();
                 }
                 let mut status = status;
@@ -821,7 +864,9 @@ impl Conn {
                 }))
                 .await;
                 if let Some(sub) = sub {
-                    self.runs.insert(run, tokio::spawn(forward_run(sub, self.out.clone(), rate, run)));
+                    let (asked, asked_rx) = watch::channel(rate);
+                    let task = forward_run(sub, self.out.clone(), asked_rx, run, coarse_first);
+                    self.runs.insert(run, (tokio::spawn(task), asked));
                 }
             }
         }
@@ -846,17 +891,17 @@ async fn forward_status(mut rx: broadcast::Receiver<Utf8Bytes>, out: mpsc::Sende
     }
 }
 
-/// Sends a run's history to one client as `history` messages of at most [`HISTORY_CHUNK`]
-/// frames, decimated like the live samples; waits for room in this client's queue only.
-/// False when the client has gone.
-async fn send_history(
+/// The history's frames a subscription at `period` gets (decimated like the live samples),
+/// in the order they are sent: oldest first; or with `coarse_first`, the events, the loop
+/// timing and every `stride`-th sample first (about [`COARSE_SAMPLES`]), then the
+/// samples between them. The second part's length is returned beside.
+fn history_order(
     history: &[Arc<Frame>],
-    out: &mpsc::Sender<Message>,
-    run: i64,
     period: f64,
     next_t: &mut f64,
-) -> bool {
-    let kept: Vec<&Arc<Frame>> = history
+    coarse_first: bool,
+) -> (Vec<Arc<Frame>>, usize) {
+    let kept: Vec<Arc<Frame>> = history
         .iter()
         .filter(|f| {
             if f.kind != FrameKind::Sample {
@@ -868,9 +913,54 @@ async fn send_history(
             *next_t = f.t + period;
             true
         })
+        .cloned()
         .collect();
-    let chunks = kept.len().div_ceil(HISTORY_CHUNK).max(1);
-    for (i, chunk) in kept.chunks(HISTORY_CHUNK).chain(kept.is_empty().then_some(&[][..])).enumerate() {
+    let samples = kept.iter().filter(|f| f.kind == FrameKind::Sample).count();
+    if !coarse_first || samples <= COARSE_SAMPLES {
+        return (kept, 0);
+    }
+    let stride = samples.div_ceil(COARSE_SAMPLES);
+    let (mut coarse, mut fine) = (Vec::with_capacity(kept.len()), Vec::with_capacity(samples));
+    let mut i = 0;
+    for f in kept {
+        if f.kind != FrameKind::Sample {
+            coarse.push(f);
+            continue;
+        }
+        // The last sample is in the coarse part too: the first picture reaches the join.
+        if i % stride == 0 || i + 1 == samples {
+            coarse.push(f);
+        } else {
+            fine.push(f);
+        }
+        i += 1;
+    }
+    let refine = fine.len();
+    coarse.extend(fine);
+    (coarse, refine)
+}
+
+/// Sends a run's history to one client as `history` messages of at most [`HISTORY_CHUNK`]
+/// frames, decimated like the live samples (coarse first if asked: [`history_order`]); waits
+/// for room in this client's queue only. False when the client has gone.
+async fn send_history(
+    history: &[Arc<Frame>],
+    out: &mpsc::Sender<Message>,
+    run: i64,
+    period: f64,
+    next_t: &mut f64,
+    coarse_first: bool,
+) -> bool {
+    let (kept, refine) = history_order(history, period, next_t, coarse_first);
+    let first = kept.len() - refine;
+    let chunks = first.div_ceil(HISTORY_CHUNK).max(1) + refine.div_ceil(HISTORY_CHUNK);
+    let (head, tail) = kept.split_at(first);
+    let parts = head
+        .chunks(HISTORY_CHUNK)
+        .chain(head.is_empty().then_some(&[][..]))
+        .map(|c| (c, false))
+        .chain(tail.chunks(HISTORY_CHUNK).map(|c| (c, true)));
+    for (i, (chunk, fills)) in parts.enumerate() {
         let mut text = format!("{{\"type\":\"history\",\"run\":{run},\"frames\":[");
         for (j, f) in chunk.iter().enumerate() {
             if j > 0 {
@@ -878,7 +968,8 @@ async fn send_history(
             }
             text.push_str(f.text.as_str());
         }
-        text.push_str(&format!("],\"done\":{}}}", i + 1 == chunks));
+        let refine = if fills { ",\"refine\":true" } else { "" };
+        text.push_str(&format!("]{refine},\"done\":{}}}", i + 1 == chunks));
         if out.send(Message::Text(text.into())).await.is_err() {
             return false;
         }
@@ -886,44 +977,149 @@ async fn send_history(
     true
 }
 
-async fn forward_run(mut sub: RunSubscription, out: mpsc::Sender<Message>, rate_hz: f64, run: i64) {
-    let period = 1.0 / rate_hz;
+/// Live frames one client may have waiting beyond its socket queue; past it the oldest
+/// waiting sample is dropped (events and the end are kept).
+const CLIENT_BACKLOG: usize = 64;
+/// A client that falls behind gets its samples at no less than 1/MAX_SLOWDOWN of its rate.
+const MAX_SLOWDOWN: u32 = 8;
+/// Run time between two changes of a client's rate, s.
+const RATE_STEP_S: f64 = 1.0;
+
+/// The frames waiting for one client's queue, newest kept: pushing past [`CLIENT_BACKLOG`]
+/// drops the oldest sample.
+struct Backlog {
+    frames: std::collections::VecDeque<Arc<Frame>>,
+}
+
+impl Backlog {
+    /// Adds `f`; true when that dropped an older sample.
+    fn push(&mut self, f: Arc<Frame>) -> bool {
+        self.frames.push_back(f);
+        if self.frames.len() <= CLIENT_BACKLOG {
+            return false;
+        }
+        match self.frames.iter().position(|x| x.kind == FrameKind::Sample) {
+            Some(i) => {
+                self.frames.remove(i);
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// A client's live rate: halved while it falls behind, doubled back once its queue drained.
+struct Rate {
+    asked_hz: f64,
+    slowdown: u32,
+    /// Run time of the last change.
+    changed_t: f64,
+}
+
+impl Rate {
+    fn period(&self) -> f64 {
+        f64::from(self.slowdown) / self.asked_hz
+    }
+
+    /// The new rate, Hz, when `behind` (or caught up) at run time `t` changes it.
+    fn update(&mut self, t: f64, behind: bool, drained: bool) -> Option<f64> {
+        if !(t - self.changed_t >= RATE_STEP_S || self.changed_t.is_nan()) {
+            return None;
+        }
+        let next = if behind {
+            (self.slowdown * 2).min(MAX_SLOWDOWN)
+        } else if drained {
+            (self.slowdown / 2).max(1)
+        } else {
+            self.slowdown
+        };
+        if next == self.slowdown {
+            return None;
+        }
+        self.slowdown = next;
+        self.changed_t = t;
+        Some(self.asked_hz / f64::from(next))
+    }
+}
+
+async fn forward_run(
+    mut sub: RunSubscription,
+    out: mpsc::Sender<Message>,
+    asked: watch::Receiver<f64>,
+    run: i64,
+    coarse_first: bool,
+) {
+    let rate_hz = *asked.borrow();
     let mut next_t = f64::NEG_INFINITY;
     let mut dropped: u64 = 0;
     let history = std::mem::take(&mut sub.history);
-    if !send_history(&history, &out, run, period, &mut next_t).await {
+    if !send_history(&history, &out, run, 1.0 / rate_hz, &mut next_t, coarse_first).await {
         return;
     }
     drop(history);
+    let mut backlog = Backlog { frames: std::collections::VecDeque::new() };
+    let mut rate = Rate { asked_hz: rate_hz, slowdown: 1, changed_t: f64::NAN };
+    let mut open = true;
     loop {
-        match sub.rx.recv().await {
-            Ok(frame) => {
-                if frame.kind == FrameKind::Sample {
-                    if frame.t + 1e-9 < next_t {
-                        continue;
-                    }
-                    next_t = frame.t + period;
-                }
-                let end = frame.kind == FrameKind::End;
-                match out.try_send(Message::Text(frame.text.clone())) {
-                    Ok(()) => {}
-                    Err(mpsc::error::TrySendError::Full(_)) => {
-                        dropped += 1;
-                        crate::metrics::DROPPED_FRAMES.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Err(mpsc::error::TrySendError::Closed(_)) => break,
-                }
-                if end {
+        tokio::select! {
+            biased;
+            permit = out.reserve(), if !backlog.frames.is_empty() => {
+                let Ok(permit) = permit else { break };
+                let Some(f) = backlog.frames.pop_front() else { continue };
+                permit.send(Message::Text(f.text.clone()));
+                if f.kind == FrameKind::End {
                     break;
                 }
             }
-            Err(broadcast::error::RecvError::Lagged(n)) => {
-                dropped += n;
-                crate::metrics::DROPPED_FRAMES.fetch_add(n, Ordering::Relaxed);
-            }
-            Err(broadcast::error::RecvError::Closed) => break,
+            r = sub.rx.recv(), if open => match r {
+                Ok(frame) => {
+                    if frame.kind == FrameKind::Sample {
+                        if frame.t + 1e-9 < next_t {
+                            continue;
+                        }
+                        rate.asked_hz = *asked.borrow();
+                        next_t = frame.t + rate.period();
+                        let behind = !backlog.frames.is_empty();
+                        let drained = out.capacity() == out.max_capacity();
+                        if let Some(hz) = rate.update(frame.t, behind, drained) {
+                            let m = json!({"type": "rate", "run": run, "rate_hz": hz, "asked_hz": rate.asked_hz});
+                            if backlog.push(Arc::new(Frame { t: frame.t, kind: FrameKind::Event, text: m.to_string().into() })) {
+                                dropped += 1;
+                            }
+                        }
+                    }
+                    let end = frame.kind == FrameKind::End;
+                    let waiting = if backlog.frames.is_empty() {
+                        match out.try_send(Message::Text(frame.text.clone())) {
+                            Ok(()) => None,
+                            Err(mpsc::error::TrySendError::Full(_)) => Some(frame),
+                            Err(mpsc::error::TrySendError::Closed(_)) => break,
+                        }
+                    } else {
+                        Some(frame)
+                    };
+                    if let Some(f) = waiting
+                        && backlog.push(f)
+                    {
+                        dropped += 1;
+                        crate::metrics::DROPPED_FRAMES.fetch_add(1, Ordering::Relaxed);
+                    }
+                    if end {
+                        if backlog.frames.is_empty() {
+                            break;
+                        }
+                        open = false;
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    dropped += n;
+                    crate::metrics::DROPPED_FRAMES.fetch_add(n, Ordering::Relaxed);
+                }
+                Err(broadcast::error::RecvError::Closed) => open = false,
+            },
+            else => break,
         }
-        if dropped > 0 && out.capacity() > CLIENT_QUEUE / 2 {
+        if dropped > 0 && backlog.frames.is_empty() && out.capacity() > CLIENT_QUEUE / 2 {
             let m =
                 json!({"type": "lagged", "channel": "telemetry", "run": run, "dropped": dropped}).to_string();
             if out.try_send(Message::Text(m.into())).is_ok() {
@@ -939,6 +1135,64 @@ mod tests {
 
     fn frame(t: f64, kind: FrameKind) -> Arc<Frame> {
         Arc::new(Frame { t, kind, text: format!("{{\"t\":{t}}}").into() })
+    }
+
+    #[test]
+    fn a_coarse_first_history_spans_the_run_at_once_then_fills_in_every_sample_once() {
+        let mut history: Vec<Arc<Frame>> =
+            (0..1000).map(|i| frame(f64::from(i) * 0.02, FrameKind::Sample)).collect();
+        history.insert(300, frame(5.99, FrameKind::Event));
+        let (plain, refine) = history_order(&history, 0.02, &mut { f64::NEG_INFINITY }, false);
+        assert_eq!((plain.len(), refine), (1001, 0), "oldest first, all of it");
+        let mut next_t = f64::NEG_INFINITY;
+        let (order, refine) = history_order(&history, 0.02, &mut next_t, true);
+        let coarse = &order[..order.len() - refine];
+        let samples: Vec<f64> = coarse.iter().filter(|f| f.kind == FrameKind::Sample).map(|f| f.t).collect();
+        assert!(samples.len() <= COARSE_SAMPLES + 1, "{} coarse samples", samples.len());
+        assert_eq!(
+            (samples[0], *samples.last().unwrap()),
+            (0.0, 19.98),
+            "the coarse part spans the whole run"
+        );
+        assert!(coarse.iter().any(|f| f.kind == FrameKind::Event), "events come with the coarse part");
+        let mut all: Vec<f64> = order.iter().filter(|f| f.kind == FrameKind::Sample).map(|f| f.t).collect();
+        all.sort_by(f64::total_cmp);
+        all.dedup();
+        assert_eq!(all.len(), 1000, "every sample once");
+        assert!((next_t - 20.0).abs() < 1e-9, "live resumes after the last sample: {next_t}");
+    }
+
+    #[test]
+    fn a_clients_backlog_drops_its_oldest_samples_and_keeps_events_and_the_end() {
+        let mut b = Backlog { frames: std::collections::VecDeque::new() };
+        let mut dropped = 0;
+        for i in 0..200 {
+            let kind = if i % 50 == 10 { FrameKind::Event } else { FrameKind::Sample };
+            dropped += usize::from(b.push(frame(f64::from(i), kind)));
+        }
+        b.push(frame(f64::INFINITY, FrameKind::End));
+        assert!(b.frames.len() <= CLIENT_BACKLOG + 1, "{} waiting", b.frames.len());
+        assert!(dropped >= 200 - CLIENT_BACKLOG - 4, "{dropped} dropped");
+        let samples: Vec<f64> =
+            b.frames.iter().filter(|f| f.kind == FrameKind::Sample).map(|f| f.t).collect();
+        assert_eq!(*samples.last().unwrap(), 199.0, "the newest kept");
+        assert!(samples[0] > 100.0, "the oldest gone: {}", samples[0]);
+        let events: Vec<f64> = b.frames.iter().filter(|f| f.kind == FrameKind::Event).map(|f| f.t).collect();
+        assert_eq!(events, [10.0, 60.0, 110.0, 160.0], "every event kept");
+        assert_eq!(b.frames.back().unwrap().kind, FrameKind::End, "the end kept");
+    }
+
+    #[test]
+    fn a_client_that_falls_behind_gets_half_the_rate_down_to_an_eighth_then_all_of_it_back() {
+        let mut r = Rate { asked_hz: 50.0, slowdown: 1, changed_t: f64::NAN };
+        assert_eq!(r.update(0.0, true, false), Some(25.0));
+        assert_eq!(r.update(0.5, true, false), None, "at most one change a second");
+        let halved: Vec<Option<f64>> = (1..6).map(|t| r.update(f64::from(t), true, false)).collect();
+        assert_eq!(halved, [Some(12.5), Some(6.25), None, None, None], "never below an eighth");
+        assert!((r.period() - 8.0 / 50.0).abs() < 1e-12);
+        assert_eq!(r.update(6.0, false, false), None, "not drained: no change");
+        let back: Vec<Option<f64>> = (7..11).map(|t| r.update(f64::from(t), false, true)).collect();
+        assert_eq!(back, [Some(12.5), Some(25.0), Some(50.0), None]);
     }
 
     #[test]
