@@ -143,7 +143,7 @@ try {
 
   step('the editor: Tab indents, Escape then Tab leaves it, with a focus ring');
   const editor = '[data-testid=editor]';
-  await page.focus(editor);
+  await page.click(editor);
   await page.$eval(editor, (e) => e.setSelectionRange(0, 0));
   await page.keyboard.press('Tab');
   assert.ok((await page.$eval(editor, (e) => e.value)).startsWith('    '), 'Tab indents');

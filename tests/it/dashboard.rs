@@ -466,3 +466,46 @@ fn the_live_page_shows_the_servers_truth_through_run_changes_restarts_and_a_slow
     }
 }
 }
+
+server_support::both! {
+/// The dashboard reads at a glance (`tests/dashboard/glance.mjs`): metrics as words with units
+/// and numbers by magnitude, legends to their axis with filled swatches, segment labels that
+/// never overlap, the Live page's five charts on one 1440×900 screen (or fewer, taller ones),
+/// and tabbing through the Scenarios page never editing the script; the run detail and
+/// Scenarios at both sizes, light and dark (`glance-*.png`).
+#[test]
+fn the_dashboard_reads_at_a_glance_in_chromium() {
+    let dir = server_support::fresh_dir("dashboard_glance");
+    let (s, operator) = Server::start_auth_in(&dir, &[]);
+    let Some((chromium, e2e)) = browser_tools() else { return };
+    let script = e2e.with_file_name("glance.mjs");
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let (out, shots) = match server_support::db() {
+        server_support::Db::Sqlite => (target.join("dashboard-glance"), target.join("dashboard-artifacts")),
+        server_support::Db::Postgres(_) => {
+            (target.join("dashboard-glance-postgres"), target.join("dashboard-artifacts-postgres"))
+        }
+    };
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let env = [("HSSV_TOKEN", operator.as_ref())];
+    run_node(&s, &script, &chromium, &out, &env, Duration::from_secs(300), "dashboard glance: ok");
+    std::fs::create_dir_all(&shots).unwrap();
+    for page in ["run", "scenarios"] {
+        for size in ["1440x900", "390x844"] {
+            for scheme in ["light", "dark"] {
+                let name = format!("glance-{page}-{size}-{scheme}.png");
+                let png = std::fs::read(out.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert!(png.starts_with(b"\x89PNG"), "{name} is a PNG");
+                std::fs::write(shots.join(&name), png).unwrap();
+            }
+        }
+    }
+    for name in ["glance-live-1440x900-five.png", "glance-live-1440x900-three.png"] {
+        let png = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(png.starts_with(b"\x89PNG"), "{name} is a PNG");
+        std::fs::write(shots.join(name), png).unwrap();
+    }
+}
+}

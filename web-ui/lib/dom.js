@@ -22,6 +22,36 @@ export function fmt(x, digits = 3) {
   return Number(x).toFixed(digits);
 }
 
+/** A number as a reader takes it in at a glance: a count as an integer, anything else to
+ *  4 significant digits, thousands grouped from 10 000 up, no exponent between 0.001 and
+ *  10^9, and a value within 1e-9 of zero as 0 (no "-1.2e-14"). */
+export function num(x, { count = false } = {}) {
+  if (x === null || x === undefined || !Number.isFinite(Number(x))) return '—';
+  const v = Number(x), a = Math.abs(v);
+  if (count) return Math.round(v).toLocaleString('en-US');
+  if (a < 1e-9) return '0';
+  if (a >= 1e4 && a < 1e9) return Math.round(v).toLocaleString('en-US');
+  if (a >= 1e-3 && a < 1e4) return String(Number(v.toPrecision(4)));
+  return v.toExponential(2);
+}
+
+/** Units by the suffix convention of the metric names (`_deg`, `_pct`, `_us`, …). */
+const UNIT_WORDS = [['deg_s', 'deg/s'], ['deg', 'deg'], ['pct', '%'], ['us', 'µs'], ['ms', 'ms'], ['s', 's'], ['n', 'N'], ['hz', 'Hz'], ['db', 'dB'], ['rad', 'rad']];
+/** Metric words that name a count (shown as integers). */
+const COUNT_WORDS = ['overruns', 'count', 'steps', 'samples', 'trips', 'faults', 'dropped', 'runs'];
+
+/** A metric's name as words with its unit (`overshoot_pct_max` → `overshoot max [%]`), and
+ *  whether it is a count. */
+export function metricLabel(name) {
+  let rest = `_${name}_`, unit = '';
+  for (const [suffix, u] of UNIT_WORDS) {
+    const at = rest.indexOf(`_${suffix}_`);
+    if (at >= 0) { unit = u; rest = rest.slice(0, at) + rest.slice(at + suffix.length + 1); break; }
+  }
+  const words = rest.split('_').filter(Boolean);
+  return { text: `${words.join(' ')}${unit ? ` [${unit}]` : ''}`, count: words.some((w) => COUNT_WORDS.includes(w)) };
+}
+
 /** A run's verdict (or its status while it has none) as a coloured badge. */
 export function badge(run) {
   const v = run.verdict || run.status || 'unknown';

@@ -47,6 +47,16 @@ export function tick(v) {
   return v.toExponential(1);
 }
 
+/** A legend's value to the decimals its axis span `[min, max]` calls for (three
+ *  significant digits of the span), never an exponent; a value that rounds to zero is 0. */
+export function legendNum(v, min, max) {
+  if (v === null || v === undefined || !Number.isFinite(v)) return '—';
+  const span = Number.isFinite(min) && Number.isFinite(max) && max > min ? max - min : (Math.abs(v) || 1);
+  const d = Math.min(6, Math.max(0, 3 - Math.floor(Math.log10(span))));
+  const s = v.toFixed(d);
+  return Number(s) === 0 ? '0' : s;
+}
+
 /** A range with room around it that stays sane for one point or a flat series: a time axis
  *  gets ±1 h around a single instant, a value axis ±10 % (or ±1 at zero). */
 export function saneRange(min, max, { time = false, pad = 0.05 } = {}) {
@@ -64,12 +74,16 @@ function finite(arr) {
 }
 
 /** Vertical lines at events and shaded segments, drawn under the series; `el` records how
- *  many it drew (`data-marks`, lines and segments in view). */
+ *  many it drew (`data-marks`, lines and segments in view). A segment's label is drawn only
+ *  where it fits inside its band and clear of the label before (a phone thins them out);
+ *  `data-segment-labels` lists the drawn ones' boxes `[x0, x1, band0, band1]` in CSS px. */
 function marksPlugin(marks, el) {
   return {
     hooks: {
       drawAxes: [(u) => {
         let drawn = 0;
+        const labels = [];
+        let labelEnd = -Infinity;
         const { ctx } = u;
         const { left, top, width, height } = u.bbox;
         const t = theme();
@@ -86,7 +100,12 @@ function marksPlugin(marks, el) {
           if (i % 2 === 0) { ctx.fillStyle = t.shade; ctx.fillRect(a, top, b - a, height); }
           ctx.fillStyle = t.mark;
           ctx.font = `${Math.round(11 * dpr)}px system-ui, sans-serif`;
-          ctx.fillText(s.label, a + 3 * dpr, top + 12 * dpr);
+          const x0 = a + 3 * dpr, x1 = x0 + ctx.measureText(s.label).width;
+          if (x1 <= b - 2 * dpr && x0 >= labelEnd + 4 * dpr) {
+            ctx.fillText(s.label, x0, top + 12 * dpr);
+            labelEnd = x1;
+            labels.push([x0, x1, a, b].map((v) => Math.round(v / dpr)));
+          }
         });
         for (const e of marks.events || []) {
           const x = px(e.t_s);
@@ -102,6 +121,7 @@ function marksPlugin(marks, el) {
         }
         ctx.restore();
         el.dataset.marks = String(drawn);
+        el.dataset.segmentLabels = JSON.stringify(labels);
       }],
     },
   };
@@ -306,7 +326,7 @@ export function chart(el, spec, data) {
     fill: s.fill,
     scale: s.scale || 'y',
     spanGaps: !s.gaps,
-    value: (u, v) => (v === null || v === undefined ? '—' : tick(v)),
+    value: (u, v) => { const sc = u.scales[s.scale || 'y'] || {}; return legendNum(v, sc.min, sc.max); },
     points: { show: !!s.points, size: s.points === true ? 6 : (s.points || 6), fill: paint(s.color), stroke: paint(s.color) },
     paths: s.step ? uPlot.paths.stepped({ align: 1 }) : (s.width === 0 ? () => null : undefined),
   })));
@@ -330,7 +350,8 @@ export function chart(el, spec, data) {
     series,
     cursor,
     plugins,
-    legend: { live: true },
+    // Filled swatches in each curve's own colour (a hollow square hides it).
+    legend: { live: true, markers: { fill: (u, i) => (i === 0 ? 'transparent' : paint(spec.series[i - 1].color)) } },
   };
   el.setAttribute('role', 'figure');
   if (spec.title) el.setAttribute('aria-label', spec.title);

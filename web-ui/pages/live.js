@@ -33,6 +33,10 @@ const BEHIND_POLL_MS = 2000;
  *  while the lag does not shrink; caught up (under a second) for RATE_BACK_MS, double again. */
 const RATE_STEP_MS = 3000;
 const RATE_BACK_MS = 10000;
+/** The chart layouts: all five on one screen, or fewer and taller (indices into STRIPS). */
+const LAYOUTS = [['all', 'all five charts', [0, 1, 2, 3, 4]], ['main', 'θ, q, δc: taller', [0, 1, 2]], ['pitch', 'θ only: tallest', [0]]];
+/** From this window width up the charts share the screen's height (below it they stack). */
+const FIT_MIN_PX = 900;
 /** Points kept per chart; a longer run keeps every other one (the whole run, half the rate). */
 const MAX_POINTS = 120000;
 
@@ -90,7 +94,7 @@ export async function render(main, { run }) {
   const ended = h('p', { class: 'panel', 'data-testid': 'ended', hidden: true });
   const queue = h('div', { 'data-testid': 'queue' });
   const events = h('ul', { class: 'muted live-events', 'data-testid': 'events' });
-  const grid = h('div', { class: 'charts', 'data-testid': 'live-charts', dataset: { points: '0', paused: 'false' } });
+  const grid = h('div', { class: 'charts', 'data-testid': 'live-charts', title: 'drag on a chart to zoom (all follow), double-click for the whole run', dataset: { points: '0', paused: 'false', layout: 'all' } });
   const latestAt = h('span', { class: 'muted', 'data-testid': 'latest-t' }, '');
   const latestCells = LATEST.map(() => h('td', { class: 'num' }, '—'));
   const latest = h('table', { class: 'latest', 'data-testid': 'latest' },
@@ -110,8 +114,10 @@ export async function render(main, { run }) {
       setView(Number.isFinite(state.width) ? Math.max(0, end - state.width) : 0, end);
     } });
   const viewText = h('span', { class: 'muted', 'data-testid': 'view-range' });
-  const controls = h('div', { class: 'panel live-controls' }, pause, ' window ', windowSel, ' ', scrub, ' ', viewText,
-    h('span', { class: 'muted' }, ' · drag on a chart to zoom (all follow), double-click for the whole run'));
+  const layoutSel = h('select', { 'data-testid': 'layout', 'aria-label': 'chart layout', onchange: () => fit() },
+    LAYOUTS.map(([v, label]) => h('option', { value: v }, label)));
+  // One row, so the charts keep the screen's height (the zoom's hint is the grid's title).
+  const controls = h('div', { class: 'panel live-controls' }, pause, ' window ', windowSel, ' ', layoutSel, ' ', scrub, ' ', viewText);
 
   main.append(
     h('div', { class: 'row' },
@@ -119,8 +125,8 @@ export async function render(main, { run }) {
         h('div', { class: 'panel stats' }, title, verdict,
           h('span', {}, h('span', { class: 'label' }, 'elapsed [s]'), elapsed),
           remainingBox,
-          timing,
-          abortSlot),
+          abortSlot,
+          timing),
         behind,
         ended,
         controls,
@@ -131,13 +137,46 @@ export async function render(main, { run }) {
         h('div', { class: 'panel' }, h('h3', {}, 'Events'), events))));
 
   const charts = STRIPS.map((s, i) => {
-    const el = h('div', { class: 'chart' });
+    const el = h('div', { class: 'chart', 'data-strip': String(i) });
     grid.append(el);
     return chart(el, {
       title: s.title, y: { label: s.y, range: s.range }, height: heightFor(3),
       series: s.series.map((x) => ({ label: x.label, color: x.color, dash: x.dash, width: x.width, step: x.step })),
     }, data[i]);
   });
+
+  /** Shows the layout's charts; on a wide screen sizes them so they all fit under the
+   *  controls in the window's height, each as tall as that allows. */
+  function fit() {
+    const shown = LAYOUTS.find(([v]) => v === layoutSel.value)[2];
+    grid.dataset.layout = layoutSel.value;
+    charts.forEach((c, i) => { c.root.parentElement.hidden = !shown.includes(i); });
+    if (window.innerWidth < FIT_MIN_PX) {
+      charts.forEach((c) => c.setSize({ width: c.width, height: heightFor(3) }));
+      return;
+    }
+    const els = shown.map((i) => charts[i].root.parentElement);
+    const cols = new Set(els.map((e) => e.offsetLeft)).size || 1;
+    const rows = Math.ceil(els.length / cols);
+    const top = grid.getBoundingClientRect().top + window.scrollY;
+    const gap = parseFloat(getComputedStyle(grid).rowGap) || 0;
+    const overhead = Math.max(...shown.map((i) => charts[i].root.parentElement.offsetHeight - charts[i].height));
+    const each = Math.floor((window.innerHeight - top - 8 - gap * (rows - 1)) / rows - overhead);
+    const height = Math.max(120, Math.min(700, each));
+    for (const i of shown) charts[i].setSize({ width: charts[i].width, height });
+    // What the estimate missed (a legend that wrapped anew), taken off each row once the
+    // charts have their size (uPlot applies it on the next frame).
+    requestAnimationFrame(() => requestAnimationFrame(() => {
+      if (state.closed) return;
+      const over = Math.max(...els.map((e) => e.getBoundingClientRect().bottom + window.scrollY)) - (window.innerHeight - 8);
+      if (!(over > 0) || height <= 120) return;
+      const less = Math.max(120, height - Math.ceil(over / rows));
+      for (const i of shown) charts[i].setSize({ width: charts[i].width, height: less });
+    }));
+  }
+  const refit = () => requestAnimationFrame(() => { if (!state.closed) fit(); });
+  window.addEventListener('resize', refit);
+  refit();
 
   // A drag-zoom or double-click on one chart (a new x range right after the user's hand was
   // on it) holds the view there on every chart.
@@ -326,7 +365,7 @@ export async function render(main, { run }) {
    *  charts' data, so nothing of it stands under the next run's title. */
   function blank(id) {
     clear();
-    Object.assign(state, { info: null, plan: null, t: 0, ended: false, history: false, status: null, originUs: null, sentUs: null, endT: null, behind: 0, rateHz: RATE_HZ, rateAt: 0, rateLag: 0 });
+    Object.assign(state, { fitted: false, info: null, plan: null, t: 0, ended: false, history: false, status: null, originUs: null, sentUs: null, endT: null, behind: 0, rateHz: RATE_HZ, rateAt: 0, rateLag: 0 });
     title.textContent = `Live — run ${id}`;
     verdict.replaceChildren();
     abortSlot.replaceChildren();
@@ -537,6 +576,8 @@ export async function render(main, { run }) {
       }
       scrub.max = String(Math.max(state.t, 0));
       grid.dataset.points = String(state.points);
+      // The legends take their size with the first data: the charts are fitted again.
+      if (!state.fitted && state.points > 0) { state.fitted = true; refit(); }
       grid.dataset.first = data[0][0].length ? String(data[0][0][0]) : '';
       showTimes();
       showLatest();
@@ -563,6 +604,7 @@ export async function render(main, { run }) {
   return () => {
     state.closed = true;
     clearInterval(tick);
+    window.removeEventListener('resize', refit);
     clearBanner('end');
     ws.close();
     charts.forEach((c) => { c.stopResize(); c.destroy(); });

@@ -7,7 +7,7 @@
 // the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
-import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
+import { h, fmt, badge, table, when, problem, num, metricLabel } from '../lib/dom.js';
 import { chart, COLORS, heightFor, matchedRanges, planMarks } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
@@ -83,7 +83,10 @@ function figures(grid, s, r) {
 }
 
 function resultTables(r) {
-  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => [k, h('span', { class: 'num' }, fmt(v, 4))]);
+  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => {
+    const m = metricLabel(k);
+    return [h('span', { title: k, 'data-metric': k }, m.text), h('span', { class: 'num' }, num(v, m))];
+  });
   const checks = (r.checks || []).map((c) => h('tr', { class: c.verdict === 'fail' ? 'failed' : '', 'data-testid': 'check-row' },
     h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, fmt(c.measured, 4)),
     h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),

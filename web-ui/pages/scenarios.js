@@ -1,4 +1,5 @@
-// Scenarios: a Rhai editor with line numbers (Tab indents; Escape, then Tab, leaves it),
+// Scenarios: a Rhai editor with line numbers (a click or Enter starts editing, then Tab
+// indents; Escape, then Tab, leaves it),
 // validation on demand with each error marked at its line, a plan preview (timeline of the
 // pitch reference and the gust; cleared when a validation fails), and submit.
 
@@ -62,12 +63,19 @@ export async function render(main) {
   };
   ta.addEventListener('input', () => { errorsAt.clear(); numbers(); });
   ta.addEventListener('scroll', () => { gutter.scrollTop = ta.scrollTop; });
-  // Tab indents (Shift+Tab outdents the line); Escape lets the next Tab or Shift+Tab leave
-  // the editor as anywhere else on the page, so the keyboard is never trapped.
-  let released = false;
+  // Editing begins only by a click in the editor or an explicit key (Enter, or typing):
+  // tabbing through the page passes the editor without touching the script. While editing,
+  // Tab indents (Shift+Tab outdents the line); Escape ends editing, so the next Tab or
+  // Shift+Tab leaves the editor as anywhere else on the page and the keyboard is never trapped.
+  let editing = false;
+  let pointer = false;
+  const mode = (on) => { editing = on; ta.dataset.editing = String(on); if (on) delete ta.dataset.released; else ta.dataset.released = 'true'; };
+  ta.addEventListener('mousedown', () => { pointer = true; });
+  ta.addEventListener('focus', () => { mode(pointer); pointer = false; });
   ta.addEventListener('keydown', (ev) => {
-    if (ev.key === 'Escape') { released = true; ta.dataset.released = 'true'; return; }
-    if (ev.key === 'Tab' && !released) {
+    if (ev.key === 'Escape') { mode(false); return; }
+    if (!editing && ev.key === 'Enter' && !ev.ctrlKey && !ev.metaKey && !ev.altKey) { ev.preventDefault(); mode(true); return; }
+    if (ev.key === 'Tab' && editing) {
       ev.preventDefault();
       if (ev.shiftKey) {
         const start = ta.value.lastIndexOf('\n', ta.selectionStart - 1) + 1;
@@ -79,9 +87,10 @@ export async function render(main) {
       ta.dispatchEvent(new Event('input'));
       return;
     }
-    if (!['Shift', 'Tab'].includes(ev.key)) { released = false; delete ta.dataset.released; }
+    // Typing is editing too.
+    if (!editing && ev.key.length === 1 && !ev.ctrlKey && !ev.metaKey && !ev.altKey) mode(true);
   });
-  ta.addEventListener('blur', () => { released = false; delete ta.dataset.released; });
+  ta.addEventListener('blur', () => { mode(false); pointer = false; });
 
   const name = h('input', { name: 'name', value: 'dashboard', size: 24, 'data-testid': 'scenario-name', 'aria-label': 'scenario name' });
   const backend = h('select', { 'aria-label': 'backend', 'data-testid': 'backend' },
@@ -161,7 +170,7 @@ export async function render(main) {
         h('div', { class: 'panel filters' }, load, h('label', {}, 'name ', name), h('label', {}, 'backend ', backend),
           allowed('submit') ? h('label', {}, realtime, ' real time (watch it live)') : null),
         h('div', { class: 'editor' }, gutter, ta),
-        h('p', { class: 'muted small', id: 'editor-keys' }, 'Tab indents, Shift+Tab outdents; press Escape, then Tab, to leave the editor.'),
+        h('p', { class: 'muted small', id: 'editor-keys' }, 'Click in the editor or press Enter on it to edit; then Tab indents and Shift+Tab outdents, and Escape, then Tab, leaves it.'),
         // Only the controls the caller's role may use (GET /api/v1/me's permissions).
         h('p', {}, allowed('validate') ? h('button', { 'data-testid': 'validate', onclick: validate }, 'Validate') : null, ' ',
           allowed('submit') ? h('button', { class: 'primary', 'data-testid': 'submit', onclick: submit }, 'Submit run')

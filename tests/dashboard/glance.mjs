@@ -1,0 +1,207 @@
+// The dashboard reads at a glance, in Debian's headless Chromium driven by playwright-core.
+// tests/it/dashboard.rs starts the real `hssv serve` (auth on) and runs this with:
+//   HSSV_URL     the server
+//   ARTIFACTS    folder for screenshots (glance-*.png)
+//   CHROMIUM     the browser (default /usr/bin/chromium)
+//   HSSV_TOKEN   operator token
+// It checks: the run detail's metrics as words with units and numbers by magnitude (counts as
+// integers, nothing clipped, no raw snake_case), its legends without exponents or long tails,
+// filled legend swatches in each curve's colour, and segment labels that never overlap (a
+// phone draws fewer); the Live page's five strip charts all on a 1440×900 screen, and a layout
+// of fewer, taller ones; tabbing through the Scenarios page passes the editor without
+// touching the script. Screenshots of both pages at 1440×900 and 390×844,
+// light and dark.
+
+import { launch, screenshots } from './browser.mjs';
+import { mkdirSync } from 'node:fs';
+import assert from 'node:assert/strict';
+
+const url = process.env.HSSV_URL;
+const out = process.env.ARTIFACTS;
+const token = process.env.HSSV_TOKEN;
+assert.ok(url && out && token, 'HSSV_URL, ARTIFACTS and HSSV_TOKEN are needed');
+mkdirSync(out, { recursive: true });
+const SLACK = Number(process.env.HSSV_TEST_SLACK || 1);
+
+const browser = await launch();
+const errors = [];
+const step = (name) => console.log(`-- ${name}`);
+const shot = screenshots(out);
+const SIZES = [['1440x900', { width: 1440, height: 900 }], ['390x844', { width: 390, height: 844 }]];
+
+async function open(name, viewport, colorScheme = 'light') {
+  const ctx = await browser.newContext({ viewport, colorScheme });
+  const page = await ctx.newPage();
+  page.setDefaultTimeout(30000 * SLACK);
+  page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
+  await page.goto(`${url}/#/help`);
+  await page.waitForSelector('#login:not([hidden])');
+  await page.fill('#login-token', token);
+  await page.click('#login-submit');
+  await page.waitForSelector('[data-testid=role]');
+  return page;
+}
+
+const auth = { authorization: `Bearer ${token}` };
+async function submit(name, source, realtime = false) {
+  const r = await fetch(`${url}/api/v1/runs`, { method: 'POST', headers: { 'content-type': 'application/json', ...auth }, body: JSON.stringify({ name, source, realtime }) });
+  const body = await r.text();
+  assert.equal(r.status, 201, `submit ${name}: ${body}`);
+  return JSON.parse(body).runs[0].id;
+}
+
+const STEPS = `describe("five steps and a gust");
+settle(0.5);
+segment("step 1");  pitch_to(deg(1.0));  hold(0.8);
+segment("step 2");  pitch_to(deg(2.0));  hold(0.8);
+segment("step 3");  pitch_to(deg(1.0));  hold(0.8);
+segment("step 4");  pitch_to(deg(2.0));  hold(0.8);
+segment("step 5");  pitch_to(deg(0.0));  hold(0.8);
+segment("gust");  gust_on(0.5, deg(1.0));  hold(1.5);  gust_off();
+expect("overshoot_pct_max", "<", 80.0);
+`;
+/** A real-time run to watch live while the layout is checked (cancelled at the end). */
+const LIVE = 'describe("live layout");\nsettle(0.5);\npitch_to(deg(1.0));  hold(120.0);\n';
+
+/** Each of the run detail's figures: the boxes of the segment labels it drew. */
+const segmentLabels = (page) => page.$$eval('[data-testid=run-figures] [data-segment-labels]', (els) => els.map((e) => JSON.parse(e.dataset.segmentLabels)));
+/** Asserts that no drawn label overlaps the one before or leaves its band. */
+function labelsFit(figs, where) {
+  assert.ok(figs.length >= 4, `${where}: ${figs.length} figures with segment labels`);
+  for (const boxes of figs) {
+    assert.ok(boxes.length >= 1, `${where}: some labels drawn`);
+    boxes.forEach(([x0, x1, , b], i) => {
+      assert.ok(x1 <= b + 1, `${where}: label ${i} leaves its band: ${JSON.stringify(boxes)}`);
+      if (i) assert.ok(x0 >= boxes[i - 1][1], `${where}: label ${i} overlaps the one before: ${JSON.stringify(boxes)}`);
+    });
+  }
+}
+
+try {
+  const id = await submit('glance', STEPS);
+  const page = await open('run detail', SIZES[0][1]);
+  await page.goto(`${url}/#/runs/${id}`);
+  await page.waitForSelector('[data-testid=run-figures][data-ready=true]', { timeout: 120000 * SLACK });
+
+  step('metrics: words with units, numbers by magnitude, counts as integers');
+  const rows = await page.$$eval('[data-testid=metrics] tbody tr', (r) => r.map((x) => {
+    const [name, value] = x.querySelectorAll('td');
+    return { key: name.querySelector('[data-metric]')?.dataset.metric, name: name.textContent, value: value.textContent, clipped: value.scrollWidth > value.clientWidth + 1 };
+  }));
+  assert.ok(rows.length > 5, `${rows.length} metrics`);
+  for (const r of rows) {
+    assert.ok(r.key, `each metric keeps its API name: ${JSON.stringify(r)}`);
+    assert.ok(!r.name.includes('_'), `a metric named in words, not snake_case: ${JSON.stringify(r)}`);
+    assert.ok(r.value.length <= 9 && !r.clipped, `a value read at a glance, not clipped: ${JSON.stringify(r)}`);
+    assert.match(r.value, /^(—|0|-?\d{1,3}(,\d{3})*|-?\d+\.\d+|-?\d\.\d\de[+-]\d+)$/, JSON.stringify(r));
+    if (/overruns|steps|count/.test(r.key)) assert.match(r.value, /^-?\d{1,3}(,\d{3})*$/, `a count as an integer: ${JSON.stringify(r)}`);
+  }
+  const over = rows.find((r) => r.key === 'overshoot_pct_max');
+  assert.equal(over?.name, 'overshoot max [%]', JSON.stringify(over));
+
+  step('legends: values to the axis, no exponents; filled swatches in the curve colour');
+  const values = await page.$$eval('[data-testid=run-figures] .u-legend .u-series:not(:first-child) .u-value', (v) => v.map((x) => x.textContent));
+  assert.ok(values.length >= 8, `${values.length} legend values`);
+  for (const v of values) assert.match(v, /^(—|0|-?\d+(\.\d{1,6})?)$/, `legend value ${JSON.stringify(v)}`);
+  const markers = await page.$$eval('[data-testid=run-figures] .u-legend .u-series:not(:first-child) .u-marker', (m) => m.map((x) => {
+    const cs = getComputedStyle(x);
+    return { fill: cs.backgroundColor, line: cs.borderTopColor };
+  }));
+  assert.ok(markers.length >= 8, `${markers.length} swatches`);
+  for (const m of markers) {
+    assert.ok(!/rgba\(0, 0, 0, 0\)|transparent/.test(m.fill), `a filled swatch: ${JSON.stringify(m)}`);
+    assert.equal(m.fill, m.line, `the swatch is the curve's colour: ${JSON.stringify(m)}`);
+  }
+  await shot(page, 'glance-run-1440x900-light');
+  const wideLabels = await segmentLabels(page);
+  labelsFit(wideLabels, '1440 px');
+
+  step('the Live page at 1440×900: all five strip charts on one screen, or fewer and taller');
+  const liveId = await submit('live-layout', LIVE, true);
+  await page.goto(`${url}/#/live/${liveId}`);
+  await page.waitForFunction(() => Number(document.querySelector('[data-testid=live-charts]').dataset.points) > 25, null, { timeout: 60000 * SLACK });
+  const boxes = () => page.$$eval('[data-testid=live-charts] .chart', (cs) => cs.filter((c) => !c.hidden).map((c) => {
+    const r = c.getBoundingClientRect();
+    return { bottom: Math.round(r.bottom), plot: Math.round(c.querySelector('canvas').getBoundingClientRect().height), inner: window.innerHeight };
+  }));
+  await page.waitForFunction(() => [...document.querySelectorAll('[data-testid=live-charts] .chart')].every((c) => c.getBoundingClientRect().bottom <= window.innerHeight));
+  const five = await boxes();
+  console.log(`five charts: ${JSON.stringify(five)}`);
+  assert.equal(five.length, 5);
+  for (const b of five) assert.ok(b.bottom <= b.inner && b.plot >= 120, `each chart on the screen, readable: ${JSON.stringify(five)}`);
+  await shot(page, 'glance-live-1440x900-five');
+  await page.selectOption('[data-testid=layout]', 'main');
+  await page.waitForFunction((h) => {
+    const cs = [...document.querySelectorAll('[data-testid=live-charts] .chart')].filter((c) => !c.hidden);
+    return cs.length === 3 && cs.every((c) => c.querySelector('canvas').getBoundingClientRect().height > h);
+  }, five[0].plot);
+  const three = await boxes();
+  console.log(`three charts: ${JSON.stringify(three)}`);
+  for (const b of three) assert.ok(b.bottom <= b.inner, `each on the screen: ${JSON.stringify(three)}`);
+  await shot(page, 'glance-live-1440x900-three');
+  await fetch(`${url}/api/v1/runs/${liveId}/cancel`, { method: 'POST', headers: { 'content-type': 'application/json', ...auth }, body: '{}' });
+
+  step('tabbing through the Scenarios page passes the editor and leaves the script as it was');
+  await page.goto(`${url}/#/scenarios`);
+  await page.waitForSelector('[data-testid=editor]');
+  const before = await page.$eval('[data-testid=editor]', (e) => e.value);
+  await page.evaluate(() => document.activeElement && document.activeElement.blur());
+  const visited = [];
+  for (let i = 0; i < 40; i += 1) {
+    await page.keyboard.press('Tab');
+    visited.push(await page.evaluate(() => document.activeElement && (document.activeElement.dataset.testid || document.activeElement.getAttribute('aria-label') || document.activeElement.tagName)));
+    if (visited.at(-2) === 'editor' && visited.at(-1) !== 'editor') break;
+  }
+  console.log(`tab order: ${visited.join(' → ')}`);
+  const at = visited.indexOf('editor');
+  assert.ok(at >= 0, `Tab reaches the editor: ${visited}`);
+  assert.notEqual(visited[at + 1], 'editor', `the next Tab leaves it: ${visited}`);
+  assert.equal(await page.$eval('[data-testid=editor]', (e) => e.value), before, 'tabbing through never edits the script');
+  step('Enter on the editor starts editing: then Tab indents');
+  await page.focus('[data-testid=editor]');
+  await page.$eval('[data-testid=editor]', (e) => e.setSelectionRange(0, 0));
+  await page.keyboard.press('Enter');
+  await page.keyboard.press('Tab');
+  assert.ok((await page.$eval('[data-testid=editor]', (e) => e.value)).startsWith('    '), 'Tab indents once editing');
+  assert.equal(await page.$eval('[data-testid=editor]', (e) => e.value).then((v) => v.slice(4)), before, 'Enter itself adds nothing');
+  await page.keyboard.press('Escape');
+  await page.keyboard.press('Tab');
+  assert.notEqual(await page.evaluate(() => document.activeElement.dataset.testid), 'editor', 'Escape, then Tab leaves');
+  await page.context().close();
+
+  step('screenshots: the run detail and Scenarios at 1440×900 and 390×844, light and dark');
+  for (const scheme of ['light', 'dark']) {
+    for (const [size, viewport] of SIZES) {
+      const p = await open(`${scheme} ${size}`, viewport, scheme);
+      await p.goto(`${url}/#/runs/${id}`);
+      await p.waitForSelector('[data-testid=run-figures][data-ready=true]', { timeout: 120000 * SLACK });
+      await shot(p, `glance-run-${size}-${scheme}`);
+      if (size === '390x844' && scheme === 'light') {
+        const narrow = await segmentLabels(p);
+        labelsFit(narrow, '390 px');
+        const count = (figs) => figs.reduce((n, f) => n + f.length, 0);
+        console.log(`segment labels drawn: ${count(wideLabels)} at 1440 px, ${count(narrow)} at 390 px`);
+        assert.ok(count(narrow) < count(wideLabels), 'the phone thins the labels out');
+      }
+      await p.goto(`${url}/#/scenarios`);
+      await p.waitForSelector('[data-testid=editor]');
+      await shot(p, `glance-scenarios-${size}-${scheme}`);
+      await p.context().close();
+    }
+  }
+
+  assert.deepEqual(errors, [], `page errors:\n${errors.join('\n')}`);
+  console.log('dashboard glance: ok');
+} catch (e) {
+  if (errors.length) console.log(`page errors:\n${errors.join('\n')}`);
+  for (const ctx of browser.contexts()) {
+    for (const p of ctx.pages()) {
+      const st = await p.evaluate(() => ({ fitLog: window.fitLog, inner: window.innerHeight, points: document.querySelector('[data-testid=live-charts]')?.dataset.points, charts: [...document.querySelectorAll('[data-testid=live-charts] .chart')].map((c) => [c.hidden, Math.round(c.getBoundingClientRect().top), Math.round(c.getBoundingClientRect().bottom)]) })).catch((x) => String(x));
+      console.log(`page ${p.url()}: ${JSON.stringify(st)}`);
+    }
+  }
+  throw e;
+} finally {
+  await browser.close();
+}
