@@ -6,7 +6,9 @@
 //   HSSV_TOKEN   operator token
 // It checks: the run detail's metrics as words with units and numbers by magnitude (counts as
 // integers, nothing clipped, no raw snake_case), its legends without exponents or long tails,
-// filled legend swatches in each curve's colour, and segment labels that never overlap (a
+// filled legend swatches in each curve's colour, curve colours with 3:1 contrast and told apart
+// under protanopia, deuteranopia and tritanopia (the measured trace the widest) in both themes,
+// and segment labels that never overlap (a
 // phone draws fewer); the Live page's five strip charts all on a 1440×900 screen, and a layout
 // of fewer, taller ones; tabbing through the Scenarios page passes the editor without
 // touching the script. Screenshots of both pages at 1440×900 and 390×844,
@@ -63,6 +65,65 @@ expect("overshoot_pct_max", "<", 80.0);
 `;
 /** A real-time run to watch live while the layout is checked (cancelled at the end). */
 const LIVE = 'describe("live layout");\nsettle(0.5);\npitch_to(deg(1.0));  hold(120.0);\n';
+
+// Colour: sRGB ↔ linear, WCAG contrast, CIE Lab, and the Machado et al. (2009) simulations of
+// protanopia, deuteranopia and tritanopia (severity 1) in linear RGB.
+const parse = (c) => {
+  const m = c.match(/rgba?\(([\d.]+),\s*([\d.]+),\s*([\d.]+)(?:,\s*([\d.]+))?\)/) || [];
+  if (m.length) return [Number(m[1]), Number(m[2]), Number(m[3]), m[4] === undefined ? 1 : Number(m[4])];
+  const hex = c.replace('#', '');
+  return [0, 2, 4].map((i) => parseInt(hex.slice(i, i + 2), 16)).concat([1]);
+};
+const over = ([r, g, b, a], [R, G, B]) => [r * a + R * (1 - a), g * a + G * (1 - a), b * a + B * (1 - a)];
+const lin = (v) => { const x = v / 255; return x <= 0.04045 ? x / 12.92 : ((x + 0.055) / 1.055) ** 2.4; };
+const luminance = (rgb) => { const [r, g, b] = rgb.map(lin); return 0.2126 * r + 0.7152 * g + 0.0722 * b; };
+const contrast = (a, b) => { const [x, y] = [luminance(a), luminance(b)].sort((p, q) => q - p); return (x + 0.05) / (y + 0.05); };
+const CVD = {
+  normal: [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+  protan: [[0.152286, 1.052583, -0.204868], [0.114503, 0.786281, 0.099216], [-0.003882, -0.048116, 1.051998]],
+  deutan: [[0.367322, 0.860646, -0.227968], [0.280085, 0.672501, 0.047413], [-0.01182, 0.04294, 0.968881]],
+  tritan: [[1.255528, -0.076749, -0.178779], [-0.078411, 0.930809, 0.147602], [0.004733, 0.691367, 0.3039]],
+};
+function lab(rgb, m) {
+  const l = rgb.map(lin);
+  const [r, g, b] = m.map((row) => Math.min(1, Math.max(0, row[0] * l[0] + row[1] * l[1] + row[2] * l[2])));
+  const xyz = [0.4124 * r + 0.3576 * g + 0.1805 * b, 0.2126 * r + 0.7152 * g + 0.0722 * b, 0.0193 * r + 0.1192 * g + 0.9505 * b];
+  const f = (t) => (t > 0.008856 ? Math.cbrt(t) : 7.787 * t + 16 / 116);
+  const [fx, fy, fz] = [xyz[0] / 0.95047, xyz[1], xyz[2] / 1.08883].map(f);
+  return [116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)];
+}
+const deltaE = (a, b, m) => Math.hypot(...lab(a, m).map((v, i) => v - lab(b, m)[i]));
+/** Least ΔE (CIE76) any two of the solid curves of a figure keep, with and without each
+ *  colour-vision deficiency; a dashed curve is told by its dash. */
+const DISTINCT = 20;
+
+/** Asserts each figure's curves: 3:1 against the plot's ground, told apart by everyone, and the
+ *  measured trace the widest. */
+function colorsHold(figs, scheme) {
+  for (const f of figs) {
+    const ground = parse(f.ground);
+    const curves = f.series.map((c) => ({ ...c, rgb: over(parse(c.color), ground) }));
+    for (const c of curves) {
+      const k = contrast(c.rgb, ground);
+      assert.ok(k >= 3, `${scheme} ${f.id}: ${c.label} (${c.color}) has contrast ${k.toFixed(2)} against ${f.ground}`);
+    }
+    const solid = curves.filter((c) => !c.dash);
+    for (const [name, m] of Object.entries(CVD)) {
+      for (let i = 0; i < solid.length; i += 1) {
+        for (let j = i + 1; j < solid.length; j += 1) {
+          const d = deltaE(solid[i].rgb, solid[j].rgb, m);
+          assert.ok(d >= DISTINCT, `${scheme} ${f.id} (${name}): ${solid[i].label} and ${solid[j].label} are ΔE ${d.toFixed(1)} apart`);
+        }
+      }
+    }
+    const measured = curves.find((c) => /hybrid run|measured/.test(c.label));
+    assert.ok(measured, `${f.id} has a measured trace: ${JSON.stringify(f.series)}`);
+    for (const c of curves) if (c !== measured) assert.ok(measured.width > c.width, `${scheme} ${f.id}: the measured trace is the widest (${measured.width} vs ${c.label} ${c.width})`);
+  }
+}
+const figureColors = (page) => page.$$eval('[data-testid=run-figures] [data-series]', (els) => els.map((e) => ({
+  id: e.dataset.testid, series: JSON.parse(e.dataset.series), ground: getComputedStyle(e).backgroundColor,
+})));
 
 /** Each of the run detail's figures: the boxes of the segment labels it drew. */
 const segmentLabels = (page) => page.$$eval('[data-testid=run-figures] [data-segment-labels]', (els) => els.map((e) => JSON.parse(e.dataset.segmentLabels)));
@@ -177,6 +238,7 @@ try {
       await p.goto(`${url}/#/runs/${id}`);
       await p.waitForSelector('[data-testid=run-figures][data-ready=true]', { timeout: 120000 * SLACK });
       await shot(p, `glance-run-${size}-${scheme}`);
+      if (size === '1440x900') colorsHold(await figureColors(p), scheme);
       if (size === '390x844' && scheme === 'light') {
         const narrow = await segmentLabels(p);
         labelsFit(narrow, '390 px');

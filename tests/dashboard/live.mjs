@@ -201,11 +201,14 @@ try {
 
   step('screenshots of Live at 1440×900 and 390×844');
   await shot(late, 'live-1440x900');
+  // Three abreast at 1440 px, one at 390 px: each chart's own width follows its column.
   const canvasWidth = () => document.querySelector('[data-testid=live-charts] canvas').getBoundingClientRect().width;
-  const wide = await late.evaluate(canvasWidth);
+  const fits = () => document.querySelector('[data-testid=live-charts] canvas').getBoundingClientRect().right <= document.documentElement.clientWidth;
   await late.setViewportSize(PHONE);
   // The charts follow the new width (a ResizeObserver redraws them).
-  await late.waitForFunction(([f, w]) => new Function(`return (${f})()`)() < w, [canvasWidth.toString(), wide]);
+  await late.waitForFunction(fits);
+  const narrow = await late.evaluate(canvasWidth);
+  assert.ok(narrow > 0.8 * (PHONE.width - 40), `a phone's chart takes its width: ${narrow} px`);
   await shot(late, 'live-390x844');
 
   step('a viewer sees no Validate, submit or abort');

@@ -9,10 +9,13 @@
 // latest value while the cursor is off the plot. Every chart carries a summary table of its
 // series (first, last, min, max) as its text alternative.
 
+/** Curve colours: the Okabe–Ito palette (told apart with the common colour-vision
+ *  deficiencies), each a style.css variable so the dark theme has its own shade; the
+ *  measured trace (`run`) is blue and drawn widest. */
 export const COLORS = {
-  run: '#1f5fd1', ref: 'var(--fg)', pred: '#e0631a', cmd: '#6b6b6b', cav: '#1f5fd1', fin: '#2e9d4e',
-  gust: '#8e44ad', spec: '#c62828', fail: '#c62828', bound: '#c62828', baseline: '#0b7a4a',
-  palette: ['#1f5fd1', '#e0631a', '#2e9d4e', '#8e44ad', '#c62828', '#0b8b8b', '#8a6d00'],
+  run: 'var(--c-run)', ref: 'var(--fg)', pred: 'var(--c-pred)', cmd: 'var(--c-cmd)', cav: 'var(--c-run)', fin: 'var(--c-fin)',
+  gust: 'var(--c-gust)', force: 'var(--c-force)', spec: '#c62828', fail: '#c62828', bound: '#c62828', baseline: '#0b7a4a',
+  palette: ['var(--c-run)', 'var(--c-pred)', 'var(--c-fin)', 'var(--c-gust)', 'var(--c-cmd)', 'var(--c-sky)', 'var(--c-yellow)'],
 };
 
 /** A chart height that suits the screen: taller on a wall display, never below 180 px. */
@@ -268,7 +271,7 @@ function summaryTable(spec, u) {
 }
 
 /** The width a chart may take inside `el` (the element's own, never wider than the window). */
-function widthIn(el) {
+export function widthIn(el) {
   return Math.max(200, Math.min(el.clientWidth, document.documentElement.clientWidth - 16) - 8);
 }
 
@@ -353,6 +356,8 @@ export function chart(el, spec, data) {
     // Filled swatches in each curve's own colour (a hollow square hides it).
     legend: { live: true, markers: { fill: (u, i) => (i === 0 ? 'transparent' : paint(spec.series[i - 1].color)) } },
   };
+  // The curves as drawn (colour resolved for the theme, width, dash), for whoever reads the page.
+  el.dataset.series = JSON.stringify(series.slice(1).map((s) => ({ label: s.label, color: s.stroke, width: s.width, dash: !!(s.dash && s.dash.length) })));
   el.setAttribute('role', 'figure');
   if (spec.title) el.setAttribute('aria-label', spec.title);
   const u = new uPlot(opts, data, el);

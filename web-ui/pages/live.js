@@ -18,7 +18,7 @@
 
 import { api, mayCancel, liveSocket, isFinal } from '../lib/api.js';
 import { h, fmt, badge, banner, clearBanner } from '../lib/dom.js';
-import { chart, COLORS, heightFor } from '../lib/plot.js';
+import { chart, COLORS, heightFor, widthIn } from '../lib/plot.js';
 
 /** Telemetry rate asked for, Hz, and the default window while following live, s. */
 const RATE_HZ = 50;
@@ -152,7 +152,7 @@ export async function render(main, { run }) {
     grid.dataset.layout = layoutSel.value;
     charts.forEach((c, i) => { c.root.parentElement.hidden = !shown.includes(i); });
     if (window.innerWidth < FIT_MIN_PX) {
-      charts.forEach((c) => c.setSize({ width: c.width, height: heightFor(3) }));
+      charts.forEach((c) => c.setSize({ width: widthIn(c.root.parentElement), height: heightFor(3) }));
       return;
     }
     const els = shown.map((i) => charts[i].root.parentElement);
@@ -163,7 +163,7 @@ export async function render(main, { run }) {
     const overhead = Math.max(...shown.map((i) => charts[i].root.parentElement.offsetHeight - charts[i].height));
     const each = Math.floor((window.innerHeight - top - 8 - gap * (rows - 1)) / rows - overhead);
     const height = Math.max(120, Math.min(700, each));
-    for (const i of shown) charts[i].setSize({ width: charts[i].width, height });
+    for (const i of shown) charts[i].setSize({ width: widthIn(els[shown.indexOf(i)]), height });
     // What the estimate missed (a legend that wrapped anew), taken off each row once the
     // charts have their size (uPlot applies it on the next frame).
     requestAnimationFrame(() => requestAnimationFrame(() => {
@@ -171,7 +171,7 @@ export async function render(main, { run }) {
       const over = Math.max(...els.map((e) => e.getBoundingClientRect().bottom + window.scrollY)) - (window.innerHeight - 8);
       if (!(over > 0) || height <= 120) return;
       const less = Math.max(120, height - Math.ceil(over / rows));
-      for (const i of shown) charts[i].setSize({ width: charts[i].width, height: less });
+      for (const i of shown) charts[i].setSize({ width: widthIn(els[shown.indexOf(i)]), height: less });
     }));
   }
   const refit = () => requestAnimationFrame(() => { if (!state.closed) fit(); });

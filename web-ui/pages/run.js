@@ -59,20 +59,20 @@ function figures(grid, s, r) {
   const height = heightFor(2);
   chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, link, marks, series: [
     { label: 'θ_ref [deg]', color: COLORS.ref, dash: [6, 4] },
-    { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2 },
+    { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2.5 },
     { label: 'θ nonlinear prediction [deg]', color: COLORS.pred }] },
   [x, s.sample.theta_ref_deg, s.sample.theta_deg, pred('theta_deg')]);
   chart(plotEl(grid, 'fig-rate'), { title: 'Fig. 14 — pitch rate q', y: { label: 'pitch rate [deg/s]' }, height, link, marks, series: [
-    { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2 },
+    { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2.5 },
     { label: 'q nonlinear prediction [deg/s]', color: COLORS.pred }] },
   [x, s.sample.q_deg_s, pred('q_deg_s')]);
   const [rd, rf] = matchedRanges(s.sample.cav_deg, s.sample.cav_n);
   chart(plotEl(grid, 'fig-cavitator'), { title: 'Fig. 15 — cavitator deflection δc, with the cavitator force scaled to it',
     y: { label: 'deflection [deg]', range: rd }, y2: { label: 'cavitator force rel. trim [N]', range: rf }, height, link, marks, series: [
-      { label: 'cavitator force [N]', color: 'rgba(142, 68, 173, 0.55)', width: 1, scale: 'y2' },
+      { label: 'cavitator force [N]', color: COLORS.force, width: 1, scale: 'y2' },
       { label: 'δc commanded [deg]', color: COLORS.cmd, dash: [6, 4] },
-      { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2 },
-      { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 2 }] },
+      { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2.5 },
+      { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 1.5 }] },
   [x, s.sample.cav_n, s.sample.cav_cmd_deg, s.sample.cav_deg, pred('cav_deg')]);
   // The transducer on the static model measures the deflection-and-gust part of the fin
   // force only; the prediction's is the whole force, motion part included (docs/model.md §6).
