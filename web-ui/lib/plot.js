@@ -9,10 +9,13 @@
 // latest value while the cursor is off the plot. Every chart carries a summary table of its
 // series (first, last, min, max) as its text alternative.
 
+/** Curve colours: the Okabe–Ito palette (told apart with the common colour-vision
+ *  deficiencies), each a style.css variable so the dark theme has its own shade; the
+ *  measured trace (`run`) is blue and drawn widest. */
 export const COLORS = {
-  run: '#1f5fd1', ref: 'var(--fg)', pred: '#e0631a', cmd: '#6b6b6b', cav: '#1f5fd1', fin: '#2e9d4e',
-  gust: '#8e44ad', spec: '#c62828', fail: '#c62828', bound: '#c62828', baseline: '#0b7a4a',
-  palette: ['#1f5fd1', '#e0631a', '#2e9d4e', '#8e44ad', '#c62828', '#0b8b8b', '#8a6d00'],
+  run: 'var(--c-run)', ref: 'var(--fg)', pred: 'var(--c-pred)', cmd: 'var(--c-cmd)', cav: 'var(--c-run)', fin: 'var(--c-fin)',
+  gust: 'var(--c-gust)', force: 'var(--c-force)', spec: '#c62828', fail: '#c62828', bound: '#c62828', baseline: '#0b7a4a',
+  palette: ['var(--c-run)', 'var(--c-pred)', 'var(--c-fin)', 'var(--c-gust)', 'var(--c-cmd)', 'var(--c-sky)', 'var(--c-yellow)'],
 };
 
 /** A chart height that suits the screen: taller on a wall display, never below 180 px. */
@@ -47,6 +50,16 @@ export function tick(v) {
   return v.toExponential(1);
 }
 
+/** A legend's value to the decimals its axis span `[min, max]` calls for (three
+ *  significant digits of the span), never an exponent; a value that rounds to zero is 0. */
+export function legendNum(v, min, max) {
+  if (v === null || v === undefined || !Number.isFinite(v)) return '—';
+  const span = Number.isFinite(min) && Number.isFinite(max) && max > min ? max - min : (Math.abs(v) || 1);
+  const d = Math.min(6, Math.max(0, 3 - Math.floor(Math.log10(span))));
+  const s = v.toFixed(d);
+  return Number(s) === 0 ? '0' : s;
+}
+
 /** A range with room around it that stays sane for one point or a flat series: a time axis
  *  gets ±1 h around a single instant, a value axis ±10 % (or ±1 at zero). */
 export function saneRange(min, max, { time = false, pad = 0.05 } = {}) {
@@ -64,12 +77,16 @@ function finite(arr) {
 }
 
 /** Vertical lines at events and shaded segments, drawn under the series; `el` records how
- *  many it drew (`data-marks`, lines and segments in view). */
+ *  many it drew (`data-marks`, lines and segments in view). A segment's label is drawn only
+ *  where it fits inside its band and clear of the label before (a phone thins them out);
+ *  `data-segment-labels` lists the drawn ones' boxes `[x0, x1, band0, band1]` in CSS px. */
 function marksPlugin(marks, el) {
   return {
     hooks: {
       drawAxes: [(u) => {
         let drawn = 0;
+        const labels = [];
+        let labelEnd = -Infinity;
         const { ctx } = u;
         const { left, top, width, height } = u.bbox;
         const t = theme();
@@ -86,7 +103,12 @@ function marksPlugin(marks, el) {
           if (i % 2 === 0) { ctx.fillStyle = t.shade; ctx.fillRect(a, top, b - a, height); }
           ctx.fillStyle = t.mark;
           ctx.font = `${Math.round(11 * dpr)}px system-ui, sans-serif`;
-          ctx.fillText(s.label, a + 3 * dpr, top + 12 * dpr);
+          const x0 = a + 3 * dpr, x1 = x0 + ctx.measureText(s.label).width;
+          if (x1 <= b - 2 * dpr && x0 >= labelEnd + 4 * dpr) {
+            ctx.fillText(s.label, x0, top + 12 * dpr);
+            labelEnd = x1;
+            labels.push([x0, x1, a, b].map((v) => Math.round(v / dpr)));
+          }
         });
         for (const e of marks.events || []) {
           const x = px(e.t_s);
@@ -102,6 +124,7 @@ function marksPlugin(marks, el) {
         }
         ctx.restore();
         el.dataset.marks = String(drawn);
+        el.dataset.segmentLabels = JSON.stringify(labels);
       }],
     },
   };
@@ -248,7 +271,7 @@ function summaryTable(spec, u) {
 }
 
 /** The width a chart may take inside `el` (the element's own, never wider than the window). */
-function widthIn(el) {
+export function widthIn(el) {
   return Math.max(200, Math.min(el.clientWidth, document.documentElement.clientWidth - 16) - 8);
 }
 
@@ -306,7 +329,7 @@ export function chart(el, spec, data) {
     fill: s.fill,
     scale: s.scale || 'y',
     spanGaps: !s.gaps,
-    value: (u, v) => (v === null || v === undefined ? '—' : tick(v)),
+    value: (u, v) => { const sc = u.scales[s.scale || 'y'] || {}; return legendNum(v, sc.min, sc.max); },
     points: { show: !!s.points, size: s.points === true ? 6 : (s.points || 6), fill: paint(s.color), stroke: paint(s.color) },
     paths: s.step ? uPlot.paths.stepped({ align: 1 }) : (s.width === 0 ? () => null : undefined),
   })));
@@ -330,8 +353,11 @@ export function chart(el, spec, data) {
     series,
     cursor,
     plugins,
-    legend: { live: true },
+    // Filled swatches in each curve's own colour (a hollow square hides it).
+    legend: { live: true, markers: { fill: (u, i) => (i === 0 ? 'transparent' : paint(spec.series[i - 1].color)) } },
   };
+  // The curves as drawn (colour resolved for the theme, width, dash), for whoever reads the page.
+  el.dataset.series = JSON.stringify(series.slice(1).map((s) => ({ label: s.label, color: s.stroke, width: s.width, dash: !!(s.dash && s.dash.length) })));
   el.setAttribute('role', 'figure');
   if (spec.title) el.setAttribute('aria-label', spec.title);
   const u = new uPlot(opts, data, el);

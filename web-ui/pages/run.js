@@ -7,7 +7,7 @@
 // the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
-import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
+import { h, fmt, badge, table, when, problem, num, metricLabel } from '../lib/dom.js';
 import { chart, COLORS, heightFor, matchedRanges, planMarks } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
@@ -59,20 +59,20 @@ function figures(grid, s, r) {
   const height = heightFor(2);
   chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, link, marks, series: [
     { label: 'θ_ref [deg]', color: COLORS.ref, dash: [6, 4] },
-    { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2 },
+    { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2.5 },
     { label: 'θ nonlinear prediction [deg]', color: COLORS.pred }] },
   [x, s.sample.theta_ref_deg, s.sample.theta_deg, pred('theta_deg')]);
   chart(plotEl(grid, 'fig-rate'), { title: 'Fig. 14 — pitch rate q', y: { label: 'pitch rate [deg/s]' }, height, link, marks, series: [
-    { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2 },
+    { label: 'q hybrid run [deg/s]', color: COLORS.run, width: 2.5 },
     { label: 'q nonlinear prediction [deg/s]', color: COLORS.pred }] },
   [x, s.sample.q_deg_s, pred('q_deg_s')]);
   const [rd, rf] = matchedRanges(s.sample.cav_deg, s.sample.cav_n);
   chart(plotEl(grid, 'fig-cavitator'), { title: 'Fig. 15 — cavitator deflection δc, with the cavitator force scaled to it',
     y: { label: 'deflection [deg]', range: rd }, y2: { label: 'cavitator force rel. trim [N]', range: rf }, height, link, marks, series: [
-      { label: 'cavitator force [N]', color: 'rgba(142, 68, 173, 0.55)', width: 1, scale: 'y2' },
+      { label: 'cavitator force [N]', color: COLORS.force, width: 1, scale: 'y2' },
       { label: 'δc commanded [deg]', color: COLORS.cmd, dash: [6, 4] },
-      { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2 },
-      { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 2 }] },
+      { label: 'δc hybrid run [deg]', color: COLORS.run, width: 2.5 },
+      { label: 'δc nonlinear prediction [deg]', color: COLORS.pred, width: 1.5 }] },
   [x, s.sample.cav_n, s.sample.cav_cmd_deg, s.sample.cav_deg, pred('cav_deg')]);
   // The transducer on the static model measures the deflection-and-gust part of the fin
   // force only; the prediction's is the whole force, motion part included (docs/model.md §6).
@@ -83,7 +83,10 @@ function figures(grid, s, r) {
 }
 
 function resultTables(r) {
-  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => [k, h('span', { class: 'num' }, fmt(v, 4))]);
+  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => {
+    const m = metricLabel(k);
+    return [h('span', { title: k, 'data-metric': k }, m.text), h('span', { class: 'num' }, num(v, m))];
+  });
   const checks = (r.checks || []).map((c) => h('tr', { class: c.verdict === 'fail' ? 'failed' : '', 'data-testid': 'check-row' },
     h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, fmt(c.measured, 4)),
     h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),
