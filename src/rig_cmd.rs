@@ -99,6 +99,26 @@ pub struct RigEmulatorArgs {
     /// When the `--fc-status` bits appear, s of streaming.
     #[arg(long)]
     fc_status_after_s: Option<f64>,
+    /// Extra delay on the force stream alone (every RDT datagram), ms.
+    #[arg(long)]
+    force_delay_ms: Option<f64>,
+    /// The force stream's extra delay grows by this many ms per second (from `--faults-after-s`
+    /// or the first datagram).
+    #[arg(long)]
+    force_delay_ramp_ms_per_s: Option<f64>,
+    /// Extra delay on the link's status direction alone (every STATUS), ms.
+    #[arg(long)]
+    status_delay_ms: Option<f64>,
+    /// Extra delay on the link's command direction alone (runner packets take effect later), ms.
+    #[arg(long)]
+    command_delay_ms: Option<f64>,
+    /// The measured cavitator position in STATUS becomes `--bad-position-rad` (default NaN)
+    /// after this many seconds of streaming.
+    #[arg(long)]
+    bad_position_after_s: Option<f64>,
+    /// The bad measured position, rad.
+    #[arg(long)]
+    bad_position_rad: Option<f64>,
     /// The flight computer's watchdog, ms (default 100; reported in STATUS).
     #[arg(long)]
     watchdog_ms: Option<u64>,
@@ -150,7 +170,9 @@ pub fn run(a: RigEmulatorArgs) -> model::Result<String> {
         ($($dst:expr => $src:expr),* $(,)?) => { $( if let Some(v) = $src { $dst = v; } )* };
     }
     set!(f.loss_pct => a.loss_pct, f.delay_ms => a.delay_ms, f.jitter_ms => a.jitter_ms,
-         f.corrupt_pct => a.corrupt_pct, f.reorder_pct => a.reorder_pct);
+         f.corrupt_pct => a.corrupt_pct, f.reorder_pct => a.reorder_pct,
+         f.force_delay_ms => a.force_delay_ms, f.force_delay_ramp_ms_per_s => a.force_delay_ramp_ms_per_s,
+         f.status_delay_ms => a.status_delay_ms, f.command_delay_ms => a.command_delay_ms);
     for (dst, src) in [
         (&mut f.stall_after_s, a.stall_after_s),
         (&mut f.saturate_after_s, a.saturate_after_s),
@@ -165,6 +187,8 @@ pub fn run(a: RigEmulatorArgs) -> model::Result<String> {
         (&mut f.bias_step_after_s, a.bias_step_after_s),
         (&mut f.bias_step_n, a.bias_step_n),
         (&mut f.fc_status_after_s, a.fc_status_after_s),
+        (&mut f.bad_position_after_s, a.bad_position_after_s),
+        (&mut f.bad_position_rad, a.bad_position_rad),
         (&mut c.tunnel_speed_m_s, a.tunnel_speed_m_s),
         (&mut c.counts_per_force, a.counts_per_force),
         (&mut c.counts_per_torque, a.counts_per_torque),

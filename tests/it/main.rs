@@ -19,6 +19,7 @@ mod layers;
 mod regress_cli;
 mod rig_emulator;
 mod rig_safety;
+mod rig_trust;
 mod run_cli;
 mod scenario_library;
 mod scenario_params;

@@ -23,7 +23,7 @@ fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-fn fly(name: &str, rig: RigConfig, source: &str) -> RunResult {
+pub(crate) fn fly(name: &str, rig: RigConfig, source: &str) -> RunResult {
     let plan = scenario::compile_str(source, name, &Default::default()).expect("the plan compiles").plan;
     let opts = RunOptions {
         out_dir: Some(out_dir(name)),
@@ -37,7 +37,7 @@ fn fly(name: &str, rig: RigConfig, source: &str) -> RunResult {
 
 /// Flies the plan against an emulator with `faults`; asserts the abort, its reason, the
 /// safe stop and a readable MCAP with the trip as an error event.
-fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
+pub(crate) fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
     let emu = emulator(faults);
     let r = fly(name, emu.rig(), PLAN);
     assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
@@ -77,32 +77,32 @@ fn aborts_with(name: &str, faults: &[&str], want: &str) -> RunResult {
 
 #[test]
 fn rt_a_stalled_transducer_stream_trips_the_watchdog() {
-    aborts_with("stall", &["--stall-after-s", "1.5"], "transducer watchdog");
+    aborts_with("stall", &["--stall-after-s", "2.5"], "transducer watchdog");
 }
 
 #[test]
 fn rt_a_packet_loss_burst_trips_the_watchdog() {
-    aborts_with("burst", &["--loss-burst-after-s", "1.5", "--loss-burst-ms", "300"], "transducer watchdog");
+    aborts_with("burst", &["--loss-burst-after-s", "2.5", "--loss-burst-ms", "300"], "transducer watchdog");
 }
 
 #[test]
 fn rt_saturated_counts_abort() {
-    aborts_with("saturate", &["--saturate-after-s", "1.5"], "transducer saturated");
+    aborts_with("saturate", &["--saturate-after-s", "2.5"], "transducer saturated");
 }
 
 #[test]
 fn rt_a_bad_transducer_status_aborts() {
-    aborts_with("status", &["--bad-status-after-s", "1.5"], "transducer status 0x80000000");
+    aborts_with("status", &["--bad-status-after-s", "2.5"], "transducer status 0x80000000");
 }
 
 #[test]
 fn rt_losing_the_link_trips_the_link_watchdog() {
-    aborts_with("link", &["--link-loss-after-s", "1.5"], "link watchdog");
+    aborts_with("link", &["--link-loss-after-s", "2.5"], "link watchdog");
 }
 
 #[test]
 fn rt_corrupt_link_packets_trip_the_link_watchdog_and_are_counted() {
-    let r = aborts_with("corrupt", &["--corrupt-after-s", "1.5"], "link watchdog");
+    let r = aborts_with("corrupt", &["--corrupt-after-s", "2.5"], "link watchdog");
     let reason = r.abort_reason.unwrap();
     let n: u64 = reason
         .split_whitespace()
@@ -210,7 +210,7 @@ fn rt_a_command_beyond_the_rate_limit_is_never_sent_and_aborts() {
 }
 
 /// `key=value` of an emulator log line, parsed.
-fn field<T: std::str::FromStr>(line: &str, key: &str) -> Option<T> {
+pub(crate) fn field<T: std::str::FromStr>(line: &str, key: &str) -> Option<T> {
     line.split_whitespace().find_map(|w| w.strip_prefix(key)).and_then(|v| v.parse().ok())
 }
 
@@ -286,7 +286,7 @@ fn rt_a_100_ms_transport_delay_is_refused_at_connect() {
 
 #[test]
 fn rt_a_100_ms_transport_delay_arising_in_the_run_trips_it() {
-    let r = aborts_with("delay_run", &["--delay-ms", "100", "--faults-after-s", "1.5"], "transport delay");
+    let r = aborts_with("delay_run", &["--delay-ms", "100", "--faults-after-s", "2.5"], "transport delay");
     let reason = r.abort_reason.unwrap();
     assert!(reason.contains("link round trip") && reason.contains("margins"), "{reason}");
     assert!(r.metrics["rig_link_rtt_max_ms"] >= 100.0, "{:?}", r.metrics);
@@ -295,13 +295,13 @@ fn rt_a_100_ms_transport_delay_arising_in_the_run_trips_it() {
 
 #[test]
 fn rt_a_loss_rate_above_the_limit_trips() {
-    let r = aborts_with("lossrate", &["--loss-pct", "20", "--faults-after-s", "1.5"], "transducer loss rate");
+    let r = aborts_with("lossrate", &["--loss-pct", "20", "--faults-after-s", "2.5"], "transducer loss rate");
     assert!(r.abort_reason.unwrap().contains("limit 5 %"));
 }
 
 #[test]
 fn rt_corruption_starting_at_a_time_trips_the_link_watchdog() {
-    aborts_with("corrupt_pct", &["--corrupt-pct", "100", "--faults-after-s", "1.5"], "link watchdog");
+    aborts_with("corrupt_pct", &["--corrupt-pct", "100", "--faults-after-s", "2.5"], "link watchdog");
 }
 
 #[test]
@@ -315,13 +315,13 @@ fn rt_each_flight_computer_fault_bit_trips() {
     ];
     for (bit, word) in cases {
         let want = format!("flight computer status {word}");
-        aborts_with(&format!("fc_{bit}"), &["--fc-status", bit, "--fc-status-after-s", "1.5"], &want);
+        aborts_with(&format!("fc_{bit}"), &["--fc-status", bit, "--fc-status-after-s", "2.5"], &want);
     }
 }
 
 #[test]
 fn rt_an_overload_trips_and_an_unwatched_limit_says_no_limit() {
-    let emu = emulator(&["--overload-after-s", "1.5", "--overload-n", "2000"]);
+    let emu = emulator(&["--overload-after-s", "2.5", "--overload-n", "2000"]);
     let mut rig = emu.rig();
     rig.limits.max_force_n = Some(1000.0);
     let r = fly("overload", rig, PLAN);
@@ -329,14 +329,14 @@ fn rt_an_overload_trips_and_an_unwatched_limit_says_no_limit() {
     let reason = r.abort_reason.unwrap_or_default();
     assert!(reason.contains("overload: |F| = ") && reason.contains("limit 1000 N"), "{reason}");
     assert!(reason.contains("N m (no limit)"), "max_torque_nm is unset: {reason}");
-    // Fault times count from the stream's start, before the tare: 1.5 s is about 1 s of run.
+    // Fault times count from the stream's start, before the tare and the delay probe: 2.5 s is about 1 s of run.
     assert!(abort_at(&reason) >= 0.8, "{reason}");
     emu.wait_safe();
 }
 
 #[test]
 fn rt_reordering_and_jitter_from_a_time_are_counted_from_then_on() {
-    let emu = emulator(&["--reorder-pct", "10", "--jitter-ms", "0.5", "--faults-after-s", "2.0"]);
+    let emu = emulator(&["--reorder-pct", "10", "--jitter-ms", "0.5", "--faults-after-s", "3.0"]);
     let mut rig = emu.rig();
     // What is under test is when the faults start, not the loss-rate limit.
     rig.limits.max_loss_pct = 50.0;
@@ -349,7 +349,7 @@ fn rt_reordering_and_jitter_from_a_time_are_counted_from_then_on() {
         .map(|e| e.log_time_ns as f64 * 1e-9)
         .collect();
     assert!(!at.is_empty(), "reordering was seen");
-    // Fault times count from the stream's start (before the tare): 2 s is about 1.5 s of run.
+    // Fault times count from the stream's start (before the tare and the probe): 3 s is about 1.5 s of run.
     assert!(at.iter().all(|&t| t >= 1.2), "none before the faults started: {at:?}");
 }
 

@@ -53,8 +53,8 @@ async fn rt_an_operator_abort_over_the_api_ends_the_rig_run_aborted_with_the_sur
     // One rig run at a time: the second waits while the first flies.
     let b = s.get(&format!("/api/v1/runs/{second}")).await.json().unwrap();
     assert_eq!(b["status"], "queued", "{b}");
-    // Abort once the step has been commanded (a non-neutral servo command reached the rig).
-    emu.wait_line(Duration::from_secs(20), |l| l.starts_with("servo ") && l.contains("neutral=0"));
+    // Abort once the timeline flies (its gust came on).
+    emu.wait_line(Duration::from_secs(20), timeline_started);
     let r = s.post(&format!("/api/v1/runs/{first}/cancel"), &json!({})).await;
     assert_eq!(r.status, 202, "{}", r.text());
     let a = s.wait_run(first, Duration::from_secs(10), is_final).await;
@@ -86,7 +86,7 @@ async fn rt_an_operator_abort_over_the_api_ends_the_rig_run_aborted_with_the_sur
 server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_a_safety_trip_is_announced_live_and_stored_with_its_reason() {
-    let emu = emulator(&["--stall-after-s", "1.5"]);
+    let emu = emulator(&["--stall-after-s", "2.5"]);
     let s = server("rig_trip", &emu);
     let mut live = s.client.live("status=true").await.unwrap();
     let id = run_id(&s.submit("rig-trip", LONG, json!({})).await);
@@ -113,6 +113,12 @@ async fn rt_a_safety_trip_is_announced_live_and_stored_with_its_reason() {
 }
 }
 
+/// The emulator line that shows a run's timeline under way: its gust came on (at 0.5 s of the
+/// plan; the pre-run delay probe moves the cavitator but never the gust).
+fn timeline_started(l: &str) -> bool {
+    l.starts_with("gust ") && l.contains("on=1")
+}
+
 /// µs since the Unix epoch (the emulator's `wall_us` clock).
 fn wall_us() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_micros() as i64
@@ -125,7 +131,7 @@ async fn rt_two_servers_on_one_rig_the_second_is_refused_naming_the_first_which_
     let b = server("rig_two_b", &emu);
     let first = run_id(&a.submit("rig-a", LONG, json!({})).await);
     a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
-    emu.wait_line(Duration::from_secs(20), |l| l.starts_with("servo ") && l.contains("neutral=0"));
+    emu.wait_line(Duration::from_secs(20), timeline_started);
     let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
     let refused = b.wait_run(second, Duration::from_secs(20), is_final).await;
     assert_eq!(refused["verdict"], "error", "{refused}");
@@ -139,7 +145,8 @@ async fn rt_two_servers_on_one_rig_the_second_is_refused_naming_the_first_which_
     // B never sent a packet: the emulator saw one runner's link sequence only (no second
     // "servo … neutral=1" tare after the first run's commands began).
     let lines = emu.lines();
-    let moving = lines.iter().position(|l| l.starts_with("servo ") && l.contains("neutral=0")).unwrap();
+    // From the timeline's start (the delay probe before it returns to neutral by design).
+    let moving = lines.iter().position(|l| timeline_started(l)).unwrap();
     let last_move = lines.iter().rposition(|l| l.starts_with("servo ") && l.contains("neutral=0")).unwrap();
     assert!(
         !lines[moving..last_move].iter().any(|l| l.starts_with("servo ") && l.contains("neutral=1")),
@@ -154,7 +161,7 @@ async fn rt_kill_9_of_the_server_flying_the_rig_neutralises_it_by_its_own_watchd
     let dir = fresh_dir("rig_kill9");
     let mut s = server_in(&dir, &emu);
     let id = run_id(&s.submit("rig-kill", LONG, json!({})).await);
-    emu.wait_line(Duration::from_secs(20), |l| l.starts_with("servo ") && l.contains("neutral=0"));
+    emu.wait_line(Duration::from_secs(20), timeline_started);
     let killed_at = wall_us();
     s.kill9();
     let line = emu.wait_line(Duration::from_secs(5), |l| l.starts_with("watchdog neutral=1"));

@@ -13,6 +13,7 @@ use crate::exclusive::RigClaim;
 use crate::link::{GustCommand, Heartbeat, Message, Reset, ServoCommand, StateMsg, fc_status};
 use crate::link_client::{LinkClient, LinkStats};
 use crate::lock::RigLock;
+use crate::loop_delay::{Doublet, Lag, LagWindow};
 use crate::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
 use model::error::{Result, config_err};
 use model::vehicle::{State, Surfaces, Vehicle};
@@ -100,6 +101,119 @@ impl Window {
     }
 }
 
+/// A measured position beyond this many times the rig's deflection limit is no real position.
+const PLAUSIBLE: f64 = 2.0;
+
+/// The largest plausible gust flow angle at the fins, rad (45°).
+const MAX_FLOW_ANGLE: f64 = std::f64::consts::FRAC_PI_4;
+
+/// Whether the rig confirmed the safe stop (neutral, gust off) in its STATUS, and when.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SafeConfirmation {
+    /// A STATUS after the resend showed neutral and the gust off (`by_watchdog`: the rig's
+    /// own watchdog had neutralised it).
+    Confirmed { after: Duration, sends: u32, by_watchdog: bool },
+    /// No STATUS confirmed it within the time; neutral and gust off were sent `sends` times.
+    Unconfirmed { within: Duration, sends: u32 },
+}
+
+impl SafeConfirmation {
+    /// Whether the rig confirmed it.
+    pub fn confirmed(&self) -> bool {
+        matches!(self, Self::Confirmed { .. })
+    }
+}
+
+impl std::fmt::Display for SafeConfirmation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Self::Confirmed { after, sends, by_watchdog } => write!(
+                f,
+                "safe stop confirmed: the flight computer's STATUS shows {} and the gust off {:.1} ms after \
+                 the run ended (neutral and gust off sent {sends} more times)",
+                if by_watchdog { "its watchdog's neutral" } else { "neutral commanded" },
+                after.as_secs_f64() * 1e3
+            ),
+            Self::Unconfirmed { within, sends } => write!(
+                f,
+                "safe stop NOT confirmed: no STATUS showed neutral and the gust off within {:.0} ms \
+                 (neutral and gust off sent {sends} more times); check the rig",
+                within.as_secs_f64() * 1e3
+            ),
+        }
+    }
+}
+
+/// The largest force lag behind the deflections searched, s (beyond it a lag reads as this).
+pub const MAX_LAG_S: f64 = 0.25;
+
+/// The in-run sliding window of the loop-delay estimate, s.
+pub const LAG_WINDOW_S: f64 = 0.8;
+
+/// Lags evaluated per loop step (a sweep of every lag takes a few tens of steps).
+const LAGS_PER_STEP: usize = 8;
+
+/// The newest sweeps looked at: the run trips when the newest and at least
+/// [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better than
+/// the probe's (one sweep's lag scatters by tens of ms when the cavitator moves slowly,
+/// docs/rig-protocol.md §3).
+const LAG_SWEEPS: usize = 8;
+
+/// See [`LAG_SWEEPS`].
+const LAG_SWEEPS_BEYOND: usize = 4;
+
+/// The in-run loop-delay watch: the sliding window and the budget it is held to.
+#[derive(Clone, Debug)]
+struct LagWatch {
+    window: LagWindow,
+    step_ms: f64,
+    allowance_ms: f64,
+    analysed_ms: f64,
+    /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
+    beyond: [bool; LAG_SWEEPS],
+    seen: usize,
+}
+
+/// What the pre-run probe measured of the loop's transport delay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProbeReport {
+    /// The force samples' lag behind the reported deflections, ms (force path − status path).
+    pub lag_ms: f64,
+    /// The lowest link round trip during the probe, ms (command path + status path).
+    pub rtt_ms: f64,
+    /// |ρ| of the force with the deflection at that lag.
+    pub rho: f64,
+    /// The deflection's standard deviation over the window, degrees.
+    pub excitation_deg: f64,
+    /// The force per deflection at that lag, N/rad (the run's estimate fits with it).
+    pub gain: f64,
+    /// The largest lag searched, ms (a lag at it means "at least").
+    pub max_lag_ms: f64,
+}
+
+impl ProbeReport {
+    /// The loop's transport delay: command path + force path, ms.
+    pub fn delay_ms(&self) -> f64 {
+        self.lag_ms + self.rtt_ms
+    }
+}
+
+impl std::fmt::Display for ProbeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let at_least = if self.lag_ms >= self.max_lag_ms { "at least " } else { "" };
+        write!(
+            f,
+            "loop transport delay {at_least}{:.1} ms (the forces {at_least}{:.1} ms behind the reported deflections, \
+             |ρ| = {:.2} over a deflection of {:.3}° rms, + link round trip {:.2} ms)",
+            self.delay_ms(),
+            self.lag_ms,
+            self.rho,
+            self.excitation_deg,
+            self.rtt_ms
+        )
+    }
+}
+
 /// The counters last reported by `drain_events`.
 #[derive(Clone, Copy, Debug, Default)]
 struct Reported {
@@ -149,6 +263,8 @@ pub struct RigBackend {
     record_at: Option<Instant>,
     /// Surfaces commanded to neutral and the gust off already (after a trip or abort).
     safed: bool,
+    /// The in-run estimate of the loop's transport delay (None: not watched).
+    lag_watch: Option<LagWatch>,
     /// Dropped last: the rig stays claimed until the sockets are closed.
     _claim: RigClaim,
     _lock: RigLock,
@@ -219,6 +335,7 @@ impl RigBackend {
             link_at: None,
             record_at: None,
             safed: false,
+            lag_watch: None,
             _claim: claim,
             _lock: lock,
         };
@@ -234,6 +351,75 @@ impl RigBackend {
     /// Watches the link's round trip against `limit` from now on (the gate's delay budget).
     pub fn set_delay_limit(&mut self, limit: Duration) {
         self.delay_limit = Some(limit);
+    }
+
+    /// Watches the loop's transport delay from the physics from now on: a sliding window of
+    /// the reported cavitator deflection and the cavitator force, tripping when the force lag
+    /// plus the link round trip exceeds `allowance` (loop step `h`, s), against the probe's
+    /// force per deflection and lag.
+    pub fn watch_loop_delay(&mut self, allowance: Duration, analysed: Duration, h: f64, probe: &ProbeReport) {
+        let (window, neg, pos) = lag_window_steps(allowance, h, LAG_WINDOW_S);
+        self.lag_watch = Some(LagWatch {
+            window: LagWindow::new(window, neg, pos)
+                .with_gain(probe.gain)
+                .with_baseline((probe.lag_ms * 1e-3 / h).round() as i64),
+            step_ms: h * 1e3,
+            allowance_ms: allowance.as_secs_f64() * 1e3,
+            analysed_ms: analysed.as_secs_f64() * 1e3,
+            beyond: [false; LAG_SWEEPS],
+            seen: 0,
+        });
+    }
+
+    /// The newest in-run loop-delay estimate, if one was trusted: force lag, ms.
+    pub fn loop_lag(&self) -> Option<Lag> {
+        self.lag_watch.as_ref().and_then(|w| w.window.last())
+    }
+
+    /// The pre-run probe (docs/rig-protocol.md §7): with the loop's pacing (`pace(k)` waits for
+    /// step `k0 + k`), holds neutral, flies `doublet` on the cavitator, holds neutral again, and
+    /// estimates the force samples' lag behind the reported deflections by cross-correlation.
+    /// A trip meanwhile (a refused command, a fault) is returned as the error.
+    pub fn probe_loop_delay(
+        &mut self,
+        doublet: Doublet,
+        allowance: Duration,
+        analysed_s: f64,
+        h: f64,
+        pace: &mut dyn FnMut(u64),
+    ) -> std::result::Result<Option<ProbeReport>, Trip> {
+        let (_, neg, pos) = lag_window_steps(allowance, h, 0.0);
+        let lead = pos;
+        let moving = (doublet.duration_s() / h).ceil() as usize;
+        let tail = ((analysed_s + 0.15) / h).ceil() as usize + pos + neg;
+        let n = lead + moving + tail;
+        let mut w = LagWindow::new(n - neg - pos - 1, neg, pos);
+        let n0 = self.neutral;
+        let mut rtt = u64::MAX;
+        for k in 0..n {
+            pace(k as u64);
+            let t = k as f64 * h;
+            let cav = n0.cav + doublet.at((k as f64 - lead as f64) * h);
+            self.command(t, Surfaces { cav, fin: n0.fin });
+            let r = self.read(t);
+            if let Some(l) = self.link.latest()
+                && l.rtt_ns > 0
+            {
+                rtt = rtt.min(l.rtt_ns);
+            }
+            w.push(r.surfaces.cav, self.mount.split(&self.mount.to_body(&r.counts)).cav);
+            if let Some(trip) = self.check(t) {
+                return Err(trip);
+            }
+        }
+        Ok(w.estimate().filter(|_| rtt != u64::MAX).map(|e| ProbeReport {
+            lag_ms: e.steps as f64 * h * 1e3,
+            rtt_ms: rtt as f64 * 1e-6,
+            rho: e.rho,
+            excitation_deg: e.excitation.to_degrees(),
+            gain: e.gain,
+            max_lag_ms: pos as f64 * h * 1e3,
+        }))
     }
 
     /// The transducer sample age and link round trip measured so far.
@@ -298,6 +484,66 @@ impl RigBackend {
         }
     }
 
+    /// Whether an active command (a deflection, the gust on, the state the flight computer's
+    /// controller flies on) may leave: never once a trip started or the flight computer's
+    /// newest STATUS reports any fault bit; then the trip is raised and the rig made safe.
+    #[inline]
+    fn may_command(&mut self, t: f64) -> bool {
+        if self.safed {
+            return false;
+        }
+        let fc = self.link.latest().map_or(self.fc_status, |l| l.status.status);
+        if fc != 0 {
+            self.monitor.raise(Trip::LinkStatus { word: fc });
+        }
+        if self.monitor.tripped().is_some() {
+            self.safe_stop_now(t);
+            return false;
+        }
+        true
+    }
+
+    /// After the safe stop: sends neutral and gust off again every `link.heartbeat_ms` until a
+    /// STATUS received after the first resend shows neutral commanded (or the watchdog's own
+    /// neutral) with the gust off, or `within` passes. A rig that restarted, or lost the first
+    /// three packets, still gets them. Returns which.
+    pub fn confirm_safe(&mut self, within: Duration) -> SafeConfirmation {
+        let start = Instant::now();
+        let n = self.neutral;
+        let near = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        let mut sends = 0u32;
+        loop {
+            let now = Instant::now();
+            if let Some(l) = self.link.latest()
+                && sends > 0
+                && l.received > start
+            {
+                let s = l.status;
+                let by_watchdog = s.status & fc_status::WATCHDOG != 0;
+                let neutral = by_watchdog || (near(s.cmd_cav, n.cav) && near(s.cmd_fin, n.fin));
+                if neutral && !s.gust_on {
+                    return SafeConfirmation::Confirmed { after: now - start, sends, by_watchdog };
+                }
+            }
+            if now - start >= within {
+                return SafeConfirmation::Unconfirmed { within, sends };
+            }
+            sends += 1;
+            for m in [
+                Message::ServoCommand(ServoCommand { t_s: f64::NAN, cav: n.cav, fin: n.fin }),
+                Message::GustCommand(GustCommand {
+                    t_s: f64::NAN,
+                    on: false,
+                    amplitude: 0.0,
+                    frequency_hz: 0.0,
+                }),
+            ] {
+                self.send(m);
+            }
+            std::thread::sleep(self.heartbeat.clamp(Duration::from_millis(1), Duration::from_millis(10)));
+        }
+    }
+
     /// The mount (with the rig's overrides) the counts are to be decoded with.
     pub fn mount(&self) -> Mount {
         self.mount
@@ -321,6 +567,9 @@ impl RigBackend {
     /// Sends the vehicle state to the flight computer (flight-computer mode; the loop calls it
     /// every step). Angles rad.
     pub fn send_state(&mut self, t: f64, state: &State, theta_ref: f64) {
+        if !self.may_command(t) {
+            return;
+        }
         let s = StateMsg { t_s: t, theta: state.theta, q: state.q, u: state.u, w: state.w, theta_ref };
         self.send(Message::State(s));
     }
@@ -343,6 +592,27 @@ impl RigBackend {
             frequency_hz: g.frequency_hz,
         }));
         self.gust_sent_at = Some(now);
+    }
+
+    /// The loop-delay watch of one read: the newest deflection and cavitator force into the
+    /// window, a few lags of the sweep; see [`LAG_SWEEPS`] for when the run trips (with the figures).
+    #[inline]
+    fn watch_lag(&mut self, now: Instant) {
+        let Some(w) = self.lag_watch.as_mut() else { return };
+        let force = self.mount.split(&self.mount.to_body(&self.reading.counts)).cav;
+        w.window.push(self.reading.surfaces.cav, force);
+
+        let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
+        let rtt_ms = self.rtt_floor.floor_ns(now).map_or(0.0, |ns| ns as f64 * 1e-6);
+        let lag_ms = e.steps as f64 * w.step_ms;
+        let delay_ms = lag_ms + rtt_ms;
+        let beyond = e.departs() && delay_ms > w.allowance_ms;
+        w.beyond[w.seen % LAG_SWEEPS] = beyond;
+        w.seen += 1;
+        if beyond && w.beyond.iter().filter(|&&b| b).count() >= LAG_SWEEPS_BEYOND {
+            let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
+            self.monitor.raise(Trip::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms });
+        }
     }
 
     /// The loss-rate and round-trip watch of one read (fixed-size windows, no allocation).
@@ -377,6 +647,13 @@ impl RigBackend {
             });
         }
     }
+}
+
+/// The window, negative and positive lag ranges in steps: lags down to −(allowance + 5 ms)
+/// (below that the round trip alone exceeds the allowance) and up to [`MAX_LAG_S`].
+fn lag_window_steps(allowance: Duration, h: f64, window_s: f64) -> (usize, usize, usize) {
+    let steps = |s: f64| (s / h).ceil().max(1.0) as usize;
+    (steps(window_s), steps(allowance.as_secs_f64() + 0.005), steps(MAX_LAG_S))
 }
 
 /// The flight computer must protect the rig by itself (docs/rig-protocol.md §2): a watchdog
@@ -417,7 +694,7 @@ impl TransducerBackend for RigBackend {
     /// Servo mode: sends the command to the servo controller. Flight-computer mode: the
     /// flight computer commands the surfaces itself; a heartbeat is sent instead.
     fn command(&mut self, t: f64, cmd: Surfaces) {
-        if self.safed {
+        if !self.may_command(t) {
             return;
         }
         // A command beyond the rig's limits is never sent: the monitor trips instead.
@@ -435,6 +712,9 @@ impl TransducerBackend for RigBackend {
 
     /// Sends the gust setting; resent from `read` while the status does not confirm it.
     fn set_gust(&mut self, t: f64, gust: Gust) {
+        if gust.on && !self.may_command(t) {
+            return;
+        }
         if self.safed {
             return;
         }
@@ -485,8 +765,28 @@ impl TransducerBackend for RigBackend {
                 self.rtt_hist.add(l.rtt_ns as f64 * 1e-3);
                 self.rtt_floor.add(now, l.rtt_ns);
             }
-            self.reading.surfaces = Surfaces { cav: st.pos_cav, fin: st.pos_fin };
-            self.reading.gust_angle = st.gust_angle;
+            // A value no rig can report trips the run (naming it) and never reaches the loop:
+            // the reading keeps the last valid one.
+            let max = self.monitor.limits().max_deflection;
+            let checks = [
+                ("measured cavitator position", st.pos_cav, PLAUSIBLE * max.cav),
+                ("measured fin position", st.pos_fin, PLAUSIBLE * max.fin),
+                ("gust flow angle", st.gust_angle, MAX_FLOW_ANGLE),
+            ];
+            match checks.iter().find(|(_, v, lim)| !(v.abs() <= *lim)) {
+                Some(&(what, v, lim)) => {
+                    self.monitor.raise(Trip::RigValue {
+                        source: "flight computer",
+                        what,
+                        value_deg: v.to_degrees(),
+                        limit_deg: lim.to_degrees(),
+                    });
+                }
+                None => {
+                    self.reading.surfaces = Surfaces { cav: st.pos_cav, fin: st.pos_fin };
+                    self.reading.gust_angle = st.gust_angle;
+                }
+            }
             if st.status != self.fc_status {
                 self.fc_status = st.status;
                 self.push(BackendEvent::Status { source: EventSource::Link, status: st.status });
@@ -507,7 +807,11 @@ impl TransducerBackend for RigBackend {
             }
             let g = self.gust;
             let differs = st.gust_on != g.on || (g.on && st.gust_frequency_hz != g.frequency_hz);
-            if differs && !self.safed && self.gust_sent_at.is_some_and(|at| now - at >= self.gust_retry) {
+            if differs
+                && self.gust_sent_at.is_some_and(|at| now - at >= self.gust_retry)
+                && (!g.on || self.may_command(t))
+                && !self.safed
+            {
                 self.send_gust(t, now);
             }
         }
@@ -522,6 +826,7 @@ impl TransducerBackend for RigBackend {
             self.overload = over;
         }
         self.watch_transport(now);
+        self.watch_lag(now);
         self.reading
     }
 

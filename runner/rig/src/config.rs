@@ -148,6 +148,9 @@ pub struct RigLimits {
     pub loss_window_ms: u64,
     /// The slowest flight-computer watchdog accepted at connect, ms (default 100).
     pub max_fc_watchdog_ms: u64,
+    /// After a run ends: neutral and gust off are resent until the STATUS confirms them, for
+    /// at most this long, ms (default 2000).
+    pub safe_confirm_ms: u64,
 }
 
 impl Default for RigLimits {
@@ -168,6 +171,7 @@ impl Default for RigLimits {
             max_loss_pct: 5.0,
             loss_window_ms: 1000,
             max_fc_watchdog_ms: 100,
+            safe_confirm_ms: 2000,
         }
     }
 }
@@ -365,6 +369,7 @@ impl RigConfig {
             ("limits.link_watchdog_ms", self.limits.link_watchdog_ms, 1, 10_000),
             ("limits.loss_window_ms", self.limits.loss_window_ms, 10, 60_000),
             ("limits.max_fc_watchdog_ms", self.limits.max_fc_watchdog_ms, 1, 10_000),
+            ("limits.safe_confirm_ms", self.limits.safe_confirm_ms, 1, 60_000),
             ("link.heartbeat_ms", self.link.heartbeat_ms, 1, 1_000),
         ] {
             if !(lo..=hi).contains(&v) {

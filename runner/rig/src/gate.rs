@@ -36,6 +36,10 @@ pub struct GateConfig {
     pub speed_tolerance_m_s: f64,
     /// The plan limits of the tunnel (default the library's).
     pub plan: PlanLimits,
+    /// The pre-run probe's cavitator doublet: its amplitude about neutral, degrees (default 1).
+    pub probe_amplitude_deg: f64,
+    /// How long the probe holds each side of the doublet, s (default 0.1).
+    pub probe_hold_s: f64,
 }
 
 impl Default for GateConfig {
@@ -49,6 +53,8 @@ impl Default for GateConfig {
             tare_max_torque_nm: 0.05,
             speed_tolerance_m_s: 0.1,
             plan: PlanLimits::default(),
+            probe_amplitude_deg: 1.0,
+            probe_hold_s: 0.1,
         }
     }
 }
@@ -69,10 +75,18 @@ impl GateConfig {
             ("gate.tare_max_force_n", self.tare_max_force_n),
             ("gate.tare_max_torque_nm", self.tare_max_torque_nm),
             ("gate.speed_tolerance_m_s", self.speed_tolerance_m_s),
+            ("gate.probe_amplitude_deg", self.probe_amplitude_deg),
+            ("gate.probe_hold_s", self.probe_hold_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(config_err(format!("rig: {name} must be a finite number > 0, got {v}")));
             }
+        }
+        if self.probe_amplitude_deg > 10.0 || self.probe_hold_s > 2.0 {
+            return Err(config_err(format!(
+                "rig: gate.probe_amplitude_deg must be at most 10° and gate.probe_hold_s at most 2 s, got {}° and {} s",
+                self.probe_amplitude_deg, self.probe_hold_s
+            )));
         }
         if !(self.loop_setup.delay_s.is_finite() && self.loop_setup.delay_s >= 0.0) {
             return Err(config_err(format!(
@@ -224,6 +238,59 @@ pub fn check_tare(mean: &Wrench, cfg: &GateConfig) -> Result<String> {
             "pre-run gate refused the rig run: the tare did not zero the transducer with the surfaces neutral and the gust off: {figures}"
         )))
     }
+}
+
+/// The probe's loop delay against the allowance the margins give (docs/rig-protocol.md §3):
+/// refused, with both figures, when beyond it, when the forces did not follow the probe's
+/// deflections (no trusted estimate), or when the probe tripped the monitor. Returns the
+/// summary event and the figures (the run's estimate is compared with them).
+pub fn check_probe(
+    probe: std::result::Result<Option<crate::backend::ProbeReport>, sim::safety::Trip>,
+    allowance: std::time::Duration,
+    cfg: &GateConfig,
+) -> Result<(String, crate::backend::ProbeReport)> {
+    let refused = "pre-run gate refused the rig run";
+    let allow_ms = allowance.as_secs_f64() * 1e3;
+    let analysed_ms = cfg.loop_setup.delay_s * 1e3;
+    let p = match probe {
+        Err(trip) => return Err(config_err(format!("{refused}: during the delay probe: {trip}"))),
+        Ok(None) => {
+            return Err(config_err(format!(
+                "{refused}: the delay probe got no link round trip, so the loop delay cannot be measured"
+            )));
+        }
+        Ok(Some(p)) => p,
+    };
+    let trusted = crate::loop_delay::Lag {
+        steps: 0,
+        rho: p.rho,
+        excitation: p.excitation_deg.to_radians(),
+        gain: p.gain,
+        contrast: 0.0,
+    }
+    .trusted();
+    if !trusted {
+        return Err(config_err(format!(
+            "{refused}: the delay probe's forces did not follow its deflections (|ρ| = {:.2}, at least {}; \
+             deflection {:.3}° rms, at least {:.3}°), so the loop delay cannot be measured: is the servo or the \
+             transducer connected? (gate.probe_amplitude_deg = {})",
+            p.rho,
+            crate::loop_delay::MIN_RHO,
+            p.excitation_deg,
+            crate::loop_delay::MIN_EXCITATION_RAD.to_degrees(),
+            cfg.probe_amplitude_deg
+        )));
+    }
+    if p.delay_ms() > allow_ms {
+        return Err(config_err(format!(
+            "{refused}: the delay probe measured a {p}; the margins allow {allow_ms:.1} ms beyond the analysed \
+             {analysed_ms:.0} ms"
+        )));
+    }
+    let summary = format!(
+        "gate: delay probe: {p}; the margins allow {allow_ms:.1} ms beyond the analysed {analysed_ms:.0} ms"
+    );
+    Ok((summary, p))
 }
 
 /// The rig's tunnel speed against the plan's.

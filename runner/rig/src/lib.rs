@@ -12,6 +12,7 @@ pub mod link;
 pub mod link_client;
 #[allow(unsafe_code)]
 pub mod lock;
+pub mod loop_delay;
 pub mod netft_http;
 pub mod rdt;
 pub mod rdt_client;

@@ -8,6 +8,7 @@
 //! recorder I/O and live fan-out never run on the real-time thread.
 
 use crate::gate;
+use crate::loop_delay::Doublet;
 use crate::rt::{enter_realtime, leave_realtime};
 use crate::{RigBackend, RigConfig};
 use model::controller::Cascade;
@@ -242,6 +243,21 @@ fn connect_gate_and_fly(
     }
     let mean = Wrench { force: sum.force / n as f64, torque: sum.torque / n as f64 };
     fwd.log(0.0, Level::Info, &gate::check_tare(&mean, g)?);
+    // The probe: the loop delay measured from the physics before the timeline starts.
+    let doublet = Doublet::new(
+        g.probe_amplitude_deg.to_radians(),
+        g.probe_hold_s,
+        run.rig.limits.max_rate_deg_s.to_radians(),
+    );
+    let k0 = (tare_samples + n) as u64;
+    let probe = b.probe_loop_delay(doublet, budget, g.loop_setup.delay_s, h, &mut |k| {
+        if pace {
+            pacer.wait(k0 + k);
+        }
+    });
+    let (summary, probe) = gate::check_probe(probe, budget, g)?;
+    fwd.log(0.0, Level::Info, &summary);
+    b.watch_loop_delay(budget, Duration::from_secs_f64(g.loop_setup.delay_s), h, &probe);
     let rt = &run.rig.realtime;
     let loop_cfg = LoopConfig {
         deadline: Some(run.rig.deadline_limits()),
@@ -251,8 +267,14 @@ fn connect_gate_and_fly(
             .map(|(at, ms)| ((at / h).round() as u64, Duration::from_secs_f64(ms * 1e-3))),
         ..cfg.clone()
     };
-    let mut stats = fly(&mut plant, cascade, v, trim, run.timeline, &loop_cfg, fwd)?;
+    let flown = fly(&mut plant, cascade, v, trim, run.timeline, &loop_cfg, fwd);
     plant.safe_stop(f64::NAN);
+    // However the loop ended: neutral and gust off until the rig's STATUS confirms them.
+    let confirm = plant.backend_mut().confirm_safe(Duration::from_millis(run.rig.limits.safe_confirm_ms));
+    let end_t = flown.as_ref().map_or(0.0, |s| s.steps as f64 * h);
+    let level = if confirm.confirmed() { Level::Info } else { Level::Error };
+    fwd.log(end_t, level, &confirm.to_string());
+    let mut stats = flown?;
     let transport = plant.backend().transport();
     fwd.log(stats.steps as f64 * h, Level::Info, &transport.to_string());
     stats.transport = Some(transport);

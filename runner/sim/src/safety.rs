@@ -34,6 +34,54 @@ pub enum Trip {
     LossRate { lost: u64, expected: u64, limit_pct: f64, window_s: f64 },
     /// The measured transport delay would erode the loop's margins below the floors.
     Delay { what: &'static str, delay_ms: f64, limit_ms: f64 },
+    /// A value the rig reported that is not finite or beyond its plausible range (degrees:
+    /// positions and flow angles), named with its source ("flight computer", "transducer").
+    RigValue { source: &'static str, what: &'static str, value_deg: f64, limit_deg: f64 },
+    /// The loop's transport delay measured from the physics (docs/rig-protocol.md §3): the
+    /// force samples' lag behind the reported deflections plus the link round trip.
+    LoopDelay { delay_ms: f64, lag_ms: f64, rtt_ms: f64, allowance_ms: f64, analysed_ms: f64 },
+}
+
+/// The flight computer's status bits and their names (docs/rig-protocol.md §2).
+pub const FC_STATUS_BITS: [(u32, &str); 5] = [
+    (0x01, "WATCHDOG"),
+    (0x02, "SERVO_FAULT"),
+    (0x04, "GUST_FAULT"),
+    (0x08, "CONTROLLER_FAULT"),
+    (0x10, "ESTOP"),
+];
+
+/// The bits of `word` no version of the protocol defines.
+pub const FC_STATUS_UNDEFINED: u32 = !0x1f;
+
+/// "0x00000006 (SERVO_FAULT, GUST_FAULT)": a flight-computer status word with every bit named.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FcStatus(pub u32);
+
+impl std::fmt::Display for FcStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "0x{:08x} (", self.0)?;
+        let mut first = true;
+        for (bit, name) in FC_STATUS_BITS {
+            if self.0 & bit != 0 {
+                write!(f, "{}{name}", if first { "" } else { ", " })?;
+                first = false;
+            }
+        }
+        if self.0 & FC_STATUS_UNDEFINED != 0 {
+            write!(
+                f,
+                "{}undefined bits 0x{:08x}",
+                if first { "" } else { ", " },
+                self.0 & FC_STATUS_UNDEFINED
+            )?;
+            first = false;
+        }
+        if first {
+            write!(f, "healthy")?;
+        }
+        write!(f, ")")
+    }
 }
 
 /// "limit X unit", or "no limit" for a limit that is not watched (NaN).
@@ -79,7 +127,7 @@ impl std::fmt::Display for Trip {
                 write!(f, "transducer saturated: {name} = {count} counts")
             }
             Self::TransducerStatus { word } => write!(f, "transducer status 0x{word:08x} (not healthy)"),
-            Self::LinkStatus { word } => write!(f, "flight computer status 0x{word:08x} (not healthy)"),
+            Self::LinkStatus { word } => write!(f, "flight computer status {}", FcStatus(word)),
             Self::Overload { force_n, torque_nm, max_force_n, max_torque_nm } => {
                 write!(f, "overload: |F| = {force_n:.1} N (")?;
                 limit(f, max_force_n, "N")?;
@@ -110,6 +158,22 @@ impl std::fmt::Display for Trip {
                 "{surface} command rate {rate_deg_s:.0}°/s beyond the rig limit {limit_deg_s:.0}°/s"
             ),
             Self::NotFinite { surface } => write!(f, "{surface} command is not a finite number"),
+            Self::RigValue { source, what, value_deg, limit_deg } => {
+                if value_deg.is_finite() {
+                    write!(
+                        f,
+                        "{source} reports a {what} of {value_deg:.2}°, beyond the plausible ±{limit_deg:.2}°"
+                    )
+                } else {
+                    write!(f, "{source} reports a {what} that is not a number ({value_deg})")
+                }
+            }
+            Self::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms } => write!(
+                f,
+                "loop delay: force path delay {delay_ms:.1} ms (the forces {lag_ms:.1} ms behind the reported \
+                 deflections + link round trip {rtt_ms:.1} ms), margins allow {allowance_ms:.1} ms beyond \
+                 {analysed_ms:.0} ms"
+            ),
         }
     }
 }
@@ -161,6 +225,11 @@ impl Monitor {
     /// The first trip, if any.
     pub fn tripped(&self) -> Option<Trip> {
         self.trip
+    }
+
+    /// The limits it checks.
+    pub fn limits(&self) -> &MonitorLimits {
+        &self.limits
     }
 
     /// Raises a trip found outside [`Monitor::check`] (loss rate, delay); the first trip stays.
@@ -288,7 +357,7 @@ mod tests {
             (Inputs { link_age: Duration::from_millis(80), checksum_errors: 7, ..ok }, "7 checksum errors"),
             (Inputs { counts: [0, 0, 1_000_000, 0, 0, 0], ..ok }, "Fz = 1000000"),
             (Inputs { transducer_status: 0x400, ..ok }, "transducer status 0x00000400"),
-            (Inputs { link_status: 0x10, ..ok }, "flight computer status 0x00000010"),
+            (Inputs { link_status: 0x10, ..ok }, "flight computer status 0x00000010 (ESTOP)"),
             (
                 Inputs {
                     wrench: Wrench { force: Vector3::new(0.0, 0.0, 120.0), torque: Vector3::zeros() },
@@ -304,6 +373,14 @@ mod tests {
             assert!(trip.to_string().contains(want), "{trip} vs {want}");
             assert_eq!(m.check(&ok), Some(trip), "the first trip stays");
         }
+    }
+
+    #[test]
+    fn every_flight_computer_status_bit_is_named() {
+        assert_eq!(FcStatus(0x06).to_string(), "0x00000006 (SERVO_FAULT, GUST_FAULT)");
+        assert_eq!(FcStatus(0x01).to_string(), "0x00000001 (WATCHDOG)");
+        assert_eq!(FcStatus(0x8000_0010).to_string(), "0x80000010 (ESTOP, undefined bits 0x80000000)");
+        assert_eq!(FcStatus(0).to_string(), "0x00000000 (healthy)");
     }
 
     #[test]

@@ -37,18 +37,24 @@ impl Drop for Emulator {
     }
 }
 
+/// Fault times (`--…-after-s`) count from the stream's first start, which comes before the
+/// tare and the delay probe: about 1.5 s before the run's t = 0.
 pub fn emulator(faults: &[&str]) -> Emulator {
+    spawn(&["--rdt-port", "0", "--link-port", "0"], faults)
+}
+
+/// An emulator on given ports (a rig restarted in place).
+pub fn emulator_on(rdt_port: u16, link_port: u16, http_port: u16, faults: &[&str]) -> Emulator {
+    let (r, l, h) = (rdt_port.to_string(), link_port.to_string(), http_port.to_string());
+    spawn(&["--rdt-port", &r, "--link-port", &l, "--http-port", &h], faults)
+}
+
+fn spawn(ports: &[&str], faults: &[&str]) -> Emulator {
     let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
-        .args([
-            "rig-emulator",
-            "--rdt-port",
-            "0",
-            "--link-port",
-            "0",
-            "--exit-after-s",
-            "60",
-            "--log-commands",
-        ])
+        .args(["rig-emulator", "--log-commands"])
+        .args(ports)
+        // Ended by itself if a test leaks it; a longer life when the faults ask for one.
+        .args(if faults.contains(&"--exit-after-s") { &[][..] } else { &["--exit-after-s", "60"][..] })
         .args(faults)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())

@@ -54,6 +54,20 @@ pub struct Faults {
     /// ESTOP 0x10) reported after `fc_status_after_s`.
     pub fc_status_bits: Option<u32>,
     pub fc_status_after_s: Option<f64>,
+    /// Extra delay on the force stream alone (every RDT datagram), ms.
+    pub force_delay_ms: f64,
+    /// The force stream's extra delay grows by this much per second from when the faults
+    /// start (`faults_after_s`, or the first datagram), ms/s.
+    pub force_delay_ramp_ms_per_s: f64,
+    /// Extra delay on the link's status direction alone (every STATUS), ms.
+    pub status_delay_ms: f64,
+    /// Extra delay on the link's command direction alone: every runner packet takes effect
+    /// (and is acknowledged) this much later, ms.
+    pub command_delay_ms: f64,
+    /// The measured cavitator position in STATUS becomes `bad_position_rad` after this many seconds.
+    pub bad_position_after_s: Option<f64>,
+    /// The bad measured position, rad (default NaN).
+    pub bad_position_rad: Option<f64>,
 }
 
 impl Faults {
@@ -68,7 +82,14 @@ impl Faults {
                 return Err(config_err(format!("emulator: faults.{name} must be 0 to 100 %, got {v}")));
             }
         }
-        for (name, v) in [("delay_ms", self.delay_ms), ("jitter_ms", self.jitter_ms)] {
+        for (name, v) in [
+            ("delay_ms", self.delay_ms),
+            ("jitter_ms", self.jitter_ms),
+            ("force_delay_ms", self.force_delay_ms),
+            ("force_delay_ramp_ms_per_s", self.force_delay_ramp_ms_per_s),
+            ("status_delay_ms", self.status_delay_ms),
+            ("command_delay_ms", self.command_delay_ms),
+        ] {
             if !(0.0..=10_000.0).contains(&v) {
                 return Err(config_err(format!("emulator: faults.{name} must be 0 to 10000 ms, got {v}")));
             }
@@ -85,6 +106,7 @@ impl Faults {
             ("overload_after_s", self.overload_after_s),
             ("bias_step_after_s", self.bias_step_after_s),
             ("fc_status_after_s", self.fc_status_after_s),
+            ("bad_position_after_s", self.bad_position_after_s),
         ] {
             if let Some(v) = v
                 && !(v.is_finite() && v >= 0.0)
@@ -176,7 +198,12 @@ pub(super) struct Outbox {
     pub stats: OutboxStats,
     /// The percentage and delay faults apply (false before `faults_after_s`).
     pub active: bool,
+    /// When the first packet went out with the faults active (the ramp's origin).
+    active_since: Option<Instant>,
 }
+
+/// The force stream's ramped delay is capped here (a ramp left running), ms.
+const MAX_RAMPED_DELAY_MS: f64 = 10_000.0;
 
 /// How long a held-back datagram waits for a successor before it goes anyway.
 const HOLD_MAX: Duration = Duration::from_millis(5);
@@ -192,6 +219,7 @@ impl Outbox {
             order: 0,
             stats: OutboxStats::default(),
             active,
+            active_since: None,
         }
     }
 
@@ -240,8 +268,19 @@ impl Outbox {
         bytes: Vec<u8>,
         now: Instant,
     ) {
-        let extra =
-            if self.active { self.faults.delay_ms + self.faults.jitter_ms * self.rng.uniform() } else { 0.0 };
+        let extra = if self.active {
+            let since = *self.active_since.get_or_insert(now);
+            let f = &self.faults;
+            let own = match channel {
+                Channel::Rdt => (f.force_delay_ms
+                    + f.force_delay_ramp_ms_per_s * now.saturating_duration_since(since).as_secs_f64())
+                .min(MAX_RAMPED_DELAY_MS),
+                Channel::Link => f.status_delay_ms,
+            };
+            f.delay_ms + own + f.jitter_ms * self.rng.uniform()
+        } else {
+            0.0
+        };
         if extra <= 0.0 {
             self.transmit(socks, channel, dest, &bytes);
             return;

@@ -211,6 +211,9 @@ fn one() -> u8 {
     1
 }
 
+/// Runner packets held for the command-direction delay at most (10 s of 1 kHz traffic, and more).
+const MAX_INBOX: usize = 1 << 16;
+
 /// The status-word bit of a latched monitor condition.
 pub const MONITOR_LATCH_STATUS: u32 = 0x0000_0001;
 
@@ -295,6 +298,8 @@ pub struct Emulator {
     bias: Counts,
     ft_sequence: u32,
     link_peer: Option<SocketAddr>,
+    /// Runner packets received and not yet in effect (the command-direction delay).
+    inbox: std::collections::VecDeque<(Instant, Vec<u8>, SocketAddr)>,
     last_link_rx: Option<Instant>,
     ack: (u32, u64),
     link_sequence: u32,
@@ -399,6 +404,7 @@ impl Emulator {
             bias: [0; 6],
             ft_sequence: 0,
             link_peer: None,
+            inbox: std::collections::VecDeque::new(),
             last_link_rx: None,
             ack: (0, 0),
             link_sequence: 0,
@@ -509,7 +515,11 @@ impl Emulator {
                 break;
             }
             if let Some(at) = self.cfg.faults.faults_after_s {
-                self.outbox.active = self.after(Some(at), now);
+                let active = self.after(Some(at), now);
+                if active && !self.outbox.active {
+                    self.log(format_args!("faults active"));
+                }
+                self.outbox.active = active;
             }
             self.poll_rdt(now);
             self.poll_link(now);
@@ -619,20 +629,34 @@ impl Emulator {
 
     fn poll_link(&mut self, now: Instant) {
         let mut buf = [0u8; MAX_PACKET + 1];
-        loop {
-            let (n, src) = match self.link.recv_from(&mut buf) {
-                Ok(x) => x,
-                Err(_) => return,
-            };
-            let p = match Packet::decode(&buf[..n]) {
+        let f = &self.cfg.faults;
+        let delay = if self.outbox.active { f.command_delay_ms } else { 0.0 };
+        while let Ok((n, src)) = self.link.recv_from(&mut buf) {
+            let due = now + Duration::from_secs_f64(delay * 1e-3);
+            if self.inbox.len() < MAX_INBOX {
+                self.inbox.push_back((due, buf[..n].to_vec(), src));
+            }
+        }
+        // The command direction's delay: packets take effect (and are acknowledged) when due.
+        while self.inbox.front().is_some_and(|(due, _, _)| *due <= now) {
+            if let Some((_, bytes, src)) = self.inbox.pop_front() {
+                self.on_link_packet(&bytes, src, now);
+            }
+        }
+    }
+
+    /// One runner packet on the link, taking effect now.
+    fn on_link_packet(&mut self, bytes: &[u8], src: SocketAddr, now: Instant) {
+        {
+            let p = match Packet::decode(bytes) {
                 Ok(p) => p,
                 Err(link::LinkError::Checksum { .. }) => {
                     self.stats.link_checksum_errors += 1;
-                    continue;
+                    return;
                 }
                 Err(_) => {
                     self.stats.bad_requests += 1;
-                    continue;
+                    return;
                 }
             };
             self.link_peer = Some(src);
@@ -806,7 +830,10 @@ impl Emulator {
         if self.after(self.cfg.faults.fc_status_after_s, now) {
             status |= self.cfg.faults.fc_status_bits.unwrap_or(0);
         }
-        let pos = self.sim.surfaces();
+        let mut pos = self.sim.surfaces();
+        if self.after(self.cfg.faults.bad_position_after_s, now) {
+            pos.cav = self.cfg.faults.bad_position_rad.unwrap_or(f64::NAN);
+        }
         let amplitude = if self.gust.amplitude.is_finite() && self.gust.amplitude != 0.0 {
             self.gust.amplitude
         } else {

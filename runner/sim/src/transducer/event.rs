@@ -95,6 +95,9 @@ impl std::fmt::Display for BackendEvent {
             Self::Duplicated { source, count } => write!(f, "{}: {count} duplicated", source.name()),
             Self::Malformed { source, count } => write!(f, "{}: {count} malformed datagrams", source.name()),
             Self::ChecksumErrors { count } => write!(f, "link: {count} checksum errors"),
+            Self::Status { source: EventSource::Link, status } => {
+                write!(f, "{}: status {}", EventSource::Link.name(), crate::safety::FcStatus(status))
+            }
             Self::Status { source, status } => write!(f, "{}: status 0x{status:08x}", source.name()),
             Self::Stale { source, age_s } => {
                 write!(f, "{}: stale, no data for {:.1} ms", source.name(), age_s * 1e3)

@@ -1,0 +1,348 @@
+//! The loop's transport delay measured from the physics (docs/rig-protocol.md §3): the cavitator
+//! force follows the cavitator's deflection with no appreciable lag, so the lag of the force
+//! samples behind the deflections the flight computer reports (force path minus status path),
+//! plus the link's round trip (command path plus status path), is the delay the controller
+//! sees (command path plus force path), whichever direction is delayed.
+//!
+//! [`LagWindow`] keeps the newest samples of both signals in preallocated rings and finds
+//! the lag of the highest normalised cross-correlation: all at once for the pre-run probe,
+//! a few lags per loop step during the run (no allocation, a bounded amount of work per step).
+
+/// A lag estimate: how many steps the force lags the reported deflection, and how well.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lag {
+    /// Force path minus status path, steps (negative: the status comes later than the force).
+    pub steps: i64,
+    /// How well the force follows the deflection at that lag: the normalised cross-correlation's
+    /// magnitude (the force may fall with the deflection) without a known gain; with one, the
+    /// share of the force's variance the deflection explains (R²).
+    pub rho: f64,
+    /// The deflection's standard deviation over the window at that lag, rad (how much it was excited).
+    pub excitation: f64,
+    /// The force per deflection at that lag, N/rad (the regression slope).
+    pub gain: f64,
+    /// How much better that lag fits than the baseline lag (the probe's; 0 without one), in
+    /// the units of `rho`: a slow deflection fits every lag about as well, and the loop's own
+    /// feedback of band-limited hydrodynamic noise makes spurious optima of that kind.
+    pub contrast: f64,
+}
+
+/// The contrast a lag must have over the baseline to count as a changed delay.
+pub const MIN_CONTRAST: f64 = 0.05;
+
+/// Below this |ρ| the lag is not trusted (the forces did not follow the deflections).
+pub const MIN_RHO: f64 = 0.5;
+
+/// Below this deflection standard deviation over the window (0.02°) the lag is not trusted.
+pub const MIN_EXCITATION_RAD: f64 = 0.02 * std::f64::consts::PI / 180.0;
+
+impl Lag {
+    /// Whether the estimate can be trusted: enough excitation, and a clear correlation.
+    pub fn trusted(&self) -> bool {
+        self.rho >= MIN_RHO && self.excitation >= MIN_EXCITATION_RAD
+    }
+
+    /// Trusted, and clearly better than the baseline lag.
+    pub fn departs(&self) -> bool {
+        self.trusted() && self.contrast >= MIN_CONTRAST
+    }
+}
+
+/// The newest `window` force samples paired with the deflections `lag` steps before them,
+/// for every lag from `-neg` to `pos`. Both rings are allocated once, at construction.
+#[derive(Clone, Debug)]
+pub struct LagWindow {
+    pos_ring: Box<[f64]>,
+    force_ring: Box<[f64]>,
+    n: u64,
+    window: usize,
+    neg: usize,
+    pos: usize,
+    /// The sweep in progress: the next lag index, the samples its window ends at (frozen for
+    /// the sweep, so every lag is scored on the same data), and the best lag so far.
+    cursor: usize,
+    sweep_n: u64,
+    best: Option<(i64, f64)>,
+    /// The last finished sweep.
+    last: Option<Lag>,
+    /// The force per deflection, N/rad, when known (from the probe): the sweep then picks the
+    /// lag of the least residual with that gain, which a lag where the deflection barely
+    /// moved cannot win by chance as a normalised correlation can.
+    gain: Option<f64>,
+    /// The lag the contrast is measured against, steps.
+    baseline: Option<i64>,
+}
+
+/// The sums of one lag over the window.
+#[derive(Clone, Copy, Debug)]
+struct Sums {
+    /// Variances × n of the force and the deflection, covariance × n.
+    vf: f64,
+    vp: f64,
+    c: f64,
+    n: f64,
+}
+
+impl Sums {
+    fn rho(&self) -> f64 {
+        if self.vf > 0.0 && self.vp > 0.0 { (self.c / (self.vf * self.vp).sqrt()).abs() } else { 0.0 }
+    }
+
+    /// R² of the force explained by `gain` × the deflection.
+    fn explained(&self, gain: f64) -> f64 {
+        if self.vf > 0.0 { (2.0 * gain * self.c - gain * gain * self.vp) / self.vf } else { 0.0 }
+    }
+
+    fn score(&self, gain: Option<f64>) -> f64 {
+        gain.map_or_else(|| self.rho(), |g| self.explained(g))
+    }
+}
+
+impl LagWindow {
+    /// A window of `window` samples searching lags `-neg..=pos` steps.
+    pub fn new(window: usize, neg: usize, pos: usize) -> Self {
+        // Room for the window, every lag, and the samples that arrive during a sweep.
+        let cap = window.max(2) + 2 * (neg + pos + 1);
+        Self {
+            pos_ring: vec![0.0; cap].into_boxed_slice(),
+            force_ring: vec![0.0; cap].into_boxed_slice(),
+            n: 0,
+            window: window.max(2),
+            neg,
+            pos,
+            cursor: 0,
+            sweep_n: 0,
+            best: None,
+            last: None,
+            gain: None,
+            baseline: None,
+        }
+    }
+
+    /// The lag (steps, from the probe) each sweep's best is compared with.
+    pub fn with_baseline(mut self, lag: i64) -> Self {
+        self.baseline = Some(lag.clamp(-(self.neg as i64), self.pos as i64));
+        self
+    }
+
+    /// From now on, the sweep fits the force with this gain (N/rad, from the probe).
+    pub fn with_gain(mut self, gain: f64) -> Self {
+        self.gain = gain.is_finite().then_some(gain);
+        self
+    }
+
+    /// One step's reported deflection (rad) and force (N). Non-finite values are never pushed
+    /// (the backend trips on them first).
+    #[inline]
+    pub fn push(&mut self, deflection: f64, force: f64) {
+        let i = (self.n % self.pos_ring.len() as u64) as usize;
+        self.pos_ring[i] = deflection;
+        self.force_ring[i] = force;
+        self.n += 1;
+    }
+
+    /// Whether the window is full (an estimate is possible).
+    pub fn full(&self) -> bool {
+        self.n >= (self.window + self.neg + self.pos + 1) as u64
+    }
+
+    #[inline]
+    fn at(ring: &[f64], k: u64) -> f64 {
+        ring[(k % ring.len() as u64) as usize]
+    }
+
+    /// The sums at lag `lag` steps over the current window.
+    fn sums(&self, lag: i64) -> Sums {
+        let w = self.window as u64;
+        // The forces' window ends `neg` steps before the newest sample, so every lag has its pair.
+        let end = self.sweep_n - 1 - self.neg as u64;
+        let first = end + 1 - w;
+        let (f0, p0) = (Self::at(&self.force_ring, first), Self::at(&self.pos_ring, first));
+        let (mut sf, mut sp, mut sff, mut spp, mut sfp) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let cap = self.pos_ring.len();
+        // Ring indices stepped with a wrap, not a division per sample.
+        let (mut i, mut j) =
+            ((first % cap as u64) as usize, ((first as i64 - lag) as u64 % cap as u64) as usize);
+        for _ in 0..w {
+            let f = self.force_ring[i] - f0;
+            let p = self.pos_ring[j] - p0;
+            i = if i + 1 == cap { 0 } else { i + 1 };
+            j = if j + 1 == cap { 0 } else { j + 1 };
+            sf += f;
+            sp += p;
+            sff += f * f;
+            spp += p * p;
+            sfp += f * p;
+        }
+        let n = w as f64;
+        Sums { vf: sff - sf * sf / n, vp: (spp - sp * sp / n).max(0.0), c: sfp - sf * sp / n, n }
+    }
+
+    fn lags(&self) -> usize {
+        self.neg + self.pos + 1
+    }
+
+    /// Evaluates up to `budget` lags of the sweep in progress; returns the estimate when a
+    /// sweep finishes. Bounded work per call: `budget` × `window` multiply-adds.
+    #[inline]
+    pub fn advance(&mut self, budget: usize) -> Option<Lag> {
+        if !self.full() {
+            return None;
+        }
+        if self.cursor == 0 {
+            self.sweep_n = self.n;
+        }
+        let stop = (self.cursor + budget.max(1)).min(self.lags());
+        for j in self.cursor..stop {
+            let lag = j as i64 - self.neg as i64;
+            let score = self.sums(lag).score(self.gain);
+            if self.best.is_none_or(|(_, b)| score > b) {
+                self.best = Some((lag, score));
+            }
+        }
+        self.cursor = stop;
+        if self.cursor < self.lags() {
+            return None;
+        }
+        self.cursor = 0;
+        let (steps, rho) = self.best.take()?;
+        let s = self.sums(steps);
+        let gain = if s.vp > 0.0 { s.c / s.vp } else { 0.0 };
+        let contrast = self.baseline.map_or(0.0, |b| rho - self.sums(b).score(self.gain));
+        self.last = Some(Lag { steps, rho, excitation: (s.vp / s.n).sqrt(), gain, contrast });
+        self.last
+    }
+
+    /// A whole sweep at once (the probe, before the run).
+    pub fn estimate(&mut self) -> Option<Lag> {
+        self.cursor = 0;
+        self.best = None;
+        self.advance(usize::MAX)
+    }
+
+    /// The last finished sweep's estimate.
+    pub fn last(&self) -> Option<Lag> {
+        self.last
+    }
+}
+
+/// The probe maneuver before a rig run (docs/rig-protocol.md §7): a cavitator doublet about
+/// neutral, +A then −A for `hold_s` each, its edges ramped at half the rig's rate limit (and
+/// no faster than A in 10 ms), then neutral; deflection offsets from neutral, rad.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Doublet {
+    pub amplitude: f64,
+    pub hold_s: f64,
+    /// Ramp time of one amplitude, s.
+    pub ramp_s: f64,
+}
+
+impl Doublet {
+    pub fn new(amplitude: f64, hold_s: f64, max_rate: f64) -> Self {
+        let rate = (0.5 * max_rate).min(amplitude / 0.01);
+        Self { amplitude, hold_s, ramp_s: amplitude / rate }
+    }
+
+    /// How long the doublet moves, s (ramp, hold, double ramp, hold, ramp).
+    pub fn duration_s(&self) -> f64 {
+        4.0 * self.ramp_s + 2.0 * self.hold_s
+    }
+
+    /// The offset from neutral at `t` s after the doublet starts (0 before and after).
+    pub fn at(&self, t: f64) -> f64 {
+        let (a, r, h) = (self.amplitude, self.ramp_s, self.hold_s);
+        let edges = [0.0, r, r + h, 3.0 * r + h, 3.0 * r + 2.0 * h, 4.0 * r + 2.0 * h];
+        let lerp = |t0: f64, t1: f64, v0: f64, v1: f64| v0 + (v1 - v0) * ((t - t0) / (t1 - t0));
+        if t <= edges[0] || t >= edges[5] {
+            0.0
+        } else if t < edges[1] {
+            lerp(edges[0], edges[1], 0.0, a)
+        } else if t < edges[2] {
+            a
+        } else if t < edges[3] {
+            lerp(edges[2], edges[3], a, -a)
+        } else if t < edges[4] {
+            -a
+        } else {
+            lerp(edges[4], edges[5], -a, 0.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use model::noise::Rng;
+
+    /// A force that follows a doublet deflection `lag` steps later, with noise: the sweep finds the lag.
+    #[test]
+    fn the_sweep_finds_a_force_lag_in_either_direction() {
+        for lag in [-30i64, 0, 7, 60, 140] {
+            let d = Doublet::new(0.0175, 0.1, 1000f64.to_radians());
+            let mut w = LagWindow::new(700, 45, 250);
+            let mut rng = Rng::new(3);
+            let n = 1000i64;
+            let p = |k: i64| d.at((k - 300) as f64 * 1e-3);
+            for k in 0..n {
+                w.push(p(k), 40.0 * p(k - lag) + 0.05 * rng.normal() + 3.0);
+            }
+            let e = w.estimate().expect("an estimate");
+            assert_eq!(e.steps, lag, "{e:?}");
+            assert!(e.trusted(), "{e:?}");
+        }
+    }
+
+    /// Noise alone (no deflection) is never trusted; per-step sweeps give the same answer as one sweep.
+    #[test]
+    fn noise_is_not_trusted_and_stepwise_sweeps_agree() {
+        let mut w = LagWindow::new(500, 45, 250);
+        let mut rng = Rng::new(5);
+        for _ in 0..1000 {
+            w.push(0.0, rng.normal());
+        }
+        assert!(!w.estimate().unwrap().trusted());
+        let d = Doublet::new(0.0175, 0.1, 1000f64.to_radians());
+        let mut w = LagWindow::new(500, 45, 250);
+        let mut got = Vec::new();
+        for k in 0..3000i64 {
+            let p = d.at(((k % 900) - 200) as f64 * 1e-3);
+            let q = d.at(((k % 900) - 220) as f64 * 1e-3);
+            w.push(p, -20.0 * q + 0.02 * rng.normal());
+            if let Some(e) = w.advance(16).filter(Lag::trusted) {
+                got.push(e.steps);
+            }
+        }
+        assert!(got.len() > 10 && got.iter().all(|&s| s == 20), "{got:?}");
+    }
+
+    /// A step entering the window's end: with the probe's gain the least-residual lag is the
+    /// true one at every point of the transient, where the deflection moved at all.
+    #[test]
+    fn with_a_known_gain_a_transient_at_the_window_edge_reads_its_true_lag() {
+        let mut rng = Rng::new(9);
+        let step = |k: i64| if k < 1000 { 0.0 } else { 0.02 * (1.0 - (-((k - 1000) as f64) / 30.0).exp()) };
+        let mut w = LagWindow::new(500, 45, 250).with_gain(-30.0);
+        for k in 0..1400i64 {
+            w.push(step(k) + 1e-4 * rng.normal(), -30.0 * step(k - 5) + 0.05 * rng.normal());
+            if k > 1100
+                && let Some(e) = w.estimate().filter(Lag::trusted)
+            {
+                assert!((e.steps - 5).abs() <= 2, "at {k}: {e:?}");
+                assert!((e.gain + 30.0).abs() < 5.0, "{e:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_doublet_respects_half_the_rate_limit() {
+        let d = Doublet::new(0.0175, 0.1, 5f64.to_radians());
+        let mut last = 0.0;
+        for k in 1..=(d.duration_s() / 1e-3) as usize + 10 {
+            let v = d.at(k as f64 * 1e-3);
+            assert!((v - last).abs() / 1e-3 <= 2.5f64.to_radians() + 1e-9, "{k}");
+            last = v;
+        }
+        assert_eq!(d.at(d.duration_s() + 0.01), 0.0);
+        assert!((d.at(d.ramp_s + 0.05) - 0.0175).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,220 @@
+//! What the rig can be trusted with, against the real `hssv rig-emulator` process: no active
+//! command once a fault is reported, a value no rig can report is a trip like any other, the
+//! safe stop is resent until the rig confirms it, and the loop's transport delay is measured
+//! from the physics (the forces' lag behind the reported deflections plus the link round
+//! trip) before and during the run.
+
+use crate::rig_safety::{aborts_with, field, fly};
+use crate::support::rig::{PLAN, emulator, emulator_on};
+use model::vehicle::{Surfaces, Vehicle};
+use sim::transducer::{Gust, TransducerBackend};
+use sim::verdict::Verdict;
+use std::time::Duration;
+
+/// The events of a run's recording, as text.
+fn events(r: &campaign::RunResult) -> Vec<String> {
+    let rec = record::read(r.artifact.clone().expect("a recording")).unwrap();
+    rec.messages[record::EVENTS_TOPIC]
+        .iter()
+        .filter_map(|e| e.value["message"].as_str().map(String::from))
+        .collect()
+}
+
+/// The number after `prefix` in `text` (e.g. "delay " in "… delay 61.0 ms …").
+fn number_after(text: &str, prefix: &str) -> f64 {
+    text.split(prefix)
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-')).next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {prefix:?} in {text}"))
+}
+
+#[test]
+fn rt_once_the_flight_computer_reports_a_fault_no_deflection_or_gust_on_leaves_the_runner() {
+    let emu = emulator(&["--fc-status", "servo_fault", "--fc-status-after-s", "0.5"]);
+    let v = Vehicle::load("tunnel-scale-2015").unwrap();
+    let mut b = rig::RigBackend::connect(&emu.rig(), &v, Surfaces::default()).unwrap();
+    // Heartbeats only (no read): the fault arrives in a STATUS the loop has not checked yet.
+    // The fault comes 0.5 s after the stream started (before connect returned): 1 s is past it.
+    b.measure_round_trip(Duration::from_secs(1));
+    b.set_gust(1.0, Gust { on: true, amplitude: 0.01, frequency_hz: 1.0 });
+    b.command(1.0, Surfaces { cav: 0.02, fin: 0.0 });
+    let trip = b.tripped().expect("the reported fault tripped the backend");
+    assert!(trip.to_string().contains("flight computer status 0x00000002 (SERVO_FAULT)"), "{trip}");
+    let lines = emu.wait_safe();
+    assert!(
+        !lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")),
+        "a gust on left: {lines:#?}"
+    );
+    assert!(
+        !lines.iter().any(|l| l.starts_with("servo ") && l.contains("neutral=0")),
+        "a deflection left: {lines:#?}"
+    );
+}
+
+#[test]
+fn rt_a_nan_measured_position_from_the_flight_computer_is_a_trip_kept_like_any_other() {
+    let r = aborts_with(
+        "nan_position",
+        &["--bad-position-after-s", "2.5"],
+        "flight computer reports a measured cavitator position that is not a number",
+    );
+    assert!(!r.error.clone().unwrap_or_default().contains("diverged"), "not a model error: {r:#?}");
+    assert!(r.metrics.contains_key("loop_late_max_us"), "metrics up to the trip: {:?}", r.metrics.keys());
+}
+
+#[test]
+fn rt_an_implausible_measured_position_is_a_trip_naming_its_source() {
+    let r = aborts_with(
+        "far_position",
+        &["--bad-position-after-s", "2.5", "--bad-position-rad", "1.5"],
+        "flight computer reports a measured cavitator position of 85.94°",
+    );
+    assert!(r.abort_reason.unwrap().contains("beyond the plausible"));
+}
+
+#[test]
+fn rt_after_a_trip_neutral_is_resent_until_a_restarted_rig_confirms_it() {
+    let first = emulator(&[]);
+    let (rdt, link, http) = (first.rdt_port, first.link_port, first.http_port);
+    let mut rig = first.rig();
+    // Generous: the new emulator process must start (a loaded machine) before it can answer.
+    rig.limits.safe_confirm_ms = 20_000;
+    let lines = first.lines.clone();
+    let restarter = std::thread::spawn(move || {
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while !lines.lock().unwrap().iter().any(|l| l.starts_with("gust ") && l.contains("on=1")) {
+            assert!(std::time::Instant::now() < deadline, "the run never started");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        drop(first);
+        // Dead for three of the run's watchdogs (200 ms): the run has tripped before the rig returns.
+        std::thread::sleep(Duration::from_millis(600));
+        emulator_on(rdt, link, http, &[])
+    });
+    let r = fly("restart", rig, PLAN);
+    let second = restarter.join().unwrap();
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    let ev = events(&r);
+    let confirmed = ev.iter().find(|e| e.starts_with("safe stop confirmed"));
+    assert!(confirmed.is_some(), "{ev:#?}");
+    eprintln!("{}", confirmed.unwrap());
+    let lines = second.wait_safe();
+    assert!(lines.iter().any(|l| l.starts_with("servo ") && l.contains("neutral=1")), "{lines:#?}");
+    assert!(lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=0")), "{lines:#?}");
+}
+
+#[test]
+fn rt_an_unconfirmed_safe_stop_is_recorded_as_such() {
+    let emu = emulator(&["--link-loss-after-s", "2.5"]);
+    let mut rig = emu.rig();
+    rig.limits.safe_confirm_ms = 300;
+    let r = fly("unconfirmed", rig, PLAN);
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    let ev = events(&r);
+    assert!(
+        ev.iter().any(|e| e.starts_with("safe stop NOT confirmed") && e.contains("within 300 ms")),
+        "{ev:#?}"
+    );
+}
+
+/// The probe's figures from the gate's event or refusal.
+fn probe_delay_ms(text: &str) -> f64 {
+    number_after(text, "loop transport delay ")
+}
+
+#[test]
+fn rt_a_constant_60_ms_force_path_delay_is_refused_before_the_timeline_with_both_figures() {
+    let emu = emulator(&["--force-delay-ms", "60"]);
+    let r = fly("force_delay", emu.rig(), PLAN);
+    assert_eq!(r.verdict, Verdict::Error, "{r:#?}");
+    let e = r.error.unwrap_or_default();
+    eprintln!("{e}");
+    assert!(
+        e.contains("delay probe measured") && e.contains("margins allow 38.8 ms beyond the analysed 100 ms"),
+        "{e}"
+    );
+    let d = probe_delay_ms(&e);
+    assert!((55.0..75.0).contains(&d), "{e}");
+    // The timeline never started: its gust never came on.
+    let lines = emu.lines();
+    assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");
+}
+
+#[test]
+fn rt_a_60_ms_delay_on_the_command_direction_alone_is_refused_before_the_timeline() {
+    let emu = emulator(&["--command-delay-ms", "60"]);
+    let r = fly("command_delay", emu.rig(), PLAN);
+    assert_eq!(r.verdict, Verdict::Error, "{r:#?}");
+    let e = r.error.unwrap_or_default();
+    assert!(e.contains("link round trip is 6") && e.contains("margins allow"), "{e}");
+    let lines = emu.lines();
+    assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");
+}
+
+#[test]
+fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance() {
+    let ramp_ms_per_s = 40.0;
+    let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5"]);
+    let r = fly("force_ramp", emu.rig(), PLAN);
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    eprintln!("{reason}");
+    assert!(
+        reason.contains("loop delay: force path delay")
+            && reason.contains("margins allow 38.8 ms beyond 100 ms"),
+        "{reason}"
+    );
+    let lines = emu.wait_safe();
+    let active: i64 =
+        lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
+    let rtt = number_after(&reason, "link round trip ");
+    let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
+    let tripped: i64 = lines
+        .iter()
+        .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+        .filter_map(|l| field::<i64>(l, "wall_us="))
+        .find(|&w| w > active)
+        .expect("the trip's neutral command");
+    let after_s = (tripped - crossing) as f64 * 1e-6;
+    eprintln!("ramp {ramp_ms_per_s} ms/s: aborted {after_s:.3} s after the delay crossed the allowance");
+    // A trip a little before the computed crossing is the estimate's 1 ms resolution (25 ms of ramp).
+    assert!((-0.1..1.0).contains(&after_s), "{after_s} s: {reason}");
+}
+
+/// Nominal runs of the test plan (gust on, noise on): the probe and the in-run estimate never trip.
+fn nominal_runs(n: usize, source: &str, life_s: &str) {
+    let emu = emulator(&["--exit-after-s", life_s]);
+    let mut delays = Vec::new();
+    for i in 0..n {
+        let r = fly(&format!("nominal_{i}"), emu.rig(), source);
+        assert_ne!(r.verdict, Verdict::Aborted, "run {i}: {r:#?}");
+        assert_ne!(r.verdict, Verdict::Error, "run {i}: {r:#?}");
+        let ev = events(&r);
+        let probe =
+            ev.iter().find(|e| e.starts_with("gate: delay probe: ")).unwrap_or_else(|| panic!("{ev:#?}"));
+        eprintln!("run {i}: {probe}");
+        delays.push(probe_delay_ms(probe));
+    }
+    eprintln!("{n} nominal runs, probe delays {delays:?} ms");
+    assert!(delays.iter().all(|&d| d < 15.0), "{delays:?}");
+}
+
+#[test]
+fn rt_at_the_nominal_delay_three_runs_in_a_row_pass_the_probe_and_never_trip() {
+    nominal_runs(3, PLAN, "60");
+}
+
+/// The figure: 20 runs of the paper's Fig. 12 maneuver (62 s each) with noise and gust,
+/// about 22 minutes: too long for CI, which runs the three above.
+#[test]
+#[ignore = "about 3 minutes: run with --ignored"]
+fn rt_at_the_nominal_delay_twenty_paper_maneuvers_never_trip() {
+    let source = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/paper/fig12_tracking_and_gust.rhai"
+    ))
+    .unwrap();
+    nominal_runs(20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
+}
