@@ -178,3 +178,29 @@ async fn rt_kill_9_of_the_server_flying_the_rig_neutralises_it_by_its_own_watchd
     let reason = r["abort_reason"].as_str().unwrap_or_default();
     assert!(reason.starts_with("hssv stopped; rig neutralised by its own watchdog (time unknown"), "{r}");
 }
+
+/// The same rig under two names: the lock is on each of its addresses too, so the second
+/// server is refused before a packet and the first flies its whole run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rt_a_second_server_naming_the_same_rig_otherwise_is_refused_by_the_address_lock() {
+    let emu = emulator(&[]);
+    let named = |name: &str, dir: &str| {
+        let mut lines = vec!["[rig]".to_string(), format!("name = \"{name}\"")];
+        lines.extend(emu.server_config());
+        let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
+        Server::start_in(&fresh_dir(dir), &refs)
+    };
+    let a = named("tunnel-A", "rig_named_a");
+    let b = named("tunnel-B", "rig_named_b");
+    let first = run_id(&a.submit("rig-a", LONG, json!({})).await);
+    a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
+    emu.wait_line(Duration::from_secs(20), timeline_started);
+    let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
+    let refused = b.wait_run(second, Duration::from_secs(20), is_final).await;
+    assert_eq!(refused["verdict"], "error", "{refused}");
+    let e = refused["error"].as_str().unwrap_or_default();
+    assert!(e.contains("'udp-127.0.0.1:") && e.contains("held by another process"), "{e}");
+    let done = a.wait_run(first, Duration::from_secs(30), is_final).await;
+    assert_eq!(done["status"], "done", "{done}");
+    assert_ne!(done["verdict"], "aborted", "{done}");
+}

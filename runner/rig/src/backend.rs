@@ -151,22 +151,28 @@ pub const MAX_LAG_S: f64 = 0.25;
 pub const LAG_WINDOW_S: f64 = 0.8;
 
 /// Lags evaluated per loop step (a sweep of every lag takes a few tens of steps).
-const LAGS_PER_STEP: usize = 8;
+const LAGS_PER_STEP: usize = 12;
+
+/// The in-run window holds the mean of this many loop steps per sample (2 ms at 1 kHz): a
+/// quarter of the work of full resolution, still well below the allowance's scale.
+const LAG_DECIMATION: u32 = 2;
 
 /// The newest sweeps looked at: the run trips when the newest and at least
 /// [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better than
 /// the probe's (one sweep's lag scatters by tens of ms when the cavitator moves slowly,
 /// docs/rig-protocol.md §3).
-const LAG_SWEEPS: usize = 8;
+const LAG_SWEEPS: usize = 6;
 
 /// See [`LAG_SWEEPS`].
-const LAG_SWEEPS_BEYOND: usize = 4;
+const LAG_SWEEPS_BEYOND: usize = 3;
 
 /// The in-run loop-delay watch: the sliding window and the budget it is held to.
 #[derive(Clone, Debug)]
 struct LagWatch {
     window: LagWindow,
     step_ms: f64,
+    /// The sums of the loop steps of the sample in progress (deflection, force, steps).
+    acc: (f64, f64, u32),
     allowance_ms: f64,
     analysed_ms: f64,
     /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
@@ -267,7 +273,7 @@ pub struct RigBackend {
     lag_watch: Option<LagWatch>,
     /// Dropped last: the rig stays claimed until the sockets are closed.
     _claim: RigClaim,
-    _lock: RigLock,
+    _locks: Vec<RigLock>,
 }
 
 impl RigBackend {
@@ -277,8 +283,13 @@ impl RigBackend {
         cfg.validate()?;
         let mount = cfg.mount(vehicle)?;
         let claim = RigClaim::take(cfg.transducer_addr()?, cfg.link_addr()?)?;
-        // One process per rig on the host, decided before a single packet is sent.
-        let lock = RigLock::acquire(&cfg.lock_dir(), &cfg.lock_name()?)?;
+        // One process per rig on the host (by its name and by each of its addresses), decided
+        // before a single packet is sent.
+        let locks = cfg
+            .lock_names()?
+            .iter()
+            .map(|n| RigLock::acquire(&cfg.lock_dir(), n))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
         let (rdt_bind, link_bind) = cfg.bind_addrs()?;
         let t = &cfg.transducer;
         let rdt = RdtClient::start(RdtClientConfig {
@@ -337,7 +348,7 @@ impl RigBackend {
             safed: false,
             lag_watch: None,
             _claim: claim,
-            _lock: lock,
+            _locks: locks,
         };
         me.reported = Reported { rdt: me.rdt.stats(), link: me.link.stats() };
         if let Some(s) = me.link.latest() {
@@ -358,12 +369,14 @@ impl RigBackend {
     /// plus the link round trip exceeds `allowance` (loop step `h`, s), against the probe's
     /// force per deflection and lag.
     pub fn watch_loop_delay(&mut self, allowance: Duration, analysed: Duration, h: f64, probe: &ProbeReport) {
-        let (window, neg, pos) = lag_window_steps(allowance, h, LAG_WINDOW_S);
+        let hd = h * f64::from(LAG_DECIMATION);
+        let (window, neg, pos) = lag_window_steps(allowance, hd, LAG_WINDOW_S);
         self.lag_watch = Some(LagWatch {
             window: LagWindow::new(window, neg, pos)
                 .with_gain(probe.gain)
-                .with_baseline((probe.lag_ms * 1e-3 / h).round() as i64),
-            step_ms: h * 1e3,
+                .with_baseline((probe.lag_ms * 1e-3 / hd).round() as i64),
+            step_ms: hd * 1e3,
+            acc: (0.0, 0.0, 0),
             allowance_ms: allowance.as_secs_f64() * 1e3,
             analysed_ms: analysed.as_secs_f64() * 1e3,
             beyond: [false; LAG_SWEEPS],
@@ -600,8 +613,13 @@ impl RigBackend {
     fn watch_lag(&mut self, now: Instant) {
         let Some(w) = self.lag_watch.as_mut() else { return };
         let force = self.mount.split(&self.mount.to_body(&self.reading.counts)).cav;
-        w.window.push(self.reading.surfaces.cav, force);
-
+        w.acc = (w.acc.0 + self.reading.surfaces.cav, w.acc.1 + force, w.acc.2 + 1);
+        if w.acc.2 < LAG_DECIMATION {
+            return;
+        }
+        let n = f64::from(w.acc.2);
+        w.window.push(w.acc.0 / n, w.acc.1 / n);
+        w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
         let rtt_ms = self.rtt_floor.floor_ns(now).map_or(0.0, |ns| ns as f64 * 1e-6);
         let lag_ms = e.steps as f64 * w.step_ms;

@@ -303,6 +303,19 @@ impl RigConfig {
         })
     }
 
+    /// Every host-wide lock a rig run takes (docs/rig-protocol.md §7): the rig's name, and
+    /// each of its addresses (transducer and flight-computer link, `udp-IP:PORT` with the IP
+    /// in canonical form), so a second process with another name but the same rig is refused too.
+    pub fn lock_names(&self) -> Result<Vec<String>> {
+        let canonical = |a: std::net::SocketAddr| {
+            format!("udp-{}", std::net::SocketAddr::new(a.ip().to_canonical(), a.port()))
+        };
+        let mut names =
+            vec![self.lock_name()?, canonical(self.transducer_addr()?), canonical(self.link_addr()?)];
+        names.dedup();
+        Ok(names)
+    }
+
     /// The folder of the rig lock files.
     pub fn lock_dir(&self) -> std::path::PathBuf {
         self.lock_dir.as_ref().map_or_else(|| std::env::temp_dir().join("hssv-rig-locks"), Into::into)
@@ -485,6 +498,19 @@ impl RigConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two configurations of one rig under different names share every address lock, with
+    /// the addresses in canonical form (an IPv4-mapped IPv6 address is the IPv4 one).
+    #[test]
+    fn the_rig_locks_name_each_address_in_canonical_form() {
+        let mut a = RigConfig::at("127.0.0.1", 49152, 49160);
+        a.name = Some("tunnel-A".into());
+        let mut b = RigConfig::at("::ffff:127.0.0.1", 49152, 49160);
+        b.name = Some("tunnel-B".into());
+        let (la, lb) = (a.lock_names().unwrap(), b.lock_names().unwrap());
+        assert_eq!(la, ["tunnel-A", "udp-127.0.0.1:49152", "udp-127.0.0.1:49160"]);
+        assert_eq!(la[1..], lb[1..]);
+    }
 
     const GOOD: &str = r#"
 pace_real_time = true

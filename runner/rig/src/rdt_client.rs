@@ -240,7 +240,8 @@ fn receive(socket: UdpSocket, cfg: RdtClientConfig, sh: &Shared) {
     let c = &sh.counters;
     let start = start_request(cfg.mode);
     let mut buf = [0u8; MAX_DATAGRAM];
-    let mut tracker = SequenceTracker::new();
+    // Only a start command (below) restarts rdt_sequence.
+    let mut tracker = SequenceTracker::explicit_restarts();
     let mut last_data: Option<Instant> = None;
     let mut last_start: Option<Instant> = None;
     while !sh.stop.load(Ordering::Acquire) {

@@ -8,6 +8,10 @@ pub const REORDER_WINDOW: u32 = 64;
 /// A forward jump larger than this is taken as a restarted stream, not as loss.
 pub const MAX_GAP: u32 = 1 << 24;
 
+/// With explicit restarts, the highest number taken as the first of a new stream (a device
+/// counts from 1 after a start command; beyond this, a record of the stream before it).
+pub const FIRST_AFTER_START_MAX: u32 = 1 << 16;
+
 /// What one sequence number turned out to be.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SeqVerdict {
@@ -59,12 +63,20 @@ pub struct SequenceTracker {
     /// A number far behind the newest that may be the start of a restarted stream.
     candidate: Option<u32>,
     stats: SeqStats,
+    /// Only [`SequenceTracker::reset`] restarts the stream (RDT: only a start command restarts
+    /// `rdt_sequence`); a huge jump is lost records, numbers far behind are too old.
+    explicit_restarts: bool,
 }
 
 impl SequenceTracker {
     /// A tracker that has seen nothing.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A tracker whose stream restarts only when told ([`SequenceTracker::reset`]).
+    pub fn explicit_restarts() -> Self {
+        Self { explicit_restarts: true, ..Self::default() }
     }
 
     /// Forgets the stream position (e.g. after sending a new start command) but keeps the totals.
@@ -87,6 +99,12 @@ impl SequenceTracker {
     /// Classifies `seq` and updates the totals.
     pub fn observe(&mut self, seq: u32) -> SeqVerdict {
         let Some(newest) = self.newest else {
+            // After a start command the device counts from 1: a high number is a straggler
+            // of the stream before it.
+            if self.explicit_restarts && seq > FIRST_AFTER_START_MAX {
+                self.stats.too_old += 1;
+                return SeqVerdict::TooOld;
+            }
             return self.restart(seq, SeqVerdict::First);
         };
         let ahead = seq.wrapping_sub(newest);
@@ -96,7 +114,7 @@ impl SequenceTracker {
             return SeqVerdict::Duplicate;
         }
         if ahead < (1 << 31) {
-            if ahead > MAX_GAP {
+            if ahead > MAX_GAP && !self.explicit_restarts {
                 self.stats.restarts += 1;
                 return self.restart(seq, SeqVerdict::Restart);
             }
@@ -121,7 +139,7 @@ impl SequenceTracker {
             return SeqVerdict::Late;
         }
         // Far behind: a straggler, or the first two records of a restarted stream.
-        if self.candidate.is_some_and(|c| seq.wrapping_sub(c) == 1) {
+        if !self.explicit_restarts && self.candidate.is_some_and(|c| seq.wrapping_sub(c) == 1) {
             // The candidate was a record of the new stream after all.
             self.stats.too_old -= 1;
             self.stats.received += 2;
@@ -148,6 +166,21 @@ impl SequenceTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn with_explicit_restarts_a_jump_is_lost_records_and_old_numbers_are_too_old() {
+        let mut t = SequenceTracker::explicit_restarts();
+        for s in 1..=10 {
+            t.observe(s);
+        }
+        assert_eq!(t.observe(10 + (1 << 25)), SeqVerdict::Gap { lost: (1 << 25) - 1 });
+        assert_eq!(t.stats().lost, (1 << 25) - 1);
+        assert_eq!((t.observe(1), t.observe(2)), (SeqVerdict::TooOld, SeqVerdict::TooOld));
+        assert_eq!(t.stats().restarts, 0);
+        t.reset();
+        assert_eq!(t.observe(5_000_000), SeqVerdict::TooOld, "a straggler of the old stream");
+        assert_eq!(t.observe(1), SeqVerdict::First);
+    }
     use model::noise::Rng;
 
     fn feed(t: &mut SequenceTracker, seqs: &[u32]) -> Vec<SeqVerdict> {
