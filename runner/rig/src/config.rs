@@ -148,6 +148,9 @@ pub struct RigLimits {
     pub loss_window_ms: u64,
     /// The slowest flight-computer watchdog accepted at connect, ms (default 100).
     pub max_fc_watchdog_ms: u64,
+    /// After a run ends: neutral and gust off are resent until the STATUS confirms them, for
+    /// at most this long, ms (default 2000).
+    pub safe_confirm_ms: u64,
 }
 
 impl Default for RigLimits {
@@ -168,6 +171,7 @@ impl Default for RigLimits {
             max_loss_pct: 5.0,
             loss_window_ms: 1000,
             max_fc_watchdog_ms: 100,
+            safe_confirm_ms: 2000,
         }
     }
 }
@@ -299,6 +303,19 @@ impl RigConfig {
         })
     }
 
+    /// Every host-wide lock a rig run takes (docs/rig-protocol.md §7): the rig's name, and
+    /// each of its addresses (transducer and flight-computer link, `udp-IP:PORT` with the IP
+    /// in canonical form), so a second process with another name but the same rig is refused too.
+    pub fn lock_names(&self) -> Result<Vec<String>> {
+        let canonical = |a: std::net::SocketAddr| {
+            format!("udp-{}", std::net::SocketAddr::new(a.ip().to_canonical(), a.port()))
+        };
+        let mut names =
+            vec![self.lock_name()?, canonical(self.transducer_addr()?), canonical(self.link_addr()?)];
+        names.dedup();
+        Ok(names)
+    }
+
     /// The folder of the rig lock files.
     pub fn lock_dir(&self) -> std::path::PathBuf {
         self.lock_dir.as_ref().map_or_else(|| std::env::temp_dir().join("hssv-rig-locks"), Into::into)
@@ -365,6 +382,7 @@ impl RigConfig {
             ("limits.link_watchdog_ms", self.limits.link_watchdog_ms, 1, 10_000),
             ("limits.loss_window_ms", self.limits.loss_window_ms, 10, 60_000),
             ("limits.max_fc_watchdog_ms", self.limits.max_fc_watchdog_ms, 1, 10_000),
+            ("limits.safe_confirm_ms", self.limits.safe_confirm_ms, 1, 60_000),
             ("link.heartbeat_ms", self.link.heartbeat_ms, 1, 1_000),
         ] {
             if !(lo..=hi).contains(&v) {
@@ -480,6 +498,19 @@ impl RigConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two configurations of one rig under different names share every address lock, with
+    /// the addresses in canonical form (an IPv4-mapped IPv6 address is the IPv4 one).
+    #[test]
+    fn the_rig_locks_name_each_address_in_canonical_form() {
+        let mut a = RigConfig::at("127.0.0.1", 49152, 49160);
+        a.name = Some("tunnel-A".into());
+        let mut b = RigConfig::at("::ffff:127.0.0.1", 49152, 49160);
+        b.name = Some("tunnel-B".into());
+        let (la, lb) = (a.lock_names().unwrap(), b.lock_names().unwrap());
+        assert_eq!(la, ["tunnel-A", "udp-127.0.0.1:49152", "udp-127.0.0.1:49160"]);
+        assert_eq!(la[1..], lb[1..]);
+    }
 
     const GOOD: &str = r#"
 pace_real_time = true
