@@ -61,6 +61,20 @@ pub enum AgentFailure {
     Agent(#[from] AgentError),
 }
 
+/// Bad arguments or a refusal are the input's (exit 2); a thread that does not start is the
+/// environment's (exit 3).
+impl From<AgentFailure> for crate::exit::CommandError {
+    fn from(e: AgentFailure) -> Self {
+        match e {
+            AgentFailure::Setup(m) => Self::Input(m),
+            AgentFailure::Agent(AgentError::Refused(c)) => {
+                Self::answer(c.status, format!("the server refused this agent: {c}"))
+            }
+            AgentFailure::Agent(e @ AgentError::Thread(_)) => Self::Environment(e.to_string()),
+        }
+    }
+}
+
 /// Runs `hssv agent` until it is told to stop (Ctrl-C, SIGTERM) or, with
 /// `--exit-when-idle`, no work came for that long.
 pub fn run(args: &AgentArgs) -> Result<(), AgentFailure> {

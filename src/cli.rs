@@ -1,6 +1,7 @@
 //! The `hssv serve`, `hssv submit` and `hssv runs` commands; `src/main.rs` parses the
 //! arguments and calls these. Each builds its own Tokio runtime.
 
+use crate::exit::{self, CommandError};
 use client::{Client, Reply};
 use serde_json::{Value, json};
 use server::config::Config;
@@ -13,11 +14,11 @@ use std::path::PathBuf;
 pub const DEFAULT_SERVER: &str = "http://127.0.0.1:8080";
 
 /// Exit code of a run that passed.
-pub const EXIT_PASS: u8 = 0;
+pub const EXIT_PASS: u8 = exit::PASS;
 /// Exit code of a run that failed (or was inconclusive).
-pub const EXIT_FAIL: u8 = 1;
-/// Exit code of an error: bad input, unreachable server, a run that errored or did not finish.
-pub const EXIT_ERROR: u8 = 2;
+pub const EXIT_FAIL: u8 = exit::FAIL;
+/// Exit code of a run that errored or did not finish.
+pub const EXIT_ERROR: u8 = exit::BAD_INPUT;
 
 /// `hssv serve` options; unset ones come from the file or the defaults.
 #[derive(Clone, Debug, Default)]
@@ -31,8 +32,11 @@ pub struct ServeArgs {
     pub no_auth: bool,
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime, String> {
-    tokio::runtime::Builder::new_multi_thread().enable_all().build().map_err(|e| format!("cannot start: {e}"))
+fn runtime() -> Result<tokio::runtime::Runtime, CommandError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CommandError::Environment(format!("cannot start: {e}")))
 }
 
 /// The server a client command talks to: the flag, else `HSSV_SERVER`, else the default.
@@ -43,7 +47,7 @@ pub fn server_url(flag: Option<String>) -> String {
 
 /// Runs the server until Ctrl-C or SIGTERM. The first line on stdout is
 /// `listening on http://ADDR` (the real port when `--bind` asked for port 0).
-pub fn serve(args: ServeArgs) -> Result<(), String> {
+pub fn serve(args: ServeArgs) -> Result<(), CommandError> {
     let mut cfg = config_of(args.config.as_deref(), args.data, args.database)?;
     if let Some(b) = args.bind {
         cfg.bind = b;
@@ -99,17 +103,11 @@ fn parse_set(items: &[String]) -> Result<BTreeMap<String, Value>, String> {
 
 /// Submits a scenario file; with `watch`, follows its runs and returns the exit code of
 /// the worst verdict (0 pass, 1 fail, 2 error). Messages go to stderr, results to stdout.
-pub fn submit(args: SubmitArgs) -> u8 {
-    match runtime().and_then(|rt| rt.block_on(submit_async(args))) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {e}");
-            EXIT_ERROR
-        }
-    }
+pub fn submit(args: SubmitArgs) -> Result<u8, CommandError> {
+    runtime()?.block_on(submit_async(args))
 }
 
-async fn submit_async(args: SubmitArgs) -> Result<u8, String> {
+async fn submit_async(args: SubmitArgs) -> Result<u8, CommandError> {
     let source = std::fs::read_to_string(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))?;
     let name = args.file.file_stem().map_or("inline".into(), |s| s.to_string_lossy().into_owned());
     let overrides = parse_set(&args.set)?;
@@ -126,7 +124,10 @@ async fn submit_async(args: SubmitArgs) -> Result<u8, String> {
     }
     let reply = client.post_json("/api/v1/runs", &req).await?;
     if reply.status != 201 {
-        return Err(format!("{}: {}", args.file.display(), reply.problem()));
+        return Err(CommandError::answer(
+            reply.status,
+            format!("{}: {}", args.file.display(), reply.problem()),
+        ));
     }
     let v = reply.json()?;
     let ids: Vec<i64> = v["runs"].as_array().into_iter().flatten().filter_map(|r| r["id"].as_i64()).collect();
@@ -144,16 +145,17 @@ async fn submit_async(args: SubmitArgs) -> Result<u8, String> {
     watch(&client, &ids, duration).await
 }
 
-async fn run_state(client: &Client, id: i64) -> Result<Value, String> {
+async fn run_state(client: &Client, id: i64) -> Result<Value, CommandError> {
     let r = client.get(&format!("/api/v1/runs/{id}")).await?;
     if r.status != 200 {
-        return Err(format!("run {id}: {}", r.problem()));
+        return Err(CommandError::answer(r.status, format!("run {id}: {}", r.problem())));
     }
     Ok(r.json()?)
 }
 
 /// Follows runs until all have ended, printing progress; returns the worst exit code.
-async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String> {
+async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, CommandError> {
+    let gone = |m: &str| CommandError::Environment(m.to_string());
     let single = ids.len() == 1;
     let query = if single { format!("status=true&run={}&rate_hz=1", ids[0]) } else { "status=true".into() };
     let mut live = client.live(&query).await?;
@@ -163,9 +165,9 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String
     while acks < want_acks {
         match live.next().await? {
             Some(m) if m["type"] == "subscribed" => acks += 1,
-            Some(m) if m["type"] == "error" => return Err(format!("live: {}", m["message"])),
+            Some(m) if m["type"] == "error" => return Err(format!("live: {}", m["message"]).into()),
             Some(m) => early.push(m),
-            None => return Err("the server closed the live connection".into()),
+            None => return Err(gone("the server closed the live connection")),
         }
     }
     // Subscribed first, then read the state: no status change can fall between the two.
@@ -186,7 +188,7 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, String
             Some(m) => m,
             None => match live.next().await? {
                 Some(m) => m,
-                None => return Err("the server closed the live connection before the runs ended".into()),
+                None => return Err(gone("the server closed the live connection before the runs ended")),
             },
         };
         match m["type"].as_str() {
@@ -253,7 +255,7 @@ pub enum RunsArgs {
 }
 
 /// Runs `hssv runs list|show`; the text (or JSON) to print, or the error.
-pub fn runs(args: RunsArgs) -> Result<String, String> {
+pub fn runs(args: RunsArgs) -> Result<String, CommandError> {
     runtime()?.block_on(async move {
         match args {
             RunsArgs::List { server, status, verdict, campaign, scenario, limit, json } => {
@@ -282,8 +284,8 @@ pub fn runs(args: RunsArgs) -> Result<String, String> {
     })
 }
 
-fn ok(r: Reply) -> Result<Reply, String> {
-    if (200..300).contains(&r.status) { Ok(r) } else { Err(r.problem()) }
+fn ok(r: Reply) -> Result<Reply, CommandError> {
+    if (200..300).contains(&r.status) { Ok(r) } else { Err(CommandError::answer(r.status, r.problem())) }
 }
 
 fn pretty(v: &Value) -> String {
@@ -390,9 +392,9 @@ fn config_of(
     file: Option<&std::path::Path>,
     data: Option<PathBuf>,
     database: Option<String>,
-) -> Result<Config, String> {
+) -> Result<Config, CommandError> {
     let mut cfg = match file {
-        Some(p) => Config::from_file(p)?,
+        Some(p) => Config::from_file(p).map_err(|e| CommandError::Input(e.to_string()))?,
         None => Config::default(),
     };
     if let Some(d) = data {
@@ -425,17 +427,18 @@ async fn open_store(
     config: Option<&std::path::Path>,
     data: Option<PathBuf>,
     database: Option<String>,
-) -> Result<server::store::Store, String> {
+) -> Result<server::store::Store, CommandError> {
     let cfg = config_of(config, data, database)?;
-    let location = cfg.db_location().map_err(|e| e.to_string())?;
+    let location = cfg.db_location()?;
     if matches!(location, server::store::Location::Sqlite(_)) {
-        std::fs::create_dir_all(&cfg.data).map_err(|e| format!("data folder {}: {e}", cfg.data.display()))?;
+        std::fs::create_dir_all(&cfg.data)
+            .map_err(|e| CommandError::Environment(format!("data folder {}: {e}", cfg.data.display())))?;
     }
-    server::store::Store::open_at(&location).await.map_err(|e| e.to_string())
+    Ok(server::store::Store::open_at(&location).await?)
 }
 
 /// Runs `hssv token create|list|revoke`; the text to print, or the error.
-pub fn token(args: TokenArgs) -> Result<String, String> {
+pub fn token(args: TokenArgs) -> Result<String, CommandError> {
     runtime()?.block_on(async move {
         let out = match args {
             TokenArgs::Create { config, data, database, role, name } => {
@@ -444,7 +447,7 @@ pub fn token(args: TokenArgs) -> Result<String, String> {
                 let store = open_store(config.as_deref(), data, database).await?;
                 let made = server::auth::create_token(&store, role, name.as_deref()).await;
                 store.close().await;
-                let (row, token) = made.map_err(|e| e.message)?;
+                let (row, token) = made.map_err(|e| CommandError::answer(e.status.as_u16(), e.message))?;
                 eprintln!(
                     "token '{}' ({}) created; it is shown only now: give it as HSSV_TOKEN or \
                      'Authorization: Bearer <token>'",
@@ -454,7 +457,7 @@ pub fn token(args: TokenArgs) -> Result<String, String> {
             }
             TokenArgs::List { config, data, database, json } => {
                 let store = open_store(config.as_deref(), data, database).await?;
-                let rows = store.tokens().await.map_err(|e| e.to_string());
+                let rows = store.tokens().await;
                 store.close().await;
                 let rows = rows?;
                 if json {
@@ -490,11 +493,11 @@ pub fn token(args: TokenArgs) -> Result<String, String> {
             }
             TokenArgs::Revoke { config, data, database, name } => {
                 let store = open_store(config.as_deref(), data, database).await?;
-                let row = store.revoke_token(&name, server::clock::now_ms()).await.map_err(|e| e.to_string());
+                let row = store.revoke_token(&name, server::clock::now_ms()).await;
                 store.close().await;
                 match row? {
                     Some(t) => format!("token '{}' ({}, id {}) revoked", t.name, t.role, t.id),
-                    None => return Err(format!("no live token named (or with id) '{name}'")),
+                    None => return Err(format!("no live token named (or with id) '{name}'").into()),
                 }
             }
         };

@@ -1,6 +1,7 @@
 //! `hssv controller list|show|verify|approve|retire`: controller versions and their promotion
 //! state on a server (token from HSSV_TOKEN; approve and retire need an operator's).
 
+use crate::exit::CommandError;
 use crate::regress_cmd::{RegressArgs, run as regress};
 use server::promotion::{ControllerVersion, ControllerVersionList};
 use std::path::PathBuf;
@@ -79,34 +80,32 @@ fn detail(v: &ControllerVersion) -> String {
     )
 }
 
-/// Runs the subcommand; the text to print, or the exit code for verify.
-pub fn run(cmd: ControllerCommand) -> Result<String, (String, u8)> {
-    fn err2(e: impl std::fmt::Display) -> (String, u8) {
-        (e.to_string(), 2)
+/// Runs the subcommand; the text to print, or why not (a suite that did not pass: exit 1).
+pub fn run(cmd: ControllerCommand) -> Result<String, CommandError> {
+    fn err2(e: impl std::fmt::Display) -> CommandError {
+        CommandError::Input(e.to_string())
     }
     let call =
-        |server: Option<String>, method: &str, path: String| -> Result<serde_json::Value, (String, u8)> {
+        |server: Option<String>, method: &str, path: String| -> Result<serde_json::Value, CommandError> {
             let url = crate::cli::server_url(server);
-            let client = client::Client::new(&url).map_err(err2)?;
+            let client = client::Client::new(&url)?;
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
-                .map_err(|e| err2(e.to_string()))?;
-            let r = rt
-                .block_on(async {
-                    if method == "GET" {
-                        client.get(&path).await
-                    } else {
-                        client.post_json(&path, &serde_json::json!({})).await
-                    }
-                })
-                .map_err(err2)?;
+                .map_err(|e| CommandError::Environment(e.to_string()))?;
+            let r = rt.block_on(async {
+                if method == "GET" {
+                    client.get(&path).await
+                } else {
+                    client.post_json(&path, &serde_json::json!({})).await
+                }
+            })?;
             if !(200..300).contains(&r.status) {
-                return Err((format!("{method} {path}: {}", r.problem()), 2));
+                return Err(CommandError::answer(r.status, format!("{method} {path}: {}", r.problem())));
             }
-            r.json().map_err(err2)
+            Ok(r.json()?)
         };
-    let version = |v: serde_json::Value| -> Result<ControllerVersion, (String, u8)> {
+    let version = |v: serde_json::Value| -> Result<ControllerVersion, CommandError> {
         serde_json::from_value(v)
             .map_err(|e| err2(format!("the server's answer is not a controller version: {e}")))
     };
@@ -143,9 +142,10 @@ pub fn run(cmd: ControllerCommand) -> Result<String, (String, u8)> {
                 record: None,
                 threads: 0,
             };
-            match regress(&args) {
+            match regress(&args)? {
                 0 => Ok(detail(&version(call(server, "GET", format!("/api/v1/controllers/{id}/state"))?)?)),
-                code => Err((format!("the suite did not pass with {id}: not verified"), code)),
+                1 => Err(CommandError::Failed(format!("the suite did not pass with {id}: not verified"))),
+                _ => Err(CommandError::Input(format!("the suite errored with {id}: not verified"))),
             }
         }
     }

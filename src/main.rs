@@ -5,16 +5,23 @@ mod bench;
 mod cli;
 mod controller_cmd;
 mod design_cmd;
+mod exit;
 mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
 
 use clap::{Parser, Subcommand};
+use exit::CommandError;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "hssv", version, about = "Hybrid simulation of a supercavitating vehicle's pitch control")]
+#[command(
+    name = "hssv",
+    version,
+    about = "Hybrid simulation of a supercavitating vehicle's pitch control",
+    after_help = exit::HELP
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -294,50 +301,65 @@ fn print_out(text: &str) {
     let _ = writeln!(std::io::stdout(), "{text}");
 }
 
+/// What a command that ran to its end prints, and its exit code (0 pass, 1 fail).
+struct Done {
+    out: Option<String>,
+    code: u8,
+}
+
+impl Done {
+    /// Printed output, exit 0.
+    fn text(out: String) -> Self {
+        Self { out: Some(out), code: exit::PASS }
+    }
+
+    /// Nothing more to print (the command printed as it went), with its exit code.
+    fn code(code: u8) -> Self {
+        Self { out: None, code }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Analyze { vehicle, trim, json, controller } => {
-            analyze(&vehicle, &trim, controller.as_deref(), json)
+    match dispatch(cli.command) {
+        Ok(done) => {
+            if let Some(out) = done.out {
+                print_out(&out);
+            }
+            ExitCode::from(done.code)
         }
-        Command::Check { file, json, lib } => check(&file, json, lib),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}
+
+/// Runs one command: every command ends in a `Done` or a `CommandError` that knows its exit code.
+fn dispatch(command: Command) -> Result<Done, CommandError> {
+    let done = match command {
+        Command::Analyze { vehicle, trim, json, controller } => {
+            Done::text(analyze(&vehicle, &trim, controller.as_deref(), json)?)
+        }
+        Command::Check { file, json, lib } => Done::text(check(&file, json, lib)?),
         Command::Bench {
             which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json, agent },
         } => {
-            let exe = std::env::current_exe().map_err(|e| model::Error::Config(e.to_string()));
-            exe.and_then(|exe| {
-                let dir = dir.unwrap_or_else(|| {
-                    std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id()))
-                });
-                let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir, agent };
-                crate::bench::realtime_cli(&b, json).map_err(model::Error::Config)
-            })
+            let exe = std::env::current_exe().map_err(|e| CommandError::Environment(e.to_string()))?;
+            let dir = dir
+                .unwrap_or_else(|| std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id())));
+            let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir, agent };
+            Done::text(crate::bench::realtime_cli(&b, json).map_err(CommandError::Environment)?)
         }
-        Command::RigEmulator(args) => rig_cmd::run(*args),
+        Command::RigEmulator(args) => Done::text(rig_cmd::run(*args)?),
         Command::Agent(args) => {
-            return match agent_cmd::run(&args) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            };
+            agent_cmd::run(&args)?;
+            Done::code(exit::PASS)
         }
-        Command::Identify(args) => identify_cmd::run(&args),
-        Command::Design(args) => design_cmd::run(&args),
-        Command::Controller { command } => {
-            return match controller_cmd::run(command) {
-                Ok(text) => {
-                    print_out(&text);
-                    ExitCode::SUCCESS
-                }
-                Err((e, code)) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(code)
-                }
-            };
-        }
-        Command::Regress(args) => return ExitCode::from(regress_cmd::run(&args)),
+        Command::Identify(args) => Done::text(identify_cmd::run(&args)?),
+        Command::Design(args) => Done::text(design_cmd::run(&args)?),
+        Command::Controller { command } => Done::text(controller_cmd::run(command)?),
+        Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
         Command::Token { command } => {
             use crate::cli::TokenArgs;
             let args = match command {
@@ -351,16 +373,11 @@ fn main() -> ExitCode {
                     TokenArgs::Revoke { config: at.config, data: at.data, database: at.database, name }
                 }
             };
-            crate::cli::token(args).map_err(model::Error::Config)
+            Done::text(crate::cli::token(args)?)
         }
         Command::Serve { config, bind, data, database, no_auth } => {
-            return match crate::cli::serve(crate::cli::ServeArgs { config, bind, data, database, no_auth }) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            };
+            crate::cli::serve(crate::cli::ServeArgs { config, bind, data, database, no_auth })?;
+            Done::code(exit::PASS)
         }
         Command::Submit { file, server, backend, sets, watch, priority, realtime, record } => {
             let args = crate::cli::SubmitArgs {
@@ -373,7 +390,7 @@ fn main() -> ExitCode {
                 realtime,
                 record,
             };
-            return ExitCode::from(crate::cli::submit(args));
+            Done::code(crate::cli::submit(args)?)
         }
         Command::Runs { command } => {
             let args = match command {
@@ -382,27 +399,13 @@ fn main() -> ExitCode {
                 }
                 RunsCommand::Show { id, server, json } => crate::cli::RunsArgs::Show { server, id, json },
             };
-            crate::cli::runs(args).map_err(model::Error::Config)
+            Done::text(crate::cli::runs(args)?)
         }
         Command::Run { file, backend, seed, sets, out, record, csv, json } => {
             let args = run_cmd::RunArgs { file, backend, seed, sets, out, csv, record, json };
-            match run_cmd::run(&args) {
-                Ok((text, code)) => {
-                    print_out(&text);
-                    return ExitCode::from(code);
-                }
-                Err(e) => Err(e),
-            }
+            let (text, code) = run_cmd::run(&args)?;
+            Done { out: Some(text), code }
         }
     };
-    match result {
-        Ok(out) => {
-            print_out(&out);
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
-    }
+    Ok(done)
 }

@@ -3,6 +3,7 @@
 //! judged by its own checks and against the baseline; JUnit XML and an HTML report on
 //! request. Exit 0 all pass, 1 any fails, 2 error.
 
+use crate::exit::CommandError;
 use plan::RecordPolicy;
 use regress::{Baseline, Suite, execute_into, html, jobs, judge, junit};
 use server::suite::remote::Remote;
@@ -53,7 +54,7 @@ fn write(path: &Path, text: &str) -> Result<(), String> {
     std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
+fn regress(args: &RegressArgs) -> Result<(String, u8), CommandError> {
     let started = Instant::now();
     let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
     if let Some(c) = &args.controller {
@@ -70,7 +71,8 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
             "baseline {} not found: create it with hssv regress {} --update-baseline",
             path.display(),
             args.dir.display()
-        ));
+        )
+        .into());
     };
     let mut jobs = jobs(&suite, &baseline);
     if let Some(r) = &args.record {
@@ -79,14 +81,17 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
             return Err(format!(
                 "--record {r} with --server: the suite judges each case from its recording on the server, \
                  so every case is recorded there (use --record all or leave it out)"
-            ));
+            )
+            .into());
         }
         for j in &mut jobs.jobs {
             j.plan.config.record = Some(policy);
         }
     }
     if remote.is_some() && args.out.is_some() {
-        return Err("--out records the cases run here; with --server they are recorded on the server".into());
+        return Err(CommandError::Input(
+            "--out records the cases run here; with --server they are recorded on the server".into(),
+        ));
     }
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -137,17 +142,10 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), String> {
     Ok((report.to_text(), report.exit_code()))
 }
 
-/// Runs the suite and prints its summary; returns the exit code.
-pub fn run(args: &RegressArgs) -> u8 {
+/// Runs the suite and prints its summary; returns the exit code of its verdict.
+pub fn run(args: &RegressArgs) -> Result<u8, CommandError> {
     use std::io::Write;
-    match regress(args) {
-        Ok((text, code)) => {
-            let _ = writeln!(std::io::stdout(), "{text}");
-            code
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            2
-        }
-    }
+    let (text, code) = regress(args)?;
+    let _ = writeln!(std::io::stdout(), "{text}");
+    Ok(code)
 }

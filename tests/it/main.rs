@@ -11,6 +11,7 @@ mod analyze_loop;
 mod check_cli;
 mod controller_lifecycle;
 mod dashboard;
+mod exit_codes;
 mod foxglove;
 mod fuzz_seeds;
 mod harden_runs;

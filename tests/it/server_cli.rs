@@ -93,7 +93,7 @@ fn submit_watch_exits_by_verdict_and_runs_lists_and_shows() {
 
     drop(s);
     let out = hssv(&["runs", "list", "--server", &url]);
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(3), "an unreachable server is the environment's");
     assert!(text(&out.stderr).contains("cannot reach the server"), "{}", text(&out.stderr));
 }
 }

@@ -153,7 +153,7 @@ impl Remote {
 
     /// Every case flies this controller version (NAME@VERSION, a preset or a hash), and the
     /// stored suite run verifies it (or revokes it when it fails). Checked on the server first.
-    pub fn with_controller(mut self, id: &str) -> Result<Self, String> {
+    pub fn with_controller(mut self, id: &str) -> Result<Self, SuiteError> {
         let path = format!("/api/v1/controllers/{id}/state");
         let r = self.rt.block_on(self.client.get(&path))?;
         let v = ok(r, &format!("controller {id}"))?.json()?;
