@@ -187,7 +187,8 @@ async fn the_protocol_refuses_other_roles_other_agents_and_bad_chunks_and_keeps_
             (r.unwrap(), t.elapsed())
         })
     };
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Submitted only once the claim is waiting on the server (not before it arrived).
+    s.wait_metric("hssv_agent_claims_waiting", WAIT, |n| n >= 1.0).await;
     let run = run_id(&s.submit("by-hand", SHORT, json!({})).await);
     let (got, took) = waiting.await.unwrap();
     let got = got.json().unwrap();
@@ -324,7 +325,7 @@ async fn rt_an_agent_cut_off_in_its_network_namespace_loses_its_lease_and_the_ru
     let pg = matches!(server_support::db(), server_support::Db::Postgres(_));
     let Some(ns) = Netns::make(if pg { "p" } else { "s" }, if pg { 2 } else { 1 }) else {
         assert!(std::env::var("CI").map_or(true, |c| c != "true"), "CI runs as root with ip netns");
-        eprintln!("skipped: cannot make a network namespace here (needs root and iproute2)");
+        crate::support::skipped("agents netns", "cannot make a network namespace here (needs root and iproute2)");
         return;
     };
     let dir = fresh_dir("agents_netns");

@@ -177,12 +177,9 @@ fn browser_tools() -> Option<(PathBuf, PathBuf)> {
     }
     let have = chromium.is_some() && node.is_some() && dir.join("node_modules/playwright-core").exists();
     if !have {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "chromium, node or playwright-core is missing (scripts/test-all installs them)"
-        );
-        eprintln!(
-            "skipping the dashboard browser test: needs /usr/bin/chromium, node and `npm ci` in tests/dashboard"
+        crate::support::tool_missing(
+            "dashboard",
+            "needs /usr/bin/chromium, node and `npm ci` in tests/dashboard (playwright-core)",
         );
         return None;
     }

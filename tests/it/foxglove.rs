@@ -28,11 +28,10 @@ fn client_script() -> Option<std::path::PathBuf> {
         );
     }
     if !(node && dir.join("node_modules/@foxglove/ws-protocol").exists()) {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "node or @foxglove/ws-protocol is missing (scripts/test-all installs them)"
+        crate::support::tool_missing(
+            "foxglove",
+            "needs node and `npm ci` in tests/foxglove (@foxglove/ws-protocol)",
         );
-        eprintln!("SKIPPED: needs node and `npm ci` in tests/foxglove");
         return None;
     }
     Some(dir.join("client.mjs"))

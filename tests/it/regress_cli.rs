@@ -174,7 +174,10 @@ fn bad_input_exits_2_with_a_clear_message() {
     case(&["regress", s(&d), "--server", "ftp://127.0.0.1:9"], "must start with http://");
     std::fs::write(d.join("baseline.json"), r#"{"format": "hssv-regression-baseline", "version": 1}"#)
         .unwrap();
-    case(&["regress", s(&d), "--server", "http://127.0.0.1:9"], "cannot reach the server");
+    // An unreachable server is the environment's fault: exit 3, not 2.
+    let out = hssv(&["regress", s(&d), "--server", "http://127.0.0.1:9"]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert!(text(&out).contains("cannot reach the server"), "{}", text(&out));
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -255,11 +258,10 @@ fn validate_junit(path: &Path) {
     let out = match Command::new("xmllint").args(["--noout", "--schema", xsd]).arg(path).output() {
         Ok(o) => o,
         Err(e) => {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "xmllint is missing ({e}); scripts/test-all installs libxml2-utils"
+            crate::support::tool_missing(
+                "regress_cli JUnit schema",
+                &format!("xmllint is missing ({e}; Debian's libxml2-utils)"),
             );
-            eprintln!("SKIPPED: xmllint is missing (Debian's libxml2-utils)");
             return;
         }
     };
@@ -304,10 +306,7 @@ fn render_in_browser(html: &Path) {
     let Some(chromium) =
         ["/usr/bin/chromium", "/usr/bin/chromium-browser"].iter().find(|p| Path::new(p).exists())
     else {
-        assert!(std::env::var_os("CI").is_none(), "chromium is not installed (scripts/test-all installs it)");
-        eprintln!(
-            "skipping the browser check: /usr/bin/chromium is not installed (apt-get install chromium)"
-        );
+        crate::support::tool_missing("regress_cli report in a browser", "/usr/bin/chromium is not installed");
         return;
     };
     let dir = html.parent().unwrap();

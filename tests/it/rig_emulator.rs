@@ -129,8 +129,7 @@ fn rt_rig_backend_against_the_emulator_matches_the_simulated_backend() {
 /// Outside CI a missing Python or NetFT skips the check with a message; in CI (where
 /// `scripts/test-all` installs both) it is a failure, so the check can never vanish silently.
 fn skip_or_fail(why: &str) {
-    assert!(std::env::var_os("CI").is_none(), "{why}: scripts/test-all installs it in CI");
-    eprintln!("SKIPPED: {why}");
+    crate::support::tool_missing("rig_emulator", why);
 }
 
 fn python() -> Option<&'static str> {

@@ -77,7 +77,8 @@ async fn a_cancel_ends_a_long_run_within_a_second() {
     let v = s.wait_final(id, Duration::from_secs(5)).await;
     let took = asked.elapsed();
     assert_eq!(v["status"], "cancelled", "{v}");
-    assert!(took < Duration::from_secs(1), "the cancel took {took:?}");
+    let limit = crate::support::budget(Duration::from_secs(1));
+    assert!(took < limit, "the cancel took {took:?} (budget {limit:?}, HSSV_TEST_SLACK scales it)");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -208,13 +209,18 @@ async fn tokens_in_urls_only_on_the_websocket_and_a_revoked_ones_socket_closes_w
     let revoked = s.client.send("DELETE", "/api/v1/tokens/kiosk", None).await.unwrap();
     assert_eq!(revoked.status, 200, "{}", revoked.text());
     let at = Instant::now();
+    let (limit, streaming) =
+        (crate::support::budget(Duration::from_secs(1)), crate::support::budget(Duration::from_secs(2)));
     let closed = loop {
-        match live.next_before(tokio::time::Instant::now() + Duration::from_secs(2)).await {
+        match live.next_before(tokio::time::Instant::now() + streaming).await {
             Ok(None) | Err(_) => break at.elapsed(),
-            Ok(Some(_)) => assert!(at.elapsed() < Duration::from_secs(2), "still streaming"),
+            Ok(Some(_)) => assert!(at.elapsed() < streaming, "still streaming"),
         }
     };
-    assert!(closed < Duration::from_secs(1), "closed {closed:?} after the revocation");
+    assert!(
+        closed < limit,
+        "closed {closed:?} after the revocation (budget {limit:?}, HSSV_TEST_SLACK scales it)"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -186,11 +186,10 @@ fn promtool_check(text: &str) {
     let mut child = match child {
         Ok(c) => c,
         Err(e) => {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "promtool is missing ({e}); scripts/test-all installs prometheus"
+            crate::support::tool_missing(
+                "server_observability promtool",
+                &format!("promtool is missing ({e}; Debian's prometheus)"),
             );
-            eprintln!("SKIPPED: promtool is missing (Debian's prometheus package)");
             return;
         }
     };

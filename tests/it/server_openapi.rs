@@ -17,10 +17,7 @@ use std::time::Duration;
 
 /// A tool the test needs is missing: fail under CI, else say so and skip that check.
 fn missing(what: &str) {
-    if std::env::var_os("CI").is_some() {
-        panic!("{what} is missing (scripts/test-all installs it)");
-    }
-    eprintln!("skipped: {what} is missing (scripts/test-all installs it)");
+    crate::support::tool_missing("server_openapi", &format!("{what} is missing"));
 }
 
 fn python_has(module: &str) -> bool {

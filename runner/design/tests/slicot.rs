@@ -46,7 +46,7 @@ fn slicot_gammas(specs: &Value) -> Option<Vec<f64>> {
     let mut child = match child {
         Ok(c) => c,
         Err(e) if !ci => {
-            eprintln!("skipped: python3 not runnable ({e})");
+            eprintln!("SKIPPED: design slicot: python3 not runnable ({e})");
             return None;
         }
         Err(e) => panic!("python3 is required under CI: {e}"),
@@ -56,7 +56,7 @@ fn slicot_gammas(specs: &Value) -> Option<Vec<f64>> {
     let text = String::from_utf8_lossy(&out.stdout);
     if out.status.code() == Some(3) {
         assert!(!ci, "python-control/slycot missing under CI (scripts/test-all installs them): {text}");
-        eprintln!("skipped: {text}");
+        eprintln!("SKIPPED: design slicot: {}", text.trim());
         return None;
     }
     assert!(out.status.success(), "mixsyn_gamma.py failed: {text}\n{}", String::from_utf8_lossy(&out.stderr));

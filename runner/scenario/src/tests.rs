@@ -280,12 +280,25 @@ fn errors_inside_script_functions_point_at_the_bad_call() {
 
 // ---- the sandbox ------------------------------------------------------------------
 
+/// A fixed timing budget times `HSSV_TEST_SLACK` (≥ 1, default 1), as the integration
+/// tests' `support::budget`: a loaded machine is not a failure.
+fn budget(d: Duration) -> Duration {
+    let slack = std::env::var("HSSV_TEST_SLACK").map_or(1.0, |v| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|f| f.is_finite() && *f >= 1.0)
+            .expect("HSSV_TEST_SLACK: a number >= 1")
+    });
+    d.mul_f64(slack)
+}
+
 #[test]
 fn an_endless_loop_stops_within_a_second() {
     for src in ["loop { }", "let x = 0; while true { x += 1; }", "fn f() { loop { hold(0.0); } } f();"] {
         let t = Instant::now();
         let m = err(src);
-        assert!(t.elapsed() < Duration::from_secs(1), "{src}: took {:?}", t.elapsed());
+        assert!(t.elapsed() < budget(Duration::from_secs(1)), "{src}: took {:?}", t.elapsed());
         assert!(m.contains("endless loop"), "{src}: {m}");
         assert!(m.starts_with("line 1, column"), "{src}: {m}");
     }
@@ -301,7 +314,7 @@ fn the_wall_clock_limit_stops_slow_scripts() {
     let opts = ScenarioOptions { limits, ..Default::default() };
     let t = Instant::now();
     let e = compile_str("loop { }", "t", &opts).unwrap_err().to_string();
-    assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+    assert!(t.elapsed() < budget(Duration::from_secs(1)), "{:?}", t.elapsed());
     assert!(e.contains("longer than 100 ms"), "{e}");
 }
 

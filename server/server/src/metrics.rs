@@ -19,6 +19,8 @@ pub static DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
 pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 /// Requests refused by the per-token rate limit.
 pub static RATE_LIMITED: AtomicU64 = AtomicU64::new(0);
+/// Agents' claims waiting for work now (long polls in flight with nothing to hand out).
+pub static CLAIMS_WAITING: AtomicU64 = AtomicU64::new(0);
 
 struct Histogram {
     /// The run's backend (`sim`, `nonlinear`, `rig`): 0.1 s simulations and 60 s rig runs apart.
@@ -145,6 +147,8 @@ pub fn render(g: &Gauges) -> String {
     }
     family(&mut out, "hssv_ws_clients", "gauge", "Live WebSocket connections open.");
     let _ = writeln!(out, "hssv_ws_clients {}", WS_CLIENTS.load(Ordering::Relaxed));
+    family(&mut out, "hssv_agent_claims_waiting", "gauge", "Agents' claims waiting for work now.");
+    let _ = writeln!(out, "hssv_agent_claims_waiting {}", CLAIMS_WAITING.load(Ordering::Relaxed));
     family(&mut out, "hssv_build_info", "gauge", "The hssv build: version and git commit (always 1).");
     let _ = writeln!(
         out,

@@ -23,7 +23,7 @@ async fn location(backend: Backend, name: &str) -> Option<Location> {
             }
             None => {
                 assert!(std::env::var("CI").map_or(true, |c| c != "true"), "CI needs HSSV_TEST_PG");
-                eprintln!("{name}: skipped on PostgreSQL (no HSSV_TEST_PG)");
+                eprintln!("SKIPPED: store {name} on PostgreSQL: HSSV_TEST_PG is not set");
                 None
             }
         },

@@ -56,8 +56,9 @@ pub fn postgres(test: &str) -> Option<Db> {
             )
         }
         None => {
-            eprintln!(
-                "{test}: skipped on PostgreSQL (set HSSV_TEST_PG, e.g. with scripts/pg-test-cluster run cargo test)"
+            super::skipped(
+                &format!("{test} on PostgreSQL"),
+                "HSSV_TEST_PG is not set (e.g. scripts/pg-test-cluster run cargo test)",
             );
             None
         }
@@ -336,6 +337,25 @@ impl Server {
                 return;
             }
             assert!(Instant::now() < deadline, "no partial recording of run {id} in {dir:?}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Polls `/metrics` until the sample `name` (no labels) satisfies `ok`, failing at the
+    /// deadline with its last value.
+    pub async fn wait_metric(&self, name: &str, within: Duration, ok: impl Fn(f64) -> bool) -> f64 {
+        let deadline = Instant::now() + within;
+        loop {
+            let r = self.get("/metrics").await;
+            assert_eq!(r.status, 200, "{}", r.text());
+            let value = r.text().lines().find_map(|l| {
+                let (n, v) = l.split_once(' ')?;
+                (n == name).then(|| v.trim().parse::<f64>().ok()).flatten()
+            });
+            if let Some(v) = value.filter(|v| ok(*v)) {
+                return v;
+            }
+            assert!(Instant::now() < deadline, "{name} did not get there within {within:?}: {value:?}");
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }

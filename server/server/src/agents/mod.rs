@@ -52,6 +52,23 @@ pub struct Coordinator {
     control: Mutex<HashMap<i64, Control>>,
 }
 
+/// One claim counted in `hssv_agent_claims_waiting` while it waits (also when its request
+/// is dropped mid-wait).
+struct Waiting;
+
+impl Waiting {
+    fn start() -> Self {
+        crate::metrics::CLAIMS_WAITING.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Self
+    }
+}
+
+impl Drop for Waiting {
+    fn drop(&mut self) {
+        crate::metrics::CLAIMS_WAITING.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// A problem with a request of the protocol, for the handler to answer.
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
@@ -158,7 +175,9 @@ impl Coordinator {
             if left.is_zero() || self.queue.is_shutting_down() {
                 return Ok(ClaimResponse { runs: Vec::new(), lease_expires_ms: lease_until });
             }
+            let waiting = Waiting::start();
             let _ = tokio::time::timeout(left.min(Duration::from_secs(1)), woken).await;
+            drop(waiting);
         }
     }
 
