@@ -5,6 +5,7 @@
 
 mod support;
 
+mod agent_client;
 mod agents;
 mod analyze;
 mod analyze_loop;
