@@ -1,5 +1,5 @@
 //! How `hssv` ends: one exit code per kind of outcome, the same for every command (the
-//! README's "Exit codes" and `hssv --help` say it once).
+//! README's "On a fresh machine" and `hssv --help` say it once).
 
 use client::ClientError;
 use server::store::StoreError;
@@ -11,14 +11,14 @@ pub const FAIL: u8 = 1;
 /// Exit code of bad input: arguments, files, a scenario or a request the server refused,
 /// and of a run that errored or did not finish.
 pub const BAD_INPUT: u8 = 2;
-/// Exit code of a broken environment: the server, the database or the rig unreachable (or
-/// failing on its side), a folder that cannot be written.
+/// Exit code of a broken environment: the server or the database unreachable (or failing on
+/// its side), a folder that cannot be written.
 pub const ENVIRONMENT: u8 = 3;
 
 /// The `--help` text on exit codes.
 pub const HELP: &str = "Exit codes: 0 pass (or done), 1 fail or inconclusive, 2 bad input (arguments, \
-files, a scenario or request refused; a run that errored), 3 environment (server, database or rig \
-unreachable).";
+files, a scenario or request refused; a run that errored), 3 environment (the server or the database \
+unreachable or failing).";
 
 /// Why a command failed, knowing its exit code.
 #[derive(Debug, thiserror::Error)]
