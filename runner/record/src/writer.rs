@@ -17,7 +17,7 @@ use sim::engine::{Sample, Telemetry};
 pub const FLUSH_PERIOD_S: f64 = 1.0;
 /// Default compression of the chunks: zstd's fast mode [`ZSTD_LEVEL`]. On a run's 7.5 MB of
 /// JSON it took 9.6 ms against the LZ4 frame's 10.2 ms, and its files are a fifth smaller
-/// (ratio 5.2 against 4.3; README, "Monte Carlo"). LZ4 is there on request
+/// (ratio 5.2 against 4.3; docs/performance.md, "Monte Carlo"). LZ4 is there on request
 /// ([`Recorder::with_compression`]).
 pub const COMPRESSION: Compression = Compression::Zstd(ZSTD_LEVEL);
 /// zstd's level for the default compression (negative: zstd's fast modes).
