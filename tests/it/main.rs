@@ -5,12 +5,14 @@
 
 mod support;
 
+mod agent_client;
 mod agents;
 mod analyze;
 mod analyze_loop;
 mod check_cli;
 mod controller_lifecycle;
 mod dashboard;
+mod exit_codes;
 mod foxglove;
 mod fuzz_seeds;
 mod harden_runs;
