@@ -1,5 +1,6 @@
 //! Campaign statistics: for every metric of a set of runs its mean, standard deviation,
-//! extremes, 5/50/95th percentiles and a histogram; for every check the fraction of runs
+//! extremes, 5/50/95th percentiles and a histogram; for every check as the script wrote it
+//! (a bound that differs per point is still one check) the fraction of the runs that have it
 //! that pass it, with a 95% Wilson score interval. Pure functions of the runs' results,
 //! used by `hssv run`, the server's campaigns and anything else that judges a sweep.
 
@@ -46,10 +47,15 @@ pub struct Histogram {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "utoipa", derive(utoipa::ToSchema))]
 pub struct CheckStats {
+    /// The check's name; where its bound differs per point, the differing words read `(per point)`.
     pub name: String,
+    /// Where the script wrote it (`line:column`), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<String>,
     /// Runs whose check passed.
     pub passed: usize,
-    /// Every run of the campaign (a run without the check, e.g. one that errored, did not pass it).
+    /// The runs that have the check (a run that errored before it was judged is counted in
+    /// the verdict's row, not here).
     pub runs: usize,
     /// passed / runs.
     pub fraction: f64,
@@ -159,7 +165,44 @@ fn histogram(v: &[f64], min: f64, max: f64) -> Histogram {
 fn pass_stats(name: &str, passed: usize, runs: usize) -> CheckStats {
     let (ci95_low, ci95_high) = wilson(passed, runs);
     let fraction = if runs == 0 { 0.0 } else { passed as f64 / runs as f64 };
-    CheckStats { name: name.to_string(), passed, runs, fraction, ci95_low, ci95_high }
+    CheckStats { name: name.to_string(), at: None, passed, runs, fraction, ci95_low, ci95_high }
+}
+
+/// One check of one run, as the statistics count it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ObservedCheck {
+    pub name: String,
+    /// `metric`, `assertion`, `envelope`, …
+    pub kind: String,
+    /// Where the script wrote it (`line:column`), when known: what makes two points' checks one.
+    pub at: Option<String>,
+    pub passed: bool,
+}
+
+impl ObservedCheck {
+    /// What identifies the check across points: its kind and place in the script, else its name.
+    fn key(&self) -> (String, String) {
+        match &self.at {
+            Some(at) => (self.kind.clone(), at.clone()),
+            None => (self.kind.clone(), format!("#{}", self.name)),
+        }
+    }
+}
+
+/// The name of a check written once whose text differs per point: the words all share, with
+/// the differing ones as `(per point)`.
+fn common_name(first: &str, other: &str) -> String {
+    if first == other {
+        return first.to_string();
+    }
+    let (a, b): (Vec<&str>, Vec<&str>) = (first.split(' ').collect(), other.split(' ').collect());
+    let pre = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let max_suf = a.len().min(b.len()) - pre;
+    let suf = a.iter().rev().zip(b.iter().rev()).take(max_suf).take_while(|(x, y)| x == y).count();
+    let mut words: Vec<&str> = a[..pre].to_vec();
+    words.push("(per point)");
+    words.extend_from_slice(&a[a.len() - suf..]);
+    words.join(" ")
 }
 
 /// What the statistics need of one run, however it was obtained (here, or from a store).
@@ -168,8 +211,8 @@ pub struct Observed {
     /// Its verdict is pass (or not set: nothing to judge).
     pub passed: bool,
     pub metrics: BTreeMap<String, f64>,
-    /// Each check's name and whether it passed.
-    pub checks: Vec<(String, bool)>,
+    /// Each check and whether it passed.
+    pub checks: Vec<ObservedCheck>,
 }
 
 impl From<&RunResult> for Observed {
@@ -182,7 +225,12 @@ impl From<&RunResult> for Observed {
                 .checks
                 .iter()
                 .filter(|c| c.kind != "report")
-                .map(|c| (c.name.clone(), c.verdict == Verdict::Pass))
+                .map(|c| ObservedCheck {
+                    name: c.name.clone(),
+                    kind: c.kind.clone(),
+                    at: c.at.as_ref().map(plan::Loc::short),
+                    passed: c.verdict == Verdict::Pass,
+                })
                 .collect(),
         }
     }
@@ -196,20 +244,35 @@ pub fn campaign_stats(runs: &[RunResult]) -> CampaignStats {
 /// The statistics of observed runs (see [`campaign_stats`]).
 pub fn stats_of(runs: &[Observed]) -> CampaignStats {
     let mut values: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-    let mut checks: Vec<(&str, usize)> = Vec::new();
+    // One row per check as written: (key, name, at, passed, runs that have it).
+    let mut checks: Vec<((String, String), String, Option<String>, usize, usize)> = Vec::new();
     for r in runs {
         for (k, v) in &r.metrics {
             values.entry(k).or_default().push(*v);
         }
-        for (name, ok) in &r.checks {
-            let i = match checks.iter().position(|(n, _)| n == name) {
-                Some(i) => i,
+        // A check written once (in a loop, say) may appear more than once in a run: the run
+        // passes it when every appearance passed, and counts once.
+        let mut this_run: Vec<(usize, bool)> = Vec::new();
+        for c in &r.checks {
+            let key = c.key();
+            let i = match checks.iter().position(|row| row.0 == key) {
+                Some(i) => {
+                    checks[i].1 = common_name(&checks[i].1, &c.name);
+                    i
+                }
                 None => {
-                    checks.push((name, 0));
+                    checks.push((key, c.name.clone(), c.at.clone(), 0, 0));
                     checks.len() - 1
                 }
             };
-            checks[i].1 += usize::from(*ok);
+            match this_run.iter_mut().find(|(j, _)| *j == i) {
+                Some((_, ok)) => *ok &= c.passed,
+                None => this_run.push((i, c.passed)),
+            }
+        }
+        for (i, ok) in this_run {
+            checks[i].3 += usize::from(ok);
+            checks[i].4 += 1;
         }
     }
     let passed = runs.iter().filter(|r| r.passed).count();
@@ -217,7 +280,10 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
         runs: runs.len(),
         passed: pass_stats("verdict pass", passed, runs.len()),
         metrics: values.into_iter().filter_map(|(k, v)| Some((k.to_string(), describe(&v)?))).collect(),
-        checks: checks.into_iter().map(|(name, ok)| pass_stats(name, ok, runs.len())).collect(),
+        checks: checks
+            .into_iter()
+            .map(|(_, name, at, ok, n)| CheckStats { at, ..pass_stats(&name, ok, n) })
+            .collect(),
         judged: Vec::new(),
         verdict: None,
     }
@@ -321,6 +387,33 @@ mod tests {
         let c = &s.checks[0];
         assert_eq!((c.name.as_str(), c.passed, c.runs), ("settles", 96, 101));
         assert_eq!((s.passed.passed, s.passed.runs), (96, 101));
+    }
+
+    #[test]
+    fn a_bound_written_once_is_one_row_over_the_points_that_have_it() {
+        // gust_frequency_bounds: one expect_in line, bound 3 / 1.5 / 3 / 3 per point, all pass;
+        // a fifth run errored before it was judged and has no checks.
+        let check = |bound: &str, passed| ObservedCheck {
+            name: format!("gust_pitch_rms_deg < {bound} deg in segment 'gust'"),
+            kind: "metric".into(),
+            at: Some("23:1".into()),
+            passed,
+        };
+        let mut runs: Vec<Observed> = ["3", "1.5", "3", "3"]
+            .iter()
+            .map(|b| Observed { passed: true, checks: vec![check(b, true)], ..Observed::default() })
+            .collect();
+        runs.push(Observed::default());
+        let s = stats_of(&runs);
+        assert_eq!(s.checks.len(), 1, "{:?}", s.checks);
+        let c = &s.checks[0];
+        assert_eq!(c.name, "gust_pitch_rms_deg < (per point) deg in segment 'gust'");
+        assert_eq!((c.passed, c.runs, c.fraction, c.at.as_deref()), (4, 4, 1.0, Some("23:1")));
+        assert_eq!((s.passed.passed, s.passed.runs), (4, 5), "the errored run counts in the verdict row");
+        // Written in a loop: twice in one run, passing once, counts as one failing appearance.
+        let twice = Observed { checks: vec![check("1", true), check("2", false)], ..Observed::default() };
+        let c = &stats_of(&[twice]).checks[0];
+        assert_eq!((c.passed, c.runs), (0, 1));
     }
 
     #[test]

@@ -80,7 +80,7 @@ fn each_recording_policy_keeps_what_it_says() {
         for run in &r.runs {
             // Metrics, checks and the verdict whatever the policy.
             assert!(run.metrics.contains_key("overshoot_pct_max"), "{policy}");
-            assert_eq!(run.checks.len(), 1, "{policy}");
+            assert_eq!(run.checks.iter().filter(|c| c.kind != "envelope").count(), 1, "{policy}");
             let passed = run.verdict == Verdict::Pass;
             assert_eq!(passed, run.index != failing, "{policy}: run {}", run.index);
             assert_eq!(run.artifact.is_some(), want.contains(&run.index), "{policy}: run {}", run.index);

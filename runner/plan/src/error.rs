@@ -31,6 +31,8 @@ pub enum PlanError {
     UnknownSetting { group: &'static str, name: String, known: String },
     #[error("{name} must be a number, a bool or a list of numbers, got {got}")]
     OverrideType { name: String, got: &'static str },
+    #[error(transparent)]
+    Envelope(#[from] crate::EnvelopeError),
     /// A vehicle override the vehicle's own validation refused.
     #[error(transparent)]
     Vehicle(#[from] model::Error),

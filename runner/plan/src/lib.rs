@@ -4,6 +4,7 @@
 //! plan and never calls script code.
 
 mod config;
+mod envelope;
 mod error;
 mod expect;
 mod judge;
@@ -19,6 +20,7 @@ pub use config::{
     Backend, DEFAULT_CONTROLLER, DEFAULT_RECORD_RATE_HZ, DEFAULT_SEED, DEFAULT_VEHICLE,
     RECORD_ALL_MAX_POINTS, RecordPolicy, RunConfig,
 };
+pub use envelope::{ENVELOPE_LIMITS, Envelope, EnvelopeChange, EnvelopeError, EnvelopeLimit};
 pub use error::PlanError;
 pub use expect::{
     Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Limit, Scope, Signal, SignalBound,

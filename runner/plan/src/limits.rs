@@ -112,6 +112,10 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
     let fin_max = limits.fin_offset_max_deg.or(surface_limits.map(|l| l.0));
     let cav_max = surface_limits.map(|l| l.1);
 
+    if let Err(e) = crate::Envelope::with(tl.envelope.as_ref()) {
+        bad(&tl.envelope.as_ref().and_then(|c| c.at.clone()), e.to_string());
+    }
+
     let mut last_t = 0.0;
     for e in &tl.events {
         let when = format!("at {:.3} s", e.t_s);

@@ -29,6 +29,10 @@ pub struct Timeline {
     /// default of docs/model.md §12 (2% of the step, at least 0.1°).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub settling: Option<SettlingBand>,
+    /// What the script changed of the built-in envelope (`envelope(#{ … })`); absent: the
+    /// defaults of [`crate::Envelope`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub envelope: Option<crate::EnvelopeChange>,
 }
 
 /// The settling band of the per-step metrics (docs/model.md §12): θ is settled once it stays

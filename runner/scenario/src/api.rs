@@ -77,6 +77,11 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
         "the band a step settles into: pct of the step, abs, or the larger of both",
     ),
     (
+        "envelope",
+        "envelope(#{ pitch_deg: 20.0, reason: \"why\" })",
+        "tighten the built-in envelope; a limit wider than its default needs a reason",
+    ),
+    (
         "expect_campaign",
         "expect_campaign(metric, stat, op, bound)",
         "a statistic (worst, max, min, mean, std, p5, p50, p95) of a metric over a campaign's runs",
@@ -365,6 +370,22 @@ fn register_expect(engine: &mut Engine, b: &Shared) {
                 }
             }
             p.settling_band(pct, abs, at)
+        })
+    });
+    let s = b.clone();
+    engine.register_fn("envelope", move |ctx: NativeCallContext, m: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let mut change = plan::EnvelopeChange { at: Some(at), ..plan::EnvelopeChange::default() };
+            for (k, v) in &map(&m, "the envelope")? {
+                match k.as_str() {
+                    "reason" => change.reason = Some(string(v, "the envelope's reason")?),
+                    name => {
+                        let value = num(v, &format!("the envelope's {name}"))?;
+                        change.limits.insert(name.to_string(), value);
+                    }
+                }
+            }
+            p.envelope(change)
         })
     });
     let s = b.clone();

@@ -456,6 +456,16 @@ impl PlanBuilder {
         Ok(())
     }
 
+    /// Tightens or, with a reason, relaxes the built-in envelope (plan::Envelope); once a plan.
+    pub(crate) fn envelope(&mut self, change: plan::EnvelopeChange) -> Result<(), String> {
+        if let Some(first) = self.plan.timeline.envelope.as_ref().and_then(|c| c.at.as_ref()) {
+            return Err(format!("the envelope is already set at {first}: give it once"));
+        }
+        plan::Envelope::with(Some(&change)).map_err(|e| e.to_string())?;
+        self.plan.timeline.envelope = Some(change);
+        Ok(())
+    }
+
     /// A check of the whole campaign (a sweep or Monte Carlo), judged on its statistics.
     pub(crate) fn expect_campaign(&mut self, judge: plan::CampaignJudge, at: Loc) -> Result<(), String> {
         match &judge {

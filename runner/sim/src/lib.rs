@@ -4,6 +4,7 @@
 //! script code.
 
 pub mod engine;
+pub mod envelope;
 pub mod level;
 pub mod metrics;
 #[allow(unsafe_code)]

@@ -15,10 +15,18 @@ pub struct StepMetrics {
     #[serde(default)]
     pub end_s: f64,
     pub rise_time_s: f64,
+    /// Largest excursion past the new level, % of the step; for a response that moved away
+    /// from the reference, its largest distance from the new level (docs/model.md §12).
     pub overshoot_pct: f64,
+    /// Largest move of θ beyond the old level, away from the new one, % of the step.
+    #[serde(default)]
+    pub wrong_way_pct: f64,
     /// Time from the jump until θ stayed inside the band; None (JSON null) when it never did.
     pub settling_time_s: Option<f64>,
     pub steady_state_error_deg: f64,
+    /// The steady-state error in % of the step.
+    #[serde(default)]
+    pub steady_state_error_pct: f64,
     /// False when θ did not stay inside the band before the step ended.
     pub settled: bool,
     /// The settling band's half-width for this step, deg.
@@ -80,7 +88,18 @@ fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<S
         (Some(a), Some(b)) => b - a,
         _ => t1 - t0,
     };
-    let overshoot_pct = w.iter().map(|s| (p(s) - 1.0) * 100.0).fold(0.0f64, f64::max);
+    let lowest = w.iter().map(|s| p(s)).fold(f64::INFINITY, f64::min);
+    let tail_start = t1 - set.steady_fraction * (t1 - t0);
+    let tail: Vec<f64> = w.iter().filter(|s| s.t >= tail_start).map(|s| p(s)).collect();
+    let tail_progress = if tail.is_empty() { 1.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
+    // A response that ends beyond the old level, away from the new one, moved the wrong way:
+    // its overshoot is its farthest distance from the new level, never the 0 of "no overshoot".
+    let overshoot_pct = if tail_progress < 0.0 {
+        (1.0 - lowest) * 100.0
+    } else {
+        w.iter().map(|s| (p(s) - 1.0) * 100.0).fold(0.0f64, f64::max)
+    };
+    let wrong_way_pct = (-lowest * 100.0).max(0.0);
     let band = set.band.half_width(span);
     let last_out = w.iter().rposition(|s| (s.obs.state.theta - to).abs() > band);
     let settling_time_s = match last_out {
@@ -88,7 +107,6 @@ fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<S
         Some(i) if i + 1 < w.len() => Some(w[i + 1].t - t0),
         Some(_) => None,
     };
-    let tail_start = t1 - set.steady_fraction * (t1 - t0);
     let tail: Vec<f64> = w.iter().filter(|s| s.t >= tail_start).map(|s| to - s.obs.state.theta).collect();
     let sse = if tail.is_empty() { 0.0 } else { tail.iter().sum::<f64>() / tail.len() as f64 };
     Some(StepMetrics {
@@ -97,8 +115,10 @@ fn step_metrics(step: &Step, trace: &[Sample], set: &MetricSettings) -> Option<S
         end_s: t1,
         rise_time_s,
         overshoot_pct,
+        wrong_way_pct,
         settling_time_s,
         steady_state_error_deg: sse.abs().to_degrees(),
+        steady_state_error_pct: 100.0 * (sse / span).abs(),
         settled: settling_time_s.is_some(),
         band_deg: band.to_degrees(),
     })
@@ -232,6 +252,23 @@ mod tests {
         assert_eq!(m.steps[0].settling_time_s, None, "never the step's length");
         assert!(!m.values.contains_key("settling_time_s_max"));
         assert_eq!(m.values["unsettled_steps"], 1.0);
+    }
+
+    #[test]
+    fn a_step_that_goes_the_wrong_way_never_measures_as_a_perfect_one() {
+        // A 1 rad step answered by θ = −2 (t − 1): away from the new level, 8 rad at the end.
+        let tr = trace_of(|t| if t < 1.0 { 0.0 } else { -2.0 * (t - 1.0) }, 1e-3, 5.0);
+        let steps = [step(1.0, 5.0, 1.0)];
+        let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0));
+        let s = &m.steps[0];
+        assert!((s.overshoot_pct - 900.0).abs() < 1.0, "farthest from the new level: 9 steps, {s:?}");
+        assert!((s.wrong_way_pct - 800.0).abs() < 1.0, "{s:?}");
+        assert!(s.steady_state_error_pct > 700.0 && !s.settled, "{s:?}");
+        assert_eq!(s.rise_time_s, 4.0, "never rose: the step's length");
+        // The right way with no overshoot keeps 0, and no wrong-way move.
+        let tr = trace_of(|t| if t < 1.0 { 0.0 } else { 1.0 - (-(t - 1.0) / 0.2).exp() }, 1e-3, 5.0);
+        let m = compute(&tr, &[], &steps, &MetricSettings::spec(0.0));
+        assert_eq!((m.steps[0].overshoot_pct, m.steps[0].wrong_way_pct), (0.0, 0.0));
     }
 
     #[test]

@@ -302,7 +302,8 @@ fn first_non_finite<'a>(samples: &[Sample], which: &'a str) -> Option<(&'a str, 
 }
 
 /// Evaluates every expectation and assertion of `plan` on a finished run; returns
-/// the checks and the run's verdict (pass for a plan with no checks at all).
+/// the checks (the script's, then the built-in envelope's) and the run's verdict
+/// ([`verdict_of`]: inconclusive when nothing was judged).
 pub fn evaluate(
     plan: &Plan,
     metrics: &Metrics,
@@ -356,8 +357,18 @@ pub fn evaluate(
     for a in &plan.assertions {
         checks.push(assertion(plan, a, trace, set.theta0));
     }
-    let verdict = checks.iter().map(|c| c.verdict).max().unwrap_or(Verdict::Pass).max(Verdict::Pass);
+    checks.extend(crate::envelope::envelope_checks(plan, metrics, trace, set.theta0));
+    let verdict = verdict_of(&checks);
     (checks, verdict)
+}
+
+/// A run's verdict from its checks: the highest severity; with no check that judges anything
+/// (none at all, or reports only) nothing was shown, so the run is inconclusive, never a pass.
+pub fn verdict_of(checks: &[Check]) -> Verdict {
+    match checks.iter().map(|c| c.verdict).max() {
+        None | Some(Verdict::NotSet) => Verdict::Inconclusive,
+        Some(v) => v,
+    }
 }
 
 #[cfg(test)]
@@ -373,6 +384,8 @@ mod tests {
             overshoot_pct,
             settling_time_s: settling,
             steady_state_error_deg: 0.01,
+            steady_state_error_pct: 1.0,
+            wrong_way_pct: 0.0,
             settled: settling.is_some(),
             band_deg: 0.1,
         }
@@ -418,6 +431,27 @@ mod tests {
         assert_eq!((r.verdict, r.kind.as_str(), r.step), (Verdict::NotSet, "report", None));
         let ok = check("settling_time_s_max", plan::Comparison::Lt { bound: 3.0 }, &steps[..1], Some(1.0));
         assert_eq!((ok.verdict, ok.settled), (Verdict::Pass, Some(true)));
+    }
+
+    #[test]
+    fn nothing_judged_is_inconclusive_never_a_pass() {
+        assert_eq!(verdict_of(&[]), Verdict::Inconclusive);
+        let report = Check { kind: "report".into(), verdict: Verdict::NotSet, ..Check::default() };
+        assert_eq!(verdict_of(std::slice::from_ref(&report)), Verdict::Inconclusive);
+        let pass = Check { verdict: Verdict::Pass, ..Check::default() };
+        assert_eq!(verdict_of(&[report, pass]), Verdict::Pass);
+        // A plan with reports only, flown with no samples: nothing measured, nothing judged.
+        let plan = Plan {
+            expectations: vec![Expectation {
+                metric: "tracking_rms_deg".into(),
+                comparison: plan::Comparison::Report,
+                scope: Scope::Run,
+                at: None,
+            }],
+            ..Plan::default()
+        };
+        let (checks, v) = evaluate(&plan, &Metrics::default(), &[], &[], &MetricSettings::spec(0.0));
+        assert_eq!((v, checks.len()), (Verdict::Inconclusive, 1), "{checks:?}");
     }
 
     #[test]

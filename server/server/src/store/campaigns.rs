@@ -1,7 +1,7 @@
 //! Campaigns: the runs of one sweep submission, with their verdicts counted.
 
 use super::{Page, Store, StoreResult};
-use campaign::stats::Observed;
+use campaign::stats::{Observed, ObservedCheck};
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 use std::collections::BTreeMap;
@@ -70,9 +70,9 @@ impl Store {
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
-        let checks: Vec<(i64, String, String)> = sqlx::query_as(
+        let checks: Vec<(i64, String, String, String, Option<String>)> = sqlx::query_as(
             // A report records a value and judges nothing: not a check to count.
-            "SELECT c.run_id, c.name, c.verdict FROM checks c JOIN runs r ON r.id = c.run_id \
+            "SELECT c.run_id, c.name, c.verdict, c.kind, c.at FROM checks c JOIN runs r ON r.id = c.run_id \
              WHERE r.campaign_id = $1 AND c.kind <> 'report' ORDER BY c.run_id, c.position",
         )
         .bind(id)
@@ -92,9 +92,9 @@ impl Store {
                 o.metrics.insert(name, value.unwrap_or(f64::NAN));
             }
         }
-        for (rid, name, verdict) in checks {
+        for (rid, name, verdict, kind, at) in checks {
             if let Some(o) = by_run.get_mut(&rid) {
-                o.checks.push((name, verdict == "pass"));
+                o.checks.push(ObservedCheck { name, kind, at, passed: verdict == "pass" });
             }
         }
         Ok((by_run.into_values().collect(), complete))

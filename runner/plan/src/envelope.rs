@@ -1,0 +1,203 @@
+//! The envelope every run is judged by besides the script's own checks (docs/model.md §12):
+//! pitch and pitch rate, cavitator saturation, steps that go the wrong way and steps that never
+//! get there. A script may tighten any limit; relaxing one past its default needs a reason.
+
+use crate::Loc;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The envelope's limits, in the units their names say (degrees at the surface).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Envelope {
+    /// Largest |θ − θ0|, deg.
+    pub pitch_deg: f64,
+    /// Largest |q|, deg/s.
+    pub pitch_rate_deg_s: f64,
+    /// Largest share of the run with the cavitator at its limit (closed loop).
+    pub saturation_fraction: f64,
+    /// Largest move of θ beyond a step's old level, away from its new one, % of the step (closed loop).
+    pub wrong_way_pct: f64,
+    /// Largest steady-state error of a step, % of the step: a step that never gets to its
+    /// level (closed loop).
+    pub step_error_pct: f64,
+}
+
+impl Default for Envelope {
+    /// Wide enough for every scenario of the library (the largest pitch reference a plan may
+    /// ask is 15°, `[limits] theta_ref_max_deg`), narrow enough that a departure fails.
+    fn default() -> Self {
+        Self {
+            pitch_deg: 30.0,
+            pitch_rate_deg_s: 120.0,
+            saturation_fraction: 0.25,
+            wrong_way_pct: 100.0,
+            step_error_pct: 50.0,
+        }
+    }
+}
+
+/// One limit of the envelope: its name (a script's key), unit, whether it applies to an
+/// open-loop plan, and what it bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EnvelopeLimit {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub open_loop: bool,
+    pub description: &'static str,
+}
+
+/// Every limit, in the order the checks are listed.
+pub const ENVELOPE_LIMITS: &[EnvelopeLimit] = &[
+    EnvelopeLimit { name: "pitch_deg", unit: "deg", open_loop: true, description: "largest |θ − θ0|" },
+    EnvelopeLimit { name: "pitch_rate_deg_s", unit: "deg/s", open_loop: true, description: "largest |q|" },
+    EnvelopeLimit {
+        name: "saturation_fraction",
+        unit: "1",
+        open_loop: false,
+        description: "share of the run with the cavitator at its limit",
+    },
+    EnvelopeLimit {
+        name: "wrong_way_pct",
+        unit: "%",
+        open_loop: false,
+        description: "largest move of θ beyond a step's old level, away from its new one, in % of the step",
+    },
+    EnvelopeLimit {
+        name: "step_error_pct",
+        unit: "%",
+        open_loop: false,
+        description: "largest steady-state error of a step, in % of the step",
+    },
+];
+
+/// What a script changed of the default envelope (`envelope(#{ … })`), and why.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeChange {
+    /// Limit name → its new value, in the limit's unit.
+    pub limits: BTreeMap<String, f64>,
+    /// Why a limit is wider than its default (required then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<Loc>,
+}
+
+/// A change the envelope refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvelopeError {
+    #[error("the envelope has no limit '{0}' (known: {list})", list = names())]
+    Unknown(String),
+    #[error("the envelope's {name} must be a finite number > 0, got {value}")]
+    NotPositive { name: String, value: f64 },
+    #[error(
+        "the envelope's {name} of {value} is wider than its default of {default}: give the reason, like envelope(#{{ {name}: {value}, reason: \"why\" }})"
+    )]
+    NoReason { name: String, value: f64, default: f64 },
+}
+
+fn names() -> String {
+    ENVELOPE_LIMITS.iter().map(|l| l.name).collect::<Vec<_>>().join(", ")
+}
+
+impl Envelope {
+    /// The value of the limit `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        Some(match name {
+            "pitch_deg" => self.pitch_deg,
+            "pitch_rate_deg_s" => self.pitch_rate_deg_s,
+            "saturation_fraction" => self.saturation_fraction,
+            "wrong_way_pct" => self.wrong_way_pct,
+            "step_error_pct" => self.step_error_pct,
+            _ => return None,
+        })
+    }
+
+    fn slot(&mut self, name: &str) -> Option<&mut f64> {
+        Some(match name {
+            "pitch_deg" => &mut self.pitch_deg,
+            "pitch_rate_deg_s" => &mut self.pitch_rate_deg_s,
+            "saturation_fraction" => &mut self.saturation_fraction,
+            "wrong_way_pct" => &mut self.wrong_way_pct,
+            "step_error_pct" => &mut self.step_error_pct,
+            _ => return None,
+        })
+    }
+
+    /// The default envelope with `change` applied: every name known, every value finite and
+    /// positive, and a reason for any limit wider than its default.
+    pub fn with(change: Option<&EnvelopeChange>) -> Result<Self, EnvelopeError> {
+        let mut env = Self::default();
+        let Some(change) = change else { return Ok(env) };
+        let reason = change.reason.as_deref().is_some_and(|r| !r.trim().is_empty());
+        let default = Self::default();
+        for (name, &value) in &change.limits {
+            let dflt = default.get(name).ok_or_else(|| EnvelopeError::Unknown(name.clone()))?;
+            if !(value.is_finite() && value > 0.0) {
+                return Err(EnvelopeError::NotPositive { name: name.clone(), value });
+            }
+            if value > dflt && !reason {
+                return Err(EnvelopeError::NoReason { name: name.clone(), value, default: dflt });
+            }
+            if let Some(slot) = env.slot(name) {
+                *slot = value;
+            }
+        }
+        Ok(env)
+    }
+
+    /// The limits wider than the defaults, as `name value (default d)`.
+    pub fn relaxed(&self) -> Vec<String> {
+        let d = Self::default();
+        ENVELOPE_LIMITS
+            .iter()
+            .filter_map(|l| {
+                let (v, dv) = (self.get(l.name)?, d.get(l.name)?);
+                (v > dv).then(|| {
+                    format!("{} {} (default {})", l.name, crate::bound_text(v), crate::bound_text(dv))
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn change(pairs: &[(&str, f64)], reason: Option<&str>) -> EnvelopeChange {
+        EnvelopeChange {
+            limits: pairs.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            reason: reason.map(str::to_string),
+            at: None,
+        }
+    }
+
+    #[test]
+    fn tightening_needs_no_reason_and_relaxing_does() {
+        let e = Envelope::with(Some(&change(&[("pitch_deg", 10.0)], None))).unwrap();
+        assert_eq!(e.pitch_deg, 10.0);
+        assert!(e.relaxed().is_empty());
+        let err = Envelope::with(Some(&change(&[("saturation_fraction", 0.5)], None))).unwrap_err();
+        assert!(
+            err.to_string().contains("saturation_fraction of 0.5 is wider than its default of 0.25"),
+            "{err}"
+        );
+        let blank = Envelope::with(Some(&change(&[("saturation_fraction", 0.5)], Some("  "))));
+        assert!(matches!(blank, Err(EnvelopeError::NoReason { .. })));
+        let e =
+            Envelope::with(Some(&change(&[("saturation_fraction", 0.5)], Some("bang-bang test")))).unwrap();
+        assert_eq!(e.relaxed(), vec!["saturation_fraction 0.5 (default 0.25)".to_string()]);
+    }
+
+    #[test]
+    fn unknown_names_and_bad_values_are_refused_by_name() {
+        let err = Envelope::with(Some(&change(&[("pitch", 10.0)], None))).unwrap_err();
+        assert!(err.to_string().contains("no limit 'pitch' (known: pitch_deg,"), "{err}");
+        for v in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let err = Envelope::with(Some(&change(&[("pitch_deg", v)], Some("r")))).unwrap_err();
+            assert!(matches!(&err, EnvelopeError::NotPositive { name, .. } if name == "pitch_deg"), "{err}");
+        }
+    }
+}

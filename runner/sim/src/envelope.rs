@@ -1,0 +1,211 @@
+//! The built-in envelope checks every run gets besides the script's (docs/model.md §12):
+//! pitch and pitch rate, cavitator saturation, steps that move the wrong way and steps that
+//! never get to their level. A departure that stays finite fails here, whatever the script asks.
+
+use crate::engine::Sample;
+use crate::metrics::{Metrics, StepMetrics};
+use crate::verdict::{Check, StepRef, Verdict};
+use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeLimit, Limit, Plan};
+
+/// A measured value and, for a per-step limit, the step it is worst at.
+struct Measure {
+    value: f64,
+    step: Option<StepRef>,
+    /// When the value was first past the limit, s from run start.
+    first_failure_s: Option<f64>,
+}
+
+fn worst_step(steps: &[StepMetrics], f: impl Fn(&StepMetrics) -> f64) -> Option<Measure> {
+    steps.iter().map(|s| (s, f(s))).max_by(|a, b| a.1.total_cmp(&b.1)).map(|(s, value)| Measure {
+        value,
+        step: Some(StepRef { index: s.index, t_s: s.t0 }),
+        first_failure_s: None,
+    })
+}
+
+/// The largest |x| of a signal over the trace and when it first exceeded `limit`.
+fn peak(trace: &[Sample], limit: f64, x: impl Fn(&Sample) -> f64) -> Option<Measure> {
+    let mut out: Option<Measure> = None;
+    for s in trace {
+        let v = x(s).abs();
+        let m = out.get_or_insert(Measure { value: v, step: None, first_failure_s: None });
+        m.value = m.value.max(v);
+        if v > limit && m.first_failure_s.is_none() {
+            m.first_failure_s = Some(s.t);
+        }
+    }
+    out
+}
+
+fn measure(
+    l: &EnvelopeLimit,
+    limit: f64,
+    metrics: &Metrics,
+    trace: &[Sample],
+    theta0: f64,
+) -> Option<Measure> {
+    match l.name {
+        "pitch_deg" => peak(trace, limit, |s| (s.obs.state.theta - theta0).to_degrees()),
+        "pitch_rate_deg_s" => peak(trace, limit, |s| s.obs.state.q.to_degrees()),
+        "saturation_fraction" => metrics.values.get("saturation_fraction").map(|&value| Measure {
+            value,
+            step: None,
+            first_failure_s: None,
+        }),
+        "wrong_way_pct" => worst_step(&metrics.steps, |s| s.wrong_way_pct),
+        "step_error_pct" => worst_step(&metrics.steps, |s| s.steady_state_error_pct),
+        _ => None,
+    }
+}
+
+/// The envelope checks of a finished run: one per limit that applies to the plan (an open-loop
+/// plan holds the vehicle: only pitch and pitch rate) and that the run measured. A limit the
+/// script changed carries the script's place and, when wider than its default, the reason.
+pub fn envelope_checks(plan: &Plan, metrics: &Metrics, trace: &[Sample], theta0: f64) -> Vec<Check> {
+    let change = plan.timeline.envelope.as_ref();
+    let env = match Envelope::with(change) {
+        Ok(e) => e,
+        Err(e) => {
+            return vec![Check {
+                name: "envelope".into(),
+                kind: "envelope".into(),
+                verdict: Verdict::Error,
+                at: change.and_then(|c| c.at.clone()),
+                message: e.to_string(),
+                ..Check::default()
+            }];
+        }
+    };
+    let defaults = Envelope::default();
+    let open_loop = plan.timeline.open_loop;
+    let mut out = Vec::new();
+    for l in ENVELOPE_LIMITS.iter().filter(|l| l.open_loop || !open_loop) {
+        let (Some(limit), Some(default)) = (env.get(l.name), defaults.get(l.name)) else { continue };
+        let Some(m) = measure(l, limit, metrics, trace, theta0) else { continue };
+        let changed = change.is_some_and(|c| c.limits.contains_key(l.name));
+        let num = |v: f64| plan::bound_text((v * 1e4).round() / 1e4);
+        let bound = format!("<= {} {}", num(limit), l.unit);
+        let holds = m.value <= limit;
+        let mut message = if holds {
+            format!("{} {}: {}", num(m.value), l.unit, l.description)
+        } else {
+            let at = m.step.map(|s| format!(" at {s}")).unwrap_or_default();
+            let when = m.first_failure_s.map(|t| format!(", first at {t:.3} s")).unwrap_or_default();
+            format!("departed: {} {}{at}{when}, beyond {bound} ({})", num(m.value), l.unit, l.description)
+        };
+        if limit > default {
+            let why = change.and_then(|c| c.reason.as_deref()).unwrap_or_default();
+            message.push_str(&format!("; relaxed from {} {}: {why}", num(default), l.unit));
+        }
+        out.push(Check {
+            name: format!("envelope {} {bound}", l.name),
+            kind: "envelope".into(),
+            verdict: if holds { Verdict::Pass } else { Verdict::Fail },
+            measured: Some(m.value),
+            bound: bound.clone(),
+            limit: Some(Limit {
+                op: "<=".into(),
+                value: limit,
+                unit: l.unit.into(),
+                tolerance: None,
+                tolerance_unit: None,
+            }),
+            margin: Some(limit - m.value).filter(|v| v.is_finite()),
+            first_failure_s: if holds { None } else { m.first_failure_s },
+            step: m.step,
+            settled: None,
+            at: if changed { change.and_then(|c| c.at.clone()) } else { None },
+            message,
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::{MetricSettings, compute};
+    use crate::plant::Observation;
+    use model::vehicle::State;
+    use plan::{EnvelopeChange, Step, Timeline};
+
+    /// A 3° step at 1 s answered by θ(t) and q = dθ/dt, with the cavitator saturated when `sat`.
+    fn flown(theta: impl Fn(f64) -> f64, sat: impl Fn(f64) -> bool) -> (Plan, Metrics, Vec<Sample>) {
+        let step =
+            Step { index: 0, t_s: 1.0, end_s: 6.0, from_rad: 0.0, to_rad: 3f64.to_radians(), segment: None };
+        let plan = Plan {
+            timeline: Timeline { duration_s: 6.0, steps: vec![step.clone()], ..Timeline::default() },
+            ..Plan::default()
+        };
+        let dt = 1e-3;
+        let trace: Vec<Sample> = (0..6000)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let q = (theta(t + dt) - theta(t)) / dt;
+                Sample {
+                    t,
+                    theta_ref: if t >= 1.0 { step.to_rad } else { 0.0 },
+                    saturated: sat(t),
+                    obs: Observation {
+                        state: State { theta: theta(t), q, ..State::default() },
+                        ..Observation::default()
+                    },
+                    ..Sample::default()
+                }
+            })
+            .collect();
+        let metrics = compute(&trace, &[], &plan.timeline.steps, &MetricSettings::spec(0.0));
+        (plan, metrics, trace)
+    }
+
+    fn by_name<'a>(checks: &'a [Check], limit: &str) -> &'a Check {
+        checks.iter().find(|c| c.name.starts_with(&format!("envelope {limit} "))).unwrap()
+    }
+
+    #[test]
+    fn a_departure_that_stays_finite_fails_every_limit_it_breaks() {
+        // θ runs away to −124° (the wrong way) at 30°/s, saturated from 1.5 s.
+        let (plan, m, trace) =
+            flown(|t| if t < 1.0 { 0.0 } else { (-30.0 * (t - 1.0)).max(-124.0).to_radians() }, |t| t > 1.5);
+        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        let names: Vec<&str> = checks.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(checks.len(), 5, "{names:?}");
+        for limit in ["pitch_deg", "saturation_fraction", "wrong_way_pct", "step_error_pct"] {
+            let c = by_name(&checks, limit);
+            assert_eq!((c.verdict, c.kind.as_str()), (Verdict::Fail, "envelope"), "{c:?}");
+            assert!(c.margin.unwrap() < 0.0 && c.message.starts_with("departed: "), "{c:?}");
+        }
+        let pitch = by_name(&checks, "pitch_deg");
+        assert!(
+            (pitch.measured.unwrap() - 124.0).abs() < 0.1 && pitch.first_failure_s.is_some(),
+            "{pitch:?}"
+        );
+        assert_eq!(by_name(&checks, "wrong_way_pct").step.map(|s| s.index), Some(0));
+        assert_eq!(by_name(&checks, "pitch_rate_deg_s").verdict, Verdict::Pass, "30°/s is inside 120");
+    }
+
+    #[test]
+    fn a_good_step_passes_and_a_relaxed_limit_says_why() {
+        let good = |t: f64| if t < 1.0 { 0.0 } else { 3f64.to_radians() * (1.0 - (-(t - 1.0) / 0.3).exp()) };
+        let (mut plan, m, trace) = flown(good, |t| (1.0..1.5).contains(&t));
+        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        assert!(checks.iter().all(|c| c.verdict == Verdict::Pass), "{checks:?}");
+        // Tightened below the run's 10% saturation: fails, at the script's place.
+        let at = plan::Loc { line: 4, column: 1, module: None };
+        plan.timeline.envelope = Some(EnvelopeChange {
+            limits: [("saturation_fraction".to_string(), 0.05), ("pitch_deg".to_string(), 45.0)].into(),
+            reason: Some("a fast-manoeuvre test".into()),
+            at: Some(at.clone()),
+        });
+        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        let sat = by_name(&checks, "saturation_fraction");
+        assert_eq!((sat.verdict, sat.at.as_ref()), (Verdict::Fail, Some(&at)));
+        let pitch = by_name(&checks, "pitch_deg");
+        assert!(pitch.message.ends_with("relaxed from 30 deg: a fast-manoeuvre test"), "{}", pitch.message);
+        // Open loop: the vehicle is held, only pitch and pitch rate are judged.
+        plan.timeline.open_loop = true;
+        let names: Vec<String> =
+            envelope_checks(&plan, &m, &trace, 0.0).into_iter().map(|c| c.name).collect();
+        assert_eq!(names, ["envelope pitch_deg <= 45 deg", "envelope pitch_rate_deg_s <= 120 deg/s"]);
+    }
+}
