@@ -36,6 +36,10 @@ enum Command {
         /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (docs/model.md §10).
         #[arg(long)]
         controller: Option<String>,
+        /// The loop delay to analyse at, s (default: the delay the controller file records it was
+        /// designed for, else the simulated loop's 0.1 s).
+        #[arg(long, value_name = "SECONDS")]
+        delay: Option<f64>,
     },
     /// Execute every run of a scenario here: metrics, checks and the verdict (exit 0 pass, 1 fail, 2 error).
     Run {
@@ -256,23 +260,59 @@ enum RunsCommand {
     },
 }
 
-fn analyze(vehicle: &str, trim: &str, controller: Option<&str>, json: bool) -> model::Result<String> {
+/// The longest loop delay `analyze --delay` accepts, s (the delay line is sized from it).
+const ANALYZE_DELAY_MAX_S: f64 = 2.0;
+
+fn analyze(
+    vehicle: &str,
+    trim: &str,
+    controller: Option<&str>,
+    delay: Option<f64>,
+    json: bool,
+) -> model::Result<String> {
+    if let Some(d) = delay.filter(|d| !(d.is_finite() && (0.0..=ANALYZE_DELAY_MAX_S).contains(d))) {
+        return Err(model::Error::Config(format!(
+            "--delay must be between 0 and {ANALYZE_DELAY_MAX_S} s, got {d}"
+        )));
+    }
     let mode = trim.parse()?;
     let vehicle = model::vehicle::Vehicle::load(vehicle)?;
     // An identified servo in the vehicle file is the one the loop analysis uses.
-    let setup = model::analysis::LoopSetup {
+    let mut setup = model::analysis::LoopSetup {
         actuator: vehicle.config.actuator.unwrap_or_default(),
         ..model::analysis::LoopSetup::default()
     };
     let mut analysis = model::report::Analysis::new(vehicle, mode)?;
-    if let Some(c) = controller {
-        let c = model::controller::Controller::load(c)?;
+    let mut warnings = Vec::new();
+    if let Some(name) = controller {
+        let c = model::controller::Controller::load(name)?;
+        let design = c.design_delay_s();
+        let flown = sim::transducer::sim::SimConfig::default().delay_s;
+        setup.delay_s = delay.or(design).unwrap_or(flown);
+        let differs = |d: f64| (d - setup.delay_s).abs() > 1e-9;
+        if let Some(d) = design.filter(|d| differs(*d)) {
+            warnings.push(format!(
+                "analysed at {} s, but controller '{name}' was designed for a loop delay of {d} s",
+                setup.delay_s
+            ));
+        }
+        if differs(flown) {
+            warnings.push(format!(
+                "analysed at {} s, but the simulated loop flies with a delay of {flown} s (backend.delay_s)",
+                setup.delay_s
+            ));
+        }
         analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
-        serde_json::to_string_pretty(&analysis.to_json()).expect("a JSON value always serialises")
+        let mut v = analysis.to_json();
+        if let Some(o) = v.as_object_mut() {
+            o.insert("warnings".into(), serde_json::json!(warnings));
+        }
+        serde_json::to_string_pretty(&v).expect("a JSON value always serialises")
     } else {
-        analysis.to_text()
+        let lines: Vec<String> = warnings.iter().map(|w| format!("warning: {w}\n")).collect();
+        format!("{}{}", lines.concat(), analysis.to_text())
     })
 }
 
@@ -297,8 +337,8 @@ fn print_out(text: &str) {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Analyze { vehicle, trim, json, controller } => {
-            analyze(&vehicle, &trim, controller.as_deref(), json)
+        Command::Analyze { vehicle, trim, json, controller, delay } => {
+            analyze(&vehicle, &trim, controller.as_deref(), delay, json)
         }
         Command::Check { file, json, lib } => check(&file, json, lib),
         Command::Bench {

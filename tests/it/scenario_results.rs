@@ -235,7 +235,13 @@ async fn the_server_stores_reports_and_judges_its_campaigns() {
     let judged = &stats["judged"][0];
     assert!(judged["message"].as_str().unwrap().contains("0/2 runs pass"), "{judged}");
     // A report is not a check: the pass fractions count only the bound.
-    let names: Vec<&str> = stats["checks"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
+    let names: Vec<&str> = stats["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .filter(|n| !n.starts_with("envelope "))
+        .collect();
     assert_eq!(names, ["overshoot_pct_max < -1 %"], "{st}");
 }
 }

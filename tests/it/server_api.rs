@@ -33,7 +33,11 @@ async fn a_submitted_run_gets_a_verdict_metrics_checks_and_a_readable_recording(
     assert_eq!(run["vehicle"], "tunnel-scale-2015");
     assert!(run["controller_hash"].as_str().is_some_and(|h| h.starts_with("fnv1a64:")), "{run}");
     assert!(run["metrics"]["overshoot_pct_max"].is_number(), "{run}");
-    let checks = run["checks"].as_array().unwrap();
+    let all = run["checks"].as_array().unwrap();
+    // The built-in envelope's checks are stored beside the script's, and passed.
+    let envelope: Vec<&serde_json::Value> = all.iter().filter(|c| c["kind"] == "envelope").collect();
+    assert!(!envelope.is_empty() && envelope.iter().all(|c| c["verdict"] == "pass"), "{run}");
+    let checks: Vec<&serde_json::Value> = all.iter().filter(|c| c["kind"] != "envelope").collect();
     assert_eq!(checks.len(), 1, "{run}");
     assert_eq!(checks[0]["verdict"], "pass");
     assert!(
@@ -404,7 +408,8 @@ async fn recording_policies_store_what_they_say_and_campaigns_keep_their_statist
             assert_eq!(run["status"], "done", "{run}");
             // Metrics, checks and the verdict whatever the policy.
             assert!(run["metrics"]["overshoot_pct_max"].is_number(), "case {i}: {run}");
-            assert_eq!(run["checks"].as_array().map(Vec::len), Some(1), "case {i}: {run}");
+            let script = run["checks"].as_array().unwrap().iter().filter(|c| c["kind"] != "envelope").count();
+            assert_eq!(script, 1, "case {i}: {run}");
             assert!(run["verdict"] == "pass" || run["verdict"] == "fail", "case {i}: {run}");
             assert_eq!(!run["artifact"].is_null(), *recorded, "case {i} ({extra}): {run}");
             let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;

@@ -22,7 +22,10 @@
 //!         "theta": { "rate_hz": 20.0, "theta_deg": [0.0, 0.0012, ...] } } } } } }
 //! ```
 //!
-//! A metric passes when |measured − value| ≤ max(abs, rel·|value|); θ passes when some
+//! A metric passes when |measured − value| ≤ max(abs, rel·|value|), or when it moved past that
+//! the better way (an improvement, reported): `"worse": "higher" | "lower" | "either"` on an
+//! entry or a default tolerance says which way fails (by default higher for the stored metrics,
+//! lower for fit and margins, either for other names). θ passes when some
 //! shift within ±lag_s keeps every baseline sample inside max(abs_deg, rel·|θ|).
 
 pub use super::tolerances::Tolerance;
@@ -133,12 +136,15 @@ pub struct MetricBaseline {
     pub abs: f64,
     #[serde(default)]
     pub rel: f64,
+    /// Which way is worse (`higher`, `lower`, `either`); absent: the metric's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worse: Option<super::tolerances::Worse>,
 }
 
 impl MetricBaseline {
     /// Its tolerance.
     pub fn tolerance(&self) -> Tolerance {
-        Tolerance { abs: self.abs, rel: self.rel }
+        Tolerance { abs: self.abs, rel: self.rel, worse: self.worse }
     }
 }
 

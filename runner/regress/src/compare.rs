@@ -2,7 +2,7 @@
 //! missing from the run fails, naming it; one new in the run is listed, not judged.
 
 use super::baseline::{MetricBaseline, Tolerance};
-use super::tolerances::is_unstable;
+use super::tolerances::{Change, default_worse, is_unstable};
 use plan::metric_info;
 use std::collections::BTreeMap;
 
@@ -15,7 +15,10 @@ pub struct MetricComparison {
     /// Absent for a metric the run did not produce.
     pub measured: Option<f64>,
     pub tolerance: Option<Tolerance>,
+    /// Within its tolerance, moved the better way, or new.
     pub ok: bool,
+    /// Moved past its tolerance the better way: reported, never a failure.
+    pub improved: bool,
 }
 
 impl MetricComparison {
@@ -35,12 +38,14 @@ impl MetricComparison {
         let n = chart::text::num;
         match (self.baseline, self.measured, self.tolerance) {
             (Some(b), Some(m), Some(t)) => format!(
-                "{} moved: baseline {} {u}, measured {} {u} (Δ {} {u}), tolerance {}",
+                "{} {}: baseline {} {u}, measured {} {u} (Δ {} {u}), tolerance {}, {} is worse",
                 self.metric,
+                if self.improved { "improved" } else { "moved" },
                 n(b),
                 n(m),
                 chart::text::signed(m - b),
-                t.describe(b, u)
+                t.describe(b, u),
+                t.worse.unwrap_or_else(|| default_worse(&self.metric)).name()
             ),
             (Some(b), None, _) => {
                 format!("{} is in the baseline ({} {u}) but the run did not measure it", self.metric, n(b))
@@ -69,12 +74,14 @@ pub fn compare_metrics(
         .map(|(k, b)| {
             let m = measured.get(k).copied();
             let t = b.tolerance();
+            let change = m.map(|m| t.change(k, b.value, m));
             MetricComparison {
                 metric: k.clone(),
                 baseline: Some(b.value),
                 measured: m,
                 tolerance: Some(t),
-                ok: m.is_some_and(|m| t.holds(b.value, m)),
+                ok: matches!(change, Some(Change::Within | Change::Improved)),
+                improved: change == Some(Change::Improved),
             }
         })
         .collect();
@@ -86,6 +93,7 @@ pub fn compare_metrics(
                 measured: Some(*m),
                 tolerance: None,
                 ok: true,
+                improved: false,
             });
         }
     }

@@ -215,6 +215,7 @@ fn case(s: &mut String, i: usize, c: &CaseReport) {
         for m in &c.metrics {
             let tol = m.tolerance.zip(m.baseline).map(|(t, b)| t.describe(b, m.unit()));
             let status = match (m.ok, m.baseline) {
+                (true, Some(_)) if m.improved => "<span style=\"color:#2e7d32\">improved</span>",
                 (true, Some(_)) => "ok",
                 (true, None) => "new",
                 (false, _) => "<span class=\"bad\">moved</span>",

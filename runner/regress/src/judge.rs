@@ -10,7 +10,7 @@ use super::outcome::{
 use super::robust::stat;
 use super::signal::compare_trace;
 use super::suite::Suite;
-use super::tolerances::{higher_is_worse, is_unstable};
+use super::tolerances::{Change, higher_is_worse, is_unstable};
 use chart::text::num;
 use serde_json::Value;
 use sim::verdict::Verdict;
@@ -297,11 +297,15 @@ fn robust(
         };
         let judged = st.judged(spec.judge);
         let ok = match b {
-            Some(b) => Tolerance { abs: b.abs, rel: b.rel }.holds(b_judged(&b, spec), judged),
+            Some(b) => {
+                let t = Tolerance { abs: b.abs, rel: b.rel, worse: None };
+                t.change(metric, b_judged(&b, spec), judged) != Change::Regressed
+            }
             None => true,
         };
         if let (false, Some(b)) = (ok, b) {
-            let (bv, u, t) = (b_judged(&b, spec), metric_unit(metric), Tolerance { abs: b.abs, rel: b.rel });
+            let (bv, u, t) =
+                (b_judged(&b, spec), metric_unit(metric), Tolerance { abs: b.abs, rel: b.rel, worse: None });
             let msg = format!(
                 "{metric} {} over {n} robust runs moved: baseline {} {u}, measured {} {u}, tolerance {}",
                 spec.judge.name(),

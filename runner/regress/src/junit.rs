@@ -1,6 +1,7 @@
 //! JUnit XML: `<testsuites>` with one `<testsuite>` for the suite and
 //! one `<testcase>` per scenario run (and per robustness entry), each failing finding a
-//! `<failure message type>` child and each error an `<error>`; the metric table in `<system-out>`.
+//! `<failure message type>` child and each error an `<error>`; the metric table and every
+//! improvement in `<system-out>`.
 //! The suite carries `timestamp` (UTC) and `hostname`, and `<properties>`: the hssv version, the
 //! git commit, the suite and the baseline with its hash (valid against Jenkins' junit-10.xsd).
 
@@ -52,6 +53,9 @@ fn system_out(c: &CaseReport) -> String {
         let b = m.baseline.map_or("-".into(), num);
         let v = m.measured.map_or("-".into(), num);
         let _ = writeln!(s, "{:<28} baseline {b:>12} measured {v:>12} {}", m.metric, m.unit());
+    }
+    for m in c.metrics.iter().filter(|m| m.improved) {
+        let _ = writeln!(s, "improvement: {}", m.message());
     }
     if let Some(t) = &c.trace {
         let _ = writeln!(s, "{}", t.message());

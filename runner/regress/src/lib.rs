@@ -40,5 +40,5 @@ pub use outcome::{CaseKind, CaseReport, Finding, FindingKind, FloorCheck, PlotDa
 pub use robust::{Stat, robust_points, stat};
 pub use signal::{TraceComparison, compare_trace};
 pub use suite::{Scenario, Suite};
-pub use tolerances::{default_tolerance, higher_is_worse};
+pub use tolerances::{Change, Worse, default_tolerance, default_worse, higher_is_worse};
 pub use trace::Trace;

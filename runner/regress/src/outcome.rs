@@ -248,6 +248,9 @@ impl SuiteReport {
             for f in &c.findings {
                 let _ = writeln!(s, "      {}: {}", f.kind.label(), f.message);
             }
+            for m in c.metrics.iter().filter(|m| m.improved) {
+                let _ = writeln!(s, "      improvement: {}", m.message());
+            }
             if c.kind == CaseKind::Robust {
                 for r in &c.robust {
                     let _ = writeln!(

@@ -3,6 +3,7 @@ use super::compare::compare_metrics;
 use super::json_fmt;
 use super::robust::stat;
 use super::signal::compare_trace;
+use super::tolerances::Worse;
 use super::trace::{decimate, interpolate};
 use chart::svg::ticks;
 use chart::text::escape;
@@ -27,7 +28,7 @@ fn settings(abs_deg: f64, rel: f64, lag_s: f64) -> TraceSettings {
 
 #[test]
 fn a_tolerance_is_the_larger_of_absolute_and_relative() {
-    let t = Tolerance { abs: 3.0, rel: 0.15 };
+    let t = Tolerance { abs: 3.0, rel: 0.15, worse: None };
     assert_eq!(t.allowed(10.0), 3.0);
     assert_eq!(t.allowed(-40.0), 6.0);
     assert!(t.holds(40.0, 46.0) && !t.holds(40.0, 46.1) && !t.holds(40.0, f64::NAN));
@@ -107,8 +108,8 @@ fn statistics_are_taken_towards_worse() {
 #[test]
 fn a_metric_missing_from_the_run_fails_and_a_new_one_is_listed() {
     let base = BTreeMap::from([
-        ("overshoot_pct_max".to_string(), MetricBaseline { value: 16.0, abs: 3.0, rel: 0.15 }),
-        ("gust_pitch_rms_deg".to_string(), MetricBaseline { value: 0.9, abs: 0.05, rel: 0.1 }),
+        ("overshoot_pct_max".to_string(), MetricBaseline { value: 16.0, abs: 3.0, rel: 0.15, worse: None }),
+        ("gust_pitch_rms_deg".to_string(), MetricBaseline { value: 0.9, abs: 0.05, rel: 0.1, worse: None }),
     ]);
     let run =
         BTreeMap::from([("overshoot_pct_max".to_string(), 17.0), ("tracking_rms_deg".to_string(), 1.5)]);
@@ -118,6 +119,35 @@ fn a_metric_missing_from_the_run_fails_and_a_new_one_is_listed() {
     let missing = get("gust_pitch_rms_deg");
     assert!(!missing.ok && missing.message().contains("did not measure"), "{}", missing.message());
     assert!(get("tracking_rms_deg").ok && get("tracking_rms_deg").baseline.is_none());
+}
+
+#[test]
+fn only_a_change_the_worse_way_fails_and_an_improvement_is_reported() {
+    let entry = |value, worse| MetricBaseline { value, abs: 0.05, rel: 0.05, worse };
+    let base = BTreeMap::from([
+        ("tracking_rms_deg".to_string(), entry(0.8431, None)),
+        ("fit_theta_pct".to_string(), entry(96.0, None)),
+        ("gust_pitch_rms_deg".to_string(), entry(0.9, Some(Worse::Either))),
+        ("cav_deflection_max_deg".to_string(), entry(4.0, Some(Worse::Lower))),
+    ]);
+    let run = BTreeMap::from([
+        ("tracking_rms_deg".to_string(), 0.7636),
+        ("fit_theta_pct".to_string(), 90.0),
+        ("gust_pitch_rms_deg".to_string(), 0.7),
+        ("cav_deflection_max_deg".to_string(), 5.0),
+    ]);
+    let c = compare_metrics(&base, &run);
+    let get = |m: &str| c.iter().find(|x| x.metric == m).unwrap();
+    let rms = get("tracking_rms_deg");
+    assert!(rms.ok && rms.improved, "RMS fell: better");
+    assert!(rms.message().starts_with("tracking_rms_deg improved: baseline 0.8431"), "{}", rms.message());
+    let fit = get("fit_theta_pct");
+    assert!(!fit.ok && !fit.improved && fit.message().contains("lower is worse"), "{}", fit.message());
+    assert!(!get("gust_pitch_rms_deg").ok, "two-sided when the entry says either");
+    assert!(get("cav_deflection_max_deg").improved, "the entry overrides the default direction");
+    assert_eq!(super::tolerances::default_worse("overshoot_pct_max"), Worse::Higher);
+    assert_eq!(super::tolerances::default_worse("phase_margin_deg"), Worse::Lower);
+    assert_eq!(super::tolerances::default_worse("something_else"), Worse::Either);
 }
 
 #[test]
@@ -131,7 +161,7 @@ fn a_baseline_survives_its_own_file_format() {
             seed: 1,
             metrics: BTreeMap::from([(
                 "overshoot_pct_max".into(),
-                MetricBaseline { value: 16.5, abs: 3.0, rel: 0.15 },
+                MetricBaseline { value: 16.5, abs: 3.0, rel: 0.15, worse: Some(Worse::Lower) },
             )]),
             robust: BTreeMap::new(),
             theta: Some(TraceBaseline { rate_hz: 20.0, theta_deg: vec![0.0, 0.5, -1.25] }),
@@ -141,7 +171,7 @@ fn a_baseline_survives_its_own_file_format() {
     b.scenarios.insert("steps \"quoted\"".into(), s);
     let text = json_fmt::to_string(&b).unwrap();
     assert!(text.contains("\"theta_deg\": [0.0, 0.5, -1.25]"), "{text}");
-    assert!(text.contains("{\"value\": 16.5, \"abs\": 3.0, \"rel\": 0.15}"), "{text}");
+    assert!(text.contains("{\"value\": 16.5, \"abs\": 3.0, \"rel\": 0.15, \"worse\": \"lower\"}"), "{text}");
     assert!(text.starts_with("{\n  \"format\""), "{text}");
     assert_eq!(Baseline::parse(&text).unwrap(), b);
 }

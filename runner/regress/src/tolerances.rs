@@ -5,7 +5,8 @@ use model::error::{Result, config_err};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// A tolerance: `|measured − baseline| ≤ max(abs, rel · |baseline|)` (absolute in the metric's unit).
+/// A tolerance: `|measured − baseline| ≤ max(abs, rel · |baseline|)` (absolute in the metric's
+/// unit); past it, only a change in the `worse` direction fails, the other is an improvement.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tolerance {
@@ -13,9 +14,72 @@ pub struct Tolerance {
     pub abs: f64,
     #[serde(default)]
     pub rel: f64,
+    /// Which way is worse; absent: the metric's default ([`default_worse`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worse: Option<Worse>,
+}
+
+/// Which direction of a change makes a metric worse.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Worse {
+    /// Lower is better (errors, RMS, overshoot, times): a rise past the tolerance fails.
+    Higher,
+    /// Higher is better (fit, margins): a fall past the tolerance fails.
+    Lower,
+    /// Two-sided: any change past the tolerance fails.
+    Either,
+}
+
+impl Worse {
+    /// As written in the baseline file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Higher => "higher",
+            Self::Lower => "lower",
+            Self::Either => "either",
+        }
+    }
+}
+
+/// A measurement against its baseline and tolerance.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Change {
+    Within,
+    /// Past the tolerance, the better way.
+    Improved,
+    /// Past the tolerance the worse way, or not finite.
+    Regressed,
+}
+
+/// Which way `metric` gets worse by default: higher for every stored metric of docs/model.md §12
+/// (errors, RMS, overshoot, times, deflections), lower for fit percentages and margins, either
+/// way for a name it does not know.
+pub fn default_worse(metric: &str) -> Worse {
+    if metric.starts_with("fit_") || metric.contains("margin") {
+        Worse::Lower
+    } else if plan::metric_info(metric).is_some() {
+        Worse::Higher
+    } else {
+        Worse::Either
+    }
 }
 
 impl Tolerance {
+    /// How `measured` compares with `baseline` for `metric` (one-sided by its direction).
+    pub fn change(&self, metric: &str, baseline: f64, measured: f64) -> Change {
+        if !measured.is_finite() {
+            return Change::Regressed;
+        }
+        if self.holds(baseline, measured) {
+            return Change::Within;
+        }
+        match (self.worse.unwrap_or_else(|| default_worse(metric)), measured > baseline) {
+            (Worse::Higher, false) | (Worse::Lower, true) => Change::Improved,
+            _ => Change::Regressed,
+        }
+    }
+
     /// The allowed deviation from `baseline`.
     pub fn allowed(&self, baseline: f64) -> f64 {
         self.abs.max(self.rel * baseline.abs())
@@ -31,7 +95,11 @@ impl Tolerance {
     pub fn describe(&self, baseline: f64, unit: &str) -> String {
         let n = chart::text::num;
         let a = self.allowed(baseline);
-        format!("±max({}, {}%) = ±{} {unit}", n(self.abs), n(self.rel * 100.0), n(a)).trim_end().to_string()
+        let text = format!("±max({}, {}%) = ±{} {unit}", n(self.abs), n(self.rel * 100.0), n(a));
+        match self.worse {
+            Some(w) => format!("{} ({} is worse)", text.trim_end(), w.name()),
+            None => text.trim_end().to_string(),
+        }
     }
 
     pub(super) fn check(&self, at: &str) -> Result<()> {
@@ -52,7 +120,7 @@ pub fn is_unstable(metric: &str) -> bool {
 
 /// The tolerance table a new baseline starts with; `"*"` is the fallback.
 pub fn default_tolerances() -> BTreeMap<String, Tolerance> {
-    let t = |abs, rel| Tolerance { abs, rel };
+    let t = |abs, rel| Tolerance { abs, rel, worse: None };
     [
         ("tracking_rms_deg", t(0.05, 0.05)),
         ("overshoot_pct_max", t(3.0, 0.15)),
@@ -79,7 +147,11 @@ pub fn default_tolerances() -> BTreeMap<String, Tolerance> {
 
 /// The tolerance for `metric` from a table: its own entry, else `"*"`, else 5% relative.
 pub fn default_tolerance(table: &BTreeMap<String, Tolerance>, metric: &str) -> Tolerance {
-    table.get(metric).or_else(|| table.get("*")).copied().unwrap_or(Tolerance { abs: 0.0, rel: 0.05 })
+    table.get(metric).or_else(|| table.get("*")).copied().unwrap_or(Tolerance {
+        abs: 0.0,
+        rel: 0.05,
+        worse: None,
+    })
 }
 
 /// True when a larger value is worse (every metric but the fit percentages).

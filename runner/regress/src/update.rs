@@ -90,7 +90,7 @@ impl Baseline {
             .filter(|(k, _)| keep(k))
             .map(|(k, v)| {
                 let t = self.tolerance(k, old.and_then(|o| o.metrics.get(k)).map(MetricBaseline::tolerance));
-                (k.clone(), MetricBaseline { value: stored(*v), abs: t.abs, rel: t.rel })
+                (k.clone(), MetricBaseline { value: stored(*v), abs: t.abs, rel: t.rel, worse: t.worse })
             })
             .collect();
         let theta = decimate(&e.trace.t, &e.trace.theta_deg(e.theta0), self.defaults.trace.rate_hz);
@@ -101,7 +101,8 @@ impl Baseline {
         for k in names {
             let values: Vec<f64> = ok.iter().filter_map(|r| r.result.metrics.get(k).copied()).collect();
             let Some(st) = stat(&values, higher_is_worse(k)) else { continue };
-            let old_t = old.and_then(|o| o.robust.get(k)).map(|b| Tolerance { abs: b.abs, rel: b.rel });
+            let old_t =
+                old.and_then(|o| o.robust.get(k)).map(|b| Tolerance { abs: b.abs, rel: b.rel, worse: None });
             let t = self.tolerance(k, old_t);
             stats.insert(
                 k.clone(),

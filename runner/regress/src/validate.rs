@@ -75,7 +75,7 @@ fn validate_scenario(name: &str, s: &ScenarioBaseline) -> Result<()> {
                     "{at}.robust.{m}: worst, p50 and p95 must be finite numbers"
                 )));
             }
-            Tolerance { abs: b.abs, rel: b.rel }.check(&format!("{at}.robust.{m}"))?;
+            Tolerance { abs: b.abs, rel: b.rel, worse: None }.check(&format!("{at}.robust.{m}"))?;
         }
         if let Some(t) = &p.theta {
             if !(t.rate_hz > 0.0 && t.rate_hz <= 1000.0) {

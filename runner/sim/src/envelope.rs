@@ -83,19 +83,23 @@ pub fn envelope_checks(plan: &Plan, metrics: &Metrics, trace: &[Sample], theta0:
         let (Some(limit), Some(default)) = (env.get(l.name), defaults.get(l.name)) else { continue };
         let Some(m) = measure(l, limit, metrics, trace, theta0) else { continue };
         let changed = change.is_some_and(|c| c.limits.contains_key(l.name));
-        let num = |v: f64| plan::bound_text((v * 1e4).round() / 1e4);
-        let bound = format!("<= {} {}", num(limit), l.unit);
+        // A value with its unit as text (a fraction has none).
+        let with_unit = |v: f64| {
+            let n = plan::bound_text((v * 1e4).round() / 1e4);
+            if l.unit == "1" { n } else { format!("{n} {}", l.unit) }
+        };
+        let bound = format!("<= {}", with_unit(limit));
         let holds = m.value <= limit;
         let mut message = if holds {
-            format!("{} {}: {}", num(m.value), l.unit, l.description)
+            format!("{}: {}", with_unit(m.value), l.description)
         } else {
             let at = m.step.map(|s| format!(" at {s}")).unwrap_or_default();
             let when = m.first_failure_s.map(|t| format!(", first at {t:.3} s")).unwrap_or_default();
-            format!("departed: {} {}{at}{when}, beyond {bound} ({})", num(m.value), l.unit, l.description)
+            format!("departed: {}{at}{when}, beyond {bound} ({})", with_unit(m.value), l.description)
         };
         if limit > default {
             let why = change.and_then(|c| c.reason.as_deref()).unwrap_or_default();
-            message.push_str(&format!("; relaxed from {} {}: {why}", num(default), l.unit));
+            message.push_str(&format!("; relaxed from {}: {why}", with_unit(default)));
         }
         out.push(Check {
             name: format!("envelope {} {bound}", l.name),

@@ -140,3 +140,25 @@ fn bad_setups_are_rejected() {
     let s: std::result::Result<LoopSetup, _> = serde_json::from_str(r#"{"delay": 0.1}"#);
     assert!(s.is_err());
 }
+
+#[test]
+fn the_reference_controller_meets_the_paper_anchors_docs_claim_and_misses_the_two_it_says() {
+    // docs/model.md §10: the paper's figures for its own controller, against ours at 0.1 s.
+    let c = Controller::preset("reference").unwrap();
+    let r = analyze_loop(&tunnel(), &c, &LoopSetup::default()).unwrap();
+    let (i, o) = (&r.inner, &r.outer);
+    let gm_i = i.margins.gain_margin.unwrap();
+    let pm_i = i.margins.phase_margin_deg.unwrap();
+    assert!(gm_i >= 2.2 && pm_i >= 67.0, "inner GM {gm_i} ≥ 2.2, PM {pm_i}° ≥ 67°");
+    assert!(i.sensitivity_low < 0.04 && i.sensitivity_peak <= 2.5, "{i:?}");
+    let t6 = i.complementary_max_above_6hz.unwrap();
+    assert!(t6 < 0.15, "|T| above 6 Hz {t6} < 0.15");
+    let gm_o = o.margins.gain_margin.unwrap();
+    assert!(gm_o >= 4.0, "outer GM {gm_o} ≥ 4");
+    // Missed, as the doc says: with the paper's ≈11% overshoot and 0.6 s rise, this model's
+    // outer loop has PM ≈ 58°, not 70.9°; the inner |S| reaches 1 at ≈ 0.65 Hz, not 0.73 Hz.
+    let pm_o = o.margins.phase_margin_deg.unwrap();
+    assert!((55.0..61.0).contains(&pm_o), "outer PM {pm_o}°");
+    let s1 = i.sensitivity_crossing_hz.unwrap();
+    assert!((0.62..0.69).contains(&s1), "|S| = 1 at {s1} Hz");
+}

@@ -136,6 +136,13 @@ impl Controller {
         self.expected.get(key).and_then(Value::as_f64)
     }
 
+    /// The loop delay the controller was designed for, s, when its file records one: an
+    /// `expected.delay_s` figure, else the `hssv design` weights' `delay_s` in its provenance.
+    pub fn design_delay_s(&self) -> Option<f64> {
+        let from_weights = || self.provenance.get("weights")?.get("delay_s")?.as_f64();
+        self.expected_figure("delay_s").or_else(from_weights).filter(|d| d.is_finite() && *d >= 0.0)
+    }
+
     /// "fnv1a64:<16 hex digits>" over a canonical JSON form of the dynamics (sample
     /// time, outer gain, discrete A, B, C, D); the name and description do not count.
     pub fn content_hash(&self) -> String {

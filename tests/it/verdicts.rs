@@ -1,0 +1,197 @@
+//! The verdict audit, run side: one case per way a run, a campaign's statistics or a suite
+//! once gave the wrong verdict (docs/verdicts.md). Each runs the `hssv` binary as a user would.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn hssv(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hssv")).args(args).output().expect("the hssv binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn json(o: &Output) -> Value {
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(o)))
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hssv-verdicts-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write(dir: &Path, name: &str, src: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, src).unwrap();
+    p.display().to_string()
+}
+
+/// The outside test's reproduction: the reference controller with its outer gain's sign flipped
+/// flies a 3° step the wrong way (θ to about −120°, the cavitator saturated most of the time).
+const WRONG_WAY: &str = r#"vehicle("tunnel-scale-2015");
+controller("reference");
+set("controller.outer_kp", -50.0);
+settle(1.0);
+pitch_to(deg(3.0));
+hold(5.0);
+"#;
+
+fn checks(run: &Value) -> &Vec<Value> {
+    run["checks"].as_array().unwrap()
+}
+
+fn check<'a>(run: &'a Value, prefix: &str) -> &'a Value {
+    checks(run)
+        .iter()
+        .find(|c| c["name"].as_str().unwrap().starts_with(prefix))
+        .unwrap_or_else(|| panic!("no check '{prefix}…' in {:#}", run["checks"]))
+}
+
+#[test]
+fn a_run_that_departs_but_stays_finite_fails_its_envelope_and_its_overshoot() {
+    let d = temp_dir("departs");
+    let file =
+        write(&d, "wrong_way.rhai", &format!("{WRONG_WAY}expect(\"overshoot_pct_max\", \"<\", 50.0);\n"));
+    let out = hssv(&["run", &file, "--json"]);
+    assert_eq!(out.status.code(), Some(1), "a departure is a failure: {}", text(&out));
+    let v = json(&out);
+    assert_eq!(v["verdict"], "fail");
+    let run = &v["runs"][0];
+    // The script's own check: a wrong-way step measures its distance from the new level.
+    let os = check(run, "overshoot_pct_max < 50");
+    assert_eq!(os["verdict"], "fail", "{os:#}");
+    assert!(os["measured"].as_f64().unwrap() > 1000.0, "{os:#}");
+    // The envelope, stored and shown like any other check, with the bound as numbers.
+    for limit in ["pitch_deg", "saturation_fraction", "wrong_way_pct", "step_error_pct"] {
+        let c = check(run, &format!("envelope {limit} "));
+        assert_eq!((c["kind"].as_str(), c["verdict"].as_str()), (Some("envelope"), Some("fail")), "{c:#}");
+        assert!(c["margin"].as_f64().unwrap() < 0.0 && c["limit"]["op"] == "<=", "{c:#}");
+    }
+    let pitch = check(run, "envelope pitch_deg ");
+    assert!(pitch["measured"].as_f64().unwrap() > 90.0 && pitch["first_failure_s"].is_number(), "{pitch:#}");
+    // The text says the same.
+    let out = hssv(&["run", &file]);
+    let t = text(&out);
+    assert!(t.contains("[fail        ] envelope pitch_deg <= 30 deg: departed: "), "{t}");
+    assert!(t.ends_with("verdict: FAIL\n") || t.trim_end().ends_with("verdict: FAIL"), "{t}");
+}
+
+#[test]
+fn a_run_whose_script_judges_nothing_is_still_judged_and_a_relaxed_limit_needs_its_reason() {
+    let d = temp_dir("unjudged");
+    // Only a report: nothing the script asks can fail, yet the departure does.
+    let file = write(&d, "report_only.rhai", &format!("{WRONG_WAY}report(\"tracking_rms_deg\");\n"));
+    let out = hssv(&["run", &file, "--json"]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let run = &json(&out)["runs"][0];
+    assert_eq!(run["verdict"], "fail");
+    assert_eq!(check(run, "report tracking_rms_deg")["verdict"], "not_set");
+    // A good response with only a report passes on the envelope's evidence, not by default.
+    let good = write(
+        &d,
+        "good.rhai",
+        "settle(1.0);\npitch_to(deg(3.0));\nhold(4.0);\nreport(\"tracking_rms_deg\");\n",
+    );
+    let out = hssv(&["run", &good, "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let run = &json(&out)["runs"][0];
+    let judged: Vec<&Value> = checks(run).iter().filter(|c| c["kind"] == "envelope").collect();
+    assert_eq!(judged.len(), 5, "{:#}", run["checks"]);
+    assert!(judged.iter().all(|c| c["verdict"] == "pass"), "{:#}", run["checks"]);
+    // Widening a limit without a reason is refused at compile, naming the limit and its default.
+    let wide = write(&d, "wide.rhai", "envelope(#{ saturation_fraction: 0.9 });\nsettle(1.0);\n");
+    let out = hssv(&["run", &wide]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        text(&out).contains("saturation_fraction of 0.9 is wider than its default of 0.25"),
+        "{}",
+        text(&out)
+    );
+    // With a reason it flies, and the check says why it was relaxed.
+    let ok = write(
+        &d,
+        "relaxed.rhai",
+        &format!("envelope(#{{ pitch_deg: 180.0, reason: \"a departure study\" }});\n{WRONG_WAY}"),
+    );
+    let run = &json(&hssv(&["run", &ok, "--json"]))["runs"][0];
+    let pitch = check(run, "envelope pitch_deg <= 180 deg");
+    assert_eq!(pitch["verdict"], "pass", "{pitch:#}");
+    assert!(
+        pitch["message"].as_str().unwrap().ends_with("relaxed from 30 deg: a departure study"),
+        "{pitch:#}"
+    );
+    assert_eq!(run["verdict"], "fail", "the other limits still hold it");
+}
+
+#[test]
+fn a_bound_that_differs_per_point_is_one_statistic_over_the_points_that_have_it() {
+    let file = format!("{}/scenarios/sweeps/gust_frequency_bounds.rhai", env!("CARGO_MANIFEST_DIR"));
+    let out = hssv(&["run", &file, "--json", "--backend", "nonlinear"]);
+    assert_eq!(out.status.code(), Some(0), "every point passes: {}", text(&out));
+    let v = json(&out);
+    let rows: Vec<&Value> = v["result"]["stats"]["checks"]
+        .as_array()
+        .or_else(|| v["stats"]["checks"].as_array())
+        .unwrap_or_else(|| panic!("no stats.checks: {v:#}"))
+        .iter()
+        .filter(|c| c["name"].as_str().unwrap().starts_with("gust_pitch_rms_deg"))
+        .collect();
+    assert_eq!(rows.len(), 1, "one row for the one expect_in line: {rows:#?}");
+    let r = rows[0];
+    assert_eq!(
+        (r["passed"].as_u64(), r["runs"].as_u64(), r["fraction"].as_f64()),
+        (Some(4), Some(4), Some(1.0))
+    );
+    assert_eq!(r["name"], "gust_pitch_rms_deg < (per point) deg in segment 'gust'");
+    let t = text(&hssv(&["run", &file, "--backend", "nonlinear"]));
+    let line = t.lines().find(|l| l.contains("passes gust_pitch_rms_deg")).unwrap_or_else(|| panic!("{t}"));
+    assert!(line.contains("4/4") && line.contains("100.00%"), "{line}");
+}
+
+const STEP: &str = r#"describe("one 3° step");
+settle(1.0);
+pitch_to(deg(3.0));  hold(3.0);
+"#;
+
+/// A one-scenario suite whose baseline's `tracking_rms_deg` is `factor` × the measured value
+/// (tolerance 5%), run by `hssv regress` with a JUnit file.
+fn regress_with_rms_baseline(tag: &str, factor: f64) -> (Output, String) {
+    let d = temp_dir(tag);
+    write(&d, "step.rhai", STEP);
+    let out = hssv(&["regress", d.to_str().unwrap(), "--update-baseline"]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let path = d.join("baseline.json");
+    let mut b: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let m = &mut b["scenarios"]["step"]["points"]["0"]["metrics"]["tracking_rms_deg"];
+    let measured = m["value"].as_f64().unwrap();
+    m["value"] = Value::from(measured * factor);
+    m["abs"] = Value::from(0.0);
+    m["rel"] = Value::from(0.05);
+    std::fs::write(&path, serde_json::to_string_pretty(&b).unwrap()).unwrap();
+    let junit = d.join("junit.xml");
+    let out = hssv(&["regress", d.to_str().unwrap(), "--junit", junit.to_str().unwrap()]);
+    (out, std::fs::read_to_string(&junit).unwrap_or_default())
+}
+
+#[test]
+fn a_tolerance_fails_only_the_worse_way_and_reports_an_improvement() {
+    // The baseline says 20% more RMS than flown: the run is better, and says so.
+    let (out, junit) = regress_with_rms_baseline("better", 1.2);
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(0), "an improvement is no failure: {t}");
+    assert!(t.contains("improvement: tracking_rms_deg improved: baseline"), "{t}");
+    assert!(
+        junit.contains("improvement: tracking_rms_deg improved") && !junit.contains("<failure"),
+        "{junit}"
+    );
+    // 20% less RMS in the baseline than flown: worse, past 5%, fails naming the direction.
+    let (out, junit) = regress_with_rms_baseline("worse", 1.0 / 1.2);
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(t.contains("tracking_rms_deg moved: baseline") && t.contains("higher is worse"), "{t}");
+    assert!(junit.contains("<failure"), "{junit}");
+}
