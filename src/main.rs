@@ -41,7 +41,7 @@ enum Command {
         #[arg(long, value_name = "SECONDS")]
         delay: Option<f64>,
     },
-    /// Execute every run of a scenario here: metrics, checks and the verdict (exit 0 pass, 1 fail, 2 error).
+    /// Execute every run of a scenario here: metrics, checks and the verdict (exit 0 pass, 1 fail or inconclusive, 2 error).
     Run {
         /// The scenario (.rhai) file.
         file: std::path::PathBuf,

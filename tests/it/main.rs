@@ -7,6 +7,7 @@ mod support;
 
 mod agents;
 mod analyze;
+mod analyze_delay;
 mod analyze_loop;
 mod check_cli;
 mod controller_lifecycle;
