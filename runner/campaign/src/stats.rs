@@ -241,11 +241,21 @@ pub fn campaign_stats(runs: &[RunResult]) -> CampaignStats {
     stats_of(&runs.iter().map(Observed::from).collect::<Vec<_>>())
 }
 
+/// One check as written, while the statistics count it: its identity, name, place, and how
+/// many of the runs that have it pass it.
+struct Row {
+    key: (String, String),
+    name: String,
+    at: Option<String>,
+    passed: usize,
+    runs: usize,
+}
+
 /// The statistics of observed runs (see [`campaign_stats`]).
 pub fn stats_of(runs: &[Observed]) -> CampaignStats {
     let mut values: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-    // One row per check as written: (key, name, at, passed, runs that have it).
-    let mut checks: Vec<((String, String), String, Option<String>, usize, usize)> = Vec::new();
+    // One row per check as written.
+    let mut checks: Vec<Row> = Vec::new();
     for r in runs {
         for (k, v) in &r.metrics {
             values.entry(k).or_default().push(*v);
@@ -255,13 +265,13 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
         let mut this_run: Vec<(usize, bool)> = Vec::new();
         for c in &r.checks {
             let key = c.key();
-            let i = match checks.iter().position(|row| row.0 == key) {
+            let i = match checks.iter().position(|row| row.key == key) {
                 Some(i) => {
-                    checks[i].1 = common_name(&checks[i].1, &c.name);
+                    checks[i].name = common_name(&checks[i].name, &c.name);
                     i
                 }
                 None => {
-                    checks.push((key, c.name.clone(), c.at.clone(), 0, 0));
+                    checks.push(Row { key, name: c.name.clone(), at: c.at.clone(), passed: 0, runs: 0 });
                     checks.len() - 1
                 }
             };
@@ -271,8 +281,8 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
             }
         }
         for (i, ok) in this_run {
-            checks[i].3 += usize::from(ok);
-            checks[i].4 += 1;
+            checks[i].passed += usize::from(ok);
+            checks[i].runs += 1;
         }
     }
     let passed = runs.iter().filter(|r| r.passed).count();
@@ -282,7 +292,7 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
         metrics: values.into_iter().filter_map(|(k, v)| Some((k.to_string(), describe(&v)?))).collect(),
         checks: checks
             .into_iter()
-            .map(|(_, name, at, ok, n)| CheckStats { at, ..pass_stats(&name, ok, n) })
+            .map(|r| CheckStats { at: r.at, ..pass_stats(&r.name, r.passed, r.runs) })
             .collect(),
         judged: Vec::new(),
         verdict: None,
