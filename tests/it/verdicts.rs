@@ -1,9 +1,12 @@
 //! The verdict audit, run side: one case per way a run, a campaign's statistics or a suite
 //! once gave the wrong verdict (docs/verdicts.md). Each runs the `hssv` binary as a user would.
 
-use serde_json::Value;
+use crate::support::server as server_support;
+use serde_json::{Value, json};
+use server_support::Server;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::Duration;
 
 fn hssv(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_hssv")).args(args).output().expect("the hssv binary runs")
@@ -194,4 +197,39 @@ fn a_tolerance_fails_only_the_worse_way_and_reports_an_improvement() {
     assert_eq!(out.status.code(), Some(1), "{t}");
     assert!(t.contains("tracking_rms_deg moved: baseline") && t.contains("higher is worse"), "{t}");
     assert!(junit.contains("<failure"), "{junit}");
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_server_stores_the_envelope_beside_the_script_and_counts_a_per_point_bound_once() {
+    let s = Server::start("verdicts_server");
+    let wait = Duration::from_secs(120);
+    // A departure flown by the server's worker: failed, with the envelope's checks stored.
+    let sub = s.submit("departs", WRONG_WAY, json!({})).await;
+    let run = s.wait_final(sub["runs"][0]["id"].as_i64().unwrap(), wait).await;
+    assert_eq!((run["status"].as_str(), run["verdict"].as_str()), (Some("done"), Some("fail")), "{run}");
+    let pitch = check(&run, "envelope pitch_deg ");
+    assert_eq!((pitch["kind"].as_str(), pitch["verdict"].as_str()), (Some("envelope"), Some("fail")), "{pitch}");
+    // A bound written once and swept per point is one row of the stored statistics.
+    let src = format!(
+        "{}\nlet b = param(\"bound\", 50.0);\nexpect(\"overshoot_pct_max\", \"<\", b);\nsweep(\"bound\", [40.0, 50.0]);\n",
+        server_support::SHORT
+    );
+    let sub = s.submit("per-point", &src, json!({})).await;
+    let campaign = sub["campaign"]["id"].as_i64().expect("a campaign");
+    for r in sub["runs"].as_array().unwrap() {
+        let run = s.wait_final(r["id"].as_i64().unwrap(), wait).await;
+        assert_eq!(run["verdict"], "pass", "{run}");
+    }
+    let st = s.get(&format!("/api/v1/campaigns/{campaign}/stats")).await.json().unwrap();
+    let rows: Vec<&Value> = st["stats"]["checks"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{st}"))
+        .iter()
+        .filter(|c| c["name"].as_str().unwrap().starts_with("overshoot_pct_max"))
+        .collect();
+    assert_eq!(rows.len(), 1, "{st}");
+    assert_eq!(rows[0]["name"], "overshoot_pct_max < (per point) %", "{st}");
+    assert_eq!((rows[0]["passed"].as_u64(), rows[0]["runs"].as_u64()), (Some(2), Some(2)), "{st}");
+}
 }
