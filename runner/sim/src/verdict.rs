@@ -39,7 +39,8 @@ impl Verdict {
 pub struct Check {
     /// What was asked, as the engineer would read it.
     pub name: String,
-    /// `metric`, `assertion`, `report` (a value recorded with no bound), `campaign` or `run`.
+    /// `metric`, `assertion`, `envelope` (built in, docs/verdicts.md), `report` (a value recorded
+    /// with no bound), `campaign` or `run`.
     pub kind: String,
     pub verdict: Verdict,
     /// The measured value (metric unit; assertion signals in degrees or deg/s); absent when not measured.

@@ -221,7 +221,8 @@ pub struct RunSummary {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunCheck {
     pub name: String,
-    /// `metric`, `assertion`, `report` (a value recorded with no bound: verdict `not_set`) or `run`.
+    /// `metric`, `assertion`, `envelope` (built in, docs/verdicts.md), `report` (a value recorded
+    /// with no bound: verdict `not_set`) or `run`.
     pub kind: String,
     pub verdict: Verdict,
     pub measured: Option<f64>,
