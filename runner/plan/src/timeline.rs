@@ -33,6 +33,10 @@ pub struct Timeline {
     /// or the last one), for messages about the duration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub end_at: Option<crate::Loc>,
+    /// What the script changed of the built-in envelope (`envelope(#{ … })`); absent: the
+    /// defaults of [`crate::Envelope`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub envelope: Option<crate::EnvelopeChange>,
 }
 
 /// The settling band of the per-step metrics (docs/model.md §12): θ is settled once it stays
