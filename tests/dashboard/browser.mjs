@@ -18,3 +18,16 @@ export const screenshots = (out) => async (page, name) => {
   await page.screenshot({ path, fullPage: true });
   console.log(`screenshot ${path}`);
 };
+
+/** Watches `page` for page errors and console errors (pushed to `errors` under `name`), then
+ *  signs in at `url` with `token` and waits for the role to show. */
+export async function signIn(page, url, token, name, errors) {
+  page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
+  await page.goto(`${url}/#/help`);
+  await page.waitForSelector('#login:not([hidden])');
+  await page.fill('#login-token', token);
+  await page.click('#login-submit');
+  await page.waitForSelector('[data-testid=role]');
+  return page;
+}

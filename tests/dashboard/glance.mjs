@@ -14,7 +14,7 @@
 // touching the script. Screenshots of both pages at 1440×900 and 390×844,
 // light and dark.
 
-import { launch, screenshots } from './browser.mjs';
+import { launch, screenshots, signIn } from './browser.mjs';
 import { mkdirSync } from 'node:fs';
 import assert from 'node:assert/strict';
 
@@ -35,14 +35,7 @@ async function open(name, viewport, colorScheme = 'light') {
   const ctx = await browser.newContext({ viewport, colorScheme });
   const page = await ctx.newPage();
   page.setDefaultTimeout(30000 * SLACK);
-  page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
-  await page.goto(`${url}/#/help`);
-  await page.waitForSelector('#login:not([hidden])');
-  await page.fill('#login-token', token);
-  await page.click('#login-submit');
-  await page.waitForSelector('[data-testid=role]');
-  return page;
+  return signIn(page, url, token, name, errors);
 }
 
 const auth = { authorization: `Bearer ${token}` };

@@ -13,7 +13,7 @@
 // abort confirmation names the run and its reason shows in the banner and the run's events;
 // "remaining" goes when the run ends. Every wait is on a condition with a deadline.
 
-import { launch, screenshots } from './browser.mjs';
+import { launch, screenshots, signIn } from './browser.mjs';
 import { mkdirSync } from 'node:fs';
 import { join } from 'node:path';
 import assert from 'node:assert/strict';
@@ -53,14 +53,7 @@ async function open(token, name, viewport = DESKTOP) {
     if (answer === undefined || answer === null) await d.dismiss();
     else await d.accept(answer);
   });
-  page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
-  await page.goto(`${url}/#/help`);
-  await page.waitForSelector('#login:not([hidden])');
-  await page.fill('#login-token', token);
-  await page.click('#login-submit');
-  await page.waitForSelector('[data-testid=role]');
-  return page;
+  return signIn(page, url, token, name, errors);
 }
 
 /** Queues `source` as `token`'s real-time run; its id. */

@@ -17,7 +17,7 @@
 // (coarse first, then refined), it asks for a lower live rate while behind, and the run's end
 // shows as soon as the server has it, while the charts are still behind. Every wait is on a condition with a deadline.
 
-import { launch, screenshots } from './browser.mjs';
+import { launch, screenshots, signIn } from './browser.mjs';
 import { existsSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import assert from 'node:assert/strict';
@@ -41,14 +41,7 @@ async function open(name, viewport = DESKTOP) {
   const ctx = await browser.newContext({ viewport });
   const page = await ctx.newPage();
   page.setDefaultTimeout(30000 * SLACK);
-  page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
-  await page.goto(`${url}/#/help`);
-  await page.waitForSelector('#login:not([hidden])');
-  await page.fill('#login-token', token);
-  await page.click('#login-submit');
-  await page.waitForSelector('[data-testid=role]');
-  return page;
+  return signIn(page, url, token, name, errors);
 }
 
 const auth = { authorization: `Bearer ${token}` };

@@ -161,6 +161,20 @@ fn artifacts_dir() -> PathBuf {
     dir
 }
 
+/// A browser script's own fresh folder `target/dashboard-NAME` (e2e.mjs's test clears
+/// `dashboard-artifacts` when it starts, perhaps while another runs), and the artifacts folder
+/// its screenshots are copied to at the end; each with `-postgres` on PostgreSQL.
+fn own_artifacts(name: &str) -> (PathBuf, PathBuf) {
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
+    let pg = if matches!(server_support::db(), server_support::Db::Postgres(_)) { "-postgres" } else { "" };
+    let (out, shots) =
+        (target.join(format!("dashboard-{name}{pg}")), target.join(format!("dashboard-artifacts{pg}")));
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    (out, shots)
+}
+
 /// The browser tools, or None (a local machine without them: the test says so and skips;
 /// in CI, `scripts/test-all` installs them and a missing one fails).
 fn browser_tools() -> Option<(PathBuf, PathBuf)> {
@@ -374,18 +388,7 @@ fn the_live_page_keeps_a_sessions_picture_through_joins_pauses_and_aborts_in_chr
     let engineer = hssv_token(&s.data, &["create", "--role", "engineer", "--name", "eng-ann"]);
     let Some((chromium, e2e)) = browser_tools() else { return };
     let script = e2e.with_file_name("live.mjs");
-    // Its own folder (e2e.mjs's test clears `dashboard-artifacts` when it starts, perhaps
-    // while this one runs); the screenshots are copied there at the end.
-    let target =
-        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let (out, shots) = match server_support::db() {
-        server_support::Db::Sqlite => (target.join("dashboard-live"), target.join("dashboard-artifacts")),
-        server_support::Db::Postgres(_) => {
-            (target.join("dashboard-live-postgres"), target.join("dashboard-artifacts-postgres"))
-        }
-    };
-    let _ = std::fs::remove_dir_all(&out);
-    std::fs::create_dir_all(&out).unwrap();
+    let (out, shots) = own_artifacts("live");
     let env = [
         ("HSSV_TOKEN", operator.as_ref()),
         ("VIEWER_TOKEN", viewer.as_ref()),
@@ -417,16 +420,7 @@ fn the_live_page_shows_the_servers_truth_through_run_changes_restarts_and_a_slow
     let (mut s, operator) = Server::start_auth_in(&dir, &cfg);
     let Some((chromium, e2e)) = browser_tools() else { return };
     let script = e2e.with_file_name("truth.mjs");
-    let target =
-        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let (out, shots) = match server_support::db() {
-        server_support::Db::Sqlite => (target.join("dashboard-truth"), target.join("dashboard-artifacts")),
-        server_support::Db::Postgres(_) => {
-            (target.join("dashboard-truth-postgres"), target.join("dashboard-artifacts-postgres"))
-        }
-    };
-    let _ = std::fs::remove_dir_all(&out);
-    std::fs::create_dir_all(&out).unwrap();
+    let (out, shots) = own_artifacts("truth");
     let env = [("HSSV_TOKEN", operator.as_ref())];
     let mut child = spawn_node(&s, &script, &chromium, &out, &env);
     // About 2 min alone; several minutes on a loaded 2-core machine.
@@ -479,16 +473,7 @@ fn the_dashboard_reads_at_a_glance_in_chromium() {
     let (s, operator) = Server::start_auth_in(&dir, &[]);
     let Some((chromium, e2e)) = browser_tools() else { return };
     let script = e2e.with_file_name("glance.mjs");
-    let target =
-        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
-    let (out, shots) = match server_support::db() {
-        server_support::Db::Sqlite => (target.join("dashboard-glance"), target.join("dashboard-artifacts")),
-        server_support::Db::Postgres(_) => {
-            (target.join("dashboard-glance-postgres"), target.join("dashboard-artifacts-postgres"))
-        }
-    };
-    let _ = std::fs::remove_dir_all(&out);
-    std::fs::create_dir_all(&out).unwrap();
+    let (out, shots) = own_artifacts("glance");
     let env = [("HSSV_TOKEN", operator.as_ref())];
     run_node(&s, &script, &chromium, &out, &env, Duration::from_secs(300), "dashboard glance: ok");
     std::fs::create_dir_all(&shots).unwrap();
