@@ -3,7 +3,9 @@
 //! Debian's headless Chromium driven by playwright-core (`tests/dashboard/e2e.mjs`): log in,
 //! submit the paper scenario from the editor, watch the live charts move, see the verdict,
 //! open the run detail with the prediction overlay, download the MCAP; an invalid script's
-//! error at its line; a viewer without submit/abort controls. Screenshots are kept under
+//! error at its line; a viewer without submit/abort controls; the Live page's session
+//! (`live.mjs`), its truth through run changes, a server restart and a slow link
+//! (`truth.mjs`), and the pages read at a glance (`glance.mjs`). Screenshots are kept under
 //! `target/dashboard-artifacts/`.
 
 use crate::support::server as server_support;
