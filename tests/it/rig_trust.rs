@@ -74,6 +74,18 @@ fn rt_an_implausible_measured_position_is_a_trip_naming_its_source() {
 }
 
 #[test]
+fn rt_a_flight_computer_status_with_undefined_bits_is_a_malformed_record_not_a_status() {
+    let r = aborts_with(
+        "fc_garbage",
+        &["--fc-status", "0x5235a23d", "--fc-status-after-s", "2.5"],
+        "link watchdog",
+    );
+    let ev = events(&r);
+    assert!(ev.iter().any(|e| e.contains("malformed")), "{ev:#?}");
+    assert!(!ev.iter().any(|e| e.contains("0x5235a23d")), "garbage reported as a status: {ev:#?}");
+}
+
+#[test]
 fn rt_after_a_trip_neutral_is_resent_until_a_restarted_rig_confirms_it() {
     let first = emulator(&[]);
     let (rdt, link, http) = (first.rdt_port, first.link_port, first.http_port);
@@ -217,4 +229,36 @@ fn rt_at_the_nominal_delay_twenty_paper_maneuvers_never_trip() {
     ))
     .unwrap();
     nominal_runs(20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
+}
+
+/// A client written after ATI's demo (Python, standard library only) reads the calibration page
+/// `netftcalapi.xml`, finds the counts per unit of `netftapi2.xml`, and converts a streamed record with them.
+#[test]
+fn rt_a_client_reading_netftcalapi_gets_the_calibration_of_netftapi2() {
+    let emu = emulator(&[]);
+    let script = r#"
+import socket, struct, sys, urllib.request, xml.etree.ElementTree as ET
+host, http, rdt = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+page = lambda p: {c.tag: c.text for c in ET.fromstring(urllib.request.urlopen(f"http://{host}:{http}/{p}", timeout=5).read())}
+cal, cfg = page("netftcalapi.xml?index=0"), page("netftapi2.xml")
+assert float(cal["calcpf"]) == float(cfg["cfgcpf"]) and float(cal["calcpt"]) == float(cfg["cfgcpt"]), (cal, cfg)
+assert cal["scalfu"] == cfg["scfgfu"] and cal["scaltu"] == cfg["scfgtu"] and cal["calsn"] == cfg["cfgcalsn"], (cal, cfg)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.settimeout(5)
+s.sendto(struct.pack(">HHI", 0x1234, 2, 1), (host, rdt))
+seq, ftseq, status, *counts = struct.unpack(">III6i", s.recv(36))
+fz = counts[2] / float(cal["calcpf"])
+assert seq == 1 and abs(fz) < 1e4, (seq, fz)
+print(f"calcpf={cal['calcpf']} calcpt={cal['calcpt']} unit={cal['scalfu']} fz={fz:.3f}")
+"#;
+    let out = match std::process::Command::new("python3")
+        .args(["-c", script, "127.0.0.1", &emu.http_port.to_string(), &emu.rdt_port.to_string()])
+        .output()
+    {
+        Ok(o) => o,
+        Err(e) => return eprintln!("skipped: no python3 ({e})"),
+    };
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stdout}{stderr}");
+    eprintln!("{stdout}");
+    assert!(stdout.contains("calcpf=1000000") && stdout.contains("unit=N"), "{stdout}");
 }

@@ -16,6 +16,11 @@ use std::time::Duration;
 const LONG: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);
 pitch_to(deg(2.0)); hold(7.0);"#;
 
+/// 40 s on the rig: a first run still flying while a second server, on a loaded machine,
+/// spends its ~20 s of pre-run analysis before it reaches the rig.
+const LONGER: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);
+pitch_to(deg(2.0)); hold(39.0);"#;
+
 fn server(name: &str, emu: &rig_support::Emulator) -> Server {
     server_in(&fresh_dir(name), emu)
 }
@@ -129,17 +134,17 @@ async fn rt_two_servers_on_one_rig_the_second_is_refused_naming_the_first_which_
     let emu = emulator(&[]);
     let a = server("rig_two_a", &emu);
     let b = server("rig_two_b", &emu);
-    let first = run_id(&a.submit("rig-a", LONG, json!({})).await);
+    let first = run_id(&a.submit("rig-a", LONGER, json!({})).await);
     a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
     emu.wait_line(Duration::from_secs(20), timeline_started);
     let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
-    let refused = b.wait_run(second, Duration::from_secs(20), is_final).await;
+    let refused = b.wait_run(second, Duration::from_secs(40), is_final).await;
     assert_eq!(refused["verdict"], "error", "{refused}");
     let e = refused["error"].as_str().unwrap_or_default();
     assert!(e.contains("held by another process") && e.contains(&format!("pid {} on host", a.pid())), "{e}");
     assert!(e.contains("process hssv serve"), "the holder is named: {e}");
     // The first flies its whole run undisturbed (before the lock, B's tare interleaved with it).
-    let done = a.wait_run(first, Duration::from_secs(30), is_final).await;
+    let done = a.wait_run(first, Duration::from_secs(90), is_final).await;
     assert_eq!(done["status"], "done", "{done}");
     assert_ne!(done["verdict"], "aborted", "{done}");
     // B never sent a packet: the emulator saw one runner's link sequence only (no second
@@ -192,15 +197,15 @@ async fn rt_a_second_server_naming_the_same_rig_otherwise_is_refused_by_the_addr
     };
     let a = named("tunnel-A", "rig_named_a");
     let b = named("tunnel-B", "rig_named_b");
-    let first = run_id(&a.submit("rig-a", LONG, json!({})).await);
+    let first = run_id(&a.submit("rig-a", LONGER, json!({})).await);
     a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
     emu.wait_line(Duration::from_secs(20), timeline_started);
     let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
-    let refused = b.wait_run(second, Duration::from_secs(20), is_final).await;
+    let refused = b.wait_run(second, Duration::from_secs(40), is_final).await;
     assert_eq!(refused["verdict"], "error", "{refused}");
     let e = refused["error"].as_str().unwrap_or_default();
     assert!(e.contains("'udp-127.0.0.1:") && e.contains("held by another process"), "{e}");
-    let done = a.wait_run(first, Duration::from_secs(30), is_final).await;
+    let done = a.wait_run(first, Duration::from_secs(90), is_final).await;
     assert_eq!(done["status"], "done", "{done}");
     assert_ne!(done["verdict"], "aborted", "{done}");
 }

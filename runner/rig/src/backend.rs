@@ -791,7 +791,7 @@ impl TransducerBackend for RigBackend {
                 ("measured fin position", st.pos_fin, PLAUSIBLE * max.fin),
                 ("gust flow angle", st.gust_angle, MAX_FLOW_ANGLE),
             ];
-            match checks.iter().find(|(_, v, lim)| !(v.abs() <= *lim)) {
+            match checks.iter().find(|(_, v, lim)| v.is_nan() || v.abs() > *lim) {
                 Some(&(what, v, lim)) => {
                     self.monitor.raise(Trip::RigValue {
                         source: "flight computer",

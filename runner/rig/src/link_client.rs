@@ -238,10 +238,15 @@ fn receive(socket: UdpSocket, sh: &Shared) {
                 continue;
             }
         };
+        // A status word with bits no version defines is garbage, not a status: malformed.
         let Message::Status(s) = p.message else {
             c.malformed.fetch_add(1, Ordering::Relaxed);
             continue;
         };
+        if s.status & sim::safety::FC_STATUS_UNDEFINED != 0 {
+            c.malformed.fetch_add(1, Ordering::Relaxed);
+            continue;
+        }
         c.received.fetch_add(1, Ordering::Relaxed);
         let verdict = tracker.observe(p.sequence);
         let st = tracker.stats();

@@ -14,6 +14,9 @@ use std::time::Duration;
 
 /// The page's path on the box.
 pub const PAGE: &str = "/netftapi2.xml";
+
+/// The calibration page ATI's demo programs and several drivers read for the counts per unit.
+pub const CAL_PAGE: &str = "/netftcalapi.xml";
 /// The box's HTTP port.
 pub const HTTP_PORT: u16 = 80;
 /// Largest page read back, bytes (a real page is about 2 KiB).
@@ -105,8 +108,8 @@ impl ConfigPage {
         Ok(self.counts_per_torque / per)
     }
 
-    /// The XML document as the box serves it.
-    pub fn render(&self) -> String {
+    /// ATI's codes of the force and torque units (`cfgfu`/`calfu`, `cfgtu`/`caltu`; 0 unknown).
+    fn unit_codes(&self) -> (u8, u8) {
         let fu = match self.force_unit.as_str() {
             "lbf" => 1,
             "N" => 2,
@@ -125,6 +128,34 @@ impl ConfigPage {
             "kNm" => 6,
             _ => 0,
         };
+        (fu, tu)
+    }
+
+    /// The calibration page (`netftcalapi.xml`) of the active calibration, with the same
+    /// counts per unit as [`ConfigPage::render`]; `calmr` is the range the counts can hold.
+    pub fn render_calibration(&self) -> String {
+        let (fu, tu) = self.unit_codes();
+        let range = |per: f64| format!("{:.1}", f64::from(i32::MAX) / per);
+        let (f, t) = (range(self.counts_per_force), range(self.counts_per_torque));
+        format!(
+            "<?xml version=\"1.0\"?>\n<netcal>\n\
+             <calsn>{sn}</calsn><calpn>SI-EMU</calpn><calidx>{cal}</calidx>\n\
+             <calfu>{fu}</calfu><caltu>{tu}</caltu><scalfu>{sfu}</scalfu><scaltu>{stu}</scaltu>\n\
+             <calcpf>{cpf}</calcpf><calcpt>{cpt}</calcpt>\n\
+             <calmr>{f};{f};{f};{t};{t};{t}</calmr>\n\
+             </netcal>\n",
+            sn = escape(&self.calibration_serial),
+            cal = self.calibration_index,
+            sfu = escape(&self.force_unit),
+            stu = escape(&self.torque_unit),
+            cpf = self.counts_per_force,
+            cpt = self.counts_per_torque,
+        )
+    }
+
+    /// The XML document as the box serves it.
+    pub fn render(&self) -> String {
+        let (fu, tu) = self.unit_codes();
         format!(
             "<?xml version=\"1.0\"?>\n<netft>\n\
              <prodname>{prod}</prodname>\n\

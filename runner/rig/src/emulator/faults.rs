@@ -51,7 +51,7 @@ pub struct Faults {
     /// The bias step's force, N (default 2).
     pub bias_step_n: Option<f64>,
     /// Flight-computer status bits (SERVO_FAULT 0x02, GUST_FAULT 0x04, CONTROLLER_FAULT 0x08,
-    /// ESTOP 0x10) reported after `fc_status_after_s`.
+    /// ESTOP 0x10; any other bit makes the STATUS garbage) reported after `fc_status_after_s`.
     pub fc_status_bits: Option<u32>,
     pub fc_status_after_s: Option<f64>,
     /// Extra delay on the force stream alone (every RDT datagram), ms.
@@ -125,12 +125,9 @@ impl Faults {
                 )));
             }
         }
-        if let Some(b) = self.fc_status_bits
-            && (b == 0 || b & !0x1f != 0)
-        {
-            return Err(config_err(format!(
-                "emulator: faults.fc_status_bits must be a non-zero combination of 0x01–0x10, got 0x{b:x}"
-            )));
+        // Bits beyond 0x10 are allowed: garbage the runner must take for a malformed record.
+        if self.fc_status_bits == Some(0) {
+            return Err(config_err("emulator: faults.fc_status_bits must be non-zero (0 is healthy)"));
         }
         if self.fc_status_bits.is_some() != self.fc_status_after_s.is_some() {
             return Err(config_err(

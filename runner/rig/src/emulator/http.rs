@@ -3,7 +3,7 @@
 //! small index page. One thread, non-blocking accept polled with a stop flag, one request
 //! per connection with short timeouts: a client that stalls delays only itself.
 
-use crate::netft_http::{ConfigPage, PAGE, escape};
+use crate::netft_http::{CAL_PAGE, ConfigPage, PAGE, escape};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, Ordering};
@@ -87,6 +87,7 @@ fn answer(mut conn: TcpStream, page: &ConfigPage) -> std::io::Result<()> {
     let path = target.split('?').next().unwrap_or("");
     let (status, kind, body) = match (method, path) {
         ("GET" | "HEAD", PAGE) => ("200 OK", "text/xml", page.render()),
+        ("GET" | "HEAD", CAL_PAGE) => ("200 OK", "text/xml", page.render_calibration()),
         ("GET" | "HEAD", "/" | "/index.htm" | "/index.html") => ("200 OK", "text/html", index(page)),
         ("GET" | "HEAD", _) => ("404 Not Found", "text/plain", format!("no page {path}\n")),
         _ => ("405 Method Not Allowed", "text/plain", format!("method {method} not allowed\n")),
