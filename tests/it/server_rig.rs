@@ -124,6 +124,29 @@ fn timeline_started(l: &str) -> bool {
     l.starts_with("gust ") && l.contains("on=1")
 }
 
+/// Server `a` flies [`LONGER`]; once its timeline runs, `b` submits a rig run, which must end
+/// `error`. Returns `a`'s run and `b`'s error.
+async fn second_refused_while_first_flies(
+    a: &Server,
+    b: &Server,
+    emu: &rig_support::Emulator,
+) -> (i64, String) {
+    let first = run_id(&a.submit("rig-a", LONGER, json!({})).await);
+    a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
+    emu.wait_line(Duration::from_secs(20), timeline_started);
+    let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
+    let refused = b.wait_run(second, Duration::from_secs(40), is_final).await;
+    assert_eq!(refused["verdict"], "error", "{refused}");
+    (first, refused["error"].as_str().unwrap_or_default().to_string())
+}
+
+/// The run ends `done`, not aborted.
+async fn flies_its_whole_run(a: &Server, run: i64) {
+    let done = a.wait_run(run, Duration::from_secs(90), is_final).await;
+    assert_eq!(done["status"], "done", "{done}");
+    assert_ne!(done["verdict"], "aborted", "{done}");
+}
+
 /// µs since the Unix epoch (the emulator's `wall_us` clock).
 fn wall_us() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_micros() as i64
@@ -134,19 +157,11 @@ async fn rt_two_servers_on_one_rig_the_second_is_refused_naming_the_first_which_
     let emu = emulator(&[]);
     let a = server("rig_two_a", &emu);
     let b = server("rig_two_b", &emu);
-    let first = run_id(&a.submit("rig-a", LONGER, json!({})).await);
-    a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
-    emu.wait_line(Duration::from_secs(20), timeline_started);
-    let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
-    let refused = b.wait_run(second, Duration::from_secs(40), is_final).await;
-    assert_eq!(refused["verdict"], "error", "{refused}");
-    let e = refused["error"].as_str().unwrap_or_default();
+    let (first, e) = second_refused_while_first_flies(&a, &b, &emu).await;
     assert!(e.contains("held by another process") && e.contains(&format!("pid {} on host", a.pid())), "{e}");
     assert!(e.contains("process hssv serve"), "the holder is named: {e}");
     // The first flies its whole run undisturbed (before the lock, B's tare interleaved with it).
-    let done = a.wait_run(first, Duration::from_secs(90), is_final).await;
-    assert_eq!(done["status"], "done", "{done}");
-    assert_ne!(done["verdict"], "aborted", "{done}");
+    flies_its_whole_run(&a, first).await;
     // B never sent a packet: the emulator saw one runner's link sequence only (no second
     // "servo … neutral=1" tare after the first run's commands began).
     let lines = emu.lines();
@@ -197,15 +212,7 @@ async fn rt_a_second_server_naming_the_same_rig_otherwise_is_refused_by_the_addr
     };
     let a = named("tunnel-A", "rig_named_a");
     let b = named("tunnel-B", "rig_named_b");
-    let first = run_id(&a.submit("rig-a", LONGER, json!({})).await);
-    a.wait_run(first, Duration::from_secs(20), |v| v["status"] == "running").await;
-    emu.wait_line(Duration::from_secs(20), timeline_started);
-    let second = run_id(&b.submit("rig-b", LONG, json!({})).await);
-    let refused = b.wait_run(second, Duration::from_secs(40), is_final).await;
-    assert_eq!(refused["verdict"], "error", "{refused}");
-    let e = refused["error"].as_str().unwrap_or_default();
+    let (first, e) = second_refused_while_first_flies(&a, &b, &emu).await;
     assert!(e.contains("'udp-127.0.0.1:") && e.contains("held by another process"), "{e}");
-    let done = a.wait_run(first, Duration::from_secs(90), is_final).await;
-    assert_eq!(done["status"], "done", "{done}");
-    assert_ne!(done["verdict"], "aborted", "{done}");
+    flies_its_whole_run(&a, first).await;
 }
