@@ -497,8 +497,7 @@ impl RigBackend {
         }
     }
 
-    /// Whether an active command (a deflection, the gust on, the state the flight computer's
-    /// controller flies on) may leave: never once a trip started or the flight computer's
+    /// Whether an active command (a deflection, the gust on) may leave: never once a trip started or the flight computer's
     /// newest STATUS reports any fault bit; then the trip is raised and the rig made safe.
     #[inline]
     fn may_command(&mut self, t: f64) -> bool {
@@ -580,7 +579,12 @@ impl RigBackend {
     /// Sends the vehicle state to the flight computer (flight-computer mode; the loop calls it
     /// every step). Angles rad.
     pub fn send_state(&mut self, t: f64, state: &State, theta_ref: f64) {
-        if !self.may_command(t) {
+        // Not after a trip; but a reported CONTROLLER_FAULT (no fresh state yet) is what the
+        // state itself clears, so the status bits do not stop it.
+        if self.monitor.tripped().is_some() {
+            self.safe_stop_now(t);
+        }
+        if self.safed {
             return;
         }
         let s = StateMsg { t_s: t, theta: state.theta, q: state.q, u: state.u, w: state.w, theta_ref };
