@@ -221,7 +221,7 @@ fn rt_at_the_nominal_delay_three_runs_in_a_row_pass_the_probe_and_never_trip() {
 /// The figure: 20 runs of the paper's Fig. 12 maneuver (62 s each) with noise and gust,
 /// about 22 minutes: too long for CI, which runs the three above.
 #[test]
-#[ignore = "about 3 minutes: run with --ignored"]
+#[ignore = "about 22 minutes: run with --ignored"]
 fn rt_at_the_nominal_delay_twenty_paper_maneuvers_never_trip() {
     let source = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
