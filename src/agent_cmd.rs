@@ -538,8 +538,8 @@ fn fly(
     let f = server::queue::finished(outcome, &sink.events, at, cancelled.load(Ordering::Relaxed), false, dir);
     let report = RunReport {
         id: run.id,
-        status: f.status.as_str().into(),
-        verdict: f.verdict,
+        status: f.status,
+        verdict: f.verdict.as_deref().map(|v| api::Verdict::parse(v).unwrap_or(api::Verdict::Error)),
         error: f.error,
         vehicle: f.vehicle,
         controller: f.controller,
@@ -557,12 +557,15 @@ fn fly(
             .map(|c| CheckReport {
                 name: c.name,
                 kind: c.kind,
-                verdict: c.verdict,
+                verdict: api::Verdict::parse(&c.verdict).unwrap_or(api::Verdict::Error),
                 measured: c.measured.filter(|m| m.is_finite()),
                 bound: c.bound,
                 first_failure_s: c.first_failure_s.filter(|m| m.is_finite()),
                 at: c.at,
                 message: c.message,
+                limit: c.limit,
+                margin: c.margin,
+                step: c.step,
             })
             .collect(),
         events: f

@@ -108,6 +108,11 @@ async fn wait_all_final(s: &Server, ids: &[i64]) -> Vec<Value> {
     out
 }
 
+/// The wall clock, ms since the epoch (a report's times must lie within the run's lease).
+fn now_ms() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_millis() as i64
+}
+
 fn sweep(n: usize) -> String {
     let seeds: Vec<String> = (1..=n).map(|i| i.to_string()).collect();
     format!("sweep(\"seed\", [{}]); {SHORT}", seeds.join(", "))
@@ -227,8 +232,8 @@ async fn the_protocol_refuses_other_roles_other_agents_and_bad_chunks_and_keeps_
             "id": id, "status": status, "verdict": "pass", "error": null, "vehicle": null, "controller": null,
             "controller_hash": null, "seed": 1, "steps_json": null,
             "metrics": [{"name": "overshoot_pct", "value": 1.5}, {"name": "nan", "value": null}],
-            "checks": [], "events": [{"at": 1, "t_s": 0.5, "kind": "loop", "message": "gust on", "level": "info"}],
-            "recording": {"file": "by-hand.mcap", "bytes": 3000, "sha256": "00"}, "finished_at": 2_000_000_000_000i64,
+            "checks": [], "events": [{"at": now_ms(), "t_s": 0.5, "kind": "loop", "message": "gust on", "level": "info"}],
+            "recording": {"file": "by-hand.mcap", "bytes": 3000, "sha256": "00"}, "finished_at": now_ms(),
         }]})
     };
     let bad_status = a.post_json(&format!("/api/v1/agents/{ida}/report"), &report(run, "running")).await.unwrap();

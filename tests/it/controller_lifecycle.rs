@@ -2,8 +2,9 @@
 //! and the real `hssv rig-emulator`: characterisation runs on the simulator → identify →
 //! design on the identified vehicle (`POST /api/v1/controllers/design`) → a draft's rig run
 //! refused (422) → the suite verifies it (`hssv controller verify`) → an operator approves
-//! it (`hssv controller approve`) → a rig run flies it; an operator's override flies a draft
-//! with a warning event; a failed suite revokes the approval and the rig refuses again.
+//! it (`hssv controller approve`) → a rig run flies it; an operator's override flies a
+//! verified version before its approval with a warning event, never a draft; a failed suite
+//! revokes the approval and the rig refuses again.
 
 use crate::support::rig as rig_support;
 use crate::support::server as server_support;
@@ -142,6 +143,20 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     let p = assert_problem(&r, 422, "controller_not_approved");
     assert!(p.to_string().contains("is verified"), "{p}");
 
+    // An operator's override flies a verified version before its approval, with the reason
+    // as a warning event.
+    let reason = "bench check before the approval";
+    let over =
+        run_id(&s.submit("rig-override", &script, json!({"controller_override_reason": reason})).await);
+    let run = s.wait_final(over, WAIT).await;
+    assert_eq!(run["status"], "done", "{run}");
+    let warned = run["events"].as_array().unwrap().iter().any(|e| {
+        e["level"] == "warning"
+            && e["message"].as_str().is_some_and(|m| m.contains(reason) && m.contains("verified"))
+    });
+    assert!(warned, "{}", run["events"]);
+    emu.wait_safe();
+
     // 5. An operator approves it.
     let o = hssv(&["controller", "approve", "lifecycle-hinf@1", "--server", &s.url]);
     assert!(o.status.success(), "{}", text(&o));
@@ -162,23 +177,17 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     );
     emu.wait_safe();
 
-    // An operator's override flies a draft, with the reason as a warning event.
+    // An override never flies a draft: it stands in for an approval, not a verification.
     let mut other: Value = serde_json::from_str(stored["source"].to_string().as_str()).unwrap();
     other["name"] = json!("lifecycle-draft");
     other["outer_kp"] = json!(1.9);
     let up = s.post("/api/v1/controllers", &other).await;
     assert_eq!(up.status, 201, "{}", up.text());
     let draft = rig_script("lifecycle-vehicle@1", "lifecycle-draft@1");
-    let reason = "bench check of the new outer gain";
-    let over = run_id(&s.submit("rig-override", &draft, json!({"controller_override_reason": reason})).await);
-    let run = s.wait_final(over, WAIT).await;
-    assert_eq!(run["status"], "done", "{run}");
-    let warned = run["events"].as_array().unwrap().iter().any(|e| {
-        e["level"] == "warning"
-            && e["message"].as_str().is_some_and(|m| m.contains(reason) && m.contains("draft"))
-    });
-    assert!(warned, "{}", run["events"]);
-    emu.wait_safe();
+    let body =
+        json!({"name": "rig-override-draft", "source": draft, "controller_override_reason": "bench check"});
+    let p = assert_problem(&s.post("/api/v1/runs", &body).await, 422, "controller_not_approved");
+    assert!(p.to_string().contains("an override flies only a verified version"), "{p}");
 
     // A failed suite with the approved version revokes it: refused again, counted in /metrics.
     let fail = suite(&dir.join("suite-fail"), r#"expect("overshoot_pct_max", "<", 0.0);"#);

@@ -37,3 +37,4 @@ mod server_restart;
 mod server_rig;
 mod server_shutdown;
 mod server_suites;
+mod verdicts_server;

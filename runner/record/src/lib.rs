@@ -30,6 +30,7 @@ mod meta;
 mod reader;
 mod repair;
 mod schema;
+mod summary;
 mod writer;
 
 #[cfg(test)]
@@ -45,4 +46,5 @@ pub use schema::{
     CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level, PREDICTION, SAMPLE,
     json_schema,
 };
+pub use summary::{MAX_SUMMARY_BYTES, Summary, summary};
 pub use writer::{COMPRESSION, FLUSH_PERIOD_S, Recorder, ZSTD_LEVEL, log_time_ns, part_path};

@@ -537,3 +537,38 @@ fn a_chunk_that_claims_exabytes_is_refused_not_reserved() {
     let _ = repair(&dir, "a test");
     let _ = std::fs::remove_file(&dir);
 }
+
+#[test]
+fn a_summary_names_the_channels_and_refuses_what_is_not_a_complete_recording() {
+    let path = temp_path("summary");
+    let mut rec = Recorder::new(&path, &info()).unwrap().with_prediction(vec![sample(0, 0.5)]);
+    for i in 0..50 {
+        rec.sample(&sample(i, 0.0));
+    }
+    let done = rec.finish(None).unwrap();
+    let s = crate::summary(&done).unwrap();
+    let topics: Vec<&str> = s.channels.keys().map(String::as_str).collect();
+    assert_eq!(topics, ["/events", "/prediction", "/sample"]);
+    assert_eq!(s.channels["/sample"], "hssv.Sample");
+    assert!(s.message_count.is_some_and(|n| n >= 51), "{s:?}");
+    let bytes = std::fs::read(&done).unwrap();
+    let bad = temp_path("summary-bad");
+    let refused = |image: &[u8], why: &str| {
+        std::fs::write(&bad, image).unwrap();
+        let e = crate::summary(&bad).unwrap_err().to_string();
+        assert!(e.contains("not a complete MCAP recording") && e.contains(why), "{e}");
+    };
+    refused(&[b'x'; 3100], "does not start with the MCAP magic");
+    refused(&bytes[..bytes.len() - 1], "does not end with the MCAP magic");
+    refused(&bytes[..20], "shorter than");
+    let mut flipped = bytes.clone();
+    let at = flipped.len() - 60;
+    flipped[at] ^= 0xff;
+    refused(&flipped, "CRC");
+    let mut far = bytes.clone();
+    let n = far.len();
+    far[n - 37 + 9..n - 37 + 17].copy_from_slice(&u64::MAX.to_le_bytes());
+    refused(&far, "points the summary at byte");
+    std::fs::remove_file(&done).unwrap();
+    std::fs::remove_file(&bad).unwrap();
+}

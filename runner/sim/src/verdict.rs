@@ -356,8 +356,14 @@ pub fn evaluate(
     for a in &plan.assertions {
         checks.push(assertion(plan, a, trace, set.theta0));
     }
-    let verdict = checks.iter().map(|c| c.verdict).max().unwrap_or(Verdict::Pass).max(Verdict::Pass);
+    let verdict = run_verdict(checks.iter().map(|c| c.verdict));
     (checks, verdict)
+}
+
+/// A run's verdict from its checks' verdicts: the highest severity, at least pass. What
+/// [`evaluate`] returns, and what a server recomputes from the checks an agent reports.
+pub fn run_verdict(checks: impl IntoIterator<Item = Verdict>) -> Verdict {
+    checks.into_iter().max().unwrap_or(Verdict::Pass).max(Verdict::Pass)
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The agent protocol's messages (JSON over HTTP, under `/api/v1/agents`), shared by the
 //! coordinator and `hssv agent`. Integer fields take integral floats too (see [`crate::int`]).
 
+use crate::{RunStatus, Verdict};
 use serde::{Deserialize, Serialize};
 
 /// `POST /api/v1/agents`: who the agent is and what it can fly.
@@ -115,12 +116,19 @@ pub struct MetricReport {
 pub struct CheckReport {
     pub name: String,
     pub kind: String,
-    pub verdict: String,
+    pub verdict: Verdict,
     pub measured: Option<f64>,
     pub bound: String,
     pub first_failure_s: Option<f64>,
     pub at: Option<String>,
     pub message: String,
+    /// The bound as numbers; the server takes a plan's own bound from the plan.
+    #[serde(default)]
+    pub limit: Option<crate::CheckLimit>,
+    #[serde(default)]
+    pub margin: Option<f64>,
+    #[serde(default)]
+    pub step: Option<crate::CheckStep>,
 }
 
 /// Something that happened during a run.
@@ -156,8 +164,10 @@ pub struct RunReport {
     #[serde(deserialize_with = "crate::int::de")]
     pub id: i64,
     /// `done`, `cancelled`, `aborted` or `interrupted`.
-    pub status: String,
-    pub verdict: Option<String>,
+    pub status: RunStatus,
+    /// The run's verdict as the agent judged it; the server judges it again from the checks
+    /// and the plan and stores the worse of the two.
+    pub verdict: Option<Verdict>,
     pub error: Option<String>,
     pub vehicle: Option<String>,
     pub controller: Option<String>,

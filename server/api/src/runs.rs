@@ -230,6 +230,39 @@ pub struct RunCheck {
     /// Where the script wrote it: `line:column`, or `module:line:column` in a library module.
     pub at: Option<String>,
     pub message: String,
+    /// The bound as numbers (absent for a report, or a check stored before bounds were kept).
+    #[serde(default)]
+    pub limit: Option<CheckLimit>,
+    /// How far `measured` is inside the bound, in its unit (negative: outside).
+    #[serde(default)]
+    pub margin: Option<f64>,
+    /// The pitch step a per-step check is about: the failing one, else the worst.
+    #[serde(default)]
+    pub step: Option<CheckStep>,
+}
+
+/// A check's bound as numbers: `{"op": "<", "value": 25, "unit": "%"}`; a `near` bound has
+/// its tolerance too (in `tolerance_unit`: the value's unit, or `%` of the value).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CheckLimit {
+    /// `<`, `<=`, `>`, `>=`, `abs<`, `abs<=` or `near`.
+    pub op: String,
+    pub value: f64,
+    pub unit: String,
+    #[serde(default)]
+    pub tolerance: Option<f64>,
+    #[serde(default)]
+    pub tolerance_unit: Option<String>,
+}
+
+/// A pitch step by its 0-based index and the time of its jump, s.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CheckStep {
+    #[schema(minimum = 0)]
+    pub index: i64,
+    pub t_s: f64,
 }
 
 /// Something that happened to a run (`kind` `status` or `loop`; `t_s` is run time).

@@ -161,18 +161,39 @@ async fn ensure_row(store: &Store, v: &ControllerVersion, now: i64) -> StoreResu
 
 /// The 422 a rig run gets for a version that may not fly.
 pub fn refusal(v: &ControllerVersion) -> ApiError {
+    let hint = if v.state == "verified" {
+        " An operator may override with controller_override_reason."
+    } else {
+        " An override flies only a verified version."
+    };
     ApiError::new(
         StatusCode::UNPROCESSABLE_ENTITY,
         "controller_not_approved",
         format!(
-            "controller {} ({}) is {}: a rig run needs an approved controller; missing: {}. \
-             An operator may override with controller_override_reason.",
+            "controller {} ({}) is {}: a rig run needs an approved controller; missing: {}.{hint}",
             v.id,
             v.hash,
             v.state,
             v.missing.clone().unwrap_or_default()
         ),
     )
+}
+
+/// Why an operator's override may not fly `v` (None when it may): an override stands in
+/// for the approval of a verified version only; a retired, draft or failed one never flies.
+pub fn override_refusal(v: &ControllerVersion) -> Option<String> {
+    if v.rig_ready || v.state == "verified" {
+        return None;
+    }
+    let what = if v.state == "retired" {
+        "a retired version never flies on the rig, override or not".to_string()
+    } else {
+        format!(
+            "an override flies only a verified version; missing: {}",
+            v.missing.clone().unwrap_or_default()
+        )
+    };
+    Some(format!("controller {} ({}) is {}: {what}", v.id, v.hash, v.state))
 }
 
 /// The controller version a resolved plan flies (its preset name or stored file).
@@ -191,7 +212,9 @@ pub async fn rig_gate(store: &Store, plan: &plan::Plan, run_id: i64) -> Result<O
     if v.rig_ready {
         return Ok(None);
     }
+    let refused = override_refusal(&v);
     match store.run_override(run_id).await.map_err(|e| e.to_string())? {
+        Some(_) if refused.is_some() => Err(format!("the rig gate refused: {}", refused.unwrap_or_default())),
         Some(o) => Ok(Some(format!(
             "controller {} is {} (missing: {}); flown on {}'s override: {}",
             v.id,

@@ -667,23 +667,38 @@ pub fn finished(
         seed: i64::try_from(r.seed).ok(),
         steps_json: serde_json::to_string(&r.steps).ok(),
         metrics: r.metrics.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-        checks: r
-            .checks
-            .iter()
-            .map(|c| CheckRow {
-                name: c.name.clone(),
-                kind: c.kind.clone(),
-                verdict: c.verdict.name().into(),
-                measured: c.measured,
-                bound: c.bound.clone(),
-                first_failure_s: c.first_failure_s,
-                at: c.at.as_ref().map(plan::Loc::short),
-                message: c.message.clone(),
-            })
-            .collect(),
+        checks: r.checks.iter().map(check_row).collect(),
         events,
         artifact,
         finished_at: at,
+    }
+}
+
+/// A run's check as stored, its evidence (bound, margin, step) as fields.
+pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
+    CheckRow {
+        name: c.name.clone(),
+        kind: c.kind.clone(),
+        verdict: c.verdict.name().into(),
+        measured: c.measured,
+        bound: c.bound.clone(),
+        first_failure_s: c.first_failure_s,
+        at: c.at.as_ref().map(plan::Loc::short),
+        message: c.message.clone(),
+        limit: c.limit.as_ref().map(check_limit),
+        margin: c.margin,
+        step: c.step.map(|s| api::CheckStep { index: s.index as i64, t_s: s.t_s }),
+    }
+}
+
+/// A plan's bound as the API's numbers.
+pub fn check_limit(l: &plan::Limit) -> api::CheckLimit {
+    api::CheckLimit {
+        op: l.op.clone(),
+        value: l.value,
+        unit: l.unit.clone(),
+        tolerance: l.tolerance,
+        tolerance_unit: l.tolerance_unit.clone(),
     }
 }
 

@@ -133,7 +133,10 @@ async fn rig_admission(
         return Ok(None);
     }
     match reason.map(str::trim) {
-        Some(r) if !r.is_empty() => Ok(Some((v, r.to_string()))),
+        Some(r) if !r.is_empty() => match crate::promotion::override_refusal(&v) {
+            None => Ok(Some((v, r.to_string()))),
+            Some(why) => Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "controller_not_approved", why)),
+        },
         Some(_) => Err(ApiError::invalid("controller_override_reason must not be empty")),
         None => Err(crate::promotion::refusal(&v)),
     }

@@ -65,6 +65,9 @@ pub(crate) fn check(c: &CheckRow) -> api::RunCheck {
         first_failure_s: c.first_failure_s,
         at: c.at.clone(),
         message: c.message.clone(),
+        limit: c.limit.clone(),
+        margin: c.margin,
+        step: c.step,
     }
 }
 

@@ -11,6 +11,8 @@
 
 pub use api::agents as protocol;
 
+mod judge;
+
 use crate::clock::now_ms;
 use crate::config::AgentsConfig;
 use crate::live::{Hub, StatusEvent};
@@ -311,6 +313,12 @@ impl Coordinator {
         let rel =
             |p: &std::path::Path| p.strip_prefix(&self.data).unwrap_or(p).to_string_lossy().into_owned();
         if have == rec.bytes && file_sha256(&part).is_some_and(|s| s.eq_ignore_ascii_case(&rec.sha256)) {
+            if let Err(why) = is_recording(&part) {
+                // Every byte arrived, and they are not a recording: nothing is kept or served.
+                let _ = std::fs::remove_file(&part);
+                warn(events, format!("the uploaded recording was discarded: {why}"));
+                return None;
+            }
             let done = part.with_extension("");
             if std::fs::rename(&part, &done).is_ok() {
                 return Some(ArtifactRow {
@@ -342,20 +350,44 @@ impl Coordinator {
         })
     }
 
-    /// Stores a batch of reports in one transaction; each only if the agent holds the run.
+    /// Stores a batch of reports in one transaction; each only if the agent holds the run and
+    /// the report holds up against the run's plan (see [`judge`]): the stored verdict is the
+    /// server's, never better than the checks and the plan say.
     pub async fn report(&self, agent: i64, reports: Vec<RunReport>) -> StoreResult<ReportResponse> {
         let mut refused = Vec::new();
         let mut batch = Vec::with_capacity(reports.len());
+        let ids: Vec<i64> = reports.iter().map(|r| r.id).collect();
+        let held: HashMap<i64, crate::store::HeldRun> =
+            self.store.held_runs(agent, &ids).await?.into_iter().map(|h| (h.id, h)).collect();
+        let now = now_ms();
+        let lease = self.lease_ms();
         for r in reports {
-            let Some(status) = RunStatus::parse(&r.status).filter(|s| s.is_final()) else {
+            let Some(run) = held.get(&r.id) else {
+                refused.push(Refused { id: r.id, reason: AgentError::NotHeld(r.id).to_string() });
+                continue;
+            };
+            if !r.status.is_final() {
                 refused.push(Refused {
                     id: r.id,
                     reason: format!(
-                        "status '{}' is not how a run ends (done, cancelled, aborted, interrupted)",
-                        r.status
+                        "status '{}' is not how a run ends ({})",
+                        r.status,
+                        RunStatus::FINAL.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
                     ),
                 });
                 continue;
+            }
+            let window = judge::Window { from_ms: run.started_at.unwrap_or(now) - lease, to_ms: now + lease };
+            let judged = plan::Plan::from_json(&run.plan_json)
+                .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
+                .and_then(|plan| judge::judge(&r, &plan, window));
+            let judged = match judged {
+                Ok(j) => j,
+                Err(reason) => {
+                    tracing::warn!(run = r.id, agent, %reason, "an agent's report refused");
+                    refused.push(Refused { id: r.id, reason });
+                    continue;
+                }
             };
             let mut events: Vec<EventRow> = r
                 .events
@@ -368,12 +400,17 @@ impl Coordinator {
                     level: e.level.clone(),
                 })
                 .collect();
+            if let Some(why) = judged.overruled {
+                let mut e = status_event(r.finished_at, why);
+                e.level = "warning".into();
+                events.push(e);
+            }
             let artifact = self.commit_recording(&r, &mut events, r.finished_at);
             batch.push((
                 r.id,
                 FinishedRun {
-                    status,
-                    verdict: r.verdict.clone(),
+                    status: r.status,
+                    verdict: Some(judged.verdict.as_str().into()),
                     error: r.error.clone(),
                     vehicle: r.vehicle.clone(),
                     controller: r.controller.clone(),
@@ -385,18 +422,21 @@ impl Coordinator {
                         .iter()
                         .map(|m| (m.name.clone(), m.value.unwrap_or(f64::NAN)))
                         .collect(),
-                    checks: r
+                    checks: judged
                         .checks
-                        .iter()
+                        .into_iter()
                         .map(|c| CheckRow {
-                            name: c.name.clone(),
-                            kind: c.kind.clone(),
-                            verdict: c.verdict.clone(),
+                            name: c.name,
+                            kind: c.kind,
+                            verdict: c.verdict.as_str().into(),
                             measured: c.measured,
-                            bound: c.bound.clone(),
+                            bound: c.bound,
                             first_failure_s: c.first_failure_s,
-                            at: c.at.clone(),
-                            message: c.message.clone(),
+                            at: c.at,
+                            message: c.message,
+                            limit: c.limit,
+                            margin: c.margin,
+                            step: c.step,
                         })
                         .collect(),
                     events,
@@ -486,6 +526,33 @@ impl Coordinator {
         }
         Ok(n)
     }
+}
+
+/// Whether a fully uploaded file is a complete recording of a run: the MCAP magic at both
+/// ends, a summary that reads (`record::summary`, every length bounded) and every channel a
+/// run records, with its schema.
+fn is_recording(path: &std::path::Path) -> Result<(), String> {
+    let s = record::summary(path).map_err(|e| e.to_string())?;
+    let want = record::CHANNELS
+        .iter()
+        .map(|c| (c.topic, c.schema))
+        .chain([(record::EVENTS_TOPIC, record::LOG_SCHEMA)]);
+    for (topic, schema) in want {
+        match s.channels.get(topic) {
+            Some(got) if got == schema => {}
+            Some(got) => return Err(format!("channel {topic} has schema '{got}', not '{schema}'")),
+            None => {
+                return Err(format!("it has no channel {topic} (a run's recording has {})", channel_list()));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn channel_list() -> String {
+    let mut t: Vec<&str> = record::CHANNELS.iter().map(|c| c.topic).collect();
+    t.push(record::EVENTS_TOPIC);
+    t.join(", ")
 }
 
 /// SHA-256 of a file, hex.

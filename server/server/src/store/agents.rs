@@ -51,6 +51,14 @@ impl FromRow<'_, AnyRow> for AgentRow {
     }
 }
 
+/// A run an agent holds, as its report is judged: its plan and when its lease began, ms.
+#[derive(Clone, Debug)]
+pub struct HeldRun {
+    pub id: i64,
+    pub plan_json: String,
+    pub started_at: Option<i64>,
+}
+
 /// A run handed to an agent: what it needs to fly it.
 #[derive(Clone, Debug)]
 pub struct ClaimedRun {
@@ -116,6 +124,7 @@ enum Val {
     F(Option<f64>),
     T(String),
     OT(Option<String>),
+    OI(Option<i64>),
 }
 
 /// Inserts `rows` (all of one width) in statements of at most ~1,000 values each:
@@ -139,6 +148,7 @@ async fn insert_rows(
                     Val::F(x) => q.bind(*x),
                     Val::T(x) => q.bind(x.clone()),
                     Val::OT(x) => q.bind(x.clone()),
+                    Val::OI(x) => q.bind(*x),
                 };
             }
         }
@@ -322,6 +332,30 @@ impl Store {
         .flatten())
     }
 
+    /// The runs of `ids` that `agent` holds: each with its plan and when its lease began,
+    /// what a report is judged against.
+    pub async fn held_runs(&self, agent: i64, ids: &[i64]) -> StoreResult<Vec<HeldRun>> {
+        let mut out = Vec::with_capacity(ids.len());
+        for chunk in ids.chunks(500) {
+            let sql = format!(
+                "SELECT id, plan_json, started_at FROM runs WHERE agent_id = $1 AND status = 'running' AND id IN {}",
+                placeholders(2, chunk.len())
+            );
+            let mut q = sqlx::query_as::<_, (i64, String, Option<i64>)>(sqlx::AssertSqlSafe(sql)).bind(agent);
+            for id in chunk {
+                q = q.bind(*id);
+            }
+            out.extend(
+                q.fetch_all(&self.writer).await?.into_iter().map(|(id, plan_json, started_at)| HeldRun {
+                    id,
+                    plan_json,
+                    started_at,
+                }),
+            );
+        }
+        Ok(out)
+    }
+
     /// Stores the ends of runs `agent` reports, in one transaction; each only if the agent
     /// still holds it (the answer says which were taken). Metrics, checks and events of the
     /// whole batch go in a few multi-row statements, so a batch costs little more than a run.
@@ -389,6 +423,7 @@ impl Store {
                 ]);
             }
             for (i, c) in f.checks.iter().enumerate() {
+                let ev = c.evidence();
                 checks.push(vec![
                     Val::I(*id),
                     Val::I(i as i64),
@@ -400,6 +435,14 @@ impl Store {
                     Val::F(c.first_failure_s.filter(|m| m.is_finite())),
                     Val::OT(c.at.clone()),
                     Val::T(c.message.clone()),
+                    Val::OT(ev.op),
+                    Val::F(ev.value),
+                    Val::OT(ev.unit),
+                    Val::F(ev.tolerance),
+                    Val::OT(ev.tolerance_unit),
+                    Val::F(ev.margin),
+                    Val::OI(ev.step_index),
+                    Val::F(ev.step_t_s),
                 ]);
             }
             for e in &f.events {
@@ -425,7 +468,11 @@ impl Store {
         .await?;
         insert_rows(
             &mut tx,
-            "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message) VALUES ",
+            &format!(
+                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message, \
+                 {}) VALUES ",
+                super::runs::CHECK_EVIDENCE
+            ),
             checks,
             "",
         )

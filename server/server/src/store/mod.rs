@@ -20,7 +20,7 @@ mod tokens;
 mod trends;
 mod vehicles;
 
-pub use agents::{AgentRow, AttemptRow, Claim, ClaimedRun, Expired, NewAgent};
+pub use agents::{AgentRow, AttemptRow, Claim, ClaimedRun, Expired, HeldRun, NewAgent};
 pub use campaigns::{CampaignRow, NewCampaign};
 pub use controllers::ControllerRow;
 pub use promotion::{ControllerStateRow, RunOverrideRow};
@@ -56,6 +56,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (8, "campaign_stats", include_str!("../../../../migrations/sqlite/0008_campaign_stats.sql")),
     (9, "cancel reason", include_str!("../../../../migrations/sqlite/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../../migrations/sqlite/0010_controller_states.sql")),
+    (11, "check fields", include_str!("../../../../migrations/sqlite/0011_check_fields.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
@@ -69,6 +70,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (8, "campaign_stats", include_str!("../../../../migrations/postgres/0008_campaign_stats.sql")),
     (9, "cancel reason", include_str!("../../../../migrations/postgres/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../../migrations/postgres/0010_controller_states.sql")),
+    (11, "check fields", include_str!("../../../../migrations/postgres/0011_check_fields.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).

@@ -144,10 +144,62 @@ pub struct CheckRow {
     pub first_failure_s: Option<f64>,
     pub at: Option<String>,
     pub message: String,
+    /// The bound as numbers, the margin and the step: the evidence as fields.
+    pub limit: Option<api::CheckLimit>,
+    pub margin: Option<f64>,
+    pub step: Option<api::CheckStep>,
+}
+
+/// The columns after `message` that hold a check's evidence, in [`CheckRow::evidence`]'s order.
+pub(super) const CHECK_EVIDENCE: &str =
+    "limit_op, limit_value, limit_unit, limit_tolerance, limit_tolerance_unit, margin, step_index, step_t_s";
+
+/// A check's evidence as column values (see [`CHECK_EVIDENCE`]).
+pub(super) struct Evidence {
+    pub op: Option<String>,
+    pub value: Option<f64>,
+    pub unit: Option<String>,
+    pub tolerance: Option<f64>,
+    pub tolerance_unit: Option<String>,
+    pub margin: Option<f64>,
+    pub step_index: Option<i64>,
+    pub step_t_s: Option<f64>,
+}
+
+impl CheckRow {
+    /// The evidence columns of this check (non-finite numbers as NULL).
+    pub(super) fn evidence(&self) -> Evidence {
+        let fin = |x: Option<f64>| x.filter(|v| v.is_finite());
+        let l = self.limit.as_ref().filter(|l| l.value.is_finite());
+        Evidence {
+            op: l.map(|l| l.op.clone()),
+            value: l.map(|l| l.value),
+            unit: l.map(|l| l.unit.clone()),
+            tolerance: fin(l.and_then(|l| l.tolerance)),
+            tolerance_unit: l.and_then(|l| l.tolerance_unit.clone()),
+            margin: fin(self.margin),
+            step_index: self.step.map(|s| s.index),
+            step_t_s: self.step.and_then(|s| fin(Some(s.t_s))),
+        }
+    }
 }
 
 impl FromRow<'_, AnyRow> for CheckRow {
     fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+        let op: Option<String> = r.try_get("limit_op")?;
+        let value: Option<f64> = r.try_get("limit_value")?;
+        let limit = match (op, value) {
+            (Some(op), Some(value)) => Some(api::CheckLimit {
+                op,
+                value,
+                unit: r.try_get::<Option<String>, _>("limit_unit")?.unwrap_or_default(),
+                tolerance: r.try_get("limit_tolerance")?,
+                tolerance_unit: r.try_get("limit_tolerance_unit")?,
+            }),
+            _ => None,
+        };
+        let index: Option<i64> = r.try_get("step_index")?;
+        let t_s: Option<f64> = r.try_get("step_t_s")?;
         Ok(Self {
             name: r.try_get("name")?,
             kind: r.try_get("kind")?,
@@ -157,6 +209,9 @@ impl FromRow<'_, AnyRow> for CheckRow {
             first_failure_s: r.try_get("first_failure_s")?,
             at: r.try_get("at")?,
             message: r.try_get("message")?,
+            limit,
+            margin: r.try_get("margin")?,
+            step: index.zip(t_s).map(|(index, t_s)| api::CheckStep { index, t_s }),
         })
     }
 }
@@ -333,10 +388,11 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
         }
     }
     for (i, c) in f.checks.iter().enumerate() {
-        sqlx::query(
-                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message) \
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
-            )
+        let ev = c.evidence();
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+                "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message, \
+                 {CHECK_EVIDENCE}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18)",
+            )))
             .bind(id)
             .bind(i as i64)
             .bind(&c.name)
@@ -347,6 +403,14 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
             .bind(c.first_failure_s.filter(|m| m.is_finite()))
             .bind(&c.at)
             .bind(&c.message)
+            .bind(ev.op)
+            .bind(ev.value)
+            .bind(ev.unit)
+            .bind(ev.tolerance)
+            .bind(ev.tolerance_unit)
+            .bind(ev.margin)
+            .bind(ev.step_index)
+            .bind(ev.step_t_s)
             .execute(&mut **tx)
             .await?;
     }
@@ -513,10 +577,10 @@ impl Store {
             .bind(id)
             .fetch_all(&self.reader)
             .await?;
-        let checks = sqlx::query_as(
-            "SELECT name, kind, verdict, measured, bound, first_failure_s, at, message \
-             FROM checks WHERE run_id = $1 ORDER BY position",
-        )
+        let checks = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "SELECT name, kind, verdict, measured, bound, first_failure_s, at, message, {CHECK_EVIDENCE} \
+                 FROM checks WHERE run_id = $1 ORDER BY position"
+        )))
         .bind(id)
         .fetch_all(&self.reader)
         .await?;

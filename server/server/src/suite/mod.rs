@@ -9,7 +9,7 @@
 mod cases;
 pub mod remote;
 
-pub use cases::{cases, executed, run_result, status};
+pub use cases::{cases, executed, run_result, runner_verdict, status};
 
 use crate::App;
 use crate::config::ScheduleConfig;

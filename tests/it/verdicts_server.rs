@@ -1,0 +1,267 @@
+//! What the server stores from agents is judged again, on SQLite and on PostgreSQL: a real
+//! `hssv serve`, a real `hssv agent` for the honest reports, and reports forged by hand with
+//! an agent token. A verdict or status outside the closed lists, a check that is not the
+//! plan's or says better than its measured value, a pass without the plan's checks, a time
+//! outside the lease, a duplicate metric and an upload that is not an MCAP recording are
+//! refused or overruled; an agent can make a run fail, never pass.
+
+use crate::support::server as server_support;
+
+use serde_json::{Value, json};
+use server_support::{Server, assert_problem, fresh_dir, hssv_token};
+use std::process::{Command, Stdio};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+const WAIT: Duration = Duration::from_secs(120);
+
+/// A short maneuver with one expectation its honest run meets.
+const SCRIPT: &str = r#"settle(0.5); pitch_to(deg(2.0)); hold(1.0); expect("overshoot_pct_max", "<", 50.0);"#;
+
+fn now_ms() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_millis() as i64
+}
+
+fn sweep(n: usize) -> String {
+    let seeds: Vec<String> = (1..=n).map(|i| i.to_string()).collect();
+    format!("sweep(\"seed\", [{}]); {SCRIPT}", seeds.join(", "))
+}
+
+fn ids(submitted: &Value) -> Vec<i64> {
+    submitted["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect()
+}
+
+fn messages(run: &Value) -> Vec<String> {
+    run["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["message"].as_str().unwrap_or("").to_string())
+        .collect()
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still_passes() {
+    let dir = fresh_dir("verdicts_server_forged");
+    let config = ["[agents]", "embedded_sims = false", "lease_s = 30"];
+    let (s, _) = Server::start_auth_in(&dir, &config);
+    let data = dir.join("data");
+    let token = hssv_token(&data, &["create", "--role", "agent", "--name", "forger"]);
+    let a = s.client_with(&token);
+
+    // The honest path: a real agent flies two points; the server's judgement agrees with it,
+    // the recordings are complete, the checks keep their bound and margin as fields.
+    let honest = ids(&s.submit("honest", &sweep(2), json!({})).await);
+    let log = std::fs::File::create(dir.join("agent.log")).unwrap();
+    let mut agent = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["agent", "--server", &s.url, "--name", "honest", "--exit-when-idle", "2", "--work-dir"])
+        .arg(dir.join("work"))
+        .env("HSSV_TOKEN", &token)
+        .stdout(Stdio::from(log.try_clone().unwrap()))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .unwrap();
+    let mut flown = Vec::new();
+    for id in &honest {
+        flown.push(s.wait_final(*id, WAIT).await);
+    }
+    let _ = server_support::wait_child(&mut agent, WAIT);
+    let _ = agent.kill();
+    let agent_log = std::fs::read_to_string(dir.join("agent.log")).unwrap_or_default();
+    for r in &flown {
+        assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}\n{agent_log}");
+        assert_eq!(r["artifact"]["complete"], true, "{r}");
+        let c = &r["checks"][0];
+        assert_eq!(c["limit"], json!({"op": "<", "value": 50.0, "unit": "%", "tolerance": null, "tolerance_unit": null}), "{c}");
+        let margin = c["margin"].as_f64().unwrap();
+        assert!((margin - (50.0 - c["measured"].as_f64().unwrap())).abs() < 1e-9, "{c}");
+        assert_eq!(c["step"]["index"], 0, "{c}");
+    }
+    let check = flown[0]["checks"][0].clone();
+    let mcap = s.get(flown[0]["artifact"]["url"].as_str().unwrap()).await.body;
+    assert!(mcap.len() > 1000, "{} bytes", mcap.len());
+
+    // By hand, with the agent token: one registered agent holding every point of a sweep.
+    let reg = a.post_json("/api/v1/agents", &json!({"name": "by-hand", "sim_slots": 1})).await.unwrap();
+    let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
+    let runs = ids(&s.submit("forged", &sweep(9), json!({})).await);
+    let claim = a
+        .post_json(&format!("/api/v1/agents/{agent_id}/claim"), &json!({"sim": 9, "wait_ms": 0}))
+        .await
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(claim["runs"].as_array().unwrap().len(), 9, "{claim}");
+    let honest_check = |measured: f64, verdict: &str| {
+        let mut c = check.clone();
+        c["measured"] = json!(measured);
+        c["verdict"] = json!(verdict);
+        c["margin"] = json!(50.0 - measured);
+        c
+    };
+    let report = |id: i64, verdict: &str, checks: Value| {
+        json!({
+            "id": id, "status": "done", "verdict": verdict, "error": null, "vehicle": null, "controller": null,
+            "controller_hash": null, "seed": 1, "steps_json": null,
+            "metrics": [{"name": "overshoot_pct_max", "value": 5.0}],
+            "checks": checks, "events": [{"at": now_ms(), "t_s": 0.5, "kind": "loop", "message": "step", "level": "info"}],
+            "recording": null, "finished_at": now_ms(),
+        })
+    };
+    let send = |body: Value| {
+        let a = a.clone();
+        async move { a.post_json(&format!("/api/v1/agents/{agent_id}/report"), &json!({"reports": [body]})).await.unwrap() }
+    };
+    let refused = |r: &server::client::Reply| -> String {
+        let v = r.json().unwrap();
+        assert_eq!(v["accepted"], json!([]), "{v}");
+        v["refused"][0]["reason"].as_str().unwrap().to_string()
+    };
+
+    // A verdict or a status outside the closed lists: the whole body is refused, naming it.
+    let r = send(report(runs[0], "super", json!([honest_check(5.0, "pass")]))).await;
+    assert!(assert_problem(&r, 422, "invalid_request")["message"].as_str().unwrap().contains("super"), "{}", r.text());
+    let mut flying = report(runs[0], "pass", json!([honest_check(5.0, "pass")]));
+    flying["status"] = json!("flying");
+    assert!(assert_problem(&send(flying).await, 422, "invalid_request")["message"].as_str().unwrap().contains("flying"));
+
+    // A pass whose own check failed (measured 55 against < 50) is stored as fail, with why.
+    let r = send(report(runs[0], "pass", json!([honest_check(55.0, "fail")]))).await.json().unwrap();
+    assert_eq!(r["accepted"], json!([runs[0]]), "{r}");
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[0])).await.json().unwrap();
+    assert_eq!((stored["status"].as_str(), stored["verdict"].as_str()), (Some("done"), Some("fail")), "{stored}");
+    assert!(messages(&stored).iter().any(|m| m.contains("reported verdict pass; the server judged fail")), "{stored}");
+
+    // A check that says pass for a value outside the plan's bound.
+    let why = refused(&send(report(runs[1], "pass", json!([honest_check(55.0, "pass")]))).await);
+    assert!(why.contains("says pass but measured 55") && why.contains("is fail"), "{why}");
+    // A pass with no checks and no metrics, for a plan with an expectation.
+    let mut bare = report(runs[1], "pass", json!([]));
+    bare["metrics"] = json!([]);
+    let why = refused(&send(bare).await);
+    assert!(why.contains("1 expectation(s)") && why.contains("0 check(s)"), "{why}");
+    // A check that is not the plan's (another bound).
+    let mut other = honest_check(5.0, "pass");
+    other["bound"] = json!("< 1000");
+    let why = refused(&send(report(runs[1], "pass", json!([other]))).await);
+    assert!(why.contains("checks[0]") && why.contains("< 1000"), "{why}");
+    // A check the plan does not hold, passing with nothing to show.
+    let extra = json!({"name": "all good", "kind": "run", "verdict": "pass", "measured": null, "bound": "",
+        "first_failure_s": null, "at": null, "message": "trust me"});
+    let why = refused(&send(report(runs[1], "pass", json!([honest_check(5.0, "pass"), extra]))).await);
+    assert!(why.contains("'all good'") && why.contains("no measured value inside a bound"), "{why}");
+    // finished_at of 2^62 ms, and an event an hour before the lease.
+    let mut late = report(runs[1], "pass", json!([honest_check(5.0, "pass")]));
+    late["finished_at"] = json!(1i64 << 62);
+    let why = refused(&send(late).await);
+    assert!(why.contains("finished_at is 4611686018427387904") && why.contains("outside the run's lease"), "{why}");
+    let mut early = report(runs[1], "pass", json!([honest_check(5.0, "pass")]));
+    early["events"][0]["at"] = json!(now_ms() - 3_600_000);
+    assert!(refused(&send(early).await).contains("events[0].at"));
+    // Duplicate metric names, and a number past every bound.
+    let mut dup = report(runs[1], "pass", json!([honest_check(5.0, "pass")]));
+    dup["metrics"] = json!([{"name": "overshoot_pct_max", "value": 5.0}, {"name": "overshoot_pct_max", "value": 1.0}]);
+    let why = refused(&send(dup).await);
+    assert!(why.contains("metric 'overshoot_pct_max' is reported twice"), "{why}");
+    let huge = refused(&send(report(runs[1], "pass", json!([honest_check(1e300, "fail")]))).await);
+    assert!(huge.contains("checks[0].measured") && huge.contains("finite and within"), "{huge}");
+    // Refused reports left the run as it was: still running, held by the agent.
+    let still = s.get(&format!("/api/v1/runs/{}", runs[1])).await.json().unwrap();
+    assert_eq!(still["status"], "running", "{still}");
+
+    // An honest report by hand is accepted as pass (the forgeries above were refused for
+    // what they said, not for being typed by hand).
+    let r = send(report(runs[1], "pass", json!([honest_check(5.0, "pass")]))).await.json().unwrap();
+    assert_eq!(r["accepted"], json!([runs[1]]), "{r}");
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[1])).await.json().unwrap();
+    assert_eq!(stored["verdict"], "pass", "{stored}");
+    assert_eq!(stored["checks"][0]["limit"]["value"], 50.0, "the plan's bound is the evidence: {stored}");
+
+    // An upload is a recording only if it is one: 3,100 bytes of text with the right
+    // SHA-256 are discarded with a warning; a real MCAP file is kept complete.
+    use sha2::Digest;
+    let hex = |b: &[u8]| server::agents::hex(&sha2::Sha256::digest(b));
+    let upload = |run: i64, body: Vec<u8>| {
+        let a = a.clone();
+        async move {
+            let path = format!("/api/v1/agents/{agent_id}/runs/{run}/recording?file=upload.mcap&offset=0");
+            let sha = hex(&body);
+            let r = a.send_with("PUT", &path, &[("x-hssv-sha256", &sha)], Some(("application/octet-stream", body))).await.unwrap();
+            assert_eq!(r.status, 200, "{}", r.text());
+            sha
+        }
+    };
+    let text = "not a recording, only text. ".repeat(111).into_bytes()[..3100].to_vec();
+    let sha = upload(runs[2], text).await;
+    let mut fake = report(runs[2], "pass", json!([honest_check(5.0, "pass")]));
+    fake["recording"] = json!({"file": "upload.mcap", "bytes": 3100, "sha256": sha});
+    assert_eq!(send(fake).await.json().unwrap()["accepted"], json!([runs[2]]));
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[2])).await.json().unwrap();
+    assert!(stored["artifact"].is_null(), "{stored}");
+    assert!(
+        messages(&stored).iter().any(|m| m.contains("discarded") && m.contains("does not start with the MCAP magic")),
+        "{stored}"
+    );
+    let recording = s.get(&format!("/api/v1/runs/{}/mcap", runs[2])).await;
+    assert_eq!(recording.status, 404, "nothing is served as its recording: {}", recording.text());
+    // Cut short by one byte: the magic at the end is missing.
+    let cut = mcap[..mcap.len() - 1].to_vec();
+    let sha = upload(runs[3], cut.clone()).await;
+    let mut short = report(runs[3], "pass", json!([honest_check(5.0, "pass")]));
+    short["recording"] = json!({"file": "upload.mcap", "bytes": cut.len(), "sha256": sha});
+    assert_eq!(send(short).await.json().unwrap()["accepted"], json!([runs[3]]));
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[3])).await.json().unwrap();
+    assert!(stored["artifact"].is_null() && messages(&stored).iter().any(|m| m.contains("end with the MCAP magic")), "{stored}");
+    let sha = upload(runs[4], mcap.clone()).await;
+    let mut real = report(runs[4], "pass", json!([honest_check(5.0, "pass")]));
+    real["recording"] = json!({"file": "upload.mcap", "bytes": mcap.len(), "sha256": sha});
+    assert_eq!(send(real).await.json().unwrap()["accepted"], json!([runs[4]]));
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[4])).await.json().unwrap();
+    assert_eq!(stored["artifact"]["complete"], true, "{stored}");
+
+    // A run that did not fly to its end is at best aborted, whatever the agent says.
+    let mut stopped = report(runs[5], "pass", json!([]));
+    stopped["status"] = json!("aborted");
+    assert_eq!(send(stopped).await.json().unwrap()["accepted"], json!([runs[5]]));
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[5])).await.json().unwrap();
+    assert_eq!((stored["status"].as_str(), stored["verdict"].as_str()), (Some("aborted"), Some("aborted")), "{stored}");
+}
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_retired_or_draft_controller_never_flies_on_the_rig_override_or_not() {
+    let emu = crate::support::rig::emulator(&[]);
+    let dir = fresh_dir("verdicts_server_retired");
+    let lines = emu.server_config();
+    let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
+    let s = Server::start_in(&dir, &refs);
+    let mut file: Value = serde_json::from_str(
+        &std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap(),
+    )
+    .unwrap();
+    file["name"] = json!("retiree");
+    file["outer_kp"] = json!(1.9);
+    let up = s.post("/api/v1/controllers", &file).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let script = r#"vehicle("tunnel-scale-2015"); controller("retiree@1"); backend("rig"); record_rate(100.0);
+settle(0.5); pitch_to(deg(1.0)); hold(1.0);"#;
+    let with_override = json!({"name": "override", "source": script, "controller_override_reason": "bench check"});
+
+    // A draft: the override stands in for an approval only, not for a verification.
+    let p = assert_problem(&s.post("/api/v1/runs", &with_override).await, 422, "controller_not_approved");
+    let msg = p["message"].as_str().unwrap();
+    assert!(msg.contains("is draft") && msg.contains("an override flies only a verified version"), "{p}");
+
+    // Retired: never on the rig, override or not.
+    let r = s.post("/api/v1/controllers/retiree@1/retire", &json!({})).await;
+    assert_eq!(r.status, 200, "{}", r.text());
+    let p = assert_problem(&s.post("/api/v1/runs", &with_override).await, 422, "controller_not_approved");
+    let msg = p["message"].as_str().unwrap();
+    assert!(msg.contains("is retired") && msg.contains("never flies on the rig, override or not"), "{p}");
+    let p = assert_problem(&s.post("/api/v1/runs", &json!({"name": "plain", "source": script})).await, 422, "controller_not_approved");
+    assert!(!p["message"].as_str().unwrap().contains("may override"), "no override is offered: {p}");
+    let runs = s.get("/api/v1/runs").await.json().unwrap();
+    assert_eq!(runs["total"], 0, "nothing was queued: {runs}");
+}
+}
