@@ -141,15 +141,98 @@ async fn submit_async(args: SubmitArgs) -> Result<u8, String> {
         return Ok(EXIT_PASS);
     }
     let duration = v["plan"]["duration_s"].as_f64().unwrap_or(0.0);
-    watch(&client, &ids, duration).await
+    match v["campaign"]["id"].as_i64() {
+        Some(c) => watch_campaign(&client, c, ids.len()).await,
+        None => watch(&client, &ids, duration).await,
+    }
+}
+
+/// Attempts of one request answered 429 before `--watch` gives up.
+const RATE_LIMITED_TRIES: u32 = 30;
+/// The longest wait between two attempts, s.
+const BACKOFF_MAX_S: f64 = 30.0;
+
+/// GET `path` as JSON; a 429 is waited out (its `Retry-After`, else a doubling backoff) and
+/// tried again, any other failure is an error naming `what`.
+async fn get_json(client: &Client, path: &str, what: &str) -> Result<Value, String> {
+    let mut backoff = 0.5_f64;
+    for _ in 0..RATE_LIMITED_TRIES {
+        let r = client.get(path).await?;
+        match r.status {
+            200 => return Ok(r.json()?),
+            429 => {
+                let wait = r
+                    .header("retry-after")
+                    .and_then(|h| h.trim().parse::<f64>().ok())
+                    .filter(|w| w.is_finite() && *w >= 0.0)
+                    .unwrap_or(backoff)
+                    .clamp(0.05, BACKOFF_MAX_S);
+                backoff = (backoff * 2.0).min(BACKOFF_MAX_S);
+                tokio::time::sleep(std::time::Duration::from_secs_f64(wait)).await;
+            }
+            _ => return Err(format!("{what}: {}", r.problem())),
+        }
+    }
+    Err(format!("{what}: still rate limited (429) after {RATE_LIMITED_TRIES} attempts"))
 }
 
 async fn run_state(client: &Client, id: i64) -> Result<Value, String> {
-    let r = client.get(&format!("/api/v1/runs/{id}")).await?;
-    if r.status != 200 {
-        return Err(format!("run {id}: {}", r.problem()));
+    get_json(client, &format!("/api/v1/runs/{id}"), &format!("run {id}")).await
+}
+
+/// Follows a sweep as one campaign: the live status stream for progress, and the campaign
+/// itself (one request, polled with a growing interval and whenever the stream says a run
+/// ended) for when every run has ended. Exits by the campaign's verdict, which its campaign
+/// checks decide when the script has them: 0 pass, 1 fail or inconclusive, 2 otherwise.
+async fn watch_campaign(client: &Client, campaign: i64, total: usize) -> Result<u8, String> {
+    use std::time::Duration;
+    let mut live = client.live("status=true").await?;
+    loop {
+        match live.next().await? {
+            Some(m) if m["type"] == "subscribed" => break,
+            Some(m) if m["type"] == "error" => return Err(format!("live: {}", m["message"])),
+            Some(_) => {}
+            None => return Err("the server closed the live connection".into()),
+        }
     }
-    Ok(r.json()?)
+    let path = format!("/api/v1/campaigns/{campaign}");
+    let what = format!("campaign {campaign}");
+    let mut every = Duration::from_millis(500);
+    let mut seen = 0usize;
+    let c = loop {
+        // Subscribed first, then read: no run can end unseen between the two.
+        let c = get_json(client, &path, &what).await?;
+        if c["verdict"].is_string() {
+            break c;
+        }
+        let mut ended = false;
+        let deadline = tokio::time::Instant::now() + every;
+        while let Ok(next) = tokio::time::timeout_at(deadline, live.next()).await {
+            let Some(m) = next? else { return Err("the server closed the live connection".into()) };
+            if m["type"] == "status"
+                && m["campaign"] == campaign
+                && RunStatus::is_final_text(m["status"].as_str().unwrap_or(""))
+            {
+                seen += 1;
+                eprintln!(
+                    "[{}/{total}] run {}: {}{}",
+                    seen.min(total),
+                    m["run"],
+                    m["status"].as_str().unwrap_or(""),
+                    m["verdict"].as_str().map(|v| format!(", verdict {v}")).unwrap_or_default()
+                );
+                ended = true;
+            }
+        }
+        // Poll again soon after runs ended, otherwise less and less often.
+        every = if ended { Duration::from_millis(500) } else { (every * 2).min(Duration::from_secs(10)) };
+    };
+    live.close().await;
+    let counts: Vec<String> =
+        c["by_verdict"].as_object().into_iter().flatten().map(|(k, n)| format!("{k} {n}")).collect();
+    let verdict = c["verdict"].as_str().unwrap_or("error");
+    println!("campaign {campaign}: {total} runs: {}; verdict {verdict}", counts.join(", "));
+    Ok(exit_code("done", Some(verdict)))
 }
 
 /// Follows runs until all have ended, printing progress; returns the worst exit code.

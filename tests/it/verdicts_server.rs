@@ -39,6 +39,51 @@ fn messages(run: &Value) -> Vec<String> {
         .collect()
 }
 
+/// Flies the runs `ids` with a real `hssv agent` (exiting once idle); their final states and
+/// the agent's log.
+async fn fly_by_agent(s: &Server, dir: &std::path::Path, token: &str, ids: &[i64]) -> (Vec<Value>, String) {
+    let log = std::fs::File::create(dir.join("agent.log")).unwrap();
+    let mut agent = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["agent", "--server", &s.url, "--name", "honest", "--exit-when-idle", "2", "--work-dir"])
+        .arg(dir.join("work"))
+        .env("HSSV_TOKEN", token)
+        .stdout(Stdio::from(log.try_clone().unwrap()))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .unwrap();
+    let mut flown = Vec::new();
+    for id in ids {
+        flown.push(s.wait_final(*id, WAIT).await);
+    }
+    let _ = server_support::wait_child(&mut agent, WAIT);
+    let _ = agent.kill();
+    let _ = agent.wait();
+    (flown, std::fs::read_to_string(dir.join("agent.log")).unwrap_or_default())
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_campaign_flown_by_agents_has_its_statistics_and_campaign_checks_judged() {
+    let dir = fresh_dir("verdicts_server_campaign");
+    let config = ["[agents]", "embedded_sims = false", "lease_s = 30"];
+    let (s, _) = Server::start_auth_in(&dir, &config);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "flier"]);
+    // Every run passes its own check; the campaign check (no overshoot at all) fails.
+    let source = format!("{} expect_campaign(\"overshoot_pct_max\", \"max\", \"<\", 0.0001);", sweep(3));
+    let sub = s.submit("campaign", &source, json!({})).await;
+    let campaign = sub["campaign"]["id"].as_i64().unwrap();
+    let (flown, log) = fly_by_agent(&s, &dir, &token, &ids(&sub)).await;
+    assert!(flown.iter().all(|r| r["verdict"] == "pass"), "{flown:?}\n{log}");
+    let stats = s.get(&format!("/api/v1/campaigns/{campaign}/stats")).await.json().unwrap();
+    assert_eq!(stats["complete"], true, "{stats}");
+    let judged = &stats["stats"]["judged"];
+    assert_eq!(judged.as_array().map(Vec::len), Some(1), "the campaign check was judged: {stats}");
+    assert_eq!(judged[0]["verdict"], "fail", "{stats}");
+    let c = s.get(&format!("/api/v1/campaigns/{campaign}")).await.json().unwrap();
+    assert_eq!((c["finished"].as_i64(), c["verdict"].as_str()), (Some(3), Some("fail")), "the campaign check decides: {c}");
+}
+}
+
 server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still_passes() {
@@ -52,22 +97,7 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     // The honest path: a real agent flies two points; the server's judgement agrees with it,
     // the recordings are complete, the checks keep their bound and margin as fields.
     let honest = ids(&s.submit("honest", &sweep(2), json!({})).await);
-    let log = std::fs::File::create(dir.join("agent.log")).unwrap();
-    let mut agent = Command::new(env!("CARGO_BIN_EXE_hssv"))
-        .args(["agent", "--server", &s.url, "--name", "honest", "--exit-when-idle", "2", "--work-dir"])
-        .arg(dir.join("work"))
-        .env("HSSV_TOKEN", &token)
-        .stdout(Stdio::from(log.try_clone().unwrap()))
-        .stderr(Stdio::from(log))
-        .spawn()
-        .unwrap();
-    let mut flown = Vec::new();
-    for id in &honest {
-        flown.push(s.wait_final(*id, WAIT).await);
-    }
-    let _ = server_support::wait_child(&mut agent, WAIT);
-    let _ = agent.kill();
-    let agent_log = std::fs::read_to_string(dir.join("agent.log")).unwrap_or_default();
+    let (flown, agent_log) = fly_by_agent(&s, &dir, &token, &honest).await;
     for r in &flown {
         assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}\n{agent_log}");
         assert_eq!(r["artifact"]["complete"], true, "{r}");
@@ -263,5 +293,60 @@ settle(0.5); pitch_to(deg(1.0)); hold(1.0);"#;
     assert!(!p["message"].as_str().unwrap().contains("may override"), "no override is offered: {p}");
     let runs = s.get("/api/v1/runs").await.json().unwrap();
     assert_eq!(runs["total"], 0, "nothing was queued: {runs}");
+}
+}
+
+/// `hssv submit --watch FILE` against `url` with `token`: its exit code, stdout and stderr.
+fn submit_watch(
+    dir: &std::path::Path,
+    url: &str,
+    token: &str,
+    name: &str,
+    source: &str,
+) -> (Option<i32>, String, String) {
+    let file = dir.join(format!("{name}.rhai"));
+    std::fs::write(&file, source).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["submit", "--server", url, "--watch", "--record", "none"])
+        .arg(&file)
+        .env("HSSV_TOKEN", token)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_watch_follows_a_1000_point_sweep_as_one_campaign_and_exits_by_its_verdict() {
+    let dir = fresh_dir("verdicts_server_watch");
+    // The default configuration: 1,000 points at most, 50 requests/s per token.
+    let (s, token) = Server::start_auth_in(&dir, &[]);
+    let short = r#"settle(0.1); pitch_to(deg(1.0)); hold(0.2); expect("overshoot_pct_max", "<", 50.0);"#;
+    let points: Vec<String> = (1..=1000).map(|i| i.to_string()).collect();
+    let big = format!("sweep(\"seed\", [{}]); {short}", points.join(", "));
+    let t = std::time::Instant::now();
+    let url = s.url.clone();
+    let (code, out, err) = tokio::task::spawn_blocking({
+        let (dir, token) = (dir.clone(), token.clone());
+        move || submit_watch(&dir, &url, &token, "big", &big)
+    })
+    .await
+    .unwrap();
+    eprintln!("1,000-point sweep watched in {:.1} s", t.elapsed().as_secs_f64());
+    assert_eq!(code, Some(0), "stdout: {out}\nstderr: {}", err.lines().rev().take(20).collect::<Vec<_>>().join("\n"));
+    assert!(out.contains("1000 runs: pass 1000; verdict pass"), "{out}");
+    assert!(!err.contains("rate_limited"), "{err}");
+    // A campaign check that fails makes the sweep fail (exit 1), however every run did.
+    let failing = format!("sweep(\"seed\", [1, 2, 3]); {short} expect_campaign(\"overshoot_pct_max\", \"max\", \">\", 1000.0);");
+    let url = s.url.clone();
+    let (code, out, err) = tokio::task::spawn_blocking(move || submit_watch(&dir, &url, &token, "failing", &failing))
+        .await
+        .unwrap();
+    assert_eq!(code, Some(1), "stdout: {out}\nstderr: {err}");
+    assert!(out.contains("pass 3; verdict fail"), "{out}");
 }
 }

@@ -260,8 +260,9 @@ pub struct CheckLimit {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CheckStep {
-    #[schema(minimum = 0)]
-    pub index: i64,
+    #[serde(deserialize_with = "crate::int::de_u32")]
+    #[schema(minimum = 0, maximum = 4_294_967_295_i64)]
+    pub index: u32,
     pub t_s: f64,
 }
 

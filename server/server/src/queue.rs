@@ -143,6 +143,11 @@ pub const RIG_STOPPED: &str =
     "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
 
 impl Queue {
+    /// See [`Inner::campaign_run_ended`]: for runs the queue did not fly (agents, lost leases).
+    pub async fn campaign_run_ended(&self, campaign: i64, run: i64) -> StoreResult<()> {
+        self.inner.campaign_run_ended(campaign, run).await
+    }
+
     /// Recovers the stored queue (interrupted runs marked, queued ones taken up again) and
     /// starts scheduling. Must be called inside the Tokio runtime.
     pub async fn start(
@@ -154,7 +159,9 @@ impl Queue {
         agents: &crate::config::AgentsConfig,
     ) -> StoreResult<Self> {
         let now = now_ms();
+        let mut ended = Vec::new();
         for (id, backend) in store.running_backends().await? {
+            ended.push(id);
             if backend == "rig" {
                 // Nothing commanded neutral: only the flight computer's own watchdog did.
                 let artifact = crate::recovery::find_recording(&data, id);
@@ -200,6 +207,12 @@ impl Queue {
             idle: tokio::sync::Notify::new(),
         });
         let q = Self { inner };
+        // A campaign whose last runs ended with the server gets its statistics now.
+        for id in ended {
+            if let Some(c) = q.inner.store.run(id).await?.and_then(|r| r.campaign_id) {
+                q.inner.campaign_run_ended(c, id).await?;
+            }
+        }
         q.inner.schedule();
         Ok(q)
     }
@@ -274,6 +287,9 @@ impl Queue {
         let now = now_ms();
         if !self.inner.store.cancel_queued(id, now).await? {
             return Ok(Cancelled::NotActive);
+        }
+        if let Some(c) = campaign {
+            self.inner.campaign_run_ended(c, id).await?;
         }
         self.inner.hub.publish_status(&StatusEvent {
             run: id,
@@ -532,14 +548,24 @@ impl Inner {
             ms = finished_at - started,
             "finished"
         );
+        // The campaign's statistics before the status event, so a client that sees its last
+        // run end reads the campaign's verdict with its campaign checks judged.
+        if let Some(campaign) = row.campaign_id {
+            self.campaign_run_ended(campaign, id).await?;
+        }
         publish(f.status, f.verdict.clone(), finished_at);
         self.hub.close_run(id);
-        if let Some(campaign) = row.campaign_id
-            && !self.store.campaign_pending(campaign).await?
-        {
-            self.store_campaign_stats(campaign, id).await?;
-        }
         Ok(())
+    }
+
+    /// After a run of `campaign` ended, however it was flown (here, by an agent, or lost
+    /// with its lease): once none is left queued or running, its statistics and campaign
+    /// checks are computed and stored.
+    pub async fn campaign_run_ended(&self, campaign: i64, run: i64) -> StoreResult<()> {
+        if self.store.campaign_pending(campaign).await? {
+            return Ok(());
+        }
+        self.store_campaign_stats(campaign, run).await
     }
 
     /// Computes and stores the statistics of a campaign whose last run (`run`) has ended,
@@ -687,7 +713,7 @@ pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
         message: c.message.clone(),
         limit: c.limit.as_ref().map(check_limit),
         margin: c.margin,
-        step: c.step.map(|s| api::CheckStep { index: s.index as i64, t_s: s.t_s }),
+        step: c.step.and_then(|s| Some(api::CheckStep { index: u32::try_from(s.index).ok()?, t_s: s.t_s })),
     }
 }
 

@@ -122,9 +122,32 @@ pub(crate) fn campaign(c: &CampaignRow) -> api::Campaign {
         finished: done,
         by_status: c.by_status.clone(),
         by_verdict: c.by_verdict.clone(),
-        verdict: if done == c.run_count { worst } else { None },
+        // Once its statistics are stored (just after its last run ended): then with its
+        // campaign checks judged.
+        verdict: if done == c.run_count && c.stats_json.is_some() {
+            campaign_verdict(c, worst)
+        } else {
+            None
+        },
         created_at: rfc3339(c.created_at),
         runs_url: format!("/api/v1/runs?campaign={}", c.id),
+    }
+}
+
+/// A finished campaign's verdict: the worst run's, unless the script's campaign checks were
+/// judged on its stored statistics; then they decide, and a run that could not complete
+/// (aborted, error) still counts (`campaign::plan_verdict`).
+fn campaign_verdict(c: &CampaignRow, worst: Option<Verdict>) -> Option<Verdict> {
+    let judged = c
+        .stats_json
+        .as_deref()
+        .and_then(|t| serde_json::from_str::<campaign::stats::CampaignStats>(t).ok())
+        .filter(|s| !s.judged.is_empty())
+        .and_then(|s| s.verdict)
+        .and_then(|v| Verdict::parse(&v));
+    match judged {
+        Some(j) => Some(worst.filter(|w| *w >= Verdict::Aborted).map_or(j, |w| w.max(j))),
+        None => worst,
     }
 }
 

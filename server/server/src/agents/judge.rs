@@ -151,9 +151,13 @@ fn bounded(r: &RunReport, plan: &Plan, w: Window) -> Result<(), String> {
         run_time(&|| format!("checks[{i}].first_failure_s ('{}')", c.name), c.first_failure_s)?;
         run_time(&|| format!("checks[{i}].step.t_s ('{}')", c.name), c.step.map(|s| s.t_s))?;
         if let Some(s) = c.step
-            && !(0..=i64::from(u32::MAX)).contains(&s.index)
+            && s.index as usize >= plan.timeline.steps.len()
         {
-            return Err(format!("checks[{i}].step.index is {}: not a step of the plan", s.index));
+            return Err(format!(
+                "checks[{i}].step.index is {}: the plan has {} step(s)",
+                s.index,
+                plan.timeline.steps.len()
+            ));
         }
     }
     for (i, e) in r.events.iter().enumerate() {

@@ -446,11 +446,22 @@ impl Coordinator {
             ));
         }
         let taken = self.store.finish_held(agent, &batch).await?;
+        let campaign_of = |id: &i64| held.get(id).and_then(|h| h.campaign_id);
+        // The campaigns' statistics before the status events (as the queue does).
+        let mut campaigns: HashMap<i64, i64> = HashMap::new();
+        for ((id, _), ok) in batch.iter().zip(&taken) {
+            if let (true, Some(c)) = (*ok, campaign_of(id)) {
+                campaigns.insert(c, *id);
+            }
+        }
+        for (campaign, run) in campaigns {
+            self.queue.campaign_run_ended(campaign, run).await?;
+        }
         let mut accepted = Vec::new();
         for ((id, f), ok) in batch.iter().zip(taken) {
             if ok {
                 accepted.push(*id);
-                self.publish(*id, None, f.status, f.verdict.clone(), f.finished_at);
+                self.publish(*id, campaign_of(id), f.status, f.verdict.clone(), f.finished_at);
                 self.hub.close_run(*id);
             } else {
                 refused.push(Refused { id: *id, reason: AgentError::NotHeld(*id).to_string() });
@@ -479,6 +490,9 @@ impl Coordinator {
             } else {
                 let status = RunStatus::parse(e.status).unwrap_or(RunStatus::Aborted);
                 let verdict = if status == RunStatus::Aborted { "aborted" } else { "error" };
+                if let Some(c) = e.campaign_id {
+                    self.queue.campaign_run_ended(c, e.id).await?;
+                }
                 self.publish(e.id, e.campaign_id, status, Some(verdict.into()), now);
                 self.hub.close_run(e.id);
                 tracing::warn!(run = e.id, status = e.status, "lease lost: the run ended");

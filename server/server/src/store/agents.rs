@@ -57,6 +57,7 @@ pub struct HeldRun {
     pub id: i64,
     pub plan_json: String,
     pub started_at: Option<i64>,
+    pub campaign_id: Option<i64>,
 }
 
 /// A run handed to an agent: what it needs to fly it.
@@ -338,20 +339,19 @@ impl Store {
         let mut out = Vec::with_capacity(ids.len());
         for chunk in ids.chunks(500) {
             let sql = format!(
-                "SELECT id, plan_json, started_at FROM runs WHERE agent_id = $1 AND status = 'running' AND id IN {}",
+                "SELECT id, plan_json, started_at, campaign_id FROM runs WHERE agent_id = $1 AND status = 'running' \
+                 AND id IN {}",
                 placeholders(2, chunk.len())
             );
-            let mut q = sqlx::query_as::<_, (i64, String, Option<i64>)>(sqlx::AssertSqlSafe(sql)).bind(agent);
+            let mut q =
+                sqlx::query_as::<_, (i64, String, Option<i64>, Option<i64>)>(sqlx::AssertSqlSafe(sql))
+                    .bind(agent);
             for id in chunk {
                 q = q.bind(*id);
             }
-            out.extend(
-                q.fetch_all(&self.writer).await?.into_iter().map(|(id, plan_json, started_at)| HeldRun {
-                    id,
-                    plan_json,
-                    started_at,
-                }),
-            );
+            out.extend(q.fetch_all(&self.writer).await?.into_iter().map(
+                |(id, plan_json, started_at, campaign_id)| HeldRun { id, plan_json, started_at, campaign_id },
+            ));
         }
         Ok(out)
     }

@@ -29,6 +29,8 @@ pub struct CampaignRow {
     pub by_status: BTreeMap<String, i64>,
     /// Finished runs by verdict.
     pub by_verdict: BTreeMap<String, i64>,
+    /// The statistics stored once its last run ended (`campaign::stats::CampaignStats`).
+    pub stats_json: Option<String>,
 }
 
 impl FromRow<'_, AnyRow> for CampaignRow {
@@ -44,12 +46,13 @@ impl FromRow<'_, AnyRow> for CampaignRow {
             created_at: r.try_get("created_at")?,
             by_status: BTreeMap::new(),
             by_verdict: BTreeMap::new(),
+            stats_json: r.try_get("stats_json")?,
         })
     }
 }
 
 const CAMPAIGN_COLUMNS: &str = "SELECT c.id, c.name, c.scenario_version_id, v.scenario_id, \
-     v.version AS scenario_version, c.axes_json, c.run_count, c.created_at \
+     v.version AS scenario_version, c.axes_json, c.run_count, c.created_at, c.stats_json \
      FROM campaigns c JOIN scenario_versions v ON v.id = c.scenario_version_id";
 
 impl Store {

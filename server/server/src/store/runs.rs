@@ -178,7 +178,7 @@ impl CheckRow {
             tolerance: fin(l.and_then(|l| l.tolerance)),
             tolerance_unit: l.and_then(|l| l.tolerance_unit.clone()),
             margin: fin(self.margin),
-            step_index: self.step.map(|s| s.index),
+            step_index: self.step.map(|s| i64::from(s.index)),
             step_t_s: self.step.and_then(|s| fin(Some(s.t_s))),
         }
     }
@@ -211,7 +211,10 @@ impl FromRow<'_, AnyRow> for CheckRow {
             message: r.try_get("message")?,
             limit,
             margin: r.try_get("margin")?,
-            step: index.zip(t_s).map(|(index, t_s)| api::CheckStep { index, t_s }),
+            step: index
+                .and_then(|i| u32::try_from(i).ok())
+                .zip(t_s)
+                .map(|(index, t_s)| api::CheckStep { index, t_s }),
         })
     }
 }
