@@ -199,11 +199,17 @@ async fn watch_campaign(client: &Client, campaign: i64, total: usize) -> Result<
     let what = format!("campaign {campaign}");
     let mut every = Duration::from_millis(500);
     let mut seen = 0usize;
+    let mut unjudged = 0;
     let c = loop {
         // Subscribed first, then read: no run can end unseen between the two.
         let c = get_json(client, &path, &what).await?;
+        // The verdict is final once the statistics are stored, a moment after the last run
+        // ended (a campaign from before they were kept never gets them: a few polls suffice).
         if c["verdict"].is_string() {
-            break c;
+            if c["judged"] == true || unjudged >= 3 {
+                break c;
+            }
+            unjudged += 1;
         }
         let mut ended = false;
         let deadline = tokio::time::Instant::now() + every;
@@ -225,7 +231,11 @@ async fn watch_campaign(client: &Client, campaign: i64, total: usize) -> Result<
             }
         }
         // Poll again soon after runs ended, otherwise less and less often.
-        every = if ended { Duration::from_millis(500) } else { (every * 2).min(Duration::from_secs(10)) };
+        every = if ended || c["verdict"].is_string() {
+            Duration::from_millis(500)
+        } else {
+            (every * 2).min(Duration::from_secs(10))
+        };
     };
     live.close().await;
     let counts: Vec<String> =

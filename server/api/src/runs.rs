@@ -409,8 +409,13 @@ pub struct Campaign {
     pub finished: i64,
     pub by_status: BTreeMap<String, i64>,
     pub by_verdict: BTreeMap<String, i64>,
-    /// The worst verdict once every run has ended.
+    /// Once every run has ended: the worst run's verdict or, when the script has campaign
+    /// checks, theirs (a run that could not complete still counts).
     pub verdict: Option<Verdict>,
+    /// Its statistics and campaign checks are stored (just after its last run ended): the
+    /// verdict is final.
+    #[serde(default)]
+    pub judged: bool,
     #[schema(format = DateTime)]
     pub created_at: String,
     pub runs_url: String,

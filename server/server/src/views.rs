@@ -122,13 +122,8 @@ pub(crate) fn campaign(c: &CampaignRow) -> api::Campaign {
         finished: done,
         by_status: c.by_status.clone(),
         by_verdict: c.by_verdict.clone(),
-        // Once its statistics are stored (just after its last run ended): then with its
-        // campaign checks judged.
-        verdict: if done == c.run_count && c.stats_json.is_some() {
-            campaign_verdict(c, worst)
-        } else {
-            None
-        },
+        verdict: if done == c.run_count { campaign_verdict(c, worst) } else { None },
+        judged: c.stats_json.is_some(),
         created_at: rfc3339(c.created_at),
         runs_url: format!("/api/v1/runs?campaign={}", c.id),
     }
