@@ -350,3 +350,61 @@ async fn submit_watch_follows_a_1000_point_sweep_as_one_campaign_and_exits_by_it
     assert!(out.contains("pass 3; verdict fail"), "{out}");
 }
 }
+
+/// One 2° step and back: the case every prediction of is compared with the run.
+const CASE: &str = r#"describe("one 2° step and back");
+settle(0.5);
+pitch_to(deg(2.0));  hold(2.0);
+pitch_to(deg(0.0));  hold(1.0);
+expect("overshoot_pct_max", "<", 200.0);
+"#;
+
+/// Wide tolerances, and a strict floor on the agreement of the run with its linear prediction.
+const AGREEMENT_BASELINE: &str = r#"{
+  "format": "hssv-regression-baseline", "version": 1,
+  "defaults": {
+    "tolerances": {"*": {"abs": 1000.0, "rel": 10.0}},
+    "trace": {"abs_deg": 10.0, "rel": 1.0, "lag_s": 1.0, "rate_hz": 20.0},
+    "agreement": {"fit_theta_pct": -1000.0, "fit_theta_linear_pct": FLOOR}
+  },
+  "scenarios": {}
+}"#;
+
+fn hssv(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(args)
+        .env_remove("HSSV_TOKEN")
+        .current_dir(server_support::root())
+        .output()
+        .unwrap()
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regress_with_a_controller_predicts_every_case_with_that_controller() {
+    let dir = fresh_dir("verdicts_server_predict");
+    let s = Server::start_in(&dir, &[]);
+    let mut file: Value = serde_json::from_str(
+        &std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap(),
+    )
+    .unwrap();
+    file["name"] = json!("slower");
+    file["outer_kp"] = json!(1.0);
+    let up = s.post("/api/v1/controllers", &file).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let suite = dir.join("suite");
+    std::fs::create_dir_all(&suite).unwrap();
+    std::fs::write(suite.join("step.rhai"), CASE).unwrap();
+    std::fs::write(suite.join("baseline.json"), AGREEMENT_BASELINE.replace("FLOOR", "80.0")).unwrap();
+    let d = suite.to_str().unwrap();
+    let o = hssv(&["regress", d, "--update-baseline"]);
+    assert!(o.status.code().is_some_and(|c| c <= 1), "{o:?}");
+    // The controller's run agrees with its own linear prediction (87.5% here; the reference's
+    // with its own 90.2%), not with the reference's (28.7%).
+    let o = hssv(&["regress", d, "--server", &s.url, "--controller", "slower@1"]);
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    let v = s.get("/api/v1/controllers/slower@1/state").await.json().unwrap();
+    assert_eq!(v["state"], "verified", "{v}");
+}
+}

@@ -61,6 +61,14 @@ pub async fn obtain(
 ) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), SuiteError> {
     let mut out = Vec::new();
     let mut run_of = HashMap::new();
+    let tmp = std::env::temp_dir().join(format!("hssv-regress-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp)
+        .map_err(|source| SuiteError::Io { what: tmp.display().to_string(), source })?;
+    // Every prediction of a case (linear and nonlinear) is computed with the controller that flew.
+    let flown = match controller {
+        Some(c) => Some(local_controller(client, c, &tmp).await?),
+        None => None,
+    };
     for job in jobs {
         let req = match case_request(suite, job) {
             Ok(r) => r,
@@ -88,9 +96,6 @@ pub async fn obtain(
     // Each run is read back as soon as it has ended (downloaded here, parsed on a blocking
     // thread while the later ones still run); the runs start in submission order.
     let total = run_of.len();
-    let tmp = std::env::temp_dir().join(format!("hssv-regress-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp)
-        .map_err(|source| SuiteError::Io { what: tmp.display().to_string(), source })?;
     let mut reading = Vec::new();
     for job in jobs {
         let Some(&id) = run_of.get(&job.key()) else { continue };
@@ -109,7 +114,10 @@ pub async fn obtain(
             }
             r => Err(r.problem()),
         };
-        let job = job.clone();
+        let mut job = job.clone();
+        if let Some(path) = &flown {
+            job.plan.config.controller.clone_from(path);
+        }
         reading.push((
             id,
             tokio::task::spawn_blocking(move || {
@@ -125,8 +133,30 @@ pub async fn obtain(
             task.await.map_err(|source| SuiteError::Task { what: format!("reading run {id}"), source })?,
         );
     }
+    if let Some(path) = flown.filter(|p| p.starts_with(tmp.to_string_lossy().as_ref())) {
+        let _ = std::fs::remove_file(path);
+    }
     let _ = std::fs::remove_dir(&tmp);
     Ok((out, run_of))
+}
+
+/// The controller `id` (a preset's name or a stored version's hash) as this side can load
+/// it: a preset by its name, a stored version by its file fetched from the server into `dir`.
+async fn local_controller(client: &Client, id: &str, dir: &std::path::Path) -> Result<String, SuiteError> {
+    if model::controller::Controller::load(id).is_ok() {
+        return Ok(id.to_string());
+    }
+    let what = format!("controller {id}");
+    let v = ok(client.get(&format!("/api/v1/controllers/{id}")).await?, &what)?.json()?;
+    let source = v.get("source").filter(|s| s.is_object()).ok_or_else(|| SuiteError::Refused {
+        what: what.clone(),
+        problem: "the server sent no controller file to compute the predictions with".into(),
+    })?;
+    let safe: String = id.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    let path = dir.join(format!("controller-{safe}.json"));
+    std::fs::write(&path, source.to_string())
+        .map_err(|source| SuiteError::Io { what: path.display().to_string(), source })?;
+    Ok(path.to_string_lossy().into_owned())
 }
 
 /// A suite run through a server from a blocking caller (the `hssv` binary): its own
