@@ -44,3 +44,4 @@ mod server_shutdown;
 mod server_suites;
 mod tunnel_cards;
 mod verdicts;
+mod verdicts_server;

@@ -363,10 +363,16 @@ pub fn evaluate(
     (checks, verdict)
 }
 
-/// A run's verdict from its checks: the highest severity; with no check that judges anything
-/// (none at all, or reports only) nothing was shown, so the run is inconclusive, never a pass.
+/// A run's verdict from its checks: see [`run_verdict`].
 pub fn verdict_of(checks: &[Check]) -> Verdict {
-    match checks.iter().map(|c| c.verdict).max() {
+    run_verdict(checks.iter().map(|c| c.verdict))
+}
+
+/// A run's verdict from its checks' verdicts: the highest severity; with no check that judges
+/// anything (none at all, or reports only) nothing was shown, so the run is inconclusive, never
+/// a pass. What [`evaluate`] returns, and what a server recomputes from the checks an agent reports.
+pub fn run_verdict(checks: impl IntoIterator<Item = Verdict>) -> Verdict {
+    match checks.into_iter().max() {
         None | Some(Verdict::NotSet) => Verdict::Inconclusive,
         Some(v) => v,
     }

@@ -231,6 +231,40 @@ pub struct RunCheck {
     /// Where the script wrote it: `line:column`, or `module:line:column` in a library module.
     pub at: Option<String>,
     pub message: String,
+    /// The bound as numbers (absent for a report, or a check stored before bounds were kept).
+    #[serde(default)]
+    pub limit: Option<CheckLimit>,
+    /// How far `measured` is inside the bound, in its unit (negative: outside).
+    #[serde(default)]
+    pub margin: Option<f64>,
+    /// The pitch step a per-step check is about: the failing one, else the worst.
+    #[serde(default)]
+    pub step: Option<CheckStep>,
+}
+
+/// A check's bound as numbers: `{"op": "<", "value": 25, "unit": "%"}`; a `near` bound has
+/// its tolerance too (in `tolerance_unit`: the value's unit, or `%` of the value).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CheckLimit {
+    /// `<`, `<=`, `>`, `>=`, `abs<`, `abs<=` or `near`.
+    pub op: String,
+    pub value: f64,
+    pub unit: String,
+    #[serde(default)]
+    pub tolerance: Option<f64>,
+    #[serde(default)]
+    pub tolerance_unit: Option<String>,
+}
+
+/// A pitch step by its 0-based index and the time of its jump, s.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CheckStep {
+    #[serde(deserialize_with = "crate::int::de_u32")]
+    #[schema(minimum = 0, maximum = 4_294_967_295_i64)]
+    pub index: u32,
+    pub t_s: f64,
 }
 
 /// Something that happened to a run (`kind` `status` or `loop`; `t_s` is run time).
@@ -376,8 +410,13 @@ pub struct Campaign {
     pub finished: i64,
     pub by_status: BTreeMap<String, i64>,
     pub by_verdict: BTreeMap<String, i64>,
-    /// The worst verdict once every run has ended.
+    /// Once every run has ended: the worst run's verdict or, when the script has campaign
+    /// checks, theirs (a run that could not complete still counts).
     pub verdict: Option<Verdict>,
+    /// Its statistics and campaign checks are stored (just after its last run ended): the
+    /// verdict is final.
+    #[serde(default)]
+    pub judged: bool,
     #[schema(format = DateTime)]
     pub created_at: String,
     pub runs_url: String,

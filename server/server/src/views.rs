@@ -65,6 +65,9 @@ pub(crate) fn check(c: &CheckRow) -> api::RunCheck {
         first_failure_s: c.first_failure_s,
         at: c.at.clone(),
         message: c.message.clone(),
+        limit: c.limit.clone(),
+        margin: c.margin,
+        step: c.step,
     }
 }
 
@@ -119,9 +122,27 @@ pub(crate) fn campaign(c: &CampaignRow) -> api::Campaign {
         finished: done,
         by_status: c.by_status.clone(),
         by_verdict: c.by_verdict.clone(),
-        verdict: if done == c.run_count { worst } else { None },
+        verdict: if done == c.run_count { campaign_verdict(c, worst) } else { None },
+        judged: c.stats_json.is_some(),
         created_at: rfc3339(c.created_at),
         runs_url: format!("/api/v1/runs?campaign={}", c.id),
+    }
+}
+
+/// A finished campaign's verdict: the worst run's, unless the script's campaign checks were
+/// judged on its stored statistics; then they decide, and a run that could not complete
+/// (aborted, error) still counts (`campaign::plan_verdict`).
+fn campaign_verdict(c: &CampaignRow, worst: Option<Verdict>) -> Option<Verdict> {
+    let judged = c
+        .stats_json
+        .as_deref()
+        .and_then(|t| serde_json::from_str::<campaign::stats::CampaignStats>(t).ok())
+        .filter(|s| !s.judged.is_empty())
+        .and_then(|s| s.verdict)
+        .and_then(|v| Verdict::parse(&v));
+    match judged {
+        Some(j) => Some(worst.filter(|w| *w >= Verdict::Aborted).map_or(j, |w| w.max(j))),
+        None => worst,
     }
 }
 
