@@ -10,7 +10,8 @@
 //! run and cancelling someone else's run need operator. Tokens travel as
 //! `Authorization: Bearer <token>` (or `?token=` on the live WebSocket, which browsers
 //! cannot give headers); only their SHA-256 is stored, looked up on every request, so a
-//! revocation holds at once, whichever process wrote it.
+//! revocation holds at once, whichever process wrote it; what is open with the token ends
+//! (`crate::revocation`).
 
 use crate::App;
 use crate::clock::now_ms;
@@ -245,8 +246,16 @@ pub async fn authorize(State(app): State<App>, mut req: Request, next: Next) -> 
             }
         }
     };
+    let revoked = caller.token_id.map(|id| app.revocations.watch(id));
     req.extensions_mut().insert(caller);
-    next.run(req).await
+    let Some(revoked) = revoked else { return next.run(req).await };
+    // The request (a long poll, an upload) ends when its token is revoked; a WebSocket
+    // takes the same event along from its extensions.
+    req.extensions_mut().insert(revoked.clone());
+    tokio::select! {
+        r = next.run(req) => r,
+        () = revoked.wait() => unauthorized("the API token was revoked during this request").into_response(),
+    }
 }
 
 /// Longest token name.

@@ -144,6 +144,13 @@ pub struct Limits {
     pub rate_per_s: f64,
     /// Requests one token may make in a burst above the average.
     pub rate_burst: f64,
+    /// Longest wait for a whole request head, s, and for the next one on an idle kept-alive
+    /// connection (the connection is closed).
+    pub header_timeout_s: f64,
+    /// Longest a request body may send nothing, s (408 `request_timeout`).
+    pub body_timeout_s: f64,
+    /// Most connections one client address may hold at once, WebSockets included (503 and closed).
+    pub connections_per_ip: usize,
 }
 
 impl Default for Limits {
@@ -162,6 +169,9 @@ impl Default for Limits {
             sweep_axes: 8,
             rate_per_s: 50.0,
             rate_burst: 200.0,
+            header_timeout_s: 10.0,
+            body_timeout_s: 10.0,
+            connections_per_ip: 256,
         }
     }
 }
@@ -220,6 +230,7 @@ impl Limits {
             ("segments", self.segments),
             ("overrides", self.overrides),
             ("sweep_axes", self.sweep_axes),
+            ("connections_per_ip", self.connections_per_ip),
         ];
         for (name, v) in positive {
             if v == 0 {
@@ -238,7 +249,23 @@ impl Limits {
                 self.rate_burst
             )));
         }
+        for (name, v) in
+            [("header_timeout_s", self.header_timeout_s), ("body_timeout_s", self.body_timeout_s)]
+        {
+            if !(v.is_finite() && (0.01..=3600.0).contains(&v)) {
+                return Err(ConfigError::Invalid(format!("limits.{name} must be 0.01 to 3600 s, got {v}")));
+            }
+        }
         Ok(())
+    }
+
+    /// The connection limits the listener applies.
+    pub fn connections(&self) -> crate::listen::ConnLimits {
+        crate::listen::ConnLimits {
+            header_timeout: std::time::Duration::from_secs_f64(self.header_timeout_s),
+            body_timeout: std::time::Duration::from_secs_f64(self.body_timeout_s),
+            per_ip: self.connections_per_ip,
+        }
     }
 }
 

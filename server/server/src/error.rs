@@ -107,9 +107,11 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     }
 }
 
-/// Maps a failure to read the body (too large, broken connection) to an API error.
+/// Maps a failure to read the body (too large, stalled, broken connection) to an API error.
 pub fn body_error(e: BytesRejection) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+    if crate::listen::is_stalled(&e) {
+        ApiError::new(StatusCode::REQUEST_TIMEOUT, "request_timeout", format!("{e}"))
+    } else if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::new(
             StatusCode::PAYLOAD_TOO_LARGE,
             "payload_too_large",

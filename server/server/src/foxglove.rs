@@ -23,7 +23,7 @@
 
 use crate::clock::now_us;
 use axum::body::Bytes;
-use axum::extract::ws::{Message, WebSocket};
+use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::{SinkExt, StreamExt};
 use record::{self, Level};
 use serde::{Deserialize, Serialize};
@@ -347,27 +347,52 @@ struct Sub {
     next_t: f64,
 }
 
-/// Serves one Foxglove connection until the client leaves or the server shuts down.
+/// Serves one Foxglove connection until the client leaves, the server shuts down or the
+/// connection's token is revoked (then nothing more is sent: the socket closes with 1008).
 pub async fn connection(
     socket: WebSocket,
     fox: Arc<FoxHub>,
     mut shutdown: watch::Receiver<bool>,
     rate_hz: f64,
     max_subscriptions: usize,
+    revoked: Option<crate::revocation::Revoked>,
 ) {
     crate::metrics::WS_CLIENTS.fetch_add(1, Ordering::Relaxed);
     fox.clients.fetch_add(1, Ordering::Relaxed);
     let _open = Open(fox.clone());
     let (mut sink, mut stream) = socket.split();
     let (out, mut out_rx) = mpsc::channel::<Message>(CLIENT_QUEUE);
+    // A close frame sent here skips whatever is still queued.
+    let (close_now, mut close_rx) = tokio::sync::oneshot::channel::<CloseFrame>();
     let writer = tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            if sink.send(m).await.is_err() {
-                break;
+        let mut may_close = true;
+        loop {
+            tokio::select! {
+                biased;
+                c = &mut close_rx, if may_close => match c {
+                    Ok(frame) => {
+                        let _ = sink.send(Message::Close(Some(frame))).await;
+                        return;
+                    }
+                    Err(_) => may_close = false,
+                },
+                m = out_rx.recv() => {
+                    let Some(m) = m else { break };
+                    if sink.send(m).await.is_err() {
+                        break;
+                    }
+                }
             }
         }
         let _ = sink.close().await;
     });
+    let mut revoked = std::pin::pin!(async move {
+        match revoked {
+            Some(r) => r.wait().await,
+            None => std::future::pending().await,
+        }
+    });
+    let mut close_now = Some(close_now);
     // Subscribe before the snapshot: a run that starts in between is advertised once.
     let mut events = fox.events.subscribe();
     let mut frames = fox.frames.subscribe();
@@ -403,6 +428,14 @@ pub async fn connection(
     let mut closing = *shutdown.borrow_and_update();
     while !closing {
         tokio::select! {
+            biased;
+            () = &mut revoked => {
+                let reason = "the API token was revoked".into();
+                if let Some(tx) = close_now.take() {
+                    let _ = tx.send(CloseFrame { code: axum::extract::ws::close_code::POLICY, reason });
+                }
+                break;
+            }
             msg = stream.next() => match msg {
                 Some(Ok(Message::Text(t))) => c.handle(t.as_str()).await,
                 Some(Ok(Message::Binary(_))) => {

@@ -17,12 +17,14 @@ pub mod error;
 pub mod foxglove;
 pub mod guard;
 pub mod limits;
+pub mod listen;
 pub mod live;
 pub mod logging;
 pub mod metrics;
 pub mod promotion;
 pub mod queue;
 pub mod recovery;
+pub mod revocation;
 pub mod schedule;
 pub mod store;
 pub mod submission;
@@ -57,6 +59,8 @@ pub struct App {
     pub suites: Arc<suite::Suites>,
     /// The coordinator of remote agents.
     pub agents: Arc<agents::Coordinator>,
+    /// What requests and connections with a token wait on to end when it is revoked.
+    pub revocations: Arc<revocation::Revocations>,
 }
 
 /// Why a server did not start or stopped with a failure; each keeps its source.
@@ -159,6 +163,8 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     if interrupted > 0 {
         eprintln!("hssv serve: {interrupted} suite run(s) left running by the last server marked error");
     }
+    let revocations = Arc::new(revocation::Revocations::default());
+    let sweep = revocations.spawn_sweep(store.clone());
     let clock = if config.test_clock { clock::Clock::test(clock::now_ms()) } else { clock::Clock::system() };
     let app = App {
         store: store.clone(),
@@ -169,8 +175,10 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
         clock,
         suites: Arc::default(),
         agents: coordinator,
+        revocations,
     };
     let schedule = schedule::spawn(app.clone());
+    let connections = app.config.limits.connections();
     let router = api::router(app);
     let (stop, mut stopped) = tokio::sync::watch::channel(false);
     let task = tokio::spawn(async move {
@@ -193,11 +201,12 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
                 s.abort();
             }
             reaper.abort();
+            sweep.abort();
             tracing::info!("stopping: no new runs; running ones have {grace:?} to finish");
             queue.shut_down(grace, SHUTDOWN_STORE).await;
             hub.shut_down();
         };
-        let served = axum::serve(listener, router).with_graceful_shutdown(signal).await;
+        let served = listen::serve(listener, router, connections, signal).await;
         store.close().await;
         tracing::info!("stopped; the database is closed");
         served.map_err(ServeError::Serve)

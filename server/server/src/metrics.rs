@@ -19,6 +19,8 @@ pub static DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
 pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 /// Requests refused by the per-token rate limit.
 pub static RATE_LIMITED: AtomicU64 = AtomicU64::new(0);
+/// Connections refused because their address held `limits.connections_per_ip` already.
+pub static CONNECTIONS_REFUSED: AtomicU64 = AtomicU64::new(0);
 
 struct Histogram {
     /// The run's backend (`sim`, `nonlinear`, `rig`): 0.1 s simulations and 60 s rig runs apart.
@@ -138,6 +140,11 @@ pub fn render(g: &Gauges) -> String {
             &DROPPED_FRAMES,
         ),
         ("hssv_rate_limited_requests_total", "Requests refused by the per-token rate limit.", &RATE_LIMITED),
+        (
+            "hssv_connections_refused_total",
+            "Connections refused: their address held limits.connections_per_ip already.",
+            &CONNECTIONS_REFUSED,
+        ),
     ];
     for (name, help, c) in counters {
         family(&mut out, name, "counter", help);

@@ -21,6 +21,7 @@ const CLIENT_MESSAGE_MAX: usize = 64 * 1024;
 #[utoipa::path(get, path = "/api/v1/foxglove", operation_id = "foxglove_upgrade", tag = "live", params(FoxgloveQuery), responses((status = 101, description = "switching to the WebSocket, subprotocol foxglove.websocket.v1"), (status = 400, description = "not a WebSocket request, or the client did not offer foxglove.websocket.v1", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn upgrade(
     State(app): State<App>,
+    revoked: Option<axum::Extension<crate::revocation::Revoked>>,
     q: Result<Query<FoxgloveQuery>, QueryRejection>,
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> ApiResult<Response> {
@@ -40,8 +41,9 @@ pub(super) async fn upgrade(
     let shutdown = app.hub.shutdown_signal();
     let rate_hz = app.hub.default_rate_hz;
     let max_subscriptions = app.config.limits.ws_subscriptions;
+    let revoked = revoked.map(|r| r.0);
     Ok(ws
         .protocols([SUBPROTOCOL])
         .max_message_size(CLIENT_MESSAGE_MAX)
-        .on_upgrade(move |socket| connection(socket, fox, shutdown, rate_hz, max_subscriptions)))
+        .on_upgrade(move |socket| connection(socket, fox, shutdown, rate_hz, max_subscriptions, revoked)))
 }

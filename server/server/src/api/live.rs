@@ -20,7 +20,7 @@ const CLIENT_MESSAGE_MAX: usize = 64 * 1024;
 #[utoipa::path(get, path = "/api/v1/live", operation_id = "live_upgrade", tag = "live", params(LiveQuery, ("Upgrade" = String, Header, description = "`websocket`"), ("Connection" = String, Header, description = "`Upgrade`"), ("Sec-WebSocket-Version" = String, Header, description = "`13`"), ("Sec-WebSocket-Key" = String, Header, description = "a random 16-byte value, base64")), responses((status = 101, description = "switching to the WebSocket: JSON messages `subscribed`, `status`, `telemetry`, `end`, `error`"), (status = 400, description = "not a WebSocket request, or a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn upgrade(
     State(app): State<App>,
-    caller: Option<axum::Extension<crate::auth::Caller>>,
+    revoked: Option<axum::Extension<crate::revocation::Revoked>>,
     q: Result<Query<LiveQuery>, QueryRejection>,
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> ApiResult<Response> {
@@ -51,25 +51,8 @@ pub(super) async fn upgrade(
         Box::pin(async move { store.run(id).await.ok().flatten().map(|r| r.status()) })
     });
     let hub = app.hub.clone();
-    let revoked = caller.and_then(|c| c.0.token_id).map(|id| watch_revocation(app.store.clone(), id));
+    let revoked: Option<crate::live::Revoked> = revoked.map(|r| Box::pin(r.0.wait()) as crate::live::Revoked);
     Ok(ws
         .max_message_size(CLIENT_MESSAGE_MAX)
         .on_upgrade(move |socket| connection(socket, hub, lookup, initial, max_subscriptions, revoked)))
-}
-
-/// How often an open connection looks its token up again: a revocation (by the API or by
-/// `hssv token revoke` on the data folder) closes it within this.
-const REVOCATION_POLL: std::time::Duration = std::time::Duration::from_millis(250);
-
-/// Resolves once token `id` is no longer live (a failed look-up counts as live: a busy store
-/// must not drop viewers).
-fn watch_revocation(store: crate::store::Store, id: i64) -> crate::live::Revoked {
-    Box::pin(async move {
-        loop {
-            tokio::time::sleep(REVOCATION_POLL).await;
-            if store.token_live(id).await.is_ok_and(|live| !live) {
-                return;
-            }
-        }
-    })
 }

@@ -153,6 +153,7 @@ pub fn openapi_json() -> String {
 /// page; access control and the request span around all of them.
 pub fn router(app: App) -> Router {
     let limit = app.config.body_limit_bytes;
+    let body_timeout = app.config.limits.connections().body_timeout;
     let (api, doc) = documented().split_for_parts();
     let doc: Arc<str> = doc.to_pretty_json().unwrap_or_default().into();
     Router::new()
@@ -164,9 +165,11 @@ pub fn router(app: App) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
-        // Outermost last: the request span, then access control, then the route.
-        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        // Outermost last: the request span, the body's read timeout, access control, then
+        // the guards (so a request without a token is a 401 whatever its body), then the route.
         .layer(axum::middleware::from_fn_with_state(app.clone(), crate::guard::guard))
+        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        .layer(axum::middleware::from_fn_with_state(body_timeout, crate::listen::body_timeout))
         .layer(axum::middleware::from_fn(crate::logging::request_span))
         .with_state(app)
 }

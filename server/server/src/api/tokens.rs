@@ -33,10 +33,12 @@ pub(super) async fn create(
     Ok((StatusCode::CREATED, Json(TokenCreated { info: views::token(&row), token })))
 }
 
-/// Revokes a live token by name or id; it is refused from the next request on. Operators.
+/// Revokes a live token by name or id: refused from the next request on, and its open
+/// requests and connections end at once. Operators.
 #[utoipa::path(delete, path = "/api/v1/tokens/{name}", operation_id = "tokens_revoke", tag = "access", params(("name" = String, Path, description = "token name or id")), responses((status = 200, description = "the revoked token", body = TokenInfo), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn revoke(State(app): State<App>, Path(name): Path<String>) -> ApiResult<Json<TokenInfo>> {
     let row = app.store.revoke_token(&name, now_ms()).await?;
     let row = row.ok_or_else(|| ApiError::not_found(format!("no live token named (or with id) '{name}'")))?;
+    app.revocations.revoke(row.id);
     Ok(Json(views::token(&row)))
 }
