@@ -13,8 +13,12 @@
 //! Backpressure: the run's forwarder (`live.rs`) publishes each message once into a bounded
 //! broadcast; each connection decimates its subscriptions to `limits.live_default_rate_hz`
 //! and `try_send`s into its own bounded queue, which one writer task drains into the socket.
-//! A slow client loses messages (counted in `hssv_ws_dropped_frames_total`); the loop and the
-//! other clients never notice.
+//! A slow client loses messages, never the loop or another client: every one is counted
+//! (`hssv_telemetry_dropped_frames_total{stream="foxglove",channel=…}`, and per connection
+//! and topic in the warning status message the client gets once its queue has room). A
+//! run's last messages reach a connection before its channels are withdrawn, and `/current/`
+//! carries what was current when it was published, so a run that outpaces the wall clock
+//! loses nothing to a fast client.
 //!
 //! The official `foxglove` crate is not used: its server binds a listener of its own (no axum
 //! route, so no `authorize` middleware and no `?token=`), negotiates the `foxglove.sdk.v1`
@@ -80,6 +84,10 @@ pub struct Frame {
     pub log_ns: u64,
     /// The JSON body, as recorded.
     pub payload: Bytes,
+    /// Whether the run was the current run when the message was published (set by
+    /// [`FoxHub::publish`]): `/current/` subscriptions take it by this, not by what is
+    /// current when a connection gets to it.
+    pub current: bool,
 }
 
 /// What every connection must hear about: channels coming and going, status messages.
@@ -218,7 +226,8 @@ impl FoxHub {
     }
 
     /// Publishes one message of a run (its forwarder calls this; never waits).
-    pub fn publish(&self, frame: Frame) {
+    pub fn publish(&self, mut frame: Frame) {
+        frame.current = self.current() == Some(frame.run);
         let _ = self.frames.send(Arc::new(frame));
     }
 
@@ -340,6 +349,20 @@ enum Target {
     Current(Kind),
 }
 
+impl Target {
+    fn topic(self) -> String {
+        match self {
+            Target::Run(run, kind) => format!("/run/{run}/{}", kind.name()),
+            Target::Current(kind) => format!("/current/{}", kind.name()),
+        }
+    }
+}
+
+/// The topic named for messages lost before the connection could tell whose they were.
+const LAGGED: &str = "unknown (the connection fell behind)";
+/// How often a connection that lost messages retries telling its client.
+const REPORT_LOST: std::time::Duration = std::time::Duration::from_millis(200);
+
 struct Sub {
     target: Target,
     /// The run whose messages it got last and the next sample time it takes (decimation).
@@ -415,7 +438,7 @@ pub async fn connection(
         subs: HashMap::new(),
         period: 1.0 / rate_hz,
         max_subscriptions,
-        dropped: 0,
+        lost: BTreeMap::new(),
     };
     c.send(text(&info)).await;
     let mut first = fox.channels(None, CURRENT_BASE);
@@ -425,6 +448,8 @@ pub async fn connection(
         first.extend(fox.channels(Some(id), base));
     }
     c.send(text(&Advertise { op: "advertise".into(), channels: first })).await;
+    let mut report = tokio::time::interval(REPORT_LOST);
+    report.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut closing = *shutdown.borrow_and_update();
     while !closing {
         tokio::select! {
@@ -445,7 +470,12 @@ pub async fn connection(
                 Some(Ok(_)) => {}
             },
             e = events.recv() => match e {
-                Ok(e) => c.event(e).await,
+                Ok(e) => {
+                    // What was published before the event goes first: a run's last
+                    // messages before its channels are withdrawn.
+                    c.drain(&mut frames);
+                    c.event(e).await;
+                }
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     c.send(status_message(Level::Warning, format!("missed {n} channel updates; reconnect to resynchronise"))).await;
                 }
@@ -453,9 +483,10 @@ pub async fn connection(
             },
             f = frames.recv() => match f {
                 Ok(f) => c.frame(&f),
-                Err(broadcast::error::RecvError::Lagged(n)) => c.lost(n),
+                Err(broadcast::error::RecvError::Lagged(n)) => c.lost(LAGGED, None, n),
                 Err(broadcast::error::RecvError::Closed) => break,
             },
+            _ = report.tick(), if !c.lost.is_empty() => c.report_lost(),
             _ = shutdown.changed() => closing = true,
         }
     }
@@ -489,8 +520,8 @@ struct Conn {
     /// Seconds of run time between two samples sent on one subscription.
     period: f64,
     max_subscriptions: usize,
-    /// Messages dropped since the last warning.
-    dropped: u64,
+    /// Messages dropped since the last warning, by topic.
+    lost: BTreeMap<String, u64>,
 }
 
 impl Conn {
@@ -568,12 +599,11 @@ impl Conn {
 
     /// Sends `f` on every subscription that wants it, decimated; drops what does not fit.
     fn frame(&mut self, f: &Frame) {
-        let current = self.fox.current();
-        let mut dropped = 0;
+        let mut dropped = Vec::new();
         for (id, s) in self.subs.iter_mut() {
             let wants = match s.target {
                 Target::Run(run, kind) => run == f.run && kind == f.kind,
-                Target::Current(kind) => current == Some(f.run) && kind == f.kind,
+                Target::Current(kind) => f.current && kind == f.kind,
             };
             if !wants {
                 continue;
@@ -593,26 +623,50 @@ impl Conn {
             b.extend_from_slice(&id.to_le_bytes());
             b.extend_from_slice(&f.log_ns.to_le_bytes());
             b.extend_from_slice(&f.payload);
-            match self.out.try_send(Message::Binary(b.into())) {
-                Ok(()) => {}
-                Err(mpsc::error::TrySendError::Full(_)) => dropped += 1,
-                Err(mpsc::error::TrySendError::Closed(_)) => {}
+            if let Err(mpsc::error::TrySendError::Full(_)) = self.out.try_send(Message::Binary(b.into())) {
+                dropped.push(s.target);
             }
         }
-        if dropped > 0 {
-            self.lost(dropped);
+        for target in dropped {
+            self.lost(&target.topic(), Some(f.kind), 1);
         }
     }
 
-    /// Counts messages this client lost, and tells it once its queue has room again.
-    fn lost(&mut self, n: u64) {
-        self.dropped += n;
-        crate::metrics::DROPPED_FRAMES.fetch_add(n, Ordering::Relaxed);
-        if self.out.capacity() > CLIENT_QUEUE / 2 {
-            let m = format!("this connection is too slow: {} messages dropped", self.dropped);
-            if self.out.try_send(status_message(Level::Warning, m)).is_ok() {
-                self.dropped = 0;
+    /// Takes every frame already published (before an event that may withdraw their channels).
+    fn drain(&mut self, frames: &mut broadcast::Receiver<Arc<Frame>>) {
+        loop {
+            match frames.try_recv() {
+                Ok(f) => self.frame(&f),
+                Err(broadcast::error::TryRecvError::Lagged(n)) => self.lost(LAGGED, None, n),
+                Err(_) => return,
             }
+        }
+    }
+
+    /// Counts `n` messages of `topic` this client lost (of channel `kind`, if known), and
+    /// tells it once its queue has room again.
+    fn lost(&mut self, topic: &str, kind: Option<Kind>, n: u64) {
+        crate::metrics::FOXGLOVE_DROPPED_FRAMES[kind.map_or(KINDS.len(), |k| k as usize)]
+            .fetch_add(n, Ordering::Relaxed);
+        match self.lost.get_mut(topic) {
+            Some(c) => *c += n,
+            None => {
+                self.lost.insert(topic.to_string(), n);
+            }
+        }
+        self.report_lost();
+    }
+
+    /// The warning status message of what was lost since the last one, if the queue has room.
+    fn report_lost(&mut self) {
+        if self.lost.is_empty() || self.out.capacity() <= self.out.max_capacity() / 2 {
+            return;
+        }
+        let total: u64 = self.lost.values().sum();
+        let each: Vec<String> = self.lost.iter().map(|(t, n)| format!("{t}: {n}")).collect();
+        let m = format!("this connection is too slow: {total} messages dropped ({})", each.join(", "));
+        if self.out.try_send(status_message(Level::Warning, m)).is_ok() {
+            self.lost.clear();
         }
     }
 }
@@ -658,7 +712,14 @@ impl RunPublisher {
         let log_ns = self.log_ns(s.t);
         let mut b = Vec::with_capacity(512);
         record::sample_json(&mut b, s);
-        self.fox.publish(Frame { run: self.run, kind: Kind::Sample, t: s.t, log_ns, payload: b.into() });
+        self.fox.publish(Frame {
+            run: self.run,
+            kind: Kind::Sample,
+            t: s.t,
+            log_ns,
+            payload: b.into(),
+            current: false,
+        });
         if let Some(p) = self.prediction.get(i) {
             let mut b = Vec::with_capacity(128);
             record::prediction_json(&mut b, p);
@@ -668,6 +729,7 @@ impl RunPublisher {
                 t: p.t,
                 log_ns,
                 payload: b.into(),
+                current: false,
             });
         }
     }
@@ -680,7 +742,14 @@ impl RunPublisher {
         let log_ns = self.log_ns(t);
         let mut b = Vec::with_capacity(64 + message.len());
         record::log_json(&mut b, log_ns, level, message);
-        self.fox.publish(Frame { run: self.run, kind: Kind::Events, t, log_ns, payload: b.into() });
+        self.fox.publish(Frame {
+            run: self.run,
+            kind: Kind::Events,
+            t,
+            log_ns,
+            payload: b.into(),
+            current: false,
+        });
     }
 
     /// The name under which `Kind` messages appear (for logs and tests).
@@ -700,6 +769,7 @@ mod tests {
             t,
             log_ns: 1_700_000_000_000_000_000,
             payload: Bytes::from_static(b"{}"),
+            current: false,
         }
     }
 
@@ -717,14 +787,14 @@ mod tests {
             subs: HashMap::new(),
             period: 1.0 / 50.0,
             max_subscriptions: 8,
-            dropped: 0,
+            lost: BTreeMap::new(),
         };
         c.subs.insert(0, Sub { target: Target::Current(Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
         c.subs.insert(1, Sub { target: Target::Run(5, Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
-        let before = crate::metrics::DROPPED_FRAMES.load(Ordering::Relaxed);
+        let before = crate::metrics::FOXGLOVE_DROPPED_FRAMES[0].load(Ordering::Relaxed);
         // 1 s of a 1 kHz run: 50 samples per subscription pass the decimation, 4 fit the queue.
         for k in 0..1000 {
-            c.frame(&frame(5, k as f64 * 1e-3));
+            c.frame(&Frame { current: true, ..frame(5, k as f64 * 1e-3) });
         }
         c.frame(&frame(6, 0.0)); // another run's message reaches neither subscription
         let mut got = Vec::new();
@@ -736,8 +806,55 @@ mod tests {
         assert_eq!(b[0], MESSAGE_DATA);
         assert_eq!(u64::from_le_bytes(b[5..13].try_into().unwrap()), 1_700_000_000_000_000_000);
         assert_eq!(&b[13..], b"{}");
-        assert_eq!(c.dropped, 2 * 50 - 4, "every decimated message that did not fit is counted");
-        assert!(crate::metrics::DROPPED_FRAMES.load(Ordering::Relaxed) - before >= c.dropped);
+        let lost: u64 = c.lost.values().sum();
+        assert_eq!(lost, 2 * 50 - 4, "every decimated message that did not fit is counted");
+        assert_eq!(c.lost.keys().collect::<Vec<_>>(), ["/current/sample", "/run/5/sample"], "by topic");
+        assert!(crate::metrics::FOXGLOVE_DROPPED_FRAMES[0].load(Ordering::Relaxed) - before >= lost);
+        // Once the client has read its queue, it is told what it lost, topic by topic.
+        drop(got);
+        c.report_lost();
+        let Ok(Message::Text(t)) = rx.try_recv() else { panic!("a status message") };
+        assert!(t.contains("96 messages dropped") && t.contains("/run/5/sample: "), "{t}");
+        assert!(c.lost.is_empty());
+    }
+
+    /// A run that outpaces the wall clock: its messages published while it was current reach
+    /// `/current/` and its own channel even when the connection gets to them after the run
+    /// ended and its channels were withdrawn.
+    #[tokio::test]
+    async fn a_runs_last_messages_arrive_before_its_channels_are_withdrawn() {
+        let fox = Arc::new(FoxHub::new());
+        let mut frames = fox.frames.subscribe();
+        let mut events = fox.events.subscribe();
+        fox.run_started(7, false);
+        let base = fox.runs().get(&7).unwrap().base;
+        let (out, mut rx) = mpsc::channel(64);
+        let mut c = Conn {
+            fox: fox.clone(),
+            out,
+            advertised: HashMap::from([(7, base)]),
+            subs: HashMap::new(),
+            period: 1.0 / 50.0,
+            max_subscriptions: 8,
+            lost: BTreeMap::new(),
+        };
+        c.subs.insert(0, Sub { target: Target::Current(Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
+        c.subs.insert(1, Sub { target: Target::Run(7, Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
+        for k in 0..10 {
+            fox.publish(frame(7, k as f64 * 0.02));
+        }
+        fox.run_ended(7);
+        // The connection only now gets to the events: the advertisement, then the withdrawal.
+        while let Ok(e) = events.try_recv() {
+            c.drain(&mut frames);
+            c.event(e).await;
+        }
+        let mut data = 0;
+        while let Ok(m) = rx.try_recv() {
+            data += usize::from(matches!(m, Message::Binary(_)));
+        }
+        assert_eq!(data, 20, "10 messages on each of the two subscriptions");
+        assert!(c.lost.is_empty());
     }
 
     #[test]

@@ -13,8 +13,13 @@ pub const DURATION_BUCKETS_S: [f64; 11] = [0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 
 
 /// Live WebSocket connections open now.
 pub static WS_CLIENTS: AtomicU64 = AtomicU64::new(0);
-/// Telemetry frames dropped: by a loop whose live channel was full, or for a slow client.
+/// Telemetry frames dropped for a slow client of the live WebSocket.
 pub static DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
+/// Samples dropped by a loop whose live channel was full.
+pub static LOOP_DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
+/// Foxglove messages dropped for slow clients, by channel (sample, prediction, events, and
+/// unknown: lost before the connection saw them).
+pub static FOXGLOVE_DROPPED_FRAMES: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 /// Loop periods that missed their deadline, summed over finished real-time runs.
 pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 /// Requests refused by the per-token rate limit.
@@ -134,11 +139,6 @@ pub fn render(g: &Gauges) -> String {
             "Loop periods that missed their deadline (real-time runs).",
             &LOOP_OVERRUNS,
         ),
-        (
-            "hssv_telemetry_dropped_frames_total",
-            "Live telemetry frames dropped (full channels).",
-            &DROPPED_FRAMES,
-        ),
         ("hssv_rate_limited_requests_total", "Requests refused by the per-token rate limit.", &RATE_LIMITED),
         (
             "hssv_connections_refused_total",
@@ -149,6 +149,27 @@ pub fn render(g: &Gauges) -> String {
     for (name, help, c) in counters {
         family(&mut out, name, "counter", help);
         let _ = writeln!(out, "{name} {}", c.load(Ordering::Relaxed));
+    }
+    family(
+        &mut out,
+        "hssv_telemetry_dropped_frames_total",
+        "counter",
+        "Live telemetry frames dropped: by the loop (its live channel full) or for a slow client, by stream and channel.",
+    );
+    let dropped = |c: &AtomicU64| c.load(Ordering::Relaxed);
+    let _ = writeln!(
+        out,
+        "hssv_telemetry_dropped_frames_total{{stream=\"loop\"}} {}",
+        dropped(&LOOP_DROPPED_FRAMES)
+    );
+    let _ =
+        writeln!(out, "hssv_telemetry_dropped_frames_total{{stream=\"live\"}} {}", dropped(&DROPPED_FRAMES));
+    for (channel, c) in ["sample", "prediction", "events", "unknown"].iter().zip(&FOXGLOVE_DROPPED_FRAMES) {
+        let _ = writeln!(
+            out,
+            "hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} {}",
+            dropped(c)
+        );
     }
     family(&mut out, "hssv_ws_clients", "gauge", "Live WebSocket connections open.");
     let _ = writeln!(out, "hssv_ws_clients {}", WS_CLIENTS.load(Ordering::Relaxed));
