@@ -110,16 +110,21 @@ pub fn json_schema(def: &ChannelDef) -> String {
         };
         props.insert(f.name.into(), json!({ "type": ty, "description": f.description }));
     }
+    // Every field is written in every message (`body.rs`), so each is required: a message
+    // that validates is a whole one.
+    let required: Vec<&str> = def.fields.iter().map(|f| f.name).collect();
     json!({
         "title": def.schema,
         "description": def.description,
         "type": "object",
         "properties": props,
+        "required": required,
     })
     .to_string()
 }
 
-/// The JSON Schema of `foxglove.Log`, as Foxglove publishes it.
-pub const LOG_JSON_SCHEMA: &str = r#"{"title":"foxglove.Log","description":"A log message","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of log message"},"level":{"title":"foxglove.LogLevel","description":"Log level","oneOf":[{"title":"UNKNOWN","const":0},{"title":"DEBUG","const":1},{"title":"INFO","const":2},{"title":"WARNING","const":3},{"title":"ERROR","const":4},{"title":"FATAL","const":5}]},"message":{"type":"string","description":"Log message"},"name":{"type":"string","description":"Process or node name"},"file":{"type":"string","description":"Filename"},"line":{"type":"integer","minimum":0,"description":"Line number in the file"}}}"#;
+/// The JSON Schema of `foxglove.Log`, as Foxglove publishes it (`@foxglove/schemas`): its six
+/// fields required, as `body.rs` writes them all.
+pub const LOG_JSON_SCHEMA: &str = r#"{"title":"foxglove.Log","description":"A log message","type":"object","required":["timestamp","level","message","name","file","line"],"properties":{"timestamp":{"type":"object","title":"time","required":["sec","nsec"],"properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"description":"Timestamp of log message"},"level":{"title":"foxglove.LogLevel","description":"Log level","oneOf":[{"title":"UNKNOWN","const":0},{"title":"DEBUG","const":1},{"title":"INFO","const":2},{"title":"WARNING","const":3},{"title":"ERROR","const":4},{"title":"FATAL","const":5}]},"message":{"type":"string","description":"Log message"},"name":{"type":"string","description":"Process or node name"},"file":{"type":"string","description":"Filename"},"line":{"type":"integer","minimum":0,"description":"Line number in the file"}}}"#;
 
 pub use sim::level::Level;

@@ -1,0 +1,401 @@
+//! The real `hssv serve` closes its doors: every route asks for a token before it looks at
+//! the body; a stalled head or body is timed out and one address holds only so many
+//! connections; a revoked token's Foxglove socket and long poll end at once (and on a
+//! revocation by another process soon after); a run that outpaces the wall clock reaches a
+//! fast Foxglove client whole, and a slow one is told of every message it lost.
+
+use crate::support::server as server_support;
+
+use serde_json::{Value, json};
+use server_support::{Server, fresh_dir, hssv_token, run_id};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+/// Budgets scale with `HSSV_TEST_SLACK` (a loaded machine gives a factor above 1).
+fn slack(d: Duration) -> Duration {
+    let f = std::env::var("HSSV_TEST_SLACK").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(1.0);
+    d.mul_f64(f.max(1.0))
+}
+
+fn addr(url: &str) -> String {
+    url.trim_start_matches("http://").trim_end_matches('/').to_string()
+}
+
+/// Reads what the server sends until it closes or `within` passes; the bytes and whether it closed.
+fn read_until_closed(s: &mut TcpStream, within: Duration) -> (String, bool) {
+    let deadline = Instant::now() + within;
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return (String::from_utf8_lossy(&out).into(), false);
+        }
+        s.set_read_timeout(Some(left)).unwrap();
+        match s.read(&mut buf) {
+            Ok(0) => return (String::from_utf8_lossy(&out).into(), true),
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+            Err(_) => return (String::from_utf8_lossy(&out).into(), true),
+        }
+    }
+}
+
+fn status_of(text: &str) -> u16 {
+    text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0)
+}
+
+/// A path of the document with its parameters filled in (`1` for ids, `x` for names).
+fn concrete(path: &str) -> String {
+    path.split('/')
+        .map(|seg| match seg {
+            s if s.starts_with('{') && (s.contains("id") || s == "{run}") => "1",
+            s if s.starts_with('{') => "x",
+            s => s,
+        })
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_documented_route_asks_for_a_token_before_it_reads_the_body() {
+    let (s, _) = Server::start_auth("doors_auth_first");
+    let doc = s.get("/api/v1/openapi.json").await.json().unwrap();
+    let mut checked = 0;
+    for (path, ops) in doc["paths"].as_object().unwrap() {
+        for (method, op) in ops.as_object().unwrap() {
+            // Public operations declare an empty security requirement.
+            let public = op["security"].as_array().is_some_and(|s| s.iter().any(|r| r == &json!({})));
+            if public {
+                continue;
+            }
+            let method = method.to_ascii_uppercase();
+            let target = concrete(path);
+            let mut c = TcpStream::connect(addr(&s.url)).unwrap();
+            let body = "not what any route reads";
+            let req = format!(
+                "{method} {target} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Type: \
+                 application/x-nonsense\r\nContent-Length: {}\r\n\r\n{body}",
+                addr(&s.url),
+                body.len()
+            );
+            c.write_all(req.as_bytes()).unwrap();
+            let (reply, _) = read_until_closed(&mut c, slack(Duration::from_secs(30)));
+            assert_eq!(status_of(&reply), 401, "{method} {target} without a token: {reply}");
+            assert!(reply.contains("\"unauthorized\""), "{method} {target}: {reply}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 30, "every operation of the document: {checked}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_body_is_answered_408_and_a_stalled_head_is_closed_within_the_timeouts() {
+    let dir = fresh_dir("doors_timeouts");
+    let (s, token) =
+        Server::start_auth_in(&dir, &["[limits]", "header_timeout_s = 1.0", "body_timeout_s = 1.0"]);
+    // Slowloris: a body of 100 bytes announced, 4 sent.
+    let mut c = TcpStream::connect(addr(&s.url)).unwrap();
+    let head = format!(
+        "POST /api/v1/validate HTTP/1.1\r\nHost: {}\r\nAuthorization: Bearer {token}\r\nContent-Type: \
+         application/json\r\nContent-Length: 100\r\n\r\n{{\"so",
+        addr(&s.url)
+    );
+    let at = Instant::now();
+    c.write_all(head.as_bytes()).unwrap();
+    let (reply, closed) = read_until_closed(&mut c, slack(Duration::from_secs(20)));
+    let took = at.elapsed();
+    assert_eq!(status_of(&reply), 408, "{reply}");
+    assert!(reply.contains("request_timeout") && reply.contains("body_timeout_s"), "{reply}");
+    assert!(closed, "the connection is closed after the 408");
+    assert!(took >= Duration::from_millis(900), "not before the timeout: {took:?}");
+    assert!(took < slack(Duration::from_secs(5)), "within the timeout and a margin: {took:?}");
+
+    // A head that never ends, and a connection that never sends one.
+    for partial in ["GET /api/v1/health HTTP/1.1\r\nHost: x\r\n", ""] {
+        let mut c = TcpStream::connect(addr(&s.url)).unwrap();
+        let at = Instant::now();
+        c.write_all(partial.as_bytes()).unwrap();
+        let (_, closed) = read_until_closed(&mut c, slack(Duration::from_secs(20)));
+        assert!(closed && at.elapsed() < slack(Duration::from_secs(5)), "{partial:?}: {:?}", at.elapsed());
+    }
+    // A moving request is not affected.
+    assert_eq!(s.get("/api/v1/health").await.status, 200);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_address_holds_at_most_its_connections_and_gets_them_back_when_they_close() {
+    let dir = fresh_dir("doors_per_ip");
+    let s = Server::start_in(&dir, &["[limits]", "connections_per_ip = 3", "header_timeout_s = 60"]);
+    let held: Vec<TcpStream> = (0..3).map(|_| TcpStream::connect(addr(&s.url)).unwrap()).collect();
+    let mut fourth = TcpStream::connect(addr(&s.url)).unwrap();
+    let (reply, closed) = read_until_closed(&mut fourth, slack(Duration::from_secs(20)));
+    assert_eq!(status_of(&reply), 503, "{reply}");
+    assert!(reply.contains("connections_per_ip") && closed, "{reply}");
+    let metrics_line = |text: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix("hssv_connections_refused_total "))
+            .and_then(|v| v.parse::<f64>().ok())
+    };
+    drop(held);
+    // The server sees the closes and gives the places back.
+    let deadline = Instant::now() + slack(Duration::from_secs(20));
+    let metrics = loop {
+        match s.client.get("/metrics").await {
+            Ok(r) if r.status == 200 => break r.text(),
+            _ => assert!(Instant::now() < deadline, "the places were never given back"),
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(metrics_line(&metrics).is_some_and(|n| n >= 1.0), "{metrics}");
+}
+
+/// A minimal Foxglove WebSocket client on a raw socket (RFC 6455 framing): enough to
+/// subscribe and to read, or not read, what the server sends.
+struct Fox {
+    s: BufReader<TcpStream>,
+}
+
+/// One message from the server.
+#[derive(Debug)]
+enum FoxMsg {
+    Text(Value),
+    /// messageData (a JSON body): its subscription id.
+    Data(u32),
+    Close(u16),
+}
+
+impl Fox {
+    fn connect(url: &str, token: &str) -> Self {
+        let mut s = TcpStream::connect(addr(url)).unwrap();
+        let req = format!(
+            "GET /api/v1/foxglove?token={token} HTTP/1.1\r\nHost: {}\r\nUpgrade: websocket\r\n\
+             Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\
+             Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n",
+            addr(url)
+        );
+        s.write_all(req.as_bytes()).unwrap();
+        s.set_read_timeout(Some(slack(Duration::from_secs(30)))).unwrap();
+        let mut r = BufReader::new(s);
+        let mut line = String::new();
+        r.read_line(&mut line).unwrap();
+        assert!(line.contains(" 101 "), "the upgrade: {line}");
+        while line != "\r\n" {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+        }
+        Self { s: r }
+    }
+
+    fn subscribe(&mut self, channels: &[(u32, u32)]) {
+        let subs: Vec<Value> = channels.iter().map(|(id, ch)| json!({"id": id, "channelId": ch})).collect();
+        let payload = json!({"op": "subscribe", "subscriptions": subs}).to_string().into_bytes();
+        let mask = [7u8, 1, 8, 3];
+        let mut f = vec![0x81u8];
+        assert!(payload.len() < 126);
+        f.push(0x80 | payload.len() as u8);
+        f.extend_from_slice(&mask);
+        f.extend(payload.iter().enumerate().map(|(i, b)| b ^ mask[i % 4]));
+        self.s.get_mut().write_all(&f).unwrap();
+    }
+
+    /// The next message; `None` when the socket ended or nothing came within `within`.
+    fn next(&mut self, within: Duration) -> Option<FoxMsg> {
+        self.s.get_mut().set_read_timeout(Some(within)).unwrap();
+        let mut h = [0u8; 2];
+        self.s.read_exact(&mut h).ok()?;
+        let len = match h[1] & 0x7f {
+            126 => {
+                let mut b = [0u8; 2];
+                self.s.read_exact(&mut b).ok()?;
+                u16::from_be_bytes(b) as usize
+            }
+            127 => {
+                let mut b = [0u8; 8];
+                self.s.read_exact(&mut b).ok()?;
+                u64::from_be_bytes(b) as usize
+            }
+            n => n as usize,
+        };
+        let mut p = vec![0u8; len];
+        self.s.read_exact(&mut p).ok()?;
+        Some(match h[0] & 0x0f {
+            0x1 => FoxMsg::Text(serde_json::from_slice(&p).unwrap()),
+            0x2 => {
+                assert_eq!(p[0], 1, "messageData");
+                let id = u32::from_le_bytes(p[1..5].try_into().unwrap());
+                serde_json::from_slice::<Value>(&p[13..]).expect("a JSON body");
+                FoxMsg::Data(id)
+            }
+            0x8 => FoxMsg::Close(p.get(..2).map_or(0, |c| u16::from_be_bytes([c[0], c[1]]))),
+            op => panic!("opcode {op}"),
+        })
+    }
+}
+
+/// The `/current/` channels: sample, prediction, events.
+const CURRENT: [(u32, u32); 3] = [(0, 1), (1, 2), (2, 3)];
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revokes() {
+    let dir = fresh_dir("doors_revoke");
+    let (s, _) = Server::start_auth_in(&dir, &[]);
+    let data = dir.join("data");
+    let kiosk = hssv_token(&data, &["create", "--role", "viewer", "--name", "kiosk"]);
+    let mut fox = Fox::connect(&s.url, &kiosk);
+    fox.subscribe(&CURRENT);
+    // A long real-time run keeps the socket busy.
+    let id = run_id(&s.submit("doors-revoke", "settle(0.5); hold(60.0);", json!({"realtime": true})).await);
+    let streaming = loop {
+        match fox.next(slack(Duration::from_secs(30))) {
+            Some(FoxMsg::Data(_)) => break true,
+            Some(_) => {}
+            None => break false,
+        }
+    };
+    assert!(streaming, "the run streams");
+    let r = s.client.send("DELETE", "/api/v1/tokens/kiosk", None).await.unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let at = Instant::now();
+    let mut after = 0;
+    let close = loop {
+        match fox.next(slack(Duration::from_secs(5))) {
+            Some(FoxMsg::Close(code)) => break Some(code),
+            Some(_) => after += 1,
+            None => break None,
+        }
+    };
+    assert_eq!(close, Some(1008), "closed with policy violation after {after} messages");
+    assert!(at.elapsed() < slack(Duration::from_secs(1)), "closed {:?} after the revocation", at.elapsed());
+    assert!(fox.next(Duration::from_millis(500)).is_none(), "nothing after the close");
+
+    // Another process revokes (`hssv token revoke` on the data folder): the sweep finds it.
+    let wall = hssv_token(&data, &["create", "--role", "viewer", "--name", "wall"]);
+    let mut fox = Fox::connect(&s.url, &wall);
+    fox.subscribe(&CURRENT);
+    assert!(fox.next(slack(Duration::from_secs(30))).is_some());
+    let _ = hssv_token(&data, &["revoke", "wall"]);
+    let at = Instant::now();
+    let close = loop {
+        match fox.next(slack(Duration::from_secs(5))) {
+            Some(FoxMsg::Close(code)) => break Some(code),
+            Some(_) => {}
+            None => break None,
+        }
+    };
+    assert_eq!(close, Some(1008));
+    assert!(at.elapsed() < slack(Duration::from_secs(2)), "closed {:?} after the CLI revoked", at.elapsed());
+
+    // An agent's control long poll ends with 401 when its token is revoked.
+    let agent_token = hssv_token(&data, &["create", "--role", "agent", "--name", "bench-7"]);
+    let agent = s.client_with(&agent_token);
+    let reg = agent.post_json("/api/v1/agents", &json!({"name": "bench-7", "sim_slots": 1})).await.unwrap();
+    assert_eq!(reg.status, 201, "{}", reg.text());
+    let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
+    let poll = tokio::spawn(async move {
+        let at = Instant::now();
+        let r = agent.get(&format!("/api/v1/agents/{agent_id}/control?wait_ms=30000")).await.unwrap();
+        (r, at)
+    });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let r = s.client.send("DELETE", "/api/v1/tokens/bench-7", None).await.unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let revoked_at = Instant::now();
+    let (r, _) = poll.await.unwrap();
+    assert_eq!(r.status, 401, "{}", r.text());
+    assert!(r.text().contains("revoked"), "{}", r.text());
+    assert!(revoked_at.elapsed() < slack(Duration::from_secs(1)), "{:?}", revoked_at.elapsed());
+    let _ = s.client.post_json(&format!("/api/v1/runs/{id}/cancel"), &json!({})).await;
+}
+
+/// Counts the data messages per subscription and the losses the status messages report, by
+/// topic, until the socket is quiet for `quiet`.
+fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTreeMap<String, u64>) {
+    let mut got = [0usize; 3];
+    let mut lost = std::collections::BTreeMap::new();
+    while let Some(m) = fox.next(quiet) {
+        match m {
+            FoxMsg::Data(id) => got[id as usize] += 1,
+            FoxMsg::Text(v) if v["op"] == "status" => {
+                let text = v["message"].as_str().unwrap_or("");
+                if let Some((_, each)) = text.split_once(" messages dropped (") {
+                    for part in each.trim_end_matches(')').split(", ") {
+                        let (topic, n) = part.rsplit_once(": ").unwrap();
+                        *lost.entry(topic.to_string()).or_insert(0) += n.parse::<u64>().unwrap();
+                    }
+                }
+            }
+            FoxMsg::Close(_) => break,
+            FoxMsg::Text(_) => {}
+        }
+    }
+    (got, lost)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_each_loss() {
+    // Live at the recording's 500 Hz: enough data that a client which does not read
+    // overflows its queue and its socket's buffers.
+    let dir = fresh_dir("doors_fox_drops");
+    let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
+    let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
+    let metric = |text: &str, channel: &str| {
+        let key =
+            format!("hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} ");
+        text.lines().find_map(|l| l.strip_prefix(key.as_str())).and_then(|v| v.parse::<f64>().ok())
+    };
+    let before = s.get("/metrics").await.text();
+    assert_eq!(metric(&before, "sample"), Some(0.0), "the labelled counter exists from the start");
+
+    // A fast client, subscribed before a 5 s run that is not paced to the wall clock.
+    let mut fast = Fox::connect(&s.url, &viewer);
+    fast.subscribe(&CURRENT);
+    let reader = std::thread::spawn(move || drain(&mut fast, slack(Duration::from_secs(3))));
+    let recorded = |id: i64| {
+        let s = &s;
+        async move {
+            let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
+            assert_eq!(run["status"], "done", "{run}");
+            let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
+            assert_eq!(mcap.status, 200);
+            let rec = record::read_bytes(&mcap.body, "run").unwrap();
+            [rec.topic("/sample").len(), rec.topic("/prediction").len(), rec.topic("/events").len()]
+        }
+    };
+    let fast_run = "record_rate(50); settle(0.5); pitch_to(deg(2.0)); hold(4.5);";
+    let want = recorded(run_id(&s.submit("doors-fast", fast_run, json!({})).await)).await;
+    let (got, lost) = reader.join().unwrap();
+    assert!(lost.is_empty(), "the fast client lost nothing: {lost:?}");
+    assert_eq!(got, want, "the fast client got every sample, prediction and event of the run");
+
+    // A slow client reads nothing until a longer run is over: its queue and socket overflow.
+    let mut slow = Fox::connect(&s.url, &viewer);
+    slow.subscribe(&CURRENT);
+    assert!(slow.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+    let long_run = "record_rate(500); settle(0.5); pitch_to(deg(2.0)); hold(20.0);";
+    let want = recorded(run_id(&s.submit("doors-slow", long_run, json!({})).await)).await;
+    let (got, lost) = drain(&mut slow, slack(Duration::from_secs(5)));
+    // Losses are told by topic; what the connection lost before it saw whose it was (it fell
+    // behind the run's broadcast) is told as such.
+    let unknown = "unknown (the connection fell behind)";
+    let topics = ["/current/sample", "/current/prediction", "/current/events", unknown];
+    let dropped: Vec<u64> = topics.iter().map(|t| lost.get(*t).copied().unwrap_or(0)).collect();
+    assert!(lost.keys().all(|t| topics.contains(&t.as_str())), "{lost:?}");
+    assert!(dropped[0] > 0, "the slow client lost samples: {got:?} {lost:?}");
+    let received: usize = got.iter().sum();
+    let published: usize = want.iter().sum();
+    assert_eq!(
+        received as u64 + dropped.iter().sum::<u64>(),
+        published as u64,
+        "received {got:?} + told lost {lost:?} = published {want:?}"
+    );
+    for i in 0..3 {
+        assert!(got[i] as u64 + dropped[i] <= want[i] as u64, "{}: {got:?} {lost:?} {want:?}", topics[i]);
+    }
+    let after = s.get("/metrics").await.text();
+    for (i, channel) in ["sample", "prediction", "events", "unknown"].iter().enumerate() {
+        let counted = metric(&after, channel).unwrap() - metric(&before, channel).unwrap();
+        assert_eq!(counted, dropped[i] as f64, "{channel} drops counted");
+    }
+}
