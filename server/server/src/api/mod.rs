@@ -54,7 +54,7 @@ const API_HTML: &str = include_str!("../../../../web-ui/api.html");
                        recordings, live telemetry. Roles: viewer reads; engineer also queues and \
                        cancels its own runs; operator also runs the rig, cancels any run, manages tokens."
     ),
-    modifiers(&BearerAuth),
+    modifiers(&BearerAuth, &AgentRule),
     components(schemas(Problem, crate::auth::Role)),
     tags(
         (name = "runs", description = "Queue, follow and fetch runs"),
@@ -81,6 +81,29 @@ impl utoipa::Modify for BearerAuth {
             .get_or_insert_with(Default::default)
             .add_security_scheme("bearer", SecurityScheme::Http(scheme.build()));
         doc.security = Some(vec![SecurityRequirement::new("bearer", Vec::<String>::new())]);
+    }
+}
+
+/// An agent flies something: `sim_slots >= 1`, or a rig (the rule `register` applies), in
+/// the document too, so a request the schema accepts is one the server accepts.
+struct AgentRule;
+
+impl utoipa::Modify for AgentRule {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::schema::{AllOfBuilder, AnyOfBuilder, ObjectBuilder, Schema, Type};
+        use utoipa::openapi::{Ref, RefOr};
+        let Some(schemas) = doc.components.as_mut().map(|c| &mut c.schemas) else { return };
+        let Some(register) = schemas.remove("RegisterRequest") else { return };
+        let slots = ObjectBuilder::new()
+            .property("sim_slots", ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(1)))
+            .required("sim_slots");
+        let rig = ObjectBuilder::new().property("rig", Ref::from_schema_name("RigCapability")).required("rig");
+        let either = AnyOfBuilder::new()
+            .item(slots)
+            .item(rig)
+            .description(Some("an agent needs sim_slots >= 1 or a rig"));
+        let rule = AllOfBuilder::new().item(register).item(either).build();
+        schemas.insert("RegisterRequest".to_string(), RefOr::T(Schema::AllOf(rule)));
     }
 }
 
