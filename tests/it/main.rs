@@ -14,6 +14,7 @@ mod dashboard;
 mod foxglove;
 mod fuzz_seeds;
 mod harden_doors;
+mod harden_restart;
 mod harden_runs;
 mod harden_schemas;
 mod identify_cli;

@@ -18,7 +18,9 @@ server_support::both! {
 async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted_with_its_partial_recording()
 {
     let dir = fresh_dir("restart_kill9");
-    let mut s = Server::start_in(&dir, &["sim_slots = 1"]);
+    // One attempt: the cut-off run is not retried (harden_restart.rs covers the retries).
+    let config = ["sim_slots = 1", "[agents]", "max_attempts = 1"];
+    let mut s = Server::start_in(&dir, &config);
     let a = run_id(&s.submit("long_a", LONG, json!({})).await);
     let b = run_id(&s.submit("long_b", LONG, json!({})).await);
     let c = run_id(&s.submit("short_c", SHORT, json!({})).await);
@@ -28,7 +30,7 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     let killed_at = server::clock::now_ms();
     std::thread::sleep(Duration::from_millis(300));
 
-    let s = Server::start_in(&dir, &["sim_slots = 1"]);
+    let s = Server::start_in(&dir, &config);
     let ra = s.get(&format!("/api/v1/runs/{a}")).await.json().unwrap();
     assert_eq!(ra["status"], "interrupted", "{ra}");
     assert!(ra["verdict"].is_null(), "{ra}");

@@ -143,8 +143,10 @@ pub const RIG_STOPPED: &str =
     "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
 
 impl Queue {
-    /// Recovers the stored queue (interrupted runs marked, queued ones taken up again) and
-    /// starts scheduling. Must be called inside the Tokio runtime.
+    /// Recovers the stored queue and starts scheduling: a simulated run the last server left
+    /// running is queued again while it has attempts left (`[agents] max_attempts`, as for
+    /// a lapsed agent lease), else marked interrupted; a rig run is never retried; queued
+    /// runs are taken up again. Must be called inside the Tokio runtime.
     pub async fn start(
         store: Store,
         hub: Arc<Hub>,
@@ -168,15 +170,27 @@ impl Queue {
             match recovery {
                 crate::recovery::Recovery::Results(f) => store.finish_run(id, &f).await?,
                 crate::recovery::Recovery::Interrupted { artifact, stopped_at } => {
+                    // One rule with a lapsed agent lease: attempts left, it runs again.
                     let at = stopped_at.unwrap_or(now);
-                    store
-                        .mark_interrupted(
-                            id,
-                            at,
-                            "the server stopped while it was running",
-                            artifact.as_ref(),
-                        )
-                        .await?
+                    let why = "the server stopped while it was running";
+                    match store.requeue_interrupted(id, at, why, agents.max_attempts).await? {
+                        Some((attempt, true)) => {
+                            let (data, n) = (data.clone(), attempt);
+                            let kept = tokio::task::spawn_blocking(move || {
+                                crate::recovery::keep_attempt(&data, id, n)
+                            })
+                            .await;
+                            if let Ok(Err(e)) = kept {
+                                tracing::warn!(run = id, "keeping attempt {attempt}'s files: {e}");
+                            }
+                        }
+                        Some((attempt, false)) => {
+                            let m =
+                                format!("{why} (attempt {attempt} of {}: not retried)", agents.max_attempts);
+                            store.mark_interrupted(id, at, &m, artifact.as_ref()).await?
+                        }
+                        None => {}
+                    }
                 }
             }
         }

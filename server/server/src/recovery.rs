@@ -2,7 +2,8 @@
 //! a recording finished with its results gives the run those results (it was killed between
 //! recording and storing them); otherwise the run is `interrupted`, its crash-left
 //! `.mcap.part` repaired into a readable, partial file, and its end time taken from when the
-//! recording last grew, not from the restart.
+//! recording last grew, not from the restart. A run queued again keeps the files of the
+//! attempt that was cut off in `runs/ID/attempt-N/` ([`keep_attempt`]).
 
 use crate::clock::now_ms;
 use crate::store::{ArtifactRow, FinishedRun, RunStatus, status_event};
@@ -11,6 +12,21 @@ use std::path::{Path, PathBuf};
 /// Relative path of a run's folder under the data folder.
 pub fn run_dir(id: i64) -> PathBuf {
     Path::new("runs").join(id.to_string())
+}
+
+/// Moves the files attempt `attempt` of run `id` left in its folder into `attempt-N/` (the
+/// next attempt writes its own recording; the cut-off one stays readable).
+pub fn keep_attempt(data: &Path, id: i64, attempt: i64) -> std::io::Result<()> {
+    let dir = data.join(run_dir(id));
+    let Ok(entries) = std::fs::read_dir(&dir) else { return Ok(()) };
+    let keep = dir.join(format!("attempt-{attempt}"));
+    for e in entries.flatten() {
+        if e.file_type().is_ok_and(|t| t.is_file()) {
+            std::fs::create_dir_all(&keep)?;
+            std::fs::rename(e.path(), keep.join(e.file_name()))?;
+        }
+    }
+    Ok(())
 }
 
 /// The recording a run left in its folder: the finished `.mcap`, else the `.mcap.part`.

@@ -97,7 +97,8 @@ impl utoipa::Modify for AgentRule {
         let slots = ObjectBuilder::new()
             .property("sim_slots", ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(1)))
             .required("sim_slots");
-        let rig = ObjectBuilder::new().property("rig", Ref::from_schema_name("RigCapability")).required("rig");
+        let rig =
+            ObjectBuilder::new().property("rig", Ref::from_schema_name("RigCapability")).required("rig");
         let either = AnyOfBuilder::new()
             .item(slots)
             .item(rig)

@@ -547,11 +547,12 @@ impl Store {
             .await?)
     }
 
-    /// Moves a queued run to running; false when it was not queued any more.
+    /// Moves a queued run to running (its attempt counted); false when it was not queued any more.
     pub async fn mark_running(&self, id: i64, now: i64) -> StoreResult<bool> {
         let mut tx = self.writer.begin().await?;
         let done = sqlx::query(
-            "UPDATE runs SET status = 'running', started_at = $1 WHERE id = $2 AND status = 'queued'",
+            "UPDATE runs SET status = 'running', started_at = $1, attempts = attempts + 1 \
+             WHERE id = $2 AND status = 'queued'",
         )
         .bind(now)
         .bind(id)
@@ -699,6 +700,40 @@ impl Store {
         }
         tx.commit().await?;
         Ok(())
+    }
+
+    /// A simulated run a stopped server left `running` goes back to `queued` if it has had
+    /// fewer than `max_attempts` attempts (the attempt's end in its events, as for a lapsed
+    /// agent lease); the attempt that ended and whether the run was queued again.
+    pub async fn requeue_interrupted(
+        &self,
+        id: i64,
+        now: i64,
+        message: &str,
+        max_attempts: i64,
+    ) -> StoreResult<Option<(i64, bool)>> {
+        let mut tx = self.writer.begin().await?;
+        let attempts: Option<i64> =
+            sqlx::query_scalar("SELECT attempts FROM runs WHERE id = $1 AND status = 'running'")
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+        // A run started by a server that did not count attempts had its first.
+        let Some(attempt) = attempts.map(|a| a.max(1)) else { return Ok(None) };
+        if attempt >= max_attempts {
+            return Ok(Some((attempt, false)));
+        }
+        sqlx::query(
+            "UPDATE runs SET status = 'queued', started_at = NULL, attempts = $1 WHERE id = $2 AND status = 'running'",
+        )
+        .bind(attempt)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        let e = status_event(now, format!("queued again: {message} (attempt {attempt} of {max_attempts})"));
+        add_event(&mut tx, id, &e).await?;
+        tx.commit().await?;
+        Ok(Some((attempt, true)))
     }
 
     /// The queued runs in the order they will be taken: priority (high first), then id.
