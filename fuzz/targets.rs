@@ -18,6 +18,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("server_config", server_config),
     ("mcap", mcap_reader),
     ("scenario", scenario),
+    ("agent_bodies", agent_bodies),
 ];
 
 fn text(data: &[u8]) -> Option<&str> {
@@ -120,5 +121,14 @@ pub fn scenario(data: &[u8]) {
         };
         let options = scenario::ScenarioOptions { limits, ..scenario::ScenarioOptions::default() };
         let _ = scenario::compile_str(t, "fuzz", &options);
+    }
+}
+
+/// The agent protocol's bodies: a report batch (parsed and checked as `POST …/report` reads
+/// it) and a telemetry upload (JSON lines of one run's frames).
+pub fn agent_bodies(data: &[u8]) {
+    let _ = server::error::parse_json::<api::agents::ReportRequest>(data);
+    if let Ok(frames) = server::agents::telemetry_frames(1, data) {
+        assert!(frames.len() <= data.len(), "at most a frame per byte");
     }
 }

@@ -399,3 +399,90 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
         assert_eq!(counted, dropped[i] as f64, "{channel} drops counted");
     }
 }
+
+/// Resident memory of a process, bytes (from `/proc`).
+fn rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kib| kib * 1024)
+}
+
+/// Stalled connections (head or body), bodies at the size limit and refused connections past
+/// the cap, all at once: health keeps answering promptly and the server's memory stays bounded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_stays_bounded() {
+    /// The stated bound on the server's resident memory under this load.
+    const RSS_MAX: u64 = 300 * 1024 * 1024;
+    let dir = fresh_dir("doors_resources");
+    let (s, token) = Server::start_auth_in(
+        &dir,
+        &["[limits]", "connections_per_ip = 200", "header_timeout_s = 30", "body_timeout_s = 30"],
+    );
+    let idle = rss_bytes(s.pid());
+    let host = addr(&s.url);
+    let mut held = Vec::new();
+    // 80 heads that never end, 80 bodies that stall after 4 bytes of 1 MB announced.
+    for i in 0..160 {
+        let mut c = TcpStream::connect(&host).unwrap();
+        let req = if i % 2 == 0 {
+            format!("GET /api/v1/runs HTTP/1.1\r\nHost: {host}\r\n")
+        } else {
+            format!(
+                "POST /api/v1/validate HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\n\
+                 Content-Type: application/json\r\nContent-Length: 1048576\r\n\r\n{{\"so"
+            )
+        };
+        c.write_all(req.as_bytes()).unwrap();
+        held.push(c);
+    }
+    // 20 bodies at the limit (1 MiB of JSON string), sent whole, at once.
+    let big = format!("{{\"source\": \"{}\"}}", "x".repeat(1024 * 1024 - 20));
+    let senders: Vec<_> = (0..20)
+        .map(|_| {
+            let (host, token, big) = (host.clone(), token.clone(), big.clone());
+            std::thread::spawn(move || {
+                let mut c = TcpStream::connect(&host).unwrap();
+                let head = format!(
+                    "POST /api/v1/validate HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\n\
+                     Content-Type: application/json\r\nConnection: close\r\nContent-Length: {}\r\n\r\n",
+                    big.len()
+                );
+                let _ = c.write_all(head.as_bytes());
+                let _ = c.write_all(big.as_bytes());
+                let (reply, _) = read_until_closed(&mut c, slack(Duration::from_secs(60)));
+                status_of(&reply)
+            })
+        })
+        .collect();
+    // Past the cap: refused at once, without holding anything.
+    let refused: Vec<TcpStream> = (0..50).filter_map(|_| TcpStream::connect(&host).ok()).collect();
+    let (mut worst, mut peak, mut answered) = (Duration::ZERO, 0, 0);
+    for _ in 0..20 {
+        let at = Instant::now();
+        // 180 of the address's 200 places are held: health has the rest.
+        let r = s.client.get("/api/v1/health").await;
+        let took = at.elapsed();
+        peak = peak.max(rss_bytes(s.pid()));
+        if let Ok(r) = r
+            && r.status == 200
+        {
+            worst = worst.max(took);
+            answered += 1;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    for t in senders {
+        let code = t.join().unwrap();
+        // 413: the script is past `limits.script_bytes` (the body is within `body_limit_bytes`).
+        assert!([200, 413, 422, 503].contains(&code), "a full body is answered: {code}");
+    }
+    drop(refused);
+    drop(held);
+    eprintln!("resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}", idle >> 20, peak >> 20);
+    assert_eq!(answered, 20, "every health request answered 200");
+    assert!(worst < slack(Duration::from_millis(500)), "health answered within {worst:?}");
+    assert!(peak < RSS_MAX, "peak resident memory {} MiB", peak >> 20);
+}

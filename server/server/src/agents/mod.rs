@@ -467,25 +467,36 @@ impl Coordinator {
     /// Relays telemetry frames an agent streamed for a run it holds to the run's viewers.
     pub async fn relay(&self, agent: i64, run: i64, body: &[u8]) -> Result<usize, AgentError> {
         self.held(agent, run).await?;
-        let text = std::str::from_utf8(body)
-            .map_err(|_| AgentError::Invalid("telemetry must be UTF-8 JSON lines".into()))?;
-        let mut n = 0;
-        for line in text.lines().filter(|l| !l.trim().is_empty()) {
-            let v: serde_json::Value = serde_json::from_str(line)
-                .map_err(|e| AgentError::Invalid(format!("telemetry line {}: {e}", n + 1)))?;
-            if v["run"].as_i64() != Some(run) || !v["type"].is_string() {
-                return Err(AgentError::Invalid(format!(
-                    "telemetry line {} must be a frame of run {run} with a type",
-                    n + 1
-                )));
-            }
-            let t = v["t"].as_f64().unwrap_or(0.0);
-            let kind = crate::live::FrameKind::of_type(v["type"].as_str().unwrap_or_default());
-            self.hub.relay(run, t, kind, line.to_string());
-            n += 1;
+        let frames = telemetry_frames(run, body)?;
+        for (t, kind, line) in &frames {
+            self.hub.relay(run, *t, *kind, line.to_string());
         }
-        Ok(n)
+        Ok(frames.len())
     }
+}
+
+/// The frames of an agent's telemetry upload for `run` (JSON lines, each a frame of that run
+/// with a type): their time, kind and line; the first bad line is the error.
+pub fn telemetry_frames(
+    run: i64,
+    body: &[u8],
+) -> Result<Vec<(f64, crate::live::FrameKind, &str)>, AgentError> {
+    let text = std::str::from_utf8(body)
+        .map_err(|_| AgentError::Invalid("telemetry must be UTF-8 JSON lines".into()))?;
+    let mut out = Vec::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let n = out.len() + 1;
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| AgentError::Invalid(format!("telemetry line {n}: {e}")))?;
+        if v["run"].as_i64() != Some(run) || !v["type"].is_string() {
+            return Err(AgentError::Invalid(format!(
+                "telemetry line {n} must be a frame of run {run} with a type"
+            )));
+        }
+        let t = v["t"].as_f64().unwrap_or(0.0);
+        out.push((t, crate::live::FrameKind::of_type(v["type"].as_str().unwrap_or_default()), line));
+    }
+    Ok(out)
 }
 
 /// SHA-256 of a file, hex.

@@ -54,7 +54,7 @@ const API_HTML: &str = include_str!("../../../../web-ui/api.html");
                        recordings, live telemetry. Roles: viewer reads; engineer also queues and \
                        cancels its own runs; operator also runs the rig, cancels any run, manages tokens."
     ),
-    modifiers(&BearerAuth, &AgentRule),
+    modifiers(&BearerAuth),
     components(schemas(Problem, crate::auth::Role)),
     tags(
         (name = "runs", description = "Queue, follow and fetch runs"),
@@ -85,7 +85,8 @@ impl utoipa::Modify for BearerAuth {
 }
 
 /// An agent flies something: `sim_slots >= 1`, or a rig (the rule `register` applies), in
-/// the document too, so a request the schema accepts is one the server accepts.
+/// the document too, so a request the schema accepts is one the server accepts. Applied
+/// once the routes have put their schemas in the document.
 struct AgentRule;
 
 impl utoipa::Modify for AgentRule {
@@ -114,7 +115,7 @@ impl utoipa::Modify for AgentRule {
 /// line here (a plain `route` call makes `every_route_of_the_server_is_in_the_document` fail).
 /// Access control needs nothing: `auth::required_role` covers every path.
 pub fn documented() -> OpenApiRouter<App> {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let mut router = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health::get))
         .routes(routes!(health::meta))
         .routes(routes!(scenarios::list, scenarios::create))
@@ -157,7 +158,9 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(agents::control))
         .routes(routes!(agents::report))
         .routes(routes!(agents::upload_state, agents::upload_chunk))
-        .routes(routes!(agents::telemetry))
+        .routes(routes!(agents::telemetry));
+    utoipa::Modify::modify(&AgentRule, router.get_openapi_mut());
+    router
 }
 
 /// Parses `query` (the part after `?`) as `GET /api/v1/runs` does: decoding, filters, times
@@ -283,6 +286,15 @@ mod tests {
 
     fn doc() -> serde_json::Value {
         serde_json::from_str(&super::openapi_json()).unwrap()
+    }
+
+    #[test]
+    fn the_document_says_an_agent_needs_slots_or_a_rig() {
+        let d = doc();
+        let register = &d["components"]["schemas"]["RegisterRequest"];
+        let either = &register["allOf"][1]["anyOf"];
+        assert_eq!(either[0]["properties"]["sim_slots"]["minimum"], 1, "{register}");
+        assert_eq!(either[1]["required"][0], "rig", "{register}");
     }
 
     #[test]
