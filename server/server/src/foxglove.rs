@@ -773,6 +773,23 @@ mod tests {
         }
     }
 
+    /// A 50 Hz connection subscribed to `/current/sample` (id 0) and run `run`'s sample (id 1).
+    fn watching(fox: &Arc<FoxHub>, out: mpsc::Sender<Message>, run: i64, base: u32) -> Conn {
+        let mut c = Conn {
+            fox: fox.clone(),
+            out,
+            advertised: HashMap::from([(run, base)]),
+            subs: HashMap::new(),
+            period: 1.0 / 50.0,
+            max_subscriptions: 8,
+            lost: BTreeMap::new(),
+        };
+        let sub = |target| Sub { target, run: -1, next_t: f64::NEG_INFINITY };
+        c.subs.insert(0, sub(Target::Current(Kind::Sample)));
+        c.subs.insert(1, sub(Target::Run(run, Kind::Sample)));
+        c
+    }
+
     /// A client whose socket queue is full loses messages without the publisher waiting;
     /// samples are decimated to the connection's rate in run time.
     #[test]
@@ -780,17 +797,7 @@ mod tests {
         let fox = Arc::new(FoxHub::new());
         fox.run_started(5, true);
         let (out, mut rx) = mpsc::channel(4);
-        let mut c = Conn {
-            fox: fox.clone(),
-            out,
-            advertised: HashMap::from([(5, FIRST_RUN_BASE)]),
-            subs: HashMap::new(),
-            period: 1.0 / 50.0,
-            max_subscriptions: 8,
-            lost: BTreeMap::new(),
-        };
-        c.subs.insert(0, Sub { target: Target::Current(Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
-        c.subs.insert(1, Sub { target: Target::Run(5, Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
+        let mut c = watching(&fox, out, 5, FIRST_RUN_BASE);
         let before = crate::metrics::FOXGLOVE_DROPPED_FRAMES[0].load(Ordering::Relaxed);
         // 1 s of a 1 kHz run: 50 samples per subscription pass the decimation, 4 fit the queue.
         for k in 0..1000 {
@@ -829,17 +836,7 @@ mod tests {
         fox.run_started(7, false);
         let base = fox.runs().get(&7).unwrap().base;
         let (out, mut rx) = mpsc::channel(64);
-        let mut c = Conn {
-            fox: fox.clone(),
-            out,
-            advertised: HashMap::from([(7, base)]),
-            subs: HashMap::new(),
-            period: 1.0 / 50.0,
-            max_subscriptions: 8,
-            lost: BTreeMap::new(),
-        };
-        c.subs.insert(0, Sub { target: Target::Current(Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
-        c.subs.insert(1, Sub { target: Target::Run(7, Kind::Sample), run: -1, next_t: f64::NEG_INFINITY });
+        let mut c = watching(&fox, out, 7, base);
         for k in 0..10 {
             fox.publish(frame(7, k as f64 * 0.02));
         }

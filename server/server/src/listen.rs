@@ -116,7 +116,7 @@ impl AsyncWrite for Counted {
 /// The answer to a connection over the cap (written once, without waiting on the client).
 fn over_cap(cap: usize) -> Vec<u8> {
     let body = format!(
-        "{{\"error\":\"too_many_connections\",\"message\":\"this address holds {cap} connections \
+        "{{\"code\":\"too_many_connections\",\"message\":\"this address holds {cap} connections \
          already (limits.connections_per_ip); close one and retry\"}}"
     );
     format!(

@@ -91,16 +91,21 @@ struct AgentRule;
 
 impl utoipa::Modify for AgentRule {
     fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::schema::{AllOfBuilder, AnyOfBuilder, ObjectBuilder, Schema, Type};
+        use utoipa::openapi::schema::{AllOfBuilder, ObjectBuilder, OneOfBuilder, Schema, Type};
         use utoipa::openapi::{Ref, RefOr};
         let Some(schemas) = doc.components.as_mut().map(|c| &mut c.schemas) else { return };
         let Some(register) = schemas.remove("RegisterRequest") else { return };
+        // Exactly one: slots and no rig, or a rig (with or without slots).
         let slots = ObjectBuilder::new()
+            .schema_type(Type::Object)
             .property("sim_slots", ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(1)))
+            .property("rig", ObjectBuilder::new().schema_type(Type::Null))
             .required("sim_slots");
-        let rig =
-            ObjectBuilder::new().property("rig", Ref::from_schema_name("RigCapability")).required("rig");
-        let either = AnyOfBuilder::new()
+        let rig = ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .property("rig", Ref::from_schema_name("RigCapability"))
+            .required("rig");
+        let either = OneOfBuilder::new()
             .item(slots)
             .item(rig)
             .description(Some("an agent needs sim_slots >= 1 or a rig"));
@@ -292,7 +297,7 @@ mod tests {
     fn the_document_says_an_agent_needs_slots_or_a_rig() {
         let d = doc();
         let register = &d["components"]["schemas"]["RegisterRequest"];
-        let either = &register["allOf"][1]["anyOf"];
+        let either = &register["allOf"][1]["oneOf"];
         assert_eq!(either[0]["properties"]["sim_slots"]["minimum"], 1, "{register}");
         assert_eq!(either[1]["required"][0], "rig", "{register}");
     }

@@ -85,15 +85,6 @@ impl Store {
             .await?)
     }
 
-    /// Whether token `id` exists and is not revoked (open WebSockets look it up again).
-    pub async fn token_live(&self, id: i64) -> StoreResult<bool> {
-        let n: i64 = sqlx::query_scalar("SELECT count(*) FROM tokens WHERE id = ? AND revoked_at IS NULL")
-            .bind(id)
-            .fetch_one(&self.reader)
-            .await?;
-        Ok(n > 0)
-    }
-
     /// The live token with this hash, noting its use (at most once a minute).
     pub async fn token_by_hash(&self, hash: &str, now: i64) -> StoreResult<Option<TokenRow>> {
         let row: Option<TokenRow> =
