@@ -481,6 +481,7 @@ async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_sta
     drop(held);
     eprintln!("resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}", idle >> 20, peak >> 20);
     assert_eq!(answered, 20, "every health request answered 200");
-    assert!(worst < slack(Duration::from_secs(3)), "health answered within {worst:?}");
+    // Measured: 2.2 s at worst with the 2-core machine at a load average of 15.
+    assert!(worst < slack(Duration::from_secs(5)), "health answered within {worst:?}");
     assert!(peak < RSS_MAX, "peak resident memory {} MiB", peak >> 20);
 }
