@@ -84,13 +84,43 @@ impl utoipa::Modify for BearerAuth {
     }
 }
 
+/// An agent flies something: `sim_slots >= 1`, or a rig (the rule `register` applies), in
+/// the document too, so a request the schema accepts is one the server accepts. Applied
+/// once the routes have put their schemas in the document.
+struct AgentRule;
+
+impl utoipa::Modify for AgentRule {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::schema::{AllOfBuilder, ObjectBuilder, OneOfBuilder, Schema, Type};
+        use utoipa::openapi::{Ref, RefOr};
+        let Some(schemas) = doc.components.as_mut().map(|c| &mut c.schemas) else { return };
+        let Some(register) = schemas.remove("RegisterRequest") else { return };
+        // Exactly one: slots and no rig, or a rig (with or without slots).
+        let slots = ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .property("sim_slots", ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(1)))
+            .property("rig", ObjectBuilder::new().schema_type(Type::Null))
+            .required("sim_slots");
+        let rig = ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .property("rig", Ref::from_schema_name("RigCapability"))
+            .required("rig");
+        let either = OneOfBuilder::new()
+            .item(slots)
+            .item(rig)
+            .description(Some("an agent needs sim_slots >= 1 or a rig"));
+        let rule = AllOfBuilder::new().item(register).item(either).build();
+        schemas.insert("RegisterRequest".to_string(), RefOr::T(Schema::AllOf(rule)));
+    }
+}
+
 /// The documented routes: the router and the OpenAPI document come from this one
 /// registration, so every documented operation is routed and every route here documented.
 /// A new API route: `#[utoipa::path(...)]` on its handler and a `.routes(routes!(handler))`
 /// line here (a plain `route` call makes `every_route_of_the_server_is_in_the_document` fail).
 /// Access control needs nothing: `auth::required_role` covers every path.
 pub fn documented() -> OpenApiRouter<App> {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let mut router = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health::get))
         .routes(routes!(health::meta))
         .routes(routes!(scenarios::list, scenarios::create))
@@ -133,7 +163,9 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(agents::control))
         .routes(routes!(agents::report))
         .routes(routes!(agents::upload_state, agents::upload_chunk))
-        .routes(routes!(agents::telemetry))
+        .routes(routes!(agents::telemetry));
+    utoipa::Modify::modify(&AgentRule, router.get_openapi_mut());
+    router
 }
 
 /// Parses `query` (the part after `?`) as `GET /api/v1/runs` does: decoding, filters, times
@@ -153,6 +185,7 @@ pub fn openapi_json() -> String {
 /// page; access control and the request span around all of them.
 pub fn router(app: App) -> Router {
     let limit = app.config.body_limit_bytes;
+    let body_timeout = app.config.limits.connections().body_timeout;
     let (api, doc) = documented().split_for_parts();
     let doc: Arc<str> = doc.to_pretty_json().unwrap_or_default().into();
     Router::new()
@@ -164,9 +197,11 @@ pub fn router(app: App) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
-        // Outermost last: the request span, then access control, then the route.
-        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        // Outermost last: the request span, the body's read timeout, access control, then
+        // the guards (so a request without a token is a 401 whatever its body), then the route.
         .layer(axum::middleware::from_fn_with_state(app.clone(), crate::guard::guard))
+        .layer(axum::middleware::from_fn_with_state(app.clone(), crate::auth::authorize))
+        .layer(axum::middleware::from_fn_with_state(body_timeout, crate::listen::body_timeout))
         .layer(axum::middleware::from_fn(crate::logging::request_span))
         .with_state(app)
 }
@@ -256,6 +291,15 @@ mod tests {
 
     fn doc() -> serde_json::Value {
         serde_json::from_str(&super::openapi_json()).unwrap()
+    }
+
+    #[test]
+    fn the_document_says_an_agent_needs_slots_or_a_rig() {
+        let d = doc();
+        let register = &d["components"]["schemas"]["RegisterRequest"];
+        let either = &register["allOf"][1]["oneOf"];
+        assert_eq!(either[0]["properties"]["sim_slots"]["minimum"], 1, "{register}");
+        assert_eq!(either[1]["required"][0], "rig", "{register}");
     }
 
     #[test]
