@@ -89,6 +89,8 @@ fn every_scenario_in_the_library_checks() {
     assert!(files.len() >= 11, "{files:?}");
     for f in files {
         let out = check(&[f.to_str().unwrap()]);
-        assert_eq!(out.status.code(), Some(0), "{}: {}", f.display(), text(&out.stderr));
+        // A card kept to show what is refused (`*_refused.rhai`) exits 2.
+        let want = if f.to_string_lossy().ends_with("_refused.rhai") { 2 } else { 0 };
+        assert_eq!(out.status.code(), Some(want), "{}: {}", f.display(), text(&out.stderr));
     }
 }

@@ -32,7 +32,7 @@ fn every_card_of_the_tunnel_campaign_checks_and_flies_to_pass() {
     for f in &files {
         let path = f.to_str().unwrap();
         let checked = hssv(&["check", path]);
-        if path.ends_with("09_rig_beyond_limit.rhai") {
+        if path.ends_with("09_rig_beyond_limit_refused.rhai") {
             let t = text(&checked);
             if checked.status.code() != Some(2) || !t.contains("line 8") || !t.contains("beyond ±15°") {
                 wrong.push(format!("{path}: the rig card must be refused at its line:\n{t}"));

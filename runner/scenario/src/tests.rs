@@ -521,9 +521,14 @@ fn every_scenario_compiles_and_validates() {
     let mut files = Vec::new();
     rhai_files(&scenarios_dir(), &mut files);
     assert!(files.len() >= 11, "{files:?}");
+    // A card kept to show what is refused (`*_refused.rhai`) compiles but breaks its limits.
     for f in files {
         let c =
             compile_file(&f, &ScenarioOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        if f.to_string_lossy().ends_with("_refused.rhai") {
+            assert!(c.plan.validate(&PlanLimits::default()).is_err(), "{} is not refused", f.display());
+            continue;
+        }
         c.plan.validate(&PlanLimits::default()).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         assert!(c.plan.description.is_some(), "{} has no describe(...)", f.display());
     }
