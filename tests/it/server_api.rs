@@ -386,7 +386,8 @@ async fn recording_policies_store_what_they_say_and_campaigns_keep_their_statist
     let s = Server::start("api_policy");
     let sweep = "sweep(\"seed\", [1, 2, 3]);";
     let passing = format!("{SHORT}\n{sweep}\nexpect(\"overshoot_pct_max\", \"<\", 1000.0);");
-    let failing = passing.replace("1000.0", "-1.0");
+    // An impossible bound a metric can take: no step settles its error to 1e-9 deg RMS.
+    let failing = passing.replace("expect(\"overshoot_pct_max\", \"<\", 1000.0)", "expect(\"tracking_rms_deg\", \"<\", 0.000000001)");
     // (script, policy in the body or the script, which runs keep a recording)
     let cases = [
         (passing.clone(), json!({"record": "failures"}), false),
@@ -417,7 +418,7 @@ async fn recording_policies_store_what_they_say_and_campaigns_keep_their_statist
         assert_eq!((st["campaign"].as_i64(), st["complete"].as_bool()), (Some(campaign), Some(true)), "{st}");
         assert_eq!(st["stats"]["runs"], 3);
         let check = &st["stats"]["checks"][0];
-        let passed = if src.contains("-1.0") { 0 } else { 3 };
+        let passed = if src.contains("0.000000001") { 0 } else { 3 };
         assert_eq!((check["passed"].as_u64(), check["runs"].as_u64()), (Some(passed), Some(3)), "{st}");
         let m = &st["stats"]["metrics"]["overshoot_pct_max"];
         assert_eq!(m["count"], 3, "{m}");
