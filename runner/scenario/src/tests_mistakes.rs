@@ -121,6 +121,13 @@ const MISTAKES: &[(&str, Kind, usize, usize, &[&str])] = &[
     ),
 ];
 
+/// The place and message of the one holding every part (else the first), as (line, column, message).
+fn placed(list: &[plan::Violation], parts: &[&str]) -> Option<(usize, usize, String)> {
+    let v = list.iter().find(|v| parts.iter().all(|w| v.message.contains(w))).or(list.first())?;
+    let at = v.at.clone().unwrap_or(plan::Loc { line: 0, column: 0, module: None });
+    Some((at.line, at.column, v.message.clone()))
+}
+
 #[test]
 fn every_mistake_gets_its_message_at_its_line_with_its_figures() {
     let mut wrong = Vec::new();
@@ -132,20 +139,8 @@ fn every_mistake_gets_its_message_at_its_line_with_its_figures() {
                 Err(e) => Some((0, 0, e.to_string())),
                 Ok(_) => None,
             },
-            Limit => compile(&src).ok().and_then(|p| {
-                let v = p.violations(&PlanLimits::default());
-                v.iter().find(|v| parts.iter().all(|w| v.message.contains(w))).or(v.first()).map(|v| {
-                    let at = v.at.clone().unwrap_or(plan::Loc { line: 0, column: 0, module: None });
-                    (at.line, at.column, v.message.clone())
-                })
-            }),
-            Warning => compile(&src).ok().and_then(|p| {
-                let w = &p.warnings;
-                w.iter().find(|v| parts.iter().all(|x| v.message.contains(x))).or(w.first()).map(|v| {
-                    let at = v.at.clone().unwrap_or(plan::Loc { line: 0, column: 0, module: None });
-                    (at.line, at.column, v.message.clone())
-                })
-            }),
+            Limit => compile(&src).ok().and_then(|p| placed(&p.violations(&PlanLimits::default()), parts)),
+            Warning => compile(&src).ok().and_then(|p| placed(&p.warnings, parts)),
         };
         match got {
             Some((l, c, m)) if (l, c) == (*line, *column) && parts.iter().all(|p| m.contains(p)) => {}
