@@ -181,7 +181,7 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     emu.wait_safe();
 
     // A failed suite with the approved version revokes it: refused again, counted in /metrics.
-    let fail = suite(&dir.join("suite-fail"), r#"expect("overshoot_pct_max", "<", 0.0);"#);
+    let fail = suite(&dir.join("suite-fail"), r#"expect("tracking_rms_deg", "<", 0.000000001);"#);
     let o = hssv(&["regress", &fail, "--server", &s.url, "--controller", "lifecycle-hinf@1"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let v = state(&s, "lifecycle-hinf@1").await;

@@ -36,7 +36,7 @@ fn submit_watch_exits_by_verdict_and_runs_lists_and_shows() {
     let fail = script(
         &dir,
         "fails",
-        "settle(0.5); pitch_to(deg(2.0)); hold(1.0);\nexpect(\"overshoot_pct_max\", \"<\", 0.0);",
+        "settle(0.5); pitch_to(deg(2.0)); hold(1.0);\nexpect(\"tracking_rms_deg\", \"<\", 0.000000001);",
     );
     let bad = script(&dir, "broken", "settle(0.5);\n  hold(-1.0);");
 
