@@ -174,7 +174,9 @@ async fn get_json(client: &Client, path: &str, what: &str) -> Result<Value, Comm
             _ => return Err(CommandError::answer(r.status, format!("{what}: {}", r.problem()))),
         }
     }
-    Err(CommandError::Environment(format!("{what}: still rate limited (429) after {RATE_LIMITED_TRIES} attempts")))
+    Err(CommandError::Environment(format!(
+        "{what}: still rate limited (429) after {RATE_LIMITED_TRIES} attempts"
+    )))
 }
 
 async fn run_state(client: &Client, id: i64) -> Result<Value, CommandError> {
