@@ -243,8 +243,9 @@ async fn the_protocol_refuses_other_roles_other_agents_and_bad_chunks_and_keeps_
     assert_eq!(r["accepted"], json!([run]), "{r}");
     let again = b.post_json(&format!("/api/v1/agents/{idb}/report"), &report(run, "done")).await.unwrap().json().unwrap();
     assert!(again["refused"][0]["reason"].as_str().unwrap().contains("not held"), "{again}");
+    // Its "pass" with no checks judged nothing: the server stores it inconclusive.
     let stored = s.get(&format!("/api/v1/runs/{run}")).await.json().unwrap();
-    assert_eq!((stored["status"].as_str(), stored["verdict"].as_str()), (Some("done"), Some("pass")), "{stored}");
+    assert_eq!((stored["status"].as_str(), stored["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{stored}");
     assert_eq!(stored["artifact"]["complete"], false, "{stored}");
     assert!(messages(&stored).iter().any(|m| m.contains("partial: 1000 of 3000 bytes")), "{stored}");
     assert!(messages(&stored).iter().any(|m| m == "running on agent by-hand (attempt 1)"), "{stored}");

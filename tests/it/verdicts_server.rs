@@ -325,7 +325,9 @@ async fn submit_watch_follows_a_1000_point_sweep_as_one_campaign_and_exits_by_it
     let dir = fresh_dir("verdicts_server_watch");
     // The default configuration: 1,000 points at most, 50 requests/s per token.
     let (s, token) = Server::start_auth_in(&dir, &[]);
-    let short = r#"settle(0.1); pitch_to(deg(1.0)); hold(0.2); expect("overshoot_pct_max", "<", 50.0);"#;
+    // Long enough for the step to settle (the built-in envelope fails a step that never gets
+    // there), and large enough that no seed's noise lifts its overshoot past the bound.
+    let short = r#"settle(0.1); pitch_to(deg(3.0)); hold(2.0); expect("overshoot_pct_max", "<", 50.0);"#;
     let points: Vec<String> = (1..=1000).map(|i| i.to_string()).collect();
     let big = format!("sweep(\"seed\", [{}]); {short}", points.join(", "));
     let t = std::time::Instant::now();

@@ -159,6 +159,7 @@ export async function render(main, { run }) {
     const cols = new Set(els.map((e) => e.offsetLeft)).size || 1;
     const rows = Math.ceil(els.length / cols);
     const top = grid.getBoundingClientRect().top + window.scrollY;
+    state.gridTop = top;
     const gap = parseFloat(getComputedStyle(grid).rowGap) || 0;
     const overhead = Math.max(...shown.map((i) => charts[i].root.parentElement.offsetHeight - charts[i].height));
     const each = Math.floor((window.innerHeight - top - 8 - gap * (rows - 1)) / rows - overhead);
@@ -578,6 +579,9 @@ export async function render(main, { run }) {
       grid.dataset.points = String(state.points);
       // The legends take their size with the first data: the charts are fitted again.
       if (!state.fitted && state.points > 0) { state.fitted = true; refit(); }
+      // Whatever above the charts changed height since (a banner, a readout that wrapped):
+      // fitted again, so the charts stay on the screen.
+      else if (state.fitted && Math.abs(grid.getBoundingClientRect().top + window.scrollY - state.gridTop) > 2) refit();
       grid.dataset.first = data[0][0].length ? String(data[0][0][0]) : '';
       showTimes();
       showLatest();

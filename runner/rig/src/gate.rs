@@ -245,10 +245,10 @@ pub fn check_tare(mean: &Wrench, cfg: &GateConfig) -> Result<String> {
 /// deflections (no trusted estimate), or when the probe tripped the monitor. Returns the
 /// summary event and the figures (the run's estimate is compared with them).
 pub fn check_probe(
-    probe: std::result::Result<Option<crate::backend::ProbeReport>, sim::safety::Trip>,
+    probe: std::result::Result<Option<crate::loop_delay::ProbeReport>, sim::safety::Trip>,
     allowance: std::time::Duration,
     cfg: &GateConfig,
-) -> Result<(String, crate::backend::ProbeReport)> {
+) -> Result<(String, crate::loop_delay::ProbeReport)> {
     let refused = "pre-run gate refused the rig run";
     let allow_ms = allowance.as_secs_f64() * 1e3;
     let analysed_ms = cfg.loop_setup.delay_s * 1e3;

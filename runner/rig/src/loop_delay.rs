@@ -269,6 +269,46 @@ impl Doublet {
     }
 }
 
+/// What the pre-run probe measured of the loop's transport delay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProbeReport {
+    /// The force samples' lag behind the reported deflections, ms (force path − status path).
+    pub lag_ms: f64,
+    /// The lowest link round trip during the probe, ms (command path + status path).
+    pub rtt_ms: f64,
+    /// |ρ| of the force with the deflection at that lag.
+    pub rho: f64,
+    /// The deflection's standard deviation over the window, degrees.
+    pub excitation_deg: f64,
+    /// The force per deflection at that lag, N/rad (the run's estimate fits with it).
+    pub gain: f64,
+    /// The largest lag searched, ms (a lag at it means "at least").
+    pub max_lag_ms: f64,
+}
+
+impl ProbeReport {
+    /// The loop's transport delay: command path + force path, ms.
+    pub fn delay_ms(&self) -> f64 {
+        self.lag_ms + self.rtt_ms
+    }
+}
+
+impl std::fmt::Display for ProbeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let at_least = if self.lag_ms >= self.max_lag_ms { "at least " } else { "" };
+        write!(
+            f,
+            "loop transport delay {at_least}{:.1} ms (the forces {at_least}{:.1} ms behind the reported deflections, \
+             |ρ| = {:.2} over a deflection of {:.3}° rms, + link round trip {:.2} ms)",
+            self.delay_ms(),
+            self.lag_ms,
+            self.rho,
+            self.excitation_deg,
+            self.rtt_ms
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,7 @@
 
 use crate::engine::Sample;
 use crate::metrics::{Metrics, StepMetrics};
-use crate::verdict::{Check, StepRef, Verdict};
+use crate::check::{Check, StepRef, Verdict};
 use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeLimit, Limit, Plan};
 
 /// A measured value and, for a per-step limit, the step it is worst at.

@@ -3,6 +3,7 @@
 //! verdict. The loop never allocates per step, never waits on a reader and never runs
 //! script code.
 
+pub mod check;
 pub mod engine;
 pub mod envelope;
 pub mod level;

@@ -109,7 +109,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
 
 /// Maps a failure to read the body (too large, stalled, broken connection) to an API error.
 pub fn body_error(e: BytesRejection) -> ApiError {
-    if crate::listen::is_stalled(&e) {
+    if is_stalled(&e) {
         ApiError::new(StatusCode::REQUEST_TIMEOUT, "request_timeout", format!("{e}"))
     } else if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::new(
@@ -142,6 +142,24 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
     serde_json::from_value(value).map_err(|e| {
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_request", format!("request body: {e}"))
     })
+}
+
+
+/// The request body ran dry: no bytes for the body timeout.
+#[derive(Debug, thiserror::Error)]
+#[error("the request body sent nothing for {0:?} (limits.body_timeout_s)")]
+pub struct BodyStalled(pub std::time::Duration);
+
+/// Whether a body error is [`BodyStalled`] (a 408 rather than a 400).
+pub fn is_stalled(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cause = Some(e);
+    while let Some(c) = cause {
+        if c.is::<BodyStalled>() {
+            return true;
+        }
+        cause = c.source();
+    }
+    false
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@
 //! keep-alive connection. The body timeout is a read timeout: a request body that sends
 //! nothing for `body_timeout_s` ends its request with 408 (a slow but moving upload goes on).
 
+use crate::error::BodyStalled;
 use axum::Router;
 use axum::body::{Body, Bytes, HttpBody};
 use axum::extract::Request;
@@ -185,11 +186,6 @@ pub async fn serve(
     Ok(())
 }
 
-/// The request body ran dry: no bytes for the body timeout.
-#[derive(Debug, thiserror::Error)]
-#[error("the request body sent nothing for {0:?} (limits.body_timeout_s)")]
-pub struct BodyStalled(pub Duration);
-
 /// The middleware giving every request body the read timeout.
 pub async fn body_timeout(
     axum::extract::State(limit): axum::extract::State<Duration>,
@@ -251,17 +247,6 @@ impl HttpBody for Timed {
     }
 }
 
-/// Whether a body error is [`BodyStalled`] (a 408 rather than a 400).
-pub fn is_stalled(e: &(dyn std::error::Error + 'static)) -> bool {
-    let mut cause = Some(e);
-    while let Some(c) = cause {
-        if c.is::<BodyStalled>() {
-            return true;
-        }
-        cause = c.source();
-    }
-    false
-}
 
 #[cfg(test)]
 mod tests {
@@ -284,6 +269,7 @@ mod tests {
 
     #[test]
     fn a_stall_is_found_through_the_error_chain() {
+        use crate::error::is_stalled;
         let e = axum::Error::new(BodyStalled(Duration::from_secs(1)));
         assert!(is_stalled(&e));
         let other = std::io::Error::other("reset");
