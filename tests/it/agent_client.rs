@@ -34,15 +34,23 @@ fn write_recording(path: &Path, run: i64) -> Vec<u8> {
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
-    let info = record::RunInfo { scenario: format!("canned-{run}"), backend: "sim".into(), ..Default::default() };
+    let info =
+        record::RunInfo { scenario: format!("canned-{run}"), backend: "sim".into(), ..Default::default() };
     let mut rec = record::Recorder::new(path, &info).unwrap().with_compression(record::Compression::Lz4);
     let mut i = 0usize;
-    while rec.samples() < 100 || std::fs::metadata(rec.part_path()).map_or(0, |m| m.len()) < RECORDING_BYTES as u64 {
+    while rec.samples() < 100
+        || std::fs::metadata(rec.part_path()).map_or(0, |m| m.len()) < RECORDING_BYTES as u64
+    {
         let t = i as f64 * 0.005;
         rec.sample(&Sample {
             t,
             obs: Observation {
-                state: State { u: 4.39 + 0.01 * noise(), w: 0.02 * noise(), q: 0.3 * noise(), theta: 0.08 * noise() },
+                state: State {
+                    u: 4.39 + 0.01 * noise(),
+                    w: 0.02 * noise(),
+                    q: 0.3 * noise(),
+                    theta: 0.08 * noise(),
+                },
                 surfaces: Surfaces { cav: 0.05 * noise(), fin: 0.02 * noise() },
                 forces: SurfaceForces { cav: noise(), fin: noise() },
                 counts: [(noise() * 1e6) as i32; 6],

@@ -165,15 +165,25 @@ export async function render(main, { run }) {
     const each = Math.floor((window.innerHeight - top - 8 - gap * (rows - 1)) / rows - overhead);
     const height = Math.max(120, Math.min(700, each));
     for (const i of shown) charts[i].setSize({ width: widthIn(els[shown.indexOf(i)]), height });
+    state.fitting = true;
     // What the estimate missed (a legend that wrapped anew), taken off each row once the
     // charts have their size (uPlot applies it on the next frame).
     requestAnimationFrame(() => requestAnimationFrame(() => {
+      state.fitting = false;
       if (state.closed) return;
       const over = Math.max(...els.map((e) => e.getBoundingClientRect().bottom + window.scrollY)) - (window.innerHeight - 8);
       if (!(over > 0) || height <= 120) return;
       const less = Math.max(120, height - Math.ceil(over / rows));
       for (const i of shown) charts[i].setSize({ width: widthIn(els[shown.indexOf(i)]), height: less });
     }));
+  }
+  /** Whether a fitted layout's charts now reach past the window (a legend that wrapped with
+   *  longer values), while they could still shrink. */
+  function overflows() {
+    if (state.fitting || window.innerWidth < FIT_MIN_PX) return false;
+    const shown = charts.filter((c) => !c.root.parentElement.hidden);
+    if (!shown.length || shown.every((c) => c.height <= 120)) return false;
+    return Math.max(...shown.map((c) => c.root.parentElement.getBoundingClientRect().bottom)) > window.innerHeight - 6;
   }
   const refit = () => requestAnimationFrame(() => { if (!state.closed) fit(); });
   window.addEventListener('resize', refit);
@@ -515,7 +525,8 @@ export async function render(main, { run }) {
       } else if (m.type === 'history' && m.run === state.run) {
         if (m.refine) refine(m.frames);
         else for (const f of m.frames) frame(f);
-        if (m.done) { state.history = true; grid.dataset.history = 'done'; }
+        // Marked done when drawn (below), so what the page says it has is what it shows.
+        if (m.done) { state.history = true; state.dirty = true; }
       } else if (m.type === 'abort' && m.run !== state.run) banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
       else if (m.run === state.run && ['telemetry', 'event', 'abort', 'loop_timing'].includes(m.type)) frame(m);
       else if (m.type === 'end' && m.run === state.run) { state.ended = true; state.dirty = true; }
@@ -577,11 +588,12 @@ export async function render(main, { run }) {
       }
       scrub.max = String(Math.max(state.t, 0));
       grid.dataset.points = String(state.points);
+      if (state.history && grid.dataset.history === 'pending') grid.dataset.history = 'done';
       // The legends take their size with the first data: the charts are fitted again.
       if (!state.fitted && state.points > 0) { state.fitted = true; refit(); }
       // Whatever above the charts changed height since (a banner, a readout that wrapped):
       // fitted again, so the charts stay on the screen.
-      else if (state.fitted && Math.abs(grid.getBoundingClientRect().top + window.scrollY - state.gridTop) > 2) refit();
+      else if (state.fitted && (Math.abs(grid.getBoundingClientRect().top + window.scrollY - state.gridTop) > 2 || overflows())) refit();
       grid.dataset.first = data[0][0].length ? String(data[0][0][0]) : '';
       showTimes();
       showLatest();

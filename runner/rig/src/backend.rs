@@ -8,12 +8,12 @@
 //! computer's watchdog with a HEARTBEAT every `link.heartbeat_ms`, and watches the RDT
 //! loss rate and the round trip against their limits.
 
-pub use crate::loop_delay::ProbeReport;
 use crate::config::{LinkMode, RigConfig, RigLimits};
 use crate::exclusive::RigClaim;
 use crate::link::{GustCommand, Heartbeat, Message, Reset, ServoCommand, StateMsg, fc_status};
 use crate::link_client::{LinkClient, LinkStats};
 use crate::lock::RigLock;
+pub use crate::loop_delay::ProbeReport;
 use crate::loop_delay::{Doublet, Lag, LagWindow};
 use crate::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
 use model::error::{Result, config_err};
@@ -180,7 +180,6 @@ struct LagWatch {
     beyond: [bool; LAG_SWEEPS],
     seen: usize,
 }
-
 
 /// The counters last reported by `drain_events`.
 #[derive(Clone, Copy, Debug, Default)]

@@ -2,9 +2,9 @@
 //! pitch and pitch rate, cavitator saturation, steps that move the wrong way and steps that
 //! never get to their level. A departure that stays finite fails here, whatever the script asks.
 
+use crate::check::{Check, StepRef, Verdict};
 use crate::engine::Sample;
 use crate::metrics::{Metrics, StepMetrics};
-use crate::check::{Check, StepRef, Verdict};
 use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeLimit, Limit, Plan};
 
 /// A measured value and, for a per-step limit, the step it is worst at.

@@ -144,7 +144,6 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
     })
 }
 
-
 /// The request body ran dry: no bytes for the body timeout.
 #[derive(Debug, thiserror::Error)]
 #[error("the request body sent nothing for {0:?} (limits.body_timeout_s)")]

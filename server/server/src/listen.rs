@@ -247,7 +247,6 @@ impl HttpBody for Timed {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
