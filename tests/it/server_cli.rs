@@ -99,6 +99,18 @@ fn submit_watch_exits_by_verdict_and_runs_lists_and_shows() {
 }
 
 #[test]
+fn serve_on_a_port_in_use_says_so_and_leaves_the_disk_alone() {
+    let dir = fresh_dir("cli_port_in_use");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let data = dir.join("never-made");
+    let out = hssv(&["serve", "--no-auth", "--bind", &addr, "--data", data.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains(&format!("cannot listen on {addr}")), "{}", text(&out.stderr));
+    assert!(!data.exists(), "the data folder was created although the server could not listen");
+}
+
+#[test]
 fn serve_refuses_a_bad_configuration_with_a_message() {
     let dir = fresh_dir("cli_bad_config");
     let cfg = dir.join("bad.toml");

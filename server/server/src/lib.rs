@@ -110,11 +110,17 @@ impl Running {
     }
 }
 
-/// Opens the data folder and the store, recovers the queue and starts listening. A stop
+/// Binds the address, opens the data folder and the store, recovers the queue and starts
+/// listening. A stop
 /// (Ctrl-C, SIGTERM or [`Running::stop`]) closes live connections, stops running runs
 /// (stored as `interrupted`) and keeps queued runs for the next start.
 pub async fn start(config: Config) -> Result<Running, ServeError> {
     let config = config.resolved()?;
+    // The address first: a port in use is refused before anything touches the disk.
+    let addr = config.bind_addr()?;
+    let listener =
+        tokio::net::TcpListener::bind(addr).await.map_err(|source| ServeError::Listen { addr, source })?;
+    let addr = listener.local_addr().map_err(|source| ServeError::Listen { addr, source })?;
     let folder = |source| ServeError::DataFolder { path: config.data.display().to_string(), source };
     std::fs::create_dir_all(&config.data).map_err(folder)?;
     let data = config.data.canonicalize().map_err(folder)?;
@@ -146,10 +152,6 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
         rig,
     );
     let reaper = coordinator.spawn_reaper();
-    let addr = config.bind_addr()?;
-    let listener =
-        tokio::net::TcpListener::bind(addr).await.map_err(|source| ServeError::Listen { addr, source })?;
-    let addr = listener.local_addr().map_err(|source| ServeError::Listen { addr, source })?;
     if !config.no_auth && store.live_tokens().await? == 0 {
         eprintln!(
             "hssv serve: no API token yet; every request will be refused (401) until an operator \
