@@ -10,7 +10,7 @@ use crate::support::rig as rig_support;
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
-use server_support::{Server, assert_problem, fresh_dir, hssv_token, run_id};
+use server_support::{Server, assert_problem, fresh_dir, hssv_token, messages, run_id, run_ids};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -74,20 +74,6 @@ impl Drop for Agent {
     fn drop(&mut self) {
         self.kill9();
     }
-}
-
-/// The ids of a submission's runs.
-fn run_ids(submitted: &Value) -> Vec<i64> {
-    submitted["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect()
-}
-
-fn messages(run: &Value) -> Vec<String> {
-    run["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["message"].as_str().unwrap_or("").to_string())
-        .collect()
 }
 
 /// The final status events of a run: exactly one for a run flown once to its end.

@@ -5,17 +5,13 @@
 
 use crate::support::server as server_support;
 
-use serde_json::{Value, json};
-use server_support::{Server, fresh_dir, run_id};
+use serde_json::json;
+use server_support::{Server, fresh_dir, messages, run_id};
 use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(60);
 /// About 590 s of simulated time: several seconds of wall-clock in a debug build.
 const LONG: &str = "settle(0.5); pitch_to(deg(2.0)); hold(590.0);";
-
-fn messages(run: &Value) -> Vec<String> {
-    run["events"].as_array().unwrap().iter().filter_map(|e| e["message"].as_str().map(String::from)).collect()
-}
 
 server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

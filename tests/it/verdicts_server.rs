@@ -8,7 +8,7 @@
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
-use server_support::{Server, assert_problem, fresh_dir, hssv_token};
+use server_support::{Server, assert_problem, fresh_dir, hssv_token, messages, run_ids};
 use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -24,19 +24,6 @@ fn now_ms() -> i64 {
 fn sweep(n: usize) -> String {
     let seeds: Vec<String> = (1..=n).map(|i| i.to_string()).collect();
     format!("sweep(\"seed\", [{}]); {SCRIPT}", seeds.join(", "))
-}
-
-fn ids(submitted: &Value) -> Vec<i64> {
-    submitted["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect()
-}
-
-fn messages(run: &Value) -> Vec<String> {
-    run["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["message"].as_str().unwrap_or("").to_string())
-        .collect()
 }
 
 /// Flies the runs `ids` with a real `hssv agent` (exiting once idle); their final states and
@@ -72,7 +59,7 @@ async fn a_campaign_flown_by_agents_has_its_statistics_and_campaign_checks_judge
     let source = format!("{} expect_campaign(\"overshoot_pct_max\", \"max\", \"<\", 0.0001);", sweep(3));
     let sub = s.submit("campaign", &source, json!({})).await;
     let campaign = sub["campaign"]["id"].as_i64().unwrap();
-    let (flown, log) = fly_by_agent(&s, &dir, &token, &ids(&sub)).await;
+    let (flown, log) = fly_by_agent(&s, &dir, &token, &run_ids(&sub)).await;
     assert!(flown.iter().all(|r| r["verdict"] == "pass"), "{flown:?}\n{log}");
     let stats = s.get(&format!("/api/v1/campaigns/{campaign}/stats")).await.json().unwrap();
     assert_eq!(stats["complete"], true, "{stats}");
@@ -96,7 +83,7 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
 
     // The honest path: a real agent flies two points; the server's judgement agrees with it,
     // the recordings are complete, the checks keep their bound and margin as fields.
-    let honest = ids(&s.submit("honest", &sweep(2), json!({})).await);
+    let honest = run_ids(&s.submit("honest", &sweep(2), json!({})).await);
     let (flown, agent_log) = fly_by_agent(&s, &dir, &token, &honest).await;
     for r in &flown {
         assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}\n{agent_log}");
@@ -114,7 +101,7 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     // By hand, with the agent token: one registered agent holding every point of a sweep.
     let reg = a.post_json("/api/v1/agents", &json!({"name": "by-hand", "sim_slots": 1})).await.unwrap();
     let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
-    let runs = ids(&s.submit("forged", &sweep(9), json!({})).await);
+    let runs = run_ids(&s.submit("forged", &sweep(9), json!({})).await);
     let claim = a
         .post_json(&format!("/api/v1/agents/{agent_id}/claim"), &json!({"sim": 9, "wait_ms": 0}))
         .await

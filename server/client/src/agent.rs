@@ -627,6 +627,6 @@ async fn telemetry(shared: Arc<Shared>, mut rx: tokio::sync::mpsc::Receiver<(i64
 }
 
 /// Lower-case hex of `bytes` (the protocol's SHA-256 form).
-fn hex(bytes: &[u8]) -> String {
+pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

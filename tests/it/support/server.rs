@@ -406,6 +406,21 @@ pub fn run_id(submitted: &Value) -> i64 {
     submitted["runs"][0]["id"].as_i64().unwrap()
 }
 
+/// The ids of a submission response's runs.
+pub fn run_ids(submitted: &Value) -> Vec<i64> {
+    submitted["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect()
+}
+
+/// A stored run's event messages, oldest first.
+pub fn messages(run: &Value) -> Vec<String> {
+    run["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["message"].as_str().unwrap_or("").to_string())
+        .collect()
+}
+
 /// Waits for `child` up to `limit`, polling; past it the child is killed and `None` returned
 /// (a browser or fuzzer run that hangs fails its test instead of stalling CI).
 pub fn wait_child(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {

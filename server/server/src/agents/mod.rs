@@ -614,7 +614,5 @@ fn file_sha256(path: &std::path::Path) -> Option<String> {
     Some(hex(&h.finalize()))
 }
 
-/// Lower-case hex.
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+/// Lower-case hex: the agent protocol's one form of a SHA-256, shared with its client.
+pub use client::agent::hex;
