@@ -175,7 +175,7 @@ async fn rt_two_servers_on_one_rig_the_second_is_refused_naming_the_first_which_
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rt_kill_9_of_the_server_flying_the_rig_neutralises_it_by_its_own_watchdog_and_the_restart_stores_aborted()
+async fn rt_kill_9_of_the_server_flying_the_rig_neutralises_it_by_its_own_watchdog_and_the_restart_stores_interrupted()
  {
     let emu = emulator(&[]);
     let dir = fresh_dir("rig_kill9");
@@ -193,9 +193,10 @@ async fn rt_kill_9_of_the_server_flying_the_rig_neutralises_it_by_its_own_watchd
     assert!(ms <= 100.0 + 80.0, "{ms} ms: {line}");
     let s = server_in(&dir, &emu);
     let r = s.wait_run(id, Duration::from_secs(10), is_final).await;
-    assert_eq!(r["status"], "aborted", "{r}");
+    // Cut off by the crash, not stopped by a trip: interrupted, and never queued again.
+    assert_eq!(r["status"], "interrupted", "{r}");
     assert_eq!(r["verdict"], "aborted", "{r}");
-    let reason = r["abort_reason"].as_str().unwrap_or_default();
+    let reason = r["error"].as_str().unwrap_or_default();
     assert!(reason.starts_with("hssv stopped; rig neutralised by its own watchdog (time unknown"), "{r}");
 }
 

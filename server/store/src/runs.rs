@@ -713,8 +713,7 @@ impl Store {
     }
 
     /// Marks a run that was running when the server stopped as interrupted, keeping the
-    /// partial recording it left (if any) as its artifact. A rig run is stored `aborted`
-    /// instead (verdict `aborted`, `message` its reason): its surfaces were left to the rig.
+    /// partial recording it left (if any) as its artifact.
     pub async fn mark_interrupted(
         &self,
         id: i64,
@@ -725,7 +724,9 @@ impl Store {
         self.mark_stopped(id, now, message, artifact, false).await
     }
 
-    /// Marks a rig run left `running` by a stopped server as aborted with `reason`.
+    /// Marks a rig run left `running` by a stopped server as interrupted (never queued again:
+    /// a rig run is not retried), verdict `aborted` (no result was judged), with `reason` and
+    /// an error event: its surfaces were left to the rig's own watchdog.
     pub async fn mark_rig_stopped(
         &self,
         id: i64,
@@ -744,7 +745,7 @@ impl Store {
         artifact: Option<&ArtifactRow>,
         rig: bool,
     ) -> StoreResult<()> {
-        let (status, verdict) = if rig { ("aborted", Some("aborted")) } else { ("interrupted", None) };
+        let (status, verdict) = ("interrupted", rig.then_some("aborted"));
         let mut tx = self.writer.begin().await?;
         sqlx::query(
             "UPDATE runs SET status = $1, verdict = coalesce($2, verdict), finished_at = $3, error = $4 \
