@@ -21,15 +21,29 @@ pub const EXIT_FAIL: u8 = exit::FAIL;
 pub const EXIT_ERROR: u8 = exit::BAD_INPUT;
 
 /// `hssv serve` options; unset ones come from the file or the defaults.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, clap::Args)]
 pub struct ServeArgs {
+    /// A TOML configuration file (bind, data, sim_slots, body_limit_bytes, scenario_lib, …).
+    #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Address to listen on (default 127.0.0.1:8080; port 0 picks a free one).
+    #[arg(long)]
     pub bind: Option<String>,
+    /// Folder of the database and the recordings (default ./data).
+    #[arg(long)]
     pub data: Option<PathBuf>,
-    /// The database URL (`--database`), over the config's `[database] url`.
+    /// The store: postgres://USER@HOST:PORT/DB (a lab's shared database) or sqlite:PATH
+    /// (default: SQLite in the data folder, or the config's `[database] url`).
+    #[arg(long)]
     pub database: Option<String>,
-    /// Serve without tokens (loopback only).
+    /// Serve without API tokens, everyone an operator (refused unless --bind is loopback).
+    #[arg(long)]
     pub no_auth: bool,
+    /// How log lines are written to stderr: text for a person, json (one object per event,
+    /// the request and run spans as fields) for Loki or Elasticsearch (default: the config's
+    /// `[log] format`, else text). HSSV_LOG filters them (e.g. debug).
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    pub log_format: Option<server::logging::LogFormat>,
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, CommandError> {
@@ -53,7 +67,8 @@ pub fn serve(args: ServeArgs) -> Result<(), CommandError> {
         cfg.bind = b;
     }
     cfg.no_auth |= args.no_auth;
-    server::logging::init();
+    server::logging::init(args.log_format.unwrap_or(cfg.log.format))
+        .map_err(|e| CommandError::Input(e.to_string()))?;
     runtime()?.block_on(async move {
         let running = server::start(cfg).await?;
         let mut out = std::io::stdout();
@@ -64,18 +79,33 @@ pub fn serve(args: ServeArgs) -> Result<(), CommandError> {
 }
 
 /// `hssv submit` options.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, clap::Args)]
 pub struct SubmitArgs {
+    /// The scenario (.rhai) file; its stem names the scenario on the server.
     pub file: PathBuf,
+    /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
+    #[arg(long)]
     pub server: Option<String>,
-    pub backend: Option<String>,
-    /// `name=value` overrides; the value is read as JSON when it parses, else as text.
+    /// Backend instead of the script's backend(...).
+    #[arg(long, value_enum)]
+    pub backend: Option<api::enums::Backend>,
+    /// Override a parameter, e.g. --set controller.outer_kp=2.5 (repeatable); the value is
+    /// read as JSON when it parses, else as text.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
     pub set: Vec<String>,
+    /// Follow the runs and print the verdict.
+    #[arg(long)]
     pub watch: bool,
+    /// Higher runs first (FIFO within a priority).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub priority: i64,
+    /// Publish live telemetry at wall-clock pace.
+    #[arg(long)]
     pub realtime: bool,
-    /// Which runs keep their recording: `all`, `failures` or `none` (default: the script's).
-    pub record: Option<String>,
+    /// Which runs keep their recording on the server (default: the script's record(...);
+    /// all, or for a sweep of more than 100 points its failures and first point).
+    #[arg(long, value_enum, value_name = "POLICY")]
+    pub record: Option<plan::RecordPolicy>,
 }
 
 /// The exit code a finished run's status and verdict stand for.
@@ -116,8 +146,8 @@ async fn submit_async(args: SubmitArgs) -> Result<u8, CommandError> {
     if let Some(b) = &args.backend {
         req["backend"] = json!(b);
     }
-    if let Some(r) = &args.record {
-        req["record"] = json!(r);
+    if let Some(r) = args.record {
+        req["record"] = json!(r.name());
     }
     if args.realtime {
         req["realtime"] = json!(true);
@@ -334,20 +364,43 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, Comman
 }
 
 /// `hssv runs` subcommands.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, clap::Subcommand)]
 pub enum RunsArgs {
-    /// List runs, newest first, with optional filters.
+    /// Runs, newest first, with optional filters.
     List {
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
+        #[arg(long)]
         server: Option<String>,
-        status: Option<String>,
-        verdict: Option<String>,
+        /// Only runs in this status.
+        #[arg(long, value_enum)]
+        status: Option<RunStatus>,
+        /// Only runs with this verdict.
+        #[arg(long, value_enum)]
+        verdict: Option<api::enums::Verdict>,
+        /// Only the runs of this campaign (a sweep's id).
+        #[arg(long)]
         campaign: Option<i64>,
+        /// Only the runs of this stored scenario (its id).
+        #[arg(long)]
         scenario: Option<i64>,
+        /// At most this many runs.
+        #[arg(long, default_value_t = 50)]
         limit: i64,
+        /// Print the API's JSON page instead of a table.
+        #[arg(long)]
         json: bool,
     },
-    /// One run in full.
-    Show { server: Option<String>, id: i64, json: bool },
+    /// One run: status, verdict, checks, metrics, recording.
+    Show {
+        /// The run's id.
+        id: i64,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
+        #[arg(long)]
+        server: Option<String>,
+        /// Print the API's JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Runs `hssv runs list|show`; the text (or JSON) to print, or the error.
@@ -357,7 +410,8 @@ pub fn runs(args: RunsArgs) -> Result<String, CommandError> {
             RunsArgs::List { server, status, verdict, campaign, scenario, limit, json } => {
                 let client = Client::new(&server_url(server))?;
                 let mut q = vec![format!("limit={limit}")];
-                for (k, v) in [("status", status), ("verdict", verdict)] {
+                let status = status.map(RunStatus::as_str);
+                for (k, v) in [("status", status), ("verdict", verdict.map(api::enums::Verdict::as_str))] {
                     if let Some(v) = v {
                         q.push(format!("{k}={v}"));
                     }
@@ -502,21 +556,50 @@ fn config_of(
     Ok(cfg)
 }
 
+/// Where `hssv token` finds the database: the server's config file and data folder.
+#[derive(Clone, Debug, clap::Args)]
+pub struct DataArgs {
+    /// The server's TOML configuration file (its `data` folder).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Folder of the database (default ./data, or the config's).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// The server's database URL when it is not the data folder's SQLite file (postgres://…).
+    #[arg(long)]
+    pub database: Option<String>,
+}
+
 /// `hssv token` subcommands; each works on the data folder, whether a server runs on it or not.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, clap::Subcommand)]
 pub enum TokenArgs {
-    /// A new token for a role; printed once (only its hash is stored).
+    /// A new token for a role, printed once on stdout (only its hash is stored).
     Create {
-        config: Option<PathBuf>,
-        data: Option<PathBuf>,
-        database: Option<String>,
-        role: String,
+        /// agent (the agent protocol only), viewer (reads), engineer (also queues and cancels
+        /// its own runs), operator (also the rig, any run, tokens).
+        #[arg(long, value_enum)]
+        role: server::auth::Role,
+        /// A name for the token (default ROLE-XXXXXX); runs it queues are owned by it.
+        #[arg(long)]
         name: Option<String>,
+        #[command(flatten)]
+        at: DataArgs,
     },
-    /// Every token (never the tokens themselves).
-    List { config: Option<PathBuf>, data: Option<PathBuf>, database: Option<String>, json: bool },
-    /// Revokes a live token by name or id; refused from the next request on.
-    Revoke { config: Option<PathBuf>, data: Option<PathBuf>, database: Option<String>, name: String },
+    /// Every token: name, role, created, last used, revoked (never the tokens themselves).
+    List {
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        at: DataArgs,
+    },
+    /// Revoke a live token by name or id; it is refused from the next request on.
+    Revoke {
+        /// The token's name or id.
+        name: String,
+        #[command(flatten)]
+        at: DataArgs,
+    },
 }
 
 async fn open_store(
@@ -537,10 +620,8 @@ async fn open_store(
 pub fn token(args: TokenArgs) -> Result<String, CommandError> {
     runtime()?.block_on(async move {
         let out = match args {
-            TokenArgs::Create { config, data, database, role, name } => {
-                let role = server::auth::Role::parse(&role)
-                    .ok_or_else(|| format!("unknown role '{role}' (use {})", server::auth::Role::names()))?;
-                let store = open_store(config.as_deref(), data, database).await?;
+            TokenArgs::Create { role, name, at } => {
+                let store = open_store(at.config.as_deref(), at.data, at.database).await?;
                 let made = server::auth::create_token(&store, role, name.as_deref()).await;
                 store.close().await;
                 let (row, token) = made.map_err(|e| CommandError::answer(e.status.as_u16(), e.message))?;
@@ -551,8 +632,8 @@ pub fn token(args: TokenArgs) -> Result<String, CommandError> {
                 );
                 token
             }
-            TokenArgs::List { config, data, database, json } => {
-                let store = open_store(config.as_deref(), data, database).await?;
+            TokenArgs::List { json, at } => {
+                let store = open_store(at.config.as_deref(), at.data, at.database).await?;
                 let rows = store.tokens().await;
                 store.close().await;
                 let rows = rows?;
@@ -587,8 +668,8 @@ pub fn token(args: TokenArgs) -> Result<String, CommandError> {
                     out
                 }
             }
-            TokenArgs::Revoke { config, data, database, name } => {
-                let store = open_store(config.as_deref(), data, database).await?;
+            TokenArgs::Revoke { name, at } => {
+                let store = open_store(at.config.as_deref(), at.data, at.database).await?;
                 let row = store.revoke_token(&name, server::clock::now_ms()).await;
                 store.close().await;
                 match row? {

@@ -11,22 +11,29 @@ use std::path::PathBuf;
 pub enum ControllerCommand {
     /// Every version with its state.
     List {
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
+        /// Print the API's JSON instead of text.
         #[arg(long)]
         json: bool,
     },
     /// One version (NAME@VERSION, a preset, a hash or a stored name): state, suite, approval.
     Show {
+        /// The version: NAME@VERSION, a preset, a hash or a stored name.
         id: String,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
+        /// Print the API's JSON instead of text.
         #[arg(long)]
         json: bool,
     },
     /// Runs the suite on the server with exactly this version; a pass verifies it.
     Verify {
+        /// The version: NAME@VERSION, a preset, a hash or a stored name.
         id: String,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
         /// The suite folder (default the nightly one).
@@ -35,13 +42,17 @@ pub enum ControllerCommand {
     },
     /// Approves a verified version for the rig (operator).
     Approve {
+        /// The version: NAME@VERSION, a preset, a hash or a stored name.
         id: String,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
     },
     /// Retires a version: it never flies again (operator).
     Retire {
+        /// The version: NAME@VERSION, a preset, a hash or a stored name.
         id: String,
+        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
     },

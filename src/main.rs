@@ -5,8 +5,10 @@ mod bench;
 mod cli;
 mod controller_cmd;
 mod design_cmd;
+mod docs_cmd;
 mod exit;
 mod identify_cmd;
+mod problem;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
@@ -27,64 +29,22 @@ static ALLOCATOR: scenario::memory::Budgeted = scenario::memory::Budgeted;
     about = "Hybrid simulation of a supercavitating vehicle's pitch control",
     after_help = exit::HELP
 )]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
+/// Every subcommand takes its own `clap::Args` struct (or a group's `Subcommand` enum), the
+/// type its module runs on.
 #[derive(Subcommand)]
 enum Command {
     /// Trim, linearise and show the modes of a vehicle (docs/model.md §4–§5).
-    Analyze {
-        /// A preset name (e.g. tunnel-scale-2015) or a vehicle TOML file.
-        #[arg(long)]
-        vehicle: String,
-        /// How the trim point is held: free flight or on the tunnel strut.
-        #[arg(long, default_value = "supported")]
-        trim: String,
-        /// Print one JSON object instead of text.
-        #[arg(long)]
-        json: bool,
-        /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (docs/model.md §10).
-        #[arg(long)]
-        controller: Option<String>,
-        /// The loop delay to analyse at, s (default: the delay the controller file records it was
-        /// designed for, else the simulated loop's 0.1 s).
-        #[arg(long, value_name = "SECONDS")]
-        delay: Option<f64>,
-    },
+    Analyze(AnalyzeArgs),
     /// Execute every run of a scenario here: metrics, checks and the verdict (exit 0 pass, 1 fail or inconclusive, 2 error).
-    Run {
-        /// The scenario (.rhai) file.
-        file: std::path::PathBuf,
-        /// Where the forces come from: sim (simulated transducer) or nonlinear (the prediction).
-        #[arg(long)]
-        backend: Option<String>,
-        /// Seed of the run's random generators.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Override a parameter, e.g. --set vehicle.fin_cl_alpha=3.6 (repeatable).
-        #[arg(long = "set", value_name = "NAME=VALUE")]
-        sets: Vec<String>,
-        /// Folder for one MCAP recording per run.
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// Which runs keep their recording in --out: all, failures or none (default: the
-        /// script's record(...); all, or for a sweep of more than 100 points its failures and first point).
-        #[arg(long, value_name = "POLICY")]
-        record: Option<String>,
-        /// Folder for one CSV per run: the samples and the nonlinear prediction beside them.
-        #[arg(long, value_name = "DIR")]
-        csv: Option<std::path::PathBuf>,
-        /// Print one JSON object with the verdict and every run.
-        #[arg(long)]
-        json: bool,
-    },
+    Run(run_cmd::RunArgs),
     /// Controller versions on a server and their promotion: list, show, verify, approve, retire.
-    Controller {
-        #[command(subcommand)]
-        command: controller_cmd::ControllerCommand,
-    },
+    #[command(subcommand)]
+    Controller(controller_cmd::ControllerCommand),
     /// Design an H∞ mixed-sensitivity pitch-rate controller for a vehicle from a weights file.
     Design(design_cmd::DesignArgs),
     /// Fit the vehicle's coefficients, servo and gust from characterisation runs (docs/model.md §3, §8).
@@ -96,120 +56,58 @@ enum Command {
     /// Fly runs for a server: claim them with a lease, fly them here, report them (token: HSSV_TOKEN).
     Agent(agent_cmd::AgentArgs),
     /// Serve the REST API, the live WebSocket and the run queue (first stdout line: `listening on URL`).
-    Serve {
-        /// A TOML configuration file (bind, data, sim_slots, body_limit_bytes, scenario_lib, …).
-        #[arg(long)]
-        config: Option<std::path::PathBuf>,
-        /// Address to listen on (default 127.0.0.1:8080; port 0 picks a free one).
-        #[arg(long)]
-        bind: Option<String>,
-        /// Folder of the database and the recordings (default ./data).
-        #[arg(long)]
-        data: Option<std::path::PathBuf>,
-        /// The store: postgres://USER@HOST:PORT/DB (a lab's shared database) or sqlite:PATH
-        /// (default: SQLite in the data folder, or the config's `[database] url`).
-        #[arg(long)]
-        database: Option<String>,
-        /// Serve without API tokens, everyone an operator (refused unless --bind is loopback).
-        #[arg(long)]
-        no_auth: bool,
-    },
+    Serve(cli::ServeArgs),
     /// Create, list or revoke the server's API tokens (on the data folder; the server may run).
-    Token {
-        #[command(subcommand)]
-        command: TokenCommand,
-    },
+    #[command(subcommand)]
+    Token(cli::TokenArgs),
     /// Queue a scenario on a server; with --watch, follow it (exit 0 pass, 1 fail, 2 error).
-    Submit {
-        /// The scenario (.rhai) file; its stem names the scenario on the server.
-        file: std::path::PathBuf,
-        /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
-        #[arg(long)]
-        server: Option<String>,
-        /// Backend instead of the script's: sim, nonlinear or rig.
-        #[arg(long)]
-        backend: Option<String>,
-        /// Override a parameter, e.g. --set controller.outer_kp=2.5 (repeatable).
-        #[arg(long = "set", value_name = "NAME=VALUE")]
-        sets: Vec<String>,
-        /// Follow the runs and print the verdict.
-        #[arg(long)]
-        watch: bool,
-        /// Higher runs first (FIFO within a priority).
-        #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
-        priority: i64,
-        /// Publish live telemetry at wall-clock pace.
-        #[arg(long)]
-        realtime: bool,
-        /// Which runs keep their recording on the server: all, failures or none (default: the
-        /// script's record(...); all, or for a sweep of more than 100 points its failures and first point).
-        #[arg(long, value_name = "POLICY")]
-        record: Option<String>,
-    },
+    Submit(cli::SubmitArgs),
     /// List or show the runs stored on a server.
-    Runs {
-        #[command(subcommand)]
-        command: RunsCommand,
-    },
+    #[command(subcommand)]
+    Runs(cli::RunsArgs),
     /// Benchmarks that need the whole system (not timed tests).
-    Bench {
-        #[command(subcommand)]
-        which: BenchCommand,
-    },
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Compile a scenario script to its plan and validate it; print the plan or the errors.
-    Check {
-        /// The scenario (.rhai) file.
-        file: std::path::PathBuf,
-        /// Print the plan as JSON instead of text.
-        #[arg(long)]
-        json: bool,
-        /// The scenario library for `import` (default: the nearest `lib/` above the file).
-        #[arg(long)]
-        lib: Option<std::path::PathBuf>,
-    },
+    Check(CheckArgs),
+    /// Print a shell's completion script for hssv (e.g. `hssv completions bash > /etc/bash_completion.d/hssv`).
+    Completions(docs_cmd::CompletionsArgs),
+    /// Write the man pages of hssv and of every subcommand (hssv.1, hssv-serve.1, …) into a folder.
+    Man(docs_cmd::ManArgs),
 }
 
-/// Where `hssv token` finds the database: the server's config file and data folder.
+/// `hssv analyze` options.
 #[derive(clap::Args)]
-struct DataArgs {
-    /// The server's TOML configuration file (its `data` folder).
+struct AnalyzeArgs {
+    /// A preset name (e.g. tunnel-scale-2015) or a vehicle TOML file.
     #[arg(long)]
-    config: Option<std::path::PathBuf>,
-    /// Folder of the database (default ./data, or the config's).
+    vehicle: String,
+    /// How the trim point is held: free flight or on the tunnel strut.
+    #[arg(long, value_enum, default_value_t = model::trim::TrimMode::Supported)]
+    trim: model::trim::TrimMode,
+    /// Print one JSON object instead of text.
     #[arg(long)]
-    data: Option<std::path::PathBuf>,
-    /// The server's database URL when it is not the data folder's SQLite file (postgres://…).
+    json: bool,
+    /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (docs/model.md §10).
     #[arg(long)]
-    database: Option<String>,
+    controller: Option<String>,
+    /// The loop delay to analyse at, s (default: the delay the controller file records it was
+    /// designed for, else the simulated loop's 0.1 s).
+    #[arg(long, value_name = "SECONDS")]
+    delay: Option<f64>,
 }
 
-/// `hssv token` subcommands.
-#[derive(Subcommand)]
-enum TokenCommand {
-    /// A new token for a role, printed once on stdout (only its hash is stored).
-    Create {
-        /// viewer (reads), engineer (also queues and cancels its own runs), operator (also the rig, any run, tokens).
-        #[arg(long)]
-        role: String,
-        /// A name for the token (default ROLE-XXXXXX); runs it queues are owned by it.
-        #[arg(long)]
-        name: Option<String>,
-        #[command(flatten)]
-        at: DataArgs,
-    },
-    /// Every token: name, role, created, last used, revoked.
-    List {
-        #[arg(long)]
-        json: bool,
-        #[command(flatten)]
-        at: DataArgs,
-    },
-    /// Revoke a live token by name or id; it is refused from the next request on.
-    Revoke {
-        name: String,
-        #[command(flatten)]
-        at: DataArgs,
-    },
+/// `hssv check` options.
+#[derive(clap::Args)]
+struct CheckArgs {
+    /// The scenario (.rhai) file.
+    file: std::path::PathBuf,
+    /// Print the plan as JSON instead of text; errors too, as a JSON problem on stdout.
+    #[arg(long)]
+    json: bool,
+    /// The scenario library for `import` (default: the nearest `lib/` above the file).
+    #[arg(long)]
+    lib: Option<std::path::PathBuf>,
 }
 
 /// `hssv bench` subcommands.
@@ -217,77 +115,44 @@ enum TokenCommand {
 enum BenchCommand {
     /// A rig run against `hssv rig-emulator` through `hssv serve` with live clients:
     /// period jitter, overruns, and the operator abort latency end to end.
-    Realtime {
-        /// Length of the timed rig run, s.
-        #[arg(long, default_value_t = 60.0)]
-        duration_s: f64,
-        /// WebSocket clients watching the run.
-        #[arg(long, default_value_t = 20)]
-        clients: usize,
-        /// Operator aborts timed after the run.
-        #[arg(long, default_value_t = 5)]
-        aborts: usize,
-        /// Folder for the server's data (default a temporary folder).
-        #[arg(long)]
-        dir: Option<std::path::PathBuf>,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-        /// Fly the rig runs on an `hssv agent --rig` process of their own, as a lab deploys
-        /// it, instead of in the server.
-        #[arg(long)]
-        agent: bool,
-    },
+    Realtime(RealtimeArgs),
 }
 
-/// `hssv runs` subcommands.
-#[derive(Subcommand)]
-enum RunsCommand {
-    /// Runs, newest first.
-    List {
-        #[arg(long)]
-        server: Option<String>,
-        /// queued, running, done, cancelled or interrupted.
-        #[arg(long)]
-        status: Option<String>,
-        /// pass, fail, inconclusive, aborted, error or not_set.
-        #[arg(long)]
-        verdict: Option<String>,
-        #[arg(long)]
-        campaign: Option<i64>,
-        #[arg(long)]
-        scenario: Option<i64>,
-        #[arg(long, default_value_t = 50)]
-        limit: i64,
-        #[arg(long)]
-        json: bool,
-    },
-    /// One run: status, verdict, checks, metrics, recording.
-    Show {
-        id: i64,
-        #[arg(long)]
-        server: Option<String>,
-        #[arg(long)]
-        json: bool,
-    },
+/// `hssv bench realtime` options.
+#[derive(clap::Args)]
+struct RealtimeArgs {
+    /// Length of the timed rig run, s.
+    #[arg(long, default_value_t = 60.0)]
+    duration_s: f64,
+    /// WebSocket clients watching the run.
+    #[arg(long, default_value_t = 20)]
+    clients: usize,
+    /// Operator aborts timed after the run.
+    #[arg(long, default_value_t = 5)]
+    aborts: usize,
+    /// Folder for the server's data (default a temporary folder).
+    #[arg(long)]
+    dir: Option<std::path::PathBuf>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Fly the rig runs on an `hssv agent --rig` process of their own, as a lab deploys
+    /// it, instead of in the server.
+    #[arg(long)]
+    agent: bool,
 }
 
 /// The longest loop delay `analyze --delay` accepts, s (the delay line is sized from it).
 const ANALYZE_DELAY_MAX_S: f64 = 2.0;
 
-fn analyze(
-    vehicle: &str,
-    trim: &str,
-    controller: Option<&str>,
-    delay: Option<f64>,
-    json: bool,
-) -> model::Result<String> {
+fn analyze(args: &AnalyzeArgs) -> model::Result<String> {
+    let AnalyzeArgs { vehicle, trim, json, controller, delay } = args;
+    let (mode, json, delay, controller) = (*trim, *json, *delay, controller.as_deref());
     if let Some(d) = delay.filter(|d| !(d.is_finite() && (0.0..=ANALYZE_DELAY_MAX_S).contains(d))) {
         return Err(model::Error::Config(format!(
             "--delay must be between 0 and {ANALYZE_DELAY_MAX_S} s, got {d}"
         )));
     }
-    let mode = trim.parse()?;
     let vehicle = model::vehicle::Vehicle::load(vehicle)?;
     // An identified servo in the vehicle file is the one the loop analysis uses.
     let mut setup = model::analysis::LoopSetup {
@@ -328,16 +193,35 @@ fn analyze(
     })
 }
 
-fn check(file: &std::path::Path, json: bool, lib: Option<std::path::PathBuf>) -> model::Result<String> {
-    let options = scenario::ScenarioOptions { lib_dir: lib, ..Default::default() };
-    let in_file = |e: model::Error| model::Error::Config(format!("{}: {e}", file.display()));
-    let compiled = scenario::compile_file(file, &options).map_err(in_file)?;
+fn check(args: &CheckArgs) -> Result<String, problem::Failure> {
+    let file = &args.file;
+    let options = scenario::ScenarioOptions { lib_dir: args.lib.clone(), ..Default::default() };
+    let compiled = scenario::compile_file(file, &options).map_err(|e| problem::Failure::in_file(file, e))?;
     for line in &compiled.log {
         eprintln!("script: {line}");
     }
     let plan = compiled.plan;
-    plan.validate(&plan::PlanLimits::default()).map_err(in_file)?;
-    Ok(if json { plan.to_json() } else { plan.summary() })
+    let limits = plan::PlanLimits::default();
+    plan.validate(&limits).map_err(|e| problem::Failure::limits(file, &plan, &limits, e))?;
+    Ok(if args.json { plan.to_json() } else { plan.summary() })
+}
+
+/// `check`: the plan, or with `--json` its errors as a problem on stdout.
+fn check_cmd(args: &CheckArgs) -> Result<Done, CommandError> {
+    json_errors(args.json, || check(args).map(Done::text))
+}
+
+/// With `json`, a failure prints the API's problem on stdout (and its message on stderr)
+/// and exits with its code; without, it is the command's error as usual.
+fn json_errors(json: bool, f: impl FnOnce() -> Result<Done, problem::Failure>) -> Result<Done, CommandError> {
+    match f() {
+        Ok(done) => Ok(done),
+        Err(failure) if json => {
+            eprintln!("error: {}", failure.error);
+            Ok(Done { out: Some(failure.to_json()), code: failure.error.code() })
+        }
+        Err(failure) => Err(failure.error),
+    }
 }
 
 /// Prints a result; a closed pipe (e.g. `| head`) is not an error worth a panic.
@@ -383,18 +267,22 @@ fn main() -> ExitCode {
 /// Runs one command: every command ends in a `Done` or a `CommandError` that knows its exit code.
 fn dispatch(command: Command) -> Result<Done, CommandError> {
     let done = match command {
-        Command::Analyze { vehicle, trim, json, controller, delay } => {
-            Done::text(analyze(&vehicle, &trim, controller.as_deref(), delay, json)?)
-        }
-        Command::Check { file, json, lib } => Done::text(check(&file, json, lib)?),
-        Command::Bench {
-            which: BenchCommand::Realtime { duration_s, clients, aborts, dir, json, agent },
-        } => {
+        Command::Analyze(args) => Done::text(analyze(&args)?),
+        Command::Check(args) => check_cmd(&args)?,
+        Command::Bench(BenchCommand::Realtime(a)) => {
             let exe = std::env::current_exe().map_err(|e| CommandError::Environment(e.to_string()))?;
-            let dir = dir
+            let dir = a
+                .dir
                 .unwrap_or_else(|| std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id())));
-            let b = crate::bench::RealtimeBench { exe, duration_s, clients, aborts, dir, agent };
-            Done::text(crate::bench::realtime_cli(&b, json).map_err(CommandError::Environment)?)
+            let b = crate::bench::RealtimeBench {
+                exe,
+                duration_s: a.duration_s,
+                clients: a.clients,
+                aborts: a.aborts,
+                dir,
+                agent: a.agent,
+            };
+            Done::text(crate::bench::realtime_cli(&b, a.json).map_err(CommandError::Environment)?)
         }
         Command::RigEmulator(args) => Done::text(rig_cmd::run(*args)?),
         Command::Agent(args) => {
@@ -403,54 +291,21 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
         }
         Command::Identify(args) => Done::text(identify_cmd::run(&args)?),
         Command::Design(args) => Done::text(design_cmd::run(&args)?),
-        Command::Controller { command } => Done::text(controller_cmd::run(command)?),
+        Command::Controller(command) => Done::text(controller_cmd::run(command)?),
         Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
-        Command::Token { command } => {
-            use crate::cli::TokenArgs;
-            let args = match command {
-                TokenCommand::Create { role, name, at } => {
-                    TokenArgs::Create { config: at.config, data: at.data, database: at.database, role, name }
-                }
-                TokenCommand::List { json, at } => {
-                    TokenArgs::List { config: at.config, data: at.data, database: at.database, json }
-                }
-                TokenCommand::Revoke { name, at } => {
-                    TokenArgs::Revoke { config: at.config, data: at.data, database: at.database, name }
-                }
-            };
-            Done::text(crate::cli::token(args)?)
-        }
-        Command::Serve { config, bind, data, database, no_auth } => {
-            crate::cli::serve(crate::cli::ServeArgs { config, bind, data, database, no_auth })?;
+        Command::Token(args) => Done::text(crate::cli::token(args)?),
+        Command::Serve(args) => {
+            crate::cli::serve(args)?;
             Done::code(exit::PASS)
         }
-        Command::Submit { file, server, backend, sets, watch, priority, realtime, record } => {
-            let args = crate::cli::SubmitArgs {
-                file,
-                server,
-                backend,
-                set: sets,
-                watch,
-                priority,
-                realtime,
-                record,
-            };
-            Done::code(crate::cli::submit(args)?)
-        }
-        Command::Runs { command } => {
-            let args = match command {
-                RunsCommand::List { server, status, verdict, campaign, scenario, limit, json } => {
-                    crate::cli::RunsArgs::List { server, status, verdict, campaign, scenario, limit, json }
-                }
-                RunsCommand::Show { id, server, json } => crate::cli::RunsArgs::Show { server, id, json },
-            };
-            Done::text(crate::cli::runs(args)?)
-        }
-        Command::Run { file, backend, seed, sets, out, record, csv, json } => {
-            let args = run_cmd::RunArgs { file, backend, seed, sets, out, csv, record, json };
+        Command::Submit(args) => Done::code(crate::cli::submit(args)?),
+        Command::Runs(args) => Done::text(crate::cli::runs(args)?),
+        Command::Run(args) => json_errors(args.json, || {
             let (text, code) = run_cmd::run(&args)?;
-            Done { out: Some(text), code }
-        }
+            Ok(Done { out: Some(text), code })
+        })?,
+        Command::Completions(args) => Done::text(docs_cmd::completions(&args)),
+        Command::Man(args) => Done::text(docs_cmd::man(&args)?),
     };
     Ok(done)
 }

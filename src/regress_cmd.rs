@@ -41,10 +41,10 @@ pub struct RegressArgs {
     /// recorded here).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Which cases keep their recording: all, failures or none (default: each script's
-    /// record(...), else all). With --server only all: the suite reads every case's recording back.
-    #[arg(long, value_name = "POLICY")]
-    pub record: Option<String>,
+    /// Which cases keep their recording (default: each script's record(...), else all). With
+    /// --server only all: the suite reads every case's recording back.
+    #[arg(long, value_enum, value_name = "POLICY")]
+    pub record: Option<RecordPolicy>,
     /// Worker threads (default: one per core; ignored with --server).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -75,8 +75,8 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), CommandError> {
         .into());
     };
     let mut jobs = jobs(&suite, &baseline);
-    if let Some(r) = &args.record {
-        let policy = RecordPolicy::parse(r).map_err(|e| format!("--record: {e}"))?;
+    if let Some(policy) = args.record {
+        let r = policy.name();
         if remote.is_some() && policy != RecordPolicy::All {
             return Err(format!(
                 "--record {r} with --server: the suite judges each case from its recording on the server, \

@@ -12,17 +12,35 @@ use std::fmt::Write;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
+use crate::problem::Failure;
+
 /// The arguments of `hssv run`.
+#[derive(clap::Args, Debug)]
 pub struct RunArgs {
+    /// The scenario (.rhai) file.
     pub file: PathBuf,
-    pub backend: Option<String>,
+    /// Where the forces come from instead of the script's backend(...): the simulated
+    /// transducer, the nonlinear model alone (the prediction), or the rig.
+    #[arg(long, value_enum)]
+    pub backend: Option<api::enums::Backend>,
+    /// Seed of the run's random generators.
+    #[arg(long)]
     pub seed: Option<u64>,
+    /// Override a parameter, e.g. --set vehicle.fin_cl_alpha=3.6 (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
     pub sets: Vec<String>,
+    /// Folder for one MCAP recording per run.
+    #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Folder for one CSV per run (samples and prediction).
+    /// Folder for one CSV per run: the samples and the nonlinear prediction beside them.
+    #[arg(long, value_name = "DIR")]
     pub csv: Option<PathBuf>,
-    /// Which runs keep their recording (`all`, `failures`, `none`) instead of the script's.
-    pub record: Option<String>,
+    /// Which runs keep their recording in --out (default: the script's record(...); all, or
+    /// for a sweep of more than 100 points its failures and first point).
+    #[arg(long, value_enum, value_name = "POLICY")]
+    pub record: Option<RecordPolicy>,
+    /// Print one JSON object with the verdict and every run; errors too, as a JSON problem on stdout.
+    #[arg(long)]
     pub json: bool,
 }
 
@@ -55,17 +73,17 @@ fn notes(args: &RunArgs) -> Vec<String> {
 }
 
 /// Runs the scenario; returns what to print and the exit code.
-pub fn run(args: &RunArgs) -> model::Result<(String, u8)> {
-    let in_file = |e: model::Error| model::Error::Config(format!("{}: {e}", args.file.display()));
+pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
+    let in_file = |e: model::Error| Failure::in_file(&args.file, e);
     let source = std::fs::read_to_string(&args.file)
         .map_err(|source| model::Error::Io { path: args.file.display().to_string(), source })?;
     let mut plan = compile_file(&args.file, &ScenarioOptions::default()).map_err(in_file)?.plan;
-    apply_settings(&mut plan, args.backend.as_deref(), args.seed, &args.sets)?;
-    if let Some(r) = &args.record {
-        let policy = RecordPolicy::parse(r).map_err(|e| model::Error::Config(format!("--record: {e}")))?;
+    apply_settings(&mut plan, args.backend.map(api::enums::Backend::as_str), args.seed, &args.sets)?;
+    if let Some(policy) = args.record {
         plan.config.record = Some(policy);
     }
-    plan.validate(&PlanLimits::default()).map_err(in_file)?;
+    let limits = PlanLimits::default();
+    plan.validate(&limits).map_err(|e| Failure::limits(&args.file, &plan, &limits, e))?;
     for w in &plan.warnings {
         eprintln!("{}: warning: {w}", args.file.display());
     }

@@ -120,7 +120,10 @@ fn bad_vehicles_exit_2_with_a_clear_message() {
     for (args, want) in [
         (vec!["analyze", "--vehicle", "no-such-preset"], "unknown vehicle preset"),
         (vec!["analyze", "--vehicle", "/nonexistent/v.toml"], "/nonexistent/v.toml"),
-        (vec!["analyze", "--vehicle", "tunnel-scale-2015", "--trim", "hover"], "unknown trim mode"),
+        (
+            vec!["analyze", "--vehicle", "tunnel-scale-2015", "--trim", "hover"],
+            "[possible values: free, supported]",
+        ),
     ] {
         let out = hssv(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -11,6 +11,7 @@ mod analyze;
 mod analyze_delay;
 mod analyze_loop;
 mod check_cli;
+mod cli_conventions;
 mod controller_lifecycle;
 mod dashboard;
 mod exit_codes;

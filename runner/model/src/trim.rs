@@ -9,6 +9,7 @@ use serde::Serialize;
 /// How the trim point is held.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum TrimMode {
     /// Free flight: Z = 0, M = 0 by the deflections, X = 0 by the thrust.
     Free,

@@ -57,6 +57,7 @@ impl Backend {
 /// run whatever the policy.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum RecordPolicy {
     /// Every run is recorded (the default for a single run).
     #[default]

@@ -9,6 +9,8 @@ macro_rules! named {
         $(#[$m])*
         #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ToSchema)]
         #[serde(rename_all = "snake_case")]
+        #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+        #[cfg_attr(feature = "clap", value(rename_all = "snake_case"))]
         pub enum $name { $($(#[$vm])* $v),+ }
 
         impl $name {
@@ -143,6 +145,17 @@ named! {
         Preset = "preset",
         Uploaded = "uploaded",
         Identified = "identified",
+    }
+}
+
+named! {
+    /// How `hssv serve` writes its log lines to stderr: `text` for a person, `json` (one
+    /// object per event, the request and run spans as fields) for Loki or Elasticsearch.
+    #[derive(Default)]
+    LogFormat {
+        #[default]
+        Text = "text",
+        Json = "json",
     }
 }
 

@@ -55,6 +55,16 @@ pub struct Config {
     pub database: DatabaseConfig,
     /// Remote agents (`[agents]`): leases, attempts, what the server's own workers fly.
     pub agents: AgentsConfig,
+    /// The log lines (`[log]`); `--log-format` overrides its format.
+    pub log: LogConfig,
+}
+
+/// `[log]`: how the server writes its log to stderr (the filter is `HSSV_LOG`'s).
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// `text` (the default) or `json`, one object per event for Loki or Elasticsearch.
+    pub format: crate::logging::LogFormat,
 }
 
 /// `[agents]`: how the coordinator hands runs to `hssv agent` processes.
@@ -360,6 +370,7 @@ impl Default for Config {
             rig: None,
             database: DatabaseConfig::default(),
             agents: AgentsConfig::default(),
+            log: LogConfig::default(),
         }
     }
 }

@@ -1,7 +1,10 @@
 //! Structured logs: `tracing` to stderr, filtered by `HSSV_LOG` (else `RUST_LOG`,
-//! else `info`). Every request runs in a span carrying its request id (the client's
-//! `x-request-id` when sane, else a new one, echoed in the response), so each line it logs
-//! names it; each run's work runs in a span carrying the run id (`queue`).
+//! else `info`; a filter that does not parse is an error naming the variable), as text lines
+//! or one JSON object per event (`--log-format json`, `[log] format`). Every request runs in
+//! a span carrying its request id (the client's `x-request-id` when sane, else a new one,
+//! echoed in the response), so each line it logs names it; each run's work runs in a span
+//! carrying the run id (`queue`). In JSON the innermost span is the `span` field and the
+//! whole stack the `spans` field.
 
 use axum::extract::Request;
 use axum::http::HeaderValue;
@@ -13,13 +16,46 @@ use tracing::Instrument;
 /// The header carrying a request's id, both ways.
 pub const REQUEST_ID: &str = "x-request-id";
 
-/// Installs the stderr subscriber once (later calls do nothing).
-pub fn init() {
-    let filter =
-        std::env::var("HSSV_LOG").or_else(|_| std::env::var("RUST_LOG")).unwrap_or_else(|_| "info".into());
-    let filter = tracing_subscriber::EnvFilter::try_new(&filter)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+pub use api::enums::LogFormat;
+
+/// The environment variables a log filter is read from, first set wins.
+const FILTER_VARS: [&str; 2] = ["HSSV_LOG", "RUST_LOG"];
+
+/// A log filter that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error(
+        "{var}={value:?} is not a log filter: {reason} (write a level such as info or debug, \
+         or targets such as server=debug,tower_http=warn)"
+    )]
+    Filter { var: &'static str, value: String, reason: String },
+}
+
+/// The filter `HSSV_LOG` (else `RUST_LOG`) asks for, else `info`.
+pub fn filter_from_env() -> Result<tracing_subscriber::EnvFilter, LogError> {
+    for var in FILTER_VARS {
+        if let Ok(value) = std::env::var(var) {
+            return tracing_subscriber::EnvFilter::try_new(&value).map_err(|e| LogError::Filter {
+                var,
+                value: value.clone(),
+                reason: e.to_string(),
+            });
+        }
+    }
+    Ok(tracing_subscriber::EnvFilter::new("info"))
+}
+
+/// Installs the stderr subscriber once (later calls do nothing), in the given format.
+pub fn init(format: LogFormat) -> Result<(), LogError> {
+    let filter = filter_from_env()?;
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => {
+            builder.json().flatten_event(true).with_current_span(true).with_span_list(true).try_init()
+        }
+    };
+    Ok(())
 }
 
 fn new_id() -> String {
