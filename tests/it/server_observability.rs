@@ -173,6 +173,73 @@ async fn log_lines_carry_the_request_id_and_the_run_id() {
 }
 }
 
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn json_logs_are_one_object_per_event_with_the_request_and_run_spans_as_fields() {
+    let dir = server_support::fresh_dir("observe_json_logs");
+    let s = Server::start_in(&dir, &["[log]", "format = \"json\""]);
+    let r =
+        s.client.send_with("GET", "/api/v1/runs", &[("x-request-id", "json-req-7")], None).await.unwrap();
+    assert_eq!(r.status, 200);
+    let id = run_id(&s.submit("logged-json", SHORT, json!({})).await);
+    s.wait_final(id, WAIT).await;
+
+    let deadline = Instant::now() + WAIT;
+    let events = loop {
+        let log = s.stderr();
+        let events: Vec<serde_json::Value> = log
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not one JSON object per line ({e}): {l}")))
+            .collect();
+        let finished = |e: &serde_json::Value| e["message"] == "finished" && e["span"]["id"] == id;
+        if events.iter().any(finished) {
+            break events;
+        }
+        assert!(Instant::now() < deadline, "no finished event for run {id}:\n{log}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    for e in &events {
+        assert!(e["timestamp"].is_string() && e["level"].is_string(), "{e}");
+    }
+    let answered = events
+        .iter()
+        .find(|e| e["message"] == "answered" && e["span"]["id"] == "json-req-7")
+        .unwrap_or_else(|| panic!("no answered event of the request: {events:#?}"));
+    assert_eq!(answered["span"]["name"], "request", "{answered}");
+    assert_eq!(answered["span"]["path"], "/api/v1/runs", "{answered}");
+    assert_eq!(answered["status"], 200, "the event's fields are top-level: {answered}");
+    let run_lines: Vec<_> = events.iter().filter(|e| e["span"]["name"] == "run" && e["span"]["id"] == id).collect();
+    assert!(run_lines.len() >= 2, "{events:#?}");
+    for e in run_lines {
+        let names: Vec<_> = e["spans"].as_array().unwrap().iter().map(|s| s["name"].clone()).collect();
+        assert!(!names.contains(&json!("request")), "a run's events are the run's: {e}");
+    }
+}
+}
+
+#[test]
+fn an_invalid_hssv_log_is_an_error_naming_it_and_an_unknown_log_format_is_refused() {
+    let dir = server_support::fresh_dir("observe_bad_filter");
+    let data = dir.join("data");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--no-auth", "--log-format", "json", "--data"])
+        .arg(&data)
+        .env("HSSV_LOG", "server=loud")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "bad input");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("HSSV_LOG=\"server=loud\"") && err.contains("not a log filter"), "{err}");
+    assert!(out.stdout.is_empty(), "it never listened");
+    assert!(!data.exists(), "nothing is written before the log is set up");
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["serve", "--log-format", "xml"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("text, json"));
+}
+
 /// `promtool check metrics` (Debian's prometheus package) on an exposition: no errors and no
 /// lint problems. A missing promtool skips outside CI and fails in CI.
 fn promtool_check(text: &str) {
