@@ -10,6 +10,7 @@ mod identify_cmd;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
+mod session_cmd;
 
 use clap::{Parser, Subcommand};
 use exit::CommandError;
@@ -84,6 +85,11 @@ enum Command {
     Controller {
         #[command(subcommand)]
         command: controller_cmd::ControllerCommand,
+    },
+    /// Tunnel sessions on a server: open, close, note, report (token: HSSV_TOKEN).
+    Session {
+        #[command(subcommand)]
+        command: session_cmd::SessionCommand,
     },
     /// Design an H∞ mixed-sensitivity pitch-rate controller for a vehicle from a weights file.
     Design(design_cmd::DesignArgs),
@@ -404,6 +410,7 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
         Command::Identify(args) => Done::text(identify_cmd::run(&args)?),
         Command::Design(args) => Done::text(design_cmd::run(&args)?),
         Command::Controller { command } => Done::text(controller_cmd::run(command)?),
+        Command::Session { command } => Done::text(session_cmd::run(command)?),
         Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
         Command::Token { command } => {
             use crate::cli::TokenArgs;

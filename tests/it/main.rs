@@ -45,6 +45,7 @@ mod server_restart;
 mod server_rig;
 mod server_shutdown;
 mod server_suites;
+mod sessions;
 mod tunnel_cards;
 mod verdicts;
 mod verdicts_server;

@@ -195,5 +195,9 @@ named! {
         UploadVehicle = "upload_vehicle",
         /// Create and revoke API tokens.
         ManageTokens = "manage_tokens",
+        /// Open and close tunnel sessions.
+        RunSession = "run_session",
+        /// Write notes in a tunnel session.
+        WriteNote = "write_note",
     }
 }

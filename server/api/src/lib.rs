@@ -11,6 +11,7 @@ pub mod problem;
 pub mod runs;
 pub mod scenarios;
 pub mod server;
+pub mod sessions;
 pub mod suites;
 
 pub use access::*;
@@ -21,6 +22,7 @@ pub use problem::*;
 pub use runs::*;
 pub use scenarios::*;
 pub use server::*;
+pub use sessions::*;
 pub use suites::*;
 
 /// Largest id the API accepts (JSON numbers are exact up to 2^53 − 1).

@@ -4,6 +4,7 @@
 //! runtime.
 
 pub mod agent;
+mod sessions;
 
 use futures_util::{SinkExt, StreamExt};
 use http_body_util::{BodyExt, Full};

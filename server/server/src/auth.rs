@@ -81,6 +81,10 @@ impl Caller {
             }
             Permission::UploadVehicle => route(Method::POST, "/api/v1/vehicles"),
             Permission::ManageTokens => route(Method::POST, "/api/v1/tokens"),
+            Permission::RunSession => {
+                route(Method::POST, "/api/v1/sessions") && route(Method::POST, "/api/v1/sessions/1/close")
+            }
+            Permission::WriteNote => route(Method::POST, "/api/v1/sessions/1/notes"),
         }
     }
 
@@ -132,6 +136,12 @@ pub fn required_role(method: &Method, path: &str) -> Option<Role> {
     let promotes =
         path.starts_with("/api/v1/controllers/") && (path.ends_with("/approve") || path.ends_with("/retire"));
     if !read && promotes {
+        return Some(Role::Operator);
+    }
+    // Opening and closing a tunnel session is the operator's; notes are anyone's who writes.
+    let session_door =
+        path == "/api/v1/sessions" || (path.starts_with("/api/v1/sessions/") && path.ends_with("/close"));
+    if !read && session_door {
         return Some(Role::Operator);
     }
     if path == "/api/v1/agents" && read {

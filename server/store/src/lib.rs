@@ -15,6 +15,7 @@ mod controllers;
 mod promotion;
 mod runs;
 mod scenarios;
+mod sessions;
 mod suites;
 mod tokens;
 mod trends;
@@ -29,6 +30,7 @@ pub use runs::{
     RunStatus, Submission, Submitted, status_event,
 };
 pub use scenarios::{ScenarioRow, VersionRow};
+pub use sessions::{Closed, NewSession, NoteRefused, NoteRow, SessionRow};
 pub use suites::{SuiteCase, SuiteFailure, SuiteResult, SuiteRow};
 pub use tokens::TokenRow;
 pub use trends::TrendPoint;
@@ -57,6 +59,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/sqlite/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/sqlite/0011_check_fields.sql")),
+    (14, "sessions", include_str!("../../../migrations/sqlite/0014_sessions.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
@@ -71,6 +74,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/postgres/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/postgres/0011_check_fields.sql")),
+    (14, "sessions", include_str!("../../../migrations/postgres/0014_sessions.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).

@@ -148,3 +148,50 @@ async fn submission_round_trip(store: Store) {
     let (rows, total) = store.list_runs(&filter, Page { limit: 10, offset: 0 }).await.unwrap();
     assert_eq!((rows.len(), total), (1, 1));
 }
+
+#[tokio::test]
+async fn one_session_is_open_at_a_time_it_stays_open_over_a_reopen_and_closes_once() {
+    for backend in [Backend::Sqlite, Backend::Postgres] {
+        let Some(at) = location(backend, "sessions").await else { continue };
+        let store = Store::open_at(&at).await.unwrap();
+        let new = NewSession {
+            tunnel: "T1".into(),
+            vehicle: "tunnel-scale-2015".into(),
+            controllers_json: "[\"reference\"]".into(),
+            crew_json: "[\"ana\"]".into(),
+            purpose: "steps".into(),
+            preconditions_json: None,
+            opened_by: "op".into(),
+            opened_at: 1000,
+        };
+        let s = store.put_session(&new).await.unwrap().unwrap();
+        assert!(store.put_session(&new).await.unwrap().is_none(), "a second open session is refused");
+        let note = store.add_note(s.id, "eng", 1500, "cavity steady").await.unwrap().unwrap();
+        assert_eq!((note.run_id, note.author.as_str()), (None, "eng"));
+        store.close().await;
+
+        let store = Store::open_at(&at).await.unwrap();
+        assert_eq!(store.open_session().await.unwrap().map(|o| o.id), Some(s.id), "open after a reopen");
+        let Closed::Now(closed) = store.close_session(s.id, "op", 2000).await.unwrap() else {
+            panic!("the first close closes")
+        };
+        assert_eq!((closed.closed_at, closed.closed_by.as_deref()), (Some(2000), Some("op")));
+        assert!(
+            matches!(store.close_session(s.id, "op", 3000).await.unwrap(), Closed::Already(r) if r.closed_at == Some(2000))
+        );
+        assert!(matches!(store.close_session(s.id + 1, "op", 3000).await.unwrap(), Closed::Missing));
+        assert!(matches!(
+            store.add_note(s.id, "eng", 2500, "late").await.unwrap(),
+            Err(NoteRefused::Closed(_))
+        ));
+        assert_eq!(store.session_notes(s.id).await.unwrap(), vec![note]);
+        let again = store.put_session(&NewSession { opened_at: 4000, ..new }).await.unwrap().unwrap();
+        assert_eq!(
+            store.list_sessions(10).await.unwrap().iter().map(|r| r.id).collect::<Vec<_>>(),
+            vec![again.id, s.id]
+        );
+        assert_eq!(store.session_note_count(s.id).await.unwrap(), 1);
+        assert!(store.session_run_ids(&closed).await.unwrap().is_empty());
+        store.close().await;
+    }
+}

@@ -16,6 +16,7 @@ mod queue;
 mod runs;
 mod scenarios;
 mod series;
+mod sessions;
 mod suites;
 mod tokens;
 mod trends;
@@ -63,6 +64,7 @@ const API_HTML: &str = include_str!("../../../../web-ui/api.html");
         (name = "live", description = "The live WebSocket"),
         (name = "access", description = "Who you are; tokens (operators)"),
         (name = "server", description = "Health and metrics"),
+        (name = "sessions", description = "Tunnel sessions: the day's runs, conditions and notes"),
         (name = "agents", description = "The agent protocol: claims with leases, heartbeats, reports (agent role)"),
     )
 )]
@@ -154,6 +156,10 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(tokens::list, tokens::create))
         .routes(routes!(tokens::revoke))
         .routes(routes!(metrics::get))
+        .routes(routes!(sessions::list_all, sessions::open))
+        .routes(routes!(sessions::get))
+        .routes(routes!(sessions::close))
+        .routes(routes!(sessions::notes, sessions::add_note))
         .routes(routes!(suites::list, suites::create))
         .routes(routes!(suites::get))
         .routes(routes!(suites::clock_get, suites::clock_post))

@@ -1,0 +1,120 @@
+//! Tunnel sessions: opening one, closing it, the crew's notes, and a session as listed.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// Longest tunnel name, purpose, crew member or controller name, in characters.
+pub const SESSION_FIELD_MAX: usize = 200;
+/// Most crew members and allowed controllers.
+pub const SESSION_LIST_MAX: usize = 50;
+/// Longest note, in characters.
+pub const NOTE_MAX: usize = 4000;
+/// One line of text: no control characters (the schema's pattern for the session's fields).
+pub const ONE_LINE_PATTERN: &str = "^[^\\u0000-\\u001f\\u007f-\\u009f]+$";
+/// Lines of text: no control characters but the line feed (a note's pattern).
+pub const LINES_PATTERN: &str = "^[^\\u0000-\\u0009\\u000b-\\u001f\\u007f-\\u009f]+$";
+
+/// `POST /api/v1/sessions`: the day's facts. The vehicle is a preset or a stored vehicle
+/// (`name` or `name@N`); `controllers` are the controllers the session's runs may fly (empty:
+/// any the promotion rules allow).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewSession {
+    /// The tunnel's name, one line.
+    #[schema(min_length = 1, max_length = 200, pattern = "^[^\\u0000-\\u001f\\u007f-\\u009f]+$")]
+    pub tunnel: String,
+    /// The vehicle version flown: a preset or a stored vehicle's `name` or `name@N`.
+    #[schema(pattern = "^[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}(@[1-9][0-9]{0,8})?$")]
+    pub vehicle: String,
+    /// The controllers the session's runs may fly (`NAME@VERSION`, a preset, a stored name).
+    #[schema(schema_with = session_list)]
+    #[serde(default)]
+    pub controllers: Vec<String>,
+    /// Who is at the tunnel.
+    #[schema(schema_with = session_list)]
+    #[serde(default)]
+    pub crew: Vec<String>,
+    /// What the day is for, one line.
+    #[schema(min_length = 1, max_length = 200, pattern = "^[^\\u0000-\\u001f\\u007f-\\u009f]+$")]
+    pub purpose: String,
+}
+
+/// A session's list (crew, controllers): at most [`SESSION_LIST_MAX`] lines of text.
+fn session_list() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Type};
+    let line = ObjectBuilder::new()
+        .schema_type(Type::String)
+        .min_length(Some(1))
+        .max_length(Some(SESSION_FIELD_MAX))
+        .pattern(Some(ONE_LINE_PATTERN));
+    ArrayBuilder::new()
+        .items(line)
+        .max_items(Some(SESSION_LIST_MAX))
+        .description(Some("At most 50 entries, each one line of 1 to 200 characters."))
+        .build()
+}
+
+/// A session: its facts, who opened and closed it and when, and its runs' ids in order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Session {
+    #[schema(minimum = 1)]
+    pub id: i64,
+    pub tunnel: String,
+    pub vehicle: String,
+    pub controllers: Vec<String>,
+    pub crew: Vec<String>,
+    pub purpose: String,
+    pub open: bool,
+    pub opened_by: String,
+    #[schema(format = DateTime)]
+    pub opened_at: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_by: Option<String>,
+    #[schema(format = DateTime)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_at: Option<String>,
+    /// The runs queued while the session was open, oldest first.
+    pub runs: Vec<i64>,
+    pub notes: i64,
+    pub url: String,
+}
+
+/// Every session, newest first.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionList {
+    pub sessions: Vec<Session>,
+}
+
+/// `POST /api/v1/sessions/{id}/notes`: what the crew saw, changed or decided.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewNote {
+    /// Text (line feeds allowed, no other control characters), 1 to 4000 characters.
+    #[schema(
+        min_length = 1,
+        max_length = 4000,
+        pattern = "^[^\\u0000-\\u0009\\u000b-\\u001f\\u007f-\\u009f]+$"
+    )]
+    pub text: String,
+}
+
+/// A note: who wrote it, when, and the run that was running then.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Note {
+    #[schema(minimum = 1)]
+    pub id: i64,
+    #[schema(minimum = 1)]
+    pub session_id: i64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_id: Option<i64>,
+    pub author: String,
+    #[schema(format = DateTime)]
+    pub at: String,
+    pub text: String,
+}
+
+/// A session's notes, oldest first.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct NoteList {
+    pub notes: Vec<Note>,
+}

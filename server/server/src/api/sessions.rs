@@ -1,0 +1,268 @@
+//! Tunnel sessions (`/api/v1/sessions`): open one (operators), list them, one session, close
+//! it (operators; closing twice is a 409), and the crew's notes (anyone who may write). The
+//! runs of a session are those queued while it was open (docs/operations.md, "Tunnel sessions").
+
+use super::id_of;
+use crate::App;
+use crate::auth::Caller;
+use crate::clock::{now_ms, rfc3339};
+use crate::error::{ApiError, ApiJson, ApiResult, Problem};
+use crate::store::{Closed, NoteRefused, NoteRow, SessionRow};
+use api::{
+    NOTE_MAX, NewNote, NewSession, Note, NoteList, SESSION_FIELD_MAX, SESSION_LIST_MAX, Session, SessionList,
+};
+use axum::Json;
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Extension, Path, State};
+use axum::http::StatusCode;
+use model::vehicle::VehicleConfig;
+
+/// Sessions a list shows, newest first.
+const LIST_MAX: i64 = 1000;
+
+fn invalid(code: &'static str, message: String) -> ApiError {
+    ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
+}
+
+/// `value` is text of 1 to `max` characters with no control character (but a line feed when
+/// `lines`), as the schema's pattern says; the error names `field`.
+fn text(field: &str, value: &str, max: usize, lines: bool, code: &'static str) -> ApiResult<()> {
+    let chars = value.chars().count();
+    if chars == 0 || chars > max {
+        return Err(invalid(code, format!("{field} must be 1 to {max} characters, got {chars}")));
+    }
+    if let Some(c) = value.chars().find(|c| c.is_control() && !(lines && *c == '\n')) {
+        let what = if lines { "text" } else { "one line of text" };
+        return Err(invalid(code, format!("{field} must be {what}; it holds the control character {c:?}")));
+    }
+    Ok(())
+}
+
+/// A vehicle reference as the schema's pattern has it: a name, optionally `@N`.
+fn vehicle_ref(v: &str) -> bool {
+    let (name, version) = match v.split_once('@') {
+        Some((n, ver)) => (n, Some(ver)),
+        None => (v, None),
+    };
+    let name_ok = !name.is_empty()
+        && name.len() <= 100
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'))
+        && !name.starts_with('.');
+    let version_ok = version.is_none_or(|n| {
+        (1..=9).contains(&n.len()) && n.bytes().all(|b| b.is_ascii_digit()) && !n.starts_with('0')
+    });
+    name_ok && version_ok
+}
+
+/// Checks a session's fields against its schema, and that its vehicle is known.
+async fn check(app: &App, req: &NewSession) -> ApiResult<()> {
+    const CODE: &str = "invalid_session";
+    text("tunnel", &req.tunnel, SESSION_FIELD_MAX, false, CODE)?;
+    text("purpose", &req.purpose, SESSION_FIELD_MAX, false, CODE)?;
+    for (field, list) in [("controllers", &req.controllers), ("crew", &req.crew)] {
+        if list.len() > SESSION_LIST_MAX {
+            return Err(invalid(
+                CODE,
+                format!("{field} holds {} entries; at most {SESSION_LIST_MAX}", list.len()),
+            ));
+        }
+        for (i, item) in list.iter().enumerate() {
+            text(&format!("{field}[{i}]"), item, SESSION_FIELD_MAX, false, CODE)?;
+        }
+    }
+    if !vehicle_ref(&req.vehicle) {
+        return Err(invalid(
+            CODE,
+            format!("vehicle '{}' must be a preset or stored vehicle's name, or name@N", req.vehicle),
+        ));
+    }
+    let preset = VehicleConfig::preset_names().any(|n| n == req.vehicle);
+    if !preset && app.store.vehicle(&req.vehicle).await?.is_none() {
+        let known: Vec<_> = VehicleConfig::preset_names().collect();
+        return Err(invalid(
+            CODE,
+            format!(
+                "vehicle '{}' is neither a preset (known: {}) nor a stored vehicle",
+                req.vehicle,
+                known.join(", ")
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A JSON list column as its strings (a malformed one is the server's fault, said so).
+fn list(json: &str, what: &str) -> ApiResult<Vec<String>> {
+    serde_json::from_str(json)
+        .map_err(|e| ApiError::internal(format!("the stored {what} list is not JSON: {e}")))
+}
+
+/// A stored session as the API answers it, with its runs and how many notes it holds.
+pub(crate) async fn view(app: &App, row: &SessionRow) -> ApiResult<Session> {
+    Ok(Session {
+        id: row.id,
+        tunnel: row.tunnel.clone(),
+        vehicle: row.vehicle.clone(),
+        controllers: list(&row.controllers_json, "controllers")?,
+        crew: list(&row.crew_json, "crew")?,
+        purpose: row.purpose.clone(),
+        open: row.is_open(),
+        opened_by: row.opened_by.clone(),
+        opened_at: rfc3339(row.opened_at),
+        closed_by: row.closed_by.clone(),
+        closed_at: row.closed_at.map(rfc3339),
+        runs: app.store.session_run_ids(row).await?,
+        notes: app.store.session_note_count(row.id).await?,
+        url: format!("/api/v1/sessions/{}", row.id),
+    })
+}
+
+/// A stored note as the API answers it.
+pub(crate) fn note(n: &NoteRow) -> Note {
+    Note {
+        id: n.id,
+        session_id: n.session_id,
+        run_id: n.run_id,
+        author: n.author.clone(),
+        at: rfc3339(n.at),
+        text: n.text.clone(),
+    }
+}
+
+async fn session_or_404(app: &App, id: i64) -> ApiResult<SessionRow> {
+    app.store.session(id).await?.ok_or_else(|| ApiError::not_found(format!("no session {id}")))
+}
+
+/// Opens a session; while it is open every run queued belongs to it. One session is open at
+/// a time: a second is a 409 naming the open one. Operators.
+#[utoipa::path(post, path = "/api/v1/sessions", operation_id = "sessions_open", tag = "sessions", request_body = NewSession, responses((status = 201, description = "the open session", body = Session), (status = 400, description = "the body is not JSON", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 409, description = "a session is open already", body = Problem), (status = 422, description = "a field is wrong, or the vehicle is unknown", body = Problem)))]
+pub(super) async fn open(
+    State(app): State<App>,
+    Extension(caller): Extension<Caller>,
+    ApiJson(req): ApiJson<NewSession>,
+) -> ApiResult<(StatusCode, Json<Session>)> {
+    check(&app, &req).await?;
+    let json = |v: &Vec<String>| serde_json::to_string(v).map_err(|e| ApiError::internal(e.to_string()));
+    let new = crate::store::NewSession {
+        tunnel: req.tunnel.clone(),
+        vehicle: req.vehicle.clone(),
+        controllers_json: json(&req.controllers)?,
+        crew_json: json(&req.crew)?,
+        purpose: req.purpose.clone(),
+        preconditions_json: None,
+        opened_by: caller.name.clone(),
+        opened_at: now_ms(),
+    };
+    match app.store.put_session(&new).await? {
+        Some(row) => Ok((StatusCode::CREATED, Json(view(&app, &row).await?))),
+        None => {
+            let open = app.store.open_session().await?;
+            let which = open.map_or_else(String::new, |o| {
+                format!(
+                    " (session {} at {}, opened by {} at {})",
+                    o.id,
+                    o.tunnel,
+                    o.opened_by,
+                    rfc3339(o.opened_at)
+                )
+            });
+            Err(ApiError::conflict(
+                "session_open",
+                format!("a session is open already{which}: close it first"),
+            ))
+        }
+    }
+}
+
+/// Sessions, newest first (the newest 1000).
+#[utoipa::path(get, path = "/api/v1/sessions", operation_id = "sessions_list", tag = "sessions", responses((status = 200, description = "sessions, newest first", body = SessionList), (status = 401, description = "no valid token", body = Problem)))]
+pub(super) async fn list_all(State(app): State<App>) -> ApiResult<Json<SessionList>> {
+    let mut sessions = Vec::new();
+    for row in app.store.list_sessions(LIST_MAX).await? {
+        sessions.push(view(&app, &row).await?);
+    }
+    Ok(Json(SessionList { sessions }))
+}
+
+/// One session: its facts and its runs.
+#[utoipa::path(get, path = "/api/v1/sessions/{id}", operation_id = "sessions_get", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the session", body = Session), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+pub(super) async fn get(
+    State(app): State<App>,
+    path: Result<Path<String>, PathRejection>,
+) -> ApiResult<Json<Session>> {
+    let id = id_of(path, "session")?;
+    let row = session_or_404(&app, id).await?;
+    Ok(Json(view(&app, &row).await?))
+}
+
+/// Closes a session; runs queued afterwards belong to none. Closing it again is a 409 saying
+/// who closed it and when. Operators.
+#[utoipa::path(post, path = "/api/v1/sessions/{id}/close", operation_id = "sessions_close", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the closed session", body = Session), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the session is closed already", body = Problem)))]
+pub(super) async fn close(
+    State(app): State<App>,
+    Extension(caller): Extension<Caller>,
+    path: Result<Path<String>, PathRejection>,
+) -> ApiResult<Json<Session>> {
+    let id = id_of(path, "session")?;
+    match app.store.close_session(id, &caller.name, now_ms()).await? {
+        Closed::Now(row) => Ok(Json(view(&app, &row).await?)),
+        Closed::Already(row) => Err(closed_already(&row)),
+        Closed::Missing => Err(ApiError::not_found(format!("no session {id}"))),
+    }
+}
+
+fn closed_already(row: &SessionRow) -> ApiError {
+    ApiError::conflict(
+        "session_closed",
+        format!(
+            "session {} was closed by {} at {}",
+            row.id,
+            row.closed_by.as_deref().unwrap_or("?"),
+            row.closed_at.map_or_else(|| "?".into(), rfc3339)
+        ),
+    )
+}
+
+/// A session's notes, oldest first.
+#[utoipa::path(get, path = "/api/v1/sessions/{id}/notes", operation_id = "sessions_notes", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the notes, oldest first", body = NoteList), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+pub(super) async fn notes(
+    State(app): State<App>,
+    path: Result<Path<String>, PathRejection>,
+) -> ApiResult<Json<NoteList>> {
+    let id = id_of(path, "session")?;
+    session_or_404(&app, id).await?;
+    Ok(Json(NoteList { notes: app.store.session_notes(id).await?.iter().map(note).collect() }))
+}
+
+/// Adds a note to an open session, by the caller, now; written during a run it is attached
+/// to that run. A closed session takes no notes (409).
+#[utoipa::path(post, path = "/api/v1/sessions/{id}/notes", operation_id = "sessions_note", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = NewNote, responses((status = 201, description = "the note", body = Note), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the session is closed", body = Problem), (status = 422, description = "the text is wrong", body = Problem)))]
+pub(super) async fn add_note(
+    State(app): State<App>,
+    Extension(caller): Extension<Caller>,
+    path: Result<Path<String>, PathRejection>,
+    ApiJson(req): ApiJson<NewNote>,
+) -> ApiResult<(StatusCode, Json<Note>)> {
+    let id = id_of(path, "session")?;
+    text("text", &req.text, NOTE_MAX, true, "invalid_note")?;
+    match app.store.add_note(id, &caller.name, now_ms(), &req.text).await? {
+        Ok(n) => Ok((StatusCode::CREATED, Json(note(&n)))),
+        Err(NoteRefused::Missing) => Err(ApiError::not_found(format!("no session {id}"))),
+        Err(NoteRefused::Closed(row)) => Err(closed_already(&row)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::vehicle_ref;
+
+    #[test]
+    fn a_vehicle_reference_is_a_name_with_an_optional_version() {
+        for ok in ["tunnel-scale-2015", "v.1", "a@1", "a@123456789"] {
+            assert!(vehicle_ref(ok), "{ok}");
+        }
+        for bad in ["", ".a", "a@", "a@0", "a@01", "a@1234567890", "a b", "a@1@2", &"x".repeat(101)] {
+            assert!(!vehicle_ref(bad), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,284 @@
+//! Tunnel sessions: the day at the tunnel as one record. A session is opened and closed by an
+//! operator, at most one is open at a time (the `open_slot` column holds 1 while it is open),
+//! and its runs are those queued while it was open, so a run row never names its session.
+//! Notes are time-stamped and name the run that was running when they were written.
+
+use super::{Store, StoreResult};
+use sqlx::any::AnyRow;
+use sqlx::{FromRow, Row};
+
+/// One session as stored; the lists are JSON text (`controllers_json`, `crew_json`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SessionRow {
+    pub id: i64,
+    pub tunnel: String,
+    pub vehicle: String,
+    pub controllers_json: String,
+    pub crew_json: String,
+    pub purpose: String,
+    pub preconditions_json: Option<String>,
+    pub opened_by: String,
+    pub opened_at: i64,
+    pub closed_by: Option<String>,
+    pub closed_at: Option<i64>,
+}
+
+impl SessionRow {
+    /// Whether the session is still open.
+    pub fn is_open(&self) -> bool {
+        self.closed_at.is_none()
+    }
+}
+
+/// What opening a session stores (the store numbers it).
+#[derive(Clone, Debug)]
+pub struct NewSession {
+    pub tunnel: String,
+    pub vehicle: String,
+    pub controllers_json: String,
+    pub crew_json: String,
+    pub purpose: String,
+    pub preconditions_json: Option<String>,
+    pub opened_by: String,
+    pub opened_at: i64,
+}
+
+/// One note of a session.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NoteRow {
+    pub id: i64,
+    pub session_id: i64,
+    /// The run that was running when the note was written.
+    pub run_id: Option<i64>,
+    pub author: String,
+    pub at: i64,
+    pub text: String,
+}
+
+/// What closing a session found.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Closed {
+    /// Closed now.
+    Now(SessionRow),
+    /// It was closed already (by whom and when the row says).
+    Already(SessionRow),
+    /// No such session.
+    Missing,
+}
+
+/// Why a note was not added.
+#[derive(Clone, Debug, PartialEq)]
+pub enum NoteRefused {
+    /// No such session.
+    Missing,
+    /// The session is closed (its row says when).
+    Closed(Box<SessionRow>),
+}
+
+impl FromRow<'_, AnyRow> for SessionRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            id: r.try_get("id")?,
+            tunnel: r.try_get("tunnel")?,
+            vehicle: r.try_get("vehicle")?,
+            controllers_json: r.try_get("controllers_json")?,
+            crew_json: r.try_get("crew_json")?,
+            purpose: r.try_get("purpose")?,
+            preconditions_json: r.try_get("preconditions_json")?,
+            opened_by: r.try_get("opened_by")?,
+            opened_at: r.try_get("opened_at")?,
+            closed_by: r.try_get("closed_by")?,
+            closed_at: r.try_get("closed_at")?,
+        })
+    }
+}
+
+impl FromRow<'_, AnyRow> for NoteRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            id: r.try_get("id")?,
+            session_id: r.try_get("session_id")?,
+            run_id: r.try_get("run_id")?,
+            author: r.try_get("author")?,
+            at: r.try_get("at")?,
+            text: r.try_get("text")?,
+        })
+    }
+}
+
+const COLUMNS: &str = "SELECT id, tunnel, vehicle, controllers_json, crew_json, purpose, preconditions_json, \
+                       opened_by, opened_at, closed_by, closed_at FROM sessions";
+const NOTE_COLUMNS: &str = "SELECT id, session_id, run_id, author, at, text FROM session_notes";
+
+impl Store {
+    /// Opens a session; `None` when another one is open (its row is [`Store::open_session`]).
+    pub async fn put_session(&self, s: &NewSession) -> StoreResult<Option<SessionRow>> {
+        let mut tx = self.writer.begin().await?;
+        self.lock_versions(&mut tx, "sessions").await?;
+        let open: Option<i64> = sqlx::query_scalar("SELECT id FROM sessions WHERE open_slot = 1")
+            .fetch_optional(&mut *tx)
+            .await?;
+        if open.is_some() {
+            return Ok(None);
+        }
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO sessions (tunnel, vehicle, controllers_json, crew_json, purpose, preconditions_json, \
+             opened_by, opened_at, open_slot) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, 1) RETURNING id",
+        )
+        .bind(&s.tunnel)
+        .bind(&s.vehicle)
+        .bind(&s.controllers_json)
+        .bind(&s.crew_json)
+        .bind(&s.purpose)
+        .bind(&s.preconditions_json)
+        .bind(&s.opened_by)
+        .bind(s.opened_at)
+        .fetch_one(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Some(SessionRow {
+            id,
+            tunnel: s.tunnel.clone(),
+            vehicle: s.vehicle.clone(),
+            controllers_json: s.controllers_json.clone(),
+            crew_json: s.crew_json.clone(),
+            purpose: s.purpose.clone(),
+            preconditions_json: s.preconditions_json.clone(),
+            opened_by: s.opened_by.clone(),
+            opened_at: s.opened_at,
+            closed_by: None,
+            closed_at: None,
+        }))
+    }
+
+    /// One session by id.
+    pub async fn session(&self, id: i64) -> StoreResult<Option<SessionRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
+            .bind(id)
+            .fetch_optional(&self.reader)
+            .await?)
+    }
+
+    /// The open session, if any.
+    pub async fn open_session(&self) -> StoreResult<Option<SessionRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE open_slot = 1")))
+            .fetch_optional(&self.reader)
+            .await?)
+    }
+
+    /// The newest `limit` sessions, newest first.
+    pub async fn list_sessions(&self, limit: i64) -> StoreResult<Vec<SessionRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} ORDER BY id DESC LIMIT $1")))
+            .bind(limit)
+            .fetch_all(&self.reader)
+            .await?)
+    }
+
+    /// The ids of the runs queued while `s` was open, oldest first.
+    pub async fn session_run_ids(&self, s: &SessionRow) -> StoreResult<Vec<i64>> {
+        Ok(sqlx::query_scalar(
+            "SELECT id FROM runs WHERE submitted_at >= $1 AND ($2 IS NULL OR submitted_at < $2) ORDER BY id",
+        )
+        .bind(s.opened_at)
+        .bind(s.closed_at)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
+    /// How many notes session `id` holds.
+    pub async fn session_note_count(&self, id: i64) -> StoreResult<i64> {
+        Ok(sqlx::query_scalar("SELECT count(*) FROM session_notes WHERE session_id = $1")
+            .bind(id)
+            .fetch_one(&self.reader)
+            .await?)
+    }
+
+    /// Closes session `id` at `at` by `by`, unless it is closed already.
+    pub async fn close_session(&self, id: i64, by: &str, at: i64) -> StoreResult<Closed> {
+        let mut tx = self.writer.begin().await?;
+        let Some(row): Option<SessionRow> =
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?
+        else {
+            return Ok(Closed::Missing);
+        };
+        if !row.is_open() {
+            return Ok(Closed::Already(row));
+        }
+        // A session closes no earlier than it opened, whatever the clock did meanwhile.
+        let at = at.max(row.opened_at);
+        sqlx::query(
+            "UPDATE sessions SET closed_by = $1, closed_at = $2, open_slot = NULL WHERE id = $3 AND open_slot = 1",
+        )
+        .bind(by)
+        .bind(at)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Closed::Now(SessionRow { closed_by: Some(by.to_string()), closed_at: Some(at), ..row }))
+    }
+
+    /// Adds a note to the open session `session_id`, attached to the session's run that is
+    /// running now (the one started last when several are).
+    pub async fn add_note(
+        &self,
+        session_id: i64,
+        author: &str,
+        at: i64,
+        text: &str,
+    ) -> StoreResult<Result<NoteRow, NoteRefused>> {
+        let mut tx = self.writer.begin().await?;
+        let Some(row): Option<SessionRow> =
+            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
+                .bind(session_id)
+                .fetch_optional(&mut *tx)
+                .await?
+        else {
+            return Ok(Err(NoteRefused::Missing));
+        };
+        if !row.is_open() {
+            return Ok(Err(NoteRefused::Closed(Box::new(row))));
+        }
+        let run_id: Option<i64> = sqlx::query_scalar(
+            "SELECT id FROM runs WHERE status = 'running' AND submitted_at >= $1 \
+             ORDER BY started_at DESC, id DESC LIMIT 1",
+        )
+        .bind(row.opened_at)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO session_notes (session_id, run_id, author, at, text) VALUES ($1, $2, $3, $4, $5) \
+             RETURNING id",
+        )
+        .bind(session_id)
+        .bind(run_id)
+        .bind(author)
+        .bind(at)
+        .bind(text)
+        .fetch_one(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Ok(NoteRow { id, session_id, run_id, author: author.to_string(), at, text: text.to_string() }))
+    }
+
+    /// A session's notes, oldest first.
+    pub async fn session_notes(&self, session_id: i64) -> StoreResult<Vec<NoteRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{NOTE_COLUMNS} WHERE session_id = $1 ORDER BY at, id"
+        )))
+        .bind(session_id)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
+    /// The notes written during run `run_id`, oldest first.
+    pub async fn run_notes(&self, run_id: i64) -> StoreResult<Vec<NoteRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{NOTE_COLUMNS} WHERE run_id = $1 ORDER BY at, id")))
+            .bind(run_id)
+            .fetch_all(&self.reader)
+            .await?)
+    }
+}

@@ -1,0 +1,112 @@
+//! Tunnel sessions against the real `hssv serve`, on both stores: opened and closed by an
+//! operator through `hssv session`, runs queued while open belong to it, a note written during
+//! a run is attached to that run, a session stays open over a restart, closing twice is a 409,
+//! and every bad field is a 4xx naming it.
+
+use crate::support::server as server_support;
+
+use serde_json::{Value, json};
+use server_support::{Server, assert_problem, fresh_dir, hssv_token, run_id};
+use std::process::Command;
+use std::time::Duration;
+
+/// `hssv session ARGS --server URL` with `token`; its stdout, or the failure with stderr.
+fn session_cli(url: &str, token: &str, args: &[&str]) -> Result<String, (i32, String)> {
+    let out = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .arg("session")
+        .args(args)
+        .args(["--server", url])
+        .env("HSSV_TOKEN", token)
+        .output()
+        .unwrap();
+    if out.status.success() {
+        Ok(String::from_utf8(out.stdout).unwrap())
+    } else {
+        Err((out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned()))
+    }
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once() {
+    let dir = fresh_dir("sessions-lifecycle");
+    let (s, admin) = Server::start_auth_in(&dir, &[]);
+    let data = dir.join("data");
+    let engineer = hssv_token(&data, &["create", "--role", "engineer", "--name", "eng"]);
+    let viewer = hssv_token(&data, &["create", "--role", "viewer", "--name", "look"]);
+
+    // A run before the session belongs to none.
+    let before = run_id(&s.submit("before", server_support::SHORT, json!({})).await);
+
+    // Only an operator opens one; the CLI prints its facts, JSON on request.
+    let open = ["open", "--tunnel", "T-1 water tunnel", "--vehicle", "tunnel-scale-2015", "--controller", "reference",
+        "--crew", "ana", "--crew", "ben", "--purpose", "pitch steps at 4.4 m/s", "--json"];
+    let (code, err) = session_cli(&s.url, &engineer, &open).unwrap_err();
+    assert!(code != 0 && err.contains("403"), "{code}: {err}");
+    let opened: Value = serde_json::from_str(&session_cli(&s.url, &admin, &open).unwrap()).unwrap();
+    let id = opened["id"].as_i64().unwrap();
+    assert_eq!((opened["open"].as_bool(), opened["opened_by"].as_str()), (Some(true), Some("admin")), "{opened}");
+    assert_eq!(opened["crew"], json!(["ana", "ben"]));
+    let again = s.client.post("/api/v1/sessions", &json!({"tunnel": "T-2", "vehicle": "tunnel-scale-2015", "purpose": "x"})).await.unwrap();
+    let p = assert_problem(&again, 409, "session_open");
+    assert!(p["message"].as_str().unwrap().contains(&format!("session {id}")), "{p}");
+
+    // Every bad field is refused naming it.
+    for (body, field) in [
+        (json!({"tunnel": "", "vehicle": "tunnel-scale-2015", "purpose": "x"}), "tunnel"),
+        (json!({"tunnel": "T", "vehicle": "no-such-vehicle", "purpose": "x"}), "vehicle"),
+        (json!({"tunnel": "T", "vehicle": "tunnel-scale-2015", "purpose": "a\u{7}b"}), "purpose"),
+        (json!({"tunnel": "T", "vehicle": "tunnel-scale-2015", "purpose": "x", "crew": ["ok", ""]}), "crew[1]"),
+        (json!({"tunnel": "T", "vehicle": "tunnel-scale-2015", "purpose": "x", "weather": "fine"}), "weather"),
+    ] {
+        let r = s.client.post("/api/v1/sessions", &body).await.unwrap();
+        assert_eq!(r.status, 422, "{body}: {}", r.text());
+        assert!(r.problem().contains(field), "{body}: {}", r.problem());
+    }
+
+    // A run flown in real time is running while the engineer writes; the note is attached to it.
+    let during = run_id(&s.submit("during", "settle(0.5); pitch_to(deg(2.0)); hold(20.0);", json!({"realtime": true})).await);
+    s.wait_run(during, Duration::from_secs(30), |v| v["status"] == "running").await;
+    let eng = s.client_with(&engineer);
+    let note = eng.note(id, "cavity steady, ventilation 2 l/min\nsecond line").await.unwrap();
+    assert_eq!(note.status, 201, "{}", note.text());
+    let note: api::Note = note.parse().unwrap();
+    assert_eq!((note.run_id, note.author.as_str()), (Some(during), "eng"));
+    assert_eq!(s.client_with(&viewer).note(id, "a viewer reads").await.unwrap().status, 403);
+    let bad = eng.note(id, "").await.unwrap();
+    assert!(assert_problem(&bad, 422, "invalid_note")["message"].as_str().unwrap().contains("text"));
+    let cancel = s.post(&format!("/api/v1/runs/{during}/cancel"), &json!({"reason": "enough"})).await;
+    assert_eq!(cancel.status, 202, "{}", cancel.text());
+    s.wait_final(during, Duration::from_secs(30)).await;
+    let between = session_cli(&s.url, &engineer, &["note", &id.to_string(), "flow off"]).unwrap();
+    assert!(between.contains("eng: flow off"), "{between}");
+
+    // Open over a restart stays open, with its runs and notes.
+    drop(s);
+    let (s, admin) = Server::start_auth_in(&dir, &[]);
+    let eng = s.client_with(&engineer);
+    let got: api::Session = s.client.session(id).await.unwrap().parse().unwrap();
+    assert!(got.open, "{got:?}");
+    assert_eq!((got.runs.clone(), got.notes), (vec![during], 2), "the run before the session is not its own");
+    assert!(!got.runs.contains(&before));
+
+    // Closed once; a second close and a late note are 409s saying who closed it.
+    let closed = session_cli(&s.url, &admin, &["close", &id.to_string()]).unwrap();
+    assert!(closed.contains("closed by admin"), "{closed}");
+    let twice = s.client.close_session(id).await.unwrap();
+    assert!(assert_problem(&twice, 409, "session_closed")["message"].as_str().unwrap().contains("admin"));
+    assert_problem(&eng.note(id, "late").await.unwrap(), 409, "session_closed");
+    assert_problem(&s.client.close_session(id + 100).await.unwrap(), 404, "not_found");
+
+    // A run after the session belongs to none, and works as before.
+    let after = run_id(&s.submit("after", server_support::SHORT, json!({})).await);
+    assert_eq!(s.wait_final(after, Duration::from_secs(60)).await["status"], "done");
+    let report: Value =
+        serde_json::from_str(&session_cli(&s.url, &engineer, &["report", &id.to_string(), "--json"]).unwrap()).unwrap();
+    assert_eq!(report["session"]["runs"], json!([during]), "{report}");
+    let notes: Vec<_> = report["notes"].as_array().unwrap().iter().map(|n| n["text"].as_str().unwrap()).collect();
+    assert_eq!(notes, ["cavity steady, ventilation 2 l/min\nsecond line", "flow off"]);
+    let list: api::SessionList = s.client.get("/api/v1/sessions").await.unwrap().parse().unwrap();
+    assert_eq!(list.sessions.iter().map(|x| (x.id, x.open)).collect::<Vec<_>>(), vec![(id, false)]);
+}
+}
