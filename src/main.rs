@@ -12,6 +12,7 @@ mod problem;
 mod regress_cmd;
 mod rig_cmd;
 mod run_cmd;
+mod session_cmd;
 
 use clap::{Parser, Subcommand};
 use exit::CommandError;
@@ -45,6 +46,9 @@ enum Command {
     /// Controller versions on a server and their promotion: list, show, verify, approve, retire.
     #[command(subcommand)]
     Controller(controller_cmd::ControllerCommand),
+    /// Tunnel sessions on a server: open, close, note, report (token: HSSV_TOKEN).
+    #[command(subcommand)]
+    Session(session_cmd::SessionCommand),
     /// Design an H∞ mixed-sensitivity pitch-rate controller for a vehicle from a weights file.
     Design(design_cmd::DesignArgs),
     /// Fit the vehicle's coefficients, servo and gust from characterisation runs (docs/model.md §3, §8).
@@ -292,6 +296,7 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
         Command::Identify(args) => Done::text(identify_cmd::run(&args)?),
         Command::Design(args) => Done::text(design_cmd::run(&args)?),
         Command::Controller(command) => Done::text(controller_cmd::run(command)?),
+        Command::Session(command) => Done::text(session_cmd::run(command)?),
         Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
         Command::Token(args) => Done::text(crate::cli::token(args)?),
         Command::Serve(args) => {
