@@ -61,7 +61,7 @@ fn write_recording(path: &Path, run: i64) -> Vec<u8> {
             q_ref: 0.1 * noise(),
             cmd: Surfaces { cav: 0.05 * noise(), fin: 0.0 },
             saturated: false,
-            gust: Gust { on: false, amplitude: 0.0, frequency_hz: 0.5 },
+            gust: Gust { on: false, amplitude: 0.0, frequency_hz: 0.5, phase_rad: 0.0 },
         });
         rec.flush();
         i += 1;

@@ -37,7 +37,7 @@ fn rt_once_the_flight_computer_reports_a_fault_no_deflection_or_gust_on_leaves_t
     // Heartbeats only (no read): the fault arrives in a STATUS the loop has not checked yet.
     // The fault comes 0.5 s after the stream started (before connect returned): 1 s is past it.
     b.measure_round_trip(Duration::from_secs(1));
-    b.set_gust(1.0, Gust { on: true, amplitude: 0.01, frequency_hz: 1.0 });
+    b.set_gust(1.0, Gust { on: true, amplitude: 0.01, frequency_hz: 1.0, phase_rad: 0.0 });
     b.command(1.0, Surfaces { cav: 0.02, fin: 0.0 });
     let trip = b.tripped().expect("the reported fault tripped the backend");
     assert!(trip.to_string().contains("flight computer status 0x00000002 (SERVO_FAULT)"), "{trip}");

@@ -2,6 +2,7 @@
 //! prediction, fly the chosen backend through the same schedule, and compute the
 //! metrics of docs/model.md §12 against the prediction.
 
+use model::analysis::{LoopSetup, analyze_loop};
 use model::controller::Controller;
 use model::linearize::linearize;
 use model::trim::{Trim, TrimMode, trim};
@@ -44,6 +45,9 @@ pub struct Prepared {
     /// Φ and Γ of the zero-order-hold model over A and B_F at the loop step.
     pub discrete: (Matrix4<f64>, Matrix4x2<f64>),
     pub prediction: Arc<Vec<Sample>>,
+    /// The predicted loop's figures as metrics (`predicted_*`, docs/model.md §10): the same for
+    /// every seed of a configuration, so computed once with the rest.
+    pub loop_figures: Vec<(&'static str, f64)>,
 }
 
 /// What a run produced: the recorded trace, the prediction at the same times, metrics.
@@ -108,9 +112,25 @@ impl RunSpec {
             })?;
             match key.as_str() {
                 "outer_kp" => controller.outer_kp = scale.map_or(v, |s| controller.outer_kp * s),
+                // A factor on K_q(z) (its C and D), nominal 1: the whole loop's gain, which
+                // is what a gain margin measures (docs/model.md §10).
+                "inner_gain" => {
+                    if v <= 0.0 {
+                        return Err(Error::Config(format!(
+                            "controller.inner_gain must be > 0 (a factor on the inner controller, nominal 1), got {v}"
+                        )));
+                    }
+                    controller.inner.c *= v;
+                    controller.inner.d *= v;
+                }
                 _ => {
                     return Err(Error::Config(format!(
-                        "controller.{key} cannot be overridden (only controller.outer_kp can)"
+                        "controller.{key} cannot be overridden (only {} can)",
+                        plan::CONTROLLER_KEYS
+                            .iter()
+                            .map(|k| format!("controller.{k}"))
+                            .collect::<Vec<_>>()
+                            .join(" and ")
                     )));
                 }
             }
@@ -208,7 +228,33 @@ impl RunSpec {
         let trim = trim(&self.vehicle, self.trim_mode)?;
         let linear = linearize(&self.vehicle, &trim);
         let discrete = model::discretize::zoh(&linear.a, &linear.b_force, self.sim.step_s)?;
-        Ok(Prepared { trim, linear, discrete, prediction: Arc::default() })
+        let loop_figures = if self.timeline.open_loop { Vec::new() } else { self.loop_figures(&linear) };
+        Ok(Prepared { trim, linear, discrete, prediction: Arc::default(), loop_figures })
+    }
+
+    /// The docs/model.md §10 analysis of this run's controller on its linear model with the
+    /// backend's servo and delay, as the `predicted_*` metrics; a loop that never crosses (an
+    /// infinite margin) leaves its margin out, and so does an analysis that cannot be made.
+    fn loop_figures(&self, linear: &model::linearize::LinearModel) -> Vec<(&'static str, f64)> {
+        let setup = LoopSetup { actuator: self.sim.actuator, delay_s: self.sim.delay_s };
+        let Ok(r) = analyze_loop(linear, &self.controller, &setup) else { return Vec::new() };
+        let db = |g: Option<f64>| g.filter(|g| *g > 0.0).map(|g| 20.0 * g.log10());
+        let (inner, outer) = (&r.inner.margins, &r.outer.margins);
+        let delay_ms = match (inner.phase_margin_deg, inner.phase_margin_rad_s) {
+            (Some(pm), Some(w)) if w > 0.0 => Some((pm.max(0.0).to_radians() / w) * 1e3),
+            _ => None,
+        };
+        [
+            ("predicted_inner_gain_margin_db", db(inner.gain_margin)),
+            ("predicted_inner_phase_margin_deg", inner.phase_margin_deg),
+            ("predicted_delay_margin_ms", delay_ms),
+            ("predicted_outer_gain_margin_db", db(outer.gain_margin)),
+            ("predicted_outer_phase_margin_deg", outer.phase_margin_deg),
+            ("predicted_sensitivity_peak", Some(r.inner.sensitivity_peak)),
+        ]
+        .into_iter()
+        .filter_map(|(name, v)| v.filter(|v| v.is_finite()).map(|v| (name, v)))
+        .collect()
     }
 
     /// Runs the backend through the schedule, publishing to `telemetry` as it goes;
@@ -271,6 +317,7 @@ impl RunSpec {
         if let Some(transport) = stats.transport {
             metrics.values.extend(transport.metrics());
         }
+        metrics.values.extend(prepared.loop_figures.iter().map(|(k, v)| (k.to_string(), *v)));
         Ok(RunOutcome { trace, prediction, metrics, stats })
     }
 

@@ -129,3 +129,43 @@ fn a_large_sweep_records_its_failures_and_first_point_unless_told() {
     let e = compile_str("record(\"some\");", "x", &ScenarioOptions::default()).unwrap_err().to_string();
     assert!(e.contains("unknown recording policy 'some'") && e.contains("all, failures, none"), "{e}");
 }
+
+#[test]
+fn the_predicted_margins_are_metrics_a_script_checks_and_a_longer_delay_erodes_them() {
+    let p = plan(&format!(
+        "{STEP} expect(\"predicted_inner_phase_margin_deg\", \">\", 30.0); sweep(\"backend.delay_s\", [0.1, 0.15]);"
+    ));
+    let (r, _) = run_shared(&p, None);
+    let m = |i: usize, name: &str| r.runs[i].metrics.get(name).copied().unwrap_or_else(|| panic!("{name}"));
+    // The reference controller at the paper's 0.1 s: docs/model.md §10's table.
+    let pm = m(0, "predicted_inner_phase_margin_deg");
+    assert!((pm - 71.9).abs() < 0.3, "{pm}");
+    let gm = m(0, "predicted_inner_gain_margin_db");
+    assert!((gm - 20.0 * 3.85f64.log10()).abs() < 0.1, "{gm}");
+    assert!((m(0, "predicted_sensitivity_peak") - 1.39).abs() < 0.02);
+    assert!((m(0, "predicted_outer_gain_margin_db") - 20.0 * 4.35f64.log10()).abs() < 0.1);
+    // A delay moves no gain: the same crossover loses 50 ms of its delay margin.
+    assert!(m(1, "predicted_inner_phase_margin_deg") < pm);
+    let lost = m(0, "predicted_delay_margin_ms") - m(1, "predicted_delay_margin_ms");
+    assert!((lost - 50.0).abs() < 1.0, "{lost}");
+    for run in &r.runs {
+        let c = run.checks.iter().find(|c| c.name.contains("predicted_inner_phase_margin_deg")).unwrap();
+        assert_eq!(c.verdict, Verdict::Pass, "{c:?}");
+        assert_eq!(c.measured, run.metrics.get("predicted_inner_phase_margin_deg").copied());
+    }
+}
+
+#[test]
+fn an_inner_gain_scale_is_the_whole_controllers_gain_and_spends_its_gain_margin() {
+    let p = plan(&format!("{STEP} sweep(\"controller.inner_gain\", [1.0, 2.0]);"));
+    let (r, shared) = run_shared(&p, None);
+    assert_eq!(shared.predictions_computed(), 2, "a gain is part of the model");
+    let gm: Vec<f64> = r.runs.iter().map(|x| x.metrics["predicted_inner_gain_margin_db"]).collect();
+    assert!((gm[0] - gm[1] - 20.0 * 2f64.log10()).abs() < 1e-3, "{gm:?}");
+    let scaled = plan(&format!("{STEP} scale(\"controller.inner_gain\", 2.0);"));
+    let one = run_point(&scaled.points()[0], &RunOptions::default(), &mut Discard);
+    assert_eq!(one.metrics["predicted_inner_gain_margin_db"], gm[1], "scale() and set() agree at nominal 1");
+    let zero = plan(&format!("{STEP} set(\"controller.inner_gain\", 0.0);"));
+    let e = run_point(&zero.points()[0], &RunOptions::default(), &mut Discard);
+    assert!(e.error.as_deref().is_some_and(|e| e.contains("inner_gain must be > 0")), "{:?}", e.error);
+}

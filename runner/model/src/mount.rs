@@ -91,7 +91,8 @@ impl std::ops::Sub for Wrench {
     }
 }
 
-/// The gust generator's setting (docs/model.md §8): flow angle A_g sin(2π f_g t) at the fins while on.
+/// The gust generator's setting (docs/model.md §8): flow angle A_g sin(2π f_g (t − t_on) + φ_g)
+/// at the fins while on.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Gust {
     pub on: bool,
@@ -99,6 +100,8 @@ pub struct Gust {
     pub amplitude: f64,
     /// Frequency f_g, Hz.
     pub frequency_hz: f64,
+    /// Phase φ_g at switch-on, rad (0 on the rig, whose link carries none).
+    pub phase_rad: f64,
 }
 
 /// `x` rounded half away from zero and saturated at the i32 range, as `f64::round` then a

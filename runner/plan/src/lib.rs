@@ -29,7 +29,7 @@ pub use expect::{
 pub use judge::{CampaignExpectation, CampaignJudge, CampaignStat};
 pub use limits::{PlanLimits, Violation, violations};
 pub use loc::{Loc, at_prefix, deserialize_loc_opt};
-pub use metrics::{METRIC_NAMES, MetricInfo, metric_info, metric_name_list};
+pub use metrics::{METRIC_NAMES, MetricInfo, is_predicted, metric_info, metric_name_list};
 pub use overrides::{
     BACKEND_KEYS, CONTROLLER_KEYS, OVERRIDE_PREFIXES, Overrides, apply_overrides, check_override, scale_of,
     scaled, strip_prefix,

@@ -154,7 +154,29 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
                     );
                 }
             }
-            Action::GustOn { freq_hz, amplitude_rad } => {
+            Action::GustOn { freq_hz, amplitude_rad, phase_rad } => {
+                if !(phase_rad.is_finite() && phase_rad.abs() <= std::f64::consts::TAU) {
+                    let hint = if phase_rad.is_finite() {
+                        format!(" (angles are in radians: write deg({phase_rad}) for {phase_rad}°)")
+                    } else {
+                        String::new()
+                    };
+                    bad(
+                        &e.at,
+                        format!(
+                            "gust phase {phase_rad} rad {when} is beyond one cycle, ±360° (±2π rad){hint}"
+                        ),
+                    );
+                } else if *phase_rad != 0.0 && c.backend == crate::Backend::Rig {
+                    bad(
+                        &e.at,
+                        format!(
+                            "gust phase {:.3}° {when}: the rig's gust generator starts at phase 0 (its link \
+                             carries no phase, docs/rig-protocol.md); shift gust_on in time instead",
+                            phase_rad.to_degrees()
+                        ),
+                    );
+                }
                 if !(limits.gust_freq_min_hz..=limits.gust_freq_max_hz).contains(freq_hz) {
                     bad(
                         &e.at,
@@ -234,6 +256,24 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
             bad(&x.at, format!("unknown metric '{}'", x.metric));
             continue;
         };
+        if crate::metrics::is_predicted(&x.metric) && x.scope != Scope::Run {
+            bad(
+                &x.at,
+                format!(
+                    "{} is a figure of the run's predicted loop (docs/model.md §10), one per run: check it with \
+                     expect(…), not in a segment or a step",
+                    x.metric
+                ),
+            );
+            continue;
+        }
+        if crate::metrics::is_predicted(&x.metric) && tl.open_loop {
+            bad(
+                &x.at,
+                format!("{} is a figure of the controller's loop, and an open-loop plan has none", x.metric),
+            );
+            continue;
+        }
         let (steps, gust) = match &x.scope {
             Scope::Run => {
                 (!tl.steps.is_empty(), tl.events.iter().any(|e| matches!(e.action, Action::GustOn { .. })))

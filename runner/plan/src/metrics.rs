@@ -11,13 +11,15 @@ pub struct MetricInfo {
 }
 
 impl MetricInfo {
-    /// The values the metric can take (docs/model.md §12): magnitudes, times, counts and
-    /// percentages are never negative, a fit is at most 100 %, a fraction within 0 to 1.
+    /// The values the metric can take (docs/model.md §12): magnitudes, times, counts, ratios and
+    /// percentages are never negative, a fit is at most 100 %, a fraction within 0 to 1, a
+    /// phase margin within ±180° and a gain margin in dB of either sign (§10).
     pub fn range(&self) -> (f64, f64) {
         match self.unit {
             "%" if self.name.starts_with("fit_") => (f64::NEG_INFINITY, 100.0),
+            "deg" if self.name.ends_with("phase_margin_deg") => (-180.0, 180.0),
             "1" => (0.0, 1.0),
-            "%" | "deg" | "s" | "count" | "deg/s" | "us" | "ms" => (0.0, f64::INFINITY),
+            "%" | "deg" | "s" | "count" | "deg/s" | "us" | "ms" | "ratio" => (0.0, f64::INFINITY),
             _ => (f64::NEG_INFINITY, f64::INFINITY),
         }
     }
@@ -75,7 +77,44 @@ pub const METRIC_NAMES: &[MetricInfo] = &[
     m("rig_link_rtt_max_ms", "ms", false, "largest link round trip"),
     m("fit_theta_pct", "%", false, "fit of θ to the nonlinear prediction"),
     m("fit_q_pct", "%", false, "fit of q to the nonlinear prediction"),
+    m(
+        "predicted_inner_gain_margin_db",
+        "dB",
+        false,
+        "gain margin of the predicted pitch-rate loop (docs/model.md §10) of the run's vehicle, controller, servo and delay; absent when the loop never crosses",
+    ),
+    m(
+        "predicted_inner_phase_margin_deg",
+        "deg",
+        false,
+        "phase margin of the predicted pitch-rate loop; absent when |L| never reaches 1",
+    ),
+    m(
+        "predicted_delay_margin_ms",
+        "ms",
+        false,
+        "extra loop delay the predicted pitch-rate loop tolerates: its phase margin over the gain crossover frequency (0 when unstable)",
+    ),
+    m("predicted_outer_gain_margin_db", "dB", false, "gain margin of the predicted pitch loop broken at θ"),
+    m(
+        "predicted_outer_phase_margin_deg",
+        "deg",
+        false,
+        "phase margin of the predicted pitch loop broken at θ",
+    ),
+    m(
+        "predicted_sensitivity_peak",
+        "ratio",
+        false,
+        "peak |S| of the predicted pitch-rate loop, S = 1/(1 + L)",
+    ),
 ];
+
+/// Whether a metric is a figure of the predicted loop (docs/model.md §10): one value per
+/// run's configuration, not measured over a segment or a step.
+pub fn is_predicted(name: &str) -> bool {
+    name.starts_with("predicted_")
+}
 
 /// The metric with this stored name.
 pub fn metric_info(name: &str) -> Option<&'static MetricInfo> {

@@ -14,8 +14,10 @@ pub type Overrides = BTreeMap<String, Value>;
 /// The groups an override name may start with.
 pub const OVERRIDE_PREFIXES: &[&str] = &["vehicle.", "controller.", "backend."];
 
-/// Names accepted under `controller.`: the ones a run can apply (`RunSpec::from_plan`).
-pub const CONTROLLER_KEYS: &[&str] = &["outer_kp"];
+/// Names accepted under `controller.`: the ones a run can apply (`RunSpec::from_plan`):
+/// the outer gain K_θ, and `inner_gain`, a factor on the inner controller K_q(z) (nominal 1),
+/// so `scale("controller.inner_gain", 1.2)` is the whole controller's gain × 1.2.
+pub const CONTROLLER_KEYS: &[&str] = &["outer_kp", "inner_gain"];
 
 /// Names accepted under `backend.`; to be replaced by the backend's `SimConfig` fields.
 pub const BACKEND_KEYS: &[&str] = &[

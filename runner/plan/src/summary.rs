@@ -22,9 +22,11 @@ fn describe(e: &Event) -> String {
         Action::PitchRamp { from_rad, to_rad, duration_s } => {
             format!("ramp {} → {} over {duration_s} s", deg(*from_rad), deg(*to_rad))
         }
-        Action::GustOn { freq_hz, amplitude_rad: Some(a) } => format!("gust_on {freq_hz} Hz, {}", deg(*a)),
-        Action::GustOn { freq_hz, amplitude_rad: None } => {
-            format!("gust_on {freq_hz} Hz, backend's default amplitude")
+        Action::GustOn { freq_hz, amplitude_rad, phase_rad } => {
+            let amplitude = amplitude_rad.map_or_else(|| "backend's default amplitude".to_string(), deg);
+            let phase =
+                if *phase_rad == 0.0 { String::new() } else { format!(", phase {}", deg(*phase_rad)) };
+            format!("gust_on {freq_hz} Hz, {amplitude}{phase}")
         }
         Action::GustOff => "gust_off".to_string(),
         Action::FinOffset { offset_rad } => format!("fin_offset {}", deg(*offset_rad)),

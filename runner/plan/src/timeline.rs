@@ -97,12 +97,15 @@ pub enum Action {
     PitchRef { theta_ref_rad: f64 },
     /// θ_ref moves linearly from `from_rad` to `to_rad` over `duration_s`.
     PitchRamp { from_rad: f64, to_rad: f64, duration_s: f64 },
-    /// The gust generator starts (or changes): fin flow angle A sin(2π f (t − t_on)).
-    /// `amplitude_rad` absent means the backend's default amplitude.
+    /// The gust generator starts (or changes): fin flow angle A sin(2π f (t − t_on) + φ)
+    /// (docs/model.md §8). `amplitude_rad` absent means the backend's default amplitude;
+    /// `phase_rad` is φ, 0 when absent.
     GustOn {
         freq_hz: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         amplitude_rad: Option<f64>,
+        #[serde(default, skip_serializing_if = "is_zero")]
+        phase_rad: f64,
     },
     /// The gust generator stops.
     GustOff,
@@ -169,8 +172,15 @@ pub struct Gust {
     pub freq_hz: f64,
     /// `None`: the backend's default amplitude.
     pub amplitude_rad: Option<f64>,
-    /// When it was switched on (the sine starts at phase 0 there), s.
+    /// The sine's phase φ at `since_s`, rad.
+    pub phase_rad: f64,
+    /// When it was switched on (the sine starts at phase φ there), s.
     pub since_s: f64,
+}
+
+/// Whether a phase is the default 0 (left out of the plan's JSON).
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The commanded state of the run at one instant.
@@ -279,9 +289,13 @@ impl<'a> Cursor<'a> {
                     self.ramp = Some((e.t_s, *from_rad, *to_rad, *duration_s));
                 }
             }
-            Action::GustOn { freq_hz, amplitude_rad } => {
-                self.state.gust =
-                    Some(Gust { freq_hz: *freq_hz, amplitude_rad: *amplitude_rad, since_s: e.t_s });
+            Action::GustOn { freq_hz, amplitude_rad, phase_rad } => {
+                self.state.gust = Some(Gust {
+                    freq_hz: *freq_hz,
+                    amplitude_rad: *amplitude_rad,
+                    phase_rad: *phase_rad,
+                    since_s: e.t_s,
+                });
             }
             Action::GustOff => self.state.gust = None,
             Action::FinOffset { offset_rad } => self.state.fin_offset_rad = *offset_rad,
@@ -381,7 +395,7 @@ mod tests {
                 ev(3.0, Action::PitchRef { theta_ref_rad: 0.1 }),
                 ev(4.0, Action::PitchRamp { from_rad: 0.1, to_rad: 0.3, duration_s: 2.0 }),
                 ev(6.0, Action::Segment { label: "b".into() }),
-                ev(6.0, Action::GustOn { freq_hz: 0.5, amplitude_rad: None }),
+                ev(6.0, Action::GustOn { freq_hz: 0.5, amplitude_rad: None, phase_rad: 0.0 }),
                 ev(7.0, Action::PitchRef { theta_ref_rad: 0.0 }),
                 ev(8.0, Action::GustOff),
             ],
@@ -474,7 +488,7 @@ mod tests {
 
     #[test]
     fn events_serialise_flat() {
-        let e = ev(2.0, Action::GustOn { freq_hz: 0.5, amplitude_rad: None });
+        let e = ev(2.0, Action::GustOn { freq_hz: 0.5, amplitude_rad: None, phase_rad: 0.0 });
         let j = serde_json::to_value(&e).unwrap();
         assert_eq!(j, serde_json::json!({"t_s": 2.0, "kind": "gust_on", "freq_hz": 0.5}));
         assert_eq!(serde_json::from_value::<Event>(j).unwrap(), e);

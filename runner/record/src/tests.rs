@@ -40,7 +40,7 @@ fn sample(i: usize, k: f64) -> Sample {
         q_ref: 0.1 * x,
         cmd: Surfaces { cav: 0.05 * x, fin: -0.02 },
         saturated: i.is_multiple_of(50),
-        gust: Gust { on: t > 0.5, amplitude: 1f64.to_radians(), frequency_hz: 0.5 },
+        gust: Gust { on: t > 0.5, amplitude: 1f64.to_radians(), frequency_hz: 0.5, phase_rad: 0.0 },
     }
 }
 

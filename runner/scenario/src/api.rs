@@ -39,6 +39,11 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
     ("ramp_to", "ramp_to(radians, seconds)", "ramp the pitch reference; advances the clock"),
     ("gust_on", "gust_on(freq_hz)", "gust generator on, backend's default amplitude"),
     ("gust_on", "gust_on(freq_hz, amplitude_radians)", "gust generator on"),
+    (
+        "gust_on",
+        "gust_on(freq_hz, amplitude_radians, phase_radians)",
+        "gust generator on, its sine starting at a phase",
+    ),
     ("gust_off", "gust_off()", "gust generator off"),
     ("fin_offset", "fin_offset(radians)", "constant fin deflection offset from now on"),
     ("segment", "segment(label)", "start a named segment"),
@@ -263,12 +268,19 @@ fn register_timeline(engine: &mut Engine, b: &Shared) {
     });
     let s = b.clone();
     engine.register_fn("gust_on", move |ctx: NativeCallContext, f: Dynamic| -> R {
-        with(&s, &ctx, |p, at| p.gust_on(num(&f, "the gust frequency")?, None, at))
+        with(&s, &ctx, |p, at| p.gust_on(num(&f, "the gust frequency")?, None, 0.0, at))
     });
     let s = b.clone();
     engine.register_fn("gust_on", move |ctx: NativeCallContext, f: Dynamic, a: Dynamic| -> R {
         with(&s, &ctx, |p, at| {
-            p.gust_on(num(&f, "the gust frequency")?, Some(num(&a, "the gust amplitude")?), at)
+            p.gust_on(num(&f, "the gust frequency")?, Some(num(&a, "the gust amplitude")?), 0.0, at)
+        })
+    });
+    let s = b.clone();
+    engine.register_fn("gust_on", move |ctx: NativeCallContext, f: Dynamic, a: Dynamic, ph: Dynamic| -> R {
+        with(&s, &ctx, |p, at| {
+            let (f, a) = (num(&f, "the gust frequency")?, num(&a, "the gust amplitude")?);
+            p.gust_on(f, Some(a), num(&ph, "the gust phase")?, at)
         })
     });
     let s = b.clone();

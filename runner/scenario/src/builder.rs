@@ -303,15 +303,30 @@ impl PlanBuilder {
         self.hold_at(s, at)
     }
 
-    pub(crate) fn gust_on(&mut self, freq_hz: f64, amplitude: Option<f64>, at: Loc) -> Result<(), String> {
+    /// The gust generator on (docs/model.md §8); `phase` is the sine's phase φ at switch-on, rad,
+    /// within one cycle.
+    pub(crate) fn gust_on(
+        &mut self,
+        freq_hz: f64,
+        amplitude: Option<f64>,
+        phase: f64,
+        at: Loc,
+    ) -> Result<(), String> {
         positive(freq_hz, "the gust frequency (Hz)")?;
+        finite(phase, "the gust phase (rad)")?;
+        if phase.abs() > std::f64::consts::TAU {
+            return Err(format!(
+                "the gust phase {phase} rad is beyond one cycle (±2π rad, ±360°): angles are radians; if you meant \
+                 {phase}°, write deg({phase})"
+            ));
+        }
         if let Some(a) = amplitude {
             non_negative(a, "the gust amplitude (rad)")?;
             let limit = plan::PlanLimits::default().gust_amplitude_max_deg;
             self.check_angle("the gust amplitude", a, limit, &at);
         }
         self.gust_on = true;
-        self.push(Action::GustOn { freq_hz, amplitude_rad: amplitude }, at)
+        self.push(Action::GustOn { freq_hz, amplitude_rad: amplitude, phase_rad: phase }, at)
     }
 
     pub(crate) fn gust_off(&mut self, at: Loc) -> Result<(), String> {

@@ -90,8 +90,11 @@ fn the_timeline_follows_the_clock() {
     assert_eq!(t[2], (6.0, &Action::PitchRef { theta_ref_rad: 0.0 }));
     assert_eq!(t[3], (7.5, &Action::PitchRamp { from_rad: 0.0, to_rad: 2.0 * DEG, duration_s: 1.0 }));
     assert_eq!(t[4], (9.0, &Action::FinOffset { offset_rad: DEG }));
-    assert_eq!(t[5], (9.0, &Action::GustOn { freq_hz: 0.5, amplitude_rad: None }));
-    assert_eq!(t[6], (10.0, &Action::GustOn { freq_hz: 1.0, amplitude_rad: Some(0.5 * DEG) }));
+    assert_eq!(t[5], (9.0, &Action::GustOn { freq_hz: 0.5, amplitude_rad: None, phase_rad: 0.0 }));
+    assert_eq!(
+        t[6],
+        (10.0, &Action::GustOn { freq_hz: 1.0, amplitude_rad: Some(0.5 * DEG), phase_rad: 0.0 })
+    );
     assert_eq!(t[7], (11.0, &Action::GustOff));
     assert_eq!(p.duration(), 12.0);
     assert_eq!(p.timeline.steps.len(), 2);

@@ -263,3 +263,50 @@ fn a_speed_by_gain_scale_grid_scales_the_nominal_gain_per_point() {
     let e = err("hold(1);\nscale(\"controller.inner_kp\", 1.2);");
     assert!(e.contains("unknown controller setting 'controller.inner_kp'"), "{e}");
 }
+
+#[test]
+fn a_monte_carlo_draws_the_gust_phase_like_any_parameter() {
+    let p = plan(
+        r#"
+        let phase = param("gust_phase", 0.0);
+        settle(1.0);  gust_on(0.5, deg(1.0), phase);  hold(4.0);  gust_off();  hold(1.0);
+        monte_carlo(16, #{ gust_phase: uniform(0.0, 6.0) });
+    "#,
+    );
+    let phases: Vec<f64> = p
+        .points()
+        .iter()
+        .map(|pt| {
+            let drawn = pt.params["gust_phase"].as_f64().unwrap();
+            let flown = pt.timeline.events.iter().find_map(|e| match e.action {
+                Action::GustOn { phase_rad, .. } => Some(phase_rad),
+                _ => None,
+            });
+            assert_eq!(flown, Some(drawn), "the point flies the phase it drew");
+            assert!((0.0..=6.0).contains(&drawn), "{drawn}");
+            drawn
+        })
+        .collect();
+    let mut distinct = phases.clone();
+    distinct.sort_by(f64::total_cmp);
+    distinct.dedup();
+    assert_eq!(distinct.len(), 16, "{phases:?}");
+    assert!(p.violations(&PlanLimits::default()).is_empty());
+    assert!(p.summary().contains("phase"), "the plan shows the phase: {}", p.summary());
+}
+
+#[test]
+fn a_gust_phase_beyond_a_cycle_or_on_the_rig_is_refused_with_its_place() {
+    let (line, _, m) = err_at("settle(1.0);\ngust_on(0.5, deg(1.0), 90.0);  hold(1.0);  gust_off();");
+    assert_eq!(line, 2, "{m}");
+    assert!(m.contains("beyond one cycle") && m.contains("deg(90)"), "{m}");
+    let p = plan(r#"backend("rig"); gust_on(0.5, deg(1.0), deg(90.0)); hold(2.0); gust_off();"#);
+    let v = p.violations(&PlanLimits::default());
+    let phase = v.iter().find(|v| v.message.contains("phase")).unwrap_or_else(|| panic!("{v:?}"));
+    assert!(
+        phase.message.contains("90.000°") && phase.message.contains("carries no phase"),
+        "{}",
+        phase.message
+    );
+    assert_eq!(phase.at.as_ref().map(|l| l.line), Some(1));
+}

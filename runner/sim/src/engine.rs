@@ -220,6 +220,7 @@ pub fn fly<P: Plant, T: Telemetry>(
                             on: true,
                             amplitude: g.amplitude_rad.unwrap_or(cfg.gust_amplitude),
                             frequency_hz: g.freq_hz,
+                            phase_rad: g.phase_rad,
                         },
                         None => Gust::default(),
                     };

@@ -286,7 +286,7 @@ mod tests {
                         surfaces: model::vehicle::Surfaces { cav: 0.0, fin: 0.01 * t },
                         ..Observation::default()
                     },
-                    gust: model::mount::Gust { on, amplitude: 0.01, frequency_hz: f },
+                    gust: model::mount::Gust { on, amplitude: 0.01, frequency_hz: f, phase_rad: 0.0 },
                     ..Sample::default()
                 }
             })

@@ -19,7 +19,8 @@ fn paper_timeline(step_deg: f64) -> Timeline {
         events.push(ev(t + 4.0, Action::PitchRef { theta_ref_rad: 0.0 }));
         t += 8.0;
     }
-    events.push(ev(t, Action::GustOn { freq_hz: 0.5, amplitude_rad: Some(1f64.to_radians()) }));
+    events
+        .push(ev(t, Action::GustOn { freq_hz: 0.5, amplitude_rad: Some(1f64.to_radians()), phase_rad: 0.0 }));
     let mut timeline = Timeline { duration_s: t + 20.0, events, ..Timeline::default() };
     timeline.derive();
     timeline

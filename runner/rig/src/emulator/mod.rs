@@ -687,7 +687,12 @@ impl Emulator {
                     self.sim.command(t_last, self.cmd);
                 }
                 Message::GustCommand(g) => {
-                    let new = Gust { on: g.on, amplitude: g.amplitude, frequency_hz: g.frequency_hz };
+                    let new = Gust {
+                        on: g.on,
+                        amplitude: g.amplitude,
+                        frequency_hz: g.frequency_hz,
+                        phase_rad: 0.0,
+                    };
                     if new != self.gust || !self.logged_gust {
                         self.logged_gust = true;
                         self.log(format_args!(

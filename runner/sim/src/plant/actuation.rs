@@ -37,7 +37,7 @@ impl Actuation {
         self.cmd = cmd;
     }
 
-    /// Switches the gust generator; its sine starts at phase 0 when it comes on at `t`.
+    /// Switches the gust generator; its sine starts at its phase φ when it comes on at `t`.
     pub fn set_gust(&mut self, t: f64, gust: Gust) {
         if gust.on && !self.gust.on {
             self.gust_t0 = t;
@@ -49,7 +49,8 @@ impl Actuation {
     #[inline]
     pub fn gust_angle(&self, t: f64) -> f64 {
         if self.gust.on {
-            self.gust.amplitude * (std::f64::consts::TAU * self.gust.frequency_hz * (t - self.gust_t0)).sin()
+            let cycle = std::f64::consts::TAU * self.gust.frequency_hz * (t - self.gust_t0);
+            self.gust.amplitude * (cycle + self.gust.phase_rad).sin()
         } else {
             0.0
         }

@@ -3,7 +3,7 @@
 //! model with measured forces from a transducer backend (sim or rig); the
 //! nonlinear plant is the prediction (docs/model.md §3, RK4).
 
-mod actuation;
+pub(crate) mod actuation;
 mod hybrid;
 mod linear;
 mod nonlinear;

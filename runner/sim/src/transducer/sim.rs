@@ -136,7 +136,7 @@ impl SimConfig {
 /// Steps between exact re-evaluations of the gust sine; in between it is advanced by rotation.
 const GUST_REANCHOR_STEPS: u32 = 1000;
 
-/// The gust generator: flow angle A sin(2π f (t − t_on)) at the fins while on. The sine is
+/// The gust generator: flow angle A sin(2π f (t − t_on) + φ) at the fins while on. The sine is
 /// advanced by a fixed rotation per step h (re-anchored on sin() every 1000 steps, and
 /// whenever t did not advance by exactly h), so a read costs no trigonometry.
 #[derive(Clone, Copy, Debug, Default)]
@@ -144,6 +144,8 @@ struct GustState {
     on: bool,
     amplitude: f64,
     frequency_hz: f64,
+    /// φ as a fraction of a cycle.
+    phase_cycles: f64,
     t_on: f64,
     /// sin and cos of the phase at `last_t`.
     sin: f64,
@@ -156,12 +158,13 @@ struct GustState {
 }
 
 impl GustState {
-    fn new(amplitude: f64, frequency_hz: f64, t_on: f64, h: f64) -> Self {
+    fn new(amplitude: f64, frequency_hz: f64, phase_rad: f64, t_on: f64, h: f64) -> Self {
         let (step_sin, step_cos) = (TAU * frequency_hz * h).sin_cos();
         Self {
             on: true,
             amplitude,
             frequency_hz,
+            phase_cycles: phase_rad / TAU,
             t_on,
             last_t: f64::NAN,
             step_sin,
@@ -183,7 +186,7 @@ impl GustState {
             self.cos = c * self.step_cos - s * self.step_sin;
             self.since_anchor += 1;
         } else {
-            let cycles = self.frequency_hz * (t - self.t_on).max(0.0);
+            let cycles = self.frequency_hz * (t - self.t_on).max(0.0) + self.phase_cycles;
             (self.sin, self.cos) = (TAU * (cycles - cycles.floor())).sin_cos();
             self.since_anchor = 0;
         }
@@ -337,14 +340,14 @@ impl TransducerBackend for SimTransducer {
     /// a non-finite one means "not given": the configured `gust_amplitude_deg` is used.
     /// A non-finite frequency or time switches the gust off.
     fn set_gust(&mut self, t: f64, gust: Gust) {
-        let valid = gust.on && gust.frequency_hz.is_finite() && t.is_finite();
+        let valid = gust.on && gust.frequency_hz.is_finite() && gust.phase_rad.is_finite() && t.is_finite();
         let amplitude = if gust.amplitude.is_finite() && gust.amplitude != 0.0 {
             gust.amplitude
         } else {
             self.default_gust_amplitude
         };
         self.gust = if valid {
-            GustState::new(amplitude, gust.frequency_hz, t, self.step_s)
+            GustState::new(amplitude, gust.frequency_hz, gust.phase_rad, t, self.step_s)
         } else {
             GustState::default()
         };
@@ -452,7 +455,7 @@ mod tests {
         let (v, trim) = setup(0.0, 0.0, 0.0);
         let run = |seed: u64| {
             let mut sim = SimTransducer::new(&v, &trim, &SimConfig::default(), seed).unwrap();
-            sim.set_gust(1.0, Gust { on: true, amplitude: 0.02, frequency_hz: 0.5 });
+            sim.set_gust(1.0, Gust { on: true, amplitude: 0.02, frequency_hz: 0.5, phase_rad: 0.0 });
             let mut out = Vec::with_capacity(3000);
             for k in 0..3000 {
                 let t = t_of(k);
@@ -500,13 +503,35 @@ mod tests {
     }
 
     #[test]
+    fn the_gust_starts_at_its_phase_in_the_transducer_and_in_the_prediction() {
+        let (v, trim) = setup(0.0, 0.0, 0.0);
+        let mut sim = SimTransducer::new(&v, &trim, &quiet(), 1).unwrap();
+        let mut pred = crate::plant::actuation::Actuation::new(&v, &trim, &quiet()).unwrap();
+        let (a, f, phase, t_on) = (1f64.to_radians(), 0.7, 2.0, 1.0);
+        let g = Gust { on: true, amplitude: a, frequency_hz: f, phase_rad: phase };
+        sim.set_gust(t_on, g);
+        pred.set_gust(t_on, g);
+        // Past a re-anchoring of the rotated sine, so both paths of the transducer are seen.
+        for k in 1000..=3500 {
+            let t = t_of(k);
+            let want = a * (TAU * f * (t - t_on) + phase).sin();
+            let got = sim.read(t).gust_angle;
+            assert!((got - want).abs() < 1e-12, "t {t}: {got} vs {want}");
+            assert!((pred.gust_angle(t) - want).abs() < 1e-12, "prediction at t {t}");
+        }
+        // At switch-on the flow angle is A sin φ, not 0.
+        sim.set_gust(5.0, g);
+        assert!((sim.read(5.0).gust_angle - a * phase.sin()).abs() < 1e-12);
+    }
+
+    #[test]
     fn gust_amplitude_at_the_fins_matches() {
         let (v, trim) = setup(0.0, 0.0, 0.0);
         let mut sim = SimTransducer::new(&v, &trim, &quiet(), 1).unwrap();
         let m = Mount::of(&v);
         let tare = m.to_body(&sim.read(0.0).counts);
         let (a, f) = (2f64.to_radians(), 0.5);
-        sim.set_gust(0.0, Gust { on: true, amplitude: a, frequency_hz: f });
+        sim.set_gust(0.0, Gust { on: true, amplitude: a, frequency_hz: f, phase_rad: 0.0 });
         let (mut peak_angle, mut peak_fin, mut peak_cav) = (0.0f64, 0.0f64, 0.0f64);
         for k in 1..=4000 {
             let t = t_of(k);
@@ -522,7 +547,7 @@ mod tests {
         assert!((peak_fin - want_fin).abs() < 1e-4, "{peak_fin} vs {want_fin}");
         assert!(peak_cav < 1e-4, "the cavitator ignores the gust: {peak_cav}");
         // Switched on without an amplitude: the configured default (1°).
-        sim.set_gust(5.0, Gust { on: true, amplitude: 0.0, frequency_hz: 1.0 });
+        sim.set_gust(5.0, Gust { on: true, amplitude: 0.0, frequency_hz: 1.0, phase_rad: 0.0 });
         let r = sim.read(5.25);
         assert!((r.gust_angle - 1f64.to_radians()).abs() < 1e-12, "{}", r.gust_angle);
         sim.set_gust(6.0, Gust::default());
@@ -606,7 +631,10 @@ mod tests {
         let mut sim =
             SimTransducer::new(&v, &trim, &SimConfig { delay_s: 0.0, ..SimConfig::default() }, 0).unwrap();
         sim.command(0.0, Surfaces { cav: f64::NAN, fin: 1e9 });
-        sim.set_gust(0.0, Gust { on: true, amplitude: f64::NAN, frequency_hz: f64::INFINITY });
+        sim.set_gust(
+            0.0,
+            Gust { on: true, amplitude: f64::NAN, frequency_hz: f64::INFINITY, phase_rad: 0.0 },
+        );
         for k in 0..500 {
             let r = sim.read(if k == 3 { f64::NAN } else { t_of(k) });
             assert!(r.surfaces.cav.is_finite() && r.surfaces.fin.abs() <= v.fin_limit && r.gust_angle == 0.0);
@@ -620,7 +648,7 @@ mod tests {
     fn read_timing() {
         let (v, trim) = setup(0.0, 0.0, 0.0);
         let mut sim = SimTransducer::new(&v, &trim, &SimConfig::default(), 11).unwrap();
-        sim.set_gust(0.0, Gust { on: true, amplitude: 0.0175, frequency_hz: 0.5 });
+        sim.set_gust(0.0, Gust { on: true, amplitude: 0.0175, frequency_hz: 0.5, phase_rad: 0.0 });
         let n = 62_000;
         let mut best = f64::INFINITY;
         let mut sink = 0i64;
