@@ -24,7 +24,8 @@ pub enum ControllerCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Runs the suite on the server with exactly this version; a pass verifies it.
+    /// Runs a verification suite (one of the server's `[promotion] suites`) on the server with
+    /// exactly this version; a pass verifies it.
     Verify {
         id: String,
         #[arg(long)]
@@ -61,7 +62,7 @@ fn line(v: &ControllerVersion) -> String {
 fn detail(v: &ControllerVersion) -> String {
     let o = |x: &Option<String>| x.clone().unwrap_or_else(|| "—".into());
     format!(
-        "{} ({} {}, {})\nstate      {}\nverified   suite {} ({}) at {}\napproved   by {} at {}\nfailed     suite {} at {}\nretired    by {} at {}\nrig        {}\n",
+        "{} ({} {}, {})\nstate      {}\nverified   suite {} ({}, content {}) at {}\napproved   by {} at {}\nfailed     suite {} at {}\nretired    by {} at {}\nrig        {}\n",
         v.id,
         v.origin,
         v.name,
@@ -69,6 +70,7 @@ fn detail(v: &ControllerVersion) -> String {
         v.state,
         v.verified_suite_id.map_or("—".into(), |i| i.to_string()),
         o(&v.verified_suite),
+        o(&v.verified_suite_hash),
         o(&v.verified_at),
         o(&v.approved_by),
         o(&v.approved_at),
@@ -141,8 +143,15 @@ pub fn run(cmd: ControllerCommand) -> Result<String, CommandError> {
                 out: None,
                 record: None,
                 threads: 0,
+                content_hash: false,
             };
-            match regress(&args)? {
+            let out = regress(&args)?;
+            // A suite the server does not name in [promotion] suites, or one judged with other
+            // content than its pinned hash, is evidence only: nothing was verified or revoked.
+            if let Some(note) = out.stored.as_ref().and_then(|s| s.promotion_note.clone()) {
+                return Err(CommandError::Input(format!("{id} is not verified: {note}")));
+            }
+            match out.code {
                 0 => Ok(detail(&version(call(server, "GET", format!("/api/v1/controllers/{id}/state"))?)?)),
                 1 => Err(CommandError::Failed(format!("the suite did not pass with {id}: not verified"))),
                 _ => Err(CommandError::Input(format!("the suite errored with {id}: not verified"))),

@@ -404,7 +404,7 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
         Command::Identify(args) => Done::text(identify_cmd::run(&args)?),
         Command::Design(args) => Done::text(design_cmd::run(&args)?),
         Command::Controller { command } => Done::text(controller_cmd::run(command)?),
-        Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
+        Command::Regress(args) => Done::code(regress_cmd::run(&args)?.code),
         Command::Token { command } => {
             use crate::cli::TokenArgs;
             let args = match command {

@@ -48,20 +48,38 @@ pub struct RegressArgs {
     /// Worker threads (default: one per core; ignored with --server).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Print the suite's content hash (its scenarios and baseline) and run nothing: the value a
+    /// server's `[promotion] suites` entry pins.
+    #[arg(long, conflicts_with_all = ["update_baseline", "server", "junit", "report", "out"])]
+    pub content_hash: bool,
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {
     std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn regress(args: &RegressArgs) -> Result<(String, u8), CommandError> {
+/// What a suite run gave: its summary, its exit code, and, with --server, what the server
+/// stored (whether it moved a controller's state).
+pub struct Outcome {
+    pub text: String,
+    pub code: u8,
+    pub stored: Option<api::SuiteStored>,
+}
+
+fn regress(args: &RegressArgs) -> Result<Outcome, CommandError> {
     let started = Instant::now();
+    let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
+    if args.content_hash {
+        let hash = regress::content_hash(&args.dir, &path).map_err(|e| e.to_string())?;
+        return Ok(Outcome { text: hash, code: 0, stored: None });
+    }
+    // The content judged: the scenarios and baseline as loaded (the baseline as written, when updated).
+    let loaded_hash = if path.exists() { regress::content_hash(&args.dir, &path).ok() } else { None };
     let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
     if let Some(c) = &args.controller {
         remote = remote.map(|r| r.with_controller(c)).transpose()?;
     }
     let suite = Suite::load(&args.dir).map_err(|e| e.to_string())?;
-    let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
     let baseline = if path.exists() {
         Baseline::load(&path).map_err(|e| e.to_string())?
     } else if args.update_baseline {
@@ -129,9 +147,18 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), CommandError> {
     report.time_s = started.elapsed().as_secs_f64();
     report.updated = args.update_baseline;
     report.notes.extend(notes);
+    let mut stored = None;
     if let Some(r) = &remote {
-        let id = r.store(&report)?;
-        report.notes.push(format!("stored as suite run {id} on {}", r.url()));
+        let hash = match loaded_hash.filter(|_| !args.update_baseline) {
+            Some(h) => h,
+            None => regress::content_hash(&args.dir, &path).map_err(|e| e.to_string())?,
+        };
+        let s = r.store(&report, &hash)?;
+        report.notes.push(format!("stored as suite run {} on {} (content {hash})", s.id, r.url()));
+        if let Some(note) = &s.promotion_note {
+            report.notes.push(format!("not a verification: {note}"));
+        }
+        stored = Some(s);
     }
     if let Some(p) = &args.junit {
         write(p, &junit::render(&report))?;
@@ -139,13 +166,13 @@ fn regress(args: &RegressArgs) -> Result<(String, u8), CommandError> {
     if let Some(p) = &args.report {
         write(p, &html::render(&report))?;
     }
-    Ok((report.to_text(), report.exit_code()))
+    Ok(Outcome { text: report.to_text(), code: report.exit_code(), stored })
 }
 
-/// Runs the suite and prints its summary; returns the exit code of its verdict.
-pub fn run(args: &RegressArgs) -> Result<u8, CommandError> {
+/// Runs the suite and prints its summary; returns what it gave (the exit code of its verdict).
+pub fn run(args: &RegressArgs) -> Result<Outcome, CommandError> {
     use std::io::Write;
-    let (text, code) = regress(args)?;
-    let _ = writeln!(std::io::stdout(), "{text}");
-    Ok(code)
+    let out = regress(args)?;
+    let _ = writeln!(std::io::stdout(), "{}", out.text);
+    Ok(out)
 }

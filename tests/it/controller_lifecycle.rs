@@ -61,6 +61,16 @@ fn suite(dir: &Path, expect: &str) -> String {
     d
 }
 
+/// The `[[promotion.suites]]` entry naming the suite folder `dir`, pinned by the hash
+/// `hssv regress DIR --content-hash` prints.
+pub fn promotion_suite(dir: &str) -> Vec<String> {
+    let o = hssv(&["regress", dir, "--content-hash"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let hash = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    assert!(hash.starts_with("sha256:"), "{hash}");
+    vec!["[[promotion.suites]]".into(), format!("path = {dir:?}"), format!("hash = {hash:?}")]
+}
+
 fn library(name: &str) -> String {
     std::fs::read_to_string(server_support::root().join(format!("scenarios/characterise/{name}.rhai")))
         .unwrap()
@@ -82,7 +92,12 @@ async fn state(s: &Server, id: &str) -> Value {
 async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     let emu = emulator(&[]);
     let dir = fresh_dir("controller_lifecycle");
-    let lines = emu.server_config();
+    // Two verification suites the server names, each pinned by its content hash.
+    let pass = suite(&dir.join("suite-pass"), r#"expect("overshoot_pct_max", "<", 200.0);"#);
+    let fail = suite(&dir.join("suite-fail"), r#"expect("tracking_rms_deg", "<", 0.000000001);"#);
+    let mut lines = emu.server_config();
+    lines.extend(promotion_suite(&pass));
+    lines.extend(promotion_suite(&fail));
     let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
     let s = Server::start_in(&dir, &refs);
 
@@ -130,7 +145,6 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     assert!(msg.contains("is draft") && msg.contains("hssv controller approve"), "{p}");
 
     // 4. The suite verifies exactly this version.
-    let pass = suite(&dir.join("suite-pass"), r#"expect("overshoot_pct_max", "<", 200.0);"#);
     let o = hssv(&["controller", "verify", "lifecycle-hinf@1", "--server", &s.url, "--suite", &pass]);
     assert!(o.status.success(), "{}", text(&o));
     let v = state(&s, "lifecycle-hinf@1").await;
@@ -138,6 +152,12 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     let suite_id = v["verified_suite_id"].as_i64().unwrap();
     let suite_row = s.get(&format!("/api/v1/suites/{suite_id}")).await.json().unwrap();
     assert_eq!(suite_row["status"], "passed", "{suite_row}");
+    // The approver sees the content the version was verified with beside the verdict.
+    assert_eq!(suite_row["promotes"], true, "{suite_row}");
+    assert!(v["verified_suite_hash"].as_str().is_some_and(|h| h.starts_with("sha256:")), "{v}");
+    assert_eq!(v["verified_suite_hash"], suite_row["content_hash"], "{v}\n{suite_row}");
+    let shown = text(&hssv(&["controller", "show", "lifecycle-hinf@1", "--server", &s.url]));
+    assert!(shown.contains(v["verified_suite_hash"].as_str().unwrap()), "{shown}");
     // Verified is not yet approved.
     let r = s.post("/api/v1/runs", &json!({"name": "rig-verified", "source": script})).await;
     let p = assert_problem(&r, 422, "controller_not_approved");
@@ -190,7 +210,6 @@ async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
     assert!(p.to_string().contains("an override flies only a verified version"), "{p}");
 
     // A failed suite with the approved version revokes it: refused again, counted in /metrics.
-    let fail = suite(&dir.join("suite-fail"), r#"expect("tracking_rms_deg", "<", 0.000000001);"#);
     let o = hssv(&["regress", &fail, "--server", &s.url, "--controller", "lifecycle-hinf@1"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let v = state(&s, "lifecycle-hinf@1").await;

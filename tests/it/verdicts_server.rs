@@ -5,6 +5,7 @@
 //! outside the lease, a duplicate metric and an upload that is not an MCAP recording are
 //! refused or overruled; an agent can make a run fail, never pass.
 
+use crate::controller_lifecycle::promotion_suite;
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
@@ -372,7 +373,15 @@ server_support::both! {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn regress_with_a_controller_predicts_every_case_with_that_controller() {
     let dir = fresh_dir("verdicts_server_predict");
-    let s = Server::start_in(&dir, &[]);
+    let suite = dir.join("suite");
+    std::fs::create_dir_all(&suite).unwrap();
+    std::fs::write(suite.join("step.rhai"), CASE).unwrap();
+    std::fs::write(suite.join("baseline.json"), AGREEMENT_BASELINE.replace("FLOOR", "80.0")).unwrap();
+    let d = suite.to_str().unwrap();
+    let o = hssv(&["regress", d, "--update-baseline"]);
+    assert!(o.status.code().is_some_and(|c| c <= 1), "{o:?}");
+    let lines = promotion_suite(d);
+    let s = Server::start_in(&dir, &lines.iter().map(String::as_str).collect::<Vec<_>>());
     let mut file: Value = serde_json::from_str(
         &std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap(),
     )
@@ -381,13 +390,6 @@ async fn regress_with_a_controller_predicts_every_case_with_that_controller() {
     file["outer_kp"] = json!(1.0);
     let up = s.post("/api/v1/controllers", &file).await;
     assert_eq!(up.status, 201, "{}", up.text());
-    let suite = dir.join("suite");
-    std::fs::create_dir_all(&suite).unwrap();
-    std::fs::write(suite.join("step.rhai"), CASE).unwrap();
-    std::fs::write(suite.join("baseline.json"), AGREEMENT_BASELINE.replace("FLOOR", "80.0")).unwrap();
-    let d = suite.to_str().unwrap();
-    let o = hssv(&["regress", d, "--update-baseline"]);
-    assert!(o.status.code().is_some_and(|c| c <= 1), "{o:?}");
     // The controller's run agrees with its own linear prediction (87.5% here; the reference's
     // with its own 90.2%), not with the reference's (28.7%).
     let o = hssv(&["regress", d, "--server", &s.url, "--controller", "slower@1"]);
@@ -395,5 +397,132 @@ async fn regress_with_a_controller_predicts_every_case_with_that_controller() {
     assert_eq!(o.status.code(), Some(0), "{text}");
     let v = s.get("/api/v1/controllers/slower@1/state").await.json().unwrap();
     assert_eq!(v["state"], "verified", "{v}");
+}
+}
+
+/// `hssv regress` and `hssv controller` against `url`: exit code and stdout with stderr.
+fn cli(args: &[&str]) -> (Option<i32>, String) {
+    let o = hssv(args);
+    (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_a_configured_suite_with_its_pinned_content_moves_a_controllers_state() {
+    let dir = fresh_dir("verdicts_server_promotion");
+    // The verification suite: one case, wide tolerances, its baseline recorded here.
+    let verify = dir.join("verify");
+    std::fs::create_dir_all(&verify).unwrap();
+    std::fs::write(verify.join("step.rhai"), CASE).unwrap();
+    std::fs::write(verify.join("baseline.json"), AGREEMENT_BASELINE.replace("FLOOR", "-1000.0")).unwrap();
+    let v = verify.to_str().unwrap();
+    let (code, out) = cli(&["regress", v, "--update-baseline"]);
+    assert!(code.is_some_and(|c| c <= 1), "{out}");
+    // The same scenario under another name, and the suite's baseline edited to fail everything.
+    let adhoc = dir.join("adhoc");
+    std::fs::create_dir_all(&adhoc).unwrap();
+    std::fs::copy(verify.join("step.rhai"), adhoc.join("step.rhai")).unwrap();
+    std::fs::copy(verify.join("baseline.json"), adhoc.join("baseline.json")).unwrap();
+    let a = adhoc.to_str().unwrap();
+    let mut strict: Value = serde_json::from_str(&std::fs::read_to_string(verify.join("baseline.json")).unwrap()).unwrap();
+    strict["defaults"]["agreement"]["fit_theta_linear_pct"] = json!(99.999);
+    let edited = dir.join("edited-baseline.json");
+    std::fs::write(&edited, serde_json::to_string_pretty(&strict).unwrap()).unwrap();
+    let e = edited.to_str().unwrap();
+
+    let lines = promotion_suite(v);
+    let pinned = lines[2].trim_start_matches("hash = ").trim_matches('"').to_string();
+    let s = Server::start_in(&dir, &lines.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut file: Value = serde_json::from_str(
+        &std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap(),
+    )
+    .unwrap();
+    file["name"] = json!("candidate");
+    file["outer_kp"] = json!(1.9);
+    let up = s.post("/api/v1/controllers", &file).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let state = |id: &'static str| {
+        let s = &s;
+        async move { s.get(&format!("/api/v1/controllers/{id}/state")).await.json().unwrap() }
+    };
+
+    // Any other suite passing is evidence only: the draft stays a draft.
+    let (code, out) = cli(&["regress", a, "--server", &s.url, "--controller", "candidate@1"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("not a verification: suite 'adhoc' is not a verification suite"), "{out}");
+    assert_eq!(state("candidate@1").await["state"], "draft");
+    let (code, out) = cli(&["controller", "verify", "candidate@1", "--server", &s.url, "--suite", a]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("candidate@1 is not verified") && out.contains("'verify'"), "{out}");
+    assert_eq!(state("candidate@1").await["state"], "draft");
+    let suites = s.get("/api/v1/suites").await.json().unwrap();
+    let newest = &suites["suites"][0];
+    assert_eq!((newest["name"].as_str(), newest["promotes"].as_bool()), (Some("adhoc"), Some(false)), "{newest}");
+    assert!(newest["promotion_note"].as_str().is_some_and(|n| n.contains("stored as evidence")), "{newest}");
+
+    // The configured suite against an edited baseline fails, and revokes nothing: the rig's
+    // reference controller stays approved.
+    let (code, out) = cli(&["regress", v, "--baseline", e, "--server", &s.url, "--controller", "reference"]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("not the configured") && out.contains(&pinned), "{out}");
+    let r = state("reference").await;
+    assert_eq!((r["state"].as_str(), r["rig_ready"].as_bool()), (Some("approved"), Some(true)), "{r}");
+
+    // The configured suite with its pinned content verifies, and the approver sees the hash.
+    let (code, out) = cli(&["controller", "verify", "candidate@1", "--server", &s.url, "--suite", v]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains(&pinned), "{out}");
+    let c = state("candidate@1").await;
+    assert_eq!((c["state"].as_str(), c["verified_suite_hash"].as_str()), (Some("verified"), Some(pinned.as_str())), "{c}");
+
+    // Once its files change, the configured suite verifies nothing until its hash is pinned again.
+    std::fs::write(verify.join("step.rhai"), CASE.replace("hold(1.0)", "hold(1.5)")).unwrap();
+    let (code, out) = cli(&["controller", "verify", "reference", "--server", &s.url, "--suite", v]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("not the configured"), "{out}");
+    let judged = s.post("/api/v1/suites", &json!({
+        "trigger": "cli", "name": "verify", "status": "failed", "controller": "reference", "content_hash": pinned,
+    })).await;
+    assert_eq!(judged.status, 201, "{}", judged.text());
+    let stored: Value = judged.json().unwrap();
+    assert_eq!(stored["promotes"], false, "{stored}");
+    let note = stored["promotion_note"].as_str().unwrap_or_default();
+    assert!(note.contains("suite 'verify'") && note.contains("no longer matches its configured hash"), "{stored}");
+    assert_eq!(state("reference").await["state"], "approved");
+    let bad = s.post("/api/v1/suites", &json!({"trigger": "cli", "name": "verify", "status": "passed", "content_hash": "sha256:xyz"})).await;
+    assert_problem(&bad, 400, "invalid_request");
+
+    // A server refuses to start with a suite whose files no longer match its pinned hash.
+    let cfg = dir.join("changed.toml");
+    std::fs::write(&cfg, lines.join("\n")).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--no-auth", "--config"])
+        .arg(&cfg)
+        .arg("--data")
+        .arg(dir.join("changed-data"))
+        .env_remove("HSSV_TOKEN")
+        .current_dir(server_support::root())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Bounded: a server that started anyway is killed and the test fails.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line);
+        let _ = tx.send(line);
+    });
+    let first = rx.recv_timeout(WAIT).unwrap_or_default();
+    if first.starts_with("listening on") {
+        let _ = child.kill();
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(!first.starts_with("listening on"), "the server started: {first}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.contains("[promotion] suite 'verify'") && err.contains("no longer matches its configured hash"), "{err}");
 }
 }

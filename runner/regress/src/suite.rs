@@ -71,3 +71,70 @@ impl Suite {
         Ok(Self { name, dir: dir.to_path_buf(), scenarios })
     }
 }
+
+/// Most scenario files one suite's content hash reads.
+const MAX_HASHED_FILES: usize = 10_000;
+
+/// The content hash of a suite as the promotion gate pins it (docs/verdicts.md): SHA-256 of a
+/// manifest naming each `DIR/*.rhai` (sorted by file name) with its source's hash, then the
+/// baseline file's hash. Any edit to a scenario or the baseline, or a scenario added or removed,
+/// changes it; the library a scenario imports is not part of it.
+pub fn content_hash(dir: &Path, baseline: &Path) -> Result<String> {
+    let read =
+        |p: &Path| std::fs::read(p).map_err(|source| Error::Io { path: p.display().to_string(), source });
+    let entries =
+        std::fs::read_dir(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+    let mut files = Vec::new();
+    for e in entries {
+        let p = e.map_err(|source| Error::Io { path: dir.display().to_string(), source })?.path();
+        if p.is_file() && p.extension().is_some_and(|x| x == "rhai") {
+            if files.len() == MAX_HASHED_FILES {
+                return Err(config_err(format!(
+                    "{}: more than {MAX_HASHED_FILES} scenarios to hash",
+                    dir.display()
+                )));
+            }
+            files.push(p);
+        }
+    }
+    if files.is_empty() {
+        return Err(config_err(format!("{}: holds no .rhai scenarios", dir.display())));
+    }
+    files.sort();
+    let mut manifest = String::from("hssv-suite 1\n");
+    for p in &files {
+        let name = p.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let text = String::from_utf8_lossy(&read(p)?).into_owned();
+        manifest += &format!("scenario {name} {}\n", source_hash(&text));
+    }
+    let text = String::from_utf8_lossy(&read(baseline)?).into_owned();
+    manifest += &format!("baseline {}\n", source_hash(&text));
+    Ok(source_hash(&manifest))
+}
+
+#[cfg(test)]
+mod hash_tests {
+    use super::content_hash;
+
+    #[test]
+    fn a_suites_content_hash_changes_with_any_scenario_or_its_baseline() {
+        let dir = std::env::temp_dir().join(format!("hssv-suite-hash-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (a, b) = (dir.join("a.rhai"), dir.join("baseline.json"));
+        std::fs::write(&a, "settle(1.0);").unwrap();
+        std::fs::write(&b, "{}").unwrap();
+        let first = content_hash(&dir, &b).unwrap();
+        assert!(first.starts_with("sha256:") && first.len() == 71, "{first}");
+        assert_eq!(content_hash(&dir, &b).unwrap(), first, "the same content hashes the same");
+        std::fs::write(&b, "{ }").unwrap();
+        let edited = content_hash(&dir, &b).unwrap();
+        assert_ne!(edited, first, "an edited baseline");
+        std::fs::write(dir.join("b.rhai"), "settle(2.0);").unwrap();
+        assert_ne!(content_hash(&dir, &b).unwrap(), edited, "a scenario added");
+        std::fs::write(dir.join("notes.txt"), "x").unwrap();
+        let with_notes = content_hash(&dir, &b).unwrap();
+        std::fs::remove_file(dir.join("notes.txt")).unwrap();
+        assert_eq!(content_hash(&dir, &b).unwrap(), with_notes, "only scenarios and the baseline count");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

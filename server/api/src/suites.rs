@@ -73,6 +73,17 @@ pub struct SuiteSummary {
     pub error: Option<String>,
     pub failures: Vec<SuiteFailure>,
     pub url: String,
+    /// `sha256:…` of the scenarios and baseline it was judged with (absent when unknown).
+    #[serde(default)]
+    pub content_hash: Option<String>,
+    /// Whether this run may move controller states: a configured verification suite
+    /// (`[promotion] suites`) judged with exactly the content its hash pins. Otherwise it is
+    /// evidence only.
+    #[serde(default)]
+    pub promotes: bool,
+    /// Why it does not move controller states, when it does not.
+    #[serde(default)]
+    pub promotion_note: Option<String>,
 }
 
 /// A suite run with its cases and the runs they judged.
@@ -135,6 +146,12 @@ pub struct JudgedSuite {
     /// The controller version the suite flew and verifies (NAME@VERSION, a preset or a hash).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub controller: Option<String>,
+    /// `sha256:…` of the scenarios and baseline the suite was judged with
+    /// (`regress::content_hash`); only one equal to a configured suite's pinned hash may move
+    /// a controller's state.
+    #[schema(pattern = "^sha256:[0-9a-f]{64}$")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub content_hash: Option<String>,
 }
 
 /// `202`: the configured suite started.
@@ -152,4 +169,10 @@ pub struct SuiteStored {
     #[schema(minimum = 1)]
     pub id: i64,
     pub url: String,
+    /// Whether it moved controller states (see [`SuiteSummary::promotes`]).
+    #[serde(default)]
+    pub promotes: bool,
+    /// Why it did not, when it did not: it is stored as evidence only.
+    #[serde(default)]
+    pub promotion_note: Option<String>,
 }

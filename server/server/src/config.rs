@@ -1,6 +1,7 @@
 //! The server's configuration: a TOML file (`hssv serve --config FILE`) whose values the
 //! command-line flags override. Every field has a default, so no file is needed.
 
+pub use crate::verification::{PromotionConfig, PromotionSuite};
 use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -55,6 +56,9 @@ pub struct Config {
     pub database: DatabaseConfig,
     /// Remote agents (`[agents]`): leases, attempts, what the server's own workers fly.
     pub agents: AgentsConfig,
+    /// The verification suites (`[promotion]`): the only suites whose runs move a controller's
+    /// state; none: no suite verifies or revokes anything.
+    pub promotion: PromotionConfig,
 }
 
 /// `[agents]`: how the coordinator hands runs to `hssv agent` processes.
@@ -360,6 +364,7 @@ impl Default for Config {
             rig: None,
             database: DatabaseConfig::default(),
             agents: AgentsConfig::default(),
+            promotion: PromotionConfig::default(),
         }
     }
 }
@@ -433,6 +438,7 @@ impl Config {
             return Err(ConfigError::Invalid(format!("scenario_lib {} is not a folder", lib.display())));
         }
         self.schedule = self.schedule.take().map(ScheduleConfig::resolved).transpose()?;
+        self.promotion = std::mem::take(&mut self.promotion).resolved().map_err(ConfigError::Invalid)?;
         Ok(self)
     }
 

@@ -31,6 +31,7 @@ pub mod schedule;
 pub use ::store;
 pub mod submission;
 pub mod suite;
+pub mod verification;
 pub mod views;
 
 pub use config::Config;

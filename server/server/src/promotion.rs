@@ -1,13 +1,17 @@
 //! Controller promotion: which controller versions may fly the rig. A version is `draft`
-//! when stored, `verified` once a suite passed with exactly it, `approved` once an operator
-//! approved a verified one, `failed_verification` when a suite failed with it (until one
-//! passes again) and `retired` for good. A preset ships approved by configuration until a
-//! suite fails with it. Rig runs are checked at submit and again at the rig's gate.
+//! when stored, `verified` once a verification suite passed with exactly it, `approved` once
+//! an operator approved a verified one, `failed_verification` when a verification suite failed
+//! with it (until one passes again) and `retired` for good. A preset ships approved by
+//! configuration until a verification suite fails with it. Only a suite named in
+//! `[promotion] suites`, judged with exactly the scenarios and baseline its hash pins, moves a
+//! state; any other suite run is stored as evidence (docs/verdicts.md). Rig runs are checked at
+//! submit and again at the rig's gate.
 
 use crate::App;
 use crate::clock::rfc3339;
 use crate::error::{ApiError, ApiResult};
 use crate::store::{ControllerStateRow, Store, StoreResult};
+use crate::verification::Standing;
 use axum::http::StatusCode;
 use model::controller::Controller;
 use serde::{Deserialize, Serialize};
@@ -36,6 +40,9 @@ pub struct ControllerVersion {
     /// The suite run that last passed with exactly this version, and its suite's name.
     pub verified_suite_id: Option<i64>,
     pub verified_suite: Option<String>,
+    /// The content hash (scenarios and baseline) of the suite that verified it.
+    #[serde(default)]
+    pub verified_suite_hash: Option<String>,
     pub verified_at: Option<String>,
     /// Who approved it for the rig, and when.
     pub approved_by: Option<String>,
@@ -59,8 +66,9 @@ pub struct ControllerVersionList {
 
 /// What a version in `state` still needs to fly the rig, None when it may.
 pub fn missing(state: &str, id: &str, failed_suite: Option<i64>) -> Option<String> {
-    let verify =
-        format!("a suite passed with exactly this version (hssv regress --server URL --controller {id})");
+    let verify = format!(
+        "a verification suite ([promotion] suites) passed with exactly this version (hssv controller verify {id})"
+    );
     let approve = format!("an operator's approval (hssv controller approve {id})");
     match state {
         "approved" => None,
@@ -86,6 +94,7 @@ fn view(row: Option<&ControllerStateRow>, name: &str, hash: &str, preset: bool) 
         origin: if preset { "preset" } else { "stored" }.into(),
         verified_suite_id: row.and_then(|r| r.verified_suite_id),
         verified_suite: row.and_then(|r| r.verified_suite.clone()),
+        verified_suite_hash: row.and_then(|r| r.verified_suite_hash.clone()),
         verified_at: t(row.and_then(|r| r.verified_at)),
         approved_by: match row {
             Some(r) => r.approved_by.clone(),
@@ -233,9 +242,30 @@ pub async fn rig_gate(store: &Store, plan: &plan::Plan, run_id: i64) -> Result<O
     }
 }
 
-/// After a suite run: a pass verifies, a failure or error revokes, every controller version it
-/// flew (the one it was asked to verify, and those its runs used).
-pub async fn suite_finished(app: &App, suite_id: i64, suite: &str, status: &str) -> StoreResult<()> {
+/// After a suite run: its standing is stored with it; when it promotes, a pass verifies and a
+/// failure or error revokes every controller version it flew (the one it was asked to verify,
+/// and those its runs used). A suite that does not promote changes no state.
+pub async fn suite_finished(
+    app: &App,
+    suite_id: i64,
+    suite: &str,
+    status: &str,
+    standing: &Standing,
+) -> StoreResult<()> {
+    app.store
+        .set_suite_standing(
+            suite_id,
+            standing.content_hash.as_deref(),
+            standing.promotes,
+            standing.note.as_deref(),
+        )
+        .await?;
+    let (true, Some(suite_hash)) = (standing.promotes, standing.content_hash.as_deref()) else {
+        if let Some(note) = &standing.note {
+            tracing::info!(suite_id, suite, "{note}");
+        }
+        return Ok(());
+    };
     let now = app.clock.now_ms();
     let mut hashes: Vec<String> = app.store.suite_controller(suite_id).await?.into_iter().collect();
     for run in app.store.suite_run_ids(suite_id).await? {
@@ -250,7 +280,7 @@ pub async fn suite_finished(app: &App, suite_id: i64, suite: &str, status: &str)
         let Some(v) = version_of_hash(&app.store, &h).await? else { continue };
         if status == "passed" {
             // A preset without a row stays approved by configuration.
-            app.store.mark_verified(&h, suite_id, suite, now).await?;
+            app.store.mark_verified(&h, suite_id, suite, suite_hash, now).await?;
         } else {
             ensure_row(&app.store, &v, now).await?;
             if app.store.mark_failed_verification(&h, suite_id, now).await? {

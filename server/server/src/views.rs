@@ -248,6 +248,9 @@ pub(crate) fn suite(s: &SuiteRow, failures: &[crate::store::SuiteFailure]) -> ap
         error: s.error.clone(),
         failures: failures.iter().map(suite_failure).collect(),
         url: format!("/api/v1/suites/{}", s.id),
+        content_hash: s.content_hash.clone(),
+        promotes: s.promotes,
+        promotion_note: s.promotion_note.clone(),
     }
 }
 

@@ -15,6 +15,8 @@ pub struct ControllerStateRow {
     pub state: String,
     pub verified_suite_id: Option<i64>,
     pub verified_suite: Option<String>,
+    /// The content hash of the suite that verified it.
+    pub verified_suite_hash: Option<String>,
     pub verified_at: Option<i64>,
     pub approved_by: Option<String>,
     pub approved_at: Option<i64>,
@@ -34,6 +36,7 @@ impl FromRow<'_, AnyRow> for ControllerStateRow {
             state: r.try_get("state")?,
             verified_suite_id: r.try_get("verified_suite_id")?,
             verified_suite: r.try_get("verified_suite")?,
+            verified_suite_hash: r.try_get("verified_suite_hash")?,
             verified_at: r.try_get("verified_at")?,
             approved_by: r.try_get("approved_by")?,
             approved_at: r.try_get("approved_at")?,
@@ -57,7 +60,7 @@ pub struct RunOverrideRow {
     pub created_at: i64,
 }
 
-const COLUMNS: &str = "SELECT hash, name, version, state, verified_suite_id, verified_suite, verified_at, \
+const COLUMNS: &str = "SELECT hash, name, version, state, verified_suite_id, verified_suite, verified_suite_hash, verified_at, \
      approved_by, approved_at, failed_suite_id, failed_at, retired_by, retired_at, updated_at \
      FROM controller_states";
 
@@ -126,14 +129,22 @@ impl Store {
 
     /// A suite passed with this version: it becomes `verified` (from any state but retired;
     /// an approved version stays approved, its verification renewed).
-    pub async fn mark_verified(&self, hash: &str, suite_id: i64, suite: &str, now: i64) -> StoreResult<bool> {
+    pub async fn mark_verified(
+        &self,
+        hash: &str,
+        suite_id: i64,
+        suite: &str,
+        suite_hash: &str,
+        now: i64,
+    ) -> StoreResult<bool> {
         let done = sqlx::query(
             "UPDATE controller_states SET state = CASE WHEN state = 'approved' THEN 'approved' ELSE 'verified' END, \
-             verified_suite_id = $1, verified_suite = $2, verified_at = $3, updated_at = $4 \
-             WHERE hash = $5 AND state <> 'retired'",
+             verified_suite_id = $1, verified_suite = $2, verified_suite_hash = $3, verified_at = $4, updated_at = $5 \
+             WHERE hash = $6 AND state <> 'retired'",
         )
         .bind(suite_id)
         .bind(suite)
+        .bind(suite_hash)
         .bind(now)
         .bind(now)
         .bind(hash)

@@ -26,6 +26,12 @@ pub struct SuiteRow {
     pub errors: i64,
     /// Why the suite could not run at all.
     pub error: Option<String>,
+    /// The content hash of the scenarios and baseline it was judged with, when known.
+    pub content_hash: Option<String>,
+    /// Whether it may move controller states (a configured verification suite, unchanged).
+    pub promotes: bool,
+    /// Why it does not, when it does not.
+    pub promotion_note: Option<String>,
 }
 
 impl FromRow<'_, AnyRow> for SuiteRow {
@@ -42,6 +48,9 @@ impl FromRow<'_, AnyRow> for SuiteRow {
             failed: r.try_get("failed")?,
             errors: r.try_get("errors")?,
             error: r.try_get("error")?,
+            content_hash: r.try_get("content_hash")?,
+            promotes: r.try_get::<i64, _>("promotes")? != 0,
+            promotion_note: r.try_get("promotion_note")?,
         })
     }
 }
@@ -101,7 +110,7 @@ pub struct SuiteResult {
 }
 
 const SUITE_COLUMNS: &str = "SELECT id, name, trigger, status, scheduled_at, started_at, finished_at, \
-     total, failed, errors, error FROM suites";
+     total, failed, errors, error, content_hash, promotes, promotion_note FROM suites";
 
 impl Store {
     /// Stores a suite run that starts now (`running`); returns its id.
@@ -191,6 +200,24 @@ impl Store {
             }
         }
         tx.commit().await?;
+        Ok(())
+    }
+
+    /// Records what a suite run was judged with and whether it may move controller states.
+    pub async fn set_suite_standing(
+        &self,
+        id: i64,
+        content_hash: Option<&str>,
+        promotes: bool,
+        note: Option<&str>,
+    ) -> StoreResult<()> {
+        sqlx::query("UPDATE suites SET content_hash = $1, promotes = $2, promotion_note = $3 WHERE id = $4")
+            .bind(content_hash)
+            .bind(i64::from(promotes))
+            .bind(note)
+            .bind(id)
+            .execute(&self.writer)
+            .await?;
         Ok(())
     }
 

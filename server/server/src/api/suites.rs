@@ -106,6 +106,15 @@ async fn store_judged(app: &App, j: JudgedSuite) -> ApiResult<SuiteStored> {
     if j.name.trim().is_empty() {
         return Err(ApiError::invalid("name (the suite's) must not be empty"));
     }
+    if let Some(h) = &j.content_hash {
+        let hex = h.strip_prefix("sha256:").unwrap_or_default();
+        if hex.len() != 64 || !hex.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) {
+            return Err(ApiError::invalid(format!(
+                "content_hash must be sha256: and 64 lowercase hex digits, got '{}'",
+                h.chars().take(80).collect::<String>()
+            )));
+        }
+    }
     let mut runs = Vec::new();
     for c in &j.cases {
         for r in &c.run_ids {
@@ -136,8 +145,19 @@ async fn store_judged(app: &App, j: JudgedSuite) -> ApiResult<SuiteStored> {
     let cases = j.cases.iter().map(views::stored_case).collect();
     let result = SuiteResult { status: status.clone(), cases, error: None, finished_at: now };
     app.store.finish_suite(id, &result).await?;
-    crate::promotion::suite_finished(app, id, &j.name, &status).await?;
-    Ok(SuiteStored { id, url: format!("/api/v1/suites/{id}") })
+    // Reads the configured suite's files to see that they still hash to their pin.
+    let (config, name, hash) = (app.config.promotion.clone(), j.name.clone(), j.content_hash.clone());
+    let standing =
+        tokio::task::spawn_blocking(move || crate::verification::standing(&config, &name, hash.as_deref()))
+            .await
+            .map_err(|e| ApiError::internal(format!("judging the suite's standing failed: {e}")))?;
+    crate::promotion::suite_finished(app, id, &j.name, &status, &standing).await?;
+    Ok(SuiteStored {
+        id,
+        url: format!("/api/v1/suites/{id}"),
+        promotes: standing.promotes,
+        promotion_note: standing.note,
+    })
 }
 
 /// The clock, and the last time the schedule looked at it (it has acted on every reading

@@ -107,10 +107,25 @@ pub async fn start(app: &App, trigger: &str, scheduled_at: Option<i64>) -> ApiRe
     app.suites.set(Some(id));
     let app = app.clone();
     tokio::spawn(async move {
-        let result = run(&app, id, &sched).await;
+        let (result, hash) = run(&app, id, &sched).await;
+        let config = app.config.promotion.clone();
+        let standing = {
+            let name = name.clone();
+            tokio::task::spawn_blocking(move || {
+                crate::verification::standing(&config, &name, hash.as_deref())
+            })
+            .await
+            .unwrap_or_else(|e| crate::verification::Standing {
+                content_hash: None,
+                promotes: false,
+                note: Some(format!("judging the suite's standing failed: {e}")),
+            })
+        };
         if let Err(e) = app.store.finish_suite(id, &result).await {
             eprintln!("hssv serve: suite run {id}: {e}");
-        } else if let Err(e) = crate::promotion::suite_finished(&app, id, &name, &result.status).await {
+        } else if let Err(e) =
+            crate::promotion::suite_finished(&app, id, &name, &result.status, &standing).await
+        {
             eprintln!("hssv serve: suite run {id}: controller states: {e}");
         }
         app.suites.set(None);
@@ -128,24 +143,28 @@ fn failed(app: &App, message: String) -> SuiteResult {
     }
 }
 
-async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
+/// Flies and judges the configured suite; its result, and the content hash of the scenarios
+/// and baseline it loaded (None when they did not load).
+async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> (SuiteResult, Option<String>) {
     let started = Instant::now();
     let (dir, path) = (sched.suite.clone(), sched.baseline_path());
     let loaded = tokio::task::spawn_blocking(move || -> Result<_, SuiteError> {
+        let hash = regress::content_hash(&dir, &path)?;
         let suite = Suite::load(&dir)?;
         let baseline = Baseline::load(&path)?;
         let jobs = jobs(&suite, &baseline);
-        Ok((suite, baseline, path, jobs))
+        Ok((suite, baseline, path, jobs, hash))
     })
     .await;
-    let (suite, baseline, path, jobs) = match loaded {
+    let (suite, baseline, path, jobs, hash) = match loaded {
         Ok(Ok(x)) => x,
-        Ok(Err(e)) => return failed(app, e.to_string()),
-        Err(e) => return failed(app, format!("loading the suite failed: {e}")),
+        Ok(Err(e)) => return (failed(app, e.to_string()), None),
+        Err(e) => return (failed(app, format!("loading the suite failed: {e}")), None),
     };
+    let hash = Some(hash);
     let (runs, run_of) = match obtain(app, id, &suite, &jobs.jobs).await {
         Ok(x) => x,
-        Err(e) => return failed(app, e.to_string()),
+        Err(e) => return (failed(app, e.to_string()), hash),
     };
     let report_dir = sched.report.clone();
     let judged = tokio::task::spawn_blocking(move || {
@@ -157,7 +176,7 @@ async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
         report
     })
     .await;
-    match judged {
+    let result = match judged {
         Ok(report) => SuiteResult {
             status: status(&report).as_str().into(),
             cases: cases(&report, &run_of),
@@ -165,7 +184,8 @@ async fn run(app: &App, id: i64, sched: &ScheduleConfig) -> SuiteResult {
             finished_at: app.clock.now_ms(),
         },
         Err(e) => failed(app, format!("judging the suite failed: {e}")),
-    }
+    };
+    (result, hash)
 }
 
 fn write_reports(dir: &Path, id: i64, report: &regress::SuiteReport) {

@@ -6,8 +6,7 @@
 
 use super::{SuiteError, case_request, executed};
 use crate::client::{Client, Reply};
-use crate::store::SuiteCase;
-use api::{CliTrigger, JudgedSuite, RunDetails, Submitted, SuiteOutcome, SuiteStored};
+use api::{CliTrigger, JudgedSuite, RunDetails, Submitted, SuiteStored};
 use campaign::RunResult;
 use regress::{Executed, Job, JobKey, Suite, Trace, finish};
 use sim::verdict::Verdict;
@@ -211,32 +210,30 @@ impl Remote {
         Ok(runs)
     }
 
-    /// Stores the judged suite on the server (trigger `cli`); returns the suite run's id.
-    pub fn store(&self, report: &regress::SuiteReport) -> Result<i64, SuiteError> {
+    /// Stores the judged suite on the server (trigger `cli`) with the content hash of the
+    /// scenarios and baseline it was judged with; the server answers whether it moved any
+    /// controller's state.
+    pub fn store(
+        &self,
+        report: &regress::SuiteReport,
+        content_hash: &str,
+    ) -> Result<SuiteStored, SuiteError> {
         let cases = super::cases(report, &self.run_of);
-        let status = super::status(report);
-        let controller = self.controller.as_deref();
-        self.rt.block_on(store(&self.client, &report.name, self.started_ms, status, &cases, controller))
+        let body = JudgedSuite {
+            trigger: CliTrigger::Cli,
+            name: report.name.clone(),
+            started_at: Some(crate::clock::rfc3339(self.started_ms)),
+            status: super::status(report),
+            cases: cases.iter().map(crate::views::suite_case).collect(),
+            controller: self.controller.clone(),
+            content_hash: Some(content_hash.to_string()),
+        };
+        self.rt.block_on(store(&self.client, &body))
     }
 }
 
-/// Stores a suite judged here on the server (trigger `cli`); returns its id.
-pub async fn store(
-    client: &Client,
-    name: &str,
-    started_ms: i64,
-    status: SuiteOutcome,
-    cases: &[SuiteCase],
-    controller: Option<&str>,
-) -> Result<i64, SuiteError> {
-    let body = JudgedSuite {
-        trigger: CliTrigger::Cli,
-        name: name.to_string(),
-        started_at: Some(crate::clock::rfc3339(started_ms)),
-        status,
-        cases: cases.iter().map(crate::views::suite_case).collect(),
-        controller: controller.map(str::to_string),
-    };
-    let r = ok(client.post("/api/v1/suites", &body).await?, "storing the suite run")?;
-    Ok(r.parse::<SuiteStored>()?.id)
+/// Stores a suite judged here on the server (trigger `cli`).
+pub async fn store(client: &Client, body: &JudgedSuite) -> Result<SuiteStored, SuiteError> {
+    let r = ok(client.post("/api/v1/suites", body).await?, "storing the suite run")?;
+    Ok(r.parse::<SuiteStored>()?)
 }
