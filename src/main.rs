@@ -297,7 +297,7 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
         Command::Design(args) => Done::text(design_cmd::run(&args)?),
         Command::Controller(command) => Done::text(controller_cmd::run(command)?),
         Command::Session(command) => Done::text(session_cmd::run(command)?),
-        Command::Regress(args) => Done::code(regress_cmd::run(&args)?),
+        Command::Regress(args) => Done::code(regress_cmd::run(&args)?.code),
         Command::Token(args) => Done::text(crate::cli::token(args)?),
         Command::Serve(args) => {
             crate::cli::serve(args)?;

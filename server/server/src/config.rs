@@ -1,6 +1,7 @@
 //! The server's configuration: a TOML file (`hssv serve --config FILE`) whose values the
 //! command-line flags override. Every field has a default, so no file is needed.
 
+pub use crate::verification::{PromotionConfig, PromotionSuite};
 use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -57,6 +58,9 @@ pub struct Config {
     pub agents: AgentsConfig,
     /// The log lines (`[log]`); `--log-format` overrides its format.
     pub log: LogConfig,
+    /// The verification suites (`[promotion]`): the only suites whose runs move a controller's
+    /// state; none: no suite verifies or revokes anything.
+    pub promotion: PromotionConfig,
 }
 
 /// `[log]`: how the server writes its log to stderr (the filter is `HSSV_LOG`'s).
@@ -371,6 +375,7 @@ impl Default for Config {
             database: DatabaseConfig::default(),
             agents: AgentsConfig::default(),
             log: LogConfig::default(),
+            promotion: PromotionConfig::default(),
         }
     }
 }
@@ -444,6 +449,7 @@ impl Config {
             return Err(ConfigError::Invalid(format!("scenario_lib {} is not a folder", lib.display())));
         }
         self.schedule = self.schedule.take().map(ScheduleConfig::resolved).transpose()?;
+        self.promotion = std::mem::take(&mut self.promotion).resolved().map_err(ConfigError::Invalid)?;
         Ok(self)
     }
 

@@ -59,6 +59,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/sqlite/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/sqlite/0011_check_fields.sql")),
+    (12, "promotion suites", include_str!("../../../migrations/sqlite/0012_promotion_suites.sql")),
     (14, "sessions", include_str!("../../../migrations/sqlite/0014_sessions.sql")),
 ];
 
@@ -74,6 +75,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/postgres/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/postgres/0011_check_fields.sql")),
+    (12, "promotion suites", include_str!("../../../migrations/postgres/0012_promotion_suites.sql")),
     (14, "sessions", include_str!("../../../migrations/postgres/0014_sessions.sql")),
 ];
 
