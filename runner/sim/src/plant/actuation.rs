@@ -63,3 +63,25 @@ impl Actuation {
         Surfaces { cav: self.cav.step(delayed.cav), fin: self.fin.step(delayed.fin) }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use model::trim::{TrimMode, trim};
+    use model::vehicle::VehicleConfig;
+    use std::f64::consts::TAU;
+
+    #[test]
+    fn the_gust_starts_at_its_phase_in_the_prediction() {
+        let v = VehicleConfig::preset("tunnel-scale-2015").unwrap().build().unwrap();
+        let t = trim(&v, TrimMode::Supported).unwrap();
+        let mut pred = Actuation::new(&v, &t, &SimConfig { noise: false, ..SimConfig::default() }).unwrap();
+        let (a, f, phase, t_on) = (1f64.to_radians(), 0.7, 2.0, 1.0);
+        pred.set_gust(t_on, Gust { on: true, amplitude: a, frequency_hz: f, phase_rad: phase });
+        for k in 1000..=3500 {
+            let t = k as f64 * 1e-3;
+            let want = a * (TAU * f * (t - t_on) + phase).sin();
+            assert!((pred.gust_angle(t) - want).abs() < 1e-12, "prediction at t {t}");
+        }
+    }
+}

@@ -503,21 +503,18 @@ mod tests {
     }
 
     #[test]
-    fn the_gust_starts_at_its_phase_in_the_transducer_and_in_the_prediction() {
+    fn the_gust_starts_at_its_phase_in_the_transducer() {
         let (v, trim) = setup(0.0, 0.0, 0.0);
         let mut sim = SimTransducer::new(&v, &trim, &quiet(), 1).unwrap();
-        let mut pred = crate::plant::actuation::Actuation::new(&v, &trim, &quiet()).unwrap();
         let (a, f, phase, t_on) = (1f64.to_radians(), 0.7, 2.0, 1.0);
         let g = Gust { on: true, amplitude: a, frequency_hz: f, phase_rad: phase };
         sim.set_gust(t_on, g);
-        pred.set_gust(t_on, g);
         // Past a re-anchoring of the rotated sine, so both paths of the transducer are seen.
         for k in 1000..=3500 {
             let t = t_of(k);
             let want = a * (TAU * f * (t - t_on) + phase).sin();
             let got = sim.read(t).gust_angle;
             assert!((got - want).abs() < 1e-12, "t {t}: {got} vs {want}");
-            assert!((pred.gust_angle(t) - want).abs() < 1e-12, "prediction at t {t}");
         }
         // At switch-on the flow angle is A sin φ, not 0.
         sim.set_gust(5.0, g);
