@@ -33,6 +33,10 @@ pub enum ControllerCommand {
         /// The suite folder (default the nightly one).
         #[arg(long, default_value = "scenarios/regression")]
         suite: PathBuf,
+        /// Every case flies this vehicle (a preset or a stored NAME@VERSION, e.g. the one the
+        /// controller was designed for), judged against the suite's baseline for it.
+        #[arg(long, value_name = "NAME@VERSION")]
+        vehicle: Option<String>,
     },
     /// Approves a verified version for the rig (operator).
     Approve {
@@ -131,7 +135,7 @@ pub fn run(cmd: ControllerCommand) -> Result<String, CommandError> {
         ControllerCommand::Retire { id, server } => {
             Ok(detail(&version(call(server, "POST", format!("/api/v1/controllers/{id}/retire"))?)?))
         }
-        ControllerCommand::Verify { id, server, suite } => {
+        ControllerCommand::Verify { id, server, suite, vehicle } => {
             let args = RegressArgs {
                 dir: suite,
                 baseline: None,
@@ -144,6 +148,7 @@ pub fn run(cmd: ControllerCommand) -> Result<String, CommandError> {
                 record: None,
                 threads: 0,
                 content_hash: false,
+                vehicle,
             };
             let out = regress(&args)?;
             // A suite the server does not name in [promotion] suites, or one judged with other

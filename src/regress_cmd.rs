@@ -37,6 +37,11 @@ pub struct RegressArgs {
     /// preset or a hash), and the suite run verifies it (a failure revokes its approval).
     #[arg(long, value_name = "NAME@VERSION", requires = "server")]
     pub controller: Option<String>,
+    /// Every case flies this vehicle instead of its scenario's own: a preset, a vehicle file,
+    /// or with --server a stored NAME@VERSION. Its baseline is DIR/baselines/VEHICLE.json
+    /// (a baseline recorded on one vehicle never judges another).
+    #[arg(long, value_name = "NAME@VERSION")]
+    pub vehicle: Option<String>,
     /// Folder for the cases' MCAP recordings (one subfolder per case; without it nothing is
     /// recorded here).
     #[arg(long, value_name = "DIR")]
@@ -68,22 +73,49 @@ pub struct Outcome {
 
 fn regress(args: &RegressArgs) -> Result<Outcome, CommandError> {
     let started = Instant::now();
-    let path = args.baseline.clone().unwrap_or_else(|| args.dir.join("baseline.json"));
+    let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
+    if let Some(v) = &args.vehicle {
+        remote = remote.map(|r| r.with_vehicle(v)).transpose()?;
+    }
+    // A stored vehicle as the server names it exactly (NAME@VERSION).
+    let vehicle =
+        remote.as_ref().and_then(Remote::vehicle).map(str::to_string).or_else(|| args.vehicle.clone());
+    let path = args.baseline.clone().unwrap_or_else(|| regress::baseline_path(&args.dir, vehicle.as_deref()));
     if args.content_hash {
         let hash = regress::content_hash(&args.dir, &path).map_err(|e| e.to_string())?;
         return Ok(Outcome { text: hash, code: 0, stored: None });
     }
     // The content judged: the scenarios and baseline as loaded (the baseline as written, when updated).
     let loaded_hash = if path.exists() { regress::content_hash(&args.dir, &path).ok() } else { None };
-    let mut remote = args.server.as_deref().map(Remote::connect).transpose()?;
     if let Some(c) = &args.controller {
         remote = remote.map(|r| r.with_controller(c)).transpose()?;
     }
     let suite = Suite::load(&args.dir).map_err(|e| e.to_string())?;
     let baseline = if path.exists() {
-        Baseline::load(&path).map_err(|e| e.to_string())?
+        let b = Baseline::load(&path).map_err(|e| e.to_string())?;
+        b.check_vehicle(vehicle.as_deref(), &path).map_err(|e| CommandError::Input(e.to_string()))?;
+        b
     } else if args.update_baseline {
-        Baseline::default()
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+        // A vehicle's first baseline keeps the suite's tolerances, floors and robustness
+        // entries (DIR/baseline.json's); its values are measured now.
+        let shared = regress::baseline_path(&args.dir, None);
+        let base = match (&vehicle, shared.exists()) {
+            (Some(_), true) => Baseline::load(&shared).map_err(|e| e.to_string())?,
+            _ => Baseline::default(),
+        };
+        Baseline { vehicle: vehicle.clone(), ..base }
+    } else if let Some(v) = &vehicle {
+        let server = args.server.as_deref().map(|u| format!(" --server {u}")).unwrap_or_default();
+        return Err(CommandError::Input(format!(
+            "suite '{}' has no baseline for vehicle {v} ({} does not exist): nothing to judge it \
+             against; record one with hssv regress {} --vehicle {v}{server} --update-baseline",
+            suite.name,
+            path.display(),
+            args.dir.display()
+        )));
     } else {
         return Err(format!(
             "baseline {} not found: create it with hssv regress {} --update-baseline",
@@ -93,6 +125,13 @@ fn regress(args: &RegressArgs) -> Result<Outcome, CommandError> {
         .into());
     };
     let mut jobs = jobs(&suite, &baseline);
+    // Here every case flies the vehicle by its name or file; through a server it is swapped
+    // in each submitted plan (and fetched for the predictions).
+    if let (Some(v), None) = (&vehicle, &remote) {
+        for j in &mut jobs.jobs {
+            j.plan.config.vehicle.clone_from(v);
+        }
+    }
     if let Some(r) = &args.record {
         let policy = RecordPolicy::parse(r).map_err(|e| format!("--record: {e}"))?;
         if remote.is_some() && policy != RecordPolicy::All {

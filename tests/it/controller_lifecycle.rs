@@ -90,11 +90,12 @@ async fn state(s: &Server, id: &str) -> Value {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rt_identify_design_verify_approve_fly_and_a_failed_suite_revokes() {
-    let emu = emulator(&[]);
     let dir = fresh_dir("controller_lifecycle");
-    // Two verification suites the server names, each pinned by its content hash.
+    // Two verification suites the server names, each pinned by its content hash (before the
+    // emulator starts: it lives for a bounded time).
     let pass = suite(&dir.join("suite-pass"), r#"expect("overshoot_pct_max", "<", 200.0);"#);
     let fail = suite(&dir.join("suite-fail"), r#"expect("tracking_rms_deg", "<", 0.000000001);"#);
+    let emu = emulator(&[]);
     let mut lines = emu.server_config();
     lines.extend(promotion_suite(&pass));
     lines.extend(promotion_suite(&fail));

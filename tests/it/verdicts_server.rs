@@ -526,3 +526,74 @@ async fn only_a_configured_suite_with_its_pinned_content_moves_a_controllers_sta
     assert!(err.contains("[promotion] suite 'verify'") && err.contains("no longer matches its configured hash"), "{err}");
 }
 }
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn verification_flies_a_stored_vehicle_against_that_vehicles_own_baseline() {
+    let dir = fresh_dir("verdicts_server_vehicle");
+    let suite = dir.join("onboard");
+    std::fs::create_dir_all(&suite).unwrap();
+    std::fs::write(suite.join("step.rhai"), CASE).unwrap();
+    std::fs::write(suite.join("baseline.json"), AGREEMENT_BASELINE.replace("FLOOR", "80.0")).unwrap();
+    let d = suite.to_str().unwrap();
+    let (code, out) = cli(&["regress", d, "--update-baseline"]);
+    assert!(code.is_some_and(|c| c <= 1), "{out}");
+    let s = Server::start_in(&dir, &[]);
+    // A stored vehicle (heavier water) and a candidate controller.
+    let toml = std::fs::read_to_string(server_support::root().join("runner/model/presets/vehicles/tunnel-scale-2015.toml"))
+        .unwrap()
+        .replace("name = \"tunnel-scale-2015\"", "name = \"heavier\"")
+        .replace("rho = 1000.0", "rho = 1010.0");
+    let up = s.client.send("POST", "/api/v1/vehicles", Some(("application/toml", toml.into_bytes()))).await.unwrap();
+    assert_eq!(up.status, 201, "{}", up.text());
+    let mut file: Value = serde_json::from_str(
+        &std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap(),
+    )
+    .unwrap();
+    file["name"] = json!("onboard");
+    file["outer_kp"] = json!(1.9);
+    let up = s.post("/api/v1/controllers", &file).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+
+    // No baseline for that vehicle: said so, not a failure (exit 2, nothing judged).
+    let (code, out) = cli(&["regress", d, "--server", &s.url, "--vehicle", "heavier", "--controller", "onboard@1"]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("has no baseline for vehicle heavier@1"), "{out}");
+    // Recorded on the stored vehicle: its own file, naming the vehicle, flown by the server on it.
+    let (code, out) = cli(&["regress", d, "--server", &s.url, "--vehicle", "heavier", "--update-baseline"]);
+    assert!(code.is_some_and(|c| c <= 1), "{out}");
+    let own = suite.join("baselines").join("heavier@1.json");
+    let recorded: Value = serde_json::from_str(&std::fs::read_to_string(&own).unwrap()).unwrap();
+    assert_eq!(recorded["vehicle"], "heavier@1", "{recorded}");
+    let runs = s.get("/api/v1/runs?limit=1").await.json().unwrap();
+    assert_eq!(runs["runs"][0]["vehicle"], "heavier", "{runs}");
+    // A baseline recorded on one vehicle never judges another.
+    let (code, out) = cli(&["regress", d, "--baseline", own.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("was recorded on vehicle heavier@1, not each scenario's own vehicle"), "{out}");
+    let (code, out) = cli(&["regress", d, "--server", &s.url, "--vehicle", "tunnel-scale-2015", "--baseline", own.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("not vehicle tunnel-scale-2015"), "{out}");
+    drop(s);
+
+    // Pinned for that vehicle, the suite verifies the candidate on it; on the scenarios' own
+    // vehicle (a baseline that is not pinned) it verifies nothing.
+    let (code, hash) = cli(&["regress", d, "--vehicle", "heavier@1", "--content-hash"]);
+    assert_eq!(code, Some(0), "{hash}");
+    let hash = hash.trim().to_string();
+    let lines = [
+        "[[promotion.suites]]".to_string(),
+        format!("path = {d:?}"),
+        format!("baseline = {:?}", own.to_str().unwrap()),
+        format!("hash = {hash:?}"),
+    ];
+    let s = Server::start_in(&dir, &lines.iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, out) = cli(&["controller", "verify", "onboard@1", "--server", &s.url, "--suite", d]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(out.contains("not the configured"), "{out}");
+    let (code, out) = cli(&["controller", "verify", "onboard@1", "--server", &s.url, "--suite", d, "--vehicle", "heavier@1"]);
+    assert_eq!(code, Some(0), "{out}");
+    let v = s.get("/api/v1/controllers/onboard@1/state").await.json().unwrap();
+    assert_eq!((v["state"].as_str(), v["verified_suite_hash"].as_str()), (Some("verified"), Some(hash.as_str())), "{v}");
+}
+}

@@ -316,6 +316,11 @@ impl ScenarioBaseline {
 pub struct Baseline {
     pub format: String,
     pub version: u32,
+    /// The vehicle every case flew when it was recorded (a preset or NAME@VERSION), when the
+    /// suite was flown on one (`hssv regress --vehicle`); absent: each scenario's own. A
+    /// baseline never judges a suite flown on another vehicle ([`Baseline::check_vehicle`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle: Option<String>,
     #[serde(default)]
     pub defaults: Defaults,
     #[serde(default)]
@@ -327,6 +332,7 @@ impl Default for Baseline {
         Self {
             format: FORMAT.into(),
             version: VERSION,
+            vehicle: None,
             defaults: Defaults::default(),
             scenarios: BTreeMap::new(),
         }
@@ -347,6 +353,24 @@ impl Baseline {
             serde_json::from_str(text).map_err(|e| config_err(format!("not a valid baseline: {e}")))?;
         b.validate()?;
         Ok(b)
+    }
+
+    /// Refuses to judge a suite flown on `vehicle` (None: each scenario's own) with a baseline
+    /// recorded on another one; `path` names the file in the error.
+    pub fn check_vehicle(&self, vehicle: Option<&str>, path: &Path) -> Result<()> {
+        if self.vehicle.as_deref() == vehicle {
+            return Ok(());
+        }
+        let name = |v: Option<&str>| {
+            v.map_or_else(|| "each scenario's own vehicle".to_string(), |v| format!("vehicle {v}"))
+        };
+        Err(config_err(format!(
+            "baseline {} was recorded on {}, not {}: a baseline never judges another vehicle \
+             (record one with --vehicle and --update-baseline)",
+            path.display(),
+            name(self.vehicle.as_deref()),
+            name(vehicle)
+        )))
     }
 
     /// Writes the file: pretty JSON with every list on one line (traces stay compact).

@@ -72,6 +72,24 @@ impl Suite {
     }
 }
 
+/// The baseline of suite folder `dir` for a suite flown on `vehicle`: `DIR/baseline.json` for
+/// each scenario's own vehicle, `DIR/baselines/VEHICLE.json` for one named (its characters
+/// outside `[A-Za-z0-9@._-]` as `_`), so that each vehicle has its own.
+pub fn baseline_path(dir: &Path, vehicle: Option<&str>) -> PathBuf {
+    match vehicle {
+        None => dir.join("baseline.json"),
+        Some(v) => {
+            let safe: String = v
+                .chars()
+                .map(
+                    |c| if c.is_ascii_alphanumeric() || matches!(c, '@' | '.' | '_' | '-') { c } else { '_' },
+                )
+                .collect();
+            dir.join("baselines").join(format!("{}.json", safe.trim_start_matches('.')))
+        }
+    }
+}
+
 /// Most scenario files one suite's content hash reads.
 const MAX_HASHED_FILES: usize = 10_000;
 

@@ -67,9 +67,10 @@ impl PromotionSuite {
 }
 
 impl PromotionConfig {
-    /// The configured suite named `name`.
-    pub fn suite(&self, name: &str) -> Option<&PromotionSuite> {
-        self.suites.iter().find(|s| s.name() == name)
+    /// The configured suites named `name` (one per baseline: a suite may be pinned once for each
+    /// vehicle it verifies on).
+    pub fn named<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a PromotionSuite> + 'a {
+        self.suites.iter().filter(move |s| s.name() == name)
     }
 
     /// The configured names, for messages.
@@ -92,9 +93,10 @@ impl PromotionConfig {
         let mut seen = std::collections::BTreeSet::new();
         for s in &mut self.suites {
             let name = s.name();
-            if name.trim().is_empty() || !seen.insert(name.clone()) {
+            if name.trim().is_empty() || !seen.insert((name.clone(), s.baseline_path())) {
                 return Err(format!(
-                    "[promotion] suite name '{name}' is empty or given twice; each suite needs its own name"
+                    "[promotion] suite '{name}' is unnamed or given twice with the same baseline; \
+                     give each suite its own name, and each of its baselines one entry"
                 ));
             }
             let hex = s.hash.strip_prefix("sha256:").unwrap_or_default();
@@ -154,27 +156,26 @@ pub fn standing(config: &PromotionConfig, name: &str, judged: Option<&str>) -> S
         promotes: false,
         note: Some(format!("{why}; stored as evidence, no controller's state changed")),
     };
-    let Some(pinned) = config.suite(name) else {
+    let pinned: Vec<&PromotionSuite> = config.named(name).collect();
+    if pinned.is_empty() {
         return evidence(format!(
             "suite '{name}' is not a verification suite of this server ([promotion] suites: {})",
             config.names()
         ));
-    };
-    match judged {
-        None => {
-            return evidence(format!(
-                "suite '{name}' was stored without the hash of the scenarios and baseline it was judged with"
-            ));
-        }
-        Some(h) if h != pinned.hash => {
-            return evidence(format!(
-                "suite '{name}' was judged with content {h}, not the configured {} (an edited scenario \
-                 or baseline, or an ad-hoc baseline)",
-                pinned.hash
-            ));
-        }
-        Some(_) => {}
     }
+    let Some(h) = judged else {
+        return evidence(format!(
+            "suite '{name}' was stored without the hash of the scenarios and baseline it was judged with"
+        ));
+    };
+    let Some(pinned) = pinned.iter().find(|p| p.hash == h) else {
+        let hashes: Vec<&str> = pinned.iter().map(|p| p.hash.as_str()).collect();
+        return evidence(format!(
+            "suite '{name}' was judged with content {h}, not the configured {} (an edited scenario \
+             or baseline, an ad-hoc baseline, or a vehicle it is not pinned for)",
+            hashes.join(" or ")
+        ));
+    };
     if let Some(why) = pinned.changed() {
         return evidence(why);
     }

@@ -56,8 +56,9 @@ pub async fn obtain(
     suite: &Suite,
     jobs: &[Job],
     progress: &(dyn Fn(usize, usize) + Sync),
-    controller: Option<&str>,
+    flown: Flown<'_>,
 ) -> Result<(Vec<Executed>, HashMap<JobKey, i64>), SuiteError> {
+    let Flown { controller, vehicle } = flown;
     let mut out = Vec::new();
     let mut run_of = HashMap::new();
     let tmp = std::env::temp_dir().join(format!("hssv-regress-{}", std::process::id()));
@@ -66,6 +67,10 @@ pub async fn obtain(
     // Every prediction of a case (linear and nonlinear) is computed with the controller that flew.
     let flown = match controller {
         Some(c) => Some(local_controller(client, c, &tmp).await?),
+        None => None,
+    };
+    let flown_vehicle = match vehicle {
+        Some(v) => Some(local_vehicle(client, v, &tmp).await?),
         None => None,
     };
     for job in jobs {
@@ -79,6 +84,9 @@ pub async fn obtain(
         let mut req = req;
         if let (Some(c), Some(plan)) = (controller, req.plan.as_mut()) {
             plan["config"]["controller"] = serde_json::Value::String(c.to_string());
+        }
+        if let (Some(v), Some(plan)) = (vehicle, req.plan.as_mut()) {
+            plan["config"]["vehicle"] = serde_json::Value::String(v.to_string());
         }
         let r = client.post("/api/v1/runs", &req).await?;
         if r.status != 201 {
@@ -117,6 +125,9 @@ pub async fn obtain(
         if let Some(path) = &flown {
             job.plan.config.controller.clone_from(path);
         }
+        if let Some(path) = &flown_vehicle {
+            job.plan.config.vehicle.clone_from(path);
+        }
         reading.push((
             id,
             tokio::task::spawn_blocking(move || {
@@ -132,8 +143,10 @@ pub async fn obtain(
             task.await.map_err(|source| SuiteError::Task { what: format!("reading run {id}"), source })?,
         );
     }
-    if let Some(path) = flown.filter(|p| p.starts_with(tmp.to_string_lossy().as_ref())) {
-        let _ = std::fs::remove_file(path);
+    for path in [flown, flown_vehicle].into_iter().flatten() {
+        if path.starts_with(tmp.to_string_lossy().as_ref()) {
+            let _ = std::fs::remove_file(path);
+        }
     }
     let _ = std::fs::remove_dir(&tmp);
     Ok((out, run_of))
@@ -158,6 +171,33 @@ async fn local_controller(client: &Client, id: &str, dir: &std::path::Path) -> R
     Ok(path.to_string_lossy().into_owned())
 }
 
+/// The vehicle `id` (a preset's name, or a stored NAME@VERSION) as this side can load it: a
+/// preset by its name, a stored version by its TOML fetched from the server into `dir`.
+async fn local_vehicle(client: &Client, id: &str, dir: &std::path::Path) -> Result<String, SuiteError> {
+    if model::vehicle::VehicleConfig::preset_names().any(|n| n == id) {
+        return Ok(id.to_string());
+    }
+    let what = format!("vehicle {id}");
+    let v = ok(client.get(&format!("/api/v1/vehicles/{id}")).await?, &what)?.json()?;
+    let source = v.get("source").and_then(|s| s.as_str()).ok_or_else(|| SuiteError::Refused {
+        what: what.clone(),
+        problem: "the server sent no vehicle file to compute the predictions with".into(),
+    })?;
+    let safe: String = id.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    let path = dir.join(format!("vehicle-{safe}.toml"));
+    std::fs::write(&path, source)
+        .map_err(|source| SuiteError::Io { what: path.display().to_string(), source })?;
+    Ok(path.to_string_lossy().into_owned())
+}
+
+/// What every case of a suite run through a server flies instead of its scenario's own, when
+/// named: a controller version and a vehicle (each as the server names it).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Flown<'a> {
+    pub controller: Option<&'a str>,
+    pub vehicle: Option<&'a str>,
+}
+
 /// A suite run through a server from a blocking caller (the `hssv` binary): its own
 /// runtime, the client (`HSSV_TOKEN` is its token), and which run each job became.
 pub struct Remote {
@@ -167,6 +207,8 @@ pub struct Remote {
     started_ms: i64,
     /// The controller version every case flies and the suite verifies, when one is named.
     controller: Option<String>,
+    /// The vehicle every case flies (a preset or NAME@VERSION), when one is named.
+    vehicle: Option<String>,
 }
 
 impl Remote {
@@ -177,7 +219,14 @@ impl Remote {
             .build()
             .map_err(|source| SuiteError::Io { what: "cannot start".into(), source })?;
         let started_ms = crate::clock::now_ms();
-        Ok(Self { rt, client: Client::new(url)?, run_of: HashMap::new(), started_ms, controller: None })
+        Ok(Self {
+            rt,
+            client: Client::new(url)?,
+            run_of: HashMap::new(),
+            started_ms,
+            controller: None,
+            vehicle: None,
+        })
     }
 
     /// Every case flies this controller version (NAME@VERSION, a preset or a hash), and the
@@ -192,6 +241,21 @@ impl Remote {
         Ok(self)
     }
 
+    /// Every case flies this vehicle (a preset, or a stored NAME@VERSION; a stored name alone
+    /// is pinned to its newest version now). Checked on the server first.
+    pub fn with_vehicle(mut self, id: &str) -> Result<Self, SuiteError> {
+        let r = self.rt.block_on(self.client.get(&format!("/api/v1/vehicles/{id}")))?;
+        let v = ok(r, &format!("vehicle {id}"))?.json()?;
+        let exact = v["ref"].as_str().or_else(|| v["name"].as_str()).unwrap_or(id);
+        self.vehicle = Some(exact.to_string());
+        Ok(self)
+    }
+
+    /// The vehicle every case flies, as the server names it, when one is named.
+    pub fn vehicle(&self) -> Option<&str> {
+        self.vehicle.as_deref()
+    }
+
     /// The server's URL.
     pub fn url(&self) -> String {
         self.client.url()
@@ -204,8 +268,13 @@ impl Remote {
         jobs: &[Job],
         progress: &(dyn Fn(usize, usize) + Sync),
     ) -> Result<Vec<Executed>, SuiteError> {
-        let (runs, run_of) =
-            self.rt.block_on(obtain(&self.client, suite, jobs, progress, self.controller.as_deref()))?;
+        let (runs, run_of) = self.rt.block_on(obtain(
+            &self.client,
+            suite,
+            jobs,
+            progress,
+            Flown { controller: self.controller.as_deref(), vehicle: self.vehicle.as_deref() },
+        ))?;
         self.run_of = run_of;
         Ok(runs)
     }
