@@ -262,3 +262,85 @@ print(f"calcpf={cal['calcpf']} calcpt={cal['calcpt']} unit={cal['scalfu']} fz={f
     eprintln!("{stdout}");
     assert!(stdout.contains("calcpf=1000000") && stdout.contains("unit=N"), "{stdout}");
 }
+
+/// A UDP port free on loopback now (bound, then released).
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Datagrams to the runner's ports from another source (a spoofer on the host) are dropped,
+/// counted per channel in the run's events and in the metric `rig_foreign_datagrams`, and
+/// never reach the loop: the transducer's own records keep coming and the forces stay sane.
+#[test]
+fn rt_datagrams_from_a_foreign_source_are_dropped_and_counted_per_channel() {
+    use sim::transducer::BackendEvent;
+    let emu = emulator(&[]);
+    let mut rig = emu.rig();
+    let (rdt_port, link_port) = (free_udp_port(), free_udp_port());
+    rig.transducer.bind = Some(format!("127.0.0.1:{rdt_port}"));
+    rig.link.bind = Some(format!("127.0.0.1:{link_port}"));
+    let v = Vehicle::load("tunnel-scale-2015").unwrap();
+    let mut b = rig::RigBackend::connect(&rig, &v, Surfaces::default()).unwrap();
+    let spoofer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    // Well-formed RDT records with a huge Fz, and HSLK-sized garbage.
+    let mut record = [0u8; 36];
+    record[3] = 1;
+    record[20..24].copy_from_slice(&i32::MAX.to_be_bytes());
+    for _ in 0..40 {
+        spoofer.send_to(&record, ("127.0.0.1", rdt_port)).unwrap();
+    }
+    for _ in 0..15 {
+        spoofer.send_to(&[0x48, 0x53, 0x4c, 0x4b, 1, 0x10, 0, 0], ("127.0.0.1", link_port)).unwrap();
+    }
+    let (mut rdt, mut link) = (0u64, 0u64);
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while (rdt, link) != (40, 15) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "counted {rdt} RDT and {link} link datagrams of 40 and 15"
+        );
+        // Heartbeats keep the rig's watchdog fed meanwhile.
+        b.measure_round_trip(Duration::from_millis(20));
+        b.drain_events(&mut |e| match e {
+            BackendEvent::Foreign { source: sim::transducer::EventSource::Transducer, count } => rdt += count,
+            BackendEvent::Foreign { source: sim::transducer::EventSource::Link, count } => link += count,
+            _ => {}
+        });
+    }
+    let r = b.read(0.0);
+    assert!(r.counts.iter().all(|&c| c != i32::MAX), "a spoofed record reached the loop: {:?}", r.counts);
+    assert!(b.tripped().is_none(), "the spoofed datagrams tripped it: {:?}", b.tripped());
+    let metrics = b.transport().metrics();
+    assert!(metrics.contains(&("rig_foreign_datagrams".to_string(), 55.0)), "{metrics:?}");
+    let text = BackendEvent::Foreign { source: sim::transducer::EventSource::Link, count: 15 }.to_string();
+    assert_eq!(text, "link: 15 datagrams from another address or port dropped (spoofed or stray)");
+}
+
+/// A 50 N shift of the transducer's zero in mid-run (sensor x axis, 2.5 s after the stream
+/// started: about 1 s into the run) is found by the neutral hold after the run: the run fails
+/// its "tare drift" check with both readings, and the drift is the run's metric. A run with no
+/// shift reads its drift well within the default 5 N and passes that check.
+#[test]
+fn rt_a_tare_shift_in_mid_run_fails_the_run_with_both_readings() {
+    let emu = emulator(&["--bias-step-after-s", "2.5", "--bias-step-n", "50"]);
+    let r = fly("tare_shift", emu.rig(), PLAN);
+    assert_eq!(r.verdict, Verdict::Fail, "{r:#?}");
+    let check = r.checks.iter().find(|c| c.name == "tare drift").unwrap_or_else(|| panic!("{r:#?}"));
+    eprintln!("{}", check.message);
+    assert!(
+        check.message.contains("beyond the 5 N allowed")
+            && check.message.contains("before the run (")
+            && check.message.contains("after it ("),
+        "{check:#?}"
+    );
+    let drift = r.metrics["rig_tare_drift_n"];
+    assert!((45.0..55.0).contains(&drift), "{drift} N");
+    assert!(events(&r).iter().any(|e| e.starts_with("tare drift ") && e.contains("beyond")));
+
+    let quiet = emulator(&[]);
+    let r = fly("tare_quiet", quiet.rig(), PLAN);
+    let drift = r.metrics.get("rig_tare_drift_n").copied();
+    eprintln!("no shift: tare drift {drift:?} N, verdict {:?}", r.verdict);
+    assert!(drift.is_some_and(|d| d < 1.0), "{drift:?}: {r:#?}");
+    assert!(!r.checks.iter().any(|c| c.name == "tare drift"), "{:#?}", r.checks);
+}

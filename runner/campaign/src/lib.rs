@@ -201,6 +201,22 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     let set = MetricSettings::spec(spec.vehicle.theta0).with_band(point.timeline.settling);
     let (mut checks, mut verdict) =
         evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
+    // The transducer's zero moved during the run: every force the loop used was biased.
+    if let Some(d) = outcome.stats.tare_drift.filter(sim::pacer::TareDrift::beyond) {
+        if matches!(verdict, Verdict::Pass | Verdict::NotSet | Verdict::Inconclusive) {
+            verdict = Verdict::Fail;
+        }
+        checks.push(Check {
+            name: "tare drift".into(),
+            kind: "run".into(),
+            verdict: Verdict::Fail,
+            measured: Some(d.drift_n),
+            bound: format!("<= {} N", d.limit_n),
+            margin: Some(d.limit_n - d.drift_n),
+            message: d.to_string(),
+            ..Check::default()
+        });
+    }
     let error = outcome.stats.stopped_at.map(|t| format!("stopped at {t:.3} s before the end of the run"));
     let abort_reason = match (outcome.stats.tripped, outcome.stats.stopped_at) {
         (Some((t, trip)), _) => {

@@ -271,6 +271,9 @@ impl RunSpec {
         if let Some(transport) = stats.transport {
             metrics.values.extend(transport.metrics());
         }
+        if let Some(d) = stats.tare_drift {
+            metrics.values.insert("rig_tare_drift_n".into(), d.drift_n);
+        }
         Ok(RunOutcome { trace, prediction, metrics, stats })
     }
 

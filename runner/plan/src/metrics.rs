@@ -73,6 +73,13 @@ pub const METRIC_NAMES: &[MetricInfo] = &[
     m("rig_link_rtt_p50_ms", "ms", false, "median link round trip (STATUS echoes)"),
     m("rig_link_rtt_p99_ms", "ms", false, "99th percentile of the link round trip"),
     m("rig_link_rtt_max_ms", "ms", false, "largest link round trip"),
+    m("rig_tare_drift_n", "N", false, "change of the transducer's zero from before the run to after it"),
+    m(
+        "rig_foreign_datagrams",
+        "count",
+        false,
+        "datagrams from another address or port than the rig's, dropped",
+    ),
     m("fit_theta_pct", "%", false, "fit of θ to the nonlinear prediction"),
     m("fit_q_pct", "%", false, "fit of q to the nonlinear prediction"),
 ];

@@ -398,7 +398,8 @@ impl RigBackend {
 
     /// The transducer sample age and link round trip measured so far.
     pub fn transport(&self) -> TransportTiming {
-        TransportTiming::of(&self.age_hist, &self.rtt_hist)
+        let foreign = self.rdt.stats().foreign + self.link.stats().foreign;
+        TransportTiming::of(&self.age_hist, &self.rtt_hist).with_foreign(foreign)
     }
 
     /// Feeds the watchdog with heartbeats for `span` and returns the lowest link round trip
@@ -856,6 +857,8 @@ impl TransducerBackend for RigBackend {
             (l.duplicated.saturating_sub(pl.duplicated), BackendEvent::Duplicated { source: ln, count: 0 }),
             (l.malformed.saturating_sub(pl.malformed), BackendEvent::Malformed { source: ln, count: 0 }),
             (l.checksum_errors.saturating_sub(pl.checksum_errors), BackendEvent::ChecksumErrors { count: 0 }),
+            (r.foreign.saturating_sub(pr.foreign), BackendEvent::Foreign { source: tr, count: 0 }),
+            (l.foreign.saturating_sub(pl.foreign), BackendEvent::Foreign { source: ln, count: 0 }),
         ];
         for (n, e) in deltas {
             if n == 0 {
@@ -867,6 +870,7 @@ impl TransducerBackend for RigBackend {
                 BackendEvent::Duplicated { source, .. } => BackendEvent::Duplicated { source, count: n },
                 BackendEvent::Malformed { source, .. } => BackendEvent::Malformed { source, count: n },
                 BackendEvent::StartRetries { .. } => BackendEvent::StartRetries { count: n },
+                BackendEvent::Foreign { source, .. } => BackendEvent::Foreign { source, count: n },
                 _ => BackendEvent::ChecksumErrors { count: n },
             });
         }

@@ -151,6 +151,9 @@ pub struct RigLimits {
     /// After a run ends: neutral and gust off are resent until the STATUS confirms them, for
     /// at most this long, ms (default 2000).
     pub safe_confirm_ms: u64,
+    /// The largest change of the transducer's zero from before the run to after it, N
+    /// (default 5): beyond it the run fails, with both readings (docs/rig-protocol.md §7).
+    pub max_tare_drift_n: f64,
 }
 
 impl Default for RigLimits {
@@ -172,6 +175,7 @@ impl Default for RigLimits {
             loss_window_ms: 1000,
             max_fc_watchdog_ms: 100,
             safe_confirm_ms: 2000,
+            max_tare_drift_n: 5.0,
         }
     }
 }
@@ -423,6 +427,7 @@ impl RigConfig {
             ("limits.max_fin_deg", self.limits.max_fin_deg),
             ("limits.max_rate_deg_s", Some(self.limits.max_rate_deg_s)),
             ("limits.max_late_ms", Some(self.limits.max_late_ms)),
+            ("limits.max_tare_drift_n", Some(self.limits.max_tare_drift_n)),
         ];
         for (name, v) in positive {
             if let Some(v) = v

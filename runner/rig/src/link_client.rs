@@ -40,6 +40,8 @@ pub struct LinkStats {
     /// Time from sending a packet to the first status acknowledging it: last and worst, ns.
     pub ack_latency_last_ns: u64,
     pub ack_latency_max_ns: u64,
+    /// Datagrams from another address or port than the flight computer's; dropped.
+    pub foreign: u64,
 }
 
 #[derive(Default)]
@@ -54,6 +56,7 @@ struct Counters {
     duplicated: AtomicU64,
     ack_last: AtomicU64,
     ack_max: AtomicU64,
+    foreign: AtomicU64,
 }
 
 struct Shared {
@@ -79,10 +82,11 @@ fn io_err(peer: SocketAddr, e: std::io::Error) -> model::Error {
 }
 
 impl LinkClient {
-    /// Binds, connects to `peer` and starts the receiver thread.
+    /// Binds and starts the receiver thread. The socket is not connected: a connected
+    /// socket lets the kernel drop datagrams from any other source silently; the receiver
+    /// keeps only `peer`'s and counts the rest ([`LinkStats::foreign`]).
     pub fn open(peer: SocketAddr, bind: SocketAddr) -> model::Result<Self> {
         let socket = UdpSocket::bind(bind).map_err(|e| io_err(peer, e))?;
-        socket.connect(peer).map_err(|e| io_err(peer, e))?;
         socket.set_read_timeout(Some(Duration::from_millis(10))).map_err(|e| io_err(peer, e))?;
         socket.set_write_timeout(Some(Duration::from_millis(2))).map_err(|e| io_err(peer, e))?;
         let rx = socket.try_clone().map_err(|e| io_err(peer, e))?;
@@ -95,7 +99,7 @@ impl LinkClient {
         let s = shared.clone();
         let thread = std::thread::Builder::new()
             .name("link-rx".into())
-            .spawn(move || receive(rx, &s))
+            .spawn(move || receive(rx, peer, &s))
             .map_err(|e| io_err(peer, e))?;
         Ok(Self { socket, peer, shared, thread: Some(thread), sequence: 0, buf: [0; MAX_PACKET] })
     }
@@ -109,7 +113,7 @@ impl LinkClient {
         let p = Packet { sequence: self.sequence, timestamp_ns, message };
         let n = p.encode(&mut self.buf);
         let c = &self.shared.counters;
-        match self.socket.send(&self.buf[..n]) {
+        match self.socket.send_to(&self.buf[..n], self.peer) {
             Ok(_) => c.sent.fetch_add(1, Ordering::Relaxed),
             Err(_) => c.send_errors.fetch_add(1, Ordering::Relaxed),
         };
@@ -192,6 +196,7 @@ impl LinkClient {
             duplicated: g(&c.duplicated),
             ack_latency_last_ns: g(&c.ack_last),
             ack_latency_max_ns: g(&c.ack_max),
+            foreign: g(&c.foreign),
         }
     }
 
@@ -210,15 +215,19 @@ impl Drop for LinkClient {
     }
 }
 
-fn receive(socket: UdpSocket, sh: &Shared) {
+fn receive(socket: UdpSocket, peer: SocketAddr, sh: &Shared) {
     let c = &sh.counters;
     let mut buf = [0u8; MAX_PACKET + 1];
     let mut tracker = SequenceTracker::new();
     let mut last_ack: Option<u32> = None;
     let mut rtt_ns = 0u64;
     while !sh.stop.load(Ordering::Acquire) {
-        let n = match socket.recv(&mut buf) {
-            Ok(n) => n,
+        let n = match socket.recv_from(&mut buf) {
+            Ok((n, from)) if crate::rdt_client::same_peer(from, peer) => n,
+            Ok(_) => {
+                c.foreign.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
             Err(e) => {
                 if !matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) {
                     std::thread::sleep(Duration::from_millis(1));

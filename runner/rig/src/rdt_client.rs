@@ -58,6 +58,8 @@ pub struct RdtStats {
     /// Records with a count at the saturation limit.
     pub saturated_records: u64,
     pub receive_errors: u64,
+    /// Datagrams from another address or port than the transducer's; dropped.
+    pub foreign: u64,
 }
 
 #[derive(Default)]
@@ -74,6 +76,7 @@ struct Counters {
     bad_status_records: AtomicU64,
     saturated_records: AtomicU64,
     receive_errors: AtomicU64,
+    foreign: AtomicU64,
 }
 
 struct Shared {
@@ -99,8 +102,9 @@ fn io_err(peer: SocketAddr, e: std::io::Error) -> model::Error {
 impl RdtClient {
     /// Binds, starts the receiver thread (which sends the start command) and returns at once.
     pub fn start(cfg: RdtClientConfig) -> model::Result<Self> {
+        // Not connected: a connected socket lets the kernel drop datagrams from any other
+        // source silently; the receiver filters by source itself and counts what it drops.
         let socket = UdpSocket::bind(cfg.bind).map_err(|e| io_err(cfg.peer, e))?;
-        socket.connect(cfg.peer).map_err(|e| io_err(cfg.peer, e))?;
         let poll = (cfg.start_retry / 4).clamp(Duration::from_millis(1), Duration::from_millis(20));
         socket.set_read_timeout(Some(poll)).map_err(|e| io_err(cfg.peer, e))?;
         socket.set_write_timeout(Some(Duration::from_millis(5))).map_err(|e| io_err(cfg.peer, e))?;
@@ -194,13 +198,14 @@ impl RdtClient {
             bad_status_records: g(&c.bad_status_records),
             saturated_records: g(&c.saturated_records),
             receive_errors: g(&c.receive_errors),
+            foreign: g(&c.foreign),
         }
     }
 
     /// Sends "set software bias" (0x0042): the device zeroes its outputs at the present load.
     pub fn set_software_bias(&self) -> model::Result<()> {
         let req = RdtRequest::new(RdtCommand::SetSoftwareBias).encode();
-        self.socket.send(&req).map(|_| ()).map_err(|e| io_err(self.cfg.peer, e))
+        self.socket.send_to(&req, self.cfg.peer).map(|_| ()).map_err(|e| io_err(self.cfg.peer, e))
     }
 
     /// The configuration it runs with.
@@ -215,7 +220,7 @@ impl Drop for RdtClient {
         self.shared.stop.store(true, Ordering::Release);
         let stop = RdtRequest::new(RdtCommand::Stop).encode();
         for _ in 0..2 {
-            let _ = self.socket.send(&stop);
+            let _ = self.socket.send_to(&stop, self.cfg.peer);
         }
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -229,6 +234,16 @@ fn start_request(mode: RdtMode) -> [u8; 8] {
         RdtMode::Buffered => RdtCommand::StartBuffered,
     };
     RdtRequest { command, sample_count: 0 }.encode()
+}
+
+/// Whether a datagram from `from` comes from `peer`: the same port and address, an IPv4
+/// address and its IPv6-mapped form counted as one.
+pub(crate) fn same_peer(from: SocketAddr, peer: SocketAddr) -> bool {
+    let canon = |a: SocketAddr| match a.ip() {
+        std::net::IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(a.ip(), std::net::IpAddr::V4),
+        ip => ip,
+    };
+    from.port() == peer.port() && canon(from) == canon(peer)
 }
 
 fn is_saturated(c: &Counts, limit: i32) -> bool {
@@ -250,17 +265,21 @@ fn receive(socket: UdpSocket, cfg: RdtClientConfig, sh: &Shared) {
         if quiet && last_start.is_none_or(|t| now - t >= cfg.start_retry) {
             // A (re)started stream counts rdt_sequence from 1 again.
             tracker.reset();
-            if socket.send(&start).is_ok() {
+            if socket.send_to(&start, cfg.peer).is_ok() {
                 c.starts_sent.fetch_add(1, Ordering::Relaxed);
             }
             last_start = Some(now);
         }
-        let n = match socket.recv(&mut buf) {
-            Ok(n) => n,
+        let n = match socket.recv_from(&mut buf) {
+            Ok((n, from)) if same_peer(from, cfg.peer) => n,
+            Ok(_) => {
+                c.foreign.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
             Err(e) => {
                 match e.kind() {
                     ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted => {}
-                    // ICMP port unreachable on a connected socket: nobody listens (yet).
+                    // ICMP port unreachable (reported on some systems): nobody listens (yet).
                     ErrorKind::ConnectionRefused => std::thread::sleep(Duration::from_millis(1)),
                     _ => {
                         c.receive_errors.fetch_add(1, Ordering::Relaxed);

@@ -275,8 +275,43 @@ fn connect_gate_and_fly(
     let level = if confirm.confirmed() { Level::Info } else { Level::Error };
     fwd.log(end_t, level, &confirm.to_string());
     let mut stats = flown?;
+    if confirm.confirmed() {
+        let drift = tare_drift(&mut plant, tare, h, g.loop_setup.delay_s, run.rig.limits.max_tare_drift_n);
+        let level = if drift.beyond() { Level::Warning } else { Level::Info };
+        fwd.log(end_t, level, &drift.to_string());
+        stats.tare_drift = Some(drift);
+    }
     let transport = plant.backend().transport();
     fwd.log(stats.steps as f64 * h, Level::Info, &transport.to_string());
     stats.transport = Some(transport);
     Ok(stats)
+}
+
+/// The transducer's zero after the run, against the tare before it: the surfaces held neutral
+/// (the gust is off) for the analysed loop delay plus 0.15 s to settle, then the mean untared
+/// force over the tare's own 0.2 s (docs/rig-protocol.md §7). Reads only: the backend's
+/// heartbeats keep the flight computer's watchdog fed meanwhile.
+fn tare_drift(
+    plant: &mut HybridPlant<RigBackend>,
+    tare: Wrench,
+    h: f64,
+    delay_s: f64,
+    limit_n: f64,
+) -> sim::pacer::TareDrift {
+    let mount = plant.backend().mount();
+    let (settle, window) = (((delay_s + 0.15) / h).ceil() as u64, (0.2 / h).round().max(1.0) as u64);
+    let mut pacer = Pacer::new(h);
+    let mut sum = [0.0; 3];
+    let b = plant.backend_mut();
+    for k in 0..settle + window {
+        pacer.wait(k);
+        let f = mount.to_body(&b.read(k as f64 * h).counts).force;
+        if k >= settle {
+            for (s, v) in sum.iter_mut().zip([f.x, f.y, f.z]) {
+                *s += v;
+            }
+        }
+    }
+    let after = sum.map(|s| s / window as f64);
+    sim::pacer::TareDrift::new([tare.force.x, tare.force.y, tare.force.z], after, limit_n)
 }

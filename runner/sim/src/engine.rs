@@ -94,6 +94,8 @@ pub struct LoopStats {
     pub tripped: Option<(f64, crate::safety::Trip)>,
     /// Transducer sample age and link round trip (rig runs).
     pub transport: Option<crate::pacer::TransportTiming>,
+    /// The transducer's zero before and after the run (rig runs whose safe stop was confirmed).
+    pub tare_drift: Option<crate::pacer::TareDrift>,
 }
 
 /// How many whole plant steps make `period`, or an error naming both.

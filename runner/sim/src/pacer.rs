@@ -202,6 +202,47 @@ impl Pacer {
     }
 }
 
+/// The transducer's zero before and after a rig run, each the mean untared force over the
+/// tare window with the surfaces neutral and the gust off (docs/rig-protocol.md §7): a zero
+/// that moved during the run biased every force the loop used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TareDrift {
+    /// The mean force before the run (the tare) and after it, N, body axes.
+    pub before_n: [f64; 3],
+    pub after_n: [f64; 3],
+    /// |after − before|, N.
+    pub drift_n: f64,
+    /// The largest drift allowed (`[rig.limits] max_tare_drift_n`), N.
+    pub limit_n: f64,
+}
+
+impl TareDrift {
+    pub fn new(before_n: [f64; 3], after_n: [f64; 3], limit_n: f64) -> Self {
+        let drift_n = (0..3).map(|i| (after_n[i] - before_n[i]).powi(2)).sum::<f64>().sqrt();
+        Self { before_n, after_n, drift_n, limit_n }
+    }
+
+    /// Whether the zero moved more than allowed (a reading that is not a number counts as moved).
+    pub fn beyond(&self) -> bool {
+        self.drift_n.is_nan() || self.drift_n > self.limit_n
+    }
+}
+
+impl std::fmt::Display for TareDrift {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = |x: [f64; 3]| format!("({:.2}, {:.2}, {:.2})", x[0], x[1], x[2]);
+        write!(
+            f,
+            "tare drift {:.2} N {} the {} N allowed (rig.limits.max_tare_drift_n): mean force before the run {} N, after it {} N, surfaces neutral and gust off",
+            self.drift_n,
+            if self.beyond() { "beyond" } else { "within" },
+            self.limit_n,
+            v(self.before_n),
+            v(self.after_n)
+        )
+    }
+}
+
 /// How old the rig's data was while the loop flew (docs/rig-protocol.md §3): the age of
 /// the transducer record each step used, and the link's round trip from STATUS echoes, ms.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -212,6 +253,8 @@ pub struct TransportTiming {
     pub link_rtt_p50_ms: f64,
     pub link_rtt_p99_ms: f64,
     pub link_rtt_max_ms: f64,
+    /// Datagrams from another address or port than the rig's, both channels (dropped).
+    pub foreign_datagrams: f64,
 }
 
 impl TransportTiming {
@@ -224,7 +267,13 @@ impl TransportTiming {
             link_rtt_p50_ms: rtt.pct(0.5) * 1e-3,
             link_rtt_p99_ms: rtt.pct(0.99) * 1e-3,
             link_rtt_max_ms: rtt.max_us * 1e-3,
+            foreign_datagrams: 0.0,
         }
+    }
+
+    /// With the count of datagrams dropped for their source.
+    pub fn with_foreign(self, count: u64) -> Self {
+        Self { foreign_datagrams: count as f64, ..self }
     }
 
     /// The run's metrics `rig_sample_age_…_ms`, `rig_link_rtt_…_ms`.
@@ -236,6 +285,7 @@ impl TransportTiming {
             ("rig_link_rtt_p50_ms".into(), self.link_rtt_p50_ms),
             ("rig_link_rtt_p99_ms".into(), self.link_rtt_p99_ms),
             ("rig_link_rtt_max_ms".into(), self.link_rtt_max_ms),
+            ("rig_foreign_datagrams".into(), self.foreign_datagrams),
         ]
     }
 }
@@ -245,13 +295,15 @@ impl std::fmt::Display for TransportTiming {
         write!(
             f,
             "transport: transducer sample age p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; \
-             link round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+             link round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; \
+             {} datagrams from foreign sources dropped",
             self.sample_age_p50_ms,
             self.sample_age_p99_ms,
             self.sample_age_max_ms,
             self.link_rtt_p50_ms,
             self.link_rtt_p99_ms,
-            self.link_rtt_max_ms
+            self.link_rtt_max_ms,
+            self.foreign_datagrams
         )
     }
 }

@@ -42,6 +42,11 @@ pub enum BackendEvent {
         source: EventSource,
         count: u64,
     },
+    /// Datagrams from another address or port than the device's (spoofed or stray); dropped.
+    Foreign {
+        source: EventSource,
+        count: u64,
+    },
     /// Link packets whose CRC-32 did not match.
     ChecksumErrors {
         count: u64,
@@ -94,6 +99,11 @@ impl std::fmt::Display for BackendEvent {
             Self::Reordered { source, count } => write!(f, "{}: {count} reordered", source.name()),
             Self::Duplicated { source, count } => write!(f, "{}: {count} duplicated", source.name()),
             Self::Malformed { source, count } => write!(f, "{}: {count} malformed datagrams", source.name()),
+            Self::Foreign { source, count } => write!(
+                f,
+                "{}: {count} datagrams from another address or port dropped (spoofed or stray)",
+                source.name()
+            ),
             Self::ChecksumErrors { count } => write!(f, "link: {count} checksum errors"),
             Self::Status { source: EventSource::Link, status } => {
                 write!(f, "{}: status {}", EventSource::Link.name(), crate::safety::FcStatus(status))
