@@ -320,7 +320,7 @@ fn rt_each_flight_computer_fault_bit_trips() {
 }
 
 #[test]
-fn rt_an_overload_trips_and_an_unwatched_limit_says_no_limit() {
+fn rt_an_overload_trips_and_an_unset_limit_is_the_calibrations_rated_range() {
     let emu = emulator(&["--overload-after-s", "2.5", "--overload-n", "2000"]);
     let mut rig = emu.rig();
     rig.limits.max_force_n = Some(1000.0);
@@ -328,7 +328,8 @@ fn rt_an_overload_trips_and_an_unwatched_limit_says_no_limit() {
     assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
     let reason = r.abort_reason.unwrap_or_default();
     assert!(reason.contains("overload: |F| = ") && reason.contains("limit 1000 N"), "{reason}");
-    assert!(reason.contains("N m (no limit)"), "max_torque_nm is unset: {reason}");
+    // max_torque_nm is unset: the emulator calibration's rated range (i32::MAX counts at 1e6 counts/N m).
+    assert!(reason.contains("N m (limit 2147.5 N m)"), "{reason}");
     // Fault times count from the stream's start, before the tare and the delay probe: 2.5 s is about 1 s of run.
     assert!(abort_at(&reason) >= 0.8, "{reason}");
     emu.wait_safe();

@@ -344,3 +344,25 @@ fn rt_a_tare_shift_in_mid_run_fails_the_run_with_both_readings() {
     assert!(drift.is_some_and(|d| d < 1.0), "{drift:?}: {r:#?}");
     assert!(!r.checks.iter().any(|c| c.name == "tare drift"), "{:#?}", r.checks);
 }
+
+/// With no `max_force_n` / `max_torque_nm` set, the overload limits are the transducer's rated
+/// range read from its calibration page (`netftcalapi.xml` `calmr`): i32::MAX counts at the
+/// emulator's 1e6 counts/N and counts/N m; a set limit is kept.
+#[test]
+fn rt_unset_overload_limits_default_to_the_calibrations_rated_range() {
+    let emu = emulator(&[]);
+    let v = Vehicle::load("tunnel-scale-2015").unwrap();
+    let b = rig::RigBackend::connect(&emu.rig(), &v, Surfaces::default()).unwrap();
+    let note = b.overload_note().expect("a derived limit is reported").to_string();
+    eprintln!("{note}");
+    assert!(
+        note.starts_with("overload limits |F| 2147.5 N, |T| 2147.50 N m") && note.contains("calmr"),
+        "{note}"
+    );
+    drop(b);
+    let mut rig = emu.rig();
+    rig.limits.max_force_n = Some(600.0);
+    let b = rig::RigBackend::connect(&rig, &v, Surfaces::default()).unwrap();
+    let note = b.overload_note().expect("the torque limit is derived").to_string();
+    assert!(note.starts_with("overload limits |F| 600.0 N, |T| 2147.50 N m"), "{note}");
+}

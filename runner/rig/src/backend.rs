@@ -232,6 +232,8 @@ pub struct RigBackend {
     safed: bool,
     /// The in-run estimate of the loop's transport delay (None: not watched).
     lag_watch: Option<LagWatch>,
+    /// Where the overload limits came from, when a default was derived (or could not be).
+    overload_note: Option<String>,
     /// Dropped last: the rig stays claimed until the sockets are closed.
     _claim: RigClaim,
     _locks: Vec<RigLock>,
@@ -267,8 +269,30 @@ impl RigBackend {
         )?;
         rdt.wait_for_data(Duration::from_millis(t.connect_timeout_ms))?;
         // Before anything moves: the box must scale counts as the mount decodes them.
+        let mut limits = cfg.limits.clone();
+        let mut overload_note = None;
         if t.check_calibration {
-            check_calibration(cfg, &mount)?;
+            let page = check_calibration(cfg, &mount)?;
+            // Overload watched by default: an unset limit is the calibration's rated range.
+            if limits.max_force_n.is_none() || limits.max_torque_nm.is_none() {
+                let timeout = Duration::from_millis(t.connect_timeout_ms);
+                overload_note = Some(
+                    match crate::netft_http::read_range(cfg.transducer_http_addr()?, &page, timeout) {
+                        Ok((f, tq)) => {
+                            let f = *limits.max_force_n.get_or_insert(f);
+                            let tq = *limits.max_torque_nm.get_or_insert(tq);
+                            format!(
+                                "overload limits |F| {f:.1} N, |T| {tq:.2} N m: the unset ones from calibration #{} ({})'s \
+                             rated range (netftcalapi.xml calmr); [rig.limits] max_force_n / max_torque_nm override",
+                                page.calibration_index, page.calibration_serial
+                            )
+                        }
+                        Err(e) => format!(
+                            "overload not watched where no limit is set: the calibration's range is unknown ({e})"
+                        ),
+                    },
+                );
+            }
         }
         // Last before the run's own packets: a watchdog latched meanwhile is released here.
         check_watchdog(&mut link, cfg)?;
@@ -279,7 +303,7 @@ impl RigBackend {
             rdt,
             link,
             mount,
-            limits: cfg.limits.clone(),
+            limits: limits.clone(),
             mode: cfg.link.mode,
             gust_retry: Duration::from_millis(cfg.link.gust_retry_ms),
             heartbeat: Duration::from_millis(cfg.link.heartbeat_ms),
@@ -302,7 +326,12 @@ impl RigBackend {
             window_base: (0, 0),
             rtt_floor: RttFloor { origin: Instant::now(), bucket: 0, min_ns: [u64::MAX; 2] },
             delay_limit: None,
-            monitor: Monitor::new(cfg.monitor_limits(vehicle)),
+            monitor: Monitor::new(sim::safety::MonitorLimits {
+                max_force_n: limits.max_force_n,
+                max_torque_nm: limits.max_torque_nm,
+                ..cfg.monitor_limits(vehicle)
+            }),
+            overload_note,
             neutral,
             link_at: None,
             record_at: None,
@@ -318,6 +347,12 @@ impl RigBackend {
         }
         me.record_at = me.rdt.last_record_at();
         Ok(me)
+    }
+
+    /// Where the overload limits came from when one was not set: the transducer's rated
+    /// range, or why it is unknown (None: both set, or the calibration not read).
+    pub fn overload_note(&self) -> Option<&str> {
+        self.overload_note.as_deref()
     }
 
     /// Watches the link's round trip against `limit` from now on (the gate's delay budget).

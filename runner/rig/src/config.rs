@@ -119,10 +119,12 @@ pub struct RigLimits {
     pub link_stale_ms: u64,
     /// A count at or beyond ± this is saturated (default 2147483647, i32::MAX).
     pub saturation_counts: i32,
-    /// Overload when the untared force magnitude exceeds this, N (default: not watched).
+    /// Overload when the untared force magnitude exceeds this, N (default: the largest force
+    /// range of the transducer's active calibration, read at connect; docs/rig-protocol.md §7).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_force_n: Option<f64>,
-    /// Overload when the untared torque magnitude exceeds this, N m (default: not watched).
+    /// Overload when the untared torque magnitude exceeds this, N m (default: the calibration's
+    /// largest torque range, as for `max_force_n`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_torque_nm: Option<f64>,
     /// Safety watchdog: a run aborts after this long without a transducer record, ms (default 50).

@@ -273,6 +273,42 @@ pub fn read_config(addr: SocketAddr, timeout: Duration) -> Result<ConfigPage> {
     ConfigPage::parse(&body).map_err(|e| config_err(format!("{e} (from http://{addr}{PAGE})")))
 }
 
+/// The rated range of the active calibration, from the calibration page's `calmr` (six
+/// values `;`-separated, Fx Fy Fz in the page's force unit, Tx Ty Tz in its torque unit):
+/// the largest force range, N, and the largest torque range, N m. The units are the
+/// configuration page's (`page`), which the calibration page repeats.
+pub fn read_range(addr: SocketAddr, page: &ConfigPage, timeout: Duration) -> Result<(f64, f64)> {
+    let path = format!("{CAL_PAGE}?index={}", page.calibration_index);
+    let body = get(addr, &path, timeout)?;
+    let bad = |why: String| config_err(format!("Net F/T {CAL_PAGE}: {why} (from http://{addr}{path})"));
+    let (open, close) = ("<calmr>", "</calmr>");
+    let at = body.find(open).ok_or_else(|| bad("no <calmr> field".into()))?;
+    let rest = &body[at + open.len()..];
+    let text = &rest[..rest.find(close).ok_or_else(|| bad("<calmr> not closed".into()))?];
+    let mut v = [0.0; 6];
+    let mut n = 0;
+    for (i, part) in text.split(';').enumerate() {
+        let x: f64 = part
+            .trim()
+            .parse()
+            .map_err(|_| bad(format!("<calmr> value {} is not a number: '{part}'", i + 1)))?;
+        if i >= 6 || !(x.is_finite() && x > 0.0) {
+            return Err(bad(format!("<calmr> must be six numbers > 0, got '{text}'")));
+        }
+        v[i] = x;
+        n = i + 1;
+    }
+    if n != 6 {
+        return Err(bad(format!("<calmr> must be six numbers > 0, got '{text}'")));
+    }
+    let per_n = page.counts_per_newton()? / page.counts_per_force;
+    let per_nm = page.counts_per_newton_metre()? / page.counts_per_torque;
+    Ok((
+        v[..3].iter().fold(0.0, |a: f64, &b| a.max(b)) / per_n,
+        v[3..].iter().fold(0.0, |a: f64, &b| a.max(b)) / per_nm,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -182,6 +182,9 @@ fn connect_gate_and_fly(
     let (v, trim, cfg, g) = (run.vehicle, run.trim, run.cfg, &run.rig.gate);
     let h = cfg.step_s;
     let mut backend = RigBackend::connect(run.rig, v, trim.surfaces)?;
+    if let Some(note) = backend.overload_note() {
+        fwd.log(0.0, Level::Info, &format!("gate: {note}"));
+    }
     let speed = gate::check_speed(backend.tunnel_speed(), v.config.speed, g)?;
     fwd.log(0.0, Level::Info, &speed);
     // The transport delay before anything moves: refused when it would erode the margins.
