@@ -318,6 +318,9 @@ impl RunSpec {
             metrics.values.extend(transport.metrics());
         }
         metrics.values.extend(prepared.loop_figures.iter().map(|(k, v)| (k.to_string(), *v)));
+        if let Some(d) = stats.tare_drift {
+            metrics.values.insert("rig_tare_drift_n".into(), d.drift_n);
+        }
         Ok(RunOutcome { trace, prediction, metrics, stats })
     }
 

@@ -119,10 +119,12 @@ pub struct RigLimits {
     pub link_stale_ms: u64,
     /// A count at or beyond ± this is saturated (default 2147483647, i32::MAX).
     pub saturation_counts: i32,
-    /// Overload when the untared force magnitude exceeds this, N (default: not watched).
+    /// Overload when the untared force magnitude exceeds this, N (default: the largest force
+    /// range of the transducer's active calibration, read at connect; docs/rig-protocol.md §7).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_force_n: Option<f64>,
-    /// Overload when the untared torque magnitude exceeds this, N m (default: not watched).
+    /// Overload when the untared torque magnitude exceeds this, N m (default: the calibration's
+    /// largest torque range, as for `max_force_n`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_torque_nm: Option<f64>,
     /// Safety watchdog: a run aborts after this long without a transducer record, ms (default 50).
@@ -151,6 +153,9 @@ pub struct RigLimits {
     /// After a run ends: neutral and gust off are resent until the STATUS confirms them, for
     /// at most this long, ms (default 2000).
     pub safe_confirm_ms: u64,
+    /// The largest change of the transducer's zero from before the run to after it, N
+    /// (default 5): beyond it the run fails, with both readings (docs/rig-protocol.md §7).
+    pub max_tare_drift_n: f64,
 }
 
 impl Default for RigLimits {
@@ -172,6 +177,7 @@ impl Default for RigLimits {
             loss_window_ms: 1000,
             max_fc_watchdog_ms: 100,
             safe_confirm_ms: 2000,
+            max_tare_drift_n: 5.0,
         }
     }
 }
@@ -423,6 +429,7 @@ impl RigConfig {
             ("limits.max_fin_deg", self.limits.max_fin_deg),
             ("limits.max_rate_deg_s", Some(self.limits.max_rate_deg_s)),
             ("limits.max_late_ms", Some(self.limits.max_late_ms)),
+            ("limits.max_tare_drift_n", Some(self.limits.max_tare_drift_n)),
         ];
         for (name, v) in positive {
             if let Some(v) = v
