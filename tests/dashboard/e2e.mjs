@@ -355,7 +355,7 @@ try {
   const campaignId = await page.evaluate(async (src) => {
     const tok = localStorage.getItem('hssv.token');
     const h = { 'content-type': 'application/json', ...(tok ? { authorization: `Bearer ${tok}` } : {}) };
-    const body = { source: `${src}\nsweep("seed", [1, 2, 3]);\nexpect("overshoot_pct_max", "<", 1000.0);`, name: 'seeds', record: 'none' };
+    const body = { source: `${src}\nsweep("seed", [1, 2, 3]);\nexpect("overshoot_pct_max", "<", 1000.0);\nexpect_campaign("overshoot_pct_max", "max", "<", 1000.0);\nexpect_campaign("overshoot_pct_max", "max", "<", 0.0001);`, name: 'seeds', record: 'none' };
     const r = await fetch('/api/v1/runs', { method: 'POST', headers: h, body: JSON.stringify(body) });
     return (await r.json()).campaign.id;
   }, short);
@@ -373,8 +373,24 @@ try {
   assert.equal(loose.length, 1, checkRows.join(' | '));
   // 3 of 3 pass: the 95% Wilson interval is [43.85%, 100%].
   assert.match(loose[0], /3 \/ 3100\.00%43\.85% – 100\.00%/, loose[0]);
-  const overshoot = await page.$$eval('[data-testid=metric-stat]', (r) => r.map((x) => x.textContent).filter((t) => t.startsWith('overshoot_pct_max')));
-  assert.equal(overshoot.length, 1, 'one row for overshoot_pct_max');
+  const overshoot = await page.$$eval('[data-testid=metric-stat]', (r) => r.map((x) => x.textContent).filter((t) => t.startsWith('overshoot max [%]')));
+  assert.equal(overshoot.length, 1, 'one row for overshoot_pct_max, named in words with its unit');
+  // What was swept, with its values.
+  const axes = await page.$$eval('[data-testid=swept-axis]', (r) => r.map((x) => x.textContent));
+  assert.deepEqual(axes, ['seed31, 2, 3'], axes.join(' | '));
+  // The campaign checks with their verdicts, bounds (with the unit) and margins.
+  const judged = await page.$$eval('[data-testid=judged-check]', (r) => r.map((x) => [...x.children].map((td) => td.textContent)));
+  assert.equal(judged.length, 2, JSON.stringify(judged));
+  assert.deepEqual([judged[0][0], judged[0][3]], ['pass', '< 1000 %'], JSON.stringify(judged[0]));
+  assert.ok(judged[0][4].startsWith('+'), `a passing check's margin is positive: ${judged[0]}`);
+  assert.deepEqual([judged[1][0], judged[1][3]], ['fail', '< 0.0001 %'], JSON.stringify(judged[1]));
+  assert.match(judged[1][6], /max overshoot_pct_max over 3 runs = /, judged[1][6]);
+  // Each histogram has its axes: the value range with the unit, and the count of runs.
+  const hist = await page.$eval('[data-testid=metric-stat]:has([title=overshoot_pct_max]) [data-testid=histogram]', (e) =>
+    Object.fromEntries(['hist-x-min', 'hist-x-max', 'hist-count-max', 'hist-count-min'].map((t) => [t, e.querySelector(`[data-testid=${t}]`).textContent])));
+  assert.match(hist['hist-x-min'], /^[\d.]+ %$/, JSON.stringify(hist));
+  assert.match(hist['hist-x-max'], /^[\d.]+ %$/, JSON.stringify(hist));
+  assert.ok(['1', '2', '3'].includes(hist['hist-count-max']) && hist['hist-count-min'] === '0', JSON.stringify(hist));
   const bars = await page.$$eval('[data-testid=metric-stat] [data-testid=histogram]', (e) => e.map((x) => x.querySelectorAll('rect').length));
   assert.ok(bars.length > 5 && bars.every((n) => n >= 1 && n <= 2), `histogram bars ${bars}`);
   await shot(page, 'campaign');

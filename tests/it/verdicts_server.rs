@@ -55,8 +55,15 @@ async fn a_campaign_flown_by_agents_has_its_statistics_and_campaign_checks_judge
     let config = ["[agents]", "embedded_sims = false", "lease_s = 30"];
     let (s, _) = Server::start_auth_in(&dir, &config);
     let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "flier"]);
-    // Every run passes its own check; the campaign check (no overshoot at all) fails.
-    let source = format!("{} expect_campaign(\"overshoot_pct_max\", \"max\", \"<\", 0.0001);", sweep(3));
+    // Every run passes its own check; the campaign check (no overshoot at all) fails. The
+    // checks that compare points see each stored run's point and swept value: a seed moves no
+    // predicted figure.
+    let source = format!(
+        "{} expect_campaign(\"overshoot_pct_max\", \"max\", \"<\", 0.0001); \
+         expect_vs_point(\"each\", \"predicted_sensitivity_peak\", \"<=\", 0); \
+         expect_trend(\"predicted_inner_phase_margin_deg\", \"non_decreasing\", \"seed\");",
+        sweep(3)
+    );
     let sub = s.submit("campaign", &source, json!({})).await;
     let campaign = sub["campaign"]["id"].as_i64().unwrap();
     let (flown, log) = fly_by_agent(&s, &dir, &token, &run_ids(&sub)).await;
@@ -64,8 +71,10 @@ async fn a_campaign_flown_by_agents_has_its_statistics_and_campaign_checks_judge
     let stats = s.get(&format!("/api/v1/campaigns/{campaign}/stats")).await.json().unwrap();
     assert_eq!(stats["complete"], true, "{stats}");
     let judged = &stats["stats"]["judged"];
-    assert_eq!(judged.as_array().map(Vec::len), Some(1), "the campaign check was judged: {stats}");
+    assert_eq!(judged.as_array().map(Vec::len), Some(3), "the campaign checks were judged: {stats}");
     assert_eq!(judged[0]["verdict"], "fail", "{stats}");
+    assert_eq!((judged[1]["verdict"].as_str(), judged[2]["verdict"].as_str()), (Some("pass"), Some("pass")), "{stats}");
+    assert!(judged[2]["message"].as_str().is_some_and(|m| m.contains("at seed=3")), "{stats}");
     let c = s.get(&format!("/api/v1/campaigns/{campaign}")).await.json().unwrap();
     assert_eq!((c["finished"].as_i64(), c["verdict"].as_str()), (Some(3), Some("fail")), "the campaign check decides: {c}");
 }

@@ -2,8 +2,10 @@
 //! campaign's statistics: a statistic of a metric against a bound, or a pass fraction with
 //! its one-sided Wilson lower bound at the asked confidence.
 
-use crate::stats::{CampaignStats, JudgedCheck, MetricStats};
-use plan::{CampaignExpectation, CampaignJudge, CampaignStat, Comparison, metric_info};
+use crate::stats::{CampaignStats, JudgedCheck, MetricStats, PointValues};
+use plan::{
+    BoundOp, CampaignExpectation, CampaignJudge, CampaignStat, Comparison, TrendDirection, metric_info,
+};
 use sim::verdict::{Check, Verdict};
 
 /// The standard normal quantile Φ⁻¹(p) for 0 < p < 1 (Acklam's rational approximation,
@@ -103,7 +105,7 @@ fn judge_one(stats: &CampaignStats, c: &CampaignExpectation) -> Check {
     match &c.judge {
         CampaignJudge::Metric { metric, stat, comparison } => {
             let unit = metric_info(metric).map_or("", |m| m.unit);
-            let bound = format!("{comparison} {unit}");
+            let bound = comparison.limit(unit).map_or_else(|| comparison.to_string(), |l| l.to_string());
             let Some(m) = stats.metrics.get(metric) else {
                 return Check {
                     verdict: Verdict::Inconclusive,
@@ -162,6 +164,155 @@ fn judge_one(stats: &CampaignStats, c: &CampaignExpectation) -> Check {
                 ..base
             }
         }
+        CampaignJudge::Trend { metric, direction, along } => {
+            trend(&stats.points, metric, *direction, along, base)
+        }
+        CampaignJudge::VsPoint { metric, point, op, reference } => {
+            vs_point(&stats.points, metric, *point, *op, *reference, base)
+        }
+    }
+}
+
+/// Four decimals with the unit, as the other campaign checks show a value.
+fn shown(v: f64, unit: &str) -> String {
+    let unit = if unit.is_empty() || unit == "1" { String::new() } else { format!(" {unit}") };
+    format!("{}{unit}", plan::bound_text((v * 1e4).round() / 1e4))
+}
+
+/// A metric's trend along a swept value: the points' mean at each distinct value, in
+/// increasing order of it, each step checked against the direction.
+fn trend(points: &[PointValues], metric: &str, direction: TrendDirection, along: &str, base: Check) -> Check {
+    let unit = metric_info(metric).map_or("", |m| m.unit);
+    let bound = format!("{} along {along}", direction.name());
+    let mut at: Vec<(f64, f64, usize)> = Vec::new();
+    for p in points {
+        let (Some(x), Some(y)) =
+            (p.params.get(along).and_then(serde_json::Value::as_f64), p.metrics.get(metric))
+        else {
+            continue;
+        };
+        if !(x.is_finite() && y.is_finite()) {
+            continue;
+        }
+        match at.iter_mut().find(|(ax, _, _)| *ax == x) {
+            Some((_, sum, n)) => {
+                *sum += y;
+                *n += 1;
+            }
+            None => at.push((x, *y, 1)),
+        }
+    }
+    at.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let series: Vec<(f64, f64)> = at.iter().map(|(x, sum, n)| (*x, sum / *n as f64)).collect();
+    if series.len() < 2 {
+        return Check {
+            verdict: Verdict::Inconclusive,
+            bound,
+            message: format!(
+                "a trend needs {metric} at two values of {along} or more; the campaign has it at {}",
+                series.len()
+            ),
+            ..base
+        };
+    }
+    // The step that goes the wrong way the most (or the right way the least): the margin.
+    let sign = match direction {
+        TrendDirection::Increasing | TrendDirection::NonDecreasing => 1.0,
+        TrendDirection::Decreasing | TrendDirection::NonIncreasing => -1.0,
+    };
+    let pairs = series.windows(2).map(|w| (w[0], w[1]));
+    let worst = pairs.clone().min_by(|a, b| (sign * (a.1.1 - a.0.1)).total_cmp(&(sign * (b.1.1 - b.0.1))));
+    let failing = pairs.clone().find(|(a, b)| !direction.holds(a.1, b.1));
+    let path: Vec<String> =
+        series.iter().take(8).map(|(x, y)| format!("{} at {along}={x}", shown(*y, unit))).collect();
+    let more = if series.len() > 8 { format!(" … ({} values)", series.len()) } else { String::new() };
+    let (verdict, message) = match failing {
+        None => (Verdict::Pass, format!("{metric}: {}{more}", path.join(" → "))),
+        Some((a, b)) => (
+            Verdict::Fail,
+            format!(
+                "{metric} is {} at {along}={} after {} at {along}={}: not {}; {}{more}",
+                shown(b.1, unit),
+                b.0,
+                shown(a.1, unit),
+                a.0,
+                direction.name().replace('_', "-"),
+                path.join(" → ")
+            ),
+        ),
+    };
+    Check { verdict, bound, margin: worst.map(|(a, b)| sign * (b.1 - a.1)), message, ..base }
+}
+
+/// One point's metric (or every other point's) against the reference point's.
+fn vs_point(
+    points: &[PointValues],
+    metric: &str,
+    point: Option<usize>,
+    op: BoundOp,
+    reference: usize,
+    base: Check,
+) -> Check {
+    let unit = metric_info(metric).map_or("", |m| m.unit);
+    let value_at = |i: usize| {
+        let v: Vec<f64> = points
+            .iter()
+            .filter(|p| p.index == Some(i))
+            .filter_map(|p| p.metrics.get(metric).copied())
+            .filter(|v| v.is_finite())
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let inconclusive = |message: String| Check { verdict: Verdict::Inconclusive, message, ..base.clone() };
+    let Some(r) = value_at(reference) else {
+        return inconclusive(format!("point #{reference} of the campaign did not measure {metric}"));
+    };
+    let Ok(comparison) = Comparison::parse(op.name(), r) else {
+        return inconclusive(format!("'{}' cannot compare two points", op.name()));
+    };
+    let bound = format!("{} {} (point #{reference})", op.name(), shown(r, unit));
+    let mut targets: Vec<usize> = match point {
+        Some(p) => vec![p],
+        None => points.iter().filter_map(|p| p.index).filter(|i| *i != reference).collect(),
+    };
+    targets.sort_unstable();
+    targets.dedup();
+    let measured: Vec<(usize, f64)> = targets.iter().filter_map(|&i| value_at(i).map(|v| (i, v))).collect();
+    if measured.is_empty() {
+        return inconclusive(format!("no point to compare with point #{reference} measured {metric}"));
+    }
+    let margin_of = |v: f64| comparison.margin(v).unwrap_or(f64::NEG_INFINITY);
+    let Some(&(wi, wv)) = measured.iter().min_by(|a, b| margin_of(a.1).total_cmp(&margin_of(b.1))) else {
+        return inconclusive(format!("no point to compare with point #{reference} measured {metric}"));
+    };
+    let failing: Vec<String> = measured
+        .iter()
+        .filter(|(_, v)| !comparison.holds(*v))
+        .take(5)
+        .map(|(i, _)| format!("#{i}"))
+        .collect();
+    let (verdict, message) = if failing.is_empty() {
+        let which =
+            if measured.len() == 1 { format!("point #{wi}") } else { format!("{} points", measured.len()) };
+        (Verdict::Pass, format!("{metric} of {which}: worst {} at #{wi}, {bound}", shown(wv, unit)))
+    } else {
+        (
+            Verdict::Fail,
+            format!(
+                "{metric} of point #{wi} is {}, not {bound}; failing points {}",
+                shown(wv, unit),
+                failing.join(", ")
+            ),
+        )
+    };
+    Check {
+        verdict,
+        measured: Some(wv),
+        limit: comparison.limit(unit),
+        margin: comparison.margin(wv),
+        bound,
+        message,
+        ..base
     }
 }
 

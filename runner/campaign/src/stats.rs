@@ -81,6 +81,21 @@ pub struct CampaignStats {
     /// The campaign checks' verdict (pass, fail, inconclusive), when the script has any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verdict: Option<String>,
+    /// Each run's place and metrics, for the checks that compare points (not stored: the
+    /// runs hold them).
+    #[serde(skip)]
+    #[cfg_attr(feature = "utoipa", schema(ignore))]
+    pub points: Vec<PointValues>,
+}
+
+/// One run of a campaign as the point-comparing checks see it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointValues {
+    /// The sweep point, when known.
+    pub index: Option<usize>,
+    /// Its swept values.
+    pub params: BTreeMap<String, serde_json::Value>,
+    pub metrics: BTreeMap<String, f64>,
 }
 
 /// One campaign check as stored with the statistics.
@@ -213,11 +228,17 @@ pub struct Observed {
     pub metrics: BTreeMap<String, f64>,
     /// Each check and whether it passed.
     pub checks: Vec<ObservedCheck>,
+    /// The sweep point it flew, when known, and its swept values (for the checks that
+    /// compare points).
+    pub index: Option<usize>,
+    pub params: BTreeMap<String, serde_json::Value>,
 }
 
 impl From<&RunResult> for Observed {
     fn from(r: &RunResult) -> Self {
         Self {
+            index: Some(r.index),
+            params: r.params.clone(),
             passed: matches!(r.verdict, Verdict::Pass | Verdict::NotSet),
             metrics: r.metrics.clone(),
             // A report records a value and judges nothing: not a check to count.
@@ -296,6 +317,10 @@ pub fn stats_of(runs: &[Observed]) -> CampaignStats {
             .collect(),
         judged: Vec::new(),
         verdict: None,
+        points: runs
+            .iter()
+            .map(|r| PointValues { index: r.index, params: r.params.clone(), metrics: r.metrics.clone() })
+            .collect(),
     }
 }
 

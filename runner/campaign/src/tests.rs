@@ -169,3 +169,35 @@ fn an_inner_gain_scale_is_the_whole_controllers_gain_and_spends_its_gain_margin(
     let e = run_point(&zero.points()[0], &RunOptions::default(), &mut Discard);
     assert!(e.error.as_deref().is_some_and(|e| e.contains("inner_gain must be > 0")), "{:?}", e.error);
 }
+
+#[test]
+fn campaign_checks_compare_points_a_trend_along_a_swept_value_and_a_reference_point() {
+    let p = plan(&format!(
+        "{STEP}
+        expect_trend(\"predicted_inner_phase_margin_deg\", \"decreasing\", \"backend.delay_s\");
+        expect_trend(\"predicted_inner_phase_margin_deg\", \"increasing\", \"backend.delay_s\");
+        expect_vs_point(\"each\", \"predicted_inner_gain_margin_db\", \">\", 0);
+        expect_vs_point(1, \"predicted_inner_gain_margin_db\", \"<\", 2);
+        sweep(\"backend.delay_s\", [0.15, 0.1, 0.125]);"
+    ));
+    let (r, _) = run_shared(&p, None);
+    let c = &r.campaign_checks;
+    assert_eq!(c.len(), 4);
+    // Written in any order, the points are taken in the order of the swept value.
+    assert_eq!(c[0].verdict, Verdict::Pass, "{}", c[0].message);
+    assert!(
+        c[0].message.contains("at backend.delay_s=0.1 →") && c[0].margin.unwrap() > 0.0,
+        "{}",
+        c[0].message
+    );
+    assert_eq!(c[1].verdict, Verdict::Fail, "{}", c[1].message);
+    assert!(c[1].message.contains("not increasing") && c[1].margin.unwrap() < 0.0, "{}", c[1].message);
+    // Point #0 flies the longest delay: every other point keeps more gain margin.
+    assert_eq!(c[2].verdict, Verdict::Pass, "{}", c[2].message);
+    let gm = |i: usize| r.runs[i].metrics["predicted_inner_gain_margin_db"];
+    assert_eq!(c[3].verdict, Verdict::Fail, "{}", c[3].message);
+    assert_eq!(c[3].measured, Some(gm(1)));
+    assert!((c[3].margin.unwrap() - (gm(2) - gm(1))).abs() < 1e-9, "{:?}", c[3].margin);
+    assert!(c[3].bound.contains("(point #2)") && c[3].bound.contains("dB"), "{}", c[3].bound);
+    assert_eq!(r.verdict, Verdict::Fail, "a failing campaign check fails the plan");
+}

@@ -1,8 +1,9 @@
 //! Checks of a whole campaign (a sweep or a Monte Carlo), written in the script and judged on
-//! the campaign's statistics: a statistic of a metric over the runs against a bound, or the
-//! fraction of runs that pass with a confidence.
+//! the campaign's statistics: a statistic of a metric over the runs against a bound, the
+//! fraction of runs that pass with a confidence, or the points compared with each other (a
+//! metric's trend along a swept value, a point against a reference point).
 
-use crate::{Comparison, Loc, metric_info};
+use crate::{BoundOp, Comparison, Loc, metric_info};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -25,6 +26,62 @@ pub enum CampaignJudge {
     /// With `confidence`, at least `fraction` of the runs pass: the one-sided lower Wilson
     /// score bound of the pass fraction is at least `fraction` (`expect_pass_fraction`).
     PassFraction { fraction: f64, confidence: f64 },
+    /// `metric` moves in `direction` as the swept value `along` increases, point to point
+    /// (`expect_trend(metric, direction, along)`); points with the same value compare as one.
+    Trend { metric: String, direction: TrendDirection, along: String },
+    /// The metric of `point` (of every point but the reference when `None`) compares by `op`
+    /// with the metric of point `reference` (`expect_vs_point(point, metric, op, reference)`).
+    VsPoint {
+        metric: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        point: Option<usize>,
+        op: BoundOp,
+        reference: usize,
+    },
+}
+
+/// How a metric moves along a swept value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrendDirection {
+    Increasing,
+    Decreasing,
+    NonIncreasing,
+    NonDecreasing,
+}
+
+impl TrendDirection {
+    /// The names a script may write.
+    pub const NAMES: &'static [&'static str] =
+        &["increasing", "decreasing", "non_increasing", "non_decreasing"];
+
+    /// From a script's name.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Ok(match name {
+            "increasing" => Self::Increasing,
+            "decreasing" => Self::Decreasing,
+            "non_increasing" => Self::NonIncreasing,
+            "non_decreasing" => Self::NonDecreasing,
+            _ => {
+                return Err(format!("unknown trend '{name}' (use one of: {})", Self::NAMES.join(", ")));
+            }
+        })
+    }
+
+    /// The script's name.
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
+    /// Whether a step from `a` to `b` (the next point along) goes this way.
+    pub fn holds(self, a: f64, b: f64) -> bool {
+        match self {
+            Self::Increasing => b > a,
+            Self::Decreasing => b < a,
+            Self::NonIncreasing => b <= a,
+            Self::NonDecreasing => b >= a,
+        }
+    }
 }
 
 /// A statistic of a metric over the runs.
@@ -85,6 +142,13 @@ impl fmt::Display for CampaignExpectation {
                 crate::bound_text(100.0 * fraction),
                 crate::bound_text(100.0 * confidence)
             ),
+            CampaignJudge::Trend { metric, direction, along } => {
+                write!(f, "{metric} {} as {along} increases", direction.name().replace('_', "-"))
+            }
+            CampaignJudge::VsPoint { metric, point, op, reference } => match point {
+                Some(p) => write!(f, "{metric} of point #{p} {} that of point #{reference}", op.name()),
+                None => write!(f, "{metric} of every point {} that of point #{reference}", op.name()),
+            },
         }
     }
 }

@@ -26,7 +26,7 @@ pub use expect::{
     Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Limit, Scope, Signal, SignalBound,
     Tolerance, Window, bound_text,
 };
-pub use judge::{CampaignExpectation, CampaignJudge, CampaignStat};
+pub use judge::{CampaignExpectation, CampaignJudge, CampaignStat, TrendDirection};
 pub use limits::{PlanLimits, Violation, violations};
 pub use loc::{Loc, at_prefix, deserialize_loc_opt};
 pub use metrics::{METRIC_NAMES, MetricInfo, is_predicted, metric_info, metric_name_list};

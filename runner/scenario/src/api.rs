@@ -103,6 +103,16 @@ pub const FUNCTIONS: &[(&str, &str, &str)] = &[
         "at least this fraction of a campaign's runs pass, with this confidence",
     ),
     (
+        "expect_trend",
+        "expect_trend(metric, direction, swept_name)",
+        "a metric moves one way (increasing, decreasing, non_increasing, non_decreasing) as a swept value increases",
+    ),
+    (
+        "expect_vs_point",
+        "expect_vs_point(point, metric, op, reference_point)",
+        "a point's metric (\"each\": every other point's) compares with a reference point's",
+    ),
+    (
         "settles_within",
         "settles_within(after_s, tolerance_radians)",
         "|θ_ref − θ| < tol from after_s after each step",
@@ -432,6 +442,38 @@ fn register_expect(engine: &mut Engine, b: &Shared) {
                 let comparison = Comparison::parse(&string(&op, "the comparison")?, num(&x, "the bound")?)?;
                 let metric = string(&m, "the metric")?;
                 p.expect_campaign(plan::CampaignJudge::Metric { metric, stat, comparison }, at)
+            })
+        },
+    );
+    let s = b.clone();
+    engine.register_fn(
+        "expect_trend",
+        move |ctx: NativeCallContext, m: Dynamic, d: Dynamic, n: Dynamic| -> R {
+            with(&s, &ctx, |p, at| {
+                let metric = string(&m, "the metric")?;
+                let direction = plan::TrendDirection::parse(&string(&d, "the trend")?)?;
+                let along = string(&n, "the swept name")?;
+                p.expect_campaign(plan::CampaignJudge::Trend { metric, direction, along }, at)
+            })
+        },
+    );
+    let s = b.clone();
+    engine.register_fn(
+        "expect_vs_point",
+        move |ctx: NativeCallContext, i: Dynamic, m: Dynamic, op: Dynamic, r: Dynamic| -> R {
+            with(&s, &ctx, |p, at| {
+                let point = if i.is_string() {
+                    match string(&i, "the point")?.as_str() {
+                        "each" => None,
+                        other => return Err(format!("the point is an index or \"each\", got \"{other}\"")),
+                    }
+                } else {
+                    Some(PlanBuilder::point_index(num(&i, "the point")?)?)
+                };
+                let reference = PlanBuilder::point_index(num(&r, "the reference point")?)?;
+                let op = plan::BoundOp::parse(&string(&op, "the comparison")?)?;
+                let metric = string(&m, "the metric")?;
+                p.expect_campaign(plan::CampaignJudge::VsPoint { metric, point, op, reference }, at)
             })
         },
     );

@@ -517,6 +517,14 @@ impl PlanBuilder {
     }
 
     /// The step index a script wrote (`expect_step(i, …)`): a whole number >= 0.
+    pub(crate) fn point_index(i: f64) -> Result<usize, String> {
+        if i.is_finite() && i >= 0.0 && i.fract() == 0.0 && i < 1e9 {
+            Ok(i as usize)
+        } else {
+            Err(format!("a point index must be a whole number >= 0 (the first point is 0), got {i}"))
+        }
+    }
+
     pub(crate) fn step_index(i: f64) -> Result<usize, String> {
         if i.is_finite() && i >= 0.0 && i.fract() == 0.0 && i < 1e9 {
             Ok(i as usize)
@@ -595,6 +603,26 @@ impl PlanBuilder {
                     check_metric_bound(info, comparison, bound)?;
                     if let Some(message) = fraction_for_percent(info, bound) {
                         self.warn(&at, message);
+                    }
+                }
+            }
+            plan::CampaignJudge::Trend { metric, .. } | plan::CampaignJudge::VsPoint { metric, .. } => {
+                if metric_info(metric).is_none() {
+                    let names: Vec<&str> = plan::METRIC_NAMES.iter().map(|m| m.name).collect();
+                    let hint = crate::suggest::did_you_mean(metric, &names)
+                        .map_or(String::new(), |s| format!("did you mean '{s}'? "));
+                    return Err(format!("unknown metric '{metric}' ({hint}known: {})", metric_name_list()));
+                }
+                if let plan::CampaignJudge::VsPoint { op, point, reference, .. } = &judge {
+                    if !plan::COMPARISON_OPS.contains(&op.name()) {
+                        return Err(format!(
+                            "two points compare with one of {}, not '{}'",
+                            plan::COMPARISON_OPS.join(", "),
+                            op.name()
+                        ));
+                    }
+                    if *point == Some(*reference) {
+                        return Err(format!("point #{reference} compared with itself: name two points"));
                     }
                 }
             }
@@ -978,7 +1006,10 @@ impl PlanBuilder {
             let first = self.axes.first().map(|(_, at)| at).or(self.tables.first().map(|(_, at)| at));
             let first = first.or(self.monte_carlo.as_ref().map(|(_, _, at)| at)).cloned();
             match Sweep::product(axes, tables, self.caps.max_sweep_points) {
-                Ok(s) => self.plan.sweep = Some(s),
+                Ok(s) => {
+                    problems.extend(point_check_problems(&self.plan.campaign, &s));
+                    self.plan.sweep = Some(s);
+                }
                 Err(e) => problems.push((first, e.to_string())),
             }
         }
@@ -1047,6 +1078,50 @@ fn fraction_for_percent(info: &plan::MetricInfo, bound: f64) -> Option<String> {
 
 /// Longest segment label or parameter name: names to read in a table, not data.
 const MAX_NAME_LEN: usize = 100;
+
+/// The point-comparing campaign checks against the sweep they compare: a trend is along a
+/// swept name with numbers for values, and a compared point exists.
+fn point_check_problems(checks: &[plan::CampaignExpectation], sweep: &Sweep) -> Vec<Failure> {
+    let mut out = Vec::new();
+    let n = sweep.points.len();
+    for c in checks {
+        match &c.judge {
+            plan::CampaignJudge::Trend { along, .. } => {
+                let values: Vec<&Value> = sweep.points.iter().filter_map(|p| p.values.get(along)).collect();
+                let swept: Vec<&str> = sweep
+                    .points
+                    .first()
+                    .map_or(Vec::new(), |p| p.values.keys().map(String::as_str).collect());
+                if values.len() != n {
+                    out.push((
+                        c.at.clone(),
+                        format!(
+                            "a trend along '{along}', which the sweep does not vary (it sweeps: {})",
+                            swept.join(", ")
+                        ),
+                    ));
+                } else if values.iter().any(|v| !v.is_number()) {
+                    out.push((c.at.clone(), format!("a trend along '{along}' needs numbers for its values")));
+                }
+            }
+            plan::CampaignJudge::VsPoint { point, reference, .. } => {
+                for i in point.iter().chain(std::iter::once(reference)) {
+                    if *i >= n {
+                        out.push((
+                            c.at.clone(),
+                            format!(
+                                "point #{i} is out of range: the campaign has {n} points (0 to {})",
+                                n.saturating_sub(1)
+                            ),
+                        ));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
 
 /// The tunnel-scale vehicles' surface deflection limit, degrees.
 const SURFACE_LIMIT_DEG: f64 = 10.0;

@@ -310,3 +310,33 @@ fn a_gust_phase_beyond_a_cycle_or_on_the_rig_is_refused_with_its_place() {
     );
     assert_eq!(phase.at.as_ref().map(|l| l.line), Some(1));
 }
+
+#[test]
+fn point_comparing_campaign_checks_are_refused_with_their_place_when_they_cannot_compare() {
+    let sweep = "settle(1.0); sweep(\"backend.delay_s\", [0.1, 0.15]);";
+    let (line, _, m) = err_at(&format!(
+        "{sweep}\nexpect_trend(\"predicted_inner_phase_margin_deg\", \"decreasing\", \"vehicle.iyy\");"
+    ));
+    assert_eq!(line, 2, "{m}");
+    assert!(m.contains("does not vary") && m.contains("backend.delay_s"), "{m}");
+    let (line, _, m) =
+        err_at(&format!("{sweep}\nexpect_vs_point(2, \"predicted_sensitivity_peak\", \">\", 0);"));
+    assert_eq!(line, 2, "{m}");
+    assert!(m.contains("point #2 is out of range: the campaign has 2 points (0 to 1)"), "{m}");
+    let m = err(&format!(
+        "{sweep} expect_trend(\"predicted_inner_phase_margin_deg\", \"down\", \"backend.delay_s\");"
+    ));
+    assert!(m.contains("unknown trend 'down'") && m.contains("non_increasing"), "{m}");
+    let m = err(&format!("{sweep} expect_vs_point(0, \"predicted_sensitivity_peak\", \"abs<\", 1);"));
+    assert!(m.contains("two points compare with one of"), "{m}");
+    let m = err(&format!("{sweep} expect_vs_point(1, \"predicted_sensitivity_peak\", \">\", 1);"));
+    assert!(m.contains("compared with itself"), "{m}");
+    let m = err(&format!("{sweep} expect_vs_point(\"all\", \"predicted_sensitivity_peak\", \">\", 1);"));
+    assert!(m.contains("an index or \"each\""), "{m}");
+    let m = err("hold(1.0); expect_trend(\"predicted_sensitivity_peak\", \"increasing\", \"seed\");");
+    assert!(m.contains("needs a campaign"), "{m}");
+    // A predicted figure is one per run: not in a segment or a step.
+    let p = plan("segment(\"s\"); hold(1.0); expect_in(\"s\", \"predicted_sensitivity_peak\", \"<\", 2.0);");
+    let v = p.violations(&PlanLimits::default());
+    assert!(v.iter().any(|v| v.message.contains("one per run")), "{v:?}");
+}

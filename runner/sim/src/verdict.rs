@@ -65,6 +65,8 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         names.join(", ")
     };
     let report = e.comparison == plan::Comparison::Report;
+    // The bound with its unit, as `check` and the JSON's `limit` show it.
+    let bound_shown = e.comparison.limit(unit).map_or_else(|| e.comparison.to_string(), |l| l.to_string());
     let (verdict, message) = match (m.value, unsettled.first()) {
         (_, Some(s)) if !m.steps.is_empty() && e.metric == "settling_time_s_max" => {
             let why = format!(
@@ -82,7 +84,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
             match (report, failing.is_empty()) {
                 (true, _) => (Verdict::NotSet, why),
                 (false, true) => (Verdict::Pass, why),
-                (false, false) => (Verdict::Fail, format!("{why}; bound {} {unit}", e.comparison)),
+                (false, false) => (Verdict::Fail, format!("{why}; bound {bound_shown}")),
             }
         }
         (None, _) => {
@@ -100,7 +102,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
             };
             let more =
                 if failing.len() > 1 { format!("; failing steps {}", list(&failing)) } else { String::new() };
-            (Verdict::Fail, format!("measured {}{at}, bound {} {unit}{more}", u(v), e.comparison))
+            (Verdict::Fail, format!("measured {}{at}, bound {bound_shown}{more}", u(v)))
         }
     };
     let per_step = !m.steps.is_empty();
@@ -170,7 +172,15 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
         }
     }
     let deg = |v: f64| v.to_degrees();
-    let bound = format!("{} {} {unit}", a.bound.op.name(), plan::bound_text(deg(a.bound.value)));
+    // The bound in degrees at the surface, written by the one formatting of a bound (`Limit`).
+    let limit = Limit {
+        op: a.bound.op.name().into(),
+        value: deg(a.bound.value),
+        unit: unit.into(),
+        tolerance: None,
+        tolerance_unit: None,
+    };
+    let bound = limit.to_string();
     let name = format!("{} {bound} {}", a.signal.name(), window_text(&a.window));
     let step = fail_step
         .and_then(|i| plan.timeline.steps.iter().find(|s| s.index == i))
@@ -195,13 +205,7 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
         verdict,
         measured: worst.map(deg),
         bound: bound.clone(),
-        limit: Some(Limit {
-            op: a.bound.op.name().into(),
-            value: limit_deg,
-            unit: unit.into(),
-            tolerance: None,
-            tolerance_unit: None,
-        }),
+        limit: Some(limit),
         margin: margin.filter(|m| m.is_finite()),
         first_failure_s: first_fail,
         step,

@@ -33,6 +33,9 @@ pub struct CampaignRow {
     pub stats_json: Option<String>,
 }
 
+/// A campaign's run as its statistics read it: id, verdict, status, sweep point, swept values.
+type CampaignRunRow = (i64, Option<String>, String, Option<i64>, String);
+
 impl FromRow<'_, AnyRow> for CampaignRow {
     fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
@@ -59,13 +62,14 @@ impl Store {
     /// What the statistics need of each run of campaign `id` that has ended (its verdict,
     /// metrics and checks), and whether every run of the campaign has ended.
     pub async fn campaign_observed(&self, id: i64) -> StoreResult<(Vec<Observed>, bool)> {
-        let runs: Vec<(i64, Option<String>, String)> = sqlx::query_as(
-            "SELECT id, verdict, status FROM runs WHERE campaign_id = $1 ORDER BY sweep_index, id",
+        let runs: Vec<CampaignRunRow> = sqlx::query_as(
+            "SELECT id, verdict, status, sweep_index, params_json FROM runs WHERE campaign_id = $1 \
+             ORDER BY sweep_index, id",
         )
         .bind(id)
         .fetch_all(&self.reader)
         .await?;
-        let complete = runs.iter().all(|(_, _, st)| st != "queued" && st != "running");
+        let complete = runs.iter().all(|(_, _, st, _, _)| st != "queued" && st != "running");
         let metrics: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
             "SELECT m.run_id, m.name, m.value FROM metrics m JOIN runs r ON r.id = m.run_id \
              WHERE r.campaign_id = $1",
@@ -83,10 +87,13 @@ impl Store {
         .await?;
         let mut by_run: BTreeMap<i64, Observed> = runs
             .iter()
-            .filter(|(_, _, st)| st != "queued" && st != "running")
-            .map(|(rid, verdict, _)| {
+            .filter(|(_, _, st, _, _)| st != "queued" && st != "running")
+            .map(|(rid, verdict, _, index, params)| {
                 let passed = matches!(verdict.as_deref(), Some("pass" | "not_set"));
-                (*rid, Observed { passed, ..Observed::default() })
+                // The point and its swept values, for the campaign checks that compare points.
+                let index = index.and_then(|i| usize::try_from(i).ok());
+                let params = serde_json::from_str(params).unwrap_or_default();
+                (*rid, Observed { passed, index, params, ..Observed::default() })
             })
             .collect();
         for (rid, name, value) in metrics {
