@@ -2,7 +2,12 @@
 // by tests/it/foxglove.rs. It checks that a bad token and a client without the subprotocol are
 // refused, then connects with FOXGLOVE_TOKEN, lists the channels, subscribes to the current
 // run's set and to each advertised run's /sample, prints "ready", and counts what arrives
-// until the server says the run ended (then a quiet second). Prints one JSON line last.
+// until the server says the run ended (then a quiet second). CDR channels are decoded with
+// their advertised ros2msg schema by Foxglove's own parser and deserializer (@foxglove/rosmsg,
+// @foxglove/rosmsg2-serialization, what the Foxglove app uses), JSON ones parsed. Prints one
+// JSON line last.
+import { parse } from "@foxglove/rosmsg";
+import { MessageReader } from "@foxglove/rosmsg2-serialization";
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
 
@@ -39,11 +44,14 @@ const out = {
   log_time_errors: [],
   first_sample: null,
   first_event: null,
+  encodings: {},
+  decode_errors: [],
 };
 
 const ws = new WebSocket(`${url}?token=${token}`, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
 const client = new FoxgloveClient({ ws });
 const channels = new Map(); // id -> channel
+const readers = new Map(); // channel id -> decode(bytes)
 const subs = new Map(); // subscription id -> topic
 let ready = false;
 let ended = null;
@@ -51,7 +59,7 @@ let lastMessage = Date.now();
 
 function subscribe(ch) {
   const id = client.subscribe(ch.id);
-  subs.set(id, ch.topic);
+  subs.set(id, { topic: ch.topic, channel: ch.id });
   out.counts[ch.topic] = 0;
 }
 
@@ -65,11 +73,18 @@ client.on("advertise", (list) => {
   for (const ch of list) {
     channels.set(ch.id, ch);
     out.topics.push(ch.topic);
+    out.encodings[ch.topic] = `${ch.encoding}/${ch.schemaEncoding}`;
+    if (ch.encoding === "cdr" && ch.schemaEncoding === "ros2msg") {
+      const reader = new MessageReader(parse(ch.schema, { ros2: true }));
+      readers.set(ch.id, (data) => reader.readMessage(data));
+    } else {
+      readers.set(ch.id, (data) => JSON.parse(decoder.decode(data)));
+    }
     if (ch.topic.startsWith("/current/") || /^\/run\/\d+\/sample$/.test(ch.topic)) {
       subscribe(ch);
     }
   }
-  if (!ready && [...subs.values()].filter((t) => t.startsWith("/current/")).length === 3) {
+  if (!ready && [...subs.values()].filter((s) => s.topic.startsWith("/current/")).length === 3) {
     ready = true;
     console.log("ready");
   }
@@ -83,7 +98,7 @@ client.on("status", (s) => {
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   lastMessage = Date.now();
-  const topic = subs.get(subscriptionId);
+  const { topic, channel } = subs.get(subscriptionId);
   out.counts[topic] = (out.counts[topic] ?? 0) + 1;
   // Wall clock: within a minute of now, in ns since the epoch.
   const ms = Number(timestamp / 1000000n);
@@ -91,7 +106,13 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     out.log_time_ok = false;
     if (out.log_time_errors.length < 3) out.log_time_errors.push(`${topic}: ${timestamp}`);
   }
-  const body = JSON.parse(decoder.decode(data));
+  let body;
+  try {
+    body = readers.get(channel)(new Uint8Array(data.buffer, data.byteOffset, data.byteLength));
+  } catch (e) {
+    if (out.decode_errors.length < 3) out.decode_errors.push(`${topic}: ${e}`);
+    return;
+  }
   if (topic === "/current/sample" && !out.first_sample) out.first_sample = body;
   if (topic === "/current/events" && !out.first_event) out.first_event = body;
 });

@@ -3,7 +3,8 @@
 //! without the `foxglove.websocket.v1` subprotocol are refused; a viewer connects, lists the
 //! channels, subscribes to the current-run set and the run's own channel, and receives at
 //! least 95% of the samples of a 50 Hz real-time run, on the wall clock, with the run's
-//! start and end as status messages.
+//! start and end as status messages; Foxglove's own ROS 2 parser and CDR reader decode every
+//! sample and prediction by the advertised schema.
 
 use crate::support::server as server_support;
 
@@ -96,9 +97,22 @@ async fn rt_the_official_foxglove_client_watches_a_real_time_run() {
         assert!(got >= 0.95 * expected && got <= expected, "{t}: {got} of {expected} messages: {v}");
     }
     assert!(v["log_time_ok"] == true, "log times on the wall clock: {v}");
+    assert_eq!(v["decode_errors"], json!([]), "Foxglove's own CDR reader decodes every message: {v}");
+    assert_eq!(v["encodings"]["/current/sample"], "cdr/ros2msg", "{v}");
+    assert_eq!(v["encodings"]["/current/prediction"], "cdr/ros2msg", "{v}");
+    assert_eq!(v["encodings"]["/current/events"], "json/jsonschema", "{v}");
     let sample = &v["first_sample"];
     for field in record::SAMPLE.fields {
-        assert!(sample.get(field.name).is_some(), "{} in the recorder's body: {sample}", field.name);
+        let got = &sample[field.name];
+        let typed = match field.kind {
+            record::Kind::Boolean => got.is_boolean(),
+            record::Kind::Integer | record::Kind::Number => got.is_number(),
+        };
+        assert!(
+            typed,
+            "{} ({:?}) in the recorder's body, as Foxglove decodes it: {sample}",
+            field.name, field.kind
+        );
     }
     let statuses: Vec<&str> =
         v["statuses"].as_array().unwrap().iter().filter_map(|s| s["message"].as_str()).collect();

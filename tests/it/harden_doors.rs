@@ -2,7 +2,8 @@
 //! the body; a stalled head or body is timed out and one address holds only so many
 //! connections; a revoked token's Foxglove socket and long poll end at once (and on a
 //! revocation by another process soon after); a run that outpaces the wall clock reaches a
-//! fast Foxglove client whole, and a slow one is told of every message it lost.
+//! fast Foxglove client whole, and a slow one is told of every message it lost; what a
+//! Foxglove client sees of a real-time run is its recording, message for message.
 
 use crate::support::server as server_support;
 
@@ -161,8 +162,8 @@ struct Fox {
 #[derive(Debug)]
 enum FoxMsg {
     Text(Value),
-    /// messageData (a JSON body): its subscription id.
-    Data(u32),
+    /// messageData: its subscription id, log time (ns since the Unix epoch) and body.
+    Data(u32, u64, Vec<u8>),
     Close(u16),
 }
 
@@ -225,8 +226,8 @@ impl Fox {
             0x2 => {
                 assert_eq!(p[0], 1, "messageData");
                 let id = u32::from_le_bytes(p[1..5].try_into().unwrap());
-                serde_json::from_slice::<Value>(&p[13..]).expect("a JSON body");
-                FoxMsg::Data(id)
+                let log_ns = u64::from_le_bytes(p[5..13].try_into().unwrap());
+                FoxMsg::Data(id, log_ns, p[13..].to_vec())
             }
             0x8 => FoxMsg::Close(p.get(..2).map_or(0, |c| u16::from_be_bytes([c[0], c[1]]))),
             op => panic!("opcode {op}"),
@@ -249,7 +250,7 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     let id = run_id(&s.submit("doors-revoke", "settle(0.5); hold(60.0);", json!({"realtime": true})).await);
     let streaming = loop {
         match fox.next(slack(Duration::from_secs(30))) {
-            Some(FoxMsg::Data(_)) => break true,
+            Some(FoxMsg::Data(..)) => break true,
             Some(_) => {}
             None => break false,
         }
@@ -316,7 +317,7 @@ fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTree
     let mut lost = std::collections::BTreeMap::new();
     while let Some(m) = fox.next(quiet) {
         match m {
-            FoxMsg::Data(id) => got[id as usize] += 1,
+            FoxMsg::Data(id, ..) => got[id as usize] += 1,
             FoxMsg::Text(v) if v["op"] == "status" => {
                 let text = v["message"].as_str().unwrap_or("");
                 if let Some((_, each)) = text.split_once(" messages dropped (") {
@@ -397,6 +398,68 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     for (i, channel) in ["sample", "prediction", "events", "unknown"].iter().enumerate() {
         let counted = metric(&after, channel).unwrap() - metric(&before, channel).unwrap();
         assert_eq!(counted, dropped[i] as f64, "{channel} drops counted");
+    }
+}
+
+/// The messages of a recording per topic, as stored: (log time, body bytes), in file order.
+fn stored(mcap: &[u8]) -> std::collections::BTreeMap<String, Vec<(u64, Vec<u8>)>> {
+    let mut out = std::collections::BTreeMap::<String, Vec<(u64, Vec<u8>)>>::new();
+    let opts = mcap::read::Options::ValidateChunkCrcs.into();
+    for m in mcap::MessageStream::new_with_options(mcap, opts).unwrap() {
+        let m = m.unwrap();
+        out.entry(m.channel.topic.clone()).or_default().push((m.log_time, m.data.into_owned()));
+    }
+    out
+}
+
+server_support::both! {
+    /// One clock and one encoding: every sample, prediction and event a Foxglove client gets
+    /// of a real-time run (paced by the forwarder, which once stamped its own clock) has the
+    /// log time and the bytes of the same message in the run's MCAP, and none is missing.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_real_time_runs_live_foxglove_messages_are_its_recording_message_for_message() {
+        let dir = fresh_dir("doors_fox_same");
+        let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
+        let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
+        let mut fox = Fox::connect(&s.url, &viewer);
+        fox.subscribe(&CURRENT);
+        // The subscription is in place before the run: the server's answer to it has come.
+        assert!(fox.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+        let reader = std::thread::spawn(move || {
+            let mut got: [Vec<(u64, Vec<u8>)>; 3] = Default::default();
+            while let Some(m) = fox.next(slack(Duration::from_secs(5))) {
+                match m {
+                    FoxMsg::Data(id, log_ns, body) => got[id as usize].push((log_ns, body)),
+                    FoxMsg::Close(_) => break,
+                    FoxMsg::Text(_) => {}
+                }
+            }
+            got
+        });
+        let script = "record_rate(50); settle(0.5); pitch_to(deg(2.0)); hold(0.5); gust_on(2.0, deg(1.0)); \
+                      hold(0.5); gust_off(); hold(0.5);";
+        let id = run_id(&s.submit("doors-same", script, json!({"realtime": true})).await);
+        let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
+        assert_eq!(run["status"], "done", "{run}");
+        let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
+        assert_eq!(mcap.status, 200);
+        let want = stored(&mcap.body);
+        let live = reader.join().unwrap();
+        for (i, topic) in ["/sample", "/prediction", "/events"].iter().enumerate() {
+            let rec = &want[*topic];
+            assert!(!rec.is_empty(), "{topic} recorded");
+            assert_eq!(live[i].len(), rec.len(), "{topic}: every recorded message arrived live, no more");
+            for (k, (a, b)) in live[i].iter().zip(rec).enumerate() {
+                assert_eq!(a.0, b.0, "{topic} #{k}: live log time vs recorded");
+                assert!(a.1 == b.1, "{topic} #{k}: live body {:?} vs recorded {:?}", a.1, b.1);
+            }
+        }
+        // An event's own timestamp is its log time: the same instant in both.
+        let events: Vec<(u64, Value)> =
+            want["/events"].iter().map(|(t, b)| (*t, serde_json::from_slice(b).unwrap())).collect();
+        let gust = events.iter().find(|e| e.1["message"] == "gust on").expect("gust on logged");
+        let ts = &gust.1["timestamp"];
+        assert_eq!(ts["sec"].as_u64().unwrap() * 1_000_000_000 + ts["nsec"].as_u64().unwrap(), gust.0, "{gust:?}");
     }
 }
 

@@ -1,6 +1,8 @@
-//! The JSON Schemas of the recorded (and live: the same schemas) channels prove something:
-//! every message of a real recording validates against its channel's schema with an
-//! independent validator (python `jsonschema`), and an empty message `{}` does not.
+//! The schemas of the recorded (and live: the same schemas) channels prove something: every
+//! message of a real recording, as the reader returns it, validates against its channel's
+//! JSON Schema (the JSON channel's own, or the one the reader's JSON of a CDR channel has,
+//! `record::json_schema`) with an independent validator (python `jsonschema`), and an empty
+//! message `{}` does not; every CDR message is exactly as long as its `ros2msg` fields.
 
 use std::io::Write;
 use std::process::{Command, Stdio};
@@ -57,16 +59,26 @@ fn every_message_of_a_real_recording_validates_against_its_schema_and_an_empty_o
     let mut lines = String::new();
     let mut want = std::collections::BTreeMap::new();
     for (topic, ch) in &rec.channels {
-        assert_eq!(ch.schema_encoding, "jsonschema", "{topic}");
+        let schema = match (ch.schema_encoding.as_str(), ch.message_encoding.as_str()) {
+            ("jsonschema", "json") => ch.schema.clone(),
+            ("ros2msg", "cdr") => {
+                // The reader refuses a CDR message shorter or longer than its fields; what it
+                // returns is the JSON the channel's definition describes.
+                let def = record::CHANNELS.iter().find(|d| d.topic == topic).expect("a recorded channel");
+                assert_eq!(ch.schema_text, record::ros2msg(def), "{topic}");
+                serde_json::from_str(&record::json_schema(def)).unwrap()
+            }
+            other => panic!("{topic}: unexpected encodings {other:?}"),
+        };
         let msgs = rec.topic(topic);
         assert!(!msgs.is_empty(), "{topic} has messages");
         want.insert(topic.clone(), msgs.len());
         for m in msgs.iter().map(|m| &m.value).chain([&serde_json::json!({})]) {
-            let line = serde_json::json!({"topic": topic, "schema": ch.schema, "message": m});
+            let line = serde_json::json!({"topic": topic, "schema": schema, "message": m});
             lines.push_str(&line.to_string());
             lines.push('\n');
         }
-        let required = ch.schema["required"].as_array().map_or(0, Vec::len);
+        let required = schema["required"].as_array().map_or(0, Vec::len);
         assert!(required > 0, "{topic}: the schema requires its fields");
     }
     assert!(want.contains_key("/events"), "the run logged events: {want:?}");

@@ -60,15 +60,16 @@ fn the_paper_scenario_passes_and_its_recording_has_every_channel() {
     let rec = record::read(run["artifact"].as_str().unwrap()).expect("the MCAP reads back");
     assert!(rec.complete, "the file was finished");
     // One wide sample channel (state, references, commands, deflections, forces, gust, raw
-    // transducer) and the prediction, each with its JSON Schema.
+    // transducer) and the prediction, each CDR with its ROS 2 message definition.
     for topic in ["/sample", "/prediction"] {
         let ch = rec.channels.get(topic).unwrap_or_else(|| panic!("no channel {topic}"));
-        assert_eq!(ch.schema_encoding, "jsonschema");
-        assert_eq!(ch.message_encoding, "json");
+        assert_eq!(ch.schema_encoding, "ros2msg");
+        assert_eq!(ch.message_encoding, "cdr");
         // 62 s at 200 Hz, both ends included.
         assert_eq!(rec.topic(topic).len(), 12_401, "{topic}");
     }
-    let fields = rec.channels["/sample"].schema["properties"].as_object().unwrap().clone();
+    let fields: std::collections::BTreeMap<String, record::Prim> =
+        rec.channels["/sample"].fields.iter().cloned().collect();
     for f in [
         "theta_deg",
         "theta_ref_deg",

@@ -163,6 +163,8 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     // when it fails is recorded afterwards from its trace, so a passing one costs nothing.
     let live_recording = policy == RecordPolicy::All || (policy == RecordPolicy::Failures && on_rig);
     let started = now_unix_ns();
+    // One clock for the live view and the recording: both stamp t with this start.
+    live.start(started);
     let mut recorder = match (&opts.out_dir, live_recording) {
         (Some(dir), true) => Some(
             new_recorder(dir, point, opts, &spec, &controller_hash, started)?

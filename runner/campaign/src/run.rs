@@ -79,6 +79,14 @@ impl<A: Telemetry, B: Telemetry> Telemetry for Tee<'_, A, B> {
         self.0.timing(t, timing);
         self.1.timing(t, timing);
     }
+    fn start(&mut self, start_unix_ns: u64) {
+        self.0.start(start_unix_ns);
+        self.1.start(start_unix_ns);
+    }
+    fn prediction(&mut self, prediction: &[Sample]) {
+        self.0.prediction(prediction);
+        self.1.prediction(prediction);
+    }
 }
 
 /// A sink that drops everything (no recorder).

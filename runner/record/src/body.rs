@@ -1,7 +1,11 @@
-//! The JSON bodies of the recorded channels (`schema.rs` names their fields), written by the
-//! recorder into its chunks and by the live Foxglove channels into their frames: one encoding,
-//! so a live message and a recorded one of the same sample are the same bytes.
+//! The message bodies of the recorded channels (`schema.rs` names their fields), written by
+//! the recorder into its chunks and by the live Foxglove channels into their frames: one
+//! encoding and one clock, so a live message and a recorded one of the same sample are the
+//! same bytes. `/sample` and `/prediction` are CDR in the order of their schema's fields;
+//! `/events` is JSON (`foxglove.Log`): a few messages a run, which every reader of the run's
+//! events (the API, the dashboard) parses as they are.
 
+use super::cdr::Cdr;
 use super::json::{Json, key};
 use super::schema::Level;
 use sim::engine::Sample;
@@ -9,71 +13,56 @@ use sim::engine::Sample;
 /// Name written into `foxglove.Log` messages.
 pub const LOG_NAME: &str = "hssv.runner";
 
-/// The `/sample` message of `smp` (`hssv.Sample`).
+/// The `/sample` message of `smp` (`hssv_msgs/msg/Sample`), appended to `buf`.
 #[inline]
-pub(super) fn sample(j: &mut Json<'_>, smp: &Sample) {
+pub fn sample_cdr(buf: &mut Vec<u8>, smp: &Sample) {
     let o = &smp.obs;
-    let c = &o.counts;
-    j.f64(key!("t_s"), smp.t);
-    j.f64(key!("theta_deg"), o.state.theta.to_degrees());
-    j.f64(key!("q_deg_s"), o.state.q.to_degrees());
-    j.f64(key!("u_m_s"), o.state.u);
-    j.f64(key!("w_m_s"), o.state.w);
-    j.f64(key!("theta_ref_deg"), smp.theta_ref.to_degrees());
-    j.f64(key!("q_ref_deg_s"), smp.q_ref.to_degrees());
-    j.f64(key!("cav_cmd_deg"), smp.cmd.cav.to_degrees());
-    j.f64(key!("cav_deg"), o.surfaces.cav.to_degrees());
-    j.f64(key!("fin_cmd_deg"), smp.cmd.fin.to_degrees());
-    j.f64(key!("fin_deg"), o.surfaces.fin.to_degrees());
-    j.bool(key!("saturated"), smp.saturated);
-    j.f64(key!("cav_n"), o.forces.cav);
-    j.f64(key!("fin_n"), o.forces.fin);
-    j.f64(key!("gust_angle_deg"), o.gust_angle.to_degrees());
-    j.bool(key!("gust_on"), smp.gust.on);
-    j.f64(key!("gust_amplitude_deg"), smp.gust.amplitude.to_degrees());
-    j.f64(key!("gust_frequency_hz"), smp.gust.frequency_hz);
-    j.int(key!("fx_counts"), c[0]);
-    j.int(key!("fy_counts"), c[1]);
-    j.int(key!("fz_counts"), c[2]);
-    j.int(key!("tx_counts"), c[3]);
-    j.int(key!("ty_counts"), c[4]);
-    j.int(key!("tz_counts"), c[5]);
-    j.int(key!("status"), o.status);
+    let mut c = Cdr::new(buf);
+    c.f64(smp.t);
+    c.f32(o.state.theta.to_degrees());
+    c.f32(o.state.q.to_degrees());
+    c.f32(o.state.u);
+    c.f32(o.state.w);
+    c.f32(smp.theta_ref.to_degrees());
+    c.f32(smp.q_ref.to_degrees());
+    c.f32(smp.cmd.cav.to_degrees());
+    c.f32(o.surfaces.cav.to_degrees());
+    c.f32(smp.cmd.fin.to_degrees());
+    c.f32(o.surfaces.fin.to_degrees());
+    c.f32(o.forces.cav);
+    c.f32(o.forces.fin);
+    c.f32(o.gust_angle.to_degrees());
+    c.f32(smp.gust.amplitude.to_degrees());
+    c.f32(smp.gust.frequency_hz);
+    for &n in &o.counts {
+        c.i32(n);
+    }
+    c.u32(o.status);
+    c.bool(smp.saturated);
+    c.bool(smp.gust.on);
 }
 
-/// The `/prediction` message of the prediction's sample `p` (`hssv.Prediction`).
+/// The `/prediction` message of the prediction's sample `p` (`hssv_msgs/msg/Prediction`),
+/// appended to `buf`.
 #[inline]
-pub(super) fn prediction(j: &mut Json<'_>, p: &Sample) {
-    j.f64(key!("t_s"), p.t);
-    j.f64(key!("theta_deg"), p.obs.state.theta.to_degrees());
-    j.f64(key!("q_deg_s"), p.obs.state.q.to_degrees());
-    j.f64(key!("cav_deg"), p.obs.surfaces.cav.to_degrees());
-    j.f64(key!("cav_n"), p.obs.forces.cav);
-    j.f64(key!("fin_n"), p.obs.forces.fin);
+pub fn prediction_cdr(buf: &mut Vec<u8>, p: &Sample) {
+    let mut c = Cdr::new(buf);
+    c.f64(p.t);
+    c.f32(p.obs.state.theta.to_degrees());
+    c.f32(p.obs.state.q.to_degrees());
+    c.f32(p.obs.surfaces.cav.to_degrees());
+    c.f32(p.obs.forces.cav);
+    c.f32(p.obs.forces.fin);
 }
 
 /// The `/events` message (`foxglove.Log`) stamped `ns`.
-pub(super) fn log(j: &mut Json<'_>, ns: u64, level: Level, message: &str) {
+fn log(j: &mut Json<'_>, ns: u64, level: Level, message: &str) {
     j.time(key!("timestamp"), ns);
     j.int(key!("level"), level as u8);
     j.str(key!("message"), message);
     j.str(key!("name"), LOG_NAME);
     j.str(key!("file"), "");
     j.int(key!("line"), 0u32);
-}
-
-/// The `/sample` message of `smp`, appended to `buf` (the live channels).
-pub fn sample_json(buf: &mut Vec<u8>, smp: &Sample) {
-    let mut j = Json::new(buf);
-    sample(&mut j, smp);
-    j.close();
-}
-
-/// The `/prediction` message of `p`, appended to `buf`.
-pub fn prediction_json(buf: &mut Vec<u8>, p: &Sample) {
-    let mut j = Json::new(buf);
-    prediction(&mut j, p);
-    j.close();
 }
 
 /// The `/events` message stamped `ns` (ns since the Unix epoch on the live channels), appended to `buf`.

@@ -1,10 +1,9 @@
 //! The same recording written with the `mcap` crate's `Writer` instead of [`super::Recorder`]:
-//! the same schemas, channels, metadata, JSON bodies (our encoder), chunk boundaries (one per
+//! the same schemas, channels, metadata, CDR bodies (our encoder), chunk boundaries (one per
 //! second of run) and zstd level, single-threaded. Only for the writer benchmark
 //! (`cargo bench -p runner --bench mcap_writer`), which compares the two on the same work.
 
-use super::body::{prediction as prediction_body, sample as sample_body};
-use super::json::Json;
+use super::body::{prediction_cdr, sample_cdr};
 use super::meta::{self, Results, RunInfo};
 use super::schema::{self, CHANNELS};
 use super::writer::{FLUSH_PERIOD_S, log_time_ns};
@@ -31,8 +30,8 @@ pub fn write<W: Write + Seek>(
     let mut out = opts.create(BufWriter::with_capacity(1 << 16, w))?;
     let mut ids = Vec::new();
     for def in CHANNELS {
-        let s = out.add_schema(def.schema, "jsonschema", schema::json_schema(&def).as_bytes())?;
-        ids.push(out.add_channel(s, def.topic, "json", &BTreeMap::new())?);
+        let s = out.add_schema(def.schema, schema::ROS2MSG, schema::ros2msg(&def).as_bytes())?;
+        ids.push(out.add_channel(s, def.topic, schema::CDR, &BTreeMap::new())?);
     }
     let log = out.add_schema(schema::LOG_SCHEMA, "jsonschema", schema::LOG_JSON_SCHEMA.as_bytes())?;
     out.add_channel(log, schema::EVENTS_TOPIC, "json", &BTreeMap::new())?;
@@ -49,15 +48,11 @@ pub fn write<W: Write + Seek>(
             publish_time: ns,
         };
         buf.clear();
-        let mut j = Json::new(&mut buf);
-        sample_body(&mut j, smp);
-        j.close();
+        sample_cdr(&mut buf, smp);
         out.write_to_known_channel(&header(ids[0], i as u32), &buf)?;
         if let Some(p) = prediction.get(i) {
             buf.clear();
-            let mut j = Json::new(&mut buf);
-            prediction_body(&mut j, p);
-            j.close();
+            prediction_cdr(&mut buf, p);
             out.write_to_known_channel(&header(ids[1], i as u32), &buf)?;
         }
         if smp.t - last_flush >= FLUSH_PERIOD_S {

@@ -1,19 +1,19 @@
-//! The MCAP recording of a run (design decision 4 (ARCHITECTURE.md)): one file per run, JSON channels with
-//! JSON Schemas that open and plot in Foxglove, written incrementally so a crash leaves a
-//! file readable up to its last flushed chunk (at most [`FLUSH_PERIOD_S`] of run lost).
+//! The MCAP recording of a run (design decision 4 (ARCHITECTURE.md)): one file per run that
+//! opens and plots in Foxglove, written incrementally so a crash leaves a file readable up to
+//! its last flushed chunk (at most [`FLUSH_PERIOD_S`] of run lost).
 //!
 //! The file is written as `PATH.part` and renamed to `PATH` by [`Recorder::finish`]. Log
-//! time (= publish time) is ns from the run start (`Sample::t` in s). Angles are radians
-//! inside the runner and degrees only in the recorded `_deg` fields. Floats are rounded to
-//! [`DECIMALS`] decimal places in their recorded unit (1e-4 deg, deg/s, m/s, N, Hz); non-finite
-//! values are written as `null`. Chunks (one per second of run) are zstd −3 ([`COMPRESSION`]; LZ4
-//! frames on request).
+//! time (= publish time) is the run's start on the wall clock plus the sample's time from
+//! the start (`Sample::t` in s). Angles are radians inside the runner and degrees only in the
+//! recorded `_deg` fields. The wide channels are ROS 2 CDR with `ros2msg` schemas (floats as
+//! `float64`, exactly as computed), the event log JSON (`foxglove.Log`). Chunks (one per
+//! second of run) are zstd −3 ([`COMPRESSION`]; LZ4 frames on request).
 //!
 //! | topic | schema | fields (unit in the name) |
 //! |---|---|---|
-//! | `/sample` | `hssv.Sample` | `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections), `saturated`; `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_on`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy) |
-//! | `/prediction` | `hssv.Prediction` | `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
-//! | `/events` | `foxglove.Log` | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
+//! | `/sample` | `hssv_msgs/msg/Sample` | `t_s`, `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections); `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy); `saturated`, `gust_on` |
+//! | `/prediction` | `hssv_msgs/msg/Prediction` | `t_s`, `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
+//! | `/events` | `foxglove.Log` (JSON) | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
 //!
 //! Metadata records: `run` (scenario, scenario_hash, plan, parameters, seed, backend,
 //! controller_id, controller_hash, vehicle, software_version, plus [`RunInfo::extra`]) when
@@ -22,6 +22,7 @@
 //! the tests); reading uses the `mcap` crate. See `docs/recording.md`.
 
 mod body;
+mod cdr;
 #[doc(hidden)]
 pub mod crate_writer;
 mod json;
@@ -36,15 +37,15 @@ mod writer;
 #[cfg(test)]
 mod tests;
 
-pub use body::{LOG_NAME, log_json, prediction_json, sample_json};
-pub use json::DECIMALS;
+pub use body::{LOG_NAME, log_json, prediction_cdr, sample_cdr};
+pub use cdr::{ENCAPSULATION, Prim};
 pub use mcap_file::Compression;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
 pub use reader::{ChannelInfo, Logged, Recording, read, read_bytes};
 pub use repair::{PARTIAL, Repaired, partial_path, repair};
 pub use schema::{
-    CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level, PREDICTION, SAMPLE,
-    json_schema,
+    CDR, CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level, PREDICTION,
+    ROS2MSG, SAMPLE, json_schema, ros2msg,
 };
 pub use summary::{MAX_SUMMARY_BYTES, Summary, summary};
 pub use writer::{COMPRESSION, FLUSH_PERIOD_S, Recorder, ZSTD_LEVEL, log_time_ns, part_path};

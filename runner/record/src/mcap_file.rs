@@ -1,4 +1,4 @@
-//! A minimal MCAP writer (spec: mcap.dev/spec) built for the hot path: a message's JSON is
+//! A minimal MCAP writer (spec: mcap.dev/spec) built for the hot path: a message's body is
 //! written straight into the open chunk's buffer; a flush compresses the chunk in one call
 //! (LZ4 frame by default, or zstd) and writes it with its message indexes in one `write`. (The `mcap` crate's writer streams
 //! every record field through zstd and two CRC layers: ~0.4 µs a message, 3× our budget.)
@@ -7,8 +7,6 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, Write};
-
-use super::json::Json;
 
 /// The 8 bytes that open and close every MCAP file.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
@@ -155,14 +153,12 @@ impl McapFile {
         id
     }
 
-    /// Appends a message to the open chunk, its JSON body written by `body` straight into the
+    /// Appends a message to the open chunk, its body appended by `body` straight to the
     /// chunk buffer: no I/O, no allocation once the buffers have grown.
     #[inline]
-    pub fn message(&mut self, channel: u16, sequence: u32, log_time: u64, body: impl FnOnce(&mut Json<'_>)) {
+    pub fn message(&mut self, channel: u16, sequence: u32, log_time: u64, body: impl FnOnce(&mut Vec<u8>)) {
         let at = self.begin_message(channel, sequence, log_time);
-        let mut j = Json::new(&mut self.chunk);
-        body(&mut j);
-        j.close();
+        body(&mut self.chunk);
         self.end_message(at, channel, log_time);
     }
 

@@ -1,5 +1,6 @@
 //! Reads a recording back for tests and tools: channels with their schemas, every message
-//! parsed as JSON, and the metadata records. A file cut short by a crash reads up to its
+//! as a JSON object (CDR messages decoded by their `ros2msg` schema, JSON ones parsed), and
+//! the metadata records. A file cut short by a crash reads up to its
 //! last complete chunk.
 
 use std::collections::{BTreeMap, HashMap};
@@ -9,6 +10,8 @@ use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 use serde_json::Value;
 
+use super::cdr::{self, Prim};
+use super::schema::{CDR, ROS2MSG};
 use model::{Error, Result};
 
 /// One channel of a recording.
@@ -17,15 +20,20 @@ pub struct ChannelInfo {
     pub topic: String,
     /// Schema name, e.g. `hssv.State` or `foxglove.Log`.
     pub schema_name: String,
-    /// Schema encoding, `jsonschema` for every channel we write.
+    /// Schema encoding: `ros2msg` for the CDR channels, `jsonschema` for the JSON ones
+    /// (and every channel of older files).
     pub schema_encoding: String,
     /// The schema itself, parsed (`Null` if it was not JSON).
     pub schema: Value,
+    /// The schema's text (a `ros2msg` definition; the JSON Schema of a JSON channel).
+    pub schema_text: String,
+    /// The fields of a CDR channel in wire order, from its `ros2msg` schema (empty for JSON).
+    pub fields: Fields,
     pub message_encoding: String,
 }
 
 /// One message: its time from the run's start, ns (the file's log time less the run's start
-/// on the wall clock; older files count log time from zero), and its parsed JSON body.
+/// on the wall clock; older files count log time from zero), and its body as JSON.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Logged {
     pub log_time_ns: u64,
@@ -58,9 +66,13 @@ impl Recording {
 #[derive(Default)]
 struct Acc {
     rec: Recording,
-    schemas: HashMap<u16, (String, String, Value)>,
-    topics: HashMap<u16, String>,
+    schemas: HashMap<u16, (String, String, Vec<u8>)>,
+    /// Channel id → topic, and the fields of a CDR channel.
+    topics: HashMap<u16, (String, Option<Fields>)>,
 }
+
+/// The fields of a CDR channel in wire order.
+type Fields = Vec<(String, Prim)>;
 
 /// Reads the recording at `path`. A complete file must be valid throughout; an incomplete one
 /// (no footer: the writer died) is read up to the first damaged or missing record.
@@ -163,29 +175,42 @@ impl Acc {
     fn add(&mut self, r: Record<'_>) -> std::result::Result<(), String> {
         match r {
             Record::Schema { header, data } => {
-                let schema = serde_json::from_slice(&data).unwrap_or(Value::Null);
-                self.schemas.insert(header.id, (header.name, header.encoding, schema));
+                self.schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
             }
             Record::Channel(c) => {
-                let (name, enc, schema) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                self.topics.insert(c.id, c.topic.clone());
+                let (name, enc, data) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let text = String::from_utf8_lossy(&data).into_owned();
+                let fields = match (c.message_encoding.as_str(), enc.as_str()) {
+                    (CDR, ROS2MSG) => {
+                        Some(cdr::parse_msg(&text).map_err(|e| format!("channel {}: {e}", c.topic))?)
+                    }
+                    (CDR, other) => return Err(format!("channel {}: CDR with a '{other}' schema", c.topic)),
+                    _ => None,
+                };
+                self.topics.insert(c.id, (c.topic.clone(), fields.clone()));
                 let info = ChannelInfo {
                     topic: c.topic.clone(),
                     schema_name: name,
                     schema_encoding: enc,
-                    schema,
+                    schema: serde_json::from_slice(&data).unwrap_or(Value::Null),
+                    schema_text: text,
+                    fields: fields.unwrap_or_default(),
                     message_encoding: c.message_encoding,
                 };
                 self.rec.messages.entry(c.topic.clone()).or_default();
                 self.rec.channels.insert(c.topic, info);
             }
             Record::Message { header, data } => {
-                let topic = self
+                let (topic, fields) = self
                     .topics
                     .get(&header.channel_id)
                     .ok_or_else(|| format!("message on unknown channel {}", header.channel_id))?;
-                let value = serde_json::from_slice(&data)
-                    .map_err(|e| format!("message {} on {topic} is not JSON: {e}", header.sequence))?;
+                let value = match fields {
+                    Some(f) => cdr::decode(&data, f)
+                        .map_err(|e| format!("message {} on {topic} is not its CDR: {e}", header.sequence))?,
+                    None => serde_json::from_slice(&data)
+                        .map_err(|e| format!("message {} on {topic} is not JSON: {e}", header.sequence))?,
+                };
                 let list = self.rec.messages.entry(topic.clone()).or_default();
                 list.push(Logged { log_time_ns: header.log_time, value });
             }

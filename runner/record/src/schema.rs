@@ -1,6 +1,9 @@
-//! The recorded channels: topic, schema name and fields (name with unit, JSON type, meaning).
-//! Each becomes a JSON Schema of `"type": "object"` so Foxglove offers the fields by name.
+//! The recorded channels: topic, schema name and fields (name with unit, type, meaning).
+//! Each becomes a ROS 2 message definition (`ros2msg`, its messages CDR: `cdr.rs`), which
+//! Foxglove decodes natively and offers by field name; the JSON Schema of the same fields
+//! describes a message as the reader returns it (`record::read`).
 
+use super::cdr::Prim;
 use serde_json::{Map, json};
 
 /// The JSON type of a recorded field.
@@ -18,6 +21,8 @@ pub struct Field {
     /// The JSON key, ending in its unit (`theta_deg`, `q_deg_s`, `cav_n`).
     pub name: &'static str,
     pub kind: Kind,
+    /// Its ROS 2 type on the wire.
+    pub prim: Prim,
     pub description: &'static str,
 }
 
@@ -30,24 +35,35 @@ pub struct ChannelDef {
     pub fields: &'static [Field],
 }
 
+/// A measured or computed quantity: `float32`, whose 24-bit mantissa resolves 1e-6 of the
+/// unit up to 10 and 1e-4 up to 1,000 (deg, deg/s, m/s, N, Hz), below what the rig measures;
+/// half the bytes of a double, which is what the compressor pays for.
 const fn num(name: &'static str, description: &'static str) -> Field {
-    Field { name, kind: Kind::Number, description }
+    Field { name, kind: Kind::Number, prim: Prim::Float32, description }
+}
+/// The time from the run's start: `float64`, exact to the ns over any run.
+const fn secs(name: &'static str, description: &'static str) -> Field {
+    Field { name, kind: Kind::Number, prim: Prim::Float64, description }
 }
 const fn int(name: &'static str, description: &'static str) -> Field {
-    Field { name, kind: Kind::Integer, description }
+    Field { name, kind: Kind::Integer, prim: Prim::Int32, description }
+}
+const fn word(name: &'static str, description: &'static str) -> Field {
+    Field { name, kind: Kind::Integer, prim: Prim::Uint32, description }
 }
 const fn flag(name: &'static str, description: &'static str) -> Field {
-    Field { name, kind: Kind::Boolean, description }
+    Field { name, kind: Kind::Boolean, prim: Prim::Bool, description }
 }
 
 /// Everything the loop publishes at a sample time (one `engine::Sample`), in one wide message:
 /// a person plots these together, and one wide message is far cheaper than several narrow ones.
+/// The flags come last, so no field after them pays CDR alignment padding.
 pub const SAMPLE: ChannelDef = ChannelDef {
     topic: "/sample",
-    schema: "hssv.Sample",
-    description: "One telemetry sample of the loop: vehicle motion (absolute, body axes), pitch references, surface commands and actual deflections, decomposed surface forces, gust, and the raw transducer record. Floats are rounded to 4 decimals; null means not finite",
+    schema: "hssv_msgs/msg/Sample",
+    description: "One telemetry sample of the loop: vehicle motion (absolute, body axes), pitch references, surface commands and actual deflections, decomposed surface forces, gust, and the raw transducer record",
     fields: &[
-        num("t_s", "Time from the run's start, s (the log time is the wall clock)"),
+        secs("t_s", "Time from the run's start, s (the log time is the wall clock)"),
         num("theta_deg", "Pitch angle theta, deg"),
         num("q_deg_s", "Pitch rate q, deg/s"),
         num("u_m_s", "Axial velocity u, m/s"),
@@ -58,11 +74,9 @@ pub const SAMPLE: ChannelDef = ChannelDef {
         num("cav_deg", "Actual cavitator deflection, deg"),
         num("fin_cmd_deg", "Fin command (absolute, after limiting), deg"),
         num("fin_deg", "Actual fin deflection, deg"),
-        flag("saturated", "The controller asked for more than the cavitator limit"),
         num("cav_n", "Cavitator z-force relative to trim, decomposed from the transducer, N"),
         num("fin_n", "Fin z-force relative to trim, decomposed from the transducer, N"),
         num("gust_angle_deg", "Gust flow angle at the fins, deg"),
-        flag("gust_on", "Gust generator switched on"),
         num("gust_amplitude_deg", "Gust amplitude A_g, deg"),
         num("gust_frequency_hz", "Gust frequency f_g, Hz"),
         int("fx_counts", "Raw transducer force x (sensor axes, not tared), counts"),
@@ -71,17 +85,19 @@ pub const SAMPLE: ChannelDef = ChannelDef {
         int("tx_counts", "Raw transducer torque x (sensor axes, not tared), counts"),
         int("ty_counts", "Raw transducer torque y (sensor axes, not tared), counts"),
         int("tz_counts", "Raw transducer torque z (sensor axes, not tared), counts"),
-        int("status", "Transducer status word; 0 is healthy"),
+        word("status", "Transducer status word; 0 is healthy"),
+        flag("saturated", "The controller asked for more than the cavitator limit"),
+        flag("gust_on", "Gust generator switched on"),
     ],
 };
 
 /// The nonlinear model's prediction at the same sample times.
 pub const PREDICTION: ChannelDef = ChannelDef {
     topic: "/prediction",
-    schema: "hssv.Prediction",
-    description: "Nonlinear-model prediction of the same run, at the same sample times. Floats are rounded to 4 decimals; null means not finite",
+    schema: "hssv_msgs/msg/Prediction",
+    description: "Nonlinear-model prediction of the same run, at the same sample times",
     fields: &[
-        num("t_s", "Time from the run's start, s (the log time is the wall clock)"),
+        secs("t_s", "Time from the run's start, s (the log time is the wall clock)"),
         num("theta_deg", "Predicted pitch angle theta, deg"),
         num("q_deg_s", "Predicted pitch rate q, deg/s"),
         num("cav_deg", "Predicted cavitator deflection, deg"),
@@ -90,7 +106,7 @@ pub const PREDICTION: ChannelDef = ChannelDef {
     ],
 };
 
-/// Every JSON channel with a generated schema, in channel-id order.
+/// Every CDR channel, in channel-id order.
 pub const CHANNELS: [ChannelDef; 2] = [SAMPLE, PREDICTION];
 
 /// Topic of the event log.
@@ -98,7 +114,22 @@ pub const EVENTS_TOPIC: &str = "/events";
 /// The well-known Foxglove log schema name (must be exact).
 pub const LOG_SCHEMA: &str = "foxglove.Log";
 
-/// The JSON Schema of `def`'s messages.
+/// Schema encoding of the wide channels (their message encoding is [`CDR`]).
+pub const ROS2MSG: &str = "ros2msg";
+/// Message encoding of the wide channels.
+pub const CDR: &str = "cdr";
+
+/// The ROS 2 message definition of `def` (its schema record's data): each field's
+/// description as a comment above it.
+pub fn ros2msg(def: &ChannelDef) -> String {
+    let mut s = format!("# {}\n", def.description);
+    for f in def.fields {
+        s.push_str(&format!("# {}\n{} {}\n", f.description, f.prim.name(), f.name));
+    }
+    s
+}
+
+/// The JSON Schema of `def`'s messages as the reader returns them (non-finite floats `null`).
 pub fn json_schema(def: &ChannelDef) -> String {
     let mut props = Map::new();
     for f in def.fields {

@@ -11,9 +11,9 @@ use sim::engine::{Sample, Telemetry};
 use sim::plant::Observation;
 use sim::transducer::{Gust, SurfaceForces};
 
-/// Half the last recorded decimal place, plus slack for the deg conversion.
-fn tol() -> f64 {
-    0.5 * 10f64.powi(-(DECIMALS as i32)) + 1e-9
+/// Whether a recorded `float32` is `want` to the nearest float32 (half an ulp: 2^-24 of it).
+fn near(got: f64, want: f64) -> bool {
+    (got - want).abs() <= want.abs() * 6e-8 + 1e-300
 }
 
 fn temp_path(name: &str) -> PathBuf {
@@ -103,14 +103,14 @@ fn a_recorded_run_reads_back_with_every_channel_and_value() {
     assert!(r.complete);
     for def in CHANNELS {
         let ch = &r.channels[def.topic];
-        assert_eq!((ch.schema_name.as_str(), ch.schema_encoding.as_str()), (def.schema, "jsonschema"));
-        assert_eq!(ch.message_encoding, "json");
-        assert_eq!(ch.schema["type"], "object");
-        let props: Vec<&str> =
-            ch.schema["properties"].as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!((ch.schema_name.as_str(), ch.schema_encoding.as_str()), (def.schema, ROS2MSG));
+        assert_eq!(ch.message_encoding, CDR);
+        assert_eq!(ch.schema_text, ros2msg(&def));
+        let wire: Vec<(&str, Prim)> = ch.fields.iter().map(|(n, p)| (n.as_str(), *p)).collect();
+        let defined: Vec<(&str, Prim)> = def.fields.iter().map(|f| (f.name, f.prim)).collect();
+        assert_eq!(wire, defined, "{}: the schema's fields in wire order", def.topic);
         let mut want: Vec<&str> = def.fields.iter().map(|f| f.name).collect();
         want.sort();
-        assert_eq!(props, want, "{}", def.topic);
         let msgs = r.topic(def.topic);
         assert_eq!(msgs.len(), n, "{}", def.topic);
         for (i, m) in msgs.iter().enumerate() {
@@ -125,8 +125,7 @@ fn a_recorded_run_reads_back_with_every_channel_and_value() {
     for (i, m) in r.topic("/sample").iter().enumerate() {
         let (s, v) = (sample(i, 0.0), &m.value);
         let o = &s.obs;
-        let close =
-            |key: &str, want: f64| assert!((num(v, key) - want).abs() <= tol(), "{key} #{i}: {v} vs {want}");
+        let close = |key: &str, want: f64| assert!(near(num(v, key), want), "{key} #{i}: {v} vs {want}");
         close("theta_deg", o.state.theta.to_degrees());
         close("q_deg_s", o.state.q.to_degrees());
         close("u_m_s", o.state.u);
@@ -155,11 +154,11 @@ fn a_recorded_run_reads_back_with_every_channel_and_value() {
     for (m, p) in r.topic("/prediction").iter().zip(&prediction) {
         let v = &m.value;
         assert_eq!(m.log_time_ns, log_time_ns(p.t));
-        assert!((num(v, "theta_deg") - p.obs.state.theta.to_degrees()).abs() <= tol());
-        assert!((num(v, "q_deg_s") - p.obs.state.q.to_degrees()).abs() <= tol());
-        assert!((num(v, "cav_deg") - p.obs.surfaces.cav.to_degrees()).abs() <= tol());
-        assert!((num(v, "cav_n") - p.obs.forces.cav).abs() <= tol());
-        assert!((num(v, "fin_n") - p.obs.forces.fin).abs() <= tol());
+        assert!(near(num(v, "theta_deg"), p.obs.state.theta.to_degrees()));
+        assert!(near(num(v, "q_deg_s"), p.obs.state.q.to_degrees()));
+        assert!(near(num(v, "cav_deg"), p.obs.surfaces.cav.to_degrees()));
+        assert!(near(num(v, "cav_n"), p.obs.forces.cav));
+        assert!(near(num(v, "fin_n"), p.obs.forces.fin));
     }
 
     let ev = r.topic(EVENTS_TOPIC);
@@ -281,7 +280,7 @@ fn a_crash_after_a_flush_leaves_a_file_readable_up_to_the_flush() {
     let r = read(&crashed).unwrap();
     assert!(!r.complete);
     for def in CHANNELS {
-        assert_eq!(r.channels[def.topic].schema_encoding, "jsonschema");
+        assert_eq!(r.channels[def.topic].schema_encoding, ROS2MSG);
         assert_eq!(r.topic(def.topic).len(), 150, "{}", def.topic);
     }
     assert_eq!(r.topic(EVENTS_TOPIC).len(), 1);
@@ -485,7 +484,9 @@ fn an_older_file_with_log_times_from_zero_reads_as_before() {
     let run = BTreeMap::from([("scenario".to_string(), "old".to_string())]);
     f.metadata(RUN, &run).unwrap();
     for (i, ns) in [0u64, 5_000_000, 10_000_000].into_iter().enumerate() {
-        f.message(ch, i as u32, ns, |j| j.f64(super::json::key!("theta_deg"), 0.5 * i as f64));
+        f.message(ch, i as u32, ns, |b| {
+            b.extend_from_slice(format!("{{\"theta_deg\":{}}}", 0.5 * i as f64).as_bytes())
+        });
     }
     f.finish().unwrap();
     let r = read(&path).unwrap();
@@ -549,7 +550,7 @@ fn a_summary_names_the_channels_and_refuses_what_is_not_a_complete_recording() {
     let s = crate::summary(&done).unwrap();
     let topics: Vec<&str> = s.channels.keys().map(String::as_str).collect();
     assert_eq!(topics, ["/events", "/prediction", "/sample"]);
-    assert_eq!(s.channels["/sample"], "hssv.Sample");
+    assert_eq!(s.channels["/sample"], "hssv_msgs/msg/Sample");
     assert!(s.message_count.is_some_and(|n| n >= 51), "{s:?}");
     let bytes = std::fs::read(&done).unwrap();
     let bad = temp_path("summary-bad");

@@ -6,7 +6,6 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 use super::body;
-use super::json::Json;
 use super::mcap_file::{Compression, McapFile};
 use super::meta::{self, Results, RunInfo};
 use super::schema::{self, CHANNELS, Level};
@@ -148,7 +147,7 @@ impl Recorder {
     /// Writes a `foxglove.Log` message at `t` s from the run start.
     pub fn log(&mut self, t: f64, level: Level, message: &str) {
         let ns = self.wall_ns(t);
-        self.put(EVENTS, ns, |j| body::log(j, ns, level, message));
+        self.put(EVENTS, ns, |b| body::log_json(b, ns, level, message));
     }
 
     /// Records a run that was flown without a recorder: every sample of `trace` with the
@@ -204,9 +203,9 @@ impl Recorder {
         Ok(std::mem::take(&mut self.path))
     }
 
-    /// Writes one message on channel `slot`, its fields written by `body`.
+    /// Writes one message on channel `slot`, its body appended by `body`.
     #[inline]
-    fn put(&mut self, slot: usize, log_time: u64, body: impl FnOnce(&mut Json<'_>)) {
+    fn put(&mut self, slot: usize, log_time: u64, body: impl FnOnce(&mut Vec<u8>)) {
         let Some(f) = self.file.as_mut() else { return };
         f.message(self.ids[slot], self.seq[slot], log_time, body);
         self.seq[slot] = self.seq[slot].wrapping_add(1);
@@ -222,7 +221,7 @@ impl Recorder {
     }
 
     fn write_prediction(&mut self, p: &Sample) {
-        self.put(PREDICTION, self.wall_ns(p.t), |j| body::prediction(j, p));
+        self.put(PREDICTION, self.wall_ns(p.t), |b| body::prediction_cdr(b, p));
     }
 }
 
@@ -244,7 +243,7 @@ impl Telemetry for Recorder {
             return;
         }
         let ns = self.wall_ns(smp.t);
-        self.put(SAMPLE, ns, |j| body::sample(j, smp));
+        self.put(SAMPLE, ns, |b| body::sample_cdr(b, smp));
 
         if let Some(p) = self.prediction.get(i).copied() {
             self.write_prediction(&p);
@@ -274,8 +273,8 @@ fn open(part: &Path, info: &RunInfo) -> io::Result<(McapFile, [u16; SLOTS])> {
     let mut f = McapFile::new(file, library, COMPRESSION, CHUNK_LIMIT + (64 << 10))?;
     let mut ids = [0u16; SLOTS];
     for (slot, def) in CHANNELS.iter().enumerate() {
-        let schema = f.add_schema(def.schema, "jsonschema", schema::json_schema(def).as_bytes());
-        ids[slot] = f.add_channel(schema, def.topic, "json");
+        let schema = f.add_schema(def.schema, schema::ROS2MSG, schema::ros2msg(def).as_bytes());
+        ids[slot] = f.add_channel(schema, def.topic, schema::CDR);
     }
     let log = f.add_schema(schema::LOG_SCHEMA, "jsonschema", schema::LOG_JSON_SCHEMA.as_bytes());
     ids[EVENTS] = f.add_channel(log, schema::EVENTS_TOPIC, "json");

@@ -69,6 +69,10 @@ pub trait Telemetry {
     }
     /// Loop timing so far of a real-time run (about once a second); default: ignored.
     fn timing(&mut self, _t: f64, _timing: &LoopTiming) {}
+    /// The run's start on the wall clock (t = 0), ns since the Unix epoch, once before its
+    /// first sample: the start its recording holds, so a live view stamps every message with
+    /// the recording's log time (start + t); default: ignored.
+    fn start(&mut self, _start_unix_ns: u64) {}
     /// The run's nonlinear prediction, once before the loop starts (its sample `i` goes with
     /// the run's sample `i`), for live viewers that show both; default: ignored.
     fn prediction(&mut self, _prediction: &[Sample]) {}

@@ -5,10 +5,12 @@
 //! `/run/ID/events`, advertised when it starts and unadvertised when it ends; `/current/…`
 //! carries the same messages of the *current* run (the newest running real-time run — the
 //! rig's, or a paced simulation someone watches — else the newest running run), so an
-//! operator keeps one layout all session. Schemas and message bodies are the recorder's
-//! (`record`): a live message is byte for byte what the MCAP file stores, with the
-//! log time on the wall clock (run start + t). Run starts, ends and safety trips are status
-//! messages.
+//! operator keeps one layout all session. Schemas, encodings and message bodies are the
+//! recorder's (`record`: CDR with `ros2msg` schemas for samples and predictions, JSON
+//! `foxglove.Log` for events), and so is the clock: the log time is the run's start on the
+//! wall clock, as the recording's `run` record holds it, plus the message's time from the
+//! start. A live message is byte for byte what the MCAP file stores, with the same log
+//! time. Run starts, ends and safety trips are status messages.
 //!
 //! Backpressure: the run's forwarder (`live.rs`) publishes each message once into a bounded
 //! broadcast; each connection decimates its subscriptions to `limits.live_default_rate_hz`
@@ -82,7 +84,7 @@ pub struct Frame {
     pub t: f64,
     /// Wall-clock log time, ns since the Unix epoch.
     pub log_ns: u64,
-    /// The JSON body, as recorded.
+    /// The body, as recorded.
     pub payload: Bytes,
     /// Whether the run was the current run when the message was published (set by
     /// [`FoxHub::publish`]): `/current/` subscriptions take it by this, not by what is
@@ -137,8 +139,8 @@ impl FoxHub {
             events: broadcast::channel(EVENT_BROADCAST).0,
             clients: Arc::new(AtomicUsize::new(0)),
             schemas: [
-                record::json_schema(&record::SAMPLE),
-                record::json_schema(&record::PREDICTION),
+                record::ros2msg(&record::SAMPLE),
+                record::ros2msg(&record::PREDICTION),
                 record::LOG_JSON_SCHEMA.to_string(),
             ],
         }
@@ -236,10 +238,14 @@ impl FoxHub {
         KINDS
             .iter()
             .map(|k| {
-                let (topic, schema_name) = match k {
-                    Kind::Sample => (record::SAMPLE.topic, record::SAMPLE.schema),
-                    Kind::Prediction => (record::PREDICTION.topic, record::PREDICTION.schema),
-                    Kind::Events => (record::EVENTS_TOPIC, record::LOG_SCHEMA),
+                let (topic, schema_name, encoding, schema_encoding) = match k {
+                    Kind::Sample => {
+                        (record::SAMPLE.topic, record::SAMPLE.schema, record::CDR, record::ROS2MSG)
+                    }
+                    Kind::Prediction => {
+                        (record::PREDICTION.topic, record::PREDICTION.schema, record::CDR, record::ROS2MSG)
+                    }
+                    Kind::Events => (record::EVENTS_TOPIC, record::LOG_SCHEMA, "json", "jsonschema"),
                 };
                 let prefix = match run {
                     Some(id) => format!("/run/{id}"),
@@ -248,10 +254,10 @@ impl FoxHub {
                 Channel {
                     id: base + *k as u32,
                     topic: format!("{prefix}{topic}"),
-                    encoding: "json".into(),
+                    encoding: encoding.into(),
                     schema_name: schema_name.into(),
                     schema: self.schemas[*k as usize].clone(),
-                    schema_encoding: "jsonschema".into(),
+                    schema_encoding: schema_encoding.into(),
                 }
             })
             .collect()
@@ -671,31 +677,35 @@ impl Conn {
     }
 }
 
-/// The messages of one run, encoded once for every Foxglove connection, with wall-clock log
-/// times (run start + t). Lives in the run's forwarder task, never on the loop's thread.
+/// The messages of one run, encoded once for every Foxglove connection, with the recording's
+/// log times (run start + t). Lives in the run's forwarder task, never on the loop's thread.
 pub struct RunPublisher {
     fox: Arc<FoxHub>,
     run: i64,
     prediction: Vec<sim::engine::Sample>,
     samples: usize,
-    /// Wall clock of run time 0, µs since the Unix epoch.
-    start_us: Option<i64>,
+    /// The run's start on the wall clock (t = 0), ns since the Unix epoch: the recording's.
+    start_ns: Option<u64>,
 }
 
 impl RunPublisher {
     pub fn new(fox: Arc<FoxHub>, run: i64) -> Self {
-        Self { fox, run, prediction: Vec::new(), samples: 0, start_us: None }
+        Self { fox, run, prediction: Vec::new(), samples: 0, start_ns: None }
     }
 
-    /// Run time 0 on the wall clock (fixed by the first message unless set before).
-    pub fn set_start_us(&mut self, us: i64) {
-        self.start_us.get_or_insert(us);
+    /// The run's start on the wall clock, ns since the Unix epoch, as its recording has it
+    /// (`Telemetry::start`). A run that never tells (an older caller) is placed by its first
+    /// message: now, less that message's time from the start.
+    pub fn set_start_ns(&mut self, ns: u64) {
+        self.start_ns = Some(ns);
     }
 
+    /// The log time of `t` s from the start: what the recorder writes for the same `t`.
     fn log_ns(&mut self, t: f64) -> u64 {
-        let t_us = if t.is_finite() { (t.max(0.0) * 1e6).round() as i64 } else { 0 };
-        let start = *self.start_us.get_or_insert_with(|| now_us() - t_us);
-        u64::try_from(start + t_us).unwrap_or(0) * 1000
+        let start = *self.start_ns.get_or_insert_with(|| {
+            (u64::try_from(now_us()).unwrap_or(0) * 1000).saturating_sub(record::log_time_ns(t))
+        });
+        start.saturating_add(record::log_time_ns(t))
     }
 
     pub fn set_prediction(&mut self, p: Vec<sim::engine::Sample>) {
@@ -710,8 +720,8 @@ impl RunPublisher {
             return;
         }
         let log_ns = self.log_ns(s.t);
-        let mut b = Vec::with_capacity(512);
-        record::sample_json(&mut b, s);
+        let mut b = Vec::with_capacity(128);
+        record::sample_cdr(&mut b, s);
         self.fox.publish(Frame {
             run: self.run,
             kind: Kind::Sample,
@@ -720,9 +730,10 @@ impl RunPublisher {
             payload: b.into(),
             current: false,
         });
-        if let Some(p) = self.prediction.get(i) {
-            let mut b = Vec::with_capacity(128);
-            record::prediction_json(&mut b, p);
+        if let Some(p) = self.prediction.get(i).copied() {
+            let log_ns = self.log_ns(p.t);
+            let mut b = Vec::with_capacity(48);
+            record::prediction_cdr(&mut b, &p);
             self.fox.publish(Frame {
                 run: self.run,
                 kind: Kind::Prediction,
@@ -908,8 +919,11 @@ mod tests {
             ch.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>(),
             ["/run/7/sample", "/run/7/prediction", "/run/7/events"]
         );
-        assert_eq!(ch[0].schema, record::json_schema(&record::SAMPLE));
+        assert_eq!(ch[0].schema, record::ros2msg(&record::SAMPLE));
+        assert_eq!((ch[0].encoding.as_str(), ch[0].schema_encoding.as_str()), ("cdr", "ros2msg"));
+        assert_eq!(ch[1].schema_name, record::PREDICTION.schema);
         assert_eq!(ch[2].schema_name, "foxglove.Log");
+        assert_eq!((ch[2].encoding.as_str(), ch[2].schema_encoding.as_str()), ("json", "jsonschema"));
         assert_eq!(ch.iter().map(|c| c.id).collect::<Vec<_>>(), [40, 41, 42]);
         assert_eq!(RunPublisher::topic(7, Kind::Events), ch[2].topic);
     }

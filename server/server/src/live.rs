@@ -387,6 +387,8 @@ enum Item {
     Json(f64, String),
     /// The run's prediction, before its first sample.
     Prediction(Vec<Sample>),
+    /// The run's start on the wall clock, ns since the Unix epoch (its recording's).
+    Start(u64),
 }
 
 /// The loop's live publisher: `try_send` into the run's bounded channel, dropping when it
@@ -440,6 +442,10 @@ impl Telemetry for LiveSink {
 
     fn prediction(&mut self, prediction: &[Sample]) {
         let _ = self.tx.try_send(Item::Prediction(prediction.to_vec()));
+    }
+
+    fn start(&mut self, start_unix_ns: u64) {
+        let _ = self.tx.try_send(Item::Start(start_unix_ns));
     }
 
     fn timing(&mut self, t: f64, timing: &LoopTiming) {
@@ -533,11 +539,18 @@ async fn forward(
         let t = match &item {
             Item::Sample(s, _) => s.t,
             Item::Event(t, ..) | Item::Trip(t, _) | Item::Json(t, _) => *t,
-            Item::Prediction(_) => f64::NAN,
+            Item::Prediction(_) | Item::Start(_) => f64::NAN,
         };
-        if let Item::Prediction(p) = item {
-            fox.set_prediction(p);
-            continue;
+        match item {
+            Item::Prediction(p) => {
+                fox.set_prediction(p);
+                continue;
+            }
+            Item::Start(ns) => {
+                fox.set_start_ns(ns);
+                continue;
+            }
+            _ => {}
         }
         let mut due_us = None;
         if realtime {
@@ -551,13 +564,12 @@ async fn forward(
                 break;
             }
             due_us = Some(start_us + (t * 1e6).round() as i64);
-            fox.set_start_us(start_us);
         }
         match &item {
             Item::Sample(s, _) => fox.sample(s),
             Item::Event(t, level, message) => fox.log(*t, *level, message),
             Item::Trip(t, reason) => fox.log(*t, Level::Error, reason),
-            Item::Json(..) | Item::Prediction(_) => {}
+            Item::Json(..) | Item::Prediction(_) | Item::Start(_) => {}
         }
         // Nobody watches and the history skips this sample: no frame to build.
         if let Item::Sample(s, _) = &item
@@ -578,7 +590,7 @@ async fn forward(
                 Frame { t, kind: FrameKind::Event, text: abort_frame(run, t, &reason).into() }
             }
             Item::Json(t, text) => Frame { t, kind: FrameKind::Timing, text: text.into() },
-            Item::Prediction(_) => continue,
+            Item::Prediction(_) | Item::Start(_) => continue,
         };
         publish(&tx, &history, frame);
     }
