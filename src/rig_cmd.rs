@@ -20,6 +20,10 @@ pub struct RigEmulatorArgs {
     /// HTTP port of the Net F/T configuration page `netftapi2.xml` (default 80; 0 picks a free one).
     #[arg(long)]
     http_port: Option<u16>,
+    /// Port of the tunnel's conditions over Modbus/TCP (docs/rig-protocol.md; 0 picks a free
+    /// one; default: not served). `[conditions]` in the config file sets the emulated tunnel.
+    #[arg(long)]
+    conditions_port: Option<u16>,
     /// Counts per newton of the emulated box's calibration (default the vehicle's).
     #[arg(long)]
     counts_per_force: Option<f64>,
@@ -205,6 +209,9 @@ pub fn run(a: RigEmulatorArgs) -> model::Result<String> {
          c.seed => a.seed, c.records_per_packet => a.records_per_packet);
     c.log_commands |= a.log_commands;
     c.realtime |= a.realtime;
+    if a.conditions_port.is_some() {
+        c.conditions_port = a.conditions_port;
+    }
     if a.http_port.is_some() {
         c.http_port = a.http_port;
     }

@@ -110,3 +110,34 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
     assert_eq!(list.sessions.iter().map(|x| (x.id, x.open)).collect::<Vec<_>>(), vec![(id, false)]);
 }
 }
+
+/// The emulator process serves the tunnel's conditions over Modbus/TCP: they drift, step to a
+/// written setpoint, and a source that has gone away is an error, never the last value.
+#[test]
+fn the_emulator_serves_measured_conditions_that_step_on_demand_and_fail_when_gone() {
+    use rig::conditions::{ConditionsClient, Setpoint};
+    let emu = crate::support::rig::emulator(&["--conditions-port", "0"]);
+    let at = std::net::SocketAddr::from((
+        [127, 0, 0, 1],
+        emu.conditions_port.expect("the conditions port is printed"),
+    ));
+    let mut c = ConditionsClient::connect(at, Duration::from_secs(2), Duration::from_secs(1)).unwrap();
+    let first = c.read().unwrap();
+    assert!((first.speed_m_s - 4.39).abs() < 0.05 && first.cavity_established, "{first:?}");
+    let sigma = first.sigma(1000.0).unwrap();
+    assert!((0.05..0.15).contains(&sigma), "σ at the default tunnel: {sigma}");
+    c.set(&Setpoint { speed_m_s: 4.0, static_pressure_pa: 1500.0, cavity_pressure_pa: 536.0, cavity: true })
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let stepped = loop {
+        let r = c.read().unwrap();
+        if (r.speed_m_s - 4.0).abs() < 0.02 {
+            break r;
+        }
+        assert!(std::time::Instant::now() < deadline, "the speed never stepped: {r:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(stepped.sequence != first.sequence, "the acquisition updates");
+    drop(emu);
+    assert!(c.read().is_err(), "a source that went away is an error");
+}

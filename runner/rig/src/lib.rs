@@ -4,6 +4,7 @@
 //! for tests and for labs without water. The wire formats are in `docs/rig-protocol.md`.
 
 pub mod backend;
+pub mod conditions;
 pub mod config;
 pub mod emulator;
 pub mod exclusive;

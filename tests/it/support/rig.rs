@@ -27,6 +27,8 @@ pub struct Emulator {
     pub link_port: u16,
     /// The configuration page's port (`netftapi2.xml`).
     pub http_port: u16,
+    /// The tunnel conditions' Modbus/TCP port, when asked for (`--conditions-port`).
+    pub conditions_port: Option<u16>,
     pub lines: Arc<Mutex<Vec<String>>>,
 }
 
@@ -72,6 +74,7 @@ fn spawn(ports: &[&str], faults: &[&str]) -> Emulator {
             .unwrap()
     };
     let (rdt_port, link_port, http_port) = (port("rdt_port="), port("link_port="), port("http_port="));
+    let conditions_port = first.contains("conditions_port=").then(|| port("conditions_port="));
     let lines = Arc::new(Mutex::new(Vec::new()));
     let keep = lines.clone();
     std::thread::spawn(move || {
@@ -81,7 +84,7 @@ fn spawn(ports: &[&str], faults: &[&str]) -> Emulator {
             l.clear();
         }
     });
-    Emulator { child, rdt_port, link_port, http_port, lines }
+    Emulator { child, rdt_port, link_port, http_port, conditions_port, lines }
 }
 
 impl Emulator {

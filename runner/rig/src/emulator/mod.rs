@@ -86,6 +86,11 @@ pub struct EmulatorConfig {
     /// Run the emulator thread with SCHED_FIFO where the system allows (default false).
     pub realtime: bool,
     pub faults: Faults,
+    /// Port of the tunnel's conditions over Modbus/TCP (`crate::conditions`; 0 picks a free
+    /// one; default: not served).
+    pub conditions_port: Option<u16>,
+    /// The emulated tunnel's conditions: start, lag, drift, faults.
+    pub conditions: crate::conditions::TunnelConfig,
 }
 
 impl Default for EmulatorConfig {
@@ -113,6 +118,8 @@ impl Default for EmulatorConfig {
             log_commands: false,
             realtime: false,
             faults: Faults::default(),
+            conditions_port: None,
+            conditions: crate::conditions::TunnelConfig::default(),
         }
     }
 }
@@ -188,6 +195,7 @@ impl EmulatorConfig {
         self.host
             .parse::<IpAddr>()
             .map_err(|_| config_err(format!("emulator: host must be an IP address, got '{}'", self.host)))?;
+        self.conditions.validate().map_err(|e| config_err(format!("emulator: {e}")))?;
         self.faults.validate()
     }
 }
@@ -916,10 +924,20 @@ impl Drop for EmulatorHandle {
 pub fn serve(cfg: &EmulatorConfig, out: &mut dyn std::io::Write) -> Result<EmulatorStats> {
     let mut emu = Emulator::bind(cfg)?;
     let (r, l, h) = (emu.rdt_addr(), emu.link_addr(), emu.http_addr());
+    let conditions = match cfg.conditions_port {
+        Some(p) => {
+            let ip: IpAddr = cfg.host.parse().map_err(|_| config_err("emulator: bad host"))?;
+            let at = SocketAddr::new(ip, p);
+            Some(crate::conditions::serve(at, cfg.conditions.clone()).map_err(config_err)?)
+        }
+        None => None,
+    };
+    let conditions_said =
+        conditions.as_ref().map_or_else(String::new, |c| format!(" conditions_port={}", c.addr().port()));
     let say = |out: &mut dyn std::io::Write| -> std::io::Result<()> {
         writeln!(
             out,
-            "rdt_port={} link_port={} http_port={} rdt={r} link={l} http={h} rate_hz={}",
+            "rdt_port={} link_port={} http_port={} rdt={r} link={l} http={h} rate_hz={}{conditions_said}",
             r.port(),
             l.port(),
             h.port(),

@@ -1,0 +1,537 @@
+//! The tunnel's measured conditions (docs/model.md §14) from its data acquisition over
+//! Modbus/TCP (docs/rig-protocol.md §8): speed, static pressure, water
+//! temperature, cavity pressure and the cavity's state, and σ computed from them. The client
+//! reads the input registers; a source that stops updating (its sequence register frozen past
+//! `stale_after`), stops answering, or sends a non-finite value is a [`ConditionsError`],
+//! never a held last value. [`serve`] is the emulator's side: a tunnel whose readings follow
+//! their setpoints with a lag, drift, and step when a client writes a setpoint.
+
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio_modbus::client::sync::Reader;
+use tokio_modbus::client::sync::Writer;
+
+/// Input registers the client reads, from address 0 (docs/rig-protocol.md).
+pub const INPUT_REGISTERS: u16 = 10;
+/// Holding registers of the setpoints, from address 0.
+pub const HOLDING_REGISTERS: u16 = 7;
+/// Status bit: the cavity is established (covers the body back to the fins).
+pub const STATUS_CAVITY: u16 = 1;
+/// Status bit: ventilation air is flowing.
+pub const STATUS_VENTILATED: u16 = 2;
+
+/// One reading of the tunnel's data acquisition, in SI units (°C for the water).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Conditions {
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub cavity_established: bool,
+    pub ventilated: bool,
+    /// The acquisition's update counter (wraps at 2¹⁶).
+    pub sequence: u16,
+}
+
+/// Why no conditions could be read, or why a reading cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConditionsError {
+    #[error("tunnel conditions at {addr}: cannot connect: {source}")]
+    Connect { addr: SocketAddr, source: std::io::Error },
+    #[error("tunnel conditions at {addr}: {what}")]
+    Protocol { addr: SocketAddr, what: String },
+    #[error("tunnel conditions at {addr}: the source refused the request ({code})")]
+    Exception { addr: SocketAddr, code: String },
+    #[error("tunnel conditions: {field} is not a finite number ({value})")]
+    NonFinite { field: &'static str, value: f64 },
+    #[error("tunnel conditions: {got} registers, expected {expected}")]
+    Short { got: usize, expected: usize },
+    #[error("tunnel conditions at {addr}: no update for {for_s:.2} s (sequence {sequence} unchanged)")]
+    Stale { addr: SocketAddr, for_s: f64, sequence: u16 },
+    #[error("tunnel conditions: σ needs flow, but the speed is {speed_m_s} m/s")]
+    NoFlow { speed_m_s: f64 },
+}
+
+fn f32_of(hi: u16, lo: u16) -> f64 {
+    f64::from(f32::from_bits((u32::from(hi) << 16) | u32::from(lo)))
+}
+
+fn words_of(v: f64) -> [u16; 2] {
+    let bits = (v as f32).to_bits();
+    [(bits >> 16) as u16, bits as u16]
+}
+
+impl Conditions {
+    /// Decodes the input registers (high word first); a non-finite value is refused by name.
+    pub fn decode(words: &[u16]) -> Result<Self, ConditionsError> {
+        let expected = usize::from(INPUT_REGISTERS);
+        if words.len() != expected {
+            return Err(ConditionsError::Short { got: words.len(), expected });
+        }
+        let value = |i: usize, field: &'static str| {
+            let v = f32_of(words[i], words[i + 1]);
+            if v.is_finite() { Ok(v) } else { Err(ConditionsError::NonFinite { field, value: v }) }
+        };
+        Ok(Self {
+            speed_m_s: value(0, "speed_m_s")?,
+            static_pressure_pa: value(2, "static_pressure_pa")?,
+            water_temp_c: value(4, "water_temp_c")?,
+            cavity_pressure_pa: value(6, "cavity_pressure_pa")?,
+            cavity_established: words[8] & STATUS_CAVITY != 0,
+            ventilated: words[8] & STATUS_VENTILATED != 0,
+            sequence: words[9],
+        })
+    }
+
+    /// The input registers of this reading.
+    pub fn encode(&self) -> [u16; INPUT_REGISTERS as usize] {
+        let mut w = [0u16; INPUT_REGISTERS as usize];
+        for (i, v) in [self.speed_m_s, self.static_pressure_pa, self.water_temp_c, self.cavity_pressure_pa]
+            .into_iter()
+            .enumerate()
+        {
+            w[2 * i..2 * i + 2].copy_from_slice(&words_of(v));
+        }
+        w[8] = (u16::from(self.cavity_established) * STATUS_CAVITY)
+            | (u16::from(self.ventilated) * STATUS_VENTILATED);
+        w[9] = self.sequence;
+        w
+    }
+
+    /// The cavitation number σ = (p_∞ − p_c) / (½ ρ V²) (docs/model.md §14), for water of
+    /// density `rho_kg_m3`.
+    pub fn sigma(&self, rho_kg_m3: f64) -> Result<f64, ConditionsError> {
+        let q = 0.5 * rho_kg_m3 * self.speed_m_s * self.speed_m_s;
+        if !(q.is_finite() && q > 0.0) {
+            return Err(ConditionsError::NoFlow { speed_m_s: self.speed_m_s });
+        }
+        let s = (self.static_pressure_pa - self.cavity_pressure_pa) / q;
+        if s.is_finite() { Ok(s) } else { Err(ConditionsError::NonFinite { field: "sigma", value: s }) }
+    }
+}
+
+/// What a client writes to change the tunnel: the flow's speed and static pressure, the
+/// cavity's pressure (ventilation), and whether the cavity is to be established.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Setpoint {
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub cavity_pressure_pa: f64,
+    pub cavity: bool,
+}
+
+impl Setpoint {
+    fn encode(&self) -> [u16; HOLDING_REGISTERS as usize] {
+        let mut w = [0u16; HOLDING_REGISTERS as usize];
+        for (i, v) in
+            [self.speed_m_s, self.static_pressure_pa, self.cavity_pressure_pa].into_iter().enumerate()
+        {
+            w[2 * i..2 * i + 2].copy_from_slice(&words_of(v));
+        }
+        w[6] = u16::from(self.cavity);
+        w
+    }
+
+    fn decode(w: &[u16]) -> Option<Self> {
+        let sp = Self {
+            speed_m_s: f32_of(w[0], w[1]),
+            static_pressure_pa: f32_of(w[2], w[3]),
+            cavity_pressure_pa: f32_of(w[4], w[5]),
+            cavity: w[6] != 0,
+        };
+        let finite =
+            [sp.speed_m_s, sp.static_pressure_pa, sp.cavity_pressure_pa].iter().all(|v| v.is_finite());
+        (finite && sp.speed_m_s >= 0.0).then_some(sp)
+    }
+}
+
+/// A Modbus/TCP client of the tunnel's data acquisition.
+pub struct ConditionsClient {
+    addr: SocketAddr,
+    ctx: tokio_modbus::client::sync::Context,
+    stale_after: Duration,
+    last: Option<(u16, Instant)>,
+}
+
+impl ConditionsClient {
+    /// Connects within `timeout`, which also bounds every request; a reading whose sequence
+    /// has not moved for `stale_after` is [`ConditionsError::Stale`].
+    pub fn connect(
+        addr: SocketAddr,
+        timeout: Duration,
+        stale_after: Duration,
+    ) -> Result<Self, ConditionsError> {
+        let mut ctx = tokio_modbus::client::sync::tcp::connect_with_timeout(addr, Some(timeout))
+            .map_err(|source| ConditionsError::Connect { addr, source })?;
+        ctx.set_timeout(timeout);
+        Ok(Self { addr, ctx, stale_after, last: None })
+    }
+
+    fn answer<T>(&self, r: tokio_modbus::Result<T>) -> Result<T, ConditionsError> {
+        match r {
+            Ok(Ok(v)) => Ok(v),
+            Ok(Err(code)) => Err(ConditionsError::Exception { addr: self.addr, code: format!("{code:?}") }),
+            Err(e) => Err(ConditionsError::Protocol { addr: self.addr, what: e.to_string() }),
+        }
+    }
+
+    /// Reads the conditions now: refused when non-finite or when the source stopped updating.
+    pub fn read(&mut self) -> Result<Conditions, ConditionsError> {
+        let r = self.ctx.read_input_registers(0, INPUT_REGISTERS);
+        let words = self.answer(r)?;
+        let c = Conditions::decode(&words)?;
+        let now = Instant::now();
+        match self.last {
+            Some((seq, since)) if seq == c.sequence => {
+                let for_s = now.duration_since(since).as_secs_f64();
+                if for_s > self.stale_after.as_secs_f64() {
+                    return Err(ConditionsError::Stale { addr: self.addr, for_s, sequence: seq });
+                }
+            }
+            _ => self.last = Some((c.sequence, now)),
+        }
+        Ok(c)
+    }
+
+    /// Writes new setpoints (the tunnel steps towards them).
+    pub fn set(&mut self, sp: &Setpoint) -> Result<(), ConditionsError> {
+        let r = self.ctx.write_multiple_registers(0, &sp.encode());
+        self.answer(r)
+    }
+}
+
+/// The emulated tunnel: where it starts, how it follows a setpoint, how it drifts, and the
+/// faults it can play.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TunnelConfig {
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    /// The cavity is established from the start.
+    pub cavity: bool,
+    /// Updates of the acquisition per second.
+    pub rate_hz: f64,
+    /// Time constant of the readings' first-order approach to a new setpoint, s.
+    pub lag_s: f64,
+    /// Amplitude of the speed's slow drift, m/s, and its period, s.
+    pub drift_m_s: f64,
+    pub drift_period_s: f64,
+    /// Water warming, °C per hour.
+    pub warming_c_per_h: f64,
+    /// The acquisition stops updating after this many seconds (its sequence freezes).
+    pub freeze_after_s: Option<f64>,
+    /// The speed reads NaN after this many seconds.
+    pub nan_after_s: Option<f64>,
+}
+
+impl Default for TunnelConfig {
+    fn default() -> Self {
+        Self {
+            speed_m_s: 4.39,
+            static_pressure_pa: 1500.0,
+            water_temp_c: 20.0,
+            cavity_pressure_pa: 536.0,
+            cavity: true,
+            rate_hz: 20.0,
+            lag_s: 0.3,
+            drift_m_s: 0.01,
+            drift_period_s: 60.0,
+            warming_c_per_h: 0.5,
+            freeze_after_s: None,
+            nan_after_s: None,
+        }
+    }
+}
+
+impl TunnelConfig {
+    /// Refuses values the tunnel cannot play, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive =
+            [("rate_hz", self.rate_hz), ("lag_s", self.lag_s), ("drift_period_s", self.drift_period_s)];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("conditions.{name} must be a positive number, got {v}"));
+            }
+        }
+        let finite = [
+            ("speed_m_s", self.speed_m_s),
+            ("static_pressure_pa", self.static_pressure_pa),
+            ("water_temp_c", self.water_temp_c),
+            ("cavity_pressure_pa", self.cavity_pressure_pa),
+            ("drift_m_s", self.drift_m_s),
+            ("warming_c_per_h", self.warming_c_per_h),
+        ];
+        for (name, v) in finite {
+            if !v.is_finite() {
+                return Err(format!("conditions.{name} must be a finite number, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The tunnel's state, advanced on each request by the updates that are due.
+struct Tunnel {
+    cfg: TunnelConfig,
+    start: Instant,
+    setpoint: Setpoint,
+    /// The lagged values (speed, static pressure, cavity pressure) at update `updates`.
+    state: [f64; 3],
+    updates: u64,
+}
+
+impl Tunnel {
+    fn new(cfg: TunnelConfig) -> Self {
+        let setpoint = Setpoint {
+            speed_m_s: cfg.speed_m_s,
+            static_pressure_pa: cfg.static_pressure_pa,
+            cavity_pressure_pa: cfg.cavity_pressure_pa,
+            cavity: cfg.cavity,
+        };
+        let state = [cfg.speed_m_s, cfg.static_pressure_pa, cfg.cavity_pressure_pa];
+        Self { cfg, start: Instant::now(), setpoint, state, updates: 0 }
+    }
+
+    /// Brings the state to now: one lag step per update due (frozen past `freeze_after_s`).
+    fn advance(&mut self) {
+        let mut t = self.start.elapsed().as_secs_f64();
+        if let Some(f) = self.cfg.freeze_after_s {
+            t = t.min(f);
+        }
+        let due = (t * self.cfg.rate_hz) as u64;
+        let dt = 1.0 / self.cfg.rate_hz;
+        let k = 1.0 - (-dt / self.cfg.lag_s).exp();
+        let target =
+            [self.setpoint.speed_m_s, self.setpoint.static_pressure_pa, self.setpoint.cavity_pressure_pa];
+        // Past a hundred lag constants the state is at its target: the loop stays bounded.
+        let steps =
+            due.saturating_sub(self.updates).min((100.0 * self.cfg.lag_s * self.cfg.rate_hz) as u64 + 1);
+        for _ in 0..steps {
+            for (s, g) in self.state.iter_mut().zip(target) {
+                *s += (g - *s) * k;
+            }
+        }
+        self.updates = due;
+    }
+
+    fn reading(&mut self) -> Conditions {
+        self.advance();
+        let t = self.updates as f64 / self.cfg.rate_hz;
+        let drift = self.cfg.drift_m_s * (std::f64::consts::TAU * t / self.cfg.drift_period_s).sin();
+        let nan = self.cfg.nan_after_s.is_some_and(|n| t >= n);
+        let speed = if nan { f64::NAN } else { self.state[0] + drift };
+        Conditions {
+            speed_m_s: speed,
+            static_pressure_pa: self.state[1],
+            water_temp_c: self.cfg.water_temp_c + self.cfg.warming_c_per_h * t / 3600.0,
+            cavity_pressure_pa: self.state[2],
+            cavity_established: self.setpoint.cavity,
+            ventilated: self.setpoint.cavity,
+            sequence: self.updates as u16,
+        }
+    }
+}
+
+struct Service(Arc<Mutex<Tunnel>>);
+
+impl tokio_modbus::server::Service for Service {
+    type Request = tokio_modbus::Request<'static>;
+    type Response = tokio_modbus::Response;
+    type Exception = tokio_modbus::ExceptionCode;
+    type Future = std::future::Ready<Result<Self::Response, Self::Exception>>;
+
+    fn call(&self, req: Self::Request) -> Self::Future {
+        use tokio_modbus::{ExceptionCode, Request, Response};
+        let Ok(mut tunnel) = self.0.lock() else {
+            return std::future::ready(Err(ExceptionCode::ServerDeviceFailure));
+        };
+        let answer = match req {
+            Request::ReadInputRegisters(0, n) if n == INPUT_REGISTERS => {
+                Ok(Response::ReadInputRegisters(tunnel.reading().encode().to_vec()))
+            }
+            Request::ReadHoldingRegisters(0, n) if n == HOLDING_REGISTERS => {
+                Ok(Response::ReadHoldingRegisters(tunnel.setpoint.encode().to_vec()))
+            }
+            Request::WriteMultipleRegisters(0, words) if words.len() == usize::from(HOLDING_REGISTERS) => {
+                match Setpoint::decode(&words) {
+                    Some(sp) => {
+                        tunnel.advance();
+                        tunnel.setpoint = sp;
+                        Ok(Response::WriteMultipleRegisters(0, HOLDING_REGISTERS))
+                    }
+                    None => Err(ExceptionCode::IllegalDataValue),
+                }
+            }
+            Request::ReadInputRegisters(..)
+            | Request::ReadHoldingRegisters(..)
+            | Request::WriteMultipleRegisters(..) => Err(ExceptionCode::IllegalDataAddress),
+            _ => Err(ExceptionCode::IllegalFunction),
+        };
+        std::future::ready(answer)
+    }
+}
+
+/// The emulated acquisition, serving until dropped.
+pub struct ConditionsServer {
+    addr: SocketAddr,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ConditionsServer {
+    /// The bound address.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+}
+
+impl Drop for ConditionsServer {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Serves the emulated tunnel's acquisition over Modbus/TCP on `addr` (port 0 picks one).
+pub fn serve(addr: SocketAddr, cfg: TunnelConfig) -> Result<ConditionsServer, String> {
+    cfg.validate()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .build()
+        .map_err(|e| format!("conditions server: {e}"))?;
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind(addr))
+        .map_err(|e| format!("conditions server: cannot listen on {addr}: {e}"))?;
+    let bound = listener.local_addr().map_err(|e| format!("conditions server: {e}"))?;
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let tunnel = Arc::new(Mutex::new(Tunnel::new(cfg)));
+    let thread = std::thread::Builder::new()
+        .name("conditions".into())
+        .spawn(move || {
+            let server = tokio_modbus::server::tcp::Server::new(listener);
+            let on_connected = |stream, peer| {
+                let tunnel = tunnel.clone();
+                std::future::ready(tokio_modbus::server::tcp::accept_tcp_connection(
+                    stream,
+                    peer,
+                    move |_| Ok(Some(Service(tunnel.clone()))),
+                ))
+            };
+            let abort = async {
+                let _ = stopped.await;
+            };
+            let _ = rt.block_on(server.serve_until(&on_connected, |_e| {}, abort));
+        })
+        .map_err(|e| format!("conditions server: {e}"))?;
+    Ok(ConditionsServer { addr: bound, stop: Some(stop), thread: Some(thread) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn local() -> SocketAddr {
+        "127.0.0.1:0".parse().unwrap()
+    }
+
+    #[test]
+    fn a_reading_round_trips_and_sigma_is_the_pressure_difference_over_the_dynamic_pressure() {
+        let c = Conditions {
+            speed_m_s: 4.39,
+            static_pressure_pa: 1500.0,
+            water_temp_c: 20.0,
+            cavity_pressure_pa: 536.0,
+            cavity_established: true,
+            ventilated: false,
+            sequence: 7,
+        };
+        let back = Conditions::decode(&c.encode()).unwrap();
+        assert!((back.speed_m_s - 4.39).abs() < 1e-6 && back.cavity_established && !back.ventilated);
+        let sigma = back.sigma(1000.0).unwrap();
+        assert!((sigma - 964.0 / 9636.05).abs() < 1e-5, "{sigma}");
+        assert!(matches!(
+            Conditions { speed_m_s: 0.0, ..c }.sigma(1000.0),
+            Err(ConditionsError::NoFlow { .. })
+        ));
+        let mut w = c.encode();
+        w[4..6].copy_from_slice(&words_of(f64::NAN));
+        assert!(matches!(
+            Conditions::decode(&w),
+            Err(ConditionsError::NonFinite { field: "water_temp_c", .. })
+        ));
+        assert!(matches!(Conditions::decode(&w[..9]), Err(ConditionsError::Short { got: 9, .. })));
+    }
+
+    #[test]
+    fn the_emulated_tunnel_steps_to_a_written_setpoint_and_a_frozen_source_is_stale() {
+        let cfg = TunnelConfig {
+            lag_s: 0.05,
+            drift_m_s: 0.0,
+            rate_hz: 200.0,
+            freeze_after_s: Some(1.0),
+            ..Default::default()
+        };
+        let server = serve(local(), cfg).unwrap();
+        let mut c =
+            ConditionsClient::connect(server.addr(), Duration::from_secs(2), Duration::from_millis(300))
+                .unwrap();
+        let first = c.read().unwrap();
+        assert!((first.speed_m_s - 4.39).abs() < 1e-3, "{first:?}");
+        c.set(&Setpoint {
+            speed_m_s: 4.0,
+            static_pressure_pa: 1500.0,
+            cavity_pressure_pa: 536.0,
+            cavity: true,
+        })
+        .unwrap();
+        // The reading reaches the new speed within a few lag constants (bounded wait).
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            let r = c.read().unwrap();
+            if (r.speed_m_s - 4.0).abs() < 1e-3 {
+                break;
+            }
+            assert!(Instant::now() < deadline, "the speed did not step: {r:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // Past freeze_after_s the sequence stops: within the stale bound, a stated fault.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let err = loop {
+            match c.read() {
+                Err(e) => break e,
+                Ok(_) => assert!(Instant::now() < deadline, "the frozen source was never stale"),
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        assert!(matches!(err, ConditionsError::Stale { .. }), "{err}");
+        // A bad setpoint is refused by the source.
+        let bad = c.set(&Setpoint {
+            speed_m_s: -1.0,
+            static_pressure_pa: 0.0,
+            cavity_pressure_pa: 0.0,
+            cavity: false,
+        });
+        assert!(matches!(bad, Err(ConditionsError::Exception { .. })), "{bad:?}");
+    }
+
+    #[test]
+    fn a_nan_from_the_source_and_a_source_that_went_away_are_errors() {
+        let cfg = TunnelConfig { nan_after_s: Some(0.0), ..Default::default() };
+        let server = serve(local(), cfg).unwrap();
+        let mut c =
+            ConditionsClient::connect(server.addr(), Duration::from_secs(2), Duration::from_secs(1)).unwrap();
+        assert!(matches!(c.read(), Err(ConditionsError::NonFinite { field: "speed_m_s", .. })));
+        drop(server);
+        assert!(c.read().is_err(), "a closed source is an error, not the last value");
+        assert!(
+            TunnelConfig { rate_hz: 0.0, ..Default::default() }.validate().unwrap_err().contains("rate_hz")
+        );
+    }
+}
