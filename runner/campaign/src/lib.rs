@@ -361,14 +361,24 @@ pub fn file_stem(point: &Plan) -> String {
     }
 }
 
-/// What each point's run would refuse before flying (`RunSpec::from_plan` and
-/// [`RunSpec::preflight`]: overrides applied, trim, model, discretisation, timing), one
-/// message a point, naming the sweep point.
+/// What each point's run would refuse before flying (the point resolved as it flies, with
+/// the plan's vehicle and controller files read once, and [`RunSpec::preflight`]: overrides
+/// applied, trim, model, discretisation, timing), one message a point, naming the sweep
+/// point. The checks depend on the point's content alone, never its seed: points with one
+/// [`RunSpec::preflight_key`] (a seed sweep) are checked once.
 pub fn preflight_errors(plan: &Plan) -> Vec<String> {
+    let shared = Shared::for_plan(0);
+    let mut checked: std::collections::HashMap<String, Option<String>> = std::collections::HashMap::new();
     plan.points()
         .iter()
         .filter_map(|p| {
-            let e = RunSpec::from_plan(p).and_then(|s| s.preflight()).err()?;
+            let e = match shared.resolve(p) {
+                Err(e) => e.to_string(),
+                Ok(s) => checked
+                    .entry(s.preflight_key())
+                    .or_insert_with(|| s.preflight().err().map(|e| e.to_string()))
+                    .clone()?,
+            };
             let which = p.point.as_ref().map(|pt| format!("sweep point {}: ", pt.index)).unwrap_or_default();
             Some(format!("{which}{e}"))
         })

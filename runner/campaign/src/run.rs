@@ -196,6 +196,12 @@ impl RunSpec {
         model::hash::source_hash(&inputs.to_string())
     }
 
+    /// The content key of [`RunSpec::preflight`]'s answer: [`RunSpec::prepared_key`] and the
+    /// backend (the seed only seeds the noise, which every seed accepts).
+    pub fn preflight_key(&self) -> String {
+        format!("{}:{}", self.prepared_key(), self.backend.name())
+    }
+
     /// Trims, linearises, discretises and flies the prediction: the seed-free part of a run.
     pub fn prepare(&self) -> Result<Prepared> {
         let mut p = self.prepare_model()?;

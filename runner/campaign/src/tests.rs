@@ -129,3 +129,30 @@ fn a_large_sweep_records_its_failures_and_first_point_unless_told() {
     let e = compile_str("record(\"some\");", "x", &ScenarioOptions::default()).unwrap_err().to_string();
     assert!(e.contains("unknown recording policy 'some'") && e.contains("all, failures, none"), "{e}");
 }
+
+#[test]
+fn preflight_names_every_refused_point_of_a_grid_and_passes_the_rest() {
+    // backend.step_s 0.0007 is not a whole number of steps per controller sample; every seed
+    // of it is refused, named by its point, and the seeds of the good step are not.
+    let p =
+        plan(&format!("{STEP} sweep_grid(#{{\"backend.step_s\": [0.001, 0.0007], \"seed\": [1, 2, 3]}});"));
+    let points = p.points();
+    let errors = preflight_errors(&p);
+    let bad: Vec<usize> = points
+        .iter()
+        .filter(|q| q.point.as_ref().unwrap().values["backend.step_s"] == serde_json::json!(0.0007))
+        .map(|q| q.point.as_ref().unwrap().index)
+        .collect();
+    assert_eq!(bad.len(), 3);
+    assert_eq!(errors.len(), 3, "{errors:?}");
+    for (e, i) in errors.iter().zip(&bad) {
+        assert!(
+            e.starts_with(&format!("sweep point {i}: ")) && e.contains("a whole number of loop steps"),
+            "{e}"
+        );
+    }
+    // One point alone gives the same answer as in the sweep.
+    let alone = RunSpec::from_plan(&points[bad[1]]).and_then(|s| s.preflight()).unwrap_err().to_string();
+    assert!(errors[1].ends_with(&alone), "{alone} vs {}", errors[1]);
+    assert!(preflight_errors(&plan(&format!("{STEP} sweep(\"seed\", 1..=50);"))).is_empty());
+}
