@@ -1,21 +1,29 @@
-//! The persistent run queue and its scheduler (design decision 5 (ARCHITECTURE.md)).
+//! The run queue and the server's own workers (design decisions 5 and 7 (ARCHITECTURE.md)).
 //!
-//! The queue *is* the `runs` table: a run is stored `queued` before it is acknowledged,
-//! so a restart never loses one. In memory the scheduler keeps the queued ids ordered by
-//! priority (high first), then submission (FIFO), and two kinds of slot: `sim_slots`
-//! simulated runs at once (`sim` and `nonlinear` backends) and one rig slot (`rig`: the
-//! tunnel is one exclusive resource). A run that cannot start because its kind of slot
-//! is busy does not hold back the runs of the other kind behind it.
+//! The queue *is* the `runs` table: a run is stored `queued` before it is acknowledged, so a
+//! restart never loses one. In memory the queue keeps a view of the queued ids in the order
+//! they are taken (priority, high first, then submission) for `GET /api/v1/queue`, and the
+//! runs its own workers fly.
 //!
-//! A run executes on a blocking thread (never on the async workers); its result is stored
-//! in one transaction. At start-up, runs left `running` by a server that died are marked
-//! `interrupted`, keeping the partial recording (`NAME.mcap.part`) they left.
+//! The server's own workers are an agent in this process (the embedded agent): they lease
+//! runs with the store's claim that `hssv agent` uses (`sim_slots` simulated runs at once,
+//! and the rig's one slot unless a rig agent flies it; the store refuses a second run on a
+//! rig however it is flown) and store their ends with the agents' batched report: one way a
+//! run is leased, flown, reported and stored. What the remote protocol adds is not needed in
+//! the process: the embedded agent's leases never lapse (a restart recovers its runs), its
+//! recordings are written in place, and its verdicts are the runner's own. A run flies on a
+//! blocking thread (never on the async workers) beside a live hub for its viewers; the ends
+//! that are ready are stored in one transaction, and each campaign of a batch checked once.
+//!
+//! At start-up, runs the last server left `running` are recovered from their files, queued
+//! again while they have attempts left, or marked `interrupted`, keeping the partial
+//! recording (`NAME.mcap.part`) they left.
 
 use crate::clock::now_ms;
 use crate::live::{Hub, StatusEvent};
 use crate::store::{
-    ArtifactRow, CheckRow, EventRow, FinishedRun, RunStatus, Store, StoreResult, Submission, Submitted,
-    status_event,
+    ArtifactRow, CheckRow, Claim, ClaimedRun, EventRow, FinishedRun, RunStatus, Store, StoreResult,
+    Submission, Submitted, status_event,
 };
 use campaign::{RunOptions, RunResult, run_point};
 use plan::Plan;
@@ -28,6 +36,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
+use tokio::sync::{Notify, mpsc};
 use tracing::Instrument;
 
 /// How a run uses the machine: the exclusive rig, or a core for simulation.
@@ -52,6 +61,7 @@ struct Waiting {
     slot: Slot,
 }
 
+/// A run the embedded agent holds: flying, then (its slot free) until its end is stored.
 struct Active {
     slot: Slot,
     stop: StopFlag,
@@ -73,13 +83,37 @@ struct State {
 /// Prepared runs (trim, model, prediction; a few MB each) the queue keeps for later runs.
 const SHARED_PREPARED: usize = 16;
 
+/// The embedded agent's name, in its `agents` row.
+const EMBEDDED_NAME: &str = "server";
+
+/// How long an embedded agent's lease is written for; it is never reaped (the store leaves
+/// the embedded agent's runs to the server's start-up recovery), this only keeps the field
+/// a time.
+const EMBEDDED_LEASE_MS: i64 = 24 * 3600 * 1000;
+
+/// Most ends stored in one report transaction.
+const REPORT_MAX: usize = 500;
+
+/// A run the embedded agent flew, waiting for its batch to be stored.
+struct Ended {
+    id: i64,
+    campaign: Option<i64>,
+    backend: String,
+    started_ms: i64,
+    run: FinishedRun,
+}
+
 struct Inner {
     /// Woken on every submission and requeue: claims of remote agents wait on it.
-    work: Arc<tokio::sync::Notify>,
+    work: Arc<Notify>,
+    /// Wakes the embedded agent's claims (a submission, a requeue, a slot freed, a batch stored).
+    wake: Notify,
     /// The server's own workers fly simulated runs (the embedded agent).
     embedded_sims: bool,
     /// Rig runs are left to a rig agent.
     remote_rig: bool,
+    /// The embedded agent's id in the store.
+    agent: i64,
     store: Store,
     hub: Arc<Hub>,
     data: PathBuf,
@@ -89,10 +123,11 @@ struct Inner {
     /// Predictions and models shared by runs with the same content (a seed sweep flies one).
     shared: Arc<campaign::Shared>,
     state: Mutex<State>,
-    idle: tokio::sync::Notify,
+    idle: Notify,
+    ended: mpsc::UnboundedSender<Ended>,
 }
 
-/// The queue and scheduler; cheap to clone.
+/// The queue and the embedded agent; cheap to clone.
 #[derive(Clone)]
 pub struct Queue {
     inner: Arc<Inner>,
@@ -143,15 +178,15 @@ pub const RIG_STOPPED: &str =
     "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
 
 impl Queue {
-    /// See [`Inner::campaign_run_ended`]: for runs the queue did not fly (agents, lost leases).
+    /// See [`Inner::campaign_run_ended`]: for runs the embedded agent did not fly (agents, lost leases).
     pub async fn campaign_run_ended(&self, campaign: i64, run: i64) -> StoreResult<()> {
         self.inner.campaign_run_ended(campaign, run).await
     }
 
-    /// Recovers the stored queue and starts scheduling: a simulated run the last server left
-    /// running is queued again while it has attempts left (`[agents] max_attempts`, as for
-    /// a lapsed agent lease), else marked interrupted; a rig run is never retried; queued
-    /// runs are taken up again. Must be called inside the Tokio runtime.
+    /// Recovers the stored queue and starts the embedded agent: a simulated run the last
+    /// server left running is queued again while it has attempts left (`[agents]
+    /// max_attempts`, as for a lapsed agent lease), else marked interrupted; a rig run is
+    /// never retried; queued runs are taken up again. Must be called inside the Tokio runtime.
     pub async fn start(
         store: Store,
         hub: Arc<Hub>,
@@ -207,10 +242,16 @@ impl Queue {
             state.priority_of.insert(r.id, r.priority);
             state.queued.insert((Reverse(r.priority), r.id), w);
         }
+        let rig_name = rig.as_ref().and_then(|r| r.name.clone());
+        let slots = if agents.embedded_sims { sim_slots.max(1) as i64 } else { 0 };
+        let agent = store.embedded_agent(EMBEDDED_NAME, slots, rig_name.as_deref(), now).await?;
+        let (ended_tx, ended_rx) = mpsc::unbounded_channel();
         let inner = Arc::new(Inner {
             work: Arc::default(),
+            wake: Notify::new(),
             embedded_sims: agents.embedded_sims,
             remote_rig: agents.remote_rig,
+            agent,
             store,
             hub,
             data,
@@ -218,7 +259,8 @@ impl Queue {
             rig,
             shared: Arc::new(campaign::Shared::long_lived(SHARED_PREPARED)),
             state: Mutex::new(state),
-            idle: tokio::sync::Notify::new(),
+            idle: Notify::new(),
+            ended: ended_tx,
         });
         let q = Self { inner };
         // A campaign whose last runs ended with the server gets its statistics now.
@@ -227,11 +269,17 @@ impl Queue {
                 q.inner.campaign_run_ended(c, id).await?;
             }
         }
-        q.inner.schedule();
+        tokio::spawn(q.inner.clone().reporter(ended_rx));
+        tokio::spawn(q.inner.clone().claims());
         Ok(q)
     }
 
-    /// Stores a submission (all its runs queued) and schedules it.
+    /// The store's id of the embedded agent (the server's own workers).
+    pub fn embedded_agent(&self) -> i64 {
+        self.inner.agent
+    }
+
+    /// Stores a submission (all its runs queued) and wakes the claims.
     pub async fn submit(&self, s: &Submission) -> StoreResult<Submitted> {
         let done = self.inner.store.submit(s).await?;
         {
@@ -251,24 +299,19 @@ impl Queue {
                 at_ms: s.now,
             });
         }
-        self.inner.schedule();
+        self.inner.wake.notify_one();
         self.inner.work.notify_waiters();
         Ok(done)
     }
 
     /// The wake-up of waiting agent claims (new work is queued).
-    pub fn work(&self) -> Arc<tokio::sync::Notify> {
+    pub fn work(&self) -> Arc<Notify> {
         self.inner.work.clone()
     }
 
     /// Forgets runs an agent claimed (the store has them `running`).
     pub fn forget(&self, ids: &[i64]) {
-        let mut st = self.inner.lock();
-        for id in ids {
-            if let Some(p) = st.priority_of.remove(id) {
-                st.queued.remove(&(Reverse(p), *id));
-            }
-        }
+        self.inner.forget(ids);
     }
 
     /// Takes a run whose agent lost its lease back into the queue, in its place.
@@ -279,7 +322,7 @@ impl Queue {
             st.priority_of.insert(id, priority);
             st.queued.insert((Reverse(priority), id), w);
         }
-        self.inner.schedule();
+        self.inner.wake.notify_one();
         self.inner.work.notify_waiters();
     }
 
@@ -296,8 +339,8 @@ impl Queue {
                 st.queued.remove(&(Reverse(p), id));
             }
         }
-        // The store decides: a run stored as queued is cancelled even if the scheduler has
-        // not seen it yet (a job never starts a run that is no longer queued).
+        // The store decides: a run stored as queued is cancelled even if this view has not
+        // seen it yet (a claim never takes a run that is no longer queued).
         let now = now_ms();
         if !self.inner.store.cancel_queued(id, now).await? {
             return Ok(Cancelled::NotActive);
@@ -361,6 +404,7 @@ impl Queue {
                 a.stop.store(true, Ordering::Relaxed);
             }
         }
+        self.inner.wake.notify_one();
         if self.wait_idle(grace).await {
             return;
         }
@@ -378,7 +422,7 @@ impl Queue {
         }
     }
 
-    /// Waits until no run is running, up to `within`; whether none is.
+    /// Waits until no run is running or waiting to be stored, up to `within`; whether none is.
     async fn wait_idle(&self, within: Duration) -> bool {
         let deadline = tokio::time::Instant::now() + within;
         loop {
@@ -398,45 +442,113 @@ impl Inner {
         self.state.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    /// Starts every queued run whose kind of slot is free, in queue order.
-    fn schedule(self: &Arc<Self>) {
+    fn forget(&self, ids: &[i64]) {
         let mut st = self.lock();
-        if st.shutting_down {
-            return;
-        }
-        let sim_slots = if self.embedded_sims { self.sim_slots } else { 0 };
-        let mut take = pick(&st, sim_slots);
-        if self.remote_rig {
-            take.retain(|k| st.queued.get(k).is_some_and(|w| w.slot == Slot::Sim));
-        }
-        for key in take {
-            let Some(w) = st.queued.remove(&key) else { continue };
-            st.priority_of.remove(&w.id);
-            let stop: StopFlag = Arc::new(AtomicBool::new(false));
-            match w.slot {
-                Slot::Sim => st.sim_busy += 1,
-                Slot::Rig => st.rig_busy = Some(w.id),
+        for id in ids {
+            if let Some(p) = st.priority_of.remove(id) {
+                st.queued.remove(&(Reverse(p), *id));
             }
-            st.running.insert(
-                w.id,
-                Active { slot: w.slot, stop: stop.clone(), cancel: false, started_ms: now_ms() },
-            );
-            tokio::spawn(self.clone().job(w.id, stop));
         }
     }
 
-    /// Frees a finished run's slot and starts what can start.
-    fn release(self: &Arc<Self>, id: i64) {
-        {
-            let mut st = self.lock();
-            match st.running.remove(&id).map(|a| a.slot) {
-                Some(Slot::Sim) => st.sim_busy = st.sim_busy.saturating_sub(1),
-                Some(Slot::Rig) => st.rig_busy = None,
-                None => {}
+    /// What the embedded agent may claim now: simulated runs (its free slots, when one is
+    /// queued) and whether the rig's slot is free with a rig run queued.
+    fn room(&self) -> (usize, bool) {
+        let st = self.lock();
+        if st.shutting_down {
+            return (0, false);
+        }
+        let queued = |slot| st.queued.values().any(|w| w.slot == slot);
+        let sim = if self.embedded_sims && queued(Slot::Sim) {
+            self.sim_slots.saturating_sub(st.sim_busy)
+        } else {
+            0
+        };
+        let rig = !self.remote_rig && st.rig_busy.is_none() && queued(Slot::Rig);
+        (sim, rig)
+    }
+
+    /// The embedded agent's claim loop: whenever it has room and the queue has work of that
+    /// kind, it leases as much as fits in one store claim and starts each run; otherwise it
+    /// waits for a wake-up (a submission, a requeue, a slot freed, a batch stored), checking
+    /// again each second for runs another process queued in the same database.
+    async fn claims(self: Arc<Self>) {
+        let rig_name = self.rig.as_ref().and_then(|r| r.name.clone()).unwrap_or_default();
+        loop {
+            let (sim, rig) = self.room();
+            if sim == 0 && !rig {
+                let _ = tokio::time::timeout(Duration::from_secs(1), self.wake.notified()).await;
+                continue;
+            }
+            let now = now_ms();
+            let claim = Claim {
+                agent: self.agent,
+                agent_name: EMBEDDED_NAME,
+                sim: sim as i64,
+                rig: rig.then_some(rig_name.as_str()),
+                now,
+                lease_until: now + EMBEDDED_LEASE_MS,
+                running_event: Some("running"),
+            };
+            let runs = match self.store.claim(&claim).await {
+                Ok(runs) => runs,
+                Err(e) => {
+                    tracing::error!("the server's workers could not claim runs: {e}");
+                    Vec::new()
+                }
+            };
+            if runs.is_empty() {
+                // What the view holds is taken or not free in the store (a rig run elsewhere).
+                let _ = tokio::time::timeout(Duration::from_secs(1), self.wake.notified()).await;
+                continue;
+            }
+            let mut started = Vec::with_capacity(runs.len());
+            {
+                let mut st = self.lock();
+                for r in &runs {
+                    if let Some(p) = st.priority_of.remove(&r.id) {
+                        st.queued.remove(&(Reverse(p), r.id));
+                    }
+                    let slot = Slot::of_backend(&r.backend);
+                    match slot {
+                        Slot::Sim => st.sim_busy += 1,
+                        Slot::Rig => st.rig_busy = Some(r.id),
+                    }
+                    let stop: StopFlag = Arc::new(AtomicBool::new(false));
+                    let active = Active { slot, stop: stop.clone(), cancel: false, started_ms: now };
+                    st.running.insert(r.id, active);
+                    started.push(stop);
+                }
+            }
+            for (r, stop) in runs.into_iter().zip(started) {
+                self.hub.publish_status(&StatusEvent {
+                    run: r.id,
+                    campaign: r.campaign_id,
+                    status: RunStatus::Running.as_str(),
+                    verdict: None,
+                    at_ms: now,
+                });
+                tokio::spawn(self.clone().job(r, stop, now));
             }
         }
-        self.idle.notify_waiters();
-        self.schedule();
+    }
+
+    /// Flies one claimed run, frees its slot and hands its end to the reporter.
+    async fn job(self: Arc<Self>, run: ClaimedRun, stop: StopFlag, started_ms: i64) {
+        let span = tracing::info_span!("run", id = run.id);
+        let (id, campaign, backend) = (run.id, run.campaign_id, run.backend.clone());
+        let finished = self.clone().fly(run, stop).instrument(span).await;
+        {
+            let mut st = self.lock();
+            if let Some(slot) = st.running.get(&id).map(|a| a.slot) {
+                match slot {
+                    Slot::Sim => st.sim_busy = st.sim_busy.saturating_sub(1),
+                    Slot::Rig => st.rig_busy = None,
+                }
+            }
+        }
+        let _ = self.ended.send(Ended { id, campaign, backend, started_ms, run: finished });
+        self.wake.notify_one();
     }
 
     /// Whether the run was cancelled, and whether the server is shutting down.
@@ -445,35 +557,13 @@ impl Inner {
         (st.running.get(&id).is_some_and(|a| a.cancel), st.shutting_down)
     }
 
-    async fn job(self: Arc<Self>, id: i64, stop: StopFlag) {
-        let span = tracing::info_span!("run", id);
-        if let Err(e) = self.clone().execute(id, stop).instrument(span.clone()).await {
-            span.in_scope(|| tracing::error!("the run could not be stored: {e}"));
-        }
-        self.release(id);
-    }
-
-    async fn execute(self: Arc<Self>, id: i64, stop: StopFlag) -> StoreResult<()> {
-        let started = now_ms();
-        if !self.store.mark_running(id, started).await? {
-            return Ok(());
-        }
-        let Some(row) = self.store.run(id).await? else { return Ok(()) };
-        let publish = |status: RunStatus, verdict: Option<String>, at_ms: i64| {
-            self.hub.publish_status(&StatusEvent {
-                run: id,
-                campaign: row.campaign_id,
-                status: status.as_str(),
-                verdict,
-                at_ms,
-            });
-        };
-        publish(RunStatus::Running, None, started);
-        tracing::info!(scenario = %row.scenario_name, backend = %row.backend, "running");
-
-        let plan_json = self.store.run_plan(id).await?.unwrap_or_default();
+    /// Flies `run` (its plan came with the claim) on a blocking thread, with a live hub for
+    /// its viewers; how it ended, as stored.
+    async fn fly(self: Arc<Self>, run: ClaimedRun, stop: StopFlag) -> FinishedRun {
+        let id = run.id;
+        tracing::info!(scenario = %run.scenario_name, backend = %run.backend, "running");
         let out_dir = self.data.join(crate::recovery::run_dir(id));
-        let prepared = Plan::from_json(&plan_json)
+        let prepared = Plan::from_json(&run.plan_json)
             .map_err(|e| format!("the stored plan cannot be read: {e}"))
             .and_then(|p| {
                 std::fs::create_dir_all(&out_dir)
@@ -502,18 +592,18 @@ impl Inner {
                 let opts = RunOptions {
                     out_dir: Some(out_dir),
                     csv_dir: None,
-                    scenario: row.scenario_name.clone(),
-                    scenario_hash: row.scenario_hash.clone(),
+                    scenario: run.scenario_name.clone(),
+                    scenario_hash: run.scenario_hash.clone(),
                     threads: 1,
                     stop: Some(stop.clone()),
                     // The loop keeps wall-clock time itself and reports jitter and overruns.
-                    realtime: row.realtime,
+                    realtime: run.realtime,
                     rig: self.rig.clone(),
                     shared: Some(self.shared.clone()),
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);
-                let (sink, forwarder) = self.hub.start_run(id, row.realtime, expected, stop.clone());
+                let (sink, forwarder) = self.hub.start_run(id, run.realtime, expected, stop.clone());
                 let span = tracing::Span::current();
                 let ran = tokio::task::spawn_blocking(move || {
                     // The run's thread logs in the run's span too.
@@ -553,22 +643,79 @@ impl Inner {
         if f.artifact.is_none() {
             f.artifact = crate::recovery::find_recording(&self.data, id);
         }
-        self.store.finish_run(id, &f).await?;
-        let overruns = f.metrics.iter().find(|(k, _)| k == "loop_overruns").map(|(_, v)| *v);
-        crate::metrics::run_finished(&row.backend, (finished_at - started) as f64 / 1e3, overruns);
-        tracing::info!(
-            status = f.status.as_str(),
-            verdict = f.verdict.as_deref().unwrap_or("none"),
-            ms = finished_at - started,
-            "finished"
-        );
-        // The campaign's statistics before the status event, so a client that sees its last
-        // run end reads the campaign's verdict with its campaign checks judged.
-        if let Some(campaign) = row.campaign_id {
-            self.campaign_run_ended(campaign, id).await?;
+        f
+    }
+
+    /// The embedded agent's reports: the ends that are ready (up to [`REPORT_MAX`]) stored in
+    /// one transaction, as an agent's batch is; each campaign of the batch checked once, then
+    /// the status events and the live hubs closed.
+    async fn reporter(self: Arc<Self>, mut rx: mpsc::UnboundedReceiver<Ended>) {
+        let mut batch = Vec::new();
+        while let Some(e) = rx.recv().await {
+            batch.push(e);
+            while batch.len() < REPORT_MAX {
+                match rx.try_recv() {
+                    Ok(e) => batch.push(e),
+                    Err(_) => break,
+                }
+            }
+            let ids: Vec<i64> = batch.iter().map(|e| e.id).collect();
+            if let Err(e) = self.store_batch(std::mem::take(&mut batch)).await {
+                tracing::error!(runs = ids.len(), "the runs could not be stored: {e}");
+            }
+            {
+                let mut st = self.lock();
+                for id in &ids {
+                    st.running.remove(id);
+                }
+            }
+            self.idle.notify_waiters();
+            self.wake.notify_one();
         }
-        publish(f.status, f.verdict.clone(), finished_at);
-        self.hub.close_run(id);
+    }
+
+    async fn store_batch(&self, batch: Vec<Ended>) -> StoreResult<()> {
+        let (meta, rows): (Vec<_>, Vec<_>) =
+            batch.into_iter().map(|e| ((e.campaign, e.backend, e.started_ms), (e.id, e.run))).unzip();
+        let taken = self.store.finish_held(self.agent, &rows).await?;
+        // The campaigns' statistics before the status events, so a client that sees its last
+        // run end reads the campaign's verdict with its campaign checks judged.
+        let mut campaigns: HashMap<i64, i64> = HashMap::new();
+        for (((campaign, _, _), (id, _)), ok) in meta.iter().zip(&rows).zip(&taken) {
+            if let (true, Some(c)) = (*ok, campaign) {
+                campaigns.insert(*c, *id);
+            }
+        }
+        for (campaign, run) in campaigns {
+            self.campaign_run_ended(campaign, run).await?;
+        }
+        for (((campaign, backend, started_ms), (id, f)), ok) in meta.iter().zip(&rows).zip(taken) {
+            if !ok {
+                tracing::error!(
+                    run = id,
+                    "the run's end was not stored: the server's workers no longer hold it"
+                );
+                continue;
+            }
+            let overruns = f.metrics.iter().find(|(k, _)| k == "loop_overruns").map(|(_, v)| *v);
+            crate::metrics::run_finished(backend, (f.finished_at - started_ms) as f64 / 1e3, overruns);
+            tracing::info_span!("run", id).in_scope(|| {
+                tracing::info!(
+                    status = f.status.as_str(),
+                    verdict = f.verdict.as_deref().unwrap_or("none"),
+                    ms = f.finished_at - started_ms,
+                    "finished"
+                );
+            });
+            self.hub.publish_status(&StatusEvent {
+                run: *id,
+                campaign: *campaign,
+                status: f.status.as_str(),
+                verdict: f.verdict.clone(),
+                at_ms: f.finished_at,
+            });
+            self.hub.close_run(*id);
+        }
         Ok(())
     }
 
@@ -599,27 +746,6 @@ impl Inner {
         );
         Ok(())
     }
-}
-
-/// The queued runs to start now, in queue order: each takes a free slot of its kind (one
-/// rig slot, `sim_slots` simulation slots); a run whose kind is busy is passed over, so a
-/// waiting rig run never holds back simulations behind it, nor the other way round.
-fn pick(st: &State, sim_slots: usize) -> Vec<(Reverse<i64>, i64)> {
-    let mut sim_free = sim_slots.saturating_sub(st.sim_busy);
-    let mut rig_free = st.rig_busy.is_none();
-    let mut take = Vec::new();
-    for (key, w) in &st.queued {
-        if sim_free == 0 && !rig_free {
-            break;
-        }
-        match w.slot {
-            Slot::Sim if sim_free > 0 => sim_free -= 1,
-            Slot::Rig if rig_free => rig_free = false,
-            _ => continue,
-        }
-        take.push(*key);
-    }
-    take
 }
 
 /// How a run ended, as stored: status from how it stopped, the result's verdict, metrics,
@@ -739,41 +865,5 @@ pub fn check_limit(l: &plan::Limit) -> api::CheckLimit {
         unit: l.unit.clone(),
         tolerance: l.tolerance,
         tolerance_unit: l.tolerance_unit.clone(),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn state(queued: &[(i64, i64, Slot)], sim_busy: usize, rig_busy: Option<i64>) -> State {
-        let mut st = State { sim_busy, rig_busy, ..State::default() };
-        for &(id, priority, slot) in queued {
-            st.queued.insert((Reverse(priority), id), Waiting { id, priority, slot });
-        }
-        st
-    }
-
-    fn ids(keys: Vec<(Reverse<i64>, i64)>) -> Vec<i64> {
-        keys.into_iter().map(|k| k.1).collect()
-    }
-
-    #[test]
-    fn runs_start_by_priority_then_fifo_up_to_the_free_slots() {
-        let st =
-            state(&[(1, 0, Slot::Sim), (2, 0, Slot::Sim), (3, 5, Slot::Sim), (4, 0, Slot::Sim)], 0, None);
-        assert_eq!(ids(pick(&st, 2)), [3, 1]);
-        let st = state(&[(1, 0, Slot::Sim), (2, 0, Slot::Sim)], 2, None);
-        assert!(pick(&st, 2).is_empty(), "no free simulation slot");
-    }
-
-    #[test]
-    fn the_rig_runs_one_at_a_time_and_never_blocks_simulation() {
-        let st = state(&[(1, 0, Slot::Rig), (2, 0, Slot::Rig), (3, 0, Slot::Sim)], 0, None);
-        assert_eq!(ids(pick(&st, 4)), [1, 3], "one rig run; the second waits");
-        let st = state(&[(2, 0, Slot::Rig), (3, 0, Slot::Sim)], 0, Some(1));
-        assert_eq!(ids(pick(&st, 1)), [3], "a busy rig passes over its queue");
-        let st = state(&[(2, 0, Slot::Sim), (3, 0, Slot::Rig)], 1, None);
-        assert_eq!(ids(pick(&st, 1)), [3], "busy simulation slots pass over to the rig");
     }
 }

@@ -86,6 +86,8 @@ pub struct Claim<'a> {
     pub rig: Option<&'a str>,
     pub now: i64,
     pub lease_until: i64,
+    /// The `running` event's message (None: "running on agent NAME (attempt N)").
+    pub running_event: Option<&'a str>,
 }
 
 /// A run whose lease expired, and what became of it.
@@ -181,23 +183,62 @@ impl Store {
         .await?)
     }
 
-    /// Every agent with the runs it holds, newest first.
+    /// The agent row of the server's own workers, made on the first start and kept (with
+    /// its slots brought up to date): the runs they fly are leased and reported as an
+    /// agent's, and their leases never lapse (the server recovers its own runs at start).
+    pub async fn embedded_agent(
+        &self,
+        name: &str,
+        sim_slots: i64,
+        rig: Option<&str>,
+        now: i64,
+    ) -> StoreResult<i64> {
+        let found: Option<i64> =
+            sqlx::query_scalar("SELECT id FROM agents WHERE embedded = 1 ORDER BY id LIMIT 1")
+                .fetch_optional(&self.writer)
+                .await?;
+        if let Some(id) = found {
+            sqlx::query(
+                "UPDATE agents SET name = $1, sim_slots = $2, rig = $3, last_seen_at = $4 WHERE id = $5",
+            )
+            .bind(name)
+            .bind(sim_slots)
+            .bind(rig)
+            .bind(now)
+            .bind(id)
+            .execute(&self.writer)
+            .await?;
+            return Ok(id);
+        }
+        Ok(sqlx::query_scalar(
+            "INSERT INTO agents (name, token_name, sim_slots, rig, rig_json, registered_at, last_seen_at, embedded) \
+             VALUES ($1, NULL, $2, $3, NULL, $4, $4, 1) RETURNING id",
+        )
+        .bind(name)
+        .bind(sim_slots)
+        .bind(rig)
+        .bind(now)
+        .fetch_one(&self.writer)
+        .await?)
+    }
+
+    /// Every agent with the runs it holds, newest first (not the server's own workers).
     pub async fn agents(&self) -> StoreResult<Vec<AgentRow>> {
         Ok(sqlx::query_as(
             "SELECT a.id, a.name, a.token_name, a.sim_slots, a.rig, a.registered_at, a.last_seen_at, \
              (SELECT count(*) FROM runs r WHERE r.agent_id = a.id AND r.status = 'running') AS holding \
-             FROM agents a ORDER BY a.id DESC",
+             FROM agents a WHERE a.embedded = 0 ORDER BY a.id DESC",
         )
         .fetch_all(&self.reader)
         .await?)
     }
 
-    /// An agent by id.
+    /// An agent by id (never the server's own workers: no request may act as them).
     pub async fn agent(&self, id: i64) -> StoreResult<Option<AgentRow>> {
         Ok(sqlx::query_as(
             "SELECT a.id, a.name, a.token_name, a.sim_slots, a.rig, a.registered_at, a.last_seen_at, \
              (SELECT count(*) FROM runs r WHERE r.agent_id = a.id AND r.status = 'running') AS holding \
-             FROM agents a WHERE a.id = $1",
+             FROM agents a WHERE a.id = $1 AND a.embedded = 0",
         )
         .bind(id)
         .fetch_optional(&self.writer)
@@ -229,11 +270,12 @@ impl Store {
             ids.extend(got);
         }
         if let Some(rig) = c.rig {
-            // One run at a time per rig: none of this rig's runs may be flying already.
+            // One run at a time per rig: none of this rig's runs may be flying already, by
+            // an agent or by the server's own workers.
             let sql = format!(
                 "{update}(SELECT id FROM runs WHERE status = 'queued' AND backend = 'rig' \
                  AND (rig IS NULL OR rig = $4) AND NOT EXISTS (SELECT 1 FROM runs b WHERE b.status = 'running' \
-                 AND b.backend = 'rig' AND b.agent_id IS NOT NULL AND (b.rig IS NULL OR b.rig = $4)) \
+                 AND b.backend = 'rig' AND (b.rig IS NULL OR b.rig = $4)) \
                  ORDER BY priority DESC, id LIMIT 1{skip_locked}) RETURNING id"
             );
             let got: Vec<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(sql))
@@ -289,7 +331,11 @@ impl Store {
         q.execute(&mut *tx).await?;
         let mut q = sqlx::query(sqlx::AssertSqlSafe(ev)).bind(c.now);
         for r in &runs {
-            q = q.bind(r.id).bind(format!("running on agent {} (attempt {})", c.agent_name, r.attempt));
+            let m = match c.running_event {
+                Some(m) => m.to_string(),
+                None => format!("running on agent {} (attempt {})", c.agent_name, r.attempt),
+            };
+            q = q.bind(r.id).bind(m);
         }
         q.execute(&mut *tx).await?;
         sqlx::query("UPDATE agents SET last_seen_at = $1 WHERE id = $2")
@@ -322,7 +368,7 @@ impl Store {
         Ok(held)
     }
 
-    /// The agent holding a running run (None: not running, or flown by the server itself).
+    /// The agent holding a running run (the embedded agent for the server's own workers; None: not running).
     pub async fn holder(&self, run: i64) -> StoreResult<Option<i64>> {
         Ok(sqlx::query_scalar::<_, Option<i64>>(
             "SELECT agent_id FROM runs WHERE id = $1 AND status = 'running'",
@@ -513,7 +559,8 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         let rows: Vec<LeaseRow> = sqlx::query_as(
             "SELECT id, priority, backend, campaign_id, attempts, agent_id FROM runs \
-             WHERE status = 'running' AND agent_id IS NOT NULL AND lease_expires_at < $1 ORDER BY id",
+             WHERE status = 'running' AND agent_id IS NOT NULL AND lease_expires_at < $1 \
+             AND agent_id NOT IN (SELECT id FROM agents WHERE embedded = 1) ORDER BY id",
         )
         .bind(now)
         .fetch_all(&mut *tx)

@@ -57,6 +57,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/sqlite/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/sqlite/0011_check_fields.sql")),
+    (13, "embedded agent", include_str!("../../../migrations/sqlite/0013_embedded_agent.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
@@ -71,6 +72,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (9, "cancel reason", include_str!("../../../migrations/postgres/0009_cancel_reason.sql")),
     (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/postgres/0011_check_fields.sql")),
+    (13, "embedded agent", include_str!("../../../migrations/postgres/0013_embedded_agent.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).

@@ -692,21 +692,23 @@ impl Store {
         Ok(())
     }
 
-    /// Runs left `running` by a server that stopped without finishing them (runs held by
-    /// agents keep flying: their leases say whether they still are).
+    /// Runs left `running` by a server that stopped without finishing them, by its own
+    /// workers (runs held by agents keep flying: their leases say whether they still are).
     pub async fn running_ids(&self) -> StoreResult<Vec<i64>> {
         Ok(sqlx::query_scalar(
-            "SELECT id FROM runs WHERE status = 'running' AND agent_id IS NULL ORDER BY id",
+            "SELECT id FROM runs WHERE status = 'running' AND (agent_id IS NULL OR agent_id IN \
+             (SELECT id FROM agents WHERE embedded = 1)) ORDER BY id",
         )
         .fetch_all(&self.writer)
         .await?)
     }
 
-    /// The backend of each run left `running` by a server that stopped without finishing it
-    /// (runs held by agents keep flying: their leases say whether they still are).
+    /// The backend of each run left `running` by a server that stopped without finishing it,
+    /// by its own workers (runs held by agents keep flying: their leases say whether they still are).
     pub async fn running_backends(&self) -> StoreResult<Vec<(i64, String)>> {
         Ok(sqlx::query_as(
-            "SELECT id, backend FROM runs WHERE status = 'running' AND agent_id IS NULL ORDER BY id",
+            "SELECT id, backend FROM runs WHERE status = 'running' AND (agent_id IS NULL OR agent_id IN \
+             (SELECT id FROM agents WHERE embedded = 1)) ORDER BY id",
         )
         .fetch_all(&self.writer)
         .await?)
@@ -791,9 +793,17 @@ impl Store {
             return Ok(Some((attempt, false)));
         }
         sqlx::query(
-            "UPDATE runs SET status = 'queued', started_at = NULL, attempts = $1 WHERE id = $2 AND status = 'running'",
+            "UPDATE runs SET status = 'queued', started_at = NULL, attempts = $1, agent_id = NULL, \
+             lease_expires_at = NULL WHERE id = $2 AND status = 'running'",
         )
         .bind(attempt)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "UPDATE run_attempts SET ended_at = $1, outcome = 'server stopped' WHERE run_id = $2 AND ended_at IS NULL",
+        )
+        .bind(now)
         .bind(id)
         .execute(&mut *tx)
         .await?;

@@ -149,6 +149,7 @@ impl Coordinator {
                 rig,
                 now,
                 lease_until,
+                running_event: None,
             };
             let runs = self.store.claim(&claim).await?;
             if !runs.is_empty() {
@@ -207,6 +208,10 @@ impl Coordinator {
     /// Asks the agent holding `run` to stop it; whether an agent holds it.
     pub async fn abort(&self, run: i64) -> StoreResult<bool> {
         let Some(agent) = self.store.holder(run).await? else { return Ok(false) };
+        if agent == self.queue.embedded_agent() {
+            // The server's own workers: the queue stops it.
+            return Ok(false);
+        }
         let mut controls = self.controls();
         let c = controls.entry(agent).or_default();
         if !c.aborts.contains(&run) {
