@@ -11,6 +11,11 @@
 //!   a cluster (goal ≥ 2,000 runs/s on PostgreSQL).
 //! - `memory`: the same dispatch of a 100,000-run sweep (`HSSV_BENCH_RUNS`), sampling the
 //!   server's resident memory every second: it stays flat (no per-run state beyond the queue).
+//! - `load`: the coordinator's intake against its goal: `HSSV_BENCH_RUNS` (100,000) points
+//!   handed to `HSSV_BENCH_AGENTS` (100) lightweight agents at once, each claiming
+//!   `HSSV_BENCH_BATCH` (1,000, the claim's cap) and reporting the whole block in one
+//!   request, on PostgreSQL when `HSSV_BENCH_PG` (or `HSSV_TEST_PG`) names a cluster, else
+//!   SQLite; point results/s beside the goal (≥ 100,000/s) and the server's memory.
 //!
 //! The server is the real `hssv serve` process (release build) with a fresh data folder.
 
@@ -205,7 +210,25 @@ async fn light_agent(url: String, name: String, batch: u32) -> usize {
     }
 }
 
-async fn dispatch(runs: usize, agents: usize, database: Option<&str>, label: &str, sample_memory: bool) {
+async fn dispatch(
+    runs: usize,
+    agents: usize,
+    database: Option<&str>,
+    label: &str,
+    sample_memory: bool,
+) -> f64 {
+    dispatch_in_blocks(runs, agents, 200, database, label, sample_memory).await
+}
+
+/// [`dispatch`] with claims of `batch`: the results/s the coordinator took in.
+async fn dispatch_in_blocks(
+    runs: usize,
+    agents: usize,
+    batch: u32,
+    database: Option<&str>,
+    label: &str,
+    sample_memory: bool,
+) -> f64 {
     let dir = fresh(label);
     let config = format!(
         "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 30\n",
@@ -230,7 +253,7 @@ async fn dispatch(runs: usize, agents: usize, database: Option<&str>, label: &st
     });
     let t = Instant::now();
     let tasks: Vec<_> =
-        (0..agents).map(|i| tokio::spawn(light_agent(url.clone(), format!("light-{i}"), 200))).collect();
+        (0..agents).map(|i| tokio::spawn(light_agent(url.clone(), format!("light-{i}"), batch))).collect();
     let mut done = 0;
     for t in tasks {
         done += t.await.unwrap();
@@ -238,7 +261,7 @@ async fn dispatch(runs: usize, agents: usize, database: Option<&str>, label: &st
     let took = t.elapsed().as_secs_f64();
     wait_campaign(&c, &camp).await;
     println!(
-        "dispatch on {label}: {done} runs through {agents} lightweight agents (claims of 200, 20 metrics each) \
+        "dispatch on {label}: {done} runs through {agents} lightweight agents (claims of {batch}, 20 metrics each) \
          in {took:.2} s = {:.0} runs/s (submission of the {runs}-point sweep took {submitted:.1} s)",
         done as f64 / took
     );
@@ -254,6 +277,7 @@ async fn dispatch(runs: usize, agents: usize, database: Option<&str>, label: &st
             deciles.join(" ")
         );
     }
+    done as f64 / took
 }
 
 /// A fresh database in the PostgreSQL cluster of HSSV_BENCH_PG / HSSV_TEST_PG, if any.
@@ -274,7 +298,9 @@ fn main() {
                 let agents = env_usize("HSSV_BENCH_AGENTS", 16);
                 dispatch(runs, agents, None, "sqlite", false).await;
                 match pg_database("dispatch").await {
-                    Some(db) => dispatch(runs, agents, Some(&db), "postgres", false).await,
+                    Some(db) => {
+                        dispatch(runs, agents, Some(&db), "postgres", false).await;
+                    }
                     None => println!("dispatch on postgres: skipped (set HSSV_BENCH_PG or HSSV_TEST_PG)"),
                 }
             }
@@ -284,9 +310,22 @@ fn main() {
                 match pg_database("memory").await {
                     Some(db) => dispatch(runs, agents, Some(&db), "postgres", true).await,
                     None => dispatch(runs, agents, None, "sqlite", true).await,
-                }
+                };
             }
-            other => eprintln!("unknown mode '{other}': sweep, dispatch or memory"),
+            "load" => {
+                let runs = env_usize("HSSV_BENCH_RUNS", 100_000);
+                let agents = env_usize("HSSV_BENCH_AGENTS", 100);
+                let batch = env_usize("HSSV_BENCH_BATCH", 1000) as u32;
+                let rate = match pg_database("load").await {
+                    Some(db) => dispatch_in_blocks(runs, agents, batch, Some(&db), "postgres", true).await,
+                    None => dispatch_in_blocks(runs, agents, batch, None, "sqlite", true).await,
+                };
+                println!(
+                    "coordinator intake: {rate:.0} point results/s from {agents} agents; goal >= 100000/s: {}",
+                    if rate >= 100_000.0 { "met" } else { "not met" }
+                );
+            }
+            other => eprintln!("unknown mode '{other}': sweep, dispatch, memory or load"),
         }
     });
 }
