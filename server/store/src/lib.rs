@@ -60,6 +60,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (10, "controller states", include_str!("../../../migrations/sqlite/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/sqlite/0011_check_fields.sql")),
     (12, "promotion suites", include_str!("../../../migrations/sqlite/0012_promotion_suites.sql")),
+    (13, "embedded agent", include_str!("../../../migrations/sqlite/0013_embedded_agent.sql")),
     (14, "sessions", include_str!("../../../migrations/sqlite/0014_sessions.sql")),
 ];
 
@@ -76,6 +77,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (10, "controller states", include_str!("../../../migrations/postgres/0010_controller_states.sql")),
     (11, "check fields", include_str!("../../../migrations/postgres/0011_check_fields.sql")),
     (12, "promotion suites", include_str!("../../../migrations/postgres/0012_promotion_suites.sql")),
+    (13, "embedded agent", include_str!("../../../migrations/postgres/0013_embedded_agent.sql")),
     (14, "sessions", include_str!("../../../migrations/postgres/0014_sessions.sql")),
 ];
 
