@@ -56,7 +56,7 @@ function swept(c, st) {
   const rows = axes.map((a) => h('tr', { 'data-testid': 'swept-axis' },
     h('td', {}, a.name), h('td', { class: 'num' }, String((a.values || []).length)),
     h('td', {}, (a.values || []).slice(0, 12).map(show).join(', ') + ((a.values || []).length > 12 ? ', …' : ''))));
-  return table(['swept', 'values', ''], rows, { 'data-testid': 'campaign-axes' });
+  return table(['swept', 'points', 'values'], rows, { 'data-testid': 'campaign-axes' });
 }
 
 /** The script's campaign checks as judged: verdict, what, measured, bound, margin, place. */
