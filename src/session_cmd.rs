@@ -2,7 +2,7 @@
 //! HSSV_TOKEN; opening and closing need an operator's, a note anyone's who may write).
 
 use crate::exit::CommandError;
-use api::{NewSession, Note, NoteList, Session};
+use api::{NewSession, Note, Session, SessionReport};
 use client::{Client, Reply};
 
 /// `hssv session` subcommands.
@@ -48,7 +48,7 @@ pub enum SessionCommand {
         #[arg(long)]
         json: bool,
     },
-    /// The session's facts, runs and notes.
+    /// The session's facts, every run in order with its verdict, the per-scenario statistics and the notes.
     Report {
         id: i64,
         #[arg(long)]
@@ -126,15 +126,31 @@ pub fn run(cmd: SessionCommand) -> Result<String, CommandError> {
                 Ok(if json { pretty(&n) } else { note_line(&n) })
             }
             SessionCommand::Report { id, server, json } => {
-                let c = client(server)?;
-                let s: Session = ok(c.session(id).await?, &format!("session {id}"))?.parse()?;
-                let notes: NoteList =
-                    ok(c.session_notes(id).await?, &format!("session {id}'s notes"))?.parse()?;
+                let r: SessionReport =
+                    ok(client(server)?.session_report(id).await?, &format!("session {id}'s report"))?
+                        .parse()?;
                 if json {
-                    return Ok(pretty(&serde_json::json!({ "session": s, "notes": notes.notes })));
+                    return Ok(pretty(&r));
                 }
-                let lines: Vec<String> = notes.notes.iter().map(note_line).collect();
-                Ok(format!("{}\n{}", facts(&s), lines.join("\n")))
+                let mut out = facts(&r.session);
+                out += "\nruns\n";
+                for run in &r.runs {
+                    let verdict = run.verdict.map_or("-", |v| v.as_str());
+                    out += &format!(
+                        "  {:>6}  {:<24} {:<10} {:<12} {}\n",
+                        run.id, run.scenario.name, run.backend, run.status, verdict
+                    );
+                }
+                out += "\nper scenario (runs, passed, failed, other)\n";
+                for s in &r.scenarios {
+                    out +=
+                        &format!("  {:<24} {} {} {} {}\n", s.scenario, s.runs, s.passed, s.failed, s.other);
+                }
+                out += "\nnotes\n";
+                for n in &r.notes {
+                    out += &format!("  {}\n", note_line(n));
+                }
+                Ok(out)
             }
         }
     })

@@ -104,8 +104,12 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
     let report: Value =
         serde_json::from_str(&session_cli(&s.url, &engineer, &["report", &id.to_string(), "--json"]).unwrap()).unwrap();
     assert_eq!(report["session"]["runs"], json!([during]), "{report}");
+    assert_eq!(report["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect::<Vec<_>>(), [during]);
+    assert_eq!(report["scenarios"], json!([{"scenario": "during", "runs": 1, "passed": 0, "failed": 0, "other": 1}]), "{report}");
     let notes: Vec<_> = report["notes"].as_array().unwrap().iter().map(|n| n["text"].as_str().unwrap()).collect();
     assert_eq!(notes, ["cavity steady, ventilation 2 l/min\nsecond line", "flow off"]);
+    let text = session_cli(&s.url, &engineer, &["report", &id.to_string()]).unwrap();
+    assert!(text.contains("during") && text.contains("flow off") && text.contains("closed by admin"), "{text}");
     let list: api::SessionList = s.client.get("/api/v1/sessions").await.unwrap().parse().unwrap();
     assert_eq!(list.sessions.iter().map(|x| (x.id, x.open)).collect::<Vec<_>>(), vec![(id, false)]);
 }

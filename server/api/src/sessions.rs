@@ -118,3 +118,24 @@ pub struct Note {
 pub struct NoteList {
     pub notes: Vec<Note>,
 }
+
+/// One scenario's runs in a session: how many, and how many passed and failed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionScenarioStats {
+    pub scenario: String,
+    pub runs: i64,
+    pub passed: i64,
+    pub failed: i64,
+    /// Runs with another outcome (inconclusive, aborted, error, or not finished).
+    pub other: i64,
+}
+
+/// `GET /api/v1/sessions/{id}/report`: the session's facts, every run in order, the notes, and
+/// the day's statistics per scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionReport {
+    pub session: Session,
+    pub runs: Vec<crate::RunSummary>,
+    pub notes: Vec<Note>,
+    pub scenarios: Vec<SessionScenarioStats>,
+}

@@ -26,6 +26,11 @@ impl Client {
         self.get(&format!("/api/v1/sessions/{id}")).await
     }
 
+    /// `GET /api/v1/sessions/{id}/report` (the `api::SessionReport`).
+    pub async fn session_report(&self, id: i64) -> Result<Reply, ClientError> {
+        self.get(&format!("/api/v1/sessions/{id}/report")).await
+    }
+
     /// `GET /api/v1/sessions/{id}/notes` (the `api::NoteList`).
     pub async fn session_notes(&self, id: i64) -> Result<Reply, ClientError> {
         self.get(&format!("/api/v1/sessions/{id}/notes")).await

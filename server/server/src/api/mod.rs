@@ -160,6 +160,7 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(sessions::get))
         .routes(routes!(sessions::close))
         .routes(routes!(sessions::notes, sessions::add_note))
+        .routes(routes!(sessions::report))
         .routes(routes!(suites::list, suites::create))
         .routes(routes!(suites::get))
         .routes(routes!(suites::clock_get, suites::clock_post))

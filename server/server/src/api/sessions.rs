@@ -10,6 +10,7 @@ use crate::error::{ApiError, ApiJson, ApiResult, Problem};
 use crate::store::{Closed, NoteRefused, NoteRow, SessionRow};
 use api::{
     NOTE_MAX, NewNote, NewSession, Note, NoteList, SESSION_FIELD_MAX, SESSION_LIST_MAX, Session, SessionList,
+    SessionReport, SessionScenarioStats, Verdict,
 };
 use axum::Json;
 use axum::extract::rejection::PathRejection;
@@ -250,6 +251,52 @@ pub(super) async fn add_note(
         Err(NoteRefused::Missing) => Err(ApiError::not_found(format!("no session {id}"))),
         Err(NoteRefused::Closed(row)) => Err(closed_already(&row)),
     }
+}
+
+/// The session's report as data: its facts, every run in order (the first `api::PAGE_MAX`),
+/// its notes and the statistics per scenario.
+#[utoipa::path(get, path = "/api/v1/sessions/{id}/report", operation_id = "sessions_report", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the session's report", body = SessionReport), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+pub(super) async fn report(
+    State(app): State<App>,
+    path: Result<Path<String>, PathRejection>,
+) -> ApiResult<Json<SessionReport>> {
+    let id = id_of(path, "session")?;
+    let row = session_or_404(&app, id).await?;
+    let filter = crate::store::RunFilter {
+        since: Some(row.opened_at),
+        until: row.closed_at,
+        ascending: true,
+        ..Default::default()
+    };
+    let page = crate::store::Page { limit: api::PAGE_MAX, offset: 0 };
+    let (rows, _) = app.store.list_runs(&filter, page).await?;
+    let runs: Vec<api::RunSummary> = rows.iter().map(super::views::run).collect();
+    let mut scenarios: Vec<SessionScenarioStats> = Vec::new();
+    for r in &runs {
+        let i = match scenarios.iter().position(|s| s.scenario == r.scenario.name) {
+            Some(i) => i,
+            None => {
+                let name = r.scenario.name.clone();
+                scenarios.push(SessionScenarioStats {
+                    scenario: name,
+                    runs: 0,
+                    passed: 0,
+                    failed: 0,
+                    other: 0,
+                });
+                scenarios.len() - 1
+            }
+        };
+        let s = &mut scenarios[i];
+        s.runs += 1;
+        match r.verdict {
+            Some(Verdict::Pass) => s.passed += 1,
+            Some(Verdict::Fail) => s.failed += 1,
+            _ => s.other += 1,
+        }
+    }
+    let notes = app.store.session_notes(id).await?.iter().map(note).collect();
+    Ok(Json(SessionReport { session: view(&app, &row).await?, runs, notes, scenarios }))
 }
 
 #[cfg(test)]
