@@ -43,6 +43,34 @@ pub struct AgentArgs {
     /// Where recordings are written before they are uploaded (default: a temporary folder).
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// Read the token from this file instead of HSSV_TOKEN (e.g. systemd's LoadCredential=,
+    /// `%d/token`), so it is in no process environment.
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+}
+
+/// The longest token file the agent reads, bytes (a token is 40-odd characters).
+const TOKEN_FILE_MAX: u64 = 4096;
+
+/// The client of `--server`, with the token of `--token-file` or else of HSSV_TOKEN.
+fn client_of(args: &AgentArgs) -> Result<Client, AgentFailure> {
+    let setup = |m: String| AgentFailure::Setup(m);
+    let Some(path) = &args.token_file else {
+        return Client::new(&args.server).map_err(|e| setup(e.to_string()));
+    };
+    let shown = path.display();
+    let len = std::fs::metadata(path).map_err(|e| setup(format!("--token-file {shown}: {e}")))?.len();
+    if len > TOKEN_FILE_MAX {
+        return Err(setup(format!(
+            "--token-file {shown}: {len} bytes is no token (at most {TOKEN_FILE_MAX})"
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| setup(format!("--token-file {shown}: {e}")))?;
+    let token = text.trim();
+    if token.is_empty() || token.contains(char::is_whitespace) {
+        return Err(setup(format!("--token-file {shown}: write the token alone on one line")));
+    }
+    Client::with_token(&args.server, token).map_err(|e| setup(e.to_string()))
 }
 
 /// Live telemetry of a real-time run: at most this rate.
@@ -87,7 +115,7 @@ pub fn run(args: &AgentArgs) -> Result<(), AgentFailure> {
 }
 
 async fn agent(args: &AgentArgs) -> Result<(), AgentFailure> {
-    let client = Client::new(&args.server).map_err(|e| AgentFailure::Setup(e.to_string()))?;
+    let client = client_of(args)?;
     let rig = match &args.rig {
         None => None,
         Some(p) => {

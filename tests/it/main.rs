@@ -14,6 +14,7 @@ mod check_cli;
 mod cli_conventions;
 mod controller_lifecycle;
 mod dashboard;
+mod deploy;
 mod exit_codes;
 mod foxglove;
 mod fuzz_seeds;
