@@ -55,11 +55,16 @@ async fn stored_runs_identify_a_versioned_vehicle_that_scenarios_fly() {
     let edited = v["source"].as_str().unwrap().replace("rho = 1000.0", "rho = 998.0");
     let up = s
         .client
-        .send("POST", "/api/v1/vehicles", Some(("application/toml", edited.into_bytes())))
+        .send("POST", "/api/v1/vehicles", Some(("application/toml", edited.clone().into_bytes())))
         .await
         .unwrap();
     assert_eq!(up.status, 201, "{}", up.text());
     assert_eq!(up.json().unwrap()["version"], 2);
+    // The same file in JSON (what a generated client sends) is the same version.
+    let as_json = s.post("/api/v1/vehicles", &json!({"source": edited})).await;
+    assert_eq!(as_json.status, 200, "{}", as_json.text());
+    assert_eq!(as_json.json().unwrap()["version"], 2);
+    assert_problem(&s.post("/api/v1/vehicles", &json!({"toml": "rho = 1.0"})).await, 400, "invalid_request");
     let one = s.get("/api/v1/vehicles/scale-2015-tunnel-a@1").await.json().unwrap();
     assert_eq!(one["config"]["rho"], 1000.0, "{one}");
     let newest = s.get("/api/v1/vehicles/scale-2015-tunnel-a").await.json().unwrap();

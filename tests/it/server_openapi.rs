@@ -279,6 +279,23 @@ async fn a_client_generated_from_the_document_is_typed() {
         live["parameters"].as_array().unwrap().iter().any(|p| p["name"] == "Upgrade" && p["in"] == "header")
     );
 
+    // The files a run offers and the metrics are described as what they are, so a generated
+    // client returns their bytes or text instead of nothing.
+    let content = |path: &str, method: &str, status: &str, ty: &str| {
+        let c = &doc["paths"][path][method]["responses"][status]["content"][ty]["schema"];
+        assert!(c.is_object(), "{method} {path} {status}: no {ty} schema in {}", doc["paths"][path][method]);
+        resolve(&doc, c).clone()
+    };
+    let mcap = content("/api/v1/runs/{id}/mcap", "get", "200", "application/octet-stream");
+    assert_eq!((&mcap["type"], &mcap["format"]), (&"string".into(), &"binary".into()), "{mcap}");
+    assert_eq!(content("/api/v1/runs/{id}/csv", "get", "200", "text/csv")["type"], "string");
+    assert_eq!(content("/metrics", "get", "200", "text/plain; version=0.0.4")["type"], "string");
+    // A vehicle goes as its TOML text or in JSON: generators that skip text/plain get the JSON form.
+    let upload = &doc["paths"]["/api/v1/vehicles"]["post"]["requestBody"]["content"];
+    assert_eq!(upload["text/plain"]["schema"]["type"], "string", "{upload}");
+    let json_form = resolve(&doc, &upload["application/json"]["schema"]);
+    assert_eq!(json_form["required"], serde_json::json!(["source"]), "{upload}");
+
     // A client reading the answers into the shared types: they parse.
     let health: api::Health = s.get("/api/v1/health").await.parse().unwrap();
     assert_eq!(health.status, "ok");

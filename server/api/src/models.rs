@@ -45,6 +45,26 @@ pub struct VehicleDetails {
     pub provenance: Option<Value>,
 }
 
+/// A vehicle file sent as JSON (`POST /api/v1/vehicles` with `application/json`): the same
+/// TOML text a `text/plain` upload sends, so typed clients need no second content type.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleUpload {
+    /// The vehicle's TOML file (docs/model.md §3), as `hssv analyze --vehicle FILE` reads it.
+    pub source: String,
+}
+
+/// A file's bytes in a response (an MCAP recording): `type: string, format: binary`, so a
+/// generated client hands them over as bytes.
+#[derive(Clone, Debug, PartialEq, ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct BinaryFile(pub Vec<u8>);
+
+/// A text document in a response (CSV, the Prometheus exposition): `type: string`.
+#[derive(Clone, Debug, PartialEq, ToSchema)]
+#[schema(value_type = String)]
+pub struct TextFile(pub String);
+
 /// A stored vehicle version (`created`: it is new); an identified one carries its fit.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct VehicleStored {

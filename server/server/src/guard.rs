@@ -11,9 +11,9 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
 /// Routes whose body is not JSON, and the media types each takes (`*` matches one path
-/// segment): a vehicle file in TOML, an agent's recording chunk and its telemetry frames.
+/// segment): a vehicle file in TOML (or in JSON, `{"source": …}`), an agent's recording chunk and its telemetry frames.
 const OTHER_BODIES: &[(&str, &[&str])] = &[
-    ("/api/v1/vehicles", &["text/plain", "application/toml"]),
+    ("/api/v1/vehicles", &["text/plain", "application/toml", "application/json"]),
     ("/api/v1/agents/*/runs/*/recording", &["application/octet-stream"]),
     ("/api/v1/agents/*/runs/*/telemetry", &["application/x-ndjson"]),
 ];

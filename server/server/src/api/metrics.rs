@@ -9,7 +9,7 @@ use axum::http::header;
 use axum::response::IntoResponse;
 
 /// Prometheus metrics: queue depth, runs by status and verdict, run durations, loop overruns, live clients, dropped frames.
-#[utoipa::path(get, path = "/metrics", operation_id = "metrics_get", tag = "server", responses((status = 200, description = "Prometheus text format", content_type = "text/plain"), (status = 401, description = "no valid token", body = Problem)))]
+#[utoipa::path(get, path = "/metrics", operation_id = "metrics_get", tag = "server", responses((status = 200, description = "Prometheus text format", body = api::TextFile, content_type = "text/plain; version=0.0.4"), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn get(State(app): State<App>) -> ApiResult<impl IntoResponse> {
     let q = app.queue.snapshot();
     let runs = app.store.run_counts().await?;

@@ -194,7 +194,7 @@ pub(super) async fn recording(app: &App, id: i64) -> ApiResult<(RunRow, Artifact
 
 /// The run's MCAP file (a partial `.mcap.part` for an interrupted run; header
 /// `x-hssv-complete: false`).
-#[utoipa::path(get, path = "/api/v1/runs/{id}/mcap", operation_id = "runs_mcap", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the MCAP recording", content_type = "application/octet-stream"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/runs/{id}/mcap", operation_id = "runs_mcap", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the MCAP recording", body = api::BinaryFile, content_type = "application/octet-stream"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn mcap(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
@@ -223,7 +223,7 @@ pub(super) async fn mcap(
 /// Chosen channels as CSV: `channels=/sample.theta_deg,/prediction` (a topic alone means all
 /// its fields; default: every sample field with its predicted value beside it), one row per
 /// log time, first column `t_s`.
-#[utoipa::path(get, path = "/api/v1/runs/{id}/csv", operation_id = "runs_csv", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), CsvQuery), responses((status = 200, description = "chosen channels as CSV", content_type = "text/csv"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/runs/{id}/csv", operation_id = "runs_csv", tag = "runs", params(("id" = i64, Path, description = "run id", minimum = 1, maximum = 9_007_199_254_740_991_i64), CsvQuery), responses((status = 200, description = "chosen channels as CSV", body = api::TextFile, content_type = "text/csv"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the run has not ended", body = Problem)))]
 pub(super) async fn csv(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,

@@ -8,7 +8,7 @@ use crate::App;
 use crate::clock::now_ms;
 use crate::error::{ApiError, ApiJson, ApiResult, Problem, body_error};
 use crate::store::{NewVehicle, VehicleRow};
-use api::{IdentifyRequest, Origin, VehicleDetails, VehicleItem, VehicleList, VehicleStored};
+use api::{IdentifyRequest, Origin, VehicleDetails, VehicleItem, VehicleList, VehicleStored, VehicleUpload};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -125,14 +125,24 @@ async fn store(
 }
 
 /// Stores an uploaded vehicle file; 201 with a new version, 200 when it equals the newest.
-#[utoipa::path(post, path = "/api/v1/vehicles", operation_id = "vehicles_upload", tag = "models", request_body(content = String, content_type = "text/plain", description = "the vehicle TOML file"), responses((status = 201, description = "stored as a new version", body = VehicleStored), (status = 200, description = "same as the newest version", body = VehicleStored), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the vehicle is not valid", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/vehicles", operation_id = "vehicles_upload", tag = "models", request_body(description = "the vehicle TOML file, as text or in JSON", content((String = "text/plain"), (VehicleUpload = "application/json"))), responses((status = 201, description = "stored as a new version", body = VehicleStored), (status = 200, description = "same as the newest version", body = VehicleStored), (status = 400, description = "a bad body", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 413, description = "the body is too large", body = Problem), (status = 422, description = "the vehicle is not valid", body = Problem)))]
 pub(super) async fn upload(
     State(app): State<App>,
+    headers: axum::http::HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> ApiResult<(StatusCode, Json<VehicleStored>)> {
     let body = body.map_err(body_error)?;
-    let text =
-        String::from_utf8(body.to_vec()).map_err(|_| ApiError::invalid("the vehicle file is not UTF-8"))?;
+    let json = headers.get(axum::http::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|v| {
+        v.split(';').next().is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json"))
+    });
+    let text = if json {
+        let upload: VehicleUpload = serde_json::from_slice(&body).map_err(|e| {
+            ApiError::invalid(format!("a JSON vehicle is {{\"source\": \"<the TOML file>\"}}: {e}"))
+        })?;
+        upload.source
+    } else {
+        String::from_utf8(body.to_vec()).map_err(|_| ApiError::invalid("the vehicle file is not UTF-8"))?
+    };
     let c = check(&text)?;
     let (row, created) = store(&app, &c, &text, "uploaded", None).await?;
     let out =
