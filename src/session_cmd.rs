@@ -64,8 +64,11 @@ pub enum SessionCommand {
         #[arg(long)]
         server: Option<String>,
         /// Print JSON instead of text.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "html")]
         json: bool,
+        /// Write the report as one offline HTML page to FILE (printable to PDF by a browser).
+        #[arg(long, value_name = "FILE")]
+        html: Option<std::path::PathBuf>,
     },
 }
 
@@ -136,7 +139,15 @@ pub fn run(cmd: SessionCommand) -> Result<String, CommandError> {
                     ok(client(server)?.note(id, &text).await?, &format!("note in session {id}"))?.parse()?;
                 Ok(if json { pretty(&n) } else { note_line(&n) })
             }
-            SessionCommand::Report { id, server, json } => {
+            SessionCommand::Report { id, server, json: _, html: Some(file) } => {
+                let page =
+                    ok(client(server)?.session_report_html(id).await?, &format!("session {id}'s report"))?;
+                std::fs::write(&file, page.text()).map_err(|e| {
+                    CommandError::Environment(format!("writing the report to {}: {e}", file.display()))
+                })?;
+                Ok(format!("session {id}'s report written to {}", file.display()))
+            }
+            SessionCommand::Report { id, server, json, html: None } => {
                 let r: SessionReport =
                     ok(client(server)?.session_report(id).await?, &format!("session {id}'s report"))?
                         .parse()?;

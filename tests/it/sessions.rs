@@ -1,6 +1,7 @@
 //! Tunnel sessions against the real `hssv serve`, on both stores: opened and closed by an
 //! operator through `hssv session`, runs queued while open belong to it, a note written during
-//! a run is attached to that run, a session stays open over a restart, closing twice is a 409,
+//! a run is attached to that run and shown in its detail, a run with a controller off the open
+//! session's list is refused, a session stays open over a restart, closing twice is a 409,
 //! and every bad field is a 4xx naming it.
 
 use crate::support::server as server_support;
@@ -24,6 +25,29 @@ fn session_cli(url: &str, token: &str, args: &[&str]) -> Result<String, (i32, St
     } else {
         Err((out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned()))
     }
+}
+
+/// Everything in an HTML page that would make a browser fetch something: an element that loads
+/// (script, link, img, iframe, object, embed), a `src`, a CSS `url(` or `@import`, and every
+/// `href` that is not an anchor in the page.
+fn outside_references(page: &str) -> Vec<String> {
+    let lower = page.to_lowercase();
+    let mut found: Vec<String> =
+        ["<script", "<link", "<img", "<iframe", "<object", "<embed", "url(", "@import"]
+            .iter()
+            .filter(|t| lower.contains(*t))
+            .map(|t| t.to_string())
+            .collect();
+    for attr in ["src=\"", "href=\""] {
+        for (at, _) in lower.match_indices(attr) {
+            let value = &page[at + attr.len()..];
+            let value = &value[..value.find('"').unwrap_or(value.len())];
+            if attr == "src=\"" || !value.starts_with('#') {
+                found.push(format!("{attr}{value}\""));
+            }
+        }
+    }
+    found
 }
 
 server_support::both! {
@@ -64,6 +88,20 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
         assert!(r.problem().contains(field), "{body}: {}", r.problem());
     }
 
+    // The session's controllers list is enforced: a stored controller not on it is refused,
+    // naming the controller and the session.
+    let text = std::fs::read_to_string(server_support::root().join("runner/model/presets/controllers/reference.json")).unwrap();
+    let mut stiffer: Value = serde_json::from_str(&text).unwrap();
+    stiffer["name"] = json!("stiffer");
+    stiffer["outer_kp"] = json!(2.4);
+    let up = s.post("/api/v1/controllers", &stiffer).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let off_list = format!("controller(\"stiffer\"); {}", server_support::SHORT);
+    let r = s.post("/api/v1/runs", &json!({"name": "off-list", "source": off_list})).await;
+    let p = assert_problem(&r, 422, "controller_not_in_session");
+    let m = p["message"].as_str().unwrap();
+    assert!(m.contains("'stiffer'") && m.contains(&format!("session {id}")) && m.contains("reference"), "{p}");
+
     // A run flown in real time is running while the engineer writes; the note is attached to it.
     let during = run_id(&s.submit("during", "settle(0.5); pitch_to(deg(2.0)); hold(20.0);", json!({"realtime": true})).await);
     s.wait_run(during, Duration::from_secs(30), |v| v["status"] == "running").await;
@@ -80,6 +118,10 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
     s.wait_final(during, Duration::from_secs(30)).await;
     let between = session_cli(&s.url, &engineer, &["note", &id.to_string(), "flow off"]).unwrap();
     assert!(between.contains("eng: flow off"), "{between}");
+    // The run's detail carries the note written while it ran, and not the one after it.
+    let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{during}")).await.unwrap().parse().unwrap();
+    let texts: Vec<_> = detail.notes.iter().map(|n| (n.author.as_str(), n.text.as_str())).collect();
+    assert_eq!(texts, [("eng", "cavity steady, ventilation 2 l/min\nsecond line")]);
 
     // Open over a restart stays open, with its runs and notes.
     drop(s);
@@ -99,7 +141,8 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
     assert_problem(&s.client.close_session(id + 100).await.unwrap(), 404, "not_found");
 
     // A run after the session belongs to none, and works as before.
-    let after = run_id(&s.submit("after", server_support::SHORT, json!({})).await);
+    // ...and a closed session's list no longer holds.
+    let after = run_id(&s.submit("after", &off_list, json!({})).await);
     assert_eq!(s.wait_final(after, Duration::from_secs(60)).await["status"], "done");
     let report: Value =
         serde_json::from_str(&session_cli(&s.url, &engineer, &["report", &id.to_string(), "--json"]).unwrap()).unwrap();
@@ -110,6 +153,23 @@ async fn a_session_holds_its_runs_and_notes_survives_a_restart_and_closes_once()
     assert_eq!(notes, ["cavity steady, ventilation 2 l/min\nsecond line", "flow off"]);
     let text = session_cli(&s.url, &engineer, &["report", &id.to_string()]).unwrap();
     assert!(text.contains("during") && text.contains("flow off") && text.contains("closed by admin"), "{text}");
+    // The same report as one offline page: every run and note, nothing from outside the page.
+    let file = dir.join("report.html");
+    let said = session_cli(&s.url, &engineer, &["report", &id.to_string(), "--html", file.to_str().unwrap()]).unwrap();
+    assert!(said.contains("report.html"), "{said}");
+    let page = std::fs::read_to_string(&file).unwrap();
+    let served = s.client.session_report_html(id).await.unwrap();
+    assert_eq!((served.status, served.text()), (200, page.clone()), "the CLI writes what the server serves");
+    for r in &report["runs"].as_array().unwrap()[..] {
+        assert!(page.contains(&format!("id=\"run-{}\"", r["id"])), "run {} missing: {page}", r["id"]);
+    }
+    for n in notes {
+        assert!(page.contains(n), "note {n:?} missing: {page}");
+    }
+    let counts = "<tr><td>during</td><td class=\"n\">1</td><td class=\"n\">0</td><td class=\"n\">0</td><td class=\"n\">1</td></tr>";
+    assert!(page.contains(counts), "the per-scenario counts: {page}");
+    assert_eq!(outside_references(&page), Vec::<String>::new(), "{page}");
+    assert_eq!(outside_references("<img src=\"https://x/a.png\"><a href=\"#run-1\">"), ["<img", "src=\"https://x/a.png\""]);
     let list: api::SessionList = s.client.get("/api/v1/sessions").await.unwrap().parse().unwrap();
     assert_eq!(list.sessions.iter().map(|x| (x.id, x.open)).collect::<Vec<_>>(), vec![(id, false)]);
 }

@@ -2,8 +2,8 @@
 // Figs. 13–15 (pitch and reference, pitch rate, cavitator deflection with the cavitator
 // force scaled to it, fin force), linked (one cursor, one zoom) and marked with the plan's
 // steps, gusts and segments and the run's trips; metrics, checks with measured value and
-// bound, every setting that made the run and where it came from, controller version, MCAP
-// and CSV (with the prediction) downloads. With several ids: those runs on one plot each,
+// bound, every setting that made the run and where it came from, controller version, the
+// crew's notes written during it, MCAP and CSV (with the prediction) downloads. With several ids: those runs on one plot each,
 // the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
@@ -100,6 +100,15 @@ function resultTables(r) {
     h('div', { class: 'panel side' }, h('h2', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
 }
 
+/** The tunnel session's notes written while the run was running (`notes` of GET /runs/{id}). */
+function notesPanel(r) {
+  const notes = r.notes || [];
+  if (!notes.length) return null;
+  return h('div', { class: 'panel', 'data-testid': 'run-notes' }, h('h2', {}, 'Notes'),
+    h('ul', {}, notes.map((n) => h('li', { 'data-testid': 'run-note' },
+      h('span', { class: 'muted' }, `${when(n.at)} ${n.author}: `), h('span', { class: 'note-text' }, n.text)))));
+}
+
 async function one(main, id) {
   const r = await api(`/api/v1/runs/${id}`);
   const mcap = h('button', { 'data-testid': 'download-mcap', onclick: () => download(`/api/v1/runs/${id}/mcap`, `run-${id}.mcap`) }, 'Download MCAP');
@@ -119,6 +128,8 @@ async function one(main, id) {
     } catch (e) { grid.append(problem(e)); }
   }
   main.append(resultTables(r));
+  const notes = notesPanel(r);
+  if (notes) main.append(notes);
 }
 
 async function compare(main, ids) {

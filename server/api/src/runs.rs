@@ -309,6 +309,10 @@ pub struct RunDetails {
     /// the submission's overrides, or the script itself), sorted by name.
     #[serde(default)]
     pub settings: Vec<RunSetting>,
+    /// The crew's notes written while the run was running, oldest first (docs/operations.md,
+    /// "Tunnel sessions").
+    #[serde(default)]
+    pub notes: Vec<crate::Note>,
 }
 
 /// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,

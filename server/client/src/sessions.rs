@@ -31,6 +31,11 @@ impl Client {
         self.get(&format!("/api/v1/sessions/{id}/report")).await
     }
 
+    /// `GET /api/v1/sessions/{id}/report.html`: the report as one offline HTML page.
+    pub async fn session_report_html(&self, id: i64) -> Result<Reply, ClientError> {
+        self.get(&format!("/api/v1/sessions/{id}/report.html")).await
+    }
+
     /// `GET /api/v1/sessions/{id}/notes` (the `api::NoteList`).
     pub async fn session_notes(&self, id: i64) -> Result<Reply, ClientError> {
         self.get(&format!("/api/v1/sessions/{id}/notes")).await

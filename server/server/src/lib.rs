@@ -27,6 +27,7 @@ pub mod queue;
 pub mod recovery;
 pub mod revocation;
 pub mod schedule;
+pub mod session_html;
 /// The store is its own crate (the only one with SQL); `crate::store::…` paths stay.
 pub use ::store;
 pub mod submission;

@@ -142,6 +142,37 @@ async fn rig_admission(
     }
 }
 
+/// While a session is open with a non-empty `controllers` list, a run flies only a controller
+/// on it; otherwise the 422 `controller_not_in_session` names the controller, the session and
+/// its list (docs/operations.md, "Tunnel sessions").
+async fn session_admission(app: &App, controller: &str) -> ApiResult<()> {
+    let Some(session) = app.store.open_session().await? else { return Ok(()) };
+    let allowed: Vec<String> = serde_json::from_str(&session.controllers_json).map_err(|e| {
+        ApiError::internal(format!("session {}'s stored controllers list is not JSON: {e}", session.id))
+    })?;
+    if allowed.is_empty() || session_allows(&allowed, controller) {
+        return Ok(());
+    }
+    Err(ApiError::new(
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "controller_not_in_session",
+        format!(
+            "controller '{controller}' is not among the controllers session {} at {} allows ({}); \
+             fly one of those, or close the session",
+            session.id,
+            session.tunnel,
+            allowed.join(", ")
+        ),
+    ))
+}
+
+/// Whether a session's `allowed` list admits `controller` as the run names it: the same
+/// reference, or a list entry without a version (`NAME`) admitting every `NAME@N`.
+fn session_allows(allowed: &[String], controller: &str) -> bool {
+    let name = controller.split_once('@').map_or(controller, |(n, _)| n);
+    allowed.iter().any(|a| a == controller || (!a.contains('@') && a == name))
+}
+
 /// A short description of a checked plan for responses.
 pub fn plan_brief(c: &Checked) -> PlanBrief {
     PlanBrief {
@@ -240,6 +271,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
             "controller_override_reason goes with a rig run only",
         ));
     }
+    session_admission(app, &checked.controller).await?;
     if caller.auth {
         let limit = app.config.limits.queued_runs_per_token;
         let queued = app.store.queued_by(&caller.name).await?.max(0) as usize;
@@ -322,4 +354,20 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
         plan: plan_brief(&checked),
         runs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::session_allows;
+
+    #[test]
+    fn a_session_list_admits_the_same_reference_or_any_version_of_a_bare_name() {
+        let allowed = ["reference".to_string(), "stiffer".to_string(), "hinf@2".to_string()];
+        for ok in ["reference", "stiffer", "stiffer@3", "hinf@2"] {
+            assert!(session_allows(&allowed, ok), "{ok}");
+        }
+        for refused in ["hinf", "hinf@1", "hinf@20", "stiff", "reference2", "other@1"] {
+            assert!(!session_allows(&allowed, refused), "{refused}");
+        }
+    }
 }

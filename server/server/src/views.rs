@@ -266,7 +266,20 @@ pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunD
         artifact: d.artifacts.last().map(|a| artifact(id, a)),
         plan: json_text(&d.plan_json),
         settings: settings(&d.plan_json, &r.overrides_json),
+        notes: store.run_notes(id).await?.iter().map(note).collect(),
     }))
+}
+
+/// A stored note of a tunnel session as the API answers it.
+pub(crate) fn note(n: &crate::store::NoteRow) -> api::Note {
+    api::Note {
+        id: n.id,
+        session_id: n.session_id,
+        run_id: n.run_id,
+        author: n.author.clone(),
+        at: rfc3339(n.at),
+        text: n.text.clone(),
+    }
 }
 
 /// Every setting a run was built with, read from its stored plan: the dotted overrides, the

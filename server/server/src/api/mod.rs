@@ -161,6 +161,7 @@ pub fn documented() -> OpenApiRouter<App> {
         .routes(routes!(sessions::close))
         .routes(routes!(sessions::notes, sessions::add_note))
         .routes(routes!(sessions::report))
+        .routes(routes!(sessions::report_html))
         .routes(routes!(suites::list, suites::create))
         .routes(routes!(suites::get))
         .routes(routes!(suites::clock_get, suites::clock_post))

@@ -1,13 +1,15 @@
 //! Tunnel sessions (`/api/v1/sessions`): open one (operators), list them, one session, close
-//! it (operators; closing twice is a 409), and the crew's notes (anyone who may write). The
-//! runs of a session are those queued while it was open (docs/operations.md, "Tunnel sessions").
+//! it (operators; closing twice is a 409), the crew's notes (anyone who may write), and the
+//! report, as data and as one offline HTML page. The runs of a session are those queued while
+//! it was open (docs/operations.md, "Tunnel sessions").
 
 use super::id_of;
+use super::views::note;
 use crate::App;
 use crate::auth::Caller;
 use crate::clock::{now_ms, rfc3339};
 use crate::error::{ApiError, ApiJson, ApiResult, Problem};
-use crate::store::{Closed, NoteRefused, NoteRow, SessionRow};
+use crate::store::{Closed, NoteRefused, SessionRow};
 use api::{
     NOTE_MAX, NewNote, NewSession, Note, NoteList, SESSION_FIELD_MAX, SESSION_LIST_MAX, Session, SessionList,
     SessionReport, SessionScenarioStats, Verdict,
@@ -116,18 +118,6 @@ pub(crate) async fn view(app: &App, row: &SessionRow) -> ApiResult<Session> {
         notes: app.store.session_note_count(row.id).await?,
         url: format!("/api/v1/sessions/{}", row.id),
     })
-}
-
-/// A stored note as the API answers it.
-pub(crate) fn note(n: &NoteRow) -> Note {
-    Note {
-        id: n.id,
-        session_id: n.session_id,
-        run_id: n.run_id,
-        author: n.author.clone(),
-        at: rfc3339(n.at),
-        text: n.text.clone(),
-    }
 }
 
 async fn session_or_404(app: &App, id: i64) -> ApiResult<SessionRow> {
@@ -261,7 +251,25 @@ pub(super) async fn report(
     path: Result<Path<String>, PathRejection>,
 ) -> ApiResult<Json<SessionReport>> {
     let id = id_of(path, "session")?;
-    let row = session_or_404(&app, id).await?;
+    Ok(Json(report_of(&app, id).await?))
+}
+
+/// The session's report as one offline HTML page (inline CSS, no scripts, no request outside
+/// the page): the same facts, runs, notes and statistics as the JSON report.
+#[utoipa::path(get, path = "/api/v1/sessions/{id}/report.html", operation_id = "sessions_report_html", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the session's report as one HTML page", content_type = "text/html"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+pub(super) async fn report_html(
+    State(app): State<App>,
+    path: Result<Path<String>, PathRejection>,
+) -> ApiResult<axum::response::Response> {
+    use axum::response::IntoResponse;
+    let id = id_of(path, "session")?;
+    let page = crate::session_html::render(&report_of(&app, id).await?);
+    Ok(([(axum::http::header::CONTENT_TYPE, "text/html; charset=utf-8")], page).into_response())
+}
+
+/// Session `id`'s report: its facts, every run in order, its notes and the counts per scenario.
+async fn report_of(app: &App, id: i64) -> ApiResult<SessionReport> {
+    let row = session_or_404(app, id).await?;
     let filter = crate::store::RunFilter {
         since: Some(row.opened_at),
         until: row.closed_at,
@@ -296,7 +304,7 @@ pub(super) async fn report(
         }
     }
     let notes = app.store.session_notes(id).await?.iter().map(note).collect();
-    Ok(Json(SessionReport { session: view(&app, &row).await?, runs, notes, scenarios }))
+    Ok(SessionReport { session: view(app, &row).await?, runs, notes, scenarios })
 }
 
 #[cfg(test)]

@@ -1,0 +1,195 @@
+//! A tunnel session's report as one offline HTML page: the session's facts, every run in
+//! order with its verdict, the day's statistics per scenario and the crew's notes, styled by
+//! `chart::STYLE` inline like the regression suite's report — no scripts, no fonts, no
+//! request outside the page, printable to PDF by the browser (docs/operations.md, "Tunnel
+//! sessions").
+
+use api::{Note, RunSummary, SessionReport, Verdict};
+use chart::STYLE;
+use chart::text::{escape, escape_text};
+use std::fmt::Write;
+
+/// The verdict as a coloured badge (`chart::STYLE`'s `.v` classes), or a dash for a run that
+/// has none yet.
+fn badge(v: Option<Verdict>) -> String {
+    let Some(v) = v else { return "—".into() };
+    let class = match v {
+        Verdict::Pass | Verdict::NotSet => "pass",
+        Verdict::Fail | Verdict::Inconclusive => "fail",
+        Verdict::Aborted | Verdict::Error => "error",
+    };
+    format!("<span class=\"v {class}\">{}</span>", v.as_str().to_uppercase())
+}
+
+fn or_dash(v: Option<&str>) -> String {
+    v.map_or_else(|| "—".into(), escape)
+}
+
+fn list(v: &[String]) -> String {
+    if v.is_empty() { "—".into() } else { escape(&v.join(", ")) }
+}
+
+/// The report as one HTML document.
+pub fn render(r: &SessionReport) -> String {
+    let s = &r.session;
+    let mut out = String::new();
+    let state = match (&s.closed_by, &s.closed_at) {
+        (Some(by), Some(at)) => format!("closed by {} at {}", escape(by), escape(at)),
+        _ => "open".into(),
+    };
+    let title = format!("hssv tunnel session {} at {}", s.id, s.tunnel);
+    let _ = write!(
+        out,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}td.note{{white-space:pre-wrap}}</style></head><body>\n",
+        escape(&title)
+    );
+    let _ = writeln!(out, "<h1>Tunnel session {} — {}</h1>", s.id, escape(&s.tunnel));
+    let _ = writeln!(
+        out,
+        "<table class=\"facts\"><tr><th>purpose</th><td>{}</td></tr><tr><th>vehicle</th><td>{}</td></tr>\
+         <tr><th>controllers</th><td>{}</td></tr><tr><th>crew</th><td>{}</td></tr>\
+         <tr><th>opened</th><td>by {} at {}</td></tr><tr><th>state</th><td>{state}</td></tr>\
+         <tr><th>runs</th><td class=\"n\">{}</td></tr><tr><th>notes</th><td class=\"n\">{}</td></tr></table>",
+        escape(&s.purpose),
+        escape(&s.vehicle),
+        list(&s.controllers),
+        list(&s.crew),
+        escape(&s.opened_by),
+        escape(&s.opened_at),
+        r.runs.len(),
+        r.notes.len(),
+    );
+    runs(&mut out, &r.runs);
+    scenarios(&mut out, r);
+    notes(&mut out, &r.notes);
+    let _ = writeln!(
+        out,
+        "<p class=\"prov\">hssv {} (commit <code>{}</code>).</p>",
+        env!("CARGO_PKG_VERSION"),
+        escape(chart::GIT_COMMIT)
+    );
+    out.push_str("</body></html>\n");
+    out
+}
+
+fn runs(out: &mut String, runs: &[RunSummary]) {
+    out.push_str("<section><h2>Runs, in order</h2>\n");
+    if runs.is_empty() {
+        out.push_str("<p>No run was queued during the session.</p></section>\n");
+        return;
+    }
+    out.push_str(
+        "<table><tr><th>run</th><th>scenario</th><th>backend</th><th>controller</th><th>status</th>\
+         <th>verdict</th><th>started</th><th>finished</th><th>why it ended</th></tr>\n",
+    );
+    for r in runs {
+        let why = r.error.as_deref().or(r.abort_reason.as_deref()).or(r.cancel_reason.as_deref());
+        let _ = writeln!(
+            out,
+            "<tr id=\"run-{id}\"><td class=\"n\">{id}</td><td>{} (version {})</td><td>{}</td><td>{}</td><td>{}</td>\
+             <td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            escape(&r.scenario.name),
+            r.scenario.version,
+            r.backend.as_str(),
+            escape(&r.controller),
+            r.status.as_str(),
+            badge(r.verdict),
+            or_dash(r.started_at.as_deref()),
+            or_dash(r.finished_at.as_deref()),
+            or_dash(why),
+            id = r.id,
+        );
+    }
+    out.push_str("</table></section>\n");
+}
+
+fn scenarios(out: &mut String, r: &SessionReport) {
+    out.push_str("<section><h2>Per scenario</h2>\n");
+    if r.scenarios.is_empty() {
+        out.push_str("<p>No runs.</p></section>\n");
+        return;
+    }
+    out.push_str(
+        "<table><tr><th>scenario</th><th>runs</th><th>passed</th><th>failed</th><th>other</th></tr>\n",
+    );
+    for s in &r.scenarios {
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
+            escape(&s.scenario),
+            s.runs,
+            s.passed,
+            s.failed,
+            s.other
+        );
+    }
+    out.push_str("</table></section>\n");
+}
+
+fn notes(out: &mut String, notes: &[Note]) {
+    out.push_str("<section><h2>Notes</h2>\n");
+    if notes.is_empty() {
+        out.push_str("<p>No notes.</p></section>\n");
+        return;
+    }
+    out.push_str("<table><tr><th>at</th><th>by</th><th>run</th><th>note</th></tr>\n");
+    for n in notes {
+        let run = n.run_id.map_or_else(|| "—".into(), |id| format!("<a href=\"#run-{id}\">{id}</a>"));
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td class=\"n\">{run}</td><td class=\"note\">{}</td></tr>",
+            escape(&n.at),
+            escape(&n.author),
+            escape_text(&n.text),
+        );
+    }
+    out.push_str("</table></section>\n");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::render;
+    use api::{Note, Session, SessionReport};
+
+    fn report(notes: Vec<Note>) -> SessionReport {
+        SessionReport {
+            session: Session {
+                id: 7,
+                tunnel: "T-1 <water> tunnel".into(),
+                vehicle: "tunnel-scale-2015".into(),
+                controllers: vec!["reference".into()],
+                crew: vec!["ana".into()],
+                purpose: "steps & gusts".into(),
+                open: true,
+                opened_by: "admin".into(),
+                opened_at: "2026-12-22T04:00:00Z".into(),
+                closed_by: None,
+                closed_at: None,
+                runs: vec![],
+                notes: notes.len() as i64,
+                url: "/api/v1/sessions/7".into(),
+            },
+            runs: vec![],
+            notes,
+            scenarios: vec![],
+        }
+    }
+
+    #[test]
+    fn the_page_escapes_what_the_crew_wrote_and_keeps_a_notes_lines() {
+        let n = Note {
+            id: 1,
+            session_id: 7,
+            run_id: Some(3),
+            author: "eng".into(),
+            at: "2026-12-22T04:01:00Z".into(),
+            text: "<script>alert(1)</script>\nsecond line".into(),
+        };
+        let page = render(&report(vec![n]));
+        assert!(!page.contains("<script"), "{page}");
+        assert!(page.contains("&lt;script&gt;alert(1)&lt;/script&gt;\nsecond line"), "{page}");
+        assert!(page.contains("T-1 &lt;water&gt; tunnel") && page.contains("steps &amp; gusts"), "{page}");
+        assert!(page.contains("href=\"#run-3\""), "{page}");
+        assert!(page.contains("No run was queued"), "{page}");
+    }
+}
