@@ -1,6 +1,6 @@
 // A loop delay sweep whose campaign checks compare its points: the predicted margins
 // (docs/model.md §10) shrink as the delay grows, and no point keeps more gain margin than
-// the paper's 0.1 s (point #0); every point still passes its own steps and floors.
+// the paper's 0.1 s (the first point); every point still passes its own steps and floors.
 describe("Loop delay 0.1 to 0.15 s: margins shrink with the delay, steps still pass");
 vehicle("tunnel-scale-2015");  controller("reference");  tunnel_speed(4.39);
 settle(1.0);  pitch_to(deg(3.0));  hold(3.0);  pitch_to(deg(0.0));  hold(3.0);

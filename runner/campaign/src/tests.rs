@@ -192,7 +192,7 @@ fn campaign_checks_compare_points_a_trend_along_a_swept_value_and_a_reference_po
     );
     assert_eq!(c[1].verdict, Verdict::Fail, "{}", c[1].message);
     assert!(c[1].message.contains("not increasing") && c[1].margin.unwrap() < 0.0, "{}", c[1].message);
-    // Point #0 flies the longest delay: every other point keeps more gain margin.
+    // Point 0 flies the longest delay: every other point keeps more gain margin.
     assert_eq!(c[2].verdict, Verdict::Pass, "{}", c[2].message);
     let gm = |i: usize| r.runs[i].metrics["predicted_inner_gain_margin_db"];
     assert_eq!(c[3].verdict, Verdict::Fail, "{}", c[3].message);
