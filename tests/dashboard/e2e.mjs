@@ -245,6 +245,52 @@ try {
   // The plan's step, gust on and off are lines and its two segments bands, on every plot.
   const marks = await page.$$eval('[data-testid=run-figures] .chart', (c) => c.map((e) => Number(e.dataset.marks)));
   assert.ok(marks.length === 4 && marks.every((n) => n >= 5), `event marks drawn: ${marks}`);
+
+  step('Fig. 13 draws each step\'s settling band and the settles_within band about its reference');
+  const stored = await page.evaluate(async (id) => {
+    const tok = localStorage.getItem('hssv.token');
+    const r = await (await fetch(`/api/v1/runs/${id}`, { headers: tok ? { authorization: `Bearer ${tok}` } : {} })).json();
+    const s = await (await fetch(`/api/v1/runs/${id}/series?rate_hz=50`, { headers: tok ? { authorization: `Bearer ${tok}` } : {} })).json();
+    // θ_ref halfway through each step, as the samples carry it.
+    const refs = r.plan.timeline.steps.map((st) => s.sample.theta_ref_deg[s.sample.t_s.findIndex((t) => t >= (st.t_s + st.end_s) / 2)]);
+    return { steps: r.steps, check: r.checks.find((c) => c.kind === 'assertion'), tl: r.plan.timeline.steps, refs };
+  }, runId);
+  const boxes = await page.$eval('[data-testid=fig-pitch]', (e) => JSON.parse(e.dataset.boxes || '[]'));
+  // The plot area in the canvas's CSS px (where the boxes are recorded).
+  const plot = await page.$eval('[data-testid=fig-pitch] .u-over', (e) => { const b = e.getBoundingClientRect(), c = e.parentElement.querySelector('canvas').getBoundingClientRect(); return [b.left - c.left, b.top - c.top, b.right - c.left, b.bottom - c.top]; });
+  const settledBoxes = boxes.filter((b) => b.kind === 'settled'), withinBoxes = boxes.filter((b) => b.kind === 'settles_within');
+  // The short scenario: a step to 5° at 2 s and back to 0° at 6 s, settles_within(2.0, deg(0.5)).
+  assert.equal(stored.steps.length, 2, JSON.stringify(stored.steps));
+  assert.equal(settledBoxes.length, 2, JSON.stringify(boxes));
+  assert.equal(withinBoxes.length, 2, JSON.stringify(boxes));
+  const { op, value, unit } = stored.check.limit;
+  assert.deepEqual({ op, value, unit }, { op: 'abs<', value: 0.5, unit: 'deg' }, JSON.stringify(stored.check));
+  assert.ok(Math.abs(stored.refs[0] - stored.refs[1] - 5) < 1e-6, `θ_ref of the two steps: ${stored.refs}`);
+  const failColour = await page.evaluate(() => getComputedStyle(document.documentElement).getPropertyValue('--fail').trim());
+  const close = (a, b, tol, what) => assert.ok(Math.abs(a - b) <= tol, `${what}: ${a} against ${b}`);
+  stored.steps.forEach((st, i) => {
+    const b = settledBoxes[i], level = stored.refs[i];
+    close(b.from_s, st.t0, 1e-9, `settled band ${i} start`);
+    close(b.to_s, st.end_s, 1e-9, `settled band ${i} end`);
+    close(b.high - b.low, 2 * st.band_deg, 1e-9, `settled band ${i} width`);
+    close((b.high + b.low) / 2, level, 1e-6, `settled band ${i} about θ_ref`);
+    assert.ok(st.settled ? Math.abs(b.at_s - (st.t0 + st.settling_time_s)) < 1e-9 : b.at_s === null, `settling tick ${i}: ${b.at_s}`);
+    // A step that never settled in its band is outlined in the failure colour.
+    assert.equal(b.stroke === failColour, !st.settled, `step ${i} settled ${st.settled}, outline ${b.stroke}`);
+    const w = withinBoxes[i];
+    close(w.from_s, stored.tl[i].t_s + 2.0, 1e-9, `settles_within band ${i} start`);
+    close(w.to_s, stored.tl[i].end_s, 1e-9, `settles_within band ${i} end`);
+    close(w.high - w.low, 2 * stored.check.limit.value, 1e-9, `settles_within band ${i} width`);
+    close((w.high + w.low) / 2, level, 1e-6, `settles_within band ${i} about θ_ref`);
+    // Drawn inside the plot, the check's band taller than the settling band.
+    for (const x of [b, w]) assert.ok(x.px[0] >= plot[0] - 1 && x.px[2] <= plot[2] + 1 && x.px[1] >= plot[1] - 1 && x.px[3] <= plot[3] + 1, `${x.kind} ${i} ${x.px} inside ${plot}`);
+    assert.ok(w.px[3] - w.px[1] > b.px[3] - b.px[1], `the check's band ${w.px} taller than the settling band ${b.px}`);
+  });
+  const bandKey = await page.textContent('[data-testid=fig-pitch] [data-testid=chart-key]');
+  assert.match(bandKey, /settled: θ within ±[\d.]+° of θ_ref .* outlined red where the step never settled/, bandKey);
+  assert.match(bandKey, new RegExp(`settles_within \\(line \\d+\\): \\|θ_ref − θ\\| < 0\\.5° from 2 s after each step to its end — ${stored.check.verdict}`), bandKey);
+  const settledCells = await page.$$eval('[data-testid=steps] tbody tr', (r) => r.map((x) => x.children[4].textContent));
+  assert.deepEqual(settledCells, stored.steps.map((st) => `${st.settled ? 'yes' : 'no'} (±${Number(st.band_deg.toPrecision(4))}°)`), `the steps table names each step's band: ${settledCells}`);
   for (const [name, size] of [['run-laptop', { width: 1366, height: 768 }], ['run-wall', { width: 3840, height: 2160 }]]) {
     const canvasWidth = () => document.querySelector('[data-testid=fig-pitch] canvas').getBoundingClientRect().width;
     const before = await page.evaluate(canvasWidth);

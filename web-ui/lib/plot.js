@@ -2,7 +2,9 @@
 // `chart(el, spec, data)`: spec = {title, x: {label, log, time}, y: {label, range, digits, extra},
 // y2: {label, range}, series: [{label, color, dash, width, scale: 'y'|'y2', step, points, fill}],
 // height, link: 'key', marks: {events: [{t_s, label, kind}], segments: [{from_s, to_s, label}]},
-// levels: [{value, color, dash, label}] (horizontal lines: bounds), bands: [{low, high, color, label}]}.
+// levels: [{value, color, dash, label}] (horizontal lines: bounds), bands: [{low, high, color, label}],
+// boxes: [{kind, from_s, to_s, low, high, fill, stroke, dash, at_s}] (a band over a time span: a
+// step's settling band; `at_s` a tick across it), key: [{color, outline, label}] (their key)}.
 //
 // Charts given the same `link` key share their cursor (a hover on one sets the legend of all)
 // and their x range (a zoom on one zooms all; a double click resets all). A legend shows the
@@ -165,15 +167,65 @@ function levelsPlugin(levels, bands) {
   };
 }
 
-/** The key of the levels and bands, as text under the chart. */
-function levelsKey(levels, bands) {
+/** Bands over a time span (a step's settling band, a check's tolerance about the step's
+ *  reference), drawn under the series: filled, outlined (dashed when asked) and with a tick
+ *  across at `at_s`. The element lists them as drawn in `data-boxes` (`kind`, times, values,
+ *  and the box in CSS px) for whoever reads the page. */
+function boxesPlugin(boxes, el) {
+  return {
+    hooks: {
+      drawAxes: [(u) => {
+        const { ctx } = u;
+        const { left, top, width, height } = u.bbox;
+        const dpr = window.devicePixelRatio || 1;
+        const px = (v) => u.valToPos(v, 'x', true), py = (v) => u.valToPos(v, 'y', true);
+        const drawn = [];
+        ctx.save();
+        ctx.beginPath();
+        ctx.rect(left, top, width, height);
+        ctx.clip();
+        for (const b of boxes) {
+          // x0..x1 in canvas px; `h` at least one device pixel so a thin band still shows.
+          const x0 = px(b.from_s), x1 = px(b.to_s), y0 = py(b.high), y1 = py(b.low);
+          if (!(x1 > left && x0 < left + width)) continue;
+          const h = Math.max(y1 - y0, dpr);
+          if (b.fill) { ctx.fillStyle = paint(b.fill); ctx.fillRect(x0, y0, x1 - x0, h); }
+          if (b.stroke) {
+            ctx.strokeStyle = paint(b.stroke);
+            ctx.lineWidth = 1.5 * dpr;
+            ctx.setLineDash((b.dash || []).map((d) => d * dpr));
+            ctx.strokeRect(x0, y0, x1 - x0, h);
+          }
+          if (Number.isFinite(b.at_s)) {
+            const xa = px(b.at_s);
+            ctx.strokeStyle = paint(b.stroke || b.fill);
+            ctx.lineWidth = 2 * dpr;
+            ctx.setLineDash([]);
+            ctx.beginPath();
+            ctx.moveTo(xa, y0 - 6 * dpr);
+            ctx.lineTo(xa, y0 + h + 6 * dpr);
+            ctx.stroke();
+          }
+          drawn.push({ kind: b.kind, from_s: b.from_s, to_s: b.to_s, low: b.low, high: b.high, at_s: b.at_s ?? null, stroke: b.stroke ? paint(b.stroke) : null,
+            px: [x0, y0, x1, y0 + h].map((v) => Math.round(v / dpr)) });
+        }
+        ctx.restore();
+        el.dataset.boxes = JSON.stringify(drawn);
+      }],
+    },
+  };
+}
+
+/** The key of the levels and bands (and boxes), as text under the chart. */
+function levelsKey(levels, bands, extra = []) {
   const key = document.createElement('p');
   key.className = 'chart-key';
   key.dataset.testid = 'chart-key';
-  for (const x of [...levels, ...bands]) {
+  for (const x of [...levels, ...bands, ...extra]) {
     const sw = document.createElement('span');
     sw.className = 'swatch';
     sw.style.background = x.color;
+    if (x.outline) sw.style.border = `2px dashed ${x.outline}`;
     const t = document.createElement('span');
     t.textContent = x.label;
     key.append(sw, t, ' ');
@@ -304,7 +356,7 @@ export function chart(el, spec, data) {
   else {
     // The data's own range with room, widened to take in extra values (bounds, baselines).
     const extra = [...((spec.y && spec.y.extra) || []), ...(spec.levels || []).map((l) => l.value),
-      ...(spec.bands || []).flatMap((b) => [b.low, b.high])];
+      ...(spec.bands || []).flatMap((b) => [b.low, b.high]), ...(spec.boxes || []).flatMap((b) => [b.low, b.high])];
     scales.y = { range: (u, min, max) => {
       const vals = finite([min, max, ...extra]);
       return saneRange(Math.min(...vals), Math.max(...vals));
@@ -337,8 +389,9 @@ export function chart(el, spec, data) {
   let summary = null;
   const plugins = [legendPlugin(el), { hooks: { setData: [() => { if (summary) summary.refresh(); }] } }];
   if (spec.marks) plugins.push(marksPlugin(spec.marks, el));
-  const levels = spec.levels || [], bands = spec.bands || [];
+  const levels = spec.levels || [], bands = spec.bands || [], boxes = spec.boxes || [], boxKey = spec.key || [];
   if (levels.length || bands.length) plugins.push(levelsPlugin(levels, bands));
+  if (boxes.length) plugins.push(boxesPlugin(boxes, el));
   const cursor = { drag: { x: true, y: false, setScale: !spec.link } };
   if (spec.link) {
     cursor.sync = { key: spec.link, setSeries: false };
@@ -368,7 +421,7 @@ export function chart(el, spec, data) {
       if (xs && xs.length) for (const o of groups.get(spec.link) || []) o.setScale('x', { min: xs[0], max: xs[xs.length - 1] });
     });
   }
-  if (levels.length || bands.length) el.append(levelsKey(levels, bands));
+  if (levels.length || bands.length || boxKey.length) el.append(levelsKey(levels, bands, boxKey));
   summary = summaryTable(spec, u);
   el.append(summary.el);
   const ro = new ResizeObserver(() => u.setSize({ width: widthIn(el), height: u.height }));

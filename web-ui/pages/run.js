@@ -46,6 +46,57 @@ function settingsTable(r) {
   return table(['name', 'value', 'set by'], rows, { 'data-testid': 'run-settings' });
 }
 
+/** The bands Fig. 13 draws about each step's reference θ_ref (from the samples, in degrees):
+ *  the settling band of the step's metrics (docs/model.md §12: θ stays within ±`band_deg` from
+ *  its settling time, ticked, to the step's end) and the tolerance of each `settles_within`
+ *  check (its stored bound, |θ_ref − θ| below it from `after_s` after each step), so a reader
+ *  sees which criterion a step met. Returns the boxes and their key. */
+function stepBands(r, s) {
+  const x = s.sample.t_s, ref = s.sample.theta_ref_deg || [];
+  const refIn = (t0, t1) => {
+    let v = null;
+    for (let i = 0; i < x.length && x[i] < t1; i += 1) if (x[i] >= t0 && Number.isFinite(ref[i])) v = ref[i];
+    return v;
+  };
+  const boxes = [], key = [];
+  const steps = Array.isArray(r.steps) ? r.steps : [];
+  const widths = new Set();
+  for (const st of steps) {
+    const level = refIn(st.t0, st.end_s);
+    if (level === null || !(st.band_deg > 0)) continue;
+    widths.add(num(st.band_deg));
+    const at = st.settled && Number.isFinite(st.settling_time_s) ? st.t0 + st.settling_time_s : undefined;
+    boxes.push({ kind: 'settled', step: st.index, from_s: st.t0, to_s: st.end_s, low: level - st.band_deg, high: level + st.band_deg,
+      fill: 'var(--band-settle)', stroke: st.settled ? 'var(--band-settle-line)' : 'var(--fail)', at_s: at });
+  }
+  if (widths.size) {
+    key.push({ color: 'var(--band-settle)', label: `settled: θ within ±${[...widths].join('/')}° of θ_ref from the tick (its settling time) to the step's end (docs/model.md §12), outlined red where the step never settled` });
+  }
+  const plan = r.plan || {}, tl = plan.timeline || {};
+  const duration = tl.duration_s || x[x.length - 1];
+  const assertions = plan.assertions || [];
+  const asserted = (r.checks || []).filter((c) => c.kind === 'assertion');
+  assertions.forEach((a, k) => {
+    const w = a.window || {};
+    if (a.signal !== 'theta_err' || w.window !== 'each_step' || !/^abs/.test((a.bound || {}).op || '')) return;
+    const c = asserted[k];
+    const tol = c && c.limit && c.limit.unit === 'deg' ? c.limit.value : (a.bound.value * 180) / Math.PI;
+    if (!(tol > 0)) return;
+    for (const st of tl.steps || []) {
+      const from = st.t_s + w.after_s;
+      const to = Math.min(duration, Number.isFinite(w.for_s) ? Math.min(from + w.for_s, st.end_s) : st.end_s);
+      const level = refIn(st.t_s, st.end_s);
+      if (!(to - from > 1e-9) || level === null) continue;
+      boxes.push({ kind: 'settles_within', step: st.index, from_s: from, to_s: to, low: level - tol, high: level + tol,
+        stroke: 'var(--band-check)', dash: [5, 3] });
+    }
+    const line = a.at && a.at.line ? ` (line ${a.at.line})` : '';
+    key.push({ color: 'transparent', outline: 'var(--band-check)',
+      label: `settles_within${line}: |θ_ref − θ| ${a.bound.op.slice(3)} ${num(tol)}° from ${w.after_s} s after each step${Number.isFinite(w.for_s) ? ` for ${w.for_s} s` : ' to its end'}${c ? ` — ${c.verdict}` : ''}` });
+  });
+  return { boxes, key };
+}
+
 function figures(grid, s, r) {
   const link = `run-${r.id}`;
   const duration = (r.plan && r.plan.timeline && r.plan.timeline.duration_s) || s.sample.t_s[s.sample.t_s.length - 1];
@@ -57,7 +108,8 @@ function figures(grid, s, r) {
     return x.map((t) => (m.has(t.toFixed(4)) ? m.get(t.toFixed(4)) : null));
   };
   const height = heightFor(2);
-  chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, link, marks, series: [
+  const { boxes, key } = stepBands(r, s);
+  chart(plotEl(grid, 'fig-pitch'), { title: 'Fig. 13 — pitch θ and reference', y: { label: 'pitch [deg]' }, height, link, marks, boxes, key, series: [
     { label: 'θ_ref [deg]', color: COLORS.ref, dash: [6, 4] },
     { label: 'θ hybrid run [deg]', color: COLORS.run, width: 2.5 },
     { label: 'θ nonlinear prediction [deg]', color: COLORS.pred }] },
@@ -92,11 +144,11 @@ function resultTables(r) {
     h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),
     h('td', { class: 'muted' }, c.at ? `line ${c.at.split(':')[0]}` : '')));
   const steps = (Array.isArray(r.steps) ? r.steps : []).map((x) => [x.index + 1, fmt(x.rise_time_s, 3), fmt(x.overshoot_pct, 2),
-    fmt(x.settling_time_s, 3), x.settled ? 'yes' : 'no', fmt(x.steady_state_error_deg, 4)]);
+    fmt(x.settling_time_s, 3), `${x.settled ? 'yes' : 'no'}${x.band_deg > 0 ? ` (±${num(x.band_deg)}°)` : ''}`, fmt(x.steady_state_error_deg, 4)]);
   return h('div', { class: 'row' },
     h('div', { class: 'panel grow' }, h('h2', {}, 'Checks'),
       table(['check', 'verdict', 'measured', 'bound', 'first failure', 'script'], checks, { 'data-testid': 'checks' }),
-      steps.length ? [h('h2', {}, 'Pitch steps'), table(['step', 'rise 10–90% [s]', 'overshoot [%]', 'settling [s]', 'settled', 'steady-state error [deg]'], steps, { 'data-testid': 'steps' })] : null),
+      steps.length ? [h('h2', {}, 'Pitch steps'), table(['step', 'rise 10–90% [s]', 'overshoot [%]', 'settling [s]', 'settled (band)', 'steady-state error [deg]'], steps, { 'data-testid': 'steps' })] : null),
     h('div', { class: 'panel side' }, h('h2', {}, 'Metrics'), table(['metric', 'value'], metrics, { 'data-testid': 'metrics' })));
 }
 
