@@ -491,7 +491,7 @@ try {
   assert.equal(failedSeries, '1', 'the failed run is drawn as a failed-run mark');
   await shot(page, 'trends-one-point');
 
-  step('every page: an h1, no sideways scroll at 390×844, screenshots at 1440×900 and 390×844');
+  step('every page: an h1, no sideways scroll at 390×844, screenshots at 1440×900 and 390×844, light and dark');
   const screens = [
     ['live', `#/live/${runId}`, '[data-testid=live-title]'],
     ['runs', '#/runs', '[data-testid=runs-table]'],
@@ -503,24 +503,31 @@ try {
     ['campaign', `#/campaigns/${campaignId}`, '[data-testid=campaign-metrics]'],
     ['help', '#/help', 'main h1'],
   ];
-  // The wide screen in the light theme, the phone in the dark one (the system's setting).
-  for (const [w, hgt, scheme] of [[1440, 900, 'light'], [390, 844, 'dark']]) {
+  const screensFrom = Date.now(), spent = {};
+  // Both screens in both themes (the system's setting).
+  for (const [w, hgt, scheme] of [[1440, 900, 'light'], [1440, 900, 'dark'], [390, 844, 'light'], [390, 844, 'dark']]) {
     await page.setViewportSize({ width: w, height: hgt });
     await page.emulateMedia({ colorScheme: scheme });
     for (const [name, hash, ready] of screens) {
+      let t = Date.now();
+      const lap = (k) => { spent[k] = (spent[k] || 0) + Date.now() - t; t = Date.now(); };
       await page.goto(`${url}/${hash}`);
       await page.waitForSelector(ready);
       // The charts take their new width through a ResizeObserver: wait for it, with a deadline.
       await page.waitForFunction(() => document.documentElement.scrollWidth <= document.documentElement.clientWidth, null, { timeout: 5000 }).catch(() => null);
+      lap('render');
       const l = await layout(page);
       if (w === 390) assert.ok(l.scroll <= l.width, `${name} scrolls sideways at 390 px: ${l.scroll} > ${l.width}`);
       // The Live page's heading is live.js's own.
       assert.ok(l.h1 >= 1, `${name} has an h1`);
       const faint = await lowContrast(page);
       assert.deepEqual(faint, [], `${name} (${scheme}) has text under 4.5:1`);
-      await shot(page, `${name}-${w}`);
+      lap('checks');
+      await shot(page, `${name}-${w}x${hgt}-${scheme}`);
+      lap('screenshot');
     }
   }
+  console.log(`every page at both sizes in both themes: ${((Date.now() - screensFrom) / 1000).toFixed(1)} s (ms: ${JSON.stringify(spent)})`);
   if (process.env.HSSV_URL.startsWith('http://')) {
     const help = await page.textContent('main');
     assert.ok(help.includes(`curl -s -X POST ${url}/api/v1/validate`) && !help.includes('HOST:PORT'), 'the help shows this server\'s address');

@@ -298,9 +298,11 @@ fn run_browser(s: &Server, operator_token: &str, viewer_token: &str) {
     ]
     .map(String::from)
     .to_vec();
-    // Every page at the two screen sizes: a control-room display and a phone.
+    // Every page at the two screen sizes (a control-room display and a phone), light and dark.
     for page in ["live", "runs", "run", "compare", "scenarios", "controllers", "trends", "campaign", "help"] {
-        pages.extend(["1440", "390"].map(|w| format!("{page}-{w}")));
+        for size in ["1440x900", "390x844"] {
+            pages.extend(["light", "dark"].map(|scheme| format!("{page}-{size}-{scheme}")));
+        }
     }
     for page in pages {
         let png =
