@@ -127,6 +127,17 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
     }
 }
 
+/// The envelope defaults of a run on `vehicle` (its file's `[envelope]`) and, for a rig run,
+/// the rig `rig` (its `[rig.limits]` where tighter): docs/model.md §12. What a server judging
+/// an agent's report recomputes from the plan.
+pub fn envelope_defaults(
+    vehicle: &model::vehicle::VehicleConfig,
+    rig: Option<&rig::RigConfig>,
+) -> plan::EnvelopeDefaults {
+    let rig = rig.map(|r| r.limits.envelope());
+    plan::EnvelopeDefaults::derive(vehicle.envelope.as_ref(), rig.as_ref())
+}
+
 /// Runs one concrete plan (a single point), recording to `opts.out_dir` and publishing
 /// live to `live`; a failure becomes a result with verdict `error`, never a panic.
 pub fn run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) -> RunResult {
@@ -201,8 +212,9 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         None => None,
     };
     let set = MetricSettings::spec(spec.vehicle.theta0).with_band(point.timeline.settling);
+    let envelope = envelope_defaults(&spec.vehicle.config, on_rig.then_some(spec.rig.as_ref()).flatten());
     let (mut checks, mut verdict) =
-        evaluate(point, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
+        evaluate(point, &envelope, &outcome.metrics, &outcome.trace, &outcome.prediction, &set);
     // The transducer's zero moved during the run: every force the loop used was biased.
     if let Some(d) = outcome.stats.tare_drift.filter(sim::pacer::TareDrift::beyond) {
         if matches!(verdict, Verdict::Pass | Verdict::NotSet | Verdict::Inconclusive) {

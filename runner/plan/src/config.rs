@@ -205,6 +205,14 @@ impl RunConfig {
 
     /// Applies the `vehicle.*` overrides and the tunnel speed to an already loaded vehicle.
     pub fn apply_vehicle(&self, base: &VehicleConfig) -> Result<VehicleConfig> {
+        // The vehicle's envelope is the judge's default: a script changes it only through
+        // `envelope(#{ … })`, where relaxing needs a reason (docs/model.md §12).
+        if let Some(name) = self.overrides.keys().find(|k| k.starts_with("vehicle.envelope")) {
+            return Err(model::error::config_err(format!(
+                "override {name} cannot apply: the vehicle's envelope is changed with envelope(#{{ … }}) \
+                 in the script, where a limit wider than the vehicle's needs a reason"
+            )));
+        }
         let mut v = apply_overrides(base, "vehicle.", &self.overrides)?;
         if let Some(speed) = self.tunnel_speed_m_s {
             // The tunnel speed replaces the vehicle's: an override of that speed could not apply.

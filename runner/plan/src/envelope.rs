@@ -1,6 +1,7 @@
 //! The envelope every run is judged by besides the script's own checks (docs/model.md §12):
 //! pitch and pitch rate, cavitator saturation, steps that go the wrong way and steps that never
-//! get there. A script may tighten any limit; relaxing one past its default needs a reason.
+//! get there. The defaults come from the vehicle file and, on a rig run, the rig's limits where
+//! tighter; a script may tighten any limit, and relaxing one past its default needs a reason.
 
 use crate::Loc;
 use serde::{Deserialize, Serialize};
@@ -34,6 +35,87 @@ impl Default for Envelope {
             wrong_way_pct: 100.0,
             step_error_pct: 50.0,
         }
+    }
+}
+
+/// Where an envelope limit of a run came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnvelopeSource {
+    /// [`Envelope::default`]: the vehicle file states no such limit.
+    BuiltIn,
+    /// The vehicle file's `[envelope]`.
+    Vehicle,
+    /// The rig's `[rig.limits]`, tighter than the vehicle's (a rig run).
+    Rig,
+    /// The script's `envelope(#{ … })`.
+    Script,
+}
+
+impl EnvelopeSource {
+    /// How a check's message names it.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::BuiltIn => "the built-in default",
+            Self::Vehicle => "the vehicle file",
+            Self::Rig => "the rig limits",
+            Self::Script => "the script",
+        }
+    }
+}
+
+/// The envelope limits a rig states (`[rig.limits] max_pitch_deg`, `max_pitch_rate_deg_s`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigEnvelope {
+    pub pitch_deg: Option<f64>,
+    pub pitch_rate_deg_s: Option<f64>,
+}
+
+/// A run's envelope before the script changes it, and where each limit came from: the vehicle
+/// file's `[envelope]`, tightened by the rig's limits on a rig run, else the built-in default
+/// (docs/model.md §12). What a script relaxes is measured against these.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvelopeDefaults {
+    pub envelope: Envelope,
+    /// One per limit, in the order of [`ENVELOPE_LIMITS`].
+    sources: [EnvelopeSource; 5],
+}
+
+impl Default for EnvelopeDefaults {
+    fn default() -> Self {
+        Self { envelope: Envelope::default(), sources: [EnvelopeSource::BuiltIn; 5] }
+    }
+}
+
+impl EnvelopeDefaults {
+    /// The defaults of a run on a vehicle whose file states `vehicle` and, for a rig run, a rig
+    /// stating `rig`: the rig's limit wins where it is tighter.
+    pub fn derive(vehicle: Option<&model::vehicle::EnvelopeConfig>, rig: Option<&RigEnvelope>) -> Self {
+        let mut d = Self::default();
+        if let Some(v) = vehicle {
+            d.set("pitch_deg", v.max_pitch_deg, EnvelopeSource::Vehicle, false);
+            d.set("pitch_rate_deg_s", v.max_pitch_rate_dps, EnvelopeSource::Vehicle, false);
+            d.set("saturation_fraction", v.max_saturation_fraction, EnvelopeSource::Vehicle, false);
+        }
+        if let Some(r) = rig {
+            d.set("pitch_deg", r.pitch_deg, EnvelopeSource::Rig, true);
+            d.set("pitch_rate_deg_s", r.pitch_rate_deg_s, EnvelopeSource::Rig, true);
+        }
+        d
+    }
+
+    fn set(&mut self, name: &str, value: Option<f64>, from: EnvelopeSource, only_tighter: bool) {
+        let (Some(v), Some(i)) = (value, ENVELOPE_LIMITS.iter().position(|l| l.name == name)) else { return };
+        let Some(slot) = self.envelope.slot(name) else { return };
+        if !only_tighter || v < *slot {
+            *slot = v;
+            self.sources[i] = from;
+        }
+    }
+
+    /// Where the limit `name` came from.
+    pub fn source(&self, name: &str) -> Option<EnvelopeSource> {
+        ENVELOPE_LIMITS.iter().position(|l| l.name == name).map(|i| self.sources[i])
     }
 }
 
@@ -92,9 +174,10 @@ pub enum EnvelopeError {
     #[error("the envelope's {name} must be a finite number > 0, got {value}")]
     NotPositive { name: String, value: f64 },
     #[error(
-        "the envelope's {name} of {value} is wider than its default of {default}: give the reason, like envelope(#{{ {name}: {value}, reason: \"why\" }})"
+        "the envelope's {name} of {value} is wider than its default of {default} ({}): give the reason, like envelope(#{{ {name}: {value}, reason: \"why\" }})",
+        from.describe()
     )]
-    NoReason { name: String, value: f64, default: f64 },
+    NoReason { name: String, value: f64, default: f64, from: EnvelopeSource },
 }
 
 fn names() -> String {
@@ -125,20 +208,29 @@ impl Envelope {
         })
     }
 
-    /// The default envelope with `change` applied: every name known, every value finite and
-    /// positive, and a reason for any limit wider than its default.
+    /// The built-in default envelope with `change` applied: see [`Envelope::with_defaults`].
     pub fn with(change: Option<&EnvelopeChange>) -> Result<Self, EnvelopeError> {
-        let mut env = Self::default();
+        Self::with_defaults(&EnvelopeDefaults::default(), change)
+    }
+
+    /// `defaults` with `change` applied: every name known, every value finite and positive,
+    /// and a reason for any limit wider than its default.
+    pub fn with_defaults(
+        defaults: &EnvelopeDefaults,
+        change: Option<&EnvelopeChange>,
+    ) -> Result<Self, EnvelopeError> {
+        let default = defaults.envelope;
+        let mut env = default;
         let Some(change) = change else { return Ok(env) };
         let reason = change.reason.as_deref().is_some_and(|r| !r.trim().is_empty());
-        let default = Self::default();
         for (name, &value) in &change.limits {
             let dflt = default.get(name).ok_or_else(|| EnvelopeError::Unknown(name.clone()))?;
             if !(value.is_finite() && value > 0.0) {
                 return Err(EnvelopeError::NotPositive { name: name.clone(), value });
             }
             if value > dflt && !reason {
-                return Err(EnvelopeError::NoReason { name: name.clone(), value, default: dflt });
+                let from = defaults.source(name).unwrap_or(EnvelopeSource::BuiltIn);
+                return Err(EnvelopeError::NoReason { name: name.clone(), value, default: dflt, from });
             }
             if let Some(slot) = env.slot(name) {
                 *slot = value;
@@ -147,7 +239,7 @@ impl Envelope {
         Ok(env)
     }
 
-    /// The limits wider than the defaults, as `name value (default d)`.
+    /// The limits wider than the built-in defaults, as `name value (default d)`.
     pub fn relaxed(&self) -> Vec<String> {
         let d = Self::default();
         ENVELOPE_LIMITS
@@ -181,7 +273,9 @@ mod tests {
         assert!(e.relaxed().is_empty());
         let err = Envelope::with(Some(&change(&[("saturation_fraction", 0.5)], None))).unwrap_err();
         assert!(
-            err.to_string().contains("saturation_fraction of 0.5 is wider than its default of 0.25"),
+            err.to_string().contains(
+                "saturation_fraction of 0.5 is wider than its default of 0.25 (the built-in default)"
+            ),
             "{err}"
         );
         let blank = Envelope::with(Some(&change(&[("saturation_fraction", 0.5)], Some("  "))));
@@ -199,5 +293,29 @@ mod tests {
             let err = Envelope::with(Some(&change(&[("pitch_deg", v)], Some("r")))).unwrap_err();
             assert!(matches!(&err, EnvelopeError::NotPositive { name, .. } if name == "pitch_deg"), "{err}");
         }
+    }
+
+    #[test]
+    fn the_vehicle_file_sets_the_defaults_and_a_tighter_rig_limit_wins() {
+        let vehicle = model::vehicle::EnvelopeConfig {
+            max_pitch_deg: Some(12.0),
+            max_pitch_rate_dps: Some(60.0),
+            max_saturation_fraction: None,
+        };
+        let d = EnvelopeDefaults::derive(Some(&vehicle), None);
+        assert_eq!((d.envelope.pitch_deg, d.source("pitch_deg")), (12.0, Some(EnvelopeSource::Vehicle)));
+        let sat = (d.envelope.saturation_fraction, d.source("saturation_fraction"));
+        assert_eq!(sat, (0.25, Some(EnvelopeSource::BuiltIn)));
+        // The rig is tighter on pitch, looser on pitch rate: only the tighter one wins.
+        let rig = RigEnvelope { pitch_deg: Some(8.0), pitch_rate_deg_s: Some(90.0) };
+        let d = EnvelopeDefaults::derive(Some(&vehicle), Some(&rig));
+        assert_eq!((d.envelope.pitch_deg, d.source("pitch_deg")), (8.0, Some(EnvelopeSource::Rig)));
+        let rate = (d.envelope.pitch_rate_deg_s, d.source("pitch_rate_deg_s"));
+        assert_eq!(rate, (60.0, Some(EnvelopeSource::Vehicle)));
+        // Relaxing is measured against these defaults: 10° is wider than the rig's 8°.
+        let err = Envelope::with_defaults(&d, Some(&change(&[("pitch_deg", 10.0)], None))).unwrap_err();
+        assert!(err.to_string().contains("wider than its default of 8 (the rig limits)"), "{err}");
+        let e = Envelope::with_defaults(&d, Some(&change(&[("pitch_deg", 6.0)], None))).unwrap();
+        assert_eq!(e.pitch_deg, 6.0);
     }
 }

@@ -20,7 +20,10 @@ pub use config::{
     Backend, DEFAULT_CONTROLLER, DEFAULT_RECORD_RATE_HZ, DEFAULT_SEED, DEFAULT_VEHICLE,
     RECORD_ALL_MAX_POINTS, RecordPolicy, Requires, RunConfig,
 };
-pub use envelope::{ENVELOPE_LIMITS, Envelope, EnvelopeChange, EnvelopeError, EnvelopeLimit};
+pub use envelope::{
+    ENVELOPE_LIMITS, Envelope, EnvelopeChange, EnvelopeDefaults, EnvelopeError, EnvelopeLimit,
+    EnvelopeSource, RigEnvelope,
+};
 pub use error::PlanError;
 pub use expect::{
     Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Limit, Scope, Signal, SignalBound,

@@ -96,6 +96,13 @@ pub fn check_override(name: &str, value: &Value) -> std::result::Result<(), crat
         if key.is_empty() {
             return Err(crate::PlanError::NoVehicleField(name.to_string()));
         }
+        if key.starts_with("envelope") {
+            let none = crate::RunConfig {
+                overrides: Overrides::from([(name.to_string(), value.clone())]),
+                ..crate::RunConfig::default()
+            };
+            none.apply_vehicle(&base)?;
+        }
         let one = Overrides::from([(name.to_string(), value.clone())]);
         return Ok(apply_overrides(&base, "vehicle.", &one).map(|_| ())?);
     }

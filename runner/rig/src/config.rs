@@ -139,6 +139,13 @@ pub struct RigLimits {
     pub max_fin_deg: Option<f64>,
     /// Largest commanded deflection rate between commands, degrees/s (default 1000).
     pub max_rate_deg_s: f64,
+    /// Largest |θ − θ0| the rig allows in a run, degrees: the envelope check of a rig run uses
+    /// it when it is tighter than the vehicle's (docs/model.md §12; default none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_pitch_deg: Option<f64>,
+    /// Largest |q| the rig allows in a run, deg/s, as `max_pitch_deg` (default none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_pitch_rate_deg_s: Option<f64>,
     /// Deadline monitor: a step starting later than this after its deadline trips, ms (default 20).
     pub max_late_ms: f64,
     /// Deadline monitor: more consecutive overruns than this trip (default 50: a loop that
@@ -158,6 +165,13 @@ pub struct RigLimits {
     pub max_tare_drift_n: f64,
 }
 
+impl RigLimits {
+    /// The envelope limits the rig states, for a rig run's envelope checks.
+    pub fn envelope(&self) -> plan::RigEnvelope {
+        plan::RigEnvelope { pitch_deg: self.max_pitch_deg, pitch_rate_deg_s: self.max_pitch_rate_deg_s }
+    }
+}
+
 impl Default for RigLimits {
     fn default() -> Self {
         Self {
@@ -171,6 +185,8 @@ impl Default for RigLimits {
             max_cav_deg: None,
             max_fin_deg: None,
             max_rate_deg_s: 1000.0,
+            max_pitch_deg: None,
+            max_pitch_rate_deg_s: None,
             max_late_ms: 20.0,
             max_overruns_in_row: 50,
             max_loss_pct: 5.0,
@@ -428,6 +444,8 @@ impl RigConfig {
             ("limits.max_cav_deg", self.limits.max_cav_deg),
             ("limits.max_fin_deg", self.limits.max_fin_deg),
             ("limits.max_rate_deg_s", Some(self.limits.max_rate_deg_s)),
+            ("limits.max_pitch_deg", self.limits.max_pitch_deg),
+            ("limits.max_pitch_rate_deg_s", self.limits.max_pitch_rate_deg_s),
             ("limits.max_late_ms", Some(self.limits.max_late_ms)),
             ("limits.max_tare_drift_n", Some(self.limits.max_tare_drift_n)),
         ];

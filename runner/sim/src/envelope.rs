@@ -5,7 +5,7 @@
 use crate::check::{Check, StepRef, Verdict};
 use crate::engine::Sample;
 use crate::metrics::{Metrics, StepMetrics};
-use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeLimit, Limit, Plan};
+use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeDefaults, EnvelopeLimit, EnvelopeSource, Limit, Plan};
 
 /// A measured value and, for a per-step limit, the step it is worst at.
 struct Measure {
@@ -58,12 +58,42 @@ fn measure(
     }
 }
 
+/// A value of limit `l` with its unit as text (a fraction has none).
+pub fn with_unit(l: &EnvelopeLimit, v: f64) -> String {
+    let n = plan::bound_text((v * 1e4).round() / 1e4);
+    if l.unit == "1" { n } else { format!("{n} {}", l.unit) }
+}
+
+/// The bound of limit `l` at `limit`, as a check shows it: `<= 30 deg`.
+pub fn bound_text(l: &EnvelopeLimit, limit: f64) -> String {
+    format!("<= {}", with_unit(l, limit))
+}
+
+/// The name of the check of limit `l` at `limit`: `envelope pitch_deg <= 30 deg`.
+pub fn check_name(l: &EnvelopeLimit, limit: f64) -> String {
+    format!("envelope {} {}", l.name, bound_text(l, limit))
+}
+
+/// The limit an envelope check's name is about (`envelope pitch_deg …` → `pitch_deg`).
+pub fn limit_of(check_name: &str) -> Option<&'static EnvelopeLimit> {
+    let name = check_name.strip_prefix("envelope ")?.split_whitespace().next()?;
+    ENVELOPE_LIMITS.iter().find(|l| l.name == name)
+}
+
 /// The envelope checks of a finished run: one per limit that applies to the plan (an open-loop
-/// plan holds the vehicle: only pitch and pitch rate) and that the run measured. A limit the
-/// script changed carries the script's place and, when wider than its default, the reason.
-pub fn envelope_checks(plan: &Plan, metrics: &Metrics, trace: &[Sample], theta0: f64) -> Vec<Check> {
+/// plan holds the vehicle: only pitch and pitch rate) and that the run measured, bounded by
+/// `defaults` (the vehicle file's and the rig's, [`EnvelopeDefaults::derive`]) as the script
+/// changed them. Each message says where its bound came from; a limit the script changed
+/// carries the script's place and, when wider than its default, the reason.
+pub fn envelope_checks(
+    plan: &Plan,
+    defaults: &EnvelopeDefaults,
+    metrics: &Metrics,
+    trace: &[Sample],
+    theta0: f64,
+) -> Vec<Check> {
     let change = plan.timeline.envelope.as_ref();
-    let env = match Envelope::with(change) {
+    let env = match Envelope::with_defaults(defaults, change) {
         Ok(e) => e,
         Err(e) => {
             return vec![Check {
@@ -76,19 +106,14 @@ pub fn envelope_checks(plan: &Plan, metrics: &Metrics, trace: &[Sample], theta0:
             }];
         }
     };
-    let defaults = Envelope::default();
     let open_loop = plan.timeline.open_loop;
     let mut out = Vec::new();
     for l in ENVELOPE_LIMITS.iter().filter(|l| l.open_loop || !open_loop) {
-        let (Some(limit), Some(default)) = (env.get(l.name), defaults.get(l.name)) else { continue };
+        let (Some(limit), Some(default)) = (env.get(l.name), defaults.envelope.get(l.name)) else { continue };
         let Some(m) = measure(l, limit, metrics, trace, theta0) else { continue };
         let changed = change.is_some_and(|c| c.limits.contains_key(l.name));
-        // A value with its unit as text (a fraction has none).
-        let with_unit = |v: f64| {
-            let n = plan::bound_text((v * 1e4).round() / 1e4);
-            if l.unit == "1" { n } else { format!("{n} {}", l.unit) }
-        };
-        let bound = format!("<= {}", with_unit(limit));
+        let with_unit = |v: f64| with_unit(l, v);
+        let bound = bound_text(l, limit);
         let holds = m.value <= limit;
         let mut message = if holds {
             format!("{}: {}", with_unit(m.value), l.description)
@@ -97,12 +122,21 @@ pub fn envelope_checks(plan: &Plan, metrics: &Metrics, trace: &[Sample], theta0:
             let when = m.first_failure_s.map(|t| format!(", first at {t:.3} s")).unwrap_or_default();
             format!("departed: {}{at}{when}, beyond {bound} ({})", with_unit(m.value), l.description)
         };
+        let from = defaults.source(l.name).unwrap_or(EnvelopeSource::BuiltIn);
         if limit > default {
             let why = change.and_then(|c| c.reason.as_deref()).unwrap_or_default();
-            message.push_str(&format!("; relaxed from {}: {why}", with_unit(default)));
+            message.push_str(&format!("; relaxed from {} ({}): {why}", with_unit(default), from.describe()));
+        } else if changed && limit < default {
+            message.push_str(&format!(
+                "; bound from the script, tighter than {} ({})",
+                with_unit(default),
+                from.describe()
+            ));
+        } else {
+            message.push_str(&format!("; bound from {}", from.describe()));
         }
         out.push(Check {
-            name: format!("envelope {} {bound}", l.name),
+            name: check_name(l, limit),
             kind: "envelope".into(),
             verdict: if holds { Verdict::Pass } else { Verdict::Fail },
             measured: Some(m.value),
@@ -171,7 +205,7 @@ mod tests {
         // θ runs away to −124° (the wrong way) at 30°/s, saturated from 1.5 s.
         let (plan, m, trace) =
             flown(|t| if t < 1.0 { 0.0 } else { (-30.0 * (t - 1.0)).max(-124.0).to_radians() }, |t| t > 1.5);
-        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        let checks = envelope_checks(&plan, &EnvelopeDefaults::default(), &m, &trace, 0.0);
         let names: Vec<&str> = checks.iter().map(|c| c.name.as_str()).collect();
         assert_eq!(checks.len(), 5, "{names:?}");
         for limit in ["pitch_deg", "saturation_fraction", "wrong_way_pct", "step_error_pct"] {
@@ -192,7 +226,7 @@ mod tests {
     fn a_good_step_passes_and_a_relaxed_limit_says_why() {
         let good = |t: f64| if t < 1.0 { 0.0 } else { 3f64.to_radians() * (1.0 - (-(t - 1.0) / 0.3).exp()) };
         let (mut plan, m, trace) = flown(good, |t| (1.0..1.5).contains(&t));
-        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        let checks = envelope_checks(&plan, &EnvelopeDefaults::default(), &m, &trace, 0.0);
         assert!(checks.iter().all(|c| c.verdict == Verdict::Pass), "{checks:?}");
         // Tightened below the run's 10% saturation: fails, at the script's place.
         let at = plan::Loc { line: 4, column: 1, module: None };
@@ -201,15 +235,53 @@ mod tests {
             reason: Some("a fast-manoeuvre test".into()),
             at: Some(at.clone()),
         });
-        let checks = envelope_checks(&plan, &m, &trace, 0.0);
+        let checks = envelope_checks(&plan, &EnvelopeDefaults::default(), &m, &trace, 0.0);
         let sat = by_name(&checks, "saturation_fraction");
         assert_eq!((sat.verdict, sat.at.as_ref()), (Verdict::Fail, Some(&at)));
         let pitch = by_name(&checks, "pitch_deg");
-        assert!(pitch.message.ends_with("relaxed from 30 deg: a fast-manoeuvre test"), "{}", pitch.message);
+        assert!(
+            pitch.message.ends_with("relaxed from 30 deg (the built-in default): a fast-manoeuvre test"),
+            "{}",
+            pitch.message
+        );
         // Open loop: the vehicle is held, only pitch and pitch rate are judged.
         plan.timeline.open_loop = true;
-        let names: Vec<String> =
-            envelope_checks(&plan, &m, &trace, 0.0).into_iter().map(|c| c.name).collect();
+        let names: Vec<String> = envelope_checks(&plan, &EnvelopeDefaults::default(), &m, &trace, 0.0)
+            .into_iter()
+            .map(|c| c.name)
+            .collect();
         assert_eq!(names, ["envelope pitch_deg <= 45 deg", "envelope pitch_rate_deg_s <= 120 deg/s"]);
+    }
+
+    #[test]
+    fn a_vehicle_file_with_a_tighter_envelope_fails_a_run_the_default_passes() {
+        // A good 3° step with the cavitator saturated 10% of the run.
+        let good = |t: f64| if t < 1.0 { 0.0 } else { 3f64.to_radians() * (1.0 - (-(t - 1.0) / 0.3).exp()) };
+        let (plan, m, trace) = flown(good, |t| (1.0..1.6).contains(&t));
+        let builtin = envelope_checks(&plan, &EnvelopeDefaults::default(), &m, &trace, 0.0);
+        assert!(builtin.iter().all(|c| c.verdict == Verdict::Pass), "{builtin:?}");
+        assert!(by_name(&builtin, "pitch_deg").message.ends_with("; bound from the built-in default"));
+        let vehicle = model::vehicle::EnvelopeConfig {
+            max_pitch_deg: Some(2.0),
+            max_pitch_rate_dps: None,
+            max_saturation_fraction: Some(0.05),
+        };
+        let d = EnvelopeDefaults::derive(Some(&vehicle), None);
+        let checks = envelope_checks(&plan, &d, &m, &trace, 0.0);
+        for (limit, bound) in [("pitch_deg", "<= 2 deg"), ("saturation_fraction", "<= 0.05")] {
+            let c = by_name(&checks, limit);
+            assert_eq!((c.verdict, c.bound.as_str()), (Verdict::Fail, bound), "{c:?}");
+            assert!(c.message.ends_with("; bound from the vehicle file"), "{}", c.message);
+        }
+        let rate = by_name(&checks, "pitch_rate_deg_s");
+        assert_eq!(rate.verdict, Verdict::Pass);
+        assert!(rate.message.ends_with("; bound from the built-in default"), "{}", rate.message);
+        // On a rig run a tighter rig limit wins, and says so.
+        let rig = plan::RigEnvelope { pitch_deg: None, pitch_rate_deg_s: Some(1.0) };
+        let checks =
+            envelope_checks(&plan, &EnvelopeDefaults::derive(Some(&vehicle), Some(&rig)), &m, &trace, 0.0);
+        let rate = by_name(&checks, "pitch_rate_deg_s");
+        assert_eq!((rate.verdict, rate.bound.as_str()), (Verdict::Fail, "<= 1 deg/s"), "{rate:?}");
+        assert!(rate.message.ends_with("; bound from the rig limits"), "{}", rate.message);
     }
 }

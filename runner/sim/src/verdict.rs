@@ -229,10 +229,12 @@ fn first_non_finite<'a>(samples: &[Sample], which: &'a str) -> Option<(&'a str, 
 }
 
 /// Evaluates every expectation and assertion of `plan` on a finished run; returns
-/// the checks (the script's, then the built-in envelope's) and the run's verdict
-/// ([`verdict_of`]: inconclusive when nothing was judged).
+/// the checks (the script's, then the built-in envelope's, bounded by `envelope`: the vehicle
+/// file's and the rig's, docs/model.md §12) and the run's verdict ([`verdict_of`]: inconclusive
+/// when nothing was judged).
 pub fn evaluate(
     plan: &Plan,
+    envelope: &plan::EnvelopeDefaults,
     metrics: &Metrics,
     trace: &[Sample],
     prediction: &[Sample],
@@ -284,7 +286,7 @@ pub fn evaluate(
     for a in &plan.assertions {
         checks.push(assertion(plan, a, trace, set.theta0));
     }
-    checks.extend(crate::envelope::envelope_checks(plan, metrics, trace, set.theta0));
+    checks.extend(crate::envelope::envelope_checks(plan, envelope, metrics, trace, set.theta0));
     let verdict = verdict_of(&checks);
     (checks, verdict)
 }
@@ -383,7 +385,14 @@ mod tests {
             }],
             ..Plan::default()
         };
-        let (checks, v) = evaluate(&plan, &Metrics::default(), &[], &[], &MetricSettings::spec(0.0));
+        let (checks, v) = evaluate(
+            &plan,
+            &plan::EnvelopeDefaults::default(),
+            &Metrics::default(),
+            &[],
+            &[],
+            &MetricSettings::spec(0.0),
+        );
         assert_eq!((v, checks.len()), (Verdict::Inconclusive, 1), "{checks:?}");
     }
 

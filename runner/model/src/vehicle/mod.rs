@@ -96,6 +96,46 @@ pub struct VehicleConfig {
     /// simulated transducer's default `gust_amplitude_deg`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gust_amplitude_deg: Option<f64>,
+    /// What this vehicle may do in a run, the defaults of the built-in envelope checks
+    /// (docs/model.md §12); a limit left out keeps the built-in default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub envelope: Option<EnvelopeConfig>,
+}
+
+/// The vehicle's envelope as written in its file (`[envelope]`), degrees at the surface.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeConfig {
+    /// Largest |θ − θ0| in a run, degrees (at most 180).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_pitch_deg: Option<f64>,
+    /// Largest |q| in a run, deg/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_pitch_rate_dps: Option<f64>,
+    /// Largest share of a closed-loop run with the cavitator at its limit (at most 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_saturation_fraction: Option<f64>,
+}
+
+impl EnvelopeConfig {
+    /// Every limit given is finite, positive and inside its range; the error names the field.
+    pub fn validate(&self, vehicle: &str) -> Result<()> {
+        let limits = [
+            ("max_pitch_deg", self.max_pitch_deg, 180.0),
+            ("max_pitch_rate_dps", self.max_pitch_rate_dps, 1e5),
+            ("max_saturation_fraction", self.max_saturation_fraction, 1.0),
+        ];
+        for (name, v, max) in limits {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0 && v <= max)
+            {
+                return Err(config_err(format!(
+                    "vehicle {vehicle}: envelope.{name} must be a finite number in (0, {max}], got {v}"
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The sane range of each physical value (inclusive, SI units as in the field names): far
@@ -324,6 +364,9 @@ impl VehicleConfig {
                 "vehicle {}: gust_amplitude_deg must be a finite number >= 0, got {a}",
                 c.name
             )));
+        }
+        if let Some(e) = &c.envelope {
+            e.validate(&c.name)?;
         }
         let r = Matrix3::from_fn(|i, j| c.sensor_axes[i][j]);
         if r.iter().any(|v| !v.is_finite()) || (r * r.transpose() - Matrix3::identity()).amax() > 1e-9 {

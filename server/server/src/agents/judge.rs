@@ -5,7 +5,7 @@
 
 use super::protocol::{CheckReport, RunReport};
 use api::{RunStatus, Verdict};
-use plan::{Comparison, Plan, SignalBound};
+use plan::{Comparison, EnvelopeDefaults, EnvelopeSource, Plan, SignalBound};
 use std::collections::HashSet;
 
 /// Largest magnitude of a reported number (a metric, a measured value, a margin, a bound).
@@ -37,9 +37,19 @@ pub struct Judged {
 
 /// Judges one report against the run's plan; the reason it is refused, naming the field and
 /// the value.
-pub fn judge(r: &RunReport, plan: &Plan, window: Window) -> Result<Judged, String> {
+///
+/// `envelope` is the run's envelope before the script's change, derived by the server from the
+/// plan's vehicle file and, for a rig run, its own rig limits ([`campaign::envelope_defaults`]):
+/// the reported envelope checks are judged against it, never against the agent's bounds.
+pub fn judge(
+    r: &RunReport,
+    plan: &Plan,
+    envelope: &EnvelopeDefaults,
+    window: Window,
+) -> Result<Judged, String> {
     bounded(r, plan, window)?;
     let mut checks = r.checks.clone();
+    envelope_checks(plan, envelope, &mut checks);
     let reported = r.verdict;
     let floor = match r.status {
         RunStatus::Done => match reported {
@@ -253,6 +263,55 @@ fn not_better(i: usize, c: &CheckReport, earned: Verdict) -> Result<(), String> 
         ));
     }
     Ok(())
+}
+
+/// The envelope checks an agent reported, judged again against the envelope the server derives
+/// for the plan (docs/verdicts.md): each takes the server's bound, and a pass whose measured
+/// value is beyond it, or that measured nothing, becomes a fail. A script change the derived
+/// envelope refuses (a limit wider than the vehicle's without a reason) makes them errors.
+fn envelope_checks(plan: &Plan, defaults: &EnvelopeDefaults, checks: &mut [CheckReport]) {
+    let env = plan::Envelope::with_defaults(defaults, plan.timeline.envelope.as_ref());
+    let changed = |name: &str| plan.timeline.envelope.as_ref().is_some_and(|c| c.limits.contains_key(name));
+    for c in checks.iter_mut().filter(|c| c.kind == "envelope") {
+        let env = match &env {
+            Ok(e) => e,
+            Err(e) => {
+                if c.verdict < Verdict::Error {
+                    c.verdict = Verdict::Error;
+                    c.message = e.to_string();
+                }
+                continue;
+            }
+        };
+        // A name the server does not know is left to `extra_check`.
+        let Some(l) = sim::envelope::limit_of(&c.name) else { continue };
+        let Some(bound) = env.get(l.name) else { continue };
+        let from = if changed(l.name) {
+            EnvelopeSource::Script
+        } else {
+            defaults.source(l.name).unwrap_or(EnvelopeSource::BuiltIn)
+        };
+        c.name = sim::envelope::check_name(l, bound);
+        c.bound = sim::envelope::bound_text(l, bound);
+        c.limit = Some(api::CheckLimit {
+            op: "<=".into(),
+            value: bound,
+            unit: l.unit.into(),
+            tolerance: None,
+            tolerance_unit: None,
+        });
+        c.margin = c.measured.map(|m| bound - m).filter(|m| m.is_finite());
+        if c.verdict == Verdict::Pass && !c.measured.is_some_and(|m| m <= bound) {
+            c.verdict = Verdict::Fail;
+            c.message = format!(
+                "departed: {} beyond {} ({}, bound from {}), judged by the server against the plan's envelope",
+                c.measured.map_or_else(|| "nothing measured".to_string(), |m| sim::envelope::with_unit(l, m)),
+                c.bound,
+                l.description,
+                from.describe()
+            );
+        }
+    }
 }
 
 /// A check the plan did not write (the loop's own, e.g. an envelope): a pass needs a

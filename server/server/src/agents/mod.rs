@@ -106,6 +106,17 @@ impl Coordinator {
         Arc::new(Self { store, hub, queue, data, cfg, rig, control: Mutex::default() })
     }
 
+    /// The envelope defaults of a run of `plan`, from the server's own files: the plan's vehicle
+    /// (a preset, or the stored file the server resolved it to) and, for a rig run, the
+    /// server's `[rig.limits]`.
+    fn envelope_of(&self, plan: &plan::Plan) -> Result<plan::EnvelopeDefaults, String> {
+        let vehicle = model::vehicle::VehicleConfig::load(&plan.config.vehicle).map_err(|e| {
+            format!("the run's vehicle '{}' cannot be read to judge its envelope: {e}", plan.config.vehicle)
+        })?;
+        let rig = (plan.config.backend == plan::Backend::Rig).then_some(self.rig.as_ref()).flatten();
+        Ok(campaign::envelope_defaults(&vehicle, rig))
+    }
+
     fn lease_ms(&self) -> i64 {
         (self.cfg.lease_s * 1e3).round() as i64
     }
@@ -404,7 +415,10 @@ impl Coordinator {
             let window = judge::Window { from_ms: run.started_at.unwrap_or(now) - lease, to_ms: now + lease };
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
-                .and_then(|plan| judge::judge(&r, &plan, window));
+                .and_then(|plan| {
+                    let envelope = self.envelope_of(&plan)?;
+                    judge::judge(&r, &plan, &envelope, window)
+                });
             let judged = match judged {
                 Ok(j) => j,
                 Err(reason) => {
