@@ -124,10 +124,55 @@ fn a_run_whose_script_judges_nothing_is_still_judged_and_a_relaxed_limit_needs_i
     let pitch = check(run, "envelope pitch_deg <= 180 deg");
     assert_eq!(pitch["verdict"], "pass", "{pitch:#}");
     assert!(
-        pitch["message"].as_str().unwrap().ends_with("relaxed from 30 deg: a departure study"),
+        pitch["message"]
+            .as_str()
+            .unwrap()
+            .ends_with("relaxed from 30 deg (the vehicle file): a departure study"),
         "{pitch:#}"
     );
     assert_eq!(run["verdict"], "fail", "the other limits still hold it");
+}
+
+#[test]
+fn a_vehicle_file_with_a_tighter_envelope_fails_a_run_the_preset_passes() {
+    let d = temp_dir("vehicle_envelope");
+    let preset = std::fs::read_to_string(format!(
+        "{}/runner/model/presets/vehicles/tunnel-scale-2015.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    // The same vehicle, allowed 2° of pitch: a 3° step is beyond it.
+    let tight = preset.replace("max_pitch_deg = 30.0", "max_pitch_deg = 2.0");
+    assert_ne!(tight, preset, "the preset states its envelope");
+    let vehicle = write(&d, "tight.toml", &tight);
+    let body = "settle(1.0);\npitch_to(deg(3.0));\nhold(4.0);\nexpect(\"overshoot_pct_max\", \"<\", 50.0);\n";
+    let preset_run = write(&d, "preset.rhai", &format!("vehicle(\"tunnel-scale-2015\");\n{body}"));
+    let out = hssv(&["run", &preset_run, "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let pitch = check(&json(&out)["runs"][0], "envelope pitch_deg ").clone();
+    assert_eq!(
+        (pitch["name"].as_str(), pitch["verdict"].as_str()),
+        (Some("envelope pitch_deg <= 30 deg"), Some("pass"))
+    );
+    assert!(pitch["message"].as_str().unwrap().ends_with("bound from the vehicle file"), "{pitch:#}");
+    let tight_run = write(&d, "tight.rhai", &format!("vehicle({vehicle:?});\n{body}"));
+    let out = hssv(&["run", &tight_run, "--json"]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let run = &json(&out)["runs"][0];
+    assert_eq!(run["verdict"], "fail");
+    let pitch = check(run, "envelope pitch_deg ");
+    assert_eq!(
+        (pitch["name"].as_str(), pitch["verdict"].as_str()),
+        (Some("envelope pitch_deg <= 2 deg"), Some("fail")),
+        "{pitch:#}"
+    );
+    assert_eq!(pitch["limit"]["value"], 2.0, "{pitch:#}");
+    assert!(pitch["message"].as_str().unwrap().ends_with("bound from the vehicle file"), "{pitch:#}");
+    // The script cannot loosen it through the vehicle: an envelope override is refused.
+    let sneak = write(&d, "sneak.rhai", &format!("set(\"vehicle.envelope.max_pitch_deg\", 90.0);\n{body}"));
+    let out = hssv(&["run", &sneak]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(text(&out).contains("envelope(#{"), "{}", text(&out));
 }
 
 #[test]

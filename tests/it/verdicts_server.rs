@@ -246,6 +246,21 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     let stored = s.get(&format!("/api/v1/runs/{}", runs[4])).await.json().unwrap();
     assert_eq!(stored["artifact"]["complete"], true, "{stored}");
 
+    // An envelope bound looser than the plan's vehicle allows (1000° against the preset's
+    // 30°): the check is judged again against the server's bound and the run fails.
+    let loose = json!({"name": "envelope pitch_deg <= 1000 deg", "kind": "envelope", "verdict": "pass",
+        "measured": 100.0, "bound": "<= 1000 deg", "first_failure_s": null, "at": null, "message": "100 deg",
+        "limit": {"op": "<=", "value": 1000.0, "unit": "deg", "tolerance": null, "tolerance_unit": null},
+        "margin": 900.0, "step": null});
+    let r = send(report(runs[6], "pass", json!([honest_check(5.0, "pass"), loose]))).await.json().unwrap();
+    assert_eq!(r["accepted"], json!([runs[6]]), "{r}");
+    let stored = s.get(&format!("/api/v1/runs/{}", runs[6])).await.json().unwrap();
+    assert_eq!(stored["verdict"], "fail", "{stored}");
+    let env = stored["checks"].as_array().unwrap().iter().find(|c| c["kind"] == "envelope").unwrap();
+    assert_eq!((env["name"].as_str(), env["verdict"].as_str()), (Some("envelope pitch_deg <= 30 deg"), Some("fail")), "{env}");
+    assert_eq!((env["limit"]["value"].as_f64(), env["margin"].as_f64()), (Some(30.0), Some(-70.0)), "{env}");
+    assert!(env["message"].as_str().unwrap().contains("bound from the vehicle file"), "{env}");
+
     // A run that did not fly to its end is at best aborted, whatever the agent says.
     let mut stopped = report(runs[5], "pass", json!([]));
     stopped["status"] = json!("aborted");
