@@ -147,6 +147,31 @@ fn rt_a_plan_beyond_the_rig_limits_and_a_wrong_tunnel_speed_are_refused() {
 }
 
 #[test]
+fn rt_a_rig_limit_tighter_than_the_vehicles_bounds_the_envelope_of_a_rig_run() {
+    let emu = emulator(&[]);
+    let mut rig = emu.rig();
+    // Tighter than the vehicle file's 120 deg/s (a 2° step moves faster), looser than its 30°.
+    rig.limits.max_pitch_rate_deg_s = Some(0.5);
+    rig.limits.max_pitch_deg = Some(90.0);
+    let r = fly("rig_envelope", rig, PLAN);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let check = |limit: &str| {
+        r.checks.iter().find(|c| c.name.starts_with(&format!("envelope {limit} "))).cloned().unwrap_or_else(
+            || {
+                panic!("no {limit} check in {:#?}", r.checks);
+            },
+        )
+    };
+    let rate = check("pitch_rate_deg_s");
+    assert_eq!((rate.verdict, rate.bound.as_str()), (Verdict::Fail, "<= 0.5 deg/s"), "{rate:?}");
+    assert!(rate.message.ends_with("bound from the rig limits"), "{}", rate.message);
+    let pitch = check("pitch_deg");
+    assert_eq!((pitch.verdict, pitch.bound.as_str()), (Verdict::Pass, "<= 30 deg"), "{pitch:?}");
+    assert!(pitch.message.ends_with("bound from the vehicle file"), "{}", pitch.message);
+    assert_eq!(r.verdict, Verdict::Fail);
+}
+
+#[test]
 fn rt_an_operator_stop_aborts_a_rig_run_with_the_surfaces_to_neutral() {
     let emu = emulator(&[]);
     let stop: sim::engine::StopFlag = Arc::new(std::sync::atomic::AtomicBool::new(false));
