@@ -29,15 +29,7 @@ impl Failure {
         limits: &plan::PlanLimits,
         e: model::Error,
     ) -> Self {
-        let errors: Vec<ScriptError> = plan
-            .violations(limits)
-            .iter()
-            .map(|v| ScriptError {
-                line: v.at.as_ref().map(|l| l.line),
-                column: v.at.as_ref().map(|l| l.column),
-                message: v.message.clone(),
-            })
-            .collect();
+        let errors = server::compile::script_errors(&plan.violations(limits));
         Self { error: CommandError::Input(format!("{}: {e}", file.display())), errors }
     }
 

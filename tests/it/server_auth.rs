@@ -44,7 +44,7 @@ async fn each_role_may_do_its_own_and_is_refused_the_rest() {
 
     assert_eq!(me(op).await, json!({"name": "admin", "role": "operator", "auth": true, "permissions": api::Permission::ALL}));
     assert_eq!(me(&viewer).await["role"], "viewer");
-    assert_eq!(me(&eng).await, json!({"name": "eve", "role": "engineer", "auth": true, "permissions": ["validate", "submit", "cancel_own", "upload_scenario", "upload_controller", "upload_vehicle"]}));
+    assert_eq!(me(&eng).await, json!({"name": "eve", "role": "engineer", "auth": true, "permissions": ["validate", "submit", "cancel_own", "upload_scenario", "upload_controller", "upload_vehicle", "write_note"]}));
 
     // Public pages answer anyone; everything else needs a token.
     for path in ["/", "/api/v1/health", "/api/v1/openapi.json", "/api/docs"] {

@@ -283,7 +283,9 @@ async fn the_csv_keeps_same_time_events_and_the_first_sample_is_a_real_reading()
         .map(|k| first[*k].as_f64().unwrap_or(0.0))
         .collect();
     assert!(counts.iter().any(|c| *c != 0.0), "the t = 0 sample is a real reading: {first}");
-    // The schema says what the writer does with non-finite floats: null.
-    let schema = &rec.channels["/sample"].schema["properties"]["theta_deg"]["type"];
-    assert_eq!(schema, &json!(["number", "null"]), "{schema}");
+    // The channel's schema says how a quantity is written: an IEEE float (a non-finite value
+    // stays non-finite; the reader gives it as null).
+    let sample = &rec.channels["/sample"];
+    assert_eq!(sample.schema_encoding, "ros2msg", "{}", sample.schema_text);
+    assert!(sample.schema_text.lines().any(|l| l.trim() == "float32 theta_deg"), "{}", sample.schema_text);
 }

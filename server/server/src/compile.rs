@@ -182,14 +182,19 @@ pub fn validate(plan: &Plan, sweep_points: usize) -> ApiResult<()> {
             located,
         ));
     }
-    let errors: Vec<ScriptError> = violations
+    let errors = script_errors(&violations);
+    let lines: Vec<String> = violations.iter().map(ToString::to_string).collect();
+    Err(ApiError::script(format!("plan '{}' breaks its limits: {}", plan.name, lines.join("; ")), errors))
+}
+
+/// A plan's limit violations as the API's script errors, each at its place in the script.
+pub fn script_errors(violations: &[plan::Violation]) -> Vec<ScriptError> {
+    violations
         .iter()
         .map(|v| ScriptError {
             line: v.at.as_ref().map(|l| l.line),
             column: v.at.as_ref().map(|l| l.column),
             message: v.message.clone(),
         })
-        .collect();
-    let lines: Vec<String> = violations.iter().map(ToString::to_string).collect();
-    Err(ApiError::script(format!("plan '{}' breaks its limits: {}", plan.name, lines.join("; ")), errors))
+        .collect()
 }
