@@ -347,7 +347,10 @@ fn deep_recursion_is_refused() {
 
 #[test]
 fn too_many_events_are_refused() {
-    let m = err("for i in 0..20000 { pitch_to(0.0); } hold(1);");
+    // The event cap, not the sandbox's clock, must stop this script, however loaded the machine.
+    let mut opts = ScenarioOptions::default();
+    opts.limits.max_time = std::time::Duration::from_secs(60);
+    let m = compile_str("for i in 0..20000 { pitch_to(0.0); } hold(1);", "t", &opts).unwrap_err().to_string();
     assert!(m.contains("more than 10000 events"), "{m}");
 }
 
