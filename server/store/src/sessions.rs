@@ -196,12 +196,7 @@ impl Store {
     /// Closes session `id` at `at` by `by`, unless it is closed already.
     pub async fn close_session(&self, id: i64, by: &str, at: i64) -> StoreResult<Closed> {
         let mut tx = self.writer.begin().await?;
-        let Some(row): Option<SessionRow> =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
-                .bind(id)
-                .fetch_optional(&mut *tx)
-                .await?
-        else {
+        let Some(row) = session_in(&mut tx, id).await? else {
             return Ok(Closed::Missing);
         };
         if !row.is_open() {
@@ -231,12 +226,7 @@ impl Store {
         text: &str,
     ) -> StoreResult<Result<NoteRow, NoteRefused>> {
         let mut tx = self.writer.begin().await?;
-        let Some(row): Option<SessionRow> =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
-                .bind(session_id)
-                .fetch_optional(&mut *tx)
-                .await?
-        else {
+        let Some(row) = session_in(&mut tx, session_id).await? else {
             return Ok(Err(NoteRefused::Missing));
         };
         if !row.is_open() {
@@ -266,19 +256,27 @@ impl Store {
 
     /// A session's notes, oldest first.
     pub async fn session_notes(&self, session_id: i64) -> StoreResult<Vec<NoteRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
-            "{NOTE_COLUMNS} WHERE session_id = $1 ORDER BY at, id"
-        )))
-        .bind(session_id)
-        .fetch_all(&self.reader)
-        .await?)
+        self.notes_where("session_id", session_id).await
     }
 
     /// The notes written during run `run_id`, oldest first.
     pub async fn run_notes(&self, run_id: i64) -> StoreResult<Vec<NoteRow>> {
-        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{NOTE_COLUMNS} WHERE run_id = $1 ORDER BY at, id")))
-            .bind(run_id)
+        self.notes_where("run_id", run_id).await
+    }
+
+    /// The notes whose `column` (a column name of this file, never input) is `id`, oldest first.
+    async fn notes_where(&self, column: &'static str, id: i64) -> StoreResult<Vec<NoteRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{NOTE_COLUMNS} WHERE {column} = $1 ORDER BY at, id")))
+            .bind(id)
             .fetch_all(&self.reader)
             .await?)
     }
+}
+
+/// Session `id` as read inside the transaction `tx` (the writer's), if it exists.
+async fn session_in(tx: &mut sqlx::Transaction<'_, sqlx::Any>, id: i64) -> StoreResult<Option<SessionRow>> {
+    Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{COLUMNS} WHERE id = $1")))
+        .bind(id)
+        .fetch_optional(&mut **tx)
+        .await?)
 }
