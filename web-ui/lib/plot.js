@@ -135,32 +135,38 @@ function marksPlugin(marks, el) {
 /** Horizontal lines (a check's bound) and bands (a baseline's tolerance) across the plot,
  *  drawn under the series, with a key of their own under the chart. */
 function levelsPlugin(levels, bands) {
+  return underSeries((u, ctx, { left, width }, dpr) => {
+    const py = (v) => u.valToPos(v, 'y', true);
+    for (const b of bands) {
+      const y0 = py(b.high), y1 = py(b.low);
+      ctx.fillStyle = b.color;
+      ctx.fillRect(left, Math.min(y0, y1), width, Math.abs(y1 - y0) || dpr);
+    }
+    for (const l of levels) {
+      const y = py(l.value);
+      ctx.strokeStyle = l.color;
+      ctx.lineWidth = 2 * dpr;
+      ctx.setLineDash((l.dash || []).map((d) => d * dpr));
+      ctx.beginPath();
+      ctx.moveTo(left, y);
+      ctx.lineTo(left + width, y);
+      ctx.stroke();
+    }
+  });
+}
+
+/** A plugin that draws `draw(u, ctx, bbox, dpr)` under the series, clipped to the plot area. */
+function underSeries(draw) {
   return {
     hooks: {
       drawAxes: [(u) => {
         const { ctx } = u;
         const { left, top, width, height } = u.bbox;
-        const dpr = window.devicePixelRatio || 1;
-        const py = (v) => u.valToPos(v, 'y', true);
         ctx.save();
         ctx.beginPath();
         ctx.rect(left, top, width, height);
         ctx.clip();
-        for (const b of bands) {
-          const y0 = py(b.high), y1 = py(b.low);
-          ctx.fillStyle = b.color;
-          ctx.fillRect(left, Math.min(y0, y1), width, Math.abs(y1 - y0) || dpr);
-        }
-        for (const l of levels) {
-          const y = py(l.value);
-          ctx.strokeStyle = l.color;
-          ctx.lineWidth = 2 * dpr;
-          ctx.setLineDash((l.dash || []).map((d) => d * dpr));
-          ctx.beginPath();
-          ctx.moveTo(left, y);
-          ctx.lineTo(left + width, y);
-          ctx.stroke();
-        }
+        draw(u, ctx, u.bbox, window.devicePixelRatio || 1);
         ctx.restore();
       }],
     },
@@ -172,48 +178,36 @@ function levelsPlugin(levels, bands) {
  *  across at `at_s`. The element lists them as drawn in `data-boxes` (`kind`, times, values,
  *  and the box in CSS px) for whoever reads the page. */
 function boxesPlugin(boxes, el) {
-  return {
-    hooks: {
-      drawAxes: [(u) => {
-        const { ctx } = u;
-        const { left, top, width, height } = u.bbox;
-        const dpr = window.devicePixelRatio || 1;
-        const px = (v) => u.valToPos(v, 'x', true), py = (v) => u.valToPos(v, 'y', true);
-        const drawn = [];
-        ctx.save();
+  return underSeries((u, ctx, { left, width }, dpr) => {
+    const px = (v) => u.valToPos(v, 'x', true), py = (v) => u.valToPos(v, 'y', true);
+    const drawn = [];
+    for (const b of boxes) {
+      // x0..x1 in canvas px; `h` at least one device pixel so a thin band still shows.
+      const x0 = px(b.from_s), x1 = px(b.to_s), y0 = py(b.high), y1 = py(b.low);
+      if (!(x1 > left && x0 < left + width)) continue;
+      const h = Math.max(y1 - y0, dpr);
+      if (b.fill) { ctx.fillStyle = paint(b.fill); ctx.fillRect(x0, y0, x1 - x0, h); }
+      if (b.stroke) {
+        ctx.strokeStyle = paint(b.stroke);
+        ctx.lineWidth = 1.5 * dpr;
+        ctx.setLineDash((b.dash || []).map((d) => d * dpr));
+        ctx.strokeRect(x0, y0, x1 - x0, h);
+      }
+      if (Number.isFinite(b.at_s)) {
+        const xa = px(b.at_s);
+        ctx.strokeStyle = paint(b.stroke || b.fill);
+        ctx.lineWidth = 2 * dpr;
+        ctx.setLineDash([]);
         ctx.beginPath();
-        ctx.rect(left, top, width, height);
-        ctx.clip();
-        for (const b of boxes) {
-          // x0..x1 in canvas px; `h` at least one device pixel so a thin band still shows.
-          const x0 = px(b.from_s), x1 = px(b.to_s), y0 = py(b.high), y1 = py(b.low);
-          if (!(x1 > left && x0 < left + width)) continue;
-          const h = Math.max(y1 - y0, dpr);
-          if (b.fill) { ctx.fillStyle = paint(b.fill); ctx.fillRect(x0, y0, x1 - x0, h); }
-          if (b.stroke) {
-            ctx.strokeStyle = paint(b.stroke);
-            ctx.lineWidth = 1.5 * dpr;
-            ctx.setLineDash((b.dash || []).map((d) => d * dpr));
-            ctx.strokeRect(x0, y0, x1 - x0, h);
-          }
-          if (Number.isFinite(b.at_s)) {
-            const xa = px(b.at_s);
-            ctx.strokeStyle = paint(b.stroke || b.fill);
-            ctx.lineWidth = 2 * dpr;
-            ctx.setLineDash([]);
-            ctx.beginPath();
-            ctx.moveTo(xa, y0 - 6 * dpr);
-            ctx.lineTo(xa, y0 + h + 6 * dpr);
-            ctx.stroke();
-          }
-          drawn.push({ kind: b.kind, from_s: b.from_s, to_s: b.to_s, low: b.low, high: b.high, at_s: b.at_s ?? null, stroke: b.stroke ? paint(b.stroke) : null,
-            px: [x0, y0, x1, y0 + h].map((v) => Math.round(v / dpr)) });
-        }
-        ctx.restore();
-        el.dataset.boxes = JSON.stringify(drawn);
-      }],
-    },
-  };
+        ctx.moveTo(xa, y0 - 6 * dpr);
+        ctx.lineTo(xa, y0 + h + 6 * dpr);
+        ctx.stroke();
+      }
+      drawn.push({ kind: b.kind, from_s: b.from_s, to_s: b.to_s, low: b.low, high: b.high, at_s: b.at_s ?? null, stroke: b.stroke ? paint(b.stroke) : null,
+        px: [x0, y0, x1, y0 + h].map((v) => Math.round(v / dpr)) });
+    }
+    el.dataset.boxes = JSON.stringify(drawn);
+  });
 }
 
 /** The key of the levels and bands (and boxes), as text under the chart. */
