@@ -24,6 +24,7 @@ mod harden_runs;
 mod harden_schemas;
 mod identify_cli;
 mod layers;
+mod openapi_client;
 mod regress_cli;
 mod rig_emulator;
 mod rig_safety;

@@ -54,13 +54,13 @@ pub struct VehicleUpload {
     pub source: String,
 }
 
-/// A file's bytes in a response (an MCAP recording): `type: string, format: binary`, so a
-/// generated client hands them over as bytes.
+/// A file's bytes (an MCAP recording, an agent's telemetry lines): `type: string, format:
+/// binary`, so a generated client hands them over as bytes.
 #[derive(Clone, Debug, PartialEq, ToSchema)]
 #[schema(value_type = String, format = Binary)]
 pub struct BinaryFile(pub Vec<u8>);
 
-/// A text document in a response (CSV, the Prometheus exposition): `type: string`.
+/// A text document in a response (CSV, the Prometheus exposition, an HTML report): `type: string`.
 #[derive(Clone, Debug, PartialEq, ToSchema)]
 #[schema(value_type = String)]
 pub struct TextFile(pub String);

@@ -256,7 +256,7 @@ pub(super) async fn report(
 
 /// The session's report as one offline HTML page (inline CSS, no scripts, no request outside
 /// the page): the same facts, runs, notes and statistics as the JSON report.
-#[utoipa::path(get, path = "/api/v1/sessions/{id}/report.html", operation_id = "sessions_report_html", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the session's report as one HTML page", content_type = "text/html"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
+#[utoipa::path(get, path = "/api/v1/sessions/{id}/report.html", operation_id = "sessions_report_html", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), responses((status = 200, description = "the session's report as one HTML page", body = api::TextFile, content_type = "text/html"), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 404, description = "no such resource", body = Problem)))]
 pub(super) async fn report_html(
     State(app): State<App>,
     path: Result<Path<String>, PathRejection>,
