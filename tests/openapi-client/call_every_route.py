@@ -17,6 +17,7 @@ An operation of the document without a call here, or a call of no operation, is 
 
 import hashlib
 import importlib
+import inspect
 import json
 import re
 import sys
@@ -44,12 +45,11 @@ def main():
             operations[op["operationId"]] = (method, path, op)
 
     operator = client_pkg.AuthenticatedClient(base_url=ctx["url"], token=ctx["token"], timeout=120.0)
-    state = {"operator": operator}
     called = {}
     failures = []
 
     def function(op_id):
-        method, path, op = operations[op_id]
+        op = operations[op_id][2]
         tag = re.sub(r"[^a-z0-9]+", "_", op["tags"][0].lower())
         return importlib.import_module(f"hssv_client.api.{tag}.{op_id}")
 
@@ -60,11 +60,18 @@ def main():
             return None
         method, path, op = operations[op_id]
         at = f"{op_id} ({method.upper()} {path})"
+        called[op_id] = None
         try:
             module = function(op_id)
         except ImportError as e:
             failures.append(f"{at}: the generated client has no function for it ({e})")
             return None
+        if isinstance(kwargs.get("body"), types.File):
+            # Bytes go as the generated File, not as whatever an untyped schema made of them.
+            annotation = inspect.signature(module.sync_detailed).parameters["body"].annotation
+            if "File" not in str(annotation):
+                failures.append(f"{at}: the generated client takes its body as {annotation}, not as File")
+                return None
         response = module.sync_detailed(client=client or operator, **kwargs)
         called[op_id] = response.status_code
         documented = op["responses"].get(str(expected))
@@ -72,9 +79,7 @@ def main():
             failures.append(f"{at}: the call expects {expected}, which the document does not list")
             return None
         if response.status_code != expected:
-            failures.append(
-                f"{at}: {response.status_code}, expected {expected}: {response.content[:500]!r}"
-            )
+            failures.append(f"{at}: {response.status_code}, expected {expected}: {response.content[:500]!r}")
             return None
         problem = parsed_type_problem(doc, documented, response.parsed, types)
         if problem:
@@ -97,12 +102,16 @@ def main():
     agent_token = function("tokens_create").sync(
         client=operator, body=model("NewToken", {"role": "agent", "name": "client-agent"})
     )
+    if not isinstance(agent_token, models.TokenCreated):
+        sys.exit(f"FAILED: the agent's token was not created: {agent_token}")
     agent = client_pkg.AuthenticatedClient(base_url=ctx["url"], token=agent_token.token, timeout=120.0)
     call("tokens_list", 200)
 
     # Scenarios.
     call("scenarios_validate", 200, body=model("ScriptRequest", {"source": SHORT}))
-    stored = call("scenarios_create", 201, body=model("NewScenario", {"name": "client-scenario", "source": SHORT}))
+    stored = call(
+        "scenarios_create", 201, body=model("NewScenario", {"name": "client-scenario", "source": SHORT})
+    )
     call("scenarios_list", 200, limit=10)
     if stored is not None:
         call("scenarios_get", 200, id=stored.id)
@@ -154,7 +163,9 @@ def main():
     session = call(
         "sessions_open",
         201,
-        body=model("NewSession", {"tunnel": "tunnel A", "vehicle": "tunnel-scale-2015", "purpose": "client test"}),
+        body=model(
+            "NewSession", {"tunnel": "tunnel A", "vehicle": "tunnel-scale-2015", "purpose": "client test"}
+        ),
     )
     if session is not None:
         call("sessions_list", 200)
@@ -180,11 +191,24 @@ def main():
     call("test_clock_set", 200, body=model("AdvanceClock", {"advance_s": 1.0}))
 
     # The agent protocol, by hand: a queued run claimed, relayed, its recording uploaded, reported.
-    registered = call("agents_register", 201, client=agent, body=model("RegisterRequest", {"name": "client-agent", "sim_slots": 1}))
-    submitted = call("runs_submit", 201, body=model("InlineRunRequest", {"name": "client-agent-run", "source": SHORT}))
+    registered = call(
+        "agents_register",
+        201,
+        client=agent,
+        body=model("RegisterRequest", {"name": "client-agent", "sim_slots": 1}),
+    )
+    submitted = call(
+        "runs_submit", 201, body=model("InlineRunRequest", {"name": "client-agent-run", "source": SHORT})
+    )
     if registered is not None and submitted is not None:
         aid, run = registered.agent_id, submitted.runs[0].id
-        claimed = call("agents_claim", 200, client=agent, id=aid, body=model("ClaimRequest", {"sim": 1, "wait_ms": 10000}))
+        claimed = call(
+            "agents_claim",
+            200,
+            client=agent,
+            id=aid,
+            body=model("ClaimRequest", {"sim": 1, "wait_ms": 10000}),
+        )
         if claimed is not None and [r.id for r in claimed.runs] != [run]:
             failures.append(f"agents_claim: claimed {[r.id for r in claimed.runs]}, not run {run}")
         call("agents_heartbeat", 200, client=agent, id=aid)
@@ -214,9 +238,13 @@ def main():
             "recording": {"file": "client.mcap", "bytes": len(recording), "sha256": sha},
             "finished_at": int(time.time() * 1000),
         }
-        reported = call("agents_report", 200, client=agent, id=aid, body=model("ReportRequest", {"reports": [report]}))
+        reported = call(
+            "agents_report", 200, client=agent, id=aid, body=model("ReportRequest", {"reports": [report]})
+        )
         if reported is not None and reported.accepted != [run]:
-            failures.append(f"agents_report: accepted {reported.accepted}, not run {run}: {reported.to_dict()}")
+            failures.append(
+                f"agents_report: accepted {reported.accepted}, not run {run}: {reported.to_dict()}"
+            )
     call("agents_list", 200)
     call("queue_get", 200)
     # A queued run (no agent claims it any more) cancelled.
@@ -277,7 +305,7 @@ def parsed_type_problem(doc, documented, parsed, types):
     content = documented.get("content") or {}
     if not content:
         return None if parsed is None else f"no content documented, yet parsed {parsed!r}"
-    (media_type, media), = content.items()
+    ((media_type, media),) = content.items()
     if media_type == "application/json":
         expected = class_names(doc, media["schema"])
         got = re.sub(r"[^a-z0-9]", "", type(parsed).__name__.lower())
