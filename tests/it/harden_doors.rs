@@ -194,11 +194,35 @@ impl Fox {
         let payload = json!({"op": "subscribe", "subscriptions": subs}).to_string().into_bytes();
         let mask = [7u8, 1, 8, 3];
         let mut f = vec![0x81u8];
-        assert!(payload.len() < 126);
-        f.push(0x80 | payload.len() as u8);
+        match u16::try_from(payload.len()) {
+            Ok(n) if n < 126 => f.push(0x80 | n as u8),
+            Ok(n) => {
+                f.push(0x80 | 126);
+                f.extend_from_slice(&n.to_be_bytes());
+            }
+            Err(_) => panic!("a subscription message of {} bytes", payload.len()),
+        }
         f.extend_from_slice(&mask);
         f.extend(payload.iter().enumerate().map(|(i, b)| b ^ mask[i % 4]));
         self.s.get_mut().write_all(&f).unwrap();
+    }
+
+    /// Subscribes and returns once the server has taken the subscriptions: one more, to a
+    /// channel nobody advertised, goes last in the same message, and the server answers it
+    /// (a warning) after the ones before it are in place.
+    fn subscribe_acked(&mut self, channels: &[(u32, u32)]) {
+        const ACK: (u32, u32) = (99, 9999);
+        let mut with = channels.to_vec();
+        with.push(ACK);
+        self.subscribe(&with);
+        let answer = format!("subscription {}: channel {} is not advertised", ACK.0, ACK.1);
+        loop {
+            match self.next(slack(Duration::from_secs(30))) {
+                Some(FoxMsg::Text(v)) if v["message"].as_str().is_some_and(|m| m == answer) => return,
+                Some(_) => {}
+                None => panic!("the server never answered the subscription"),
+            }
+        }
     }
 
     /// The next message; `None` when the socket ended or nothing came within `within`.
@@ -310,15 +334,30 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     let _ = s.client.post_json(&format!("/api/v1/runs/{id}/cancel"), &json!({})).await;
 }
 
-/// Counts the data messages per subscription and the losses the status messages report, by
-/// topic, until the socket is quiet for `quiet`.
-fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTreeMap<String, u64>) {
-    let mut got = [0usize; 3];
+/// What a connection got of one run, read until the server said the run's telemetry ended
+/// (which it says after the run's last message and the connection's report of its losses).
+#[derive(Debug)]
+struct Tally {
+    run: i64,
+    /// Data messages per subscription (sample, prediction, events).
+    got: [u64; 3],
+    /// Losses the status messages told, by topic.
+    lost: std::collections::BTreeMap<String, u64>,
+    /// What the server published of the run: samples, predictions, events.
+    published: [u64; 3],
+}
+
+/// Reads until a run's telemetry ended (within `within` in all); see [`Tally`].
+fn until_ended(fox: &mut Fox, within: Duration) -> Tally {
+    let deadline = Instant::now() + within;
+    let mut got = [0u64; 3];
     let mut lost = std::collections::BTreeMap::new();
-    while let Some(m) = fox.next(quiet) {
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let m = fox.next(left.max(Duration::from_millis(1)));
         match m {
-            FoxMsg::Data(id, ..) => got[id as usize] += 1,
-            FoxMsg::Text(v) if v["op"] == "status" => {
+            Some(FoxMsg::Data(id, ..)) => got[id as usize] += 1,
+            Some(FoxMsg::Text(v)) if v["op"] == "status" => {
                 let text = v["message"].as_str().unwrap_or("");
                 if let Some((_, each)) = text.split_once(" messages dropped (") {
                     for part in each.trim_end_matches(')').split(", ") {
@@ -326,12 +365,20 @@ fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTree
                         *lost.entry(topic.to_string()).or_insert(0) += n.parse::<u64>().unwrap();
                     }
                 }
+                if let Some((run, counts)) =
+                    text.strip_prefix("run ").and_then(|r| r.split_once(" telemetry ended: "))
+                {
+                    let n: Vec<u64> =
+                        counts.split(", ").map(|c| c.split(' ').next().unwrap().parse().unwrap()).collect();
+                    let published = [n[0], n[1], n[2]];
+                    return Tally { run: run.parse().unwrap(), got, lost, published };
+                }
             }
-            FoxMsg::Close(_) => break,
-            FoxMsg::Text(_) => {}
+            Some(FoxMsg::Text(_)) => {}
+            Some(FoxMsg::Close(code)) => panic!("closed ({code}) before the run ended: {got:?} {lost:?}"),
+            None => panic!("no end of the run's telemetry within {within:?}: {got:?} {lost:?}"),
         }
     }
-    (got, lost)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -341,19 +388,24 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     let dir = fresh_dir("doors_fox_drops");
     let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
     let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
-    let metric = |text: &str, channel: &str| {
-        let key =
-            format!("hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} ");
-        text.lines().find_map(|l| l.strip_prefix(key.as_str())).and_then(|v| v.parse::<f64>().ok())
+    let metric = |text: &str, key: &str| {
+        text.lines().find_map(|l| l.strip_prefix(key)?.strip_prefix(' ')).and_then(|v| v.parse::<f64>().ok())
+    };
+    let dropped_key = |channel: &str| {
+        format!("hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}}")
     };
     let before = s.get("/metrics").await.text();
-    assert_eq!(metric(&before, "sample"), Some(0.0), "the labelled counter exists from the start");
+    assert_eq!(
+        metric(&before, &dropped_key("sample")),
+        Some(0.0),
+        "the labelled counter exists from the start"
+    );
 
     // A fast client, subscribed before a 5 s run that is not paced to the wall clock.
     let mut fast = Fox::connect(&s.url, &viewer);
-    fast.subscribe(&CURRENT);
-    let reader = std::thread::spawn(move || drain(&mut fast, slack(Duration::from_secs(3))));
-    let recorded = |id: i64| {
+    fast.subscribe_acked(&CURRENT);
+    let reader = std::thread::spawn(move || until_ended(&mut fast, slack(Duration::from_secs(120))));
+    let run = |id: i64| {
         let s = &s;
         async move {
             let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
@@ -361,42 +413,72 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
             let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
             assert_eq!(mcap.status, 200);
             let rec = record::read_bytes(&mcap.body, "run").unwrap();
-            [rec.topic("/sample").len(), rec.topic("/prediction").len(), rec.topic("/events").len()]
+            let recorded = [rec.topic("/sample"), rec.topic("/prediction"), rec.topic("/events")]
+                .map(|t| t.len() as u64);
+            (run, recorded)
         }
     };
     let fast_run = "record_rate(50); settle(0.5); pitch_to(deg(2.0)); hold(4.5);";
-    let want = recorded(run_id(&s.submit("doors-fast", fast_run, json!({})).await)).await;
-    let (got, lost) = reader.join().unwrap();
-    assert!(lost.is_empty(), "the fast client lost nothing: {lost:?}");
-    assert_eq!(got, want, "the fast client got every sample, prediction and event of the run");
+    let id = run_id(&s.submit("doors-fast", fast_run, json!({})).await);
+    let (_, recorded) = run(id).await;
+    let fast = reader.join().unwrap();
+    assert_eq!(fast.run, id, "{fast:?}");
+    // The loop's channel to the forwarder holds 4096 messages: this run's 505 all reach it.
+    assert_eq!(fast.published, recorded, "the server published every message of the run");
+    assert!(fast.lost.is_empty(), "the fast client lost nothing: {fast:?}");
+    assert_eq!(fast.got, recorded, "the fast client got every sample, prediction and event of the run");
+
+    // The fast client is gone before the slow one comes (the counters are the slow one's).
+    let deadline = Instant::now() + slack(Duration::from_secs(30));
+    let before = loop {
+        let m = s.get("/metrics").await.text();
+        if metric(&m, "hssv_ws_clients") == Some(0.0) {
+            break m;
+        }
+        assert!(Instant::now() < deadline, "the fast client's connection never closed");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
 
     // A slow client reads nothing until a longer run is over: its queue and socket overflow.
     let mut slow = Fox::connect(&s.url, &viewer);
-    slow.subscribe(&CURRENT);
-    assert!(slow.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+    slow.subscribe_acked(&CURRENT);
     let long_run = "record_rate(500); settle(0.5); pitch_to(deg(2.0)); hold(20.0);";
-    let want = recorded(run_id(&s.submit("doors-slow", long_run, json!({})).await)).await;
-    let (got, lost) = drain(&mut slow, slack(Duration::from_secs(5)));
+    let id = run_id(&s.submit("doors-slow", long_run, json!({})).await);
+    let (details, recorded) = run(id).await;
+    let slow = until_ended(&mut slow, slack(Duration::from_secs(120)));
+    assert_eq!(slow.run, id, "{slow:?}");
     // Losses are told by topic; what the connection lost before it saw whose it was (it fell
     // behind the run's broadcast) is told as such.
     let unknown = "unknown (the connection fell behind)";
     let topics = ["/current/sample", "/current/prediction", "/current/events", unknown];
-    let dropped: Vec<u64> = topics.iter().map(|t| lost.get(*t).copied().unwrap_or(0)).collect();
-    assert!(lost.keys().all(|t| topics.contains(&t.as_str())), "{lost:?}");
-    assert!(dropped[0] > 0, "the slow client lost samples: {got:?} {lost:?}");
-    let received: usize = got.iter().sum();
-    let published: usize = want.iter().sum();
+    let dropped: Vec<u64> = topics.iter().map(|t| slow.lost.get(*t).copied().unwrap_or(0)).collect();
+    assert!(slow.lost.keys().all(|t| topics.contains(&t.as_str())), "{slow:?}");
+    assert!(dropped[0] > 0, "the slow client lost samples: {slow:?}");
+    let received: u64 = slow.got.iter().sum();
+    let published: u64 = slow.published.iter().sum();
     assert_eq!(
-        received as u64 + dropped.iter().sum::<u64>(),
-        published as u64,
-        "received {got:?} + told lost {lost:?} = published {want:?}"
+        received + dropped.iter().sum::<u64>(),
+        published,
+        "received + told lost = published: {slow:?}"
     );
     for i in 0..3 {
-        assert!(got[i] as u64 + dropped[i] <= want[i] as u64, "{}: {got:?} {lost:?} {want:?}", topics[i]);
+        assert!(slow.got[i] + dropped[i] <= slow.published[i], "{}: {slow:?}", topics[i]);
+        assert!(slow.published[i] <= recorded[i], "{}: {slow:?} of {recorded:?} recorded", topics[i]);
     }
+    // A loaded machine may let the loop outrun its forwarder: the samples that never reached
+    // it are the ones the run's events say were dropped.
+    let loop_dropped: u64 = details["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["message"].as_str()?.split_once(" telemetry samples dropped for live viewers"))
+        .map(|(n, _)| n.parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(slow.published[0] + loop_dropped, recorded[0], "{slow:?} of {recorded:?} recorded");
     let after = s.get("/metrics").await.text();
     for (i, channel) in ["sample", "prediction", "events", "unknown"].iter().enumerate() {
-        let counted = metric(&after, channel).unwrap() - metric(&before, channel).unwrap();
+        let counted =
+            metric(&after, &dropped_key(channel)).unwrap() - metric(&before, &dropped_key(channel)).unwrap();
         assert_eq!(counted, dropped[i] as f64, "{channel} drops counted");
     }
 }
@@ -422,9 +504,8 @@ server_support::both! {
         let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
         let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
         let mut fox = Fox::connect(&s.url, &viewer);
-        fox.subscribe(&CURRENT);
-        // The subscription is in place before the run: the server's answer to it has come.
-        assert!(fox.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+        // The subscription is in place before the run.
+        fox.subscribe_acked(&CURRENT);
         let reader = std::thread::spawn(move || {
             let mut got: [Vec<(u64, Vec<u8>)>; 3] = Default::default();
             while let Some(m) = fox.next(slack(Duration::from_secs(5))) {

@@ -20,7 +20,10 @@
 //! and topic in the warning status message the client gets once its queue has room). A
 //! run's last messages reach a connection before its channels are withdrawn, and `/current/`
 //! carries what was current when it was published, so a run that outpaces the wall clock
-//! loses nothing to a fast client.
+//! loses nothing to a fast client. When a run's telemetry ends, every connection gets, after
+//! the run's last message and the report of what it lost, an info status with what was
+//! published ("run N telemetry ended: S samples, P predictions, E events published"): a
+//! client can check that what it got and was told it lost add up.
 //!
 //! The official `foxglove` crate is not used: its server binds a listener of its own (no axum
 //! route, so no `authorize` middleware and no `?token=`), negotiates the `foxglove.sdk.v1`
@@ -98,6 +101,8 @@ enum Event {
     Advertise(i64),
     Unadvertise(i64),
     Status(Level, String),
+    /// A run's telemetry ended: the messages published of each kind (in [`KINDS`] order).
+    Ended(i64, [u64; 3]),
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -220,6 +225,12 @@ impl FoxHub {
         let what = if status == "running" { "started".to_string() } else { format!("ended: {status}") };
         let verdict = verdict.map(|v| format!(" (verdict {v})")).unwrap_or_default();
         self.status(level, format!("run {run} {what}{verdict}"));
+    }
+
+    /// A run's telemetry ended with `published` messages of each kind: every connection
+    /// hears it after the run's last message and its own report of what it lost.
+    fn telemetry_ended(&self, run: i64, published: [u64; 3]) {
+        let _ = self.events.send(Event::Ended(run, published));
     }
 
     /// A safety trip, as an error status message (the run's `/events` carry it too).
@@ -600,6 +611,17 @@ impl Conn {
                 self.send(text(&Unadvertise { op: "unadvertise".into(), channel_ids })).await;
             }
             Event::Status(level, message) => self.send(status_message(level, message)).await,
+            Event::Ended(run, [samples, predictions, events]) => {
+                // What was lost of the run is told before its end (waiting for room: the
+                // client must be able to add up what it got, lost and what was published).
+                if let Some(m) = self.take_lost_report() {
+                    self.send(status_message(Level::Warning, m)).await;
+                }
+                let m = format!(
+                    "run {run} telemetry ended: {samples} samples, {predictions} predictions, {events} events published"
+                );
+                self.send(status_message(Level::Info, m)).await;
+            }
         }
     }
 
@@ -668,12 +690,22 @@ impl Conn {
         if self.lost.is_empty() || self.out.capacity() <= self.out.max_capacity() / 2 {
             return;
         }
+        let out = self.out.clone();
+        let Ok(permit) = out.try_reserve() else { return };
+        if let Some(m) = self.take_lost_report() {
+            permit.send(status_message(Level::Warning, m));
+        }
+    }
+
+    /// The text of what was lost since the last report (then forgotten), if anything was.
+    fn take_lost_report(&mut self) -> Option<String> {
+        if self.lost.is_empty() {
+            return None;
+        }
         let total: u64 = self.lost.values().sum();
         let each: Vec<String> = self.lost.iter().map(|(t, n)| format!("{t}: {n}")).collect();
-        let m = format!("this connection is too slow: {total} messages dropped ({})", each.join(", "));
-        if self.out.try_send(status_message(Level::Warning, m)).is_ok() {
-            self.lost.clear();
-        }
+        self.lost.clear();
+        Some(format!("this connection is too slow: {total} messages dropped ({})", each.join(", ")))
     }
 }
 
@@ -686,11 +718,13 @@ pub struct RunPublisher {
     samples: usize,
     /// The run's start on the wall clock (t = 0), ns since the Unix epoch: the recording's.
     start_ns: Option<u64>,
+    /// Messages published of each kind (in [`KINDS`] order).
+    published: [u64; 3],
 }
 
 impl RunPublisher {
     pub fn new(fox: Arc<FoxHub>, run: i64) -> Self {
-        Self { fox, run, prediction: Vec::new(), samples: 0, start_ns: None }
+        Self { fox, run, prediction: Vec::new(), samples: 0, start_ns: None, published: [0; 3] }
     }
 
     /// The run's start on the wall clock, ns since the Unix epoch, as its recording has it
@@ -722,7 +756,7 @@ impl RunPublisher {
         let log_ns = self.log_ns(s.t);
         let mut b = Vec::with_capacity(128);
         record::sample_cdr(&mut b, s);
-        self.fox.publish(Frame {
+        self.publish(Frame {
             run: self.run,
             kind: Kind::Sample,
             t: s.t,
@@ -734,7 +768,7 @@ impl RunPublisher {
             let log_ns = self.log_ns(p.t);
             let mut b = Vec::with_capacity(48);
             record::prediction_cdr(&mut b, &p);
-            self.fox.publish(Frame {
+            self.publish(Frame {
                 run: self.run,
                 kind: Kind::Prediction,
                 t: p.t,
@@ -753,7 +787,7 @@ impl RunPublisher {
         let log_ns = self.log_ns(t);
         let mut b = Vec::with_capacity(64 + message.len());
         record::log_json(&mut b, log_ns, level, message);
-        self.fox.publish(Frame {
+        self.publish(Frame {
             run: self.run,
             kind: Kind::Events,
             t,
@@ -761,6 +795,19 @@ impl RunPublisher {
             payload: b.into(),
             current: false,
         });
+    }
+
+    /// Publishes one message and counts it.
+    fn publish(&mut self, frame: Frame) {
+        self.published[frame.kind as usize] += 1;
+        self.fox.publish(frame);
+    }
+
+    /// The run's telemetry ended: every connection is told what was published of it.
+    pub fn finish(&self) {
+        if self.fox.active() {
+            self.fox.telemetry_ended(self.run, self.published);
+        }
     }
 
     /// The name under which `Kind` messages appear (for logs and tests).
@@ -863,6 +910,57 @@ mod tests {
         }
         assert_eq!(data, 20, "10 messages on each of the two subscriptions");
         assert!(c.lost.is_empty());
+    }
+
+    /// A run's end reaches a slow connection after the run's last messages and the report of
+    /// what it lost, with what was published: received plus told lost is what was published.
+    #[tokio::test]
+    async fn a_runs_end_follows_its_messages_and_the_loss_report_with_the_published_counts() {
+        let fox = Arc::new(FoxHub::new());
+        let mut frames = fox.frames.subscribe();
+        let mut events = fox.events.subscribe();
+        fox.clients.fetch_add(1, Ordering::Relaxed);
+        fox.run_started(9, false);
+        let base = fox.runs().get(&9).unwrap().base;
+        let (out, mut rx) = mpsc::channel(4);
+        let mut c = watching(&fox, out, 9, base);
+        let mut p = RunPublisher::new(fox.clone(), 9);
+        for k in 0..100 {
+            p.sample(&sim::engine::Sample { t: f64::from(k) * 0.02, ..Default::default() });
+        }
+        p.log(1.0, Level::Info, "pitch step");
+        p.finish();
+        fox.run_ended(9);
+        // The client reads only once the connection waits on it.
+        let reader = tokio::spawn(async move {
+            let (mut data, mut texts) = (0u64, Vec::new());
+            while let Some(m) = rx.recv().await {
+                match m {
+                    Message::Binary(_) => data += 1,
+                    Message::Text(t) => texts.push(t.to_string()),
+                    _ => {}
+                }
+            }
+            (data, texts)
+        });
+        while let Ok(e) = events.try_recv() {
+            c.drain(&mut frames);
+            c.event(e).await;
+        }
+        drop(c);
+        let (data, texts) = reader.await.unwrap();
+        let end = texts.iter().position(|t| t.contains("run 9 telemetry ended")).expect("the end is told");
+        assert!(texts[end].contains("100 samples, 0 predictions, 1 events published"), "{}", texts[end]);
+        let report = texts.iter().position(|t| t.contains("messages dropped")).expect("the loss is told");
+        assert!(report < end, "{texts:?}");
+        let lost: u64 = texts[report]
+            .split_once("too slow: ")
+            .and_then(|(_, r)| r.split_once(' '))
+            .and_then(|(n, _)| n.parse().ok())
+            .unwrap();
+        assert!(lost > 0, "{texts:?}");
+        // Two sample subscriptions (/current/ and the run's own) of 100 samples each.
+        assert_eq!(data + lost, 200, "received {data} + told lost {lost}: {texts:?}");
     }
 
     #[test]

@@ -594,6 +594,7 @@ async fn forward(
         };
         publish(&tx, &history, frame);
     }
+    fox.finish();
     let end = json!({"type": "end", "run": run}).to_string();
     let _ = tx.send(Arc::new(Frame { t: f64::INFINITY, kind: FrameKind::End, text: end.into() }));
 }
