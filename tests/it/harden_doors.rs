@@ -554,17 +554,25 @@ fn rss_bytes(pid: u32) -> u64 {
         .map_or(0, |kib| kib * 1024)
 }
 
-/// Stalled connections (heads and bodies) and bodies at the size limit, all at once: health
-/// keeps answering within a generous budget (a debug build on a shared machine) and the
-/// server's memory stays bounded.
+/// Stalled connections (heads and bodies), bodies at the size limit and memory bombs
+/// compiling, all at once: health keeps answering within a generous budget (a debug build on
+/// a shared machine; the 100 ms goal is `cargo bench --bench resources`'s) and the server's
+/// memory stays bounded.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_stays_bounded() {
+async fn under_stalled_connections_full_bodies_and_bombs_health_answers_and_memory_stays_bounded() {
     /// The stated bound on the server's resident memory under this load.
     const RSS_MAX: u64 = 300 * 1024 * 1024;
     let dir = fresh_dir("doors_resources");
     let (s, token) = Server::start_auth_in(
         &dir,
-        &["[limits]", "connections_per_ip = 200", "header_timeout_s = 30", "body_timeout_s = 30"],
+        &[
+            "[limits]",
+            "connections_per_ip = 200",
+            "header_timeout_s = 30",
+            "body_timeout_s = 30",
+            "compile_memory_mb = 64",
+            "compiles = 2",
+        ],
     );
     let idle = rss_bytes(s.pid());
     let host = addr(&s.url);
@@ -602,6 +610,32 @@ async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_sta
             })
         })
         .collect();
+    // 8 clients sending scripts that run to the sandbox's limits, one after another: were they
+    // compiled on the runtime's threads, health would wait behind them.
+    let bombing = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let bombs: Vec<_> = (0..8)
+        .map(|k| {
+            let (c, bombing) = (s.client.clone(), bombing.clone());
+            tokio::spawn(async move {
+                let head =
+                    "vehicle(\"tunnel-scale-2015\"); controller(\"reference\"); settle(0.5); hold(1.0);\n";
+                let kinds = [
+                    "sweep(\"seed\", 1..=1000000000);",
+                    "let a = []; for i in 0..1000000000 { a.push(i); }",
+                    "let s = \"x\"; loop { s += s; }",
+                    "let m = #{}; loop { m = #{ a: m, b: m }; }",
+                ];
+                let mut sent = 0;
+                while bombing.load(std::sync::atomic::Ordering::Relaxed) {
+                    let source = format!("{head}{}", kinds[(k + sent) % kinds.len()]);
+                    let r = c.post_json("/api/v1/validate", &json!({"name": "bomb", "source": source})).await;
+                    assert_eq!(r.map(|r| r.status).ok(), Some(422), "a bomb is refused");
+                    sent += 1;
+                }
+                sent
+            })
+        })
+        .collect();
     let (mut worst, mut peak, mut answered) = (Duration::ZERO, 0, 0);
     for _ in 0..20 {
         let at = Instant::now();
@@ -617,15 +651,69 @@ async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_sta
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    bombing.store(false, std::sync::atomic::Ordering::Relaxed);
+    let mut refused = 0;
+    for b in bombs {
+        refused += b.await.unwrap();
+    }
+    assert!(refused >= 8, "the bombs were compiling meanwhile: {refused}");
     for t in senders {
         let code = t.join().unwrap();
         // 413: the script is past `limits.script_bytes` (the body is within `body_limit_bytes`).
         assert!([200, 413, 422, 503].contains(&code), "a full body is answered: {code}");
     }
     drop(held);
-    eprintln!("resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}", idle >> 20, peak >> 20);
+    eprintln!(
+        "resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}; {refused} bombs refused",
+        idle >> 20,
+        peak >> 20
+    );
     assert_eq!(answered, 20, "every health request answered 200");
-    // Measured: 2.2 s at worst with the 2-core machine at a load average of 15.
+    // Measured: 2.6 s at worst (a debug build, the 2-core machine at a load average of 17).
     assert!(worst < slack(Duration::from_secs(5)), "health answered within {worst:?}");
     assert!(peak < RSS_MAX, "peak resident memory {} MiB", peak >> 20);
+}
+
+/// The peak resident memory of a process so far, bytes (`VmHWM`).
+fn peak_rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kib| kib * 1024)
+}
+
+/// Scripts that hoard memory up to the compile ceiling, many at once: they take turns
+/// (`limits.compiles`), so the server holds one ceiling at a time, not one per request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn memory_bombs_sent_at_once_compile_in_turns_and_hold_one_ceiling_at_a_time() {
+    const CEILING_MB: u64 = 64;
+    const AT_ONCE: usize = 6;
+    let dir = fresh_dir("doors_compiles");
+    let s = Server::start_in(&dir, &["[limits]", "compile_memory_mb = 64", "compiles = 1"]);
+    assert_eq!(s.get("/api/v1/health").await.status, 200);
+    let idle = peak_rss_bytes(s.pid());
+    let hoard = "vehicle(\"tunnel-scale-2015\"); controller(\"reference\"); settle(0.5); hold(1.0);\n\
+                 let s = \"x\"; while s.len() < 30000 { s += s; } s += s.sub_string(0, 30000);\n\
+                 for i in 0..3000 { param(\"p\" + i, s); }";
+    let bombs: Vec<_> = (0..AT_ONCE)
+        .map(|_| {
+            let c = s.client.clone();
+            tokio::spawn(async move {
+                c.post_json("/api/v1/validate", &json!({"name": "hoard", "source": hoard})).await.unwrap()
+            })
+        })
+        .collect();
+    for b in bombs {
+        let r = b.await.unwrap();
+        assert_eq!(r.status, 422, "{}", r.text());
+        let text = r.text();
+        assert!(text.contains("more than 64 MB of memory") || text.contains("ran longer than"), "{text}");
+    }
+    let grew = peak_rss_bytes(s.pid()).saturating_sub(idle);
+    eprintln!("{AT_ONCE} hoarding scripts at once: the server's peak grew by {} MiB", grew >> 20);
+    // One ceiling and the allocator's slack; all at once would be six.
+    assert!(grew < 2 * CEILING_MB * 1024 * 1024, "the server's peak grew by {} MiB", grew >> 20);
+    assert_eq!(s.get("/api/v1/health").await.status, 200);
 }

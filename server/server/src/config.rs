@@ -156,6 +156,10 @@ pub struct Limits {
     pub sweep_axes: usize,
     /// Most memory one script's compilation may hold, MiB (a located 422 past it).
     pub compile_memory_mb: usize,
+    /// Most scripts compiling at once (0: half the cores, at least 1); the others wait their
+    /// turn. Bounds the compilers' memory (`compiles` × `compile_memory_mb`) and keeps cores
+    /// for the rest of the server while scripts that run to the sandbox's limits are compiled.
+    pub compiles: usize,
     /// Requests per second one token may make on average (429 `rate_limited`, `Retry-After`).
     pub rate_per_s: f64,
     /// Requests one token may make in a burst above the average.
@@ -184,6 +188,7 @@ impl Default for Limits {
             overrides: 200,
             sweep_axes: 8,
             compile_memory_mb: 256,
+            compiles: 0,
             rate_per_s: 50.0,
             rate_burst: 200.0,
             header_timeout_s: 10.0,
@@ -411,8 +416,12 @@ impl Config {
                  the rig; bind a loopback address (127.0.0.1) or create tokens with `hssv token create`"
             )));
         }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         if self.sim_slots == 0 {
-            self.sim_slots = std::thread::available_parallelism().map_or(1, |n| n.get());
+            self.sim_slots = cores;
+        }
+        if self.limits.compiles == 0 {
+            self.limits.compiles = (cores / 2).max(1);
         }
         if self.body_limit_bytes < 1024 {
             return Err(ConfigError::Invalid(format!(

@@ -65,6 +65,8 @@ pub struct App {
     pub agents: Arc<agents::Coordinator>,
     /// What requests and connections with a token wait on to end when it is revoked.
     pub revocations: Arc<revocation::Revocations>,
+    /// One permit per script that may compile at once (`limits.compiles`).
+    pub compiles: Arc<tokio::sync::Semaphore>,
 }
 
 /// Why a server did not start or stopped with a failure; each keeps its source.
@@ -172,6 +174,7 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     let revocations = Arc::new(revocation::Revocations::default());
     let sweep = revocations.spawn_sweep(store.clone());
     let clock = if config.test_clock { clock::Clock::test(clock::now_ms()) } else { clock::Clock::system() };
+    let compiles = Arc::new(tokio::sync::Semaphore::new(config.limits.compiles));
     let app = App {
         store: store.clone(),
         hub: hub.clone(),
@@ -182,6 +185,7 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
         suites: Arc::default(),
         agents: coordinator,
         revocations,
+        compiles,
     };
     let schedule = schedule::spawn(app.clone());
     let connections = app.config.limits.connections();

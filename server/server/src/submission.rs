@@ -48,7 +48,16 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
     }
     compile::check_name(&name)?;
     let (lib, memory_mb) = (app.config.scenario_lib.clone(), limits.compile_memory_mb);
+    // A turn among `limits.compiles`, held by the compiling thread (a request that goes away
+    // does not stop it): a script may run to the sandbox's time and memory limits.
+    let turn = app
+        .compiles
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|e| ApiError::internal(format!("the compilers are closed: {e}")))?;
     let mut checked = tokio::task::spawn_blocking(move || {
+        let _turn = turn;
         let mut c = compile::compile(&source, &name, lib.as_deref(), memory_mb)?;
         compile::adjust(&mut c.plan, &adjust)?;
         c.controller = c.plan.config.controller.clone();
