@@ -1,6 +1,6 @@
 //! The real `hssv serve` closes its doors: every route asks for a token before it looks at
 //! the body; a stalled head or body is timed out and one address holds only so many
-//! connections; a revoked token's Foxglove socket and long poll end at once (and on a
+//! connections; a revoked token's Foxglove socket, long poll and upload end at once (and on a
 //! revocation by another process soon after); a run that outpaces the wall clock reaches a
 //! fast Foxglove client whole, and a slow one is told of every message it lost; what a
 //! Foxglove client sees of a real-time run is its recording, message for message.
@@ -716,4 +716,39 @@ async fn memory_bombs_sent_at_once_compile_in_turns_and_hold_one_ceiling_at_a_ti
     // One ceiling and the allocator's slack; all at once would be six.
     assert!(grew < 2 * CEILING_MB * 1024 * 1024, "the server's peak grew by {} MiB", grew >> 20);
     assert_eq!(s.get("/api/v1/health").await.status, 200);
+}
+
+/// An agent's recording upload in progress (its body stalled part way) ends with 401 when
+/// the agent's token is revoked, not when the body timeout comes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_agents_upload_in_progress_ends_at_once() {
+    let dir = fresh_dir("doors_revoke_upload");
+    let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false"]);
+    let token = hssv_token(&s.data, &["create", "--role", "agent", "--name", "up-1"]);
+    let agent = s.client_with(&token);
+    let reg = agent.post_json("/api/v1/agents", &json!({"name": "up-1", "sim_slots": 1})).await.unwrap();
+    assert_eq!(reg.status, 201, "{}", reg.text());
+    let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
+    let run = run_id(&s.submit("doors-upload", "settle(0.5); hold(1.0);", json!({})).await);
+    let claim = json!({"sim": 1, "wait_ms": 20000});
+    let got = agent.post_json(&format!("/api/v1/agents/{agent_id}/claim"), &claim).await.unwrap();
+    assert_eq!(got.json().unwrap()["runs"][0]["id"], run, "{}", got.text());
+
+    let mut c = TcpStream::connect(addr(&s.url)).unwrap();
+    let head = format!(
+        "PUT /api/v1/agents/{agent_id}/runs/{run}/recording?file=x.mcap&offset=0 HTTP/1.1\r\nHost: {}\r\n\
+         Authorization: Bearer {token}\r\nContent-Type: application/octet-stream\r\nx-hssv-sha256: {}\r\n\
+         Content-Length: 1000000\r\n\r\n",
+        addr(&s.url),
+        "0".repeat(64)
+    );
+    c.write_all(head.as_bytes()).unwrap();
+    c.write_all(&[7u8; 1000]).unwrap();
+    let r = s.client.send("DELETE", "/api/v1/tokens/up-1", None).await.unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let at = Instant::now();
+    let (reply, closed) = read_until_closed(&mut c, slack(Duration::from_secs(8)));
+    assert_eq!(status_of(&reply), 401, "{reply}");
+    assert!(reply.contains("revoked") && closed, "{reply}");
+    assert!(at.elapsed() < slack(Duration::from_secs(1)), "ended {:?} after the revocation", at.elapsed());
 }
