@@ -1,6 +1,6 @@
 //! The real `hssv serve` closes its doors: every route asks for a token before it looks at
 //! the body; a stalled head or body is timed out and one address holds only so many
-//! connections; a revoked token's Foxglove socket and long poll end at once (and on a
+//! connections; a revoked token's Foxglove socket, long poll and upload end at once (and on a
 //! revocation by another process soon after); a run that outpaces the wall clock reaches a
 //! fast Foxglove client whole, and a slow one is told of every message it lost; what a
 //! Foxglove client sees of a real-time run is its recording, message for message.
@@ -194,11 +194,35 @@ impl Fox {
         let payload = json!({"op": "subscribe", "subscriptions": subs}).to_string().into_bytes();
         let mask = [7u8, 1, 8, 3];
         let mut f = vec![0x81u8];
-        assert!(payload.len() < 126);
-        f.push(0x80 | payload.len() as u8);
+        match u16::try_from(payload.len()) {
+            Ok(n) if n < 126 => f.push(0x80 | n as u8),
+            Ok(n) => {
+                f.push(0x80 | 126);
+                f.extend_from_slice(&n.to_be_bytes());
+            }
+            Err(_) => panic!("a subscription message of {} bytes", payload.len()),
+        }
         f.extend_from_slice(&mask);
         f.extend(payload.iter().enumerate().map(|(i, b)| b ^ mask[i % 4]));
         self.s.get_mut().write_all(&f).unwrap();
+    }
+
+    /// Subscribes and returns once the server has taken the subscriptions: one more, to a
+    /// channel nobody advertised, goes last in the same message, and the server answers it
+    /// (a warning) after the ones before it are in place.
+    fn subscribe_acked(&mut self, channels: &[(u32, u32)]) {
+        const ACK: (u32, u32) = (99, 9999);
+        let mut with = channels.to_vec();
+        with.push(ACK);
+        self.subscribe(&with);
+        let answer = format!("subscription {}: channel {} is not advertised", ACK.0, ACK.1);
+        loop {
+            match self.next(slack(Duration::from_secs(30))) {
+                Some(FoxMsg::Text(v)) if v["message"].as_str().is_some_and(|m| m == answer) => return,
+                Some(_) => {}
+                None => panic!("the server never answered the subscription"),
+            }
+        }
     }
 
     /// The next message; `None` when the socket ended or nothing came within `within`.
@@ -310,15 +334,30 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     let _ = s.client.post_json(&format!("/api/v1/runs/{id}/cancel"), &json!({})).await;
 }
 
-/// Counts the data messages per subscription and the losses the status messages report, by
-/// topic, until the socket is quiet for `quiet`.
-fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTreeMap<String, u64>) {
-    let mut got = [0usize; 3];
+/// What a connection got of one run, read until the server said the run's telemetry ended
+/// (which it says after the run's last message and the connection's report of its losses).
+#[derive(Debug)]
+struct Tally {
+    run: i64,
+    /// Data messages per subscription (sample, prediction, events).
+    got: [u64; 3],
+    /// Losses the status messages told, by topic.
+    lost: std::collections::BTreeMap<String, u64>,
+    /// What the server published of the run: samples, predictions, events.
+    published: [u64; 3],
+}
+
+/// Reads until a run's telemetry ended (within `within` in all); see [`Tally`].
+fn until_ended(fox: &mut Fox, within: Duration) -> Tally {
+    let deadline = Instant::now() + within;
+    let mut got = [0u64; 3];
     let mut lost = std::collections::BTreeMap::new();
-    while let Some(m) = fox.next(quiet) {
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let m = fox.next(left.max(Duration::from_millis(1)));
         match m {
-            FoxMsg::Data(id, ..) => got[id as usize] += 1,
-            FoxMsg::Text(v) if v["op"] == "status" => {
+            Some(FoxMsg::Data(id, ..)) => got[id as usize] += 1,
+            Some(FoxMsg::Text(v)) if v["op"] == "status" => {
                 let text = v["message"].as_str().unwrap_or("");
                 if let Some((_, each)) = text.split_once(" messages dropped (") {
                     for part in each.trim_end_matches(')').split(", ") {
@@ -326,12 +365,20 @@ fn drain(fox: &mut Fox, quiet: Duration) -> ([usize; 3], std::collections::BTree
                         *lost.entry(topic.to_string()).or_insert(0) += n.parse::<u64>().unwrap();
                     }
                 }
+                if let Some((run, counts)) =
+                    text.strip_prefix("run ").and_then(|r| r.split_once(" telemetry ended: "))
+                {
+                    let n: Vec<u64> =
+                        counts.split(", ").map(|c| c.split(' ').next().unwrap().parse().unwrap()).collect();
+                    let published = [n[0], n[1], n[2]];
+                    return Tally { run: run.parse().unwrap(), got, lost, published };
+                }
             }
-            FoxMsg::Close(_) => break,
-            FoxMsg::Text(_) => {}
+            Some(FoxMsg::Text(_)) => {}
+            Some(FoxMsg::Close(code)) => panic!("closed ({code}) before the run ended: {got:?} {lost:?}"),
+            None => panic!("no end of the run's telemetry within {within:?}: {got:?} {lost:?}"),
         }
     }
-    (got, lost)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -341,19 +388,24 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     let dir = fresh_dir("doors_fox_drops");
     let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
     let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
-    let metric = |text: &str, channel: &str| {
-        let key =
-            format!("hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} ");
-        text.lines().find_map(|l| l.strip_prefix(key.as_str())).and_then(|v| v.parse::<f64>().ok())
+    let metric = |text: &str, key: &str| {
+        text.lines().find_map(|l| l.strip_prefix(key)?.strip_prefix(' ')).and_then(|v| v.parse::<f64>().ok())
+    };
+    let dropped_key = |channel: &str| {
+        format!("hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}}")
     };
     let before = s.get("/metrics").await.text();
-    assert_eq!(metric(&before, "sample"), Some(0.0), "the labelled counter exists from the start");
+    assert_eq!(
+        metric(&before, &dropped_key("sample")),
+        Some(0.0),
+        "the labelled counter exists from the start"
+    );
 
     // A fast client, subscribed before a 5 s run that is not paced to the wall clock.
     let mut fast = Fox::connect(&s.url, &viewer);
-    fast.subscribe(&CURRENT);
-    let reader = std::thread::spawn(move || drain(&mut fast, slack(Duration::from_secs(3))));
-    let recorded = |id: i64| {
+    fast.subscribe_acked(&CURRENT);
+    let reader = std::thread::spawn(move || until_ended(&mut fast, slack(Duration::from_secs(120))));
+    let run = |id: i64| {
         let s = &s;
         async move {
             let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
@@ -361,42 +413,72 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
             let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
             assert_eq!(mcap.status, 200);
             let rec = record::read_bytes(&mcap.body, "run").unwrap();
-            [rec.topic("/sample").len(), rec.topic("/prediction").len(), rec.topic("/events").len()]
+            let recorded = [rec.topic("/sample"), rec.topic("/prediction"), rec.topic("/events")]
+                .map(|t| t.len() as u64);
+            (run, recorded)
         }
     };
     let fast_run = "record_rate(50); settle(0.5); pitch_to(deg(2.0)); hold(4.5);";
-    let want = recorded(run_id(&s.submit("doors-fast", fast_run, json!({})).await)).await;
-    let (got, lost) = reader.join().unwrap();
-    assert!(lost.is_empty(), "the fast client lost nothing: {lost:?}");
-    assert_eq!(got, want, "the fast client got every sample, prediction and event of the run");
+    let id = run_id(&s.submit("doors-fast", fast_run, json!({})).await);
+    let (_, recorded) = run(id).await;
+    let fast = reader.join().unwrap();
+    assert_eq!(fast.run, id, "{fast:?}");
+    // The loop's channel to the forwarder holds 4096 messages: this run's 505 all reach it.
+    assert_eq!(fast.published, recorded, "the server published every message of the run");
+    assert!(fast.lost.is_empty(), "the fast client lost nothing: {fast:?}");
+    assert_eq!(fast.got, recorded, "the fast client got every sample, prediction and event of the run");
+
+    // The fast client is gone before the slow one comes (the counters are the slow one's).
+    let deadline = Instant::now() + slack(Duration::from_secs(30));
+    let before = loop {
+        let m = s.get("/metrics").await.text();
+        if metric(&m, "hssv_ws_clients") == Some(0.0) {
+            break m;
+        }
+        assert!(Instant::now() < deadline, "the fast client's connection never closed");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
 
     // A slow client reads nothing until a longer run is over: its queue and socket overflow.
     let mut slow = Fox::connect(&s.url, &viewer);
-    slow.subscribe(&CURRENT);
-    assert!(slow.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+    slow.subscribe_acked(&CURRENT);
     let long_run = "record_rate(500); settle(0.5); pitch_to(deg(2.0)); hold(20.0);";
-    let want = recorded(run_id(&s.submit("doors-slow", long_run, json!({})).await)).await;
-    let (got, lost) = drain(&mut slow, slack(Duration::from_secs(5)));
+    let id = run_id(&s.submit("doors-slow", long_run, json!({})).await);
+    let (details, recorded) = run(id).await;
+    let slow = until_ended(&mut slow, slack(Duration::from_secs(120)));
+    assert_eq!(slow.run, id, "{slow:?}");
     // Losses are told by topic; what the connection lost before it saw whose it was (it fell
     // behind the run's broadcast) is told as such.
     let unknown = "unknown (the connection fell behind)";
     let topics = ["/current/sample", "/current/prediction", "/current/events", unknown];
-    let dropped: Vec<u64> = topics.iter().map(|t| lost.get(*t).copied().unwrap_or(0)).collect();
-    assert!(lost.keys().all(|t| topics.contains(&t.as_str())), "{lost:?}");
-    assert!(dropped[0] > 0, "the slow client lost samples: {got:?} {lost:?}");
-    let received: usize = got.iter().sum();
-    let published: usize = want.iter().sum();
+    let dropped: Vec<u64> = topics.iter().map(|t| slow.lost.get(*t).copied().unwrap_or(0)).collect();
+    assert!(slow.lost.keys().all(|t| topics.contains(&t.as_str())), "{slow:?}");
+    assert!(dropped[0] > 0, "the slow client lost samples: {slow:?}");
+    let received: u64 = slow.got.iter().sum();
+    let published: u64 = slow.published.iter().sum();
     assert_eq!(
-        received as u64 + dropped.iter().sum::<u64>(),
-        published as u64,
-        "received {got:?} + told lost {lost:?} = published {want:?}"
+        received + dropped.iter().sum::<u64>(),
+        published,
+        "received + told lost = published: {slow:?}"
     );
     for i in 0..3 {
-        assert!(got[i] as u64 + dropped[i] <= want[i] as u64, "{}: {got:?} {lost:?} {want:?}", topics[i]);
+        assert!(slow.got[i] + dropped[i] <= slow.published[i], "{}: {slow:?}", topics[i]);
+        assert!(slow.published[i] <= recorded[i], "{}: {slow:?} of {recorded:?} recorded", topics[i]);
     }
+    // A loaded machine may let the loop outrun its forwarder: the samples that never reached
+    // it are the ones the run's events say were dropped.
+    let loop_dropped: u64 = details["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["message"].as_str()?.split_once(" telemetry samples dropped for live viewers"))
+        .map(|(n, _)| n.parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(slow.published[0] + loop_dropped, recorded[0], "{slow:?} of {recorded:?} recorded");
     let after = s.get("/metrics").await.text();
     for (i, channel) in ["sample", "prediction", "events", "unknown"].iter().enumerate() {
-        let counted = metric(&after, channel).unwrap() - metric(&before, channel).unwrap();
+        let counted =
+            metric(&after, &dropped_key(channel)).unwrap() - metric(&before, &dropped_key(channel)).unwrap();
         assert_eq!(counted, dropped[i] as f64, "{channel} drops counted");
     }
 }
@@ -422,9 +504,8 @@ server_support::both! {
         let (s, _) = Server::start_auth_in(&dir, &["live_default_rate_hz = 500.0"]);
         let viewer = hssv_token(&s.data, &["create", "--role", "viewer", "--name", "screens"]);
         let mut fox = Fox::connect(&s.url, &viewer);
-        fox.subscribe(&CURRENT);
-        // The subscription is in place before the run: the server's answer to it has come.
-        assert!(fox.next(slack(Duration::from_secs(30))).is_some(), "subscribed");
+        // The subscription is in place before the run.
+        fox.subscribe_acked(&CURRENT);
         let reader = std::thread::spawn(move || {
             let mut got: [Vec<(u64, Vec<u8>)>; 3] = Default::default();
             while let Some(m) = fox.next(slack(Duration::from_secs(5))) {
@@ -473,17 +554,25 @@ fn rss_bytes(pid: u32) -> u64 {
         .map_or(0, |kib| kib * 1024)
 }
 
-/// Stalled connections (heads and bodies) and bodies at the size limit, all at once: health
-/// keeps answering within a generous budget (a debug build on a shared machine) and the
-/// server's memory stays bounded.
+/// Stalled connections (heads and bodies), bodies at the size limit and memory bombs
+/// compiling, all at once: health keeps answering within a generous budget (a debug build on
+/// a shared machine; the 100 ms goal is `cargo bench --bench resources`'s) and the server's
+/// memory stays bounded.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_stays_bounded() {
+async fn under_stalled_connections_full_bodies_and_bombs_health_answers_and_memory_stays_bounded() {
     /// The stated bound on the server's resident memory under this load.
     const RSS_MAX: u64 = 300 * 1024 * 1024;
     let dir = fresh_dir("doors_resources");
     let (s, token) = Server::start_auth_in(
         &dir,
-        &["[limits]", "connections_per_ip = 200", "header_timeout_s = 30", "body_timeout_s = 30"],
+        &[
+            "[limits]",
+            "connections_per_ip = 200",
+            "header_timeout_s = 30",
+            "body_timeout_s = 30",
+            "compile_memory_mb = 64",
+            "compiles = 2",
+        ],
     );
     let idle = rss_bytes(s.pid());
     let host = addr(&s.url);
@@ -521,6 +610,32 @@ async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_sta
             })
         })
         .collect();
+    // 8 clients sending scripts that run to the sandbox's limits, one after another: were they
+    // compiled on the runtime's threads, health would wait behind them.
+    let bombing = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let bombs: Vec<_> = (0..8)
+        .map(|k| {
+            let (c, bombing) = (s.client.clone(), bombing.clone());
+            tokio::spawn(async move {
+                let head =
+                    "vehicle(\"tunnel-scale-2015\"); controller(\"reference\"); settle(0.5); hold(1.0);\n";
+                let kinds = [
+                    "sweep(\"seed\", 1..=1000000000);",
+                    "let a = []; for i in 0..1000000000 { a.push(i); }",
+                    "let s = \"x\"; loop { s += s; }",
+                    "let m = #{}; loop { m = #{ a: m, b: m }; }",
+                ];
+                let mut sent = 0;
+                while bombing.load(std::sync::atomic::Ordering::Relaxed) {
+                    let source = format!("{head}{}", kinds[(k + sent) % kinds.len()]);
+                    let r = c.post_json("/api/v1/validate", &json!({"name": "bomb", "source": source})).await;
+                    assert_eq!(r.map(|r| r.status).ok(), Some(422), "a bomb is refused");
+                    sent += 1;
+                }
+                sent
+            })
+        })
+        .collect();
     let (mut worst, mut peak, mut answered) = (Duration::ZERO, 0, 0);
     for _ in 0..20 {
         let at = Instant::now();
@@ -536,15 +651,104 @@ async fn under_stalled_connections_and_full_bodies_health_answers_and_memory_sta
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    bombing.store(false, std::sync::atomic::Ordering::Relaxed);
+    let mut refused = 0;
+    for b in bombs {
+        refused += b.await.unwrap();
+    }
+    assert!(refused >= 8, "the bombs were compiling meanwhile: {refused}");
     for t in senders {
         let code = t.join().unwrap();
         // 413: the script is past `limits.script_bytes` (the body is within `body_limit_bytes`).
         assert!([200, 413, 422, 503].contains(&code), "a full body is answered: {code}");
     }
     drop(held);
-    eprintln!("resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}", idle >> 20, peak >> 20);
+    eprintln!(
+        "resources: rss idle {} MiB, peak {} MiB; slowest health {worst:?}; {refused} bombs refused",
+        idle >> 20,
+        peak >> 20
+    );
     assert_eq!(answered, 20, "every health request answered 200");
-    // Measured: 2.2 s at worst with the 2-core machine at a load average of 15.
+    // Measured: 2.6 s at worst (a debug build, the 2-core machine at a load average of 17).
     assert!(worst < slack(Duration::from_secs(5)), "health answered within {worst:?}");
     assert!(peak < RSS_MAX, "peak resident memory {} MiB", peak >> 20);
+}
+
+/// The peak resident memory of a process so far, bytes (`VmHWM`).
+fn peak_rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kib| kib * 1024)
+}
+
+/// Scripts that hoard memory up to the compile ceiling, many at once: they take turns
+/// (`limits.compiles`), so the server holds one ceiling at a time, not one per request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn memory_bombs_sent_at_once_compile_in_turns_and_hold_one_ceiling_at_a_time() {
+    const CEILING_MB: u64 = 64;
+    const AT_ONCE: usize = 6;
+    let dir = fresh_dir("doors_compiles");
+    let s = Server::start_in(&dir, &["[limits]", "compile_memory_mb = 64", "compiles = 1"]);
+    assert_eq!(s.get("/api/v1/health").await.status, 200);
+    let idle = peak_rss_bytes(s.pid());
+    let hoard = "vehicle(\"tunnel-scale-2015\"); controller(\"reference\"); settle(0.5); hold(1.0);\n\
+                 let s = \"x\"; while s.len() < 30000 { s += s; } s += s.sub_string(0, 30000);\n\
+                 for i in 0..3000 { param(\"p\" + i, s); }";
+    let bombs: Vec<_> = (0..AT_ONCE)
+        .map(|_| {
+            let c = s.client.clone();
+            tokio::spawn(async move {
+                c.post_json("/api/v1/validate", &json!({"name": "hoard", "source": hoard})).await.unwrap()
+            })
+        })
+        .collect();
+    for b in bombs {
+        let r = b.await.unwrap();
+        assert_eq!(r.status, 422, "{}", r.text());
+        let text = r.text();
+        assert!(text.contains("more than 64 MB of memory") || text.contains("ran longer than"), "{text}");
+    }
+    let grew = peak_rss_bytes(s.pid()).saturating_sub(idle);
+    eprintln!("{AT_ONCE} hoarding scripts at once: the server's peak grew by {} MiB", grew >> 20);
+    // One ceiling and the allocator's slack; all at once would be six.
+    assert!(grew < 2 * CEILING_MB * 1024 * 1024, "the server's peak grew by {} MiB", grew >> 20);
+    assert_eq!(s.get("/api/v1/health").await.status, 200);
+}
+
+/// An agent's recording upload in progress (its body stalled part way) ends with 401 when
+/// the agent's token is revoked, not when the body timeout comes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_agents_upload_in_progress_ends_at_once() {
+    let dir = fresh_dir("doors_revoke_upload");
+    let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false"]);
+    let token = hssv_token(&s.data, &["create", "--role", "agent", "--name", "up-1"]);
+    let agent = s.client_with(&token);
+    let reg = agent.post_json("/api/v1/agents", &json!({"name": "up-1", "sim_slots": 1})).await.unwrap();
+    assert_eq!(reg.status, 201, "{}", reg.text());
+    let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
+    let run = run_id(&s.submit("doors-upload", "settle(0.5); hold(1.0);", json!({})).await);
+    let claim = json!({"sim": 1, "wait_ms": 20000});
+    let got = agent.post_json(&format!("/api/v1/agents/{agent_id}/claim"), &claim).await.unwrap();
+    assert_eq!(got.json().unwrap()["runs"][0]["id"], run, "{}", got.text());
+
+    let mut c = TcpStream::connect(addr(&s.url)).unwrap();
+    let head = format!(
+        "PUT /api/v1/agents/{agent_id}/runs/{run}/recording?file=x.mcap&offset=0 HTTP/1.1\r\nHost: {}\r\n\
+         Authorization: Bearer {token}\r\nContent-Type: application/octet-stream\r\nx-hssv-sha256: {}\r\n\
+         Content-Length: 1000000\r\n\r\n",
+        addr(&s.url),
+        "0".repeat(64)
+    );
+    c.write_all(head.as_bytes()).unwrap();
+    c.write_all(&[7u8; 1000]).unwrap();
+    let r = s.client.send("DELETE", "/api/v1/tokens/up-1", None).await.unwrap();
+    assert_eq!(r.status, 200, "{}", r.text());
+    let at = Instant::now();
+    let (reply, closed) = read_until_closed(&mut c, slack(Duration::from_secs(8)));
+    assert_eq!(status_of(&reply), 401, "{reply}");
+    assert!(reply.contains("revoked") && closed, "{reply}");
+    assert!(at.elapsed() < slack(Duration::from_secs(1)), "ended {:?} after the revocation", at.elapsed());
 }
