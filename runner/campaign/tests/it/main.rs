@@ -3,5 +3,6 @@
 #![allow(clippy::unwrap_used)]
 
 mod finite_overrides;
+mod gust_restart;
 mod paper_maneuver;
 mod rig_faults;

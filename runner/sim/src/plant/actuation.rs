@@ -37,9 +37,10 @@ impl Actuation {
         self.cmd = cmd;
     }
 
-    /// Switches the gust generator; its sine starts at its phase φ when it comes on at `t`.
+    /// Switches the gust generator; every switch-on at `t` (a restart while on too) starts its
+    /// sine anew at its phase φ, as the transducer and the rig's generator do (docs/model.md §8).
     pub fn set_gust(&mut self, t: f64, gust: Gust) {
-        if gust.on && !self.gust.on {
+        if gust.on {
             self.gust_t0 = t;
         }
         self.gust = gust;
@@ -82,6 +83,14 @@ mod tests {
             let t = k as f64 * 1e-3;
             let want = a * (TAU * f * (t - t_on) + phase).sin();
             assert!((pred.gust_angle(t) - want).abs() < 1e-12, "prediction at t {t}");
+        }
+        // A second switch-on while on restarts the sine at its phase: A sin φ at that time.
+        let t_again = 2.3;
+        pred.set_gust(t_again, Gust { on: true, amplitude: a, frequency_hz: 1.1, phase_rad: phase });
+        for k in 2300..=3000 {
+            let t = k as f64 * 1e-3;
+            let want = a * (TAU * 1.1 * (t - t_again) + phase).sin();
+            assert!((pred.gust_angle(t) - want).abs() < 1e-12, "restarted prediction at t {t}");
         }
     }
 }
