@@ -160,9 +160,7 @@ fn to_text(r: &PlanResult, notes: &[String]) -> String {
         let _ = writeln!(s, "note: {n}");
     }
     for run in &r.runs {
-        let params: Vec<String> = run
-            .params
-            .iter()
+        let params: Vec<String> = plan::in_order(&run.params, &r.swept)
             .filter(|(k, _)| k.as_str() != "seed")
             .map(|(k, v)| format!("{k}={}", value_text(v)))
             .collect();
@@ -209,7 +207,7 @@ fn to_text(r: &PlanResult, notes: &[String]) -> String {
         }
     }
     if r.runs.len() > 1 {
-        s.push_str(&points_table(&r.runs));
+        s.push_str(&points_table(&r.runs, &r.swept));
     }
     if let Some(st) = &r.stats {
         s.push_str(&stats::to_text(st));
@@ -252,8 +250,9 @@ fn cell(c: &Check) -> String {
     format!("{mark}{value}{bound}{margin}")
 }
 
-/// The points of a sweep (their parameters) against the checks, one row a point.
-fn points_table(runs: &[RunResult]) -> String {
+/// The points of a sweep (their parameters, in the order the script swept them) against
+/// the checks, one row a point.
+fn points_table(runs: &[RunResult], swept: &[String]) -> String {
     let mut keys: Vec<(String, String)> = Vec::new();
     for run in runs {
         for c in &run.checks {
@@ -278,7 +277,7 @@ fn points_table(runs: &[RunResult]) -> String {
     }
     let mut params: Vec<&String> = Vec::new();
     for run in runs {
-        for k in run.params.keys() {
+        for (k, _) in plan::in_order(&run.params, swept) {
             if !params.contains(&k) {
                 params.push(k);
             }

@@ -4,5 +4,5 @@ vehicle("tunnel-scale-2015");  controller("reference");
 scale("controller.outer_kp", param("gain_scale", 1.0));
 settle(1.0);  pitch_to(deg(3.0));  hold(4.0);
 expect("overshoot_pct_max", "<", 40.0);
-sweep("tunnel_speed", [4.0, 4.39]);
-sweep("gain_scale", [0.8, 1.0, 1.2]);
+// The grid varies its names in the order written: speed slowest, then the gain scale.
+sweep_grid(#{ tunnel_speed: [4.0, 4.39], gain_scale: [0.8, 1.0, 1.2] });

@@ -253,3 +253,33 @@ async fn the_server_stores_reports_and_judges_its_campaigns() {
     assert_eq!(names, ["tracking_rms_deg < 0.000000001 deg"], "{st}");
 }
 }
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_server_keeps_a_grids_order_as_written_in_its_campaign() {
+    let s = Server::start("results_grid_order");
+    let src = format!(
+        "{}\nsweep_grid(#{{ \"controller.outer_kp\": [1.5, 2.0], \"backend.delay_s\": [0.1, 0.12] }});",
+        server_support::SHORT
+    );
+    let sub = s.submit("grid_order", &src, json!({})).await;
+    let campaign = sub["campaign"]["id"].as_i64().expect("a campaign");
+    // The first name written varies slowest.
+    let points: Vec<(f64, f64)> = sub["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            let p = &r["params"];
+            (p["controller.outer_kp"].as_f64().unwrap(), p["backend.delay_s"].as_f64().unwrap())
+        })
+        .collect();
+    assert_eq!(points, [(1.5, 0.1), (1.5, 0.12), (2.0, 0.1), (2.0, 0.12)], "{sub}");
+    for r in sub["runs"].as_array().unwrap() {
+        s.wait_final(r["id"].as_i64().unwrap(), Duration::from_secs(60)).await;
+    }
+    let c = s.get(&format!("/api/v1/campaigns/{campaign}")).await.json().unwrap();
+    let names: Vec<&str> = c["axes"].as_array().unwrap().iter().map(|a| a["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["controller.outer_kp", "backend.delay_s"], "{c}");
+}
+}

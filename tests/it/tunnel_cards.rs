@@ -54,6 +54,24 @@ fn every_card_of_the_tunnel_campaign_checks_and_flies_to_pass() {
         if run.status.code() != Some(0) {
             wrong.push(format!("{path}: run exit {:?}\n{}", run.status.code(), text(&run)));
         }
+        if path.ends_with("05_speed_gain_grid.rhai") {
+            grid_in_written_order(&text(&run), &mut wrong);
+        }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
+}
+
+/// The grid card's points and table columns go in the order its `sweep_grid` map was written
+/// (speed, then gain scale; speed slowest), not alphabetically.
+fn grid_in_written_order(run: &str, wrong: &mut Vec<String>) {
+    let header = run.lines().find(|l| l.trim_start().starts_with("point ")).unwrap_or_default();
+    let (speed, gain) = (header.find("tunnel_speed"), header.find("gain_scale"));
+    if !matches!((speed, gain), (Some(s), Some(g)) if s < g) {
+        wrong.push(format!("the grid's columns are not speed then gain scale: {header:?}\n{run}"));
+    }
+    let first: Vec<&str> = run.lines().filter(|l| l.starts_with("run ")).take(3).collect();
+    let speeds_first = first.iter().all(|l| l.contains("tunnel_speed=4.0 gain_scale="));
+    if first.len() < 3 || !speeds_first {
+        wrong.push(format!("the grid's first three points are not at 4.0 m/s, speed first: {first:?}"));
+    }
 }

@@ -87,6 +87,10 @@ pub struct PlanResult {
     /// The script's campaign checks judged on `stats`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub campaign_checks: Vec<Check>,
+    /// The swept names in the order the script wrote them (`plan::Sweep::names`): how a
+    /// table of the runs orders its columns.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub swept: Vec<String>,
 }
 
 /// A plan's verdict: the highest of its runs'; with campaign checks those judge instead of
@@ -518,7 +522,8 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions, progress: &(dyn Fn(usize, usize)
         Some(s) => judge::add_judged(s, &plan.campaign),
         None => Vec::new(),
     };
-    PlanResult { verdict: plan_verdict(&runs, &campaign_checks), runs, stats, campaign_checks }
+    let swept = plan.sweep.as_ref().map(plan::Sweep::names).unwrap_or_default();
+    PlanResult { verdict: plan_verdict(&runs, &campaign_checks), runs, stats, campaign_checks, swept }
 }
 
 #[cfg(test)]

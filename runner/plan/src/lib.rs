@@ -38,7 +38,7 @@ pub use overrides::{
     scaled, strip_prefix,
 };
 pub use sweep::{
-    SWEEP_CONFIG_KEYS, Sweep, SweepAxis, SweepPoint, SweepTable, TableKind, Variant, is_param_name,
+    SWEEP_CONFIG_KEYS, Sweep, SweepAxis, SweepPoint, SweepTable, TableKind, Variant, in_order, is_param_name,
 };
 pub use timeline::{
     Action, Cursor, Event, Gust, RefState, Segment, SettlingBand, Step, SurfaceName, TIME_EPS_S, Timeline,

@@ -124,15 +124,10 @@ impl Plan {
             }
         }
         if let Some(sw) = &self.sweep {
-            let names: Vec<&str> = sw
-                .axes
-                .iter()
-                .map(|a| a.name.as_str())
-                .chain(sw.tables.iter().flat_map(|t| t.names.iter().map(String::as_str)))
-                .collect();
+            let names = sw.names();
             let _ = writeln!(s, "sweep: {} points over {}", sw.points.len(), names.join(", "));
             for p in &sw.points {
-                let vals: Vec<String> = p.values.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+                let vals: Vec<String> = p.in_order(&names).map(|(k, v)| format!("{k} = {v}")).collect();
                 let _ = writeln!(s, "  #{:<4} {}", p.index, vals.join(", "));
             }
         }

@@ -93,6 +93,21 @@ impl SweepPoint {
     pub fn params(&self) -> BTreeMap<String, Value> {
         self.values.iter().filter(|(k, _)| is_param_name(k)).map(|(k, v)| (k.clone(), v.clone())).collect()
     }
+
+    /// The point's values in the order of `names` (a sweep's [`Sweep::names`]), then any it
+    /// has besides them: the order the script wrote its sweeps in.
+    pub fn in_order<'a>(&'a self, names: &'a [String]) -> impl Iterator<Item = (&'a String, &'a Value)> {
+        in_order(&self.values, names)
+    }
+}
+
+/// `values` in the order of `names`, then the rest in their own order.
+pub fn in_order<'a>(
+    values: &'a BTreeMap<String, Value>,
+    names: &'a [String],
+) -> impl Iterator<Item = (&'a String, &'a Value)> {
+    let named = names.iter().filter_map(|n| values.get_key_value(n));
+    named.chain(values.iter().filter(|(k, _)| !names.contains(k)))
 }
 
 impl Sweep {
@@ -160,6 +175,16 @@ impl Sweep {
         Ok(Self { axes, tables, points, variants: Vec::new() })
     }
 
+    /// Every swept name in the order the script wrote them: the axes (the first varies
+    /// slowest), then each table's names.
+    pub fn names(&self) -> Vec<String> {
+        self.axes
+            .iter()
+            .map(|a| a.name.clone())
+            .chain(self.tables.iter().flat_map(|t| t.names.clone()))
+            .collect()
+    }
+
     /// Whether any swept name is a script parameter.
     pub fn has_params(&self) -> bool {
         self.axes
@@ -190,6 +215,23 @@ mod tests {
         assert!(s.points.iter().enumerate().all(|(i, p)| p.index == i));
         let p4 = &s.points[4];
         assert_eq!((&p4.values["a"], &p4.values["b"]), (&json!(2), &json!(20)));
+    }
+
+    #[test]
+    fn a_point_lists_its_values_in_the_order_the_sweeps_were_written() {
+        let s = Sweep::grid(
+            vec![axis("tunnel_speed", vec![json!(4.0)]), axis("gain_scale", vec![json!(0.8), json!(1.2)])],
+            100,
+        )
+        .unwrap();
+        assert_eq!(s.names(), ["tunnel_speed", "gain_scale"]);
+        let names = s.names();
+        let keys: Vec<&String> = s.points[1].in_order(&names).map(|(k, _)| k).collect();
+        assert_eq!(keys, ["tunnel_speed", "gain_scale"]);
+        assert_eq!(
+            s.points[1].in_order(&[]).map(|(k, _)| k.as_str()).collect::<Vec<_>>(),
+            ["gain_scale", "tunnel_speed"]
+        );
     }
 
     #[test]

@@ -11,6 +11,12 @@ use std::sync::{Arc, Mutex, PoisonError};
 /// The builder shared by every registered function of one compilation.
 pub(crate) type Shared = Arc<Mutex<PlanBuilder>>;
 
+/// The order the script wrote its map literals' keys in, set once it is parsed.
+pub(crate) type Orders = Arc<std::sync::OnceLock<crate::order::MapOrders>>;
+
+/// The calls whose map's keys keep the order the script wrote them in.
+pub(crate) const ORDERED_MAP_CALLS: &[&str] = &["sweep_grid", "sweep_zip"];
+
 /// Every function of the language: name, how it is called, what it does (kept in step
 /// with `scenarios/README.md` by a test, and used to explain a wrong call).
 pub const FUNCTIONS: &[(&str, &str, &str)] = &[
@@ -178,7 +184,7 @@ fn fail(ctx: &NativeCallContext, m: String) -> Box<EvalAltResult> {
 type R<T = ()> = Result<T, Box<EvalAltResult>>;
 
 /// Registers every function of [`FUNCTIONS`] on `engine`, recording into `b`.
-pub(crate) fn register(engine: &mut Engine, b: &Shared) {
+pub(crate) fn register(engine: &mut Engine, b: &Shared, orders: &Orders) {
     engine.register_fn("deg", |ctx: NativeCallContext, x: Dynamic| -> R<FLOAT> {
         num(&x, "the angle").map(f64::to_radians).map_err(|m| fail(&ctx, m))
     });
@@ -189,7 +195,7 @@ pub(crate) fn register(engine: &mut Engine, b: &Shared) {
     register_timeline(engine, b);
     register_expect(engine, b);
     register_assert(engine, b);
-    register_sweep(engine, b);
+    register_sweep(engine, b, orders);
 }
 
 fn register_config(engine: &mut Engine, b: &Shared) {
@@ -641,7 +647,40 @@ fn dist_of(d: &Dynamic, name: &str) -> Result<crate::montecarlo::Dist, String> {
     crate::montecarlo::Dist::from_map(&fields, &kind)
 }
 
-fn register_sweep(engine: &mut Engine, b: &Shared) {
+/// The entries of a map argument in the order the script wrote them; a map built elsewhere
+/// (a library, or keys written in two orders) keeps Rhai's alphabetical order and says so.
+fn written_order<'m>(
+    orders: &Orders,
+    ctx: &NativeCallContext,
+    m: &'m rhai::Map,
+    b: &Shared,
+) -> Vec<(&'m str, &'m Dynamic)> {
+    let at = loc(ctx);
+    let call = (at.module.is_none()).then_some((at.line, at.column));
+    let order = orders.get().and_then(|o| o.order(call, m.keys().map(|k| k.as_str())));
+    match order {
+        Some(names) => {
+            names.iter().filter_map(|n| m.get_key_value(n.as_str())).map(|(k, v)| (k.as_str(), v)).collect()
+        }
+        None => {
+            if m.len() > 1 {
+                let mut guard = b.lock().unwrap_or_else(PoisonError::into_inner);
+                guard.warn(
+                    &at,
+                    format!(
+                        "{}: the map's order is not known here (it was not written in this call), so its \
+                         names go in alphabetical order, the first varying slowest; write the map in the call, \
+                         or give one sweep(name, values) per name",
+                        ctx.fn_name()
+                    ),
+                );
+            }
+            m.iter().map(|(k, v)| (k.as_str(), v)).collect()
+        }
+    }
+}
+
+fn register_sweep(engine: &mut Engine, b: &Shared, orders: &Orders) {
     let s = b.clone();
     engine.register_fn("param", move |ctx: NativeCallContext, n: Dynamic, d: Dynamic| -> R<Dynamic> {
         let v = with(&s, &ctx, |p, at| {
@@ -651,12 +690,13 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
         })?;
         Ok(crate::values::from_json(&v))
     });
-    let s = b.clone();
+    let (s, o) = (b.clone(), orders.clone());
     engine.register_fn("sweep_zip", move |ctx: NativeCallContext, m: Dynamic| -> R {
+        let m = map(&m, "the paired sweep").map_err(|e| fail(&ctx, e))?;
+        let entries = written_order(&o, &ctx, &m, &s);
         with(&s, &ctx, |p, at| {
-            let m = map(&m, "the paired sweep")?;
             let mut lists = Vec::new();
-            for (name, vs) in &m {
+            for (name, vs) in entries {
                 let what = format!("the values of '{name}'");
                 let values = array(vs, &what, p.max_points())?
                     .iter()
@@ -713,14 +753,15 @@ fn register_sweep(engine: &mut Engine, b: &Shared) {
             p.sweep(name, values, at)
         })
     });
-    let s = b.clone();
+    let (s, o) = (b.clone(), orders.clone());
     engine.register_fn("sweep_grid", move |ctx: NativeCallContext, m: Dynamic| -> R {
+        let m = map(&m, "the sweep grid").map_err(|e| fail(&ctx, e))?;
+        let entries = written_order(&o, &ctx, &m, &s);
         with(&s, &ctx, |p, at| {
-            let m = map(&m, "the sweep grid")?;
-            if m.is_empty() {
+            if entries.is_empty() {
                 return Err("the sweep grid is empty".into());
             }
-            for (name, vs) in &m {
+            for (name, vs) in entries {
                 let what = format!("the values of {name}");
                 let values = array(vs, &what, p.max_points())?
                     .iter()

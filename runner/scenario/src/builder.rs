@@ -279,7 +279,7 @@ impl PlanBuilder {
         }
     }
 
-    fn warn(&mut self, at: &Loc, message: String) {
+    pub(crate) fn warn(&mut self, at: &Loc, message: String) {
         if !self.plan.warnings.iter().any(|w| w.message == message) {
             self.plan.warnings.push(plan::Violation { at: Some(at.clone()), message });
         }

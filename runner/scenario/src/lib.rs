@@ -8,6 +8,7 @@ mod builder;
 mod errors;
 pub mod memory;
 mod montecarlo;
+mod order;
 mod sandbox;
 mod suggest;
 mod values;
@@ -116,11 +117,20 @@ fn compile_here(source: &str, name: &str, options: &ScenarioOptions) -> Result<C
     };
     // One engine for every evaluation: its wall-clock limit covers them all.
     let mut engine = sandbox::engine(limits, options.lib_dir.as_deref(), log);
-    api::register(&mut engine, &shared);
-    let ast = engine.compile(source).map_err(|e| {
+    let orders = Arc::new(std::sync::OnceLock::new());
+    api::register(&mut engine, &shared, &orders);
+    // Parsed unoptimised first: the optimiser folds a constant map literal into a sorted map,
+    // and the order its keys were written in is what a grid varies by.
+    let level = engine.optimization_level();
+    engine.set_optimization_level(rhai::OptimizationLevel::None);
+    let parsed = engine.compile(source);
+    engine.set_optimization_level(level);
+    let parsed = parsed.map_err(|e| {
         let e: Box<rhai::EvalAltResult> = e.into();
         errors::translate(&e, limits, name)
     })?;
+    let _ = orders.set(order::MapOrders::of(&parsed, api::ORDERED_MAP_CALLS));
+    let ast = engine.optimize_ast(&rhai::Scope::new(), parsed, level);
     let evaluate = |bindings: BTreeMap<String, Value>| -> Result<(Plan, Vec<String>)> {
         *shared.lock().unwrap_or_else(PoisonError::into_inner) =
             PlanBuilder::with_bindings(name, caps, bindings);

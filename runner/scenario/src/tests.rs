@@ -153,8 +153,9 @@ fn a_sweep_grid_expands_to_numbered_points() {
     let s = p.sweep.as_ref().unwrap();
     assert_eq!(s.points.len(), 6);
     assert_eq!(p.run_count(), 6);
-    // Map keys come in sorted order: backend.delay_s is the slow axis.
-    assert_eq!(s.axes[0].name, "backend.delay_s");
+    // The names go in the order the map was written: controller.outer_kp is the slow axis.
+    assert_eq!(s.axes[0].name, "controller.outer_kp");
+    assert_eq!(s.names(), ["controller.outer_kp", "backend.delay_s"]);
     let points = p.points();
     assert_eq!(points.len(), 6);
     for (i, pt) in points.iter().enumerate() {
@@ -163,8 +164,9 @@ fn a_sweep_grid_expands_to_numbered_points() {
         assert!(pt.sweep.is_none());
         assert_eq!(pt.config.overrides["controller.outer_kp"], point.values["controller.outer_kp"]);
     }
-    assert_eq!(points[4].config.overrides["backend.delay_s"], serde_json::json!(0.15));
-    assert_eq!(points[4].config.overrides["controller.outer_kp"], serde_json::json!(2.0));
+    assert_eq!(points[3].config.overrides["controller.outer_kp"], serde_json::json!(2.0));
+    assert_eq!(points[3].config.overrides["backend.delay_s"], serde_json::json!(0.15));
+    assert!(p.warnings.is_empty(), "{:?}", p.warnings);
 }
 
 #[test]

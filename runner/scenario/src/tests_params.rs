@@ -340,3 +340,64 @@ fn point_comparing_campaign_checks_are_refused_with_their_place_when_they_cannot
     let v = p.violations(&PlanLimits::default());
     assert!(v.iter().any(|v| v.message.contains("one per run")), "{v:?}");
 }
+
+/// The grid of the speed × gain-scale card: the names vary in the order the map was written,
+/// the first slowest, whether the map is written in the call or held in a variable first.
+#[test]
+fn a_grid_keeps_the_order_the_script_wrote() {
+    for grid in [
+        r#"sweep_grid(#{ tunnel_speed: [4.0, 4.39], gain_scale: [0.8, 1.0, 1.2] });"#,
+        r#"let grid = #{ tunnel_speed: [4.0, 4.39], gain_scale: [0.8, 1.0, 1.2] }; sweep_grid(grid);"#,
+    ] {
+        let p = plan(&format!(
+            r#"scale("controller.outer_kp", param("gain_scale", 1.0)); settle(1.0); pitch_to(deg(3.0)); hold(2.0);
+               {grid}"#
+        ));
+        let s = p.sweep.as_ref().unwrap();
+        assert_eq!(s.names(), ["tunnel_speed", "gain_scale"], "{grid}");
+        let order: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .map(|pt| {
+                (pt.values["tunnel_speed"].as_f64().unwrap(), pt.values["gain_scale"].as_f64().unwrap())
+            })
+            .collect();
+        assert_eq!(
+            order,
+            [(4.0, 0.8), (4.0, 1.0), (4.0, 1.2), (4.39, 0.8), (4.39, 1.0), (4.39, 1.2)],
+            "{grid}"
+        );
+        let names = s.names();
+        let shown: Vec<&str> = s.points[0].in_order(&names).map(|(k, _)| k.as_str()).collect();
+        assert_eq!(shown, ["tunnel_speed", "gain_scale"]);
+        assert!(p.summary().contains("#0    tunnel_speed = 4.0, gain_scale = 0.8"), "{}", p.summary());
+        assert!(p.warnings.is_empty(), "{:?}", p.warnings);
+    }
+}
+
+#[test]
+fn a_paired_sweep_keeps_its_columns_in_the_order_written() {
+    let p =
+        plan(r#"hold(1.0); sweep_zip(#{ "vehicle.speed": [4.0, 4.39], "backend.delay_s": [0.1, 0.12] });"#);
+    assert_eq!(p.sweep.as_ref().unwrap().tables[0].names, ["vehicle.speed", "backend.delay_s"]);
+}
+
+#[test]
+fn a_grid_whose_order_the_script_does_not_show_is_alphabetical_and_says_so() {
+    // The same keys written in two orders: which one the grid got cannot be told.
+    let p = plan(
+        r#"let a = #{ x: [1.0, 2.0], b: [3.0, 4.0] }; let c = #{ b: [3.0], x: [1.0] };
+           let x = param("x", 1.0); let b = param("b", 1.0); hold(1.0); sweep_grid(a);"#,
+    );
+    assert_eq!(p.sweep.as_ref().unwrap().names(), ["b", "x"]);
+    let w = &p.warnings[0];
+    assert!(w.message.contains("alphabetical order"), "{w:?}");
+    assert_eq!(w.at.as_ref().map(|a| a.line), Some(2), "{w:?}");
+    // Written in the call, the map's own order wins over another literal of the same keys.
+    let p = plan(
+        r#"let c = #{ b: [3.0], x: [1.0] }; let x = param("x", 1.0); let b = param("b", 1.0); hold(1.0);
+           sweep_grid(#{ x: [1.0, 2.0], b: [3.0, 4.0] });"#,
+    );
+    assert_eq!(p.sweep.as_ref().unwrap().names(), ["x", "b"]);
+    assert!(p.warnings.is_empty(), "{:?}", p.warnings);
+}
