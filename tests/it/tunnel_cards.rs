@@ -57,6 +57,17 @@ fn every_card_of_the_tunnel_campaign_checks_and_flies_to_pass() {
         if path.ends_with("05_speed_gain_grid.rhai") {
             grid_in_written_order(&text(&run), &mut wrong);
         }
+        // A bound that differs per point: the column's legend names no point's bound.
+        let legend = "C1  gust_pitch_rms_deg (bound per point) in segment 'gust' (line 9, column 1)";
+        if path.ends_with("03_gust_log_sweep.rhai") && !text(&run).contains(legend) {
+            wrong.push(format!("{path}: the per-point bound's legend is not {legend:?}:\n{}", text(&run)));
+        }
+        // The delay card asserts its reduced margins against the nominal delay's point.
+        let reduced =
+            "campaign check [pass] predicted_inner_phase_margin_deg decreasing as delay_scale increases";
+        if path.ends_with("10_delay_margins.rhai") && !text(&run).contains(reduced) {
+            wrong.push(format!("{path}: no passing margin trend:\n{}", text(&run)));
+        }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }
