@@ -408,7 +408,9 @@ try {
   const statsDeadline = Date.now() + 60000;
   await page.goto(`${url}/#/campaigns/${campaignId}`);
   await page.waitForSelector('[data-testid=campaign-summary]');
-  while (!/3 of 3 runs ended;/.test(await page.textContent('[data-testid=campaign-summary]'))) {
+  // Ended, and its stored statistics with the campaign checks judged (the server stores them
+  // just after the last run's end; until then it counts the ended runs on the fly).
+  while (!/3 of 3 runs ended;/.test(await page.textContent('[data-testid=campaign-summary]')) || !(await page.$('[data-testid=judged-check]'))) {
     assert.ok(Date.now() < statsDeadline, `campaign ${campaignId} never finished`);
     await page.reload();
     await page.waitForSelector('[data-testid=campaign-summary]');
@@ -419,7 +421,7 @@ try {
   assert.equal(loose.length, 1, checkRows.join(' | '));
   // 3 of 3 pass: the 95% Wilson interval is [43.85%, 100%].
   assert.match(loose[0], /3 \/ 3100\.00%43\.85% – 100\.00%/, loose[0]);
-  const overshoot = await page.$$eval('[data-testid=metric-stat]', (r) => r.map((x) => x.textContent).filter((t) => t.startsWith('overshoot max [%]')));
+  const overshoot = await page.$$eval('[data-testid=metric-stat]', (r) => r.map((x) => x.textContent).filter((t) => t.startsWith('largest overshoot [%]')));
   assert.equal(overshoot.length, 1, 'one row for overshoot_pct_max, named in words with its unit');
   // What was swept, with its values.
   const axes = await page.$$eval('[data-testid=swept-axis]', (r) => r.map((x) => x.textContent));
@@ -445,7 +447,7 @@ try {
   await page.goto(`${url}/#/trends?scenario=step&metric=overshoot_pct_max`);
   await page.waitForSelector('[data-testid=trend-plot] canvas');
   const key = await page.textContent('[data-testid=trend-plot] [data-testid=chart-key]');
-  assert.match(key, /bound: overshoot_pct_max < 200 %/, key);
+  assert.match(key, /bound: largest overshoot < 200 %/, key);
   assert.match(key, /suite baseline [\d.]+ %.*tolerance band ±/, key);
   const stepRows = await page.$$eval('[data-testid=trend-points] tbody tr', (r) => r.length);
   assert.equal(stepRows, 2, 'the two nights ran the step scenario on this server');

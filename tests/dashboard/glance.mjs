@@ -10,7 +10,9 @@
 // under protanopia, deuteranopia and tritanopia (the measured trace the widest) in both themes,
 // and segment labels that never overlap (a
 // phone draws fewer); the Live page's five strip charts all on a 1440×900 screen, and a layout
-// of fewer, taller ones; tabbing through the Scenarios page passes the editor without
+// of fewer, taller ones; the loop timing of a real-time run past the server's [rig.limits]
+// (max_late_ms = 0.001) in red on Live and on the run detail, with the limits in the API;
+// tabbing through the Scenarios page passes the editor without
 // touching the script. Screenshots of both pages at 1440×900 and 390×844,
 // light and dark.
 
@@ -58,6 +60,8 @@ expect("overshoot_pct_max", "<", 80.0);
 `;
 /** A real-time run to watch live while the layout is checked (cancelled at the end). */
 const LIVE = 'describe("live layout");\nsettle(0.5);\npitch_to(deg(1.0));  hold(120.0);\n';
+/** A short real-time run whose loop timing the run detail judges. */
+const TIMED = 'describe("loop timing");\nsettle(0.5);\npitch_to(deg(1.0));  hold(1.5);\n';
 
 // Colour: sRGB ↔ linear, WCAG contrast, CIE Lab, and the Machado et al. (2009) simulations of
 // protanopia, deuteranopia and tritanopia (severity 1) in linear RGB.
@@ -144,6 +148,16 @@ try {
     return { key: name.querySelector('[data-metric]')?.dataset.metric, name: name.textContent, value: value.textContent, clipped: value.scrollWidth > value.clientWidth + 1 };
   }));
   assert.ok(rows.length > 5, `${rows.length} metrics`);
+  // One catalogue: every metric's words and unit are the API's (`GET /api/v1/meta`).
+  const meta = await (await fetch(`${url}/api/v1/meta`, { headers: auth })).json();
+  const catalogue = new Map((meta.metrics || []).map((m) => [m.name, m]));
+  assert.ok(catalogue.size >= 30 && catalogue.get('loop_overruns')?.count === true, `the metric catalogue: ${JSON.stringify(meta.metrics)}`);
+  for (const r of rows) {
+    const m = catalogue.get(r.key);
+    assert.ok(m, `${r.key} is in the API's catalogue`);
+    assert.equal(r.name, `${m.label}${m.symbol ? ` [${m.symbol}]` : ''}`, `named from the catalogue: ${JSON.stringify(r)}`);
+    if (m.count) assert.match(r.value, /^(—|-?\d{1,3}(,\d{3})*)$/, `a count as an integer: ${JSON.stringify(r)}`);
+  }
   for (const r of rows) {
     assert.ok(r.key, `each metric keeps its API name: ${JSON.stringify(r)}`);
     assert.ok(!r.name.includes('_'), `a metric named in words, not snake_case: ${JSON.stringify(r)}`);
@@ -152,12 +166,12 @@ try {
     if (/overruns|steps|count/.test(r.key)) assert.match(r.value, /^-?\d{1,3}(,\d{3})*$/, `a count as an integer: ${JSON.stringify(r)}`);
   }
   const over = rows.find((r) => r.key === 'overshoot_pct_max');
-  assert.equal(over?.name, 'overshoot max [%]', JSON.stringify(over));
+  assert.equal(over?.name, 'largest overshoot [%]', JSON.stringify(over));
 
   step('legends: values to the axis, no exponents; filled swatches in the curve colour');
   const values = await page.$$eval('[data-testid=run-figures] .u-legend .u-series:not(:first-child) .u-value', (v) => v.map((x) => x.textContent));
   assert.ok(values.length >= 8, `${values.length} legend values`);
-  for (const v of values) assert.match(v, /^(—|0|-?\d+(\.\d{1,6})?)$/, `legend value ${JSON.stringify(v)}`);
+  for (const v of values) assert.match(v, /^(—|0|-?\d+(\.\d{1,4})?)$/, `legend value to its axis, no exponent, no long tail: ${JSON.stringify(v)}`);
   const markers = await page.$$eval('[data-testid=run-figures] .u-legend .u-series:not(:first-child) .u-marker', (m) => m.map((x) => {
     const cs = getComputedStyle(x);
     return { fill: cs.backgroundColor, line: cs.borderTopColor };
@@ -194,7 +208,61 @@ try {
   console.log(`three charts: ${JSON.stringify(three)}`);
   for (const b of three) assert.ok(b.bottom <= b.inner, `each on the screen: ${JSON.stringify(three)}`);
   await shot(page, 'glance-live-1440x900-three');
+
+  step("loop timing past the rig's limits is coloured on Live, never muted grey");
+  // The server's [rig.limits] max_late_ms is 1 µs: every real-time loop starts a step later.
+  await page.waitForSelector('[data-testid=loop-timing] [data-figure=loop_late_max_us][data-level=alarm]', { timeout: 60000 * SLACK });
+  const liveTiming = await page.$eval('[data-testid=loop-timing]', (e) => ({
+    text: e.textContent, muted: e.classList.contains('muted'), worst: e.dataset.worst,
+    late: (() => { const f = e.querySelector('[data-figure=loop_late_max_us]'); const cs = getComputedStyle(f); return { bg: cs.backgroundColor, fg: cs.color, title: f.title }; })(),
+  }));
+  console.log(`live loop timing: ${JSON.stringify(liveTiming)}`);
+  assert.equal(liveTiming.worst, 'alarm', JSON.stringify(liveTiming));
+  assert.ok(!liveTiming.muted, `trouble is not muted: ${JSON.stringify(liveTiming)}`);
+  assert.equal(liveTiming.late.bg, 'rgb(198, 40, 40)', `late max in red: ${JSON.stringify(liveTiming)}`);
+  assert.match(liveTiming.late.title, /alarm from max_late 1 µs \(the rig's limits\)/, JSON.stringify(liveTiming));
+  assert.match(liveTiming.text, /late max [\d,.]+ µs/, JSON.stringify(liveTiming));
+  const latestCells = await page.$$eval('[data-testid=latest] td', (c) => c.map((x) => x.textContent));
+  for (const v of latestCells) assert.doesNotMatch(v, /^-0(\.0+)?$|e[+-]/, `a latest value at a glance: ${latestCells}`);
+  await shot(page, 'glance-live-loop-timing-1440x900');
   await fetch(`${url}/api/v1/runs/${liveId}/cancel`, { method: 'POST', headers: { 'content-type': 'application/json', ...auth }, body: '{}' });
+
+  step("the run detail colours the loop-timing metrics by the same limits");
+  const timedId = await submit('loop-timing', TIMED, true);
+  for (const until = Date.now() + 120000 * SLACK; ;) {
+    const r = await (await fetch(`${url}/api/v1/runs/${timedId}`, { headers: auth })).json();
+    if (['done', 'error', 'aborted', 'cancelled', 'interrupted'].includes(r.status)) {
+      assert.equal(r.status, 'done', JSON.stringify(r).slice(0, 2000));
+      assert.deepEqual(r.loop_limits, { period_us: 1000, max_late_us: 1, max_overruns_in_row: 50, source: 'rig' }, JSON.stringify(r.loop_limits));
+      break;
+    }
+    assert.ok(Date.now() < until, `run ${timedId} never ended: ${r.status}`);
+    await page.waitForTimeout(250);
+  }
+  await page.goto(`${url}/#/runs/${timedId}`);
+  await page.waitForSelector('[data-testid=metrics] [data-metric=loop_late_max_us]');
+  const loopRows = await page.$$eval('[data-testid=metrics] tbody tr', (r) => r.map((x) => {
+    const [name, value] = x.querySelectorAll('td');
+    const v = value.querySelector('[data-level]');
+    return { key: name.querySelector('[data-metric]')?.dataset.metric, name: name.textContent, value: value.textContent, level: v?.dataset.level, bg: v && getComputedStyle(v).backgroundColor };
+  }).filter((x) => /^loop_/.test(x.key)));
+  console.log(`run detail loop timing: ${JSON.stringify(loopRows)}`);
+  const lateMax = loopRows.find((x) => x.key === 'loop_late_max_us');
+  assert.equal(lateMax?.level, 'alarm', JSON.stringify(loopRows));
+  assert.equal(lateMax.bg, 'rgb(198, 40, 40)', JSON.stringify(lateMax));
+  assert.equal(lateMax.name, 'step start late max [µs]', JSON.stringify(lateMax));
+  for (const x of loopRows) {
+    const m = catalogue.get(x.key);
+    assert.ok(m, `${x.key} is in the API's catalogue`);
+    assert.equal(x.name, `${m.label}${m.symbol ? ` [${m.symbol}]` : ''}`, `named from the catalogue: ${JSON.stringify(x)}`);
+    if (m.count) assert.match(x.value, /^\d{1,3}(,\d{3})*$/, `a count as an integer: ${JSON.stringify(x)}`);
+    // Every figure the limits judge (lateness, jitter, overruns) has a level; the histogram's bins have none.
+    if (/^loop_((late|jitter)_(p\d+|max)_us|overruns(_in_row_max)?)$/.test(x.key)) assert.ok(['ok', 'warning', 'alarm'].includes(x.level), `every loop figure judged: ${JSON.stringify(x)}`);
+    else assert.equal(x.level, undefined, JSON.stringify(x));
+  }
+  const overruns = loopRows.find((x) => x.key === 'loop_overruns');
+  assert.match(overruns?.value || '', /^\d{1,3}(,\d{3})*$/, `overruns as an integer: ${JSON.stringify(overruns)}`);
+  await shot(page, 'glance-run-loop-timing-1440x900');
 
   step('tabbing through the Scenarios page passes the editor and leaves the script as it was');
   await page.goto(`${url}/#/scenarios`);

@@ -466,12 +466,27 @@ server_support::both! {
 /// The dashboard reads at a glance (`tests/dashboard/glance.mjs`): metrics as words with units
 /// and numbers by magnitude, legends to their axis with filled swatches, segment labels that
 /// never overlap, the Live page's five charts on one 1440×900 screen (or fewer, taller ones),
+/// a real-time loop's timing past the server's `[rig.limits]` in red on Live and the run detail,
 /// and tabbing through the Scenarios page never editing the script; the run detail and
 /// Scenarios at both sizes, light and dark (`glance-*.png`).
 #[test]
 fn the_dashboard_reads_at_a_glance_in_chromium() {
     let dir = server_support::fresh_dir("dashboard_glance");
-    let (s, operator) = Server::start_auth_in(&dir, &[]);
+    // A rig the test never flies, with a deadline no loop meets: the loop-timing colours.
+    let rig = [
+        "[rig]",
+        "name = \"glance-rig\"",
+        "[rig.transducer]",
+        "host = \"127.0.0.1\"",
+        "bind = \"127.0.0.1:0\"",
+        "[rig.link]",
+        "host = \"127.0.0.1\"",
+        "port = 9",
+        "bind = \"127.0.0.1:0\"",
+        "[rig.limits]",
+        "max_late_ms = 0.001",
+    ];
+    let (s, operator) = Server::start_auth_in(&dir, &rig);
     let Some((chromium, e2e)) = browser_tools() else { return };
     let script = e2e.with_file_name("glance.mjs");
     let (out, shots) = own_artifacts("glance");
@@ -488,7 +503,12 @@ fn the_dashboard_reads_at_a_glance_in_chromium() {
             }
         }
     }
-    for name in ["glance-live-1440x900-five.png", "glance-live-1440x900-three.png"] {
+    for name in [
+        "glance-live-1440x900-five.png",
+        "glance-live-1440x900-three.png",
+        "glance-live-loop-timing-1440x900.png",
+        "glance-run-loop-timing-1440x900.png",
+    ] {
         let png = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(png.starts_with(b"\x89PNG"), "{name} is a PNG");
         std::fs::write(shots.join(name), png).unwrap();

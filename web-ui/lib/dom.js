@@ -1,4 +1,7 @@
-// Small DOM helpers shared by the pages: element building, number formatting, verdict badges.
+// Small DOM helpers shared by the pages: element building, number formatting, metric names from
+// the API's catalogue, loop-timing levels, verdict badges.
+
+import { session } from './api.js';
 
 /** `h('div', {class: 'x', onclick}, child, ...)`; children are nodes, text or arrays of them. */
 export function h(tag, attrs = {}, ...children) {
@@ -16,10 +19,11 @@ export function h(tag, attrs = {}, ...children) {
   return el;
 }
 
-/** A number to `digits` decimals, '—' when missing or not finite. */
+/** A number to `digits` decimals, '—' when missing or not finite; never "-0.00". */
 export function fmt(x, digits = 3) {
   if (x === null || x === undefined || !Number.isFinite(Number(x))) return '—';
-  return Number(x).toFixed(digits);
+  const s = Number(x).toFixed(digits);
+  return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s;
 }
 
 /** A number as a reader takes it in at a glance: a count as an integer, anything else to
@@ -35,21 +39,48 @@ export function num(x, { count = false } = {}) {
   return v.toExponential(2);
 }
 
-/** Units by the suffix convention of the metric names (`_deg`, `_pct`, `_us`, …). */
-const UNIT_WORDS = [['deg_s', 'deg/s'], ['deg', 'deg'], ['pct', '%'], ['us', 'µs'], ['ms', 'ms'], ['s', 's'], ['n', 'N'], ['hz', 'Hz'], ['db', 'dB'], ['rad', 'rad']];
-/** Metric words that name a count (shown as integers). */
-const COUNT_WORDS = ['overruns', 'count', 'steps', 'samples', 'trips', 'faults', 'dropped', 'runs'];
+/** A metric's catalogue entry (`GET /api/v1/meta`'s `metrics`: label, unit, symbol, count), or
+ *  null for a name the server does not list. */
+export function metricInfo(name) {
+  return ((session.meta && session.meta.metrics) || []).find((m) => m.name === name) || null;
+}
 
-/** A metric's name as words with its unit (`overshoot_pct_max` → `overshoot max [%]`), and
- *  whether it is a count. */
+/** A metric's name as words with its unit from the API's catalogue (`overshoot_pct_max` →
+ *  `largest overshoot [%]`), and whether it is a count; a name the catalogue lacks reads as
+ *  its words. */
 export function metricLabel(name) {
-  let rest = `_${name}_`, unit = '';
-  for (const [suffix, u] of UNIT_WORDS) {
-    const at = rest.indexOf(`_${suffix}_`);
-    if (at >= 0) { unit = u; rest = rest.slice(0, at) + rest.slice(at + suffix.length + 1); break; }
-  }
-  const words = rest.split('_').filter(Boolean);
-  return { text: `${words.join(' ')}${unit ? ` [${unit}]` : ''}`, count: words.some((w) => COUNT_WORDS.includes(w)) };
+  const m = metricInfo(name);
+  if (!m) return { text: String(name).split('_').filter(Boolean).join(' '), count: false, symbol: '' };
+  return { text: `${m.label}${m.symbol ? ` [${m.symbol}]` : ''}`, count: m.count, symbol: m.symbol };
+}
+
+/** What a loop-timing figure measures, by its stored metric name: `us` (a lateness or a
+ *  jitter), `overruns`, `in_row` (the longest run of overruns), or null. */
+export function loopFigure(name) {
+  if (name === 'loop_overruns') return 'overruns';
+  if (name === 'loop_overruns_in_row_max') return 'in_row';
+  return /^loop_(late|jitter)_.*_us$/.test(name) ? 'us' : null;
+}
+
+/** How a loop-timing figure stands against the run's `loop_limits` (the server's rule,
+ *  api::LoopLimits::level): `warning` past the loop's period or for any overrun, `alarm` at
+ *  the rig's max_late or past its overruns in a row; `ok` otherwise, null without limits. */
+export function loopLevel(figure, value, limits) {
+  if (!limits || !figure) return null;
+  const v = Number(value);
+  if (!Number.isFinite(v)) return 'alarm';
+  if (figure === 'us') return v >= limits.max_late_us ? 'alarm' : v >= limits.period_us ? 'warning' : 'ok';
+  if (figure === 'in_row' && v > limits.max_overruns_in_row) return 'alarm';
+  return v > 0 ? 'warning' : 'ok';
+}
+
+/** The words of a figure's level against its limits, for its title. */
+export function loopLimitText(figure, limits) {
+  if (!limits) return '';
+  const src = limits.source === 'rig' ? "the rig's limits" : "the rig limits' defaults";
+  if (figure === 'us') return `warning from the loop's period ${num(limits.period_us)} µs, alarm from max_late ${num(limits.max_late_us)} µs (${src})`;
+  if (figure === 'in_row') return `warning from one, alarm above max_overruns_in_row ${limits.max_overruns_in_row} (${src})`;
+  return 'warning from one overrun (a step a whole period late)';
 }
 
 /** A run's verdict (or its status while it has none) as a coloured badge. */

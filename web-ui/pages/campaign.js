@@ -14,10 +14,9 @@ function svg(tag, attrs, text) {
   return el;
 }
 
-/** The unit of a metric by its name's suffix ('' for none). */
+/** The unit of a metric from the API's catalogue ('' for none). */
 function unitOf(name) {
-  const m = /\[(.*)\]$/.exec(metricLabel(name).text);
-  return m ? m[1] : '';
+  return metricLabel(name).symbol;
 }
 
 /** The histogram as bars, one per bin, on axes: the metric's values (first and last bin

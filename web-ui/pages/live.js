@@ -17,7 +17,7 @@
 // another run blanks every readout and legend first.
 
 import { api, mayCancel, liveSocket, isFinal } from '../lib/api.js';
-import { h, fmt, badge, banner, clearBanner } from '../lib/dom.js';
+import { h, fmt, num, badge, banner, clearBanner, loopFigure, loopLevel, loopLimitText } from '../lib/dom.js';
 import { chart, COLORS, heightFor, widthIn } from '../lib/plot.js';
 
 /** Telemetry rate asked for, Hz, and the default window while following live, s. */
@@ -382,6 +382,8 @@ export async function render(main, { run }) {
     abortSlot.replaceChildren();
     events.replaceChildren();
     timing.textContent = '';
+    timing.dataset.worst = '';
+    timing.classList.add('muted');
     rateNote.textContent = '';
     ended.hidden = true;
     ended.replaceChildren();
@@ -483,8 +485,29 @@ export async function render(main, { run }) {
       events.append(h('li', { class: 'cancel', 'data-kind': 'trip' }, `${fmt(m.t, 2)} s  safety trip: ${m.reason}`));
       banner(`Run ${m.run} ABORTED at t = ${fmt(m.t, 2)} s: ${m.reason}`);
     } else if (m.type === 'loop_timing') {
-      timing.textContent = `loop jitter p50 ${fmt(m.jitter_p50_us, 0)} µs, p99 ${fmt(m.jitter_p99_us, 0)} µs, max ${fmt(m.jitter_max_us, 0)} µs; ${m.overruns} overruns`;
+      showTiming(m);
     }
+  }
+
+  /** The loop's timing, each figure coloured by the limits the message carries (the rig's
+   *  `[rig.limits]` and the loop's period): amber past the period or for any overrun, red at
+   *  the rig's trip limit; the line plain only while every figure is clean. */
+  function showTiming(m) {
+    const fig = (label, name, value, unit) => {
+      const f = loopFigure(name), level = loopLevel(f, value, m.limits);
+      return h('span', { class: 'loop-fig', 'data-figure': name, 'data-level': level, title: level ? `${level}: ${loopLimitText(f, m.limits)}` : null },
+        `${label} ${num(value, { count: !unit })}${unit ? ` ${unit}` : ''}`);
+    };
+    const figs = [
+      fig('late p99', 'loop_late_p99_us', m.late_p99_us, 'µs'), fig('late max', 'loop_late_max_us', m.late_max_us, 'µs'),
+      fig('jitter p50', 'loop_jitter_p50_us', m.jitter_p50_us, 'µs'), fig('p99', 'loop_jitter_p99_us', m.jitter_p99_us, 'µs'),
+      fig('max', 'loop_jitter_max_us', m.jitter_max_us, 'µs'), fig('overruns', 'loop_overruns', m.overruns, ''),
+      fig('in a row', 'loop_overruns_in_row_max', m.overruns_in_row_max ?? 0, ''),
+    ];
+    const worst = figs.map((f) => f.dataset.level).find((l) => l === 'alarm') || figs.map((f) => f.dataset.level).find((l) => l === 'warning') || (m.limits ? 'ok' : '');
+    timing.dataset.worst = worst;
+    timing.classList.toggle('muted', !worst || worst === 'ok');
+    timing.replaceChildren('loop ', ...figs.flatMap((f, i) => (i ? [' · ', f] : [f])));
   }
 
   /** Asks the server for fewer samples while the page falls further behind (the kernel's

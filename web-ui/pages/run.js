@@ -7,7 +7,7 @@
 // the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
-import { h, fmt, badge, table, when, problem, num, metricLabel } from '../lib/dom.js';
+import { h, fmt, badge, table, when, problem, num, metricLabel, loopFigure, loopLevel, loopLimitText } from '../lib/dom.js';
 import { chart, COLORS, heightFor, matchedRanges, planMarks } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
@@ -135,12 +135,15 @@ function figures(grid, s, r) {
 }
 
 function resultTables(r) {
+  // A loop-timing metric is coloured by the run's loop limits (a clean loop stays plain).
   const metrics = Object.entries(r.metrics || {}).map(([k, v]) => {
     const m = metricLabel(k);
-    return [h('span', { title: k, 'data-metric': k }, m.text), h('span', { class: 'num' }, num(v, m))];
+    const fig = loopFigure(k), level = loopLevel(fig, v, r.loop_limits);
+    return [h('span', { title: k, 'data-metric': k }, m.text),
+      h('span', { class: 'num', 'data-level': level, title: level ? `${level}: ${loopLimitText(fig, r.loop_limits)}` : null }, num(v, m))];
   });
   const checks = (r.checks || []).map((c) => h('tr', { class: c.verdict === 'fail' ? 'failed' : '', 'data-testid': 'check-row' },
-    h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, fmt(c.measured, 4)),
+    h('td', {}, c.name), h('td', {}, badge({ verdict: c.verdict })), h('td', { class: 'num' }, num(c.measured)),
     h('td', {}, c.bound), h('td', {}, c.first_failure_s !== null && c.first_failure_s !== undefined ? `${fmt(c.first_failure_s, 2)} s` : '—'),
     h('td', { class: 'muted' }, c.at ? `line ${c.at.split(':')[0]}` : '')));
   const steps = (Array.isArray(r.steps) ? r.steps : []).map((x) => [x.index + 1, fmt(x.rise_time_s, 3), fmt(x.overshoot_pct, 2),

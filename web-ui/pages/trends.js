@@ -4,7 +4,7 @@
 // server/README.md) with a failing night in red and the metric that moved.
 
 import { api, ApiError } from '../lib/api.js';
-import { h, fmt, badge, table, when, problem } from '../lib/dom.js';
+import { h, fmt, badge, table, when, problem, metricLabel } from '../lib/dom.js';
 import { chart, COLORS, heightFor } from '../lib/plot.js';
 
 async function suites(box) {
@@ -32,7 +32,7 @@ export async function render(main, query) {
   const data = query.get('metric') || !metric ? t : await api(`/api/v1/trends?${new URLSearchParams({ scenario, metric })}`);
   const form = h('form', { class: 'filters panel', 'data-testid': 'trend-form' },
     h('label', {}, 'scenario', h('select', { name: 'scenario' }, scenarios.scenarios.map((s) => h('option', { value: s.name, selected: s.name === scenario }, s.name)))),
-    h('label', {}, 'metric', h('select', { name: 'metric' }, t.metrics.map((m) => h('option', { value: m, selected: m === metric }, m)))),
+    h('label', {}, 'metric', h('select', { name: 'metric' }, t.metrics.map((m) => h('option', { value: m, selected: m === metric }, metricLabel(m).text)))),
     h('button', { type: 'submit', class: 'primary' }, 'Show'));
   form.addEventListener('change', (ev) => { if (ev.target.name === 'scenario') form.metric.value = ''; });
   form.addEventListener('submit', (ev) => {
@@ -46,17 +46,18 @@ export async function render(main, query) {
   if (metric && pts.length) {
     const el = h('div', { class: 'chart', 'data-testid': 'trend-plot' });
     main.append(el);
-    const unit = (metric.match(/_(deg_s|deg|pct|s|us|n)(_max)?$/) || [])[1];
-    const u = unit ? { deg: 'deg', deg_s: 'deg/s', pct: '%', s: 's', us: 'µs', n: 'N' }[unit] : '';
-    const label = `${metric}${u ? ` [${u}]` : ''}`;
+    const m = metricLabel(metric);
+    const u = m.symbol;
+    const words = m.text.replace(/ \[.*\]$/, '');
+    const label = m.text;
     const failed = (p) => p.verdict === 'fail' || p.verdict === 'error';
     // The newest run's bounds: the check the scenario holds its runs to now.
     const newest = pts[pts.length - 1].bounds || [];
-    const levels = newest.map((b) => ({ value: b.value, color: COLORS.bound, dash: [8, 5], label: `bound: ${metric} ${b.op} ${b.value}${u ? ` ${u}` : ''}` }));
+    const levels = newest.map((b) => ({ value: b.value, color: COLORS.bound, dash: [8, 5], label: `bound: ${words} ${b.op} ${b.value}${u ? ` ${u}` : ''}` }));
     const bl = data.baseline;
     const bands = bl ? [{ low: bl.low, high: bl.high, color: 'rgba(11, 122, 74, 0.16)', label: `the suite's tolerance band ${bl.tolerance}` }] : [];
     if (bl) levels.push({ value: bl.value, color: COLORS.baseline, dash: [2, 3], label: `suite baseline ${fmt(bl.value, 4)}${u ? ` ${u}` : ''}` });
-    chart(el, { title: `${metric} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
+    chart(el, { title: `${words} across runs of ${scenario}`, x: { label: 'run finished (local time)', time: true }, y: { label, digits: 6 }, height: heightFor(2),
       levels, bands,
       series: [{ label, color: COLORS.run, points: true, width: 1 },
         { label: `failed runs [${u || 'value'}]`, color: COLORS.fail, points: 10, width: 0, gaps: true }] },

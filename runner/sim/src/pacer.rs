@@ -421,6 +421,15 @@ mod os {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_loop_timing_metric_is_in_the_metric_catalogue() {
+        for (name, _) in LoopTiming::default().metrics() {
+            let info =
+                plan::metric_info(&name).unwrap_or_else(|| panic!("{name} is not in plan::METRIC_NAMES"));
+            assert!(name.ends_with("_us") || info.unit == "count", "{name}: {}", info.unit);
+        }
+    }
     use std::time::Instant;
 
     #[test]

@@ -5,6 +5,7 @@ pub mod access;
 pub mod agents;
 pub mod enums;
 pub mod int;
+pub mod live;
 pub mod models;
 pub mod page;
 pub mod problem;
@@ -16,6 +17,7 @@ pub mod suites;
 
 pub use access::*;
 pub use enums::*;
+pub use live::*;
 pub use models::*;
 pub use page::*;
 pub use problem::*;

@@ -313,6 +313,10 @@ pub struct RunDetails {
     /// "Tunnel sessions").
     #[serde(default)]
     pub notes: Vec<crate::Note>,
+    /// What the run's loop-timing metrics (`loop_*`) are read against: the loop's period and
+    /// this server's rig limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_limits: Option<crate::LoopLimits>,
 }
 
 /// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,

@@ -33,10 +33,29 @@ pub struct Meta {
     pub suite_statuses: Vec<SuiteStatus>,
     /// The largest page size of a list.
     pub page_max: i64,
+    /// The metric catalogue (docs/model.md §12): every stored metric's name, words and unit.
+    #[serde(default)]
+    pub metrics: Vec<MetricDescription>,
+}
+
+/// One stored metric as a reader sees it: `largest overshoot` in `%`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MetricDescription {
+    /// The stored name (units in the name): `overshoot_pct_max`.
+    pub name: String,
+    /// In words, without the unit: `largest overshoot`.
+    pub label: String,
+    /// The unit: `deg`, `%`, `s`, `us`, `ms`, `N`, `dB`, `deg/s`, `count`, `ratio` or `1`.
+    pub unit: String,
+    /// The unit as printed beside a value (`µs`; empty for a count, a ratio or a fraction).
+    pub symbol: String,
+    /// A count of things, printed as an integer.
+    pub count: bool,
+    pub description: String,
 }
 
 impl Meta {
-    /// The lists of this version of the API.
+    /// The lists of this version of the API (the server adds its metric catalogue).
     pub fn current(version: &str) -> Self {
         Self {
             version: version.to_string(),
@@ -48,6 +67,7 @@ impl Meta {
             orders: Order::ALL.to_vec(),
             suite_statuses: SuiteStatus::ALL.to_vec(),
             page_max: crate::PAGE_MAX,
+            metrics: Vec::new(),
         }
     }
 }

@@ -346,12 +346,15 @@ impl Hub {
     /// Starts the forwarder of a run and returns the sink its loop publishes to. With
     /// `realtime`, frames leave at wall-clock pace (sample time after the first sample),
     /// and the returned task ends when the last one has left (or `stop` is raised).
+    /// `loop_watch` gives the limits the loop's timing is sent with, and whether their
+    /// crossings are the run's events (a rig run).
     pub fn start_run(
         self: &Arc<Self>,
         run: i64,
         realtime: bool,
         expected_samples: usize,
         stop: StopFlag,
+        loop_watch: LoopWatch,
     ) -> (LiveSink, tokio::task::JoinHandle<()>) {
         let capacity = if realtime { expected_samples.saturating_add(1024) } else { FAST_RUN_CHANNEL };
         let (tx, rx) = mpsc::channel(capacity.max(16));
@@ -370,6 +373,8 @@ impl Hub {
             events: Vec::new(),
             run,
             status,
+            loop_watch,
+            loop_levels: [api::LoopLevel::Ok; 6],
         };
         let publisher = RunPublisher::new(self.fox.clone(), run);
         let task = tokio::spawn(forward(run, rx, btx, history, publisher, realtime, stop));
@@ -407,6 +412,40 @@ pub struct LiveSink {
     run: i64,
     /// The status broadcast: a safety trip is announced to every status subscriber at once.
     status: broadcast::Sender<Utf8Bytes>,
+    loop_watch: LoopWatch,
+    /// The level each of the loop's figures has reached (`LoopTimingMessage::figures`).
+    loop_levels: [api::LoopLevel; 6],
+}
+
+/// What a run's loop timing is read against, and whether a figure's crossing into a worse
+/// level is one of the run's events (on the rig: the crew must see it in the log too).
+#[derive(Clone, Copy, Debug)]
+pub struct LoopWatch {
+    pub limits: api::LoopLimits,
+    pub events: bool,
+}
+
+/// The limits a run's loop timing is read against (docs/rig-protocol.md §4): its step h
+/// (`backend.step_s`, else the simulated transducer's default) and `[rig.limits]`'s deadline
+/// monitor, or the rig limits' defaults on a server without `[rig]`.
+pub fn loop_limits(rig: Option<&rig::RigConfig>, plan: &plan::Plan) -> api::LoopLimits {
+    let step_s = plan
+        .config
+        .overrides
+        .get("backend.step_s")
+        .and_then(serde_json::Value::as_f64)
+        .filter(|h| h.is_finite() && *h > 0.0)
+        .unwrap_or_else(|| sim::transducer::sim::SimConfig::default().step_s);
+    let (limits, source) = match rig {
+        Some(r) => (r.limits.clone(), api::LoopLimitsSource::Rig),
+        None => (rig::config::RigLimits::default(), api::LoopLimitsSource::Default),
+    };
+    api::LoopLimits {
+        period_us: step_s * 1e6,
+        max_late_us: limits.max_late_ms * 1e3,
+        max_overruns_in_row: limits.max_overruns_in_row,
+        source,
+    }
 }
 
 impl Telemetry for LiveSink {
@@ -448,15 +487,40 @@ impl Telemetry for LiveSink {
         let _ = self.tx.try_send(Item::Start(start_unix_ns));
     }
 
+    /// About once a second: the loop's timing with its limits to the viewers; on a rig run a
+    /// figure that reaches a worse level (past the period, at the rig's limit) is also a
+    /// warning event, once per figure and level.
     fn timing(&mut self, t: f64, timing: &LoopTiming) {
-        let frame = json!({
-            "type": "loop_timing", "run": self.run, "t": t,
-            "jitter_p50_us": timing.jitter_p50_us, "jitter_p99_us": timing.jitter_p99_us,
-            "jitter_max_us": timing.jitter_max_us, "overruns": timing.overruns, "steps": timing.steps,
-            "late_p50_us": timing.late_p50_us, "late_p99_us": timing.late_p99_us,
-            "late_p999_us": timing.late_p999_us, "late_max_us": timing.late_max_us,
-        });
-        let _ = self.tx.try_send(Item::Json(t, frame.to_string()));
+        let limits = self.loop_watch.limits;
+        let msg = api::LoopTimingMessage {
+            run: self.run,
+            t,
+            jitter_p50_us: timing.jitter_p50_us,
+            jitter_p99_us: timing.jitter_p99_us,
+            jitter_max_us: timing.jitter_max_us,
+            overruns: timing.overruns,
+            overruns_in_row_max: timing.overruns_in_row_max,
+            steps: timing.steps,
+            late_p50_us: timing.late_p50_us,
+            late_p99_us: timing.late_p99_us,
+            late_p999_us: timing.late_p999_us,
+            late_max_us: timing.late_max_us,
+            limits: Some(limits),
+        };
+        for (i, (name, figure, value)) in msg.figures().into_iter().enumerate() {
+            let level = limits.level(figure, value);
+            if level <= self.loop_levels[i] {
+                continue;
+            }
+            self.loop_levels[i] = level;
+            if self.loop_watch.events {
+                let text = crossing_text(name, figure, value, &limits, level);
+                self.log(t, Level::Warning, &text);
+            }
+        }
+        if let Ok(text) = serde_json::to_string(&msg) {
+            let _ = self.tx.try_send(Item::Json(t, text));
+        }
     }
 }
 
@@ -489,6 +553,31 @@ struct TelemetryFrame {
     /// Real-time runs: the wall clock the sample was due at (run start + `t`), µs since the epoch.
     #[serde(skip_serializing_if = "Option::is_none")]
     due_us: Option<i64>,
+}
+
+/// The event of a loop-timing figure reaching `level`: the figure, its value and the limit.
+fn crossing_text(
+    name: &str,
+    figure: api::LoopFigure,
+    value: f64,
+    limits: &api::LoopLimits,
+    level: api::LoopLevel,
+) -> String {
+    let alarm = level == api::LoopLevel::Alarm;
+    match figure {
+        api::LoopFigure::Micros if alarm => format!(
+            "loop timing: {name} {value:.0} µs reached the rig's max_late {:.0} µs",
+            limits.max_late_us
+        ),
+        api::LoopFigure::Micros => {
+            format!("loop timing: {name} {value:.0} µs is past the loop's period {:.0} µs", limits.period_us)
+        }
+        api::LoopFigure::OverrunsInRow if alarm => format!(
+            "loop timing: {value:.0} overruns in a row, more than the rig's max_overruns_in_row {}",
+            limits.max_overruns_in_row
+        ),
+        _ => format!("loop timing: {name} {value:.0} (steps a whole period late)"),
+    }
 }
 
 fn abort_frame(run: i64, t: f64, reason: &str) -> String {
@@ -1144,6 +1233,47 @@ async fn forward_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn a_rig_runs_loop_timing_carries_its_limits_and_each_crossing_is_one_warning_event() {
+        let hub = Arc::new(Hub::new(50.0, 1000.0, 10_000));
+        let limits = api::LoopLimits {
+            period_us: 1000.0,
+            max_late_us: 20_000.0,
+            max_overruns_in_row: 50,
+            source: api::LoopLimitsSource::Rig,
+        };
+        let stop = StopFlag::default();
+        let (mut rig, _task) = hub.start_run(1, true, 100, stop.clone(), LoopWatch { limits, events: true });
+        let (mut sim, _task2) = hub.start_run(2, true, 100, stop, LoopWatch { limits, events: false });
+        let clean =
+            LoopTiming { jitter_p99_us: 40.0, late_max_us: 60.0, steps: 1000, ..LoopTiming::default() };
+        let trouble = LoopTiming {
+            jitter_p99_us: 2700.0,
+            jitter_max_us: 12_793.0,
+            late_max_us: 25_000.0,
+            overruns: 8943,
+            steps: 60_000,
+            ..clean
+        };
+        for sink in [&mut rig, &mut sim] {
+            sink.timing(1.0, &clean);
+            sink.timing(2.0, &trouble);
+            sink.timing(3.0, &trouble);
+        }
+        let texts: Vec<&str> = rig.events.iter().map(|(_, _, t)| t.as_str()).collect();
+        assert!(rig.events.iter().all(|(t, l, _)| *t == 2.0 && *l == Level::Warning), "{:?}", rig.events);
+        assert_eq!(texts.len(), 4, "late max, jitter p99 and max, overruns: once each: {texts:?}");
+        assert!(
+            texts.contains(&"loop timing: step start late max 25000 µs reached the rig's max_late 20000 µs"),
+            "{texts:?}"
+        );
+        assert!(
+            texts.contains(&"loop timing: loop jitter p99 2700 µs is past the loop's period 1000 µs"),
+            "{texts:?}"
+        );
+        assert!(sim.events.is_empty(), "a simulated run's timing is coloured, not logged: {:?}", sim.events);
+    }
 
     fn frame(t: f64, kind: FrameKind) -> Arc<Frame> {
         Arc::new(Frame { t, kind, text: format!("{{\"t\":{t}}}").into() })

@@ -603,7 +603,12 @@ impl Inner {
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);
-                let (sink, forwarder) = self.hub.start_run(id, run.realtime, expected, stop.clone());
+                let loop_watch = crate::live::LoopWatch {
+                    limits: crate::live::loop_limits(self.rig.as_ref(), &plan),
+                    events: plan.config.backend == plan::Backend::Rig,
+                };
+                let (sink, forwarder) =
+                    self.hub.start_run(id, run.realtime, expected, stop.clone(), loop_watch);
                 let span = tracing::Span::current();
                 let ran = tokio::task::spawn_blocking(move || {
                     // The run's thread logs in the run's span too.

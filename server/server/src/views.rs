@@ -267,6 +267,7 @@ pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunD
         plan: json_text(&d.plan_json),
         settings: settings(&d.plan_json, &r.overrides_json),
         notes: store.run_notes(id).await?.iter().map(note).collect(),
+        loop_limits: None,
     }))
 }
 

@@ -1,5 +1,6 @@
 //! `GET /api/v1/health`: the server is up, which version and schema it runs, and the queue's
-//! size; `GET /api/v1/meta`: the API's closed lists (statuses, verdicts, roles …).
+//! size; `GET /api/v1/meta`: the API's closed lists (statuses, verdicts, roles …) and
+//! the metric catalogue.
 
 use crate::App;
 use crate::error::{ApiResult, Problem};
@@ -30,8 +31,20 @@ pub(super) async fn get(State(app): State<App>) -> ApiResult<(StatusCode, Json<H
 }
 
 /// The API's closed lists: run statuses (and the final ones), verdicts, backends, roles,
-/// orders, suite statuses, the largest page; what a client offers as choices.
+/// orders, suite statuses, the largest page and the metric catalogue; what a client offers
+/// as choices and how it names a metric.
 #[utoipa::path(get, path = "/api/v1/meta", operation_id = "meta_get", tag = "server", responses((status = 200, description = "the API's closed lists", body = Meta), (status = 401, description = "no valid token", body = Problem)))]
 pub(super) async fn meta() -> Json<Meta> {
-    Json(Meta::current(env!("CARGO_PKG_VERSION")))
+    let metrics = plan::METRIC_NAMES
+        .iter()
+        .map(|m| api::MetricDescription {
+            name: m.name.into(),
+            label: m.label.into(),
+            unit: m.unit.into(),
+            symbol: m.symbol().into(),
+            count: m.is_count(),
+            description: m.description.into(),
+        })
+        .collect();
+    Json(Meta { metrics, ..Meta::current(env!("CARGO_PKG_VERSION")) })
 }

@@ -79,9 +79,15 @@ pub(super) async fn get(
 }
 
 async fn details(app: &App, id: i64) -> ApiResult<RunDetails> {
-    views::run_details(&app.store, id)
+    let mut d = views::run_details(&app.store, id)
         .await?
-        .ok_or_else(|| ApiError::not_found(format!("run {id} does not exist")))
+        .ok_or_else(|| ApiError::not_found(format!("run {id} does not exist")))?;
+    if d.metrics.keys().any(|k| api::LoopFigure::of_metric(k).is_some()) {
+        d.loop_limits = serde_json::from_value::<plan::Plan>(d.plan.clone())
+            .ok()
+            .map(|p| crate::live::loop_limits(app.config.rig.as_ref(), &p));
+    }
+    Ok(d)
 }
 
 /// Cancels a queued run (200, `cancelled`) or stops a running one (202; it ends
