@@ -231,6 +231,18 @@ impl Telemetry for Sink {
         let f = serde_json::json!({"type": "abort", "run": self.run, "reason": reason, "t": t});
         self.tx.send(self.run, f.to_string());
     }
+
+    /// A real-time loop's timing (about once a second), for viewers; the server adds the
+    /// limits it is read against.
+    fn timing(&mut self, t: f64, timing: &sim::pacer::LoopTiming) {
+        if !self.stream {
+            return;
+        }
+        let msg = server::live::loop_timing_message(self.run, t, timing, None);
+        if let Ok(text) = serde_json::to_string(&msg) {
+            self.tx.send(self.run, text);
+        }
+    }
 }
 
 /// Flies one run as the server's own workers do and shapes its report.

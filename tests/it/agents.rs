@@ -380,18 +380,23 @@ pitch_to(deg(2.0)); hold(7.0);"#;
     // The live view shows the agent's run like a local one.
     let mut live = s.client.live(&format!("run={run}&rate_hz=20")).await.unwrap();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    let mut frames = 0;
-    while frames < 3 {
+    let (mut frames, mut timing) = (0, None);
+    while frames < 3 || timing.is_none() {
         match live.next_before(deadline).await.unwrap() {
             Some(v) if v["type"] == "telemetry" => {
                 assert_eq!(v["run"], run);
                 assert!(v["theta_deg"].is_number(), "{v}");
                 frames += 1;
             }
+            Some(v) if v["type"] == "loop_timing" => timing = Some(v),
             Some(_) => {}
-            None => panic!("no telemetry of the agent's run on /api/v1/live"),
+            None => panic!("no telemetry and loop timing of the agent's run on /api/v1/live ({frames} frames)"),
         }
     }
+    // The agent's loop timing reaches viewers with the server's rig limits to read it by.
+    let limits = &timing.unwrap()["limits"];
+    assert_eq!(limits["source"], "rig", "{limits}");
+    assert_eq!(limits["max_late_us"], rig_support::TEST_WATCHDOG_MS as f64 * 1e3, "{limits}");
     live.close().await;
     let before = emu.lines().len();
     let t = Instant::now();

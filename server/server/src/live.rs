@@ -425,6 +425,31 @@ pub struct LoopWatch {
     pub events: bool,
 }
 
+/// The `loop_timing` message of run `run` at run time `t` (an agent sends it without
+/// `limits`: the server adds its own when it relays it).
+pub fn loop_timing_message(
+    run: i64,
+    t: f64,
+    timing: &LoopTiming,
+    limits: Option<api::LoopLimits>,
+) -> api::LoopTimingMessage {
+    api::LoopTimingMessage {
+        run,
+        t,
+        jitter_p50_us: timing.jitter_p50_us,
+        jitter_p99_us: timing.jitter_p99_us,
+        jitter_max_us: timing.jitter_max_us,
+        overruns: timing.overruns,
+        overruns_in_row_max: timing.overruns_in_row_max,
+        steps: timing.steps,
+        late_p50_us: timing.late_p50_us,
+        late_p99_us: timing.late_p99_us,
+        late_p999_us: timing.late_p999_us,
+        late_max_us: timing.late_max_us,
+        limits,
+    }
+}
+
 /// The limits a run's loop timing is read against (docs/rig-protocol.md §4): its step h
 /// (`backend.step_s`, else the simulated transducer's default) and `[rig.limits]`'s deadline
 /// monitor, or the rig limits' defaults on a server without `[rig]`.
@@ -492,21 +517,7 @@ impl Telemetry for LiveSink {
     /// warning event, once per figure and level.
     fn timing(&mut self, t: f64, timing: &LoopTiming) {
         let limits = self.loop_watch.limits;
-        let msg = api::LoopTimingMessage {
-            run: self.run,
-            t,
-            jitter_p50_us: timing.jitter_p50_us,
-            jitter_p99_us: timing.jitter_p99_us,
-            jitter_max_us: timing.jitter_max_us,
-            overruns: timing.overruns,
-            overruns_in_row_max: timing.overruns_in_row_max,
-            steps: timing.steps,
-            late_p50_us: timing.late_p50_us,
-            late_p99_us: timing.late_p99_us,
-            late_p999_us: timing.late_p999_us,
-            late_max_us: timing.late_max_us,
-            limits: Some(limits),
-        };
+        let msg = loop_timing_message(self.run, t, timing, Some(limits));
         for (i, (name, figure, value)) in msg.figures().into_iter().enumerate() {
             let level = limits.level(figure, value);
             if level <= self.loop_levels[i] {

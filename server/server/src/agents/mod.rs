@@ -561,9 +561,27 @@ impl Coordinator {
         self.held(agent, run).await?;
         let frames = telemetry_frames(run, body)?;
         for (t, kind, line) in &frames {
-            self.hub.relay(run, *t, *kind, line.to_string());
+            let text = match kind {
+                crate::live::FrameKind::Timing => self.with_loop_limits(run, line).await,
+                _ => None,
+            };
+            self.hub.relay(run, *t, *kind, text.unwrap_or_else(|| line.to_string()));
         }
         Ok(frames.len())
+    }
+
+    /// An agent's `loop_timing` frame with the limits viewers read it against (the run's
+    /// period and this server's `[rig.limits]`, as for the server's own runs), when it has
+    /// none; None to relay the line as it came.
+    async fn with_loop_limits(&self, run: i64, line: &str) -> Option<String> {
+        let mut msg: api::LoopTimingMessage = serde_json::from_str(line).ok()?;
+        if msg.limits.is_some() {
+            return None;
+        }
+        let plan_json = self.store.run_plan(run).await.ok()??;
+        let plan = plan::Plan::from_json(&plan_json).ok()?;
+        msg.limits = Some(crate::live::loop_limits(self.rig.as_ref(), &plan));
+        serde_json::to_string(&msg).ok()
     }
 }
 
