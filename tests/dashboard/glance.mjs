@@ -165,6 +165,9 @@ try {
     assert.match(r.value, /^(—|0|-?\d{1,3}(,\d{3})*|-?\d+\.\d+|-?\d\.\d\de[+-]\d+)$/, JSON.stringify(r));
     if (/overruns|steps|count/.test(r.key)) assert.match(r.value, /^-?\d{1,3}(,\d{3})*$/, `a count as an integer: ${JSON.stringify(r)}`);
   }
+  const order = (meta.metrics || []).map((m) => m.name);
+  const known = rows.map((r) => order.indexOf(r.key));
+  assert.ok(known.every((i, k) => i >= 0 && (k === 0 || i > known[k - 1])), `the metrics in the catalogue's order: ${rows.map((r) => r.key)}`);
   const over = rows.find((r) => r.key === 'overshoot_pct_max');
   assert.equal(over?.name, 'largest overshoot [%]', JSON.stringify(over));
 

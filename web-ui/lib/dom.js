@@ -45,6 +45,14 @@ export function metricInfo(name) {
   return ((session.meta && session.meta.metrics) || []).find((m) => m.name === name) || null;
 }
 
+/** Orders metric names as the catalogue lists them (tracking first, the loop's figures
+ *  together), names it lacks last by name. */
+export function byCatalogue(a, b) {
+  const list = (session.meta && session.meta.metrics) || [];
+  const at = (n) => { const i = list.findIndex((m) => m.name === n); return i < 0 ? list.length : i; };
+  return at(a) - at(b) || (a < b ? -1 : a > b ? 1 : 0);
+}
+
 /** A metric's name as words with its unit from the API's catalogue (`overshoot_pct_max` →
  *  `largest overshoot [%]`), and whether it is a count; a name the catalogue lacks reads as
  *  its words. */

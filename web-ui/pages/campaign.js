@@ -3,7 +3,7 @@
 // 95% interval, each metric's distribution with a histogram on its own axes.
 
 import { api } from '../lib/api.js';
-import { h, fmt, num, metricLabel, table } from '../lib/dom.js';
+import { h, fmt, num, metricLabel, byCatalogue, table } from '../lib/dom.js';
 
 const SVG = 'http://www.w3.org/2000/svg';
 
@@ -86,7 +86,7 @@ export async function render(main, { id }) {
     h('td', { class: 'num' }, `${pct(k.ci95_low)} – ${pct(k.ci95_high)}`)));
   main.append(h('div', { class: 'panel' }, h('h2', {}, 'Checks passed'),
     table(['check', 'passed', 'fraction', '95% interval (Wilson)'], checks, { 'data-testid': 'campaign-checks' })));
-  const metrics = Object.entries(st.metrics).map(([name, m]) => h('tr', { 'data-testid': 'metric-stat' },
+  const metrics = Object.entries(st.metrics).sort(([a], [b]) => byCatalogue(a, b)).map(([name, m]) => h('tr', { 'data-testid': 'metric-stat' },
     h('td', { title: name }, metricLabel(name).text), ...[m.mean, m.std, m.min, m.p5, m.p50, m.p95, m.max].map((x) => h('td', { class: 'num' }, num(x))),
     h('td', {}, histogram(m.histogram, name))));
   main.append(h('div', { class: 'panel' }, h('h2', {}, 'Metrics'),

@@ -7,7 +7,7 @@
 // the settings that differ between them in the legends and the table.
 
 import { api, download, isFinal } from '../lib/api.js';
-import { h, fmt, badge, table, when, problem, num, metricLabel, loopFigure, loopLevel, loopLimitText } from '../lib/dom.js';
+import { h, fmt, badge, table, when, problem, num, metricLabel, byCatalogue, loopFigure, loopLevel, loopLimitText } from '../lib/dom.js';
 import { chart, COLORS, heightFor, matchedRanges, planMarks } from '../lib/plot.js';
 
 /** Rate the whole-run plots are decimated to, Hz. */
@@ -136,7 +136,7 @@ function figures(grid, s, r) {
 
 function resultTables(r) {
   // A loop-timing metric is coloured by the run's loop limits (a clean loop stays plain).
-  const metrics = Object.entries(r.metrics || {}).map(([k, v]) => {
+  const metrics = Object.entries(r.metrics || {}).sort(([a], [b]) => byCatalogue(a, b)).map(([k, v]) => {
     const m = metricLabel(k);
     const fig = loopFigure(k), level = loopLevel(fig, v, r.loop_limits);
     return [h('span', { title: k, 'data-metric': k }, m.text),
