@@ -183,6 +183,21 @@ impl Queue {
         self.inner.campaign_run_ended(campaign, run).await
     }
 
+    /// The statistics of a campaign whose runs have all ended, with its campaign checks judged:
+    /// stored now if its last run's end has not stored them yet (so nobody reads a finished
+    /// campaign without its checks). None while runs are pending.
+    pub async fn settled_campaign_stats(&self, campaign: i64) -> StoreResult<Option<String>> {
+        if let Some(text) = self.inner.store.campaign_stats_json(campaign).await? {
+            return Ok(Some(text));
+        }
+        if self.inner.store.campaign_pending(campaign).await? {
+            return Ok(None);
+        }
+        let Some(run) = self.inner.store.campaign_first_run(campaign).await? else { return Ok(None) };
+        self.inner.store_campaign_stats(campaign, run).await?;
+        self.inner.store.campaign_stats_json(campaign).await
+    }
+
     /// Recovers the stored queue and starts the embedded agent: a simulated run the last
     /// server left running is queued again while it has attempts left (`[agents]
     /// max_attempts`, as for a lapsed agent lease), else marked interrupted; a rig run is

@@ -121,6 +121,15 @@ impl Store {
         Ok(n > 0)
     }
 
+    /// The lowest run id of campaign `id` (every run's plan holds the campaign's checks).
+    pub async fn campaign_first_run(&self, id: i64) -> StoreResult<Option<i64>> {
+        let v: Option<i64> = sqlx::query_scalar("SELECT min(id) FROM runs WHERE campaign_id = $1")
+            .bind(id)
+            .fetch_one(&self.reader)
+            .await?;
+        Ok(v)
+    }
+
     /// Stores the statistics of campaign `id` (JSON of `campaign::stats::CampaignStats`).
     pub async fn set_campaign_stats(&self, id: i64, stats_json: &str) -> StoreResult<()> {
         sqlx::query("UPDATE campaigns SET stats_json = $1 WHERE id = $2")

@@ -35,14 +35,16 @@ pub(super) async fn get(
     if app.store.campaign(id).await?.is_none() {
         return Err(ApiError::not_found(format!("campaign {id} does not exist")));
     }
-    if let Some(text) = app.store.campaign_stats_json(id).await?
-        && let Ok(stats) = serde_json::from_str::<CampaignStats>(&text)
-    {
+    // Complete only with the campaign checks judged: a campaign whose last run ended a moment
+    // ago has its statistics stored here if its run's end has not stored them yet.
+    if let Some(text) = app.queue.settled_campaign_stats(id).await? {
+        let stats = serde_json::from_str::<CampaignStats>(&text)
+            .map_err(|e| ApiError::internal(format!("campaign {id}'s stored statistics do not read: {e}")))?;
         return Ok(Json(CampaignStatsResponse { campaign: id, complete: true, stats }));
     }
-    let (runs, complete) = app.store.campaign_observed(id).await?;
+    let (runs, _) = app.store.campaign_observed(id).await?;
     let stats = tokio::task::spawn_blocking(move || stats_of(&runs))
         .await
         .map_err(|e| ApiError::internal(format!("the statistics failed: {e}")))?;
-    Ok(Json(CampaignStatsResponse { campaign: id, complete: complete && stats.runs > 0, stats }))
+    Ok(Json(CampaignStatsResponse { campaign: id, complete: false, stats }))
 }
