@@ -283,3 +283,25 @@ async fn the_server_keeps_a_grids_order_as_written_in_its_campaign() {
     assert_eq!(names, ["controller.outer_kp", "backend.delay_s"], "{c}");
 }
 }
+
+/// A signal's bound reads the same in `check`, `run` and the JSON: in degrees (deg/s for a
+/// rate) with its unit, its window in words.
+#[test]
+fn check_run_and_json_write_a_signal_bound_alike() {
+    let src = "backend(\"nonlinear\");\nsettle(1); pitch_to(deg(3)); hold(2);\nalways(\"q\", \"abs<\", deg(40));\n\
+               settles_within(1.0, deg(0.5));\n";
+    let file = scenario("bound_text", src);
+    let (rate, settle) =
+        ("q abs< 40 deg/s over the whole run", "theta_err abs< 0.5 deg from 1 s after each step to its end");
+    let checked = text_of(&hssv(&["check", &file]));
+    let run = text_of(&hssv(&["run", &file]));
+    for want in [rate, settle] {
+        assert!(checked.contains(&format!("  {want}  (line")), "check: {want}\n{checked}");
+        assert!(run.contains(&format!("] {want} (line")), "run: {want}\n{run}");
+    }
+    assert!(!checked.contains("rad/s"), "check shows no radians for a bound:\n{checked}");
+    let v = json_of(&hssv(&["run", &file, "--json"]));
+    let names: Vec<&str> =
+        v["runs"][0]["checks"].as_array().unwrap().iter().filter_map(|c| c["name"].as_str()).collect();
+    assert!(names.contains(&rate) && names.contains(&settle), "{names:?}");
+}

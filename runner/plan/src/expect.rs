@@ -396,31 +396,45 @@ impl Window {
     }
 }
 
-impl fmt::Display for Assertion {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let (name, unit) = (self.signal.name(), self.signal.unit());
-        let b = &self.bound;
-        // Degrees and deg/s first, as `run` shows the measured values; radians after.
-        let value = if unit == "rad" {
-            format!("{:.3}° ({:.6} rad)", b.value.to_degrees(), b.value)
-        } else {
-            format!("{:.3}°/s ({:.6} {unit})", b.value.to_degrees(), b.value)
-        };
-        match b.op {
-            BoundOp::AbsLt | BoundOp::AbsLe => write!(f, "|{name}| {} {value}", &b.op.name()[3..])?,
-            _ => write!(f, "{name} {} {value}", b.op.name())?,
-        }
-        match &self.window {
-            Window::Run => write!(f, " always"),
-            Window::Between { from_s, to_s } => write!(f, " from {from_s} s to {to_s} s"),
-            Window::Segment { label, after_s } => write!(f, " in segment '{label}' from {after_s} s"),
+impl Window {
+    /// The window as an engineer would say it, as `check` and `run` both show it.
+    pub fn text(&self) -> String {
+        match self {
+            Window::Run => "over the whole run".into(),
+            Window::Between { from_s, to_s } => format!("from {from_s} s to {to_s} s"),
+            Window::Segment { label, after_s } => {
+                format!("in segment '{label}' from {after_s} s after its start")
+            }
             Window::EachStep { after_s, for_s: None } => {
-                write!(f, " from {after_s} s after each step until it ends")
+                format!("from {after_s} s after each step to its end")
             }
             Window::EachStep { after_s, for_s: Some(d) } => {
-                write!(f, " from {after_s} s after each step for {d} s")
+                format!("from {after_s} s after each step for {d} s")
             }
         }
+    }
+}
+
+impl Assertion {
+    /// The bound in degrees (deg/s for q), the unit at the surface: the one formatting of a
+    /// bound that `check`, `run` and the JSON share.
+    pub fn limit(&self) -> Limit {
+        let unit = if self.signal == Signal::Q { "deg/s" } else { "deg" };
+        Limit {
+            op: self.bound.op.name().into(),
+            value: self.bound.value.to_degrees(),
+            unit: unit.into(),
+            tolerance: None,
+            tolerance_unit: None,
+        }
+    }
+}
+
+/// `q abs< 40 deg/s over the whole run`: the signal, its bound in degrees and the window,
+/// the name the run's check carries too.
+impl fmt::Display for Assertion {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} {} {}", self.signal.name(), self.limit(), self.window.text())
     }
 }
 
@@ -512,6 +526,6 @@ mod bound_text_tests {
             window: Window::Run,
             at: None,
         };
-        assert_eq!(q.to_string(), "|q| < 40.000°/s (0.698132 rad/s) always");
+        assert_eq!(q.to_string(), "q abs< 40 deg/s over the whole run");
     }
 }

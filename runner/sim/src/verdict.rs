@@ -4,7 +4,7 @@
 
 use crate::engine::Sample;
 use crate::metrics::{MetricSettings, Metrics, StepMetrics, compute};
-use plan::{Assertion, Expectation, Limit, Plan, Scope, Signal, Window, metric_info};
+use plan::{Assertion, Expectation, Plan, Scope, Signal, metric_info};
 
 pub use crate::check::{Check, StepRef, Verdict};
 
@@ -138,19 +138,6 @@ fn signal(s: &Sample, sig: Signal, theta0: f64) -> f64 {
     }
 }
 
-/// A window as an engineer would say it.
-fn window_text(w: &Window) -> String {
-    match w {
-        Window::Run => "over the whole run".into(),
-        Window::Between { from_s, to_s } => format!("from {from_s} s to {to_s} s"),
-        Window::Segment { label, after_s } => {
-            format!("in segment '{label}' from {after_s} s after its start")
-        }
-        Window::EachStep { after_s, for_s: None } => format!("from {after_s} s after each step to its end"),
-        Window::EachStep { after_s, for_s: Some(d) } => format!("from {after_s} s after each step for {d} s"),
-    }
-}
-
 fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check {
     let unit = if a.signal == Signal::Q { "deg/s" } else { "deg" };
     let (mut worst, mut first_fail, mut seen) = (None::<f64>, None::<f64>, 0usize);
@@ -173,15 +160,9 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
     }
     let deg = |v: f64| v.to_degrees();
     // The bound in degrees at the surface, written by the one formatting of a bound (`Limit`).
-    let limit = Limit {
-        op: a.bound.op.name().into(),
-        value: deg(a.bound.value),
-        unit: unit.into(),
-        tolerance: None,
-        tolerance_unit: None,
-    };
+    let limit = a.limit();
     let bound = limit.to_string();
-    let name = format!("{} {bound} {}", a.signal.name(), window_text(&a.window));
+    let name = a.to_string();
     let step = fail_step
         .and_then(|i| plan.timeline.steps.iter().find(|s| s.index == i))
         .map(|s| StepRef { index: s.index, t_s: s.t_s });
