@@ -174,6 +174,7 @@ fn with<T>(
 ) -> Result<T, Box<EvalAltResult>> {
     let at = loc(ctx);
     let mut guard = b.lock().unwrap_or_else(PoisonError::into_inner);
+    guard.config_call(ctx.fn_name(), &at);
     f(&mut guard, at).map_err(|m| fail(ctx, m))
 }
 

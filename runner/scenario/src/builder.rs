@@ -13,6 +13,19 @@ use std::collections::BTreeMap;
 /// A failure while building: the message, and where the script asked for it.
 pub(crate) type Failure = (Option<Loc>, String);
 
+/// The functions that choose a run setting a parameter may not change (docs: scenarios/README.md).
+const CONFIG_CALLS: &[&str] = &[
+    "vehicle",
+    "controller",
+    "backend",
+    "requires",
+    "record",
+    "trim_mode",
+    "tunnel_speed",
+    "seed",
+    "record_rate",
+];
+
 /// Hard caps that keep a script's plan finite (hardware limits come later, in validation).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct BuildCaps {
@@ -49,6 +62,10 @@ pub(crate) struct PlanBuilder {
     campaign_at: Vec<Loc>,
     /// The clock when `timeline.end_at`'s call ended.
     end_at_s: f64,
+    /// In a sweep point's evaluation, the configuration the script built with its parameters'
+    /// defaults, and where each configuration call of this evaluation was (by function name).
+    base: Option<plan::RunConfig>,
+    config_at: Vec<(String, Loc)>,
     /// Lines the script printed.
     pub log: Vec<String>,
 }
@@ -78,13 +95,75 @@ impl PlanBuilder {
             settling_at: None,
             campaign_at: Vec::new(),
             end_at_s: 0.0,
+            base: None,
+            config_at: Vec::new(),
             log: Vec::new(),
         }
     }
 
-    /// A builder whose `param` calls return `bindings` (one sweep point's parameters).
-    pub(crate) fn with_bindings(name: &str, caps: BuildCaps, bindings: BTreeMap<String, Value>) -> Self {
-        Self { bindings, ..Self::new(name, caps) }
+    /// A builder whose `param` calls return `bindings` (one sweep point's parameters); with
+    /// `base` (the configuration the defaults built), a setting the parameters changed is an
+    /// error at its call.
+    pub(crate) fn with_bindings(
+        name: &str,
+        caps: BuildCaps,
+        bindings: BTreeMap<String, Value>,
+        base: Option<plan::RunConfig>,
+    ) -> Self {
+        Self { bindings, base, ..Self::new(name, caps) }
+    }
+
+    /// Notes where a configuration function was last called, for [`Self::changed_setting`].
+    pub(crate) fn config_call(&mut self, function: &str, at: &Loc) {
+        if CONFIG_CALLS.contains(&function) {
+            self.config_at.retain(|(f, _)| f != function);
+            self.config_at.push((function.to_string(), at.clone()));
+        }
+    }
+
+    /// In a sweep point's evaluation, the first setting its parameters changed from the
+    /// defaults' plan, at the call that set it: parameters shape the test, settings are swept by name.
+    fn changed_setting(&self) -> Option<Failure> {
+        let base = self.base.as_ref()?;
+        let c = &self.plan.config;
+        let requires = |r: &plan::RunConfig| r.requires.as_ref().map(|q| q.backend.name());
+        let record = |r: &plan::RunConfig| r.record.map(|x| format!("{x:?}").to_lowercase());
+        let changes: [(&str, bool, String, String); 9] = [
+            ("vehicle", c.vehicle != base.vehicle, c.vehicle.clone(), base.vehicle.clone()),
+            ("controller", c.controller != base.controller, c.controller.clone(), base.controller.clone()),
+            ("backend", c.backend != base.backend, c.backend.name().into(), base.backend.name().into()),
+            (
+                "requires",
+                requires(c) != requires(base),
+                format!("{:?}", requires(c)),
+                format!("{:?}", requires(base)),
+            ),
+            ("record", record(c) != record(base), format!("{:?}", record(c)), format!("{:?}", record(base))),
+            ("trim_mode", c.trim != base.trim, format!("{:?}", c.trim), format!("{:?}", base.trim)),
+            (
+                "tunnel_speed",
+                c.tunnel_speed_m_s != base.tunnel_speed_m_s,
+                format!("{:?}", c.tunnel_speed_m_s),
+                format!("{:?}", base.tunnel_speed_m_s),
+            ),
+            ("seed", c.seed != base.seed, c.seed.to_string(), base.seed.to_string()),
+            (
+                "record_rate",
+                c.record_rate_hz != base.record_rate_hz,
+                c.record_rate_hz.to_string(),
+                base.record_rate_hz.to_string(),
+            ),
+        ];
+        let (function, _, now, was) = changes.into_iter().find(|(_, changed, _, _)| *changed)?;
+        let at = self.config_at.iter().find(|(f, _)| f == function).map(|(_, at)| at.clone())?;
+        Some((
+            Some(at),
+            format!(
+                "{function}: a parameter changed this setting ({now} here, {was} with the parameters' defaults); \
+                 parameters may shape the timeline, the checks and the values of set(…), not the presets, backend, \
+                 seed or speed: sweep those by name, like sweep(\"tunnel_speed\", [4.0, 4.39])"
+            ),
+        ))
     }
 
     /// The most points a sweep may have: the longest list a range may expand to.
@@ -1013,6 +1092,7 @@ impl PlanBuilder {
                 Err(e) => problems.push((first, e.to_string())),
             }
         }
+        problems.extend(self.changed_setting());
         problems.sort_by_key(|(at, _)| at.as_ref().map(|l| (l.module.is_some(), l.line, l.column)));
         match problems.into_iter().next() {
             Some(p) => Err(p),

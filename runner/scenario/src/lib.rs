@@ -131,22 +131,24 @@ fn compile_here(source: &str, name: &str, options: &ScenarioOptions) -> Result<C
     })?;
     let _ = orders.set(order::MapOrders::of(&parsed, api::ORDERED_MAP_CALLS));
     let ast = engine.optimize_ast(&rhai::Scope::new(), parsed, level);
-    let evaluate = |bindings: BTreeMap<String, Value>| -> Result<(Plan, Vec<String>)> {
-        *shared.lock().unwrap_or_else(PoisonError::into_inner) =
-            PlanBuilder::with_bindings(name, caps, bindings);
-        engine.run_ast(&ast).map_err(|e| errors::translate(&e, limits, name))?;
-        let builder = std::mem::replace(
-            &mut *shared.lock().unwrap_or_else(PoisonError::into_inner),
-            PlanBuilder::new(name, caps),
-        );
-        builder.finish().map_err(|(at, message)| match at {
-            Some(at) => Error::Scenario { line: at.line, column: at.column, message },
-            None => config_err(format!("scenario {name}: {message}")),
-        })
-    };
-    let (mut plan, log) = evaluate(BTreeMap::new())?;
+    let evaluate =
+        |bindings: BTreeMap<String, Value>, base: Option<plan::RunConfig>| -> Result<(Plan, Vec<String>)> {
+            *shared.lock().unwrap_or_else(PoisonError::into_inner) =
+                PlanBuilder::with_bindings(name, caps, bindings, base);
+            engine.run_ast(&ast).map_err(|e| errors::translate(&e, limits, name))?;
+            let builder = std::mem::replace(
+                &mut *shared.lock().unwrap_or_else(PoisonError::into_inner),
+                PlanBuilder::new(name, caps),
+            );
+            builder.finish().map_err(|(at, message)| match at {
+                Some(at) => Error::Scenario { line: at.line, column: at.column, message },
+                None => config_err(format!("scenario {name}: {message}")),
+            })
+        };
+    let (mut plan, log) = evaluate(BTreeMap::new(), None)?;
     if plan.sweep.as_ref().is_some_and(Sweep::has_params) {
-        add_variants(&mut plan, limits.max_variants, |b| evaluate(b).map(|(p, _)| p))?;
+        let base = plan.config.clone();
+        add_variants(&mut plan, limits.max_variants, |b| evaluate(b, Some(base.clone())).map(|(p, _)| p))?;
     }
     Ok(Compiled { plan, log })
 }

@@ -86,7 +86,12 @@ fn parameters_may_drive_set_but_not_the_sweep_or_the_presets() {
         hold(1.0);
         sweep("k", [1.0, 2.0]);
     "#;
-    assert!(err(src).contains("not the sweep or the presets, backend"), "{}", err(src));
+    let (line, _, message) = err_at(src);
+    assert_eq!(line, 3, "{message}");
+    assert!(
+        message.contains("backend: a parameter changed this setting (nonlinear here, sim with"),
+        "{message}"
+    );
     let src = r#"
         let k = param("k", 1.0);
         if k < 2.0 { set("controller.outer_kp", 3.0); }
@@ -400,4 +405,20 @@ fn a_grid_whose_order_the_script_does_not_show_is_alphabetical_and_says_so() {
     );
     assert_eq!(p.sweep.as_ref().unwrap().names(), ["x", "b"]);
     assert!(p.warnings.is_empty(), "{:?}", p.warnings);
+}
+
+#[test]
+fn a_setting_a_parameter_changes_is_refused_at_its_call_with_both_values() {
+    let (line, column, message) = err_at(
+        "let v = param(\"speed\", 4.0);\nsettle(1.0);\n  tunnel_speed(v);\nhold(1.0);\nsweep(\"speed\", [4.0, 4.39]);",
+    );
+    assert_eq!((line, column), (3, 3), "{message}");
+    for part in [
+        "tunnel_speed: a parameter changed this setting",
+        "Some(4.39) here",
+        "Some(4.0) with",
+        "(with speed=4.39)",
+    ] {
+        assert!(message.contains(part), "{part:?} in {message}");
+    }
 }
