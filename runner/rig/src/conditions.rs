@@ -433,6 +433,412 @@ pub fn serve(addr: SocketAddr, cfg: TunnelConfig) -> Result<ConditionsServer, St
     Ok(ConditionsServer { addr: bound, stop: Some(stop), thread: Some(thread) })
 }
 
+/// Where the tunnel's data acquisition is and how the runner reads it (`[rig.conditions]`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConditionsConfig {
+    /// IP address of the acquisition (no host names: no DNS on the rig network).
+    pub host: String,
+    /// Its Modbus/TCP port (default 502).
+    #[serde(default = "default_modbus_port")]
+    pub port: u16,
+    /// Bound of the connection and of every request, ms (default 500).
+    #[serde(default = "default_timeout_ms")]
+    pub timeout_ms: u64,
+    /// The source is stopped when its update counter has not moved for this long, ms (default 1000).
+    #[serde(default = "default_stale_ms")]
+    pub stale_ms: u64,
+    /// One reading every this long while waiting for the preconditions and during a run, ms
+    /// (default 100).
+    #[serde(default = "default_period_ms")]
+    pub period_ms: u64,
+}
+
+fn default_modbus_port() -> u16 {
+    502
+}
+fn default_timeout_ms() -> u64 {
+    500
+}
+fn default_stale_ms() -> u64 {
+    1000
+}
+fn default_period_ms() -> u64 {
+    100
+}
+
+impl ConditionsConfig {
+    /// The acquisition's address, or an error naming the field.
+    pub fn addr(&self) -> Result<SocketAddr, String> {
+        let ip: std::net::IpAddr = self.host.trim().parse().map_err(|_| {
+            format!("conditions.host must be an IP address like 192.168.1.20, got '{}'", self.host)
+        })?;
+        if self.port == 0 || ip.is_unspecified() || ip.is_multicast() {
+            return Err(format!("conditions: {}:{} is not a device's address", self.host, self.port));
+        }
+        Ok(SocketAddr::new(ip, self.port))
+    }
+
+    /// Checks every value, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        self.addr()?;
+        for (name, v, lo, hi) in [
+            ("conditions.timeout_ms", self.timeout_ms, 1, 10_000),
+            ("conditions.stale_ms", self.stale_ms, 1, 60_000),
+            ("conditions.period_ms", self.period_ms, 10, 10_000),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return Err(format!("{name} must be {lo} to {hi} ms, got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Connects to the acquisition with this configuration's bounds.
+    pub fn connect(&self) -> Result<ConditionsClient, ConditionsError> {
+        let addr = self.addr().map_err(|what| ConditionsError::Protocol {
+            addr: SocketAddr::from(([0, 0, 0, 0], self.port)),
+            what,
+        })?;
+        ConditionsClient::connect(
+            addr,
+            Duration::from_millis(self.timeout_ms),
+            Duration::from_millis(self.stale_ms),
+        )
+    }
+
+    /// The period of the readings.
+    pub fn period(&self) -> Duration {
+        Duration::from_millis(self.period_ms)
+    }
+}
+
+/// A closed range of one measured value.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Band {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Band {
+    fn holds(&self, v: f64) -> bool {
+        (self.min..=self.max).contains(&v)
+    }
+}
+
+/// The conditions a rig run needs (docs/model.md §14): speed and σ within their bands, the
+/// cavity established, all of it steady for `steady_s`. The gate waits up to `wait_s` for
+/// them, then refuses with the figures; leaving them during the run is an event, and aborts
+/// the run when `abort_outside` says so.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Preconditions {
+    pub speed_m_s: Option<Band>,
+    pub sigma: Option<Band>,
+    /// The cavity must be established (its status bit).
+    pub cavity_established: bool,
+    /// How long the conditions must have held before the run starts, s (default 0).
+    pub steady_s: f64,
+    /// How long the gate waits for them, s (default 30).
+    pub wait_s: f64,
+    /// Leaving the preconditions during the run aborts it (default false: an event only).
+    pub abort_outside: bool,
+}
+
+impl Default for Preconditions {
+    fn default() -> Self {
+        Self {
+            speed_m_s: None,
+            sigma: None,
+            cavity_established: false,
+            steady_s: 0.0,
+            wait_s: 30.0,
+            abort_outside: false,
+        }
+    }
+}
+
+/// Longest wait for the preconditions, s (an hour: beyond it a session is not waiting, it is stuck).
+pub const MAX_WAIT_S: f64 = 3600.0;
+
+impl Preconditions {
+    /// Checks every value, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, band) in [("speed_m_s", self.speed_m_s), ("sigma", self.sigma)] {
+            if let Some(b) = band
+                && !(b.min.is_finite() && b.max.is_finite() && b.min >= 0.0 && b.min <= b.max)
+            {
+                return Err(format!(
+                    "preconditions.{name} must have 0 <= min <= max, both finite, got {} to {}",
+                    b.min, b.max
+                ));
+            }
+        }
+        for (name, v) in [("wait_s", self.wait_s), ("steady_s", self.steady_s)] {
+            if !(v.is_finite() && (0.0..=MAX_WAIT_S).contains(&v)) {
+                return Err(format!("preconditions.{name} must be 0 to {MAX_WAIT_S} s, got {v}"));
+            }
+        }
+        if self.steady_s > self.wait_s {
+            return Err(format!(
+                "preconditions.steady_s ({} s) must be at most wait_s ({} s): the wait could never end in a run",
+                self.steady_s, self.wait_s
+            ));
+        }
+        Ok(())
+    }
+
+    /// Why `r` is outside the preconditions (every reason, joined), or None when inside.
+    pub fn outside(&self, r: &Reading) -> Option<String> {
+        let mut why = Vec::new();
+        if let Some(b) = self.speed_m_s
+            && !b.holds(r.conditions.speed_m_s)
+        {
+            why.push(format!("speed {:.3} m/s is outside {}–{} m/s", r.conditions.speed_m_s, b.min, b.max));
+        }
+        if let Some(b) = self.sigma
+            && !b.holds(r.sigma)
+        {
+            why.push(format!("σ {:.4} is outside {}–{}", r.sigma, b.min, b.max));
+        }
+        if self.cavity_established && !r.conditions.cavity_established {
+            why.push("the cavity is not established".into());
+        }
+        (!why.is_empty()).then(|| why.join("; "))
+    }
+}
+
+/// One reading with its wall-clock time and σ.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Reading {
+    /// When it was read, ms since the Unix epoch.
+    pub at_unix_ms: i64,
+    pub conditions: Conditions,
+    pub sigma: f64,
+}
+
+impl std::fmt::Display for Reading {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = &self.conditions;
+        write!(
+            f,
+            "V = {:.3} m/s, p∞ = {:.0} Pa, p_c = {:.0} Pa, T_w = {:.2} °C, σ = {:.4}, cavity {}",
+            c.speed_m_s,
+            c.static_pressure_pa,
+            c.cavity_pressure_pa,
+            c.water_temp_c,
+            self.sigma,
+            if c.cavity_established { "established" } else { "not established" }
+        )
+    }
+}
+
+fn unix_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
+}
+
+impl ConditionsClient {
+    /// Reads the conditions now with σ for water of density `rho_kg_m3`.
+    pub fn reading(&mut self, rho_kg_m3: f64) -> Result<Reading, ConditionsError> {
+        let conditions = self.read()?;
+        Ok(Reading { at_unix_ms: unix_ms(), sigma: conditions.sigma(rho_kg_m3)?, conditions })
+    }
+}
+
+/// Why the gate did not let a run start on the measured conditions.
+#[derive(Debug, thiserror::Error)]
+pub enum Unmet {
+    #[error("pre-run gate refused the rig run: {0}")]
+    Source(#[from] ConditionsError),
+    #[error(
+        "pre-run gate refused the rig run: the tunnel conditions were not within the preconditions for {steady_s} s in {waited_s:.1} s of waiting: {why} (last reading: {last})"
+    )]
+    OutOfBand { waited_s: f64, steady_s: f64, why: String, last: Box<Reading> },
+    #[error("pre-run gate: the wait for the tunnel conditions was stopped after {waited_s:.1} s")]
+    Stopped { waited_s: f64 },
+}
+
+/// Reads the conditions every `period` until they have been within `pre` for its `steady_s`
+/// (the reading that ends the wait is returned), for at most its `wait_s`; a source fault
+/// ends the wait at once, and `stopped` (polled between readings) ends it as the operator's.
+pub fn await_preconditions(
+    client: &mut ConditionsClient,
+    pre: &Preconditions,
+    rho_kg_m3: f64,
+    period: Duration,
+    stopped: &dyn Fn() -> bool,
+) -> Result<Reading, Unmet> {
+    let start = Instant::now();
+    let wait = Duration::from_secs_f64(pre.wait_s);
+    let mut inside_since: Option<Instant> = None;
+    loop {
+        let r = client.reading(rho_kg_m3)?;
+        let now = Instant::now();
+        match pre.outside(&r) {
+            None => {
+                let since = *inside_since.get_or_insert(now);
+                if now.duration_since(since).as_secs_f64() >= pre.steady_s {
+                    return Ok(r);
+                }
+            }
+            Some(why) => {
+                inside_since = None;
+                if now.duration_since(start) >= wait {
+                    return Err(Unmet::OutOfBand {
+                        waited_s: now.duration_since(start).as_secs_f64(),
+                        steady_s: pre.steady_s,
+                        why,
+                        last: Box::new(r),
+                    });
+                }
+            }
+        }
+        if now.duration_since(start) >= wait + Duration::from_secs_f64(pre.steady_s) {
+            // In band but not yet steady when the wait is over: refused as not steady.
+            return Err(Unmet::OutOfBand {
+                waited_s: now.duration_since(start).as_secs_f64(),
+                steady_s: pre.steady_s,
+                why: "the conditions did not stay within the preconditions long enough".into(),
+                last: Box::new(r),
+            });
+        }
+        if stopped() {
+            return Err(Unmet::Stopped { waited_s: start.elapsed().as_secs_f64() });
+        }
+        std::thread::sleep(period);
+    }
+}
+
+/// What the sampler of a run's conditions reports, in the order it saw it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Sampled {
+    Reading(Reading),
+    /// The source failed (a read error, a non-finite value, a stopped counter); `at_unix_ms`
+    /// of the failed attempt. Reported once until a reading succeeds again.
+    Fault {
+        at_unix_ms: i64,
+        message: String,
+    },
+    /// The source answers again after a fault.
+    Restored {
+        at_unix_ms: i64,
+    },
+    /// The conditions left the preconditions (why), or came back (None).
+    Band {
+        at_unix_ms: i64,
+        outside: Option<String>,
+    },
+}
+
+/// Reads a run's conditions on its own thread, every `period`, until dropped: the loop never
+/// waits on it (its readings go into a bounded channel, the drainer takes them when it can).
+pub struct Sampler {
+    rx: std::sync::mpsc::Receiver<Sampled>,
+    stop: Option<std::sync::mpsc::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    dropped: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl Sampler {
+    /// Starts sampling with `client` (reconnecting through `cfg` after a connection fault);
+    /// at most `capacity` reports wait to be taken, later ones are counted as dropped.
+    pub fn start(
+        mut client: Option<ConditionsClient>,
+        cfg: ConditionsConfig,
+        rho_kg_m3: f64,
+        pre: Option<Preconditions>,
+        capacity: usize,
+    ) -> Result<Self, String> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity.max(1));
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
+        let dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let lost = dropped.clone();
+        let period = cfg.period();
+        let thread = std::thread::Builder::new()
+            .name("conditions-sampler".into())
+            .spawn(move || {
+                let send = |m: Sampled| {
+                    if tx.try_send(m).is_err() {
+                        lost.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                };
+                let (mut faulted, mut outside) = (false, None::<String>);
+                loop {
+                    let c = match client.take() {
+                        Some(c) => Ok(c),
+                        None => cfg.connect(),
+                    };
+                    let got = c.and_then(|mut c| {
+                        let r = c.reading(rho_kg_m3);
+                        // A protocol or connection fault drops the connection; the next
+                        // reading reconnects.
+                        if !matches!(
+                            r,
+                            Err(ConditionsError::Protocol { .. } | ConditionsError::Connect { .. })
+                        ) {
+                            client = Some(c);
+                        }
+                        r
+                    });
+                    match got {
+                        Ok(r) => {
+                            if std::mem::take(&mut faulted) {
+                                send(Sampled::Restored { at_unix_ms: r.at_unix_ms });
+                            }
+                            if let Some(pre) = &pre {
+                                let now = pre.outside(&r);
+                                if now != outside && (now.is_none() || outside.is_none()) {
+                                    send(Sampled::Band { at_unix_ms: r.at_unix_ms, outside: now.clone() });
+                                }
+                                outside = now;
+                            }
+                            send(Sampled::Reading(r));
+                        }
+                        Err(e) => {
+                            if !std::mem::replace(&mut faulted, true) {
+                                send(Sampled::Fault { at_unix_ms: unix_ms(), message: e.to_string() });
+                            }
+                        }
+                    }
+                    match stopped.recv_timeout(period) {
+                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                        _ => break,
+                    }
+                }
+            })
+            .map_err(|e| format!("conditions sampler: {e}"))?;
+        Ok(Self { rx, stop: Some(stop), thread: Some(thread), dropped })
+    }
+
+    /// The next report waiting, if any (never blocks).
+    pub fn try_next(&self) -> Option<Sampled> {
+        self.rx.try_recv().ok()
+    }
+
+    /// Stops the thread and returns what it reported since the last [`Sampler::try_next`],
+    /// and how many reports found the channel full.
+    pub fn finish(mut self) -> (Vec<Sampled>, u64) {
+        self.stop.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        let rest = self.rx.try_iter().collect();
+        (rest, self.dropped.load(std::sync::atomic::Ordering::Relaxed))
+    }
+}
+
+impl Drop for Sampler {
+    fn drop(&mut self) {
+        self.stop.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -533,5 +939,47 @@ mod tests {
         assert!(
             TunnelConfig { rate_hz: 0.0, ..Default::default() }.validate().unwrap_err().contains("rate_hz")
         );
+    }
+
+    #[test]
+    fn the_gate_refuses_conditions_outside_the_band_with_the_figures_and_the_sampler_states_a_fault() {
+        let server = serve(local(), TunnelConfig { nan_after_s: Some(1.0), ..Default::default() }).unwrap();
+        let cfg = ConditionsConfig {
+            host: "127.0.0.1".into(),
+            port: server.addr().port(),
+            timeout_ms: 1000,
+            stale_ms: 1000,
+            period_ms: 20,
+        };
+        cfg.validate().unwrap();
+        let mut c = cfg.connect().unwrap();
+        let band = |min, max| Some(Band { min, max });
+        let pre = Preconditions { speed_m_s: band(4.0, 4.2), wait_s: 0.2, ..Default::default() };
+        let err = await_preconditions(&mut c, &pre, 1000.0, cfg.period(), &|| false).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("is outside 4–4.2 m/s") && text.contains("last reading: V = 4.3"), "{text}");
+        let ok = Preconditions { speed_m_s: band(4.3, 4.5), cavity_established: true, ..Default::default() };
+        let r = await_preconditions(&mut c, &ok, 1000.0, cfg.period(), &|| false).unwrap();
+        assert!((r.sigma - 0.1).abs() < 0.01, "{r}");
+        // Past 1 s the speed reads NaN: the sampler says so once, never a held value.
+        let s = Sampler::start(Some(c), cfg, 1000.0, Some(ok), 1000).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let fault = loop {
+            match s.try_next() {
+                Some(Sampled::Fault { message, .. }) => break message,
+                Some(_) => {}
+                None => {
+                    assert!(Instant::now() < deadline, "no fault was reported");
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+            }
+        };
+        assert!(fault.contains("speed_m_s is not a finite number"), "{fault}");
+        let (rest, _) = s.finish();
+        assert!(rest.iter().all(|m| !matches!(m, Sampled::Reading(_) | Sampled::Fault { .. })), "{rest:?}");
+        let bad = Preconditions { steady_s: 10.0, wait_s: 5.0, ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("steady_s"));
+        let bad = Preconditions { sigma: band(0.2, 0.1), ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("preconditions.sigma"));
     }
 }

@@ -221,6 +221,11 @@ pub struct RigConfig {
     /// Folder of the rig lock files (default `hssv-rig-locks` in the system's temp folder).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lock_dir: Option<String>,
+    /// The tunnel's data acquisition (`[rig.conditions]`, docs/rig-protocol.md §8): when set,
+    /// every rig run reads the measured conditions before it flies and samples them while it
+    /// flies (default none: the vehicle file's speed and σ).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<crate::conditions::ConditionsConfig>,
 }
 
 /// The local ports a rig run binds by default (fixed: a second binder on the host fails).
@@ -314,6 +319,7 @@ impl RigConfig {
             realtime: crate::rt::RealtimeConfig::default(),
             name: None,
             lock_dir: None,
+            conditions: None,
         }
     }
 
@@ -392,6 +398,9 @@ impl RigConfig {
     /// Checks every value, with a message naming the field, the rule and the value.
     pub fn validate(&self) -> Result<()> {
         self.bind_addrs()?;
+        if let Some(c) = &self.conditions {
+            c.validate().map_err(|e| config_err(format!("rig: {e}")))?;
+        }
         let t = &self.transducer;
         for (name, v, lo, hi) in [
             ("transducer.start_retry_ms", t.start_retry_ms, 1, 10_000),
