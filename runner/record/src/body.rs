@@ -55,6 +55,32 @@ pub fn prediction_cdr(buf: &mut Vec<u8>, p: &Sample) {
     c.f32(p.obs.forces.fin);
 }
 
+/// One reading of the tunnel's conditions as the `/conditions` channel records it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ConditionsMsg {
+    pub t_s: f64,
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub sigma: f64,
+    pub cavity_established: bool,
+    pub ventilated: bool,
+}
+
+/// The `/conditions` message of `m` (`hssv_msgs/msg/Conditions`), appended to `buf`.
+pub fn conditions_cdr(buf: &mut Vec<u8>, m: &ConditionsMsg) {
+    let mut c = Cdr::new(buf);
+    c.f64(m.t_s);
+    c.f32(m.speed_m_s);
+    c.f32(m.static_pressure_pa);
+    c.f32(m.water_temp_c);
+    c.f32(m.cavity_pressure_pa);
+    c.f64(m.sigma);
+    c.bool(m.cavity_established);
+    c.bool(m.ventilated);
+}
+
 /// The `/events` message (`foxglove.Log`) stamped `ns`.
 fn log(j: &mut Json<'_>, ns: u64, level: Level, message: &str) {
     j.time(key!("timestamp"), ns);

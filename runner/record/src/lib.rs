@@ -13,6 +13,8 @@
 //! |---|---|---|
 //! | `/sample` | `hssv_msgs/msg/Sample` | `t_s`, `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections); `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy); `saturated`, `gust_on` |
 //! | `/prediction` | `hssv_msgs/msg/Prediction` | `t_s`, `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
+//! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
+//! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
 //! | `/events` | `foxglove.Log` (JSON) | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
 //!
 //! Metadata records: `run` (scenario, scenario_hash, plan, parameters, seed, backend,
@@ -37,15 +39,15 @@ mod writer;
 #[cfg(test)]
 mod tests;
 
-pub use body::{LOG_NAME, log_json, prediction_cdr, sample_cdr};
+pub use body::{ConditionsMsg, LOG_NAME, conditions_cdr, log_json, prediction_cdr, sample_cdr};
 pub use cdr::{ENCAPSULATION, Prim};
 pub use mcap_file::Compression;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
 pub use reader::{ChannelInfo, Logged, Recording, read, read_bytes};
 pub use repair::{PARTIAL, Repaired, partial_path, repair};
 pub use schema::{
-    CDR, CHANNELS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level, PREDICTION,
-    ROS2MSG, SAMPLE, json_schema, ros2msg,
+    CDR, CHANNELS, CONDITIONS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level,
+    PREDICTION, ROS2MSG, SAMPLE, json_schema, ros2msg,
 };
 pub use summary::{MAX_SUMMARY_BYTES, Summary, summary};
 pub use writer::{COMPRESSION, FLUSH_PERIOD_S, Recorder, ZSTD_LEVEL, log_time_ns, part_path};

@@ -106,6 +106,24 @@ pub const PREDICTION: ChannelDef = ChannelDef {
     ],
 };
 
+/// The tunnel's measured conditions (docs/model.md §14), a few readings a second, written only
+/// when the run had a conditions source (its channel is added with the first reading).
+pub const CONDITIONS: ChannelDef = ChannelDef {
+    topic: "/conditions",
+    schema: "hssv_msgs/msg/Conditions",
+    description: "The tunnel's measured conditions: flow speed, static and cavity pressure, water temperature, the cavitation number and the cavity's state",
+    fields: &[
+        secs("t_s", "Time from the run's start, s (the log time is the wall clock of the reading)"),
+        num("speed_m_s", "Flow speed V at the model's station, m/s"),
+        num("static_pressure_pa", "Static pressure p_inf at the model's station, Pa"),
+        num("water_temp_c", "Water temperature, degC"),
+        num("cavity_pressure_pa", "Cavity pressure p_c, Pa"),
+        secs("sigma", "Cavitation number sigma = (p_inf - p_c) / (rho V^2 / 2)"),
+        flag("cavity_established", "The cavity is established"),
+        flag("ventilated", "Ventilation air flows"),
+    ],
+};
+
 /// Every CDR channel, in channel-id order.
 pub const CHANNELS: [ChannelDef; 2] = [SAMPLE, PREDICTION];
 

@@ -28,7 +28,9 @@ const CHUNK_LIMIT: usize = 1 << 20;
 const SAMPLE: usize = 0;
 const PREDICTION: usize = 1;
 const EVENTS: usize = 2;
-const SLOTS: usize = 3;
+/// The tunnel's conditions: its channel is added with the first reading (id 0 until then).
+const CONDITIONS: usize = 3;
+const SLOTS: usize = 4;
 
 /// Records one run into an MCAP file (implements [`Telemetry`]). Never panics and never
 /// blocks on errors: the first error stops the recording and is returned by [`Recorder::finish`].
@@ -148,6 +150,18 @@ impl Recorder {
     pub fn log(&mut self, t: f64, level: Level, message: &str) {
         let ns = self.wall_ns(t);
         self.put(EVENTS, ns, |b| body::log_json(b, ns, level, message));
+    }
+
+    /// Writes one reading of the tunnel's conditions (`/conditions`) stamped `at_unix_ns`, the
+    /// wall clock of the reading; the channel and its schema are added with the first.
+    pub fn conditions(&mut self, at_unix_ns: u64, m: &body::ConditionsMsg) {
+        let Some(f) = self.file.as_mut() else { return };
+        if self.ids[CONDITIONS] == 0 {
+            let def = schema::CONDITIONS;
+            let id = f.add_schema(def.schema, schema::ROS2MSG, schema::ros2msg(&def).as_bytes());
+            self.ids[CONDITIONS] = f.add_channel(id, def.topic, schema::CDR);
+        }
+        self.put(CONDITIONS, at_unix_ns, |b| body::conditions_cdr(b, m));
     }
 
     /// Records a run that was flown without a recorder: every sample of `trace` with the
