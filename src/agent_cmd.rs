@@ -259,6 +259,7 @@ fn fly(
                 realtime: run.realtime,
                 rig,
                 shared: Some(prepared.clone()),
+                preconditions: None,
             };
             run_point(&plan, &opts, &mut sink)
         });

@@ -108,6 +108,7 @@ pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
         realtime: false,
         rig: None,
         shared: Some(shared),
+        preconditions: None,
     };
     let total = plan.run_count();
     let bar = (std::io::stderr().is_terminal() && !args.json).then(|| {

@@ -25,6 +25,10 @@ pub enum SessionCommand {
         /// What the day is for.
         #[arg(long)]
         purpose: String,
+        /// The tunnel conditions a rig run needs, as JSON (docs/sessions.md): e.g.
+        /// '{"speed_m_s":{"min":4.3,"max":4.5},"cavity_established":true,"wait_s":60}'.
+        #[arg(long, value_name = "JSON")]
+        preconditions: Option<String>,
         /// The server (default $HSSV_SERVER or http://127.0.0.1:8080).
         #[arg(long)]
         server: Option<String>,
@@ -124,8 +128,23 @@ pub fn run(cmd: SessionCommand) -> Result<String, CommandError> {
     let client = |server: Option<String>| Client::new(&crate::cli::server_url(server));
     rt.block_on(async move {
         match cmd {
-            SessionCommand::Open { tunnel, vehicle, controllers, crew, purpose, server, json } => {
-                let req = NewSession { tunnel, vehicle, controllers, crew, purpose };
+            SessionCommand::Open {
+                tunnel,
+                vehicle,
+                controllers,
+                crew,
+                purpose,
+                preconditions,
+                server,
+                json,
+            } => {
+                let preconditions = match preconditions {
+                    Some(text) => Some(serde_json::from_str(&text).map_err(|e| {
+                        CommandError::Input(format!("--preconditions is not the preconditions' JSON: {e}"))
+                    })?),
+                    None => None,
+                };
+                let req = NewSession { tunnel, vehicle, controllers, crew, purpose, preconditions };
                 let s: Session = ok(client(server)?.open_session(&req).await?, "open a session")?.parse()?;
                 Ok(if json { pretty(&s) } else { facts(&s) })
             }

@@ -205,3 +205,73 @@ fn the_emulator_serves_measured_conditions_that_step_on_demand_and_fail_when_gon
     drop(emu);
     assert!(c.read().is_err(), "a source that went away is an error");
 }
+
+/// A short rig run: a pitch step of 2° held for 1.5 s.
+const RIG_SHORT: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); pitch_to(deg(2.0)); hold(1.5);"#;
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rt_a_session_rig_run_waits_for_its_preconditions_and_is_predicted_at_the_measured_speed() {
+    use rig::conditions::{ConditionsClient, Setpoint};
+    let emu = crate::support::rig::emulator(&["--conditions-port", "0"]);
+    let port = emu.conditions_port.expect("the conditions port is printed");
+    let mut lines = emu.server_config();
+    lines.extend(["[rig.conditions]".into(), "host = \"127.0.0.1\"".into(), format!("port = {port}"), "period_ms = 50".into()]);
+    let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
+    let dir = fresh_dir("sessions-conditions");
+    let s = Server::start_in(&dir, &refs);
+
+    // Preconditions the tunnel does not meet (it runs at the file's 4.39 m/s): refused as such.
+    let band = json!({"speed_m_s": {"min": 4.30, "max": 4.36}, "cavity_established": true, "wait_s": 1.5});
+    let bad = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015", "purpose": "x",
+        "preconditions": {"speed_m_s": {"min": 5.0, "max": 4.0}}})).await;
+    assert!(assert_problem(&bad, 422, "invalid_session")["message"].as_str().unwrap().contains("preconditions.speed_m_s"));
+    let opened = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015",
+        "purpose": "steps at a measured speed", "preconditions": band})).await;
+    assert_eq!(opened.status, 201, "{}", opened.text());
+    let session: api::Session = opened.parse().unwrap();
+    assert_eq!(session.preconditions.as_ref().and_then(|p| p.speed_m_s).map(|b| b.max), Some(4.36));
+    let refused = run_id(&s.submit("out-of-band", RIG_SHORT, json!({})).await);
+    let ended = |v: &Value| matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted" | "aborted"));
+    let r = s.wait_run(refused, Duration::from_secs(180), ended).await;
+    let why = r["error"].as_str().unwrap_or_default();
+    assert!(r["verdict"] == "error" && why.contains("not within the preconditions") && why.contains("speed 4.3")
+        && why.contains("outside 4.3–4.36"), "{r}");
+
+    // The crew sets the tunnel to 4.33 m/s: the next run starts on it and is predicted at it.
+    let at = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    tokio::task::spawn_blocking(move || {
+        let mut tunnel = ConditionsClient::connect(at, Duration::from_secs(2), Duration::from_secs(1)).unwrap();
+        tunnel.set(&Setpoint { speed_m_s: 4.33, static_pressure_pa: 1500.0, cavity_pressure_pa: 536.0, cavity: true }).unwrap();
+    })
+    .await
+    .unwrap();
+    let flown = run_id(&s.submit("in-band", RIG_SHORT, json!({})).await);
+    let r = s.wait_run(flown, Duration::from_secs(180), ended).await;
+    // A loaded machine may trip the rig's timing monitors; the conditions hold either way.
+    let timing_trip = r["status"] == "aborted" && !r["abort_reason"].as_str().unwrap_or_default().contains("tunnel");
+    assert!(timing_trip || (r["status"] == "done" && r["error"].is_null()), "{r}");
+    let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{flown}")).await.unwrap().parse().unwrap();
+    let c = detail.conditions.expect("the run states its conditions");
+    assert!((4.30..=4.36).contains(&c.start.speed_m_s), "{c:?}");
+    assert_eq!((c.file_speed_m_s, c.file_sigma), (4.39, 0.10), "{c:?}");
+    let sigma = (c.start.static_pressure_pa - c.start.cavity_pressure_pa) / (0.5 * 1000.0 * c.start.speed_m_s.powi(2));
+    assert!((c.start.sigma - sigma).abs() < 1e-3 * sigma.abs().max(1.0), "{c:?} against {sigma}");
+    let said: Vec<&str> = detail.events.iter().map(|e| e.message.as_str()).collect();
+    assert!(said.iter().any(|m| m.contains("tunnel conditions at the start") && m.contains(&format!("predicted at V = {:.3} m/s", c.start.speed_m_s))), "{said:#?}");
+    // The recording holds the conditions as their own channel, at the measured speed.
+    let file = std::fs::read_dir(s.data.join("runs").join(flown.to_string())).unwrap().flatten()
+        .map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "mcap")).expect("a recording");
+    let rec = record::read(&file).unwrap();
+    let readings = rec.topic("/conditions");
+    assert!(readings.len() >= 10, "{} readings", readings.len());
+    assert!(readings.iter().all(|m| (m.value["speed_m_s"].as_f64().unwrap() - 4.33).abs() < 0.05), "{:?}", readings[0].value);
+    // The session's report holds the day's conditions and the run's measured against the file's.
+    let report: api::SessionReport = s.client.session_report(session.id).await.unwrap().parse().unwrap();
+    assert!(!report.conditions.is_empty(), "{report:?}");
+    assert_eq!(report.run_conditions.iter().map(|r| r.run_id).collect::<Vec<_>>(), [flown]);
+    let page = s.client.session_report_html(session.id).await.unwrap().text();
+    assert!(page.contains(&format!("id=\"conditions-{flown}\"")) && page.contains("Tunnel speed"), "{page}");
+    assert_eq!(outside_references(&page), Vec::<String>::new());
+}
+}

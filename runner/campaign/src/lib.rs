@@ -2,6 +2,7 @@
 //! each recorded to its own MCAP file and judged by the plan's checks. This is what
 //! `hssv run` and the server's queue call; it knows nothing of HTTP or SQL.
 
+pub mod conditions;
 pub mod csv;
 pub mod judge;
 pub mod run;
@@ -46,6 +47,9 @@ pub struct RunOptions {
     /// Work shared with other runs (resolved files, predictions); None: a cache of this
     /// call alone ([`run_plan`] makes one for its points).
     pub shared: Option<Arc<Shared>>,
+    /// What a rig run needs of the tunnel's measured conditions (a session's), when the rig
+    /// has a conditions source; None: any conditions.
+    pub preconditions: Option<rig::conditions::Preconditions>,
 }
 
 /// The result of one run: what was run, what it measured and how it was judged.
@@ -74,6 +78,10 @@ pub struct RunResult {
     pub vehicle: String,
     pub controller: String,
     pub controller_hash: String,
+    /// The tunnel's conditions the run was flown and predicted at (a rig run with a
+    /// conditions source).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<conditions::RunConditions>,
 }
 
 /// A whole plan's results: the highest verdict of its runs, and each run.
@@ -124,6 +132,7 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
         vehicle: point.config.vehicle.clone(),
         controller: point.config.controller.clone(),
         controller_hash: String::new(),
+        conditions: None,
     }
 }
 
@@ -165,6 +174,22 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         // The first part of the pre-run gate: before a recording exists or anything connects.
         rig::gate::check_plan(point, &rig.gate)?;
     }
+    // The tunnel as measured: the gate waits for the preconditions, and the predictions are
+    // made at the speed and σ of the reading it let the run start on (docs/model.md §14).
+    let source = match spec.rig.as_ref().and_then(|r| r.conditions.clone()) {
+        Some(cc) if on_rig => {
+            let file = (spec.vehicle.config.speed, spec.vehicle.config.sigma);
+            let rho = spec.vehicle.config.rho;
+            let (client, start) =
+                conditions::measured_start(&cc, opts.preconditions.as_ref(), rho, spec.stop.as_ref())?;
+            spec.vehicle = conditions::vehicle_at(&spec.vehicle.config, &start)?;
+            if spec.stop.is_none() {
+                spec.stop = Some(sim::engine::StopFlag::default());
+            }
+            Some((client, cc, start, file, rho))
+        }
+        _ => None,
+    };
     let (index, params) = params_of(point);
     let prepared = shared.prepared(&spec)?;
     live.prediction(&prepared.prediction);
@@ -184,12 +209,51 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         _ => None,
     };
     let mut events = Events::default();
-    let outcome = match recorder.as_mut() {
-        Some(rec) => spec.execute_prepared(&prepared, &mut Tee(rec, live)),
-        None if policy == RecordPolicy::Failures => {
-            spec.execute_prepared(&prepared, &mut Tee(&mut events, live))
+    let mut measured = None;
+    let mut conditions_abort = None;
+    let outcome = match source {
+        Some((client, cc, start, file, rho)) => {
+            let stated = format!(
+                "tunnel conditions at the start: {start}; predicted at V = {:.3} m/s, σ = {:.4} (vehicle file: {} m/s, σ = {})",
+                start.conditions.speed_m_s, start.sigma, file.0, file.1
+            );
+            let capacity =
+                ((point.timeline.duration_s + 120.0) * 1e3 / cc.period_ms as f64).min(1e6) as usize;
+            let sampler =
+                rig::conditions::Sampler::start(Some(client), cc, rho, opts.preconditions.clone(), capacity)
+                    .map_err(Error::Config)?;
+            let pre = opts.preconditions.as_ref();
+            let mut tee;
+            let (sink, rec): (&mut dyn Telemetry, _) = match recorder.as_mut() {
+                Some(rec) => (live as &mut dyn Telemetry, Some(rec)),
+                None if policy == RecordPolicy::Failures => {
+                    tee = Tee(&mut events, live);
+                    (&mut tee as &mut dyn Telemetry, None)
+                }
+                None => (live as &mut dyn Telemetry, None),
+            };
+            let mut c = conditions::Conditioned::new(
+                sink,
+                rec,
+                Some(sampler),
+                started,
+                point.timeline.duration_s,
+                pre,
+                spec.stop.clone(),
+            );
+            c.log(0.0, Level::Info, &stated);
+            let o = spec.execute_prepared(&prepared, &mut c);
+            measured = Some(c.close(start, file));
+            conditions_abort = c.aborted.take();
+            o
         }
-        None => spec.execute_prepared(&prepared, live),
+        None => match recorder.as_mut() {
+            Some(rec) => spec.execute_prepared(&prepared, &mut Tee(rec, live)),
+            None if policy == RecordPolicy::Failures => {
+                spec.execute_prepared(&prepared, &mut Tee(&mut events, live))
+            }
+            None => spec.execute_prepared(&prepared, live),
+        },
     };
     // A run that could not complete leaves no half-written file behind.
     let outcome = match outcome {
@@ -236,9 +300,10 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         (Some((t, trip)), _) => {
             Some(format!("{trip} (at {t:.3} s; surfaces commanded to neutral, gust off)"))
         }
-        (None, Some(t)) if on_rig => {
-            Some(format!("operator abort at {t:.3} s (surfaces commanded to neutral, gust off)"))
-        }
+        (None, Some(t)) if on_rig => Some(match &conditions_abort {
+            Some((_, why)) => format!("{why} (at {t:.3} s; surfaces commanded to neutral, gust off)"),
+            None => format!("operator abort at {t:.3} s (surfaces commanded to neutral, gust off)"),
+        }),
         _ => None,
     };
     let error = error.or_else(|| abort_reason.clone());
@@ -288,6 +353,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         vehicle: spec.vehicle.config.name.clone(),
         controller: spec.controller.name.clone(),
         controller_hash,
+        conditions: measured,
     })
 }
 

@@ -398,6 +398,7 @@ mod tests {
             vehicle: String::new(),
             controller: String::new(),
             controller_hash: String::new(),
+            conditions: None,
         }
     }
 

@@ -313,6 +313,10 @@ pub struct RunDetails {
     /// "Tunnel sessions").
     #[serde(default)]
     pub notes: Vec<crate::Note>,
+    /// The tunnel conditions the run started on, which its predictions used (a rig run with
+    /// a conditions source).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<crate::RunConditions>,
 }
 
 /// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,

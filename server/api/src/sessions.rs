@@ -37,6 +37,72 @@ pub struct NewSession {
     /// What the day is for, one line.
     #[schema(min_length = 1, max_length = 200, pattern = "^[^\\u0000-\\u001f\\u007f-\\u009f]+$")]
     pub purpose: String,
+    /// The tunnel conditions a rig run of the session needs (docs/model.md §14); none: any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preconditions: Option<Preconditions>,
+}
+
+/// A closed range of one measured value.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Band {
+    pub min: f64,
+    pub max: f64,
+}
+
+/// The conditions a rig run needs (docs/model.md §14): speed and σ within their bands, the
+/// cavity established, all of it for `steady_s`. Before a rig run the gate waits for them up
+/// to `wait_s`, then refuses with the figures; leaving them during the run is an event, and
+/// aborts it when `abort_outside` says so.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Preconditions {
+    /// Tunnel speed band, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_m_s: Option<Band>,
+    /// Cavitation number band.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<Band>,
+    /// The cavity must be established.
+    #[serde(default)]
+    pub cavity_established: bool,
+    /// How long the conditions must have held before a run starts, s (default 0).
+    #[serde(default)]
+    #[schema(minimum = 0, maximum = 3600)]
+    pub steady_s: f64,
+    /// How long the gate waits for them, s (default 30).
+    #[serde(default = "default_wait_s")]
+    #[schema(minimum = 0, maximum = 3600)]
+    pub wait_s: f64,
+    /// Leaving them during a run aborts it (default: an event only).
+    #[serde(default)]
+    pub abort_outside: bool,
+}
+
+fn default_wait_s() -> f64 {
+    30.0
+}
+
+/// One reading of the tunnel's conditions (docs/model.md §14).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ConditionsReading {
+    #[schema(format = DateTime)]
+    pub at: String,
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub sigma: f64,
+}
+
+/// The conditions a rig run started on, which its nonlinear and linear predictions used in
+/// place of the vehicle file's speed and σ (docs/model.md §14).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunConditions {
+    pub start: ConditionsReading,
+    /// The vehicle file's speed, m/s, and σ, which the measured ones replaced.
+    pub file_speed_m_s: f64,
+    pub file_sigma: f64,
 }
 
 /// A session's list (crew, controllers): at most [`SESSION_LIST_MAX`] lines of text.
@@ -73,6 +139,9 @@ pub struct Session {
     #[schema(format = DateTime)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_at: Option<String>,
+    /// The tunnel conditions its rig runs need.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preconditions: Option<Preconditions>,
     /// The runs queued while the session was open, oldest first.
     pub runs: Vec<i64>,
     pub notes: i64,
@@ -138,4 +207,27 @@ pub struct SessionReport {
     pub runs: Vec<crate::RunSummary>,
     pub notes: Vec<Note>,
     pub scenarios: Vec<SessionScenarioStats>,
+    /// The tunnel's conditions over the day (at most one reading a second, the first
+    /// `SESSION_CONDITIONS_MAX`), oldest first.
+    #[serde(default)]
+    pub conditions: Vec<ConditionsReading>,
+    /// Each run's measured conditions against the vehicle file's, in the order of `runs`
+    /// (rig runs with a conditions source).
+    #[serde(default)]
+    pub run_conditions: Vec<SessionRunConditions>,
+}
+
+/// Most readings of a session's conditions a report holds (ten hours at one a second).
+pub const SESSION_CONDITIONS_MAX: i64 = 36_000;
+
+/// One run's conditions in a session's report, with its model agreement (docs/model.md §12):
+/// the measured run against its prediction at the measured conditions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionRunConditions {
+    pub run_id: i64,
+    pub conditions: RunConditions,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_theta_pct: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_q_pct: Option<f64>,
 }

@@ -557,6 +557,17 @@ impl Inner {
         (st.running.get(&id).is_some_and(|a| a.cancel), st.shutting_down)
     }
 
+    /// The preconditions of the session run `id` belongs to, if it states any.
+    async fn preconditions_of(&self, id: i64) -> Result<Option<rig::conditions::Preconditions>, String> {
+        let session = self.store.session_of_run(id).await.map_err(|e| format!("the run's session: {e}"))?;
+        match session.and_then(|s| s.preconditions_json.map(|j| (s.id, j))) {
+            None => Ok(None),
+            Some((sid, json)) => serde_json::from_str(&json)
+                .map(Some)
+                .map_err(|e| format!("session {sid}'s stored preconditions cannot be read: {e}")),
+        }
+    }
+
     /// Flies `run` (its plan came with the claim) on a blocking thread, with a live hub for
     /// its viewers; how it ended, as stored.
     async fn fly(self: Arc<Self>, run: ClaimedRun, stop: StopFlag) -> FinishedRun {
@@ -586,9 +597,16 @@ impl Inner {
             }
             other => other,
         };
+        // A rig run of a session waits for the session's preconditions (docs/model.md §14).
+        let prepared = match prepared {
+            Ok(plan) if plan.config.backend == plan::Backend::Rig => {
+                self.preconditions_of(id).await.map(|pre| (plan, pre))
+            }
+            other => other.map(|plan| (plan, None)),
+        };
         let outcome = match prepared {
             Err(message) => Err(message),
-            Ok(plan) => {
+            Ok((plan, preconditions)) => {
                 let opts = RunOptions {
                     out_dir: Some(out_dir),
                     csv_dir: None,
@@ -600,6 +618,7 @@ impl Inner {
                     realtime: run.realtime,
                     rig: self.rig.clone(),
                     shared: Some(self.shared.clone()),
+                    preconditions,
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);
@@ -786,6 +805,7 @@ pub fn finished(
                 events,
                 artifact: None,
                 finished_at: at,
+                conditions: None,
             };
         }
     };
@@ -837,6 +857,25 @@ pub fn finished(
         events,
         artifact,
         finished_at: at,
+        conditions: r.conditions.as_ref().map(conditions_row),
+    }
+}
+
+/// A run's measured conditions as stored.
+fn conditions_row(c: &campaign::conditions::RunConditions) -> crate::store::RunConditionsRow {
+    let row = |r: &rig::conditions::Reading| crate::store::ConditionsRow {
+        at: r.at_unix_ms,
+        speed_m_s: r.conditions.speed_m_s,
+        static_pressure_pa: r.conditions.static_pressure_pa,
+        water_temp_c: r.conditions.water_temp_c,
+        cavity_pressure_pa: r.conditions.cavity_pressure_pa,
+        sigma: r.sigma,
+    };
+    crate::store::RunConditionsRow {
+        start: row(&c.start),
+        file_speed_m_s: c.file_speed_m_s,
+        file_sigma: c.file_sigma,
+        samples: c.samples.iter().map(row).collect(),
     }
 }
 

@@ -133,6 +133,7 @@ pub fn recover(data: &Path, id: i64) -> Recovery {
         events: vec![status_event(at, format!("{}: verdict {verdict}; {note}", status.as_str()))],
         artifact: Some(artifact),
         finished_at: at,
+        conditions: None,
     }))
 }
 

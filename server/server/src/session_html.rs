@@ -60,6 +60,7 @@ pub fn render(r: &SessionReport) -> String {
         r.notes.len(),
     );
     runs(&mut out, &r.runs);
+    conditions(&mut out, r);
     scenarios(&mut out, r);
     notes(&mut out, &r.notes);
     let _ = writeln!(
@@ -101,6 +102,61 @@ fn runs(out: &mut String, runs: &[RunSummary]) {
         );
     }
     out.push_str("</table></section>\n");
+}
+
+/// The tunnel's conditions over the day (speed and σ against minutes since the first reading)
+/// and each run's measured conditions against the vehicle file's, with its model agreement.
+fn conditions(out: &mut String, r: &SessionReport) {
+    out.push_str("<section><h2>Tunnel conditions</h2>\n");
+    if r.conditions.is_empty() && r.run_conditions.is_empty() {
+        out.push_str(
+            "<p>No conditions were measured (no run read the tunnel's acquisition).</p></section>\n",
+        );
+        return;
+    }
+    let t0 = r.conditions.first().and_then(|c| chrono_ms(&c.at)).unwrap_or(0);
+    let x: Vec<f64> =
+        r.conditions.iter().map(|c| chrono_ms(&c.at).map_or(f64::NAN, |t| (t - t0) as f64 / 60e3)).collect();
+    for (title, label, y) in [
+        ("Tunnel speed", "V, m/s", r.conditions.iter().map(|c| c.speed_m_s).collect::<Vec<_>>()),
+        ("Cavitation number", "σ", r.conditions.iter().map(|c| c.sigma).collect()),
+    ] {
+        if x.len() >= 2 {
+            let series =
+                [chart::svg::Series { label, x: &x, y: &y, color: "#1f77b4", dash: None, width: 1.5 }];
+            out.push_str(&chart::svg::plot(title, "minutes since the first reading", label, &series, None));
+        }
+    }
+    if !r.run_conditions.is_empty() {
+        out.push_str(
+            "<table><tr><th>run</th><th>started at</th><th>V measured, m/s</th><th>V file, m/s</th><th>σ measured</th>\
+             <th>σ file</th><th>fit θ, %</th><th>fit q, %</th></tr>\n",
+        );
+        let pct = |v: Option<f64>| v.map_or_else(|| "—".into(), |v| format!("{v:.1}"));
+        for c in &r.run_conditions {
+            let m = &c.conditions;
+            let _ = writeln!(
+                out,
+                "<tr id=\"conditions-{id}\"><td class=\"n\"><a href=\"#run-{id}\">{id}</a></td><td>{}</td><td class=\"n\">{:.3}</td>\
+                 <td class=\"n\">{}</td><td class=\"n\">{:.4}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
+                escape(&m.start.at),
+                m.start.speed_m_s,
+                m.file_speed_m_s,
+                m.start.sigma,
+                m.file_sigma,
+                pct(c.fit_theta_pct),
+                pct(c.fit_q_pct),
+                id = c.run_id,
+            );
+        }
+        out.push_str("</table>\n");
+    }
+    out.push_str("</section>\n");
+}
+
+/// Milliseconds since the epoch of a time the server wrote.
+fn chrono_ms(at: &str) -> Option<i64> {
+    crate::clock::parse_time(at).ok()
 }
 
 fn scenarios(out: &mut String, r: &SessionReport) {
@@ -165,6 +221,7 @@ mod tests {
                 opened_at: "2026-12-22T04:00:00Z".into(),
                 closed_by: None,
                 closed_at: None,
+                preconditions: None,
                 runs: vec![],
                 notes: notes.len() as i64,
                 url: "/api/v1/sessions/7".into(),
@@ -172,6 +229,8 @@ mod tests {
             runs: vec![],
             notes,
             scenarios: vec![],
+            conditions: vec![],
+            run_conditions: vec![],
         }
     }
 

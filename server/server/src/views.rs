@@ -267,7 +267,29 @@ pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunD
         plan: json_text(&d.plan_json),
         settings: settings(&d.plan_json, &r.overrides_json),
         notes: store.run_notes(id).await?.iter().map(note).collect(),
+        conditions: store.run_conditions(id).await?.as_ref().map(run_conditions),
     }))
+}
+
+/// A stored reading of the tunnel's conditions as the API answers it.
+pub(crate) fn reading(c: &crate::store::ConditionsRow) -> api::ConditionsReading {
+    api::ConditionsReading {
+        at: rfc3339(c.at),
+        speed_m_s: c.speed_m_s,
+        static_pressure_pa: c.static_pressure_pa,
+        water_temp_c: c.water_temp_c,
+        cavity_pressure_pa: c.cavity_pressure_pa,
+        sigma: c.sigma,
+    }
+}
+
+/// A run's stored conditions as the API answers them.
+pub(crate) fn run_conditions(c: &crate::store::RunConditionsRow) -> api::RunConditions {
+    api::RunConditions {
+        start: reading(&c.start),
+        file_speed_m_s: c.file_speed_m_s,
+        file_sigma: c.file_sigma,
+    }
 }
 
 /// A stored note of a tunnel session as the API answers it.

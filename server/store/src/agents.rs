@@ -504,6 +504,9 @@ impl Store {
             if let Some(a) = &f.artifact {
                 add_artifact(&mut tx, *id, a).await?;
             }
+            if let Some(c) = &f.conditions {
+                super::sessions::add_run_conditions(&mut tx, *id, c).await?;
+            }
         }
         insert_rows(
             &mut tx,

@@ -30,7 +30,7 @@ pub use runs::{
     RunStatus, Submission, Submitted, status_event,
 };
 pub use scenarios::{ScenarioRow, VersionRow};
-pub use sessions::{Closed, NewSession, NoteRefused, NoteRow, SessionRow};
+pub use sessions::{Closed, ConditionsRow, NewSession, NoteRefused, NoteRow, RunConditionsRow, SessionRow};
 pub use suites::{SuiteCase, SuiteFailure, SuiteResult, SuiteRow};
 pub use tokens::TokenRow;
 pub use trends::TrendPoint;

@@ -291,6 +291,8 @@ pub struct FinishedRun {
     pub events: Vec<EventRow>,
     pub artifact: Option<ArtifactRow>,
     pub finished_at: i64,
+    /// The tunnel's conditions the run was flown and predicted at (a rig run with a source).
+    pub conditions: Option<super::sessions::RunConditionsRow>,
 }
 
 /// A queued run as the scheduler needs it.

@@ -55,6 +55,29 @@ pub struct NoteRow {
     pub text: String,
 }
 
+/// One reading of the tunnel's conditions as stored (docs/model.md §14).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConditionsRow {
+    /// When it was read, ms since the Unix epoch.
+    pub at: i64,
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub sigma: f64,
+}
+
+/// A run's conditions: the reading at its start, which its predictions used, the vehicle
+/// file's values it replaced, and its readings while it flew (at most one a second), which
+/// go to the session's record of the day.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunConditionsRow {
+    pub start: ConditionsRow,
+    pub file_speed_m_s: f64,
+    pub file_sigma: f64,
+    pub samples: Vec<ConditionsRow>,
+}
+
 /// What closing a session found.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Closed {
@@ -93,6 +116,19 @@ impl FromRow<'_, AnyRow> for SessionRow {
     }
 }
 
+impl FromRow<'_, AnyRow> for ConditionsRow {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+        Ok(Self {
+            at: r.try_get("at")?,
+            speed_m_s: r.try_get("speed_m_s")?,
+            static_pressure_pa: r.try_get("static_pressure_pa")?,
+            water_temp_c: r.try_get("water_temp_c")?,
+            cavity_pressure_pa: r.try_get("cavity_pressure_pa")?,
+            sigma: r.try_get("sigma")?,
+        })
+    }
+}
+
 impl FromRow<'_, AnyRow> for NoteRow {
     fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
@@ -108,6 +144,7 @@ impl FromRow<'_, AnyRow> for NoteRow {
 
 const COLUMNS: &str = "SELECT id, tunnel, vehicle, controllers_json, crew_json, purpose, preconditions_json, \
                        opened_by, opened_at, closed_by, closed_at FROM sessions";
+const CONDITION_COLUMNS: &str = "at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, sigma";
 const NOTE_COLUMNS: &str = "SELECT id, session_id, run_id, author, at, text FROM session_notes";
 
 impl Store {
@@ -264,6 +301,48 @@ impl Store {
         self.notes_where("run_id", run_id).await
     }
 
+    /// The session a run belongs to: the one open when it was queued.
+    pub async fn session_of_run(&self, run_id: i64) -> StoreResult<Option<SessionRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "{COLUMNS} WHERE id = (SELECT s.id FROM sessions s, runs r WHERE r.id = $1 AND r.submitted_at >= s.opened_at \
+             AND (s.closed_at IS NULL OR r.submitted_at < s.closed_at) ORDER BY s.id DESC LIMIT 1)"
+        )))
+        .bind(run_id)
+        .fetch_optional(&self.reader)
+        .await?)
+    }
+
+    /// The conditions run `run_id` started on, with the vehicle file's speed and σ (no samples).
+    pub async fn run_conditions(&self, run_id: i64) -> StoreResult<Option<RunConditionsRow>> {
+        let row = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "SELECT {CONDITION_COLUMNS}, file_speed_m_s, file_sigma FROM run_conditions WHERE run_id = $1"
+        )))
+        .bind(run_id)
+        .fetch_optional(&self.reader)
+        .await?;
+        row.map(|r| {
+            Ok::<_, sqlx::Error>(RunConditionsRow {
+                start: ConditionsRow::from_row(&r)?,
+                file_speed_m_s: r.try_get("file_speed_m_s")?,
+                file_sigma: r.try_get("file_sigma")?,
+                samples: Vec::new(),
+            })
+        })
+        .transpose()
+        .map_err(Into::into)
+    }
+
+    /// The session's conditions over the day, oldest first (the first `limit`).
+    pub async fn session_conditions(&self, session_id: i64, limit: i64) -> StoreResult<Vec<ConditionsRow>> {
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "SELECT {CONDITION_COLUMNS} FROM session_conditions WHERE session_id = $1 ORDER BY at LIMIT $2"
+        )))
+        .bind(session_id)
+        .bind(limit)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
     /// The notes whose `column` (a column name of this file, never input) is `id`, oldest first.
     async fn notes_where(&self, column: &'static str, id: i64) -> StoreResult<Vec<NoteRow>> {
         Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!("{NOTE_COLUMNS} WHERE {column} = $1 ORDER BY at, id")))
@@ -279,4 +358,53 @@ async fn session_in(tx: &mut sqlx::Transaction<'_, sqlx::Any>, id: i64) -> Store
         .bind(id)
         .fetch_optional(&mut **tx)
         .await?)
+}
+
+/// Stores run `run_id`'s conditions inside `tx`: its start (once) and its readings into the
+/// record of the session it belongs to, if any (one reading per ms, the first kept).
+pub(super) async fn add_run_conditions(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    run_id: i64,
+    c: &RunConditionsRow,
+) -> StoreResult<()> {
+    let s = &c.start;
+    sqlx::query(
+        "INSERT INTO run_conditions (run_id, at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, \
+         sigma, file_speed_m_s, file_sigma) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (run_id) DO NOTHING",
+    )
+    .bind(run_id)
+    .bind(s.at)
+    .bind(s.speed_m_s)
+    .bind(s.static_pressure_pa)
+    .bind(s.water_temp_c)
+    .bind(s.cavity_pressure_pa)
+    .bind(s.sigma)
+    .bind(c.file_speed_m_s)
+    .bind(c.file_sigma)
+    .execute(&mut **tx)
+    .await?;
+    let session: Option<i64> = sqlx::query_scalar(
+        "SELECT s.id FROM sessions s, runs r WHERE r.id = $1 AND r.submitted_at >= s.opened_at \
+         AND (s.closed_at IS NULL OR r.submitted_at < s.closed_at) ORDER BY s.id DESC LIMIT 1",
+    )
+    .bind(run_id)
+    .fetch_optional(&mut **tx)
+    .await?;
+    let Some(session) = session else { return Ok(()) };
+    for r in std::iter::once(s).chain(&c.samples) {
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "INSERT INTO session_conditions (session_id, {CONDITION_COLUMNS}) VALUES ($1, $2, $3, $4, $5, $6, $7) \
+             ON CONFLICT (session_id, at) DO NOTHING"
+        )))
+        .bind(session)
+        .bind(r.at)
+        .bind(r.speed_m_s)
+        .bind(r.static_pressure_pa)
+        .bind(r.water_temp_c)
+        .bind(r.cavity_pressure_pa)
+        .bind(r.sigma)
+        .execute(&mut **tx)
+        .await?;
+    }
+    Ok(())
 }

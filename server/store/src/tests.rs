@@ -133,6 +133,7 @@ async fn submission_round_trip(store: Store) {
         events: vec![status_event(13, "done")],
         artifact: None,
         finished_at: 13,
+        conditions: None,
     };
     store.finish_run(done.run_ids[0], &f).await.unwrap();
     let r = store.run(done.run_ids[0]).await.unwrap().unwrap();

@@ -480,6 +480,7 @@ impl Coordinator {
                     events,
                     artifact,
                     finished_at: r.finished_at,
+                    conditions: None,
                 },
             ));
         }

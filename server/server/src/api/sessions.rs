@@ -79,6 +79,12 @@ async fn check(app: &App, req: &NewSession) -> ApiResult<()> {
             format!("vehicle '{}' must be a preset or stored vehicle's name, or name@N", req.vehicle),
         ));
     }
+    if let Some(p) = &req.preconditions {
+        let json = serde_json::to_string(p).map_err(|e| ApiError::internal(e.to_string()))?;
+        let rig: rig::conditions::Preconditions =
+            serde_json::from_str(&json).map_err(|e| invalid(CODE, format!("preconditions: {e}")))?;
+        rig.validate().map_err(|e| invalid(CODE, e))?;
+    }
     let preset = VehicleConfig::preset_names().any(|n| n == req.vehicle);
     if !preset && app.store.vehicle(&req.vehicle).await?.is_none() {
         let known: Vec<_> = VehicleConfig::preset_names().collect();
@@ -109,6 +115,12 @@ pub(crate) async fn view(app: &App, row: &SessionRow) -> ApiResult<Session> {
         controllers: list(&row.controllers_json, "controllers")?,
         crew: list(&row.crew_json, "crew")?,
         purpose: row.purpose.clone(),
+        preconditions: match &row.preconditions_json {
+            Some(j) => Some(serde_json::from_str(j).map_err(|e| {
+                ApiError::internal(format!("the stored preconditions are not their JSON: {e}"))
+            })?),
+            None => None,
+        },
         open: row.is_open(),
         opened_by: row.opened_by.clone(),
         opened_at: rfc3339(row.opened_at),
@@ -140,7 +152,10 @@ pub(super) async fn open(
         controllers_json: json(&req.controllers)?,
         crew_json: json(&req.crew)?,
         purpose: req.purpose.clone(),
-        preconditions_json: None,
+        preconditions_json: match &req.preconditions {
+            Some(p) => Some(serde_json::to_string(p).map_err(|e| ApiError::internal(e.to_string()))?),
+            None => None,
+        },
         opened_by: caller.name.clone(),
         opened_at: now_ms(),
     };
@@ -304,7 +319,27 @@ async fn report_of(app: &App, id: i64) -> ApiResult<SessionReport> {
         }
     }
     let notes = app.store.session_notes(id).await?.iter().map(note).collect();
-    Ok(SessionReport { session: view(app, &row).await?, runs, notes, scenarios })
+    let conditions = app
+        .store
+        .session_conditions(id, api::SESSION_CONDITIONS_MAX)
+        .await?
+        .iter()
+        .map(crate::views::reading)
+        .collect();
+    let mut run_conditions = Vec::new();
+    for r in &rows {
+        if let Some(c) = app.store.run_conditions(r.id).await? {
+            let metrics = app.store.run_details(r.id).await?.map(|d| d.metrics).unwrap_or_default();
+            let metric = |name: &str| metrics.iter().find(|(k, _)| k == name).and_then(|(_, v)| *v);
+            run_conditions.push(api::SessionRunConditions {
+                run_id: r.id,
+                conditions: crate::views::run_conditions(&c),
+                fit_theta_pct: metric("fit_theta_pct"),
+                fit_q_pct: metric("fit_q_pct"),
+            });
+        }
+    }
+    Ok(SessionReport { session: view(app, &row).await?, runs, notes, scenarios, conditions, run_conditions })
 }
 
 #[cfg(test)]

@@ -80,6 +80,7 @@ pub fn run_result(job: &Job, run: &RunDetails) -> RunResult {
         vehicle: r.vehicle.clone(),
         controller: r.controller.clone(),
         controller_hash: r.controller_hash.clone().unwrap_or_default(),
+        conditions: None,
     }
 }
 

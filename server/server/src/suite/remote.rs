@@ -36,6 +36,7 @@ pub fn refused(job: &Job, message: String) -> Executed {
         vehicle: c.vehicle.clone(),
         controller: c.controller.clone(),
         controller_hash: String::new(),
+        conditions: None,
     };
     finish(job, result, Trace::default())
 }
