@@ -271,6 +271,7 @@ fn fly(
                 realtime: run.realtime,
                 rig,
                 shared: Some(prepared.clone()),
+                preconditions: None,
             };
             run_point(&plan, &opts, &mut sink)
         });

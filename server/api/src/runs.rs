@@ -317,6 +317,10 @@ pub struct RunDetails {
     /// this server's rig limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loop_limits: Option<crate::LoopLimits>,
+    /// The tunnel conditions the run started on, which its predictions used (a rig run with
+    /// a conditions source).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<crate::RunConditions>,
 }
 
 /// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,
