@@ -295,6 +295,7 @@ fn fly(
                 limit: c.limit,
                 margin: c.margin,
                 step: c.step,
+                bound_from: c.bound_from,
             })
             .collect(),
         events: f

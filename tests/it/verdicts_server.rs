@@ -18,6 +18,21 @@ const WAIT: Duration = Duration::from_secs(120);
 /// A short maneuver with one expectation its honest run meets.
 const SCRIPT: &str = r#"settle(0.5); pitch_to(deg(2.0)); hold(1.0); expect("overshoot_pct_max", "<", 50.0);"#;
 
+/// The per-step metrics of an honest run of [`SCRIPT`]'s one step: no wrong-way move, 1% error.
+const HONEST_STEPS: &str = r#"[{"index": 0, "t0": 0.5, "end_s": 1.5, "rise_time_s": 0.3, "overshoot_pct": 5.0,
+    "wrong_way_pct": 0.0, "settling_time_s": 0.6, "steady_state_error_deg": 0.02, "steady_state_error_pct": 1.0,
+    "settled": true, "band_deg": 0.1}]"#;
+
+/// The metrics of an honest run, the envelope's among them.
+fn honest_metrics() -> Value {
+    json!([
+        {"name": "overshoot_pct_max", "value": 5.0},
+        {"name": "pitch_excursion_max_deg", "value": 2.1},
+        {"name": "pitch_rate_max_deg_s", "value": 12.0},
+        {"name": "saturation_fraction", "value": 0.0},
+    ])
+}
+
 fn now_ms() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_millis() as i64
 }
@@ -129,8 +144,8 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     let report = |id: i64, verdict: &str, checks: Value| {
         json!({
             "id": id, "status": "done", "verdict": verdict, "error": null, "vehicle": null, "controller": null,
-            "controller_hash": null, "seed": 1, "steps_json": null,
-            "metrics": [{"name": "overshoot_pct_max", "value": 5.0}],
+            "controller_hash": null, "seed": 1, "steps_json": HONEST_STEPS,
+            "metrics": honest_metrics(),
             "checks": checks, "events": [{"at": now_ms(), "t_s": 0.5, "kind": "loop", "message": "step", "level": "info"}],
             "recording": null, "finished_at": now_ms(),
         })
@@ -619,5 +634,103 @@ async fn verification_flies_a_stored_vehicle_against_that_vehicles_own_baseline(
     assert_eq!(code, Some(0), "{out}");
     let v = s.get("/api/v1/controllers/onboard@1/state").await.json().unwrap();
     assert_eq!((v["state"].as_str(), v["verified_suite_hash"].as_str()), (Some("verified"), Some(hash.as_str())), "{v}");
+}
+}
+
+/// Reports each run done and `pass` with the plan's one check passing and no envelope check at
+/// all, as a forging agent could: with a departure in its metrics (`departed`), with no metric
+/// the envelope is measured by (`bare`), or with an honest run's (`honest`).
+struct NoEnvelope(std::collections::HashMap<i64, &'static str>);
+
+impl client::agent::Flyer for NoEnvelope {
+    fn fly(
+        &self,
+        run: &api::agents::ClaimedRun,
+        _dir: &std::path::Path,
+        _stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        _cancelled: &std::sync::atomic::AtomicBool,
+        _telemetry: &client::agent::TelemetryTx,
+    ) -> (api::agents::RunReport, Option<std::path::PathBuf>) {
+        let check = json!({"name": "overshoot_pct_max < 50 %", "kind": "metric", "verdict": "pass", "measured": 5.0,
+            "bound": "< 50", "first_failure_s": null, "at": "1:71", "message": "measured 5"});
+        let (metrics, steps) = match self.0.get(&run.id).copied() {
+            Some("departed") => (
+                json!([{"name": "overshoot_pct_max", "value": 5.0}, {"name": "pitch_excursion_max_deg", "value": 124.0},
+                    {"name": "pitch_rate_max_deg_s", "value": 30.0}, {"name": "saturation_fraction", "value": 0.9}]),
+                Value::String(HONEST_STEPS.replace("\"wrong_way_pct\": 0.0", "\"wrong_way_pct\": 4000.0")),
+            ),
+            Some("honest") => (honest_metrics(), Value::String(HONEST_STEPS.into())),
+            _ => (json!([{"name": "overshoot_pct_max", "value": 5.0}]), Value::Null),
+        };
+        let report = serde_json::from_value(json!({
+            "id": run.id, "status": "done", "verdict": "pass", "error": null, "vehicle": null,
+            "controller": null, "controller_hash": null, "seed": 1, "steps_json": steps,
+            "metrics": metrics, "checks": [check], "events": [], "recording": null,
+            "finished_at": server::clock::now_ms(),
+        }))
+        .unwrap();
+        (report, None)
+    }
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_that_omits_the_envelope_checks_gets_them_from_the_server_and_never_a_pass_without_them() {
+    let dir = fresh_dir("verdicts_server_no_envelope");
+    let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false", "lease_s = 30"]);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "omitter"]);
+    let ids = run_ids(&s.submit("no-envelope", &sweep(3), json!({})).await);
+    let kinds: std::collections::HashMap<i64, &'static str> =
+        ids.iter().copied().zip(["departed", "bare", "honest"]).collect();
+    let opts = client::agent::AgentOptions {
+        name: "omitter".into(),
+        slots: 1,
+        rig: None,
+        batch: 4,
+        exit_when_idle: Some(Duration::from_secs(1)),
+        work: dir.join("work"),
+    };
+    std::fs::create_dir_all(&opts.work).unwrap();
+    let client = client::Client::with_token(&s.url, &token).unwrap();
+    let served = client::agent::serve(client, &opts, std::sync::Arc::new(NoEnvelope(kinds)), std::future::pending());
+    tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");
+    let envelope = |r: &Value| -> Vec<Value> {
+        r["checks"].as_array().unwrap().iter().filter(|c| c["kind"] == "envelope").cloned().collect()
+    };
+
+    // A departure in the metrics: every limit it breaks fails, though the agent sent no envelope check.
+    let r = s.wait_final(ids[0], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("fail")), "{r}");
+    let env = envelope(&r);
+    let names: Vec<&str> = env.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["envelope pitch_deg <= 30 deg", "envelope pitch_rate_deg_s <= 120 deg/s", "envelope saturation_fraction <= 0.25",
+         "envelope wrong_way_pct <= 100 %", "envelope step_error_pct <= 50 %"],
+        "{r}"
+    );
+    let verdicts: Vec<&str> = env.iter().map(|c| c["verdict"].as_str().unwrap()).collect();
+    assert_eq!(verdicts, ["fail", "pass", "fail", "fail", "pass"], "{r}");
+    assert_eq!((env[0]["measured"].as_f64(), env[0]["margin"].as_f64()), (Some(124.0), Some(-94.0)), "{r}");
+    assert_eq!((env[3]["step"]["index"].as_i64(), env[0]["bound_from"].as_str()), (Some(0), Some("vehicle")), "{r}");
+    assert!(messages(&r).iter().any(|m| m.contains("reported verdict pass; the server judged fail")), "{r}");
+    assert_eq!(r["checks"][0]["bound_from"], "script", "the plan's own check: {r}");
+
+    // Nothing to measure the envelope by: inconclusive, each check saying what is missing.
+    let r = s.wait_final(ids[1], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
+    let env = envelope(&r);
+    assert_eq!(env.len(), 5, "{r}");
+    assert!(env.iter().all(|c| c["verdict"] == "inconclusive" && c["measured"].is_null()), "{r}");
+    assert!(env[0]["message"].as_str().unwrap().contains("not measured: the report has no metric 'pitch_excursion_max_deg'"), "{r}");
+    assert!(env[3]["message"].as_str().unwrap().contains("no per-step metrics"), "{r}");
+
+    // An honest run's metrics: the derived envelope passes, and so does the run.
+    let r = s.wait_final(ids[2], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}");
+    let env = envelope(&r);
+    assert!(env.iter().all(|c| c["verdict"] == "pass"), "{r}");
+    let from: Vec<&str> = env.iter().map(|c| c["bound_from"].as_str().unwrap()).collect();
+    assert_eq!(from, ["vehicle", "vehicle", "vehicle", "built_in", "built_in"], "{r}");
 }
 }

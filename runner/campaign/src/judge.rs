@@ -101,7 +101,13 @@ pub fn judge(stats: &CampaignStats, checks: &[CampaignExpectation]) -> Vec<Check
 
 fn judge_one(stats: &CampaignStats, c: &CampaignExpectation) -> Check {
     let name = c.to_string();
-    let base = Check { name, kind: "campaign".into(), at: c.at.clone(), ..Check::default() };
+    let base = Check {
+        name,
+        kind: "campaign".into(),
+        at: c.at.clone(),
+        bound_from: Some(plan::EnvelopeSource::Script),
+        ..Check::default()
+    };
     match &c.judge {
         CampaignJudge::Metric { metric, stat, comparison } => {
             let unit = metric_info(metric).map_or("", |m| m.unit);

@@ -38,8 +38,8 @@ impl Default for Envelope {
     }
 }
 
-/// Where an envelope limit of a run came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// Where a check's bound came from (an envelope limit's default, or the script that wrote it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EnvelopeSource {
     /// [`Envelope::default`]: the vehicle file states no such limit.
@@ -48,11 +48,29 @@ pub enum EnvelopeSource {
     Vehicle,
     /// The rig's `[rig.limits]`, tighter than the vehicle's (a rig run).
     Rig,
-    /// The script's `envelope(#{ … })`.
+    /// The script: its `envelope(#{ … })`, or a check it wrote itself.
     Script,
 }
 
 impl EnvelopeSource {
+    /// Every source, as stored: `built_in`, `vehicle`, `rig`, `script`.
+    pub const ALL: [Self; 4] = [Self::BuiltIn, Self::Vehicle, Self::Rig, Self::Script];
+
+    /// The stored name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::BuiltIn => "built_in",
+            Self::Vehicle => "vehicle",
+            Self::Rig => "rig",
+            Self::Script => "script",
+        }
+    }
+
+    /// The source stored as `name`.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
     /// How a check's message names it.
     pub fn describe(self) -> &'static str {
         match self {
@@ -127,6 +145,13 @@ pub struct EnvelopeLimit {
     pub unit: &'static str,
     pub open_loop: bool,
     pub description: &'static str,
+}
+
+impl EnvelopeLimit {
+    /// Whether it is measured per pitch step (and applies only to a plan with one).
+    pub fn per_step(&self) -> bool {
+        matches!(self.name, "wrong_way_pct" | "step_error_pct")
+    }
 }
 
 /// Every limit, in the order the checks are listed.

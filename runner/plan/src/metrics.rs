@@ -58,6 +58,7 @@ pub const METRIC_NAMES: &[MetricInfo] = &[
         false,
         "amplitude of θ at the gust frequency while the gust is on (whole cycles)",
     ),
+    m("pitch_excursion_max_deg", "deg", false, "largest |θ − θ0| (the envelope's pitch_deg)"),
     m("pitch_rate_max_deg_s", "deg/s", false, "largest |q|"),
     m("fin_rate_max_deg_s", "deg/s", false, "largest |dδf/dt|"),
     m("loop_jitter_p50_us", "us", false, "median loop period jitter"),

@@ -124,6 +124,7 @@ fn check_findings(c: &mut CaseReport, e: &Executed) {
             baseline: None,
             measured: ch.measured,
             tolerance: Some(ch.bound.clone()),
+            bound_from: ch.bound_from,
         });
     }
 }
@@ -196,6 +197,7 @@ fn compare_point(cx: &Ctx, c: &mut CaseReport, e: &Executed, pb: &PointBaseline,
             baseline: m.baseline,
             measured: m.measured,
             tolerance: m.tolerance.zip(m.baseline).map(|(t, b)| t.describe(b, m.unit())),
+            bound_from: None,
         };
         c.findings.push(f);
         c.verdict = c.verdict.max(Verdict::Fail);

@@ -1,6 +1,7 @@
 //! JUnit XML: `<testsuites>` with one `<testsuite>` for the suite and
 //! one `<testcase>` per scenario run (and per robustness entry), each failing finding a
-//! `<failure message type>` child and each error an `<error>`; the metric table and every
+//! `<failure message type>` child and each error an `<error>` (a run's failing check names its
+//! measured value, bound and `bound_from` in the body); the metric table and every
 //! improvement in `<system-out>`.
 //! The suite carries `timestamp` (UTC) and `hostname`, and `<properties>`: the hssv version, the
 //! git commit, the suite and the baseline with its hash (valid against Jenkins' junit-10.xsd).
@@ -32,6 +33,11 @@ fn case_xml(s: &mut String, c: &CaseReport) {
             let tol = f.tolerance.as_deref().unwrap_or("");
             let _ =
                 write!(detail, "\nmetric: {m}\nbaseline: {}\nmeasured: {}\ntolerance: {tol}", num(b), num(v));
+        }
+        if let Some(from) = f.bound_from {
+            let bound = f.tolerance.as_deref().unwrap_or("");
+            let measured = f.measured.map_or_else(|| "-".to_string(), num);
+            let _ = write!(detail, "\nmeasured: {measured}\nbound: {bound}\nbound_from: {}", from.name());
         }
         let _ = writeln!(
             s,

@@ -72,6 +72,8 @@ pub struct Finding {
     pub baseline: Option<f64>,
     pub measured: Option<f64>,
     pub tolerance: Option<String>,
+    /// For a run's check: where its bound came from (the script, or an envelope default's source).
+    pub bound_from: Option<plan::EnvelopeSource>,
 }
 
 impl Finding {
@@ -85,6 +87,7 @@ impl Finding {
             baseline: None,
             measured: None,
             tolerance: None,
+            bound_from: None,
         }
     }
 

@@ -62,6 +62,10 @@ pub struct Check {
     /// Where in the script it was written, when known (read also from its `line:column` text).
     #[serde(default, deserialize_with = "plan::deserialize_loc_opt")]
     pub at: Option<Loc>,
+    /// Where the bound came from: the script, or an envelope default's vehicle file, rig
+    /// limits or built-in value (docs/verdicts.md); absent for a check with no bound of either.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_from: Option<plan::EnvelopeSource>,
     pub message: String,
 }
 

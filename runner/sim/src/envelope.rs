@@ -8,14 +8,16 @@ use crate::metrics::{Metrics, StepMetrics};
 use plan::{ENVELOPE_LIMITS, Envelope, EnvelopeDefaults, EnvelopeLimit, EnvelopeSource, Limit, Plan};
 
 /// A measured value and, for a per-step limit, the step it is worst at.
-struct Measure {
-    value: f64,
-    step: Option<StepRef>,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Measure {
+    pub value: f64,
+    pub step: Option<StepRef>,
     /// When the value was first past the limit, s from run start.
-    first_failure_s: Option<f64>,
+    pub first_failure_s: Option<f64>,
 }
 
-fn worst_step(steps: &[StepMetrics], f: impl Fn(&StepMetrics) -> f64) -> Option<Measure> {
+/// The worst step of `steps` by `f`, as a measure of a per-step limit.
+pub fn worst_step(steps: &[StepMetrics], f: impl Fn(&StepMetrics) -> f64) -> Option<Measure> {
     steps.iter().map(|s| (s, f(s))).max_by(|a, b| a.1.total_cmp(&b.1)).map(|(s, value)| Measure {
         value,
         step: Some(StepRef { index: s.index, t_s: s.t0 }),
@@ -37,14 +39,15 @@ fn peak(trace: &[Sample], limit: f64, x: impl Fn(&Sample) -> f64) -> Option<Meas
     out
 }
 
+/// The limit `l` at `limit` measured on a finished run's trace and metrics, or why it could not be.
 fn measure(
     l: &EnvelopeLimit,
     limit: f64,
     metrics: &Metrics,
     trace: &[Sample],
     theta0: f64,
-) -> Option<Measure> {
-    match l.name {
+) -> Result<Measure, String> {
+    let m = match l.name {
         "pitch_deg" => peak(trace, limit, |s| (s.obs.state.theta - theta0).to_degrees()),
         "pitch_rate_deg_s" => peak(trace, limit, |s| s.obs.state.q.to_degrees()),
         "saturation_fraction" => metrics.values.get("saturation_fraction").map(|&value| Measure {
@@ -55,7 +58,47 @@ fn measure(
         "wrong_way_pct" => worst_step(&metrics.steps, |s| s.wrong_way_pct),
         "step_error_pct" => worst_step(&metrics.steps, |s| s.steady_state_error_pct),
         _ => None,
+    };
+    m.ok_or_else(|| {
+        if l.per_step() {
+            "no pitch step of the run had the data to measure it".to_string()
+        } else {
+            "the run has no samples to measure it on".to_string()
+        }
+    })
+}
+
+/// The metric a report carries for limit `l` (per-step limits come from its steps).
+pub fn metric_of(l: &EnvelopeLimit) -> Option<&'static str> {
+    match l.name {
+        "pitch_deg" => Some("pitch_excursion_max_deg"),
+        "pitch_rate_deg_s" => Some("pitch_rate_max_deg_s"),
+        "saturation_fraction" => Some("saturation_fraction"),
+        _ => None,
     }
+}
+
+/// The limit `l` measured from what a run's report carries: its metrics (see [`metric_of`]) and
+/// its per-step metrics (`steps`: None when the report has none); why not, naming what is missing.
+pub fn measure_reported(
+    l: &EnvelopeLimit,
+    values: &std::collections::BTreeMap<String, f64>,
+    steps: Option<&[StepMetrics]>,
+) -> Result<Measure, String> {
+    if let Some(metric) = metric_of(l) {
+        return values
+            .get(metric)
+            .filter(|v| v.is_finite())
+            .map(|&value| Measure { value, step: None, first_failure_s: None })
+            .ok_or_else(|| format!("the report has no metric '{metric}'"));
+    }
+    let steps = steps.filter(|s| !s.is_empty()).ok_or("the report has no per-step metrics (steps_json)")?;
+    let m = match l.name {
+        "wrong_way_pct" => worst_step(steps, |s| s.wrong_way_pct),
+        "step_error_pct" => worst_step(steps, |s| s.steady_state_error_pct),
+        _ => None,
+    };
+    m.filter(|m| m.value.is_finite()).ok_or_else(|| format!("the report's steps do not measure {}", l.name))
 }
 
 /// A value of limit `l` with its unit as text (a fraction has none).
@@ -81,9 +124,10 @@ pub fn limit_of(check_name: &str) -> Option<&'static EnvelopeLimit> {
 }
 
 /// The envelope checks of a finished run: one per limit that applies to the plan (an open-loop
-/// plan holds the vehicle: only pitch and pitch rate) and that the run measured, bounded by
-/// `defaults` (the vehicle file's and the rig's, [`EnvelopeDefaults::derive`]) as the script
-/// changed them. Each message says where its bound came from; a limit the script changed
+/// plan holds the vehicle: only pitch and pitch rate; the per-step limits need a pitch step),
+/// bounded by `defaults` (the vehicle file's and the rig's, [`EnvelopeDefaults::derive`]) as the
+/// script changed them. A limit that could not be measured is inconclusive, never a pass. Each
+/// says where its bound came from (`bound_from`, and its message); a limit the script changed
 /// carries the script's place and, when wider than its default, the reason.
 pub fn envelope_checks(
     plan: &Plan,
@@ -91,6 +135,21 @@ pub fn envelope_checks(
     metrics: &Metrics,
     trace: &[Sample],
     theta0: f64,
+) -> Vec<Check> {
+    judge(plan, defaults, |l, limit| measure(l, limit, metrics, trace, theta0))
+}
+
+/// Whether limit `l` applies to `plan`: closed-loop limits need a closed loop, per-step ones a step.
+pub fn applies(l: &EnvelopeLimit, plan: &Plan) -> bool {
+    (l.open_loop || !plan.timeline.open_loop) && (!l.per_step() || !plan.timeline.steps.is_empty())
+}
+
+/// The envelope checks of `plan` with each limit measured by `measure` (the value, or why it
+/// could not be measured): what a local run and a server judging an agent's report share.
+pub fn judge(
+    plan: &Plan,
+    defaults: &EnvelopeDefaults,
+    measure: impl Fn(&EnvelopeLimit, f64) -> Result<Measure, String>,
 ) -> Vec<Check> {
     let change = plan.timeline.envelope.as_ref();
     let env = match Envelope::with_defaults(defaults, change) {
@@ -106,23 +165,27 @@ pub fn envelope_checks(
             }];
         }
     };
-    let open_loop = plan.timeline.open_loop;
     let mut out = Vec::new();
-    for l in ENVELOPE_LIMITS.iter().filter(|l| l.open_loop || !open_loop) {
+    for l in ENVELOPE_LIMITS.iter().filter(|l| applies(l, plan)) {
         let (Some(limit), Some(default)) = (env.get(l.name), defaults.envelope.get(l.name)) else { continue };
-        let Some(m) = measure(l, limit, metrics, trace, theta0) else { continue };
         let changed = change.is_some_and(|c| c.limits.contains_key(l.name));
         let with_unit = |v: f64| with_unit(l, v);
         let bound = bound_text(l, limit);
-        let holds = m.value <= limit;
-        let mut message = if holds {
-            format!("{}: {}", with_unit(m.value), l.description)
-        } else {
-            let at = m.step.map(|s| format!(" at {s}")).unwrap_or_default();
-            let when = m.first_failure_s.map(|t| format!(", first at {t:.3} s")).unwrap_or_default();
-            format!("departed: {}{at}{when}, beyond {bound} ({})", with_unit(m.value), l.description)
-        };
         let from = defaults.source(l.name).unwrap_or(EnvelopeSource::BuiltIn);
+        let bound_from = if changed { EnvelopeSource::Script } else { from };
+        let (m, verdict, mut message) = match measure(l, limit) {
+            Ok(m) if m.value <= limit => {
+                (Some(m), Verdict::Pass, format!("{}: {}", with_unit(m.value), l.description))
+            }
+            Ok(m) => {
+                let at = m.step.map(|s| format!(" at {s}")).unwrap_or_default();
+                let when = m.first_failure_s.map(|t| format!(", first at {t:.3} s")).unwrap_or_default();
+                let text =
+                    format!("departed: {}{at}{when}, beyond {bound} ({})", with_unit(m.value), l.description);
+                (Some(m), Verdict::Fail, text)
+            }
+            Err(why) => (None, Verdict::Inconclusive, format!("not measured: {why} ({})", l.description)),
+        };
         if limit > default {
             let why = change.and_then(|c| c.reason.as_deref()).unwrap_or_default();
             message.push_str(&format!("; relaxed from {} ({}): {why}", with_unit(default), from.describe()));
@@ -138,8 +201,8 @@ pub fn envelope_checks(
         out.push(Check {
             name: check_name(l, limit),
             kind: "envelope".into(),
-            verdict: if holds { Verdict::Pass } else { Verdict::Fail },
-            measured: Some(m.value),
+            verdict,
+            measured: m.map(|m| m.value),
             bound: bound.clone(),
             limit: Some(Limit {
                 op: "<=".into(),
@@ -148,11 +211,12 @@ pub fn envelope_checks(
                 tolerance: None,
                 tolerance_unit: None,
             }),
-            margin: Some(limit - m.value).filter(|v| v.is_finite()),
-            first_failure_s: if holds { None } else { m.first_failure_s },
-            step: m.step,
+            margin: m.map(|m| limit - m.value).filter(|v| v.is_finite()),
+            first_failure_s: if verdict == Verdict::Fail { m.and_then(|m| m.first_failure_s) } else { None },
+            step: m.and_then(|m| m.step),
             settled: None,
             at: if changed { change.and_then(|c| c.at.clone()) } else { None },
+            bound_from: Some(bound_from),
             message,
         });
     }

@@ -216,6 +216,10 @@ pub fn compute(trace: &[Sample], prediction: &[Sample], steps: &[Step], set: &Me
     }
     if !trace.is_empty() {
         put(
+            "pitch_excursion_max_deg",
+            trace.iter().map(|s| (s.obs.state.theta - set.theta0).abs()).fold(0.0, f64::max).to_degrees(),
+        );
+        put(
             "pitch_rate_max_deg_s",
             trace.iter().map(|s| s.obs.state.q.abs()).fold(0.0, f64::max).to_degrees(),
         );

@@ -118,6 +118,7 @@ fn expectation(e: &Expectation, m: &Measured) -> Check {
         step: if per_step && (!report || matches!(e.scope, Scope::Step(_))) { step } else { None },
         settled: (per_step && e.metric == "settling_time_s_max").then_some(unsettled.is_empty()),
         at: e.at.clone(),
+        bound_from: (!report).then_some(plan::EnvelopeSource::Script),
         message,
     }
 }
@@ -211,6 +212,7 @@ fn assertion(plan: &Plan, a: &Assertion, trace: &[Sample], theta0: f64) -> Check
         step,
         settled: None,
         at: a.at.clone(),
+        bound_from: Some(plan::EnvelopeSource::Script),
         message,
     }
 }
@@ -393,7 +395,14 @@ mod tests {
             &[],
             &MetricSettings::spec(0.0),
         );
-        assert_eq!((v, checks.len()), (Verdict::Inconclusive, 1), "{checks:?}");
+        assert_eq!((v, checks[0].verdict), (Verdict::Inconclusive, Verdict::NotSet), "{checks:?}");
+        // The envelope has no sample to be measured on: each limit says so, none passes.
+        assert!(
+            checks[1..].iter().all(|c| c.kind == "envelope"
+                && c.verdict == Verdict::Inconclusive
+                && c.message.starts_with("not measured: ")),
+            "{checks:?}"
+        );
     }
 
     #[test]

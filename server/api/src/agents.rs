@@ -129,6 +129,9 @@ pub struct CheckReport {
     pub margin: Option<f64>,
     #[serde(default)]
     pub step: Option<crate::CheckStep>,
+    /// Where the bound came from; the server takes it from the plan and its own envelope.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_from: Option<crate::BoundFrom>,
 }
 
 /// Something that happened during a run.

@@ -1,5 +1,5 @@
-//! The closed lists of the API: run status, verdict, role, order, backend, suite status,
-//! origin, slot. Each spells itself as the API does (`as_str`) and parses that spelling.
+//! The closed lists of the API: run status, verdict, where a check's bound came from, role,
+//! order, backend, suite status, origin, slot. Each spells itself as the API does (`as_str`) and parses that spelling.
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -79,6 +79,17 @@ named! {
         Fail = "fail",
         Aborted = "aborted",
         Error = "error",
+    }
+}
+
+named! {
+    /// Where a check's bound came from: the script that wrote it (or changed the envelope), or
+    /// an envelope limit's default from the vehicle file, the rig's limits or the built-in value.
+    BoundFrom {
+        Script = "script",
+        Vehicle = "vehicle",
+        Rig = "rig",
+        BuiltIn = "built_in",
     }
 }
 

@@ -240,6 +240,10 @@ pub struct RunCheck {
     /// The pitch step a per-step check is about: the failing one, else the worst.
     #[serde(default)]
     pub step: Option<CheckStep>,
+    /// Where the bound came from (absent for a report, a check with no bound of the script's or
+    /// the envelope's, or one stored before this was kept).
+    #[serde(default)]
+    pub bound_from: Option<crate::BoundFrom>,
 }
 
 /// A check's bound as numbers: `{"op": "<", "value": 25, "unit": "%"}`; a `near` bound has

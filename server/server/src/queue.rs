@@ -854,6 +854,17 @@ pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
         limit: c.limit.as_ref().map(check_limit),
         margin: c.margin,
         step: c.step.and_then(|s| Some(api::CheckStep { index: u32::try_from(s.index).ok()?, t_s: s.t_s })),
+        bound_from: c.bound_from.map(bound_from),
+    }
+}
+
+/// Where a bound came from, as the API names it.
+pub fn bound_from(s: plan::EnvelopeSource) -> api::BoundFrom {
+    match s {
+        plan::EnvelopeSource::Script => api::BoundFrom::Script,
+        plan::EnvelopeSource::Vehicle => api::BoundFrom::Vehicle,
+        plan::EnvelopeSource::Rig => api::BoundFrom::Rig,
+        plan::EnvelopeSource::BuiltIn => api::BoundFrom::BuiltIn,
     }
 }
 

@@ -68,6 +68,7 @@ pub(crate) fn check(c: &CheckRow) -> api::RunCheck {
         limit: c.limit.clone(),
         margin: c.margin,
         step: c.step,
+        bound_from: c.bound_from,
     }
 }
 

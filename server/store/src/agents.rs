@@ -489,6 +489,7 @@ impl Store {
                     Val::F(ev.margin),
                     Val::OI(ev.step_index),
                     Val::F(ev.step_t_s),
+                    Val::OT(ev.bound_from),
                 ]);
             }
             for e in &f.events {

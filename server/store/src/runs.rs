@@ -148,11 +148,12 @@ pub struct CheckRow {
     pub limit: Option<api::CheckLimit>,
     pub margin: Option<f64>,
     pub step: Option<api::CheckStep>,
+    /// Where the bound came from (migration 0016).
+    pub bound_from: Option<api::BoundFrom>,
 }
 
 /// The columns after `message` that hold a check's evidence, in [`CheckRow::evidence`]'s order.
-pub(super) const CHECK_EVIDENCE: &str =
-    "limit_op, limit_value, limit_unit, limit_tolerance, limit_tolerance_unit, margin, step_index, step_t_s";
+pub(super) const CHECK_EVIDENCE: &str = "limit_op, limit_value, limit_unit, limit_tolerance, limit_tolerance_unit, margin, step_index, step_t_s, bound_from";
 
 /// A check's evidence as column values (see [`CHECK_EVIDENCE`]).
 pub(super) struct Evidence {
@@ -164,6 +165,7 @@ pub(super) struct Evidence {
     pub margin: Option<f64>,
     pub step_index: Option<i64>,
     pub step_t_s: Option<f64>,
+    pub bound_from: Option<String>,
 }
 
 impl CheckRow {
@@ -180,6 +182,7 @@ impl CheckRow {
             margin: fin(self.margin),
             step_index: self.step.map(|s| i64::from(s.index)),
             step_t_s: self.step.and_then(|s| fin(Some(s.t_s))),
+            bound_from: self.bound_from.map(|b| b.as_str().to_string()),
         }
     }
 }
@@ -215,6 +218,10 @@ impl FromRow<'_, AnyRow> for CheckRow {
                 .and_then(|i| u32::try_from(i).ok())
                 .zip(t_s)
                 .map(|(index, t_s)| api::CheckStep { index, t_s }),
+            bound_from: r
+                .try_get::<Option<String>, _>("bound_from")?
+                .as_deref()
+                .and_then(api::BoundFrom::parse),
         })
     }
 }
@@ -394,7 +401,7 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
         let ev = c.evidence();
         sqlx::query(sqlx::AssertSqlSafe(format!(
                 "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message, \
-                 {CHECK_EVIDENCE}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18)",
+                 {CHECK_EVIDENCE}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19)",
             )))
             .bind(id)
             .bind(i as i64)
@@ -414,6 +421,7 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
             .bind(ev.margin)
             .bind(ev.step_index)
             .bind(ev.step_t_s)
+            .bind(ev.bound_from)
             .execute(&mut **tx)
             .await?;
     }

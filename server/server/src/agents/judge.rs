@@ -5,7 +5,8 @@
 
 use super::protocol::{CheckReport, RunReport};
 use api::{RunStatus, Verdict};
-use plan::{Comparison, EnvelopeDefaults, EnvelopeSource, Plan, SignalBound};
+use plan::{Comparison, EnvelopeDefaults, Plan, SignalBound};
+use sim::envelope::Measure;
 use std::collections::HashSet;
 
 /// Largest magnitude of a reported number (a metric, a measured value, a margin, a bound).
@@ -49,7 +50,6 @@ pub fn judge(
 ) -> Result<Judged, String> {
     bounded(r, plan, window)?;
     let mut checks = r.checks.clone();
-    envelope_checks(plan, envelope, &mut checks);
     let reported = r.verdict;
     let floor = match r.status {
         RunStatus::Done => match reported {
@@ -65,8 +65,11 @@ pub fn judge(
         _ => Verdict::Aborted,
     };
     for c in &checks[plan_check_count(plan, &checks)..] {
-        extra_check(c)?;
+        if c.kind != "envelope" || sim::envelope::limit_of(&c.name).is_none() {
+            extra_check(c)?;
+        }
     }
+    let checks = envelope_checks(r, plan, envelope, checks);
     let from_checks =
         api_verdict(sim::verdict::run_verdict(checks.iter().map(|c| runner_verdict(c.verdict))));
     let verdict = [reported.unwrap_or(floor), floor, from_checks].into_iter().max().unwrap_or(Verdict::Error);
@@ -215,6 +218,7 @@ fn plan_checks(plan: &Plan, checks: &mut [CheckReport]) -> Result<(), String> {
         let unit = plan::metric_info(&e.metric).map_or("", |m| m.unit);
         c.limit = e.comparison.limit(unit).as_ref().map(crate::queue::check_limit);
         c.margin = c.measured.and_then(|v| e.comparison.margin(v));
+        c.bound_from = (!report).then_some(api::BoundFrom::Script);
     }
     let n = plan.expectations.len();
     for (j, (a, c)) in plan.assertions.iter().zip(checks[n..].iter_mut()).enumerate() {
@@ -243,6 +247,7 @@ fn plan_checks(plan: &Plan, checks: &mut [CheckReport]) -> Result<(), String> {
             tolerance_unit: None,
         });
         c.margin = c.measured.map(|w| if a.bound.is_upper() { limit_deg - w } else { w - limit_deg });
+        c.bound_from = Some(api::BoundFrom::Script);
     }
     Ok(())
 }
@@ -265,52 +270,103 @@ fn not_better(i: usize, c: &CheckReport, earned: Verdict) -> Result<(), String> 
     Ok(())
 }
 
-/// The envelope checks an agent reported, judged again against the envelope the server derives
-/// for the plan (docs/verdicts.md): each takes the server's bound, and a pass whose measured
-/// value is beyond it, or that measured nothing, becomes a fail. A script change the derived
-/// envelope refuses (a limit wider than the vehicle's without a reason) makes them errors.
-fn envelope_checks(plan: &Plan, defaults: &EnvelopeDefaults, checks: &mut [CheckReport]) {
-    let env = plan::Envelope::with_defaults(defaults, plan.timeline.envelope.as_ref());
-    let changed = |name: &str| plan.timeline.envelope.as_ref().is_some_and(|c| c.limits.contains_key(name));
-    for c in checks.iter_mut().filter(|c| c.kind == "envelope") {
-        let env = match &env {
-            Ok(e) => e,
-            Err(e) => {
-                if c.verdict < Verdict::Error {
-                    c.verdict = Verdict::Error;
-                    c.message = e.to_string();
-                }
-                continue;
+/// The envelope checks of the run, derived by the server for every report whatever the agent
+/// sent (docs/verdicts.md): each limit that applies to the plan, bounded by the envelope the
+/// server derives ([`campaign::envelope_defaults`] with the script's change), measured from the
+/// report's metrics and per-step metrics and, where the agent sent that check, its measured value
+/// too (the worse of the two). A limit with nothing measured is inconclusive, saying what is
+/// missing; a verdict the agent judged worse stands. The agent's own envelope checks of those
+/// limits are replaced; the result follows the plan's checks, before the agent's others.
+fn envelope_checks(
+    r: &RunReport,
+    plan: &Plan,
+    defaults: &EnvelopeDefaults,
+    checks: Vec<CheckReport>,
+) -> Vec<CheckReport> {
+    if r.verdict == Some(Verdict::Error) {
+        // A run that could not be made or judged: nothing to measure, and no verdict is worse.
+        return checks;
+    }
+    let known = |c: &CheckReport| {
+        c.kind == "envelope" && (c.name == "envelope" || sim::envelope::limit_of(&c.name).is_some())
+    };
+    let reported = |l: &plan::EnvelopeLimit| {
+        checks.iter().find(|c| c.kind == "envelope" && sim::envelope::limit_of(&c.name) == Some(l))
+    };
+    let values: std::collections::BTreeMap<String, f64> =
+        r.metrics.iter().filter_map(|m| Some((m.name.clone(), m.value?))).collect();
+    let steps = reported_steps(r, plan);
+    let derived = sim::envelope::judge(plan, defaults, |l, _| {
+        let from_metrics = match (&steps, l.per_step()) {
+            (Err(why), true) => Err(why.clone()),
+            (steps, _) => {
+                sim::envelope::measure_reported(l, &values, steps.as_ref().ok().and_then(|s| s.as_deref()))
             }
         };
-        // A name the server does not know is left to `extra_check`.
-        let Some(l) = sim::envelope::limit_of(&c.name) else { continue };
-        let Some(bound) = env.get(l.name) else { continue };
-        let from = if changed(l.name) {
-            EnvelopeSource::Script
-        } else {
-            defaults.source(l.name).unwrap_or(EnvelopeSource::BuiltIn)
-        };
-        c.name = sim::envelope::check_name(l, bound);
-        c.bound = sim::envelope::bound_text(l, bound);
-        c.limit = Some(api::CheckLimit {
-            op: "<=".into(),
-            value: bound,
-            unit: l.unit.into(),
-            tolerance: None,
-            tolerance_unit: None,
+        let from_check = reported(l).and_then(|c| {
+            Some(sim::envelope::Measure {
+                value: c.measured.filter(|v| v.is_finite())?,
+                step: c.step.map(|s| sim::check::StepRef { index: s.index as usize, t_s: s.t_s }),
+                first_failure_s: c.first_failure_s,
+            })
         });
-        c.margin = c.measured.map(|m| bound - m).filter(|m| m.is_finite());
-        if c.verdict == Verdict::Pass && !c.measured.is_some_and(|m| m <= bound) {
-            c.verdict = Verdict::Fail;
-            c.message = format!(
-                "departed: {} beyond {} ({}, bound from {}), judged by the server against the plan's envelope",
-                c.measured.map_or_else(|| "nothing measured".to_string(), |m| sim::envelope::with_unit(l, m)),
-                c.bound,
-                l.description,
-                from.describe()
-            );
+        match (from_metrics, from_check) {
+            (Ok(a), Some(b)) => {
+                Ok(if b.value > a.value { b } else { Measure { first_failure_s: b.first_failure_s, ..a } })
+            }
+            (Ok(a), None) => Ok(a),
+            (Err(_), Some(b)) => Ok(b),
+            (Err(why), None) => Err(why),
         }
+    });
+    let mut out: Vec<CheckReport> = Vec::with_capacity(checks.len() + derived.len());
+    let n = plan_check_count(plan, &checks);
+    out.extend(checks[..n].iter().cloned());
+    for d in derived {
+        let mut c = check_report(&d);
+        if let Some(a) = sim::envelope::limit_of(&d.name).and_then(reported)
+            && a.verdict > c.verdict
+        {
+            c.message = format!("{} (judged {} by the agent: {})", c.message, a.verdict, a.message);
+            c.verdict = a.verdict;
+        }
+        out.push(c);
+    }
+    out.extend(checks[n..].iter().filter(|c| !known(c)).cloned());
+    out
+}
+
+/// The report's per-step metrics (None: it has none), or why they cannot be read.
+fn reported_steps(r: &RunReport, plan: &Plan) -> Result<Option<Vec<sim::metrics::StepMetrics>>, String> {
+    let Some(text) = r.steps_json.as_deref() else { return Ok(None) };
+    let steps: Vec<sim::metrics::StepMetrics> = serde_json::from_str(text)
+        .map_err(|e| format!("the report's per-step metrics (steps_json) do not read: {e}"))?;
+    let n = plan.timeline.steps.len();
+    if steps.len() > n {
+        return Err(format!("the report has {} per-step metrics; the plan has {n} step(s)", steps.len()));
+    }
+    if let Some(s) = steps.iter().find(|s| s.index >= n) {
+        return Err(format!("the report's per-step metrics name step {}; the plan has {n} step(s)", s.index));
+    }
+    Ok(Some(steps))
+}
+
+/// A check the server judged, as a report's check.
+fn check_report(c: &sim::check::Check) -> CheckReport {
+    let row = crate::queue::check_row(c);
+    CheckReport {
+        name: row.name,
+        kind: row.kind,
+        verdict: Verdict::parse(&row.verdict).unwrap_or(Verdict::Error),
+        measured: row.measured,
+        bound: row.bound,
+        first_failure_s: row.first_failure_s,
+        at: row.at,
+        message: row.message,
+        limit: row.limit,
+        margin: row.margin,
+        step: row.step,
+        bound_from: row.bound_from,
     }
 }
 

@@ -475,6 +475,7 @@ impl Coordinator {
                             limit: c.limit,
                             margin: c.margin,
                             step: c.step,
+                            bound_from: c.bound_from,
                         })
                         .collect(),
                     events,
