@@ -86,7 +86,7 @@ fn regress(args: &RegressArgs) -> Result<Outcome, CommandError> {
         return Ok(Outcome { text: hash, code: 0, stored: None });
     }
     // The content judged: the scenarios and baseline as loaded (the baseline as written, when updated).
-    let loaded_hash = if path.exists() { regress::content_hash(&args.dir, &path).ok() } else { None };
+    let loaded = if path.exists() { regress::ContentFiles::read(&args.dir, &path).ok() } else { None };
     if let Some(c) = &args.controller {
         remote = remote.map(|r| r.with_controller(c)).transpose()?;
     }
@@ -188,11 +188,12 @@ fn regress(args: &RegressArgs) -> Result<Outcome, CommandError> {
     report.notes.extend(notes);
     let mut stored = None;
     if let Some(r) = &remote {
-        let hash = match loaded_hash.filter(|_| !args.update_baseline) {
-            Some(h) => h,
-            None => regress::content_hash(&args.dir, &path).map_err(|e| e.to_string())?,
+        let files = match loaded.filter(|_| !args.update_baseline) {
+            Some(f) => f,
+            None => regress::ContentFiles::read(&args.dir, &path).map_err(|e| e.to_string())?,
         };
-        let s = r.store(&report, &hash)?;
+        let hash = files.hash();
+        let s = r.store(&report, &files)?;
         report.notes.push(format!("stored as suite run {} on {} (content {hash})", s.id, r.url()));
         if let Some(note) = &s.promotion_note {
             report.notes.push(format!("not a verification: {note}"));

@@ -114,6 +114,36 @@ fn a_run_whose_script_judges_nothing_is_still_judged_and_a_relaxed_limit_needs_i
         "{}",
         text(&out)
     );
+    // Relaxing is judged against the vehicle's envelope, not the built-in one: 20° is wider than a
+    // file's 10° (refused), 40° inside a file's 45° needs no reason.
+    let preset = std::fs::read_to_string(
+        crate::support::server::root().join("runner/model/presets/vehicles/tunnel-scale-2015.toml"),
+    )
+    .unwrap();
+    for (name, max, limit, refused) in [("tight", "10.0", "20.0", true), ("wide", "45.0", "40.0", false)] {
+        let file = d.join(format!("{name}.toml"));
+        std::fs::write(&file, preset.replace("max_pitch_deg = 30.0", &format!("max_pitch_deg = {max}")))
+            .unwrap();
+        let script = write(
+            &d,
+            &format!("{name}-envelope.rhai"),
+            &format!(
+                "vehicle({:?});\nenvelope(#{{ pitch_deg: {limit} }});\nsettle(1.0);\n",
+                file.display().to_string()
+            ),
+        );
+        let out = hssv(&["check", &script]);
+        if refused {
+            assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+            assert!(
+                text(&out).contains("pitch_deg of 20 is wider than its default of 10 (the vehicle file)"),
+                "{}",
+                text(&out)
+            );
+        } else {
+            assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+        }
+    }
     // With a reason it flies, and the check says why it was relaxed.
     let ok = write(
         &d,

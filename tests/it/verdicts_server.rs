@@ -514,13 +514,52 @@ async fn only_a_configured_suite_with_its_pinned_content_moves_a_controllers_sta
     let c = state("candidate@1").await;
     assert_eq!((c["state"].as_str(), c["verified_suite_hash"].as_str()), (Some("verified"), Some(pinned.as_str())), "{c}");
 
+    // The server hashes the files itself: the pinned hash stated without them, or with files that
+    // hash otherwise, or with a case flown from another scenario, moves nothing.
+    let files = regress::ContentFiles::read(&verify, &verify.join("baseline.json")).unwrap();
+    assert_eq!(files.hash(), pinned);
+    let files = json!({"scenarios": files.scenarios, "baseline": files.baseline});
+    let bare = s.post("/api/v1/suites", &json!({
+        "trigger": "cli", "name": "verify", "status": "failed", "controller": "reference", "content_hash": pinned,
+    })).await;
+    assert_eq!(bare.status, 201, "{}", bare.text());
+    let stored: Value = bare.json().unwrap();
+    assert_eq!(stored["promotes"], false, "{stored}");
+    assert!(stored["promotion_note"].as_str().unwrap_or_default().contains("without the files"), "{stored}");
+    assert_eq!(state("reference").await["state"], "approved", "a stated hash alone revokes nothing");
+    let mut other = files.clone();
+    other["baseline"] = json!("{}");
+    let wrong = s.post("/api/v1/suites", &json!({
+        "trigger": "cli", "name": "verify", "status": "failed", "controller": "reference", "content_hash": pinned,
+        "files": other,
+    })).await;
+    let p = assert_problem(&wrong, 422, "invalid_suite_files");
+    assert!(p["message"].as_str().unwrap().contains("is not the hash of the files sent"), "{p}");
+    let elsewhere = run_ids(&s.submit("elsewhere", SCRIPT, json!({})).await)[0];
+    let case = json!({"name": "step", "scenario": "step", "kind": "run", "verdict": "fail", "time_s": 1.0, "run_ids": [elsewhere]});
+    let moved = s.post("/api/v1/suites", &json!({
+        "trigger": "cli", "name": "verify", "status": "failed", "controller": "reference", "content_hash": pinned,
+        "files": files, "cases": [case],
+    })).await;
+    let p = assert_problem(&moved, 422, "invalid_suite_files");
+    assert!(p["message"].as_str().unwrap().contains("was flown from a scenario hashing to"), "{p}");
+    assert_eq!(state("reference").await["state"], "approved");
+
     // Once its files change, the configured suite verifies nothing until its hash is pinned again.
     std::fs::write(verify.join("step.rhai"), CASE.replace("hold(1.0)", "hold(1.5)")).unwrap();
     let (code, out) = cli(&["controller", "verify", "reference", "--server", &s.url, "--suite", v]);
     assert_eq!(code, Some(2), "{out}");
     assert!(out.contains("not the configured"), "{out}");
+    // The pinned files as they were, with a run flown from them: they hash to the pin, but the
+    // configured files no longer do.
+    let suites = s.get("/api/v1/suites").await.json().unwrap();
+    let verified = suites["suites"].as_array().unwrap().iter().find(|x| x["promotes"] == true).unwrap()["id"].as_i64().unwrap();
+    let verified = s.get(&format!("/api/v1/suites/{verified}")).await.json().unwrap();
+    let case = json!({"name": "step", "scenario": "step", "kind": "run", "verdict": "fail", "time_s": 1.0,
+        "run_ids": [verified["runs"][0]]});
     let judged = s.post("/api/v1/suites", &json!({
         "trigger": "cli", "name": "verify", "status": "failed", "controller": "reference", "content_hash": pinned,
+        "files": files, "cases": [case],
     })).await;
     assert_eq!(judged.status, 201, "{}", judged.text());
     let stored: Value = judged.json().unwrap();

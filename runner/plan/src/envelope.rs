@@ -233,6 +233,22 @@ impl Envelope {
         })
     }
 
+    /// Whether `change` names only known limits with finite positive values (what it relaxes is
+    /// judged once the vehicle is known: [`Envelope::with_defaults`]).
+    pub fn validate(change: &EnvelopeChange) -> Result<(), EnvelopeError> {
+        let unbounded = EnvelopeDefaults {
+            envelope: Self {
+                pitch_deg: f64::INFINITY,
+                pitch_rate_deg_s: f64::INFINITY,
+                saturation_fraction: f64::INFINITY,
+                wrong_way_pct: f64::INFINITY,
+                step_error_pct: f64::INFINITY,
+            },
+            ..EnvelopeDefaults::default()
+        };
+        Self::with_defaults(&unbounded, Some(change)).map(|_| ())
+    }
+
     /// The built-in default envelope with `change` applied: see [`Envelope::with_defaults`].
     pub fn with(change: Option<&EnvelopeChange>) -> Result<Self, EnvelopeError> {
         Self::with_defaults(&EnvelopeDefaults::default(), change)

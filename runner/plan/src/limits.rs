@@ -125,8 +125,22 @@ pub fn violations(plan: &Plan, limits: &PlanLimits) -> Vec<Violation> {
     let fin_max = limits.fin_offset_max_deg.or(surface_limits.map(|l| l.0));
     let cav_max = surface_limits.map(|l| l.1);
 
-    if let Err(e) = crate::Envelope::with(tl.envelope.as_ref()) {
-        bad(&tl.envelope.as_ref().and_then(|c| c.at.clone()), e.to_string());
+    // A relaxed limit is judged against the envelope that applies: each vehicle's file (the rig's
+    // limits, known only where the run flies, are applied there: docs/verdicts.md).
+    if let Some(change) = tl.envelope.as_ref() {
+        let mut seen = std::collections::BTreeSet::new();
+        for p in plan.points() {
+            if !seen.insert(p.config.vehicle.clone()) {
+                continue;
+            }
+            let file = VehicleConfig::load(&p.config.vehicle).ok();
+            let defaults =
+                crate::EnvelopeDefaults::derive(file.as_ref().and_then(|v| v.envelope.as_ref()), None);
+            if let Err(e) = crate::Envelope::with_defaults(&defaults, Some(change)) {
+                bad(&change.at, e.to_string());
+                break;
+            }
+        }
     }
 
     let mut last_t = 0.0;

@@ -39,6 +39,6 @@ pub use judge::judge;
 pub use outcome::{CaseKind, CaseReport, Finding, FindingKind, FloorCheck, PlotData, RobustRow, SuiteReport};
 pub use robust::{Stat, robust_points, stat};
 pub use signal::{TraceComparison, compare_trace};
-pub use suite::{Scenario, Suite, baseline_path, content_hash};
+pub use suite::{ContentFiles, Scenario, Suite, baseline_path, content_hash};
 pub use tolerances::{Change, Worse, default_tolerance, default_worse, higher_is_worse};
 pub use trace::Trace;

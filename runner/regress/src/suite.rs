@@ -98,36 +98,58 @@ const MAX_HASHED_FILES: usize = 10_000;
 /// baseline file's hash. Any edit to a scenario or the baseline, or a scenario added or removed,
 /// changes it; the library a scenario imports is not part of it.
 pub fn content_hash(dir: &Path, baseline: &Path) -> Result<String> {
-    let read =
-        |p: &Path| std::fs::read(p).map_err(|source| Error::Io { path: p.display().to_string(), source });
-    let entries =
-        std::fs::read_dir(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
-    let mut files = Vec::new();
-    for e in entries {
-        let p = e.map_err(|source| Error::Io { path: dir.display().to_string(), source })?.path();
-        if p.is_file() && p.extension().is_some_and(|x| x == "rhai") {
-            if files.len() == MAX_HASHED_FILES {
-                return Err(config_err(format!(
-                    "{}: more than {MAX_HASHED_FILES} scenarios to hash",
-                    dir.display()
-                )));
+    Ok(ContentFiles::read(dir, baseline)?.hash())
+}
+
+/// The files a suite's content hash covers: each `DIR/*.rhai` by file name with its text, and the
+/// baseline's text. What `hssv regress --server` sends with a judged suite, so that the server
+/// computes the hash itself ([`ContentFiles::hash`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ContentFiles {
+    pub scenarios: std::collections::BTreeMap<String, String>,
+    pub baseline: String,
+}
+
+impl ContentFiles {
+    /// The suite folder `dir`'s scenarios and the baseline file `baseline`, as they are now.
+    pub fn read(dir: &Path, baseline: &Path) -> Result<Self> {
+        let read =
+            |p: &Path| std::fs::read(p).map_err(|source| Error::Io { path: p.display().to_string(), source });
+        let entries =
+            std::fs::read_dir(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+        let mut scenarios = std::collections::BTreeMap::new();
+        for e in entries {
+            let p = e.map_err(|source| Error::Io { path: dir.display().to_string(), source })?.path();
+            if p.is_file() && p.extension().is_some_and(|x| x == "rhai") {
+                if scenarios.len() == MAX_HASHED_FILES {
+                    return Err(config_err(format!(
+                        "{}: more than {MAX_HASHED_FILES} scenarios to hash",
+                        dir.display()
+                    )));
+                }
+                let name = p.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+                scenarios.insert(name, String::from_utf8_lossy(&read(&p)?).into_owned());
             }
-            files.push(p);
         }
+        if scenarios.is_empty() {
+            return Err(config_err(format!("{}: holds no .rhai scenarios", dir.display())));
+        }
+        Ok(Self { scenarios, baseline: String::from_utf8_lossy(&read(baseline)?).into_owned() })
     }
-    if files.is_empty() {
-        return Err(config_err(format!("{}: holds no .rhai scenarios", dir.display())));
+
+    /// Most scenarios a suite's content may hold.
+    pub const MAX_SCENARIOS: usize = MAX_HASHED_FILES;
+
+    /// The content hash: SHA-256 of a manifest naming each scenario (by file name, sorted) with
+    /// its source's hash, then the baseline's hash.
+    pub fn hash(&self) -> String {
+        let mut manifest = String::from("hssv-suite 1\n");
+        for (name, text) in &self.scenarios {
+            manifest += &format!("scenario {name} {}\n", source_hash(text));
+        }
+        manifest += &format!("baseline {}\n", source_hash(&self.baseline));
+        source_hash(&manifest)
     }
-    files.sort();
-    let mut manifest = String::from("hssv-suite 1\n");
-    for p in &files {
-        let name = p.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        let text = String::from_utf8_lossy(&read(p)?).into_owned();
-        manifest += &format!("scenario {name} {}\n", source_hash(&text));
-    }
-    let text = String::from_utf8_lossy(&read(baseline)?).into_owned();
-    manifest += &format!("baseline {}\n", source_hash(&text));
-    Ok(source_hash(&manifest))
 }
 
 #[cfg(test)]

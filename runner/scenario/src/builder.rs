@@ -576,12 +576,13 @@ impl PlanBuilder {
         Ok(())
     }
 
-    /// Tightens or, with a reason, relaxes the built-in envelope (plan::Envelope); once a plan.
+    /// Tightens or, with a reason, relaxes the envelope (plan::Envelope); once a plan. What it
+    /// relaxes is judged against the plan's vehicle once the plan is complete (plan::violations).
     pub(crate) fn envelope(&mut self, change: plan::EnvelopeChange) -> Result<(), String> {
         if let Some(first) = self.plan.timeline.envelope.as_ref().and_then(|c| c.at.as_ref()) {
             return Err(format!("the envelope is already set at {first}: give it once"));
         }
-        plan::Envelope::with(Some(&change)).map_err(|e| e.to_string())?;
+        plan::Envelope::validate(&change).map_err(|e| e.to_string())?;
         self.plan.timeline.envelope = Some(change);
         Ok(())
     }

@@ -152,6 +152,21 @@ pub struct JudgedSuite {
     #[schema(pattern = "^sha256:[0-9a-f]{64}$")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub content_hash: Option<String>,
+    /// The files it was judged with. The server computes the content hash from them itself, and
+    /// refuses a `content_hash` that differs or a case whose runs were not flown from its file;
+    /// a suite sent without them never moves a controller's state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub files: Option<SuiteFiles>,
+}
+
+/// A suite's files as its content hash covers them (`regress::ContentFiles`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SuiteFiles {
+    /// Each scenario by its file name (`NAME.rhai`) with its source.
+    pub scenarios: BTreeMap<String, String>,
+    /// The baseline file's text.
+    pub baseline: String,
 }
 
 /// `202`: the configured suite started.

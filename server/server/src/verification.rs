@@ -165,7 +165,8 @@ pub fn standing(config: &PromotionConfig, name: &str, judged: Option<&str>) -> S
     }
     let Some(h) = judged else {
         return evidence(format!(
-            "suite '{name}' was stored without the hash of the scenarios and baseline it was judged with"
+            "suite '{name}' was stored without the files it was judged with, so the server could not \
+             compute their hash"
         ));
     };
     let Some(pinned) = pinned.iter().find(|p| p.hash == h) else {

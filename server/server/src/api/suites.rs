@@ -60,7 +60,7 @@ pub(super) async fn get(
 }
 
 /// 202 with the started suite run, or 201 with a stored `cli` one.
-#[utoipa::path(post, path = "/api/v1/suites", operation_id = "suites_create", tag = "runs", request_body(content = Option<SuiteRequest>, description = "`{}`, `{\"trigger\":\"manual\"}` or no body: run the configured suite; `{\"trigger\":\"cli\", ...}`: store a judged one"), responses((status = 201, description = "a judged suite, stored", body = SuiteStored), (status = 202, description = "the configured suite, started", body = SuiteStarted), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "a case names a run that does not exist", body = Problem), (status = 409, description = "a suite is running, or none is configured", body = Problem), (status = 422, description = "the body is wrong", body = Problem)))]
+#[utoipa::path(post, path = "/api/v1/suites", operation_id = "suites_create", tag = "runs", request_body(content = Option<SuiteRequest>, description = "`{}`, `{\"trigger\":\"manual\"}` or no body: run the configured suite; `{\"trigger\":\"cli\", ...}`: store a judged one"), responses((status = 201, description = "a judged suite, stored", body = SuiteStored), (status = 202, description = "the configured suite, started", body = SuiteStarted), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "a case names a run that does not exist", body = Problem), (status = 409, description = "a suite is running, or none is configured", body = Problem), (status = 422, description = "the body is wrong, or its files (`invalid_suite_files`) are not what its hash and cases say", body = Problem)))]
 pub(super) async fn create(
     State(app): State<App>,
     body: Result<Bytes, BytesRejection>,
@@ -115,17 +115,32 @@ async fn store_judged(app: &App, j: JudgedSuite) -> ApiResult<SuiteStored> {
             )));
         }
     }
+    let computed = match &j.files {
+        Some(f) => Some(content_hash(f, j.content_hash.as_deref())?),
+        None => None,
+    };
     let mut runs = Vec::new();
     for c in &j.cases {
         for r in &c.run_ids {
             if !(1..=api::ID_MAX).contains(&r.0) {
                 return Err(ApiError::invalid(format!("case '{}': run id {} is not positive", c.name, r.0)));
             }
-            if app.store.run(r.0).await?.is_none() {
+            let Some(run) = app.store.run(r.0).await? else {
                 return Err(ApiError::not_found(format!("case '{}': run {} does not exist", c.name, r.0)));
+            };
+            if let Some(f) = &j.files {
+                flown_from(f, c, r.0, &run.scenario_hash)?;
             }
             runs.push(r.0);
         }
+    }
+    if let Some(f) = &j.files
+        && let Some(file) =
+            f.scenarios.keys().find(|n| !j.cases.iter().any(|c| format!("{}.rhai", c.scenario) == **n))
+    {
+        return Err(files_error(format!(
+            "files: the suite holds {file}, which no case judged; a suite is judged whole"
+        )));
     }
     let now = app.clock.now_ms();
     let started = match &j.started_at {
@@ -145,8 +160,9 @@ async fn store_judged(app: &App, j: JudgedSuite) -> ApiResult<SuiteStored> {
     let cases = j.cases.iter().map(views::stored_case).collect();
     let result = SuiteResult { status: status.clone(), cases, error: None, finished_at: now };
     app.store.finish_suite(id, &result).await?;
-    // Reads the configured suite's files to see that they still hash to their pin.
-    let (config, name, hash) = (app.config.promotion.clone(), j.name.clone(), j.content_hash.clone());
+    // Reads the configured suite's files to see that they still hash to their pin. Only the hash
+    // the server computed counts: one the client states alone moves nothing.
+    let (config, name, hash) = (app.config.promotion.clone(), j.name.clone(), computed.clone());
     let standing =
         tokio::task::spawn_blocking(move || crate::verification::standing(&config, &name, hash.as_deref()))
             .await
@@ -158,6 +174,67 @@ async fn store_judged(app: &App, j: JudgedSuite) -> ApiResult<SuiteStored> {
         promotes: standing.promotes,
         promotion_note: standing.note,
     })
+}
+
+/// The content hash of a judged suite's `files`, computed here (docs/verdicts.md); refused when
+/// `claimed` differs from it or a file name is not a scenario's.
+fn content_hash(f: &api::suites::SuiteFiles, claimed: Option<&str>) -> ApiResult<String> {
+    if f.scenarios.is_empty() || f.scenarios.len() > regress::ContentFiles::MAX_SCENARIOS {
+        return Err(files_error(format!(
+            "files.scenarios: {} files; a suite has 1 to {}",
+            f.scenarios.len(),
+            regress::ContentFiles::MAX_SCENARIOS
+        )));
+    }
+    if let Some(bad) = f.scenarios.keys().find(|n| {
+        !(n.ends_with(".rhai")
+            && n.len() > 5
+            && n.len() <= 255
+            && !n.contains(['/', '\\'])
+            && !n.starts_with('.'))
+    }) {
+        return Err(files_error(format!(
+            "files.scenarios: '{}' is not a scenario's file name (NAME.rhai, no folder)",
+            bad.chars().take(80).collect::<String>()
+        )));
+    }
+    let files = regress::ContentFiles { scenarios: f.scenarios.clone(), baseline: f.baseline.clone() };
+    let hash = files.hash();
+    match claimed {
+        Some(c) if c != hash => Err(files_error(format!(
+            "content_hash {c} is not the hash of the files sent, which hash to {hash}"
+        ))),
+        _ => Ok(hash),
+    }
+}
+
+/// That run `run` of case `c` was flown from the scenario file the suite's `files` hold for it.
+fn flown_from(
+    f: &api::suites::SuiteFiles,
+    c: &api::suites::SuiteCase,
+    run: i64,
+    flown: &str,
+) -> ApiResult<()> {
+    let file = format!("{}.rhai", c.scenario);
+    let Some(source) = f.scenarios.get(&file) else {
+        return Err(files_error(format!(
+            "case '{}': its scenario {file} is not among the files sent",
+            c.name
+        )));
+    };
+    let want = model::hash::source_hash(source);
+    if flown != want {
+        return Err(files_error(format!(
+            "case '{}': run {run} was flown from a scenario hashing to {flown}, not the {file} sent ({want})",
+            c.name
+        )));
+    }
+    Ok(())
+}
+
+/// A judged suite's files that do not hold up (422 `invalid_suite_files`).
+fn files_error(message: String) -> ApiError {
+    ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_suite_files", message)
 }
 
 /// The clock, and the last time the schedule looked at it (it has acted on every reading

@@ -279,13 +279,13 @@ impl Remote {
         Ok(runs)
     }
 
-    /// Stores the judged suite on the server (trigger `cli`) with the content hash of the
-    /// scenarios and baseline it was judged with; the server answers whether it moved any
+    /// Stores the judged suite on the server (trigger `cli`) with the scenarios and baseline it
+    /// was judged with (the server hashes them itself); the server answers whether it moved any
     /// controller's state.
     pub fn store(
         &self,
         report: &regress::SuiteReport,
-        content_hash: &str,
+        files: &regress::ContentFiles,
     ) -> Result<SuiteStored, SuiteError> {
         let cases = super::cases(report, &self.run_of);
         let body = JudgedSuite {
@@ -295,7 +295,11 @@ impl Remote {
             status: super::status(report),
             cases: cases.iter().map(crate::views::suite_case).collect(),
             controller: self.controller.clone(),
-            content_hash: Some(content_hash.to_string()),
+            content_hash: Some(files.hash()),
+            files: Some(api::suites::SuiteFiles {
+                scenarios: files.scenarios.clone(),
+                baseline: files.baseline.clone(),
+            }),
         };
         self.rt.block_on(store(&self.client, &body))
     }
