@@ -21,63 +21,19 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod support;
 use serde_json::{Value, json};
 use server::client::Client;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use support::{Proc, fresh, serve, status_kib};
 
 /// 1.5 s of simulated time per run.
 const SHORT: &str = "settle(0.5); pitch_to(deg(2.0)); hold(1.0);";
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn fresh(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hssv-bench-agents-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Starts `hssv serve --no-auth` on a free port with `config`; its URL.
-fn serve(dir: &Path, config: &str, database: Option<&str>) -> (Proc, String) {
-    std::fs::write(dir.join("hssv.toml"), config).unwrap();
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hssv"));
-    cmd.args(["serve", "--no-auth", "--bind", "127.0.0.1:0", "--config"])
-        .arg(dir.join("hssv.toml"))
-        .arg("--data")
-        .arg(dir.join("data"))
-        .env("RUST_LOG", "warn")
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("serve.log")).unwrap()));
-    if let Some(db) = database {
-        cmd.args(["--database", db]);
-    }
-    let mut child = cmd.spawn().expect("start hssv serve");
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let url = line.trim().strip_prefix("listening on ").expect("serve started").to_string();
-    std::thread::spawn(move || {
-        let mut sink = String::new();
-        while out.read_line(&mut sink).map(|n| n > 0).unwrap_or(false) {
-            sink.clear();
-        }
-    });
-    (Proc(child), url)
 }
 
 fn agent(dir: &Path, name: &str, url: &str) -> Proc {
@@ -128,7 +84,7 @@ async fn sweep_bench() {
     let points = env_usize("HSSV_BENCH_POINTS", 10_000);
     let base = format!("body_limit_bytes = 4194304\n[limits]\nsweep_points = {}\n", points.min(SWEEP_MAX));
     // 1. hssv serve alone.
-    let dir = fresh("local");
+    let dir = fresh("agents", "local");
     let (_s, url) = serve(&dir, &base, None);
     let c = Client::with_token(&url, "").unwrap();
     // Timed from the moment the runs are queued (the sweep's compilation is the same on both).
@@ -138,7 +94,7 @@ async fn sweep_bench() {
     let local = t.elapsed().as_secs_f64();
     drop(_s);
     // 2. The coordinator with two agents.
-    let dir = fresh("agents");
+    let dir = fresh("agents", "agents");
     let (_s, url) = serve(&dir, &format!("{base}[agents]\nembedded_sims = false\n"), None);
     let c = Client::with_token(&url, "").unwrap();
     let _a = agent(&dir, "a", &url);
@@ -153,15 +109,6 @@ async fn sweep_bench() {
          ({rr:.0} runs/s); agents/local {:.1}%",
         100.0 * rr / lr
     );
-}
-
-/// The server's resident memory, kB.
-fn rss_kb(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).map(str::to_string))
-        .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse().ok()))
-        .unwrap_or(0)
 }
 
 /// One lightweight agent: claims `batch` at a time and reports each at once, until a claim
@@ -229,7 +176,7 @@ async fn dispatch_in_blocks(
     label: &str,
     sample_memory: bool,
 ) -> f64 {
-    let dir = fresh(label);
+    let dir = fresh("agents", label);
     let config = format!(
         "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 30\n",
         runs.min(SWEEP_MAX)
@@ -240,13 +187,13 @@ async fn dispatch_in_blocks(
     let t = Instant::now();
     let camp = submit(&c, runs).await;
     let submitted = t.elapsed().as_secs_f64();
-    let rss_start = rss_kb(pid);
+    let rss_start = status_kib(pid, "VmRSS");
     let samples = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let sampler = sample_memory.then(|| {
         let samples = samples.clone();
         tokio::spawn(async move {
             for _ in 0..3600 {
-                samples.lock().unwrap().push(rss_kb(pid));
+                samples.lock().unwrap().push(status_kib(pid, "VmRSS"));
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         })

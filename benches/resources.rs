@@ -17,14 +17,14 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod support;
 use serde_json::{Value, json};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+use support::{fresh, serve, status_kib};
 
 /// The goal: health answers within this under the worst input.
 const HEALTH_GOAL: Duration = Duration::from_millis(100);
@@ -45,60 +45,6 @@ const BOMBS: &[&str] = &[
     "let s = \"x\"; while s.len() < 30000 { s += s; } for i in 0..100000 { param(\"p\" + i, s); }",
 ];
 
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn fresh(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hssv-bench-resources-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Starts `hssv serve --no-auth` on a free port with `config`; the process and its address.
-fn serve(dir: &Path, config: &str) -> (Proc, String) {
-    std::fs::write(dir.join("hssv.toml"), config).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hssv"))
-        .args(["serve", "--no-auth", "--bind", "127.0.0.1:0", "--config"])
-        .arg(dir.join("hssv.toml"))
-        .arg("--data")
-        .arg(dir.join("data"))
-        .env("RUST_LOG", "warn")
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("serve.log")).unwrap()))
-        .spawn()
-        .expect("start hssv serve");
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let url = line.trim().strip_prefix("listening on ").expect("serve started").to_string();
-    std::thread::spawn(move || {
-        let mut sink = String::new();
-        while out.read_line(&mut sink).map(|n| n > 0).unwrap_or(false) {
-            sink.clear();
-        }
-    });
-    (Proc(child), url.trim_start_matches("http://").trim_end_matches('/').to_string())
-}
-
-/// A field of `/proc/PID/status` in MiB (`VmRSS`, `VmHWM`).
-fn mem_mib(pid: u32, field: &str) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        .map_or(0, |kib| kib / 1024)
-}
-
-/// One request on a new connection: the status (0 when it failed) and the body.
 fn request(addr: &str, method: &str, path: &str, body: &[u8], within: Duration) -> (u16, String) {
     let Ok(mut s) = TcpStream::connect(addr) else { return (0, String::new()) };
     let _ = s.set_read_timeout(Some(within));
@@ -198,8 +144,9 @@ fn main() {
     let seconds = std::env::var("HSSV_BENCH_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(20u64);
     let classes = std::env::var("HSSV_BENCH_CLASSES").unwrap_or_else(|_| "bombs,bodies,slow,ws".into());
     let fires = |class: &str| classes.split(',').any(|c| c.trim() == class);
-    let dir = fresh("worst");
-    let (server, addr) = serve(&dir, "live_default_rate_hz = 500.0\n");
+    let dir = fresh("resources", "worst");
+    let (server, url) = serve(&dir, "live_default_rate_hz = 500.0\n", None);
+    let addr = url.trim_start_matches("http://").trim_end_matches('/').to_string();
     let pid = server.0.id();
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
@@ -216,7 +163,7 @@ fn main() {
     std::thread::sleep(Duration::from_secs(3));
     stop.store(true, Ordering::Relaxed);
     let quiet_max = summary("quiet", &quiet.join().unwrap());
-    let quiet_rss = mem_mib(pid, "VmRSS");
+    let quiet_rss = status_kib(pid, "VmRSS") / 1024;
 
     // A real-time run streaming at 500 Hz for the stalled WebSockets, then the load.
     let hold = seconds + 10;
@@ -285,12 +232,12 @@ fn main() {
     let mut rss_max = 0;
     let until = Instant::now() + Duration::from_secs(seconds);
     while Instant::now() < until {
-        rss_max = rss_max.max(mem_mib(pid, "VmRSS"));
+        rss_max = rss_max.max(status_kib(pid, "VmRSS") / 1024);
         std::thread::sleep(Duration::from_millis(100));
     }
     stop.store(true, Ordering::Relaxed);
     let loaded_max = summary("under the worst input", &loaded.join().unwrap());
-    let hwm = mem_mib(pid, "VmHWM");
+    let hwm = status_kib(pid, "VmHWM") / 1024;
     for t in threads {
         let _ = t.join();
     }
