@@ -17,6 +17,7 @@ pub use crate::loop_delay::ProbeReport;
 use crate::loop_delay::{Doublet, Lag, LagWindow};
 use crate::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
 use model::error::{Result, config_err};
+use model::noise::Biquad;
 use model::vehicle::{State, Surfaces, Vehicle};
 use sim::pacer::{Hist, TransportTiming};
 use sim::safety::{Inputs, Monitor, Trip};
@@ -158,6 +159,23 @@ const LAGS_PER_STEP: usize = 12;
 /// quarter of the work of full resolution, still well below the allowance's scale.
 const LAG_DECIMATION: u32 = 2;
 
+/// Both signals of the in-run estimate are low-passed at this corner, Hz, before the sweep
+/// (docs/rig-protocol.md §3): the unmodelled hydrodynamic force lies above it (docs/model.md §8,
+/// 3–15 Hz), and so does most of what the loop feeds back of it into the deflection, while the
+/// maneuver's and the gust's deflections lie below. The same filter on both keeps the lag.
+pub const LAG_LOWPASS_HZ: f64 = 1.5;
+
+/// A departing lag's force per deflection must be within this share of the reference gain:
+/// a changed delay leaves the gain as it was, while a slow deflection matched at a spurious lag
+/// needs another gain (measured: 0.4–0.85 of the true one, a real delay 0.92–0.99; docs/rig-protocol.md §3).
+const LAG_GAIN_TOLERANCE: f64 = 0.1;
+
+/// How fast the reference gain follows the sweeps that fit well within the allowance, per sweep.
+const LAG_GAIN_FOLLOW: f64 = 0.05;
+
+/// A sweep that fits this well within the allowance refines the reference gain.
+const LAG_GAIN_MIN_R2: f64 = 0.95;
+
 /// The newest sweeps looked at: the run trips when the newest and at least
 /// [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better than
 /// the probe's (one sweep's lag scatters by tens of ms when the cavitator moves slowly,
@@ -174,6 +192,13 @@ struct LagWatch {
     step_ms: f64,
     /// The sums of the loop steps of the sample in progress (deflection, force, steps).
     acc: (f64, f64, u32),
+    /// The low-pass of each signal ([`LAG_LOWPASS_HZ`]), fed the departure from `origin` (the
+    /// first sample), so it starts settled.
+    lowpass: [Biquad; 2],
+    origin: Option<(f64, f64)>,
+    /// The force per deflection a departing lag must show, N/rad: the probe's, then refined by
+    /// the sweeps that fit well within the allowance.
+    gain_ref: f64,
     allowance_ms: f64,
     analysed_ms: f64,
     /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
@@ -361,18 +386,19 @@ impl RigBackend {
     }
 
     /// Watches the loop's transport delay from the physics from now on: a sliding window of
-    /// the reported cavitator deflection and the cavitator force, tripping when the force lag
-    /// plus the link round trip exceeds `allowance` (loop step `h`, s), against the probe's
-    /// force per deflection and lag.
+    /// the reported cavitator deflection and the cavitator force, both low-passed, tripping when
+    /// the force lag plus the link round trip exceeds `allowance` (loop step `h`, s) with the
+    /// probe's force per deflection and clearly better than the probe's lag (docs/rig-protocol.md §3).
     pub fn watch_loop_delay(&mut self, allowance: Duration, analysed: Duration, h: f64, probe: &ProbeReport) {
         let hd = h * f64::from(LAG_DECIMATION);
         let (window, neg, pos) = lag_window_steps(allowance, hd, LAG_WINDOW_S);
         self.lag_watch = Some(LagWatch {
-            window: LagWindow::new(window, neg, pos)
-                .with_gain(probe.gain)
-                .with_baseline((probe.lag_ms * 1e-3 / hd).round() as i64),
+            window: LagWindow::new(window, neg, pos).with_baseline((probe.lag_ms * 1e-3 / hd).round() as i64),
             step_ms: hd * 1e3,
             acc: (0.0, 0.0, 0),
+            lowpass: [Biquad::butterworth_low_pass(LAG_LOWPASS_HZ, hd); 2],
+            origin: None,
+            gain_ref: probe.gain,
             allowance_ms: allowance.as_secs_f64() * 1e3,
             analysed_ms: analysed.as_secs_f64() * 1e3,
             beyond: [false; LAG_SWEEPS],
@@ -619,13 +645,19 @@ impl RigBackend {
             return;
         }
         let n = f64::from(w.acc.2);
-        w.window.push(w.acc.0 / n, w.acc.1 / n);
+        let (p, f) = (w.acc.0 / n, w.acc.1 / n);
+        let (p0, f0) = *w.origin.get_or_insert((p, f));
+        w.window.push(w.lowpass[0].step(p - p0), w.lowpass[1].step(f - f0));
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
         let rtt_ms = self.rtt_floor.floor_ns(now).map_or(0.0, |ns| ns as f64 * 1e-6);
         let lag_ms = e.steps as f64 * w.step_ms;
         let delay_ms = lag_ms + rtt_ms;
-        let beyond = e.departs() && delay_ms > w.allowance_ms;
+        let same_gain = (e.gain / w.gain_ref - 1.0).abs() <= LAG_GAIN_TOLERANCE;
+        let beyond = e.departs() && same_gain && delay_ms > w.allowance_ms;
+        if e.trusted() && e.rho >= LAG_GAIN_MIN_R2 && delay_ms <= w.allowance_ms && e.gain.is_finite() {
+            w.gain_ref += LAG_GAIN_FOLLOW * (e.gain - w.gain_ref);
+        }
         w.beyond[w.seen % LAG_SWEEPS] = beyond;
         w.seen += 1;
         if beyond && w.beyond.iter().filter(|&&b| b).count() >= LAG_SWEEPS_BEYOND {

@@ -21,14 +21,15 @@ pub struct Lag {
     pub excitation: f64,
     /// The force per deflection at that lag, N/rad (the regression slope).
     pub gain: f64,
-    /// How much better that lag fits than the baseline lag (the probe's; 0 without one), in
-    /// the units of `rho`: a slow deflection fits every lag about as well, and the loop's own
-    /// feedback of band-limited hydrodynamic noise makes spurious optima of that kind.
+    /// How much better that lag fits than the baseline lag (the probe's; 0 without one): the
+    /// residual the move removes over the residual left, (SSR(baseline) − SSR(lag)) / SSR(lag).
+    /// A slow deflection fits every lag about as well (a ratio near 0) however large it is.
     pub contrast: f64,
 }
 
-/// The contrast a lag must have over the baseline to count as a changed delay.
-pub const MIN_CONTRAST: f64 = 0.05;
+/// The contrast a lag must have over the baseline to count as a changed delay: moving to it
+/// removes twice the residual it leaves (the baseline's residual is at least three times its).
+pub const MIN_CONTRAST: f64 = 2.0;
 
 /// Below this |ρ| the lag is not trusted (the forces did not follow the deflections).
 pub const MIN_RHO: f64 = 0.5;
@@ -95,6 +96,12 @@ impl Sums {
 
     fn score(&self, gain: Option<f64>) -> f64 {
         gain.map_or_else(|| self.rho(), |g| self.explained(g))
+    }
+
+    /// The share of the force's variance left unexplained: SSR / variance (the slope fitted
+    /// without a known gain).
+    fn residual(&self, gain: Option<f64>) -> f64 {
+        gain.map_or_else(|| 1.0 - self.rho() * self.rho(), |g| 1.0 - self.explained(g))
     }
 }
 
@@ -208,7 +215,8 @@ impl LagWindow {
         let (steps, rho) = self.best.take()?;
         let s = self.sums(steps);
         let gain = if s.vp > 0.0 { s.c / s.vp } else { 0.0 };
-        let contrast = self.baseline.map_or(0.0, |b| rho - self.sums(b).score(self.gain));
+        let left = s.residual(self.gain).max(1e-12);
+        let contrast = self.baseline.map_or(0.0, |b| (self.sums(b).residual(self.gain) - left) / left);
         self.last = Some(Lag { steps, rho, excitation: (s.vp / s.n).sqrt(), gain, contrast });
         self.last
     }
