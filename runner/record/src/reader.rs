@@ -6,7 +6,6 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 use serde_json::Value;
 
@@ -87,14 +86,13 @@ pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
 pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
     let complete = mcap::read::footer(buf).is_ok();
     let bad = |what: String| Error::Record(format!("{shown}: {what}"));
-    let reader = LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| bad(e.to_string()))?;
+    let reader = file_records(buf).map_err(bad)?;
     let mut acc = Acc { rec: Recording { complete, ..Recording::default() }, ..Acc::default() };
     for record in reader {
         let outcome = match record {
             Ok(Record::Chunk { header, data }) => read_chunk(&mut acc, header, &data),
             Ok(r) => acc.add(r),
-            Err(e) => Err(e.to_string()),
+            Err(e) => Err(e),
         };
         match outcome {
             Ok(()) => {}
@@ -115,6 +113,44 @@ pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
         }
     }
     Ok(rec)
+}
+
+/// The records of an MCAP file after its magic (an error without it), up to its footer or
+/// its end (an incomplete file has no footer); see [`records`].
+pub(crate) fn file_records(
+    buf: &[u8],
+) -> std::result::Result<impl Iterator<Item = std::result::Result<Record<'_>, String>>, String> {
+    buf.strip_prefix(mcap::MAGIC)
+        .map(records)
+        .ok_or_else(|| "not an MCAP file (no magic at its start)".to_string())
+}
+
+/// The records of an MCAP byte stream (no magic): each framed here (opcode, length, body)
+/// with its length bounded by what is left, then parsed by the `mcap` crate; ends after a
+/// footer. Attachments are passed over unread: hssv writes none, and the crate's parser
+/// panics on one shorter than its header (a fuzzed 70-byte file).
+pub(crate) fn records(mut buf: &[u8]) -> impl Iterator<Item = std::result::Result<Record<'_>, String>> {
+    use mcap::records::op;
+    std::iter::from_fn(move || {
+        loop {
+            let (&opcode, rest) = buf.split_first()?;
+            let Some((len, rest)) = rest.split_first_chunk::<8>() else {
+                buf = &[];
+                return Some(Err("a record cut short in its length".into()));
+            };
+            let len = u64::from_le_bytes(*len);
+            if len > rest.len() as u64 {
+                buf = &[];
+                return Some(Err(format!("a record claims {len} bytes where {} remain", rest.len())));
+            }
+            let (body, tail) = rest.split_at(len as usize);
+            buf = if opcode == op::FOOTER { &[] } else { tail };
+            if opcode == op::ATTACHMENT {
+                continue;
+            }
+            return Some(mcap::parse_record(opcode, body).map_err(|e| e.to_string()));
+        }
+    })
 }
 
 /// Largest uncompressed chunk a reader accepts, bytes: the recorder closes its chunks near
@@ -165,8 +201,8 @@ fn read_chunk(
     data: &[u8],
 ) -> std::result::Result<(), String> {
     let raw = chunk_bytes(&header, data)?;
-    for r in LinearReader::sans_magic(&raw) {
-        acc.add(r.map_err(|e| e.to_string())?)?;
+    for r in records(&raw) {
+        acc.add(r?)?;
     }
     Ok(())
 }

@@ -7,7 +7,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use mcap::read::{LinearReader, Options};
 use mcap::records::Record;
 
 use super::mcap_file::McapFile;
@@ -67,7 +66,7 @@ enum Item {
 /// Every record readable from `buf`, up to the first damaged or missing one.
 fn readable(buf: &[u8]) -> Vec<Item> {
     let mut items = Vec::new();
-    let Ok(reader) = LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into()) else {
+    let Ok(reader) = crate::reader::file_records(buf) else {
         return items;
     };
     let add = |items: &mut Vec<Item>, r: Record<'_>| match r {
@@ -98,7 +97,7 @@ fn readable(buf: &[u8]) -> Vec<Item> {
                 let Ok(raw) = crate::reader::chunk_bytes(&header, &data) else { break };
                 // A chunk is copied whole or not at all (its CRC covers it whole).
                 let mut inside = Vec::new();
-                for r in LinearReader::sans_magic(&raw) {
+                for r in crate::reader::records(&raw) {
                     match r {
                         Ok(r) => add(&mut inside, r),
                         Err(_) => break 'records,

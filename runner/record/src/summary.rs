@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-use mcap::read::LinearReader;
 use mcap::records::Record;
 
 use crate::mcap_file::MAGIC;
@@ -85,7 +84,7 @@ pub fn summary(path: impl AsRef<Path>) -> Result<Summary> {
     let mut schemas = BTreeMap::new();
     let mut topics = Vec::new();
     let mut out = Summary::default();
-    for r in LinearReader::sans_magic(&section) {
+    for r in crate::reader::records(&section) {
         match r.map_err(|e| bad(format!("its summary: {e}")))? {
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, header.name);
