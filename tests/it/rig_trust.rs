@@ -203,16 +203,24 @@ fn nominal_runs(n: usize, source: &str, life_s: &str) {
     let mut delays = Vec::new();
     for i in 0..n {
         let r = fly(&format!("nominal_{i}"), emu.rig(), source);
-        assert_ne!(r.verdict, Verdict::Aborted, "run {i}: {r:#?}");
-        assert_ne!(r.verdict, Verdict::Error, "run {i}: {r:#?}");
+        // The reason first: a CI log keeps the head of a long message.
+        assert!(
+            !matches!(r.verdict, Verdict::Aborted | Verdict::Error),
+            "run {i} {:?}: {} {}\n{r:#?}",
+            r.verdict,
+            r.abort_reason.as_deref().unwrap_or(""),
+            r.error.as_deref().unwrap_or("")
+        );
         let ev = events(&r);
         let probe =
             ev.iter().find(|e| e.starts_with("gate: delay probe: ")).unwrap_or_else(|| panic!("{ev:#?}"));
         eprintln!("run {i}: {probe}");
-        delays.push(probe_delay_ms(probe));
+        // A signal the host held back moves the probe's reading by up to the hold it states.
+        let held = probe.contains("held a signal back").then(|| number_after(probe, "held a signal back "));
+        delays.push((probe_delay_ms(probe), held.unwrap_or(0.0)));
     }
-    eprintln!("{n} nominal runs, probe delays {delays:?} ms");
-    assert!(delays.iter().all(|&d| d < 15.0), "{delays:?}");
+    eprintln!("{n} nominal runs, probe delays and holds {delays:?} ms");
+    assert!(delays.iter().all(|&(d, held)| d < 15.0 + held), "{delays:?}");
 }
 
 /// The paper's Fig. 12 maneuver shortened to what CI can fly 20 times (about 6 s a run with the

@@ -204,6 +204,16 @@ struct LagWatch {
     /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
     beyond: [bool; LAG_SWEEPS],
     seen: usize,
+    /// A read whose transducer record is older than this (half `stale_ms`) taints the window:
+    /// a force held back on the host while the deflection moves on reads as a lag as long as
+    /// the hold, which no loop delay caused. (A held deflection reads as a lead, never beyond.)
+    hold: Duration,
+    /// Samples pushed so far, and the count from which the window holds no held-back read
+    /// again: sweeps before it count neither way (docs/rig-protocol.md §3).
+    pushed: u64,
+    clean_from: u64,
+    /// The window, every lag and the low-pass's settling: how long a hold taints.
+    span: u64,
 }
 
 /// The counters last reported by `drain_events`.
@@ -403,6 +413,11 @@ impl RigBackend {
             analysed_ms: analysed.as_secs_f64() * 1e3,
             beyond: [false; LAG_SWEEPS],
             seen: 0,
+            hold: Duration::from_millis(self.limits.stale_ms.max(2) / 2),
+            pushed: 0,
+            clean_from: 0,
+            // The low-pass settles in about one period of its corner.
+            span: (window + neg + pos) as u64 + (1.0 / (LAG_LOWPASS_HZ * hd)).ceil() as u64,
         });
     }
 
@@ -431,12 +446,23 @@ impl RigBackend {
         let mut w = LagWindow::new(n - neg - pos - 1, neg, pos);
         let n0 = self.neutral;
         let mut rtt = u64::MAX;
+        // The longest record and status ages seen, and how many statuses arrived.
+        let (mut held_rdt, mut held_link, mut statuses, mut last_status) =
+            (Duration::ZERO, Duration::ZERO, 0u64, None);
         for k in 0..n {
             pace(k as u64);
             let t = k as f64 * h;
             let cav = n0.cav + doublet.at((k as f64 - lead as f64) * h);
             self.command(t, Surfaces { cav, fin: n0.fin });
             let r = self.read(t);
+            let now = Instant::now();
+            let age = |at: Option<Instant>| at.map_or(Duration::ZERO, |a| now.saturating_duration_since(a));
+            held_rdt = held_rdt.max(age(self.record_at));
+            held_link = held_link.max(age(self.link_at));
+            if self.link_at != last_status {
+                statuses += 1;
+                last_status = self.link_at;
+            }
             if let Some(l) = self.link.latest()
                 && l.rtt_ns > 0
             {
@@ -447,6 +473,8 @@ impl RigBackend {
                 return Err(trip);
             }
         }
+        let status_period_ms = n as f64 * h * 1e3 / statuses.max(1) as f64;
+        let held_ms = (held_rdt.as_secs_f64() * 1e3).max(held_link.as_secs_f64() * 1e3 - status_period_ms);
         Ok(w.estimate().filter(|_| rtt != u64::MAX).map(|e| ProbeReport {
             lag_ms: e.steps as f64 * h * 1e3,
             rtt_ms: rtt as f64 * 1e-6,
@@ -454,6 +482,8 @@ impl RigBackend {
             excitation_deg: e.excitation.to_degrees(),
             gain: e.gain,
             max_lag_ms: pos as f64 * h * 1e3,
+            held_ms,
+            hold_limit_ms: (self.limits.stale_ms.max(2) / 2) as f64,
         }))
     }
 
@@ -639,6 +669,9 @@ impl RigBackend {
     #[inline]
     fn watch_lag(&mut self, now: Instant) {
         let Some(w) = self.lag_watch.as_mut() else { return };
+        if self.record_at.is_none_or(|a| now.saturating_duration_since(a) > w.hold) {
+            w.clean_from = w.pushed + w.span;
+        }
         let force = self.mount.split(&self.mount.to_body(&self.reading.counts)).cav;
         w.acc = (w.acc.0 + self.reading.surfaces.cav, w.acc.1 + force, w.acc.2 + 1);
         if w.acc.2 < LAG_DECIMATION {
@@ -648,8 +681,14 @@ impl RigBackend {
         let (p, f) = (w.acc.0 / n, w.acc.1 / n);
         let (p0, f0) = *w.origin.get_or_insert((p, f));
         w.window.push(w.lowpass[0].step(p - p0), w.lowpass[1].step(f - f0));
+        w.pushed += 1;
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
+        if w.pushed < w.clean_from {
+            w.beyond[w.seen % LAG_SWEEPS] = false;
+            w.seen += 1;
+            return;
+        }
         let rtt_ms = self.rtt_floor.floor_ns(now).map_or(0.0, |ns| ns as f64 * 1e-6);
         let lag_ms = e.steps as f64 * w.step_ms;
         let delay_ms = lag_ms + rtt_ms;

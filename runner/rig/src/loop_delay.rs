@@ -292,12 +292,22 @@ pub struct ProbeReport {
     pub gain: f64,
     /// The largest lag searched, ms (a lag at it means "at least").
     pub max_lag_ms: f64,
+    /// The longest the host held a signal back during the probe (a record's age, or a status's
+    /// beyond its usual spacing), ms, and the most a trusted probe allows (half `stale_ms`): a
+    /// held force reads as that much more lag, a held deflection as that much less.
+    pub held_ms: f64,
+    pub hold_limit_ms: f64,
 }
 
 impl ProbeReport {
     /// The loop's transport delay: command path + force path, ms.
     pub fn delay_ms(&self) -> f64 {
         self.lag_ms + self.rtt_ms
+    }
+
+    /// Whether a signal was held back longer than a trusted probe allows (the gate probes again).
+    pub fn held(&self) -> bool {
+        self.held_ms > self.hold_limit_ms
     }
 }
 
@@ -313,7 +323,11 @@ impl std::fmt::Display for ProbeReport {
             self.rho,
             self.excitation_deg,
             self.rtt_ms
-        )
+        )?;
+        if self.held() {
+            write!(f, " (the host held a signal back {:.1} ms)", self.held_ms)?;
+        }
+        Ok(())
     }
 }
 

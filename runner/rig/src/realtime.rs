@@ -27,6 +27,10 @@ use std::time::Duration;
 /// Longest event text carried across threads without allocating, bytes (longer is cut).
 const TEXT: usize = 240;
 
+/// Probes the gate flies at most when each one it would refuse had a signal held back by the
+/// host (docs/rig-protocol.md §3).
+const PROBE_ATTEMPTS: u32 = 3;
+
 /// A short text in a fixed buffer.
 #[derive(Clone, Copy)]
 struct Text {
@@ -252,12 +256,33 @@ fn connect_gate_and_fly(
         g.probe_hold_s,
         run.rig.limits.max_rate_deg_s.to_radians(),
     );
-    let k0 = (tare_samples + n) as u64;
-    let probe = b.probe_loop_delay(doublet, budget, g.loop_setup.delay_s, h, &mut |k| {
-        if pace {
-            pacer.wait(k0 + k);
+    // A probe refused while the host held a signal back measured the host, not the loop: again.
+    let mut k_next = (tare_samples + n) as u64;
+    let mut attempt = 1;
+    let probe = loop {
+        let k0 = k_next;
+        let p = b.probe_loop_delay(doublet, budget, g.loop_setup.delay_s, h, &mut |k| {
+            k_next = k0 + k + 1;
+            if pace {
+                pacer.wait(k0 + k);
+            }
+        });
+        match &p {
+            Ok(Some(r))
+                if r.held()
+                    && attempt < PROBE_ATTEMPTS
+                    && gate::check_probe(Ok(Some(*r)), budget, g).is_err() =>
+            {
+                fwd.log(
+                    0.0,
+                    Level::Warning,
+                    &format!("gate: delay probe {attempt} not trusted: {r}; probing again"),
+                );
+                attempt += 1;
+            }
+            _ => break p,
         }
-    });
+    };
     let (summary, probe) = gate::check_probe(probe, budget, g)?;
     fwd.log(0.0, Level::Info, &summary);
     b.watch_loop_delay(budget, Duration::from_secs_f64(g.loop_setup.delay_s), h, &probe);

@@ -12,7 +12,8 @@ pub struct RealtimeConfig {
     pub fifo_priority: i32,
     /// Lock the process's current memory (mlockall MCL_CURRENT) for the run (default true).
     pub lock_memory: bool,
-    /// Pin the loop to this CPU (default: the last one the process may use); -1: no pinning.
+    /// Pin the loop to this CPU (default: the last one the process may use that no other rig
+    /// loop of the process holds; none free: not pinned); -1: no pinning.
     pub cpu: Option<i64>,
     /// Test hook: the loop's own thread stalls once, at this run time, s (with `inject_stall_ms`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -87,10 +88,14 @@ pub fn enter_realtime(cfg: &RealtimeConfig) -> RealtimeReport {
     r
 }
 
-/// Releases the memory lock taken by [`enter_realtime`] (the scheduler and CPU mask die with the thread).
+/// Releases the memory lock and the CPU taken by [`enter_realtime`] (the scheduler and CPU
+/// mask die with the thread).
 pub fn leave_realtime(r: &RealtimeReport) {
     if r.memory_locked {
         os::unlock();
+    }
+    if let Some(c) = r.cpu {
+        os::release(c);
     }
 }
 
@@ -104,6 +109,18 @@ mod os {
 
     /// Rig runs holding the memory lock (the lock is the process's: the last one out unlocks).
     static LOCKS: std::sync::Mutex<usize> = std::sync::Mutex::new(0);
+
+    /// The CPUs the process's rig loops are pinned to, one entry per loop. Two loops (and the
+    /// receiver threads they start, which inherit the mask) on one CPU at one SCHED_FIFO priority
+    /// hold each other's samples back by tens of ms: a default pin takes a CPU no loop holds.
+    static PINNED: std::sync::Mutex<Vec<usize>> = std::sync::Mutex::new(Vec::new());
+
+    pub(super) fn release(cpu: usize) {
+        let mut p = PINNED.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(i) = p.iter().position(|&c| c == cpu) {
+            p.swap_remove(i);
+        }
+    }
 
     pub(super) fn apply(cfg: &RealtimeConfig, r: &mut RealtimeReport) {
         if cfg.lock_memory {
@@ -148,21 +165,35 @@ mod os {
             }
             let allowed: Vec<usize> =
                 (0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect();
+            let mut pinned = PINNED.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             let cpu = match want {
-                Some(c) if allowed.contains(&c) => c,
+                Some(c) if allowed.contains(&c) => {
+                    if pinned.contains(&c) {
+                        r.warnings.push(format!("CPU {c} also holds another rig loop of this process"));
+                    }
+                    c
+                }
                 Some(c) => {
                     r.warnings.push(format!("CPU {c} is not available to the process; not pinned"));
                     return;
                 }
-                None => match allowed.last() {
+                None => match allowed.iter().rev().find(|c| !pinned.contains(c)) {
                     Some(&c) => c,
-                    None => return,
+                    None if allowed.is_empty() => return,
+                    None => {
+                        r.warnings.push(format!(
+                            "every CPU the process may use ({}) holds another rig loop; not pinned",
+                            allowed.len()
+                        ));
+                        return;
+                    }
                 },
             };
             let mut one: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(cpu, &mut one);
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one) == 0 {
                 r.cpu = Some(cpu);
+                pinned.push(cpu);
             } else {
                 r.warnings.push(format!("CPU {cpu} not pinned (sched_setaffinity: {})", last_error()));
             }
@@ -192,6 +223,8 @@ mod os {
     }
 
     pub(super) fn unlock() {}
+
+    pub(super) fn release(_cpu: usize) {}
 }
 
 #[cfg(test)]
@@ -212,5 +245,52 @@ mod tests {
         assert!(r.warnings.iter().any(|w| w.contains("CPU")), "{r:?}");
         assert_eq!(r.warnings.len(), usize::from(!r.fifo) + 1, "{r:?}");
         assert!(RealtimeConfig { fifo_priority: 100, ..RealtimeConfig::default() }.validate().is_err());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn two_loops_at_once_never_share_a_default_cpu() {
+        let cfg = RealtimeConfig { fifo_priority: 0, lock_memory: false, ..Default::default() };
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+        let first = {
+            let cfg = cfg.clone();
+            std::thread::spawn(move || {
+                let r = enter_realtime(&cfg);
+                tx.send(r.clone()).unwrap();
+                go_rx.recv().unwrap();
+                leave_realtime(&r);
+            })
+        };
+        let a = rx.recv().unwrap();
+        let b = std::thread::spawn({
+            let cfg = cfg.clone();
+            move || {
+                let r = enter_realtime(&cfg);
+                leave_realtime(&r);
+                r
+            }
+        })
+        .join()
+        .unwrap();
+        go_tx.send(()).unwrap();
+        first.join().unwrap();
+        // One CPU (a container's mask): the second is not pinned, with a warning; more: another CPU.
+        match (a.cpu, b.cpu) {
+            (Some(x), Some(y)) => assert_ne!(x, y, "{a:?} {b:?}"),
+            (Some(_), None) => {
+                assert!(b.warnings.iter().any(|w| w.contains("holds another rig loop")), "{b:?}")
+            }
+            other => panic!("the first loop was not pinned: {other:?} {a:?}"),
+        }
+        // Released: a third one takes the first's CPU again.
+        let c = std::thread::spawn(move || {
+            let r = enter_realtime(&cfg);
+            leave_realtime(&r);
+            r
+        })
+        .join()
+        .unwrap();
+        assert_eq!(c.cpu, a.cpu, "{c:?}");
     }
 }
