@@ -1,8 +1,9 @@
 //! The workspace's structure, checked so that a change that breaks it fails CI: every
 //! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
-//! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL,
-//! Rhai and rig sockets each in one crate, no clock in `model`); ARCHITECTURE.md names only
-//! what exists; and the repository cites nothing a clone does not contain. A module cycle is a circle of files whose
+//! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL and
+//! Rhai each in one crate, sockets in the rig, the client and the server's listener only, no
+//! clock in `model`, no file access in `plan`); ARCHITECTURE.md names only what exists; and
+//! the repository cites nothing a clone does not contain. A module cycle is a circle of files whose
 //! `crate::…` / `super::…` paths name one another; a parent's `mod` and `pub use` of its own
 //! children are declarations, not edges.
 
@@ -426,19 +427,35 @@ fn an_issue_number_is_recognised() {
     assert!(!cites_an_issue(&format!("let {word} = 5; // the {word} of the day"), rs));
 }
 
-/// A thing only one crate may use: its dependency names and the code that would use it.
+/// A thing only some crates may use: its dependency names (`name` or `name/feature`) and the
+/// code that would use it. An owner is a crate (`rig`) or one file of it (`server/listen.rs`).
 struct Owned {
     what: &'static str,
-    owner: &'static str,
+    owners: &'static [&'static str],
     deps: &'static [&'static str],
     code: &'static [&'static str],
 }
 
 /// ARCHITECTURE.md's "the only crate with …" invariants.
 const OWNED: &[Owned] = &[
-    Owned { what: "SQL (sqlx)", owner: "store", deps: &["sqlx"], code: &["sqlx::"] },
-    Owned { what: "Rhai", owner: "scenario", deps: &["rhai"], code: &["rhai::"] },
-    Owned { what: "sockets to the rig (UdpSocket)", owner: "rig", deps: &[], code: &["UdpSocket"] },
+    Owned { what: "SQL (sqlx)", owners: &["store"], deps: &["sqlx"], code: &["sqlx::"] },
+    Owned { what: "Rhai", owners: &["scenario"], deps: &["rhai"], code: &["rhai::"] },
+    // A socket: the rig's links, the server's listener, the client's connection to a server.
+    // Addresses (`std::net::SocketAddr`, `IpAddr`) are values, not sockets.
+    Owned {
+        what: "sockets",
+        owners: &["rig", "client", "server/listen.rs", "server/lib.rs"],
+        deps: &["tokio/net", "socket2", "mio", "tokio-modbus"],
+        code: &[
+            "UdpSocket",
+            "TcpStream",
+            "TcpListener",
+            "UnixStream",
+            "UnixListener",
+            "UnixDatagram",
+            "tokio::net",
+        ],
+    },
 ];
 
 /// What one crate may not use at all, but in the files named: ARCHITECTURE.md's "no …".
@@ -450,21 +467,46 @@ struct Banned {
     except: &'static [&'static str],
 }
 
-const BANNED: &[Banned] = &[Banned {
-    krate: "model",
-    what: "a clock",
-    deps: &["jiff", "chrono", "time"],
-    code: &["SystemTime", "Instant::now", "jiff::"],
-    // The report's stamp: the time and the host it was made on.
-    except: &["provenance.rs"],
-}];
+const BANNED: &[Banned] = &[
+    Banned {
+        krate: "model",
+        what: "a clock",
+        deps: &["jiff", "chrono", "time"],
+        code: &["SystemTime", "Instant::now", "jiff::"],
+        // The report's stamp: the time and the host it was made on.
+        except: &["provenance.rs"],
+    },
+    // The plan's files (its vehicle and controller) are read through `model`'s loaders.
+    Banned {
+        krate: "plan",
+        what: "files of its own",
+        deps: &[],
+        code: &["std::fs", "fs::", "File::", "OpenOptions"],
+        except: &[],
+    },
+];
 
-/// Every dependency name of a manifest (normal, dev and build).
+/// Whether `owner` ("crate" or "crate/file.rs") covers the crate `name`, or its `file` when given.
+fn owns(owner: &str, name: &str, file: Option<&str>) -> bool {
+    match owner.split_once('/') {
+        None => owner == name,
+        Some((krate, f)) => krate == name && file.is_some_and(|x| x == f),
+    }
+}
+
+/// Every dependency of a manifest (normal, dev and build), as its name and as
+/// `name/feature` for each feature it enables.
 fn dependency_names(m: &toml::Table) -> Vec<String> {
     ["dependencies", "dev-dependencies", "build-dependencies"]
         .iter()
         .filter_map(|t| m.get(*t).and_then(|t| t.as_table()))
-        .flat_map(|t| t.keys().cloned())
+        .flatten()
+        .flat_map(|(name, spec)| {
+            let features = spec.get("features").and_then(|f| f.as_array()).into_iter().flatten();
+            std::iter::once(name.clone())
+                .chain(features.filter_map(|f| f.as_str()).map(|f| format!("{name}/{f}")))
+                .collect::<Vec<_>>()
+        })
         .collect()
 }
 
@@ -503,26 +545,27 @@ fn invariant_problems(packages: &[(String, PathBuf)]) -> Vec<String> {
     for (name, dir) in packages {
         let deps = dependency_names(&manifest(dir));
         let files = source_files(dir);
-        for o in OWNED.iter().filter(|o| o.owner != name) {
-            for d in o.deps.iter().filter(|d| deps.iter().any(|x| x == *d)) {
-                problems.push(format!("`{name}` depends on {d}: {} belongs to `{}` alone", o.what, o.owner));
+        for o in OWNED.iter().filter(|o| !o.owners.iter().any(|w| owns(w, name, None))) {
+            let alone = o.owners.join("`, `");
+            // A crate some of whose files own it may name the dependency.
+            let partly = o.owners.iter().any(|w| w.split('/').next() == Some(name.as_str()));
+            for d in o.deps.iter().filter(|d| !partly && deps.iter().any(|x| x == *d)) {
+                problems.push(format!("`{name}` depends on {d}: {} only in `{alone}`", o.what));
             }
-            for (file, code) in &files {
-                for pat in o.code.iter().filter(|p| mentions(code, p)) {
-                    problems.push(format!(
-                        "{name}/src/{file} uses {pat}: {} belongs to `{}` alone",
-                        o.what, o.owner
-                    ));
+            for (file, code) in files.iter().filter(|(f, _)| !o.owners.iter().any(|w| owns(w, name, Some(f))))
+            {
+                if let Some(pat) = o.code.iter().find(|p| mentions(code, p)) {
+                    problems.push(format!("{name}/src/{file} uses {pat}: {} only in `{alone}`", o.what));
                 }
             }
         }
         for b in BANNED.iter().filter(|b| b.krate == name) {
             for d in b.deps.iter().filter(|d| deps.iter().any(|x| x == *d)) {
-                problems.push(format!("`{name}` depends on {d}: `{name}` has no {}", b.what));
+                problems.push(format!("`{name}` depends on {d}: `{name}` may not use {}", b.what));
             }
             for (file, code) in files.iter().filter(|(f, _)| !b.except.contains(&f.as_str())) {
-                for pat in b.code.iter().filter(|p| mentions(code, p)) {
-                    problems.push(format!("{name}/src/{file} uses {pat}: `{name}` has no {}", b.what));
+                if let Some(pat) = b.code.iter().find(|p| mentions(code, p)) {
+                    problems.push(format!("{name}/src/{file} uses {pat}: `{name}` may not use {}", b.what));
                 }
             }
         }
@@ -537,7 +580,7 @@ fn each_crate_keeps_its_stated_invariants() {
 }
 
 #[test]
-fn the_invariant_checker_sees_sql_rhai_sockets_and_a_clock_where_they_do_not_belong() {
+fn the_invariant_checker_sees_sql_rhai_sockets_a_clock_and_files_where_they_do_not_belong() {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("invariants-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let krate = |name: &str, deps: &str, files: &[(&str, &str)]| {
@@ -558,14 +601,31 @@ fn the_invariant_checker_sees_sql_rhai_sockets_and_a_clock_where_they_do_not_bel
             "",
             &[("lib.rs", "// no SystemTime here\n"), ("provenance.rs", "std::time::SystemTime::now();\n")],
         ),
-        krate("server", "", &[("lib.rs", "// sqlx:: in a comment is no use\nuse mysqlx::X;\n")]),
+        krate(
+            "server",
+            "tokio = { version = \"1\", features = [\"net\"] }\n",
+            &[
+                ("lib.rs", "// sqlx:: in a comment is no use\nuse mysqlx::X;\n"),
+                ("listen.rs", "use tokio::net::TcpListener;\n"),
+                ("config.rs", "use std::net::SocketAddr;\n"),
+            ],
+        ),
+        krate("client", "", &[("lib.rs", "let s = tokio::net::TcpStream::connect(a);\n")]),
+        krate("plan", "", &[("limits.rs", "model::controller::Controller::load(name);\n")]),
     ];
     assert_eq!(invariant_problems(&clean), Vec::<String>::new());
 
+    let _ = std::fs::remove_dir_all(&dir);
     let broken = vec![
-        krate("server", "sqlx = \"0.9\"\n", &[("lib.rs", "use sqlx::AnyPool;\n")]),
+        krate(
+            "server",
+            "sqlx = \"0.9\"\n",
+            &[("lib.rs", "use sqlx::AnyPool;\n"), ("queue.rs", "let s = std::net::TcpStream::connect(a);\n")],
+        ),
         krate("campaign", "rhai = \"1\"\n", &[("lib.rs", "let s = std::net::UdpSocket::bind(a);\n")]),
         krate("model", "jiff = \"0.2\"\n", &[("lib.rs", "let t = std::time::Instant::now();\n")]),
+        krate("sim", "tokio = { version = \"1\", features = [\"net\"] }\n", &[]),
+        krate("plan", "", &[("limits.rs", "let text = std::fs::read_to_string(p);\n")]),
     ];
     let problems = invariant_problems(&broken);
     let has = |s: &str| problems.iter().any(|p| p.contains(s));
@@ -575,7 +635,10 @@ fn the_invariant_checker_sees_sql_rhai_sockets_and_a_clock_where_they_do_not_bel
     assert!(has("campaign/src/lib.rs uses UdpSocket"), "{problems:#?}");
     assert!(has("`model` depends on jiff"), "{problems:#?}");
     assert!(has("model/src/lib.rs uses Instant::now"), "{problems:#?}");
-    assert_eq!(problems.len(), 6, "{problems:#?}");
+    assert!(has("server/src/queue.rs uses TcpStream"), "{problems:#?}");
+    assert!(has("`sim` depends on tokio/net"), "{problems:#?}");
+    assert!(has("plan/src/limits.rs uses std::fs"), "{problems:#?}");
+    assert_eq!(problems.len(), 9, "{problems:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
