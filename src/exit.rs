@@ -1,5 +1,5 @@
 //! How `hssv` ends: one exit code per kind of outcome, the same for every command (the
-//! README's "On a fresh machine" and `hssv --help` say it once).
+//! table in docs/commands.md, summed up by `hssv --help`).
 
 use client::ClientError;
 use server::store::StoreError;
@@ -11,14 +11,14 @@ pub const FAIL: u8 = 1;
 /// Exit code of bad input: arguments, files, a scenario or a request the server refused,
 /// and of a run that errored or did not finish.
 pub const BAD_INPUT: u8 = 2;
-/// Exit code of a broken environment: the server or the database unreachable (or failing on
-/// its side), a folder that cannot be written.
+/// Exit code of a broken environment: the server, the database or the rig's sockets
+/// unreachable (or failing on their side), a folder that cannot be written.
 pub const ENVIRONMENT: u8 = 3;
 
 /// The `--help` text on exit codes.
 pub const HELP: &str = "Exit codes: 0 pass (or done), 1 fail or inconclusive, 2 bad input (arguments, \
-files, a scenario or request refused; a run that errored), 3 environment (the server or the database \
-unreachable or failing).";
+files, a scenario or request refused; a run that errored), 3 environment (the server, the database or \
+the rig's sockets unreachable or failing). The table: docs/commands.md.";
 
 /// Why a command failed, knowing its exit code.
 #[derive(Debug, thiserror::Error)]
@@ -63,10 +63,33 @@ impl From<server::config::ConfigError> for CommandError {
     }
 }
 
+/// The runner's errors are the input's, but for a socket that cannot be bound or reached
+/// (an address in use, a refused or lost connection): the environment's.
 impl From<model::Error> for CommandError {
     fn from(e: model::Error) -> Self {
-        Self::Input(e.to_string())
+        match &e {
+            model::Error::Io { source, .. } if is_network(source.kind()) => Self::Environment(e.to_string()),
+            _ => Self::Input(e.to_string()),
+        }
     }
+}
+
+/// Whether an I/O error is the network's (a socket's), not a file's.
+fn is_network(kind: std::io::ErrorKind) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        kind,
+        K::AddrInUse
+            | K::AddrNotAvailable
+            | K::ConnectionRefused
+            | K::ConnectionReset
+            | K::ConnectionAborted
+            | K::NotConnected
+            | K::HostUnreachable
+            | K::NetworkUnreachable
+            | K::NetworkDown
+            | K::TimedOut
+    )
 }
 
 /// A bad URL or token is the input's; no connection or a broken answer the environment's.

@@ -1,6 +1,6 @@
 //! The exit codes every command shares (0 pass, 1 fail or inconclusive, 2 bad input,
-//! 3 environment), as `hssv --help` states them: a server or database that cannot be
-//! reached is the environment's fault (3), a malformed URL or file the input's (2).
+//! 3 environment), as docs/commands.md tabulates them: a server, database or rig socket that
+//! cannot be reached or bound is the environment's fault (3), a malformed URL or file the input's (2).
 
 use crate::support::server::{fresh_dir, root};
 use std::process::{Command, Output};
@@ -30,8 +30,15 @@ fn help_states_the_exit_codes() {
     let out = hssv(&["--help"]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     let help = text(&out);
-    for part in ["Exit codes: 0 pass", "1 fail or inconclusive", "2 bad input", "3 environment"] {
+    for part in
+        ["Exit codes: 0 pass", "1 fail or inconclusive", "2 bad input", "3 environment", "docs/commands.md"]
+    {
         assert!(help.contains(part), "--help lacks {part:?}:\n{help}");
+    }
+    // The one table of them, a row per code.
+    let doc = std::fs::read_to_string(root().join("docs/commands.md")).unwrap();
+    for row in ["| 0 | pass", "| 1 | fail or inconclusive", "| 2 | bad input", "| 3 | environment"] {
+        assert!(doc.contains(row), "docs/commands.md's exit-code table lacks {row:?}");
     }
 }
 
@@ -73,4 +80,76 @@ fn an_unreachable_database_is_exit_3_and_a_bad_database_url_exit_2() {
     let out = hssv(&["token", "list", "--data", data, "--database", "mysql://x"]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(text(&out).contains("mysql://x"), "{}", text(&out));
+}
+
+/// A scenario written for the test (a short nonlinear flight, judged by `expect`).
+fn scenario(dir: &std::path::Path, name: &str, expect: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        format!("backend(\"nonlinear\");\nsettle(0.5);\npitch_to(deg(5.0));\nhold(1.0);\n{expect}\n"),
+    )
+    .unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_pass_is_exit_0_a_fail_exit_1_and_a_broken_scenario_exit_2() {
+    let dir = fresh_dir("exit_codes_verdicts");
+    let pass = scenario(&dir, "pass.rhai", "expect(\"overshoot_pct_max\", \"<\", 1000.0);");
+    let fail = scenario(&dir, "fail.rhai", "expect(\"overshoot_pct_max\", \"<\", 0.0001);");
+    let broken = dir.join("broken.rhai");
+    std::fs::write(&broken, "pitch_to(deg(5.0);\n").unwrap();
+    let broken = broken.to_str().unwrap();
+    for (args, code) in [
+        (vec!["run", pass.as_str()], 0),
+        (vec!["check", pass.as_str()], 0),
+        (vec!["run", fail.as_str()], 1),
+        (vec!["check", broken], 2),
+        (vec!["run", broken], 2),
+        (vec!["run", pass.as_str(), "--set", "no_such.name=1"], 2),
+        (vec!["run", "--no-such-flag", pass.as_str()], 2),
+    ] {
+        let out = hssv(&args);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", text(&out));
+    }
+}
+
+#[test]
+fn an_sqlite_file_that_cannot_be_opened_is_exit_3() {
+    let dir = fresh_dir("exit_codes_sqlite");
+    // A file where the database's folder should be: neither it nor the data folder can be made.
+    let file = dir.join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let data = dir.join("data");
+    let url = format!("sqlite://{}", file.join("hssv.db").display());
+    let out = hssv(&["token", "list", "--data", data.to_str().unwrap(), "--database", &url]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert!(text(&out).contains("cannot open the database"), "{}", text(&out));
+    let out = hssv(&["token", "list", "--data", file.join("data").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert!(text(&out).contains("data folder"), "{}", text(&out));
+}
+
+#[test]
+fn a_rig_socket_that_cannot_be_bound_is_exit_3() {
+    // The emulated rig's RDT port, held by another socket.
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port().to_string();
+    let out = hssv(&[
+        "rig-emulator",
+        "--host",
+        "127.0.0.1",
+        "--rdt-port",
+        &port,
+        "--link-port",
+        "0",
+        "--http-port",
+        "0",
+        "--exit-after-s",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert!(text(&out).contains("RDT port"), "{}", text(&out));
+    drop(taken);
 }
