@@ -85,10 +85,7 @@ async fn wait_all_final(s: &Server, ids: &[i64]) -> Vec<Value> {
     let mut out = Vec::new();
     for id in ids {
         out.push(
-            s.wait_run(*id, WAIT, |v| {
-                matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted" | "aborted"))
-            })
-            .await,
+            s.wait_run(*id, WAIT, server_support::is_final).await,
         );
     }
     out

@@ -37,7 +37,7 @@ async fn follow(live: &mut Live, id: i64) -> (Vec<Value>, Value, Vec<Instant>) {
             }
             Some("status")
                 if m["run"] == id
-                    && matches!(m["status"].as_str(), Some("done" | "cancelled" | "interrupted")) =>
+                    && server_support::is_final(&m) =>
             {
                 return (frames, m, when);
             }

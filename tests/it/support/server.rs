@@ -360,12 +360,9 @@ impl Server {
         }
     }
 
-    /// Polls until the run has ended (done, cancelled or interrupted).
+    /// Polls until the run has ended (a final status, by the API's own list).
     pub async fn wait_final(&self, id: i64, within: Duration) -> Value {
-        self.wait_run(id, within, |v| {
-            matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted"))
-        })
-        .await
+        self.wait_run(id, within, is_final).await
     }
 }
 
@@ -436,4 +433,10 @@ pub fn wait_child(child: &mut Child, limit: Duration) -> Option<std::process::Ex
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+/// Whether a run (or a status message) has a status it never leaves: the API's own
+/// predicate, so a status added to the API is final here too.
+pub fn is_final(v: &Value) -> bool {
+    api::enums::RunStatus::is_final_text(v["status"].as_str().unwrap_or(""))
 }
