@@ -84,9 +84,7 @@ fn ends(run: &Value) -> usize {
 async fn wait_all_final(s: &Server, ids: &[i64]) -> Vec<Value> {
     let mut out = Vec::new();
     for id in ids {
-        out.push(
-            s.wait_run(*id, WAIT, server_support::is_final).await,
-        );
+        out.push(s.wait_run(*id, WAIT, server_support::is_final).await);
     }
     out
 }
@@ -181,7 +179,8 @@ async fn the_protocol_refuses_other_roles_other_agents_and_bad_chunks_and_keeps_
     let (got, took) = waiting.await.unwrap();
     let got = got.json().unwrap();
     assert_eq!(got["runs"][0]["id"], run, "{got}");
-    assert!(took < Duration::from_secs(10), "the claim answered when work came ({took:?})");
+    let limit = crate::support::budget(Duration::from_secs(10));
+    assert!(took < limit, "the claim answered when work came ({took:?}, budget {limit:?})");
     // Two agents never hold the same run.
     let none = b.post_json(&format!("/api/v1/agents/{idb}/claim"), &claim).await.unwrap().json().unwrap();
     assert_eq!(none["runs"], json!([]), "{none}");

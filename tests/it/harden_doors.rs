@@ -5,6 +5,7 @@
 //! fast Foxglove client whole, and a slow one is told of every message it lost; what a
 //! Foxglove client sees of a real-time run is its recording, message for message.
 
+use crate::support::budget;
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
@@ -12,12 +13,6 @@ use server_support::{Server, fresh_dir, hssv_token, run_id};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
-
-/// Budgets scale with `HSSV_TEST_SLACK` (a loaded machine gives a factor above 1).
-fn slack(d: Duration) -> Duration {
-    let f = std::env::var("HSSV_TEST_SLACK").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(1.0);
-    d.mul_f64(f.max(1.0))
-}
 
 fn addr(url: &str) -> String {
     url.trim_start_matches("http://").trim_end_matches('/').to_string()
@@ -82,7 +77,7 @@ async fn every_documented_route_asks_for_a_token_before_it_reads_the_body() {
                 body.len()
             );
             c.write_all(req.as_bytes()).unwrap();
-            let (reply, _) = read_until_closed(&mut c, slack(Duration::from_secs(30)));
+            let (reply, _) = read_until_closed(&mut c, budget(Duration::from_secs(30)));
             assert_eq!(status_of(&reply), 401, "{method} {target} without a token: {reply}");
             assert!(reply.contains("\"unauthorized\""), "{method} {target}: {reply}");
             checked += 1;
@@ -105,21 +100,21 @@ async fn a_stalled_body_is_answered_408_and_a_stalled_head_is_closed_within_the_
     );
     let at = Instant::now();
     c.write_all(head.as_bytes()).unwrap();
-    let (reply, closed) = read_until_closed(&mut c, slack(Duration::from_secs(20)));
+    let (reply, closed) = read_until_closed(&mut c, budget(Duration::from_secs(20)));
     let took = at.elapsed();
     assert_eq!(status_of(&reply), 408, "{reply}");
     assert!(reply.contains("request_timeout") && reply.contains("body_timeout_s"), "{reply}");
     assert!(closed, "the connection is closed after the 408");
     assert!(took >= Duration::from_millis(900), "not before the timeout: {took:?}");
-    assert!(took < slack(Duration::from_secs(5)), "within the timeout and a margin: {took:?}");
+    assert!(took < budget(Duration::from_secs(5)), "within the timeout and a margin: {took:?}");
 
     // A head that never ends, and a connection that never sends one.
     for partial in ["GET /api/v1/health HTTP/1.1\r\nHost: x\r\n", ""] {
         let mut c = TcpStream::connect(addr(&s.url)).unwrap();
         let at = Instant::now();
         c.write_all(partial.as_bytes()).unwrap();
-        let (_, closed) = read_until_closed(&mut c, slack(Duration::from_secs(20)));
-        assert!(closed && at.elapsed() < slack(Duration::from_secs(5)), "{partial:?}: {:?}", at.elapsed());
+        let (_, closed) = read_until_closed(&mut c, budget(Duration::from_secs(20)));
+        assert!(closed && at.elapsed() < budget(Duration::from_secs(5)), "{partial:?}: {:?}", at.elapsed());
     }
     // A moving request is not affected.
     assert_eq!(s.get("/api/v1/health").await.status, 200);
@@ -131,7 +126,7 @@ async fn an_address_holds_at_most_its_connections_and_gets_them_back_when_they_c
     let s = Server::start_in(&dir, &["[limits]", "connections_per_ip = 3", "header_timeout_s = 60"]);
     let held: Vec<TcpStream> = (0..3).map(|_| TcpStream::connect(addr(&s.url)).unwrap()).collect();
     let mut fourth = TcpStream::connect(addr(&s.url)).unwrap();
-    let (reply, closed) = read_until_closed(&mut fourth, slack(Duration::from_secs(20)));
+    let (reply, closed) = read_until_closed(&mut fourth, budget(Duration::from_secs(20)));
     assert_eq!(status_of(&reply), 503, "{reply}");
     assert!(reply.contains("connections_per_ip") && closed, "{reply}");
     let metrics_line = |text: &str| {
@@ -141,7 +136,7 @@ async fn an_address_holds_at_most_its_connections_and_gets_them_back_when_they_c
     };
     drop(held);
     // The server sees the closes and gives the places back.
-    let deadline = Instant::now() + slack(Duration::from_secs(20));
+    let deadline = Instant::now() + budget(Duration::from_secs(20));
     let metrics = loop {
         match s.client.get("/metrics").await {
             Ok(r) if r.status == 200 => break r.text(),
@@ -177,7 +172,7 @@ impl Fox {
             addr(url)
         );
         s.write_all(req.as_bytes()).unwrap();
-        s.set_read_timeout(Some(slack(Duration::from_secs(30)))).unwrap();
+        s.set_read_timeout(Some(budget(Duration::from_secs(30)))).unwrap();
         let mut r = BufReader::new(s);
         let mut line = String::new();
         r.read_line(&mut line).unwrap();
@@ -217,7 +212,7 @@ impl Fox {
         self.subscribe(&with);
         let answer = format!("subscription {}: channel {} is not advertised", ACK.0, ACK.1);
         loop {
-            match self.next(slack(Duration::from_secs(30))) {
+            match self.next(budget(Duration::from_secs(30))) {
                 Some(FoxMsg::Text(v)) if v["message"].as_str().is_some_and(|m| m == answer) => return,
                 Some(_) => {}
                 None => panic!("the server never answered the subscription"),
@@ -273,7 +268,7 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     // A long real-time run keeps the socket busy.
     let id = run_id(&s.submit("doors-revoke", "settle(0.5); hold(60.0);", json!({"realtime": true})).await);
     let streaming = loop {
-        match fox.next(slack(Duration::from_secs(30))) {
+        match fox.next(budget(Duration::from_secs(30))) {
             Some(FoxMsg::Data(..)) => break true,
             Some(_) => {}
             None => break false,
@@ -285,32 +280,32 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     let at = Instant::now();
     let mut after = 0;
     let close = loop {
-        match fox.next(slack(Duration::from_secs(5))) {
+        match fox.next(budget(Duration::from_secs(5))) {
             Some(FoxMsg::Close(code)) => break Some(code),
             Some(_) => after += 1,
             None => break None,
         }
     };
     assert_eq!(close, Some(1008), "closed with policy violation after {after} messages");
-    assert!(at.elapsed() < slack(Duration::from_secs(1)), "closed {:?} after the revocation", at.elapsed());
+    assert!(at.elapsed() < budget(Duration::from_secs(1)), "closed {:?} after the revocation", at.elapsed());
     assert!(fox.next(Duration::from_millis(500)).is_none(), "nothing after the close");
 
     // Another process revokes (`hssv token revoke` on the data folder): the sweep finds it.
     let wall = hssv_token(&data, &["create", "--role", "viewer", "--name", "wall"]);
     let mut fox = Fox::connect(&s.url, &wall);
     fox.subscribe(&CURRENT);
-    assert!(fox.next(slack(Duration::from_secs(30))).is_some());
+    assert!(fox.next(budget(Duration::from_secs(30))).is_some());
     let _ = hssv_token(&data, &["revoke", "wall"]);
     let at = Instant::now();
     let close = loop {
-        match fox.next(slack(Duration::from_secs(5))) {
+        match fox.next(budget(Duration::from_secs(5))) {
             Some(FoxMsg::Close(code)) => break Some(code),
             Some(_) => {}
             None => break None,
         }
     };
     assert_eq!(close, Some(1008));
-    assert!(at.elapsed() < slack(Duration::from_secs(2)), "closed {:?} after the CLI revoked", at.elapsed());
+    assert!(at.elapsed() < budget(Duration::from_secs(2)), "closed {:?} after the CLI revoked", at.elapsed());
 
     // An agent's control long poll ends with 401 when its token is revoked.
     let agent_token = hssv_token(&data, &["create", "--role", "agent", "--name", "bench-7"]);
@@ -330,7 +325,7 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
     let (r, _) = poll.await.unwrap();
     assert_eq!(r.status, 401, "{}", r.text());
     assert!(r.text().contains("revoked"), "{}", r.text());
-    assert!(revoked_at.elapsed() < slack(Duration::from_secs(1)), "{:?}", revoked_at.elapsed());
+    assert!(revoked_at.elapsed() < budget(Duration::from_secs(1)), "{:?}", revoked_at.elapsed());
     let _ = s.client.post_json(&format!("/api/v1/runs/{id}/cancel"), &json!({})).await;
 }
 
@@ -404,11 +399,11 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     // A fast client, subscribed before a 5 s run that is not paced to the wall clock.
     let mut fast = Fox::connect(&s.url, &viewer);
     fast.subscribe_acked(&CURRENT);
-    let reader = std::thread::spawn(move || until_ended(&mut fast, slack(Duration::from_secs(120))));
+    let reader = std::thread::spawn(move || until_ended(&mut fast, budget(Duration::from_secs(120))));
     let run = |id: i64| {
         let s = &s;
         async move {
-            let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
+            let run = s.wait_final(id, budget(Duration::from_secs(120))).await;
             assert_eq!(run["status"], "done", "{run}");
             let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
             assert_eq!(mcap.status, 200);
@@ -429,7 +424,7 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     assert_eq!(fast.got, recorded, "the fast client got every sample, prediction and event of the run");
 
     // The fast client is gone before the slow one comes (the counters are the slow one's).
-    let deadline = Instant::now() + slack(Duration::from_secs(30));
+    let deadline = Instant::now() + budget(Duration::from_secs(30));
     let before = loop {
         let m = s.get("/metrics").await.text();
         if metric(&m, "hssv_ws_clients") == Some(0.0) {
@@ -445,7 +440,7 @@ async fn a_fast_run_reaches_a_fast_foxglove_client_whole_and_a_slow_one_is_told_
     let long_run = "record_rate(500); settle(0.5); pitch_to(deg(2.0)); hold(20.0);";
     let id = run_id(&s.submit("doors-slow", long_run, json!({})).await);
     let (details, recorded) = run(id).await;
-    let slow = until_ended(&mut slow, slack(Duration::from_secs(120)));
+    let slow = until_ended(&mut slow, budget(Duration::from_secs(120)));
     assert_eq!(slow.run, id, "{slow:?}");
     // Losses are told by topic; what the connection lost before it saw whose it was (it fell
     // behind the run's broadcast) is told as such.
@@ -508,7 +503,7 @@ server_support::both! {
         fox.subscribe_acked(&CURRENT);
         let reader = std::thread::spawn(move || {
             let mut got: [Vec<(u64, Vec<u8>)>; 3] = Default::default();
-            while let Some(m) = fox.next(slack(Duration::from_secs(5))) {
+            while let Some(m) = fox.next(budget(Duration::from_secs(5))) {
                 match m {
                     FoxMsg::Data(id, log_ns, body) => got[id as usize].push((log_ns, body)),
                     FoxMsg::Close(_) => break,
@@ -520,7 +515,7 @@ server_support::both! {
         let script = "record_rate(50); settle(0.5); pitch_to(deg(2.0)); hold(0.5); gust_on(2.0, deg(1.0)); \
                       hold(0.5); gust_off(); hold(0.5);";
         let id = run_id(&s.submit("doors-same", script, json!({"realtime": true})).await);
-        let run = s.wait_final(id, slack(Duration::from_secs(120))).await;
+        let run = s.wait_final(id, budget(Duration::from_secs(120))).await;
         assert_eq!(run["status"], "done", "{run}");
         let mcap = s.get(&format!("/api/v1/runs/{id}/mcap")).await;
         assert_eq!(mcap.status, 200);
@@ -605,7 +600,7 @@ async fn under_stalled_connections_full_bodies_and_bombs_health_answers_and_memo
                 );
                 let _ = c.write_all(head.as_bytes());
                 let _ = c.write_all(big.as_bytes());
-                let (reply, _) = read_until_closed(&mut c, slack(Duration::from_secs(60)));
+                let (reply, _) = read_until_closed(&mut c, budget(Duration::from_secs(60)));
                 status_of(&reply)
             })
         })
@@ -670,7 +665,7 @@ async fn under_stalled_connections_full_bodies_and_bombs_health_answers_and_memo
     );
     assert_eq!(answered, 20, "every health request answered 200");
     // Measured: 2.6 s at worst (a debug build, the 2-core machine at a load average of 17).
-    assert!(worst < slack(Duration::from_secs(5)), "health answered within {worst:?}");
+    assert!(worst < budget(Duration::from_secs(5)), "health answered within {worst:?}");
     assert!(peak < RSS_MAX, "peak resident memory {} MiB", peak >> 20);
 }
 
@@ -747,8 +742,8 @@ async fn a_revoked_agents_upload_in_progress_ends_at_once() {
     let r = s.client.send("DELETE", "/api/v1/tokens/up-1", None).await.unwrap();
     assert_eq!(r.status, 200, "{}", r.text());
     let at = Instant::now();
-    let (reply, closed) = read_until_closed(&mut c, slack(Duration::from_secs(8)));
+    let (reply, closed) = read_until_closed(&mut c, budget(Duration::from_secs(8)));
     assert_eq!(status_of(&reply), 401, "{reply}");
     assert!(reply.contains("revoked") && closed, "{reply}");
-    assert!(at.elapsed() < slack(Duration::from_secs(1)), "ended {:?} after the revocation", at.elapsed());
+    assert!(at.elapsed() < budget(Duration::from_secs(1)), "ended {:?} after the revocation", at.elapsed());
 }

@@ -59,7 +59,8 @@ fn a_vehicle_value_beyond_its_range_is_refused_at_once_naming_the_range() {
         let (out, took) = hssv_within(&["run", &root(STEPS), "--set", set], Duration::from_secs(60));
         assert_eq!(out.status.code(), Some(2), "{set}: {}", text(&out));
         assert!(text(&out).contains(want), "{set}: {}", text(&out));
-        assert!(took < Duration::from_secs(30), "{set} took {took:?}");
+        let limit = crate::support::budget(Duration::from_secs(30));
+        assert!(took < limit, "{set} took {took:?} (budget {limit:?})");
     }
 }
 

@@ -31,8 +31,8 @@ print(json.dumps({"valid": counts, "errors": errors}))
 fn every_message_of_a_real_recording_validates_against_its_schema_and_an_empty_one_does_not() {
     let python = Command::new("python3").args(["-c", "import jsonschema"]).status();
     if !python.is_ok_and(|s| s.success()) {
-        assert!(std::env::var_os("CI").is_none(), "python3 with jsonschema is missing");
-        eprintln!("SKIPPED: needs python3 with jsonschema");
+        // openapi-spec-validator, which scripts/test-all installs, brings jsonschema.
+        crate::support::tool_missing("harden_schemas", "python3 with jsonschema is missing");
         return;
     }
     let dir = std::env::temp_dir().join(format!("hssv-schemas-{}", std::process::id()));

@@ -53,7 +53,11 @@ fn check_capped(file: &Path, cap_mib: u64) -> (Option<i32>, String, u64, Duratio
             break s;
         }
         peak = peak.max(peak_rss_mib(child.id()).unwrap_or(0));
-        assert!(start.elapsed() < Duration::from_secs(120), "hssv check hangs on {}", file.display());
+        assert!(
+            start.elapsed() < crate::support::budget(Duration::from_secs(120)),
+            "hssv check hangs on {}",
+            file.display()
+        );
         std::thread::sleep(Duration::from_millis(2));
     };
     let mut stderr = String::new();

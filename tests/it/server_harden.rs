@@ -106,7 +106,9 @@ async fn sigterm_ends_the_process_within_the_grace_plus_one_second_and_health_sa
     assert_eq!(body["status"], "shutting_down", "{body}");
     s.wait_exit(Duration::from_secs(10));
     let took = sent.elapsed();
-    assert!(took < Duration::from_millis(3000 + 300), "exited {took:?} after SIGTERM (grace 2 s)");
+    // The grace is the server's own (2 s, exact); the second after it is the test's budget.
+    let limit = Duration::from_secs(2) + crate::support::budget(Duration::from_millis(1300));
+    assert!(took < limit, "exited {took:?} after SIGTERM (grace 2 s, budget {limit:?})");
 
     // Stopped at a few seconds of its 590: the recording says it is not the whole run.
     let s = Server::start_in(&dir, &["sim_slots = 1"]);

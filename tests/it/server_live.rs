@@ -35,10 +35,7 @@ async fn follow(live: &mut Live, id: i64) -> (Vec<Value>, Value, Vec<Instant>) {
                 frames.push(m);
                 when.push(Instant::now());
             }
-            Some("status")
-                if m["run"] == id
-                    && server_support::is_final(&m) =>
-            {
+            Some("status") if m["run"] == id && server_support::is_final(&m) => {
                 return (frames, m, when);
             }
             _ => {}
@@ -155,7 +152,8 @@ async fn rt_a_client_that_never_reads_holds_back_neither_the_run_nor_other_clien
     let (frames, done, _) = follow(&mut watcher, id).await;
     assert_eq!(done["status"], "done");
     assert!(frames.len() >= 120, "{} frames at 50 Hz over ~3 s", frames.len());
-    assert!(started.elapsed() < Duration::from_secs(8), "the run took {:?}", started.elapsed());
+    let limit = crate::support::budget(Duration::from_secs(8));
+    assert!(started.elapsed() < limit, "the run took {:?} (budget {limit:?})", started.elapsed());
     drop(slow);
 }
 }

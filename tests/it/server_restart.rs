@@ -28,6 +28,8 @@ async fn after_kill_9_queued_runs_stay_queued_and_the_running_one_is_interrupted
     s.wait_part(a, 64 * 1024, WAIT).await;
     s.kill9();
     let killed_at = server::clock::now_ms();
+    // Not a wait for anything: the restart must come well after the kill, so that a run
+    // ended at the restart would be told from one ended when its recording stopped.
     std::thread::sleep(Duration::from_millis(300));
 
     let s = Server::start_in(&dir, &config);
