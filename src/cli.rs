@@ -2,6 +2,7 @@
 //! arguments and calls these. Each builds its own Tokio runtime.
 
 use crate::exit::{self, CommandError};
+use api::enums::Verdict;
 use client::{Client, Reply};
 use serde_json::{Value, json};
 use server::config::Config;
@@ -108,13 +109,19 @@ pub struct SubmitArgs {
     pub record: Option<plan::RecordPolicy>,
 }
 
-/// The exit code a finished run's status and verdict stand for.
-pub fn exit_code(status: &str, verdict: Option<&str>) -> u8 {
+/// The exit code a finished run's status and verdict stand for (an unknown one, as the
+/// server spelled it, is an error).
+pub fn exit_code(status: Option<RunStatus>, verdict: Option<Verdict>) -> u8 {
     match (status, verdict) {
-        ("done", Some("pass")) => EXIT_PASS,
-        ("done", Some("fail" | "inconclusive")) => EXIT_FAIL,
+        (Some(RunStatus::Done), Some(Verdict::Pass)) => EXIT_PASS,
+        (Some(RunStatus::Done), Some(Verdict::Fail | Verdict::Inconclusive)) => EXIT_FAIL,
         _ => EXIT_ERROR,
     }
+}
+
+/// [`exit_code`] of the status and verdict as the API spells them.
+fn exit_code_of(status: &str, verdict: Option<&str>) -> u8 {
+    exit_code(RunStatus::parse(status), verdict.and_then(Verdict::parse))
 }
 
 fn parse_set(items: &[String]) -> Result<BTreeMap<String, Value>, String> {
@@ -276,7 +283,7 @@ async fn watch_campaign(client: &Client, campaign: i64, total: usize) -> Result<
         c["by_verdict"].as_object().into_iter().flatten().map(|(k, n)| format!("{k} {n}")).collect();
     let verdict = c["verdict"].as_str().unwrap_or("error");
     println!("campaign {campaign}: {total} runs: {}; verdict {verdict}", counts.join(", "));
-    Ok(exit_code("done", Some(verdict)))
+    Ok(exit_code(Some(RunStatus::Done), Verdict::parse(verdict)))
 }
 
 /// Follows runs until all have ended, printing progress; returns the worst exit code.
@@ -350,7 +357,7 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, Comman
     let mut worst = EXIT_PASS;
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for (status, verdict) in results.values() {
-        worst = worst.max(exit_code(status, verdict.as_deref()));
+        worst = worst.max(exit_code_of(status, verdict.as_deref()));
         *counts.entry(verdict.clone().unwrap_or_else(|| status.clone())).or_default() += 1;
     }
     if single {
