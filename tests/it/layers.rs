@@ -2,8 +2,10 @@
 //! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
 //! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL and
 //! Rhai each in one crate, sockets in the rig, the client and the server's listener only, no
-//! clock in `model`, no file access in `plan`); ARCHITECTURE.md names only what exists; and
-//! the repository cites nothing a clone does not contain. A module cycle is a circle of files whose
+//! clock in `model`, no file access in `plan`); ARCHITECTURE.md names only what exists; the
+//! tests keep their habits (docs/testing.md: budgets scaled, skips through `support`, "ended" by
+//! the API's predicate); and the repository cites nothing a clone does not contain. A module
+//! cycle is a circle of files whose
 //! `crate::…` / `super::…` paths name one another; a parent's `mod` and `pub use` of its own
 //! children are declarations, not edges.
 
@@ -808,4 +810,113 @@ fn the_architecture_checker_sees_a_moved_file_an_unknown_package_and_an_unlisted
     assert!(problems.iter().any(|p| p.contains("design decision 7")), "{problems:#?}");
     assert!(problems.iter().any(|p| p.contains("-p simulator")), "{problems:#?}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The `it` binary's test files: path relative to the root → text.
+fn it_files() -> Vec<(String, String)> {
+    fn walk(d: &Path, out: &mut Vec<(String, String)>) {
+        let Ok(entries) = std::fs::read_dir(d) else { return };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let rel = p.strip_prefix(root()).unwrap_or(&p).display().to_string();
+                out.push((rel, std::fs::read_to_string(&p).unwrap_or_default()));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(&root().join("tests/it"), &mut out);
+    out.sort();
+    out
+}
+
+/// Where the tests break their own habits (docs/testing.md, "Time budgets, waits and skips"),
+/// one line each: a pass bound on time that `HSSV_TEST_SLACK` does not scale, the factor or a
+/// skip read or printed outside `support`, a spelled-out "has it ended" list that misses a final
+/// status.
+fn habit_problems(files: &[(String, String)]) -> Vec<String> {
+    // Built from parts so that this file's own patterns are not findings.
+    let slack_var = ["\"HSSV_TEST", "_SLACK\""].concat();
+    let skip_line = ["\"SKIP", "PED"].concat();
+    let support = "tests/it/support/mod.rs";
+    let mut problems = Vec::new();
+    for (file, text) in files {
+        let code = code_of(text);
+        let line_of = |at: usize| code[..at].matches('\n').count() + 1;
+        for pat in ["< Duration::from", "<= Duration::from"] {
+            for (at, _) in code.match_indices(pat) {
+                // The statement the comparison is in: back to the previous `;`, `{` or `}`.
+                let start = code[..at].rfind([';', '{', '}']).map_or(0, |i| i + 1);
+                if code[start..at].contains("assert") {
+                    problems.push(format!(
+                        "{file}:{}: a time bound asserted without `support::budget` (HSSV_TEST_SLACK)",
+                        line_of(at)
+                    ));
+                }
+            }
+        }
+        if file != support {
+            for (what, pat) in
+                [("reads HSSV_TEST_SLACK itself", &slack_var), ("prints a skip itself", &skip_line)]
+            {
+                for (at, _) in code.match_indices(pat.as_str()) {
+                    problems.push(format!("{file}:{}: {what}; use `support`'s", line_of(at)));
+                }
+            }
+        }
+        for (i, line) in code.lines().enumerate() {
+            let spelled = |s: &str| line.contains(&format!("\"{s}\""));
+            let finals = api::enums::RunStatus::FINAL;
+            let listed = finals.iter().filter(|s| spelled(s.as_str())).count();
+            // Three or more spelled out is a "has it ended" test; fewer, an expected outcome.
+            if line.contains('|') && listed >= 3 && listed < finals.len() {
+                problems.push(format!(
+                    "{file}:{}: a list of final statuses without all of them; use `RunStatus::is_final`",
+                    i + 1
+                ));
+            }
+        }
+    }
+    problems
+}
+
+#[test]
+fn the_tests_keep_their_habits() {
+    let files: Vec<(String, String)> =
+        it_files().into_iter().filter(|(f, _)| f != "tests/it/layers.rs").collect();
+    assert!(files.len() > 10, "the it binary's files were found: {}", files.len());
+    let problems = habit_problems(&files);
+    assert!(problems.is_empty(), "test habits broken (docs/testing.md):\n{}", problems.join("\n"));
+}
+
+#[test]
+fn the_habit_checker_sees_a_fixed_budget_a_private_slack_a_hand_printed_skip_and_a_short_status_list() {
+    let file = |name: &str, text: &str| (format!("tests/it/{name}"), text.to_string());
+    let (slack_var, skip_line) = (["HSSV_TEST", "_SLACK"].concat(), ["SKIP", "PED"].concat());
+    let good = vec![
+        file("a.rs", "let limit = crate::support::budget(Duration::from_secs(1));\nassert!(took < limit);\n"),
+        file("b.rs", "while sent.elapsed() < Duration::from_millis(1500) {\n    poll();\n}\n"),
+        file("c.rs", "// assert!(took < Duration::from_secs(1)) in a comment\nlet ok = is_final(&v);\n"),
+        file("e.rs", "assert!(matches!(b[\"status\"].as_str(), Some(\"cancelled\" | \"aborted\")));\n"),
+        file("support/mod.rs", &format!("std::env::var(\"{slack_var}\");\neprintln!(\"{skip_line}: x\");\n")),
+    ];
+    assert_eq!(habit_problems(&good), Vec::<String>::new());
+    let bad = vec![
+        file("a.rs", "assert!(\n    took < Duration::from_secs(1),\n    \"slow\"\n);\n"),
+        file("b.rs", &format!("let f = std::env::var(\"{slack_var}\");\n")),
+        file("c.rs", &format!("eprintln!(\"{skip_line}: needs python3\");\n")),
+        file("d.rs", "matches!(v[\"status\"].as_str(), Some(\"done\" | \"cancelled\" | \"interrupted\"))\n"),
+    ];
+    let problems = habit_problems(&bad);
+    assert_eq!(problems.len(), 4, "{problems:#?}");
+    for (p, says) in problems.iter().zip([
+        "tests/it/a.rs:2: a time bound",
+        "tests/it/b.rs:1: reads HSSV_TEST_SLACK",
+        "tests/it/c.rs:1: prints a skip",
+        "tests/it/d.rs:1: a list of final statuses",
+    ]) {
+        assert!(p.starts_with(says), "{p} should say {says}");
+    }
 }
