@@ -318,7 +318,8 @@ async fn a_revoked_tokens_foxglove_socket_and_long_poll_end_at_once_whoever_revo
         let r = agent.get(&format!("/api/v1/agents/{agent_id}/control?wait_ms=30000")).await.unwrap();
         (r, at)
     });
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The poll is past authentication and waiting: then the token is revoked.
+    s.wait_metric("hssv_agent_controls_waiting", budget(Duration::from_secs(30)), |n| n >= 1.0).await;
     let r = s.client.send("DELETE", "/api/v1/tokens/bench-7", None).await.unwrap();
     assert_eq!(r.status, 200, "{}", r.text());
     let revoked_at = Instant::now();

@@ -26,6 +26,8 @@ pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 pub static RATE_LIMITED: AtomicU64 = AtomicU64::new(0);
 /// Agents' claims waiting for work now (long polls in flight with nothing to hand out).
 pub static CLAIMS_WAITING: AtomicU64 = AtomicU64::new(0);
+/// Agents' control long polls waiting for an abort now.
+pub static CONTROLS_WAITING: AtomicU64 = AtomicU64::new(0);
 /// Connections refused because their address held `limits.connections_per_ip` already.
 pub static CONNECTIONS_REFUSED: AtomicU64 = AtomicU64::new(0);
 
@@ -177,6 +179,8 @@ pub fn render(g: &Gauges) -> String {
     let _ = writeln!(out, "hssv_ws_clients {}", WS_CLIENTS.load(Ordering::Relaxed));
     family(&mut out, "hssv_agent_claims_waiting", "gauge", "Agents' claims waiting for work now.");
     let _ = writeln!(out, "hssv_agent_claims_waiting {}", CLAIMS_WAITING.load(Ordering::Relaxed));
+    family(&mut out, "hssv_agent_controls_waiting", "gauge", "Agents' control long polls waiting now.");
+    let _ = writeln!(out, "hssv_agent_controls_waiting {}", CONTROLS_WAITING.load(Ordering::Relaxed));
     family(&mut out, "hssv_build_info", "gauge", "The hssv build: version and git commit (always 1).");
     let _ = writeln!(
         out,

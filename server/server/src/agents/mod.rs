@@ -54,20 +54,25 @@ pub struct Coordinator {
     control: Mutex<HashMap<i64, Control>>,
 }
 
-/// One claim counted in `hssv_agent_claims_waiting` while it waits (also when its request
-/// is dropped mid-wait).
-struct Waiting;
+/// One long poll counted in its gauge while it waits (also when its request is dropped
+/// mid-wait): a claim in `hssv_agent_claims_waiting`, a control poll in
+/// `hssv_agent_controls_waiting`.
+struct Waiting(&'static std::sync::atomic::AtomicU64);
 
 impl Waiting {
     fn start() -> Self {
-        crate::metrics::CLAIMS_WAITING.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        Self
+        Self::on(&crate::metrics::CLAIMS_WAITING)
+    }
+
+    fn on(gauge: &'static std::sync::atomic::AtomicU64) -> Self {
+        gauge.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Self(gauge)
     }
 }
 
 impl Drop for Waiting {
     fn drop(&mut self) {
-        crate::metrics::CLAIMS_WAITING.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
     }
 }
 
@@ -247,6 +252,7 @@ impl Coordinator {
         };
         // In slices, so a stopping server does not wait for a long poll to run out.
         let deadline = tokio::time::Instant::now() + wait;
+        let _waiting = Waiting::on(&crate::metrics::CONTROLS_WAITING);
         let woken = notify.notified();
         tokio::pin!(woken);
         while !self.queue.is_shutting_down() {
