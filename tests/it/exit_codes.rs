@@ -52,6 +52,8 @@ fn an_unreachable_server_is_exit_3_and_a_bad_url_exit_2() {
         vec!["runs", "show", "1", "--server", url.as_str()],
         vec!["submit", scenario, "--server", url.as_str()],
         vec!["controller", "list", "--server", url.as_str()],
+        vec!["session", "report", "1", "--server", url.as_str()],
+        vec!["regress", "scenarios/regression", "--server", url.as_str()],
     ] {
         let out = hssv(&args);
         assert_eq!(out.status.code(), Some(3), "{args:?}: {}", text(&out));
