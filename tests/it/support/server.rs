@@ -270,8 +270,9 @@ impl Server {
         self.wait_exit(within)
     }
 
-    /// Waits for the server to exit, failing after `within`.
+    /// Waits for the server to exit, failing after `within` (scaled by `HSSV_TEST_SLACK`).
     pub fn wait_exit(&mut self, within: Duration) -> std::process::ExitStatus {
+        let within = super::budget(within);
         let deadline = std::time::Instant::now() + within;
         loop {
             if let Some(s) = self.child.try_wait().unwrap() {
@@ -308,8 +309,10 @@ impl Server {
         r.json().unwrap()
     }
 
-    /// Polls a run until `done(run)` holds, failing at the deadline with the last state.
+    /// Polls a run until `done(run)` holds, failing at the deadline (`within` scaled by
+    /// `HSSV_TEST_SLACK`, like every wait here) with the last state.
     pub async fn wait_run(&self, id: i64, within: Duration, done: impl Fn(&Value) -> bool) -> Value {
+        let within = super::budget(within);
         let deadline = Instant::now() + within;
         loop {
             let r = self.get(&format!("/api/v1/runs/{id}")).await;
@@ -326,7 +329,7 @@ impl Server {
     /// Waits until the run's partial recording has grown past `bytes` on disk.
     pub async fn wait_part(&self, id: i64, bytes: u64, within: Duration) {
         let dir = self.data.join("runs").join(id.to_string());
-        let deadline = Instant::now() + within;
+        let deadline = Instant::now() + super::budget(within);
         loop {
             let size = std::fs::read_dir(&dir)
                 .ok()
@@ -344,6 +347,7 @@ impl Server {
     /// Polls `/metrics` until the sample `name` (no labels) satisfies `ok`, failing at the
     /// deadline with its last value.
     pub async fn wait_metric(&self, name: &str, within: Duration, ok: impl Fn(f64) -> bool) -> f64 {
+        let within = super::budget(within);
         let deadline = Instant::now() + within;
         loop {
             let r = self.get("/metrics").await;
@@ -421,7 +425,7 @@ pub fn messages(run: &Value) -> Vec<String> {
 /// Waits for `child` up to `limit`, polling; past it the child is killed and `None` returned
 /// (a browser or fuzzer run that hangs fails its test instead of stalling CI).
 pub fn wait_child(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
-    let deadline = std::time::Instant::now() + limit;
+    let deadline = std::time::Instant::now() + super::budget(limit);
     loop {
         if let Some(status) = child.try_wait().unwrap() {
             return Some(status);
