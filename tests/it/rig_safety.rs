@@ -282,11 +282,11 @@ fn rt_a_loop_stall_within_the_limits_catches_up_without_a_burst_of_stale_command
     let servo: Vec<(f64, i64)> = lines
         .iter()
         .filter(|l| l.starts_with("servo ") && l.contains("neutral=0"))
-        .filter_map(|l| Some((field(l, "t=")?, field(l, "wall_us=")?)))
+        .filter_map(|l| Some((field(l, "t=")?, field(l, "sent_us=")?)))
         .collect();
     assert!(servo.len() > 100, "{lines:#?}");
-    // Around the stall the commands still come apart on the wall clock, never several at once
-    // (elsewhere the emulator's own stalls on this VM can read two queued packets together).
+    // Around the stall the runner still sends the commands apart, never several at once (by the
+    // packets' own send times: the emulator, held off by a loaded host, reads queued ones together).
     for w in servo.windows(2).filter(|w| (1.9..2.2).contains(&w[0].0) && (1.9..2.2).contains(&w[1].0)) {
         let ((t0, w0), (t1, w1)) = (w[0], w[1]);
         assert!(w1 - w0 > 5_000, "two commands {} µs apart: t={t0} and t={t1}", w1 - w0);

@@ -148,7 +148,8 @@ fn rt_a_constant_60_ms_force_path_delay_is_refused_before_the_timeline_with_both
         "{e}"
     );
     let d = probe_delay_ms(&e);
-    assert!((55.0..75.0).contains(&d), "{e}");
+    // The probe's resolution: it reads −15…+15 ms at the nominal delay (docs/rig-protocol.md §3).
+    assert!((45.0..75.0).contains(&d), "{e}");
     // The timeline never started: its gust never came on.
     let lines = emu.lines();
     assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");

@@ -204,9 +204,10 @@ struct LagWatch {
     /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
     beyond: [bool; LAG_SWEEPS],
     seen: usize,
-    /// A read whose transducer record is older than this (half `stale_ms`) taints the window:
-    /// a force held back on the host while the deflection moves on reads as a lag as long as
-    /// the hold, which no loop delay caused. (A held deflection reads as a lead, never beyond.)
+    /// A read whose transducer record is older than this (half the allowance) taints the window:
+    /// a force held back on the host while the deflection moves on reads as up to as much lag
+    /// as the hold, which no loop delay caused; a shorter hold cannot alone carry the nominal
+    /// lag beyond the allowance. (A held deflection reads as a lead, never beyond.)
     hold: Duration,
     /// Samples pushed so far, and the count from which the window holds no held-back read
     /// again: sweeps before it count neither way (docs/rig-protocol.md §3).
@@ -413,7 +414,7 @@ impl RigBackend {
             analysed_ms: analysed.as_secs_f64() * 1e3,
             beyond: [false; LAG_SWEEPS],
             seen: 0,
-            hold: Duration::from_millis(self.limits.stale_ms.max(2) / 2),
+            hold: allowance / 2,
             pushed: 0,
             clean_from: 0,
             // The low-pass settles in about one period of its corner.

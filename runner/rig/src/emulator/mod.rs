@@ -686,9 +686,13 @@ impl Emulator {
                     if new != self.cmd || !self.logged_servo {
                         self.logged_servo = true;
                         let n = u8::from(self.is_neutral(new));
+                        // sent_us: the runner's own send time (the packet's timestamp, its clock).
                         self.log(format_args!(
-                            "servo t={} cav={} fin={} neutral={n}",
-                            c.t_s, new.cav, new.fin
+                            "servo t={} cav={} fin={} neutral={n} sent_us={}",
+                            c.t_s,
+                            new.cav,
+                            new.fin,
+                            p.timestamp_ns / 1000
                         ));
                     }
                     self.cmd = new;
