@@ -308,3 +308,29 @@ async fn the_server_stores_the_envelope_beside_the_script_and_counts_a_per_point
     assert_eq!((rows[0]["passed"].as_u64(), rows[0]["runs"].as_u64()), (Some(2), Some(2)), "{st}");
 }
 }
+
+#[test]
+fn rt_a_script_limit_past_a_tighter_rig_limit_is_refused_before_the_rig_moves() {
+    let emu = crate::support::rig::emulator(&[]);
+    let mut rig = emu.rig();
+    // Inside the vehicle file's 30°, so it compiles without a reason; past the rig's 10°.
+    rig.limits.max_pitch_deg = Some(10.0);
+    let source = format!("envelope(#{{ pitch_deg: 25.0 }});\n{}", crate::support::rig::PLAN);
+    let r = crate::rig_safety::fly("wider_than_rig", rig.clone(), &source);
+    assert_eq!(r.verdict, sim::verdict::Verdict::Error, "{r:#?}");
+    let e = r.error.clone().unwrap_or_default();
+    assert!(
+        e.contains("pre-run gate refused the rig run")
+            && e.contains("pitch_deg of 25 is wider than its default of 10 (the rig limits)"),
+        "{e}"
+    );
+    assert!(r.artifact.is_none() && r.checks.is_empty(), "refused before the timeline: {r:#?}");
+    assert!(emu.lines().is_empty(), "nothing reached the rig: {:#?}", emu.lines());
+    // With its reason it flies, and the envelope says where the wider limit came from.
+    let source =
+        format!("envelope(#{{ pitch_deg: 25.0, reason: \"a rig check\" }});\n{}", crate::support::rig::PLAN);
+    let r = crate::rig_safety::fly("wider_than_rig_reason", rig, &source);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let pitch = r.checks.iter().find(|c| c.name.starts_with("envelope pitch_deg ")).unwrap();
+    assert_eq!(pitch.bound, "<= 25 deg", "{pitch:?}");
+}

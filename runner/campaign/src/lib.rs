@@ -177,6 +177,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     if on_rig && let Some(rig) = &spec.rig {
         // The first part of the pre-run gate: before a recording exists or anything connects.
         rig::gate::check_plan(point, &rig.gate)?;
+        rig::gate::check_envelope(point, &envelope_defaults(&spec.vehicle.config, Some(rig)))?;
     }
     // The tunnel as measured: the gate waits for the preconditions, and the predictions are
     // made at the speed and σ of the reading it let the run start on (docs/model.md §14).

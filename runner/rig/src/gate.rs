@@ -121,6 +121,16 @@ pub fn check_plan(plan: &Plan, cfg: &GateConfig) -> Result<()> {
     )))
 }
 
+/// Before anything is connected: a limit the script widened must not pass the rig's tighter one
+/// without its reason, or the run would fly only to have its envelope judged `error` after it
+/// (docs/model.md §12). `defaults` are the run's (the vehicle file's, the rig's where tighter).
+pub fn check_envelope(plan: &Plan, defaults: &plan::EnvelopeDefaults) -> Result<()> {
+    match plan::Envelope::with_defaults(defaults, plan.timeline.envelope.as_ref()) {
+        Ok(_) => Ok(()),
+        Err(e) => Err(config_err(format!("pre-run gate refused the rig run: {e}"))),
+    }
+}
+
 /// Before anything is connected: the controller's predicted loop (docs/model.md §10) on the run's
 /// vehicle and trim. Returns a one-line summary of the figures (for the run's events).
 pub fn check_loop(
