@@ -112,6 +112,11 @@ struct CheckArgs {
     /// The scenario library for `import` (default: the nearest `lib/` above the file).
     #[arg(long)]
     lib: Option<std::path::PathBuf>,
+    /// Validate against this server's stored vehicles and controllers (`http://HOST:PORT`,
+    /// token from HSSV_TOKEN): a vehicle or controller the script names that is not a preset
+    /// or a file here is fetched from it, as `hssv regress --server` does.
+    #[arg(long, value_name = "URL")]
+    server: Option<String>,
 }
 
 /// `hssv bench` subcommands.
@@ -204,9 +209,56 @@ fn check(args: &CheckArgs) -> Result<String, problem::Failure> {
     for line in &compiled.log {
         eprintln!("script: {line}");
     }
-    let plan = compiled.plan;
+    let mut plan = compiled.plan;
     let limits = plan::PlanLimits::default();
-    plan.validate(&limits).map_err(|e| problem::Failure::limits(file, &plan, &limits, e))?;
+    let named = (plan.config.vehicle.clone(), plan.config.controller.clone());
+    // A vehicle or controller stored on a server is validated with its file from there.
+    let fetched = match &args.server {
+        Some(url) => {
+            let dir = std::env::temp_dir().join(format!("hssv-check-{}", std::process::id()));
+            std::fs::create_dir_all(&dir)
+                .map_err(|e| CommandError::Environment(format!("{}: {e}", dir.display())))?;
+            let models = server::suite::remote::Remote::connect(url)
+                .and_then(|r| r.local_models(&named.0, &named.1, &dir))
+                .map_err(CommandError::from);
+            let (vehicle, controller) = models.inspect_err(|_| {
+                let _ = std::fs::remove_dir_all(&dir);
+            })?;
+            plan.config.vehicle = vehicle;
+            plan.config.controller = controller;
+            Some(dir)
+        }
+        None => None,
+    };
+    let validated = plan.validate(&limits).map_err(|e| {
+        let mut f = problem::Failure::limits(file, &plan, &limits, e);
+        let unknown: Vec<String> = [
+            model::vehicle::VehicleConfig::load(&named.0).is_err().then(|| format!("vehicle '{}'", named.0)),
+            model::controller::Controller::load(&named.1)
+                .is_err()
+                .then(|| format!("controller '{}'", named.1)),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if fetched.is_none() && !unknown.is_empty() {
+            f.error = CommandError::Input(format!(
+                "{}\n  {} {} neither a preset nor a file here; if stored on a server, check the \
+                 script against it: hssv check {} --server URL",
+                f.error,
+                unknown.join(" and "),
+                if unknown.len() > 1 { "are" } else { "is" },
+                file.display()
+            ));
+        }
+        f
+    });
+    if let Some(dir) = fetched {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    validated?;
+    // The plan as written: the names the server resolves, not this side's copies of the files.
+    (plan.config.vehicle, plan.config.controller) = named;
     Ok(if args.json { plan.to_json() } else { plan.summary() })
 }
 

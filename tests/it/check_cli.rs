@@ -94,3 +94,67 @@ fn every_scenario_in_the_library_checks() {
         assert_eq!(out.status.code(), Some(want), "{}: {}", f.display(), text(&out.stderr));
     }
 }
+
+crate::support::server::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_script_naming_a_stored_vehicle_and_controller_checks_against_the_server() {
+    use crate::support::server::{Server, fresh_dir};
+    let dir = fresh_dir("check_cli_server");
+    let s = Server::start_in(&dir, &[]);
+    // A stored vehicle allowed 10° of pitch, and a stored controller version.
+    let toml = std::fs::read_to_string(root().join("runner/model/presets/vehicles/tunnel-scale-2015.toml"))
+        .unwrap()
+        .replace("name = \"tunnel-scale-2015\"", "name = \"narrow\"")
+        .replace("max_pitch_deg = 30.0", "max_pitch_deg = 10.0");
+    let up = s.client.send("POST", "/api/v1/vehicles", Some(("application/toml", toml.into_bytes()))).await.unwrap();
+    assert_eq!(up.status, 201, "{}", up.text());
+    let mut c: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("runner/model/presets/controllers/reference.json")).unwrap(),
+    )
+    .unwrap();
+    c["name"] = serde_json::json!("stored");
+    c["outer_kp"] = serde_json::json!(1.9);
+    let up = s.post("/api/v1/controllers", &c).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let body = "settle(0.5); pitch_to(deg(2.0)); hold(2.0);";
+    let file = script("stored_vehicle", &format!("vehicle(\"narrow@1\"); controller(\"stored@1\"); {body}"));
+    let file = file.to_str().unwrap();
+    let url = s.url.clone();
+    let check = move |args: Vec<String>| {
+        let o = Command::new(env!("CARGO_BIN_EXE_hssv"))
+            .arg("check")
+            .args(args)
+            .env_remove("HSSV_TOKEN")
+            .current_dir(root())
+            .output()
+            .unwrap();
+        (o.status.code(), text(&o.stdout), text(&o.stderr))
+    };
+    let run = move |args: Vec<String>| tokio::task::spawn_blocking(move || check(args));
+
+    // Here the names are unknown, and the error says where they are known.
+    let (code, _, err) = run(vec![file.into()]).await.unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("unknown vehicle preset 'narrow@1'"), "{err}");
+    assert!(
+        err.contains("vehicle 'narrow@1' and controller 'stored@1' are neither a preset nor a file here")
+            && err.contains(&format!("hssv check {file} --server URL")),
+        "{err}"
+    );
+    // Against the server: both fetched, the plan valid, printed with the names as written.
+    let (code, out, err) = run(vec![file.into(), "--json".into(), "--server".into(), url.clone()]).await.unwrap();
+    assert_eq!(code, Some(0), "{out}\n{err}");
+    let plan: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!((plan["config"]["vehicle"].as_str(), plan["config"]["controller"].as_str()), (Some("narrow@1"), Some("stored@1")), "{plan}");
+    // Judged against the stored vehicle's own file: a limit past its 10° needs a reason.
+    let wide = script("stored_vehicle_wide", &format!("vehicle(\"narrow@1\"); envelope(#{{ pitch_deg: 20.0 }}); {body}"));
+    let (code, _, err) = run(vec![wide.to_str().unwrap().into(), "--server".into(), url.clone()]).await.unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("pitch_deg of 20 is wider than its default of 10 (the vehicle file)"), "{err}");
+    // A vehicle the server does not hold either: refused, naming it.
+    let none = script("stored_vehicle_none", &format!("vehicle(\"nowhere@3\"); {body}"));
+    let (code, _, err) = run(vec![none.to_str().unwrap().into(), "--server".into(), url]).await.unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("vehicle nowhere@3"), "{err}");
+}
+}

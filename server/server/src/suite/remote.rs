@@ -252,6 +252,39 @@ impl Remote {
         Ok(self)
     }
 
+    /// The vehicle and controller a plan names, as files this side can load (what `hssv check
+    /// --server` validates with): each kept when it loads here (a preset or a file), else fetched
+    /// from the server into `dir` (a stored vehicle or a stored controller version).
+    pub fn local_models(
+        &self,
+        vehicle: &str,
+        controller: &str,
+        dir: &std::path::Path,
+    ) -> Result<(String, String), SuiteError> {
+        self.rt.block_on(async {
+            let vehicle = if model::vehicle::VehicleConfig::load(vehicle).is_ok() {
+                vehicle.to_string()
+            } else {
+                local_vehicle(&self.client, vehicle, dir).await?
+            };
+            let controller = if model::controller::Controller::load(controller).is_ok() {
+                controller.to_string()
+            } else {
+                // NAME@VERSION is one stored version: its file is served by its hash.
+                let id = match controller.rsplit_once('@') {
+                    Some(_) => {
+                        let path = format!("/api/v1/controllers/{controller}/state");
+                        let r = ok(self.client.get(&path).await?, &format!("controller {controller}"))?;
+                        r.json()?["hash"].as_str().map_or_else(|| controller.to_string(), str::to_string)
+                    }
+                    None => controller.to_string(),
+                };
+                local_controller(&self.client, &id, dir).await?
+            };
+            Ok((vehicle, controller))
+        })
+    }
+
     /// The vehicle every case flies, as the server names it, when one is named.
     pub fn vehicle(&self) -> Option<&str> {
         self.vehicle.as_deref()
