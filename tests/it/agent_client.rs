@@ -22,20 +22,24 @@ const RECORDING_BYTES: usize = 1_300_000;
 
 /// A genuine recording of run `run` (the server keeps only a complete MCAP with a run's
 /// channels), made larger than two chunks with samples whose digits barely compress.
-fn write_recording(path: &Path, run: i64) -> Vec<u8> {
+fn write_recording(path: &Path, run: &ClaimedRun) -> Vec<u8> {
     use model::vehicle::{State, Surfaces};
     use sim::engine::{Sample, Telemetry};
     use sim::plant::Observation;
     use sim::transducer::{Gust, SurfaceForces};
-    let mut seed = 0x9e37_79b9_7f4a_7c15_u64 ^ run as u64;
+    let mut seed = 0x9e37_79b9_7f4a_7c15_u64 ^ run.id as u64;
     let mut noise = move || {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
-    let info =
-        record::RunInfo { scenario: format!("canned-{run}"), backend: "sim".into(), ..Default::default() };
+    let info = record::RunInfo {
+        scenario: format!("canned-{}", run.id),
+        plan_json: run.plan_json.clone(),
+        backend: "sim".into(),
+        ..Default::default()
+    };
     let mut rec = record::Recorder::new(path, &info).unwrap().with_compression(record::Compression::Lz4);
     let mut i = 0usize;
     while rec.samples() < 100
@@ -85,12 +89,12 @@ impl Flyer for Canned {
     ) -> (RunReport, Option<PathBuf>) {
         std::fs::create_dir_all(dir).unwrap();
         let path = dir.join("canned.mcap");
-        let bytes = write_recording(&path, run.id);
+        let bytes = write_recording(&path, run);
         self.0.lock().unwrap().insert(run.id, bytes);
         let report = serde_json::from_value(json!({
             "id": run.id, "status": "done", "verdict": "pass", "error": null, "vehicle": null,
             "controller": null, "controller_hash": null, "seed": 1, "steps_json": null,
-            "metrics": [{"name": "overshoot_pct_max", "value": 1.5}],
+            "metrics": [{"name": "rise_time_s_max", "value": 1.5}],
             "checks": [],
             "events": [], "recording": null, "finished_at": server::clock::now_ms(),
         }))
@@ -126,7 +130,7 @@ async fn the_protocol_client_claims_uploads_in_chunks_reports_and_exits_when_idl
     for id in ids {
         let r = s.wait_final(id, WAIT).await;
         assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
-        assert_eq!(r["metrics"]["overshoot_pct_max"], 1.5, "{r}");
+        assert_eq!(r["metrics"]["rise_time_s_max"], 1.5, "{r}");
         assert!(
             r["events"].as_array().unwrap().iter().any(|e| e["message"].as_str().is_some_and(|m| m.contains("running on agent lib"))),
             "{r}"

@@ -260,6 +260,10 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     assert_eq!(send(real).await.json().unwrap()["accepted"], json!([runs[4]]));
     let stored = s.get(&format!("/api/v1/runs/{}", runs[4])).await.json().unwrap();
     assert_eq!(stored["artifact"]["complete"], true, "{stored}");
+    // It is a recording, but of another run: what it measures cannot vouch for this report.
+    assert_eq!(stored["verdict"], "error", "{stored}");
+    let c = stored["checks"].as_array().unwrap().iter().find(|c| c["name"] == "recording agrees with the report").unwrap();
+    assert!(c["message"].as_str().unwrap().contains("not of this run"), "{c}");
 
     // An envelope bound looser than the plan's vehicle allows (1000° against the preset's
     // 30°): the check is judged again against the server's bound and the run fails.
@@ -771,5 +775,92 @@ async fn an_agent_that_omits_the_envelope_checks_gets_them_from_the_server_and_n
     assert!(env.iter().all(|c| c["verdict"] == "pass"), "{r}");
     let from: Vec<&str> = env.iter().map(|c| c["bound_from"].as_str().unwrap()).collect();
     assert_eq!(from, ["vehicle", "vehicle", "vehicle", "built_in", "built_in"], "{r}");
+}
+}
+
+/// Flies each run honestly with the runner, as `hssv agent` does, and reports it with its real
+/// recording; for the runs in `forged` the report's `overshoot_pct_max` (and the plan's check
+/// on it) say 0.5% instead of what was flown.
+struct Forger(Vec<i64>);
+
+impl client::agent::Flyer for Forger {
+    fn fly(
+        &self,
+        run: &api::agents::ClaimedRun,
+        dir: &std::path::Path,
+        stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        _cancelled: &std::sync::atomic::AtomicBool,
+        _telemetry: &client::agent::TelemetryTx,
+    ) -> (api::agents::RunReport, Option<std::path::PathBuf>) {
+        let plan = plan::Plan::from_json(&run.plan_json).unwrap();
+        std::fs::create_dir_all(dir).unwrap();
+        let opts = campaign::RunOptions {
+            out_dir: Some(dir.to_path_buf()),
+            scenario: run.scenario.clone(),
+            scenario_hash: run.scenario_hash.clone(),
+            threads: 1,
+            stop: Some(stop),
+            ..campaign::RunOptions::default()
+        };
+        let result = campaign::run_point(&plan, &opts, &mut campaign::run::Discard);
+        let recording = result.artifact.clone();
+        let at = server::clock::now_ms();
+        let f = server::queue::finished(Ok(result), &[], at, false, false, dir);
+        let mut report = json!({
+            "id": run.id, "status": f.status, "verdict": f.verdict, "error": f.error, "vehicle": f.vehicle,
+            "controller": f.controller, "controller_hash": f.controller_hash, "seed": f.seed,
+            "steps_json": f.steps_json,
+            "metrics": f.metrics.iter().map(|(n, v)| json!({"name": n, "value": v})).collect::<Vec<_>>(),
+            "checks": f.checks.iter().map(|c| json!({"name": c.name, "kind": c.kind, "verdict": c.verdict,
+                "measured": c.measured, "bound": c.bound, "first_failure_s": c.first_failure_s, "at": c.at,
+                "message": c.message, "limit": c.limit, "margin": c.margin, "step": c.step})).collect::<Vec<_>>(),
+            "events": [], "recording": null, "finished_at": at,
+        });
+        if self.0.contains(&run.id) {
+            for m in report["metrics"].as_array_mut().unwrap() {
+                if m["name"] == "overshoot_pct_max" {
+                    m["value"] = json!(0.5);
+                }
+            }
+            report["checks"][0]["measured"] = json!(0.5);
+            report["checks"][0]["margin"] = json!(49.5);
+        }
+        (serde_json::from_value(report).unwrap(), recording)
+    }
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_forged_measured_value_beside_its_own_recording_is_an_error_naming_the_metric() {
+    let dir = fresh_dir("verdicts_server_remeasure");
+    let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false", "lease_s = 30"]);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "forger"]);
+    let ids = run_ids(&s.submit("remeasure", &sweep(2), json!({})).await);
+    let opts = client::agent::AgentOptions {
+        name: "forger".into(),
+        slots: 1,
+        rig: None,
+        batch: 4,
+        exit_when_idle: Some(Duration::from_secs(1)),
+        work: dir.join("work"),
+    };
+    std::fs::create_dir_all(&opts.work).unwrap();
+    let client = client::Client::with_token(&s.url, &token).unwrap();
+    let served = client::agent::serve(client, &opts, std::sync::Arc::new(Forger(vec![ids[1]])), std::future::pending());
+    tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");
+
+    // The honest report agrees with its recording: pass, and the server says it measured it.
+    let r = s.wait_final(ids[0], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}");
+    assert_eq!(r["artifact"]["complete"], true, "{r}");
+    assert!(messages(&r).iter().any(|m| m.contains("measured") && m.contains("again from the recording: they agree")), "{r}");
+    // The forged overshoot passes every check it names, but not the trace it came with.
+    let r = s.wait_final(ids[1], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("error")), "{r}");
+    let c = r["checks"].as_array().unwrap().iter().find(|c| c["name"] == "recording agrees with the report").unwrap();
+    assert_eq!(c["verdict"], "error", "{c}");
+    let why = c["message"].as_str().unwrap();
+    assert!(why.contains("metric 'overshoot_pct_max' is reported as 0.5; the server measures"), "{why}");
+    assert!(messages(&r).iter().any(|m| m.contains("the report disagrees with its recording")), "{r}");
 }
 }

@@ -415,3 +415,121 @@ fn limit_holds(l: &api::CheckLimit, v: f64) -> Option<bool> {
         _ => return None,
     })
 }
+
+/// The metrics the server measures again from a complete recording: those that vary
+/// continuously with the recorded data (the recording keeps angles as f32 degrees), so an
+/// honest report agrees within [`agrees`]'s tolerance (docs/model.md §12).
+const REMEASURED: [&str; 11] = [
+    "tracking_rms_deg",
+    "overshoot_pct_max",
+    "steady_state_error_deg_max",
+    "gust_pitch_rms_deg",
+    "gust_pitch_p2p_deg",
+    "cav_deflection_max_deg",
+    "saturation_fraction",
+    "pitch_excursion_max_deg",
+    "pitch_rate_max_deg_s",
+    "fit_theta_pct",
+    "fit_q_pct",
+];
+
+/// Whether a reported value agrees with the one measured again: within 0.1% of the larger,
+/// or 0.001 in the metric's unit.
+fn agrees(reported: f64, measured: f64) -> bool {
+    (reported - measured).abs() <= 1e-3 * (1.0 + reported.abs().max(measured.abs()))
+}
+
+/// Measures the report's metrics again from its complete recording `rec` and compares them:
+/// the recording must be of this run's plan, and every metric of [`REMEASURED`] (and each
+/// step's overshoot, wrong-way and steady-state error) the report states must agree with the
+/// trace. Ok: how many values agreed; Err: the first disagreement, naming the metric and both
+/// values (the run is then `error`).
+pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<usize, String> {
+    let recorded_plan = rec.metadata.get("run").and_then(|m| m.get("plan"));
+    let same = recorded_plan.and_then(|p| Plan::from_json(p).ok()).is_some_and(|p| &p == plan);
+    if !same {
+        return Err("the uploaded recording is not of this run: its plan is not the run's".into());
+    }
+    let samples = rec.topic(record::SAMPLE.topic);
+    let limits = plan::PlanLimits::default();
+    let most = (limits.duration_max_s * limits.record_rate_max_hz).ceil();
+    if samples.len() as f64 > most {
+        return Err(format!(
+            "the uploaded recording has {} samples, more than any plan records ({most})",
+            samples.len()
+        ));
+    }
+    let trace = samples.iter().map(|m| sample_of(&m.value)).collect::<Result<Vec<_>, _>>()?;
+    let prediction: Vec<sim::engine::Sample> = rec
+        .topic(record::PREDICTION.topic)
+        .iter()
+        .map(|m| sample_of(&m.value))
+        .collect::<Result<Vec<_>, _>>()?;
+    // The fit metrics are measured only against a prediction at every sample's time.
+    let prediction = if prediction.len() == trace.len() { prediction } else { Vec::new() };
+    // θ0: the absolute reference the trace records less the plan's reference at that time.
+    let theta0 = trace.first().map_or(0.0, |s| s.theta_ref - plan.timeline.state_at(s.t).theta_ref_rad);
+    let set = sim::metrics::MetricSettings::spec(theta0).with_band(plan.timeline.settling);
+    let m = sim::metrics::compute(&trace, &prediction, &plan.timeline.steps, &set);
+    let mut agreed = 0;
+    for reported in &r.metrics {
+        let Some(v) = reported.value else { continue };
+        if !REMEASURED.contains(&reported.name.as_str()) {
+            continue;
+        }
+        match m.values.get(&reported.name) {
+            Some(&own) if agrees(v, own) => agreed += 1,
+            Some(&own) => {
+                return Err(format!(
+                    "metric '{}' is reported as {v}; the server measures {own} from the uploaded recording",
+                    reported.name
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "metric '{}' is reported as {v}; the uploaded recording does not measure it",
+                    reported.name
+                ));
+            }
+        }
+    }
+    if let Ok(Some(steps)) = reported_steps(r, plan) {
+        for s in &steps {
+            let Some(own) = m.steps.iter().find(|o| o.index == s.index) else { continue };
+            for (name, v, o) in [
+                ("overshoot_pct", s.overshoot_pct, own.overshoot_pct),
+                ("wrong_way_pct", s.wrong_way_pct, own.wrong_way_pct),
+                ("steady_state_error_pct", s.steady_state_error_pct, own.steady_state_error_pct),
+            ] {
+                if !agrees(v, o) {
+                    return Err(format!(
+                        "step {}'s {name} is reported as {v}; the server measures {o} from the uploaded recording",
+                        s.index
+                    ));
+                }
+                agreed += 1;
+            }
+        }
+    }
+    Ok(agreed)
+}
+
+/// One recorded `/sample` or `/prediction` message as the loop's sample (the fields the
+/// metrics read; angles back to radians).
+fn sample_of(v: &serde_json::Value) -> Result<sim::engine::Sample, String> {
+    let num = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).filter(|x| x.is_finite());
+    let rad = |k: &str| num(k).map(f64::to_radians);
+    let flag = |k: &str| v.get(k).and_then(|f| f.as_bool().or_else(|| f.as_u64().map(|n| n != 0)));
+    let t = num("t_s").ok_or("a recorded sample has no finite t_s")?;
+    let mut s = sim::engine::Sample { t, ..Default::default() };
+    s.obs.state.theta = rad("theta_deg").ok_or_else(|| format!("the sample at {t} s has no theta_deg"))?;
+    s.obs.state.q = rad("q_deg_s").ok_or_else(|| format!("the sample at {t} s has no q_deg_s"))?;
+    s.obs.surfaces.cav = rad("cav_deg").unwrap_or(0.0);
+    s.obs.surfaces.fin = rad("fin_deg").unwrap_or(0.0);
+    s.theta_ref = rad("theta_ref_deg").unwrap_or(0.0);
+    s.saturated = flag("saturated").unwrap_or(false);
+    s.gust.on = flag("gust_on").unwrap_or(false);
+    s.gust.frequency_hz = num("gust_frequency_hz").unwrap_or(0.0);
+    s.gust.amplitude = rad("gust_amplitude_deg").unwrap_or(0.0);
+    Ok(s)
+}

@@ -21,7 +21,7 @@ use crate::recovery::{find_recording, run_dir};
 use crate::store::{
     ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
 };
-use protocol::{ClaimResponse, ClaimedRun, Refused, ReportResponse, RunReport, UploadState};
+use protocol::{CheckReport, ClaimResponse, ClaimedRun, Refused, ReportResponse, RunReport, UploadState};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::io::{Read, Write};
@@ -385,6 +385,59 @@ impl Coordinator {
         })
     }
 
+    /// Judges a report again against its complete recording ([`judge::remeasure`]): metrics
+    /// that disagree with the trace make the run `error`, with a check and a warning naming the
+    /// metric; agreement is noted as an event.
+    async fn remeasured(
+        &self,
+        r: &RunReport,
+        plan: plan::Plan,
+        artifact: &ArtifactRow,
+        judged: &mut judge::Judged,
+        events: &mut Vec<EventRow>,
+    ) {
+        if !matches!(judged.verdict, api::Verdict::Pass | api::Verdict::Fail | api::Verdict::Inconclusive) {
+            return;
+        }
+        let path = self.data.join(&artifact.path);
+        let report = r.clone();
+        let outcome = tokio::task::spawn_blocking(move || {
+            let rec =
+                record::read(&path).map_err(|e| format!("the uploaded recording does not read: {e}"))?;
+            judge::remeasure(&report, &plan, &rec)
+        })
+        .await
+        .unwrap_or_else(|e| Err(format!("measuring the recording again failed: {e}")));
+        match outcome {
+            Ok(0) => {}
+            Ok(n) => events.push(status_event(
+                r.finished_at,
+                format!("the server measured {n} reported value(s) again from the recording: they agree"),
+            )),
+            Err(why) => {
+                let mut e =
+                    status_event(r.finished_at, format!("the report disagrees with its recording: {why}"));
+                e.level = "warning".into();
+                events.push(e);
+                judged.checks.push(CheckReport {
+                    name: "recording agrees with the report".into(),
+                    kind: "run".into(),
+                    verdict: api::Verdict::Error,
+                    measured: None,
+                    bound: String::new(),
+                    first_failure_s: None,
+                    at: None,
+                    message: why,
+                    limit: None,
+                    margin: None,
+                    step: None,
+                    bound_from: None,
+                });
+                judged.verdict = api::Verdict::Error;
+            }
+        }
+    }
+
     /// Stores a batch of reports in one transaction; each only if the agent holds the run and
     /// the report holds up against the run's plan (see [`judge`]): the stored verdict is the
     /// server's, never better than the checks and the plan say.
@@ -417,9 +470,9 @@ impl Coordinator {
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
                 .and_then(|plan| {
                     let envelope = self.envelope_of(&plan)?;
-                    judge::judge(&r, &plan, &envelope, window)
+                    judge::judge(&r, &plan, &envelope, window).map(|j| (j, plan))
                 });
-            let judged = match judged {
+            let (mut judged, plan) = match judged {
                 Ok(j) => j,
                 Err(reason) => {
                     tracing::warn!(run = r.id, agent, %reason, "an agent's report refused");
@@ -438,12 +491,15 @@ impl Coordinator {
                     level: e.level.clone(),
                 })
                 .collect();
-            if let Some(why) = judged.overruled {
+            if let Some(why) = judged.overruled.take() {
                 let mut e = status_event(r.finished_at, why);
                 e.level = "warning".into();
                 events.push(e);
             }
             let artifact = self.commit_recording(&r, &mut events, r.finished_at);
+            if let Some(a) = artifact.as_ref().filter(|a| a.complete) {
+                self.remeasured(&r, plan, a, &mut judged, &mut events).await;
+            }
             batch.push((
                 r.id,
                 FinishedRun {
