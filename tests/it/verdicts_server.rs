@@ -864,3 +864,44 @@ async fn a_forged_measured_value_beside_its_own_recording_is_an_error_naming_the
     assert!(messages(&r).iter().any(|m| m.contains("the report disagrees with its recording")), "{r}");
 }
 }
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_suite_case_runs_only_a_plan_its_stored_source_makes() {
+    let s = Server::start("verdicts_server_plan_source");
+    let source = format!("{SCRIPT} sweep(\"seed\", [1, 2]);");
+    let compiled = scenario::compile_str(&source, "case", &Default::default()).unwrap().plan;
+    let points = compiled.points();
+    let submit = |plan: &plan::Plan| {
+        let body = json!({"name": "case", "source": source, "plan": serde_json::to_value(plan).unwrap()});
+        let s = &s;
+        async move { s.post("/api/v1/runs", &body).await }
+    };
+    // A point of the source, as a suite sends it (another controller and recording policy allowed).
+    let mut honest = points[1].clone();
+    honest.config.controller = "reference".into();
+    honest.config.record = Some(plan::RecordPolicy::All);
+    let r = submit(&honest).await;
+    assert_eq!(r.status, 201, "{}", r.text());
+    // The same source, its expectation dropped: refused, and nothing queued.
+    let mut unjudged = points[0].clone();
+    unjudged.expectations.clear();
+    let p = assert_problem(&submit(&unjudged).await, 422, "invalid_plan");
+    assert!(p["message"].as_str().unwrap().contains("not a run of its source: its expectations differ"), "{p}");
+    // A longer hold than the source's, and an override the source does not make.
+    let mut longer = points[0].clone();
+    longer.timeline.duration_s += 1.0;
+    let p = assert_problem(&submit(&longer).await, 422, "invalid_plan");
+    assert!(p["message"].as_str().unwrap().contains("its timeline differ"), "{p}");
+    let mut gain = points[0].clone();
+    gain.config.overrides.insert("controller.inner_kp".into(), json!(0.1));
+    let p = assert_problem(&submit(&gain).await, 422, "invalid_plan");
+    assert!(p["message"].as_str().unwrap().contains("override controller.inner_kp = 0.1 is not the source's"), "{p}");
+    // A source the server cannot compile cannot vouch for any plan.
+    let body = json!({"name": "case", "source": "this is not rhai(", "plan": serde_json::to_value(&points[0]).unwrap()});
+    let p = assert_problem(&s.post("/api/v1/runs", &body).await, 422, "invalid_plan");
+    assert!(p["message"].as_str().unwrap().contains("its source does not compile here"), "{p}");
+    let runs = s.get("/api/v1/runs").await.json().unwrap();
+    assert_eq!(runs["total"], 1, "only the honest case was queued: {runs}");
+}
+}

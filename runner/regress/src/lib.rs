@@ -37,7 +37,7 @@ pub use compare::{MetricComparison, compare_metrics};
 pub use exec::{Executed, Job, JobKey, Jobs, execute, execute_into, finish, jobs};
 pub use judge::judge;
 pub use outcome::{CaseKind, CaseReport, Finding, FindingKind, FloorCheck, PlotData, RobustRow, SuiteReport};
-pub use robust::{Stat, robust_points, stat};
+pub use robust::{Stat, check_perturb_name, robust_points, stat};
 pub use signal::{TraceComparison, compare_trace};
 pub use suite::{ContentFiles, Scenario, Suite, baseline_path, content_hash};
 pub use tolerances::{Change, Worse, default_tolerance, default_worse, higher_is_worse};

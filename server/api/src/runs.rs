@@ -69,7 +69,8 @@ pub struct InlineRunRequest {
     #[serde(default)]
     pub realtime: bool,
     /// An already compiled plan to run instead of compiling `source` (which is stored for
-    /// provenance): how the suites submit each case exactly as they expanded it.
+    /// provenance): how the suites submit each case exactly as they expanded it. The server
+    /// compiles `source` too and refuses (422 `invalid_plan`) a plan that is not one of its runs.
     #[schema(value_type = Option<Object>)]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<Value>,

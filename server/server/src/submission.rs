@@ -103,15 +103,44 @@ fn check_size(plan: &plan::Plan, limits: &crate::config::Limits) -> ApiResult<()
 
 /// Checks a compiled plan the way [`check`] checks a script's: adjusted, resolved against
 /// the server's presets and uploads (no paths), and within the limits.
-pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) -> ApiResult<Checked> {
+pub async fn check_plan(
+    app: &App,
+    plan: Value,
+    source: String,
+    name: String,
+    adjust: Adjust,
+) -> ApiResult<Checked> {
     compile::check_name(&name)?;
-    let mut plan: plan::Plan = serde_json::from_value(plan).map_err(|e| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_plan",
-            format!("plan: not a compiled plan: {e}"),
-        )
-    })?;
+    let invalid = |m: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_plan", m);
+    let mut plan: plan::Plan =
+        serde_json::from_value(plan).map_err(|e| invalid(format!("plan: not a compiled plan: {e}")))?;
+    // The stored source is the run's provenance: the plan must be one of its runs.
+    let limits = &app.config.limits;
+    if source.len() > limits.script_bytes {
+        return Err(invalid(format!(
+            "the source is {} bytes; the most is {} (limits.script_bytes)",
+            source.len(),
+            limits.script_bytes
+        )));
+    }
+    let (lib, memory_mb) = (app.config.scenario_lib.clone(), limits.compile_memory_mb);
+    let turn = app
+        .compiles
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|e| ApiError::internal(format!("the compilers are closed: {e}")))?;
+    let (sent, compiled_name) = (plan.clone(), name.clone());
+    tokio::task::spawn_blocking(move || {
+        let _turn = turn;
+        let compiled = compile::compile(&source, &compiled_name, lib.as_deref(), memory_mb).map_err(|e| {
+            invalid(format!("plan: its source does not compile here, so it cannot be checked: {}", e.message))
+        })?;
+        derived_from(&sent, &compiled.plan)
+            .map_err(|why| invalid(format!("plan: not a run of its source: {why}")))
+    })
+    .await
+    .map_err(|e| ApiError::internal(format!("the compiler thread failed: {e}")))??;
     compile::adjust(&mut plan, &adjust)?;
     check_size(&plan, &app.config.limits)?;
     let controller = plan.config.controller.clone();
@@ -121,6 +150,56 @@ pub async fn check_plan(app: &App, plan: Value, name: String, adjust: Adjust) ->
     tokio::task::spawn_blocking(move || compile::validate(&checked.plan, sweep_points).map(|()| checked))
         .await
         .map_err(|e| ApiError::internal(format!("the validation thread failed: {e}")))?
+}
+
+/// Whether `sent` is one run of `compiled` (its source compiled here): equal to one of its
+/// points in everything but what a suite may choose per case (the vehicle and controller it
+/// flies, the recording policy, the seed and tunnel speed, and overrides a robust run
+/// perturbs, `regress::check_perturb_name`). Err names what differs.
+fn derived_from(sent: &plan::Plan, compiled: &plan::Plan) -> Result<(), String> {
+    if sent.sweep.is_some() {
+        return Err("it is a sweep; a suite sends one run of it at a time".into());
+    }
+    let points = compiled.points();
+    let mut closest = None;
+    for q in &points {
+        let mut s = sent.clone();
+        s.name.clone_from(&q.name);
+        s.point.clone_from(&q.point);
+        s.warnings.clone_from(&q.warnings);
+        let (c, qc) = (&mut s.config, &q.config);
+        c.vehicle.clone_from(&qc.vehicle);
+        c.controller.clone_from(&qc.controller);
+        c.record = qc.record;
+        c.seed = qc.seed;
+        c.tunnel_speed_m_s = qc.tunnel_speed_m_s;
+        let extra = sent.config.overrides.iter().find(|(k, v)| match qc.overrides.get(k.as_str()) {
+            Some(own) => own != *v,
+            None => regress::check_perturb_name(k).is_err(),
+        });
+        if let Some((k, v)) = extra {
+            closest.get_or_insert_with(|| format!("its override {k} = {v} is not the source's"));
+            continue;
+        }
+        c.overrides.clone_from(&qc.overrides);
+        if &s == q {
+            return Ok(());
+        }
+        closest.get_or_insert_with(|| {
+            let differs = [
+                ("timeline", s.timeline != q.timeline),
+                ("expectations", s.expectations != q.expectations),
+                ("assertions", s.assertions != q.assertions),
+                ("campaign checks", s.campaign != q.campaign),
+                ("parameters", s.params != q.params),
+                ("configuration", s.config != q.config),
+                ("description", s.description != q.description),
+            ];
+            let names: Vec<&str> = differs.iter().filter(|(_, d)| *d).map(|(n, _)| *n).collect();
+            format!("its {} differ from every run of the source's", names.join(", "))
+        });
+    }
+    Err(closest.unwrap_or_else(|| "the source makes no run".into()))
 }
 
 /// The approval check of a rig run at submit: Ok(None) when its controller is approved,
@@ -261,7 +340,7 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
         .map_err(|e| ApiError::invalid(format!("record: {e}")))?;
     let adjust = Adjust { backend: backend.map(|b| b.as_str().to_string()), overrides: overrides.clone() };
     let mut checked = match plan {
-        Some(plan) => check_plan(app, plan, name.clone(), adjust).await?,
+        Some(plan) => check_plan(app, plan, source.clone(), name.clone(), adjust).await?,
         None => check(app, source.clone(), name.clone(), adjust).await?,
     };
     if record.is_some() {
