@@ -164,6 +164,24 @@ fn a_run_whose_script_judges_nothing_is_still_judged_and_a_relaxed_limit_needs_i
 }
 
 #[test]
+fn a_run_whose_only_script_check_measures_nothing_is_inconclusive_and_exits_1() {
+    let d = temp_dir("inconclusive");
+    // A rig metric on a simulated run: the expectation is never measured, the envelope passes.
+    let file = write(
+        &d,
+        "unmeasured.rhai",
+        "settle(0.5);\npitch_to(deg(2.0));\nhold(2.0);\nexpect(\"rig_tare_drift_n\", \"<\", 1.0);\n",
+    );
+    let out = hssv(&["run", &file, "--json"]);
+    assert_eq!(out.status.code(), Some(1), "inconclusive is no pass: {}", text(&out));
+    let v = json(&out);
+    assert_eq!(v["verdict"], "inconclusive", "{v:#}");
+    let c = check(&v["runs"][0], "rig_tare_drift_n < 1");
+    assert_eq!(c["verdict"], "inconclusive", "{c:#}");
+    assert!(c["message"].as_str().unwrap().contains("was not measured in this run"), "{c:#}");
+}
+
+#[test]
 fn a_vehicle_file_with_a_tighter_envelope_fails_a_run_the_preset_passes() {
     let d = temp_dir("vehicle_envelope");
     let preset = std::fs::read_to_string(format!(
