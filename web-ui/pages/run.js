@@ -41,7 +41,9 @@ const valueText = (v) => (typeof v === 'string' ? v : JSON.stringify(v));
 function settingsTable(r) {
   const rows = (r.settings || []).map((x) => h('tr', { 'data-testid': 'setting', 'data-name': x.name },
     h('td', {}, h('code', {}, x.name)), h('td', { class: 'num' }, valueText(x.value)),
-    h('td', {}, { script: 'the script', override: 'override at submission', sweep: 'sweep point' }[x.source] || x.source)));
+    h('td', {}, x.source === 'measured'
+      ? h('span', { 'data-testid': 'setting-file-value' }, `measured in the tunnel (vehicle file: ${valueText(x.file_value)})`)
+      : { script: 'the script', override: 'override at submission', sweep: 'sweep point' }[x.source] || x.source)));
   if (!rows.length) return h('span', { class: 'muted' }, 'none recorded');
   return table(['name', 'value', 'set by'], rows, { 'data-testid': 'run-settings' });
 }

@@ -328,12 +328,16 @@ pub struct RunDetails {
 }
 
 /// One setting of a run: a dotted override (`controller.outer_kp`), a script parameter,
-/// `seed` or `tunnel_speed`, with its value and its origin.
+/// `seed` or `tunnel_speed`, with its value and its origin; a value measured in the tunnel
+/// (`vehicle.speed`, `vehicle.sigma`: docs/model.md §14) beside the vehicle file's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RunSetting {
     pub name: String,
     pub value: Value,
     pub source: SettingSource,
+    /// The vehicle file's value the measured one replaced (source `measured` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file_value: Option<Value>,
 }
 
 /// Where a run's setting came from; a later source wins over an earlier one.
@@ -346,6 +350,8 @@ pub enum SettingSource {
     Override,
     /// The sweep point this run is.
     Sweep,
+    /// The tunnel's conditions measured at the run's start, which its predictions used.
+    Measured,
 }
 
 /// Longest reason a cancel request may give, characters.

@@ -93,6 +93,12 @@ pub struct ConditionsReading {
     pub water_temp_c: f64,
     pub cavity_pressure_pa: f64,
     pub sigma: f64,
+    /// The cavity is established (absent: a reading stored before the cavity's state was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cavity_established: Option<bool>,
+    /// Ventilation air is flowing (absent as above).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ventilated: Option<bool>,
 }
 
 /// The conditions a rig run started on, which its nonlinear and linear predictions used in

@@ -890,6 +890,8 @@ fn conditions_row(c: &campaign::conditions::RunConditions) -> crate::store::RunC
         water_temp_c: r.conditions.water_temp_c,
         cavity_pressure_pa: r.conditions.cavity_pressure_pa,
         sigma: r.sigma,
+        cavity_established: Some(r.conditions.cavity_established),
+        ventilated: Some(r.conditions.ventilated),
     };
     crate::store::RunConditionsRow {
         start: row(&c.start),

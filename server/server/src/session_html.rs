@@ -130,7 +130,7 @@ fn conditions(out: &mut String, r: &SessionReport) {
     if !r.run_conditions.is_empty() {
         out.push_str(
             "<table><tr><th>run</th><th>started at</th><th>V measured, m/s</th><th>V file, m/s</th><th>σ measured</th>\
-             <th>σ file</th><th>fit θ, %</th><th>fit q, %</th></tr>\n",
+             <th>σ file</th><th>cavity</th><th>fit θ, %</th><th>fit q, %</th></tr>\n",
         );
         let pct = |v: Option<f64>| v.map_or_else(|| "—".into(), |v| format!("{v:.1}"));
         for c in &r.run_conditions {
@@ -138,12 +138,13 @@ fn conditions(out: &mut String, r: &SessionReport) {
             let _ = writeln!(
                 out,
                 "<tr id=\"conditions-{id}\"><td class=\"n\"><a href=\"#run-{id}\">{id}</a></td><td>{}</td><td class=\"n\">{:.3}</td>\
-                 <td class=\"n\">{}</td><td class=\"n\">{:.4}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
+                 <td class=\"n\">{}</td><td class=\"n\">{:.4}</td><td class=\"n\">{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
                 escape(&m.start.at),
                 m.start.speed_m_s,
                 m.file_speed_m_s,
                 m.start.sigma,
                 m.file_sigma,
+                cavity(m.start.cavity_established, m.start.ventilated),
                 pct(c.fit_theta_pct),
                 pct(c.fit_q_pct),
                 id = c.run_id,
@@ -152,6 +153,17 @@ fn conditions(out: &mut String, r: &SessionReport) {
         out.push_str("</table>\n");
     }
     out.push_str("</section>\n");
+}
+
+/// The cavity's state in words, or a dash when it was not kept.
+fn cavity(established: Option<bool>, ventilated: Option<bool>) -> &'static str {
+    match (established, ventilated) {
+        (Some(true), Some(true)) => "established, ventilated",
+        (Some(true), _) => "established",
+        (Some(false), Some(true)) => "not established, ventilated",
+        (Some(false), _) => "not established",
+        (None, _) => "—",
+    }
 }
 
 /// Milliseconds since the epoch of a time the server wrote.

@@ -258,6 +258,7 @@ pub(crate) fn suite(s: &SuiteRow, failures: &[crate::store::SuiteFailure]) -> ap
 /// A run in full, as `GET /api/v1/runs/{id}` shows it; `None` when there is no such run.
 pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunDetails>> {
     let (Some(r), Some(d)) = (store.run(id).await?, store.run_details(id).await?) else { return Ok(None) };
+    let conditions = store.run_conditions(id).await?;
     Ok(Some(api::RunDetails {
         run: run(&r),
         metrics: d.metrics.iter().cloned().collect(),
@@ -266,11 +267,34 @@ pub async fn run_details(store: &Store, id: i64) -> StoreResult<Option<api::RunD
         events: d.events.iter().map(event).collect(),
         artifact: d.artifacts.last().map(|a| artifact(id, a)),
         plan: json_text(&d.plan_json),
-        settings: settings(&d.plan_json, &r.overrides_json),
+        settings: with_measured(settings(&d.plan_json, &r.overrides_json), conditions.as_ref()),
         notes: store.run_notes(id).await?.iter().map(note).collect(),
         loop_limits: None,
-        conditions: store.run_conditions(id).await?.as_ref().map(run_conditions),
+        conditions: conditions.as_ref().map(run_conditions),
     }))
+}
+
+/// A run's settings with the speed and σ it was flown and predicted at, when measured
+/// (docs/model.md §14): each in place of any other source, beside the vehicle file's value.
+fn with_measured(
+    mut all: Vec<api::RunSetting>,
+    c: Option<&crate::store::RunConditionsRow>,
+) -> Vec<api::RunSetting> {
+    let Some(c) = c else { return all };
+    for (name, measured, file) in [
+        ("vehicle.sigma", c.start.sigma, c.file_sigma),
+        ("vehicle.speed", c.start.speed_m_s, c.file_speed_m_s),
+    ] {
+        all.retain(|s| s.name != name);
+        all.push(api::RunSetting {
+            name: name.into(),
+            value: Value::from(measured),
+            source: api::SettingSource::Measured,
+            file_value: Some(Value::from(file)),
+        });
+    }
+    all.sort_by(|a, b| a.name.cmp(&b.name));
+    all
 }
 
 /// A stored reading of the tunnel's conditions as the API answers it.
@@ -282,6 +306,8 @@ pub(crate) fn reading(c: &crate::store::ConditionsRow) -> api::ConditionsReading
         water_temp_c: c.water_temp_c,
         cavity_pressure_pa: c.cavity_pressure_pa,
         sigma: c.sigma,
+        cavity_established: c.cavity_established,
+        ventilated: c.ventilated,
     }
 }
 
@@ -329,7 +355,7 @@ pub(crate) fn settings(plan_json: &str, overrides_json: &str) -> Vec<api::RunSet
             } else {
                 api::SettingSource::Script
             };
-            api::RunSetting { name, value, source }
+            api::RunSetting { name, value, source, file_value: None }
         })
         .collect()
 }

@@ -62,6 +62,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (12, "promotion suites", include_str!("../../../migrations/sqlite/0012_promotion_suites.sql")),
     (13, "embedded agent", include_str!("../../../migrations/sqlite/0013_embedded_agent.sql")),
     (14, "sessions", include_str!("../../../migrations/sqlite/0014_sessions.sql")),
+    (15, "cavity state", include_str!("../../../migrations/sqlite/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/sqlite/0016_check_bound_from.sql")),
 ];
 
@@ -80,6 +81,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (12, "promotion suites", include_str!("../../../migrations/postgres/0012_promotion_suites.sql")),
     (13, "embedded agent", include_str!("../../../migrations/postgres/0013_embedded_agent.sql")),
     (14, "sessions", include_str!("../../../migrations/postgres/0014_sessions.sql")),
+    (15, "cavity state", include_str!("../../../migrations/postgres/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/postgres/0016_check_bound_from.sql")),
 ];
 

@@ -65,6 +65,10 @@ pub struct ConditionsRow {
     pub water_temp_c: f64,
     pub cavity_pressure_pa: f64,
     pub sigma: f64,
+    /// The cavity's state: established, and ventilation air flowing (`None`: a reading
+    /// stored before the state was kept).
+    pub cavity_established: Option<bool>,
+    pub ventilated: Option<bool>,
 }
 
 /// A run's conditions: the reading at its start, which its predictions used, the vehicle
@@ -125,6 +129,8 @@ impl FromRow<'_, AnyRow> for ConditionsRow {
             water_temp_c: r.try_get("water_temp_c")?,
             cavity_pressure_pa: r.try_get("cavity_pressure_pa")?,
             sigma: r.try_get("sigma")?,
+            cavity_established: r.try_get::<Option<i64>, _>("cavity_established")?.map(|v| v != 0),
+            ventilated: r.try_get::<Option<i64>, _>("ventilated")?.map(|v| v != 0),
         })
     }
 }
@@ -144,7 +150,7 @@ impl FromRow<'_, AnyRow> for NoteRow {
 
 const COLUMNS: &str = "SELECT id, tunnel, vehicle, controllers_json, crew_json, purpose, preconditions_json, \
                        opened_by, opened_at, closed_by, closed_at FROM sessions";
-const CONDITION_COLUMNS: &str = "at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, sigma";
+const CONDITION_COLUMNS: &str = "at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, sigma, cavity_established, ventilated";
 const NOTE_COLUMNS: &str = "SELECT id, session_id, run_id, author, at, text FROM session_notes";
 
 impl Store {
@@ -370,7 +376,8 @@ pub(super) async fn add_run_conditions(
     let s = &c.start;
     sqlx::query(
         "INSERT INTO run_conditions (run_id, at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, \
-         sigma, file_speed_m_s, file_sigma) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (run_id) DO NOTHING",
+         sigma, cavity_established, ventilated, file_speed_m_s, file_sigma) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) ON CONFLICT (run_id) DO NOTHING",
     )
     .bind(run_id)
     .bind(s.at)
@@ -379,6 +386,8 @@ pub(super) async fn add_run_conditions(
     .bind(s.water_temp_c)
     .bind(s.cavity_pressure_pa)
     .bind(s.sigma)
+    .bind(s.cavity_established.map(i64::from))
+    .bind(s.ventilated.map(i64::from))
     .bind(c.file_speed_m_s)
     .bind(c.file_sigma)
     .execute(&mut **tx)
@@ -393,7 +402,7 @@ pub(super) async fn add_run_conditions(
     let Some(session) = session else { return Ok(()) };
     for r in std::iter::once(s).chain(&c.samples) {
         sqlx::query(sqlx::AssertSqlSafe(format!(
-            "INSERT INTO session_conditions (session_id, {CONDITION_COLUMNS}) VALUES ($1, $2, $3, $4, $5, $6, $7) \
+            "INSERT INTO session_conditions (session_id, {CONDITION_COLUMNS}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) \
              ON CONFLICT (session_id, at) DO NOTHING"
         )))
         .bind(session)
@@ -403,6 +412,8 @@ pub(super) async fn add_run_conditions(
         .bind(r.water_temp_c)
         .bind(r.cavity_pressure_pa)
         .bind(r.sigma)
+        .bind(r.cavity_established.map(i64::from))
+        .bind(r.ventilated.map(i64::from))
         .execute(&mut **tx)
         .await?;
     }
