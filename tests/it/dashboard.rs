@@ -166,7 +166,7 @@ fn artifacts_dir() -> PathBuf {
 /// A browser script's own fresh folder `target/dashboard-NAME` (e2e.mjs's test clears
 /// `dashboard-artifacts` when it starts, perhaps while another runs), and the artifacts folder
 /// its screenshots are copied to at the end; each with `-postgres` on PostgreSQL.
-fn own_artifacts(name: &str) -> (PathBuf, PathBuf) {
+pub(crate) fn own_artifacts(name: &str) -> (PathBuf, PathBuf) {
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
     let pg = if matches!(server_support::db(), server_support::Db::Postgres(_)) { "-postgres" } else { "" };
@@ -179,7 +179,7 @@ fn own_artifacts(name: &str) -> (PathBuf, PathBuf) {
 
 /// The browser tools, or None (a local machine without them: the test says so and skips;
 /// in CI, `scripts/test-all` installs them and a missing one fails).
-fn browser_tools() -> Option<(PathBuf, PathBuf)> {
+pub(crate) fn browser_tools() -> Option<(PathBuf, PathBuf)> {
     let chromium =
         ["/usr/bin/chromium", "/usr/bin/chromium-browser"].iter().map(PathBuf::from).find(|p| p.exists());
     let node = Command::new("node").arg("--version").output().ok().filter(|o| o.status.success());
@@ -205,7 +205,7 @@ fn browser_tools() -> Option<(PathBuf, PathBuf)> {
 /// Runs the browser script `script` (node, `chromium`) against `s` with `env` beside the URL,
 /// the artifacts folder `out` and the browser; its output goes to `out/STEM.out` and `.err`.
 /// Panics with both and the server's stderr unless it exits 0 within `deadline` and prints `ok`.
-fn run_node(
+pub(crate) fn run_node(
     s: &Server,
     script: &Path,
     chromium: &Path,

@@ -2,7 +2,8 @@
 //! operator through `hssv session`, runs queued while open belong to it, a note written during
 //! a run is attached to that run and shown in its detail, a run with a controller off the open
 //! session's list is refused, a session stays open over a restart, closing twice is a 409,
-//! and every bad field is a 4xx naming it.
+//! and every bad field is a 4xx naming it; and a whole session flown against the emulator
+//! process, its report read in headless Chromium (`tests/dashboard/report.mjs`).
 
 use crate::support::server as server_support;
 
@@ -208,70 +209,226 @@ fn the_emulator_serves_measured_conditions_that_step_on_demand_and_fail_when_gon
 
 /// A short rig run: a pitch step of 2° held for 1.5 s.
 const RIG_SHORT: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); pitch_to(deg(2.0)); hold(1.5);"#;
+/// A rig run long enough for a note to be written while it flies: the same step held for 6 s.
+const RIG_NOTED: &str = r#"backend("rig"); record_rate(200.0); settle(0.5); pitch_to(deg(2.0)); hold(6.0);"#;
 
-server_support::both! {
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rt_a_session_rig_run_waits_for_its_preconditions_and_is_predicted_at_the_measured_speed() {
+/// The emulated tunnel's static and cavity pressures, Pa: σ ≈ 0.10 at 4.39 m/s.
+const TUNNEL_P: (f64, f64) = (1500.0, 536.0);
+
+/// The crew sets the tunnel to `speed_m_s` (cavity established), then watches the acquisition
+/// until it reads within 2 cm/s of it (the emulator's lag and its ±1 cm/s drift), bounded.
+async fn set_tunnel(at: std::net::SocketAddr, speed_m_s: f64) {
     use rig::conditions::{ConditionsClient, Setpoint};
-    let emu = crate::support::rig::emulator(&["--conditions-port", "0"]);
-    let port = emu.conditions_port.expect("the conditions port is printed");
-    let mut lines = emu.server_config();
-    lines.extend(["[rig.conditions]".into(), "host = \"127.0.0.1\"".into(), format!("port = {port}"), "period_ms = 50".into()]);
-    let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
-    let dir = fresh_dir("sessions-conditions");
-    let s = Server::start_in(&dir, &refs);
-
-    // Preconditions the tunnel does not meet (it runs at the file's 4.39 m/s): refused as such.
-    let band = json!({"speed_m_s": {"min": 4.30, "max": 4.36}, "cavity_established": true, "wait_s": 1.5});
-    let bad = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015", "purpose": "x",
-        "preconditions": {"speed_m_s": {"min": 5.0, "max": 4.0}}})).await;
-    assert!(assert_problem(&bad, 422, "invalid_session")["message"].as_str().unwrap().contains("preconditions.speed_m_s"));
-    let opened = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015",
-        "purpose": "steps at a measured speed", "preconditions": band})).await;
-    assert_eq!(opened.status, 201, "{}", opened.text());
-    let session: api::Session = opened.parse().unwrap();
-    assert_eq!(session.preconditions.as_ref().and_then(|p| p.speed_m_s).map(|b| b.max), Some(4.36));
-    let refused = run_id(&s.submit("out-of-band", RIG_SHORT, json!({})).await);
-    let ended = |v: &Value| matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted" | "aborted"));
-    let r = s.wait_run(refused, Duration::from_secs(180), ended).await;
-    let why = r["error"].as_str().unwrap_or_default();
-    assert!(r["verdict"] == "error" && why.contains("not within the preconditions") && why.contains("speed 4.3")
-        && why.contains("outside 4.3–4.36"), "{r}");
-
-    // The crew sets the tunnel to 4.33 m/s: the next run starts on it and is predicted at it.
-    let at = std::net::SocketAddr::from(([127, 0, 0, 1], port));
     tokio::task::spawn_blocking(move || {
-        let mut tunnel = ConditionsClient::connect(at, Duration::from_secs(2), Duration::from_secs(1)).unwrap();
-        tunnel.set(&Setpoint { speed_m_s: 4.33, static_pressure_pa: 1500.0, cavity_pressure_pa: 536.0, cavity: true }).unwrap();
+        let mut tunnel =
+            ConditionsClient::connect(at, Duration::from_secs(2), Duration::from_secs(1)).unwrap();
+        let (static_pressure_pa, cavity_pressure_pa) = TUNNEL_P;
+        tunnel.set(&Setpoint { speed_m_s, static_pressure_pa, cavity_pressure_pa, cavity: true }).unwrap();
+        let deadline = std::time::Instant::now() + crate::support::budget(Duration::from_secs(20));
+        loop {
+            let r = tunnel.read().unwrap();
+            if (r.speed_m_s - speed_m_s).abs() < 0.02 {
+                return;
+            }
+            assert!(std::time::Instant::now() < deadline, "the tunnel never reached {speed_m_s} m/s: {r:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
     })
     .await
     .unwrap();
-    let flown = run_id(&s.submit("in-band", RIG_SHORT, json!({})).await);
-    let r = s.wait_run(flown, Duration::from_secs(180), ended).await;
-    // A loaded machine may trip the rig's timing monitors; the conditions hold either way.
-    let timing_trip = r["status"] == "aborted" && !r["abort_reason"].as_str().unwrap_or_default().contains("tunnel");
-    assert!(timing_trip || (r["status"] == "done" && r["error"].is_null()), "{r}");
-    let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{flown}")).await.unwrap().parse().unwrap();
-    let c = detail.conditions.expect("the run states its conditions");
-    assert!((4.30..=4.36).contains(&c.start.speed_m_s), "{c:?}");
-    assert_eq!((c.file_speed_m_s, c.file_sigma), (4.39, 0.10), "{c:?}");
-    let sigma = (c.start.static_pressure_pa - c.start.cavity_pressure_pa) / (0.5 * 1000.0 * c.start.speed_m_s.powi(2));
-    assert!((c.start.sigma - sigma).abs() < 1e-3 * sigma.abs().max(1.0), "{c:?} against {sigma}");
-    let said: Vec<&str> = detail.events.iter().map(|e| e.message.as_str()).collect();
-    assert!(said.iter().any(|m| m.contains("tunnel conditions at the start") && m.contains(&format!("predicted at V = {:.3} m/s", c.start.speed_m_s))), "{said:#?}");
-    // The recording holds the conditions as their own channel, at the measured speed.
-    let file = std::fs::read_dir(s.data.join("runs").join(flown.to_string())).unwrap().flatten()
-        .map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "mcap")).expect("a recording");
-    let rec = record::read(&file).unwrap();
+}
+
+/// The number written right after `key` in `text` (e.g. `speed 3.998 m/s`).
+fn figure_after(text: &str, key: &str) -> f64 {
+    let rest = &text[text.find(key).unwrap_or_else(|| panic!("{key:?} in {text}")) + key.len()..];
+    let end = rest.find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-')).unwrap_or(rest.len());
+    rest[..end].parse().unwrap_or_else(|e| panic!("{key:?} in {text}: {e}"))
+}
+
+/// A run's finished recording in the server's data folder.
+fn recording(s: &Server, id: i64) -> record::Recording {
+    let file = std::fs::read_dir(s.data.join("runs").join(id.to_string()))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap_or_else(|| panic!("run {id} has a recording"));
+    record::read(&file).unwrap()
+}
+
+/// The nonlinear prediction of `script` flown by `hssv run --backend nonlinear` at the given
+/// speed and σ: the `/prediction` channel of its recording, as (θ°, q°/s, N, N) per sample.
+fn predicted_at(dir: &std::path::Path, script: &str, speed_m_s: f64, sigma: f64) -> Vec<[f64; 4]> {
+    let out = dir.join(format!("predicted-{speed_m_s}-{sigma}"));
+    let _ = std::fs::remove_dir_all(&out);
+    let file = dir.join("script.rhai");
+    std::fs::write(&file, script).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .arg("run")
+        .arg(&file)
+        .args(["--backend", "nonlinear", "--record", "all", "--out"])
+        .arg(&out)
+        .args(["--set", &format!("vehicle.speed={speed_m_s}"), "--set", &format!("vehicle.sigma={sigma}")])
+        .current_dir(server_support::root())
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let mcap = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"));
+    prediction(&record::read(mcap.expect("hssv run records")).unwrap())
+}
+
+/// A recording's `/prediction` channel as (θ°, q°/s, cavitator N, fin N) per sample.
+fn prediction(rec: &record::Recording) -> Vec<[f64; 4]> {
+    rec.topic("/prediction")
+        .iter()
+        .map(|m| ["theta_deg", "q_deg_s", "cav_n", "fin_n"].map(|k| m.value[k].as_f64().unwrap()))
+        .collect()
+}
+
+/// The RMS of the difference of two predictions over the samples both have, per field.
+fn rms_apart(a: &[[f64; 4]], b: &[[f64; 4]]) -> [f64; 4] {
+    let n = a.len().min(b.len());
+    assert!(n > 100, "{} and {} predicted samples", a.len(), b.len());
+    [0, 1, 2, 3].map(|k| {
+        (a[..n].iter().zip(&b[..n]).map(|(x, y)| (x[k] - y[k]).powi(2)).sum::<f64>() / n as f64).sqrt()
+    })
+}
+
+server_support::both! {
+/// The issue's end-to-end session against the emulator process: opened with preconditions, a
+/// run refused by the gate after waiting for conditions out of band, then three rig runs in band
+/// (two at the vehicle file's 4.39 m/s, one at a measured 4.33 m/s, judged against the
+/// prediction at 4.33 m/s), a note during one of them, the session closed, and its report read
+/// in headless Chromium: every run present, its figures drawn, no request outside the page.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rt_a_tunnel_session_flies_end_to_end_against_the_emulator_and_its_report_reads_in_chromium() {
+    let emu = crate::support::rig::emulator(&["--conditions-port", "0", "--exit-after-s", "900"]);
+    let port = emu.conditions_port.expect("the conditions port is printed");
+    let at = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let mut lines = emu.server_config();
+    lines.extend(["[rig.conditions]".into(), "host = \"127.0.0.1\"".into(), format!("port = {port}"), "period_ms = 50".into()]);
+    let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
+    let dir = fresh_dir("sessions-end-to-end");
+    let s = Server::start_in(&dir, &refs);
+    let ended = |v: &Value| matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted" | "aborted"));
+    let within = crate::support::budget(Duration::from_secs(180));
+
+    // Open, with preconditions: a wrong band is refused naming it.
+    let band = json!({"speed_m_s": {"min": 4.30, "max": 4.45}, "sigma": {"min": 0.05, "max": 0.15},
+        "cavity_established": true, "steady_s": 0.5, "wait_s": 2.0});
+    let bad = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015", "purpose": "x",
+        "preconditions": {"speed_m_s": {"min": 5.0, "max": 4.0}}})).await;
+    assert!(assert_problem(&bad, 422, "invalid_session")["message"].as_str().unwrap().contains("preconditions.speed_m_s"));
+    let opened = s.post("/api/v1/sessions", &json!({"tunnel": "T-1 water tunnel", "vehicle": "tunnel-scale-2015",
+        "controllers": ["reference"], "crew": ["ana", "ben"], "purpose": "pitch steps at two speeds", "preconditions": band})).await;
+    assert_eq!(opened.status, 201, "{}", opened.text());
+    let session: api::Session = opened.parse().unwrap();
+    assert_eq!(session.preconditions.as_ref().and_then(|p| p.speed_m_s).map(|b| b.max), Some(4.45));
+
+    // Conditions out of band (the flow at 4.0 m/s): the gate waits its 2 s, then refuses with the figures.
+    set_tunnel(at, 4.0).await;
+    let refused = run_id(&s.submit("out-of-band", RIG_SHORT, json!({})).await);
+    let r = s.wait_run(refused, within, ended).await;
+    let why = r["error"].as_str().unwrap_or_default();
+    assert!(r["verdict"] == "error" && why.contains("not within the preconditions for 0.5 s")
+        && why.contains("is outside 4.3–4.45 m/s") && why.contains("last reading: V = "), "{r}");
+    let (waited, speed) = (figure_after(why, " s in "), figure_after(why, "speed "));
+    assert!(waited >= 1.95 && (speed - 4.0).abs() < 0.05, "waited {waited} s, read {speed} m/s: {why}");
+
+    // In band at the file's speed: two runs, a note written while the second flies.
+    set_tunnel(at, 4.39).await;
+    let first = run_id(&s.submit("steps", RIG_SHORT, json!({})).await);
+    s.wait_run(first, within, ended).await;
+    let noted = run_id(&s.submit("steps", RIG_NOTED, json!({})).await);
+    s.wait_run(noted, within, |v| v["status"] == "running" || ended(v)).await;
+    let during = s.client.note(session.id, "cavity steady, ventilation 2 l/min").await.unwrap();
+    assert_eq!(during.status, 201, "{}", during.text());
+    let during: api::Note = during.parse().unwrap();
+    assert_eq!(during.run_id, Some(noted), "written while run {noted} flew: {during:?}");
+    s.wait_run(noted, within, ended).await;
+
+    // The crew slows the tunnel to 4.33 m/s: the third run is flown, predicted and judged there.
+    set_tunnel(at, 4.33).await;
+    let slower = run_id(&s.submit("steps", RIG_SHORT, json!({})).await);
+    s.wait_run(slower, within, ended).await;
+    let after = s.client.note(session.id, "flow off").await.unwrap();
+    assert_eq!(after.parse::<api::Note>().unwrap().run_id, None, "no run flies now");
+    assert_eq!(s.client.close_session(session.id).await.unwrap().status, 200);
+
+    let mut flown = Vec::new();
+    for (id, speed) in [(first, 4.39), (noted, 4.39), (slower, 4.33)] {
+        let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{id}")).await.unwrap().parse().unwrap();
+        // A loaded machine may trip the rig's timing monitors; the conditions hold either way.
+        let timing_trip = detail.run.status == api::RunStatus::Aborted
+            && !detail.run.abort_reason.as_deref().unwrap_or_default().contains("tunnel");
+        assert!(timing_trip || (detail.run.status == api::RunStatus::Done && detail.run.error.is_none()), "{detail:?}");
+        let c = detail.conditions.clone().expect("the run states its conditions");
+        assert!((c.start.speed_m_s - speed).abs() < 0.02, "run {id} started at {speed} m/s: {c:?}");
+        assert_eq!((c.file_speed_m_s, c.file_sigma), (4.39, 0.10), "{c:?}");
+        assert_eq!((c.start.cavity_established, c.start.ventilated), (Some(true), Some(true)), "{c:?}");
+        let sigma = (c.start.static_pressure_pa - c.start.cavity_pressure_pa) / (0.5 * 1000.0 * c.start.speed_m_s.powi(2));
+        assert!((c.start.sigma - sigma).abs() < 1e-3 * sigma, "{c:?} against {sigma}");
+        // Its settings show the measured speed and σ beside the vehicle file's.
+        let setting = |name: &str| detail.settings.iter().find(|x| x.name == name).cloned().unwrap_or_else(|| panic!("{name}: {:?}", detail.settings));
+        let v = setting("vehicle.speed");
+        assert_eq!((v.source, v.value.as_f64(), v.file_value.clone()), (api::SettingSource::Measured, Some(c.start.speed_m_s), Some(json!(4.39))), "{v:?}");
+        assert_eq!(setting("vehicle.sigma").value.as_f64(), Some(c.start.sigma));
+        let said: Vec<&str> = detail.events.iter().map(|e| e.message.as_str()).collect();
+        assert!(said.iter().any(|m| m.contains("tunnel conditions at the start") && m.contains(&format!("predicted at V = {:.3} m/s", c.start.speed_m_s))), "{said:#?}");
+        let notes: Vec<&str> = detail.notes.iter().map(|n| n.text.as_str()).collect();
+        assert_eq!(notes, if id == noted { vec!["cavity steady, ventilation 2 l/min"] } else { vec![] }, "run {id}");
+        flown.push((id, c, timing_trip));
+    }
+
+    // The slower run: its recording holds the conditions at 4.33 m/s and the vehicle as flown,
+    // and its prediction is the vehicle's at the measured speed and σ, not the file's.
+    let (_, c, timing_trip) = &flown[2];
+    let rec = recording(&s, slower);
     let readings = rec.topic("/conditions");
     assert!(readings.len() >= 10, "{} readings", readings.len());
     assert!(readings.iter().all(|m| (m.value["speed_m_s"].as_f64().unwrap() - 4.33).abs() < 0.05), "{:?}", readings[0].value);
-    // The session's report holds the day's conditions and the run's measured against the file's.
+    let stored = prediction(&rec);
+    let at_measured = predicted_at(&dir, RIG_SHORT, c.start.speed_m_s, c.start.sigma);
+    let at_file = predicted_at(&dir, RIG_SHORT, 4.39, 0.10);
+    let (near, far) = (rms_apart(&stored, &at_measured), rms_apart(&stored, &at_file));
+    println!("stored prediction against the nonlinear model at the measured conditions {near:?}, at the file's {far:?}");
+    for k in 0..4 {
+        assert!(near[k] <= 0.05 * far[k], "field {k}: {near:?} from the measured conditions' prediction, {far:?} from the file's");
+    }
+    if !timing_trip {
+        let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{slower}")).await.unwrap().parse().unwrap();
+        assert!(detail.run.verdict.is_some_and(|v| v != api::Verdict::Error), "{detail:?}");
+        assert!(detail.metrics.get("fit_theta_pct").copied().flatten().is_some(), "judged against its prediction: {:?}", detail.metrics);
+    }
+
+    // The report: every run in order, each flown one with its conditions, the notes, the day's conditions.
     let report: api::SessionReport = s.client.session_report(session.id).await.unwrap().parse().unwrap();
-    assert!(!report.conditions.is_empty(), "{report:?}");
-    assert_eq!(report.run_conditions.iter().map(|r| r.run_id).collect::<Vec<_>>(), [flown]);
+    let all = [refused, first, noted, slower];
+    assert_eq!(report.runs.iter().map(|r| r.id).collect::<Vec<_>>(), all);
+    assert_eq!(report.run_conditions.iter().map(|r| r.run_id).collect::<Vec<_>>(), [first, noted, slower]);
+    assert!(report.conditions.len() >= 3 && report.conditions.iter().all(|c| c.cavity_established == Some(true)), "{:?}", report.conditions);
+    assert_eq!(report.notes.iter().map(|n| (n.run_id, n.text.as_str())).collect::<Vec<_>>(),
+        [(Some(noted), "cavity steady, ventilation 2 l/min"), (None, "flow off")]);
+    assert!(!report.session.open);
     let page = s.client.session_report_html(session.id).await.unwrap().text();
-    assert!(page.contains(&format!("id=\"conditions-{flown}\"")) && page.contains("Tunnel speed"), "{page}");
     assert_eq!(outside_references(&page), Vec::<String>::new());
+    let Some((chromium, e2e)) = crate::dashboard::browser_tools() else { return };
+    let (out, _) = crate::dashboard::own_artifacts("session-report");
+    let ids = |v: &[i64]| v.iter().map(i64::to_string).collect::<Vec<_>>().join(",");
+    let env = [
+        ("REPORT_URL", format!("{}/api/v1/sessions/{}/report.html", s.url, session.id)),
+        ("RUNS", ids(&all)),
+        ("CONDITIONED", ids(&[first, noted, slower])),
+        ("NOTES", serde_json::to_string(&["cavity steady, ventilation 2 l/min", "flow off"]).unwrap()),
+    ];
+    let env: Vec<(&str, &std::ffi::OsStr)> = env.iter().map(|(k, v)| (*k, v.as_ref())).collect();
+    let script = e2e.with_file_name("report.mjs");
+    crate::dashboard::run_node(&s, &script, &chromium, &out, &env, Duration::from_secs(120), "session report: ok");
+    let pdf = std::fs::read(out.join("session-report.pdf")).unwrap();
+    assert!(pdf.starts_with(b"%PDF"), "the browser prints the report to PDF");
 }
 }
