@@ -345,10 +345,22 @@ async fn rt_a_tunnel_session_flies_end_to_end_against_the_emulator_and_its_repor
     s.wait_run(first, within, ended).await;
     let noted = run_id(&s.submit("steps", RIG_NOTED, json!({})).await);
     s.wait_run(noted, within, |v| v["status"] == "running" || ended(v)).await;
+    let mut live = s.client.live(&format!("run={noted}")).await.unwrap();
     let during = s.client.note(session.id, "cavity steady, ventilation 2 l/min").await.unwrap();
     assert_eq!(during.status, 201, "{}", during.text());
     let during: api::Note = during.parse().unwrap();
     assert_eq!(during.run_id, Some(noted), "written while run {noted} flew: {during:?}");
+    // Its live viewers see it as it is written.
+    let deadline = tokio::time::Instant::now() + crate::support::budget(Duration::from_secs(30));
+    let shown = loop {
+        let m = live.next_before(deadline).await.unwrap().expect("the note reaches the run's live viewers");
+        if m["type"] == "event" && m["kind"] == "note" {
+            break m;
+        }
+    };
+    assert_eq!((shown["run"].as_i64(), shown["by"].as_str(), shown["text"].as_str()), (Some(noted), Some(during.author.as_str()), Some("cavity steady, ventilation 2 l/min")), "{shown}");
+    assert_eq!(shown["id"].as_i64(), Some(during.id), "{shown}");
+    live.close().await;
     s.wait_run(noted, within, ended).await;
 
     // The crew slows the tunnel to 4.33 m/s: the third run is flown, predicted and judged there.

@@ -288,6 +288,19 @@ impl Hub {
         publish(&tx, &history, Frame { t, kind: FrameKind::Event, text: text.into() });
     }
 
+    /// Tells a live run's viewers (and its history) that the crew wrote a note while it ran:
+    /// an `event` frame with `kind` `note`, `by`, `text` and the note's `id` and `at`.
+    pub fn session_note(&self, run: i64, note: &api::Note) {
+        let t = self.last_t(run).unwrap_or(0.0);
+        let (tx, _, history) = self.channel(run);
+        let text = json!({
+            "type": "event", "run": run, "t": t, "message": format!("note by {}: {}", note.author, note.text),
+            "kind": "note", "by": note.author, "text": note.text, "id": note.id, "at": note.at,
+        })
+        .to_string();
+        publish(&tx, &history, Frame { t, kind: FrameKind::Event, text: text.into() });
+    }
+
     /// Broadcasts a status change to every status subscriber.
     pub fn publish_status(&self, e: &StatusEvent) {
         let text = json!({

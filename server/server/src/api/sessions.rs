@@ -241,7 +241,7 @@ pub(super) async fn notes(
 }
 
 /// Adds a note to an open session, by the caller, now; written during a run it is attached
-/// to that run. A closed session takes no notes (409).
+/// to that run and shown to its live viewers. A closed session takes no notes (409).
 #[utoipa::path(post, path = "/api/v1/sessions/{id}/notes", operation_id = "sessions_note", tag = "sessions", params(("id" = i64, Path, description = "session id", minimum = 1, maximum = 9_007_199_254_740_991_i64)), request_body = NewNote, responses((status = 201, description = "the note", body = Note), (status = 400, description = "a bad parameter", body = Problem), (status = 401, description = "no valid token", body = Problem), (status = 403, description = "the role is too low", body = Problem), (status = 404, description = "no such resource", body = Problem), (status = 409, description = "the session is closed", body = Problem), (status = 422, description = "the text is wrong", body = Problem)))]
 pub(super) async fn add_note(
     State(app): State<App>,
@@ -252,7 +252,13 @@ pub(super) async fn add_note(
     let id = id_of(path, "session")?;
     text("text", &req.text, NOTE_MAX, true, "invalid_note")?;
     match app.store.add_note(id, &caller.name, now_ms(), &req.text).await? {
-        Ok(n) => Ok((StatusCode::CREATED, Json(note(&n)))),
+        Ok(n) => {
+            let n = note(&n);
+            if let Some(run) = n.run_id {
+                app.hub.session_note(run, &n);
+            }
+            Ok((StatusCode::CREATED, Json(n)))
+        }
         Err(NoteRefused::Missing) => Err(ApiError::not_found(format!("no session {id}"))),
         Err(NoteRefused::Closed(row)) => Err(closed_already(&row)),
     }
