@@ -272,6 +272,7 @@ fn fly(
                 rig,
                 shared: Some(prepared.clone()),
                 preconditions: None,
+                notes: None,
             };
             run_point(&plan, &opts, &mut sink)
         });

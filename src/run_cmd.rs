@@ -109,6 +109,7 @@ pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
         rig: None,
         shared: Some(shared),
         preconditions: None,
+        notes: None,
     };
     let total = plan.run_count();
     let bar = (std::io::stderr().is_terminal() && !args.json).then(|| {

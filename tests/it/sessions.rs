@@ -396,6 +396,18 @@ async fn rt_a_tunnel_session_flies_end_to_end_against_the_emulator_and_its_repor
         flown.push((id, c, timing_trip));
     }
 
+    // The noted run's recording holds the note as a log message of its own channel, by its
+    // author, stamped when it was written.
+    let notes = recording(&s, noted).topic("/notes").to_vec();
+    let said: Vec<_> = notes.iter().map(|m| (m.value["name"].as_str(), m.value["message"].as_str())).collect();
+    assert_eq!(said, [(Some(during.author.as_str()), Some("cavity steady, ventilation 2 l/min"))], "{notes:?}");
+    // (The log time the reader gives counts from the run's t = 0, which a note written while the
+    // gate waited precedes; the message's own stamp is the wall clock.)
+    let stamp = &notes[0].value["timestamp"];
+    let written_ms = stamp["sec"].as_i64().unwrap() * 1000 + stamp["nsec"].as_i64().unwrap() / 1_000_000;
+    let stamped = server::clock::parse_time(&during.at).unwrap();
+    assert_eq!(written_ms, stamped, "stamped when written ({})", during.at);
+
     // The slower run: its recording holds the conditions at 4.33 m/s and the vehicle as flown,
     // and its prediction is the vehicle's at the measured speed and σ, not the file's.
     let (_, c, timing_trip) = &flown[2];

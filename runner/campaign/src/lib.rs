@@ -50,6 +50,9 @@ pub struct RunOptions {
     /// What a rig run needs of the tunnel's measured conditions (a session's), when the rig
     /// has a conditions source; None: any conditions.
     pub preconditions: Option<rig::conditions::Preconditions>,
+    /// Where the crew's notes come in while the run flies, for its recording's `/notes`
+    /// (a session's run flown by the server); None: no notes.
+    pub notes: Option<record::NoteInbox>,
 }
 
 /// The result of one run: what was run, what it measured and how it was judged.
@@ -407,7 +410,11 @@ fn new_recorder(
         start_unix_ns: started,
         extra: identification_facts(spec, index)?,
     };
-    Recorder::new(dir.join(format!("{stem}.mcap")), &info)
+    let rec = Recorder::new(dir.join(format!("{stem}.mcap")), &info)?;
+    Ok(match &opts.notes {
+        Some(inbox) => rec.with_notes(inbox.clone()),
+        None => rec,
+    })
 }
 
 /// Drops a recording that is not kept, its `.part` file with it.

@@ -81,6 +81,19 @@ pub fn conditions_cdr(buf: &mut Vec<u8>, m: &ConditionsMsg) {
     c.bool(m.ventilated);
 }
 
+/// The `/notes` message (`foxglove.Log`, level info, the author as its `name`) stamped `ns`,
+/// appended to `buf`.
+pub fn note_json(buf: &mut Vec<u8>, ns: u64, author: &str, text: &str) {
+    let mut j = Json::new(buf);
+    j.time(key!("timestamp"), ns);
+    j.int(key!("level"), Level::Info as u8);
+    j.str(key!("message"), text);
+    j.str(key!("name"), author);
+    j.str(key!("file"), "");
+    j.int(key!("line"), 0u32);
+    j.close();
+}
+
 /// The `/events` message (`foxglove.Log`) stamped `ns`.
 fn log(j: &mut Json<'_>, ns: u64, level: Level, message: &str) {
     j.time(key!("timestamp"), ns);

@@ -14,8 +14,8 @@
 //! | `/sample` | `hssv_msgs/msg/Sample` | `t_s`, `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections); `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy); `saturated`, `gust_on` |
 //! | `/prediction` | `hssv_msgs/msg/Prediction` | `t_s`, `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
 //! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
-//! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
 //! | `/events` | `foxglove.Log` (JSON) | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
+//! | `/notes` | `foxglove.Log` (JSON) | as `/events`: the crew's note as `message`, its author as `name`, stamped when written (only in a run noted while it flew) |
 //!
 //! Metadata records: `run` (scenario, scenario_hash, plan, parameters, seed, backend,
 //! controller_id, controller_hash, vehicle, software_version, plus [`RunInfo::extra`]) when
@@ -30,6 +30,7 @@ pub mod crate_writer;
 mod json;
 mod mcap_file;
 mod meta;
+mod notes;
 mod reader;
 mod repair;
 mod schema;
@@ -43,11 +44,12 @@ pub use body::{ConditionsMsg, LOG_NAME, conditions_cdr, log_json, prediction_cdr
 pub use cdr::{ENCAPSULATION, Prim};
 pub use mcap_file::Compression;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
+pub use notes::{Note, NoteInbox, NoteSender, note_inbox};
 pub use reader::{ChannelInfo, Logged, Recording, read, read_bytes};
 pub use repair::{PARTIAL, Repaired, partial_path, repair};
 pub use schema::{
     CDR, CHANNELS, CONDITIONS, ChannelDef, EVENTS_TOPIC, Field, Kind, LOG_JSON_SCHEMA, LOG_SCHEMA, Level,
-    PREDICTION, ROS2MSG, SAMPLE, json_schema, ros2msg,
+    NOTES_TOPIC, PREDICTION, ROS2MSG, SAMPLE, json_schema, ros2msg,
 };
 pub use summary::{MAX_SUMMARY_BYTES, Summary, summary};
 pub use writer::{COMPRESSION, FLUSH_PERIOD_S, Recorder, ZSTD_LEVEL, log_time_ns, part_path};

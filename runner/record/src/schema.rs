@@ -129,6 +129,8 @@ pub const CHANNELS: [ChannelDef; 2] = [SAMPLE, PREDICTION];
 
 /// Topic of the event log.
 pub const EVENTS_TOPIC: &str = "/events";
+/// Topic of the crew's notes written while the run flew (`foxglove.Log`, like the events).
+pub const NOTES_TOPIC: &str = "/notes";
 /// The well-known Foxglove log schema name (must be exact).
 pub const LOG_SCHEMA: &str = "foxglove.Log";
 

@@ -573,3 +573,55 @@ fn a_summary_names_the_channels_and_refuses_what_is_not_a_complete_recording() {
     std::fs::remove_file(&done).unwrap();
     std::fs::remove_file(&bad).unwrap();
 }
+
+#[test]
+fn notes_sent_while_the_run_flies_are_recorded_on_their_channel_with_their_author_and_time() {
+    let path = temp_path("notes");
+    let (tx, inbox) = note_inbox(2);
+    let mut rec = Recorder::new(&path, &info()).unwrap().with_notes(inbox);
+    for i in 0..10 {
+        rec.sample(&sample(i, 0.0));
+    }
+    let at_ms = (START_UNIX_NS / 1_000_000) as i64 + 30;
+    assert!(tx.send(Note {
+        at_unix_ms: at_ms,
+        author: "eng".into(),
+        text: "cavity steady\n\"2 l/min\"".into()
+    }));
+    assert!(tx.send(Note { at_unix_ms: at_ms + 1, author: "ana".into(), text: "second".into() }));
+    assert!(
+        !tx.send(Note { at_unix_ms: at_ms + 2, author: "ana".into(), text: "third".into() }),
+        "a full inbox refuses"
+    );
+    rec.sample(&sample(10, 0.0));
+    assert!(tx.send(Note { at_unix_ms: at_ms + 3, author: "ben".into(), text: "at the end".into() }));
+    let file = rec.finish(None).unwrap();
+    let r = read(&file).unwrap();
+    let notes: Vec<_> = r
+        .topic(NOTES_TOPIC)
+        .iter()
+        .map(|m| {
+            (
+                m.log_time_ns,
+                m.value["name"].as_str().unwrap().to_string(),
+                m.value["message"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    // The reader counts log time from the run's start.
+    let ns = |ms: i64| ms as u64 * 1_000_000 - START_UNIX_NS;
+    assert_eq!(
+        notes,
+        [
+            (ns(at_ms), "eng".into(), "cavity steady\n\"2 l/min\"".into()),
+            (ns(at_ms + 1), "ana".into(), "second".into()),
+            (ns(at_ms + 3), "ben".into(), "at the end".into()),
+        ]
+    );
+    assert_eq!(r.channels[NOTES_TOPIC].schema_name, LOG_SCHEMA, "{:?}", r.channels[NOTES_TOPIC]);
+    assert!(
+        !tx.send(Note { at_unix_ms: at_ms, author: "x".into(), text: "late".into() }),
+        "no recording takes it"
+    );
+    let _ = std::fs::remove_file(file);
+}

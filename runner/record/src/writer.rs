@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use super::body;
 use super::mcap_file::{Compression, McapFile};
 use super::meta::{self, Results, RunInfo};
+use super::notes::{Note, NoteInbox};
 use super::schema::{self, CHANNELS, Level};
 use model::{Error, Result};
 use sim::engine::{Sample, Telemetry};
@@ -30,7 +31,9 @@ const PREDICTION: usize = 1;
 const EVENTS: usize = 2;
 /// The tunnel's conditions: its channel is added with the first reading (id 0 until then).
 const CONDITIONS: usize = 3;
-const SLOTS: usize = 4;
+/// The crew's notes: added with the first note, like the conditions.
+const NOTES: usize = 4;
+const SLOTS: usize = 5;
 
 /// Records one run into an MCAP file (implements [`Telemetry`]). Never panics and never
 /// blocks on errors: the first error stops the recording and is returned by [`Recorder::finish`].
@@ -48,6 +51,10 @@ pub struct Recorder {
     start_ns: u64,
     durable: bool,
     error: Option<Error>,
+    /// The `foxglove.Log` schema's id (the events' and the notes').
+    log_schema: u16,
+    /// Where the crew's notes come in while the run flies.
+    notes: Option<NoteInbox>,
 }
 
 /// Log time of `t` seconds from the run start, ns (negative or NaN times give 0).
@@ -70,7 +77,7 @@ impl Recorder {
     pub fn new(path: impl AsRef<Path>, info: &RunInfo) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let part = part_path(&path);
-        let (file, ids) = open(&part, info).map_err(|source| {
+        let (file, ids, log_schema) = open(&part, info).map_err(|source| {
             // Nothing useful was written: leave no empty `.part` behind.
             let _ = std::fs::remove_file(&part);
             io_err(&part, source)
@@ -88,7 +95,34 @@ impl Recorder {
             start_ns: info.start_unix_ns,
             durable: false,
             error: None,
+            log_schema,
+            notes: None,
         })
+    }
+
+    /// Records the notes that come into `inbox` while the run flies (`/notes`), each when the
+    /// next sample is recorded, and the last ones when the run is finished.
+    pub fn with_notes(mut self, inbox: NoteInbox) -> Self {
+        self.notes = Some(inbox);
+        self
+    }
+
+    /// Writes one note of the crew (`/notes`) stamped when it was written; the channel is
+    /// added with the first.
+    pub fn note(&mut self, n: &Note) {
+        let Some(f) = self.file.as_mut() else { return };
+        if self.ids[NOTES] == 0 {
+            self.ids[NOTES] = f.add_channel(self.log_schema, schema::NOTES_TOPIC, "json");
+        }
+        let ns = u64::try_from(n.at_unix_ms).unwrap_or(0).saturating_mul(1_000_000);
+        self.put(NOTES, ns, |b| body::note_json(b, ns, &n.author, &n.text));
+    }
+
+    /// Writes every note waiting in the inbox.
+    fn take_notes(&mut self) {
+        while let Some(n) = self.notes.as_ref().and_then(NoteInbox::try_next) {
+            self.note(&n);
+        }
     }
 
     /// The nonlinear prediction of the run: its sample `i` is recorded with the run's sample `i`.
@@ -203,6 +237,7 @@ impl Recorder {
         if let Some(e) = self.error.take() {
             return Err(e);
         }
+        self.take_notes();
         let mut f = self.file.take().ok_or_else(|| Error::Record("recorder already stopped".into()))?;
         let part = self.part.clone();
         if let Some(r) = results {
@@ -262,6 +297,9 @@ impl Telemetry for Recorder {
         if let Some(p) = self.prediction.get(i).copied() {
             self.write_prediction(&p);
         }
+        if self.notes.is_some() {
+            self.take_notes();
+        }
 
         let full = self.file.as_ref().is_some_and(|f| f.chunk_len() > CHUNK_LIMIT);
         let since = smp.t - self.last_flush_t;
@@ -281,7 +319,7 @@ impl Telemetry for Recorder {
 }
 
 /// Creates the file and writes the `run` record, every schema and channel, and flushes them.
-fn open(part: &Path, info: &RunInfo) -> io::Result<(McapFile, [u16; SLOTS])> {
+fn open(part: &Path, info: &RunInfo) -> io::Result<(McapFile, [u16; SLOTS], u16)> {
     let file = File::create(part)?;
     let library = concat!("hssv-runner/", env!("CARGO_PKG_VERSION"));
     let mut f = McapFile::new(file, library, COMPRESSION, CHUNK_LIMIT + (64 << 10))?;
@@ -293,7 +331,7 @@ fn open(part: &Path, info: &RunInfo) -> io::Result<(McapFile, [u16; SLOTS])> {
     let log = f.add_schema(schema::LOG_SCHEMA, "jsonschema", schema::LOG_JSON_SCHEMA.as_bytes());
     ids[EVENTS] = f.add_channel(log, schema::EVENTS_TOPIC, "json");
     f.metadata(meta::RUN, &meta::run_map(info))?;
-    Ok((f, ids))
+    Ok((f, ids, log))
 }
 
 fn io_err(path: &Path, source: io::Error) -> Error {

@@ -90,6 +90,9 @@ pub struct Frame {
     pub text: Utf8Bytes,
 }
 
+/// Notes of a run waiting for its recorder (it takes them with every sample it records).
+const NOTES_WAITING: usize = 64;
+
 /// Events a run's history keeps (later ones reach live viewers only).
 const HISTORY_EVENTS: usize = 4096;
 /// Frames per `history` message.
@@ -203,6 +206,8 @@ fn publish(tx: &broadcast::Sender<Arc<Frame>>, history: &Mutex<History>, frame: 
 pub struct Hub {
     status: broadcast::Sender<Utf8Bytes>,
     runs: Mutex<HashMap<i64, RunChannel>>,
+    /// The note inboxes of the runs this server flies, for their recordings' `/notes`.
+    notes: Mutex<HashMap<i64, record::NoteSender>>,
     shutdown: watch::Sender<bool>,
     /// The same runs for Foxglove clients (`/api/v1/foxglove`).
     pub fox: Arc<FoxHub>,
@@ -246,6 +251,7 @@ impl Hub {
             history_samples,
             status: broadcast::channel(STATUS_BROADCAST).0,
             runs: Mutex::new(HashMap::new()),
+            notes: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
             fox: Arc::new(FoxHub::new()),
             default_rate_hz,
@@ -289,8 +295,14 @@ impl Hub {
     }
 
     /// Tells a live run's viewers (and its history) that the crew wrote a note while it ran:
-    /// an `event` frame with `kind` `note`, `by`, `text` and the note's `id` and `at`.
-    pub fn session_note(&self, run: i64, note: &api::Note) {
+    /// an `event` frame with `kind` `note`, `by`, `text` and the note's `id` and `at`; and
+    /// hands it to the run's recording when this server flies it (`false`: it could not, the
+    /// run is flown elsewhere, has ended, or has [`NOTES_WAITING`] notes not yet recorded).
+    pub fn session_note(&self, run: i64, note: &api::Note, at_unix_ms: i64) -> bool {
+        let recorded =
+            self.notes.lock().unwrap_or_else(PoisonError::into_inner).get(&run).is_some_and(|tx| {
+                tx.send(record::Note { at_unix_ms, author: note.author.clone(), text: note.text.clone() })
+            });
         let t = self.last_t(run).unwrap_or(0.0);
         let (tx, _, history) = self.channel(run);
         let text = json!({
@@ -299,6 +311,7 @@ impl Hub {
         })
         .to_string();
         publish(&tx, &history, Frame { t, kind: FrameKind::Event, text: text.into() });
+        recorded
     }
 
     /// Broadcasts a status change to every status subscriber.
@@ -329,8 +342,17 @@ impl Hub {
         self.status.subscribe()
     }
 
+    /// The inbox of the notes written while run `run` flies here, for its recording (one per
+    /// run; the notes it holds at most).
+    pub fn note_inbox(&self, run: i64) -> record::NoteInbox {
+        let (tx, inbox) = record::note_inbox(NOTES_WAITING);
+        self.notes.lock().unwrap_or_else(PoisonError::into_inner).insert(run, tx);
+        inbox
+    }
+
     /// Forgets a run's channel: its subscribers see the end of the stream.
     pub fn close_run(&self, run: i64) {
+        self.notes.lock().unwrap_or_else(PoisonError::into_inner).remove(&run);
         self.runs().remove(&run);
         self.fox.run_ended(run);
     }

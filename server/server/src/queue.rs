@@ -634,6 +634,7 @@ impl Inner {
                     rig: self.rig.clone(),
                     shared: Some(self.shared.clone()),
                     preconditions,
+                    notes: Some(self.hub.note_inbox(id)),
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);

@@ -252,10 +252,16 @@ pub(super) async fn add_note(
     let id = id_of(path, "session")?;
     text("text", &req.text, NOTE_MAX, true, "invalid_note")?;
     match app.store.add_note(id, &caller.name, now_ms(), &req.text).await? {
-        Ok(n) => {
-            let n = note(&n);
-            if let Some(run) = n.run_id {
-                app.hub.session_note(run, &n);
+        Ok(row) => {
+            let n = note(&row);
+            if let Some(run) = n.run_id
+                && !app.hub.session_note(run, &n, row.at)
+            {
+                tracing::info!(
+                    run,
+                    note = n.id,
+                    "the note is stored, not in the run's recording (flown elsewhere or ended)"
+                );
             }
             Ok((StatusCode::CREATED, Json(n)))
         }
