@@ -634,6 +634,7 @@ impl Inner {
                     rig: self.rig.clone(),
                     shared: Some(self.shared.clone()),
                     preconditions,
+                    notes: Some(self.hub.note_inbox(id)),
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);
@@ -890,6 +891,8 @@ fn conditions_row(c: &campaign::conditions::RunConditions) -> crate::store::RunC
         water_temp_c: r.conditions.water_temp_c,
         cavity_pressure_pa: r.conditions.cavity_pressure_pa,
         sigma: r.sigma,
+        cavity_established: Some(r.conditions.cavity_established),
+        ventilated: Some(r.conditions.ventilated),
     };
     crate::store::RunConditionsRow {
         start: row(&c.start),
