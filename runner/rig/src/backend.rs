@@ -69,6 +69,14 @@ impl RttFloor {
         (k == self.bucket && self.min_ns.iter().all(|&m| m != u64::MAX))
             .then(|| self.min_ns[0].min(self.min_ns[1]))
     }
+
+    /// The lowest round trip of the newest two buckets that saw one (None before the first
+    /// echo): what the loop-delay estimate adds to the force lag. Unlike [`Self::floor_ns`] it
+    /// does not lapse at each bucket's start, before its first echo (up to a heartbeat later).
+    fn newest_ns(&self) -> Option<u64> {
+        let m = self.min_ns[0].min(self.min_ns[1]);
+        (m != u64::MAX).then_some(m)
+    }
 }
 
 impl Window {
@@ -637,7 +645,7 @@ impl RigBackend {
     /// The loop-delay watch of one read: the newest deflection and cavitator force into the
     /// window, a few lags of the sweep; see [`LAG_SWEEPS`] for when the run trips (with the figures).
     #[inline]
-    fn watch_lag(&mut self, now: Instant) {
+    fn watch_lag(&mut self) {
         let Some(w) = self.lag_watch.as_mut() else { return };
         let force = self.mount.split(&self.mount.to_body(&self.reading.counts)).cav;
         w.acc = (w.acc.0 + self.reading.surfaces.cav, w.acc.1 + force, w.acc.2 + 1);
@@ -650,7 +658,7 @@ impl RigBackend {
         w.window.push(w.lowpass[0].step(p - p0), w.lowpass[1].step(f - f0));
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
-        let rtt_ms = self.rtt_floor.floor_ns(now).map_or(0.0, |ns| ns as f64 * 1e-6);
+        let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
         let lag_ms = e.steps as f64 * w.step_ms;
         let delay_ms = lag_ms + rtt_ms;
         let same_gain = (e.gain / w.gain_ref - 1.0).abs() <= LAG_GAIN_TOLERANCE;
@@ -877,7 +885,7 @@ impl TransducerBackend for RigBackend {
             self.overload = over;
         }
         self.watch_transport(now);
-        self.watch_lag(now);
+        self.watch_lag();
         self.reading
     }
 
@@ -995,4 +1003,35 @@ pub fn check_calibration(cfg: &RigConfig, mount: &Mount) -> Result<crate::netft_
         )));
     }
     Ok(page)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn floor(origin: Instant) -> RttFloor {
+        RttFloor { origin, bucket: 0, min_ns: [u64::MAX; 2] }
+    }
+
+    #[test]
+    fn the_round_trip_beside_the_force_lag_does_not_lapse_before_a_buckets_first_echo() {
+        // Echoes every 10 ms (the heartbeat), 300 µs each: the current bucket is empty for up
+        // to 10 ms after each 25 ms boundary, where the floor of the watch lapses.
+        let t0 = Instant::now();
+        let mut f = floor(t0);
+        let ms = |m: u64| t0 + Duration::from_millis(m);
+        assert_eq!(f.newest_ns(), None, "no echo yet: no round trip");
+        for m in [0, 10, 20, 30, 40] {
+            f.add(ms(m), 300_000);
+        }
+        assert_eq!(f.floor_ns(ms(45)), Some(300_000));
+        // 51 ms: bucket 2 has begun, its first echo comes at 50 + a heartbeat.
+        assert_eq!(f.floor_ns(ms(51)), None, "the watch's floor waits for the bucket's first echo");
+        assert_eq!(f.newest_ns(), Some(300_000), "the loop-delay estimate keeps the newest round trip");
+        f.add(ms(52), 400_000);
+        assert_eq!(f.newest_ns(), Some(300_000), "the lowest of the newest two buckets");
+        // A link silent for several buckets: only what came after it counts.
+        f.add(ms(200), 900_000);
+        assert_eq!(f.newest_ns(), Some(900_000));
+    }
 }
