@@ -9,6 +9,10 @@
 //! goal p99 ≤ probe p99 + 20 µs and p99.9 ≤ probe p99.9 + 50 µs. The loop flies in the
 //! `hssv serve` process (with the server's threads beside it), or with `--agent` in an
 //! `hssv agent --rig` process of its own, as a lab deploys it.
+//! With `--runs N` it flies instead N short rig runs at the rig's default limits (the
+//! server's `[rig]` names none) and reports how many tripped, by kind, with the step-start
+//! lateness and the machine's load: whether this computer holds the defaults
+//! (docs/rig-protocol.md §4).
 
 use client::Client;
 use serde_json::{Value, json};
@@ -35,7 +39,17 @@ pub struct RealtimeBench {
     pub dir: PathBuf,
     /// Fly the rig runs on an `hssv agent --rig` process instead of in the server.
     pub agent: bool,
+    /// Instead of the timed run: this many short rig runs at the rig's default limits, for
+    /// the trip rate ([`trip_rate`]); 0 for the timed run.
+    pub runs: usize,
+    /// Length of each short run's timeline, s.
+    pub run_s: f64,
 }
+
+/// The most short runs one trip-rate benchmark flies (a bound on its time and its report).
+pub const MAX_RUNS: usize = 1000;
+/// The shortest and longest timeline of a short run, s.
+pub const RUN_S: std::ops::RangeInclusive<f64> = 2.0..=600.0;
 
 /// The measured figures.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -531,13 +545,374 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
     })
 }
 
-/// `hssv bench realtime`: runs [`realtime`] on its own Tokio runtime and returns the text.
+/// `hssv bench realtime`: runs [`realtime`] (or, with `runs`, [`trip_rate`]) on its own
+/// Tokio runtime and returns the text.
 pub fn realtime_cli(b: &RealtimeBench, as_json: bool) -> Result<String, String> {
+    if b.runs > MAX_RUNS {
+        return Err(format!("bench realtime: --runs must be at most {MAX_RUNS}, got {}", b.runs));
+    }
+    if b.runs > 0 && !RUN_S.contains(&b.run_s) {
+        return Err(format!(
+            "bench realtime: --run-s must be between {} and {} s, got {}",
+            RUN_S.start(),
+            RUN_S.end(),
+            b.run_s
+        ));
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start: {e}"))?;
+    if b.runs > 0 {
+        let r = rt.block_on(trip_rate(b))?;
+        return Ok(if as_json { serde_json::to_string_pretty(&r).unwrap_or_default() } else { r.to_text() });
+    }
     let r = rt.block_on(realtime(b))?;
     Ok(if as_json { serde_json::to_string_pretty(&r).unwrap_or_default() } else { r.to_text() })
+}
+
+/// The limits the short runs fly at: the rig's defaults (`[rig.limits]` left out).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DefaultLimits {
+    pub max_late_ms: f64,
+    pub max_overruns_in_row: u64,
+    pub watchdog_ms: u64,
+    pub link_watchdog_ms: u64,
+    pub stale_ms: u64,
+}
+
+impl DefaultLimits {
+    fn of(l: &rig::config::RigLimits) -> Self {
+        Self {
+            max_late_ms: l.max_late_ms,
+            max_overruns_in_row: l.max_overruns_in_row,
+            watchdog_ms: l.watchdog_ms,
+            link_watchdog_ms: l.link_watchdog_ms,
+            stale_ms: l.stale_ms,
+        }
+    }
+}
+
+/// How one short run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Flew its whole timeline (whatever its verdict).
+    Flown,
+    /// Aborted by a safety trip.
+    Tripped,
+    /// Ended in an error without flying: refused by the gate or at connect.
+    Refused,
+    /// Cancelled, interrupted or anything else.
+    Other,
+}
+
+/// One short run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ShortRun {
+    pub id: i64,
+    pub outcome: Outcome,
+    /// The trip's or the refusal's message.
+    pub reason: Option<String>,
+    /// Step-start lateness against the absolute deadlines, µs (None: the loop never ran).
+    pub late_p50_us: Option<f64>,
+    pub late_p99_us: Option<f64>,
+    pub late_max_us: Option<f64>,
+    /// The 1-minute load average before and after the run.
+    pub load_before: Option<f64>,
+    pub load_after: Option<f64>,
+}
+
+/// Step-start lateness over the runs whose loop ran: the median of their p50s, the largest
+/// of their p99s and of their maxima, µs.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct LatenessOverRuns {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    /// Runs that gave lateness figures.
+    pub runs: usize,
+}
+
+/// The machine's load over the benchmark: 1-minute load averages read before and after
+/// each run, and the CPUs the process may use.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Load {
+    pub cpus: usize,
+    pub min: f64,
+    pub mean: f64,
+    pub max: f64,
+}
+
+/// The trip rate at the default limits.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TripRateReport {
+    pub runs: usize,
+    pub run_s: f64,
+    pub limits: DefaultLimits,
+    pub flown: usize,
+    pub tripped: usize,
+    pub refused: usize,
+    pub other: usize,
+    /// Tripped runs per run flown or tripped (a refused run never started its timeline).
+    pub trip_rate: f64,
+    /// Trips by kind (the trip message up to its figures), and refusals likewise.
+    pub trips_by_kind: std::collections::BTreeMap<String, usize>,
+    pub refusals_by_kind: std::collections::BTreeMap<String, usize>,
+    pub lateness: Option<LatenessOverRuns>,
+    /// None where `/proc/loadavg` is not readable.
+    pub load: Option<Load>,
+    pub loop_process: String,
+    pub per_run: Vec<ShortRun>,
+}
+
+impl TripRateReport {
+    /// The report as text: the rate, the kinds, the lateness and the load.
+    pub fn to_text(&self) -> String {
+        let l = &self.limits;
+        let kinds = |m: &std::collections::BTreeMap<String, usize>| {
+            m.iter().map(|(k, n)| format!("\n  {n} × {k}")).collect::<String>()
+        };
+        let late = self.lateness.map_or_else(
+            || "step-start lateness: no run's loop ran".to_string(),
+            |x| {
+                format!(
+                    "step-start lateness over {} runs: p50 {:.0} µs (median of the runs'), p99 {:.0} µs, max {:.0} µs (largest of the runs')",
+                    x.runs, x.p50_us, x.p99_us, x.max_us
+                )
+            },
+        );
+        format!(
+            "{} short rig runs of {:.1} s at the default limits (max_late_ms {}, max_overruns_in_row {}, \
+             watchdog_ms {}, link_watchdog_ms {}, stale_ms {}), the loop in the `{}` process\n\
+             flown {}, tripped {}, refused {}, other {}: trip rate {:.1} % of the runs that started{}\n\
+             refusals:{}\n{late}\n\
+             {}",
+            self.runs,
+            self.run_s,
+            l.max_late_ms,
+            l.max_overruns_in_row,
+            l.watchdog_ms,
+            l.link_watchdog_ms,
+            l.stale_ms,
+            self.loop_process,
+            self.flown,
+            self.tripped,
+            self.refused,
+            self.other,
+            100.0 * self.trip_rate,
+            kinds(&self.trips_by_kind),
+            if self.refusals_by_kind.is_empty() {
+                " none".to_string()
+            } else {
+                kinds(&self.refusals_by_kind)
+            },
+            self.load.map_or_else(
+                || "load average: not readable".to_string(),
+                |x| format!(
+                    "load average (1 min) {:.2}–{:.2}, mean {:.2}, on {} CPUs",
+                    x.min, x.max, x.mean, x.cpus
+                )
+            ),
+        )
+    }
+}
+
+/// A trip's or refusal's kind: its message up to the colon before its figures ("loop
+/// deadline", "transducer watchdog"), or its words up to the first figure; a leading "rig:"
+/// or "refused:" says nothing of the kind and is passed over.
+pub fn reason_kind(reason: &str) -> String {
+    let mut reason = reason.trim();
+    while let Some(rest) = ["rig:", "refused:", "gate:"].iter().find_map(|p| reason.strip_prefix(p)) {
+        reason = rest.trim_start();
+    }
+    let head = match reason.split_once(':') {
+        Some((head, _)) if head.len() <= 40 => head.to_string(),
+        _ => reason
+            .split_whitespace()
+            .take_while(|w| !w.chars().any(|c| c.is_ascii_digit()))
+            .take(6)
+            .collect::<Vec<_>>()
+            .join(" "),
+    };
+    if head.is_empty() { "other".into() } else { head }
+}
+
+/// The 1-minute load average (None where `/proc/loadavg` is not readable).
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .filter(|v: &f64| v.is_finite())
+}
+
+/// A short rig plan of `run_s` s: the gust on at 0.5 s, a pitch step at 1 s, held to the end.
+fn short_scenario(run_s: f64) -> String {
+    format!(
+        "backend(\"rig\"); record_rate(200.0); settle(0.5); gust_on(0.5, deg(1.0)); hold(0.5);\n\
+         pitch_to(deg(2.0)); hold({});",
+        run_s - 1.0
+    )
+}
+
+/// Flies `b.runs` short rig runs one after another against a spawned emulator at the rig's
+/// default limits (the server's `[rig]` names no limits) and reports how they ended.
+pub async fn trip_rate(b: &RealtimeBench) -> Result<TripRateReport, String> {
+    let per_run_s = b.run_s + 60.0;
+    let emu = start_emulator(&b.exe, b.runs as f64 * per_run_s + 60.0)?;
+    let (_srv, url) = start_server(b, &emu)?;
+    let c = Client::new(&url)?;
+    let _agent = if b.agent { Some(start_agent(b, &url, &c).await?) } else { None };
+    let source = short_scenario(b.run_s);
+    let mut per_run = Vec::with_capacity(b.runs);
+    for k in 0..b.runs {
+        let load_before = load_average();
+        let id = submit(&c, &format!("bench-trips-{k}"), &source).await?;
+        let v = wait_status(&c, id, Duration::from_secs_f64(per_run_s), RunStatus::is_final_text).await?;
+        let status = v["status"].as_str().unwrap_or_default();
+        let (outcome, reason) = if status == "aborted" {
+            (Outcome::Tripped, v["abort_reason"].as_str().map(str::to_string))
+        } else if status == "done" && v["verdict"] == "error" {
+            (Outcome::Refused, v["error"].as_str().map(str::to_string))
+        } else if status == "done" {
+            (Outcome::Flown, None)
+        } else {
+            (Outcome::Other, Some(format!("{status}: {}", v["error"])))
+        };
+        let m = &v["metrics"];
+        let get = |k: &str| m[k].as_f64().filter(|x| x.is_finite());
+        per_run.push(ShortRun {
+            id,
+            outcome,
+            reason,
+            late_p50_us: get("loop_late_p50_us"),
+            late_p99_us: get("loop_late_p99_us"),
+            late_max_us: get("loop_late_max_us"),
+            load_before,
+            load_after: load_average(),
+        });
+    }
+    Ok(summarise(b, DefaultLimits::of(&rig::config::RigLimits::default()), per_run))
+}
+
+/// The counts, kinds, lateness and load of the short runs.
+fn summarise(b: &RealtimeBench, limits: DefaultLimits, per_run: Vec<ShortRun>) -> TripRateReport {
+    let count = |o: Outcome| per_run.iter().filter(|r| r.outcome == o).count();
+    let (flown, tripped, refused) = (count(Outcome::Flown), count(Outcome::Tripped), count(Outcome::Refused));
+    let kinds = |o: Outcome| {
+        let mut m = std::collections::BTreeMap::new();
+        for r in per_run.iter().filter(|r| r.outcome == o) {
+            *m.entry(r.reason.as_deref().map_or_else(|| "other".into(), reason_kind)).or_insert(0) += 1;
+        }
+        m
+    };
+    let late: Vec<(f64, f64, f64)> =
+        per_run.iter().filter_map(|r| Some((r.late_p50_us?, r.late_p99_us?, r.late_max_us?))).collect();
+    let lateness = (!late.is_empty()).then(|| {
+        let mut p50: Vec<f64> = late.iter().map(|l| l.0).collect();
+        p50.sort_by(f64::total_cmp);
+        LatenessOverRuns {
+            p50_us: p50[p50.len() / 2],
+            p99_us: late.iter().map(|l| l.1).fold(0.0, f64::max),
+            max_us: late.iter().map(|l| l.2).fold(0.0, f64::max),
+            runs: late.len(),
+        }
+    });
+    let loads: Vec<f64> = per_run.iter().flat_map(|r| [r.load_before, r.load_after]).flatten().collect();
+    let load = (!loads.is_empty()).then(|| Load {
+        cpus: std::thread::available_parallelism().map_or(0, |n| n.get()),
+        min: loads.iter().copied().fold(f64::INFINITY, f64::min),
+        mean: loads.iter().sum::<f64>() / loads.len() as f64,
+        max: loads.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    });
+    TripRateReport {
+        runs: per_run.len(),
+        run_s: b.run_s,
+        limits,
+        flown,
+        tripped,
+        refused,
+        other: count(Outcome::Other),
+        trip_rate: tripped as f64 / (flown + tripped).max(1) as f64,
+        trips_by_kind: kinds(Outcome::Tripped),
+        refusals_by_kind: kinds(Outcome::Refused),
+        lateness,
+        load,
+        loop_process: if b.agent { "hssv agent" } else { "hssv serve" }.into(),
+        per_run,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(outcome: Outcome, reason: Option<&str>, late: Option<(f64, f64, f64)>) -> ShortRun {
+        ShortRun {
+            id: 1,
+            outcome,
+            reason: reason.map(str::to_string),
+            late_p50_us: late.map(|l| l.0),
+            late_p99_us: late.map(|l| l.1),
+            late_max_us: late.map(|l| l.2),
+            load_before: Some(2.0),
+            load_after: Some(4.0),
+        }
+    }
+
+    #[test]
+    fn a_reasons_kind_is_its_message_without_the_figures() {
+        let kind = |t: &str| reason_kind(t);
+        assert_eq!(
+            kind(
+                "loop deadline: a step started 20.6 ms after its deadline (limit 20 ms), 0 overruns in a row (limit 50) (at 1.2 s; …)"
+            ),
+            "loop deadline"
+        );
+        assert_eq!(kind("transducer watchdog: no sample for 57.1 ms (limit 50 ms)"), "transducer watchdog");
+        assert_eq!(kind("transducer status 0x00000002 (not healthy)"), "transducer status");
+        assert_eq!(kind("cavitator command 9.00° beyond the rig limit ±8.00°"), "cavitator command");
+        assert_eq!(kind("42"), "other");
+    }
+
+    #[test]
+    fn the_short_runs_counts_kinds_and_lateness_add_up() {
+        let b = RealtimeBench {
+            exe: PathBuf::new(),
+            duration_s: 0.0,
+            clients: 0,
+            aborts: 0,
+            dir: PathBuf::new(),
+            agent: false,
+            runs: 5,
+            run_s: 3.0,
+        };
+        let runs = vec![
+            run(Outcome::Flown, None, Some((1.0, 20.0, 300.0))),
+            run(
+                Outcome::Tripped,
+                Some("loop deadline: a step started 32.8 ms late"),
+                Some((3.0, 900.0, 32800.0)),
+            ),
+            run(
+                Outcome::Tripped,
+                Some("loop deadline: a step started 20.6 ms late"),
+                Some((2.0, 50.0, 20600.0)),
+            ),
+            run(Outcome::Refused, Some("rig: refused: the delay probe measured 57.0 ms; the margins"), None),
+            run(Outcome::Other, Some("cancelled: x"), None),
+        ];
+        let r = summarise(&b, DefaultLimits::of(&rig::config::RigLimits::default()), runs);
+        assert_eq!((r.runs, r.flown, r.tripped, r.refused, r.other), (5, 1, 2, 1, 1));
+        assert_eq!(r.trips_by_kind.get("loop deadline"), Some(&2));
+        assert_eq!(r.refusals_by_kind.get("the delay probe measured"), Some(&1), "{:?}", r.refusals_by_kind);
+        assert!((r.trip_rate - 2.0 / 3.0).abs() < 1e-12, "refused runs never started: {}", r.trip_rate);
+        let l = r.lateness.unwrap();
+        assert_eq!((l.p50_us, l.p99_us, l.max_us, l.runs), (2.0, 900.0, 32800.0, 3));
+        let load = r.load.unwrap();
+        assert_eq!((load.min, load.mean, load.max), (2.0, 3.0, 4.0));
+        let text = r.to_text();
+        assert!(text.contains("trip rate 66.7 %") && text.contains("2 × loop deadline"), "{text}");
+    }
 }

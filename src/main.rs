@@ -118,7 +118,8 @@ struct CheckArgs {
 #[derive(Subcommand)]
 enum BenchCommand {
     /// A rig run against `hssv rig-emulator` through `hssv serve` with live clients:
-    /// period jitter, overruns, and the operator abort latency end to end.
+    /// period jitter, overruns, and the operator abort latency end to end; with `--runs`,
+    /// the trip rate of short runs at the rig's default limits.
     Realtime(RealtimeArgs),
 }
 
@@ -144,6 +145,13 @@ struct RealtimeArgs {
     /// it, instead of in the server.
     #[arg(long)]
     agent: bool,
+    /// Instead of the timed run: this many short rig runs at the rig's default limits, and
+    /// the trip rate, trips by kind, step-start lateness and the machine's load.
+    #[arg(long, default_value_t = 0)]
+    runs: usize,
+    /// Length of each of the `--runs` short runs' timeline, s.
+    #[arg(long, default_value_t = 5.0)]
+    run_s: f64,
 }
 
 /// The longest loop delay `analyze --delay` accepts, s (the delay line is sized from it).
@@ -278,15 +286,17 @@ fn dispatch(command: Command) -> Result<Done, CommandError> {
             let dir = a
                 .dir
                 .unwrap_or_else(|| std::env::temp_dir().join(format!("hssv-bench-{}", std::process::id())));
-            let b = crate::bench::RealtimeBench {
+            let b = bench::RealtimeBench {
                 exe,
                 duration_s: a.duration_s,
                 clients: a.clients,
                 aborts: a.aborts,
                 dir,
                 agent: a.agent,
+                runs: a.runs,
+                run_s: a.run_s,
             };
-            Done::text(crate::bench::realtime_cli(&b, a.json).map_err(CommandError::Environment)?)
+            Done::text(bench::realtime_cli(&b, a.json).map_err(CommandError::Environment)?)
         }
         Command::RigEmulator(args) => Done::text(rig_cmd::run(*args)?),
         Command::Agent(args) => {

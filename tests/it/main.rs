@@ -26,6 +26,7 @@ mod identify_cli;
 mod layers;
 mod openapi_client;
 mod regress_cli;
+mod rig_bench;
 mod rig_emulator;
 mod rig_safety;
 mod rig_trust;
