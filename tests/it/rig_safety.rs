@@ -80,6 +80,55 @@ fn rt_a_stalled_transducer_stream_trips_the_watchdog() {
     aborts_with("stall", &["--stall-after-s", "2.5"], "transducer watchdog");
 }
 
+/// The transducer watchdog at its default, as a rig flies: from the emulator's last record
+/// the surfaces are neutral at the emulator within the watchdog and a few loop steps. This
+/// 2-vCPU VM does not always hold the default limits (docs/rig-protocol.md §4): a trip of
+/// its own before the stall is reported as a skip with its reason, never taken as a pass.
+#[test]
+fn rt_at_the_default_limits_a_stalled_stream_is_neutral_within_the_default_watchdog() {
+    let emu = emulator(&["--stall-after-s", "2.5"]);
+    let rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.watchdog_ms;
+    let r = fly("stall_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let lines = emu.wait_safe();
+    let wall = |l: &String| field::<i64>(l, "wall_us=");
+    let stall = lines.iter().position(|l| l.starts_with("stall "));
+    // Still flying when the stream stopped: the last command before it was not neutral.
+    let flying = stall.is_some_and(|i| {
+        lines[..i].iter().rev().find(|l| l.starts_with("servo ")).is_some_and(|l| l.contains("neutral=0"))
+    });
+    let (Some(i), true) = (stall, flying) else {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_stalled_stream_is_neutral_within_the_default_watchdog",
+            &format!("this machine did not hold the default limits until the stall: {reason}"),
+        );
+        return;
+    };
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("transducer watchdog: no sample for")
+            && reason.contains(&format!("(limit {limit_ms} ms)")),
+        "{reason}"
+    );
+    let neutral = lines[i..]
+        .iter()
+        .find(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+        .unwrap_or_else(|| panic!("no neutral command after the stall: {lines:#?}"));
+    let after = Duration::from_micros((wall(neutral).unwrap() - wall(&lines[i]).unwrap()).max(0) as u64);
+    let within = crate::support::budget(Duration::from_millis(limit_ms + 20));
+    eprintln!("stall_default: neutral {after:?} after the stall; {reason}");
+    // The stall's line can come later than the last record (the emulator sends the records
+    // it is behind on together): the age the watchdog saw is the lower bound, the wall clock
+    // of the neutral command the upper one.
+    let age_ms: f64 = reason.split("for ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(age_ms >= limit_ms as f64, "tripped before its limit: {reason}");
+    assert!(
+        after <= within,
+        "neutral {after:?} after the stall, the watchdog {limit_ms} ms (within {within:?}): {reason}"
+    );
+}
+
 #[test]
 fn rt_a_packet_loss_burst_trips_the_watchdog() {
     aborts_with("burst", &["--loss-burst-after-s", "2.5", "--loss-burst-ms", "300"], "transducer watchdog");

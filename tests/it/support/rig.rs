@@ -7,10 +7,14 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// The watchdogs of the tests and their deadline monitor's lateness limit, ms. The default 50 ms is what a rig gets; this 2-vCPU VM
-/// sometimes freezes as a whole for 50–60 ms (seen by `hssv bench realtime`), which would
-/// trip a 50 ms watchdog before the injected fault does. Every fault under test is
-/// permanent or longer (the loss burst is 300 ms), so 200 ms still catches each one.
+/// The watchdogs of the tests and their deadline monitor's lateness limit, ms, relaxed from
+/// the defaults (50 ms watchdogs, `max_late_ms` 20) that a rig computer must hold
+/// (docs/rig-protocol.md §4): this 2-vCPU VM, shared with other builds, sometimes freezes as
+/// a whole for 50–60 ms, which would trip a default limit before the injected fault does and
+/// make a fault test pass or fail on the machine's load. Every fault under test is permanent
+/// or longer (the loss burst is 300 ms), so 200 ms still catches each one. What the defaults
+/// themselves do is tested with [`Emulator::rig_at_defaults`], and how often this machine
+/// trips at them is `hssv bench realtime --runs N` (`rig_bench`).
 pub const TEST_WATCHDOG_MS: u64 = 200;
 
 /// Consecutive overruns the tests allow: a VM freeze of 200 ms is caught up in about as many steps.
@@ -95,6 +99,14 @@ impl Emulator {
         c.limits.link_watchdog_ms = TEST_WATCHDOG_MS;
         c.limits.max_late_ms = TEST_WATCHDOG_MS as f64;
         c.limits.max_overruns_in_row = TEST_OVERRUNS_IN_ROW;
+        c
+    }
+
+    /// This emulator as a rig flies it: every limit at its default (the relaxed [`Self::rig`]
+    /// is for the fault tests), the local ports free.
+    pub fn rig_at_defaults(&self) -> RigConfig {
+        let mut c = RigConfig::at("127.0.0.1", self.rdt_port, self.link_port);
+        c.transducer.http_port = self.http_port;
         c
     }
 

@@ -315,6 +315,8 @@ pub struct Emulator {
     cmd: Surfaces,
     logged_servo: bool,
     logged_gust: bool,
+    /// The stall fault's start was logged (`stall wall_us=…`, once).
+    logged_stall: bool,
     gust: Gust,
     fc: Option<FlightComputer>,
     status_every: u64,
@@ -419,6 +421,7 @@ impl Emulator {
             watchdog: false,
             logged_servo: false,
             logged_gust: false,
+            logged_stall: false,
             gust: Gust::default(),
             fc,
             status_every,
@@ -763,6 +766,10 @@ impl Emulator {
     fn emit_record(&mut self, now: Instant) {
         let Some(mut s) = self.stream else { return };
         if self.after(self.cfg.faults.stall_after_s, now) {
+            if !self.logged_stall {
+                self.logged_stall = true;
+                self.log(format_args!("stall"));
+            }
             return;
         }
         if self.in_loss_burst(now) {
