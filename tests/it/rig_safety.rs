@@ -316,6 +316,41 @@ fn rt_a_stall_of_the_loop_thread_past_the_lateness_limit_trips_with_the_figures(
     emu.wait_safe();
 }
 
+/// The deadline monitor at its default `max_late_ms`, every other limit at its default too:
+/// a stall of the loop's thread of three times the limit trips the run at the stall with the
+/// figures. A trip of this VM's own before the stall (docs/rig-protocol.md §4) is reported as
+/// a skip with its reason, never taken as a pass.
+#[test]
+fn rt_at_the_default_limits_a_loop_stall_past_max_late_ms_trips_at_the_stall() {
+    let emu = emulator(&[]);
+    let mut rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.max_late_ms;
+    rig.realtime.inject_stall_at_s = Some(1.5);
+    rig.realtime.inject_stall_ms = Some(3.0 * limit_ms);
+    let r = fly("deadline_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let at = abort_at(&reason);
+    if r.verdict == Verdict::Aborted && (0.0..1.5).contains(&at) {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_loop_stall_past_max_late_ms_trips_at_the_stall",
+            &format!("this machine did not hold the default limits until the stall: {reason}"),
+        );
+        return;
+    }
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("loop deadline: a step started")
+            && reason.contains(&format!("(limit {limit_ms:.0} ms)")),
+        "{reason}"
+    );
+    let late_ms: f64 =
+        reason.split("started ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    eprintln!("deadline_default: {reason}");
+    assert!(late_ms > limit_ms, "the figures: {reason}");
+    assert!((1.5..1.6).contains(&at), "tripped at the stall: {reason}");
+    emu.wait_safe();
+}
+
 #[test]
 fn rt_a_loop_stall_within_the_limits_catches_up_without_a_burst_of_stale_commands() {
     let emu = emulator(&[]);
