@@ -171,7 +171,7 @@ impl std::fmt::Display for Trip {
             Self::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms } => write!(
                 f,
                 "loop delay: force path delay {delay_ms:.1} ms (the forces {lag_ms:.1} ms behind the reported \
-                 deflections + link round trip {rtt_ms:.1} ms), margins allow {allowance_ms:.1} ms beyond \
+                 deflections + link round trip {rtt_ms:.2} ms), margins allow {allowance_ms:.1} ms beyond \
                  {analysed_ms:.0} ms"
             ),
         }
@@ -373,6 +373,20 @@ mod tests {
             assert!(trip.to_string().contains(want), "{trip} vs {want}");
             assert_eq!(m.check(&ok), Some(trip), "the first trip stays");
         }
+    }
+
+    #[test]
+    fn a_loop_delay_trip_shows_a_loopback_round_trip_to_the_hundredth_of_a_millisecond() {
+        // The lowest round trip on one host is tens of microseconds: tenths of a millisecond show 0.0.
+        let trip = Trip::LoopDelay {
+            delay_ms: 44.04,
+            lag_ms: 44.0,
+            rtt_ms: 0.04,
+            allowance_ms: 38.8,
+            analysed_ms: 100.0,
+        };
+        let text = trip.to_string();
+        assert!(text.contains("44.0 ms behind the reported deflections + link round trip 0.04 ms"), "{text}");
     }
 
     #[test]
