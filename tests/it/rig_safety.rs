@@ -129,6 +129,51 @@ fn rt_at_the_default_limits_a_stalled_stream_is_neutral_within_the_default_watch
     );
 }
 
+/// The link watchdog at its default, as a rig flies: from the flight computer's last STATUS
+/// the surfaces are commanded neutral within the watchdog and a few loop steps. A trip of this
+/// VM's own before the loss is reported as a skip with its reason, as above.
+#[test]
+fn rt_at_the_default_limits_a_lost_link_is_commanded_neutral_within_the_default_watchdog() {
+    let emu = emulator(&["--link-loss-after-s", "2.5"]);
+    let rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.link_watchdog_ms;
+    let r = fly("link_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let lines = emu.wait_safe();
+    let wall = |l: &String| field::<i64>(l, "wall_us=");
+    let lost = lines.iter().position(|l| l.starts_with("link loss "));
+    let flying = lost.is_some_and(|i| {
+        lines[..i].iter().rev().find(|l| l.starts_with("servo ")).is_some_and(|l| l.contains("neutral=0"))
+    });
+    let (Some(i), true) = (lost, flying) else {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_lost_link_is_commanded_neutral_within_the_default_watchdog",
+            &format!("this machine did not hold the default limits until the link loss: {reason}"),
+        );
+        return;
+    };
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("link watchdog: no valid flight-computer status for")
+            && reason.contains(&format!("(limit {limit_ms} ms;")),
+        "{reason}"
+    );
+    let neutral = lines[i..]
+        .iter()
+        .find(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+        .unwrap_or_else(|| panic!("no neutral command after the link loss: {lines:#?}"));
+    let after = Duration::from_micros((wall(neutral).unwrap() - wall(&lines[i]).unwrap()).max(0) as u64);
+    let within = crate::support::budget(Duration::from_millis(limit_ms + 20));
+    eprintln!("link_default: neutral {after:?} after the link loss; {reason}");
+    let age_ms: f64 =
+        reason.split("status for ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(age_ms >= limit_ms as f64, "tripped before its limit: {reason}");
+    assert!(
+        after <= within,
+        "neutral {after:?} after the link loss, the watchdog {limit_ms} ms (within {within:?}): {reason}"
+    );
+}
+
 #[test]
 fn rt_a_packet_loss_burst_trips_the_watchdog() {
     aborts_with("burst", &["--loss-burst-after-s", "2.5", "--loss-burst-ms", "300"], "transducer watchdog");

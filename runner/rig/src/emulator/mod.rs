@@ -315,8 +315,10 @@ pub struct Emulator {
     cmd: Surfaces,
     logged_servo: bool,
     logged_gust: bool,
-    /// The stall fault's start was logged (`stall wall_us=…`, once).
+    /// The stall and link-loss faults' starts were logged (`stall wall_us=…`, `link loss
+    /// wall_us=…`, once each).
     logged_stall: bool,
+    logged_link_loss: bool,
     gust: Gust,
     fc: Option<FlightComputer>,
     status_every: u64,
@@ -422,6 +424,7 @@ impl Emulator {
             logged_servo: false,
             logged_gust: false,
             logged_stall: false,
+            logged_link_loss: false,
             gust: Gust::default(),
             fc,
             status_every,
@@ -838,6 +841,10 @@ impl Emulator {
 
     fn send_status(&mut self, peer: SocketAddr, t: f64, controller_fault: bool, now: Instant) {
         if self.after(self.cfg.faults.link_loss_after_s, now) {
+            if !self.logged_link_loss {
+                self.logged_link_loss = true;
+                self.log(format_args!("link loss"));
+            }
             return;
         }
         let mut status = 0;
