@@ -80,6 +80,100 @@ fn rt_a_stalled_transducer_stream_trips_the_watchdog() {
     aborts_with("stall", &["--stall-after-s", "2.5"], "transducer watchdog");
 }
 
+/// The transducer watchdog at its default, as a rig flies: from the emulator's last record
+/// the surfaces are neutral at the emulator within the watchdog and a few loop steps. This
+/// 2-vCPU VM does not always hold the default limits (docs/rig-protocol.md §4): a trip of
+/// its own before the stall is reported as a skip with its reason, never taken as a pass.
+#[test]
+fn rt_at_the_default_limits_a_stalled_stream_is_neutral_within_the_default_watchdog() {
+    let emu = emulator(&["--stall-after-s", "2.5"]);
+    let rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.watchdog_ms;
+    let r = fly("stall_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let lines = emu.wait_safe();
+    let wall = |l: &String| field::<i64>(l, "wall_us=");
+    let stall = lines.iter().position(|l| l.starts_with("stall "));
+    // Still flying when the stream stopped: the last command before it was not neutral.
+    let flying = stall.is_some_and(|i| {
+        lines[..i].iter().rev().find(|l| l.starts_with("servo ")).is_some_and(|l| l.contains("neutral=0"))
+    });
+    let (Some(i), true) = (stall, flying) else {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_stalled_stream_is_neutral_within_the_default_watchdog",
+            &format!("this machine did not hold the default limits until the stall: {reason}"),
+        );
+        return;
+    };
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("transducer watchdog: no sample for")
+            && reason.contains(&format!("(limit {limit_ms} ms)")),
+        "{reason}"
+    );
+    let neutral = lines[i..]
+        .iter()
+        .find(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+        .unwrap_or_else(|| panic!("no neutral command after the stall: {lines:#?}"));
+    let after = Duration::from_micros((wall(neutral).unwrap() - wall(&lines[i]).unwrap()).max(0) as u64);
+    let within = crate::support::budget(Duration::from_millis(limit_ms + 20));
+    eprintln!("stall_default: neutral {after:?} after the stall; {reason}");
+    // The stall's line can come later than the last record (the emulator sends the records
+    // it is behind on together): the age the watchdog saw is the lower bound, the wall clock
+    // of the neutral command the upper one.
+    let age_ms: f64 = reason.split("for ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(age_ms >= limit_ms as f64, "tripped before its limit: {reason}");
+    assert!(
+        after <= within,
+        "neutral {after:?} after the stall, the watchdog {limit_ms} ms (within {within:?}): {reason}"
+    );
+}
+
+/// The link watchdog at its default, as a rig flies: from the flight computer's last STATUS
+/// the surfaces are commanded neutral within the watchdog and a few loop steps. A trip of this
+/// VM's own before the loss is reported as a skip with its reason, as above.
+#[test]
+fn rt_at_the_default_limits_a_lost_link_is_commanded_neutral_within_the_default_watchdog() {
+    let emu = emulator(&["--link-loss-after-s", "2.5"]);
+    let rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.link_watchdog_ms;
+    let r = fly("link_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let lines = emu.wait_safe();
+    let wall = |l: &String| field::<i64>(l, "wall_us=");
+    let lost = lines.iter().position(|l| l.starts_with("link loss "));
+    let flying = lost.is_some_and(|i| {
+        lines[..i].iter().rev().find(|l| l.starts_with("servo ")).is_some_and(|l| l.contains("neutral=0"))
+    });
+    let (Some(i), true) = (lost, flying) else {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_lost_link_is_commanded_neutral_within_the_default_watchdog",
+            &format!("this machine did not hold the default limits until the link loss: {reason}"),
+        );
+        return;
+    };
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("link watchdog: no valid flight-computer status for")
+            && reason.contains(&format!("(limit {limit_ms} ms;")),
+        "{reason}"
+    );
+    let neutral = lines[i..]
+        .iter()
+        .find(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+        .unwrap_or_else(|| panic!("no neutral command after the link loss: {lines:#?}"));
+    let after = Duration::from_micros((wall(neutral).unwrap() - wall(&lines[i]).unwrap()).max(0) as u64);
+    let within = crate::support::budget(Duration::from_millis(limit_ms + 20));
+    eprintln!("link_default: neutral {after:?} after the link loss; {reason}");
+    let age_ms: f64 =
+        reason.split("status for ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(age_ms >= limit_ms as f64, "tripped before its limit: {reason}");
+    assert!(
+        after <= within,
+        "neutral {after:?} after the link loss, the watchdog {limit_ms} ms (within {within:?}): {reason}"
+    );
+}
+
 #[test]
 fn rt_a_packet_loss_burst_trips_the_watchdog() {
     aborts_with("burst", &["--loss-burst-after-s", "2.5", "--loss-burst-ms", "300"], "transducer watchdog");
@@ -264,6 +358,41 @@ fn rt_a_stall_of_the_loop_thread_past_the_lateness_limit_trips_with_the_figures(
     assert!(late_ms >= 240.0, "the figures: {reason}");
     let at = abort_at(&reason);
     assert!((1.5..1.8).contains(&at), "tripped at the stall, not before: {reason}");
+    emu.wait_safe();
+}
+
+/// The deadline monitor at its default `max_late_ms`, every other limit at its default too:
+/// a stall of the loop's thread of three times the limit trips the run at the stall with the
+/// figures. A trip of this VM's own before the stall (docs/rig-protocol.md §4) is reported as
+/// a skip with its reason, never taken as a pass.
+#[test]
+fn rt_at_the_default_limits_a_loop_stall_past_max_late_ms_trips_at_the_stall() {
+    let emu = emulator(&[]);
+    let mut rig = emu.rig_at_defaults();
+    let limit_ms = rig.limits.max_late_ms;
+    rig.realtime.inject_stall_at_s = Some(1.5);
+    rig.realtime.inject_stall_ms = Some(3.0 * limit_ms);
+    let r = fly("deadline_default", rig, PLAN);
+    let reason = r.abort_reason.clone().unwrap_or_default();
+    let at = abort_at(&reason);
+    if r.verdict == Verdict::Aborted && (0.0..1.5).contains(&at) {
+        crate::support::skipped(
+            "rig_safety::rt_at_the_default_limits_a_loop_stall_past_max_late_ms_trips_at_the_stall",
+            &format!("this machine did not hold the default limits until the stall: {reason}"),
+        );
+        return;
+    }
+    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+    assert!(
+        reason.starts_with("loop deadline: a step started")
+            && reason.contains(&format!("(limit {limit_ms:.0} ms)")),
+        "{reason}"
+    );
+    let late_ms: f64 =
+        reason.split("started ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    eprintln!("deadline_default: {reason}");
+    assert!(late_ms > limit_ms, "the figures: {reason}");
+    assert!((1.5..1.6).contains(&at), "tripped at the stall: {reason}");
     emu.wait_safe();
 }
 
