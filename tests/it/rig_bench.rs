@@ -19,7 +19,11 @@ fn rt_the_trip_rate_bench_flies_its_runs_at_the_default_limits_and_its_counts_ad
     let _ = std::fs::remove_dir_all(&dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // Each run's wait is bounded by the bench itself (its timeline + 60 s).
-    assert!(start.elapsed() < Duration::from_secs(2 * 63 + 60), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() < crate::support::budget(Duration::from_secs(2 * 63 + 60)),
+        "{:?}",
+        start.elapsed()
+    );
     let r: Value = serde_json::from_slice(&out.stdout).expect("the report is JSON");
     let n = |k: &str| r[k].as_u64().unwrap_or_else(|| panic!("{k} missing: {r:#}"));
 

@@ -184,14 +184,18 @@ const LAG_GAIN_FOLLOW: f64 = 0.05;
 /// A sweep that fits this well within the allowance refines the reference gain.
 const LAG_GAIN_MIN_R2: f64 = 0.95;
 
-/// The newest sweeps looked at: the run trips when the newest and at least
-/// [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better than
-/// the probe's (one sweep's lag scatters by tens of ms when the cavitator moves slowly,
-/// docs/rig-protocol.md §3).
-const LAG_SWEEPS: usize = 6;
+/// The newest sweeps looked at (about 0.4 s of them): the run trips when the newest and at
+/// least [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better
+/// than the probe's, within [`LAG_SPREAD_MS`] of each other. A changed delay stays and keeps
+/// its lag; one sweep's lag scatters by tens of ms when the cavitator moves slowly, and an
+/// excitation's transient can carry a few sweeps to a spurious lag (docs/rig-protocol.md §3).
+const LAG_SWEEPS: usize = 16;
 
 /// See [`LAG_SWEEPS`].
-const LAG_SWEEPS_BEYOND: usize = 3;
+const LAG_SWEEPS_BEYOND: usize = 12;
+
+/// The most the departing lags of [`LAG_SWEEPS`] may differ, ms (a 40 ms/s ramp moves 16 ms in 0.4 s).
+const LAG_SPREAD_MS: f64 = 20.0;
 
 /// The in-run loop-delay watch: the sliding window and the budget it is held to.
 #[derive(Clone, Debug)]
@@ -209,8 +213,8 @@ struct LagWatch {
     gain_ref: f64,
     allowance_ms: f64,
     analysed_ms: f64,
-    /// Whether each of the newest sweeps found the lag beyond (a ring of [`LAG_SWEEPS`]).
-    beyond: [bool; LAG_SWEEPS],
+    /// The lag each of the newest sweeps found beyond, ms, if it did (a ring of [`LAG_SWEEPS`]).
+    beyond: [Option<f64>; LAG_SWEEPS],
     seen: usize,
     /// A read whose transducer record is older than this (half the allowance) taints the window:
     /// a force held back on the host while the deflection moves on reads as up to as much lag
@@ -420,7 +424,7 @@ impl RigBackend {
             gain_ref: probe.gain,
             allowance_ms: allowance.as_secs_f64() * 1e3,
             analysed_ms: analysed.as_secs_f64() * 1e3,
-            beyond: [false; LAG_SWEEPS],
+            beyond: [None; LAG_SWEEPS],
             seen: 0,
             hold: allowance / 2,
             pushed: 0,
@@ -694,7 +698,7 @@ impl RigBackend {
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
         if w.pushed < w.clean_from {
-            w.beyond[w.seen % LAG_SWEEPS] = false;
+            w.beyond[w.seen % LAG_SWEEPS] = None;
             w.seen += 1;
             return;
         }
@@ -706,9 +710,12 @@ impl RigBackend {
         if e.trusted() && e.rho >= LAG_GAIN_MIN_R2 && delay_ms <= w.allowance_ms && e.gain.is_finite() {
             w.gain_ref += LAG_GAIN_FOLLOW * (e.gain - w.gain_ref);
         }
-        w.beyond[w.seen % LAG_SWEEPS] = beyond;
+        w.beyond[w.seen % LAG_SWEEPS] = beyond.then_some(lag_ms);
         w.seen += 1;
-        if beyond && w.beyond.iter().filter(|&&b| b).count() >= LAG_SWEEPS_BEYOND {
+        let lags = w.beyond.iter().flatten();
+        let (lo, hi, n) =
+            lags.fold((f64::INFINITY, f64::NEG_INFINITY, 0), |(lo, hi, n), &l| (lo.min(l), hi.max(l), n + 1));
+        if beyond && n >= LAG_SWEEPS_BEYOND && hi - lo <= LAG_SPREAD_MS {
             let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
             self.monitor.raise(Trip::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms });
         }
