@@ -48,56 +48,87 @@ impl Prim {
     }
 }
 
+/// Bytes a message is assembled in before it is appended in one copy (a longer one is
+/// appended in pieces of this size).
+const SCRATCH: usize = 128;
+
 /// A CDR message being appended to a buffer: fields in schema order, each aligned to its size.
+/// The fields are assembled in a stack buffer and appended when the message is dropped, so a
+/// message of fixed fields is one copy, not a capacity check per field.
 pub struct Cdr<'a> {
     buf: &'a mut Vec<u8>,
-    /// Where the body starts (after the header): alignment counts from here.
-    origin: usize,
+    scratch: [u8; SCRATCH],
+    /// Bytes in `scratch`.
+    len: usize,
+    /// Bytes of the body so far (after the header): alignment counts from here.
+    pos: usize,
 }
 
 impl<'a> Cdr<'a> {
     /// Starts a message (its header) at the end of `buf`.
     #[inline]
     pub fn new(buf: &'a mut Vec<u8>) -> Self {
-        buf.extend_from_slice(&ENCAPSULATION);
-        let origin = buf.len();
-        Self { buf, origin }
+        let mut scratch = [0u8; SCRATCH];
+        scratch[..4].copy_from_slice(&ENCAPSULATION);
+        Self { buf, scratch, len: 4, pos: 0 }
     }
 
+    /// Appends `bytes` after the padding that aligns them to `align`.
     #[inline(always)]
-    fn align(&mut self, n: usize) {
-        let pad = (n - (self.buf.len() - self.origin) % n) % n;
-        self.buf.extend_from_slice(&[0u8; 8][..pad]);
+    fn put<const N: usize>(&mut self, align: usize, bytes: [u8; N]) {
+        let pad = (align - self.pos % align) % align;
+        if self.len + pad + N > SCRATCH {
+            self.spill();
+        }
+        // The scratch holds zeros past `len`: the padding is already there.
+        self.len += pad;
+        self.pos += pad + N;
+        if let Some(dst) = self.scratch.get_mut(self.len..self.len + N) {
+            dst.copy_from_slice(&bytes);
+        }
+        self.len += N;
+    }
+
+    /// Appends the assembled bytes to the buffer and empties the scratch.
+    #[cold]
+    fn spill(&mut self) {
+        self.buf.extend_from_slice(&self.scratch[..self.len]);
+        self.scratch = [0u8; SCRATCH];
+        self.len = 0;
     }
 
     #[inline(always)]
     pub fn f64(&mut self, x: f64) {
-        self.align(8);
-        self.buf.extend_from_slice(&x.to_le_bytes());
+        self.put(8, x.to_le_bytes());
     }
 
     /// `x` as the nearest `float32` (beyond its range: infinite, read back as not finite).
     #[inline(always)]
     pub fn f32(&mut self, x: f64) {
-        self.align(4);
-        self.buf.extend_from_slice(&(x as f32).to_le_bytes());
+        self.put(4, (x as f32).to_le_bytes());
     }
 
     #[inline(always)]
     pub fn i32(&mut self, x: i32) {
-        self.align(4);
-        self.buf.extend_from_slice(&x.to_le_bytes());
+        self.put(4, x.to_le_bytes());
     }
 
     #[inline(always)]
     pub fn u32(&mut self, x: u32) {
-        self.align(4);
-        self.buf.extend_from_slice(&x.to_le_bytes());
+        self.put(4, x.to_le_bytes());
     }
 
     #[inline(always)]
     pub fn bool(&mut self, x: bool) {
-        self.buf.push(u8::from(x));
+        self.put(1, [u8::from(x)]);
+    }
+}
+
+impl Drop for Cdr<'_> {
+    /// The message is complete: its bytes go to the buffer.
+    #[inline]
+    fn drop(&mut self) {
+        self.buf.extend_from_slice(&self.scratch[..self.len]);
     }
 }
 
@@ -184,12 +215,14 @@ mod tests {
         .map(|(n, p)| (n.to_string(), *p))
         .collect();
         let mut buf = vec![9u8; 3];
-        let mut c = Cdr::new(&mut buf);
-        c.bool(true);
-        c.f64(f64::NAN);
-        c.i32(-5);
-        c.u32(u32::MAX);
-        c.f32(0.1);
+        {
+            let mut c = Cdr::new(&mut buf);
+            c.bool(true);
+            c.f64(f64::NAN);
+            c.i32(-5);
+            c.u32(u32::MAX);
+            c.f32(0.1);
+        }
         // Header, bool, 7 bytes of padding, the double, three 4-byte fields.
         assert_eq!(buf.len(), 3 + 4 + 1 + 7 + 8 + 4 + 4 + 4);
         let v = decode(&buf[3..], &fields).unwrap();
@@ -200,6 +233,22 @@ mod tests {
         long.push(0);
         assert!(decode(&long, &fields).unwrap_err().contains("after the last field"));
         assert!(decode(&[0, 0, 0, 0], &fields).unwrap_err().contains("little-endian"));
+    }
+
+    #[test]
+    fn a_message_longer_than_the_scratch_is_appended_whole_and_aligned() {
+        let mut fields: Vec<(String, Prim)> = vec![("flag".into(), Prim::Bool)];
+        fields.extend((0..40).map(|i| (format!("x{i}"), Prim::Float64)));
+        let mut buf = Vec::new();
+        {
+            let mut c = Cdr::new(&mut buf);
+            c.bool(false);
+            (0..40).for_each(|i| c.f64(f64::from(i) * 0.5));
+        }
+        assert_eq!(buf.len(), 4 + 8 + 40 * 8);
+        let v = decode(&buf, &fields).unwrap();
+        assert_eq!(v["flag"], false);
+        assert_eq!(v["x39"], 19.5);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! A minimal MCAP writer (spec: mcap.dev/spec) built for the hot path: a message's body is
 //! written straight into the open chunk's buffer; a flush compresses the chunk in one call
-//! (LZ4 frame by default, or zstd) and writes it with its message indexes in one `write`. (The `mcap` crate's writer streams
+//! (zstd, an LZ4 frame, or stored) and writes it with its message indexes in one `write`. (The `mcap` crate's writer streams
 //! every record field through zstd and two CRC layers: ~0.4 µs a message, 3× our budget.)
 //! Records here are checked against the `mcap` crate's strict reader in the tests.
 
@@ -34,6 +34,9 @@ pub enum Compression {
     Lz4,
     /// zstd at this level (negative: zstd's fast modes).
     Zstd(i32),
+    /// Stored as written (MCAP's empty compression name): no compression CPU, files about
+    /// 1.7× the zstd ones (docs/performance.md, "Recording: CDR against JSON").
+    None,
 }
 
 impl Compression {
@@ -41,6 +44,7 @@ impl Compression {
         match self {
             Self::Lz4 => "lz4",
             Self::Zstd(_) => "zstd",
+            Self::None => "",
         }
     }
 }
@@ -99,6 +103,59 @@ pub struct McapFile {
     times: Option<(u64, u64)>,
 }
 
+/// The buffers and compressor a file writes with, kept by the thread between files: a
+/// worker's runs reuse them instead of paying fresh pages, a zstd context and the allocator's
+/// returns to the OS each run (docs/performance.md, "Recording: CDR against JSON").
+#[derive(Default)]
+struct Buffers {
+    out: Vec<u8>,
+    chunk: Vec<u8>,
+    packed: Vec<u8>,
+    index: Vec<Vec<(u64, u64)>>,
+    zstd: Option<zstd::bulk::Compressor<'static>>,
+}
+
+/// Largest buffer a thread keeps for its next file, bytes; a larger one (a chunk of large
+/// records) is freed with its file.
+const MAX_KEPT: usize = 4 << 20;
+
+thread_local! {
+    /// The buffers of this thread's last finished file, if any.
+    static SPARE: std::cell::RefCell<Option<Buffers>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Whether this thread holds spare buffers for its next file.
+#[cfg(test)]
+pub(crate) fn spare_kept() -> bool {
+    SPARE.with(|s| s.borrow().is_some())
+}
+
+impl Buffers {
+    /// This thread's spare buffers (emptied), or new ones with room for `chunk_capacity`.
+    fn take(chunk_capacity: usize) -> Self {
+        let mut b = SPARE.with(|s| s.borrow_mut().take()).unwrap_or_default();
+        for (v, n) in [
+            (&mut b.out, chunk_capacity / 4),
+            (&mut b.chunk, chunk_capacity),
+            (&mut b.packed, chunk_capacity / 4),
+        ] {
+            v.clear();
+            v.reserve(n);
+        }
+        b.index.iter_mut().for_each(Vec::clear);
+        b
+    }
+
+    /// Keeps the buffers for this thread's next file, unless one grew past [`MAX_KEPT`].
+    fn keep(self) {
+        let sizes = [self.out.capacity(), self.chunk.capacity(), self.packed.capacity()];
+        let entries: usize = self.index.iter().map(Vec::capacity).sum();
+        if sizes.iter().all(|&n| n <= MAX_KEPT) && entries * 16 <= MAX_KEPT {
+            SPARE.with(|s| *s.borrow_mut() = Some(self));
+        }
+    }
+}
+
 impl McapFile {
     /// Starts the file: magic and header, kept in memory until the first flush.
     pub fn new(
@@ -107,17 +164,18 @@ impl McapFile {
         compression: Compression,
         chunk_capacity: usize,
     ) -> io::Result<Self> {
+        let Buffers { out, chunk, packed, index, zstd } = Buffers::take(chunk_capacity);
         let mut f = Self {
             file,
             pos: 0,
-            out: Vec::with_capacity(chunk_capacity / 4),
+            out,
             data_crc: crc32fast::Hasher::new(),
-            chunk: Vec::with_capacity(chunk_capacity),
+            chunk,
             chunk_times: None,
-            index: Vec::new(),
+            index,
             compression: Compression::Lz4,
-            zstd: None,
-            packed: Vec::with_capacity(chunk_capacity / 4),
+            zstd,
+            packed,
             schemas: Vec::new(),
             channels: Vec::new(),
             chunks: Vec::new(),
@@ -149,7 +207,9 @@ impl McapFile {
         let c = Channel { id, schema_id, topic: topic.into(), encoding: encoding.into() };
         write_channel(&mut self.out, &c);
         self.channels.push(c);
-        self.index.resize_with(id as usize + 1, Vec::new);
+        if self.index.len() <= id as usize {
+            self.index.resize_with(id as usize + 1, Vec::new);
+        }
         id
     }
 
@@ -174,13 +234,14 @@ impl McapFile {
     #[inline]
     fn begin_message(&mut self, channel: u16, sequence: u32, log_time: u64) -> usize {
         let at = self.chunk.len();
-        let c = &mut self.chunk;
-        c.push(op::MESSAGE);
-        c.extend_from_slice(&[0; 8]);
-        c.extend_from_slice(&channel.to_le_bytes());
-        c.extend_from_slice(&sequence.to_le_bytes());
-        c.extend_from_slice(&log_time.to_le_bytes());
-        c.extend_from_slice(&log_time.to_le_bytes());
+        // Opcode, length (patched by `end`), channel, sequence, log and publish time: one copy.
+        let mut h = [0u8; RECORD_PREFIX + 22];
+        h[0] = op::MESSAGE;
+        h[9..11].copy_from_slice(&channel.to_le_bytes());
+        h[11..15].copy_from_slice(&sequence.to_le_bytes());
+        h[15..23].copy_from_slice(&log_time.to_le_bytes());
+        h[23..31].copy_from_slice(&log_time.to_le_bytes());
+        self.chunk.extend_from_slice(&h);
         at
     }
 
@@ -188,7 +249,10 @@ impl McapFile {
     #[inline]
     fn end_message(&mut self, at: usize, channel: u16, log_time: u64) {
         end(&mut self.chunk, at);
-        if let Some(list) = self.index.get_mut(channel as usize) {
+        // A reused index may hold slots past this file's channels: only its own are indexed.
+        if channel as usize <= self.channels.len()
+            && let Some(list) = self.index.get_mut(channel as usize)
+        {
             list.push((log_time, at as u64));
         }
         self.chunk_times = Some(widen(self.chunk_times, log_time));
@@ -210,6 +274,7 @@ impl McapFile {
     fn pack(&mut self) -> io::Result<()> {
         self.packed.clear();
         match (self.compression, self.zstd.as_mut()) {
+            (Compression::None, _) => {}
             (Compression::Zstd(_), Some(z)) => {
                 self.packed.reserve(zstd::zstd_safe::compress_bound(self.chunk.len()));
                 z.compress_to_buffer(&self.chunk, &mut self.packed)?;
@@ -311,6 +376,15 @@ impl McapFile {
         s.extend_from_slice(&summary_crc.to_le_bytes());
         s.extend_from_slice(MAGIC);
         self.file.write_all(&s)?;
+        s.clear();
+        Buffers {
+            out: s,
+            chunk: std::mem::take(&mut self.chunk),
+            packed: std::mem::take(&mut self.packed),
+            index: std::mem::take(&mut self.index),
+            zstd: self.zstd.take(),
+        }
+        .keep();
         Ok(self.file)
     }
 
@@ -346,8 +420,10 @@ impl McapFile {
         o.extend_from_slice(&(self.chunk.len() as u64).to_le_bytes());
         o.extend_from_slice(&crc32fast::hash(&self.chunk).to_le_bytes());
         put_str(o, compression);
-        o.extend_from_slice(&(self.packed.len() as u64).to_le_bytes());
-        o.extend_from_slice(&self.packed);
+        let packed = if self.compression == Compression::None { &self.chunk } else { &self.packed };
+        let compressed = packed.len() as u64;
+        o.extend_from_slice(&compressed.to_le_bytes());
+        o.extend_from_slice(packed);
         end(o, at);
         let length = self.pos + o.len() as u64 - offset;
         let mut index_offsets = Vec::new();
@@ -376,7 +452,7 @@ impl McapFile {
             length,
             index_offsets,
             index_length,
-            compressed: self.packed.len() as u64,
+            compressed,
             uncompressed: self.chunk.len() as u64,
             compression,
         });

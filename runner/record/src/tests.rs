@@ -573,3 +573,100 @@ fn a_summary_names_the_channels_and_refuses_what_is_not_a_complete_recording() {
     std::fs::remove_file(&done).unwrap();
     std::fs::remove_file(&bad).unwrap();
 }
+
+/// Reads `buf` with the `mcap` crate's strict readers (every CRC, the summary, each chunk's
+/// message indexes against its messages) and returns the number of messages.
+fn strictly_read(buf: &[u8]) -> usize {
+    for r in mcap::read::LinearReader::new(buf).unwrap() {
+        r.unwrap();
+    }
+    let opts = mcap::read::Options::ValidateChunkCrcs.into();
+    let n = mcap::MessageStream::new_with_options(buf, opts).unwrap().map(Result::unwrap).count();
+    let summary = mcap::Summary::read(buf).unwrap().expect("a summary");
+    assert_eq!(summary.stats.as_ref().unwrap().message_count, n as u64);
+    let mut indexed = 0;
+    for ci in &summary.chunk_indexes {
+        let in_chunk = summary.stream_chunk(buf, ci).unwrap().map(Result::unwrap).count();
+        let indexes = summary.read_message_indexes(buf, ci).unwrap();
+        assert_eq!(indexes.values().map(Vec::len).sum::<usize>(), in_chunk);
+        for (channel, entries) in &indexes {
+            assert!(summary.channels.contains_key(&channel.id));
+            for e in entries {
+                let m = summary.seek_message(buf, ci, e).unwrap();
+                assert_eq!((m.channel.id, m.log_time), (channel.id, e.log_time));
+            }
+        }
+        indexed += in_chunk;
+    }
+    assert_eq!(indexed, n);
+    n
+}
+
+#[test]
+fn stored_chunks_pass_the_strict_readers_with_the_same_messages() {
+    let record = |compression: Compression| {
+        let path = temp_path("stored");
+        let mut rec = Recorder::new(&path, &info()).unwrap().with_compression(compression);
+        for i in 0..700 {
+            rec.sample(&sample(i, 0.0));
+        }
+        let done = rec.finish(None).unwrap();
+        let buf = std::fs::read(&done).unwrap();
+        let r = read(&done).unwrap();
+        std::fs::remove_file(&done).unwrap();
+        (buf, r)
+    };
+    let (stored, a) = record(Compression::None);
+    let (packed, b) = record(COMPRESSION);
+    assert_eq!(strictly_read(&stored), 700);
+    let summary = mcap::Summary::read(&stored).unwrap().unwrap();
+    assert!(summary.chunk_indexes.iter().all(|c| c.compression.is_empty()));
+    assert!(summary.chunk_indexes.iter().all(|c| c.compressed_size == c.uncompressed_size));
+    assert!(stored.len() > packed.len(), "{} vs {}", stored.len(), packed.len());
+    assert_eq!(a.messages, b.messages);
+}
+
+#[test]
+fn a_thread_reuses_its_buffers_and_its_next_file_indexes_only_its_own_channels() {
+    // Each on a fresh thread: one file after a file with more channels, one alone.
+    let second = |after_a_larger_file: bool| {
+        std::thread::spawn(move || {
+            if after_a_larger_file {
+                let path = temp_path("reuse-first");
+                let mut rec = Recorder::new(&path, &info()).unwrap().with_compression(Compression::Lz4);
+                for i in 0..3000 {
+                    rec.sample(&sample(i, 0.5));
+                    if i % 100 == 0 {
+                        rec.conditions(
+                            START_UNIX_NS + i as u64,
+                            &ConditionsMsg { sigma: 0.02, ..Default::default() },
+                        );
+                    }
+                }
+                let done = rec.finish(None).unwrap();
+                assert_eq!(read(&done).unwrap().channels.len(), 4);
+                std::fs::remove_file(&done).unwrap();
+                assert!(super::mcap_file::spare_kept(), "the finished file left its buffers to the thread");
+            }
+            let path = temp_path("reuse-second");
+            let prediction: Vec<Sample> = (0..400).map(|i| sample(i, 0.3)).collect();
+            let mut rec = Recorder::new(&path, &info()).unwrap().with_prediction(prediction);
+            assert!(!super::mcap_file::spare_kept(), "the open file holds the thread's buffers");
+            rec.event(0.1, "marker");
+            for i in 0..500 {
+                rec.sample(&sample(i, 0.0));
+            }
+            let done = rec.finish(Some(&Results::default())).unwrap();
+            let buf = std::fs::read(&done).unwrap();
+            std::fs::remove_file(&done).unwrap();
+            buf
+        })
+        .join()
+        .unwrap()
+    };
+    let (reused, fresh) = (second(true), second(false));
+    assert_eq!(strictly_read(&reused), 500 + 400 + 1);
+    assert_eq!(mcap::Summary::read(&reused).unwrap().unwrap().channels.len(), 3);
+    // The same file byte for byte: nothing of the first file reaches the second.
+    assert!(reused == fresh, "a file written with reused buffers differs from one written fresh");
+}
