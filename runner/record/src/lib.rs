@@ -5,15 +5,14 @@
 //! The file is written as `PATH.part` and renamed to `PATH` by [`Recorder::finish`]. Log
 //! time (= publish time) is the run's start on the wall clock plus the sample's time from
 //! the start (`Sample::t` in s). Angles are radians inside the runner and degrees only in the
-//! recorded `_deg` fields. The wide channels are ROS 2 CDR with `ros2msg` schemas (floats as
-//! `float64`, exactly as computed), the event log JSON (`foxglove.Log`). Chunks (one per
-//! second of run) are zstd −3 ([`COMPRESSION`]; LZ4 frames on request).
+//! recorded `_deg` fields. The wide channels are ROS 2 CDR with `ros2msg` schemas (time as
+//! `float64`, quantities as `float32`), the event log JSON (`foxglove.Log`). Chunks (one per
+//! second of run) are zstd −3 ([`COMPRESSION`]; LZ4 frames or stored chunks on request).
 //!
 //! | topic | schema | fields (unit in the name) |
 //! |---|---|---|
 //! | `/sample` | `hssv_msgs/msg/Sample` | `t_s`, `theta_deg`, `q_deg_s`, `u_m_s`, `w_m_s`; `theta_ref_deg`, `q_ref_deg_s`; `cav_cmd_deg`, `cav_deg`, `fin_cmd_deg`, `fin_deg` (commands after limiting, actual deflections); `cav_n`, `fin_n` (decomposed z-forces rel. trim); `gust_angle_deg`, `gust_amplitude_deg`, `gust_frequency_hz`; `fx_counts` … `tz_counts` (raw, sensor axes), `status` (0 healthy); `saturated`, `gust_on` |
 //! | `/prediction` | `hssv_msgs/msg/Prediction` | `t_s`, `theta_deg`, `q_deg_s`, `cav_deg`, `cav_n`, `fin_n` (nonlinear model, sample `i` with the run's sample `i`) |
-//! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
 //! | `/conditions` | `hssv_msgs/msg/Conditions` | `t_s`, `speed_m_s`, `static_pressure_pa`, `water_temp_c`, `cavity_pressure_pa`, `sigma`, `cavity_established`, `ventilated` (the tunnel's measured conditions; only in a run with a conditions source) |
 //! | `/events` | `foxglove.Log` (JSON) | `timestamp {sec,nsec}`, `level` (2 info, 3 warning, 4 error), `message`, `name`, `file`, `line` |
 //!

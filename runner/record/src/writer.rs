@@ -14,10 +14,9 @@ use sim::engine::{Sample, Telemetry};
 
 /// Run time between chunk flushes, s: what a crash can lose at most.
 pub const FLUSH_PERIOD_S: f64 = 1.0;
-/// Default compression of the chunks: zstd's fast mode [`ZSTD_LEVEL`]. On a run's 7.5 MB of
-/// JSON it took 9.6 ms against the LZ4 frame's 10.2 ms, and its files are a fifth smaller
-/// (ratio 5.2 against 4.3; docs/performance.md, "Monte Carlo"). LZ4 is there on request
-/// ([`Recorder::with_compression`]).
+/// Default compression of the chunks: zstd's fast mode [`ZSTD_LEVEL`]. On a run's CDR it is
+/// about as fast as the LZ4 frame, with files a tenth smaller; LZ4 and stored chunks are there
+/// on request ([`Recorder::with_compression`]; docs/performance.md, "Recording: CDR against JSON").
 pub const COMPRESSION: Compression = Compression::Zstd(ZSTD_LEVEL);
 /// zstd's level for the default compression (negative: zstd's fast modes).
 pub const ZSTD_LEVEL: i32 = -3;
