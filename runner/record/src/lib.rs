@@ -5,9 +5,9 @@
 //! The file is written as `PATH.part` and renamed to `PATH` by [`Recorder::finish`]. Log
 //! time (= publish time) is the run's start on the wall clock plus the sample's time from
 //! the start (`Sample::t` in s). Angles are radians inside the runner and degrees only in the
-//! recorded `_deg` fields. The wide channels are ROS 2 CDR with `ros2msg` schemas (floats as
-//! `float64`, exactly as computed), the event log JSON (`foxglove.Log`). Chunks (one per
-//! second of run) are zstd −3 ([`COMPRESSION`]; LZ4 frames on request).
+//! recorded `_deg` fields. The wide channels are ROS 2 CDR with `ros2msg` schemas (time as
+//! `float64`, quantities as `float32`), the event log JSON (`foxglove.Log`). Chunks (one per
+//! second of run) are zstd −3 ([`COMPRESSION`]; LZ4 frames or stored chunks on request).
 //!
 //! | topic | schema | fields (unit in the name) |
 //! |---|---|---|
