@@ -7,7 +7,7 @@
 //   ARTIFACTS    folder for the screenshot and the printed PDF
 //   CHROMIUM     the browser (default /usr/bin/chromium)
 // It checks: every run's row is shown, in order, and each conditioned run's measured
-// conditions; every figure is drawn (a plotted line with extent in both directions); every
+// conditions; each of those runs' pitch against its prediction is plotted; every figure is drawn (a plotted line with extent in both directions); every
 // note is on the page; the browser prints it to PDF; and the page asked for nothing but itself.
 
 import assert from 'node:assert/strict';
@@ -52,7 +52,11 @@ try {
     return { label: s.getAttribute('aria-label'), w: box.width, h: box.height, lines };
   }));
   console.log(`figures: ${JSON.stringify(figures)}`);
-  assert.ok(figures.length >= 2, `the day's speed and σ are plotted: ${figures.length} figures`);
+  assert.ok(figures.length >= 2 + conditioned.length, `the day's speed and σ and each flown run are plotted: ${figures.length} figures`);
+  for (const id of conditioned) {
+    const drawn = await page.$$eval(`#figure-${id} svg polyline`, (ps) => ps.filter((p) => { const b = p.getBBox(); return b.width > 10; }).length);
+    assert.ok(drawn >= 3, `run ${id}: its pitch, its prediction and the reference drawn (${drawn} curves)`);
+  }
   for (const f of figures) {
     assert.ok(f.w > 200 && f.h > 100, `a figure of readable size: ${JSON.stringify(f)}`);
     assert.ok(f.lines.some((l) => l.points >= 3 && l.w > 10 && l.h > 1), `a curve drawn in ${f.label}: ${JSON.stringify(f.lines)}`);

@@ -438,6 +438,13 @@ async fn rt_a_tunnel_session_flies_end_to_end_against_the_emulator_and_its_repor
     assert_eq!(report.notes.iter().map(|n| (n.run_id, n.text.as_str())).collect::<Vec<_>>(),
         [(Some(noted), "cavity steady, ventilation 2 l/min"), (None, "flow off")]);
     assert!(!report.session.open);
+    // Each flown run's pitch against its prediction, the refused one (no recording) without.
+    assert_eq!(report.figures.iter().map(|f| f.run_id).collect::<Vec<_>>(), [first, noted, slower]);
+    for f in &report.figures {
+        assert!(f.t_s.len() > 20 && f.theta_deg.len() == f.t_s.len() && f.predicted_theta_deg.len() == f.t_s.len(), "run {}: {} times", f.run_id, f.t_s.len());
+        let last = f.theta_ref_deg.last().copied().flatten();
+        assert!(last.is_some_and(|d| (d - 2.0).abs() < 1e-6), "the step to 2° in run {}: {last:?}", f.run_id);
+    }
     let page = s.client.session_report_html(session.id).await.unwrap().text();
     assert_eq!(outside_references(&page), Vec::<String>::new());
     let Some((chromium, e2e)) = crate::dashboard::browser_tools() else { return };

@@ -221,6 +221,25 @@ pub struct SessionReport {
     /// (rig runs with a conditions source).
     #[serde(default)]
     pub run_conditions: Vec<SessionRunConditions>,
+    /// Each recorded run's pitch angle against its prediction (docs/model.md §11), in the
+    /// order of `runs` (the first `SESSION_FIGURES_MAX` runs with a recording).
+    #[serde(default)]
+    pub figures: Vec<SessionRunFigure>,
+}
+
+/// Most runs of a session whose measured and predicted pitch a report carries.
+pub const SESSION_FIGURES_MAX: usize = 200;
+
+/// One run's pitch angle as flown against its nonlinear prediction, from its recording,
+/// decimated to at most 20 samples a second (degrees; `null` where not finite).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionRunFigure {
+    pub run_id: i64,
+    pub t_s: Vec<f64>,
+    pub theta_ref_deg: Vec<Option<f64>>,
+    pub theta_deg: Vec<Option<f64>>,
+    /// The prediction at the same times (shorter when the prediction ends first).
+    pub predicted_theta_deg: Vec<Option<f64>>,
 }
 
 /// Most readings of a session's conditions a report holds (ten hours at one a second).

@@ -60,6 +60,7 @@ pub fn render(r: &SessionReport) -> String {
         r.notes.len(),
     );
     runs(&mut out, &r.runs);
+    figures(&mut out, r);
     conditions(&mut out, r);
     scenarios(&mut out, r);
     notes(&mut out, &r.notes);
@@ -102,6 +103,58 @@ fn runs(out: &mut String, runs: &[RunSummary]) {
         );
     }
     out.push_str("</table></section>\n");
+}
+
+/// Each recorded run's pitch as flown against its prediction (docs/model.md §11), one plot
+/// a run; a gap where a value was not finite.
+fn figures(out: &mut String, r: &SessionReport) {
+    out.push_str("<section><h2>Measured against predicted</h2>\n");
+    if r.figures.is_empty() {
+        out.push_str("<p>No run left a recording.</p></section>\n");
+        return;
+    }
+    let nan = |v: &[Option<f64>]| v.iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<_>>();
+    for f in &r.figures {
+        let (reference, flown, predicted) =
+            (nan(&f.theta_ref_deg), nan(&f.theta_deg), nan(&f.predicted_theta_deg));
+        let n = predicted.len().min(f.t_s.len());
+        let series = [
+            chart::svg::Series {
+                label: "θ_ref",
+                x: &f.t_s,
+                y: &reference,
+                color: "#7f7f7f",
+                dash: Some("4 3"),
+                width: 1.0,
+            },
+            chart::svg::Series {
+                label: "predicted",
+                x: &f.t_s[..n],
+                y: &predicted[..n],
+                color: "#ff7f0e",
+                dash: Some("6 4"),
+                width: 1.5,
+            },
+            chart::svg::Series {
+                label: "flown",
+                x: &f.t_s,
+                y: &flown,
+                color: "#1f77b4",
+                dash: None,
+                width: 2.0,
+            },
+        ];
+        let _ = write!(out, "<div id=\"figure-{}\">", f.run_id);
+        out.push_str(&chart::svg::plot(
+            &format!("Run {}: pitch angle", f.run_id),
+            "t, s",
+            "θ, °",
+            &series,
+            None,
+        ));
+        out.push_str("</div>\n");
+    }
+    out.push_str("</section>\n");
 }
 
 /// The tunnel's conditions over the day (speed and σ against minutes since the first reading)
@@ -243,6 +296,7 @@ mod tests {
             scenarios: vec![],
             conditions: vec![],
             run_conditions: vec![],
+            figures: vec![],
         }
     }
 

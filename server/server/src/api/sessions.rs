@@ -351,7 +351,64 @@ async fn report_of(app: &App, id: i64) -> ApiResult<SessionReport> {
             });
         }
     }
-    Ok(SessionReport { session: view(app, &row).await?, runs, notes, scenarios, conditions, run_conditions })
+    let mut figures = Vec::new();
+    for r in &rows {
+        if figures.len() >= api::SESSION_FIGURES_MAX {
+            break;
+        }
+        let details = app.store.run_details(r.id).await?;
+        let Some(a) = details.and_then(|d| d.artifacts.into_iter().rev().find(|a| a.complete)) else {
+            continue;
+        };
+        let (file, id) = (app.config.data.join(&a.path), r.id);
+        let read = tokio::task::spawn_blocking(move || record::read(&file).map(|rec| figure(&rec, id)))
+            .await
+            .map_err(|e| ApiError::internal(format!("reading run {id}'s recording failed: {e}")))?;
+        match read {
+            Ok(f) => figures.push(f),
+            // The report still tells the rest; the run's own page says what is wrong with it.
+            Err(e) => {
+                tracing::warn!(run = id, error = %e, "the session report leaves out an unreadable recording")
+            }
+        }
+    }
+    Ok(SessionReport {
+        session: view(app, &row).await?,
+        runs,
+        notes,
+        scenarios,
+        conditions,
+        run_conditions,
+        figures,
+    })
+}
+
+/// Samples a second a report's figures keep.
+const FIGURE_RATE_HZ: f64 = 20.0;
+
+/// Run `id`'s pitch against its prediction from its recording, decimated to [`FIGURE_RATE_HZ`]:
+/// the prediction's sample `i` belongs to the run's sample `i` (docs/recording.md).
+fn figure(rec: &record::Recording, id: i64) -> api::SessionRunFigure {
+    let (samples, predicted) = (rec.topic("/sample"), rec.topic("/prediction"));
+    let step = (samples.len() as f64
+        / samples.last().map_or(1.0, |m| (m.log_time_ns as f64 / 1e9).max(1e-3)))
+        / FIGURE_RATE_HZ;
+    let step = (step.floor() as usize).max(1);
+    let deg = |m: &record::Logged, key: &str| {
+        m.value.get(key).and_then(serde_json::Value::as_f64).filter(|x| x.is_finite())
+    };
+    let kept: Vec<usize> = (0..samples.len()).step_by(step).collect();
+    api::SessionRunFigure {
+        run_id: id,
+        t_s: kept.iter().map(|&i| samples[i].log_time_ns as f64 / 1e9).collect(),
+        theta_ref_deg: kept.iter().map(|&i| deg(&samples[i], "theta_ref_deg")).collect(),
+        theta_deg: kept.iter().map(|&i| deg(&samples[i], "theta_deg")).collect(),
+        predicted_theta_deg: kept
+            .iter()
+            .filter_map(|&i| predicted.get(i))
+            .map(|m| deg(m, "theta_deg"))
+            .collect(),
+    }
 }
 
 #[cfg(test)]
