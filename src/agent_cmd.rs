@@ -245,6 +245,17 @@ impl Telemetry for Sink {
     }
 }
 
+/// The session's preconditions the server sent with a run, as the gate reads them
+/// (docs/sessions.md); a set the gate refuses ends the run in error naming it.
+fn preconditions(run: &ClaimedRun) -> Result<Option<rig::conditions::Preconditions>, String> {
+    let Some(p) = &run.preconditions else { return Ok(None) };
+    let text = serde_json::to_string(p).map_err(|e| format!("the run's preconditions: {e}"))?;
+    let pre: rig::conditions::Preconditions =
+        serde_json::from_str(&text).map_err(|e| format!("the run's preconditions: {e}"))?;
+    pre.validate().map_err(|e| format!("the run's preconditions: {e}"))?;
+    Ok(Some(pre))
+}
+
 /// Flies one run as the server's own workers do and shapes its report.
 fn fly(
     run: &ClaimedRun,
@@ -260,7 +271,8 @@ fn fly(
     let outcome = Plan::from_json(&run.plan_json)
         .map_err(|e| format!("the plan cannot be read: {e}"))
         .and_then(|p| std::fs::create_dir_all(dir).map(|()| p).map_err(|e| format!("{}: {e}", dir.display())))
-        .map(|plan| {
+        .and_then(|p| preconditions(run).map(|pre| (p, pre)))
+        .map(|(plan, preconditions)| {
             let opts = RunOptions {
                 out_dir: Some(dir.to_path_buf()),
                 csv_dir: None,
@@ -271,7 +283,7 @@ fn fly(
                 realtime: run.realtime,
                 rig,
                 shared: Some(prepared.clone()),
-                preconditions: None,
+                preconditions,
                 notes: None,
             };
             run_point(&plan, &opts, &mut sink)

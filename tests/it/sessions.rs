@@ -463,3 +463,61 @@ async fn rt_a_tunnel_session_flies_end_to_end_against_the_emulator_and_its_repor
     assert!(pdf.starts_with(b"%PDF"), "the browser prints the report to PDF");
 }
 }
+
+/// A child process killed when dropped (a test's agent).
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+server_support::both! {
+/// A rig agent flying a session's rig run is given the session's preconditions: its own gate
+/// waits for them on its own conditions source, then refuses with the figures.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rt_a_rig_agent_flying_a_sessions_run_waits_for_its_preconditions() {
+    let emu = crate::support::rig::emulator(&["--conditions-port", "0"]);
+    let port = emu.conditions_port.expect("the conditions port is printed");
+    let dir = fresh_dir("sessions-agent");
+    let mut config = emu.server_config();
+    config.extend(["[agents]".to_string(), "remote_rig = true".into(), "embedded_sims = false".into()]);
+    let refs: Vec<&str> = config.iter().map(String::as_str).collect();
+    let (s, _) = Server::start_auth_in(&dir, &refs);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "rig-agent"]);
+    // The agent's rig file: the same rig and the tunnel's acquisition, its sections at the top level.
+    let mut rig_toml: Vec<String> = emu.server_config().iter().map(|l| l.replace("[rig.", "[")).collect();
+    rig_toml.extend(["[conditions]".into(), "host = \"127.0.0.1\"".into(), format!("port = {port}"), "period_ms = 50".into()]);
+    let rig_file = dir.join("tunnel-1.toml");
+    std::fs::write(&rig_file, rig_toml.join("\n")).unwrap();
+    let log = dir.join("agent.log");
+    let out = std::fs::File::create(&log).unwrap();
+    let _agent = Killed(
+        Command::new(env!("CARGO_BIN_EXE_hssv"))
+            .args(["agent", "--server", &s.url, "--name", "rig", "--work-dir"])
+            .arg(dir.join("work"))
+            .arg("--rig")
+            .arg(&rig_file)
+            .env("HSSV_TOKEN", &token)
+            .stdout(std::process::Stdio::from(out.try_clone().unwrap()))
+            .stderr(std::process::Stdio::from(out))
+            .spawn()
+            .expect("start hssv agent"),
+    );
+    // The tunnel runs at the file's 4.39 m/s; the session needs 4.30–4.36.
+    let band = json!({"speed_m_s": {"min": 4.30, "max": 4.36}, "cavity_established": true, "wait_s": 1.0});
+    let opened = s.post("/api/v1/sessions", &json!({"tunnel": "T-1", "vehicle": "tunnel-scale-2015",
+        "purpose": "a rig agent's run", "preconditions": band})).await;
+    assert_eq!(opened.status, 201, "{}", opened.text());
+    let id = run_id(&s.submit("agent-out-of-band", RIG_SHORT, json!({})).await);
+    let ended = |v: &Value| matches!(v["status"].as_str(), Some("done" | "cancelled" | "interrupted" | "aborted"));
+    let r = s.wait_run(id, crate::support::budget(Duration::from_secs(180)), ended).await;
+    let why = r["error"].as_str().unwrap_or_default();
+    let agent_log = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(r["verdict"] == "error" && why.contains("not within the preconditions") && why.contains("is outside 4.3–4.36 m/s"),
+        "{r}\nagent:\n{agent_log}");
+    assert!((figure_after(why, "speed ") - 4.39).abs() < 0.05 && figure_after(why, " s in ") >= 0.95, "{why}");
+}
+}

@@ -76,6 +76,10 @@ pub struct ClaimedRun {
     pub campaign_id: Option<i64>,
     /// 1 for the first attempt.
     pub attempt: i64,
+    /// The tunnel conditions a rig run of a session needs before it flies (the session's
+    /// preconditions, docs/sessions.md); absent: any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preconditions: Option<crate::Preconditions>,
 }
 
 /// The runs a claim got (none when the wait ran out) and until when they are leased.

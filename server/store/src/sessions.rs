@@ -318,6 +318,15 @@ impl Store {
         .await?)
     }
 
+    /// The preconditions of the session run `run_id` belongs to, if it states any; a stored
+    /// text that no longer reads as them is a value that cannot be decoded, never "any".
+    pub async fn run_preconditions(&self, run_id: i64) -> StoreResult<Option<api::Preconditions>> {
+        let Some(s) = self.session_of_run(run_id).await? else { return Ok(None) };
+        s.preconditions_json
+            .map(|j| serde_json::from_str(&j).map_err(|e| sqlx::Error::Decode(Box::new(e)).into()))
+            .transpose()
+    }
+
     /// The conditions run `run_id` started on, with the vehicle file's speed and σ (no samples).
     pub async fn run_conditions(&self, run_id: i64) -> StoreResult<Option<RunConditionsRow>> {
         let row = sqlx::query(sqlx::AssertSqlSafe(format!(

@@ -168,9 +168,12 @@ impl Coordinator {
                 for r in &runs {
                     self.publish(r.id, r.campaign_id, RunStatus::Running, None, now);
                 }
-                let runs = runs
-                    .into_iter()
-                    .map(|r| ClaimedRun {
+                let mut claimed = Vec::with_capacity(runs.len());
+                for r in runs {
+                    // A rig run of a session waits for the session's preconditions, wherever it flies.
+                    let preconditions =
+                        if r.backend == "rig" { self.store.run_preconditions(r.id).await? } else { None };
+                    claimed.push(ClaimedRun {
                         id: r.id,
                         backend: r.backend,
                         realtime: r.realtime,
@@ -179,9 +182,10 @@ impl Coordinator {
                         scenario_hash: r.scenario_hash,
                         campaign_id: r.campaign_id,
                         attempt: r.attempt,
-                    })
-                    .collect();
-                return Ok(ClaimResponse { runs, lease_expires_ms: lease_until });
+                        preconditions,
+                    });
+                }
+                return Ok(ClaimResponse { runs: claimed, lease_expires_ms: lease_until });
             }
             // Nothing now: wait for a submission (or a lease that lapsed), re-checking each
             // second in case a wake-up came from another process writing the same database.
