@@ -330,6 +330,7 @@ fn fly(
             .map(|e| EventReport { at: e.at, t_s: e.t_s, kind: e.kind, message: e.message, level: e.level })
             .collect(),
         recording: None,
+        conditions: f.conditions.as_ref().map(server::views::measured),
         finished_at: at,
     };
     (report, recording)

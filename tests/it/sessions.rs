@@ -519,5 +519,20 @@ async fn rt_a_rig_agent_flying_a_sessions_run_waits_for_its_preconditions() {
     assert!(r["verdict"] == "error" && why.contains("not within the preconditions") && why.contains("is outside 4.3–4.36 m/s"),
         "{r}\nagent:\n{agent_log}");
     assert!((figure_after(why, "speed ") - 4.39).abs() < 0.05 && figure_after(why, " s in ") >= 0.95, "{why}");
+
+    // In band, the agent flies it and reports what it measured: stored with the run and the day.
+    set_tunnel(std::net::SocketAddr::from(([127, 0, 0, 1], port)), 4.33).await;
+    let flown = run_id(&s.submit("agent-in-band", RIG_SHORT, json!({})).await);
+    let r = s.wait_run(flown, crate::support::budget(Duration::from_secs(180)), ended).await;
+    let agent_log = std::fs::read_to_string(&log).unwrap_or_default();
+    let timing_trip = r["status"] == "aborted" && !r["abort_reason"].as_str().unwrap_or_default().contains("tunnel");
+    assert!(timing_trip || (r["status"] == "done" && r["error"].is_null()), "{r}\nagent:\n{agent_log}");
+    let detail: api::RunDetails = s.client.get(&format!("/api/v1/runs/{flown}")).await.unwrap().parse().unwrap();
+    let c = detail.conditions.expect("the agent's run states its conditions");
+    assert!((c.start.speed_m_s - 4.33).abs() < 0.02 && c.start.cavity_established == Some(true), "{c:?}");
+    assert_eq!((c.file_speed_m_s, c.file_sigma), (4.39, 0.10), "{c:?}");
+    let report: api::SessionReport = s.client.session_report(opened.parse::<api::Session>().unwrap().id).await.unwrap().parse().unwrap();
+    assert_eq!(report.run_conditions.iter().map(|r| r.run_id).collect::<Vec<_>>(), [flown]);
+    assert!(!report.conditions.is_empty(), "the day's record holds the agent's readings");
 }
 }

@@ -186,6 +186,10 @@ pub struct RunReport {
     pub checks: Vec<CheckReport>,
     pub events: Vec<EventReport>,
     pub recording: Option<RecordingReport>,
+    /// The tunnel's conditions the run was flown and predicted at (a rig run with a
+    /// conditions source).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<crate::MeasuredConditions>,
     /// When it ended, ms since the epoch.
     #[serde(deserialize_with = "crate::int::de")]
     pub finished_at: i64,

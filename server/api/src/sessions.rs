@@ -111,6 +111,39 @@ pub struct RunConditions {
     pub file_sigma: f64,
 }
 
+/// What a rig agent measured of the tunnel during a run it flew (docs/sessions.md): the reading
+/// it started on, the vehicle file's values it replaced, and its readings while it flew (at
+/// most one a second, at most `CONDITIONS_SAMPLES_MAX`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredConditions {
+    pub start: MeasuredReading,
+    pub file_speed_m_s: f64,
+    pub file_sigma: f64,
+    #[schema(max_items = 65536)]
+    pub samples: Vec<MeasuredReading>,
+}
+
+/// One reading in a rig agent's report: a [`ConditionsReading`] stamped, like the rest of the
+/// agent protocol, in ms since the epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredReading {
+    /// When it was read, ms since the epoch.
+    #[serde(deserialize_with = "crate::int::de")]
+    pub at_ms: i64,
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub sigma: f64,
+    pub cavity_established: bool,
+    pub ventilated: bool,
+}
+
+/// Most readings a run's measured conditions carry (one a second: over 18 hours).
+pub const CONDITIONS_SAMPLES_MAX: usize = 1 << 16;
+
 /// A session's list (crew, controllers): at most [`SESSION_LIST_MAX`] lines of text.
 fn session_list() -> utoipa::openapi::schema::Array {
     use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Type};

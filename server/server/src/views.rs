@@ -311,6 +311,85 @@ pub(crate) fn reading(c: &crate::store::ConditionsRow) -> api::ConditionsReading
     }
 }
 
+/// A run's measured conditions as a rig agent reports them.
+pub fn measured(c: &crate::store::RunConditionsRow) -> api::MeasuredConditions {
+    let reading = |r: &crate::store::ConditionsRow| api::MeasuredReading {
+        at_ms: r.at,
+        speed_m_s: r.speed_m_s,
+        static_pressure_pa: r.static_pressure_pa,
+        water_temp_c: r.water_temp_c,
+        cavity_pressure_pa: r.cavity_pressure_pa,
+        sigma: r.sigma,
+        cavity_established: r.cavity_established.unwrap_or(false),
+        ventilated: r.ventilated.unwrap_or(false),
+    };
+    api::MeasuredConditions {
+        start: reading(&c.start),
+        file_speed_m_s: c.file_speed_m_s,
+        file_sigma: c.file_sigma,
+        samples: c.samples.iter().map(reading).collect(),
+    }
+}
+
+/// A rig agent's measured conditions as stored, refused naming the field when there are more
+/// readings than [`api::CONDITIONS_SAMPLES_MAX`], a number is not finite, or a time falls
+/// outside `from_ms..=to_ms` (the run's lease).
+pub fn measured_row(
+    m: &api::MeasuredConditions,
+    from_ms: i64,
+    to_ms: i64,
+) -> Result<crate::store::RunConditionsRow, String> {
+    if m.samples.len() > api::CONDITIONS_SAMPLES_MAX {
+        return Err(format!(
+            "conditions.samples holds {} readings; at most {}",
+            m.samples.len(),
+            api::CONDITIONS_SAMPLES_MAX
+        ));
+    }
+    let row = |field: &str, r: &api::MeasuredReading| -> Result<crate::store::ConditionsRow, String> {
+        if !(from_ms..=to_ms).contains(&r.at_ms) {
+            return Err(format!("{field}.at_ms {} is outside the run's lease", r.at_ms));
+        }
+        for (name, v) in [
+            ("speed_m_s", r.speed_m_s),
+            ("static_pressure_pa", r.static_pressure_pa),
+            ("water_temp_c", r.water_temp_c),
+            ("cavity_pressure_pa", r.cavity_pressure_pa),
+            ("sigma", r.sigma),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("{field}.{name} is {v}, not a finite number"));
+            }
+        }
+        Ok(crate::store::ConditionsRow {
+            at: r.at_ms,
+            speed_m_s: r.speed_m_s,
+            static_pressure_pa: r.static_pressure_pa,
+            water_temp_c: r.water_temp_c,
+            cavity_pressure_pa: r.cavity_pressure_pa,
+            sigma: r.sigma,
+            cavity_established: Some(r.cavity_established),
+            ventilated: Some(r.ventilated),
+        })
+    };
+    for (name, v) in [("file_speed_m_s", m.file_speed_m_s), ("file_sigma", m.file_sigma)] {
+        if !v.is_finite() {
+            return Err(format!("conditions.{name} is {v}, not a finite number"));
+        }
+    }
+    Ok(crate::store::RunConditionsRow {
+        start: row("conditions.start", &m.start)?,
+        file_speed_m_s: m.file_speed_m_s,
+        file_sigma: m.file_sigma,
+        samples: m
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(i, r)| row(&format!("conditions.samples[{i}]"), r))
+            .collect::<Result<_, _>>()?,
+    })
+}
+
 /// A run's stored conditions as the API answers them.
 pub(crate) fn run_conditions(c: &crate::store::RunConditionsRow) -> api::RunConditions {
     api::RunConditions {
@@ -358,4 +437,58 @@ pub(crate) fn settings(plan_json: &str, overrides_json: &str) -> Vec<api::RunSet
             api::RunSetting { name, value, source, file_value: None }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::measured_row;
+
+    fn reading(at_ms: i64, speed_m_s: f64) -> api::MeasuredReading {
+        api::MeasuredReading {
+            at_ms,
+            speed_m_s,
+            static_pressure_pa: 1500.0,
+            water_temp_c: 20.0,
+            cavity_pressure_pa: 536.0,
+            sigma: 0.1,
+            cavity_established: true,
+            ventilated: false,
+        }
+    }
+
+    #[test]
+    fn an_agents_measured_conditions_are_refused_naming_what_is_wrong() {
+        let ms = 1_797_900_000_000;
+        let good = api::MeasuredConditions {
+            start: reading(ms, 4.33),
+            file_speed_m_s: 4.39,
+            file_sigma: 0.1,
+            samples: vec![reading(ms + 1000, 4.34)],
+        };
+        let row = measured_row(&good, ms, ms + 2000).unwrap();
+        assert_eq!(
+            (row.start.at, row.samples[0].at, row.start.cavity_established),
+            (ms, ms + 1000, Some(true))
+        );
+        let mut nan = good.clone();
+        nan.samples[0].sigma = f64::NAN;
+        assert_eq!(
+            measured_row(&nan, ms, ms + 2000).unwrap_err(),
+            "conditions.samples[0].sigma is NaN, not a finite number"
+        );
+        let late = measured_row(&good, ms, ms + 500).unwrap_err();
+        assert!(
+            late.contains("conditions.samples[0].at_ms") && late.contains("outside the run's lease"),
+            "{late}"
+        );
+        let mut many = good.clone();
+        many.samples = vec![reading(ms, 4.33); api::CONDITIONS_SAMPLES_MAX + 1];
+        assert!(measured_row(&many, ms, ms + 2000).unwrap_err().contains("at most 65536"));
+        let mut file = good;
+        file.file_sigma = f64::INFINITY;
+        assert_eq!(
+            measured_row(&file, ms, ms + 2000).unwrap_err(),
+            "conditions.file_sigma is inf, not a finite number"
+        );
+    }
 }

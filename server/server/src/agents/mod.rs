@@ -417,15 +417,21 @@ impl Coordinator {
                 continue;
             }
             let window = judge::Window { from_ms: run.started_at.unwrap_or(now) - lease, to_ms: now + lease };
+            // The tunnel's conditions it measured (a rig run of a session): bounded like the rest.
+            let conditions = r
+                .conditions
+                .as_ref()
+                .map(|c| crate::views::measured_row(c, window.from_ms, window.to_ms))
+                .transpose();
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
                 .and_then(|plan| {
                     let envelope = self.envelope_of(&plan)?;
                     judge::judge(&r, &plan, &envelope, window)
                 });
-            let judged = match judged {
-                Ok(j) => j,
-                Err(reason) => {
+            let (judged, conditions) = match (judged, conditions) {
+                (Ok(j), Ok(c)) => (j, c),
+                (Err(reason), _) | (_, Err(reason)) => {
                     tracing::warn!(run = r.id, agent, %reason, "an agent's report refused");
                     refused.push(Refused { id: r.id, reason });
                     continue;
@@ -485,7 +491,7 @@ impl Coordinator {
                     events,
                     artifact,
                     finished_at: r.finished_at,
-                    conditions: None,
+                    conditions,
                 },
             ));
         }

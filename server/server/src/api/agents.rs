@@ -260,6 +260,18 @@ pub(super) async fn report(
 ) -> ApiResult<Json<ReportResponse>> {
     let id = id_of(path, "agent")?;
     app.agents.own(id, &caller.name).await?;
+    // The body's own bounds first, whichever runs it names.
+    for (i, r) in req.reports.iter().enumerate() {
+        if let Some(c) = &r.conditions
+            && c.samples.len() > api::CONDITIONS_SAMPLES_MAX
+        {
+            return Err(ApiError::invalid(format!(
+                "reports[{i}].conditions.samples holds {} readings; at most {}",
+                c.samples.len(),
+                api::CONDITIONS_SAMPLES_MAX
+            )));
+        }
+    }
     Ok(Json(app.agents.report(id, req.reports).await?))
 }
 
