@@ -111,6 +111,39 @@ pub struct RunConditions {
     pub file_sigma: f64,
 }
 
+/// What a rig agent measured of the tunnel during a run it flew (docs/sessions.md): the reading
+/// it started on, the vehicle file's values it replaced, and its readings while it flew (at
+/// most one a second, at most `CONDITIONS_SAMPLES_MAX`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredConditions {
+    pub start: MeasuredReading,
+    pub file_speed_m_s: f64,
+    pub file_sigma: f64,
+    #[schema(max_items = 65536)]
+    pub samples: Vec<MeasuredReading>,
+}
+
+/// One reading in a rig agent's report: a [`ConditionsReading`] stamped, like the rest of the
+/// agent protocol, in ms since the epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredReading {
+    /// When it was read, ms since the epoch.
+    #[serde(deserialize_with = "crate::int::de")]
+    pub at_ms: i64,
+    pub speed_m_s: f64,
+    pub static_pressure_pa: f64,
+    pub water_temp_c: f64,
+    pub cavity_pressure_pa: f64,
+    pub sigma: f64,
+    pub cavity_established: bool,
+    pub ventilated: bool,
+}
+
+/// Most readings a run's measured conditions carry (one a second: over 18 hours).
+pub const CONDITIONS_SAMPLES_MAX: usize = 1 << 16;
+
 /// A session's list (crew, controllers): at most [`SESSION_LIST_MAX`] lines of text.
 fn session_list() -> utoipa::openapi::schema::Array {
     use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Type};
@@ -221,6 +254,25 @@ pub struct SessionReport {
     /// (rig runs with a conditions source).
     #[serde(default)]
     pub run_conditions: Vec<SessionRunConditions>,
+    /// Each recorded run's pitch angle against its prediction (docs/model.md §11), in the
+    /// order of `runs` (the first `SESSION_FIGURES_MAX` runs with a recording).
+    #[serde(default)]
+    pub figures: Vec<SessionRunFigure>,
+}
+
+/// Most runs of a session whose measured and predicted pitch a report carries.
+pub const SESSION_FIGURES_MAX: usize = 200;
+
+/// One run's pitch angle as flown against its nonlinear prediction, from its recording,
+/// decimated to at most 20 samples a second (degrees; `null` where not finite).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionRunFigure {
+    pub run_id: i64,
+    pub t_s: Vec<f64>,
+    pub theta_ref_deg: Vec<Option<f64>>,
+    pub theta_deg: Vec<Option<f64>>,
+    /// The prediction at the same times (shorter when the prediction ends first).
+    pub predicted_theta_deg: Vec<Option<f64>>,
 }
 
 /// Most readings of a session's conditions a report holds (ten hours at one a second).

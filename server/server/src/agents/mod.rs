@@ -173,9 +173,12 @@ impl Coordinator {
                 for r in &runs {
                     self.publish(r.id, r.campaign_id, RunStatus::Running, None, now);
                 }
-                let runs = runs
-                    .into_iter()
-                    .map(|r| ClaimedRun {
+                let mut claimed = Vec::with_capacity(runs.len());
+                for r in runs {
+                    // A rig run of a session waits for the session's preconditions, wherever it flies.
+                    let preconditions =
+                        if r.backend == "rig" { self.store.run_preconditions(r.id).await? } else { None };
+                    claimed.push(ClaimedRun {
                         id: r.id,
                         backend: r.backend,
                         realtime: r.realtime,
@@ -184,9 +187,10 @@ impl Coordinator {
                         scenario_hash: r.scenario_hash,
                         campaign_id: r.campaign_id,
                         attempt: r.attempt,
-                    })
-                    .collect();
-                return Ok(ClaimResponse { runs, lease_expires_ms: lease_until });
+                        preconditions,
+                    });
+                }
+                return Ok(ClaimResponse { runs: claimed, lease_expires_ms: lease_until });
             }
             // Nothing now: wait for a submission (or a lease that lapsed), re-checking each
             // second in case a wake-up came from another process writing the same database.
@@ -472,15 +476,21 @@ impl Coordinator {
                 continue;
             }
             let window = judge::Window { from_ms: run.started_at.unwrap_or(now) - lease, to_ms: now + lease };
+            // The tunnel's conditions it measured (a rig run of a session): bounded like the rest.
+            let conditions = r
+                .conditions
+                .as_ref()
+                .map(|c| crate::views::measured_row(c, window.from_ms, window.to_ms))
+                .transpose();
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
                 .and_then(|plan| {
                     let envelope = self.envelope_of(&plan)?;
                     judge::judge(&r, &plan, &envelope, window).map(|j| (j, plan))
                 });
-            let (mut judged, plan) = match judged {
-                Ok(j) => j,
-                Err(reason) => {
+            let ((mut judged, plan), conditions) = match (judged, conditions) {
+                (Ok(j), Ok(c)) => (j, c),
+                (Err(reason), _) | (_, Err(reason)) => {
                     tracing::warn!(run = r.id, agent, %reason, "an agent's report refused");
                     refused.push(Refused { id: r.id, reason });
                     continue;
@@ -543,7 +553,7 @@ impl Coordinator {
                     events,
                     artifact,
                     finished_at: r.finished_at,
-                    conditions: None,
+                    conditions,
                 },
             ));
         }
