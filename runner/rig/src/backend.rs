@@ -184,18 +184,20 @@ const LAG_GAIN_FOLLOW: f64 = 0.05;
 /// A sweep that fits this well within the allowance refines the reference gain.
 const LAG_GAIN_MIN_R2: f64 = 0.95;
 
-/// The newest sweeps looked at (about 0.4 s of them): the run trips when the newest and at
+/// The newest sweeps looked at (about 0.3 s of them): the run trips when the newest and at
 /// least [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better
 /// than the probe's, within [`LAG_SPREAD_MS`] of each other. A changed delay stays and keeps
 /// its lag; one sweep's lag scatters by tens of ms when the cavitator moves slowly, and an
 /// excitation's transient can carry a few sweeps to a spurious lag (docs/rig-protocol.md §3).
-const LAG_SWEEPS: usize = 16;
+const LAG_SWEEPS: usize = 12;
 
 /// See [`LAG_SWEEPS`].
-const LAG_SWEEPS_BEYOND: usize = 12;
+const LAG_SWEEPS_BEYOND: usize = 8;
 
-/// The most the departing lags of [`LAG_SWEEPS`] may differ, ms (a 40 ms/s ramp moves 16 ms in 0.4 s).
-const LAG_SPREAD_MS: f64 = 20.0;
+/// The most the departing lags of [`LAG_SWEEPS`] may differ, ms: during a 40 ms/s ramp the
+/// estimate climbs 40 → 56 ms over its first 8 departing sweeps (it follows the window's
+/// strongest excitation, so faster than the delay itself; docs/rig-protocol.md §3).
+const LAG_SPREAD_MS: f64 = 50.0;
 
 /// The in-run loop-delay watch: the sliding window and the budget it is held to.
 #[derive(Clone, Debug)]
