@@ -7,9 +7,9 @@
 use crate::support::server as server_support;
 
 use api::agents::{ClaimedRun, RunReport};
-use client::agent::{AgentOptions, Flyer, TelemetryTx};
+use client::agent::{Flyer, TelemetryTx};
 use serde_json::json;
-use server_support::{Server, fresh_dir, hssv_token, run_id};
+use server_support::{Server, fresh_dir, hssv_token, idle_agent, run_id};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -113,15 +113,7 @@ async fn the_protocol_client_claims_uploads_in_chunks_reports_and_exits_when_idl
         run_id(&s.submit("canned-1", SHORT, json!({})).await),
         run_id(&s.submit("canned-2", SHORT, json!({})).await),
     ];
-    let opts = AgentOptions {
-        name: "lib".into(),
-        slots: 2,
-        rig: None,
-        batch: 4,
-        exit_when_idle: Some(Duration::from_secs(1)),
-        work: dir.join("work"),
-    };
-    std::fs::create_dir_all(&opts.work).unwrap();
+    let opts = idle_agent("lib", 2, &dir);
     let client = client::Client::with_token(&s.url, &token).unwrap();
     let canned = Arc::new(Canned(Default::default()));
     let served = tokio::time::timeout(WAIT, client::agent::serve(client, &opts, canned.clone(), std::future::pending()));

@@ -9,7 +9,7 @@ use crate::controller_lifecycle::promotion_suite;
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
-use server_support::{Server, assert_problem, fresh_dir, hssv_token, messages, run_ids};
+use server_support::{Server, assert_problem, fresh_dir, hssv_token, idle_agent, messages, run_ids};
 use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -725,15 +725,7 @@ async fn an_agent_that_omits_the_envelope_checks_gets_them_from_the_server_and_n
     let ids = run_ids(&s.submit("no-envelope", &sweep(3), json!({})).await);
     let kinds: std::collections::HashMap<i64, &'static str> =
         ids.iter().copied().zip(["departed", "bare", "honest"]).collect();
-    let opts = client::agent::AgentOptions {
-        name: "omitter".into(),
-        slots: 1,
-        rig: None,
-        batch: 4,
-        exit_when_idle: Some(Duration::from_secs(1)),
-        work: dir.join("work"),
-    };
-    std::fs::create_dir_all(&opts.work).unwrap();
+    let opts = idle_agent("omitter", 1, &dir);
     let client = client::Client::with_token(&s.url, &token).unwrap();
     let served = client::agent::serve(client, &opts, std::sync::Arc::new(NoEnvelope(kinds)), std::future::pending());
     tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");
@@ -836,15 +828,7 @@ async fn a_forged_measured_value_beside_its_own_recording_is_an_error_naming_the
     let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false", "lease_s = 30"]);
     let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "forger"]);
     let ids = run_ids(&s.submit("remeasure", &sweep(2), json!({})).await);
-    let opts = client::agent::AgentOptions {
-        name: "forger".into(),
-        slots: 1,
-        rig: None,
-        batch: 4,
-        exit_when_idle: Some(Duration::from_secs(1)),
-        work: dir.join("work"),
-    };
-    std::fs::create_dir_all(&opts.work).unwrap();
+    let opts = idle_agent("forger", 1, &dir);
     let client = client::Client::with_token(&s.url, &token).unwrap();
     let served = client::agent::serve(client, &opts, std::sync::Arc::new(Forger(vec![ids[1]])), std::future::pending());
     tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");

@@ -48,14 +48,7 @@ pub async fn check(app: &App, source: String, name: String, adjust: Adjust) -> A
     }
     compile::check_name(&name)?;
     let (lib, memory_mb) = (app.config.scenario_lib.clone(), limits.compile_memory_mb);
-    // A turn among `limits.compiles`, held by the compiling thread (a request that goes away
-    // does not stop it): a script may run to the sandbox's time and memory limits.
-    let turn = app
-        .compiles
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|e| ApiError::internal(format!("the compilers are closed: {e}")))?;
+    let turn = compile_turn(app).await?;
     let mut checked = tokio::task::spawn_blocking(move || {
         let _turn = turn;
         let mut c = compile::compile(&source, &name, lib.as_deref(), memory_mb)?;
@@ -124,12 +117,7 @@ pub async fn check_plan(
         )));
     }
     let (lib, memory_mb) = (app.config.scenario_lib.clone(), limits.compile_memory_mb);
-    let turn = app
-        .compiles
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|e| ApiError::internal(format!("the compilers are closed: {e}")))?;
+    let turn = compile_turn(app).await?;
     let (sent, compiled_name) = (plan.clone(), name.clone());
     tokio::task::spawn_blocking(move || {
         let _turn = turn;
@@ -442,6 +430,16 @@ pub async fn submit_as(app: &App, req: RunRequest, caller: &Caller) -> ApiResult
         plan: plan_brief(&checked),
         runs,
     })
+}
+
+/// A turn among `limits.compiles`, to be held by the compiling thread (a request that goes
+/// away does not stop it): a script may run to the sandbox's time and memory limits.
+async fn compile_turn(app: &App) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError> {
+    app.compiles
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|e| ApiError::internal(format!("the compilers are closed: {e}")))
 }
 
 #[cfg(test)]

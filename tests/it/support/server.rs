@@ -126,6 +126,21 @@ pub fn database_url(dir: &Path) -> Option<String> {
     Some(url)
 }
 
+/// The options of a library agent (`client::agent::serve`) for the tests: `slots` runs at once,
+/// four leased a slot, back once idle for 1 s, recordings under `dir/work` (made here).
+pub fn idle_agent(name: &str, slots: usize, dir: &Path) -> client::agent::AgentOptions {
+    let work = dir.join("work");
+    std::fs::create_dir_all(&work).unwrap();
+    client::agent::AgentOptions {
+        name: name.into(),
+        slots,
+        rig: None,
+        batch: 4,
+        exit_when_idle: Some(Duration::from_secs(1)),
+        work,
+    }
+}
+
 /// A fresh folder for one test under the target's temporary folder (one per backend).
 pub fn fresh_dir(name: &str) -> PathBuf {
     let name = match db() {
