@@ -259,7 +259,7 @@ fn connect_gate_and_fly(
     // A probe refused while the host held a signal back measured the host, not the loop: again.
     let mut k_next = (tare_samples + n) as u64;
     let mut attempt = 1;
-    let probe = loop {
+    let (summary, probe) = loop {
         let k0 = k_next;
         let p = b.probe_loop_delay(doublet, budget, g.loop_setup.delay_s, h, &mut |k| {
             k_next = k0 + k + 1;
@@ -267,23 +267,19 @@ fn connect_gate_and_fly(
                 pacer.wait(k0 + k);
             }
         });
-        match &p {
-            Ok(Some(r))
-                if r.held()
-                    && attempt < PROBE_ATTEMPTS
-                    && gate::check_probe(Ok(Some(*r)), budget, g).is_err() =>
-            {
+        let held = matches!(&p, Ok(Some(r)) if r.held());
+        match gate::check_probe(p, budget, g) {
+            Err(e) if held && attempt < PROBE_ATTEMPTS => {
                 fwd.log(
                     0.0,
                     Level::Warning,
-                    &format!("gate: delay probe {attempt} not trusted: {r}; probing again"),
+                    &format!("gate: delay probe {attempt} not trusted ({e}); probing again"),
                 );
                 attempt += 1;
             }
-            _ => break p,
+            judged => break judged?,
         }
     };
-    let (summary, probe) = gate::check_probe(probe, budget, g)?;
     fwd.log(0.0, Level::Info, &summary);
     b.watch_loop_delay(budget, Duration::from_secs_f64(g.loop_setup.delay_s), h, &probe);
     let rt = &run.rig.realtime;

@@ -382,25 +382,15 @@ pub(super) async fn add_run_conditions(
     run_id: i64,
     c: &RunConditionsRow,
 ) -> StoreResult<()> {
-    let s = &c.start;
-    sqlx::query(
-        "INSERT INTO run_conditions (run_id, at, speed_m_s, static_pressure_pa, water_temp_c, cavity_pressure_pa, \
-         sigma, cavity_established, ventilated, file_speed_m_s, file_sigma) \
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) ON CONFLICT (run_id) DO NOTHING",
-    )
-    .bind(run_id)
-    .bind(s.at)
-    .bind(s.speed_m_s)
-    .bind(s.static_pressure_pa)
-    .bind(s.water_temp_c)
-    .bind(s.cavity_pressure_pa)
-    .bind(s.sigma)
-    .bind(s.cavity_established.map(i64::from))
-    .bind(s.ventilated.map(i64::from))
-    .bind(c.file_speed_m_s)
-    .bind(c.file_sigma)
-    .execute(&mut **tx)
-    .await?;
+    let q = sqlx::query(sqlx::AssertSqlSafe(format!(
+        "INSERT INTO run_conditions (run_id, {CONDITION_COLUMNS}, file_speed_m_s, file_sigma) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) ON CONFLICT (run_id) DO NOTHING"
+    )));
+    bind_reading(q.bind(run_id), &c.start)
+        .bind(c.file_speed_m_s)
+        .bind(c.file_sigma)
+        .execute(&mut **tx)
+        .await?;
     let session: Option<i64> = sqlx::query_scalar(
         "SELECT s.id FROM sessions s, runs r WHERE r.id = $1 AND r.submitted_at >= s.opened_at \
          AND (s.closed_at IS NULL OR r.submitted_at < s.closed_at) ORDER BY s.id DESC LIMIT 1",
@@ -409,13 +399,22 @@ pub(super) async fn add_run_conditions(
     .fetch_optional(&mut **tx)
     .await?;
     let Some(session) = session else { return Ok(()) };
-    for r in std::iter::once(s).chain(&c.samples) {
-        sqlx::query(sqlx::AssertSqlSafe(format!(
+    for r in std::iter::once(&c.start).chain(&c.samples) {
+        let q = sqlx::query(sqlx::AssertSqlSafe(format!(
             "INSERT INTO session_conditions (session_id, {CONDITION_COLUMNS}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) \
              ON CONFLICT (session_id, at) DO NOTHING"
-        )))
-        .bind(session)
-        .bind(r.at)
+        )));
+        bind_reading(q.bind(session), r).execute(&mut **tx).await?;
+    }
+    Ok(())
+}
+
+/// Binds one reading's values in the order of [`CONDITION_COLUMNS`].
+fn bind_reading<'q>(
+    q: sqlx::query::Query<'q, sqlx::Any, sqlx::any::AnyArguments>,
+    r: &ConditionsRow,
+) -> sqlx::query::Query<'q, sqlx::Any, sqlx::any::AnyArguments> {
+    q.bind(r.at)
         .bind(r.speed_m_s)
         .bind(r.static_pressure_pa)
         .bind(r.water_temp_c)
@@ -423,8 +422,4 @@ pub(super) async fn add_run_conditions(
         .bind(r.sigma)
         .bind(r.cavity_established.map(i64::from))
         .bind(r.ventilated.map(i64::from))
-        .execute(&mut **tx)
-        .await?;
-    }
-    Ok(())
 }
