@@ -771,14 +771,14 @@ pub async fn trip_rate(b: &RealtimeBench) -> Result<TripRateReport, String> {
         let id = submit(&c, &format!("bench-trips-{k}"), &source).await?;
         let v = wait_status(&c, id, Duration::from_secs_f64(per_run_s), RunStatus::is_final_text).await?;
         let status = v["status"].as_str().unwrap_or_default();
-        let (outcome, reason) = if status == "aborted" {
-            (Outcome::Tripped, v["abort_reason"].as_str().map(str::to_string))
-        } else if status == "done" && v["verdict"] == "error" {
-            (Outcome::Refused, v["error"].as_str().map(str::to_string))
-        } else if status == "done" {
-            (Outcome::Flown, None)
-        } else {
-            (Outcome::Other, Some(format!("{status}: {}", v["error"])))
+        let verdict = v["verdict"].as_str().and_then(api::Verdict::parse);
+        let (outcome, reason) = match RunStatus::parse(status) {
+            Some(RunStatus::Aborted) => (Outcome::Tripped, v["abort_reason"].as_str().map(str::to_string)),
+            Some(RunStatus::Done) if verdict == Some(api::Verdict::Error) => {
+                (Outcome::Refused, v["error"].as_str().map(str::to_string))
+            }
+            Some(RunStatus::Done) => (Outcome::Flown, None),
+            _ => (Outcome::Other, Some(format!("{status}: {}", v["error"]))),
         };
         let m = &v["metrics"];
         let get = |k: &str| m[k].as_f64().filter(|x| x.is_finite());
