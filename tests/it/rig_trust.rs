@@ -166,37 +166,61 @@ fn rt_a_60_ms_delay_on_the_command_direction_alone_is_refused_before_the_timelin
     assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");
 }
 
+/// A ramp of 40 ms/s on the force stream from 2.5 s after the stream started (about 1 s into
+/// the run) is aborted within 1 s (× the tests' slack) of crossing the allowance. A record the
+/// host held back longer than half the allowance (19.4 ms) keeps the estimate's window untrusted
+/// for 1.8 s (docs/rig-protocol.md §3, "Holds on the host"): such a run, told by its stale
+/// warning, is flown again when late (up to 3 times), and reported as skipped when every one was.
 #[test]
 fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance() {
     let ramp_ms_per_s = 40.0;
-    let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5"]);
-    let r = fly("force_ramp", emu.rig(), PLAN);
-    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
-    let reason = r.abort_reason.clone().unwrap_or_default();
-    eprintln!("{reason}");
-    assert!(
-        reason.contains("loop delay: force path delay")
-            && reason.contains("margins allow 38.8 ms beyond 100 ms"),
-        "{reason}"
+    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
+    let mut held = Vec::new();
+    for attempt in 1..=3 {
+        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5"]);
+        let mut rig = emu.rig();
+        // Below half the allowance: every hold that keeps the window untrusted is a stale warning.
+        rig.limits.stale_ms = 19;
+        let r = fly("force_ramp", rig, PLAN);
+        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+        let reason = r.abort_reason.clone().unwrap_or_default();
+        eprintln!("{reason}");
+        assert!(
+            reason.contains("loop delay: force path delay")
+                && reason.contains("margins allow 38.8 ms beyond 100 ms"),
+            "{reason}"
+        );
+        let lines = emu.wait_safe();
+        let active: i64 =
+            lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
+        let rtt = number_after(&reason, "link round trip ");
+        let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
+        let tripped: i64 = lines
+            .iter()
+            .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+            .filter_map(|l| field::<i64>(l, "wall_us="))
+            .find(|&w| w > active)
+            .expect("the trip's neutral command");
+        let after_s = (tripped - crossing) as f64 * 1e-6;
+        eprintln!(
+            "ramp {ramp_ms_per_s} ms/s, run {attempt}: aborted {after_s:.3} s after the delay crossed the allowance"
+        );
+        // A trip a little before the computed crossing is the estimate's resolution (2 ms: 50 ms of ramp).
+        let in_time = (-0.1..within).contains(&after_s);
+        // Held and late: tripped all the same, but the time is the hold's (untrusted 1.8 s after each).
+        if let (false, Some(stale)) =
+            (in_time, events(&r).into_iter().find(|e| e.starts_with("transducer: stale")))
+        {
+            held.push(format!("run {attempt}: {stale}, aborted {after_s:.3} s after crossing"));
+            continue;
+        }
+        assert!(in_time, "{after_s} s: {reason}");
+        return;
+    }
+    crate::support::skipped(
+        "rig_trust::rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance",
+        &format!("the host held a transducer record back in every run: {held:?}"),
     );
-    let lines = emu.wait_safe();
-    let active: i64 =
-        lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
-    let rtt = number_after(&reason, "link round trip ");
-    let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
-    let tripped: i64 = lines
-        .iter()
-        .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
-        .filter_map(|l| field::<i64>(l, "wall_us="))
-        .find(|&w| w > active)
-        .expect("the trip's neutral command");
-    let after_s = (tripped - crossing) as f64 * 1e-6;
-    eprintln!("ramp {ramp_ms_per_s} ms/s: aborted {after_s:.3} s after the delay crossed the allowance");
-    // A trip a little before the computed crossing is the estimate's 1 ms resolution (25 ms of ramp).
-    // The goal is 1 s, not held: this plan's only step comes as the ramp starts, the window
-    // follows the delay of its strongest excitation, and a trip needs 8 of 12 sweeps beyond:
-    // 1.22–1.25 s measured quiet (docs/rig-protocol.md §3).
-    assert!((-0.1..2.0).contains(&after_s), "{after_s} s: {reason}");
 }
 
 /// Nominal runs of the test plan (gust on, noise on): the probe and the in-run estimate never trip.

@@ -160,6 +160,11 @@ pub const MAX_LAG_S: f64 = 0.25;
 /// The in-run sliding window of the loop-delay estimate, s.
 pub const LAG_WINDOW_S: f64 = 0.8;
 
+/// The in-run window weighs a sample this much older than its newest by 1/e, s: the estimate
+/// follows a changing delay within about this rather than half the window, while the whole
+/// window still fits the lag (a shorter window scattered more; docs/rig-protocol.md §3).
+pub const LAG_RECENCY_S: f64 = 0.2;
+
 /// Lags evaluated per loop step (a sweep of every lag takes a few tens of steps).
 const LAGS_PER_STEP: usize = 12;
 
@@ -411,14 +416,17 @@ impl RigBackend {
     }
 
     /// Watches the loop's transport delay from the physics from now on: a sliding window of
-    /// the reported cavitator deflection and the cavitator force, both low-passed, tripping when
+    /// the reported cavitator deflection and the cavitator force, both low-passed, weighted
+    /// toward the newest samples ([`LAG_RECENCY_S`]), tripping when
     /// the force lag plus the link round trip exceeds `allowance` (loop step `h`, s) with the
     /// probe's force per deflection and clearly better than the probe's lag (docs/rig-protocol.md §3).
     pub fn watch_loop_delay(&mut self, allowance: Duration, analysed: Duration, h: f64, probe: &ProbeReport) {
         let hd = h * f64::from(LAG_DECIMATION);
         let (window, neg, pos) = lag_window_steps(allowance, hd, LAG_WINDOW_S);
         self.lag_watch = Some(LagWatch {
-            window: LagWindow::new(window, neg, pos).with_baseline((probe.lag_ms * 1e-3 / hd).round() as i64),
+            window: LagWindow::new(window, neg, pos)
+                .with_baseline((probe.lag_ms * 1e-3 / hd).round() as i64)
+                .with_recency(LAG_RECENCY_S / hd),
             step_ms: hd * 1e3,
             acc: (0.0, 0.0, 0),
             lowpass: [Biquad::butterworth_low_pass(LAG_LOWPASS_HZ, hd); 2],

@@ -6,7 +6,8 @@
 //!
 //! [`LagWindow`] keeps the newest samples of both signals in preallocated rings and finds
 //! the lag of the highest normalised cross-correlation: all at once for the pre-run probe,
-//! a few lags per loop step during the run (no allocation, a bounded amount of work per step).
+//! a few lags per loop step during the run (no allocation, a bounded amount of work per step),
+//! there weighted toward the newest samples so that it follows a changing delay.
 
 /// A lag estimate: how many steps the force lags the reported deflection, and how well.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,12 +73,17 @@ pub struct LagWindow {
     gain: Option<f64>,
     /// The lag the contrast is measured against, steps.
     baseline: Option<i64>,
+    /// Each window position's weight, oldest first (all 1 unless [`Self::with_recency`]).
+    weights: Box<[f64]>,
+    /// The force's weighted sums over the sweep's window (the same for every lag): Σw, Σw·f,
+    /// Σw·f², about the window's first force.
+    force_sums: (f64, f64, f64),
 }
 
 /// The sums of one lag over the window.
 #[derive(Clone, Copy, Debug)]
 struct Sums {
-    /// Variances × n of the force and the deflection, covariance × n.
+    /// Variances × n of the force and the deflection, covariance × n (n: the weights' sum).
     vf: f64,
     vp: f64,
     c: f64,
@@ -123,7 +129,20 @@ impl LagWindow {
             last: None,
             gain: None,
             baseline: None,
+            weights: vec![1.0; window.max(2)].into_boxed_slice(),
+            force_sums: (0.0, 0.0, 0.0),
         }
+    }
+
+    /// Weights the window toward its newest samples: a sample `k` steps older than the newest
+    /// counts exp(−k / `tau_steps`), so the estimate follows a changing delay by about
+    /// `tau_steps` rather than half the window (docs/rig-protocol.md §3).
+    pub fn with_recency(mut self, tau_steps: f64) -> Self {
+        let w = self.weights.len();
+        for (i, v) in self.weights.iter_mut().enumerate() {
+            *v = (-((w - 1 - i) as f64) / tau_steps).exp();
+        }
+        self
     }
 
     /// The lag (steps, from the probe) each sweep's best is compared with.
@@ -158,30 +177,50 @@ impl LagWindow {
         ring[(k % ring.len() as u64) as usize]
     }
 
-    /// The sums at lag `lag` steps over the current window.
+    /// The window's first force index (the forces' window ends `neg` steps before the newest
+    /// sample of the sweep, so every lag has its pair).
+    fn first(&self) -> u64 {
+        self.sweep_n - self.neg as u64 - self.window as u64
+    }
+
+    /// The force's weighted sums over the sweep's window, once per sweep.
+    fn sum_force(&mut self) {
+        let first = self.first();
+        let f0 = Self::at(&self.force_ring, first);
+        let cap = self.force_ring.len();
+        let mut i = (first % cap as u64) as usize;
+        let (mut sw, mut sf, mut sff) = (0.0, 0.0, 0.0);
+        for &wk in self.weights.iter() {
+            let f = self.force_ring[i] - f0;
+            i = if i + 1 == cap { 0 } else { i + 1 };
+            let wf = wk * f;
+            sw += wk;
+            sf += wf;
+            sff += wf * f;
+        }
+        self.force_sums = (sw, sf, sff);
+    }
+
+    /// The weighted sums at lag `lag` steps over the sweep's window ([`Self::sum_force`] first).
     fn sums(&self, lag: i64) -> Sums {
-        let w = self.window as u64;
-        // The forces' window ends `neg` steps before the newest sample, so every lag has its pair.
-        let end = self.sweep_n - 1 - self.neg as u64;
-        let first = end + 1 - w;
+        let first = self.first();
         let (f0, p0) = (Self::at(&self.force_ring, first), Self::at(&self.pos_ring, first));
-        let (mut sf, mut sp, mut sff, mut spp, mut sfp) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut sp, mut spp, mut sfp) = (0.0, 0.0, 0.0);
         let cap = self.pos_ring.len();
         // Ring indices stepped with a wrap, not a division per sample.
         let (mut i, mut j) =
             ((first % cap as u64) as usize, ((first as i64 - lag) as u64 % cap as u64) as usize);
-        for _ in 0..w {
+        for &wk in self.weights.iter() {
             let f = self.force_ring[i] - f0;
             let p = self.pos_ring[j] - p0;
             i = if i + 1 == cap { 0 } else { i + 1 };
             j = if j + 1 == cap { 0 } else { j + 1 };
-            sf += f;
-            sp += p;
-            sff += f * f;
-            spp += p * p;
-            sfp += f * p;
+            let wp = wk * p;
+            sp += wp;
+            spp += wp * p;
+            sfp += wp * f;
         }
-        let n = w as f64;
+        let (n, sf, sff) = self.force_sums;
         Sums { vf: sff - sf * sf / n, vp: (spp - sp * sp / n).max(0.0), c: sfp - sf * sp / n, n }
     }
 
@@ -198,6 +237,7 @@ impl LagWindow {
         }
         if self.cursor == 0 {
             self.sweep_n = self.n;
+            self.sum_force();
         }
         let stop = (self.cursor + budget.max(1)).min(self.lags());
         for j in self.cursor..stop {
@@ -393,6 +433,31 @@ mod tests {
                 assert!((e.gain + 30.0).abs() < 5.0, "{e:?}");
             }
         }
+    }
+
+    /// A delay that changed a quarter of a window ago: the plain window reads nearer the older
+    /// lag (three quarters of its samples), the window weighted toward its newest samples the new one.
+    #[test]
+    fn a_window_weighted_toward_recent_samples_follows_a_changed_lag() {
+        let p = |k: i64| {
+            let k = k as f64;
+            (std::f64::consts::TAU * k / 173.0).sin() + 0.5 * (std::f64::consts::TAU * k / 61.0).sin()
+        };
+        let (window, neg, pos) = (400usize, 10usize, 60usize);
+        let n = 1000i64;
+        let change = n - 1 - neg as i64 - window as i64 / 4;
+        let lag = |k: i64| if k < change { 5 } else { 20 };
+        let fly = |mut w: LagWindow| {
+            for k in 0..n {
+                w.push(p(k), 3.0 * p(k - lag(k)));
+            }
+            w.estimate().expect("an estimate")
+        };
+        let plain = fly(LagWindow::new(window, neg, pos));
+        let recent = fly(LagWindow::new(window, neg, pos).with_recency(25.0));
+        assert!((5..12).contains(&plain.steps), "{plain:?}");
+        assert!((18..=20).contains(&recent.steps), "{recent:?}");
+        assert!(recent.trusted() && (recent.gain - 3.0).abs() < 0.3, "{recent:?}");
     }
 
     #[test]
