@@ -327,6 +327,65 @@ settle(0.5); pitch_to(deg(1.0)); hold(1.0);"#;
 }
 }
 
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rig_run_queued_before_its_controller_was_retired_is_refused_when_it_starts() {
+    let emu = crate::support::rig::emulator(&[]);
+    let script = r#"vehicle("tunnel-scale-2015"); controller("reference"); backend("rig"); record_rate(100.0);
+settle(0.5); pitch_to(deg(1.0)); hold(2.0);"#;
+
+    // The server's own workers: a rig run waits behind another (one rig run at a time); the
+    // controller is retired while it waits; when its turn comes the gate refuses it.
+    let dir = fresh_dir("verdicts_server_retired_at_start");
+    let lines = emu.server_config();
+    let refs: Vec<&str> = lines.iter().map(String::as_str).collect();
+    let s = Server::start_in(&dir, &refs);
+    let first = server_support::run_id(&s.submit("first", script, json!({})).await);
+    let waiting = server_support::run_id(&s.submit("waiting", script, json!({})).await);
+    s.wait_run(first, WAIT, |v| v["status"] == "running").await;
+    let r = s.post("/api/v1/controllers/reference/retire", &json!({})).await;
+    assert_eq!(r.status, 200, "{}", r.text());
+    let w = s.wait_final(waiting, WAIT).await;
+    assert_eq!((w["status"].as_str(), w["verdict"].as_str()), (Some("done"), Some("error")), "{w}");
+    assert!(w["error"].as_str().is_some_and(|e| e.contains("the rig gate refused") && e.contains("is retired")), "{w}");
+    assert!(w["artifact"].is_null() && w["metrics"].as_object().is_none_or(|m| m.is_empty()), "never flown: {w}");
+    drop(s);
+
+    // A rig agent's claim: the run queued while the controller was approved is not handed to
+    // the agent once it is retired; it ends `error` with the gate's reason.
+    let dir = fresh_dir("verdicts_server_retired_at_claim");
+    let mut config = emu.server_config();
+    config.extend(["[agents]".to_string(), "remote_rig = true".into(), "embedded_sims = false".into()]);
+    let refs: Vec<&str> = config.iter().map(String::as_str).collect();
+    let (s, _) = Server::start_auth_in(&dir, &refs);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "rig-agent"]);
+    let a = s.client_with(&token);
+    let limits = serde_json::to_value(emu.rig().limits).unwrap();
+    let reg = a
+        .post_json("/api/v1/agents", &json!({"name": "by-hand", "sim_slots": 0, "rig": {"name": "tunnel-1", "limits": limits}}))
+        .await
+        .unwrap();
+    assert_eq!(reg.status, 201, "{}", reg.text());
+    let agent_id = reg.json().unwrap()["agent_id"].as_i64().unwrap();
+    let queued = server_support::run_id(&s.submit("queued", script, json!({})).await);
+    let before = emu.lines().len();
+    let r = s.post("/api/v1/controllers/reference/retire", &json!({})).await;
+    assert_eq!(r.status, 200, "{}", r.text());
+    let claim = a
+        .post_json(&format!("/api/v1/agents/{agent_id}/claim"), &json!({"sim": 0, "rig": true, "wait_ms": 0}))
+        .await
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(claim["runs"], json!([]), "a retired controller's run is never handed out: {claim}");
+    let q = s.wait_final(queued, WAIT).await;
+    assert_eq!((q["status"].as_str(), q["verdict"].as_str()), (Some("done"), Some("error")), "{q}");
+    assert!(q["error"].as_str().is_some_and(|e| e.contains("is retired")), "{q}");
+    let after: Vec<String> = emu.lines().split_off(before);
+    assert!(!after.iter().any(|l| l.starts_with("servo ")), "nothing was commanded on the rig: {after:?}");
+}
+}
+
 /// `hssv submit --watch FILE` against `url` with `token`: its exit code, stdout and stderr.
 fn submit_watch(
     dir: &std::path::Path,

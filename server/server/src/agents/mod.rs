@@ -167,7 +167,7 @@ impl Coordinator {
                 lease_until,
                 running_event: None,
             };
-            let runs = self.store.claim(&claim).await?;
+            let runs = self.refuse_unapproved(agent.id, self.store.claim(&claim).await?, now).await?;
             if !runs.is_empty() {
                 self.queue.forget(&runs.iter().map(|r| r.id).collect::<Vec<_>>());
                 for r in &runs {
@@ -202,6 +202,54 @@ impl Coordinator {
             let _ = tokio::time::timeout(left.min(Duration::from_secs(1)), woken).await;
             drop(waiting);
         }
+    }
+
+    /// The rig gate's approval check when a claimed rig run starts (the controller may have
+    /// been retired or revoked while it was queued, design decision 8): a refused run ends
+    /// `error` with the gate's reason and is never handed to the agent; the others are returned.
+    async fn refuse_unapproved(
+        &self,
+        agent: i64,
+        runs: Vec<crate::store::ClaimedRun>,
+        now: i64,
+    ) -> StoreResult<Vec<crate::store::ClaimedRun>> {
+        let mut keep = Vec::with_capacity(runs.len());
+        let mut refused = Vec::new();
+        for r in runs {
+            if r.backend != "rig" {
+                keep.push(r);
+                continue;
+            }
+            let gate = match plan::Plan::from_json(&r.plan_json) {
+                Ok(plan) => crate::promotion::rig_gate(&self.store, &plan, r.id).await.map(|_| ()),
+                Err(e) => Err(format!("the stored plan cannot be read: {e}")),
+            };
+            match gate {
+                Ok(()) => keep.push(r),
+                Err(why) => {
+                    tracing::warn!(run = r.id, agent, %why, "a claimed rig run refused at its start");
+                    let f = crate::queue::finished(Err(why), &[], now, false, false, &self.data);
+                    refused.push((r.id, r.campaign_id, f));
+                }
+            }
+        }
+        if refused.is_empty() {
+            return Ok(keep);
+        }
+        let rows: Vec<(i64, FinishedRun)> = refused.iter().map(|(id, _, f)| (*id, f.clone())).collect();
+        let taken = self.store.finish_held(agent, &rows).await?;
+        self.queue.forget(&rows.iter().map(|(id, _)| *id).collect::<Vec<_>>());
+        for ((id, campaign, f), ok) in refused.iter().zip(taken) {
+            if !ok {
+                continue;
+            }
+            if let Some(c) = campaign {
+                self.queue.campaign_run_ended(*c, *id).await?;
+            }
+            self.publish(*id, *campaign, f.status, f.verdict.clone(), f.finished_at);
+            self.hub.close_run(*id);
+        }
+        Ok(keep)
     }
 
     fn publish(

@@ -82,7 +82,8 @@ pub(super) async fn retire(
         app.store.ensure_controller_state(&v.hash, &v.name, "approved", now).await?;
     }
     app.store.mark_retired(&v.hash, &caller.name, now).await?;
-    Ok(Json(resolve(&app.store, &v.hash).await?))
+    // By the name it was asked by: a preset has no stored file to find by its hash.
+    Ok(Json(resolve(&app.store, &id).await?))
 }
 
 /// `POST /api/v1/controllers/design`: the vehicle (preset, stored name or name@version) and the weights.
