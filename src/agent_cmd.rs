@@ -285,6 +285,8 @@ fn fly(
                 shared: Some(prepared.clone()),
                 preconditions,
                 notes: None,
+                // The server stores a pass only with the recording it measured again.
+                evidence: true,
             };
             run_point(&plan, &opts, &mut sink)
         });

@@ -110,6 +110,7 @@ pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
         shared: Some(shared),
         preconditions: None,
         notes: None,
+        evidence: false,
     };
     let total = plan.run_count();
     let bar = (std::io::stderr().is_terminal() && !args.json).then(|| {

@@ -94,7 +94,9 @@ impl Flyer for Canned {
         let report = serde_json::from_value(json!({
             "id": run.id, "status": "done", "verdict": "pass", "error": null, "vehicle": null,
             "controller": null, "controller_hash": null, "seed": 1, "steps_json": null,
-            "metrics": [{"name": "rise_time_s_max", "value": 1.5}],
+            // A figure no recording holds (the server measures a rise time again from the
+            // recording, and this one's noise has none of 1.5 s): stored as reported.
+            "metrics": [{"name": "loop_jitter_p99_us", "value": 1.5}],
             "checks": [],
             "events": [], "recording": null, "finished_at": server::clock::now_ms(),
         }))
@@ -122,7 +124,7 @@ async fn the_protocol_client_claims_uploads_in_chunks_reports_and_exits_when_idl
     for id in ids {
         let r = s.wait_final(id, WAIT).await;
         assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
-        assert_eq!(r["metrics"]["rise_time_s_max"], 1.5, "{r}");
+        assert_eq!(r["metrics"]["loop_jitter_p99_us"], 1.5, "{r}");
         assert!(
             r["events"].as_array().unwrap().iter().any(|e| e["message"].as_str().is_some_and(|m| m.contains("running on agent lib"))),
             "{r}"

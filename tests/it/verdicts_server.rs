@@ -211,12 +211,13 @@ async fn forged_agent_reports_are_refused_or_overruled_and_an_honest_agent_still
     let still = s.get(&format!("/api/v1/runs/{}", runs[1])).await.json().unwrap();
     assert_eq!(still["status"], "running", "{still}");
 
-    // An honest report by hand is accepted as pass (the forgeries above were refused for
-    // what they said, not for being typed by hand).
+    // An honest report by hand is accepted (the forgeries above were refused for what they
+    // said, not for being typed by hand), but with no recording the server measured again
+    // its pass is only inconclusive.
     let r = send(report(runs[1], "pass", json!([honest_check(5.0, "pass")]))).await.json().unwrap();
     assert_eq!(r["accepted"], json!([runs[1]]), "{r}");
     let stored = s.get(&format!("/api/v1/runs/{}", runs[1])).await.json().unwrap();
-    assert_eq!(stored["verdict"], "pass", "{stored}");
+    assert_eq!(stored["verdict"], "inconclusive", "no recording to re-measure: {stored}");
     assert_eq!(stored["checks"][0]["limit"]["value"], 50.0, "the plan's bound is the evidence: {stored}");
 
     // An upload is a recording only if it is one: 3,100 bytes of text with the right
@@ -819,9 +820,11 @@ async fn an_agent_that_omits_the_envelope_checks_gets_them_from_the_server_and_n
     assert!(env[0]["message"].as_str().unwrap().contains("not measured: the report has no metric 'pitch_excursion_max_deg'"), "{r}");
     assert!(env[3]["message"].as_str().unwrap().contains("no per-step metrics"), "{r}");
 
-    // An honest run's metrics: the derived envelope passes, and so does the run.
+    // An honest run's metrics: the derived envelope passes; sent without its recording, the
+    // run is no better than inconclusive.
     let r = s.wait_final(ids[2], WAIT).await;
-    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}");
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
+    assert!(r["checks"].as_array().unwrap().iter().any(|c| c["name"] == "recording measured again"), "{r}");
     let env = envelope(&r);
     assert!(env.iter().all(|c| c["verdict"] == "pass"), "{r}");
     let from: Vec<&str> = env.iter().map(|c| c["bound_from"].as_str().unwrap()).collect();
@@ -829,10 +832,28 @@ async fn an_agent_that_omits_the_envelope_checks_gets_them_from_the_server_and_n
 }
 }
 
+/// What a [`Forger`] changes in one run's honest report: `metric` (when `in_metrics`) and the
+/// measured value of the plan's check `check` say `value`; with `claims_pass` that check and
+/// the run say pass; without `upload` the recording is left out.
+#[derive(Clone, Copy)]
+struct Forgery {
+    metric: &'static str,
+    value: f64,
+    check: usize,
+    in_metrics: bool,
+    claims_pass: bool,
+    upload: bool,
+}
+
+impl Forgery {
+    fn of(metric: &'static str, value: f64, check: usize) -> Self {
+        Self { metric, value, check, in_metrics: true, claims_pass: false, upload: true }
+    }
+}
+
 /// Flies each run honestly with the runner, as `hssv agent` does, and reports it with its real
-/// recording; for the runs in `forged` the report's `overshoot_pct_max` (and the plan's check
-/// on it) say 0.5% instead of what was flown.
-struct Forger(Vec<i64>);
+/// recording; a run it holds a [`Forgery`] for is reported as that forgery says.
+struct Forger(std::collections::HashMap<i64, Forgery>);
 
 impl client::agent::Flyer for Forger {
     fn fly(
@@ -867,16 +888,24 @@ impl client::agent::Flyer for Forger {
                 "message": c.message, "limit": c.limit, "margin": c.margin, "step": c.step})).collect::<Vec<_>>(),
             "events": [], "recording": null, "finished_at": at,
         });
-        if self.0.contains(&run.id) {
-            for m in report["metrics"].as_array_mut().unwrap() {
-                if m["name"] == "overshoot_pct_max" {
-                    m["value"] = json!(0.5);
-                }
-            }
-            report["checks"][0]["measured"] = json!(0.5);
-            report["checks"][0]["margin"] = json!(49.5);
+        let Some(f) = self.0.get(&run.id) else {
+            return (serde_json::from_value(report).unwrap(), recording);
+        };
+        if f.in_metrics {
+            let metrics = report["metrics"].as_array_mut().unwrap();
+            metrics.retain(|m| m["name"] != f.metric);
+            metrics.push(json!({"name": f.metric, "value": f.value}));
         }
-        (serde_json::from_value(report).unwrap(), recording)
+        if f.claims_pass {
+            report["verdict"] = json!("pass");
+            report["checks"][f.check]["verdict"] = json!("pass");
+        }
+        let c = &mut report["checks"][f.check];
+        assert!(c["name"].as_str().unwrap().starts_with(f.metric), "{c}");
+        let bound = c["limit"]["value"].as_f64().unwrap();
+        c["measured"] = json!(f.value);
+        c["margin"] = json!(if c["limit"]["op"] == ">" { f.value - bound } else { bound - f.value });
+        (serde_json::from_value(report).unwrap(), recording.filter(|_| f.upload))
     }
 }
 
@@ -889,7 +918,7 @@ async fn a_forged_measured_value_beside_its_own_recording_is_an_error_naming_the
     let ids = run_ids(&s.submit("remeasure", &sweep(2), json!({})).await);
     let opts = idle_agent("forger", 1, &dir);
     let client = client::Client::with_token(&s.url, &token).unwrap();
-    let served = client::agent::serve(client, &opts, std::sync::Arc::new(Forger(vec![ids[1]])), std::future::pending());
+    let served = client::agent::serve(client, &opts, std::sync::Arc::new(Forger([(ids[1], Forgery::of("overshoot_pct_max", 0.5, 0))].into())), std::future::pending());
     tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");
 
     // The honest report agrees with its recording: pass, and the server says it measured it.
@@ -905,6 +934,85 @@ async fn a_forged_measured_value_beside_its_own_recording_is_an_error_naming_the
     let why = c["message"].as_str().unwrap();
     assert!(why.contains("metric 'overshoot_pct_max' is reported as 0.5; the server measures"), "{why}");
     assert!(messages(&r).iter().any(|m| m.contains("the report disagrees with its recording")), "{r}");
+}
+}
+
+server_support::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_cannot_pass_a_run_by_times_predicted_figures_or_a_missing_recording() {
+    let dir = fresh_dir("verdicts_server_evidence");
+    let (s, _) = Server::start_auth_in(&dir, &["[agents]", "embedded_sims = false", "lease_s = 30"]);
+    let token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "forger"]);
+    // Checks on a time found at a sample and on a figure of the predicted loop, beside the overshoot.
+    let source = format!(
+        "{} expect(\"rise_time_s_max\", \"<\", 5.0); expect(\"predicted_inner_phase_margin_deg\", \">\", 1.0);",
+        sweep(5)
+    );
+    let ids = run_ids(&s.submit("evidence", &source, json!({})).await);
+    // A check on the loop's timing: a figure of the agent's own clock, in no recording.
+    let timing = format!("{SCRIPT} expect(\"loop_jitter_p99_us\", \"<\", 1000000.0);");
+    let own_figure = run_ids(&s.submit("agent-figure", &timing, json!({})).await)[0];
+    let forged: std::collections::HashMap<i64, Forgery> = [
+        (own_figure, Forgery { claims_pass: true, ..Forgery::of("loop_jitter_p99_us", 10.0, 1) }),
+        // A rise time faster than flown, in the metrics and the check.
+        (ids[1], Forgery::of("rise_time_s_max", 0.05, 1)),
+        // Only the check's measured value, the metrics left honest.
+        (ids[2], Forgery { in_metrics: false, ..Forgery::of("rise_time_s_max", 0.05, 1) }),
+        // A predicted margin better than the plan's loop has.
+        (ids[3], Forgery::of("predicted_inner_phase_margin_deg", 89.0, 2)),
+        // Made-up numbers, and the recording that would show them false left out.
+        (ids[4], Forgery { upload: false, ..Forgery::of("overshoot_pct_max", 0.5, 0) }),
+    ]
+    .into();
+    let opts = idle_agent("forger", 1, &dir);
+    let client = client::Client::with_token(&s.url, &token).unwrap();
+    let served = client::agent::serve(client, &opts, std::sync::Arc::new(Forger(forged)), std::future::pending());
+    tokio::time::timeout(WAIT, served).await.expect("the agent returns once idle").expect("the agent ends cleanly");
+
+    // The honest run: its times and predicted figures agree with what the server measures.
+    let r = s.wait_final(ids[0], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}");
+    let disagrees = |id: i64| {
+        let s = &s;
+        async move {
+            let r = s.wait_final(id, WAIT).await;
+            assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("error")), "{r}");
+            let c = r["checks"].as_array().unwrap().iter().find(|c| c["name"] == "recording agrees with the report");
+            c.unwrap_or_else(|| panic!("{r}"))["message"].as_str().unwrap().to_string()
+        }
+    };
+    let why = disagrees(ids[1]).await;
+    assert!(why.contains("metric 'rise_time_s_max' is reported as 0.05; the server measures"), "{why}");
+    let why = disagrees(ids[2]).await;
+    assert!(why.contains("check 'rise_time_s_max") && why.contains("is reported as measured 0.05; the server measures"), "{why}");
+    let why = disagrees(ids[3]).await;
+    assert!(why.contains("metric 'predicted_inner_phase_margin_deg' is reported as 89; the server measures"), "{why}");
+    // No recording: the pass is not stored, whatever the numbers say.
+    let r = s.wait_final(ids[4], WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
+    let c = r["checks"].as_array().unwrap().iter().find(|c| c["name"] == "recording measured again").unwrap();
+    assert_eq!(c["verdict"], "inconclusive", "{c}");
+    assert!(c["message"].as_str().unwrap().contains("no recording to re-measure"), "{c}");
+    assert!(messages(&r).iter().any(|m| m.contains("the agent's pass is stored as inconclusive")), "{r}");
+    // Measured again and agreeing, but its pass rests on a figure only the agent has.
+    let r = s.wait_final(own_figure, WAIT).await;
+    assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("inconclusive")), "{r}");
+    assert!(messages(&r).iter().any(|m| m.contains("again from the recording: they agree")), "{r}");
+    let c = &r["checks"][1];
+    assert!(c["name"].as_str().unwrap().starts_with("loop_jitter_p99_us <") && c["verdict"] == "inconclusive", "{c}");
+    assert!(c["message"].as_str().unwrap().contains("the agent's own figure"), "{c}");
+
+    // A real `hssv agent` under the policy `failures` uploads the recording of a pass as its
+    // evidence: the server measures it, stores the pass and keeps no recording, as the policy says.
+    let ids = run_ids(&s.submit("failures-only", &format!("record(\"failures\"); {}", sweep(2)), json!({})).await);
+    let (flown, log) = fly_by_agent(&s, &dir, &token, &ids).await;
+    for r in &flown {
+        assert_eq!((r["status"].as_str(), r["verdict"].as_str()), (Some("done"), Some("pass")), "{r}\n{log}");
+        assert!(r["artifact"].is_null(), "{r}");
+        let m = messages(r);
+        assert!(m.iter().any(|m| m.contains("again from the recording: they agree")), "{r}");
+        assert!(m.iter().any(|m| m.contains("measured again and not kept (recording policy 'failures')")), "{r}");
+    }
 }
 }
 

@@ -53,6 +53,9 @@ pub struct RunOptions {
     /// Where the crew's notes come in while the run flies, for its recording's `/notes`
     /// (a session's run flown by the server); None: no notes.
     pub notes: Option<record::NoteInbox>,
+    /// Record every run, pass or not, whatever the plan's policy: a remote agent's evidence,
+    /// which the server measures again before it stores a pass (docs/verdicts.md).
+    pub evidence: bool,
 }
 
 /// The result of one run: what was run, what it measured and how it was judged.
@@ -202,7 +205,12 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
     let prepared = shared.prepared(&spec)?;
     live.prediction(&prepared.prediction);
     let controller_hash = spec.controller.content_hash();
-    let policy = if opts.out_dir.is_some() { point.config.record_policy() } else { RecordPolicy::None };
+    let policy = match (&opts.out_dir, point.config.record_policy()) {
+        (None, _) => RecordPolicy::None,
+        // Evidence of a pass: recorded as a kept-only-when-failing run is, and always kept.
+        (Some(_), RecordPolicy::None) if opts.evidence => RecordPolicy::Failures,
+        (Some(_), p) => p,
+    };
     // A rig run is recorded as it flies (a crash keeps the file); a simulated run kept only
     // when it fails is recorded afterwards from its trace, so a passing one costs nothing.
     let live_recording = policy == RecordPolicy::All || (policy == RecordPolicy::Failures && on_rig);
@@ -329,7 +337,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             ..Check::default()
         });
     }
-    let keep = policy.keeps(matches!(verdict, Verdict::Pass | Verdict::NotSet));
+    let keep = opts.evidence || policy.keeps(matches!(verdict, Verdict::Pass | Verdict::NotSet));
     let results = Results::from_values(verdict.name(), &outcome.metrics.values);
     let artifact = match (recorder, &opts.out_dir) {
         (Some(rec), _) if keep => Some(rec.finish(Some(&results))?),

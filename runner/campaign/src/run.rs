@@ -246,6 +246,16 @@ impl RunSpec {
         Ok(Prepared { trim, linear, discrete, prediction: Arc::default(), loop_figures })
     }
 
+    /// The `predicted_*` metrics of this run's configuration without flying its prediction
+    /// (docs/model.md §10): what a judge computes again to check a reported figure.
+    pub fn predicted_figures(&self) -> Result<Vec<(&'static str, f64)>> {
+        if self.timeline.open_loop {
+            return Ok(Vec::new());
+        }
+        let trim = trim(&self.vehicle, self.trim_mode)?;
+        Ok(self.loop_figures(&linearize(&self.vehicle, &trim)))
+    }
+
     /// The docs/model.md §10 analysis of this run's controller on its linear model with the
     /// backend's servo and delay, as the `predicted_*` metrics; a loop that never crosses (an
     /// infinite margin) leaves its margin out, and so does an analysis that cannot be made.

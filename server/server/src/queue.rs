@@ -635,6 +635,7 @@ impl Inner {
                     shared: Some(self.shared.clone()),
                     preconditions,
                     notes: Some(self.hub.note_inbox(id)),
+                    evidence: false,
                 };
                 let expected = (plan.duration() * plan.config.record_rate_hz).ceil().max(0.0) as usize + 2;
                 let gate_events = std::mem::take(&mut events);

@@ -416,34 +416,138 @@ fn limit_holds(l: &api::CheckLimit, v: f64) -> Option<bool> {
     })
 }
 
-/// The metrics the server measures again from a complete recording: those that vary
-/// continuously with the recorded data (the recording keeps angles as f32 degrees), so an
-/// honest report agrees within [`agrees`]'s tolerance (docs/model.md §12).
-const REMEASURED: [&str; 11] = [
+/// The metrics the server measures again from a complete recording: every one the loop's own
+/// `sim::metrics::compute` takes from the trace (docs/model.md §12), each within its
+/// [`Agreement`]. The `predicted_*` figures are computed again from the plan; the loop's
+/// timing and the rig's link and transducer figures (`loop_*`, `rig_*`) come from the agent's
+/// clock and sockets and are in no recording.
+const REMEASURED: [&str; 17] = [
     "tracking_rms_deg",
     "overshoot_pct_max",
+    "rise_time_s_max",
+    "settling_time_s_max",
+    "unsettled_steps",
     "steady_state_error_deg_max",
     "gust_pitch_rms_deg",
     "gust_pitch_p2p_deg",
     "cav_deflection_max_deg",
     "saturation_fraction",
+    "cav_rate_max_deg_s",
+    "gust_response_amp_deg",
     "pitch_excursion_max_deg",
     "pitch_rate_max_deg_s",
+    "fin_rate_max_deg_s",
     "fit_theta_pct",
     "fit_q_pct",
 ];
 
-/// Whether a reported value agrees with the one measured again: within 0.1% of the larger,
+/// Whether the server can measure `metric` again: from a recording, or from the plan.
+pub fn remeasurable(metric: &str) -> bool {
+    REMEASURED.contains(&metric) || plan::is_predicted(metric)
+}
+
+/// The plan's judged expectations on a metric the server cannot measure again
+/// ([`remeasurable`]): an agent's pass of one of them rests on its word alone.
+pub fn unmeasurable(plan: &Plan) -> Vec<usize> {
+    (0..plan.expectations.len())
+        .filter(|&i| {
+            let e = &plan.expectations[i];
+            e.comparison != Comparison::Report && !remeasurable(&e.metric)
+        })
+        .collect()
+}
+
+/// A pass stands on what the server measured itself (docs/verdicts.md): an agent's pass with
+/// no complete recording measured again ([`remeasure`]) is `inconclusive`, with the check
+/// `recording measured again` saying "no recording to re-measure"; a passing check on a metric
+/// the server cannot measure ([`unmeasurable`]) is inconclusive, saying whose figure it is.
+/// When the verdict changes, why (for a warning event).
+pub fn require_evidence(plan: &Plan, remeasured: bool, j: &mut Judged) -> Option<String> {
+    if j.verdict != Verdict::Pass {
+        return None;
+    }
+    if !remeasured {
+        j.checks.push(CheckReport {
+            name: "recording measured again".into(),
+            kind: "run".into(),
+            verdict: Verdict::Inconclusive,
+            measured: None,
+            bound: String::new(),
+            first_failure_s: None,
+            at: None,
+            message: "no recording to re-measure: the server stores an agent's pass only with its complete \
+                      recording, measured again"
+                .into(),
+            limit: None,
+            margin: None,
+            step: None,
+            bound_from: None,
+        });
+    }
+    for i in unmeasurable(plan) {
+        if let Some(c) = j.checks.get_mut(i).filter(|c| c.verdict == Verdict::Pass) {
+            c.verdict = Verdict::Inconclusive;
+            c.message = format!(
+                "{} (the agent's own figure: the server cannot measure '{}' again from a recording)",
+                c.message, plan.expectations[i].metric
+            );
+        }
+    }
+    let v = api_verdict(sim::verdict::run_verdict(j.checks.iter().map(|c| runner_verdict(c.verdict))));
+    (v > j.verdict).then(|| {
+        j.verdict = v;
+        format!("the agent's pass is stored as {v}: it is not backed by what the server measured itself")
+    })
+}
+
+/// How close an honest report is to the value measured again from its recording (which
+/// keeps angles as f32 degrees), by the kind of metric (docs/verdicts.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Agreement {
+    /// A value that varies continuously with the data: within 0.1% of the larger, or 0.001.
+    Smooth,
+    /// A time found at a sample (a crossing, a settling): within one record period.
+    Time,
+    /// A rate from the difference of two rounded angles: within 1%, or 0.01 in its unit.
+    Rate,
+    /// A count: exactly.
+    Count,
+}
+
+impl Agreement {
+    fn of(metric: &str) -> Self {
+        match metric {
+            "rise_time_s_max" | "settling_time_s_max" | "rise_time_s" | "settling_time_s" => Self::Time,
+            "cav_rate_max_deg_s" | "fin_rate_max_deg_s" => Self::Rate,
+            "unsettled_steps" => Self::Count,
+            _ => Self::Smooth,
+        }
+    }
+
+    /// Whether `reported` agrees with `measured`; `period_s` is the recording's sample period.
+    fn holds(self, reported: f64, measured: f64, period_s: f64) -> bool {
+        let d = (reported - measured).abs();
+        match self {
+            Self::Smooth => agrees(reported, measured),
+            Self::Time => d <= period_s * (1.0 + 1e-6) + 1e-9,
+            Self::Rate => d <= 1e-2 * (1.0 + reported.abs().max(measured.abs())),
+            Self::Count => d < 0.5,
+        }
+    }
+}
+
+/// Whether a reported value agrees with one measured again: within 0.1% of the larger,
 /// or 0.001 in the metric's unit.
 fn agrees(reported: f64, measured: f64) -> bool {
     (reported - measured).abs() <= 1e-3 * (1.0 + reported.abs().max(measured.abs()))
 }
 
-/// Measures the report's metrics again from its complete recording `rec` and compares them:
-/// the recording must be of this run's plan, and every metric of [`REMEASURED`] (and each
-/// step's overshoot, wrong-way and steady-state error) the report states must agree with the
-/// trace. Ok: how many values agreed; Err: the first disagreement, naming the metric and both
-/// values (the run is then `error`).
+/// Measures the report again from its complete recording `rec` and compares: the recording
+/// must be of this run's plan; every reported metric the server can measure ([`remeasurable`],
+/// the `predicted_*` from the plan), each step's figures, and the measured value of each of the
+/// plan's checks (judged again on the trace with the loop's own `sim::verdict::evaluate`) must
+/// agree with it, each within its [`Agreement`]. Ok: how many values agreed; Err: the first
+/// disagreement, naming the metric and both values (the run is then `error`).
 pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<usize, String> {
     let recorded_plan = rec.metadata.get("run").and_then(|m| m.get("plan"));
     let same = recorded_plan.and_then(|p| Plan::from_json(p).ok()).is_some_and(|p| &p == plan);
@@ -470,22 +574,38 @@ pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<
     // θ0: the absolute reference the trace records less the plan's reference at that time.
     let theta0 = trace.first().map_or(0.0, |s| s.theta_ref - plan.timeline.state_at(s.t).theta_ref_rad);
     let set = sim::metrics::MetricSettings::spec(theta0).with_band(plan.timeline.settling);
-    let m = sim::metrics::compute(&trace, &prediction, &plan.timeline.steps, &set);
+    let mut m = sim::metrics::compute(&trace, &prediction, &plan.timeline.steps, &set);
+    let predicted = |name: &str| plan::is_predicted(name);
+    let wants_predicted = r.metrics.iter().any(|x| predicted(&x.name))
+        || plan.expectations.iter().any(|e| predicted(&e.metric));
+    // A rig run flown at the tunnel's measured conditions was predicted at them, not at the
+    // plan's vehicle file: its predicted figures are the agent's.
+    if wants_predicted && r.conditions.is_none() {
+        let figures = campaign::run::RunSpec::from_plan(plan)
+            .and_then(|spec| spec.predicted_figures())
+            .map_err(|e| format!("the predicted loop cannot be computed again from the plan: {e}"))?;
+        m.values.extend(figures.into_iter().map(|(k, v)| (k.to_string(), v)));
+    }
+    let own_value = |name: &str| {
+        if predicted(name) && r.conditions.is_some() { None } else { Some(m.values.get(name).copied()) }
+    };
+    let period_s = 1.0 / plan.config.record_rate_hz;
     let mut agreed = 0;
     for reported in &r.metrics {
         let Some(v) = reported.value else { continue };
-        if !REMEASURED.contains(&reported.name.as_str()) {
+        if !remeasurable(&reported.name) {
             continue;
         }
-        match m.values.get(&reported.name) {
-            Some(&own) if agrees(v, own) => agreed += 1,
-            Some(&own) => {
+        match own_value(&reported.name) {
+            None => {}
+            Some(Some(own)) if Agreement::of(&reported.name).holds(v, own, period_s) => agreed += 1,
+            Some(Some(own)) => {
                 return Err(format!(
                     "metric '{}' is reported as {v}; the server measures {own} from the uploaded recording",
                     reported.name
                 ));
             }
-            None => {
+            Some(None) => {
                 return Err(format!(
                     "metric '{}' is reported as {v}; the uploaded recording does not measure it",
                     reported.name
@@ -496,18 +616,58 @@ pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<
     if let Ok(Some(steps)) = reported_steps(r, plan) {
         for s in &steps {
             let Some(own) = m.steps.iter().find(|o| o.index == s.index) else { continue };
+            if s.settled != own.settled {
+                return Err(format!(
+                    "step {} is reported as {}settled; the server measures it {}settled from the uploaded recording",
+                    s.index,
+                    if s.settled { "" } else { "not " },
+                    if own.settled { "" } else { "not " }
+                ));
+            }
+            let settling = s.settling_time_s.zip(own.settling_time_s);
             for (name, v, o) in [
                 ("overshoot_pct", s.overshoot_pct, own.overshoot_pct),
                 ("wrong_way_pct", s.wrong_way_pct, own.wrong_way_pct),
                 ("steady_state_error_pct", s.steady_state_error_pct, own.steady_state_error_pct),
-            ] {
-                if !agrees(v, o) {
+                ("rise_time_s", s.rise_time_s, own.rise_time_s),
+            ]
+            .into_iter()
+            .chain(settling.map(|(v, o)| ("settling_time_s", v, o)))
+            {
+                if !Agreement::of(name).holds(v, o, period_s) {
                     return Err(format!(
                         "step {}'s {name} is reported as {v}; the server measures {o} from the uploaded recording",
                         s.index
                     ));
                 }
                 agreed += 1;
+            }
+        }
+    }
+    // The plan's checks judged again on the recorded trace: each reported measured value
+    // (whatever metrics were reported beside it) against the server's.
+    let (own_checks, _) =
+        sim::verdict::evaluate(plan, &EnvelopeDefaults::default(), &m, &trace, &prediction, &set);
+    let n = plan.expectations.len() + plan.assertions.len();
+    for (i, (c, own)) in r.checks.iter().zip(&own_checks).take(n).enumerate() {
+        let Some(v) = c.measured else { continue };
+        let metric = plan.expectations.get(i).map(|e| e.metric.as_str());
+        let agreement = metric.map_or(Agreement::Smooth, Agreement::of);
+        match (metric, own.measured) {
+            // The agent's own figures: see [`unmeasurable`].
+            (Some(name), _) if own_value(name).is_none() || !remeasurable(name) => {}
+            (_, Some(o)) if agreement.holds(v, o, period_s) => agreed += 1,
+            (_, Some(o)) => {
+                return Err(format!(
+                    "check '{}' is reported as measured {v}; the server measures {o} from the uploaded recording",
+                    c.name
+                ));
+            }
+            (_, None) => {
+                return Err(format!(
+                    "check '{}' is reported as measured {v}; the uploaded recording does not measure it",
+                    c.name
+                ));
             }
         }
     }

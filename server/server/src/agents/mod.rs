@@ -443,9 +443,32 @@ impl Coordinator {
         })
     }
 
+    /// The recording of an agent's run as the plan's recording policy keeps it: one uploaded
+    /// only as the evidence of a pass ([`judge::require_evidence`]) is deleted once measured.
+    fn kept(
+        &self,
+        plan: &plan::Plan,
+        artifact: Option<ArtifactRow>,
+        verdict: api::Verdict,
+        events: &mut Vec<EventRow>,
+        at: i64,
+    ) -> Option<ArtifactRow> {
+        let a = artifact?;
+        let policy = plan.config.record_policy();
+        if !a.complete || policy.keeps(verdict == api::Verdict::Pass) {
+            return Some(a);
+        }
+        let _ = std::fs::remove_file(self.data.join(&a.path));
+        events.push(status_event(
+            at,
+            format!("the recording was measured again and not kept (recording policy '{}')", policy.name()),
+        ));
+        None
+    }
+
     /// Judges a report again against its complete recording ([`judge::remeasure`]): metrics
     /// that disagree with the trace make the run `error`, with a check and a warning naming the
-    /// metric; agreement is noted as an event.
+    /// metric; agreement is noted as an event. Whether the recording was measured and agreed.
     async fn remeasured(
         &self,
         r: &RunReport,
@@ -453,9 +476,9 @@ impl Coordinator {
         artifact: &ArtifactRow,
         judged: &mut judge::Judged,
         events: &mut Vec<EventRow>,
-    ) {
+    ) -> bool {
         if !matches!(judged.verdict, api::Verdict::Pass | api::Verdict::Fail | api::Verdict::Inconclusive) {
-            return;
+            return false;
         }
         let path = self.data.join(&artifact.path);
         let report = r.clone();
@@ -467,11 +490,14 @@ impl Coordinator {
         .await
         .unwrap_or_else(|e| Err(format!("measuring the recording again failed: {e}")));
         match outcome {
-            Ok(0) => {}
-            Ok(n) => events.push(status_event(
-                r.finished_at,
-                format!("the server measured {n} reported value(s) again from the recording: they agree"),
-            )),
+            Ok(0) => true,
+            Ok(n) => {
+                events.push(status_event(
+                    r.finished_at,
+                    format!("the server measured {n} reported value(s) again from the recording: they agree"),
+                ));
+                true
+            }
             Err(why) => {
                 let mut e =
                     status_event(r.finished_at, format!("the report disagrees with its recording: {why}"));
@@ -492,6 +518,7 @@ impl Coordinator {
                     bound_from: None,
                 });
                 judged.verdict = api::Verdict::Error;
+                false
             }
         }
     }
@@ -561,9 +588,16 @@ impl Coordinator {
                 events.push(e);
             }
             let artifact = self.commit_recording(&r, &mut events, r.finished_at);
-            if let Some(a) = artifact.as_ref().filter(|a| a.complete) {
-                self.remeasured(&r, plan, a, &mut judged, &mut events).await;
+            let measured = match artifact.as_ref().filter(|a| a.complete) {
+                Some(a) => self.remeasured(&r, plan.clone(), a, &mut judged, &mut events).await,
+                None => false,
+            };
+            if let Some(why) = judge::require_evidence(&plan, measured, &mut judged) {
+                let mut e = status_event(r.finished_at, why);
+                e.level = "warning".into();
+                events.push(e);
             }
+            let artifact = self.kept(&plan, artifact, judged.verdict, &mut events, r.finished_at);
             batch.push((
                 r.id,
                 FinishedRun {
