@@ -95,10 +95,17 @@ struct AnalyzeArgs {
     /// A controller preset (e.g. reference) or JSON file: adds its loop analysis (docs/model.md §10).
     #[arg(long)]
     controller: Option<String>,
-    /// The loop delay to analyse at, s (default: the delay the controller file records it was
-    /// designed for, else the simulated loop's 0.1 s).
+    /// The loop delay to analyse at, ms (default: the delay the controller file records it was
+    /// designed for, else the simulated loop's 100 ms).
+    #[arg(long, value_name = "MS", conflicts_with = "delay")]
+    delay_ms: Option<f64>,
+    /// The loop delay to analyse at, s (as --delay-ms).
     #[arg(long, value_name = "SECONDS")]
     delay: Option<f64>,
+    /// A rig configuration (a rig TOML, as `hssv agent --rig` takes, or a server configuration
+    /// with a `[rig]` section): warns when its gate analyses the loop at another delay.
+    #[arg(long, value_name = "CONFIG")]
+    rig: Option<std::path::PathBuf>,
 }
 
 /// `hssv check` options.
@@ -162,14 +169,41 @@ struct RealtimeArgs {
 /// The longest loop delay `analyze --delay` accepts, s (the delay line is sized from it).
 const ANALYZE_DELAY_MAX_S: f64 = 2.0;
 
+/// The delay the pre-run gate of a rig configuration analyses the loop at (its `[gate.loop]
+/// delay_s`, docs/model.md §10): from a rig TOML, or the `[rig]` section of a server's.
+fn rig_delay_s(path: &std::path::Path) -> model::Result<f64> {
+    let shown = path.display().to_string();
+    let text =
+        std::fs::read_to_string(path).map_err(|source| model::Error::Io { path: shown.clone(), source })?;
+    let table: toml::Table =
+        toml::from_str(&text).map_err(|e| model::Error::Config(format!("--rig {shown}: {}", e.message())))?;
+    let cfg = match table.get("rig") {
+        Some(rig) => {
+            let text =
+                toml::to_string(rig).map_err(|e| model::Error::Config(format!("--rig {shown}: {e}")))?;
+            rig::RigConfig::from_toml(&text, &format!("{shown} [rig]"))?
+        }
+        None => rig::RigConfig::from_toml(&text, &shown)?,
+    };
+    Ok(cfg.gate.loop_setup.delay_s)
+}
+
 fn analyze(args: &AnalyzeArgs) -> model::Result<String> {
-    let AnalyzeArgs { vehicle, trim, json, controller, delay } = args;
-    let (mode, json, delay, controller) = (*trim, *json, *delay, controller.as_deref());
+    let AnalyzeArgs { vehicle, trim, json, controller, delay_ms, delay, rig } = args;
+    let (mode, json, controller) = (*trim, *json, controller.as_deref());
     if let Some(d) = delay.filter(|d| !(d.is_finite() && (0.0..=ANALYZE_DELAY_MAX_S).contains(d))) {
         return Err(model::Error::Config(format!(
             "--delay must be between 0 and {ANALYZE_DELAY_MAX_S} s, got {d}"
         )));
     }
+    if let Some(d) = delay_ms.filter(|d| !(d.is_finite() && (0.0..=ANALYZE_DELAY_MAX_S * 1e3).contains(d))) {
+        return Err(model::Error::Config(format!(
+            "--delay-ms must be between 0 and {} ms, got {d}",
+            ANALYZE_DELAY_MAX_S * 1e3
+        )));
+    }
+    let delay = delay.or(delay_ms.map(|ms| ms * 1e-3));
+    let rig_delay = rig.as_deref().map(rig_delay_s).transpose()?;
     let vehicle = model::vehicle::Vehicle::load(vehicle)?;
     // An identified servo in the vehicle file is the one the loop analysis uses.
     let mut setup = model::analysis::LoopSetup {
@@ -178,6 +212,7 @@ fn analyze(args: &AnalyzeArgs) -> model::Result<String> {
     };
     let mut analysis = model::report::Analysis::new(vehicle, mode)?;
     let mut warnings = Vec::new();
+    let mut delays = None;
     if let Some(name) = controller {
         let c = model::controller::Controller::load(name)?;
         let design = c.design_delay_s();
@@ -196,12 +231,28 @@ fn analyze(args: &AnalyzeArgs) -> model::Result<String> {
                 setup.delay_s
             ));
         }
+        if let (Some(d), Some(path)) = (rig_delay.filter(|d| differs(*d)), rig) {
+            warnings.push(format!(
+                "analysed at {} s, but the rig's gate ({}) analyses the loop at {d} s ([gate.loop] delay_s)",
+                setup.delay_s,
+                path.display()
+            ));
+        }
+        delays = Some(serde_json::json!({
+            "analysed_s": setup.delay_s,
+            "design_s": design,
+            "simulated_s": flown,
+            "rig_s": rig_delay,
+        }));
         analysis = analysis.with_controller(&c, &setup)?;
     }
     Ok(if json {
         let mut v = analysis.to_json();
         if let Some(o) = v.as_object_mut() {
             o.insert("warnings".into(), serde_json::json!(warnings));
+            if let Some(d) = delays {
+                o.insert("delays".into(), d);
+            }
         }
         serde_json::to_string_pretty(&v).expect("a JSON value always serialises")
     } else {

@@ -1,5 +1,6 @@
 //! The verdict audit, run side: one case per way a run, a campaign's statistics or a suite
-//! once gave the wrong verdict (docs/verdicts.md). Each runs the `hssv` binary as a user would.
+//! once gave the wrong verdict (docs/verdicts.md), and a loop analysed at another delay than the
+//! one its controller was designed for. Each runs the `hssv` binary as a user would.
 
 use crate::support::server as server_support;
 use serde_json::{Value, json};
@@ -351,4 +352,122 @@ fn rt_a_script_limit_past_a_tighter_rig_limit_is_refused_before_the_rig_moves() 
     assert!(r.error.is_none(), "{:?}", r.error);
     let pitch = r.checks.iter().find(|c| c.name.starts_with("envelope pitch_deg ")).unwrap();
     assert_eq!(pitch.bound, "<= 25 deg", "{pitch:?}");
+}
+
+/// The reference controller's file as `hssv design` writes a 0.125 s design: `expected.delay_s`.
+fn designed_at(dir: &std::path::Path, delay: Value) -> String {
+    let preset = concat!(env!("CARGO_MANIFEST_DIR"), "/runner/model/presets/controllers/reference.json");
+    let mut c: Value = serde_json::from_str(&std::fs::read_to_string(preset).unwrap()).unwrap();
+    c["expected"] = serde_json::json!({ "delay_s": delay });
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join("designed.json");
+    std::fs::write(&file, c.to_string()).unwrap();
+    file.to_str().unwrap().to_string()
+}
+
+#[test]
+fn the_delay_is_an_option_in_ms_and_a_rigs_gate_delay_that_differs_is_a_warning_naming_both() {
+    let dir = std::env::temp_dir().join(format!("hssv-analyze-rig-delay-{}", std::process::id()));
+    let file = designed_at(&dir, serde_json::json!(0.125));
+    let analyze = |extra: &[&str]| {
+        let mut a = vec!["analyze", "--vehicle", "tunnel-scale-2015", "--controller", &file];
+        a.extend_from_slice(extra);
+        hssv(&a)
+    };
+    // --delay-ms is the analysed delay; the same figures as the design's own default.
+    let design = json(&analyze(&["--json"]));
+    let at_ms = json(&analyze(&["--json", "--delay-ms", "125"]));
+    assert_eq!(
+        (design["loop"]["delay_s"].as_f64(), at_ms["loop"]["delay_s"].as_f64()),
+        (Some(0.125), Some(0.125))
+    );
+    assert_eq!(design["loop"]["inner"], at_ms["loop"]["inner"]);
+    let at_100 = json(&analyze(&["--json", "--delay-ms", "100"]));
+    assert_eq!(at_100["loop"]["delay_s"], 0.1);
+
+    // A rig whose gate analyses the loop at 0.12 s: a rig TOML, and a server's `[rig]` section.
+    let rig = dir.join("tunnel-1.toml");
+    std::fs::write(
+        &rig,
+        "[transducer]\nhost = \"127.0.0.1\"\n[link]\nhost = \"127.0.0.1\"\n[gate.loop]\ndelay_s = 0.12\n",
+    )
+    .unwrap();
+    let server = dir.join("hssv.toml");
+    std::fs::write(
+        &server,
+        "[server]\nbind = \"127.0.0.1:0\"\n[rig.transducer]\nhost = \"127.0.0.1\"\n[rig.link]\nhost = \"127.0.0.1\"\n[rig.gate.loop]\ndelay_s = 0.12\n",
+    )
+    .unwrap();
+    for config in [&rig, &server] {
+        let v = json(&analyze(&["--json", "--rig", config.to_str().unwrap()]));
+        let w: Vec<&str> = v["warnings"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+        let rig_warning = w.iter().find(|w| w.contains("rig's gate")).unwrap_or_else(|| panic!("{w:?}"));
+        assert!(
+            rig_warning.contains("analysed at 0.125 s")
+                && rig_warning.contains("at 0.12 s ([gate.loop] delay_s)"),
+            "{rig_warning}"
+        );
+        assert_eq!(
+            v["delays"],
+            serde_json::json!({"analysed_s": 0.125, "design_s": 0.125, "simulated_s": 0.1, "rig_s": 0.12}),
+            "{v}"
+        );
+    }
+    // In text too, before the report; a rig at the analysed delay warns about nothing of its own.
+    let out = analyze(&["--rig", rig.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.lines().any(|l| l.starts_with("warning: ") && l.contains("rig's gate") && l.contains("0.12 s")),
+        "{text}"
+    );
+    let same = json(&analyze(&["--json", "--delay-ms", "120", "--rig", rig.to_str().unwrap()]));
+    assert!(
+        !same["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("rig's gate")),
+        "{same}"
+    );
+
+    // Every bad input is refused naming it: the option, the rig file, the file's design delay.
+    let out = analyze(&["--delay-ms=5000"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--delay-ms must be between 0 and 2000 ms, got 5000")
+    );
+    let bad_rig = dir.join("bad.toml");
+    std::fs::write(&bad_rig, "[gate.loop]\ndelay_s = -1\n").unwrap();
+    let out = analyze(&["--rig", bad_rig.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("bad.toml"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let huge = designed_at(&dir.join("huge"), serde_json::json!(1e9));
+    let out = hssv(&["analyze", "--vehicle", "tunnel-scale-2015", "--controller", &huge]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("expected.delay_s"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+crate::support::server::both! {
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_servers_loop_analysis_of_a_controller_is_at_its_design_delay() {
+    let dir = crate::support::server::fresh_dir("analyze_delay_server");
+    let s = crate::support::server::Server::start_in(&dir, &[]);
+    let path = designed_at(&dir.join("files"), serde_json::json!(0.125));
+    let mut file: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    file["name"] = serde_json::json!("designed-125");
+    let up = s.post("/api/v1/controllers", &file).await;
+    assert_eq!(up.status, 201, "{}", up.text());
+    let plot = s.get("/api/v1/controllers/designed-125/analysis").await.json().unwrap();
+    assert_eq!(plot["report"]["delay_s"], 0.125, "{}", plot["report"]);
+    let details = s.get("/api/v1/controllers/designed-125").await.json().unwrap();
+    assert_eq!(details["analysis"]["delay_s"], 0.125, "{details}");
+    // The CLI's figures at that delay are the server's.
+    let cli = json(&hssv(&["analyze", "--vehicle", "tunnel-scale-2015", "--controller", &path, "--json"]));
+    assert_eq!(plot["report"]["inner"]["gain_margin"], cli["loop"]["inner"]["gain_margin"], "{}", plot["report"]);
+}
 }

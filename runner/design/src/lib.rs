@@ -214,6 +214,8 @@ pub fn design(input: &DesignInput) -> Result<Design> {
     put("outer_gain_margin", margins.outer_gain_margin);
     put("outer_phase_margin_deg", margins.outer_phase_margin_deg);
     put("outer_gain_crossover_rad_s", margins.outer_gain_crossover_rad_s);
+    // The delay these margins hold at: the loop is analysed at it by default (docs/model.md §9).
+    put("delay_s", Some(w.delay_s));
     expected.insert(
         "note".into(),
         serde_json::json!(format!(

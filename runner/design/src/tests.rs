@@ -80,6 +80,11 @@ fn the_design_flies_and_writes_a_loadable_controller() {
     assert_eq!(back.content_hash(), s.controller_hash);
     assert_eq!(back.provenance["gamma"], serde_json::json!(s.gamma));
     assert_eq!(back.provenance["vehicle"], "tunnel-scale-2015");
+    // The file records the delay it was designed for, where `analyze` reads it.
+    assert_eq!(
+        (back.expected["delay_s"].as_f64(), back.design_delay_s()),
+        (Some(w.delay_s), Some(w.delay_s))
+    );
     let m = s.maneuver.unwrap();
     assert!(m.overshoot_pct.is_some() && m.gust_pitch_rms_deg.is_some(), "{m:?}");
     let html = d.html(&w);

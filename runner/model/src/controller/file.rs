@@ -54,6 +54,18 @@ pub(super) fn parse(text: &str, origin: &str) -> Result<Controller> {
     let mut c = Controller::new(&file.name, file.sample_time_s.0, file.outer_kp.0, inner, form)
         .map_err(|e| err(e.to_string()))?;
     c.description = file.description;
+    if let Some(d) = file.expected.get("delay_s") {
+        match d.as_f64() {
+            Some(v) if v.is_finite() && (0.0..=super::DESIGN_DELAY_MAX_S).contains(&v) => {}
+            _ => {
+                return Err(err(format!(
+                    "expected.delay_s (the loop delay it was designed for) must be a number of seconds \
+                     from 0 to {}, got {d}",
+                    super::DESIGN_DELAY_MAX_S
+                )));
+            }
+        }
+    }
     c.expected = file.expected;
     c.provenance = file.provenance;
     Ok(c)

@@ -14,6 +14,10 @@ use crate::error::{Result, config_err};
 use serde_json::{Map, Value, json};
 
 /// Built-in controller presets, by name.
+/// The longest design delay a controller file may record, s: the loop analysis sizes its delay
+/// line from it (docs/model.md §10).
+pub const DESIGN_DELAY_MAX_S: f64 = 2.0;
+
 const PRESETS: &[(&str, &str)] = &[("reference", include_str!("../../presets/controllers/reference.json"))];
 
 /// Whether an inner state space is given in discrete time or in continuous time.
@@ -137,10 +141,13 @@ impl Controller {
     }
 
     /// The loop delay the controller was designed for, s, when its file records one: an
-    /// `expected.delay_s` figure, else the `hssv design` weights' `delay_s` in its provenance.
+    /// `expected.delay_s` figure, else the `hssv design` weights' `delay_s` in its provenance
+    /// (docs/model.md §9); one outside 0 to [`DESIGN_DELAY_MAX_S`] is none.
     pub fn design_delay_s(&self) -> Option<f64> {
         let from_weights = || self.provenance.get("weights")?.get("delay_s")?.as_f64();
-        self.expected_figure("delay_s").or_else(from_weights).filter(|d| d.is_finite() && *d >= 0.0)
+        self.expected_figure("delay_s")
+            .or_else(from_weights)
+            .filter(|d| d.is_finite() && (0.0..=DESIGN_DELAY_MAX_S).contains(d))
     }
 
     /// "fnv1a64:<16 hex digits>" over a canonical JSON form of the dynamics (sample

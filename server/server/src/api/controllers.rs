@@ -17,11 +17,18 @@ use axum::http::StatusCode;
 use model::controller::Controller;
 use serde_json::Value;
 
+/// The loop `c` is analysed with: at the delay its file records it was designed for, else the
+/// default 0.1 s, as `hssv analyze --controller` does (docs/model.md §9).
+pub(super) fn loop_setup(c: &Controller) -> model::analysis::LoopSetup {
+    let default = model::analysis::LoopSetup::default();
+    model::analysis::LoopSetup { delay_s: c.design_delay_s().unwrap_or(default.delay_s), ..default }
+}
+
 /// The loop analysis of `c` on `vehicle` at its supported trim, as `hssv analyze --controller` gives it.
 fn analysis(c: &Controller, vehicle: &str) -> Result<Value, model::Error> {
     let v = model::vehicle::Vehicle::load(vehicle)?;
     let a = model::report::Analysis::new(v, model::trim::TrimMode::Supported)
-        .and_then(|a| a.with_controller(c, &model::analysis::LoopSetup::default()))?;
+        .and_then(|a| a.with_controller(c, &loop_setup(c)))?;
     Ok(a.to_json().get("loop").cloned().unwrap_or(Value::Null))
 }
 

@@ -10,7 +10,7 @@ use api::{AnalysisQuery, LoopCurves, LoopPlot, SpecLine};
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
-use model::analysis::{COMPLEMENTARY_ABOVE_HZ, Curves, LoopSetup, SENSITIVITY_LOW_RAD_S};
+use model::analysis::{COMPLEMENTARY_ABOVE_HZ, Curves, SENSITIVITY_LOW_RAD_S};
 use model::controller::Controller;
 use serde_json::Value;
 use std::f64::consts::TAU;
@@ -63,7 +63,7 @@ async fn controller(app: &App, id: &str) -> ApiResult<Controller> {
 fn plot_data(c: &Controller, vehicle: &str, points: usize) -> Result<LoopPlot, PlotError> {
     let v = model::vehicle::Vehicle::load(vehicle)?;
     let a = model::report::Analysis::new(v, model::trim::TrimMode::Supported)
-        .and_then(|a| a.with_controller(c, &LoopSetup::default()))?;
+        .and_then(|a| a.with_controller(c, &super::controllers::loop_setup(c)))?;
     let Some(r) = &a.loop_report else { return Err(PlotError::NoReport) };
     let f = &r.response;
     let n = f.freq_rad_s.len();
