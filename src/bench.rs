@@ -547,7 +547,7 @@ pub async fn realtime(b: &RealtimeBench) -> Result<RealtimeReport, String> {
 
 /// `hssv bench realtime`: runs [`realtime`] (or, with `runs`, [`trip_rate`]) on its own
 /// Tokio runtime and returns the text.
-pub fn realtime_cli(b: &RealtimeBench, as_json: bool) -> Result<String, String> {
+pub(crate) fn realtime_cli(b: &RealtimeBench, as_json: bool) -> Result<String, String> {
     if b.runs > MAX_RUNS {
         return Err(format!("bench realtime: --runs must be at most {MAX_RUNS}, got {}", b.runs));
     }

@@ -63,33 +63,46 @@ impl From<server::config::ConfigError> for CommandError {
     }
 }
 
-/// The runner's errors are the input's, but for a socket that cannot be bound or reached
-/// (an address in use, a refused or lost connection): the environment's.
-impl From<model::Error> for CommandError {
-    fn from(e: model::Error) -> Self {
-        match &e {
-            model::Error::Io { source, .. } if is_network(source.kind()) => Self::Environment(e.to_string()),
-            _ => Self::Input(e.to_string()),
+impl CommandError {
+    /// The runner's error by its class: a socket that cannot be bound or reached (an address
+    /// in use, a refused, lost or silent connection) is the environment's, the rest the input's.
+    pub fn of_class(class: model::error::ErrorClass, message: String) -> Self {
+        match class {
+            model::error::ErrorClass::Input => Self::Input(message),
+            model::error::ErrorClass::Environment => Self::Environment(message),
         }
     }
 }
 
-/// Whether an I/O error is the network's (a socket's), not a file's.
-fn is_network(kind: std::io::ErrorKind) -> bool {
-    use std::io::ErrorKind as K;
-    matches!(
-        kind,
-        K::AddrInUse
-            | K::AddrNotAvailable
-            | K::ConnectionRefused
-            | K::ConnectionReset
-            | K::ConnectionAborted
-            | K::NotConnected
-            | K::HostUnreachable
-            | K::NetworkUnreachable
-            | K::NetworkDown
-            | K::TimedOut
-    )
+impl From<model::Error> for CommandError {
+    fn from(e: model::Error) -> Self {
+        Self::of_class(e.class(), e.to_string())
+    }
+}
+
+impl From<scenario::Error> for CommandError {
+    fn from(e: scenario::Error) -> Self {
+        match e {
+            scenario::Error::Model(m) => m.into(),
+            scenario::Error::Script { .. } => Self::Input(e.to_string()),
+        }
+    }
+}
+
+impl From<campaign::Error> for CommandError {
+    fn from(e: campaign::Error) -> Self {
+        Self::of_class(e.class(), e.to_string())
+    }
+}
+
+impl From<identify::Error> for CommandError {
+    fn from(e: identify::Error) -> Self {
+        match e {
+            identify::Error::Model(m) => m.into(),
+            identify::Error::Record(record::Error::Model(m)) => m.into(),
+            _ => Self::Input(e.to_string()),
+        }
+    }
 }
 
 /// A bad URL or token is the input's; no connection or a broken answer the environment's.

@@ -80,7 +80,7 @@ fn summary(id: &Identification) -> String {
 }
 
 /// Runs the identification; returns what to print.
-pub fn run(args: &IdentifyArgs) -> model::Result<String> {
+pub fn run(args: &IdentifyArgs) -> identify::Result<String> {
     let opts = options(args)?;
     let id = identify(&args.inputs, args.vehicle.as_deref(), &opts)?;
     let (_, toml) = fitted_vehicle(&id, None)?;

@@ -17,9 +17,21 @@ pub struct Failure {
 impl Failure {
     /// An error of the scenario `file`: the message names the file, the location is kept
     /// (a file that cannot be read is no script error).
-    pub fn in_file(file: &std::path::Path, e: model::Error) -> Self {
-        let errors = if matches!(e, model::Error::Io { .. }) { Vec::new() } else { vec![located(&e)] };
+    pub fn in_file(file: &std::path::Path, e: impl Into<scenario::Error>) -> Self {
+        let e = e.into();
+        let errors = if matches!(e, scenario::Error::Model(model::Error::Io { .. })) {
+            Vec::new()
+        } else {
+            vec![located(&e)]
+        };
         Self { error: CommandError::Input(format!("{}: {e}", file.display())), errors }
+    }
+
+    /// An error of the scenario `file` with no place in it (a plan a run refuses).
+    pub fn unplaced(file: &std::path::Path, e: impl std::fmt::Display) -> Self {
+        let message = e.to_string();
+        let errors = vec![ScriptError { line: None, column: None, message: message.clone() }];
+        Self { error: CommandError::Input(format!("{}: {message}", file.display())), errors }
     }
 
     /// A plan outside its limits: every violation with its place in the script.
@@ -27,7 +39,7 @@ impl Failure {
         file: &std::path::Path,
         plan: &plan::Plan,
         limits: &plan::PlanLimits,
-        e: model::Error,
+        e: impl std::fmt::Display,
     ) -> Self {
         let errors = server::compile::script_errors(&plan.violations(limits));
         Self { error: CommandError::Input(format!("{}: {e}", file.display())), errors }
@@ -54,11 +66,24 @@ impl Failure {
 
 impl From<model::Error> for Failure {
     fn from(e: model::Error) -> Self {
+        Self { error: e.into(), errors: Vec::new() }
+    }
+}
+
+/// A script compiler's error keeps its place.
+impl From<scenario::Error> for Failure {
+    fn from(e: scenario::Error) -> Self {
         let errors = match &e {
-            model::Error::Scenario { .. } => vec![located(&e)],
-            _ => Vec::new(),
+            scenario::Error::Script { .. } => vec![located(&e)],
+            scenario::Error::Model(_) => Vec::new(),
         };
         Self { error: e.into(), errors }
+    }
+}
+
+impl From<campaign::Error> for Failure {
+    fn from(e: campaign::Error) -> Self {
+        Self { error: e.into(), errors: Vec::new() }
     }
 }
 
@@ -68,10 +93,10 @@ impl From<CommandError> for Failure {
     }
 }
 
-/// A model error as a script error: placed when it is the script compiler's.
-fn located(e: &model::Error) -> ScriptError {
+/// A scenario's error as a script error: placed when it is the script compiler's.
+fn located(e: &scenario::Error) -> ScriptError {
     match e {
-        model::Error::Scenario { line, column, message } => {
+        scenario::Error::Script { line, column, message } => {
             ScriptError { line: Some(*line), column: Some(*column), message: message.clone() }
         }
         other => ScriptError { line: None, column: None, message: other.to_string() },

@@ -74,10 +74,11 @@ fn notes(args: &RunArgs) -> Vec<String> {
 
 /// Runs the scenario; returns what to print and the exit code.
 pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
-    let in_file = |e: model::Error| Failure::in_file(&args.file, e);
     let source = std::fs::read_to_string(&args.file)
         .map_err(|source| model::Error::Io { path: args.file.display().to_string(), source })?;
-    let mut plan = compile_file(&args.file, &ScenarioOptions::default()).map_err(in_file)?.plan;
+    let mut plan = compile_file(&args.file, &ScenarioOptions::default())
+        .map_err(|e| Failure::in_file(&args.file, e))?
+        .plan;
     apply_settings(&mut plan, args.backend.map(api::enums::Backend::as_str), args.seed, &args.sets)?;
     if let Some(policy) = args.record {
         plan.config.record = Some(policy);
@@ -89,10 +90,10 @@ pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
     }
     // Every point is resolved and preflighted before anything runs, so a bad override fails
     // fast and writes nothing.
-    campaign::preflight(&plan).map_err(in_file)?;
+    campaign::preflight(&plan).map_err(|e| Failure::unplaced(&args.file, e))?;
     let shared = std::sync::Arc::new(Shared::default());
     for point in plan.points() {
-        shared.resolve(&point).map_err(in_file)?;
+        shared.resolve(&point).map_err(|e| Failure::in_file(&args.file, e))?;
     }
     for dir in [&args.out, &args.csv].into_iter().flatten() {
         std::fs::create_dir_all(dir)

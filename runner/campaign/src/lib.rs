@@ -4,15 +4,16 @@
 
 pub mod conditions;
 pub mod csv;
+mod error;
 pub mod judge;
 pub mod run;
 mod shared;
 pub mod stats;
 
+pub use error::{Error, Result};
 pub use shared::Shared;
 
 use crate::run::{Discard, RunSpec, Tee};
-use model::{Error, Result};
 use plan::{Plan, RecordPolicy};
 use record::{Recorder, Results, RunInfo};
 use serde::{Deserialize, Serialize};
@@ -228,8 +229,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             let capacity =
                 ((point.timeline.duration_s + 120.0) * 1e3 / cc.period_ms as f64).min(1e6) as usize;
             let sampler =
-                rig::conditions::Sampler::start(Some(client), cc, rho, opts.preconditions.clone(), capacity)
-                    .map_err(Error::Config)?;
+                rig::conditions::Sampler::start(Some(client), cc, rho, opts.preconditions.clone(), capacity)?;
             let pre = opts.preconditions.as_ref();
             let mut tee;
             let (sink, rec): (&mut dyn Telemetry, _) = match recorder.as_mut() {
@@ -270,7 +270,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
             if let Some(rec) = recorder {
                 discard(rec);
             }
-            return Err(e);
+            return Err(e.into());
         }
     };
     let csv = match &opts.csv_dir {
@@ -499,7 +499,7 @@ pub fn preflight(plan: &Plan) -> Result<()> {
     if errors.is_empty() {
         return Ok(());
     }
-    Err(Error::Config(format!("plan '{}' cannot run:\n  {}", plan.name, errors.join("\n  "))))
+    Err(model::Error::Config(format!("plan '{}' cannot run:\n  {}", plan.name, errors.join("\n  "))).into())
 }
 
 /// Applies command-line style settings to a plan before it runs: the backend, the seed,
@@ -521,33 +521,35 @@ pub fn apply_settings(
     };
     if let Some(s) = seed {
         if swept("seed") {
-            return Err(Error::Config(
+            return Err(model::Error::Config(
                 "--seed: the scenario sweeps 'seed' (every point has its own): drop --seed or the sweep"
                     .into(),
-            ));
+            )
+            .into());
         }
         plan.config.seed = s;
     }
     for set in sets {
         let (name, text) = set.split_once('=').ok_or_else(|| {
-            Error::Config(format!("--set {set}: expected name=value, e.g. vehicle.fin_cl_alpha=3.6"))
+            model::Error::Config(format!("--set {set}: expected name=value, e.g. vehicle.fin_cl_alpha=3.6"))
         })?;
         let (name, text) = (name.trim(), text.trim());
         if swept(name) {
-            return Err(Error::Config(format!(
+            return Err(model::Error::Config(format!(
                 "--set {set}: the scenario sweeps '{name}' (every point has its own value): drop --set or the sweep"
-            )));
+            ))
+            .into());
         }
         let value = serde_json::from_str::<Value>(text).unwrap_or_else(|_| Value::String(text.to_string()));
         // `tunnel_speed` as the API takes it: it replaces the plan's tunnel speed.
         if name == "tunnel_speed" {
             let v = value.as_f64().filter(|v| v.is_finite() && *v > 0.0);
             plan.config.tunnel_speed_m_s = Some(v.ok_or_else(|| {
-                Error::Config(format!("--set {set}: tunnel_speed must be > 0 m/s, got {value}"))
+                model::Error::Config(format!("--set {set}: tunnel_speed must be > 0 m/s, got {value}"))
             })?);
             continue;
         }
-        plan::check_override(name, &value).map_err(|e| Error::Config(format!("--set {set}: {e}")))?;
+        plan::check_override(name, &value).map_err(|e| model::Error::Config(format!("--set {set}: {e}")))?;
         if let Some(old) = plan.config.overrides.insert(name.to_string(), value)
             && old != plan.config.overrides[name]
         {

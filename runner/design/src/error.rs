@@ -18,6 +18,9 @@ pub enum DesignError {
     /// The vehicle, its trim, the loop analysis or the maneuver prediction failed.
     #[error(transparent)]
     Model(#[from] model::Error),
+    /// The design maneuver's scenario did not compile.
+    #[error(transparent)]
+    Scenario(#[from] scenario::Error),
     /// The augmented plant violates an assumption of the two-Riccati synthesis.
     #[error("synthesis assumption violated: {assumption}: {detail}")]
     Assumption { assumption: &'static str, detail: String },
@@ -27,6 +30,14 @@ pub enum DesignError {
     /// A numerical step failed (singular matrix, Riccati residual too large…).
     #[error("numerical failure: {0}")]
     Numeric(String),
+}
+
+/// One γ at which no stabilising controller exists, and the existence condition that fails.
+#[derive(Debug, Error)]
+#[error("gamma = {gamma:e} is infeasible: {reason}")]
+pub struct InfeasibleAt {
+    pub gamma: f64,
+    pub reason: String,
 }
 
 /// Shorthand for results of this crate.

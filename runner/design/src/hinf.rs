@@ -454,10 +454,14 @@ fn central(nz: &Normalized, gamma: f64, s: &Solution) -> Result<Lti> {
     Ok(k)
 }
 
-/// Whether γ is feasible for the plant (existence conditions only).
-pub fn feasible(p: &GeneralizedPlant, gamma: f64) -> Result<std::result::Result<(), String>> {
+/// Whether γ is feasible for the plant (existence conditions only): the inner error says
+/// which condition fails.
+pub fn feasible(
+    p: &GeneralizedPlant,
+    gamma: f64,
+) -> Result<std::result::Result<(), crate::error::InfeasibleAt>> {
     let nz = normalize(p)?;
-    Ok(solve_at(&nz, gamma).map(|_| ()))
+    Ok(solve_at(&nz, gamma).map(|_| ()).map_err(|reason| crate::error::InfeasibleAt { gamma, reason }))
 }
 
 /// The central controller at a given feasible γ.

@@ -2,7 +2,7 @@
 //! units and radians, forces from the raw counts (absolute when the run carries the
 //! transducer's no-flow zero), and the run's geometry and operating point.
 
-use model::error::{Error, Result};
+use crate::error::{Error, Result};
 use model::vehicle::VehicleConfig;
 use plan::Plan;
 use record::Recording;
@@ -53,12 +53,16 @@ pub fn recordings(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     for p in inputs {
         if p.is_dir() {
             let mut found: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|source| Error::Io { path: p.display().to_string(), source })?
+                .map_err(|source| model::Error::Io { path: p.display().to_string(), source })?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
                 .collect();
             if found.is_empty() {
-                return Err(Error::Config(format!("{}: no .mcap recording in this folder", p.display())));
+                return Err(model::Error::Config(format!(
+                    "{}: no .mcap recording in this folder",
+                    p.display()
+                ))
+                .into());
             }
             found.sort();
             out.extend(found);
@@ -67,7 +71,9 @@ pub fn recordings(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
         }
     }
     if out.is_empty() {
-        return Err(Error::Config("no recording given: name MCAP files or folders of them".into()));
+        return Err(
+            model::Error::Config("no recording given: name MCAP files or folders of them".into()).into()
+        );
     }
     Ok(out)
 }
@@ -76,10 +82,10 @@ pub fn recordings(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 pub fn flown_vehicle(rec: &Recording, path: &Path) -> Result<VehicleConfig> {
     let meta = rec.metadata.get(record::RUN);
     if let Some(text) = meta.and_then(|m| m.get("vehicle_toml")) {
-        return VehicleConfig::from_toml(text, &path.display().to_string());
+        return Ok(VehicleConfig::from_toml(text, &path.display().to_string())?);
     }
     let plan = plan_of(rec, path)?;
-    plan.config.vehicle_config()
+    Ok(plan.config.vehicle_config()?)
 }
 
 fn plan_of(rec: &Recording, path: &Path) -> Result<Plan> {
@@ -88,8 +94,8 @@ fn plan_of(rec: &Recording, path: &Path) -> Result<Plan> {
         .metadata
         .get(record::RUN)
         .and_then(|m| m.get("plan"))
-        .ok_or_else(|| Error::Record(format!("{shown}: no `run` metadata with the plan")))?;
-    Plan::from_json(text).map_err(|e| Error::Record(format!("{shown}: {e}")))
+        .ok_or_else(|| Error::Recording(format!("{shown}: no `run` metadata with the plan")))?;
+    Plan::from_json(text).map_err(|e| Error::Recording(format!("{shown}: {e}")))
 }
 
 /// Reads one recording, normalising with `base`'s geometry and mount (docs/model.md §6).
@@ -104,7 +110,7 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
     let zero: Option<Counts> = match meta.and_then(|m| m.get("no_flow_zero_counts")) {
         Some(t) => Some(
             serde_json::from_str(t)
-                .map_err(|e| Error::Record(format!("{shown}: no_flow_zero_counts: {e}")))?,
+                .map_err(|e| Error::Recording(format!("{shown}: no_flow_zero_counts: {e}")))?,
         ),
         None => None,
     };
@@ -115,16 +121,16 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         let v = &m.value;
         let t = m.log_time_ns as f64 * 1e-9;
         let f = |k: &str| -> Result<f64> {
-            v.get(k)
-                .and_then(Value::as_f64)
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| Error::Record(format!("{shown}: the sample at {t:.3} s has no finite `{k}`")))
+            v.get(k).and_then(Value::as_f64).filter(|x| x.is_finite()).ok_or_else(|| {
+                Error::Recording(format!("{shown}: the sample at {t:.3} s has no finite `{k}`"))
+            })
         };
         let status = f("status")?;
         if status != 0.0 {
-            return Err(Error::Config(format!(
+            return Err(model::Error::Config(format!(
                 "{shown}: the transducer reported status {status} at {t:.3} s: the run's forces are not valid"
-            )));
+            ))
+            .into());
         }
         let mut counts: Counts = [0; 6];
         for (i, k) in
@@ -132,10 +138,11 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         {
             let c = f(k)?;
             if c <= i32::MIN as f64 || c >= i32::MAX as f64 {
-                return Err(Error::Config(format!(
+                return Err(model::Error::Config(format!(
                     "{shown}: saturated samples: the transducer's {k} is at its full scale at {t:.3} s \
                      (overload); the forces there are unknown"
-                )));
+                ))
+                .into());
             }
             counts[i] = c as i32;
         }
@@ -159,10 +166,11 @@ pub fn load(path: &Path, rec: &Recording, base: &VehicleConfig) -> Result<RunDat
         });
     }
     if points.len() < 2 {
-        return Err(Error::Config(format!(
+        return Err(model::Error::Config(format!(
             "{shown}: too few points: the recording has {} samples",
             points.len()
-        )));
+        ))
+        .into());
     }
     check_saturation(&shown, &points, &vehicle)?;
     let qbar = 0.5 * base.rho * speed * speed;
@@ -198,13 +206,13 @@ fn check_saturation(shown: &str, points: &[Point], v: &model::vehicle::Vehicle) 
             })
             .collect();
         if let Some(first) = bad.first() {
-            return Err(Error::Config(format!(
+            return Err(model::Error::Config(format!(
                 "{shown}: saturated samples: {} samples with the {name} at its ±{:.2}° limit (first at {:.3} s); \
                  rerun the sweep with a smaller amplitude",
                 bad.len(),
                 lim.to_degrees(),
                 first.t
-            )));
+            )).into());
         }
     }
     Ok(())

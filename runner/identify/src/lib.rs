@@ -4,6 +4,7 @@
 
 mod coeffs;
 mod data;
+mod error;
 mod gust;
 mod lsq;
 mod report;
@@ -12,13 +13,13 @@ mod vehicle_file;
 
 pub use coeffs::{Binned, CavitatorId, Estimate, FinId};
 pub use data::{Point, RunData};
+pub use error::{Error, Result};
 pub use gust::{GustId, GustPart};
 pub use lsq::{Fit, fit, fit_in_time, fit_percent};
 pub use report::render as render_report;
 pub use servo::ServoId;
 pub use vehicle_file::fitted_vehicle;
 
-use model::error::{Error, Result};
 use model::vehicle::VehicleConfig;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -62,18 +63,21 @@ impl Options {
     /// Checks the choices, naming the one that is wrong.
     pub fn validate(&self) -> Result<()> {
         if !(self.holdout > 0.0 && self.holdout < 0.9) {
-            return Err(Error::Config(format!(
+            return Err(model::Error::Config(format!(
                 "the held-out fraction must be in (0, 0.9), got {}",
                 self.holdout
-            )));
+            ))
+            .into());
         }
         for (name, v) in [("max_delay_s", self.max_delay_s), ("min_range_deg", self.min_range_deg)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::Config(format!("{name} must be a finite number >= 0, got {v}")));
+                return Err(
+                    model::Error::Config(format!("{name} must be a finite number >= 0, got {v}")).into()
+                );
             }
         }
         if !(self.bin_deg.is_finite() && self.bin_deg > 0.0) {
-            return Err(Error::Config(format!("bin_deg must be > 0, got {}", self.bin_deg)));
+            return Err(model::Error::Config(format!("bin_deg must be > 0, got {}", self.bin_deg)).into());
         }
         Ok(())
     }
@@ -173,11 +177,12 @@ pub fn identify(inputs: &[PathBuf], base: Option<&str>, opts: &Options) -> Resul
         None
     };
     if cavitator.is_none() && fin.is_none() && gust.is_none() {
-        return Err(Error::Config(
+        return Err(model::Error::Config(
             "nothing to identify: no run deflects a surface or switches the gust on; record the \
              scenarios in scenarios/characterise/"
                 .into(),
-        ));
+        )
+        .into());
     }
     let runs = runs
         .iter()

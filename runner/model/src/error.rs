@@ -1,8 +1,9 @@
-//! The one error type of the runner: every message names the bad value and why.
+//! The model's error type, the one the crates above wrap in their own: every message names
+//! the bad value and why.
 
 use thiserror::Error;
 
-/// What can go wrong in the runner. Every variant is a user's mistake or an
+/// What can go wrong in the model's computations and files. Every variant is a user's mistake or an
 /// impossible request, reported with a message an engineer can act on.
 #[derive(Debug, Error)]
 pub enum Error {
@@ -21,12 +22,6 @@ pub enum Error {
          values and the step"
     )]
     NonFinite { t_s: f64, state: String },
-    /// A scenario script is wrong at a known place (1-based line and column).
-    #[error("line {line}, column {column}: {message}")]
-    Scenario { line: usize, column: usize, message: String },
-    /// A recording could not be written or read (other than an I/O error); names the file.
-    #[error("recording: {0}")]
-    Record(String),
     /// Reading a file failed.
     #[error("{path}: {source}")]
     Io {
@@ -34,10 +29,6 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// An error of a crate above this one (a plan's, a suite's), kept whole: its message
-    /// and its source chain are the inner error's.
-    #[error(transparent)]
-    Layer(Box<dyn std::error::Error + Send + Sync + 'static>),
 }
 
 /// Shorthand for results of the runner.
@@ -46,4 +37,45 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// Builds a configuration error from anything printable.
 pub fn config_err(msg: impl Into<String>) -> Error {
     Error::Config(msg.into())
+}
+
+/// Whose fault a failure is, as the exit codes tell them apart (docs/commands.md): the
+/// input's (a file, value, scenario or request that cannot be used) or the environment's (a
+/// socket, server, database or rig that cannot be reached or bound).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorClass {
+    Input,
+    Environment,
+}
+
+impl ErrorClass {
+    /// A socket's failure (an address in use, a refused, lost or timed-out connection) is the
+    /// environment's; any other I/O error (a missing or unreadable file) the input's.
+    pub fn of_io(e: &std::io::Error) -> Self {
+        use std::io::ErrorKind as K;
+        match e.kind() {
+            K::AddrInUse
+            | K::AddrNotAvailable
+            | K::ConnectionRefused
+            | K::ConnectionReset
+            | K::ConnectionAborted
+            | K::NotConnected
+            | K::HostUnreachable
+            | K::NetworkUnreachable
+            | K::NetworkDown
+            | K::TimedOut => Self::Environment,
+            _ => Self::Input,
+        }
+    }
+}
+
+impl Error {
+    /// Whose fault this error is: a socket's I/O failure is the environment's, the rest the input's.
+    pub fn class(&self) -> ErrorClass {
+        match self {
+            Self::Io { source, .. } => ErrorClass::of_io(source),
+            _ => ErrorClass::Input,
+        }
+    }
 }

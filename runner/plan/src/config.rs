@@ -73,12 +73,12 @@ impl RecordPolicy {
     pub const NAMES: &'static [&'static str] = &["all", "failures", "none"];
 
     /// Parses `all`, `failures` or `none`.
-    pub fn parse(name: &str) -> std::result::Result<Self, String> {
+    pub fn parse(name: &str) -> std::result::Result<Self, crate::UnknownName> {
         match name {
             "all" => Ok(Self::All),
             "failures" => Ok(Self::Failures),
             "none" => Ok(Self::None),
-            _ => Err(format!("unknown recording policy '{name}' (use one of: {})", Self::NAMES.join(", "))),
+            _ => Err(crate::UnknownName { what: "recording policy", name: name.into(), known: Self::NAMES }),
         }
     }
 

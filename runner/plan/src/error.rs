@@ -38,15 +38,26 @@ pub enum PlanError {
     Vehicle(#[from] model::Error),
 }
 
-fn prefixes() -> String {
-    OVERRIDE_PREFIXES.iter().map(|p| format!("'{p}'")).collect::<Vec<_>>().join(", ")
+/// A name outside a closed list (a recording policy, a trend, a statistic): the name, and
+/// every name the list holds.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} '{name}' (use one of: {list})", list = known.join(", "))]
+pub struct UnknownName {
+    /// What the list names, e.g. "recording policy".
+    pub what: &'static str,
+    pub name: String,
+    pub known: &'static [&'static str],
 }
 
-/// A run's configuration error, keeping the plan error as its source.
-impl From<PlanError> for model::Error {
-    fn from(e: PlanError) -> Self {
-        model::Error::Layer(Box::new(e))
+/// A script's builder reports an unknown name as text at the script's line.
+impl From<UnknownName> for String {
+    fn from(e: UnknownName) -> String {
+        e.to_string()
     }
+}
+
+fn prefixes() -> String {
+    OVERRIDE_PREFIXES.iter().map(|p| format!("'{p}'")).collect::<Vec<_>>().join(", ")
 }
 
 /// A script's builder reports plan errors as text at the script's line.

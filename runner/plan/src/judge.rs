@@ -56,14 +56,14 @@ impl TrendDirection {
         &["increasing", "decreasing", "non_increasing", "non_decreasing"];
 
     /// From a script's name.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, crate::UnknownName> {
         Ok(match name {
             "increasing" => Self::Increasing,
             "decreasing" => Self::Decreasing,
             "non_increasing" => Self::NonIncreasing,
             "non_decreasing" => Self::NonDecreasing,
             _ => {
-                return Err(format!("unknown trend '{name}' (use one of: {})", Self::NAMES.join(", ")));
+                return Err(crate::UnknownName { what: "trend", name: name.into(), known: Self::NAMES });
             }
         })
     }
@@ -104,7 +104,7 @@ impl CampaignStat {
     pub const NAMES: &'static [&'static str] = &["worst", "max", "min", "mean", "std", "p5", "p50", "p95"];
 
     /// From a script's name.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, crate::UnknownName> {
         Ok(match name {
             "worst" => Self::Worst,
             "max" => Self::Max,
@@ -115,10 +115,11 @@ impl CampaignStat {
             "p50" | "median" => Self::P50,
             "p95" => Self::P95,
             _ => {
-                return Err(format!(
-                    "unknown campaign statistic '{name}' (use one of: {})",
-                    Self::NAMES.join(", ")
-                ));
+                return Err(crate::UnknownName {
+                    what: "campaign statistic",
+                    name: name.into(),
+                    known: Self::NAMES,
+                });
             }
         })
     }

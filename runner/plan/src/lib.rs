@@ -24,7 +24,7 @@ pub use envelope::{
     ENVELOPE_LIMITS, Envelope, EnvelopeChange, EnvelopeDefaults, EnvelopeError, EnvelopeLimit,
     EnvelopeSource, RigEnvelope,
 };
-pub use error::PlanError;
+pub use error::{PlanError, UnknownName};
 pub use expect::{
     Assertion, BoundOp, COMPARISON_OPS, Comparison, Expectation, Interval, Limit, Scope, Signal, SignalBound,
     Tolerance, Window, bound_text,

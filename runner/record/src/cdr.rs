@@ -155,7 +155,7 @@ pub fn parse_msg(text: &str) -> Result<Vec<(String, Prim)>, String> {
 
 /// Decodes one message of `fields` into a JSON object (non-finite floats as `null`, as the JSON
 /// channels write them); a message shorter or longer than its fields is an error.
-pub fn decode(data: &[u8], fields: &[(String, Prim)]) -> Result<Value, String> {
+pub(crate) fn decode(data: &[u8], fields: &[(String, Prim)]) -> Result<Value, String> {
     let body = match data.split_first_chunk::<4>() {
         Some((&ENCAPSULATION, body)) => body,
         Some((h, _)) => return Err(format!("CDR header {h:02x?} is not little-endian plain CDR")),

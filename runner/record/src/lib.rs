@@ -27,6 +27,7 @@ mod body;
 mod cdr;
 #[doc(hidden)]
 pub mod crate_writer;
+mod error;
 mod json;
 mod mcap_file;
 mod meta;
@@ -42,6 +43,7 @@ mod tests;
 
 pub use body::{ConditionsMsg, LOG_NAME, conditions_cdr, log_json, prediction_cdr, sample_cdr};
 pub use cdr::{ENCAPSULATION, Prim};
+pub use error::{Error, Result};
 pub use mcap_file::Compression;
 pub use meta::{RESULTS, RUN, Results, RunInfo};
 pub use notes::{Note, NoteInbox, NoteSender, note_inbox};

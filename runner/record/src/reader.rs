@@ -11,7 +11,7 @@ use serde_json::Value;
 
 use super::cdr::{self, Prim};
 use super::schema::{CDR, ROS2MSG};
-use model::{Error, Result};
+use crate::{Error, Result};
 
 /// One channel of a recording.
 #[derive(Clone, Debug, PartialEq)]
@@ -85,7 +85,7 @@ pub fn read(path: impl AsRef<Path>) -> Result<Recording> {
 /// [`read`] of a recording already in memory; `shown` names it in errors.
 pub fn read_bytes(buf: &[u8], shown: &str) -> Result<Recording> {
     let complete = mcap::read::footer(buf).is_ok();
-    let bad = |what: String| Error::Record(format!("{shown}: {what}"));
+    let bad = |what: String| Error::Format(format!("{shown}: {what}"));
     let reader = file_records(buf).map_err(bad)?;
     let mut acc = Acc { rec: Recording { complete, ..Recording::default() }, ..Acc::default() };
     for record in reader {

@@ -11,7 +11,7 @@ use mcap::records::Record;
 
 use super::mcap_file::McapFile;
 use super::writer::COMPRESSION;
-use model::{Error, Result};
+use crate::{Error, Result};
 
 /// Name of the metadata record that marks a repaired, partial recording.
 pub const PARTIAL: &str = "partial";
@@ -120,7 +120,7 @@ pub fn repair(part: &Path, reason: &str) -> Result<Repaired> {
     let shown = part.display().to_string();
     let buf = std::fs::read(part).map_err(|source| Error::Io { path: shown.clone(), source })?;
     if !buf.starts_with(mcap::MAGIC) {
-        return Err(Error::Record(format!("{shown}: not an MCAP file (no magic)")));
+        return Err(Error::Format(format!("{shown}: not an MCAP file (no magic)")));
     }
     let items = readable(&buf);
     let out = partial_path(part);

@@ -9,7 +9,7 @@ use std::path::Path;
 use mcap::records::Record;
 
 use crate::mcap_file::MAGIC;
-use model::{Error, Result};
+use crate::{Error, Result};
 
 /// Largest summary section read, bytes: ours is a few KiB (schemas, channels, one index
 /// entry per second of run); a corrupt footer must not make the reader take what it claims.
@@ -34,7 +34,7 @@ pub fn summary(path: impl AsRef<Path>) -> Result<Summary> {
     let path = path.as_ref();
     let shown = path.display().to_string();
     let io = |source| Error::Io { path: shown.clone(), source };
-    let bad = |what: String| Error::Record(format!("{shown}: not a complete MCAP recording: {what}"));
+    let bad = |what: String| Error::Format(format!("{shown}: not a complete MCAP recording: {what}"));
     let mut f = std::fs::File::open(path).map_err(io)?;
     let size = f.metadata().map_err(io)?.len();
     if size < MAGIC.len() as u64 + TAIL {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use super::*;
-use model::Error;
+
 use model::vehicle::{State, Surfaces};
 use sim::engine::{Sample, Telemetry};
 use sim::plant::Observation;
@@ -223,7 +223,7 @@ fn the_file_passes_the_mcap_crates_strict_readers() {
     }
     let opts = mcap::read::Options::ValidateChunkCrcs.into();
     let msgs: Vec<_> =
-        mcap::MessageStream::new_with_options(&buf, opts).unwrap().map(Result::unwrap).collect();
+        mcap::MessageStream::new_with_options(&buf, opts).unwrap().map(std::result::Result::unwrap).collect();
     assert_eq!(msgs.len(), total);
 
     // Indexed reading, as Foxglove does it: summary, chunk indexes, message indexes.
@@ -242,7 +242,8 @@ fn the_file_passes_the_mcap_crates_strict_readers() {
     assert_eq!(summary.channels.len(), 3);
     let mut seen = 0;
     for ci in &summary.chunk_indexes {
-        let in_chunk: Vec<_> = summary.stream_chunk(&buf, ci).unwrap().map(Result::unwrap).collect();
+        let in_chunk: Vec<_> =
+            summary.stream_chunk(&buf, ci).unwrap().map(std::result::Result::unwrap).collect();
         let indexes = summary.read_message_indexes(&buf, ci).unwrap();
         assert_eq!(indexes.values().map(Vec::len).sum::<usize>(), in_chunk.len());
         for (channel, entries) in &indexes {
@@ -633,12 +634,13 @@ fn strictly_read(buf: &[u8]) -> usize {
         r.unwrap();
     }
     let opts = mcap::read::Options::ValidateChunkCrcs.into();
-    let n = mcap::MessageStream::new_with_options(buf, opts).unwrap().map(Result::unwrap).count();
+    let n =
+        mcap::MessageStream::new_with_options(buf, opts).unwrap().map(std::result::Result::unwrap).count();
     let summary = mcap::Summary::read(buf).unwrap().expect("a summary");
     assert_eq!(summary.stats.as_ref().unwrap().message_count, n as u64);
     let mut indexed = 0;
     for ci in &summary.chunk_indexes {
-        let in_chunk = summary.stream_chunk(buf, ci).unwrap().map(Result::unwrap).count();
+        let in_chunk = summary.stream_chunk(buf, ci).unwrap().map(std::result::Result::unwrap).count();
         let indexes = summary.read_message_indexes(buf, ci).unwrap();
         assert_eq!(indexes.values().map(Vec::len).sum::<usize>(), in_chunk);
         for (channel, entries) in &indexes {

@@ -10,7 +10,7 @@ use super::mcap_file::{Compression, McapFile};
 use super::meta::{self, Results, RunInfo};
 use super::notes::{Note, NoteInbox};
 use super::schema::{self, CHANNELS, Level};
-use model::{Error, Result};
+use crate::{Error, Result};
 use sim::engine::{Sample, Telemetry};
 
 /// Run time between chunk flushes, s: what a crash can lose at most.
@@ -237,7 +237,7 @@ impl Recorder {
             return Err(e);
         }
         self.take_notes();
-        let mut f = self.file.take().ok_or_else(|| Error::Record("recorder already stopped".into()))?;
+        let mut f = self.file.take().ok_or_else(|| Error::Format("recorder already stopped".into()))?;
         let part = self.part.clone();
         if let Some(r) = results {
             f.metadata(meta::RESULTS, &meta::results_map(r, self.samples)).map_err(|e| io_err(&part, e))?;

@@ -264,15 +264,15 @@ pub enum Perturb {
 
 impl Perturb {
     /// The distribution, or why there is none.
-    pub fn dist(&self) -> std::result::Result<scenario::Dist, String> {
+    pub fn dist(&self) -> std::result::Result<scenario::Dist, scenario::MonteCarloError> {
         match self {
             Self::Dist(text) => scenario::Dist::parse(text),
             Self::Range([lo, hi]) if *hi > 0.0 && (lo + hi).abs() < 1e-12 => {
                 scenario::Dist::parse(&format!("uniform_rel({hi})"))
             }
-            Self::Range([lo, hi]) => Err(format!(
+            Self::Range([lo, hi]) => Err(scenario::MonteCarloError(format!(
                 "[{lo}, {hi}] is not a symmetric relative range: write a distribution like \"uniform_rel(0.1)\" or \"uniform(lo, hi)\""
-            )),
+            ))),
         }
     }
 }

@@ -22,7 +22,7 @@ pub fn check_perturb_name(name: &str) -> Result<()> {
             "'{name}' cannot be perturbed (of {known}, only controller.outer_kp can)"
         )));
     }
-    check_override(name, &json!(1.0))?;
+    check_override(name, &json!(1.0)).map_err(|e| config_err(e.to_string()))?;
     let base = if let Some(k) = name.strip_prefix("vehicle.") {
         let v = VehicleConfig::preset(plan::DEFAULT_VEHICLE)?;
         serde_json::to_value(v).ok().and_then(|v| lookup(&v, k).cloned())

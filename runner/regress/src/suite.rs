@@ -58,7 +58,8 @@ impl Suite {
                 let name = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
                 let source = std::fs::read_to_string(&path).unwrap_or_default();
                 let plan = compile_file(&path, &ScenarioOptions::default())
-                    .and_then(|c| c.plan.validate(&limits).map(|()| c.plan))
+                    .map_err(|e| e.to_string())
+                    .and_then(|c| c.plan.validate(&limits).map(|()| c.plan).map_err(|e| e.to_string()))
                     .map_err(|e| format!("{}: {e}", path.display()));
                 Scenario { name, hash: source_hash(&source), path, plan }
             })

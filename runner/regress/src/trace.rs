@@ -61,10 +61,10 @@ impl Trace {
 impl Trace {
     /// The trace of a recorded run (its `/sample` channel, angles in degrees rounded to
     /// 1e-4°): how the suite reads a run made elsewhere, e.g. on a server.
-    pub fn from_recording(rec: &Recording) -> std::result::Result<Self, String> {
+    pub fn from_recording(rec: &Recording) -> record::Result<Self> {
         let samples = rec.topic(SAMPLE_TOPIC);
         if samples.is_empty() {
-            return Err(format!("the recording has no {SAMPLE_TOPIC} messages"));
+            return Err(record::Error::Format(format!("the recording has no {SAMPLE_TOPIC} messages")));
         }
         let mut tr = Self::with_capacity(samples.len());
         for m in samples {
@@ -72,10 +72,10 @@ impl Trace {
             let (Some(theta), Some(q), Some(theta_ref)) =
                 (rad("theta_deg"), rad("q_deg_s"), rad("theta_ref_deg"))
             else {
-                return Err(format!(
+                return Err(record::Error::Format(format!(
                     "a {SAMPLE_TOPIC} message at {} ns lacks theta_deg, q_deg_s or theta_ref_deg",
                     m.log_time_ns
-                ));
+                )));
             };
             tr.t.push(m.log_time_ns as f64 * 1e-9);
             tr.theta.push(theta);

@@ -6,6 +6,7 @@
 //! never a held last value. [`serve`] is the emulator's side: a tunnel whose readings follow
 //! their setpoints with a lag, drift, and step when a client writes a setpoint.
 
+use model::error::config_err;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -248,12 +249,12 @@ impl Default for TunnelConfig {
 
 impl TunnelConfig {
     /// Refuses values the tunnel cannot play, naming the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> model::Result<()> {
         let positive =
             [("rate_hz", self.rate_hz), ("lag_s", self.lag_s), ("drift_period_s", self.drift_period_s)];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("conditions.{name} must be a positive number, got {v}"));
+                return Err(config_err(format!("conditions.{name} must be a positive number, got {v}")));
             }
         }
         let finite = [
@@ -266,7 +267,7 @@ impl TunnelConfig {
         ];
         for (name, v) in finite {
             if !v.is_finite() {
-                return Err(format!("conditions.{name} must be a finite number, got {v}"));
+                return Err(config_err(format!("conditions.{name} must be a finite number, got {v}")));
             }
         }
         Ok(())
@@ -400,16 +401,17 @@ impl Drop for ConditionsServer {
 }
 
 /// Serves the emulated tunnel's acquisition over Modbus/TCP on `addr` (port 0 picks one).
-pub fn serve(addr: SocketAddr, cfg: TunnelConfig) -> Result<ConditionsServer, String> {
+pub fn serve(addr: SocketAddr, cfg: TunnelConfig) -> model::Result<ConditionsServer> {
     cfg.validate()?;
+    let io = |what: String| move |source| model::Error::Io { path: what, source };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_io()
         .build()
-        .map_err(|e| format!("conditions server: {e}"))?;
+        .map_err(io("conditions server".into()))?;
     let listener = rt
         .block_on(tokio::net::TcpListener::bind(addr))
-        .map_err(|e| format!("conditions server: cannot listen on {addr}: {e}"))?;
-    let bound = listener.local_addr().map_err(|e| format!("conditions server: {e}"))?;
+        .map_err(io(format!("conditions server: cannot listen on {addr}")))?;
+    let bound = listener.local_addr().map_err(io("conditions server".into()))?;
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let tunnel = Arc::new(Mutex::new(Tunnel::new(cfg)));
     let thread = std::thread::Builder::new()
@@ -429,7 +431,7 @@ pub fn serve(addr: SocketAddr, cfg: TunnelConfig) -> Result<ConditionsServer, St
             };
             let _ = rt.block_on(server.serve_until(&on_connected, |_e| {}, abort));
         })
-        .map_err(|e| format!("conditions server: {e}"))?;
+        .map_err(io("conditions server's thread".into()))?;
     Ok(ConditionsServer { addr: bound, stop: Some(stop), thread: Some(thread) })
 }
 
@@ -469,18 +471,24 @@ fn default_period_ms() -> u64 {
 
 impl ConditionsConfig {
     /// The acquisition's address, or an error naming the field.
-    pub fn addr(&self) -> Result<SocketAddr, String> {
+    pub fn addr(&self) -> model::Result<SocketAddr> {
         let ip: std::net::IpAddr = self.host.trim().parse().map_err(|_| {
-            format!("conditions.host must be an IP address like 192.168.1.20, got '{}'", self.host)
+            config_err(format!(
+                "conditions.host must be an IP address like 192.168.1.20, got '{}'",
+                self.host
+            ))
         })?;
         if self.port == 0 || ip.is_unspecified() || ip.is_multicast() {
-            return Err(format!("conditions: {}:{} is not a device's address", self.host, self.port));
+            return Err(config_err(format!(
+                "conditions: {}:{} is not a device's address",
+                self.host, self.port
+            )));
         }
         Ok(SocketAddr::new(ip, self.port))
     }
 
     /// Checks every value, naming the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> model::Result<()> {
         self.addr()?;
         for (name, v, lo, hi) in [
             ("conditions.timeout_ms", self.timeout_ms, 1, 10_000),
@@ -488,7 +496,7 @@ impl ConditionsConfig {
             ("conditions.period_ms", self.period_ms, 10, 10_000),
         ] {
             if !(lo..=hi).contains(&v) {
-                return Err(format!("{name} must be {lo} to {hi} ms, got {v}"));
+                return Err(config_err(format!("{name} must be {lo} to {hi} ms, got {v}")));
             }
         }
         Ok(())
@@ -498,7 +506,7 @@ impl ConditionsConfig {
     pub fn connect(&self) -> Result<ConditionsClient, ConditionsError> {
         let addr = self.addr().map_err(|what| ConditionsError::Protocol {
             addr: SocketAddr::from(([0, 0, 0, 0], self.port)),
-            what,
+            what: what.to_string(),
         })?;
         ConditionsClient::connect(
             addr,
@@ -564,27 +572,27 @@ pub const MAX_WAIT_S: f64 = 3600.0;
 
 impl Preconditions {
     /// Checks every value, naming the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> model::Result<()> {
         for (name, band) in [("speed_m_s", self.speed_m_s), ("sigma", self.sigma)] {
             if let Some(b) = band
                 && !(b.min.is_finite() && b.max.is_finite() && b.min >= 0.0 && b.min <= b.max)
             {
-                return Err(format!(
+                return Err(config_err(format!(
                     "preconditions.{name} must have 0 <= min <= max, both finite, got {} to {}",
                     b.min, b.max
-                ));
+                )));
             }
         }
         for (name, v) in [("wait_s", self.wait_s), ("steady_s", self.steady_s)] {
             if !(v.is_finite() && (0.0..=MAX_WAIT_S).contains(&v)) {
-                return Err(format!("preconditions.{name} must be 0 to {MAX_WAIT_S} s, got {v}"));
+                return Err(config_err(format!("preconditions.{name} must be 0 to {MAX_WAIT_S} s, got {v}")));
             }
         }
         if self.steady_s > self.wait_s {
-            return Err(format!(
+            return Err(config_err(format!(
                 "preconditions.steady_s ({} s) must be at most wait_s ({} s): the wait could never end in a run",
                 self.steady_s, self.wait_s
-            ));
+            )));
         }
         Ok(())
     }
@@ -751,7 +759,7 @@ impl Sampler {
         rho_kg_m3: f64,
         pre: Option<Preconditions>,
         capacity: usize,
-    ) -> Result<Self, String> {
+    ) -> model::Result<Self> {
         let (tx, rx) = std::sync::mpsc::sync_channel(capacity.max(1));
         let (stop, stopped) = std::sync::mpsc::channel::<()>();
         let dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
@@ -809,7 +817,7 @@ impl Sampler {
                     }
                 }
             })
-            .map_err(|e| format!("conditions sampler: {e}"))?;
+            .map_err(|source| model::Error::Io { path: "conditions sampler's thread".into(), source })?;
         Ok(Self { rx, stop: Some(stop), thread: Some(thread), dropped })
     }
 
@@ -937,7 +945,11 @@ mod tests {
         drop(server);
         assert!(c.read().is_err(), "a closed source is an error, not the last value");
         assert!(
-            TunnelConfig { rate_hz: 0.0, ..Default::default() }.validate().unwrap_err().contains("rate_hz")
+            TunnelConfig { rate_hz: 0.0, ..Default::default() }
+                .validate()
+                .unwrap_err()
+                .to_string()
+                .contains("rate_hz")
         );
     }
 
@@ -978,8 +990,8 @@ mod tests {
         let (rest, _) = s.finish();
         assert!(rest.iter().all(|m| !matches!(m, Sampled::Reading(_) | Sampled::Fault { .. })), "{rest:?}");
         let bad = Preconditions { steady_s: 10.0, wait_s: 5.0, ..Default::default() };
-        assert!(bad.validate().unwrap_err().contains("steady_s"));
+        assert!(bad.validate().unwrap_err().to_string().contains("steady_s"));
         let bad = Preconditions { sigma: band(0.2, 0.1), ..Default::default() };
-        assert!(bad.validate().unwrap_err().contains("preconditions.sigma"));
+        assert!(bad.validate().unwrap_err().to_string().contains("preconditions.sigma"));
     }
 }

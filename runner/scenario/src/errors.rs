@@ -4,8 +4,27 @@
 use crate::api::FUNCTIONS;
 use crate::sandbox::ScriptLimits;
 use crate::values::type_word;
-use model::Error;
 use rhai::{EvalAltResult, ParseErrorType, Position};
+
+/// What can go wrong compiling a scenario: the script's own mistakes, placed when the
+/// compiler knows where, and the model's errors for the files it names.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The script is wrong at a known place (1-based line and column).
+    #[error("line {line}, column {column}: {message}")]
+    Script { line: usize, column: usize, message: String },
+    /// A vehicle, controller or file the script names, or the script's own file, is refused.
+    #[error(transparent)]
+    Model(#[from] model::Error),
+}
+
+/// Shorthand for results of the scenario compiler.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A mistake of the script with no known place (it names the scenario).
+pub(crate) fn config_err(msg: impl Into<String>) -> Error {
+    Error::Model(model::error::config_err(msg))
+}
 
 /// A script error with its place; `name` names the scenario when no place is known.
 pub(crate) fn translate(err: &EvalAltResult, limits: &ScriptLimits, name: &str) -> Error {
@@ -18,8 +37,8 @@ pub(crate) fn translate(err: &EvalAltResult, limits: &ScriptLimits, name: &str) 
 /// An error at a position, or a plain configuration error naming the scenario.
 pub(crate) fn at(pos: Position, message: String, name: &str) -> Error {
     match (pos.line(), pos.position()) {
-        (Some(line), column) => Error::Scenario { line, column: column.unwrap_or(1), message },
-        (None, _) => Error::Config(format!("scenario {name}: {message}")),
+        (Some(line), column) => Error::Script { line, column: column.unwrap_or(1), message },
+        (None, _) => config_err(format!("scenario {name}: {message}")),
     }
 }
 

@@ -32,11 +32,12 @@ use tests as tests_support;
 static ALLOCATOR: memory::Budgeted = memory::Budgeted;
 
 pub use api::FUNCTIONS;
-pub use montecarlo::{Dist, monte_carlo_points};
+pub use errors::{Error, Result};
+pub use montecarlo::{Dist, MonteCarloError, monte_carlo_points};
 pub use sandbox::ScriptLimits;
 
 use builder::{BuildCaps, PlanBuilder};
-use model::error::{Error, Result, config_err};
+use errors::config_err;
 use plan::{Plan, Sweep, Variant};
 use serde_json::Value;
 use std::collections::{BTreeMap, HashMap};
@@ -89,7 +90,7 @@ pub fn compile_str(source: &str, name: &str, options: &ScenarioOptions) -> Resul
 /// imports come from the nearest `lib/` directory above it unless `options` names one.
 pub fn compile_file(path: &Path, options: &ScenarioOptions) -> Result<Compiled> {
     let source = std::fs::read_to_string(path)
-        .map_err(|source| Error::Io { path: path.display().to_string(), source })?;
+        .map_err(|source| model::Error::Io { path: path.display().to_string(), source })?;
     let name = path.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
     let options = ScenarioOptions {
         lib_dir: options.lib_dir.clone().or_else(|| find_lib_dir(path)),
@@ -141,7 +142,7 @@ fn compile_here(source: &str, name: &str, options: &ScenarioOptions) -> Result<C
                 PlanBuilder::new(name, caps),
             );
             builder.finish().map_err(|(at, message)| match at {
-                Some(at) => Error::Scenario { line: at.line, column: at.column, message },
+                Some(at) => Error::Script { line: at.line, column: at.column, message },
                 None => config_err(format!("scenario {name}: {message}")),
             })
         };
@@ -203,8 +204,8 @@ fn add_variants(
     for set in sets {
         let shown = set.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ");
         let with = |e: Error| match e {
-            Error::Scenario { line, column, message } => {
-                Error::Scenario { line, column, message: format!("{message} (with {shown})") }
+            Error::Script { line, column, message } => {
+                Error::Script { line, column, message: format!("{message} (with {shown})") }
             }
             other => config_err(format!("{other} (with {shown})")),
         };

@@ -23,6 +23,17 @@ pub enum Dist {
     NormalRel { sd: f64 },
 }
 
+/// A distribution or a Monte Carlo draw refused: what is wrong with it, in a script's words.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct MonteCarloError(pub String);
+
+impl From<String> for MonteCarloError {
+    fn from(why: String) -> Self {
+        Self(why)
+    }
+}
+
 impl Dist {
     /// Reads a distribution map as the script's `uniform(…)`, `normal(…)`, … build it.
     pub(crate) fn from_map(m: &BTreeMap<String, f64>, kind: &str) -> Result<Self, String> {
@@ -42,7 +53,11 @@ impl Dist {
     }
 
     /// A distribution written as in a script: `uniform_rel(0.1)`, `normal(5.0, 0.2)`, ….
-    pub fn parse(text: &str) -> Result<Self, String> {
+    pub fn parse(text: &str) -> Result<Self, MonteCarloError> {
+        Ok(Self::parse_text(text)?)
+    }
+
+    fn parse_text(text: &str) -> Result<Self, String> {
         let bad = || {
             format!(
                 "'{text}' is not a distribution: write uniform(lo, hi), normal(mean, sd), uniform_rel(r) or normal_rel(sd)"
@@ -128,7 +143,15 @@ pub(crate) fn check_draw(name: &str, d: &Dist) -> Result<(), String> {
 /// The runs `monte_carlo(n, dists)` would make of the concrete plan `base`: `n` samples drawn
 /// from its seed, each with a seed of its own, as points whose values are `base`'s own sweep
 /// values (if any) and the draws. What the language and `hssv regress` robust entries share.
-pub fn monte_carlo_points(base: &Plan, n: usize, dists: &[(String, Dist)]) -> Result<Vec<Plan>, String> {
+pub fn monte_carlo_points(
+    base: &Plan,
+    n: usize,
+    dists: &[(String, Dist)],
+) -> Result<Vec<Plan>, MonteCarloError> {
+    Ok(points(base, n, dists)?)
+}
+
+fn points(base: &Plan, n: usize, dists: &[(String, Dist)]) -> Result<Vec<Plan>, String> {
     if n == 0 {
         return Err("monte_carlo needs at least one sample".into());
     }
@@ -261,9 +284,9 @@ mod tests {
     fn distributions_read_as_scripts_write_them() {
         assert_eq!(Dist::parse("uniform_rel(0.1)"), Ok(Dist::UniformRel { r: 0.1 }));
         assert_eq!(Dist::parse(" normal(5, 0.5) "), Ok(Dist::Normal { mean: 5.0, sd: 0.5 }));
-        assert!(Dist::parse("uniform_rel(1.5)").unwrap_err().contains("0 < r < 1"));
-        assert!(Dist::parse("gauss(1)").unwrap_err().contains("is not a distribution"));
-        assert!(Dist::parse("normal(1)").unwrap_err().contains("takes 2"));
+        assert!(Dist::parse("uniform_rel(1.5)").unwrap_err().0.contains("0 < r < 1"));
+        assert!(Dist::parse("gauss(1)").unwrap_err().0.contains("is not a distribution"));
+        assert!(Dist::parse("normal(1)").unwrap_err().0.contains("takes 2"));
     }
 
     #[test]

@@ -22,7 +22,7 @@ pub(crate) fn err(src: &str) -> String {
 /// The error's place, from the `Scenario` variant.
 pub(crate) fn err_at(src: &str) -> (usize, usize, String) {
     match compile(src) {
-        Err(Error::Scenario { line, column, message }) => (line, column, message),
+        Err(Error::Script { line, column, message }) => (line, column, message),
         Err(e) => panic!("expected a script error with a place, got: {e}"),
         Ok(_) => panic!("expected an error\n--- script:\n{src}"),
     }
@@ -388,7 +388,7 @@ fn errors_inside_a_library_function_point_at_the_call_in_the_script() {
         &opts,
     )
     .unwrap_err();
-    let Error::Scenario { line, column, message } = e else { panic!("{e}") };
+    let Error::Script { line, column, message } = e else { panic!("{e}") };
     // The column of a namespaced call is that of the function's name.
     assert_eq!((line, column), (3, 10), "{message}");
     assert!(

@@ -135,7 +135,7 @@ fn every_mistake_gets_its_message_at_its_line_with_its_figures() {
         let src = format!("{HEAD}{script}");
         let got: Option<(usize, usize, String)> = match kind {
             Error => match compile(&src) {
-                Err(model::Error::Scenario { line, column, message }) => Some((line, column, message)),
+                Err(crate::Error::Script { line, column, message }) => Some((line, column, message)),
                 Err(e) => Some((0, 0, e.to_string())),
                 Ok(_) => None,
             },

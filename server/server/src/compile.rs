@@ -49,9 +49,9 @@ pub fn check_named(what: &str, name: &str) -> ApiResult<()> {
     Ok(())
 }
 
-fn script_error(e: &model::Error) -> ScriptError {
+fn script_error(e: &scenario::Error) -> ScriptError {
     match e {
-        model::Error::Scenario { line, column, message } => {
+        scenario::Error::Script { line, column, message } => {
             ScriptError { line: Some(*line), column: Some(*column), message: message.clone() }
         }
         other => ScriptError { line: None, column: None, message: other.to_string() },

@@ -206,14 +206,14 @@ pub fn override_refusal(v: &ControllerVersion) -> Option<String> {
 }
 
 /// The controller version a resolved plan flies (its preset name or stored file).
-pub fn plan_hash(plan: &plan::Plan) -> Result<String, String> {
-    Controller::load(&plan.config.controller).map(|c| c.content_hash()).map_err(|e| e.to_string())
+pub fn plan_hash(plan: &plan::Plan) -> model::Result<String> {
+    Controller::load(&plan.config.controller).map(|c| c.content_hash())
 }
 
 /// The rig gate's approval check for a queued run: Ok(None) when approved, Ok(Some(warning))
 /// when an operator overrode it, Err(why) when the run must not fly.
 pub async fn rig_gate(store: &Store, plan: &plan::Plan, run_id: i64) -> Result<Option<String>, String> {
-    let hash = plan_hash(plan)?;
+    let hash = plan_hash(plan).map_err(|e| e.to_string())?;
     let v = version_of_hash(store, &hash)
         .await
         .map_err(|e| e.to_string())?

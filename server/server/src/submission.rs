@@ -201,7 +201,7 @@ async fn rig_admission(
     let hash = tokio::task::spawn_blocking(move || crate::promotion::plan_hash(&plan))
         .await
         .map_err(|e| ApiError::internal(format!("the controller check failed unexpectedly: {e}")))?
-        .map_err(ApiError::invalid)?;
+        .map_err(|e| ApiError::invalid(e.to_string()))?;
     let v = crate::promotion::version_of_hash(&app.store, &hash).await?.ok_or_else(|| {
         ApiError::invalid(format!("controller {hash} is not a preset or a stored controller"))
     })?;

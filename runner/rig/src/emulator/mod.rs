@@ -951,7 +951,7 @@ pub fn serve(cfg: &EmulatorConfig, out: &mut dyn std::io::Write) -> Result<Emula
         Some(p) => {
             let ip: IpAddr = cfg.host.parse().map_err(|_| config_err("emulator: bad host"))?;
             let at = SocketAddr::new(ip, p);
-            Some(crate::conditions::serve(at, cfg.conditions.clone()).map_err(config_err)?)
+            Some(crate::conditions::serve(at, cfg.conditions.clone())?)
         }
         None => None,
     };

@@ -178,10 +178,10 @@ pub fn documented() -> OpenApiRouter<App> {
 
 /// Parses `query` (the part after `?`) as `GET /api/v1/runs` does: decoding, filters, times
 /// and paging; the error is the 400's message. For the fuzz targets and their seed tests.
-pub fn check_runs_query(query: &str) -> Result<(), String> {
+pub fn check_runs_query(query: &str) -> Result<(), ApiError> {
     let uri: axum::http::Uri =
-        format!("/api/v1/runs?{query}").parse().map_err(|e| format!("not a URI: {e}"))?;
-    runs::list_query(Query::try_from_uri(&uri)).map(|_| ()).map_err(|e| e.message)
+        format!("/api/v1/runs?{query}").parse().map_err(|e| ApiError::invalid(format!("not a URI: {e}")))?;
+    runs::list_query(Query::try_from_uri(&uri)).map(|_| ())
 }
 
 /// The OpenAPI document as JSON.

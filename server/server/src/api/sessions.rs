@@ -83,7 +83,7 @@ async fn check(app: &App, req: &NewSession) -> ApiResult<()> {
         let json = serde_json::to_string(p).map_err(|e| ApiError::internal(e.to_string()))?;
         let rig: rig::conditions::Preconditions =
             serde_json::from_str(&json).map_err(|e| invalid(CODE, format!("preconditions: {e}")))?;
-        rig.validate().map_err(|e| invalid(CODE, e))?;
+        rig.validate().map_err(|e| invalid(CODE, e.to_string()))?;
     }
     let preset = VehicleConfig::preset_names().any(|n| n == req.vehicle);
     if !preset && app.store.vehicle(&req.vehicle).await?.is_none() {

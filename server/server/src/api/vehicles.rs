@@ -191,7 +191,7 @@ pub(super) async fn identify(
     let outcome = tokio::task::spawn_blocking(move || {
         let id = identify::identify(&files, base.as_deref(), &identify::Options::default())?;
         let (_, text) = identify::fitted_vehicle(&id, name.as_deref())?;
-        Ok::<_, model::Error>((id, text))
+        Ok::<_, identify::Error>((id, text))
     })
     .await
     .map_err(|e| ApiError::internal(format!("the identification failed unexpectedly: {e}")))?;

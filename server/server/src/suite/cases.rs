@@ -89,7 +89,7 @@ pub fn run_result(job: &Job, run: &RunDetails) -> RunResult {
 pub fn executed(job: &Job, run: &RunDetails, recording: Result<Recording, String>) -> Executed {
     let mut result = run_result(job, run);
     let id = run.run.id;
-    let trace = match recording.and_then(|r| Trace::from_recording(&r)) {
+    let trace = match recording.and_then(|r| Trace::from_recording(&r).map_err(|e| e.to_string())) {
         Ok(t) => t,
         Err(e) => {
             if result.error.is_none() {
