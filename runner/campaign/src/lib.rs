@@ -5,6 +5,7 @@
 pub mod conditions;
 pub mod csv;
 pub mod judge;
+pub mod merged;
 pub mod run;
 mod shared;
 pub mod stats;

@@ -177,7 +177,7 @@ fn histogram(v: &[f64], min: f64, max: f64) -> Histogram {
     Histogram { edges, counts }
 }
 
-fn pass_stats(name: &str, passed: usize, runs: usize) -> CheckStats {
+pub(crate) fn pass_stats(name: &str, passed: usize, runs: usize) -> CheckStats {
     let (ci95_low, ci95_high) = wilson(passed, runs);
     let fraction = if runs == 0 { 0.0 } else { passed as f64 / runs as f64 };
     CheckStats { name: name.to_string(), at: None, passed, runs, fraction, ci95_low, ci95_high }
@@ -264,57 +264,75 @@ pub fn campaign_stats(runs: &[RunResult]) -> CampaignStats {
 
 /// One check as written, while the statistics count it: its identity, name, place, and how
 /// many of the runs that have it pass it.
-struct Row {
-    key: (String, String),
-    name: String,
-    at: Option<String>,
-    passed: usize,
-    runs: usize,
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckRow {
+    /// Its kind and place in the script (else its name): what makes two points' checks one.
+    pub key: (String, String),
+    pub name: String,
+    pub at: Option<String>,
+    pub passed: usize,
+    pub runs: usize,
+}
+
+impl CheckRow {
+    /// Adds the counts of the same check counted elsewhere (another batch of runs).
+    pub fn merge(&mut self, other: &CheckRow) {
+        self.name = common_name(&self.name, &other.name);
+        self.passed += other.passed;
+        self.runs += other.runs;
+    }
+}
+
+/// Counts the checks of run `r` into `checks`, one row per check as written. A check written
+/// once (in a loop, say) may appear more than once in a run: the run passes it when every
+/// appearance passed, and counts once.
+pub fn count_checks(checks: &mut Vec<CheckRow>, r: &Observed) {
+    let mut this_run: Vec<(usize, bool)> = Vec::new();
+    for c in &r.checks {
+        let key = c.key();
+        let i = match checks.iter().position(|row| row.key == key) {
+            Some(i) => {
+                checks[i].name = common_name(&checks[i].name, &c.name);
+                i
+            }
+            None => {
+                checks.push(CheckRow { key, name: c.name.clone(), at: c.at.clone(), passed: 0, runs: 0 });
+                checks.len() - 1
+            }
+        };
+        match this_run.iter_mut().find(|(j, _)| *j == i) {
+            Some((_, ok)) => *ok &= c.passed,
+            None => this_run.push((i, c.passed)),
+        }
+    }
+    for (i, ok) in this_run {
+        checks[i].passed += usize::from(ok);
+        checks[i].runs += 1;
+    }
+}
+
+/// A counted check's pass fraction and interval.
+pub(crate) fn check_stats(r: &CheckRow) -> CheckStats {
+    CheckStats { at: r.at.clone(), ..pass_stats(&r.name, r.passed, r.runs) }
 }
 
 /// The statistics of observed runs (see [`campaign_stats`]).
 pub fn stats_of(runs: &[Observed]) -> CampaignStats {
     let mut values: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
     // One row per check as written.
-    let mut checks: Vec<Row> = Vec::new();
+    let mut checks: Vec<CheckRow> = Vec::new();
     for r in runs {
         for (k, v) in &r.metrics {
             values.entry(k).or_default().push(*v);
         }
-        // A check written once (in a loop, say) may appear more than once in a run: the run
-        // passes it when every appearance passed, and counts once.
-        let mut this_run: Vec<(usize, bool)> = Vec::new();
-        for c in &r.checks {
-            let key = c.key();
-            let i = match checks.iter().position(|row| row.key == key) {
-                Some(i) => {
-                    checks[i].name = common_name(&checks[i].name, &c.name);
-                    i
-                }
-                None => {
-                    checks.push(Row { key, name: c.name.clone(), at: c.at.clone(), passed: 0, runs: 0 });
-                    checks.len() - 1
-                }
-            };
-            match this_run.iter_mut().find(|(j, _)| *j == i) {
-                Some((_, ok)) => *ok &= c.passed,
-                None => this_run.push((i, c.passed)),
-            }
-        }
-        for (i, ok) in this_run {
-            checks[i].passed += usize::from(ok);
-            checks[i].runs += 1;
-        }
+        count_checks(&mut checks, r);
     }
     let passed = runs.iter().filter(|r| r.passed).count();
     CampaignStats {
         runs: runs.len(),
         passed: pass_stats("verdict pass", passed, runs.len()),
         metrics: values.into_iter().filter_map(|(k, v)| Some((k.to_string(), describe(&v)?))).collect(),
-        checks: checks
-            .into_iter()
-            .map(|r| CheckStats { at: r.at, ..pass_stats(&r.name, r.passed, r.runs) })
-            .collect(),
+        checks: checks.iter().map(check_stats).collect(),
         judged: Vec::new(),
         verdict: None,
         points: runs

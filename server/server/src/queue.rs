@@ -771,11 +771,20 @@ impl Inner {
 
     /// Computes and stores the statistics of a campaign whose last run (`run`) has ended,
     /// with the script's campaign checks judged on them (every run's plan holds them).
+    /// The statistics merged batch by batch serve when they count every ended run and no
+    /// campaign check compares points; else every point's rows are read.
     async fn store_campaign_stats(&self, campaign: i64, run: i64) -> StoreResult<()> {
-        let (runs, _) = self.store.campaign_observed(campaign).await?;
-        let mut stats = campaign::stats::stats_of(&runs);
         let plan = self.store.run_plan(run).await?.and_then(|j| Plan::from_json(&j).ok());
-        campaign::judge::add_judged(&mut stats, &plan.map(|p| p.campaign).unwrap_or_default());
+        let checks = plan.map(|p| p.campaign).unwrap_or_default();
+        let merged = match campaign::merged::needs_points(&checks) {
+            true => None,
+            false => self.store.campaign_merged(campaign).await?,
+        };
+        let mut stats = match merged {
+            Some(m) => m.stats(),
+            None => campaign::stats::stats_of(&self.store.campaign_observed(campaign).await?.0),
+        };
+        campaign::judge::add_judged(&mut stats, &checks);
         let text = serde_json::to_string(&stats).unwrap_or_else(|_| "null".into());
         self.store.set_campaign_stats(campaign, &text).await?;
         tracing::info!(

@@ -6,8 +6,11 @@
 
 use super::runs::{add_artifact, status_event};
 use super::{Backend, FinishedRun, Store, StoreResult};
+use campaign::merged::Merged;
+use campaign::stats::Observed;
 use sqlx::any::AnyRow;
 use sqlx::{Executor, FromRow, Row};
+use std::collections::BTreeMap;
 
 /// An agent as registered.
 #[derive(Clone, Debug)]
@@ -410,21 +413,23 @@ impl Store {
             return Ok(Vec::new());
         }
         let mut tx = self.writer.begin().await?;
-        let mut held: Vec<i64> = Vec::with_capacity(reports.len());
+        // The runs it holds, each with its campaign.
+        let mut held: Vec<(i64, Option<i64>)> = Vec::with_capacity(reports.len());
         for chunk in reports.chunks(500) {
             let sql = format!(
                 "UPDATE runs SET lease_expires_at = NULL WHERE agent_id = $1 AND status = 'running' AND id IN {} \
-                 RETURNING id",
+                 RETURNING id, campaign_id",
                 placeholders(2, chunk.len())
             );
-            let mut q = sqlx::query_scalar::<_, i64>(sqlx::AssertSqlSafe(sql)).bind(agent);
+            let mut q = sqlx::query_as::<_, (i64, Option<i64>)>(sqlx::AssertSqlSafe(sql)).bind(agent);
             for (id, _) in chunk {
                 q = q.bind(*id);
             }
             held.extend(q.fetch_all(&mut *tx).await?);
         }
         held.sort_unstable();
-        let taken: Vec<bool> = reports.iter().map(|(id, _)| held.binary_search(id).is_ok()).collect();
+        let campaign_of = |id: i64| held.binary_search_by_key(&id, |(h, _)| *h).ok().map(|i| held[i].1);
+        let taken: Vec<bool> = reports.iter().map(|(id, _)| campaign_of(*id).is_some()).collect();
         let mine: Vec<&(i64, FinishedRun)> =
             reports.iter().zip(&taken).filter(|(_, t)| **t).map(|(r, _)| r).collect();
         let mut metrics = Vec::new();
@@ -546,6 +551,17 @@ impl Store {
                 q = q.bind(*id);
             }
             q.execute(&mut *tx).await?;
+        }
+        // Each campaign's statistics merged with the batch's runs of it, last, so the
+        // campaign's row stays locked only to the commit.
+        let mut by_campaign: BTreeMap<i64, Vec<Observed>> = BTreeMap::new();
+        for (id, f) in &mine {
+            if let Some(Some(c)) = campaign_of(*id) {
+                by_campaign.entry(c).or_default().push(super::campaigns::observed(f));
+            }
+        }
+        for (campaign, runs) in by_campaign {
+            super::campaigns::merge_stats(&mut tx, self.backend, campaign, &Merged::of(&runs)).await?;
         }
         tx.commit().await?;
         Ok(taken)

@@ -1,6 +1,7 @@
 //! Campaigns: the runs of one sweep submission, with their verdicts counted.
 
-use super::{Page, Store, StoreResult};
+use super::{Backend, FinishedRun, Page, Store, StoreResult};
+use campaign::merged::Merged;
 use campaign::stats::{Observed, ObservedCheck};
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
@@ -58,7 +59,76 @@ const CAMPAIGN_COLUMNS: &str = "SELECT c.id, c.name, c.scenario_version_id, v.sc
      v.version AS scenario_version, c.axes_json, c.run_count, c.created_at, c.stats_json \
      FROM campaigns c JOIN scenario_versions v ON v.id = c.scenario_version_id";
 
+/// What the statistics count of a run's end: its verdict, metrics and judged checks.
+pub(super) fn observed(f: &FinishedRun) -> Observed {
+    Observed {
+        passed: matches!(f.verdict.as_deref(), Some("pass" | "not_set")),
+        // As stored: a repeated name keeps its last value.
+        metrics: f.metrics.iter().cloned().collect(),
+        // A report records a value and judges nothing: not a check to count.
+        checks: f
+            .checks
+            .iter()
+            .filter(|c| c.kind != "report")
+            .map(|c| ObservedCheck {
+                name: c.name.clone(),
+                kind: c.kind.clone(),
+                at: c.at.clone(),
+                passed: c.verdict == "pass",
+            })
+            .collect(),
+        ..Observed::default()
+    }
+}
+
+/// Merges `batch` into campaign `id`'s stored statistics inside `tx` (the row locked on
+/// PostgreSQL; SQLite has one writer). A stored value that does not read starts afresh: its
+/// count then falls short of the campaign's ended runs, and its end reads every point.
+pub(super) async fn merge_stats(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    backend: Backend,
+    id: i64,
+    batch: &Merged,
+) -> StoreResult<()> {
+    let sql = match backend {
+        Backend::Sqlite => "SELECT merged_json FROM campaigns WHERE id = $1",
+        Backend::Postgres => "SELECT merged_json FROM campaigns WHERE id = $1 FOR UPDATE",
+    };
+    let stored: Option<Option<String>> = sqlx::query_scalar(sql).bind(id).fetch_optional(&mut **tx).await?;
+    let mut merged: Merged = stored.flatten().and_then(|j| serde_json::from_str(&j).ok()).unwrap_or_default();
+    merged.merge(batch);
+    // Cannot fail for these types; were it to, NULL leaves the campaign's end to every point.
+    let text = serde_json::to_string(&merged).ok();
+    sqlx::query("UPDATE campaigns SET merged_json = $1 WHERE id = $2")
+        .bind(text)
+        .bind(id)
+        .execute(&mut **tx)
+        .await?;
+    Ok(())
+}
+
 impl Store {
+    /// Campaign `id`'s statistics merged batch by batch, when they count every run of it
+    /// that has ended (None: no such campaign, or some run ended another way — a lost
+    /// lease, a cancel, an interruption — and only every point's rows tell).
+    pub async fn campaign_merged(&self, id: i64) -> StoreResult<Option<Merged>> {
+        let stored: Option<Option<String>> =
+            sqlx::query_scalar("SELECT merged_json FROM campaigns WHERE id = $1")
+                .bind(id)
+                .fetch_optional(&self.reader)
+                .await?;
+        let Some(merged) = stored.flatten().and_then(|j| serde_json::from_str::<Merged>(&j).ok()) else {
+            return Ok(None);
+        };
+        let ended: i64 = sqlx::query_scalar(
+            "SELECT count(*) FROM runs WHERE campaign_id = $1 AND status NOT IN ('queued', 'running')",
+        )
+        .bind(id)
+        .fetch_one(&self.reader)
+        .await?;
+        Ok((i64::try_from(merged.runs).ok() == Some(ended)).then_some(merged))
+    }
+
     /// What the statistics need of each run of campaign `id` that has ended (its verdict,
     /// metrics and checks), and whether every run of the campaign has ended.
     pub async fn campaign_observed(&self, id: i64) -> StoreResult<(Vec<Observed>, bool)> {

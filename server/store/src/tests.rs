@@ -196,3 +196,145 @@ async fn one_session_is_open_at_a_time_it_stays_open_over_a_reopen_and_closes_on
         store.close().await;
     }
 }
+
+#[tokio::test]
+async fn a_campaigns_statistics_merged_per_report_equal_those_of_all_its_points() {
+    for backend in [Backend::Sqlite, Backend::Postgres] {
+        let Some(at) = location(backend, "merged").await else { continue };
+        merged_statistics(Store::open_at(&at).await.unwrap()).await;
+    }
+}
+
+/// 2,500 points (past `campaign::merged::EXACT_MAX`, so the quantiles come from the sketch)
+/// reported in batches of 300 with three metrics and two checks each.
+async fn merged_statistics(store: Store) {
+    use campaign::merged::ALPHA;
+    use campaign::stats::stats_of;
+    let (v, _) = store.add_scenario_version("m", "hold(1.0);", "sha256:bb", 1).await.unwrap();
+    let points = 2_500;
+    let run = |i: usize| NewRun {
+        sweep_index: Some(i as i64),
+        params_json: format!("{{\"seed\":{i}}}"),
+        overrides_json: "{}".into(),
+        plan_json: "{}".into(),
+        backend: "sim".into(),
+        priority: 0,
+        realtime: false,
+        vehicle: "v".into(),
+        controller: "c".into(),
+    };
+    let sub = Submission {
+        scenario_version_id: v.id,
+        campaign: Some(NewCampaign { name: "m".into(), axes_json: "[]".into() }),
+        runs: (0..points).map(run).collect(),
+        now: 10,
+        owner: None,
+    };
+    let done = store.submit(&sub).await.unwrap();
+    let campaign = done.campaign_id.unwrap();
+    let new =
+        NewAgent { name: "a".into(), token_name: None, sim_slots: 1000, rig: None, rig_json: None, now: 11 };
+    let agent = store.register_agent(&new).await.unwrap();
+    let mut rng = Normalish(0x9e37_79b9_7f4a_7c15);
+    let mut claimed = 0;
+    while claimed < points {
+        let c = Claim {
+            agent,
+            agent_name: "a",
+            sim: 300,
+            rig: None,
+            now: 12,
+            lease_until: 1_000_000,
+            running_event: None,
+        };
+        let runs = store.claim(&c).await.unwrap();
+        assert!(!runs.is_empty());
+        claimed += runs.len();
+        let reports: Vec<(i64, FinishedRun)> = runs
+            .iter()
+            .map(|r| {
+                let x = 3.0 + 0.5 * rng.normal();
+                let y = if r.id % 53 == 0 { f64::NAN } else { -40.0 * rng.normal().abs() };
+                let check = |name: &str, kind: &str, ok: bool| CheckRow {
+                    name: name.into(),
+                    kind: kind.into(),
+                    verdict: if ok { "pass" } else { "fail" }.into(),
+                    measured: None,
+                    bound: String::new(),
+                    first_failure_s: None,
+                    at: Some("3:1".into()),
+                    message: String::new(),
+                    limit: None,
+                    margin: None,
+                    step: None,
+                    bound_from: None,
+                };
+                let pass = x < 3.9;
+                let f = FinishedRun {
+                    status: RunStatus::Done,
+                    verdict: Some(if pass { "pass" } else { "fail" }.into()),
+                    error: None,
+                    vehicle: None,
+                    controller: None,
+                    controller_hash: None,
+                    seed: Some(r.id),
+                    steps_json: None,
+                    metrics: vec![("x".into(), x), ("y".into(), y), ("zero".into(), 0.0)],
+                    checks: vec![
+                        check(&format!("x < {} deg", 3 + r.id % 3), "metric", pass),
+                        check("noted", "report", false),
+                    ],
+                    events: Vec::new(),
+                    artifact: None,
+                    finished_at: 13,
+                    conditions: None,
+                };
+                (r.id, f)
+            })
+            .collect();
+        assert!(store.finish_held(agent, &reports).await.unwrap().iter().all(|t| *t));
+    }
+    let merged = store.campaign_merged(campaign).await.unwrap().expect("every ended run counted").stats();
+    let observed = store.campaign_observed(campaign).await.unwrap().0;
+    let all = stats_of(&observed);
+    assert_eq!((merged.runs, merged.passed.passed), (all.runs, all.passed.passed));
+    assert_eq!(merged.runs, points);
+    assert_eq!(merged.checks, all.checks, "the report is no check; the per-point bound is one row");
+    assert_eq!(merged.metrics.keys().collect::<Vec<_>>(), all.metrics.keys().collect::<Vec<_>>());
+    for (k, a) in &all.metrics {
+        let b = &merged.metrics[k];
+        assert_eq!((b.count, b.non_finite, b.min, b.max), (a.count, a.non_finite, a.min, a.max), "{k}");
+        let rel = |p: f64, q: f64| (p - q).abs() <= 1e-12 * p.abs().max(q.abs()).max(1e-300);
+        assert!(rel(a.mean, b.mean) && (a.std - b.std).abs() <= 1e-10 * a.std.max(1e-300), "{k}");
+        // Within the sketch's bound: ALPHA of the larger of the two order statistics around it.
+        let mut v: Vec<f64> = observed.iter().map(|o| o.metrics[k]).filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        for (q, est, exact) in [(0.05, b.p5, a.p5), (0.5, b.p50, a.p50), (0.95, b.p95, a.p95)] {
+            let h = (v.len() - 1) as f64 * q;
+            let scale = v[h.floor() as usize].abs().max(v[h.ceil() as usize].abs());
+            assert!((est - exact).abs() <= ALPHA * scale + 1e-12, "{k} p{q}: {est} vs {exact}");
+        }
+    }
+    // A run that ends another way (a cancel) is not in the merged figures: they stand aside.
+    let more = Submission { runs: vec![run(0)], ..sub };
+    let one = store.submit(&more).await.unwrap();
+    assert!(store.cancel_queued(one.run_ids[0], 20).await.unwrap());
+    assert!(store.campaign_merged(one.campaign_id.unwrap()).await.unwrap().is_none());
+}
+
+/// A seeded, roughly normal generator (xorshift64, twelve uniforms), for report values
+/// that repeat from run to run.
+struct Normalish(u64);
+
+impl Normalish {
+    fn normal(&mut self) -> f64 {
+        let mut sum = 0.0;
+        for _ in 0..12 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            sum += (self.0 >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        sum - 6.0
+    }
+}
