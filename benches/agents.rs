@@ -17,7 +17,8 @@
 //!   request, on PostgreSQL when `HSSV_BENCH_PG` (or `HSSV_TEST_PG`) names a cluster, else
 //!   SQLite; point results/s beside the goal (≥ 100,000/s) and the server's memory.
 //!
-//! The server is the real `hssv serve` process (release build) with a fresh data folder.
+//! The server is the real `hssv serve` process (release build; `HSSV_BENCH_HSSV` names
+//! another revision's binary) with a fresh data folder.
 
 #![allow(clippy::unwrap_used)]
 
@@ -39,7 +40,7 @@ fn env_usize(name: &str, default: usize) -> usize {
 fn agent(dir: &Path, name: &str, url: &str) -> Proc {
     let log = std::fs::File::create(dir.join(format!("agent-{name}.log"))).unwrap();
     Proc(
-        Command::new(env!("CARGO_BIN_EXE_hssv"))
+        Command::new(support::hssv())
             .args(["agent", "--server", url, "--slots", "1", "--batch", "64", "--name", name, "--work-dir"])
             .arg(dir.join(format!("work-{name}")))
             .stdout(Stdio::from(log.try_clone().unwrap()))

@@ -23,11 +23,17 @@ pub fn fresh(bench: &str, name: &str) -> PathBuf {
     d
 }
 
+/// The `hssv` binary the benchmarks start: this build's, or `HSSV_BENCH_HSSV` (another
+/// revision's release binary, to measure two side by side with the same load).
+pub fn hssv() -> std::ffi::OsString {
+    std::env::var_os("HSSV_BENCH_HSSV").unwrap_or_else(|| env!("CARGO_BIN_EXE_hssv").into())
+}
+
 /// Starts `hssv serve --no-auth` on a free port with `config` (and `--database` when given);
 /// the process and its URL as printed (`http://127.0.0.1:PORT`).
 pub fn serve(dir: &Path, config: &str, database: Option<&str>) -> (Proc, String) {
     std::fs::write(dir.join("hssv.toml"), config).unwrap();
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hssv"));
+    let mut cmd = Command::new(hssv());
     cmd.args(["serve", "--no-auth", "--bind", "127.0.0.1:0", "--config"])
         .arg(dir.join("hssv.toml"))
         .arg("--data")
