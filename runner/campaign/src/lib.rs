@@ -6,6 +6,7 @@ pub mod conditions;
 pub mod csv;
 mod error;
 pub mod judge;
+pub mod merged;
 pub mod run;
 mod shared;
 pub mod stats;
