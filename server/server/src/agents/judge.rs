@@ -581,8 +581,7 @@ pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<
     // A rig run flown at the tunnel's measured conditions was predicted at them, not at the
     // plan's vehicle file: its predicted figures are the agent's.
     if wants_predicted && r.conditions.is_none() {
-        let figures = campaign::run::RunSpec::from_plan(plan)
-            .and_then(|spec| spec.predicted_figures())
+        let figures = predicted_of(plan)
             .map_err(|e| format!("the predicted loop cannot be computed again from the plan: {e}"))?;
         m.values.extend(figures.into_iter().map(|(k, v)| (k.to_string(), v)));
     }
@@ -674,6 +673,33 @@ pub fn remeasure(r: &RunReport, plan: &Plan, rec: &record::Recording) -> Result<
     Ok(agreed)
 }
 
+/// The `predicted_*` figures of one configuration, by metric name.
+type Figures = Vec<(&'static str, f64)>;
+
+/// Predicted figures of the configurations measured lately, by their
+/// [`campaign::run::RunSpec::prepared_key`]: a sweep's points share a configuration, so its loop
+/// is analysed once, not once per point; at most [`PREDICTED_CACHED`] are kept.
+static PREDICTED: std::sync::Mutex<std::collections::VecDeque<(String, Figures)>> =
+    std::sync::Mutex::new(std::collections::VecDeque::new());
+const PREDICTED_CACHED: usize = 32;
+
+/// The `predicted_*` figures of `plan`'s configuration (docs/model.md §10).
+fn predicted_of(plan: &Plan) -> model::Result<Figures> {
+    let spec = campaign::run::RunSpec::from_plan(plan)?;
+    let key = spec.prepared_key();
+    let cache = || PREDICTED.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, hit)) = cache().iter().find(|(k, _)| *k == key) {
+        return Ok(hit.clone());
+    }
+    let figures = spec.predicted_figures()?;
+    let mut c = cache();
+    if c.len() >= PREDICTED_CACHED {
+        c.pop_front();
+    }
+    c.push_back((key, figures.clone()));
+    Ok(figures)
+}
+
 /// One recorded `/sample` or `/prediction` message as the loop's sample (the fields the
 /// metrics read; angles back to radians).
 fn sample_of(v: &serde_json::Value) -> Result<sim::engine::Sample, String> {
@@ -692,4 +718,23 @@ fn sample_of(v: &serde_json::Value) -> Result<sim::engine::Sample, String> {
     s.gust.frequency_hz = num("gust_frequency_hz").unwrap_or(0.0);
     s.gust.amplitude = rad("gust_amplitude_deg").unwrap_or(0.0);
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Agreement;
+
+    #[test]
+    fn each_kind_of_metric_agrees_within_its_stated_tolerance() {
+        let period = 0.01;
+        // A time found at a sample: one record period, not two.
+        assert!(Agreement::of("rise_time_s_max").holds(0.53, 0.54, period));
+        assert!(!Agreement::of("settling_time_s").holds(0.52, 0.54, period));
+        // A count exactly; a rate within 1%; anything else within 0.1%.
+        assert!(!Agreement::of("unsettled_steps").holds(0.0, 1.0, period));
+        assert!(Agreement::of("cav_rate_max_deg_s").holds(100.0, 100.9, period));
+        assert!(!Agreement::of("cav_rate_max_deg_s").holds(100.0, 102.5, period));
+        assert!(Agreement::of("tracking_rms_deg").holds(1.0, 1.0015, period));
+        assert!(!Agreement::of("overshoot_pct_max").holds(10.0, 10.2, period));
+    }
 }
