@@ -296,6 +296,7 @@ fn fly(
         status: f.status,
         verdict: f.verdict.as_deref().map(|v| api::Verdict::parse(v).unwrap_or(api::Verdict::Error)),
         error: f.error,
+        error_class: f.error_class,
         vehicle: f.vehicle,
         controller: f.controller,
         controller_hash: f.controller_hash,

@@ -360,6 +360,17 @@ async fn watch(client: &Client, ids: &[i64], duration: f64) -> Result<u8, Comman
         worst = worst.max(exit_code_of(status, verdict.as_deref()));
         *counts.entry(verdict.clone().unwrap_or_else(|| status.clone())).or_default() += 1;
     }
+    // A run that errored because its rig or folder could not be reached is the environment's.
+    for (id, (_, verdict)) in &results {
+        if worst < exit::ENVIRONMENT && verdict.as_deref() == Some(Verdict::Error.as_str()) {
+            let r = run_state(client, *id).await?;
+            if r["error_class"].as_str().and_then(api::ErrorClass::parse)
+                == Some(api::ErrorClass::Environment)
+            {
+                worst = exit::ENVIRONMENT;
+            }
+        }
+    }
     if single {
         let r = run_state(client, ids[0]).await?;
         println!("{}", show_text(&r));

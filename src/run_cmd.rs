@@ -129,10 +129,13 @@ pub fn run(args: &RunArgs) -> Result<(String, u8), Failure> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    let environment =
+        result.runs.iter().any(|r| r.error_class == Some(model::error::ErrorClass::Environment));
     let code = match result.verdict {
-        Verdict::Pass | Verdict::NotSet => 0,
-        Verdict::Fail | Verdict::Inconclusive => 1,
-        Verdict::Aborted | Verdict::Error => 2,
+        Verdict::Pass | Verdict::NotSet => crate::exit::PASS,
+        Verdict::Fail | Verdict::Inconclusive => crate::exit::FAIL,
+        Verdict::Error if environment => crate::exit::ENVIRONMENT,
+        Verdict::Aborted | Verdict::Error => crate::exit::BAD_INPUT,
     };
     let notes = notes(args);
     let out = if args.json {

@@ -2,7 +2,7 @@
 //! 3 environment), as docs/commands.md tabulates them: a server, database or rig socket that
 //! cannot be reached or bound is the environment's fault (3), a malformed URL or file the input's (2).
 
-use crate::support::server::{fresh_dir, root};
+use crate::support::server::{Server, fresh_dir, hssv_token, root};
 use std::process::{Command, Output};
 
 fn hssv(args: &[&str]) -> Output {
@@ -154,4 +154,88 @@ fn a_rig_socket_that_cannot_be_bound_is_exit_3() {
     assert_eq!(out.status.code(), Some(3), "{}", text(&out));
     assert!(text(&out).contains("RDT port"), "{}", text(&out));
     drop(taken);
+}
+
+/// A `[rig]` section whose transducer and flight computer are loopback ports nothing listens
+/// on (bound, then released), each given up after 300 ms.
+fn unreachable_rig() -> Vec<String> {
+    let udp = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let (rdt, link) = (udp(), udp());
+    [
+        "[rig.transducer]".to_string(),
+        "host = \"127.0.0.1\"".into(),
+        format!("port = {rdt}"),
+        "bind = \"127.0.0.1:0\"".into(),
+        "connect_timeout_ms = 300".into(),
+        "[rig.link]".into(),
+        "host = \"127.0.0.1\"".into(),
+        format!("port = {link}"),
+        "bind = \"127.0.0.1:0\"".into(),
+        "connect_timeout_ms = 300".into(),
+    ]
+    .into()
+}
+
+crate::support::server::both! {
+#[test]
+fn a_rig_run_that_cannot_reach_its_rig_is_exit_3_and_one_with_no_rig_exit_2() {
+    let dir = fresh_dir("exit_codes_rig_unreachable");
+    let rig = dir.join("rig.rhai");
+    std::fs::write(&rig, "backend(\"rig\");\nsettle(0.5);\nhold(1.0);\n").unwrap();
+    let rig = rig.to_str().unwrap();
+    // Flown by the server's own worker: the run ends `error`, its class the environment's.
+    let lines = unreachable_rig();
+    let s = Server::start_in(&dir, &lines.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = hssv(&["submit", rig, "--server", &s.url, "--watch"]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    let listed = hssv(&["runs", "list", "--server", &s.url, "--json"]);
+    let runs: serde_json::Value = serde_json::from_slice(&listed.stdout).unwrap_or_default();
+    let run = &runs["runs"][0];
+    assert_eq!(run["verdict"], "error", "{run}");
+    assert_eq!(run["error_class"], "environment", "{run}");
+    assert!(run["error"].as_str().is_some_and(|e| e.contains("within 300 ms")), "{run}");
+    // A server with no rig configured refuses to fly it: the input's fault, exit 2.
+    let bare = Server::start("exit_codes_rig_none");
+    let out = hssv(&["submit", rig, "--server", &bare.url, "--watch"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+}
+}
+
+crate::support::server::both! {
+#[test]
+fn a_rig_run_an_agent_cannot_fly_for_want_of_its_rig_is_exit_3_through_the_server() {
+    let dir = fresh_dir("exit_codes_rig_agent");
+    let rig = dir.join("rig.rhai");
+    std::fs::write(&rig, "backend(\"rig\");\nsettle(0.5);\nhold(1.0);\n").unwrap();
+    let lines = unreachable_rig();
+    let mut config = lines.clone();
+    config.extend(["[agents]".to_string(), "remote_rig = true".into(), "embedded_sims = false".into()]);
+    let (s, operator) = Server::start_auth_in(&dir, &config.iter().map(String::as_str).collect::<Vec<_>>());
+    let agent_token = hssv_token(&dir.join("data"), &["create", "--role", "agent", "--name", "rig-agent"]);
+    // The agent's rig file: the same rig, its `[rig]` sections at the top level.
+    let rig_file = dir.join("tunnel.toml");
+    std::fs::write(&rig_file, lines.iter().map(|l| l.replace("[rig.", "[")).collect::<Vec<_>>().join("\n")).unwrap();
+    let log = std::fs::File::create(dir.join("agent.log")).unwrap();
+    let mut agent = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["agent", "--server", &s.url, "--name", "rig-agent", "--slots", "0", "--rig"])
+        .arg(&rig_file)
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .env("HSSV_TOKEN", &agent_token)
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_hssv"))
+        .args(["submit", rig.to_str().unwrap(), "--server", &s.url, "--watch"])
+        .current_dir(root())
+        .env("HSSV_TOKEN", &operator)
+        .output()
+        .unwrap();
+    let _ = agent.kill();
+    let _ = agent.wait();
+    let agent_log = std::fs::read_to_string(dir.join("agent.log")).unwrap_or_default();
+    assert_eq!(out.status.code(), Some(3), "{}\nagent:\n{agent_log}", text(&out));
+    assert!(text(&out).contains("error"), "{}", text(&out));
+}
 }

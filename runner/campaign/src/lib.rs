@@ -74,6 +74,9 @@ pub struct RunResult {
     pub csv: Option<PathBuf>,
     /// Why the run could not be completed (verdict `error`).
     pub error: Option<String>,
+    /// Whose fault `error` is: a rig or folder that cannot be reached is the environment's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_class: Option<model::error::ErrorClass>,
     /// A rig run aborted by the safety layer or the operator (verdict `aborted`): why, and when.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub abort_reason: Option<String>,
@@ -134,6 +137,7 @@ fn failed(point: &Plan, e: &Error) -> RunResult {
         artifact: None,
         csv: None,
         error: Some(e.to_string()),
+        error_class: Some(e.class()),
         abort_reason: None,
         seed: point.config.seed,
         backend: point.config.backend.name().into(),
@@ -355,6 +359,7 @@ fn try_run_point<T: Telemetry>(point: &Plan, opts: &RunOptions, live: &mut T) ->
         artifact,
         csv,
         error,
+        error_class: None,
         abort_reason,
         seed: spec.seed,
         backend: point.config.backend.name().into(),

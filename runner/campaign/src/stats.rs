@@ -392,6 +392,7 @@ mod tests {
             artifact: None,
             csv: None,
             error: None,
+            error_class: None,
             abort_reason: None,
             seed: 0,
             backend: "sim".into(),

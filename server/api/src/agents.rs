@@ -1,7 +1,7 @@
 //! The agent protocol's messages (JSON over HTTP, under `/api/v1/agents`), shared by the
 //! coordinator and `hssv agent`. Integer fields take integral floats too (see [`crate::int`]).
 
-use crate::{RunStatus, Verdict};
+use crate::{ErrorClass, RunStatus, Verdict};
 use serde::{Deserialize, Serialize};
 
 /// `POST /api/v1/agents`: who the agent is and what it can fly.
@@ -176,6 +176,9 @@ pub struct RunReport {
     /// and the plan and stores the worse of the two.
     pub verdict: Option<Verdict>,
     pub error: Option<String>,
+    /// Whose fault `error` is (a rig the agent cannot reach is the environment's).
+    #[serde(default)]
+    pub error_class: Option<ErrorClass>,
     pub vehicle: Option<String>,
     pub controller: Option<String>,
     pub controller_hash: Option<String>,

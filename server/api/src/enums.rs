@@ -1,4 +1,4 @@
-//! The closed lists of the API: run status, verdict, where a check's bound came from, role,
+//! The closed lists of the API: run status, verdict, an error's class, where a check's bound came from, role,
 //! order, backend, suite status, origin, slot. Each spells itself as the API does (`as_str`) and parses that spelling.
 
 use serde::{Deserialize, Serialize};
@@ -79,6 +79,16 @@ named! {
         Fail = "fail",
         Aborted = "aborted",
         Error = "error",
+    }
+}
+
+named! {
+    /// Whose fault a run's error is (docs/commands.md, the exit codes): the `input`'s (its plan,
+    /// vehicle or configuration; exit 2) or the `environment`'s (a rig, socket or folder that
+    /// cannot be reached; exit 3).
+    ErrorClass {
+        Input = "input",
+        Environment = "environment",
     }
 }
 

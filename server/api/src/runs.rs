@@ -1,7 +1,7 @@
 //! Runs: what a submission sends and gets back, a run as listed and in full, cancelling,
 //! the series of a recording, campaigns (sweeps).
 
-use crate::{Backend, Order, RunStatus, Verdict};
+use crate::{Backend, ErrorClass, Order, RunStatus, Verdict};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -195,6 +195,9 @@ pub struct RunSummary {
     pub status: RunStatus,
     pub verdict: Option<Verdict>,
     pub error: Option<String>,
+    /// Whose fault `error` is, when there is one.
+    #[serde(default)]
+    pub error_class: Option<ErrorClass>,
     /// Why an aborted run stopped.
     pub abort_reason: Option<String>,
     /// Who asked to cancel or abort it (a token's name), when someone did.

@@ -123,6 +123,7 @@ pub fn recover(data: &Path, id: i64) -> Recovery {
         status,
         verdict: Some(verdict.clone()),
         error: stopped.then(|| "the server stopped while the run was storing its results".to_string()),
+        error_class: None,
         vehicle: get("vehicle"),
         controller: get("controller_id"),
         controller_hash: get("controller_hash"),

@@ -19,6 +19,22 @@ fn verdict(v: Option<&str>) -> Option<Verdict> {
     v.and_then(Verdict::parse)
 }
 
+/// A runner's error class as the API spells it.
+pub(crate) fn api_error_class(c: model::error::ErrorClass) -> api::ErrorClass {
+    match c {
+        model::error::ErrorClass::Input => api::ErrorClass::Input,
+        model::error::ErrorClass::Environment => api::ErrorClass::Environment,
+    }
+}
+
+/// The API's error class as the runner's.
+pub(crate) fn error_class(c: api::ErrorClass) -> model::error::ErrorClass {
+    match c {
+        api::ErrorClass::Input => model::error::ErrorClass::Input,
+        api::ErrorClass::Environment => model::error::ErrorClass::Environment,
+    }
+}
+
 /// A run as listed.
 pub(crate) fn run(r: &RunRow) -> api::RunSummary {
     let status = r.status();
@@ -40,6 +56,7 @@ pub(crate) fn run(r: &RunRow) -> api::RunSummary {
         status,
         verdict: verdict(r.verdict.as_deref()),
         error: r.error.clone(),
+        error_class: r.error_class,
         abort_reason: if status == RunStatus::Aborted { r.error.clone() } else { None },
         cancelled_by: r.cancelled_by.clone(),
         cancel_reason: r.cancel_reason.clone(),
@@ -334,7 +351,7 @@ pub fn measured(c: &crate::store::RunConditionsRow) -> api::MeasuredConditions {
 /// A rig agent's measured conditions as stored, refused naming the field when there are more
 /// readings than [`api::CONDITIONS_SAMPLES_MAX`], a number is not finite, or a time falls
 /// outside `from_ms..=to_ms` (the run's lease).
-pub fn measured_row(
+pub(crate) fn measured_row(
     m: &api::MeasuredConditions,
     from_ms: i64,
     to_ms: i64,

@@ -432,11 +432,12 @@ impl Store {
         let mut events = Vec::new();
         // Every run's row in one statement per 100: UPDATE … FROM (VALUES …), both dialects.
         for chunk in mine.chunks(100) {
-            let groups: Vec<String> = (0..chunk.len()).map(|i| placeholders(1 + i * 10, 10)).collect();
+            let groups: Vec<String> = (0..chunk.len()).map(|i| placeholders(1 + i * 11, 11)).collect();
             let sql = format!(
                 "UPDATE runs SET status = v.column2, verdict = v.column3, error = v.column4, \
                  vehicle = coalesce(v.column5, runs.vehicle), controller = coalesce(v.column6, runs.controller), \
-                 controller_hash = v.column7, seed = v.column8, steps_json = v.column9, finished_at = v.column10 \
+                 controller_hash = v.column7, seed = v.column8, steps_json = v.column9, finished_at = v.column10, \
+                 error_class = v.column11 \
                  FROM (VALUES {}) AS v WHERE runs.id = v.column1",
                 groups.join(", ")
             );
@@ -452,7 +453,8 @@ impl Store {
                     .bind(f.controller_hash.clone())
                     .bind(f.seed)
                     .bind(f.steps_json.clone())
-                    .bind(f.finished_at);
+                    .bind(f.finished_at)
+                    .bind(f.error_class.map(|c| c.as_str()));
             }
             q.execute(&mut *tx).await?;
         }

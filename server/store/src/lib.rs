@@ -64,6 +64,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (14, "sessions", include_str!("../../../migrations/sqlite/0014_sessions.sql")),
     (15, "cavity state", include_str!("../../../migrations/sqlite/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/sqlite/0016_check_bound_from.sql")),
+    (17, "error class", include_str!("../../../migrations/sqlite/0017_error_class.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
@@ -83,6 +84,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (14, "sessions", include_str!("../../../migrations/postgres/0014_sessions.sql")),
     (15, "cavity state", include_str!("../../../migrations/postgres/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/postgres/0016_check_bound_from.sql")),
+    (17, "error class", include_str!("../../../migrations/postgres/0017_error_class.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).

@@ -2,6 +2,7 @@
 //! (with their campaign) and the state changes the queue makes.
 
 use super::{NewCampaign, Page, Store, StoreResult, flag};
+use api::ErrorClass;
 use sqlx::any::AnyRow;
 use sqlx::{Any, FromRow, Row, Transaction};
 
@@ -57,6 +58,8 @@ pub struct RunRow {
     pub status: String,
     pub verdict: Option<String>,
     pub error: Option<String>,
+    /// Whose fault `error` is.
+    pub error_class: Option<ErrorClass>,
     pub vehicle: String,
     pub controller: String,
     pub controller_hash: Option<String>,
@@ -78,6 +81,22 @@ impl RunRow {
     }
 }
 
+/// A closed list's stored name read into its enum: NULL is `None`, a name outside the list a
+/// decode error naming the column and the value (never a panic, never a silent default).
+fn closed<T>(r: &AnyRow, column: &str, parse: fn(&str) -> Option<T>) -> sqlx::Result<Option<T>> {
+    let Some(text) = r.try_get::<Option<String>, _>(column)? else { return Ok(None) };
+    match parse(&text) {
+        Some(v) => Ok(Some(v)),
+        None => Err(sqlx::Error::ColumnDecode {
+            index: column.to_string(),
+            source: match r.try_get::<i64, _>("id") {
+                Ok(id) => format!("row {id}: '{text}' is not a known {column}").into(),
+                Err(_) => format!("'{text}' is not a known {column}").into(),
+            },
+        }),
+    }
+}
+
 impl FromRow<'_, AnyRow> for RunRow {
     fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
         Ok(Self {
@@ -96,6 +115,7 @@ impl FromRow<'_, AnyRow> for RunRow {
             status: r.try_get("status")?,
             verdict: r.try_get("verdict")?,
             error: r.try_get("error")?,
+            error_class: closed(r, "error_class", ErrorClass::parse)?,
             vehicle: r.try_get("vehicle")?,
             controller: r.try_get("controller")?,
             controller_hash: r.try_get("controller_hash")?,
@@ -112,7 +132,7 @@ impl FromRow<'_, AnyRow> for RunRow {
 
 const RUN_COLUMNS: &str = "SELECT r.id, v.scenario_id, s.name AS scenario_name, v.version AS scenario_version, v.content_hash AS scenario_hash, \
      r.campaign_id, r.sweep_index, r.params_json, r.overrides_json, r.backend, r.priority, r.realtime, \
-     r.status, r.verdict, r.error, r.vehicle, r.controller, r.controller_hash, r.seed, \
+     r.status, r.verdict, r.error, r.error_class, r.vehicle, r.controller, r.controller_hash, r.seed, \
      r.submitted_at, r.started_at, r.finished_at, r.owner, r.cancelled_by, r.cancel_reason \
      FROM runs r JOIN scenario_versions v ON v.id = r.scenario_version_id JOIN scenarios s ON s.id = v.scenario_id";
 
@@ -288,6 +308,8 @@ pub struct FinishedRun {
     pub status: RunStatus,
     pub verdict: Option<String>,
     pub error: Option<String>,
+    /// Whose fault `error` is.
+    pub error_class: Option<ErrorClass>,
     pub vehicle: Option<String>,
     pub controller: Option<String>,
     pub controller_hash: Option<String>,
@@ -347,8 +369,8 @@ pub(super) async fn add_artifact(
 async fn finish_row(tx: &mut Transaction<'_, Any>, id: i64, f: &FinishedRun) -> StoreResult<()> {
     sqlx::query(
             "UPDATE runs SET status = $1, verdict = $2, error = $3, vehicle = coalesce($4, vehicle), \
-             controller = coalesce($5, controller), controller_hash = $6, seed = $7, steps_json = $8, finished_at = $9 \
-             WHERE id = $10",
+             controller = coalesce($5, controller), controller_hash = $6, seed = $7, steps_json = $8, finished_at = $9, \
+             error_class = $11 WHERE id = $10",
         )
         .bind(f.status.as_str())
         .bind(&f.verdict)
@@ -360,6 +382,7 @@ async fn finish_row(tx: &mut Transaction<'_, Any>, id: i64, f: &FinishedRun) -> 
         .bind(&f.steps_json)
         .bind(f.finished_at)
         .bind(id)
+        .bind(f.error_class.map(|c| c.as_str()))
         .execute(&mut **tx)
         .await?;
     Ok(())

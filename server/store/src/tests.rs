@@ -123,6 +123,7 @@ async fn submission_round_trip(store: Store) {
         status: RunStatus::Done,
         verdict: Some("pass".into()),
         error: None,
+        error_class: None,
         vehicle: None,
         controller: Some("ctrl".into()),
         controller_hash: Some("fnv1a64:00".into()),

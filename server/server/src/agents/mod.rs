@@ -522,6 +522,7 @@ impl Coordinator {
                     status: r.status,
                     verdict: Some(judged.verdict.as_str().into()),
                     error: r.error.clone(),
+                    error_class: r.error_class.filter(|_| judged.verdict == api::Verdict::Error),
                     vehicle: r.vehicle.clone(),
                     controller: r.controller.clone(),
                     controller_hash: r.controller_hash.clone(),

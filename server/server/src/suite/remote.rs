@@ -30,6 +30,7 @@ pub fn refused(job: &Job, message: String) -> Executed {
         artifact: None,
         csv: None,
         error: Some(message),
+        error_class: None,
         abort_reason: None,
         seed: c.seed,
         backend: c.backend.name().into(),
