@@ -2,7 +2,8 @@
 //! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
 //! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL and
 //! Rhai each in one crate, sockets in the rig, the client and the server's listener only, no
-//! clock in `model`, no file access in `plan`); ARCHITECTURE.md names only what exists; the
+//! clock in `model`, no file access in `plan`); errors are typed across crates (no public
+//! `Result<_, String>`, no `model::Error` variant of a crate above); ARCHITECTURE.md names only what exists; the
 //! tests keep their habits (docs/testing.md: budgets scaled, skips through `support`, "ended" by
 //! the API's predicate); and the repository cites nothing a clone does not contain. A module
 //! cycle is a circle of files whose
@@ -919,4 +920,225 @@ fn the_habit_checker_sees_a_fixed_budget_a_private_slack_a_hand_printed_skip_and
     ]) {
         assert!(p.starts_with(says), "{p} should say {says}");
     }
+}
+
+/// The top-level arguments of the generic list that starts at `s` (just after its `<`).
+fn generic_args(s: &str) -> Vec<String> {
+    let (mut depth, mut args, mut cur) = (0usize, Vec::new(), String::new());
+    for c in s.chars() {
+        match c {
+            '<' | '(' | '[' => depth += 1,
+            '>' | ')' | ']' if depth == 0 => break,
+            '>' | ')' | ']' => depth -= 1,
+            ',' if depth == 0 => {
+                args.push(std::mem::take(&mut cur).trim().to_string());
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    args.push(cur.trim().to_string());
+    args
+}
+
+/// `code` without its `#[cfg(test)] mod … { … }` blocks (braces matched).
+fn without_test_modules(code: &str) -> String {
+    let mut out = String::with_capacity(code.len());
+    let mut rest = code;
+    while let Some(at) = rest.find("#[cfg(test)]\nmod ") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at..];
+        let Some(open) = after.find(['{', ';']) else { return out };
+        if after.as_bytes()[open] == b';' {
+            rest = &after[open + 1..];
+            continue;
+        }
+        let mut depth = 0usize;
+        let end = after[open..].char_indices().find_map(|(i, c)| {
+            match c {
+                '{' => depth += 1,
+                '}' => depth -= 1,
+                _ => {}
+            }
+            (depth == 0).then_some(open + i + 1)
+        });
+        rest = &after[end.unwrap_or(after.len())..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Where the errors break their layering (ARCHITECTURE.md, `runner/model`'s `error.rs`), one
+/// line each: a library crate's `pub fn` whose result's error is a bare `String` (a crate's
+/// callers get typed errors), and a variant of `model::Error` naming a crate above it or
+/// boxing any error at all. The binary's functions are its own; test modules are skipped.
+fn error_problems(packages: &[(String, PathBuf)]) -> Vec<String> {
+    let mut problems = Vec::new();
+    let names: Vec<&str> = packages.iter().map(|(n, _)| n.as_str()).filter(|n| *n != "model").collect();
+    for (name, dir) in packages.iter().filter(|(n, _)| n != "hssv") {
+        let files = source_files(dir);
+        let code_of_module = |segs: &[&str]| -> Option<&str> {
+            let candidates = match segs {
+                [] => vec!["lib.rs".to_string()],
+                _ => vec![format!("{}.rs", segs.join("/")), format!("{}/mod.rs", segs.join("/"))],
+            };
+            files.iter().find(|(f, _)| candidates.contains(f)).map(|(_, c)| c.as_str())
+        };
+        // A file's functions are the crate's API only when every module on its path is `pub mod`.
+        let public = |file: &str| {
+            let path = file.trim_end_matches(".rs").trim_end_matches("/mod").trim_end_matches("lib");
+            let segs: Vec<&str> = path.split('/').filter(|s| !s.is_empty()).collect();
+            (0..segs.len()).all(|i| {
+                code_of_module(&segs[..i])
+                    .is_some_and(|parent| parent.contains(&format!("pub mod {};", segs[i])))
+            })
+        };
+        for (file, code) in &files {
+            if file.starts_with("tests") || file.contains("/tests") || !public(file) {
+                continue;
+            }
+            let code = without_test_modules(code);
+            let code = code.as_str();
+            for (at, _) in code.match_indices("pub ") {
+                let rest = &code[at + 4..];
+                let rest = rest.strip_prefix("async ").unwrap_or(rest);
+                let Some(sig) = rest.strip_prefix("fn ") else { continue };
+                let sig = &sig[..sig.find(['{', ';']).unwrap_or(sig.len())];
+                // The result type follows the parameters' closing parenthesis (a parameter may
+                // be a closure with a `->` of its own).
+                let Some(open) = sig.find('(') else { continue };
+                let mut depth = 0usize;
+                let close = sig[open..].char_indices().find_map(|(i, c)| {
+                    match c {
+                        '(' => depth += 1,
+                        ')' => depth -= 1,
+                        _ => {}
+                    }
+                    (depth == 0).then_some(open + i)
+                });
+                let Some(close) = close else { continue };
+                let (head, ret) = (&sig[..open], &sig[close..]);
+                let Some((_, ret)) = ret.split_once("->") else { continue };
+                let untyped = ret.match_indices("Result<").any(|(i, _)| {
+                    let args = generic_args(&ret[i + "Result<".len()..]);
+                    args.len() == 2 && args[1] == "String"
+                });
+                if untyped {
+                    let f = head.split('<').next().unwrap_or(head).trim();
+                    problems.push(format!("{name}/src/{file}: pub fn {f} returns a `String` error"));
+                }
+            }
+        }
+        if name == "model" {
+            let text = std::fs::read_to_string(dir.join("src/error.rs")).unwrap_or_default();
+            let code = code_of(&text);
+            let Some(start) = code.find("pub enum Error {") else {
+                problems.push("model/src/error.rs has no `pub enum Error`".into());
+                continue;
+            };
+            let body = &code[start..];
+            let body = &body[..body.find("\n}").unwrap_or(body.len())];
+            for line in body.lines().skip(1) {
+                let word: String =
+                    line.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                let variant =
+                    !line.starts_with("        ") && word.starts_with(|c: char| c.is_ascii_uppercase());
+                if variant && names.iter().any(|n| word.eq_ignore_ascii_case(n)) {
+                    problems.push(format!("model::Error::{word} names the crate above it"));
+                }
+                if let Some(n) = names.iter().find(|n| mentions(line, &format!("{n}::"))) {
+                    problems.push(format!(
+                        "model::Error holds a type of `{n}`, a crate above it: {}",
+                        line.trim()
+                    ));
+                }
+                if line.contains("dyn ") {
+                    problems
+                        .push(format!("model::Error boxes any error, an upper crate's too: {}", line.trim()));
+                }
+            }
+        }
+    }
+    problems
+}
+
+#[test]
+fn errors_are_typed_across_crates_and_the_model_names_no_crate_above_it() {
+    let problems = error_problems(&packages());
+    assert!(problems.is_empty(), "errors out of their layers:\n{}", problems.join("\n"));
+}
+
+#[test]
+fn the_error_checker_sees_a_string_error_an_upper_variant_and_a_boxed_one() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("errors-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let krate = |name: &str, files: &[(&str, &str)]| {
+        let d = dir.join(name);
+        std::fs::create_dir_all(d.join("src")).unwrap();
+        std::fs::write(d.join("Cargo.toml"), format!("[package]\nname = \"{name}\"\n")).unwrap();
+        for (f, text) in files {
+            std::fs::write(d.join("src").join(f), text).unwrap();
+        }
+        (name.to_string(), d)
+    };
+    let model = |variants: &str| format!("pub enum Error {{\n    Config(String),\n{variants}}}\n");
+    let clean = vec![
+        krate("model", &[("error.rs", &model("    Io {\n        path: String,\n    },\n"))]),
+        krate(
+            "scenario",
+            &[
+                (
+                    "lib.rs",
+                    "mod inner;\npub mod open;\npub fn a() -> Result<BTreeMap<String, String>, Error> {}\n\
+                     pub(crate) fn b() -> Result<(), String> {}\n\
+                     // pub fn c() -> Result<(), String> in a comment\n\
+                     #[cfg(test)]\nmod tests {\n    pub fn d() -> Result<(), String> { if x { y } }\n}\n",
+                ),
+                ("tests.rs", "pub fn e() -> Result<(), String> {}\n"),
+                ("inner.rs", "pub fn g() -> Result<(), String> {}\n"),
+                ("open.rs", "pub fn h(f: impl Fn(u8) -> Result<u8, String>) -> Vec<u8> {}\n"),
+            ],
+        ),
+        krate("hssv", &[("main.rs", "pub fn f() -> Result<String, String> {}\n")]),
+    ];
+    assert_eq!(error_problems(&clean), Vec::<String>::new());
+
+    let _ = std::fs::remove_dir_all(&dir);
+    let broken = vec![
+        krate(
+            "model",
+            &[(
+                "error.rs",
+                &model(
+                    "    Scenario { line: usize },\n    Wrapped(scenario::Error),\n    Layer(Box<dyn std::error::Error>),\n",
+                ),
+            )],
+        ),
+        krate("scenario", &[]),
+        krate(
+            "rig",
+            &[
+                (
+                    "lib.rs",
+                    "pub mod gate;\npub fn serve(a: u16) -> Result<Server, String> {}\n\
+                     impl X {\n    pub async fn feasible(&self) -> Result<std::result::Result<(), String>> {}\n}\n",
+                ),
+                (
+                    "gate.rs",
+                    "#[cfg(test)]\nmod tests {\n    fn t() {}\n}\npub fn check(p: &Plan) -> Result<(), String> {}\n",
+                ),
+            ],
+        ),
+    ];
+    let problems = error_problems(&broken);
+    let has = |s: &str| problems.iter().any(|p| p.contains(s));
+    assert!(has("model::Error::Scenario names the crate above it"), "{problems:#?}");
+    assert!(has("holds a type of `scenario`"), "{problems:#?}");
+    assert!(has("boxes any error"), "{problems:#?}");
+    assert!(has("rig/src/lib.rs: pub fn serve returns a `String` error"), "{problems:#?}");
+    assert!(has("rig/src/lib.rs: pub fn feasible returns a `String` error"), "{problems:#?}");
+    assert!(has("rig/src/gate.rs: pub fn check returns a `String` error"), "{problems:#?}");
+    assert_eq!(problems.len(), 6, "{problems:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -134,7 +134,7 @@ impl Drop for Cdr<'_> {
 
 /// The fields of a flat `ros2msg` definition (`TYPE NAME` lines; `#` comments, blank lines
 /// and constants `TYPE NAME=VALUE` skipped), or why it is not one this reader decodes.
-pub fn parse_msg(text: &str) -> Result<Vec<(String, Prim)>, String> {
+pub(crate) fn parse_msg(text: &str) -> Result<Vec<(String, Prim)>, String> {
     let mut fields = Vec::new();
     for line in text.lines() {
         let line = line.split('#').next().unwrap_or("").trim();

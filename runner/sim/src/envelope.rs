@@ -78,27 +78,50 @@ pub fn metric_of(l: &EnvelopeLimit) -> Option<&'static str> {
     }
 }
 
+/// Why a limit could not be measured from a run's report.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Unmeasured {
+    /// The report lacks the metric the limit is read from.
+    NoMetric(&'static str),
+    /// The limit is per step and the report has no per-step metrics.
+    NoSteps,
+    /// The report's steps hold no finite value of the limit.
+    NotInSteps(&'static str),
+}
+
+impl std::fmt::Display for Unmeasured {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NoMetric(m) => write!(f, "the report has no metric '{m}'"),
+            Self::NoSteps => f.write_str("the report has no per-step metrics (steps_json)"),
+            Self::NotInSteps(name) => write!(f, "the report's steps do not measure {name}"),
+        }
+    }
+}
+
+impl std::error::Error for Unmeasured {}
+
 /// The limit `l` measured from what a run's report carries: its metrics (see [`metric_of`]) and
 /// its per-step metrics (`steps`: None when the report has none); why not, naming what is missing.
 pub fn measure_reported(
     l: &EnvelopeLimit,
     values: &std::collections::BTreeMap<String, f64>,
     steps: Option<&[StepMetrics]>,
-) -> Result<Measure, String> {
+) -> Result<Measure, Unmeasured> {
     if let Some(metric) = metric_of(l) {
         return values
             .get(metric)
             .filter(|v| v.is_finite())
             .map(|&value| Measure { value, step: None, first_failure_s: None })
-            .ok_or_else(|| format!("the report has no metric '{metric}'"));
+            .ok_or(Unmeasured::NoMetric(metric));
     }
-    let steps = steps.filter(|s| !s.is_empty()).ok_or("the report has no per-step metrics (steps_json)")?;
+    let steps = steps.filter(|s| !s.is_empty()).ok_or(Unmeasured::NoSteps)?;
     let m = match l.name {
         "wrong_way_pct" => worst_step(steps, |s| s.wrong_way_pct),
         "step_error_pct" => worst_step(steps, |s| s.steady_state_error_pct),
         _ => None,
     };
-    m.filter(|m| m.value.is_finite()).ok_or_else(|| format!("the report's steps do not measure {}", l.name))
+    m.filter(|m| m.value.is_finite()).ok_or(Unmeasured::NotInSteps(l.name))
 }
 
 /// A value of limit `l` with its unit as text (a fraction has none).

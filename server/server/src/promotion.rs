@@ -212,7 +212,11 @@ pub fn plan_hash(plan: &plan::Plan) -> model::Result<String> {
 
 /// The rig gate's approval check for a queued run: Ok(None) when approved, Ok(Some(warning))
 /// when an operator overrode it, Err(why) when the run must not fly.
-pub async fn rig_gate(store: &Store, plan: &plan::Plan, run_id: i64) -> Result<Option<String>, String> {
+pub(crate) async fn rig_gate(
+    store: &Store,
+    plan: &plan::Plan,
+    run_id: i64,
+) -> Result<Option<String>, String> {
     let hash = plan_hash(plan).map_err(|e| e.to_string())?;
     let v = version_of_hash(store, &hash)
         .await

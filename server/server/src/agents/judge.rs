@@ -301,6 +301,7 @@ fn envelope_checks(
             (Err(why), true) => Err(why.clone()),
             (steps, _) => {
                 sim::envelope::measure_reported(l, &values, steps.as_ref().ok().and_then(|s| s.as_deref()))
+                    .map_err(|e| e.to_string())
             }
         };
         let from_check = reported(l).and_then(|c| {
