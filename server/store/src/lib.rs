@@ -65,6 +65,7 @@ const SQLITE_MIGRATIONS: &[Embedded] = &[
     (15, "cavity state", include_str!("../../../migrations/sqlite/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/sqlite/0016_check_bound_from.sql")),
     (17, "campaign merged statistics", include_str!("../../../migrations/sqlite/0017_campaign_merged.sql")),
+    (18, "error class", include_str!("../../../migrations/sqlite/0018_error_class.sql")),
 ];
 
 /// The PostgreSQL twins of [`SQLITE_MIGRATIONS`], numbered the same.
@@ -85,6 +86,7 @@ const POSTGRES_MIGRATIONS: &[Embedded] = &[
     (15, "cavity state", include_str!("../../../migrations/postgres/0015_cavity_state.sql")),
     (16, "check bound_from", include_str!("../../../migrations/postgres/0016_check_bound_from.sql")),
     (17, "campaign merged statistics", include_str!("../../../migrations/postgres/0017_campaign_merged.sql")),
+    (18, "error class", include_str!("../../../migrations/postgres/0018_error_class.sql")),
 ];
 
 /// Read-only connections for queries on SQLite (writes go through the one writer).
