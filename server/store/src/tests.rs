@@ -275,6 +275,7 @@ async fn merged_statistics(store: Store) {
                     status: RunStatus::Done,
                     verdict: Some(if pass { "pass" } else { "fail" }.into()),
                     error: None,
+                    error_class: None,
                     vehicle: None,
                     controller: None,
                     controller_hash: None,
