@@ -167,21 +167,36 @@ fn rt_a_60_ms_delay_on_the_command_direction_alone_is_refused_before_the_timelin
 }
 
 /// A ramp of 40 ms/s on the force stream from 2.5 s after the stream started (about 1 s into
-/// the run) is aborted within 1 s (× the tests' slack) of crossing the allowance. A record the
-/// host held back longer than half the allowance (19.4 ms) keeps the estimate's window untrusted
-/// for 1.8 s (docs/rig-protocol.md §3, "Holds on the host"): such a run, told by its stale
-/// warning, is flown again when late (up to 3 times), and reported as skipped when every one was.
+/// the run) is aborted on the loop delay within 1 s (× the tests' slack) of crossing the
+/// allowance (docs/rig-protocol.md §3). A late run is flown again, up to 3 times, and must still
+/// abort within 1.5 s; three late runs fail the test, unless each was the host's (a record held
+/// back beyond half the allowance keeps the window untrusted for 1.8 s, told by its stale
+/// warning; a refusal before the timeline), which is reported as skipped.
 #[test]
 fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance() {
     let ramp_ms_per_s = 40.0;
     let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
-    let mut held = Vec::new();
+    let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
+    let (mut late, mut the_hosts) = (Vec::new(), true);
     for attempt in 1..=3 {
-        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5"]);
+        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5", "--realtime"]);
         let mut rig = emu.rig();
         // Below half the allowance: every hold that keeps the window untrusted is a stale warning.
+        // The emulator plays hardware with its own CPU (`--realtime`): starved beside another rig
+        // run, 8 of 29 runs aborted 1.03–1.77 s after crossing and 2 never; with it 0.60–0.70 s in 16.
         rig.limits.stale_ms = 19;
         let r = fly("force_ramp", rig, PLAN);
+        // A probe flown again on a loaded machine may meet the ramp: refused, rightly, before the timeline.
+        if r.verdict == Verdict::Error && r.error.as_deref().is_some_and(|e| e.contains("gate refused")) {
+            late.push(format!("run {attempt}: {}", r.error.unwrap_or_default()));
+            continue;
+        }
+        let stale = events(&r).into_iter().find(|e| e.starts_with("transducer: stale"));
+        // Records held back again and again keep the window untrusted to the end (the detection limit).
+        if let (false, Some(stale)) = (r.verdict == Verdict::Aborted, &stale) {
+            late.push(format!("run {attempt}: not aborted ({:?}), {stale}", r.verdict));
+            continue;
+        }
         assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
         let reason = r.abort_reason.clone().unwrap_or_default();
         eprintln!("{reason}");
@@ -206,20 +221,24 @@ fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance
             "ramp {ramp_ms_per_s} ms/s, run {attempt}: aborted {after_s:.3} s after the delay crossed the allowance"
         );
         // A trip a little before the computed crossing is the estimate's resolution (2 ms: 50 ms of ramp).
-        let in_time = (-0.1..within).contains(&after_s);
-        // Held and late: tripped all the same, but the time is the hold's (untrusted 1.8 s after each).
-        if let (false, Some(stale)) =
-            (in_time, events(&r).into_iter().find(|e| e.starts_with("transducer: stale")))
-        {
-            held.push(format!("run {attempt}: {stale}, aborted {after_s:.3} s after crossing"));
-            continue;
+        assert!(after_s > -0.1, "{after_s} s: {reason}");
+        if after_s < within {
+            return;
         }
-        assert!(in_time, "{after_s} s: {reason}");
-        return;
+        match stale {
+            // Held: the time is the hold's (the window untrusted 1.8 s after each), not the rule's.
+            Some(stale) => late.push(format!("run {attempt}: {after_s:.3} s, {stale}")),
+            None => {
+                assert!(after_s < bound, "{after_s} s: {reason}");
+                late.push(format!("run {attempt}: {after_s:.3} s"));
+                the_hosts = false;
+            }
+        }
     }
+    assert!(the_hosts, "three runs in a row aborted later than {within} s after crossing: {late:?}");
     crate::support::skipped(
         "rig_trust::rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance",
-        &format!("the host held a transducer record back in every run: {held:?}"),
+        &format!("the host held a record back, or the gate refused, in every run: {late:?}"),
     );
 }
 
