@@ -243,11 +243,12 @@ fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance
 }
 
 /// Nominal runs of the test plan (gust on, noise on): the probe and the in-run estimate never trip.
-fn nominal_runs(n: usize, source: &str, life_s: &str) {
+/// `name` keeps each test's recordings apart (the two may fly at once).
+fn nominal_runs(name: &str, n: usize, source: &str, life_s: &str) {
     let emu = emulator(&["--exit-after-s", life_s]);
     let mut delays = Vec::new();
     for i in 0..n {
-        let r = fly(&format!("nominal_{i}"), emu.rig(), source);
+        let r = fly(&format!("{name}_{i}"), emu.rig(), source);
         // The reason first: a CI log keeps the head of a long message.
         assert!(
             !matches!(r.verdict, Verdict::Aborted | Verdict::Error),
@@ -275,7 +276,7 @@ pitch_to(deg(0.0)); gust_on(0.5, deg(1.0)); hold(2.5);"#;
 
 #[test]
 fn rt_at_the_nominal_delay_twenty_short_paper_maneuvers_in_a_row_never_trip() {
-    nominal_runs(20, SHORT_PAPER, "400");
+    nominal_runs("nominal_short", 20, SHORT_PAPER, "400");
 }
 
 /// The issue's figure on the whole maneuver: 20 runs of the paper's Fig. 12 (62 s each) with
@@ -288,7 +289,7 @@ fn rt_at_the_nominal_delay_twenty_paper_maneuvers_never_trip() {
         "/scenarios/paper/fig12_tracking_and_gust.rhai"
     ))
     .unwrap();
-    nominal_runs(20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
+    nominal_runs("nominal_paper", 20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
 }
 
 /// A client written after ATI's demo (Python, standard library only) reads the calibration page
