@@ -183,7 +183,7 @@ fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance
         let mut rig = emu.rig();
         // Below half the allowance: every hold that keeps the window untrusted is a stale warning.
         // The emulator plays hardware with its own CPU (`--realtime`): starved beside another rig
-        // run, 8 of 29 runs aborted 1.03–1.77 s after crossing and 2 never; with it 0.60–0.70 s in 16.
+        // run, 8 of 29 runs aborted 1.03–1.77 s after crossing, 1 never; with it 0.60–0.70 s in 16.
         rig.limits.stale_ms = 19;
         let r = fly("force_ramp", rig, PLAN);
         // A probe flown again on a loaded machine may meet the ramp: refused, rightly, before the timeline.
