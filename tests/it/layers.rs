@@ -34,11 +34,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
     // The only crate with SQL: typed rows for the server (run status from the API, campaign
     // statistics of stored runs).
     ("store", &["api", "campaign"]),
+    // The live fan-out and the Foxglove server: the API's messages and the runner's samples,
+    // recordings' bodies and rig limits; no store and no server.
+    ("live", &["api", "model", "plan", "sim", "record", "rig"]),
     (
         "server",
         &[
             "api", "chart", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress",
-            "identify", "design", "store", "client",
+            "identify", "design", "store", "client", "live",
         ],
     ),
     (

@@ -1,17 +1,10 @@
-//! Wall-clock times: stored as integer ms since the Unix epoch, shown as RFC 3339 (UTC).
+//! Wall-clock times: stored as integer ms since the Unix epoch, shown as RFC 3339 (UTC);
+//! parsed from what a request or a file gives; the schedule's [`Clock`]. The stamps
+//! themselves are the live fan-out's (`live::time`), shared by every layer above it.
 
 use std::sync::Arc;
-use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Now, ms since the Unix epoch.
-pub fn now_ms() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
-}
-
-/// Now, µs since the Unix epoch (telemetry timestamps for latency measurements).
-pub fn now_us() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as i64)
-}
+pub use live::time::{now_ms, now_us, rfc3339};
 
 /// Days since 1970-01-01 of a civil date (Howard Hinnant's algorithm).
 pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
@@ -26,14 +19,6 @@ pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
 
 /// The civil date of a day count since 1970-01-01 (one implementation, the runner's).
 pub(crate) use model::provenance::civil_from_days;
-
-/// `2026-01-02T03:04:05.678Z` for a time in ms since the epoch.
-pub fn rfc3339(ms: i64) -> String {
-    let (secs, milli) = (ms.div_euclid(1000), ms.rem_euclid(1000));
-    let (days, sod) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let (y, m, d) = civil_from_days(days);
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{milli:03}Z", sod / 3600, sod / 60 % 60, sod % 60)
-}
 
 /// A text that is not a time.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

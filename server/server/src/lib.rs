@@ -15,11 +15,13 @@ pub mod compile;
 pub mod config;
 pub mod cron;
 pub mod error;
-pub mod foxglove;
+/// The live fan-out is its own crate (below the server); `crate::live::…` and
+/// `crate::foxglove::…` paths stay.
+pub use ::live;
+pub use ::live::foxglove;
 pub mod guard;
 pub mod limits;
 pub mod listen;
-pub mod live;
 pub mod logging;
 pub mod metrics;
 pub mod promotion;

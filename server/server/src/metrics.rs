@@ -1,6 +1,7 @@
-//! `/metrics` in the Prometheus text format, written by hand: counters the queue
-//! and the live hub bump as they work, and gauges read when scraped (queue depth, runs by
-//! status and verdict from the store). The counters are process-wide (one server a process).
+//! `/metrics` in the Prometheus text format, written by hand: counters the queue, the
+//! listener and the agents' coordinator bump as they work (process-wide: one server a
+//! process), the live fan-out's own counters (`live::Counters`, read from the hub), and
+//! gauges read when scraped (queue depth, runs by status and verdict from the store).
 //! Also `hssv_build_info` (version and git commit) and the standard process metrics (CPU
 //! seconds, resident memory, open and maximum file descriptors, start time) read from `/proc`.
 
@@ -11,15 +12,6 @@ use std::sync::{Mutex, PoisonError};
 /// Upper bounds of the run-duration histogram's buckets, s (wall-clock, start to stored).
 pub const DURATION_BUCKETS_S: [f64; 11] = [0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0, 1800.0];
 
-/// Live WebSocket connections open now.
-pub static WS_CLIENTS: AtomicU64 = AtomicU64::new(0);
-/// Telemetry frames dropped for a slow client of the live WebSocket.
-pub static DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
-/// Samples dropped by a loop whose live channel was full.
-pub static LOOP_DROPPED_FRAMES: AtomicU64 = AtomicU64::new(0);
-/// Foxglove messages dropped for slow clients, by channel (sample, prediction, events, and
-/// unknown: lost before the connection saw them).
-pub static FOXGLOVE_DROPPED_FRAMES: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 /// Loop periods that missed their deadline, summed over finished real-time runs.
 pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 /// Requests refused by the per-token rate limit.
@@ -86,6 +78,8 @@ pub struct Gauges {
     pub runs: Vec<(String, Option<String>, i64)>,
     /// (state, count) of the stored controller versions.
     pub controllers: Vec<(String, i64)>,
+    /// The live fan-out's connections and dropped frames.
+    pub live: live::Counts,
 }
 
 fn family(out: &mut String, name: &str, kind: &str, help: &str) {
@@ -160,23 +154,19 @@ pub fn render(g: &Gauges) -> String {
         "counter",
         "Live telemetry frames dropped: by the loop (its live channel full) or for a slow client, by stream and channel.",
     );
-    let dropped = |c: &AtomicU64| c.load(Ordering::Relaxed);
-    let _ = writeln!(
-        out,
-        "hssv_telemetry_dropped_frames_total{{stream=\"loop\"}} {}",
-        dropped(&LOOP_DROPPED_FRAMES)
-    );
+    let live = &g.live;
     let _ =
-        writeln!(out, "hssv_telemetry_dropped_frames_total{{stream=\"live\"}} {}", dropped(&DROPPED_FRAMES));
-    for (channel, c) in ["sample", "prediction", "events", "unknown"].iter().zip(&FOXGLOVE_DROPPED_FRAMES) {
+        writeln!(out, "hssv_telemetry_dropped_frames_total{{stream=\"loop\"}} {}", live.loop_dropped_frames);
+    let _ = writeln!(out, "hssv_telemetry_dropped_frames_total{{stream=\"live\"}} {}", live.dropped_frames);
+    for (channel, n) in ["sample", "prediction", "events", "unknown"].iter().zip(live.foxglove_dropped_frames)
+    {
         let _ = writeln!(
             out,
-            "hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} {}",
-            dropped(c)
+            "hssv_telemetry_dropped_frames_total{{stream=\"foxglove\",channel=\"{channel}\"}} {n}"
         );
     }
     family(&mut out, "hssv_ws_clients", "gauge", "Live WebSocket connections open.");
-    let _ = writeln!(out, "hssv_ws_clients {}", WS_CLIENTS.load(Ordering::Relaxed));
+    let _ = writeln!(out, "hssv_ws_clients {}", live.ws_clients);
     family(&mut out, "hssv_agent_claims_waiting", "gauge", "Agents' claims waiting for work now.");
     let _ = writeln!(out, "hssv_agent_claims_waiting {}", CLAIMS_WAITING.load(Ordering::Relaxed));
     family(&mut out, "hssv_agent_controls_waiting", "gauge", "Agents' control long polls waiting now.");
@@ -270,7 +260,10 @@ mod tests {
             sim_slots: 2,
             runs: vec![("do\"ne".into(), None, 3)],
             controllers: vec![("failed_verification".into(), 2)],
+            live: live::Counts { ws_clients: 3, foxglove_dropped_frames: [0, 0, 5, 0], ..Default::default() },
         });
+        assert!(text.contains("hssv_ws_clients 3\n"), "{text}");
+        assert!(text.contains("{stream=\"foxglove\",channel=\"events\"} 5\n"), "{text}");
         assert!(text.contains("hssv_controller_versions{state=\"failed_verification\"} 2"), "{text}");
         assert!(text.contains("hssv_controller_versions{state=\"approved\"} 0"), "{text}");
         assert!(text.contains("hssv_runs{status=\"do\\\"ne\",verdict=\"none\"} 3"), "{text}");

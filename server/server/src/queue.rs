@@ -655,7 +655,6 @@ impl Inner {
                     let mut events = sink.events;
                     events.splice(0..0, gate_events);
                     if sink.dropped > 0 {
-                        crate::metrics::LOOP_DROPPED_FRAMES.fetch_add(sink.dropped, Ordering::Relaxed);
                         tracing::warn!(dropped = sink.dropped, "live telemetry samples dropped");
                         let m = format!(
                             "{} telemetry samples dropped for live viewers (channel full)",

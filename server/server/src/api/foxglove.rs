@@ -41,7 +41,7 @@ pub(super) async fn upgrade(
     let shutdown = app.hub.shutdown_signal();
     let rate_hz = app.hub.default_rate_hz;
     let max_subscriptions = app.config.limits.ws_subscriptions;
-    let revoked = revoked.map(|r| r.0);
+    let revoked = revoked.map(|r| Box::pin(r.0.wait()) as live::Revoked);
     Ok(ws
         .protocols([SUBPROTOCOL])
         .max_message_size(CLIENT_MESSAGE_MAX)

@@ -51,7 +51,7 @@ pub(super) async fn upgrade(
         Box::pin(async move { store.run(id).await.ok().flatten().map(|r| r.status()) })
     });
     let hub = app.hub.clone();
-    let revoked: Option<crate::live::Revoked> = revoked.map(|r| Box::pin(r.0.wait()) as crate::live::Revoked);
+    let revoked = revoked.map(|r| Box::pin(r.0.wait()) as live::Revoked);
     Ok(ws
         .max_message_size(CLIENT_MESSAGE_MAX)
         .on_upgrade(move |socket| connection(socket, hub, lookup, initial, max_subscriptions, revoked)))

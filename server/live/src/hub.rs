@@ -34,9 +34,11 @@
 //! behind (the kernel's buffers hide a slow link from the server) may ask for a lower rate
 //! without its history again: `{"op":"rate","channel":"telemetry","run":ID,"rate_hz":R}`.
 
-use crate::clock::{now_us, rfc3339};
+use crate::counters::Counters;
 use crate::foxglove::{FoxHub, RunPublisher};
-use crate::store::RunStatus;
+use crate::revoked::Revoked;
+use crate::time::{now_us, rfc3339};
+use api::RunStatus;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket};
 use futures_util::{SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
@@ -211,6 +213,8 @@ pub struct Hub {
     shutdown: watch::Sender<bool>,
     /// The same runs for Foxglove clients (`/api/v1/foxglove`).
     pub fox: Arc<FoxHub>,
+    /// Connections and dropped frames, live and Foxglove alike, for `/metrics`.
+    pub counters: Arc<Counters>,
     /// Rate a subscription gets when it asks for none, Hz.
     pub default_rate_hz: f64,
     /// Highest rate a subscription may ask for, Hz.
@@ -247,13 +251,15 @@ impl Hub {
     /// A hub with the given default and highest telemetry rates, and the most samples a
     /// run's history keeps before thinning them.
     pub fn new(default_rate_hz: f64, max_rate_hz: f64, history_samples: usize) -> Self {
+        let counters = Arc::new(Counters::default());
         Self {
             history_samples,
             status: broadcast::channel(STATUS_BROADCAST).0,
             runs: Mutex::new(HashMap::new()),
             notes: Mutex::new(HashMap::new()),
             shutdown: watch::channel(false).0,
-            fox: Arc::new(FoxHub::new()),
+            fox: Arc::new(FoxHub::new(counters.clone())),
+            counters,
             default_rate_hz,
             max_rate_hz,
         }
@@ -403,6 +409,7 @@ impl Hub {
             watchers,
             fox_clients,
             fox,
+            counters: self.counters.clone(),
             realtime,
             dropped: 0,
             events: Vec::new(),
@@ -439,8 +446,9 @@ pub struct LiveSink {
     /// Open Foxglove connections (they may watch any run).
     fox_clients: Arc<AtomicUsize>,
     fox: Arc<FoxHub>,
+    counters: Arc<Counters>,
     realtime: bool,
-    /// Samples dropped because the channel was full.
+    /// Samples dropped because the channel was full (each also counted in the hub's counters).
     pub dropped: u64,
     /// The loop's markers (run time, severity, text), stored as the run's events.
     pub events: Vec<(f64, Level, String)>,
@@ -518,6 +526,7 @@ impl Telemetry for LiveSink {
         }
         if self.tx.try_send(Item::Sample(*s, now_us())).is_err() {
             self.dropped += 1;
+            self.counters.loop_dropped();
         }
     }
 
@@ -776,8 +785,8 @@ pub async fn connection(
     max_subscriptions: usize,
     revoked: Option<Revoked>,
 ) {
-    crate::metrics::WS_CLIENTS.fetch_add(1, Ordering::Relaxed);
-    let _open = OpenClient;
+    hub.counters.connected();
+    let _open = OpenClient(hub.counters.clone());
     let (mut sink, mut stream) = socket.split();
     let (out, mut out_rx) = mpsc::channel::<Message>(CLIENT_QUEUE);
     let writer = tokio::spawn(async move {
@@ -833,15 +842,12 @@ pub async fn connection(
     }
 }
 
-/// Resolves when the connection's token is revoked: the connection then closes (1008).
-pub type Revoked = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>;
-
 /// Counts a connection out of `hssv_ws_clients` however it ends.
-struct OpenClient;
+struct OpenClient(Arc<Counters>);
 
 impl Drop for OpenClient {
     fn drop(&mut self) {
-        crate::metrics::WS_CLIENTS.fetch_sub(1, Ordering::Relaxed);
+        self.0.disconnected();
     }
 }
 
@@ -1013,7 +1019,8 @@ impl Conn {
                 .await;
                 if let Some(sub) = sub {
                     let (asked, asked_rx) = watch::channel(rate);
-                    let task = forward_run(sub, self.out.clone(), asked_rx, run, coarse_first);
+                    let counters = self.hub.counters.clone();
+                    let task = forward_run(sub, self.out.clone(), asked_rx, run, coarse_first, counters);
                     self.runs.insert(run, (tokio::spawn(task), asked));
                 }
             }
@@ -1196,6 +1203,7 @@ async fn forward_run(
     asked: watch::Receiver<f64>,
     run: i64,
     coarse_first: bool,
+    counters: Arc<Counters>,
 ) {
     let rate_hz = *asked.borrow();
     let mut next_t = f64::NEG_INFINITY;
@@ -1250,7 +1258,7 @@ async fn forward_run(
                         && backlog.push(f)
                     {
                         dropped += 1;
-                        crate::metrics::DROPPED_FRAMES.fetch_add(1, Ordering::Relaxed);
+                        counters.dropped(1);
                     }
                     if end {
                         if backlog.frames.is_empty() {
@@ -1261,7 +1269,7 @@ async fn forward_run(
                 }
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     dropped += n;
-                    crate::metrics::DROPPED_FRAMES.fetch_add(n, Ordering::Relaxed);
+                    counters.dropped(n);
                 }
                 Err(broadcast::error::RecvError::Closed) => open = false,
             },
@@ -1320,6 +1328,38 @@ mod tests {
             "{texts:?}"
         );
         assert!(sim.events.is_empty(), "a simulated run's timing is coloured, not logged: {:?}", sim.events);
+    }
+
+    /// The stamps status messages carry: RFC 3339 in UTC with milliseconds, on both sides of
+    /// the epoch.
+    #[test]
+    fn a_stamp_is_rfc3339_in_utc_with_milliseconds_before_and_after_the_epoch() {
+        assert_eq!(rfc3339(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(rfc3339(951_782_400_000), "2000-02-29T00:00:00.000Z");
+        assert_eq!(rfc3339(-1), "1969-12-31T23:59:59.999Z");
+        let ms = crate::time::now_ms();
+        assert!(now_us() / 1000 >= ms && ms > 1_700_000_000_000);
+    }
+
+    /// A watched fast run whose forwarder has not drained its channel: every sample past
+    /// its capacity is dropped by the sink, never waited for, and counted in this hub's
+    /// counters as it happens (a second hub counts nothing of it).
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_full_live_channel_drops_samples_and_its_hub_counts_each_one() {
+        use crate::counters::Counts;
+        let hub = Arc::new(Hub::new(50.0, 1000.0, 10_000));
+        let other = Hub::new(50.0, 1000.0, 10_000);
+        let _watching = hub.subscribe_run(7);
+        let limits = loop_limits(None, &plan::Plan::default());
+        let stop = StopFlag::default();
+        let (mut sink, _task) = hub.start_run(7, false, 0, stop, LoopWatch { limits, events: false });
+        // The forwarder cannot run on this thread until the test yields: the channel only fills.
+        for k in 0..FAST_RUN_CHANNEL + 10 {
+            sink.sample(&Sample { t: k as f64 * 1e-3, ..Sample::default() });
+        }
+        assert_eq!(sink.dropped, 10);
+        assert_eq!(hub.counters.read(), Counts { loop_dropped_frames: 10, ..Counts::default() });
+        assert_eq!(other.counters.read(), Counts::default());
     }
 
     fn frame(t: f64, kind: FrameKind) -> Arc<Frame> {

@@ -12,7 +12,7 @@
 //! start. A live message is byte for byte what the MCAP file stores, with the same log
 //! time. Run starts, ends and safety trips are status messages.
 //!
-//! Backpressure: the run's forwarder (`live.rs`) publishes each message once into a bounded
+//! Backpressure: the run's forwarder (`hub.rs`) publishes each message once into a bounded
 //! broadcast; each connection decimates its subscriptions to `limits.live_default_rate_hz`
 //! and `try_send`s into its own bounded queue, which one writer task drains into the socket.
 //! A slow client loses messages, never the loop or another client: every one is counted
@@ -30,7 +30,9 @@
 //! subprotocols rather than `foxglove.websocket.v1`, and publishes through its own typed
 //! channels instead of the recorder's schemas.
 
-use crate::clock::now_us;
+use crate::counters::Counters;
+use crate::revoked::Revoked;
+use crate::time::now_us;
 use axum::body::Bytes;
 use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::{SinkExt, StreamExt};
@@ -124,18 +126,22 @@ pub struct FoxHub {
     events: broadcast::Sender<Event>,
     /// Open Foxglove connections: runs that nobody watches skip encoding their messages.
     clients: Arc<AtomicUsize>,
+    /// The fan-out's counters (connections, messages lost per channel).
+    counters: Arc<Counters>,
     schemas: [String; 3],
 }
 
 impl Default for FoxHub {
     fn default() -> Self {
-        Self::new()
+        Self::new(Arc::default())
     }
 }
 
 impl FoxHub {
-    pub fn new() -> Self {
+    /// A Foxglove side counting into `counters` (the live hub's own).
+    pub fn new(counters: Arc<Counters>) -> Self {
         Self {
+            counters,
             runs: Mutex::new(BTreeMap::new()),
             current: AtomicI64::new(-1),
             next_base: AtomicU32::new(FIRST_RUN_BASE),
@@ -395,9 +401,9 @@ pub async fn connection(
     mut shutdown: watch::Receiver<bool>,
     rate_hz: f64,
     max_subscriptions: usize,
-    revoked: Option<crate::revocation::Revoked>,
+    revoked: Option<Revoked>,
 ) {
-    crate::metrics::WS_CLIENTS.fetch_add(1, Ordering::Relaxed);
+    fox.counters.connected();
     fox.clients.fetch_add(1, Ordering::Relaxed);
     let _open = Open(fox.clone());
     let (mut sink, mut stream) = socket.split();
@@ -428,7 +434,7 @@ pub async fn connection(
     });
     let mut revoked = std::pin::pin!(async move {
         match revoked {
-            Some(r) => r.wait().await,
+            Some(r) => r.await,
             None => std::future::pending().await,
         }
     });
@@ -524,7 +530,7 @@ struct Open(Arc<FoxHub>);
 impl Drop for Open {
     fn drop(&mut self) {
         self.0.clients.fetch_sub(1, Ordering::Relaxed);
-        crate::metrics::WS_CLIENTS.fetch_sub(1, Ordering::Relaxed);
+        self.0.counters.disconnected();
     }
 }
 
@@ -674,8 +680,7 @@ impl Conn {
     /// Counts `n` messages of `topic` this client lost (of channel `kind`, if known), and
     /// tells it once its queue has room again.
     fn lost(&mut self, topic: &str, kind: Option<Kind>, n: u64) {
-        crate::metrics::FOXGLOVE_DROPPED_FRAMES[kind.map_or(KINDS.len(), |k| k as usize)]
-            .fetch_add(n, Ordering::Relaxed);
+        self.fox.counters.foxglove_dropped(kind.map_or(KINDS.len(), |k| k as usize), n);
         match self.lost.get_mut(topic) {
             Some(c) => *c += n,
             None => {
@@ -852,11 +857,11 @@ mod tests {
     /// samples are decimated to the connection's rate in run time.
     #[test]
     fn a_full_client_queue_drops_messages_and_samples_are_decimated() {
-        let fox = Arc::new(FoxHub::new());
+        let fox = Arc::new(FoxHub::default());
         fox.run_started(5, true);
         let (out, mut rx) = mpsc::channel(4);
         let mut c = watching(&fox, out, 5, FIRST_RUN_BASE);
-        let before = crate::metrics::FOXGLOVE_DROPPED_FRAMES[0].load(Ordering::Relaxed);
+        let before = fox.counters.read().foxglove_dropped_frames[0];
         // 1 s of a 1 kHz run: 50 samples per subscription pass the decimation, 4 fit the queue.
         for k in 0..1000 {
             c.frame(&Frame { current: true, ..frame(5, k as f64 * 1e-3) });
@@ -874,7 +879,7 @@ mod tests {
         let lost: u64 = c.lost.values().sum();
         assert_eq!(lost, 2 * 50 - 4, "every decimated message that did not fit is counted");
         assert_eq!(c.lost.keys().collect::<Vec<_>>(), ["/current/sample", "/run/5/sample"], "by topic");
-        assert!(crate::metrics::FOXGLOVE_DROPPED_FRAMES[0].load(Ordering::Relaxed) - before >= lost);
+        assert_eq!(fox.counters.read().foxglove_dropped_frames[0] - before, lost, "each one counted");
         // Once the client has read its queue, it is told what it lost, topic by topic.
         drop(got);
         c.report_lost();
@@ -888,7 +893,7 @@ mod tests {
     /// ended and its channels were withdrawn.
     #[tokio::test]
     async fn a_runs_last_messages_arrive_before_its_channels_are_withdrawn() {
-        let fox = Arc::new(FoxHub::new());
+        let fox = Arc::new(FoxHub::default());
         let mut frames = fox.frames.subscribe();
         let mut events = fox.events.subscribe();
         fox.run_started(7, false);
@@ -916,7 +921,7 @@ mod tests {
     /// what it lost, with what was published: received plus told lost is what was published.
     #[tokio::test]
     async fn a_runs_end_follows_its_messages_and_the_loss_report_with_the_published_counts() {
-        let fox = Arc::new(FoxHub::new());
+        let fox = Arc::new(FoxHub::default());
         let mut frames = fox.frames.subscribe();
         let mut events = fox.events.subscribe();
         fox.clients.fetch_add(1, Ordering::Relaxed);
@@ -965,7 +970,7 @@ mod tests {
 
     #[test]
     fn the_current_run_prefers_the_newest_real_time_run() {
-        let fox = FoxHub::new();
+        let fox = FoxHub::default();
         assert_eq!(fox.current(), None);
         fox.run_started(1, false);
         assert_eq!(fox.current(), Some(1));
@@ -1011,7 +1016,7 @@ mod tests {
 
     #[test]
     fn channels_carry_the_recorders_schemas() {
-        let fox = FoxHub::new();
+        let fox = FoxHub::default();
         let ch = fox.channels(Some(7), 40);
         assert_eq!(
             ch.iter().map(|c| c.topic.as_str()).collect::<Vec<_>>(),
