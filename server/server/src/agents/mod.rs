@@ -167,7 +167,7 @@ impl Coordinator {
                 lease_until,
                 running_event: None,
             };
-            let runs = self.store.claim(&claim).await?;
+            let runs = self.refuse_unapproved(agent.id, self.store.claim(&claim).await?, now).await?;
             if !runs.is_empty() {
                 self.queue.forget(&runs.iter().map(|r| r.id).collect::<Vec<_>>());
                 for r in &runs {
@@ -202,6 +202,54 @@ impl Coordinator {
             let _ = tokio::time::timeout(left.min(Duration::from_secs(1)), woken).await;
             drop(waiting);
         }
+    }
+
+    /// The rig gate's approval check when a claimed rig run starts (the controller may have
+    /// been retired or revoked while it was queued, design decision 8): a refused run ends
+    /// `error` with the gate's reason and is never handed to the agent; the others are returned.
+    async fn refuse_unapproved(
+        &self,
+        agent: i64,
+        runs: Vec<crate::store::ClaimedRun>,
+        now: i64,
+    ) -> StoreResult<Vec<crate::store::ClaimedRun>> {
+        let mut keep = Vec::with_capacity(runs.len());
+        let mut refused = Vec::new();
+        for r in runs {
+            if r.backend != "rig" {
+                keep.push(r);
+                continue;
+            }
+            let gate = match plan::Plan::from_json(&r.plan_json) {
+                Ok(plan) => crate::promotion::rig_gate(&self.store, &plan, r.id).await.map(|_| ()),
+                Err(e) => Err(format!("the stored plan cannot be read: {e}")),
+            };
+            match gate {
+                Ok(()) => keep.push(r),
+                Err(why) => {
+                    tracing::warn!(run = r.id, agent, %why, "a claimed rig run refused at its start");
+                    let f = crate::queue::finished(Err(why), &[], now, false, false, &self.data);
+                    refused.push((r.id, r.campaign_id, f));
+                }
+            }
+        }
+        if refused.is_empty() {
+            return Ok(keep);
+        }
+        let rows: Vec<(i64, FinishedRun)> = refused.iter().map(|(id, _, f)| (*id, f.clone())).collect();
+        let taken = self.store.finish_held(agent, &rows).await?;
+        self.queue.forget(&rows.iter().map(|(id, _)| *id).collect::<Vec<_>>());
+        for ((id, campaign, f), ok) in refused.iter().zip(taken) {
+            if !ok {
+                continue;
+            }
+            if let Some(c) = campaign {
+                self.queue.campaign_run_ended(*c, *id).await?;
+            }
+            self.publish(*id, *campaign, f.status, f.verdict.clone(), f.finished_at);
+            self.hub.close_run(*id);
+        }
+        Ok(keep)
     }
 
     fn publish(
@@ -395,9 +443,32 @@ impl Coordinator {
         })
     }
 
+    /// The recording of an agent's run as the plan's recording policy keeps it: one uploaded
+    /// only as the evidence of a pass ([`judge::require_evidence`]) is deleted once measured.
+    fn kept(
+        &self,
+        plan: &plan::Plan,
+        artifact: Option<ArtifactRow>,
+        verdict: api::Verdict,
+        events: &mut Vec<EventRow>,
+        at: i64,
+    ) -> Option<ArtifactRow> {
+        let a = artifact?;
+        let policy = plan.config.record_policy();
+        if !a.complete || policy.keeps(verdict == api::Verdict::Pass) {
+            return Some(a);
+        }
+        let _ = std::fs::remove_file(self.data.join(&a.path));
+        events.push(status_event(
+            at,
+            format!("the recording was measured again and not kept (recording policy '{}')", policy.name()),
+        ));
+        None
+    }
+
     /// Judges a report again against its complete recording ([`judge::remeasure`]): metrics
     /// that disagree with the trace make the run `error`, with a check and a warning naming the
-    /// metric; agreement is noted as an event.
+    /// metric; agreement is noted as an event. Whether the recording was measured and agreed.
     async fn remeasured(
         &self,
         r: &RunReport,
@@ -405,9 +476,9 @@ impl Coordinator {
         artifact: &ArtifactRow,
         judged: &mut judge::Judged,
         events: &mut Vec<EventRow>,
-    ) {
+    ) -> bool {
         if !matches!(judged.verdict, api::Verdict::Pass | api::Verdict::Fail | api::Verdict::Inconclusive) {
-            return;
+            return false;
         }
         let path = self.data.join(&artifact.path);
         let report = r.clone();
@@ -419,11 +490,14 @@ impl Coordinator {
         .await
         .unwrap_or_else(|e| Err(format!("measuring the recording again failed: {e}")));
         match outcome {
-            Ok(0) => {}
-            Ok(n) => events.push(status_event(
-                r.finished_at,
-                format!("the server measured {n} reported value(s) again from the recording: they agree"),
-            )),
+            Ok(0) => true,
+            Ok(n) => {
+                events.push(status_event(
+                    r.finished_at,
+                    format!("the server measured {n} reported value(s) again from the recording: they agree"),
+                ));
+                true
+            }
             Err(why) => {
                 let mut e =
                     status_event(r.finished_at, format!("the report disagrees with its recording: {why}"));
@@ -444,6 +518,7 @@ impl Coordinator {
                     bound_from: None,
                 });
                 judged.verdict = api::Verdict::Error;
+                false
             }
         }
     }
@@ -513,9 +588,16 @@ impl Coordinator {
                 events.push(e);
             }
             let artifact = self.commit_recording(&r, &mut events, r.finished_at);
-            if let Some(a) = artifact.as_ref().filter(|a| a.complete) {
-                self.remeasured(&r, plan, a, &mut judged, &mut events).await;
+            let measured = match artifact.as_ref().filter(|a| a.complete) {
+                Some(a) => self.remeasured(&r, plan.clone(), a, &mut judged, &mut events).await,
+                None => false,
+            };
+            if let Some(why) = judge::require_evidence(&plan, measured, &mut judged) {
+                let mut e = status_event(r.finished_at, why);
+                e.level = "warning".into();
+                events.push(e);
             }
+            let artifact = self.kept(&plan, artifact, judged.verdict, &mut events, r.finished_at);
             batch.push((
                 r.id,
                 FinishedRun {
