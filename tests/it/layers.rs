@@ -2,9 +2,10 @@
 //! crate depends only on the crates below it (the table in ARCHITECTURE.md), uses the
 //! workspace lints, has no module cycle and keeps the invariants a tool can check (SQL and
 //! Rhai each in one crate, sockets in the rig, the client and the server's listener only, no
-//! clock in `model`, no file access in `plan`); ARCHITECTURE.md names only what exists; the
-//! tests keep their habits (docs/testing.md: budgets scaled, skips through `support`, "ended" by
-//! the API's predicate); and the repository cites nothing a clone does not contain. A module
+//! clock in `model`, no file access in `plan`, no HTTP in `agents`); ARCHITECTURE.md names
+//! only what exists; the tests keep their habits (docs/testing.md: budgets scaled, skips
+//! through `support`, "ended" by the API's predicate); and the repository cites nothing a
+//! clone does not contain. A module
 //! cycle is a circle of files whose
 //! `crate::…` / `super::…` paths name one another; a parent's `mod` and `pub use` of its own
 //! children are declarations, not edges.
@@ -37,11 +38,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
     // The live fan-out and the Foxglove server: the API's messages and the runner's samples,
     // recordings' bodies and rig limits; no store and no server.
     ("live", &["api", "model", "plan", "sim", "record", "rig"]),
+    // The agents' coordinator: leases and ends through the store, viewers through the live hub,
+    // reports judged with the runner's crates; no server.
+    ("agents", &["api", "model", "plan", "sim", "record", "rig", "campaign", "store", "live", "client"]),
     (
         "server",
         &[
             "api", "chart", "model", "plan", "scenario", "sim", "record", "rig", "campaign", "regress",
-            "identify", "design", "store", "client", "live",
+            "identify", "design", "store", "client", "live", "agents",
         ],
     ),
     (
@@ -489,6 +493,14 @@ const BANNED: &[Banned] = &[
         code: &["std::fs", "fs::", "File::", "OpenOptions"],
         except: &[],
     },
+    // The coordinator answers the server's handlers: it routes and serves nothing itself.
+    Banned {
+        krate: "agents",
+        what: "HTTP",
+        deps: &["axum", "hyper"],
+        code: &["axum::", "hyper::"],
+        except: &[],
+    },
 ];
 
 /// Whether `owner` ("crate" or "crate/file.rs") covers the crate `name`, or its `file` when given.
@@ -617,6 +629,7 @@ fn the_invariant_checker_sees_sql_rhai_sockets_a_clock_and_files_where_they_do_n
         ),
         krate("client", "", &[("lib.rs", "let s = tokio::net::TcpStream::connect(a);\n")]),
         krate("plan", "", &[("limits.rs", "model::controller::Controller::load(name);\n")]),
+        krate("agents", "", &[("lib.rs", "use live::Hub;\n")]),
     ];
     assert_eq!(invariant_problems(&clean), Vec::<String>::new());
 
@@ -631,6 +644,7 @@ fn the_invariant_checker_sees_sql_rhai_sockets_a_clock_and_files_where_they_do_n
         krate("model", "jiff = \"0.2\"\n", &[("lib.rs", "let t = std::time::Instant::now();\n")]),
         krate("sim", "tokio = { version = \"1\", features = [\"net\"] }\n", &[]),
         krate("plan", "", &[("limits.rs", "let text = std::fs::read_to_string(p);\n")]),
+        krate("agents", "axum = \"0.8\"\n", &[("lib.rs", "use axum::Router;\n")]),
     ];
     let problems = invariant_problems(&broken);
     let has = |s: &str| problems.iter().any(|p| p.contains(s));
@@ -643,7 +657,9 @@ fn the_invariant_checker_sees_sql_rhai_sockets_a_clock_and_files_where_they_do_n
     assert!(has("server/src/queue.rs uses TcpStream"), "{problems:#?}");
     assert!(has("`sim` depends on tokio/net"), "{problems:#?}");
     assert!(has("plan/src/limits.rs uses std::fs"), "{problems:#?}");
-    assert_eq!(problems.len(), 9, "{problems:#?}");
+    assert!(has("`agents` depends on axum"), "{problems:#?}");
+    assert!(has("agents/src/lib.rs uses axum::"), "{problems:#?}");
+    assert_eq!(problems.len(), 11, "{problems:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -5,7 +5,10 @@
 //! [`start`] opens the store, recovers the queue and binds; [`client`] is the HTTP and
 //! WebSocket client the `hssv` binary's commands and the tests use.
 
-pub mod agents;
+/// The agents' coordinator is its own crate (below the server); `crate::agents::…` and
+/// `crate::recovery::…` paths stay.
+pub use ::agents;
+pub use ::agents::recovery;
 pub mod api;
 pub mod auth;
 /// The HTTP client is its own crate (beside `api`); `crate::client::…` paths stay.
@@ -26,7 +29,6 @@ pub mod logging;
 pub mod metrics;
 pub mod promotion;
 pub mod queue;
-pub mod recovery;
 pub mod revocation;
 pub mod schedule;
 pub mod session_html;
@@ -152,7 +154,7 @@ pub async fn start(config: Config) -> Result<Running, ServeError> {
     let coordinator = agents::Coordinator::new(
         store.clone(),
         hub.clone(),
-        queue.clone(),
+        Arc::new(queue.clone()),
         config.data.clone(),
         config.agents.clone(),
         rig,

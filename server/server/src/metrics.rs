@@ -16,10 +16,6 @@ pub const DURATION_BUCKETS_S: [f64; 11] = [0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 
 pub static LOOP_OVERRUNS: AtomicU64 = AtomicU64::new(0);
 /// Requests refused by the per-token rate limit.
 pub static RATE_LIMITED: AtomicU64 = AtomicU64::new(0);
-/// Agents' claims waiting for work now (long polls in flight with nothing to hand out).
-pub static CLAIMS_WAITING: AtomicU64 = AtomicU64::new(0);
-/// Agents' control long polls waiting for an abort now.
-pub static CONTROLS_WAITING: AtomicU64 = AtomicU64::new(0);
 /// Connections refused because their address held `limits.connections_per_ip` already.
 pub static CONNECTIONS_REFUSED: AtomicU64 = AtomicU64::new(0);
 
@@ -80,6 +76,8 @@ pub struct Gauges {
     pub controllers: Vec<(String, i64)>,
     /// The live fan-out's connections and dropped frames.
     pub live: live::Counts,
+    /// Agents' long polls waiting now.
+    pub agents: agents::Polls,
 }
 
 fn family(out: &mut String, name: &str, kind: &str, help: &str) {
@@ -168,9 +166,9 @@ pub fn render(g: &Gauges) -> String {
     family(&mut out, "hssv_ws_clients", "gauge", "Live WebSocket connections open.");
     let _ = writeln!(out, "hssv_ws_clients {}", live.ws_clients);
     family(&mut out, "hssv_agent_claims_waiting", "gauge", "Agents' claims waiting for work now.");
-    let _ = writeln!(out, "hssv_agent_claims_waiting {}", CLAIMS_WAITING.load(Ordering::Relaxed));
+    let _ = writeln!(out, "hssv_agent_claims_waiting {}", g.agents.claims);
     family(&mut out, "hssv_agent_controls_waiting", "gauge", "Agents' control long polls waiting now.");
-    let _ = writeln!(out, "hssv_agent_controls_waiting {}", CONTROLS_WAITING.load(Ordering::Relaxed));
+    let _ = writeln!(out, "hssv_agent_controls_waiting {}", g.agents.controls);
     family(&mut out, "hssv_build_info", "gauge", "The hssv build: version and git commit (always 1).");
     let _ = writeln!(
         out,
@@ -261,8 +259,11 @@ mod tests {
             runs: vec![("do\"ne".into(), None, 3)],
             controllers: vec![("failed_verification".into(), 2)],
             live: live::Counts { ws_clients: 3, foxglove_dropped_frames: [0, 0, 5, 0], ..Default::default() },
+            agents: agents::Polls { claims: 2, controls: 1 },
         });
         assert!(text.contains("hssv_ws_clients 3\n"), "{text}");
+        assert!(text.contains("hssv_agent_claims_waiting 2\n"), "{text}");
+        assert!(text.contains("hssv_agent_controls_waiting 1\n"), "{text}");
         assert!(text.contains("{stream=\"foxglove\",channel=\"events\"} 5\n"), "{text}");
         assert!(text.contains("hssv_controller_versions{state=\"failed_verification\"} 2"), "{text}");
         assert!(text.contains("hssv_controller_versions{state=\"approved\"} 0"), "{text}");

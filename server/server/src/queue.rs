@@ -21,18 +21,14 @@
 
 use crate::clock::now_ms;
 use crate::live::{Hub, StatusEvent};
-use crate::store::{
-    ArtifactRow, CheckRow, Claim, ClaimedRun, EventRow, FinishedRun, RunStatus, Store, StoreResult,
-    Submission, Submitted, status_event,
-};
-use campaign::{RunOptions, RunResult, run_point};
+use crate::store::{Claim, ClaimedRun, FinishedRun, RunStatus, Store, StoreResult, Submission, Submitted};
+use campaign::{RunOptions, run_point};
 use plan::Plan;
 use serde::Serialize;
 use sim::engine::StopFlag;
-use sim::verdict::Verdict;
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
@@ -176,6 +172,38 @@ pub struct Snapshot {
 /// The abort reason of a rig run found `running` by the next start of the server.
 pub const RIG_STOPPED: &str =
     "hssv stopped; rig neutralised by its own watchdog (time unknown; docs/rig-protocol.md §2)";
+
+/// The coordinator's view of this queue: its claims' wake-up, what agents take and lose.
+impl agents::Queue for Queue {
+    fn work(&self) -> Arc<Notify> {
+        Queue::work(self)
+    }
+
+    fn forget(&self, ids: &[i64]) {
+        Queue::forget(self, ids);
+    }
+
+    fn requeue(&self, id: i64, priority: i64, backend: &str) {
+        Queue::requeue(self, id, priority, backend);
+    }
+
+    fn is_shutting_down(&self) -> bool {
+        Queue::is_shutting_down(self)
+    }
+
+    fn embedded_agent(&self) -> i64 {
+        Queue::embedded_agent(self)
+    }
+
+    fn rig_gate<'a>(&'a self, plan: &'a Plan, run: i64) -> agents::Gate<'a> {
+        Box::pin(async move {
+            crate::promotion::rig_gate(&self.inner.store, plan, run)
+                .await
+                .map(|_| ())
+                .map_err(agents::GateRefused)
+        })
+    }
+}
 
 impl Queue {
     /// See [`Inner::campaign_run_ended`]: for runs the embedded agent did not fly (agents, lost leases).
@@ -763,189 +791,14 @@ impl Inner {
     /// with its lease): once none is left queued or running, its statistics and campaign
     /// checks are computed and stored.
     pub async fn campaign_run_ended(&self, campaign: i64, run: i64) -> StoreResult<()> {
-        if self.store.campaign_pending(campaign).await? {
-            return Ok(());
-        }
-        self.store_campaign_stats(campaign, run).await
+        agents::ends::campaign_run_ended(&self.store, campaign, run).await
     }
 
-    /// Computes and stores the statistics of a campaign whose last run (`run`) has ended,
-    /// with the script's campaign checks judged on them (every run's plan holds them).
-    /// The statistics merged batch by batch serve when they count every ended run and no
-    /// campaign check compares points; else every point's rows are read.
+    /// Stores a campaign's statistics now (its last run, `run`, has ended).
     async fn store_campaign_stats(&self, campaign: i64, run: i64) -> StoreResult<()> {
-        let plan = self.store.run_plan(run).await?.and_then(|j| Plan::from_json(&j).ok());
-        let checks = plan.map(|p| p.campaign).unwrap_or_default();
-        let merged = match campaign::merged::needs_points(&checks) {
-            true => None,
-            false => self.store.campaign_merged(campaign).await?,
-        };
-        let mut stats = match merged {
-            Some(m) => m.stats(),
-            None => campaign::stats::stats_of(&self.store.campaign_observed(campaign).await?.0),
-        };
-        campaign::judge::add_judged(&mut stats, &checks);
-        let text = serde_json::to_string(&stats).unwrap_or_else(|_| "null".into());
-        self.store.set_campaign_stats(campaign, &text).await?;
-        tracing::info!(
-            campaign,
-            runs = stats.runs,
-            passed = stats.passed.passed,
-            "campaign statistics stored"
-        );
-        Ok(())
+        agents::ends::store_campaign_stats(&self.store, campaign, run).await
     }
 }
 
-/// How a run ended, as stored: status from how it stopped, the result's verdict, metrics,
-/// checks and artifact, the loop's markers and a final status event.
-pub fn finished(
-    outcome: Result<RunResult, String>,
-    loop_events: &[(f64, sim::engine::Level, String)],
-    at: i64,
-    cancelled: bool,
-    shutting_down: bool,
-    data: &Path,
-) -> FinishedRun {
-    let mut events: Vec<EventRow> = loop_events
-        .iter()
-        .map(|(t, level, m)| EventRow {
-            at,
-            t_s: t.is_finite().then_some(*t),
-            kind: if t.is_finite() { "loop" } else { "live" }.into(),
-            message: m.clone(),
-            level: level.name().into(),
-        })
-        .collect();
-    let r = match outcome {
-        Ok(r) => r,
-        Err(message) => {
-            events.push(status_event(at, format!("error: {message}")));
-            return FinishedRun {
-                status: if shutting_down { RunStatus::Interrupted } else { RunStatus::Done },
-                verdict: Some(Verdict::Error.name().into()),
-                error: Some(message),
-                vehicle: None,
-                controller: None,
-                controller_hash: None,
-                seed: None,
-                steps_json: None,
-                metrics: Vec::new(),
-                checks: Vec::new(),
-                events,
-                artifact: None,
-                finished_at: at,
-                conditions: None,
-            };
-        }
-    };
-    let (status, verdict, error) = if let Some(reason) = &r.abort_reason {
-        // A rig run stopped by a trip, the operator (cancel) or the server's shutdown: the
-        // surfaces went to neutral either way; the run is `aborted` with its reason.
-        let reason = match reason.strip_prefix("operator abort") {
-            Some(rest) if shutting_down && !cancelled => format!("the server shut down: stopped{rest}"),
-            _ => reason.clone(),
-        };
-        (RunStatus::Aborted, Verdict::Aborted, Some(reason))
-    } else if cancelled {
-        let note = r.error.clone().unwrap_or_else(|| "cancelled during the real-time replay".into());
-        (RunStatus::Cancelled, Verdict::Aborted, Some(format!("cancelled: {note}")))
-    } else if shutting_down && r.verdict == Verdict::Aborted {
-        (
-            RunStatus::Interrupted,
-            r.verdict,
-            Some(format!("the server shut down: {}", r.error.clone().unwrap_or_default())),
-        )
-    } else {
-        (RunStatus::Done, r.verdict, r.error.clone())
-    };
-    events.push(status_event(at, format!("{}: verdict {}", status.as_str(), verdict.name())));
-    let artifact = r.artifact.as_ref().map(|p| {
-        let rel = p.strip_prefix(data).map_or(p.clone(), Path::to_path_buf);
-        ArtifactRow {
-            kind: "mcap".into(),
-            path: rel.to_string_lossy().into_owned(),
-            bytes: std::fs::metadata(p).map_or(0, |m| m.len() as i64),
-            // Complete: the file is finished and the run flew to its end (not stopped or tripped).
-            complete: !p.to_string_lossy().ends_with(".part")
-                && r.error.is_none()
-                && r.abort_reason.is_none(),
-            created_at: at,
-        }
-    });
-    FinishedRun {
-        status,
-        verdict: Some(verdict.name().into()),
-        error,
-        vehicle: Some(r.vehicle.clone()),
-        controller: Some(r.controller.clone()),
-        controller_hash: (!r.controller_hash.is_empty()).then(|| r.controller_hash.clone()),
-        seed: i64::try_from(r.seed).ok(),
-        steps_json: serde_json::to_string(&r.steps).ok(),
-        metrics: r.metrics.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-        checks: r.checks.iter().map(check_row).collect(),
-        events,
-        artifact,
-        finished_at: at,
-        conditions: r.conditions.as_ref().map(conditions_row),
-    }
-}
-
-/// A run's measured conditions as stored.
-fn conditions_row(c: &campaign::conditions::RunConditions) -> crate::store::RunConditionsRow {
-    let row = |r: &rig::conditions::Reading| crate::store::ConditionsRow {
-        at: r.at_unix_ms,
-        speed_m_s: r.conditions.speed_m_s,
-        static_pressure_pa: r.conditions.static_pressure_pa,
-        water_temp_c: r.conditions.water_temp_c,
-        cavity_pressure_pa: r.conditions.cavity_pressure_pa,
-        sigma: r.sigma,
-        cavity_established: Some(r.conditions.cavity_established),
-        ventilated: Some(r.conditions.ventilated),
-    };
-    crate::store::RunConditionsRow {
-        start: row(&c.start),
-        file_speed_m_s: c.file_speed_m_s,
-        file_sigma: c.file_sigma,
-        samples: c.samples.iter().map(row).collect(),
-    }
-}
-
-/// A run's check as stored, its evidence (bound, margin, step) as fields.
-pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
-    CheckRow {
-        name: c.name.clone(),
-        kind: c.kind.clone(),
-        verdict: c.verdict.name().into(),
-        measured: c.measured,
-        bound: c.bound.clone(),
-        first_failure_s: c.first_failure_s,
-        at: c.at.as_ref().map(plan::Loc::short),
-        message: c.message.clone(),
-        limit: c.limit.as_ref().map(check_limit),
-        margin: c.margin,
-        step: c.step.and_then(|s| Some(api::CheckStep { index: u32::try_from(s.index).ok()?, t_s: s.t_s })),
-        bound_from: c.bound_from.map(bound_from),
-    }
-}
-
-/// Where a bound came from, as the API names it.
-pub fn bound_from(s: plan::EnvelopeSource) -> api::BoundFrom {
-    match s {
-        plan::EnvelopeSource::Script => api::BoundFrom::Script,
-        plan::EnvelopeSource::Vehicle => api::BoundFrom::Vehicle,
-        plan::EnvelopeSource::Rig => api::BoundFrom::Rig,
-        plan::EnvelopeSource::BuiltIn => api::BoundFrom::BuiltIn,
-    }
-}
-
-/// A plan's bound as the API's numbers.
-pub fn check_limit(l: &plan::Limit) -> api::CheckLimit {
-    api::CheckLimit {
-        op: l.op.clone(),
-        value: l.value,
-        unit: l.unit.clone(),
-        tolerance: l.tolerance,
-        tolerance_unit: l.tolerance_unit.clone(),
-    }
-}
+/// How a run's end is stored (the same for agents): the coordinator's crate holds it.
+pub use agents::ends::{bound_from, check_limit, check_row, finished};

@@ -20,6 +20,7 @@ pub(super) async fn get(State(app): State<App>) -> ApiResult<impl IntoResponse> 
         runs,
         controllers: app.store.controller_state_counts().await?,
         live: app.hub.counters.read(),
+        agents: app.agents.polls(),
     });
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text))
 }

@@ -11,17 +11,8 @@ use serde_json::Value;
 use sim::verdict::Verdict;
 use std::collections::{BTreeMap, HashMap};
 
-/// The runner's verdict of an API verdict.
-pub fn runner_verdict(v: api::Verdict) -> Verdict {
-    match v {
-        api::Verdict::NotSet => Verdict::NotSet,
-        api::Verdict::Pass => Verdict::Pass,
-        api::Verdict::Inconclusive => Verdict::Inconclusive,
-        api::Verdict::Fail => Verdict::Fail,
-        api::Verdict::Aborted => Verdict::Aborted,
-        api::Verdict::Error => Verdict::Error,
-    }
-}
+/// The runner's verdict of an API verdict (one conversion, the coordinator's crate's).
+pub use agents::ends::runner_verdict;
 
 /// A stored part of a run as the runner's type; what does not read back is noted in `unreadable`.
 fn read<T: serde::de::DeserializeOwned>(unreadable: &mut Vec<String>, what: &str, v: Value) -> Option<T> {

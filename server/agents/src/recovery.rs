@@ -5,9 +5,9 @@
 //! recording last grew, not from the restart. A run queued again keeps the files of the
 //! attempt that was cut off in `runs/ID/attempt-N/` ([`keep_attempt`]).
 
-use crate::clock::now_ms;
-use crate::store::{ArtifactRow, FinishedRun, RunStatus, status_event};
+use live::time::now_ms;
 use std::path::{Path, PathBuf};
+use store::{ArtifactRow, FinishedRun, RunStatus, status_event};
 
 /// Relative path of a run's folder under the data folder.
 pub fn run_dir(id: i64) -> PathBuf {

@@ -9,25 +9,24 @@
 //! agent the aborts not yet collected. Everything else is in the store, so a server restart
 //! loses nothing: agents renew their leases and report again when it is back.
 
-pub use api::agents as protocol;
-
-mod judge;
-
-use crate::clock::now_ms;
 use crate::config::AgentsConfig;
-use crate::live::{Hub, StatusEvent};
+use crate::judge;
 use crate::queue::Queue;
 use crate::recovery::{find_recording, run_dir};
-use crate::store::{
-    ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
-};
+use api::agents as protocol;
+use live::time::now_ms;
+use live::{Hub, StatusEvent};
 use protocol::{CheckReport, ClaimResponse, ClaimedRun, Refused, ReportResponse, RunReport, UploadState};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
+use store::{
+    ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
+};
 use tokio::sync::Notify;
 
 /// Largest batch one claim may take.
@@ -46,33 +45,45 @@ struct Control {
 pub struct Coordinator {
     store: Store,
     hub: Arc<Hub>,
-    queue: Queue,
+    queue: Arc<dyn Queue>,
     data: PathBuf,
     pub cfg: AgentsConfig,
     /// The server's own `[rig]` (an agent's rig must agree with it).
     pub rig: Option<rig::RigConfig>,
     control: Mutex<HashMap<i64, Control>>,
+    /// Long polls waiting now, for `/metrics`.
+    polls: PollGauges,
+}
+
+/// Long polls waiting now: claims with nothing to hand out, and control polls.
+#[derive(Debug, Default)]
+struct PollGauges {
+    claims: AtomicU64,
+    controls: AtomicU64,
+}
+
+/// A reading of the long polls waiting now (`hssv_agent_claims_waiting`,
+/// `hssv_agent_controls_waiting`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Polls {
+    pub claims: u64,
+    pub controls: u64,
 }
 
 /// One long poll counted in its gauge while it waits (also when its request is dropped
-/// mid-wait): a claim in `hssv_agent_claims_waiting`, a control poll in
-/// `hssv_agent_controls_waiting`.
-struct Waiting(&'static std::sync::atomic::AtomicU64);
+/// mid-wait).
+struct Waiting<'a>(&'a AtomicU64);
 
-impl Waiting {
-    fn start() -> Self {
-        Self::on(&crate::metrics::CLAIMS_WAITING)
-    }
-
-    fn on(gauge: &'static std::sync::atomic::AtomicU64) -> Self {
-        gauge.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+impl<'a> Waiting<'a> {
+    fn on(gauge: &'a AtomicU64) -> Self {
+        gauge.fetch_add(1, Ordering::Relaxed);
         Self(gauge)
     }
 }
 
-impl Drop for Waiting {
+impl Drop for Waiting<'_> {
     fn drop(&mut self) {
-        self.0.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+        self.0.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -94,7 +105,7 @@ pub enum AgentError {
     )]
     Corrupt { run: i64, offset: u64, got: String, want: String },
     #[error(transparent)]
-    Store(#[from] crate::store::StoreError),
+    Store(#[from] store::StoreError),
     #[error("recording of run {run}: {source}")]
     Io { run: i64, source: std::io::Error },
 }
@@ -103,12 +114,21 @@ impl Coordinator {
     pub fn new(
         store: Store,
         hub: Arc<Hub>,
-        queue: Queue,
+        queue: Arc<dyn Queue>,
         data: PathBuf,
         cfg: AgentsConfig,
         rig: Option<rig::RigConfig>,
     ) -> Arc<Self> {
-        Arc::new(Self { store, hub, queue, data, cfg, rig, control: Mutex::default() })
+        Arc::new(Self {
+            store,
+            hub,
+            queue,
+            data,
+            cfg,
+            rig,
+            control: Mutex::default(),
+            polls: PollGauges::default(),
+        })
     }
 
     /// The envelope defaults of a run of `plan`, from the server's own files: the plan's vehicle
@@ -122,6 +142,14 @@ impl Coordinator {
         Ok(campaign::envelope_defaults(&vehicle, rig))
     }
 
+    /// The long polls waiting now.
+    pub fn polls(&self) -> Polls {
+        Polls {
+            claims: self.polls.claims.load(Ordering::Relaxed),
+            controls: self.polls.controls.load(Ordering::Relaxed),
+        }
+    }
+
     fn lease_ms(&self) -> i64 {
         (self.cfg.lease_s * 1e3).round() as i64
     }
@@ -131,7 +159,7 @@ impl Coordinator {
     }
 
     /// The agent, if `caller` registered it.
-    pub async fn own(&self, agent: i64, caller: &str) -> Result<crate::store::AgentRow, AgentError> {
+    pub async fn own(&self, agent: i64, caller: &str) -> Result<store::AgentRow, AgentError> {
         let row = self.store.agent(agent).await?.ok_or(AgentError::UnknownAgent(agent))?;
         match &row.token_name {
             Some(owner) if owner != caller => {
@@ -145,7 +173,7 @@ impl Coordinator {
     /// rig), waiting up to `wait` for work: never a busy poll, a wake-up on every submission.
     pub async fn claim(
         &self,
-        agent: &crate::store::AgentRow,
+        agent: &store::AgentRow,
         sim: u32,
         rig: Option<&str>,
         wait: Duration,
@@ -198,7 +226,7 @@ impl Coordinator {
             if left.is_zero() || self.queue.is_shutting_down() {
                 return Ok(ClaimResponse { runs: Vec::new(), lease_expires_ms: lease_until });
             }
-            let waiting = Waiting::start();
+            let waiting = Waiting::on(&self.polls.claims);
             let _ = tokio::time::timeout(left.min(Duration::from_secs(1)), woken).await;
             drop(waiting);
         }
@@ -210,9 +238,9 @@ impl Coordinator {
     async fn refuse_unapproved(
         &self,
         agent: i64,
-        runs: Vec<crate::store::ClaimedRun>,
+        runs: Vec<store::ClaimedRun>,
         now: i64,
-    ) -> StoreResult<Vec<crate::store::ClaimedRun>> {
+    ) -> StoreResult<Vec<store::ClaimedRun>> {
         let mut keep = Vec::with_capacity(runs.len());
         let mut refused = Vec::new();
         for r in runs {
@@ -221,14 +249,14 @@ impl Coordinator {
                 continue;
             }
             let gate = match plan::Plan::from_json(&r.plan_json) {
-                Ok(plan) => crate::promotion::rig_gate(&self.store, &plan, r.id).await.map(|_| ()),
+                Ok(plan) => self.queue.rig_gate(&plan, r.id).await.map_err(|e| e.0),
                 Err(e) => Err(format!("the stored plan cannot be read: {e}")),
             };
             match gate {
                 Ok(()) => keep.push(r),
                 Err(why) => {
                     tracing::warn!(run = r.id, agent, %why, "a claimed rig run refused at its start");
-                    let f = crate::queue::finished(Err(why), &[], now, false, false, &self.data);
+                    let f = crate::ends::finished(Err(why), &[], now, false, false, &self.data);
                     refused.push((r.id, r.campaign_id, f));
                 }
             }
@@ -244,7 +272,7 @@ impl Coordinator {
                 continue;
             }
             if let Some(c) = campaign {
-                self.queue.campaign_run_ended(*c, *id).await?;
+                crate::ends::campaign_run_ended(&self.store, *c, *id).await?;
             }
             self.publish(*id, *campaign, f.status, f.verdict.clone(), f.finished_at);
             self.hub.close_run(*id);
@@ -304,7 +332,7 @@ impl Coordinator {
         };
         // In slices, so a stopping server does not wait for a long poll to run out.
         let deadline = tokio::time::Instant::now() + wait;
-        let _waiting = Waiting::on(&crate::metrics::CONTROLS_WAITING);
+        let _waiting = Waiting::on(&self.polls.controls);
         let woken = notify.notified();
         tokio::pin!(woken);
         while !self.queue.is_shutting_down() {
@@ -530,7 +558,7 @@ impl Coordinator {
         let mut refused = Vec::new();
         let mut batch = Vec::with_capacity(reports.len());
         let ids: Vec<i64> = reports.iter().map(|r| r.id).collect();
-        let held: HashMap<i64, crate::store::HeldRun> =
+        let held: HashMap<i64, store::HeldRun> =
             self.store.held_runs(agent, &ids).await?.into_iter().map(|h| (h.id, h)).collect();
         let now = now_ms();
         let lease = self.lease_ms();
@@ -555,7 +583,7 @@ impl Coordinator {
             let conditions = r
                 .conditions
                 .as_ref()
-                .map(|c| crate::views::measured_row(c, window.from_ms, window.to_ms))
+                .map(|c| crate::ends::measured_row(c, window.from_ms, window.to_ms))
                 .transpose();
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
@@ -649,7 +677,7 @@ impl Coordinator {
             }
         }
         for (campaign, run) in campaigns {
-            self.queue.campaign_run_ended(campaign, run).await?;
+            crate::ends::campaign_run_ended(&self.store, campaign, run).await?;
         }
         let mut accepted = Vec::new();
         for ((id, f), ok) in batch.iter().zip(taken) {
@@ -685,7 +713,7 @@ impl Coordinator {
                 let status = RunStatus::parse(e.status).unwrap_or(RunStatus::Aborted);
                 let verdict = if status == RunStatus::Aborted { "aborted" } else { "error" };
                 if let Some(c) = e.campaign_id {
-                    self.queue.campaign_run_ended(c, e.id).await?;
+                    crate::ends::campaign_run_ended(&self.store, c, e.id).await?;
                 }
                 self.publish(e.id, e.campaign_id, status, Some(verdict.into()), now);
                 self.hub.close_run(e.id);
@@ -718,7 +746,7 @@ impl Coordinator {
         let frames = telemetry_frames(run, body)?;
         for (t, kind, line) in &frames {
             let text = match kind {
-                crate::live::FrameKind::Timing => self.with_loop_limits(run, line).await,
+                live::FrameKind::Timing => self.with_loop_limits(run, line).await,
                 _ => None,
             };
             self.hub.relay(run, *t, *kind, text.unwrap_or_else(|| line.to_string()));
@@ -736,7 +764,7 @@ impl Coordinator {
         }
         let plan_json = self.store.run_plan(run).await.ok()??;
         let plan = plan::Plan::from_json(&plan_json).ok()?;
-        msg.limits = Some(crate::live::loop_limits(self.rig.as_ref(), &plan));
+        msg.limits = Some(live::loop_limits(self.rig.as_ref(), &plan));
         serde_json::to_string(&msg).ok()
     }
 }
@@ -770,10 +798,7 @@ fn channel_list() -> String {
 
 /// The frames of an agent's telemetry upload for `run` (JSON lines, each a frame of that run
 /// with a type): their time, kind and line; the first bad line is the error.
-pub fn telemetry_frames(
-    run: i64,
-    body: &[u8],
-) -> Result<Vec<(f64, crate::live::FrameKind, &str)>, AgentError> {
+pub fn telemetry_frames(run: i64, body: &[u8]) -> Result<Vec<(f64, live::FrameKind, &str)>, AgentError> {
     let text = std::str::from_utf8(body)
         .map_err(|_| AgentError::Invalid("telemetry must be UTF-8 JSON lines".into()))?;
     let mut out = Vec::new();
@@ -787,7 +812,7 @@ pub fn telemetry_frames(
             )));
         }
         let t = v["t"].as_f64().unwrap_or(0.0);
-        out.push((t, crate::live::FrameKind::of_type(v["type"].as_str().unwrap_or_default()), line));
+        out.push((t, live::FrameKind::of_type(v["type"].as_str().unwrap_or_default()), line));
     }
     Ok(out)
 }

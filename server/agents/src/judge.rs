@@ -3,7 +3,7 @@
 //! and the run's verdict recomputed from the checks with the loop's own fold
 //! (`sim::verdict::run_verdict`). An agent can make a run fail; it cannot make it pass.
 
-use super::protocol::{CheckReport, RunReport};
+use api::agents::{CheckReport, RunReport};
 use api::{RunStatus, Verdict};
 use plan::{Comparison, EnvelopeDefaults, Plan, SignalBound};
 use sim::envelope::Measure;
@@ -80,7 +80,7 @@ pub fn judge(
 }
 
 fn runner_verdict(v: Verdict) -> sim::verdict::Verdict {
-    crate::suite::runner_verdict(v)
+    crate::ends::runner_verdict(v)
 }
 
 fn api_verdict(v: sim::verdict::Verdict) -> Verdict {
@@ -216,7 +216,7 @@ fn plan_checks(plan: &Plan, checks: &mut [CheckReport]) -> Result<(), String> {
         };
         not_better(i, c, earned)?;
         let unit = plan::metric_info(&e.metric).map_or("", |m| m.unit);
-        c.limit = e.comparison.limit(unit).as_ref().map(crate::queue::check_limit);
+        c.limit = e.comparison.limit(unit).as_ref().map(crate::ends::check_limit);
         c.margin = c.measured.and_then(|v| e.comparison.margin(v));
         c.bound_from = (!report).then_some(api::BoundFrom::Script);
     }
@@ -353,7 +353,7 @@ fn reported_steps(r: &RunReport, plan: &Plan) -> Result<Option<Vec<sim::metrics:
 
 /// A check the server judged, as a report's check.
 fn check_report(c: &sim::check::Check) -> CheckReport {
-    let row = crate::queue::check_row(c);
+    let row = crate::ends::check_row(c);
     CheckReport {
         name: row.name,
         kind: row.kind,
