@@ -15,10 +15,6 @@ pub(crate) fn json_text(s: &str) -> Value {
     serde_json::from_str(s).unwrap_or(Value::Null)
 }
 
-fn verdict(v: Option<&str>) -> Option<Verdict> {
-    v.and_then(Verdict::parse)
-}
-
 /// A runner's error class as the API spells it.
 pub(crate) fn api_error_class(c: model::error::ErrorClass) -> api::ErrorClass {
     match c {
@@ -54,7 +50,7 @@ pub(crate) fn run(r: &RunRow) -> api::RunSummary {
         priority: r.priority,
         realtime: r.realtime,
         status,
-        verdict: verdict(r.verdict.as_deref()),
+        verdict: r.verdict,
         error: r.error.clone(),
         error_class: r.error_class,
         abort_reason: if status == RunStatus::Aborted { r.error.clone() } else { None },

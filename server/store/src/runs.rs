@@ -2,7 +2,7 @@
 //! (with their campaign) and the state changes the queue makes.
 
 use super::{NewCampaign, Page, Store, StoreResult, flag};
-use api::ErrorClass;
+use api::{ErrorClass, Verdict};
 use sqlx::any::AnyRow;
 use sqlx::{Any, FromRow, Row, Transaction};
 
@@ -55,8 +55,8 @@ pub struct RunRow {
     pub backend: String,
     pub priority: i64,
     pub realtime: bool,
-    pub status: String,
-    pub verdict: Option<String>,
+    pub status: RunStatus,
+    pub verdict: Option<Verdict>,
     pub error: Option<String>,
     /// Whose fault `error` is.
     pub error_class: Option<ErrorClass>,
@@ -75,9 +75,9 @@ pub struct RunRow {
 }
 
 impl RunRow {
-    /// The parsed status (an unknown stored name reads as interrupted).
+    /// The run's status.
     pub fn status(&self) -> RunStatus {
-        RunStatus::parse(&self.status).unwrap_or(RunStatus::Interrupted)
+        self.status
     }
 }
 
@@ -112,8 +112,11 @@ impl FromRow<'_, AnyRow> for RunRow {
             backend: r.try_get("backend")?,
             priority: r.try_get("priority")?,
             realtime: r.try_get::<i64, _>("realtime")? != 0,
-            status: r.try_get("status")?,
-            verdict: r.try_get("verdict")?,
+            status: closed(r, "status", RunStatus::parse)?.ok_or_else(|| sqlx::Error::ColumnDecode {
+                index: "status".into(),
+                source: "a run without a status".into(),
+            })?,
+            verdict: closed(r, "verdict", Verdict::parse)?,
             error: r.try_get("error")?,
             error_class: closed(r, "error_class", ErrorClass::parse)?,
             vehicle: r.try_get("vehicle")?,

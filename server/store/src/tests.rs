@@ -138,7 +138,10 @@ async fn submission_round_trip(store: Store) {
     };
     store.finish_run(done.run_ids[0], &f).await.unwrap();
     let r = store.run(done.run_ids[0]).await.unwrap().unwrap();
-    assert_eq!((r.status(), r.verdict.as_deref(), r.vehicle.as_str()), (RunStatus::Done, Some("pass"), "v"));
+    assert_eq!(
+        (r.status(), r.verdict.map(api::Verdict::as_str), r.vehicle.as_str()),
+        (RunStatus::Done, Some("pass"), "v")
+    );
     let d = store.run_details(done.run_ids[0]).await.unwrap().unwrap();
     assert_eq!(d.metrics, vec![("a".to_string(), Some(1.5)), ("nan".to_string(), None)]);
     assert_eq!(d.events.len(), 3);
@@ -194,6 +197,43 @@ async fn one_session_is_open_at_a_time_it_stays_open_over_a_reopen_and_closes_on
         );
         assert_eq!(store.session_note_count(s.id).await.unwrap(), 1);
         assert!(store.session_run_ids(&closed).await.unwrap().is_empty());
+        store.close().await;
+    }
+}
+
+/// A run whose stored status, verdict or error class is outside its closed list is an error
+/// naming the row and the value, never a panic nor a silent default.
+#[tokio::test]
+async fn a_stored_name_outside_its_closed_list_is_an_error_naming_the_row() {
+    for backend in [Backend::Sqlite, Backend::Postgres] {
+        let Some(at) = location(backend, "closed").await else { continue };
+        let store = Store::open_at(&at).await.unwrap();
+        let (v, _) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 1).await.unwrap();
+        let run = NewRun {
+            sweep_index: None,
+            params_json: "{}".into(),
+            overrides_json: "{}".into(),
+            plan_json: "{}".into(),
+            backend: "sim".into(),
+            priority: 0,
+            realtime: false,
+            vehicle: "v".into(),
+            controller: "c".into(),
+        };
+        let sub =
+            Submission { scenario_version_id: v.id, campaign: None, runs: vec![run], now: 10, owner: None };
+        let id = store.submit(&sub).await.unwrap().run_ids[0];
+        assert_eq!(store.run(id).await.unwrap().map(|r| r.status), Some(RunStatus::Queued));
+        for (column, value) in [("status", "finished"), ("verdict", "ok"), ("error_class", "network")] {
+            let sql = format!("UPDATE runs SET {column} = $1 WHERE id = $2");
+            sqlx::query(sqlx::AssertSqlSafe(sql)).bind(value).bind(id).execute(&store.writer).await.unwrap();
+            let e = store.run(id).await.unwrap_err().to_string();
+            assert!(e.contains(&format!("row {id}")) && e.contains(value) && e.contains(column), "{e}");
+            let restore = if column == "status" { "'queued'" } else { "NULL" };
+            let sql = format!("UPDATE runs SET {column} = {restore} WHERE id = $1");
+            sqlx::query(sqlx::AssertSqlSafe(sql)).bind(id).execute(&store.writer).await.unwrap();
+            assert!(store.run(id).await.is_ok(), "{column} restored");
+        }
         store.close().await;
     }
 }
