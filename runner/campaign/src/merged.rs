@@ -15,8 +15,8 @@ use std::collections::BTreeMap;
 /// order statistic `x` it stands for.
 pub const ALPHA: f64 = 0.01;
 /// Most values of a metric kept exactly; past it the metric's quantiles and histogram
-/// come from its sketch.
-pub const EXACT_MAX: usize = 1_000;
+/// come from its sketch. Small: the stored summary is read and written once a reported batch.
+pub const EXACT_MAX: usize = 100;
 /// Most buckets of either sign a sketch keeps; past it the buckets nearest zero merge
 /// (only quantiles among the smallest magnitudes lose their bound).
 pub const MAX_BUCKETS: usize = 2_048;
@@ -333,9 +333,9 @@ mod tests {
 
     #[test]
     fn a_small_campaign_merged_in_batches_is_what_all_its_points_give() {
-        let runs = campaign(700, 3);
+        let runs = campaign(EXACT_MAX, 3);
         let all = stats_of(&runs);
-        let m = merged(&runs, 64).stats();
+        let m = merged(&runs, 16).stats();
         assert_eq!((m.runs, m.passed.passed), (all.runs, all.passed.passed));
         assert_eq!(m.checks, all.checks, "counts and the per-point name");
         for (k, a) in &all.metrics {

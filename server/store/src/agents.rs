@@ -552,19 +552,29 @@ impl Store {
             }
             q.execute(&mut *tx).await?;
         }
-        // Each campaign's statistics merged with the batch's runs of it, last, so the
-        // campaign's row stays locked only to the commit.
         let mut by_campaign: BTreeMap<i64, Vec<Observed>> = BTreeMap::new();
         for (id, f) in &mine {
             if let Some(Some(c)) = campaign_of(*id) {
                 by_campaign.entry(c).or_default().push(super::campaigns::observed(f));
             }
         }
-        for (campaign, runs) in by_campaign {
-            super::campaigns::merge_stats(&mut tx, self.backend, campaign, &Merged::of(&runs)).await?;
-        }
         tx.commit().await?;
+        // Each campaign's statistics merged with the batch's runs of it, each in a transaction
+        // of its own that locks that one row: concurrent batches never wait on each other in
+        // a cycle. One that fails leaves the campaign's count short, and its end then reads
+        // every point: the results above are stored either way.
+        for (campaign, runs) in by_campaign {
+            let _ = self.merge_campaign_stats(campaign, &Merged::of(&runs)).await;
+        }
         Ok(taken)
+    }
+
+    /// Merges `batch` into campaign `id`'s stored statistics, in one transaction.
+    async fn merge_campaign_stats(&self, id: i64, batch: &Merged) -> StoreResult<()> {
+        let mut tx = self.writer.begin().await?;
+        super::campaigns::merge_stats(&mut tx, self.backend, id, batch).await?;
+        tx.commit().await?;
+        Ok(())
     }
 
     /// Ends every lease that expired before `now`: a simulated run with fewer than

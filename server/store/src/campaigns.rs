@@ -82,7 +82,7 @@ pub(super) fn observed(f: &FinishedRun) -> Observed {
 }
 
 /// Merges `batch` into campaign `id`'s stored statistics inside `tx` (the row locked on
-/// PostgreSQL; SQLite has one writer). A stored value that does not read starts afresh: its
+/// PostgreSQL, `FOR NO KEY UPDATE`: runs referencing it do not conflict; SQLite has one writer). A stored value that does not read starts afresh: its
 /// count then falls short of the campaign's ended runs, and its end reads every point.
 pub(super) async fn merge_stats(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
@@ -92,7 +92,7 @@ pub(super) async fn merge_stats(
 ) -> StoreResult<()> {
     let sql = match backend {
         Backend::Sqlite => "SELECT merged_json FROM campaigns WHERE id = $1",
-        Backend::Postgres => "SELECT merged_json FROM campaigns WHERE id = $1 FOR UPDATE",
+        Backend::Postgres => "SELECT merged_json FROM campaigns WHERE id = $1 FOR NO KEY UPDATE",
     };
     let stored: Option<Option<String>> = sqlx::query_scalar(sql).bind(id).fetch_optional(&mut **tx).await?;
     let mut merged: Merged = stored.flatten().and_then(|j| serde_json::from_str(&j).ok()).unwrap_or_default();
