@@ -459,6 +459,8 @@ impl Coordinator {
             self.store.held_runs(agent, &ids).await?.into_iter().map(|h| (h.id, h)).collect();
         let now = now_ms();
         let lease = self.lease_ms();
+        // A batch's points mostly share a vehicle: its file is read once a batch, not per point.
+        let mut envelopes: HashMap<(String, bool), plan::EnvelopeDefaults> = HashMap::new();
         for r in reports {
             let Some(run) = held.get(&r.id) else {
                 refused.push(Refused { id: r.id, reason: AgentError::NotHeld(r.id).to_string() });
@@ -485,7 +487,11 @@ impl Coordinator {
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
                 .and_then(|plan| {
-                    let envelope = self.envelope_of(&plan)?;
+                    let key = (plan.config.vehicle.clone(), plan.config.backend == plan::Backend::Rig);
+                    let envelope = match envelopes.get(&key) {
+                        Some(e) => *e,
+                        None => *envelopes.entry(key).or_insert(self.envelope_of(&plan)?),
+                    };
                     judge::judge(&r, &plan, &envelope, window).map(|j| (j, plan))
                 });
             let ((mut judged, plan), conditions) = match (judged, conditions) {
