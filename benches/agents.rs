@@ -178,8 +178,11 @@ async fn dispatch_in_blocks(
     sample_memory: bool,
 ) -> f64 {
     let dir = fresh("agents", label);
+    // The lightweight agents send no heartbeat: a block must be reported within its lease (the
+    // longest allowed), or it lapses and is handed out again, and the requeue is measured
+    // instead. So claims × agents in flight must be reportable in a minute (HSSV_BENCH_BATCH).
     let config = format!(
-        "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 30\n",
+        "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 60\n",
         runs.min(SWEEP_MAX)
     );
     let (s, url) = serve(&dir, &config, database);
