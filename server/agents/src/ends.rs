@@ -22,6 +22,14 @@ pub fn runner_verdict(v: api::Verdict) -> Verdict {
     }
 }
 
+/// A runner's error class as the API spells it.
+pub fn api_error_class(c: model::error::ErrorClass) -> api::ErrorClass {
+    match c {
+        model::error::ErrorClass::Input => api::ErrorClass::Input,
+        model::error::ErrorClass::Environment => api::ErrorClass::Environment,
+    }
+}
+
 /// After a run of `campaign` ended, however it was flown (here, by an agent, or lost
 /// with its lease): once none is left queued or running, its statistics and campaign
 /// checks are computed and stored.
@@ -82,6 +90,7 @@ pub fn finished(
                 status: if shutting_down { RunStatus::Interrupted } else { RunStatus::Done },
                 verdict: Some(Verdict::Error.name().into()),
                 error: Some(message),
+                error_class: None,
                 vehicle: None,
                 controller: None,
                 controller_hash: None,
@@ -134,6 +143,7 @@ pub fn finished(
         status,
         verdict: Some(verdict.name().into()),
         error,
+        error_class: r.error_class.filter(|_| verdict == Verdict::Error).map(api_error_class),
         vehicle: Some(r.vehicle.clone()),
         controller: Some(r.controller.clone()),
         controller_hash: (!r.controller_hash.is_empty()).then(|| r.controller_hash.clone()),
@@ -210,7 +220,7 @@ pub fn check_limit(l: &plan::Limit) -> api::CheckLimit {
 /// A rig agent's measured conditions as stored, refused naming the field when there are more
 /// readings than [`api::CONDITIONS_SAMPLES_MAX`], a number is not finite, or a time falls
 /// outside `from_ms..=to_ms` (the run's lease).
-pub fn measured_row(
+pub(crate) fn measured_row(
     m: &api::MeasuredConditions,
     from_ms: i64,
     to_ms: i64,

@@ -19,6 +19,14 @@ fn verdict(v: Option<&str>) -> Option<Verdict> {
     v.and_then(Verdict::parse)
 }
 
+/// The API's error class as the runner's.
+pub(crate) fn error_class(c: api::ErrorClass) -> model::error::ErrorClass {
+    match c {
+        api::ErrorClass::Input => model::error::ErrorClass::Input,
+        api::ErrorClass::Environment => model::error::ErrorClass::Environment,
+    }
+}
+
 /// A run as listed.
 pub(crate) fn run(r: &RunRow) -> api::RunSummary {
     let status = r.status();
@@ -40,6 +48,7 @@ pub(crate) fn run(r: &RunRow) -> api::RunSummary {
         status,
         verdict: verdict(r.verdict.as_deref()),
         error: r.error.clone(),
+        error_class: r.error_class,
         abort_reason: if status == RunStatus::Aborted { r.error.clone() } else { None },
         cancelled_by: r.cancelled_by.clone(),
         cancel_reason: r.cancel_reason.clone(),
