@@ -311,18 +311,9 @@ fn fly(
             .checks
             .into_iter()
             .map(|c| CheckReport {
-                name: c.name,
-                kind: c.kind,
-                verdict: api::Verdict::parse(&c.verdict).unwrap_or(api::Verdict::Error),
                 measured: c.measured.filter(|m| m.is_finite()),
-                bound: c.bound,
                 first_failure_s: c.first_failure_s.filter(|m| m.is_finite()),
-                at: c.at,
-                message: c.message,
-                limit: c.limit,
-                margin: c.margin,
-                step: c.step,
-                bound_from: c.bound_from,
+                ..c
             })
             .collect(),
         events: f

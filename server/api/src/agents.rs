@@ -114,29 +114,9 @@ pub struct MetricReport {
     pub value: Option<f64>,
 }
 
-/// One evaluated check of a run.
-#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct CheckReport {
-    pub name: String,
-    pub kind: String,
-    pub verdict: Verdict,
-    pub measured: Option<f64>,
-    pub bound: String,
-    pub first_failure_s: Option<f64>,
-    pub at: Option<String>,
-    pub message: String,
-    /// The bound as numbers; the server takes a plan's own bound from the plan.
-    #[serde(default)]
-    pub limit: Option<crate::CheckLimit>,
-    #[serde(default)]
-    pub margin: Option<f64>,
-    #[serde(default)]
-    pub step: Option<crate::CheckStep>,
-    /// Where the bound came from; the server takes it from the plan and its own envelope.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bound_from: Option<crate::BoundFrom>,
-}
+/// One evaluated check of a run as an agent reports it: the API's own check (the server takes
+/// a plan's bound and its source from the plan and its own envelope).
+pub type CheckReport = crate::RunCheck;
 
 /// Something that happened during a run.
 #[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
@@ -186,7 +166,7 @@ pub struct RunReport {
     pub seed: Option<i64>,
     pub steps_json: Option<String>,
     pub metrics: Vec<MetricReport>,
-    pub checks: Vec<CheckReport>,
+    pub checks: Vec<crate::RunCheck>,
     pub events: Vec<EventReport>,
     pub recording: Option<RecordingReport>,
     /// The tunnel's conditions the run was flown and predicted at (a rig run with a

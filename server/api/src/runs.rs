@@ -221,8 +221,9 @@ pub struct RunSummary {
     pub url: String,
 }
 
-/// One evaluated check of a run.
+/// One evaluated check of a run: what the API serves, an agent reports and the store keeps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct RunCheck {
     pub name: String,
     /// `metric`, `assertion`, `envelope` (built in, docs/verdicts.md), `report` (a value recorded

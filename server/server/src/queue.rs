@@ -904,12 +904,13 @@ fn conditions_row(c: &campaign::conditions::RunConditions) -> crate::store::RunC
     }
 }
 
-/// A run's check as stored, its evidence (bound, margin, step) as fields.
+/// The runner's check as the API's (what the store keeps, the API serves and an agent
+/// reports), its evidence (bound, margin, step) as fields.
 pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
     CheckRow {
         name: c.name.clone(),
         kind: c.kind.clone(),
-        verdict: c.verdict.name().into(),
+        verdict: api_verdict(c.verdict),
         measured: c.measured,
         bound: c.bound.clone(),
         first_failure_s: c.first_failure_s,
@@ -919,6 +920,19 @@ pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
         margin: c.margin,
         step: c.step.and_then(|s| Some(api::CheckStep { index: u32::try_from(s.index).ok()?, t_s: s.t_s })),
         bound_from: c.bound_from.map(bound_from),
+    }
+}
+
+/// The runner's verdict as the API's.
+pub fn api_verdict(v: sim::verdict::Verdict) -> api::Verdict {
+    use sim::verdict::Verdict as V;
+    match v {
+        V::NotSet => api::Verdict::NotSet,
+        V::Pass => api::Verdict::Pass,
+        V::Inconclusive => api::Verdict::Inconclusive,
+        V::Fail => api::Verdict::Fail,
+        V::Aborted => api::Verdict::Aborted,
+        V::Error => api::Verdict::Error,
     }
 }
 

@@ -69,20 +69,7 @@ pub(crate) fn run(r: &RunRow) -> api::RunSummary {
 }
 
 pub(crate) fn check(c: &CheckRow) -> api::RunCheck {
-    api::RunCheck {
-        name: c.name.clone(),
-        kind: c.kind.clone(),
-        verdict: Verdict::parse(&c.verdict).unwrap_or(Verdict::NotSet),
-        measured: c.measured,
-        bound: c.bound.clone(),
-        first_failure_s: c.first_failure_s,
-        at: c.at.clone(),
-        message: c.message.clone(),
-        limit: c.limit.clone(),
-        margin: c.margin,
-        step: c.step,
-        bound_from: c.bound_from,
-    }
+    c.clone()
 }
 
 pub(crate) fn event(e: &EventRow) -> api::RunEvent {

@@ -471,13 +471,13 @@ impl Store {
                 ]);
             }
             for (i, c) in f.checks.iter().enumerate() {
-                let ev = c.evidence();
+                let ev = super::runs::evidence(c);
                 checks.push(vec![
                     Val::I(*id),
                     Val::I(i as i64),
                     Val::T(c.name.clone()),
                     Val::T(c.kind.clone()),
-                    Val::T(c.verdict.clone()),
+                    Val::T(c.verdict.as_str().to_string()),
                     Val::F(c.measured.filter(|m| m.is_finite())),
                     Val::T(c.bound.clone()),
                     Val::F(c.first_failure_s.filter(|m| m.is_finite())),

@@ -156,26 +156,10 @@ pub struct RunFilter {
     pub ascending: bool,
 }
 
-/// One evaluated check of a run.
-#[derive(Clone, Debug)]
-pub struct CheckRow {
-    pub name: String,
-    pub kind: String,
-    pub verdict: String,
-    pub measured: Option<f64>,
-    pub bound: String,
-    pub first_failure_s: Option<f64>,
-    pub at: Option<String>,
-    pub message: String,
-    /// The bound as numbers, the margin and the step: the evidence as fields.
-    pub limit: Option<api::CheckLimit>,
-    pub margin: Option<f64>,
-    pub step: Option<api::CheckStep>,
-    /// Where the bound came from (migration 0016).
-    pub bound_from: Option<api::BoundFrom>,
-}
+/// One evaluated check of a run: the API's own check, stored as it is served.
+pub type CheckRow = api::RunCheck;
 
-/// The columns after `message` that hold a check's evidence, in [`CheckRow::evidence`]'s order.
+/// The columns after `message` that hold a check's evidence, in [`evidence`]'s order.
 pub(super) const CHECK_EVIDENCE: &str = "limit_op, limit_value, limit_unit, limit_tolerance, limit_tolerance_unit, margin, step_index, step_t_s, bound_from";
 
 /// A check's evidence as column values (see [`CHECK_EVIDENCE`]).
@@ -191,27 +175,28 @@ pub(super) struct Evidence {
     pub bound_from: Option<String>,
 }
 
-impl CheckRow {
-    /// The evidence columns of this check (non-finite numbers as NULL).
-    pub(super) fn evidence(&self) -> Evidence {
-        let fin = |x: Option<f64>| x.filter(|v| v.is_finite());
-        let l = self.limit.as_ref().filter(|l| l.value.is_finite());
-        Evidence {
-            op: l.map(|l| l.op.clone()),
-            value: l.map(|l| l.value),
-            unit: l.map(|l| l.unit.clone()),
-            tolerance: fin(l.and_then(|l| l.tolerance)),
-            tolerance_unit: l.and_then(|l| l.tolerance_unit.clone()),
-            margin: fin(self.margin),
-            step_index: self.step.map(|s| i64::from(s.index)),
-            step_t_s: self.step.and_then(|s| fin(Some(s.t_s))),
-            bound_from: self.bound_from.map(|b| b.as_str().to_string()),
-        }
+/// The evidence columns of check `c` (non-finite numbers as NULL).
+pub(super) fn evidence(c: &CheckRow) -> Evidence {
+    let fin = |x: Option<f64>| x.filter(|v| v.is_finite());
+    let l = c.limit.as_ref().filter(|l| l.value.is_finite());
+    Evidence {
+        op: l.map(|l| l.op.clone()),
+        value: l.map(|l| l.value),
+        unit: l.map(|l| l.unit.clone()),
+        tolerance: fin(l.and_then(|l| l.tolerance)),
+        tolerance_unit: l.and_then(|l| l.tolerance_unit.clone()),
+        margin: fin(c.margin),
+        step_index: c.step.map(|s| i64::from(s.index)),
+        step_t_s: c.step.and_then(|s| fin(Some(s.t_s))),
+        bound_from: c.bound_from.map(|b| b.as_str().to_string()),
     }
 }
 
-impl FromRow<'_, AnyRow> for CheckRow {
-    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+/// A stored check as the API's: its verdict and bound source read into their enums (a name
+/// outside the list is a decode error naming it).
+fn check_of_row(r: AnyRow) -> sqlx::Result<CheckRow> {
+    let r = &r;
+    {
         let op: Option<String> = r.try_get("limit_op")?;
         let value: Option<f64> = r.try_get("limit_value")?;
         let limit = match (op, value) {
@@ -226,10 +211,13 @@ impl FromRow<'_, AnyRow> for CheckRow {
         };
         let index: Option<i64> = r.try_get("step_index")?;
         let t_s: Option<f64> = r.try_get("step_t_s")?;
-        Ok(Self {
+        Ok(CheckRow {
             name: r.try_get("name")?,
             kind: r.try_get("kind")?,
-            verdict: r.try_get("verdict")?,
+            verdict: closed(r, "verdict", Verdict::parse)?.ok_or_else(|| sqlx::Error::ColumnDecode {
+                index: "verdict".into(),
+                source: "a check without a verdict".into(),
+            })?,
             measured: r.try_get("measured")?,
             bound: r.try_get("bound")?,
             first_failure_s: r.try_get("first_failure_s")?,
@@ -241,10 +229,7 @@ impl FromRow<'_, AnyRow> for CheckRow {
                 .and_then(|i| u32::try_from(i).ok())
                 .zip(t_s)
                 .map(|(index, t_s)| api::CheckStep { index, t_s }),
-            bound_from: r
-                .try_get::<Option<String>, _>("bound_from")?
-                .as_deref()
-                .and_then(api::BoundFrom::parse),
+            bound_from: closed(r, "bound_from", api::BoundFrom::parse)?,
         })
     }
 }
@@ -426,7 +411,7 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
         }
     }
     for (i, c) in f.checks.iter().enumerate() {
-        let ev = c.evidence();
+        let ev = evidence(c);
         sqlx::query(sqlx::AssertSqlSafe(format!(
                 "INSERT INTO checks (run_id, position, name, kind, verdict, measured, bound, first_failure_s, at, message, \
                  {CHECK_EVIDENCE}) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19)",
@@ -435,7 +420,7 @@ pub(super) async fn finish_tx(tx: &mut Transaction<'_, Any>, id: i64, f: &Finish
             .bind(i as i64)
             .bind(&c.name)
             .bind(&c.kind)
-            .bind(&c.verdict)
+            .bind(c.verdict.as_str())
             .bind(c.measured.filter(|m| m.is_finite()))
             .bind(&c.bound)
             .bind(c.first_failure_s.filter(|m| m.is_finite()))
@@ -616,11 +601,12 @@ impl Store {
             .bind(id)
             .fetch_all(&self.reader)
             .await?;
-        let checks = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        let checks = sqlx::query(sqlx::AssertSqlSafe(format!(
             "SELECT name, kind, verdict, measured, bound, first_failure_s, at, message, {CHECK_EVIDENCE} \
                  FROM checks WHERE run_id = $1 ORDER BY position"
         )))
         .bind(id)
+        .try_map(check_of_row)
         .fetch_all(&self.reader)
         .await?;
         let events =

@@ -354,21 +354,7 @@ fn reported_steps(r: &RunReport, plan: &Plan) -> Result<Option<Vec<sim::metrics:
 
 /// A check the server judged, as a report's check.
 fn check_report(c: &sim::check::Check) -> CheckReport {
-    let row = crate::queue::check_row(c);
-    CheckReport {
-        name: row.name,
-        kind: row.kind,
-        verdict: Verdict::parse(&row.verdict).unwrap_or(Verdict::Error),
-        measured: row.measured,
-        bound: row.bound,
-        first_failure_s: row.first_failure_s,
-        at: row.at,
-        message: row.message,
-        limit: row.limit,
-        margin: row.margin,
-        step: row.step,
-        bound_from: row.bound_from,
-    }
+    crate::queue::check_row(c)
 }
 
 /// A check the plan did not write (the loop's own, e.g. an envelope): a pass needs a

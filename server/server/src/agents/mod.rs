@@ -18,9 +18,7 @@ use crate::config::AgentsConfig;
 use crate::live::{Hub, StatusEvent};
 use crate::queue::Queue;
 use crate::recovery::{find_recording, run_dir};
-use crate::store::{
-    ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
-};
+use crate::store::{ArtifactRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event};
 use protocol::{CheckReport, ClaimResponse, ClaimedRun, Refused, ReportResponse, RunReport, UploadState};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -533,24 +531,7 @@ impl Coordinator {
                         .iter()
                         .map(|m| (m.name.clone(), m.value.unwrap_or(f64::NAN)))
                         .collect(),
-                    checks: judged
-                        .checks
-                        .into_iter()
-                        .map(|c| CheckRow {
-                            name: c.name,
-                            kind: c.kind,
-                            verdict: c.verdict.as_str().into(),
-                            measured: c.measured,
-                            bound: c.bound,
-                            first_failure_s: c.first_failure_s,
-                            at: c.at,
-                            message: c.message,
-                            limit: c.limit,
-                            margin: c.margin,
-                            step: c.step,
-                            bound_from: c.bound_from,
-                        })
-                        .collect(),
+                    checks: judged.checks,
                     events,
                     artifact,
                     finished_at: r.finished_at,
