@@ -17,7 +17,8 @@
 //!   request, on PostgreSQL when `HSSV_BENCH_PG` (or `HSSV_TEST_PG`) names a cluster, else
 //!   SQLite; point results/s beside the goal (≥ 100,000/s) and the server's memory.
 //!
-//! The server is the real `hssv serve` process (release build) with a fresh data folder.
+//! The server is the real `hssv serve` process (release build; `HSSV_BENCH_HSSV` names
+//! another revision's binary) with a fresh data folder.
 
 #![allow(clippy::unwrap_used)]
 
@@ -39,7 +40,7 @@ fn env_usize(name: &str, default: usize) -> usize {
 fn agent(dir: &Path, name: &str, url: &str) -> Proc {
     let log = std::fs::File::create(dir.join(format!("agent-{name}.log"))).unwrap();
     Proc(
-        Command::new(env!("CARGO_BIN_EXE_hssv"))
+        Command::new(support::hssv())
             .args(["agent", "--server", url, "--slots", "1", "--batch", "64", "--name", name, "--work-dir"])
             .arg(dir.join(format!("work-{name}")))
             .stdout(Stdio::from(log.try_clone().unwrap()))
@@ -177,8 +178,11 @@ async fn dispatch_in_blocks(
     sample_memory: bool,
 ) -> f64 {
     let dir = fresh("agents", label);
+    // The lightweight agents send no heartbeat: a block must be reported within its lease (the
+    // longest allowed), or it lapses and is handed out again, and the requeue is measured
+    // instead. So claims × agents in flight must be reportable in a minute (HSSV_BENCH_BATCH).
     let config = format!(
-        "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 30\n",
+        "body_limit_bytes = 8388608\n[limits]\nsweep_points = {}\n[agents]\nembedded_sims = false\nlease_s = 60\n",
         runs.min(SWEEP_MAX)
     );
     let (s, url) = serve(&dir, &config, database);

@@ -166,45 +166,89 @@ fn rt_a_60_ms_delay_on_the_command_direction_alone_is_refused_before_the_timelin
     assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");
 }
 
+/// A ramp of 40 ms/s on the force stream from 2.5 s after the stream started (about 1 s into
+/// the run) is aborted on the loop delay within 1 s (× the tests' slack) of crossing the
+/// allowance (docs/rig-protocol.md §3). A late run is flown again, up to 3 times, and must still
+/// abort within 1.5 s; three late runs fail the test, unless each was the host's (a record held
+/// back beyond half the allowance keeps the window untrusted for 1.8 s, told by its stale
+/// warning; a refusal before the timeline), which is reported as skipped.
 #[test]
 fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance() {
     let ramp_ms_per_s = 40.0;
-    let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5"]);
-    let r = fly("force_ramp", emu.rig(), PLAN);
-    assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
-    let reason = r.abort_reason.clone().unwrap_or_default();
-    eprintln!("{reason}");
-    assert!(
-        reason.contains("loop delay: force path delay")
-            && reason.contains("margins allow 38.8 ms beyond 100 ms"),
-        "{reason}"
+    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
+    let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
+    let (mut late, mut the_hosts) = (Vec::new(), true);
+    for attempt in 1..=3 {
+        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5", "--realtime"]);
+        let mut rig = emu.rig();
+        // Below half the allowance: every hold that keeps the window untrusted is a stale warning.
+        // The emulator plays hardware with its own CPU (`--realtime`): starved beside another rig
+        // run, 8 of 29 runs aborted 1.03–1.77 s after crossing, 1 never; with it 0.60–0.70 s in 16.
+        rig.limits.stale_ms = 19;
+        let r = fly("force_ramp", rig, PLAN);
+        // A probe flown again on a loaded machine may meet the ramp: refused, rightly, before the timeline.
+        if r.verdict == Verdict::Error && r.error.as_deref().is_some_and(|e| e.contains("gate refused")) {
+            late.push(format!("run {attempt}: {}", r.error.unwrap_or_default()));
+            continue;
+        }
+        let stale = events(&r).into_iter().find(|e| e.starts_with("transducer: stale"));
+        // Records held back again and again keep the window untrusted to the end (the detection limit).
+        if let (false, Some(stale)) = (r.verdict == Verdict::Aborted, &stale) {
+            late.push(format!("run {attempt}: not aborted ({:?}), {stale}", r.verdict));
+            continue;
+        }
+        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+        let reason = r.abort_reason.clone().unwrap_or_default();
+        eprintln!("{reason}");
+        assert!(
+            reason.contains("loop delay: force path delay")
+                && reason.contains("margins allow 38.8 ms beyond 100 ms"),
+            "{reason}"
+        );
+        let lines = emu.wait_safe();
+        let active: i64 =
+            lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
+        let rtt = number_after(&reason, "link round trip ");
+        let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
+        let tripped: i64 = lines
+            .iter()
+            .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
+            .filter_map(|l| field::<i64>(l, "wall_us="))
+            .find(|&w| w > active)
+            .expect("the trip's neutral command");
+        let after_s = (tripped - crossing) as f64 * 1e-6;
+        eprintln!(
+            "ramp {ramp_ms_per_s} ms/s, run {attempt}: aborted {after_s:.3} s after the delay crossed the allowance"
+        );
+        // A trip a little before the computed crossing is the estimate's resolution (2 ms: 50 ms of ramp).
+        assert!(after_s > -0.1, "{after_s} s: {reason}");
+        if after_s < within {
+            return;
+        }
+        match stale {
+            // Held: the time is the hold's (the window untrusted 1.8 s after each), not the rule's.
+            Some(stale) => late.push(format!("run {attempt}: {after_s:.3} s, {stale}")),
+            None => {
+                assert!(after_s < bound, "{after_s} s: {reason}");
+                late.push(format!("run {attempt}: {after_s:.3} s"));
+                the_hosts = false;
+            }
+        }
+    }
+    assert!(the_hosts, "three runs in a row aborted later than {within} s after crossing: {late:?}");
+    crate::support::skipped(
+        "rig_trust::rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance",
+        &format!("the host held a record back, or the gate refused, in every run: {late:?}"),
     );
-    let lines = emu.wait_safe();
-    let active: i64 =
-        lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
-    let rtt = number_after(&reason, "link round trip ");
-    let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
-    let tripped: i64 = lines
-        .iter()
-        .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
-        .filter_map(|l| field::<i64>(l, "wall_us="))
-        .find(|&w| w > active)
-        .expect("the trip's neutral command");
-    let after_s = (tripped - crossing) as f64 * 1e-6;
-    eprintln!("ramp {ramp_ms_per_s} ms/s: aborted {after_s:.3} s after the delay crossed the allowance");
-    // A trip a little before the computed crossing is the estimate's 1 ms resolution (25 ms of ramp).
-    // The goal is 1 s, not held: this plan's only step comes as the ramp starts, the window
-    // follows the delay of its strongest excitation, and a trip needs 8 of 12 sweeps beyond:
-    // 1.22–1.25 s measured quiet (docs/rig-protocol.md §3).
-    assert!((-0.1..2.0).contains(&after_s), "{after_s} s: {reason}");
 }
 
 /// Nominal runs of the test plan (gust on, noise on): the probe and the in-run estimate never trip.
-fn nominal_runs(n: usize, source: &str, life_s: &str) {
+/// `name` keeps each test's recordings apart (the two may fly at once).
+fn nominal_runs(name: &str, n: usize, source: &str, life_s: &str) {
     let emu = emulator(&["--exit-after-s", life_s]);
     let mut delays = Vec::new();
     for i in 0..n {
-        let r = fly(&format!("nominal_{i}"), emu.rig(), source);
+        let r = fly(&format!("{name}_{i}"), emu.rig(), source);
         // The reason first: a CI log keeps the head of a long message.
         assert!(
             !matches!(r.verdict, Verdict::Aborted | Verdict::Error),
@@ -232,7 +276,7 @@ pitch_to(deg(0.0)); gust_on(0.5, deg(1.0)); hold(2.5);"#;
 
 #[test]
 fn rt_at_the_nominal_delay_twenty_short_paper_maneuvers_in_a_row_never_trip() {
-    nominal_runs(20, SHORT_PAPER, "400");
+    nominal_runs("nominal_short", 20, SHORT_PAPER, "400");
 }
 
 /// The issue's figure on the whole maneuver: 20 runs of the paper's Fig. 12 (62 s each) with
@@ -245,7 +289,7 @@ fn rt_at_the_nominal_delay_twenty_paper_maneuvers_never_trip() {
         "/scenarios/paper/fig12_tracking_and_gust.rhai"
     ))
     .unwrap();
-    nominal_runs(20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
+    nominal_runs("nominal_paper", 20, &source.replace("backend(\"sim\")", "backend(\"rig\")"), "1500");
 }
 
 /// A client written after ATI's demo (Python, standard library only) reads the calibration page

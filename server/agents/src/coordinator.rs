@@ -9,23 +9,22 @@
 //! agent the aborts not yet collected. Everything else is in the store, so a server restart
 //! loses nothing: agents renew their leases and report again when it is back.
 
-pub use api::agents as protocol;
-
-mod judge;
-
-use crate::clock::now_ms;
 use crate::config::AgentsConfig;
-use crate::live::{Hub, StatusEvent};
+use crate::judge;
 use crate::queue::Queue;
 use crate::recovery::{find_recording, run_dir};
-use crate::store::{ArtifactRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event};
+use api::agents as protocol;
+use live::time::now_ms;
+use live::{Hub, StatusEvent};
 use protocol::{CheckReport, ClaimResponse, ClaimedRun, Refused, ReportResponse, RunReport, UploadState};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
+use store::{ArtifactRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event};
 use tokio::sync::Notify;
 
 /// Largest batch one claim may take.
@@ -44,33 +43,45 @@ struct Control {
 pub struct Coordinator {
     store: Store,
     hub: Arc<Hub>,
-    queue: Queue,
+    queue: Arc<dyn Queue>,
     data: PathBuf,
     pub cfg: AgentsConfig,
     /// The server's own `[rig]` (an agent's rig must agree with it).
     pub rig: Option<rig::RigConfig>,
     control: Mutex<HashMap<i64, Control>>,
+    /// Long polls waiting now, for `/metrics`.
+    polls: PollGauges,
+}
+
+/// Long polls waiting now: claims with nothing to hand out, and control polls.
+#[derive(Debug, Default)]
+struct PollGauges {
+    claims: AtomicU64,
+    controls: AtomicU64,
+}
+
+/// A reading of the long polls waiting now (`hssv_agent_claims_waiting`,
+/// `hssv_agent_controls_waiting`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Polls {
+    pub claims: u64,
+    pub controls: u64,
 }
 
 /// One long poll counted in its gauge while it waits (also when its request is dropped
-/// mid-wait): a claim in `hssv_agent_claims_waiting`, a control poll in
-/// `hssv_agent_controls_waiting`.
-struct Waiting(&'static std::sync::atomic::AtomicU64);
+/// mid-wait).
+struct Waiting<'a>(&'a AtomicU64);
 
-impl Waiting {
-    fn start() -> Self {
-        Self::on(&crate::metrics::CLAIMS_WAITING)
-    }
-
-    fn on(gauge: &'static std::sync::atomic::AtomicU64) -> Self {
-        gauge.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+impl<'a> Waiting<'a> {
+    fn on(gauge: &'a AtomicU64) -> Self {
+        gauge.fetch_add(1, Ordering::Relaxed);
         Self(gauge)
     }
 }
 
-impl Drop for Waiting {
+impl Drop for Waiting<'_> {
     fn drop(&mut self) {
-        self.0.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+        self.0.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -92,7 +103,7 @@ pub enum AgentError {
     )]
     Corrupt { run: i64, offset: u64, got: String, want: String },
     #[error(transparent)]
-    Store(#[from] crate::store::StoreError),
+    Store(#[from] store::StoreError),
     #[error("recording of run {run}: {source}")]
     Io { run: i64, source: std::io::Error },
 }
@@ -101,12 +112,21 @@ impl Coordinator {
     pub fn new(
         store: Store,
         hub: Arc<Hub>,
-        queue: Queue,
+        queue: Arc<dyn Queue>,
         data: PathBuf,
         cfg: AgentsConfig,
         rig: Option<rig::RigConfig>,
     ) -> Arc<Self> {
-        Arc::new(Self { store, hub, queue, data, cfg, rig, control: Mutex::default() })
+        Arc::new(Self {
+            store,
+            hub,
+            queue,
+            data,
+            cfg,
+            rig,
+            control: Mutex::default(),
+            polls: PollGauges::default(),
+        })
     }
 
     /// The envelope defaults of a run of `plan`, from the server's own files: the plan's vehicle
@@ -120,6 +140,14 @@ impl Coordinator {
         Ok(campaign::envelope_defaults(&vehicle, rig))
     }
 
+    /// The long polls waiting now.
+    pub fn polls(&self) -> Polls {
+        Polls {
+            claims: self.polls.claims.load(Ordering::Relaxed),
+            controls: self.polls.controls.load(Ordering::Relaxed),
+        }
+    }
+
     fn lease_ms(&self) -> i64 {
         (self.cfg.lease_s * 1e3).round() as i64
     }
@@ -129,7 +157,7 @@ impl Coordinator {
     }
 
     /// The agent, if `caller` registered it.
-    pub async fn own(&self, agent: i64, caller: &str) -> Result<crate::store::AgentRow, AgentError> {
+    pub async fn own(&self, agent: i64, caller: &str) -> Result<store::AgentRow, AgentError> {
         let row = self.store.agent(agent).await?.ok_or(AgentError::UnknownAgent(agent))?;
         match &row.token_name {
             Some(owner) if owner != caller => {
@@ -143,7 +171,7 @@ impl Coordinator {
     /// rig), waiting up to `wait` for work: never a busy poll, a wake-up on every submission.
     pub async fn claim(
         &self,
-        agent: &crate::store::AgentRow,
+        agent: &store::AgentRow,
         sim: u32,
         rig: Option<&str>,
         wait: Duration,
@@ -165,7 +193,7 @@ impl Coordinator {
                 lease_until,
                 running_event: None,
             };
-            let runs = self.store.claim(&claim).await?;
+            let runs = self.refuse_unapproved(agent.id, self.store.claim(&claim).await?, now).await?;
             if !runs.is_empty() {
                 self.queue.forget(&runs.iter().map(|r| r.id).collect::<Vec<_>>());
                 for r in &runs {
@@ -196,10 +224,58 @@ impl Coordinator {
             if left.is_zero() || self.queue.is_shutting_down() {
                 return Ok(ClaimResponse { runs: Vec::new(), lease_expires_ms: lease_until });
             }
-            let waiting = Waiting::start();
+            let waiting = Waiting::on(&self.polls.claims);
             let _ = tokio::time::timeout(left.min(Duration::from_secs(1)), woken).await;
             drop(waiting);
         }
+    }
+
+    /// The rig gate's approval check when a claimed rig run starts (the controller may have
+    /// been retired or revoked while it was queued, design decision 8): a refused run ends
+    /// `error` with the gate's reason and is never handed to the agent; the others are returned.
+    async fn refuse_unapproved(
+        &self,
+        agent: i64,
+        runs: Vec<store::ClaimedRun>,
+        now: i64,
+    ) -> StoreResult<Vec<store::ClaimedRun>> {
+        let mut keep = Vec::with_capacity(runs.len());
+        let mut refused = Vec::new();
+        for r in runs {
+            if r.backend != "rig" {
+                keep.push(r);
+                continue;
+            }
+            let gate = match plan::Plan::from_json(&r.plan_json) {
+                Ok(plan) => self.queue.rig_gate(&plan, r.id).await.map_err(|e| e.0),
+                Err(e) => Err(format!("the stored plan cannot be read: {e}")),
+            };
+            match gate {
+                Ok(()) => keep.push(r),
+                Err(why) => {
+                    tracing::warn!(run = r.id, agent, %why, "a claimed rig run refused at its start");
+                    let f = crate::ends::finished(Err(why), &[], now, false, false, &self.data);
+                    refused.push((r.id, r.campaign_id, f));
+                }
+            }
+        }
+        if refused.is_empty() {
+            return Ok(keep);
+        }
+        let rows: Vec<(i64, FinishedRun)> = refused.iter().map(|(id, _, f)| (*id, f.clone())).collect();
+        let taken = self.store.finish_held(agent, &rows).await?;
+        self.queue.forget(&rows.iter().map(|(id, _)| *id).collect::<Vec<_>>());
+        for ((id, campaign, f), ok) in refused.iter().zip(taken) {
+            if !ok {
+                continue;
+            }
+            if let Some(c) = campaign {
+                crate::ends::campaign_run_ended(&self.store, *c, *id).await?;
+            }
+            self.publish(*id, *campaign, f.status, f.verdict.clone(), f.finished_at);
+            self.hub.close_run(*id);
+        }
+        Ok(keep)
     }
 
     fn publish(
@@ -254,7 +330,7 @@ impl Coordinator {
         };
         // In slices, so a stopping server does not wait for a long poll to run out.
         let deadline = tokio::time::Instant::now() + wait;
-        let _waiting = Waiting::on(&crate::metrics::CONTROLS_WAITING);
+        let _waiting = Waiting::on(&self.polls.controls);
         let woken = notify.notified();
         tokio::pin!(woken);
         while !self.queue.is_shutting_down() {
@@ -393,9 +469,32 @@ impl Coordinator {
         })
     }
 
+    /// The recording of an agent's run as the plan's recording policy keeps it: one uploaded
+    /// only as the evidence of a pass ([`judge::require_evidence`]) is deleted once measured.
+    fn kept(
+        &self,
+        plan: &plan::Plan,
+        artifact: Option<ArtifactRow>,
+        verdict: api::Verdict,
+        events: &mut Vec<EventRow>,
+        at: i64,
+    ) -> Option<ArtifactRow> {
+        let a = artifact?;
+        let policy = plan.config.record_policy();
+        if !a.complete || policy.keeps(verdict == api::Verdict::Pass) {
+            return Some(a);
+        }
+        let _ = std::fs::remove_file(self.data.join(&a.path));
+        events.push(status_event(
+            at,
+            format!("the recording was measured again and not kept (recording policy '{}')", policy.name()),
+        ));
+        None
+    }
+
     /// Judges a report again against its complete recording ([`judge::remeasure`]): metrics
     /// that disagree with the trace make the run `error`, with a check and a warning naming the
-    /// metric; agreement is noted as an event.
+    /// metric; agreement is noted as an event. Whether the recording was measured and agreed.
     async fn remeasured(
         &self,
         r: &RunReport,
@@ -403,9 +502,9 @@ impl Coordinator {
         artifact: &ArtifactRow,
         judged: &mut judge::Judged,
         events: &mut Vec<EventRow>,
-    ) {
+    ) -> bool {
         if !matches!(judged.verdict, api::Verdict::Pass | api::Verdict::Fail | api::Verdict::Inconclusive) {
-            return;
+            return false;
         }
         let path = self.data.join(&artifact.path);
         let report = r.clone();
@@ -417,11 +516,14 @@ impl Coordinator {
         .await
         .unwrap_or_else(|e| Err(format!("measuring the recording again failed: {e}")));
         match outcome {
-            Ok(0) => {}
-            Ok(n) => events.push(status_event(
-                r.finished_at,
-                format!("the server measured {n} reported value(s) again from the recording: they agree"),
-            )),
+            Ok(0) => true,
+            Ok(n) => {
+                events.push(status_event(
+                    r.finished_at,
+                    format!("the server measured {n} reported value(s) again from the recording: they agree"),
+                ));
+                true
+            }
             Err(why) => {
                 let mut e =
                     status_event(r.finished_at, format!("the report disagrees with its recording: {why}"));
@@ -442,6 +544,7 @@ impl Coordinator {
                     bound_from: None,
                 });
                 judged.verdict = api::Verdict::Error;
+                false
             }
         }
     }
@@ -453,10 +556,12 @@ impl Coordinator {
         let mut refused = Vec::new();
         let mut batch = Vec::with_capacity(reports.len());
         let ids: Vec<i64> = reports.iter().map(|r| r.id).collect();
-        let held: HashMap<i64, crate::store::HeldRun> =
+        let held: HashMap<i64, store::HeldRun> =
             self.store.held_runs(agent, &ids).await?.into_iter().map(|h| (h.id, h)).collect();
         let now = now_ms();
         let lease = self.lease_ms();
+        // A batch's points mostly share a vehicle: its file is read once a batch, not per point.
+        let mut envelopes: HashMap<(String, bool), plan::EnvelopeDefaults> = HashMap::new();
         for r in reports {
             let Some(run) = held.get(&r.id) else {
                 refused.push(Refused { id: r.id, reason: AgentError::NotHeld(r.id).to_string() });
@@ -478,12 +583,16 @@ impl Coordinator {
             let conditions = r
                 .conditions
                 .as_ref()
-                .map(|c| crate::views::measured_row(c, window.from_ms, window.to_ms))
+                .map(|c| crate::ends::measured_row(c, window.from_ms, window.to_ms))
                 .transpose();
             let judged = plan::Plan::from_json(&run.plan_json)
                 .map_err(|e| format!("the run's stored plan cannot be read: {e}"))
                 .and_then(|plan| {
-                    let envelope = self.envelope_of(&plan)?;
+                    let key = (plan.config.vehicle.clone(), plan.config.backend == plan::Backend::Rig);
+                    let envelope = match envelopes.get(&key) {
+                        Some(e) => *e,
+                        None => *envelopes.entry(key).or_insert(self.envelope_of(&plan)?),
+                    };
                     judge::judge(&r, &plan, &envelope, window).map(|j| (j, plan))
                 });
             let ((mut judged, plan), conditions) = match (judged, conditions) {
@@ -511,9 +620,16 @@ impl Coordinator {
                 events.push(e);
             }
             let artifact = self.commit_recording(&r, &mut events, r.finished_at);
-            if let Some(a) = artifact.as_ref().filter(|a| a.complete) {
-                self.remeasured(&r, plan, a, &mut judged, &mut events).await;
+            let measured = match artifact.as_ref().filter(|a| a.complete) {
+                Some(a) => self.remeasured(&r, plan.clone(), a, &mut judged, &mut events).await,
+                None => false,
+            };
+            if let Some(why) = judge::require_evidence(&plan, measured, &mut judged) {
+                let mut e = status_event(r.finished_at, why);
+                e.level = "warning".into();
+                events.push(e);
             }
+            let artifact = self.kept(&plan, artifact, judged.verdict, &mut events, r.finished_at);
             batch.push((
                 r.id,
                 FinishedRun {
@@ -549,7 +665,7 @@ impl Coordinator {
             }
         }
         for (campaign, run) in campaigns {
-            self.queue.campaign_run_ended(campaign, run).await?;
+            crate::ends::campaign_run_ended(&self.store, campaign, run).await?;
         }
         let mut accepted = Vec::new();
         for ((id, f), ok) in batch.iter().zip(taken) {
@@ -585,7 +701,7 @@ impl Coordinator {
                 let status = RunStatus::parse(e.status).unwrap_or(RunStatus::Aborted);
                 let verdict = if status == RunStatus::Aborted { "aborted" } else { "error" };
                 if let Some(c) = e.campaign_id {
-                    self.queue.campaign_run_ended(c, e.id).await?;
+                    crate::ends::campaign_run_ended(&self.store, c, e.id).await?;
                 }
                 self.publish(e.id, e.campaign_id, status, Some(verdict.into()), now);
                 self.hub.close_run(e.id);
@@ -618,7 +734,7 @@ impl Coordinator {
         let frames = telemetry_frames(run, body)?;
         for (t, kind, line) in &frames {
             let text = match kind {
-                crate::live::FrameKind::Timing => self.with_loop_limits(run, line).await,
+                live::FrameKind::Timing => self.with_loop_limits(run, line).await,
                 _ => None,
             };
             self.hub.relay(run, *t, *kind, text.unwrap_or_else(|| line.to_string()));
@@ -636,7 +752,7 @@ impl Coordinator {
         }
         let plan_json = self.store.run_plan(run).await.ok()??;
         let plan = plan::Plan::from_json(&plan_json).ok()?;
-        msg.limits = Some(crate::live::loop_limits(self.rig.as_ref(), &plan));
+        msg.limits = Some(live::loop_limits(self.rig.as_ref(), &plan));
         serde_json::to_string(&msg).ok()
     }
 }
@@ -670,10 +786,7 @@ fn channel_list() -> String {
 
 /// The frames of an agent's telemetry upload for `run` (JSON lines, each a frame of that run
 /// with a type): their time, kind and line; the first bad line is the error.
-pub fn telemetry_frames(
-    run: i64,
-    body: &[u8],
-) -> Result<Vec<(f64, crate::live::FrameKind, &str)>, AgentError> {
+pub fn telemetry_frames(run: i64, body: &[u8]) -> Result<Vec<(f64, live::FrameKind, &str)>, AgentError> {
     let text = std::str::from_utf8(body)
         .map_err(|_| AgentError::Invalid("telemetry must be UTF-8 JSON lines".into()))?;
     let mut out = Vec::new();
@@ -687,7 +800,7 @@ pub fn telemetry_frames(
             )));
         }
         let t = v["t"].as_f64().unwrap_or(0.0);
-        out.push((t, crate::live::FrameKind::of_type(v["type"].as_str().unwrap_or_default()), line));
+        out.push((t, live::FrameKind::of_type(v["type"].as_str().unwrap_or_default()), line));
     }
     Ok(out)
 }
