@@ -233,7 +233,7 @@ pub fn check_limit(l: &plan::Limit) -> api::CheckLimit {
 /// A rig agent's measured conditions as stored, refused naming the field when there are more
 /// readings than [`api::CONDITIONS_SAMPLES_MAX`], a number is not finite, or a time falls
 /// outside `from_ms..=to_ms` (the run's lease).
-pub fn measured_row(
+pub(crate) fn measured_row(
     m: &api::MeasuredConditions,
     from_ms: i64,
     to_ms: i64,
