@@ -24,9 +24,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
-use store::{
-    ArtifactRow, CheckRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event,
-};
+use store::{ArtifactRow, Claim, EventRow, FinishedRun, RunStatus, Store, StoreResult, status_event};
 use tokio::sync::Notify;
 
 /// Largest batch one claim may take.
@@ -649,24 +647,7 @@ impl Coordinator {
                         .iter()
                         .map(|m| (m.name.clone(), m.value.unwrap_or(f64::NAN)))
                         .collect(),
-                    checks: judged
-                        .checks
-                        .into_iter()
-                        .map(|c| CheckRow {
-                            name: c.name,
-                            kind: c.kind,
-                            verdict: c.verdict.as_str().into(),
-                            measured: c.measured,
-                            bound: c.bound,
-                            first_failure_s: c.first_failure_s,
-                            at: c.at,
-                            message: c.message,
-                            limit: c.limit,
-                            margin: c.margin,
-                            step: c.step,
-                            bound_from: c.bound_from,
-                        })
-                        .collect(),
+                    checks: judged.checks,
                     events,
                     artifact,
                     finished_at: r.finished_at,

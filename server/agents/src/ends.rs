@@ -183,7 +183,7 @@ pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
     CheckRow {
         name: c.name.clone(),
         kind: c.kind.clone(),
-        verdict: c.verdict.name().into(),
+        verdict: api_verdict(c.verdict),
         measured: c.measured,
         bound: c.bound.clone(),
         first_failure_s: c.first_failure_s,
@@ -193,6 +193,19 @@ pub fn check_row(c: &sim::verdict::Check) -> CheckRow {
         margin: c.margin,
         step: c.step.and_then(|s| Some(api::CheckStep { index: u32::try_from(s.index).ok()?, t_s: s.t_s })),
         bound_from: c.bound_from.map(bound_from),
+    }
+}
+
+/// The runner's verdict as the API's.
+pub fn api_verdict(v: sim::verdict::Verdict) -> api::Verdict {
+    use sim::verdict::Verdict as V;
+    match v {
+        V::NotSet => api::Verdict::NotSet,
+        V::Pass => api::Verdict::Pass,
+        V::Inconclusive => api::Verdict::Inconclusive,
+        V::Fail => api::Verdict::Fail,
+        V::Aborted => api::Verdict::Aborted,
+        V::Error => api::Verdict::Error,
     }
 }
 

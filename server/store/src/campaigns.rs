@@ -74,7 +74,7 @@ pub(super) fn observed(f: &FinishedRun) -> Observed {
                 name: c.name.clone(),
                 kind: c.kind.clone(),
                 at: c.at.clone(),
-                passed: c.verdict == "pass",
+                passed: c.verdict == api::Verdict::Pass,
             })
             .collect(),
         ..Observed::default()

@@ -262,7 +262,7 @@ async fn merged_statistics(store: Store) {
                 let check = |name: &str, kind: &str, ok: bool| CheckRow {
                     name: name.into(),
                     kind: kind.into(),
-                    verdict: if ok { "pass" } else { "fail" }.into(),
+                    verdict: if ok { api::Verdict::Pass } else { api::Verdict::Fail },
                     measured: None,
                     bound: String::new(),
                     first_failure_s: None,
