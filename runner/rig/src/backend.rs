@@ -191,20 +191,62 @@ const LAG_GAIN_MIN_R2: f64 = 0.95;
 
 /// The newest sweeps looked at (about 0.3 s of them): the run trips when the newest and at
 /// least [`LAG_SWEEPS_BEYOND`] of them find a lag beyond the allowance that fits clearly better
-/// than the probe's, within [`LAG_SPREAD_MS`] of each other. A changed delay stays and keeps
-/// its lag; one sweep's lag scatters by tens of ms when the cavitator moves slowly, and an
-/// excitation's transient can carry a few sweeps to a spurious lag (docs/rig-protocol.md §3).
+/// than the probe's, in a run where each lag rises at most [`LAG_RISE_MS`] or falls at most
+/// [`LAG_FALL_MS`] from the one before, all within [`LAG_SPREAD_MS`]. A changed delay stays or
+/// climbs and the estimate with it; an excitation's transient carries a few sweeps to lags that
+/// rise and fall back by 10 ms and more (docs/rig-protocol.md §3).
 const LAG_SWEEPS: usize = 12;
 
 /// See [`LAG_SWEEPS`].
 const LAG_SWEEPS_BEYOND: usize = 8;
 
-/// The most the departing lags of [`LAG_SWEEPS`] may differ, ms: during a 40 ms/s ramp the
-/// estimate climbs 40 → 56 ms over its first 8 departing sweeps (it follows the window's
-/// strongest excitation, so faster than the delay itself; docs/rig-protocol.md §3).
+/// The most a departing lag may rise from the one before, ms: during a 40 ms/s ramp the
+/// estimate climbs by up to 10 ms a sweep as the window follows it (docs/rig-protocol.md §3).
+const LAG_RISE_MS: f64 = 12.0;
+
+/// The most a departing lag may fall from the one before, ms: a ramp's estimate dips by up to
+/// 8 ms on a loaded host, a transient's falls back by 10–70 ms (docs/rig-protocol.md §3).
+const LAG_FALL_MS: f64 = 8.0;
+
+/// The most the departing lags of a run may differ, ms: during a 40 ms/s ramp the estimate
+/// climbs 40 → 56 ms over its first 8 departing sweeps (docs/rig-protocol.md §3).
 const LAG_SPREAD_MS: f64 = 50.0;
 
-/// The in-run loop-delay watch: the sliding window and the budget it is held to.
+/// The departing lags of the newest [`LAG_SWEEPS`] sweeps (a fixed ring, no allocation).
+#[derive(Clone, Copy, Debug)]
+struct Departures {
+    /// The lag each sweep found beyond the allowance, ms, if it did; `seen` counts the sweeps.
+    lags: [Option<f64>; LAG_SWEEPS],
+    seen: usize,
+}
+
+impl Departures {
+    const fn new() -> Self {
+        Self { lags: [None; LAG_SWEEPS], seen: 0 }
+    }
+
+    /// Records one sweep's departing lag (`None`: it did not depart) and returns how many of
+    /// the newest sweeps departed in a run ending with this one: counted back from it, skipping
+    /// the sweeps that did not depart, while each lag is at most `rise_ms` below and `fall_ms`
+    /// above the next newer one and all lie within `spread_ms` (0 when this one did not depart).
+    fn record(&mut self, lag_ms: Option<f64>, rise_ms: f64, fall_ms: f64, spread_ms: f64) -> usize {
+        self.lags[self.seen % LAG_SWEEPS] = lag_ms;
+        self.seen += 1;
+        let Some(mut newer) = lag_ms else { return 0 };
+        let (mut lo, mut hi, mut n) = (newer, newer, 0);
+        for k in 0..LAG_SWEEPS {
+            let Some(l) = self.lags[(self.seen - 1 + LAG_SWEEPS - k) % LAG_SWEEPS] else { continue };
+            (lo, hi) = (lo.min(l), hi.max(l));
+            if newer - l > rise_ms || l - newer > fall_ms || hi - lo > spread_ms {
+                break;
+            }
+            n += 1;
+            newer = l;
+        }
+        n
+    }
+}
+
 #[derive(Clone, Debug)]
 struct LagWatch {
     window: LagWindow,
@@ -220,9 +262,8 @@ struct LagWatch {
     gain_ref: f64,
     allowance_ms: f64,
     analysed_ms: f64,
-    /// The lag each of the newest sweeps found beyond, ms, if it did (a ring of [`LAG_SWEEPS`]).
-    beyond: [Option<f64>; LAG_SWEEPS],
-    seen: usize,
+    /// The lags the newest sweeps found beyond the allowance.
+    beyond: Departures,
     /// A read whose transducer record is older than this (half the allowance) taints the window:
     /// a force held back on the host while the deflection moves on reads as up to as much lag
     /// as the hold, which no loop delay caused; a shorter hold cannot alone carry the nominal
@@ -434,8 +475,7 @@ impl RigBackend {
             gain_ref: probe.gain,
             allowance_ms: allowance.as_secs_f64() * 1e3,
             analysed_ms: analysed.as_secs_f64() * 1e3,
-            beyond: [None; LAG_SWEEPS],
-            seen: 0,
+            beyond: Departures::new(),
             hold: allowance / 2,
             pushed: 0,
             clean_from: 0,
@@ -708,8 +748,7 @@ impl RigBackend {
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
         if w.pushed < w.clean_from {
-            w.beyond[w.seen % LAG_SWEEPS] = None;
-            w.seen += 1;
+            w.beyond.record(None, 0.0, 0.0, 0.0);
             return;
         }
         let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
@@ -720,12 +759,9 @@ impl RigBackend {
         if e.trusted() && e.rho >= LAG_GAIN_MIN_R2 && delay_ms <= w.allowance_ms && e.gain.is_finite() {
             w.gain_ref += LAG_GAIN_FOLLOW * (e.gain - w.gain_ref);
         }
-        w.beyond[w.seen % LAG_SWEEPS] = beyond.then_some(lag_ms);
-        w.seen += 1;
-        let lags = w.beyond.iter().flatten();
-        let (lo, hi, n) =
-            lags.fold((f64::INFINITY, f64::NEG_INFINITY, 0), |(lo, hi, n), &l| (lo.min(l), hi.max(l), n + 1));
-        if beyond && n >= LAG_SWEEPS_BEYOND && hi - lo <= LAG_SPREAD_MS {
+        let run =
+            w.beyond.record(beyond.then_some(lag_ms), LAG_RISE_MS, LAG_FALL_MS.max(w.step_ms), LAG_SPREAD_MS);
+        if run >= LAG_SWEEPS_BEYOND {
             let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
             self.monitor.raise(Trip::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms });
         }
@@ -1068,6 +1104,47 @@ mod tests {
 
     fn floor(origin: Instant) -> RttFloor {
         RttFloor { origin, bucket: 0, min_ns: [u64::MAX; 2] }
+    }
+
+    /// Feeds the sweeps' departing lags in order; the run's length after each.
+    fn runs(lags: &[Option<f64>]) -> Vec<usize> {
+        let mut d = Departures::new();
+        lags.iter().map(|&l| d.record(l, LAG_RISE_MS, LAG_FALL_MS, LAG_SPREAD_MS)).collect()
+    }
+
+    #[test]
+    fn a_scattered_step_cluster_does_not_trip_the_loop_delay_while_a_steady_climb_does() {
+        // A step's transient in a logged nominal Fig. 12 run (52, 58, 66, 66, 56 ms), continued
+        // by as scattered lags: every sweep departs, all within 26 ms of each other (which the
+        // spread alone let trip), but the lags fall back by 10–22 ms or jump by 14 ms and more.
+        let cluster = [52.0, 58.0, 66.0, 66.0, 56.0, 70.0, 48.0, 62.0, 76.0, 60.0, 50.0, 68.0].map(Some);
+        assert_eq!(runs(&cluster), [1, 2, 3, 4, 1, 1, 1, 1, 1, 1, 1, 1]);
+        // A logged 40 ms/s ramp's first departing sweeps, one of them not departing: the eighth
+        // departing sweep trips, not one before.
+        let ramp = [
+            Some(40.0),
+            Some(42.0),
+            Some(42.0),
+            None,
+            Some(44.0),
+            Some(46.0),
+            Some(48.0),
+            Some(46.0),
+            Some(46.0),
+        ];
+        let n = runs(&ramp);
+        assert_eq!(n, [1, 2, 3, 0, 4, 5, 6, 7, 8]);
+        assert!(n[..8].iter().all(|&n| n < LAG_SWEEPS_BEYOND) && n[8] >= LAG_SWEEPS_BEYOND, "{n:?}");
+        // Later in a logged ramp the estimate climbs fast and dips: still one run.
+        assert_eq!(runs(&[44.0, 50.0, 58.0, 64.0, 68.0, 70.0, 66.0, 62.0].map(Some))[7], 8);
+        // A jump breaks the run, and only the newest twelve sweeps count.
+        let mut jump = vec![Some(40.0); 7];
+        jump.extend([Some(60.0), Some(60.0), Some(50.0)]);
+        assert_eq!(runs(&jump)[7..], [1, 2, 1]);
+        let mut old = vec![Some(40.0); 7];
+        old.extend([None; 11]);
+        old.push(Some(40.0));
+        assert_eq!(runs(&old)[18], 1, "seven departing sweeps, all older than the newest twelve");
     }
 
     #[test]
