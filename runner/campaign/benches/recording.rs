@@ -1,7 +1,8 @@
 //! What a run of a sweep costs beyond its loop, and what recording adds: the paper's 62 s
 //! maneuver over 100 seeds (scenarios/bench/fig12_sweep_100.rhai; `HSSV_BENCH_SEEDS` for
 //! another count) flown with every run recorded and with none, alternately, in one process, on
-//! all cores, and the hybrid loop alone on that maneuver (one thread, no prediction, metrics or
+//! all cores, and the hybrid loop alone on that maneuver (one thread, its configuration prepared
+//! once as a sweep does, no prediction, metrics or
 //! checks). Prints the CPU time a run (user + system of the process) of each and the ratios
 //! (goals, docs/performance.md: unrecorded ≤ 1.3× the loop; recorded ≤ 1.5× unrecorded) and
 //! the recordings' size. `cargo bench -p campaign --bench recording [-- ROUNDS]`.
@@ -40,11 +41,14 @@ fn main() {
     let paper =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper/fig12_tracking_and_gust.rhai");
     let spec = RunSpec::from_plan(&compile_file(&paper, &ScenarioOptions::default()).unwrap().plan).unwrap();
+    // Prepared once, as every seed of a sweep shares its configuration's preparation.
+    let mut prepared = spec.prepare().unwrap();
+    prepared.prediction = Default::default();
     let mut best_loop = f64::INFINITY;
     for _ in 0..rounds {
         let c0 = cpu_s();
         for _ in 0..20 {
-            std::hint::black_box(spec.execute(Vec::new(), &mut Discard).unwrap().stats.steps);
+            std::hint::black_box(spec.execute_prepared(&prepared, &mut Discard).unwrap().stats.steps);
         }
         best_loop = best_loop.min((cpu_s() - c0) / 20.0);
     }
