@@ -432,3 +432,48 @@ fn rt_unset_overload_limits_default_to_the_calibrations_rated_range() {
     let note = b.overload_note().expect("the torque limit is derived").to_string();
     assert!(note.starts_with("overload limits |F| 600.0 N, |T| 2147.50 N m"), "{note}");
 }
+
+/// How long after the crossing a 40 ms/s ramp aborts, by where in the plan it crosses: the
+/// ramp starts at ten times 0.1 s apart (one gust half-period). The in-run estimate reads the
+/// delay of the deflection's newest bend, and the 0.5 Hz gust bends it once a second, so the
+/// time depends on the phase (docs/rig-protocol.md §3). Prints each run; every one must abort
+/// on the loop delay within 1.5 s × slack. About 70 s: run with --ignored.
+#[test]
+#[ignore = "about 70 s: run with --ignored"]
+fn rt_a_ramps_abort_time_over_the_gusts_phase() {
+    let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
+    let mut times = Vec::new();
+    for k in 0..10 {
+        let after = format!("{:.1}", 2.5 + 0.1 * f64::from(k));
+        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", &after, "--realtime"]);
+        let mut rig = emu.rig();
+        rig.limits.stale_ms = 19;
+        let r = fly("ramp_phase", rig, PLAN);
+        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+        let reason = r.abort_reason.clone().unwrap_or_default();
+        assert!(reason.contains("loop delay: force path delay"), "{reason}");
+        let lines = emu.wait_safe();
+        let wall = |prefix: &str, has: &str| -> Vec<i64> {
+            lines
+                .iter()
+                .filter(|l| l.starts_with(prefix) && l.contains(has))
+                .filter_map(|l| field::<i64>(l, "wall_us="))
+                .collect()
+        };
+        let active = wall("faults active", "")[0];
+        // The plan's gust comes on at t = 0.5 s: the run's clock on the emulator's.
+        let t0 = wall("gust ", "on=1")[0] - 500_000;
+        let crossing = active + ((38.8 - number_after(&reason, "link round trip ")) / 40.0 * 1e6) as i64;
+        let tripped = *wall("servo ", "neutral=1").iter().find(|&&w| w > active).expect("the trip's neutral");
+        let after_s = (tripped - crossing) as f64 * 1e-6;
+        eprintln!(
+            "ramp from {after} s: crosses at t = {:.3} s, aborted {after_s:.3} s later (t = {:.3} s)",
+            (crossing - t0) as f64 * 1e-6,
+            (tripped - t0) as f64 * 1e-6
+        );
+        assert!(after_s > -0.1 && after_s < bound, "{after_s} s: {reason}");
+        times.push(after_s);
+    }
+    let within = times.iter().filter(|&&t| t < 1.0).count();
+    eprintln!("{within} of {} within 1 s of the crossing; {times:.3?}", times.len());
+}
