@@ -8,7 +8,6 @@ use campaign::run::{Discard, RunSpec};
 use criterion::{Criterion, criterion_group, criterion_main};
 use plan::Backend;
 use scenario::{ScenarioOptions, compile_file};
-use sim::engine::Sample;
 use std::hint::black_box;
 use std::path::Path;
 use std::sync::Arc;

@@ -195,6 +195,12 @@ pub struct ObservedCheck {
 }
 
 impl ObservedCheck {
+    /// A check as the statistics count it; `None` for a report, which records a value and
+    /// judges nothing.
+    pub fn counted(name: String, kind: String, at: Option<String>, passed: bool) -> Option<Self> {
+        (kind != "report").then_some(Self { name, kind, at, passed })
+    }
+
     /// What identifies the check across points: its kind and place in the script, else its name.
     fn key(&self) -> (String, String) {
         match &self.at {
@@ -239,22 +245,24 @@ impl From<&RunResult> for Observed {
         Self {
             index: Some(r.index),
             params: r.params.clone(),
-            passed: matches!(r.verdict, Verdict::Pass | Verdict::NotSet),
+            passed: verdict_passes(r.verdict.name()),
             metrics: r.metrics.clone(),
-            // A report records a value and judges nothing: not a check to count.
             checks: r
                 .checks
                 .iter()
-                .filter(|c| c.kind != "report")
-                .map(|c| ObservedCheck {
-                    name: c.name.clone(),
-                    kind: c.kind.clone(),
-                    at: c.at.as_ref().map(plan::Loc::short),
-                    passed: c.verdict == Verdict::Pass,
+                .filter_map(|c| {
+                    let at = c.at.as_ref().map(plan::Loc::short);
+                    ObservedCheck::counted(c.name.clone(), c.kind.clone(), at, c.verdict == Verdict::Pass)
                 })
                 .collect(),
         }
     }
+}
+
+/// Whether a run with this verdict (its stored name) counts as passed: `pass`, or `not_set`
+/// (a run that judged nothing failed nothing).
+pub fn verdict_passes(verdict: &str) -> bool {
+    matches!(verdict, "pass" | "not_set")
 }
 
 /// The statistics of `runs` (e.g. every point of a sweep).

@@ -2,7 +2,7 @@
 
 use super::{Backend, FinishedRun, Page, Store, StoreResult};
 use campaign::merged::Merged;
-use campaign::stats::{Observed, ObservedCheck};
+use campaign::stats::{Observed, ObservedCheck, verdict_passes};
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 use std::collections::BTreeMap;
@@ -62,19 +62,19 @@ const CAMPAIGN_COLUMNS: &str = "SELECT c.id, c.name, c.scenario_version_id, v.sc
 /// What the statistics count of a run's end: its verdict, metrics and judged checks.
 pub(super) fn observed(f: &FinishedRun) -> Observed {
     Observed {
-        passed: matches!(f.verdict.as_deref(), Some("pass" | "not_set")),
+        passed: f.verdict.as_deref().is_some_and(verdict_passes),
         // As stored: a repeated name keeps its last value.
         metrics: f.metrics.iter().cloned().collect(),
-        // A report records a value and judges nothing: not a check to count.
         checks: f
             .checks
             .iter()
-            .filter(|c| c.kind != "report")
-            .map(|c| ObservedCheck {
-                name: c.name.clone(),
-                kind: c.kind.clone(),
-                at: c.at.clone(),
-                passed: c.verdict == api::Verdict::Pass,
+            .filter_map(|c| {
+                ObservedCheck::counted(
+                    c.name.clone(),
+                    c.kind.clone(),
+                    c.at.clone(),
+                    c.verdict == api::Verdict::Pass,
+                )
             })
             .collect(),
         ..Observed::default()
@@ -159,7 +159,7 @@ impl Store {
             .iter()
             .filter(|(_, _, st, _, _)| st != "queued" && st != "running")
             .map(|(rid, verdict, _, index, params)| {
-                let passed = matches!(verdict.as_deref(), Some("pass" | "not_set"));
+                let passed = verdict.as_deref().is_some_and(verdict_passes);
                 // The point and its swept values, for the campaign checks that compare points.
                 let index = index.and_then(|i| usize::try_from(i).ok());
                 let params = serde_json::from_str(params).unwrap_or_default();
@@ -174,7 +174,7 @@ impl Store {
         }
         for (rid, name, verdict, kind, at) in checks {
             if let Some(o) = by_run.get_mut(&rid) {
-                o.checks.push(ObservedCheck { name, kind, at, passed: verdict == "pass" });
+                o.checks.extend(ObservedCheck::counted(name, kind, at, verdict == "pass"));
             }
         }
         Ok((by_run.into_values().collect(), complete))
