@@ -62,6 +62,14 @@ pub fn api_error_class(c: model::error::ErrorClass) -> api::ErrorClass {
     }
 }
 
+/// The API's error class as the runner's (the inverse of [`api_error_class`]).
+pub fn model_error_class(c: api::ErrorClass) -> model::error::ErrorClass {
+    match c {
+        api::ErrorClass::Input => model::error::ErrorClass::Input,
+        api::ErrorClass::Environment => model::error::ErrorClass::Environment,
+    }
+}
+
 /// How a run ended, as stored: status from how it stopped, the result's verdict, metrics,
 /// checks and artifact, the loop's markers and a final status event.
 pub fn finished(

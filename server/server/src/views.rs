@@ -15,14 +15,6 @@ pub(crate) fn json_text(s: &str) -> Value {
     serde_json::from_str(s).unwrap_or(Value::Null)
 }
 
-/// The API's error class as the runner's.
-pub(crate) fn error_class(c: api::ErrorClass) -> model::error::ErrorClass {
-    match c {
-        api::ErrorClass::Input => model::error::ErrorClass::Input,
-        api::ErrorClass::Environment => model::error::ErrorClass::Environment,
-    }
-}
-
 /// A run as listed.
 pub(crate) fn run(r: &RunRow) -> api::RunSummary {
     let status = r.status();

@@ -66,7 +66,7 @@ pub fn run_result(job: &Job, run: &RunDetails) -> RunResult {
         csv: None,
         abort_reason: r.abort_reason.clone(),
         error,
-        error_class: r.error_class.map(crate::views::error_class),
+        error_class: r.error_class.map(agents::ends::model_error_class),
         seed: r.seed.and_then(|s| u64::try_from(s).ok()).unwrap_or(job.plan.config.seed),
         backend: r.backend.as_str().to_string(),
         vehicle: r.vehicle.clone(),
