@@ -1240,7 +1240,9 @@ async fn forward_run(
                         if let Some(hz) = rate.update(frame.t, behind, drained) {
                             let m = json!({"type": "rate", "run": run, "rate_hz": hz, "asked_hz": rate.asked_hz});
                             if backlog.push(Arc::new(Frame { t: frame.t, kind: FrameKind::Event, text: m.to_string().into() })) {
+                                // A frame this message pushed out is dropped like any other.
                                 dropped += 1;
+                                counters.dropped(1);
                             }
                         }
                     }
