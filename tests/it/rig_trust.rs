@@ -437,11 +437,14 @@ fn rt_unset_overload_limits_default_to_the_calibrations_rated_range() {
 /// ramp starts at ten times 0.1 s apart (one gust half-period). The in-run estimate reads the
 /// delay of the deflection's newest bend, and the 0.5 Hz gust bends it once a second, so the
 /// time depends on the phase (docs/rig-protocol.md §3). Prints each run; every one must abort
-/// on the loop delay within 1.5 s × slack. About 70 s: run with --ignored.
+/// on the loop delay within 1.5 s × slack. About 70 s: run with --ignored. Built with
+/// `--features rig/lag-trace` and `HSSV_LAG_TRIP=off` it flies each ramp to the end and prints
+/// the crossings only, for `scripts/lag-replay`.
 #[test]
 #[ignore = "about 70 s: run with --ignored"]
 fn rt_a_ramps_abort_time_over_the_gusts_phase() {
     let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
+    let replay = std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off");
     let mut times = Vec::new();
     for k in 0..10 {
         let after = format!("{:.1}", 2.5 + 0.1 * f64::from(k));
@@ -449,9 +452,6 @@ fn rt_a_ramps_abort_time_over_the_gusts_phase() {
         let mut rig = emu.rig();
         rig.limits.stale_ms = 19;
         let r = fly("ramp_phase", rig, PLAN);
-        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
-        let reason = r.abort_reason.clone().unwrap_or_default();
-        assert!(reason.contains("loop delay: force path delay"), "{reason}");
         let lines = emu.wait_safe();
         let wall = |prefix: &str, has: &str| -> Vec<i64> {
             lines
@@ -463,6 +463,14 @@ fn rt_a_ramps_abort_time_over_the_gusts_phase() {
         let active = wall("faults active", "")[0];
         // The plan's gust comes on at t = 0.5 s: the run's clock on the emulator's.
         let t0 = wall("gust ", "on=1")[0] - 500_000;
+        if replay {
+            // The crossing follows from the round trip the sweeps print beside it.
+            eprintln!("ramp from {after} s: faults active at t = {:.3} s", (active - t0) as f64 * 1e-6);
+            continue;
+        }
+        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
+        let reason = r.abort_reason.clone().unwrap_or_default();
+        assert!(reason.contains("loop delay: force path delay"), "{reason}");
         let crossing = active + ((38.8 - number_after(&reason, "link round trip ")) / 40.0 * 1e6) as i64;
         let tripped = *wall("servo ", "neutral=1").iter().find(|&&w| w > active).expect("the trip's neutral");
         let after_s = (tripped - crossing) as f64 * 1e-6;

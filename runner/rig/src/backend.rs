@@ -743,17 +743,24 @@ impl RigBackend {
         let n = f64::from(w.acc.2);
         let (p, f) = (w.acc.0 / n, w.acc.1 / n);
         let (p0, f0) = *w.origin.get_or_insert((p, f));
-        w.window.push(w.lowpass[0].step(p - p0), w.lowpass[1].step(f - f0));
+        let (pf, ff) = (w.lowpass[0].step(p - p0), w.lowpass[1].step(f - f0));
+        w.window.push(pf, ff);
         w.pushed += 1;
+        #[cfg(feature = "lag-trace")]
+        eprintln!("lag-push t={:.3} p={pf:.6e} f={ff:.6e}", w.pushed as f64 * w.step_ms * 1e-3);
         w.acc = (0.0, 0.0, 0);
         let Some(e) = w.window.advance(LAGS_PER_STEP) else { return };
         if w.pushed < w.clean_from {
             w.beyond.record(None, 0.0, 0.0, 0.0);
+            #[cfg(feature = "lag-trace")]
+            eprintln!("lag-sweep t={:.3} clean=false", w.pushed as f64 * w.step_ms * 1e-3);
             return;
         }
         let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
         let lag_ms = e.steps as f64 * w.step_ms;
         let delay_ms = lag_ms + rtt_ms;
+        #[cfg(feature = "lag-trace")]
+        let gain_ref = w.gain_ref;
         let same_gain = (e.gain / w.gain_ref - 1.0).abs() <= LAG_GAIN_TOLERANCE;
         let beyond = e.departs() && same_gain && delay_ms > w.allowance_ms;
         if e.trusted() && e.rho >= LAG_GAIN_MIN_R2 && delay_ms <= w.allowance_ms && e.gain.is_finite() {
@@ -761,6 +768,22 @@ impl RigBackend {
         }
         let run =
             w.beyond.record(beyond.then_some(lag_ms), LAG_RISE_MS, LAG_FALL_MS.max(w.step_ms), LAG_SPREAD_MS);
+        #[cfg(feature = "lag-trace")]
+        eprintln!(
+            "lag-sweep t={:.3} clean=true lag={lag_ms:.1} rtt={rtt_ms:.2} rho={:.4} exc={:.5} gain={:.3} ref={:.3} \
+             contrast={:.3} trusted={} departs={} beyond={beyond} run={run} allowance={:.2}",
+            w.pushed as f64 * w.step_ms * 1e-3,
+            e.rho,
+            e.excitation.to_degrees(),
+            e.gain,
+            gain_ref,
+            e.contrast,
+            e.trusted(),
+            e.departs(),
+            w.allowance_ms
+        );
+        #[cfg(feature = "lag-trace")]
+        let run = if std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off") { 0 } else { run };
         if run >= LAG_SWEEPS_BEYOND {
             let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
             self.monitor.raise(Trip::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms });
