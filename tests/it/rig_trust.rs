@@ -464,6 +464,11 @@ fn rt_a_ramps_abort_time_over_the_gusts_phase() {
         // The plan's gust comes on at t = 0.5 s: the run's clock on the emulator's.
         let t0 = wall("gust ", "on=1")[0] - 500_000;
         if replay {
+            let reason = r.abort_reason.as_deref().unwrap_or("");
+            assert!(
+                !reason.contains("loop delay"),
+                "HSSV_LAG_TRIP=off needs --features rig/lag-trace: {reason}"
+            );
             // The crossing follows from the round trip the sweeps print beside it.
             eprintln!("ramp from {after} s: faults active at t = {:.3} s", (active - t0) as f64 * 1e-6);
             continue;
