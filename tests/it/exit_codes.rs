@@ -3,6 +3,7 @@
 //! cannot be reached or bound is the environment's fault (3), a malformed URL or file the input's (2).
 
 use crate::support::server::{Server, fresh_dir, hssv_token, root};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn hssv(args: &[&str]) -> Output {
@@ -156,6 +157,14 @@ fn a_rig_socket_that_cannot_be_bound_is_exit_3() {
     drop(taken);
 }
 
+/// A fresh folder `name` holding a short rig plan, `rig.rhai`.
+fn rig_plan(name: &str) -> (PathBuf, PathBuf) {
+    let dir = fresh_dir(name);
+    let rig = dir.join("rig.rhai");
+    std::fs::write(&rig, "backend(\"rig\");\nsettle(0.5);\nhold(1.0);\n").unwrap();
+    (dir, rig)
+}
+
 /// A `[rig]` section whose transducer and flight computer are loopback ports nothing listens
 /// on (bound, then released), each given up after 300 ms.
 fn unreachable_rig() -> Vec<String> {
@@ -179,9 +188,7 @@ fn unreachable_rig() -> Vec<String> {
 crate::support::server::both! {
 #[test]
 fn a_rig_run_that_cannot_reach_its_rig_is_exit_3_and_one_with_no_rig_exit_2() {
-    let dir = fresh_dir("exit_codes_rig_unreachable");
-    let rig = dir.join("rig.rhai");
-    std::fs::write(&rig, "backend(\"rig\");\nsettle(0.5);\nhold(1.0);\n").unwrap();
+    let (dir, rig) = rig_plan("exit_codes_rig_unreachable");
     let rig = rig.to_str().unwrap();
     // Flown by the server's own worker: the run ends `error`, its class the environment's.
     let lines = unreachable_rig();
@@ -204,9 +211,7 @@ fn a_rig_run_that_cannot_reach_its_rig_is_exit_3_and_one_with_no_rig_exit_2() {
 crate::support::server::both! {
 #[test]
 fn a_rig_run_an_agent_cannot_fly_for_want_of_its_rig_is_exit_3_through_the_server() {
-    let dir = fresh_dir("exit_codes_rig_agent");
-    let rig = dir.join("rig.rhai");
-    std::fs::write(&rig, "backend(\"rig\");\nsettle(0.5);\nhold(1.0);\n").unwrap();
+    let (dir, rig) = rig_plan("exit_codes_rig_agent");
     let lines = unreachable_rig();
     let mut config = lines.clone();
     config.extend(["[agents]".to_string(), "remote_rig = true".into(), "embedded_sims = false".into()]);

@@ -13,6 +13,21 @@ fn temp_db(name: &str) -> std::path::PathBuf {
 /// Where a test's store lives on `backend`: a fresh SQLite file, or a fresh database in the
 /// cluster of `HSSV_TEST_PG` (None: no cluster here, the PostgreSQL half is skipped; in CI
 /// that is a failure).
+/// A queued simulated run of vehicle `v` and controller `c` with these swept values.
+fn sim_run(sweep_index: Option<i64>, params_json: &str) -> NewRun {
+    NewRun {
+        sweep_index,
+        params_json: params_json.into(),
+        overrides_json: "{}".into(),
+        plan_json: "{}".into(),
+        backend: "sim".into(),
+        priority: 0,
+        realtime: false,
+        vehicle: "v".into(),
+        controller: "c".into(),
+    }
+}
+
 async fn location(backend: Backend, name: &str) -> Option<Location> {
     match backend {
         Backend::Sqlite => Some(Location::Sqlite(temp_db(name))),
@@ -95,17 +110,7 @@ async fn submission_round_trip(store: Store) {
     let (same, created) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 2).await.unwrap();
     assert!(!created);
     assert_eq!(same.id, v.id);
-    let run = NewRun {
-        sweep_index: Some(0),
-        params_json: "{\"seed\":1}".into(),
-        overrides_json: "{}".into(),
-        plan_json: "{}".into(),
-        backend: "sim".into(),
-        priority: 0,
-        realtime: false,
-        vehicle: "v".into(),
-        controller: "c".into(),
-    };
+    let run = sim_run(Some(0), "{\"seed\":1}");
     let sub = Submission {
         scenario_version_id: v.id,
         campaign: Some(NewCampaign { name: "s".into(), axes_json: "[]".into() }),
@@ -216,17 +221,7 @@ async fn merged_statistics(store: Store) {
     use campaign::stats::stats_of;
     let (v, _) = store.add_scenario_version("m", "hold(1.0);", "sha256:bb", 1).await.unwrap();
     let points = 2_500;
-    let run = |i: usize| NewRun {
-        sweep_index: Some(i as i64),
-        params_json: format!("{{\"seed\":{i}}}"),
-        overrides_json: "{}".into(),
-        plan_json: "{}".into(),
-        backend: "sim".into(),
-        priority: 0,
-        realtime: false,
-        vehicle: "v".into(),
-        controller: "c".into(),
-    };
+    let run = |i: usize| sim_run(Some(i as i64), &format!("{{\"seed\":{i}}}"));
     let sub = Submission {
         scenario_version_id: v.id,
         campaign: Some(NewCampaign { name: "m".into(), axes_json: "[]".into() }),
@@ -352,17 +347,7 @@ async fn a_stored_name_outside_its_closed_list_is_an_error_naming_the_row() {
         let Some(at) = location(backend, "closed").await else { continue };
         let store = Store::open_at(&at).await.unwrap();
         let (v, _) = store.add_scenario_version("s", "hold(1.0);", "sha256:aa", 1).await.unwrap();
-        let run = NewRun {
-            sweep_index: None,
-            params_json: "{}".into(),
-            overrides_json: "{}".into(),
-            plan_json: "{}".into(),
-            backend: "sim".into(),
-            priority: 0,
-            realtime: false,
-            vehicle: "v".into(),
-            controller: "c".into(),
-        };
+        let run = sim_run(None, "{}");
         let sub =
             Submission { scenario_version_id: v.id, campaign: None, runs: vec![run], now: 10, owner: None };
         let id = store.submit(&sub).await.unwrap().run_ids[0];
