@@ -19,11 +19,17 @@ export const screenshots = (out) => async (page, name) => {
   console.log(`screenshot ${path}`);
 };
 
+/** What the browser itself logs of a request or a WebSocket the server refused or did not
+ *  answer (a restart under the page): the network's doing, not the page's. A WebSocket refused
+ *  in its handshake (a wrong path, a bad token) is still an error. */
+const transportError = (text) =>
+  text.startsWith('Failed to load resource') || /^WebSocket connection to .* failed: Error in connection establishment: net::ERR_CONNECTION_REFUSED$/.test(text);
+
 /** Watches `page` for page errors and console errors (pushed to `errors` under `name`), then
  *  signs in at `url` with `token` and waits for the role to show. */
 export async function signIn(page, url, token, name, errors) {
   page.on('pageerror', (e) => errors.push(`${name}: ${e.message}`));
-  page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) errors.push(`${name} console: ${m.text()}`); });
+  page.on('console', (m) => { if (m.type() === 'error' && !transportError(m.text())) errors.push(`${name} console: ${m.text()}`); });
   await page.goto(`${url}/#/help`);
   await page.waitForSelector('#login:not([hidden])');
   await page.fill('#login-token', token);

@@ -8,6 +8,7 @@
 //! (`truth.mjs`), and the pages read at a glance (`glance.mjs`). Screenshots are kept under
 //! `target/dashboard-artifacts/`.
 
+use crate::support::last_lines;
 use crate::support::server as server_support;
 
 use serde_json::{Value, json};
@@ -248,7 +249,8 @@ fn node_logs(script: &Path, out: &Path) -> (PathBuf, PathBuf) {
     (out.join(format!("{stem}.out")), out.join(format!("{stem}.err")))
 }
 
-/// Panics with the script's output and the server's stderr unless it exited 0 and printed `ok`.
+/// Panics unless the script exited 0 and printed `ok`, with what failed first (the script's
+/// stderr) and the ends of its output and of the server's stderr; the whole logs stay in `out`.
 fn node_passed(
     s: &Server,
     script: &Path,
@@ -260,11 +262,15 @@ fn node_passed(
     let (log, err) = node_logs(script, out);
     let printed = std::fs::read_to_string(&log).unwrap_or_default();
     println!("{printed}");
+    let thrown = std::fs::read_to_string(&err).unwrap_or_default();
+    let thrown: String = thrown.lines().take(12).collect::<Vec<_>>().join("\n");
     assert!(
         status.is_some_and(|st| st.success()) && printed.contains(ok),
-        "{status:?} (None: still running after {deadline:?})\n{printed}\n{}\nserver stderr:\n{}",
-        std::fs::read_to_string(&err).unwrap_or_default(),
-        s.stderr()
+        "{status:?} (None: still running after {deadline:?})\n{thrown}\n--- its output, last lines:\n{}\n\
+         --- server stderr, last lines:\n{}\n(whole logs in {})",
+        last_lines(&printed, 12),
+        last_lines(&s.stderr(), 12),
+        out.display()
     );
 }
 
@@ -439,6 +445,9 @@ fn the_live_page_shows_the_servers_truth_through_run_changes_restarts_and_a_slow
         }
         if std::fs::remove_file(out.join("restart.request")).is_ok() {
             s.terminate(Duration::from_secs(60));
+            // Down for longer than the page's reconnect interval (2 s), as a restart on a loaded
+            // machine may be: the page's attempts in between fail, and that is no page error.
+            std::thread::sleep(Duration::from_secs(5));
             s = Server::start_bound(&dir, &cfg, &bind, true).0;
             std::fs::write(out.join("restart.done"), "").unwrap();
         }
