@@ -8,6 +8,7 @@
 //! The Python tools are installed by `scripts/test-all`; without them these checks say so
 //! and pass, except under CI (`CI` set), where a missing tool fails.
 
+use crate::support::last_lines;
 use crate::support::server as server_support;
 
 use serde_json::Value;
@@ -137,10 +138,10 @@ async fn a_property_based_run_driven_by_the_document_finds_no_server_error() {
         .args(["--exclude-operation-id", "agents_telemetry"])
         .current_dir(&dir);
     let (status, report) = run_until(cmd, Duration::from_secs(600), &dir.join("schemathesis.txt"));
-    assert!(status.success(), "schemathesis found problems ({status}):\n{report}\n{}", tail(&s.stderr()));
+    assert!(status.success(), "schemathesis found problems ({status}):\n{report}\n{}", last_lines(&s.stderr(), 40));
     assert!(report.contains("passed"), "{report}");
     let err = s.stderr();
-    assert!(!err.contains("panicked"), "the server panicked:\n{}", tail(&err));
+    assert!(!err.contains("panicked"), "the server panicked:\n{}", last_lines(&err, 40));
     assert_eq!(s.get("/api/v1/health").await.status, 200, "the server still answers");
 }
 }
@@ -302,8 +303,4 @@ async fn a_client_generated_from_the_document_is_typed() {
     let meta: api::Meta = s.get("/api/v1/meta").await.parse().unwrap();
     assert!(meta.final_run_statuses.contains(&api::RunStatus::Aborted));
     assert!(!meta.final_run_statuses.contains(&api::RunStatus::Running));
-}
-
-fn tail(text: &str) -> &str {
-    &text[text.len().saturating_sub(4000)..]
 }

@@ -35,6 +35,13 @@ pub fn tool_missing(test: &str, why: &str) {
     skipped(test, why);
 }
 
+/// The last `n` lines of `text`: what a failure message quotes of a long log, so that the
+/// message itself (the part a CI summary shows) stays short.
+pub fn last_lines(text: &str, n: usize) -> &str {
+    let start = text.trim_end().rmatch_indices('\n').nth(n.saturating_sub(1)).map_or(0, |(i, _)| i + 1);
+    &text[start..]
+}
+
 /// `budget` scaled by [`slack`]: what a test may wait for something that should be fast.
 pub fn budget(budget: Duration) -> Duration {
     budget.mul_f64(slack())
