@@ -123,6 +123,10 @@ pub struct RigEmulatorArgs {
     /// The bad measured position, rad.
     #[arg(long)]
     bad_position_rad: Option<f64>,
+    /// Send every record with `ft_sequence` 0 (a box or relay that leaves the sample counter
+    /// unset): the runner watches the loop delay from the physics alone.
+    #[arg(long)]
+    frozen_ft_sequence: bool,
     /// The flight computer's watchdog, ms (default 100; reported in STATUS).
     #[arg(long)]
     watchdog_ms: Option<u64>,
@@ -207,6 +211,7 @@ pub fn run(a: RigEmulatorArgs) -> model::Result<String> {
     set!(c.watchdog_ms => a.watchdog_ms);
     set!(c.rdt_port => a.rdt_port, c.link_port => a.link_port, c.rate_hz => a.rate_hz,
          c.seed => a.seed, c.records_per_packet => a.records_per_packet);
+    f.frozen_ft_sequence |= a.frozen_ft_sequence;
     c.log_commands |= a.log_commands;
     c.realtime |= a.realtime;
     if a.conditions_port.is_some() {

@@ -10,7 +10,7 @@ use crate::support::rig as rig_support;
 use campaign::run::Discard;
 use campaign::{RunOptions, RunResult, run_point};
 use rig::RigConfig;
-use rig_support::{PLAN, emulator};
+use rig_support::{PLAN, emulator, number_after};
 use sim::verdict::Verdict;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -440,10 +440,18 @@ fn rt_a_100_ms_transport_delay_is_refused_at_connect() {
 
 #[test]
 fn rt_a_100_ms_transport_delay_arising_in_the_run_trips_it() {
-    let r = aborts_with("delay_run", &["--delay-ms", "100", "--faults-after-s", "2.5"], "transport delay");
+    let r = aborts_with("delay_run", &["--delay-ms", "100", "--faults-after-s", "2.5"], "delay");
     let reason = r.abort_reason.unwrap();
     assert!(reason.contains("link round trip") && reason.contains("margins"), "{reason}");
-    assert!(r.metrics["rig_link_rtt_max_ms"] >= 100.0, "{:?}", r.metrics);
+    // Two watches see it, whichever first: the force records arriving 100 ms later than the
+    // transducer's clock says they were sampled, or the round trip (then at least 100 ms).
+    if reason.contains("by the transducer's own sample clock") {
+        let grown = number_after(&reason, "the force records ");
+        assert!((50.0..=110.0).contains(&grown), "{reason}");
+    } else {
+        assert!(reason.contains("transport delay"), "{reason}");
+        assert!(r.metrics["rig_link_rtt_max_ms"] >= 100.0, "{:?}", r.metrics);
+    }
     assert!(r.metrics["rig_link_rtt_p50_ms"] < 50.0, "before the delay the round trip was short");
 }
 

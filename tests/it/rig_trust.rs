@@ -5,7 +5,7 @@
 //! trip) before and during the run.
 
 use crate::rig_safety::{aborts_with, field, fly};
-use crate::support::rig::{PLAN, emulator, emulator_on};
+use crate::support::rig::{PLAN, emulator, emulator_on, number_after};
 use model::vehicle::{Surfaces, Vehicle};
 use sim::transducer::{Gust, TransducerBackend};
 use sim::verdict::Verdict;
@@ -18,15 +18,6 @@ fn events(r: &campaign::RunResult) -> Vec<String> {
         .iter()
         .filter_map(|e| e.value["message"].as_str().map(String::from))
         .collect()
-}
-
-/// The number after `prefix` in `text` (e.g. "delay " in "… delay 61.0 ms …").
-fn number_after(text: &str, prefix: &str) -> f64 {
-    text.split(prefix)
-        .nth(1)
-        .and_then(|r| r.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-')).next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no number after {prefix:?} in {text}"))
 }
 
 #[test]
@@ -166,83 +157,145 @@ fn rt_a_60_ms_delay_on_the_command_direction_alone_is_refused_before_the_timelin
     assert!(!lines.iter().any(|l| l.starts_with("gust ") && l.contains("on=1")), "{lines:#?}");
 }
 
-/// A ramp of 40 ms/s on the force stream from 2.5 s after the stream started (about 1 s into
-/// the run) is aborted on the loop delay soon after crossing the allowance (docs/rig-protocol.md
-/// §3): the goal is 1 s, which uncrowded runs hold (0.60–0.77 s); a run later than that is flown
-/// again, up to 3 times, and every run must abort within 1.5 s (× the tests' slack) unless the
-/// host held a record back (a hold beyond half the allowance keeps the window untrusted for 1.8 s,
-/// told by its stale warning; a refusal before the timeline), which is reported as skipped. Three
-/// runs between 1 and 1.5 s pass, saying the 1 s goal was not held on this machine (the suite on
-/// 2 CPUs, beside the other rig tests: 1.16–1.18 s).
-#[test]
-fn rt_a_ramped_force_path_delay_aborts_soon_after_crossing_the_allowance() {
-    let ramp_ms_per_s = 40.0;
-    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
-    let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
-    let (mut late, mut the_hosts) = (Vec::new(), true);
-    for attempt in 1..=3 {
-        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", "2.5", "--realtime"]);
+/// When a 40 ms/s ramp on the force stream from `after` s of streaming (about 1 s into the
+/// run at 2.5) crossed the allowance and when the run aborted, from the emulator's log (wall
+/// clock, µs, and t = 0 at the plan's start), with the abort reason. `extra` adds emulator flags.
+struct Ramp {
+    crossing: i64,
+    tripped: i64,
+    t0: i64,
+    reason: String,
+    stale: Option<String>,
+    events: Vec<String>,
+}
+
+impl Ramp {
+    fn fly(after: &str, extra: &[&str]) -> std::result::Result<Self, String> {
+        let mut faults = vec!["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", after, "--realtime"];
+        faults.extend_from_slice(extra);
+        let emu = emulator(&faults);
         let mut rig = emu.rig();
-        // Below half the allowance: every hold that keeps the window untrusted is a stale warning.
-        // The emulator plays hardware with its own CPU (`--realtime`): starved beside another rig
-        // run, 8 of 29 runs aborted 1.03–1.77 s after crossing, 1 never; with it 0.60–0.70 s in 16.
+        // Below half the allowance: every hold that keeps the physics' window untrusted is a
+        // stale warning. The emulator plays hardware with its own CPU (`--realtime`).
         rig.limits.stale_ms = 19;
-        let r = fly("force_ramp", rig, PLAN);
+        // Each its own recording: the tests flying ramps may run at once.
+        let name = format!("force_ramp_{after}{}", extra.concat().replace('-', "_"));
+        let r = fly(&name, rig, PLAN);
         // A probe flown again on a loaded machine may meet the ramp: refused, rightly, before the timeline.
         if r.verdict == Verdict::Error && r.error.as_deref().is_some_and(|e| e.contains("gate refused")) {
-            late.push(format!("run {attempt}: {}", r.error.unwrap_or_default()));
-            continue;
+            return Err(r.error.unwrap_or_default());
         }
-        let stale = events(&r).into_iter().find(|e| e.starts_with("transducer: stale"));
-        // Records held back again and again keep the window untrusted to the end (the detection limit).
+        let events = events(&r);
+        let stale = events.iter().find(|e| e.starts_with("transducer: stale")).cloned();
+        // Records held back again and again keep the physics' window untrusted to the end.
         if let (false, Some(stale)) = (r.verdict == Verdict::Aborted, &stale) {
-            late.push(format!("run {attempt}: not aborted ({:?}), {stale}", r.verdict));
-            continue;
+            return Err(format!("not aborted ({:?}), {stale}", r.verdict));
         }
         assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
         let reason = r.abort_reason.clone().unwrap_or_default();
-        eprintln!("{reason}");
         assert!(
             reason.contains("loop delay: force path delay")
                 && reason.contains("margins allow 38.8 ms beyond 100 ms"),
             "{reason}"
         );
         let lines = emu.wait_safe();
-        let active: i64 =
-            lines.iter().find(|l| l.starts_with("faults active")).and_then(|l| field(l, "wall_us=")).unwrap();
-        let rtt = number_after(&reason, "link round trip ");
-        let crossing = active + ((38.8 - rtt) / ramp_ms_per_s * 1e6) as i64;
-        let tripped: i64 = lines
-            .iter()
-            .filter(|l| l.starts_with("servo ") && l.contains("neutral=1"))
-            .filter_map(|l| field::<i64>(l, "wall_us="))
-            .find(|&w| w > active)
-            .expect("the trip's neutral command");
-        let after_s = (tripped - crossing) as f64 * 1e-6;
+        let wall = |prefix: &str, has: &str| -> Vec<i64> {
+            lines
+                .iter()
+                .filter(|l| l.starts_with(prefix) && l.contains(has))
+                .filter_map(|l| field::<i64>(l, "wall_us="))
+                .collect()
+        };
+        let active = wall("faults active", "")[0];
+        let crossing = active + ((38.8 - number_after(&reason, "link round trip ")) / 40.0 * 1e6) as i64;
+        let tripped = *wall("servo ", "neutral=1").iter().find(|&&w| w > active).expect("the trip's neutral");
+        // The plan's gust comes on at t = 0.5 s: the run's clock on the emulator's.
+        let t0 = wall("gust ", "on=1")[0] - 500_000;
+        Ok(Self { crossing, tripped, t0, reason, stale, events })
+    }
+
+    /// Seconds from the crossing to the trip's neutral command.
+    fn after_s(&self) -> f64 {
+        (self.tripped - self.crossing) as f64 * 1e-6
+    }
+}
+
+/// A ramp of 40 ms/s on the force stream from about 1 s into the run is aborted within 1 s
+/// (× the tests' slack) of crossing the allowance (docs/rig-protocol.md §3): the force records
+/// arrive later and later than the transducer's own sample counter says they were sampled, which
+/// the sample-clock watch reads within 50–100 ms of records, whatever the surfaces do.
+#[test]
+fn rt_a_ramped_force_path_delay_aborts_within_a_second_of_crossing_the_allowance() {
+    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
+    let mut refused = Vec::new();
+    for attempt in 1..=3 {
+        let r = match Ramp::fly("2.5", &[]) {
+            Ok(r) => r,
+            Err(e) => {
+                refused.push(format!("run {attempt}: {e}"));
+                continue;
+            }
+        };
         eprintln!(
-            "ramp {ramp_ms_per_s} ms/s, run {attempt}: aborted {after_s:.3} s after the delay crossed the allowance"
+            "{}\nramp 40 ms/s: aborted {:.3} s after the delay crossed the allowance",
+            r.reason,
+            r.after_s()
         );
-        // A trip a little before the computed crossing is the estimate's resolution (2 ms: 50 ms of ramp).
-        assert!(after_s > -0.1, "{after_s} s: {reason}");
-        if after_s < within {
+        assert!(r.reason.contains("by the transducer's own sample clock"), "{}", r.reason);
+        // A trip a little before the computed crossing is the round trip's change meanwhile.
+        assert!(r.after_s() > -0.05 && r.after_s() < within, "{} s: {}", r.after_s(), r.reason);
+        return;
+    }
+    panic!("the gate refused every run: {refused:?}");
+}
+
+/// The same ramp with a box that leaves its sample counter at 0 (`--frozen-ft-sequence`): the
+/// physics alone watches (the run says so), and sees the delay where the cavitator's deflection
+/// bends: 0.6–1.3 s after the crossing by the gust's phase (docs/rig-protocol.md §3). A run
+/// later than 1 s is flown again, up to 3 times, and every run must abort within 1.5 s (× the
+/// tests' slack) unless the host held a record back (a hold beyond half the allowance keeps the
+/// window untrusted for 1.8 s, told by its stale warning) or the gate refused, reported as skipped.
+#[test]
+fn rt_with_no_sample_counter_a_ramped_delay_is_aborted_from_the_physics() {
+    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
+    let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
+    let (mut late, mut the_hosts) = (Vec::new(), true);
+    for attempt in 1..=3 {
+        let r = match Ramp::fly("2.5", &["--frozen-ft-sequence"]) {
+            Ok(r) => r,
+            Err(e) => {
+                late.push(format!("run {attempt}: {e}"));
+                continue;
+            }
+        };
+        eprintln!(
+            "{}\nphysics alone, run {attempt}: aborted {:.3} s after the crossing",
+            r.reason,
+            r.after_s()
+        );
+        assert!(r.reason.contains("behind the reported deflections"), "{}", r.reason);
+        let said = r.events.iter().any(|e| e.contains("sample counter (ft_sequence) did not advance"));
+        assert!(said, "the run says the physics alone watches: {:#?}", r.events);
+        assert!(r.after_s() > -0.1, "{} s: {}", r.after_s(), r.reason);
+        if r.after_s() < within {
             return;
         }
-        match stale {
+        match &r.stale {
             // Held: the time is the hold's (the window untrusted 1.8 s after each), not the rule's.
-            Some(stale) => late.push(format!("run {attempt}: {after_s:.3} s, {stale}")),
+            Some(stale) => late.push(format!("run {attempt}: {:.3} s, {stale}", r.after_s())),
             None => {
-                assert!(after_s < bound, "{after_s} s: {reason}");
-                late.push(format!("run {attempt}: {after_s:.3} s"));
+                assert!(r.after_s() < bound, "{} s: {}", r.after_s(), r.reason);
+                late.push(format!("run {attempt}: {:.3} s", r.after_s()));
                 the_hosts = false;
             }
         }
     }
     if !the_hosts {
-        eprintln!("the 1 s goal not held on this machine (each run within {bound} s): {late:?}");
+        eprintln!("the physics alone later than 1 s in every run (each within {bound} s): {late:?}");
         return;
     }
     crate::support::skipped(
-        "rig_trust::rt_a_ramped_force_path_delay_aborts_soon_after_crossing_the_allowance",
+        "rig_trust::rt_with_no_sample_counter_a_ramped_delay_is_aborted_from_the_physics",
         &format!("the host held a record back, or the gate refused, in every run: {late:?}"),
     );
 }
@@ -434,59 +487,68 @@ fn rt_unset_overload_limits_default_to_the_calibrations_rated_range() {
 }
 
 /// How long after the crossing a 40 ms/s ramp aborts, by where in the plan it crosses: the
-/// ramp starts at ten times 0.1 s apart (one gust half-period). The in-run estimate reads the
-/// delay of the deflection's newest bend, and the 0.5 Hz gust bends it once a second, so the
-/// time depends on the phase (docs/rig-protocol.md §3). Prints each run; every one must abort
-/// on the loop delay within 1.5 s × slack. About 70 s: run with --ignored. Built with
-/// `--features rig/lag-trace` and `HSSV_LAG_TRIP=off` it flies each ramp to the end and prints
-/// the crossings only, for `scripts/lag-replay`.
+/// ramp starts at ten times 0.1 s apart (one gust half-period), each flown with the sample clock
+/// and with the physics alone (`--frozen-ft-sequence`). The physics reads the delay at the
+/// deflection's newest bend, and the 0.5 Hz gust bends it once a second, so its time depends on
+/// the phase; the clock's does not (docs/rig-protocol.md §3). Prints each run; every one must
+/// abort on the loop delay, the clock's within 1 s and the physics' within 1.5 s (× slack).
+/// About 90 s: run with --ignored. Built with `--features rig/lag-trace` and `HSSV_LAG_TRIP=off`
+/// it flies each physics-only ramp to the end and prints the crossings only, for `scripts/lag-replay`.
 #[test]
-#[ignore = "about 70 s: run with --ignored"]
+#[ignore = "about 90 s: run with --ignored"]
 fn rt_a_ramps_abort_time_over_the_gusts_phase() {
+    let within = crate::support::budget(Duration::from_secs(1)).as_secs_f64();
     let bound = crate::support::budget(Duration::from_millis(1500)).as_secs_f64();
-    let replay = std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off");
-    let mut times = Vec::new();
-    for k in 0..10 {
-        let after = format!("{:.1}", 2.5 + 0.1 * f64::from(k));
-        let emu = emulator(&["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", &after, "--realtime"]);
-        let mut rig = emu.rig();
-        rig.limits.stale_ms = 19;
-        let r = fly("ramp_phase", rig, PLAN);
-        let lines = emu.wait_safe();
-        let wall = |prefix: &str, has: &str| -> Vec<i64> {
-            lines
-                .iter()
-                .filter(|l| l.starts_with(prefix) && l.contains(has))
-                .filter_map(|l| field::<i64>(l, "wall_us="))
-                .collect()
-        };
-        let active = wall("faults active", "")[0];
-        // The plan's gust comes on at t = 0.5 s: the run's clock on the emulator's.
-        let t0 = wall("gust ", "on=1")[0] - 500_000;
-        if replay {
+    if std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off") {
+        for k in 0..10 {
+            let after = format!("{:.1}", 2.5 + 0.1 * f64::from(k));
+            let mut faults =
+                vec!["--force-delay-ramp-ms-per-s", "40", "--faults-after-s", &after, "--realtime"];
+            faults.push("--frozen-ft-sequence");
+            let emu = emulator(&faults);
+            let mut rig = emu.rig();
+            rig.limits.stale_ms = 19;
+            let r = fly("ramp_phase", rig, PLAN);
             let reason = r.abort_reason.as_deref().unwrap_or("");
             assert!(
                 !reason.contains("loop delay"),
                 "HSSV_LAG_TRIP=off needs --features rig/lag-trace: {reason}"
             );
+            let lines = emu.wait_safe();
+            let wall = |prefix: &str, has: &str| {
+                lines
+                    .iter()
+                    .filter(|l| l.starts_with(prefix) && l.contains(has))
+                    .find_map(|l| field::<i64>(l, "wall_us="))
+            };
+            let (active, t0) = (wall("faults active", "").unwrap(), wall("gust ", "on=1").unwrap() - 500_000);
             // The crossing follows from the round trip the sweeps print beside it.
             eprintln!("ramp from {after} s: faults active at t = {:.3} s", (active - t0) as f64 * 1e-6);
-            continue;
         }
-        assert_eq!(r.verdict, Verdict::Aborted, "{r:#?}");
-        let reason = r.abort_reason.clone().unwrap_or_default();
-        assert!(reason.contains("loop delay: force path delay"), "{reason}");
-        let crossing = active + ((38.8 - number_after(&reason, "link round trip ")) / 40.0 * 1e6) as i64;
-        let tripped = *wall("servo ", "neutral=1").iter().find(|&&w| w > active).expect("the trip's neutral");
-        let after_s = (tripped - crossing) as f64 * 1e-6;
-        eprintln!(
-            "ramp from {after} s: crosses at t = {:.3} s, aborted {after_s:.3} s later (t = {:.3} s)",
-            (crossing - t0) as f64 * 1e-6,
-            (tripped - t0) as f64 * 1e-6
-        );
-        assert!(after_s > -0.1 && after_s < bound, "{after_s} s: {reason}");
-        times.push(after_s);
+        return;
     }
-    let within = times.iter().filter(|&&t| t < 1.0).count();
-    eprintln!("{within} of {} within 1 s of the crossing; {times:.3?}", times.len());
+    let mut times = [Vec::new(), Vec::new()];
+    for k in 0..10 {
+        let after = format!("{:.1}", 2.5 + 0.1 * f64::from(k));
+        for (i, extra) in [&[][..], &["--frozen-ft-sequence"][..]].into_iter().enumerate() {
+            let r = Ramp::fly(&after, extra).unwrap_or_else(|e| panic!("ramp from {after} s: {e}"));
+            let after_s = r.after_s();
+            eprintln!(
+                "ramp from {after} s, {}: crosses at t = {:.3} s, aborted {after_s:.3} s later (t = {:.3} s)",
+                ["sample clock", "physics alone"][i],
+                (r.crossing - r.t0) as f64 * 1e-6,
+                (r.tripped - r.t0) as f64 * 1e-6
+            );
+            assert!(after_s > -0.1 && after_s < [within, bound][i], "{after_s} s: {}", r.reason);
+            times[i].push(after_s);
+        }
+    }
+    for (i, t) in times.iter().enumerate() {
+        let n = t.iter().filter(|&&t| t < 1.0).count();
+        eprintln!(
+            "{}: {n} of {} within 1 s of the crossing; {t:.3?}",
+            ["sample clock", "physics alone"][i],
+            t.len()
+        );
+    }
 }

@@ -16,6 +16,7 @@ use crate::lock::RigLock;
 pub use crate::loop_delay::ProbeReport;
 use crate::loop_delay::{Doublet, Lag, LagWindow};
 use crate::rdt_client::{RdtClient, RdtClientConfig, RdtStats};
+use crate::sample_clock::SampleClock;
 use model::error::{Result, config_err};
 use model::noise::Biquad;
 use model::vehicle::{State, Surfaces, Vehicle};
@@ -212,6 +213,15 @@ const LAG_FALL_MS: f64 = 8.0;
 /// climbs 40 → 56 ms over its first 8 departing sweeps (docs/rig-protocol.md §3).
 const LAG_SPREAD_MS: f64 = 50.0;
 
+/// The pre-run probe's resolution at the nominal delay, ms (it reads −15…+15 ms there,
+/// docs/rig-protocol.md §3): the sample-clock watch counts the probe's force lag only beyond it,
+/// so that the probe's noise neither trips a run early nor hides a delay it measured.
+const PROBE_RESOLUTION_MS: f64 = 15.0;
+
+/// The most the transducer's clock is taken to drift against the runner's after the fit,
+/// parts per million: a growth below what it accumulates is not counted.
+const CLOCK_DRIFT_PPM: f64 = 100.0;
+
 /// The departing lags of the newest [`LAG_SWEEPS`] sweeps (a fixed ring, no allocation).
 #[derive(Clone, Copy, Debug)]
 struct Departures {
@@ -328,6 +338,11 @@ pub struct RigBackend {
     safed: bool,
     /// The in-run estimate of the loop's transport delay (None: not watched).
     lag_watch: Option<LagWatch>,
+    /// The transducer's sample clock against the runner's, fed every record from the start,
+    /// and the probe's force lag it adds its growth to once the run watches it (None: not watched).
+    sample_clock: SampleClock,
+    clock_origin: Instant,
+    clock_base_lag_ms: Option<f64>,
     /// Where the overload limits came from, when a default was derived (or could not be).
     overload_note: Option<String>,
     /// Dropped last: the rig stays claimed until the sockets are closed.
@@ -433,6 +448,9 @@ impl RigBackend {
             record_at: None,
             safed: false,
             lag_watch: None,
+            sample_clock: SampleClock::new(),
+            clock_origin: Instant::now(),
+            clock_base_lag_ms: None,
             _claim: claim,
             _locks: locks,
         };
@@ -461,7 +479,23 @@ impl RigBackend {
     /// toward the newest samples ([`LAG_RECENCY_S`]), tripping when
     /// the force lag plus the link round trip exceeds `allowance` (loop step `h`, s) with the
     /// probe's force per deflection and clearly better than the probe's lag (docs/rig-protocol.md §3).
-    pub fn watch_loop_delay(&mut self, allowance: Duration, analysed: Duration, h: f64, probe: &ProbeReport) {
+    /// The transducer's sample clock is watched too (`sample_clock`): the probe's force lag
+    /// beyond its resolution, plus how much later the force records arrive than at the probe,
+    /// plus the link round trip, beyond `allowance` trips the run at once.
+    /// Returns whether the sample clock is watched (false: the box's `ft_sequence` did not
+    /// advance before the run, so the physics alone watches).
+    pub fn watch_loop_delay(
+        &mut self,
+        allowance: Duration,
+        analysed: Duration,
+        h: f64,
+        probe: &ProbeReport,
+    ) -> bool {
+        let now_ns = self.clock_ns(Instant::now());
+        self.clock_base_lag_ms = self.sample_clock.freeze(now_ns).then(|| {
+            let beyond = probe.lag_ms.abs() - PROBE_RESOLUTION_MS;
+            if beyond > 0.0 { beyond.copysign(probe.lag_ms) } else { 0.0 }
+        });
         let hd = h * f64::from(LAG_DECIMATION);
         let (window, neg, pos) = lag_window_steps(allowance, hd, LAG_WINDOW_S);
         self.lag_watch = Some(LagWatch {
@@ -482,6 +516,7 @@ impl RigBackend {
             // The low-pass settles in about one period of its corner.
             span: (window + neg + pos) as u64 + (1.0 / (LAG_LOWPASS_HZ * hd)).ceil() as u64,
         });
+        self.clock_base_lag_ms.is_some()
     }
 
     /// The newest in-run loop-delay estimate, if one was trusted: force lag, ms.
@@ -790,6 +825,40 @@ impl RigBackend {
         }
     }
 
+    /// Nanoseconds of `at` since the sample clock's origin (negative before it: a record that
+    /// arrived before the backend was built).
+    fn clock_ns(&self, at: Instant) -> f64 {
+        match at.checked_duration_since(self.clock_origin) {
+            Some(d) => d.as_nanos() as f64,
+            None => -(self.clock_origin.saturating_duration_since(at).as_nanos() as f64),
+        }
+    }
+
+    /// The sample-clock watch of one read (see [`Self::watch_loop_delay`]).
+    #[inline]
+    fn watch_clock(&mut self, now: Instant) {
+        let (Some(probe_lag_ms), Some(w)) = (self.clock_base_lag_ms, self.lag_watch.as_ref()) else { return };
+        let Some(g) = self.sample_clock.growth(self.clock_ns(now)) else { return };
+        let grown_ms = g.ms - CLOCK_DRIFT_PPM * 1e-3 * g.since_fit_s.max(0.0);
+        let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
+        let delay_ms = probe_lag_ms + grown_ms + rtt_ms;
+        if delay_ms > w.allowance_ms {
+            let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
+            #[cfg(feature = "lag-trace")]
+            if std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off") {
+                return;
+            }
+            self.monitor.raise(Trip::LoopDelayGrown {
+                delay_ms,
+                grown_ms,
+                probe_lag_ms,
+                rtt_ms,
+                allowance_ms,
+                analysed_ms,
+            });
+        }
+    }
+
     /// The loss-rate and round-trip watch of one read (fixed-size windows, no allocation).
     #[inline]
     fn watch_transport(&mut self, now: Instant) {
@@ -906,6 +975,8 @@ impl TransducerBackend for RigBackend {
         }
         if let Some(s) = self.rdt.latest() {
             self.record_at = Some(s.received);
+            let at_ns = self.clock_ns(s.received);
+            self.sample_clock.add(at_ns, s.record.ft_sequence);
             let r = &mut self.reading;
             if s.record.status != r.status {
                 let status = s.record.status;
@@ -1002,6 +1073,7 @@ impl TransducerBackend for RigBackend {
         }
         self.watch_transport(now);
         self.watch_lag(now);
+        self.watch_clock(now);
         self.reading
     }
 

@@ -20,6 +20,7 @@ pub mod rdt_client;
 pub mod realtime;
 #[allow(unsafe_code)]
 pub mod rt;
+pub mod sample_clock;
 pub mod sequence;
 pub mod slot;
 

@@ -281,7 +281,15 @@ fn connect_gate_and_fly(
         }
     };
     fwd.log(0.0, Level::Info, &summary);
-    b.watch_loop_delay(budget, Duration::from_secs_f64(g.loop_setup.delay_s), h, &probe);
+    if !b.watch_loop_delay(budget, Duration::from_secs_f64(g.loop_setup.delay_s), h, &probe) {
+        fwd.log(
+            0.0,
+            Level::Warning,
+            "gate: the transducer's sample counter (ft_sequence) did not advance before the run: \
+             the loop delay is watched from the physics alone, which sees a growing delay only \
+             where the cavitator's deflection bends (docs/rig-protocol.md §3)",
+        );
+    }
     let rt = &run.rig.realtime;
     let loop_cfg = LoopConfig {
         deadline: Some(run.rig.deadline_limits()),

@@ -40,6 +40,17 @@ pub enum Trip {
     /// The loop's transport delay measured from the physics (docs/rig-protocol.md §3): the
     /// force samples' lag behind the reported deflections plus the link round trip.
     LoopDelay { delay_ms: f64, lag_ms: f64, rtt_ms: f64, allowance_ms: f64, analysed_ms: f64 },
+    /// The loop's transport delay grown since the probe, by the transducer's own sample clock
+    /// (docs/rig-protocol.md §3): the probe's force lag, the growth of the force records' delay
+    /// since then, and the link round trip.
+    LoopDelayGrown {
+        delay_ms: f64,
+        grown_ms: f64,
+        probe_lag_ms: f64,
+        rtt_ms: f64,
+        allowance_ms: f64,
+        analysed_ms: f64,
+    },
 }
 
 /// The flight computer's status bits and their names (docs/rig-protocol.md §2).
@@ -174,6 +185,14 @@ impl std::fmt::Display for Trip {
                  deflections + link round trip {rtt_ms:.2} ms), margins allow {allowance_ms:.1} ms beyond \
                  {analysed_ms:.0} ms"
             ),
+            Self::LoopDelayGrown { delay_ms, grown_ms, probe_lag_ms, rtt_ms, allowance_ms, analysed_ms } => {
+                write!(
+                    f,
+                    "loop delay: force path delay {delay_ms:.1} ms (the force records {grown_ms:.1} ms later than at the \
+                 probe by the transducer's own sample clock + the probe's force lag {probe_lag_ms:.1} ms + link round \
+                 trip {rtt_ms:.2} ms), margins allow {allowance_ms:.1} ms beyond {analysed_ms:.0} ms"
+                )
+            }
         }
     }
 }

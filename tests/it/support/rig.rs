@@ -178,3 +178,12 @@ impl Emulator {
         ]
     }
 }
+
+/// The number after `prefix` in `text` (e.g. "delay " in "… delay 61.0 ms …").
+pub fn number_after(text: &str, prefix: &str) -> f64 {
+    text.split(prefix)
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-')).next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {prefix:?} in {text}"))
+}

@@ -68,6 +68,9 @@ pub struct Faults {
     pub bad_position_after_s: Option<f64>,
     /// The bad measured position, rad (default NaN).
     pub bad_position_rad: Option<f64>,
+    /// Every record's `ft_sequence` is 0 (a box or relay that does not fill the sample
+    /// counter): the runner then watches the loop delay from the physics alone.
+    pub frozen_ft_sequence: bool,
 }
 
 impl Faults {

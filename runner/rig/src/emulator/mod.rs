@@ -816,7 +816,8 @@ impl Emulator {
         }
         self.live.status.store(status, Ordering::Relaxed);
         s.rdt_sequence = s.rdt_sequence.wrapping_add(1);
-        let r = RdtRecord { rdt_sequence: s.rdt_sequence, ft_sequence: self.ft_sequence, status, counts };
+        let ft_sequence = if self.cfg.faults.frozen_ft_sequence { 0 } else { self.ft_sequence };
+        let r = RdtRecord { rdt_sequence: s.rdt_sequence, ft_sequence, status, counts };
         self.batch.extend_from_slice(&r.encode());
         self.stats.records += 1;
         if let Some(n) = &mut s.remaining {
