@@ -118,8 +118,14 @@ async fn the_protocol_client_claims_uploads_in_chunks_reports_and_exits_when_idl
     let opts = idle_agent("lib", 2, &dir);
     let client = client::Client::with_token(&s.url, &token).unwrap();
     let canned = Arc::new(Canned(Default::default()));
+    let started = std::time::Instant::now();
     let served = tokio::time::timeout(WAIT, client::agent::serve(client, &opts, canned.clone(), std::future::pending()));
     served.await.expect("the agent returns once idle").expect("the agent ends without an error");
+    // Idle means idle for its limit (1 s) after the last run, not a whole long poll (20 s) later:
+    // two canned runs, their uploads, then the limit.
+    let took = started.elapsed();
+    let limit = crate::support::budget(Duration::from_secs(8));
+    assert!(took < limit, "the agent exited {took:?} after it started (budget {limit:?}, HSSV_TEST_SLACK scales it)");
 
     for id in ids {
         let r = s.wait_final(id, WAIT).await;

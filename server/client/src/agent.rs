@@ -282,11 +282,14 @@ async fn claims(shared: &Arc<Shared>, capacity: usize, has_rig: bool, idle_limit
             let _ = tokio::time::timeout(Duration::from_millis(500), shared.freed.notified()).await;
             continue;
         }
+        // With an idle limit no poll outlasts it: one sent while runs are held must not keep the
+        // agent waiting the whole long poll after the last of them ends.
         let wait_ms = match idle_limit {
             Some(l) if held == 0 => {
                 (l.saturating_sub(last_work.elapsed()).as_millis() as u64).min(CLAIM_WAIT_MS)
             }
-            _ => CLAIM_WAIT_MS,
+            Some(l) => (l.as_millis() as u64).min(CLAIM_WAIT_MS),
+            None => CLAIM_WAIT_MS,
         };
         let req = ClaimRequest { sim: sim as u32, rig: rig_free, wait_ms };
         let path = format!("{}/claim", shared.base);
