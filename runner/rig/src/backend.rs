@@ -78,6 +78,11 @@ impl RttFloor {
         let m = self.min_ns[0].min(self.min_ns[1]);
         (m != u64::MAX).then_some(m)
     }
+
+    /// [`Self::newest_ns`] in ms, 0 before the first echo: what both loop-delay watches add.
+    fn newest_ms(&self) -> f64 {
+        self.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6)
+    }
 }
 
 impl Window {
@@ -791,7 +796,7 @@ impl RigBackend {
             eprintln!("lag-sweep t={:.3} clean=false", w.pushed as f64 * w.step_ms * 1e-3);
             return;
         }
-        let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
+        let rtt_ms = self.rtt_floor.newest_ms();
         let lag_ms = e.steps as f64 * w.step_ms;
         let delay_ms = lag_ms + rtt_ms;
         #[cfg(feature = "lag-trace")]
@@ -817,9 +822,7 @@ impl RigBackend {
             e.departs(),
             w.allowance_ms
         );
-        #[cfg(feature = "lag-trace")]
-        let run = if std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off") { 0 } else { run };
-        if run >= LAG_SWEEPS_BEYOND {
+        if run >= LAG_SWEEPS_BEYOND && !lag_trip_off() {
             let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
             self.monitor.raise(Trip::LoopDelay { delay_ms, lag_ms, rtt_ms, allowance_ms, analysed_ms });
         }
@@ -840,14 +843,10 @@ impl RigBackend {
         let (Some(probe_lag_ms), Some(w)) = (self.clock_base_lag_ms, self.lag_watch.as_ref()) else { return };
         let Some(g) = self.sample_clock.growth(self.clock_ns(now)) else { return };
         let grown_ms = g.ms - CLOCK_DRIFT_PPM * 1e-3 * g.since_fit_s.max(0.0);
-        let rtt_ms = self.rtt_floor.newest_ns().map_or(0.0, |ns| ns as f64 * 1e-6);
+        let rtt_ms = self.rtt_floor.newest_ms();
         let delay_ms = probe_lag_ms + grown_ms + rtt_ms;
-        if delay_ms > w.allowance_ms {
+        if delay_ms > w.allowance_ms && !lag_trip_off() {
             let (allowance_ms, analysed_ms) = (w.allowance_ms, w.analysed_ms);
-            #[cfg(feature = "lag-trace")]
-            if std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off") {
-                return;
-            }
             self.monitor.raise(Trip::LoopDelayGrown {
                 delay_ms,
                 grown_ms,
@@ -891,6 +890,19 @@ impl RigBackend {
             });
         }
     }
+}
+
+/// The diagnostic build's `HSSV_LAG_TRIP=off`: both loop-delay watches log but never trip, so
+/// that a run flies to its end for `scripts/lag-replay` (docs/rig-protocol.md §3).
+#[cfg(feature = "lag-trace")]
+fn lag_trip_off() -> bool {
+    std::env::var_os("HSSV_LAG_TRIP").is_some_and(|v| v == "off")
+}
+
+/// Without the diagnostic build the loop-delay watches always trip.
+#[cfg(not(feature = "lag-trace"))]
+const fn lag_trip_off() -> bool {
+    false
 }
 
 /// The window, negative and positive lag ranges in steps: lags down to −(allowance + 5 ms)
